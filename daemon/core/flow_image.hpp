@@ -1,0 +1,22 @@
+// What one camera's flow detector hands to the stereo stage.
+#pragma once
+
+#include <cstdint>
+
+#include <opencv2/core.hpp>
+
+namespace stereoflow {
+
+/// The flow detection result of one rectified frame of one camera.
+/// `flow` is the paper's I_ff (step E) in [0, 1] stored as CV_8UC1 scaled by 255, so the
+/// paper's thresholds become `> 0` and `> 0.08 * 255`. `recent` is the motion mask of this frame
+/// alone (before the temporal OR; 0 or 255), which the stereo stage may use to take point
+/// positions without the temporal smear. Buffers are owned by the detector and reused.
+struct FlowImage {
+  cv::Mat flow;    ///< CV_8UC1, rectified, I_ff * 255
+  cv::Mat recent;  ///< CV_8UC1, rectified, 0/255 motion of this frame only (may be empty)
+  int64_t t_ns = 0;       ///< capture time of the frame (CLOCK_MONOTONIC ns)
+  int64_t sequence = 0;   ///< frame index of this camera
+};
+
+}  // namespace stereoflow
