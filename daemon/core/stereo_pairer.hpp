@@ -1,0 +1,66 @@
+// Pairs the flow images of two unsynchronized cameras by capture time.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+
+namespace stereoflow {
+
+/// Pairs every left frame with the right frame nearest to it in capture time.
+///
+/// The decision for a left frame is taken as soon as it is determined: when a right frame at or
+/// after it has arrived (the nearest is then that one or the one before), or when the caller
+/// says no more right frames can come in time (`expire`, `finish`). So the outcome depends only
+/// on the two time series, not on thread timing: the offline runner and the daemon pair alike.
+/// Entries are (t_ns, handle); the handle is the caller's (e.g. a ring-buffer slot). Fixed
+/// capacity, no allocation.
+class StereoPairer {
+ public:
+  struct Params {
+    /// Pairs further apart than this are not stereo pairs (the left frame is reported
+    /// unpaired). Default: 3/4 of a frame at 60 FPS.
+    int64_t max_skew_ns = 12'500'000;
+  };
+  struct Entry {
+    int64_t t_ns = 0;
+    int handle = -1;
+  };
+  struct Pair {
+    Entry left, right;   ///< right.handle == -1 when unpaired
+    int64_t skew_ns = 0; ///< t_right - t_left
+    bool paired() const { return right.handle >= 0; }
+  };
+  static constexpr size_t kCapacity = 16;
+
+  StereoPairer() = default;
+  explicit StereoPairer(const Params& p) : params_(p) {}
+
+  /// Frames of each camera must come in increasing time. When the pending-left queue is full
+  /// the oldest is dropped and counted.
+  void push_left(Entry e);
+  void push_right(Entry e);
+  /// The next decided pair, oldest left first; false when none is decided yet.
+  bool pop(Pair& out);
+  /// Left frames older than `now_ns - wait_ns` are decided with the right frames at hand.
+  void expire(int64_t now_ns, int64_t wait_ns);
+  /// No more right frames will come: every pending left frame is decided.
+  void finish() { finished_ = true; }
+  /// The oldest right handle that a future pair may still use (-1 when none): slots older than
+  /// it may be reused by the producer.
+  int oldest_right_in_use() const { return nr_ ? rights_[rh_].handle : -1; }
+  uint64_t dropped_left() const { return dropped_left_; }
+  void reset();
+
+ private:
+  bool decide(const Entry& left, bool force, Pair& out);
+
+  Params params_;
+  std::array<Entry, kCapacity> lefts_{}, rights_{};
+  size_t lh_ = 0, nl_ = 0, rh_ = 0, nr_ = 0;
+  int64_t expire_before_ns_ = INT64_MIN;
+  bool finished_ = false;
+  uint64_t dropped_left_ = 0;
+};
+
+}  // namespace stereoflow
