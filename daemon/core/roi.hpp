@@ -8,6 +8,10 @@
 
 namespace stereoflow {
 
+/// Where an ROI volume acts: on the image planes (stereo runs only inside the projected
+/// volume), on the 3D points (points outside are dropped), or both (paper II.D).
+enum class RoiApply : uint8_t { kBoth, kImage, kPoints };
+
 /// A finite cone: points X with (X - apex)·axis in [0, length_m] and angle to axis
 /// <= half_angle_deg. `axis` is a unit vector from the apex into the cone.
 struct RoiCone {
@@ -15,20 +19,24 @@ struct RoiCone {
   cv::Vec3d axis{0, 0, -1};
   double half_angle_deg = 30.0;
   double length_m = 0.3;
+  RoiApply apply = RoiApply::kBoth;  ///< where this volume acts (see Roi)
 };
 
 /// An axis-aligned box in the world frame.
 struct RoiBox {
   cv::Vec3d min{0, 0, 0};
   cv::Vec3d max{0, 0, 0};
+  RoiApply apply = RoiApply::kBoth;  ///< where this volume acts (see Roi); exclusions too
 };
 
-/// Where an ROI acts: on the image planes (stereo runs only inside the projected volume),
-/// on the 3D points (points outside are dropped), or both (the default, paper II.D).
-enum class RoiApply : uint8_t { kBoth, kImage, kPoints };
-
-/// The ROI: the union of cones and boxes minus the exclusion boxes. An ROI with no cones and
-/// no boxes means "everything" (minus exclusions).
+/// The ROI: the union of cones and boxes minus the exclusion boxes.
+/// Each volume carries its own `apply`, because the paper's robot experiment (§VI) uses an
+/// upright cone on the image planes and a second cone, along the pouring direction, on the 3D
+/// points. So: the image-plane mask is the union of the volumes whose apply is kBoth or kImage
+/// minus the exclusions whose apply is kBoth or kImage; the 3D filter likewise with kPoints.
+/// Where no volume acts (e.g. no cones/boxes with image apply), that stage keeps everything
+/// (minus its exclusions). `apply` below is the request-level default that parsers copy into
+/// volumes that do not name their own.
 struct Roi {
   std::vector<RoiCone> cones;
   std::vector<RoiBox> boxes;
