@@ -1,0 +1,219 @@
+#include "daemon/io/control_script.hpp"
+
+#include <cmath>
+#include <fstream>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/yaml_util.hpp"
+
+namespace stereoflow {
+namespace {
+
+YAML::Node load_yaml_file(const std::filesystem::path& path) {
+  if (!std::filesystem::exists(path)) throw InputError(path.string(), "no such file");
+  try {
+    return YAML::LoadFile(path.string());
+  } catch (const YAML::Exception& e) {
+    throw InputError(path.string() + ":" + std::to_string(e.mark.line + 1), e.msg);
+  }
+}
+
+std::string idx(const std::string& path, const char* key, size_t i) {
+  return path + (path.empty() ? "" : ".") + key + "[" + std::to_string(i) + "]";
+}
+
+RoiBox parse_box(const YAML::Node& n, RoiApply dflt, const std::string& file, const std::string& p) {
+  yaml_reject_unknown(n, {"min", "max", "apply"}, file, p);
+  RoiBox b;
+  yaml_read_vec3(n, "min", b.min, file, p, true);
+  yaml_read_vec3(n, "max", b.max, file, p, true);
+  for (int i = 0; i < 3; ++i)
+    if (b.min[i] > b.max[i]) throw InputError(yaml_where(file, n, p), "min must be <= max on every axis");
+  b.apply = n["apply"] ? parse_roi_apply(n["apply"], file, p + ".apply") : dflt;
+  return b;
+}
+
+}  // namespace
+
+const char* roi_apply_name(RoiApply a) {
+  switch (a) {
+    case RoiApply::kImage: return "image";
+    case RoiApply::kPoints: return "points";
+    default: return "both";
+  }
+}
+
+RoiApply parse_roi_apply(const YAML::Node& node, const std::string& file, const std::string& path) {
+  const std::string s = node.IsScalar() ? node.Scalar() : "";
+  if (s == "both") return RoiApply::kBoth;
+  if (s == "image") return RoiApply::kImage;
+  if (s == "points") return RoiApply::kPoints;
+  throw InputError(yaml_where(file, node, path), "expected both, image or points");
+}
+
+Roi parse_roi(const YAML::Node& node, const std::string& file, const std::string& path) {
+  Roi roi;
+  if (!node || node.IsNull()) return roi;
+  yaml_reject_unknown(node, {"cones", "boxes", "exclusions", "apply"}, file, path);
+  if (node["apply"]) roi.apply = parse_roi_apply(node["apply"], file, path + ".apply");
+  auto seq = [&](const char* key) {
+    const YAML::Node s = node[key];
+    if (s && !s.IsSequence())
+      throw InputError(yaml_where(file, s, path + "." + key), "expected a list");
+    return s;
+  };
+  if (const YAML::Node cones = seq("cones")) {
+    for (size_t i = 0; i < cones.size(); ++i) {
+      const YAML::Node c = cones[i];
+      const std::string p = idx(path, "cones", i);
+      yaml_reject_unknown(c, {"apex", "axis", "half_angle_deg", "length_m", "apply"}, file, p);
+      RoiCone cone;
+      yaml_read_vec3(c, "apex", cone.apex, file, p, true);
+      yaml_read_vec3(c, "axis", cone.axis, file, p, true);
+      const double n = cv::norm(cone.axis);
+      if (!(n > 1e-9)) throw InputError(yaml_where(file, c, p + ".axis"), "must be non-zero");
+      cone.axis /= n;
+      if (!c["half_angle_deg"]) throw InputError(yaml_where(file, c, p + ".half_angle_deg"), "missing key");
+      if (!c["length_m"]) throw InputError(yaml_where(file, c, p + ".length_m"), "missing key");
+      yaml_read(c, "half_angle_deg", cone.half_angle_deg, file, p, 1e-6, 89.999);
+      yaml_read(c, "length_m", cone.length_m, file, p, 1e-6, 100.0);
+      cone.apply = c["apply"] ? parse_roi_apply(c["apply"], file, p + ".apply") : roi.apply;
+      roi.cones.push_back(cone);
+    }
+  }
+  if (const YAML::Node boxes = seq("boxes"))
+    for (size_t i = 0; i < boxes.size(); ++i)
+      roi.boxes.push_back(parse_box(boxes[i], roi.apply, file, idx(path, "boxes", i)));
+  if (const YAML::Node ex = seq("exclusions"))
+    for (size_t i = 0; i < ex.size(); ++i)
+      roi.exclusions.push_back(parse_box(ex[i], roi.apply, file, idx(path, "exclusions", i)));
+  return roi;
+}
+
+void emit_roi(YAML::Emitter& out, const Roi& roi) {
+  auto vec = [&](const cv::Vec3d& v) {
+    out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq;
+  };
+  auto boxes = [&](const char* key, const std::vector<RoiBox>& bs) {
+    if (bs.empty()) return;
+    out << YAML::Key << key << YAML::Value << YAML::BeginSeq;
+    for (const auto& b : bs) {
+      out << YAML::Flow << YAML::BeginMap << YAML::Key << "min" << YAML::Value;
+      vec(b.min);
+      out << YAML::Key << "max" << YAML::Value;
+      vec(b.max);
+      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(b.apply) << YAML::EndMap;
+    }
+    out << YAML::EndSeq;
+  };
+  out << YAML::BeginMap;
+  if (!roi.cones.empty()) {
+    out << YAML::Key << "cones" << YAML::Value << YAML::BeginSeq;
+    for (const auto& c : roi.cones) {
+      out << YAML::Flow << YAML::BeginMap << YAML::Key << "apex" << YAML::Value;
+      vec(c.apex);
+      out << YAML::Key << "axis" << YAML::Value;
+      vec(c.axis);
+      out << YAML::Key << "half_angle_deg" << YAML::Value << c.half_angle_deg;
+      out << YAML::Key << "length_m" << YAML::Value << c.length_m;
+      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(c.apply) << YAML::EndMap;
+    }
+    out << YAML::EndSeq;
+  }
+  boxes("boxes", roi.boxes);
+  boxes("exclusions", roi.exclusions);
+  out << YAML::Key << "apply" << YAML::Value << roi_apply_name(roi.apply);
+  out << YAML::EndMap;
+}
+
+std::vector<ControlEntry> load_control_script(const std::filesystem::path& path) {
+  const std::string file = path.string();
+  const YAML::Node root = load_yaml_file(path);
+  std::vector<ControlEntry> out;
+  if (root.IsNull()) return out;
+  if (!root.IsSequence()) throw InputError(yaml_where(file, root, ""), "expected a list of entries");
+  for (size_t i = 0; i < root.size(); ++i) {
+    const YAML::Node e = root[i];
+    const std::string p = "[" + std::to_string(i) + "]";
+    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose"}, file, p);
+    ControlEntry ce;
+    if (!e["t_ns"]) throw InputError(yaml_where(file, e, p + ".t_ns"), "missing key");
+    try {
+      ce.t_ns = e["t_ns"].as<int64_t>();
+    } catch (const YAML::Exception&) {
+      throw InputError(yaml_where(file, e["t_ns"], p + ".t_ns"), "expected an integer (ns)");
+    }
+    const int n = (e["set_roi"] ? 1 : 0) + (e["clear_roi"] ? 1 : 0) + (e["set_camera_pose"] ? 1 : 0);
+    if (n != 1)
+      throw InputError(yaml_where(file, e, p), "needs exactly one of set_roi, clear_roi, set_camera_pose");
+    if (e["set_roi"]) {
+      ce.kind = ControlEntry::Kind::kSetRoi;
+      ce.roi = parse_roi(e["set_roi"], file, p + ".set_roi");
+    } else if (e["clear_roi"]) {
+      ce.kind = ControlEntry::Kind::kClearRoi;
+    } else {
+      ce.kind = ControlEntry::Kind::kSetCameraPose;
+      const YAML::Node sp = e["set_camera_pose"];
+      const std::string pp = p + ".set_camera_pose";
+      yaml_reject_unknown(sp, {"T_world_camera"}, file, pp);
+      const YAML::Node m = sp["T_world_camera"];
+      if (!m || !m.IsSequence() || m.size() != 16)
+        throw InputError(yaml_where(file, sp, pp + ".T_world_camera"), "expected 16 numbers (row-major 4x4)");
+      for (int k = 0; k < 16; ++k) {
+        double v = 0;
+        try {
+          v = m[k].as<double>();
+        } catch (const YAML::Exception&) {
+          v = NAN;
+        }
+        if (!std::isfinite(v))
+          throw InputError(yaml_where(file, m[k], pp + ".T_world_camera[" + std::to_string(k) + "]"),
+                           "expected a finite number");
+        ce.T_world_camera(k / 4, k % 4) = v;
+      }
+      // A pose must be rigid: the rotation block orthonormal and the last row 0 0 0 1.
+      cv::Matx33d R;
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) R(r, c) = ce.T_world_camera(r, c);
+      const double err = cv::norm(R * R.t() - cv::Matx33d::eye());
+      const cv::Matx14d last(ce.T_world_camera(3, 0), ce.T_world_camera(3, 1), ce.T_world_camera(3, 2),
+                             ce.T_world_camera(3, 3));
+      if (err > 1e-3 || cv::determinant(R) < 0 || cv::norm(last - cv::Matx14d(0, 0, 0, 1)) > 1e-9)
+        throw InputError(yaml_where(file, m, pp + ".T_world_camera"), "not a rigid transform");
+    }
+    if (!out.empty() && ce.t_ns < out.back().t_ns)
+      throw InputError(yaml_where(file, e, p + ".t_ns"), "entries must be in time order");
+    out.push_back(std::move(ce));
+  }
+  return out;
+}
+
+void save_control_script(const std::filesystem::path& path, const std::vector<ControlEntry>& entries) {
+  YAML::Emitter out;
+  out << YAML::BeginSeq;
+  for (const auto& e : entries) {
+    out << YAML::BeginMap << YAML::Key << "t_ns" << YAML::Value << e.t_ns;
+    switch (e.kind) {
+      case ControlEntry::Kind::kSetRoi:
+        out << YAML::Key << "set_roi" << YAML::Value;
+        emit_roi(out, e.roi);
+        break;
+      case ControlEntry::Kind::kClearRoi:
+        out << YAML::Key << "clear_roi" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
+        break;
+      case ControlEntry::Kind::kSetCameraPose:
+        out << YAML::Key << "set_camera_pose" << YAML::Value << YAML::Flow << YAML::BeginMap
+            << YAML::Key << "T_world_camera" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+        for (int k = 0; k < 16; ++k) out << e.T_world_camera(k / 4, k % 4);
+        out << YAML::EndSeq << YAML::EndMap;
+        break;
+    }
+    out << YAML::EndMap;
+  }
+  out << YAML::EndSeq;
+  std::ofstream f(path);
+  if (!f) throw InputError(path.string(), "cannot open for writing");
+  f << out.c_str() << "\n";
+}
+
+}  // namespace stereoflow

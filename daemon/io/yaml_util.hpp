@@ -1,0 +1,40 @@
+// Helpers for reading YAML (config, control.yaml) with errors that name the file, line and key
+// path, and that reject unknown keys instead of silently ignoring them (the original
+// implementation turned missing keys into 0).
+#pragma once
+
+#include <initializer_list>
+#include <string>
+
+#include <opencv2/core.hpp>
+#include <yaml-cpp/yaml.h>
+
+namespace stereoflow {
+
+/// Where a node is: "file:line: key.path".
+std::string yaml_where(const std::string& file, const YAML::Node& node, const std::string& path);
+
+/// Throws InputError for keys of map `node` not in `allowed`, suggesting the closest one.
+void yaml_reject_unknown(const YAML::Node& node, std::initializer_list<const char*> allowed,
+                         const std::string& file, const std::string& path);
+
+/// Reads a finite double / int / bool / string / 3-vector at `node[key]` into `out` if present
+/// (out keeps its default otherwise). Range checks are inclusive; violations and type errors
+/// throw InputError naming file, line and path.
+void yaml_read(const YAML::Node& node, const char* key, double& out, const std::string& file,
+               const std::string& path, double lo = -1e300, double hi = 1e300);
+void yaml_read(const YAML::Node& node, const char* key, float& out, const std::string& file,
+               const std::string& path, double lo = -1e300, double hi = 1e300);
+void yaml_read(const YAML::Node& node, const char* key, int& out, const std::string& file,
+               const std::string& path, long lo = -2147483647L, long hi = 2147483647L);
+void yaml_read(const YAML::Node& node, const char* key, bool& out, const std::string& file,
+               const std::string& path);
+void yaml_read(const YAML::Node& node, const char* key, std::string& out, const std::string& file,
+               const std::string& path);
+void yaml_read_vec3(const YAML::Node& node, const char* key, cv::Vec3d& out,
+                    const std::string& file, const std::string& path, bool required);
+
+/// Edit distance, for "did you mean" suggestions.
+size_t edit_distance(const std::string& a, const std::string& b);
+
+}  // namespace stereoflow
