@@ -3,8 +3,13 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
+#include <vector>
 
 #include <opencv2/core.hpp>
+
+#include "daemon/core/rectification.hpp"
+#include "daemon/core/stereo_match.hpp"
 
 namespace stereoflow {
 
@@ -20,6 +25,37 @@ struct FlowSummary {
   double length_m = 0;      ///< max - min of the points projected on the principal axis
   cv::Rect image_extent_left;   ///< bounding box of the matches in the rectified left image
   cv::Rect image_extent_right;  ///< same in the rectified right image
+};
+
+/// Computes the FlowSummary of one stereo update from the world points that survived the ROI.
+class FlowSummarizer {
+ public:
+  struct Params {
+    /// Flow is reported when at least this many points remain (the paper gives no number; a
+    /// few stray matches of noise must not count as flow).
+    int min_points = 10;
+    /// Height band (world z, m) of the points that enter the average, covariance, axis, width
+    /// and length. Paper IV: the mean of the points whose z is not above a height threshold
+    /// (higher points are the source container or the operator).
+    double z_min_m = -std::numeric_limits<double>::infinity();
+    double z_max_m = std::numeric_limits<double>::infinity();
+  };
+
+  FlowSummarizer();
+  explicit FlowSummarizer(const Params& p);
+
+  /// points: world frame, after the ROI. matches: the flow-stereo matches of this update; the
+  /// image extents come from them (they need not correspond one to one with `points`).
+  /// `out` is overwritten. The principal axis points downwards (z <= 0) when it has a vertical
+  /// component, otherwise its largest component is positive. Allocates nothing.
+  void process(const std::vector<cv::Point3f>& points, const StereoMatches& matches,
+               const Rectifier& rect, FlowSummary& out) const;
+
+  const Params& params() const { return params_; }
+  void set_params(const Params& p) { params_ = p; }
+
+ private:
+  Params params_;
 };
 
 }  // namespace stereoflow

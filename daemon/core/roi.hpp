@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -46,5 +47,18 @@ struct Roi {
 
   bool empty() const { return cones.empty() && boxes.empty() && exclusions.empty(); }
 };
+
+/// True when p_world lies in the union of the cones and boxes (everything when there are none)
+/// and in no exclusion box. Boundaries count as inside. Cone axes are normalised here.
+bool roi_contains(const Roi& roi, const cv::Vec3d& p_world);
+
+/// Removes, in place and keeping the order, the points outside the ROI when roi.apply is kBoth
+/// or kPoints; leaves `pts` untouched for kImage. Allocates nothing.
+void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts);
+
+/// "" when the ROI is usable, otherwise a message naming the first bad field, e.g.
+/// "cones[1].half_angle_deg: must be in (0, 90)". Checks finiteness, a non-zero axis,
+/// half angle in (0, 90) degrees, length_m > 0, box min <= max and the apply value.
+std::string roi_validate(const Roi& roi);
 
 }  // namespace stereoflow

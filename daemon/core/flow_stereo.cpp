@@ -1,0 +1,325 @@
+#include "daemon/core/flow_stereo.hpp"
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+
+namespace {
+
+// Bits of `b` moved up by k pixels (bit u of the result is pixel u - k of b), word w only.
+inline uint64_t shifted_word(const uint64_t* b, int words, int w, int q, int r) {
+  uint64_t x = 0;
+  const int lo = w - q;
+  if (lo >= 0 && lo < words) x = b[lo] << r;
+  if (r != 0 && lo - 1 >= 0 && lo - 1 < words) x |= b[lo - 1] >> (64 - r);
+  return x;
+}
+
+// First and last non-zero word of a packed row; false when the row is empty.
+inline bool active_words(const uint64_t* bits, int words, int& first, int& last) {
+  first = 0;
+  while (first < words && bits[first] == 0) ++first;
+  if (first == words) return false;
+  last = words - 1;
+  while (bits[last] == 0) --last;
+  return true;
+}
+
+void check_image(const cv::Mat& m, const cv::Size& size, const char* where, bool allow_empty) {
+  if (allow_empty && m.empty()) return;
+  if (m.type() != CV_8UC1 || m.size() != size)
+    throw InputError(where, "expected a CV_8UC1 image of " + std::to_string(size.width) + "x" +
+                                std::to_string(size.height) + ", got type " +
+                                std::to_string(m.type()) + " " + std::to_string(m.cols) + "x" +
+                                std::to_string(m.rows));
+}
+
+}  // namespace
+
+FlowStereo::FlowStereo(const Rectifier& rect, const Params& p) : rect_(rect), params_(p) {
+  configure();
+}
+
+void FlowStereo::set_params(const Params& p) {
+  const Params old = params_;
+  params_ = p;
+  try {
+    configure();
+  } catch (...) {
+    params_ = old;
+    configure();
+    throw;
+  }
+}
+
+void FlowStereo::configure() {
+  const Params& p = params_;
+  size_ = rect_.size();
+  if (size_.width <= 0 || size_.height <= 0)
+    throw InputError("flow_stereo", "rectifier has an empty image size");
+  if (p.row_step < 1) throw InputError("flow_stereo.row_step", "must be >= 1");
+  if (p.match_threshold < 1) throw InputError("flow_stereo.match_threshold", "must be >= 1");
+  if (!(p.exist_threshold >= 0.f && p.exist_threshold < 1.f))
+    throw InputError("flow_stereo.exist_threshold", "must be in [0, 1)");
+  const cv::Matx34d& P2 = rect_.P2();
+  if (std::abs(P2(0, 3)) < 1e-12 || std::abs(P2(1, 3)) > 1e-9 * std::abs(P2(0, 3)))
+    throw InputError("flow_stereo", "the rig is not rectified horizontally (vertical stereo is "
+                                    "not supported)");
+  // stereoRectify with CALIB_ZERO_DISPARITY gives P2(0,3) = -f B: negative when the right
+  // camera is on the +x side of the left one, so that points in front have u_left > u_right.
+  // A rig listed the other way round has P2(0,3) > 0 and negative disparities in front; we
+  // search the mirrored shift instead of rejecting it.
+  sign_ = P2(0, 3) < 0 ? 1 : -1;
+  const double fb = std::abs(rect_.focal_px() * rect_.baseline_m());
+  const int max_mag = size_.width - 1;
+  if (p.d_min_px >= 0) {
+    d_lo_ = p.d_min_px;
+  } else {
+    if (!(p.max_depth_m > 0) || !std::isfinite(p.max_depth_m))
+      throw InputError("flow_stereo.max_depth_m", "must be a positive finite number");
+    d_lo_ = std::max(1, static_cast<int>(std::floor(fb / p.max_depth_m)));
+  }
+  if (p.d_max_px >= 0) {
+    d_hi_ = p.d_max_px;
+  } else {
+    if (!(p.min_depth_m > 0) || !std::isfinite(p.min_depth_m))
+      throw InputError("flow_stereo.min_depth_m", "must be a positive finite number");
+    if (p.d_min_px < 0 && !(p.min_depth_m < p.max_depth_m))
+      throw InputError("flow_stereo.min_depth_m", "must be less than max_depth_m");
+    d_hi_ = static_cast<int>(std::ceil(fb / p.min_depth_m));
+  }
+  d_hi_ = std::min(d_hi_, max_mag);
+  if (d_lo_ > d_hi_)
+    throw InputError("flow_stereo.d_min_px", "disparity range [" + std::to_string(d_lo_) + ", " +
+                                                 std::to_string(d_hi_) +
+                                                 "] px is empty for this image width");
+  k_lo_ = std::max(0, d_lo_ - 1);
+  k_hi_ = std::min(max_mag, d_hi_ + 1);
+  words_ = (size_.width + 63) / 64;
+  exist_u8_ = static_cast<int>(std::floor(p.exist_threshold * 255.f));
+  bits_a_.assign(words_, 0);
+  bits_b_.assign(words_, 0);
+  row_a_.assign(static_cast<size_t>(words_) * 64, 0);
+  row_b_.assign(static_cast<size_t>(words_) * 64, 0);
+  score_.assign(k_hi_ - k_lo_ + 1, 0);
+  count_.assign(k_hi_ - k_lo_ + 1, 0);
+  const int blocks = (size_.height + p.row_step - 1) / p.row_step;
+  block_disparity_.assign(blocks, std::numeric_limits<float>::quiet_NaN());
+}
+
+void FlowStereo::pack_row(const uint8_t* img, const uint8_t* roi, int threshold,
+                          uint64_t* bits) const {
+  const int width = size_.width;
+  std::fill(bits, bits + words_, 0);
+  if (threshold >= 255) return;
+  int u = 0;
+#if defined(__SSE2__)
+  // Unsigned x > t  <=>  max(x, t + 1) == x.
+  const __m128i t1 = _mm_set1_epi8(static_cast<char>(threshold + 1));
+  const __m128i zero = _mm_setzero_si128();
+  for (; u + 16 <= width; u += 16) {
+    const __m128i x = _mm_loadu_si128(reinterpret_cast<const __m128i*>(img + u));
+    __m128i on = _mm_cmpeq_epi8(_mm_max_epu8(x, t1), x);
+    if (roi != nullptr) {
+      const __m128i r = _mm_loadu_si128(reinterpret_cast<const __m128i*>(roi + u));
+      on = _mm_andnot_si128(_mm_cmpeq_epi8(r, zero), on);
+    }
+    const auto m = static_cast<uint64_t>(static_cast<uint16_t>(_mm_movemask_epi8(on)));
+    bits[u >> 6] |= m << (u & 63);
+  }
+#endif
+  for (; u < width; ++u) {
+    if (img[u] > threshold && (roi == nullptr || roi[u] != 0)) bits[u >> 6] |= uint64_t{1} << (u & 63);
+  }
+}
+
+void FlowStereo::correlate_binary_row(int v, const cv::Mat& L, const cv::Mat& R,
+                                      const cv::Mat& roiL, const cv::Mat& roiR) {
+  // a is the image whose pixel u pairs with pixel u - k of b (k >= 0).
+  const cv::Mat& A = sign_ > 0 ? L : R;
+  const cv::Mat& B = sign_ > 0 ? R : L;
+  const cv::Mat& rA = sign_ > 0 ? roiL : roiR;
+  const cv::Mat& rB = sign_ > 0 ? roiR : roiL;
+  pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), 0, bits_a_.data());
+  pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), 0, bits_b_.data());
+  int a0, a1, b0, b1;
+  if (!active_words(bits_a_.data(), words_, a0, a1) || !active_words(bits_b_.data(), words_, b0, b1))
+    return;
+  const uint64_t* a = bits_a_.data();
+  const uint64_t* b = bits_b_.data();
+  for (int k = k_lo_; k <= k_hi_; ++k) {
+    const int q = k >> 6, r = k & 63;
+    const int w0 = std::max(a0, b0 + q);
+    const int w1 = std::min({a1, b1 + q + (r != 0 ? 1 : 0), words_ - 1});
+    int c = 0;
+    for (int w = w0; w <= w1; ++w) c += std::popcount(a[w] & shifted_word(b, words_, w, q, r));
+    score_[k - k_lo_] += c;
+    count_[k - k_lo_] += c;
+  }
+}
+
+void FlowStereo::correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& R,
+                                        const cv::Mat& roiL, const cv::Mat& roiR) {
+  const cv::Mat& A = sign_ > 0 ? L : R;
+  const cv::Mat& B = sign_ > 0 ? R : L;
+  const cv::Mat& rA = sign_ > 0 ? roiL : roiR;
+  const cv::Mat& rB = sign_ > 0 ? roiR : roiL;
+  const uint8_t* pa = A.ptr<uint8_t>(v);
+  const uint8_t* pb = B.ptr<uint8_t>(v);
+  const uint8_t* ra = rA.empty() ? nullptr : rA.ptr<uint8_t>(v);
+  const uint8_t* rb = rB.empty() ? nullptr : rB.ptr<uint8_t>(v);
+  // The packed rows find the (usually narrow) active span cheaply; only that span is copied.
+  pack_row(pa, ra, 0, bits_a_.data());
+  pack_row(pb, rb, 0, bits_b_.data());
+  int a0, a1, b0, b1;
+  if (!active_words(bits_a_.data(), words_, a0, a1) || !active_words(bits_b_.data(), words_, b0, b1))
+    return;
+  const int la = a0 * 64 + std::countr_zero(bits_a_[a0]);
+  const int lb = a1 * 64 + 63 - std::countl_zero(bits_a_[a1]);
+  const int ba = b0 * 64 + std::countr_zero(bits_b_[b0]);
+  const int bb = b1 * 64 + 63 - std::countl_zero(bits_b_[b1]);
+  uint8_t* xa = row_a_.data();
+  uint8_t* xb = row_b_.data();
+  for (int u = la; u <= lb; ++u) xa[u] = (ra == nullptr || ra[u] != 0) ? pa[u] : 0;
+  for (int u = ba; u <= bb; ++u) xb[u] = (rb == nullptr || rb[u] != 0) ? pb[u] : 0;
+  for (int k = k_lo_; k <= k_hi_; ++k) {
+    const int u0 = std::max(la, ba + k);
+    const int u1 = std::min(lb, bb + k);
+    int s = 0, c = 0;
+    const uint8_t* yb = xb - k;
+    for (int u = u0; u <= u1; ++u) {
+      const int m = std::min(xa[u], yb[u]);
+      s += m;
+      c += m > 0 ? 1 : 0;
+    }
+    score_[k - k_lo_] += s;
+    count_[k - k_lo_] += c;
+  }
+}
+
+bool FlowStereo::pick_disparity(float& d_star) const {
+  const int i_lo = d_lo_ - k_lo_;
+  const int i_hi = d_hi_ - k_lo_;
+  int best = -1, i0 = -1;
+  for (int i = i_lo; i <= i_hi; ++i) {
+    if (score_[i] > best) {
+      best = score_[i];
+      i0 = i;
+    }
+  }
+  if (i0 < 0 || best <= 0) return false;
+  int i1 = i0;
+  while (i1 + 1 <= i_hi && score_[i1 + 1] == best) ++i1;
+  if (params_.tie_break == TieBreak::kFirst) i1 = i0;
+  const int i_int = i0 + (i1 - i0) / 2;
+  if (count_[i_int] < params_.match_threshold) return false;
+  double k = k_lo_ + 0.5 * (i0 + i1);
+  if (!params_.subpixel) {
+    k = k_lo_ + i_int;
+  } else if (i0 - 1 >= 0 && i1 + 1 < static_cast<int>(score_.size())) {
+    // Neighbours just outside the run; if either is as high the peak continues beyond the
+    // search range and no sub-pixel position can be read from it.
+    const double sl = score_[i0 - 1], sr = score_[i1 + 1], c0 = best;
+    if (sl < c0 && sr < c0) {
+      double off = 0;
+      if (params_.subpixel_fit == SubpixelFit::kParabola) {
+        off = (sl - sr) / (2.0 * (sl - 2.0 * c0 + sr));
+      } else {
+        off = (sr - sl) / (2.0 * (c0 - std::min(sl, sr)));
+      }
+      k += std::clamp(off, -0.5, 0.5);
+    }
+  }
+  d_star = static_cast<float>(sign_ * k);
+  return true;
+}
+
+void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, const cv::Mat& R,
+                              const cv::Mat& roiL, const cv::Mat& roiR, int threshold,
+                              StereoMatches& out) {
+  const cv::Mat& A = sign_ > 0 ? L : R;
+  const cv::Mat& B = sign_ > 0 ? R : L;
+  const cv::Mat& rA = sign_ > 0 ? roiL : roiR;
+  const cv::Mat& rB = sign_ > 0 ? roiR : roiL;
+  pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), threshold, bits_a_.data());
+  pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), threshold, bits_b_.data());
+  // The right pixel of left pixel u is the nearest pixel to u - d*.
+  const int k = static_cast<int>(std::lround(std::abs(d_star)));
+  const int q = k >> 6, r = k & 63;
+  const float fv = static_cast<float>(v);
+  for (int w = 0; w < words_; ++w) {
+    uint64_t x = bits_a_[w];
+    if (x == 0) continue;
+    x &= shifted_word(bits_b_.data(), words_, w, q, r);
+    while (x != 0) {
+      const int p = w * 64 + std::countr_zero(x);
+      x &= x - 1;
+      const int u = sign_ > 0 ? p : p - k;  // right-image order is left order shifted: sorted
+      out.push_back(StereoMatch{static_cast<float>(u), fv, d_star});
+    }
+  }
+}
+
+void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv::Mat& roi_left,
+                         const cv::Mat& roi_right, StereoMatches& out) {
+  check_image(left.flow, size_, "flow_stereo: left flow image", false);
+  check_image(right.flow, size_, "flow_stereo: right flow image", false);
+  check_image(roi_left, size_, "flow_stereo: left ROI mask", true);
+  check_image(roi_right, size_, "flow_stereo: right ROI mask", true);
+  const Params& p = params_;
+  const int H = size_.height, W = size_.width;
+  const int blocks = static_cast<int>(block_disparity_.size());
+  const size_t max_points =
+      static_cast<size_t>(p.points_all_block_rows ? H : blocks) * static_cast<size_t>(W);
+  out.clear();
+  if (out.capacity() < max_points) out.reserve(max_points);
+
+  bool recent = p.positions_from_recent && !left.recent.empty() && !right.recent.empty();
+  if (recent) {
+    check_image(left.recent, size_, "flow_stereo: left recent mask", false);
+    check_image(right.recent, size_, "flow_stereo: right recent mask", false);
+  }
+  const cv::Mat& PL = recent ? left.recent : left.flow;
+  const cv::Mat& PR = recent ? right.recent : right.flow;
+  const int point_threshold = recent ? 0 : exist_u8_;
+
+  matched_blocks_ = 0;
+  for (int b = 0; b < blocks; ++b) {
+    const int v0 = b * p.row_step;
+    const int v1 = std::min(v0 + p.row_step, H);
+    const int vs = v0 + (v1 - v0 - 1) / 2;  // sample row: the block's middle row
+    std::fill(score_.begin(), score_.end(), 0);
+    std::fill(count_.begin(), count_.end(), 0);
+    const int r0 = p.sum_block_rows ? v0 : vs;
+    const int r1 = p.sum_block_rows ? v1 : vs + 1;
+    for (int v = r0; v < r1; ++v) {
+      if (p.correlation == Correlation::kBinary)
+        correlate_binary_row(v, left.flow, right.flow, roi_left, roi_right);
+      else
+        correlate_weighted_row(v, left.flow, right.flow, roi_left, roi_right);
+    }
+    float d_star = 0.f;
+    if (!pick_disparity(d_star)) {
+      block_disparity_[b] = std::numeric_limits<float>::quiet_NaN();
+      continue;
+    }
+    block_disparity_[b] = d_star;
+    ++matched_blocks_;
+    const int e0 = p.points_all_block_rows ? v0 : vs;
+    const int e1 = p.points_all_block_rows ? v1 : vs + 1;
+    for (int v = e0; v < e1; ++v)
+      emit_matches(v, d_star, PL, PR, roi_left, roi_right, point_threshold, out);
+  }
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,128 @@
+// Flow stereo (paper II.B): one disparity per epipolar row block, found by correlating the two
+// cameras' flow images, then the sparse matching points around that disparity.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/flow_image.hpp"
+#include "daemon/core/rectification.hpp"
+#include "daemon/core/stereo_match.hpp"
+
+namespace stereoflow {
+
+/// Matches the left and right flow images of a rectified pair row block by row block.
+///
+/// For each block of `row_step` rows the correlation I_corr(d) = #{u : L(u) > 0 and R(u-d) > 0}
+/// (paper) or sum_u min(L(u), R(u-d)) (weighted option) is computed for every d in
+/// [d_min, d_max]; d* = argmax, rejected when fewer than `match_threshold` pixels overlap at d*.
+/// The matching points are every u of the block's sample row with L(u) > exist and
+/// R(u - d*) > exist. Rows are bit-packed once, so a disparity costs a shift, an AND and a
+/// popcount per active 64-pixel word. Buffers are reused: `process` allocates nothing after the
+/// first call with a given image size.
+class FlowStereo {
+ public:
+  /// How I_corr(d) is computed.
+  enum class Correlation : uint8_t {
+    kBinary,       ///< paper: count of u where both flow images are > 0
+    kMinWeighted,  ///< sum over u of min(L(u), R(u-d)) of the 8-bit flow images
+  };
+  /// How equal correlation maxima are resolved (the binary correlation of two bands of different
+  /// widths is a trapezoid whose whole plateau is maximal).
+  enum class TieBreak : uint8_t {
+    kPlateauCentre,  ///< centre of the first run of maximal values (smallest |d| first)
+    kFirst,          ///< smallest |d| of the maxima (the farthest depth)
+  };
+  /// Sub-pixel model fitted through d* and its two neighbours.
+  enum class SubpixelFit : uint8_t {
+    kParabola,     ///< vertex of the parabola through the three values
+    kEquiangular,  ///< intersection of two lines of equal and opposite slope (V-shaped peaks)
+  };
+
+  struct Params {
+    /// Rows per block; one disparity per block (paper: every 10th row).
+    int row_step = 10;
+    /// Minimum number of overlapping pixels at d* (paper i_th_match = 16).
+    int match_threshold = 16;
+    /// A pixel "exists" for the matching points when I_ff > this (paper 0.08, on [0, 1]).
+    float exist_threshold = 0.08f;
+    /// Working depth range (m) along the rectified optical axis; gives [d_min, d_max] through the
+    /// calibration (d = f B / z). Limits the search and excludes d = 0 (points at infinity).
+    double min_depth_m = 0.15;
+    double max_depth_m = 1.5;
+    /// Explicit disparity range (px, magnitudes) overriding the depth range when >= 0.
+    int d_min_px = -1;
+    int d_max_px = -1;
+    /// Sum the correlation over all rows of the block instead of the paper's single sample row:
+    /// rescues thin or broken streams that no single row matches `match_threshold` times.
+    bool sum_block_rows = true;
+    /// Refine d* to sub-pixel with `subpixel_fit`; matches then carry the refined disparity.
+    bool subpixel = true;
+    SubpixelFit subpixel_fit = SubpixelFit::kEquiangular;
+    Correlation correlation = Correlation::kMinWeighted;
+    TieBreak tie_break = TieBreak::kPlateauCentre;
+    /// Find d* on the (temporally OR'd) flow images but take the matching points from
+    /// FlowImage::recent of both cameras (this frame's motion only), so that the points do not
+    /// inherit the temporal smear. Falls back to the flow images when either `recent` is empty.
+    bool positions_from_recent = false;
+    /// Emit matching points on every row of the block (at the block's d*) instead of only on the
+    /// sample row; ten times more points, same disparity per block.
+    bool points_all_block_rows = false;
+  };
+
+  /// Throws InputError (where "flow_stereo.<field>") for invalid parameters, an empty
+  /// disparity range or a vertical rig.
+  FlowStereo(const Rectifier& rect, const Params& p);
+  FlowStereo(const FlowStereo&) = delete;
+  FlowStereo& operator=(const FlowStereo&) = delete;
+
+  /// Matches `left` against `right` (both rectified, CV_8UC1, the rectifier's size).
+  /// roi_left / roi_right: CV_8UC1 masks of the rectified images (non-zero = inside) or empty for
+  /// the whole image. `out` is cleared and filled, ordered by row then u; its capacity is
+  /// reserved on the first call so it never grows afterwards. Throws InputError on images of the
+  /// wrong size or type.
+  void process(const FlowImage& left, const FlowImage& right, const cv::Mat& roi_left,
+               const cv::Mat& roi_right, StereoMatches& out);
+
+  /// Replaces the parameters (validated as in the constructor).
+  void set_params(const Params& p);
+  const Params& params() const { return params_; }
+
+  /// Disparity search range in pixels (magnitudes), derived from the parameters.
+  int d_min_px() const { return d_lo_; }
+  int d_max_px() const { return d_hi_; }
+  /// Number of row blocks whose d* passed the match threshold in the last `process`.
+  int matched_blocks() const { return matched_blocks_; }
+  /// d* of each row block in the last `process` (u_left - u_right, px; NaN when rejected).
+  const std::vector<float>& block_disparity() const { return block_disparity_; }
+
+ private:
+  void configure();
+  void pack_row(const uint8_t* img, const uint8_t* roi, int threshold, uint64_t* bits) const;
+  void correlate_binary_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
+                            const cv::Mat& roiR);
+  void correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
+                              const cv::Mat& roiR);
+  bool pick_disparity(float& d_star) const;
+  void emit_matches(int v, float d_star, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
+                    const cv::Mat& roiR, int threshold, StereoMatches& out);
+
+  const Rectifier& rect_;
+  Params params_;
+  cv::Size size_;
+  int sign_ = 1;      // +1 when points in front have u_left > u_right
+  int d_lo_ = 1, d_hi_ = 1;
+  int k_lo_ = 0, k_hi_ = 0;  // evaluated magnitudes: [d_lo - 1, d_hi + 1] clipped to the image
+  int words_ = 0;
+  int exist_u8_ = 20;
+  int matched_blocks_ = 0;
+  // Workspace, sized in configure().
+  std::vector<uint64_t> bits_a_, bits_b_;
+  std::vector<uint8_t> row_a_, row_b_;
+  std::vector<int> score_, count_;
+  std::vector<float> block_disparity_;
+};
+
+}  // namespace stereoflow

@@ -1,0 +1,118 @@
+#include "daemon/core/roi.hpp"
+
+#include <array>
+#include <cmath>
+
+namespace stereoflow {
+
+namespace {
+
+// A cone in the form the inside test wants: unit axis and cos^2 of the half angle, so the test
+// needs neither a square root nor a trigonometric call per point.
+struct PreparedCone {
+  cv::Vec3d apex;
+  cv::Vec3d axis;
+  double length = 0;
+  double cos2 = 1;
+  bool valid = false;  // an unusable cone (zero axis, NaN) contains nothing
+};
+
+PreparedCone prepare(const RoiCone& c) {
+  PreparedCone p;
+  const double n = cv::norm(c.axis);
+  if (!(n > 0) || !std::isfinite(n) || !(c.half_angle_deg > 0 && c.half_angle_deg < 90)) return p;
+  p.apex = c.apex;
+  p.axis = c.axis * (1.0 / n);
+  p.length = c.length_m;
+  const double ca = std::cos(c.half_angle_deg * CV_PI / 180.0);
+  p.cos2 = ca * ca;
+  p.valid = true;
+  return p;
+}
+
+bool in_cone(const PreparedCone& c, const cv::Vec3d& p) {
+  if (!c.valid) return false;
+  const cv::Vec3d d = p - c.apex;
+  const double t = d.dot(c.axis);
+  if (t < 0 || t > c.length) return false;
+  return t * t >= c.cos2 * d.dot(d);
+}
+
+bool in_box(const RoiBox& b, const cv::Vec3d& p) {
+  return p[0] >= b.min[0] && p[0] <= b.max[0] && p[1] >= b.min[1] && p[1] <= b.max[1] &&
+         p[2] >= b.min[2] && p[2] <= b.max[2];
+}
+
+bool contains(const Roi& roi, const PreparedCone* cones, const cv::Vec3d& p) {
+  for (const RoiBox& e : roi.exclusions)
+    if (in_box(e, p)) return false;
+  if (roi.cones.empty() && roi.boxes.empty()) return true;
+  for (size_t i = 0; i < roi.cones.size(); ++i)
+    if (in_cone(cones != nullptr ? cones[i] : prepare(roi.cones[i]), p)) return true;
+  for (const RoiBox& b : roi.boxes)
+    if (in_box(b, p)) return true;
+  return false;
+}
+
+bool finite(const cv::Vec3d& v) {
+  return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
+}
+
+std::string validate_box(const RoiBox& b, const std::string& name) {
+  if (!finite(b.min)) return name + ".min: must be finite";
+  if (!finite(b.max)) return name + ".max: must be finite";
+  static const char* kAxis[3] = {"x", "y", "z"};
+  for (int i = 0; i < 3; ++i)
+    if (b.min[i] > b.max[i])
+      return name + ": min must be <= max (" + kAxis[i] + ")";
+  return "";
+}
+
+}  // namespace
+
+bool roi_contains(const Roi& roi, const cv::Vec3d& p_world) {
+  return contains(roi, nullptr, p_world);
+}
+
+void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts) {
+  if (roi.apply == RoiApply::kImage || roi.empty()) return;
+  constexpr size_t kMaxPrepared = 32;
+  std::array<PreparedCone, kMaxPrepared> prepared;
+  const bool fast = roi.cones.size() <= kMaxPrepared;
+  if (fast)
+    for (size_t i = 0; i < roi.cones.size(); ++i) prepared[i] = prepare(roi.cones[i]);
+  size_t kept = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const cv::Point3f& q = pts[i];
+    if (contains(roi, fast ? prepared.data() : nullptr, cv::Vec3d(q.x, q.y, q.z))) pts[kept++] = q;
+  }
+  pts.resize(kept);
+}
+
+std::string roi_validate(const Roi& roi) {
+  for (size_t i = 0; i < roi.cones.size(); ++i) {
+    const RoiCone& c = roi.cones[i];
+    const std::string name = "cones[" + std::to_string(i) + "]";
+    if (!finite(c.apex)) return name + ".apex: must be finite";
+    if (!finite(c.axis) || !(cv::norm(c.axis) > 1e-9))
+      return name + ".axis: must be a finite non-zero vector";
+    if (!(c.half_angle_deg > 0 && c.half_angle_deg < 90))
+      return name + ".half_angle_deg: must be in (0, 90)";
+    if (!(c.length_m > 0) || !std::isfinite(c.length_m))
+      return name + ".length_m: must be a positive finite number";
+  }
+  for (size_t i = 0; i < roi.boxes.size(); ++i) {
+    std::string e = validate_box(roi.boxes[i], "boxes[" + std::to_string(i) + "]");
+    if (!e.empty()) return e;
+  }
+  for (size_t i = 0; i < roi.exclusions.size(); ++i) {
+    std::string e = validate_box(roi.exclusions[i], "exclusions[" + std::to_string(i) + "]");
+    if (!e.empty()) return e;
+  }
+  if (roi.apply != RoiApply::kBoth && roi.apply != RoiApply::kImage &&
+      roi.apply != RoiApply::kPoints)
+    return "apply: must be both, image or points";
+  return "";
+}
+
+}  // namespace stereoflow
