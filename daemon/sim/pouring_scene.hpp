@@ -1,0 +1,181 @@
+// Synthetic pouring scenes with ground truth (issue 2 §3; paper 000 §IV–VI): a wide-angle,
+// unsynchronized stereo rig looking at a receiving cup in a tray while a textured source
+// container moves along a scripted path and pours a ballistic stream of water, coke, dish
+// liquid, jelly or powder. The scene renders the RAW (distorted, unrectified) images of each
+// camera at that camera's own capture time, and knows the exact stream geometry for truth.
+// See docs/algorithms/synthetic_scenes.md.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/rectification.hpp"  // Side
+#include "daemon/core/roi.hpp"
+#include "daemon/core/stereo_calibration.hpp"
+#include "daemon/io/control_script.hpp"  // ControlEntry
+#include "daemon/io/sequence.hpp"        // TruthRow
+
+namespace stereoflow {
+
+/// What is poured. Each material has its own look and stream model.
+enum class PourMaterial {
+  kWater,   ///< transparent: refracts the background, specular highlights, low contrast
+  kCoke,    ///< dark, opaque, a little foam texture
+  kDish,    ///< thin, smooth, slightly tinted, semi-transparent
+  kJelly,   ///< discontinuous blobs
+  kPowder,  ///< spreading particles, a wider plume
+  kNone,    ///< nothing is poured (the container only moves)
+};
+
+/// "water", "coke", "dish", "jelly", "powder", "none".
+const char* to_string(PourMaterial m);
+
+/// One piece of the path of the stream's target point. The target is where a steady stream
+/// crosses the receiver's rim plane, as an (x, y) offset in metres from the receiver centre
+/// (the paper's Fig. 4 coordinates); the spout is placed so that the stream lands there.
+struct PathSegment {
+  enum class Kind { kMove, kCircle };
+  Kind kind = Kind::kMove;
+  double t0_s = 0, t1_s = 0;         ///< scenario time span [t0, t1)
+  cv::Vec2d from_m{0, 0}, to_m{0, 0};  ///< kMove: eased (smoothstep) from -> to; hold if equal
+  cv::Vec2d centre_m{0, 0};          ///< kCircle: centre, radius, start angle, turns
+  double radius_m = 0, phase0_rad = 0, turns = 1;
+};
+
+/// A scenario: material, the container's path, when it pours, nuisance levels.
+struct PouringScenario {
+  std::string name;
+  PourMaterial material = PourMaterial::kWater;
+  double duration_s = 6.0;
+  /// Scenario-time intervals [on, off) in seconds during which material leaves the spout.
+  std::vector<std::array<double, 2>> pour_intervals_s;
+  /// Path of the target point (see PathSegment); before the first / after the last segment
+  /// the end points hold.
+  std::vector<PathSegment> path;
+  /// Container shaking (powder): sinusoidal displacement along the pouring direction.
+  double shake_amplitude_m = 0.0;
+  double shake_hz = 0.0;
+  /// Container tilt from upright (deg); > 90 points the opening down-sideways.
+  double tilt_deg = 105.0;
+  /// Horizontal direction the container pours to, world azimuth (deg from +x toward +y).
+  double pour_azimuth_deg = 90.0;
+  /// Stream diameter at the spout (m); it thins as it accelerates (continuity).
+  double stream_diameter_m = 0.005;
+  /// Speed at which material leaves the spout, along the pouring direction (m/s).
+  double exit_speed_mps = 0.25;
+  /// Lateral waving of the stream (coke's "uncontrolled waving in y"), m/s amplitude.
+  double wave_speed_mps = 0.0;
+  /// Camera rig vibration, RMS image shift in pixels (0 disables).
+  double vibration_px = 0.3;
+  /// Sensor noise sigma (gray levels) and exposure flicker amplitude (fraction).
+  double noise_sigma = 2.0;
+  double flicker = 0.02;
+};
+
+/// Names accepted by pouring_scenario(), in a stable order.
+std::vector<std::string> pouring_scenario_names();
+/// The named scenario with its default duration. Throws InputError listing the valid names.
+PouringScenario pouring_scenario(const std::string& name);
+/// The same scenario compressed or stretched to `duration_s` (paths and pours scale in time).
+PouringScenario pouring_scenario(const std::string& name, double duration_s);
+
+/// Static scene layout (world frame: z up, metres, table top at z = 0, receiver axis at the
+/// origin's x, y).
+struct PouringLayout {
+  cv::Vec3d receiver_centre_m{0.0, 0.0, 0.0};  ///< centre of the cup's base on the table
+  double receiver_radius_m = 0.05;             ///< rim radius (10 cm cup, paper §IV)
+  double rim_height_m = 0.09;                  ///< rim z above the table
+  double liquid_level_m = 0.03;                ///< liquid surface inside the cup (z)
+  double tray_half_size_m = 0.075;             ///< 15 cm x 15 cm tray (paper §IV)
+  double tray_wall_height_m = 0.015;
+  double avg_z_min_m = 0.10;  ///< truth average: centreline between these heights
+  double avg_z_max_m = 0.19;
+  double spout_height_m = 0.22;  ///< spout z while pouring
+  /// Rim polyline (world), `n` points on the rim circle in order.
+  std::vector<cv::Point3d> rim_polyline(int n = 36) const;
+};
+
+/// A pouring scene: geometry, rendering and truth. Construction precomputes per camera the
+/// static background, its depth, the pixel rays and noise tables (~0.2 s); render() then draws
+/// only the moving parts. render() for the two sides may run concurrently (one thread per
+/// camera); calls for the same side must not overlap. truth*() are const and thread-safe.
+class PouringScene {
+ public:
+  PouringScene(const PouringScenario& s, uint64_t seed);
+  ~PouringScene();
+  PouringScene(const PouringScene&) = delete;
+  PouringScene& operator=(const PouringScene&) = delete;
+
+  const PouringScenario& scenario() const { return scenario_; }
+  const PouringLayout& layout() const { return layout_; }
+  uint64_t seed() const { return seed_; }
+  /// The true calibration of the rig (intrinsics, distortion, extrinsics, T_world_camera).
+  const StereoCalibration& calibration() const { return calib_; }
+  double fps() const { return 60.0; }
+  /// Frames of each camera within the scenario duration.
+  int64_t frame_count() const;
+  /// Constant right-camera delay (ns), in [0, one frame).
+  int64_t right_offset_ns() const { return right_offset_ns_; }
+  /// Capture time (ns since the sequence start) of `frame` of `side`: left = i/fps + jitter,
+  /// right = left grid + constant offset + its own jitter. Strictly increasing per side.
+  int64_t capture_time_ns(Side side, int64_t frame) const;
+  /// Renders the raw image of `side` at its capture time into `gray_out` (CV_8UC1, reused).
+  /// Frames beyond frame_count() loop the scenario (the path returns to its start).
+  void render(Side side, int64_t frame, cv::Mat& gray_out);
+  /// Same, optionally without the stream (for tests: where does the stream change pixels).
+  void render(Side side, int64_t frame, cv::Mat& gray_out, bool draw_stream);
+
+  /// Truth at the LEFT frame's capture time (DESIGN.md truth.csv row).
+  TruthRow truth(int64_t frame) const;
+  /// World points on the visible stream (centreline samples every ~2 mm, powder/jelly
+  /// particle and blob centres) at the left frame's time.
+  void truth_points(int64_t frame, std::vector<cv::Point3f>& out) const;
+  /// What the planner sends during the scenario, in time order (control.yaml): the camera
+  /// pose at the start, then every 100 ms the paper's §VI ROI: an upright cone from the source
+  /// opening's centre (half angle 15°, apply image) and a cone along the pouring direction
+  /// (half angle 30°, apply points).
+  std::vector<ControlEntry> planner_requests() const;
+
+  /// Source container opening centre and spout (lowest lip point) at scenario time t (world).
+  cv::Vec3d opening_centre(double t_s) const;
+  cv::Vec3d spout(double t_s) const;
+  /// Unit vector out of the container opening at time t (world).
+  cv::Vec3d opening_normal(double t_s) const;
+  /// Mean direction of a steady stream over its first 10 cm of fall (the planner's ROI-2 axis).
+  cv::Vec3d pour_direction(double t_s) const;
+
+  struct Impl;  // rendering workspace and stream model (pouring_scene.cpp)
+
+ private:
+  PouringScenario scenario_;
+  PouringLayout layout_;
+  uint64_t seed_;
+  StereoCalibration calib_;
+  int64_t right_offset_ns_ = 0;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Options of write_pouring_sequence.
+struct PouringWriteOptions {
+  std::string image_ext = "png";  ///< "png" or "jpg"
+  /// Called after each written frame with (frames done, frames total); may be empty.
+  std::function<void(int64_t, int64_t)> progress;
+};
+
+/// Writes the whole sequence directory of DESIGN.md for the scenario: calib.yaml,
+/// frames.csv, left/, right/, truth.csv, truth_points/, scene.yaml, control.yaml.
+void write_pouring_sequence(const std::filesystem::path& dir, const PouringScenario& s,
+                            uint64_t seed, const PouringWriteOptions& options = {});
+
+/// Writes SEQ/scene.yaml for the scene (scenario, seed, receiver, rim polyline, avg_z limits,
+/// material, fps, camera offsets).
+void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene);
+
+}  // namespace stereoflow
