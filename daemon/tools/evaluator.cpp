@@ -1,0 +1,205 @@
+#include "daemon/tools/evaluator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <vector>
+
+#include <yaml-cpp/yaml.h>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/core/pose_track.hpp"
+#include "daemon/io/calibration_io.hpp"
+#include "daemon/io/control_script.hpp"
+#include "daemon/io/sequence.hpp"
+#include "daemon/tools/results_io.hpp"
+
+namespace stereoflow {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return kNaN;
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::floor(q * (v.size() - 1) + 0.5)));
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(k), v.end());
+  return v[k];
+}
+
+fs::path frame_file(const fs::path& dir, int64_t index) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "%06lld.csv", static_cast<long long>(index));
+  return dir / name;
+}
+
+std::string scenario_name(const fs::path& seq_dir) {
+  const fs::path p = seq_dir / "scene.yaml";
+  if (!fs::exists(p)) return seq_dir.filename().string();
+  try {
+    const YAML::Node n = YAML::LoadFile(p.string());
+    if (n["scenario"]) return n["scenario"].as<std::string>();
+  } catch (const YAML::Exception&) {
+  }
+  return seq_dir.filename().string();
+}
+
+}  // namespace
+
+EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const EvalOptions& opt) {
+  EvalReport rep;
+  rep.scenario = scenario_name(seq_dir);
+  const std::vector<TruthRow> truth = read_truth(seq_dir / "truth.csv");
+  const std::vector<ResultRow> results = read_results(out_dir / "results.csv");
+  const StereoCalibration calib = load_calibration(seq_dir / "calib.yaml");
+  PoseTrack poses(calib.T_world_camera);
+  std::vector<ControlEntry> control;
+  if (fs::exists(seq_dir / "control.yaml")) control = load_control_script(seq_dir / "control.yaml");
+  ControlScriptPlayer player(control);
+
+  std::vector<size_t> by_index;  // truth row for each result row
+  {
+    size_t j = 0;
+    for (const ResultRow& r : results) {
+      while (j < truth.size() && truth[j].index < r.index) ++j;
+      if (j == truth.size() || truth[j].index != r.index)
+        throw InputError((out_dir / "results.csv").string(),
+                         "row with index " + std::to_string(r.index) + " has no truth row");
+      if (truth[j].t_ns != r.t_ns)
+        throw InputError((out_dir / "results.csv").string(),
+                         "index " + std::to_string(r.index) + ": t_ns differs from truth.csv");
+      by_index.push_back(j);
+    }
+  }
+  // Times at which the true flow state changes.
+  std::vector<int64_t> changes;
+  for (size_t i = 1; i < truth.size(); ++i)
+    if (truth[i].flow != truth[i - 1].flow) changes.push_back(truth[i].t_ns);
+  const auto near_change = [&](int64_t t) {
+    const int64_t w = static_cast<int64_t>(opt.transition_exclusion_s * 1e9);
+    auto it = std::lower_bound(changes.begin(), changes.end(), t - w);
+    return it != changes.end() && *it <= t + w;
+  };
+
+  int detected = 0, false_pos = 0;
+  std::vector<double> horiz, vert, bias, precision;
+  size_t truth_pts_total = 0, truth_pts_covered = 0;
+  const bool points = fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
+  rep.has_points = points;
+  std::vector<cv::Point3f> rp, tp;
+  for (size_t k = 0; k < results.size(); ++k) {
+    const ResultRow& r = results[k];
+    const TruthRow& t = truth[by_index[k]];
+    player.apply_due(r.t_ns, [&](const ControlEntry& e) {
+      if (e.kind == ControlEntry::Kind::kSetCameraPose) poses.add(e.t_ns, e.T_world_camera);
+    });
+    ++rep.frames;
+    if (near_change(t.t_ns)) {
+      ++rep.excluded;
+    } else if (t.flow) {
+      ++rep.truth_flow_frames;
+      detected += r.flow;
+    } else {
+      ++rep.truth_no_flow_frames;
+      false_pos += r.flow;
+    }
+    if (r.flow && t.flow) {
+      ++rep.position_frames;
+      const cv::Vec3d e = r.avg - t.avg;
+      horiz.push_back(std::hypot(e[0], e[1]));
+      vert.push_back(std::abs(e[2]));
+      const cv::Matx44d T = poses.at(r.t_ns);
+      const cv::Vec3d axis(T(0, 2), T(1, 2), T(2, 2));
+      bias.push_back(e.dot(axis));
+    }
+    if (points && t.flow && r.flow) {
+      const fs::path rf = frame_file(out_dir / "points", r.index);
+      const fs::path tf = frame_file(seq_dir / "truth_points", t.index);
+      if (!fs::exists(rf) || !fs::exists(tf)) continue;
+      rp = read_points_csv(rf);
+      tp = read_points_csv(tf);
+      if (tp.empty()) continue;
+      for (const auto& p : rp) {
+        double best = 1e30;
+        for (const auto& q : tp) best = std::min(best, static_cast<double>(cv::norm(p - q)));
+        precision.push_back(best);
+      }
+      const double r2 = opt.coverage_radius_m * opt.coverage_radius_m;
+      for (const auto& q : tp) {
+        ++truth_pts_total;
+        for (const auto& p : rp) {
+          const cv::Point3f d = p - q;
+          if (d.dot(d) <= r2) {
+            ++truth_pts_covered;
+            break;
+          }
+        }
+      }
+    }
+  }
+  rep.recall = rep.truth_flow_frames ? static_cast<double>(detected) / rep.truth_flow_frames : kNaN;
+  rep.false_positive_rate =
+      rep.truth_no_flow_frames ? static_cast<double>(false_pos) / rep.truth_no_flow_frames : kNaN;
+  rep.horizontal_median_m = quantile(horiz, 0.5);
+  rep.horizontal_p95_m = quantile(horiz, 0.95);
+  rep.vertical_median_m = quantile(vert, 0.5);
+  rep.vertical_p95_m = quantile(vert, 0.95);
+  rep.depth_bias_median_m = quantile(bias, 0.5);
+  rep.points_scored = static_cast<int>(precision.size());
+  rep.point_precision_median_m = quantile(precision, 0.5);
+  rep.point_precision_p95_m = quantile(precision, 0.95);
+  rep.coverage = truth_pts_total ? static_cast<double>(truth_pts_covered) / truth_pts_total : kNaN;
+  return rep;
+}
+
+std::string format_report(const EvalReport& r) {
+  char buf[2048];
+  auto mm = [](double m) { return m * 1000.0; };
+  std::snprintf(buf, sizeof(buf),
+                "scenario            %s\n"
+                "frames              %d scored, %d near a flow change excluded\n"
+                "flow recall         %.3f  (%d truth-flow frames)\n"
+                "false positive rate %.3f  (%d truth-no-flow frames)\n"
+                "average position    %d frames with flow in both\n"
+                "  horizontal error  median %.1f mm, p95 %.1f mm\n"
+                "  vertical error    median %.1f mm, p95 %.1f mm\n"
+                "  depth bias        median %+.1f mm (along the optical axis, + = too far)\n",
+                r.scenario.c_str(), r.frames, r.excluded, r.recall, r.truth_flow_frames,
+                r.false_positive_rate, r.truth_no_flow_frames, r.position_frames,
+                mm(r.horizontal_median_m), mm(r.horizontal_p95_m), mm(r.vertical_median_m),
+                mm(r.vertical_p95_m), mm(r.depth_bias_median_m));
+  std::string s = buf;
+  if (r.has_points) {
+    std::snprintf(buf, sizeof(buf),
+                  "point precision     median %.1f mm, p95 %.1f mm (%d points)\n"
+                  "coverage            %.3f of truth points have a flow point within 1 cm\n",
+                  mm(r.point_precision_median_m), mm(r.point_precision_p95_m), r.points_scored,
+                  r.coverage);
+    s += buf;
+  } else {
+    s += "point precision     not scored (run stereoflow-run with --points)\n";
+  }
+  return s;
+}
+
+std::string report_json(const EvalReport& r) {
+  char buf[2048];
+  auto num = [](double v) { return std::isfinite(v) ? v : -1.0; };
+  std::snprintf(buf, sizeof(buf),
+                "{\"scenario\":\"%s\",\"frames\":%d,\"excluded\":%d,\"truth_flow_frames\":%d,"
+                "\"truth_no_flow_frames\":%d,\"recall\":%.4f,\"false_positive_rate\":%.4f,"
+                "\"position_frames\":%d,\"horizontal_median_m\":%.5f,\"horizontal_p95_m\":%.5f,"
+                "\"vertical_median_m\":%.5f,\"vertical_p95_m\":%.5f,\"depth_bias_median_m\":%.5f,"
+                "\"has_points\":%s,\"points_scored\":%d,\"point_precision_median_m\":%.5f,"
+                "\"point_precision_p95_m\":%.5f,\"coverage\":%.4f}",
+                r.scenario.c_str(), r.frames, r.excluded, r.truth_flow_frames, r.truth_no_flow_frames,
+                num(r.recall), num(r.false_positive_rate), r.position_frames,
+                num(r.horizontal_median_m), num(r.horizontal_p95_m), num(r.vertical_median_m),
+                num(r.vertical_p95_m), num(r.depth_bias_median_m), r.has_points ? "true" : "false",
+                r.points_scored, num(r.point_precision_median_m), num(r.point_precision_p95_m),
+                num(r.coverage));
+  return buf;
+}
+
+}  // namespace stereoflow
