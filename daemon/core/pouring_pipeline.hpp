@@ -1,0 +1,156 @@
+// The pouring pipeline (paper 000) as two stages that the daemon runs on separate threads and
+// the offline runner runs in one: a per-camera flow stage and a stereo stage on pairs.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/flow_image.hpp"
+#include "daemon/core/flow_mask.hpp"
+#include "daemon/core/flow_stereo.hpp"
+#include "daemon/core/flow_summary.hpp"
+#include "daemon/core/pose_track.hpp"
+#include "daemon/core/rectification.hpp"
+#include "daemon/core/roi.hpp"
+#include "daemon/core/roi_mask.hpp"
+#include "daemon/core/stereo_match.hpp"
+#include "daemon/core/stereo_pairer.hpp"
+#include "daemon/core/triangulation.hpp"
+
+namespace stereoflow {
+
+/// Every parameter of the pouring pipeline, grouped by stage.
+struct PouringParams {
+  Rectifier::Params rectify;
+  FlowMask::Params mask;
+  FlowStereo::Params stereo;
+  FlowSummarizer::Params summary;
+  StereoPairer::Params pairing;
+  /// Daemon only: run the stereo stage on every n-th pair (1 = every pair). The paper ran it on
+  /// every third detection; stereoflow is fast enough for every pair. The offline runner always
+  /// processes every pair.
+  int stereo_decimation = 1;
+
+  /// The paper's chain as published (REFERENCE-NOTES §2 values): the LK-only mask, one sample
+  /// row per block, binary correlation, integer disparity. Defects of the original code (no
+  /// disparity range, stale blocks, undivided W, intensity AND) stay fixed.
+  static PouringParams paper();
+};
+
+/// One camera's half: rectify the raw gray frame, then detect flow. One instance per camera
+/// thread; allocates nothing per frame after the first.
+class CameraFlowStage {
+ public:
+  CameraFlowStage(std::shared_ptr<const Rectifier> rectifier, Side side, const FlowMask::Params& p);
+
+  /// raw_gray: the camera's unrectified 8-bit frame. `out` is the caller's (a ring slot):
+  /// its buffers are reused when it is passed again.
+  void process(const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence, FlowImage& out);
+  /// The rectified frame of the last `process` (for snapshots and recordings).
+  const cv::Mat& rectified() const { return rectified_; }
+  void set_params(const FlowMask::Params& p) { mask_.set_params(p); }
+  /// Forget the temporal history (after a camera reconnect or a replay loop).
+  void reset() { mask_.reset(); }
+  Side side() const { return side_; }
+
+ private:
+  std::shared_ptr<const Rectifier> rect_;
+  Side side_;
+  FlowMask mask_;
+  cv::Mat rectified_;
+};
+
+/// The result of one stereo update.
+struct PouringResult {
+  int64_t t_left_ns = 0, t_right_ns = 0;
+  int64_t left_sequence = 0, right_sequence = 0;
+  bool paired = false;                 ///< false: no right frame close enough; no points
+  StereoMatches matches;               ///< rectified-left pixels + disparity, before the 3D ROI
+  std::vector<cv::Point3f> points;     ///< world frame, metres, after the 3D ROI
+  FlowSummary summary;
+  uint64_t roi_version = 0;
+  cv::Matx44d T_world_camera = cv::Matx44d::eye();
+};
+
+/// The stereo half: image-plane ROI, flow stereo, triangulation, 3D ROI, summary.
+/// Allocates nothing per frame after warm-up.
+class StereoFlowStage {
+ public:
+  StereoFlowStage(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p);
+
+  /// Replaces the ROI from the next `process` on.
+  void set_roi(const Roi& roi);
+  const Roi& roi() const { return roi_; }
+  /// Replaces the tunable parameters (flow stereo and summary).
+  void set_params(const PouringParams& p);
+
+  void process(const FlowImage& left, const FlowImage& right, const cv::Matx44d& T_world_camera,
+               PouringResult& out);
+  /// An unpaired left frame: an empty result carrying its time and the ROI version.
+  void process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera, PouringResult& out);
+
+  /// The image-plane ROI masks of the last update (empty Mats when none is active).
+  const cv::Mat& roi_mask(Side side) const { return roi_mask_[static_cast<int>(side)]; }
+  const Rectifier& rectifier() const { return *rect_; }
+
+ private:
+  std::shared_ptr<const Rectifier> rect_;
+  Roi roi_;
+  bool image_roi_active_ = false;
+  FlowStereo stereo_;
+  Triangulator triangulator_;
+  RoiMaskRenderer roi_renderer_;
+  FlowSummarizer summarizer_;
+  cv::Mat roi_mask_[2];
+  cv::Mat empty_;
+};
+
+/// The whole pipeline in one thread, for the offline runner and tests: frames of the two
+/// cameras are fed in capture-time order, each camera's flow stage sees its own frames in
+/// order, pairs are formed by StereoPairer exactly as the daemon forms them, and every decided
+/// left frame yields one result.
+class PouringPipeline {
+ public:
+  PouringPipeline(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p);
+
+  /// Feeds one frame. Results decided by it are handed to `sink(const PouringResult&)`.
+  template <typename Sink>
+  void push(Side side, const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence, Sink&& sink) {
+    push_frame(side, raw_gray, t_ns, sequence);
+    while (next_result()) sink(static_cast<const PouringResult&>(result_));
+  }
+  /// No more frames: decides the remaining left frames.
+  template <typename Sink>
+  void finish(Sink&& sink) {
+    pairer_.finish();
+    while (next_result()) sink(static_cast<const PouringResult&>(result_));
+  }
+
+  void set_roi(const Roi& roi) { stereo_.set_roi(roi); }
+  void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
+  StereoFlowStage& stereo() { return stereo_; }
+  CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }
+  /// Flow image of a camera's most recent frame (for snapshots / debugging).
+  const FlowImage& latest_flow(Side s) const;
+
+ private:
+  static constexpr int kRing = 8;  // > pairer look-ahead (one frame) plus slack
+  void push_frame(Side side, const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence);
+  bool next_result();
+
+  std::shared_ptr<const Rectifier> rect_;
+  PouringParams params_;
+  CameraFlowStage cameras_[2];
+  StereoFlowStage stereo_;
+  StereoPairer pairer_;
+  FlowImage ring_[2][kRing];
+  int64_t count_[2] = {0, 0};
+  int64_t pairs_ = 0;
+  PouringResult result_;
+  PoseTrack poses_;
+};
+
+}  // namespace stereoflow
