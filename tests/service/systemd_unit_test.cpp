@@ -1,0 +1,116 @@
+// systemd/stereoflowd.service checked offline with systemd's own tools: `systemd-analyze
+// verify` (syntax, directives, the executable) and `systemd-analyze security --offline=yes`
+// (sandbox exposure, required <= 2.5). Neither needs a running systemd.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace stereoflow {
+namespace {
+
+namespace fs = std::filesystem;
+
+const fs::path kUnit = fs::path(STEREOFLOW_SOURCE_DIR) / "systemd" / "stereoflowd.service";
+
+struct Result {
+  int status = -1;
+  std::string output;
+};
+
+Result run(const std::string& command) {
+  Result r;
+  FILE* p = ::popen((command + " 2>&1").c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
+  const int st = ::pclose(p);
+  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+std::string read_file(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+bool have_systemd_analyze() { return run("command -v systemd-analyze").status == 0; }
+
+// A copy of the unit in a temp dir whose ExecStart points at a binary that exists here (the
+// daemon is not installed in /usr/local/bin on the build machine); everything else unchanged.
+fs::path unit_copy_with_existing_exec() {
+  const fs::path dir = fs::temp_directory_path() / ("sf_unit_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  std::string text = read_file(kUnit);
+  const std::string exec = "/usr/local/bin/stereoflowd";
+  const size_t at = text.find("ExecStart=" + exec);
+  if (at != std::string::npos) text.replace(at + 10, exec.size(), "/bin/true");
+  const fs::path copy = dir / "stereoflowd.service";
+  std::ofstream(copy) << text;
+  return copy;
+}
+
+TEST(SystemdUnit, DeclaresWhatTheDaemonReliesOn) {
+  const std::string text = read_file(kUnit);
+  ASSERT_FALSE(text.empty()) << kUnit;
+  for (const char* line :
+       {"Type=notify", "NotifyAccess=main", "WatchdogSec=5", "Restart=on-failure",
+        "ExecStart=/usr/local/bin/stereoflowd --config /etc/stereoflow/stereoflowd.yaml",
+        "ExecReload=/bin/kill -HUP $MAINPID", "SupplementaryGroups=video", "DevicePolicy=closed",
+        "DeviceAllow=char-video4linux rw", "ConfigurationDirectory=stereoflow",
+        "StateDirectory=stereoflow", "ProtectSystem=strict"}) {
+    EXPECT_NE(text.find(std::string("\n") + line + "\n"), std::string::npos) << "missing: " << line;
+  }
+  // It would hide /dev/video* (REFERENCE-NOTES §4).
+  EXPECT_EQ(text.find("PrivateDevices=yes"), std::string::npos);
+}
+
+TEST(SystemdUnit, VerifiesCleanly) {
+  if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
+  const fs::path copy = unit_copy_with_existing_exec();
+  const Result r = run("systemd-analyze verify " + copy.string());
+  std::printf("systemd-analyze verify: exit %d\n%s", r.status, r.output.c_str());
+  EXPECT_EQ(r.status, 0) << r.output;
+  // Warnings about our unit (unknown directives, bad values) count as failures too; lines
+  // about other units installed on the machine do not.
+  std::istringstream lines(r.output);
+  for (std::string line; std::getline(lines, line);) {
+    EXPECT_EQ(line.find("stereoflowd"), std::string::npos) << line;
+  }
+  fs::remove_all(copy.parent_path());
+}
+
+TEST(SystemdUnit, VerifyRejectsABrokenUnit) {
+  // The check above can fail: the same tool flags a misspelt directive.
+  if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
+  const fs::path copy = unit_copy_with_existing_exec();
+  std::ofstream(copy, std::ios::app) << "\n[Service]\nWatchdogSecc=5\n";
+  const Result r = run("systemd-analyze verify " + copy.string());
+  EXPECT_NE(r.output.find("WatchdogSecc"), std::string::npos) << r.output;
+  fs::remove_all(copy.parent_path());
+}
+
+TEST(SystemdUnit, SecurityExposureIsAtMost2_5) {
+  if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
+  const Result r = run("systemd-analyze security --offline=yes --no-pager " + kUnit.string());
+  std::smatch m;
+  const std::regex re(R"(Overall exposure level for \S+: ([0-9]+\.[0-9]+))");
+  ASSERT_TRUE(std::regex_search(r.output, m, re)) << r.output;
+  const double exposure = std::stod(m[1]);
+  std::printf("systemd-analyze security --offline=yes: overall exposure %.1f\n", exposure);
+  RecordProperty("exposure", m[1].str());
+  EXPECT_LE(exposure, 2.5) << r.output;
+}
+
+}  // namespace
+}  // namespace stereoflow
