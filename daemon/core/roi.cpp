@@ -43,14 +43,32 @@ bool in_box(const RoiBox& b, const cv::Vec3d& p) {
          p[2] >= b.min[2] && p[2] <= b.max[2];
 }
 
-bool contains(const Roi& roi, const PreparedCone* cones, const cv::Vec3d& p) {
-  for (const RoiBox& e : roi.exclusions)
-    if (in_box(e, p)) return false;
-  if (roi.cones.empty() && roi.boxes.empty()) return true;
-  for (size_t i = 0; i < roi.cones.size(); ++i)
-    if (in_cone(cones != nullptr ? cones[i] : prepare(roi.cones[i]), p)) return true;
+bool has_volume(const Roi& roi, RoiApply stage) {
+  for (const RoiCone& c : roi.cones)
+    if (roi_acts_on(c.apply, stage)) return true;
   for (const RoiBox& b : roi.boxes)
-    if (in_box(b, p)) return true;
+    if (roi_acts_on(b.apply, stage)) return true;
+  return false;
+}
+
+bool has_exclusion(const Roi& roi, RoiApply stage) {
+  for (const RoiBox& e : roi.exclusions)
+    if (roi_acts_on(e.apply, stage)) return true;
+  return false;
+}
+
+// `cones` holds the prepared cones of roi.cones, or is null to prepare them on the fly.
+bool contains(const Roi& roi, RoiApply stage, bool any_volume, const PreparedCone* cones,
+              const cv::Vec3d& p) {
+  for (const RoiBox& e : roi.exclusions)
+    if (roi_acts_on(e.apply, stage) && in_box(e, p)) return false;
+  if (!any_volume) return true;
+  for (size_t i = 0; i < roi.cones.size(); ++i) {
+    if (!roi_acts_on(roi.cones[i].apply, stage)) continue;
+    if (in_cone(cones != nullptr ? cones[i] : prepare(roi.cones[i]), p)) return true;
+  }
+  for (const RoiBox& b : roi.boxes)
+    if (roi_acts_on(b.apply, stage) && in_box(b, p)) return true;
   return false;
 }
 
@@ -58,24 +76,32 @@ bool finite(const cv::Vec3d& v) {
   return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
 }
 
+bool valid_apply(RoiApply a) {
+  return a == RoiApply::kBoth || a == RoiApply::kImage || a == RoiApply::kPoints;
+}
+
 std::string validate_box(const RoiBox& b, const std::string& name) {
   if (!finite(b.min)) return name + ".min: must be finite";
   if (!finite(b.max)) return name + ".max: must be finite";
   static const char* kAxis[3] = {"x", "y", "z"};
   for (int i = 0; i < 3; ++i)
-    if (b.min[i] > b.max[i])
-      return name + ": min must be <= max (" + kAxis[i] + ")";
+    if (b.min[i] > b.max[i]) return name + ": min must be <= max (" + kAxis[i] + ")";
+  if (!valid_apply(b.apply)) return name + ".apply: must be both, image or points";
   return "";
 }
 
 }  // namespace
 
-bool roi_contains(const Roi& roi, const cv::Vec3d& p_world) {
-  return contains(roi, nullptr, p_world);
+bool roi_contains(const Roi& roi, const cv::Vec3d& p_world, RoiApply stage) {
+  return contains(roi, stage, has_volume(roi, stage), nullptr, p_world);
 }
 
 void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts) {
-  if (roi.apply == RoiApply::kImage || roi.empty()) return;
+  const RoiApply stage = RoiApply::kPoints;
+  const bool any_volume = has_volume(roi, stage);
+  if (!any_volume && !has_exclusion(roi, stage)) return;
+  // Cones are prepared once per call; an ROI with more cones than fit here is still handled,
+  // preparing them per point.
   constexpr size_t kMaxPrepared = 32;
   std::array<PreparedCone, kMaxPrepared> prepared;
   const bool fast = roi.cones.size() <= kMaxPrepared;
@@ -84,7 +110,9 @@ void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts) {
   size_t kept = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     const cv::Point3f& q = pts[i];
-    if (contains(roi, fast ? prepared.data() : nullptr, cv::Vec3d(q.x, q.y, q.z))) pts[kept++] = q;
+    if (contains(roi, stage, any_volume, fast ? prepared.data() : nullptr,
+                 cv::Vec3d(q.x, q.y, q.z)))
+      pts[kept++] = q;
   }
   pts.resize(kept);
 }
@@ -100,6 +128,7 @@ std::string roi_validate(const Roi& roi) {
       return name + ".half_angle_deg: must be in (0, 90)";
     if (!(c.length_m > 0) || !std::isfinite(c.length_m))
       return name + ".length_m: must be a positive finite number";
+    if (!valid_apply(c.apply)) return name + ".apply: must be both, image or points";
   }
   for (size_t i = 0; i < roi.boxes.size(); ++i) {
     std::string e = validate_box(roi.boxes[i], "boxes[" + std::to_string(i) + "]");
@@ -109,9 +138,7 @@ std::string roi_validate(const Roi& roi) {
     std::string e = validate_box(roi.exclusions[i], "exclusions[" + std::to_string(i) + "]");
     if (!e.empty()) return e;
   }
-  if (roi.apply != RoiApply::kBoth && roi.apply != RoiApply::kImage &&
-      roi.apply != RoiApply::kPoints)
-    return "apply: must be both, image or points";
+  if (!valid_apply(roi.apply)) return "apply: must be both, image or points";
   return "";
 }
 

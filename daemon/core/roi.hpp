@@ -48,17 +48,24 @@ struct Roi {
   bool empty() const { return cones.empty() && boxes.empty() && exclusions.empty(); }
 };
 
-/// True when p_world lies in the union of the cones and boxes (everything when there are none)
-/// and in no exclusion box. Boundaries count as inside. Cone axes are normalised here.
-bool roi_contains(const Roi& roi, const cv::Vec3d& p_world);
+/// True when a volume whose apply is `volume` acts at `stage` (kImage: the image-plane mask,
+/// kPoints: the 3D filter, kBoth: any stage, i.e. every volume).
+inline bool roi_acts_on(RoiApply volume, RoiApply stage) {
+  return stage == RoiApply::kBoth || volume == RoiApply::kBoth || volume == stage;
+}
 
-/// Removes, in place and keeping the order, the points outside the ROI when roi.apply is kBoth
-/// or kPoints; leaves `pts` untouched for kImage. Allocates nothing.
+/// True when p_world lies in the union of the cones and boxes acting at `stage` (everything
+/// when there are none) and in none of the exclusions acting at `stage`. Boundaries count as
+/// inside; cone axes are normalised here. The default stage is the 3D-point filter's.
+bool roi_contains(const Roi& roi, const cv::Vec3d& p_world, RoiApply stage = RoiApply::kPoints);
+
+/// The 3D ROI: removes, in place and keeping the order, the points that
+/// roi_contains(roi, p, kPoints) rejects. Allocates nothing.
 void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts);
 
 /// "" when the ROI is usable, otherwise a message naming the first bad field, e.g.
 /// "cones[1].half_angle_deg: must be in (0, 90)". Checks finiteness, a non-zero axis,
-/// half angle in (0, 90) degrees, length_m > 0, box min <= max and the apply value.
+/// half angle in (0, 90) degrees, length_m > 0, box min <= max and the apply values.
 std::string roi_validate(const Roi& roi);
 
 }  // namespace stereoflow

@@ -126,7 +126,12 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
   const cv::Size size = rect_.size();
   mask_left.create(size, CV_8UC1);
   mask_right.create(size, CV_8UC1);
-  if (roi.apply == RoiApply::kPoints || roi.empty()) {
+  constexpr RoiApply kStage = RoiApply::kImage;
+  bool any_volume = false, any_exclusion = false;
+  for (const RoiCone& c : roi.cones) any_volume |= roi_acts_on(c.apply, kStage);
+  for (const RoiBox& b : roi.boxes) any_volume |= roi_acts_on(b.apply, kStage);
+  for (const RoiBox& e : roi.exclusions) any_exclusion |= roi_acts_on(e.apply, kStage);
+  if (!any_volume && !any_exclusion) {
     mask_left.setTo(255);
     mask_right.setTo(255);
     return;
@@ -138,7 +143,7 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
   const cv::Matx33d R_cw(T_cw(0, 0), T_cw(0, 1), T_cw(0, 2), T_cw(1, 0), T_cw(1, 1), T_cw(1, 2),
                          T_cw(2, 0), T_cw(2, 1), T_cw(2, 2));
   const cv::Vec3d t_cw(T_cw(0, 3), T_cw(1, 3), T_cw(2, 3));
-  const uint8_t base = roi.cones.empty() && roi.boxes.empty() ? 255 : 0;
+  const uint8_t base = any_volume ? 0 : 255;
   const cv::Matx34d* Ps[2] = {&rect_.P1(), &rect_.P2()};
   cv::Mat* masks[2] = {&mask_left, &mask_right};
   const double m = params_.margin_px;
@@ -163,9 +168,12 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
                    cv::Vec4d(0, -view.fy, h - view.cy, 0)};  // v <= H - 1 + m
     cv::Mat& mask = *masks[i];
     mask.setTo(base);
-    for (const RoiCone& c : roi.cones) draw_cone(c, view, mask, 255);
-    for (const RoiBox& b : roi.boxes) draw_box(b, view, mask, 255);
-    for (const RoiBox& e : roi.exclusions) draw_box(e, view, mask, 0);
+    for (const RoiCone& c : roi.cones)
+      if (roi_acts_on(c.apply, kStage)) draw_cone(c, view, mask, 255);
+    for (const RoiBox& b : roi.boxes)
+      if (roi_acts_on(b.apply, kStage)) draw_box(b, view, mask, 255);
+    for (const RoiBox& e : roi.exclusions)
+      if (roi_acts_on(e.apply, kStage)) draw_box(e, view, mask, 0);
   }
 }
 

@@ -31,9 +31,10 @@ class RoiMaskRenderer {
   RoiMaskRenderer(const Rectifier& rect, const Params& p);
 
   /// Fills mask_left / mask_right (CV_8UC1, the rectified size, 255 inside, 0 outside) for `roi`
-  /// with the camera at T_world_camera (X_world = T_world_camera * X_left). Union of cones and
-  /// boxes minus the exclusions; no cones and no boxes means everything minus the exclusions;
-  /// apply == kPoints means everything. Throws InputError for a singular T_world_camera.
+  /// with the camera at T_world_camera (X_world = T_world_camera * X_left). Union of the cones
+  /// and boxes that act on the image (apply kBoth or kImage) minus the exclusions that do; no
+  /// such cone or box means everything minus those exclusions (so an ROI of point-only volumes
+  /// gives all-255 masks). Throws InputError for a singular T_world_camera.
   void render(const Roi& roi, const cv::Matx44d& T_world_camera, cv::Mat& mask_left,
               cv::Mat& mask_right) const;
 
