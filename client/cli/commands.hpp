@@ -1,0 +1,67 @@
+// stereoflowctl's commands, one function each, driven by main.cpp's command line. Every
+// command talks to the daemon only through stereoflow::Client.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "stereoflow/client.hpp"
+
+namespace stereoflow::ctl {
+
+/// Exit codes: 0 success, 1 the daemon failed or could not be reached, 2 bad usage.
+constexpr int kExitOk = 0;
+constexpr int kExitFailed = 1;
+constexpr int kExitUsage = 2;
+
+/// Prints a failed call as "stereoflowctl: <what>: CODE: message (field f)" to stderr, exit 1.
+int fail(const std::string& what, const client::Error& e);
+
+/// "x,y,z" -> Vec3; false when not three finite numbers.
+bool parse_vec3(const std::string& s, client::Vec3& out);
+/// "both" | "image" | "points".
+bool parse_apply(const std::string& s, client::RoiApply& out);
+/// "key=value" with a numeric value ("true"/"false" count as 1/0).
+bool parse_param(const std::string& s, std::pair<std::string, double>& out);
+
+std::string format_vec3(const client::Vec3& v, int decimals = 4);
+
+/// JSON of a flow frame (header, summary, optionally points), one object.
+std::string frame_json(const client::FlowFrame& f, bool with_points);
+/// JSON of a status message.
+std::string status_json(const client::Status& s);
+
+int cmd_status(client::Client& c, bool json);
+int cmd_latest(client::Client& c, bool json, bool points);
+int cmd_set_roi(client::Client& c, const client::Roi& roi);
+int cmd_clear_roi(client::Client& c);
+int cmd_pose_set(client::Client& c, int64_t t_ns, const std::vector<double>& values);
+int cmd_params_get(client::Client& c, const std::vector<std::string>& names, bool yaml);
+int cmd_params_set(client::Client& c, const std::vector<std::string>& assignments);
+int cmd_pause(client::Client& c, bool pause);
+int cmd_record(client::Client& c, const std::string& dir, double seconds, const std::string& format);
+
+/// Live table (flow on/off, average position, count, rate), refreshed in place on a terminal,
+/// one line per refresh otherwise. Stops after `seconds` (<= 0: until interrupted).
+int cmd_watch(client::Client& c, double seconds, const client::Vec3& target);
+
+/// The paper's Fig. 3 view of the next processed pair, as a PNG.
+int cmd_snapshot(client::Client& c, const std::string& file);
+
+struct PlotArgs {
+  std::string file;
+  std::string results_csv;  ///< empty: collect live summaries for `seconds`
+  double seconds = 10;
+  client::Vec3 target{0, 0, 0};
+  double radius_m = 0;
+  bool include_z = false;
+  int width = 960, height = 540;
+  std::string title;
+};
+/// The paper's Fig. 4 plot (average flow x and y over time relative to the target) as a PNG.
+/// `c` is only used for live collection.
+int cmd_plot(client::Client& c, const PlotArgs& args);
+
+}  // namespace stereoflow::ctl

@@ -1,0 +1,204 @@
+// stereoflowctl: diagnostics and control of stereoflowd from a shell.
+// Exit codes: 0 success, 1 the daemon failed or could not be reached, 2 bad usage.
+#include <cstdio>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "commands.hpp"
+
+namespace {
+
+using namespace stereoflow;
+
+// Accepts "x,y,z" with three finite numbers.
+const CLI::Validator kVec3 = CLI::Validator(
+    [](std::string& s) -> std::string {
+      client::Vec3 v;
+      return ctl::parse_vec3(s, v) ? std::string() : "expected x,y,z (three numbers), got '" + s + "'";
+    },
+    "X,Y,Z");
+
+client::Vec3 vec3(const std::string& s) {
+  client::Vec3 v;
+  ctl::parse_vec3(s, v);  // validated by kVec3 at parse time
+  return v;
+}
+
+const char* kApplyHelp =
+    "where the volume acts: both (image planes and 3D points), image, points";
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "stereoflowctl: inspect and steer a running stereoflowd (3D flow of a pouring stream).\n"
+      "Endpoints default to the daemon's defaults and can also be set with STEREOFLOW_PUB and\n"
+      "STEREOFLOW_CONTROL. Exit codes: 0 success, 1 the daemon failed or did not answer, 2 bad usage.",
+      "stereoflowctl"};
+  app.require_subcommand(1);
+  app.fallthrough();  // global options may also follow the subcommand
+
+  client::ClientOptions opts;
+  int timeout_ms = 1000;
+  app.add_option("-p,--pub,--pub-endpoint", opts.pub_endpoint, "the daemon's PUB endpoint")
+      ->envname("STEREOFLOW_PUB")
+      ->capture_default_str();
+  app.add_option("-c,--control,--control-endpoint", opts.control_endpoint,
+                 "the daemon's control endpoint")
+      ->envname("STEREOFLOW_CONTROL")
+      ->capture_default_str();
+  app.add_option("-t,--timeout-ms", timeout_ms, "reply timeout per request attempt")
+      ->check(CLI::Range(1, 600000))
+      ->capture_default_str();
+
+  // status
+  bool json = false;
+  auto* status = app.add_subcommand("status", "daemon health: cameras, rates, drops, latencies");
+  status->add_flag("--json", json, "one JSON object");
+
+  // watch
+  double watch_seconds = 0;
+  std::string watch_target = "0,0,0";
+  auto* watch = app.add_subcommand(
+      "watch", "live table of flow on/off, average position, point count and rate");
+  watch->add_option("--seconds", watch_seconds, "stop after N seconds (default: until Ctrl-C)");
+  watch->add_option("--target", watch_target, "show the average relative to this point (world, m)")
+      ->check(kVec3);
+
+  // latest
+  bool latest_points = false;
+  auto* latest = app.add_subcommand("latest", "the last published flow frame (does not wait)");
+  latest->add_flag("--json", json, "one JSON object");
+  latest->add_flag("--points", latest_points, "include the flow points");
+
+  // roi
+  auto* roi = app.add_subcommand("roi", "set or clear the region of interest (world frame, m)");
+  roi->require_subcommand(1);
+  std::string apex, axis, apply_s = "both", bmin, bmax;
+  double half_angle_deg = 0, length_m = 0;
+  auto* cone = roi->add_subcommand("set-cone", "replace the ROI with one cone");
+  cone->add_option("--apex", apex, "cone apex x,y,z")->required()->check(kVec3);
+  cone->add_option("--axis", axis, "direction from the apex into the cone x,y,z")
+      ->required()
+      ->check(kVec3);
+  cone->add_option("--half-angle-deg", half_angle_deg, "half opening angle, (0, 90) degrees")
+      ->required();
+  cone->add_option("--length-m", length_m, "length along the axis, metres (> 0)")->required();
+  cone->add_option("--apply", apply_s, kApplyHelp)
+      ->check(CLI::IsMember({"both", "image", "points"}))
+      ->capture_default_str();
+  auto* box = roi->add_subcommand("set-box", "replace the ROI with one axis-aligned box");
+  box->add_option("--min", bmin, "minimum corner x,y,z")->required()->check(kVec3);
+  box->add_option("--max", bmax, "maximum corner x,y,z")->required()->check(kVec3);
+  box->add_option("--apply", apply_s, kApplyHelp)
+      ->check(CLI::IsMember({"both", "image", "points"}))
+      ->capture_default_str();
+  auto* roi_clear = roi->add_subcommand("clear", "remove the ROI (everything is inside)");
+
+  // pose
+  auto* pose = app.add_subcommand("pose", "camera pose T_world_camera");
+  pose->require_subcommand(1);
+  std::vector<double> pose_values;
+  int64_t pose_t_ns = 0;
+  auto* pose_set = pose->add_subcommand(
+      "set", "send a pose: 16 numbers, row-major 4x4, X_world = T * X_left_camera");
+  pose_set->add_option("values", pose_values, "16 numbers")->required()->expected(16);
+  pose_set->add_option("--t-ns", pose_t_ns, "capture-clock time the pose is valid at (0 = now)")
+      ->capture_default_str();
+
+  // params
+  auto* params = app.add_subcommand("params", "runtime tunables");
+  params->require_subcommand(1);
+  std::vector<std::string> param_names, param_sets;
+  bool params_yaml = false;
+  auto* params_get = params->add_subcommand("get", "list tunables (value, range, unit)");
+  params_get->add_option("names", param_names, "only these names");
+  params_get->add_flag("--yaml", params_yaml, "print the whole effective configuration as YAML");
+  auto* params_set = params->add_subcommand("set", "change tunables, all or nothing");
+  params_set->add_option("assignments", param_sets, "name=value ...")->required();
+
+  auto* pause = app.add_subcommand("pause", "pause processing (capture keeps running)");
+  auto* resume = app.add_subcommand("resume", "resume processing");
+
+  // record
+  std::string record_dir, record_format = "png";
+  double record_seconds = 10;
+  auto* record = app.add_subcommand(
+      "record", "record raw frames, timestamps and control requests into a sequence directory");
+  record->add_option("dir", record_dir,
+                     "directory to create (relative: under the daemon's recordings dir)")
+      ->required();
+  record->add_option("--seconds", record_seconds, "how long (<= 0: until Ctrl-C)")
+      ->capture_default_str();
+  record->add_option("--format", record_format, "image format")
+      ->check(CLI::IsMember({"png", "jpg"}))
+      ->capture_default_str();
+
+  // snapshot
+  std::string snapshot_file;
+  auto* snapshot = app.add_subcommand(
+      "snapshot", "PNG of the next pair: camera views, flow images, flow points, ROI outline, "
+                  "3D views (paper Fig. 3)");
+  snapshot->add_option("file", snapshot_file, "output PNG")->required();
+
+  // plot
+  ctl::PlotArgs plot_args;
+  std::string plot_target = "0,0,0", plot_size = "960x540";
+  auto* plot = app.add_subcommand(
+      "plot", "PNG of the average flow x and y over time relative to a target (paper Fig. 4)");
+  plot->add_option("file", plot_args.file, "output PNG")->required();
+  plot->add_option("--seconds", plot_args.seconds, "collect live summaries this long")
+      ->capture_default_str();
+  plot->add_option("--results", plot_args.results_csv,
+                   "plot a results.csv of stereoflow-run instead of live data")
+      ->check(CLI::ExistingFile);
+  plot->add_option("--target", plot_target, "e.g. the receiver opening's centre x,y,z (m)")
+      ->check(kVec3)
+      ->capture_default_str();
+  plot->add_option("--radius-m", plot_args.radius_m, "draw the receiver rim at +-R");
+  plot->add_flag("--z", plot_args.include_z, "also plot z");
+  plot->add_option("--size", plot_size, "image size WxH")->capture_default_str();
+  plot->add_option("--title", plot_args.title, "plot title");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);
+    return rc == 0 ? ctl::kExitOk : ctl::kExitUsage;
+  }
+
+  opts.request_timeout = std::chrono::milliseconds(timeout_ms);
+  client::Client c(opts);
+
+  if (*status) return ctl::cmd_status(c, json);
+  if (*watch) return ctl::cmd_watch(c, watch_seconds, vec3(watch_target));
+  if (*latest) return ctl::cmd_latest(c, json, latest_points);
+  if (*roi) {
+    if (*roi_clear) return ctl::cmd_clear_roi(c);
+    client::Roi r;
+    ctl::parse_apply(apply_s, r.apply);
+    if (*cone) r.cones.push_back({vec3(apex), vec3(axis), half_angle_deg, length_m, std::nullopt});
+    if (*box) r.boxes.push_back({vec3(bmin), vec3(bmax), std::nullopt});
+    return ctl::cmd_set_roi(c, r);
+  }
+  if (*pose_set) return ctl::cmd_pose_set(c, pose_t_ns, pose_values);
+  if (*params_get) return ctl::cmd_params_get(c, param_names, params_yaml);
+  if (*params_set) return ctl::cmd_params_set(c, param_sets);
+  if (*pause) return ctl::cmd_pause(c, true);
+  if (*resume) return ctl::cmd_pause(c, false);
+  if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format);
+  if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file);
+  if (*plot) {
+    if (std::sscanf(plot_size.c_str(), "%dx%d", &plot_args.width, &plot_args.height) != 2 ||
+        plot_args.width < 200 || plot_args.height < 150) {
+      std::cerr << "stereoflowctl: plot: --size must be WxH with W >= 200 and H >= 150\n";
+      return ctl::kExitUsage;
+    }
+    plot_args.target = vec3(plot_target);
+    return ctl::cmd_plot(c, plot_args);
+  }
+  return ctl::kExitUsage;
+}

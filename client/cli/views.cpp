@@ -1,0 +1,159 @@
+// stereoflowctl snapshot (paper Fig. 3) and plot (paper Fig. 4): fetch or collect, then render
+// with stereoflow_plot.
+#include <cmath>
+#include <cstdio>
+#include <exception>
+#include <iostream>
+#include <limits>
+#include <mutex>
+
+#include "commands.hpp"
+#include "daemon/io/csv.hpp"
+#include "interrupt.hpp"
+#include "plot_render.hpp"
+#include "snapshot_render.hpp"
+
+namespace stereoflow::ctl {
+namespace {
+
+cv::Mat to_mat(const client::Image& img) {
+  if (img.empty() || img.channels != 1) return {};
+  cv::Mat m(img.height, img.width, CV_8UC1);
+  std::copy(img.pixels.begin(), img.pixels.end(), m.data);
+  return m;
+}
+
+cv::Vec3d vec(const client::Vec3& v) { return {v.x, v.y, v.z}; }
+
+void add_outline(const client::Roi& roi, std::vector<plot::Segment3d>& edges,
+                 std::vector<plot::Segment3d>& excluded) {
+  for (const auto& c : roi.cones) {
+    const auto e = plot::cone_outline(vec(c.apex), vec(c.axis), c.half_angle_deg, c.length_m);
+    edges.insert(edges.end(), e.begin(), e.end());
+  }
+  for (const auto& b : roi.boxes) {
+    const auto e = plot::box_outline(vec(b.min), vec(b.max));
+    edges.insert(edges.end(), e.begin(), e.end());
+  }
+  for (const auto& b : roi.exclusions) {
+    const auto e = plot::box_outline(vec(b.min), vec(b.max));
+    excluded.insert(excluded.end(), e.begin(), e.end());
+  }
+}
+
+std::vector<plot::TrajectorySample> read_results(const std::string& path) {
+  CsvReader csv(path, {"index", "t_ns", "flow", "n_points", "avg_x", "avg_y", "avg_z"});
+  std::vector<plot::TrajectorySample> out;
+  std::vector<std::string> f;
+  while (csv.next(f)) {
+    plot::TrajectorySample s;
+    s.t_s = static_cast<double>(csv.to_int(f[1], "t_ns")) * 1e-9;
+    s.flow = csv.to_int(f[2], "flow") != 0;
+    if (s.flow) {
+      s.avg = {csv.to_double(f[4], "avg_x"), csv.to_double(f[5], "avg_y"),
+               csv.to_double(f[6], "avg_z")};
+    }
+    out.push_back(s);
+  }
+  return out;
+}
+
+}  // namespace
+
+int cmd_snapshot(client::Client& c, const std::string& file) {
+  const auto r = c.snapshot();
+  if (!r) return fail("snapshot", r.error());
+  if (!r.value()) {
+    std::cerr << "stereoflowctl: snapshot: the daemon had no processed pair to show\n";
+    return kExitFailed;
+  }
+  const auto& snap = *r.value();
+  plot::SnapshotScene scene;
+  scene.left = to_mat(snap.left);
+  scene.right = to_mat(snap.right);
+  scene.flow_left = to_mat(snap.flow_left);
+  scene.flow_right = to_mat(snap.flow_right);
+  scene.points_world.reserve(snap.frame.points.size());
+  for (const auto& p : snap.frame.points) scene.points_world.emplace_back(p.x, p.y, p.z);
+  scene.p_left = cv::Matx34d(snap.p_left.data());
+  scene.p_right = cv::Matx34d(snap.p_right.data());
+  scene.t_rectified_world = cv::Matx44d(snap.t_rectified_world.data());
+  add_outline(snap.roi, scene.roi_edges, scene.exclusion_edges);
+  const auto& s = snap.frame.summary;
+  scene.flow = s.flow && s.n_points_avg > 0;
+  scene.avg = vec(s.avg);
+  char caption[160];
+  std::snprintf(caption, sizeof caption, "seq %llu  flow %s  %u points  roi v%llu",
+                static_cast<unsigned long long>(snap.frame.header.sequence), s.flow ? "on" : "off",
+                s.n_points, static_cast<unsigned long long>(snap.frame.header.roi_version));
+  scene.caption = caption;
+  cv::Mat out;
+  plot::render_snapshot(scene, out);
+  try {
+    plot::write_png(file, out);
+  } catch (const std::exception& e) {
+    std::cerr << "stereoflowctl: snapshot: " << e.what() << "\n";
+    return kExitFailed;
+  }
+  std::printf("wrote %s (%dx%d): sequence %llu, %zu points\n", file.c_str(), out.cols, out.rows,
+              static_cast<unsigned long long>(snap.frame.header.sequence),
+              snap.frame.points.size());
+  return kExitOk;
+}
+
+int cmd_plot(client::Client& c, const PlotArgs& args) {
+  std::vector<plot::TrajectorySample> samples;
+  if (!args.results_csv.empty()) {
+    try {
+      samples = read_results(args.results_csv);
+    } catch (const std::exception& e) {
+      std::cerr << "stereoflowctl: plot: " << e.what() << "\n";
+      return kExitFailed;
+    }
+  } else {
+    std::mutex m;
+    client::Subscription sub;
+    sub.on_summary = [&](const client::SummaryMessage& msg) {
+      plot::TrajectorySample s;
+      s.t_s = static_cast<double>(msg.header.t_left_ns) * 1e-9;
+      s.flow = msg.summary.flow && msg.summary.n_points_avg > 0;
+      s.avg = vec(msg.summary.avg);
+      std::lock_guard lock(m);
+      samples.push_back(s);
+    };
+    const auto r = c.subscribe(sub);
+    if (!r) return fail("plot", r.error());
+    install_interrupt_handler();
+    wait_or_interrupted(args.seconds);
+    c.unsubscribe();
+  }
+  if (samples.empty()) {
+    std::cerr << "stereoflowctl: plot: no samples ("
+              << (args.results_csv.empty() ? "no flow.summary received from " + c.options().pub_endpoint
+                                           : args.results_csv + " has no rows")
+              << ")\n";
+    return kExitFailed;
+  }
+  plot::TrajectoryPlotOptions po;
+  po.plot.size = {args.width, args.height};
+  po.plot.title = args.title.empty() ? "average flow position relative to the target" : args.title;
+  po.plot.y_label = "position - target [m]";
+  po.target = vec(args.target);
+  po.radius_m = args.radius_m;
+  po.include_z = args.include_z;
+  cv::Mat out;
+  plot::render_trajectory_plot(samples, po, out);
+  try {
+    plot::write_png(args.file, out);
+  } catch (const std::exception& e) {
+    std::cerr << "stereoflowctl: plot: " << e.what() << "\n";
+    return kExitFailed;
+  }
+  size_t with_flow = 0;
+  for (const auto& s : samples) with_flow += s.flow ? 1 : 0;
+  std::printf("wrote %s (%dx%d): %zu samples, %zu with flow\n", args.file.c_str(), out.cols,
+              out.rows, samples.size(), with_flow);
+  return kExitOk;
+}
+
+}  // namespace stereoflow::ctl

@@ -1,0 +1,274 @@
+// Plain C++ types of the stereoflow client API. They mirror the wire contract
+// (proto/stereoflow/v1/*.proto, documented in docs/protocol.md) without exposing protobuf or
+// ZeroMQ, so a planner needs only this library and the standard library. World frame, metres,
+// CLOCK_MONOTONIC nanoseconds of the camera computer, as on the wire.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+#include <variant>
+#include <vector>
+
+#include "stereoflow/client_export.hpp"
+
+namespace stereoflow::client {
+
+/// A 3-vector in metres (a position) or a unit direction, as the field says.
+struct Vec3 {
+  double x = 0, y = 0, z = 0;
+};
+
+/// One flow point, world frame, metres (float32 on the wire).
+struct Point3f {
+  float x = 0, y = 0, z = 0;
+};
+
+/// An axis-aligned pixel rectangle in a rectified image; empty when width or height is 0.
+struct ImageRect {
+  int x = 0, y = 0, width = 0, height = 0;
+};
+
+/// A 4x4 rigid transform, row-major, X_to = T * X_from.
+using Transform4d = std::array<double, 16>;
+
+/// The identity transform.
+constexpr Transform4d identity_transform() {
+  return {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+}
+
+/// Identifies one stereo update; `flow` and `flow.summary` of one update share it.
+struct FlowHeader {
+  uint64_t sequence = 0;        ///< 1, 2, 3, ... without gaps; a gap means messages were lost
+  int64_t t_left_ns = 0;        ///< capture time of the left frame
+  int64_t t_right_ns = 0;       ///< capture time of the right frame
+  int64_t t_done_ns = 0;        ///< when processing finished (same clock)
+  std::string frame_id;         ///< frame of the geometric fields: "world"
+  std::string camera_id;        ///< the rig's name (config service.camera_id)
+  uint64_t roi_version = 0;     ///< ROI in force for this update (0 = none set)
+  uint64_t left_sequence = 0;   ///< source sequence numbers of the two frames
+  uint64_t right_sequence = 0;
+  uint64_t params_version = 0;  ///< version of the live tunables
+};
+
+/// Description of the flow in one stereo update (world frame, metres).
+struct FlowSummary {
+  bool flow = false;                 ///< enough flow points were found
+  uint32_t n_points = 0;             ///< flow points after the ROI
+  uint32_t n_points_avg = 0;         ///< points used for the average
+  Vec3 avg;                          ///< average flow position; meaningful when n_points_avg > 0
+  std::array<double, 9> covariance{};  ///< 3x3 row-major covariance of the averaged points, m^2
+  Vec3 principal_axis;               ///< unit vector along the stream
+  double width_m = 0;                ///< 1-sigma full width across the stream
+  double length_m = 0;               ///< extent along the principal axis
+  ImageRect image_extent_left;       ///< bounding box of the matches, rectified left image
+  ImageRect image_extent_right;
+};
+
+/// Topic "flow": one stereo update with its points.
+struct FlowFrame {
+  FlowHeader header;
+  std::vector<Point3f> points;  ///< world frame
+  FlowSummary summary;
+};
+
+/// Topic "flow.summary": the summary alone.
+struct SummaryMessage {
+  FlowHeader header;
+  FlowSummary summary;
+};
+
+/// Where an ROI volume acts: on the image planes (stereo runs only inside the projected volume)
+/// and on the 3D points (the default, paper II.D), on the image planes only, or on points only.
+enum class RoiApply { kBoth, kImage, kPoints };
+
+/// A finite cone: points X with (X - apex)·axis in [0, length_m] within half_angle_deg of the
+/// axis. `axis` points from the apex into the cone (the daemon normalizes it).
+struct RoiCone {
+  Vec3 apex;
+  Vec3 axis{0, 0, -1};
+  double half_angle_deg = 30.0;  ///< (0, 90)
+  double length_m = 0.3;         ///< > 0
+  std::optional<RoiApply> apply;  ///< where this cone acts; unset = Roi::apply
+};
+
+/// An axis-aligned box, world frame; min < max on every axis.
+struct RoiBox {
+  Vec3 min;
+  Vec3 max;
+  std::optional<RoiApply> apply;  ///< where this box acts; unset = Roi::apply
+};
+
+/// Region of interest: the union of cones and boxes minus the exclusions. The image-plane mask
+/// is built from the volumes that act on images, the 3D filter from those that act on points; a
+/// stage with no volume keeps everything (minus its exclusions).
+struct Roi {
+  std::vector<RoiCone> cones;
+  std::vector<RoiBox> boxes;
+  std::vector<RoiBox> exclusions;
+  RoiApply apply = RoiApply::kBoth;  ///< default for volumes that do not name their own
+};
+
+/// Percentiles of a latency over the last status period.
+struct LatencyStat {
+  std::string name;
+  double p50_ms = 0, p99_ms = 0, max_ms = 0;
+  uint64_t count = 0;
+};
+
+/// Health of one camera.
+struct CameraStatus {
+  std::string side;   ///< "left" or "right"
+  std::string name;   ///< device path, sequence dir, "synthetic:left"
+  bool up = false;
+  std::string state;  ///< "starting", "streaming", "down", "ended"
+  double fps = 0;
+  uint64_t frames = 0, source_drops = 0, queue_drops = 0, flow_drops = 0;
+};
+
+/// Daemon health (topic "status" and GetStatus).
+struct Status {
+  uint64_t sequence = 0;
+  int64_t t_ns = 0;
+  double uptime_s = 0;
+  std::vector<CameraStatus> cameras;
+  LatencyStat pair_skew;
+  std::vector<LatencyStat> stages;
+  LatencyStat capture_to_publish;
+  double pairs_per_s = 0;
+  uint64_t pairs = 0;
+  uint64_t publish_drops = 0;
+  double cpu_percent = 0;  ///< 100 = one core
+  int64_t rss_kb = 0;
+  bool paused = false;
+  bool recording = false;
+  std::string recording_dir;
+  uint64_t roi_version = 0;
+  uint64_t params_version = 0;
+  uint64_t control_requests = 0;
+  uint64_t control_errors = 0;
+  std::string version;
+  uint64_t pairs_skipped = 0;
+};
+
+/// One runtime tunable as the daemon holds it.
+struct ParamInfo {
+  std::string name;  ///< e.g. "service.stereo_decimation"
+  double value = 0;
+  double min = 0, max = 0;
+  std::string unit;
+  bool integer = false;  ///< must be a whole number
+  bool live = false;     ///< changeable at run time; false: needs a restart
+  std::string description;
+};
+
+/// GetConfig: the effective configuration and the tunables.
+struct Config {
+  std::string yaml;
+  std::vector<ParamInfo> params;
+  uint64_t params_version = 0;
+};
+
+/// SetParams: the changed tunables and the new version.
+struct ParamsUpdate {
+  std::vector<ParamInfo> params;
+  uint64_t params_version = 0;
+};
+
+/// Start/StopRecording.
+struct RecordingState {
+  bool recording = false;
+  std::string dir;  ///< absolute path of the sequence directory
+  uint64_t pairs_written = 0;
+  uint64_t pairs_dropped = 0;
+};
+
+/// An 8-bit image, row-major, `channels` interleaved bytes per pixel (1 = gray).
+struct Image {
+  int width = 0, height = 0, channels = 1;
+  std::vector<uint8_t> pixels;  ///< width * height * channels bytes
+  bool empty() const { return width <= 0 || height <= 0 || pixels.empty(); }
+};
+
+/// GetSnapshot: what the paper's Fig. 3 view shows, for one stereo update.
+struct Snapshot {
+  FlowFrame frame;              ///< the update the images belong to, with points
+  Image left, right;            ///< rectified camera images (gray)
+  Image flow_left, flow_right;  ///< rectified flow images, 0..255 (0 = no flow)
+  std::array<double, 12> p_left{};   ///< rectified projection matrices, 3x4 row-major
+  std::array<double, 12> p_right{};
+  /// X_rectified_left = T * X_world: with p_left/p_right it projects world points and ROI
+  /// outlines into the images.
+  Transform4d t_rectified_world = identity_transform();
+  Roi roi;                      ///< the ROI in force for this pair, every volume with its apply
+};
+
+/// Error codes. The daemon's codes (Error.Code on the wire) keep their numbers; the client
+/// adds its own from 100 on.
+enum class ErrorCode {
+  kUnspecified = 0,
+  kDecode = 1,              ///< the daemon could not decode the request
+  kUnknownRequest = 2,      ///< the daemon does not know the request kind
+  kInvalidArgument = 3,     ///< missing field, NaN/inf, wrong count
+  kOutOfRange = 4,          ///< a value outside its documented range
+  kFailedPrecondition = 5,  ///< not possible in the daemon's current state
+  kNotFound = 6,            ///< unknown parameter name
+  kInternal = 7,            ///< the daemon failed
+  kTimeout = 100,           ///< no reply within the timeout (the socket was recreated)
+  kTransport = 101,         ///< ZeroMQ failed (bad endpoint, ...)
+  kBadReply = 102,          ///< the reply could not be decoded or does not match the request
+  kInvalidUsage = 103,      ///< the client was used wrongly (e.g. a bad argument caught locally)
+};
+
+/// Name of a code ("TIMEOUT", "OUT_OF_RANGE", ...).
+STEREOFLOW_CLIENT_API const char* error_code_name(ErrorCode code);
+
+/// A failed call: the daemon's code, message and offending field, or a client-side failure.
+struct Error {
+  ErrorCode code = ErrorCode::kUnspecified;
+  std::string message;
+  std::string field;  ///< e.g. "set_roi.cones[0].half_angle_deg"; empty when not about a field
+  /// True when the daemon answered with this error (as opposed to a timeout or local failure).
+  bool from_daemon() const { return static_cast<int>(code) < 100; }
+  /// "OUT_OF_RANGE: <message> (field set_roi.cones[0].half_angle_deg)".
+  STEREOFLOW_CLIENT_API std::string to_string() const;
+};
+
+/// The outcome of a call: a value or an Error.
+template <class T>
+class Result {
+ public:
+  Result(T value) : v_(std::move(value)) {}        // NOLINT: implicit by design
+  Result(Error error) : v_(std::move(error)) {}    // NOLINT
+  bool ok() const { return v_.index() == 0; }
+  explicit operator bool() const { return ok(); }
+  /// The value; only when ok().
+  const T& value() const& { return std::get<0>(v_); }
+  T& value() & { return std::get<0>(v_); }
+  T&& value() && { return std::get<0>(std::move(v_)); }
+  const T& operator*() const& { return value(); }
+  const T* operator->() const { return &value(); }
+  /// The error; only when !ok().
+  const Error& error() const { return std::get<1>(v_); }
+
+ private:
+  std::variant<T, Error> v_;
+};
+
+/// The outcome of a call that returns nothing on success.
+template <>
+class Result<void> {
+ public:
+  Result() = default;
+  Result(Error error) : error_(std::move(error)) {}  // NOLINT
+  bool ok() const { return !error_.has_value(); }
+  explicit operator bool() const { return ok(); }
+  const Error& error() const { return *error_; }
+
+ private:
+  std::optional<Error> error_;
+};
+
+}  // namespace stereoflow::client

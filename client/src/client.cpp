@@ -1,0 +1,390 @@
+// The client's two halves: a REQ socket for control requests (one at a time, under a mutex,
+// recreated after a timeout: ZeroMQ's "lazy pirate" pattern, because a REQ socket that lost
+// its reply is stuck in the "expect reply" state) and a SUB socket owned by a subscriber
+// thread that decodes [topic, payload] messages and calls back.
+#include "stereoflow/client.hpp"
+
+#include <atomic>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include <zmq.hpp>
+#include <zmq_addon.hpp>
+
+#include "convert.hpp"
+
+namespace stereoflow::client {
+
+const char* error_code_name(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::kUnspecified: return "UNSPECIFIED";
+    case ErrorCode::kDecode: return "DECODE";
+    case ErrorCode::kUnknownRequest: return "UNKNOWN_REQUEST";
+    case ErrorCode::kInvalidArgument: return "INVALID_ARGUMENT";
+    case ErrorCode::kOutOfRange: return "OUT_OF_RANGE";
+    case ErrorCode::kFailedPrecondition: return "FAILED_PRECONDITION";
+    case ErrorCode::kNotFound: return "NOT_FOUND";
+    case ErrorCode::kInternal: return "INTERNAL";
+    case ErrorCode::kTimeout: return "TIMEOUT";
+    case ErrorCode::kTransport: return "TRANSPORT";
+    case ErrorCode::kBadReply: return "BAD_REPLY";
+    case ErrorCode::kInvalidUsage: return "INVALID_USAGE";
+  }
+  return "UNKNOWN";
+}
+
+std::string Error::to_string() const {
+  std::string s = std::string(error_code_name(code)) + ": " + message;
+  if (!field.empty()) s += " (field " + field + ")";
+  return s;
+}
+
+namespace {
+
+constexpr const char* kTopicFrame = "flow";
+constexpr const char* kTopicSummary = "flow.summary";
+constexpr const char* kTopicStatus = "status";
+
+// GetSnapshot waits for the next processed pair (up to about a second) before it answers.
+constexpr std::chrono::milliseconds kSnapshotWait{1500};
+
+Error make_error(ErrorCode code, std::string message) { return Error{code, std::move(message), {}}; }
+
+}  // namespace
+
+class Client::Impl {
+ public:
+  explicit Impl(ClientOptions o) : options(std::move(o)), ctx(1) {}
+
+  ~Impl() {
+    stop_subscriber();
+    std::lock_guard lock(req_mutex);
+    req.reset();
+  }
+
+  // Sends `request` and waits for a reply of kind `expected`. `read_only` requests are
+  // retried on timeout; each attempt waits request_timeout.
+  // `extra_wait` is added to the timeout for requests the daemon answers only later.
+  Result<v1::Reply> call(v1::Request& request, v1::Reply::ResultCase expected, bool read_only,
+                         std::chrono::milliseconds extra_wait = std::chrono::milliseconds{0}) {
+    const auto timeout = options.request_timeout + extra_wait;
+    std::lock_guard lock(req_mutex);
+    request.set_request_id(++next_request_id);
+    std::string bytes;
+    if (!request.SerializeToString(&bytes)) {
+      return make_error(ErrorCode::kInvalidUsage, "request could not be serialized");
+    }
+    const int attempts = 1 + (read_only ? std::max(0, options.read_retries) : 0);
+    for (int attempt = 0; attempt < attempts; ++attempt) {
+      try {
+        if (!req) {
+          req = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::req);
+          req->set(zmq::sockopt::linger, 0);
+          req->connect(options.control_endpoint);
+        }
+        // The send only queues (the connection is made in the background), so it cannot block.
+        if (!req->send(zmq::buffer(bytes), zmq::send_flags::dontwait)) {
+          req.reset();
+          continue;
+        }
+        zmq::pollitem_t item{req->handle(), 0, ZMQ_POLLIN, 0};
+        zmq::poll(&item, 1, timeout);
+        if (!(item.revents & ZMQ_POLLIN)) {
+          req.reset();  // lazy pirate: a REQ socket without its reply cannot send again
+          continue;
+        }
+        zmq::message_t msg;
+        if (!req->recv(msg, zmq::recv_flags::dontwait)) {
+          req.reset();
+          continue;
+        }
+        v1::Reply reply;
+        if (!reply.ParseFromArray(msg.data(), static_cast<int>(msg.size()))) {
+          return make_error(ErrorCode::kBadReply, "reply from " + options.control_endpoint +
+                                                      " is not a stereoflow.v1.Reply");
+        }
+        if (reply.has_error()) {
+          const auto& e = reply.error();
+          return Error{detail::from_proto(e.code()), e.message(), e.field()};
+        }
+        if (reply.request_id() != request.request_id()) {
+          return make_error(ErrorCode::kBadReply, "reply for request " +
+                                                      std::to_string(reply.request_id()) +
+                                                      ", expected " +
+                                                      std::to_string(request.request_id()));
+        }
+        if (reply.result_case() != expected) {
+          return make_error(ErrorCode::kBadReply, "reply of an unexpected kind (result field " +
+                                                      std::to_string(reply.result_case()) + ")");
+        }
+        return reply;
+      } catch (const zmq::error_t& e) {
+        req.reset();
+        return make_error(ErrorCode::kTransport,
+                          "control endpoint " + options.control_endpoint + ": " + e.what());
+      }
+    }
+    return make_error(ErrorCode::kTimeout,
+                      "no reply from " + options.control_endpoint + " within " +
+                          std::to_string(timeout.count()) + " ms (" +
+                          std::to_string(attempts) + (attempts == 1 ? " attempt)" : " attempts)"));
+  }
+
+  Result<void> start_subscriber(Subscription s) {
+    stop_subscriber();
+    std::unique_ptr<zmq::socket_t> sub;
+    try {
+      sub = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::sub);
+      sub->set(zmq::sockopt::linger, 0);
+      // SUB filters are prefixes: "flow" also lets "flow.summary" through; the thread matches
+      // topics exactly.
+      if (s.on_frame || s.on_summary) sub->set(zmq::sockopt::subscribe, kTopicFrame);
+      if (s.on_status) sub->set(zmq::sockopt::subscribe, kTopicStatus);
+      sub->connect(options.pub_endpoint);
+    } catch (const zmq::error_t& e) {
+      return make_error(ErrorCode::kTransport, "pub endpoint " + options.pub_endpoint + ": " + e.what());
+    }
+    {
+      std::lock_guard lock(stats_mutex);
+      stats = {};
+    }
+    stop_flag = false;
+    // The socket moves to the thread; thread creation is the full barrier ZeroMQ requires.
+    subscriber = std::thread([this, sock = std::move(sub), cb = std::move(s)]() mutable {
+      run_subscriber(*sock, cb);
+      sock.reset();
+    });
+    return {};
+  }
+
+  void stop_subscriber() {
+    stop_flag = true;
+    if (subscriber.joinable()) subscriber.join();
+  }
+
+  void run_subscriber(zmq::socket_t& sock, const Subscription& cb) {
+    std::map<std::string, uint64_t> last_seq;
+    std::vector<zmq::message_t> parts;
+    v1::FlowFrame frame_msg;
+    v1::FlowSummaryMsg summary_msg;
+    v1::Status status_msg;
+    FlowFrame frame;
+    while (!stop_flag) {
+      zmq::pollitem_t item{sock.handle(), 0, ZMQ_POLLIN, 0};
+      try {
+        zmq::poll(&item, 1, options.subscriber_poll);
+        if (!(item.revents & ZMQ_POLLIN)) continue;
+        parts.clear();
+        if (!zmq::recv_multipart(sock, std::back_inserter(parts), zmq::recv_flags::dontwait)) continue;
+      } catch (const zmq::error_t&) {
+        if (stop_flag) break;
+        continue;
+      }
+      if (parts.size() != 2) {
+        report(cb, "published message with " + std::to_string(parts.size()) + " frames, expected 2");
+        continue;
+      }
+      const std::string topic = parts[0].to_string();
+      const void* data = parts[1].data();
+      const int size = static_cast<int>(parts[1].size());
+      if (topic == kTopicFrame && cb.on_frame) {
+        std::string error;
+        if (!frame_msg.ParseFromArray(data, size) || !detail::from_proto(frame_msg, frame, error)) {
+          report(cb, "topic flow: " + (error.empty() ? "not a FlowFrame" : error));
+          continue;
+        }
+        count(topic, frame.header.sequence, last_seq, &SubscriberStats::frames);
+        cb.on_frame(frame);
+      } else if (topic == kTopicSummary && cb.on_summary) {
+        if (!summary_msg.ParseFromArray(data, size)) {
+          report(cb, "topic flow.summary: not a FlowSummaryMsg");
+          continue;
+        }
+        const SummaryMessage m{detail::from_proto(summary_msg.header()),
+                               detail::from_proto(summary_msg.summary())};
+        count(topic, m.header.sequence, last_seq, &SubscriberStats::summaries);
+        cb.on_summary(m);
+      } else if (topic == kTopicStatus && cb.on_status) {
+        if (!status_msg.ParseFromArray(data, size)) {
+          report(cb, "topic status: not a Status");
+          continue;
+        }
+        const Status st = detail::from_proto(status_msg);
+        count(topic, st.sequence, last_seq, &SubscriberStats::statuses);
+        cb.on_status(st);
+      }
+    }
+  }
+
+  void count(const std::string& topic, uint64_t seq, std::map<std::string, uint64_t>& last,
+             uint64_t SubscriberStats::*counter) {
+    std::lock_guard lock(stats_mutex);
+    ++(stats.*counter);
+    auto it = last.find(topic);
+    // A sequence that goes backwards is a daemon restart, not a loss.
+    if (it != last.end() && seq > it->second + 1) stats.sequence_gaps += seq - it->second - 1;
+    last[topic] = seq;
+  }
+
+  void report(const Subscription& cb, std::string message) {
+    {
+      std::lock_guard lock(stats_mutex);
+      ++stats.decode_errors;
+    }
+    if (cb.on_error) cb.on_error(make_error(ErrorCode::kBadReply, std::move(message)));
+  }
+
+  ClientOptions options;
+  zmq::context_t ctx;
+  std::mutex req_mutex;
+  std::unique_ptr<zmq::socket_t> req;
+  uint64_t next_request_id = 0;
+  std::thread subscriber;
+  std::atomic<bool> stop_flag{false};
+  mutable std::mutex stats_mutex;
+  SubscriberStats stats;
+};
+
+Client::Client(ClientOptions options) : impl_(std::make_unique<Impl>(std::move(options))) {}
+Client::~Client() = default;
+
+const ClientOptions& Client::options() const { return impl_->options; }
+
+Result<void> Client::subscribe(Subscription subscription) {
+  return impl_->start_subscriber(std::move(subscription));
+}
+
+void Client::unsubscribe() { impl_->stop_subscriber(); }
+
+SubscriberStats Client::subscriber_stats() const {
+  std::lock_guard lock(impl_->stats_mutex);
+  return impl_->stats;
+}
+
+Result<Status> Client::status() {
+  v1::Request req;
+  req.mutable_get_status();
+  auto r = impl_->call(req, v1::Reply::kStatus, true);
+  if (!r) return r.error();
+  return detail::from_proto(r->status());
+}
+
+Result<std::optional<FlowFrame>> Client::latest(bool include_points) {
+  v1::Request req;
+  req.mutable_get_latest_flow()->set_include_points(include_points);
+  auto r = impl_->call(req, v1::Reply::kLatestFlow, true);
+  if (!r) return r.error();
+  const auto& lf = r->latest_flow();
+  if (!lf.available()) return std::optional<FlowFrame>{};
+  FlowFrame frame;
+  std::string error;
+  if (!detail::from_proto(lf.frame(), frame, error)) return make_error(ErrorCode::kBadReply, error);
+  return std::optional<FlowFrame>(std::move(frame));
+}
+
+Result<std::optional<Snapshot>> Client::snapshot() {
+  v1::Request req;
+  req.mutable_get_snapshot();
+  auto r = impl_->call(req, v1::Reply::kSnapshot, true, kSnapshotWait);
+  if (!r) return r.error();
+  // The daemon answers with an empty reply (no frame) before its first processed pair.
+  if (!r->snapshot().has_frame() && r->snapshot().left().data().empty()) {
+    return std::optional<Snapshot>{};
+  }
+  Snapshot snap;
+  std::string error;
+  if (!detail::from_proto(r->snapshot(), snap, error)) return make_error(ErrorCode::kBadReply, error);
+  return std::optional<Snapshot>(std::move(snap));
+}
+
+Result<uint64_t> Client::set_roi(const Roi& roi) {
+  v1::Request req;
+  detail::to_proto(roi, *req.mutable_set_roi());
+  auto r = impl_->call(req, v1::Reply::kSetRoi, false);
+  if (!r) return r.error();
+  return r->set_roi().roi_version();
+}
+
+Result<uint64_t> Client::clear_roi() {
+  v1::Request req;
+  req.mutable_clear_roi();
+  auto r = impl_->call(req, v1::Reply::kClearRoi, false);
+  if (!r) return r.error();
+  return r->clear_roi().roi_version();
+}
+
+Result<uint32_t> Client::set_camera_pose(int64_t t_ns, const Transform4d& T_world_camera) {
+  v1::Request req;
+  auto* p = req.mutable_set_camera_pose();
+  p->set_t_ns(t_ns);
+  for (double v : T_world_camera) p->add_t_world_camera(v);
+  auto r = impl_->call(req, v1::Reply::kSetCameraPose, false);
+  if (!r) return r.error();
+  return r->set_camera_pose().poses_held();
+}
+
+Result<Config> Client::get_config() {
+  v1::Request req;
+  req.mutable_get_config();
+  auto r = impl_->call(req, v1::Reply::kConfig, true);
+  if (!r) return r.error();
+  Config c;
+  c.yaml = r->config().yaml();
+  for (const auto& p : r->config().params()) c.params.push_back(detail::from_proto(p));
+  c.params_version = r->config().params_version();
+  return c;
+}
+
+Result<ParamsUpdate> Client::set_params(const std::vector<std::pair<std::string, double>>& params) {
+  v1::Request req;
+  auto* sp = req.mutable_set_params();
+  for (const auto& [name, value] : params) {
+    auto* pv = sp->add_params();
+    pv->set_name(name);
+    pv->set_value(value);
+  }
+  auto r = impl_->call(req, v1::Reply::kSetParams, false);
+  if (!r) return r.error();
+  ParamsUpdate u;
+  for (const auto& p : r->set_params().params()) u.params.push_back(detail::from_proto(p));
+  u.params_version = r->set_params().params_version();
+  return u;
+}
+
+Result<bool> Client::pause() {
+  v1::Request req;
+  req.mutable_pause();
+  auto r = impl_->call(req, v1::Reply::kPause, false);
+  if (!r) return r.error();
+  return r->pause().paused();
+}
+
+Result<bool> Client::resume() {
+  v1::Request req;
+  req.mutable_resume();
+  auto r = impl_->call(req, v1::Reply::kResume, false);
+  if (!r) return r.error();
+  return r->resume().paused();
+}
+
+Result<RecordingState> Client::start_recording(const std::string& dir,
+                                               const std::string& image_format) {
+  v1::Request req;
+  auto* s = req.mutable_start_recording();
+  s->set_dir(dir);
+  s->set_image_format(image_format);
+  auto r = impl_->call(req, v1::Reply::kStartRecording, false);
+  if (!r) return r.error();
+  return detail::from_proto(r->start_recording());
+}
+
+Result<RecordingState> Client::stop_recording() {
+  v1::Request req;
+  req.mutable_stop_recording();
+  auto r = impl_->call(req, v1::Reply::kStopRecording, false);
+  if (!r) return r.error();
+  return detail::from_proto(r->stop_recording());
+}
+
+}  // namespace stereoflow::client

@@ -1,0 +1,261 @@
+#include "convert.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+namespace stereoflow::client::detail {
+namespace {
+
+Vec3 from_proto(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
+
+void to_proto(const Vec3& v, v1::Vec3& out) {
+  out.set_x(v.x);
+  out.set_y(v.y);
+  out.set_z(v.z);
+}
+
+ImageRect from_proto(const v1::ImageRect& r) { return {r.x(), r.y(), r.width(), r.height()}; }
+
+LatencyStat from_proto(const v1::LatencyStat& l) {
+  return {l.name(), l.p50_ms(), l.p99_ms(), l.max_ms(), l.count()};
+}
+
+RoiApply from_proto(v1::RoiApply a) {
+  switch (a) {
+    case v1::ROI_APPLY_IMAGE: return RoiApply::kImage;
+    case v1::ROI_APPLY_POINTS: return RoiApply::kPoints;
+    default: return RoiApply::kBoth;
+  }
+}
+
+v1::RoiApply to_proto(RoiApply a) {
+  switch (a) {
+    case RoiApply::kImage: return v1::ROI_APPLY_IMAGE;
+    case RoiApply::kPoints: return v1::ROI_APPLY_POINTS;
+    case RoiApply::kBoth: break;
+  }
+  return v1::ROI_APPLY_BOTH;
+}
+
+RoiBox from_proto(const v1::RoiBox& b) {
+  RoiBox out{from_proto(b.min()), from_proto(b.max()), std::nullopt};
+  if (b.has_apply()) out.apply = from_proto(b.apply());
+  return out;
+}
+
+void to_proto(const RoiBox& b, v1::RoiBox& out) {
+  to_proto(b.min, *out.mutable_min());
+  to_proto(b.max, *out.mutable_max());
+  if (b.apply) out.set_apply(to_proto(*b.apply));
+}
+
+// Reads one coordinate of a point whose field is FLOAT32 or FLOAT64 (checked by the caller).
+float read_coord(const std::string& data, size_t at, v1::PackedField::NumericType type) {
+  if (type == v1::PackedField::FLOAT64) {
+    double d;
+    std::memcpy(&d, data.data() + at, sizeof d);
+    return static_cast<float>(d);
+  }
+  float f;
+  std::memcpy(&f, data.data() + at, sizeof f);
+  return f;
+}
+
+}  // namespace
+
+FlowHeader from_proto(const v1::Header& h) {
+  FlowHeader out;
+  out.sequence = h.sequence();
+  out.t_left_ns = h.t_left_ns();
+  out.t_right_ns = h.t_right_ns();
+  out.t_done_ns = h.t_done_ns();
+  out.frame_id = h.frame_id();
+  out.camera_id = h.camera_id();
+  out.roi_version = h.roi_version();
+  out.left_sequence = h.left_sequence();
+  out.right_sequence = h.right_sequence();
+  out.params_version = h.params_version();
+  return out;
+}
+
+FlowSummary from_proto(const v1::FlowSummary& s) {
+  FlowSummary out;
+  out.flow = s.flow();
+  out.n_points = s.n_points();
+  out.n_points_avg = s.n_points_avg();
+  out.avg = from_proto(s.avg());
+  for (int i = 0; i < std::min(9, s.covariance_size()); ++i) out.covariance[i] = s.covariance(i);
+  out.principal_axis = from_proto(s.principal_axis());
+  out.width_m = s.width_m();
+  out.length_m = s.length_m();
+  out.image_extent_left = from_proto(s.image_extent_left());
+  out.image_extent_right = from_proto(s.image_extent_right());
+  return out;
+}
+
+Status from_proto(const v1::Status& s) {
+  Status out;
+  out.sequence = s.sequence();
+  out.t_ns = s.t_ns();
+  out.uptime_s = s.uptime_s();
+  for (const auto& c : s.cameras()) {
+    out.cameras.push_back({c.side(), c.name(), c.up(), c.state(), c.fps(), c.frames(),
+                           c.source_drops(), c.queue_drops(), c.flow_drops()});
+  }
+  out.pair_skew = from_proto(s.pair_skew());
+  for (const auto& st : s.stages()) out.stages.push_back(from_proto(st));
+  out.capture_to_publish = from_proto(s.capture_to_publish());
+  out.pairs_per_s = s.pairs_per_s();
+  out.pairs = s.pairs();
+  out.publish_drops = s.publish_drops();
+  out.cpu_percent = s.cpu_percent();
+  out.rss_kb = s.rss_kb();
+  out.paused = s.paused();
+  out.recording = s.recording();
+  out.recording_dir = s.recording_dir();
+  out.roi_version = s.roi_version();
+  out.params_version = s.params_version();
+  out.control_requests = s.control_requests();
+  out.control_errors = s.control_errors();
+  out.version = s.version();
+  out.pairs_skipped = s.pairs_skipped();
+  return out;
+}
+
+ParamInfo from_proto(const v1::ParamInfo& p) {
+  return {p.name(), p.value(), p.min(), p.max(), p.unit(), p.integer(), p.live(), p.description()};
+}
+
+RecordingState from_proto(const v1::RecordingReply& r) {
+  return {r.recording(), r.dir(), r.pairs_written(), r.pairs_dropped()};
+}
+
+Roi from_proto(const v1::SetRoi& r) {
+  Roi out;
+  for (const auto& c : r.cones()) {
+    RoiCone cone{from_proto(c.apex()), from_proto(c.axis()), c.half_angle_deg(), c.length_m(),
+                 std::nullopt};
+    if (c.has_apply()) cone.apply = from_proto(c.apply());
+    out.cones.push_back(cone);
+  }
+  for (const auto& b : r.boxes()) out.boxes.push_back(from_proto(b));
+  for (const auto& b : r.exclusions()) out.exclusions.push_back(from_proto(b));
+  out.apply = from_proto(r.apply());
+  return out;
+}
+
+void to_proto(const Roi& roi, v1::SetRoi& out) {
+  out.Clear();
+  for (const auto& c : roi.cones) {
+    auto* pc = out.add_cones();
+    to_proto(c.apex, *pc->mutable_apex());
+    to_proto(c.axis, *pc->mutable_axis());
+    pc->set_half_angle_deg(c.half_angle_deg);
+    pc->set_length_m(c.length_m);
+    if (c.apply) pc->set_apply(to_proto(*c.apply));
+  }
+  for (const auto& b : roi.boxes) to_proto(b, *out.add_boxes());
+  for (const auto& b : roi.exclusions) to_proto(b, *out.add_exclusions());
+  out.set_apply(to_proto(roi.apply));
+}
+
+bool from_proto(const v1::Image& img, Image& out, const char* what, std::string& error) {
+  out = Image{};
+  if (img.width() == 0 && img.height() == 0 && img.data().empty()) return true;  // not sent
+  if (img.encoding() != "mono8" && !img.encoding().empty()) {
+    error = std::string(what) + ": unsupported encoding \"" + img.encoding() + "\"";
+    return false;
+  }
+  const size_t expected = static_cast<size_t>(img.width()) * img.height();
+  if (img.data().size() != expected) {
+    error = std::string(what) + ": " + std::to_string(img.data().size()) + " bytes for " +
+            std::to_string(img.width()) + "x" + std::to_string(img.height()) + " mono8";
+    return false;
+  }
+  out.width = static_cast<int>(img.width());
+  out.height = static_cast<int>(img.height());
+  out.channels = 1;
+  out.pixels.assign(img.data().begin(), img.data().end());
+  return true;
+}
+
+bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
+  if (!from_proto(s.frame(), out.frame, error) || !from_proto(s.left(), out.left, "left", error) ||
+      !from_proto(s.right(), out.right, "right", error) ||
+      !from_proto(s.flow_left(), out.flow_left, "flow_left", error) ||
+      !from_proto(s.flow_right(), out.flow_right, "flow_right", error)) {
+    return false;
+  }
+  if (s.p1_size() != 12 || s.p2_size() != 12 || s.t_rectified_world_size() != 16) {
+    error = "snapshot: p1/p2 need 12 values and t_rectified_world 16";
+    return false;
+  }
+  std::copy(s.p1().begin(), s.p1().end(), out.p_left.begin());
+  std::copy(s.p2().begin(), s.p2().end(), out.p_right.begin());
+  std::copy(s.t_rectified_world().begin(), s.t_rectified_world().end(),
+            out.t_rectified_world.begin());
+  out.roi = from_proto(s.roi());
+  return true;
+}
+
+bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::string& error) {
+  out.clear();
+  if (cloud.count() == 0) return true;
+  const v1::PackedField* axes[3] = {nullptr, nullptr, nullptr};
+  for (const auto& f : cloud.fields()) {
+    const int k = f.name() == "x" ? 0 : f.name() == "y" ? 1 : f.name() == "z" ? 2 : -1;
+    if (k >= 0) axes[k] = &f;
+  }
+  const size_t stride = cloud.point_stride();
+  for (int k = 0; k < 3; ++k) {
+    if (!axes[k]) {
+      error = std::string("points: no field \"") + "xyz"[k] + "\"";
+      return false;
+    }
+    const auto type = axes[k]->type();
+    const size_t width = type == v1::PackedField::FLOAT64 ? 8 : 4;
+    if (type != v1::PackedField::FLOAT32 && type != v1::PackedField::FLOAT64) {
+      error = "points: field " + axes[k]->name() + " is not FLOAT32/FLOAT64";
+      return false;
+    }
+    if (axes[k]->offset() + width > stride) {
+      error = "points: field " + axes[k]->name() + " extends past point_stride";
+      return false;
+    }
+  }
+  const size_t n = cloud.count();
+  if (stride == 0 || cloud.data().size() != n * stride) {
+    error = "points: data holds " + std::to_string(cloud.data().size()) + " bytes, expected count " +
+            std::to_string(n) + " * stride " + std::to_string(stride);
+    return false;
+  }
+  out.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t base = i * stride;
+    out[i].x = read_coord(cloud.data(), base + axes[0]->offset(), axes[0]->type());
+    out[i].y = read_coord(cloud.data(), base + axes[1]->offset(), axes[1]->type());
+    out[i].z = read_coord(cloud.data(), base + axes[2]->offset(), axes[2]->type());
+  }
+  return true;
+}
+
+bool from_proto(const v1::FlowFrame& f, FlowFrame& out, std::string& error) {
+  out.header = from_proto(f.header());
+  out.summary = from_proto(f.summary());
+  return decode_points(f.points(), out.points, error);
+}
+
+ErrorCode from_proto(v1::Error::Code code) {
+  switch (code) {
+    case v1::Error::DECODE: return ErrorCode::kDecode;
+    case v1::Error::UNKNOWN_REQUEST: return ErrorCode::kUnknownRequest;
+    case v1::Error::INVALID_ARGUMENT: return ErrorCode::kInvalidArgument;
+    case v1::Error::OUT_OF_RANGE: return ErrorCode::kOutOfRange;
+    case v1::Error::FAILED_PRECONDITION: return ErrorCode::kFailedPrecondition;
+    case v1::Error::NOT_FOUND: return ErrorCode::kNotFound;
+    case v1::Error::INTERNAL: return ErrorCode::kInternal;
+    default: return ErrorCode::kUnspecified;
+  }
+}
+
+}  // namespace stereoflow::client::detail
