@@ -1,0 +1,105 @@
+// Writes a pouring scene as the sequence directory of DESIGN.md, with truth, scene.yaml and
+// the planner's control.yaml.
+#include <cstdio>
+#include <fstream>
+
+#include <yaml-cpp/yaml.h>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/sim/pouring_scene.hpp"
+
+namespace stereoflow {
+
+namespace {
+void emit_vec(YAML::Emitter& e, const cv::Vec3d& v) {
+  e << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq;
+}
+}  // namespace
+
+void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene) {
+  const PouringScenario& s = scene.scenario();
+  const PouringLayout& L = scene.layout();
+  YAML::Emitter e;
+  e.SetDoublePrecision(8);
+  e << YAML::BeginMap;
+  e << YAML::Key << "scenario" << YAML::Value << s.name;
+  e << YAML::Key << "seed" << YAML::Value << scene.seed();
+  e << YAML::Key << "material" << YAML::Value << to_string(s.material);
+  e << YAML::Key << "fps" << YAML::Value << scene.fps();
+  e << YAML::Key << "duration_s" << YAML::Value << s.duration_s;
+  e << YAML::Key << "frame_count" << YAML::Value << scene.frame_count();
+  e << YAML::Key << "t0_ns" << YAML::Value << scene.capture_time_ns(Side::kLeft, 0);
+  e << YAML::Key << "right_offset_ns" << YAML::Value << scene.right_offset_ns();
+  e << YAML::Key << "timestamp_jitter_ns" << YAML::Value << 500000;
+  e << YAML::Key << "world_frame" << YAML::Value << "z up, metres, table top at z = 0";
+  e << YAML::Key << "receiver" << YAML::Value << YAML::BeginMap;
+  const cv::Vec3d opening = L.receiver_centre_m + cv::Vec3d(0, 0, L.rim_height_m);
+  e << YAML::Key << "centre" << YAML::Value;
+  emit_vec(e, opening);
+  e << YAML::Key << "base_centre" << YAML::Value;
+  emit_vec(e, L.receiver_centre_m);
+  e << YAML::Key << "radius_m" << YAML::Value << L.receiver_radius_m;
+  e << YAML::Key << "rim_height_m" << YAML::Value << L.rim_height_m;
+  e << YAML::Key << "liquid_level_m" << YAML::Value << L.liquid_level_m;
+  e << YAML::EndMap;
+  e << YAML::Key << "tray" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key
+    << "half_size_m" << YAML::Value << L.tray_half_size_m << YAML::Key << "wall_height_m"
+    << YAML::Value << L.tray_wall_height_m << YAML::EndMap;
+  e << YAML::Key << "avg_z_min" << YAML::Value << L.receiver_centre_m[2] + L.avg_z_min_m;
+  e << YAML::Key << "avg_z_max" << YAML::Value << L.receiver_centre_m[2] + L.avg_z_max_m;
+  e << YAML::Key << "rim_polyline" << YAML::Value << YAML::BeginSeq;
+  for (const auto& p : L.rim_polyline(36)) emit_vec(e, cv::Vec3d(p.x, p.y, p.z));
+  e << YAML::EndSeq;
+  e << YAML::Key << "pour_intervals_s" << YAML::Value << YAML::BeginSeq;
+  for (const auto& iv : s.pour_intervals_s)
+    e << YAML::Flow << YAML::BeginSeq << iv[0] << iv[1] << YAML::EndSeq;
+  e << YAML::EndSeq;
+  e << YAML::Key << "stream_diameter_m" << YAML::Value << s.stream_diameter_m;
+  e << YAML::Key << "exit_speed_mps" << YAML::Value << s.exit_speed_mps;
+  e << YAML::Key << "shake_amplitude_m" << YAML::Value << s.shake_amplitude_m;
+  e << YAML::Key << "shake_hz" << YAML::Value << s.shake_hz;
+  e << YAML::Key << "vibration_px" << YAML::Value << s.vibration_px;
+  e << YAML::Key << "noise_sigma" << YAML::Value << s.noise_sigma;
+  e << YAML::Key << "flicker" << YAML::Value << s.flicker;
+  e << YAML::Key << "source_container" << YAML::Value << YAML::Flow << YAML::BeginMap
+    << YAML::Key << "radius_m" << YAML::Value << 0.035 << YAML::Key << "height_m" << YAML::Value
+    << 0.13 << YAML::Key << "tilt_deg" << YAML::Value << s.tilt_deg << YAML::Key
+    << "pour_azimuth_deg" << YAML::Value << s.pour_azimuth_deg << YAML::EndMap;
+  e << YAML::Key << "spout_start" << YAML::Value;
+  emit_vec(e, scene.spout(0.0));
+  e << YAML::EndMap;
+  std::ofstream f(path);
+  if (!f) throw InputError(path.string(), "cannot open for writing");
+  f << e.c_str() << '\n';
+  if (!f) throw InputError(path.string(), "write failed");
+}
+
+void write_pouring_sequence(const std::filesystem::path& dir, const PouringScenario& s,
+                            uint64_t seed, const PouringWriteOptions& options) {
+  PouringScene scene(s, seed);
+  SequenceWriter writer(dir, scene.calibration(), options.image_ext);
+  std::error_code ec;
+  std::filesystem::create_directories(dir / "truth_points", ec);
+  if (ec) throw InputError((dir / "truth_points").string(), "cannot create: " + ec.message());
+  const int64_t n = scene.frame_count();
+  std::vector<TruthRow> rows;
+  rows.reserve(static_cast<size_t>(n));
+  cv::Mat left, right;
+  std::vector<cv::Point3f> pts;
+  for (int64_t i = 0; i < n; ++i) {
+    scene.render(Side::kLeft, i, left);
+    scene.render(Side::kRight, i, right);
+    writer.add(left, right, scene.capture_time_ns(Side::kLeft, i), scene.capture_time_ns(Side::kRight, i));
+    rows.push_back(scene.truth(i));
+    scene.truth_points(i, pts);
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06lld.csv", static_cast<long long>(i));
+    write_points_csv(dir / "truth_points" / name, pts);
+    if (options.progress) options.progress(i + 1, n);
+  }
+  write_truth(dir / "truth.csv", rows);
+  write_scene_yaml(dir / "scene.yaml", scene);
+  save_control_script(dir / "control.yaml", scene.planner_requests());
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,83 @@
+// stereoflow-sim: writes synthetic pouring sequences (DESIGN.md sequence directory with truth,
+// scene.yaml and control.yaml). See docs/algorithms/synthetic_scenes.md.
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/sim/pouring_scene.hpp"
+
+namespace {
+
+std::string names_line() {
+  std::string s;
+  for (const auto& n : stereoflow::pouring_scenario_names()) s += (s.empty() ? "" : ", ") + n;
+  return s;
+}
+
+void write_one(const std::string& name, uint64_t seed, double seconds, const std::string& out,
+               bool jpg) {
+  using namespace stereoflow;
+  const PouringScenario s = seconds > 0 ? pouring_scenario(name, seconds) : pouring_scenario(name);
+  PouringWriteOptions opt;
+  opt.image_ext = jpg ? "jpg" : "png";
+  opt.progress = [&](int64_t done, int64_t total) {
+    if (done % 10 == 0 || done == total) {
+      std::fprintf(stderr, "\r%s: frame %lld/%lld", name.c_str(), static_cast<long long>(done),
+                   static_cast<long long>(total));
+      if (done == total) std::fprintf(stderr, "\n");
+      std::fflush(stderr);
+    }
+  };
+  write_pouring_sequence(out, s, seed, opt);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "stereoflow-sim: writes a synthetic pouring sequence (raw stereo images, calib.yaml,\n"
+      "frames.csv, truth.csv, truth_points/, scene.yaml, control.yaml) for stereoflow-run and\n"
+      "stereoflow-eval. Scenarios: " + names_line()};
+  std::string scenario = "water_path", out;
+  uint64_t seed = 1;
+  double seconds = 0;
+  bool list = false, all = false, jpg = false;
+  app.add_option("--scenario", scenario, "scenario name (see --list)")->capture_default_str();
+  app.add_option("--seed", seed, "random seed; the same seed writes byte-identical files")
+      ->capture_default_str();
+  app.add_option("--out", out, "output sequence directory (with --all: a directory of them)");
+  app.add_option("--seconds", seconds, "duration in seconds (default: the scenario's own)");
+  app.add_flag("--list", list, "print the scenario names and exit");
+  app.add_flag("--all", all, "write every scenario into OUT/<name>");
+  app.add_flag("--jpg", jpg, "write JPEG images (like MJPEG cameras) instead of PNG");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    if (list) {
+      for (const auto& n : stereoflow::pouring_scenario_names()) {
+        const auto s = stereoflow::pouring_scenario(n);
+        std::printf("%-16s %-7s %5.2f s\n", n.c_str(), stereoflow::to_string(s.material), s.duration_s);
+      }
+      return 0;
+    }
+    if (out.empty()) {
+      std::fprintf(stderr, "stereoflow-sim: --out is required (see --help)\n");
+      return 2;
+    }
+    if (all) {
+      for (const auto& n : stereoflow::pouring_scenario_names())
+        write_one(n, seed, seconds, out + "/" + n, jpg);
+    } else {
+      write_one(scenario, seed, seconds, out, jpg);
+    }
+  } catch (const stereoflow::InputError& e) {
+    std::fprintf(stderr, "stereoflow-sim: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "stereoflow-sim: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,271 @@
+// Tests of the synthetic pouring scenes: determinism, unsynchronized timestamps, agreement of
+// rendering and truth, the no-flow scenario, and the written sequence directory.
+#include "daemon/sim/pouring_scene.hpp"
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+#include <yaml-cpp/yaml.h>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/calibration_io.hpp"
+#include "daemon/io/control_script.hpp"
+#include "daemon/io/sequence.hpp"
+
+namespace stereoflow {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Projects world points into one camera of the calibration with OpenCV (independently of the
+// scene's own projection code).
+std::vector<cv::Point2f> project(const StereoCalibration& c, Side side,
+                                 const std::vector<cv::Point3f>& world) {
+  const cv::Matx44d Tcw = c.T_world_camera.inv();
+  cv::Matx33d R(Tcw(0, 0), Tcw(0, 1), Tcw(0, 2), Tcw(1, 0), Tcw(1, 1), Tcw(1, 2), Tcw(2, 0), Tcw(2, 1),
+                Tcw(2, 2));
+  cv::Vec3d t(Tcw(0, 3), Tcw(1, 3), Tcw(2, 3));
+  if (side == Side::kRight) {
+    t = c.R * t + c.T;
+    R = c.R * R;
+  }
+  cv::Mat rvec;
+  cv::Rodrigues(cv::Mat(R), rvec);
+  std::vector<cv::Point2f> px;
+  cv::projectPoints(world, rvec, cv::Mat(t), cv::Mat(side == Side::kLeft ? c.K1 : c.K2),
+                    side == Side::kLeft ? c.D1 : c.D2, px);
+  return px;
+}
+
+// Fraction of truth points whose projection lies on a pixel the stream changed.
+double fraction_on_stream(PouringScene& scene, Side side, int64_t frame) {
+  std::vector<cv::Point3f> pts;
+  scene.truth_points(frame, pts);
+  if (pts.empty()) return -1;
+  cv::Mat with, without;
+  scene.render(side, frame, with, true);
+  scene.render(side, frame, without, false);
+  const auto px = project(scene.calibration(), side, pts);
+  int hits = 0;
+  for (const auto& p : px) {
+    bool changed = false;
+    const int x0 = static_cast<int>(std::lround(p.x)), y0 = static_cast<int>(std::lround(p.y));
+    for (int dy = -1; dy <= 1 && !changed; ++dy)
+      for (int dx = -1; dx <= 1 && !changed; ++dx) {
+        const int x = x0 + dx, y = y0 + dy;
+        if (x < 0 || y < 0 || x >= with.cols || y >= with.rows) continue;
+        changed = std::abs(int(with.at<uint8_t>(y, x)) - int(without.at<uint8_t>(y, x))) >= 2;
+      }
+    hits += changed;
+  }
+  return static_cast<double>(hits) / static_cast<double>(px.size());
+}
+
+TEST(PouringScene, ScenarioNamesAreValidAndUnknownNamesListThem) {
+  const auto names = pouring_scenario_names();
+  ASSERT_GE(names.size(), 8u);
+  for (const auto& n : names) EXPECT_EQ(pouring_scenario(n).name, n);
+  try {
+    pouring_scenario("lava");
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("water_path"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("lava"), std::string::npos);
+  }
+}
+
+TEST(PouringScene, SameSeedRendersIdenticalImagesAndTruth) {
+  const auto s = pouring_scenario("coke", 1.0);
+  PouringScene a(s, 7), b(s, 7), c(s, 8);
+  cv::Mat ia, ib, ic;
+  for (int64_t f : {5, 40}) {
+    for (Side side : {Side::kLeft, Side::kRight}) {
+      a.render(side, f, ia);
+      b.render(side, f, ib);
+      c.render(side, f, ic);
+      ASSERT_EQ(ia.type(), CV_8UC1);
+      EXPECT_EQ(cv::norm(ia, ib, cv::NORM_INF), 0.0) << "frame " << f;
+      EXPECT_GT(cv::norm(ia, ic, cv::NORM_L1), 0.0) << "another seed must differ";
+      EXPECT_EQ(a.capture_time_ns(side, f), b.capture_time_ns(side, f));
+    }
+    const TruthRow ta = a.truth(f), tb = b.truth(f);
+    EXPECT_EQ(ta.flow, tb.flow);
+    EXPECT_EQ(ta.n_visible, tb.n_visible);
+    EXPECT_EQ(ta.avg, tb.avg);
+  }
+  // Rendering out of order gives the same image (no hidden per-frame state).
+  a.render(Side::kLeft, 40, ia);
+  b.render(Side::kLeft, 3, ib);
+  b.render(Side::kLeft, 40, ib);
+  EXPECT_EQ(cv::norm(ia, ib, cv::NORM_INF), 0.0);
+}
+
+TEST(PouringScene, TimestampsAreUnsynchronizedAndMonotonic) {
+  PouringScene scene(pouring_scenario("water_path", 2.0), 3);
+  const double period = 1e9 / scene.fps();
+  EXPECT_GT(scene.right_offset_ns(), 0);
+  EXPECT_LT(scene.right_offset_ns(), static_cast<int64_t>(period));
+  double sum_offset = 0, sum_sq_jitter = 0;
+  const int n = 300;
+  for (int i = 0; i < n; ++i) {
+    const int64_t l = scene.capture_time_ns(Side::kLeft, i), r = scene.capture_time_ns(Side::kRight, i);
+    if (i > 0) {
+      EXPECT_GT(l, scene.capture_time_ns(Side::kLeft, i - 1));
+      EXPECT_GT(r, scene.capture_time_ns(Side::kRight, i - 1));
+    }
+    sum_offset += static_cast<double>(r - l);
+    const double jl = static_cast<double>(l - scene.capture_time_ns(Side::kLeft, 0)) - i * period;
+    sum_sq_jitter += jl * jl;
+  }
+  const double mean_offset = sum_offset / n;
+  EXPECT_NEAR(mean_offset, static_cast<double>(scene.right_offset_ns()), 0.2e6);
+  const double rms = std::sqrt(sum_sq_jitter / n);
+  EXPECT_GT(rms, 0.1e6) << "timestamps must jitter";
+  EXPECT_LT(rms, 1.5e6);
+}
+
+TEST(PouringScene, TruthPointsProjectOntoRenderedStream) {
+  for (const char* name : {"water_path", "coke", "dish", "jelly"}) {
+    PouringScene scene(pouring_scenario(name), 11);
+    int checked = 0;
+    for (int64_t f : {60, 90, 150}) {
+      const TruthRow row = scene.truth(f);
+      if (!row.flow) continue;
+      for (Side side : {Side::kLeft, Side::kRight}) {
+        // Truth is at the left frame's time; the right camera renders at its own time, so
+        // only the left image must agree point by point.
+        if (side == Side::kRight) continue;
+        const double frac = fraction_on_stream(scene, side, f);
+        EXPECT_GT(frac, 0.9) << name << " frame " << f;
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 0) << name << ": no frame with flow";
+  }
+}
+
+TEST(PouringScene, TruthAverageLiesOnTheStreamAboveTheCup) {
+  PouringScene scene(pouring_scenario("water_path"), 2);
+  const auto& L = scene.layout();
+  int with_flow = 0;
+  for (int64_t f = 0; f < scene.frame_count(); f += 7) {
+    const TruthRow r = scene.truth(f);
+    if (!r.flow) continue;
+    ++with_flow;
+    EXPECT_GE(r.avg[2], L.avg_z_min_m - 1e-9);
+    EXPECT_LE(r.avg[2], L.avg_z_max_m + 1e-9);
+    // The paper's path keeps the stream within ~r + margin of the cup centre.
+    EXPECT_LT(std::hypot(r.avg[0], r.avg[1]), 0.06) << "frame " << f;
+    EXPECT_GT(r.n_visible, 20);
+  }
+  EXPECT_GT(with_flow, 40);
+}
+
+TEST(PouringScene, NoFlowScenarioHasNoFlowAnywhere) {
+  PouringScene scene(pouring_scenario("no_flow_moving"), 5);
+  std::vector<cv::Point3f> pts;
+  for (int64_t f = 0; f < scene.frame_count(); ++f) {
+    EXPECT_FALSE(scene.truth(f).flow) << "frame " << f;
+    scene.truth_points(f, pts);
+    EXPECT_TRUE(pts.empty());
+  }
+  // ...but the container does move between frames.
+  cv::Mat a, b;
+  scene.render(Side::kLeft, 30, a);
+  scene.render(Side::kLeft, 60, b);
+  cv::Mat diff;
+  cv::absdiff(a, b, diff);
+  EXPECT_GT(cv::countNonZero(diff > 40), 200);
+}
+
+TEST(PouringScene, PausesStartAndStopTheFlow) {
+  const auto s = pouring_scenario("pauses");
+  PouringScene scene(s, 1);
+  ASSERT_GE(s.pour_intervals_s.size(), 2u);
+  auto flow_at = [&](double t) {
+    const int64_t f = static_cast<int64_t>(std::lround(t * scene.fps()));
+    return scene.truth(f).flow;
+  };
+  for (const auto& iv : s.pour_intervals_s) EXPECT_TRUE(flow_at(0.5 * (iv[0] + iv[1])));
+  for (size_t i = 0; i + 1 < s.pour_intervals_s.size(); ++i) {
+    // The tail has fallen ~0.25 s after the pour stops.
+    const double gap_mid = 0.5 * (s.pour_intervals_s[i][1] + s.pour_intervals_s[i + 1][0]);
+    if (s.pour_intervals_s[i + 1][0] - s.pour_intervals_s[i][1] > 0.5) {
+      EXPECT_FALSE(flow_at(gap_mid));
+    }
+  }
+}
+
+TEST(PouringScene, PlannerRequestsFollowTheOpening) {
+  PouringScene scene(pouring_scenario("water_path", 2.0), 1);
+  const auto req = scene.planner_requests();
+  ASSERT_GT(req.size(), 10u);
+  EXPECT_EQ(req.front().kind, ControlEntry::Kind::kSetCameraPose);
+  for (size_t i = 1; i < req.size(); ++i) {
+    EXPECT_GE(req[i].t_ns, req[i - 1].t_ns);
+    ASSERT_EQ(req[i].kind, ControlEntry::Kind::kSetRoi);
+    ASSERT_EQ(req[i].roi.cones.size(), 2u);
+    const RoiCone& up = req[i].roi.cones[0];
+    const RoiCone& along = req[i].roi.cones[1];
+    EXPECT_EQ(up.apply, RoiApply::kImage);
+    EXPECT_EQ(along.apply, RoiApply::kPoints);
+    EXPECT_DOUBLE_EQ(up.half_angle_deg, 15);
+    EXPECT_DOUBLE_EQ(along.half_angle_deg, 30);
+    EXPECT_LT(along.axis[2], -0.8);
+    EXPECT_EQ(roi_validate(req[i].roi), "");
+  }
+  // The truth stream is inside both cones while pouring steadily.
+  const int64_t f = 40;
+  const TruthRow row = scene.truth(f);
+  ASSERT_TRUE(row.flow);
+  const ControlEntry* active = nullptr;
+  for (const auto& r : req)
+    if (r.kind == ControlEntry::Kind::kSetRoi && r.t_ns <= row.t_ns) active = &r;
+  ASSERT_NE(active, nullptr);
+  EXPECT_TRUE(roi_contains(active->roi, row.avg));
+}
+
+TEST(PouringScene, WrittenSequenceIsReadable) {
+  const fs::path dir = fs::temp_directory_path() / ("stereoflow_sim_test_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const auto s = pouring_scenario("water_path", 0.4);
+  write_pouring_sequence(dir, s, 9);
+  PouringScene scene(s, 9);
+  const Sequence seq = open_sequence(dir);
+  ASSERT_EQ(static_cast<int64_t>(seq.frames.size()), scene.frame_count());
+  EXPECT_EQ(seq.calib.image_size, cv::Size(640, 480));
+  EXPECT_NEAR(seq.calib.baseline_m(), 0.0958, 0.001);
+  EXPECT_LT(cv::norm(seq.calib.T_world_camera - scene.calibration().T_world_camera), 1e-9);
+  for (size_t i = 0; i < seq.frames.size(); ++i) {
+    EXPECT_EQ(seq.frames[i].t_left_ns, scene.capture_time_ns(Side::kLeft, static_cast<int64_t>(i)));
+    EXPECT_EQ(seq.frames[i].t_right_ns, scene.capture_time_ns(Side::kRight, static_cast<int64_t>(i)));
+  }
+  cv::Mat img, ref;
+  read_gray(dir / seq.frames[10].left, img, seq.calib.image_size);
+  scene.render(Side::kLeft, 10, ref);
+  EXPECT_EQ(cv::norm(img, ref, cv::NORM_INF), 0.0);
+  const auto truth = read_truth(dir / "truth.csv");
+  ASSERT_EQ(truth.size(), seq.frames.size());
+  for (size_t i = 0; i < truth.size(); ++i) {
+    EXPECT_EQ(truth[i].t_ns, seq.frames[i].t_left_ns);
+    const auto pts = read_points_csv(dir / "truth_points" / cv::format("%06d.csv", static_cast<int>(i)));
+    EXPECT_EQ(truth[i].flow, pts.size() >= 3u) << i;
+  }
+  const auto control = load_control_script(dir / "control.yaml");
+  EXPECT_EQ(control.size(), scene.planner_requests().size());
+  const YAML::Node y = YAML::LoadFile((dir / "scene.yaml").string());
+  EXPECT_EQ(y["scenario"].as<std::string>(), "water_path");
+  EXPECT_EQ(y["seed"].as<uint64_t>(), 9u);
+  EXPECT_DOUBLE_EQ(y["receiver"]["radius_m"].as<double>(), 0.05);
+  EXPECT_EQ(y["rim_polyline"].size(), 36u);
+  EXPECT_LT(y["avg_z_min"].as<double>(), y["avg_z_max"].as<double>());
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace stereoflow
