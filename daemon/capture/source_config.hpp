@@ -55,7 +55,7 @@ struct SourceConfig {
   ReplayTimestamps replay_timestamps = ReplayTimestamps::kRecorded;
 
   // --- synthetic ----------------------------------------------------------------------
-  std::string scenario = "steady";  ///< pouring scene scenario name (daemon/sim/pouring_scene.hpp)
+  std::string scenario = "water_path";  ///< pouring_scenario() name (daemon/sim/pouring_scene.hpp)
   uint64_t seed = 1;                ///< scene seed; both sides use the same value
 };
 

@@ -1,11 +1,12 @@
 #include "daemon/capture/v4l2_device.hpp"
 
+#include "daemon/capture/start_clock.hpp"
+
 #include <fcntl.h>
 #include <poll.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -66,17 +67,8 @@ class LinuxV4l2Device final : public V4l2Device {
 
   void munmap(void* address, size_t length) override { ::munmap(address, length); }
 
-  int64_t now_ns() override {
-    timespec ts{};
-    ::clock_gettime(CLOCK_MONOTONIC, &ts);
-    return int64_t{ts.tv_sec} * 1'000'000'000 + ts.tv_nsec;
-  }
-
-  void sleep_until(int64_t t_ns) override {
-    timespec ts{static_cast<time_t>(t_ns / 1'000'000'000), static_cast<long>(t_ns % 1'000'000'000)};
-    while (::clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
-    }
-  }
+  int64_t now_ns() override { return monotonic_now_ns(); }
+  void sleep_until(int64_t t_ns) override { sleep_until_monotonic_ns(t_ns); }
 
  private:
   int fd_ = -1;
