@@ -3,8 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-
-#include <opencv2/imgproc.hpp>
+#include <cstring>
 
 #include "daemon/core/input_error.hpp"
 
@@ -15,7 +14,6 @@ namespace {
 constexpr int kMaxSegments = 64;
 // A face has at most kMaxSegments vertices and each of the five clip planes adds at most one.
 constexpr int kMaxPolygon = kMaxSegments + 8;
-constexpr int kSubpixelBits = 4;  // fillConvexPoly fixed-point shift
 
 using Polygon = std::array<cv::Vec3d, kMaxPolygon>;
 
@@ -33,6 +31,11 @@ int clip(const Polygon& in, int n, const cv::Vec4d& plane, Polygon& out) {
   return m;
 }
 
+// Mat::setTo wraps the scalar in a heap-allocated Mat; a mask is plain bytes.
+void fill_all(cv::Mat& mask, uint8_t value) {
+  for (int r = 0; r < mask.rows; ++r) std::memset(mask.ptr<uint8_t>(r), value, mask.cols);
+}
+
 }  // namespace
 
 // One rectified camera: world -> camera frame, intrinsics and the clipping planes.
@@ -45,6 +48,45 @@ struct RoiMaskRenderer::View {
   cv::Vec3d to_camera(const cv::Vec3d& X) const { return A * X + a; }
 };
 
+// Sets every pixel that a convex polygon (image coordinates, pixel centres at integers) touches:
+// row r covers y in [r - 0.5, r + 0.5], and within it the polygon's horizontal extent is taken
+// over the whole strip, so adjacent faces never leave a gap between them and the mask errs on
+// the side of inside by at most one pixel. Each edge visits only the rows it spans.
+// (cv::fillConvexPoly would copy the vertices into a std::vector on every call.)
+void RoiMaskRenderer::fill_convex(cv::Mat& mask, const cv::Point2d* p, int n, uint8_t value) {
+  double y_lo = p[0].y, y_hi = p[0].y;
+  for (int i = 1; i < n; ++i) {
+    y_lo = std::min(y_lo, p[i].y);
+    y_hi = std::max(y_hi, p[i].y);
+  }
+  const int r0 = std::max(0, static_cast<int>(std::ceil(y_lo - 0.5)));
+  const int r1 = std::min(mask.rows - 1, static_cast<int>(std::floor(y_hi + 0.5)));
+  if (r0 > r1) return;
+  std::fill(row_lo_.begin() + r0, row_lo_.begin() + r1 + 1, INFINITY);
+  std::fill(row_hi_.begin() + r0, row_hi_.begin() + r1 + 1, -INFINITY);
+  for (int i = 0; i < n; ++i) {
+    cv::Point2d a = p[i], b = p[(i + 1) % n];
+    if (a.y > b.y) std::swap(a, b);
+    const double dy = b.y - a.y;
+    const int ra = std::max(r0, static_cast<int>(std::ceil(a.y - 0.5)));
+    const int rb = std::min(r1, static_cast<int>(std::floor(b.y + 0.5)));
+    for (int r = ra; r <= rb; ++r) {
+      // The part of the edge inside the strip: its end points bound the extent there.
+      const double ya = std::max(a.y, r - 0.5), yb = std::min(b.y, r + 0.5);
+      const double xa = dy > 0 ? a.x + (b.x - a.x) * (ya - a.y) / dy : a.x;
+      const double xb = dy > 0 ? a.x + (b.x - a.x) * (yb - a.y) / dy : b.x;
+      row_lo_[r] = std::min({row_lo_[r], xa, xb});
+      row_hi_[r] = std::max({row_hi_[r], xa, xb});
+    }
+  }
+  for (int r = r0; r <= r1; ++r) {
+    if (!(row_lo_[r] <= row_hi_[r])) continue;
+    const int c0 = std::max(0, static_cast<int>(std::ceil(row_lo_[r] - 0.5)));
+    const int c1 = std::min(mask.cols - 1, static_cast<int>(std::floor(row_hi_[r] + 0.5)));
+    if (c0 <= c1) std::memset(mask.ptr<uint8_t>(r) + c0, value, static_cast<size_t>(c1 - c0 + 1));
+  }
+}
+
 RoiMaskRenderer::RoiMaskRenderer(const Rectifier& rect) : RoiMaskRenderer(rect, Params{}) {}
 
 RoiMaskRenderer::RoiMaskRenderer(const Rectifier& rect, const Params& p)
@@ -52,10 +94,12 @@ RoiMaskRenderer::RoiMaskRenderer(const Rectifier& rect, const Params& p)
   params_.cone_segments = std::clamp(params_.cone_segments, 8, kMaxSegments);
   if (!(params_.near_m > 0)) params_.near_m = 1e-3;
   params_.margin_px = std::max(0, params_.margin_px);
+  row_lo_.assign(rect.size().height, 0.0);
+  row_hi_.assign(rect.size().height, 0.0);
 }
 
 void RoiMaskRenderer::draw_face(const cv::Vec3d* verts, int n, const cv::Vec3d& interior,
-                                const View& view, cv::Mat& mask, uint8_t value) const {
+                                const View& view, cv::Mat& mask, uint8_t value) {
   Polygon poly, tmp;
   for (int i = 0; i < n; ++i) poly[i] = view.to_camera(verts[i]);
   // Outward normal of the planar face; only faces turned away from the camera are drawn, since
@@ -68,18 +112,16 @@ void RoiMaskRenderer::draw_face(const cv::Vec3d* verts, int n, const cv::Vec3d& 
     if (n < 3) return;
     std::copy(tmp.begin(), tmp.begin() + n, poly.begin());
   }
-  std::array<cv::Point, kMaxPolygon> px;
-  constexpr double kScale = 1 << kSubpixelBits;
+  std::array<cv::Point2d, kMaxPolygon> px;
   for (int i = 0; i < n; ++i) {
     const double iz = 1.0 / poly[i][2];
-    px[i] = cv::Point(static_cast<int>(std::lround((view.fx * poly[i][0] * iz + view.cx) * kScale)),
-                      static_cast<int>(std::lround((view.fy * poly[i][1] * iz + view.cy) * kScale)));
+    px[i] = {view.fx * poly[i][0] * iz + view.cx, view.fy * poly[i][1] * iz + view.cy};
   }
-  cv::fillConvexPoly(mask, px.data(), n, cv::Scalar(value), cv::LINE_8, kSubpixelBits);
+  fill_convex(mask, px.data(), n, value);
 }
 
 void RoiMaskRenderer::draw_cone(const RoiCone& c, const View& view, cv::Mat& mask,
-                                uint8_t value) const {
+                                uint8_t value) {
   const double norm = cv::norm(c.axis);
   if (!(norm > 0) || !(c.half_angle_deg > 0 && c.half_angle_deg < 90) || !(c.length_m > 0)) return;
   const cv::Vec3d axis = c.axis * (1.0 / norm);
@@ -105,7 +147,7 @@ void RoiMaskRenderer::draw_cone(const RoiCone& c, const View& view, cv::Mat& mas
 }
 
 void RoiMaskRenderer::draw_box(const RoiBox& b, const View& view, cv::Mat& mask,
-                               uint8_t value) const {
+                               uint8_t value) {
   if (!(b.min[0] <= b.max[0] && b.min[1] <= b.max[1] && b.min[2] <= b.max[2])) return;
   auto corner = [&](int i) {
     return cv::Vec3d(i & 1 ? b.max[0] : b.min[0], i & 2 ? b.max[1] : b.min[1],
@@ -122,7 +164,7 @@ void RoiMaskRenderer::draw_box(const RoiBox& b, const View& view, cv::Mat& mask,
 }
 
 void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
-                             cv::Mat& mask_left, cv::Mat& mask_right) const {
+                             cv::Mat& mask_left, cv::Mat& mask_right) {
   const cv::Size size = rect_.size();
   mask_left.create(size, CV_8UC1);
   mask_right.create(size, CV_8UC1);
@@ -132,8 +174,8 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
   for (const RoiBox& b : roi.boxes) any_volume |= roi_acts_on(b.apply, kStage);
   for (const RoiBox& e : roi.exclusions) any_exclusion |= roi_acts_on(e.apply, kStage);
   if (!any_volume && !any_exclusion) {
-    mask_left.setTo(255);
-    mask_right.setTo(255);
+    fill_all(mask_left, 255);
+    fill_all(mask_right, 255);
     return;
   }
   const double det = cv::determinant(T_world_camera);
@@ -167,7 +209,7 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
                    cv::Vec4d(0, view.fy, view.cy + m, 0),   // v >= -m
                    cv::Vec4d(0, -view.fy, h - view.cy, 0)};  // v <= H - 1 + m
     cv::Mat& mask = *masks[i];
-    mask.setTo(base);
+    fill_all(mask, base);
     for (const RoiCone& c : roi.cones)
       if (roi_acts_on(c.apply, kStage)) draw_cone(c, view, mask, 255);
     for (const RoiBox& b : roi.boxes)

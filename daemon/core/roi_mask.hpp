@@ -1,6 +1,8 @@
 // Image-plane ROI (paper II.D (1)): the ROI volumes projected into the rectified images.
 #pragma once
 
+#include <vector>
+
 #include <opencv2/core.hpp>
 
 #include "daemon/core/rectification.hpp"
@@ -35,18 +37,21 @@ class RoiMaskRenderer {
   /// and boxes that act on the image (apply kBoth or kImage) minus the exclusions that do; no
   /// such cone or box means everything minus those exclusions (so an ROI of point-only volumes
   /// gives all-255 masks). Throws InputError for a singular T_world_camera.
+  /// Not reentrant (it reuses a row workspace): one renderer per thread.
   void render(const Roi& roi, const cv::Matx44d& T_world_camera, cv::Mat& mask_left,
-              cv::Mat& mask_right) const;
+              cv::Mat& mask_right);
 
  private:
   struct View;
-  void draw_cone(const RoiCone& c, const View& view, cv::Mat& mask, uint8_t value) const;
-  void draw_box(const RoiBox& b, const View& view, cv::Mat& mask, uint8_t value) const;
+  void draw_cone(const RoiCone& c, const View& view, cv::Mat& mask, uint8_t value);
+  void draw_box(const RoiBox& b, const View& view, cv::Mat& mask, uint8_t value);
   void draw_face(const cv::Vec3d* verts, int n, const cv::Vec3d& interior, const View& view,
-                 cv::Mat& mask, uint8_t value) const;
+                 cv::Mat& mask, uint8_t value);
+  void fill_convex(cv::Mat& mask, const cv::Point2d* p, int n, uint8_t value);
 
   const Rectifier& rect_;
   Params params_;
+  std::vector<double> row_lo_, row_hi_;  // per-row extent of the polygon being filled
 };
 
 }  // namespace stereoflow
