@@ -52,6 +52,9 @@ class CameraFlowStage {
   /// The rectified frame of the last `process` (for snapshots and recordings).
   const cv::Mat& rectified() const { return rectified_; }
   void set_params(const FlowMask::Params& p) { mask_.set_params(p); }
+  /// Tells the flow detector which image direction is "down" (world -z) for this camera at
+  /// pose T_world_camera: liquid falls, rigid distractors need not.
+  void set_camera_pose(const cv::Matx44d& T_world_camera);
   /// Forget the temporal history (after a camera reconnect or a replay loop).
   void reset() { mask_.reset(); }
   Side side() const { return side_; }
@@ -130,6 +133,7 @@ class PouringPipeline {
   }
 
   void set_roi(const Roi& roi) { stereo_.set_roi(roi); }
+  /// A time-stamped camera pose; frames use the pose interpolated at their capture time.
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
   StereoFlowStage& stereo() { return stereo_; }
   CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }

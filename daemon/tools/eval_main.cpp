@@ -55,8 +55,10 @@ int main(int argc, char** argv) {
       const auto scene = std::filesystem::path(seq) / "scene.yaml";
       if (std::filesystem::exists(scene)) {
         const YAML::Node n = YAML::LoadFile(scene.string());
-        if (n["receiver_centre"] && n["receiver_centre"].size() == 3)
-          for (int i = 0; i < 3; ++i) po.reference[i] = n["receiver_centre"][i].as<double>();
+        // The paper plots positions relative to the centre of the receiver's opening.
+        const YAML::Node c = n["receiver"] ? n["receiver"]["centre"] : YAML::Node();
+        if (c && c.IsSequence() && c.size() == 3)
+          for (int i = 0; i < 3; ++i) po.reference[i] = c[i].as<double>();
       }
       if (!cv::imwrite(plot, render_trajectory_plot(measured, truth, po)))
         throw InputError(plot, "cannot write PNG");

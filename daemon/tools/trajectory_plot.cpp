@@ -67,18 +67,18 @@ cv::Mat render_trajectory_plot(const std::vector<TrajectorySample>& measured,
   }
   if (!(range > 0)) range = 10;
   range = std::ceil(range * 1.15 / 5.0) * 5.0;
-  const int left = 80, right = 20, top = 50, gap = 50, bottom = 50;
+  const int left = 80, right = 20, top = 75, gap = 60, bottom = 50;
   const int ph = (opt.size.height - top - gap - bottom) / 2;
   const int pw = opt.size.width - left - right;
   cv::putText(img, opt.title, {left, 30}, cv::FONT_HERSHEY_SIMPLEX, 0.7, kAxis, 2, cv::LINE_AA);
   // Legend.
   int lx = opt.size.width - right - 330;
-  cv::line(img, {lx, 25}, {lx + 30, 25}, kMeasured, 2, cv::LINE_AA);
-  cv::putText(img, "measured", {lx + 36, 30}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
+  cv::line(img, {lx, 50}, {lx + 30, 50}, kMeasured, 2, cv::LINE_AA);
+  cv::putText(img, "measured", {lx + 36, 55}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
   if (!truth.empty()) {
     lx += 140;
-    cv::line(img, {lx, 25}, {lx + 30, 25}, kTruth, 4, cv::LINE_AA);
-    cv::putText(img, "ground truth", {lx + 36, 30}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
+    cv::line(img, {lx, 50}, {lx + 30, 50}, kTruth, 4, cv::LINE_AA);
+    cv::putText(img, "ground truth", {lx + 36, 55}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
   }
   const char* names[2] = {"x [mm]", "y [mm]"};
   const double tstep = nice_step(t1 - t0), vstep = nice_step(2 * range);
@@ -98,7 +98,7 @@ cv::Mat render_trajectory_plot(const std::vector<TrajectorySample>& measured,
       cv::putText(img, buf, {x - 10, box.y + box.height + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, kAxis, 1, cv::LINE_AA);
     }
     cv::rectangle(img, box, kAxis, 1);
-    cv::putText(img, names[a], {8, box.y + 15}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
+    cv::putText(img, names[a], {box.x, box.y - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, kAxis, 1, cv::LINE_AA);
     draw_series(img, box, truth, a, opt.reference, t0, t1, -range, range, kTruth, 4);
     draw_series(img, box, measured, a, opt.reference, t0, t1, -range, range, kMeasured, 2);
   }

@@ -1,0 +1,150 @@
+#include "daemon/core/pouring_pipeline.hpp"
+
+namespace stereoflow {
+
+PouringParams PouringParams::paper() {
+  PouringParams p;
+  p.mask = FlowMask::paper_preset();
+  p.stereo.sum_block_rows = false;
+  p.stereo.subpixel = false;
+  p.stereo.correlation = FlowStereo::Correlation::kBinary;
+  p.stereo.tie_break = FlowStereo::TieBreak::kFirst;
+  p.stereo.positions_from_recent = false;
+  p.stereo.points_all_block_rows = false;
+  return p;
+}
+
+CameraFlowStage::CameraFlowStage(std::shared_ptr<const Rectifier> rectifier, Side side,
+                                 const FlowMask::Params& p)
+    : rect_(std::move(rectifier)), side_(side), mask_(rect_->size(), p) {
+  set_camera_pose(rect_->calibration().T_world_camera);
+}
+
+void CameraFlowStage::set_camera_pose(const cv::Matx44d& T_world_camera) {
+  // World -z in this camera's rectified frame; its (x, y) is the image direction of falling
+  // near the principal point (perspective bends it elsewhere, which the cue tolerates).
+  cv::Matx33d R_wc;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R_wc(r, c) = T_world_camera(r, c);
+  const cv::Matx33d R_rect_cam = side_ == Side::kLeft ? rect_->R1() : rect_->R2() * rect_->calibration().R;
+  const cv::Vec3d down = R_rect_cam * (R_wc.t() * cv::Vec3d(0, 0, -1));
+  mask_.set_gravity_direction_px(cv::Vec2f(static_cast<float>(down[0]), static_cast<float>(down[1])));
+}
+
+void CameraFlowStage::process(const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence,
+                              FlowImage& out) {
+  rect_->rectify(side_, raw_gray, rectified_);
+  mask_.process(rectified_, t_ns, sequence, out);
+}
+
+namespace {
+
+bool acts_on_image(RoiApply a) { return a == RoiApply::kBoth || a == RoiApply::kImage; }
+
+}  // namespace
+
+StereoFlowStage::StereoFlowStage(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p)
+    : rect_(std::move(rectifier)),
+      stereo_(*rect_, p.stereo),
+      triangulator_(*rect_),
+      roi_renderer_(*rect_),
+      summarizer_(p.summary) {}
+
+void StereoFlowStage::set_roi(const Roi& roi) {
+  roi_ = roi;
+  // The image-plane mask is only worth rendering when some volume acts on the image planes.
+  image_roi_active_ = false;
+  for (const auto& c : roi_.cones) image_roi_active_ |= acts_on_image(c.apply);
+  for (const auto& b : roi_.boxes) image_roi_active_ |= acts_on_image(b.apply);
+  for (const auto& b : roi_.exclusions) image_roi_active_ |= acts_on_image(b.apply);
+}
+
+void StereoFlowStage::set_params(const PouringParams& p) {
+  stereo_.set_params(p.stereo);
+  summarizer_ = FlowSummarizer(p.summary);
+}
+
+void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
+                              const cv::Matx44d& T_world_camera, PouringResult& out) {
+  out.t_left_ns = left.t_ns;
+  out.t_right_ns = right.t_ns;
+  out.left_sequence = left.sequence;
+  out.right_sequence = right.sequence;
+  out.paired = true;
+  out.roi_version = roi_.version;
+  out.T_world_camera = T_world_camera;
+  // One pose for both images: the rig is rigid and the right frame is at most a fraction of a
+  // frame away, so the pose at the left capture time stands for the pair.
+  if (image_roi_active_) {
+    roi_renderer_.render(roi_, T_world_camera, roi_mask_[0], roi_mask_[1]);
+    stereo_.process(left, right, roi_mask_[0], roi_mask_[1], out.matches);
+  } else {
+    roi_mask_[0].release();
+    roi_mask_[1].release();
+    stereo_.process(left, right, empty_, empty_, out.matches);
+  }
+  triangulator_.process(out.matches, T_world_camera, out.points);
+  roi_filter_points(roi_, out.points);
+  summarizer_.process(out.points, out.matches, *rect_, out.summary);
+}
+
+void StereoFlowStage::process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera,
+                                       PouringResult& out) {
+  out.t_left_ns = left.t_ns;
+  out.t_right_ns = 0;
+  out.left_sequence = left.sequence;
+  out.right_sequence = -1;
+  out.paired = false;
+  out.roi_version = roi_.version;
+  out.T_world_camera = T_world_camera;
+  out.matches.clear();
+  out.points.clear();
+  summarizer_.process(out.points, out.matches, *rect_, out.summary);
+}
+
+PouringPipeline::PouringPipeline(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p)
+    : rect_(std::move(rectifier)),
+      params_(p),
+      cameras_{CameraFlowStage(rect_, Side::kLeft, p.mask), CameraFlowStage(rect_, Side::kRight, p.mask)},
+      stereo_(rect_, p),
+      pairer_(p.pairing),
+      poses_(rect_->calibration().T_world_camera) {}
+
+void PouringPipeline::set_camera_pose(int64_t t_ns, const cv::Matx44d& T) {
+  poses_.add(t_ns, T);
+  for (auto& c : cameras_) c.set_camera_pose(T);
+}
+
+const FlowImage& PouringPipeline::latest_flow(Side s) const {
+  const int i = static_cast<int>(s);
+  return ring_[i][(count_[i] + kRing - 1) % kRing];
+}
+
+void PouringPipeline::push_frame(Side side, const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence) {
+  const int i = static_cast<int>(side);
+  const int slot = static_cast<int>(count_[i] % kRing);
+  cameras_[i].process(raw_gray, t_ns, sequence, ring_[i][slot]);
+  ++count_[i];
+  if (side == Side::kLeft)
+    pairer_.push_left({t_ns, slot});
+  else
+    pairer_.push_right({t_ns, slot});
+}
+
+bool PouringPipeline::next_result() {
+  StereoPairer::Pair pair;
+  if (!pairer_.pop(pair)) return false;
+  const FlowImage& left = ring_[0][pair.left.handle];
+  const cv::Matx44d T = poses_.at(pair.left.t_ns);
+  // A ring slot is overwritten after kRing frames; a pair that would read a reused slot (only
+  // when one camera stalls for that long) is reported unpaired rather than matched wrongly.
+  const bool right_valid = pair.paired() && ring_[1][pair.right.handle].t_ns == pair.right.t_ns;
+  if (right_valid)
+    stereo_.process(left, ring_[1][pair.right.handle], T, result_);
+  else
+    stereo_.process_unpaired(left, T, result_);
+  ++pairs_;
+  return true;
+}
+
+}  // namespace stereoflow

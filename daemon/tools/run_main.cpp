@@ -1,0 +1,53 @@
+// stereoflow-run SEQ --out OUT: the daemon's pouring pipeline over a recorded or synthetic
+// sequence, every pair processed, control requests applied at their times.
+#include <cstdio>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/tools/runner.hpp"
+
+using namespace stereoflow;
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "Runs stereoflow's pouring pipeline offline over a sequence directory (calib.yaml, "
+      "frames.csv, left/, right/) exactly as the daemon runs it live: each camera's flow detector "
+      "sees its own frames in capture order, frames are paired by capture time, and the planner's "
+      "requests in SEQ/control.yaml (ROI, camera pose) are applied from the first frame at or "
+      "after their time. Writes OUT/results.csv (one row per left frame) and, with --points, "
+      "OUT/points/NNNNNN.csv (world-frame flow points).",
+      "stereoflow-run"};
+  RunOptions opt;
+  std::string seq, out, config, control;
+  bool quiet = false;
+  app.add_option("SEQ", seq, "sequence directory")->required();
+  app.add_option("--out,-o", out, "results directory (created)")->required();
+  app.add_option("--config,-c", config, "YAML config (the daemon's; see docs/configuration.md)");
+  app.add_option("--control", control, "control script to apply instead of SEQ/control.yaml");
+  app.add_flag("--no-control", opt.no_control, "ignore SEQ/control.yaml");
+  app.add_flag("--points", opt.write_points, "write OUT/points/NNNNNN.csv per frame");
+  app.add_flag("--quiet,-q", quiet, "no progress on stderr");
+  CLI11_PARSE(app, argc, argv);
+  opt.sequence = seq;
+  opt.out = out;
+  opt.config = config;
+  opt.control = control;
+  if (!quiet)
+    opt.progress = [](size_t done, size_t total) {
+      std::fprintf(stderr, "\rstereoflow-run: %zu/%zu frames", done, total);
+      if (done == total) std::fputc('\n', stderr);
+    };
+  try {
+    const RunStats s = run_sequence(opt);
+    std::printf("frames %zu left, %zu right; %zu results (%zu paired, %zu with flow); "
+                "%zu control entries; %.1f s (%.0f pairs/s incl. image decoding)\n",
+                s.left_frames, s.right_frames, s.results, s.paired, s.with_flow, s.control_entries,
+                s.seconds, s.seconds > 0 ? s.results / s.seconds : 0.0);
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "\nstereoflow-run: %s\n", e.what());
+    return 2;
+  }
+  return 0;
+}

@@ -1,0 +1,116 @@
+#include "daemon/tools/runner.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/core/pouring_pipeline.hpp"
+#include "daemon/io/control_script.hpp"
+#include "daemon/io/sequence.hpp"
+#include "daemon/tools/results_io.hpp"
+
+namespace stereoflow {
+namespace fs = std::filesystem;
+
+RunStats run_sequence(const RunOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const Sequence seq = open_sequence(opt.sequence);
+  const PipelineConfig cfg = opt.config.empty() ? PipelineConfig{} : load_pipeline_config(opt.config);
+  std::vector<ControlEntry> control;
+  const fs::path control_path = !opt.control.empty() ? opt.control : opt.sequence / "control.yaml";
+  if (!opt.no_control && (!opt.control.empty() || fs::exists(control_path)))
+    control = load_control_script(control_path);
+
+  std::error_code ec;
+  fs::create_directories(opt.out, ec);
+  if (ec) throw InputError(opt.out.string(), "cannot create directory: " + ec.message());
+  if (opt.write_points) {
+    fs::create_directories(opt.out / "points", ec);
+    if (ec) throw InputError((opt.out / "points").string(), "cannot create directory: " + ec.message());
+  }
+
+  auto rect = std::make_shared<const Rectifier>(seq.calib, cfg.pouring.rectify);
+  PouringPipeline pipeline(rect, cfg.pouring);
+  uint64_t roi_version = 0;
+  if (!cfg.roi.empty()) {
+    Roi r = cfg.roi;
+    r.version = ++roi_version;
+    pipeline.set_roi(r);
+  }
+  ControlScriptPlayer player(control);
+  const auto apply = [&](const ControlEntry& e) {
+    switch (e.kind) {
+      case ControlEntry::Kind::kSetRoi: {
+        Roi r = e.roi;
+        r.version = ++roi_version;
+        pipeline.set_roi(r);
+        break;
+      }
+      case ControlEntry::Kind::kClearRoi: {
+        // Clearing returns to the configured static ROI, as the daemon does.
+        Roi r = cfg.roi;
+        r.version = ++roi_version;
+        pipeline.set_roi(r);
+        break;
+      }
+      case ControlEntry::Kind::kSetCameraPose:
+        pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
+        break;
+    }
+  };
+
+  ResultsWriter writer(opt.out / "results.csv");
+  RunStats stats;
+  stats.control_entries = control.size();
+  const auto sink = [&](const PouringResult& r) {
+    ResultRow row;
+    row.index = r.left_sequence;
+    row.t_ns = r.t_left_ns;
+    row.flow = r.summary.flow;
+    row.n_points = r.summary.n_points;
+    row.avg = r.summary.avg;
+    writer.add(row);
+    ++stats.results;
+    stats.paired += r.paired;
+    stats.with_flow += r.summary.flow;
+    if (opt.write_points) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06lld.csv", static_cast<long long>(r.left_sequence));
+      write_points_csv(opt.out / "points" / name, r.points);
+    }
+  };
+
+  // Both cameras' frames in capture-time order; each camera's detector sees its own frames in
+  // order, exactly as the daemon's two camera threads do.
+  const size_t n = seq.frames.size();
+  size_t il = 0, ir = 0;
+  cv::Mat gray;
+  auto last_report = std::chrono::steady_clock::now();
+  while (il < n || ir < n) {
+    const bool left = ir >= n || (il < n && seq.frames[il].t_left_ns <= seq.frames[ir].t_right_ns);
+    const SequenceFrame& f = seq.frames[left ? il : ir];
+    if (left) {
+      player.apply_due(f.t_left_ns, apply);
+      read_gray(seq.dir / f.left, gray, seq.calib.image_size);
+      pipeline.push(Side::kLeft, gray, f.t_left_ns, f.index, sink);
+      ++il;
+    } else {
+      read_gray(seq.dir / f.right, gray, seq.calib.image_size);
+      pipeline.push(Side::kRight, gray, f.t_right_ns, f.index, sink);
+      ++ir;
+    }
+    if (opt.progress && std::chrono::steady_clock::now() - last_report > std::chrono::seconds(1)) {
+      opt.progress(il, n);
+      last_report = std::chrono::steady_clock::now();
+    }
+  }
+  pipeline.finish(sink);
+  stats.left_frames = il;
+  stats.right_frames = ir;
+  stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (opt.progress) opt.progress(il, n);
+  return stats;
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,35 @@
+// The offline runner: the daemon's pouring pipeline over a sequence directory, every pair
+// processed, control requests applied at their times (DESIGN.md).
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <string>
+
+#include "daemon/io/pipeline_config.hpp"
+
+namespace stereoflow {
+
+struct RunOptions {
+  std::filesystem::path sequence;
+  std::filesystem::path out;
+  std::filesystem::path config;   ///< empty: defaults
+  std::filesystem::path control;  ///< empty: SEQ/control.yaml when it exists
+  bool no_control = false;        ///< ignore control.yaml
+  bool write_points = false;      ///< OUT/points/NNNNNN.csv
+  /// Called every ~1 s of processing with (frames done, frames total).
+  std::function<void(size_t, size_t)> progress;
+};
+
+struct RunStats {
+  size_t left_frames = 0, right_frames = 0;
+  size_t results = 0, paired = 0, with_flow = 0;
+  size_t control_entries = 0;
+  double seconds = 0;  ///< wall time of the processing (informational)
+};
+
+/// Runs the pipeline; writes OUT/results.csv (and OUT/points). Throws InputError for bad
+/// input (missing files, size mismatches, malformed calib/CSV/YAML, non-monotonic time).
+RunStats run_sequence(const RunOptions& options);
+
+}  // namespace stereoflow
