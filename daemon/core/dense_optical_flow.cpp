@@ -1,0 +1,82 @@
+#include "daemon/core/dense_optical_flow.hpp"
+
+#include <cmath>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+
+DenseOpticalFlow::DenseOpticalFlow() : DenseOpticalFlow(Params{}) {}
+
+DenseOpticalFlow::DenseOpticalFlow(const Params& params)
+    : params_(params), lk_(DenseLucasKanade::Params{params.lk_window}) {
+  if (params_.method == Method::kDIS) {
+    if (params_.dis_preset != cv::DISOpticalFlow::PRESET_ULTRAFAST &&
+        params_.dis_preset != cv::DISOpticalFlow::PRESET_FAST &&
+        params_.dis_preset != cv::DISOpticalFlow::PRESET_MEDIUM)
+      throw InputError("optical_flow.dis_preset", "must be ultrafast, fast or medium");
+    dis_ = cv::DISOpticalFlow::create(params_.dis_preset);
+    if (params_.dis_finest_scale >= 0) dis_->setFinestScale(params_.dis_finest_scale);
+    if (params_.dis_variational_iterations >= 0)
+      dis_->setVariationalRefinementIterations(params_.dis_variational_iterations);
+  } else if (params_.lk_window != 3 && params_.lk_window != 5) {
+    throw InputError("optical_flow.lk_window", "must be 3 or 5");
+  }
+  if (params_.forward_backward_max_diff_px < 0.f)
+    throw InputError("optical_flow.forward_backward_max_diff_px", "must be >= 0");
+}
+
+void DenseOpticalFlow::compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow) {
+  if (params_.method == Method::kDIS) {
+    flow.create(from.size(), CV_32FC2);
+    dis_->calc(from, to, flow);
+    return;
+  }
+  lk_.compute(from, to, vx_, vy_);
+  flow.create(from.size(), CV_32FC2);
+  for (int v = 0; v < from.rows; ++v) {
+    const float* x = vx_.ptr<float>(v);
+    const float* y = vy_.ptr<float>(v);
+    cv::Vec2f* f = flow.ptr<cv::Vec2f>(v);
+    for (int u = 0; u < from.cols; ++u) f[u] = {x[u], y[u]};
+  }
+}
+
+void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat& flow,
+                               cv::Mat& valid) {
+  if (prev.empty() || curr.empty()) throw InputError("DenseOpticalFlow::process", "empty image");
+  if (prev.type() != CV_8UC1 || curr.type() != CV_8UC1)
+    throw InputError("DenseOpticalFlow::process", "images must be CV_8UC1");
+  if (prev.size() != curr.size())
+    throw InputError("DenseOpticalFlow::process", "image sizes differ");
+
+  compute(curr, prev, flow);  // backward: curr(p) ~ prev(p + flow(p))
+  const bool fb = params_.forward_backward_check;
+  if (fb)
+    compute(prev, curr, forward_);
+  else
+    forward_.release();
+
+  valid.create(curr.size(), CV_8UC1);
+  const int w = curr.cols, h = curr.rows;
+  const float max2 = params_.forward_backward_max_diff_px * params_.forward_backward_max_diff_px;
+  for (int v = 0; v < h; ++v) {
+    const cv::Vec2f* b = flow.ptr<cv::Vec2f>(v);
+    uint8_t* ok = valid.ptr<uint8_t>(v);
+    for (int u = 0; u < w; ++u) {
+      const float fx = b[u][0], fy = b[u][1];
+      const float px = static_cast<float>(u) + fx, py = static_cast<float>(v) + fy;
+      bool good = std::isfinite(fx) && std::isfinite(fy) && px >= 0.f && py >= 0.f &&
+                  px <= static_cast<float>(w - 1) && py <= static_cast<float>(h - 1);
+      if (good && fb) {
+        const cv::Vec2f& f = forward_.at<cv::Vec2f>(static_cast<int>(std::lround(py)),
+                                                    static_cast<int>(std::lround(px)));
+        const float ex = fx + f[0], ey = fy + f[1];
+        good = ex * ex + ey * ey <= max2;
+      }
+      ok[u] = good ? 255 : 0;
+    }
+  }
+}
+
+}  // namespace stereoflow

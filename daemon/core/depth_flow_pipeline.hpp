@@ -1,0 +1,94 @@
+// The depth-flow pipeline of one rectified stereo stream: disparity, backward flow, 3D Depth
+// Flow, ego-motion, moving objects, tracking and avoidance (depth-flow paper, all sections).
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/avoidance.hpp"
+#include "daemon/core/dense_optical_flow.hpp"
+#include "daemon/core/depth_flow.hpp"
+#include "daemon/core/disparity.hpp"
+#include "daemon/core/ego_motion.hpp"
+#include "daemon/core/moving_objects.hpp"
+#include "daemon/core/object_tracker.hpp"
+#include "daemon/core/rectification.hpp"
+
+namespace stereoflow {
+
+/// Everything the pipeline produced for one frame. Mats point into the pipeline's own
+/// buffers and stay valid until the next process() call.
+struct DepthFlowFrame {
+  int64_t t_ns = 0;
+  int64_t t_prev_ns = 0;
+  bool has_flow = false;         ///< false on the first frame (and after reset)
+  cv::Mat disparity_px;          ///< CV_32F at t, invalid marked
+  cv::Mat prev_disparity_px;     ///< CV_32F at t-1 (empty on the first frame)
+  cv::Mat flow_px;               ///< CV_32FC2 backward flow t -> t-1
+  cv::Mat flow_valid;            ///< CV_8UC1
+  DepthFlowField field;
+  RelativeFlow relative;
+  std::vector<MovingObject> detections;
+  std::vector<TrackedObject> objects;  ///< confirmed tracks
+  AvoidanceResult avoidance;
+};
+
+/// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the
+/// previous call (it was left-right checked then), so every frame runs each matcher once.
+/// With `parallel_stages` disparity and flow run side by side on OpenCV's thread pool, the
+/// rest after both. Nothing is allocated after the second frame except when the number of
+/// objects grows beyond what was seen.
+class DepthFlowPipeline {
+ public:
+  struct Params {
+    Disparity::Params disparity;
+    DenseOpticalFlow::Params flow;
+    DepthFlow::Params depth_flow;
+    EgoMotion::Params ego_motion;
+    MovingObjects::Params objects;
+    ObjectTracker::Params tracker;
+    Avoidance::Params avoidance;
+    /// Run disparity and optical flow concurrently (cv::parallel_for_ with two tasks).
+    bool parallel_stages = true;
+    /// Frames further apart than this break the chain (no flow for that frame), s.
+    double max_frame_gap_s = 0.5;
+  };
+
+  DepthFlowPipeline(const DisparityGeometry& geometry, const Params& params);
+
+  /// One stereo pair captured at t_ns. `odometry` may be null (ego-motion is then estimated
+  /// unless the source is kOdometry). Throws InputError on bad input.
+  void process(const cv::Mat& left_rect, const cv::Mat& right_rect, int64_t t_ns,
+               const Odometry* odometry, DepthFlowFrame& out);
+  /// Forgets the previous frame and all tracks.
+  void reset();
+
+  const Params& params() const { return params_; }
+  const DisparityGeometry& geometry() const { return geometry_; }
+  const MovingObjects& moving_objects() const { return objects_; }
+
+ private:
+  DisparityGeometry geometry_;
+  Params params_;
+  Disparity disparity_;
+  DenseOpticalFlow flow_;
+  DepthFlow depth_flow_;
+  EgoMotion ego_;
+  MovingObjects objects_;
+  ObjectTracker tracker_;
+  Avoidance avoidance_;
+  cv::Mat left_[2], disp_[2];
+  int cur_ = 0;
+  bool have_prev_ = false;
+  int64_t prev_t_ns_ = 0;
+};
+
+/// Triangulation geometry of a rectifier (its Q).
+DisparityGeometry geometry_of(const Rectifier& rectifier);
+/// X_base = T * X_rect for a camera mounted at calib.T_world_camera on the base (the base
+/// frame coincides with "world" at odometry pose identity).
+cv::Matx44d base_from_rectified(const Rectifier& rectifier);
+
+}  // namespace stereoflow

@@ -1,0 +1,112 @@
+#include "daemon/core/disparity.hpp"
+
+#include <cmath>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+
+Disparity::Disparity() : Disparity(Params{}) {}
+
+Disparity::Disparity(const Params& params) : params_(params) {
+  if (params_.num_disparities <= 0 || params_.num_disparities % 16 != 0)
+    throw InputError("disparity.num_disparities", "must be a positive multiple of 16");
+  const int bs = block_size();
+  if (bs < 1 || bs % 2 == 0) throw InputError("disparity.block_size", "must be odd and positive");
+  if (params_.matcher == Matcher::kBM && bs < 5)
+    throw InputError("disparity.block_size", "StereoBM needs a block of at least 5 px");
+  if (params_.left_right_max_diff_px < 0.f)
+    throw InputError("disparity.left_right_max_diff_px", "must be >= 0");
+  configure();
+}
+
+int Disparity::block_size() const {
+  if (params_.block_size > 0) return params_.block_size;
+  return params_.matcher == Matcher::kBM ? 15 : 5;
+}
+
+void Disparity::configure() {
+  const int bs = block_size();
+  if (params_.matcher == Matcher::kBM) {
+    auto bm = cv::StereoBM::create(params_.num_disparities, bs);
+    bm->setMinDisparity(params_.min_disparity);
+    bm->setUniquenessRatio(params_.uniqueness_ratio);
+    bm->setTextureThreshold(params_.texture_threshold);
+    bm->setSpeckleWindowSize(params_.speckle_window_size);
+    bm->setSpeckleRange(params_.speckle_range_px * 16);
+    bm->setPreFilterCap(params_.pre_filter_cap);
+    bm->setDisp12MaxDiff(params_.matcher_disp12_max_diff);
+    matcher_ = bm;
+  } else {
+    const int cn = 1;
+    const int p1 = params_.P1 > 0 ? params_.P1 : 8 * cn * bs * bs;
+    const int p2 = params_.P2 > 0 ? params_.P2 : 32 * cn * bs * bs;
+    // StereoSGBM scales speckleRange by 16 itself (StereoBM does not, hence the * 16 above).
+    matcher_ = cv::StereoSGBM::create(params_.min_disparity, params_.num_disparities, bs, p1, p2,
+                                      params_.matcher_disp12_max_diff, params_.pre_filter_cap,
+                                      params_.uniqueness_ratio, params_.speckle_window_size,
+                                      params_.speckle_range_px, params_.sgbm_mode);
+  }
+}
+
+void Disparity::to_float(const cv::Mat& raw16, cv::Mat& out) const {
+  out.create(raw16.size(), CV_32F);
+  const int invalid_raw = (params_.min_disparity - 1) * 16;
+  for (int v = 0; v < raw16.rows; ++v) {
+    const int16_t* src = raw16.ptr<int16_t>(v);
+    float* dst = out.ptr<float>(v);
+    for (int u = 0; u < raw16.cols; ++u) {
+      const int r = src[u];
+      dst[u] = (r <= invalid_raw || r <= 0) ? kInvalidDisparity : static_cast<float>(r) * (1.f / 16.f);
+    }
+  }
+}
+
+void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px) {
+  if (left.empty() || right.empty()) throw InputError("Disparity::process", "empty image");
+  if (left.type() != CV_8UC1 || right.type() != CV_8UC1)
+    throw InputError("Disparity::process", "images must be CV_8UC1");
+  if (left.size() != right.size()) throw InputError("Disparity::process", "image sizes differ");
+  if (left.cols <= params_.num_disparities + block_size())
+    throw InputError("Disparity::process", "image narrower than the disparity range");
+
+  matcher_->compute(left, right, raw_left_);
+  to_float(raw_left_, disparity_px);
+  rejected_lr_ = 0;
+  if (!params_.left_right_check) {
+    right_disp_.release();
+    return;
+  }
+  // Mirroring makes the right image a "left" input: a match found at x' - d in the mirrored
+  // left image is at u_right + d in the original left one, so d is the right disparity.
+  cv::flip(right, flip_left_, 1);
+  cv::flip(left, flip_right_, 1);
+  matcher_->compute(flip_left_, flip_right_, raw_right_);
+  to_float(raw_right_, right_flipped_f_);
+  cv::flip(right_flipped_f_, right_disp_, 1);
+
+  const int w = left.cols;
+  const float max_diff = params_.left_right_max_diff_px;
+  int rejected = 0;
+  for (int v = 0; v < left.rows; ++v) {
+    float* dl = disparity_px.ptr<float>(v);
+    const float* dr = right_disp_.ptr<float>(v);
+    for (int u = 0; u < w; ++u) {
+      const float d = dl[u];
+      if (!is_valid_disparity(d)) continue;
+      const int ur = static_cast<int>(std::lround(static_cast<float>(u) - d));
+      bool ok = false;
+      if (ur >= 0 && ur < w) {
+        const float d2 = dr[ur];
+        ok = is_valid_disparity(d2) && std::fabs(d - d2) <= max_diff;
+      }
+      if (!ok) {
+        dl[u] = kInvalidDisparity;
+        ++rejected;
+      }
+    }
+  }
+  rejected_lr_ = rejected;
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,88 @@
+// Dense disparity of a rectified pair from OpenCV's block matchers, sub-pixel, with the
+// left-right consistency check of the depth-flow paper (§3.2) done on two matcher runs.
+#pragma once
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+
+namespace stereoflow {
+
+/// Disparity value of pixels without a trustworthy match.
+inline constexpr float kInvalidDisparity = -1.0f;
+/// True for a disparity that can be triangulated (strictly positive, not the invalid mark).
+inline bool is_valid_disparity(float d_px) { return d_px > 0.0f; }
+
+/// Dense disparity d = u_left - u_right of the rectified left image (CV_32F, pixels, sub-pixel
+/// 1/16 px from the matcher), invalid pixels set to kInvalidDisparity.
+///
+/// The paper's "box-filter SAD with consistency checking" is StereoBM plus a left-right check;
+/// StereoSGBM is offered for accuracy. The right-image disparity for the check comes from a
+/// second run of the same matcher on the horizontally mirrored pair (mirroring turns the right
+/// image into a valid "left" input), so both maps have the same quality. All buffers are
+/// members and reused; not thread-safe (one instance per pipeline).
+class Disparity {
+ public:
+  enum class Matcher { kBM, kSGBM };
+
+  struct Params {
+    /// kBM is the paper's correlation stereo (and fast); kSGBM is more accurate, ~3x slower.
+    Matcher matcher = Matcher::kBM;
+    /// Disparity search range in px (multiple of 16). 64 covers 0.9 m at f = 500 px, B = 0.12 m.
+    int num_disparities = 64;
+    /// Smallest disparity searched, px.
+    int min_disparity = 0;
+    /// Correlation window side in px (odd). 0 = the matcher's default: 15 for BM (the paper's
+    /// W = 15), 5 for SGBM.
+    int block_size = 0;
+    /// Best cost must beat the second best by this percentage (0 disables).
+    int uniqueness_ratio = 10;
+    /// BM only: minimum summed texture in the window; weaker windows are invalid.
+    int texture_threshold = 10;
+    /// Speckle filter: largest blob (px) of similar disparity to remove, 0 disables.
+    int speckle_window_size = 100;
+    /// Speckle filter: disparity variation (px) inside one blob.
+    int speckle_range_px = 2;
+    /// Prefilter clip (BM x-Sobel normalisation / SGBM gradient clip).
+    int pre_filter_cap = 31;
+    /// SGBM smoothness penalties; 0 = 8*cn*bs^2 and 32*cn*bs^2 (OpenCV's sample).
+    int P1 = 0, P2 = 0;
+    /// SGBM mode (cv::StereoSGBM::MODE_SGBM, MODE_HH, MODE_SGBM_3WAY, MODE_HH4).
+    int sgbm_mode = cv::StereoSGBM::MODE_SGBM_3WAY;
+    /// Matcher-internal disp12MaxDiff (SGBM; -1 disables). The explicit check below is the
+    /// one the paper describes; this one is kept for parity with OpenCV's sample.
+    int matcher_disp12_max_diff = -1;
+    /// Run the explicit left-right consistency check (paper §3.2).
+    bool left_right_check = true;
+    /// Largest |d_left(u) - d_right(u - d_left(u))| in px that still counts as consistent.
+    float left_right_max_diff_px = 1.0f;
+  };
+
+  Disparity();
+  explicit Disparity(const Params& params);
+
+  /// left, right: rectified CV_8UC1 of the same size. disparity_px: CV_32F output, reused.
+  /// Throws InputError on empty, mistyped or mismatched inputs.
+  void process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px);
+
+  /// The right image's disparity (u_left = u_right + d) of the last process() call when the
+  /// left-right check ran; empty otherwise. CV_32F, invalid marked.
+  const cv::Mat& right_disparity() const { return right_disp_; }
+  /// Pixels the left-right check rejected in the last call.
+  int rejected_by_left_right() const { return rejected_lr_; }
+  const Params& params() const { return params_; }
+  /// Window side actually used (Params::block_size resolved).
+  int block_size() const;
+
+ private:
+  void configure();
+  void to_float(const cv::Mat& raw16, cv::Mat& out) const;
+
+  Params params_;
+  cv::Ptr<cv::StereoMatcher> matcher_;
+  cv::Mat raw_left_, raw_right_;        // CV_16S, disparity * 16
+  cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image run
+  cv::Mat right_flipped_f_, right_disp_;
+  int rejected_lr_ = 0;
+};
+
+}  // namespace stereoflow

@@ -1,0 +1,219 @@
+#include "daemon/core/moving_objects.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+namespace {
+
+float median_of(std::vector<float>& v) {
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid), v.end());
+  return v[mid];
+}
+
+}  // namespace
+
+MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& params)
+    : geometry_(geometry), params_(params) {
+  if (params_.cell_px < 2) throw InputError("moving_objects.cell_px", "must be >= 2");
+  if (params_.min_cells < 1) throw InputError("moving_objects.min_cells", "must be >= 1");
+  if (params_.gate_sigmas <= 0.f) throw InputError("moving_objects.gate_sigmas", "must be > 0");
+}
+
+void MovingObjects::ensure_grid(cv::Size image) {
+  if (image == image_) return;
+  image_ = image;
+  grid_ = {(image.width + params_.cell_px - 1) / params_.cell_px,
+           (image.height + params_.cell_px - 1) / params_.cell_px};
+  const size_t n = static_cast<size_t>(grid_.area());
+  cells_.assign(n, FlowCell{});
+  labels_.assign(n, -1);
+  stack_.reserve(n);
+  for (auto& s : scratch_) s.reserve(static_cast<size_t>(params_.cell_px * params_.cell_px));
+}
+
+int MovingObjects::label_components(bool use_depth) {
+  std::fill(labels_.begin(), labels_.end(), -1);
+  int next = 0;
+  const int gw = grid_.width, gh = grid_.height;
+  for (int start = 0; start < gw * gh; ++start) {
+    if (!cells_[start].moving || labels_[start] >= 0) continue;
+    stack_.clear();
+    stack_.push_back(start);
+    labels_[start] = next;
+    while (!stack_.empty()) {
+      const int c = stack_.back();
+      stack_.pop_back();
+      const int cx = c % gw, cy = c / gw;
+      const float z = cells_[c].position_m[2];
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int nx = cx + dx, ny = cy + dy;
+          if ((dx == 0 && dy == 0) || nx < 0 || ny < 0 || nx >= gw || ny >= gh) continue;
+          const int n = ny * gw + nx;
+          if (!cells_[n].moving || labels_[n] >= 0) continue;
+          if (use_depth) {
+            const float gap = std::max(params_.depth_gap_m, params_.depth_gap_ratio * z);
+            if (std::fabs(cells_[n].position_m[2] - z) > gap) continue;
+          }
+          labels_[n] = next;
+          stack_.push_back(n);
+        }
+      }
+    }
+    ++next;
+  }
+  return next;
+}
+
+void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& relative,
+                            std::vector<MovingObject>& objects) {
+  if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
+    throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
+  ensure_grid(field.valid.size());
+  objects.clear();
+  const int cp = params_.cell_px;
+  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(cp * cp)));
+  const double f = geometry_.focal_px(), fb = f * geometry_.baseline_m();
+  const float dt = static_cast<float>(field.dt_s);
+  const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
+
+  for (int gy = 0; gy < grid_.height; ++gy) {
+    for (int gx = 0; gx < grid_.width; ++gx) {
+      FlowCell& cell = cells_[static_cast<size_t>(gy * grid_.width + gx)];
+      cell = FlowCell{};
+      for (auto& s : scratch_) s.clear();
+      const int u0 = gx * cp, v0 = gy * cp;
+      const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);
+      for (int v = v0; v < v1; ++v) {
+        const uint8_t* ok = field.valid.ptr<uint8_t>(v);
+        const cv::Vec3f* p = field.position_m.ptr<cv::Vec3f>(v);
+        const cv::Vec3f* w = relative.velocity_mps.ptr<cv::Vec3f>(v);
+        for (int u = u0; u < u1; ++u) {
+          if (!ok[u]) continue;
+          for (int k = 0; k < 3; ++k) {
+            scratch_[k].push_back(p[u][k]);
+            scratch_[3 + k].push_back(w[u][k]);
+          }
+        }
+      }
+      cell.count = static_cast<int>(scratch_[0].size());
+      if (cell.count < min_count) {
+        cell.count = 0;
+        continue;
+      }
+      for (int k = 0; k < 3; ++k) {
+        cell.position_m[k] = median_of(scratch_[k]);
+        cell.velocity_mps[k] = median_of(scratch_[3 + k]);
+      }
+      if (!relative.has_motion) continue;
+      // Noise-normalised displacement: across the ray flow noise, along it disparity noise
+      // (both endpoints, hence the factor 2 in the variances).
+      const cv::Vec3f disp = cell.velocity_mps * dt;
+      const float range = static_cast<float>(cv::norm(cell.position_m));
+      if (range <= 0.f) continue;
+      const cv::Vec3f ray = cell.position_m * (1.f / range);
+      const float along = disp.dot(ray);
+      const float perp2 = std::max(0.f, disp.dot(disp) - along * along);
+      const float z = cell.position_m[2];
+      const float s_perp = static_cast<float>(range / f) * params_.flow_sigma_px;
+      const float s_ray = static_cast<float>(z * z / fb) * params_.disparity_sigma_px;
+      cell.score = std::sqrt(perp2 / (2.f * s_perp * s_perp) + along * along / (2.f * s_ray * s_ray));
+      cell.moving = cell.score > params_.gate_sigmas &&
+                    cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
+    }
+  }
+
+  const int n_labels = label_components(true);
+  for (int label = 0; label < n_labels; ++label) {
+    MovingObject o;
+    cv::Vec3f psum(0, 0, 0), vsum(0, 0, 0);
+    cv::Vec3f lo(1e9f, 1e9f, 1e9f), hi(-1e9f, -1e9f, -1e9f);
+    int gx0 = grid_.width, gy0 = grid_.height, gx1 = -1, gy1 = -1;
+    float score_sum = 0.f;
+    for (int c = 0; c < grid_.area(); ++c) {
+      if (labels_[c] != label) continue;
+      const FlowCell& cell = cells_[c];
+      const float w = static_cast<float>(cell.count);
+      psum += cell.position_m * w;
+      vsum += cell.velocity_mps * w;
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], cell.position_m[k]);
+        hi[k] = std::max(hi[k], cell.position_m[k]);
+      }
+      const int gx = c % grid_.width, gy = c / grid_.width;
+      gx0 = std::min(gx0, gx), gy0 = std::min(gy0, gy), gx1 = std::max(gx1, gx), gy1 = std::max(gy1, gy);
+      o.points += cell.count;
+      ++o.cells;
+      score_sum += cell.score;
+    }
+    if (o.cells < params_.min_cells || o.points < params_.min_points) continue;
+    const cv::Vec3f ext = hi - lo;
+    if (std::max(ext[0], ext[1]) < params_.min_extent_m) continue;
+    const float inv = 1.f / static_cast<float>(o.points);
+    o.centroid_m = psum * inv;
+    o.velocity_mps = vsum * inv;
+    o.min_m = lo;
+    o.max_m = hi;
+    o.bbox_px = cv::Rect(gx0 * cp, gy0 * cp, (gx1 - gx0 + 1) * cp, (gy1 - gy0 + 1) * cp) &
+                cv::Rect(0, 0, image_.width, image_.height);
+    const float mean_score = score_sum / static_cast<float>(o.cells);
+    o.confidence = std::min(1.f, mean_score / (3.f * params_.gate_sigmas));
+    objects.push_back(o);
+  }
+}
+
+void MovingObjects::process_flow_only(const cv::Mat& flow, const cv::Mat& valid,
+                                      std::vector<ImageRegion>& regions) {
+  if (flow.empty() || flow.type() != CV_32FC2)
+    throw InputError("MovingObjects::process_flow_only", "flow must be CV_32FC2");
+  if (!valid.empty() && (valid.size() != flow.size() || valid.type() != CV_8UC1))
+    throw InputError("MovingObjects::process_flow_only", "validity must be CV_8UC1 of the flow size");
+  ensure_grid(flow.size());
+  regions.clear();
+  const int cp = params_.cell_px;
+  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(cp * cp)));
+  for (int gy = 0; gy < grid_.height; ++gy) {
+    for (int gx = 0; gx < grid_.width; ++gx) {
+      FlowCell& cell = cells_[static_cast<size_t>(gy * grid_.width + gx)];
+      cell = FlowCell{};
+      std::vector<float>& mags = scratch_[0];
+      mags.clear();
+      const int u0 = gx * cp, v0 = gy * cp;
+      const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);
+      for (int v = v0; v < v1; ++v) {
+        const cv::Vec2f* f = flow.ptr<cv::Vec2f>(v);
+        const uint8_t* ok = valid.empty() ? nullptr : valid.ptr<uint8_t>(v);
+        for (int u = u0; u < u1; ++u)
+          if (!ok || ok[u]) mags.push_back(std::hypot(f[u][0], f[u][1]));
+      }
+      cell.count = static_cast<int>(mags.size());
+      if (cell.count < min_count) continue;
+      cell.score = median_of(mags);
+      cell.moving = cell.score > params_.min_flow_px;
+    }
+  }
+  const int n_labels = label_components(false);
+  for (int label = 0; label < n_labels; ++label) {
+    ImageRegion r;
+    int gx0 = grid_.width, gy0 = grid_.height, gx1 = -1, gy1 = -1;
+    float sum = 0.f;
+    for (int c = 0; c < grid_.area(); ++c) {
+      if (labels_[c] != label) continue;
+      const int gx = c % grid_.width, gy = c / grid_.width;
+      gx0 = std::min(gx0, gx), gy0 = std::min(gy0, gy), gx1 = std::max(gx1, gx), gy1 = std::max(gy1, gy);
+      ++r.cells;
+      sum += cells_[c].score;
+    }
+    if (r.cells < params_.min_cells) continue;
+    r.bbox_px = cv::Rect(gx0 * cp, gy0 * cp, (gx1 - gx0 + 1) * cp, (gy1 - gy0 + 1) * cp) &
+                cv::Rect(0, 0, image_.width, image_.height);
+    r.mean_flow_px = sum / static_cast<float>(r.cells);
+    regions.push_back(r);
+  }
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,98 @@
+// Moving-object detection from Relative 3D Depth Flow (depth-flow paper §4.3): regions of
+// large relative 3D motion, grouped in 3D on a downsampled grid and filtered by size.
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/depth_flow.hpp"
+#include "daemon/core/ego_motion.hpp"
+
+namespace stereoflow {
+
+/// One grid cell's robust summary (component-wise medians of its valid pixels).
+struct FlowCell {
+  int count = 0;                 ///< valid pixels in the cell (0 = empty)
+  cv::Vec3f position_m{0, 0, 0}; ///< median 3D position, camera frame at t
+  cv::Vec3f velocity_mps{0, 0, 0}; ///< median relative (world) velocity, camera frame at t
+  float score = 0.f;             ///< noise-normalised motion (sigmas)
+  bool moving = false;
+};
+
+/// A moving region of one frame (before tracking), camera frame at t.
+struct MovingObject {
+  cv::Vec3f centroid_m{0, 0, 0};
+  cv::Vec3f velocity_mps{0, 0, 0};
+  cv::Vec3f min_m{0, 0, 0}, max_m{0, 0, 0};  ///< axis-aligned extent of its cells
+  cv::Rect bbox_px;                           ///< image rectangle covered by its cells
+  int points = 0;                             ///< valid pixels
+  int cells = 0;
+  float confidence = 0.f;                     ///< 0..1 from the mean motion score
+};
+
+/// A moving region of the flow-only (one camera, still camera) mode.
+struct ImageRegion {
+  cv::Rect bbox_px;
+  int cells = 0;
+  float mean_flow_px = 0.f;
+};
+
+/// Grid-based detector: every `cell_px` square is summarised by medians; a cell moves when its
+/// relative displacement exceeds `gate_sigmas` of the stereo noise model and `min_speed_mps`;
+/// moving cells are joined 8-connected when their depths are continuous; groups that are too
+/// small are dropped. Buffers are sized on the first frame and reused.
+class MovingObjects {
+ public:
+  struct Params {
+    /// Grid cell side, px.
+    int cell_px = 8;
+    /// Fewest valid pixels (fraction of the cell) for a cell to count.
+    float min_cell_fill = 0.25f;
+    /// Speed below which nothing is "moving" (walking people: 0.5-1.5 m/s), m/s.
+    float min_speed_mps = 0.35f;
+    /// Motion gate in sigmas of the cell's noise model.
+    float gate_sigmas = 3.0f;
+    /// Cell-median noise per endpoint: flow (px) and disparity (px).
+    float flow_sigma_px = 0.15f;
+    float disparity_sigma_px = 0.15f;
+    /// Neighbouring cells join when their depths differ by less than max(gap, ratio * z).
+    float depth_gap_m = 0.4f;
+    float depth_gap_ratio = 0.1f;
+    /// Size filter: fewest cells, fewest valid pixels, smallest largest side (m).
+    int min_cells = 6;
+    int min_points = 300;
+    float min_extent_m = 0.2f;
+    /// Flow-only mode: a cell moves when its median flow magnitude exceeds this (px/frame).
+    float min_flow_px = 0.8f;
+  };
+
+  MovingObjects(const DisparityGeometry& geometry, const Params& params);
+
+  /// Detects moving objects in `field` with its relative flow. `objects` is cleared and
+  /// refilled (capacity kept).
+  void process(const DepthFlowField& field, const RelativeFlow& relative,
+               std::vector<MovingObject>& objects);
+
+  /// Flow-only mode for a single still camera: regions of large 2D flow (flow CV_32FC2,
+  /// valid CV_8UC1 or empty).
+  void process_flow_only(const cv::Mat& flow, const cv::Mat& valid, std::vector<ImageRegion>& regions);
+
+  /// The grid of the last process() call (row-major, grid_size() cells).
+  const std::vector<FlowCell>& cells() const { return cells_; }
+  cv::Size grid_size() const { return grid_; }
+  const Params& params() const { return params_; }
+
+ private:
+  void ensure_grid(cv::Size image);
+  int label_components(bool use_depth);
+
+  DisparityGeometry geometry_;
+  Params params_;
+  cv::Size image_{0, 0}, grid_{0, 0};
+  std::vector<FlowCell> cells_;
+  std::vector<int> labels_, stack_;
+  std::vector<float> scratch_[6];
+};
+
+}  // namespace stereoflow

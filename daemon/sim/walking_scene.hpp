@@ -1,0 +1,141 @@
+// Walking-people scene with ground truth for the depth-flow pipeline: a stereo rig on a mobile
+// base driving through a textured room while people (textured cylinders with a head) walk their
+// own straight paths, one of them crossing in front of the robot.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/stereo_calibration.hpp"
+#include "daemon/sim/walking_texture.hpp"
+
+namespace stereoflow {
+
+/// World frame: x forward along the robot's start heading, y left, z up, metres; the floor is
+/// z = 0. The base frame has the same axes, attached to the robot.
+struct WalkingSceneParams {
+  cv::Size image_size{640, 480};
+  double focal_px = 480.0;
+  double baseline_m = 0.12;
+  double fps = 30.0;
+  int frames = 90;
+  uint32_t seed = 1;
+  /// Number of walking people (0..3); 0 is the static-scene variant.
+  int people = 2;
+  /// Base motion: forward speed (m/s) and yaw rate (rad/s), constant.
+  double robot_speed_mps = 0.5;
+  double robot_yaw_rate_radps = 0.06;
+  /// Camera mount on the base: height (m) and forward offset (m), looking along base x.
+  double camera_height_m = 1.1;
+  double camera_forward_m = 0.2;
+  /// Sub-samples per pixel side (anti-aliasing); 1 = one ray per pixel.
+  int supersample = 2;
+  /// Additive Gaussian image noise, gray levels; right-camera gain (exposure mismatch).
+  double noise_sigma = 1.0;
+  double right_gain = 0.97;
+  /// First capture time, ns (CLOCK_MONOTONIC-like), and the frame-time jitter amplitude, ns.
+  int64_t t0_ns = 1'000'000'000;
+  int64_t jitter_ns = 300'000;
+};
+
+/// One person: a vertical cylinder (body) with a sphere (head), walking at constant velocity.
+struct WalkingPerson {
+  int id = 1;                      ///< 1.. (0 is the static scene in id images)
+  cv::Vec2d start_xy{0, 0};        ///< ground position at t = 0 (scene time), m
+  cv::Vec2d velocity_xy{0, 0};     ///< m/s
+  double radius_m = 0.22;
+  double height_m = 1.45;          ///< body top; the head sits above
+  double head_radius_m = 0.12;
+  uint32_t texture_seed = 0;
+  cv::Vec2d position_at(double t_s) const { return start_xy + velocity_xy * t_s; }
+};
+
+/// Ground truth of one frame, on the left (rectified == raw, the rig is ideal) image.
+struct WalkingTruth {
+  cv::Mat disparity_px;       ///< CV_32F at t, 0 where nothing was hit
+  cv::Mat prev_disparity_px;  ///< CV_32F: disparity at t-1 of the surface point seen at t (D2)
+  cv::Mat flow_px;            ///< CV_32FC2 backward flow t -> t-1
+  cv::Mat flow_valid;         ///< CV_8UC1 255 where flow and prev disparity are defined
+  cv::Mat ids;                ///< CV_8UC1 0 static, k = person k
+};
+
+/// A person's truth at one frame.
+struct WalkingPersonTruth {
+  int id = 0;
+  cv::Vec3d position_world{0, 0, 0};  ///< body centre (half height), m
+  cv::Vec3d velocity_world{0, 0, 0};  ///< m/s
+  cv::Vec3d position_camera{0, 0, 0}; ///< same, rectified-left camera frame at t
+  cv::Vec3d velocity_camera{0, 0, 0}; ///< world velocity expressed in the camera frame at t
+  int visible_px = 0;
+};
+
+/// The scene: deterministic for a given seed. Rendering is a ray caster.
+class WalkingScene {
+ public:
+  explicit WalkingScene(const WalkingSceneParams& params);
+
+  const WalkingSceneParams& params() const { return params_; }
+  const std::vector<WalkingPerson>& people() const { return people_; }
+  /// Ideal pinhole pair (no distortion, R = I, T = (-B, 0, 0)); T_world_camera = mount on base.
+  StereoCalibration calibration() const;
+  /// Capture time of frame i (30 FPS with small jitter), ns.
+  int64_t t_ns(int i) const;
+  /// Scene time of frame i, s (0 at the first frame).
+  double time_s(int i) const;
+  /// Base pose in the world at scene time t (X_world = T * X_base).
+  cv::Matx44d T_world_base(double t_s) const;
+  /// Left camera (optical frame) pose in the world at scene time t.
+  cv::Matx44d T_world_camera(double t_s) const;
+  /// Camera mount: X_base = T_base_camera * X_camera.
+  const cv::Matx44d& T_base_camera() const { return T_base_camera_; }
+
+  /// Renders the left and right 8-bit gray images of frame i.
+  void render(int i, cv::Mat& left, cv::Mat& right) const;
+  /// Ground truth of frame i (flow fields invalid for i = 0).
+  void truth(int i, WalkingTruth& out) const;
+  /// Each person's truth at frame i; visible_px needs the frame's id image (may be empty).
+  std::vector<WalkingPersonTruth> people_truth(int i, const cv::Mat& ids) const;
+
+  /// Result of casting one ray.
+  struct Hit {
+    double t = 0;        ///< ray parameter (metres along a unit direction)
+    int id = -1;         ///< -1 nothing, 0 static, k person
+    float shade = 0.f;   ///< rendered intensity 0..1
+    cv::Vec3d point{0, 0, 0};  ///< world point
+  };
+  /// Casts a world ray at scene time t (direction unit length).
+  Hit cast(const cv::Vec3d& origin, const cv::Vec3d& dir, double t_s, bool shade) const;
+
+ private:
+  struct Box {
+    cv::Vec3d lo, hi;
+    uint32_t seed;
+  };
+  void render_camera(const cv::Matx44d& T_world_cam, double t_s, double gain, uint32_t noise_seed,
+                     cv::Mat& out) const;
+  float surface_shade(const cv::Vec3d& p, const cv::Vec3d& n, uint32_t seed, double s, double t) const;
+
+  WalkingSceneParams params_;
+  cv::Matx44d T_base_camera_;
+  cv::Vec3d room_lo_, room_hi_;
+  std::vector<Box> boxes_;
+  std::vector<WalkingPerson> people_;
+  std::vector<WalkingTexture> textures_;  // 0: room, 1..: boxes then people by texture_seed
+};
+
+/// Writes the scene as a sequence directory (DESIGN.md) plus the depth-flow ground truth
+/// (docs/algorithms/depth_flow.md): truth_disp/, truth_disp_prev/, truth_flow/, truth_ids/,
+/// truth_rig.csv, truth_objects.csv and scene.yaml.
+void write_walking_sequence(const WalkingScene& scene, const std::filesystem::path& dir);
+
+/// Ground-truth file codecs (KITTI conventions): disparity as uint16 d*256 (0 = none), flow as
+/// 3-channel uint16 (u*64 + 2^15, v*64 + 2^15, valid) written in KITTI's R,G,B order.
+void write_disparity_png(const std::filesystem::path& path, const cv::Mat& disparity_px);
+void read_disparity_png(const std::filesystem::path& path, cv::Mat& disparity_px);
+void write_flow_png(const std::filesystem::path& path, const cv::Mat& flow_px, const cv::Mat& valid);
+void read_flow_png(const std::filesystem::path& path, cv::Mat& flow_px, cv::Mat& valid);
+
+}  // namespace stereoflow
