@@ -1,0 +1,182 @@
+// Container-opening detection from the stereo pair (paper 000 §III): the opening is a known 3D
+// polyline; its pose is found by maximizing the agreement between the projected polyline and
+// the image edges in both rectified images. See docs/algorithms/opening_fit.md.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/rectification.hpp"
+
+namespace stereoflow {
+
+/// The rim of an opening in the container's own frame (metres): an ordered, closed polyline
+/// around the container's +z axis (the axis points out of the opening).
+struct OpeningShape {
+  std::vector<cv::Point3d> polyline_m;
+  /// True when turning the shape about its z axis does not change it (a circle): the spin is
+  /// then unobservable and the fit has 5 degrees of freedom (centre + axis) instead of 6.
+  bool axisymmetric = false;
+
+  /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin.
+  static OpeningShape circle(double radius_m, int n_points = 64);
+  /// Centroid of the polyline vertices (the "opening centre" in the container frame).
+  cv::Point3d centre() const;
+};
+
+/// Search box around the initial pose. Translation is per world axis; rotation bounds the
+/// angle of the rotation applied to the initial orientation (about the opening centre).
+struct OpeningBounds {
+  double translation_m = 0.1;  ///< ± per axis, as the original implementation
+  double rotation_rad = 0.2;   ///< ± rotation angle, as the original implementation
+};
+
+/// Result of a fit. World frame, metres.
+struct OpeningFit {
+  bool fitted = false;
+  std::string reason;  ///< why fitted is false (empty when fitted)
+  cv::Matx44d T_world_container = cv::Matx44d::eye();
+  cv::Vec3d centre_m{0, 0, 0};  ///< opening centre (polyline centroid) in the world
+  cv::Vec3d axis{0, 0, 1};      ///< unit container +z in the world (out of the opening)
+  /// Quality in [0, 1]: the mean over both images and all rim samples of the alignment of the
+  /// rim with the image edges (0 for samples without an edge). Compare with min_quality.
+  double quality = 0;
+  double score_left = 0, score_right = 0;      ///< per-image objective terms
+  double matched_left = 0, matched_right = 0;  ///< fraction of rim samples on an edge
+  bool at_bound = false;                       ///< the optimum lies on the search bounds
+  int evaluations = 0;
+};
+
+/// Where a point (typically the average flow position) lies relative to a fitted opening.
+struct OpeningRelative {
+  cv::Vec3d offset_m{0, 0, 0};   ///< point - opening centre, world frame (paper Fig. 15, 18)
+  cv::Vec2d in_plane_m{0, 0};    ///< offset in the opening plane, container x, y axes
+  double height_m = 0;           ///< signed distance above the opening plane (along the axis)
+  double radial_m = 0;           ///< |in_plane_m|
+  bool inside = false;           ///< projection along the axis falls inside the rim polygon
+};
+
+/// Relates a world point to the opening: offset from the centre, and whether it lies above
+/// (or below) the inside of the rim polygon.
+OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& fit,
+                                  const cv::Vec3d& point_world_m);
+
+/// Fits an opening shape to a pair of rectified gray images.
+///
+/// Usage: construct with the rectification geometry once; per image pair call set_images()
+/// (edges are computed once into reused buffers), then fit() as often as needed.
+class OpeningFitter {
+ public:
+  enum class Score {
+    /// REFERENCE-NOTES §2: |Sobel| per axis blurred, alignment of the sign-folded rim normal
+    /// with the folded gradient, mean over matched samples only, single scale.
+    kOriginal,
+    /// Structure tensor (blurred gx², gxgy, gy²): per sample the RMS gradient across the rim,
+    /// sqrt(nᵀJn) / edge_threshold, on matched samples; mean over all samples (unmatched count
+    /// 0, so coverage is rewarded); a coarse stage, then a fine stage on a narrow blur for
+    /// sub-pixel precision.
+    kTensor,
+  };
+
+  struct Params {
+    Score score = Score::kTensor;
+    /// Pre-blur (box, px) before Sobel, as the original.
+    int box_blur_px = 3;
+    /// Gaussian kernel (px, odd) of the coarse stage: 21 as the original; wide basin.
+    int coarse_gauss_px = 21;
+    /// Gaussian kernel (px, odd) and pre-blur (px) of the fine stage (kTensor only; kernel 0
+    /// disables the stage). Narrow on purpose: a wide blur mixes the rim with the nearby
+    /// silhouette and texture edges and biases the depth (measured in opening_fit.md).
+    int fine_gauss_px = 3;
+    int fine_box_blur_px = 1;
+    /// A rim sample "matches" when the edge strength there exceeds this (units of a 3x3 Sobel
+    /// of the 8-bit image, as the original's 50).
+    double edge_threshold = 50.0;
+    /// An image is infeasible when fewer rim samples than this fraction match (original 0.4).
+    double min_matched = 0.4;
+    /// Spacing (px) of rim samples along the projected polyline; 0 samples the vertices only
+    /// (the original).
+    double sample_spacing_px = 2.0;
+    /// A fit with quality below this is reported as failed (kTensor quality; see the doc).
+    double min_quality = 0.75;
+    /// CMA-ES: population, iterations and initial step (fraction of the bounds) of the coarse
+    /// stage, and the same for the fine stage; the seed makes it repeatable.
+    int population = 16;
+    int coarse_iterations = 60;
+    double coarse_sigma = 0.3;
+    int fine_iterations = 80;
+    double fine_sigma = 0.03;
+    uint32_t seed = 1;
+    /// An optimum within this fraction of a bound counts as "at the bound" (a failure: the
+    /// true opening is probably outside the search box).
+    double bound_margin = 0.02;
+  };
+
+  /// P1, P2, R1 of the rectification (Rectifier) and the camera pose in the world.
+  OpeningFitter(const cv::Matx34d& P1, const cv::Matx34d& P2, const cv::Matx33d& R1,
+                const cv::Matx44d& T_world_camera, const Params& params);
+  OpeningFitter(const Rectifier& rect, const cv::Matx44d& T_world_camera, const Params& params);
+  OpeningFitter(const Rectifier& rect, const cv::Matx44d& T_world_camera);
+
+  /// Camera pose update (the robot moved the camera); edges stay valid.
+  void set_camera_pose(const cv::Matx44d& T_world_camera);
+
+  /// Computes the edge images of a rectified pair (8-bit gray, same size). Reuses buffers.
+  void set_images(const cv::Mat& left_rect, const cv::Mat& right_rect);
+
+  /// Finds the pose within `bounds` of `T_world_container_init` that best aligns `shape` with
+  /// the edges of the last set_images() pair. Deterministic. Throws InputError when no images
+  /// were set or the shape has fewer than 3 points.
+  OpeningFit fit(const OpeningShape& shape, const cv::Matx44d& T_world_container_init,
+                 const OpeningBounds& bounds = {});
+
+  /// Objective terms of one pose on the current images (for diagnostics and tests); `fine`
+  /// selects the fine-stage edges. Returns per-image score and matched fraction.
+  void evaluate(const OpeningShape& shape, const cv::Matx44d& T_world_container, bool fine,
+                double& score_left, double& score_right, double& matched_left,
+                double& matched_right);
+
+  /// Projects the shape at a pose into the rectified left/right images (for drawing).
+  void project(const OpeningShape& shape, const cv::Matx44d& T_world_container,
+               std::vector<cv::Point2d>& left_px, std::vector<cv::Point2d>& right_px) const;
+
+  const Params& params() const { return params_; }
+
+ private:
+  struct Edges {
+    cv::Mat feature[2];  ///< CV_32FC3 per image: kTensor (Jxx, Jxy, Jyy); kOriginal (ex, ey, 0)
+  };
+  void compute_edges(const cv::Mat& gray, int box_px, int gauss_px, cv::Mat& feature);
+  /// Objective term of one image at the current rim_px_; `alignment` (optional) receives the
+  /// mean alignment over all samples (the quality measure).
+  double image_score(int side, const Edges& edges, double& matched, double* alignment = nullptr) const;
+  void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T);
+  void pose_from_params(const double* x, cv::Matx44d& T) const;
+  double objective(const double* x, bool fine);
+  void run_cmaes(double* x, int iterations, double sigma, bool fine);
+
+  cv::Matx34d P_[2];
+  cv::Matx33d R1_;
+  cv::Matx44d T_camera_world_ = cv::Matx44d::eye();
+  Params params_;
+  bool has_images_ = false;
+  cv::Size size_;
+  Edges coarse_, fine_;
+  // Workspace, reused between frames and evaluations.
+  cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
+  std::vector<cv::Point3d> rim_world_;
+  std::vector<cv::Point2d> rim_px_[2];
+  std::vector<int> samples_per_segment_[2];
+  // Fit state: the shape, initial pose, bounds and parameter layout of the current fit.
+  const OpeningShape* shape_ = nullptr;
+  cv::Matx44d T_init_ = cv::Matx44d::eye();
+  OpeningBounds bounds_;
+  int dof_ = 6;
+  cv::Vec3d rot_basis_[3];
+  int evaluations_ = 0;
+};
+
+}  // namespace stereoflow
