@@ -72,7 +72,7 @@ TEST(SystemdUnit, DeclaresWhatTheDaemonReliesOn) {
     EXPECT_NE(text.find(std::string("\n") + line + "\n"), std::string::npos) << "missing: " << line;
   }
   // It would hide /dev/video* (REFERENCE-NOTES §4).
-  EXPECT_EQ(text.find("PrivateDevices=yes"), std::string::npos);
+  EXPECT_EQ(text.find("\nPrivateDevices=yes"), std::string::npos);
 }
 
 TEST(SystemdUnit, VerifiesCleanly) {

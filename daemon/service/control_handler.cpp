@@ -1,0 +1,268 @@
+#include "daemon/service/control_handler.hpp"
+
+#include <cmath>
+#include <ctime>
+#include <filesystem>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/service/log.hpp"
+#include "daemon/service/proto_convert.hpp"
+#include "daemon/capture/start_clock.hpp"
+#include "daemon/service/stats.hpp"
+
+namespace stereoflow {
+namespace {
+
+namespace fs = std::filesystem;
+using Code = v1::Error::Code;
+
+void set_error(v1::Reply& reply, Code code, const std::string& field, const std::string& message) {
+  v1::Error* e = reply.mutable_error();
+  e->set_code(code);
+  e->set_field(field);
+  e->set_message(field.empty() ? message : field + ": " + message);
+}
+
+void fill_param_info(const Tunable& t, const LiveParams& p, v1::ParamInfo* out) {
+  out->set_name(t.name);
+  out->set_value(t.get(p));
+  out->set_min(t.min);
+  out->set_max(t.max);
+  out->set_unit(t.unit);
+  out->set_integer(t.integer);
+  out->set_live(t.live);
+  out->set_description(t.description);
+}
+
+}  // namespace
+
+std::string recording_dir_for(const std::string& requested, const std::string& root) {
+  const fs::path base = fs::path(root).lexically_normal();
+  fs::path rel;
+  if (requested.empty()) {
+    char name[64];
+    const std::time_t now = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&now, &tm);
+    std::strftime(name, sizeof name, "rec-%Y%m%d-%H%M%S", &tm);
+    rel = name;
+  } else {
+    if (requested.size() > 1024 || requested.find('\0') != std::string::npos)
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir", "not a usable path");
+    fs::path p(requested);
+    if (p.is_absolute()) {
+      const fs::path n = p.lexically_normal();
+      const fs::path r = n.lexically_relative(base);
+      if (r.empty() || *r.begin() == "..")
+        throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.dir",
+                           "must be inside the recordings directory " + base.string());
+      rel = r;
+    } else {
+      rel = p.lexically_normal();
+    }
+    for (const auto& part : rel) {
+      if (part == "..")
+        throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.dir",
+                           "must not leave the recordings directory (no '..')");
+    }
+    if (rel.empty() || rel == ".")
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir", "names no directory");
+  }
+  return (base / rel).string();
+}
+
+void ControlHandler::handle(const void* data, size_t size, std::string& reply_bytes) {
+  v1::Reply reply;
+  v1::Request request;
+  state_.control_requests.fetch_add(1, std::memory_order_relaxed);
+  if (size > kMaxRequestBytes) {
+    set_error(reply, Code::Error_Code_DECODE, "", "request of " + std::to_string(size) + " bytes, at most " +
+                                                      std::to_string(kMaxRequestBytes));
+  } else if (!request.ParseFromArray(data, static_cast<int>(size))) {
+    set_error(reply, Code::Error_Code_DECODE, "", "the bytes are not a stereoflow.v1.Request");
+  } else {
+    reply.set_request_id(request.request_id());
+    dispatch(request, reply);
+  }
+  if (reply.has_error()) state_.control_errors.fetch_add(1, std::memory_order_relaxed);
+  reply.SerializeToString(&reply_bytes);
+}
+
+void ControlHandler::handle(const v1::Request& request, v1::Reply& reply) {
+  state_.control_requests.fetch_add(1, std::memory_order_relaxed);
+  reply.Clear();
+  reply.set_request_id(request.request_id());
+  dispatch(request, reply);
+  if (reply.has_error()) state_.control_errors.fetch_add(1, std::memory_order_relaxed);
+}
+
+void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
+  try {
+    switch (req.kind_case()) {
+      case v1::Request::kGetStatus:
+        state_.status(*reply.mutable_status());
+        break;
+      case v1::Request::kGetLatestFlow: {
+        v1::LatestFlow* out = reply.mutable_latest_flow();
+        std::string bytes;
+        if (state_.latest_flow(bytes) && out->mutable_frame()->ParseFromString(bytes)) {
+          out->set_available(true);
+          if (!req.get_latest_flow().include_points()) out->mutable_frame()->mutable_points()->clear_data();
+        } else {
+          out->set_available(false);
+          out->clear_frame();
+        }
+        break;
+      }
+      case v1::Request::kSetRoi: {
+        Roi roi = roi_from_proto(req.set_roi(), "set_roi");
+        const uint64_t v = state_.set_roi(std::move(roi));
+        reply.mutable_set_roi()->set_roi_version(v);
+        logf(LogLevel::kInfo, "control: ROI version %llu (%d cones, %d boxes, %d exclusions)",
+             static_cast<unsigned long long>(v), req.set_roi().cones_size(), req.set_roi().boxes_size(),
+             req.set_roi().exclusions_size());
+        break;
+      }
+      case v1::Request::kClearRoi: {
+        const uint64_t v = state_.clear_roi();
+        reply.mutable_clear_roi()->set_roi_version(v);
+        logf(LogLevel::kInfo, "control: ROI cleared, back to the configured one (version %llu)",
+             static_cast<unsigned long long>(v));
+        break;
+      }
+      case v1::Request::kSetCameraPose: {
+        const v1::SetCameraPose& m = req.set_camera_pose();
+        if (m.t_ns() < 0)
+          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns", "must be >= 0 (0 = now)");
+        const cv::Matx44d T = pose_from_proto(m.t_world_camera(), "set_camera_pose.t_world_camera");
+        reply.mutable_set_camera_pose()->set_poses_held(static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
+        break;
+      }
+      case v1::Request::kGetConfig:
+        get_config(reply);
+        break;
+      case v1::Request::kSetParams:
+        set_params(req.set_params(), reply);
+        break;
+      case v1::Request::kPause:
+        if (!state_.paused.exchange(true)) log_line(LogLevel::kInfo, "control: paused");
+        reply.mutable_pause()->set_paused(true);
+        break;
+      case v1::Request::kResume:
+        if (state_.paused.exchange(false)) log_line(LogLevel::kInfo, "control: resumed");
+        reply.mutable_resume()->set_paused(false);
+        break;
+      case v1::Request::kStartRecording:
+        start_recording(req.start_recording(), reply);
+        break;
+      case v1::Request::kStopRecording: {
+        if (!state_.recorder().active())
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording", "not recording");
+        const Recorder::Stats s = state_.recorder().stop();
+        v1::RecordingReply* out = reply.mutable_stop_recording();
+        out->set_recording(false);
+        out->set_dir(s.dir.string());
+        out->set_pairs_written(s.written);
+        out->set_pairs_dropped(s.dropped);
+        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
+             static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
+        if (!s.error.empty()) throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
+        break;
+      }
+      case v1::Request::kGetSnapshot: {
+        if (state_.paused.load())
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot", "the daemon is paused");
+        if (!state_.request_snapshot(*reply.mutable_snapshot(), state_.config().service.snapshot_timeout_s))
+          throw RequestError(Code::Error_Code_UNAVAILABLE, "get_snapshot",
+                             "no pair was processed within service.snapshot_timeout_s");
+        break;
+      }
+      case v1::Request::KIND_NOT_SET:
+      default:
+        throw RequestError(Code::Error_Code_UNKNOWN_REQUEST, "",
+                           req.GetReflection()->GetUnknownFields(req).empty()
+                               ? "the request names no kind"
+                               : "unknown request kind (a newer client?)");
+    }
+  } catch (const RequestError& e) {
+    reply.clear_result();
+    set_error(reply, e.code(), e.field(), e.message());
+  }
+}
+
+void ControlHandler::get_config(v1::Reply& reply) {
+  v1::ConfigReply* out = reply.mutable_config();
+  const LiveParams p = state_.params();
+  DaemonConfig c = state_.config();
+  c.pipeline = p.pipeline;
+  c.service.status_period_s = p.status_period_s;
+  c.roi = state_.roi();
+  out->set_yaml(daemon_config_yaml(c));
+  for (const Tunable& t : tunables()) fill_param_info(t, p, out->add_params());
+  out->set_params_version(state_.params_version());
+}
+
+void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
+  if (m.params_size() == 0)
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "set_params.params", "names no parameter");
+  LiveParams p = state_.params();
+  std::vector<const Tunable*> changed;
+  for (int i = 0; i < m.params_size(); ++i) {
+    const v1::ParamValue& pv = m.params(i);
+    const std::string field = "set_params.params[" + std::to_string(i) + "]";
+    std::string suggestion;
+    const Tunable* t = find_tunable(pv.name(), &suggestion);
+    if (!t)
+      throw RequestError(Code::Error_Code_NOT_FOUND, field + ".name",
+                         "unknown parameter '" + pv.name() + "'" +
+                             (suggestion.empty() ? "" : " (did you mean '" + suggestion + "'?)"));
+    const double v = pv.value();
+    if (!std::isfinite(v))
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value", "must be a finite number");
+    if (v < t->min || v > t->max)
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, field + ".value",
+                         std::string(t->name) + " must be in [" + std::to_string(t->min) + ", " +
+                             std::to_string(t->max) + "] " + t->unit);
+    if (t->integer && v != std::floor(v))
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value",
+                         std::string(t->name) + " must be a whole number");
+    if (!t->live)
+      throw RequestError(Code::Error_Code_FAILED_PRECONDITION, field + ".name",
+                         std::string(t->name) + " cannot change while running (restart the daemon)");
+    t->set(p, v);
+    changed.push_back(t);
+  }
+  const std::string err = validate_live_params(p, state_.rectifier());
+  if (!err.empty()) throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_params", err);
+  state_.set_params(p);
+  v1::ParamsReply* out = reply.mutable_set_params();
+  for (const Tunable* t : changed) fill_param_info(*t, p, out->add_params());
+  out->set_params_version(state_.params_version());
+  logf(LogLevel::kInfo, "control: %d parameter(s) changed (params version %llu)", m.params_size(),
+       static_cast<unsigned long long>(state_.params_version()));
+}
+
+void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& reply) {
+  if (state_.recorder().active())
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording", "already recording");
+  std::string ext = m.image_format().empty() ? state_.config().service.recording_format : m.image_format();
+  if (ext != "png" && ext != "jpg")
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.image_format",
+                       "expected png or jpg, got '" + m.image_format() + "'");
+  const std::string dir = recording_dir_for(m.dir(), state_.config().service.recordings_dir);
+  std::error_code ec;
+  if (fs::exists(dir, ec))
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir", "already exists: " + dir);
+  StereoCalibration calib = state_.rectifier().calibration();
+  try {
+    state_.recorder().start(dir, calib, ext);
+  } catch (const InputError& e) {
+    throw RequestError(Code::Error_Code_INTERNAL, "start_recording.dir", e.what());
+  }
+  v1::RecordingReply* out = reply.mutable_start_recording();
+  out->set_recording(true);
+  out->set_dir(dir);
+  logf(LogLevel::kInfo, "control: recording to %s", dir.c_str());
+}
+
+}  // namespace stereoflow

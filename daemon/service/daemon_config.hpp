@@ -1,0 +1,80 @@
+// stereoflowd's configuration file (config/stereoflowd.yaml): cameras, api and service sections
+// parsed here, the pipeline sections (pipeline, roi, summary) by daemon/io/pipeline_config.hpp.
+// Every error names the file, line and key path; all errors of a file are collected so that
+// `stereoflowd --check-config` reports them at once.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "daemon/capture/capture_log.hpp"
+#include "daemon/capture/source_config.hpp"
+#include "daemon/core/pouring_pipeline.hpp"
+#include "daemon/core/roi.hpp"
+
+namespace stereoflow {
+
+/// The two cameras.
+struct CamerasConfig {
+  SourceConfig left, right;
+  /// calib.yaml (DESIGN.md format). Empty: the source's own (the synthetic scene's true
+  /// calibration, SEQ/calib.yaml of a replay); required for v4l2 cameras.
+  std::string calibration;
+};
+
+/// Where the daemon listens.
+struct ApiConfig {
+  std::string pub_endpoint = "tcp://127.0.0.1:5555";      ///< PUB: flow, flow.summary, status
+  std::string control_endpoint = "tcp://127.0.0.1:5556";  ///< ROUTER: control requests
+  /// Messages queued per subscriber before ZeroMQ drops for that subscriber (ZMQ_SNDHWM).
+  int pub_hwm = 1000;
+  /// Publish the points blob on "flow" (false: FlowFrames carry the summary only).
+  bool publish_points = true;
+};
+
+/// The loop's own settings.
+struct ServiceParams {
+  std::string camera_id = "stereoflow";  ///< echoed in Header.camera_id
+  int queue_depth = 4;            ///< capture -> flow queue per camera, frames (drop-oldest)
+  double status_period_s = 1.0;   ///< "status" topic period, s (live)
+  std::string recordings_dir = "/var/lib/stereoflowd/recordings";  ///< StartRecording root
+  int recorder_queue = 240;       ///< pairs buffered for the recorder's writer thread
+  std::string recording_format = "png";  ///< "png" (lossless: replays match) or "jpg"
+  double pair_wait_ms = 100;      ///< a left frame waits this long (source time) for its right
+  LogLevel log_level = LogLevel::kInfo;
+  double snapshot_timeout_s = 1.0;  ///< GetSnapshot waits this long for the next pair
+};
+
+/// The whole file.
+struct DaemonConfig {
+  std::string file;  ///< where it came from ("" for defaults)
+  CamerasConfig cameras;
+  ApiConfig api;
+  ServiceParams service;
+  PouringParams pipeline;  ///< pipeline + summary sections (stereo_decimation is live)
+  Roi roi;                 ///< initial ROI (roi section); empty = everything
+};
+
+/// All errors of one configuration file, each "file:line: key.path: message".
+class ConfigError : public std::runtime_error {
+ public:
+  explicit ConfigError(std::vector<std::string> errors);
+  const std::vector<std::string>& errors() const { return errors_; }
+
+ private:
+  std::vector<std::string> errors_;
+};
+
+/// Parses YAML text. `file` is used in messages. Checks values, ranges, unknown keys (with a
+/// "did you mean"), and what the source kinds need (a device for v4l2, an existing sequence
+/// directory for replay, a known scenario for synthetic). Throws ConfigError.
+DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string& file);
+/// Reads and parses a file. Throws ConfigError (also when unreadable).
+DaemonConfig load_daemon_config(const std::string& path);
+
+/// The effective configuration as YAML (every key of the sections parsed here, defaults
+/// filled in), for GetConfig.
+std::string daemon_config_yaml(const DaemonConfig& c);
+
+}  // namespace stereoflow

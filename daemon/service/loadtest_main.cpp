@@ -1,0 +1,220 @@
+// stereoflow-loadtest: measures a running (or freshly started) stereoflowd from the outside:
+// capture -> publish latency, pairs per second, drops and CPU use, against the targets of
+// issue 3 §6 (p99 <= 10 ms, 60 pairs/s, no drops). `--minutes N` makes it a soak.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <zmq.hpp>
+
+#include "daemon/capture/start_clock.hpp"
+#include "daemon/service/stats.hpp"
+#include "stereoflow/v1/control.pb.h"
+#include "stereoflow/v1/flow.pb.h"
+#include "stereoflow/v1/status.pb.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using stereoflow::monotonic_now_ns;
+
+struct Samples {
+  std::vector<double> v;
+  double p(double q) {
+    if (v.empty()) return 0;
+    std::vector<double> c = v;
+    return stereoflow::percentile(c.data(), c.size(), q);
+  }
+};
+
+fs::path self_dir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::current_path() : exe.parent_path();
+}
+
+// CPU time (user + system, s) of a process from /proc/PID/stat.
+double process_cpu_s(pid_t pid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/stat");
+  std::string s((std::istreambuf_iterator<char>(f)), {});
+  const size_t close = s.rfind(')');
+  if (close == std::string::npos) return -1;
+  std::istringstream rest(s.substr(close + 2));
+  std::string field;
+  double utime = 0, stime = 0;
+  for (int i = 3; i <= 15 && rest >> field; ++i) {
+    if (i == 14) utime = std::stod(field);
+    if (i == 15) stime = std::stod(field);
+  }
+  return (utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "stereoflow-loadtest: latency, rate, drops and CPU of stereoflowd, measured from a subscriber.\n"
+      "By default it starts its own stereoflowd (synthetic scene, ipc sockets in a temporary\n"
+      "directory); --pub/--control attach to a running one instead. Prints capture->publish\n"
+      "latency p50/p99 (daemon side, from the FlowFrame headers) and capture->receive (this\n"
+      "subscriber), pairs/s, sequence gaps, camera/queue drops and CPU use, then PASS or FAIL\n"
+      "against the targets. Exit status 0 on PASS, 1 on FAIL, 2 on usage errors."};
+  std::string pub, control, daemon, config;
+  double seconds = 10;
+  double minutes = 0;
+  double warmup_s = 2;
+  double target_p99_ms = 10, target_rate = 60;
+  app.add_option("--pub", pub, "attach: the daemon's PUB endpoint");
+  app.add_option("--control", control, "attach: the daemon's control endpoint");
+  app.add_option("--daemon", daemon, "stereoflowd to start (default: next to this program)");
+  app.add_option("--config", config, "extra YAML appended to the started daemon's configuration");
+  app.add_option("--seconds", seconds, "measurement length (after the warm-up)")->check(CLI::PositiveNumber);
+  app.add_option("--minutes", minutes, "soak: measure this many minutes instead (e.g. 10)")->check(CLI::PositiveNumber);
+  app.add_option("--warmup", warmup_s, "seconds ignored at the start")->check(CLI::NonNegativeNumber);
+  app.add_option("--target-p99-ms", target_p99_ms, "capture->publish p99 target (ms)");
+  app.add_option("--target-rate", target_rate, "pairs/s target (the camera frame rate)");
+  CLI11_PARSE(app, argc, argv);
+  if (minutes > 0) seconds = minutes * 60;
+  if (pub.empty() != control.empty()) {
+    std::fprintf(stderr, "--pub and --control go together\n");
+    return 2;
+  }
+
+  pid_t child = 0;
+  fs::path tmp;
+  if (pub.empty()) {
+    tmp = fs::temp_directory_path() / ("sf_loadtest_" + std::to_string(::getpid()));
+    fs::create_directories(tmp / "rec");
+    pub = "ipc://" + (tmp / "pub.sock").string();
+    control = "ipc://" + (tmp / "ctl.sock").string();
+    {
+      std::ofstream f(tmp / "stereoflowd.yaml");
+      f << "api:\n  pub_endpoint: " << pub << "\n  control_endpoint: " << control << "\n";
+      f << "service:\n  recordings_dir: " << (tmp / "rec").string() << "\n  log_level: warning\n";
+      if (!config.empty()) {
+        std::ifstream extra(config);
+        f << std::string((std::istreambuf_iterator<char>(extra)), {});
+      }
+    }
+    if (daemon.empty()) daemon = (self_dir() / "stereoflowd").string();
+    const std::string cfg = (tmp / "stereoflowd.yaml").string();
+    child = ::fork();
+    if (child == 0) {
+      ::execl(daemon.c_str(), daemon.c_str(), "--config", cfg.c_str(), static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+    std::printf("started %s (pid %d)\n", daemon.c_str(), static_cast<int>(child));
+  }
+
+  zmq::context_t ctx(1);
+  zmq::socket_t sub(ctx, zmq::socket_type::sub);
+  sub.set(zmq::sockopt::rcvhwm, 100000);
+  sub.set(zmq::sockopt::subscribe, "flow");
+  sub.set(zmq::sockopt::subscribe, "status");
+  sub.connect(pub);
+
+  Samples daemon_ms, receive_ms;
+  uint64_t frames = 0, gaps = 0, last_seq = 0;
+  double cpu_sum = 0;
+  int cpu_n = 0;
+  uint64_t drops_first = UINT64_MAX, drops_last = 0;
+  int64_t t_first = 0, t_last = 0;
+  const int64_t t_start = monotonic_now_ns();
+  const int64_t t_measure = t_start + static_cast<int64_t>(warmup_s * 1e9);
+  const int64_t t_end = t_measure + static_cast<int64_t>(seconds * 1e9);
+  int64_t next_progress = t_measure + 10'000'000'000LL;
+  double cpu_child_0 = -1;
+  bool any = false;
+
+  while (monotonic_now_ns() < t_end) {
+    zmq::pollitem_t item{static_cast<void*>(sub), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, 200ms);
+    if (child > 0) {
+      int st = 0;
+      if (::waitpid(child, &st, WNOHANG) == child) {
+        std::fprintf(stderr, "the daemon exited (status %d)\n", st);
+        child = 0;
+        break;
+      }
+    }
+    if (!(item.revents & ZMQ_POLLIN)) continue;
+    zmq::message_t topic, payload;
+    if (!sub.recv(topic) || !topic.more() || !sub.recv(payload)) continue;
+    const int64_t now = monotonic_now_ns();
+    const std::string t(static_cast<const char*>(topic.data()), topic.size());
+    if (now < t_measure) continue;
+    if (cpu_child_0 < 0 && child > 0) cpu_child_0 = process_cpu_s(child);
+    if (t == "flow") {
+      stereoflow::v1::FlowFrame f;
+      if (!f.ParseFromArray(payload.data(), static_cast<int>(payload.size()))) continue;
+      const auto& h = f.header();
+      const int64_t cap = std::max(h.t_left_ns(), h.t_right_ns());
+      daemon_ms.v.push_back(static_cast<double>(h.t_done_ns() - cap) * 1e-6);
+      receive_ms.v.push_back(static_cast<double>(now - cap) * 1e-6);
+      if (any && h.sequence() != last_seq + 1) gaps += h.sequence() - last_seq - 1;
+      last_seq = h.sequence();
+      if (!any) t_first = now;
+      t_last = now;
+      any = true;
+      ++frames;
+    } else if (t == "status") {
+      stereoflow::v1::Status s;
+      if (!s.ParseFromArray(payload.data(), static_cast<int>(payload.size()))) continue;
+      cpu_sum += s.cpu_percent();
+      ++cpu_n;
+      uint64_t d = s.publish_drops();
+      for (const auto& c : s.cameras()) d += c.source_drops() + c.queue_drops() + c.flow_drops();
+      drops_first = std::min(drops_first, d);
+      drops_last = d;
+    }
+    if (now >= next_progress) {
+      std::printf("  %.0f s: %llu updates, %llu gaps\n", static_cast<double>(now - t_measure) * 1e-9,
+                  static_cast<unsigned long long>(frames), static_cast<unsigned long long>(gaps));
+      std::fflush(stdout);
+      next_progress += 10'000'000'000LL;
+    }
+  }
+  const double span_s = any && t_last > t_first ? static_cast<double>(t_last - t_first) * 1e-9 : 0;
+  const double rate = span_s > 0 ? static_cast<double>(frames - 1) / span_s : 0;
+  const uint64_t drops = drops_first == UINT64_MAX ? 0 : drops_last - drops_first;
+  double child_cpu_pct = -1;
+  if (child > 0 && cpu_child_0 >= 0 && span_s > 0) child_cpu_pct = 100.0 * (process_cpu_s(child) - cpu_child_0) / span_s;
+
+  std::printf("stereoflow-loadtest: %.1f s measured after %.1f s warm-up\n", span_s, warmup_s);
+  std::printf("  updates received        %llu\n", static_cast<unsigned long long>(frames));
+  std::printf("  pairs/s                 %.2f\n", rate);
+  std::printf("  capture->publish  p50   %.2f ms   p99 %.2f ms   (daemon, header times)\n", daemon_ms.p(0.5),
+              daemon_ms.p(0.99));
+  std::printf("  capture->receive  p50   %.2f ms   p99 %.2f ms   (this subscriber)\n", receive_ms.p(0.5),
+              receive_ms.p(0.99));
+  std::printf("  sequence gaps           %llu\n", static_cast<unsigned long long>(gaps));
+  std::printf("  daemon drops            %llu   (camera + queue + flow ring + publish)\n",
+              static_cast<unsigned long long>(drops));
+  std::printf("  CPU                     %.1f %% of one core (daemon status)", cpu_n ? cpu_sum / cpu_n : 0.0);
+  if (child_cpu_pct >= 0) std::printf(", %.1f %% (/proc)", child_cpu_pct);
+  std::printf(", %ld cores\n", sysconf(_SC_NPROCESSORS_ONLN));
+  const bool pass = frames > 0 && daemon_ms.p(0.99) <= target_p99_ms && rate >= 0.98 * target_rate && gaps == 0 &&
+                    drops == 0;
+  std::printf("%s: p99 <= %.1f ms, >= %.1f pairs/s, no drops\n", pass ? "PASS" : "FAIL", target_p99_ms,
+              0.98 * target_rate);
+
+  if (child > 0) {
+    ::kill(child, SIGTERM);
+    int st = 0;
+    ::waitpid(child, &st, 0);
+  }
+  if (!tmp.empty()) fs::remove_all(tmp);
+  return pass ? 0 : 1;
+}

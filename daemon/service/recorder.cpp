@@ -1,0 +1,154 @@
+#include "daemon/service/recorder.hpp"
+
+#include <memory>
+#include <utility>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/sequence.hpp"
+#include "daemon/service/log.hpp"
+
+namespace stereoflow {
+
+namespace fs = std::filesystem;
+
+Recorder::Recorder(size_t queue_depth) : depth_(std::max<size_t>(queue_depth, 2)) {}
+
+Recorder::~Recorder() { stop(); }
+
+void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const std::string& ext) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (active_.load()) throw InputError(dir.string(), "already recording to " + dir_.string());
+  if (ext != "png" && ext != "jpg") throw InputError(dir.string(), "image format must be png or jpg, got '" + ext + "'");
+  std::error_code ec;
+  if (fs::exists(dir, ec)) throw InputError(dir.string(), "already exists");
+  if (thread_.joinable()) thread_.join();
+  slots_.resize(depth_);
+  head_ = size_ = 0;
+  written_ = dropped_ = 0;
+  error_.clear();
+  control_.clear();
+  dir_ = dir;
+  ext_ = ext;
+  calib_ = calib;
+  // The writer creates the directory and calib.yaml synchronously here so that a bad path is
+  // reported to the requester, not only in the log.
+  fs::create_directories(dir, ec);
+  if (ec) throw InputError(dir.string(), "cannot create directory: " + ec.message());
+  stopping_ = false;
+  writer_done_ = false;
+  discard_.store(false);
+  active_.store(true, std::memory_order_release);
+  started_.store(true);
+  thread_ = std::thread([this] { run(); });
+}
+
+void Recorder::run() {
+  std::unique_ptr<SequenceWriter> writer;
+  try {
+    writer = std::make_unique<SequenceWriter>(dir_, calib_, ext_);
+  } catch (const InputError& e) {
+    std::lock_guard<std::mutex> lock(mu_);
+    error_ = e.what();
+    logf(LogLevel::kError, "recorder: %s", e.what());
+  }
+  Slot work;
+  for (;;) {
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      cv_.wait(lock, [&] { return size_ > 0 || stopping_; });
+      if (discard_.load()) {
+        dropped_ += size_;
+        size_ = 0;
+      }
+      if (size_ == 0) {  // stopping and drained
+        writer_done_ = true;
+        break;
+      }
+      Slot& s = slots_[head_];
+      std::swap(work.left, s.left);
+      std::swap(work.right, s.right);
+      work.t_left_ns = s.t_left_ns;
+      work.t_right_ns = s.t_right_ns;
+      head_ = (head_ + 1) % slots_.size();
+      --size_;
+    }
+    if (!writer) continue;  // drain without writing after a failure
+    try {
+      writer->add(work.left, work.right, work.t_left_ns, work.t_right_ns);
+      std::lock_guard<std::mutex> lock(mu_);
+      ++written_;
+      if (stopping_) cv_.notify_all();
+    } catch (const InputError& e) {
+      std::lock_guard<std::mutex> lock(mu_);
+      error_ = e.what();
+      logf(LogLevel::kError, "recorder: %s", e.what());
+      writer.reset();
+    }
+  }
+  cv_.notify_all();  // stop() waits for writer_done_
+}
+
+Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
+  {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (!active_.load()) return Stats{};
+    stopping_ = true;
+    active_.store(false, std::memory_order_release);
+    cv_.notify_all();
+    if (!cv_.wait_for(lock, max_wait, [&] { return writer_done_; })) discard_.store(true);
+  }
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+  Stats s;
+  std::lock_guard<std::mutex> lock(mu_);
+  try {
+    save_control_script(dir_ / "control.yaml", control_);
+  } catch (const InputError& e) {
+    error_ = e.what();
+    logf(LogLevel::kError, "recorder: %s", e.what());
+  }
+  s.active = false;
+  s.dir = dir_;
+  s.written = written_;
+  s.dropped = dropped_;
+  s.error = error_;
+  control_.clear();
+  control_.shrink_to_fit();
+  return s;
+}
+
+void Recorder::add_pair(const cv::Mat& left, const cv::Mat& right, int64_t t_left_ns, int64_t t_right_ns) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!active_.load() || stopping_) return;
+    if (size_ == slots_.size()) {
+      ++dropped_;
+      return;
+    }
+    Slot& s = slots_[(head_ + size_) % slots_.size()];
+    left.copyTo(s.left);
+    right.copyTo(s.right);
+    s.t_left_ns = t_left_ns;
+    s.t_right_ns = t_right_ns;
+    ++size_;
+  }
+  cv_.notify_one();
+}
+
+void Recorder::add_control(const ControlEntry& e) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (active_.load()) control_.push_back(e);
+}
+
+Recorder::Stats Recorder::stats() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stats s;
+  s.active = active_.load();
+  s.dir = dir_;
+  s.written = written_;
+  s.dropped = dropped_;
+  s.error = error_;
+  return s;
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,692 @@
+#include "daemon/service/service.hpp"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdlib>
+#include <mutex>
+
+#include <zmq.hpp>
+
+#include "daemon/capture/make_source.hpp"
+#include "daemon/capture/source_config.hpp"
+#include "daemon/capture/synthetic_source.hpp"
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/calibration_io.hpp"
+#include "daemon/service/control_handler.hpp"
+#include "daemon/service/frame_queue.hpp"
+#include "daemon/service/log.hpp"
+#include "daemon/service/proto_convert.hpp"
+#include "daemon/service/sd_notify.hpp"
+#include "daemon/capture/start_clock.hpp"
+#include "daemon/service/stats.hpp"
+#include "daemon/sim/pouring_scene.hpp"
+#include "stereoflow/v1/flow.pb.h"
+#include "stereoflow/v1/status.pb.h"
+
+namespace stereoflow {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource* left,
+                                  const FrameSource* right) {
+  const CamerasConfig& c = config.cameras;
+  if (!c.calibration.empty()) return load_calibration(c.calibration);
+  if (c.left.kind == SourceKind::kReplay) return load_calibration(c.left.sequence_dir / "calib.yaml");
+  if (c.right.kind == SourceKind::kReplay) return load_calibration(c.right.sequence_dir / "calib.yaml");
+  // Synthetic: the scene knows its rig exactly.
+  for (const FrameSource* src : {left, right}) {
+    if (const auto* syn = dynamic_cast<const SyntheticSource*>(src)) return syn->calibration();
+  }
+  const SourceConfig& s = c.left.kind == SourceKind::kSynthetic ? c.left : c.right;
+  PouringScene scene(pouring_scenario(s.scenario), s.seed);
+  return scene.calibration();
+}
+
+namespace {
+
+constexpr int kSlots = 20;  // per camera; > StereoPairer::kCapacity plus frames in flight
+
+/// One flow image with what travels with it to the stereo thread.
+struct FlowSlot {
+  FlowImage image;
+  cv::Mat raw;        // the unrectified frame, kept only while recording
+  cv::Mat rectified;  // the rectified frame, kept only while a snapshot is wanted
+  bool has_raw = false, has_rectified = false;
+  int64_t arrival_ns = 0;
+};
+
+/// Health of one camera, written by its threads, read by the status.
+struct CameraHealth {
+  std::string name;
+  std::atomic<int> state{static_cast<int>(SourceState::kStarting)};
+  std::atomic<uint64_t> frames{0}, source_dropped{0}, flow_drops{0};
+  std::atomic<int64_t> capture_heartbeat_ns{0}, flow_heartbeat_ns{0};
+  uint64_t frames_at_last_status = 0;
+};
+
+const char* state_name(SourceState s) {
+  switch (s) {
+    case SourceState::kStarting: return "starting";
+    case SourceState::kStreaming: return "streaming";
+    case SourceState::kDown: return "down";
+    case SourceState::kEnded: return "ended";
+  }
+  return "starting";
+}
+
+bool send_message(zmq::socket_t& sock, const char* topic, const std::string& payload) {
+  // Non-blocking: PUB never blocks anyway, but a future socket type must not stall the loop.
+  const size_t tlen = std::char_traits<char>::length(topic);
+  auto r1 = sock.send(zmq::const_buffer(topic, tlen), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+  if (!r1) return false;
+  auto r2 = sock.send(zmq::const_buffer(payload.data(), payload.size()), zmq::send_flags::dontwait);
+  return static_cast<bool>(r2);
+}
+
+void fill_latency(const char* name, const LatencySummary& s, v1::LatencyStat* out) {
+  out->set_name(name);
+  out->set_p50_ms(s.p50_ms);
+  out->set_p99_ms(s.p99_ms);
+  out->set_max_ms(s.max_ms);
+  out->set_count(s.count);
+}
+
+void mat_to_image(const cv::Mat& m, v1::Image* out) {
+  out->set_width(static_cast<uint32_t>(m.cols));
+  out->set_height(static_cast<uint32_t>(m.rows));
+  out->set_encoding("mono8");
+  std::string* d = out->mutable_data();
+  d->resize(static_cast<size_t>(m.cols) * static_cast<size_t>(m.rows));
+  for (int r = 0; r < m.rows; ++r)
+    std::copy(m.ptr<char>(r), m.ptr<char>(r) + m.cols, d->data() + static_cast<size_t>(r) * m.cols);
+}
+
+}  // namespace
+
+struct Service::Impl {
+  Impl(const DaemonConfig& cfg, ServiceState& st, SystemdNotifier* n)
+      : config(cfg),
+        state(st),
+        notifier(n),
+        ctx(1),
+        pub(ctx, zmq::socket_type::pub),
+        router(ctx, zmq::socket_type::router),
+        handler(st) {
+    for (int s = 0; s < 2; ++s) {
+      queue[s] = std::make_unique<FrameQueue>(static_cast<size_t>(cfg.service.queue_depth));
+      free_slots[s].reserve(kSlots);
+      for (int i = kSlots - 1; i >= 0; --i) free_slots[s].push_back(i);
+    }
+  }
+
+  // ---------------------------------------------------------------- capture ---------------
+  void capture_loop(int side) {
+    FrameSource& src = *sources[side];
+    CameraHealth& h = health[side];
+    CapturedFrame frame;
+    SourceState last = SourceState::kStarting;
+    while (!stopping.load(std::memory_order_acquire)) {
+      h.capture_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
+      const bool got = src.next(frame, 100ms);
+      const SourceState st = src.state();
+      h.state.store(static_cast<int>(st), std::memory_order_relaxed);
+      h.source_dropped.store(src.dropped(), std::memory_order_relaxed);
+      if (st != last) {
+        logf(st == SourceState::kDown ? LogLevel::kWarning : LogLevel::kInfo, "camera %s (%s): %s",
+             side == 0 ? "left" : "right", h.name.c_str(), state_name(st));
+        last = st;
+      }
+      if (!got) {
+        if (st == SourceState::kEnded) std::this_thread::sleep_for(50ms);
+        continue;
+      }
+      h.frames.fetch_add(1, std::memory_order_relaxed);
+      queue[side]->push(frame, monotonic_now_ns());
+    }
+  }
+
+  // ---------------------------------------------------------------- flow ------------------
+  void flow_loop(int side) {
+    const Side s = side == 0 ? Side::kLeft : Side::kRight;
+    LiveParams p = state.params();
+    uint64_t pv = state.params_version();
+    CameraFlowStage stage(state.rectifier_ptr(), s, p.pipeline.mask);
+    CapturedFrame frame;
+    FlowSlot spare;
+    bool was_paused = false;
+    CameraHealth& h = health[side];
+    while (!stopping.load(std::memory_order_acquire)) {
+      h.flow_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
+      int64_t arrival = 0;
+      if (!queue[side]->pop(frame, 100ms, &arrival)) continue;
+      if (state.paused.load(std::memory_order_relaxed)) {
+        was_paused = true;
+        continue;
+      }
+      if (was_paused) {
+        stage.reset();  // the temporal history has a hole
+        was_paused = false;
+      }
+      if (pv != state.params_version()) {
+        pv = state.params_version();
+        stage.set_params(state.params().pipeline.mask);
+      }
+      int slot = -1;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        if (!free_slots[side].empty()) {
+          slot = free_slots[side].back();
+          free_slots[side].pop_back();
+        }
+      }
+      FlowSlot& fs = slot >= 0 ? slots[side][slot] : spare;
+      const int64_t t0 = monotonic_now_ns();
+      try {
+        stage.process(frame.gray, frame.t_ns, static_cast<int64_t>(frame.sequence), fs.image);
+      } catch (const InputError& e) {
+        logf(LogLevel::kError, "flow %s: %s", side == 0 ? "left" : "right", e.what());
+        if (slot >= 0) release_slot(side, slot);
+        continue;
+      }
+      stage_ms[side].add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
+      fs.arrival_ns = arrival;
+      fs.has_raw = state.recorder().active();
+      if (fs.has_raw) frame.gray.copyTo(fs.raw);
+      fs.has_rectified = state.snapshot_wanted();
+      if (fs.has_rectified) stage.rectified().copyTo(fs.rectified);
+      if (slot < 0) {
+        h.flow_drops.fetch_add(1, std::memory_order_relaxed);
+        continue;
+      }
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        events[(ev_head + ev_size) % events.size()] = {side, slot};
+        ++ev_size;
+      }
+      cv.notify_one();
+    }
+  }
+
+  void release_slot(int side, int slot) {
+    std::lock_guard<std::mutex> lock(mu);
+    free_slots[side].push_back(slot);
+  }
+
+  // ---------------------------------------------------------------- stereo ----------------
+  void stereo_loop() {
+    LiveParams p = state.params();
+    uint64_t pv = state.params_version();
+    StereoFlowStage stage(state.rectifier_ptr(), p.pipeline);
+    StereoPairer pairer(p.pipeline.pairing);
+    uint64_t roi_v = 0;
+    Roi roi;
+    std::array<int, kSlots> fifo[2];
+    size_t fifo_head[2] = {0, 0}, fifo_size[2] = {0, 0};
+    std::array<std::pair<int, int>, 2 * kSlots> local{};
+    int64_t newest_t = INT64_MIN;
+    const int64_t wait_ns = static_cast<int64_t>(config.service.pair_wait_ms * 1e6);
+    int64_t next_status = monotonic_now_ns() + static_cast<int64_t>(p.status_period_s * 1e9);
+    int64_t last_status = monotonic_now_ns();
+    uint64_t decided = 0;
+    bool roi_dirty_for_recording = false;
+    bool ready_sent = false;
+    int64_t last_watchdog = 0;
+    uint64_t published_at_watchdog = 0;
+    uint64_t published_at_status = 0;
+
+    auto fifo_push = [&](int side, int slot) {
+      fifo[side][(fifo_head[side] + fifo_size[side]) % kSlots] = slot;
+      ++fifo_size[side];
+    };
+    auto fifo_pop = [&](int side) {
+      const int s = fifo[side][fifo_head[side]];
+      fifo_head[side] = (fifo_head[side] + 1) % kSlots;
+      --fifo_size[side];
+      return s;
+    };
+
+    while (!stopping.load(std::memory_order_acquire)) {
+      size_t n = 0;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait_for(lock, 20ms, [&] { return ev_size > 0 || stopping.load(); });
+        while (ev_size > 0) {
+          local[n++] = events[ev_head];
+          ev_head = (ev_head + 1) % events.size();
+          --ev_size;
+        }
+      }
+      for (size_t i = 0; i < n; ++i) {
+        const auto [side, slot] = local[i];
+        const FlowImage& img = slots[side][slot].image;
+        const StereoPairer::Entry e{img.t_ns, slot};
+        if (side == 0) pairer.push_left(e);
+        else pairer.push_right(e);
+        fifo_push(side, slot);
+        newest_t = std::max(newest_t, img.t_ns);
+        state.note_capture_time(img.t_ns);
+      }
+      // A right camera that is down must not hold the left frames forever.
+      if (newest_t != INT64_MIN) pairer.expire(newest_t, wait_ns);
+      // The right ring must never run dry while the pairer keeps old right frames for a left
+      // camera that is down: give back what it no longer holds.
+      if (pairer.oldest_right_in_use() < 0) {
+        while (fifo_size[1] > 0) release_slot(1, fifo_pop(1));
+      } else {
+        while (fifo_size[1] > 0 && fifo[1][fifo_head[1]] != pairer.oldest_right_in_use())
+          release_slot(1, fifo_pop(1));
+      }
+
+      StereoPairer::Pair pair;
+      while (pairer.pop(pair)) {
+        // Left frames the pairer dropped (its queue was full) come before this one.
+        while (fifo_size[0] > 0 && fifo[0][fifo_head[0]] != pair.left.handle) {
+          release_slot(0, fifo_pop(0));
+          health[0].flow_drops.fetch_add(1, std::memory_order_relaxed);
+        }
+        if (pv != state.params_version()) {
+          pv = state.params_version();
+          p = state.params();
+          stage.set_params(p.pipeline);
+        }
+        if (state.roi_if_changed(roi_v, roi)) {
+          stage.set_roi(roi);
+          roi_v = roi.version;
+          roi_dirty_for_recording = true;
+        }
+        FlowSlot& L = slots[0][pair.left.handle];
+        FlowSlot* R = pair.paired() ? &slots[1][pair.right.handle] : nullptr;
+        const int decim = std::max(1, p.pipeline.stereo_decimation);
+        const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
+
+        record(pair, L, R, roi, roi_dirty_for_recording);
+        if (run && !state.paused.load()) {
+          process_and_publish(stage, pair, L, R);
+        } else {
+          ++pairs_skipped;
+        }
+        if (fifo_size[0] > 0 && fifo[0][fifo_head[0]] == pair.left.handle) release_slot(0, fifo_pop(0));
+        if (pairer.oldest_right_in_use() < 0) {
+          while (fifo_size[1] > 0) release_slot(1, fifo_pop(1));
+        } else {
+          while (fifo_size[1] > 0 && fifo[1][fifo_head[1]] != pairer.oldest_right_in_use())
+            release_slot(1, fifo_pop(1));
+        }
+      }
+
+      const int64_t now = monotonic_now_ns();
+      if (!ready_sent && published > 0) {
+        ready_sent = true;
+        log_line(LogLevel::kNotice, "first stereo update published: ready");
+        if (notifier) notifier->ready();
+      }
+      if (now >= next_status) {
+        p = state.params();
+        publish_status(now, last_status, published_at_status);
+        last_status = now;
+        published_at_status = published;
+        next_status = now + static_cast<int64_t>(p.status_period_s * 1e9);
+      }
+      if (notifier && notifier->watchdog_interval().count() > 0) {
+        const int64_t interval_ns = notifier->watchdog_interval().count() * 1000;
+        if (now - last_watchdog >= interval_ns / 2 && healthy(now, published_at_watchdog)) {
+          notifier->watchdog();
+          last_watchdog = now;
+          published_at_watchdog = published;
+        }
+      }
+    }
+  }
+
+  // Watchdog rule: every worker thread has looped recently, and frames progress (pairs are
+  // published) unless there is nothing to process (paused, or no camera streaming).
+  bool healthy(int64_t now, uint64_t published_before) const {
+    bool any_streaming = false;
+    for (const CameraHealth& h : health) {
+      if (now - h.capture_heartbeat_ns.load() > 2'000'000'000LL) return false;
+      if (now - h.flow_heartbeat_ns.load() > 2'000'000'000LL) return false;
+      any_streaming = any_streaming || h.state.load() == static_cast<int>(SourceState::kStreaming);
+    }
+    if (state.paused.load() || !any_streaming) return true;
+    return published > published_before;
+  }
+
+  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const FlowSlot* R, const Roi& roi,
+              bool& roi_dirty) {
+    Recorder& rec = state.recorder();
+    if (!rec.active()) return;
+    const int64_t t = L.image.t_ns;
+    if (rec.take_started()) roi_dirty = true;  // the replay starts from the state in force
+    if (roi_dirty) {
+      ControlEntry e;
+      e.t_ns = t;
+      e.kind = roi.empty() ? ControlEntry::Kind::kClearRoi : ControlEntry::Kind::kSetRoi;
+      e.roi = roi;
+      rec.add_control(e);
+      roi_dirty = false;
+    }
+    if (state.pose_streamed()) {
+      // The pose this frame used, at its own time: a replay interpolating between such samples
+      // gives every frame exactly the live pose.
+      ControlEntry e;
+      e.t_ns = t;
+      e.kind = ControlEntry::Kind::kSetCameraPose;
+      e.T_world_camera = state.pose_at(t);
+      rec.add_control(e);
+    }
+    if (pair.paired() && R && L.has_raw && R->has_raw)
+      rec.add_pair(L.raw, R->raw, L.image.t_ns, R->image.t_ns);
+  }
+
+  void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair, const FlowSlot& L,
+                           const FlowSlot* R) {
+    const cv::Matx44d T = state.pose_at(L.image.t_ns);
+    const int64_t t0 = monotonic_now_ns();
+    try {
+      if (R) stage.process(L.image, R->image, T, result);
+      else stage.process_unpaired(L.image, T, result);
+    } catch (const InputError& e) {
+      logf(LogLevel::kError, "stereo: %s", e.what());
+      return;
+    }
+    const int64_t t1 = monotonic_now_ns();
+    stereo_ms.add(static_cast<double>(t1 - t0) * 1e-6);
+    if (R) skew_ms.add(std::abs(static_cast<double>(pair.skew_ns)) * 1e-6);
+
+    v1::Header* hdr = frame_msg.mutable_header();
+    hdr->set_sequence(++published);
+    hdr->set_t_left_ns(result.t_left_ns);
+    hdr->set_t_right_ns(R ? result.t_right_ns : 0);
+    hdr->set_frame_id("world");
+    hdr->set_camera_id(config.service.camera_id);
+    hdr->set_roi_version(result.roi_version);
+    hdr->set_left_sequence(static_cast<uint64_t>(result.left_sequence));
+    hdr->set_right_sequence(R ? static_cast<uint64_t>(result.right_sequence) : 0);
+    hdr->set_params_version(state.params_version());
+    hdr->set_paired(R != nullptr);
+    summary_to_proto(result.summary, *frame_msg.mutable_summary());
+    if (config.api.publish_points) {
+      points_to_proto(result.points, *frame_msg.mutable_points());
+    } else {
+      frame_msg.mutable_points()->clear_data();
+      frame_msg.mutable_points()->set_count(0);
+    }
+    const int64_t t_done = monotonic_now_ns();
+    hdr->set_t_done_ns(t_done);
+    frame_msg.SerializeToString(&frame_buf);
+    if (!send_message(pub, "flow", frame_buf)) ++publish_drops;
+    *summary_msg.mutable_header() = *hdr;
+    *summary_msg.mutable_summary() = frame_msg.summary();
+    summary_msg.SerializeToString(&summary_buf);
+    if (!send_message(pub, "flow.summary", summary_buf)) ++publish_drops;
+    state.set_latest_flow(frame_buf);
+    // Capture -> publish, from the later frame of the pair. Source clocks that are not
+    // CLOCK_MONOTONIC (a replay with recorded timestamps) fall back to the arrival time.
+    auto capture_time = [](const FlowSlot& s) {
+      const int64_t t = s.image.t_ns;
+      return (t <= s.arrival_ns + 1'000'000 && t > s.arrival_ns - 5'000'000'000LL) ? t : s.arrival_ns;
+    };
+    int64_t t_cap = capture_time(L);
+    if (R) t_cap = std::max(t_cap, capture_time(*R));
+    latency_ms.add(static_cast<double>(t_done - t_cap) * 1e-6);
+
+    if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified) deliver_snapshot(stage, L, *R, T);
+  }
+
+  void deliver_snapshot(StereoFlowStage& stage, const FlowSlot& L, const FlowSlot& R, const cv::Matx44d& T) {
+    v1::SnapshotReply s;
+    mat_to_image(L.rectified, s.mutable_left());
+    mat_to_image(R.rectified, s.mutable_right());
+    mat_to_image(L.image.flow, s.mutable_flow_left());
+    mat_to_image(R.image.flow, s.mutable_flow_right());
+    *s.mutable_frame() = frame_msg;
+    if (!config.api.publish_points) points_to_proto(result.points, *s.mutable_frame()->mutable_points());
+    const Rectifier& rect = stage.rectifier();
+    for (int i = 0; i < 12; ++i) s.add_p1(rect.P1().val[i]);
+    for (int i = 0; i < 12; ++i) s.add_p2(rect.P2().val[i]);
+    // X_rect = R1 * X_camera = R1 * inv(T_world_camera) * X_world.
+    const cv::Matx44d T_rect_world = rect.T_camera_rectified().inv() * T.inv();
+    matx_to_proto(T_rect_world, *s.mutable_t_rectified_world());
+    roi_to_proto(stage.roi(), *s.mutable_roi());
+    state.deliver_snapshot(std::move(s));
+  }
+
+  void publish_status(int64_t now, int64_t last, uint64_t published_before) {
+    v1::Status s;
+    const double dt = std::max(1e-9, static_cast<double>(now - last) * 1e-9);
+    s.set_sequence(++status_sequence);
+    s.set_t_ns(now);
+    s.set_uptime_s(static_cast<double>(now - state.start_ns()) * 1e-9);
+    double fps[2] = {0, 0};
+    for (int side = 0; side < 2; ++side) {
+      CameraHealth& h = health[side];
+      v1::CameraStatus* c = s.add_cameras();
+      c->set_side(side == 0 ? "left" : "right");
+      c->set_name(h.name);
+      const auto st = static_cast<SourceState>(h.state.load());
+      c->set_state(state_name(st));
+      c->set_up(st == SourceState::kStreaming);
+      const uint64_t frames = h.frames.load();
+      fps[side] = static_cast<double>(frames - h.frames_at_last_status) / dt;
+      c->set_fps(fps[side]);
+      h.frames_at_last_status = frames;
+      c->set_frames(frames);
+      c->set_source_drops(h.source_dropped.load());
+      c->set_queue_drops(queue[side]->dropped());
+      c->set_flow_drops(h.flow_drops.load());
+    }
+    fill_latency("pair_skew", skew_ms.take(), s.mutable_pair_skew());
+    fill_latency("flow_left", stage_ms[0].take(), s.add_stages());
+    fill_latency("flow_right", stage_ms[1].take(), s.add_stages());
+    const LatencySummary stereo = stereo_ms.take();
+    fill_latency("stereo", stereo, s.add_stages());
+    const LatencySummary lat = latency_ms.take();
+    fill_latency("capture_to_publish", lat, s.mutable_capture_to_publish());
+    const double pps = static_cast<double>(published - published_before) / dt;
+    s.set_pairs_per_s(pps);
+    s.set_pairs(published);
+    s.set_publish_drops(publish_drops);
+    s.set_cpu_percent(cpu.take());
+    s.set_rss_kb(rss_kb());
+    s.set_paused(state.paused.load());
+    const Recorder::Stats r = state.recorder().stats();
+    s.set_recording(r.active);
+    if (r.active) s.set_recording_dir(r.dir.string());
+    s.set_roi_version(state.roi_version());
+    s.set_params_version(state.params_version());
+    s.set_control_requests(state.control_requests.load());
+    s.set_control_errors(state.control_errors.load());
+    s.set_version(STEREOFLOW_VERSION);
+    s.set_pairs_skipped(pairs_skipped);
+    s.SerializeToString(&status_buf);
+    if (!send_message(pub, "status", status_buf)) ++publish_drops;
+    state.set_status(status_buf);
+    if (notifier) {
+      char text[256];
+      std::snprintf(text, sizeof text, "%.1f pairs/s, cameras %.1f/%.1f fps, capture->publish p99 %.1f ms%s%s",
+                    pps, fps[0], fps[1], lat.p99_ms, state.paused.load() ? ", paused" : "",
+                    r.active ? ", recording" : "");
+      notifier->status(text);
+    }
+  }
+
+  // ---------------------------------------------------------------- control ---------------
+  void control_loop() {
+    std::string reply;
+    std::vector<zmq::message_t> frames;
+    while (!stopping.load(std::memory_order_acquire)) {
+      zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
+      try {
+        zmq::poll(&item, 1, 100ms);
+      } catch (const zmq::error_t& e) {
+        if (e.num() == EINTR) continue;
+        throw;
+      }
+      if (!(item.revents & ZMQ_POLLIN)) continue;
+      // One request per iteration: [identity, (empty delimiter from REQ), payload...].
+      frames.clear();
+      for (;;) {
+        zmq::message_t m;
+        if (!router.recv(m, zmq::recv_flags::dontwait)) break;
+        const bool more = m.more();
+        frames.push_back(std::move(m));
+        if (!more) break;
+      }
+      if (frames.size() < 2) continue;  // no identity + payload: nothing to answer
+      size_t first = 1;
+      if (frames[1].size() == 0) first = 2;  // REQ's delimiter
+      const size_t n_payload = frames.size() - first;
+      if (n_payload != 1) {
+        v1::Reply r;
+        v1::Error* e = r.mutable_error();
+        e->set_code(v1::Error::DECODE);
+        e->set_message("expected one frame holding a Request, got " + std::to_string(n_payload));
+        state.control_requests.fetch_add(1);
+        state.control_errors.fetch_add(1);
+        r.SerializeToString(&reply);
+      } else {
+        handler.handle(frames[first].data(), frames[first].size(), reply);
+      }
+      for (size_t i = 0; i < first; ++i)
+        router.send(zmq::buffer(frames[i].data(), frames[i].size()), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+      router.send(zmq::buffer(reply), zmq::send_flags::dontwait);
+    }
+  }
+
+  DaemonConfig config;
+  ServiceState& state;
+  SystemdNotifier* notifier;
+  std::unique_ptr<FrameSource> sources[2];
+  std::unique_ptr<FrameQueue> queue[2];
+  CameraHealth health[2];
+  FlowSlot slots[2][kSlots];
+
+  std::mutex mu;  // free slots and events
+  std::condition_variable cv;
+  std::vector<int> free_slots[2];
+  std::array<std::pair<int, int>, 2 * kSlots> events{};
+  size_t ev_head = 0, ev_size = 0;
+
+  std::atomic<bool> stopping{false};
+  std::vector<std::thread> threads;
+
+  zmq::context_t ctx;
+  zmq::socket_t pub;
+  zmq::socket_t router;
+  ControlHandler handler;
+
+  // Stereo thread only.
+  PouringResult result;
+  v1::FlowFrame frame_msg;
+  v1::FlowSummaryMsg summary_msg;
+  std::string frame_buf, summary_buf, status_buf;
+  uint64_t published = 0, publish_drops = 0, pairs_skipped = 0, status_sequence = 0;
+  CpuMeter cpu;
+  LatencyWindow stage_ms[2], stereo_ms, skew_ms, latency_ms;
+};
+
+Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
+  auto sources = make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log());
+  auto rect = std::make_shared<const Rectifier>(rig_calibration(config, sources[0].get(), sources[1].get()),
+                                                config.pipeline.rectify);
+  state_ = std::make_unique<ServiceState>(config, rect);
+  // The live parameters must be usable with this rig before anything starts.
+  const std::string err = validate_live_params(state_->params(), *rect);
+  if (!err.empty()) throw InputError(config.file, err);
+  impl_ = std::make_unique<Impl>(config, *state_, notifier);
+  for (int s = 0; s < 2; ++s) {
+    impl_->sources[s] = std::move(sources[s]);
+    impl_->health[s].name = impl_->sources[s]->name();
+  }
+  Impl& m = *impl_;
+  m.pub.set(zmq::sockopt::sndhwm, config.api.pub_hwm);
+  m.pub.set(zmq::sockopt::linger, 0);
+  m.router.set(zmq::sockopt::linger, 0);
+  m.router.set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
+  m.pub.bind(config.api.pub_endpoint);
+  m.router.bind(config.api.control_endpoint);
+  logf(LogLevel::kInfo, "publishing on %s, control on %s", config.api.pub_endpoint.c_str(),
+       config.api.control_endpoint.c_str());
+}
+
+Service::~Service() { stop(); }
+
+void Service::start() {
+  Impl& m = *impl_;
+  if (!m.threads.empty()) return;
+  for (int s = 0; s < 2; ++s) {
+    m.threads.emplace_back([&m, s] { m.capture_loop(s); });
+    m.threads.emplace_back([&m, s] { m.flow_loop(s); });
+  }
+  m.threads.emplace_back([&m] { m.stereo_loop(); });
+  m.threads.emplace_back([&m] {
+    try {
+      m.control_loop();
+    } catch (const zmq::error_t& e) {
+      logf(LogLevel::kError, "control socket: %s", e.what());
+    }
+  });
+}
+
+void Service::stop() {
+  if (!impl_) return;
+  Impl& m = *impl_;
+  if (m.stopping.exchange(true)) return;
+  for (auto& q : m.queue) q->close();
+  m.cv.notify_all();
+  for (auto& t : m.threads) t.join();
+  m.threads.clear();
+  if (state_->recorder().active()) {
+    const Recorder::Stats s = state_->recorder().stop(500ms);
+    logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
+         static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
+  }
+}
+
+void Service::reload(const DaemonConfig& fresh) {
+  set_log_level(fresh.service.log_level);
+  LiveParams p = state_->params();
+  const LiveParams file{fresh.pipeline, fresh.service.status_period_s};
+  for (const Tunable& t : tunables()) {
+    if (t.live) {
+      t.set(p, t.get(file));
+    } else if (t.get(file) != t.get(p)) {
+      logf(LogLevel::kWarning, "reload: %s changed; it takes effect after a restart", t.name);
+    }
+  }
+  // FlowMask parameters are live as a whole (the flow threads pick them up).
+  p.pipeline.mask = fresh.pipeline.mask;
+  const std::string err = validate_live_params(p, state_->rectifier());
+  if (!err.empty()) {
+    logf(LogLevel::kError, "reload: %s: %s; keeping the running parameters", fresh.file.c_str(), err.c_str());
+    return;
+  }
+  state_->set_params(p);
+  // The file's ROI replaces the planner's only when the file's ROI itself changed.
+  const auto roi_yaml = [](const Roi& r) {
+    YAML::Emitter e;
+    emit_roi(e, r);
+    return std::string(e.c_str());
+  };
+  state_->set_base_roi(fresh.roi);
+  if (roi_yaml(fresh.roi) != roi_yaml(impl_->config.roi)) {
+    const uint64_t v = state_->set_roi(fresh.roi);
+    logf(LogLevel::kInfo, "reload: ROI from the file (version %llu)", static_cast<unsigned long long>(v));
+  }
+  DaemonConfig applied = impl_->config;
+  applied.pipeline = fresh.pipeline;
+  applied.service.status_period_s = fresh.service.status_period_s;
+  applied.service.log_level = fresh.service.log_level;
+  applied.roi = fresh.roi;
+  if (daemon_config_yaml(applied) != daemon_config_yaml(fresh))
+    log_line(LogLevel::kWarning, "reload: camera, api or service settings changed; they take effect after a restart");
+  impl_->config.roi = fresh.roi;
+  logf(LogLevel::kInfo, "reload: parameters applied (params version %llu)",
+       static_cast<unsigned long long>(state_->params_version()));
+}
+
+}  // namespace stereoflow

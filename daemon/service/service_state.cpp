@@ -1,0 +1,150 @@
+#include "daemon/service/service_state.hpp"
+
+#include <chrono>
+
+#include "daemon/capture/start_clock.hpp"
+#include "daemon/service/stats.hpp"
+
+namespace stereoflow {
+
+ServiceState::ServiceState(const DaemonConfig& config, std::shared_ptr<const Rectifier> rectifier)
+    : config_(config),
+      rect_(std::move(rectifier)),
+      start_ns_(monotonic_now_ns()),
+      poses_(rect_->calibration().T_world_camera),
+      recorder_(static_cast<size_t>(config.service.recorder_queue)) {
+  params_.pipeline = config.pipeline;
+  params_.status_period_s = config.service.status_period_s;
+  base_roi_ = config.roi;
+  if (!config.roi.empty()) set_roi(config.roi);
+}
+
+uint64_t ServiceState::clear_roi() {
+  Roi base;
+  {
+    std::lock_guard<std::mutex> lock(roi_mu_);
+    base = base_roi_;
+  }
+  return set_roi(std::move(base));
+}
+
+void ServiceState::set_base_roi(const Roi& roi) {
+  std::lock_guard<std::mutex> lock(roi_mu_);
+  base_roi_ = roi;
+}
+
+uint64_t ServiceState::set_roi(Roi roi) {
+  std::lock_guard<std::mutex> lock(roi_mu_);
+  roi.version = roi_version_.load() + 1;
+  roi_ = std::move(roi);
+  roi_version_.store(roi_.version, std::memory_order_release);
+  return roi_.version;
+}
+
+bool ServiceState::roi_if_changed(uint64_t have, Roi& out) const {
+  if (roi_version_.load(std::memory_order_acquire) == have) return false;
+  std::lock_guard<std::mutex> lock(roi_mu_);
+  out = roi_;
+  return true;
+}
+
+Roi ServiceState::roi() const {
+  std::lock_guard<std::mutex> lock(roi_mu_);
+  return roi_;
+}
+
+void ServiceState::note_capture_time(int64_t t_ns) {
+  int64_t cur = newest_capture_ns_.load(std::memory_order_relaxed);
+  while (t_ns > cur && !newest_capture_ns_.compare_exchange_weak(cur, t_ns)) {
+  }
+}
+
+size_t ServiceState::add_pose(int64_t t_ns, const cv::Matx44d& T) {
+  if (t_ns == 0) {
+    t_ns = newest_capture_ns_.load();
+    if (t_ns == 0) t_ns = monotonic_now_ns();
+  }
+  std::lock_guard<std::mutex> lock(pose_mu_);
+  poses_.add(t_ns, T);
+  pose_streamed_.store(true);
+  return poses_.size();
+}
+
+cv::Matx44d ServiceState::pose_at(int64_t t_ns) const {
+  std::lock_guard<std::mutex> lock(pose_mu_);
+  return poses_.at(t_ns);
+}
+
+LiveParams ServiceState::params() const {
+  std::lock_guard<std::mutex> lock(params_mu_);
+  return params_;
+}
+
+void ServiceState::set_params(const LiveParams& p) {
+  std::lock_guard<std::mutex> lock(params_mu_);
+  params_ = p;
+  params_version_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+void ServiceState::set_latest_flow(const std::string& bytes) {
+  std::lock_guard<std::mutex> lock(latest_mu_);
+  latest_flow_.assign(bytes);  // reuses the capacity: no allocation once warm
+}
+
+bool ServiceState::latest_flow(std::string& bytes) const {
+  std::lock_guard<std::mutex> lock(latest_mu_);
+  if (latest_flow_.empty()) return false;
+  bytes = latest_flow_;
+  return true;
+}
+
+void ServiceState::set_status(const std::string& bytes) {
+  std::lock_guard<std::mutex> lock(latest_mu_);
+  status_.assign(bytes);
+}
+
+void ServiceState::status(v1::Status& out) const {
+  {
+    std::lock_guard<std::mutex> lock(latest_mu_);
+    if (!status_.empty() && out.ParseFromString(status_)) return;
+  }
+  out.Clear();
+  const int64_t now = monotonic_now_ns();
+  out.set_t_ns(now);
+  out.set_uptime_s(static_cast<double>(now - start_ns_) * 1e-9);
+  out.set_paused(paused.load());
+  const Recorder::Stats r = recorder_.stats();
+  out.set_recording(r.active);
+  if (r.active) out.set_recording_dir(r.dir.string());
+  out.set_roi_version(roi_version());
+  out.set_params_version(params_version());
+  out.set_control_requests(control_requests.load());
+  out.set_control_errors(control_errors.load());
+  out.set_version(STEREOFLOW_VERSION);
+}
+
+bool ServiceState::request_snapshot(v1::SnapshotReply& out, double timeout_s) {
+  std::unique_lock<std::mutex> lock(snap_mu_);
+  const uint64_t gen = snap_generation_;
+  snapshot_wanted_.store(true, std::memory_order_release);
+  const bool got = snap_cv_.wait_for(lock, std::chrono::duration<double>(timeout_s),
+                                     [&] { return snap_generation_ != gen; });
+  if (!got) {
+    snapshot_wanted_.store(false, std::memory_order_release);
+    return false;
+  }
+  out = snapshot_;
+  return true;
+}
+
+void ServiceState::deliver_snapshot(v1::SnapshotReply&& s) {
+  {
+    std::lock_guard<std::mutex> lock(snap_mu_);
+    snapshot_ = std::move(s);
+    ++snap_generation_;
+    snapshot_wanted_.store(false, std::memory_order_release);
+  }
+  snap_cv_.notify_all();
+}
+
+}  // namespace stereoflow

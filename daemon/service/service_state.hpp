@@ -1,0 +1,121 @@
+// What the control thread and the processing threads share: the ROI, the camera pose history,
+// the live parameters, pause, the recorder, the latest result and status, and the snapshot
+// hand-over. Every member is safe to use from any thread.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/pose_track.hpp"
+#include "daemon/core/rectification.hpp"
+#include "daemon/core/roi.hpp"
+#include "daemon/service/daemon_config.hpp"
+#include "daemon/service/recorder.hpp"
+#include "daemon/service/tunables.hpp"
+#include "stereoflow/v1/control.pb.h"
+#include "stereoflow/v1/status.pb.h"
+
+namespace stereoflow {
+
+class ServiceState {
+ public:
+  /// `rectifier` describes the rig (calibration, rectified projections); its calibration's
+  /// T_world_camera is the pose until SetCameraPose says otherwise.
+  ServiceState(const DaemonConfig& config, std::shared_ptr<const Rectifier> rectifier);
+
+  const DaemonConfig& config() const { return config_; }
+  const Rectifier& rectifier() const { return *rect_; }
+  std::shared_ptr<const Rectifier> rectifier_ptr() const { return rect_; }
+  int64_t start_ns() const { return start_ns_; }
+
+  // --- ROI: a new version applies from the next frame processed -----------------------
+  /// Stores the ROI with a new version; returns the version.
+  uint64_t set_roi(Roi roi);
+  /// Back to the configuration's ROI (the roi section; everything when it has none).
+  uint64_t clear_roi();
+  /// Replaces the configuration's ROI (SIGHUP reload).
+  void set_base_roi(const Roi& roi);
+  uint64_t roi_version() const { return roi_version_.load(std::memory_order_acquire); }
+  /// Copies the ROI into `out` when its version differs from `have`.
+  bool roi_if_changed(uint64_t have, Roi& out) const;
+  Roi roi() const;
+
+  // --- camera pose ---------------------------------------------------------------------
+  /// Adds a pose sample; t_ns 0 means "now" (the newest capture time). Returns samples held.
+  size_t add_pose(int64_t t_ns, const cv::Matx44d& T_world_camera);
+  cv::Matx44d pose_at(int64_t t_ns) const;
+  /// True once any SetCameraPose arrived.
+  bool pose_streamed() const { return pose_streamed_.load(); }
+  /// The loop reports the newest capture time it saw (for "now").
+  void note_capture_time(int64_t t_ns);
+
+  // --- live parameters -----------------------------------------------------------------
+  LiveParams params() const;
+  uint64_t params_version() const { return params_version_.load(std::memory_order_acquire); }
+  /// Replaces them (already validated) and bumps the version.
+  void set_params(const LiveParams& p);
+
+  // --- pause ---------------------------------------------------------------------------
+  std::atomic<bool> paused{false};
+
+  // --- recording -----------------------------------------------------------------------
+  Recorder& recorder() { return recorder_; }
+
+  // --- results -------------------------------------------------------------------------
+  /// The serialized FlowFrame of the last update published.
+  void set_latest_flow(const std::string& bytes);
+  bool latest_flow(std::string& bytes) const;
+  /// The last status assembled by the loop (serialized Status).
+  void set_status(const std::string& bytes);
+  /// The last status, or one with the fields this object knows when none was assembled yet.
+  void status(v1::Status& out) const;
+
+  // --- snapshot: the control thread asks, the stereo thread fills ------------------------
+  /// Waits up to `timeout_s` for the next processed pair's snapshot. False on timeout.
+  bool request_snapshot(v1::SnapshotReply& out, double timeout_s);
+  bool snapshot_wanted() const { return snapshot_wanted_.load(std::memory_order_acquire); }
+  void deliver_snapshot(v1::SnapshotReply&& s);
+
+  // --- counters ------------------------------------------------------------------------
+  std::atomic<uint64_t> control_requests{0};
+  std::atomic<uint64_t> control_errors{0};
+
+ private:
+  DaemonConfig config_;
+  std::shared_ptr<const Rectifier> rect_;
+  int64_t start_ns_;
+
+  mutable std::mutex roi_mu_;
+  Roi roi_;
+  Roi base_roi_;
+  std::atomic<uint64_t> roi_version_{0};
+
+  mutable std::mutex pose_mu_;
+  PoseTrack poses_;
+  std::atomic<bool> pose_streamed_{false};
+  std::atomic<int64_t> newest_capture_ns_{0};
+
+  mutable std::mutex params_mu_;
+  LiveParams params_;
+  std::atomic<uint64_t> params_version_{1};
+
+  Recorder recorder_;
+
+  mutable std::mutex latest_mu_;
+  std::string latest_flow_;
+  std::string status_;
+
+  std::mutex snap_mu_;
+  std::condition_variable snap_cv_;
+  std::atomic<bool> snapshot_wanted_{false};
+  uint64_t snap_generation_ = 0;
+  v1::SnapshotReply snapshot_;
+};
+
+}  // namespace stereoflow

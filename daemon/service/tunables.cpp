@@ -1,0 +1,128 @@
+#include "daemon/service/tunables.hpp"
+
+#include <cmath>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/yaml_util.hpp"
+
+namespace stereoflow {
+
+// A field of LiveParams as a double: FIELD is an expression on `p`.
+#define SF_NUM(NAME, FIELD, LO, HI, UNIT, INTEGER, LIVE, DESC)                                    \
+  Tunable {                                                                                        \
+    NAME, LO, HI, UNIT, INTEGER, LIVE, DESC,                                                       \
+        [](const LiveParams& p) { return static_cast<double>(p.FIELD); },                          \
+        [](LiveParams& p, double v) { p.FIELD = static_cast<decltype(p.FIELD)>(v); }               \
+  }
+#define SF_BOOL(NAME, FIELD, LIVE, DESC)                                                           \
+  Tunable {                                                                                        \
+    NAME, 0, 1, "", true, LIVE, DESC, [](const LiveParams& p) { return p.FIELD ? 1.0 : 0.0; },     \
+        [](LiveParams& p, double v) { p.FIELD = v != 0; }                                          \
+  }
+
+const std::vector<Tunable>& tunables() {
+  static const std::vector<Tunable> kAll = {
+      SF_NUM("pipeline.stereo_decimation", pipeline.stereo_decimation, 1, 1000, "pairs", true, true,
+             "run the stereo stage on every n-th pair"),
+      SF_NUM("pipeline.stereo.row_step", pipeline.stereo.row_step, 1, 120, "rows", true, true,
+             "rows per block, one disparity per block (paper: 10)"),
+      SF_NUM("pipeline.stereo.match_threshold", pipeline.stereo.match_threshold, 1, 100000, "px", true,
+             true, "minimum overlapping pixels at the best disparity (paper: 16)"),
+      SF_NUM("pipeline.stereo.exist_threshold", pipeline.stereo.exist_threshold, 0, 1, "", false, true,
+             "a pixel exists for the matching points when I_ff > this (paper: 0.08)"),
+      SF_NUM("pipeline.stereo.min_depth_m", pipeline.stereo.min_depth_m, 0.01, 100, "m", false, true,
+             "nearest depth searched"),
+      SF_NUM("pipeline.stereo.max_depth_m", pipeline.stereo.max_depth_m, 0.01, 100, "m", false, true,
+             "farthest depth searched"),
+      SF_NUM("pipeline.stereo.d_min_px", pipeline.stereo.d_min_px, -1, 4096, "px", true, true,
+             "explicit smallest disparity (-1: from the depth range)"),
+      SF_NUM("pipeline.stereo.d_max_px", pipeline.stereo.d_max_px, -1, 4096, "px", true, true,
+             "explicit largest disparity (-1: from the depth range)"),
+      SF_BOOL("pipeline.stereo.sum_block_rows", pipeline.stereo.sum_block_rows, true,
+              "correlate all rows of a block instead of one sample row"),
+      SF_BOOL("pipeline.stereo.subpixel", pipeline.stereo.subpixel, true, "sub-pixel disparity refinement"),
+      SF_BOOL("pipeline.stereo.positions_from_recent", pipeline.stereo.positions_from_recent, true,
+              "take point positions from this frame's motion only"),
+      SF_BOOL("pipeline.stereo.points_all_block_rows", pipeline.stereo.points_all_block_rows, true,
+              "emit points on every row of a block"),
+      SF_NUM("summary.min_points", pipeline.summary.min_points, 1, 1000000, "points", true, true,
+             "flow is reported from this many points on"),
+      SF_NUM("summary.z_min_m", pipeline.summary.z_min_m, -1000, 1000, "m", false, true,
+             "lowest world z of the averaged points"),
+      SF_NUM("summary.z_max_m", pipeline.summary.z_max_m, -1000, 1000, "m", false, true,
+             "highest world z of the averaged points"),
+      Tunable{"pipeline.pairing.max_skew_ms", 0, 1000, "ms", false, false,
+              "frames further apart are not a stereo pair",
+              [](const LiveParams& p) { return static_cast<double>(p.pipeline.pairing.max_skew_ns) * 1e-6; },
+              [](LiveParams& p, double v) { p.pipeline.pairing.max_skew_ns = static_cast<int64_t>(v * 1e6); }},
+      SF_NUM("pipeline.rectify.alpha", pipeline.rectify.alpha, -1, 1, "", false, false,
+             "stereoRectify free scaling (needs a restart: the rectification maps)"),
+      SF_NUM("pipeline.mask.lk_window", pipeline.mask.lk_window, 3, 5, "px", true, true,
+             "Lucas-Kanade window side, 3 or 5 (paper: 3)"),
+      SF_NUM("pipeline.mask.speed_threshold_px", pipeline.mask.speed_threshold_px, 0, 1000, "px/frame", false,
+             true, "LK speed threshold (paper: 5)"),
+      SF_NUM("pipeline.mask.open_iterations", pipeline.mask.open_iterations, 0, 20, "iterations", true, true,
+             "erode/dilate iterations on the LK mask (paper: 1)"),
+      SF_NUM("pipeline.mask.lk_confirm_sigma", pipeline.mask.lk_confirm_sigma, 0, 100, "sigma", false, true,
+             "combined cue: LK counts where the change exceeds this many noise sigmas"),
+      SF_NUM("pipeline.mask.temporal_length", pipeline.mask.temporal_length, 1, 64, "frames", true, true,
+             "temporal OR over this many masks (paper: 5)"),
+      SF_NUM("pipeline.mask.dilate1_iterations", pipeline.mask.dilate1_iterations, 0, 100, "iterations", true,
+             true, "first dilate (paper: 6)"),
+      SF_NUM("pipeline.mask.erode_iterations", pipeline.mask.erode_iterations, 0, 100, "iterations", true, true,
+             "erode (paper: 8)"),
+      SF_NUM("pipeline.mask.dilate2_iterations", pipeline.mask.dilate2_iterations, 0, 100, "iterations", true,
+             true, "second dilate (paper: 10)"),
+      SF_NUM("pipeline.mask.vertical_kernel", pipeline.mask.vertical_kernel, 1, 255, "px", true, true,
+             "height of the vertical mean filter (paper: 20)"),
+      SF_NUM("pipeline.mask.change.change_sigma", pipeline.mask.change.change_sigma, 0.5, 100, "sigma", false,
+             true, "change cue threshold in noise sigmas"),
+      SF_NUM("pipeline.mask.change.open_height", pipeline.mask.change.open_height, 0, 31, "px", true, true,
+             "vertical open of the change mask"),
+      SF_NUM("pipeline.mask.change.noise_floor", pipeline.mask.change.noise_floor, 0, 50, "gray levels", false,
+             true, "lower bound of the noise sigma"),
+      SF_BOOL("pipeline.mask.change.compensate_motion", pipeline.mask.change.compensate_motion, true,
+              "compensate a global image translation (vibration)"),
+      SF_BOOL("pipeline.mask.change.compensate_gain", pipeline.mask.change.compensate_gain, true,
+              "compensate a global gain and offset (flicker)"),
+      SF_BOOL("pipeline.mask.change.reject_rigid", pipeline.mask.change.reject_rigid, true,
+              "reject rigidly moving regions"),
+      SF_NUM("service.status_period_s", status_period_s, 0.05, 60, "s", false, true,
+             "period of the status topic"),
+  };
+  return kAll;
+}
+
+#undef SF_NUM
+#undef SF_BOOL
+
+const Tunable* find_tunable(const std::string& name, std::string* suggestion) {
+  size_t best = 1000;
+  for (const Tunable& t : tunables()) {
+    if (name == t.name) return &t;
+    const size_t d = edit_distance(name, t.name);
+    if (d < best) {
+      best = d;
+      if (suggestion) *suggestion = t.name;
+    }
+  }
+  if (suggestion && best > 6) suggestion->clear();
+  return nullptr;
+}
+
+std::string validate_live_params(const LiveParams& p, const Rectifier& rect) {
+  const auto& s = p.pipeline.summary;
+  if (!(s.z_min_m < s.z_max_m)) return "summary.z_min_m: must be less than summary.z_max_m";
+  if (p.pipeline.mask.lk_window != 3 && p.pipeline.mask.lk_window != 5)
+    return "pipeline.mask.lk_window: must be 3 or 5";
+  if (p.pipeline.stereo.min_depth_m >= p.pipeline.stereo.max_depth_m)
+    return "pipeline.stereo.min_depth_m: must be < pipeline.stereo.max_depth_m";
+  try {
+    FlowStereo check(rect, p.pipeline.stereo);  // its own validation, against this rig
+  } catch (const InputError& e) {
+    return "pipeline." + e.where() + ": " + e.message();
+  }
+  return "";
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,40 @@
+// The parameters a running daemon can change: by SetParams requests and by a SIGHUP reload.
+// Each has a name (its configuration key path), a range, a unit and whether it is live (takes
+// effect on the next frame) or needs a restart.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "daemon/core/pouring_pipeline.hpp"
+
+namespace stereoflow {
+
+/// What the loop reads on every frame and may change while running.
+struct LiveParams {
+  PouringParams pipeline;
+  double status_period_s = 1.0;
+};
+
+/// One tunable: a double view of a field of LiveParams.
+struct Tunable {
+  const char* name;         ///< e.g. "pipeline.stereo.match_threshold"
+  double min, max;          ///< inclusive range
+  const char* unit;         ///< "px", "m", "frames", "" ...
+  bool integer;             ///< whole numbers only (booleans are integers in [0, 1])
+  bool live;                ///< false: readable, but a change needs a restart
+  const char* description;
+  double (*get)(const LiveParams&);
+  void (*set)(LiveParams&, double);
+};
+
+/// Every tunable, in a stable order.
+const std::vector<Tunable>& tunables();
+/// The tunable of that name, or nullptr; `suggestion` gets the closest name for a "did you mean".
+const Tunable* find_tunable(const std::string& name, std::string* suggestion = nullptr);
+
+/// Checks the combination (e.g. min_depth_m < max_depth_m, z_min_m <= z_max_m) against the
+/// rig. Returns "" when usable, otherwise "name: message".
+std::string validate_live_params(const LiveParams& p, const Rectifier& rect);
+
+}  // namespace stereoflow

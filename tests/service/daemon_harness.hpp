@@ -1,0 +1,200 @@
+// Test support: starts the real stereoflowd on ipc:// sockets in a temporary directory and
+// talks to it with plain ZeroMQ + the v1 messages, as any client would.
+#pragma once
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "stereoflow/v1/control.pb.h"
+#include "stereoflow/v1/flow.pb.h"
+#include "stereoflow/v1/status.pb.h"
+
+namespace stereoflow::testing {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+inline std::string daemon_path() { return std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflowd"; }
+
+/// A running stereoflowd. The destructor stops it (SIGKILL if it does not stop on SIGTERM).
+class Daemon {
+ public:
+  /// `extra_yaml` is appended to a config whose api section points at ipc sockets in `dir`.
+  explicit Daemon(const std::string& extra_yaml = "", const std::string& name = "d") {
+    dir_ = fs::temp_directory_path() /
+           ("sf_daemon_" + name + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter()++));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_ / "rec");
+    pub_ = "ipc://" + (dir_ / "pub.sock").string();
+    ctl_ = "ipc://" + (dir_ / "ctl.sock").string();
+    write_config(extra_yaml);
+    start();
+  }
+  ~Daemon() {
+    stop();
+    fs::remove_all(dir_);
+  }
+
+  void write_config(const std::string& extra_yaml) {
+    std::ofstream f(config_path());
+    f << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << ctl_ << "\n";
+    f << "service:\n  recordings_dir: " << (dir_ / "rec").string() << "\n  status_period_s: 0.5\n";
+    f << extra_yaml;
+  }
+
+  void start() {
+    const std::string log = (dir_ / "stderr.log").string();
+    const std::string bin = daemon_path(), cfg = config_path();
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      // Only async-signal-safe calls between fork and exec (the parent has threads).
+      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      if (fd >= 0) ::dup2(fd, 2);
+      ::execl(bin.c_str(), bin.c_str(), "--config", cfg.c_str(), static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+  }
+
+  /// SIGTERM and wait; returns the exit status (or -1 when it had to be killed).
+  int stop() {
+    if (pid_ <= 0) return -1;
+    ::kill(pid_, SIGTERM);
+    int status = 0;
+    for (int i = 0; i < 1000; ++i) {  // a safety net only: the test asserts that it exits
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = 0;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(10ms);
+    }
+    ::kill(pid_, SIGKILL);
+    ::waitpid(pid_, &status, 0);
+    pid_ = 0;
+    return -1;
+  }
+
+  /// True while the process has not exited.
+  bool alive() {
+    if (pid_ <= 0) return false;
+    int status = 0;
+    return ::waitpid(pid_, &status, WNOHANG) == 0;
+  }
+
+  void signal(int sig) { ::kill(pid_, sig); }
+  pid_t pid() const { return pid_; }
+  const std::string& pub_endpoint() const { return pub_; }
+  const std::string& control_endpoint() const { return ctl_; }
+  fs::path dir() const { return dir_; }
+  std::string config_path() const { return (dir_ / "stereoflowd.yaml").string(); }
+  std::string log() const {
+    std::ifstream f(dir_ / "stderr.log");
+    return std::string(std::istreambuf_iterator<char>(f), {});
+  }
+
+  zmq::context_t& ctx() { return ctx_; }
+
+  /// One request, answered within `timeout` (fresh REQ socket, so a lost reply cannot wedge it).
+  bool request(const v1::Request& req, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+    return request_bytes(req.SerializeAsString(), reply, timeout);
+  }
+  bool request_bytes(const std::string& bytes, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+    if (!req_) {
+      req_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
+      req_->set(zmq::sockopt::linger, 0);
+      req_->connect(ctl_);
+    }
+    req_->send(zmq::buffer(bytes), zmq::send_flags::none);
+    zmq::pollitem_t item{static_cast<void*>(*req_), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, timeout);
+    if (!(item.revents & ZMQ_POLLIN)) {
+      req_.reset();  // drop a late reply with the socket
+      return false;
+    }
+    zmq::message_t m;
+    if (!req_->recv(m)) return false;
+    return reply.ParseFromArray(m.data(), static_cast<int>(m.size()));
+  }
+
+  /// Waits until the daemon answers and has published a flow update.
+  bool wait_ready(std::chrono::seconds limit = 60s) {
+    const auto end = std::chrono::steady_clock::now() + limit;
+    v1::Request req;
+    req.mutable_get_latest_flow();
+    while (std::chrono::steady_clock::now() < end) {
+      if (!alive()) return false;
+      v1::Reply r;
+      if (request(req, r, 500ms) && r.has_latest_flow() && r.latest_flow().available()) return true;
+      std::this_thread::sleep_for(50ms);
+    }
+    return false;
+  }
+
+  v1::Status status() {
+    v1::Request req;
+    req.mutable_get_status();
+    v1::Reply r;
+    EXPECT_TRUE(request(req, r));
+    return r.status();
+  }
+
+ private:
+  static int& counter() {
+    static int c = 0;
+    return c;
+  }
+  fs::path dir_;
+  std::string pub_, ctl_;
+  pid_t pid_ = 0;
+  zmq::context_t ctx_{1};
+  std::unique_ptr<zmq::socket_t> req_;
+};
+
+/// A SUB socket on one topic.
+class Subscriber {
+ public:
+  Subscriber(zmq::context_t& ctx, const std::string& endpoint, const std::string& topic, int rcvhwm = 1000)
+      : sock_(ctx, zmq::socket_type::sub) {
+    sock_.set(zmq::sockopt::rcvhwm, rcvhwm);
+    sock_.set(zmq::sockopt::linger, 0);
+    sock_.set(zmq::sockopt::subscribe, topic);
+    sock_.connect(endpoint);
+  }
+  /// Next [topic, payload] within `timeout`.
+  bool next(std::string& topic, std::string& payload, std::chrono::milliseconds timeout = 3000ms) {
+    zmq::pollitem_t item{static_cast<void*>(sock_), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, timeout);
+    if (!(item.revents & ZMQ_POLLIN)) return false;
+    zmq::message_t t, p;
+    if (!sock_.recv(t)) return false;
+    if (!t.more() || !sock_.recv(p)) return false;
+    topic.assign(static_cast<const char*>(t.data()), t.size());
+    payload.assign(static_cast<const char*>(p.data()), p.size());
+    return true;
+  }
+  bool next_flow(v1::FlowFrame& f, std::chrono::milliseconds timeout = 3000ms) {
+    std::string topic, payload;
+    while (next(topic, payload, timeout)) {
+      if (topic == "flow") return f.ParseFromString(payload);
+    }
+    return false;
+  }
+  zmq::socket_t& socket() { return sock_; }
+
+ private:
+  zmq::socket_t sock_;
+};
+
+}  // namespace stereoflow::testing

@@ -1,0 +1,104 @@
+#include "daemon/service/recorder.hpp"
+
+#include <filesystem>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/io/sequence.hpp"
+
+namespace stereoflow {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp_dir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("sf_recorder_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+StereoCalibration small_calib() {
+  StereoCalibration c;
+  c.image_size = {32, 24};
+  c.K1 = c.K2 = cv::Matx33d(30, 0, 16, 0, 30, 12, 0, 0, 1);
+  return c;
+}
+
+cv::Mat noise(int seed) {
+  cv::Mat m(24, 32, CV_8UC1);
+  cv::RNG rng(static_cast<uint64_t>(seed));
+  rng.fill(m, cv::RNG::UNIFORM, 0, 256);
+  return m;
+}
+
+TEST(Recorder, WritesASequenceThatReadsBackExactly) {
+  const fs::path root = temp_dir("exact");
+  Recorder rec(8);
+  rec.start(root / "seq", small_calib(), "png");
+  EXPECT_TRUE(rec.active());
+  EXPECT_TRUE(rec.take_started());
+  EXPECT_FALSE(rec.take_started());
+  for (int i = 0; i < 5; ++i) rec.add_pair(noise(i), noise(100 + i), 1000 + i * 10, 1003 + i * 10);
+  ControlEntry e;
+  e.t_ns = 1020;
+  e.kind = ControlEntry::Kind::kSetRoi;
+  e.roi.cones.push_back(RoiCone{});
+  rec.add_control(e);
+  const Recorder::Stats s = rec.stop();
+  EXPECT_FALSE(rec.active());
+  EXPECT_EQ(s.written, 5u);
+  EXPECT_EQ(s.dropped, 0u);
+  EXPECT_TRUE(s.error.empty()) << s.error;
+
+  const Sequence seq = open_sequence(root / "seq");
+  ASSERT_EQ(seq.frames.size(), 5u);
+  EXPECT_EQ(seq.frames[3].t_left_ns, 1030);
+  EXPECT_EQ(seq.frames[3].t_right_ns, 1033);
+  cv::Mat img;
+  read_gray(seq.dir / seq.frames[2].right, img);
+  EXPECT_EQ(cv::norm(img, noise(102), cv::NORM_INF), 0);
+  const auto entries = load_control_script(root / "seq" / "control.yaml");
+  ASSERT_EQ(entries.size(), 1u);
+  EXPECT_EQ(entries[0].t_ns, 1020);
+  EXPECT_EQ(entries[0].kind, ControlEntry::Kind::kSetRoi);
+  fs::remove_all(root);
+}
+
+TEST(Recorder, RefusesAnExistingDirectoryAndADoubleStart) {
+  const fs::path root = temp_dir("refuse");
+  Recorder rec(4);
+  EXPECT_THROW(rec.start(root, small_calib(), "png"), InputError);  // exists
+  rec.start(root / "a", small_calib(), "png");
+  EXPECT_THROW(rec.start(root / "b", small_calib(), "png"), InputError);
+  rec.stop();
+  EXPECT_THROW(rec.start(root / "c", small_calib(), "bmp"), InputError);
+  fs::remove_all(root);
+}
+
+TEST(Recorder, DropsWhatDoesNotFitAndCountsIt) {
+  const fs::path root = temp_dir("drops");
+  Recorder rec(2);
+  rec.start(root / "seq", small_calib(), "png");
+  // Far more than the queue holds, faster than PNG encoding: some must be dropped.
+  uint64_t offered = 0;
+  for (int i = 0; i < 400; ++i, ++offered) rec.add_pair(noise(i), noise(i + 1), i * 10, i * 10 + 1);
+  const Recorder::Stats s = rec.stop();
+  EXPECT_EQ(s.written + s.dropped, offered);
+  EXPECT_GT(s.dropped, 0u);
+  EXPECT_EQ(open_sequence(root / "seq").frames.size(), s.written);
+  fs::remove_all(root);
+}
+
+TEST(Recorder, StopWithoutRecordingIsANoOp) {
+  Recorder rec(2);
+  const Recorder::Stats s = rec.stop();
+  EXPECT_FALSE(s.active);
+  EXPECT_EQ(s.written, 0u);
+  rec.add_pair(noise(0), noise(1), 0, 0);  // ignored
+}
+
+}  // namespace
+}  // namespace stereoflow

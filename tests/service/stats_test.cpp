@@ -1,0 +1,54 @@
+#include "daemon/capture/start_clock.hpp"
+#include "daemon/service/stats.hpp"
+
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace stereoflow {
+namespace {
+
+TEST(Percentile, NearestRank) {
+  std::vector<double> v;
+  for (int i = 100; i >= 1; --i) v.push_back(i);  // 1..100, reversed
+  EXPECT_DOUBLE_EQ(percentile(v.data(), v.size(), 0.50), 50);
+  EXPECT_DOUBLE_EQ(percentile(v.data(), v.size(), 0.99), 99);
+  EXPECT_DOUBLE_EQ(percentile(v.data(), v.size(), 1.0), 100);
+  EXPECT_DOUBLE_EQ(percentile(v.data(), 0, 0.5), 0);
+}
+
+TEST(LatencyWindow, TakeSummarizesAndStartsANewWindow) {
+  LatencyWindow w;
+  for (int i = 1; i <= 200; ++i) w.add(i * 0.1);
+  const LatencySummary s = w.take();
+  EXPECT_EQ(s.count, 200u);
+  EXPECT_NEAR(s.p50_ms, 10.0, 1e-9);
+  EXPECT_NEAR(s.p99_ms, 19.8, 1e-9);
+  EXPECT_NEAR(s.max_ms, 20.0, 1e-9);
+  const LatencySummary empty = w.take();
+  EXPECT_EQ(empty.count, 0u);
+  EXPECT_EQ(empty.p99_ms, 0);
+}
+
+TEST(LatencyWindow, KeepsTheNewestSamplesWhenOverfull) {
+  LatencyWindow w;
+  for (size_t i = 0; i < LatencyWindow::kCapacity; ++i) w.add(1000);
+  for (size_t i = 0; i < LatencyWindow::kCapacity; ++i) w.add(1);
+  const LatencySummary s = w.take();
+  EXPECT_EQ(s.count, 2 * LatencyWindow::kCapacity);
+  EXPECT_EQ(s.max_ms, 1);
+}
+
+TEST(ProcessStats, ReadsThisProcess) {
+  EXPECT_GT(rss_kb(), 0);
+  EXPECT_EQ(rss_kb(999999999), -1);
+  CpuMeter m;
+  volatile double x = 0;
+  for (int i = 0; i < 2000000; ++i) x = x + 1e-9 * i;
+  const double pct = m.take();
+  EXPECT_GT(pct, 0.0);
+  EXPECT_GT(monotonic_now_ns(), 0);
+}
+
+}  // namespace
+}  // namespace stereoflow
