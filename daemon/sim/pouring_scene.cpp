@@ -30,7 +30,7 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr int kW = 640, kH = 480;
 constexpr double kWallX = 0.55;  // background wall plane x (m)
 constexpr double kTrayFloor = 0.004;
-constexpr double kCupWall = 0.002;
+constexpr double kCupWall = 0.003;
 
 // splitmix64: per-item randomness with random access (per frame, per parcel), derived from the
 // scene seed, so any frame can be rendered on its own and repeats exactly.
@@ -77,6 +77,22 @@ float fbm2(double x, double y, uint32_t salt, int octaves) {
   return sum / norm;
 }
 float noise1(double x, uint32_t salt) { return noise2(x, 0.5, salt); }
+// fbm2 with octaves finer than the pixel footprint (`fpu`, in lattice units) replaced by their
+// mean: texture-space anti-aliasing, so that distant textures do not alias into moire.
+float fbm2aa(double x, double y, uint32_t salt, int octaves, double fpu) {
+  float sum = 0, amp = 0.5f, norm = 0;
+  for (int i = 0; i < octaves; ++i) {
+    const float fade = std::clamp(static_cast<float>(2.0 - 4.0 * fpu), 0.0f, 1.0f);
+    const float n = fade > 0 ? noise2(x, y, salt + static_cast<uint32_t>(i) * 7919u) : 0.5f;
+    sum += amp * (fade * n + (1 - fade) * 0.5f);
+    norm += amp;
+    x *= 2.03;
+    y *= 2.03;
+    fpu *= 2.03;
+    amp *= 0.5f;
+  }
+  return sum / norm;
+}
 
 float smoothstep(float a, float b, float x) {
   const float t = std::clamp((x - a) / (b - a), 0.0f, 1.0f);
@@ -106,12 +122,14 @@ struct Camera {
     dist = cv::norm(X);
     return true;
   }
-  // Normalized undistorted coordinates of a pixel (Newton on the forward model; the lens is
-  // monotonic over the image, so this converges everywhere in a few steps).
+  // Normalized undistorted coordinates of a pixel (Newton on the forward model from the
+  // initial guess in x, y; the lens is monotonic over the image, so this converges).
   void undistort(double u, double v, double& x, double& y) const {
     const double xd = (u - cx) / fx, yd = (v - cy) / fy;
-    x = xd;
-    y = yd;
+    if (!std::isfinite(x) || !std::isfinite(y)) {
+      x = xd;
+      y = yd;
+    }
     for (int it = 0; it < 30; ++it) {
       double fxv, fyv;
       distort(x, y, fxv, fyv);
@@ -568,31 +586,42 @@ struct PouringScene::Impl {
       }
     }
   }
+  // Shadows on the table and tray from the cup and the props (the only casters there).
   bool in_shadow(const cv::Vec3d& p) const {
+    const cv::Vec3d o = p + light * 1e-4;
+    const auto& L = lay();
+    const cv::Vec3d c = L.receiver_centre_m;
+    double t1, t2;
+    if (cyl_roots(o, light, c[0], c[1], L.receiver_radius_m, t1, t2)) {
+      for (double t : {t1, t2})
+        if (t > 0 && o[2] + t * light[2] <= c[2] + L.rim_height_m) return true;
+    }
     Hit h;
-    trace_static(p + light * 1e-4, light, h);
-    return std::isfinite(h.t) && h.id != kWall && h.id != kTable;
+    hit_box(o, light, {0.22, -0.32, 0}, {0.34, -0.20, 0.09}, kProp, h);
+    hit_box(o, light, {0.30, 0.16, 0}, {0.40, 0.26, 0.16}, kProp, h);
+    return h.id == kProp;
   }
-  double shade_static(const cv::Vec3d& o, const cv::Vec3d& d, const Hit& h) const {
+  // fp: the pixel footprint on the surface (m), for texture anti-aliasing.
+  double shade_static(const cv::Vec3d& o, const cv::Vec3d& d, const Hit& h, double fp) const {
     if (h.id == kSky) return 0.7;
     const cv::Vec3d p = o + h.t * d;
     const uint32_t salt = static_cast<uint32_t>(scene.seed_ * 2654435761u);
     double albedo = 0.5, ambient = 0.5;
     switch (h.id) {
       case kTable: {
-        // Wood: grain along x, rings, fine pores.
-        const double g = fbm2(p[0] * 6, p[1] * 25, salt + 1, 4);
-        albedo = 0.5 + 0.035 * std::sin(p[0] * 90 + 14 * g) + 0.1 * (g - 0.5) +
-                 0.1 * (fbm2(p[0] * 400, p[1] * 120, salt + 2, 3) - 0.5);
+        // Wood: broad colour variation, streaky grain along x, fine pores.
+        albedo = 0.5 + 0.12 * (fbm2aa(p[0] * 8, p[1] * 8, salt + 1, 3, fp * 8) - 0.5) +
+                 0.10 * (fbm2aa(p[0] * 30, p[1] * 260, salt + 2, 3, fp * 260) - 0.5) +
+                 0.14 * (fbm2aa(p[0] * 350, p[1] * 350, salt + 12, 2, fp * 350) - 0.5);
         break;
       }
       case kWall: {
         // Painted wall with a poster and a calendar: large shapes plus print-like detail.
-        albedo = 0.62 + 0.15 * (fbm2(p[1] * 6, p[2] * 6, salt + 3, 4) - 0.5);
+        albedo = 0.62 + 0.15 * (fbm2aa(p[1] * 6, p[2] * 6, salt + 3, 4, fp * 6) - 0.5);
         const bool poster = p[1] > -0.25 && p[1] < 0.15 && p[2] > 0.08 && p[2] < 0.55;
         const bool cal = p[1] > 0.3 && p[1] < 0.6 && p[2] > 0.2 && p[2] < 0.6;
         if (poster) {
-          albedo = 0.25 + 0.6 * fbm2(p[1] * 25, p[2] * 25, salt + 4, 5);
+          albedo = 0.25 + 0.6 * fbm2aa(p[1] * 25, p[2] * 25, salt + 4, 5, fp * 25);
           if (noise2(p[1] * 90, p[2] * 140, salt + 5) > 0.7) albedo *= 0.5;
         } else if (cal) {
           const double gy = std::fmod(p[1] * 30 + 100, 1.0), gz = std::fmod(p[2] * 30 + 100, 1.0);
@@ -603,8 +632,8 @@ struct PouringScene::Impl {
         break;
       }
       case kTray:
-        albedo = 0.42 + 0.08 * (fbm2(p[0] * 300, p[1] * 300, salt + 7, 3) - 0.5) +
-                 0.05 * (fbm2(p[0] * 20, p[1] * 20, salt + 8, 2) - 0.5);
+        albedo = 0.42 + 0.08 * (fbm2aa(p[0] * 300, p[1] * 300, salt + 7, 3, fp * 300) - 0.5) +
+                 0.05 * (fbm2aa(p[0] * 20, p[1] * 20, salt + 8, 2, fp * 20) - 0.5);
         break;
       case kCupOuter: {
         // Ribbed plastic cup, a bright rolled lip just below the rim.
@@ -614,15 +643,15 @@ struct PouringScene::Impl {
         albedo = 0.62 + 0.05 * std::sin(ang * 48);
         if (p[2] > zr - 0.005) albedo = 0.92;
         else if (p[2] > zr - 0.008) albedo = 0.45;
-        albedo += 0.04 * (fbm2(ang * 20, p[2] * 200, salt + 9, 2) - 0.5);
+        albedo += 0.04 * (fbm2aa(ang * 20, p[2] * 200, salt + 9, 2, fp * 200) - 0.5);
         break;
       }
       case kCupRim: albedo = 0.97; ambient = 0.8; break;
       case kCupInner: albedo = 0.55 + 0.03 * std::sin(std::atan2(p[1], p[0]) * 48); ambient = 0.35; break;
-      case kCupLiquid: albedo = 0.30 + 0.1 * (fbm2(p[0] * 120, p[1] * 120, salt + 10, 3) - 0.5); ambient = 0.4; break;
+      case kCupLiquid: albedo = 0.30 + 0.1 * (fbm2aa(p[0] * 120, p[1] * 120, salt + 10, 3, fp * 120) - 0.5); ambient = 0.4; break;
       case kProp: {
         const double u = (std::abs(h.n[0]) > 0.5) ? p[1] : p[0];
-        albedo = 0.35 + 0.5 * fbm2(u * 40, p[2] * 40, salt + 11, 4);
+        albedo = 0.35 + 0.5 * fbm2aa(u * 40, p[2] * 40, salt + 11, 4, fp * 40);
         break;
       }
       default: break;
@@ -675,20 +704,62 @@ struct PouringScene::Impl {
       sd.rays.resize(static_cast<size_t>(kW) * kH);
       sd.depth.create(kH, kW, CV_32F);
       cv::Mat bgf(kH, kW, CV_32F);
-      for (int y = 0; y < kH; ++y) {
+      cv::Mat ids(kH, kW, CV_8U);
+      std::vector<cv::Vec2d> xy(static_cast<size_t>(kW) * kH);
+      auto ray_at = [&](double u, double v, cv::Vec2d& guess) {
+        c.undistort(u, v, guess[0], guess[1]);
+        return cv::normalize(R_wc * cv::Vec3d(guess[0], guess[1], 1.0));
+      };
+      auto shade_ray = [&](const cv::Vec3d& d, Hit& h) {
+        trace_static(c.C_w, d, h);
+        const double fp = std::isfinite(h.t) ? h.t / c.fx / std::max(std::abs(h.n.dot(d)), 0.15) : 1.0;
+        return shade_static(c.C_w, d, h, fp);
+      };
+      // Rows are independent (each starts from its own guess), so they run in parallel and the
+      // result does not depend on the thread count.
+      cv::parallel_for_(cv::Range(0, kH), [&](const cv::Range& rows) {
+      for (int y = rows.start; y < rows.end; ++y) {
         for (int x = 0; x < kW; ++x) {
-          double xn, yn;
-          c.undistort(x, y, xn, yn);
-          const cv::Vec3d d = cv::normalize(R_wc * cv::Vec3d(xn, yn, 1.0));
-          sd.rays[static_cast<size_t>(y) * kW + x] = cv::Vec3f(d);
+          const size_t i = static_cast<size_t>(y) * kW + x;
+          cv::Vec2d g = x > 0 ? xy[i - 1] : cv::Vec2d((x - c.cx) / c.fx, (y - c.cy) / c.fy);
+          const cv::Vec3d d = ray_at(x, y, g);
+          xy[i] = g;
+          sd.rays[i] = cv::Vec3f(d);
           Hit h;
-          trace_static(c.C_w, d, h);
+          bgf.at<float>(y, x) = static_cast<float>(shade_ray(d, h) * 200.0);
           sd.depth.at<float>(y, x) = std::isfinite(h.t) ? static_cast<float>(h.t) : 1e6f;
-          bgf.at<float>(y, x) = static_cast<float>(shade_static(c.C_w, d, h) * 200.0);
+          ids.at<uint8_t>(y, x) = static_cast<uint8_t>(h.id);
         }
       }
+      });
+      // Geometric anti-aliasing: 4 more samples where objects meet (the cup rim, box edges).
+      // Reads the first pass only (sums go to `aa`), so rows are independent again.
+      cv::Mat aa = bgf.clone();
+      cv::parallel_for_(cv::Range(1, kH - 1), [&](const cv::Range& rows) {
+      for (int y = rows.start; y < rows.end; ++y) {
+        for (int x = 1; x < kW - 1; ++x) {
+          const uint8_t id = ids.at<uint8_t>(y, x);
+          const float dz = sd.depth.at<float>(y, x);
+          bool edge = false;
+          for (const cv::Point o : {cv::Point(1, 0), cv::Point(-1, 0), cv::Point(0, 1), cv::Point(0, -1)}) {
+            edge |= ids.at<uint8_t>(y + o.y, x + o.x) != id ||
+                    std::abs(sd.depth.at<float>(y + o.y, x + o.x) - dz) > 0.03f * dz;
+          }
+          if (!edge) continue;
+          double sum = bgf.at<float>(y, x);
+          for (const cv::Point2d o : {cv::Point2d(-0.3, -0.3), cv::Point2d(0.3, -0.3), cv::Point2d(-0.3, 0.3),
+                                      cv::Point2d(0.3, 0.3)}) {
+            cv::Vec2d g = xy[static_cast<size_t>(y) * kW + x];
+            Hit h;
+            sum += shade_ray(ray_at(x + o.x, y + o.y, g), h) * 200.0;
+          }
+          aa.at<float>(y, x) = static_cast<float>(sum / 5);
+        }
+      }
+      });
+      bgf = aa;
       // Lens blur and vignetting of a cheap wide lens.
-      cv::GaussianBlur(bgf, bgf, cv::Size(0, 0), 0.6);
+      cv::GaussianBlur(bgf, bgf, cv::Size(0, 0), 0.5);
       for (int y = 0; y < kH; ++y) {
         float* row = bgf.ptr<float>(y);
         for (int x = 0; x < kW; ++x) {
@@ -722,38 +793,78 @@ struct PouringScene::Impl {
   }
 
   // Container ray cast inside its projected bounding box; writes `composed` and cont_depth.
-  void draw_container(SideData& sd, double t) {
-    const cv::Vec3d Co = opening_centre(t);
-    const cv::Matx33d R = container_R(t), Rt = R.t();
-    const double a = kContainerRadius, h = kContainerHeight;
+  // The gripper/forearm holding the container: a box in the container frame, above its body.
+  static constexpr double kArmHalfX = 0.022, kArmY0 = 0.030, kArmY1 = 0.40, kArmZ0 = -0.095,
+                          kArmZ1 = -0.040;
+  // Image rectangle containing the local box [lo, hi] of the container frame.
+  static cv::Rect project_box(const SideData& sd, const cv::Vec3d& Co, const cv::Matx33d& R,
+                              const cv::Vec3d& lo, const cv::Vec3d& hi) {
     double umin = 1e9, umax = -1e9, vmin = 1e9, vmax = -1e9;
     for (int i = 0; i < 8; ++i) {
-      const cv::Vec3d pl((i & 1) ? a : -a, (i & 2) ? a : -a, (i & 4) ? 0.0 : -h);
+      const cv::Vec3d pl((i & 1) ? hi[0] : lo[0], (i & 2) ? hi[1] : lo[1], (i & 4) ? hi[2] : lo[2]);
       double u, v, dist;
-      if (!sd.cam.project(Co + R * pl, u, v, dist)) {
-        umin = vmin = 0;
-        umax = kW;
-        vmax = kH;
-        break;
-      }
+      if (!sd.cam.project(Co + R * pl, u, v, dist)) return cv::Rect(0, 0, kW, kH);
       umin = std::min(umin, u);
       umax = std::max(umax, u);
       vmin = std::min(vmin, v);
       vmax = std::max(vmax, v);
     }
+    umin = std::clamp(umin, -10.0, kW + 10.0);
+    umax = std::clamp(umax, -10.0, kW + 10.0);
+    vmin = std::clamp(vmin, -10.0, kH + 10.0);
+    vmax = std::clamp(vmax, -10.0, kH + 10.0);
     // Distortion bends straight box edges outward a little: pad.
     const cv::Rect box(static_cast<int>(umin) - 6, static_cast<int>(vmin) - 6,
                        static_cast<int>(umax - umin) + 13, static_cast<int>(vmax - vmin) + 13);
-    sd.cont_rect = box & cv::Rect(0, 0, kW, kH);
+    return box & cv::Rect(0, 0, kW, kH);
+  }
+
+  void draw_gripper(SideData& sd, const cv::Vec3d& Co, const cv::Matx33d& Rt, const cv::Rect& r) {
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
-    const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 77;
     const cv::Vec3d light_l = Rt * light;
-    for (int y = sd.cont_rect.y; y < sd.cont_rect.y + sd.cont_rect.height; ++y) {
+    const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 91;
+    const cv::Vec3d lo(-kArmHalfX, kArmY0, kArmZ0), hi(kArmHalfX, kArmY1, kArmZ1);
+    for (int y = r.y; y < r.y + r.height; ++y) {
       uint8_t* out = sd.composed.ptr<uint8_t>(y);
       float* cd = sd.cont_depth.ptr<float>(y);
       const float* sdp = sd.depth.ptr<float>(y);
-      for (int x = sd.cont_rect.x; x < sd.cont_rect.x + sd.cont_rect.width; ++x) {
-        cd[x] = kInf;
+      for (int x = r.x; x < r.x + r.width; ++x) {
+        const cv::Vec3f& rw = sd.rays[static_cast<size_t>(y) * kW + x];
+        const cv::Vec3d d = Rt * cv::Vec3d(rw[0], rw[1], rw[2]);
+        Hit h;
+        h.t = std::min<double>(sdp[x], cd[x]);
+        hit_box(o, d, lo, hi, 1, h);
+        if (h.id != 1) continue;
+        cd[x] = static_cast<float>(h.t);
+        const cv::Vec3d p = o + h.t * d;
+        // Dark anodized gripper with lighter screws and a cable.
+        double albedo = 0.22 + 0.12 * (fbm2(p[1] * 60, (p[0] + p[2]) * 60, salt, 3) - 0.5);
+        if (lattice(static_cast<int>(std::floor(p[1] * 40)), static_cast<int>(std::floor((p[0] + p[2]) * 40)), salt) > 0.88)
+          albedo = 0.7;
+        const double diff = std::max(0.0, h.n.dot(light_l));
+        out[x] = cv::saturate_cast<uint8_t>(albedo * (0.5 + 0.55 * diff) * 200.0);
+      }
+    }
+  }
+
+  // Container and gripper ray cast inside their projected boxes; writes `composed` and
+  // cont_depth.
+  void draw_container(SideData& sd, double t) {
+    const cv::Vec3d Co = opening_centre(t);
+    const cv::Matx33d R = container_R(t), Rt = R.t();
+    const double a = kContainerRadius, h = kContainerHeight;
+    const cv::Rect rc = project_box(sd, Co, R, {-a, -a, -h}, {a, a, 0});
+    const cv::Rect rg = project_box(sd, Co, R, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1});
+    sd.cont_rect = rc | rg;
+    sd.cont_depth(sd.cont_rect).setTo(kInf);
+    const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
+    const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 77;
+    const cv::Vec3d light_l = Rt * light;
+    for (int y = rc.y; y < rc.y + rc.height; ++y) {
+      uint8_t* out = sd.composed.ptr<uint8_t>(y);
+      float* cd = sd.cont_depth.ptr<float>(y);
+      const float* sdp = sd.depth.ptr<float>(y);
+      for (int x = rc.x; x < rc.x + rc.width; ++x) {
         const cv::Vec3f& rw = sd.rays[static_cast<size_t>(y) * kW + x];
         const cv::Vec3d d = Rt * cv::Vec3d(rw[0], rw[1], rw[2]);
         ContainerHit ch;
@@ -791,6 +902,7 @@ struct PouringScene::Impl {
         out[x] = cv::saturate_cast<uint8_t>(val * 200.0);
       }
     }
+    draw_gripper(sd, Co, Rt, rg);
   }
 
   float sample(const cv::Mat& img, float x, float y) const {
@@ -911,8 +1023,8 @@ struct PouringScene::Impl {
           }
           case PourMaterial::kJelly: {
             const float tex = noise2(s * 250.0, w * 2.0, salt);
-            val = 52.0f + 30.0f * (1 - w * w) + 26.0f * (tex - 0.5f) +
-                  60.0f * std::exp(-((w + 0.3f) / 0.2f) * ((w + 0.3f) / 0.2f));
+            val = 34.0f + 26.0f * (1 - w * w) + 24.0f * (tex - 0.5f) +
+                  55.0f * std::exp(-((w + 0.3f) / 0.2f) * ((w + 0.3f) / 0.2f));
             break;
           }
           case PourMaterial::kPowder: {
@@ -1002,8 +1114,13 @@ struct PouringScene::Impl {
     const cv::Matx33d Rt = container_R(t).t();
     ContainerHit ch;
     const cv::Vec3d d = (p - sd.cam.C_w) * (1.0 / dist);
-    hit_container(Rt * (sd.cam.C_w - Co), Rt * d, kContainerRadius, kContainerHeight, ch);
-    return !(ch.t < dist - 0.001);
+    const cv::Vec3d o = Rt * (sd.cam.C_w - Co), dl = Rt * d;
+    hit_container(o, dl, kContainerRadius, kContainerHeight, ch);
+    if (ch.t < dist - 0.001) return false;
+    Hit h;
+    h.t = dist - 0.001;
+    hit_box(o, dl, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1}, 1, h);
+    return h.id != 1;
   }
 
   // Centreline samples every ~2 mm of arc length; visible flags for the left camera.
