@@ -1,0 +1,113 @@
+#include "daemon/core/disparity.hpp"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+namespace {
+
+cv::Mat texture(cv::Size size, int seed) {
+  cv::Mat noise(size, CV_8UC1);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 256);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 1.2);
+  cv::normalize(noise, noise, 0, 255, cv::NORM_MINMAX);
+  return noise;
+}
+
+// right(u) = left(u + d): a fronto-parallel plane at disparity d.
+cv::Mat shift_left(const cv::Mat& img, double d) {
+  cv::Mat out;
+  const cv::Matx23d M(1, 0, -d, 0, 1, 0);
+  cv::warpAffine(img, out, M, img.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+class DisparityMatchers : public ::testing::TestWithParam<Disparity::Matcher> {};
+
+TEST_P(DisparityMatchers, RecoversSubPixelPlaneDisparity) {
+  const cv::Mat left = texture({320, 240}, 3);
+  const cv::Mat right = shift_left(left, 12.25);
+  Disparity::Params p;
+  p.matcher = GetParam();
+  Disparity disparity(p);
+  cv::Mat d;
+  disparity.process(left, right, d);
+  ASSERT_EQ(d.type(), CV_32FC1);
+  // Columns u >= w - num_disparities + d have no right-image disparity (the mirrored run's
+  // border), so the left-right check cannot confirm them: stay left of that band.
+  int n = 0, close = 0;
+  for (int v = 20; v < 220; ++v)
+    for (int u = 60; u < 260; ++u) {
+      const float x = d.at<float>(v, u);
+      if (!is_valid_disparity(x)) continue;
+      ++n;
+      close += std::abs(x - 12.25f) < 0.3f;
+    }
+  EXPECT_GT(n, 200 * 200 * 9 / 10);
+  EXPECT_GT(close, n * 95 / 100);
+}
+
+INSTANTIATE_TEST_SUITE_P(BothMatchers, DisparityMatchers,
+                         ::testing::Values(Disparity::Matcher::kBM, Disparity::Matcher::kSGBM));
+
+TEST(Disparity, LeftRightCheckRejectsOcclusion) {
+  // Background at disparity 8, a foreground square at 24: the strip of background left of
+  // the square is visible only in the left image and must not survive the check.
+  const cv::Size size(320, 240);
+  const cv::Mat bg = texture(size, 5), fg = texture(size, 6);
+  cv::Mat left = bg.clone();
+  const cv::Rect sq(160, 60, 100, 120);
+  fg(sq).copyTo(left(sq));
+  cv::Mat right = shift_left(bg, 8);
+  const cv::Rect sq_r(sq.x - 24, sq.y, sq.width, sq.height);
+  fg(sq).copyTo(right(sq_r));
+  Disparity::Params p;
+  p.speckle_window_size = 0;
+  cv::Mat with, without;
+  Disparity(p).process(left, right, with);
+  p.left_right_check = false;
+  Disparity(p).process(left, right, without);
+  // Occluded band: left-image columns [sq.x - 16, sq.x) see background whose right-image
+  // position is covered by the square.
+  int wrong_with = 0, wrong_without = 0;
+  for (int v = sq.y + 10; v < sq.y + sq.height - 10; ++v)
+    for (int u = sq.x - 14; u < sq.x - 2; ++u) {
+      const float a = with.at<float>(v, u), b = without.at<float>(v, u);
+      wrong_with += is_valid_disparity(a) && std::abs(a - 8.f) > 1.f;
+      wrong_without += is_valid_disparity(b) && std::abs(b - 8.f) > 1.f;
+    }
+  EXPECT_GT(wrong_without, 50);
+  EXPECT_LT(wrong_with, wrong_without / 4);
+  // Inside the square the check keeps the correct disparity.
+  EXPECT_NEAR(with.at<float>(120, 210), 24.f, 0.5f);
+  ASSERT_FALSE(Disparity(Disparity::Params{}).right_disparity().data);
+}
+
+TEST(Disparity, BadInputThrows) {
+  Disparity d;
+  cv::Mat out;
+  EXPECT_THROW(d.process(cv::Mat(), cv::Mat(), out), InputError);
+  EXPECT_THROW(d.process(cv::Mat(240, 320, CV_8UC1), cv::Mat(240, 300, CV_8UC1), out), InputError);
+  EXPECT_THROW(d.process(cv::Mat(240, 320, CV_16UC1), cv::Mat(240, 320, CV_16UC1), out), InputError);
+  Disparity::Params p;
+  p.num_disparities = 20;
+  EXPECT_THROW(Disparity{p}, InputError);
+}
+
+TEST(Disparity, ReusesOutputBuffer) {
+  const cv::Mat left = texture({320, 240}, 9);
+  const cv::Mat right = shift_left(left, 6);
+  Disparity d;
+  cv::Mat out;
+  d.process(left, right, out);
+  const uchar* data = out.data;
+  d.process(left, right, out);
+  EXPECT_EQ(out.data, data);
+}
+
+}  // namespace
+}  // namespace stereoflow

@@ -1,0 +1,88 @@
+#include "daemon/core/object_tracker.hpp"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/calib3d.hpp>
+
+namespace stereoflow {
+namespace {
+
+const DisparityGeometry kGeom = DisparityGeometry::pinhole(480.0, 320.0, 240.0, 0.12);
+
+MovingObject detection(cv::Vec3f c, cv::Vec3f v) {
+  MovingObject d;
+  d.centroid_m = c;
+  d.velocity_mps = v;
+  d.points = 1000;
+  d.cells = 20;
+  return d;
+}
+
+TEST(ObjectTracker, ConfirmsTracksAndFiltersVelocity) {
+  ObjectTracker tracker(kGeom, ObjectTracker::Params{});
+  std::vector<TrackedObject> out;
+  cv::RNG rng(1);
+  const double dt = 1.0 / 30.0;
+  const cv::Vec3f v(1.0f, 0.f, -0.5f);
+  int id = -1;
+  for (int i = 0; i < 60; ++i) {
+    const cv::Vec3f c = cv::Vec3f(-1.f, 0.2f, 5.f) + v * static_cast<float>(i * dt);
+    // Depth-direction noise is large, as stereo gives it.
+    const cv::Vec3f noise_v(rng.gaussian(0.2), rng.gaussian(0.2), rng.gaussian(1.0));
+    const cv::Vec3f noise_p(rng.gaussian(0.03), rng.gaussian(0.03), rng.gaussian(0.1));
+    tracker.update({detection(c + noise_p, v + noise_v)}, RigidMotion{}, dt, out);
+    if (i < 2) {
+      EXPECT_TRUE(out.empty()) << i;
+      continue;
+    }
+    ASSERT_EQ(out.size(), 1u) << i;
+    if (id < 0) id = out[0].id;
+    EXPECT_EQ(out[0].id, id);
+  }
+  EXPECT_LT(cv::norm(out[0].velocity_mps - v), 0.2);
+  EXPECT_GT(out[0].confidence, 0.9f);
+}
+
+TEST(ObjectTracker, CompensatesEgoMotionAndDropsLostTracks) {
+  // A still object seen from a rig that drives forward and turns: in camera coordinates it
+  // moves, but the track's world-relative velocity stays ~0 when the ego-motion is applied.
+  ObjectTracker tracker(kGeom, ObjectTracker::Params{});
+  std::vector<TrackedObject> out;
+  const double dt = 1.0 / 30.0;
+  RigidMotion ego;
+  cv::Rodrigues(cv::Vec3d(0, 0.01, 0), ego.R);
+  ego.t = {0.0, 0.0, -0.02};
+  cv::Vec3d p(0.5, 0.0, 4.0);
+  for (int i = 0; i < 30; ++i) {
+    p = ego.apply(p);
+    tracker.update({detection(cv::Vec3f(p), {0, 0, 0})}, ego, dt, out);
+  }
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_LT(cv::norm(out[0].velocity_mps), 0.05);
+  EXPECT_LT(cv::norm(cv::Vec3d(out[0].position_m) - p), 0.05);
+  // Detections stop: reported while coasting one frame, then hidden, then dropped.
+  tracker.update({}, ego, dt, out);
+  EXPECT_EQ(out.size(), 1u);
+  for (int i = 0; i < 6; ++i) tracker.update({}, ego, dt, out);
+  EXPECT_TRUE(out.empty());
+  EXPECT_EQ(tracker.track_count(), 0u);
+}
+
+TEST(ObjectTracker, KeepsTwoCrossingTracksApart) {
+  ObjectTracker tracker(kGeom, ObjectTracker::Params{});
+  std::vector<TrackedObject> out;
+  const double dt = 1.0 / 30.0;
+  for (int i = 0; i < 20; ++i) {
+    const float s = static_cast<float>(i * dt);
+    tracker.update({detection({-1.f + 1.2f * s, 0.f, 4.f}, {1.2f, 0, 0}),
+                    detection({1.f - 1.2f * s, 0.f, 6.f}, {-1.2f, 0, 0})},
+                   RigidMotion{}, dt, out);
+  }
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_NE(out[0].id, out[1].id);
+  EXPECT_GT(out[0].velocity_mps[0] * out[1].velocity_mps[0], -2.0f);
+  EXPECT_LT(out[0].velocity_mps[0] * out[1].velocity_mps[0], 0.f);
+}
+
+}  // namespace
+}  // namespace stereoflow
