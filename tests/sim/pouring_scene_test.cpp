@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <thread>
 
 #include <unistd.h>
 
@@ -228,6 +229,40 @@ TEST(PouringScene, PlannerRequestsFollowTheOpening) {
     if (r.kind == ControlEntry::Kind::kSetRoi && r.t_ns <= row.t_ns) active = &r;
   ASSERT_NE(active, nullptr);
   EXPECT_TRUE(roi_contains(active->roi, row.avg));
+}
+
+TEST(PouringScene, FramesBeyondTheScenarioLoopAndStayMonotonic) {
+  PouringScene scene(pouring_scenario("dish", 1.0), 4);
+  const int64_t n = scene.frame_count();
+  ASSERT_EQ(n, 60);
+  EXPECT_GT(scene.capture_time_ns(Side::kLeft, n + 5), scene.capture_time_ns(Side::kLeft, n + 4));
+  cv::Mat img;
+  scene.render(Side::kLeft, 3 * n + 30, img);
+  EXPECT_EQ(img.size(), cv::Size(640, 480));
+  // One loop later the scene is where it was (same stream truth), only the clock moved on.
+  const TruthRow a = scene.truth(30), b = scene.truth(n + 30);
+  EXPECT_EQ(a.flow, b.flow);
+  EXPECT_GT(b.t_ns, a.t_ns);
+  EXPECT_LT(cv::norm(a.avg - b.avg), 0.01);
+}
+
+TEST(PouringScene, BothCamerasRenderConcurrently) {
+  PouringScene scene(pouring_scenario("powder_shake", 1.0), 6);
+  cv::Mat ref_l, ref_r;
+  scene.render(Side::kLeft, 33, ref_l);
+  scene.render(Side::kRight, 33, ref_r);
+  cv::Mat l, r;
+  std::thread tl([&] {
+    for (int i = 0; i < 5; ++i) scene.render(Side::kLeft, 33, l);
+  });
+  std::thread tr([&] {
+    for (int i = 0; i < 5; ++i) scene.render(Side::kRight, 33, r);
+  });
+  tl.join();
+  tr.join();
+  EXPECT_EQ(cv::norm(l, ref_l, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(r, ref_r, cv::NORM_INF), 0.0);
+  EXPECT_GT(cv::norm(l, r, cv::NORM_L1), 0.0);
 }
 
 TEST(PouringScene, WrittenSequenceIsReadable) {
