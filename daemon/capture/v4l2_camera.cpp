@@ -201,14 +201,15 @@ bool V4l2Camera::convert(const v4l2_buffer& buf, CapturedFrame& out) {
   // Sequence gaps are frames the driver dropped because no buffer was queued.
   if (have_frame_in_stream_) {
     if (buf.sequence > last_driver_seq_ + 1) dropped_ += buf.sequence - last_driver_seq_ - 1;
+    if (buf.sequence > last_driver_seq_) last_driver_seq_ = buf.sequence;
   } else {
     // A new stream restarts the driver's count; keep our numbers increasing across reopens.
     sequence_base_ = static_cast<int64_t>(next_sequence_) - static_cast<int64_t>(buf.sequence);
+    last_driver_seq_ = buf.sequence;
     have_frame_in_stream_ = true;
     backoff_ns_ = seconds_to_ns(config_.reconnect_min_s);
     state_ = SourceState::kStreaming;
   }
-  if (buf.sequence >= last_driver_seq_ || buf.sequence == 0) last_driver_seq_ = buf.sequence;
 
   if ((buf.flags & V4L2_BUF_FLAG_ERROR) || buf.bytesused == 0) {
     ++dropped_;

@@ -586,6 +586,26 @@ TEST(V4l2Camera, StalledStreamIsReopened) {
   EXPECT_EQ(rig.dev->streamons, 2);
 }
 
+TEST(V4l2Camera, GapCountingRestartsWithEachStream) {
+  SourceConfig cfg = camera_config();
+  cfg.stall_timeout_s = 0.2;
+  Rig rig(cfg);
+  const auto jpeg = jpeg_of(test_gray({320, 240}));
+  for (uint32_t s = 0; s < 6; ++s) rig.push_jpeg(jpeg, s);
+  CapturedFrame f;
+  for (int i = 0; i < 6; ++i) ASSERT_TRUE(rig.cam->next(f, kWait));
+  while (rig.cam->state() != SourceState::kDown) rig.cam->next(f, kWait);  // stall -> reopen
+  // The new stream's count starts low again (here at 1): no phantom gap against the old 5,
+  // and a real gap (2 -> 4) in the new stream still counts.
+  for (uint32_t s : {1u, 2u, 4u}) rig.push_jpeg(jpeg, s);
+  std::vector<uint64_t> seqs;
+  for (int i = 0; i < 40 && seqs.size() < 3; ++i) {
+    if (rig.cam->next(f, kWait)) seqs.push_back(f.sequence);
+  }
+  EXPECT_EQ(seqs, (std::vector<uint64_t>{6, 7, 9}));
+  EXPECT_EQ(rig.cam->dropped(), 1u);
+}
+
 TEST(V4l2Camera, MissingCameraAtStartIsDownNotAnError) {
   Rig rig(camera_config("/dev/v4l/by-id/usb-nothing-video-index0"));
   CapturedFrame f;
