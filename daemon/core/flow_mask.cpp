@@ -1,0 +1,176 @@
+#include "daemon/core/flow_mask.hpp"
+
+#include <algorithm>
+#include <string>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+
+namespace {
+
+void check_range(const char* key, int v, int lo, int hi) {
+  if (v < lo || v > hi) {
+    throw InputError(key, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                              "], got " + std::to_string(v));
+  }
+}
+
+}  // namespace
+
+FlowMask::Params FlowMask::paper_preset() {
+  Params p;
+  p.cue = Cue::kLucasKanade;
+  p.lk_window = 3;
+  p.speed_threshold_px = 5.0f;
+  p.open_iterations = 1;
+  p.temporal_length = 5;
+  p.dilate1_iterations = 6;
+  p.erode_iterations = 8;
+  p.dilate2_iterations = 10;
+  p.vertical_kernel = 20;
+  return p;
+}
+
+void FlowMask::validate(const Params& p) {
+  if (p.lk_window != 3 && p.lk_window != 5) {
+    throw InputError("lk_window", "must be 3 or 5, got " + std::to_string(p.lk_window));
+  }
+  if (!(p.speed_threshold_px >= 0)) throw InputError("speed_threshold_px", "must be >= 0");
+  if (!(p.lk_confirm_sigma >= 0)) throw InputError("lk_confirm_sigma", "must be >= 0");
+  check_range("open_iterations", p.open_iterations, 0, 50);
+  // The temporal OR is an age counter that saturates at 255.
+  check_range("temporal_length", p.temporal_length, 1, 254);
+  check_range("dilate1_iterations", p.dilate1_iterations, 0, 200);
+  check_range("erode_iterations", p.erode_iterations, 0, 200);
+  check_range("dilate2_iterations", p.dilate2_iterations, 0, 200);
+  check_range("vertical_kernel", p.vertical_kernel, 1, 1000);
+}
+
+FlowMask::FlowMask(cv::Size image_size, const Params& p)
+    : size_(image_size),
+      params_(p),
+      lk_(DenseLucasKanade::Params{p.lk_window}),
+      cue_(image_size, p.change) {
+  validate(p);
+  prev_.create(size_, CV_8UC1);
+  lk_mask_.create(size_, CV_8UC1);
+  motion_.create(size_, CV_8UC1);
+  age_.create(size_, CV_8UC1);
+  or_.create(size_, CV_8UC1);
+  closed_.create(size_, CV_8UC1);
+  fmask_.create(size_, CV_8UC1);
+  flw4_.create(size_, CV_8UC1);
+  reset();
+}
+
+void FlowMask::set_params(const Params& p) {
+  validate(p);
+  cue_.set_params(p.change);
+  const bool restart = p.cue != params_.cue || p.lk_window != params_.lk_window ||
+                       p.temporal_length != params_.temporal_length;
+  if (p.lk_window != params_.lk_window) lk_ = DenseLucasKanade(DenseLucasKanade::Params{p.lk_window});
+  params_ = p;
+  if (restart) reset();
+}
+
+void FlowMask::reset() {
+  have_prev_ = false;
+  age_.setTo(255);  // "never set": the OR of no history is empty
+  cue_.reset();
+}
+
+void FlowMask::set_gravity_direction_px(cv::Vec2f down) { cue_.set_gravity_direction_px(down); }
+
+void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, FlowImage& out) {
+  if (gray.empty() || gray.type() != CV_8UC1 || gray.size() != size_) {
+    throw InputError("FlowMask", "frame must be CV_8UC1 of " + std::to_string(size_.width) + "x" +
+                                     std::to_string(size_.height) + ", got " +
+                                     std::to_string(gray.cols) + "x" + std::to_string(gray.rows));
+  }
+  out.t_ns = t_ns;
+  out.sequence = sequence;
+  out.flow.create(size_, CV_8UC1);
+  out.recent.create(size_, CV_8UC1);
+  const bool use_lk = params_.cue != Cue::kChange;
+  const bool use_change = params_.cue != Cue::kLucasKanade;
+  bool ready = have_prev_;
+  if (use_change) {
+    const float weak = params_.cue == Cue::kCombined ? params_.lk_confirm_sigma : 0.f;
+    ready = cue_.process(gray, weak) && ready;
+  }
+  if (!ready) {
+    gray.copyTo(prev_);
+    have_prev_ = true;
+    out.flow.setTo(0);
+    out.recent.setTo(0);
+    return;
+  }
+  if (use_lk) lk_.speed_mask(prev_, gray, params_.speed_threshold_px, lk_mask_);
+  gray.copyTo(prev_);
+
+  switch (params_.cue) {
+    case Cue::kLucasKanade: {
+      // (A) I_flw2 = dilate(erode(I_flw1)).
+      const int n = params_.open_iterations;
+      morph_.erode(lk_mask_, motion_, n, n);
+      morph_.dilate(motion_, motion_, n, n);
+      break;
+    }
+    case Cue::kChange:
+      cue_.strong().copyTo(motion_);
+      cue_.clean(motion_);
+      break;
+    case Cue::kCombined: {
+      const cv::Mat& strong = cue_.strong();
+      const cv::Mat& weak = cue_.weak();
+      const bool confirm = params_.lk_confirm_sigma > 0;
+      for (int y = 0; y < size_.height; ++y) {
+        const uint8_t* __restrict s = strong.ptr<uint8_t>(y);
+        const uint8_t* __restrict wk = weak.ptr<uint8_t>(y);
+        const uint8_t* __restrict l = lk_mask_.ptr<uint8_t>(y);
+        uint8_t* __restrict o = motion_.ptr<uint8_t>(y);
+        if (confirm) {
+          for (int x = 0; x < size_.width; ++x) o[x] = s[x] | (l[x] & wk[x]);
+        } else {
+          for (int x = 0; x < size_.width; ++x) o[x] = s[x] | l[x];
+        }
+      }
+      cue_.clean(motion_);
+      break;
+    }
+  }
+  build_chain(motion_, out);
+}
+
+void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {
+  motion.copyTo(out.recent);
+  // (B) temporal OR over the last L masks, as the age (frames since last set) < L.
+  const auto len = static_cast<uint8_t>(params_.temporal_length);
+  for (int y = 0; y < size_.height; ++y) {
+    const uint8_t* __restrict m = motion.ptr<uint8_t>(y);
+    uint8_t* __restrict a = age_.ptr<uint8_t>(y);
+    uint8_t* __restrict o = or_.ptr<uint8_t>(y);
+    for (int x = 0; x < size_.width; ++x) {
+      const uint8_t next = a[x] == 255 ? 255 : static_cast<uint8_t>(a[x] + 1);
+      a[x] = m[x] ? 0 : next;
+      o[x] = a[x] < len ? 255 : 0;
+    }
+  }
+  // (C) dilate / erode / dilate (n iterations of 3x3 = one (2n+1) square), vertical mean.
+  morph_.dilate(or_, closed_, params_.dilate1_iterations, params_.dilate1_iterations);
+  morph_.erode(closed_, closed_, params_.erode_iterations, params_.erode_iterations);
+  morph_.dilate(closed_, closed_, params_.dilate2_iterations, params_.dilate2_iterations);
+  morph_.vertical_mean(closed_, fmask_, params_.vertical_kernel);
+  // (D) I_flw4 = I_flw3 where I_fmask > 0.
+  for (int y = 0; y < size_.height; ++y) {
+    const uint8_t* __restrict f = fmask_.ptr<uint8_t>(y);
+    const uint8_t* __restrict o = or_.ptr<uint8_t>(y);
+    uint8_t* __restrict d = flw4_.ptr<uint8_t>(y);
+    for (int x = 0; x < size_.width; ++x) d[x] = f[x] != 0 ? o[x] : 0;
+  }
+  // (E) I_ff = vertical mean of I_flw4.
+  morph_.vertical_mean(flw4_, out.flow, params_.vertical_kernel);
+}
+
+}  // namespace stereoflow

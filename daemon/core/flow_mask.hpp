@@ -1,0 +1,105 @@
+// Per-camera flow detection (paper 000 §II.A): motion cue -> noise removal -> temporal OR ->
+// dilate/erode/dilate -> vertical mean -> mask -> vertical mean, giving the flow image I_ff.
+// See docs/algorithms/flow_detection.md.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/binary_morphology.hpp"
+#include "daemon/core/dense_lk.hpp"
+#include "daemon/core/flow_image.hpp"
+#include "daemon/core/motion_cue.hpp"
+
+namespace stereoflow {
+
+/// Flow detector of one camera. Feed it that camera's rectified gray frames in capture order;
+/// each call produces the flow image of the newest frame. Allocates nothing after the first
+/// frame (for a given size and parameters). Not thread-safe: one instance per camera thread.
+class FlowMask {
+ public:
+  /// Which per-frame motion cue feeds the chain.
+  enum class Cue {
+    /// The paper: LK speed > speed_threshold_px, then an open of open_iterations (3x3).
+    kLucasKanade,
+    /// Temporal change relative to the measured noise, compensated for global camera motion and
+    /// exposure, cleaned by a vertical open (MotionCue); no LK.
+    kChange,
+    /// kChange OR (LK speed > speed_threshold_px AND change > lk_confirm_sigma): the LK cue
+    /// where the change cue confirms it. The default.
+    kCombined,
+  };
+
+  struct Params {
+    /// Per-frame motion cue (paper: kLucasKanade).
+    Cue cue = Cue::kCombined;
+    /// LK window side, 3 or 5 (paper: 3, the legacy (3,3) window).
+    int lk_window = 3;
+    /// LK speed threshold i_th.spd in px/frame, compared as squared speed (paper: 5, for
+    /// 640x480 at 60 FPS).
+    float speed_threshold_px = 5.0f;
+    /// (A) erode then dilate this many 3x3 iterations on the LK speed mask (paper: 1). Used by
+    /// the kLucasKanade cue; kCombined cleans the combined mask with the change cue's vertical
+    /// open instead (a 3x3 erode deletes streams under 3 px wide).
+    int open_iterations = 1;
+    /// kCombined: the LK mask counts where the change is above this many noise sigmas (0: the LK
+    /// mask counts everywhere). Near-singular LK windows give large speeds from noise alone.
+    float lk_confirm_sigma = 2.0f;
+    /// The change cue (kChange, kCombined): noise model, compensation, rigid rejection.
+    MotionCue::Params change;
+    /// (B) temporal OR over the last this many per-frame masks (paper: 5). Bridges the
+    /// unsynchronised cameras and flicker of a thin stream's detection.
+    int temporal_length = 5;
+    /// (C) dilate / erode / dilate in iterations of a 3x3 element, i.e. squares of side
+    /// 2n + 1 (paper: 6, 8, 10).
+    int dilate1_iterations = 6;
+    int erode_iterations = 8;
+    int dilate2_iterations = 10;
+    /// (C), (E) height of the vertical mean filter, px (paper: 1x20 filled with 1/20).
+    int vertical_kernel = 20;
+  };
+
+  /// Exactly the paper's chain with the REFERENCE-NOTES §2 values.
+  static Params paper_preset();
+
+  FlowMask(cv::Size image_size, const Params& p);
+
+  /// Feeds this camera's next RECTIFIED gray frame (CV_8UC1, image_size), in capture order.
+  /// Fills out.flow (CV_8UC1, I_ff in [0,1] * 255), out.recent (CV_8UC1 0/255: this frame's
+  /// motion mask before the temporal OR), out.t_ns, out.sequence. The first frame (and the first
+  /// after reset()) yields all-zero images. Throws InputError on a wrong size or type.
+  void process(const cv::Mat& rectified_gray, int64_t t_ns, int64_t sequence, FlowImage& out);
+
+  /// Replaces the parameters; the temporal state is reset when a parameter that shapes it
+  /// changes (cue, window, temporal length). Throws InputError on invalid values.
+  void set_params(const Params& p);
+  /// Forgets the history (e.g. after a camera reconnect).
+  void reset();
+  const Params& params() const { return params_; }
+
+  /// Optional hint for the change cue: the image direction (px, need not be unit) in which
+  /// things fall, i.e. world -z projected into this camera's rectified image. The pipeline can
+  /// derive it from T_world_camera. Default (0, 1): straight down the image. A zero vector
+  /// disables the direction-dependent parts (rigid regions are then measured by their smaller
+  /// extent).
+  void set_gravity_direction_px(cv::Vec2f down);
+
+  /// Diagnostics of the last frame's change cue (noise model, global motion, rejected blocks).
+  const MotionCue::Stats& change_stats() const { return cue_.stats(); }
+
+ private:
+  static void validate(const Params& p);
+  void build_chain(const cv::Mat& motion, FlowImage& out);
+
+  cv::Size size_;
+  Params params_;
+  DenseLucasKanade lk_;
+  MotionCue cue_;
+  BinaryMorphology morph_;
+  cv::Mat prev_, lk_mask_, motion_, age_, or_, closed_, fmask_, flw4_;
+  bool have_prev_ = false;
+};
+
+}  // namespace stereoflow

@@ -1,0 +1,572 @@
+#include "daemon/core/motion_cue.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include <Eigen/Dense>
+
+#include "daemon/core/input_error.hpp"
+
+// The sums below are statistics (normal equations, noise fits), not bit-exact quantities: let
+// GCC reassociate them so the row reductions vectorise. Results may differ in the last bits
+// between CPUs (SSE2 / AVX2 clones), never in meaning.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("associative-math", "no-signed-zeros", "no-trapping-math")
+#endif
+
+namespace stereoflow {
+
+namespace {
+
+constexpr int kHistBins = 256;
+constexpr float kHistStep = 0.25f;  // gray levels per histogram bin of |e|
+constexpr int kAcc = 7;             // block sums: gx², gxgy, gy², gx r, gy r, r², changed
+
+// Median of |e| from a histogram of kHistStep-wide bins.
+float hist_median(const std::vector<int>& hist, int total) {
+  int acc = 0;
+  for (int i = 0; i < kHistBins; ++i) {
+    acc += hist[static_cast<size_t>(i)];
+    if (2 * acc >= total) return (static_cast<float>(i) + 0.5f) * kHistStep;
+  }
+  return kHistBins * kHistStep;
+}
+
+// 2x2 mean of `src` (CV_8UC1 or CV_32FC1) into CV_32FC1 `dst` of half the size (floor).
+void half_down(const cv::Mat& src, cv::Mat& dst) {
+  const int w = src.cols / 2, h = src.rows / 2;
+  dst.create(h, w, CV_32FC1);
+  for (int y = 0; y < h; ++y) {
+    float* __restrict d = dst.ptr<float>(y);
+    if (src.type() == CV_8UC1) {
+      const uint8_t* __restrict s0 = src.ptr<uint8_t>(2 * y);
+      const uint8_t* __restrict s1 = src.ptr<uint8_t>(2 * y + 1);
+      for (int x = 0; x < w; ++x) {
+        d[x] = 0.25f * static_cast<float>(s0[2 * x] + s0[2 * x + 1] + s1[2 * x] + s1[2 * x + 1]);
+      }
+    } else {
+      const float* __restrict s0 = src.ptr<float>(2 * y);
+      const float* __restrict s1 = src.ptr<float>(2 * y + 1);
+      for (int x = 0; x < w; ++x) d[x] = 0.25f * ((s0[2 * x] + s0[2 * x + 1]) + (s1[2 * x] + s1[2 * x + 1]));
+    }
+  }
+}
+
+// In-place 3x3 binomial blur of a CV_32FC1 image (replicated border), using `tmp` (same size).
+// Band-limits the pyramid levels so that central differences and bilinear shifts are accurate;
+// without it the fine texture of a 2x2 mean biases the shift estimate by tens of percent.
+void binomial_blur(cv::Mat& img, cv::Mat& tmp) {
+  const int w = img.cols, h = img.rows;
+  tmp.create(img.size(), CV_32FC1);
+  for (int y = 0; y < h; ++y) {
+    const float* __restrict a = img.ptr<float>(std::max(y - 1, 0));
+    const float* __restrict b = img.ptr<float>(y);
+    const float* __restrict c = img.ptr<float>(std::min(y + 1, h - 1));
+    float* __restrict t = tmp.ptr<float>(y);
+    for (int x = 0; x < w; ++x) t[x] = 0.25f * (a[x] + c[x]) + 0.5f * b[x];
+  }
+  for (int y = 0; y < h; ++y) {
+    const float* __restrict t = tmp.ptr<float>(y);
+    float* __restrict o = img.ptr<float>(y);
+    o[0] = 0.75f * t[0] + 0.25f * t[1];
+    for (int x = 1; x < w - 1; ++x) o[x] = 0.25f * (t[x - 1] + t[x + 1]) + 0.5f * t[x];
+    o[w - 1] = 0.75f * t[w - 1] + 0.25f * t[w - 2];
+  }
+}
+
+}  // namespace
+
+MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
+  if (image_size.width < 8 || image_size.height < 8) {
+    throw InputError("MotionCue", "image must be at least 8x8");
+  }
+  set_params(p);
+  const size_t w = static_cast<size_t>(size_.width);
+  row16_.assign(w + 2, 0);
+  rrow_.assign(kAcc * w, 0.f);
+  hist_.assign(kHistBins, 0);
+  s_prev_.create(size_, CV_16SC1);
+  s_curr_.create(size_, CV_16SC1);
+  strong_.create(size_, CV_8UC1);
+  weak_.create(size_, CV_8UC1);
+  strong_.setTo(0);
+  weak_.setTo(0);
+}
+
+void MotionCue::set_params(const Params& p) {
+  if (!(p.change_sigma > 0)) throw InputError("change.change_sigma", "must be > 0");
+  if (p.open_height < 0 || p.open_height > 101) throw InputError("change.open_height", "must be in [0, 101]");
+  if (p.noise_sample_step < 1) throw InputError("change.noise_sample_step", "must be >= 1");
+  if (!(p.noise_floor > 0)) throw InputError("change.noise_floor", "must be > 0");
+  if (p.rigid_block_px < 2 || p.rigid_block_px > 128) throw InputError("change.rigid_block_px", "must be in [2, 128]");
+  if (p.rigid_hold_frames < 0) throw InputError("change.rigid_hold_frames", "must be >= 0");
+  const bool blocks_changed = p.rigid_block_px != params_.rigid_block_px || bsum_.empty();
+  params_ = p;
+  const size_t step = static_cast<size_t>(p.noise_sample_step);
+  const size_t n_samples = (static_cast<size_t>(size_.width) / step + 1) * (static_cast<size_t>(size_.height) / step + 1);
+  samp_q_.resize(n_samples);
+  samp_i_.resize(n_samples);
+  samp_g_.resize(n_samples);
+  if (blocks_changed) {
+    bw_ = (size_.width + p.rigid_block_px - 1) / p.rigid_block_px;
+    bh_ = (size_.height + p.rigid_block_px - 1) / p.rigid_block_px;
+    const size_t nb = static_cast<size_t>(bw_ * bh_);
+    bsum_.assign(nb * kAcc, 0.0);
+    bcand_.assign(nb, 0);
+    bhold_.assign(nb, 0);
+    blabel_.assign(nb, -1);
+    bstack_.assign(nb, 0);
+    bchanged_.assign(nb, 0);
+  }
+}
+
+void MotionCue::reset() {
+  have_prev_ = false;
+  have_noise_ = false;
+  dx_ = dy_ = 0;
+  gain_ = 1;
+  std::fill(bhold_.begin(), bhold_.end(), 0);
+  stats_ = Stats{};
+}
+
+void MotionCue::set_gravity_direction_px(cv::Vec2f down) { down_ = down; }
+
+// 3x3 binomial [1 2 1]^T [1 2 1], unnormalised (x16), replicated border, into CV_16S.
+void MotionCue::smooth(const cv::Mat& gray, cv::Mat& out16) {
+  const int w = size_.width, h = size_.height;
+  uint16_t* __restrict r = row16_.data();
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* __restrict a = gray.ptr<uint8_t>(std::max(y - 1, 0));
+    const uint8_t* __restrict b = gray.ptr<uint8_t>(y);
+    const uint8_t* __restrict c = gray.ptr<uint8_t>(std::min(y + 1, h - 1));
+    for (int x = 0; x < w; ++x) r[x + 1] = static_cast<uint16_t>(a[x] + 2 * b[x] + c[x]);
+    r[0] = r[1];
+    r[w + 1] = r[w];
+    int16_t* __restrict o = out16.ptr<int16_t>(y);
+    for (int x = 0; x < w; ++x) o[x] = static_cast<int16_t>(r[x] + 2 * r[x + 1] + r[x + 2]);
+  }
+}
+
+void MotionCue::build_pyramid(const cv::Mat& gray) {
+  half_down(gray, half_curr_);
+  half_down(half_curr_, quarter_curr_);
+  binomial_blur(half_curr_, blur_tmp_);
+  binomial_blur(quarter_curr_, blur_tmp_q_);
+}
+
+// Robust Gauss–Newton for B ≈ g·A(x − d) at one scale. The warp is one bilinear shift for
+// the whole image (the same four weights everywhere), so it is four shifted row reads.
+void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, int iterations,
+                             int first_trimmed, cv::Mat& warp, cv::Mat& err) {
+  const int w = a.cols, h = a.rows;
+  warp.create(a.size(), CV_32FC1);
+  err.create(a.size(), CV_32FC1);
+  for (int it = 0; it < iterations; ++it) {
+    const double ddx = dx_ / scale, ddy = dy_ / scale;
+    const int nx = static_cast<int>(std::floor(ddx)), ny = static_cast<int>(std::floor(ddy));
+    const float fx = static_cast<float>(ddx - nx), fy = static_cast<float>(ddy - ny);
+    // aw(x) = A(x - d) needs A at x - n and x - n - 1; gradients need aw at x +- 1.
+    const int x0 = std::max(2, nx + 2), x1 = std::min(w - 3, w - 3 + nx);
+    const int y0 = std::max(2, ny + 2), y1 = std::min(h - 3, h - 3 + ny);
+    if (x1 - x0 < 8 || y1 - y0 < 8) {
+      dx_ = dy_ = 0;  // shift beyond the image: give up on this frame's motion estimate
+      return;
+    }
+    const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
+    for (int y = y0 - 1; y <= y1 + 1; ++y) {
+      const float* __restrict r0 = a.ptr<float>(y - ny);
+      const float* __restrict r1 = a.ptr<float>(y - ny - 1);
+      float* __restrict o = warp.ptr<float>(y);
+      for (int x = x0 - 1; x <= x1 + 1; ++x) {
+        const int xa = x - nx;
+        o[x] = w00 * r0[xa] + w01 * r0[xa - 1] + w10 * r1[xa] + w11 * r1[xa - 1];
+      }
+    }
+    const float g = static_cast<float>(gain_);
+    std::fill(hist_.begin(), hist_.end(), 0);
+    int total = 0;
+    for (int y = y0; y <= y1; ++y) {
+      const float* __restrict aw = warp.ptr<float>(y);
+      const float* __restrict bb = b.ptr<float>(y);
+      float* __restrict e = err.ptr<float>(y);
+      for (int x = x0; x <= x1; ++x) e[x] = bb[x] - g * aw[x];
+      for (int x = x0; x <= x1; ++x) {
+        const int bin = std::min(static_cast<int>(std::abs(e[x]) * (1.0f / kHistStep)), kHistBins - 1);
+        ++hist_[static_cast<size_t>(bin)];
+      }
+      total += x1 - x0 + 1;
+    }
+    // Inliers: within 4 robust sigmas (the stream and moving objects are outliers). The first
+    // iterations use every pixel: before the shift is known its residual is largest on edges,
+    // the very pixels that measure it.
+    const float tau = it < first_trimmed ? 1e30f : std::max(4.0f * 1.4826f * hist_median(hist_, total), 0.5f);
+    // Shift: Gauss–Newton on the inliers. Gain: ratio of the inliers' mean brightness, which a
+    // bilinear shift does not change (a regression of B on the shifted A would read the
+    // interpolation's blur as contrast gain).
+    double sxx = 0, sxy = 0, syy = 0, sxe = 0, sye = 0, sb = 0, sa = 0;
+    for (int y = y0; y <= y1; ++y) {
+      const float* __restrict aw = warp.ptr<float>(y);
+      const float* __restrict am = warp.ptr<float>(y - 1);
+      const float* __restrict ap = warp.ptr<float>(y + 1);
+      const float* __restrict bb = b.ptr<float>(y);
+      const float* __restrict e = err.ptr<float>(y);
+      float s[7] = {};
+      for (int x = x0; x <= x1; ++x) {
+        const float in = std::abs(e[x]) < tau ? 1.0f : 0.0f;
+        const float jx = -g * 0.5f * (aw[x + 1] - aw[x - 1]) * in;
+        const float jy = -g * 0.5f * (ap[x] - am[x]) * in;
+        s[0] += jx * jx;
+        s[1] += jx * jy;
+        s[2] += jy * jy;
+        s[3] += jx * e[x];
+        s[4] += jy * e[x];
+        s[5] += bb[x] * in;
+        s[6] += aw[x] * in;
+      }
+      sxx += s[0]; sxy += s[1]; syy += s[2]; sxe += s[3]; sye += s[4]; sb += s[5]; sa += s[6];
+    }
+    if (params_.compensate_motion) {
+      const double det = sxx * syy - sxy * sxy;
+      if (det > 1e-9 * (sxx + syy) * (sxx + syy) && det > 0) {
+        dx_ += scale * (syy * sxe - sxy * sye) / det;
+        dy_ += scale * (sxx * sye - sxy * sxe) / det;
+      }
+    }
+    if (params_.compensate_gain && sa > 0) gain_ = sb / sa;
+    dx_ = std::clamp(dx_, -32.0, 32.0);
+    dy_ = std::clamp(dy_, -32.0, 32.0);
+    gain_ = std::clamp(gain_, 0.5, 2.0);
+  }
+}
+
+void MotionCue::estimate_global() {
+  dx_ = dy_ = 0;
+  gain_ = 1;
+  if (!params_.compensate_motion && !params_.compensate_gain) return;
+  refine_level(quarter_prev_, quarter_curr_, 4.0, 3, 1, warp_q_, err_q_);
+  refine_level(half_prev_, half_curr_, 2.0, 2, 0, warp_h_, err_h_);
+}
+
+// Noise model σ²(I, G) = a + b·I + c·G fitted to r² of a sample grid: trimmed at 4σ of the
+// previous model, weighted by 1/σ⁴ (the variance of r²), non-negative coefficients.
+void MotionCue::fit_noise() {
+  const int w = size_.width, h = size_.height, step = params_.noise_sample_step;
+  const int nx = static_cast<int>(std::lround(dx_)), ny = static_cast<int>(std::lround(dy_));
+  const float fx = static_cast<float>(dx_ - nx), fy = static_cast<float>(dy_ - ny);
+  const float g = static_cast<float>(gain_);
+  const int xs = std::max(1, nx + 1), xe = std::min(w - 2, w - 2 + nx);
+  const int ys = std::max(1, ny + 1), ye = std::min(h - 2, h - 2 + ny);
+  size_t n = 0;
+  for (int y = ys; y <= ye; y += step) {
+    const int16_t* am = s_prev_.ptr<int16_t>(y - ny - 1);
+    const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny);
+    const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1);
+    const int16_t* b0 = s_curr_.ptr<int16_t>(y);
+    for (int x = xs; x <= xe && n < samp_q_.size(); x += step) {
+      const int xa = x - nx;
+      const float ia = a0[xa] * (1.f / 16), gx = (a0[xa + 1] - a0[xa - 1]) * (1.f / 32);
+      const float gy = (ap[xa] - am[xa]) * (1.f / 32);
+      const float r = b0[x] * (1.f / 16) - g * (ia - fx * gx - fy * gy);
+      samp_q_[n] = r * r;
+      samp_i_[n] = b0[x] * (1.f / 16);
+      samp_g_[n] = gx * gx + gy * gy;
+      ++n;
+    }
+  }
+  if (n < 16) return;
+  const double floor2 = static_cast<double>(params_.noise_floor) * params_.noise_floor;
+  double a = na_, b = nb_, cc = nc_;
+  if (!have_noise_) {
+    // Start from a constant model at the median (median of chi²(1) = 0.455 σ²).
+    std::nth_element(samp_q_.begin(), samp_q_.begin() + static_cast<long>(n / 2), samp_q_.begin() + static_cast<long>(n));
+    a = std::max(samp_q_[n / 2] / 0.455, floor2);
+    b = cc = 0;
+    // nth_element reordered q only: recompute the samples for the fit.
+    have_noise_ = true;
+    na_ = a;
+    nb_ = nc_ = 0;
+    fit_noise();
+    return;
+  }
+  for (int iter = 0; iter < 2; ++iter) {
+    Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d v = Eigen::Vector3d::Zero();
+    for (size_t i = 0; i < n; ++i) {
+      const double s2 = std::max(a + b * samp_i_[i] + cc * samp_g_[i], floor2);
+      if (samp_q_[i] > 16.0 * s2) continue;
+      const double wt = 1.0 / (s2 * s2);
+      const double f[3] = {1.0, samp_i_[i], samp_g_[i]};
+      for (int r = 0; r < 3; ++r) {
+        v(r) += wt * f[r] * samp_q_[i];
+        for (int k = 0; k < 3; ++k) m(r, k) += wt * f[r] * f[k];
+      }
+    }
+    // Non-negative least squares over the few subsets that keep a.
+    double best_cost = 1e300, ba = a, bb = 0, bc = 0;
+    const int subsets[4][3] = {{1, 1, 1}, {1, 1, 0}, {1, 0, 1}, {1, 0, 0}};
+    for (const auto& sub : subsets) {
+      int id[3], k = 0;
+      for (int j = 0; j < 3; ++j) if (sub[j]) id[k++] = j;
+      Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 3, 3> ms(k, k);
+      Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 3, 1> vs(k);
+      for (int r = 0; r < k; ++r) {
+        vs(r) = v(id[r]);
+        for (int q = 0; q < k; ++q) ms(r, q) = m(id[r], id[q]);
+      }
+      if (!(std::abs(ms.determinant()) > 1e-30)) continue;
+      const Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 3, 1> sol = ms.ldlt().solve(vs);
+      bool ok = true;
+      Eigen::Vector3d full = Eigen::Vector3d::Zero();
+      for (int r = 0; r < k; ++r) {
+        if (sol(r) < 0) ok = false;
+        full(id[r]) = sol(r);
+      }
+      if (!ok) continue;
+      // Weighted LS cost up to a constant: -2 full·v + fullᵀ m full.
+      const double cost = -2.0 * full.dot(v) + full.dot(m * full);
+      if (cost < best_cost) {
+        best_cost = cost;
+        ba = full(0);
+        bb = full(1);
+        bc = full(2);
+      }
+    }
+    a = std::max(ba, floor2);
+    b = bb;
+    cc = bc;
+  }
+  na_ = a;
+  nb_ = b;
+  nc_ = cc;
+}
+
+// Full-resolution residual, masks, and the per-block sums of the rigidity test.
+void MotionCue::residual_pass(float weak_sigma) {
+  const int w = size_.width, h = size_.height, bs = params_.rigid_block_px;
+  const int nx = static_cast<int>(std::lround(dx_)), ny = static_cast<int>(std::lround(dy_));
+  const float fx = static_cast<float>(dx_ - nx), fy = static_cast<float>(dy_ - ny);
+  const float g = static_cast<float>(gain_);
+  const int xs = std::max(1, nx + 1), xe = std::min(w - 2, w - 2 + nx);
+  const int ys = std::max(1, ny + 1), ye = std::min(h - 2, h - 2 + ny);
+  margin_ = std::max({xs, w - 1 - xe, ys, h - 1 - ye});
+  const float k2 = params_.change_sigma * params_.change_sigma;
+  const float kw2 = weak_sigma * weak_sigma;
+  const float na = static_cast<float>(na_), nb = static_cast<float>(nb_), nc = static_cast<float>(nc_);
+  const float floor2 = params_.noise_floor * params_.noise_floor;
+  const bool rigid = params_.reject_rigid;
+  std::fill(bsum_.begin(), bsum_.end(), 0.0);
+  std::fill(bchanged_.begin(), bchanged_.end(), 0);
+  float* acc = rrow_.data();
+  const size_t wz = static_cast<size_t>(w);
+  std::fill(acc, acc + kAcc * wz, 0.f);
+  int changed = 0;
+  for (int y = 0; y < h; ++y) {
+    uint8_t* __restrict so = strong_.ptr<uint8_t>(y);
+    uint8_t* __restrict wo = weak_.ptr<uint8_t>(y);
+    if (y < ys || y > ye || xe < xs) {
+      std::fill(so, so + w, 0);
+      std::fill(wo, wo + w, 0);
+    } else {
+      std::fill(so, so + xs, 0);
+      std::fill(wo, wo + xs, 0);
+      std::fill(so + xe + 1, so + w, 0);
+      std::fill(wo + xe + 1, wo + w, 0);
+      const int16_t* __restrict am = s_prev_.ptr<int16_t>(y - ny - 1) - nx;
+      const int16_t* __restrict a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
+      const int16_t* __restrict ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
+      const int16_t* __restrict b0 = s_curr_.ptr<int16_t>(y);
+      float* __restrict s_xx = acc;
+      float* __restrict s_xy = acc + wz;
+      float* __restrict s_yy = acc + 2 * wz;
+      float* __restrict s_xr = acc + 3 * wz;
+      float* __restrict s_yr = acc + 4 * wz;
+      float* __restrict s_rr = acc + 5 * wz;
+      float* __restrict s_ch = acc + 6 * wz;
+      int row_changed = 0;
+      for (int x = xs; x <= xe; ++x) {
+        const float ia = static_cast<float>(a0[x]) * (1.f / 16);
+        const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
+        const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
+        const float ib = static_cast<float>(b0[x]) * (1.f / 16);
+        const float r = ib - g * (ia - fx * gx - fy * gy);
+        const float gg = gx * gx + gy * gy;
+        const float s2 = std::max(na + nb * ib + nc * gg, floor2);
+        const float r2 = r * r;
+        const bool st = r2 > k2 * s2;
+        so[x] = st ? 255 : 0;
+        wo[x] = r2 > kw2 * s2 ? 255 : 0;
+        row_changed += st ? 1 : 0;
+        if (rigid) {
+          s_xx[x] += gx * gx;
+          s_xy[x] += gx * gy;
+          s_yy[x] += gy * gy;
+          s_xr[x] += gx * r;
+          s_yr[x] += gy * r;
+          s_rr[x] += r2;
+          s_ch[x] += st ? 1.f : 0.f;
+        }
+      }
+      changed += row_changed;
+    }
+    // Fold the column sums into blocks at the end of each block row.
+    if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {
+      const int by = y / bs;
+      for (int k = 0; k < kAcc; ++k) {
+        const float* col = acc + static_cast<size_t>(k) * wz;
+        for (int bx = 0; bx < bw_; ++bx) {
+          float s = 0;
+          const int xe2 = std::min(w, (bx + 1) * bs);
+          for (int x = bx * bs; x < xe2; ++x) s += col[x];
+          bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = s;
+        }
+      }
+      std::fill(acc, acc + kAcc * wz, 0.f);
+    }
+  }
+  stats_.changed_pixels = changed;
+}
+
+void MotionCue::decide_rigid() {
+  const int nb = bw_ * bh_;
+  const int bs = params_.rigid_block_px;
+  for (int b = 0; b < nb; ++b) {
+    if (bhold_[static_cast<size_t>(b)] > 0) --bhold_[static_cast<size_t>(b)];
+    const double* s = &bsum_[static_cast<size_t>(b * kAcc)];
+    const int bx = b % bw_, by = b / bw_;
+    const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) * std::min(bs, size_.height - by * bs);
+    bcand_[static_cast<size_t>(b)] = 0;
+    if (s[6] < params_.rigid_min_changed * area || !(s[5] > 0)) continue;
+    // Explained energy bᵀ M⁻¹ b by eigen-decomposition (an edge alone explains its normal motion).
+    const double mxx = s[0], mxy = s[1], myy = s[2], bx_ = s[3], by_ = s[4];
+    const double tr = mxx + myy, det = mxx * myy - mxy * mxy;
+    const double disc = std::sqrt(std::max(tr * tr / 4 - det, 0.0));
+    const double l1 = tr / 2 + disc, l2 = tr / 2 - disc;
+    if (!(l1 > 0)) continue;
+    double e1x = mxy, e1y = l1 - mxx;
+    if (std::abs(e1x) + std::abs(e1y) < 1e-12 * (l1 + 1)) { e1x = 1; e1y = 0; }
+    const double n1 = std::hypot(e1x, e1y);
+    e1x /= n1;
+    e1y /= n1;
+    const double p1 = bx_ * e1x + by_ * e1y, p2 = -bx_ * e1y + by_ * e1x;
+    double explained = p1 * p1 / l1;
+    if (l2 > 1e-3 * l1) explained += p2 * p2 / l2;
+    if (explained >= params_.rigid_explained * s[5]) bcand_[static_cast<size_t>(b)] = 1;
+  }
+  // Connected groups of candidate blocks; wide ones are rigid objects.
+  std::fill(blabel_.begin(), blabel_.end(), -1);
+  const float dn = std::hypot(down_[0], down_[1]);
+  const double px = dn > 0 ? -down_[1] / dn : 0, py = dn > 0 ? down_[0] / dn : 0;
+  int rigid_blocks = 0;
+  for (int b0 = 0; b0 < nb; ++b0) {
+    if (!bcand_[static_cast<size_t>(b0)] || blabel_[static_cast<size_t>(b0)] >= 0) continue;
+    int top = 0, count = 0;
+    bstack_[static_cast<size_t>(top++)] = b0;
+    blabel_[static_cast<size_t>(b0)] = b0;
+    double pmin = 1e30, pmax = -1e30;
+    int xmin = bw_, xmax = -1, ymin = bh_, ymax = -1;
+    // DFS; visited blocks are written behind the stack top so the group can be replayed.
+    int visited_end = 0;
+    while (top > visited_end) {
+      const int b = bstack_[static_cast<size_t>(visited_end++)];
+      ++count;
+      const int bx = b % bw_, by = b / bw_;
+      const double cx = (bx + 0.5) * bs, cy = (by + 0.5) * bs;
+      const double pr = cx * px + cy * py;
+      pmin = std::min(pmin, pr);
+      pmax = std::max(pmax, pr);
+      xmin = std::min(xmin, bx); xmax = std::max(xmax, bx);
+      ymin = std::min(ymin, by); ymax = std::max(ymax, by);
+      for (int oy = -1; oy <= 1; ++oy) {
+        for (int ox = -1; ox <= 1; ++ox) {
+          const int qx = bx + ox, qy = by + oy;
+          if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
+          const int q = qy * bw_ + qx;
+          if (!bcand_[static_cast<size_t>(q)] || blabel_[static_cast<size_t>(q)] >= 0) continue;
+          blabel_[static_cast<size_t>(q)] = b0;
+          bstack_[static_cast<size_t>(top++)] = q;
+        }
+      }
+    }
+    const double extent = dn > 0 ? pmax - pmin + bs : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
+    if (extent < params_.rigid_min_extent_px) continue;
+    // Hold the group and a one-block ring around it (blocks on its outline changed too little
+    // to be tested but belong to the same object).
+    for (int i = 0; i < top; ++i) {
+      const int b = bstack_[static_cast<size_t>(i)];
+      const int bx = b % bw_, by = b / bw_;
+      for (int oy = -1; oy <= 1; ++oy) {
+        for (int ox = -1; ox <= 1; ++ox) {
+          const int qx = bx + ox, qy = by + oy;
+          if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
+          bhold_[static_cast<size_t>(qy * bw_ + qx)] = params_.rigid_hold_frames + 1;
+        }
+      }
+    }
+    rigid_blocks += count;
+  }
+  stats_.rigid_blocks = rigid_blocks;
+}
+
+bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
+  if (gray.empty() || gray.type() != CV_8UC1 || gray.size() != size_) {
+    throw InputError("MotionCue", "frame must be CV_8UC1 of " + std::to_string(size_.width) + "x" +
+                                      std::to_string(size_.height));
+  }
+  cv::swap(s_prev_, s_curr_);
+  cv::swap(half_prev_, half_curr_);
+  cv::swap(quarter_prev_, quarter_curr_);
+  smooth(gray, s_curr_);
+  build_pyramid(gray);
+  if (!have_prev_) {
+    have_prev_ = true;
+    return false;
+  }
+  estimate_global();
+  fit_noise();
+  residual_pass(weak_sigma);
+  if (params_.reject_rigid) {
+    decide_rigid();
+  } else {
+    stats_.rigid_blocks = 0;
+  }
+  stats_.shift_px = {static_cast<float>(dx_), static_cast<float>(dy_)};
+  stats_.gain = static_cast<float>(gain_);
+  stats_.noise_a = static_cast<float>(na_);
+  stats_.noise_b = static_cast<float>(nb_);
+  stats_.noise_c = static_cast<float>(nc_);
+  return true;
+}
+
+void MotionCue::clean(cv::Mat& mask) {
+  const int w = size_.width, h = size_.height;
+  const int r = params_.open_height / 2;
+  if (r > 0) {
+    morph_.erode(mask, mask, 0, r);
+    morph_.dilate(mask, mask, 0, r);
+  }
+  const int m = margin_;
+  for (int y = 0; y < h; ++y) {
+    uint8_t* o = mask.ptr<uint8_t>(y);
+    if (y < m || y >= h - m) {
+      std::fill(o, o + w, 0);
+      continue;
+    }
+    std::fill(o, o + std::min(m, w), 0);
+    std::fill(o + std::max(w - m, 0), o + w, 0);
+  }
+  if (!params_.reject_rigid) return;
+  const int bs = params_.rigid_block_px;
+  for (int by = 0; by < bh_; ++by) {
+    for (int bx = 0; bx < bw_; ++bx) {
+      if (bhold_[static_cast<size_t>(by * bw_ + bx)] <= 0) continue;
+      const int x0 = bx * bs, x1 = std::min(w, x0 + bs);
+      for (int y = by * bs; y < std::min(h, (by + 1) * bs); ++y) {
+        uint8_t* o = mask.ptr<uint8_t>(y);
+        std::fill(o + x0, o + x1, 0);
+      }
+    }
+  }
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,137 @@
+// The change cue of stereoflow's default flow detector: temporal change of the (slightly
+// smoothed) image relative to the measured noise, after compensating global camera motion and
+// exposure, with rejection of rigidly moving regions. See docs/algorithms/flow_detection.md.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/binary_morphology.hpp"
+
+namespace stereoflow {
+
+/// Per-frame change detector of one camera.
+///
+/// For consecutive frames A, B (3x3 binomial smoothed) it estimates a global image translation
+/// d (robust Gauss–Newton on a 1/4 and a 1/2 scale image) and an exposure gain g (ratio of the
+/// inliers' mean brightness), forms the residual r = B − g·A(x − d) at full resolution (integer part of d by
+/// indexing, sub-pixel part by a first-order Taylor term, no warp), and compares r² with a noise
+/// variance σ²(x) = a + b·I + c·|∇I|² fitted robustly to this frame's residuals (sensor read +
+/// shot noise + misregistration of edges). Pixels with |r| > k·σ are "changed".
+///
+/// Rigid rejection: on a grid of blocks it tests whether one small translation explains most of
+/// the block's change energy (local gradient-based LK: explained = bᵀM⁻¹b / Σr²). Connected groups
+/// of such blocks wider than rigid_min_extent_px across the falling direction are rigid objects
+/// (a moving container, the robot) and their change is suppressed for rigid_hold_frames. Thin
+/// groups along the falling direction (a stream whose edges wave) are kept.
+class MotionCue {
+ public:
+  struct Params {
+    /// Changed when |r| > change_sigma · σ(x). Relative to the measured noise, so it does not
+    /// depend on the camera's noise level.
+    float change_sigma = 4.0f;
+    /// Vertical open (erode then dilate with a 1 x open_height column) of the change mask:
+    /// removes isolated noise pixels and keeps streams down to 1 px wide (0 or 1: none).
+    int open_height = 3;
+    /// Estimate and compensate a global sub-pixel image translation between frames (vibration).
+    bool compensate_motion = true;
+    /// Estimate and compensate a global exposure gain (flicker).
+    bool compensate_gain = true;
+    /// Lower bound of σ in gray levels (8-bit quantisation of two smoothed frames).
+    float noise_floor = 0.25f;
+    /// Noise model samples: every n-th pixel of every n-th row.
+    int noise_sample_step = 4;
+    /// Reject rigidly moving regions (see the class comment).
+    bool reject_rigid = true;
+    /// Side of the rigidity test blocks, px.
+    int rigid_block_px = 8;
+    /// A block is rigidly moving when one translation explains at least this fraction of its
+    /// change energy.
+    float rigid_explained = 0.7f;
+    /// ...and at least this fraction of its pixels changed.
+    float rigid_min_changed = 0.15f;
+    /// A group of rigid blocks is a rigid object when it is at least this wide across the
+    /// falling direction, px.
+    float rigid_min_extent_px = 24.0f;
+    /// Frames a rigid object's blocks stay suppressed after they were last seen rigid.
+    int rigid_hold_frames = 10;
+  };
+
+  /// Diagnostics of the last processed frame.
+  struct Stats {
+    cv::Vec2f shift_px{0, 0};   ///< global translation A -> B, px
+    float gain = 1.0f;          ///< B ≈ gain·A(x − shift)
+    float noise_a = 0, noise_b = 0, noise_c = 0;  ///< σ² = a + b·I + c·|∇I|² (gray levels²)
+    int changed_pixels = 0;     ///< before cleaning
+    int rigid_blocks = 0;       ///< blocks suppressed this frame
+  };
+
+  MotionCue(cv::Size image_size, const Params& p);
+
+  /// Feeds the next frame (CV_8UC1, image_size). Returns false for the first frame after
+  /// construction or reset() (nothing to compare with). After a true return, strong() and
+  /// weak(weak_sigma) masks describe the change between the previous frame and this one.
+  bool process(const cv::Mat& gray, float weak_sigma);
+  /// 255 where |r| > change_sigma·σ (before cleaning).
+  const cv::Mat& strong() const { return strong_; }
+  /// 255 where |r| > weak_sigma·σ, the weak_sigma of the last process() (0: all 255).
+  const cv::Mat& weak() const { return weak_; }
+  /// Cleans a per-frame motion mask in place: vertical open, then zero in rigidly moving blocks
+  /// and in the border that the global shift leaves uncompared.
+  void clean(cv::Mat& mask);
+
+  /// The image direction of falling (need not be unit); zero disables direction use.
+  void set_gravity_direction_px(cv::Vec2f down);
+  void set_params(const Params& p);
+  void reset();
+  const Params& params() const { return params_; }
+  const Stats& stats() const { return stats_; }
+
+ private:
+  struct Level {
+    cv::Mat a, b;  // CV_32FC1 previous / current at this scale
+  };
+  void smooth(const cv::Mat& gray, cv::Mat& out16);
+  void build_pyramid(const cv::Mat& gray);
+  void estimate_global();
+  void refine_level(const cv::Mat& a, const cv::Mat& b, double scale, int iterations,
+                    int first_trimmed, cv::Mat& warp, cv::Mat& err);
+  void fit_noise();
+  void residual_pass(float weak_sigma);
+  void decide_rigid();
+
+  cv::Size size_;
+  Params params_;
+  cv::Vec2f down_{0, 1};
+  bool have_prev_ = false;
+  Stats stats_;
+
+  cv::Mat s_prev_, s_curr_;   // CV_16SC1 smoothed x16
+  cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
+  cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
+  cv::Mat strong_, weak_;
+  std::vector<uint16_t> row16_;
+  std::vector<float> rrow_, gxrow_, gyrow_;
+  std::vector<int> hist_;
+
+  // Global model at full resolution.
+  double dx_ = 0, dy_ = 0, gain_ = 1;
+  int margin_ = 2;
+  // Noise model σ² = a + b I + c G.
+  double na_ = 0, nb_ = 0, nc_ = 0;
+  bool have_noise_ = false;
+  std::vector<float> samp_q_, samp_i_, samp_g_;
+
+  // Rigidity blocks.
+  int bw_ = 0, bh_ = 0;
+  std::vector<double> bsum_;      // 6 sums per block
+  std::vector<int> bchanged_;
+  std::vector<uint8_t> bcand_;
+  std::vector<int> bhold_;
+  std::vector<int> blabel_, bstack_;
+  BinaryMorphology morph_;
+};
+
+}  // namespace stereoflow

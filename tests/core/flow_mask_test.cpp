@@ -1,0 +1,424 @@
+// FlowMask (paper II.A chain and the improved default), its binary filters against OpenCV, and
+// the change cue on generated scenes: a falling textured band, a thin fast low-contrast stream,
+// and a static scene with sensor noise, vibration and exposure flicker.
+#include "daemon/core/flow_mask.hpp"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <new>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/core/binary_morphology.hpp"
+#include "daemon/core/input_error.hpp"
+#include "daemon/core/motion_cue.hpp"
+
+// ---- allocation counting: global operator new, and OpenCV's Mat allocator ----
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_news{0};
+}  // namespace
+
+void* operator new(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_news.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace stereoflow {
+namespace {
+
+class CountingMatAllocator : public cv::MatAllocator {
+ public:
+  explicit CountingMatAllocator(cv::MatAllocator* base) : base_(base) {}
+  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step,
+                         cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
+    if (g_counting.load()) ++count;
+    return base_->allocate(dims, sizes, type, data, step, flags, usage);
+  }
+  bool allocate(cv::UMatData* data, cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
+    return base_->allocate(data, flags, usage);
+  }
+  void deallocate(cv::UMatData* data) const override { base_->deallocate(data); }
+  mutable std::atomic<long> count{0};
+
+ private:
+  cv::MatAllocator* base_;
+};
+
+// ---- synthetic scenes ----
+cv::Mat texture(cv::Size size, double sigma, double lo, double hi, uint64_t seed) {
+  cv::RNG rng(seed);
+  cv::Mat n(size, CV_32F);
+  rng.fill(n, cv::RNG::UNIFORM, 0, 1);
+  cv::GaussianBlur(n, n, cv::Size(0, 0), sigma);
+  cv::normalize(n, n, lo, hi, cv::NORM_MINMAX);
+  return n;
+}
+
+// A static textured background seen by a vibrating, noisy, flickering camera, optionally with a
+// vertical band [band_x, band_x + band_w) whose own texture falls band_speed px per frame.
+struct Scene {
+  cv::Size size{320, 240};
+  double noise_sigma = 2.0;
+  double vibration_px = 0.0;  // RMS per axis
+  double flicker = 0.0;       // uniform gain in [1 - f, 1 + f]
+  int band_x = 150, band_w = 0;
+  double band_speed = 0;
+  double band_lo = 40, band_hi = 220;  // band texture range
+  double band_sigma = 3.0;             // band texture smoothness, px
+  uint64_t seed = 1;
+
+  cv::Mat background, band_tex;
+  cv::RNG rng;
+  void init() {
+    rng = cv::RNG(seed);
+    background = texture({size.width + 16, size.height + 16}, 1.5, 50, 200, seed + 1);
+    band_tex = texture({std::max(band_w, 1), size.height * 40}, band_sigma, band_lo, band_hi, seed + 2);
+  }
+  cv::Mat frame(int i) {
+    const double sx = rng.gaussian(vibration_px), sy = rng.gaussian(vibration_px);
+    cv::Mat f;
+    const cv::Matx23d m(1, 0, sx - 8, 0, 1, sy - 8);
+    cv::warpAffine(background, f, m, size, cv::INTER_LINEAR, cv::BORDER_REFLECT);
+    if (band_w > 0) {
+      const int off = static_cast<int>(band_tex.rows - size.height - 1 -
+                                       std::fmod(band_speed * i, band_tex.rows - size.height - 1));
+      band_tex(cv::Rect(0, off, band_w, size.height)).copyTo(f(cv::Rect(band_x, 0, band_w, size.height)));
+    }
+    const double gain = 1.0 + rng.uniform(-flicker, flicker);
+    cv::Mat noise(size, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0, noise_sigma);
+    f = f * gain + noise;
+    cv::Mat g;
+    f.convertTo(g, CV_8U);
+    return g;
+  }
+};
+
+int count_in(const cv::Mat& m, cv::Rect r) { return cv::countNonZero(m(r & cv::Rect({}, m.size()))); }
+
+// ---- binary filters equal OpenCV's ----
+TEST(BinaryMorphology, MatchesOpenCV) {
+  cv::RNG rng(3);
+  cv::Mat src(97, 133, CV_8U);
+  rng.fill(src, cv::RNG::UNIFORM, 0, 100);
+  src = src > 80;  // sparse 0/255 mask
+  BinaryMorphology morph;
+  cv::Mat ours, ref;
+  for (int r : {0, 1, 2, 6, 8, 10, 70}) {
+    morph.dilate(src, ours, r, r);
+    cv::dilate(src, ref, cv::getStructuringElement(cv::MORPH_RECT, {3, 3}), {-1, -1}, r);
+    if (r == 0) ref = src.clone();
+    EXPECT_EQ(cv::countNonZero(ours != ref), 0) << "dilate " << r;
+    morph.erode(ref, ours, r, r);  // erode a dense mask
+    cv::Mat ref2;
+    cv::erode(ref, ref2, cv::getStructuringElement(cv::MORPH_RECT, {3, 3}), {-1, -1}, r);
+    if (r == 0) ref2 = ref.clone();
+    EXPECT_EQ(cv::countNonZero(ours != ref2), 0) << "erode " << r;
+  }
+  morph.erode(src, ours, 0, 1);
+  cv::erode(src, ref, cv::getStructuringElement(cv::MORPH_RECT, {1, 3}));
+  EXPECT_EQ(cv::countNonZero(ours != ref), 0) << "vertical erode";
+  // (k = 2 is left out: OpenCV 4.6's own 1x2 blur overflows its fixed point in the scalar
+  // tail, 255 + 255 -> 0, and is not worth imitating.)
+  for (int k : {1, 3, 5, 20, 21, 150}) {
+    morph.vertical_mean(src, ours, k);
+    cv::blur(src, ref, cv::Size(1, k));
+    EXPECT_EQ(cv::countNonZero(ours != ref), 0) << "vertical mean " << k;
+  }
+}
+
+// ---- the paper chain ----
+TEST(FlowMask, PaperPresetFindsFallingTexturedBand) {
+  Scene s;
+  s.band_w = 24;
+  s.band_speed = 12;
+  s.noise_sigma = 1.0;
+  s.init();
+  FlowMask fm(s.size, FlowMask::paper_preset());
+  FlowImage out;
+  for (int i = 0; i < 8; ++i) fm.process(s.frame(i), i * 1000, i, out);
+  const cv::Rect band(s.band_x, 20, s.band_w, s.size.height - 40);
+  EXPECT_GT(count_in(out.flow, band), band.area() / 2);
+  EXPECT_GT(count_in(out.recent, band), band.area() / 10);
+  // Far from the band (beyond the 10-iteration dilation and the 20 px vertical filter).
+  EXPECT_EQ(count_in(out.flow, cv::Rect(0, 0, s.band_x - 40, s.size.height)), 0);
+  EXPECT_EQ(count_in(out.flow, cv::Rect(s.band_x + s.band_w + 40, 0, 100, s.size.height)), 0);
+  EXPECT_EQ(out.t_ns, 7000);
+  EXPECT_EQ(out.sequence, 7);
+}
+
+TEST(FlowMask, FirstFrameIsEmpty) {
+  Scene s;
+  s.band_w = 24;
+  s.band_speed = 12;
+  s.init();
+  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}}) {
+    FlowMask fm(s.size, p);
+    FlowImage out;
+    fm.process(s.frame(0), 0, 0, out);
+    EXPECT_EQ(cv::countNonZero(out.flow), 0);
+    EXPECT_EQ(cv::countNonZero(out.recent), 0);
+    fm.process(s.frame(1), 1, 1, out);
+    EXPECT_GT(cv::countNonZero(out.recent), 0);
+    fm.reset();
+    fm.process(s.frame(2), 2, 2, out);
+    EXPECT_EQ(cv::countNonZero(out.flow), 0) << "reset forgets the previous frame";
+  }
+}
+
+// Manual chain with OpenCV's primitives and a literal 5-mask OR, against the fused one.
+TEST(FlowMask, PaperPresetEqualsChainOfOpenCVPrimitives) {
+  Scene s;
+  s.band_w = 16;
+  s.band_speed = 9;
+  s.vibration_px = 0.4;
+  s.init();
+  FlowMask fm(s.size, FlowMask::paper_preset());
+  DenseLucasKanade lk;
+  FlowImage out;
+  std::vector<cv::Mat> hist;
+  cv::Mat prev;
+  const cv::Mat k3 = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
+  for (int i = 0; i < 9; ++i) {
+    cv::Mat f = s.frame(i);
+    fm.process(f, i, i, out);
+    if (i == 0) {
+      prev = f;
+      continue;
+    }
+    cv::Mat q, flw1, flw2, flw3, fmask, flw4, ff;
+    lk.speed_squared(prev, f, q);
+    flw1 = q > 25.f;
+    cv::erode(flw1, flw2, k3);
+    cv::dilate(flw2, flw2, k3);
+    hist.push_back(flw2);
+    if (hist.size() > 5) hist.erase(hist.begin());
+    flw3 = cv::Mat::zeros(s.size, CV_8U);
+    for (const auto& h : hist) flw3 |= h;
+    cv::dilate(flw3, fmask, k3, {-1, -1}, 6);
+    cv::erode(fmask, fmask, k3, {-1, -1}, 8);
+    cv::dilate(fmask, fmask, k3, {-1, -1}, 10);
+    cv::blur(fmask, fmask, cv::Size(1, 20));
+    flw4 = cv::Mat::zeros(s.size, CV_8U);
+    flw3.copyTo(flw4, fmask > 0);
+    cv::blur(flw4, ff, cv::Size(1, 20));
+    EXPECT_EQ(cv::countNonZero(out.recent != flw2), 0) << "frame " << i;
+    EXPECT_EQ(cv::countNonZero(out.flow != ff), 0) << "frame " << i;
+    prev = f;
+  }
+  EXPECT_GT(cv::countNonZero(out.flow), 0);
+}
+
+TEST(FlowMask, TemporalOrKeepsABlipForExactlyTemporalLengthFrames) {
+  // A textured patch jumps once between frames 0 and 1 and then stays: one per-frame motion
+  // mask (frame 1), after which the OR must hold it for exactly temporal_length frames.
+  for (int len : {1, 3, 5}) {
+    FlowMask::Params p = FlowMask::paper_preset();
+    p.temporal_length = len;
+    p.dilate1_iterations = p.erode_iterations = p.dilate2_iterations = 0;
+    p.open_iterations = 0;
+    p.vertical_kernel = 1;
+    const cv::Size size(64, 64);
+    FlowMask fm(size, p);
+    FlowImage out;
+    cv::Mat patch;
+    texture({12, 12}, 0.7, 0, 255, 9).convertTo(patch, CV_8U);
+    cv::Mat before(size, CV_8U, cv::Scalar(100)), after = before.clone();
+    patch.copyTo(before(cv::Rect(20, 26, 12, 12)));
+    patch.copyTo(after(cv::Rect(30, 26, 12, 12)));
+    fm.process(before, 0, 0, out);
+    fm.process(after, 1, 1, out);
+    ASSERT_GT(cv::countNonZero(out.recent), 0);
+    int frames_with_flow = cv::countNonZero(out.flow) > 0 ? 1 : 0;
+    bool contiguous = frames_with_flow == 1;
+    for (int i = 2; i < 12; ++i) {
+      fm.process(after, i, i, out);
+      ASSERT_EQ(cv::countNonZero(out.recent), 0);
+      const bool on = cv::countNonZero(out.flow) > 0;
+      if (on && i != frames_with_flow + 1) contiguous = false;
+      frames_with_flow += on;
+    }
+    EXPECT_EQ(frames_with_flow, len) << "temporal_length " << len;
+    EXPECT_TRUE(contiguous);
+  }
+}
+
+// ---- the improved default ----
+Scene thin_stream_scene() {
+  Scene s;
+  s.band_w = 3;
+  s.band_speed = 18;
+  s.band_lo = 110;  // low contrast: +-15 gray levels around mid-gray, fine texture
+  s.band_hi = 140;
+  s.band_sigma = 1.0;
+  s.vibration_px = 0.3;
+  s.flicker = 0.03;
+  s.init();
+  return s;
+}
+
+TEST(FlowMask, DefaultSeesThinFastStreamThatThePaperMisses) {
+  Scene a = thin_stream_scene(), b = thin_stream_scene();
+  FlowMask paper(a.size, FlowMask::paper_preset());
+  FlowMask def(a.size, FlowMask::Params{});
+  FlowImage po, dout;
+  const cv::Rect band(a.band_x, 10, a.band_w, a.size.height - 20);
+  int paper_hits = 0, default_hits = 0, frames = 0;
+  for (int i = 0; i < 20; ++i) {
+    paper.process(a.frame(i), i, i, po);
+    def.process(b.frame(i), i, i, dout);
+    if (i < 2) continue;
+    ++frames;
+    paper_hits += count_in(po.recent, band) > band.area() / 10;
+    default_hits += count_in(dout.recent, band) > band.area() / 8;
+  }
+  EXPECT_EQ(paper_hits, 0) << "the paper chain should miss this stream (else the test is weak)";
+  EXPECT_EQ(default_hits, frames);
+  // The final flow image covers the stream and stays narrow (no rigid-object smear).
+  EXPECT_GT(count_in(dout.flow, band), band.area() * 9 / 10);
+  EXPECT_EQ(count_in(dout.recent, cv::Rect(0, 0, a.band_x - 3, a.size.height)), 0);
+  EXPECT_EQ(count_in(dout.recent, cv::Rect(a.band_x + a.band_w + 3, 0, 100, a.size.height)), 0);
+}
+
+TEST(FlowMask, DefaultIgnoresStaticSceneWithNoiseVibrationAndFlicker) {
+  for (uint64_t seed : {1u, 2u, 3u}) {
+    Scene s;
+    s.seed = seed;
+    s.vibration_px = 0.3;
+    s.flicker = 0.03;
+    s.init();
+    FlowMask def(s.size, FlowMask::Params{});
+    FlowImage out;
+    long recent = 0, flow = 0;
+    for (int i = 0; i < 30; ++i) {
+      def.process(s.frame(i), i, i, out);
+      recent += cv::countNonZero(out.recent);
+      flow += cv::countNonZero(out.flow);
+    }
+    EXPECT_EQ(recent, 0) << "seed " << seed;
+    EXPECT_EQ(flow, 0) << "seed " << seed;
+    const MotionCue::Stats& st = def.change_stats();
+    EXPECT_GT(st.noise_a, 0.f);
+  }
+}
+
+TEST(FlowMask, DefaultIgnoresStaticSceneAtAnyNoiseLevel) {
+  // Thresholds are relative to the measured noise: a camera 4x noisier is just as quiet.
+  Scene s;
+  s.noise_sigma = 8.0;
+  s.vibration_px = 0.3;
+  s.flicker = 0.03;
+  s.init();
+  FlowMask def(s.size, FlowMask::Params{});
+  FlowImage out;
+  long recent = 0;
+  for (int i = 0; i < 30; ++i) {
+    def.process(s.frame(i), i, i, out);
+    recent += cv::countNonZero(out.recent);
+  }
+  EXPECT_LT(recent, 30 * 20);  // under 20 px per frame of 76800
+}
+
+TEST(MotionCue, MeasuresGlobalShiftAndGain) {
+  const cv::Mat bg = texture({336, 256}, 1.5, 50, 200, 5);
+  MotionCue cue({320, 240}, MotionCue::Params{});
+  auto render = [&](double sx, double sy, double gain) {
+    cv::Mat f;
+    cv::warpAffine(bg, f, cv::Matx23d(1, 0, sx - 8, 0, 1, sy - 8), {320, 240}, cv::INTER_LINEAR);
+    cv::Mat g;
+    f.convertTo(g, CV_8U, gain);
+    return g;
+  };
+  cue.process(render(0, 0, 1.0), 2.f);
+  // Content moves 1.3 px left and 0.6 px down (warpAffine moves content by +(sx, sy)), 3 %
+  // brighter.
+  ASSERT_TRUE(cue.process(render(-1.3, 0.6, 1.03), 2.f));
+  EXPECT_NEAR(cue.stats().shift_px[0], -1.3, 0.06);
+  EXPECT_NEAR(cue.stats().shift_px[1], 0.6, 0.06);
+  EXPECT_NEAR(cue.stats().gain, 1.03, 0.01);
+}
+
+TEST(FlowMask, DefaultRejectsRigidlyMovingTexturedObject) {
+  // A textured 60x50 box moving 1 px/frame sideways over the static background (a container
+  // carried by the robot): flagged by the paper's chain, suppressed by the default's rigid test.
+  Scene s;
+  s.init();
+  const cv::Mat box = texture({60, 50}, 1.2, 30, 230, 77);
+  auto frame = [&](int i) {
+    cv::Mat f = s.frame(i);
+    cv::Mat b8;
+    box.convertTo(b8, CV_8U);
+    b8.copyTo(f(cv::Rect(100 + i, 80, 60, 50)));
+    return f;
+  };
+  FlowMask def(s.size, FlowMask::Params{});
+  FlowMask::Params no_rigid;
+  no_rigid.change.reject_rigid = false;
+  FlowMask plain(s.size, no_rigid);
+  FlowImage o1, o2;
+  long with_rejection = 0, without = 0;
+  for (int i = 0; i < 20; ++i) {
+    const cv::Mat f = frame(i);
+    def.process(f, i, i, o1);
+    plain.process(f, i, i, o2);
+    if (i < 3) continue;
+    with_rejection += cv::countNonZero(o1.recent);
+    without += cv::countNonZero(o2.recent);
+  }
+  EXPECT_GT(without, 17 * 100) << "the box's motion is visible to the change cue";
+  EXPECT_LT(with_rejection, without / 20);
+}
+
+TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
+  Scene s;
+  s.band_w = 6;
+  s.band_speed = 15;
+  s.vibration_px = 0.3;
+  s.init();
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < 6; ++i) frames.push_back(s.frame(i));
+  cv::MatAllocator* std_alloc = cv::Mat::getStdAllocator();
+  CountingMatAllocator counting(std_alloc);
+  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}}) {
+    FlowMask fm(s.size, p);
+    FlowImage out;
+    fm.process(frames[0], 0, 0, out);
+    fm.process(frames[1], 1, 1, out);
+    cv::Mat::setDefaultAllocator(&counting);
+    g_news = 0;
+    counting.count = 0;
+    g_counting = true;
+    for (int i = 2; i < 6; ++i) fm.process(frames[static_cast<size_t>(i)], i, i, out);
+    g_counting = false;
+    cv::Mat::setDefaultAllocator(std_alloc);
+    EXPECT_EQ(g_news.load(), 0);
+    EXPECT_EQ(counting.count.load(), 0);
+  }
+}
+
+TEST(FlowMask, RejectsBadInput) {
+  FlowMask fm({64, 48}, FlowMask::Params{});
+  FlowImage out;
+  EXPECT_THROW(fm.process(cv::Mat(48, 65, CV_8U), 0, 0, out), InputError);
+  EXPECT_THROW(fm.process(cv::Mat(48, 64, CV_8UC3), 0, 0, out), InputError);
+  FlowMask::Params p;
+  p.temporal_length = 0;
+  EXPECT_THROW(fm.set_params(p), InputError);
+  p = FlowMask::Params{};
+  p.lk_window = 4;
+  EXPECT_THROW(FlowMask({64, 48}, p), InputError);
+}
+
+}  // namespace
+}  // namespace stereoflow
