@@ -2,6 +2,7 @@
 #include "daemon/capture/synthetic_source.hpp"
 
 #include <thread>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -23,27 +24,45 @@ constexpr std::chrono::milliseconds kWait{500};
 
 TEST(SyntheticSource, DeliversTheScenesFramesWithScheduledTimestampsAndSkew) {
   auto sources = make_stereo_sources(synthetic(), synthetic());
-  PouringScene reference(pouring_scenario("water_path"), 7);
   EXPECT_EQ(sources[0]->name(), "synthetic:water_path:left");
   EXPECT_EQ(sources[0]->state(), SourceState::kStarting);
-  CapturedFrame l, r;
-  cv::Mat expected;
-  for (int64_t i = 0; i < 3; ++i) {
-    ASSERT_TRUE(sources[0]->next(l, kWait));
-    ASSERT_TRUE(sources[1]->next(r, kWait));
-    if (sources[0]->dropped() + sources[1]->dropped() > 0) GTEST_SKIP() << "machine too loaded to keep 60 FPS";
-    EXPECT_EQ(l.sequence, uint64_t(i));
-    EXPECT_EQ(r.sequence, uint64_t(i));
-    // The two cameras keep the scene's own relative timing (offset + jitter) exactly.
-    EXPECT_EQ(r.t_ns - l.t_ns, reference.capture_time_ns(Side::kRight, i) - reference.capture_time_ns(Side::kLeft, i));
-    // Each side's own scene instance renders what any instance with that seed renders.
-    reference.render(Side::kLeft, i, expected);
-    EXPECT_EQ(cv::norm(l.gray, expected, cv::NORM_INF), 0.0);
-    reference.render(Side::kRight, i, expected);
-    EXPECT_EQ(cv::norm(r.gray, expected, cv::NORM_INF), 0.0);
+  struct Got {
+    Side side;
+    CapturedFrame frame;
+  };
+  std::vector<Got> got;
+  for (int i = 0; i < 3; ++i) {
+    for (const Side side : {Side::kLeft, Side::kRight}) {
+      CapturedFrame f;
+      ASSERT_TRUE(sources[int(side)]->next(f, kWait));
+      got.push_back({side, {f.gray.clone(), f.t_ns, f.sequence}});
+    }
   }
-  EXPECT_EQ(l.gray.size(), reference.calibration().image_size);
   EXPECT_EQ(sources[0]->state(), SourceState::kStreaming);
+  // Compared after capture so that rendering the reference does not make the sources lag.
+  PouringScene reference(pouring_scenario("water_path"), 7);
+  // Every frame of either camera is stamped at one common origin plus the scene's own
+  // capture time of that camera and frame: the scene's offset and jitter survive exactly,
+  // and frames a loaded machine skipped only show as sequence gaps.
+  const int64_t origin = got[0].frame.t_ns - reference.capture_time_ns(Side::kLeft, int64_t(got[0].frame.sequence));
+  uint64_t last[2] = {0, 0};
+  bool first[2] = {true, true};
+  cv::Mat expected;
+  for (const Got& g : got) {
+    const auto seq = int64_t(g.frame.sequence);
+    EXPECT_EQ(g.frame.t_ns - reference.capture_time_ns(g.side, seq), origin);
+    if (!first[int(g.side)]) {
+      EXPECT_GT(g.frame.sequence, last[int(g.side)]);
+    }
+    first[int(g.side)] = false;
+    last[int(g.side)] = g.frame.sequence;
+    // Each side's own scene instance renders what any instance with that seed renders.
+    reference.render(g.side, seq, expected);
+    EXPECT_EQ(cv::norm(g.frame.gray, expected, cv::NORM_INF), 0.0);
+    EXPECT_EQ(g.frame.gray.size(), reference.calibration().image_size);
+  }
+  EXPECT_EQ(last[0] + 1 - 3, sources[0]->dropped());
+  EXPECT_EQ(last[1] + 1 - 3, sources[1]->dropped());
 }
 
 TEST(SyntheticSource, SlowConsumerLosesTheOldestFramesAndTheyAreCounted) {
