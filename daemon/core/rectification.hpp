@@ -2,6 +2,9 @@
 // caller-owned buffers that are reused from frame to frame.
 #pragma once
 
+#include <cstdint>
+#include <vector>
+
 #include <opencv2/core.hpp>
 
 #include "daemon/core/stereo_calibration.hpp"
@@ -19,15 +22,15 @@ class Rectifier {
   struct Params {
     /// Free scaling of stereoRectify: 0 keeps only valid pixels (the original code's choice).
     double alpha = 0.0;
-    /// Interpolation of the remap (cv::INTER_LINEAR, as the original).
-    int interpolation = 1;
   };
 
   explicit Rectifier(const StereoCalibration& calib);
   Rectifier(const StereoCalibration& calib, const Params& params);
 
-  /// Remaps a gray frame of `side` into `out`. `out` is (re)allocated only when its size or
-  /// type differ, so passing the same Mat every frame allocates nothing after the first.
+  /// Remaps an 8-bit gray frame of `side` (the calibration's size) into `out`, bilinear with
+  /// 1/32 px weights, zero outside. `out` is (re)allocated only when its size or type differ,
+  /// so passing the same Mat every frame allocates nothing after the first. (cv::remap
+  /// allocates scratch buffers on every call, hence the own table-driven remap.)
   void rectify(Side side, const cv::Mat& gray, cv::Mat& out) const;
 
   const StereoCalibration& calibration() const { return calib_; }
@@ -56,7 +59,11 @@ class Rectifier {
   cv::Matx34d P1_, P2_;
   cv::Matx44d Q_;
   cv::Matx33d R1_, R2_;
-  cv::Mat map1_[2], map2_[2];
+  // Per rectified pixel: offset of the top-left source pixel (-1: outside) and its 5-bit
+  // fractions fx | fy << 8; kBorder marks pixels whose 2x2 neighbourhood leaves the image.
+  static constexpr uint16_t kBorder = 0x8000;
+  std::vector<int32_t> offset_[2];
+  std::vector<uint16_t> frac_[2];
 };
 
 }  // namespace stereoflow

@@ -1,0 +1,180 @@
+// The pouring pipeline composed: a falling textured stream seen by an unsynchronized,
+// distorted stereo pair (rendered in the test) yields flow points at the right place, the ROI
+// acts, and the steady state allocates nothing on the heap.
+#include "daemon/core/pouring_pipeline.hpp"
+
+// This file replaces the global operator new/delete with counting ones over malloc/free; GCC
+// cannot see that the pair matches.
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+
+#include <execinfo.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <new>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace {
+std::atomic<long> g_allocations{0};
+std::atomic<bool> g_counting{false};
+// Call stacks of the first counted allocations, printed when the test fails (no allocation
+// while recording them).
+constexpr int kStacks = 4, kDepth = 12;
+void* g_stacks[kStacks][kDepth];
+int g_depths[kStacks];
+}  // namespace
+
+void* operator new(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) {
+    const long k = g_allocations.fetch_add(1, std::memory_order_relaxed);
+    if (k < kStacks) {
+      g_counting = false;  // backtrace() may allocate on its first call
+      g_depths[k] = backtrace(g_stacks[k], kDepth);
+      g_counting = true;
+    }
+  }
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace stereoflow {
+namespace {
+
+// A rig like the paper's: wide lens, ~9.6 cm baseline, slight relative rotation, distortion.
+StereoCalibration make_rig() {
+  StereoCalibration c;
+  c.image_size = {640, 480};
+  c.K1 = {260, 0, 322, 0, 260, 238, 0, 0, 1};
+  c.K2 = {262, 0, 317, 0, 262, 243, 0, 0, 1};
+  c.D1 = (cv::Mat_<double>(1, 5) << -0.12, 0.02, 0.0005, -0.0004, 0.0);
+  c.D2 = (cv::Mat_<double>(1, 5) << -0.11, 0.018, -0.0003, 0.0002, 0.0);
+  cv::Mat R;
+  cv::Rodrigues(cv::Vec3d(0.004, -0.008, 0.003), R);
+  c.R = cv::Matx33d(R);
+  c.T = {-0.096, 0.0005, 0.001};
+  // World: z up. The camera looks along world +y from 0.4 m away, its x = world x.
+  c.T_world_camera = cv::Matx44d(1, 0, 0, 0,  //
+                                 0, 0, 1, -0.40,  //
+                                 0, -1, 0, 0.15,  //
+                                 0, 0, 0, 1);
+  return c;
+}
+
+// Renders one camera: static texture plus a vertical stream at world x = stream_x whose
+// texture falls with time.
+class TestScene {
+ public:
+  explicit TestScene(const StereoCalibration& c) : c_(c) {
+    std::mt19937 rng(7);
+    std::uniform_int_distribution<int> u(40, 200);
+    background_.create(c.image_size, CV_8UC1);
+    for (int y = 0; y < background_.rows; ++y)
+      for (int x = 0; x < background_.cols; ++x)
+        background_.at<uint8_t>(y, x) = static_cast<uint8_t>(u(rng));
+    cv::GaussianBlur(background_, background_, {0, 0}, 2.0);
+  }
+
+  void render(Side side, double t_s, double stream_x, cv::Mat& out) {
+    background_.copyTo(out);
+    // Stream: samples along z from 0.25 down to 0.02 m, 4 mm wide, texture phase moving down
+    // at 1.5 m/s.
+    std::vector<cv::Point3d> pts;
+    std::vector<double> shade;
+    for (double z = 0.02; z < 0.25; z += 0.0008) {
+      for (double dx = -0.002; dx <= 0.002; dx += 0.0008) {
+        pts.emplace_back(stream_x + dx, 0.0, z);
+        shade.push_back(0.5 + 0.5 * std::sin((z + 1.5 * t_s) * 900.0));
+      }
+    }
+    const cv::Matx44d Tcw = c_.T_world_camera.inv();
+    std::vector<cv::Point3d> cam;
+    for (const auto& p : pts) {
+      const cv::Vec4d q = Tcw * cv::Vec4d(p.x, p.y, p.z, 1);
+      cv::Vec3d x(q[0], q[1], q[2]);
+      if (side == Side::kRight) x = c_.R * x + c_.T;
+      cam.emplace_back(x);
+    }
+    std::vector<cv::Point2d> px;
+    const cv::Matx33d& K = side == Side::kLeft ? c_.K1 : c_.K2;
+    const cv::Mat& D = side == Side::kLeft ? c_.D1 : c_.D2;
+    cv::projectPoints(cam, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, px);
+    for (size_t i = 0; i < px.size(); ++i) {
+      const cv::Point p(static_cast<int>(std::lround(px[i].x)), static_cast<int>(std::lround(px[i].y)));
+      if (p.inside(cv::Rect(0, 0, out.cols, out.rows)))
+        out.at<uint8_t>(p) = static_cast<uint8_t>(20 + 230 * shade[i]);
+    }
+  }
+
+ private:
+  StereoCalibration c_;
+  cv::Mat background_;
+};
+
+TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
+  const StereoCalibration calib = make_rig();
+  auto rect = std::make_shared<const Rectifier>(calib);
+  PouringParams params;
+  PouringPipeline pipe(rect, params);
+  Roi roi;
+  roi.cones.push_back({{0.0, 0.0, 0.30}, {0, 0, -1}, 20.0, 0.35, RoiApply::kImage});
+  roi.boxes.push_back({{-0.1, -0.1, 0.0}, {0.1, 0.1, 0.3}, RoiApply::kPoints});
+  roi.version = 3;
+  pipe.set_roi(roi);
+  TestScene scene(calib);
+  cv::Mat frame(calib.image_size, CV_8UC1);
+  const int64_t frame_ns = 16'666'667, offset_ns = 7'000'000;
+  std::vector<double> xs;
+  int with_flow = 0, results = 0;
+  long steady_allocations = 0;
+  g_allocations = 0;
+  auto sink = [&](const PouringResult& r) {
+    ++results;
+    EXPECT_EQ(r.roi_version, 3u);
+    if (r.summary.flow) {
+      ++with_flow;
+      xs.push_back(r.summary.avg[0]);
+    }
+  };
+  xs.reserve(128);  // the sink runs inside the counted region
+  for (int i = 0; i < 60; ++i) {
+    const bool count = i >= 40;
+    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
+    g_counting = count;
+    // The camera pose is streamed every frame (wrist camera), as the daemon receives it.
+    pipe.set_camera_pose(i * frame_ns, calib.T_world_camera);
+    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
+    g_counting = false;
+    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
+    g_counting = count;
+    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
+    g_counting = false;
+  }
+  steady_allocations = g_allocations;
+  g_counting = false;
+  pipe.finish(sink);
+  EXPECT_EQ(results, 60);
+  EXPECT_GT(with_flow, 40);
+  ASSERT_FALSE(xs.empty());
+  std::nth_element(xs.begin(), xs.begin() + static_cast<long>(xs.size() / 2), xs.end());
+  EXPECT_NEAR(xs[xs.size() / 2], 0.01, 0.004);
+  EXPECT_EQ(steady_allocations, 0) << "heap allocations in 20 steady-state frames";
+  if (steady_allocations > 0)
+    for (int k = 0; k < kStacks && k < steady_allocations; ++k) {
+      std::fprintf(stderr, "allocation %d:\n", k);
+      backtrace_symbols_fd(g_stacks[k], g_depths[k], STDERR_FILENO);
+    }
+}
+
+}  // namespace
+}  // namespace stereoflow

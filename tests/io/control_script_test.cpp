@@ -1,0 +1,132 @@
+#include "daemon/io/control_script.hpp"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+namespace {
+namespace fs = std::filesystem;
+
+fs::path write(const std::string& name, const std::string& text) {
+  const fs::path d = fs::temp_directory_path() / ("sf_ctl_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  std::ofstream(d / name) << text;
+  return d / name;
+}
+
+std::string error_of(const fs::path& p) {
+  try {
+    load_control_script(p);
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ControlScript, ParsesTheDesignExample) {
+  const auto p = write("design.yaml", R"(
+- t_ns: 1200000000
+  set_roi:
+    cones: [{apex: [0.01, -0.02, 0.17], axis: [0, 0, -2], half_angle_deg: 30, length_m: 0.30}]
+    boxes: [{min: [-0.15, -0.15, -0.02], max: [0.15, 0.15, 0.20]}]
+    exclusions: [{min: [0.20, -0.05, 0.0], max: [0.40, 0.05, 0.30]}]
+    apply: image
+- t_ns: 1216666667
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+- t_ns: 1300000000
+  clear_roi: {}
+)");
+  const auto e = load_control_script(p);
+  ASSERT_EQ(e.size(), 3u);
+  EXPECT_EQ(e[0].kind, ControlEntry::Kind::kSetRoi);
+  ASSERT_EQ(e[0].roi.cones.size(), 1u);
+  EXPECT_NEAR(e[0].roi.cones[0].axis[2], -1.0, 1e-12) << "axis is normalised";
+  EXPECT_EQ(e[0].roi.cones[0].apply, RoiApply::kImage) << "volumes inherit the request's apply";
+  EXPECT_EQ(e[0].roi.exclusions.size(), 1u);
+  EXPECT_EQ(e[1].kind, ControlEntry::Kind::kSetCameraPose);
+  EXPECT_DOUBLE_EQ(e[1].T_world_camera(2, 3), 0.5);
+  EXPECT_EQ(e[2].kind, ControlEntry::Kind::kClearRoi);
+}
+
+TEST(ControlScript, PerVolumeApplyOverridesTheRequest) {
+  const auto p = write("pervol.yaml", R"(
+- t_ns: 0
+  set_roi:
+    cones:
+      - {apex: [0, 0, 0.25], axis: [0, 0, -1], half_angle_deg: 15, length_m: 0.3, apply: image}
+      - {apex: [0, 0, 0.25], axis: [0, 0.3, -1], half_angle_deg: 30, length_m: 0.35, apply: points}
+    apply: both
+)");
+  const auto e = load_control_script(p);
+  EXPECT_EQ(e[0].roi.cones[0].apply, RoiApply::kImage);
+  EXPECT_EQ(e[0].roi.cones[1].apply, RoiApply::kPoints);
+}
+
+TEST(ControlScript, RoundTrip) {
+  std::vector<ControlEntry> in(3);
+  in[0].t_ns = 5;
+  in[0].kind = ControlEntry::Kind::kSetRoi;
+  in[0].roi.cones.push_back({{0.1, 0.2, 0.3}, {0, 0, -1}, 12.5, 0.25, RoiApply::kPoints});
+  in[0].roi.boxes.push_back({{-1, -1, 0}, {1, 1, 2}, RoiApply::kImage});
+  in[1].t_ns = 6;
+  in[1].kind = ControlEntry::Kind::kSetCameraPose;
+  in[1].T_world_camera(0, 3) = 0.25;
+  in[2].t_ns = 7;
+  in[2].kind = ControlEntry::Kind::kClearRoi;
+  const auto p = write("rt.yaml", "");
+  save_control_script(p, in);
+  const auto out = load_control_script(p);
+  ASSERT_EQ(out.size(), 3u);
+  EXPECT_EQ(out[0].roi.cones[0].apply, RoiApply::kPoints);
+  EXPECT_DOUBLE_EQ(out[0].roi.cones[0].half_angle_deg, 12.5);
+  EXPECT_EQ(out[0].roi.boxes[0].apply, RoiApply::kImage);
+  EXPECT_DOUBLE_EQ(out[1].T_world_camera(0, 3), 0.25);
+  EXPECT_EQ(out[2].t_ns, 7);
+}
+
+TEST(ControlScript, ErrorsNameLineAndField) {
+  EXPECT_NE(error_of(write("a.yaml", "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0], axis: [0,0,-1], "
+                                     "half_angle_deg: 10, length_m: 1}]\n"))
+                .find("cones[0].apex"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("b.yaml", "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0, 0], axis: [0,0,0], "
+                                     "half_angle_deg: 10, length_m: 1}]\n"))
+                .find("axis"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c.yaml", "- t_ns: 10\n  clear_roi: {}\n- t_ns: 5\n  clear_roi: {}\n"))
+                .find("time order"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("d.yaml", "- t_ns: 0\n  set_camera_pose: {T_world_camera: [2,0,0,0, 0,1,0,0, "
+                                     "0,0,1,0, 0,0,0,1]}\n"))
+                .find("rigid"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("e.yaml", "- t_ns: 0\n  set_roi: {boxes: [{min: [1,0,0], max: [0,1,1]}]}\n"))
+                .find("min must be <= max"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("f.yaml", "- t_ns: 0\n  set_roii: {}\n")).find("did you mean 'set_roi'"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("g.yaml", "- t_ns: 0\n  set_roi: {apply: sideways}\n")).find("g.yaml:2"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("h.yaml", "- t_ns: 0\n  set_roi: [1\n")).find("h.yaml"), std::string::npos);
+}
+
+TEST(ControlScript, PlayerAppliesEachEntryOnceInOrder) {
+  std::vector<ControlEntry> e(3);
+  e[0].t_ns = 10;
+  e[1].t_ns = 20;
+  e[2].t_ns = 20;
+  ControlScriptPlayer p(e);
+  std::vector<int64_t> seen;
+  p.apply_due(5, [&](const ControlEntry& x) { seen.push_back(x.t_ns); });
+  EXPECT_TRUE(seen.empty());
+  p.apply_due(20, [&](const ControlEntry& x) { seen.push_back(x.t_ns); });
+  p.apply_due(30, [&](const ControlEntry& x) { seen.push_back(x.t_ns); });
+  EXPECT_EQ(seen, (std::vector<int64_t>{10, 20, 20}));
+}
+
+}  // namespace
+}  // namespace stereoflow
