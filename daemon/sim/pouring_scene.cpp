@@ -1015,10 +1015,11 @@ struct PouringScene::Impl {
             break;
           }
           case PourMaterial::kDish: {
-            const float off = -0.8f * w * sp.r;
+            // Viscous, tinted (green reads darker in gray), smooth: no ripple texture.
+            const float off = -1.2f * w * sp.r;
             const float Br = sample(sd.composed, x + off * sp.nx, y + off * sp.ny);
-            val = 0.72f * Br + 0.28f * 110.0f + 28.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
-                  10.0f * smoothstep(0.6f, 1.0f, aw);
+            val = 0.65f * Br + 0.35f * 80.0f + 30.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
+                  18.0f * smoothstep(0.55f, 1.0f, aw);
             break;
           }
           case PourMaterial::kJelly: {

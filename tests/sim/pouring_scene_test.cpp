@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <random>
 #include <thread>
 
@@ -263,6 +264,29 @@ TEST(PouringScene, BothCamerasRenderConcurrently) {
   EXPECT_EQ(cv::norm(l, ref_l, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::norm(r, ref_r, cv::NORM_INF), 0.0);
   EXPECT_GT(cv::norm(l, r, cv::NORM_L1), 0.0);
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+TEST(PouringScene, SameSeedWritesByteIdenticalFiles) {
+  const fs::path base = fs::temp_directory_path() / ("stereoflow_sim_det_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  const auto s = pouring_scenario("jelly", 0.25);
+  write_pouring_sequence(base / "a", s, 21);
+  write_pouring_sequence(base / "b", s, 21);
+  int compared = 0;
+  for (const auto& e : fs::recursive_directory_iterator(base / "a")) {
+    if (!e.is_regular_file()) continue;
+    const fs::path rel = fs::relative(e.path(), base / "a");
+    ASSERT_TRUE(fs::exists(base / "b" / rel)) << rel;
+    EXPECT_EQ(slurp(e.path()), slurp(base / "b" / rel)) << rel;
+    ++compared;
+  }
+  EXPECT_GT(compared, 40);
+  fs::remove_all(base);
 }
 
 TEST(PouringScene, WrittenSequenceIsReadable) {
