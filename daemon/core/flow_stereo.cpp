@@ -244,15 +244,17 @@ bool FlowStereo::pick_disparity(float& d_star) const {
   return true;
 }
 
-void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, const cv::Mat& R,
-                              const cv::Mat& roiL, const cv::Mat& roiR, int threshold,
-                              StereoMatches& out) {
+void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l,
+                              const cv::Mat& R, int threshold_r, const cv::Mat& roiL,
+                              const cv::Mat& roiR, StereoMatches& out) {
   const cv::Mat& A = sign_ > 0 ? L : R;
   const cv::Mat& B = sign_ > 0 ? R : L;
   const cv::Mat& rA = sign_ > 0 ? roiL : roiR;
   const cv::Mat& rB = sign_ > 0 ? roiR : roiL;
-  pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), threshold, bits_a_.data());
-  pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), threshold, bits_b_.data());
+  const int tA = sign_ > 0 ? threshold_l : threshold_r;
+  const int tB = sign_ > 0 ? threshold_r : threshold_l;
+  pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), tA, bits_a_.data());
+  pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), tB, bits_b_.data());
   // The right pixel of left pixel u is the nearest pixel to u - d*.
   const int k = static_cast<int>(std::lround(std::abs(d_star)));
   const int q = k >> 6, r = k & 63;
@@ -284,14 +286,15 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   out.clear();
   if (out.capacity() < max_points) out.reserve(max_points);
 
-  bool recent = p.positions_from_recent && !left.recent.empty() && !right.recent.empty();
-  if (recent) {
-    check_image(left.recent, size_, "flow_stereo: left recent mask", false);
-    check_image(right.recent, size_, "flow_stereo: right recent mask", false);
-  }
-  const cv::Mat& PL = recent ? left.recent : left.flow;
-  const cv::Mat& PR = recent ? right.recent : right.flow;
-  const int point_threshold = recent ? 0 : exist_u8_;
+  const bool recent_l = p.positions_from_recent && !left.recent.empty() &&
+                       (!p.recent_both || !right.recent.empty());
+  const bool recent_r = recent_l && p.recent_both;
+  if (recent_l) check_image(left.recent, size_, "flow_stereo: left recent mask", false);
+  if (recent_r) check_image(right.recent, size_, "flow_stereo: right recent mask", false);
+  const cv::Mat& PL = recent_l ? left.recent : left.flow;
+  const cv::Mat& PR = recent_r ? right.recent : right.flow;
+  const int tl = recent_l ? 0 : exist_u8_;
+  const int tr = recent_r ? 0 : exist_u8_;
 
   matched_blocks_ = 0;
   for (int b = 0; b < blocks; ++b) {
@@ -318,7 +321,7 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
     const int e0 = p.points_all_block_rows ? v0 : vs;
     const int e1 = p.points_all_block_rows ? v1 : vs + 1;
     for (int v = e0; v < e1; ++v)
-      emit_matches(v, d_star, PL, PR, roi_left, roi_right, point_threshold, out);
+      emit_matches(v, d_star, PL, tl, PR, tr, roi_left, roi_right, out);
   }
 }
 

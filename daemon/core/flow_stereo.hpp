@@ -67,6 +67,11 @@ class FlowStereo {
     /// FlowImage::recent of both cameras (this frame's motion only), so that the points do not
     /// inherit the temporal smear. Falls back to the flow images when either `recent` is empty.
     bool positions_from_recent = false;
+    /// With positions_from_recent: require `recent` in both cameras (true) or only in the left
+    /// one, the right side then needing I_ff > exist as usual (false). The 3D point is (u, d*),
+    /// so only the left u carries position; the right check is an existence test, and the two
+    /// unsynchronized cameras' single-frame masks rarely overlap on thin streams.
+    bool recent_both = false;
     /// Emit matching points on every row of the block (at the block's d*) instead of only on the
     /// sample row; ten times more points, same disparity per block.
     bool points_all_block_rows = false;
@@ -106,8 +111,8 @@ class FlowStereo {
   void correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
                               const cv::Mat& roiR);
   bool pick_disparity(float& d_star) const;
-  void emit_matches(int v, float d_star, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
-                    const cv::Mat& roiR, int threshold, StereoMatches& out);
+  void emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l, const cv::Mat& R,
+                    int threshold_r, const cv::Mat& roiL, const cv::Mat& roiR, StereoMatches& out);
 
   const Rectifier& rect_;
   Params params_;

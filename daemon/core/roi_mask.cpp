@@ -17,10 +17,11 @@ constexpr int kMaxPolygon = kMaxSegments + 8;
 
 using Polygon = std::array<cv::Vec3d, kMaxPolygon>;
 
-// Sutherland-Hodgman against the half-space plane·[X 1] >= 0.
+// Sutherland-Hodgman against the half-space plane·[X 1] >= 0. A planar convex polygon gains at
+// most one vertex; the bound only guards against rounding on nearly degenerate faces.
 int clip(const Polygon& in, int n, const cv::Vec4d& plane, Polygon& out) {
   int m = 0;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < n && m + 2 <= kMaxPolygon; ++i) {
     const cv::Vec3d& a = in[i];
     const cv::Vec3d& b = in[(i + 1) % n];
     const double da = plane[0] * a[0] + plane[1] * a[1] + plane[2] * a[2] + plane[3];

@@ -256,17 +256,27 @@ TEST(FlowStereo, PositionsFromRecentAvoidTheTemporalSmear) {
   L.recent = cv::Mat::zeros(rect.size(), CV_8UC1);
   R.recent = cv::Mat::zeros(rect.size(), CV_8UC1);
   L.recent(cv::Rect(305, 0, 6, 480)).setTo(255);
-  R.recent(cv::Rect(265, 0, 6, 480)).setTo(255);
+  R.recent(cv::Rect(267, 0, 6, 480)).setTo(255);  // pairs with left u = 307..312
   FlowStereo::Params p = paper_params();
   p.positions_from_recent = true;
+  p.recent_both = true;
   FlowStereo fs(rect, p);
   StereoMatches m;
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  ASSERT_EQ(m.size(), 48u * 4u);  // recent in both: u = 307..310
+  for (const StereoMatch& s : m) {
+    EXPECT_GE(s.u, 307.f);
+    EXPECT_LE(s.u, 310.f);
+    EXPECT_FLOAT_EQ(s.disparity, 40.f);
+  }
+  // Left recent only (the default): the right side only has to exist in the flow image.
+  p.recent_both = false;
+  fs.set_params(p);
   fs.process(L, R, cv::Mat(), cv::Mat(), m);
   ASSERT_EQ(m.size(), 48u * 6u);
   for (const StereoMatch& s : m) {
     EXPECT_GE(s.u, 305.f);
     EXPECT_LE(s.u, 310.f);
-    EXPECT_FLOAT_EQ(s.disparity, 40.f);
   }
   // Without `recent` the flow images are used.
   L.recent.release();
