@@ -20,6 +20,8 @@ foreach(_main ${_tool_mains})
   target_link_libraries(${_exe} PRIVATE stereoflow_tools stereoflow_warnings)
   install(TARGETS ${_exe} RUNTIME DESTINATION bin)
 endforeach()
+# stereoflow-eval draws the paper's Fig. 4 with the plot renderer that stereoflowctl uses.
+target_link_libraries(stereoflow-eval PRIVATE stereoflow_plot)
 
 if(STEREOFLOW_BUILD_BENCH)
   add_subdirectory(bench)

@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <limits>
 
 #include <CLI/CLI.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -11,7 +12,7 @@
 #include "daemon/io/sequence.hpp"
 #include "daemon/tools/evaluator.hpp"
 #include "daemon/tools/results_io.hpp"
-#include "daemon/tools/trajectory_plot.hpp"
+#include "plot_render.hpp"
 
 using namespace stereoflow;
 
@@ -23,12 +24,12 @@ int main(int argc, char** argv) {
       "excluded), the average-position error (median and p95, horizontal and vertical, and the "
       "signed bias along the camera's optical axis), point precision and coverage.",
       "stereoflow-eval"};
-  std::string seq, out, json, plot;
+  std::string seq, out, json, plot_path;
   EvalOptions opt;
   app.add_option("SEQ", seq, "sequence directory with truth.csv")->required();
   app.add_option("OUT", out, "results directory written by stereoflow-run")->required();
   app.add_option("--json", json, "also write the scores as one JSON object to this file");
-  app.add_option("--plot", plot, "write the average flow x/y over time (paper Fig. 4) as a PNG");
+  app.add_option("--plot", plot_path, "write the average flow x/y over time (paper Fig. 4) as a PNG");
   app.add_option("--transition-exclusion-s", opt.transition_exclusion_s,
                  "seconds around a true flow change not scored for detection")
       ->capture_default_str();
@@ -44,25 +45,42 @@ int main(int argc, char** argv) {
       if (!f) throw InputError(json, "cannot open for writing");
       f << report_json(rep) << "\n";
     }
-    if (!plot.empty()) {
-      std::vector<TrajectorySample> measured, truth;
-      for (const auto& r : read_results(std::filesystem::path(out) / "results.csv"))
-        measured.push_back({r.t_ns * 1e-9, r.avg, r.flow});
-      for (const auto& t : read_truth(std::filesystem::path(seq) / "truth.csv"))
-        truth.push_back({t.t_ns * 1e-9, t.avg, t.flow});
-      TrajectoryPlotOptions po;
-      po.title = "average flow position relative to the receiver - " + rep.scenario;
+    if (!plot_path.empty()) {
+      // The paper's Fig. 4: average flow x and y relative to the receiver's opening centre,
+      // gaps where no flow was seen; the ground truth drawn under the measurement.
+      cv::Vec3d centre(0, 0, 0);
       const auto scene = std::filesystem::path(seq) / "scene.yaml";
       if (std::filesystem::exists(scene)) {
         const YAML::Node n = YAML::LoadFile(scene.string());
-        // The paper plots positions relative to the centre of the receiver's opening.
         const YAML::Node c = n["receiver"] ? n["receiver"]["centre"] : YAML::Node();
         if (c && c.IsSequence() && c.size() == 3)
-          for (int i = 0; i < 3; ++i) po.reference[i] = c[i].as<double>();
+          for (int i = 0; i < 3; ++i) centre[i] = c[i].as<double>();
       }
-      if (!cv::imwrite(plot, render_trajectory_plot(measured, truth, po)))
-        throw InputError(plot, "cannot write PNG");
-      std::cout << "plot                " << plot << "\n";
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      plot::Series mx{"x measured", plot::trajectory_color_x(), {}, {}};
+      plot::Series my{"y measured", plot::trajectory_color_y(), {}, {}};
+      plot::Series tx{"x truth", cv::Scalar(230, 200, 170), {}, {}};
+      plot::Series ty{"y truth", cv::Scalar(170, 190, 240), {}, {}};
+      for (const auto& r : read_results(std::filesystem::path(out) / "results.csv")) {
+        mx.x.push_back(r.t_ns * 1e-9);
+        my.x.push_back(r.t_ns * 1e-9);
+        mx.y.push_back(r.flow ? r.avg[0] - centre[0] : nan);
+        my.y.push_back(r.flow ? r.avg[1] - centre[1] : nan);
+      }
+      for (const auto& t : read_truth(std::filesystem::path(seq) / "truth.csv")) {
+        tx.x.push_back(t.t_ns * 1e-9);
+        ty.x.push_back(t.t_ns * 1e-9);
+        tx.y.push_back(t.flow ? t.avg[0] - centre[0] : nan);
+        ty.y.push_back(t.flow ? t.avg[1] - centre[1] : nan);
+      }
+      plot::PlotOptions po;
+      po.title = "average flow position relative to the receiver opening: " + rep.scenario;
+      po.y_label = "position [m]";
+      po.line_thickness_px = 2;
+      cv::Mat img;
+      plot::render_line_plot({tx, ty, mx, my}, po, img);
+      if (!cv::imwrite(plot_path, img)) throw InputError(plot_path, "cannot write PNG");
+      std::cout << "plot                " << plot_path << "\n";
     }
   } catch (const InputError& e) {
     std::cerr << "stereoflow-eval: " << e.what() << "\n";
