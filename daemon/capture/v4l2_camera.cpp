@@ -463,8 +463,15 @@ void V4l2Camera::apply_controls() {
       // UVC exposure_absolute counts 100 µs units.
       if (const auto us = parse_number_rounded(value_text)) value = (*us + 50) / 100;
     } else if (q.id == V4L2_CID_EXPOSURE_AUTO && (v == "manual" || v == "auto")) {
-      // UVC cameras offer manual (1) and aperture priority (3) — their "auto" mode.
-      value = v == "manual" ? V4L2_EXPOSURE_MANUAL : V4L2_EXPOSURE_APERTURE_PRIORITY;
+      // UVC cameras offer manual (1) and aperture priority (3), their "auto" mode; other
+      // drivers may only list full auto (0).
+      value = V4L2_EXPOSURE_MANUAL;
+      if (v == "auto") {
+        v4l2_querymenu m{};
+        m.id = q.id;
+        m.index = V4L2_EXPOSURE_APERTURE_PRIORITY;
+        value = dev_->ioctl(VIDIOC_QUERYMENU, &m) == 0 ? V4L2_EXPOSURE_APERTURE_PRIORITY : V4L2_EXPOSURE_AUTO;
+      }
     } else if (v == "true" || v == "on" || v == "yes") {
       value = 1;
     } else if (v == "false" || v == "off" || v == "no") {

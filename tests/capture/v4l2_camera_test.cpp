@@ -447,6 +447,18 @@ TEST(V4l2Camera, ControlsAreAppliedAutoModesFirstAndReadBack) {
   EXPECT_TRUE(rig.log.contains("control Gain: cannot use value 'x'"));
 }
 
+TEST(V4l2Camera, AutoExposureIsTheModeTheCameraOffers) {
+  SourceConfig cfg = camera_config();
+  cfg.controls = {{"exposure", "auto"}};
+  Rig rig(cfg);
+  rig.dev->controls[V4L2_CID_EXPOSURE_AUTO].value = V4L2_EXPOSURE_MANUAL;
+  rig.push_jpeg(jpeg_of(test_gray({640, 480})), 0);
+  CapturedFrame f;
+  ASSERT_TRUE(rig.cam->next(f, kWait));
+  // The fake lists "Aperture Priority Mode" (3), as UVC cameras do, and no full auto (0).
+  EXPECT_EQ(rig.dev->controls[V4L2_CID_EXPOSURE_AUTO].value, V4L2_EXPOSURE_APERTURE_PRIORITY);
+}
+
 TEST(V4l2Camera, FramesCarryKernelTimestampsAndSequenceGapsCountAsDrops) {
   Rig rig;
   const cv::Mat gray = test_gray({640, 480});
