@@ -385,11 +385,23 @@ bool V4l2Camera::negotiate_format() {
     format_ = f;
   }
   const bool adjusted = f.width != config_.width || f.height != config_.height || f.pixel_format != wanted;
+  std::string sizes_text;
+  if (adjusted) {
+    // Say which sizes would have been exact, so the configuration can be fixed.
+    for (uint32_t i = 0; i < 64; ++i) {
+      v4l2_frmsizeenum fs{};
+      fs.index = i;
+      fs.pixel_format = f.pixel_format;
+      if (dev_->ioctl(VIDIOC_ENUM_FRAMESIZES, &fs) < 0 || fs.type != V4L2_FRMSIZE_TYPE_DISCRETE) break;
+      sizes_text += (sizes_text.empty() ? "; sizes: " : " ") + std::to_string(fs.discrete.width) + "x" +
+                    std::to_string(fs.discrete.height);
+    }
+  }
   log(adjusted ? LogLevel::kWarning : LogLevel::kInfo,
       "format: requested " + std::to_string(config_.width) + "x" + std::to_string(config_.height) +
           " " + fourcc_to_string(wanted) + ", driver gave " + std::to_string(f.width) + "x" +
           std::to_string(f.height) + " " + fourcc_to_string(f.pixel_format) + " (offered: " +
-          offered_text + ")");
+          offered_text + sizes_text + ")");
   return true;
 }
 

@@ -156,7 +156,6 @@ class FakeUvcDevice final : public V4l2Device {
         const uint32_t pf = f->fmt.pix.pixelformat;
         fmt.pixelformat = (pf == V4L2_PIX_FMT_MJPEG || pf == V4L2_PIX_FMT_YUYV) ? pf : V4L2_PIX_FMT_YUYV;
         // uvcvideo picks the closest frame size the camera lists.
-        static const cv::Size sizes[] = {{640, 480}, {320, 240}, {1280, 720}};
         const cv::Size want(int(f->fmt.pix.width), int(f->fmt.pix.height));
         cv::Size best = sizes[0];
         for (const auto& s : sizes) {
@@ -167,6 +166,14 @@ class FakeUvcDevice final : public V4l2Device {
         fmt.field = V4L2_FIELD_NONE;
         update_fmt_sizes();
         f->fmt.pix = fmt;
+        return 0;
+      }
+      case VIDIOC_ENUM_FRAMESIZES: {
+        auto* fs = static_cast<v4l2_frmsizeenum*>(arg);
+        if (fs->index >= sizes.size()) return -EINVAL;
+        fs->type = V4L2_FRMSIZE_TYPE_DISCRETE;
+        fs->discrete.width = uint32_t(sizes[fs->index].width);
+        fs->discrete.height = uint32_t(sizes[fs->index].height);
         return 0;
       }
       case VIDIOC_G_FMT:
@@ -295,6 +302,7 @@ class FakeUvcDevice final : public V4l2Device {
   }
 
  private:
+  const std::vector<cv::Size> sizes = {{640, 480}, {320, 240}, {1280, 720}};
   void update_fmt_sizes() {
     if (fmt.pixelformat == V4L2_PIX_FMT_YUYV) {
       fmt.bytesperline = fmt.width * 2 + uint32_t(yuyv_padding);
@@ -386,7 +394,7 @@ TEST(V4l2Camera, PrefersMjpegAndReportsWhatTheDriverGave) {
   EXPECT_EQ(fmt.height, 480);
   EXPECT_DOUBLE_EQ(fmt.fps, 60.0);
   EXPECT_TRUE(rig.log.contains("requested 650x470 MJPG, driver gave 640x480 MJPG")) << rig.log.lines[0];
-  EXPECT_TRUE(rig.log.contains("offered: YUYV MJPG"));
+  EXPECT_TRUE(rig.log.contains("offered: YUYV MJPG; sizes: 640x480 320x240 1280x720"));
   EXPECT_EQ(rig.cam->state(), SourceState::kStreaming);
 }
 
