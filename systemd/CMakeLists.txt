@@ -1,4 +1,4 @@
-# Installs systemd/stereoflowd.service with its paths rewritten for this install prefix (the
+# Installs systemd/stereoflowd.service with its paths rewritten for the install prefix (the
 # file in the source tree is written for the default prefix, /usr/local, and is what the
 # tests verify), plus the service and capture documentation the unit points to.
 include(GNUInstallDirs)
@@ -7,13 +7,13 @@ include(GNUInstallDirs)
 set(STEREOFLOW_SYSTEMD_UNIT_DIR "lib/systemd/system" CACHE STRING
     "Where cmake --install puts stereoflowd.service (relative to the prefix, or absolute)")
 
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/stereoflowd.service)
-file(READ ${CMAKE_CURRENT_SOURCE_DIR}/stereoflowd.service _unit)
-string(REPLACE "/usr/local/bin/stereoflowd" "${CMAKE_INSTALL_FULL_BINDIR}/stereoflowd" _unit "${_unit}")
-string(REPLACE "file:/usr/local/share/doc/stereoflow/" "file:${CMAKE_INSTALL_FULL_DOCDIR}/" _unit "${_unit}")
-file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/stereoflowd.service CONTENT "${_unit}" @ONLY)
-
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/stereoflowd.service DESTINATION ${STEREOFLOW_SYSTEMD_UNIT_DIR})
+install(CODE "
+set(STEREOFLOW_UNIT_SOURCE \"${CMAKE_CURRENT_SOURCE_DIR}/stereoflowd.service\")
+set(STEREOFLOW_UNIT_DIR \"${STEREOFLOW_SYSTEMD_UNIT_DIR}\")
+set(STEREOFLOW_BINDIR \"${CMAKE_INSTALL_BINDIR}\")
+set(STEREOFLOW_DOCDIR \"${CMAKE_INSTALL_DOCDIR}\")
+")
+install(SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/install_unit.cmake)
 foreach(_doc service.md capture.md)
   if(EXISTS ${PROJECT_SOURCE_DIR}/docs/${_doc})
     install(FILES ${PROJECT_SOURCE_DIR}/docs/${_doc} DESTINATION ${CMAKE_INSTALL_DOCDIR})
