@@ -207,6 +207,12 @@ bool V4l2Camera::convert(const v4l2_buffer& buf, CapturedFrame& out) {
     sequence_base_ = static_cast<int64_t>(next_sequence_) - static_cast<int64_t>(buf.sequence);
     last_driver_seq_ = buf.sequence;
     have_frame_in_stream_ = true;
+    // Pairing compares these times across the two cameras, so say what they mean.
+    const bool mono = (buf.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+    const bool soe = (buf.flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE;
+    log(LogLevel::kInfo, std::string("first frame; timestamps: ") +
+                             (mono ? "kernel CLOCK_MONOTONIC" : "dequeue time") +
+                             (mono ? (soe ? ", start of exposure" : ", end of frame") : ""));
     backoff_ns_ = seconds_to_ns(config_.reconnect_min_s);
     state_ = SourceState::kStreaming;
   }
