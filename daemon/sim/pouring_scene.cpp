@@ -272,7 +272,7 @@ struct PouringScene::Impl {
     bool run_start = false;
   };
   struct Particle {
-    cv::Vec3d p;
+    cv::Vec3d p, v;
     float bright = 1;
   };
   struct StreamState {
@@ -475,7 +475,8 @@ struct PouringScene::Impl {
         const double ang = 2 * kPi * unit(mix(h + 2)), rr = e.r_m * std::sqrt(unit(mix(h + 3)));
         cv::Vec3d p = e.S + (e.v0 + dv) * tau + cv::Vec3d(0, 0, -0.5 * kG * tau * tau);
         p += cv::Vec3d(rr * std::cos(ang), rr * std::sin(ang), 0);
-        if (p[2] > zl) st.particles.push_back({p, static_cast<float>(0.6 + 0.4 * unit(mix(h + 4)))});
+        const cv::Vec3d v = e.v0 + dv + cv::Vec3d(0, 0, -kG * tau);
+        if (p[2] > zl) st.particles.push_back({p, v, static_cast<float>(0.6 + 0.4 * unit(mix(h + 4)))});
       }
     };
     for (int64_t k = k_lo; k <= k_hi + 1; ++k) {
@@ -984,6 +985,20 @@ struct PouringScene::Impl {
       }
     }
     const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 501;
+    // Exposure blur: a pixel on a steady stream sees the parcels emitted during the last
+    // exposure_s pass by (emission time advances 1:1 with time at a fixed place), so texture is
+    // averaged over s in [s - exposure, s].
+    const double T = sc().exposure_s;
+    auto tex1 = [&](double s, double f, double off, uint32_t salt1) {
+      float sum = 0;
+      for (int k = 0; k < 4; ++k) sum += noise1((s - T * (k + 0.5) / 4) * f + off, salt1);
+      return sum * 0.25f;
+    };
+    auto tex2 = [&](double s, double f, double w2, uint32_t salt1) {
+      float sum = 0;
+      for (int k = 0; k < 4; ++k) sum += noise2((s - T * (k + 0.5) / 4) * f, w2, salt1);
+      return sum * 0.25f;
+    };
     sd.newval.resize(sd.touched.size());
     for (size_t j = 0; j < sd.touched.size(); ++j) {
       const int idx = sd.touched[j];
@@ -1002,16 +1017,17 @@ struct PouringScene::Impl {
             // across its width, a little darker, with dark edges and a highlight.
             const float off = -1.6f * w * sp.r;
             const float Br = sample(sd.composed, x + off * sp.nx, y + off * sp.ny);
-            const float tex = noise1(s * 400.0, salt);
+            // Fine ripples (blurred by the exposure) and longer surface waves.
+            const float tex = 0.55f * tex1(s, 400.0, 0.0, salt) + 0.45f * tex1(s, 90.0, 3.0, salt + 2);
             val = 0.9f * Br + 8.0f - 22.0f * smoothstep(0.55f, 1.0f, aw) +
                   55.0f * std::exp(-((w + 0.4f) / 0.2f) * ((w + 0.4f) / 0.2f)) * (0.35f + 0.65f * tex);
             break;
           }
           case PourMaterial::kCoke: {
-            const float tex = noise1(s * 500.0, salt);
+            const float tex = 0.6f * tex1(s, 500.0, 0.0, salt) + 0.4f * tex1(s, 110.0, 5.0, salt + 2);
             val = 34.0f + 14.0f * (1 - w * w) + 16.0f * (tex - 0.5f) +
                   70.0f * std::exp(-((w + 0.35f) / 0.16f) * ((w + 0.35f) / 0.16f)) *
-                      (0.6f + 0.4f * noise1(s * 300.0 + 7.0, salt + 1));
+                      (0.6f + 0.4f * tex1(s, 300.0, 7.0, salt + 1));
             break;
           }
           case PourMaterial::kDish: {
@@ -1023,13 +1039,13 @@ struct PouringScene::Impl {
             break;
           }
           case PourMaterial::kJelly: {
-            const float tex = noise2(s * 250.0, w * 2.0, salt);
+            const float tex = tex2(s, 250.0, w * 2.0, salt);
             val = 34.0f + 26.0f * (1 - w * w) + 24.0f * (tex - 0.5f) +
                   55.0f * std::exp(-((w + 0.3f) / 0.2f) * ((w + 0.3f) / 0.2f));
             break;
           }
           case PourMaterial::kPowder: {
-            const float dens = 0.45f * (0.4f + noise2(s * 600.0, w * 3.0, salt));
+            const float dens = 0.45f * (0.4f + tex2(s, 600.0, w * 3.0, salt));
             val = B + dens * (228.0f - B);
             break;
           }
@@ -1044,19 +1060,23 @@ struct PouringScene::Impl {
       sd.composed.data[sd.touched[j]] = cv::saturate_cast<uint8_t>(sd.newval[j]);
 
     // Powder particles: small soft dots.
+    // Powder particles: soft dots streaked over the exposure (3 sub-positions).
     for (const auto& pt : st.particles) {
-      double u, v, dist;
-      if (!sd.cam.project(pt.p, u, v, dist)) continue;
-      const int ix = static_cast<int>(std::floor(u)), iy = static_cast<int>(std::floor(v));
-      if (ix < 0 || iy < 0 || ix >= kW - 1 || iy >= kH - 1) continue;
-      if (dist > occluder_depth(sd, ix, iy) + 0.002) continue;
-      const float fx = static_cast<float>(u - ix), fy = static_cast<float>(v - iy);
-      const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
-      const int offs[4] = {0, 1, kW, kW + 1};
-      for (int q = 0; q < 4; ++q) {
-        uint8_t& px = sd.composed.data[static_cast<size_t>(iy) * kW + ix + offs[q]];
-        const float a = 0.8f * pt.bright * wts[q];
-        px = cv::saturate_cast<uint8_t>(px + a * (235.0f - px));
+      for (int sub = 0; sub < 3; ++sub) {
+        const cv::Vec3d q = pt.p - pt.v * (T * sub / 2.0);
+        double u, v, dist;
+        if (!sd.cam.project(q, u, v, dist)) continue;
+        const int ix = static_cast<int>(std::floor(u)), iy = static_cast<int>(std::floor(v));
+        if (ix < 0 || iy < 0 || ix >= kW - 1 || iy >= kH - 1) continue;
+        if (dist > occluder_depth(sd, ix, iy) + 0.002) continue;
+        const float fx = static_cast<float>(u - ix), fy = static_cast<float>(v - iy);
+        const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+        const int offs[4] = {0, 1, kW, kW + 1};
+        for (int k = 0; k < 4; ++k) {
+          uint8_t& px = sd.composed.data[static_cast<size_t>(iy) * kW + ix + offs[k]];
+          const float a = 0.45f * pt.bright * wts[k];
+          px = cv::saturate_cast<uint8_t>(px + a * (235.0f - px));
+        }
       }
     }
   }

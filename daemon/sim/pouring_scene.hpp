@@ -77,6 +77,9 @@ struct PouringScenario {
   /// Sensor noise sigma (gray levels) and exposure flicker amplitude (fraction).
   double noise_sigma = 2.0;
   double flicker = 0.02;
+  /// Exposure time (s): the stream's texture and powder particles blur over it (a lit lab at
+  /// 60 FPS; the container moves too slowly for it to matter).
+  double exposure_s = 0.004;
 };
 
 /// Names accepted by pouring_scenario(), in a stable order.
