@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <opencv2/core.hpp>
+
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -62,6 +64,19 @@ void Disparity::to_float(const cv::Mat& raw16, cv::Mat& out) const {
   }
 }
 
+void Disparity::match(const cv::Mat& left, const cv::Mat& right, cv::Mat& raw16) {
+  if (!params_.pad_borders) {
+    matcher_->compute(left, right, raw16);
+    return;
+  }
+  const int pad = params_.num_disparities + params_.min_disparity;
+  cv::copyMakeBorder(left, pad_left_, 0, 0, pad, 0, cv::BORDER_REPLICATE);
+  cv::copyMakeBorder(right, pad_right_, 0, 0, pad, 0, cv::BORDER_REPLICATE);
+  matcher_->compute(pad_left_, pad_right_, pad_raw_);
+  // A view, not a copy: to_float reads it straight away.
+  raw16 = pad_raw_(cv::Rect(pad, 0, left.cols, left.rows));
+}
+
 void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px) {
   if (left.empty() || right.empty()) throw InputError("Disparity::process", "empty image");
   if (left.type() != CV_8UC1 || right.type() != CV_8UC1)
@@ -70,7 +85,7 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
   if (left.cols <= params_.num_disparities + block_size())
     throw InputError("Disparity::process", "image narrower than the disparity range");
 
-  matcher_->compute(left, right, raw_left_);
+  match(left, right, raw_left_);
   to_float(raw_left_, disparity_px);
   rejected_lr_ = 0;
   if (!params_.left_right_check) {
@@ -81,7 +96,7 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
   // left image is at u_right + d in the original left one, so d is the right disparity.
   cv::flip(right, flip_left_, 1);
   cv::flip(left, flip_right_, 1);
-  matcher_->compute(flip_left_, flip_right_, raw_right_);
+  match(flip_left_, flip_right_, raw_right_);
   to_float(raw_right_, right_flipped_f_);
   cv::flip(right_flipped_f_, right_disp_, 1);
 

@@ -55,6 +55,11 @@ class Disparity {
     bool left_right_check = true;
     /// Largest |d_left(u) - d_right(u - d_left(u))| in px that still counts as consistent.
     float left_right_max_diff_px = 1.0f;
+    /// Pad both images by num_disparities replicated columns on the left before matching, so
+    /// the matcher also answers for the first num_disparities columns (OpenCV leaves them
+    /// invalid even where the match lies inside the image). With the mirrored run this also
+    /// fills the right border of the right disparity, which the left-right check needs.
+    bool pad_borders = true;
   };
 
   Disparity();
@@ -76,11 +81,13 @@ class Disparity {
  private:
   void configure();
   void to_float(const cv::Mat& raw16, cv::Mat& out) const;
+  void match(const cv::Mat& left, const cv::Mat& right, cv::Mat& raw16);
 
   Params params_;
   cv::Ptr<cv::StereoMatcher> matcher_;
   cv::Mat raw_left_, raw_right_;        // CV_16S, disparity * 16
   cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image run
+  cv::Mat pad_left_, pad_right_, pad_raw_;
   cv::Mat right_flipped_f_, right_disp_;
   int rejected_lr_ = 0;
 };

@@ -37,17 +37,17 @@ TEST_P(DisparityMatchers, RecoversSubPixelPlaneDisparity) {
   cv::Mat d;
   disparity.process(left, right, d);
   ASSERT_EQ(d.type(), CV_32FC1);
-  // Columns u >= w - num_disparities + d have no right-image disparity (the mirrored run's
-  // border), so the left-right check cannot confirm them: stay left of that band.
+  // With border padding even the first and last num_disparities columns are matched and
+  // checked; only the d columns whose match leaves the image stay invalid.
   int n = 0, close = 0;
   for (int v = 20; v < 220; ++v)
-    for (int u = 60; u < 260; ++u) {
+    for (int u = 20; u < 300; ++u) {
       const float x = d.at<float>(v, u);
       if (!is_valid_disparity(x)) continue;
       ++n;
       close += std::abs(x - 12.25f) < 0.3f;
     }
-  EXPECT_GT(n, 200 * 200 * 9 / 10);
+  EXPECT_GT(n, 200 * 280 * 9 / 10);
   EXPECT_GT(close, n * 95 / 100);
 }
 

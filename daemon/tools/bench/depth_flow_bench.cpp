@@ -1,0 +1,200 @@
+// Depth-flow pipeline stages at 640x480 on two rendered frames of the walking-people scene:
+// Disparity, DenseFlowDIS, DepthFlow, EgoMotion, MovingObjects, ObjectTracker, Avoidance and
+// the whole DepthFlowPipeline (sequential and with disparity || flow).
+#include <benchmark/benchmark.h>
+
+#include "daemon/core/depth_flow_pipeline.hpp"
+#include "daemon/sim/walking_scene.hpp"
+
+namespace stereoflow {
+namespace {
+
+struct Frames {
+  cv::Mat left[2], right[2];
+  int64_t t_ns[2];
+  DisparityGeometry geometry;
+  cv::Matx44d T_base_rect;
+};
+
+const Frames& frames() {
+  static const Frames f = [] {
+    WalkingSceneParams p;
+    p.supersample = 1;
+    p.frames = 2;
+    WalkingScene scene(p);
+    Frames out;
+    for (int i = 0; i < 2; ++i) {
+      scene.render(i, out.left[i], out.right[i]);
+      out.t_ns[i] = scene.t_ns(i);
+    }
+    const Rectifier rect(scene.calibration());
+    out.geometry = geometry_of(rect);
+    out.T_base_rect = base_from_rectified(rect);
+    return out;
+  }();
+  return f;
+}
+
+// The intermediate results the later stages consume.
+struct Upstream {
+  cv::Mat disp[2], flow, flow_valid;
+  DepthFlowField field;
+  RelativeFlow relative;
+  std::vector<MovingObject> detections;
+};
+
+const Upstream& upstream() {
+  static const Upstream u = [] {
+    const Frames& f = frames();
+    Upstream out;
+    Disparity d;
+    for (int i = 0; i < 2; ++i) d.process(f.left[i], f.right[i], out.disp[i]);
+    DenseOpticalFlow fl;
+    fl.process(f.left[0], f.left[1], out.flow, out.flow_valid);
+    DepthFlow(f.geometry).process(out.disp[1], out.disp[0], out.flow, out.flow_valid,
+                                  (f.t_ns[1] - f.t_ns[0]) * 1e-9, out.field);
+    EgoMotion::Params ep;
+    ep.source = EgoMotion::Source::kEstimated;
+    EgoMotion(f.geometry, ep).process(out.field, nullptr, f.t_ns[0], f.t_ns[1], out.relative);
+    MovingObjects(f.geometry, MovingObjects::Params{}).process(out.field, out.relative, out.detections);
+    return out;
+  }();
+  return u;
+}
+
+void Disparity_(benchmark::State& state) {
+  const Frames& f = frames();
+  Disparity::Params p;
+  p.matcher = state.range(0) ? Disparity::Matcher::kSGBM : Disparity::Matcher::kBM;
+  p.left_right_check = state.range(1) != 0;
+  Disparity d(p);
+  cv::Mat out;
+  for (auto _ : state) {
+    d.process(f.left[1], f.right[1], out);
+    benchmark::DoNotOptimize(out.data);
+  }
+  state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + (state.range(1) ? " + LR check" : ""));
+}
+BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1})->Args({0, 0})->Args({1, 1})->Unit(benchmark::kMillisecond);
+
+void DenseFlowDIS(benchmark::State& state) {
+  const Frames& f = frames();
+  DenseOpticalFlow::Params p;
+  p.forward_backward_check = state.range(0) != 0;
+  DenseOpticalFlow fl(p);
+  cv::Mat flow, valid;
+  for (auto _ : state) {
+    fl.process(f.left[0], f.left[1], flow, valid);
+    benchmark::DoNotOptimize(flow.data);
+  }
+  state.SetLabel(state.range(0) ? "backward + forward-backward check" : "backward only");
+}
+BENCHMARK(DenseFlowDIS)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+
+void DenseFlowLK(benchmark::State& state) {
+  const Frames& f = frames();
+  DenseOpticalFlow::Params p;
+  p.method = DenseOpticalFlow::Method::kLucasKanade;
+  DenseOpticalFlow fl(p);
+  cv::Mat flow, valid;
+  for (auto _ : state) {
+    fl.process(f.left[0], f.left[1], flow, valid);
+    benchmark::DoNotOptimize(flow.data);
+  }
+}
+BENCHMARK(DenseFlowLK)->Unit(benchmark::kMillisecond);
+
+void DepthFlow_(benchmark::State& state) {
+  const Frames& f = frames();
+  const Upstream& u = upstream();
+  DepthFlow df(f.geometry);
+  DepthFlowField out;
+  for (auto _ : state) {
+    df.process(u.disp[1], u.disp[0], u.flow, u.flow_valid, 1.0 / 30.0, out);
+    benchmark::DoNotOptimize(out.n_valid);
+  }
+}
+BENCHMARK(DepthFlow_)->Name("DepthFlow")->Unit(benchmark::kMillisecond);
+
+void EgoMotion_(benchmark::State& state) {
+  const Frames& f = frames();
+  const Upstream& u = upstream();
+  EgoMotion::Params p;
+  p.source = state.range(0) ? EgoMotion::Source::kEstimated : EgoMotion::Source::kOdometry;
+  p.T_base_rect = f.T_base_rect;
+  EgoMotion ego(f.geometry, p);
+  Odometry odo;
+  odo.add_pose(f.t_ns[0], cv::Matx44d::eye());
+  odo.add_pose(f.t_ns[1], cv::Matx44d::eye());
+  RelativeFlow out;
+  for (auto _ : state) {
+    ego.process(u.field, &odo, f.t_ns[0], f.t_ns[1], out);
+    benchmark::DoNotOptimize(out.inliers);
+  }
+  state.SetLabel(state.range(0) ? "estimated (RANSAC + Gauss-Newton)" : "odometry");
+}
+BENCHMARK(EgoMotion_)->Name("EgoMotion")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+
+void MovingObjects_(benchmark::State& state) {
+  const Frames& f = frames();
+  const Upstream& u = upstream();
+  MovingObjects mo(f.geometry, MovingObjects::Params{});
+  std::vector<MovingObject> out;
+  for (auto _ : state) {
+    mo.process(u.field, u.relative, out);
+    benchmark::DoNotOptimize(out.data());
+  }
+}
+BENCHMARK(MovingObjects_)->Name("MovingObjects")->Unit(benchmark::kMillisecond);
+
+void ObjectTracker_(benchmark::State& state) {
+  const Frames& f = frames();
+  const Upstream& u = upstream();
+  ObjectTracker tracker(f.geometry, ObjectTracker::Params{});
+  std::vector<TrackedObject> out;
+  for (auto _ : state) {
+    tracker.update(u.detections, u.relative.motion, 1.0 / 30.0, out);
+    benchmark::DoNotOptimize(out.data());
+  }
+}
+BENCHMARK(ObjectTracker_)->Name("ObjectTracker")->Unit(benchmark::kMicrosecond);
+
+void Avoidance_(benchmark::State& state) {
+  const Frames& f = frames();
+  const Upstream& u = upstream();
+  MovingObjects mo(f.geometry, MovingObjects::Params{});
+  std::vector<MovingObject> objs;
+  mo.process(u.field, u.relative, objs);
+  Avoidance av;
+  AvoidanceResult out;
+  for (auto _ : state) {
+    av.process(mo.cells(), 640 * 480, 1.0 / 30.0, out);
+    benchmark::DoNotOptimize(out.potential);
+  }
+}
+BENCHMARK(Avoidance_)->Name("Avoidance")->Unit(benchmark::kMicrosecond);
+
+void DepthFlowPipeline_(benchmark::State& state) {
+  const Frames& f = frames();
+  DepthFlowPipeline::Params p;
+  p.parallel_stages = state.range(0) != 0;
+  p.ego_motion.source = EgoMotion::Source::kEstimated;
+  p.ego_motion.T_base_rect = f.T_base_rect;
+  DepthFlowPipeline pipe(f.geometry, p);
+  DepthFlowFrame out;
+  int64_t t = f.t_ns[0];
+  int i = 0;
+  pipe.process(f.left[0], f.right[0], t, nullptr, out);
+  for (auto _ : state) {
+    // Alternate the two frames with increasing timestamps: every call is a full frame.
+    i ^= 1;
+    t += 33'333'333;
+    pipe.process(f.left[i], f.right[i], t, nullptr, out);
+    benchmark::DoNotOptimize(out.field.n_valid);
+  }
+  state.SetLabel(state.range(0) ? "disparity || flow" : "sequential");
+}
+BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+}  // namespace stereoflow
