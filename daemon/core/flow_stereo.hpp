@@ -21,7 +21,9 @@ namespace stereoflow {
 /// The matching points are every u of the block's sample row with L(u) > exist and
 /// R(u - d*) > exist. Rows are bit-packed once, so a disparity costs a shift, an AND and a
 /// popcount per active 64-pixel word. Buffers are reused: `process` allocates nothing after the
-/// first call with a given image size.
+/// first call. Not reentrant (the workspace is shared by the calls): one instance per thread.
+/// Defaults were chosen by measurement (docs/algorithms/flow_stereo.md); the paper's variant is
+/// correlation = kBinary, sum_block_rows = false, subpixel = false.
 class FlowStereo {
  public:
   /// How I_corr(d) is computed.
