@@ -17,6 +17,8 @@ for a in "$@"; do
   esac
 done
 
+# ccache with paths relative to the tree: a clone in another folder (CI) reuses the cache.
+export CCACHE_BASEDIR="$PWD"
 gen=()
 if command -v ninja >/dev/null; then gen=(-G Ninja); fi
 if [ ! -f "$dir/CMakeCache.txt" ]; then
