@@ -51,15 +51,17 @@ inline bool lookup3(const cv::Mat& img, double x, double y, float out[3]) {
 
 }  // namespace
 
-OpeningShape OpeningShape::circle(double radius_m, int n_points) {
-  if (!(radius_m > 0) || n_points < 3)
-    throw InputError("opening circle", "needs a radius > 0 and at least 3 points");
+OpeningShape OpeningShape::circle(double radius_m, int n_points, double wall_m) {
+  if (!(radius_m > 0) || n_points < 3 || !(wall_m >= 0 && wall_m < radius_m))
+    throw InputError("opening circle", "needs a radius > 0, at least 3 points and 0 <= wall < radius");
   OpeningShape s;
   s.axisymmetric = true;
   s.polyline_m.reserve(static_cast<size_t>(n_points));
   for (int i = 0; i < n_points; ++i) {
     const double a = 2.0 * CV_PI * i / n_points;
     s.polyline_m.emplace_back(radius_m * std::cos(a), radius_m * std::sin(a), 0.0);
+    if (wall_m > 0)
+      s.inner_polyline_m.emplace_back((radius_m - wall_m) * std::cos(a), (radius_m - wall_m) * std::sin(a), 0.0);
   }
   return s;
 }
@@ -79,6 +81,9 @@ OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& f
                              cv::Point3d(point_world_m[0], point_world_m[1], point_world_m[2]));
   const cv::Point3d c = shape.centre();
   r.in_plane_m = {pc[0] - c.x, pc[1] - c.y};
+  // Test against the fitted size: the point, unscaled about the centre, against the polyline.
+  const double k = fit.scale > 0 ? 1.0 / fit.scale : 1.0;
+  const double qx = c.x + k * (pc[0] - c.x), qy = c.y + k * (pc[1] - c.y);
   r.height_m = pc[2] - c.z;
   r.radial_m = std::hypot(r.in_plane_m[0], r.in_plane_m[1]);
   // Even-odd rule on the polygon projected along the axis.
@@ -86,7 +91,7 @@ OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& f
   const auto& poly = shape.polyline_m;
   for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
     const double xi = poly[i].x, yi = poly[i].y, xj = poly[j].x, yj = poly[j].y;
-    if ((yi > pc[1]) != (yj > pc[1]) && pc[0] < (xj - xi) * (pc[1] - yi) / (yj - yi) + xi)
+    if ((yi > qy) != (yj > qy) && qx < (xj - xi) * (qy - yi) / (yj - yi) + xi)
       inside = !inside;
   }
   r.inside = poly.size() >= 3 && inside;
@@ -158,13 +163,15 @@ void OpeningFitter::set_images(const cv::Mat& left_rect, const cv::Mat& right_re
 }
 
 void OpeningFitter::project(const OpeningShape& shape, const cv::Matx44d& T_world_container,
-                            std::vector<cv::Point2d>& left_px, std::vector<cv::Point2d>& right_px) const {
+                            std::vector<cv::Point2d>& left_px, std::vector<cv::Point2d>& right_px,
+                            double scale) const {
+  const cv::Point3d c = shape.centre();
   // World -> rectified left frame: X_rect = R1 * (T_camera_world * X_world).
   const cv::Matx44d T = T_camera_world_ * T_world_container;
   std::vector<cv::Point2d>* out[2] = {&left_px, &right_px};
   for (auto* o : out) o->resize(shape.polyline_m.size());
   for (size_t i = 0; i < shape.polyline_m.size(); ++i) {
-    const cv::Vec3d xr = R1_ * apply(T, shape.polyline_m[i]);
+    const cv::Vec3d xr = R1_ * apply(T, c + (shape.polyline_m[i] - c) * scale);
     for (int s = 0; s < 2; ++s) {
       const cv::Matx34d& P = P_[s];
       const double u = P(0, 0) * xr[0] + P(0, 1) * xr[1] + P(0, 2) * xr[2] + P(0, 3);
@@ -176,15 +183,33 @@ void OpeningFitter::project(const OpeningShape& shape, const cv::Matx44d& T_worl
   }
 }
 
+void OpeningFitter::project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale) {
+  project(shape, T, rim_px_[0], rim_px_[1], scale);
+  if (shape.inner_polyline_m.empty()) return;
+  // The inner border scales about the rim's centre (not its own), into a reused workspace.
+  const cv::Point3d c = shape.centre();
+  inner_work_.polyline_m.resize(shape.inner_polyline_m.size());
+  for (size_t i = 0; i < shape.inner_polyline_m.size(); ++i)
+    inner_work_.polyline_m[i] = c + (shape.inner_polyline_m[i] - c) * scale;
+  project(inner_work_, T, inner_px_[0], inner_px_[1], 1.0);
+  for (int s = 0; s < 2; ++s) rim_px_[s].insert(rim_px_[s].end(), inner_px_[s].begin(), inner_px_[s].end());
+}
+
 void OpeningFitter::prepare_samples(const OpeningShape& shape, const cv::Matx44d& T) {
-  project(shape, T, rim_px_[0], rim_px_[1]);
-  const size_t n = shape.polyline_m.size();
+  project_rings(shape, T, 1.0);
+  const size_t n0 = shape.polyline_m.size(), n = rim_px_[0].size();
+  // Closed rings one after the other: the rim, then the optional inner border.
+  next_.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t begin = i < n0 ? 0 : n0, size = i < n0 ? n0 : n - n0;
+    next_[i] = begin + (i - begin + 1) % size;
+  }
   for (int s = 0; s < 2; ++s) {
     samples_per_segment_[s].assign(n, 1);
     if (params_.sample_spacing_px <= 0) continue;
     // Fixed for the whole fit so that the objective does not jump when a count would change.
     for (size_t i = 0; i < n; ++i) {
-      const double len = cv::norm(rim_px_[s][(i + 1) % n] - rim_px_[s][i]);
+      const double len = cv::norm(rim_px_[s][next_[i]] - rim_px_[s][i]);
       samples_per_segment_[s][i] =
           std::clamp(static_cast<int>(std::lround(len / params_.sample_spacing_px)), 1, 200);
     }
@@ -203,7 +228,7 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
   int total = 0, hits = 0;
   float v[3];
   for (size_t i = 0; i < n; ++i) {
-    const cv::Point2d a = px[i], d = px[(i + 1) % n] - px[i];
+    const cv::Point2d a = px[i], d = px[next_[i]] - px[i];
     const double len = std::sqrt(d.dot(d));
     const int m = samples_per_segment_[side][i];
     total += m;
@@ -241,19 +266,20 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
 
 void OpeningFitter::evaluate(const OpeningShape& shape, const cv::Matx44d& T_world_container,
                              bool fine, double& score_left, double& score_right,
-                             double& matched_left, double& matched_right) {
+                             double& matched_left, double& matched_right, double scale) {
   if (!has_images_) throw InputError("opening_fit", "evaluate() before set_images()");
-  if (samples_per_segment_[0].size() != shape.polyline_m.size())
+  if (samples_per_segment_[0].size() != shape.polyline_m.size() + shape.inner_polyline_m.size())
     prepare_samples(shape, T_world_container);
-  project(shape, T_world_container, rim_px_[0], rim_px_[1]);
+  project_rings(shape, T_world_container, scale);
   const Edges& e = fine && !fine_.feature[0].empty() ? fine_ : coarse_;
   score_left = image_score(0, e, matched_left);
   score_right = image_score(1, e, matched_right);
 }
 
-void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T) const {
+void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T, double& scale) const {
   cv::Vec3d rvec(0, 0, 0);
-  for (int i = 0; i < dof_ - 3; ++i) rvec += rot_basis_[i] * (x[3 + i] * bounds_.rotation_rad);
+  for (int i = 0; i < n_rot_; ++i) rvec += rot_basis_[i] * (x[3 + i] * bounds_.rotation_rad);
+  scale = fit_scale_ ? 1.0 + x[3 + n_rot_] * bounds_.scale : 1.0;
   cv::Matx33d dR;
   cv::Rodrigues(rvec, dR);
   const cv::Matx33d R0 = rotation_of(T_init_);
@@ -266,23 +292,31 @@ void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T) const {
                   R(2, 1), R(2, 2), t[2], 0, 0, 0, 1);
 }
 
-double OpeningFitter::objective(const double* x_raw, bool fine) {
-  // Box constraint by projection plus a quadratic penalty, so CMA-ES is pulled back inside.
-  double x[6];
-  double penalty = 0;
-  for (int i = 0; i < 3; ++i) {
+void OpeningFitter::clamp_to_bounds(const double* x_raw, double* x, double& penalty) const {
+  penalty = 0;
+  // Translation and scale: a box; rotation: a ball (the bound is on the angle).
+  for (int i = 0; i < dof_; ++i) {
+    if (i >= 3 && i < 3 + n_rot_) continue;
     x[i] = std::clamp(x_raw[i], -1.0, 1.0);
     penalty += (x_raw[i] - x[i]) * (x_raw[i] - x[i]);
   }
   double r2 = 0;
-  for (int i = 3; i < dof_; ++i) r2 += x_raw[i] * x_raw[i];
-  const double scale = r2 > 1.0 ? 1.0 / std::sqrt(r2) : 1.0;
-  for (int i = 3; i < dof_; ++i) x[i] = x_raw[i] * scale;
+  for (int i = 3; i < 3 + n_rot_; ++i) r2 += x_raw[i] * x_raw[i];
+  const double k = r2 > 1.0 ? 1.0 / std::sqrt(r2) : 1.0;
+  for (int i = 3; i < 3 + n_rot_; ++i) x[i] = x_raw[i] * k;
   if (r2 > 1.0) penalty += (std::sqrt(r2) - 1.0) * (std::sqrt(r2) - 1.0);
+}
+
+double OpeningFitter::objective(const double* x_raw, bool fine) {
+  // Box constraint by projection plus a quadratic penalty, so CMA-ES is pulled back inside.
+  double x[7];
+  double penalty;
+  clamp_to_bounds(x_raw, x, penalty);
   cv::Matx44d T;
-  pose_from_params(x, T);
+  double scale;
+  pose_from_params(x, T, scale);
   double sl, sr, ml, mr;
-  evaluate(*shape_, T, fine, sl, sr, ml, mr);
+  evaluate(*shape_, T, fine, sl, sr, ml, mr, scale);
   ++evaluations_;
   const double worst = std::min(ml, mr);
   // Infeasible poses rank behind every feasible one (feasible values are <= 0) but still
@@ -360,12 +394,16 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
                               const OpeningBounds& bounds) {
   if (!has_images_) throw InputError("opening_fit", "fit() before set_images()");
   if (shape.polyline_m.size() < 3) throw InputError("opening_fit.polyline", "needs at least 3 points");
-  if (!(bounds.translation_m > 0) || !(bounds.rotation_rad > 0) || bounds.rotation_rad > CV_PI)
-    throw InputError("opening_fit.bounds", "translation must be > 0 m, rotation in (0, pi] rad");
+  if (!(bounds.translation_m > 0) || !(bounds.rotation_rad > 0) || bounds.rotation_rad > CV_PI ||
+      !(bounds.scale >= 0 && bounds.scale < 0.9))
+    throw InputError("opening_fit.bounds",
+                     "translation must be > 0 m, rotation in (0, pi] rad, scale in [0, 0.9)");
   shape_ = &shape;
   T_init_ = T_world_container_init;
   bounds_ = bounds;
-  dof_ = shape.axisymmetric ? 5 : 6;
+  n_rot_ = shape.axisymmetric ? 2 : 3;
+  fit_scale_ = bounds.scale > 0;
+  dof_ = 3 + n_rot_ + (fit_scale_ ? 1 : 0);
   const cv::Matx33d R0 = rotation_of(T_init_);
   const cv::Vec3d axis0(R0(0, 2), R0(1, 2), R0(2, 2));
   if (shape.axisymmetric) {
@@ -381,21 +419,18 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   evaluations_ = 0;
   prepare_samples(shape, T_init_);
 
-  double x[6] = {0, 0, 0, 0, 0, 0};
+  double x[7] = {0, 0, 0, 0, 0, 0, 0};
   run_cmaes(x, params_.coarse_iterations, params_.coarse_sigma, false);
   const bool has_fine = !fine_.feature[0].empty() && params_.fine_iterations > 0;
   if (has_fine) run_cmaes(x, params_.fine_iterations, params_.fine_sigma, true);
 
   OpeningFit out;
   // Report the pose actually scored (inside the bounds).
-  for (int i = 0; i < 3; ++i) x[i] = std::clamp(x[i], -1.0, 1.0);
-  double r2 = 0;
-  for (int i = 3; i < dof_; ++i) r2 += x[i] * x[i];
-  if (r2 > 1.0)
-    for (int i = 3; i < dof_; ++i) x[i] /= std::sqrt(r2);
-  pose_from_params(x, out.T_world_container);
+  double xc[7], unused_penalty;
+  clamp_to_bounds(x, xc, unused_penalty);
+  pose_from_params(xc, out.T_world_container, out.scale);
   evaluate(shape, out.T_world_container, has_fine, out.score_left, out.score_right,
-           out.matched_left, out.matched_right);
+           out.matched_left, out.matched_right, out.scale);
   const cv::Matx33d R = rotation_of(out.T_world_container);
   out.axis = cv::Vec3d(R(0, 2), R(1, 2), R(2, 2));
   out.centre_m = apply(out.T_world_container, shape.centre());
@@ -410,10 +445,11 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
     out.quality = 0.5 * (align_l + align_r);
   }
   double r_norm = 0;
-  for (int i = 3; i < dof_; ++i) r_norm += x[i] * x[i];
-  r_norm = std::sqrt(r_norm);
+  for (int i = 3; i < 3 + n_rot_; ++i) r_norm += xc[i] * xc[i];
   const double edge = 1.0 - params_.bound_margin;
-  out.at_bound = r_norm > edge || std::abs(x[0]) > edge || std::abs(x[1]) > edge || std::abs(x[2]) > edge;
+  out.at_bound = std::sqrt(r_norm) > edge;
+  for (int i = 0; i < dof_; ++i)
+    if ((i < 3 || i >= 3 + n_rot_) && std::abs(xc[i]) > edge) out.at_bound = true;
 
   char buf[200];
   if (out.matched_left < params_.min_matched || out.matched_right < params_.min_matched) {

@@ -20,9 +20,13 @@ struct OpeningShape {
   /// True when turning the shape about its z axis does not change it (a circle): the spin is
   /// then unobservable and the fit has 5 degrees of freedom (centre + axis) instead of 6.
   bool axisymmetric = false;
+  /// Optional second border of a thick rim (same frame, closed), e.g. the inner edge of a
+  /// cup's lip when polyline_m is the outer one. Both borders are scored; empty for a thin rim.
+  std::vector<cv::Point3d> inner_polyline_m;
 
-  /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin.
-  static OpeningShape circle(double radius_m, int n_points = 64);
+  /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin; with
+  /// wall_m > 0 also the inner border of a rim that thick.
+  static OpeningShape circle(double radius_m, int n_points = 64, double wall_m = 0.0);
   /// Centroid of the polyline vertices (the "opening centre" in the container frame).
   cv::Point3d centre() const;
 };
@@ -32,6 +36,10 @@ struct OpeningShape {
 struct OpeningBounds {
   double translation_m = 0.1;  ///< ± per axis, as the original implementation
   double rotation_rad = 0.2;   ///< ± rotation angle, as the original implementation
+  /// ± relative size of the polyline (0 keeps it as given). A real rim has a thickness, so
+  /// the strongest edge may be its inner or its outer border; letting the size adapt keeps the
+  /// centre and the depth unbiased by that choice (opening_fit.md).
+  double scale = 0.1;
 };
 
 /// Result of a fit. World frame, metres.
@@ -41,6 +49,7 @@ struct OpeningFit {
   cv::Matx44d T_world_container = cv::Matx44d::eye();
   cv::Vec3d centre_m{0, 0, 0};  ///< opening centre (polyline centroid) in the world
   cv::Vec3d axis{0, 0, 1};      ///< unit container +z in the world (out of the opening)
+  double scale = 1.0;           ///< fitted size of the polyline relative to the given one
   /// Quality in [0, 1]: the mean over both images and all rim samples of the alignment of the
   /// rim with the image edges (0 for samples without an edge). Compare with min_quality.
   double quality = 0;
@@ -60,7 +69,7 @@ struct OpeningRelative {
 };
 
 /// Relates a world point to the opening: offset from the centre, and whether it lies above
-/// (or below) the inside of the rim polygon.
+/// (or below) the inside of the rim polygon (scaled by fit.scale).
 OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& fit,
                                   const cv::Vec3d& point_world_m);
 
@@ -90,7 +99,7 @@ class OpeningFitter {
     /// Gaussian kernel (px, odd) and pre-blur (px) of the fine stage (kTensor only; kernel 0
     /// disables the stage). Narrow on purpose: a wide blur mixes the rim with the nearby
     /// silhouette and texture edges and biases the depth (measured in opening_fit.md).
-    int fine_gauss_px = 3;
+    int fine_gauss_px = 7;
     int fine_box_blur_px = 1;
     /// A rim sample "matches" when the edge strength there exceeds this (units of a 3x3 Sobel
     /// of the 8-bit image, as the original's 50).
@@ -137,11 +146,13 @@ class OpeningFitter {
   /// selects the fine-stage edges. Returns per-image score and matched fraction.
   void evaluate(const OpeningShape& shape, const cv::Matx44d& T_world_container, bool fine,
                 double& score_left, double& score_right, double& matched_left,
-                double& matched_right);
+                double& matched_right, double scale = 1.0);
 
-  /// Projects the shape at a pose into the rectified left/right images (for drawing).
+  /// Projects the shape (scaled about its centre) at a pose into the rectified left/right
+  /// images, e.g. to draw a fit: project(shape, fit.T_world_container, l, r, fit.scale).
   void project(const OpeningShape& shape, const cv::Matx44d& T_world_container,
-               std::vector<cv::Point2d>& left_px, std::vector<cv::Point2d>& right_px) const;
+               std::vector<cv::Point2d>& left_px, std::vector<cv::Point2d>& right_px,
+               double scale = 1.0) const;
 
   const Params& params() const { return params_; }
 
@@ -154,7 +165,9 @@ class OpeningFitter {
   /// mean alignment over all samples (the quality measure).
   double image_score(int side, const Edges& edges, double& matched, double* alignment = nullptr) const;
   void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T);
-  void pose_from_params(const double* x, cv::Matx44d& T) const;
+  void project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale);
+  void pose_from_params(const double* x, cv::Matx44d& T, double& scale) const;
+  void clamp_to_bounds(const double* x_raw, double* x, double& penalty) const;
   double objective(const double* x, bool fine);
   void run_cmaes(double* x, int iterations, double sigma, bool fine);
 
@@ -169,12 +182,17 @@ class OpeningFitter {
   cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
   std::vector<cv::Point3d> rim_world_;
   std::vector<cv::Point2d> rim_px_[2];
+  std::vector<cv::Point2d> inner_px_[2];
+  OpeningShape inner_work_;
+  std::vector<size_t> next_;  ///< index of each rim vertex's successor in its ring
   std::vector<int> samples_per_segment_[2];
   // Fit state: the shape, initial pose, bounds and parameter layout of the current fit.
   const OpeningShape* shape_ = nullptr;
   cv::Matx44d T_init_ = cv::Matx44d::eye();
   OpeningBounds bounds_;
-  int dof_ = 6;
+  int dof_ = 6;       ///< 3 translation + n_rot_ rotation (+ 1 scale)
+  int n_rot_ = 3;
+  bool fit_scale_ = false;
   cv::Vec3d rot_basis_[3];
   int evaluations_ = 0;
 };

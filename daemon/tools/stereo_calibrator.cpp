@@ -427,11 +427,14 @@ cv::Mat rectified_preview(const StereoCalibration& calib, const cv::Mat& left, c
                           int line_spacing_px) {
   if (left.empty() || right.empty()) throw InputError("preview", "empty image");
   const Rectifier rect(calib);
-  cv::Mat l, r, lc, rc, out;
-  rect.rectify(Side::kLeft, left, l);
-  rect.rectify(Side::kRight, right, r);
-  if (l.channels() == 1) cv::cvtColor(l, lc, cv::COLOR_GRAY2BGR); else lc = l;
-  if (r.channels() == 1) cv::cvtColor(r, rc, cv::COLOR_GRAY2BGR); else rc = r;
+  cv::Mat gl, gr, l, r, lc, rc, out;
+  // The pipeline's Rectifier takes gray frames; the preview shows what the pipeline sees.
+  if (left.channels() == 1) gl = left; else cv::cvtColor(left, gl, cv::COLOR_BGR2GRAY);
+  if (right.channels() == 1) gr = right; else cv::cvtColor(right, gr, cv::COLOR_BGR2GRAY);
+  rect.rectify(Side::kLeft, gl, l);
+  rect.rectify(Side::kRight, gr, r);
+  cv::cvtColor(l, lc, cv::COLOR_GRAY2BGR);
+  cv::cvtColor(r, rc, cv::COLOR_GRAY2BGR);
   cv::hconcat(lc, rc, out);
   const int step = std::max(4, line_spacing_px);
   for (int y = step / 2; y < out.rows; y += step)
