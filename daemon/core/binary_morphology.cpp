@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/simd_clones.hpp"
 
 namespace stereoflow {
 
@@ -18,6 +19,36 @@ int reflect101(int i, int n) {
     if (i >= n) i = 2 * n - 2 - i;
   }
   return i;
+}
+
+STEREOFLOW_CLONES void to01(const uint8_t* __restrict s, uint8_t* __restrict d, int n) {
+  for (int x = 0; x < n; ++x) d[x] = s[x] != 0;
+}
+STEREOFLOW_CLONES void span_max(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n, size_t off) {
+  for (size_t x = 0; x < n; ++x) d[x] = c[x] > c[x + off] ? c[x] : c[x + off];
+}
+STEREOFLOW_CLONES void span_min(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n, size_t off) {
+  for (size_t x = 0; x < n; ++x) d[x] = c[x] < c[x + off] ? c[x] : c[x + off];
+}
+STEREOFLOW_CLONES void count_add(uint16_t* __restrict cnt, const uint8_t* __restrict t, int w) {
+  for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + t[x]);
+}
+STEREOFLOW_CLONES void count_sub(uint16_t* __restrict cnt, const uint8_t* __restrict t, int w) {
+  for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] - t[x]);
+}
+STEREOFLOW_CLONES void count_any(const uint16_t* __restrict cnt, uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x) o[x] = cnt[x] != 0 ? 255 : 0;
+}
+STEREOFLOW_CLONES void count_all(const uint16_t* __restrict cnt, uint16_t n, uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x) o[x] = cnt[x] == n ? 255 : 0;
+}
+STEREOFLOW_CLONES void count_slide(uint16_t* __restrict cnt, const uint8_t* __restrict add,
+                                   const uint8_t* __restrict rem, int w) {
+  for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + (add[x] != 0) - (rem[x] != 0));
+}
+// floor(255 c / k + 1/2): fractions are multiples of 1/(2k), far above float error (k <= 1000).
+STEREOFLOW_CLONES void count_mean(const uint16_t* __restrict cnt, float scale, uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(static_cast<int>(static_cast<float>(cnt[x]) * scale + 0.5002f));
 }
 
 void check_mask(const cv::Mat& src, const char* where) {
@@ -45,36 +76,32 @@ void BinaryMorphology::horizontal(const cv::Mat& src, int rx, bool max_filter) {
     const uint8_t* s = src.ptr<uint8_t>(y);
     uint8_t* out = tmp_.ptr<uint8_t>(y);
     if (rx == 0) {
-      for (int x = 0; x < w; ++x) out[x] = s[x] != 0;
+      to01(s, out, w);
       continue;
     }
     uint8_t* cur = row_a_.data();
     uint8_t* nxt = row_b_.data();
     std::fill(cur, cur + rx, neutral);
     std::fill(cur + rx + w, cur + len, neutral);
-    for (int x = 0; x < w; ++x) cur[rx + x] = s[x] != 0;
+    to01(s, cur + rx, w);
     int span = 1;
     size_t valid = len;  // entries of cur that hold a full span
     while (span * 2 <= win) {
       const size_t n = valid - static_cast<size_t>(span);
-      const uint8_t* __restrict c = cur;
-      uint8_t* __restrict d = nxt;
       if (max_filter) {
-        for (size_t x = 0; x < n; ++x) d[x] = std::max(c[x], c[x + static_cast<size_t>(span)]);
+        span_max(cur, nxt, n, static_cast<size_t>(span));
       } else {
-        for (size_t x = 0; x < n; ++x) d[x] = std::min(c[x], c[x + static_cast<size_t>(span)]);
+        span_min(cur, nxt, n, static_cast<size_t>(span));
       }
       std::swap(cur, nxt);
       valid = n;
       span *= 2;
     }
     const size_t off = static_cast<size_t>(win - span);
-    const uint8_t* __restrict c = cur;
-    uint8_t* __restrict o = out;
     if (max_filter) {
-      for (int x = 0; x < w; ++x) o[x] = std::max(c[x], c[static_cast<size_t>(x) + off]);
+      span_max(cur, out, static_cast<size_t>(w), off);
     } else {
-      for (int x = 0; x < w; ++x) o[x] = std::min(c[x], c[static_cast<size_t>(x) + off]);
+      span_min(cur, out, static_cast<size_t>(w), off);
     }
   }
 }
@@ -86,26 +113,17 @@ void BinaryMorphology::vertical(cv::Mat& dst, int ry, bool max_filter, int rows)
   if (count_.size() < static_cast<size_t>(w)) count_.resize(static_cast<size_t>(w));
   uint16_t* __restrict cnt = count_.data();
   std::fill(cnt, cnt + w, 0);
-  for (int j = 0; j <= std::min(ry, h - 1); ++j) {
-    const uint8_t* __restrict t = tmp_.ptr<uint8_t>(j);
-    for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + t[x]);
-  }
+  for (int j = 0; j <= std::min(ry, h - 1); ++j) count_add(cnt, tmp_.ptr<uint8_t>(j), w);
   for (int y = 0; y < h; ++y) {
-    uint8_t* __restrict o = dst.ptr<uint8_t>(y);
+    uint8_t* o = dst.ptr<uint8_t>(y);
     if (max_filter) {
-      for (int x = 0; x < w; ++x) o[x] = cnt[x] != 0 ? 255 : 0;
+      count_any(cnt, o, w);
     } else {
       const auto n_in = static_cast<uint16_t>(std::min(y + ry, h - 1) - std::max(y - ry, 0) + 1);
-      for (int x = 0; x < w; ++x) o[x] = cnt[x] == n_in ? 255 : 0;
+      count_all(cnt, n_in, o, w);
     }
-    if (y + ry + 1 < h) {
-      const uint8_t* __restrict t = tmp_.ptr<uint8_t>(y + ry + 1);
-      for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + t[x]);
-    }
-    if (y - ry >= 0) {
-      const uint8_t* __restrict t = tmp_.ptr<uint8_t>(y - ry);
-      for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] - t[x]);
-    }
+    if (y + ry + 1 < h) count_add(cnt, tmp_.ptr<uint8_t>(y + ry + 1), w);
+    if (y - ry >= 0) count_sub(cnt, tmp_.ptr<uint8_t>(y - ry), w);
   }
 }
 
@@ -161,20 +179,13 @@ void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
   }
   const float scale = 255.0f / static_cast<float>(k);
   for (int y = 0; y < h; ++y) {
-    uint8_t* __restrict o = dst.ptr<uint8_t>(y);
+    uint8_t* o = dst.ptr<uint8_t>(y);
     if (half_up) {
-      // floor(255 c / k + 1/2): fractions are multiples of 1/(2k), far above float error.
-      for (int x = 0; x < w; ++x) {
-        o[x] = static_cast<uint8_t>(static_cast<int>(static_cast<float>(cnt[x]) * scale + 0.5002f));
-      }
+      count_mean(cnt, scale, o, w);
     } else {
       for (int x = 0; x < w; ++x) o[x] = lut[cnt[x]];
     }
-    const uint8_t* __restrict rem = src.ptr<uint8_t>(reflect101(y - a, h));
-    const uint8_t* __restrict add = src.ptr<uint8_t>(reflect101(y - a + k, h));
-    for (int x = 0; x < w; ++x) {
-      cnt[x] = static_cast<uint16_t>(cnt[x] + (add[x] != 0) - (rem[x] != 0));
-    }
+    count_slide(cnt, src.ptr<uint8_t>(reflect101(y - a + k, h)), src.ptr<uint8_t>(reflect101(y - a, h)), w);
   }
 }
 

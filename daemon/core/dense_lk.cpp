@@ -5,21 +5,13 @@
 #include <string>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/simd_clones.hpp"
 
-// The row kernels are plain loops written for the auto-vectoriser. On x86-64 GCC also emits an
-// AVX2 clone of each, picked at load time (ifunc), so one binary runs on any x86-64 and uses
-// 8-wide float / 4-wide double where the CPU has it. All window-3 arithmetic is exact integer
-// arithmetic held in float/double, so the clones give identical results.
 // -fno-trapping-math lets GCC if-convert the det == 0 selects; it changes no value (nothing here
-// traps), only what the optimiser may assume.
+// traps), only what the optimiser may assume. All window-3 arithmetic is exact integer arithmetic
+// held in float/double, so the SSE2 and AVX2 clones (simd_clones.hpp) give identical results.
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("no-trapping-math")
-#endif
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && \
-    !defined(STEREOFLOW_NO_CLONES)
-#define STEREOFLOW_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define STEREOFLOW_CLONES
 #endif
 
 namespace stereoflow {

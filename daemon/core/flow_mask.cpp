@@ -4,6 +4,7 @@
 #include <string>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/simd_clones.hpp"
 
 namespace stereoflow {
 
@@ -14,6 +15,34 @@ void check_range(const char* key, int v, int lo, int hi) {
     throw InputError(key, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) +
                               "], got " + std::to_string(v));
   }
+}
+
+// Per-row loops, vectorised (simd_clones.hpp).
+STEREOFLOW_CLONES void combine_row(const uint8_t* __restrict s, const uint8_t* __restrict wk,
+                                   const uint8_t* __restrict l, uint8_t* __restrict o, int w,
+                                   bool confirm) {
+  if (confirm) {
+    for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(s[x] | (l[x] & wk[x]));
+  } else {
+    for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(s[x] | l[x]);
+  }
+}
+
+// The temporal OR over the last `len` masks as an age counter: frames since last set (255 =
+// never), OR = age < len.
+STEREOFLOW_CLONES void age_row(const uint8_t* __restrict m, uint8_t* __restrict a,
+                               uint8_t* __restrict o, int w, uint8_t len) {
+  for (int x = 0; x < w; ++x) {
+    const uint8_t next = static_cast<uint8_t>(a[x] + (a[x] != 255 ? 1 : 0));
+    const uint8_t age = m[x] != 0 ? 0 : next;
+    a[x] = age;
+    o[x] = age < len ? 255 : 0;
+  }
+}
+
+STEREOFLOW_CLONES void mask_row(const uint8_t* __restrict f, const uint8_t* __restrict o,
+                                uint8_t* __restrict d, int w) {
+  for (int x = 0; x < w; ++x) d[x] = f[x] != 0 ? o[x] : 0;
 }
 
 }  // namespace
@@ -126,15 +155,8 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
       const cv::Mat& weak = cue_.weak();
       const bool confirm = params_.lk_confirm_sigma > 0;
       for (int y = 0; y < size_.height; ++y) {
-        const uint8_t* __restrict s = strong.ptr<uint8_t>(y);
-        const uint8_t* __restrict wk = weak.ptr<uint8_t>(y);
-        const uint8_t* __restrict l = lk_mask_.ptr<uint8_t>(y);
-        uint8_t* __restrict o = motion_.ptr<uint8_t>(y);
-        if (confirm) {
-          for (int x = 0; x < size_.width; ++x) o[x] = s[x] | (l[x] & wk[x]);
-        } else {
-          for (int x = 0; x < size_.width; ++x) o[x] = s[x] | l[x];
-        }
+        combine_row(strong.ptr<uint8_t>(y), weak.ptr<uint8_t>(y), lk_mask_.ptr<uint8_t>(y),
+                    motion_.ptr<uint8_t>(y), size_.width, confirm);
       }
       cue_.clean(motion_);
       break;
@@ -148,14 +170,7 @@ void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {
   // (B) temporal OR over the last L masks, as the age (frames since last set) < L.
   const auto len = static_cast<uint8_t>(params_.temporal_length);
   for (int y = 0; y < size_.height; ++y) {
-    const uint8_t* __restrict m = motion.ptr<uint8_t>(y);
-    uint8_t* __restrict a = age_.ptr<uint8_t>(y);
-    uint8_t* __restrict o = or_.ptr<uint8_t>(y);
-    for (int x = 0; x < size_.width; ++x) {
-      const uint8_t next = a[x] == 255 ? 255 : static_cast<uint8_t>(a[x] + 1);
-      a[x] = m[x] ? 0 : next;
-      o[x] = a[x] < len ? 255 : 0;
-    }
+    age_row(motion.ptr<uint8_t>(y), age_.ptr<uint8_t>(y), or_.ptr<uint8_t>(y), size_.width, len);
   }
   // (C) dilate / erode / dilate (n iterations of 3x3 = one (2n+1) square), vertical mean.
   morph_.dilate(or_, closed_, params_.dilate1_iterations, params_.dilate1_iterations);
@@ -164,10 +179,7 @@ void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {
   morph_.vertical_mean(closed_, fmask_, params_.vertical_kernel);
   // (D) I_flw4 = I_flw3 where I_fmask > 0.
   for (int y = 0; y < size_.height; ++y) {
-    const uint8_t* __restrict f = fmask_.ptr<uint8_t>(y);
-    const uint8_t* __restrict o = or_.ptr<uint8_t>(y);
-    uint8_t* __restrict d = flw4_.ptr<uint8_t>(y);
-    for (int x = 0; x < size_.width; ++x) d[x] = f[x] != 0 ? o[x] : 0;
+    mask_row(fmask_.ptr<uint8_t>(y), or_.ptr<uint8_t>(y), flw4_.ptr<uint8_t>(y), size_.width);
   }
   // (E) I_ff = vertical mean of I_flw4.
   morph_.vertical_mean(flw4_, out.flow, params_.vertical_kernel);

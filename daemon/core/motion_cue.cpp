@@ -7,12 +7,13 @@
 #include <Eigen/Dense>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/simd_clones.hpp"
 
-// The sums below are statistics (normal equations, noise fits), not bit-exact quantities: let
-// GCC reassociate them so the row reductions vectorise. Results may differ in the last bits
-// between CPUs (SSE2 / AVX2 clones), never in meaning.
+// Hot loops are free functions with SSE2/AVX2 clones (simd_clones.hpp). Sums over a row are
+// kept per column (acc[x] += ...) so that they vectorise without reassociating float additions;
+// the clones therefore give identical results. -fno-trapping-math lets GCC if-convert selects.
 #if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC optimize("associative-math", "no-signed-zeros", "no-trapping-math")
+#pragma GCC optimize("no-trapping-math")
 #endif
 
 namespace stereoflow {
@@ -75,6 +76,92 @@ void binomial_blur(cv::Mat& img, cv::Mat& tmp) {
   }
 }
 
+STEREOFLOW_CLONES void warp_row(const float* __restrict r0, const float* __restrict r1,
+                                float* __restrict o, int xb, int xe, float w00, float w01, float w10,
+                                float w11) {
+  for (int x = xb; x <= xe; ++x) o[x] = w00 * r0[x] + w01 * r0[x - 1] + w10 * r1[x] + w11 * r1[x - 1];
+}
+
+STEREOFLOW_CLONES void residual_small(const float* __restrict aw, const float* __restrict bb,
+                                      float* __restrict e, int xb, int xe, float g) {
+  for (int x = xb; x <= xe; ++x) e[x] = bb[x] - g * aw[x];
+}
+
+// Per-column sums of the shift normal equations and of the inliers' brightness. (Separate
+// pointer parameters: GCC does not vectorise through restrict pointers derived in the body.)
+STEREOFLOW_CLONES void gn_row(const float* __restrict aw, const float* __restrict am,
+                              const float* __restrict ap, const float* __restrict bb,
+                              const float* __restrict e, int xb, int xe, float tau, float g,
+                              float* __restrict s0, float* __restrict s1, float* __restrict s2,
+                              float* __restrict s3, float* __restrict s4, float* __restrict s5,
+                              float* __restrict s6) {
+  const float tau2 = tau * tau;
+  for (int x = xb; x <= xe; ++x) {
+    const float ex = e[x];
+    const float in = ex * ex < tau2 ? 1.0f : 0.0f;
+    const float jx = -g * 0.5f * (aw[x + 1] - aw[x - 1]) * in;
+    const float jy = -g * 0.5f * (ap[x] - am[x]) * in;
+    s0[x] += jx * jx;
+    s1[x] += jx * jy;
+    s2[x] += jy * jy;
+    s3[x] += jx * ex;
+    s4[x] += jy * ex;
+    s5[x] += bb[x] * in;
+    s6[x] += aw[x] * in;
+  }
+}
+
+// r = B − g·(A − f·∇A) at the shifted position, σ² = max(a + b·I + c·|∇A|², floor²), the two
+// masks, and the column sums of the rigidity test (sums[0..6]: gx², gxgy, gy², gx r, gy r, r²,
+// changed). Returns the number of strong pixels.
+struct NoiseModel {
+  float a, b, c, floor2, k2, kw2;
+};
+
+STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* __restrict a0,
+                                   const int16_t* __restrict ap, const int16_t* __restrict b0,
+                                   uint8_t* __restrict so, uint8_t* __restrict wo, int xb, int xe,
+                                   float fx, float fy, float g, NoiseModel nm) {
+  int changed = 0;
+  for (int x = xb; x <= xe; ++x) {
+    const float ia = static_cast<float>(a0[x]) * (1.f / 16);
+    const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
+    const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
+    const float ib = static_cast<float>(b0[x]) * (1.f / 16);
+    const float r = ib - g * (ia - fx * gx - fy * gy);
+    const float m = nm.a + nm.b * ib + nm.c * (gx * gx + gy * gy);
+    const float s2 = m > nm.floor2 ? m : nm.floor2;
+    const float r2 = r * r;
+    const bool st = r2 > nm.k2 * s2;
+    so[x] = st ? 255 : 0;
+    wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
+    changed += st ? 1 : 0;
+  }
+  return changed;
+}
+
+STEREOFLOW_CLONES void rigid_row(const int16_t* __restrict am, const int16_t* __restrict a0,
+                                 const int16_t* __restrict ap, const int16_t* __restrict b0,
+                                 const uint8_t* __restrict so, int xb, int xe, float fx, float fy,
+                                 float g, float* __restrict s0, float* __restrict s1,
+                                 float* __restrict s2, float* __restrict s3, float* __restrict s4,
+                                 float* __restrict s5, float* __restrict s6) {
+  for (int x = xb; x <= xe; ++x) {
+    const float ia = static_cast<float>(a0[x]) * (1.f / 16);
+    const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
+    const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
+    const float ib = static_cast<float>(b0[x]) * (1.f / 16);
+    const float r = ib - g * (ia - fx * gx - fy * gy);
+    s0[x] += gx * gx;
+    s1[x] += gx * gy;
+    s2[x] += gy * gy;
+    s3[x] += gx * r;
+    s4[x] += gy * r;
+    s5[x] += r * r;
+    s6[x] += so[x] != 0 ? 1.f : 0.f;
+  }
+}
+
 }  // namespace
 
 MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
@@ -85,6 +172,7 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   const size_t w = static_cast<size_t>(size_.width);
   row16_.assign(w + 2, 0);
   rrow_.assign(kAcc * w, 0.f);
+  racc_.assign(7 * w, 0.f);
   hist_.assign(kHistBins, 0);
   s_prev_.create(size_, CV_16SC1);
   s_curr_.create(size_, CV_16SC1);
@@ -175,13 +263,8 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
     }
     const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
     for (int y = y0 - 1; y <= y1 + 1; ++y) {
-      const float* __restrict r0 = a.ptr<float>(y - ny);
-      const float* __restrict r1 = a.ptr<float>(y - ny - 1);
-      float* __restrict o = warp.ptr<float>(y);
-      for (int x = x0 - 1; x <= x1 + 1; ++x) {
-        const int xa = x - nx;
-        o[x] = w00 * r0[xa] + w01 * r0[xa - 1] + w10 * r1[xa] + w11 * r1[xa - 1];
-      }
+      warp_row(a.ptr<float>(y - ny) - nx, a.ptr<float>(y - ny - 1) - nx, warp.ptr<float>(y), x0 - 1,
+               x1 + 1, w00, w01, w10, w11);
     }
     const float g = static_cast<float>(gain_);
     std::fill(hist_.begin(), hist_.end(), 0);
@@ -190,12 +273,13 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
       const float* __restrict aw = warp.ptr<float>(y);
       const float* __restrict bb = b.ptr<float>(y);
       float* __restrict e = err.ptr<float>(y);
-      for (int x = x0; x <= x1; ++x) e[x] = bb[x] - g * aw[x];
-      for (int x = x0; x <= x1; ++x) {
+      residual_small(aw, bb, e, x0, x1, g);
+      if ((y & 1) != 0) continue;  // the robust scale needs a sample, not every pixel
+      for (int x = x0; x <= x1; x += 3) {
         const int bin = std::min(static_cast<int>(std::abs(e[x]) * (1.0f / kHistStep)), kHistBins - 1);
         ++hist_[static_cast<size_t>(bin)];
+        ++total;
       }
-      total += x1 - x0 + 1;
     }
     // Inliers: within 4 robust sigmas (the stream and moving objects are outliers). The first
     // iterations use every pixel: before the shift is known its residual is largest on edges,
@@ -204,28 +288,20 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
     // Shift: Gauss–Newton on the inliers. Gain: ratio of the inliers' mean brightness, which a
     // bilinear shift does not change (a regression of B on the shifted A would read the
     // interpolation's blur as contrast gain).
-    double sxx = 0, sxy = 0, syy = 0, sxe = 0, sye = 0, sb = 0, sa = 0;
+    float* acc = racc_.data();
+    const size_t wz = static_cast<size_t>(w);
+    std::fill(acc, acc + 7 * wz, 0.f);
     for (int y = y0; y <= y1; ++y) {
-      const float* __restrict aw = warp.ptr<float>(y);
-      const float* __restrict am = warp.ptr<float>(y - 1);
-      const float* __restrict ap = warp.ptr<float>(y + 1);
-      const float* __restrict bb = b.ptr<float>(y);
-      const float* __restrict e = err.ptr<float>(y);
-      float s[7] = {};
-      for (int x = x0; x <= x1; ++x) {
-        const float in = std::abs(e[x]) < tau ? 1.0f : 0.0f;
-        const float jx = -g * 0.5f * (aw[x + 1] - aw[x - 1]) * in;
-        const float jy = -g * 0.5f * (ap[x] - am[x]) * in;
-        s[0] += jx * jx;
-        s[1] += jx * jy;
-        s[2] += jy * jy;
-        s[3] += jx * e[x];
-        s[4] += jy * e[x];
-        s[5] += bb[x] * in;
-        s[6] += aw[x] * in;
-      }
-      sxx += s[0]; sxy += s[1]; syy += s[2]; sxe += s[3]; sye += s[4]; sb += s[5]; sa += s[6];
+      gn_row(warp.ptr<float>(y), warp.ptr<float>(y - 1), warp.ptr<float>(y + 1), b.ptr<float>(y),
+             err.ptr<float>(y), x0, x1, tau, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
+             acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
     }
+    double sum[7] = {};
+    for (int k = 0; k < 7; ++k) {
+      const float* col = acc + static_cast<size_t>(k) * wz;
+      for (int x = x0; x <= x1; ++x) sum[k] += col[x];
+    }
+    const double sxx = sum[0], sxy = sum[1], syy = sum[2], sxe = sum[3], sye = sum[4], sb = sum[5], sa = sum[6];
     if (params_.compensate_motion) {
       const double det = sxx * syy - sxy * sxy;
       if (det > 1e-9 * (sxx + syy) * (sxx + syy) && det > 0) {
@@ -352,8 +428,8 @@ void MotionCue::residual_pass(float weak_sigma) {
   margin_ = std::max({xs, w - 1 - xe, ys, h - 1 - ye});
   const float k2 = params_.change_sigma * params_.change_sigma;
   const float kw2 = weak_sigma * weak_sigma;
-  const float na = static_cast<float>(na_), nb = static_cast<float>(nb_), nc = static_cast<float>(nc_);
-  const float floor2 = params_.noise_floor * params_.noise_floor;
+  const NoiseModel nm{static_cast<float>(na_), static_cast<float>(nb_), static_cast<float>(nc_),
+                      params_.noise_floor * params_.noise_floor, k2, kw2};
   const bool rigid = params_.reject_rigid;
   std::fill(bsum_.begin(), bsum_.end(), 0.0);
   std::fill(bchanged_.begin(), bchanged_.end(), 0);
@@ -362,8 +438,8 @@ void MotionCue::residual_pass(float weak_sigma) {
   std::fill(acc, acc + kAcc * wz, 0.f);
   int changed = 0;
   for (int y = 0; y < h; ++y) {
-    uint8_t* __restrict so = strong_.ptr<uint8_t>(y);
-    uint8_t* __restrict wo = weak_.ptr<uint8_t>(y);
+    uint8_t* so = strong_.ptr<uint8_t>(y);
+    uint8_t* wo = weak_.ptr<uint8_t>(y);
     if (y < ys || y > ye || xe < xs) {
       std::fill(so, so + w, 0);
       std::fill(wo, wo + w, 0);
@@ -372,42 +448,15 @@ void MotionCue::residual_pass(float weak_sigma) {
       std::fill(wo, wo + xs, 0);
       std::fill(so + xe + 1, so + w, 0);
       std::fill(wo + xe + 1, wo + w, 0);
-      const int16_t* __restrict am = s_prev_.ptr<int16_t>(y - ny - 1) - nx;
-      const int16_t* __restrict a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
-      const int16_t* __restrict ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
-      const int16_t* __restrict b0 = s_curr_.ptr<int16_t>(y);
-      float* __restrict s_xx = acc;
-      float* __restrict s_xy = acc + wz;
-      float* __restrict s_yy = acc + 2 * wz;
-      float* __restrict s_xr = acc + 3 * wz;
-      float* __restrict s_yr = acc + 4 * wz;
-      float* __restrict s_rr = acc + 5 * wz;
-      float* __restrict s_ch = acc + 6 * wz;
-      int row_changed = 0;
-      for (int x = xs; x <= xe; ++x) {
-        const float ia = static_cast<float>(a0[x]) * (1.f / 16);
-        const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
-        const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
-        const float ib = static_cast<float>(b0[x]) * (1.f / 16);
-        const float r = ib - g * (ia - fx * gx - fy * gy);
-        const float gg = gx * gx + gy * gy;
-        const float s2 = std::max(na + nb * ib + nc * gg, floor2);
-        const float r2 = r * r;
-        const bool st = r2 > k2 * s2;
-        so[x] = st ? 255 : 0;
-        wo[x] = r2 > kw2 * s2 ? 255 : 0;
-        row_changed += st ? 1 : 0;
-        if (rigid) {
-          s_xx[x] += gx * gx;
-          s_xy[x] += gx * gy;
-          s_yy[x] += gy * gy;
-          s_xr[x] += gx * r;
-          s_yr[x] += gy * r;
-          s_rr[x] += r2;
-          s_ch[x] += st ? 1.f : 0.f;
-        }
+      const int16_t* am = s_prev_.ptr<int16_t>(y - ny - 1) - nx;
+      const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
+      const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
+      const int16_t* b0 = s_curr_.ptr<int16_t>(y);
+      changed += residual_row(am, a0, ap, b0, so, wo, xs, xe, fx, fy, g, nm);
+      if (rigid) {
+        rigid_row(am, a0, ap, b0, so, xs, xe, fx, fy, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
+                  acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
       }
-      changed += row_changed;
     }
     // Fold the column sums into blocks at the end of each block row.
     if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {

@@ -42,7 +42,7 @@ class MotionCue {
     /// Lower bound of σ in gray levels (8-bit quantisation of two smoothed frames).
     float noise_floor = 0.25f;
     /// Noise model samples: every n-th pixel of every n-th row.
-    int noise_sample_step = 4;
+    int noise_sample_step = 8;
     /// Reject rigidly moving regions (see the class comment).
     bool reject_rigid = true;
     /// Side of the rigidity test blocks, px.
@@ -113,7 +113,7 @@ class MotionCue {
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
   cv::Mat strong_, weak_;
   std::vector<uint16_t> row16_;
-  std::vector<float> rrow_, gxrow_, gyrow_;
+  std::vector<float> rrow_, racc_;  // column sums: residual pass, shift estimate
   std::vector<int> hist_;
 
   // Global model at full resolution.

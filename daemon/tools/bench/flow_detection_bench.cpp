@@ -1,60 +1,72 @@
 // Flow detection benchmarks (paper II.A) at 640x480 on one thread: DenseLK, DenseLK/window5,
-// FlowMask (paper preset) and FlowMask/default.
+// FlowMask (paper preset) and FlowMask/default, on frames of the synthetic water-pouring scene
+// (daemon/sim), which pours a thin transparent stream in front of a textured background while
+// the camera vibrates.
 #include <benchmark/benchmark.h>
 
-#include <cmath>
 #include <vector>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "daemon/core/dense_lk.hpp"
+#include "daemon/core/flow_mask.hpp"
+#include "daemon/sim/pouring_scene.hpp"
 
 namespace {
 
 using stereoflow::DenseLucasKanade;
+using stereoflow::FlowImage;
+using stereoflow::FlowMask;
 
-// A textured static background with a textured vertical band whose texture falls 18 px/frame,
-// plus mild sensor noise: the kind of frame the detector sees while liquid pours.
-std::vector<cv::Mat> make_frames(int n) {
-  cv::RNG rng(7);
-  cv::Mat noise(480 + 40 * n, 640, CV_32F);
-  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
-  cv::Mat tex;
-  cv::GaussianBlur(noise, tex, cv::Size(0, 0), 2.0);
-  cv::normalize(tex, tex, 30, 220, cv::NORM_MINMAX);
-  std::vector<cv::Mat> frames;
-  for (int i = 0; i < n; ++i) {
-    cv::Mat f = tex(cv::Rect(0, 0, 640, 480)).clone();
-    cv::Mat band = tex(cv::Rect(0, 18 * i + 100, 14, 480));
-    band.copyTo(f(cv::Rect(300, 0, 14, 480)));
-    cv::Mat n8(480, 640, CV_32F);
-    rng.fill(n8, cv::RNG::NORMAL, 0, 2.0);
-    f += n8;
-    cv::Mat g;
-    f.convertTo(g, CV_8U);
-    frames.push_back(g);
-  }
-  return frames;
+constexpr int kFrames = 12;
+
+// Left-camera frames while the stream pours (rendered once per process).
+const std::vector<cv::Mat>& frames() {
+  static const std::vector<cv::Mat> f = [] {
+    stereoflow::PouringScene scene(stereoflow::pouring_scenario("water_path"), 1);
+    std::vector<cv::Mat> out(kFrames);
+    for (int i = 0; i < kFrames; ++i) scene.render(stereoflow::Side::kLeft, 90 + i, out[static_cast<size_t>(i)]);
+    return out;
+  }();
+  return f;
 }
 
 void run_lk(benchmark::State& state, int window) {
   cv::setNumThreads(1);
-  const auto frames = make_frames(8);
-  DenseLucasKanade lk({window});
+  const auto& f = frames();
+  DenseLucasKanade lk(DenseLucasKanade::Params{window});
   cv::Mat s;
   size_t i = 0;
   for (auto _ : state) {
-    lk.speed_squared(frames[i % 7], frames[i % 7 + 1], s);
+    lk.speed_squared(f[i % (kFrames - 1)], f[i % (kFrames - 1) + 1], s);
     benchmark::DoNotOptimize(s.data);
     ++i;
   }
+  state.SetItemsProcessed(state.iterations());
+}
+
+void run_mask(benchmark::State& state, const FlowMask::Params& p) {
+  cv::setNumThreads(1);
+  const auto& f = frames();
+  FlowMask mask(f[0].size(), p);
+  FlowImage out;
+  int64_t i = 0;
+  for (auto _ : state) {
+    mask.process(f[static_cast<size_t>(i % kFrames)], i, i, out);
+    benchmark::DoNotOptimize(out.flow.data);
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
 }
 
 void BM_DenseLK(benchmark::State& state) { run_lk(state, 3); }
 void BM_DenseLK_window5(benchmark::State& state) { run_lk(state, 5); }
+void BM_FlowMask_paper(benchmark::State& state) { run_mask(state, FlowMask::paper_preset()); }
+void BM_FlowMask_default(benchmark::State& state) { run_mask(state, FlowMask::Params{}); }
 
 }  // namespace
 
 BENCHMARK(BM_DenseLK)->Name("DenseLK")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_DenseLK_window5)->Name("DenseLK/window5")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FlowMask_paper)->Name("FlowMask")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FlowMask_default)->Name("FlowMask/default")->Unit(benchmark::kMillisecond);
