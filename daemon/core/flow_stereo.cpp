@@ -320,8 +320,14 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
     ++matched_blocks_;
     const int e0 = p.points_all_block_rows ? v0 : vs;
     const int e1 = p.points_all_block_rows ? v1 : vs + 1;
+    const size_t before = out.size();
     for (int v = e0; v < e1; ++v)
       emit_matches(v, d_star, PL, tl, PR, tr, roi_left, roi_right, out);
+    if (recent_l && p.recent_fallback && out.size() == before) {
+      for (int v = e0; v < e1; ++v)
+        emit_matches(v, d_star, left.flow, exist_u8_, right.flow, exist_u8_, roi_left, roi_right,
+                     out);
+    }
   }
 }
 

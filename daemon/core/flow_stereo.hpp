@@ -68,12 +68,15 @@ class FlowStereo {
     /// Find d* on the (temporally OR'd) flow images but take the matching points from
     /// FlowImage::recent of both cameras (this frame's motion only), so that the points do not
     /// inherit the temporal smear. Falls back to the flow images when either `recent` is empty.
-    bool positions_from_recent = false;
+    bool positions_from_recent = true;
     /// With positions_from_recent: require `recent` in both cameras (true) or only in the left
     /// one, the right side then needing I_ff > exist as usual (false). The 3D point is (u, d*),
     /// so only the left u carries position; the right check is an existence test, and the two
     /// unsynchronized cameras' single-frame masks rarely overlap on thin streams.
     bool recent_both = false;
+    /// With positions_from_recent: a block whose `recent` pixels give no point falls back to the
+    /// flow images' points, so sparse single-frame masks do not cost detections.
+    bool recent_fallback = true;
     /// Emit matching points on every row of the block (at the block's d*) instead of only on the
     /// sample row; ten times more points, same disparity per block.
     bool points_all_block_rows = false;

@@ -278,6 +278,14 @@ TEST(FlowStereo, PositionsFromRecentAvoidTheTemporalSmear) {
     EXPECT_GE(s.u, 305.f);
     EXPECT_LE(s.u, 310.f);
   }
+  // A block without motion in `recent` falls back to the flow images' points, unless told not to.
+  L.recent(cv::Rect(0, 0, 640, 100)).setTo(0);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  EXPECT_EQ(m.size(), 10u * 40u + 38u * 6u);
+  p.recent_fallback = false;
+  fs.set_params(p);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  EXPECT_EQ(m.size(), 38u * 6u);
   // Without `recent` the flow images are used.
   L.recent.release();
   fs.process(L, R, cv::Mat(), cv::Mat(), m);
