@@ -820,32 +820,40 @@ struct PouringScene::Impl {
     return box & cv::Rect(0, 0, kW, kH);
   }
 
-  void draw_gripper(SideData& sd, const cv::Vec3d& Co, const cv::Matx33d& Rt, const cv::Rect& r) {
-    const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
-    const cv::Vec3d light_l = Rt * light;
-    const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 91;
-    const cv::Vec3d lo(-kArmHalfX, kArmY0, kArmZ0), hi(kArmHalfX, kArmY1, kArmZ1);
+  // Calls fn(out_pixel, container_depth, static_depth, ray_in_container_frame) for each pixel
+  // of `r`.
+  template <typename Fn>
+  static void for_each_ray(SideData& sd, const cv::Rect& r, const cv::Matx33d& Rt, Fn&& fn) {
     for (int y = r.y; y < r.y + r.height; ++y) {
       uint8_t* out = sd.composed.ptr<uint8_t>(y);
       float* cd = sd.cont_depth.ptr<float>(y);
       const float* sdp = sd.depth.ptr<float>(y);
       for (int x = r.x; x < r.x + r.width; ++x) {
         const cv::Vec3f& rw = sd.rays[static_cast<size_t>(y) * kW + x];
-        const cv::Vec3d d = Rt * cv::Vec3d(rw[0], rw[1], rw[2]);
+        fn(out[x], cd[x], sdp[x], Rt * cv::Vec3d(rw[0], rw[1], rw[2]));
+      }
+    }
+  }
+
+  void draw_gripper(SideData& sd, const cv::Vec3d& Co, const cv::Matx33d& Rt, const cv::Rect& r) {
+    const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
+    const cv::Vec3d light_l = Rt * light;
+    const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 91;
+    const cv::Vec3d lo(-kArmHalfX, kArmY0, kArmZ0), hi(kArmHalfX, kArmY1, kArmZ1);
+    for_each_ray(sd, r, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
         Hit h;
-        h.t = std::min<double>(sdp[x], cd[x]);
+        h.t = std::min<double>(sdp, cd);
         hit_box(o, d, lo, hi, 1, h);
-        if (h.id != 1) continue;
-        cd[x] = static_cast<float>(h.t);
+        if (h.id != 1) return;
+        cd = static_cast<float>(h.t);
         const cv::Vec3d p = o + h.t * d;
         // Dark anodized gripper with lighter screws and a cable.
         double albedo = 0.22 + 0.12 * (fbm2(p[1] * 60, (p[0] + p[2]) * 60, salt, 3) - 0.5);
         if (lattice(static_cast<int>(std::floor(p[1] * 40)), static_cast<int>(std::floor((p[0] + p[2]) * 40)), salt) > 0.88)
           albedo = 0.7;
         const double diff = std::max(0.0, h.n.dot(light_l));
-        out[x] = cv::saturate_cast<uint8_t>(albedo * (0.5 + 0.55 * diff) * 200.0);
-      }
-    }
+        out = cv::saturate_cast<uint8_t>(albedo * (0.5 + 0.55 * diff) * 200.0);
+    });
   }
 
   // Container and gripper ray cast inside their projected boxes; writes `composed` and
@@ -861,17 +869,11 @@ struct PouringScene::Impl {
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
     const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 77;
     const cv::Vec3d light_l = Rt * light;
-    for (int y = rc.y; y < rc.y + rc.height; ++y) {
-      uint8_t* out = sd.composed.ptr<uint8_t>(y);
-      float* cd = sd.cont_depth.ptr<float>(y);
-      const float* sdp = sd.depth.ptr<float>(y);
-      for (int x = rc.x; x < rc.x + rc.width; ++x) {
-        const cv::Vec3f& rw = sd.rays[static_cast<size_t>(y) * kW + x];
-        const cv::Vec3d d = Rt * cv::Vec3d(rw[0], rw[1], rw[2]);
+    for_each_ray(sd, rc, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
         ContainerHit ch;
         hit_container(o, d, a, h, ch);
-        if (!std::isfinite(ch.t) || ch.t >= sdp[x]) continue;
-        cd[x] = static_cast<float>(ch.t);
+        if (!std::isfinite(ch.t) || ch.t >= sdp) return;
+        cd = static_cast<float>(ch.t);
         const cv::Vec3d& p = ch.p_local;
         double albedo = container_albedo, ambient = 0.5;
         if (ch.part == 1) {
@@ -900,9 +902,8 @@ struct PouringScene::Impl {
           const cv::Vec3d hv = cv::normalize(vdir + light_l);
           val += 0.5 * std::pow(std::max(0.0, ch.n_local.dot(hv)), 40.0);
         }
-        out[x] = cv::saturate_cast<uint8_t>(val * 200.0);
-      }
-    }
+        out = cv::saturate_cast<uint8_t>(val * 200.0);
+    });
     draw_gripper(sd, Co, Rt, rg);
   }
 
@@ -1175,28 +1176,34 @@ struct PouringScene::Impl {
 
 // ---------------------------------------------------------------------------------------------
 
-PouringScene::PouringScene(const PouringScenario& s, uint64_t seed) : scenario_(s), seed_(seed) {
-  if (!(scenario_.duration_s > 0)) throw InputError("scenario " + s.name, "duration must be > 0");
+StereoCalibration pouring_rig_calibration() {
+  StereoCalibration rig;
   // The rig: two ELP-like wide-angle cameras, 640x480, f ~ 213 px, strong barrel distortion,
   // 9.6 cm baseline, a slight relative rotation and principal-point offsets (paper §IV).
-  calib_.image_size = cv::Size(kW, kH);
-  calib_.K1 = cv::Matx33d(212.8, 0, 323.1, 0, 213.4, 237.6, 0, 0, 1);
-  calib_.K2 = cv::Matx33d(214.9, 0, 316.4, 0, 215.2, 243.9, 0, 0, 1);
-  calib_.D1 = (cv::Mat_<double>(1, 5) << -0.262, 0.0521, 0.00091, -0.00062, 0.0);
-  calib_.D2 = (cv::Mat_<double>(1, 5) << -0.254, 0.0494, -0.00071, 0.00043, 0.0);
+  rig.image_size = cv::Size(kW, kH);
+  rig.K1 = cv::Matx33d(212.8, 0, 323.1, 0, 213.4, 237.6, 0, 0, 1);
+  rig.K2 = cv::Matx33d(214.9, 0, 316.4, 0, 215.2, 243.9, 0, 0, 1);
+  rig.D1 = (cv::Mat_<double>(1, 5) << -0.262, 0.0521, 0.00091, -0.00062, 0.0);
+  rig.D2 = (cv::Mat_<double>(1, 5) << -0.254, 0.0494, -0.00071, 0.00043, 0.0);
   cv::Matx31d rv(0.0061, -0.0112, 0.0043);  // ~0.75 deg
   cv::Mat Rm;
   cv::Rodrigues(cv::Mat(rv), Rm);
-  calib_.R = cv::Matx33d(Rm);
-  calib_.T = cv::Vec3d(-0.0958, 0.0007, -0.0011);
-  calib_.model = LensModel::kPinhole;
+  rig.R = cv::Matx33d(Rm);
+  rig.T = cv::Vec3d(-0.0958, 0.0007, -0.0011);
+  rig.model = LensModel::kPinhole;
   // Left camera beside the pour, looking at it slightly from above (Baxter wrist camera).
   const cv::Vec3d C(-0.34, -0.03, 0.25), target(0.0, 0.005, 0.13);
   const cv::Vec3d zc = cv::normalize(target - C);
   const cv::Vec3d xc = cv::normalize(zc.cross(cv::Vec3d(0, 0, 1)));
   const cv::Vec3d yc = zc.cross(xc);
-  calib_.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2],
+  rig.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2],
                                       yc[2], zc[2], C[2], 0, 0, 0, 1);
+  return rig;
+}
+
+PouringScene::PouringScene(const PouringScenario& s, uint64_t seed)
+    : scenario_(s), seed_(seed), calib_(pouring_rig_calibration()) {
+  if (!(scenario_.duration_s > 0)) throw InputError("scenario " + s.name, "duration must be > 0");
   std::mt19937_64 rng(seed ^ 0xc0ffee1234ULL);
   const int64_t period = static_cast<int64_t>(std::llround(1e9 / fps()));
   right_offset_ns_ = static_cast<int64_t>(std::uniform_real_distribution<double>(0.05, 0.95)(rng) *

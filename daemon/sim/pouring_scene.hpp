@@ -105,6 +105,11 @@ struct PouringLayout {
   std::vector<cv::Point3d> rim_polyline(int n = 36) const;
 };
 
+/// The true calibration of the scenes' stereo rig (ELP-like wide-angle pair, 640x480, with
+/// distortion, ~0.75° relative rotation, 9.6 cm baseline, and its pose beside the cup), for
+/// code that needs the rig without building a scene.
+StereoCalibration pouring_rig_calibration();
+
 /// A pouring scene: geometry, rendering and truth. Construction precomputes per camera the
 /// static background, its depth, the pixel rays and noise tables (~0.2 s); render() then draws
 /// only the moving parts. render() for the two sides may run concurrently (one thread per

@@ -81,6 +81,36 @@ TEST(PouringScene, ScenarioNamesAreValidAndUnknownNamesListThem) {
   }
 }
 
+TEST(PouringScene, RigLensIsInvertibleOverTheWholeImage) {
+  const StereoCalibration c = pouring_rig_calibration();
+  PouringScene scene(pouring_scenario("dish", 0.5), 1);
+  EXPECT_EQ(cv::norm(cv::Mat(c.K1), cv::Mat(scene.calibration().K1)), 0.0);
+  // The radial polynomial is strictly increasing out beyond the image corners, so every raw
+  // pixel has exactly one ray. (cv::undistortPoints' fixed-point iteration does not converge
+  // near the borders of a lens this wide; the scene inverts the model by Newton's method.)
+  for (Side side : {Side::kLeft, Side::kRight}) {
+    const cv::Matx33d& K = side == Side::kLeft ? c.K1 : c.K2;
+    const cv::Mat& D = side == Side::kLeft ? c.D1 : c.D2;
+    const double k1 = D.at<double>(0), k2 = D.at<double>(1), k3 = D.at<double>(4);
+    const double corner = std::hypot(std::max(K(0, 2), 640 - K(0, 2)) / K(0, 0),
+                                     std::max(K(1, 2), 480 - K(1, 2)) / K(1, 1));
+    double prev = 0;
+    for (double r = 0.01; r < 4.0; r += 0.01) {
+      const double r2 = r * r, rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3)));
+      ASSERT_GT(rd, prev) << "radius " << r;
+      prev = rd;
+    }
+    EXPECT_GT(prev, corner * 1.2);
+    // A point seen at a corner re-projects there through OpenCV's own model.
+    const double xn = 1.6, yn = 1.2;  // beyond the corner ray
+    std::vector<cv::Point2f> px;
+    cv::projectPoints(std::vector<cv::Point3f>{{float(xn), float(yn), 1.f}}, cv::Vec3d(0, 0, 0),
+                      cv::Vec3d(0, 0, 0), K, D, px);
+    EXPECT_GT(px[0].x, 640 - 80);
+    EXPECT_GT(px[0].y, 480 - 80);
+  }
+}
+
 TEST(PouringScene, SameSeedRendersIdenticalImagesAndTruth) {
   const auto s = pouring_scenario("coke", 1.0);
   PouringScene a(s, 7), b(s, 7), c(s, 8);
