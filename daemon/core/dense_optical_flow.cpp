@@ -19,6 +19,13 @@ DenseOpticalFlow::DenseOpticalFlow(const Params& params)
     if (params_.dis_finest_scale >= 0) dis_->setFinestScale(params_.dis_finest_scale);
     if (params_.dis_variational_iterations >= 0)
       dis_->setVariationalRefinementIterations(params_.dis_variational_iterations);
+    dis_check_ = cv::DISOpticalFlow::create(params_.dis_preset);
+    if (params_.check_finest_scale >= 0)
+      dis_check_->setFinestScale(params_.check_finest_scale);
+    else if (params_.dis_finest_scale >= 0)
+      dis_check_->setFinestScale(params_.dis_finest_scale);
+    if (params_.dis_variational_iterations >= 0)
+      dis_check_->setVariationalRefinementIterations(params_.dis_variational_iterations);
   } else if (params_.lk_window != 3 && params_.lk_window != 5) {
     throw InputError("optical_flow.lk_window", "must be 3 or 5");
   }
@@ -26,10 +33,10 @@ DenseOpticalFlow::DenseOpticalFlow(const Params& params)
     throw InputError("optical_flow.forward_backward_max_diff_px", "must be >= 0");
 }
 
-void DenseOpticalFlow::compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow) {
+void DenseOpticalFlow::compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow, bool check) {
   if (params_.method == Method::kDIS) {
     flow.create(from.size(), CV_32FC2);
-    dis_->calc(from, to, flow);
+    (check ? dis_check_ : dis_)->calc(from, to, flow);
     return;
   }
   lk_.compute(from, to, vx_, vy_);
@@ -50,10 +57,10 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
   if (prev.size() != curr.size())
     throw InputError("DenseOpticalFlow::process", "image sizes differ");
 
-  compute(curr, prev, flow);  // backward: curr(p) ~ prev(p + flow(p))
+  compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
   const bool fb = params_.forward_backward_check;
   if (fb)
-    compute(prev, curr, forward_);
+    compute(prev, curr, forward_, true);
   else
     forward_.release();
 

@@ -39,6 +39,9 @@ class DenseOpticalFlow {
     bool forward_backward_check = true;
     /// Largest |flow_bw(p) + flow_fw(p + flow_bw(p))| in px that counts as consistent.
     float forward_backward_max_diff_px = 1.0f;
+    /// Finest DIS level of the forward flow that only serves the check (-1 = as backward).
+    /// The check needs ~1 px, so the cheaper coarse level 2 (ULTRAFAST's) halves its cost.
+    int check_finest_scale = 2;
   };
 
   DenseOpticalFlow();
@@ -53,10 +56,10 @@ class DenseOpticalFlow {
   const Params& params() const { return params_; }
 
  private:
-  void compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow);
+  void compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow, bool check);
 
   Params params_;
-  cv::Ptr<cv::DISOpticalFlow> dis_;
+  cv::Ptr<cv::DISOpticalFlow> dis_, dis_check_;
   DenseLucasKanade lk_;
   cv::Mat vx_, vy_;
   cv::Mat forward_;

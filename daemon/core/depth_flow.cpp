@@ -1,6 +1,9 @@
 #include "daemon/core/depth_flow.hpp"
 
+#include <opencv2/core/utility.hpp>
+
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 
 #include "daemon/core/disparity.hpp"
@@ -92,8 +95,11 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
                                          params_.max_depth_m);
   const float xmax = static_cast<float>(size.width - 1), ymax = static_cast<float>(size.height - 1);
   const cv::Vec3f zero(0.f, 0.f, 0.f);
+  std::atomic<int> n_valid_total{0};
+  // Rows are independent: OpenCV's pool splits them (no threads of our own).
+  cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& rows) {
   int n_valid = 0;
-  for (int v = 0; v < size.height; ++v) {
+  for (int v = rows.start; v < rows.end; ++v) {
     const float* dt = disparity_t.ptr<float>(v);
     const cv::Vec2f* f = flow_bw.ptr<cv::Vec2f>(v);
     const uint8_t* fv = flow_valid.empty() ? nullptr : flow_valid.ptr<uint8_t>(v);
@@ -127,7 +133,9 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
       ++n_valid;
     }
   }
-  out.n_valid = n_valid;
+  n_valid_total += n_valid;
+  });
+  out.n_valid = n_valid_total.load();
 }
 
 }  // namespace stereoflow

@@ -19,6 +19,8 @@ float median_of(std::vector<float>& v) {
 MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& params)
     : geometry_(geometry), params_(params) {
   if (params_.cell_px < 2) throw InputError("moving_objects.cell_px", "must be >= 2");
+  if (params_.sample_step_px < 1 || params_.sample_step_px > params_.cell_px)
+    throw InputError("moving_objects.sample_step_px", "must be in 1..cell_px");
   if (params_.min_cells < 1) throw InputError("moving_objects.min_cells", "must be >= 1");
   if (params_.gate_sigmas <= 0.f) throw InputError("moving_objects.gate_sigmas", "must be > 0");
 }
@@ -76,7 +78,9 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
   ensure_grid(field.valid.size());
   objects.clear();
   const int cp = params_.cell_px;
-  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(cp * cp)));
+  const int step = params_.sample_step_px;
+  const int per_side = (cp + step - 1) / step;
+  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(per_side * per_side)));
   const double f = geometry_.focal_px(), fb = f * geometry_.baseline_m();
   const float dt = static_cast<float>(field.dt_s);
   const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
@@ -88,11 +92,16 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
       for (auto& s : scratch_) s.clear();
       const int u0 = gx * cp, v0 = gy * cp;
       const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);
+      int valid_px = 0;
       for (int v = v0; v < v1; ++v) {
+        const uint8_t* ok = field.valid.ptr<uint8_t>(v);
+        for (int u = u0; u < u1; ++u) valid_px += ok[u] != 0;
+      }
+      for (int v = v0; v < v1; v += step) {
         const uint8_t* ok = field.valid.ptr<uint8_t>(v);
         const cv::Vec3f* p = field.position_m.ptr<cv::Vec3f>(v);
         const cv::Vec3f* w = relative.velocity_mps.ptr<cv::Vec3f>(v);
-        for (int u = u0; u < u1; ++u) {
+        for (int u = u0; u < u1; u += step) {
           if (!ok[u]) continue;
           for (int k = 0; k < 3; ++k) {
             scratch_[k].push_back(p[u][k]);
@@ -100,11 +109,8 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
           }
         }
       }
-      cell.count = static_cast<int>(scratch_[0].size());
-      if (cell.count < min_count) {
-        cell.count = 0;
-        continue;
-      }
+      if (static_cast<int>(scratch_[0].size()) < min_count) continue;
+      cell.count = valid_px;
       for (int k = 0; k < 3; ++k) {
         cell.position_m[k] = median_of(scratch_[k]);
         cell.velocity_mps[k] = median_of(scratch_[3 + k]);

@@ -47,6 +47,8 @@ class MovingObjects {
   struct Params {
     /// Grid cell side, px.
     int cell_px = 8;
+    /// Pixel step inside a cell for the medians (2 = a quarter of the pixels, 4x faster).
+    int sample_step_px = 2;
     /// Fewest valid pixels (fraction of the cell) for a cell to count.
     float min_cell_fill = 0.25f;
     /// Speed below which nothing is "moving" (walking people: 0.5-1.5 m/s), m/s.
