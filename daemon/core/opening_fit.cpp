@@ -51,17 +51,15 @@ inline bool lookup3(const cv::Mat& img, double x, double y, float out[3]) {
 
 }  // namespace
 
-OpeningShape OpeningShape::circle(double radius_m, int n_points, double wall_m) {
-  if (!(radius_m > 0) || n_points < 3 || !(wall_m >= 0 && wall_m < radius_m))
-    throw InputError("opening circle", "needs a radius > 0, at least 3 points and 0 <= wall < radius");
+OpeningShape OpeningShape::circle(double radius_m, int n_points) {
+  if (!(radius_m > 0) || n_points < 3)
+    throw InputError("opening circle", "needs a radius > 0 and at least 3 points");
   OpeningShape s;
   s.axisymmetric = true;
   s.polyline_m.reserve(static_cast<size_t>(n_points));
   for (int i = 0; i < n_points; ++i) {
     const double a = 2.0 * CV_PI * i / n_points;
     s.polyline_m.emplace_back(radius_m * std::cos(a), radius_m * std::sin(a), 0.0);
-    if (wall_m > 0)
-      s.inner_polyline_m.emplace_back((radius_m - wall_m) * std::cos(a), (radius_m - wall_m) * std::sin(a), 0.0);
   }
   return s;
 }
@@ -183,33 +181,15 @@ void OpeningFitter::project(const OpeningShape& shape, const cv::Matx44d& T_worl
   }
 }
 
-void OpeningFitter::project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale) {
-  project(shape, T, rim_px_[0], rim_px_[1], scale);
-  if (shape.inner_polyline_m.empty()) return;
-  // The inner border scales about the rim's centre (not its own), into a reused workspace.
-  const cv::Point3d c = shape.centre();
-  inner_work_.polyline_m.resize(shape.inner_polyline_m.size());
-  for (size_t i = 0; i < shape.inner_polyline_m.size(); ++i)
-    inner_work_.polyline_m[i] = c + (shape.inner_polyline_m[i] - c) * scale;
-  project(inner_work_, T, inner_px_[0], inner_px_[1], 1.0);
-  for (int s = 0; s < 2; ++s) rim_px_[s].insert(rim_px_[s].end(), inner_px_[s].begin(), inner_px_[s].end());
-}
-
 void OpeningFitter::prepare_samples(const OpeningShape& shape, const cv::Matx44d& T) {
-  project_rings(shape, T, 1.0);
-  const size_t n0 = shape.polyline_m.size(), n = rim_px_[0].size();
-  // Closed rings one after the other: the rim, then the optional inner border.
-  next_.resize(n);
-  for (size_t i = 0; i < n; ++i) {
-    const size_t begin = i < n0 ? 0 : n0, size = i < n0 ? n0 : n - n0;
-    next_[i] = begin + (i - begin + 1) % size;
-  }
+  project(shape, T, rim_px_[0], rim_px_[1]);
+  const size_t n = rim_px_[0].size();
   for (int s = 0; s < 2; ++s) {
     samples_per_segment_[s].assign(n, 1);
     if (params_.sample_spacing_px <= 0) continue;
     // Fixed for the whole fit so that the objective does not jump when a count would change.
     for (size_t i = 0; i < n; ++i) {
-      const double len = cv::norm(rim_px_[s][next_[i]] - rim_px_[s][i]);
+      const double len = cv::norm(rim_px_[s][(i + 1) % n] - rim_px_[s][i]);
       samples_per_segment_[s][i] =
           std::clamp(static_cast<int>(std::lround(len / params_.sample_spacing_px)), 1, 200);
     }
@@ -228,7 +208,7 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
   int total = 0, hits = 0;
   float v[3];
   for (size_t i = 0; i < n; ++i) {
-    const cv::Point2d a = px[i], d = px[next_[i]] - px[i];
+    const cv::Point2d a = px[i], d = px[(i + 1) % n] - px[i];
     const double len = std::sqrt(d.dot(d));
     const int m = samples_per_segment_[side][i];
     total += m;
@@ -268,9 +248,9 @@ void OpeningFitter::evaluate(const OpeningShape& shape, const cv::Matx44d& T_wor
                              bool fine, double& score_left, double& score_right,
                              double& matched_left, double& matched_right, double scale) {
   if (!has_images_) throw InputError("opening_fit", "evaluate() before set_images()");
-  if (samples_per_segment_[0].size() != shape.polyline_m.size() + shape.inner_polyline_m.size())
+  if (samples_per_segment_[0].size() != shape.polyline_m.size())
     prepare_samples(shape, T_world_container);
-  project_rings(shape, T_world_container, scale);
+  project(shape, T_world_container, rim_px_[0], rim_px_[1], scale);
   const Edges& e = fine && !fine_.feature[0].empty() ? fine_ : coarse_;
   score_left = image_score(0, e, matched_left);
   score_right = image_score(1, e, matched_right);

@@ -20,13 +20,9 @@ struct OpeningShape {
   /// True when turning the shape about its z axis does not change it (a circle): the spin is
   /// then unobservable and the fit has 5 degrees of freedom (centre + axis) instead of 6.
   bool axisymmetric = false;
-  /// Optional second border of a thick rim (same frame, closed), e.g. the inner edge of a
-  /// cup's lip when polyline_m is the outer one. Both borders are scored; empty for a thin rim.
-  std::vector<cv::Point3d> inner_polyline_m;
 
-  /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin; with
-  /// wall_m > 0 also the inner border of a rim that thick.
-  static OpeningShape circle(double radius_m, int n_points = 64, double wall_m = 0.0);
+  /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin.
+  static OpeningShape circle(double radius_m, int n_points = 64);
   /// Centroid of the polyline vertices (the "opening centre" in the container frame).
   cv::Point3d centre() const;
 };
@@ -165,7 +161,6 @@ class OpeningFitter {
   /// mean alignment over all samples (the quality measure).
   double image_score(int side, const Edges& edges, double& matched, double* alignment = nullptr) const;
   void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T);
-  void project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale);
   void pose_from_params(const double* x, cv::Matx44d& T, double& scale) const;
   void clamp_to_bounds(const double* x_raw, double* x, double& penalty) const;
   double objective(const double* x, bool fine);
@@ -182,9 +177,6 @@ class OpeningFitter {
   cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
   std::vector<cv::Point3d> rim_world_;
   std::vector<cv::Point2d> rim_px_[2];
-  std::vector<cv::Point2d> inner_px_[2];
-  OpeningShape inner_work_;
-  std::vector<size_t> next_;  ///< index of each rim vertex's successor in its ring
   std::vector<int> samples_per_segment_[2];
   // Fit state: the shape, initial pose, bounds and parameter layout of the current fit.
   const OpeningShape* shape_ = nullptr;

@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
       "INPUT is one of\n"
       "  - a directory with left*.jpg|png and right*.jpg|png (left03.jpg pairs with right03.jpg),\n"
       "  - a directory with left/ and right/ subdirectories (files matched by their number),\n"
+      "    e.g. a daemon recording (stereoflowctl record DIR) made while a person shows a board,\n"
       "  - a cv::FileStorage list file with an \"imagelist\" alternating left, right (OpenCV's\n"
       "    stereo_calib.xml); names are relative to the list file or to --data-dir.\n\n"
       "It prints the pairs found and used, each skipped pair with the reason, the RMS reprojection\n"
@@ -48,6 +49,7 @@ int main(int argc, char** argv) {
   StereoCalibrator::Params p;
   bool fisheye = false, no_rational = false, tangential = false, free_aspect = false;
   bool separate_focal = false, free_k3_k5 = false;
+  int every = 1;
   app.add_option("input", input, "Directory of pairs or list file (see above)")->required();
   app.add_option("--board", board_text, "Inner corners of the chessboard, COLSxROWS")->capture_default_str();
   app.add_option("--square", p.square_m, "Chessboard square size in metres (sets the scale of T)")
@@ -72,6 +74,12 @@ int main(int argc, char** argv) {
   app.add_flag("--free-aspect", free_aspect, "Pinhole: estimate fx and fy separately");
   app.add_flag("--separate-focal", separate_focal, "Pinhole, joint: do not force the same focal length");
   app.add_flag("--free-k3-k5", free_k3_k5, "Pinhole: also estimate k3 (and k4, k5 with the rational model)");
+  app.add_option("--every", every,
+                 "Use every Nth pair only (a daemon recording, `stereoflowctl record DIR`, holds\n"
+                 "60 pairs a second; hold the board still at each pose: the cameras are not\n"
+                 "synchronized, so a moving board gives inconsistent pairs)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--data-dir", data_dir, "Fallback directory for names in a list file")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
@@ -88,7 +96,12 @@ int main(int argc, char** argv) {
     p.fix_k3_k5 = !free_k3_k5;
     const StereoCalibrator calibrator(p);
 
-    const CalibrationPairList list = find_calibration_pairs(input, {data_dir});
+    CalibrationPairList list = find_calibration_pairs(input, {data_dir});
+    if (every > 1) {
+      std::vector<CalibrationPair> kept;
+      for (size_t i = 0; i < list.pairs.size(); i += static_cast<size_t>(every)) kept.push_back(list.pairs[i]);
+      list.pairs = std::move(kept);
+    }
     std::cout << "input: " << input << "\n";
     for (const auto& problem : list.problems) std::cout << "not paired: " << problem << "\n";
     std::cout << "pairs found: " << list.pairs.size() << std::endl;
