@@ -72,7 +72,7 @@ file(GLOB _ctl_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*.cpp)
 list(REMOVE_ITEM _ctl_srcs ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot_render.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/cli/snapshot_render.cpp)
 add_executable(stereoflowctl ${_ctl_srcs})
-target_link_libraries(stereoflowctl PRIVATE stereoflow_client stereoflow_plot stereoflow_io
+target_link_libraries(stereoflowctl PRIVATE stereoflow_client stereoflow_plot stereoflow_tools
   stereoflow_warnings)
 if(TARGET CLI11::CLI11)
   target_link_libraries(stereoflowctl PRIVATE CLI11::CLI11)

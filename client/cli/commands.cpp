@@ -101,6 +101,7 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
   j.key("frame_id").value(h.frame_id).key("camera_id").value(h.camera_id);
   j.key("roi_version").value(h.roi_version).key("params_version").value(h.params_version);
   j.key("left_sequence").value(h.left_sequence).key("right_sequence").value(h.right_sequence);
+  j.key("paired").value(h.paired);
   j.end_object();
   j.key("summary").begin_object();
   j.key("flow").value(s.flow).key("n_points").value(s.n_points);

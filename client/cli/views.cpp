@@ -8,7 +8,7 @@
 #include <mutex>
 
 #include "commands.hpp"
-#include "daemon/io/csv.hpp"
+#include "daemon/tools/results_io.hpp"
 #include "interrupt.hpp"
 #include "plot_render.hpp"
 #include "snapshot_render.hpp"
@@ -41,19 +41,10 @@ void add_outline(const client::Roi& roi, std::vector<plot::Segment3d>& edges,
   }
 }
 
-std::vector<plot::TrajectorySample> read_results(const std::string& path) {
-  CsvReader csv(path, {"index", "t_ns", "flow", "n_points", "avg_x", "avg_y", "avg_z"});
+std::vector<plot::TrajectorySample> read_results_csv(const std::string& path) {
   std::vector<plot::TrajectorySample> out;
-  std::vector<std::string> f;
-  while (csv.next(f)) {
-    plot::TrajectorySample s;
-    s.t_s = static_cast<double>(csv.to_int(f[1], "t_ns")) * 1e-9;
-    s.flow = csv.to_int(f[2], "flow") != 0;
-    if (s.flow) {
-      s.avg = {csv.to_double(f[4], "avg_x"), csv.to_double(f[5], "avg_y"),
-               csv.to_double(f[6], "avg_z")};
-    }
-    out.push_back(s);
+  for (const auto& row : read_results(path)) {
+    out.push_back({static_cast<double>(row.t_ns) * 1e-9, row.flow, row.avg});
   }
   return out;
 }
@@ -61,7 +52,12 @@ std::vector<plot::TrajectorySample> read_results(const std::string& path) {
 }  // namespace
 
 int cmd_snapshot(client::Client& c, const std::string& file) {
-  const auto r = c.snapshot();
+  // A busy or just-started daemon may process no pair within its snapshot timeout: ask again.
+  auto r = c.snapshot();
+  for (int attempt = 1; attempt < 3 && !r && r.error().code == client::ErrorCode::kUnavailable;
+       ++attempt) {
+    r = c.snapshot();
+  }
   if (!r) return fail("snapshot", r.error());
   if (!r.value()) {
     std::cerr << "stereoflowctl: snapshot: the daemon had no processed pair to show\n";
@@ -105,7 +101,7 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
   std::vector<plot::TrajectorySample> samples;
   if (!args.results_csv.empty()) {
     try {
-      samples = read_results(args.results_csv);
+      samples = read_results_csv(args.results_csv);
     } catch (const std::exception& e) {
       std::cerr << "stereoflowctl: plot: " << e.what() << "\n";
       return kExitFailed;

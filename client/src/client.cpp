@@ -26,6 +26,7 @@ const char* error_code_name(ErrorCode code) {
     case ErrorCode::kFailedPrecondition: return "FAILED_PRECONDITION";
     case ErrorCode::kNotFound: return "NOT_FOUND";
     case ErrorCode::kInternal: return "INTERNAL";
+    case ErrorCode::kUnavailable: return "UNAVAILABLE";
     case ErrorCode::kTimeout: return "TIMEOUT";
     case ErrorCode::kTransport: return "TRANSPORT";
     case ErrorCode::kBadReply: return "BAD_REPLY";
@@ -45,9 +46,6 @@ namespace {
 constexpr const char* kTopicFrame = "flow";
 constexpr const char* kTopicSummary = "flow.summary";
 constexpr const char* kTopicStatus = "status";
-
-// GetSnapshot waits for the next processed pair (up to about a second) before it answers.
-constexpr std::chrono::milliseconds kSnapshotWait{1500};
 
 Error make_error(ErrorCode code, std::string message) { return Error{code, std::move(message), {}}; }
 
@@ -286,7 +284,7 @@ Result<std::optional<FlowFrame>> Client::latest(bool include_points) {
 Result<std::optional<Snapshot>> Client::snapshot() {
   v1::Request req;
   req.mutable_get_snapshot();
-  auto r = impl_->call(req, v1::Reply::kSnapshot, true, kSnapshotWait);
+  auto r = impl_->call(req, v1::Reply::kSnapshot, true, impl_->options.snapshot_wait);
   if (!r) return r.error();
   // The daemon answers with an empty reply (no frame) before its first processed pair.
   if (!r->snapshot().has_frame() && r->snapshot().left().data().empty()) {

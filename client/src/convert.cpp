@@ -75,6 +75,7 @@ FlowHeader from_proto(const v1::Header& h) {
   out.left_sequence = h.left_sequence();
   out.right_sequence = h.right_sequence();
   out.params_version = h.params_version();
+  out.paired = h.paired();
   return out;
 }
 
@@ -254,6 +255,7 @@ ErrorCode from_proto(v1::Error::Code code) {
     case v1::Error::FAILED_PRECONDITION: return ErrorCode::kFailedPrecondition;
     case v1::Error::NOT_FOUND: return ErrorCode::kNotFound;
     case v1::Error::INTERNAL: return ErrorCode::kInternal;
+    case v1::Error::UNAVAILABLE: return ErrorCode::kUnavailable;
     default: return ErrorCode::kUnspecified;
   }
 }

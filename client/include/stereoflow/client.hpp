@@ -28,6 +28,9 @@ struct ClientOptions {
   /// a timeout. Requests that change the daemon's state are sent once: a timeout is reported,
   /// because the daemon may have applied it.
   int read_retries = 1;
+  /// Extra wait of snapshot() on top of request_timeout: the daemon answers GetSnapshot only
+  /// after the next processed pair (it waits up to its service.snapshot_timeout_s, 1 s default).
+  std::chrono::milliseconds snapshot_wait{2000};
   /// How often the subscriber thread wakes up to notice unsubscribe(); bounds its latency.
   std::chrono::milliseconds subscriber_poll{50};
 };
@@ -79,7 +82,8 @@ class STEREOFLOW_CLIENT_API Client {
   Result<std::optional<FlowFrame>> latest(bool include_points = true);
   /// GetSnapshot: rectified images, flow images, points, projections and the ROI of the next
   /// pair the daemon processes (the paper's Fig. 3 view). The daemon waits up to about a
-  /// second for that pair, so this call waits that much longer than request_timeout.
+  /// second for that pair, so this call waits options().snapshot_wait longer than
+  /// request_timeout. Fails with kUnavailable when the daemon processed no pair in time.
   /// nullopt when the daemon had no pair to show (e.g. paused).
   Result<std::optional<Snapshot>> snapshot();
 

@@ -51,6 +51,9 @@ struct FlowHeader {
   uint64_t left_sequence = 0;   ///< source sequence numbers of the two frames
   uint64_t right_sequence = 0;
   uint64_t params_version = 0;  ///< version of the live tunables
+  /// False when no right frame was close enough in time: then t_right_ns and right_sequence
+  /// are 0 and the update has no points.
+  bool paired = false;
 };
 
 /// Description of the flow in one stereo update (world frame, metres).
@@ -216,6 +219,7 @@ enum class ErrorCode {
   kFailedPrecondition = 5,  ///< not possible in the daemon's current state
   kNotFound = 6,            ///< unknown parameter name
   kInternal = 7,            ///< the daemon failed
+  kUnavailable = 8,         ///< nothing to answer with in time (e.g. no pair for a snapshot)
   kTimeout = 100,           ///< no reply within the timeout (the socket was recreated)
   kTransport = 101,         ///< ZeroMQ failed (bad endpoint, ...)
   kBadReply = 102,          ///< the reply could not be decoded or does not match the request

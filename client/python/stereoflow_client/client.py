@@ -1,0 +1,310 @@
+"""A Python client for stereoflowd: pyzmq sockets and the protobuf modules generated from
+proto/stereoflow/v1/*.proto (``stereoflow.v1.*_pb2``, built by CMake into
+``<build>/client/python``).
+
+Control requests go over a REQ socket with a timeout; a REQ socket that timed out is closed and
+recreated (ZeroMQ's "lazy pirate" pattern), so the client survives a daemon restart. Published
+messages are read with :class:`Subscriber`, on the caller's thread.
+"""
+
+import math
+import struct
+
+import zmq
+
+from stereoflow.v1 import common_pb2, control_pb2, flow_pb2, status_pb2
+
+DEFAULT_PUB = "tcp://127.0.0.1:5555"
+DEFAULT_CONTROL = "tcp://127.0.0.1:5556"
+
+TOPIC_FRAME = "flow"
+TOPIC_SUMMARY = "flow.summary"
+TOPIC_STATUS = "status"
+
+_APPLY = {
+    "both": control_pb2.ROI_APPLY_BOTH,
+    "image": control_pb2.ROI_APPLY_IMAGE,
+    "points": control_pb2.ROI_APPLY_POINTS,
+}
+
+
+class StereoflowError(Exception):
+    """A request failed. ``code`` is the daemon's Error.Code name (e.g. "OUT_OF_RANGE") or
+    "TIMEOUT" / "BAD_REPLY" for client-side failures; ``field`` names the offending field."""
+
+    def __init__(self, code, message, field=""):
+        super().__init__(f"{code}: {message}" + (f" (field {field})" if field else ""))
+        self.code = code
+        self.message = message
+        self.field = field
+
+    @property
+    def from_daemon(self):
+        return self.code not in ("TIMEOUT", "BAD_REPLY")
+
+
+def decode_points(cloud):
+    """The points of a PointCloud as a list of (x, y, z) tuples, read by the declared fields
+    (FLOAT32 or FLOAT64 at any offset), not by assuming the daemon's layout."""
+    if cloud.count == 0:
+        return []
+    layout = {}
+    for f in cloud.fields:
+        if f.name in ("x", "y", "z"):
+            if f.type == common_pb2.PackedField.FLOAT32:
+                layout[f.name] = (f.offset, "<f", 4)
+            elif f.type == common_pb2.PackedField.FLOAT64:
+                layout[f.name] = (f.offset, "<d", 8)
+            else:
+                raise StereoflowError("BAD_REPLY", f"points: field {f.name} is not a float")
+    if set(layout) != {"x", "y", "z"}:
+        raise StereoflowError("BAD_REPLY", "points: x, y and z fields are required")
+    stride = cloud.point_stride
+    if stride == 0 or len(cloud.data) != cloud.count * stride:
+        raise StereoflowError(
+            "BAD_REPLY", f"points: {len(cloud.data)} bytes for {cloud.count} x {stride}")
+    data = cloud.data
+    out = []
+    for i in range(cloud.count):
+        base = i * stride
+        out.append(tuple(struct.unpack_from(layout[k][1], data, base + layout[k][0])[0]
+                         for k in ("x", "y", "z")))
+    return out
+
+
+def _vec3(msg, v):
+    x, y, z = (float(c) for c in v)
+    msg.x, msg.y, msg.z = x, y, z
+
+
+def cone(apex, axis, half_angle_deg, length_m, apply=None):
+    """An ROI cone as a dict for :meth:`Client.set_roi` (world frame, metres)."""
+    d = {"apex": apex, "axis": axis, "half_angle_deg": half_angle_deg, "length_m": length_m}
+    if apply is not None:
+        d["apply"] = apply
+    return d
+
+
+def box(min_corner, max_corner, apply=None):
+    """An ROI box as a dict for :meth:`Client.set_roi`."""
+    d = {"min": min_corner, "max": max_corner}
+    if apply is not None:
+        d["apply"] = apply
+    return d
+
+
+class Client:
+    """Control requests to one stereoflowd. Every method raises :class:`StereoflowError` on
+    failure (a daemon error, or "TIMEOUT" after ``timeout_s`` per attempt)."""
+
+    def __init__(self, pub_endpoint=DEFAULT_PUB, control_endpoint=DEFAULT_CONTROL,
+                 timeout_s=1.0, read_retries=1, context=None):
+        self.pub_endpoint = pub_endpoint
+        self.control_endpoint = control_endpoint
+        self.timeout_s = timeout_s
+        self.read_retries = read_retries
+        self._ctx = context or zmq.Context.instance()
+        self._req = None
+        self._next_id = 0
+
+    def close(self):
+        if self._req is not None:
+            self._req.close(linger=0)
+            self._req = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- transport ------------------------------------------------------------------------
+
+    def _call(self, kind, expected, read_only, fill=None, extra_wait_s=0.0):
+        self._next_id += 1
+        req = control_pb2.Request(request_id=self._next_id)
+        sub = getattr(req, kind)
+        sub.SetInParent()
+        if fill is not None:
+            fill(sub)
+        payload = req.SerializeToString()
+        attempts = 1 + (max(0, self.read_retries) if read_only else 0)
+        timeout_ms = int((self.timeout_s + extra_wait_s) * 1000)
+        for _ in range(attempts):
+            if self._req is None:
+                self._req = self._ctx.socket(zmq.REQ)
+                self._req.setsockopt(zmq.LINGER, 0)
+                self._req.connect(self.control_endpoint)
+            self._req.send(payload)
+            if not self._req.poll(timeout_ms, zmq.POLLIN):
+                self.close()  # lazy pirate: a REQ socket without its reply cannot send again
+                continue
+            reply = control_pb2.Reply()
+            try:
+                reply.ParseFromString(self._req.recv())
+            except Exception as e:  # protobuf's DecodeError
+                raise StereoflowError("BAD_REPLY", f"not a stereoflow.v1.Reply: {e}") from e
+            if reply.HasField("error"):
+                e = reply.error
+                raise StereoflowError(control_pb2.Error.Code.Name(e.code), e.message, e.field)
+            if reply.WhichOneof("result") != expected:
+                raise StereoflowError("BAD_REPLY", f"reply {reply.WhichOneof('result')!r}, "
+                                                   f"expected {expected!r}")
+            return getattr(reply, expected)
+        raise StereoflowError(
+            "TIMEOUT", f"no reply from {self.control_endpoint} within {timeout_ms} ms "
+                       f"({attempts} attempt{'s' if attempts > 1 else ''})")
+
+    # -- requests -------------------------------------------------------------------------
+
+    def status(self):
+        """GetStatus -> stereoflow.v1.Status."""
+        return self._call("get_status", "status", True)
+
+    def latest(self, include_points=True):
+        """GetLatestFlow -> stereoflow.v1.FlowFrame, or None before the first update."""
+        def fill(m):
+            m.include_points = include_points
+        r = self._call("get_latest_flow", "latest_flow", True, fill)
+        return r.frame if r.available else None
+
+    def set_roi(self, cones=(), boxes=(), exclusions=(), apply="both"):
+        """SetRoi with cones/boxes as dicts (see :func:`cone`, :func:`box`) -> ROI version."""
+        def fill(m):
+            for c in cones:
+                pc = m.cones.add()
+                _vec3(pc.apex, c["apex"])
+                _vec3(pc.axis, c["axis"])
+                pc.half_angle_deg = float(c["half_angle_deg"])
+                pc.length_m = float(c["length_m"])
+                if "apply" in c:
+                    pc.apply = _APPLY[c["apply"]]
+            for dst, src in ((m.boxes, boxes), (m.exclusions, exclusions)):
+                for b in src:
+                    pb = dst.add()
+                    _vec3(pb.min, b["min"])
+                    _vec3(pb.max, b["max"])
+                    if "apply" in b:
+                        pb.apply = _APPLY[b["apply"]]
+            m.apply = _APPLY[apply]
+        return self._call("set_roi", "set_roi", False, fill).roi_version
+
+    def clear_roi(self):
+        """ClearRoi -> the new ROI version."""
+        return self._call("clear_roi", "clear_roi", False).roi_version
+
+    def set_camera_pose(self, T_world_camera, t_ns=0):
+        """SetCameraPose with 16 row-major numbers (or a 4x4 nested list) -> poses held."""
+        rows = list(T_world_camera)
+        flat = [float(v) for row in rows for v in row] if len(rows) == 4 else [float(v) for v in rows]
+
+        def fill(m):
+            m.t_ns = int(t_ns)
+            m.t_world_camera.extend(flat)
+        return self._call("set_camera_pose", "set_camera_pose", False, fill).poses_held
+
+    def get_config(self):
+        """GetConfig -> stereoflow.v1.ConfigReply (yaml, params, params_version)."""
+        return self._call("get_config", "config", True)
+
+    def set_params(self, params):
+        """SetParams from a {name: value} dict, all or nothing -> stereoflow.v1.ParamsReply."""
+        def fill(m):
+            for k, v in params.items():
+                m.params.add(name=k, value=float(v))
+        return self._call("set_params", "set_params", False, fill)
+
+    def pause(self):
+        return self._call("pause", "pause", False).paused
+
+    def resume(self):
+        return self._call("resume", "resume", False).paused
+
+    def start_recording(self, dir="", image_format="png"):
+        def fill(m):
+            m.dir = dir
+            m.image_format = image_format
+        return self._call("start_recording", "start_recording", False, fill)
+
+    def stop_recording(self):
+        return self._call("stop_recording", "stop_recording", False)
+
+    def snapshot(self):
+        """GetSnapshot (waits for the next processed pair) -> stereoflow.v1.SnapshotReply."""
+        return self._call("get_snapshot", "snapshot", True, extra_wait_s=1.5)
+
+    def subscribe(self, topics=(TOPIC_SUMMARY,)):
+        """A :class:`Subscriber` to this daemon's PUB endpoint."""
+        return Subscriber(self.pub_endpoint, topics, self._ctx)
+
+
+class Subscriber:
+    """Reads published messages: ``recv(timeout_s)`` returns ``(topic, message)`` or None.
+    Topics are matched exactly ("flow" does not deliver "flow.summary"). Iterating yields
+    messages until ``close()``."""
+
+    _TYPES = {
+        TOPIC_FRAME: flow_pb2.FlowFrame,
+        TOPIC_SUMMARY: flow_pb2.FlowSummaryMsg,
+        TOPIC_STATUS: status_pb2.Status,
+    }
+
+    def __init__(self, endpoint, topics=(TOPIC_SUMMARY,), context=None):
+        for t in topics:
+            if t not in self._TYPES:
+                raise ValueError(f"unknown topic {t!r}; known: {sorted(self._TYPES)}")
+        self.topics = set(topics)
+        self._sock = (context or zmq.Context.instance()).socket(zmq.SUB)
+        self._sock.setsockopt(zmq.LINGER, 0)
+        for t in self.topics:
+            self._sock.setsockopt_string(zmq.SUBSCRIBE, t)
+        self._sock.connect(endpoint)
+        self.last_sequence = {}
+        self.gaps = 0
+
+    def recv(self, timeout_s=1.0):
+        """The next message of a subscribed topic, or None after ``timeout_s``."""
+        deadline_ms = None if timeout_s is None else max(0, int(timeout_s * 1000))
+        while True:
+            if not self._sock.poll(deadline_ms, zmq.POLLIN):
+                return None
+            parts = self._sock.recv_multipart()
+            if len(parts) != 2:
+                continue
+            topic = parts[0].decode("utf-8", "replace")
+            if topic not in self.topics:
+                continue  # a longer topic that shares the prefix
+            msg = self._TYPES[topic]()
+            msg.ParseFromString(parts[1])
+            seq = msg.sequence if topic == TOPIC_STATUS else msg.header.sequence
+            last = self.last_sequence.get(topic)
+            if last is not None and seq > last + 1:
+                self.gaps += seq - last - 1
+            self.last_sequence[topic] = seq
+            return topic, msg
+
+    def __iter__(self):
+        while self._sock is not None:
+            m = self.recv(None)
+            if m is not None:
+                yield m
+
+    def close(self):
+        if self._sock is not None:
+            self._sock.close(linger=0)
+            self._sock = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def average_relative(summary, target):
+    """(dx, dy, dz) of a FlowSummary's average from ``target``, or None without flow."""
+    if not summary.flow or summary.n_points_avg == 0:
+        return None
+    a = summary.avg
+    d = (a.x - target[0], a.y - target[1], a.z - target[2])
+    return d if all(math.isfinite(v) for v in d) else None

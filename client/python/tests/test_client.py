@@ -1,0 +1,186 @@
+#!/usr/bin/env python3
+"""The Python client against the real stereoflowd (synthetic scene, ipc:// sockets in a
+temporary directory). Run by ctest as `client_python`:
+
+    PYTHONPATH=<src>/client/python:<build>/client/python python3 test_client.py --daemon PATH
+"""
+
+import argparse
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+
+from stereoflow_client import Client, StereoflowError, Subscriber, box, cone, decode_points
+
+DAEMON = None
+EXAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples",
+                       "record_summaries.py")
+
+
+class Daemon:
+    def __init__(self):
+        self.dir = tempfile.TemporaryDirectory(prefix="sfpy-", dir="/tmp")
+        d = self.dir.name
+        self.pub = f"ipc://{d}/pub.sock"
+        self.control = f"ipc://{d}/control.sock"
+        os.makedirs(f"{d}/recordings")
+        self.config = f"{d}/stereoflowd.yaml"
+        with open(self.config, "w") as f:
+            f.write(f"api:\n  pub_endpoint: {self.pub}\n  control_endpoint: {self.control}\n"
+                    f"service:\n  status_period_s: 0.25\n  recordings_dir: {d}/recordings\n")
+        self.log = open(f"{d}/stereoflowd.log", "w")
+        self.proc = subprocess.Popen([DAEMON, "--config", self.config, "--log-level", "notice"],
+                                     stdout=self.log, stderr=subprocess.STDOUT)
+
+    def wait_ready(self, timeout_s=30):
+        c = Client(self.pub, self.control, timeout_s=0.5, read_retries=0)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                break
+            try:
+                if c.latest(include_points=False) is not None:
+                    return True
+            except StereoflowError:
+                pass
+            time.sleep(0.1)
+        with open(self.log.name) as f:
+            raise RuntimeError("stereoflowd did not come up:\n" + f.read())
+
+    def stop(self):
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
+        self.dir.cleanup()
+
+
+class PythonClientTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.daemon = Daemon()
+        cls.daemon.wait_ready()
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.daemon.stop()
+
+    def client(self, **kw):
+        return Client(self.daemon.pub, self.daemon.control, timeout_s=3.0, **kw)
+
+    def tearDown(self):
+        with self.client() as c:
+            c.clear_roi()
+
+    def test_latest_answers_at_once_with_decoded_points(self):
+        with self.client() as c:
+            f = c.latest()
+        self.assertIsNotNone(f)
+        self.assertGreater(f.header.sequence, 0)
+        self.assertEqual(f.header.frame_id, "world")
+        pts = decode_points(f.points)
+        self.assertEqual(len(pts), f.summary.n_points)
+        self.assertTrue(all(math.isfinite(v) for p in pts for v in p))
+
+    def test_subscribe_summaries_in_order_and_topics_match_exactly(self):
+        with self.client() as c, c.subscribe(["flow.summary", "status"]) as sub:
+            seqs, statuses = [], 0
+            end = time.monotonic() + 15
+            while time.monotonic() < end and (len(seqs) < 20 or statuses < 2):
+                m = sub.recv(timeout_s=1.0)
+                if m is None:
+                    continue
+                topic, msg = m
+                if topic == "flow.summary":
+                    seqs.append(msg.header.sequence)
+                else:
+                    self.assertEqual(topic, "status")
+                    statuses += 1
+        self.assertGreaterEqual(len(seqs), 20)
+        self.assertGreaterEqual(statuses, 2)
+        self.assertEqual(seqs, sorted(seqs))
+        # "flow" is a prefix of "flow.summary": a frame subscriber sees frames only.
+        with Subscriber(self.daemon.pub, ["flow"]) as sub:
+            for _ in range(5):
+                m = sub.recv(timeout_s=5.0)
+                self.assertIsNotNone(m)
+                self.assertEqual(m[0], "flow")
+                self.assertEqual(len(decode_points(m[1].points)), m[1].summary.n_points)
+
+    def test_set_roi_version_is_echoed_and_errors_name_the_field(self):
+        with self.client() as c:
+            v = c.set_roi(cones=[cone((0, 0, 0.09), (0, 0, 1), 30, 0.25, apply="points")],
+                          exclusions=[box((0.3, -0.05, 0), (0.4, 0.05, 0.3))])
+            self.assertGreater(v, 0)
+            end = time.monotonic() + 10
+            seen = False
+            while time.monotonic() < end and not seen:
+                f = c.latest(include_points=False)
+                seen = f is not None and f.header.roi_version == v
+                time.sleep(0.05)
+            self.assertTrue(seen, f"roi_version {v} never appeared")
+            with self.assertRaises(StereoflowError) as e:
+                c.set_roi(cones=[cone((0, 0, 0.09), (0, 0, 1), 95, 0.25)])
+            self.assertEqual(e.exception.code, "OUT_OF_RANGE")
+            self.assertIn("half_angle_deg", e.exception.field)
+            self.assertTrue(e.exception.from_daemon)
+            with self.assertRaises(StereoflowError) as e:
+                c.set_params({"no.such.param": 1})
+            self.assertEqual(e.exception.code, "NOT_FOUND")
+
+    def test_status_config_pose(self):
+        with self.client() as c:
+            st = c.status()
+            self.assertEqual(len(st.cameras), 2)
+            cfg = c.get_config()
+            self.assertIn("service.status_period_s", [p.name for p in cfg.params])
+            self.assertGreaterEqual(c.set_camera_pose([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
+                                                       [0, 0, 0, 1]]), 1)
+
+    def test_example_records_summaries_to_csv(self):
+        out = os.path.join(self.daemon.dir.name, "summaries.csv")
+        r = subprocess.run([sys.executable, EXAMPLE, out, "--seconds", "2", "--pub", self.daemon.pub,
+                            "--control", self.daemon.control,
+                            "--roi-cone", "0,0,0.09,0,0,1,30,0.25"],
+                           capture_output=True, text=True, timeout=60)
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        with open(out) as f:
+            rows = list(csv.DictReader(f))
+        self.assertGreater(len(rows), 10)
+        seqs = [int(r["sequence"]) for r in rows]
+        self.assertEqual(seqs, sorted(seqs))
+        for r in rows:
+            self.assertIn(r["flow"], ("0", "1"))
+            if r["flow"] == "1" and r["avg_x"]:
+                self.assertTrue(math.isfinite(float(r["avg_x"])))
+
+
+class NoDaemonTest(unittest.TestCase):
+    def test_timeout_instead_of_hang(self):
+        with tempfile.TemporaryDirectory(prefix="sfpy-", dir="/tmp") as d:
+            c = Client(f"ipc://{d}/p.sock", f"ipc://{d}/c.sock", timeout_s=0.2, read_retries=1)
+            t0 = time.monotonic()
+            with self.assertRaises(StereoflowError) as e:
+                c.status()
+            self.assertEqual(e.exception.code, "TIMEOUT")
+            self.assertLess(time.monotonic() - t0, 3.0)
+            with self.assertRaises(StereoflowError):
+                c.clear_roi()
+            c.close()
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--daemon", required=True, help="path of the stereoflowd executable")
+    args, rest = ap.parse_known_args()
+    DAEMON = args.daemon
+    unittest.main(argv=[sys.argv[0]] + rest, verbosity=2)

@@ -1,0 +1,279 @@
+// stereoflowctl run as a process against the real stereoflowd: exit codes, outputs, and the
+// files it writes (snapshot and plot PNGs, recordings).
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <google/protobuf/struct.pb.h>
+#include <google/protobuf/util/json_util.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "daemon_process.hpp"
+
+namespace stereoflow::client {
+namespace {
+
+using namespace std::chrono_literals;
+using testing::DaemonProcess;
+using testing::ProcessResult;
+using testing::run_process;
+using testing::TempDir;
+namespace fs = std::filesystem;
+
+// Parses JSON text into a protobuf Struct (a generic JSON object); false if it is not JSON.
+bool parse_json(const std::string& text, google::protobuf::Struct& out) {
+  return google::protobuf::util::JsonStringToMessage(text, &out).ok();
+}
+
+const google::protobuf::Value& field(const google::protobuf::Struct& s, const std::string& k) {
+  static const google::protobuf::Value kNull;
+  const auto it = s.fields().find(k);
+  return it == s.fields().end() ? kNull : it->second;
+}
+
+class Ctl : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    daemon_ = new DaemonProcess();
+    if (daemon_->skip_reason().empty() && !daemon_->wait_ready()) {
+      ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
+    }
+  }
+  static void TearDownTestSuite() {
+    delete daemon_;
+    daemon_ = nullptr;
+  }
+  void SetUp() override {
+    if (!daemon_->skip_reason().empty()) GTEST_SKIP() << daemon_->skip_reason();
+    ASSERT_TRUE(ready_error_.empty()) << ready_error_;
+  }
+  void TearDown() override {
+    if (daemon_ && daemon_->skip_reason().empty()) {
+      Client c(daemon_->options());
+      (void)c.clear_roi();
+      (void)c.resume();
+    }
+  }
+
+  // stereoflowctl with the daemon's endpoints and `args`.
+  ProcessResult ctl(std::vector<std::string> args, std::chrono::milliseconds deadline = 30s) {
+    std::vector<std::string> argv = {STEREOFLOWCTL_PATH, "--pub", daemon_->pub(), "--control",
+                                     daemon_->control()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    return run_process(argv, dir_.path(), deadline);
+  }
+
+  static DaemonProcess* daemon_;
+  static std::string ready_error_;
+  TempDir dir_;
+};
+DaemonProcess* Ctl::daemon_ = nullptr;
+std::string Ctl::ready_error_;
+
+TEST_F(Ctl, StatusPrintsCamerasAndRates) {
+  const auto r = ctl({"status"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("camera left"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("camera right"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("pairs "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(" /s"), std::string::npos) << r.out;
+
+  const auto j = ctl({"status", "--json"});
+  ASSERT_EQ(j.exit_code, 0) << j.err;
+  google::protobuf::Struct s;
+  ASSERT_TRUE(parse_json(j.out, s)) << j.out;
+  EXPECT_EQ(field(s, "cameras").list_value().values_size(), 2);
+  EXPECT_EQ(field(s, "paused").bool_value(), false);
+}
+
+TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {
+  const auto r = ctl({"latest", "--json"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  google::protobuf::Struct s;
+  ASSERT_TRUE(parse_json(r.out, s)) << r.out;
+  const auto& header = field(s, "header").struct_value();
+  EXPECT_GT(field(header, "sequence").number_value(), 0);
+  EXPECT_EQ(field(header, "frame_id").string_value(), "world");
+  ASSERT_TRUE(field(field(s, "summary").struct_value(), "flow").has_bool_value());
+  EXPECT_FALSE(s.fields().contains("points"));  // only with --points
+
+  const auto withp = ctl({"latest", "--json", "--points"});
+  ASSERT_EQ(withp.exit_code, 0) << withp.err;
+  ASSERT_TRUE(parse_json(withp.out, s)) << withp.out;
+  EXPECT_EQ(field(s, "points").list_value().values_size(), field(s, "point_count").number_value());
+
+  const auto set = ctl({"roi", "set-cone", "--apex", "0,0,0.09", "--axis", "0,0,1",
+                        "--half-angle-deg", "30", "--length-m", "0.25", "--apply", "points"});
+  ASSERT_EQ(set.exit_code, 0) << set.err;
+  unsigned long long version = 0;
+  ASSERT_EQ(std::sscanf(set.out.c_str(), "roi version %llu", &version), 1) << set.out;
+  EXPECT_GT(version, 0u);
+  // Wait (in-process, cheaply) until frames carry the version, then check the CLI shows it.
+  Client c(daemon_->options());
+  bool applied = false;
+  for (int i = 0; i < 200 && !applied; ++i) {
+    const auto f = c.latest(false);
+    applied = f.ok() && f.value() && f.value()->header.roi_version >= version;
+    if (!applied) std::this_thread::sleep_for(50ms);
+  }
+  ASSERT_TRUE(applied) << "frames never carried roi_version " << version;
+  const auto l = ctl({"latest", "--json"});
+  ASSERT_EQ(l.exit_code, 0) << l.err;
+  ASSERT_TRUE(parse_json(l.out, s)) << l.out;
+  EXPECT_EQ(field(field(s, "header").struct_value(), "roi_version").number_value(),
+            static_cast<double>(version));
+
+  const auto clear = ctl({"roi", "clear"});
+  ASSERT_EQ(clear.exit_code, 0) << clear.err;
+  unsigned long long v2 = 0;
+  ASSERT_EQ(std::sscanf(clear.out.c_str(), "roi version %llu", &v2), 1) << clear.out;
+  EXPECT_GT(v2, version);
+}
+
+TEST_F(Ctl, DaemonErrorsExitOneAndNameTheField) {
+  const auto r = ctl({"roi", "set-cone", "--apex", "0,0,0.09", "--axis", "0,0,1",
+                      "--half-angle-deg", "95", "--length-m", "0.25"});
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("OUT_OF_RANGE"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("half_angle_deg"), std::string::npos) << r.err;
+
+  const auto p = ctl({"params", "set", "no.such.param=3"});
+  EXPECT_EQ(p.exit_code, 1);
+  EXPECT_NE(p.err.find("NOT_FOUND"), std::string::npos) << p.err;
+}
+
+TEST_F(Ctl, UsageErrorsExitTwo) {
+  EXPECT_EQ(ctl({"no-such-command"}).exit_code, 2);
+  EXPECT_EQ(ctl({"roi", "set-cone", "--apex", "0,0"}).exit_code, 2);
+  EXPECT_EQ(ctl({"pose", "set", "1", "0", "0"}).exit_code, 2);
+  EXPECT_EQ(ctl({"params", "set", "novalue"}).exit_code, 2);
+  const auto help = ctl({"--help"});
+  EXPECT_EQ(help.exit_code, 0);
+  EXPECT_NE(help.out.find("snapshot"), std::string::npos);
+}
+
+TEST_F(Ctl, ParamsPoseAndPause) {
+  const auto g = ctl({"params", "get"});
+  ASSERT_EQ(g.exit_code, 0) << g.err;
+  EXPECT_NE(g.out.find("service.status_period_s"), std::string::npos) << g.out;
+  const auto y = ctl({"params", "get", "--yaml"});
+  ASSERT_EQ(y.exit_code, 0) << y.err;
+  EXPECT_NE(y.out.find("control_endpoint"), std::string::npos) << y.out;
+  const auto s = ctl({"params", "set", "service.status_period_s=0.3"});
+  ASSERT_EQ(s.exit_code, 0) << s.err;
+  EXPECT_NE(s.out.find("service.status_period_s = 0.3"), std::string::npos) << s.out;
+  ASSERT_EQ(ctl({"params", "set", "service.status_period_s=0.25"}).exit_code, 0);
+
+  // Negative numbers are values, not options.
+  const auto pose = ctl({"pose", "set", "1", "0", "0", "-0.01", "0", "1", "0", "0", "0", "0", "1",
+                         "0", "0", "0", "0", "1"});
+  EXPECT_EQ(pose.exit_code, 0) << pose.err;
+  const auto id = ctl({"pose", "set", "1", "0", "0", "0", "0", "1", "0", "0", "0", "0", "1", "0",
+                       "0", "0", "0", "1"});
+  EXPECT_EQ(id.exit_code, 0) << id.err;
+
+  const auto pa = ctl({"pause"});
+  ASSERT_EQ(pa.exit_code, 0) << pa.err;
+  EXPECT_NE(pa.out.find("paused"), std::string::npos);
+  const auto re = ctl({"resume"});
+  ASSERT_EQ(re.exit_code, 0) << re.err;
+  EXPECT_NE(re.out.find("running"), std::string::npos);
+}
+
+TEST_F(Ctl, WatchShowsTheTableAndStops) {
+  const auto r = ctl({"watch", "--seconds", "2"}, 20s);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  // Not a terminal: one data line per second, each with a flow state and a rate.
+  EXPECT_TRUE(r.out.find(" ON ") != std::string::npos || r.out.find(" off ") != std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("/s"), std::string::npos) << r.out;
+}
+
+TEST_F(Ctl, RecordWritesASequenceDirectory) {
+  const fs::path dir = daemon_->dir() / "recordings" / "ctl_rec";
+  const auto r = ctl({"record", dir.string(), "--seconds", "1"}, 30s);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("recorded"), std::string::npos) << r.out;
+  EXPECT_TRUE(fs::exists(dir / "frames.csv"));
+  EXPECT_TRUE(fs::exists(dir / "calib.yaml"));
+}
+
+TEST_F(Ctl, SnapshotWritesThreeByTwoTilesOfTheCameraSize) {
+  Client c(daemon_->options());
+  auto snap = c.snapshot();
+  for (int i = 0; i < 3 && !snap.ok() && snap.error().code == ErrorCode::kUnavailable; ++i)
+    snap = c.snapshot();  // a loaded machine may process no pair within the daemon's timeout
+  ASSERT_TRUE(snap.ok() && snap.value()) << (snap.ok() ? "none" : snap.error().to_string());
+  const int w = snap.value()->left.width, h = snap.value()->left.height;
+
+  const fs::path png = dir_.path() / "snapshot.png";
+  const auto r = ctl({"snapshot", png.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const cv::Mat img = cv::imread(png.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.cols, 3 * w);
+  EXPECT_EQ(img.rows, 2 * h);
+}
+
+TEST_F(Ctl, PlotFromLiveSummariesAndFromResultsCsv) {
+  const fs::path live = dir_.path() / "live.png";
+  const auto r = ctl({"plot", live.string(), "--seconds", "2", "--target", "0,0,0.09",
+                      "--radius-m", "0.05"},
+                     20s);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  cv::Mat img = cv::imread(live.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.size(), cv::Size(960, 540));
+
+  const fs::path csv = dir_.path() / "results.csv";
+  {
+    std::ofstream f(csv);
+    f << "index,t_ns,flow,n_points,avg_x,avg_y,avg_z\n";
+    for (int i = 0; i < 120; ++i) {
+      const bool flow = i < 50 || i > 70;
+      f << i << "," << 1000000000LL + i * 16666667LL << "," << (flow ? 1 : 0) << ","
+        << (flow ? 40 : 0) << ",";
+      if (flow) f << 0.01 * std::sin(i * 0.1) << "," << 0.01 * std::cos(i * 0.1) << ",0.15";
+      else f << ",,";
+      f << "\n";
+    }
+  }
+  const fs::path off = dir_.path() / "offline.png";
+  const auto o = ctl({"plot", off.string(), "--results", csv.string(), "--size", "800x400"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_NE(o.out.find("120 samples, 99 with flow"), std::string::npos) << o.out;
+  img = cv::imread(off.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.size(), cv::Size(800, 400));
+
+  // A malformed results.csv is reported with its file and line.
+  {
+    std::ofstream f(csv);
+    f << "index,t_ns,flow,n_points,avg_x,avg_y,avg_z\n0,abc,1,1,0,0,0\n";
+  }
+  const auto bad = ctl({"plot", off.string(), "--results", csv.string()});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("results.csv:2"), std::string::npos) << bad.err;
+}
+
+TEST(CtlNoDaemon, ExitsOneWithATimeoutInsteadOfHanging) {
+  TempDir dir;
+  const std::string none = "ipc://" + (dir.path() / "none.sock").string();
+  const auto r = run_process({STEREOFLOWCTL_PATH, "--control", none, "--pub", none,
+                              "--timeout-ms", "200", "status"},
+                             dir.path(), 20s);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("TIMEOUT"), std::string::npos) << r.err;
+  const auto w = run_process({STEREOFLOWCTL_PATH, "--control", none, "--pub", none, "watch",
+                              "--seconds", "0.5"},
+                             dir.path(), 20s);
+  EXPECT_EQ(w.exit_code, 1);
+  EXPECT_NE(w.err.find("no flow summaries"), std::string::npos) << w.err;
+}
+
+}  // namespace
+}  // namespace stereoflow::client

@@ -1,0 +1,198 @@
+// Test helpers for the client tests: a real stereoflowd on the synthetic scene with ipc://
+// sockets in a temporary directory, and running a command as a process with a deadline.
+#pragma once
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "stereoflow/client.hpp"
+
+namespace stereoflow::client::testing {
+
+namespace fs = std::filesystem;
+
+/// A fresh directory under /tmp (short: ipc:// paths are limited to ~107 bytes), removed on
+/// destruction.
+class TempDir {
+ public:
+  TempDir() {
+    std::string tmpl = "/tmp/sfclient-XXXXXX";
+    if (!mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed");
+    path_ = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+inline std::string read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+/// Result of a finished process.
+struct ProcessResult {
+  int exit_code = -1;  ///< -1: killed after the deadline or by a signal
+  std::string out, err;
+};
+
+/// Runs argv[0] with arguments, stdout/stderr captured through files in `dir`; kills it after
+/// `deadline`. `env` entries ("K=V") are added to the environment.
+inline ProcessResult run_process(const std::vector<std::string>& argv, const fs::path& dir,
+                                 std::chrono::milliseconds deadline = std::chrono::seconds(60),
+                                 const std::vector<std::string>& env = {}) {
+  static int counter = 0;
+  const fs::path out = dir / ("proc" + std::to_string(counter) + ".out");
+  const fs::path err = dir / ("proc" + std::to_string(counter++) + ".err");
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(o, 1);
+    dup2(e, 2);
+    const int in = open("/dev/null", O_RDONLY);
+    dup2(in, 0);
+    for (const auto& kv : env) putenv(const_cast<char*>(kv.c_str()));
+    std::vector<char*> args;
+    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+    args.push_back(nullptr);
+    execv(args[0], args.data());
+    _exit(127);
+  }
+  ProcessResult r;
+  const auto end = std::chrono::steady_clock::now() + deadline;
+  int status = 0;
+  for (;;) {
+    const pid_t w = waitpid(pid, &status, WNOHANG);
+    if (w == pid) break;
+    if (std::chrono::steady_clock::now() > end) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      r.out = read_file(out);
+      r.err = read_file(err) + "\n[killed after the deadline]";
+      return r;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  if (WIFEXITED(status)) r.exit_code = WEXITSTATUS(status);
+  r.out = read_file(out);
+  r.err = read_file(err);
+  return r;
+}
+
+/// A running stereoflowd on the synthetic pouring scene, sockets in its own directory.
+class DaemonProcess {
+ public:
+  /// Starts the daemon; `extra_yaml` is appended to the configuration (top-level sections
+  /// other than api/service).
+  explicit DaemonProcess(const std::string& extra_yaml = "") {
+    const std::string exe = STEREOFLOWD_PATH;
+    if (exe.empty() || !fs::exists(exe)) {
+      skip_reason_ = "stereoflowd is not built (" + exe + ")";
+      return;
+    }
+    pub_ = "ipc://" + (dir_.path() / "pub.sock").string();
+    control_ = "ipc://" + (dir_.path() / "control.sock").string();
+    fs::create_directories(dir_.path() / "recordings");
+    config_ = dir_.path() / "stereoflowd.yaml";
+    std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_
+                           << "\nservice:\n  status_period_s: 0.25\n  recordings_dir: "
+                           << (dir_.path() / "recordings").string() << "\n"
+                           << extra_yaml;
+    start();
+  }
+  ~DaemonProcess() { stop(); }
+
+  /// Starts (or restarts) the daemon process.
+  void start() {
+    log_ = dir_.path() / "stereoflowd.log";
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      dup2(fd, 1);
+      dup2(fd, 2);
+      execl(STEREOFLOWD_PATH, STEREOFLOWD_PATH, "--config", config_.c_str(), "--log-level",
+            "notice", static_cast<char*>(nullptr));
+      _exit(127);
+    }
+  }
+
+  /// SIGTERM, then SIGKILL if it has not exited within 5 s.
+  void stop() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGTERM);
+    int status = 0;
+    for (int i = 0; i < 500; ++i) {
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    kill(pid_, SIGKILL);
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+  }
+
+  /// Waits until the daemon answers and has published a first update. False after `timeout`.
+  bool wait_ready(std::chrono::seconds timeout = std::chrono::seconds(30)) {
+    ClientOptions o = options();
+    o.request_timeout = std::chrono::milliseconds(500);
+    o.read_retries = 0;
+    Client c(o);
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < end) {
+      int status = 0;
+      if (pid_ > 0 && waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return false;  // exited
+      }
+      auto r = c.latest(false);
+      if (r && r.value()) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return false;
+  }
+
+  ClientOptions options() const {
+    ClientOptions o;
+    o.pub_endpoint = pub_;
+    o.control_endpoint = control_;
+    o.request_timeout = std::chrono::milliseconds(3000);
+    return o;
+  }
+  const std::string& skip_reason() const { return skip_reason_; }
+  const std::string& pub() const { return pub_; }
+  const std::string& control() const { return control_; }
+  const fs::path& dir() const { return dir_.path(); }
+  std::string log() const { return read_file(log_); }
+
+ private:
+  TempDir dir_;
+  std::string skip_reason_;
+  std::string pub_, control_;
+  fs::path config_, log_;
+  pid_t pid_ = -1;
+};
+
+}  // namespace stereoflow::client::testing
