@@ -38,7 +38,7 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
                       {"row_step", "match_threshold", "exist_threshold", "min_depth_m",
                        "max_depth_m", "d_min_px", "d_max_px", "sum_block_rows", "subpixel",
                        "subpixel_fit", "correlation", "tie_break", "positions_from_recent",
-                       "recent_both", "points_all_block_rows"},
+                       "recent_both", "recent_fallback", "points_all_block_rows"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -63,6 +63,7 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
             file, path);
   yaml_read(n, "positions_from_recent", s.positions_from_recent, file, path);
   yaml_read(n, "recent_both", s.recent_both, file, path);
+  yaml_read(n, "recent_fallback", s.recent_fallback, file, path);
   yaml_read(n, "points_all_block_rows", s.points_all_block_rows, file, path);
   if (s.min_depth_m >= s.max_depth_m)
     throw InputError(yaml_where(file, n, path + ".min_depth_m"), "must be less than max_depth_m");
