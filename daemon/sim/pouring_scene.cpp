@@ -299,7 +299,8 @@ struct PouringScene::Impl {
     std::vector<int8_t> noise;    // sensor noise table
     double flicker_phase = 0;
     // per-frame workspace
-    cv::Mat composed, shifted, cont_depth;
+    cv::Mat composed, cont_depth;
+    std::vector<int> col0, col1;  // shifted column indices
     cv::Rect cont_rect;
     std::vector<StreamPix> spix;
     std::vector<int> touched;
@@ -405,6 +406,10 @@ struct PouringScene::Impl {
     double r = 0.5 * sc().stream_diameter_m;
     // Flow rate fluctuates slowly (the operator's hand) and the surface carries ripples.
     r *= 1.0 + 0.08 * (noise1(te * 3.0, static_cast<uint32_t>(seed) + 11) - 0.5) * 2;
+    // Varicose waves: thickness ripples carried by the fluid (~2 mm apart at the spout,
+    // stretched to ~1 cm lower down); dish liquid is smooth.
+    const double varicose = m == PourMaterial::kDish ? 0.04 : m == PourMaterial::kJelly ? 0.0 : 0.12;
+    r *= 1.0 + varicose * (noise1(te * 120.0, static_cast<uint32_t>(seed) + 13) - 0.5) * 2;
     if (m == PourMaterial::kJelly) {
       const double slot = 0.11;
       const double k = std::floor(te / slot);
@@ -780,7 +785,8 @@ struct PouringScene::Impl {
       sd.stream.pts.reserve(1024);
       sd.stream.particles.reserve(4096);
       sd.composed.create(kH, kW, CV_8U);
-      sd.shifted.create(kH, kW, CV_8U);
+      sd.col0.resize(kW);
+      sd.col1.resize(kW);
       sd.cont_depth.create(kH, kW, CV_32F);
     }
   }
@@ -1103,24 +1109,36 @@ struct PouringScene::Impl {
       compute_stream(t, sd.stream);
       draw_stream(sd);
     }
-    // Rig vibration: a small rotation of the whole rig, i.e. a global sub-pixel shift.
+    // Rig vibration: a small rotation of the whole rig, i.e. a global sub-pixel shift
+    // (dst(x, y) = src(x - sx, y - sy), bilinear, replicated border), fused with the exposure
+    // flicker (mains-lit room) and sensor noise in one pass that allocates nothing.
     const cv::Vec2d sh = vibration(static_cast<double>(t_ns) * 1e-9);
-    const cv::Matx23d M(1, 0, sh[0], 0, 1, sh[1]);
-    cv::warpAffine(sd.composed, sd.shifted, M, sd.composed.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-    // Exposure flicker (mains-lit room) and sensor noise.
+    const double bx = -sh[0], by = -sh[1];
+    const int ox = static_cast<int>(std::floor(bx)), oy = static_cast<int>(std::floor(by));
+    const int fx = static_cast<int>(std::lround((bx - ox) * 256)), fy = static_cast<int>(std::lround((by - oy) * 256));
+    for (int x = 0; x < kW; ++x) {
+      sd.col0[x] = std::clamp(x + ox, 0, kW - 1);
+      sd.col1[x] = std::clamp(x + ox + 1, 0, kW - 1);
+    }
     const uint64_t h = hash3(scene.seed_, static_cast<uint64_t>(s) + 10, static_cast<uint64_t>(frame));
     const double tt = static_cast<double>(t_ns) * 1e-9;
     const double gain = 1.0 + sc().flicker * (0.7 * std::sin(2 * kPi * 100.0 * tt + sd.flicker_phase) +
                                               0.3 * (2 * unit(h) - 1));
-    const int g16 = static_cast<int>(std::lround(gain * 256));
+    const int64_t g = std::lround(gain * 256);
     const int8_t* nz = sd.noise.data() + (mix(h) % 65536);
     out.create(kH, kW, CV_8UC1);
-    const uint8_t* src = sd.shifted.data;
-    uint8_t* dst = out.data;
-    const int n = kW * kH;
-    for (int i = 0; i < n; ++i) {
-      const int v = ((src[i] * g16) >> 8) + nz[i];
-      dst[i] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
+    const int w00 = (256 - fx) * (256 - fy), w01 = fx * (256 - fy), w10 = (256 - fx) * fy, w11 = fx * fy;
+    for (int y = 0; y < kH; ++y) {
+      const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
+      const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
+      uint8_t* dst = out.ptr<uint8_t>(y);
+      const int8_t* nrow = nz + static_cast<size_t>(y) * kW;
+      for (int x = 0; x < kW; ++x) {
+        const int c0 = sd.col0[x], c1 = sd.col1[x];
+        const int64_t bil = int64_t{w00} * r0[c0] + int64_t{w01} * r0[c1] + int64_t{w10} * r1[c0] + int64_t{w11} * r1[c1];
+        const int v = static_cast<int>((bil * g + (int64_t{1} << 23)) >> 24) + nrow[x];
+        dst[x] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
+      }
     }
   }
 
