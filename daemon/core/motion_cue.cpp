@@ -115,12 +115,13 @@ STEREOFLOW_CLONES void gn_row(const float* __restrict aw, const float* __restric
 // masks, and the column sums of the rigidity test (sums[0..6]: gx², gxgy, gy², gx r, gy r, r²,
 // changed). Returns the number of strong pixels.
 struct NoiseModel {
-  float a, b, c, floor2, k2, kw2;
+  float a, b, c, floor2, k2, kw2, kg2;
 };
 
 STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* __restrict a0,
                                    const int16_t* __restrict ap, const int16_t* __restrict b0,
-                                   uint8_t* __restrict so, uint8_t* __restrict wo, int xb, int xe,
+                                   uint8_t* __restrict so, uint8_t* __restrict wo,
+                                   uint8_t* __restrict go, int xb, int xe,
                                    float fx, float fy, float g, NoiseModel nm) {
   int changed = 0;
   for (int x = xb; x <= xe; ++x) {
@@ -135,6 +136,7 @@ STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* 
     const bool st = r2 > nm.k2 * s2;
     so[x] = st ? 255 : 0;
     wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
+    go[x] = r2 > nm.kg2 * s2 ? 255 : 0;
     changed += st ? 1 : 0;
   }
   return changed;
@@ -178,8 +180,12 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   s_curr_.create(size_, CV_16SC1);
   strong_.create(size_, CV_8UC1);
   weak_.create(size_, CV_8UC1);
+  grow_.create(size_, CV_8UC1);
+  visit_.create(size_, CV_8UC1);
+  stack_.assign(static_cast<size_t>(size_.area()), 0);
   strong_.setTo(0);
   weak_.setTo(0);
+  grow_.setTo(0);
 }
 
 void MotionCue::set_params(const Params& p) {
@@ -189,6 +195,8 @@ void MotionCue::set_params(const Params& p) {
   if (!(p.noise_floor > 0)) throw InputError("change.noise_floor", "must be > 0");
   if (p.rigid_block_px < 2 || p.rigid_block_px > 128) throw InputError("change.rigid_block_px", "must be in [2, 128]");
   if (p.rigid_hold_frames < 0) throw InputError("change.rigid_hold_frames", "must be >= 0");
+  if (!(p.grow_sigma >= 0)) throw InputError("change.grow_sigma", "must be >= 0");
+  if (p.min_component_px < 1) throw InputError("change.min_component_px", "must be >= 1");
   const bool blocks_changed = p.rigid_block_px != params_.rigid_block_px || bsum_.empty();
   params_ = p;
   const size_t step = static_cast<size_t>(p.noise_sample_step);
@@ -429,7 +437,8 @@ void MotionCue::residual_pass(float weak_sigma) {
   const float k2 = params_.change_sigma * params_.change_sigma;
   const float kw2 = weak_sigma * weak_sigma;
   const NoiseModel nm{static_cast<float>(na_), static_cast<float>(nb_), static_cast<float>(nc_),
-                      params_.noise_floor * params_.noise_floor, k2, kw2};
+                      params_.noise_floor * params_.noise_floor, k2, kw2,
+                      params_.grow_sigma * params_.grow_sigma};
   const bool rigid = params_.reject_rigid;
   std::fill(bsum_.begin(), bsum_.end(), 0.0);
   std::fill(bchanged_.begin(), bchanged_.end(), 0);
@@ -440,19 +449,23 @@ void MotionCue::residual_pass(float weak_sigma) {
   for (int y = 0; y < h; ++y) {
     uint8_t* so = strong_.ptr<uint8_t>(y);
     uint8_t* wo = weak_.ptr<uint8_t>(y);
+    uint8_t* go = grow_.ptr<uint8_t>(y);
     if (y < ys || y > ye || xe < xs) {
       std::fill(so, so + w, 0);
       std::fill(wo, wo + w, 0);
+      std::fill(go, go + w, 0);
     } else {
       std::fill(so, so + xs, 0);
       std::fill(wo, wo + xs, 0);
+      std::fill(go, go + xs, 0);
       std::fill(so + xe + 1, so + w, 0);
       std::fill(wo + xe + 1, wo + w, 0);
+      std::fill(go + xe + 1, go + w, 0);
       const int16_t* am = s_prev_.ptr<int16_t>(y - ny - 1) - nx;
       const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
       const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
       const int16_t* b0 = s_curr_.ptr<int16_t>(y);
-      changed += residual_row(am, a0, ap, b0, so, wo, xs, xe, fx, fy, g, nm);
+      changed += residual_row(am, a0, ap, b0, so, wo, go, xs, xe, fx, fy, g, nm);
       if (rigid) {
         rigid_row(am, a0, ap, b0, so, xs, xe, fx, fy, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
                   acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
@@ -587,12 +600,59 @@ bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
   return true;
 }
 
+// Hysteresis: the 8-connected components of (seeds ∪ grow) that contain a seed, without those
+// smaller than min_component_px. A thin stream is a chain of pixels a little above the noise
+// with a few clearly above it; noise rarely chains.
+void MotionCue::grow_components(cv::Mat& mask) {
+  const int w = size_.width, h = size_.height;
+  for (int y = 0; y < h; ++y) std::fill(visit_.ptr<uint8_t>(y), visit_.ptr<uint8_t>(y) + w, 0);
+  int* stack = stack_.data();
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* seed = mask.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) {
+      if (!seed[x] || visit_.at<uint8_t>(y, x)) continue;
+      int top = 0, done = 0;
+      stack[top++] = y * w + x;
+      visit_.at<uint8_t>(y, x) = 1;
+      while (done < top) {
+        const int p = stack[done++];
+        const int py = p / w, px = p % w;
+        for (int oy = -1; oy <= 1; ++oy) {
+          const int qy = py + oy;
+          if (qy < 0 || qy >= h) continue;
+          const uint8_t* gq = grow_.ptr<uint8_t>(qy);
+          const uint8_t* sq = mask.ptr<uint8_t>(qy);
+          uint8_t* vq = visit_.ptr<uint8_t>(qy);
+          for (int ox = -1; ox <= 1; ++ox) {
+            const int qx = px + ox;
+            if (qx < 0 || qx >= w || vq[qx] || !(gq[qx] | sq[qx])) continue;
+            vq[qx] = 1;
+            stack[top++] = qy * w + qx;
+          }
+        }
+      }
+      // 2 = kept, 1 = visited but dropped (too small).
+      const uint8_t mark = top >= params_.min_component_px ? 2 : 1;
+      for (int i = 0; i < top; ++i) visit_.ptr<uint8_t>(stack[i] / w)[stack[i] % w] = mark;
+    }
+  }
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* v = visit_.ptr<uint8_t>(y);
+    uint8_t* o = mask.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) o[x] = v[x] == 2 ? 255 : 0;
+  }
+}
+
 void MotionCue::clean(cv::Mat& mask) {
   const int w = size_.width, h = size_.height;
-  const int r = params_.open_height / 2;
-  if (r > 0) {
-    morph_.erode(mask, mask, 0, r);
-    morph_.dilate(mask, mask, 0, r);
+  if (params_.grow_sigma > 0) {
+    grow_components(mask);
+  } else {
+    const int r = params_.open_height / 2;
+    if (r > 0) {
+      morph_.erode(mask, mask, 0, r);
+      morph_.dilate(mask, mask, 0, r);
+    }
   }
   const int m = margin_;
   for (int y = 0; y < h; ++y) {

@@ -32,8 +32,14 @@ class MotionCue {
     /// Changed when |r| > change_sigma · σ(x). Relative to the measured noise, so it does not
     /// depend on the camera's noise level.
     float change_sigma = 4.0f;
-    /// Vertical open (erode then dilate with a 1 x open_height column) of the change mask:
-    /// removes isolated noise pixels and keeps streams down to 1 px wide (0 or 1: none).
+    /// Hysteresis: changed pixels (the seeds) grow into 8-connected neighbours whose |r| exceeds
+    /// grow_sigma · σ, so a faint 1 px stream with a few clearly changed pixels is kept whole;
+    /// 0 disables growing (then the vertical open below cleans the mask).
+    float grow_sigma = 2.5f;
+    /// Grown components smaller than this are dropped (isolated noise), px.
+    int min_component_px = 16;
+    /// Without growing: vertical open (erode then dilate with a 1 x open_height column) of the
+    /// change mask, removing isolated noise pixels (0 or 1: none).
     int open_height = 3;
     /// Estimate and compensate a global sub-pixel image translation between frames (vibration).
     bool compensate_motion = true;
@@ -78,7 +84,8 @@ class MotionCue {
   const cv::Mat& strong() const { return strong_; }
   /// 255 where |r| > weak_sigma·σ, the weak_sigma of the last process() (0: all 255).
   const cv::Mat& weak() const { return weak_; }
-  /// Cleans a per-frame motion mask in place: vertical open, then zero in rigidly moving blocks
+  /// Cleans a per-frame motion mask in place: hysteresis growth and small-component removal
+  /// (or a vertical open), then zero in rigidly moving blocks
   /// and in the border that the global shift leaves uncompared.
   void clean(cv::Mat& mask);
 
@@ -101,6 +108,7 @@ class MotionCue {
   void fit_noise();
   void residual_pass(float weak_sigma);
   void decide_rigid();
+  void grow_components(cv::Mat& mask);
 
   cv::Size size_;
   Params params_;
@@ -111,7 +119,8 @@ class MotionCue {
   cv::Mat s_prev_, s_curr_;   // CV_16SC1 smoothed x16
   cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
-  cv::Mat strong_, weak_;
+  cv::Mat strong_, weak_, grow_, visit_;
+  std::vector<int> stack_;
   std::vector<uint16_t> row16_;
   std::vector<float> rrow_, racc_;  // column sums: residual pass, shift estimate
   std::vector<int> hist_;
