@@ -17,10 +17,11 @@ std::string names_line() {
   return s;
 }
 
+// seconds < 0: the scenario's own duration.
 void write_one(const std::string& name, uint64_t seed, double seconds, const std::string& out,
                bool jpg) {
   using namespace stereoflow;
-  const PouringScenario s = seconds > 0 ? pouring_scenario(name, seconds) : pouring_scenario(name);
+  const PouringScenario s = seconds >= 0 ? pouring_scenario(name, seconds) : pouring_scenario(name);
   PouringWriteOptions opt;
   opt.image_ext = jpg ? "jpg" : "png";
   opt.progress = [&](int64_t done, int64_t total) {
@@ -43,7 +44,7 @@ int main(int argc, char** argv) {
       "stereoflow-eval. Scenarios: " + names_line()};
   std::string scenario = "water_path", out;
   uint64_t seed = 1;
-  double seconds = 0;
+  double seconds = -1;
   bool list = false, all = false, jpg = false;
   app.add_option("--scenario", scenario, "scenario name (see --list)")->capture_default_str();
   app.add_option("--seed", seed, "random seed; the same seed writes byte-identical files")
@@ -55,6 +56,9 @@ int main(int argc, char** argv) {
   app.add_flag("--jpg", jpg, "write JPEG images (like MJPEG cameras) instead of PNG");
   CLI11_PARSE(app, argc, argv);
   try {
+    if (app.count("--seconds") && !(seconds > 0.1)) {
+      throw stereoflow::InputError("--seconds", "must be > 0.1");
+    }
     if (list) {
       for (const auto& n : stereoflow::pouring_scenario_names()) {
         const auto s = stereoflow::pouring_scenario(n);
