@@ -1,8 +1,12 @@
 #include "daemon/service/control_handler.hpp"
 
+#include <chrono>
 #include <cmath>
 #include <ctime>
 #include <filesystem>
+#include <memory>
+
+#include "daemon/core/opening_fit.hpp"
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/service/log.hpp"
@@ -177,6 +181,9 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
                              "no pair was processed within service.snapshot_timeout_s");
         break;
       }
+      case v1::Request::kFitOpening:
+        fit_opening(req.fit_opening(), reply);
+        break;
       case v1::Request::KIND_NOT_SET:
       default:
         throw RequestError(Code::Error_Code_UNKNOWN_REQUEST, "",
@@ -187,6 +194,11 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
   } catch (const RequestError& e) {
     reply.clear_result();
     set_error(reply, e.code(), e.field(), e.message());
+  } catch (const std::exception& e) {
+    // A failure of ours, not of the request: answer it and keep serving.
+    reply.clear_result();
+    set_error(reply, Code::Error_Code_INTERNAL, "", e.what());
+    logf(LogLevel::kError, "control: request kind %d failed: %s", static_cast<int>(req.kind_case()), e.what());
   }
 }
 
@@ -263,6 +275,85 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
   out->set_recording(true);
   out->set_dir(dir);
   logf(LogLevel::kInfo, "control: recording to %s", dir.c_str());
+}
+
+// ---- opening fit (issue 5 §2): fits on the next processed pair (the snapshot hand-over) ----
+void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
+  const std::string f = "fit_opening";
+  auto finite = [&](double v, const std::string& field) {
+    if (!std::isfinite(v)) throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f + "." + field, "must be finite");
+    return v;
+  };
+  auto shape = std::make_shared<ServiceState::Opening>();
+  if (m.polyline_size() > 0) {
+    if (m.polyline_size() % 3 != 0 || m.polyline_size() < 9 || m.polyline_size() > 3 * 4096)
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f + ".polyline",
+                         "expected 3..4096 points as x,y,z triplets, got " + std::to_string(m.polyline_size()) + " values");
+    for (int i = 0; i < m.polyline_size(); i += 3)
+      shape->shape.polyline_m.emplace_back(finite(m.polyline(i), "polyline"), finite(m.polyline(i + 1), "polyline"),
+                                           finite(m.polyline(i + 2), "polyline"));
+    shape->shape.axisymmetric = m.axisymmetric();
+  } else {
+    const double r = finite(m.circle_radius_m(), "circle_radius_m");
+    if (!(r > 0 && r < 10))
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".circle_radius_m", "must be in (0, 10) m when polyline is empty");
+    shape->shape = OpeningShape::circle(r);
+  }
+  const cv::Matx44d T0 = pose_from_proto(m.t_world_container(), f + ".t_world_container");
+  OpeningBounds b;
+  if (m.bound_translation_m() != 0) b.translation_m = finite(m.bound_translation_m(), "bound_translation_m");
+  if (m.bound_rotation_rad() != 0) b.rotation_rad = finite(m.bound_rotation_rad(), "bound_rotation_rad");
+  if (m.bound_scale() != 0) b.scale = std::max(0.0, finite(m.bound_scale(), "bound_scale"));
+  if (!(b.translation_m > 0 && b.translation_m <= 1.0))
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_translation_m", "must be in (0, 1] m");
+  if (!(b.rotation_rad > 0 && b.rotation_rad <= CV_PI))
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_rotation_rad", "must be in (0, pi] rad");
+  if (!(b.scale < 0.9)) throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_scale", "must be < 0.9");
+  if (state_.paused.load())
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, f, "the daemon is paused");
+  v1::SnapshotReply snap;
+  if (!state_.request_snapshot(snap, state_.config().service.snapshot_timeout_s))
+    throw RequestError(Code::Error_Code_UNAVAILABLE, f, "no pair was processed within service.snapshot_timeout_s");
+  auto as_mat = [&](const v1::Image& im) {
+    if (im.encoding() != "mono8" || im.data().size() != static_cast<size_t>(im.width()) * im.height() || im.width() == 0)
+      throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot has no rectified gray images");
+    return cv::Mat(static_cast<int>(im.height()), static_cast<int>(im.width()), CV_8UC1,
+                   const_cast<char*>(im.data().data()));
+  };
+  if (snap.p1_size() != 12 || snap.p2_size() != 12 || snap.t_rectified_world_size() != 16)
+    throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot lacks the rectified geometry");
+  cv::Matx34d P1, P2;
+  cv::Matx44d T_rect_world;
+  for (int i = 0; i < 12; ++i) P1.val[i] = snap.p1(i), P2.val[i] = snap.p2(i);
+  for (int i = 0; i < 16; ++i) T_rect_world.val[i] = snap.t_rectified_world(i);
+  // The snapshot's "camera" is the rectified left frame: R1 = I, T_world_camera = T_rect_world^-1.
+  OpeningFitter fitter(P1, P2, cv::Matx33d::eye(), T_rect_world.inv(), OpeningFitter::Params{});
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    fitter.set_images(as_mat(snap.left()), as_mat(snap.right()));
+    shape->fit = fitter.fit(shape->shape, T0, b);
+  } catch (const InputError& e) {
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f, e.what());
+  }
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const OpeningFit& fit = shape->fit;
+  v1::FitOpeningReply* out = reply.mutable_fit_opening();
+  out->set_fitted(fit.fitted);
+  out->set_reason(fit.reason);
+  matx_to_proto(fit.T_world_container, *out->mutable_t_world_container());
+  auto vec = [](const cv::Vec3d& v, v1::Vec3* o) { o->set_x(v[0]); o->set_y(v[1]); o->set_z(v[2]); };
+  vec(fit.centre_m, out->mutable_centre());
+  vec(fit.axis, out->mutable_axis());
+  out->set_scale(fit.scale);
+  out->set_quality(fit.quality);
+  out->set_matched_left(fit.matched_left);
+  out->set_matched_right(fit.matched_right);
+  out->set_evaluations(static_cast<uint32_t>(fit.evaluations));
+  out->set_fit_ms(ms);
+  if (fit.fitted) state_.set_opening(std::move(shape));
+  logf(LogLevel::kInfo, "control: opening %s: centre (%.4f, %.4f, %.4f) m, quality %.2f, %.0f ms%s%s",
+       fit.fitted ? "fitted" : "NOT fitted", fit.centre_m[0], fit.centre_m[1], fit.centre_m[2], fit.quality, ms,
+       fit.fitted ? "" : ": ", fit.reason.c_str());
 }
 
 }  // namespace stereoflow

@@ -409,6 +409,7 @@ struct Service::Impl {
     hdr->set_params_version(state.params_version());
     hdr->set_paired(R != nullptr);
     summary_to_proto(result.summary, *frame_msg.mutable_summary());
+    opening_to_summary(result.summary, *frame_msg.mutable_summary());
     if (config.api.publish_points) {
       points_to_proto(result.points, *frame_msg.mutable_points());
     } else {
@@ -435,6 +436,20 @@ struct Service::Impl {
     latency_ms.add(static_cast<double>(t_done - t_cap) * 1e-6);
 
     if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified) deliver_snapshot(stage, L, *R, T);
+  }
+
+  // Issue 5: the average flow position relative to the fitted opening (paper Fig. 15, 18).
+  void opening_to_summary(const FlowSummary& sum, v1::FlowSummary& out) const {
+    const std::shared_ptr<const ServiceState::Opening> op = state.opening();
+    out.set_opening_fitted(op != nullptr);
+    if (!op || sum.n_points_avg <= 0) return;
+    const OpeningRelative r = relate_to_opening(op->shape, op->fit, sum.avg);
+    v1::Vec3* v = out.mutable_avg_rel_opening();
+    v->set_x(r.offset_m[0]);
+    v->set_y(r.offset_m[1]);
+    v->set_z(r.offset_m[2]);
+    out.set_inside_opening(r.inside);
+    out.set_avg_height_above_opening_m(r.height_m);
   }
 
   void deliver_snapshot(StereoFlowStage& stage, const FlowSlot& L, const FlowSlot& R, const cv::Matx44d& T) {

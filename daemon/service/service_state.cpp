@@ -106,11 +106,10 @@ void ServiceState::set_status(const std::string& bytes) {
 void ServiceState::status(v1::Status& out) const {
   {
     std::lock_guard<std::mutex> lock(latest_mu_);
-    if (!status_.empty() && out.ParseFromString(status_)) return;
+    if (status_.empty() || !out.ParseFromString(status_)) out.Clear();
   }
-  out.Clear();
+  // The rates are those of the last period; what this object knows is current.
   const int64_t now = monotonic_now_ns();
-  out.set_t_ns(now);
   out.set_uptime_s(static_cast<double>(now - start_ns_) * 1e-9);
   out.set_paused(paused.load());
   const Recorder::Stats r = recorder_.stats();
@@ -145,6 +144,17 @@ void ServiceState::deliver_snapshot(v1::SnapshotReply&& s) {
     snapshot_wanted_.store(false, std::memory_order_release);
   }
   snap_cv_.notify_all();
+}
+
+// Opening fit (issue 5): a shared_ptr swap, so the stereo thread never waits on a fit.
+void ServiceState::set_opening(std::shared_ptr<const Opening> opening) {
+  std::lock_guard<std::mutex> lock(opening_mu_);
+  opening_ = std::move(opening);
+}
+
+std::shared_ptr<const ServiceState::Opening> ServiceState::opening() const {
+  std::lock_guard<std::mutex> lock(opening_mu_);
+  return opening_;
 }
 
 }  // namespace stereoflow

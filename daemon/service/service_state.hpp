@@ -12,6 +12,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "daemon/core/opening_fit.hpp"
 #include "daemon/core/pose_track.hpp"
 #include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
@@ -82,6 +83,16 @@ class ServiceState {
   bool snapshot_wanted() const { return snapshot_wanted_.load(std::memory_order_acquire); }
   void deliver_snapshot(v1::SnapshotReply&& s);
 
+  // --- opening fit (issue 5): the control thread sets, the stereo thread reads -----------
+  /// A fitted receiving-container opening (FitOpening).
+  struct Opening {
+    OpeningShape shape;
+    OpeningFit fit;
+  };
+  void set_opening(std::shared_ptr<const Opening> opening);
+  /// The opening in force, or null.
+  std::shared_ptr<const Opening> opening() const;
+
   // --- counters ------------------------------------------------------------------------
   std::atomic<uint64_t> control_requests{0};
   std::atomic<uint64_t> control_errors{0};
@@ -110,6 +121,9 @@ class ServiceState {
   mutable std::mutex latest_mu_;
   std::string latest_flow_;
   std::string status_;
+
+  mutable std::mutex opening_mu_;
+  std::shared_ptr<const Opening> opening_;
 
   std::mutex snap_mu_;
   std::condition_variable snap_cv_;
