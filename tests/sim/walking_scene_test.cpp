@@ -1,0 +1,166 @@
+#include "daemon/sim/walking_scene.hpp"
+
+#include <filesystem>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/core/rectification.hpp"
+#include "daemon/io/sequence.hpp"
+
+namespace stereoflow {
+namespace fs = std::filesystem;
+namespace {
+
+WalkingSceneParams small(int people = 3) {
+  WalkingSceneParams p;
+  p.image_size = {160, 120};
+  p.focal_px = 120.0;
+  p.frames = 4;
+  p.people = people;
+  p.supersample = 1;
+  p.noise_sigma = 0.0;
+  return p;
+}
+
+TEST(WalkingScene, DeterministicBySeed) {
+  WalkingScene a(small()), b(small());
+  WalkingSceneParams p = small();
+  p.seed = 9;
+  WalkingScene c(p);
+  cv::Mat la, ra, lb, rb, lc, rc;
+  a.render(2, la, ra);
+  b.render(2, lb, rb);
+  c.render(2, lc, rc);
+  EXPECT_EQ(cv::norm(la, lb, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(ra, rb, cv::NORM_INF), 0.0);
+  EXPECT_GT(cv::norm(la, lc, cv::NORM_L1), 0.0);
+  EXPECT_EQ(a.t_ns(3), b.t_ns(3));
+}
+
+TEST(WalkingScene, RealisticThirtyFpsTimestamps) {
+  WalkingScene s(small());
+  for (int i = 1; i < 4; ++i) {
+    const int64_t dt = s.t_ns(i) - s.t_ns(i - 1);
+    EXPECT_NEAR(static_cast<double>(dt), 1e9 / 30.0, 1e6);
+  }
+}
+
+TEST(WalkingScene, IdealRigRectifiesToItself) {
+  const StereoCalibration calib = WalkingScene(small()).calibration();
+  const Rectifier rect(calib);
+  EXPECT_NEAR(rect.focal_px(), 120.0, 1e-6);
+  EXPECT_NEAR(rect.baseline_m(), 0.12, 1e-9);
+  EXPECT_NEAR(rect.principal_point().x, calib.K1(0, 2), 1e-6);
+}
+
+TEST(WalkingScene, TruthDisparityMatchesRightImage) {
+  // Warping the right image by the true disparity reproduces the left image (static pixels
+  // away from occlusions), which checks renderer and truth against each other.
+  WalkingScene s(small());
+  cv::Mat l, r;
+  s.render(1, l, r);
+  WalkingTruth t;
+  s.truth(1, t);
+  int n = 0, close = 0;
+  for (int v = 5; v < 115; ++v)
+    for (int u = 30; u < 155; ++u) {
+      const float d = t.disparity_px.at<float>(v, u);
+      if (d <= 0.f) continue;
+      const int ur = static_cast<int>(std::lround(u - d));
+      if (ur < 1) continue;
+      ++n;
+      // The right camera's gain is 0.97.
+      close += std::abs(l.at<uint8_t>(v, u) - r.at<uint8_t>(v, ur) / 0.97) < 25.0;
+    }
+  EXPECT_GT(n, 10000);
+  EXPECT_GT(close, n * 8 / 10);
+}
+
+TEST(WalkingScene, TruthFlowMatchesPreviousImage) {
+  // The previous image sampled along the true backward flow resembles the current one much
+  // better than the previous image itself does (fine texture aliases at this size, so the
+  // check is relative; a fast-turning rig makes the motion several pixels).
+  WalkingSceneParams p = small();
+  p.robot_speed_mps = 2.0;
+  p.robot_yaw_rate_radps = 1.5;
+  p.supersample = 2;
+  WalkingScene s(p);
+  cv::Mat l0, r0, l1, r1;
+  s.render(0, l0, r0);
+  s.render(1, l1, r1);
+  WalkingTruth t;
+  s.truth(1, t);
+  cv::Mat map(t.flow_px.size(), CV_32FC2), warped;
+  for (int v = 0; v < 120; ++v)
+    for (int u = 0; u < 160; ++u) map.at<cv::Vec2f>(v, u) = t.flow_px.at<cv::Vec2f>(v, u) + cv::Vec2f(u, v);
+  cv::remap(l0, warped, map, cv::noArray(), cv::INTER_LINEAR);
+  double err_warp = 0, err_still = 0;
+  int n = 0, person_px = 0;
+  for (int v = 0; v < 120; ++v)
+    for (int u = 0; u < 160; ++u) {
+      if (!t.flow_valid.at<uint8_t>(v, u)) continue;
+      ++n;
+      err_warp += std::abs(l1.at<uint8_t>(v, u) - warped.at<uint8_t>(v, u));
+      err_still += std::abs(l1.at<uint8_t>(v, u) - l0.at<uint8_t>(v, u));
+      person_px += t.ids.at<uint8_t>(v, u) > 0;
+      // D2 is the disparity at t-1 of the same point: close to, not equal to, the one at t.
+      EXPECT_NEAR(t.prev_disparity_px.at<float>(v, u), t.disparity_px.at<float>(v, u), 1.0f);
+    }
+  EXPECT_GT(n, 15000);
+  EXPECT_LT(err_warp, 0.6 * err_still);
+  EXPECT_GT(person_px, 100);
+}
+
+TEST(WalkingScene, PeopleWalkAndOneCrossesInFront) {
+  WalkingSceneParams p = small();
+  p.frames = 90;
+  WalkingScene s(p);
+  const auto first = s.people_truth(0, cv::Mat());
+  const auto last = s.people_truth(89, cv::Mat());
+  ASSERT_EQ(first.size(), 3u);
+  // Person 1 crosses the robot's path within 5 m: lateral camera x changes sign.
+  EXPECT_LT(first[0].position_camera[0] * last[0].position_camera[0], 0.0);
+  EXPECT_LT(first[0].position_camera[2], 5.0);
+  for (const auto& pt : first) EXPECT_GT(cv::norm(pt.velocity_world), 0.5);
+  // The rig moves as configured.
+  const cv::Matx44d T = s.T_world_base(2.0);
+  EXPECT_NEAR(std::hypot(T(0, 3), T(1, 3)), 1.0, 0.01);
+}
+
+TEST(WalkingScene, StaticVariantHasNobody) {
+  WalkingScene s(small(0));
+  WalkingTruth t;
+  s.truth(1, t);
+  EXPECT_EQ(cv::countNonZero(t.ids), 0);
+  EXPECT_TRUE(s.people_truth(1, t.ids).empty());
+  EXPECT_THROW(WalkingScene{small(4)}, InputError);
+}
+
+TEST(WalkingScene, WritesSequenceWithTruth) {
+  const fs::path dir = fs::temp_directory_path() / ("stereoflow_walking_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  WalkingScene s(small());
+  write_walking_sequence(s, dir);
+  const Sequence seq = open_sequence(dir);
+  EXPECT_EQ(seq.frames.size(), 4u);
+  for (const char* f : {"truth_rig.csv", "truth_objects.csv", "scene.yaml", "truth_disp/000003.png",
+                        "truth_disp_prev/000003.png", "truth_flow/000003.png", "truth_ids/000003.png"})
+    EXPECT_TRUE(fs::exists(dir / f)) << f;
+  // Codecs round-trip within their quantisation.
+  WalkingTruth t;
+  s.truth(2, t);
+  cv::Mat d, f, v;
+  read_disparity_png(dir / "truth_disp/000002.png", d);
+  read_flow_png(dir / "truth_flow/000002.png", f, v);
+  EXPECT_LT(cv::norm(d, t.disparity_px, cv::NORM_INF), 1.0 / 256 + 1e-6);
+  EXPECT_EQ(cv::norm(v, t.flow_valid, cv::NORM_INF), 0.0);
+  cv::Mat fd = f - t.flow_px;
+  fd.setTo(0, v == 0);
+  EXPECT_LT(cv::norm(fd, cv::NORM_INF), 1.0 / 64 + 1e-6);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace stereoflow
