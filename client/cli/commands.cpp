@@ -329,4 +329,20 @@ int cmd_record(Client& c, const std::string& dir, double seconds, const std::str
   return kExitOk;
 }
 
+int cmd_fit_opening(Client& c, const client::OpeningRequest& request) {
+  const auto r = c.fit_opening(request);
+  if (!r) return fail("fit-opening", r.error());
+  const client::OpeningResult& f = r.value();
+  std::printf("%s  centre (%.4f, %.4f, %.4f) m  axis (%.3f, %.3f, %.3f)  scale %.3f\n",
+              f.fitted ? "fitted" : "NOT fitted", f.centre.x, f.centre.y, f.centre.z, f.axis.x, f.axis.y,
+              f.axis.z, f.scale);
+  std::printf("quality %.3f  matched %.0f%% / %.0f%%  %u evaluations  %.0f ms\n", f.quality,
+              100 * f.matched_left, 100 * f.matched_right, f.evaluations, f.fit_ms);
+  if (!f.fitted) {
+    std::printf("reason: %s\n", f.reason.c_str());
+    return 1;
+  }
+  return kExitOk;
+}
+
 }  // namespace stereoflow::ctl

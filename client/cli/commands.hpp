@@ -49,6 +49,8 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target);
 
 /// The paper's Fig. 3 view of the next processed pair, as a PNG.
 int cmd_snapshot(client::Client& c, const std::string& file);
+/// fit-opening (issue 5): exit 0 when fitted, 1 when the fit failed (reason printed).
+int cmd_fit_opening(client::Client& c, const client::OpeningRequest& request);
 
 struct PlotArgs {
   std::string file;

@@ -137,6 +137,24 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"png", "jpg"}))
       ->capture_default_str();
 
+  // fit-opening (issue 5)
+  client::OpeningRequest opening;
+  std::vector<double> opening_centre, opening_pose;
+  auto* fit_opening = app.add_subcommand(
+      "fit-opening", "fit the receiving container's opening (a circle) to the next pair; later "
+                     "flow summaries are then relative to it");
+  fit_opening->add_option("--radius", opening.circle_radius_m, "rim radius, metres")->capture_default_str();
+  fit_opening->add_option("--centre", opening_centre, "initial rim centre x y z (world, metres; axis up)")
+      ->expected(3);
+  fit_opening->add_option("--pose", opening_pose, "initial T_world_container instead: 16 numbers, row-major")
+      ->expected(16)
+      ->excludes("--centre");
+  fit_opening->add_option("--bound-translation", opening.bound_translation_m, "± metres per axis")
+      ->capture_default_str();
+  fit_opening->add_option("--bound-rotation", opening.bound_rotation_rad, "± radians")->capture_default_str();
+  fit_opening->add_option("--bound-scale", opening.bound_scale, "± relative rim size (< 0: fixed)")
+      ->capture_default_str();
+
   // snapshot
   std::string snapshot_file;
   auto* snapshot = app.add_subcommand(
@@ -191,6 +209,19 @@ int main(int argc, char** argv) {
   if (*resume) return ctl::cmd_pause(c, false);
   if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format);
   if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file);
+  if (*fit_opening) {
+    if (opening_pose.size() == 16) {
+      std::copy(opening_pose.begin(), opening_pose.end(), opening.t_world_container.begin());
+    } else if (opening_centre.size() == 3) {
+      opening.t_world_container[3] = opening_centre[0];
+      opening.t_world_container[7] = opening_centre[1];
+      opening.t_world_container[11] = opening_centre[2];
+    } else {
+      std::cerr << "stereoflowctl: fit-opening: give --centre x y z or --pose (16 numbers)\n";
+      return ctl::kExitUsage;
+    }
+    return ctl::cmd_fit_opening(c, opening);
+  }
   if (*plot) {
     if (std::sscanf(plot_size.c_str(), "%dx%d", &plot_args.width, &plot_args.height) != 2 ||
         plot_args.width < 200 || plot_args.height < 150) {

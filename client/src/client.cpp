@@ -296,6 +296,38 @@ Result<std::optional<Snapshot>> Client::snapshot() {
   return std::optional<Snapshot>(std::move(snap));
 }
 
+Result<OpeningResult> Client::fit_opening(const OpeningRequest& q) {
+  v1::Request req;
+  auto* m = req.mutable_fit_opening();
+  for (const Vec3& p : q.polyline) {
+    m->add_polyline(p.x);
+    m->add_polyline(p.y);
+    m->add_polyline(p.z);
+  }
+  m->set_circle_radius_m(q.circle_radius_m);
+  m->set_axisymmetric(q.axisymmetric);
+  for (double v : q.t_world_container) m->add_t_world_container(v);
+  m->set_bound_translation_m(q.bound_translation_m);
+  m->set_bound_rotation_rad(q.bound_rotation_rad);
+  m->set_bound_scale(q.bound_scale);
+  auto r = impl_->call(req, v1::Reply::kFitOpening, false, impl_->options.snapshot_wait);
+  if (!r) return r.error();
+  const v1::FitOpeningReply& f = r->fit_opening();
+  OpeningResult out;
+  out.fitted = f.fitted();
+  out.reason = f.reason();
+  for (int i = 0; i < std::min(16, f.t_world_container_size()); ++i) out.t_world_container[i] = f.t_world_container(i);
+  out.centre = {f.centre().x(), f.centre().y(), f.centre().z()};
+  out.axis = {f.axis().x(), f.axis().y(), f.axis().z()};
+  out.scale = f.scale();
+  out.quality = f.quality();
+  out.matched_left = f.matched_left();
+  out.matched_right = f.matched_right();
+  out.evaluations = f.evaluations();
+  out.fit_ms = f.fit_ms();
+  return out;
+}
+
 Result<uint64_t> Client::set_roi(const Roi& roi) {
   v1::Request req;
   detail::to_proto(roi, *req.mutable_set_roi());

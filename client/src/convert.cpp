@@ -91,6 +91,10 @@ FlowSummary from_proto(const v1::FlowSummary& s) {
   out.length_m = s.length_m();
   out.image_extent_left = from_proto(s.image_extent_left());
   out.image_extent_right = from_proto(s.image_extent_right());
+  out.opening_fitted = s.opening_fitted();
+  out.avg_rel_opening = from_proto(s.avg_rel_opening());
+  out.inside_opening = s.inside_opening();
+  out.avg_height_above_opening_m = s.avg_height_above_opening_m();
   return out;
 }
 

@@ -87,6 +87,11 @@ class STEREOFLOW_CLIENT_API Client {
   /// nullopt when the daemon had no pair to show (e.g. paused).
   Result<std::optional<Snapshot>> snapshot();
 
+  /// FitOpening: fits the receiving container's opening to the next processed pair (waits
+  /// like snapshot()). When fitted, every later flow summary carries the average flow
+  /// position relative to it; when not, the previous opening stays and `reason` says why.
+  Result<OpeningResult> fit_opening(const OpeningRequest& request);
+
   /// SetRoi: replaces the whole ROI from the next frame; returns the ROI version that frames
   /// processed with it carry in header.roi_version.
   Result<uint64_t> set_roi(const Roi& roi);

@@ -68,6 +68,12 @@ struct FlowSummary {
   double length_m = 0;               ///< extent along the principal axis
   ImageRect image_extent_left;       ///< bounding box of the matches, rectified left image
   ImageRect image_extent_right;
+  // Relative to the fitted receiving opening (fit_opening); meaningful when opening_fitted
+  // and n_points_avg > 0.
+  bool opening_fitted = false;
+  Vec3 avg_rel_opening;              ///< avg - opening centre, world frame, metres
+  bool inside_opening = false;       ///< avg lies above (or below) the inside of the rim
+  double avg_height_above_opening_m = 0;
 };
 
 /// Topic "flow": one stereo update with its points.
@@ -193,6 +199,28 @@ struct Image {
   int width = 0, height = 0, channels = 1;
   std::vector<uint8_t> pixels;  ///< width * height * channels bytes
   bool empty() const { return width <= 0 || height <= 0 || pixels.empty(); }
+};
+
+/// FitOpening: the receiving container's rim and where to look for it (issue 5, paper §III).
+struct OpeningRequest {
+  std::vector<Vec3> polyline;        ///< container frame (+z out of the opening), metres; empty = circle
+  double circle_radius_m = 0.05;     ///< used when polyline is empty
+  bool axisymmetric = false;         ///< polyline unchanged by a spin about z (circles always are)
+  Transform4d t_world_container = identity_transform();  ///< initial pose
+  double bound_translation_m = 0.1;  ///< ± per world axis
+  double bound_rotation_rad = 0.2;   ///< ± rotation angle
+  double bound_scale = 0.1;          ///< ± relative rim size; < 0 keeps it fixed
+};
+
+/// FitOpening result. When fitted, later flow summaries are relative to this opening.
+struct OpeningResult {
+  bool fitted = false;
+  std::string reason;                ///< why not fitted
+  Transform4d t_world_container = identity_transform();
+  Vec3 centre, axis;                 ///< world, metres; unit axis out of the opening
+  double scale = 1, quality = 0, matched_left = 0, matched_right = 0;
+  uint32_t evaluations = 0;
+  double fit_ms = 0;
 };
 
 /// GetSnapshot: what the paper's Fig. 3 view shows, for one stereo update.
