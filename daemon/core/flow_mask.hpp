@@ -53,9 +53,11 @@ class FlowMask {
     /// unsynchronised cameras and flicker of a thin stream's detection.
     int temporal_length = 5;
     /// (C) dilate / erode / dilate in iterations of a 3x3 element, i.e. squares of side
-    /// 2n + 1 (paper: 6, 8, 10).
+    /// 2n + 1 (paper: 6, 8, 10). The default erodes 6, not 8: dilate 6 then erode 8 deletes every
+    /// structure of I_flw3 under ~4 px wide, i.e. the thin streams the change cue finds (measured
+    /// on the water scene: 15 -> 57 of 439 flow frames detected).
     int dilate1_iterations = 6;
-    int erode_iterations = 8;
+    int erode_iterations = 6;
     int dilate2_iterations = 10;
     /// (C), (E) height of the vertical mean filter, px (paper: 1x20 filled with 1/20).
     int vertical_kernel = 20;
