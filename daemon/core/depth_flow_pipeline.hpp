@@ -37,8 +37,8 @@ struct DepthFlowFrame {
 
 /// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the
 /// previous call (it was left-right checked then), so every frame runs each matcher once.
-/// With `parallel_stages` disparity and flow run side by side on OpenCV's thread pool, the
-/// rest after both. Nothing is allocated after the second frame except when the number of
+/// With `parallel_stages` (off by default, see there) disparity and flow run side by side on
+/// OpenCV's thread pool, the rest after both. Nothing is allocated after the second frame except when the number of
 /// objects grows beyond what was seen.
 class DepthFlowPipeline {
  public:
@@ -51,7 +51,9 @@ class DepthFlowPipeline {
     ObjectTracker::Params tracker;
     Avoidance::Params avoidance;
     /// Run disparity and optical flow concurrently (cv::parallel_for_ with two tasks).
-    bool parallel_stages = true;
+    /// Off by default: with OpenCV 4.6 DIS crashed (SIGSEGV inside libopencv_video) when run
+    /// in a pool worker in one of the tests; each stage still uses OpenCV's pool internally.
+    bool parallel_stages = false;
     /// Frames further apart than this break the chain (no flow for that frame), s.
     double max_frame_gap_s = 0.5;
   };

@@ -1,6 +1,6 @@
 // Depth-flow pipeline stages at 640x480 on two rendered frames of the walking-people scene:
 // Disparity, DenseFlowDIS, DepthFlow, EgoMotion, MovingObjects, ObjectTracker, Avoidance and
-// the whole DepthFlowPipeline (sequential and with disparity || flow).
+// the whole DepthFlowPipeline (sequential; parallel_stages is off, see its doc comment).
 #include <benchmark/benchmark.h>
 
 #include "daemon/core/depth_flow_pipeline.hpp"
@@ -194,7 +194,7 @@ void DepthFlowPipeline_(benchmark::State& state) {
   }
   state.SetLabel(state.range(0) ? "disparity || flow" : "sequential");
 }
-BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace stereoflow

@@ -1,0 +1,83 @@
+#include "daemon/core/depth_flow_pipeline.hpp"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/core/input_error.hpp"
+
+namespace stereoflow {
+namespace {
+
+const DisparityGeometry kGeom = DisparityGeometry::pinhole(320.0, 160.0, 120.0, 0.12);
+
+cv::Mat texture(int seed) {
+  cv::Mat noise(240, 320 + 64, CV_8UC1);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 256);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 1.3);
+  cv::normalize(noise, noise, 0, 255, cv::NORM_MINMAX);
+  return noise;
+}
+
+// A fronto-parallel textured wall at disparity 16 (2.4 m); the wall slides by `shift_px`
+// between frames (a lateral walker filling the view), the rig is still.
+void pair(const cv::Mat& tex, double shift_px, cv::Mat& left, cv::Mat& right) {
+  cv::Mat l, r;
+  cv::warpAffine(tex, l, cv::Matx23d(1, 0, shift_px, 0, 1, 0), tex.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  cv::warpAffine(tex, r, cv::Matx23d(1, 0, shift_px - 16.0, 0, 1, 0), tex.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  left = l(cv::Rect(32, 0, 320, 240)).clone();
+  right = r(cv::Rect(32, 0, 320, 240)).clone();
+}
+
+TEST(DepthFlowPipeline, FirstFrameDisparityThenMotion) {
+  const cv::Mat tex = texture(1);
+  DepthFlowPipeline::Params p;
+  p.ego_motion.source = EgoMotion::Source::kOdometry;
+  DepthFlowPipeline pipe(kGeom, p);
+  Odometry still;
+  for (int i = 0; i < 10; ++i) still.add_pose(i * 33'333'333LL, cv::Matx44d::eye());
+  DepthFlowFrame out;
+  cv::Mat l, r;
+  pair(tex, 0.0, l, r);
+  pipe.process(l, r, 0, &still, out);
+  EXPECT_FALSE(out.has_flow);
+  EXPECT_NEAR(out.disparity_px.at<float>(120, 200), 16.f, 0.3f);
+
+  const uchar* disp_data[2] = {nullptr, nullptr};
+  for (int i = 1; i < 6; ++i) {
+    pair(tex, 2.0 * i, l, r);  // 2 px/frame at 2.4 m = 0.45 m/s at 30 FPS
+    pipe.process(l, r, i * 33'333'333LL, &still, out);
+    ASSERT_TRUE(out.has_flow);
+    EXPECT_GT(out.field.n_valid, 320 * 240 / 2);
+    const cv::Vec3f v = out.relative.velocity_mps.at<cv::Vec3f>(120, 200);
+    EXPECT_NEAR(v[0], 2.0 * 2.4 / 320.0 * 30.0, 0.05) << i;
+    // Buffers alternate between two sets and are not reallocated.
+    if (i >= 3) {
+      EXPECT_EQ(out.disparity_px.data, disp_data[i % 2]);
+    }
+    disp_data[i % 2] = out.disparity_px.data;
+  }
+  EXPECT_FALSE(out.detections.empty());
+  EXPECT_FALSE(out.objects.empty());  // confirmed after 3 detections
+  EXPECT_GT(out.avoidance.potential, 0.f);
+}
+
+TEST(DepthFlowPipeline, TimeJumpRestartsTheChain) {
+  const cv::Mat tex = texture(2);
+  DepthFlowPipeline pipe(kGeom, DepthFlowPipeline::Params{});
+  DepthFlowFrame out;
+  cv::Mat l, r;
+  pair(tex, 0.0, l, r);
+  pipe.process(l, r, 1'000'000'000, nullptr, out);
+  pipe.process(l, r, 1'033'333'333, nullptr, out);
+  EXPECT_TRUE(out.has_flow);
+  pipe.process(l, r, 5'000'000'000, nullptr, out);  // 4 s gap
+  EXPECT_FALSE(out.has_flow);
+  pipe.process(l, r, 4'000'000'000, nullptr, out);  // backwards in time
+  EXPECT_FALSE(out.has_flow);
+  EXPECT_THROW(pipe.process(l, cv::Mat(), 4'100'000'000, nullptr, out), InputError);
+}
+
+}  // namespace
+}  // namespace stereoflow
