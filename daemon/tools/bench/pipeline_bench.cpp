@@ -1,0 +1,110 @@
+// The whole pouring stereo update at 640x480 on one thread, on frames of the synthetic
+// coke-pouring scene with its planner ROI: `StereoUpdate` is the budget (two cameras'
+// flow + masks on rectified frames, flow stereo, triangulation, ROI, summary), `Rectify` one
+// camera's remap, `PouringPipelinePair` everything the daemon does per pair (both rectifications
+// included). Compare ratios within one run: the machines are shared.
+#include <benchmark/benchmark.h>
+
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/pouring_pipeline.hpp"
+#include "daemon/sim/pouring_scene.hpp"
+
+namespace {
+
+using namespace stereoflow;
+
+constexpr int kFrames = 16;
+
+struct Clip {
+  StereoCalibration calib;
+  std::vector<cv::Mat> raw[2];
+  std::vector<int64_t> t[2];
+  Roi roi;
+};
+
+const Clip& clip() {
+  static const Clip c = [] {
+    Clip out;
+    PouringScene scene(pouring_scenario("coke"), 1);
+    out.calib = scene.calibration();
+    for (int s = 0; s < 2; ++s) {
+      out.raw[s].resize(kFrames);
+      for (int i = 0; i < kFrames; ++i) {
+        scene.render(static_cast<Side>(s), 120 + i, out.raw[s][static_cast<size_t>(i)]);
+        out.t[s].push_back(scene.capture_time_ns(static_cast<Side>(s), 120 + i));
+      }
+    }
+    for (const auto& e : scene.planner_requests())
+      if (e.kind == ControlEntry::Kind::kSetRoi && e.t_ns <= out.t[0][0]) out.roi = e.roi;
+    return out;
+  }();
+  return c;
+}
+
+void Rectify(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = clip();
+  Rectifier rect(c.calib);
+  cv::Mat out;
+  size_t i = 0;
+  for (auto _ : state) {
+    rect.rectify(Side::kLeft, c.raw[0][i++ % kFrames], out);
+    benchmark::DoNotOptimize(out.data);
+  }
+}
+BENCHMARK(Rectify)->Unit(benchmark::kMillisecond);
+
+void StereoUpdate(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = clip();
+  auto rect = std::make_shared<const Rectifier>(c.calib);
+  PouringParams params;
+  std::vector<cv::Mat> rectified[2];
+  for (int s = 0; s < 2; ++s)
+    for (const auto& m : c.raw[s]) {
+      rectified[s].emplace_back();
+      rect->rectify(static_cast<Side>(s), m, rectified[s].back());
+    }
+  FlowMask masks[2] = {FlowMask(c.calib.image_size, params.mask), FlowMask(c.calib.image_size, params.mask)};
+  StereoFlowStage stereo(rect, params);
+  stereo.set_roi(c.roi);
+  FlowImage flow[2];
+  PouringResult result;
+  int64_t i = 0;
+  for (auto _ : state) {
+    const size_t k = static_cast<size_t>(i % kFrames);
+    for (int s = 0; s < 2; ++s) masks[s].process(rectified[s][k], c.t[s][k] + i, i, flow[s]);
+    stereo.process(flow[0], flow[1], c.calib.T_world_camera, result);
+    benchmark::DoNotOptimize(result.summary.n_points);
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(StereoUpdate)->Unit(benchmark::kMillisecond);
+
+void PouringPipelinePair(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = clip();
+  auto rect = std::make_shared<const Rectifier>(c.calib);
+  PouringPipeline pipe(rect, PouringParams{});
+  pipe.set_roi(c.roi);
+  int64_t i = 0, results = 0;
+  const int64_t period = 16'666'667;
+  for (auto _ : state) {
+    const size_t k = static_cast<size_t>(i % kFrames);
+    const int64_t base = (i / kFrames) * kFrames * period;
+    auto sink = [&](const PouringResult&) { ++results; };
+    pipe.push(Side::kLeft, c.raw[0][k], base + c.t[0][k], i, sink);
+    pipe.push(Side::kRight, c.raw[1][k], base + c.t[1][k], i, sink);
+    ++i;
+  }
+  benchmark::DoNotOptimize(results);
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(PouringPipelinePair)->Unit(benchmark::kMillisecond);
+
+}  // namespace
