@@ -9,7 +9,7 @@ cameras:
   calibration: ""
   left:
     source: synthetic        # synthetic | v4l2 | replay
-    scenario: steady         # synthetic: pouring scene scenario
+    scenario: water_path         # synthetic: pouring scene scenario
     seed: 1                  # synthetic: scene seed (both cameras the same)
     # v4l2:
     #   device: /dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0
@@ -29,7 +29,7 @@ cameras:
     #   timestamps: recorded # recorded | monotonic
   right:
     source: synthetic
-    scenario: steady
+    scenario: water_path
     seed: 1
 
 api:

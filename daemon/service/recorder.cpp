@@ -22,8 +22,10 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   std::error_code ec;
   if (fs::exists(dir, ec)) throw InputError(dir.string(), "already exists");
   if (thread_.joinable()) thread_.join();
-  slots_.resize(depth_);
-  head_ = size_ = 0;
+  for (int k = 0; k < 2; ++k) {
+    slots_[k].resize(depth_);
+    head_[k] = size_[k] = 0;
+  }
   written_ = dropped_ = 0;
   error_.clear();
   control_.clear();
@@ -51,30 +53,30 @@ void Recorder::run() {
     error_ = e.what();
     logf(LogLevel::kError, "recorder: %s", e.what());
   }
-  Slot work;
+  Slot work[2];
   for (;;) {
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return size_ > 0 || stopping_; });
+      cv_.wait(lock, [&] { return (size_[0] > 0 && size_[1] > 0) || stopping_; });
       if (discard_.load()) {
-        dropped_ += size_;
-        size_ = 0;
+        dropped_ += size_[0] + size_[1];
+        size_[0] = size_[1] = 0;
       }
-      if (size_ == 0) {  // stopping and drained
+      if (size_[0] == 0 || size_[1] == 0) {  // stopping, and no complete row is left
         writer_done_ = true;
         break;
       }
-      Slot& s = slots_[head_];
-      std::swap(work.left, s.left);
-      std::swap(work.right, s.right);
-      work.t_left_ns = s.t_left_ns;
-      work.t_right_ns = s.t_right_ns;
-      head_ = (head_ + 1) % slots_.size();
-      --size_;
+      for (int k = 0; k < 2; ++k) {
+        Slot& s = slots_[k][head_[k]];
+        std::swap(work[k].gray, s.gray);
+        work[k].t_ns = s.t_ns;
+        head_[k] = (head_[k] + 1) % slots_[k].size();
+        --size_[k];
+      }
     }
     if (!writer) continue;  // drain without writing after a failure
     try {
-      writer->add(work.left, work.right, work.t_left_ns, work.t_right_ns);
+      writer->add(work[0].gray, work[1].gray, work[0].t_ns, work[1].t_ns);
       std::lock_guard<std::mutex> lock(mu_);
       ++written_;
       if (stopping_) cv_.notify_all();
@@ -117,20 +119,19 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   return s;
 }
 
-void Recorder::add_pair(const cv::Mat& left, const cv::Mat& right, int64_t t_left_ns, int64_t t_right_ns) {
+void Recorder::add_frame(int side, const cv::Mat& gray, int64_t t_ns) {
+  const int k = side == 0 ? 0 : 1;
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (!active_.load() || stopping_) return;
-    if (size_ == slots_.size()) {
+    if (size_[k] == slots_[k].size()) {
       ++dropped_;
       return;
     }
-    Slot& s = slots_[(head_ + size_) % slots_.size()];
-    left.copyTo(s.left);
-    right.copyTo(s.right);
-    s.t_left_ns = t_left_ns;
-    s.t_right_ns = t_right_ns;
-    ++size_;
+    Slot& s = slots_[k][(head_[k] + size_[k]) % slots_[k].size()];
+    gray.copyTo(s.gray);
+    s.t_ns = t_ns;
+    ++size_[k];
   }
   cv_.notify_one();
 }

@@ -1,8 +1,11 @@
-// The daemon's recorder: raw frame pairs, their timestamps and the control requests that took
-// effect, written as a sequence directory (DESIGN.md) that `stereoflow-run` replays. Writing
-// happens on the recorder's own thread behind a bounded queue, so the processing loop never
-// waits for the disk; pairs that do not fit are dropped and counted (a replay of a recording
-// with drops differs from the live run from that point on).
+// The daemon's recorder: every raw frame each camera's flow stage processed, with its capture
+// time, and the control requests that took effect, written as a sequence directory (DESIGN.md)
+// that `stereoflow-run` replays. Row k of frames.csv holds the k-th recorded frame of each
+// camera: the runner pairs frames by time exactly as the daemon does, so the rows need not be
+// the live pairs, and each flow stage sees the frames it saw live. Writing happens on the
+// recorder's own thread behind bounded queues, so the processing threads never wait for the
+// disk; frames that do not fit are dropped and counted (a replay of a recording with drops
+// differs from the live run from that point on).
 #pragma once
 
 #include <atomic>
@@ -27,12 +30,12 @@ class Recorder {
   struct Stats {
     bool active = false;
     std::filesystem::path dir;
-    uint64_t written = 0;  ///< pairs on disk
-    uint64_t dropped = 0;  ///< pairs that did not fit in the queue
+    uint64_t written = 0;  ///< rows (one frame of each camera) on disk
+    uint64_t dropped = 0;  ///< frames that did not fit in the queues
     std::string error;     ///< the writer's failure, if it stopped on one
   };
 
-  /// `queue_depth` pairs are buffered (allocated on the first recording, then reused).
+  /// `queue_depth` frames per camera are buffered (allocated on the first recording, reused).
   explicit Recorder(size_t queue_depth);
   ~Recorder();
   Recorder(const Recorder&) = delete;
@@ -48,23 +51,24 @@ class Recorder {
   /// True once after each start(): the loop then records the state in force (ROI, pose).
   bool take_started() { return started_.exchange(false); }
 
-  /// Queues a pair (copied). Never blocks; drops the pair when the queue is full.
-  void add_pair(const cv::Mat& left, const cv::Mat& right, int64_t t_left_ns, int64_t t_right_ns);
+  /// Queues a frame of camera `side` (0 left, 1 right; copied), in that camera's capture
+  /// order. Never blocks; drops the frame when that camera's queue is full.
+  void add_frame(int side, const cv::Mat& gray, int64_t t_ns);
   /// Records a request that took effect at frame time e.t_ns.
   void add_control(const ControlEntry& e);
   Stats stats() const;
 
  private:
   struct Slot {
-    cv::Mat left, right;
-    int64_t t_left_ns = 0, t_right_ns = 0;
+    cv::Mat gray;
+    int64_t t_ns = 0;
   };
   void run();
 
   mutable std::mutex mu_;
   std::condition_variable cv_;
-  std::vector<Slot> slots_;
-  size_t head_ = 0, size_ = 0;
+  std::vector<Slot> slots_[2];
+  size_t head_[2] = {0, 0}, size_[2] = {0, 0};
   size_t depth_;
   std::atomic<bool> active_{false};
   std::atomic<bool> started_{false};

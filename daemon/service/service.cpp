@@ -53,9 +53,8 @@ constexpr int kSlots = 20;  // per camera; > StereoPairer::kCapacity plus frames
 /// One flow image with what travels with it to the stereo thread.
 struct FlowSlot {
   FlowImage image;
-  cv::Mat raw;        // the unrectified frame, kept only while recording
   cv::Mat rectified;  // the rectified frame, kept only while a snapshot is wanted
-  bool has_raw = false, has_rectified = false;
+  bool has_rectified = false;
   int64_t arrival_ns = 0;
 };
 
@@ -194,8 +193,8 @@ struct Service::Impl {
       }
       stage_ms[side].add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
       fs.arrival_ns = arrival;
-      fs.has_raw = state.recorder().active();
-      if (fs.has_raw) frame.gray.copyTo(fs.raw);
+      // Recorded here, where every frame this camera's flow stage saw passes, in its order.
+      if (state.recorder().active()) state.recorder().add_frame(side, frame.gray, frame.t_ns);
       fs.has_rectified = state.snapshot_wanted();
       if (fs.has_rectified) stage.rectified().copyTo(fs.rectified);
       if (slot < 0) {
@@ -229,7 +228,7 @@ struct Service::Impl {
     std::array<std::pair<int, int>, 2 * kSlots> local{};
     int64_t newest_t = INT64_MIN;
     const int64_t wait_ns = static_cast<int64_t>(config.service.pair_wait_ms * 1e6);
-    int64_t next_status = monotonic_now_ns() + static_cast<int64_t>(p.status_period_s * 1e9);
+    int64_t next_status = monotonic_now_ns();  // a first status at once, so GetStatus has cameras
     int64_t last_status = monotonic_now_ns();
     uint64_t decided = 0;
     bool roi_dirty_for_recording = false;
@@ -303,7 +302,7 @@ struct Service::Impl {
         const int decim = std::max(1, p.pipeline.stereo_decimation);
         const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
 
-        record(pair, L, R, roi, roi_dirty_for_recording);
+        record(L, roi, roi_dirty_for_recording);
         if (run && !state.paused.load()) {
           process_and_publish(stage, pair, L, R);
         } else {
@@ -355,15 +354,16 @@ struct Service::Impl {
     return published > published_before;
   }
 
-  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const FlowSlot* R, const Roi& roi,
-              bool& roi_dirty) {
+  // The control entries of a recording: what the replay must apply to reproduce this run.
+  void record(const FlowSlot& L, const Roi& roi, bool& roi_dirty) {
     Recorder& rec = state.recorder();
     if (!rec.active()) return;
     const int64_t t = L.image.t_ns;
-    if (rec.take_started()) roi_dirty = true;  // the replay starts from the state in force
+    bool initial = false;
+    if (rec.take_started()) initial = roi_dirty = true;  // the replay starts from the state in force
     if (roi_dirty) {
       ControlEntry e;
-      e.t_ns = t;
+      e.t_ns = initial ? 0 : t;  // initial: from the first recorded frame of either camera on
       e.kind = roi.empty() ? ControlEntry::Kind::kClearRoi : ControlEntry::Kind::kSetRoi;
       e.roi = roi;
       rec.add_control(e);
@@ -378,8 +378,6 @@ struct Service::Impl {
       e.T_world_camera = state.pose_at(t);
       rec.add_control(e);
     }
-    if (pair.paired() && R && L.has_raw && R->has_raw)
-      rec.add_pair(L.raw, R->raw, L.image.t_ns, R->image.t_ns);
   }
 
   void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair, const FlowSlot& L,
@@ -467,6 +465,14 @@ struct Service::Impl {
     const cv::Matx44d T_rect_world = rect.T_camera_rectified().inv() * T.inv();
     matx_to_proto(T_rect_world, *s.mutable_t_rectified_world());
     roi_to_proto(stage.roi(), *s.mutable_roi());
+    if (const auto op = state.opening()) {  // issue 5: the fitted rim, for the snapshot PNG
+      const cv::Point3d c = op->shape.centre();
+      for (const cv::Point3d& p : op->shape.polyline_m) {
+        const cv::Point3d q = c + (p - c) * op->fit.scale;
+        const cv::Vec4d w = op->fit.T_world_container * cv::Vec4d(q.x, q.y, q.z, 1.0);
+        for (int k = 0; k < 3; ++k) s.add_opening(w[k]);
+      }
+    }
     state.deliver_snapshot(std::move(s));
   }
 
@@ -552,8 +558,10 @@ struct Service::Impl {
         if (!more) break;
       }
       if (frames.size() < 2) continue;  // no identity + payload: nothing to answer
+      // REQ puts an empty delimiter before the payload; a DEALER's lone empty frame is an
+      // (empty, hence invalid) request that still gets its answer.
       size_t first = 1;
-      if (frames[1].size() == 0) first = 2;  // REQ's delimiter
+      if (frames.size() >= 3 && frames[1].size() == 0) first = 2;
       const size_t n_payload = frames.size() - first;
       if (n_payload != 1) {
         v1::Reply r;

@@ -150,8 +150,8 @@ TEST_F(ControlHandlerTest, SetParamsIsCheckedAndAllOrNothing) {
   const uint64_t v0 = state_->params_version();
   p->set_value(24);
   auto* q = req.mutable_set_params()->add_params();
-  q->set_name("pipeline.pairing.max_skew_ns");
-  q->set_value(1e6);
+  q->set_name("pipeline.pairing.max_skew_ms");
+  q->set_value(5);
   r = call(req);
   EXPECT_EQ(r.error().code(), v1::Error::FAILED_PRECONDITION);
   EXPECT_EQ(state_->params_version(), v0);

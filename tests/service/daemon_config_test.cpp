@@ -43,8 +43,8 @@ TEST(DaemonConfig, EmptyFileIsTheSyntheticDefault) {
 TEST(DaemonConfig, ReadsTheSectionsItOwns) {
   const DaemonConfig c = parse_daemon_config(R"(
 cameras:
-  left: {source: synthetic, scenario: steady, seed: 3}
-  right: {source: synthetic, scenario: steady, seed: 3}
+  left: {source: synthetic, scenario: water_path, seed: 3}
+  right: {source: synthetic, scenario: water_path, seed: 3}
 api:
   pub_endpoint: ipc:///tmp/sf-pub
   control_endpoint: ipc:///tmp/sf-ctl

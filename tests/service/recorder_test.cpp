@@ -41,7 +41,9 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   EXPECT_TRUE(rec.active());
   EXPECT_TRUE(rec.take_started());
   EXPECT_FALSE(rec.take_started());
-  for (int i = 0; i < 5; ++i) rec.add_pair(noise(i), noise(100 + i), 1000 + i * 10, 1003 + i * 10);
+  // The two cameras' frames arrive independently; rows pair the k-th frame of each.
+  for (int i = 0; i < 5; ++i) rec.add_frame(1, noise(100 + i), 1003 + i * 10);
+  for (int i = 0; i < 6; ++i) rec.add_frame(0, noise(i), 1000 + i * 10);
   ControlEntry e;
   e.t_ns = 1020;
   e.kind = ControlEntry::Kind::kSetRoi;
@@ -49,7 +51,7 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   rec.add_control(e);
   const Recorder::Stats s = rec.stop();
   EXPECT_FALSE(rec.active());
-  EXPECT_EQ(s.written, 5u);
+  EXPECT_EQ(s.written, 5u);  // the sixth left frame has no right partner row
   EXPECT_EQ(s.dropped, 0u);
   EXPECT_TRUE(s.error.empty()) << s.error;
 
@@ -82,11 +84,14 @@ TEST(Recorder, DropsWhatDoesNotFitAndCountsIt) {
   const fs::path root = temp_dir("drops");
   Recorder rec(2);
   rec.start(root / "seq", small_calib(), "png");
-  // Far more than the queue holds, faster than PNG encoding: some must be dropped.
-  uint64_t offered = 0;
-  for (int i = 0; i < 400; ++i, ++offered) rec.add_pair(noise(i), noise(i + 1), i * 10, i * 10 + 1);
+  // Far more than the queues hold, faster than PNG encoding: some must be dropped.
+  for (int i = 0; i < 400; ++i) {
+    rec.add_frame(0, noise(i), i * 10);
+    rec.add_frame(1, noise(i + 1), i * 10 + 1);
+  }
   const Recorder::Stats s = rec.stop();
-  EXPECT_EQ(s.written + s.dropped, offered);
+  EXPECT_LE(2 * s.written + s.dropped, 800u);
+  EXPECT_GE(2 * s.written + s.dropped, 800u - 2);  // at most one unmatched frame per camera queue
   EXPECT_GT(s.dropped, 0u);
   EXPECT_EQ(open_sequence(root / "seq").frames.size(), s.written);
   fs::remove_all(root);
@@ -97,7 +102,7 @@ TEST(Recorder, StopWithoutRecordingIsANoOp) {
   const Recorder::Stats s = rec.stop();
   EXPECT_FALSE(s.active);
   EXPECT_EQ(s.written, 0u);
-  rec.add_pair(noise(0), noise(1), 0, 0);  // ignored
+  rec.add_frame(0, noise(0), 0);  // ignored
 }
 
 }  // namespace
