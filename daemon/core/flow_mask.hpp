@@ -25,16 +25,17 @@ class FlowMask {
     /// The paper: LK speed > speed_threshold_px, then an open of open_iterations (3x3).
     kLucasKanade,
     /// Temporal change relative to the measured noise, compensated for global camera motion and
-    /// exposure, cleaned by a vertical open (MotionCue); no LK.
+    /// exposure, cleaned by hysteresis, rigid motion rejected (MotionCue); no LK. The default.
     kChange,
     /// kChange OR (LK speed > speed_threshold_px AND change > lk_confirm_sigma): the LK cue
-    /// where the change cue confirms it. The default.
+    /// where the change cue confirms it. Measured on the rendered water and coke scenes it adds
+    /// nothing to kChange (same pixel recall, a few more false pixels) and costs the LK pass.
     kCombined,
   };
 
   struct Params {
     /// Per-frame motion cue (paper: kLucasKanade).
-    Cue cue = Cue::kCombined;
+    Cue cue = Cue::kChange;
     /// LK window side, 3 or 5 (paper: 3, the legacy (3,3) window).
     int lk_window = 3;
     /// LK speed threshold i_th.spd in px/frame, compared as squared speed (paper: 5, for

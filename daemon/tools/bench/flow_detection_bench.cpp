@@ -63,6 +63,11 @@ void BM_DenseLK(benchmark::State& state) { run_lk(state, 3); }
 void BM_DenseLK_window5(benchmark::State& state) { run_lk(state, 5); }
 void BM_FlowMask_paper(benchmark::State& state) { run_mask(state, FlowMask::paper_preset()); }
 void BM_FlowMask_default(benchmark::State& state) { run_mask(state, FlowMask::Params{}); }
+void BM_FlowMask_change(benchmark::State& state) {
+  FlowMask::Params p;
+  p.cue = FlowMask::Cue::kChange;  // the default without the LK cue
+  run_mask(state, p);
+}
 
 }  // namespace
 
@@ -70,3 +75,4 @@ BENCHMARK(BM_DenseLK)->Name("DenseLK")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_DenseLK_window5)->Name("DenseLK/window5")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FlowMask_paper)->Name("FlowMask")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FlowMask_default)->Name("FlowMask/default")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FlowMask_change)->Name("FlowMask/change")->Unit(benchmark::kMillisecond);
