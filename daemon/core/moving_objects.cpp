@@ -34,6 +34,7 @@ void MovingObjects::ensure_grid(cv::Size image) {
   cells_.assign(n, FlowCell{});
   labels_.assign(n, -1);
   stack_.reserve(n);
+  acc_.reserve(n);
   for (auto& s : scratch_) s.reserve(static_cast<size_t>(params_.cell_px * params_.cell_px));
 }
 
@@ -134,39 +135,41 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
   }
 
   const int n_labels = label_components(true);
-  for (int label = 0; label < n_labels; ++label) {
-    MovingObject o;
-    cv::Vec3f psum(0, 0, 0), vsum(0, 0, 0);
-    cv::Vec3f lo(1e9f, 1e9f, 1e9f), hi(-1e9f, -1e9f, -1e9f);
-    int gx0 = grid_.width, gy0 = grid_.height, gx1 = -1, gy1 = -1;
-    float score_sum = 0.f;
-    for (int c = 0; c < grid_.area(); ++c) {
-      if (labels_[c] != label) continue;
-      const FlowCell& cell = cells_[c];
-      const float w = static_cast<float>(cell.count);
-      psum += cell.position_m * w;
-      vsum += cell.velocity_mps * w;
-      for (int k = 0; k < 3; ++k) {
-        lo[k] = std::min(lo[k], cell.position_m[k]);
-        hi[k] = std::max(hi[k], cell.position_m[k]);
-      }
-      const int gx = c % grid_.width, gy = c / grid_.width;
-      gx0 = std::min(gx0, gx), gy0 = std::min(gy0, gy), gx1 = std::max(gx1, gx), gy1 = std::max(gy1, gy);
-      o.points += cell.count;
-      ++o.cells;
-      score_sum += cell.score;
+  // One pass over the grid accumulates every group (the buffer was reserved for the grid).
+  acc_.assign(static_cast<size_t>(n_labels), Group{});
+  for (int c = 0; c < grid_.area(); ++c) {
+    if (labels_[c] < 0) continue;
+    Group& g = acc_[static_cast<size_t>(labels_[c])];
+    const FlowCell& cell = cells_[c];
+    const float w = static_cast<float>(cell.count);
+    g.psum += cell.position_m * w;
+    g.vsum += cell.velocity_mps * w;
+    for (int k = 0; k < 3; ++k) {
+      g.lo[k] = std::min(g.lo[k], cell.position_m[k]);
+      g.hi[k] = std::max(g.hi[k], cell.position_m[k]);
     }
-    if (o.cells < params_.min_cells || o.points < params_.min_points) continue;
-    const cv::Vec3f ext = hi - lo;
+    const int gx = c % grid_.width, gy = c / grid_.width;
+    g.gx0 = std::min(g.gx0, gx), g.gy0 = std::min(g.gy0, gy);
+    g.gx1 = std::max(g.gx1, gx), g.gy1 = std::max(g.gy1, gy);
+    g.points += cell.count;
+    ++g.cells;
+    g.score_sum += cell.score;
+  }
+  for (const Group& g : acc_) {
+    if (g.cells < params_.min_cells || g.points < params_.min_points) continue;
+    const cv::Vec3f ext = g.hi - g.lo;
     if (std::max(ext[0], ext[1]) < params_.min_extent_m) continue;
+    MovingObject o;
+    o.points = g.points;
+    o.cells = g.cells;
     const float inv = 1.f / static_cast<float>(o.points);
-    o.centroid_m = psum * inv;
-    o.velocity_mps = vsum * inv;
-    o.min_m = lo;
-    o.max_m = hi;
-    o.bbox_px = cv::Rect(gx0 * cp, gy0 * cp, (gx1 - gx0 + 1) * cp, (gy1 - gy0 + 1) * cp) &
+    o.centroid_m = g.psum * inv;
+    o.velocity_mps = g.vsum * inv;
+    o.min_m = g.lo;
+    o.max_m = g.hi;
+    o.bbox_px = cv::Rect(g.gx0 * cp, g.gy0 * cp, (g.gx1 - g.gx0 + 1) * cp, (g.gy1 - g.gy0 + 1) * cp) &
                 cv::Rect(0, 0, image_.width, image_.height);
-    const float mean_score = score_sum / static_cast<float>(o.cells);
+    const float mean_score = g.score_sum / static_cast<float>(o.cells);
     o.confidence = std::min(1.f, mean_score / (3.f * params_.gate_sigmas));
     objects.push_back(o);
   }

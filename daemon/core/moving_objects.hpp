@@ -93,7 +93,15 @@ class MovingObjects {
   Params params_;
   cv::Size image_{0, 0}, grid_{0, 0};
   std::vector<FlowCell> cells_;
+  struct Group {
+    cv::Vec3f psum{0, 0, 0}, vsum{0, 0, 0};
+    cv::Vec3f lo{1e9f, 1e9f, 1e9f}, hi{-1e9f, -1e9f, -1e9f};
+    int gx0 = 1 << 30, gy0 = 1 << 30, gx1 = -1, gy1 = -1;
+    float score_sum = 0.f;
+    int points = 0, cells = 0;
+  };
   std::vector<int> labels_, stack_;
+  std::vector<Group> acc_;
   std::vector<float> scratch_[6];
 };
 
