@@ -1,5 +1,5 @@
 // Flow detection benchmarks (paper II.A) at 640x480 on one thread: DenseLK, DenseLK/window5,
-// FlowMask (paper preset) and FlowMask/default, on frames of the synthetic water-pouring scene
+// FlowMask (paper preset), FlowMask/default and FlowMask/combined (default + LK cue), on frames of the synthetic water-pouring scene
 // (daemon/sim), which pours a thin transparent stream in front of a textured background while
 // the camera vibrates.
 #include <benchmark/benchmark.h>
@@ -63,9 +63,9 @@ void BM_DenseLK(benchmark::State& state) { run_lk(state, 3); }
 void BM_DenseLK_window5(benchmark::State& state) { run_lk(state, 5); }
 void BM_FlowMask_paper(benchmark::State& state) { run_mask(state, FlowMask::paper_preset()); }
 void BM_FlowMask_default(benchmark::State& state) { run_mask(state, FlowMask::Params{}); }
-void BM_FlowMask_change(benchmark::State& state) {
+void BM_FlowMask_combined(benchmark::State& state) {
   FlowMask::Params p;
-  p.cue = FlowMask::Cue::kChange;  // the default without the LK cue
+  p.cue = FlowMask::Cue::kCombined;  // the default plus the LK cue
   run_mask(state, p);
 }
 
@@ -75,4 +75,4 @@ BENCHMARK(BM_DenseLK)->Name("DenseLK")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_DenseLK_window5)->Name("DenseLK/window5")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FlowMask_paper)->Name("FlowMask")->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FlowMask_default)->Name("FlowMask/default")->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_FlowMask_change)->Name("FlowMask/change")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FlowMask_combined)->Name("FlowMask/combined")->Unit(benchmark::kMillisecond);
