@@ -79,6 +79,7 @@ void draw_projected(const SnapshotScene& s, const cv::Matx34d& P, const cv::Mat&
   const cv::Rect bounds(0, 0, tile.cols, tile.rows);
   draw_projected_edges(s.roi_edges, P, s.t_rectified_world, image, tile, kRoiColor);
   draw_projected_edges(s.exclusion_edges, P, s.t_rectified_world, image, tile, kExclusionColor);
+  draw_projected_edges(s.opening_edges, P, s.t_rectified_world, image, tile, cv::Scalar(60, 220, 60));
   for (const auto& p : s.points_world) {
     cv::Point2d px;
     if (!project_point(P, s.t_rectified_world, cv::Point3d(p.x, p.y, p.z), px)) continue;

@@ -29,6 +29,7 @@ struct SnapshotScene {
   cv::Matx44d t_rectified_world = cv::Matx44d::eye();  ///< X_rectified_left = T * X_world
   std::vector<Segment3d> roi_edges;        ///< ROI volumes' outline, world frame (yellow)
   std::vector<Segment3d> exclusion_edges;  ///< ROI exclusions' outline (red)
+  std::vector<Segment3d> opening_edges;    ///< fitted receiving opening's rim, world frame (green)
   bool flow = false;
   cv::Vec3d avg{0, 0, 0};  ///< average flow position, drawn when `flow`
   std::string caption;     ///< one line drawn on the first tile (sequence, counts)

@@ -75,6 +75,11 @@ int cmd_snapshot(client::Client& c, const std::string& file) {
   scene.p_right = cv::Matx34d(snap.p_right.data());
   scene.t_rectified_world = cv::Matx44d(snap.t_rectified_world.data());
   add_outline(snap.roi, scene.roi_edges, scene.exclusion_edges);
+  for (size_t i = 0; i < snap.opening.size(); ++i) {  // the fitted rim, closed
+    const auto& a = snap.opening[i];
+    const auto& b = snap.opening[(i + 1) % snap.opening.size()];
+    scene.opening_edges.push_back({{a.x, a.y, a.z}, {b.x, b.y, b.z}});
+  }
   const auto& s = snap.frame.summary;
   scene.flow = s.flow && s.n_points_avg > 0;
   scene.avg = vec(s.avg);

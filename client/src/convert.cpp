@@ -200,6 +200,8 @@ bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
   std::copy(s.t_rectified_world().begin(), s.t_rectified_world().end(),
             out.t_rectified_world.begin());
   out.roi = from_proto(s.roi());
+  out.opening.clear();
+  for (int i = 0; i + 2 < s.opening_size(); i += 3) out.opening.push_back({s.opening(i), s.opening(i + 1), s.opening(i + 2)});
   return true;
 }
 

@@ -234,6 +234,7 @@ struct Snapshot {
   /// outlines into the images.
   Transform4d t_rectified_world = identity_transform();
   Roi roi;                      ///< the ROI in force for this pair, every volume with its apply
+  std::vector<Vec3> opening;    ///< fitted receiving opening, closed world polyline (empty: none)
 };
 
 /// Error codes. The daemon's codes (Error.Code on the wire) keep their numbers; the client
