@@ -84,12 +84,14 @@ void parse_summary(const YAML::Node& n, FlowSummarizer::Params& s, const std::st
 void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& file,
                   const std::string& path) {
   yaml_reject_unknown(n,
-                      {"change_sigma", "open_height", "compensate_motion", "compensate_gain",
+                      {"change_sigma", "grow_sigma", "min_component_px", "open_height", "compensate_motion", "compensate_gain",
                        "noise_floor", "noise_sample_step", "reject_rigid", "rigid_block_px",
                        "rigid_explained", "rigid_min_changed", "rigid_min_extent_px",
                        "rigid_hold_frames"},
                       file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
+  yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
+  yaml_read(n, "min_component_px", c.min_component_px, file, path, 0, 1000000);
   yaml_read(n, "open_height", c.open_height, file, path, 0, 31);
   yaml_read(n, "compensate_motion", c.compensate_motion, file, path);
   yaml_read(n, "compensate_gain", c.compensate_gain, file, path);
