@@ -32,17 +32,18 @@ STEREOFLOW_CLONES void combine_row(const uint8_t* __restrict s, const uint8_t* _
 // never), OR = age < len.
 STEREOFLOW_CLONES void age_row(const uint8_t* __restrict m, uint8_t* __restrict a,
                                uint8_t* __restrict o, int w, uint8_t len) {
+  // Branch-free byte arithmetic (0/1 flags negated to 0/255 masks) so that GCC vectorises.
   for (int x = 0; x < w; ++x) {
-    const uint8_t next = static_cast<uint8_t>(a[x] + (a[x] != 255 ? 1 : 0));
-    const uint8_t age = m[x] != 0 ? 0 : next;
+    const uint8_t next = static_cast<uint8_t>(a[x] + static_cast<uint8_t>(a[x] != 255));
+    const uint8_t age = static_cast<uint8_t>(next & static_cast<uint8_t>(-static_cast<int>(m[x] == 0)));
     a[x] = age;
-    o[x] = age < len ? 255 : 0;
+    o[x] = static_cast<uint8_t>(-static_cast<int>(age < len));
   }
 }
 
 STEREOFLOW_CLONES void mask_row(const uint8_t* __restrict f, const uint8_t* __restrict o,
                                 uint8_t* __restrict d, int w) {
-  for (int x = 0; x < w; ++x) d[x] = f[x] != 0 ? o[x] : 0;
+  for (int x = 0; x < w; ++x) d[x] = static_cast<uint8_t>(o[x] & static_cast<uint8_t>(-static_cast<int>(f[x] != 0)));
 }
 
 }  // namespace
