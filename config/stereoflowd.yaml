@@ -45,6 +45,6 @@ service:
   recordings_dir: /var/lib/stereoflowd/recordings
   recorder_queue: 240            # pairs buffered for the recorder's writer thread
   recording_format: png          # png (lossless, replays match) | jpg
-  pair_wait_ms: 100              # how long a left frame waits for its right partner
+  pair_wait_ms: 250              # how long a left frame waits for its right partner (ms)
   log_level: info                # error | warning | notice | info | debug (live)
   snapshot_timeout_s: 1.0        # GetSnapshot waits this long for the next pair

@@ -41,7 +41,7 @@ struct ServiceParams {
   std::string recordings_dir = "/var/lib/stereoflowd/recordings";  ///< StartRecording root
   int recorder_queue = 240;       ///< pairs buffered for the recorder's writer thread
   std::string recording_format = "png";  ///< "png" (lossless: replays match) or "jpg"
-  double pair_wait_ms = 100;      ///< a left frame waits this long (source time) for its right
+  double pair_wait_ms = 250;      ///< a left frame waits this long (source time) for its right
   LogLevel log_level = LogLevel::kInfo;
   double snapshot_timeout_s = 1.0;  ///< GetSnapshot waits this long for the next pair
 };

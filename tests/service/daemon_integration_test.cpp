@@ -301,6 +301,7 @@ TEST(Stereoflowd, RoiMakesFlowOutsideItDisappear) {
 }
 
 struct LiveResult {
+  bool paired = false;
   bool flow = false;
   uint32_t n = 0;
   double x = 0, y = 0, z = 0;
@@ -320,7 +321,8 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
     while (!done.load()) {
       if (!sub.next_flow(f, 200ms)) continue;
       const auto& s = f.summary();
-      live[f.header().t_left_ns()] = {s.flow(), s.n_points(), s.avg().x(), s.avg().y(), s.avg().z()};
+      live[f.header().t_left_ns()] = {f.header().paired(), s.flow(), s.n_points(), s.avg().x(), s.avg().y(),
+                                      s.avg().z()};
     }
   });
   std::this_thread::sleep_for(300ms);
@@ -349,18 +351,24 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   ASSERT_TRUE(csv) << log;
   std::string line;
   std::getline(csv, line);  // header
+  std::vector<std::string> lines;
+  while (std::getline(csv, line)) lines.push_back(line);
   int rows = 0, compared = 0, equal = 0;
-  while (std::getline(csv, line)) {
+  for (const std::string& row : lines) {
+    line = row;
     ++rows;
     std::stringstream ss(line);
     std::string cell[7];
     for (auto& c : cell) std::getline(ss, c, ',');
     // The flow stage keeps history (temporal OR, noise model, rigid-motion hold of 10 frames):
-    // it restarts with the recording, so the first rows may differ from the live run.
-    if (rows <= 25) continue;
+    // it restarts with the recording, so the first rows may differ from the live run. The
+    // last rows may lack the right frame the live run paired them with (it came after the stop).
+    if (rows <= 25 || rows > static_cast<int>(lines.size()) - 3) continue;
     const int64_t t = std::stoll(cell[1]);
     auto it = live.find(t);
-    if (it == live.end()) continue;
+    // A left frame the live run gave up pairing (its right partner lagged more than
+    // service.pair_wait_ms, which happens on an overloaded machine) is not replayable.
+    if (it == live.end() || !it->second.paired) continue;
     ++compared;
     const LiveResult& l = it->second;
     const bool flow = cell[2] == "1";
@@ -370,7 +378,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
              std::abs(std::stod(cell[6]) - l.z) < 1e-4;
     }
     equal += same;
-    EXPECT_TRUE(same) << "row " << rows << " t " << t << ": replay " << line << " live flow " << l.flow
+    if (!same) ADD_FAILURE() << "row " << rows << " t " << t << ": replay " << line << " live flow " << l.flow
                       << " n " << l.n << " avg " << l.x << "," << l.y << "," << l.z;
   }
   EXPECT_GT(compared, 0) << "rows " << rows << ", live frames " << live.size();
