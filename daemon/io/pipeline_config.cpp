@@ -91,7 +91,7 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
                       file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
   yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
-  yaml_read(n, "min_component_px", c.min_component_px, file, path, 0, 1000000);
+  yaml_read(n, "min_component_px", c.min_component_px, file, path, 1, 1000000);
   yaml_read(n, "open_height", c.open_height, file, path, 0, 31);
   yaml_read(n, "compensate_motion", c.compensate_motion, file, path);
   yaml_read(n, "compensate_gain", c.compensate_gain, file, path);
