@@ -46,7 +46,13 @@ foreach(_dir ${_test_dirs})
         endif()
       endforeach()
     endif()
+    # Tests that start real daemons at 60 FPS measure rates and pairing; on 2 cores they run
+    # alone so that another test's load does not starve them.
+    set(_serial FALSE)
+    if(_folder STREQUAL "service" OR _folder STREQUAL "client")
+      set(_serial TRUE)
+    endif()
     gtest_discover_tests(${_exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      PROPERTIES LABELS ${_folder} TIMEOUT 600)
+      PROPERTIES LABELS ${_folder} TIMEOUT 600 RUN_SERIAL ${_serial})
   endforeach()
 endforeach()

@@ -29,7 +29,6 @@ void FlowSummarizer::process(const std::vector<cv::Point3f>& points, const Stere
                              const Rectifier& rect, FlowSummary& out) const {
   out = FlowSummary{};
   out.n_points = static_cast<int>(points.size());
-  out.flow = out.n_points >= params_.min_points && out.n_points > 0;
 
   if (!matches.empty()) {
     double lu = INFINITY, hu = -INFINITY, ru = INFINITY, rhu = -INFINITY;
@@ -58,6 +57,9 @@ void FlowSummarizer::process(const std::vector<cv::Point3f>& points, const Stere
     ++n;
   }
   out.n_points_avg = n;
+  // Paper IV: points outside the height band are the container or the operator, not flow; so
+  // flow is present when enough points remain inside it, and an average then always exists.
+  out.flow = n >= params_.min_points && n > 0;
   if (n == 0) return;
   out.avg = sum * (1.0 / n);
   Eigen::Matrix3d C = Eigen::Matrix3d::Zero();

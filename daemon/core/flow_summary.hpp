@@ -15,7 +15,7 @@ namespace stereoflow {
 
 /// Summary of one stereo update. World frame, metres.
 struct FlowSummary {
-  bool flow = false;        ///< point count >= the minimum
+  bool flow = false;        ///< n_points_avg >= the minimum: points outside the height band are not flow
   int n_points = 0;         ///< flow points after the ROI
   int n_points_avg = 0;     ///< points used for the average (z below z_max)
   cv::Vec3d avg{0, 0, 0};   ///< mean of the points below z_max (valid when n_points_avg > 0)

@@ -62,6 +62,25 @@ TEST(FlowSummarizer, AverageOfThePointsBelowZMax) {
   EXPECT_NEAR(out.avg[2], 0.07, 1e-7);
 }
 
+// Points above the band (a moving container) are not flow: with none inside the band there
+// is no flow and no average, however many there are.
+TEST(FlowSummarizer, PointsOutsideTheBandAreNotFlow) {
+  const Rectifier rect = ideal_rectifier();
+  FlowSummarizer::Params p;
+  p.min_points = 3;
+  p.z_max_m = 0.10;
+  const FlowSummarizer s(p);
+  std::vector<cv::Point3f> pts(50, cv::Point3f(0.1f, 0.1f, 0.25f));
+  FlowSummary out;
+  s.process(pts, {}, rect, out);
+  EXPECT_EQ(out.n_points, 50);
+  EXPECT_FALSE(out.flow);
+  pts.insert(pts.end(), 3, cv::Point3f(0.f, 0.f, 0.05f));
+  s.process(pts, {}, rect, out);
+  EXPECT_TRUE(out.flow);
+  EXPECT_NEAR(out.avg[2], 0.05, 1e-7);
+}
+
 // A vertical line of points: the flow direction is -z (downwards), the length is the line's
 // and the width is ~0.
 TEST(FlowSummarizer, PrincipalAxisOfAVerticalLineIsMinusZ) {
