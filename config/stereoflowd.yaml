@@ -1,5 +1,5 @@
 # stereoflowd configuration. Every key is optional; the values below are the defaults.
-# Check a file with:  stereoflowd --check-config /etc/stereoflowd/stereoflowd.yaml
+# Check a file with:  stereoflowd --check-config /etc/stereoflow/stereoflowd.yaml
 # Reload the live tunables with SIGHUP (systemctl reload stereoflowd); other keys need a restart.
 # Key by key: docs/configuration.md.
 
@@ -23,7 +23,7 @@ cameras:
     #   reconnect_min_s: 0.1
     #   reconnect_max_s: 5.0
     # replay:
-    #   sequence_dir: /var/lib/stereoflowd/recordings/rec-20260101-120000
+    #   sequence_dir: /var/lib/stereoflow/recordings/rec-20260101-120000
     #   realtime: true
     #   loop: false
     #   timestamps: recorded # recorded | monotonic
@@ -42,7 +42,7 @@ service:
   camera_id: stereoflow          # Header.camera_id
   queue_depth: 4                 # capture -> flow queue per camera (frames, drop-oldest)
   status_period_s: 1.0           # status topic period (live)
-  recordings_dir: /var/lib/stereoflowd/recordings
+  recordings_dir: /var/lib/stereoflow/recordings
   recorder_queue: 240            # pairs buffered for the recorder's writer thread
   recording_format: png          # png (lossless, replays match) | jpg
   pair_wait_ms: 250              # how long a left frame waits for its right partner (ms)

@@ -38,7 +38,7 @@ struct ServiceParams {
   std::string camera_id = "stereoflow";  ///< echoed in Header.camera_id
   int queue_depth = 4;            ///< capture -> flow queue per camera, frames (drop-oldest)
   double status_period_s = 1.0;   ///< "status" topic period, s (live)
-  std::string recordings_dir = "/var/lib/stereoflowd/recordings";  ///< StartRecording root
+  std::string recordings_dir = "/var/lib/stereoflow/recordings";  ///< StartRecording root
   int recorder_queue = 240;       ///< pairs buffered for the recorder's writer thread
   std::string recording_format = "png";  ///< "png" (lossless: replays match) or "jpg"
   double pair_wait_ms = 250;      ///< a left frame waits this long (source time) for its right

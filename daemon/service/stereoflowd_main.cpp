@@ -17,7 +17,7 @@
 
 namespace {
 
-constexpr const char* kDefaultConfig = "/etc/stereoflowd/stereoflowd.yaml";
+constexpr const char* kDefaultConfig = "/etc/stereoflow/stereoflowd.yaml";
 
 int check_config(const std::string& path) {
   try {
