@@ -146,15 +146,18 @@ void draw_view(const SnapshotScene& s, const OrthoView& v, cv::Mat& tile, double
   const auto rticks = nice_ticks(rc - half_w, rc + half_w, 6);
   const auto uticks = nice_ticks(uc - half_h, uc + half_h, 5);
   char buf[32];
+  // Labels give the world coordinate: along a negated axis ("-y") that is minus the position.
+  const double label_sign = v.right_name[0] == '-' ? -1.0 : 1.0;
   for (double t : rticks) {
     const int x = cvRound(centre.x + (t - rc) * scale);
     cv::line(tile, {x, 0}, {x, tile.rows - 1}, cv::Scalar::all(228), 1);
-    std::snprintf(buf, sizeof buf, "%.2f", std::abs(t) < 1e-9 ? 0.0 : t);
+    std::snprintf(buf, sizeof buf, "%.2f", std::abs(t) < 1e-9 ? 0.0 : label_sign * t);
     cv::putText(tile, buf, {x + 2, tile.rows - 6}, kFont, 0.35, cv::Scalar::all(120), 1, cv::LINE_AA);
   }
   for (double t : uticks) {
     const int y = cvRound(centre.y - (t - uc) * scale);
     cv::line(tile, {0, y}, {tile.cols - 1, y}, cv::Scalar::all(228), 1);
+    if (y < 36) continue;  // keep the title readable
     std::snprintf(buf, sizeof buf, "%.2f", std::abs(t) < 1e-9 ? 0.0 : t);
     cv::putText(tile, buf, {2, y - 2}, kFont, 0.35, cv::Scalar::all(120), 1, cv::LINE_AA);
   }
@@ -281,8 +284,8 @@ SnapshotLayout render_snapshot(const SnapshotScene& s, cv::Mat& out) {
   if (!s.caption.empty()) label(t_left, s.caption, {8, h - 10}, 0.45);
 
   cv::Mat t_vy = out(L.view_y), t_vx = out(L.view_x);
-  draw_view(s, {{1, 0, 0}, {0, 0, 1}, "x", "3D, view along +y"}, t_vy, x_min, x_max);
-  draw_view(s, {{0, -1, 0}, {0, 0, 1}, "-y", "3D, view along +x"}, t_vx, x_min, x_max);
+  draw_view(s, {{1, 0, 0}, {0, 0, 1}, "x", "3D, view along +y (x, z in m)"}, t_vy, x_min, x_max);
+  draw_view(s, {{0, -1, 0}, {0, 0, 1}, "-y", "3D, view along +x (y, z in m)"}, t_vx, x_min, x_max);
   // Tile borders.
   for (const cv::Rect& r : {L.left, L.right, L.view_y, L.flow_left, L.flow_right, L.view_x})
     cv::rectangle(out, r, cv::Scalar::all(90), 1);

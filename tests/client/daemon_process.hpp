@@ -2,6 +2,8 @@
 // sockets in a temporary directory, and running a command as a process with a deadline.
 #pragma once
 
+#include <sys/prctl.h>
+
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -66,6 +68,7 @@ inline ProcessResult run_process(const std::vector<std::string>& argv, const fs:
   const fs::path err = dir / ("proc" + std::to_string(counter++) + ".err");
   const pid_t pid = fork();
   if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
     const int o = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     const int e = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(o, 1);
@@ -128,6 +131,8 @@ class DaemonProcess {
     log_ = dir_.path() / "stereoflowd.log";
     pid_ = fork();
     if (pid_ == 0) {
+      // The daemon dies with the test, even when ctest kills a test that timed out.
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
       const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
       dup2(fd, 1);
       dup2(fd, 2);
