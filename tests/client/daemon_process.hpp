@@ -162,7 +162,7 @@ class DaemonProcess {
   /// Waits until the daemon answers and has published a first update. False after `timeout`.
   bool wait_ready(std::chrono::seconds timeout = std::chrono::seconds(30)) {
     ClientOptions o = options();
-    o.request_timeout = std::chrono::milliseconds(500);
+    o.request_timeout = std::chrono::milliseconds(1000);  // a loaded machine answers slowly
     o.read_retries = 0;
     Client c(o);
     const auto end = std::chrono::steady_clock::now() + timeout;
