@@ -207,7 +207,8 @@ bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
 
 bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::string& error) {
   out.clear();
-  if (cloud.count() == 0) return true;
+  // GetLatestFlow without points leaves the blob empty (count may still say how many exist).
+  if (cloud.count() == 0 || cloud.data().empty()) return true;
   const v1::PackedField* axes[3] = {nullptr, nullptr, nullptr};
   for (const auto& f : cloud.fields()) {
     const int k = f.name() == "x" ? 0 : f.name() == "y" ? 1 : f.name() == "z" ? 2 : -1;

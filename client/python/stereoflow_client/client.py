@@ -46,8 +46,8 @@ class StereoflowError(Exception):
 def decode_points(cloud):
     """The points of a PointCloud as a list of (x, y, z) tuples, read by the declared fields
     (FLOAT32 or FLOAT64 at any offset), not by assuming the daemon's layout."""
-    if cloud.count == 0:
-        return []
+    if cloud.count == 0 or not cloud.data:
+        return []  # GetLatestFlow without points leaves the blob empty
     layout = {}
     for f in cloud.fields:
         if f.name in ("x", "y", "z"):
