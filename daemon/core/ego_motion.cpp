@@ -8,18 +8,10 @@
 #include <opencv2/calib3d.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/rigid_transform.hpp"
 
 namespace stereoflow {
 namespace {
-
-cv::Matx44d inverse_rigid(const cv::Matx44d& T) {
-  cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
-  const cv::Vec3d t(T(0, 3), T(1, 3), T(2, 3));
-  const cv::Matx33d Rt = R.t();
-  const cv::Vec3d ti = -(Rt * t);
-  return {Rt(0, 0), Rt(0, 1), Rt(0, 2), ti[0], Rt(1, 0), Rt(1, 1), Rt(1, 2), ti[1],
-          Rt(2, 0), Rt(2, 1), Rt(2, 2), ti[2], 0, 0, 0, 1};
-}
 
 Eigen::Matrix4d to_eigen(const cv::Matx44d& T) {
   Eigen::Matrix4d m;
@@ -121,7 +113,7 @@ EgoMotion::EgoMotion(const DisparityGeometry& geometry, const Params& params)
 RigidMotion EgoMotion::from_poses(const cv::Matx44d& T_prev, const cv::Matx44d& T_t) const {
   // X_rect(t) = inv(B) inv(T_t) T_prev B X_rect(t-1), B = T_base_rect.
   const cv::Matx44d B = params_.T_base_rect;
-  const cv::Matx44d M = inverse_rigid(B) * inverse_rigid(T_t) * T_prev * B;
+  const cv::Matx44d M = rigid_inverse(B) * rigid_inverse(T_t) * T_prev * B;
   RigidMotion m;
   m.R = cv::Matx33d(M(0, 0), M(0, 1), M(0, 2), M(1, 0), M(1, 1), M(1, 2), M(2, 0), M(2, 1), M(2, 2));
   m.t = {M(0, 3), M(1, 3), M(2, 3)};

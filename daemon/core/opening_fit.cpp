@@ -11,22 +11,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/rigid_transform.hpp"
 
 namespace stereoflow {
 namespace {
 
-cv::Matx44d rigid_inverse(const cv::Matx44d& T) {
-  cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
-  const cv::Vec3d t(T(0, 3), T(1, 3), T(2, 3));
-  const cv::Matx33d Rt = R.t();
-  const cv::Vec3d ti = -(Rt * t);
-  return {Rt(0, 0), Rt(0, 1), Rt(0, 2), ti[0], Rt(1, 0), Rt(1, 1), Rt(1, 2), ti[1],
-          Rt(2, 0), Rt(2, 1), Rt(2, 2), ti[2], 0, 0, 0, 1};
-}
-
-cv::Matx33d rotation_of(const cv::Matx44d& T) {
-  return {T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2)};
-}
 
 cv::Vec3d apply(const cv::Matx44d& T, const cv::Point3d& p) {
   return {T(0, 0) * p.x + T(0, 1) * p.y + T(0, 2) * p.z + T(0, 3),

@@ -1,5 +1,7 @@
 #include "daemon/core/pouring_pipeline.hpp"
 
+#include "daemon/core/rigid_transform.hpp"
+
 namespace stereoflow {
 
 PouringParams PouringParams::paper() {
@@ -23,9 +25,7 @@ CameraFlowStage::CameraFlowStage(std::shared_ptr<const Rectifier> rectifier, Sid
 void CameraFlowStage::set_camera_pose(const cv::Matx44d& T_world_camera) {
   // World -z in this camera's rectified frame; its (x, y) is the image direction of falling
   // near the principal point (perspective bends it elsewhere, which the cue tolerates).
-  cv::Matx33d R_wc;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) R_wc(r, c) = T_world_camera(r, c);
+  const cv::Matx33d R_wc = rotation_of(T_world_camera);
   const cv::Matx33d R_rect_cam = side_ == Side::kLeft ? rect_->R1() : rect_->R2() * rect_->calibration().R;
   const cv::Vec3d down = R_rect_cam * (R_wc.t() * cv::Vec3d(0, 0, -1));
   mask_.set_gravity_direction_px(cv::Vec2f(static_cast<float>(down[0]), static_cast<float>(down[1])));
