@@ -40,6 +40,11 @@ api:
   control_endpoint: ipc://$sock/control
 service:
   recordings_dir: $sock/recordings
+# What a planner knows about this scene: the receiver stands at the origin, so the static ROI
+# is the space above it below the source container, and the average uses the band above the rim.
+roi:
+  boxes: [{min: [-0.12, -0.12, 0.0], max: [0.12, 0.12, 0.22]}]
+summary: {z_min_m: 0.10, z_max_m: 0.19}
 YAML
 build/daemon/service/stereoflowd --config "$sock/stereoflowd.yaml" 2> "$out/stereoflowd.log" &
 daemon=$!
@@ -49,7 +54,7 @@ for _ in $(seq 50); do "${ctl[@]}" status > /dev/null 2>&1 && break; sleep 0.2; 
 "${ctl[@]}" watch --seconds 5
 "${ctl[@]}" status
 "${ctl[@]}" snapshot "$out/snapshot.png"
-"${ctl[@]}" plot "$out/live_plot.png" --seconds 4
+"${ctl[@]}" plot "$out/live_plot.png" --seconds 4 --target 0,0,0.09 --radius-m 0.05
 kill -TERM $daemon
 wait $daemon || true
 trap 'rm -rf "$sock"' EXIT
@@ -58,7 +63,10 @@ echo "   wrote $out/snapshot.png and $out/live_plot.png (daemon log: $out/stereo
 echo "== offline: synthetic sequence with ground truth: $scenario"
 "$bin/stereoflow-sim" --scenario "$scenario" --seed 1 --out "$out/seq" ${seconds:+--seconds "$seconds"}
 echo "== offline pipeline"
-"$bin/stereoflow-run" "$out/seq" --out "$out/run" --points
+zmin=$(awk '/^avg_z_min:/ {print $2}' "$out/seq/scene.yaml")
+zmax=$(awk '/^avg_z_max:/ {print $2}' "$out/seq/scene.yaml")
+printf 'summary:\n  z_min_m: %s\n  z_max_m: %s\n' "$zmin" "$zmax" > "$out/run.yaml"
+"$bin/stereoflow-run" "$out/seq" --out "$out/run" --points --config "$out/run.yaml"
 echo "== evaluation against ground truth"
 "$bin/stereoflow-eval" "$out/seq" "$out/run" --plot "$out/trajectory.png" --json "$out/eval.json"
 echo "== done: $out/snapshot.png, $out/live_plot.png, $out/trajectory.png, $out/run/results.csv"
