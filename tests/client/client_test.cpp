@@ -19,6 +19,7 @@ namespace {
 
 using namespace std::chrono_literals;
 using testing::DaemonProcess;
+using testing::SharedDaemonTest;
 using testing::TempDir;
 
 // Polls `pred` every 20 ms until it holds or `timeout` passes.
@@ -94,35 +95,7 @@ TEST(ClientErrors, ToStringNamesCodeMessageAndField) {
   EXPECT_STREQ(error_code_name(ErrorCode::kTimeout), "TIMEOUT");
 }
 
-class ClientDaemon : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    daemon_ = new DaemonProcess();
-    if (daemon_->skip_reason().empty() && !daemon_->wait_ready()) {
-      ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
-    }
-  }
-  static void TearDownTestSuite() {
-    delete daemon_;
-    daemon_ = nullptr;
-  }
-  void SetUp() override {
-    if (!daemon_->skip_reason().empty()) GTEST_SKIP() << daemon_->skip_reason();
-    ASSERT_TRUE(ready_error_.empty()) << ready_error_;
-  }
-  // Each test leaves the daemon as it found it.
-  void TearDown() override {
-    if (!daemon_ || !daemon_->skip_reason().empty()) return;
-    Client c(daemon_->options());
-    (void)c.clear_roi();
-    (void)c.resume();
-  }
-
-  static DaemonProcess* daemon_;
-  static std::string ready_error_;
-};
-DaemonProcess* ClientDaemon::daemon_ = nullptr;
-std::string ClientDaemon::ready_error_;
+class ClientDaemon : public SharedDaemonTest<ClientDaemon> {};
 
 TEST_F(ClientDaemon, LateJoinerGetsTheLatestFrameAtOnce) {
   Client c(daemon_->options());

@@ -19,6 +19,7 @@ namespace {
 
 using namespace std::chrono_literals;
 using testing::DaemonProcess;
+using testing::SharedDaemonTest;
 using testing::ProcessResult;
 using testing::run_process;
 using testing::TempDir;
@@ -35,30 +36,8 @@ const google::protobuf::Value& field(const google::protobuf::Struct& s, const st
   return it == s.fields().end() ? kNull : it->second;
 }
 
-class Ctl : public ::testing::Test {
+class Ctl : public SharedDaemonTest<Ctl> {
  protected:
-  static void SetUpTestSuite() {
-    daemon_ = new DaemonProcess();
-    if (daemon_->skip_reason().empty() && !daemon_->wait_ready()) {
-      ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
-    }
-  }
-  static void TearDownTestSuite() {
-    delete daemon_;
-    daemon_ = nullptr;
-  }
-  void SetUp() override {
-    if (!daemon_->skip_reason().empty()) GTEST_SKIP() << daemon_->skip_reason();
-    ASSERT_TRUE(ready_error_.empty()) << ready_error_;
-  }
-  void TearDown() override {
-    if (daemon_ && daemon_->skip_reason().empty()) {
-      Client c(daemon_->options());
-      (void)c.clear_roi();
-      (void)c.resume();
-    }
-  }
-
   // stereoflowctl with the daemon's endpoints and `args`.
   ProcessResult ctl(std::vector<std::string> args, std::chrono::milliseconds deadline = 30s) {
     std::vector<std::string> argv = {STEREOFLOWCTL_PATH, "--pub", daemon_->pub(), "--control",
@@ -67,12 +46,8 @@ class Ctl : public ::testing::Test {
     return run_process(argv, dir_.path(), deadline);
   }
 
-  static DaemonProcess* daemon_;
-  static std::string ready_error_;
   TempDir dir_;
 };
-DaemonProcess* Ctl::daemon_ = nullptr;
-std::string Ctl::ready_error_;
 
 TEST_F(Ctl, StatusPrintsCamerasAndRates) {
   const auto r = ctl({"status"});

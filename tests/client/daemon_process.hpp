@@ -200,4 +200,35 @@ class DaemonProcess {
   pid_t pid_ = -1;
 };
 
+/// A test suite that shares one daemon: started once per suite (a failed start fails every test
+/// with the daemon's log), and each test leaves it as it found it (ROI cleared, processing
+/// resumed). `Suite` keeps the daemon of each suite apart.
+template <typename Suite>
+class SharedDaemonTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    daemon_ = new DaemonProcess();
+    if (daemon_->skip_reason().empty() && !daemon_->wait_ready()) {
+      ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
+    }
+  }
+  static void TearDownTestSuite() {
+    delete daemon_;
+    daemon_ = nullptr;
+  }
+  void SetUp() override {
+    if (!daemon_->skip_reason().empty()) GTEST_SKIP() << daemon_->skip_reason();
+    ASSERT_TRUE(ready_error_.empty()) << ready_error_;
+  }
+  void TearDown() override {
+    if (!daemon_ || !daemon_->skip_reason().empty()) return;
+    Client c(daemon_->options());
+    (void)c.clear_roi();
+    (void)c.resume();
+  }
+
+  static inline DaemonProcess* daemon_ = nullptr;
+  static inline std::string ready_error_;
+};
+
 }  // namespace stereoflow::client::testing
