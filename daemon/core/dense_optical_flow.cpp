@@ -35,7 +35,15 @@ DenseOpticalFlow::DenseOpticalFlow(const Params& params)
 
 void DenseOpticalFlow::compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow, bool check) {
   if (params_.method == Method::kDIS) {
+    // DISOpticalFlow::calc treats an output that already has the image size and CV_32FC2 as an
+    // initial flow ("temporal candidates", whatever setUseInitialFlow says): it reads it before
+    // writing it. A reused buffer would carry the previous call's flow (results depending on the
+    // caller's buffer history), a freshly created one uninitialised memory: a NaN there turns
+    // into an out-of-bounds patch index and DIS segfaults (the crash once blamed on the thread
+    // pool). Zero it, so every call starts from the same candidate (no motion) and the buffer is
+    // still reused.
     flow.create(from.size(), CV_32FC2);
+    flow.setTo(cv::Scalar::all(0));
     (check ? dis_check_ : dis_)->calc(from, to, flow);
     return;
   }

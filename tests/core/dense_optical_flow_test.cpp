@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
@@ -50,6 +52,25 @@ TEST(DenseOpticalFlow, DisFlowPointsBackwardInTime) {
   EXPECT_NEAR(m[0], -3.0f, 0.15f);
   EXPECT_NEAR(m[1], 2.0f, 0.15f);
   EXPECT_GT(cv::countNonZero(valid), 320 * 240 * 8 / 10);
+}
+
+// DIS reads an output buffer of the right size and type as an initial flow. Whatever the
+// buffer held before (here NaN, what uninitialised memory may hold; DIS used to segfault on
+// it) must not change the result: the same input gives the same flow as with a fresh buffer.
+TEST(DenseOpticalFlow, OutputBufferContentDoesNotMatter) {
+  const cv::Mat prev = texture({320, 240}, 4);
+  const cv::Mat curr = translate(prev, 2.0, 1.0);
+  DenseOpticalFlow flow;
+  cv::Mat fresh, fresh_valid;
+  flow.process(prev, curr, fresh, fresh_valid);
+  cv::Mat reused(prev.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+  cv::Mat reused_valid;
+  for (int i = 0; i < 3; ++i) {
+    flow.process(prev, curr, reused, reused_valid);
+    EXPECT_EQ(cv::norm(reused, fresh, cv::NORM_INF), 0.0) << i;
+    EXPECT_EQ(cv::norm(reused_valid, fresh_valid, cv::NORM_INF), 0.0) << i;
+    reused.setTo(cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+  }
 }
 
 TEST(DenseOpticalFlow, ForwardBackwardCheckRejectsOcclusion) {
