@@ -9,7 +9,8 @@ cameras:
   calibration: ""
   left:
     source: synthetic        # synthetic | v4l2 | replay
-    scenario: water_path         # synthetic: pouring scene scenario
+    scenario: water_path     # synthetic: pouring scenario, or walking | walking_static (depth flow;
+                             #   the default with service.pipeline depth_flow, 320x240 at 10 fps)
     seed: 1                  # synthetic: scene seed (both cameras the same)
     # v4l2:
     #   device: /dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0
@@ -39,6 +40,7 @@ api:
   publish_points: true                    # false: FlowFrames carry the summary only
 
 service:
+  pipeline: pouring              # pouring | depth_flow | both (depth flow on its own thread)
   camera_id: stereoflow          # Header.camera_id
   queue_depth: 4                 # capture -> flow queue per camera (frames, drop-oldest)
   status_period_s: 1.0           # status topic period (live)
@@ -48,3 +50,47 @@ service:
   pair_wait_ms: 250              # how long a left frame waits for its right partner (ms)
   log_level: info                # error | warning | notice | info | debug (live)
   snapshot_timeout_s: 1.0        # GetSnapshot waits this long for the next pair
+
+# The depth-flow pipeline (service.pipeline depth_flow | both). Frame: rectified left camera
+# (x right, y down, z forward, metres). docs/configuration.md lists every key.
+depth_flow:
+  queue_depth: 2                 # pairs waiting for the depth-flow thread (drop-oldest, counted)
+  grid_step_px: 16               # depth_flow topic: one sample every 16 px
+  max_frame_gap_s: 0.5           # frames further apart start a new chain (no flow)
+  disparity:
+    matcher: bm                  # bm (the paper's box SAD) | sgbm
+    num_disparities: 64          # px, multiple of 16
+    block_size: 0                # px, odd; 0 = 15 for bm, 5 for sgbm
+    uniqueness_ratio: 10         # %
+    left_right_check: true       # paper §3.2 consistency check
+    left_right_max_diff_px: 1.0
+  flow:
+    method: dis                  # dis | lucas_kanade
+    dis_preset: ultrafast        # ultrafast | fast | medium
+    dis_finest_scale: 1
+    forward_backward_check: true
+    forward_backward_max_diff_px: 1.0
+  consistency:
+    max_depth_m: 15.0
+    max_disparity_change_px: 8.0
+    max_speed_mps: 8.0
+  ego_motion:
+    source: auto                 # auto (odometry when it covers both frames, else estimated) | odometry | estimated
+  objects:
+    min_speed_mps: 0.35
+    gate_sigmas: 3.0
+    min_cells: 6
+    min_points: 300
+    min_extent_m: 0.2
+  tracker:
+    gate_m: 0.8
+    confirm_hits: 3
+    max_misses: 5
+  avoidance:
+    alpha: 1.0                   # weight on x (right)
+    beta: 1.0                    # weight on y (down)
+    gamma: 1.0                   # weight on z (forward)
+    robot_position_m: [0, 0, 0]  # where the potential is evaluated, camera frame
+    horizon_s: 0.0               # look-ahead along the relative velocity (0 = one frame)
+    moving_only: false
+    max_range_m: 10.0

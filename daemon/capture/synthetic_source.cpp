@@ -1,19 +1,69 @@
 #include "daemon/capture/synthetic_source.hpp"
 
 #include <algorithm>
+#include <cmath>
 
 namespace stereoflow {
 
+namespace {
+WalkingSceneParams walking_params(const SourceConfig& c) {
+  return walking_scenario(c.scenario, static_cast<uint32_t>(c.seed), {c.width, c.height}, c.fps);
+}
+}  // namespace
+
+StereoCalibration synthetic_calibration(const SourceConfig& config) {
+  if (is_walking_scenario(config.scenario)) return WalkingScene(walking_params(config)).calibration();
+  return PouringScene(pouring_scenario(config.scenario), config.seed).calibration();
+}
+
 SyntheticSource::SyntheticSource(const SourceConfig& config, Side side, std::shared_ptr<StartClock> clock)
-    : side_(side),
-      clock_(clock ? std::move(clock) : std::make_shared<StartClock>()),
-      scene_(pouring_scenario(config.scenario), config.seed) {
+    : side_(side), clock_(clock ? std::move(clock) : std::make_shared<StartClock>()) {
+  if (is_walking_scenario(config.scenario)) {
+    walking_ = std::make_unique<const WalkingScene>(walking_params(config));
+    calibration_ = walking_->calibration();
+    fps_ = walking_->params().fps;
+    walking_cache_.resize(static_cast<size_t>(std::max(1.0, std::round(kWalkingCycleS * fps_))) + 1);
+  } else {
+    pouring_ = std::make_unique<PouringScene>(pouring_scenario(config.scenario), config.seed);
+    calibration_ = pouring_->calibration();
+    fps_ = pouring_->fps();
+  }
   name_ = "synthetic:" + config.scenario + (side == Side::kLeft ? ":left" : ":right");
-  t_first_ns_ = std::min(scene_.capture_time_ns(Side::kLeft, 0), scene_.capture_time_ns(Side::kRight, 0));
+  t_first_ns_ = walking_ ? walking_->t_ns(0)
+                         : std::min(pouring_->capture_time_ns(Side::kLeft, 0), pouring_->capture_time_ns(Side::kRight, 0));
+}
+
+int64_t SyntheticSource::capture_time_ns(int64_t frame) const {
+  // The walking rig's two cameras are synchronized; t_ns takes any index.
+  if (walking_) return walking_->t_ns(static_cast<int>(frame % 1'000'000'000));
+  return pouring_->capture_time_ns(side_, frame);
+}
+
+int SyntheticSource::walking_index(int64_t frame) const {
+  const int64_t n = static_cast<int64_t>(walking_cache_.size()) - 1;
+  if (n <= 0) return 0;
+  const int64_t k = frame % (2 * n);
+  return static_cast<int>(k <= n ? k : 2 * n - k);
+}
+
+void SyntheticSource::render(int64_t frame, cv::Mat& out) {
+  if (!walking_) {
+    pouring_->render(side_, frame, out);
+    return;
+  }
+  const int k = walking_index(frame);
+  cv::Mat& cached = walking_cache_[static_cast<size_t>(k)];
+  if (cached.empty()) {
+    // The same noise seeds as WalkingScene::render (right = left + 3).
+    const uint32_t seed = walking_->params().seed * 2u + static_cast<uint32_t>(k) * 7u +
+                          (side_ == Side::kRight ? 3u : 0u);
+    walking_->render_side(walking_->time_s(k), side_, seed, cached);
+  }
+  cached.copyTo(out);
 }
 
 int64_t SyntheticSource::due_ns(int64_t frame) const {
-  return anchor_ns_ + (scene_.capture_time_ns(side_, frame) - t_first_ns_);
+  return anchor_ns_ + (capture_time_ns(frame) - t_first_ns_);
 }
 
 bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout) {
@@ -22,7 +72,7 @@ bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout
   if (state_ == SourceState::kStarting && anchor_ns_ == 0) anchor_ns_ = clock_->anchor_ns();
 
   // Fell behind: a camera overwrites what nobody dequeued. Keep the newest kMaxLagFrames.
-  const int64_t period_ns = static_cast<int64_t>(1e9 / scene_.fps());
+  const int64_t period_ns = static_cast<int64_t>(1e9 / fps_);
   const int64_t lag = (now - due_ns(frame_)) / period_ns;
   if (lag > kMaxLagFrames) {
     const int64_t skip = lag - kMaxLagFrames;
@@ -31,7 +81,7 @@ bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout
   }
   // Render ahead of the due time so the frame leaves on time.
   if (rendered_ != frame_) {
-    scene_.render(side_, frame_, rendered_gray_);
+    render(frame_, rendered_gray_);
     rendered_ = frame_;
   }
   const int64_t due = due_ns(frame_);

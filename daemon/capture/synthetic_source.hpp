@@ -1,16 +1,19 @@
-// The synthetic pouring scene as a live camera: frames rendered at the scene's 60 FPS,
-// paced against CLOCK_MONOTONIC. The daemon's default source, so a fresh install shows
-// something real without cameras.
+// A synthetic scene as a live camera, paced against CLOCK_MONOTONIC: the pouring scene at its
+// 60 FPS (the daemon's default source, so a fresh install shows something real without
+// cameras), or the walking-people scene of the depth-flow pipeline (scenario "walking" /
+// "walking_static") at the configured size and rate.
 #pragma once
 
 #include <atomic>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "daemon/capture/frame_source.hpp"
 #include "daemon/capture/source_config.hpp"
 #include "daemon/capture/start_clock.hpp"
 #include "daemon/sim/pouring_scene.hpp"
+#include "daemon/sim/walking_scene.hpp"
 
 namespace stereoflow {
 
@@ -21,9 +24,18 @@ namespace stereoflow {
 /// time. Frames continue past the scenario's end (the scene loops its script) with the index
 /// increasing. A consumer that falls behind by more than `kMaxLagFrames` loses the oldest
 /// frames, counted in dropped(), as a camera with a few buffers would.
+///
+/// Walking scenarios: one WalkingScene per side, both cameras synchronized at the configured
+/// fps and size (cameras.*.width/height/fps). The robot and the people move along straight
+/// paths that would leave the room, so the scene plays its frames 0..N forwards and backwards
+/// (N = kWalkingCycleS * fps; a ping-pong: the motion reverses, it never jumps) while the
+/// timestamps keep increasing. Ray casting a frame costs ~100 ms at 320x240, so each scene
+/// frame is rendered once and kept (N + 1 images): the first cycle runs slow (frames are
+/// dropped and counted), after that the source costs nothing but the copy.
 class SyntheticSource final : public FrameSource {
  public:
   static constexpr int kMaxLagFrames = 4;
+  static constexpr double kWalkingCycleS = 6.0;
 
   /// Builds the scene (about 0.2 s). Throws InputError for an unknown scenario.
   SyntheticSource(const SourceConfig& config, Side side, std::shared_ptr<StartClock> clock);
@@ -34,15 +46,24 @@ class SyntheticSource final : public FrameSource {
   uint64_t dropped() const override { return dropped_.load(); }
 
   /// The scene's true calibration (what a calibrated rig would load).
-  const StereoCalibration& calibration() const { return scene_.calibration(); }
-  const PouringScene& scene() const { return scene_; }
+  const StereoCalibration& calibration() const { return calibration_; }
+  /// The walking scene (null for a pouring scenario).
+  const WalkingScene* walking_scene() const { return walking_.get(); }
+  /// The walking scene's frame index shown as source frame `frame` (the ping-pong).
+  int walking_index(int64_t frame) const;
 
  private:
   int64_t due_ns(int64_t frame) const;
+  int64_t capture_time_ns(int64_t frame) const;
+  void render(int64_t frame, cv::Mat& out);
 
   Side side_;
   std::shared_ptr<StartClock> clock_;
-  PouringScene scene_;
+  std::unique_ptr<PouringScene> pouring_;
+  std::unique_ptr<const WalkingScene> walking_;
+  StereoCalibration calibration_;
+  double fps_ = 60.0;
+  std::vector<cv::Mat> walking_cache_;  // rendered walking frames by scene index
   std::string name_;
   int64_t t_first_ns_ = 0;
   int64_t anchor_ns_ = 0;
@@ -53,4 +74,9 @@ class SyntheticSource final : public FrameSource {
   std::atomic<uint64_t> dropped_{0};
 };
 
+}  // namespace stereoflow
+
+namespace stereoflow {
+/// The true calibration of the synthetic scene `config` names (without rendering a frame).
+StereoCalibration synthetic_calibration(const SourceConfig& config);
 }  // namespace stereoflow

@@ -14,24 +14,6 @@ const char* const kDaemonConfigSections[] = {"cameras", "api", "service", "depth
 
 namespace {
 
-template <typename E>
-void read_enum(const YAML::Node& n, const char* key, E& out,
-               std::initializer_list<std::pair<const char*, E>> names, const std::string& file,
-               const std::string& path) {
-  const YAML::Node v = n[key];
-  if (!v) return;
-  const std::string p = path + "." + key;
-  std::string all;
-  for (const auto& [name, value] : names) {
-    if (v.IsScalar() && v.Scalar() == name) {
-      out = value;
-      return;
-    }
-    all += (all.empty() ? "" : ", ") + std::string(name);
-  }
-  throw InputError(yaml_where(file, v, p), "expected one of: " + all);
-}
-
 void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string& file,
                   const std::string& path) {
   yaml_reject_unknown(n,

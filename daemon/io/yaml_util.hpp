@@ -5,9 +5,12 @@
 
 #include <initializer_list>
 #include <string>
+#include <utility>
 
 #include <opencv2/core.hpp>
 #include <yaml-cpp/yaml.h>
+
+#include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
 
@@ -33,6 +36,26 @@ void yaml_read(const YAML::Node& node, const char* key, std::string& out, const 
                const std::string& path);
 void yaml_read_vec3(const YAML::Node& node, const char* key, cv::Vec3d& out,
                     const std::string& file, const std::string& path, bool required);
+
+/// Reads `node[key]` (if present) as one of `names`; anything else throws InputError naming
+/// file, line, path and the accepted names.
+template <typename E>
+void read_enum(const YAML::Node& n, const char* key, E& out,
+               std::initializer_list<std::pair<const char*, E>> names, const std::string& file,
+               const std::string& path) {
+  const YAML::Node v = n[key];
+  if (!v) return;
+  const std::string p = path + "." + key;
+  std::string all;
+  for (const auto& [name, value] : names) {
+    if (v.IsScalar() && v.Scalar() == name) {
+      out = value;
+      return;
+    }
+    all += (all.empty() ? "" : ", ") + std::string(name);
+  }
+  throw InputError(yaml_where(file, v, p), "expected one of: " + all);
+}
 
 /// Edit distance, for "did you mean" suggestions.
 size_t edit_distance(const std::string& a, const std::string& b);

@@ -10,6 +10,7 @@
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/service/log.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/capture/start_clock.hpp"
 #include "daemon/service/stats.hpp"
@@ -176,14 +177,46 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
       case v1::Request::kGetSnapshot: {
         if (state_.paused.load())
           throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot", "the daemon is paused");
-        if (!state_.request_snapshot(*reply.mutable_snapshot(), state_.config().service.snapshot_timeout_s))
+        v1::SnapshotReply* snap = reply.mutable_snapshot();
+        if (!state_.request_snapshot(*snap, state_.config().service.snapshot_timeout_s))
           throw RequestError(Code::Error_Code_UNAVAILABLE, "get_snapshot",
                              "no pair was processed within service.snapshot_timeout_s");
+        // With both pipelines the pouring stage delivered it: add the latest depth-flow result.
+        std::string df, objects, avoidance;
+        if (!snap->has_depth_flow() && state_.latest_depth_flow(df, objects, avoidance)) {
+          snap->mutable_depth_flow()->ParseFromString(df);
+          snap->mutable_objects()->ParseFromString(objects);
+        }
         break;
       }
       case v1::Request::kFitOpening:
         fit_opening(req.fit_opening(), reply);
         break;
+      case v1::Request::kStreamOdometry: {
+        if (!runs_depth_flow(state_.config().service.pipeline))
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stream_odometry",
+                             "the depth-flow pipeline is not running (service.pipeline is pouring)");
+        const std::vector<OdometryInput> samples =
+            odometry_from_proto(req.stream_odometry(), state_.odometry_last_t_ns(), monotonic_now_ns());
+        v1::OdometryReply* out = reply.mutable_stream_odometry();
+        out->set_accepted(static_cast<uint32_t>(samples.size()));
+        out->set_samples_total(state_.add_odometry(samples));
+        out->set_last_t_ns(samples.back().t_ns);
+        break;
+      }
+      case v1::Request::kGetLatestDepthFlow: {
+        v1::LatestDepthFlow* out = reply.mutable_latest_depth_flow();
+        std::string df, objects, avoidance;
+        if (state_.latest_depth_flow(df, objects, avoidance) && out->mutable_depth_flow()->ParseFromString(df) &&
+            out->mutable_objects()->ParseFromString(objects) && out->mutable_avoidance()->ParseFromString(avoidance)) {
+          out->set_available(true);
+          if (!req.get_latest_depth_flow().include_grid()) out->mutable_depth_flow()->mutable_grid()->clear_data();
+        } else {
+          out->Clear();
+          out->set_available(false);
+        }
+        break;
+      }
       case v1::Request::KIND_NOT_SET:
       default:
         throw RequestError(Code::Error_Code_UNKNOWN_REQUEST, "",

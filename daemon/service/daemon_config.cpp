@@ -12,8 +12,19 @@
 #include "daemon/io/yaml_util.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/sim/pouring_scene.hpp"
+#include "daemon/sim/walking_scene.hpp"
 
 namespace stereoflow {
+
+const char* pipeline_mode_name(PipelineMode m) {
+  switch (m) {
+    case PipelineMode::kDepthFlow: return "depth_flow";
+    case PipelineMode::kBoth: return "both";
+    case PipelineMode::kPouring: break;
+  }
+  return "pouring";
+}
+
 namespace {
 
 std::string join_errors(const std::vector<std::string>& errors) {
@@ -109,6 +120,21 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
   });
 }
 
+// A synthetic camera without a scenario shows the walking-people scene when only the
+// depth-flow pipeline runs (the pouring scene has a fixed camera and no people). The walking
+// scene is ray cast: unless width, height or fps are given it renders 320x240 at 10 frames/s,
+// which two capture threads sustain beside the depth-flow stage on two cores.
+void synthetic_defaults(const YAML::Node& n, PipelineMode mode, SourceConfig& c) {
+  if (c.kind != SourceKind::kSynthetic) return;
+  const bool given = n && n.IsMap() && n["scenario"];
+  if (!given && mode == PipelineMode::kDepthFlow) c.scenario = "walking";
+  if (!is_walking_scenario(c.scenario)) return;
+  const bool map = n && n.IsMap();
+  if (!map || !n["width"]) c.width = 320;
+  if (!map || !n["height"]) c.height = 240;
+  if (!map || !n["fps"]) c.fps = 10.0;
+}
+
 // What each source kind needs, checked after both cameras are parsed.
 void check_camera(const YAML::Node& n, const std::string& file, const std::string& path,
                   const SourceConfig& c, Collector& col) {
@@ -130,7 +156,8 @@ void check_camera(const YAML::Node& n, const std::string& file, const std::strin
                            "not a directory: " + c.sequence_dir.string());
         break;
       case SourceKind::kSynthetic: {
-        const auto names = pouring_scenario_names();
+        auto names = pouring_scenario_names();
+        for (const std::string& w : walking_scenario_names()) names.push_back(w);
         bool ok = false;
         std::string list;
         for (const auto& s : names) {
@@ -166,6 +193,18 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
   Collector col;
   // Unknown top-level sections are reported by parse_pipeline_config (it knows every section).
 
+  // Read first: the synthetic cameras' default scene depends on it.
+  const YAML::Node svc = root["service"];
+  if (svc && svc.IsMap()) {
+    col([&] {
+      read_enum(svc, "pipeline", c.service.pipeline,
+                {{"pouring", PipelineMode::kPouring},
+                 {"depth_flow", PipelineMode::kDepthFlow},
+                 {"both", PipelineMode::kBoth}},
+                file, "service");
+    });
+  }
+
   const YAML::Node cams = root["cameras"];
   if (cams) {
     col([&] { yaml_reject_unknown(cams, {"left", "right", "calibration"}, file, "cameras"); });
@@ -175,6 +214,8 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
       parse_camera(cams["right"], file, "cameras.right", c.cameras.right, col);
     }
   }
+  synthetic_defaults(cams ? cams["left"] : YAML::Node(), c.service.pipeline, c.cameras.left);
+  synthetic_defaults(cams ? cams["right"] : YAML::Node(), c.service.pipeline, c.cameras.right);
   check_camera(cams ? cams["left"] : YAML::Node(), file, "cameras.left", c.cameras.left, col);
   check_camera(cams ? cams["right"] : YAML::Node(), file, "cameras.right", c.cameras.right, col);
   col([&] {
@@ -218,11 +259,10 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     });
   }
 
-  const YAML::Node svc = root["service"];
   if (svc) {
     col([&] {
       yaml_reject_unknown(svc,
-                          {"camera_id", "queue_depth", "status_period_s", "recordings_dir",
+                          {"pipeline", "camera_id", "queue_depth", "status_period_s", "recordings_dir",
                            "recorder_queue", "recording_format", "pair_wait_ms", "log_level",
                            "snapshot_timeout_s"},
                           file, "service");
@@ -258,6 +298,7 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] { yaml_read(svc, "snapshot_timeout_s", s.snapshot_timeout_s, file, "service", 0.0, 10.0); });
   }
 
+  col([&] { c.depth_flow = parse_depth_flow_config(root["depth_flow"], file); });
   col([&] {
     PipelineConfig pc = parse_pipeline_config(root, file);
     c.pipeline = pc.pouring;
@@ -330,6 +371,7 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::EndMap;
   const ServiceParams& s = c.service;
   e << YAML::Key << "service" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "pipeline" << YAML::Value << pipeline_mode_name(s.pipeline);
   e << YAML::Key << "camera_id" << YAML::Value << s.camera_id;
   e << YAML::Key << "queue_depth" << YAML::Value << s.queue_depth;
   e << YAML::Key << "status_period_s" << YAML::Value << s.status_period_s;
@@ -342,6 +384,8 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::EndMap;
   e << YAML::Key << "roi" << YAML::Value;
   emit_roi(e, c.roi);
+  e << YAML::Key << "depth_flow" << YAML::Value;
+  emit_depth_flow_config(e, c.depth_flow);
   e << YAML::EndMap;
   return e.c_str();
 }

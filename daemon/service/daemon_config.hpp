@@ -12,6 +12,7 @@
 #include "daemon/capture/source_config.hpp"
 #include "daemon/core/pouring_pipeline.hpp"
 #include "daemon/core/roi.hpp"
+#include "daemon/io/depth_flow_config.hpp"
 
 namespace stereoflow {
 
@@ -33,8 +34,21 @@ struct ApiConfig {
   bool publish_points = true;
 };
 
+/// Which pipelines the daemon runs on the camera pairs.
+enum class PipelineMode {
+  kPouring,    ///< paper 000: topics flow, flow.summary (the default)
+  kDepthFlow,  ///< paper 001: topics depth_flow, objects, avoidance
+  kBoth,       ///< both, the depth-flow stage on its own thread
+};
+const char* pipeline_mode_name(PipelineMode m);
+inline bool runs_pouring(PipelineMode m) { return m != PipelineMode::kDepthFlow; }
+inline bool runs_depth_flow(PipelineMode m) { return m != PipelineMode::kPouring; }
+
 /// The loop's own settings.
 struct ServiceParams {
+  /// `service.pipeline`: pouring | depth_flow | both. With depth_flow alone, synthetic cameras
+  /// whose scenario is not given show the walking-people scene.
+  PipelineMode pipeline = PipelineMode::kPouring;
   std::string camera_id = "stereoflow";  ///< echoed in Header.camera_id
   int queue_depth = 4;            ///< capture -> flow queue per camera, frames (drop-oldest)
   double status_period_s = 1.0;   ///< "status" topic period, s (live)
@@ -54,6 +68,7 @@ struct DaemonConfig {
   ServiceParams service;
   PouringParams pipeline;  ///< pipeline + summary sections (stereo_decimation is live)
   Roi roi;                 ///< initial ROI (roi section); empty = everything
+  DepthFlowConfig depth_flow;  ///< depth_flow section (used with service.pipeline depth_flow | both)
 };
 
 /// All errors of one configuration file, each "file:line: key.path: message".

@@ -122,7 +122,8 @@ void roi_to_proto(const Roi& roi, v1::SetRoi& out) {
   for (const RoiBox& b : roi.exclusions) box(b, out.add_exclusions());
 }
 
-cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path) {
+cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path,
+                            double max_translation_m) {
   if (m.size() != 16)
     throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path,
                        "expected 16 values (row-major 4x4), got " + std::to_string(m.size()));
@@ -145,9 +146,9 @@ cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, co
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, path,
                        "the rotation part is not a rotation (orthonormal, det +1, tolerance 1e-3)");
   for (int i = 0; i < 3; ++i) {
-    if (std::abs(T(i, 3)) > 1e3)
+    if (std::abs(T(i, 3)) > max_translation_m)
       throw RequestError(Code::Error_Code_OUT_OF_RANGE, path + "[" + std::to_string(4 * i + 3) + "]",
-                         "translation beyond 1000 m");
+                         "translation beyond " + std::to_string(static_cast<long long>(max_translation_m)) + " m");
   }
   return T;
 }

@@ -16,13 +16,16 @@
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/service/control_handler.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/frame_queue.hpp"
+#include "daemon/service/pair_queue.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/service/sd_notify.hpp"
 #include "daemon/capture/start_clock.hpp"
 #include "daemon/service/stats.hpp"
 #include "daemon/sim/pouring_scene.hpp"
+#include "stereoflow/v1/depth_flow.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 #include "stereoflow/v1/status.pb.h"
 
@@ -41,9 +44,7 @@ StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource*
   for (const FrameSource* src : {left, right}) {
     if (const auto* syn = dynamic_cast<const SyntheticSource*>(src)) return syn->calibration();
   }
-  const SourceConfig& s = c.left.kind == SourceKind::kSynthetic ? c.left : c.right;
-  PouringScene scene(pouring_scenario(s.scenario), s.seed);
-  return scene.calibration();
+  return synthetic_calibration(c.left.kind == SourceKind::kSynthetic ? c.left : c.right);
 }
 
 namespace {
@@ -75,6 +76,13 @@ const char* state_name(SourceState s) {
     case SourceState::kEnded: return "ended";
   }
   return "starting";
+}
+
+// Capture time of a slot's frame. Source clocks that are not CLOCK_MONOTONIC (a replay with
+// recorded timestamps) fall back to the arrival time.
+int64_t capture_time(const FlowSlot& s) {
+  const int64_t t = s.image.t_ns;
+  return (t <= s.arrival_ns + 1'000'000 && t > s.arrival_ns - 5'000'000'000LL) ? t : s.arrival_ns;
 }
 
 bool send_message(zmq::socket_t& sock, const char* topic, const std::string& payload) {
@@ -114,7 +122,10 @@ struct Service::Impl {
         ctx(1),
         pub(ctx, zmq::socket_type::pub),
         router(ctx, zmq::socket_type::router),
-        handler(st) {
+        handler(st),
+        pouring(runs_pouring(cfg.service.pipeline)),
+        depth(runs_depth_flow(cfg.service.pipeline)),
+        df_queue(static_cast<size_t>(cfg.depth_flow.queue_depth)) {
     for (int s = 0; s < 2; ++s) {
       queue[s] = std::make_unique<FrameQueue>(static_cast<size_t>(cfg.service.queue_depth));
       free_slots[s].reserve(kSlots);
@@ -185,7 +196,14 @@ struct Service::Impl {
       FlowSlot& fs = slot >= 0 ? slots[side][slot] : spare;
       const int64_t t0 = monotonic_now_ns();
       try {
-        stage.process(frame.gray, frame.t_ns, static_cast<int64_t>(frame.sequence), fs.image);
+        if (pouring) {
+          stage.process(frame.gray, frame.t_ns, static_cast<int64_t>(frame.sequence), fs.image);
+        } else {
+          // Depth flow alone needs the rectified frame only, not the flow detection.
+          state.rectifier().rectify(s, frame.gray, fs.rectified);
+          fs.image.t_ns = frame.t_ns;
+          fs.image.sequence = static_cast<int64_t>(frame.sequence);
+        }
       } catch (const InputError& e) {
         logf(LogLevel::kError, "flow %s: %s", side == 0 ? "left" : "right", e.what());
         if (slot >= 0) release_slot(side, slot);
@@ -195,8 +213,9 @@ struct Service::Impl {
       fs.arrival_ns = arrival;
       // Recorded here, where every frame this camera's flow stage saw passes, in its order.
       if (state.recorder().active()) state.recorder().add_frame(side, frame.gray, frame.t_ns);
-      fs.has_rectified = state.snapshot_wanted();
-      if (fs.has_rectified) stage.rectified().copyTo(fs.rectified);
+      // The depth-flow stage takes rectified pairs; otherwise they travel only for a snapshot.
+      fs.has_rectified = depth || state.snapshot_wanted();
+      if (fs.has_rectified && pouring) stage.rectified().copyTo(fs.rectified);
       if (slot < 0) {
         h.flow_drops.fetch_add(1, std::memory_order_relaxed);
         continue;
@@ -303,10 +322,24 @@ struct Service::Impl {
         const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
 
         record(L, roi, roi_dirty_for_recording);
-        if (run && !state.paused.load()) {
-          process_and_publish(stage, pair, L, R);
-        } else {
-          ++pairs_skipped;
+        const bool paused = state.paused.load();
+        if (pouring) {
+          if (run && !paused) {
+            process_and_publish(stage, pair, L, R);
+          } else {
+            ++pairs_skipped;
+          }
+        }
+        // The depth-flow thread gets a copy of the pair and never holds a slot, so it cannot
+        // stall this loop; its queue drops the oldest pair when it falls behind.
+        if (depth && R && !paused && L.has_rectified && R->has_rectified) {
+          RectifiedPair meta;
+          meta.t_left_ns = L.image.t_ns;
+          meta.t_right_ns = R->image.t_ns;
+          meta.left_sequence = static_cast<uint64_t>(L.image.sequence);
+          meta.right_sequence = static_cast<uint64_t>(R->image.sequence);
+          meta.capture_ns = std::max(capture_time(L), capture_time(*R));
+          df_queue.push(L.rectified, R->rectified, meta);
         }
         if (fifo_size[0] > 0 && fifo[0][fifo_head[0]] == pair.left.handle) release_slot(0, fifo_pop(0));
         if (pairer.oldest_right_in_use() < 0) {
@@ -318,7 +351,7 @@ struct Service::Impl {
       }
 
       const int64_t now = monotonic_now_ns();
-      if (!ready_sent && published > 0) {
+      if (!ready_sent && (published > 0 || df_published.load() > 0)) {
         ready_sent = true;
         log_line(LogLevel::kNotice, "first stereo update published: ready");
         if (notifier) notifier->ready();
@@ -335,7 +368,7 @@ struct Service::Impl {
         if (now - last_watchdog >= interval_ns / 2 && healthy(now, published_at_watchdog)) {
           notifier->watchdog();
           last_watchdog = now;
-          published_at_watchdog = published;
+          published_at_watchdog = progress();
         }
       }
     }
@@ -350,9 +383,13 @@ struct Service::Impl {
       if (now - h.flow_heartbeat_ns.load() > 2'000'000'000LL) return false;
       any_streaming = any_streaming || h.state.load() == static_cast<int>(SourceState::kStreaming);
     }
+    if (depth && now - df_heartbeat_ns.load() > 5'000'000'000LL) return false;
     if (state.paused.load() || !any_streaming) return true;
-    return published > published_before;
+    return progress() > published_before;
   }
+
+  // Updates published by either pipeline.
+  uint64_t progress() const { return published + df_published.load(); }
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
   void record(const FlowSlot& L, const Roi& roi, bool& roi_dirty) {
@@ -417,23 +454,116 @@ struct Service::Impl {
     const int64_t t_done = monotonic_now_ns();
     hdr->set_t_done_ns(t_done);
     frame_msg.SerializeToString(&frame_buf);
-    if (!send_message(pub, "flow", frame_buf)) ++publish_drops;
+    if (!publish("flow", frame_buf)) ++publish_drops;
     *summary_msg.mutable_header() = *hdr;
     *summary_msg.mutable_summary() = frame_msg.summary();
     summary_msg.SerializeToString(&summary_buf);
-    if (!send_message(pub, "flow.summary", summary_buf)) ++publish_drops;
+    if (!publish("flow.summary", summary_buf)) ++publish_drops;
     state.set_latest_flow(frame_buf);
-    // Capture -> publish, from the later frame of the pair. Source clocks that are not
-    // CLOCK_MONOTONIC (a replay with recorded timestamps) fall back to the arrival time.
-    auto capture_time = [](const FlowSlot& s) {
-      const int64_t t = s.image.t_ns;
-      return (t <= s.arrival_ns + 1'000'000 && t > s.arrival_ns - 5'000'000'000LL) ? t : s.arrival_ns;
-    };
+    // Capture -> publish, from the later frame of the pair.
     int64_t t_cap = capture_time(L);
     if (R) t_cap = std::max(t_cap, capture_time(*R));
     latency_ms.add(static_cast<double>(t_done - t_cap) * 1e-6);
 
     if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified) deliver_snapshot(stage, L, *R, T);
+  }
+
+  // PUB is used by the stereo and the depth-flow thread: one at a time (ZeroMQ sockets are
+  // not thread-safe). Sends never block, so the lock is held for microseconds.
+  bool publish(const char* topic, const std::string& payload) {
+    std::lock_guard<std::mutex> lock(pub_mu);
+    return send_message(pub, topic, payload);
+  }
+
+  // ---------------------------------------------------------------- depth flow ------------
+  void depth_flow_loop() {
+    Odometry odometry(4096);
+    std::vector<OdometryInput> incoming;
+    incoming.reserve(ServiceState::kMaxPendingOdometry);
+    RectifiedPair pair;
+    bool was_paused = false;
+    while (!stopping.load(std::memory_order_acquire)) {
+      df_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
+      state.take_odometry(incoming);
+      for (const OdometryInput& o : incoming) {
+        try {
+          if (o.is_pose) odometry.add_pose(o.t_ns, o.T_odom_base);
+          else odometry.add_twist(o.t_ns, o.v_mps, o.omega_radps);
+        } catch (const InputError& e) {  // validated on arrival; kept for safety
+          logf(LogLevel::kWarning, "odometry: %s", e.what());
+        }
+      }
+      if (state.paused.load()) was_paused = true;
+      if (!df_queue.pop(pair, 100ms)) continue;
+      if (state.paused.load()) continue;
+      if (was_paused) {
+        depth_flow->reset();  // the motion history has a hole
+        was_paused = false;
+      }
+      const int64_t t0 = monotonic_now_ns();
+      try {
+        depth_flow->process(pair.left, pair.right, pair.t_left_ns, odometry.empty() ? nullptr : &odometry, df_frame);
+      } catch (const InputError& e) {
+        logf(LogLevel::kError, "depth flow: %s", e.what());
+        continue;
+      }
+      df_ms.add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
+      publish_depth_flow(pair, df_frame);
+    }
+  }
+
+  void publish_depth_flow(const RectifiedPair& pair, const DepthFlowFrame& f) {
+    const int64_t t0 = monotonic_now_ns();
+    const DepthFlowConfig& dc = config.depth_flow;
+    v1::Header hdr;
+    hdr.set_sequence(df_published.load() + 1);
+    hdr.set_t_left_ns(pair.t_left_ns);
+    hdr.set_t_right_ns(pair.t_right_ns);
+    hdr.set_frame_id(kRectifiedLeftFrame);
+    hdr.set_camera_id(config.service.camera_id);
+    hdr.set_left_sequence(pair.left_sequence);
+    hdr.set_right_sequence(pair.right_sequence);
+    hdr.set_params_version(state.params_version());
+    hdr.set_paired(true);
+    depth_flow_to_proto(f, dc.grid_step_px, depth_flow->params().ego_motion.T_base_rect, true, df_msg);
+    objects_to_proto(f, objects_msg);
+    avoidance_to_proto(f.avoidance, depth_flow->params().avoidance.robot_position_m, avoidance_msg);
+    const int64_t t_done = monotonic_now_ns();
+    hdr.set_t_done_ns(t_done);
+    *df_msg.mutable_header() = hdr;
+    *objects_msg.mutable_header() = hdr;
+    *avoidance_msg.mutable_header() = hdr;
+    df_msg.SerializeToString(&df_buf);
+    objects_msg.SerializeToString(&objects_buf);
+    avoidance_msg.SerializeToString(&avoidance_buf);
+    uint64_t drops = 0;
+    drops += !publish("depth_flow", df_buf);
+    drops += !publish("objects", objects_buf);
+    drops += !publish("avoidance", avoidance_buf);
+    if (drops) df_publish_drops.fetch_add(drops);
+    state.set_latest_depth_flow(df_buf, objects_buf, avoidance_buf);
+    df_published.fetch_add(1);
+    df_objects.store(static_cast<uint32_t>(f.objects.size()));
+    df_ego_source.store(!f.has_flow || !f.relative.has_motion ? 0 : f.relative.estimated ? 2 : 1);
+    const int64_t t1 = monotonic_now_ns();
+    df_publish_ms.add(static_cast<double>(t1 - t0) * 1e-6);
+    df_latency_ms.add(static_cast<double>(t1 - pair.capture_ns) * 1e-6);
+    // With the pouring pipeline running, its stage delivers snapshots (the control handler adds
+    // the latest depth-flow result); alone, this stage does, for this very pair.
+    if (!pouring && state.snapshot_wanted()) {
+      v1::SnapshotReply snap;
+      mat_to_image(pair.left, snap.mutable_left());
+      mat_to_image(pair.right, snap.mutable_right());
+      *snap.mutable_depth_flow() = df_msg;
+      *snap.mutable_objects() = objects_msg;
+      const Rectifier& rect = state.rectifier();
+      for (int i = 0; i < 12; ++i) snap.add_p1(rect.P1().val[i]);
+      for (int i = 0; i < 12; ++i) snap.add_p2(rect.P2().val[i]);
+      const cv::Matx44d T = state.pose_at(pair.t_left_ns);
+      matx_to_proto(rect.T_camera_rectified().inv() * T.inv(), *snap.mutable_t_rectified_world());
+      *snap.mutable_frame()->mutable_header() = hdr;
+      state.deliver_snapshot(std::move(snap));
+    }
   }
 
   // Issue 5: the average flow position relative to the fitted opening (paper Fig. 15, 18).
@@ -505,12 +635,27 @@ struct Service::Impl {
     fill_latency("flow_right", stage_ms[1].take(), s.add_stages());
     const LatencySummary stereo = stereo_ms.take();
     fill_latency("stereo", stereo, s.add_stages());
+    s.set_pipeline(pipeline_mode_name(config.service.pipeline));
+    if (depth) {
+      fill_latency("depth_flow", df_ms.take(), s.add_stages());
+      fill_latency("depth_flow_publish", df_publish_ms.take(), s.add_stages());
+      fill_latency("depth_flow_capture_to_publish", df_latency_ms.take(), s.mutable_depth_flow_capture_to_publish());
+      const uint64_t n = df_published.load();
+      s.set_depth_flow_updates(n);
+      s.set_depth_flow_per_s(static_cast<double>(n - df_published_at_status) / dt);
+      df_published_at_status = n;
+      s.set_depth_flow_drops(df_queue.dropped());
+      s.set_odometry_samples(state.odometry_total());
+      static const char* const kEgo[] = {"none", "odometry", "estimated"};
+      s.set_ego_motion_source(kEgo[df_ego_source.load()]);
+      s.set_objects(df_objects.load());
+    }
     const LatencySummary lat = latency_ms.take();
     fill_latency("capture_to_publish", lat, s.mutable_capture_to_publish());
     const double pps = static_cast<double>(published - published_before) / dt;
     s.set_pairs_per_s(pps);
     s.set_pairs(published);
-    s.set_publish_drops(publish_drops);
+    s.set_publish_drops(publish_drops + df_publish_drops.load());
     s.set_cpu_percent(cpu.take());
     s.set_rss_kb(rss_kb());
     s.set_paused(state.paused.load());
@@ -524,7 +669,7 @@ struct Service::Impl {
     s.set_version(STEREOFLOW_VERSION);
     s.set_pairs_skipped(pairs_skipped);
     s.SerializeToString(&status_buf);
-    if (!send_message(pub, "status", status_buf)) ++publish_drops;
+    if (!publish("status", status_buf)) ++publish_drops;
     state.set_status(status_buf);
     if (notifier) {
       char text[256];
@@ -602,7 +747,26 @@ struct Service::Impl {
   zmq::socket_t router;
   ControlHandler handler;
 
+  const bool pouring, depth;  // which pipelines run (service.pipeline)
+
+  // Depth-flow thread (the pipeline is built by the Service constructor, so bad parameters
+  // fail the start).
+  PairQueue df_queue;
+  std::unique_ptr<DepthFlowPipeline> depth_flow;
+  DepthFlowFrame df_frame;
+  v1::DepthFlowFrame df_msg;
+  v1::ObjectsFrame objects_msg;
+  v1::AvoidanceMsg avoidance_msg;
+  std::string df_buf, objects_buf, avoidance_buf;
+  std::atomic<uint64_t> df_published{0}, df_publish_drops{0};
+  std::atomic<uint32_t> df_objects{0};
+  std::atomic<int> df_ego_source{0};  // 0 none, 1 odometry, 2 estimated
+  std::atomic<int64_t> df_heartbeat_ns{0};
+  LatencyWindow df_ms, df_publish_ms, df_latency_ms;
+  std::mutex pub_mu;
+
   // Stereo thread only.
+  uint64_t df_published_at_status = 0;
   PouringResult result;
   v1::FlowFrame frame_msg;
   v1::FlowSummaryMsg summary_msg;
@@ -621,6 +785,18 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
   const std::string err = validate_live_params(state_->params(), *rect);
   if (!err.empty()) throw InputError(config.file, err);
   impl_ = std::make_unique<Impl>(config, *state_, notifier);
+  if (impl_->depth) {
+    DepthFlowPipeline::Params p = config.depth_flow.pipeline;
+    p.ego_motion.T_base_rect = base_from_rectified(*rect);
+    try {
+      impl_->depth_flow = std::make_unique<DepthFlowPipeline>(geometry_of(*rect), p);
+    } catch (const InputError& e) {
+      throw InputError(config.file, std::string("depth_flow: ") + e.what());
+    }
+    if (rect->size().width <= p.disparity.num_disparities + p.disparity.min_disparity)
+      throw InputError(config.file, "depth_flow.disparity.num_disparities: the images (" +
+                                        std::to_string(rect->size().width) + " px wide) are narrower than the disparity range");
+  }
   for (int s = 0; s < 2; ++s) {
     impl_->sources[s] = std::move(sources[s]);
     impl_->health[s].name = impl_->sources[s]->name();
@@ -646,6 +822,10 @@ void Service::start() {
     m.threads.emplace_back([&m, s] { m.flow_loop(s); });
   }
   m.threads.emplace_back([&m] { m.stereo_loop(); });
+  if (m.depth) {
+    m.df_heartbeat_ns.store(monotonic_now_ns());
+    m.threads.emplace_back([&m] { m.depth_flow_loop(); });
+  }
   m.threads.emplace_back([&m] {
     try {
       m.control_loop();
@@ -660,6 +840,7 @@ void Service::stop() {
   Impl& m = *impl_;
   if (m.stopping.exchange(true)) return;
   for (auto& q : m.queue) q->close();
+  m.df_queue.close();
   m.cv.notify_all();
   for (auto& t : m.threads) t.join();
   m.threads.clear();

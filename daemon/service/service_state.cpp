@@ -98,6 +98,51 @@ bool ServiceState::latest_flow(std::string& bytes) const {
   return true;
 }
 
+int64_t ServiceState::odometry_last_t_ns() const {
+  std::lock_guard<std::mutex> lock(odom_mu_);
+  return odom_last_t_ns_;
+}
+
+uint64_t ServiceState::add_odometry(const std::vector<OdometryInput>& samples) {
+  std::lock_guard<std::mutex> lock(odom_mu_);
+  for (const OdometryInput& s : samples) {
+    // A depth-flow thread that stopped taking them must not grow this without bound.
+    if (odom_pending_.size() >= kMaxPendingOdometry) odom_pending_.erase(odom_pending_.begin());
+    odom_pending_.push_back(s);
+    odom_last_t_ns_ = s.t_ns;
+  }
+  odom_total_ += samples.size();
+  return odom_total_;
+}
+
+void ServiceState::take_odometry(std::vector<OdometryInput>& out) {
+  out.clear();
+  std::lock_guard<std::mutex> lock(odom_mu_);
+  out.swap(odom_pending_);
+}
+
+uint64_t ServiceState::odometry_total() const {
+  std::lock_guard<std::mutex> lock(odom_mu_);
+  return odom_total_;
+}
+
+void ServiceState::set_latest_depth_flow(const std::string& depth_flow, const std::string& objects,
+                                         const std::string& avoidance) {
+  std::lock_guard<std::mutex> lock(latest_df_mu_);
+  latest_df_.assign(depth_flow);
+  latest_objects_.assign(objects);
+  latest_avoidance_.assign(avoidance);
+}
+
+bool ServiceState::latest_depth_flow(std::string& depth_flow, std::string& objects, std::string& avoidance) const {
+  std::lock_guard<std::mutex> lock(latest_df_mu_);
+  if (latest_df_.empty()) return false;
+  depth_flow = latest_df_;
+  objects = latest_objects_;
+  avoidance = latest_avoidance_;
+  return true;
+}
+
 void ServiceState::set_status(const std::string& bytes) {
   std::lock_guard<std::mutex> lock(latest_mu_);
   status_.assign(bytes);

@@ -9,6 +9,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -17,6 +18,7 @@
 #include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/service/daemon_config.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/recorder.hpp"
 #include "daemon/service/tunables.hpp"
 #include "stereoflow/v1/control.pb.h"
@@ -93,6 +95,23 @@ class ServiceState {
   /// The opening in force, or null.
   std::shared_ptr<const Opening> opening() const;
 
+  // --- depth flow: odometry in (control thread -> depth-flow thread), latest results out ---
+  /// Most samples waiting for the depth-flow thread; beyond it the oldest are dropped.
+  static constexpr size_t kMaxPendingOdometry = 4096;
+  /// Time of the newest odometry sample accepted (0: none yet).
+  int64_t odometry_last_t_ns() const;
+  /// Queues validated samples (in time order, after odometry_last_t_ns); returns the total
+  /// accepted since start.
+  uint64_t add_odometry(const std::vector<OdometryInput>& samples);
+  /// Moves the queued samples into `out` (cleared first, its capacity reused).
+  void take_odometry(std::vector<OdometryInput>& out);
+  uint64_t odometry_total() const;
+  /// The serialized depth_flow (with its grid), objects and avoidance messages of the last
+  /// depth-flow update.
+  void set_latest_depth_flow(const std::string& depth_flow, const std::string& objects,
+                             const std::string& avoidance);
+  bool latest_depth_flow(std::string& depth_flow, std::string& objects, std::string& avoidance) const;
+
   // --- counters ------------------------------------------------------------------------
   std::atomic<uint64_t> control_requests{0};
   std::atomic<uint64_t> control_errors{0};
@@ -121,6 +140,14 @@ class ServiceState {
   mutable std::mutex latest_mu_;
   std::string latest_flow_;
   std::string status_;
+
+  mutable std::mutex odom_mu_;
+  std::vector<OdometryInput> odom_pending_;
+  int64_t odom_last_t_ns_ = 0;
+  uint64_t odom_total_ = 0;
+
+  mutable std::mutex latest_df_mu_;
+  std::string latest_df_, latest_objects_, latest_avoidance_;
 
   mutable std::mutex opening_mu_;
   std::shared_ptr<const Opening> opening_;

@@ -253,12 +253,39 @@ void WalkingScene::render_camera(const cv::Matx44d& T_wc, double t_s, double gai
 
 void WalkingScene::render(int i, cv::Mat& left, cv::Mat& right) const {
   const double t = time_s(i);
-  const cv::Matx44d T_wl = T_world_camera(t);
+  const uint32_t noise_seed = params_.seed * 2u + static_cast<uint32_t>(i) * 7u;
+  render_side(t, Side::kLeft, noise_seed, left);
+  render_side(t, Side::kRight, noise_seed + 3u, right);
+}
+
+void WalkingScene::render_side(double t_s, Side side, uint32_t noise_seed, cv::Mat& out) const {
+  const cv::Matx44d T_wl = T_world_camera(t_s);
+  if (side == Side::kLeft) {
+    render_camera(T_wl, t_s, 1.0, noise_seed, out);
+    return;
+  }
   // The right camera sits at +baseline along the left camera's x axis.
   const cv::Matx44d T_lr = make_pose(cv::Matx33d::eye(), {params_.baseline_m, 0, 0});
-  render_camera(T_wl, t, 1.0, params_.seed * 2u + static_cast<uint32_t>(i) * 7u, left);
-  render_camera(T_wl * T_lr, t, params_.right_gain, params_.seed * 2u + static_cast<uint32_t>(i) * 7u + 3u,
-                right);
+  render_camera(T_wl * T_lr, t_s, params_.right_gain, noise_seed, out);
+}
+
+std::vector<std::string> walking_scenario_names() { return {"walking", "walking_static"}; }
+
+bool is_walking_scenario(const std::string& name) {
+  for (const std::string& n : walking_scenario_names())
+    if (n == name) return true;
+  return false;
+}
+
+WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps) {
+  if (!is_walking_scenario(name)) throw InputError("walking_scene.scenario", "unknown scenario '" + name + "'");
+  WalkingSceneParams p;
+  p.seed = seed;
+  p.people = name == "walking_static" ? 0 : 3;
+  p.focal_px *= static_cast<double>(size.width) / p.image_size.width;
+  p.image_size = size;
+  p.fps = fps;
+  return p;
 }
 
 void WalkingScene::truth(int i, WalkingTruth& out) const {

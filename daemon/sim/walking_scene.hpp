@@ -5,10 +5,12 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
+#include "daemon/core/rectification.hpp"
 #include "daemon/core/stereo_calibration.hpp"
 #include "daemon/sim/walking_texture.hpp"
 
@@ -94,6 +96,9 @@ class WalkingScene {
 
   /// Renders the left and right 8-bit gray images of frame i.
   void render(int i, cv::Mat& left, cv::Mat& right) const;
+  /// Renders one camera at scene time t_s with the given noise seed (a live source, whose two
+  /// sides render on their own threads: const, so both may share one scene).
+  void render_side(double t_s, Side side, uint32_t noise_seed, cv::Mat& out) const;
   /// Ground truth of frame i (flow fields invalid for i = 0).
   void truth(int i, WalkingTruth& out) const;
   /// Each person's truth at frame i; visible_px needs the frame's id image (may be empty).
@@ -125,6 +130,14 @@ class WalkingScene {
   std::vector<WalkingPerson> people_;
   std::vector<WalkingTexture> textures_;  // 0: room, 1..: boxes then people by texture_seed
 };
+
+/// Scenario names a synthetic camera accepts for this scene: "walking" (three people, one
+/// crossing in front of the robot) and "walking_static" (nobody walks: the false-positive case).
+std::vector<std::string> walking_scenario_names();
+bool is_walking_scenario(const std::string& name);
+/// The parameters of a named scenario at `size` (focal length scaled with the width, as
+/// `stereoflow-depthflow sim --size`) and `fps`. Throws InputError for an unknown name.
+WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps);
 
 /// Writes the scene as a sequence directory (DESIGN.md) plus the depth-flow ground truth
 /// (docs/algorithms/depth_flow.md): truth_disp/, truth_disp_prev/, truth_flow/, truth_ids/,

@@ -143,5 +143,110 @@ TEST(DaemonConfig, UnreadableFile) {
   }
 }
 
+
+// ---- service.pipeline and the depth_flow section (issue 4 §4) ----------------------------
+
+TEST(DaemonConfig, PipelineDefaultsToPouringOnThePouringScene) {
+  const DaemonConfig c = parse_daemon_config("", "t.yaml");
+  EXPECT_EQ(c.service.pipeline, PipelineMode::kPouring);
+  EXPECT_EQ(c.cameras.left.scenario, "water_path");
+  EXPECT_EQ(c.depth_flow.grid_step_px, 16);
+  EXPECT_EQ(c.depth_flow.pipeline.disparity.matcher, Disparity::Matcher::kBM);
+}
+
+TEST(DaemonConfig, DepthFlowAloneShowsTheWalkingSceneAtItsOwnSizeAndRate) {
+  const DaemonConfig c = parse_daemon_config("service: {pipeline: depth_flow}\n", "t.yaml");
+  EXPECT_EQ(c.service.pipeline, PipelineMode::kDepthFlow);
+  for (const SourceConfig* s : {&c.cameras.left, &c.cameras.right}) {
+    EXPECT_EQ(s->scenario, "walking");
+    EXPECT_EQ(s->width, 320);
+    EXPECT_EQ(s->height, 240);
+    EXPECT_DOUBLE_EQ(s->fps, 10.0);
+  }
+  // A scenario given explicitly is kept; both keeps the pouring scene by default.
+  const DaemonConfig k = parse_daemon_config(R"(
+service: {pipeline: depth_flow}
+cameras:
+  left: {scenario: walking_static, width: 160, height: 120}
+  right: {scenario: walking_static, width: 160, height: 120}
+)", "t.yaml");
+  EXPECT_EQ(k.cameras.left.scenario, "walking_static");
+  EXPECT_EQ(k.cameras.left.width, 160);
+  EXPECT_DOUBLE_EQ(k.cameras.left.fps, 10.0);
+  EXPECT_EQ(parse_daemon_config("service: {pipeline: both}\n", "t.yaml").cameras.left.scenario, "water_path");
+}
+
+TEST(DaemonConfig, ReadsTheDepthFlowSection) {
+  const DaemonConfig c = parse_daemon_config(R"(
+service: {pipeline: both}
+depth_flow:
+  queue_depth: 3
+  grid_step_px: 8
+  disparity: {matcher: sgbm, num_disparities: 32, block_size: 7}
+  flow: {method: lucas_kanade, dis_preset: fast}
+  consistency: {max_speed_mps: 4, max_disparity_change_px: 5}
+  ego_motion: {source: estimated}
+  objects: {min_speed_mps: 0.5, min_cells: 4}
+  tracker: {confirm_hits: 2}
+  avoidance: {alpha: 2, beta: 0, gamma: 0.5, robot_position_m: [0, 0.8, -0.2], horizon_s: 1}
+)", "t.yaml");
+  const DepthFlowPipeline::Params& p = c.depth_flow.pipeline;
+  EXPECT_EQ(c.service.pipeline, PipelineMode::kBoth);
+  EXPECT_EQ(c.depth_flow.queue_depth, 3);
+  EXPECT_EQ(c.depth_flow.grid_step_px, 8);
+  EXPECT_EQ(p.disparity.matcher, Disparity::Matcher::kSGBM);
+  EXPECT_EQ(p.disparity.num_disparities, 32);
+  EXPECT_EQ(p.disparity.block_size, 7);
+  EXPECT_EQ(p.flow.method, DenseOpticalFlow::Method::kLucasKanade);
+  EXPECT_EQ(p.flow.dis_preset, cv::DISOpticalFlow::PRESET_FAST);
+  EXPECT_FLOAT_EQ(p.depth_flow.max_speed_mps, 4.f);
+  EXPECT_FLOAT_EQ(p.depth_flow.max_disparity_change_px, 5.f);
+  EXPECT_EQ(p.ego_motion.source, EgoMotion::Source::kEstimated);
+  EXPECT_FLOAT_EQ(p.objects.min_speed_mps, 0.5f);
+  EXPECT_EQ(p.objects.min_cells, 4);
+  EXPECT_EQ(p.tracker.confirm_hits, 2);
+  EXPECT_FLOAT_EQ(p.avoidance.alpha, 2.f);
+  EXPECT_FLOAT_EQ(p.avoidance.beta, 0.f);
+  EXPECT_FLOAT_EQ(p.avoidance.gamma, 0.5f);
+  EXPECT_FLOAT_EQ(p.avoidance.robot_position_m[1], 0.8f);
+  EXPECT_FLOAT_EQ(p.avoidance.horizon_s, 1.f);
+  // GetConfig's YAML carries the section and reads back to the same values.
+  const DaemonConfig again = parse_daemon_config(daemon_config_yaml(c), "again.yaml");
+  EXPECT_EQ(again.service.pipeline, PipelineMode::kBoth);
+  EXPECT_EQ(again.depth_flow.pipeline.disparity.matcher, Disparity::Matcher::kSGBM);
+  EXPECT_FLOAT_EQ(again.depth_flow.pipeline.avoidance.robot_position_m[2], -0.2f);
+  EXPECT_EQ(again.depth_flow.pipeline.flow.method, DenseOpticalFlow::Method::kLucasKanade);
+}
+
+TEST(DaemonConfig, BadPipelineAndDepthFlowValuesNameTheKey) {
+  const auto errs = errors_of(R"(
+service:
+  pipeline: depthflow
+)");
+  EXPECT_TRUE(any_contains(errs, "t.yaml:3: service.pipeline: expected one of: pouring, depth_flow, both")) << joined(errs);
+  struct Case {
+    const char* yaml;
+    const char* key;
+  } cases[] = {
+      {"depth_flow: {disparity: {matcher: sgm}}", "depth_flow.disparity.matcher"},
+      {"depth_flow: {disparity: {num_disparities: 60}}", "depth_flow.disparity.num_disparities"},
+      {"depth_flow: {disparity: {block_size: 8}}", "depth_flow.disparity.block_size"},
+      {"depth_flow: {flow: {method: farneback}}", "depth_flow.flow.method"},
+      {"depth_flow: {grid_step_px: 0}", "depth_flow.grid_step_px"},
+      {"depth_flow: {queue_depth: 0}", "depth_flow.queue_depth"},
+      {"depth_flow: {consistency: {max_speed_mps: -1}}", "depth_flow.consistency.max_speed_mps"},
+      {"depth_flow: {ego_motion: {source: gps}}", "depth_flow.ego_motion.source"},
+      {"depth_flow: {avoidance: {alpha: 0, beta: 0, gamma: 0}}", "depth_flow.avoidance.alpha"},
+      {"depth_flow: {avoidance: {robot_position_m: [0, 1]}}", "depth_flow.avoidance.robot_position_m"},
+      {"depth_flow: {avoidance: {gama: 1}}", "did you mean 'gamma'?"},
+      {"depth_flow: {trackr: {}}", "did you mean 'tracker'?"},
+      {"cameras: {left: {scenario: walkin}, right: {scenario: walkin}}", "cameras.left.scenario"},
+  };
+  for (const Case& c : cases) {
+    const auto e = errors_of(c.yaml);
+    EXPECT_TRUE(any_contains(e, c.key)) << c.yaml << "\n" << joined(e);
+  }
+}
+
 }  // namespace
 }  // namespace stereoflow
