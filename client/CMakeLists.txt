@@ -60,7 +60,7 @@ install(FILES ${CMAKE_CURRENT_SOURCE_DIR}/examples/planner.cpp
 # Renderers for the Fig. 3 snapshot and the Fig. 4 trajectory plot: OpenCV only, so offline
 # tools can link them too.
 add_library(stereoflow_plot STATIC ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot_render.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/cli/snapshot_render.cpp)
+  ${CMAKE_CURRENT_SOURCE_DIR}/cli/snapshot_render.cpp ${CMAKE_CURRENT_SOURCE_DIR}/cli/depth_flow_render.cpp)
 target_include_directories(stereoflow_plot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli)
 target_include_directories(stereoflow_plot SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(stereoflow_plot PUBLIC opencv_core opencv_imgproc opencv_imgcodecs
@@ -70,7 +70,7 @@ set_target_properties(stereoflow_plot PROPERTIES POSITION_INDEPENDENT_CODE ON)
 find_package(CLI11 CONFIG QUIET)
 file(GLOB _ctl_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*.cpp)
 list(REMOVE_ITEM _ctl_srcs ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot_render.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/cli/snapshot_render.cpp)
+  ${CMAKE_CURRENT_SOURCE_DIR}/cli/snapshot_render.cpp ${CMAKE_CURRENT_SOURCE_DIR}/cli/depth_flow_render.cpp)
 add_executable(stereoflowctl ${_ctl_srcs})
 target_link_libraries(stereoflowctl PRIVATE stereoflow_client stereoflow_plot stereoflow_tools
   stereoflow_warnings)

@@ -47,8 +47,15 @@ int cmd_record(client::Client& c, const std::string& dir, double seconds, const 
 /// one line per refresh otherwise. Stops after `seconds` (<= 0: until interrupted).
 int cmd_watch(client::Client& c, double seconds, const client::Vec3& target);
 
-/// The paper's Fig. 3 view of the next processed pair, as a PNG.
-int cmd_snapshot(client::Client& c, const std::string& file);
+/// A PNG of the next processed pair. `view`: "pouring" (the paper's Fig. 3 view), "depth-flow"
+/// (motion vectors on the left image, tracked objects' boxes and ids) or "auto" (depth-flow
+/// when the snapshot has no flow images, i.e. the daemon runs the depth-flow pipeline alone).
+int cmd_snapshot(client::Client& c, const std::string& file, const std::string& view = "auto");
+
+/// Live table of the tracked moving objects (id, position, velocity, speed, size, points,
+/// confidence) and the avoidance direction; like watch. Stops after `seconds` (<= 0: until
+/// interrupted); exit 1 when no objects message arrived.
+int cmd_watch_objects(client::Client& c, double seconds);
 /// fit-opening (issue 5): exit 0 when fitted, 1 when the fit failed (reason printed).
 int cmd_fit_opening(client::Client& c, const client::OpeningRequest& request);
 

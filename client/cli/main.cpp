@@ -161,6 +161,17 @@ int main(int argc, char** argv) {
       "snapshot", "PNG of the next pair: camera views, flow images, flow points, ROI outline, "
                   "3D views (paper Fig. 3)");
   snapshot->add_option("file", snapshot_file, "output PNG")->required();
+  std::string snapshot_view = "auto";
+  snapshot->add_option("--view", snapshot_view,
+                       "pouring (Fig. 3), depth-flow (motion vectors and tracked objects on the left image), "
+                       "or auto (depth-flow when the daemon runs that pipeline alone)")
+      ->capture_default_str();
+
+  // watch-objects
+  double watch_objects_seconds = 0;
+  auto* watch_objects = app.add_subcommand(
+      "watch-objects", "live table of the tracked moving objects and the avoidance direction (depth flow)");
+  watch_objects->add_option("--seconds", watch_objects_seconds, "stop after N seconds (default: until Ctrl-C)");
 
   // plot
   ctl::PlotArgs plot_args;
@@ -208,7 +219,8 @@ int main(int argc, char** argv) {
   if (*pause) return ctl::cmd_pause(c, true);
   if (*resume) return ctl::cmd_pause(c, false);
   if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format);
-  if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file);
+  if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file, snapshot_view);
+  if (*watch_objects) return ctl::cmd_watch_objects(c, watch_objects_seconds);
   if (*fit_opening) {
     if (opening_pose.size() == 16) {
       std::copy(opening_pose.begin(), opening_pose.end(), opening.t_world_container.begin());

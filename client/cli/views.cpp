@@ -8,6 +8,7 @@
 #include <mutex>
 
 #include "commands.hpp"
+#include "depth_flow_render.hpp"
 #include "daemon/tools/results_io.hpp"
 #include "interrupt.hpp"
 #include "plot_render.hpp"
@@ -49,9 +50,50 @@ std::vector<plot::TrajectorySample> read_results_csv(const std::string& path) {
   return out;
 }
 
+int write_depth_flow_view(const client::Snapshot& snap, const std::string& file) {
+  const client::DepthFlowUpdate& df = *snap.depth_flow;
+  plot::DepthFlowScene scene;
+  scene.left = to_mat(snap.left);
+  scene.image_size = {df.image_width, df.image_height};
+  scene.vectors.reserve(df.grid.size());
+  for (const auto& g : df.grid) {
+    scene.vectors.push_back({{g.u, g.v}, {g.du, g.dv}, std::sqrt(g.vx * g.vx + g.vy * g.vy + g.vz * g.vz)});
+  }
+  size_t n_objects = 0;
+  if (snap.objects) {
+    for (const auto& o : snap.objects->objects) {
+      const double speed = std::sqrt(o.velocity.x * o.velocity.x + o.velocity.y * o.velocity.y + o.velocity.z * o.velocity.z);
+      const double dist = std::sqrt(o.centroid.x * o.centroid.x + o.centroid.y * o.centroid.y + o.centroid.z * o.centroid.z);
+      scene.objects.push_back({static_cast<int>(o.id), {o.bbox.x, o.bbox.y, o.bbox.width, o.bbox.height},
+                               static_cast<float>(speed), static_cast<float>(dist)});
+    }
+    n_objects = snap.objects->objects.size();
+  }
+  char caption[200];
+  std::snprintf(caption, sizeof caption, "depth flow seq %llu  %zu vectors  ego-motion %s  %zu objects",
+                static_cast<unsigned long long>(df.header.sequence), df.grid.size(), df.ego_motion_source.c_str(),
+                n_objects);
+  scene.caption = caption;
+  cv::Mat out;
+  plot::render_depth_flow_view(scene, out);
+  try {
+    plot::write_png(file, out);
+  } catch (const std::exception& e) {
+    std::cerr << "stereoflowctl: snapshot: " << e.what() << "\n";
+    return kExitFailed;
+  }
+  std::printf("wrote %s (%dx%d): depth flow sequence %llu, %zu vectors, %zu objects\n", file.c_str(), out.cols,
+              out.rows, static_cast<unsigned long long>(df.header.sequence), df.grid.size(), n_objects);
+  return kExitOk;
+}
+
 }  // namespace
 
-int cmd_snapshot(client::Client& c, const std::string& file) {
+int cmd_snapshot(client::Client& c, const std::string& file, const std::string& view) {
+  if (view != "auto" && view != "pouring" && view != "depth-flow") {
+    std::cerr << "stereoflowctl: snapshot: --view must be auto, pouring or depth-flow\n";
+    return kExitUsage;
+  }
   // A busy or just-started daemon may process no pair within its snapshot timeout: ask again.
   auto r = c.snapshot();
   for (int attempt = 1; attempt < 3 && !r && r.error().code == client::ErrorCode::kUnavailable;
@@ -64,6 +106,15 @@ int cmd_snapshot(client::Client& c, const std::string& file) {
     return kExitFailed;
   }
   const auto& snap = *r.value();
+  const bool depth_view = view == "depth-flow" || (view == "auto" && snap.depth_flow && snap.flow_left.empty());
+  if (depth_view) {
+    if (!snap.depth_flow) {
+      std::cerr << "stereoflowctl: snapshot: the daemon published no depth flow (service.pipeline is pouring, or "
+                   "no depth-flow update yet)\n";
+      return kExitFailed;
+    }
+    return write_depth_flow_view(snap, file);
+  }
   plot::SnapshotScene scene;
   scene.left = to_mat(snap.left);
   scene.right = to_mat(snap.right);

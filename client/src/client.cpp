@@ -46,6 +46,9 @@ namespace {
 constexpr const char* kTopicFrame = "flow";
 constexpr const char* kTopicSummary = "flow.summary";
 constexpr const char* kTopicStatus = "status";
+constexpr const char* kTopicDepthFlow = "depth_flow";
+constexpr const char* kTopicObjects = "objects";
+constexpr const char* kTopicAvoidance = "avoidance";
 
 Error make_error(ErrorCode code, std::string message) { return Error{code, std::move(message), {}}; }
 
@@ -139,6 +142,9 @@ class Client::Impl {
       // topics exactly.
       if (s.on_frame || s.on_summary) sub->set(zmq::sockopt::subscribe, kTopicFrame);
       if (s.on_status) sub->set(zmq::sockopt::subscribe, kTopicStatus);
+      if (s.on_depth_flow) sub->set(zmq::sockopt::subscribe, kTopicDepthFlow);
+      if (s.on_objects) sub->set(zmq::sockopt::subscribe, kTopicObjects);
+      if (s.on_avoidance) sub->set(zmq::sockopt::subscribe, kTopicAvoidance);
       sub->connect(options.pub_endpoint);
     } catch (const zmq::error_t& e) {
       return make_error(ErrorCode::kTransport, "pub endpoint " + options.pub_endpoint + ": " + e.what());
@@ -167,7 +173,11 @@ class Client::Impl {
     v1::FlowFrame frame_msg;
     v1::FlowSummaryMsg summary_msg;
     v1::Status status_msg;
+    v1::DepthFlowFrame df_msg;
+    v1::ObjectsFrame objects_msg;
+    v1::AvoidanceMsg avoidance_msg;
     FlowFrame frame;
+    DepthFlowUpdate df;
     while (!stop_flag) {
       zmq::pollitem_t item{sock.handle(), 0, ZMQ_POLLIN, 0};
       try {
@@ -211,6 +221,30 @@ class Client::Impl {
         const Status st = detail::from_proto(status_msg);
         count(topic, st.sequence, last_seq, &SubscriberStats::statuses);
         cb.on_status(st);
+      } else if (topic == kTopicDepthFlow && cb.on_depth_flow) {
+        std::string error;
+        if (!df_msg.ParseFromArray(data, size) || !detail::from_proto(df_msg, df, error)) {
+          report(cb, "topic depth_flow: " + (error.empty() ? "not a DepthFlowFrame" : error));
+          continue;
+        }
+        count(topic, df.header.sequence, last_seq, &SubscriberStats::depth_flows);
+        cb.on_depth_flow(df);
+      } else if (topic == kTopicObjects && cb.on_objects) {
+        if (!objects_msg.ParseFromArray(data, size)) {
+          report(cb, "topic objects: not an ObjectsFrame");
+          continue;
+        }
+        const ObjectsMessage m = detail::from_proto(objects_msg);
+        count(topic, m.header.sequence, last_seq, &SubscriberStats::objects);
+        cb.on_objects(m);
+      } else if (topic == kTopicAvoidance && cb.on_avoidance) {
+        if (!avoidance_msg.ParseFromArray(data, size)) {
+          report(cb, "topic avoidance: not an AvoidanceMsg");
+          continue;
+        }
+        const AvoidanceMessage m = detail::from_proto(avoidance_msg);
+        count(topic, m.header.sequence, last_seq, &SubscriberStats::avoidances);
+        cb.on_avoidance(m);
       }
     }
   }
@@ -294,6 +328,53 @@ Result<std::optional<Snapshot>> Client::snapshot() {
   std::string error;
   if (!detail::from_proto(r->snapshot(), snap, error)) return make_error(ErrorCode::kBadReply, error);
   return std::optional<Snapshot>(std::move(snap));
+}
+
+Result<std::optional<LatestDepthFlow>> Client::latest_depth_flow(bool include_grid) {
+  v1::Request req;
+  req.mutable_get_latest_depth_flow()->set_include_grid(include_grid);
+  auto r = impl_->call(req, v1::Reply::kLatestDepthFlow, true);
+  if (!r) return r.error();
+  const auto& l = r->latest_depth_flow();
+  if (!l.available()) return std::optional<LatestDepthFlow>{};
+  LatestDepthFlow out;
+  std::string error;
+  if (!detail::from_proto(l.depth_flow(), out.depth_flow, error)) return make_error(ErrorCode::kBadReply, error);
+  out.objects = detail::from_proto(l.objects());
+  out.avoidance = detail::from_proto(l.avoidance());
+  return std::optional<LatestDepthFlow>(std::move(out));
+}
+
+Result<std::optional<ObjectsMessage>> Client::latest_objects() {
+  auto r = latest_depth_flow(false);
+  if (!r) return r.error();
+  if (!r.value()) return std::optional<ObjectsMessage>{};
+  return std::optional<ObjectsMessage>(std::move(r.value()->objects));
+}
+
+Result<OdometryAck> Client::send_odometry(const std::vector<OdometrySample>& samples) {
+  v1::Request req;
+  v1::StreamOdometry* m = req.mutable_stream_odometry();
+  for (const OdometrySample& s : samples) {
+    v1::OdometrySample* o = m->add_samples();
+    o->set_t_ns(s.t_ns);
+    if (const auto* T = std::get_if<Transform4d>(&s.motion)) {
+      for (double v : *T) o->mutable_pose()->add_m(v);
+    } else {
+      const Twist& tw = std::get<Twist>(s.motion);
+      v1::Twist* t = o->mutable_twist();
+      t->mutable_linear_mps()->set_x(tw.linear_mps.x);
+      t->mutable_linear_mps()->set_y(tw.linear_mps.y);
+      t->mutable_linear_mps()->set_z(tw.linear_mps.z);
+      t->mutable_angular_radps()->set_x(tw.angular_radps.x);
+      t->mutable_angular_radps()->set_y(tw.angular_radps.y);
+      t->mutable_angular_radps()->set_z(tw.angular_radps.z);
+    }
+  }
+  auto r = impl_->call(req, v1::Reply::kStreamOdometry, false);
+  if (!r) return r.error();
+  const auto& a = r->stream_odometry();
+  return OdometryAck{a.accepted(), a.samples_total(), a.last_t_ns()};
 }
 
 Result<OpeningResult> Client::fit_opening(const OpeningRequest& q) {

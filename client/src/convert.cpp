@@ -124,6 +124,14 @@ Status from_proto(const v1::Status& s) {
   out.control_errors = s.control_errors();
   out.version = s.version();
   out.pairs_skipped = s.pairs_skipped();
+  out.pipeline = s.pipeline();
+  out.depth_flow_updates = s.depth_flow_updates();
+  out.depth_flow_per_s = s.depth_flow_per_s();
+  out.depth_flow_drops = s.depth_flow_drops();
+  out.depth_flow_capture_to_publish = from_proto(s.depth_flow_capture_to_publish());
+  out.odometry_samples = s.odometry_samples();
+  out.ego_motion_source = s.ego_motion_source();
+  out.objects = s.objects();
   return out;
 }
 
@@ -202,49 +210,115 @@ bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
   out.roi = from_proto(s.roi());
   out.opening.clear();
   for (int i = 0; i + 2 < s.opening_size(); i += 3) out.opening.push_back({s.opening(i), s.opening(i + 1), s.opening(i + 2)});
+  out.depth_flow.reset();
+  out.objects.reset();
+  if (s.has_depth_flow()) {
+    DepthFlowUpdate d;
+    if (!from_proto(s.depth_flow(), d, error)) return false;
+    out.depth_flow = std::move(d);
+  }
+  if (s.has_objects()) out.objects = from_proto(s.objects());
   return true;
 }
 
-bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::string& error) {
+bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names, const char* what,
+                   std::vector<float>& out, size_t& count, std::string& error) {
   out.clear();
+  count = 0;
   // GetLatestFlow without points leaves the blob empty (count may still say how many exist).
   if (cloud.count() == 0 || cloud.data().empty()) return true;
-  const v1::PackedField* axes[3] = {nullptr, nullptr, nullptr};
+  std::vector<const v1::PackedField*> found(n_names, nullptr);
   for (const auto& f : cloud.fields()) {
-    const int k = f.name() == "x" ? 0 : f.name() == "y" ? 1 : f.name() == "z" ? 2 : -1;
-    if (k >= 0) axes[k] = &f;
+    for (size_t k = 0; k < n_names; ++k)
+      if (f.name() == names[k]) found[k] = &f;
   }
   const size_t stride = cloud.point_stride();
-  for (int k = 0; k < 3; ++k) {
-    if (!axes[k]) {
-      error = std::string("points: no field \"") + "xyz"[k] + "\"";
+  for (size_t k = 0; k < n_names; ++k) {
+    if (!found[k]) {
+      error = std::string(what) + ": no field \"" + names[k] + "\"";
       return false;
     }
-    const auto type = axes[k]->type();
+    const auto type = found[k]->type();
     const size_t width = type == v1::PackedField::FLOAT64 ? 8 : 4;
     if (type != v1::PackedField::FLOAT32 && type != v1::PackedField::FLOAT64) {
-      error = "points: field " + axes[k]->name() + " is not FLOAT32/FLOAT64";
+      error = std::string(what) + ": field " + found[k]->name() + " is not FLOAT32/FLOAT64";
       return false;
     }
-    if (axes[k]->offset() + width > stride) {
-      error = "points: field " + axes[k]->name() + " extends past point_stride";
+    if (found[k]->offset() + width > stride) {
+      error = std::string(what) + ": field " + found[k]->name() + " extends past point_stride";
       return false;
     }
   }
   const size_t n = cloud.count();
   if (stride == 0 || cloud.data().size() != n * stride) {
-    error = "points: data holds " + std::to_string(cloud.data().size()) + " bytes, expected count " +
+    error = std::string(what) + ": data holds " + std::to_string(cloud.data().size()) + " bytes, expected count " +
             std::to_string(n) + " * stride " + std::to_string(stride);
     return false;
   }
-  out.resize(n);
+  out.resize(n * n_names);
   for (size_t i = 0; i < n; ++i) {
     const size_t base = i * stride;
-    out[i].x = read_coord(cloud.data(), base + axes[0]->offset(), axes[0]->type());
-    out[i].y = read_coord(cloud.data(), base + axes[1]->offset(), axes[1]->type());
-    out[i].z = read_coord(cloud.data(), base + axes[2]->offset(), axes[2]->type());
+    for (size_t k = 0; k < n_names; ++k)
+      out[i * n_names + k] = read_coord(cloud.data(), base + found[k]->offset(), found[k]->type());
+  }
+  count = n;
+  return true;
+}
+
+bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::string& error) {
+  static const char* const kNames[] = {"x", "y", "z"};
+  std::vector<float> v;
+  size_t n = 0;
+  out.clear();
+  if (!decode_fields(cloud, kNames, 3, "points", v, n, error)) return false;
+  out.resize(n);
+  for (size_t i = 0; i < n; ++i) out[i] = {v[3 * i], v[3 * i + 1], v[3 * i + 2]};
+  return true;
+}
+
+bool from_proto(const v1::DepthFlowFrame& f, DepthFlowUpdate& out, std::string& error) {
+  static const char* const kNames[] = {"u", "v", "x", "y", "z", "vx", "vy", "vz", "du", "dv"};
+  out.header = from_proto(f.header());
+  out.has_flow = f.has_flow();
+  out.dt_s = f.dt_s();
+  out.grid_step_px = static_cast<int>(f.grid_step_px());
+  out.image_width = static_cast<int>(f.image_width());
+  out.image_height = static_cast<int>(f.image_height());
+  out.n_valid = f.n_valid();
+  out.ego_motion_source = f.ego_motion().source();
+  if (f.ego_motion().rotation_size() == 9)
+    std::copy(f.ego_motion().rotation().begin(), f.ego_motion().rotation().end(), out.ego_rotation.begin());
+  out.ego_translation = from_proto(f.ego_motion().translation());
+  if (f.t_base_rectified_size() == 16)
+    std::copy(f.t_base_rectified().begin(), f.t_base_rectified().end(), out.t_base_rectified.begin());
+  std::vector<float> v;
+  size_t n = 0;
+  out.grid.clear();
+  if (!decode_fields(f.grid(), kNames, 10, "depth_flow.grid", v, n, error)) return false;
+  out.grid.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const float* r = &v[10 * i];
+    out.grid[i] = {r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9]};
   }
   return true;
+}
+
+ObjectsMessage from_proto(const v1::ObjectsFrame& f) {
+  ObjectsMessage out;
+  out.header = from_proto(f.header());
+  out.detections = f.detections();
+  for (const auto& o : f.objects()) {
+    out.objects.push_back({o.id(), from_proto(o.centroid()), from_proto(o.velocity()), from_proto(o.extent_min()),
+                           from_proto(o.extent_max()), from_proto(o.bbox()), o.points(), o.confidence(),
+                           o.age_frames(), o.misses()});
+  }
+  return out;
+}
+
+AvoidanceMessage from_proto(const v1::AvoidanceMsg& a) {
+  return {from_proto(a.header()),   from_proto(a.direction()), a.magnitude(),
+          a.potential(),            from_proto(a.gradient()),  a.points(),
+          from_proto(a.robot_position())};
 }
 
 bool from_proto(const v1::FlowFrame& f, FlowFrame& out, std::string& error) {

@@ -6,6 +6,7 @@
 
 #include "stereoflow/client_types.hpp"
 #include "stereoflow/v1/control.pb.h"
+#include "stereoflow/v1/depth_flow.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 #include "stereoflow/v1/status.pb.h"
 
@@ -22,6 +23,17 @@ Roi from_proto(const v1::SetRoi& r);
 /// not by assuming the daemon's layout. Returns false with `error` set when the blob does not
 /// match its description.
 bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::string& error);
+
+/// Reads the named fields (FLOAT32 or FLOAT64, any offset) of every point into `out`
+/// (count * n_names floats, point-major). False with `error` (prefixed by `what`) when the blob
+/// does not match its description.
+bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names, const char* what,
+                   std::vector<float>& out, size_t& count, std::string& error);
+
+/// Depth-flow messages; the grid decoded by its declared fields.
+bool from_proto(const v1::DepthFlowFrame& f, DepthFlowUpdate& out, std::string& error);
+ObjectsMessage from_proto(const v1::ObjectsFrame& f);
+AvoidanceMessage from_proto(const v1::AvoidanceMsg& a);
 
 /// A FlowFrame; false with `error` set when its points do not decode.
 bool from_proto(const v1::FlowFrame& f, FlowFrame& out, std::string& error);

@@ -42,6 +42,9 @@ struct Subscription {
   std::function<void(const FlowFrame&)> on_frame;         ///< topic "flow" (with points)
   std::function<void(const SummaryMessage&)> on_summary;  ///< topic "flow.summary"
   std::function<void(const Status&)> on_status;           ///< topic "status" (1 Hz)
+  std::function<void(const DepthFlowUpdate&)> on_depth_flow;  ///< topic "depth_flow" (with the grid)
+  std::function<void(const ObjectsMessage&)> on_objects;      ///< topic "objects"
+  std::function<void(const AvoidanceMessage&)> on_avoidance;  ///< topic "avoidance"
   /// A published message that could not be decoded (optional).
   std::function<void(const Error&)> on_error;
 };
@@ -49,6 +52,7 @@ struct Subscription {
 /// Counters of the subscriber thread.
 struct SubscriberStats {
   uint64_t frames = 0, summaries = 0, statuses = 0;
+  uint64_t depth_flows = 0, objects = 0, avoidances = 0;
   uint64_t decode_errors = 0;
   /// Updates missed, from gaps in header.sequence (per topic, summed).
   uint64_t sequence_gaps = 0;
@@ -91,6 +95,15 @@ class STEREOFLOW_CLIENT_API Client {
   /// like snapshot()). When fitted, every later flow summary carries the average flow
   /// position relative to it; when not, the previous opening stays and `reason` says why.
   Result<OpeningResult> fit_opening(const OpeningRequest& request);
+
+  /// GetLatestDepthFlow: the last depth_flow, objects and avoidance messages at once (a late
+  /// joiner never waits). nullopt until the first depth-flow update (or without that pipeline).
+  Result<std::optional<LatestDepthFlow>> latest_depth_flow(bool include_grid = false);
+  /// The tracked objects of the last depth-flow update (latest_depth_flow without the grid).
+  Result<std::optional<ObjectsMessage>> latest_objects();
+  /// StreamOdometry: odometry of the mobile base for the ego-motion, in time order (times must
+  /// increase across calls). All or nothing; the error names the offending sample's field.
+  Result<OdometryAck> send_odometry(const std::vector<OdometrySample>& samples);
 
   /// SetRoi: replaces the whole ROI from the next frame; returns the ROI version that frames
   /// processed with it carry in header.roi_version.

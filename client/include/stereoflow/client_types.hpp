@@ -160,6 +160,100 @@ struct Status {
   uint64_t control_errors = 0;
   std::string version;
   uint64_t pairs_skipped = 0;
+  // Depth-flow pipeline (service.pipeline depth_flow | both); 0 / empty otherwise.
+  std::string pipeline;                ///< "pouring", "depth_flow" or "both"
+  uint64_t depth_flow_updates = 0;
+  double depth_flow_per_s = 0;
+  uint64_t depth_flow_drops = 0;       ///< pairs its queue dropped (it could not keep up)
+  LatencyStat depth_flow_capture_to_publish;
+  uint64_t odometry_samples = 0;       ///< StreamOdometry samples accepted since start
+  std::string ego_motion_source;       ///< of the last update: "odometry", "estimated", "none"
+  uint32_t objects = 0;                ///< tracked objects in the last update
+};
+
+// ---- depth flow (topics depth_flow, objects, avoidance; docs/protocol.md) ------------------
+// Geometry in the rectified left camera frame at header.t_left_ns (x right, y down, z forward,
+// metres); velocities relative to the static world, m/s. header.frame_id is "rectified_left"
+// and header.sequence counts depth-flow updates.
+
+/// One sample of the depth-flow grid.
+struct DepthFlowSample {
+  float u = 0, v = 0;        ///< pixel in the rectified left image
+  float x = 0, y = 0, z = 0; ///< position at t, m
+  float vx = 0, vy = 0, vz = 0;  ///< relative velocity, m/s
+  float du = 0, dv = 0;      ///< image motion t-1 -> t, px
+};
+
+/// Topic "depth_flow".
+struct DepthFlowUpdate {
+  FlowHeader header;
+  bool has_flow = false;     ///< false on the first frame and after a gap
+  double dt_s = 0;
+  int grid_step_px = 0;
+  int image_width = 0, image_height = 0;
+  std::vector<DepthFlowSample> grid;  ///< the valid grid samples (empty when not requested)
+  uint32_t n_valid = 0;               ///< valid pixels of the dense field
+  std::string ego_motion_source;      ///< "odometry", "estimated" or "none"
+  std::array<double, 9> ego_rotation{};  ///< static points t-1 -> t: X_t = R X_{t-1} + t
+  Vec3 ego_translation;
+  Transform4d t_base_rectified = identity_transform();  ///< X_base = T * X_rect
+};
+
+/// A tracked moving object (a walking person).
+struct TrackedObject {
+  uint32_t id = 0;            ///< stable while tracked, never reused
+  Vec3 centroid;              ///< m
+  Vec3 velocity;              ///< m/s, relative to the static world
+  Vec3 extent_min, extent_max;  ///< m, axis-aligned box of the last matched detection
+  ImageRect bbox;             ///< rectified left image
+  uint32_t points = 0;
+  double confidence = 0;      ///< 0..1
+  uint32_t age_frames = 0;
+  uint32_t misses = 0;        ///< frames coasting without a detection
+};
+
+/// Topic "objects".
+struct ObjectsMessage {
+  FlowHeader header;
+  std::vector<TrackedObject> objects;
+  uint32_t detections = 0;    ///< moving regions in this frame before tracking
+};
+
+/// Topic "avoidance": the repulsive potential field at the robot position (paper §4.2).
+struct AvoidanceMessage {
+  FlowHeader header;
+  Vec3 direction;             ///< unit vector to move along (zero: nothing repels)
+  double magnitude = 0;       ///< 1/m
+  double potential = 0;
+  Vec3 gradient;              ///< 1/m, towards obstacles
+  uint32_t points = 0;
+  Vec3 robot_position;        ///< where it was evaluated, m
+};
+
+/// GetLatestDepthFlow: the three messages of the last depth-flow update.
+struct LatestDepthFlow {
+  DepthFlowUpdate depth_flow;
+  ObjectsMessage objects;
+  AvoidanceMessage avoidance;
+};
+
+/// Base-frame velocities, held until the next odometry sample.
+struct Twist {
+  Vec3 linear_mps;
+  Vec3 angular_radps;
+};
+
+/// One odometry sample of the mobile base: a pose X_odom = T * X_base, or a twist.
+struct OdometrySample {
+  int64_t t_ns = 0;           ///< capture clock (CLOCK_MONOTONIC); later than the previous; 0 = now
+  std::variant<Transform4d, Twist> motion = Twist{};
+};
+
+/// StreamOdometry reply.
+struct OdometryAck {
+  uint32_t accepted = 0;
+  uint64_t samples_total = 0;
+  int64_t last_t_ns = 0;
 };
 
 /// One runtime tunable as the daemon holds it.
@@ -235,6 +329,10 @@ struct Snapshot {
   Transform4d t_rectified_world = identity_transform();
   Roi roi;                      ///< the ROI in force for this pair, every volume with its apply
   std::vector<Vec3> opening;    ///< fitted receiving opening, closed world polyline (empty: none)
+  /// Depth flow (service.pipeline depth_flow | both): with depth_flow alone the result of this
+  /// pair (then frame has no points and flow images are empty), with both the latest one.
+  std::optional<DepthFlowUpdate> depth_flow;
+  std::optional<ObjectsMessage> objects;
 };
 
 /// Error codes. The daemon's codes (Error.Code on the wire) keep their numbers; the client
