@@ -165,6 +165,8 @@ void ServiceState::status(v1::Status& out) const {
   out.set_control_requests(control_requests.load());
   out.set_control_errors(control_errors.load());
   out.set_version(STEREOFLOW_VERSION);
+  out.set_pipeline(pipeline_mode_name(config_.service.pipeline));
+  if (runs_depth_flow(config_.service.pipeline)) out.set_odometry_samples(odometry_total());
 }
 
 bool ServiceState::request_snapshot(v1::SnapshotReply& out, double timeout_s) {

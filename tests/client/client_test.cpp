@@ -69,7 +69,7 @@ TEST(ClientNoDaemon, RequestsTimeOutWithinTheirTimeoutAndReportTheEndpoint) {
 
   // Subscribing without a daemon is fine (the SUB socket connects when the daemon appears).
   ASSERT_TRUE(c.subscribe({.on_frame = {}, .on_summary = [](const SummaryMessage&) {},
-                           .on_status = {}, .on_error = {}}));
+                           .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
   c.unsubscribe();
   EXPECT_EQ(c.subscriber_stats().summaries, 0u);
 }
@@ -83,7 +83,7 @@ TEST(ClientNoDaemon, MalformedEndpointIsATransportError) {
   ASSERT_FALSE(st.ok());
   EXPECT_EQ(st.error().code, ErrorCode::kTransport);
   const auto sub = c.subscribe({.on_frame = [](const FlowFrame&) {}, .on_summary = {},
-                                .on_status = {}, .on_error = {}});
+                                .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}});
   ASSERT_FALSE(sub.ok());
   EXPECT_EQ(sub.error().code, ErrorCode::kTransport);
 }
@@ -158,7 +158,7 @@ TEST_F(ClientDaemon, FrameOnlySubscriberGetsNoSummaries) {
   Client c(daemon_->options());
   std::atomic<int> frames{0};
   ASSERT_TRUE(c.subscribe({.on_frame = [&](const FlowFrame&) { ++frames; }, .on_summary = {},
-                           .on_status = {}, .on_error = {}}));
+                           .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
   EXPECT_TRUE(eventually([&] { return frames >= 10; }));
   c.unsubscribe();
   EXPECT_EQ(c.subscriber_stats().summaries, 0u);
@@ -176,7 +176,7 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
                                  seen.push_back(s);
                                },
                            .on_status = {},
-                           .on_error = {}}));
+                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
   // The synthetic scene pours: flow shows up without an ROI.
   ASSERT_TRUE(eventually([&] {
     std::lock_guard lock(m);
@@ -288,6 +288,24 @@ TEST_F(ClientDaemon, ConfigParamsAndPose) {
   EXPECT_GE(pose.value(), 1u);
 }
 
+TEST_F(ClientDaemon, WithoutTheDepthFlowPipelineOdometryIsRefusedAndThereIsNoDepthFlow) {
+  Client c(daemon_->options());
+  OdometrySample s;
+  s.t_ns = 1;
+  s.motion = Twist{};
+  const auto r = c.send_odometry({s});
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error().code, ErrorCode::kFailedPrecondition);
+  EXPECT_EQ(r.error().field, "stream_odometry");
+  const auto l = c.latest_depth_flow(true);
+  ASSERT_TRUE(l) << l.error().to_string();
+  EXPECT_FALSE(l.value().has_value());
+  const auto st = c.status();
+  ASSERT_TRUE(st);
+  EXPECT_EQ(st->pipeline, "pouring");
+  EXPECT_EQ(st->depth_flow_updates, 0u);
+}
+
 TEST_F(ClientDaemon, PauseAndResume) {
   Client c(daemon_->options());
   const auto p = c.pause();
@@ -354,7 +372,7 @@ TEST(ClientReconnect, SurvivesADaemonRestart) {
                                  ++received;
                                },
                            .on_status = {},
-                           .on_error = {}}));
+                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
   ASSERT_TRUE(c.status().ok());
   ASSERT_TRUE(eventually([&] { return received > 5; }));
 

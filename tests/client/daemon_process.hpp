@@ -107,8 +107,9 @@ inline ProcessResult run_process(const std::vector<std::string>& argv, const fs:
 class DaemonProcess {
  public:
   /// Starts the daemon; `extra_yaml` is appended to the configuration (top-level sections
-  /// other than api/service).
-  explicit DaemonProcess(const std::string& extra_yaml = "") {
+  /// other than api/service); `service_yaml` holds more keys of the service section, each line
+  /// indented by two spaces ("  pipeline: depth_flow\n").
+  explicit DaemonProcess(const std::string& extra_yaml = "", const std::string& service_yaml = "") {
     const std::string exe = STEREOFLOWD_PATH;
     if (exe.empty() || !fs::exists(exe)) {
       skip_reason_ = "stereoflowd is not built (" + exe + ")";
@@ -121,7 +122,7 @@ class DaemonProcess {
     std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_
                            << "\nservice:\n  status_period_s: 0.25\n  recordings_dir: "
                            << (dir_.path() / "recordings").string() << "\n"
-                           << extra_yaml;
+                           << service_yaml << extra_yaml;
     start();
   }
   ~DaemonProcess() { stop(); }

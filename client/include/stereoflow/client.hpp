@@ -42,11 +42,13 @@ struct Subscription {
   std::function<void(const FlowFrame&)> on_frame;         ///< topic "flow" (with points)
   std::function<void(const SummaryMessage&)> on_summary;  ///< topic "flow.summary"
   std::function<void(const Status&)> on_status;           ///< topic "status" (1 Hz)
+  /// A published message that could not be decoded (optional).
+  std::function<void(const Error&)> on_error;
+  // Depth flow (service.pipeline depth_flow | both); after on_error so that designated
+  // initializers written for the earlier members keep their order.
   std::function<void(const DepthFlowUpdate&)> on_depth_flow;  ///< topic "depth_flow" (with the grid)
   std::function<void(const ObjectsMessage&)> on_objects;      ///< topic "objects"
   std::function<void(const AvoidanceMessage&)> on_avoidance;  ///< topic "avoidance"
-  /// A published message that could not be decoded (optional).
-  std::function<void(const Error&)> on_error;
 };
 
 /// Counters of the subscriber thread.
