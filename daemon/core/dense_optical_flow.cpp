@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <opencv2/core/utility.hpp>
+
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -65,33 +67,46 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
   if (prev.size() != curr.size())
     throw InputError("DenseOpticalFlow::process", "image sizes differ");
 
-  compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
   const bool fb = params_.forward_backward_check;
-  if (fb)
-    compute(prev, curr, forward_, true);
-  else
-    forward_.release();
+  if (fb && params_.parallel_directions && params_.method == Method::kDIS) {
+    cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
+      for (int i = r.start; i < r.end; ++i) {
+        if (i == 0)
+          compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
+        else
+          compute(prev, curr, forward_, true);
+      }
+    }, 2);
+  } else {
+    compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
+    if (fb) compute(prev, curr, forward_, true);
+  }
+  if (!fb) forward_.release();
 
   valid.create(curr.size(), CV_8UC1);
   const int w = curr.cols, h = curr.rows;
   const float max2 = params_.forward_backward_max_diff_px * params_.forward_backward_max_diff_px;
-  for (int v = 0; v < h; ++v) {
-    const cv::Vec2f* b = flow.ptr<cv::Vec2f>(v);
-    uint8_t* ok = valid.ptr<uint8_t>(v);
-    for (int u = 0; u < w; ++u) {
-      const float fx = b[u][0], fy = b[u][1];
-      const float px = static_cast<float>(u) + fx, py = static_cast<float>(v) + fy;
-      bool good = std::isfinite(fx) && std::isfinite(fy) && px >= 0.f && py >= 0.f &&
-                  px <= static_cast<float>(w - 1) && py <= static_cast<float>(h - 1);
-      if (good && fb) {
-        const cv::Vec2f& f = forward_.at<cv::Vec2f>(static_cast<int>(std::lround(py)),
-                                                    static_cast<int>(std::lround(px)));
-        const float ex = fx + f[0], ey = fy + f[1];
-        good = ex * ex + ey * ey <= max2;
+  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      const cv::Vec2f* b = flow.ptr<cv::Vec2f>(v);
+      uint8_t* ok = valid.ptr<uint8_t>(v);
+      for (int u = 0; u < w; ++u) {
+        const float fx = b[u][0], fy = b[u][1];
+        const float px = static_cast<float>(u) + fx, py = static_cast<float>(v) + fy;
+        bool good = std::isfinite(fx) && std::isfinite(fy) && px >= 0.f && py >= 0.f &&
+                    px <= static_cast<float>(w - 1) && py <= static_cast<float>(h - 1);
+        if (good && fb) {
+          // lround of a non-negative float without the libm call (exact in double).
+          const int xi = static_cast<int>(static_cast<double>(px) + 0.5);
+          const int yi = static_cast<int>(static_cast<double>(py) + 0.5);
+          const cv::Vec2f& f = forward_.ptr<cv::Vec2f>(yi)[xi];
+          const float ex = fx + f[0], ey = fy + f[1];
+          good = ex * ex + ey * ey <= max2;
+        }
+        ok[u] = good ? 255 : 0;
       }
-      ok[u] = good ? 255 : 0;
     }
-  }
+  });
 }
 
 }  // namespace stereoflow

@@ -42,6 +42,10 @@ class DenseOpticalFlow {
     /// Finest DIS level of the forward flow that only serves the check (-1 = as backward).
     /// The check needs ~1 px, so the cheaper coarse level 2 (ULTRAFAST's) halves its cost.
     int check_finest_scale = 2;
+    /// Compute the backward flow and the check's forward flow as two tasks on OpenCV's pool
+    /// (two DIS instances; the result equals the serial one). Inside an outer
+    /// cv::parallel_for_ (DepthFlowPipeline) OpenCV runs them serially.
+    bool parallel_directions = true;
   };
 
   DenseOpticalFlow();

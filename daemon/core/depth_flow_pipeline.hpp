@@ -37,9 +37,10 @@ struct DepthFlowFrame {
 
 /// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the
 /// previous call (it was left-right checked then), so every frame runs each matcher once.
-/// With `parallel_stages` (off by default, see there) disparity and flow run side by side on
-/// OpenCV's thread pool, the rest after both. Nothing is allocated after the second frame except when the number of
-/// objects grows beyond what was seen.
+/// With `parallel_stages` (default) disparity and flow run side by side on OpenCV's thread
+/// pool, the rest after both; the result is the same as the serial order's. Nothing is
+/// allocated after the second frame except when the number of objects grows beyond what was
+/// seen.
 class DepthFlowPipeline {
  public:
   struct Params {
@@ -50,10 +51,13 @@ class DepthFlowPipeline {
     MovingObjects::Params objects;
     ObjectTracker::Params tracker;
     Avoidance::Params avoidance;
-    /// Run disparity and optical flow concurrently (cv::parallel_for_ with two tasks).
-    /// Off by default: with OpenCV 4.6 DIS crashed (SIGSEGV inside libopencv_video) when run
-    /// in a pool worker in one of the tests; each stage still uses OpenCV's pool internally.
-    bool parallel_stages = false;
+    /// Run disparity and optical flow as two tasks on OpenCV's pool (cv::parallel_for_; core
+    /// starts no threads of its own). OpenCV runs parallel_for_ calls nested in those tasks
+    /// serially, so each task is one thread's work: on two cores this beats letting each
+    /// stage split its rows (docs/benchmarks.md). The output equals the serial one
+    /// (tests/core/depth_flow_pipeline_test.cpp). The DIS crash that once turned this off was
+    /// DIS reading an uninitialised output buffer, not the pool (dense_optical_flow.cpp).
+    bool parallel_stages = true;
     /// Frames further apart than this break the chain (no flow for that frame), s.
     double max_frame_gap_s = 0.5;
   };

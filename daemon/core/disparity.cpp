@@ -1,6 +1,9 @@
 #include "daemon/core/disparity.hpp"
 
+#include <atomic>
 #include <cmath>
+
+#include <opencv2/core/utility.hpp>
 
 #include <opencv2/core.hpp>
 
@@ -19,7 +22,7 @@ Disparity::Disparity(const Params& params) : params_(params) {
     throw InputError("disparity.block_size", "StereoBM needs a block of at least 5 px");
   if (params_.left_right_max_diff_px < 0.f)
     throw InputError("disparity.left_right_max_diff_px", "must be >= 0");
-  configure();
+  for (Pass& pass : pass_) pass.matcher = create_matcher();
 }
 
 int Disparity::block_size() const {
@@ -27,7 +30,7 @@ int Disparity::block_size() const {
   return params_.matcher == Matcher::kBM ? 15 : 5;
 }
 
-void Disparity::configure() {
+cv::Ptr<cv::StereoMatcher> Disparity::create_matcher() const {
   const int bs = block_size();
   if (params_.matcher == Matcher::kBM) {
     auto bm = cv::StereoBM::create(params_.num_disparities, bs);
@@ -38,17 +41,16 @@ void Disparity::configure() {
     bm->setSpeckleRange(params_.speckle_range_px * 16);
     bm->setPreFilterCap(params_.pre_filter_cap);
     bm->setDisp12MaxDiff(params_.matcher_disp12_max_diff);
-    matcher_ = bm;
-  } else {
-    const int cn = 1;
-    const int p1 = params_.P1 > 0 ? params_.P1 : 8 * cn * bs * bs;
-    const int p2 = params_.P2 > 0 ? params_.P2 : 32 * cn * bs * bs;
-    // StereoSGBM scales speckleRange by 16 itself (StereoBM does not, hence the * 16 above).
-    matcher_ = cv::StereoSGBM::create(params_.min_disparity, params_.num_disparities, bs, p1, p2,
-                                      params_.matcher_disp12_max_diff, params_.pre_filter_cap,
-                                      params_.uniqueness_ratio, params_.speckle_window_size,
-                                      params_.speckle_range_px, params_.sgbm_mode);
+    return bm;
   }
+  const int cn = 1;
+  const int p1 = params_.P1 > 0 ? params_.P1 : 8 * cn * bs * bs;
+  const int p2 = params_.P2 > 0 ? params_.P2 : 32 * cn * bs * bs;
+  // StereoSGBM scales speckleRange by 16 itself (StereoBM does not, hence the * 16 above).
+  return cv::StereoSGBM::create(params_.min_disparity, params_.num_disparities, bs, p1, p2,
+                                params_.matcher_disp12_max_diff, params_.pre_filter_cap,
+                                params_.uniqueness_ratio, params_.speckle_window_size,
+                                params_.speckle_range_px, params_.sgbm_mode);
 }
 
 void Disparity::to_float(const cv::Mat& raw16, cv::Mat& out) const {
@@ -64,17 +66,64 @@ void Disparity::to_float(const cv::Mat& raw16, cv::Mat& out) const {
   }
 }
 
-void Disparity::match(const cv::Mat& left, const cv::Mat& right, cv::Mat& raw16) {
+void Disparity::match(Pass& pass, const cv::Mat& left, const cv::Mat& right) {
   if (!params_.pad_borders) {
-    matcher_->compute(left, right, raw16);
+    pass.matcher->compute(left, right, pass.raw);
     return;
   }
   const int pad = params_.num_disparities + params_.min_disparity;
-  cv::copyMakeBorder(left, pad_left_, 0, 0, pad, 0, cv::BORDER_REPLICATE);
-  cv::copyMakeBorder(right, pad_right_, 0, 0, pad, 0, cv::BORDER_REPLICATE);
-  matcher_->compute(pad_left_, pad_right_, pad_raw_);
+  cv::copyMakeBorder(left, pass.pad_left, 0, 0, pad, 0, cv::BORDER_REPLICATE);
+  cv::copyMakeBorder(right, pass.pad_right, 0, 0, pad, 0, cv::BORDER_REPLICATE);
+  pass.matcher->compute(pass.pad_left, pass.pad_right, pass.pad_raw);
   // A view, not a copy: to_float reads it straight away.
-  raw16 = pad_raw_(cv::Rect(pad, 0, left.cols, left.rows));
+  pass.raw = pass.pad_raw(cv::Rect(pad, 0, left.cols, left.rows));
+}
+
+void Disparity::left_pass(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px) {
+  match(pass_[0], left, right);
+  to_float(pass_[0].raw, disparity_px);
+}
+
+void Disparity::right_pass(const cv::Mat& left, const cv::Mat& right) {
+  // Mirroring makes the right image a "left" input: a match found at x' - d in the mirrored
+  // left image is at u_right + d in the original left one, so d is the right disparity.
+  cv::flip(right, flip_left_, 1);
+  cv::flip(left, flip_right_, 1);
+  match(pass_[1], flip_left_, flip_right_);
+  to_float(pass_[1].raw, right_flipped_f_);
+  cv::flip(right_flipped_f_, right_disp_, 1);
+}
+
+int Disparity::left_right_check(cv::Mat& disparity_px) const {
+  const int w = disparity_px.cols;
+  const float max_diff = params_.left_right_max_diff_px;
+  std::atomic<int> rejected_total{0};
+  cv::parallel_for_(cv::Range(0, disparity_px.rows), [&](const cv::Range& rows) {
+    int rejected = 0;
+    for (int v = rows.start; v < rows.end; ++v) {
+      float* dl = disparity_px.ptr<float>(v);
+      const float* dr = right_disp_.ptr<float>(v);
+      for (int u = 0; u < w; ++u) {
+        const float d = dl[u];
+        if (!is_valid_disparity(d)) continue;
+        // lround(u - d) without the libm call: d is a multiple of 1/16, so x is exact and,
+        // for x > 0, truncation of x is the rounded value; x <= 0 means u - d rounds below 0.
+        const float x = static_cast<float>(u) - d + 0.5f;
+        const int ur = x > 0.f ? static_cast<int>(x) : -1;
+        bool ok = false;
+        if (ur >= 0 && ur < w) {
+          const float d2 = dr[ur];
+          ok = is_valid_disparity(d2) && std::fabs(d - d2) <= max_diff;
+        }
+        if (!ok) {
+          dl[u] = kInvalidDisparity;
+          ++rejected;
+        }
+      }
+    }
+    rejected_total += rejected;
+  });
+  return rejected_total.load();
 }
 
 void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px) {
@@ -85,43 +134,27 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
   if (left.cols <= params_.num_disparities + block_size())
     throw InputError("Disparity::process", "image narrower than the disparity range");
 
-  match(left, right, raw_left_);
-  to_float(raw_left_, disparity_px);
   rejected_lr_ = 0;
   if (!params_.left_right_check) {
+    left_pass(left, right, disparity_px);
     right_disp_.release();
     return;
   }
-  // Mirroring makes the right image a "left" input: a match found at x' - d in the mirrored
-  // left image is at u_right + d in the original left one, so d is the right disparity.
-  cv::flip(right, flip_left_, 1);
-  cv::flip(left, flip_right_, 1);
-  match(flip_left_, flip_right_, raw_right_);
-  to_float(raw_right_, right_flipped_f_);
-  cv::flip(right_flipped_f_, right_disp_, 1);
-
-  const int w = left.cols;
-  const float max_diff = params_.left_right_max_diff_px;
-  int rejected = 0;
-  for (int v = 0; v < left.rows; ++v) {
-    float* dl = disparity_px.ptr<float>(v);
-    const float* dr = right_disp_.ptr<float>(v);
-    for (int u = 0; u < w; ++u) {
-      const float d = dl[u];
-      if (!is_valid_disparity(d)) continue;
-      const int ur = static_cast<int>(std::lround(static_cast<float>(u) - d));
-      bool ok = false;
-      if (ur >= 0 && ur < w) {
-        const float d2 = dr[ur];
-        ok = is_valid_disparity(d2) && std::fabs(d - d2) <= max_diff;
+  if (params_.parallel_passes) {
+    // Two tasks; each matcher still splits its rows on the pool unless this runs nested.
+    cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
+      for (int i = r.start; i < r.end; ++i) {
+        if (i == 0)
+          left_pass(left, right, disparity_px);
+        else
+          right_pass(left, right);
       }
-      if (!ok) {
-        dl[u] = kInvalidDisparity;
-        ++rejected;
-      }
-    }
+    }, 2);
+  } else {
+    left_pass(left, right, disparity_px);
+    right_pass(left, right);
   }
-  rejected_lr_ = rejected;
+  rejected_lr_ = left_right_check(disparity_px);
 }
 
 }  // namespace stereoflow

@@ -60,6 +60,11 @@ class Disparity {
     /// invalid even where the match lies inside the image). With the mirrored run this also
     /// fills the right border of the right disparity, which the left-right check needs.
     bool pad_borders = true;
+    /// Run the two matcher passes of the left-right check (left image, mirrored right image)
+    /// as two tasks on OpenCV's pool, each with its own matcher instance. The result is the
+    /// same as running them one after the other (tests/core/disparity_test.cpp). Inside an
+    /// outer cv::parallel_for_ (DepthFlowPipeline) OpenCV runs them serially.
+    bool parallel_passes = true;
   };
 
   Disparity();
@@ -79,15 +84,23 @@ class Disparity {
   int block_size() const;
 
  private:
-  void configure();
+  // One matcher pass with its own matcher instance and buffers, so the left pass and the
+  // mirrored right pass can run concurrently.
+  struct Pass {
+    cv::Ptr<cv::StereoMatcher> matcher;
+    cv::Mat pad_left, pad_right, pad_raw;  // inputs padded on the left, raw CV_16S output
+    cv::Mat raw;                           // CV_16S disparity * 16 (a view into pad_raw)
+  };
+  cv::Ptr<cv::StereoMatcher> create_matcher() const;
   void to_float(const cv::Mat& raw16, cv::Mat& out) const;
-  void match(const cv::Mat& left, const cv::Mat& right, cv::Mat& raw16);
+  void match(Pass& pass, const cv::Mat& left, const cv::Mat& right);
+  void left_pass(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px);
+  void right_pass(const cv::Mat& left, const cv::Mat& right);
+  int left_right_check(cv::Mat& disparity_px) const;
 
   Params params_;
-  cv::Ptr<cv::StereoMatcher> matcher_;
-  cv::Mat raw_left_, raw_right_;        // CV_16S, disparity * 16
-  cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image run
-  cv::Mat pad_left_, pad_right_, pad_raw_;
+  Pass pass_[2];                        // [0] left image, [1] mirrored right image
+  cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image pass
   cv::Mat right_flipped_f_, right_disp_;
   int rejected_lr_ = 0;
 };

@@ -73,6 +73,25 @@ TEST(DenseOpticalFlow, OutputBufferContentDoesNotMatter) {
   }
 }
 
+// Backward and forward flow run as two pool tasks by default: exactly the serial result.
+TEST(DenseOpticalFlow, ParallelDirectionsEqualSerial) {
+  const cv::Mat prev = texture({320, 240}, 5);
+  const cv::Mat curr = translate(prev, -1.5, 2.5);
+  DenseOpticalFlow::Params p;
+  p.parallel_directions = false;
+  DenseOpticalFlow serial(p);
+  p.parallel_directions = true;
+  DenseOpticalFlow parallel(p);
+  cv::Mat fs, vs, fp, vp;
+  serial.process(prev, curr, fs, vs);
+  for (int i = 0; i < 5; ++i) {
+    parallel.process(prev, curr, fp, vp);
+    ASSERT_EQ(cv::norm(fp, fs, cv::NORM_INF), 0.0) << i;
+    ASSERT_EQ(cv::norm(vp, vs, cv::NORM_INF), 0.0) << i;
+    ASSERT_EQ(cv::norm(parallel.forward_flow(), serial.forward_flow(), cv::NORM_INF), 0.0) << i;
+  }
+}
+
 TEST(DenseOpticalFlow, ForwardBackwardCheckRejectsOcclusion) {
   // A square moves 8 px right over a static background: the background it covers at t has no
   // match at t-1 visible... the uncovered strip behind it has no consistent match either.

@@ -4,6 +4,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <cstring>
+
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -62,6 +64,76 @@ TEST(DepthFlowPipeline, FirstFrameDisparityThenMotion) {
   EXPECT_FALSE(out.objects.empty());  // confirmed after 3 detections
   EXPECT_GT(out.avoidance.potential, 0.f);
 }
+
+void expect_same_mat(const cv::Mat& a, const cv::Mat& b, const char* what, int frame) {
+  ASSERT_EQ(a.size(), b.size()) << what << " frame " << frame;
+  ASSERT_EQ(a.type(), b.type()) << what << " frame " << frame;
+  if (a.empty()) return;
+  // NORM_INF of the bitwise difference would hide NaN; compare bytes.
+  for (int v = 0; v < a.rows; ++v)
+    ASSERT_EQ(std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()), 0) << what << " frame " << frame << " row " << v;
+}
+
+// The default runs disparity and flow concurrently (and each of them its two passes); the
+// output must be bit-identical to the serial order, frame after frame, with estimated
+// ego-motion (RANSAC) and tracking downstream. Many frames: a race or a crash in a pool
+// worker shows up here (and under TSan: scripts/build.sh --tsan).
+// With odometry (a still rig) the sliding wall is a moving object (detections, tracks,
+// avoidance); with estimated ego-motion RANSAC explains it as the rig's motion.
+class DepthFlowPipelineParallel : public ::testing::TestWithParam<EgoMotion::Source> {};
+
+TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
+  const cv::Mat tex = texture(3);
+  const bool odometry = GetParam() == EgoMotion::Source::kOdometry;
+  Odometry still;
+  for (int i = 0; i < 50; ++i) still.add_pose(1'000'000'000LL + i * 33'333'333LL, cv::Matx44d::eye());
+  DepthFlowPipeline::Params p;
+  p.ego_motion.source = GetParam();
+  p.parallel_stages = false;
+  p.disparity.parallel_passes = false;
+  p.flow.parallel_directions = false;
+  DepthFlowPipeline serial(kGeom, p);
+  p.parallel_stages = true;
+  p.disparity.parallel_passes = true;
+  p.flow.parallel_directions = true;
+  DepthFlowPipeline parallel(kGeom, p);
+  ASSERT_TRUE(DepthFlowPipeline::Params{}.parallel_stages);  // the default is the parallel path
+  DepthFlowFrame a, b;
+  cv::Mat l, r;
+  int detections = 0;
+  for (int i = 0; i < 40; ++i) {
+    pair(tex, 1.5 * (i % 20), l, r);  // a walker sliding, restarting every 20 frames
+    const int64_t t = 1'000'000'000LL + i * 33'333'333LL;
+    serial.process(l, r, t, odometry ? &still : nullptr, a);
+    parallel.process(l, r, t, odometry ? &still : nullptr, b);
+    ASSERT_EQ(a.has_flow, b.has_flow);
+    expect_same_mat(a.disparity_px, b.disparity_px, "disparity", i);
+    expect_same_mat(a.prev_disparity_px, b.prev_disparity_px, "prev disparity", i);
+    if (!a.has_flow) continue;
+    expect_same_mat(a.flow_px, b.flow_px, "flow", i);
+    expect_same_mat(a.flow_valid, b.flow_valid, "flow valid", i);
+    expect_same_mat(a.field.valid, b.field.valid, "field valid", i);
+    expect_same_mat(a.field.position_m, b.field.position_m, "position", i);
+    expect_same_mat(a.field.velocity_mps, b.field.velocity_mps, "velocity", i);
+    expect_same_mat(a.relative.velocity_mps, b.relative.velocity_mps, "relative velocity", i);
+    EXPECT_EQ(a.relative.inliers, b.relative.inliers) << i;
+    EXPECT_EQ(a.relative.motion.t, b.relative.motion.t) << i;
+    detections += !b.detections.empty();
+    ASSERT_EQ(a.detections.size(), b.detections.size()) << i;
+    for (size_t k = 0; k < a.detections.size(); ++k)
+      EXPECT_EQ(a.detections[k].centroid_m, b.detections[k].centroid_m) << i;
+    ASSERT_EQ(a.objects.size(), b.objects.size()) << i;
+    EXPECT_EQ(a.avoidance.potential, b.avoidance.potential) << i;
+    EXPECT_EQ(a.avoidance.gradient, b.avoidance.gradient) << i;
+  }
+  if (odometry)
+    EXPECT_GT(detections, 20);
+  else
+    EXPECT_GT(b.relative.inliers, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(EgoSources, DepthFlowPipelineParallel,
+                         ::testing::Values(EgoMotion::Source::kOdometry, EgoMotion::Source::kEstimated));
 
 TEST(DepthFlowPipeline, TimeJumpRestartsTheChain) {
   const cv::Mat tex = texture(2);

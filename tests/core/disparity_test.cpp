@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
@@ -85,6 +87,71 @@ TEST(Disparity, LeftRightCheckRejectsOcclusion) {
   // Inside the square the check keeps the correct disparity.
   EXPECT_NEAR(with.at<float>(120, 210), 24.f, 0.5f);
   ASSERT_FALSE(Disparity(Disparity::Params{}).right_disparity().data);
+}
+
+// The occlusion scene of LeftRightCheckRejectsOcclusion: background at 8 px, a square at 24.
+void occlusion_pair(cv::Mat& left, cv::Mat& right) {
+  const cv::Size size(320, 240);
+  const cv::Mat bg = texture(size, 5), fg = texture(size, 6);
+  left = bg.clone();
+  const cv::Rect sq(160, 60, 100, 120);
+  fg(sq).copyTo(left(sq));
+  right = shift_left(bg, 8);
+  fg(sq).copyTo(right(cv::Rect(sq.x - 24, sq.y, sq.width, sq.height)));
+}
+
+// The two matcher passes run as two pool tasks by default; the result must be exactly the
+// serial one (same disparities, same right disparity, same rejections), call after call.
+TEST_P(DisparityMatchers, ParallelPassesEqualSerial) {
+  cv::Mat left, right;
+  occlusion_pair(left, right);
+  Disparity::Params p;
+  p.matcher = GetParam();
+  p.parallel_passes = false;
+  Disparity serial(p);
+  p.parallel_passes = true;
+  Disparity parallel(p);
+  cv::Mat ds, dp;
+  serial.process(left, right, ds);
+  for (int i = 0; i < 5; ++i) {
+    parallel.process(left, right, dp);
+    ASSERT_EQ(cv::norm(dp, ds, cv::NORM_INF), 0.0) << i;
+    ASSERT_EQ(cv::norm(parallel.right_disparity(), serial.right_disparity(), cv::NORM_INF), 0.0);
+    ASSERT_EQ(parallel.rejected_by_left_right(), serial.rejected_by_left_right());
+  }
+  EXPECT_GT(serial.rejected_by_left_right(), 0);
+}
+
+// The check is the rule of the header: d_L(u) survives when the right disparity at
+// lround(u - d_L(u)) is valid and within left_right_max_diff_px.
+TEST(Disparity, LeftRightCheckFollowsTheRule) {
+  cv::Mat left, right;
+  occlusion_pair(left, right);
+  Disparity::Params p;
+  Disparity checked(p);
+  cv::Mat with;
+  checked.process(left, right, with);
+  p.left_right_check = false;
+  cv::Mat raw;
+  Disparity(p).process(left, right, raw);
+  const cv::Mat& dr = checked.right_disparity();
+  int rejected = 0;
+  for (int v = 0; v < raw.rows; ++v)
+    for (int u = 0; u < raw.cols; ++u) {
+      const float d = raw.at<float>(v, u);
+      float expect = d;
+      if (is_valid_disparity(d)) {
+        const long ur = std::lround(static_cast<float>(u) - d);
+        const bool ok = ur >= 0 && ur < raw.cols && is_valid_disparity(dr.at<float>(v, static_cast<int>(ur))) &&
+                        std::fabs(d - dr.at<float>(v, static_cast<int>(ur))) <= p.left_right_max_diff_px;
+        if (!ok) {
+          expect = kInvalidDisparity;
+          ++rejected;
+        }
+      }
+      ASSERT_EQ(with.at<float>(v, u), expect) << u << "," << v;
+    }
+  EXPECT_EQ(checked.rejected_by_left_right(), rejected);
 }
 
 TEST(Disparity, BadInputThrows) {

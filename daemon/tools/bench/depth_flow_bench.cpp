@@ -1,6 +1,8 @@
 // Depth-flow pipeline stages at 640x480 on two rendered frames of the walking-people scene:
 // Disparity, DenseFlowDIS, DepthFlow, EgoMotion, MovingObjects, ObjectTracker, Avoidance and
-// the whole DepthFlowPipeline (sequential; parallel_stages is off, see its doc comment).
+// the whole DepthFlowPipeline (default: disparity || flow; /0 the serial order). Stages split
+// work over OpenCV's pool, so every benchmark reports wall time (UseRealTime): CPU time would
+// count the calling thread only.
 #include <benchmark/benchmark.h>
 
 #include "daemon/core/depth_flow_pipeline.hpp"
@@ -67,29 +69,34 @@ void Disparity_(benchmark::State& state) {
   Disparity::Params p;
   p.matcher = state.range(0) ? Disparity::Matcher::kSGBM : Disparity::Matcher::kBM;
   p.left_right_check = state.range(1) != 0;
+  p.parallel_passes = state.range(2) != 0;
   Disparity d(p);
   cv::Mat out;
   for (auto _ : state) {
     d.process(f.left[1], f.right[1], out);
     benchmark::DoNotOptimize(out.data);
   }
-  state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + (state.range(1) ? " + LR check" : ""));
+  state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + (state.range(1) ? " + LR check" : "") +
+                 (state.range(1) && !state.range(2) ? ", passes in series" : ""));
 }
-BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1})->Args({0, 0})->Args({1, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1, 1})->Args({0, 1, 0})->Args({0, 0, 1})->Args({1, 1, 1})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void DenseFlowDIS(benchmark::State& state) {
   const Frames& f = frames();
   DenseOpticalFlow::Params p;
   p.forward_backward_check = state.range(0) != 0;
+  p.parallel_directions = state.range(1) != 0;
   DenseOpticalFlow fl(p);
   cv::Mat flow, valid;
   for (auto _ : state) {
     fl.process(f.left[0], f.left[1], flow, valid);
     benchmark::DoNotOptimize(flow.data);
   }
-  state.SetLabel(state.range(0) ? "backward + forward-backward check" : "backward only");
+  state.SetLabel(std::string(state.range(0) ? "backward + forward-backward check" : "backward only") +
+                 (state.range(0) && !state.range(1) ? ", directions in series" : ""));
 }
-BENCHMARK(DenseFlowDIS)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+BENCHMARK(DenseFlowDIS)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void DenseFlowLK(benchmark::State& state) {
   const Frames& f = frames();
@@ -102,7 +109,7 @@ void DenseFlowLK(benchmark::State& state) {
     benchmark::DoNotOptimize(flow.data);
   }
 }
-BENCHMARK(DenseFlowLK)->Unit(benchmark::kMillisecond);
+BENCHMARK(DenseFlowLK)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void DepthFlow_(benchmark::State& state) {
   const Frames& f = frames();
@@ -114,7 +121,7 @@ void DepthFlow_(benchmark::State& state) {
     benchmark::DoNotOptimize(out.n_valid);
   }
 }
-BENCHMARK(DepthFlow_)->Name("DepthFlow")->Unit(benchmark::kMillisecond);
+BENCHMARK(DepthFlow_)->Name("DepthFlow")->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void EgoMotion_(benchmark::State& state) {
   const Frames& f = frames();
@@ -133,7 +140,7 @@ void EgoMotion_(benchmark::State& state) {
   }
   state.SetLabel(state.range(0) ? "estimated (RANSAC + Gauss-Newton)" : "odometry");
 }
-BENCHMARK(EgoMotion_)->Name("EgoMotion")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+BENCHMARK(EgoMotion_)->Name("EgoMotion")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void MovingObjects_(benchmark::State& state) {
   const Frames& f = frames();
@@ -145,7 +152,7 @@ void MovingObjects_(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
 }
-BENCHMARK(MovingObjects_)->Name("MovingObjects")->Unit(benchmark::kMillisecond);
+BENCHMARK(MovingObjects_)->Name("MovingObjects")->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void ObjectTracker_(benchmark::State& state) {
   const Frames& f = frames();
@@ -157,7 +164,7 @@ void ObjectTracker_(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
 }
-BENCHMARK(ObjectTracker_)->Name("ObjectTracker")->Unit(benchmark::kMicrosecond);
+BENCHMARK(ObjectTracker_)->Name("ObjectTracker")->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 void Avoidance_(benchmark::State& state) {
   const Frames& f = frames();
@@ -172,7 +179,7 @@ void Avoidance_(benchmark::State& state) {
     benchmark::DoNotOptimize(out.potential);
   }
 }
-BENCHMARK(Avoidance_)->Name("Avoidance")->Unit(benchmark::kMicrosecond);
+BENCHMARK(Avoidance_)->Name("Avoidance")->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 void DepthFlowPipeline_(benchmark::State& state) {
   const Frames& f = frames();
@@ -192,9 +199,10 @@ void DepthFlowPipeline_(benchmark::State& state) {
     pipe.process(f.left[i], f.right[i], t, nullptr, out);
     benchmark::DoNotOptimize(out.field.n_valid);
   }
-  state.SetLabel(state.range(0) ? "disparity || flow" : "sequential");
+  state.SetLabel(state.range(0) ? "disparity || flow" : "serial order, stages split rows");
+  state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace stereoflow
