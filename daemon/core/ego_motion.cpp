@@ -6,6 +6,7 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core/utility.hpp>
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/rigid_transform.hpp"
@@ -127,13 +128,16 @@ double EgoMotion::residual2(const Corr& c, const RigidMotion& m) const {
   return perp2 * c.w_perp + along * along * c.w_ray;
 }
 
-int EgoMotion::count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask) const {
+int EgoMotion::count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask, int beat) const {
   const double gate2 = params_.inlier_sigmas * params_.inlier_sigmas;
+  const int total = static_cast<int>(corr_.size());
   int n = 0;
-  for (size_t i = 0; i < corr_.size(); ++i) {
-    const bool in = residual2(corr_[i], m) <= gate2;
-    if (mask) (*mask)[i] = in;
+  for (int i = 0; i < total; ++i) {
+    const bool in = residual2(corr_[static_cast<size_t>(i)], m) <= gate2;
+    if (mask) (*mask)[static_cast<size_t>(i)] = in;
     n += in;
+    // Even if every remaining sample were an inlier m would not beat the best: stop.
+    if (beat >= 0 && !in && n + (total - 1 - i) <= beat) return n;
   }
   return n;
 }
@@ -193,7 +197,7 @@ bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& 
     if (area < 1e-3) continue;
     const Eigen::Matrix4d T = Eigen::umeyama(src, dst, false);
     const RigidMotion m = from_eigen(T.block<3, 3>(0, 0), T.block<3, 1>(0, 3));
-    const int n = count_inliers(m, &inlier_mask_);
+    const int n = count_inliers(m, &inlier_mask_, best);
     if (n > best) {
       best = n;
       best_m = m;
@@ -268,14 +272,17 @@ void EgoMotion::process(const DepthFlowField& field, const Odometry* odometry, i
   const cv::Matx33f R(out.motion.R);
   const cv::Vec3f t(out.motion.t);
   const float inv_dt = static_cast<float>(1.0 / field.dt_s);
-  for (int v = 0; v < field.valid.rows; ++v) {
-    const uint8_t* ok = field.valid.ptr<uint8_t>(v);
-    const cv::Vec3f* p1 = field.position_m.ptr<cv::Vec3f>(v);
-    const cv::Vec3f* p0 = field.prev_position_m.ptr<cv::Vec3f>(v);
-    cv::Vec3f* rel = out.velocity_mps.ptr<cv::Vec3f>(v);
-    for (int u = 0; u < field.valid.cols; ++u)
-      rel[u] = ok[u] ? (p1[u] - (R * p0[u] + t)) * inv_dt : cv::Vec3f(0.f, 0.f, 0.f);
-  }
+  // Rows are independent: OpenCV's pool splits them (serially when nested).
+  cv::parallel_for_(cv::Range(0, field.valid.rows), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      const uint8_t* ok = field.valid.ptr<uint8_t>(v);
+      const cv::Vec3f* p1 = field.position_m.ptr<cv::Vec3f>(v);
+      const cv::Vec3f* p0 = field.prev_position_m.ptr<cv::Vec3f>(v);
+      cv::Vec3f* rel = out.velocity_mps.ptr<cv::Vec3f>(v);
+      for (int u = 0; u < field.valid.cols; ++u)
+        rel[u] = ok[u] ? (p1[u] - (R * p0[u] + t)) * inv_dt : cv::Vec3f(0.f, 0.f, 0.f);
+    }
+  });
 }
 
 }  // namespace stereoflow

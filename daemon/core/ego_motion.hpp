@@ -114,7 +114,10 @@ class EgoMotion {
     cv::Vec3d ray;          // unit viewing ray of p1: depth noise lies along it
     double w_perp, w_ray;   // inverse variances across and along the ray
   };
-  int count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask) const;
+  /// Inliers of m (mask filled when given). With `beat` >= 0 it stops as soon as m can no
+  /// longer have more than `beat` inliers and then returns a count <= beat (mask partial):
+  /// a RANSAC hypothesis that cannot win is not scored to the end.
+  int count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask, int beat = -1) const;
   double residual2(const Corr& c, const RigidMotion& m) const;
 
   DisparityGeometry geometry_;

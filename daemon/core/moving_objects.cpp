@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/core/utility.hpp>
+
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -35,7 +37,8 @@ void MovingObjects::ensure_grid(cv::Size image) {
   labels_.assign(n, -1);
   stack_.reserve(n);
   acc_.reserve(n);
-  for (auto& s : scratch_) s.reserve(static_cast<size_t>(params_.cell_px * params_.cell_px));
+  for (auto& stripe : scratch_)
+    for (auto& s : stripe) s.reserve(static_cast<size_t>(params_.cell_px * params_.cell_px));
 }
 
 int MovingObjects::label_components(bool use_depth) {
@@ -72,12 +75,8 @@ int MovingObjects::label_components(bool use_depth) {
   return next;
 }
 
-void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& relative,
-                            std::vector<MovingObject>& objects) {
-  if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
-    throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
-  ensure_grid(field.valid.size());
-  objects.clear();
+void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlow& relative,
+                                  int gy0, int gy1, std::vector<float> (&scratch)[6]) {
   const int cp = params_.cell_px;
   const int step = params_.sample_step_px;
   const int per_side = (cp + step - 1) / step;
@@ -86,11 +85,11 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
   const float dt = static_cast<float>(field.dt_s);
   const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
 
-  for (int gy = 0; gy < grid_.height; ++gy) {
+  for (int gy = gy0; gy < gy1; ++gy) {
     for (int gx = 0; gx < grid_.width; ++gx) {
       FlowCell& cell = cells_[static_cast<size_t>(gy * grid_.width + gx)];
       cell = FlowCell{};
-      for (auto& s : scratch_) s.clear();
+      for (auto& s : scratch) s.clear();
       const int u0 = gx * cp, v0 = gy * cp;
       const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);
       int valid_px = 0;
@@ -105,16 +104,16 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
         for (int u = u0; u < u1; u += step) {
           if (!ok[u]) continue;
           for (int k = 0; k < 3; ++k) {
-            scratch_[k].push_back(p[u][k]);
-            scratch_[3 + k].push_back(w[u][k]);
+            scratch[k].push_back(p[u][k]);
+            scratch[3 + k].push_back(w[u][k]);
           }
         }
       }
-      if (static_cast<int>(scratch_[0].size()) < min_count) continue;
+      if (static_cast<int>(scratch[0].size()) < min_count) continue;
       cell.count = valid_px;
       for (int k = 0; k < 3; ++k) {
-        cell.position_m[k] = median_of(scratch_[k]);
-        cell.velocity_mps[k] = median_of(scratch_[3 + k]);
+        cell.position_m[k] = median_of(scratch[k]);
+        cell.velocity_mps[k] = median_of(scratch[3 + k]);
       }
       if (!relative.has_motion) continue;
       // Noise-normalised displacement: across the ray flow noise, along it disparity noise
@@ -133,6 +132,22 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
                     cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
     }
   }
+
+}
+
+void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& relative,
+                            std::vector<MovingObject>& objects) {
+  if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
+    throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
+  ensure_grid(field.valid.size());
+  objects.clear();
+  const int cp = params_.cell_px;
+  // Cells are independent: fixed bands of grid rows, one scratch per band.
+  cv::parallel_for_(cv::Range(0, kStripes), [&](const cv::Range& r) {
+    for (int s = r.start; s < r.end; ++s)
+      measure_cells(field, relative, grid_.height * s / kStripes, grid_.height * (s + 1) / kStripes,
+                    scratch_[s]);
+  });
 
   const int n_labels = label_components(true);
   // One pass over the grid accumulates every group (the buffer was reserved for the grid).
@@ -189,7 +204,7 @@ void MovingObjects::process_flow_only(const cv::Mat& flow, const cv::Mat& valid,
     for (int gx = 0; gx < grid_.width; ++gx) {
       FlowCell& cell = cells_[static_cast<size_t>(gy * grid_.width + gx)];
       cell = FlowCell{};
-      std::vector<float>& mags = scratch_[0];
+      std::vector<float>& mags = scratch_[0][0];
       mags.clear();
       const int u0 = gx * cp, v0 = gy * cp;
       const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);

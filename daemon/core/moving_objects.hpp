@@ -88,6 +88,9 @@ class MovingObjects {
  private:
   void ensure_grid(cv::Size image);
   int label_components(bool use_depth);
+  // Per-cell medians and motion test for grid rows [gy0, gy1) with one stripe's scratch.
+  void measure_cells(const DepthFlowField& field, const RelativeFlow& relative, int gy0, int gy1,
+                     std::vector<float> (&scratch)[6]);
 
   DisparityGeometry geometry_;
   Params params_;
@@ -102,7 +105,10 @@ class MovingObjects {
   };
   std::vector<int> labels_, stack_;
   std::vector<Group> acc_;
-  std::vector<float> scratch_[6];
+  // Cells are measured in kStripes fixed bands of grid rows on OpenCV's pool, each band with
+  // its own scratch (the result does not depend on the thread count).
+  static constexpr int kStripes = 4;
+  std::vector<float> scratch_[kStripes][6];
 };
 
 }  // namespace stereoflow
