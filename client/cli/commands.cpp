@@ -118,6 +118,18 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
   rect_json(j, s.image_extent_left);
   j.key("image_extent_right");
   rect_json(j, s.image_extent_right);
+  // Relative to the fitted receiving opening (fit-opening): only once one is fitted, and the
+  // position only with an average to relate.
+  j.key("opening_fitted").value(s.opening_fitted);
+  if (s.opening_fitted) {
+    const bool avg = s.n_points_avg > 0;
+    j.key("avg_rel_opening");
+    if (avg) vec3_json(j, s.avg_rel_opening); else j.null();
+    j.key("inside_opening");
+    if (avg) j.value(s.inside_opening); else j.null();
+    j.key("avg_height_above_opening_m");
+    if (avg) j.value(s.avg_height_above_opening_m); else j.null();
+  }
   j.end_object();
   j.key("point_count").value(static_cast<uint64_t>(f.points.size()));
   if (with_points) {
@@ -230,6 +242,13 @@ int cmd_latest(Client& c, bool json, bool points) {
   if (s.n_points_avg > 0) {
     std::printf("avg %s m  width %.4f m  length %.4f m  axis %s\n", format_vec3(s.avg).c_str(),
                 s.width_m, s.length_m, format_vec3(s.principal_axis, 3).c_str());
+  }
+  if (s.opening_fitted && s.n_points_avg > 0) {
+    std::printf("opening: avg - centre %s m  %s  height above rim %.4f m\n",
+                format_vec3(s.avg_rel_opening).c_str(), s.inside_opening ? "inside" : "outside",
+                s.avg_height_above_opening_m);
+  } else if (s.opening_fitted) {
+    std::printf("opening: fitted (no average flow position to relate)\n");
   }
   if (points) {
     for (const auto& p : f.points) std::printf("%.5f,%.5f,%.5f\n", p.x, p.y, p.z);

@@ -96,7 +96,7 @@ int main(int argc, char** argv) {
   box->add_option("--apply", apply_s, kApplyHelp)
       ->check(CLI::IsMember({"both", "image", "points"}))
       ->capture_default_str();
-  auto* roi_clear = roi->add_subcommand("clear", "remove the ROI (everything is inside)");
+  auto* roi_clear = roi->add_subcommand("clear", "back to the daemon config's static ROI (everything only when it has none)");
 
   // pose
   auto* pose = app.add_subcommand("pose", "camera pose T_world_camera");

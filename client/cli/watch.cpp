@@ -82,9 +82,20 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
         if (s.flow && s.n_points_avg > 0) {
           avg = format_vec3({s.avg.x - target.x, s.avg.y - target.y, s.avg.z - target.z});
         }
-        std::snprintf(line, sizeof line, "%-10llu %-5s %-28s %7u %7zu/s\n",
+        // Once an opening is fitted: the average relative to it (paper Fig. 15, 18).
+        std::string opening;
+        if (s.opening_fitted) {
+          opening = "  opening -";
+          if (s.flow && s.n_points_avg > 0) {
+            char buf[128];
+            std::snprintf(buf, sizeof buf, "  opening %s %s h %+.3f m", format_vec3(s.avg_rel_opening).c_str(),
+                          s.inside_opening ? "IN" : "out", s.avg_height_above_opening_m);
+            opening = buf;
+          }
+        }
+        std::snprintf(line, sizeof line, "%-10llu %-5s %-28s %7u %7zu/s%s\n",
                       static_cast<unsigned long long>(st.last->header.sequence),
-                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size());
+                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size(), opening.c_str());
       } else {
         std::snprintf(line, sizeof line, "%-10s waiting for flow.summary on %s\n", "-",
                       c.options().pub_endpoint.c_str());

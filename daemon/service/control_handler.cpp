@@ -112,7 +112,12 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         std::string bytes;
         if (state_.latest_flow(bytes) && out->mutable_frame()->ParseFromString(bytes)) {
           out->set_available(true);
-          if (!req.get_latest_flow().include_points()) out->mutable_frame()->mutable_points()->clear_data();
+          // Without points the cloud says so: count is always the number of points in data
+          // (summary.n_points still tells how many there were), as with api.publish_points off.
+          if (!req.get_latest_flow().include_points()) {
+            out->mutable_frame()->mutable_points()->clear_data();
+            out->mutable_frame()->mutable_points()->set_count(0);
+          }
         } else {
           out->set_available(false);
           out->clear_frame();

@@ -109,6 +109,46 @@ TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {
   EXPECT_GT(v2, version);
 }
 
+TEST_F(Ctl, LatestJsonAndWatchShowTheOpeningRelativeFieldsOnceFitted) {
+  // The synthetic scene's receiver: rim centre at (0, 0, 0.09) m, radius 0.05 m (PouringLayout's
+  // defaults); start the fit a little off.
+  const auto fit = ctl({"fit-opening", "--radius", "0.05", "--centre", "0.01", "-0.01", "0.095"}, 60s);
+  ASSERT_EQ(fit.exit_code, 0) << fit.out << fit.err;
+  Client c(daemon_->options());
+  bool related = false;
+  for (int i = 0; i < 200 && !related; ++i) {
+    const auto f = c.latest(false);
+    related = f.ok() && f.value() && f.value()->summary.opening_fitted && f.value()->summary.n_points_avg > 0;
+    if (!related) std::this_thread::sleep_for(50ms);
+  }
+  ASSERT_TRUE(related) << "no frame related to the fitted opening";
+  // The scene pours into the cup from above: every frame from now on has the opening fields.
+  google::protobuf::Struct s;
+  bool shown = false;
+  for (int attempt = 0; attempt < 20 && !shown; ++attempt) {
+    const auto l = ctl({"latest", "--json"});
+    ASSERT_EQ(l.exit_code, 0) << l.err;
+    ASSERT_TRUE(parse_json(l.out, s)) << l.out;
+    const auto& summary = field(s, "summary").struct_value();
+    ASSERT_TRUE(field(summary, "opening_fitted").bool_value()) << l.out;
+    if (field(summary, "n_points_avg").number_value() == 0) continue;  // nothing to relate in this one
+    shown = true;
+    const auto& rel = field(summary, "avg_rel_opening").list_value();  // [x, y, z]
+    const auto& avg = field(summary, "avg").list_value();
+    ASSERT_EQ(rel.values_size(), 3) << l.out;
+    ASSERT_EQ(avg.values_size(), 3) << l.out;
+    // avg - centre, and the centre is within a few mm of the true rim centre.
+    EXPECT_NEAR(avg.values(2).number_value() - rel.values(2).number_value(), 0.09, 0.005) << l.out;
+    EXPECT_TRUE(field(summary, "inside_opening").has_bool_value()) << l.out;
+    EXPECT_TRUE(field(summary, "avg_height_above_opening_m").has_number_value()) << l.out;
+  }
+  EXPECT_TRUE(shown) << "no latest frame with an average flow position";
+
+  const auto w = ctl({"watch", "--seconds", "2"}, 20s);
+  ASSERT_EQ(w.exit_code, 0) << w.err;
+  EXPECT_NE(w.out.find("opening"), std::string::npos) << w.out;
+}
+
 TEST_F(Ctl, DaemonErrorsExitOneAndNameTheField) {
   const auto r = ctl({"roi", "set-cone", "--apex", "0,0,0.09", "--axis", "0,0,1",
                       "--half-angle-deg", "95", "--length-m", "0.25"});

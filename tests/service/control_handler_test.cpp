@@ -208,13 +208,22 @@ TEST_F(ControlHandlerTest, LatestFlowAnswersAtOnceEvenBeforeAnyResult) {
   v1::FlowFrame f;
   f.mutable_header()->set_sequence(12);
   f.mutable_points()->set_data(std::string(24, 'x'));
+  f.mutable_points()->set_count(2);
+  f.mutable_points()->set_point_stride(12);
+  f.mutable_summary()->set_n_points(2);
   state_->set_latest_flow(f.SerializeAsString());
   r = call(req);
   EXPECT_TRUE(r.latest_flow().available());
   EXPECT_EQ(r.latest_flow().frame().header().sequence(), 12u);
+  // Without points the cloud is consistently empty: count 0 with no data (not count 2 and an
+  // empty blob); the summary still says how many points there were.
   EXPECT_TRUE(r.latest_flow().frame().points().data().empty());
+  EXPECT_EQ(r.latest_flow().frame().points().count(), 0u);
+  EXPECT_EQ(r.latest_flow().frame().summary().n_points(), 2u);
   req.mutable_get_latest_flow()->set_include_points(true);
-  EXPECT_EQ(call(req).latest_flow().frame().points().data().size(), 24u);
+  r = call(req);
+  EXPECT_EQ(r.latest_flow().frame().points().data().size(), 24u);
+  EXPECT_EQ(r.latest_flow().frame().points().count(), 2u);
 }
 
 TEST_F(ControlHandlerTest, PauseResumeAndSnapshotWhilePaused) {

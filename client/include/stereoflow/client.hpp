@@ -110,7 +110,8 @@ class STEREOFLOW_CLIENT_API Client {
   /// SetRoi: replaces the whole ROI from the next frame; returns the ROI version that frames
   /// processed with it carry in header.roi_version.
   Result<uint64_t> set_roi(const Roi& roi);
-  /// ClearRoi: everything is inside again; returns the new ROI version.
+  /// ClearRoi: back to the daemon configuration's static ROI (everything is inside only when
+  /// the configuration has none); returns the new ROI version.
   Result<uint64_t> clear_roi();
   /// SetCameraPose: X_world = T_world_camera * X_left at capture time t_ns (0 = now). Returns
   /// how many pose samples the daemon holds.

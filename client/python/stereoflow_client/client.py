@@ -190,7 +190,7 @@ class Client:
         return self._call("set_roi", "set_roi", False, fill).roi_version
 
     def clear_roi(self):
-        """ClearRoi -> the new ROI version."""
+        """ClearRoi (back to the daemon config's static ROI) -> the new ROI version."""
         return self._call("clear_roi", "clear_roi", False).roi_version
 
     def set_camera_pose(self, T_world_camera, t_ns=0):
