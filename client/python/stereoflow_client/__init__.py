@@ -11,11 +11,13 @@ Needs the generated ``stereoflow.v1.*_pb2`` modules on ``sys.path`` (CMake write
 ``<build>/client/python``; ``cmake --install`` puts both under share/stereoflow/python).
 """
 
-from .client import (DEFAULT_CONTROL, DEFAULT_PUB, TOPIC_FRAME, TOPIC_STATUS, TOPIC_SUMMARY,
-                     Client, StereoflowError, Subscriber, average_relative, box, cone,
+from .client import (DEFAULT_CONTROL, DEFAULT_PUB, TOPIC_AVOIDANCE, TOPIC_DEPTH_FLOW, TOPIC_FRAME,
+                     TOPIC_OBJECTS, TOPIC_STATUS, TOPIC_SUMMARY, Client, StereoflowError,
+                     Subscriber, average_relative, box, cone, decode_fields, decode_grid,
                      decode_points)
 
 __all__ = [
     "Client", "Subscriber", "StereoflowError", "cone", "box", "decode_points", "average_relative",
     "DEFAULT_PUB", "DEFAULT_CONTROL", "TOPIC_FRAME", "TOPIC_SUMMARY", "TOPIC_STATUS",
+    "TOPIC_DEPTH_FLOW", "TOPIC_OBJECTS", "TOPIC_AVOIDANCE", "decode_fields", "decode_grid",
 ]

@@ -12,7 +12,7 @@ import struct
 
 import zmq
 
-from stereoflow.v1 import common_pb2, control_pb2, flow_pb2, status_pb2
+from stereoflow.v1 import common_pb2, control_pb2, depth_flow_pb2, flow_pb2, status_pb2
 
 DEFAULT_PUB = "tcp://127.0.0.1:5555"
 DEFAULT_CONTROL = "tcp://127.0.0.1:5556"
@@ -20,6 +20,11 @@ DEFAULT_CONTROL = "tcp://127.0.0.1:5556"
 TOPIC_FRAME = "flow"
 TOPIC_SUMMARY = "flow.summary"
 TOPIC_STATUS = "status"
+TOPIC_DEPTH_FLOW = "depth_flow"
+TOPIC_OBJECTS = "objects"
+TOPIC_AVOIDANCE = "avoidance"
+
+GRID_FIELDS = ("u", "v", "x", "y", "z", "vx", "vy", "vz", "du", "dv")
 
 _APPLY = {
     "both": control_pb2.ROI_APPLY_BOTH,
@@ -43,33 +48,44 @@ class StereoflowError(Exception):
         return self.code not in ("TIMEOUT", "BAD_REPLY")
 
 
-def decode_points(cloud):
-    """The points of a PointCloud as a list of (x, y, z) tuples, read by the declared fields
-    (FLOAT32 or FLOAT64 at any offset), not by assuming the daemon's layout."""
+def decode_fields(cloud, names, what="points"):
+    """The named fields of every point of a PointCloud as a list of tuples, read by the
+    declared fields (FLOAT32 or FLOAT64 at any offset), not by assuming the daemon's layout."""
     if cloud.count == 0 or not cloud.data:
-        return []  # GetLatestFlow without points leaves the blob empty
+        return []  # a latest-value request without the blob leaves it empty
     layout = {}
     for f in cloud.fields:
-        if f.name in ("x", "y", "z"):
+        if f.name in names:
             if f.type == common_pb2.PackedField.FLOAT32:
                 layout[f.name] = (f.offset, "<f", 4)
             elif f.type == common_pb2.PackedField.FLOAT64:
                 layout[f.name] = (f.offset, "<d", 8)
             else:
-                raise StereoflowError("BAD_REPLY", f"points: field {f.name} is not a float")
-    if set(layout) != {"x", "y", "z"}:
-        raise StereoflowError("BAD_REPLY", "points: x, y and z fields are required")
+                raise StereoflowError("BAD_REPLY", f"{what}: field {f.name} is not a float")
+    if set(layout) != set(names):
+        raise StereoflowError("BAD_REPLY", f"{what}: fields {', '.join(names)} are required")
     stride = cloud.point_stride
     if stride == 0 or len(cloud.data) != cloud.count * stride:
         raise StereoflowError(
-            "BAD_REPLY", f"points: {len(cloud.data)} bytes for {cloud.count} x {stride}")
+            "BAD_REPLY", f"{what}: {len(cloud.data)} bytes for {cloud.count} x {stride}")
     data = cloud.data
     out = []
     for i in range(cloud.count):
         base = i * stride
         out.append(tuple(struct.unpack_from(layout[k][1], data, base + layout[k][0])[0]
-                         for k in ("x", "y", "z")))
+                         for k in names))
     return out
+
+
+def decode_points(cloud):
+    """The points of a PointCloud as a list of (x, y, z) tuples."""
+    return decode_fields(cloud, ("x", "y", "z"))
+
+
+def decode_grid(depth_flow):
+    """The grid of a DepthFlowFrame as dicts with u, v (px), x, y, z (m), vx, vy, vz (m/s,
+    relative velocity) and du, dv (px, image motion), rectified left camera frame."""
+    return [dict(zip(GRID_FIELDS, t)) for t in decode_fields(depth_flow.grid, GRID_FIELDS, "grid")]
 
 
 def _vec3(msg, v):
@@ -233,6 +249,29 @@ class Client:
         """GetSnapshot (waits for the next processed pair) -> stereoflow.v1.SnapshotReply."""
         return self._call("get_snapshot", "snapshot", True, extra_wait_s=1.5)
 
+    def latest_depth_flow(self, include_grid=False):
+        """GetLatestDepthFlow -> stereoflow.v1.LatestDepthFlow (depth_flow, objects, avoidance),
+        or None before the first depth-flow update (or without that pipeline)."""
+        def fill(m):
+            m.include_grid = include_grid
+        r = self._call("get_latest_depth_flow", "latest_depth_flow", True, fill)
+        return r if r.available else None
+
+    def send_odometry(self, samples):
+        """StreamOdometry. ``samples``: (t_ns, pose) with 16 row-major numbers, or
+        (t_ns, (vx, vy, vz), (wx, wy, wz)) for a base-frame twist; t_ns 0 = now, increasing.
+        -> stereoflow.v1.OdometryReply (accepted, samples_total, last_t_ns)."""
+        def fill(m):
+            for s in samples:
+                o = m.samples.add()
+                o.t_ns = int(s[0])
+                if len(s) == 2:
+                    o.pose.m.extend(float(v) for v in s[1])
+                else:
+                    _vec3(o.twist.linear_mps, s[1])
+                    _vec3(o.twist.angular_radps, s[2])
+        return self._call("stream_odometry", "stream_odometry", False, fill)
+
     def subscribe(self, topics=(TOPIC_SUMMARY,)):
         """A :class:`Subscriber` to this daemon's PUB endpoint."""
         return Subscriber(self.pub_endpoint, topics, self._ctx)
@@ -247,6 +286,9 @@ class Subscriber:
         TOPIC_FRAME: flow_pb2.FlowFrame,
         TOPIC_SUMMARY: flow_pb2.FlowSummaryMsg,
         TOPIC_STATUS: status_pb2.Status,
+        TOPIC_DEPTH_FLOW: depth_flow_pb2.DepthFlowFrame,
+        TOPIC_OBJECTS: depth_flow_pb2.ObjectsFrame,
+        TOPIC_AVOIDANCE: depth_flow_pb2.AvoidanceMsg,
     }
 
     def __init__(self, endpoint, topics=(TOPIC_SUMMARY,), context=None):

@@ -16,7 +16,8 @@ import tempfile
 import time
 import unittest
 
-from stereoflow_client import Client, StereoflowError, Subscriber, box, cone, decode_points
+from stereoflow_client import (Client, StereoflowError, Subscriber, box, cone, decode_grid,
+                               decode_points)
 
 DAEMON = None
 EXAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples",
@@ -176,6 +177,29 @@ class NoDaemonTest(unittest.TestCase):
             with self.assertRaises(StereoflowError):
                 c.clear_roi()
             c.close()
+
+
+class DecodeGridTest(unittest.TestCase):
+    def test_grid_is_read_by_its_declared_fields(self):
+        import struct
+        from stereoflow.v1 import common_pb2, depth_flow_pb2
+        f = depth_flow_pb2.DepthFlowFrame()
+        names = ("u", "v", "x", "y", "z", "vx", "vy", "vz", "du", "dv")
+        # Reversed order and a padding float: readers must follow `fields`, not assume a layout.
+        for i, n in enumerate(reversed(names)):
+            f.grid.fields.add(name=n, offset=4 * i, type=common_pb2.PackedField.FLOAT32)
+        f.grid.point_stride = 44
+        values = {n: float(k) for k, n in enumerate(names)}
+        f.grid.data = struct.pack("<11f", *[values[n] for n in reversed(names)], 99.0)
+        f.grid.count = 1
+        g = decode_grid(f)
+        self.assertEqual(len(g), 1)
+        self.assertEqual(g[0]["u"], 0.0)
+        self.assertEqual(g[0]["z"], 4.0)
+        self.assertEqual(g[0]["dv"], 9.0)
+        f.grid.count = 2  # the blob no longer matches its description
+        with self.assertRaises(StereoflowError):
+            decode_grid(f)
 
 
 if __name__ == "__main__":
