@@ -109,28 +109,33 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
     cv::Vec3f* vel = out.velocity_mps.ptr<cv::Vec3f>(v);
     uint8_t* ok = out.valid.ptr<uint8_t>(v);
     for (int u = 0; u < size.width; ++u) {
-      ok[u] = 0;
-      mv[u] = zero;
-      pos[u] = zero;
-      prev[u] = zero;
-      vel[u] = zero;
+      // Every output is written exactly once per pixel (the field is 15 MB per frame: stores
+      // dominate this loop); anything not measured stays zero.
       const float d = dt[u];
-      if (!is_valid_disparity(d) || d < min_d) continue;
-      pos[u] = geometry_.triangulate(static_cast<float>(u), static_cast<float>(v), d);
-      if (fv && !fv[u]) continue;
-      const float xp = static_cast<float>(u) + f[u][0], yp = static_cast<float>(v) + f[u][1];
-      if (!(xp >= 0.f && yp >= 0.f && xp <= xmax && yp <= ymax)) continue;
-      float dp = 0.f;
-      if (!sample_prev(disparity_prev, xp, yp, dp) || dp < min_d) continue;
-      if (std::fabs(d - dp) > max_dd) continue;
-      const cv::Vec3f p0 = geometry_.triangulate(xp, yp, dp);
-      const cv::Vec3f delta = pos[u] - p0;
-      if (delta.dot(delta) > max_move2) continue;
-      mv[u] = {-f[u][0], -f[u][1], d - dp};
+      cv::Vec3f p = zero, p0 = zero, m = zero, vl = zero;
+      uint8_t good = 0;
+      if (is_valid_disparity(d) && d >= min_d) {
+        p = geometry_.triangulate(static_cast<float>(u), static_cast<float>(v), d);
+        const float xp = static_cast<float>(u) + f[u][0], yp = static_cast<float>(v) + f[u][1];
+        float dp = 0.f;
+        if ((!fv || fv[u]) && xp >= 0.f && yp >= 0.f && xp <= xmax && yp <= ymax &&
+            sample_prev(disparity_prev, xp, yp, dp) && dp >= min_d && std::fabs(d - dp) <= max_dd) {
+          const cv::Vec3f q = geometry_.triangulate(xp, yp, dp);
+          const cv::Vec3f delta = p - q;
+          if (delta.dot(delta) <= max_move2) {
+            m = {-f[u][0], -f[u][1], d - dp};
+            p0 = q;
+            vl = delta * inv_dt;
+            good = 255;
+            ++n_valid;
+          }
+        }
+      }
+      pos[u] = p;
       prev[u] = p0;
-      vel[u] = delta * inv_dt;
-      ok[u] = 255;
-      ++n_valid;
+      mv[u] = m;
+      vel[u] = vl;
+      ok[u] = good;
     }
   }
   n_valid_total += n_valid;

@@ -202,7 +202,10 @@ void DepthFlowPipeline_(benchmark::State& state) {
   state.SetLabel(state.range(0) ? "disparity || flow" : "serial order, stages split rows");
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+// Primary figure: wall time per frame. The CPU column is the whole process's CPU time (all
+// pool threads), i.e. the work per frame; wall >= CPU / 2 on two cores.
+BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)
+    ->MeasureProcessCPUTime()->UseRealTime();
 
 }  // namespace
 }  // namespace stereoflow
