@@ -35,18 +35,35 @@ DenseOpticalFlow::DenseOpticalFlow(const Params& params)
     throw InputError("optical_flow.forward_backward_max_diff_px", "must be >= 0");
 }
 
+void DenseOpticalFlow::reset() {
+  backward_.release();
+  forward_.release();
+}
+
+void DenseOpticalFlow::compute_dis(const cv::Mat& from, const cv::Mat& to, cv::Mat& state,
+                                   bool check) {
+  // DISOpticalFlow::calc treats an output that already has the image size and CV_32FC2 as an
+  // initial flow ("temporal candidates", whatever setUseInitialFlow says) and reads it before
+  // writing it. A freshly created buffer is uninitialised memory: a NaN there becomes an
+  // out-of-bounds patch index and DIS segfaults (the crash once blamed on the thread pool).
+  // So the buffer always holds a defined candidate: the previous call's flow of the same
+  // direction (kept here, not in the caller's buffer, so the caller's buffer history does not
+  // matter) or zero flow.
+  if (!params_.temporal_candidates || state.size() != from.size() || state.type() != CV_32FC2) {
+    state.create(from.size(), CV_32FC2);
+    state.setTo(cv::Scalar::all(0));
+  }
+  (check ? dis_check_ : dis_)->calc(from, to, state);
+}
+
 void DenseOpticalFlow::compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow, bool check) {
   if (params_.method == Method::kDIS) {
-    // DISOpticalFlow::calc treats an output that already has the image size and CV_32FC2 as an
-    // initial flow ("temporal candidates", whatever setUseInitialFlow says): it reads it before
-    // writing it. A reused buffer would carry the previous call's flow (results depending on the
-    // caller's buffer history), a freshly created one uninitialised memory: a NaN there turns
-    // into an out-of-bounds patch index and DIS segfaults (the crash once blamed on the thread
-    // pool). Zero it, so every call starts from the same candidate (no motion) and the buffer is
-    // still reused.
-    flow.create(from.size(), CV_32FC2);
-    flow.setTo(cv::Scalar::all(0));
-    (check ? dis_check_ : dis_)->calc(from, to, flow);
+    if (check) {
+      compute_dis(from, to, forward_, true);
+    } else {
+      compute_dis(from, to, backward_, false);
+      backward_.copyTo(flow);
+    }
     return;
   }
   lk_.compute(from, to, vx_, vy_);
@@ -81,7 +98,7 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
     compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
     if (fb) compute(prev, curr, forward_, true);
   }
-  if (!fb) forward_.release();
+  if (!fb) forward_.release();  // (the next check call then starts from zero flow)
 
   valid.create(curr.size(), CV_8UC1);
   const int w = curr.cols, h = curr.rows;

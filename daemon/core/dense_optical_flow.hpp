@@ -46,6 +46,11 @@ class DenseOpticalFlow {
     /// (two DIS instances; the result equals the serial one). Inside an outer
     /// cv::parallel_for_ (DepthFlowPipeline) OpenCV runs them serially.
     bool parallel_directions = true;
+    /// DIS: the previous call's flow (of the same direction) is DIS's initial, "temporal"
+    /// candidate, as DIS does on video; reset() or a new image size start from zero flow.
+    /// false: every call starts from zero flow (stateless). Measured on the 30-frame walking
+    /// scene (tests/tools/depth_flow_eval_test.cpp): see docs/algorithms/depth_flow.md.
+    bool temporal_candidates = true;
   };
 
   DenseOpticalFlow();
@@ -55,17 +60,24 @@ class DenseOpticalFlow {
   /// both reused. Throws InputError on bad input.
   void process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat& flow, cv::Mat& valid);
 
+  /// Forgets the previous flows (the next call starts from zero flow, see temporal_candidates).
+  void reset();
+
   /// Forward flow (prev -> curr) of the last call when the check ran; empty otherwise.
   const cv::Mat& forward_flow() const { return forward_; }
   const Params& params() const { return params_; }
 
  private:
   void compute(const cv::Mat& from, const cv::Mat& to, cv::Mat& flow, bool check);
+  // DIS with dis_/dis_check_; `state` holds the previous flow of that direction (the temporal
+  // candidate) and receives the new one.
+  void compute_dis(const cv::Mat& from, const cv::Mat& to, cv::Mat& state, bool check);
 
   Params params_;
   cv::Ptr<cv::DISOpticalFlow> dis_, dis_check_;
   DenseLucasKanade lk_;
   cv::Mat vx_, vy_;
+  cv::Mat backward_;  // DIS backward flow of the last call (copied out to the caller)
   cv::Mat forward_;
 };
 

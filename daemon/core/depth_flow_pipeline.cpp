@@ -29,6 +29,7 @@ DepthFlowPipeline::DepthFlowPipeline(const DisparityGeometry& geometry, const Pa
 
 void DepthFlowPipeline::reset() {
   have_prev_ = false;
+  flow_.reset();
   tracker_.reset();
 }
 

@@ -55,22 +55,47 @@ TEST(DenseOpticalFlow, DisFlowPointsBackwardInTime) {
 }
 
 // DIS reads an output buffer of the right size and type as an initial flow. Whatever the
-// buffer held before (here NaN, what uninitialised memory may hold; DIS used to segfault on
-// it) must not change the result: the same input gives the same flow as with a fresh buffer.
+// caller's buffer held before (here NaN, what uninitialised memory may hold; DIS used to
+// segfault on it) must not change the result: two instances fed the same calls agree, one
+// writing into a fresh buffer each time, the other into a NaN-filled one.
 TEST(DenseOpticalFlow, OutputBufferContentDoesNotMatter) {
   const cv::Mat prev = texture({320, 240}, 4);
   const cv::Mat curr = translate(prev, 2.0, 1.0);
-  DenseOpticalFlow flow;
-  cv::Mat fresh, fresh_valid;
-  flow.process(prev, curr, fresh, fresh_valid);
-  cv::Mat reused(prev.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
-  cv::Mat reused_valid;
+  DenseOpticalFlow a, b;
+  cv::Mat fresh, fresh_valid, reused, reused_valid;
   for (int i = 0; i < 3; ++i) {
-    flow.process(prev, curr, reused, reused_valid);
+    fresh.release();
+    a.process(prev, curr, fresh, fresh_valid);
+    reused.create(prev.size(), CV_32FC2);
+    reused.setTo(cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+    b.process(prev, curr, reused, reused_valid);
     EXPECT_EQ(cv::norm(reused, fresh, cv::NORM_INF), 0.0) << i;
     EXPECT_EQ(cv::norm(reused_valid, fresh_valid, cv::NORM_INF), 0.0) << i;
-    reused.setTo(cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
   }
+}
+
+// With temporal candidates the previous call's flow seeds DIS; reset() forgets it, and
+// without temporal candidates every call is independent of the previous ones.
+TEST(DenseOpticalFlow, TemporalCandidatesAndReset) {
+  const cv::Mat prev = texture({320, 240}, 6);
+  const cv::Mat curr = translate(prev, 1.0, -1.0);
+  const cv::Mat other = translate(prev, -4.0, 3.0);
+  cv::Mat first, f, v;
+  DenseOpticalFlow fresh;
+  fresh.process(prev, curr, first, v);
+  DenseOpticalFlow seeded;
+  seeded.process(prev, other, f, v);  // leaves a different flow behind
+  seeded.reset();
+  seeded.process(prev, curr, f, v);
+  EXPECT_EQ(cv::norm(f, first, cv::NORM_INF), 0.0);
+  DenseOpticalFlow::Params p;
+  p.temporal_candidates = false;
+  DenseOpticalFlow stateless(p), stateless_fresh(p);
+  stateless.process(prev, other, f, v);
+  stateless.process(prev, curr, f, v);
+  cv::Mat g;
+  stateless_fresh.process(prev, curr, g, v);
+  EXPECT_EQ(cv::norm(f, g, cv::NORM_INF), 0.0);
 }
 
 // Backward and forward flow run as two pool tasks by default: exactly the serial result.
@@ -83,8 +108,8 @@ TEST(DenseOpticalFlow, ParallelDirectionsEqualSerial) {
   p.parallel_directions = true;
   DenseOpticalFlow parallel(p);
   cv::Mat fs, vs, fp, vp;
-  serial.process(prev, curr, fs, vs);
-  for (int i = 0; i < 5; ++i) {
+  for (int i = 0; i < 5; ++i) {  // in lockstep: each call seeds the next (temporal candidates)
+    serial.process(prev, curr, fs, vs);
     parallel.process(prev, curr, fp, vp);
     ASSERT_EQ(cv::norm(fp, fs, cv::NORM_INF), 0.0) << i;
     ASSERT_EQ(cv::norm(vp, vs, cv::NORM_INF), 0.0) << i;
