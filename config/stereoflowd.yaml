@@ -55,6 +55,7 @@ service:
 # (x right, y down, z forward, metres). docs/configuration.md lists every key.
 depth_flow:
   queue_depth: 2                 # pairs waiting for the depth-flow thread (drop-oldest, counted)
+  thread_nice: 10                # the depth-flow thread yields the CPU to capture and pouring
   grid_step_px: 16               # depth_flow topic: one sample every 16 px
   max_frame_gap_s: 0.5           # frames further apart start a new chain (no flow)
   disparity:

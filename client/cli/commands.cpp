@@ -172,6 +172,13 @@ std::string status_json(const client::Status& s) {
   j.key("roi_version").value(s.roi_version).key("params_version").value(s.params_version);
   j.key("control_requests").value(s.control_requests);
   j.key("control_errors").value(s.control_errors);
+  j.key("pipeline").value(s.pipeline);
+  j.key("depth_flow_updates").value(s.depth_flow_updates).key("depth_flow_per_s").value(s.depth_flow_per_s);
+  j.key("depth_flow_drops").value(s.depth_flow_drops);
+  j.key("depth_flow_capture_to_publish");
+  latency_json(j, s.depth_flow_capture_to_publish);
+  j.key("odometry_samples").value(s.odometry_samples).key("ego_motion_source").value(s.ego_motion_source);
+  j.key("objects").value(static_cast<uint64_t>(s.objects));
   j.end_object();
   return j.str();
 }
@@ -200,6 +207,13 @@ int cmd_status(Client& c, bool json) {
               s.pairs_per_s, static_cast<unsigned long long>(s.pairs),
               static_cast<unsigned long long>(s.pairs_skipped),
               static_cast<unsigned long long>(s.publish_drops));
+  if (s.pipeline == "depth_flow" || s.pipeline == "both") {
+    std::printf("  depth flow     %.1f /s  total %llu  queue drops %llu  objects %u  ego-motion %s  odometry %llu\n",
+                s.depth_flow_per_s, static_cast<unsigned long long>(s.depth_flow_updates),
+                static_cast<unsigned long long>(s.depth_flow_drops), s.objects, s.ego_motion_source.c_str(),
+                static_cast<unsigned long long>(s.odometry_samples));
+    std::printf("  capture->df    %s\n", latency_text(s.depth_flow_capture_to_publish).c_str());
+  }
   std::printf("  pair skew      %s\n", latency_text(s.pair_skew).c_str());
   std::printf("  capture->pub   %s\n", latency_text(s.capture_to_publish).c_str());
   for (const auto& st : s.stages) {

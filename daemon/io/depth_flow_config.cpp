@@ -156,10 +156,11 @@ DepthFlowConfig parse_depth_flow_config(const YAML::Node& n, const std::string& 
   if (!n || n.IsNull()) return c;
   const std::string path = "depth_flow";
   yaml_reject_unknown(n,
-                      {"queue_depth", "grid_step_px", "max_frame_gap_s", "disparity", "flow", "consistency",
+                      {"queue_depth", "thread_nice", "grid_step_px", "max_frame_gap_s", "disparity", "flow", "consistency",
                        "ego_motion", "objects", "tracker", "avoidance"},
                       file, path);
   yaml_read(n, "queue_depth", c.queue_depth, file, path, 1, 64);
+  yaml_read(n, "thread_nice", c.thread_nice, file, path, 0, 19);
   yaml_read(n, "grid_step_px", c.grid_step_px, file, path, 1, 256);
   yaml_read(n, "max_frame_gap_s", c.pipeline.max_frame_gap_s, file, path, 0.001, 60.0);
   DepthFlowPipeline::Params& p = c.pipeline;
@@ -178,6 +179,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   auto kv = [&](const char* k, const auto& v) { e << YAML::Key << k << YAML::Value << v; };
   e << YAML::BeginMap;
   kv("queue_depth", c.queue_depth);
+  kv("thread_nice", c.thread_nice);
   kv("grid_step_px", c.grid_step_px);
   kv("max_frame_gap_s", p.max_frame_gap_s);
   e << YAML::Key << "disparity" << YAML::Value << YAML::BeginMap;

@@ -22,6 +22,10 @@ struct DepthFlowConfig {
   int grid_step_px = 16;
   /// Pairs waiting for the depth-flow thread; when full the oldest is dropped (and counted).
   int queue_depth = 2;
+  /// Nice value of the depth-flow thread (0..19): with both pipelines on two cores the pouring
+  /// threads keep the CPU they need and the depth-flow stage takes what is left. OpenCV's pool
+  /// workers that the stage's parallel loops use keep the process's priority.
+  int thread_nice = 10;
 };
 
 /// Parses the `depth_flow` section (a map, or absent: defaults). Checks ranges and the

@@ -8,6 +8,12 @@
 #include <cstdlib>
 #include <mutex>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
 #include <zmq.hpp>
 
 #include "daemon/capture/make_source.hpp"
@@ -477,6 +483,10 @@ struct Service::Impl {
 
   // ---------------------------------------------------------------- depth flow ------------
   void depth_flow_loop() {
+    // Lower priority than capture, flow and stereo (Linux: nice is per thread).
+    if (config.depth_flow.thread_nice > 0 &&
+        setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), config.depth_flow.thread_nice) != 0)
+      logf(LogLevel::kWarning, "depth flow: cannot lower the thread's priority: %s", std::strerror(errno));
     Odometry odometry(4096);
     std::vector<OdometryInput> incoming;
     incoming.reserve(ServiceState::kMaxPendingOdometry);

@@ -326,5 +326,49 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_NE(a.out.find("depth flow sequence"), std::string::npos) << a.out;
 }
 
+// Both pipelines on the pouring scene (640x480 at 60 frames/s): the depth-flow stage is far
+// slower than the pouring path; its queue drops the oldest pairs instead of holding them up.
+TEST(BothPipelines, PouringKeepsPublishingWhileTheDepthFlowStageDropsWhatItCannotTake) {
+  DaemonProcess d("", "  pipeline: both\n");
+  if (!d.skip_reason().empty()) GTEST_SKIP() << d.skip_reason();
+  ASSERT_TRUE(d.wait_ready(60s)) << d.log();  // a first pouring update
+  Client c(d.options());
+  ASSERT_TRUE(eventually(
+      [&] {
+        auto r = c.latest_depth_flow(false);
+        return r && r.value() && r.value()->depth_flow.header.sequence >= 3;
+      },
+      90s))
+      << d.log();
+  const auto st = c.status();
+  ASSERT_TRUE(st) << st.error().to_string();
+  EXPECT_EQ(st->pipeline, "both");
+  bool stereo = false, depth = false;
+  for (const LatencyStat& s : st->stages) {
+    stereo = stereo || s.name == "stereo";
+    depth = depth || s.name == "depth_flow";
+  }
+  EXPECT_TRUE(stereo && depth);
+  EXPECT_GT(st->pairs, 0u);
+  // Every pair handed to the depth-flow stage is processed, dropped (counted), queued (at most
+  // depth_flow.queue_depth = 2) or in process (1); only paired pouring updates hand one over.
+  EXPECT_LE(st->depth_flow_updates + st->depth_flow_drops, st->pairs + 3) << "pairs " << st->pairs;
+  // The pouring results keep coming, in order, while the depth-flow stage runs.
+  const auto a = c.latest(false);
+  ASSERT_TRUE(a && a.value());
+  EXPECT_TRUE(eventually(
+      [&] {
+        auto b = c.latest(false);
+        return b && b.value() && b.value()->header.sequence > a.value()->header.sequence + 10;
+      },
+      20s));
+  // The snapshot is the pouring one and carries the latest depth-flow result.
+  const auto snap = c.snapshot();
+  ASSERT_TRUE(snap && snap.value()) << (snap ? "no pair" : snap.error().to_string());
+  EXPECT_FALSE(snap.value()->flow_left.empty());
+  ASSERT_TRUE(snap.value()->depth_flow.has_value());
+  EXPECT_EQ(snap.value()->depth_flow->header.frame_id, "rectified_left");
+}
+
 }  // namespace
 }  // namespace stereoflow::client
