@@ -50,6 +50,17 @@ std::vector<plot::TrajectorySample> read_results_csv(const std::string& path) {
   return out;
 }
 
+// Writes the PNG; a failure is reported as "stereoflowctl: <what>: ..." on stderr.
+bool write_png_reporting(const std::string& file, const cv::Mat& img, const char* what) {
+  try {
+    plot::write_png(file, img);
+    return true;
+  } catch (const std::exception& e) {
+    std::cerr << "stereoflowctl: " << what << ": " << e.what() << "\n";
+    return false;
+  }
+}
+
 int write_depth_flow_view(const client::Snapshot& snap, const std::string& file) {
   const client::DepthFlowUpdate& df = *snap.depth_flow;
   plot::DepthFlowScene scene;
@@ -76,12 +87,7 @@ int write_depth_flow_view(const client::Snapshot& snap, const std::string& file)
   scene.caption = caption;
   cv::Mat out;
   plot::render_depth_flow_view(scene, out);
-  try {
-    plot::write_png(file, out);
-  } catch (const std::exception& e) {
-    std::cerr << "stereoflowctl: snapshot: " << e.what() << "\n";
-    return kExitFailed;
-  }
+  if (!write_png_reporting(file, out, "snapshot")) return kExitFailed;
   std::printf("wrote %s (%dx%d): depth flow sequence %llu, %zu vectors, %zu objects\n", file.c_str(), out.cols,
               out.rows, static_cast<unsigned long long>(df.header.sequence), df.grid.size(), n_objects);
   return kExitOk;
@@ -141,12 +147,7 @@ int cmd_snapshot(client::Client& c, const std::string& file, const std::string& 
   scene.caption = caption;
   cv::Mat out;
   plot::render_snapshot(scene, out);
-  try {
-    plot::write_png(file, out);
-  } catch (const std::exception& e) {
-    std::cerr << "stereoflowctl: snapshot: " << e.what() << "\n";
-    return kExitFailed;
-  }
+  if (!write_png_reporting(file, out, "snapshot")) return kExitFailed;
   std::printf("wrote %s (%dx%d): sequence %llu, %zu points\n", file.c_str(), out.cols, out.rows,
               static_cast<unsigned long long>(snap.frame.header.sequence),
               snap.frame.points.size());
@@ -195,12 +196,7 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
   po.include_z = args.include_z;
   cv::Mat out;
   plot::render_trajectory_plot(samples, po, out);
-  try {
-    plot::write_png(args.file, out);
-  } catch (const std::exception& e) {
-    std::cerr << "stereoflowctl: plot: " << e.what() << "\n";
-    return kExitFailed;
-  }
+  if (!write_png_reporting(args.file, out, "plot")) return kExitFailed;
   size_t with_flow = 0;
   for (const auto& s : samples) with_flow += s.flow ? 1 : 0;
   std::printf("wrote %s (%dx%d): %zu samples, %zu with flow\n", args.file.c_str(), out.cols,

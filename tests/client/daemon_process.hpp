@@ -204,14 +204,26 @@ class DaemonProcess {
 /// A test suite that shares one daemon: started once per suite (a failed start fails every test
 /// with the daemon's log), and each test leaves it as it found it (ROI cleared, processing
 /// resumed). `Suite` keeps the daemon of each suite apart.
+/// A suite may configure its daemon with `static constexpr const char* kServiceYaml` (more
+/// service keys, see DaemonProcess) and decide when it is ready with `static bool
+/// ready(DaemonProcess&)` (default: wait_ready(), a first pouring update).
 template <typename Suite>
 class SharedDaemonTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    daemon_ = new DaemonProcess();
-    if (daemon_->skip_reason().empty() && !daemon_->wait_ready()) {
-      ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
+    if constexpr (requires { Suite::kServiceYaml; }) {
+      daemon_ = new DaemonProcess("", Suite::kServiceYaml);
+    } else {
+      daemon_ = new DaemonProcess();
     }
+    if (!daemon_->skip_reason().empty()) return;
+    bool up = false;
+    if constexpr (requires { Suite::ready(*daemon_); }) {
+      up = Suite::ready(*daemon_);
+    } else {
+      up = daemon_->wait_ready();
+    }
+    if (!up) ready_error_ = "stereoflowd did not come up; its log:\n" + daemon_->log();
   }
   static void TearDownTestSuite() {
     delete daemon_;

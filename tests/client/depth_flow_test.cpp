@@ -55,33 +55,20 @@ OdometrySample twist_at(int64_t t_ns, double vx, double wz) {
 
 // One daemon for the suite: the walking scene renders each scene frame once (about 6 s of
 // scene at 10 frames/s), so the first start is the slow part.
-class DepthFlowDaemon : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    daemon_ = new DaemonProcess("", "  pipeline: depth_flow\n");
-    if (!daemon_->skip_reason().empty()) return;
-    ClientOptions o = daemon_->options();
+class DepthFlowDaemon : public testing::SharedDaemonTest<DepthFlowDaemon> {
+ public:
+  static constexpr const char* kServiceYaml = "  pipeline: depth_flow\n";
+  static bool ready(DaemonProcess& d) {
+    ClientOptions o = d.options();
     o.read_retries = 0;
     Client c(o);
-    const bool up = eventually(
+    return eventually(
         [&] {
           auto r = c.latest_depth_flow(false);
           return r && r.value() && r.value()->depth_flow.has_flow;
         },
         90s);
-    if (!up) ready_error_ = "stereoflowd published no depth flow; its log:\n" + daemon_->log();
   }
-  static void TearDownTestSuite() {
-    delete daemon_;
-    daemon_ = nullptr;
-  }
-  void SetUp() override {
-    if (!daemon_->skip_reason().empty()) GTEST_SKIP() << daemon_->skip_reason();
-    ASSERT_TRUE(ready_error_.empty()) << ready_error_;
-  }
-
-  static inline DaemonProcess* daemon_ = nullptr;
-  static inline std::string ready_error_;
 };
 
 TEST_F(DepthFlowDaemon, PublishesDepthFlowObjectsAndAvoidanceWithOneHeaderPerUpdate) {
