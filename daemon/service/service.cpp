@@ -897,7 +897,7 @@ void Service::reload(const DaemonConfig& fresh) {
   applied.service.log_level = fresh.service.log_level;
   applied.roi = fresh.roi;
   if (daemon_config_yaml(applied) != daemon_config_yaml(fresh))
-    log_line(LogLevel::kWarning, "reload: camera, api or service settings changed; they take effect after a restart");
+    log_line(LogLevel::kWarning, "reload: camera, api, service or depth_flow settings changed; they take effect after a restart");
   impl_->config.roi = fresh.roi;
   logf(LogLevel::kInfo, "reload: parameters applied (params version %llu)",
        static_cast<unsigned long long>(state_->params_version()));

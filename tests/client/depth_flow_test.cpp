@@ -289,11 +289,20 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_NE(w.out.find("avoidance: direction"), std::string::npos) << w.out;
 
   const std::string png = (d.dir() / "depth.png").string();
-  const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", "3000",
-                              "snapshot", "--view", "depth-flow", png},
-                             d.dir(), 60s);
-  ASSERT_EQ(s.exit_code, 0) << s.out << s.err;
-  EXPECT_NE(s.out.find("vectors"), std::string::npos) << s.out;
+  // While the source renders its first cycle a pair may come too late after the one before
+  // (no flow, no vectors): take snapshots until one shows the depth flow.
+  size_t vectors = 0;
+  for (int attempt = 0; attempt < 8 && vectors < 50; ++attempt) {
+    const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", "3000",
+                                "snapshot", "--view", "depth-flow", png},
+                               d.dir(), 60s);
+    ASSERT_EQ(s.exit_code, 0) << s.out << s.err;
+    const auto at = s.out.find(" vectors");
+    ASSERT_NE(at, std::string::npos) << s.out;
+    const auto comma = s.out.rfind(", ", at);
+    vectors = std::stoul(s.out.substr(comma + 2, at - comma - 2));
+  }
+  ASSERT_GE(vectors, 50u);
   const cv::Mat img = cv::imread(png, cv::IMREAD_COLOR);
   ASSERT_FALSE(img.empty());
   EXPECT_EQ(img.cols, 640);  // 320x240 scaled to 640 wide
