@@ -45,7 +45,7 @@ struct FlowHeader {
   int64_t t_left_ns = 0;        ///< capture time of the left frame
   int64_t t_right_ns = 0;       ///< capture time of the right frame
   int64_t t_done_ns = 0;        ///< when processing finished (same clock)
-  std::string frame_id;         ///< frame of the geometric fields: "world"
+  std::string frame_id;         ///< frame of the geometric fields: "world" (depth flow: "rectified_left")
   std::string camera_id;        ///< the rig's name (config service.camera_id)
   uint64_t roi_version = 0;     ///< ROI in force for this update (0 = none set)
   uint64_t left_sequence = 0;   ///< source sequence numbers of the two frames
