@@ -322,6 +322,35 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_NE(a.out.find("depth flow sequence"), std::string::npos) << a.out;
 }
 
+// The static variant of the walking scene (the robot drives, nobody walks) is the
+// false-positive case: the paper's target is no moving object on >= 99 % of the frames.
+TEST(DepthFlowStaticScene, ReportsNoMovingObjects) {
+  DaemonProcess d("cameras:\n  left: {scenario: walking_static}\n  right: {scenario: walking_static}\n",
+                  "  pipeline: depth_flow\n");
+  if (!d.skip_reason().empty()) GTEST_SKIP() << d.skip_reason();
+  ASSERT_TRUE(DepthFlowDaemon::ready(d)) << d.log();
+  Client c(d.options());
+  std::mutex m;
+  size_t messages = 0, with_objects = 0;
+  Subscription sub;
+  sub.on_objects = [&](const ObjectsMessage& o) {
+    std::lock_guard lock(m);
+    ++messages;
+    with_objects += !o.objects.empty();
+  };
+  ASSERT_TRUE(c.subscribe(sub));
+  ASSERT_TRUE(eventually(
+      [&] {
+        std::lock_guard lock(m);
+        return messages >= 100;
+      },
+      90s))
+      << d.log();
+  c.unsubscribe();
+  std::lock_guard lock(m);
+  EXPECT_LE(with_objects, messages / 100) << with_objects << " of " << messages << " updates reported objects";
+}
+
 // Both pipelines on the pouring scene (640x480 at 60 frames/s): the depth-flow stage is far
 // slower than the pouring path; its queue drops the oldest pairs instead of holding them up.
 TEST(BothPipelines, PouringKeepsPublishingWhileTheDepthFlowStageDropsWhatItCannotTake) {
