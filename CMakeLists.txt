@@ -24,6 +24,13 @@ if(STEREOFLOW_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
+if(STEREOFLOW_FUZZ)
+  # libFuzzer's coverage instrumentation for all code (clang only), so that the fuzz targets
+  # are guided by the product code they call; only the fuzz targets link libFuzzer's main.
+  # scripts/build.sh --sanitize builds this way when clang is present: one ASan+UBSan tree
+  # serves the test suite and the fuzzers.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 if(STEREOFLOW_TSAN)
   add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
   add_link_options(-fsanitize=thread)

@@ -214,14 +214,18 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
       parse_camera(cams["right"], file, "cameras.right", c.cameras.right, col);
     }
   }
-  synthetic_defaults(cams ? cams["left"] : YAML::Node(), c.service.pipeline, c.cameras.left);
-  synthetic_defaults(cams ? cams["right"] : YAML::Node(), c.service.pipeline, c.cameras.right);
-  check_camera(cams ? cams["left"] : YAML::Node(), file, "cameras.left", c.cameras.left, col);
-  check_camera(cams ? cams["right"] : YAML::Node(), file, "cameras.right", c.cameras.right, col);
+  // Subscripting a scalar or a sequence throws (fuzzing found `cameras: word` escaping as a
+  // YAML exception): a `cameras` that is not a map was reported above, its cameras are then the
+  // defaults.
+  const bool cams_map = cams && cams.IsMap();
+  synthetic_defaults(cams_map ? cams["left"] : YAML::Node(), c.service.pipeline, c.cameras.left);
+  synthetic_defaults(cams_map ? cams["right"] : YAML::Node(), c.service.pipeline, c.cameras.right);
+  check_camera(cams_map ? cams["left"] : YAML::Node(), file, "cameras.left", c.cameras.left, col);
+  check_camera(cams_map ? cams["right"] : YAML::Node(), file, "cameras.right", c.cameras.right, col);
   col([&] {
     const SourceConfig& l = c.cameras.left;
     const SourceConfig& r = c.cameras.right;
-    const YAML::Node at = cams && cams["right"] ? cams["right"] : root;
+    const YAML::Node at = cams_map && cams["right"] ? cams["right"] : root;
     if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic &&
         (l.scenario != r.scenario || l.seed != r.seed))
       throw InputError(yaml_where(file, at, "cameras.right.scenario"),

@@ -119,6 +119,20 @@ TEST(DaemonConfig, SyntaxErrorsNameTheLine) {
   EXPECT_TRUE(any_contains(errors_of("- a\n- b\n"), "expected a map"));
 }
 
+// Regression (found by tests/service/fuzz/fuzz_config_loader.cpp): a section that is not a
+// map escaped as a YAML exception (operator[] on a scalar) instead of a ConfigError.
+TEST(DaemonConfig, SectionsThatAreNotMapsAreConfigErrors) {
+  for (const char* section : {"cameras", "api", "service", "pipeline", "roi"}) {
+    for (const char* value : {"word", "[a, b]", "3"}) {
+      const std::string yaml = std::string(section) + ": " + value + "\n";
+      std::vector<std::string> errs;
+      EXPECT_NO_THROW(errs = errors_of(yaml)) << yaml;
+      EXPECT_TRUE(any_contains(errs, section)) << yaml << joined(errs);
+    }
+  }
+  EXPECT_NO_THROW(errors_of("cameras:\n  left: word\n  right: [1]\n"));
+}
+
 TEST(DaemonConfig, ShippedConfigIsValid) {
   const std::string path = std::string(STEREOFLOW_SOURCE_DIR) + "/config/stereoflowd.yaml";
   ASSERT_TRUE(std::filesystem::exists(path));

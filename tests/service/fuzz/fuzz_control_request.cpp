@@ -7,6 +7,7 @@
 #include <string>
 
 #include "daemon/service/control_handler.hpp"
+#include "daemon/service/log.hpp"
 #include "daemon/service/service.hpp"
 
 namespace {

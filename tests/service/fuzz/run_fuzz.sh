@@ -1,20 +1,30 @@
 #!/usr/bin/env bash
-# Builds the two libFuzzer targets with clang in build-fuzz/ and runs each for a bounded time.
+# Builds the two libFuzzer targets in the ASan+UBSan tree (build-asan/, configured with clang by
+# scripts/build.sh --sanitize) and runs each for a bounded time, starting from the seed corpus
+# in tests/service/fuzz/corpus/ (copied, so the tree's seeds stay small).
 # Usage: tests/service/fuzz/run_fuzz.sh [SECONDS_PER_TARGET]   (default 60)
-# Exit status: 0 when neither target found a crash.
+# Exit status: 0 when neither target found a crash, leak or undefined behaviour; otherwise the
+# reproducer is left in build-asan/fuzz-artifacts/ (replay it: TARGET FILE).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 seconds=${1:-60}
-build=build-fuzz
-CC=clang CXX=clang++ cmake -S . -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DSTEREOFLOW_FUZZ=ON -DSTEREOFLOW_BUILD_TESTS=OFF -DSTEREOFLOW_BUILD_BENCH=OFF \
-  -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined -Wno-unused-command-line-argument" >/dev/null
-cmake --build "$build" --target stereoflow-fuzz-control-request stereoflow-fuzz-config-loader -j2
-corpus="$build/fuzz-corpus"
-mkdir -p "$corpus/control" "$corpus/config"
-cp config/stereoflowd.yaml "$corpus/config/shipped.yaml"
-"$build/daemon/service/stereoflow-fuzz-control-request" -max_total_time="$seconds" -max_len=4096 \
-  -rss_limit_mb=2048 "$corpus/control"
-"$build/daemon/service/stereoflow-fuzz-config-loader" -max_total_time="$seconds" -max_len=8192 \
-  -rss_limit_mb=2048 "$corpus/config"
+build=build-asan
+if [ -f "$build/CMakeCache.txt" ] && ! grep -q '^STEREOFLOW_FUZZ:BOOL=ON' "$build/CMakeCache.txt"; then
+  echo "run_fuzz.sh: $build was configured without STEREOFLOW_FUZZ (not clang?); remove it and retry" >&2
+  exit 2
+fi
+scripts/build.sh --sanitize stereoflow-fuzz-control-request stereoflow-fuzz-config-loader
+work="$build/fuzz-corpus"
+artifacts="$build/fuzz-artifacts"
+mkdir -p "$work/control" "$work/config" "$artifacts"
+cp tests/service/fuzz/corpus/control/* "$work/control/"
+cp tests/service/fuzz/corpus/config/* "$work/config/"
+cp config/stereoflowd.yaml "$work/config/shipped.yaml"
+export ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+for target in control-request:control:4096 config-loader:config:8192; do
+  IFS=: read -r name dir max_len <<<"$target"
+  echo "== fuzz $name for ${seconds} s"
+  "$build/daemon/service/stereoflow-fuzz-$name" -max_total_time="$seconds" -max_len="$max_len" \
+    -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$artifacts/$name-" "$work/$dir"
+done
 echo "fuzz: no crash in ${seconds} s per target"
