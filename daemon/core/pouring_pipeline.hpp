@@ -137,11 +137,15 @@ class PouringPipeline {
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
   StereoFlowStage& stereo() { return stereo_; }
   CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }
+  /// The pairer, e.g. to follow a recording's pairs (StereoPairer::follow).
+  StereoPairer& pairer() { return pairer_; }
   /// Flow image of a camera's most recent frame (for snapshots / debugging).
   const FlowImage& latest_flow(Side s) const;
 
  private:
-  static constexpr int kRing = 8;  // > pairer look-ahead (one frame) plus slack
+  // The pairer holds up to kCapacity frames of a camera (a stalled other camera): a smaller
+  // ring would overwrite left frames it still holds, and they would come out as newer ones.
+  static constexpr int kRing = static_cast<int>(StereoPairer::kCapacity) + 1;
   void push_frame(Side side, const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence);
   bool next_result();
 

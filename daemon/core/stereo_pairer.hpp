@@ -4,6 +4,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <vector>
 
 namespace stereoflow {
 
@@ -15,6 +16,10 @@ namespace stereoflow {
 /// on the two time series, not on thread timing: the offline runner and the daemon pair alike.
 /// Entries are (t_ns, handle); the handle is the caller's (e.g. a ring-buffer slot). Fixed
 /// capacity, no allocation.
+///
+/// A live daemon cannot wait forever, so under load its decisions also depend on when frames
+/// arrived (`expire`). A recording therefore keeps the daemon's decisions (SEQ/pairs.csv) and a
+/// replay `follow`s them, pairing exactly as the live run did.
 class StereoPairer {
  public:
   struct Params {
@@ -32,6 +37,13 @@ class StereoPairer {
     bool paired() const { return right.handle >= 0; }
   };
   static constexpr size_t kCapacity = 16;
+  static constexpr int64_t kUnpaired = INT64_MIN;
+  /// A pairing decision taken elsewhere: the left frame at t_left_ns went with the right frame
+  /// at t_right_ns (kUnpaired: with none).
+  struct Decision {
+    int64_t t_left_ns = 0;
+    int64_t t_right_ns = kUnpaired;
+  };
 
   StereoPairer() = default;
   explicit StereoPairer(const Params& p) : params_(p) {}
@@ -46,6 +58,11 @@ class StereoPairer {
   void expire(int64_t now_ns, int64_t wait_ns);
   /// No more right frames will come: every pending left frame is decided.
   void finish() { finished_ = true; }
+  /// Replays recorded decisions (sorted by t_left_ns) instead of pairing by time: a left frame
+  /// with a decision is decided as recorded (unpaired at once; paired as soon as that right
+  /// frame is here). A left frame without a decision, or whose recorded right frame is not in
+  /// this stream (a later right frame came instead, or `finish`/`expire`), is paired by time.
+  void follow(std::vector<Decision> decisions);
   /// The oldest right handle that a future pair may still use (-1 when none): slots older than
   /// it may be reused by the producer.
   int oldest_right_in_use() const { return nr_ ? rights_[rh_].handle : -1; }
@@ -54,6 +71,8 @@ class StereoPairer {
 
  private:
   bool decide(const Entry& left, bool force, Pair& out);
+  enum class Followed { kDecided, kWaiting, kNoDecision };
+  Followed decide_as_recorded(const Entry& left, bool force, Pair& out);
 
   Params params_;
   std::array<Entry, kCapacity> lefts_{}, rights_{};
@@ -61,6 +80,8 @@ class StereoPairer {
   int64_t expire_before_ns_ = INT64_MIN;
   bool finished_ = false;
   uint64_t dropped_left_ = 0;
+  std::vector<Decision> decisions_;
+  size_t next_decision_ = 0;
 };
 
 }  // namespace stereoflow

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/service/log.hpp"
 
@@ -29,6 +30,8 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   written_ = dropped_ = 0;
   error_.clear();
   control_.clear();
+  pairs_.clear();
+  pairs_.reserve(4096);  // a minute at 60 FPS before the first reallocation
   dir_ = dir;
   ext_ = ext;
   calib_ = calib;
@@ -105,6 +108,7 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   std::lock_guard<std::mutex> lock(mu_);
   try {
     save_control_script(dir_ / "control.yaml", control_);
+    save_pair_log(dir_ / "pairs.csv", pairs_);
   } catch (const InputError& e) {
     error_ = e.what();
     logf(LogLevel::kError, "recorder: %s", e.what());
@@ -116,6 +120,8 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   s.error = error_;
   control_.clear();
   control_.shrink_to_fit();
+  pairs_.clear();
+  pairs_.shrink_to_fit();
   return s;
 }
 
@@ -139,6 +145,11 @@ void Recorder::add_frame(int side, const cv::Mat& gray, int64_t t_ns) {
 void Recorder::add_control(const ControlEntry& e) {
   std::lock_guard<std::mutex> lock(mu_);
   if (active_.load()) control_.push_back(e);
+}
+
+void Recorder::add_pair(const StereoPairer::Decision& d) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (active_.load()) pairs_.push_back(d);
 }
 
 Recorder::Stats Recorder::stats() const {

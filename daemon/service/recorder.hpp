@@ -2,7 +2,9 @@
 // time, and the control requests that took effect, written as a sequence directory (DESIGN.md)
 // that `stereoflow-run` replays. Row k of frames.csv holds the k-th recorded frame of each
 // camera: the runner pairs frames by time exactly as the daemon does, so the rows need not be
-// the live pairs, and each flow stage sees the frames it saw live. Writing happens on the
+// the live pairs, and each flow stage sees the frames it saw live; pairs.csv holds the pairs
+// the daemon formed, which the runner follows (under load they depend on arrival times, which
+// the frames do not tell). Writing happens on the
 // recorder's own thread behind bounded queues, so the processing threads never wait for the
 // disk; frames that do not fit are dropped and counted (a replay of a recording with drops
 // differs from the live run from that point on).
@@ -21,6 +23,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/stereo_calibration.hpp"
+#include "daemon/core/stereo_pairer.hpp"
 #include "daemon/io/control_script.hpp"
 
 namespace stereoflow {
@@ -56,6 +59,8 @@ class Recorder {
   void add_frame(int side, const cv::Mat& gray, int64_t t_ns);
   /// Records a request that took effect at frame time e.t_ns.
   void add_control(const ControlEntry& e);
+  /// Records how the stereo loop paired a left frame (written as pairs.csv at stop).
+  void add_pair(const StereoPairer::Decision& d);
   Stats stats() const;
 
  private:
@@ -80,6 +85,7 @@ class Recorder {
   std::string ext_;
   StereoCalibration calib_;
   std::vector<ControlEntry> control_;
+  std::vector<StereoPairer::Decision> pairs_;
   uint64_t written_ = 0, dropped_ = 0;
   std::string error_;
 };

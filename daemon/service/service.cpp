@@ -327,7 +327,7 @@ struct Service::Impl {
         const int decim = std::max(1, p.pipeline.stereo_decimation);
         const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
 
-        record(L, roi, roi_dirty_for_recording);
+        record(pair, L, roi, roi_dirty_for_recording);
         const bool paused = state.paused.load();
         if (pouring) {
           if (run && !paused) {
@@ -398,10 +398,13 @@ struct Service::Impl {
   uint64_t progress() const { return published + df_published.load(); }
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
-  void record(const FlowSlot& L, const Roi& roi, bool& roi_dirty) {
+  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty) {
     Recorder& rec = state.recorder();
     if (!rec.active()) return;
     const int64_t t = L.image.t_ns;
+    // How this left frame was paired: the replay pairs as the live run did, whatever the
+    // arrival times were (the pairer's expiry depends on them).
+    rec.add_pair({t, pair.paired() ? pair.right.t_ns : StereoPairer::kUnpaired});
     bool initial = false;
     if (rec.take_started()) initial = roi_dirty = true;  // the replay starts from the state in force
     if (roi_dirty) {

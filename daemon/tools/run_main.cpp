@@ -14,7 +14,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "Runs stereoflow's pouring pipeline offline over a sequence directory (calib.yaml, "
       "frames.csv, left/, right/) exactly as the daemon runs it live: each camera's flow detector "
-      "sees its own frames in capture order, frames are paired by capture time, and the planner's "
+      "sees its own frames in capture order, frames are paired by capture time (a daemon recording: "
+      "as the live run paired them, SEQ/pairs.csv), and the planner's "
       "requests in SEQ/control.yaml (ROI, camera pose) are applied from the first frame at or "
       "after their time. Writes OUT/results.csv (one row per left frame) and, with --points, "
       "OUT/points/NNNNNN.csv (world-frame flow points).",
@@ -27,6 +28,7 @@ int main(int argc, char** argv) {
   app.add_option("--config,-c", config, "YAML config (the daemon's; see docs/configuration.md)");
   app.add_option("--control", control, "control script to apply instead of SEQ/control.yaml");
   app.add_flag("--no-control", opt.no_control, "ignore SEQ/control.yaml");
+  app.add_flag("--pair-by-time", opt.pair_by_time, "ignore SEQ/pairs.csv (a recording's live pairs): pair by time");
   app.add_flag("--points", opt.write_points, "write OUT/points/NNNNNN.csv per frame");
   app.add_flag("--quiet,-q", quiet, "no progress on stderr");
   CLI11_PARSE(app, argc, argv);

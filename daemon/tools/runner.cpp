@@ -7,6 +7,7 @@
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/pouring_pipeline.hpp"
 #include "daemon/io/control_script.hpp"
+#include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/tools/results_io.hpp"
 
@@ -32,6 +33,10 @@ RunStats run_sequence(const RunOptions& opt) {
 
   auto rect = std::make_shared<const Rectifier>(seq.calib, cfg.pouring.rectify);
   PouringPipeline pipeline(rect, cfg.pouring);
+  // A daemon recording: pair as the live run did (its pairing under load depended on arrival
+  // times that the frames do not carry).
+  if (!opt.pair_by_time && fs::exists(opt.sequence / "pairs.csv"))
+    pipeline.pairer().follow(load_pair_log(opt.sequence / "pairs.csv"));
   uint64_t roi_version = 0;
   if (!cfg.roi.empty()) {
     Roi r = cfg.roi;

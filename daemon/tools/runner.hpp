@@ -16,6 +16,7 @@ struct RunOptions {
   std::filesystem::path config;   ///< empty: defaults
   std::filesystem::path control;  ///< empty: SEQ/control.yaml when it exists
   bool no_control = false;        ///< ignore control.yaml
+  bool pair_by_time = false;      ///< ignore SEQ/pairs.csv (a recording's live pairs)
   bool write_points = false;      ///< OUT/points/NNNNNN.csv
   /// Called every ~1 s of processing with (frames done, frames total).
   std::function<void(size_t, size_t)> progress;

@@ -121,6 +121,33 @@ class TestScene {
   cv::Mat background_;
 };
 
+// Regression: the right camera stalls for 12 frames (a recording whose right frames were
+// dropped). The pairer holds the left frames meanwhile; each must come out once, as itself, not
+// as a newer frame that reused its ring slot (results.csv had duplicated rows).
+TEST(PouringPipeline, ARightCameraGapYieldsEveryLeftFrameOnceAsItself) {
+  const StereoCalibration calib = make_rig();
+  auto rect = std::make_shared<const Rectifier>(calib);
+  PouringPipeline pipe(rect, PouringParams{});
+  TestScene scene(calib);
+  cv::Mat frame(calib.image_size, CV_8UC1);
+  const int64_t frame_ns = 16'666'667, offset_ns = 7'000'000;
+  std::vector<int64_t> seen;
+  auto sink = [&](const PouringResult& r) {
+    EXPECT_EQ(r.t_left_ns, r.left_sequence * frame_ns) << "left frame " << r.left_sequence;
+    seen.push_back(r.left_sequence);
+  };
+  for (int i = 0; i < 40; ++i) {
+    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
+    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
+    if (i >= 10 && i < 22) continue;  // the gap
+    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
+    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
+  }
+  pipe.finish(sink);
+  ASSERT_EQ(seen.size(), 40u);
+  for (int i = 0; i < 40; ++i) EXPECT_EQ(seen[static_cast<size_t>(i)], i);
+}
+
 TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
   const StereoCalibration calib = make_rig();
   auto rect = std::make_shared<const Rectifier>(calib);

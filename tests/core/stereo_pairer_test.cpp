@@ -110,5 +110,42 @@ TEST(StereoPairer, FullLeftQueueDropsOldestAndCounts) {
   EXPECT_EQ(out.left.handle, 3);
 }
 
+TEST(StereoPairer, FollowsRecordedDecisionsInsteadOfTheTimes) {
+  // What a loaded daemon did: the left frame at 10 ms was expired with the right frame at 0
+  // (the one at 16.7 ms, nearer, came too late); the left frame at 2 frames went unpaired.
+  StereoPairer p;
+  p.follow({{10'000'000, 0}, {2 * kFrame + 10'000'000, StereoPairer::kUnpaired}});
+  StereoPairer::Pair out;
+  p.push_right({0, 0});
+  p.push_left({10'000'000, 1});
+  ASSERT_TRUE(p.pop(out)) << "the recorded right frame is here: no need to wait";
+  ASSERT_TRUE(out.paired());
+  EXPECT_EQ(out.right.handle, 0);
+  EXPECT_EQ(out.skew_ns, -10'000'000);
+  p.push_right({kFrame, 1});
+  p.push_left({kFrame + 10'000'000, 2});  // no decision recorded: paired by time
+  p.push_right({2 * kFrame, 2});
+  ASSERT_TRUE(p.pop(out));
+  EXPECT_EQ(out.left.handle, 2);
+  EXPECT_EQ(out.right.handle, 2);  // 6.7 ms after beats 10 ms before
+  p.push_left({2 * kFrame + 10'000'000, 3});
+  ASSERT_TRUE(p.pop(out)) << "recorded unpaired: decided at once";
+  EXPECT_EQ(out.left.handle, 3);
+  EXPECT_FALSE(out.paired());
+}
+
+TEST(StereoPairer, FollowFallsBackToTimesWhenTheRecordedRightFrameIsMissing) {
+  StereoPairer p;
+  p.follow({{10'000'000, 5'000'000}});  // that right frame is not in this stream
+  StereoPairer::Pair out;
+  p.push_right({0, 0});
+  p.push_left({10'000'000, 1});
+  EXPECT_FALSE(p.pop(out)) << "the recorded right frame may still come";
+  p.push_right({kFrame, 1});  // later than the recorded one: it will not come
+  ASSERT_TRUE(p.pop(out));
+  ASSERT_TRUE(out.paired());
+  EXPECT_EQ(out.right.handle, 1);
+}
+
 }  // namespace
 }  // namespace stereoflow

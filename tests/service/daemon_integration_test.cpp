@@ -342,6 +342,9 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   const fs::path seq = r.stop_recording().dir();
   ASSERT_GT(r.stop_recording().pairs_written(), 10u) << d.log();
   EXPECT_EQ(r.stop_recording().pairs_dropped(), 0u);
+  // The pairs the daemon formed: the replay follows them, so that a left frame the loaded live
+  // run expired (paired with an earlier right frame, or with none) replays the same way.
+  ASSERT_TRUE(fs::exists(seq / "pairs.csv"));
 
   const fs::path out = d.dir() / "replay";
   int code = 0;
@@ -366,9 +369,9 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
     if (rows <= 25 || rows > static_cast<int>(lines.size()) - 3) continue;
     const int64_t t = std::stoll(cell[1]);
     auto it = live.find(t);
-    // A left frame the live run gave up pairing (its right partner lagged more than
-    // service.pair_wait_ms, which happens on an overloaded machine) is not replayable.
-    if (it == live.end() || !it->second.paired) continue;
+    // Left frames the live run never published (no free slot on an overloaded machine) have
+    // no live result to compare with; every published one, paired or not, must replay alike.
+    if (it == live.end()) continue;
     ++compared;
     const LiveResult& l = it->second;
     const bool flow = cell[2] == "1";

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
 
 namespace stereoflow {
@@ -49,6 +50,9 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   e.kind = ControlEntry::Kind::kSetRoi;
   e.roi.cones.push_back(RoiCone{});
   rec.add_control(e);
+  rec.add_pair({1000, 1003});
+  rec.add_pair({1010, StereoPairer::kUnpaired});
+  rec.add_pair({1020, 1003});  // an expired left frame went with an earlier right frame
   const Recorder::Stats s = rec.stop();
   EXPECT_FALSE(rec.active());
   EXPECT_EQ(s.written, 5u);  // the sixth left frame has no right partner row
@@ -66,6 +70,13 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   ASSERT_EQ(entries.size(), 1u);
   EXPECT_EQ(entries[0].t_ns, 1020);
   EXPECT_EQ(entries[0].kind, ControlEntry::Kind::kSetRoi);
+  const auto pairs = load_pair_log(root / "seq" / "pairs.csv");
+  ASSERT_EQ(pairs.size(), 3u);
+  EXPECT_EQ(pairs[0].t_left_ns, 1000);
+  EXPECT_EQ(pairs[0].t_right_ns, 1003);
+  EXPECT_EQ(pairs[1].t_right_ns, StereoPairer::kUnpaired);
+  EXPECT_EQ(pairs[2].t_left_ns, 1020);
+  EXPECT_EQ(pairs[2].t_right_ns, 1003);
   fs::remove_all(root);
 }
 

@@ -71,6 +71,28 @@ TEST_F(RunnerTest, CleanSequenceGivesOneRowPerLeftFrame) {
   }
 }
 
+TEST_F(RunnerTest, FollowsTheRecordedPairsUnlessPairingByTime) {
+  RunOptions o;
+  o.sequence = seq_;
+  o.out = dir_ / "out";
+  EXPECT_EQ(run_sequence(o).paired, 5u) << "by time every left frame has a right one 5 ms later";
+  // What a loaded daemon recorded: it gave up on two left frames and paired the others as usual.
+  const int64_t f = 16'666'667LL;
+  rewrite(seq_ / "pairs.csv", "t_left_ns,t_right_ns\n" + std::to_string(1000) + "," + std::to_string(5000000) + "\n" +
+                                  std::to_string(1000 + f) + ",\n" + std::to_string(1000 + 2 * f) + ",\n" +
+                                  std::to_string(1000 + 3 * f) + "," + std::to_string(5000000 + 3 * f) + "\n");
+  const RunStats followed = run_sequence(o);
+  EXPECT_EQ(followed.results, 5u);
+  EXPECT_EQ(followed.paired, 3u) << "two recorded unpaired; the last (no row) paired by time";
+  o.pair_by_time = true;
+  EXPECT_EQ(run_sequence(o).paired, 5u);
+
+  rewrite(seq_ / "pairs.csv", "t_left_ns,t_right_ns\n2000,\n1000,\n");
+  const Command c = run(seq_.string() + " --out " + (dir_ / "out2").string() + " -q");
+  EXPECT_EQ(c.exit_code, 2) << c.output;
+  EXPECT_NE(c.output.find("pairs.csv:3"), std::string::npos) << c.output;
+}
+
 TEST_F(RunnerTest, MissingSequenceDirectory) {
   const Command c = run((dir_ / "nope").string() + " --out " + (dir_ / "out").string());
   EXPECT_EQ(c.exit_code, 2);
