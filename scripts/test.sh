@@ -1,20 +1,25 @@
 #!/usr/bin/env bash
 # Installs what is missing, builds, and runs the test suite.
-# Usage: scripts/test.sh [--extended] [--sanitize]
+# Usage: scripts/test.sh [--extended] [--sanitize] [--tsan]
 #   --extended  also the long runs: the 10-minute daemon soak (stereoflow-loadtest --minutes 10)
 #               and bounded libFuzzer runs of the control-request handler and the config loader
-#               (60 s each, clang); tests that look at STEREOFLOW_EXTENDED=1 run longer
-#   --sanitize  also build under ASan+UBSan and run the suite there
+#               (60 s each, clang, tests/service/fuzz/run_fuzz.sh); tests that look at
+#               STEREOFLOW_EXTENDED=1 run longer
+#   --sanitize  also build the daemon, client and capture suites under ASan+UBSan (build-asan/,
+#               clang when present) and run them there
+#   --tsan      also build the same suites under ThreadSanitizer (build-tsan/) and run them there
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 extended=0
 sanitize=0
+tsan=0
 for a in "$@"; do
   case "$a" in
     --extended) extended=1 ;;
     --sanitize) sanitize=1 ;;
-    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
+    --tsan) tsan=1 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
     *) echo "test.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done
@@ -29,8 +34,31 @@ if [ "$extended" = 1 ]; then
   echo "== fuzz: control requests and config loader"
   bash tests/service/fuzz/run_fuzz.sh 60
 fi
+
+# The sanitizer passes cover the threaded, process-level code: the daemon (tests/service), the
+# client library and CLI (tests/client) and capture (tests/capture). Only those test programs
+# (and the executables they start) are built. The install test is left out: it builds a
+# separate, uninstrumented project against the instrumented library.
+sanitized_suite() {
+  local flag=$1 dir=$2
+  local targets=()
+  for f in tests/service/*_test.cpp tests/client/*_test.cpp tests/capture/*_test.cpp; do
+    local folder name
+    folder=$(basename "$(dirname "$f")")
+    name=$(basename "$f" .cpp)
+    [ "$name" = install_test ] && continue
+    targets+=("${folder}_${name}")
+  done
+  scripts/build.sh "$flag" "${targets[@]}"
+  ctest --test-dir "$dir" --output-on-failure --timeout 1800 -L '^(service|client|capture)$' \
+    -E 'ClientInstall|_NOT_BUILT'
+}
+# Any report fails the test that saw it (the daemon's exit status, or the test process).
 if [ "$sanitize" = 1 ]; then
-  scripts/build.sh --sanitize
-  ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
-    ctest --test-dir build-asan --output-on-failure --timeout 1800 -j "$(nproc)"
+  (export ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+   sanitized_suite --sanitize build-asan)
+fi
+if [ "$tsan" = 1 ]; then
+  (export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1"
+   sanitized_suite --tsan build-tsan)
 fi
