@@ -130,6 +130,9 @@ int main(int argc, char** argv) {
   double cpu_sum = 0;
   int cpu_n = 0;
   uint64_t drops_first = UINT64_MAX, drops_last = 0;
+  // The daemon's RSS (status.rss_kb): at the first status measured, once a tenth of the run has
+  // passed (caches, rings and protobuf buffers are warm by then), and at the end.
+  int64_t rss_first = -1, rss_tenth = -1, rss_last = -1;
   int64_t t_first = 0, t_last = 0;
   const int64_t t_start = monotonic_now_ns();
   const int64_t t_measure = t_start + static_cast<int64_t>(warmup_s * 1e9);
@@ -178,10 +181,15 @@ int main(int argc, char** argv) {
       for (const auto& c : s.cameras()) d += c.source_drops() + c.queue_drops() + c.flow_drops();
       drops_first = std::min(drops_first, d);
       drops_last = d;
+      const auto rss = static_cast<int64_t>(s.rss_kb());
+      if (rss_first < 0) rss_first = rss;
+      if (rss_tenth < 0 && now >= t_measure + (t_end - t_measure) / 10) rss_tenth = rss;
+      rss_last = rss;
     }
     if (now >= next_progress) {
-      std::printf("  %.0f s: %llu updates, %llu gaps\n", static_cast<double>(now - t_measure) * 1e-9,
-                  static_cast<unsigned long long>(frames), static_cast<unsigned long long>(gaps));
+      std::printf("  %.0f s: %llu updates, %llu gaps, rss %lld kB\n", static_cast<double>(now - t_measure) * 1e-9,
+                  static_cast<unsigned long long>(frames), static_cast<unsigned long long>(gaps),
+                  static_cast<long long>(rss_last));
       std::fflush(stdout);
       next_progress += 10'000'000'000LL;
     }
@@ -205,9 +213,16 @@ int main(int argc, char** argv) {
   std::printf("  CPU                     %.1f %% of one core (daemon status)", cpu_n ? cpu_sum / cpu_n : 0.0);
   if (child_cpu_pct >= 0) std::printf(", %.1f %% (/proc)", child_cpu_pct);
   std::printf(", %ld cores\n", sysconf(_SC_NPROCESSORS_ONLN));
+  // Memory must stay flat: from the tenth of the run to its end, RSS may move by allocator
+  // noise (2 MB or 2 %), not grow with the number of frames.
+  const int64_t rss_growth = rss_tenth >= 0 && rss_last >= 0 ? rss_last - rss_tenth : 0;
+  const bool rss_flat = rss_growth <= std::max<int64_t>(2048, rss_tenth / 50);
+  std::printf("  daemon RSS              %lld kB at start, %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
+              static_cast<long long>(rss_first), static_cast<long long>(rss_tenth), static_cast<long long>(rss_last),
+              static_cast<long long>(rss_growth));
   const bool pass = frames > 0 && daemon_ms.p(0.99) <= target_p99_ms && rate >= 0.98 * target_rate && gaps == 0 &&
-                    drops == 0;
-  std::printf("%s: p99 <= %.1f ms, >= %.1f pairs/s, no drops\n", pass ? "PASS" : "FAIL", target_p99_ms,
+                    drops == 0 && rss_flat;
+  std::printf("%s: p99 <= %.1f ms, >= %.1f pairs/s, no drops, RSS flat\n", pass ? "PASS" : "FAIL", target_p99_ms,
               0.98 * target_rate);
 
   if (child > 0) {

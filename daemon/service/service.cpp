@@ -137,6 +137,17 @@ struct Service::Impl {
       free_slots[s].reserve(kSlots);
       for (int i = kSlots - 1; i >= 0; --i) free_slots[s].push_back(i);
     }
+    // Every slot's images up front: a slot first used when a backlog deepens would allocate
+    // in the flow thread, and RSS crept up in steps of one flow image (600 kB at 640x480)
+    // far into the 10-minute soak.
+    const cv::Size size = st.rectifier().size();
+    for (auto& side : slots) {
+      for (FlowSlot& f : side) {
+        f.image.flow.create(size, CV_8UC1);
+        f.image.recent.create(size, CV_8UC1);
+        if (depth) f.rectified.create(size, CV_8UC1);
+      }
+    }
   }
 
   // ---------------------------------------------------------------- capture ---------------
