@@ -176,6 +176,9 @@ PipelineConfig parse_pipeline_config(const YAML::Node& root, const std::string& 
     }
   }
   const YAML::Node pipeline = root["pipeline"];
+  // Checked here, not by yaml-cpp's operator[] (its BadSubscript names no key path).
+  if (pipeline && !pipeline.IsNull() && !pipeline.IsMap())
+    throw InputError(yaml_where(file, pipeline, "pipeline"), "expected a map of keys");
   cfg.pouring = preset_params(pipeline, file);
   if (pipeline) parse_pipeline(pipeline, cfg.pouring, file);
   if (const YAML::Node s = root["summary"]) parse_summary(s, cfg.pouring.summary, file, "summary");

@@ -122,7 +122,7 @@ TEST(DaemonConfig, SyntaxErrorsNameTheLine) {
 // Regression (found by tests/service/fuzz/fuzz_config_loader.cpp): a section that is not a
 // map escaped as a YAML exception (operator[] on a scalar) instead of a ConfigError.
 TEST(DaemonConfig, SectionsThatAreNotMapsAreConfigErrors) {
-  for (const char* section : {"cameras", "api", "service", "pipeline", "roi"}) {
+  for (const char* section : {"cameras", "api", "service", "pipeline", "summary", "roi"}) {
     for (const char* value : {"word", "[a, b]", "3"}) {
       const std::string yaml = std::string(section) + ": " + value + "\n";
       std::vector<std::string> errs;
