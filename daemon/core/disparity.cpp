@@ -3,9 +3,8 @@
 #include <atomic>
 #include <cmath>
 
-#include <opencv2/core/utility.hpp>
-
 #include <opencv2/core.hpp>
+#include <opencv2/core/utility.hpp>
 
 #include "daemon/core/input_error.hpp"
 
