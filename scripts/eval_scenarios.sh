@@ -19,7 +19,7 @@ while [ $# -gt 0 ]; do
 done
 bin=build/daemon/tools
 mkdir -p "$out"
-scenarios=$("$bin/stereoflow-sim" --list)
+scenarios=$("$bin/stereoflow-sim" --list | awk '{print $1}')
 for s in $scenarios; do
   if [ ! -f "$out/seq/$s/truth.csv" ]; then
     "$bin/stereoflow-sim" --scenario "$s" --seed "$seed" --out "$out/seq/$s" 2>/dev/null

@@ -139,6 +139,8 @@ bool PouringPipeline::next_result() {
   // A ring slot is overwritten after kRing frames; a pair that would read a reused slot (only
   // when one camera stalls for that long) is reported unpaired rather than matched wrongly.
   const bool right_valid = pair.paired() && ring_[1][pair.right.handle].t_ns == pair.right.t_ns;
+  result_flow_[0] = &left;
+  result_flow_[1] = right_valid ? &ring_[1][pair.right.handle] : nullptr;
   if (right_valid)
     stereo_.process(left, ring_[1][pair.right.handle], T, result_);
   else

@@ -139,8 +139,13 @@ class PouringPipeline {
   CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }
   /// The pairer, e.g. to follow a recording's pairs (StereoPairer::follow).
   StereoPairer& pairer() { return pairer_; }
+  const StereoFlowStage& stereo() const { return stereo_; }
+  const CameraFlowStage& camera(Side s) const { return cameras_[static_cast<int>(s)]; }
   /// Flow image of a camera's most recent frame (for snapshots / debugging).
   const FlowImage& latest_flow(Side s) const;
+  /// The flow images the last result was computed from (right: nullptr when unpaired). Valid
+  /// inside the sink; for debugging views.
+  const FlowImage* result_flow(Side s) const { return result_flow_[static_cast<int>(s)]; }
 
  private:
   // The pairer holds up to kCapacity frames of a camera (a stalled other camera): a smaller
@@ -158,6 +163,7 @@ class PouringPipeline {
   int64_t count_[2] = {0, 0};
   int64_t pairs_ = 0;
   PouringResult result_;
+  const FlowImage* result_flow_[2] = {nullptr, nullptr};
   PoseTrack poses_;
 };
 

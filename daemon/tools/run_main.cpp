@@ -30,12 +30,19 @@ int main(int argc, char** argv) {
   app.add_flag("--no-control", opt.no_control, "ignore SEQ/control.yaml");
   app.add_flag("--pair-by-time", opt.pair_by_time, "ignore SEQ/pairs.csv (a recording's live pairs): pair by time");
   app.add_flag("--points", opt.write_points, "write OUT/points/NNNNNN.csv per frame");
+  std::string debug;
+  app.add_option("--debug-images", debug,
+                 "write a debugging mosaic (rectified frames + ROI, flow images, this frame's motion "
+                 "in red, matches in green) of every N-th frame as DIR/NNNNNN.png");
+  app.add_option("--debug-every", opt.debug_every, "N for --debug-images")->check(CLI::PositiveNumber)
+      ->capture_default_str();
   app.add_flag("--quiet,-q", quiet, "no progress on stderr");
   CLI11_PARSE(app, argc, argv);
   opt.sequence = seq;
   opt.out = out;
   opt.config = config;
   opt.control = control;
+  opt.debug_images = debug;
   if (!quiet)
     opt.progress = [](size_t done, size_t total) {
       std::fprintf(stderr, "\rstereoflow-run: %zu/%zu frames", done, total);

@@ -1,5 +1,6 @@
 #include "daemon/tools/runner.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <memory>
@@ -9,6 +10,7 @@
 #include "daemon/io/control_script.hpp"
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
+#include "daemon/tools/debug_view.hpp"
 #include "daemon/tools/results_io.hpp"
 
 namespace stereoflow {
@@ -30,6 +32,11 @@ RunStats run_sequence(const RunOptions& opt) {
     fs::create_directories(opt.out / "points", ec);
     if (ec) throw InputError((opt.out / "points").string(), "cannot create directory: " + ec.message());
   }
+  if (!opt.debug_images.empty()) {
+    fs::create_directories(opt.debug_images, ec);
+    if (ec) throw InputError(opt.debug_images.string(), "cannot create directory: " + ec.message());
+  }
+  cv::Mat debug_canvas;
 
   auto rect = std::make_shared<const Rectifier>(seq.calib, cfg.pouring.rectify);
   PouringPipeline pipeline(rect, cfg.pouring);
@@ -83,6 +90,11 @@ RunStats run_sequence(const RunOptions& opt) {
       char name[32];
       std::snprintf(name, sizeof(name), "%06lld.csv", static_cast<long long>(r.left_sequence));
       write_points_csv(opt.out / "points" / name, r.points);
+    }
+    if (!opt.debug_images.empty() && r.left_sequence % std::max(1, opt.debug_every) == 0) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06lld.png", static_cast<long long>(r.left_sequence));
+      write_debug_view(opt.debug_images / name, pipeline, r, debug_canvas);
     }
   };
 

@@ -18,6 +18,10 @@ struct RunOptions {
   bool no_control = false;        ///< ignore control.yaml
   bool pair_by_time = false;      ///< ignore SEQ/pairs.csv (a recording's live pairs)
   bool write_points = false;      ///< OUT/points/NNNNNN.csv
+  /// Non-empty: a debugging mosaic (debug_view.hpp) of every debug_every-th left frame is
+  /// written as DIR/NNNNNN.png.
+  std::filesystem::path debug_images;
+  int debug_every = 10;
   /// Called every ~1 s of processing with (frames done, frames total).
   std::function<void(size_t, size_t)> progress;
 };
