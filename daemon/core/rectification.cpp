@@ -7,6 +7,28 @@
 
 namespace stereoflow {
 
+namespace {
+
+/// Replaces stereoRectify's scaled projections by ones with the raw focal length whose common
+/// principal point is where the two raw optical axes land (their mean), keeping the rotations.
+void keep_focal_length(const StereoCalibration& calib, const cv::Mat& R1, const cv::Mat& R2, cv::Mat& P1,
+                       cv::Mat& P2, cv::Mat& Q) {
+  const double f = 0.5 * (calib.K1(1, 1) + calib.K2(1, 1));
+  const cv::Matx33d Rs[2] = {cv::Matx33d(R1), cv::Matx33d(R2)};
+  double cx = 0, cy = 0;
+  for (const cv::Matx33d& R : Rs) {
+    const cv::Vec3d a = R * cv::Vec3d(0, 0, 1);  // raw optical axis in the rectified frame
+    cx += 0.5 * ((calib.image_size.width - 1) * 0.5 - f * a[0] / a[2]);
+    cy += 0.5 * ((calib.image_size.height - 1) * 0.5 - f * a[1] / a[2]);
+  }
+  const double tx = P2.at<double>(0, 3) / P2.at<double>(0, 0);  // rectified baseline (signed), m
+  P1 = (cv::Mat_<double>(3, 4) << f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0);
+  P2 = (cv::Mat_<double>(3, 4) << f, 0, cx, f * tx, 0, f, cy, 0, 0, 0, 1, 0);
+  Q = (cv::Mat_<double>(4, 4) << 1, 0, 0, -cx, 0, 1, 0, -cy, 0, 0, 0, f, 0, 0, -1.0 / tx, 0);
+}
+
+}  // namespace
+
 Rectifier::Rectifier(const StereoCalibration& calib) : Rectifier(calib, Params{}) {}
 
 Rectifier::Rectifier(const StereoCalibration& calib, const Params& params)
@@ -20,6 +42,7 @@ Rectifier::Rectifier(const StereoCalibration& calib, const Params& params)
     cv::stereoRectify(K1, calib.D1, K2, calib.D2, calib.image_size, R, T, R1, R2, P1, P2, Q,
                       cv::CALIB_ZERO_DISPARITY, params.alpha, calib.image_size);
   }
+  if (params.keep_focal) keep_focal_length(calib, R1, R2, P1, P2, Q);
   R1_ = cv::Matx33d(R1);
   R2_ = cv::Matx33d(R2);
   P1_ = cv::Matx34d(P1);

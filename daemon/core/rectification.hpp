@@ -20,7 +20,16 @@ enum class Side { kLeft = 0, kRight = 1 };
 class Rectifier {
  public:
   struct Params {
-    /// Free scaling of stereoRectify: 0 keeps only valid pixels (the original code's choice).
+    /// The rectified cameras keep the calibration's focal length (the mean of the two cameras'
+    /// fy) and their image centres stay where the raw optical axes point, so the rectified
+    /// image has the raw image's resolution at its centre and, for the barrel distortion of
+    /// wide lenses, no invalid corners. `alpha` is then unused. Why: stereoRectify's alpha
+    /// scaling finds the valid region by undistorting border points, which does not converge
+    /// for strong distortion (k1 ≈ −0.26 on a 110° lens gave f 213 → 159 px and black corners,
+    /// i.e. a quarter less resolution on 2–5 px wide streams).
+    bool keep_focal = true;
+    /// With keep_focal false: free scaling of stereoRectify (0 keeps only valid pixels, the
+    /// original code's choice; 1 keeps all source pixels; −1 OpenCV's default).
     double alpha = 0.0;
   };
 

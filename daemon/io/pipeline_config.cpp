@@ -69,7 +69,8 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
                       {"change_sigma", "grow_sigma", "min_component_px", "open_height", "compensate_motion", "compensate_gain",
                        "noise_floor", "noise_sample_step", "reject_rigid", "rigid_block_px",
                        "rigid_explained", "rigid_min_changed", "rigid_min_extent_px",
-                       "rigid_hold_frames"},
+                       "rigid_hold_frames", "sustain_frames", "sustain_rows", "sustain_factor",
+                       "sustain_min_component_px"},
                       file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
   yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
@@ -85,6 +86,10 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
   yaml_read(n, "rigid_min_changed", c.rigid_min_changed, file, path, 0.0, 1.0);
   yaml_read(n, "rigid_min_extent_px", c.rigid_min_extent_px, file, path, 0.0, 10000.0);
   yaml_read(n, "rigid_hold_frames", c.rigid_hold_frames, file, path, 0, 10000);
+  yaml_read(n, "sustain_frames", c.sustain_frames, file, path, 0, 16);
+  yaml_read(n, "sustain_rows", c.sustain_rows, file, path, 1, 101);
+  yaml_read(n, "sustain_factor", c.sustain_factor, file, path, 0.1, 100.0);
+  yaml_read(n, "sustain_min_component_px", c.sustain_min_component_px, file, path, 1, 1000000);
 }
 
 void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& file,
@@ -118,7 +123,8 @@ void parse_pipeline(const YAML::Node& n, PouringParams& p, const std::string& fi
   yaml_reject_unknown(n, {"preset", "rectify", "mask", "stereo", "pairing", "stereo_decimation"},
                       file, path);
   if (const YAML::Node r = n["rectify"]) {
-    yaml_reject_unknown(r, {"alpha"}, file, path + ".rectify");
+    yaml_reject_unknown(r, {"keep_focal", "alpha"}, file, path + ".rectify");
+    yaml_read(r, "keep_focal", p.rectify.keep_focal, file, path + ".rectify");
     yaml_read(r, "alpha", p.rectify.alpha, file, path + ".rectify", -1.0, 1.0);
   }
   if (const YAML::Node m = n["mask"]) parse_mask(m, p.mask, file, path + ".mask");
