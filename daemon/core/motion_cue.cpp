@@ -114,6 +114,44 @@ STEREOFLOW_CLONES void gn_row(const float* __restrict aw, const float* __restric
 // r = B − g·(A − f·∇A) at the shifted position, σ² = max(a + b·I + c·|∇A|², floor²), the two
 // masks, and the column sums of the rigidity test (sums[0..6]: gx², gxgy, gy², gx r, gy r, r²,
 // changed). Returns the number of strong pixels.
+// The 8-connected components of (seed ∪ grow) that contain a seed pixel: visit = 2 where
+// such a component has at least min_px pixels, 1 where it is smaller, 0 elsewhere.
+void flood_components(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& visit,
+                      std::vector<int>& stack_buf) {
+  const int w = seed.cols, h = seed.rows;
+  for (int y = 0; y < h; ++y) std::fill(visit.ptr<uint8_t>(y), visit.ptr<uint8_t>(y) + w, 0);
+  int* stack = stack_buf.data();
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* sr = seed.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) {
+      if (!sr[x] || visit.at<uint8_t>(y, x)) continue;
+      int top = 0, done = 0;
+      stack[top++] = y * w + x;
+      visit.at<uint8_t>(y, x) = 1;
+      while (done < top) {
+        const int p = stack[done++];
+        const int py = p / w, px = p % w;
+        for (int oy = -1; oy <= 1; ++oy) {
+          const int qy = py + oy;
+          if (qy < 0 || qy >= h) continue;
+          const uint8_t* gq = grow.ptr<uint8_t>(qy);
+          const uint8_t* sq = seed.ptr<uint8_t>(qy);
+          uint8_t* vq = visit.ptr<uint8_t>(qy);
+          for (int ox = -1; ox <= 1; ++ox) {
+            const int qx = px + ox;
+            if (qx < 0 || qx >= w || vq[qx] || !(gq[qx] | sq[qx])) continue;
+            vq[qx] = 1;
+            stack[top++] = qy * w + qx;
+          }
+        }
+      }
+      // 2 = kept, 1 = visited but dropped (too small).
+      const uint8_t mark = top >= min_px ? 2 : 1;
+      for (int i = 0; i < top; ++i) visit.ptr<uint8_t>(stack[i] / w)[stack[i] % w] = mark;
+    }
+  }
+}
+
 struct NoiseModel {
   float a, b, c, floor2, k2, kw2, kg2;
 };
@@ -121,7 +159,7 @@ struct NoiseModel {
 STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* __restrict a0,
                                    const int16_t* __restrict ap, const int16_t* __restrict b0,
                                    uint8_t* __restrict so, uint8_t* __restrict wo,
-                                   uint8_t* __restrict go, int xb, int xe,
+                                   uint8_t* __restrict go, uint8_t* __restrict zo, int xb, int xe,
                                    float fx, float fy, float g, NoiseModel nm) {
   int changed = 0;
   for (int x = xb; x <= xe; ++x) {
@@ -137,6 +175,8 @@ STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* 
     so[x] = st ? 255 : 0;
     wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
     go[x] = r2 > nm.kg2 * s2 ? 255 : 0;
+    const float z = r2 / s2 * 16.f;
+    zo[x] = static_cast<uint8_t>(z < 255.f ? z : 255.f);
     changed += st ? 1 : 0;
   }
   return changed;
@@ -186,6 +226,16 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   strong_.setTo(0);
   weak_.setTo(0);
   grow_.setTo(0);
+  zrow_.assign(w, 0);
+  zcol_.assign(w, 0);
+  zsum_.create(size_, CV_16UC1);
+  zsum_.setTo(0);
+  sust_.create(size_, CV_8UC1);
+  sust_.setTo(0);
+  for (cv::Mat& z : zring_) {
+    z.create(size_, CV_8UC1);
+    z.setTo(0);
+  }
 }
 
 void MotionCue::set_params(const Params& p) {
@@ -197,6 +247,12 @@ void MotionCue::set_params(const Params& p) {
   if (p.rigid_hold_frames < 0) throw InputError("change.rigid_hold_frames", "must be >= 0");
   if (!(p.grow_sigma >= 0)) throw InputError("change.grow_sigma", "must be >= 0");
   if (p.min_component_px < 1) throw InputError("change.min_component_px", "must be >= 1");
+  if (p.sustain_frames < 0 || p.sustain_frames > kMaxSustain)
+    throw InputError("change.sustain_frames", "must be in [0, " + std::to_string(kMaxSustain) + "]");
+  if (p.sustain_rows < 1 || p.sustain_rows > 101) throw InputError("change.sustain_rows", "must be in [1, 101]");
+  if (!(p.sustain_factor > 0)) throw InputError("change.sustain_factor", "must be > 0");
+  if (p.sustain_min_component_px < 1) throw InputError("change.sustain_min_component_px", "must be >= 1");
+  const bool ring_changed = p.sustain_frames != params_.sustain_frames;
   const bool blocks_changed = p.rigid_block_px != params_.rigid_block_px || bsum_.empty();
   params_ = p;
   const size_t step = static_cast<size_t>(p.noise_sample_step);
@@ -215,6 +271,12 @@ void MotionCue::set_params(const Params& p) {
     bstack_.assign(nb, 0);
     bchanged_.assign(nb, 0);
   }
+  if (ring_changed && !zsum_.empty()) {
+    for (cv::Mat& z : zring_) z.setTo(0);
+    zsum_.setTo(0);
+    zframes_ = 0;
+    zslot_ = 0;
+  }
 }
 
 void MotionCue::reset() {
@@ -223,6 +285,12 @@ void MotionCue::reset() {
   dx_ = dy_ = 0;
   gain_ = 1;
   std::fill(bhold_.begin(), bhold_.end(), 0);
+  for (cv::Mat& z : zring_)
+    if (!z.empty()) z.setTo(0);
+  zsum_.setTo(0);
+  zframes_ = 0;
+  zslot_ = 0;
+  have_sust_ = false;
   stats_ = Stats{};
 }
 
@@ -440,6 +508,14 @@ void MotionCue::residual_pass(float weak_sigma) {
                       params_.noise_floor * params_.noise_floor, k2, kw2,
                       params_.grow_sigma * params_.grow_sigma};
   const bool rigid = params_.reject_rigid;
+  const bool sustain = params_.sustain_frames > 1;
+  uint8_t* zo = zrow_.data();
+  std::fill(zo, zo + w, 0);
+  if (sustain) {
+    zslot_ = (zslot_ + 1) % params_.sustain_frames;
+    zframes_ = std::min(zframes_ + 1, params_.sustain_frames);
+  }
+  ztotal_ = 0;
   std::fill(bsum_.begin(), bsum_.end(), 0.0);
   std::fill(bchanged_.begin(), bchanged_.end(), 0);
   float* acc = rrow_.data();
@@ -465,11 +541,26 @@ void MotionCue::residual_pass(float weak_sigma) {
       const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
       const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
       const int16_t* b0 = s_curr_.ptr<int16_t>(y);
-      changed += residual_row(am, a0, ap, b0, so, wo, go, xs, xe, fx, fy, g, nm);
+      changed += residual_row(am, a0, ap, b0, so, wo, go, zo, xs, xe, fx, fy, g, nm);
       if (rigid) {
         rigid_row(am, a0, ap, b0, so, xs, xe, fx, fy, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
                   acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
       }
+    }
+    if (sustain) {
+      // Replace this slot's oldest frame in the running sum (zo is 0 outside [xs, xe] and on
+      // rows outside [ys, ye]: they were filled above or never written).
+      uint8_t* __restrict old = zring_[zslot_].ptr<uint8_t>(y);
+      uint16_t* __restrict sum = zsum_.ptr<uint16_t>(y);
+      const bool row_valid = !(y < ys || y > ye || xe < xs);
+      uint32_t tot = 0;
+      for (int x = 0; x < w; ++x) {
+        const uint8_t z = row_valid ? zo[x] : 0;
+        sum[x] = static_cast<uint16_t>(sum[x] + z - old[x]);
+        old[x] = z;
+        tot += z;
+      }
+      ztotal_ += tot;
     }
     // Fold the column sums into blocks at the end of each block row.
     if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {
@@ -487,6 +578,53 @@ void MotionCue::residual_pass(float weak_sigma) {
     }
   }
   stats_.changed_pixels = changed;
+}
+
+// Seeds where the change, averaged over the ring's frames and a sustain_rows column, is well
+// above the frame's mean: running column sums of zsum_, one pass.
+void MotionCue::sustained_pass() {
+  const int w = size_.width, h = size_.height, H = params_.sustain_rows, half = H / 2;
+  const double mean_z = static_cast<double>(ztotal_) / (16.0 * static_cast<double>(size_.area()));
+  stats_.mean_z = static_cast<float>(mean_z);
+  stats_.sustained_pixels = 0;
+  have_sust_ = zframes_ >= params_.sustain_frames;
+  if (!have_sust_) return;  // a full ring first: no start-up bias
+  const double thr = params_.sustain_factor * std::max(mean_z, 1.0) * 16.0 * zframes_ * H;
+  const auto t = static_cast<uint32_t>(std::min(thr, 4.0e9));
+  uint32_t* __restrict col = zcol_.data();
+  std::fill(col, col + w, 0u);
+  for (int y = 0; y < std::min(half, h); ++y) {
+    const uint16_t* s = zsum_.ptr<uint16_t>(y);
+    for (int x = 0; x < w; ++x) col[x] += s[x];
+  }
+  int added = 0;
+  for (int y = 0; y < h; ++y) {
+    if (y + half < h) {
+      const uint16_t* s = zsum_.ptr<uint16_t>(y + half);
+      for (int x = 0; x < w; ++x) col[x] += s[x];
+    }
+    if (y - half - 1 >= 0) {
+      const uint16_t* s = zsum_.ptr<uint16_t>(y - half - 1);
+      for (int x = 0; x < w; ++x) col[x] -= s[x];
+    }
+    uint8_t* su = sust_.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) su[x] = col[x] > t ? 255 : 0;
+  }
+  // Noise that passes the mean test does so in small clusters (a column's worth); a stream
+  // gives long connected runs.
+  flood_components(sust_, sust_, params_.sustain_min_component_px, visit_, stack_);
+  // Kept groups stay in sust_; clean() adds them after the hysteresis growth, so they do not
+  // seed growth themselves (their column support already reaches beside a stream).
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* v = visit_.ptr<uint8_t>(y);
+    const uint8_t* so = strong_.ptr<uint8_t>(y);
+    uint8_t* su = sust_.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) {
+      su[x] = v[x] == 2 ? 255 : 0;
+      added += (v[x] == 2 && so[x] == 0) ? 1 : 0;
+    }
+  }
+  stats_.sustained_pixels = added;
 }
 
 void MotionCue::decide_rigid() {
@@ -587,6 +725,7 @@ bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
   estimate_global();
   fit_noise();
   residual_pass(weak_sigma);
+  if (params_.sustain_frames > 1) sustained_pass();
   if (params_.reject_rigid) {
     decide_rigid();
   } else {
@@ -604,38 +743,8 @@ bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
 // smaller than min_component_px. A thin stream is a chain of pixels a little above the noise
 // with a few clearly above it; noise rarely chains.
 void MotionCue::grow_components(cv::Mat& mask) {
+  flood_components(mask, grow_, params_.min_component_px, visit_, stack_);
   const int w = size_.width, h = size_.height;
-  for (int y = 0; y < h; ++y) std::fill(visit_.ptr<uint8_t>(y), visit_.ptr<uint8_t>(y) + w, 0);
-  int* stack = stack_.data();
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* seed = mask.ptr<uint8_t>(y);
-    for (int x = 0; x < w; ++x) {
-      if (!seed[x] || visit_.at<uint8_t>(y, x)) continue;
-      int top = 0, done = 0;
-      stack[top++] = y * w + x;
-      visit_.at<uint8_t>(y, x) = 1;
-      while (done < top) {
-        const int p = stack[done++];
-        const int py = p / w, px = p % w;
-        for (int oy = -1; oy <= 1; ++oy) {
-          const int qy = py + oy;
-          if (qy < 0 || qy >= h) continue;
-          const uint8_t* gq = grow_.ptr<uint8_t>(qy);
-          const uint8_t* sq = mask.ptr<uint8_t>(qy);
-          uint8_t* vq = visit_.ptr<uint8_t>(qy);
-          for (int ox = -1; ox <= 1; ++ox) {
-            const int qx = px + ox;
-            if (qx < 0 || qx >= w || vq[qx] || !(gq[qx] | sq[qx])) continue;
-            vq[qx] = 1;
-            stack[top++] = qy * w + qx;
-          }
-        }
-      }
-      // 2 = kept, 1 = visited but dropped (too small).
-      const uint8_t mark = top >= params_.min_component_px ? 2 : 1;
-      for (int i = 0; i < top; ++i) visit_.ptr<uint8_t>(stack[i] / w)[stack[i] % w] = mark;
-    }
-  }
   for (int y = 0; y < h; ++y) {
     const uint8_t* v = visit_.ptr<uint8_t>(y);
     uint8_t* o = mask.ptr<uint8_t>(y);
@@ -652,6 +761,13 @@ void MotionCue::clean(cv::Mat& mask) {
     if (r > 0) {
       morph_.erode(mask, mask, 0, r);
       morph_.dilate(mask, mask, 0, r);
+    }
+  }
+  if (have_sust_ && params_.sustain_frames > 1) {
+    for (int y = 0; y < h; ++y) {
+      const uint8_t* su = sust_.ptr<uint8_t>(y);
+      uint8_t* o = mask.ptr<uint8_t>(y);
+      for (int x = 0; x < w; ++x) o[x] |= su[x];
     }
   }
   const int m = margin_;

@@ -63,6 +63,22 @@ class MotionCue {
     float rigid_min_extent_px = 24.0f;
     /// Frames a rigid object's blocks stay suppressed after they were last seen rigid.
     int rigid_hold_frames = 10;
+    /// Sustained change: a steady stream changes a little at the same pixels frame after frame,
+    /// noise does not. The normalised change z = r²/σ² (clamped at 16) is averaged over the
+    /// last sustain_frames frames and a 1 x sustain_rows column; where that mean exceeds
+    /// sustain_factor times the frame's mean z, the pixel becomes a seed like a strong change.
+    /// It finds streams whose per-frame change is 1–2 σ (thin water, smooth liquids), which
+    /// no per-frame threshold separates from noise. 0 or 1 frames: off.
+    int sustain_frames = 6;
+    /// Height of the column the sustained mean is taken over (streams fall roughly down the
+    /// image), px.
+    int sustain_rows = 7;
+    /// Threshold of the sustained mean relative to the frame's mean normalised change (≈ 1
+    /// when the noise model fits; the ratio keeps a mis-fitted model from flooding the mask).
+    float sustain_factor = 2.5f;
+    /// Sustained pixels count only in 8-connected groups of at least this many pixels: noise
+    /// passes the mean test in small clusters (about one column), a stream in long runs.
+    int sustain_min_component_px = 32;
   };
 
   /// Diagnostics of the last processed frame.
@@ -72,6 +88,8 @@ class MotionCue {
     float noise_a = 0, noise_b = 0, noise_c = 0;  ///< σ² = a + b·I + c·|∇I|² (gray levels²)
     int changed_pixels = 0;     ///< before cleaning
     int rigid_blocks = 0;       ///< blocks suppressed this frame
+    int sustained_pixels = 0;   ///< seeds added by the sustained-change test
+    float mean_z = 0;           ///< the frame's mean normalised change r²/σ² (clamped)
   };
 
   MotionCue(cv::Size image_size, const Params& p);
@@ -109,6 +127,7 @@ class MotionCue {
   void residual_pass(float weak_sigma);
   void decide_rigid();
   void grow_components(cv::Mat& mask);
+  void sustained_pass();
 
   cv::Size size_;
   Params params_;
@@ -120,6 +139,17 @@ class MotionCue {
   cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
   cv::Mat strong_, weak_, grow_, visit_;
+  // Sustained change: z quantised x16 per frame (a ring), its running sum over the ring.
+  static constexpr int kMaxSustain = 16;
+  cv::Mat zring_[kMaxSustain];
+  cv::Mat zsum_;                  // CV_16UC1
+  cv::Mat sust_;                  // CV_8UC1 sustained-test mask before the component filter
+  std::vector<uint8_t> zrow_;
+  std::vector<uint32_t> zcol_;
+  int zframes_ = 0;               // frames in the ring (<= sustain_frames)
+  bool have_sust_ = false;        // sust_ holds this frame's kept sustained groups
+  int zslot_ = 0;
+  uint64_t ztotal_ = 0;           // Σ z x16 over this frame
   std::vector<int> stack_;
   std::vector<uint16_t> row16_;
   std::vector<float> rrow_, racc_;  // column sums: residual pass, shift estimate

@@ -406,10 +406,11 @@ struct PouringScene::Impl {
     double r = 0.5 * sc().stream_diameter_m;
     // Flow rate fluctuates slowly (the operator's hand) and the surface carries ripples.
     r *= 1.0 + 0.08 * (noise1(te * 3.0, static_cast<uint32_t>(seed) + 11) - 0.5) * 2;
-    // Varicose waves: thickness ripples carried by the fluid (~2 mm apart at the spout,
-    // stretched to ~1 cm lower down); dish liquid is smooth.
-    const double varicose = m == PourMaterial::kDish ? 0.04 : m == PourMaterial::kJelly ? 0.0 : 0.12;
-    r *= 1.0 + varicose * (noise1(te * 120.0, static_cast<uint32_t>(seed) + 13) - 0.5) * 2;
+    // Varicose (Plateau–Rayleigh) waves: thickness ripples carried by the fluid. The fastest
+    // growing wavelength of a jet is ≈ 9 r (2.2 cm for a 5 mm stream), i.e. ~50 Hz of emission
+    // time at the 1–1.5 m/s of the falling stream; viscous dish liquid stays smooth.
+    const double varicose = m == PourMaterial::kDish ? 0.04 : m == PourMaterial::kJelly ? 0.0 : 0.15;
+    r *= 1.0 + varicose * (noise1(te * 50.0, static_cast<uint32_t>(seed) + 13) - 0.5) * 2;
     if (m == PourMaterial::kJelly) {
       const double slot = 0.11;
       const double k = std::floor(te / slot);
@@ -1022,12 +1023,16 @@ struct PouringScene::Impl {
           case PourMaterial::kWater: {
             // A liquid cylinder is a lens: it shows the background displaced (and flipped)
             // across its width, a little darker, with dark edges and a highlight.
-            const float off = -1.6f * w * sp.r;
+            // The varicose waves (≈ 50 Hz of emission time, see emission()) tilt the surface:
+            // the refracted background shifts and the highlight glints on the wave crests, the
+            // sparkle by which a thin water stream is seen in video. Fine ripples add a little.
+            const float wave = tex1(s, 50.0, 3.0, salt + 2);
+            const float off = -1.6f * w * sp.r * (0.6f + 0.8f * wave);
             const float Br = sample(sd.composed, x + off * sp.nx, y + off * sp.ny);
-            // Fine ripples (blurred by the exposure) and longer surface waves.
-            const float tex = 0.55f * tex1(s, 400.0, 0.0, salt) + 0.45f * tex1(s, 90.0, 3.0, salt + 2);
+            const float tex = 0.3f * tex1(s, 400.0, 0.0, salt) + 0.7f * wave;
             val = 0.9f * Br + 8.0f - 22.0f * smoothstep(0.55f, 1.0f, aw) +
-                  55.0f * std::exp(-((w + 0.4f) / 0.2f) * ((w + 0.4f) / 0.2f)) * (0.35f + 0.65f * tex);
+                  70.0f * std::exp(-((w + 0.4f) / 0.25f) * ((w + 0.4f) / 0.25f)) *
+                      smoothstep(0.25f, 0.85f, tex);
             break;
           }
           case PourMaterial::kCoke: {

@@ -291,6 +291,40 @@ TEST(FlowMask, DefaultSeesThinFastStreamThatThePaperMisses) {
   EXPECT_EQ(count_in(dout.recent, cv::Rect(a.band_x + a.band_w + 3, 0, 100, a.size.height)), 0);
 }
 
+TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
+  // A 3 px band whose texture (±5 gray levels, σ = 2 noise) falls 15 px/frame: its per-frame
+  // change is ~1–2 noise sigmas, which the per-frame seeds (4σ) rarely reach.
+  auto faint = [] {
+    Scene s;
+    s.band_w = 3;
+    s.band_speed = 15;
+    s.band_lo = 120;
+    s.band_hi = 130;
+    s.band_sigma = 1.0;
+    s.vibration_px = 0.2;
+    s.init();
+    return s;
+  };
+  Scene a = faint(), b = faint();
+  FlowMask::Params off;
+  off.change.sustain_frames = 0;
+  FlowMask with(a.size, FlowMask::Params{}), without(b.size, off);
+  FlowImage wo, oo;
+  const cv::Rect band(a.band_x, 10, a.band_w, a.size.height - 20);
+  long in_with = 0, in_without = 0, out_with = 0;
+  for (int i = 0; i < 24; ++i) {
+    with.process(a.frame(i), i, i, wo);
+    without.process(b.frame(i), i, i, oo);
+    if (i < 8) continue;  // the ring fills first
+    in_with += count_in(wo.recent, band);
+    in_without += count_in(oo.recent, band);
+    out_with += cv::countNonZero(wo.recent) - count_in(wo.recent, cv::Rect(a.band_x - 3, 0, a.band_w + 6, a.size.height));
+  }
+  EXPECT_GT(in_with, 2 * in_without + band.area()) << "the sustained cue must add most of the band";
+  EXPECT_GT(in_with, 16 * band.area() / 4) << "at least a quarter of the band per frame";
+  EXPECT_EQ(out_with, 0) << "nothing beyond 3 px of the band";
+}
+
 TEST(FlowMask, DefaultIgnoresStaticSceneWithNoiseVibrationAndFlicker) {
   for (uint64_t seed : {1u, 2u, 3u}) {
     Scene s;

@@ -2,10 +2,11 @@
 // scene's control.yaml (the planner's §VI cones) -> the evaluator.
 //
 // Asserted here are the issue 2 §5 bars that the default pipeline reaches on these scenes:
-// the false-positive rate on the no-flow scene with a moving container, and detection,
-// horizontal position and depth bias on jelly. NOT reached, and therefore not asserted (see
-// docs/benchmarks.md for every scenario and every bar): recall >= 0.95 on the thin transparent
-// or smooth streams (water, dish, coke, outside_cup, pauses), and point precision <= 5 mm.
+// the false-positive rate on the no-flow scene with a moving container; every bar on the thin
+// water stream poured beside the cup; detection, horizontal position and depth bias on jelly.
+// NOT reached on every scenario, and therefore not asserted there (docs/benchmarks.md has every
+// scenario and every bar): recall >= 0.95 on the smooth dish stream and on coke, the horizontal
+// error on the shaken powder, point precision <= 5 mm on coke, jelly and powder.
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -57,6 +58,19 @@ TEST(PouringEndToEnd, NoFalseFlowFromAMovingContainer) {
   EXPECT_EQ(s.stats.results, s.stats.left_frames) << "one result per left frame";
   EXPECT_GT(s.report.truth_no_flow_frames, 100);
   EXPECT_LE(s.report.false_positive_rate, 0.02);
+}
+
+TEST(PouringEndToEnd, ThinWaterStreamMeetsEveryBar) {
+  // A 5 mm transparent stream (2–3 px wide) poured beside the receiver, into the tray.
+  const Scored s = run_scenario("outside_cup");
+  EXPECT_GT(s.stats.control_entries, 0u);
+  EXPECT_GE(s.report.recall, 0.95);
+  EXPECT_LE(s.report.false_positive_rate, 0.02);
+  EXPECT_LE(s.report.horizontal_median_m, 0.005);
+  EXPECT_LE(s.report.horizontal_p95_m, 0.015);
+  EXPECT_LE(std::abs(s.report.depth_bias_median_m), 0.003);
+  ASSERT_TRUE(s.report.has_points);
+  EXPECT_LE(s.report.point_precision_median_m, 0.005);
 }
 
 TEST(PouringEndToEnd, JellyIsDetectedAndPlaced) {
