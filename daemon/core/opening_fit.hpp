@@ -94,8 +94,10 @@ class OpeningFitter {
     int coarse_gauss_px = 21;
     /// Gaussian kernel (px, odd) and pre-blur (px) of the fine stage (kTensor only; kernel 0
     /// disables the stage). Narrow on purpose: a wide blur mixes the rim with the nearby
-    /// silhouette and texture edges and biases the depth (measured in opening_fit.md).
-    int fine_gauss_px = 7;
+    /// silhouette and texture edges and biases the depth (measured in opening_fit.md). 9 since
+    /// rectification keeps the raw focal length (213 instead of 159 px on the scene rig: the
+    /// 7 px chosen then, scaled); with 7 the axis error rose from ~0.4° to 1.05–1.08°.
+    int fine_gauss_px = 9;
     int fine_box_blur_px = 1;
     /// A rim sample "matches" when the edge strength there exceeds this (units of a 3x3 Sobel
     /// of the 8-bit image, as the original's 50).
