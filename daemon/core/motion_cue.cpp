@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 #include <Eigen/Dense>
@@ -123,14 +124,24 @@ void flood_components(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::
   int* stack = stack_buf.data();
   for (int y = 0; y < h; ++y) {
     const uint8_t* sr = seed.ptr<uint8_t>(y);
+    const uint8_t* vr = visit.ptr<uint8_t>(y);
     for (int x = 0; x < w; ++x) {
-      if (!sr[x] || visit.at<uint8_t>(y, x)) continue;
+      // Masks are mostly empty: skip eight zero bytes at a time.
+      if (x + 8 <= w && (x & 7) == 0) {
+        uint64_t word;
+        std::memcpy(&word, sr + x, 8);
+        if (word == 0) {
+          x += 7;
+          continue;
+        }
+      }
+      if (!sr[x] || vr[x]) continue;
       int top = 0, done = 0;
-      stack[top++] = y * w + x;
+      stack[top++] = (y << 16) | x;  // packed: no division when popped
       visit.at<uint8_t>(y, x) = 1;
       while (done < top) {
         const int p = stack[done++];
-        const int py = p / w, px = p % w;
+        const int py = p >> 16, px = p & 0xffff;
         for (int oy = -1; oy <= 1; ++oy) {
           const int qy = py + oy;
           if (qy < 0 || qy >= h) continue;
@@ -141,15 +152,36 @@ void flood_components(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::
             const int qx = px + ox;
             if (qx < 0 || qx >= w || vq[qx] || !(gq[qx] | sq[qx])) continue;
             vq[qx] = 1;
-            stack[top++] = qy * w + qx;
+            stack[top++] = (qy << 16) | qx;
           }
         }
       }
       // 2 = kept, 1 = visited but dropped (too small).
       const uint8_t mark = top >= min_px ? 2 : 1;
-      for (int i = 0; i < top; ++i) visit.ptr<uint8_t>(stack[i] / w)[stack[i] % w] = mark;
+      for (int i = 0; i < top; ++i) visit.ptr<uint8_t>(stack[i] >> 16)[stack[i] & 0xffff] = mark;
     }
   }
+}
+
+// Sustained-change helpers, free functions so that the restrict pointers vectorize.
+STEREOFLOW_CLONES uint32_t ring_update(const uint8_t* __restrict z, uint8_t* __restrict old,
+                                       uint16_t* __restrict sum, int w) {
+  uint32_t tot = 0;
+  for (int x = 0; x < w; ++x) {
+    sum[x] = static_cast<uint16_t>(sum[x] + z[x] - old[x]);
+    old[x] = z[x];
+    tot += z[x];
+  }
+  return tot;
+}
+STEREOFLOW_CLONES void col_add(uint32_t* __restrict col, const uint16_t* __restrict s, int w) {
+  for (int x = 0; x < w; ++x) col[x] += s[x];
+}
+STEREOFLOW_CLONES void col_sub(uint32_t* __restrict col, const uint16_t* __restrict s, int w) {
+  for (int x = 0; x < w; ++x) col[x] -= s[x];
+}
+STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t, uint8_t* __restrict out, int w) {
+  for (int x = 0; x < w; ++x) out[x] = col[x] > t ? 255 : 0;
 }
 
 struct NoiseModel {
@@ -209,6 +241,9 @@ STEREOFLOW_CLONES void rigid_row(const int16_t* __restrict am, const int16_t* __
 MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   if (image_size.width < 8 || image_size.height < 8) {
     throw InputError("MotionCue", "image must be at least 8x8");
+  }
+  if (image_size.width > 65535 || image_size.height > 32767) {
+    throw InputError("MotionCue", "image must be at most 65535x32767");  // packed flood stack
   }
   set_params(p);
   const size_t w = static_cast<size_t>(size_.width);
@@ -550,17 +585,9 @@ void MotionCue::residual_pass(float weak_sigma) {
     if (sustain) {
       // Replace this slot's oldest frame in the running sum (zo is 0 outside [xs, xe] and on
       // rows outside [ys, ye]: they were filled above or never written).
-      uint8_t* __restrict old = zring_[zslot_].ptr<uint8_t>(y);
-      uint16_t* __restrict sum = zsum_.ptr<uint16_t>(y);
       const bool row_valid = !(y < ys || y > ye || xe < xs);
-      uint32_t tot = 0;
-      for (int x = 0; x < w; ++x) {
-        const uint8_t z = row_valid ? zo[x] : 0;
-        sum[x] = static_cast<uint16_t>(sum[x] + z - old[x]);
-        old[x] = z;
-        tot += z;
-      }
-      ztotal_ += tot;
+      if (!row_valid) std::fill(zo, zo + w, 0);
+      ztotal_ += ring_update(zo, zring_[zslot_].ptr<uint8_t>(y), zsum_.ptr<uint16_t>(y), w);
     }
     // Fold the column sums into blocks at the end of each block row.
     if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {
@@ -593,22 +620,12 @@ void MotionCue::sustained_pass() {
   const auto t = static_cast<uint32_t>(std::min(thr, 4.0e9));
   uint32_t* __restrict col = zcol_.data();
   std::fill(col, col + w, 0u);
-  for (int y = 0; y < std::min(half, h); ++y) {
-    const uint16_t* s = zsum_.ptr<uint16_t>(y);
-    for (int x = 0; x < w; ++x) col[x] += s[x];
-  }
+  for (int y = 0; y < std::min(half, h); ++y) col_add(col, zsum_.ptr<uint16_t>(y), w);
   int added = 0;
   for (int y = 0; y < h; ++y) {
-    if (y + half < h) {
-      const uint16_t* s = zsum_.ptr<uint16_t>(y + half);
-      for (int x = 0; x < w; ++x) col[x] += s[x];
-    }
-    if (y - half - 1 >= 0) {
-      const uint16_t* s = zsum_.ptr<uint16_t>(y - half - 1);
-      for (int x = 0; x < w; ++x) col[x] -= s[x];
-    }
-    uint8_t* su = sust_.ptr<uint8_t>(y);
-    for (int x = 0; x < w; ++x) su[x] = col[x] > t ? 255 : 0;
+    if (y + half < h) col_add(col, zsum_.ptr<uint16_t>(y + half), w);
+    if (y - half - 1 >= 0) col_sub(col, zsum_.ptr<uint16_t>(y - half - 1), w);
+    col_threshold(col, t, sust_.ptr<uint8_t>(y), w);
   }
   // Noise that passes the mean test does so in small clusters (a column's worth); a stream
   // gives long connected runs.
