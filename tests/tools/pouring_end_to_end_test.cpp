@@ -60,28 +60,28 @@ TEST(PouringEndToEnd, NoFalseFlowFromAMovingContainer) {
   EXPECT_LE(s.report.false_positive_rate, 0.02);
 }
 
-TEST(PouringEndToEnd, ThinWaterStreamMeetsEveryBar) {
-  // A 5 mm transparent stream (2–3 px wide) poured beside the receiver, into the tray.
-  const Scored s = run_scenario("outside_cup");
-  EXPECT_GT(s.stats.control_entries, 0u);
+// The detection and average-position bars of issue 2 §5 (the planner's requests applied).
+void expect_detection_and_position_bars(const Scored& s) {
+  EXPECT_GT(s.stats.control_entries, 0u) << "the planner's requests must be applied";
   EXPECT_GE(s.report.recall, 0.95);
   EXPECT_LE(s.report.false_positive_rate, 0.02);
   EXPECT_LE(s.report.horizontal_median_m, 0.005);
   EXPECT_LE(s.report.horizontal_p95_m, 0.015);
   EXPECT_LE(std::abs(s.report.depth_bias_median_m), 0.003);
+}
+
+TEST(PouringEndToEnd, ThinWaterStreamMeetsEveryBar) {
+  // A 5 mm transparent stream (2–3 px wide) poured beside the receiver, into the tray.
+  const Scored s = run_scenario("outside_cup");
+  expect_detection_and_position_bars(s);
   ASSERT_TRUE(s.report.has_points);
   EXPECT_LE(s.report.point_precision_median_m, 0.005);
 }
 
 TEST(PouringEndToEnd, JellyIsDetectedAndPlaced) {
   const Scored s = run_scenario("jelly");
-  EXPECT_GT(s.stats.control_entries, 0u);
   EXPECT_GT(s.stats.paired, s.stats.results * 9 / 10) << "unsynchronized cameras still pair";
-  EXPECT_GE(s.report.recall, 0.95);
-  EXPECT_LE(s.report.false_positive_rate, 0.02);
-  EXPECT_LE(s.report.horizontal_median_m, 0.005);
-  EXPECT_LE(s.report.horizontal_p95_m, 0.015);
-  EXPECT_LE(std::abs(s.report.depth_bias_median_m), 0.003);
+  expect_detection_and_position_bars(s);
   ASSERT_TRUE(s.report.has_points);
   EXPECT_GT(s.report.points_scored, 1000);
 }
