@@ -7,6 +7,7 @@
 #include <condition_variable>
 #include <cstdlib>
 #include <mutex>
+#include <thread>
 
 #include <sys/resource.h>
 #include <unistd.h>
@@ -504,10 +505,7 @@ struct Service::Impl {
     Odometry odometry(4096);
     std::vector<OdometryInput> incoming;
     incoming.reserve(ServiceState::kMaxPendingOdometry);
-    RectifiedPair pair;
-    bool was_paused = false;
-    while (!stopping.load(std::memory_order_acquire)) {
-      df_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
+    auto take_odometry = [&] {
       state.take_odometry(incoming);
       for (const OdometryInput& o : incoming) {
         try {
@@ -517,9 +515,22 @@ struct Service::Impl {
           logf(LogLevel::kWarning, "odometry: %s", e.what());
         }
       }
+    };
+    RectifiedPair pair;
+    bool was_paused = false;
+    while (!stopping.load(std::memory_order_acquire)) {
+      df_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
+      take_odometry();
       if (state.paused.load()) was_paused = true;
       if (!df_queue.pop(pair, 100ms)) continue;
       if (state.paused.load()) continue;
+      // Odometry::pose_at needs a sample at or after the frame's capture time. Samples taken
+      // before the pop (up to its 100 ms wait ago) end before a fresh frame, and even the
+      // newest one may be up to a stream period older: a pipeline that keeps up would then
+      // never use streamed odometry. So take what came during the wait, and while the stream
+      // is live wait a bounded time for the sample that covers this frame.
+      take_odometry();
+      wait_for_odometry(pair.t_left_ns, take_odometry);
       if (was_paused) {
         depth_flow->reset();  // the motion history has a hole
         was_paused = false;
@@ -534,6 +545,21 @@ struct Service::Impl {
       df_ms.add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
       publish_depth_flow(pair, df_frame);
     }
+  }
+
+  // Waits (polling, at most kOdometryWaitNs after the capture) until the streamed odometry
+  // reaches t_ns. Not when no stream is live: its newest sample is more than the wait older
+  // than the frame (none yet, or stopped), and the ego-motion is estimated without delay.
+  template <class Take>
+  void wait_for_odometry(int64_t t_ns, Take&& take) {
+    constexpr int64_t kOdometryWaitNs = 100'000'000;
+    const int64_t last = state.odometry_last_t_ns();
+    if (last == 0 || last >= t_ns || t_ns - last > kOdometryWaitNs) return;
+    const int64_t deadline = t_ns + kOdometryWaitNs;
+    while (state.odometry_last_t_ns() < t_ns && monotonic_now_ns() < deadline &&
+           !stopping.load(std::memory_order_acquire))
+      std::this_thread::sleep_for(2ms);
+    take();
   }
 
   void publish_depth_flow(const RectifiedPair& pair, const DepthFlowFrame& f) {
