@@ -306,12 +306,16 @@ void MotionCue::set_params(const Params& p) {
     bstack_.assign(nb, 0);
     bchanged_.assign(nb, 0);
   }
-  if (ring_changed && !zsum_.empty()) {
-    for (cv::Mat& z : zring_) z.setTo(0);
-    zsum_.setTo(0);
-    zframes_ = 0;
-    zslot_ = 0;
-  }
+  if (ring_changed && !zsum_.empty()) clear_sustain();
+}
+
+void MotionCue::clear_sustain() {
+  for (cv::Mat& z : zring_)
+    if (!z.empty()) z.setTo(0);
+  zsum_.setTo(0);
+  zframes_ = 0;
+  zslot_ = 0;
+  have_sust_ = false;
 }
 
 void MotionCue::reset() {
@@ -320,12 +324,7 @@ void MotionCue::reset() {
   dx_ = dy_ = 0;
   gain_ = 1;
   std::fill(bhold_.begin(), bhold_.end(), 0);
-  for (cv::Mat& z : zring_)
-    if (!z.empty()) z.setTo(0);
-  zsum_.setTo(0);
-  zframes_ = 0;
-  zslot_ = 0;
-  have_sust_ = false;
+  clear_sustain();
   stats_ = Stats{};
 }
 

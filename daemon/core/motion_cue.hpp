@@ -128,6 +128,7 @@ class MotionCue {
   void decide_rigid();
   void grow_components(cv::Mat& mask);
   void sustained_pass();
+  void clear_sustain();  // empties the sustained-change ring
 
   cv::Size size_;
   Params params_;
