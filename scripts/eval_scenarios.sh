@@ -2,18 +2,22 @@
 # Writes every synthetic pouring scenario, runs the pipeline over each with its control.yaml
 # under each preset, scores it, and prints the Markdown table of docs/benchmarks.md.
 # Usage: scripts/eval_scenarios.sh [--out DIR] [--presets "default paper"] [--seed N]
+#        [--pipeline-extra 'YAML'] (one-line YAML added under `pipeline:`, e.g.
+#        'mask: {change: {sustain_frames: 0}}' to measure a setting's effect)
 # Needs a build (scripts/build.sh). Takes a few minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=eval-out
 presets="default paper"
 seed=1
+extra=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out=$2; shift 2 ;;
     --presets) presets=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
-    -h|--help) sed -n '2,5p' "$0"; exit 0 ;;
+    --pipeline-extra) extra=$2; shift 2 ;;
+    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
     *) echo "eval_scenarios.sh: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -29,7 +33,11 @@ for s in $scenarios; do
   zmax=$(awk '/^avg_z_max:/ {print $2}' "$out/seq/$s/scene.yaml")
   for p in $presets; do
     cfg="$out/cfg_${p}_$s.yaml"
-    printf 'pipeline:\n  preset: %s\nsummary:\n  z_min_m: %s\n  z_max_m: %s\n' "$p" "$zmin" "$zmax" > "$cfg"
+    {
+      printf 'pipeline:\n  preset: %s\n' "$p"
+      [ -n "$extra" ] && printf '  %s\n' "$extra"
+      printf 'summary:\n  z_min_m: %s\n  z_max_m: %s\n' "$zmin" "$zmax"
+    } > "$cfg"
     "$bin/stereoflow-run" "$out/seq/$s" --out "$out/run/$p/$s" --config "$cfg" --points -q > /dev/null
     "$bin/stereoflow-eval" "$out/seq/$s" "$out/run/$p/$s" --json "$out/run/$p/$s/eval.json" \
       --plot "$out/run/$p/$s/trajectory.png" > /dev/null
