@@ -217,12 +217,15 @@ TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
       std::this_thread::sleep_for(50ms);
     }
   });
+  // Keep streaming until an update used it *and* more than five samples went in: the daemon can
+  // pick the twist up from the very first samples, and the streamer's count is asserted below.
   const bool used = eventually([&] { return source_of_latest() == "odometry"; }, 15s);
+  const bool streamed = eventually([&] { return accepted.load() > 5u; }, 5s);
   stop = true;
   streamer.join();
   EXPECT_TRUE(stream_error.empty()) << stream_error;
   EXPECT_TRUE(used) << "no depth-flow update used the streamed odometry";
-  EXPECT_GT(accepted.load(), 5u);
+  EXPECT_TRUE(streamed) << "only " << accepted.load() << " samples accepted in 5 s at 20 Hz";
   const auto st = c.status();
   ASSERT_TRUE(st);
   EXPECT_GE(st->odometry_samples, accepted.load());
