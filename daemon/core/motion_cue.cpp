@@ -115,54 +115,6 @@ STEREOFLOW_CLONES void gn_row(const float* __restrict aw, const float* __restric
 // r = B − g·(A − f·∇A) at the shifted position, σ² = max(a + b·I + c·|∇A|², floor²), the two
 // masks, and the column sums of the rigidity test (sums[0..6]: gx², gxgy, gy², gx r, gy r, r²,
 // changed). Returns the number of strong pixels.
-// The 8-connected components of (seed ∪ grow) that contain a seed pixel: visit = 2 where
-// such a component has at least min_px pixels, 1 where it is smaller, 0 elsewhere.
-void flood_components(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& visit,
-                      std::vector<int>& stack_buf) {
-  const int w = seed.cols, h = seed.rows;
-  for (int y = 0; y < h; ++y) std::fill(visit.ptr<uint8_t>(y), visit.ptr<uint8_t>(y) + w, 0);
-  int* stack = stack_buf.data();
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* sr = seed.ptr<uint8_t>(y);
-    const uint8_t* vr = visit.ptr<uint8_t>(y);
-    for (int x = 0; x < w; ++x) {
-      // Masks are mostly empty: skip eight zero bytes at a time.
-      if (x + 8 <= w && (x & 7) == 0) {
-        uint64_t word;
-        std::memcpy(&word, sr + x, 8);
-        if (word == 0) {
-          x += 7;
-          continue;
-        }
-      }
-      if (!sr[x] || vr[x]) continue;
-      int top = 0, done = 0;
-      stack[top++] = (y << 16) | x;  // packed: no division when popped
-      visit.at<uint8_t>(y, x) = 1;
-      while (done < top) {
-        const int p = stack[done++];
-        const int py = p >> 16, px = p & 0xffff;
-        for (int oy = -1; oy <= 1; ++oy) {
-          const int qy = py + oy;
-          if (qy < 0 || qy >= h) continue;
-          const uint8_t* gq = grow.ptr<uint8_t>(qy);
-          const uint8_t* sq = seed.ptr<uint8_t>(qy);
-          uint8_t* vq = visit.ptr<uint8_t>(qy);
-          for (int ox = -1; ox <= 1; ++ox) {
-            const int qx = px + ox;
-            if (qx < 0 || qx >= w || vq[qx] || !(gq[qx] | sq[qx])) continue;
-            vq[qx] = 1;
-            stack[top++] = (qy << 16) | qx;
-          }
-        }
-      }
-      // 2 = kept, 1 = visited but dropped (too small).
-      const uint8_t mark = top >= min_px ? 2 : 1;
-      for (int i = 0; i < top; ++i) visit.ptr<uint8_t>(stack[i] >> 16)[stack[i] & 0xffff] = mark;
-    }
-  }
-}
-
 // Sustained-change helpers, free functions so that the restrict pointers vectorize.
 STEREOFLOW_CLONES uint32_t ring_update(const uint8_t* __restrict z, uint8_t* __restrict old,
                                        uint16_t* __restrict sum, int w) {
@@ -179,6 +131,20 @@ STEREOFLOW_CLONES void col_add(uint32_t* __restrict col, const uint16_t* __restr
 }
 STEREOFLOW_CLONES void col_sub(uint32_t* __restrict col, const uint16_t* __restrict s, int w) {
   for (int x = 0; x < w; ++x) col[x] -= s[x];
+}
+// col += add − sub (uint32, wrapping as the two separate steps do), then the threshold.
+STEREOFLOW_CLONES void col_slide(uint32_t* __restrict col, const uint16_t* __restrict add,
+                                 const uint16_t* __restrict sub, uint32_t t, uint8_t* __restrict out, int w) {
+  for (int x = 0; x < w; ++x) {
+    const uint32_t c = col[x] + add[x] - sub[x];
+    col[x] = c;
+    out[x] = c > t ? 255 : 0;
+  }
+}
+STEREOFLOW_CLONES int count_added(const uint8_t* __restrict su, const uint8_t* __restrict so, int w) {
+  int n = 0;
+  for (int x = 0; x < w; ++x) n += (su[x] != 0 && so[x] == 0) ? 1 : 0;
+  return n;
 }
 STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t, uint8_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) out[x] = col[x] > t ? 255 : 0;
@@ -256,8 +222,6 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   strong_.create(size_, CV_8UC1);
   weak_.create(size_, CV_8UC1);
   grow_.create(size_, CV_8UC1);
-  visit_.create(size_, CV_8UC1);
-  stack_.assign(static_cast<size_t>(size_.area()), 0);
   strong_.setTo(0);
   weak_.setTo(0);
   grow_.setTo(0);
@@ -622,24 +586,20 @@ void MotionCue::sustained_pass() {
   for (int y = 0; y < std::min(half, h); ++y) col_add(col, zsum_.ptr<uint16_t>(y), w);
   int added = 0;
   for (int y = 0; y < h; ++y) {
+    if (y + half < h && y - half - 1 >= 0) {
+      col_slide(col, zsum_.ptr<uint16_t>(y + half), zsum_.ptr<uint16_t>(y - half - 1), t, sust_.ptr<uint8_t>(y), w);
+      continue;
+    }
     if (y + half < h) col_add(col, zsum_.ptr<uint16_t>(y + half), w);
     if (y - half - 1 >= 0) col_sub(col, zsum_.ptr<uint16_t>(y - half - 1), w);
     col_threshold(col, t, sust_.ptr<uint8_t>(y), w);
   }
   // Noise that passes the mean test does so in small clusters (a column's worth); a stream
   // gives long connected runs.
-  flood_components(sust_, sust_, params_.sustain_min_component_px, visit_, stack_);
+  components_.filter(sust_, sust_, params_.sustain_min_component_px, sust_);
   // Kept groups stay in sust_; clean() adds them after the hysteresis growth, so they do not
   // seed growth themselves (their column support already reaches beside a stream).
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* v = visit_.ptr<uint8_t>(y);
-    const uint8_t* so = strong_.ptr<uint8_t>(y);
-    uint8_t* su = sust_.ptr<uint8_t>(y);
-    for (int x = 0; x < w; ++x) {
-      su[x] = v[x] == 2 ? 255 : 0;
-      added += (v[x] == 2 && so[x] == 0) ? 1 : 0;
-    }
-  }
+  for (int y = 0; y < h; ++y) added += count_added(sust_.ptr<uint8_t>(y), strong_.ptr<uint8_t>(y), w);
   stats_.sustained_pixels = added;
 }
 
@@ -759,13 +719,7 @@ bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
 // smaller than min_component_px. A thin stream is a chain of pixels a little above the noise
 // with a few clearly above it; noise rarely chains.
 void MotionCue::grow_components(cv::Mat& mask) {
-  flood_components(mask, grow_, params_.min_component_px, visit_, stack_);
-  const int w = size_.width, h = size_.height;
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* v = visit_.ptr<uint8_t>(y);
-    uint8_t* o = mask.ptr<uint8_t>(y);
-    for (int x = 0; x < w; ++x) o[x] = v[x] == 2 ? 255 : 0;
-  }
+  components_.filter(mask, grow_, params_.min_component_px, mask);
 }
 
 void MotionCue::clean(cv::Mat& mask) {

@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/binary_morphology.hpp"
+#include "daemon/core/seeded_components.hpp"
 
 namespace stereoflow {
 
@@ -139,7 +140,7 @@ class MotionCue {
   cv::Mat s_prev_, s_curr_;   // CV_16SC1 smoothed x16
   cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
-  cv::Mat strong_, weak_, grow_, visit_;
+  cv::Mat strong_, weak_, grow_;
   // Sustained change: z quantised x16 per frame (a ring), its running sum over the ring.
   static constexpr int kMaxSustain = 16;
   cv::Mat zring_[kMaxSustain];
@@ -151,7 +152,6 @@ class MotionCue {
   bool have_sust_ = false;        // sust_ holds this frame's kept sustained groups
   int zslot_ = 0;
   uint64_t ztotal_ = 0;           // Σ z x16 over this frame
-  std::vector<int> stack_;
   std::vector<uint16_t> row16_;
   std::vector<float> rrow_, racc_;  // column sums: residual pass, shift estimate
   std::vector<int> hist_;
@@ -172,6 +172,7 @@ class MotionCue {
   std::vector<int> bhold_;
   std::vector<int> blabel_, bstack_;
   BinaryMorphology morph_;
+  SeededComponents components_;  // hysteresis growth and the sustained groups
 };
 
 }  // namespace stereoflow

@@ -1,0 +1,40 @@
+// Seeded connected-component filter on binary masks: the change cue's hysteresis growth and its
+// sustained-change size filter (docs/algorithms/flow_detection.md). Run-length labelling instead
+// of a per-pixel flood fill: the result is the same set of pixels, at a cost that grows with the
+// number of runs rather than of set pixels.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace stereoflow {
+
+/// Keeps the 8-connected components of (seed ∪ grow) that contain at least one seed pixel and
+/// have at least min_px pixels. Masks are CV_8UC1, any non-zero pixel is set. Buffers grow on the
+/// first call for a size and are reused after that (no allocation per frame). Not thread-safe:
+/// one instance per thread.
+class SeededComponents {
+ public:
+  /// dst = 255 on the kept components, 0 elsewhere (dst is created with seed's size). dst may be
+  /// seed or grow (in place), and grow may be seed (then every component is seeded and this is a
+  /// plain size filter).
+  void filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst);
+
+ private:
+  void reserve(cv::Size size);
+  int find(int r);
+
+  // Rows as bit words (64 pixels a word, one zero sentinel word).
+  std::vector<uint64_t> set_bits_, seed_bits_;
+  // Runs [x0, x1) of set pixels, in row order; row_start_[y] is row y's first run.
+  std::vector<uint16_t> x0_, x1_;
+  std::vector<int> row_start_;
+  // Union–find over runs; size_ and seeded_ are valid at roots.
+  std::vector<int> parent_, size_;
+  std::vector<uint8_t> seeded_;
+  int words_ = 0;
+};
+
+}  // namespace stereoflow

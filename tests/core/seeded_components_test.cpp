@@ -1,0 +1,130 @@
+// SeededComponents (run-length labelling) against a straightforward 8-connected flood fill, on
+// random masks of several densities and widths (word boundaries, odd widths), with separate and
+// shared seed/grow masks and in place.
+#include "daemon/core/seeded_components.hpp"
+
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace stereoflow {
+namespace {
+
+// Reference: 255 on the 8-connected components of (seed | grow) that contain a seed pixel and
+// have at least min_px pixels (the change cue's former flood fill).
+cv::Mat reference(const cv::Mat& seed, const cv::Mat& grow, int min_px) {
+  const int w = seed.cols, h = seed.rows;
+  cv::Mat visit(seed.size(), CV_8UC1, cv::Scalar(0)), out(seed.size(), CV_8UC1, cv::Scalar(0));
+  std::vector<cv::Point> comp;
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      if (!seed.at<uint8_t>(y, x) || visit.at<uint8_t>(y, x)) continue;
+      comp.clear();
+      comp.emplace_back(x, y);
+      visit.at<uint8_t>(y, x) = 1;
+      for (size_t i = 0; i < comp.size(); ++i) {
+        const cv::Point p = comp[i];
+        for (int oy = -1; oy <= 1; ++oy) {
+          for (int ox = -1; ox <= 1; ++ox) {
+            const int qx = p.x + ox, qy = p.y + oy;
+            if (qx < 0 || qy < 0 || qx >= w || qy >= h || visit.at<uint8_t>(qy, qx)) continue;
+            if (!seed.at<uint8_t>(qy, qx) && !grow.at<uint8_t>(qy, qx)) continue;
+            visit.at<uint8_t>(qy, qx) = 1;
+            comp.emplace_back(qx, qy);
+          }
+        }
+      }
+      if (static_cast<int>(comp.size()) >= min_px)
+        for (const cv::Point& p : comp) out.at<uint8_t>(p) = 255;
+    }
+  }
+  return out;
+}
+
+// Random mask: blobs of a given density (value v where set), so that components of all sizes occur.
+cv::Mat random_mask(cv::Size size, double density, int blur, uint8_t v, cv::RNG& rng) {
+  cv::Mat noise(size, CV_32FC1);
+  rng.fill(noise, cv::RNG::UNIFORM, 0.0, 1.0);
+  if (blur > 1) {
+    cv::Mat tmp = noise.clone();
+    for (int y = 0; y < size.height; ++y)
+      for (int x = 0; x < size.width; ++x) {
+        float s = 0;
+        int c = 0;
+        for (int dy = 0; dy < blur; ++dy)
+          for (int dx = 0; dx < blur; ++dx) {
+            const int yy = std::min(y + dy, size.height - 1), xx = std::min(x + dx, size.width - 1);
+            s += tmp.at<float>(yy, xx);
+            ++c;
+          }
+        noise.at<float>(y, x) = s / static_cast<float>(c);
+      }
+  }
+  // Threshold at the density's quantile.
+  std::vector<float> all(noise.begin<float>(), noise.end<float>());
+  std::nth_element(all.begin(), all.begin() + static_cast<long>((1 - density) * (all.size() - 1)), all.end());
+  const float t = all[static_cast<size_t>((1 - density) * (all.size() - 1))];
+  cv::Mat m(size, CV_8UC1);
+  for (int y = 0; y < size.height; ++y)
+    for (int x = 0; x < size.width; ++x) m.at<uint8_t>(y, x) = noise.at<float>(y, x) > t ? v : 0;
+  return m;
+}
+
+TEST(SeededComponents, MatchesFloodFillOnRandomMasks) {
+  cv::RNG rng(7);
+  SeededComponents sc;
+  const cv::Size sizes[] = {{1, 1}, {1, 9}, {9, 1}, {63, 20}, {64, 17}, {65, 33}, {128, 40}, {130, 31}, {200, 120}};
+  int cases = 0, kept_pixels = 0;
+  for (const cv::Size& size : sizes) {
+    for (double seed_density : {0.01, 0.05, 0.3}) {
+      for (double grow_density : {0.0, 0.2, 0.5, 0.9}) {
+        for (int blur : {1, 3}) {
+          const cv::Mat seed = random_mask(size, seed_density, blur, 255, rng);
+          cv::Mat grow = random_mask(size, grow_density, blur, 1, rng);  // any non-zero counts
+          for (int min_px : {1, 5, 16, 32}) {
+            const cv::Mat want = reference(seed, grow, min_px);
+            cv::Mat got;
+            sc.filter(seed, grow, min_px, got);
+            ASSERT_EQ(cv::norm(want, got, cv::NORM_INF), 0)
+                << size << " seed " << seed_density << " grow " << grow_density << " blur " << blur << " min " << min_px;
+            // grow = seed: a plain size filter.
+            const cv::Mat want_self = reference(seed, seed, min_px);
+            sc.filter(seed, seed, min_px, got);
+            ASSERT_EQ(cv::norm(want_self, got, cv::NORM_INF), 0) << size << " self, min " << min_px;
+            // In place (dst = seed).
+            cv::Mat inplace = seed.clone();
+            sc.filter(inplace, grow, min_px, inplace);
+            ASSERT_EQ(cv::norm(want, inplace, cv::NORM_INF), 0) << size << " in place, min " << min_px;
+            kept_pixels += cv::countNonZero(want);
+            ++cases;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(cases, 500);
+  EXPECT_GT(kept_pixels, 0);  // the comparison is not between empty masks only
+}
+
+TEST(SeededComponents, DiagonalTouchConnectsAndUnseededComponentsAreDropped) {
+  // Two 3-pixel diagonal chains touching only at corners form one 8-connected component.
+  cv::Mat seed(5, 70, CV_8UC1, cv::Scalar(0)), grow(5, 70, CV_8UC1, cv::Scalar(0));
+  seed.at<uint8_t>(0, 62) = 255;
+  grow.at<uint8_t>(1, 63) = 255;  // across the 64-pixel word boundary
+  grow.at<uint8_t>(2, 64) = 255;
+  grow.at<uint8_t>(3, 65) = 255;
+  grow.at<uint8_t>(4, 0) = 255;   // unseeded: dropped
+  SeededComponents sc;
+  cv::Mat out;
+  sc.filter(seed, grow, 4, out);
+  EXPECT_EQ(cv::countNonZero(out), 4);
+  EXPECT_EQ(out.at<uint8_t>(3, 65), 255);
+  EXPECT_EQ(out.at<uint8_t>(4, 0), 0);
+  sc.filter(seed, grow, 5, out);
+  EXPECT_EQ(cv::countNonZero(out), 0);
+}
+
+}  // namespace
+}  // namespace stereoflow
