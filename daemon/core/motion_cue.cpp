@@ -143,7 +143,8 @@ STEREOFLOW_CLONES void col_slide(uint32_t* __restrict col, const uint16_t* __res
 }
 STEREOFLOW_CLONES int count_added(const uint8_t* __restrict su, const uint8_t* __restrict so, int w) {
   int n = 0;
-  for (int x = 0; x < w; ++x) n += (su[x] != 0 && so[x] == 0) ? 1 : 0;
+  // Branch-free on 0/255 masks (su and strong are written as 0/255), so that it vectorises.
+  for (int x = 0; x < w; ++x) n += (su[x] & ~so[x]) & 1;
   return n;
 }
 STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t, uint8_t* __restrict out, int w) {
@@ -154,11 +155,15 @@ struct NoiseModel {
   float a, b, c, floor2, k2, kw2, kg2;
 };
 
+// One pass: r, σ², the masks, z, and the column sums of the rigidity test (c0..c6: gx², gxgy,
+// gy², gx r, gy r, r², changed; accumulated even when rigid rejection is off).
 STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* __restrict a0,
                                    const int16_t* __restrict ap, const int16_t* __restrict b0,
                                    uint8_t* __restrict so, uint8_t* __restrict wo,
                                    uint8_t* __restrict go, uint8_t* __restrict zo, int xb, int xe,
-                                   float fx, float fy, float g, NoiseModel nm) {
+                                   float fx, float fy, float g, NoiseModel nm, float* __restrict c0,
+                                   float* __restrict c1, float* __restrict c2, float* __restrict c3,
+                                   float* __restrict c4, float* __restrict c5, float* __restrict c6) {
   int changed = 0;
   for (int x = xb; x <= xe; ++x) {
     const float ia = static_cast<float>(a0[x]) * (1.f / 16);
@@ -176,30 +181,15 @@ STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* 
     const float z = r2 / s2 * 16.f;
     zo[x] = static_cast<uint8_t>(z < 255.f ? z : 255.f);
     changed += st ? 1 : 0;
+    c0[x] += gx * gx;
+    c1[x] += gx * gy;
+    c2[x] += gy * gy;
+    c3[x] += gx * r;
+    c4[x] += gy * r;
+    c5[x] += r2;
+    c6[x] += st ? 1.f : 0.f;
   }
   return changed;
-}
-
-STEREOFLOW_CLONES void rigid_row(const int16_t* __restrict am, const int16_t* __restrict a0,
-                                 const int16_t* __restrict ap, const int16_t* __restrict b0,
-                                 const uint8_t* __restrict so, int xb, int xe, float fx, float fy,
-                                 float g, float* __restrict s0, float* __restrict s1,
-                                 float* __restrict s2, float* __restrict s3, float* __restrict s4,
-                                 float* __restrict s5, float* __restrict s6) {
-  for (int x = xb; x <= xe; ++x) {
-    const float ia = static_cast<float>(a0[x]) * (1.f / 16);
-    const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
-    const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
-    const float ib = static_cast<float>(b0[x]) * (1.f / 16);
-    const float r = ib - g * (ia - fx * gx - fy * gy);
-    s0[x] += gx * gx;
-    s1[x] += gx * gy;
-    s2[x] += gy * gy;
-    s3[x] += gx * r;
-    s4[x] += gy * r;
-    s5[x] += r * r;
-    s6[x] += so[x] != 0 ? 1.f : 0.f;
-  }
 }
 
 }  // namespace
@@ -539,11 +529,8 @@ void MotionCue::residual_pass(float weak_sigma) {
       const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
       const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
       const int16_t* b0 = s_curr_.ptr<int16_t>(y);
-      changed += residual_row(am, a0, ap, b0, so, wo, go, zo, xs, xe, fx, fy, g, nm);
-      if (rigid) {
-        rigid_row(am, a0, ap, b0, so, xs, xe, fx, fy, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
-                  acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
-      }
+      changed += residual_row(am, a0, ap, b0, so, wo, go, zo, xs, xe, fx, fy, g, nm, acc, acc + wz,
+                              acc + 2 * wz, acc + 3 * wz, acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
     }
     if (sustain) {
       // Replace this slot's oldest frame in the running sum (zo is 0 outside [xs, xe] and on
