@@ -1,10 +1,53 @@
 #include "daemon/core/depth_flow_pipeline.hpp"
 
+#include <time.h>
+
+#include <atomic>
+#include <chrono>
+
 #include <opencv2/core/utility.hpp>
 
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
+namespace {
+
+int64_t thread_cpu_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000LL + ts.tv_nsec;
+}
+
+int64_t wall_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+// Wall and thread-CPU time of a stage's work (atomic: the pool task of disparity or flow may
+// run on another thread than the caller's part).
+struct StageClock {
+  std::atomic<int64_t> wall{0}, cpu{0};
+  template <class Fn>
+  void time(Fn&& fn) {
+    const int64_t w0 = wall_ns(), c0 = thread_cpu_ns();
+    fn();
+    cpu += thread_cpu_ns() - c0;
+    wall += wall_ns() - w0;
+  }
+  void store(DepthFlowTimings& t, int stage) const {
+    t.wall_ms[stage] = static_cast<double>(wall.load()) * 1e-6;
+    t.cpu_ms[stage] = static_cast<double>(cpu.load()) * 1e-6;
+  }
+};
+
+}  // namespace
+
+const char* DepthFlowTimings::name(int stage) {
+  static const char* const kNames[kStages] = {"disparity",  "flow",    "depth_flow",
+                                              "ego_motion", "objects", "avoidance"};
+  return stage >= 0 && stage < kStages ? kNames[stage] : "";
+}
 
 DisparityGeometry geometry_of(const Rectifier& rectifier) {
   DisparityGeometry g;
@@ -43,13 +86,20 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
     // A time jump or a new image size: start over rather than relate unrelated frames.
     reset();
   }
+  using T = DepthFlowTimings;
+  const int64_t t0 = wall_ns();
+  StageClock clocks[T::kStages];
   const int prev = cur_;
   const int cur = 1 - cur_;
-  left.copyTo(left_[cur]);
   const bool with_flow = have_prev_;
+  StageClock& disp_clock = clocks[T::kDisparity];
+  StageClock& flow_clock = clocks[T::kFlow];
+  disp_clock.time([&] { left.copyTo(left_[cur]); });
 
-  auto run_disparity = [&] { disparity_.process(left_[cur], right, disp_[cur]); };
-  auto run_flow = [&] { flow_.process(left_[prev], left_[cur], out.flow_px, out.flow_valid); };
+  auto run_disparity = [&] { disp_clock.time([&] { disparity_.process(left_[cur], right, disp_[cur]); }); };
+  auto run_flow = [&] {
+    flow_clock.time([&] { flow_.process(left_[prev], left_[cur], out.flow_px, out.flow_valid); });
+  };
   if (with_flow && params_.parallel_stages) {
     cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
       for (int i = r.start; i < r.end; ++i) {
@@ -74,14 +124,22 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
   if (with_flow) {
     out.prev_disparity_px = disp_[prev];
     const double dt = static_cast<double>(t_ns - prev_t_ns_) * 1e-9;
-    depth_flow_.process(disp_[cur], disp_[prev], out.flow_px, out.flow_valid, dt, out.field);
-    ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative);
-    objects_.process(out.field, out.relative, out.detections);
-    tracker_.update(out.detections, out.relative.motion, dt, out.objects);
-    avoidance_.process(objects_.cells(), left.cols * left.rows, dt, out.avoidance);
+    clocks[T::kDepthFlow].time([&] {
+      depth_flow_.process(disp_[cur], disp_[prev], out.flow_px, out.flow_valid, dt, out.field);
+    });
+    clocks[T::kEgoMotion].time([&] { ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative); });
+    clocks[T::kObjects].time([&] {
+      objects_.process(out.field, out.relative, out.detections);
+      tracker_.update(out.detections, out.relative.motion, dt, out.objects);
+    });
+    clocks[T::kAvoidance].time([&] {
+      avoidance_.process(objects_.cells(), left.cols * left.rows, dt, out.avoidance);
+    });
   } else {
     out.prev_disparity_px = cv::Mat();
   }
+  for (int s = 0; s < T::kStages; ++s) clocks[s].store(out.timings, s);
+  out.timings.total_ms = static_cast<double>(wall_ns() - t0) * 1e-6;
   cur_ = cur;
   have_prev_ = true;
   prev_t_ns_ = t_ns;

@@ -18,6 +18,22 @@
 
 namespace stereoflow {
 
+/// Time one process() call spent in each stage: wall time (steady clock) and the CPU time of
+/// the thread that ran it, ms. With `parallel_stages` disparity and flow run at the same time
+/// on two pool threads, each one thread's work (CPU = its whole work), so their wall times
+/// overlap; the later stages run one after the other and split rows over the pool, so their
+/// CPU figure is the calling thread's share only. Disparity includes the copy of the left
+/// image. Without flow (first frame, after a reset) only disparity and total are non-zero.
+struct DepthFlowTimings {
+  enum Stage { kDisparity, kFlow, kDepthFlow, kEgoMotion, kObjects, kAvoidance, kStages };
+  /// "disparity", "flow", "depth_flow", "ego_motion", "objects" (moving objects and the
+  /// tracker), "avoidance".
+  static const char* name(int stage);
+  double wall_ms[kStages] = {};
+  double cpu_ms[kStages] = {};
+  double total_ms = 0.0;  ///< wall time of the whole process() call
+};
+
 /// Everything the pipeline produced for one frame. Mats point into the pipeline's own
 /// buffers and stay valid until the next process() call.
 struct DepthFlowFrame {
@@ -33,6 +49,7 @@ struct DepthFlowFrame {
   std::vector<MovingObject> detections;
   std::vector<TrackedObject> objects;  ///< confirmed tracks
   AvoidanceResult avoidance;
+  DepthFlowTimings timings;
 };
 
 /// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the

@@ -65,6 +65,42 @@ TEST(DepthFlowPipeline, FirstFrameDisparityThenMotion) {
   EXPECT_GT(out.avoidance.potential, 0.f);
 }
 
+// Every call reports its stages' times (DepthFlowFrame::timings): the first frame has only a
+// disparity, later ones every stage; the stages after disparity and flow run one after the
+// other inside the call, so they fit in its total, and so does each of disparity and flow.
+TEST(DepthFlowPipeline, ReportsPerStageTimings) {
+  const cv::Mat tex = texture(4);
+  DepthFlowPipeline::Params p;
+  p.ego_motion.source = EgoMotion::Source::kEstimated;
+  DepthFlowPipeline pipe(kGeom, p);
+  DepthFlowFrame out;
+  cv::Mat l, r;
+  using T = DepthFlowTimings;
+  EXPECT_STREQ(T::name(T::kDisparity), "disparity");
+  EXPECT_STREQ(T::name(T::kObjects), "objects");
+  EXPECT_STREQ(T::name(T::kAvoidance), "avoidance");
+  for (int i = 0; i < 4; ++i) {
+    pair(tex, 1.5 * i, l, r);
+    pipe.process(l, r, i * 33'333'333LL, nullptr, out);
+    const T& t = out.timings;
+    EXPECT_GT(t.wall_ms[T::kDisparity], 0.0) << i;
+    EXPECT_GT(t.cpu_ms[T::kDisparity], 0.0) << i;
+    EXPECT_LE(t.wall_ms[T::kDisparity], t.total_ms) << i;
+    EXPECT_LE(t.wall_ms[T::kFlow], t.total_ms) << i;
+    if (i == 0) {
+      for (int s = T::kFlow; s < T::kStages; ++s) EXPECT_EQ(t.wall_ms[s], 0.0) << T::name(s);
+      continue;
+    }
+    double sequential = 0.0;
+    for (int s = T::kFlow; s < T::kStages; ++s) {
+      EXPECT_GT(t.wall_ms[s], 0.0) << T::name(s) << " frame " << i;
+      EXPECT_GE(t.cpu_ms[s], 0.0) << T::name(s);
+      if (s != T::kFlow) sequential += t.wall_ms[s];
+    }
+    EXPECT_LE(sequential, t.total_ms) << i;
+  }
+}
+
 void expect_same_mat(const cv::Mat& a, const cv::Mat& b, const char* what, int frame) {
   ASSERT_EQ(a.size(), b.size()) << what << " frame " << frame;
   ASSERT_EQ(a.type(), b.type()) << what << " frame " << frame;

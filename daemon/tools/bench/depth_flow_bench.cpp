@@ -192,15 +192,27 @@ void DepthFlowPipeline_(benchmark::State& state) {
   int64_t t = f.t_ns[0];
   int i = 0;
   pipe.process(f.left[0], f.right[0], t, nullptr, out);
+  double wall[DepthFlowTimings::kStages] = {}, cpu[DepthFlowTimings::kStages] = {};
   for (auto _ : state) {
     // Alternate the two frames with increasing timestamps: every call is a full frame.
     i ^= 1;
     t += 33'333'333;
     pipe.process(f.left[i], f.right[i], t, nullptr, out);
     benchmark::DoNotOptimize(out.field.n_valid);
+    for (int s = 0; s < DepthFlowTimings::kStages; ++s) {
+      wall[s] += out.timings.wall_ms[s];
+      cpu[s] += out.timings.cpu_ms[s];
+    }
   }
   state.SetLabel(state.range(0) ? "disparity || flow" : "serial order, stages split rows");
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  // Each stage inside the pipeline (DepthFlowFrame::timings): wall ms per frame (summed over
+  // the pool tasks for disparity and flow) and its CPU ms (those threads' CPU time).
+  for (int s = 0; s < DepthFlowTimings::kStages; ++s) {
+    const std::string name = DepthFlowTimings::name(s);
+    state.counters[name] = benchmark::Counter(wall[s], benchmark::Counter::kAvgIterations);
+    state.counters[name + "_cpu"] = benchmark::Counter(cpu[s], benchmark::Counter::kAvgIterations);
+  }
 }
 // Primary figure: wall time per frame. The CPU column is the whole process's CPU time (all
 // pool threads), i.e. the work per frame; wall >= CPU / 2 on two cores.
