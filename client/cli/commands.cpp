@@ -217,7 +217,7 @@ int cmd_status(Client& c, bool json) {
   std::printf("  pair skew      %s\n", latency_text(s.pair_skew).c_str());
   std::printf("  capture->pub   %s\n", latency_text(s.capture_to_publish).c_str());
   for (const auto& st : s.stages) {
-    std::printf("  stage %-8s %s\n", st.name.c_str(), latency_text(st).c_str());
+    std::printf("  stage %-21s %s\n", st.name.c_str(), latency_text(st).c_str());
   }
   std::printf("  cpu            %.1f %%  rss %lld kB\n", s.cpu_percent,
               static_cast<long long>(s.rss_kb));

@@ -101,6 +101,12 @@ bool send_message(zmq::socket_t& sock, const char* topic, const std::string& pay
   return static_cast<bool>(r2);
 }
 
+// Status names of the depth-flow pipeline's stages (DepthFlowTimings, in its order).
+constexpr const char* kDepthFlowStageNames[] = {
+    "depth_flow.disparity",  "depth_flow.flow",    "depth_flow.depth_flow",
+    "depth_flow.ego_motion", "depth_flow.objects", "depth_flow.avoidance"};
+static_assert(std::size(kDepthFlowStageNames) == DepthFlowTimings::kStages);
+
 void fill_latency(const char* name, const LatencySummary& s, v1::LatencyStat* out) {
   out->set_name(name);
   out->set_p50_ms(s.p50_ms);
@@ -543,6 +549,10 @@ struct Service::Impl {
         continue;
       }
       df_ms.add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
+      // Per stage (the pipeline's own clocks, no allocation); the stages after disparity only
+      // run on frames with flow.
+      for (int k = 0; k < DepthFlowTimings::kStages; ++k)
+        if (k == DepthFlowTimings::kDisparity || df_frame.has_flow) df_stage_ms[k].add(df_frame.timings.wall_ms[k]);
       publish_depth_flow(pair, df_frame);
     }
   }
@@ -688,6 +698,8 @@ struct Service::Impl {
     s.set_pipeline(pipeline_mode_name(config.service.pipeline));
     if (depth) {
       fill_latency("depth_flow", df_ms.take(), s.add_stages());
+      for (int k = 0; k < DepthFlowTimings::kStages; ++k)
+        fill_latency(kDepthFlowStageNames[k], df_stage_ms[k].take(), s.add_stages());
       fill_latency("depth_flow_publish", df_publish_ms.take(), s.add_stages());
       fill_latency("depth_flow_capture_to_publish", df_latency_ms.take(), s.mutable_depth_flow_capture_to_publish());
       const uint64_t n = df_published.load();
@@ -813,6 +825,7 @@ struct Service::Impl {
   std::atomic<int> df_ego_source{0};  // 0 none, 1 odometry, 2 estimated
   std::atomic<int64_t> df_heartbeat_ns{0};
   LatencyWindow df_ms, df_publish_ms, df_latency_ms;
+  LatencyWindow df_stage_ms[DepthFlowTimings::kStages];  // DepthFlowFrame::timings.wall_ms
   std::mutex pub_mu;
 
   // Stereo thread only.

@@ -181,15 +181,47 @@ TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
   EXPECT_GE(walker->age_frames, 3u);  // confirmed after confirm_hits detections
   EXPECT_LT(walker->extent_min.x, walker->extent_max.x);
 
-  // Status reports the pipeline and its stage.
-  const auto st = c.status();
+  // Status reports the pipeline and its stages; a status period in which the stage finished
+  // no frame with flow (a loaded machine) has empty windows, so wait for one that has some.
+  auto st = c.status();
+  ASSERT_TRUE(eventually(
+      [&] {
+        st = c.status();
+        if (!st) return false;
+        for (const LatencyStat& s : st->stages)
+          if (s.name == "depth_flow.flow") return s.count > 0;
+        return false;
+      },
+      20s));
   ASSERT_TRUE(st) << st.error().to_string();
   EXPECT_EQ(st->pipeline, "depth_flow");
   EXPECT_GT(st->depth_flow_updates, 0u);
   EXPECT_EQ(st->pairs, 0u) << "the pouring pipeline does not run";
-  bool has_stage = false;
-  for (const LatencyStat& s : st->stages) has_stage = has_stage || s.name == "depth_flow";
-  EXPECT_TRUE(has_stage);
+  auto stage = [&](const std::string& name) -> const LatencyStat* {
+    for (const LatencyStat& s : st->stages)
+      if (s.name == name) return &s;
+    return nullptr;
+  };
+  const LatencyStat* total = stage("depth_flow");
+  ASSERT_NE(total, nullptr);
+  ASSERT_GT(total->count, 0u);
+  // Each stage of the pipeline in the same window. A status may fall between the adds of
+  // one frame, hence the +-1 on the counts.
+  for (const char* name : {"disparity", "flow", "depth_flow", "ego_motion", "objects", "avoidance"}) {
+    const LatencyStat* s = stage(std::string("depth_flow.") + name);
+    ASSERT_NE(s, nullptr) << name;
+    EXPECT_GT(s->count, 0u) << name;
+    EXPECT_LE(s->count, total->count + 1) << name;
+    EXPECT_LE(s->p50_ms, s->p99_ms) << name;
+    EXPECT_LE(s->p99_ms, s->max_ms) << name;
+  }
+  EXPECT_NEAR(static_cast<double>(stage("depth_flow.disparity")->count), static_cast<double>(total->count), 1.0);
+  // The matchers and DIS take measurable time; the sequential stages fit in the whole call.
+  EXPECT_GT(stage("depth_flow.disparity")->p50_ms, 0.0);
+  EXPECT_GT(stage("depth_flow.flow")->p50_ms, 0.0);
+  EXPECT_GT(stage("depth_flow.depth_flow")->p50_ms, 0.0);
+  for (const char* name : {"depth_flow", "ego_motion", "objects", "avoidance"})
+    EXPECT_LE(stage(std::string("depth_flow.") + name)->p50_ms, total->max_ms) << name;
 }
 
 TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
