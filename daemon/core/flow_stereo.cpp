@@ -259,6 +259,13 @@ void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int thresho
   const int k = static_cast<int>(std::lround(std::abs(d_star)));
   const int q = k >> 6, r = k & 63;
   const float fv = static_cast<float>(v);
+  const bool runs = params_.points_at_run_centres;
+  int run_first = -2, run_last = -2;  // the open run of matching pixels (runs mode)
+  auto close_run = [&] {
+    if (run_first < 0) return;
+    const float c = 0.5f * static_cast<float>(run_first + run_last);
+    out.push_back(StereoMatch{sign_ > 0 ? c : c - static_cast<float>(k), fv, d_star});
+  };
   for (int w = 0; w < words_; ++w) {
     uint64_t x = bits_a_[w];
     if (x == 0) continue;
@@ -266,10 +273,19 @@ void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int thresho
     while (x != 0) {
       const int p = w * 64 + std::countr_zero(x);
       x &= x - 1;
+      if (runs) {
+        if (p != run_last + 1) {
+          close_run();
+          run_first = p;
+        }
+        run_last = p;
+        continue;
+      }
       const int u = sign_ > 0 ? p : p - k;  // right-image order is left order shifted: sorted
       out.push_back(StereoMatch{static_cast<float>(u), fv, d_star});
     }
   }
+  if (runs) close_run();
 }
 
 void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv::Mat& roi_left,

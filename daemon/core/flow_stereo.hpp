@@ -79,7 +79,11 @@ class FlowStereo {
     bool recent_fallback = true;
     /// Emit matching points on every row of the block (at the block's d*) instead of only on the
     /// sample row; ten times more points, same disparity per block.
-    bool points_all_block_rows = false;
+    bool points_all_block_rows = true;
+    /// One point at the centre of each run of consecutive matching pixels on a row, instead of
+    /// one per pixel: a stream's point is then on its axis, not spread over its width (and over
+    /// the dilation of the flow images where a block falls back to them).
+    bool points_at_run_centres = true;
   };
 
   /// Throws InputError (where "flow_stereo.<field>") for invalid parameters, an empty

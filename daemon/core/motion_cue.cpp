@@ -240,6 +240,8 @@ void MotionCue::set_params(const Params& p) {
     throw InputError("change.sustain_frames", "must be in [0, " + std::to_string(kMaxSustain) + "]");
   if (p.sustain_rows < 1 || p.sustain_rows > 101) throw InputError("change.sustain_rows", "must be in [1, 101]");
   if (!(p.sustain_factor > 0)) throw InputError("change.sustain_factor", "must be > 0");
+  if (p.sustain_min_length_px < 0 || p.sustain_min_length_px > 1000)
+    throw InputError("change.sustain_min_length_px", "must be in [0, 1000]");
   if (p.sustain_min_component_px < 1) throw InputError("change.sustain_min_component_px", "must be >= 1");
   const bool ring_changed = p.sustain_frames != params_.sustain_frames;
   const bool blocks_changed = p.rigid_block_px != params_.rigid_block_px || bsum_.empty();
@@ -581,9 +583,15 @@ void MotionCue::sustained_pass() {
     if (y - half - 1 >= 0) col_sub(col, zsum_.ptr<uint16_t>(y - half - 1), w);
     col_threshold(col, t, sust_.ptr<uint8_t>(y), w);
   }
-  // Noise that passes the mean test does so in small clusters (a column's worth); a stream
-  // gives long connected runs.
-  components_.filter(sust_, sust_, params_.sustain_min_component_px, sust_);
+  // Noise that passes the mean test does so in small, compact clusters (about sustain_rows
+  // tall: a column's worth); a falling stream gives long connected groups along the falling
+  // direction.
+  const float dn = std::hypot(down_[0], down_[1]);
+  SeededComponents::MinExtent along;
+  along.dx = dn > 0 ? down_[0] / dn : 0.f;
+  along.dy = dn > 0 ? down_[1] / dn : 1.f;
+  along.length = static_cast<float>(params_.sustain_min_length_px);
+  components_.filter(sust_, sust_, params_.sustain_min_component_px, sust_, along);
   // Kept groups stay in sust_; clean() adds them after the hysteresis growth, so they do not
   // seed growth themselves (their column support already reaches beside a stream).
   for (int y = 0; y < h; ++y) added += count_added(sust_.ptr<uint8_t>(y), strong_.ptr<uint8_t>(y), w);

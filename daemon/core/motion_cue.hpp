@@ -73,13 +73,18 @@ class MotionCue {
     int sustain_frames = 6;
     /// Height of the column the sustained mean is taken over (streams fall roughly down the
     /// image), px.
-    int sustain_rows = 7;
+    int sustain_rows = 11;
     /// Threshold of the sustained mean relative to the frame's mean normalised change (≈ 1
     /// when the noise model fits; the ratio keeps a mis-fitted model from flooding the mask).
-    float sustain_factor = 2.5f;
+    float sustain_factor = 2.0f;
     /// Sustained pixels count only in 8-connected groups of at least this many pixels: noise
     /// passes the mean test in small clusters (about one column), a stream in long runs.
     int sustain_min_component_px = 32;
+    /// ...and reaching at least this far along the falling direction, px (0: no length test).
+    /// Noise clusters are compact, about sustain_rows tall; a stream's groups are long. With
+    /// this test the mean threshold can be lower (sustain_factor) for the same static-scene
+    /// false-pixel rate.
+    int sustain_min_length_px = 24;
   };
 
   /// Diagnostics of the last processed frame.

@@ -13,6 +13,7 @@ PouringParams PouringParams::paper() {
   p.stereo.tie_break = FlowStereo::TieBreak::kFirst;
   p.stereo.positions_from_recent = false;
   p.stereo.points_all_block_rows = false;
+  p.stereo.points_at_run_centres = false;
   return p;
 }
 

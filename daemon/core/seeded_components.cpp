@@ -80,6 +80,8 @@ void SeededComponents::reserve(cv::Size size) {
     parent_.resize(runs);
     size_.resize(runs);
     seeded_.resize(runs);
+    lo_.resize(runs);
+    hi_.resize(runs);
   }
   if (row_start_.size() < static_cast<size_t>(size.height) + 1) row_start_.resize(static_cast<size_t>(size.height) + 1);
 }
@@ -93,7 +95,8 @@ int SeededComponents::find(int r) {
   return r;
 }
 
-void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst) {
+void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
+                              MinExtent min_extent) {
   if (seed.type() != CV_8UC1 || grow.type() != CV_8UC1 || seed.size() != grow.size()) {
     throw InputError("SeededComponents", "seed and grow must be CV_8UC1 of one size");
   }
@@ -101,6 +104,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   if (w > 65535) throw InputError("SeededComponents", "width must be at most 65535");
   reserve(seed.size());
   const bool all_seeded = seed.data == grow.data && seed.step == grow.step;
+  const bool extent = min_extent.length > 0;
   uint64_t* sb = set_bits_.data();
   uint64_t* kb = seed_bits_.data();
   int n = 0;
@@ -119,6 +123,12 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
       parent_[static_cast<size_t>(n)] = n;
       size_[static_cast<size_t>(n)] = e - x;
       seeded_[static_cast<size_t>(n)] = all_seeded || any_bit(kb, x, e);
+      if (extent) {
+        const float ta = static_cast<float>(x) * min_extent.dx + static_cast<float>(y) * min_extent.dy;
+        const float tb = ta + static_cast<float>(e - 1 - x) * min_extent.dx;
+        lo_[static_cast<size_t>(n)] = std::min(ta, tb);
+        hi_[static_cast<size_t>(n)] = std::max(ta, tb);
+      }
       // 8-connected to the previous row's runs [c, d) with c <= e and d >= x.
       while (j < prev1 && x1_[static_cast<size_t>(j)] < x) ++j;
       for (int k = j; k < prev1 && x0_[static_cast<size_t>(k)] <= e; ++k) {
@@ -128,6 +138,10 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
         parent_[static_cast<size_t>(b)] = a;
         size_[static_cast<size_t>(a)] += size_[static_cast<size_t>(b)];
         seeded_[static_cast<size_t>(a)] |= seeded_[static_cast<size_t>(b)];
+        if (extent) {
+          lo_[static_cast<size_t>(a)] = std::min(lo_[static_cast<size_t>(a)], lo_[static_cast<size_t>(b)]);
+          hi_[static_cast<size_t>(a)] = std::max(hi_[static_cast<size_t>(a)], hi_[static_cast<size_t>(b)]);
+        }
       }
       ++n;
       x = e;
@@ -141,6 +155,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     for (int r = row_start_[static_cast<size_t>(y)]; r < row_start_[static_cast<size_t>(y) + 1]; ++r) {
       const int root = find(r);
       if (!seeded_[static_cast<size_t>(root)] || size_[static_cast<size_t>(root)] < min_px) continue;
+      if (extent && hi_[static_cast<size_t>(root)] - lo_[static_cast<size_t>(root)] + 1 < min_extent.length) continue;
       const int x0 = x0_[static_cast<size_t>(r)];
       std::memset(d + x0, 255, static_cast<size_t>(x1_[static_cast<size_t>(r)] - x0));
     }

@@ -15,12 +15,21 @@ namespace stereoflow {
 /// have at least min_px pixels. Masks are CV_8UC1, any non-zero pixel is set. Buffers grow on the
 /// first call for a size and are reused after that (no allocation per frame). Not thread-safe:
 /// one instance per thread.
+/// Optional length test of SeededComponents::filter: a kept component must reach at least
+/// `length` px along the unit direction (dx, dy) (its projections' max − min + 1). length <= 0:
+/// no test.
+struct ComponentMinExtent {
+  float dx = 0.f, dy = 1.f, length = 0.f;
+};
+
 class SeededComponents {
  public:
+  using MinExtent = ComponentMinExtent;
   /// dst = 255 on the kept components, 0 elsewhere (dst is created with seed's size). dst may be
   /// seed or grow (in place), and grow may be seed (then every component is seeded and this is a
   /// plain size filter).
-  void filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst);
+  void filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
+              MinExtent min_extent = {});
 
  private:
   void reserve(cv::Size size);
@@ -34,6 +43,7 @@ class SeededComponents {
   // Union–find over runs; size_ and seeded_ are valid at roots.
   std::vector<int> parent_, size_;
   std::vector<uint8_t> seeded_;
+  std::vector<float> lo_, hi_;  // projections' range along MinExtent's direction (at roots)
   int words_ = 0;
 };
 

@@ -20,7 +20,8 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
                       {"row_step", "match_threshold", "exist_threshold", "min_depth_m",
                        "max_depth_m", "d_min_px", "d_max_px", "sum_block_rows", "subpixel",
                        "subpixel_fit", "correlation", "tie_break", "positions_from_recent",
-                       "recent_both", "recent_fallback", "points_all_block_rows"},
+                       "recent_both", "recent_fallback", "points_all_block_rows",
+                       "points_at_run_centres"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -47,6 +48,7 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
   yaml_read(n, "recent_both", s.recent_both, file, path);
   yaml_read(n, "recent_fallback", s.recent_fallback, file, path);
   yaml_read(n, "points_all_block_rows", s.points_all_block_rows, file, path);
+  yaml_read(n, "points_at_run_centres", s.points_at_run_centres, file, path);
   if (s.min_depth_m >= s.max_depth_m)
     throw InputError(yaml_where(file, n, path + ".min_depth_m"), "must be less than max_depth_m");
   if (s.d_min_px >= 0 && s.d_max_px >= 0 && s.d_min_px > s.d_max_px)
@@ -70,7 +72,7 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
                        "noise_floor", "noise_sample_step", "reject_rigid", "rigid_block_px",
                        "rigid_explained", "rigid_min_changed", "rigid_min_extent_px",
                        "rigid_hold_frames", "sustain_frames", "sustain_rows", "sustain_factor",
-                       "sustain_min_component_px"},
+                       "sustain_min_component_px", "sustain_min_length_px"},
                       file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
   yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
@@ -90,6 +92,7 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
   yaml_read(n, "sustain_rows", c.sustain_rows, file, path, 1, 101);
   yaml_read(n, "sustain_factor", c.sustain_factor, file, path, 0.1, 100.0);
   yaml_read(n, "sustain_min_component_px", c.sustain_min_component_px, file, path, 1, 1000000);
+  yaml_read(n, "sustain_min_length_px", c.sustain_min_length_px, file, path, 0, 1000);
 }
 
 void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& file,

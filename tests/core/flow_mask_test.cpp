@@ -347,6 +347,32 @@ TEST(FlowMask, DefaultIgnoresStaticSceneWithNoiseVibrationAndFlicker) {
   }
 }
 
+// The sustained test's lower threshold is safe only with its length test: on the static scene
+// noise passes the mean test in compact clusters, which the length test removes.
+TEST(FlowMask, SustainedLengthTestRemovesTheNoiseClustersTheMeanTestLetsThrough) {
+  auto false_pixels = [](int min_length_px) {
+    long recent = 0;
+    for (uint64_t seed : {1u, 2u, 3u}) {
+      Scene s;
+      s.seed = seed;
+      s.vibration_px = 0.3;
+      s.flicker = 0.03;
+      s.init();
+      FlowMask::Params p;
+      p.change.sustain_min_length_px = min_length_px;
+      FlowMask m(s.size, p);
+      FlowImage out;
+      for (int i = 0; i < 30; ++i) {
+        m.process(s.frame(i), i, i, out);
+        recent += cv::countNonZero(out.recent);
+      }
+    }
+    return recent;
+  };
+  EXPECT_GT(false_pixels(0), 0) << "without the length test the default mean threshold lets noise through (else this test is weak)";
+  EXPECT_EQ(false_pixels(FlowMask::Params{}.change.sustain_min_length_px), 0);
+}
+
 TEST(FlowMask, DefaultIgnoresStaticSceneAtAnyNoiseLevel) {
   // Thresholds are relative to the measured noise: a camera 4x noisier is just as quiet.
   Scene s;

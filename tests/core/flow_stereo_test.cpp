@@ -64,6 +64,8 @@ FlowStereo::Params paper_params() {
   p.sum_block_rows = false;
   p.subpixel = false;
   p.correlation = FlowStereo::Correlation::kBinary;
+  p.points_all_block_rows = false;
+  p.points_at_run_centres = false;
   return p;
 }
 
@@ -153,6 +155,34 @@ TEST(FlowStereo, MatchThresholdAndBlockSum) {
   fs.set_params(p);
   fs.process(L, R, cv::Mat(), cv::Mat(), m);
   EXPECT_EQ(m.size(), 480u * 10u);
+}
+
+// With points_at_run_centres a row gives one point per run of matching pixels, at the run's
+// centre: two bands of 10 and 5 pixels give two points per row, at u = 299.5 and 352.
+TEST(FlowStereo, RunCentresGiveOnePointPerRunAtItsCentre) {
+  const Rectifier rect(ideal_calibration());
+  FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+  fill_band(L.flow, 295, 10);
+  fill_band(R.flow, 235, 10);
+  fill_band(L.flow, 350, 5);
+  fill_band(R.flow, 290, 5);
+  FlowStereo::Params p = paper_params();
+  p.sum_block_rows = true;
+  p.points_all_block_rows = true;
+  FlowStereo fs(rect, p);
+  StereoMatches m;
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  ASSERT_EQ(m.size(), 480u * 15u) << "one point per matching pixel without run centres";
+  p.points_at_run_centres = true;
+  fs.set_params(p);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  ASSERT_EQ(m.size(), 480u * 2u);
+  for (size_t i = 0; i < m.size(); i += 2) {
+    EXPECT_FLOAT_EQ(m[i].u, 299.5f);
+    EXPECT_FLOAT_EQ(m[i + 1].u, 352.f);
+    EXPECT_FLOAT_EQ(m[i].v, m[i + 1].v);
+    EXPECT_FLOAT_EQ(m[i].disparity, 60.f);
+  }
 }
 
 // The true match lies outside the disparity range: it must not be found, and d = 0 (which the

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -124,6 +125,30 @@ TEST(SeededComponents, DiagonalTouchConnectsAndUnseededComponentsAreDropped) {
   EXPECT_EQ(out.at<uint8_t>(4, 0), 0);
   sc.filter(seed, grow, 5, out);
   EXPECT_EQ(cv::countNonZero(out), 0);
+}
+
+// The length test: a 1 x 30 vertical line reaches 30 px down and 1 px across; a 10 x 10 block
+// 10 px either way; a tilted line (45 degrees, 25 px) 25 px along its own direction.
+TEST(SeededComponents, MinExtentKeepsComponentsLongEnoughAlongTheDirection) {
+  cv::Mat m(100, 100, CV_8UC1, cv::Scalar(0));
+  m(cv::Rect(10, 10, 1, 30)).setTo(255);   // vertical line
+  m(cv::Rect(50, 10, 10, 10)).setTo(255);  // compact block, 100 px
+  for (int i = 0; i < 25; ++i) m.at<uint8_t>(60 + i, 20 + i) = 255;  // diagonal line
+  SeededComponents sc;
+  cv::Mat out;
+  auto kept = [&](cv::Rect r) { return cv::countNonZero(out(r)); };
+  sc.filter(m, m, 20, out);
+  EXPECT_EQ(cv::countNonZero(out), 30 + 100 + 25) << "no length test: every component of >= 20 px";
+  sc.filter(m, m, 20, out, {0.f, 1.f, 24.f});
+  EXPECT_EQ(kept(cv::Rect(10, 10, 1, 30)), 30) << "30 px down: kept";
+  EXPECT_EQ(kept(cv::Rect(50, 10, 10, 10)), 0) << "10 px down: dropped though it has 100 px";
+  EXPECT_EQ(kept(cv::Rect(20, 60, 25, 25)), 25) << "25 px down: kept";
+  sc.filter(m, m, 20, out, {1.f, 0.f, 24.f});
+  EXPECT_EQ(cv::countNonZero(out), 25) << "across: only the diagonal reaches 24 px";
+  const float r = std::sqrt(0.5f);
+  sc.filter(m, m, 20, out, {r, r, 30.f});
+  EXPECT_EQ(kept(cv::Rect(20, 60, 25, 25)), 25) << "along the diagonal it reaches 24 * sqrt(2) + 1 = 34.9 px";
+  EXPECT_EQ(kept(cv::Rect(10, 10, 1, 30)), 0) << "the vertical line reaches 29 / sqrt(2) + 1 = 21.5 px";
 }
 
 }  // namespace

@@ -3,9 +3,9 @@
 //
 // Asserted here are the issue 2 §5 bars that the default pipeline reaches on these scenes:
 // the false-positive rate on the no-flow scene with a moving container; every bar on the thin
-// water stream poured beside the cup; detection, horizontal position and depth bias on jelly.
-// NOT reached on every scenario, and therefore not asserted there (docs/benchmarks.md has every
-// scenario and every bar): recall >= 0.95 on the smooth dish stream and on coke, the horizontal
+// water stream poured beside the cup; detection, horizontal position and depth bias on jelly and
+// on coke. NOT reached on every scenario, and therefore not asserted there (docs/benchmarks.md
+// has every scenario and every bar): recall >= 0.95 on the smooth dish stream, the horizontal
 // error on the shaken powder, point precision <= 5 mm on coke, jelly and powder.
 #include <cmath>
 #include <filesystem>
@@ -84,6 +84,12 @@ TEST(PouringEndToEnd, JellyIsDetectedAndPlaced) {
   expect_detection_and_position_bars(s);
   ASSERT_TRUE(s.report.has_points);
   EXPECT_GT(s.report.points_scored, 1000);
+}
+
+TEST(PouringEndToEnd, CokeIsDetectedAndPlaced) {
+  // Dark and opaque, its texture washed out by the exposure: found by the sustained-change cue.
+  const Scored s = run_scenario("coke");
+  expect_detection_and_position_bars(s);
 }
 
 }  // namespace
