@@ -13,7 +13,10 @@ WalkingSceneParams walking_params(const SourceConfig& c) {
 
 StereoCalibration synthetic_calibration(const SourceConfig& config) {
   if (is_walking_scenario(config.scenario)) return WalkingScene(walking_params(config)).calibration();
-  return PouringScene(pouring_scenario(config.scenario), config.seed).calibration();
+  // Every pouring scenario is filmed by the same rig: the name is checked, and no scene is built
+  // (building one ray-traces both cameras' backgrounds: about a minute under TSan).
+  (void)pouring_scenario(config.scenario);
+  return pouring_rig_calibration();
 }
 
 SyntheticSource::SyntheticSource(const SourceConfig& config, Side side, std::shared_ptr<StartClock> clock)
