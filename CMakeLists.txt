@@ -48,6 +48,20 @@ add_library(stereoflow_warnings INTERFACE)
 # (GCC bug 105329); it stays a warning, not an error.
 target_compile_options(stereoflow_warnings INTERFACE -Wall -Wextra -Wpedantic -Werror
   $<$<CXX_COMPILER_ID:GNU>:-Wno-error=restrict -Wno-restrict>)
+# GCC's manual (-fsanitize): "sanitizers tend to increase the rate of false positive warnings,
+# most notably those around -Wmaybe-uninitialized"; with ASan, GCC 12 reports them inside
+# libstdc++'s <regex> (std::function in _NFA::_M_insert_*). Off for the programs that use
+# <regex>, in the sanitizer trees only; the Release build keeps the warning as an error.
+if(STEREOFLOW_SANITIZE OR STEREOFLOW_TSAN)
+  function(stereoflow_sanitizer_regex_warnings)
+    foreach(_t stereoflow-calibrate service_systemd_unit_test)
+      if(TARGET ${_t})
+        target_compile_options(${_t} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
+      endif()
+    endforeach()
+  endfunction()
+  cmake_language(DEFER CALL stereoflow_sanitizer_regex_warnings)
+endif()
 
 # Every target folder globs its own sources so that adding a stage is adding a file.
 function(stereoflow_library name dir)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Configures and builds stereoflow. Usage: scripts/build.sh [--sanitize|--tsan] [--debug] [TARGET...]
-# Build trees: build/ (Release), build-asan/ (ASan+UBSan), build-tsan/ (TSan). TARGETs: build
-# only those (e.g. service_daemon_integration_test); default everything.
+# Configures and builds stereoflow. Usage: scripts/build.sh [--sanitize|--tsan|--fuzz] [--debug] [TARGET...]
+# Build trees: build/ (Release), build-asan/ (ASan+UBSan), build-tsan/ (TSan), build-fuzz/
+# (clang, ASan+UBSan + libFuzzer coverage, for tests/service/fuzz). TARGETs: build only those
+# (e.g. service_daemon_integration_test); default everything.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,15 +12,19 @@ opts=()
 targets=()
 for a in "$@"; do
   case "$a" in
-    --sanitize) dir=build-asan; type=RelWithDebInfo; opts+=(-DSTEREOFLOW_SANITIZE=ON -DSTEREOFLOW_BUILD_BENCH=OFF)
-      # With clang the same tree also builds the libFuzzer targets (tests/service/fuzz).
-      if command -v clang++ >/dev/null; then
-        export CC=clang CXX=clang++
-        opts+=(-DSTEREOFLOW_FUZZ=ON)
-      fi ;;
+    # Plain ASan+UBSan with the default compiler: no libFuzzer coverage instrumentation, which
+    # slowed the daemon below the rate the integration tests need (build-fuzz/ has it).
+    --sanitize) dir=build-asan; type=RelWithDebInfo; opts+=(-DSTEREOFLOW_SANITIZE=ON -DSTEREOFLOW_BUILD_BENCH=OFF) ;;
+    --fuzz) dir=build-fuzz; type=RelWithDebInfo
+      opts+=(-DSTEREOFLOW_SANITIZE=ON -DSTEREOFLOW_FUZZ=ON -DSTEREOFLOW_BUILD_BENCH=OFF -DSTEREOFLOW_BUILD_TESTS=OFF)
+      if ! command -v clang++ >/dev/null; then
+        echo "build.sh: --fuzz needs clang (libFuzzer); scripts/deps.sh installs it" >&2
+        exit 2
+      fi
+      export CC=clang CXX=clang++ ;;
     --tsan) dir=build-tsan; type=RelWithDebInfo; opts+=(-DSTEREOFLOW_TSAN=ON -DSTEREOFLOW_BUILD_BENCH=OFF) ;;
     --debug) type=Debug ;;
-    -h|--help) sed -n '2,4p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,5p' "$0"; exit 0 ;;
     -*) echo "build.sh: unknown option $a" >&2; exit 2 ;;
     *) targets+=(--target "$a") ;;
   esac
@@ -29,6 +34,12 @@ done
 export CCACHE_BASEDIR="$PWD"
 gen=()
 if command -v ninja >/dev/null; then gen=(-G Ninja); fi
+# Until 2026-12-13 build-asan/ was the clang tree with the fuzz instrumentation; such a tree is
+# not reused (its compiler cannot be changed in place).
+if [ "$dir" = build-asan ] && [ -f "$dir/CMakeCache.txt" ] && grep -q '^STEREOFLOW_FUZZ:BOOL=ON' "$dir/CMakeCache.txt"; then
+  echo "build.sh: $dir was configured with the fuzz instrumentation (now in build-fuzz/); remove $dir and retry" >&2
+  exit 2
+fi
 if [ ! -f "$dir/CMakeCache.txt" ]; then
   cmake -S . -B "$dir" "${gen[@]}" -DCMAKE_BUILD_TYPE="$type" "${opts[@]}"
 fi

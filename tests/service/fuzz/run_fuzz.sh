@@ -1,19 +1,16 @@
 #!/usr/bin/env bash
-# Builds the two libFuzzer targets in the ASan+UBSan tree (build-asan/, configured with clang by
-# scripts/build.sh --sanitize) and runs each for a bounded time, starting from the seed corpus
-# in tests/service/fuzz/corpus/ (copied, so the tree's seeds stay small).
+# Builds the two libFuzzer targets in the fuzz tree (build-fuzz/: clang, ASan+UBSan and libFuzzer's
+# coverage instrumentation, configured by scripts/build.sh --fuzz) and runs each for a bounded
+# time, starting from the seed corpus in tests/service/fuzz/corpus/ (copied, so the tree's seeds
+# stay small).
 # Usage: tests/service/fuzz/run_fuzz.sh [SECONDS_PER_TARGET]   (default 60)
 # Exit status: 0 when neither target found a crash, leak or undefined behaviour; otherwise the
-# reproducer is left in build-asan/fuzz-artifacts/ (replay it: TARGET FILE).
+# reproducer is left in build-fuzz/fuzz-artifacts/ (replay it: TARGET FILE).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 seconds=${1:-60}
-build=build-asan
-if [ -f "$build/CMakeCache.txt" ] && ! grep -q '^STEREOFLOW_FUZZ:BOOL=ON' "$build/CMakeCache.txt"; then
-  echo "run_fuzz.sh: $build was configured without STEREOFLOW_FUZZ (not clang?); remove it and retry" >&2
-  exit 2
-fi
-scripts/build.sh --sanitize stereoflow-fuzz-control-request stereoflow-fuzz-config-loader
+build=build-fuzz
+scripts/build.sh --fuzz stereoflow-fuzz-control-request stereoflow-fuzz-config-loader
 work="$build/fuzz-corpus"
 artifacts="$build/fuzz-artifacts"
 mkdir -p "$work/control" "$work/config" "$artifacts"
