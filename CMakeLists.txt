@@ -35,6 +35,12 @@ if(STEREOFLOW_TSAN)
   add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
   add_link_options(-fsanitize=thread)
 endif()
+# ctest timeouts of the sanitizer trees are this many times longer: their programs (and the
+# daemons the integration tests start) run several times slower.
+set(STEREOFLOW_TEST_TIMEOUT_FACTOR 1)
+if(STEREOFLOW_SANITIZE OR STEREOFLOW_TSAN)
+  set(STEREOFLOW_TEST_TIMEOUT_FACTOR 6)
+endif()
 
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video videoio objdetect)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

@@ -148,7 +148,8 @@ function(stereoflow_client_wire_tests client_bin pythonpath)
     add_test(NAME client_python
       COMMAND ${STEREOFLOW_PYTHON3} ${PROJECT_SOURCE_DIR}/client/python/tests/test_client.py
         --daemon $<TARGET_FILE:stereoflowd>)
-    set_tests_properties(client_python PROPERTIES LABELS client TIMEOUT 120
+    math(EXPR _py_timeout "120 * ${STEREOFLOW_TEST_TIMEOUT_FACTOR}")
+    set_tests_properties(client_python PROPERTIES LABELS client TIMEOUT ${_py_timeout}
       ENVIRONMENT "PYTHONPATH=${pythonpath};PYTHONDONTWRITEBYTECODE=1")
   endif()
 endfunction()

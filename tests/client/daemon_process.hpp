@@ -1,5 +1,6 @@
 // Test helpers for the client tests: a real stereoflowd on the synthetic scene with ipc://
-// sockets in a temporary directory, and running a command as a process with a deadline.
+// sockets in a temporary directory, and running a command as a process with a deadline. The
+// waits are scaled by STEREOFLOW_TEST_WAIT_SCALE (tests/wait_scale.hpp) for the sanitizer passes.
 #pragma once
 
 #include <sys/prctl.h>
@@ -21,6 +22,7 @@
 #include <gtest/gtest.h>
 
 #include "stereoflow/client.hpp"
+#include "wait_scale.hpp"
 
 namespace stereoflow::client::testing {
 
@@ -83,7 +85,7 @@ inline ProcessResult run_process(const std::vector<std::string>& argv, const fs:
     _exit(127);
   }
   ProcessResult r;
-  const auto end = std::chrono::steady_clock::now() + deadline;
+  const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(deadline);
   int status = 0;
   for (;;) {
     const pid_t w = waitpid(pid, &status, WNOHANG);
@@ -148,7 +150,7 @@ class DaemonProcess {
     if (pid_ <= 0) return;
     kill(pid_, SIGTERM);
     int status = 0;
-    for (int i = 0; i < 500; ++i) {
+    for (int i = 0; i < 500 * ::stereoflow::testing::wait_scale(); ++i) {
       if (waitpid(pid_, &status, WNOHANG) == pid_) {
         pid_ = -1;
         return;
@@ -163,10 +165,10 @@ class DaemonProcess {
   /// Waits until the daemon answers and has published a first update. False after `timeout`.
   bool wait_ready(std::chrono::seconds timeout = std::chrono::seconds(30)) {
     ClientOptions o = options();
-    o.request_timeout = std::chrono::milliseconds(1000);  // a loaded machine answers slowly
+    o.request_timeout = ::stereoflow::testing::scaled(std::chrono::milliseconds(1000));  // a loaded machine answers slowly
     o.read_retries = 0;
     Client c(o);
-    const auto end = std::chrono::steady_clock::now() + timeout;
+    const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
     while (std::chrono::steady_clock::now() < end) {
       int status = 0;
       if (pid_ > 0 && waitpid(pid_, &status, WNOHANG) == pid_) {
@@ -184,7 +186,7 @@ class DaemonProcess {
     ClientOptions o;
     o.pub_endpoint = pub_;
     o.control_endpoint = control_;
-    o.request_timeout = std::chrono::milliseconds(3000);
+    o.request_timeout = ::stereoflow::testing::scaled(std::chrono::milliseconds(3000));
     return o;
   }
   const std::string& skip_reason() const { return skip_reason_; }

@@ -33,7 +33,7 @@ int64_t monotonic_ns() {
 
 template <class Pred>
 bool eventually(Pred pred, std::chrono::milliseconds timeout) {
-  const auto end = std::chrono::steady_clock::now() + timeout;
+  const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
   while (std::chrono::steady_clock::now() < end) {
     if (pred()) return true;
     std::this_thread::sleep_for(50ms);

@@ -1,5 +1,6 @@
 // Test support: starts the real stereoflowd on ipc:// sockets in a temporary directory and
-// talks to it with plain ZeroMQ + the v1 messages, as any client would.
+// talks to it with plain ZeroMQ + the v1 messages, as any client would. Every wait below is
+// scaled by STEREOFLOW_TEST_WAIT_SCALE (tests/wait_scale.hpp) for the sanitizer passes.
 #pragma once
 
 #include <sys/prctl.h>
@@ -23,6 +24,7 @@
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 #include "stereoflow/v1/status.pb.h"
+#include "wait_scale.hpp"
 
 namespace stereoflow::testing {
 
@@ -77,7 +79,7 @@ class Daemon {
     if (pid_ <= 0) return -1;
     ::kill(pid_, SIGTERM);
     int status = 0;
-    for (int i = 0; i < 1000; ++i) {  // a safety net only: the test asserts that it exits
+    for (int i = 0; i < 1000 * wait_scale(); ++i) {  // a safety net only: the test asserts that it exits
       if (::waitpid(pid_, &status, WNOHANG) == pid_) {
         pid_ = 0;
         return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -122,7 +124,7 @@ class Daemon {
     }
     req_->send(zmq::buffer(bytes), zmq::send_flags::none);
     zmq::pollitem_t item{static_cast<void*>(*req_), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, timeout);
+    zmq::poll(&item, 1, scaled(timeout));
     if (!(item.revents & ZMQ_POLLIN)) {
       req_.reset();  // drop a late reply with the socket
       return false;
@@ -134,7 +136,7 @@ class Daemon {
 
   /// Waits until the daemon answers and has published a flow update.
   bool wait_ready(std::chrono::seconds limit = 60s) {
-    const auto end = std::chrono::steady_clock::now() + limit;
+    const auto end = std::chrono::steady_clock::now() + scaled(limit);
     v1::Request req;
     req.mutable_get_latest_flow();
     while (std::chrono::steady_clock::now() < end) {
@@ -179,7 +181,7 @@ class Subscriber {
   /// Next [topic, payload] within `timeout`.
   bool next(std::string& topic, std::string& payload, std::chrono::milliseconds timeout = 3000ms) {
     zmq::pollitem_t item{static_cast<void*>(sock_), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, timeout);
+    zmq::poll(&item, 1, scaled(timeout));
     if (!(item.revents & ZMQ_POLLIN)) return false;
     zmq::message_t t, p;
     if (!sock_.recv(t)) return false;

@@ -126,11 +126,11 @@ TEST(Stereoflowd, ControlRequestsRoundTrip) {
   pause.mutable_pause();
   ASSERT_TRUE(d.request(pause, r));
   EXPECT_TRUE(r.pause().paused());
-  std::this_thread::sleep_for(300ms);
+  std::this_thread::sleep_for(scaled(300ms));  // the pairs in flight are published
   req.mutable_get_latest_flow()->set_include_points(false);
   ASSERT_TRUE(d.request(req, r));
   const uint64_t s1 = r.latest_flow().frame().header().sequence();
-  std::this_thread::sleep_for(500ms);
+  std::this_thread::sleep_for(scaled(500ms));
   ASSERT_TRUE(d.request(req, r));
   EXPECT_EQ(r.latest_flow().frame().header().sequence(), s1);
   EXPECT_TRUE(d.status().paused());
@@ -139,7 +139,7 @@ TEST(Stereoflowd, ControlRequestsRoundTrip) {
   ASSERT_TRUE(d.request(resume, r));
   EXPECT_FALSE(r.resume().paused());
   uint64_t s2 = s1;
-  for (int i = 0; i < 100 && s2 == s1; ++i) {
+  for (int i = 0; i < 100 * wait_scale() && s2 == s1; ++i) {
     std::this_thread::sleep_for(50ms);
     ASSERT_TRUE(d.request(req, r));
     s2 = r.latest_flow().frame().header().sequence();
@@ -331,7 +331,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   v1::Reply r;
   ASSERT_TRUE(d.request(start, r));
   ASSERT_TRUE(r.has_start_recording()) << r.error().message();
-  std::this_thread::sleep_for(4000ms);
+  std::this_thread::sleep_for(scaled(4000ms));  // as many pairs when the daemon runs slower
   v1::Request stop;
   stop.mutable_stop_recording();
   ASSERT_TRUE(d.request(stop, r, 30000ms));
@@ -420,7 +420,7 @@ TEST(Stereoflowd, SighupReloadsTheTunables) {
   }
   d.signal(SIGHUP);
   double period = 0.5;
-  for (int i = 0; i < 100 && period == 0.5; ++i) {
+  for (int i = 0; i < 100 * wait_scale() && period == 0.5; ++i) {
     std::this_thread::sleep_for(50ms);
     period = param("service.status_period_s", &v1_);
   }
@@ -431,7 +431,7 @@ TEST(Stereoflowd, SighupReloadsTheTunables) {
   // A broken file on reload: logged, the running values stay, the daemon carries on.
   std::ofstream(d.config_path()) << "service:\n  status_period_s: banana\n";
   d.signal(SIGHUP);
-  std::this_thread::sleep_for(500ms);
+  std::this_thread::sleep_for(scaled(500ms));
   EXPECT_TRUE(d.alive());
   EXPECT_DOUBLE_EQ(param("service.status_period_s", nullptr), 0.25);
   EXPECT_NE(d.log().find("keeping the running one"), std::string::npos) << d.log();

@@ -20,6 +20,9 @@ from stereoflow_client import (Client, StereoflowError, Subscriber, box, cone, d
                                decode_points)
 
 DAEMON = None
+# Waits (daemon start, how long to record) scale for the sanitizer passes, as in the C++
+# harnesses (tests/wait_scale.hpp); 1 in the default run.
+WAIT_SCALE = int(os.environ.get("STEREOFLOW_TEST_WAIT_SCALE", "1"))
 EXAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples",
                        "record_summaries.py")
 
@@ -41,7 +44,7 @@ class Daemon:
 
     def wait_ready(self, timeout_s=30):
         c = Client(self.pub, self.control, timeout_s=0.5, read_retries=0)
-        end = time.monotonic() + timeout_s
+        end = time.monotonic() + timeout_s * WAIT_SCALE
         while time.monotonic() < end:
             if self.proc.poll() is not None:
                 break
@@ -57,7 +60,7 @@ class Daemon:
     def stop(self):
         self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(timeout=5)
+            self.proc.wait(timeout=5 * WAIT_SCALE)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
@@ -95,7 +98,7 @@ class PythonClientTest(unittest.TestCase):
     def test_subscribe_summaries_in_order_and_topics_match_exactly(self):
         with self.client() as c, c.subscribe(["flow.summary", "status"]) as sub:
             seqs, statuses = [], 0
-            end = time.monotonic() + 15
+            end = time.monotonic() + 15 * WAIT_SCALE
             while time.monotonic() < end and (len(seqs) < 20 or statuses < 2):
                 m = sub.recv(timeout_s=1.0)
                 if m is None:
@@ -149,10 +152,10 @@ class PythonClientTest(unittest.TestCase):
 
     def test_example_records_summaries_to_csv(self):
         out = os.path.join(self.daemon.dir.name, "summaries.csv")
-        r = subprocess.run([sys.executable, EXAMPLE, out, "--seconds", "2", "--pub", self.daemon.pub,
+        r = subprocess.run([sys.executable, EXAMPLE, out, "--seconds", str(2 * WAIT_SCALE), "--pub", self.daemon.pub,
                             "--control", self.daemon.control,
                             "--roi-cone", "0,0,0.09,0,0,1,30,0.25"],
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=60 * WAIT_SCALE)
         self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
         with open(out) as f:
             rows = list(csv.DictReader(f))
