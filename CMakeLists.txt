@@ -48,6 +48,14 @@ find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(YAMLCPP REQUIRED IMPORTED_TARGET yaml-cpp)
 
+if(STEREOFLOW_TSAN)
+  # Every executable of the TSan build runs OpenCV's parallel_for_ on the calling thread: the TBB
+  # pool is not instrumented, and TSan reports each of its hand-offs (tests/tsan/opencv_serial.cpp).
+  add_library(stereoflow_tsan_opencv_serial OBJECT tests/tsan/opencv_serial.cpp)
+  target_include_directories(stereoflow_tsan_opencv_serial SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  link_libraries("$<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:stereoflow_tsan_opencv_serial>")
+endif()
+
 # Warnings apply to the project's own code only; third-party headers come in as SYSTEM.
 add_library(stereoflow_warnings INTERFACE)
 # -Wrestrict: GCC 12 reports false positives inside libstdc++'s std::string operator+ at -O3

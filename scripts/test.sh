@@ -3,11 +3,12 @@
 # Usage: scripts/test.sh [--extended] [--sanitize] [--tsan]
 #   --extended  also the long runs: the 10-minute daemon soak (stereoflow-loadtest --minutes 10)
 #               and bounded libFuzzer runs of the control-request handler and the config loader
-#               (60 s each, clang, tests/service/fuzz/run_fuzz.sh); tests that look at
+#               (60 s each, build-fuzz/: clang, tests/service/fuzz/run_fuzz.sh); tests that look at
 #               STEREOFLOW_EXTENDED=1 run longer
 #   --sanitize  also build the daemon, client and capture suites under ASan+UBSan (build-asan/,
-#               clang when present) and run them there
+#               the default compiler, no fuzz instrumentation) and run them there
 #   --tsan      also build the same suites under ThreadSanitizer (build-tsan/) and run them there
+#               (OpenCV serial, tests/tsan/tsan.supp for uninstrumented libraries)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,7 +20,7 @@ for a in "$@"; do
     --extended) extended=1 ;;
     --sanitize) sanitize=1 ;;
     --tsan) tsan=1 ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "test.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done
@@ -54,11 +55,16 @@ sanitized_suite() {
     -E 'ClientInstall|_NOT_BUILT'
 }
 # Any report fails the test that saw it (the daemon's exit status, or the test process).
+# STEREOFLOW_TEST_WAIT_SCALE lengthens how long the daemon harnesses wait (tests/wait_scale.hpp):
+# the instrumented daemon starts and runs several times slower. No assertion changes with it.
 if [ "$sanitize" = 1 ]; then
-  (export ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+  (export ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+     STEREOFLOW_TEST_WAIT_SCALE=${STEREOFLOW_TEST_WAIT_SCALE:-4}
    sanitized_suite --sanitize build-asan)
 fi
 if [ "$tsan" = 1 ]; then
-  (export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1"
+  # The suppressions name uninstrumented system libraries only, each with its reason.
+  (export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/tests/tsan/tsan.supp" \
+     STEREOFLOW_TEST_WAIT_SCALE=${STEREOFLOW_TEST_WAIT_SCALE:-10}
    sanitized_suite --tsan build-tsan)
 fi
