@@ -10,6 +10,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -124,7 +125,7 @@ class DaemonProcess {
     std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_
                            << "\nservice:\n  status_period_s: 0.25\n  recordings_dir: "
                            << (dir_.path() / "recordings").string() << "\n"
-                           << service_yaml << extra_yaml;
+                           << snapshot_timeout_yaml() << service_yaml << extra_yaml;
     start();
   }
   ~DaemonProcess() { stop(); }
@@ -180,6 +181,13 @@ class DaemonProcess {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
     return false;
+  }
+
+  /// GetSnapshot waits service.snapshot_timeout_s (1 s) for the next pair: scaled like the
+  /// harness's own waits, and left at the default in the default run.
+  static std::string snapshot_timeout_yaml() {
+    const int k = std::min(::stereoflow::testing::wait_scale(), 10);  // the key's range is 0..10 s
+    return k > 1 ? "  snapshot_timeout_s: " + std::to_string(k) + ".0\n" : std::string();
   }
 
   ClientOptions options() const {

@@ -10,6 +10,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -56,6 +57,9 @@ class Daemon {
     std::ofstream f(config_path());
     f << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << ctl_ << "\n";
     f << "service:\n  recordings_dir: " << (dir_ / "rec").string() << "\n  status_period_s: 0.5\n";
+    // GetSnapshot waits service.snapshot_timeout_s (1 s) for the next pair: scaled like the
+    // waits here, and left at the default in the default run.
+    if (wait_scale() > 1) f << "  snapshot_timeout_s: " << std::min(wait_scale(), 10) << ".0\n";  // range 0..10 s
     f << extra_yaml;
   }
 
