@@ -325,13 +325,19 @@ TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
   EXPECT_EQ(out_with, 0) << "nothing beyond 3 px of the band";
 }
 
+// The static textured scene with σ = 2 noise, 0.3 px vibration and 3 % flicker.
+Scene static_noisy_scene(uint64_t seed) {
+  Scene s;
+  s.seed = seed;
+  s.vibration_px = 0.3;
+  s.flicker = 0.03;
+  s.init();
+  return s;
+}
+
 TEST(FlowMask, DefaultIgnoresStaticSceneWithNoiseVibrationAndFlicker) {
   for (uint64_t seed : {1u, 2u, 3u}) {
-    Scene s;
-    s.seed = seed;
-    s.vibration_px = 0.3;
-    s.flicker = 0.03;
-    s.init();
+    Scene s = static_noisy_scene(seed);
     FlowMask def(s.size, FlowMask::Params{});
     FlowImage out;
     long recent = 0, flow = 0;
@@ -353,11 +359,7 @@ TEST(FlowMask, SustainedLengthTestRemovesTheNoiseClustersTheMeanTestLetsThrough)
   auto false_pixels = [](int min_length_px) {
     long recent = 0;
     for (uint64_t seed : {1u, 2u, 3u}) {
-      Scene s;
-      s.seed = seed;
-      s.vibration_px = 0.3;
-      s.flicker = 0.03;
-      s.init();
+      Scene s = static_noisy_scene(seed);
       FlowMask::Params p;
       p.change.sustain_min_length_px = min_length_px;
       FlowMask m(s.size, p);
