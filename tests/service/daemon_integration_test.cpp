@@ -246,7 +246,9 @@ TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
   const int64_t rss_end = rss_kb(d.pid());
   ASSERT_GT(rss_warm, 0);
   // Flat: 800 requests may not grow the daemon by more than a few MB of allocator noise.
+#if !defined(__SANITIZE_ADDRESS__)
   EXPECT_LT(rss_end - rss_warm, 8 * 1024) << "RSS " << rss_warm << " kB -> " << rss_end << " kB";
+#endif
 
   // Still publishing, still answering.
   const uint64_t seq0 = frame.header().sequence();
@@ -259,6 +261,11 @@ TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
   const v1::Status st = d.status();
   EXPECT_GE(st.control_errors(), 1000u);
   EXPECT_TRUE(d.alive());
+#if defined(__SANITIZE_ADDRESS__)
+  // Everything else above is asserted under ASan too; only the memory figure is not.
+  GTEST_SKIP() << "RSS flatness is not asserted under ASan: its quarantine keeps freed memory "
+                  "resident (RSS " << rss_warm << " kB -> " << rss_end << " kB); the Release build asserts it";
+#endif
 }
 
 TEST(Stereoflowd, RoiMakesFlowOutsideItDisappear) {
@@ -463,8 +470,11 @@ TEST(Stereoflowd, AStalledSubscriberCostsTheOthersNothing) {
     }
     return got ? sum / got : 0.0;
   };
+  // Slower builds (wait scale > 1) publish few pairs per status period: more periods, so that
+  // the ratio below compares rates over as many pairs.
+  const int periods = wait_scale();
   mean_rate(1);  // skip a partial period
-  const double before = mean_rate(3);
+  const double before = mean_rate(3 * periods);
   ASSERT_GT(before, 0);
 
   Subscriber stalled(d.ctx(), d.pub_endpoint(), "flow", /*rcvhwm=*/2);  // never read
@@ -483,7 +493,7 @@ TEST(Stereoflowd, AStalledSubscriberCostsTheOthersNothing) {
     });
   }
   std::this_thread::sleep_for(500ms);
-  const double during = mean_rate(4);
+  const double during = mean_rate(4 * periods);
   done = true;
   for (auto& t : threads) t.join();
 
