@@ -85,7 +85,6 @@ FlowMask::FlowMask(cv::Size image_size, const Params& p)
   validate(p);
   prev_.create(size_, CV_8UC1);
   lk_mask_.create(size_, CV_8UC1);
-  motion_.create(size_, CV_8UC1);
   age_.create(size_, CV_8UC1);
   or_.create(size_, CV_8UC1);
   closed_.create(size_, CV_8UC1);
@@ -136,20 +135,24 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
     out.recent.setTo(0);
     return;
   }
-  if (use_lk) lk_.speed_mask(prev_, gray, params_.speed_threshold_px, lk_mask_);
-  gray.copyTo(prev_);
+  if (use_lk) {
+    lk_.speed_mask(prev_, gray, params_.speed_threshold_px, lk_mask_);
+    // Only LK reads the previous frame (a change of cue resets, so prev_ is refilled first).
+    gray.copyTo(prev_);
+  }
 
+  // The per-frame motion mask is built in out.recent, which the chain reads.
+  cv::Mat& motion = out.recent;
   switch (params_.cue) {
     case Cue::kLucasKanade: {
       // (A) I_flw2 = dilate(erode(I_flw1)).
       const int n = params_.open_iterations;
-      morph_.erode(lk_mask_, motion_, n, n);
-      morph_.dilate(motion_, motion_, n, n);
+      morph_.erode(lk_mask_, motion, n, n);
+      morph_.dilate(motion, motion, n, n);
       break;
     }
     case Cue::kChange:
-      cue_.strong().copyTo(motion_);
-      cue_.clean(motion_);
+      cue_.clean(cue_.strong(), motion);
       break;
     case Cue::kCombined: {
       const cv::Mat& strong = cue_.strong();
@@ -157,17 +160,16 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
       const bool confirm = params_.lk_confirm_sigma > 0;
       for (int y = 0; y < size_.height; ++y) {
         combine_row(strong.ptr<uint8_t>(y), weak.ptr<uint8_t>(y), lk_mask_.ptr<uint8_t>(y),
-                    motion_.ptr<uint8_t>(y), size_.width, confirm);
+                    motion.ptr<uint8_t>(y), size_.width, confirm);
       }
-      cue_.clean(motion_);
+      cue_.clean(motion);
       break;
     }
   }
-  build_chain(motion_, out);
+  build_chain(motion, out);
 }
 
 void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {
-  motion.copyTo(out.recent);
   // (B) temporal OR over the last L masks, as the age (frames since last set) < L.
   const auto len = static_cast<uint8_t>(params_.temporal_length);
   for (int y = 0; y < size_.height; ++y) {

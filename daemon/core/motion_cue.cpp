@@ -112,9 +112,6 @@ STEREOFLOW_CLONES void gn_row(const float* __restrict aw, const float* __restric
   }
 }
 
-// r = B − g·(A − f·∇A) at the shifted position, σ² = max(a + b·I + c·|∇A|², floor²), the two
-// masks, and the column sums of the rigidity test (sums[0..6]: gx², gxgy, gy², gx r, gy r, r²,
-// changed). Returns the number of strong pixels.
 // Sustained-change helpers, free functions so that the restrict pointers vectorize.
 STEREOFLOW_CLONES uint32_t ring_update(const uint8_t* __restrict z, uint8_t* __restrict old,
                                        uint16_t* __restrict sum, int w) {
@@ -155,16 +152,30 @@ struct NoiseModel {
   float a, b, c, floor2, k2, kw2, kg2;
 };
 
-// One pass: r, σ², the masks, z, and the column sums of the rigidity test (c0..c6: gx², gxgy,
-// gy², gx r, gy r, r², changed; accumulated even when rigid rejection is off).
-STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* __restrict a0,
-                                   const int16_t* __restrict ap, const int16_t* __restrict b0,
-                                   uint8_t* __restrict so, uint8_t* __restrict wo,
-                                   uint8_t* __restrict go, uint8_t* __restrict zo, int xb, int xe,
-                                   float fx, float fy, float g, NoiseModel nm, float* __restrict c0,
-                                   float* __restrict c1, float* __restrict c2, float* __restrict c3,
-                                   float* __restrict c4, float* __restrict c5, float* __restrict c6) {
-  int changed = 0;
+// out[b] = the sum of col[b·bs .. min((b+1)·bs, w) − 1], added left to right as a scalar loop
+// over each block would (the same float result), but with the blocks as the inner loop: the
+// additions of neighbouring blocks are independent instead of one chain.
+void fold_blocks(const float* __restrict col, float* __restrict out, int w, int bs, int nb) {
+  std::fill(out, out + nb, 0.f);
+  const int full = w / bs;  // blocks with bs columns
+  for (int j = 0; j < bs; ++j)
+    for (int b = 0; b < full; ++b) out[b] += col[b * bs + j];
+  for (int b = full; b < nb; ++b)
+    for (int x = b * bs; x < w; ++x) out[b] += col[x];
+}
+
+// The residual pass over one row in two loops. The first, on floats only, gives
+// r = B − g·(A − f·∇A) at the shifted position, r² and σ² = max(a + b·I + c·|∇A|², floor²) and
+// adds the column sums of the rigidity test (c0..c6: gx², gxgy, gy², gx r, gy r, r², changed;
+// accumulated even when rigid rejection is off). The second turns r², σ² into the byte masks and
+// z. (One loop with byte outputs vectorises 32 pixels at a time and spills registers.)
+STEREOFLOW_CLONES void residual_floats(const int16_t* __restrict am, const int16_t* __restrict a0,
+                                       const int16_t* __restrict ap, const int16_t* __restrict b0,
+                                       float* __restrict r2o, float* __restrict s2o, int xb, int xe,
+                                       float fx, float fy, float g, NoiseModel nm,
+                                       float* __restrict c0, float* __restrict c1, float* __restrict c2,
+                                       float* __restrict c3, float* __restrict c4, float* __restrict c5,
+                                       float* __restrict c6) {
   for (int x = xb; x <= xe; ++x) {
     const float ia = static_cast<float>(a0[x]) * (1.f / 16);
     const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
@@ -174,22 +185,47 @@ STEREOFLOW_CLONES int residual_row(const int16_t* __restrict am, const int16_t* 
     const float m = nm.a + nm.b * ib + nm.c * (gx * gx + gy * gy);
     const float s2 = m > nm.floor2 ? m : nm.floor2;
     const float r2 = r * r;
-    const bool st = r2 > nm.k2 * s2;
-    so[x] = st ? 255 : 0;
-    wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
-    go[x] = r2 > nm.kg2 * s2 ? 255 : 0;
-    const float z = r2 / s2 * 16.f;
-    zo[x] = static_cast<uint8_t>(z < 255.f ? z : 255.f);
-    changed += st ? 1 : 0;
+    r2o[x] = r2;
+    s2o[x] = s2;
     c0[x] += gx * gx;
     c1[x] += gx * gy;
     c2[x] += gy * gy;
     c3[x] += gx * r;
     c4[x] += gy * r;
     c5[x] += r2;
-    c6[x] += st ? 1.f : 0.f;
+    c6[x] += r2 > nm.k2 * s2 ? 1.f : 0.f;
+  }
+}
+
+// Masks (strong, grow, and weak unless wo is null) and z of one row; returns the strong count.
+template <bool kWeak>
+[[gnu::always_inline]] inline int residual_masks_body(const float* __restrict r2i, const float* __restrict s2i,
+                                                      uint8_t* __restrict so, uint8_t* __restrict wo,
+                                                      uint8_t* __restrict go, uint8_t* __restrict zo,
+                                                      int xb, int xe, NoiseModel nm) {
+  int changed = 0;
+  for (int x = xb; x <= xe; ++x) {
+    const float r2 = r2i[x], s2 = s2i[x];
+    const bool st = r2 > nm.k2 * s2;
+    so[x] = st ? 255 : 0;
+    if constexpr (kWeak) wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
+    go[x] = r2 > nm.kg2 * s2 ? 255 : 0;
+    const float z = r2 / s2 * 16.f;
+    zo[x] = static_cast<uint8_t>(z < 255.f ? z : 255.f);
+    changed += st ? 1 : 0;
   }
   return changed;
+}
+STEREOFLOW_CLONES int residual_masks(const float* __restrict r2i, const float* __restrict s2i,
+                                     uint8_t* __restrict so, uint8_t* __restrict wo,
+                                     uint8_t* __restrict go, uint8_t* __restrict zo, int xb, int xe,
+                                     NoiseModel nm) {
+  return residual_masks_body<true>(r2i, s2i, so, wo, go, zo, xb, xe, nm);
+}
+STEREOFLOW_CLONES int residual_masks_no_weak(const float* __restrict r2i, const float* __restrict s2i,
+                                             uint8_t* __restrict so, uint8_t* __restrict go,
+                                             uint8_t* __restrict zo, int xb, int xe, NoiseModel nm) {
+  return residual_masks_body<false>(r2i, s2i, so, nullptr, go, zo, xb, xe, nm);
 }
 
 }  // namespace
@@ -204,7 +240,7 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
   set_params(p);
   const size_t w = static_cast<size_t>(size_.width);
   row16_.assign(w + 2, 0);
-  rrow_.assign(kAcc * w, 0.f);
+  rrow_.assign((kAcc + 3) * w, 0.f);  // the column sums, r² and σ² of one row, block sums
   racc_.assign(7 * w, 0.f);
   hist_.assign(kHistBins, 0);
   s_prev_.create(size_, CV_16SC1);
@@ -499,6 +535,10 @@ void MotionCue::residual_pass(float weak_sigma) {
                       params_.grow_sigma * params_.grow_sigma};
   const bool rigid = params_.reject_rigid;
   const bool sustain = params_.sustain_frames > 1;
+  // weak() with weak_sigma 0 is all 255: written once, not computed per frame.
+  const bool want_weak = weak_sigma > 0;
+  if (!want_weak && !weak_all_set_) weak_.setTo(255);
+  weak_all_set_ = !want_weak;
   uint8_t* zo = zrow_.data();
   std::fill(zo, zo + w, 0);
   if (sustain) {
@@ -518,21 +558,27 @@ void MotionCue::residual_pass(float weak_sigma) {
     uint8_t* go = grow_.ptr<uint8_t>(y);
     if (y < ys || y > ye || xe < xs) {
       std::fill(so, so + w, 0);
-      std::fill(wo, wo + w, 0);
+      if (want_weak) std::fill(wo, wo + w, 0);
       std::fill(go, go + w, 0);
     } else {
       std::fill(so, so + xs, 0);
-      std::fill(wo, wo + xs, 0);
       std::fill(go, go + xs, 0);
       std::fill(so + xe + 1, so + w, 0);
-      std::fill(wo + xe + 1, wo + w, 0);
       std::fill(go + xe + 1, go + w, 0);
+      if (want_weak) {
+        std::fill(wo, wo + xs, 0);
+        std::fill(wo + xe + 1, wo + w, 0);
+      }
       const int16_t* am = s_prev_.ptr<int16_t>(y - ny - 1) - nx;
       const int16_t* a0 = s_prev_.ptr<int16_t>(y - ny) - nx;
       const int16_t* ap = s_prev_.ptr<int16_t>(y - ny + 1) - nx;
       const int16_t* b0 = s_curr_.ptr<int16_t>(y);
-      changed += residual_row(am, a0, ap, b0, so, wo, go, zo, xs, xe, fx, fy, g, nm, acc, acc + wz,
-                              acc + 2 * wz, acc + 3 * wz, acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
+      float* r2 = acc + kAcc * wz;
+      float* s2 = r2 + wz;
+      residual_floats(am, a0, ap, b0, r2, s2, xs, xe, fx, fy, g, nm, acc, acc + wz, acc + 2 * wz,
+                      acc + 3 * wz, acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
+      changed += want_weak ? residual_masks(r2, s2, so, wo, go, zo, xs, xe, nm)
+                           : residual_masks_no_weak(r2, s2, so, go, zo, xs, xe, nm);
     }
     if (sustain) {
       // Replace this slot's oldest frame in the running sum (zo is 0 outside [xs, xe] and on
@@ -544,14 +590,10 @@ void MotionCue::residual_pass(float weak_sigma) {
     // Fold the column sums into blocks at the end of each block row.
     if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {
       const int by = y / bs;
+      float* bs_row = acc + static_cast<size_t>(kAcc + 2) * wz;  // bw_ <= w floats
       for (int k = 0; k < kAcc; ++k) {
-        const float* col = acc + static_cast<size_t>(k) * wz;
-        for (int bx = 0; bx < bw_; ++bx) {
-          float s = 0;
-          const int xe2 = std::min(w, (bx + 1) * bs);
-          for (int x = bx * bs; x < xe2; ++x) s += col[x];
-          bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = s;
-        }
+        fold_blocks(acc + static_cast<size_t>(k) * wz, bs_row, w, bs, bw_);
+        for (int bx = 0; bx < bw_; ++bx) bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = bs_row[bx];
       }
       std::fill(acc, acc + kAcc * wz, 0.f);
     }
@@ -713,19 +755,23 @@ bool MotionCue::process(const cv::Mat& gray, float weak_sigma) {
 // Hysteresis: the 8-connected components of (seeds ∪ grow) that contain a seed, without those
 // smaller than min_component_px. A thin stream is a chain of pixels a little above the noise
 // with a few clearly above it; noise rarely chains.
-void MotionCue::grow_components(cv::Mat& mask) {
-  components_.filter(mask, grow_, params_.min_component_px, mask);
+void MotionCue::grow_components(const cv::Mat& seeds, cv::Mat& mask) {
+  components_.filter(seeds, grow_, params_.min_component_px, mask);
 }
 
-void MotionCue::clean(cv::Mat& mask) {
+void MotionCue::clean(cv::Mat& mask) { clean(mask, mask); }
+
+void MotionCue::clean(const cv::Mat& src, cv::Mat& mask) {
   const int w = size_.width, h = size_.height;
   if (params_.grow_sigma > 0) {
-    grow_components(mask);
+    grow_components(src, mask);
   } else {
     const int r = params_.open_height / 2;
     if (r > 0) {
-      morph_.erode(mask, mask, 0, r);
+      morph_.erode(src, mask, 0, r);
       morph_.dilate(mask, mask, 0, r);
+    } else if (src.data != mask.data) {
+      src.copyTo(mask);
     }
   }
   if (have_sust_ && params_.sustain_frames > 1) {

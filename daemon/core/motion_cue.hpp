@@ -112,6 +112,8 @@ class MotionCue {
   /// (or a vertical open), then zero in rigidly moving blocks
   /// and in the border that the global shift leaves uncompared.
   void clean(cv::Mat& mask);
+  /// clean() of a copy of src into mask (mask is created; src may be strong()), without the copy.
+  void clean(const cv::Mat& src, cv::Mat& mask);
 
   /// The image direction of falling (need not be unit); zero disables direction use.
   void set_gravity_direction_px(cv::Vec2f down);
@@ -132,7 +134,7 @@ class MotionCue {
   void fit_noise();
   void residual_pass(float weak_sigma);
   void decide_rigid();
-  void grow_components(cv::Mat& mask);
+  void grow_components(const cv::Mat& seeds, cv::Mat& mask);
   void sustained_pass();
   void clear_sustain();  // empties the sustained-change ring
 
@@ -146,6 +148,7 @@ class MotionCue {
   cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
   cv::Mat strong_, weak_, grow_;
+  bool weak_all_set_ = false;    // weak_ is all 255 (the last weak_sigma was 0)
   // Sustained change: z quantised x16 per frame (a ring), its running sum over the ring.
   static constexpr int kMaxSustain = 16;
   cv::Mat zring_[kMaxSustain];
