@@ -77,22 +77,12 @@ void SeededComponents::reserve(cv::Size size) {
   if (x0_.size() < runs) {
     x0_.resize(runs);
     x1_.resize(runs);
-    parent_.resize(runs);
-    size_.resize(runs);
+    row_of_.resize(runs);
+    queue_.resize(runs);
     seeded_.resize(runs);
-    lo_.resize(runs);
-    hi_.resize(runs);
+    mark_.resize(runs);
   }
   if (row_start_.size() < static_cast<size_t>(size.height) + 1) row_start_.resize(static_cast<size_t>(size.height) + 1);
-}
-
-int SeededComponents::find(int r) {
-  int* p = parent_.data();
-  while (p[r] != r) {
-    p[r] = p[p[r]];  // path halving
-    r = p[r];
-  }
-  return r;
 }
 
 void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
@@ -107,57 +97,79 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   const bool extent = min_extent.length > 0;
   uint64_t* sb = set_bits_.data();
   uint64_t* kb = seed_bits_.data();
+  uint16_t* x0 = x0_.data();
+  uint16_t* x1 = x1_.data();
+  int* row_of = row_of_.data();
+  uint8_t* seeded = seeded_.data();
+  const int* row_start = row_start_.data();
+  // 1. Runs of set pixels, row by row, and whether each holds a seed pixel.
   int n = 0;
   for (int y = 0; y < h; ++y) {
     const uint8_t* s = seed.ptr<uint8_t>(y);
     pack_row(s, grow.ptr<uint8_t>(y), w, sb, words_);
     if (!all_seeded) pack_row(s, s, w, kb, words_);
     row_start_[static_cast<size_t>(y)] = n;
-    const int prev0 = y > 0 ? row_start_[static_cast<size_t>(y - 1)] : 0;
-    int j = prev0;
-    const int prev1 = n;
     for (int x = next_one(sb, words_, 0, w); x < w; x = next_one(sb, words_, x, w)) {
       const int e = next_zero(sb, x);
-      x0_[static_cast<size_t>(n)] = static_cast<uint16_t>(x);
-      x1_[static_cast<size_t>(n)] = static_cast<uint16_t>(e);
-      parent_[static_cast<size_t>(n)] = n;
-      size_[static_cast<size_t>(n)] = e - x;
-      seeded_[static_cast<size_t>(n)] = all_seeded || any_bit(kb, x, e);
-      if (extent) {
-        const float ta = static_cast<float>(x) * min_extent.dx + static_cast<float>(y) * min_extent.dy;
-        const float tb = ta + static_cast<float>(e - 1 - x) * min_extent.dx;
-        lo_[static_cast<size_t>(n)] = std::min(ta, tb);
-        hi_[static_cast<size_t>(n)] = std::max(ta, tb);
-      }
-      // 8-connected to the previous row's runs [c, d) with c <= e and d >= x.
-      while (j < prev1 && x1_[static_cast<size_t>(j)] < x) ++j;
-      for (int k = j; k < prev1 && x0_[static_cast<size_t>(k)] <= e; ++k) {
-        int a = find(n), b = find(k);
-        if (a == b) continue;
-        if (a > b) std::swap(a, b);
-        parent_[static_cast<size_t>(b)] = a;
-        size_[static_cast<size_t>(a)] += size_[static_cast<size_t>(b)];
-        seeded_[static_cast<size_t>(a)] |= seeded_[static_cast<size_t>(b)];
-        if (extent) {
-          lo_[static_cast<size_t>(a)] = std::min(lo_[static_cast<size_t>(a)], lo_[static_cast<size_t>(b)]);
-          hi_[static_cast<size_t>(a)] = std::max(hi_[static_cast<size_t>(a)], hi_[static_cast<size_t>(b)]);
-        }
-      }
+      x0[n] = static_cast<uint16_t>(x);
+      x1[n] = static_cast<uint16_t>(e);
+      row_of[n] = y;
+      seeded[n] = all_seeded || any_bit(kb, x, e);
       ++n;
       x = e;
     }
   }
   row_start_[static_cast<size_t>(h)] = n;
+  // 2. From each seeded run not yet reached, a breadth-first walk over the runs of the rows
+  // above and below that touch it 8-connectedly ([c, d) touches [a, b) when c <= b and d >= a).
+  // Runs no seed reaches (most of a noisy grow mask) are never walked.
+  uint8_t* mark = mark_.data();  // 0 unvisited, 1 visited and dropped, 2 kept
+  int* queue = queue_.data();
+  std::fill(mark, mark + n, uint8_t{0});
+  for (int r0 = 0; r0 < n; ++r0) {
+    if (!seeded[r0] || mark[r0]) continue;
+    int top = 0, done = 0;
+    long size = 0;
+    float lo = 0, hi = 0;  // the component's projections along min_extent's direction
+    queue[top++] = r0;
+    mark[r0] = 1;
+    while (done < top) {
+      const int q = queue[done++];
+      const int a = x0[q], b = x1[q], y = row_of[q];
+      size += b - a;
+      if (extent) {
+        const float ta = static_cast<float>(a) * min_extent.dx + static_cast<float>(y) * min_extent.dy;
+        const float tb = ta + static_cast<float>(b - 1 - a) * min_extent.dx;
+        const float rl = std::min(ta, tb), rh = std::max(ta, tb);
+        lo = q == r0 ? rl : std::min(lo, rl);
+        hi = q == r0 ? rh : std::max(hi, rh);
+      }
+      for (int ny = y - 1; ny <= y + 1; ny += 2) {
+        if (ny < 0 || ny >= h) continue;
+        // First run of row ny that ends at or after a (runs are sorted and disjoint).
+        int lo = row_start[ny], hi = row_start[ny + 1];
+        while (lo < hi) {
+          const int mid = (lo + hi) / 2;
+          if (x1[mid] < a) lo = mid + 1; else hi = mid;
+        }
+        for (int k = lo; k < row_start[ny + 1] && x0[k] <= b; ++k) {
+          if (mark[k]) continue;
+          mark[k] = 1;
+          queue[top++] = k;
+        }
+      }
+    }
+    if (size < min_px) continue;
+    if (extent && hi - lo + 1 < min_extent.length) continue;
+    for (int i = 0; i < top; ++i) mark[queue[i]] = 2;
+  }
+  // 3. The kept runs.
   dst.create(seed.size(), CV_8UC1);
   for (int y = 0; y < h; ++y) {
     uint8_t* d = dst.ptr<uint8_t>(y);
     std::memset(d, 0, static_cast<size_t>(w));
-    for (int r = row_start_[static_cast<size_t>(y)]; r < row_start_[static_cast<size_t>(y) + 1]; ++r) {
-      const int root = find(r);
-      if (!seeded_[static_cast<size_t>(root)] || size_[static_cast<size_t>(root)] < min_px) continue;
-      if (extent && hi_[static_cast<size_t>(root)] - lo_[static_cast<size_t>(root)] + 1 < min_extent.length) continue;
-      const int x0 = x0_[static_cast<size_t>(r)];
-      std::memset(d + x0, 255, static_cast<size_t>(x1_[static_cast<size_t>(r)] - x0));
+    for (int r = row_start[y]; r < row_start[y + 1]; ++r) {
+      if (mark[r] == 2) std::memset(d + x0[r], 255, static_cast<size_t>(x1[r] - x0[r]));
     }
   }
 }

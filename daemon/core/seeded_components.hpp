@@ -1,7 +1,7 @@
 // Seeded connected-component filter on binary masks: the change cue's hysteresis growth and its
 // sustained-change size filter (docs/algorithms/flow_detection.md). Run-length labelling instead
 // of a per-pixel flood fill: the result is the same set of pixels, at a cost that grows with the
-// number of runs rather than of set pixels.
+// number of runs rather than of set pixels, and only seeded components are walked.
 #pragma once
 
 #include <cstdint>
@@ -33,17 +33,15 @@ class SeededComponents {
 
  private:
   void reserve(cv::Size size);
-  int find(int r);
 
   // Rows as bit words (64 pixels a word, one zero sentinel word).
   std::vector<uint64_t> set_bits_, seed_bits_;
-  // Runs [x0, x1) of set pixels, in row order; row_start_[y] is row y's first run.
+  // Runs [x0, x1) of set pixels in row order, their row; row_start_[y] is row y's first run.
   std::vector<uint16_t> x0_, x1_;
-  std::vector<int> row_start_;
-  // Union–find over runs; size_ and seeded_ are valid at roots.
-  std::vector<int> parent_, size_;
-  std::vector<uint8_t> seeded_;
-  std::vector<float> lo_, hi_;  // projections' range along MinExtent's direction (at roots)
+  std::vector<int> row_of_, row_start_;
+  // The walk from the seeded runs: its queue, and per run seeded / visited-kept marks.
+  std::vector<int> queue_;
+  std::vector<uint8_t> seeded_, mark_;
   int words_ = 0;
 };
 
