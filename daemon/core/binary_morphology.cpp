@@ -51,6 +51,12 @@ STEREOFLOW_CLONES void count_mean(const uint16_t* __restrict cnt, float scale, u
   for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(static_cast<int>(static_cast<float>(cnt[x]) * scale + 0.5002f));
 }
 
+// o = m where cnt >= cmin, else 0.
+STEREOFLOW_CLONES void gate_by_count(const uint16_t* __restrict cnt, uint16_t cmin, const uint8_t* __restrict m,
+                                     uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(m[x] & static_cast<uint8_t>(-static_cast<int>(cnt[x] >= cmin)));
+}
+
 void check_mask(const cv::Mat& src, const char* where) {
   if (src.empty() || src.type() != CV_8UC1) throw InputError(where, "mask must be a non-empty CV_8UC1");
 }
@@ -158,12 +164,9 @@ const std::vector<uint8_t>& BinaryMorphology::mean_lut(int k) {
   return lut;
 }
 
-void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
-  check_mask(src, "BinaryMorphology::vertical_mean");
-  if (k < 1) throw InputError("BinaryMorphology::vertical_mean", "kernel must be >= 1");
-  const std::vector<uint8_t>& lut = mean_lut(k);
+// Column counts of set pixels over the k rows y - k/2 .. y - k/2 + k - 1 (REFLECT_101) for y = 0.
+void BinaryMorphology::start_window_counts(const cv::Mat& src, int k) {
   const int w = src.cols, h = src.rows, a = k / 2;
-  dst.create(src.size(), CV_8UC1);
   if (count_.size() < static_cast<size_t>(w)) count_.resize(static_cast<size_t>(w));
   uint16_t* __restrict cnt = count_.data();
   std::fill(cnt, cnt + w, 0);
@@ -171,6 +174,22 @@ void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
     const uint8_t* __restrict s = src.ptr<uint8_t>(reflect101(-a + j, h));
     for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + (s[x] != 0));
   }
+}
+
+// The counts of row y to those of row y + 1.
+void BinaryMorphology::slide_window_counts(const cv::Mat& src, int k, int y) {
+  const int h = src.rows, a = k / 2;
+  count_slide(count_.data(), src.ptr<uint8_t>(reflect101(y - a + k, h)), src.ptr<uint8_t>(reflect101(y - a, h)), src.cols);
+}
+
+void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
+  check_mask(src, "BinaryMorphology::vertical_mean");
+  if (k < 1) throw InputError("BinaryMorphology::vertical_mean", "kernel must be >= 1");
+  const std::vector<uint8_t>& lut = mean_lut(k);
+  const int w = src.cols, h = src.rows;
+  dst.create(src.size(), CV_8UC1);
+  start_window_counts(src, k);
+  const uint16_t* cnt = count_.data();
   // Whether OpenCV rounds halves up (its fixed-point path): then a vectorisable formula equals
   // the table; otherwise the table is used directly.
   bool half_up = k <= 1000;
@@ -185,7 +204,36 @@ void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
     } else {
       for (int x = 0; x < w; ++x) o[x] = lut[cnt[x]];
     }
-    count_slide(cnt, src.ptr<uint8_t>(reflect101(y - a + k, h)), src.ptr<uint8_t>(reflect101(y - a, h)), w);
+    slide_window_counts(src, k, y);
+  }
+}
+
+void BinaryMorphology::mask_where_vertical_mean(const cv::Mat& src, int k, const cv::Mat& mask, cv::Mat& dst) {
+  check_mask(src, "BinaryMorphology::mask_where_vertical_mean");
+  if (mask.type() != CV_8UC1 || mask.size() != src.size()) {
+    throw InputError("BinaryMorphology::mask_where_vertical_mean", "mask must be CV_8UC1 of src's size");
+  }
+  if (k < 1) throw InputError("BinaryMorphology::mask_where_vertical_mean", "kernel must be >= 1");
+  const std::vector<uint8_t>& lut = mean_lut(k);
+  // The mean is non-zero from the first count whose rounded mean is non-zero on (the table is
+  // non-decreasing: checked, else the table is used per pixel).
+  int cmin = 0;
+  while (cmin <= k && lut[static_cast<size_t>(cmin)] == 0) ++cmin;
+  bool monotone = true;
+  for (int c = cmin; c <= k; ++c) monotone = monotone && lut[static_cast<size_t>(c)] != 0;
+  const int w = src.cols, h = src.rows;
+  dst.create(src.size(), CV_8UC1);
+  start_window_counts(src, k);
+  const uint16_t* cnt = count_.data();
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* m = mask.ptr<uint8_t>(y);
+    uint8_t* o = dst.ptr<uint8_t>(y);
+    if (monotone) {
+      gate_by_count(cnt, static_cast<uint16_t>(cmin), m, o, w);
+    } else {
+      for (int x = 0; x < w; ++x) o[x] = lut[cnt[x]] != 0 ? m[x] : 0;
+    }
+    slide_window_counts(src, k, y);
   }
 }
 

@@ -27,11 +27,16 @@ class BinaryMorphology {
   /// cv::blur(src, dst, Size(1, k)) of a 0/255 mask: the mean of the k pixels in rows
   /// y - k/2 .. y - k/2 + k - 1 (REFLECT_101 border), rounded exactly as OpenCV rounds.
   void vertical_mean(const cv::Mat& src, cv::Mat& dst, int k);
+  /// dst = mask where vertical_mean(src, k) would be non-zero, 0 elsewhere, without forming the
+  /// mean (the flow chain's I_flw4 = I_flw3 where I_fmask > 0). dst may be mask, not src.
+  void mask_where_vertical_mean(const cv::Mat& src, int k, const cv::Mat& mask, cv::Mat& dst);
 
  private:
   void horizontal(const cv::Mat& src, int rx, bool max_filter);
   void vertical(cv::Mat& dst, int ry, bool max_filter, int rows);
   const std::vector<uint8_t>& mean_lut(int k);
+  void start_window_counts(const cv::Mat& src, int k);
+  void slide_window_counts(const cv::Mat& src, int k, int y);
 
   cv::Mat tmp_;                      // horizontal pass result, 0/1
   std::vector<uint8_t> row_a_, row_b_;

@@ -41,11 +41,6 @@ STEREOFLOW_CLONES void age_row(const uint8_t* __restrict m, uint8_t* __restrict 
   }
 }
 
-STEREOFLOW_CLONES void mask_row(const uint8_t* __restrict f, const uint8_t* __restrict o,
-                                uint8_t* __restrict d, int w) {
-  for (int x = 0; x < w; ++x) d[x] = static_cast<uint8_t>(o[x] & static_cast<uint8_t>(-static_cast<int>(f[x] != 0)));
-}
-
 }  // namespace
 
 FlowMask::Params FlowMask::paper_preset() {
@@ -88,7 +83,6 @@ FlowMask::FlowMask(cv::Size image_size, const Params& p)
   age_.create(size_, CV_8UC1);
   or_.create(size_, CV_8UC1);
   closed_.create(size_, CV_8UC1);
-  fmask_.create(size_, CV_8UC1);
   flw4_.create(size_, CV_8UC1);
   reset();
 }
@@ -179,11 +173,9 @@ void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {
   morph_.dilate(or_, closed_, params_.dilate1_iterations, params_.dilate1_iterations);
   morph_.erode(closed_, closed_, params_.erode_iterations, params_.erode_iterations);
   morph_.dilate(closed_, closed_, params_.dilate2_iterations, params_.dilate2_iterations);
-  morph_.vertical_mean(closed_, fmask_, params_.vertical_kernel);
-  // (D) I_flw4 = I_flw3 where I_fmask > 0.
-  for (int y = 0; y < size_.height; ++y) {
-    mask_row(fmask_.ptr<uint8_t>(y), or_.ptr<uint8_t>(y), flw4_.ptr<uint8_t>(y), size_.width);
-  }
+  // I_fmask = vertical mean of that; (D) I_flw4 = I_flw3 where I_fmask > 0, in one pass (only
+  // whether the mean is non-zero matters).
+  morph_.mask_where_vertical_mean(closed_, params_.vertical_kernel, or_, flw4_);
   // (E) I_ff = vertical mean of I_flw4.
   morph_.vertical_mean(flw4_, out.flow, params_.vertical_kernel);
 }

@@ -101,7 +101,7 @@ class FlowMask {
   DenseLucasKanade lk_;
   MotionCue cue_;
   BinaryMorphology morph_;
-  cv::Mat prev_, lk_mask_, age_, or_, closed_, fmask_, flw4_;
+  cv::Mat prev_, lk_mask_, age_, or_, closed_, flw4_;
   bool have_prev_ = false;
 };
 

@@ -135,6 +135,15 @@ TEST(BinaryMorphology, MatchesOpenCV) {
     morph.vertical_mean(src, ours, k);
     cv::blur(src, ref, cv::Size(1, k));
     EXPECT_EQ(cv::countNonZero(ours != ref), 0) << "vertical mean " << k;
+    // The chain's I_flw4: a mask where the vertical mean of another is non-zero.
+    cv::Mat gate, masked, want = cv::Mat::zeros(src.size(), CV_8U);
+    morph.dilate(src, gate, 2, 0);
+    morph.mask_where_vertical_mean(src, k, gate, masked);
+    gate.copyTo(want, ref > 0);
+    EXPECT_EQ(cv::countNonZero(masked != want), 0) << "mask where vertical mean " << k;
+    if (k <= 21) {
+      EXPECT_GT(cv::countNonZero(want != gate), 0) << "the gate removes something, k " << k;
+    }
   }
 }
 
