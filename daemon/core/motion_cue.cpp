@@ -197,13 +197,17 @@ STEREOFLOW_CLONES void residual_floats(const int16_t* __restrict am, const int16
   }
 }
 
-// Masks (strong, grow, and weak unless wo is null) and z of one row; returns the strong count.
+// Masks (strong, grow, and weak unless wo is null) of one row, and z = r²/σ² x16 (clamped at
+// 255) replacing the ring slot's oldest z in the running sum (as ring_update does); returns the
+// strong count, adds Σ z to *ztot.
 template <bool kWeak>
 [[gnu::always_inline]] inline int residual_masks_body(const float* __restrict r2i, const float* __restrict s2i,
                                                       uint8_t* __restrict so, uint8_t* __restrict wo,
-                                                      uint8_t* __restrict go, uint8_t* __restrict zo,
-                                                      int xb, int xe, NoiseModel nm) {
+                                                      uint8_t* __restrict go, uint8_t* __restrict old,
+                                                      uint16_t* __restrict sum, uint32_t* ztot, int xb,
+                                                      int xe, NoiseModel nm) {
   int changed = 0;
+  uint32_t tot = 0;
   for (int x = xb; x <= xe; ++x) {
     const float r2 = r2i[x], s2 = s2i[x];
     const bool st = r2 > nm.k2 * s2;
@@ -211,21 +215,27 @@ template <bool kWeak>
     if constexpr (kWeak) wo[x] = r2 > nm.kw2 * s2 ? 255 : 0;
     go[x] = r2 > nm.kg2 * s2 ? 255 : 0;
     const float z = r2 / s2 * 16.f;
-    zo[x] = static_cast<uint8_t>(z < 255.f ? z : 255.f);
+    const auto zq = static_cast<uint8_t>(z < 255.f ? z : 255.f);
+    sum[x] = static_cast<uint16_t>(sum[x] + zq - old[x]);
+    old[x] = zq;
+    tot += zq;
     changed += st ? 1 : 0;
   }
+  *ztot += tot;
   return changed;
 }
 STEREOFLOW_CLONES int residual_masks(const float* __restrict r2i, const float* __restrict s2i,
                                      uint8_t* __restrict so, uint8_t* __restrict wo,
-                                     uint8_t* __restrict go, uint8_t* __restrict zo, int xb, int xe,
+                                     uint8_t* __restrict go, uint8_t* __restrict old,
+                                     uint16_t* __restrict sum, uint32_t* ztot, int xb, int xe,
                                      NoiseModel nm) {
-  return residual_masks_body<true>(r2i, s2i, so, wo, go, zo, xb, xe, nm);
+  return residual_masks_body<true>(r2i, s2i, so, wo, go, old, sum, ztot, xb, xe, nm);
 }
 STEREOFLOW_CLONES int residual_masks_no_weak(const float* __restrict r2i, const float* __restrict s2i,
                                              uint8_t* __restrict so, uint8_t* __restrict go,
-                                             uint8_t* __restrict zo, int xb, int xe, NoiseModel nm) {
-  return residual_masks_body<false>(r2i, s2i, so, nullptr, go, zo, xb, xe, nm);
+                                             uint8_t* __restrict old, uint16_t* __restrict sum,
+                                             uint32_t* ztot, int xb, int xe, NoiseModel nm) {
+  return residual_masks_body<false>(r2i, s2i, so, nullptr, go, old, sum, ztot, xb, xe, nm);
 }
 
 }  // namespace
@@ -468,17 +478,25 @@ void MotionCue::fit_noise() {
     return;
   }
   for (int iter = 0; iter < 2; ++iter) {
-    Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d v = Eigen::Vector3d::Zero();
+    // Weighted normal equations. The sums are kept in local scalars (each summed in sample
+    // order, as into the matrix) so that they stay in registers: accumulating into the Eigen
+    // matrix went through memory, one store-forwarded chain per sample.
+    double acc[12] = {};  // m row-major (9), then v (3)
     for (size_t i = 0; i < n; ++i) {
       const double s2 = std::max(a + b * samp_i_[i] + cc * samp_g_[i], floor2);
       if (samp_q_[i] > 16.0 * s2) continue;
       const double wt = 1.0 / (s2 * s2);
       const double f[3] = {1.0, samp_i_[i], samp_g_[i]};
       for (int r = 0; r < 3; ++r) {
-        v(r) += wt * f[r] * samp_q_[i];
-        for (int k = 0; k < 3; ++k) m(r, k) += wt * f[r] * f[k];
+        acc[9 + r] += wt * f[r] * samp_q_[i];
+        for (int k = 0; k < 3; ++k) acc[3 * r + k] += wt * f[r] * f[k];
       }
+    }
+    Eigen::Matrix3d m;
+    Eigen::Vector3d v;
+    for (int r = 0; r < 3; ++r) {
+      v(r) = acc[9 + r];
+      for (int k = 0; k < 3; ++k) m(r, k) = acc[3 * r + k];
     }
     // Non-negative least squares over the few subsets that keep a.
     double best_cost = 1e300, ba = a, bb = 0, bc = 0;
@@ -534,14 +552,13 @@ void MotionCue::residual_pass(float weak_sigma) {
                       params_.noise_floor * params_.noise_floor, k2, kw2,
                       params_.grow_sigma * params_.grow_sigma};
   const bool rigid = params_.reject_rigid;
-  const bool sustain = params_.sustain_frames > 1;
   // weak() with weak_sigma 0 is all 255: written once, not computed per frame.
   const bool want_weak = weak_sigma > 0;
   if (!want_weak && !weak_all_set_) weak_.setTo(255);
   weak_all_set_ = !want_weak;
   uint8_t* zo = zrow_.data();
   std::fill(zo, zo + w, 0);
-  if (sustain) {
+  if (params_.sustain_frames > 1) {
     zslot_ = (zslot_ + 1) % params_.sustain_frames;
     zframes_ = std::min(zframes_ + 1, params_.sustain_frames);
   }
@@ -577,14 +594,20 @@ void MotionCue::residual_pass(float weak_sigma) {
       float* s2 = r2 + wz;
       residual_floats(am, a0, ap, b0, r2, s2, xs, xe, fx, fy, g, nm, acc, acc + wz, acc + 2 * wz,
                       acc + 3 * wz, acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
-      changed += want_weak ? residual_masks(r2, s2, so, wo, go, zo, xs, xe, nm)
-                           : residual_masks_no_weak(r2, s2, so, go, zo, xs, xe, nm);
+      // z replaces this slot's oldest frame in the running sum; outside [xs, xe] z is 0.
+      // (Without the sustained cue the ring is updated all the same and never read: set_params
+      // clears it when sustain_frames changes.)
+      uint8_t* old = zring_[zslot_].ptr<uint8_t>(y);
+      uint16_t* sum = zsum_.ptr<uint16_t>(y);
+      uint32_t zt = 0;
+      changed += want_weak ? residual_masks(r2, s2, so, wo, go, old, sum, &zt, xs, xe, nm)
+                           : residual_masks_no_weak(r2, s2, so, go, old, sum, &zt, xs, xe, nm);
+      zt += ring_update(zo, old, sum, xs);
+      zt += ring_update(zo, old + xe + 1, sum + xe + 1, w - 1 - xe);
+      ztotal_ += zt;
     }
-    if (sustain) {
-      // Replace this slot's oldest frame in the running sum (zo is 0 outside [xs, xe] and on
-      // rows outside [ys, ye]: they were filled above or never written).
-      const bool row_valid = !(y < ys || y > ye || xe < xs);
-      if (!row_valid) std::fill(zo, zo + w, 0);
+    if (y < ys || y > ye || xe < xs) {
+      // Rows the shift leaves uncompared: z = 0.
       ztotal_ += ring_update(zo, zring_[zslot_].ptr<uint8_t>(y), zsum_.ptr<uint16_t>(y), w);
     }
     // Fold the column sums into blocks at the end of each block row.
