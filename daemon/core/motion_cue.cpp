@@ -156,7 +156,7 @@ struct NoiseModel {
 // over each block would (the same float result), but with the blocks as the inner loop: the
 // additions of neighbouring blocks are independent instead of one chain.
 void fold_blocks(const float* __restrict col, float* __restrict out, int w, int bs, int nb) {
-  std::fill(out, out + nb, 0.f);
+  std::memset(out, 0, static_cast<size_t>(nb) * sizeof(float));
   const int full = w / bs;  // blocks with bs columns
   for (int j = 0; j < bs; ++j)
     for (int b = 0; b < full; ++b) out[b] += col[b * bs + j];
@@ -402,7 +402,7 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
     // interpolation's blur as contrast gain).
     float* acc = racc_.data();
     const size_t wz = static_cast<size_t>(w);
-    std::fill(acc, acc + 7 * wz, 0.f);
+    std::memset(acc, 0, 7 * wz * sizeof(float));
     for (int y = y0; y <= y1; ++y) {
       gn_row(warp.ptr<float>(y), warp.ptr<float>(y - 1), warp.ptr<float>(y + 1), b.ptr<float>(y),
              err.ptr<float>(y), x0, x1, tau, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz,
@@ -567,7 +567,7 @@ void MotionCue::residual_pass(float weak_sigma) {
   std::fill(bchanged_.begin(), bchanged_.end(), 0);
   float* acc = rrow_.data();
   const size_t wz = static_cast<size_t>(w);
-  std::fill(acc, acc + kAcc * wz, 0.f);
+  std::memset(acc, 0, kAcc * wz * sizeof(float));
   int changed = 0;
   for (int y = 0; y < h; ++y) {
     uint8_t* so = strong_.ptr<uint8_t>(y);
@@ -618,7 +618,7 @@ void MotionCue::residual_pass(float weak_sigma) {
         fold_blocks(acc + static_cast<size_t>(k) * wz, bs_row, w, bs, bw_);
         for (int bx = 0; bx < bw_; ++bx) bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = bs_row[bx];
       }
-      std::fill(acc, acc + kAcc * wz, 0.f);
+      std::memset(acc, 0, kAcc * wz * sizeof(float));
     }
   }
   stats_.changed_pixels = changed;

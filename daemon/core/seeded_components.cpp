@@ -13,21 +13,28 @@ namespace stereoflow {
 
 namespace {
 
-// Row of (a | b) != 0 as bits, pixel x at bit x % 64 of word x / 64; words past the row are 0.
-void pack_row(const uint8_t* a, const uint8_t* b, int w, uint64_t* out, int words) {
-  std::fill(out, out + words + 1, uint64_t{0});
+// Row of (a | b) != 0 as bits into `set`, pixel x at bit x % 64 of word x / 64, and, unless
+// `aset` is null, of a != 0 into `aset`; words past the row are 0.
+void pack_row(const uint8_t* a, const uint8_t* b, int w, uint64_t* set, uint64_t* aset, int words) {
+  std::fill(set, set + words + 1, uint64_t{0});
+  if (aset) std::fill(aset, aset + words + 1, uint64_t{0});
   int x = 0;
 #if defined(__SSE2__)
   const __m128i zero = _mm_setzero_si128();
   for (; x + 16 <= w; x += 16) {
-    const __m128i v = _mm_or_si128(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x)),
-                                   _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x)));
+    const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x));
+    const __m128i v = _mm_or_si128(va, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x)));
     const auto m = static_cast<uint64_t>(~_mm_movemask_epi8(_mm_cmpeq_epi8(v, zero)) & 0xffff);
-    out[x >> 6] |= m << (x & 63);
+    set[x >> 6] |= m << (x & 63);
+    if (aset) {
+      const auto ma = static_cast<uint64_t>(~_mm_movemask_epi8(_mm_cmpeq_epi8(va, zero)) & 0xffff);
+      aset[x >> 6] |= ma << (x & 63);
+    }
   }
 #endif
   for (; x < w; ++x) {
-    if (a[x] | b[x]) out[x >> 6] |= uint64_t{1} << (x & 63);
+    if (a[x] | b[x]) set[x >> 6] |= uint64_t{1} << (x & 63);
+    if (aset && a[x]) aset[x >> 6] |= uint64_t{1} << (x & 63);
   }
 }
 
@@ -106,8 +113,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   int n = 0;
   for (int y = 0; y < h; ++y) {
     const uint8_t* s = seed.ptr<uint8_t>(y);
-    pack_row(s, grow.ptr<uint8_t>(y), w, sb, words_);
-    if (!all_seeded) pack_row(s, s, w, kb, words_);
+    pack_row(s, grow.ptr<uint8_t>(y), w, sb, all_seeded ? nullptr : kb, words_);
     row_start_[static_cast<size_t>(y)] = n;
     for (int x = next_one(sb, words_, 0, w); x < w; x = next_one(sb, words_, x, w)) {
       const int e = next_zero(sb, x);
