@@ -15,7 +15,9 @@ namespace {
 
 // Reference: 255 on the 8-connected components of (seed | grow) that contain a seed pixel and
 // have at least min_px pixels (the change cue's former flood fill).
-cv::Mat reference(const cv::Mat& seed, const cv::Mat& grow, int min_px) {
+// With length > 0, also only components whose pixels' x·dx + y·dy span at least length − 1.
+cv::Mat reference(const cv::Mat& seed, const cv::Mat& grow, int min_px, float dx = 0, float dy = 1,
+                  float length = 0) {
   const int w = seed.cols, h = seed.rows;
   cv::Mat visit(seed.size(), CV_8UC1, cv::Scalar(0)), out(seed.size(), CV_8UC1, cv::Scalar(0));
   std::vector<cv::Point> comp;
@@ -37,6 +39,12 @@ cv::Mat reference(const cv::Mat& seed, const cv::Mat& grow, int min_px) {
           }
         }
       }
+      float lo = 1e30f, hi = -1e30f;
+      for (const cv::Point& p : comp) {
+        lo = std::min(lo, static_cast<float>(p.x) * dx + static_cast<float>(p.y) * dy);
+        hi = std::max(hi, static_cast<float>(p.x) * dx + static_cast<float>(p.y) * dy);
+      }
+      if (length > 0 && hi - lo + 1 < length) continue;
       if (static_cast<int>(comp.size()) >= min_px)
         for (const cv::Point& p : comp) out.at<uint8_t>(p) = 255;
     }
@@ -98,6 +106,12 @@ TEST(SeededComponents, MatchesFloodFillOnRandomMasks) {
             cv::Mat inplace = seed.clone();
             sc.filter(inplace, grow, min_px, inplace);
             ASSERT_EQ(cv::norm(want, inplace, cv::NORM_INF), 0) << size << " in place, min " << min_px;
+            // The length test down and across (integer projections: exact either way).
+            for (const cv::Point2f d : {cv::Point2f(0, 1), cv::Point2f(1, 0)}) {
+              const cv::Mat want_len = reference(seed, grow, min_px, d.x, d.y, 6.f);
+              sc.filter(seed, grow, min_px, got, {d.x, d.y, 6.f});
+              ASSERT_EQ(cv::norm(want_len, got, cv::NORM_INF), 0) << size << " length along " << d << ", min " << min_px;
+            }
             kept_pixels += cv::countNonZero(want);
             ++cases;
           }
