@@ -80,7 +80,8 @@ class MotionCue {
     /// Sustained pixels count only in 8-connected groups of at least this many pixels: noise
     /// passes the mean test in small clusters (about one column), a stream in long runs.
     int sustain_min_component_px = 32;
-    /// ...and reaching at least this far along the falling direction, px (0: no length test).
+    /// ...and reaching at least this far along the falling direction (down the image when no
+    /// direction is set), px (0: no length test).
     /// Noise clusters are compact, about sustain_rows tall; a stream's groups are long. With
     /// this test the mean threshold can be lower (sustain_factor) for the same static-scene
     /// false-pixel rate.
