@@ -63,7 +63,8 @@ depth_flow:
     num_disparities: 64          # px, multiple of 16
     block_size: 0                # px, odd; 0 = 15 for bm, 5 for sgbm
     uniqueness_ratio: 10         # %
-    left_right_check: true       # paper §3.2 consistency check
+    matcher_disp12_max_diff: 1   # px; the matcher's own left-right check (one pass), -1 off
+    left_right_check: false      # explicit check on a 2nd mirrored pass (2x cost; paper §3.2)
     left_right_max_diff_px: 1.0
   flow:
     method: dis                  # dis | lucas_kanade

@@ -1,5 +1,6 @@
 // Dense disparity of a rectified pair from OpenCV's block matchers, sub-pixel, with the
-// left-right consistency check of the depth-flow paper (§3.2) done on two matcher runs.
+// left-right consistency check of the depth-flow paper (§3.2): the matcher's own (one run,
+// default) or an explicit one on two matcher runs.
 #pragma once
 
 #include <opencv2/calib3d.hpp>
@@ -16,10 +17,13 @@ inline bool is_valid_disparity(float d_px) { return d_px > 0.0f; }
 /// 1/16 px from the matcher), invalid pixels set to kInvalidDisparity.
 ///
 /// The paper's "box-filter SAD with consistency checking" is StereoBM plus a left-right check;
-/// StereoSGBM is offered for accuracy. The right-image disparity for the check comes from a
+/// StereoSGBM is offered for accuracy. By default the check is the matcher's own
+/// (matcher_disp12_max_diff: one pass, the right disparity derived from the left pass's
+/// costs). The explicit check (left_right_check) takes the right-image disparity from a
 /// second run of the same matcher on the horizontally mirrored pair (mirroring turns the right
-/// image into a valid "left" input), so both maps have the same quality. All buffers are
-/// members and reused; not thread-safe (one instance per pipeline).
+/// image into a valid "left" input), so both maps have the same quality, at twice the cost.
+/// docs/algorithms/depth_flow.md compares the two. All buffers are members and reused; not
+/// thread-safe (one instance per pipeline).
 class Disparity {
  public:
   enum class Matcher { kBM, kSGBM };
@@ -48,11 +52,17 @@ class Disparity {
     int P1 = 0, P2 = 0;
     /// SGBM mode (cv::StereoSGBM::MODE_SGBM, MODE_HH, MODE_SGBM_3WAY, MODE_HH4).
     int sgbm_mode = cv::StereoSGBM::MODE_SGBM_3WAY;
-    /// Matcher-internal disp12MaxDiff (SGBM; -1 disables). The explicit check below is the
-    /// one the paper describes; this one is kept for parity with OpenCV's sample.
-    int matcher_disp12_max_diff = -1;
-    /// Run the explicit left-right consistency check (paper §3.2).
-    bool left_right_check = true;
+    /// The matcher's own left-right check (OpenCV's disp12MaxDiff, px; -1 disables), the
+    /// default check: both matchers derive the right image's disparity from the left pass's
+    /// costs (per right pixel, the disparity of the lowest-cost left pixel that lands there)
+    /// and reject left pixels whose disparity differs from it by more than this
+    /// (cv::validateDisparity). One matcher pass: half the cost of the explicit check below,
+    /// and weaker (docs/algorithms/depth_flow.md has the measured difference).
+    int matcher_disp12_max_diff = 1;
+    /// Run the explicit left-right consistency check (paper §3.2) on a second, mirrored
+    /// matcher pass (off by default: it doubles the cost of disparity, the pipeline's critical
+    /// path). With it on, set matcher_disp12_max_diff = -1 for the behaviour before session 4.
+    bool left_right_check = false;
     /// Largest |d_left(u) - d_right(u - d_left(u))| in px that still counts as consistent.
     float left_right_max_diff_px = 1.0f;
     /// Pad both images by num_disparities replicated columns on the left before matching, so

@@ -35,8 +35,8 @@ const char* source_name(EgoMotion::Source s) {
 void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n,
                       {"matcher", "num_disparities", "min_disparity", "block_size", "uniqueness_ratio",
-                       "texture_threshold", "speckle_window_size", "speckle_range_px", "left_right_check",
-                       "left_right_max_diff_px"},
+                       "texture_threshold", "speckle_window_size", "speckle_range_px", "matcher_disp12_max_diff",
+                       "left_right_check", "left_right_max_diff_px"},
                       file, path);
   read_enum(n, "matcher", d.matcher, {{"bm", Disparity::Matcher::kBM}, {"sgbm", Disparity::Matcher::kSGBM}}, file,
             path);
@@ -53,6 +53,7 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
   yaml_read(n, "texture_threshold", d.texture_threshold, file, path, 0, 100000);
   yaml_read(n, "speckle_window_size", d.speckle_window_size, file, path, 0, 100000);
   yaml_read(n, "speckle_range_px", d.speckle_range_px, file, path, 0, 64);
+  yaml_read(n, "matcher_disp12_max_diff", d.matcher_disp12_max_diff, file, path, -1, 512);
   yaml_read(n, "left_right_check", d.left_right_check, file, path);
   yaml_read(n, "left_right_max_diff_px", d.left_right_max_diff_px, file, path, 0.0, 64.0);
 }
@@ -60,7 +61,7 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
 void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n,
                       {"method", "dis_preset", "dis_finest_scale", "lk_window", "forward_backward_check",
-                       "forward_backward_max_diff_px"},
+                       "forward_backward_max_diff_px", "check_finest_scale"},
                       file, path);
   read_enum(n, "method", f.method,
             {{"dis", DenseOpticalFlow::Method::kDIS}, {"lucas_kanade", DenseOpticalFlow::Method::kLucasKanade}},
@@ -76,6 +77,7 @@ void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::str
     throw InputError(yaml_where(file, n["lk_window"], path + ".lk_window"), "must be 3 or 5");
   yaml_read(n, "forward_backward_check", f.forward_backward_check, file, path);
   yaml_read(n, "forward_backward_max_diff_px", f.forward_backward_max_diff_px, file, path, 0.0, 64.0);
+  yaml_read(n, "check_finest_scale", f.check_finest_scale, file, path, -1, 6);
 }
 
 void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::string& file, const std::string& path) {
@@ -191,6 +193,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("texture_threshold", p.disparity.texture_threshold);
   kv("speckle_window_size", p.disparity.speckle_window_size);
   kv("speckle_range_px", p.disparity.speckle_range_px);
+  kv("matcher_disp12_max_diff", p.disparity.matcher_disp12_max_diff);
   kv("left_right_check", p.disparity.left_right_check);
   kv("left_right_max_diff_px", p.disparity.left_right_max_diff_px);
   e << YAML::EndMap;
@@ -201,6 +204,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("lk_window", p.flow.lk_window);
   kv("forward_backward_check", p.flow.forward_backward_check);
   kv("forward_backward_max_diff_px", p.flow.forward_backward_max_diff_px);
+  kv("check_finest_scale", p.flow.check_finest_scale);
   e << YAML::EndMap;
   e << YAML::Key << "consistency" << YAML::Value << YAML::BeginMap;
   kv("sampling", sampling_name(p.depth_flow.sampling));

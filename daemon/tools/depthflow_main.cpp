@@ -3,15 +3,21 @@
 //
 //   stereoflow-depthflow sim OUT [--people N] [--frames N] [--seed S] [--size WxH]
 //                            [--supersample N] [--noise SIGMA]
-//   stereoflow-depthflow eval SEQ [--estimated] [--matcher bm|sgbm] [--frames N]
+//   stereoflow-depthflow eval SEQ [--config FILE] [--estimated] [--matcher bm|sgbm] [--frames N]
 //                            [--flow dis|lk] [--preset ultrafast|fast|medium] [--log FILE]
+//
+// --config FILE: the pipeline's parameters from the `depth_flow` section of a daemon config
+// file (docs/configuration.md); the other options override it.
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <string>
 
+#include <yaml-cpp/yaml.h>
+
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/depth_flow_config.hpp"
 #include "daemon/sim/walking_scene.hpp"
 #include "daemon/tools/depth_flow_eval.hpp"
 
@@ -21,7 +27,7 @@ int usage() {
   std::cerr << "usage:\n"
                "  stereoflow-depthflow sim OUT [--people N] [--frames N] [--seed S] [--size WxH]\n"
                "                           [--supersample N] [--noise SIGMA]\n"
-               "  stereoflow-depthflow eval SEQ [--estimated] [--matcher bm|sgbm] [--frames N]\n"
+               "  stereoflow-depthflow eval SEQ [--config FILE] [--estimated] [--matcher bm|sgbm] [--frames N]\n"
                "                           [--flow dis|lk] [--preset ultrafast|fast|medium] [--log FILE]\n";
   return 2;
 }
@@ -66,13 +72,20 @@ int run_eval(int argc, char** argv) {
   if (argc < 3) return usage();
   stereoflow::DepthFlowEvalOptions opt;
   std::string log_path;
+  // The config file first, wherever it stands, so the other options override it.
+  for (int i = 3; i + 1 < argc; ++i) {
+    if (std::string(argv[i]) != "--config") continue;
+    const YAML::Node root = YAML::LoadFile(argv[i + 1]);
+    opt.pipeline = stereoflow::parse_depth_flow_config(root["depth_flow"], argv[i + 1]).pipeline;
+  }
   for (int i = 3; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
       if (i + 1 >= argc) throw stereoflow::InputError(a, "needs a value");
       return argv[++i];
     };
-    if (a == "--estimated") opt.use_odometry = false;
+    if (a == "--config") next();  // read above
+    else if (a == "--estimated") opt.use_odometry = false;
     else if (a == "--frames") opt.max_frames = to_int(next(), "--frames");
     else if (a == "--log") log_path = next();
     else if (a == "--matcher") {

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 
 #include <opencv2/imgproc.hpp>
 
@@ -56,37 +57,85 @@ TEST_P(DisparityMatchers, RecoversSubPixelPlaneDisparity) {
 INSTANTIATE_TEST_SUITE_P(BothMatchers, DisparityMatchers,
                          ::testing::Values(Disparity::Matcher::kBM, Disparity::Matcher::kSGBM));
 
-TEST(Disparity, LeftRightCheckRejectsOcclusion) {
-  // Background at disparity 8, a foreground square at 24: the strip of background left of
-  // the square is visible only in the left image and must not survive the check.
-  const cv::Size size(320, 240);
-  const cv::Mat bg = texture(size, 5), fg = texture(size, 6);
-  cv::Mat left = bg.clone();
-  const cv::Rect sq(160, 60, 100, 120);
-  fg(sq).copyTo(left(sq));
-  cv::Mat right = shift_left(bg, 8);
-  const cv::Rect sq_r(sq.x - 24, sq.y, sq.width, sq.height);
-  fg(sq).copyTo(right(sq_r));
+// The explicit left-right check on a second, mirrored matcher pass (the default before
+// session 4), without the matcher's own check.
+Disparity::Params explicit_check() {
   Disparity::Params p;
+  p.left_right_check = true;
+  p.matcher_disp12_max_diff = -1;
+  return p;
+}
+
+// Neither check.
+Disparity::Params no_check() {
+  Disparity::Params p;
+  p.left_right_check = false;
+  p.matcher_disp12_max_diff = -1;
+  return p;
+}
+
+// Background at disparity 8, a foreground square at 24: the strip of background left of the
+// square is visible only in the left image. Counts the pixels of that band (left-image
+// columns [sq.x - 16, sq.x) see background whose right-image position the square covers) with
+// a wrong disparity.
+int wrong_in_occluded_band(const cv::Mat& disp, const cv::Rect& sq) {
+  int wrong = 0;
+  for (int v = sq.y + 10; v < sq.y + sq.height - 10; ++v)
+    for (int u = sq.x - 14; u < sq.x - 2; ++u) {
+      const float d = disp.at<float>(v, u);
+      wrong += is_valid_disparity(d) && std::abs(d - 8.f) > 1.f;
+    }
+  return wrong;
+}
+
+void occlusion_pair(cv::Mat& left, cv::Mat& right);
+const cv::Rect kSquare(160, 60, 100, 120);
+
+TEST(Disparity, LeftRightCheckRejectsOcclusion) {
+  cv::Mat left, right;
+  occlusion_pair(left, right);
+  Disparity::Params p = explicit_check();
   p.speckle_window_size = 0;
   cv::Mat with, without;
   Disparity(p).process(left, right, with);
-  p.left_right_check = false;
-  Disparity(p).process(left, right, without);
-  // Occluded band: left-image columns [sq.x - 16, sq.x) see background whose right-image
-  // position is covered by the square.
-  int wrong_with = 0, wrong_without = 0;
-  for (int v = sq.y + 10; v < sq.y + sq.height - 10; ++v)
-    for (int u = sq.x - 14; u < sq.x - 2; ++u) {
-      const float a = with.at<float>(v, u), b = without.at<float>(v, u);
-      wrong_with += is_valid_disparity(a) && std::abs(a - 8.f) > 1.f;
-      wrong_without += is_valid_disparity(b) && std::abs(b - 8.f) > 1.f;
-    }
+  Disparity::Params q = no_check();
+  q.speckle_window_size = 0;
+  Disparity(q).process(left, right, without);
+  const int wrong_with = wrong_in_occluded_band(with, kSquare);
+  const int wrong_without = wrong_in_occluded_band(without, kSquare);
   EXPECT_GT(wrong_without, 50);
   EXPECT_LT(wrong_with, wrong_without / 4);
   // Inside the square the check keeps the correct disparity.
   EXPECT_NEAR(with.at<float>(120, 210), 24.f, 0.5f);
-  ASSERT_FALSE(Disparity(Disparity::Params{}).right_disparity().data);
+  ASSERT_FALSE(Disparity(no_check()).right_disparity().data);
+}
+
+// The default check is the matcher's own (one pass, no right disparity kept): on the same
+// scene StereoBM's rejects the occluded band as well. (StereoSGBM's smoothness terms leave only
+// ~20 wrong pixels there with or without a check, too few to test a check on.)
+TEST(Disparity, MatcherCheckRejectsOcclusion) {
+  cv::Mat left, right;
+  occlusion_pair(left, right);
+  Disparity::Params p;
+  ASSERT_EQ(p.matcher, Disparity::Matcher::kBM);
+  p.speckle_window_size = 0;
+  ASSERT_FALSE(p.left_right_check);
+  ASSERT_GE(p.matcher_disp12_max_diff, 0);
+  Disparity::Params q = no_check();
+  q.speckle_window_size = 0;
+  cv::Mat with, without;
+  Disparity checked(p);
+  checked.process(left, right, with);
+  Disparity(q).process(left, right, without);
+  const int wrong_with = wrong_in_occluded_band(with, kSquare);
+  const int wrong_without = wrong_in_occluded_band(without, kSquare);
+  std::cout << "wrong in the occluded band: " << wrong_with << " with the matcher's check, "
+            << wrong_without << " without\n";
+  EXPECT_GT(wrong_without, 50);
+  EXPECT_LT(wrong_with, wrong_without / 4);
+  EXPECT_NEAR(with.at<float>(120, 210), 24.f, 0.5f);
+  EXPECT_FALSE(checked.right_disparity().data);
+  EXPECT_EQ(checked.rejected_by_left_right(), 0);
 }
 
 // The occlusion scene of LeftRightCheckRejectsOcclusion: background at 8 px, a square at 24.
@@ -94,7 +143,7 @@ void occlusion_pair(cv::Mat& left, cv::Mat& right) {
   const cv::Size size(320, 240);
   const cv::Mat bg = texture(size, 5), fg = texture(size, 6);
   left = bg.clone();
-  const cv::Rect sq(160, 60, 100, 120);
+  const cv::Rect sq = kSquare;
   fg(sq).copyTo(left(sq));
   right = shift_left(bg, 8);
   fg(sq).copyTo(right(cv::Rect(sq.x - 24, sq.y, sq.width, sq.height)));
@@ -105,7 +154,7 @@ void occlusion_pair(cv::Mat& left, cv::Mat& right) {
 TEST_P(DisparityMatchers, ParallelPassesEqualSerial) {
   cv::Mat left, right;
   occlusion_pair(left, right);
-  Disparity::Params p;
+  Disparity::Params p = explicit_check();
   p.matcher = GetParam();
   p.parallel_passes = false;
   Disparity serial(p);
@@ -127,7 +176,7 @@ TEST_P(DisparityMatchers, ParallelPassesEqualSerial) {
 TEST(Disparity, LeftRightCheckFollowsTheRule) {
   cv::Mat left, right;
   occlusion_pair(left, right);
-  Disparity::Params p;
+  Disparity::Params p = explicit_check();
   Disparity checked(p);
   cv::Mat with;
   checked.process(left, right, with);

@@ -196,8 +196,8 @@ service: {pipeline: both}
 depth_flow:
   queue_depth: 3
   grid_step_px: 8
-  disparity: {matcher: sgbm, num_disparities: 32, block_size: 7}
-  flow: {method: lucas_kanade, dis_preset: fast}
+  disparity: {matcher: sgbm, num_disparities: 32, block_size: 7, left_right_check: true, matcher_disp12_max_diff: -1}
+  flow: {method: lucas_kanade, dis_preset: fast, check_finest_scale: 3}
   consistency: {max_speed_mps: 4, max_disparity_change_px: 5}
   ego_motion: {source: estimated}
   objects: {min_speed_mps: 0.5, min_cells: 4}
@@ -211,6 +211,9 @@ depth_flow:
   EXPECT_EQ(p.disparity.matcher, Disparity::Matcher::kSGBM);
   EXPECT_EQ(p.disparity.num_disparities, 32);
   EXPECT_EQ(p.disparity.block_size, 7);
+  EXPECT_TRUE(p.disparity.left_right_check);
+  EXPECT_EQ(p.disparity.matcher_disp12_max_diff, -1);
+  EXPECT_EQ(p.flow.check_finest_scale, 3);
   EXPECT_EQ(p.flow.method, DenseOpticalFlow::Method::kLucasKanade);
   EXPECT_EQ(p.flow.dis_preset, cv::DISOpticalFlow::PRESET_FAST);
   EXPECT_FLOAT_EQ(p.depth_flow.max_speed_mps, 4.f);
@@ -230,6 +233,9 @@ depth_flow:
   EXPECT_EQ(again.depth_flow.pipeline.disparity.matcher, Disparity::Matcher::kSGBM);
   EXPECT_FLOAT_EQ(again.depth_flow.pipeline.avoidance.robot_position_m[2], -0.2f);
   EXPECT_EQ(again.depth_flow.pipeline.flow.method, DenseOpticalFlow::Method::kLucasKanade);
+  EXPECT_TRUE(again.depth_flow.pipeline.disparity.left_right_check);
+  EXPECT_EQ(again.depth_flow.pipeline.disparity.matcher_disp12_max_diff, -1);
+  EXPECT_EQ(again.depth_flow.pipeline.flow.check_finest_scale, 3);
 }
 
 TEST(DaemonConfig, BadPipelineAndDepthFlowValuesNameTheKey) {

@@ -1,6 +1,7 @@
 // Depth-flow pipeline stages at 640x480 on two rendered frames of the walking-people scene:
 // Disparity, DenseFlowDIS, DepthFlow, EgoMotion, MovingObjects, ObjectTracker, Avoidance and
-// the whole DepthFlowPipeline (default: disparity || flow; /0 the serial order). Stages split
+// the whole DepthFlowPipeline (default: disparity || flow; /0 the serial order; /2 the
+// default with the explicit left-right check of before session 4). Stages split
 // work over OpenCV's pool, so every benchmark reports wall time (UseRealTime): CPU time would
 // count the calling thread only.
 #include <benchmark/benchmark.h>
@@ -64,11 +65,16 @@ const Upstream& upstream() {
   return u;
 }
 
+// Args: matcher (0 BM, 1 SGBM); left-right check (0 none, 1 the matcher's own = default,
+// 2 explicit on a mirrored second pass = the default before session 4); passes as two pool
+// tasks (only matters for 2).
 void Disparity_(benchmark::State& state) {
   const Frames& f = frames();
   Disparity::Params p;
   p.matcher = state.range(0) ? Disparity::Matcher::kSGBM : Disparity::Matcher::kBM;
-  p.left_right_check = state.range(1) != 0;
+  const int check = static_cast<int>(state.range(1));
+  p.matcher_disp12_max_diff = check == 1 ? p.matcher_disp12_max_diff : -1;
+  p.left_right_check = check == 2;
   p.parallel_passes = state.range(2) != 0;
   Disparity d(p);
   cv::Mat out;
@@ -76,11 +82,12 @@ void Disparity_(benchmark::State& state) {
     d.process(f.left[1], f.right[1], out);
     benchmark::DoNotOptimize(out.data);
   }
-  state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + (state.range(1) ? " + LR check" : "") +
-                 (state.range(1) && !state.range(2) ? ", passes in series" : ""));
+  static const char* const kCheck[] = {"", " + matcher's LR check", " + explicit LR check"};
+  state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + kCheck[check] +
+                 (check == 2 && !state.range(2) ? ", passes in series" : ""));
 }
-BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1, 1})->Args({0, 1, 0})->Args({0, 0, 1})->Args({1, 1, 1})
-    ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1, 1})->Args({0, 2, 1})->Args({0, 2, 0})->Args({0, 0, 1})
+    ->Args({1, 1, 1})->Args({1, 2, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void DenseFlowDIS(benchmark::State& state) {
   const Frames& f = frames();
@@ -185,6 +192,10 @@ void DepthFlowPipeline_(benchmark::State& state) {
   const Frames& f = frames();
   DepthFlowPipeline::Params p;
   p.parallel_stages = state.range(0) != 0;
+  if (state.range(0) == 2) {  // the default before session 4: explicit left-right check
+    p.disparity.left_right_check = true;
+    p.disparity.matcher_disp12_max_diff = -1;
+  }
   p.ego_motion.source = EgoMotion::Source::kEstimated;
   p.ego_motion.T_base_rect = f.T_base_rect;
   DepthFlowPipeline pipe(f.geometry, p);
@@ -204,7 +215,9 @@ void DepthFlowPipeline_(benchmark::State& state) {
       cpu[s] += out.timings.cpu_ms[s];
     }
   }
-  state.SetLabel(state.range(0) ? "disparity || flow" : "serial order, stages split rows");
+  static const char* const kLabel[] = {"serial order, stages split rows", "disparity || flow",
+                                       "disparity (explicit LR check) || flow"};
+  state.SetLabel(kLabel[state.range(0)]);
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   // Each stage inside the pipeline (DepthFlowFrame::timings): wall ms per frame (summed over
   // the pool tasks for disparity and flow) and its CPU ms (those threads' CPU time).
@@ -216,7 +229,8 @@ void DepthFlowPipeline_(benchmark::State& state) {
 }
 // Primary figure: wall time per frame. The CPU column is the whole process's CPU time (all
 // pool threads), i.e. the work per frame; wall >= CPU / 2 on two cores.
-BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)
+// Arg: 1 default (disparity || flow), 0 serial order, 2 as 1 with the explicit left-right check.
+BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)
     ->MeasureProcessCPUTime()->UseRealTime();
 
 }  // namespace
