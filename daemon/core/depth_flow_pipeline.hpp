@@ -55,9 +55,10 @@ struct DepthFlowFrame {
 /// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the
 /// previous call (it was left-right checked then), so every frame runs each matcher once.
 /// With `parallel_stages` (default) disparity and flow run side by side on OpenCV's thread
-/// pool, the rest after both; the result is the same as the serial order's. Nothing is
-/// allocated after the second frame except when the number of objects grows beyond what was
-/// seen.
+/// pool, the rest after both; the result is the same as the serial order's. The stages'
+/// buffers are reused after the second frame (more only when the number of objects grows
+/// beyond what was seen); OpenCV's matchers and DIS still allocate their per-call work
+/// buffers (~6.7 MB per frame, see docs/algorithms/depth_flow.md).
 class DepthFlowPipeline {
  public:
   struct Params {
