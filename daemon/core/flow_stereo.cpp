@@ -44,6 +44,47 @@ void check_image(const cv::Mat& m, const cv::Size& size, const char* where, bool
                                 std::to_string(m.rows));
 }
 
+constexpr int kMaxEdgeSearch = 8;
+
+// Horizontal central difference I(x+1) - I(x-1) of `g` at column x, summed over rows v-1..v+1
+// (clamped to the image): the stream's outline is near-vertical, noise is not.
+inline int gradient3(const cv::Mat& g, int v, int x) {
+  int s = 0;
+  for (int dv = -1; dv <= 1; ++dv) {
+    const uint8_t* p = g.ptr<uint8_t>(std::clamp(v + dv, 0, g.rows - 1));
+    s += static_cast<int>(p[x + 1]) - static_cast<int>(p[x - 1]);
+  }
+  return s;
+}
+
+// The strongest edge of polarity `pol` (+1 rising, -1 falling; 0: either, and `pol` is set to
+// the one found) within [x0 - m, x0 + m] of row v: its sub-pixel position (parabola vertex)
+// and strength pol * gradient. False when the window leaves the image or holds no local
+// maximum of that polarity.
+bool find_edge(const cv::Mat& g, int v, int x0, int m, int& pol, double& pos, int& strength) {
+  const int lo = x0 - m - 1, hi = x0 + m + 1;  // gradients evaluated at lo..hi
+  if (lo - 1 < 0 || hi + 1 > g.cols - 1) return false;
+  int gr[2 * kMaxEdgeSearch + 3];
+  for (int x = lo; x <= hi; ++x) gr[x - lo] = gradient3(g, v, x);
+  int best = 0, i_best = -1;
+  for (int i = 1; i <= hi - lo - 1; ++i) {
+    const int y = pol == 0 ? std::abs(gr[i]) : pol * gr[i];
+    if (y > best) {
+      best = y;
+      i_best = i;
+    }
+  }
+  if (i_best < 0) return false;
+  if (pol == 0) pol = gr[i_best] > 0 ? 1 : -1;
+  const double ym = pol * gr[i_best - 1], y0 = best, yp = pol * gr[i_best + 1];
+  if (ym > y0 || yp > y0) return false;
+  const double den = ym - 2.0 * y0 + yp;
+  const double off = den < 0 ? std::clamp(0.5 * (ym - yp) / den, -0.5, 0.5) : 0.0;
+  pos = lo + i_best + off;
+  strength = best;
+  return true;
+}
+
 }  // namespace
 
 FlowStereo::FlowStereo(const Rectifier& rect, const Params& p) : rect_(rect), params_(p) {
@@ -71,6 +112,13 @@ void FlowStereo::configure() {
   if (p.match_threshold < 1) throw InputError("flow_stereo.match_threshold", "must be >= 1");
   if (!(p.exist_threshold >= 0.f && p.exist_threshold < 1.f))
     throw InputError("flow_stereo.exist_threshold", "must be in [0, 1)");
+  if (p.edge_search_px < 1 || p.edge_search_px > kMaxEdgeSearch)
+    throw InputError("flow_stereo.edge_search_px",
+                     "must be in [1, " + std::to_string(kMaxEdgeSearch) + "]");
+  if (p.edge_min_gradient < 1) throw InputError("flow_stereo.edge_min_gradient", "must be >= 1");
+  if (p.edge_support_rows < 0) throw InputError("flow_stereo.edge_support_rows", "must be >= 0");
+  if (!(p.edge_max_step_px > 0.f && p.edge_max_step_px <= 8.f))
+    throw InputError("flow_stereo.edge_max_step_px", "must be in (0, 8]");
   const cv::Matx34d& P2 = rect_.P2();
   if (std::abs(P2(0, 3)) < 1e-12 || std::abs(P2(1, 3)) > 1e-9 * std::abs(P2(0, 3)))
     throw InputError("flow_stereo", "the rig is not rectified horizontally (vertical stereo is "
@@ -115,6 +163,12 @@ void FlowStereo::configure() {
   count_.assign(k_hi_ - k_lo_ + 1, 0);
   const int blocks = (size_.height + p.row_step - 1) / p.row_step;
   block_disparity_.assign(blocks, std::numeric_limits<float>::quiet_NaN());
+  // A row of a block has at most width / 2 + 1 runs.
+  refined_.clear();
+  refined_.reserve(static_cast<size_t>(p.row_step) * static_cast<size_t>(size_.width / 2 + 1));
+  support_.clear();
+  support_.reserve(static_cast<size_t>(size_.height) * static_cast<size_t>(size_.width));
+  row_near_.assign(size_.height, 0);
 }
 
 void FlowStereo::pack_row(const uint8_t* img, const uint8_t* roi, int threshold,
@@ -244,6 +298,61 @@ bool FlowStereo::pick_disparity(float& d_star) const {
   return true;
 }
 
+float FlowStereo::refine_run(int v, int first, int last, int k, float k_star) const {
+  const cv::Mat& A = *gray_a_;
+  const cv::Mat& B = *gray_b_;
+  const int m = params_.edge_search_px;
+  const int min_g = params_.edge_min_gradient;
+  double d[2] = {0, 0};
+  int n = 0;
+  for (const int x : {first, last}) {
+    int pol = 0, sa = 0, sb = 0;
+    double pa = 0, pb = 0;
+    if (!find_edge(A, v, x, m, pol, pa, sa) || sa < min_g) continue;
+    if (!find_edge(B, v, x - k, m, pol, pb, sb) || sb < min_g) continue;
+    if (sa > 2 * sb || sb > 2 * sa) continue;  // not the same outline in both images
+    const double de = pa - pb;
+    if (std::abs(de - k_star) > params_.edge_max_step_px) continue;
+    d[n++] = de;
+  }
+  const float none = std::numeric_limits<float>::quiet_NaN();
+  if (n == 0) return none;
+  if (n == 2) {
+    if (std::abs(d[0] - d[1]) > 1.0) return none;
+    return static_cast<float>(0.5 * (d[0] + d[1]));
+  }
+  return static_cast<float>(d[0]);
+}
+
+void FlowStereo::fill_unmatched(StereoMatches& out, size_t from, float d_star) {
+  refined_.clear();
+  for (size_t i = from; i < out.size(); ++i)
+    if (!std::isnan(out[i].disparity)) refined_.push_back(out[i].disparity);
+  float fill = d_star;
+  if (!refined_.empty()) {
+    const auto mid = refined_.begin() + static_cast<std::ptrdiff_t>(refined_.size() / 2);
+    std::nth_element(refined_.begin(), mid, refined_.end());
+    fill = *mid;
+  }
+  for (size_t i = from; i < out.size(); ++i)
+    if (std::isnan(out[i].disparity)) out[i].disparity = fill;
+}
+
+void FlowStereo::drop_isolated(StereoMatches& out) {
+  const int H = size_.height;
+  const int far = H + 1;
+  std::fill(row_near_.begin(), row_near_.end(), far);
+  for (size_t i = 0; i < out.size(); ++i)
+    if (support_[i] != 0) row_near_[static_cast<int>(out[i].v)] = 0;
+  for (int v = 1; v < H; ++v) row_near_[v] = std::min(row_near_[v], row_near_[v - 1] + 1);
+  for (int v = H - 2; v >= 0; --v) row_near_[v] = std::min(row_near_[v], row_near_[v + 1] + 1);
+  size_t j = 0;
+  for (size_t i = 0; i < out.size(); ++i)
+    if (support_[i] != 0 || row_near_[static_cast<int>(out[i].v)] <= params_.edge_support_rows)
+      out[j++] = out[i];
+  out.resize(j);
+}
+
 void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l,
                               const cv::Mat& R, int threshold_r, const cv::Mat& roiL,
                               const cv::Mat& roiR, StereoMatches& out) {
@@ -264,7 +373,19 @@ void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int thresho
   auto close_run = [&] {
     if (run_first < 0) return;
     const float c = 0.5f * static_cast<float>(run_first + run_last);
-    out.push_back(StereoMatch{sign_ > 0 ? c : c - static_cast<float>(k), fv, d_star});
+    float d = d_star;
+    if (gray_a_ != nullptr) {
+      const float kr = refine_run(v, run_first, run_last, k, std::abs(d_star));
+      if (!std::isnan(kr)) {
+        d = static_cast<float>(sign_) * kr;
+      } else if (params_.edge_unmatched == EdgeUnmatched::kDrop) {
+        return;
+      } else if (params_.edge_unmatched == EdgeUnmatched::kBlockMedian) {
+        d = kr;  // NaN: filled in by process() once the block's runs are known
+      }
+      support_.push_back(std::isnan(kr) ? 0 : 1);
+    }
+    out.push_back(StereoMatch{sign_ > 0 ? c : c - static_cast<float>(k), fv, d});
   };
   for (int w = 0; w < words_; ++w) {
     uint64_t x = bits_a_[w];
@@ -311,6 +432,14 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   const cv::Mat& PR = recent_r ? right.recent : right.flow;
   const int tl = recent_l ? 0 : exist_u8_;
   const int tr = recent_r ? 0 : exist_u8_;
+  gray_a_ = gray_b_ = nullptr;
+  if (p.edge_refine && p.points_at_run_centres && !left.gray.empty() && !right.gray.empty()) {
+    check_image(left.gray, size_, "flow_stereo: left gray image", false);
+    check_image(right.gray, size_, "flow_stereo: right gray image", false);
+    gray_a_ = sign_ > 0 ? &left.gray : &right.gray;
+    gray_b_ = sign_ > 0 ? &right.gray : &left.gray;
+  }
+  support_.clear();
 
   matched_blocks_ = 0;
   for (int b = 0; b < blocks; ++b) {
@@ -344,7 +473,11 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
         emit_matches(v, d_star, left.flow, exist_u8_, right.flow, exist_u8_, roi_left, roi_right,
                      out);
     }
+    if (gray_a_ != nullptr && p.edge_unmatched == EdgeUnmatched::kBlockMedian)
+      fill_unmatched(out, before, d_star);
   }
+  if (gray_a_ != nullptr && p.edge_unmatched == EdgeUnmatched::kDropIsolated) drop_isolated(out);
+  gray_a_ = gray_b_ = nullptr;
 }
 
 }  // namespace stereoflow

@@ -43,6 +43,14 @@ class FlowStereo {
     kEquiangular,  ///< intersection of two lines of equal and opposite slope (V-shaped peaks)
   };
 
+  /// edge_refine: what a run gets when no edge of it counts (a low-contrast outline).
+  enum class EdgeUnmatched : uint8_t {
+    kBlockDisparity,  ///< the block's d* from the flow images
+    kBlockMedian,     ///< the median of the block's edge-refined runs (d* when there are none)
+    kDrop,            ///< no point
+    kDropIsolated,    ///< no point unless a refined run lies within edge_support_rows rows (then d*)
+  };
+
   struct Params {
     /// Rows per block; one disparity per block (paper: every 10th row).
     int row_step = 10;
@@ -84,6 +92,28 @@ class FlowStereo {
     /// one per pixel: a stream's point is then on its axis, not spread over its width (and over
     /// the dilation of the flow images where a block falls back to them).
     bool points_at_run_centres = true;
+    /// With points_at_run_centres: refine each run's disparity on the stream's outline in the
+    /// rectified gray images (FlowImage::gray of both cameras; skipped when either is empty).
+    /// The flow images are binary masks on the pixel grid, smoothed only vertically, so a
+    /// vertical stream's edges in them are quantized to whole pixels; the gray images carry
+    /// the edges at sub-pixel precision. Each end of the run is searched for the strongest
+    /// horizontal gradient within `edge_search_px` (summed over the row and its two
+    /// neighbours, parabola vertex) in the first image and, with the same polarity, around
+    /// the shifted position in the second; an edge counts when both gradients reach
+    /// `edge_min_gradient` and neither is more than twice the other. The run's disparity is
+    /// the mean of the counted edges' disparities, or d* when none counts, when two disagree
+    /// by more than 1 px, or when the result is more than `edge_max_step_px` from d*. Only
+    /// outlines are used, not the texture inside the stream: the cameras are unsynchronized
+    /// and the stream's texture moves between their exposures, its outline barely.
+    bool edge_refine = true;
+    int edge_search_px = 2;
+    /// Gray levels: the central difference I(u+1) - I(u-1) summed over 3 rows.
+    int edge_min_gradient = 24;
+    float edge_max_step_px = 1.5f;
+    /// With edge_refine: the disparity of a run on which no edge counts.
+    EdgeUnmatched edge_unmatched = EdgeUnmatched::kBlockDisparity;
+    /// kDropIsolated: rows (of the whole frame) within which a refined run keeps an unrefined one.
+    int edge_support_rows = 10;
   };
 
   /// Throws InputError (where "flow_stereo.<field>") for invalid parameters, an empty
@@ -122,6 +152,15 @@ class FlowStereo {
   bool pick_disparity(float& d_star) const;
   void emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l, const cv::Mat& R,
                     int threshold_r, const cv::Mat& roiL, const cv::Mat& roiR, StereoMatches& out);
+  /// edge_refine: the disparity magnitude of the run [first, last] (image A's pixels) on row
+  /// v, whose pixels pair with image B's at -k; NaN when no edge counts.
+  float refine_run(int v, int first, int last, int k, float k_star) const;
+  /// kBlockMedian: gives the block's matches from index `from` on that carry NaN (no edge)
+  /// the median disparity of the others, or d* when all are NaN.
+  void fill_unmatched(StereoMatches& out, size_t from, float d_star);
+  /// kDropIsolated: removes the unrefined matches further than edge_support_rows from any
+  /// refined one.
+  void drop_isolated(StereoMatches& out);
 
   const Rectifier& rect_;
   Params params_;
@@ -132,11 +171,18 @@ class FlowStereo {
   int words_ = 0;
   int exist_u8_ = 20;
   int matched_blocks_ = 0;
+  // The gray images of the current `process` (A/B as in the correlation); empty when
+  // edge_refine is off or either image is missing.
+  const cv::Mat* gray_a_ = nullptr;
+  const cv::Mat* gray_b_ = nullptr;
   // Workspace, sized in configure().
   std::vector<uint64_t> bits_a_, bits_b_;
   std::vector<uint8_t> row_a_, row_b_;
   std::vector<int> score_, count_;
   std::vector<float> block_disparity_;
+  std::vector<float> refined_;  // edge-refined disparities of one block (kBlockMedian)
+  std::vector<uint8_t> support_;  // per match of the frame: its run was edge-refined
+  std::vector<int> row_near_;     // per row: distance to the nearest row with a refined run
 };
 
 }  // namespace stereoflow

@@ -14,6 +14,7 @@ PouringParams PouringParams::paper() {
   p.stereo.positions_from_recent = false;
   p.stereo.points_all_block_rows = false;
   p.stereo.points_at_run_centres = false;
+  p.stereo.edge_refine = false;
   return p;
 }
 
@@ -34,8 +35,12 @@ void CameraFlowStage::set_camera_pose(const cv::Matx44d& T_world_camera) {
 
 void CameraFlowStage::process(const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence,
                               FlowImage& out) {
-  rect_->rectify(side_, raw_gray, rectified_);
-  mask_.process(rectified_, t_ns, sequence, out);
+  // Rectified straight into the flow image, so that the stereo stage can read the frame its
+  // flow image came from (FlowStereo::Params::edge_refine); rectified_ shares that buffer (a
+  // header copy, no allocation; out.gray is reused once its ring slot has been used once).
+  rect_->rectify(side_, raw_gray, out.gray);
+  rectified_ = out.gray;
+  mask_.process(out.gray, t_ns, sequence, out);
 }
 
 namespace {

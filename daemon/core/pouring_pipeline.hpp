@@ -49,7 +49,8 @@ class CameraFlowStage {
   /// raw_gray: the camera's unrectified 8-bit frame. `out` is the caller's (a ring slot):
   /// its buffers are reused when it is passed again.
   void process(const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence, FlowImage& out);
-  /// The rectified frame of the last `process` (for snapshots and recordings).
+  /// The rectified frame of the last `process` (for snapshots and recordings); it shares the
+  /// buffer of that call's `out.gray`.
   const cv::Mat& rectified() const { return rectified_; }
   void set_params(const FlowMask::Params& p) { mask_.set_params(p); }
   /// Tells the flow detector which image direction is "down" (world -z) for this camera at

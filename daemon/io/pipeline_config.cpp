@@ -21,7 +21,8 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
                        "max_depth_m", "d_min_px", "d_max_px", "sum_block_rows", "subpixel",
                        "subpixel_fit", "correlation", "tie_break", "positions_from_recent",
                        "recent_both", "recent_fallback", "points_all_block_rows",
-                       "points_at_run_centres"},
+                       "points_at_run_centres", "edge_refine", "edge_search_px",
+                       "edge_min_gradient", "edge_max_step_px", "edge_unmatched", "edge_support_rows"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -49,6 +50,17 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
   yaml_read(n, "recent_fallback", s.recent_fallback, file, path);
   yaml_read(n, "points_all_block_rows", s.points_all_block_rows, file, path);
   yaml_read(n, "points_at_run_centres", s.points_at_run_centres, file, path);
+  yaml_read(n, "edge_refine", s.edge_refine, file, path);
+  yaml_read(n, "edge_search_px", s.edge_search_px, file, path, 1, 8);
+  yaml_read(n, "edge_min_gradient", s.edge_min_gradient, file, path, 1, 3 * 255);
+  yaml_read(n, "edge_max_step_px", s.edge_max_step_px, file, path, 0.01, 8.0);
+  read_enum(n, "edge_unmatched", s.edge_unmatched,
+            {{"block_disparity", FlowStereo::EdgeUnmatched::kBlockDisparity},
+             {"block_median", FlowStereo::EdgeUnmatched::kBlockMedian},
+             {"drop", FlowStereo::EdgeUnmatched::kDrop},
+             {"drop_isolated", FlowStereo::EdgeUnmatched::kDropIsolated}},
+            file, path);
+  yaml_read(n, "edge_support_rows", s.edge_support_rows, file, path, 0, 10000);
   if (s.min_depth_m >= s.max_depth_m)
     throw InputError(yaml_where(file, n, path + ".min_depth_m"), "must be less than max_depth_m");
   if (s.d_min_px >= 0 && s.d_max_px >= 0 && s.d_min_px > s.d_max_px)

@@ -152,6 +152,7 @@ struct Service::Impl {
       for (FlowSlot& f : side) {
         f.image.flow.create(size, CV_8UC1);
         f.image.recent.create(size, CV_8UC1);
+        if (pouring) f.image.gray.create(size, CV_8UC1);
         if (depth) f.rectified.create(size, CV_8UC1);
       }
     }

@@ -344,6 +344,142 @@ TEST(FlowStereo, SubpixelDisparityOfAnAntialiasedBand) {
   }
 }
 
+// Gray frame: a background of vertical stripes (an outline-free texture would do too) with a
+// dark stream of the given width, its edges anti-aliased at sub-pixel positions.
+cv::Mat gray_with_stream(cv::Size size, double centre, double width) {
+  cv::Mat g(size, CV_8UC1);
+  for (int v = 0; v < size.height; ++v)
+    for (int u = 0; u < size.width; ++u) {
+      const double bg = 150 + 12 * std::sin(0.05 * u + 0.11 * v);
+      const double c = coverage(u, centre - width / 2, centre + width / 2);
+      g.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(bg * (1 - c) + 40 * c);
+    }
+  return g;
+}
+
+// edge_refine: the flow images are masks on the pixel grid (a vertical stream's mask edges are
+// whole pixels, so d* is quantized), the gray frames have the stream's outline at its true
+// sub-pixel position. The refined run disparities recover it within 0.05 px; the flow images
+// alone are off by the fraction.
+TEST(FlowStereo, EdgeRefineRecoversSubpixelDisparityFromTheGrayOutline) {
+  const Rectifier rect(ideal_calibration());
+  for (double d_true : {40.3, 40.45, 40.7, 57.62}) {
+    const double cl = 300.2, cr = cl - d_true, w = 5.0;
+    FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+    // The masks as the detector leaves them: the pixels whose centre is inside the stream.
+    const int l0 = static_cast<int>(std::ceil(cl - w / 2 - 0.5)), l1 = static_cast<int>(std::floor(cl + w / 2 - 0.5));
+    const int r0 = static_cast<int>(std::ceil(cr - w / 2 - 0.5)), r1 = static_cast<int>(std::floor(cr + w / 2 - 0.5));
+    fill_band(L.flow, l0, l1 - l0 + 1);
+    fill_band(R.flow, r0, r1 - r0 + 1);
+    L.gray = gray_with_stream(rect.size(), cl, w);
+    R.gray = gray_with_stream(rect.size(), cr, w);
+    SCOPED_TRACE("d_true " + std::to_string(d_true));
+    FlowStereo::Params p;  // defaults: edge_refine on
+    ASSERT_TRUE(p.edge_refine);
+    FlowStereo fs(rect, p);
+    StereoMatches m;
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);  // one run per row
+    for (const StereoMatch& s : m) EXPECT_NEAR(s.disparity, d_true, 0.05);
+    // Without the gray frames, or with the refinement off: the flow images' quantized d*.
+    p.edge_refine = false;
+    fs.set_params(p);
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);
+    const double old_err = std::abs(m[240].disparity - d_true);
+    EXPECT_GT(old_err, 0.25);
+    EXPECT_NEAR(m[240].disparity, static_cast<float>(l0 - r0), 1e-4);
+  }
+}
+
+// edge_refine needs the outline in both gray frames; where it is not there (a flat right frame,
+// a stream of too little contrast), a run keeps d* (kBlockDisparity), takes the median of its
+// block's refined runs (kBlockMedian) or is dropped (kDrop).
+TEST(FlowStereo, EdgeRefineWithoutAnOutlineKeepsOrDropsTheRun) {
+  const Rectifier rect(ideal_calibration());
+  FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+  fill_band(L.flow, 298, 5);
+  fill_band(R.flow, 258, 5);
+  L.gray = gray_with_stream(rect.size(), 300.2, 5.0);
+  R.gray = gray_with_stream(rect.size(), 300.2 - 40.4, 5.0);
+  // Rows 0..4 of the right frame lose the stream: the first block is half refined.
+  cv::Mat flat = gray_with_stream(rect.size(), -100, 5.0);
+  flat.rowRange(0, 5).copyTo(R.gray.rowRange(0, 5));
+  FlowStereo::Params p;
+  StereoMatches m;
+  {
+    FlowStereo fs(rect, p);
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);
+    // Rows 0..3 have no outline in the right frame (row 4's 3-row gradient still sees row 5's).
+    for (int v = 0; v < 4; ++v) EXPECT_FLOAT_EQ(m[v].disparity, 40.f) << v;
+    for (int v = 6; v < 480; ++v) EXPECT_NEAR(m[v].disparity, 40.4, 0.05) << v;
+  }
+  {
+    p.edge_unmatched = FlowStereo::EdgeUnmatched::kBlockMedian;
+    FlowStereo fs(rect, p);
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);
+    for (const StereoMatch& s : m) EXPECT_NEAR(s.disparity, 40.4, 0.05) << s.v;
+  }
+  {
+    p.edge_unmatched = FlowStereo::EdgeUnmatched::kDrop;
+    FlowStereo fs(rect, p);
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_GE(m.size(), 474u);
+    ASSERT_LE(m.size(), 476u);
+    EXPECT_GE(m.front().v, 4.f);
+  }
+  // A right frame without the stream at all: nothing to refine, every run keeps d*.
+  R.gray = flat;
+  p.edge_unmatched = FlowStereo::EdgeUnmatched::kBlockDisparity;
+  FlowStereo fs(rect, p);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  ASSERT_EQ(m.size(), 480u);
+  for (const StereoMatch& s : m) EXPECT_FLOAT_EQ(s.disparity, 40.f);
+}
+
+// kDropIsolated: a stretch of runs with no outline (motion-cue residue where the stream no
+// longer is: the mask of a falling blob's trail) is dropped when no refined run lies within
+// edge_support_rows rows; unrefined runs next to refined ones stay, at d*.
+TEST(FlowStereo, EdgeRefineDropIsolatedRemovesLongStretchesWithoutAnOutline) {
+  const Rectifier rect(ideal_calibration());
+  FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+  fill_band(L.flow, 298, 5);
+  fill_band(R.flow, 258, 5);
+  // The stream is in the gray frames on rows 100..199 only; elsewhere only its mask remains.
+  const cv::Mat bg = gray_with_stream(rect.size(), -100, 5.0);
+  L.gray = bg.clone();
+  R.gray = bg.clone();
+  gray_with_stream(rect.size(), 300.2, 5.0).rowRange(100, 200).copyTo(L.gray.rowRange(100, 200));
+  gray_with_stream(rect.size(), 259.8, 5.0).rowRange(100, 200).copyTo(R.gray.rowRange(100, 200));
+  FlowStereo::Params p;
+  p.edge_unmatched = FlowStereo::EdgeUnmatched::kDropIsolated;
+  p.edge_support_rows = 10;
+  FlowStereo fs(rect, p);
+  StereoMatches m;
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  ASSERT_FALSE(m.empty());
+  // Refined rows 100..199 (their 3-row gradients reach one row beyond), plus 10 rows each side.
+  EXPECT_GE(m.front().v, 88.f);
+  EXPECT_LE(m.front().v, 90.f);
+  EXPECT_GE(m.back().v, 209.f);
+  EXPECT_LE(m.back().v, 211.f);
+  for (const StereoMatch& s : m) {
+    if (s.v >= 101 && s.v <= 198) {
+      EXPECT_NEAR(s.disparity, 40.4, 0.05) << s.v;
+    }
+    if (s.v < 98 || s.v > 201) {
+      EXPECT_FLOAT_EQ(s.disparity, 40.f) << s.v;
+    }
+  }
+  // Without the option every row keeps its point.
+  p.edge_unmatched = FlowStereo::EdgeUnmatched::kBlockDisparity;
+  fs.set_params(p);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  EXPECT_EQ(m.size(), 480u);
+}
+
 // A rig listed with the right camera on the -x side: points in front have u_left < u_right,
 // i.e. negative disparity. Flow stereo searches the mirrored shift and triangulation still
 // puts the point in front.

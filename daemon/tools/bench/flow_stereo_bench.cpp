@@ -79,6 +79,14 @@ struct Fixture {
     cv::blur(masks[1], right.flow, {1, 20});
     left.recent = masks[0];
     right.recent = masks[1];
+    // Gray frames with the stream (and blobs) darker than a mid-gray background, edges soft,
+    // so that edge_refine has outlines to work on.
+    cv::Mat soft;
+    FlowImage* img[2] = {&left, &right};
+    for (int i = 0; i < 2; ++i) {
+      cv::blur(masks[i], soft, {3, 3});
+      soft.convertTo(img[i]->gray, CV_8UC1, -0.4, 170.0);
+    }
     // Paper §VI: an upright cone over the opening on the images, a cone along the pour on the
     // points, and the container's arm excluded.
     RoiCone image_cone;

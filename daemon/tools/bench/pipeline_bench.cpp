@@ -77,7 +77,10 @@ void StereoUpdate(benchmark::State& state) {
   int64_t i = 0;
   for (auto _ : state) {
     const size_t k = static_cast<size_t>(i % kFrames);
-    for (int s = 0; s < 2; ++s) masks[s].process(rectified[s][k], c.t[s][k] + i, i, flow[s]);
+    for (int s = 0; s < 2; ++s) {
+      masks[s].process(rectified[s][k], c.t[s][k] + i, i, flow[s]);
+      flow[s].gray = rectified[s][k];  // as CameraFlowStage hands it over (edge_refine)
+    }
     stereo.process(flow[0], flow[1], c.calib.T_world_camera, result);
     benchmark::DoNotOptimize(result.summary.n_points);
     ++i;
