@@ -12,6 +12,8 @@ cameras:
     scenario: water_path     # synthetic: pouring scenario, or walking | walking_static (depth flow;
                              #   the default with service.pipeline depth_flow, 320x240 at 10 fps)
     seed: 1                  # synthetic: scene seed (both cameras the same)
+    # slow_motion: 1         # synthetic pouring: play the scene k times slower (same frames
+                             #   and skew, 60/k fps; for slow builds, docs/capture.md)
     # v4l2:
     #   device: /dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0
     #   width: 640

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <string>
 
 namespace stereoflow::testing {
 
@@ -28,6 +29,19 @@ inline int wait_scale() {
     return static_cast<int>(n);
   }();
   return scale;
+}
+
+/// The daemon's synthetic cameras for a wait scale > 1: the pouring scene in slow motion
+/// (cameras.*.slow_motion = wait_scale(), docs/capture.md), so that an instrumented daemon that
+/// cannot process 60 pairs/s still gets every frame, with the two cameras in step, at
+/// 60 / wait_scale() frames/s. Without it both cameras drop frames independently (source and
+/// queue), the frames left rarely pair within pairing.max_skew_ms, and "the next pair" may take
+/// minutes. The images, the pairs and every per-frame result are those of real time. Empty in
+/// the default run. Only for the pouring scenes (a test that sets `cameras` itself keeps its own).
+inline std::string slow_cameras_yaml() {
+  if (wait_scale() <= 1) return {};
+  const std::string k = std::to_string(wait_scale());
+  return "cameras:\n  left: {slow_motion: " + k + "}\n  right: {slow_motion: " + k + "}\n";
 }
 
 /// `d` times wait_scale().

@@ -57,6 +57,12 @@ struct SourceConfig {
   // --- synthetic ----------------------------------------------------------------------
   std::string scenario = "water_path";  ///< pouring_scenario() name (daemon/sim/pouring_scene.hpp)
   uint64_t seed = 1;                ///< scene seed; both sides use the same value
+  /// Pouring scenes: plays the scene this many times slower (1..100; 1 = real time). Frame i is
+  /// due (and stamped) (slow_motion - 1) * i frame periods later than in real time; the images,
+  /// the frame indices and the two cameras' offset and jitter stay those of real time, so the
+  /// pairs and the per-frame results do not change, only the rate (60 / slow_motion frames/s).
+  /// For builds that cannot keep up with 60 FPS (the sanitizer test passes).
+  double slow_motion = 1.0;
 };
 
 /// Parses "synthetic" | "v4l2" | "replay". Throws InputError naming `where`.

@@ -1,5 +1,7 @@
 #include "daemon/capture/synthetic_source.hpp"
 
+#include "daemon/core/input_error.hpp"
+
 #include <algorithm>
 #include <cmath>
 
@@ -21,6 +23,13 @@ StereoCalibration synthetic_calibration(const SourceConfig& config) {
 
 SyntheticSource::SyntheticSource(const SourceConfig& config, Side side, std::shared_ptr<StartClock> clock)
     : side_(side), clock_(clock ? std::move(clock) : std::make_shared<StartClock>()) {
+  if (!(config.slow_motion >= 1.0 && config.slow_motion <= 100.0))
+    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
+                     "expected 1..100");
+  if (is_walking_scenario(config.scenario) && config.slow_motion != 1.0)
+    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
+                     "pouring scenarios only (the walking scene has fps)");
+  slow_motion_ = config.slow_motion;
   if (is_walking_scenario(config.scenario)) {
     walking_ = std::make_unique<const WalkingScene>(walking_params(config));
     calibration_ = walking_->calibration();
@@ -66,7 +75,10 @@ void SyntheticSource::render(int64_t frame, cv::Mat& out) {
 }
 
 int64_t SyntheticSource::due_ns(int64_t frame) const {
-  return anchor_ns_ + (capture_time_ns(frame) - t_first_ns_);
+  // Slow motion adds whole frame periods only, so the left/right offset and jitter (what the
+  // pairer sees) are those of real time.
+  const double extra = (slow_motion_ - 1.0) * 1e9 / fps_ * static_cast<double>(frame);
+  return anchor_ns_ + (capture_time_ns(frame) - t_first_ns_) + static_cast<int64_t>(std::llround(extra));
 }
 
 bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout) {
@@ -75,7 +87,7 @@ bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout
   if (state_ == SourceState::kStarting && anchor_ns_ == 0) anchor_ns_ = clock_->anchor_ns();
 
   // Fell behind: a camera overwrites what nobody dequeued. Keep the newest kMaxLagFrames.
-  const int64_t period_ns = static_cast<int64_t>(1e9 / fps_);
+  const int64_t period_ns = static_cast<int64_t>(1e9 * slow_motion_ / fps_);
   const int64_t lag = (now - due_ns(frame_)) / period_ns;
   if (lag > kMaxLagFrames) {
     const int64_t skip = lag - kMaxLagFrames;

@@ -23,7 +23,9 @@ namespace stereoflow {
 /// time), which carries the scene's per-camera offset and jitter; its timestamp is that due
 /// time. Frames continue past the scenario's end (the scene loops its script) with the index
 /// increasing. A consumer that falls behind by more than `kMaxLagFrames` loses the oldest
-/// frames, counted in dropped(), as a camera with a few buffers would.
+/// frames, counted in dropped(), as a camera with a few buffers would. With `slow_motion` k > 1,
+/// frame i is due (k - 1) * i frame periods later: the same frames, offsets and jitter, at 1/k
+/// of the rate.
 ///
 /// Walking scenarios: one WalkingScene per side, both cameras synchronized at the configured
 /// fps and size (cameras.*.width/height/fps). The robot and the people move along straight
@@ -63,6 +65,7 @@ class SyntheticSource final : public FrameSource {
   std::unique_ptr<const WalkingScene> walking_;
   StereoCalibration calibration_;
   double fps_ = 60.0;
+  double slow_motion_ = 1.0;  // config.slow_motion (pouring scenes)
   std::vector<cv::Mat> walking_cache_;  // rendered walking frames by scene index
   std::string name_;
   int64_t t_first_ns_ = 0;

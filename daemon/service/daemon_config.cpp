@@ -64,7 +64,7 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
                         {"source", "device", "width", "height", "fps", "pixel_format",
                          "buffer_count", "controls", "stall_timeout_s", "reconnect_min_s",
                          "reconnect_max_s", "sequence_dir", "realtime", "loop", "timestamps",
-                         "scenario", "seed"},
+                         "scenario", "seed", "slow_motion"},
                         file, path);
   });
   col([&] {
@@ -118,6 +118,7 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     yaml_read(n, "seed", seed, file, path, 0, 2147483647L);
     c.seed = static_cast<uint64_t>(seed);
   });
+  col([&] { yaml_read(n, "slow_motion", c.slow_motion, file, path, 1.0, 100.0); });
 }
 
 // A synthetic camera without a scenario shows the walking-people scene when only the
@@ -230,6 +231,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
         (l.scenario != r.scenario || l.seed != r.seed))
       throw InputError(yaml_where(file, at, "cameras.right.scenario"),
                        "both synthetic cameras must show the same scene (same scenario and seed)");
+    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic && l.slow_motion != r.slow_motion)
+      throw InputError(yaml_where(file, at, "cameras.right.slow_motion"),
+                       "both synthetic cameras must play at the same speed (same slow_motion)");
     if (l.kind == SourceKind::kReplay && r.kind == SourceKind::kReplay && l.sequence_dir != r.sequence_dir)
       throw InputError(yaml_where(file, at, "cameras.right.sequence_dir"),
                        "both replay cameras must read the same sequence directory");
@@ -353,6 +357,7 @@ void emit_camera(YAML::Emitter& e, const SourceConfig& c) {
     << (c.replay_timestamps == ReplayTimestamps::kRecorded ? "recorded" : "monotonic");
   e << YAML::Key << "scenario" << YAML::Value << c.scenario;
   e << YAML::Key << "seed" << YAML::Value << c.seed;
+  if (c.slow_motion != 1.0) e << YAML::Key << "slow_motion" << YAML::Value << c.slow_motion;
   e << YAML::EndMap;
 }
 }  // namespace

@@ -76,6 +76,38 @@ TEST(SyntheticSource, SlowConsumerLosesTheOldestFramesAndTheyAreCounted) {
   EXPECT_EQ(f.sequence, src.dropped() + 1) << "sequence gaps equal the frames dropped";
 }
 
+TEST(SyntheticSource, SlowMotionDelaysEachFrameByWholePeriodsAndKeepsFramesAndSkew) {
+  SourceConfig c = synthetic();
+  c.slow_motion = 3.0;
+  auto sources = make_stereo_sources(c, c);
+  PouringScene reference(pouring_scenario("water_path"), 7);
+  const double period_ns = 1e9 / reference.fps();
+  CapturedFrame f[2][2];
+  for (int i = 0; i < 2; ++i)
+    for (const Side side : {Side::kLeft, Side::kRight}) {
+      ASSERT_TRUE(sources[int(side)]->next(f[int(side)][i], kWait));
+      f[int(side)][i].gray = f[int(side)][i].gray.clone();
+    }
+  // Stamp = origin + the scene's real-time capture time + 2 extra periods per frame index, on
+  // both cameras: the left/right offset and jitter are those of real time.
+  const auto extra = [&](const CapturedFrame& g) { return std::llround(2.0 * period_ns * double(g.sequence)); };
+  const int64_t origin = f[0][0].t_ns - reference.capture_time_ns(Side::kLeft, int64_t(f[0][0].sequence)) - extra(f[0][0]);
+  cv::Mat expected;
+  for (const Side side : {Side::kLeft, Side::kRight})
+    for (int i = 0; i < 2; ++i) {
+      const CapturedFrame& g = f[int(side)][i];
+      EXPECT_EQ(g.t_ns - reference.capture_time_ns(side, int64_t(g.sequence)) - extra(g), origin);
+      reference.render(side, int64_t(g.sequence), expected);
+      EXPECT_EQ(cv::norm(g.gray, expected, cv::NORM_INF), 0.0);
+    }
+  EXPECT_THROW(SyntheticSource([] {
+                 SourceConfig w = synthetic("walking");
+                 w.slow_motion = 2.0;
+                 return w;
+               }(), Side::kLeft, nullptr),
+               InputError);
+}
+
 TEST(SyntheticSource, UnknownScenarioIsAnInputError) {
   EXPECT_THROW(SyntheticSource(synthetic("no_such_scenario"), Side::kLeft, nullptr), InputError);
 }

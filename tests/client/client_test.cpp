@@ -327,7 +327,7 @@ TEST_F(ClientDaemon, RecordingWritesASequenceDirectory) {
   ASSERT_FALSE(start->dir.empty());
   EXPECT_TRUE(std::filesystem::path(start->dir).is_absolute());
   EXPECT_TRUE(eventually([&] { return c.status()->recording; }, 2s));
-  std::this_thread::sleep_for(700ms);
+  std::this_thread::sleep_for(::stereoflow::testing::scaled(700ms));  // as many pairs when slower
   const auto stop = c.stop_recording();
   ASSERT_TRUE(stop.ok()) << stop.error().to_string();
   EXPECT_FALSE(stop->recording);

@@ -7,6 +7,8 @@
 #include <thread>
 #include <vector>
 
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/message.h>
 #include <google/protobuf/struct.pb.h>
 #include <google/protobuf/util/json_util.h>
 #include <gtest/gtest.h>
@@ -30,10 +32,27 @@ bool parse_json(const std::string& text, google::protobuf::Struct& out) {
   return google::protobuf::util::JsonStringToMessage(text, &out).ok();
 }
 
+// Struct's map is read through reflection, not through Struct::fields(): the inline map accessors
+// compile protobuf's map_field.h, whose MapFieldBase has two extra members under
+// -fsanitize=thread, so in the TSan build they would read a Struct laid out by the uninstrumented
+// libprotobuf at the wrong offsets (a SEGV in Map::find). Reflection runs inside libprotobuf.
+const google::protobuf::Value* find_field(const google::protobuf::Struct& s, const std::string& k) {
+  const auto* fields = s.GetDescriptor()->FindFieldByName("fields");
+  const auto* refl = s.GetReflection();
+  for (int i = 0; i < refl->FieldSize(s, fields); ++i) {
+    const auto& entry = refl->GetRepeatedMessage(s, fields, i);
+    const auto* er = entry.GetReflection();
+    const auto* d = entry.GetDescriptor();
+    if (er->GetString(entry, d->FindFieldByName("key")) == k)
+      return &static_cast<const google::protobuf::Value&>(er->GetMessage(entry, d->FindFieldByName("value")));
+  }
+  return nullptr;
+}
+
 const google::protobuf::Value& field(const google::protobuf::Struct& s, const std::string& k) {
   static const google::protobuf::Value kNull;
-  const auto it = s.fields().find(k);
-  return it == s.fields().end() ? kNull : it->second;
+  const auto* v = find_field(s, k);
+  return v ? *v : kNull;
 }
 
 class Ctl : public SharedDaemonTest<Ctl> {
@@ -42,6 +61,10 @@ class Ctl : public SharedDaemonTest<Ctl> {
   ProcessResult ctl(std::vector<std::string> args, std::chrono::milliseconds deadline = 30s) {
     std::vector<std::string> argv = {STEREOFLOWCTL_PATH, "--pub", daemon_->pub(), "--control",
                                      daemon_->control()};
+    // A slow (sanitizer) daemon answers slowly: the reply timeout scaled like the test's own
+    // waits (the client's options()); the default run keeps the CLI's default.
+    if (::stereoflow::testing::wait_scale() > 1)
+      argv.insert(argv.end(), {"--timeout-ms", std::to_string(3000 * ::stereoflow::testing::wait_scale())});
     argv.insert(argv.end(), args.begin(), args.end());
     return run_process(argv, dir_.path(), deadline);
   }
@@ -74,7 +97,7 @@ TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {
   EXPECT_GT(field(header, "sequence").number_value(), 0);
   EXPECT_EQ(field(header, "frame_id").string_value(), "world");
   ASSERT_TRUE(field(field(s, "summary").struct_value(), "flow").has_bool_value());
-  EXPECT_FALSE(s.fields().contains("points"));  // only with --points
+  EXPECT_EQ(find_field(s, "points"), nullptr);  // only with --points
 
   const auto withp = ctl({"latest", "--json", "--points"});
   ASSERT_EQ(withp.exit_code, 0) << withp.err;
@@ -90,7 +113,7 @@ TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {
   // Wait (in-process, cheaply) until frames carry the version, then check the CLI shows it.
   Client c(daemon_->options());
   bool applied = false;
-  for (int i = 0; i < 200 && !applied; ++i) {
+  for (int i = 0; i < 200 * ::stereoflow::testing::wait_scale() && !applied; ++i) {
     const auto f = c.latest(false);
     applied = f.ok() && f.value() && f.value()->header.roi_version >= version;
     if (!applied) std::this_thread::sleep_for(50ms);
@@ -116,7 +139,7 @@ TEST_F(Ctl, LatestJsonAndWatchShowTheOpeningRelativeFieldsOnceFitted) {
   ASSERT_EQ(fit.exit_code, 0) << fit.out << fit.err;
   Client c(daemon_->options());
   bool related = false;
-  for (int i = 0; i < 200 && !related; ++i) {
+  for (int i = 0; i < 200 * ::stereoflow::testing::wait_scale() && !related; ++i) {
     const auto f = c.latest(false);
     related = f.ok() && f.value() && f.value()->summary.opening_fitted && f.value()->summary.n_points_avg > 0;
     if (!related) std::this_thread::sleep_for(50ms);

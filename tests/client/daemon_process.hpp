@@ -126,6 +126,9 @@ class DaemonProcess {
                            << "\nservice:\n  status_period_s: 0.25\n  recordings_dir: "
                            << (dir_.path() / "recordings").string() << "\n"
                            << snapshot_timeout_yaml() << service_yaml << extra_yaml;
+    // The walking scene (pipeline depth_flow alone) has its own fps; slow motion is for pouring.
+    if (extra_yaml.find("cameras:") == std::string::npos && service_yaml.find("depth_flow") == std::string::npos)
+      std::ofstream(config_, std::ios::app) << ::stereoflow::testing::slow_cameras_yaml();
     start();
   }
   ~DaemonProcess() { stop(); }

@@ -108,6 +108,10 @@ TEST(DaemonConfig, SourceKindRequirements) {
   EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {scenario: nope}\n  right: {scenario: nope}\n"),
                            "unknown scenario 'nope'"));
   EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {seed: 1}\n  right: {seed: 2}\n"), "same scene"));
+  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {slow_motion: 2}\n  right: {slow_motion: 3}\n"),
+                           "cameras.right.slow_motion"));
+  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {slow_motion: 0.5}\n  right: {slow_motion: 0.5}\n"),
+                           "cameras.left.slow_motion"));
   EXPECT_TRUE(any_contains(errors_of("api: {pub_endpoint: 'tcp://a:1', control_endpoint: 'tcp://a:1'}\n"),
                            "must differ"));
 }

@@ -61,6 +61,7 @@ class Daemon {
     // waits here, and left at the default in the default run.
     if (wait_scale() > 1) f << "  snapshot_timeout_s: " << std::min(wait_scale(), 10) << ".0\n";  // range 0..10 s
     f << extra_yaml;
+    if (extra_yaml.find("cameras:") == std::string::npos) f << slow_cameras_yaml();
   }
 
   void start() {

@@ -38,6 +38,8 @@ class Daemon:
         with open(self.config, "w") as f:
             f.write(f"api:\n  pub_endpoint: {self.pub}\n  control_endpoint: {self.control}\n"
                     f"service:\n  status_period_s: 0.25\n  recordings_dir: {d}/recordings\n")
+            if WAIT_SCALE > 1:  # the scene in slow motion, as tests/wait_scale.hpp slow_cameras_yaml()
+                f.write(f"cameras:\n  left: {{slow_motion: {WAIT_SCALE}}}\n  right: {{slow_motion: {WAIT_SCALE}}}\n")
         self.log = open(f"{d}/stereoflowd.log", "w")
         self.proc = subprocess.Popen([DAEMON, "--config", self.config, "--log-level", "notice"],
                                      stdout=self.log, stderr=subprocess.STDOUT)
