@@ -64,7 +64,10 @@ if [ "$sanitize" = 1 ]; then
 fi
 if [ "$tsan" = 1 ]; then
   # The suppressions name uninstrumented system libraries only, each with its reason.
+  # The TSan flow stage costs ~400 ms CPU a frame (every byte access is instrumented): the test
+  # daemons play the scene 60 times slower (1 frame/s, every frame processed, cameras in step).
   (export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/tests/tsan/tsan.supp" \
-     STEREOFLOW_TEST_WAIT_SCALE=${STEREOFLOW_TEST_WAIT_SCALE:-10}
+     STEREOFLOW_TEST_WAIT_SCALE=${STEREOFLOW_TEST_WAIT_SCALE:-10} \
+     STEREOFLOW_TEST_SLOW_MOTION=${STEREOFLOW_TEST_SLOW_MOTION:-60}
    sanitized_suite --tsan build-tsan)
 fi

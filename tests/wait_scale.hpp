@@ -31,16 +31,35 @@ inline int wait_scale() {
   return scale;
 }
 
-/// The daemon's synthetic cameras for a wait scale > 1: the pouring scene in slow motion
-/// (cameras.*.slow_motion = wait_scale(), docs/capture.md), so that an instrumented daemon that
-/// cannot process 60 pairs/s still gets every frame, with the two cameras in step, at
-/// 60 / wait_scale() frames/s. Without it both cameras drop frames independently (source and
-/// queue), the frames left rarely pair within pairing.max_skew_ms, and "the next pair" may take
-/// minutes. The images, the pairs and every per-frame result are those of real time. Empty in
-/// the default run. Only for the pouring scenes (a test that sets `cameras` itself keeps its own).
+/// STEREOFLOW_TEST_SLOW_MOTION=K (an integer, 1..100; default wait_scale()): how many times
+/// slower the test daemons play the synthetic pouring scene (cameras.*.slow_motion,
+/// docs/capture.md). scripts/test.sh sets it for TSan, whose flow stage costs far more than
+/// wait_scale() times the Release one (every byte access is instrumented).
+inline int slow_motion() {
+  static const int k = [] {
+    const char* v = std::getenv("STEREOFLOW_TEST_SLOW_MOTION");
+    if (!v || !*v) return wait_scale();
+    char* end = nullptr;
+    const long n = std::strtol(v, &end, 10);
+    if (*end != '\0' || n < 1 || n > 100) {
+      std::fprintf(stderr, "STEREOFLOW_TEST_SLOW_MOTION=%s: expected an integer in 1..100\n", v);
+      std::abort();
+    }
+    return static_cast<int>(n);
+  }();
+  return k;
+}
+
+/// The daemon's synthetic cameras for slow_motion() > 1: the pouring scene in slow motion, so
+/// that an instrumented daemon that cannot process 60 pairs/s still gets every frame, with the
+/// two cameras in step, at 60 / slow_motion() frames/s. Without it both cameras drop frames
+/// independently (source and queue), the frames left rarely pair within pairing.max_skew_ms,
+/// and "the next pair" may take minutes. The images, the pairs and every per-frame result are
+/// those of real time. Empty in the default run. Only for the pouring scenes (a test that sets
+/// `cameras` itself keeps its own).
 inline std::string slow_cameras_yaml() {
-  if (wait_scale() <= 1) return {};
-  const std::string k = std::to_string(wait_scale());
+  if (slow_motion() <= 1) return {};
+  const std::string k = std::to_string(slow_motion());
   return "cameras:\n  left: {slow_motion: " + k + "}\n  right: {slow_motion: " + k + "}\n";
 }
 

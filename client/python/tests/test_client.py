@@ -23,6 +23,7 @@ DAEMON = None
 # Waits (daemon start, how long to record) scale for the sanitizer passes, as in the C++
 # harnesses (tests/wait_scale.hpp); 1 in the default run.
 WAIT_SCALE = int(os.environ.get("STEREOFLOW_TEST_WAIT_SCALE", "1"))
+SLOW_MOTION = int(os.environ.get("STEREOFLOW_TEST_SLOW_MOTION", str(WAIT_SCALE)))
 EXAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples",
                        "record_summaries.py")
 
@@ -38,8 +39,8 @@ class Daemon:
         with open(self.config, "w") as f:
             f.write(f"api:\n  pub_endpoint: {self.pub}\n  control_endpoint: {self.control}\n"
                     f"service:\n  status_period_s: 0.25\n  recordings_dir: {d}/recordings\n")
-            if WAIT_SCALE > 1:  # the scene in slow motion, as tests/wait_scale.hpp slow_cameras_yaml()
-                f.write(f"cameras:\n  left: {{slow_motion: {WAIT_SCALE}}}\n  right: {{slow_motion: {WAIT_SCALE}}}\n")
+            if SLOW_MOTION > 1:  # the scene in slow motion, as tests/wait_scale.hpp slow_cameras_yaml()
+                f.write(f"cameras:\n  left: {{slow_motion: {SLOW_MOTION}}}\n  right: {{slow_motion: {SLOW_MOTION}}}\n")
         self.log = open(f"{d}/stereoflowd.log", "w")
         self.proc = subprocess.Popen([DAEMON, "--config", self.config, "--log-level", "notice"],
                                      stdout=self.log, stderr=subprocess.STDOUT)
