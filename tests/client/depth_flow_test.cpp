@@ -313,6 +313,10 @@ TEST_F(DepthFlowDaemon, BadOdometryIsRejectedNamingTheField) {
   EXPECT_TRUE(c.status());
 }
 
+// The CLI's reply timeout for a snapshot (3 s), scaled like the harness's waits: a sanitizer
+// daemon waits up to service.snapshot_timeout_s (scaled too) for the next pair.
+std::string reply_timeout_ms() { return std::to_string(3000 * ::stereoflow::testing::wait_scale()); }
+
 TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   const auto& d = *daemon_;
   const auto w = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "watch-objects",
@@ -328,7 +332,7 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   // (no flow, no vectors): take snapshots until one shows the depth flow.
   size_t vectors = 0;
   for (int attempt = 0; attempt < 8 && vectors < 50; ++attempt) {
-    const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", "3000",
+    const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", reply_timeout_ms(),
                                 "snapshot", "--view", "depth-flow", png},
                                d.dir(), 60s);
     ASSERT_EQ(s.exit_code, 0) << s.out << s.err;
@@ -350,7 +354,7 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_GT(cv::countNonZero(ch[1] > 100), 500);
 
   // The pouring view does not exist with depth flow alone, but auto picks the depth-flow one.
-  const auto a = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", "3000",
+  const auto a = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", reply_timeout_ms(),
                               "snapshot", (d.dir() / "auto.png").string()},
                              d.dir(), 60s);
   ASSERT_EQ(a.exit_code, 0) << a.out << a.err;
