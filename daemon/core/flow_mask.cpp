@@ -1,6 +1,7 @@
 #include "daemon/core/flow_mask.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <string>
 
 #include "daemon/core/input_error.hpp"
@@ -54,6 +55,7 @@ FlowMask::Params FlowMask::paper_preset() {
   p.erode_iterations = 8;
   p.dilate2_iterations = 10;
   p.vertical_kernel = 20;
+  p.hold.enabled = false;  // not in the paper
   return p;
 }
 
@@ -70,13 +72,15 @@ void FlowMask::validate(const Params& p) {
   check_range("erode_iterations", p.erode_iterations, 0, 200);
   check_range("dilate2_iterations", p.dilate2_iterations, 0, 200);
   check_range("vertical_kernel", p.vertical_kernel, 1, 1000);
+  StreamHold::validate(p.hold);
 }
 
 FlowMask::FlowMask(cv::Size image_size, const Params& p)
     : size_(image_size),
       params_(p),
       lk_(DenseLucasKanade::Params{p.lk_window}),
-      cue_(image_size, p.change) {
+      cue_(image_size, p.change),
+      hold_(image_size, p.hold) {
   validate(p);
   prev_.create(size_, CV_8UC1);
   lk_mask_.create(size_, CV_8UC1);
@@ -90,6 +94,7 @@ FlowMask::FlowMask(cv::Size image_size, const Params& p)
 void FlowMask::set_params(const Params& p) {
   validate(p);
   cue_.set_params(p.change);
+  hold_.set_params(p.hold);
   const bool restart = p.cue != params_.cue || p.lk_window != params_.lk_window ||
                        p.temporal_length != params_.temporal_length;
   if (p.lk_window != params_.lk_window) lk_ = DenseLucasKanade(DenseLucasKanade::Params{p.lk_window});
@@ -100,10 +105,18 @@ void FlowMask::set_params(const Params& p) {
 void FlowMask::reset() {
   have_prev_ = false;
   age_.setTo(255);  // "never set": the OR of no history is empty
+  closed_.setTo(0);  // the hold reads the previous frame's flow region...
+  or_.setTo(0);      // ...and temporal OR
   cue_.reset();
+  hold_.reset();
 }
 
-void FlowMask::set_gravity_direction_px(cv::Vec2f down) { cue_.set_gravity_direction_px(down); }
+void FlowMask::set_gravity_direction_px(cv::Vec2f down) {
+  cue_.set_gravity_direction_px(down);
+  // The hold measures its seeds along the unit direction; none set: straight down the image.
+  const float n = std::hypot(down[0], down[1]);
+  down_ = n > 0 ? cv::Vec2f(down[0] / n, down[1] / n) : cv::Vec2f(0, 1);
+}
 
 void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, FlowImage& out) {
   if (gray.empty() || gray.type() != CV_8UC1 || gray.size() != size_) {
@@ -159,6 +172,19 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
       cue_.clean(motion);
       break;
     }
+  }
+  if (use_change) {
+    const MotionCue::Stats& st = cue_.stats();
+    StreamHold::RigidBlocks rigid;
+    if (params_.change.reject_rigid) {
+      rigid.hold = &cue_.rigid_hold();
+      rigid.cols = cue_.block_cols();
+      rigid.rows = cue_.block_rows();
+      rigid.block_px = params_.change.rigid_block_px;
+    }
+    hold_.process(cue_.smoothed(), cue_.smoothed_previous(), st.noise_a, st.noise_b, st.noise_c,
+                  params_.change.compensate_gain ? st.gain : 1.f, closed_, or_, down_, rigid,
+                  motion);
   }
   build_chain(motion, out);
 }

@@ -12,6 +12,7 @@
 #include "daemon/core/dense_lk.hpp"
 #include "daemon/core/flow_image.hpp"
 #include "daemon/core/motion_cue.hpp"
+#include "daemon/core/stream_hold.hpp"
 
 namespace stereoflow {
 
@@ -50,6 +51,9 @@ class FlowMask {
     float lk_confirm_sigma = 2.0f;
     /// The change cue (kChange, kCombined): noise model, compensation, rigid rejection.
     MotionCue::Params change;
+    /// The change cues (kChange, kCombined): hold a stream that stops changing where it was
+    /// seen arriving, until it is seen leaving (StreamHold). Off in the paper preset.
+    StreamHold::Params hold;
     /// (B) temporal OR over the last this many per-frame masks (paper: 5). Bridges the
     /// unsynchronised cameras and flicker of a thin stream's detection.
     int temporal_length = 5;
@@ -91,6 +95,8 @@ class FlowMask {
 
   /// Diagnostics of the last frame's change cue (noise model, global motion, rejected blocks).
   const MotionCue::Stats& change_stats() const { return cue_.stats(); }
+  /// Pixels the still-stream hold added or kept in the last frame's motion mask.
+  int held_pixels() const { return hold_.held_pixels(); }
 
  private:
   static void validate(const Params& p);
@@ -100,8 +106,10 @@ class FlowMask {
   Params params_;
   DenseLucasKanade lk_;
   MotionCue cue_;
+  StreamHold hold_;
   BinaryMorphology morph_;
   cv::Mat prev_, lk_mask_, age_, or_, closed_, flw4_;
+  cv::Vec2f down_{0, 1};  // unit falling direction for the hold's seeds
   bool have_prev_ = false;
 };
 

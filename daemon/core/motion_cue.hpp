@@ -109,6 +109,15 @@ class MotionCue {
   const cv::Mat& strong() const { return strong_; }
   /// 255 where |r| > weak_sigma·σ, the weak_sigma of the last process() (0: all 255).
   const cv::Mat& weak() const { return weak_; }
+  /// This frame and the previous one, 3x3-binomial smoothed, x16 (CV_16SC1): what the residual
+  /// and the noise model (stats()) refer to.
+  const cv::Mat& smoothed() const { return s_curr_; }
+  const cv::Mat& smoothed_previous() const { return s_prev_; }
+  /// The rigid-rejection grid: blocks of rigid_block_px, block_cols() x block_rows(), row-major;
+  /// a block is suppressed while rigid_hold() > 0 there (all zero when reject_rigid is off).
+  int block_cols() const { return bw_; }
+  int block_rows() const { return bh_; }
+  const std::vector<int>& rigid_hold() const { return bhold_; }
   /// Cleans a per-frame motion mask in place: hysteresis growth and small-component removal
   /// (or a vertical open), then zero in rigidly moving blocks
   /// and in the border that the global shift leaves uncompared.

@@ -102,6 +102,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   reserve(seed.size());
   const bool all_seeded = seed.data == grow.data && seed.step == grow.step;
   const bool extent = min_extent.length > 0;
+  const bool across = min_extent.max_across > 0;
   uint64_t* sb = set_bits_.data();
   uint64_t* kb = seed_bits_.data();
   uint16_t* x0 = x0_.data();
@@ -137,6 +138,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     int top = 0, done = 0;
     long size = 0;
     float lo = 0, hi = 0;  // the component's projections along min_extent's direction
+    float clo = 0, chi = 0;  // ...and across it
     queue[top++] = r0;
     mark[r0] = 1;
     while (done < top) {
@@ -149,6 +151,13 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
         const float rl = std::min(ta, tb), rh = std::max(ta, tb);
         lo = q == r0 ? rl : std::min(lo, rl);
         hi = q == r0 ? rh : std::max(hi, rh);
+      }
+      if (across) {
+        const float ta = static_cast<float>(y) * min_extent.dx - static_cast<float>(a) * min_extent.dy;
+        const float tb = ta - static_cast<float>(b - 1 - a) * min_extent.dy;
+        const float rl = std::min(ta, tb), rh = std::max(ta, tb);
+        clo = q == r0 ? rl : std::min(clo, rl);
+        chi = q == r0 ? rh : std::max(chi, rh);
       }
       for (int ny = y - 1; ny <= y + 1; ny += 2) {
         if (ny < 0 || ny >= h) continue;
@@ -167,6 +176,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     }
     if (size < min_px) continue;
     if (extent && hi - lo + 1 < min_extent.length) continue;
+    if (across && chi - clo + 1 > min_extent.max_across) continue;
     for (int i = 0; i < top; ++i) mark[queue[i]] = 2;
   }
   // 3. The kept runs.

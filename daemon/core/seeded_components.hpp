@@ -15,11 +15,12 @@ namespace stereoflow {
 /// have at least min_px pixels. Masks are CV_8UC1, any non-zero pixel is set. Buffers grow on the
 /// first call for a size and are reused after that (no allocation per frame). Not thread-safe:
 /// one instance per thread.
-/// Optional length test of SeededComponents::filter: a kept component must reach at least
-/// `length` px along the unit direction (dx, dy) (its projections' max − min + 1). length <= 0:
-/// no test.
+/// Optional shape tests of SeededComponents::filter: a kept component must reach at least
+/// `length` px along the unit direction (dx, dy) (its projections' max − min + 1) and at most
+/// `max_across` px across it, along (−dy, dx). length <= 0 / max_across <= 0: no test.
 struct ComponentMinExtent {
   float dx = 0.f, dy = 1.f, length = 0.f;
+  float max_across = 0.f;
 };
 
 class SeededComponents {
@@ -30,10 +31,11 @@ class SeededComponents {
   /// plain size filter).
   void filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
               MinExtent min_extent = {});
-
- private:
+  /// Sizes the buffers for masks of `size` (filter does it on its first call; doing it up front
+  /// keeps that first call from allocating).
   void reserve(cv::Size size);
 
+ private:
   // Rows as bit words (64 pixels a word, one zero sentinel word).
   std::vector<uint64_t> set_bits_, seed_bits_;
   // Runs [x0, x1) of set pixels in row order, their row; row_start_[y] is row y's first run.

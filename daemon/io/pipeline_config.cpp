@@ -107,11 +107,34 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
   yaml_read(n, "sustain_min_length_px", c.sustain_min_length_px, file, path, 0, 1000);
 }
 
+void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& file,
+                const std::string& path) {
+  yaml_reject_unknown(n,
+                      {"enabled", "foreground_sigma", "background_sigma", "evidence_frames", "leave_ratio",
+                       "shift_tolerance_px",
+                       "background_frames", "max_still_frames", "fill_gap_px",
+                       "seed_min_px", "seed_min_length_px", "seed_max_width_px", "min_held_px"},
+                      file, path);
+  yaml_read(n, "enabled", h.enabled, file, path);
+  yaml_read(n, "foreground_sigma", h.foreground_sigma, file, path, 0.0, 100.0);
+  yaml_read(n, "background_sigma", h.background_sigma, file, path, 0.0, 100.0);
+  yaml_read(n, "evidence_frames", h.evidence_frames, file, path, 1, 1000);
+  yaml_read(n, "leave_ratio", h.leave_ratio, file, path, 0.0, 1.0);
+  yaml_read(n, "shift_tolerance_px", h.shift_tolerance_px, file, path, 0.0, 10.0);
+  yaml_read(n, "background_frames", h.background_frames, file, path, 1, 254);
+  yaml_read(n, "seed_min_px", h.seed_min_px, file, path, 1, 1000000);
+  yaml_read(n, "seed_min_length_px", h.seed_min_length_px, file, path, 0, 1000);
+  yaml_read(n, "max_still_frames", h.max_still_frames, file, path, 1, 60000);
+  yaml_read(n, "fill_gap_px", h.fill_gap_px, file, path, 0, 1000);
+  yaml_read(n, "seed_max_width_px", h.seed_max_width_px, file, path, 0, 10000);
+  yaml_read(n, "min_held_px", h.min_held_px, file, path, 0, 1000000);
+}
+
 void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& file,
                 const std::string& path) {
   yaml_reject_unknown(n,
                       {"cue", "lk_window", "speed_threshold_px", "open_iterations",
-                       "lk_confirm_sigma", "change", "temporal_length", "dilate1_iterations",
+                       "lk_confirm_sigma", "change", "hold", "temporal_length", "dilate1_iterations",
                        "erode_iterations", "dilate2_iterations", "vertical_kernel"},
                       file, path);
   read_enum(n, "cue", m.cue,
@@ -126,6 +149,7 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
   yaml_read(n, "open_iterations", m.open_iterations, file, path, 0, 20);
   yaml_read(n, "lk_confirm_sigma", m.lk_confirm_sigma, file, path, 0.0, 100.0);
   if (const YAML::Node c = n["change"]) parse_change(c, m.change, file, path + ".change");
+  if (const YAML::Node c = n["hold"]) parse_hold(c, m.hold, file, path + ".hold");
   yaml_read(n, "temporal_length", m.temporal_length, file, path, 1, 64);
   yaml_read(n, "dilate1_iterations", m.dilate1_iterations, file, path, 0, 100);
   yaml_read(n, "erode_iterations", m.erode_iterations, file, path, 0, 100);

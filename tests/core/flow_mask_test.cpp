@@ -8,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <functional>
 #include <new>
 #include <vector>
 
@@ -77,6 +78,9 @@ struct Scene {
   double band_lo = 40, band_hi = 220;  // band texture range
   double band_sigma = 3.0;             // band texture smoothness, px
   uint64_t seed = 1;
+  // Optional: draws into frame i (CV_32F, before flicker and noise); (sx, sy) is the frame's
+  // vibration shift, so drawn objects move with the camera like the background.
+  std::function<void(cv::Mat&, int, double, double)> paint;
 
   cv::Mat background, band_tex;
   cv::RNG rng;
@@ -95,6 +99,7 @@ struct Scene {
                                        std::fmod(band_speed * i, band_tex.rows - size.height - 1));
       band_tex(cv::Rect(0, off, band_w, size.height)).copyTo(f(cv::Rect(band_x, 0, band_w, size.height)));
     }
+    if (paint) paint(f, i, sx, sy);
     const double gain = 1.0 + rng.uniform(-flicker, flicker);
     cv::Mat noise(size, CV_32F);
     rng.fill(noise, cv::RNG::NORMAL, 0, noise_sigma);
@@ -449,6 +454,92 @@ TEST(FlowMask, DefaultRejectsRigidlyMovingTexturedObject) {
   }
   EXPECT_GT(without, 17 * 100) << "the box's motion is visible to the change cue";
   EXPECT_LT(with_rejection, without / 20);
+}
+
+// A smooth, untextured, tinted 3 px stream (like dish liquid) whose front falls 15 px a frame
+// from frame `arrive`, hangs still, and is gone from frame `leave` on: once it stops falling
+// nothing changes, so only the still-stream hold keeps it.
+Scene still_stream_scene(int arrive, int leave) {
+  Scene s;
+  s.vibration_px = 0.3;
+  s.flicker = 0.03;
+  s.init();
+  s.paint = [arrive, leave](cv::Mat& f, int i, double sx, double /*sy*/) {
+    if (i < arrive || i >= leave) return;
+    const int front = std::min(f.rows, (i - arrive + 1) * 15);
+    for (int y = 0; y < front; ++y) {
+      float* r = f.ptr<float>(y);
+      for (int x = 148; x < 156; ++x) {
+        // Coverage of [150, 153) shifted by the vibration, so the edges are sub-pixel.
+        const double c = std::clamp(std::min(x + 1 - (150 + sx), (153 + sx) - x), 0.0, 1.0);
+        r[x] = static_cast<float>(r[x] + c * (0.35 * (70.0 - r[x]) + 6.0));
+      }
+    }
+  };
+  return s;
+}
+
+TEST(StreamHold, KeepsAStillStreamUntilItLeaves) {
+  const int arrive = 8, leave = 80;
+  Scene a = still_stream_scene(arrive, leave), b = still_stream_scene(arrive, leave);
+  FlowMask::Params off;
+  off.hold.enabled = false;
+  FlowMask with(a.size, FlowMask::Params{}), without(b.size, off);
+  FlowImage wo, oo;
+  const cv::Rect band(150, 10, 3, a.size.height - 20);
+  int held_frames = 0, unheld_frames = 0, still = 0;
+  long after = 0, away = 0;
+  for (int i = 0; i < 100; ++i) {
+    with.process(a.frame(i), i, i, wo);
+    without.process(b.frame(i), i, i, oo);
+    if (i >= 40 && i < leave) {  // long after the front reached the bottom (frame 24)
+      ++still;
+      // At least one of the band's three columns, whole.
+      held_frames += count_in(wo.recent, band) > band.area() / 3;
+      unheld_frames += count_in(oo.recent, band) > band.area() / 3;
+      away += cv::countNonZero(wo.recent) - count_in(wo.recent, cv::Rect(145, 0, 13, a.size.height));
+    }
+    // The vanishing is itself a change (the cue's, for its sustained ring and the OR); after
+    // that nothing may remain.
+    if (i >= leave + 12) after += cv::countNonZero(wo.recent);
+  }
+  EXPECT_EQ(unheld_frames, 0) << "without the hold the still stream is invisible (else the test is weak)";
+  EXPECT_EQ(held_frames, still) << "the hold keeps the still stream in every frame";
+  EXPECT_EQ(away, 0) << "nothing is held away from the stream";
+  EXPECT_EQ(after, 0) << "the hold lets the stream go once it has left";
+}
+
+TEST(StreamHold, DoesNotKeepAnObjectThatMovedAndStopped) {
+  // The textured box of DefaultRejectsRigidlyMovingTexturedObject moves 1 px/frame for 20
+  // frames and then stands still: it differs from the background where it stopped, but it is
+  // a rigid object, not a stream, and must not be held.
+  Scene s = static_noisy_scene(4);
+  const cv::Mat box = texture({60, 50}, 1.2, 30, 230, 77);
+  s.paint = [&box](cv::Mat& f, int i, double, double) {
+    box.copyTo(f(cv::Rect(100 + std::min(i, 20), 80, 60, 50)));
+  };
+  FlowMask def(s.size, FlowMask::Params{});
+  FlowImage out;
+  int held_while_moving = 0, held_after = 0;
+  for (int i = 0; i < 60; ++i) {
+    def.process(s.frame(i), i, i, out);
+    if (i < 20) held_while_moving = std::max(held_while_moving, def.held_pixels());
+    if (i >= 30) held_after = std::max(held_after, def.held_pixels());
+  }
+  EXPECT_EQ(held_while_moving, 0);
+  EXPECT_EQ(held_after, 0);
+}
+
+TEST(StreamHold, HoldsNothingInAStaticNoisyScene) {
+  Scene s = static_noisy_scene(5);
+  FlowMask def(s.size, FlowMask::Params{});
+  FlowImage out;
+  int max_held = 0;
+  for (int i = 0; i < 80; ++i) {
+    def.process(s.frame(i), i, i, out);
+    max_held = std::max(max_held, def.held_pixels());
+  }
+  EXPECT_EQ(max_held, 0);
 }
 
 TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {

@@ -1,0 +1,273 @@
+#include "daemon/core/stream_hold.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <string>
+
+#include "daemon/core/input_error.hpp"
+#include "daemon/core/simd_clones.hpp"
+
+namespace stereoflow {
+
+namespace {
+
+// Normalised squared differences are clamped: one very different frame (a glint) should not
+// keep a pixel held for long.
+constexpr float kZClamp = 16.0f;
+
+// Marks the pixels disturbed this epoch: inside the flow region, moving, or held.
+STEREOFLOW_CLONES void disturb_row(const uint8_t* __restrict region, const uint8_t* __restrict motion,
+                                   const uint8_t* __restrict held, uint8_t* __restrict disturbed,
+                                   int w) {
+  for (int x = 0; x < w; ++x)
+    disturbed[x] = static_cast<uint8_t>(disturbed[x] | region[x] | motion[x] | held[x]);
+}
+
+STEREOFLOW_CLONES void union_row(const uint8_t* __restrict a, const uint8_t* __restrict b,
+                                 const uint8_t* __restrict c, uint8_t* __restrict out, int w) {
+  for (int x = 0; x < w; ++x) out[x] = static_cast<uint8_t>(a[x] | b[x] | c[x]);
+}
+
+STEREOFLOW_CLONES void accumulate_row(const int16_t* __restrict cur, float* __restrict sum, int w,
+                                      float scale) {
+  for (int x = 0; x < w; ++x) sum[x] += static_cast<float>(cur[x]) * scale;
+}
+
+// At an epoch's end: B = the epoch's mean where nothing disturbed the pixel all epoch.
+STEREOFLOW_CLONES void adopt_row(const float* __restrict sum, const uint8_t* __restrict disturbed,
+                                 float* __restrict bg, int w, float inv_n) {
+  for (int x = 0; x < w; ++x) bg[x] = disturbed[x] ? bg[x] : sum[x] * inv_n;
+}
+
+// motion |= held, except within r px (on the row) of this frame's own motion: where the cue
+// sees the stream, its positions are newer than the held ones. near: scratch of w ints.
+void fill_row(const uint8_t* held, uint8_t* motion, int w, int r, int* near) {
+  int last = -1000000;
+  for (int x = 0; x < w; ++x) {
+    if (motion[x]) last = x;
+    near[x] = x - last;
+  }
+  last = 1000000;
+  for (int x = w - 1; x >= 0; --x) {
+    if (motion[x]) last = x;
+    if (held[x] && std::min(near[x], last - x) > r) motion[x] = 255;
+  }
+}
+
+bool any8(const uint8_t* a, const uint8_t* b) {
+  uint64_t u, v;
+  std::memcpy(&u, a, 8);
+  std::memcpy(&v, b, 8);
+  return (u | v) != 0;
+}
+
+}  // namespace
+
+void StreamHold::validate(const Params& p) {
+  if (!(p.foreground_sigma >= 0)) throw InputError("hold.foreground_sigma", "must be >= 0");
+  if (!(p.background_sigma >= 0)) throw InputError("hold.background_sigma", "must be >= 0");
+  if (!(p.leave_ratio >= 0 && p.leave_ratio <= 1))
+    throw InputError("hold.leave_ratio", "must be in [0, 1]");
+  if (!(p.shift_tolerance_px >= 0 && p.shift_tolerance_px <= 10))
+    throw InputError("hold.shift_tolerance_px", "must be in [0, 10]");
+  if (p.background_frames < 1 || p.background_frames > 100000)
+    throw InputError("hold.background_frames", "must be in [1, 100000]");
+  if (p.evidence_frames < 1 || p.evidence_frames > 1000)
+    throw InputError("hold.evidence_frames", "must be in [1, 1000]");
+  if (p.seed_min_px < 1) throw InputError("hold.seed_min_px", "must be >= 1");
+  if (p.seed_max_width_px < 0) throw InputError("hold.seed_max_width_px", "must be >= 0");
+  if (p.seed_min_length_px < 0) throw InputError("hold.seed_min_length_px", "must be >= 0");
+  if (p.max_still_frames < 1 || p.max_still_frames > 60000)
+    throw InputError("hold.max_still_frames", "must be in [1, 60000]");
+  if (p.fill_gap_px < 0 || p.fill_gap_px > 1000)
+    throw InputError("hold.fill_gap_px", "must be in [0, 1000]");
+  if (p.min_held_px < 0) throw InputError("hold.min_held_px", "must be >= 0");
+}
+
+StreamHold::StreamHold(cv::Size image_size, const Params& p) : size_(image_size), params_(p) {
+  validate(p);
+  background_.create(size_, CV_32FC1);
+  held_.create(size_, CV_8UC1);
+  evidence_.create(size_, CV_32FC1);
+  sum_.create(size_, CV_32FC1);
+  still_.create(size_, CV_16UC1);
+  disturbed_.create(size_, CV_8UC1);
+  near_.resize(static_cast<size_t>(size_.width));
+  components_.reserve(size_);
+  // Room for the finest rigid grid the config allows (4 px blocks), so process() never grows it.
+  near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
+  seeds_.create(size_, CV_8UC1);
+  union_.create(size_, CV_8UC1);
+  reset();
+}
+
+void StreamHold::set_params(const Params& p) {
+  validate(p);
+  if (p.enabled != params_.enabled) reset();
+  params_ = p;
+}
+
+void StreamHold::reset() {
+  held_.setTo(0);
+  held_count_ = 0;
+  have_background_ = false;
+  first_epoch_ = true;
+  cumulative_gain_ = 1.0;
+}
+
+void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, const cv::Mat& motion,
+                                  float scale) {
+  const int w = size_.width, h = size_.height;
+  for (int y = 0; y < h; ++y) {
+    disturb_row(region.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
+                disturbed_.ptr<uint8_t>(y), w);
+    accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
+  }
+  ++epoch_frame_;
+  if (first_epoch_ && epoch_frame_ < params_.background_frames) {
+    // Until the first epoch ends, B is the running mean of the frames so far (not the first
+    // frame alone, whose noise and vibration a stream arriving early would be judged against).
+    const float inv = 1.0f / static_cast<float>(epoch_frame_);
+    for (int y = 0; y < h; ++y) {
+      adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv);
+    }
+    return;
+  }
+  if (epoch_frame_ < params_.background_frames) return;
+  first_epoch_ = false;
+  // A pixel undisturbed for the whole epoch takes the epoch's mean (noise and vibration
+  // averaged out): a stream that arrived during the epoch unseen, and was seen before its
+  // end, is not learnt.
+  const float inv_n = 1.0f / static_cast<float>(epoch_frame_);
+  for (int y = 0; y < h; ++y) {
+    adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv_n);
+  }
+  start_epoch();
+}
+
+void StreamHold::start_epoch() {
+  sum_.setTo(0);
+  disturbed_.setTo(0);
+  epoch_frame_ = 0;
+}
+
+void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a, float noise_b,
+                         float noise_c, float gain, const cv::Mat& region,
+                         const cv::Mat& recent, cv::Vec2f down,
+                         const RigidBlocks& rigid, cv::Mat& motion) {
+  if (!params_.enabled) return;
+  const int w = size_.width, h = size_.height;
+  // Values are compared in units of the exposure at the first frame: the product of the
+  // frame-to-frame gains, so B keeps meaning the same brightness under flicker.
+  const double g_prev = cumulative_gain_;
+  cumulative_gain_ *= (gain > 0.f ? gain : 1.f);
+  const auto sc = static_cast<float>(1.0 / (16.0 * cumulative_gain_));
+  const auto sp = static_cast<float>(1.0 / (16.0 * g_prev));
+  if (!have_background_) {
+    cur.convertTo(background_, CV_32F, sc);
+    start_epoch();
+    have_background_ = true;
+    return;
+  }
+
+  SeededComponents::MinExtent along;
+  along.dx = down[0];
+  along.dy = down[1];
+  along.length = static_cast<float>(params_.seed_min_length_px);
+  along.max_across = static_cast<float>(params_.seed_max_width_px);
+  // The shape test runs on this frame's motion joined with the recent motion and the held
+  // pixels: a stream's front adds a short piece per frame (it falls ~10 px a frame), which
+  // is stream-like only together with what came before it.
+  for (int y = 0; y < h; ++y) {
+    union_row(motion.ptr<uint8_t>(y), recent.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
+              union_.ptr<uint8_t>(y), w);
+  }
+  components_.filter(motion, union_, params_.seed_min_px, seeds_, along);
+
+  // σ² in normalised units: sensor terms at this brightness over G², misregistration of the
+  // background's own gradient.
+  const auto g2 = static_cast<float>(1.0 / (cumulative_gain_ * cumulative_gain_));
+  const float a = noise_a * g2, b = noise_b * static_cast<float>(1.0 / cumulative_gain_);
+  const float kf2 = params_.foreground_sigma * params_.foreground_sigma;
+  const float kb2 = params_.background_sigma * params_.background_sigma;
+  const float lr2 = params_.leave_ratio * params_.leave_ratio;
+  const float alpha = 1.0f / static_cast<float>(params_.evidence_frames);
+  const int max_still = params_.max_still_frames;
+  // B was taken at another moment of the camera's vibration than this frame: its edges may
+  // be misregistered by up to shift_tolerance_px, more than between consecutive frames.
+  const float cg = std::max(noise_c, params_.shift_tolerance_px * params_.shift_tolerance_px);
+  // Blocks in or next to a rigidly moving region.
+  const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
+                         rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
+  if (use_rigid) {
+    near_rigid_.assign(static_cast<size_t>(rigid.cols * rigid.rows), 0);
+    for (int by = 0; by < rigid.rows; ++by) {
+      for (int bx = 0; bx < rigid.cols; ++bx) {
+        if ((*rigid.hold)[static_cast<size_t>(by * rigid.cols + bx)] <= 0) continue;
+        for (int ny = std::max(by - 1, 0); ny <= std::min(by + 1, rigid.rows - 1); ++ny)
+          for (int nx = std::max(bx - 1, 0); nx <= std::min(bx + 1, rigid.cols - 1); ++nx)
+            near_rigid_[static_cast<size_t>(ny * rigid.cols + nx)] = 1;
+      }
+    }
+  }
+  const int bpx = std::max(rigid.block_px, 1);
+  int count = 0;
+  for (int y = 1; y < h - 1; ++y) {
+    const uint8_t* nr = use_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
+    const int16_t* c16 = cur.ptr<int16_t>(y);
+    const int16_t* p16 = prev.ptr<int16_t>(y);
+    const float* bg = background_.ptr<float>(y);
+    const float* bu = background_.ptr<float>(y - 1);
+    const float* bd = background_.ptr<float>(y + 1);
+    const uint8_t* m = motion.ptr<uint8_t>(y);
+    const uint8_t* s = seeds_.ptr<uint8_t>(y);
+    uint8_t* hd = held_.ptr<uint8_t>(y);
+    float* ev = evidence_.ptr<float>(y);
+    uint16_t* still = still_.ptr<uint16_t>(y);
+    for (int x = 1; x < w - 1; ++x) {
+      if ((x & 7) == 0 && x + 8 <= w - 1 && !any8(m + x, hd + x)) {
+        x += 7;
+        continue;
+      }
+      if ((m[x] | hd[x]) == 0) continue;
+      const float cv = static_cast<float>(c16[x]) * sc;
+      const float dc = cv - bg[x];
+      const float dp = static_cast<float>(p16[x]) * sp - bg[x];
+      const float gx = 0.5f * (bg[x + 1] - bg[x - 1]), gy = 0.5f * (bd[x] - bu[x]);
+      const float s2 = a + b * cv + cg * (gx * gx + gy * gy);
+      const float z = std::min(dc * dc / s2, kZClamp);
+      if (nr && nr[std::min(x / bpx, rigid.cols - 1)]) {
+        hd[x] = 0;
+      } else if (hd[x] && (m[x] ? (still[x] = 0) : ++still[x]) > max_still) {
+        hd[x] = 0;  // nothing has moved here for too long: a safety bound on what is held
+      } else if (hd[x]) {
+        // Held: the evidence that it still differs from the background is a running mean, so
+        // a faint stream (2-3 sigma) is not dropped by one noisy frame, and a vacated pixel
+        // (z about 1) is within a few frames.
+        float& e = ev[x];
+        e += alpha * (z - e);
+        const bool left = m[x] && dc * dc < lr2 * dp * dp && dp * dp > kf2 * s2 && z < kb2;
+        if (left || e < kb2) hd[x] = 0;  // gone back to the background: the stream left
+      } else if (m[x] && s[x] && dc * dc > dp * dp && z > kf2) {
+        hd[x] = 255;  // a stream's change took this pixel away from the background
+        ev[x] = z;
+        still[x] = 0;
+      }
+      count += hd[x] != 0;
+    }
+  }
+  if (count < params_.min_held_px) {
+    if (count > 0) held_.setTo(0);
+    count = 0;
+  }
+  held_count_ = count;
+  track_background(cur, region, motion, sc);
+  if (count == 0) return;
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* hd = held_.ptr<uint8_t>(y);
+    if (std::find_if(hd, hd + w, [](uint8_t v) { return v != 0; }) == hd + w) continue;
+    fill_row(hd, motion.ptr<uint8_t>(y), w, params_.fill_gap_px, near_.data());
+  }
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,142 @@
+// The still-stream hold of the default flow detector: a stream that stops changing (a smooth,
+// steady pour from a container held still) stays detected where it was last seen appearing,
+// until the change cue sees it go. See docs/algorithms/flow_detection.md.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/seeded_components.hpp"
+
+namespace stereoflow {
+
+/// Per-camera memory of where a stream is although nothing changes there.
+///
+/// Every motion cue sees change, and a smooth laminar stream from a container held still does
+/// not change: it looks like part of the scene. What tells it apart is its history: it
+/// appeared, and it has not gone. The hold keeps a background image B, exposure-normalised,
+/// renewed every background_frames frames (an epoch) with the epoch's mean at the pixels that
+/// nothing disturbed during the whole epoch (no motion, not held, outside the flow
+/// region): B never learns a stream that hangs still, nor one that arrived unseen and was seen
+/// within an epoch. And it keeps a set H of held pixels, with z = min((I_t − B)² / σ², 16) the normalised difference from B:
+/// - a pixel of this frame's motion mask in a stream-like component of (motion ∪ recent motion
+///   ∪ H) (reaching seed_min_length_px along the falling direction, at most seed_max_width_px
+///   across) joins H when its change moved it away
+///   from the background (|I_t − B| > |I_t−1 − B|) and z > foreground_sigma²: the stream
+///   arrived there;
+/// - a held pixel keeps a running mean of z over about evidence_frames frames and leaves H
+///   when that mean falls below background_sigma²: it looks like the background again (the
+///   end of a pour, a pause, the stream swinging aside). One noisy frame does not drop a faint
+///   stream; a vacated pixel (z about 1) goes within a few frames;
+/// - a held pixel that changed most of the way back to the background in one frame
+///   (|I_t − B| < leave_ratio · |I_t−1 − B|, from clearly foreground to background-like)
+///   leaves at once;
+/// - nothing is held in or next to a block the change cue found rigidly moving;
+/// - a held pixel without motion for max_still_frames goes (a safety bound);
+/// - fewer than min_held_px held pixels: the hold ends.
+/// The direction test compares two consecutive frames against the same background, so their
+/// common misregistration against B cancels; σ² is the change cue's noise model of this frame,
+/// its edge term at least shift_tolerance_px² · |∇B|² (B was taken at another moment of the
+/// camera's vibration). Held pixels are added to the motion mask on rows where the cue sees
+/// nothing near them (fill_gap_px), so a stream that hangs still keeps its flow image and its
+/// points, and a moving one keeps the cue's newer positions.
+class StreamHold {
+ public:
+  struct Params {
+    /// Hold still streams (off: the motion mask passes through unchanged).
+    bool enabled = true;
+    /// A seed pixel must differ from the background by more than this many noise sigmas.
+    float foreground_sigma = 2.0f;
+    /// A held pixel whose running mean of z falls below this² is released (noise sigmas).
+    float background_sigma = 1.5f;
+    /// Frames the running mean of a held pixel's z spans (its weight is 1 / evidence_frames).
+    int evidence_frames = 5;
+    /// A changed pixel now closer to the background than this fraction of its distance in the
+    /// previous frame is released at once.
+    float leave_ratio = 0.5f;
+    /// Misregistration between the background and this frame that still counts as background
+    /// (the camera's vibration), px: σ gets shift_tolerance_px² · |∇B|² (at least the noise
+    /// model's own edge term).
+    float shift_tolerance_px = 0.5f;
+    /// Length of a background epoch, frames (see the class comment).
+    int background_frames = 30;
+    /// Seeds come from motion components of at least seed_min_px pixels...
+    int seed_min_px = 32;
+    /// ...reaching at least this far along the falling direction, px (a stream, not a blob).
+    int seed_min_length_px = 24;
+    /// ...and at most this wide across it, px (0: no limit): a stream, not a container or an
+    /// arm that moved and stopped (those differ from the background too).
+    int seed_max_width_px = 24;
+    /// A held pixel where no motion was seen for this many frames is released (10 s at 60
+    /// FPS): a bound on what a misjudged change (a stream that vanished while B had learnt it)
+    /// can keep.
+    int max_still_frames = 600;
+    /// Held pixels are added to the motion mask only farther than this (px, on the same row)
+    /// from this frame's own motion: where the cue sees the stream, its positions are newer.
+    int fill_gap_px = 8;
+    /// Fewer held pixels than this end the hold.
+    int min_held_px = 16;
+  };
+
+  /// The change cue's rigidly moving blocks (MotionCue::rigid_hold()): a held pixel in or next
+  /// to one is released and none is seeded there — a container or an arm that moves past a
+  /// stream changes its background, and the hold must not keep the container.
+  struct RigidBlocks {
+    const std::vector<int>* hold = nullptr;  ///< per block, > 0 = suppressed; null: none
+    int cols = 0, rows = 0, block_px = 8;
+  };
+
+  StreamHold(cv::Size image_size, const Params& p);
+
+  /// One frame. smooth_curr / smooth_prev: this and the previous frame, 3x3-binomial smoothed
+  /// x16 (CV_16SC1, MotionCue::smoothed()); noise σ² = noise_a + noise_b·I + noise_c·|∇I|²
+  /// (gray levels, the change cue's model of this frame); gain: exposure of this frame over
+  /// the previous (1 when not estimated); region: the previous frame's flow
+  /// region (CV_8UC1, non-zero inside), where the background is not refreshed; recent: the
+  /// previous frame's temporal OR of motion masks (CV_8UC1), joined with this frame's motion
+  /// and the held pixels for the seeds' shape test; down: unit
+  /// falling direction.
+  /// motion (CV_8UC1 0/255) is this frame's motion mask, to which the held pixels are added.
+  void process(const cv::Mat& smooth_curr, const cv::Mat& smooth_prev, float noise_a,
+               float noise_b, float noise_c, float gain, const cv::Mat& region,
+               const cv::Mat& recent, cv::Vec2f down,
+               const RigidBlocks& rigid, cv::Mat& motion);
+  /// Forgets the background and the held pixels (the next frame is a first frame).
+  void reset();
+  void set_params(const Params& p);
+  const Params& params() const { return params_; }
+  /// Pixels held after the last process() (diagnostics).
+  int held_pixels() const { return held_count_; }
+  /// The held pixels (CV_8UC1 0/255) after the last process().
+  const cv::Mat& held() const { return held_; }
+
+  static void validate(const Params& p);
+
+ private:
+  void track_background(const cv::Mat& smooth_curr, const cv::Mat& region, const cv::Mat& motion,
+                        float scale);
+  void start_epoch();
+
+  cv::Size size_;
+  Params params_;
+  cv::Mat background_;  // CV_32FC1, gray level / cumulative gain
+  cv::Mat held_;        // CV_8UC1 0/255
+  std::vector<int> near_;  // fill_row scratch
+  std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
+  cv::Mat sum_;         // CV_32FC1 sum of this epoch's normalised frames
+  cv::Mat disturbed_;   // CV_8UC1 pixels disturbed during this epoch
+  int epoch_frame_ = 0;
+  bool first_epoch_ = true;   // B is the running mean until the first epoch ends
+  cv::Mat still_;       // CV_16UC1 frames since a held pixel was last in the motion mask
+  cv::Mat evidence_;    // CV_32FC1 running mean of (I − B)² / σ² of held pixels
+  cv::Mat seeds_;       // CV_8UC1 stream-like components of union_ holding motion
+  cv::Mat union_;       // CV_8UC1 motion ∪ recent motion ∪ held
+  SeededComponents components_;
+  double cumulative_gain_ = 1.0;
+  bool have_background_ = false;
+  int held_count_ = 0;
+};
+
+}  // namespace stereoflow
