@@ -52,7 +52,8 @@ class FlowMask {
     /// The change cue (kChange, kCombined): noise model, compensation, rigid rejection.
     MotionCue::Params change;
     /// The change cues (kChange, kCombined): hold a stream that stops changing where it was
-    /// seen arriving, until it is seen leaving (StreamHold). Off in the paper preset.
+    /// seen arriving, until it is seen leaving (StreamHold). Off by default and in the paper
+    /// preset.
     StreamHold::Params hold;
     /// (B) temporal OR over the last this many per-frame masks (paper: 5). Bridges the
     /// unsynchronised cameras and flicker of a thin stream's detection.

@@ -14,6 +14,8 @@ namespace {
 // Normalised squared differences are clamped: one very different frame (a glint) should not
 // keep a pixel held for long.
 constexpr float kZClamp = 16.0f;
+// Frames between the samples of an epoch's mean background.
+constexpr int kSampleEvery = 4;
 
 // Marks the pixels disturbed this epoch: inside the flow region, moving, or held.
 STEREOFLOW_CLONES void disturb_row(const uint8_t* __restrict region, const uint8_t* __restrict motion,
@@ -39,19 +41,48 @@ STEREOFLOW_CLONES void adopt_row(const float* __restrict sum, const uint8_t* __r
   for (int x = 0; x < w; ++x) bg[x] = disturbed[x] ? bg[x] : sum[x] * inv_n;
 }
 
-// motion |= held, except within r px (on the row) of this frame's own motion: where the cue
-// sees the stream, its positions are newer than the held ones. near: scratch of w ints.
-void fill_row(const uint8_t* held, uint8_t* motion, int w, int r, int* near) {
-  int last = -1000000;
-  for (int x = 0; x < w; ++x) {
-    if (motion[x]) last = x;
-    near[x] = x - last;
+// motion |= held where no motion of this frame is within r px on the row (near = the motion
+// dilated by r horizontally): where the cue sees the stream, its positions are newer.
+STEREOFLOW_CLONES void fill_row(const uint8_t* __restrict held, const uint8_t* __restrict near,
+                                uint8_t* __restrict motion, int w) {
+  for (int x = 0; x < w; ++x)
+    motion[x] = static_cast<uint8_t>(motion[x] | (held[x] & static_cast<uint8_t>(~near[x])));
+}
+
+// The per-pixel rules of StreamHold::process (see there) on 8 consecutive pixels x0..x0+7,
+// branch-free so that the compiler vectorises it; called only for chunks where something is
+// moving or held. Returns the held pixels of the chunk.
+struct HoldConsts {
+  float sc, sp, a, b, cg, kf2, kb2, lr2, alpha;
+  int max_still;
+};
+STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* __restrict p16,
+                                 const float* __restrict bg, const float* __restrict bu,
+                                 const float* __restrict bd, const uint8_t* __restrict m,
+                                 const uint8_t* __restrict s, uint8_t* __restrict hd,
+                                 float* __restrict ev, uint16_t* __restrict still, bool rigid,
+                                 const HoldConsts& k) {
+  int n = 0;
+  for (int i = 0; i < 8; ++i) {
+    const float cv = static_cast<float>(c16[i]) * k.sc;
+    const float dc = cv - bg[i];
+    const float dp = static_cast<float>(p16[i]) * k.sp - bg[i];
+    const float gx = 0.5f * (bg[i + 1] - bg[i - 1]), gy = 0.5f * (bd[i] - bu[i]);
+    const float s2 = k.a + k.b * cv + k.cg * (gx * gx + gy * gy);
+    const float d2 = dc * dc, p2 = dp * dp;
+    const float z = std::min(d2 / s2, kZClamp);
+    const bool moving = m[i] != 0, held = hd[i] != 0;
+    const int st = moving ? 0 : std::min(still[i] + 1, 65535);
+    const float e = ev[i] + k.alpha * (z - ev[i]);
+    const bool left = moving && d2 < k.lr2 * p2 && p2 > k.kf2 * s2 && z < k.kb2;
+    const bool keep = held && !rigid && st <= k.max_still && !left && e >= k.kb2;
+    const bool join = !held && !rigid && moving && s[i] != 0 && d2 > p2 && z > k.kf2;
+    hd[i] = static_cast<uint8_t>((keep || join) ? 255 : 0);
+    ev[i] = join ? z : (held ? e : ev[i]);
+    still[i] = static_cast<uint16_t>(join ? 0 : (held ? st : still[i]));
+    n += (keep || join) ? 1 : 0;
   }
-  last = 1000000;
-  for (int x = w - 1; x >= 0; --x) {
-    if (motion[x]) last = x;
-    if (held[x] && std::min(near[x], last - x) > r) motion[x] = 255;
-  }
+  return n;
 }
 
 bool any8(const uint8_t* a, const uint8_t* b) {
@@ -92,7 +123,12 @@ StreamHold::StreamHold(cv::Size image_size, const Params& p) : size_(image_size)
   sum_.create(size_, CV_32FC1);
   still_.create(size_, CV_16UC1);
   disturbed_.create(size_, CV_8UC1);
-  near_.resize(static_cast<size_t>(size_.width));
+  near_mask_.create(size_, CV_8UC1);
+  {
+    // Size the dilation's buffers now, so the first process() does not allocate.
+    cv::Mat blank(size_, CV_8UC1, cv::Scalar(0));
+    morph_.dilate(blank, near_mask_, params_.fill_gap_px, 0);
+  }
   components_.reserve(size_);
   // Room for the finest rigid grid the config allows (4 px blocks), so process() never grows it.
   near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
@@ -118,16 +154,21 @@ void StreamHold::reset() {
 void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, const cv::Mat& motion,
                                   float scale) {
   const int w = size_.width, h = size_.height;
+  // The mean takes every kSampleEvery-th frame of the epoch (noise and vibration average out
+  // as well, at a quarter of the memory traffic); the first epoch takes every frame, so B
+  // settles quickly.
+  const bool sample = first_epoch_ || epoch_frame_ % kSampleEvery == 0;
   for (int y = 0; y < h; ++y) {
     disturb_row(region.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
                 disturbed_.ptr<uint8_t>(y), w);
-    accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
+    if (sample) accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
   }
+  sum_frames_ += sample;
   ++epoch_frame_;
   if (first_epoch_ && epoch_frame_ < params_.background_frames) {
     // Until the first epoch ends, B is the running mean of the frames so far (not the first
     // frame alone, whose noise and vibration a stream arriving early would be judged against).
-    const float inv = 1.0f / static_cast<float>(epoch_frame_);
+    const float inv = 1.0f / static_cast<float>(sum_frames_);
     for (int y = 0; y < h; ++y) {
       adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv);
     }
@@ -138,7 +179,7 @@ void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, con
   // A pixel undisturbed for the whole epoch takes the epoch's mean (noise and vibration
   // averaged out): a stream that arrived during the epoch unseen, and was seen before its
   // end, is not learnt.
-  const float inv_n = 1.0f / static_cast<float>(epoch_frame_);
+  const float inv_n = 1.0f / static_cast<float>(std::max(sum_frames_, 1));
   for (int y = 0; y < h; ++y) {
     adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv_n);
   }
@@ -149,6 +190,7 @@ void StreamHold::start_epoch() {
   sum_.setTo(0);
   disturbed_.setTo(0);
   epoch_frame_ = 0;
+  sum_frames_ = 0;
 }
 
 void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a, float noise_b,
@@ -170,19 +212,25 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     return;
   }
 
-  SeededComponents::MinExtent along;
-  along.dx = down[0];
-  along.dy = down[1];
-  along.length = static_cast<float>(params_.seed_min_length_px);
-  along.max_across = static_cast<float>(params_.seed_max_width_px);
-  // The shape test runs on this frame's motion joined with the recent motion and the held
-  // pixels: a stream's front adds a short piece per frame (it falls ~10 px a frame), which
-  // is stream-like only together with what came before it.
-  for (int y = 0; y < h; ++y) {
-    union_row(motion.ptr<uint8_t>(y), recent.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
-              union_.ptr<uint8_t>(y), w);
+  // Optional shape test of the seeds, on this frame's motion joined with the recent motion and
+  // the held pixels (a stream's front adds a short piece per frame, which is stream-like only
+  // together with what came before it). Off by default: measured, it costs the faint dish
+  // stream most of its hold (its held pieces are short) and buys nothing on the other scenes.
+  const bool shape = params_.seed_min_px > 1 || params_.seed_min_length_px > 0 ||
+                     params_.seed_max_width_px > 0;
+  if (shape) {
+    SeededComponents::MinExtent along;
+    along.dx = down[0];
+    along.dy = down[1];
+    along.length = static_cast<float>(params_.seed_min_length_px);
+    along.max_across = static_cast<float>(params_.seed_max_width_px);
+    for (int y = 0; y < h; ++y) {
+      union_row(motion.ptr<uint8_t>(y), recent.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
+                union_.ptr<uint8_t>(y), w);
+    }
+    components_.filter(motion, union_, params_.seed_min_px, seeds_, along);
   }
-  components_.filter(motion, union_, params_.seed_min_px, seeds_, along);
+  const cv::Mat& seeds = shape ? seeds_ : motion;
 
   // σ² in normalised units: sensor terms at this brightness over G², misregistration of the
   // background's own gradient.
@@ -197,6 +245,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // be misregistered by up to shift_tolerance_px, more than between consecutive frames.
   const float cg = std::max(noise_c, params_.shift_tolerance_px * params_.shift_tolerance_px);
   // Blocks in or next to a rigidly moving region.
+  const HoldConsts k{sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still};
   const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
                          rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
   if (use_rigid) {
@@ -220,16 +269,12 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     const float* bu = background_.ptr<float>(y - 1);
     const float* bd = background_.ptr<float>(y + 1);
     const uint8_t* m = motion.ptr<uint8_t>(y);
-    const uint8_t* s = seeds_.ptr<uint8_t>(y);
+    const uint8_t* s = seeds.ptr<uint8_t>(y);
     uint8_t* hd = held_.ptr<uint8_t>(y);
     float* ev = evidence_.ptr<float>(y);
     uint16_t* still = still_.ptr<uint16_t>(y);
-    for (int x = 1; x < w - 1; ++x) {
-      if ((x & 7) == 0 && x + 8 <= w - 1 && !any8(m + x, hd + x)) {
-        x += 7;
-        continue;
-      }
-      if ((m[x] | hd[x]) == 0) continue;
+    auto hold_pixel = [&](int x) -> int {
+      if ((m[x] | hd[x]) == 0) return 0;
       const float cv = static_cast<float>(c16[x]) * sc;
       const float dc = cv - bg[x];
       const float dp = static_cast<float>(p16[x]) * sp - bg[x];
@@ -253,8 +298,24 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
         ev[x] = z;
         still[x] = 0;
       }
-      count += hd[x] != 0;
+      return hd[x] != 0 ? 1 : 0;
+    };
+    // Interior chunks of 8 (x0 = 8 .. w - 16, the gradient reads x0 - 1 .. x0 + 8); the
+    // first and last chunk go pixel by pixel below.
+    const int x_end = ((w - 1) / 8) * 8 - 8;
+    for (int x0 = 8; x0 < x_end; x0 += 8) {
+      if (!any8(m + x0, hd + x0)) continue;
+      const bool rg = nr && nr[std::min(x0 / bpx, rigid.cols - 1)] &&
+                      nr[std::min((x0 + 7) / bpx, rigid.cols - 1)];
+      if (nr && !rg && (nr[std::min(x0 / bpx, rigid.cols - 1)] || nr[std::min((x0 + 7) / bpx, rigid.cols - 1)])) {
+        for (int x = x0; x < x0 + 8; ++x) count += hold_pixel(x);
+        continue;
+      }
+      count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0, hd + x0,
+                          ev + x0, still + x0, rg, k);
     }
+    for (int x = 1; x < std::min(8, w - 1); ++x) count += hold_pixel(x);
+    for (int x = std::max(x_end, 8); x < w - 1; ++x) count += hold_pixel(x);
   }
   if (count < params_.min_held_px) {
     if (count > 0) held_.setTo(0);
@@ -263,10 +324,9 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   held_count_ = count;
   track_background(cur, region, motion, sc);
   if (count == 0) return;
+  morph_.dilate(motion, near_mask_, params_.fill_gap_px, 0);
   for (int y = 0; y < h; ++y) {
-    const uint8_t* hd = held_.ptr<uint8_t>(y);
-    if (std::find_if(hd, hd + w, [](uint8_t v) { return v != 0; }) == hd + w) continue;
-    fill_row(hd, motion.ptr<uint8_t>(y), w, params_.fill_gap_px, near_.data());
+    fill_row(held_.ptr<uint8_t>(y), near_mask_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), w);
   }
 }
 

@@ -8,6 +8,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "daemon/core/binary_morphology.hpp"
 #include "daemon/core/seeded_components.hpp"
 
 namespace stereoflow {
@@ -21,9 +22,8 @@ namespace stereoflow {
 /// nothing disturbed during the whole epoch (no motion, not held, outside the flow
 /// region): B never learns a stream that hangs still, nor one that arrived unseen and was seen
 /// within an epoch. And it keeps a set H of held pixels, with z = min((I_t − B)² / σ², 16) the normalised difference from B:
-/// - a pixel of this frame's motion mask in a stream-like component of (motion ∪ recent motion
-///   ∪ H) (reaching seed_min_length_px along the falling direction, at most seed_max_width_px
-///   across) joins H when its change moved it away
+/// - a pixel of this frame's motion mask (optionally only in stream-like components, see the
+///   seed_* parameters) joins H when its change moved it away
 ///   from the background (|I_t − B| > |I_t−1 − B|) and z > foreground_sigma²: the stream
 ///   arrived there;
 /// - a held pixel keeps a running mean of z over about evidence_frames frames and leaves H
@@ -45,8 +45,9 @@ namespace stereoflow {
 class StreamHold {
  public:
   struct Params {
-    /// Hold still streams (off: the motion mask passes through unchanged).
-    bool enabled = true;
+    /// Hold still streams (off: the motion mask passes through unchanged). Off by default for
+    /// now: docs/algorithms/flow_detection.md step 9 says why (record/replay equality, cost).
+    bool enabled = false;
     /// A seed pixel must differ from the background by more than this many noise sigmas.
     float foreground_sigma = 2.0f;
     /// A held pixel whose running mean of z falls below this² is released (noise sigmas).
@@ -62,13 +63,15 @@ class StreamHold {
     float shift_tolerance_px = 0.5f;
     /// Length of a background epoch, frames (see the class comment).
     int background_frames = 30;
-    /// Seeds come from motion components of at least seed_min_px pixels...
-    int seed_min_px = 32;
-    /// ...reaching at least this far along the falling direction, px (a stream, not a blob).
-    int seed_min_length_px = 24;
-    /// ...and at most this wide across it, px (0: no limit): a stream, not a container or an
-    /// arm that moved and stopped (those differ from the background too).
-    int seed_max_width_px = 24;
+    /// Optional shape test of the seeds (all three 0 / 1: off, the default): seeds come from
+    /// components of motion ∪ recent motion ∪ H of at least seed_min_px pixels...
+    int seed_min_px = 1;
+    /// ...reaching at least this far along the falling direction, px...
+    int seed_min_length_px = 0;
+    /// ...and at most this wide across it, px. Measured on the scenes, the test (32 px, 24 px
+    /// long, 24 px wide) cost the faint dish stream most of its hold (dish recall 0.929 vs
+    /// 1.000 without) and changed nothing elsewhere.
+    int seed_max_width_px = 0;
     /// A held pixel where no motion was seen for this many frames is released (10 s at 60
     /// FPS): a bound on what a misjudged change (a stream that vanished while B had learnt it)
     /// can keep.
@@ -123,11 +126,13 @@ class StreamHold {
   Params params_;
   cv::Mat background_;  // CV_32FC1, gray level / cumulative gain
   cv::Mat held_;        // CV_8UC1 0/255
-  std::vector<int> near_;  // fill_row scratch
+  cv::Mat near_mask_;   // CV_8UC1 this frame's motion dilated by fill_gap_px along rows
+  BinaryMorphology morph_;
   std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
   cv::Mat sum_;         // CV_32FC1 sum of this epoch's normalised frames
   cv::Mat disturbed_;   // CV_8UC1 pixels disturbed during this epoch
   int epoch_frame_ = 0;
+  int sum_frames_ = 0;       // frames summed into sum_ this epoch
   bool first_epoch_ = true;   // B is the running mean until the first epoch ends
   cv::Mat still_;       // CV_16UC1 frames since a held pixel was last in the motion mask
   cv::Mat evidence_;    // CV_32FC1 running mean of (I − B)² / σ² of held pixels

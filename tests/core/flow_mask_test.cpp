@@ -177,7 +177,9 @@ TEST(FlowMask, FirstFrameIsEmpty) {
   s.band_w = 24;
   s.band_speed = 12;
   s.init();
-  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}}) {
+  FlowMask::Params with_hold;
+  with_hold.hold.enabled = true;
+  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}, with_hold}) {
     FlowMask fm(s.size, p);
     FlowImage out;
     fm.process(s.frame(0), 0, 0, out);
@@ -482,9 +484,10 @@ Scene still_stream_scene(int arrive, int leave) {
 TEST(StreamHold, KeepsAStillStreamUntilItLeaves) {
   const int arrive = 8, leave = 80;
   Scene a = still_stream_scene(arrive, leave), b = still_stream_scene(arrive, leave);
-  FlowMask::Params off;
+  FlowMask::Params on, off;
+  on.hold.enabled = true;
   off.hold.enabled = false;
-  FlowMask with(a.size, FlowMask::Params{}), without(b.size, off);
+  FlowMask with(a.size, on), without(b.size, off);
   FlowImage wo, oo;
   const cv::Rect band(150, 10, 3, a.size.height - 20);
   int held_frames = 0, unheld_frames = 0, still = 0;
@@ -518,7 +521,9 @@ TEST(StreamHold, DoesNotKeepAnObjectThatMovedAndStopped) {
   s.paint = [&box](cv::Mat& f, int i, double, double) {
     box.copyTo(f(cv::Rect(100 + std::min(i, 20), 80, 60, 50)));
   };
-  FlowMask def(s.size, FlowMask::Params{});
+  FlowMask::Params on;
+  on.hold.enabled = true;
+  FlowMask def(s.size, on);
   FlowImage out;
   int held_while_moving = 0, held_after = 0;
   for (int i = 0; i < 60; ++i) {
@@ -532,7 +537,9 @@ TEST(StreamHold, DoesNotKeepAnObjectThatMovedAndStopped) {
 
 TEST(StreamHold, HoldsNothingInAStaticNoisyScene) {
   Scene s = static_noisy_scene(5);
-  FlowMask def(s.size, FlowMask::Params{});
+  FlowMask::Params on;
+  on.hold.enabled = true;
+  FlowMask def(s.size, on);
   FlowImage out;
   int max_held = 0;
   for (int i = 0; i < 80; ++i) {
@@ -552,7 +559,9 @@ TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
   for (int i = 0; i < 6; ++i) frames.push_back(s.frame(i));
   cv::MatAllocator* std_alloc = cv::Mat::getStdAllocator();
   CountingMatAllocator counting(std_alloc);
-  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}}) {
+  FlowMask::Params with_hold;
+  with_hold.hold.enabled = true;
+  for (const FlowMask::Params& p : {FlowMask::paper_preset(), FlowMask::Params{}, with_hold}) {
     FlowMask fm(s.size, p);
     FlowImage out;
     fm.process(frames[0], 0, 0, out);
