@@ -273,49 +273,17 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     uint8_t* hd = held_.ptr<uint8_t>(y);
     float* ev = evidence_.ptr<float>(y);
     uint16_t* still = still_.ptr<uint16_t>(y);
-    auto hold_pixel = [&](int x) -> int {
-      if ((m[x] | hd[x]) == 0) return 0;
-      const float cv = static_cast<float>(c16[x]) * sc;
-      const float dc = cv - bg[x];
-      const float dp = static_cast<float>(p16[x]) * sp - bg[x];
-      const float gx = 0.5f * (bg[x + 1] - bg[x - 1]), gy = 0.5f * (bd[x] - bu[x]);
-      const float s2 = a + b * cv + cg * (gx * gx + gy * gy);
-      const float z = std::min(dc * dc / s2, kZClamp);
-      if (nr && nr[std::min(x / bpx, rigid.cols - 1)]) {
-        hd[x] = 0;
-      } else if (hd[x] && (m[x] ? (still[x] = 0) : ++still[x]) > max_still) {
-        hd[x] = 0;  // nothing has moved here for too long: a safety bound on what is held
-      } else if (hd[x]) {
-        // Held: the evidence that it still differs from the background is a running mean, so
-        // a faint stream (2-3 sigma) is not dropped by one noisy frame, and a vacated pixel
-        // (z about 1) is within a few frames.
-        float& e = ev[x];
-        e += alpha * (z - e);
-        const bool left = m[x] && dc * dc < lr2 * dp * dp && dp * dp > kf2 * s2 && z < kb2;
-        if (left || e < kb2) hd[x] = 0;  // gone back to the background: the stream left
-      } else if (m[x] && s[x] && dc * dc > dp * dp && z > kf2) {
-        hd[x] = 255;  // a stream's change took this pixel away from the background
-        ev[x] = z;
-        still[x] = 0;
-      }
-      return hd[x] != 0 ? 1 : 0;
-    };
-    // Interior chunks of 8 (x0 = 8 .. w - 16, the gradient reads x0 - 1 .. x0 + 8); the
-    // first and last chunk go pixel by pixel below.
+    // Chunks of 8 from x = 8 to the last whole chunk before w - 8 (the gradient reads one
+    // pixel either side); the border columns outside are never held (the change cue leaves
+    // its margin unset anyway). A chunk touching a block near rigid motion counts as rigid.
     const int x_end = ((w - 1) / 8) * 8 - 8;
     for (int x0 = 8; x0 < x_end; x0 += 8) {
       if (!any8(m + x0, hd + x0)) continue;
-      const bool rg = nr && nr[std::min(x0 / bpx, rigid.cols - 1)] &&
-                      nr[std::min((x0 + 7) / bpx, rigid.cols - 1)];
-      if (nr && !rg && (nr[std::min(x0 / bpx, rigid.cols - 1)] || nr[std::min((x0 + 7) / bpx, rigid.cols - 1)])) {
-        for (int x = x0; x < x0 + 8; ++x) count += hold_pixel(x);
-        continue;
-      }
+      const bool rg = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
+                             nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
       count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0, hd + x0,
                           ev + x0, still + x0, rg, k);
     }
-    for (int x = 1; x < std::min(8, w - 1); ++x) count += hold_pixel(x);
-    for (int x = std::max(x_end, 8); x < w - 1; ++x) count += hold_pixel(x);
   }
   if (count < params_.min_held_px) {
     if (count > 0) held_.setTo(0);
