@@ -16,18 +16,22 @@
 
 namespace stereoflow::testing {
 
+/// The integer in environment variable `name` (1..100), or `fallback` when it is unset or
+/// empty; aborts with a message naming the variable on anything else.
+inline int env_scale(const char* name, int fallback) {
+  const char* v = std::getenv(name);
+  if (!v || !*v) return fallback;
+  char* end = nullptr;
+  const long n = std::strtol(v, &end, 10);
+  if (*end != '\0' || n < 1 || n > 100) {
+    std::fprintf(stderr, "%s=%s: expected an integer in 1..100\n", name, v);
+    std::abort();
+  }
+  return static_cast<int>(n);
+}
+
 inline int wait_scale() {
-  static const int scale = [] {
-    const char* v = std::getenv("STEREOFLOW_TEST_WAIT_SCALE");
-    if (!v || !*v) return 1;
-    char* end = nullptr;
-    const long n = std::strtol(v, &end, 10);
-    if (*end != '\0' || n < 1 || n > 100) {
-      std::fprintf(stderr, "STEREOFLOW_TEST_WAIT_SCALE=%s: expected an integer in 1..100\n", v);
-      std::abort();
-    }
-    return static_cast<int>(n);
-  }();
+  static const int scale = env_scale("STEREOFLOW_TEST_WAIT_SCALE", 1);
   return scale;
 }
 
@@ -36,17 +40,7 @@ inline int wait_scale() {
 /// docs/capture.md). scripts/test.sh sets it for TSan, whose flow stage costs far more than
 /// wait_scale() times the Release one (every byte access is instrumented).
 inline int slow_motion() {
-  static const int k = [] {
-    const char* v = std::getenv("STEREOFLOW_TEST_SLOW_MOTION");
-    if (!v || !*v) return wait_scale();
-    char* end = nullptr;
-    const long n = std::strtol(v, &end, 10);
-    if (*end != '\0' || n < 1 || n > 100) {
-      std::fprintf(stderr, "STEREOFLOW_TEST_SLOW_MOTION=%s: expected an integer in 1..100\n", v);
-      std::abort();
-    }
-    return static_cast<int>(n);
-  }();
+  static const int k = env_scale("STEREOFLOW_TEST_SLOW_MOTION", wait_scale());
   return k;
 }
 

@@ -244,8 +244,8 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // B was taken at another moment of the camera's vibration than this frame: its edges may
   // be misregistered by up to shift_tolerance_px, more than between consecutive frames.
   const float cg = std::max(noise_c, params_.shift_tolerance_px * params_.shift_tolerance_px);
-  // Blocks in or next to a rigidly moving region.
   const HoldConsts k{sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still};
+  // Blocks in or next to a rigidly moving region.
   const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
                          rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
   if (use_rigid) {
