@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <type_traits>
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/simd_clones.hpp"
@@ -109,6 +110,59 @@ void FlowMask::reset() {
   or_.setTo(0);      // ...and temporal OR
   cue_.reset();
   hold_.reset();
+}
+
+namespace {
+// SEQ/state/<side>.bin: "SFST", format version, image width and height, then the members.
+constexpr uint32_t kStateMagic = 0x54534653u;  // "SFST" little-endian
+constexpr uint32_t kStateVersion = 1;
+}  // namespace
+
+template <typename Archive>
+void FlowMask::state_io(Archive& a) {
+  a.io(prev_); a.io(lk_mask_); a.io(age_); a.io(or_); a.io(closed_); a.io(flw4_);
+  a.io(have_prev_);
+  if constexpr (std::is_same_v<Archive, StateReader>) {
+    cue_.load_state(a);
+    hold_.load_state(a);
+  } else {
+    cue_.save_state(a);
+    hold_.save_state(a);
+  }
+}
+
+void FlowMask::save_state(std::vector<uint8_t>& out) const {
+  auto* self = const_cast<FlowMask*>(this);
+  StateSizer n;
+  self->state_io(n);
+  out.clear();
+  out.reserve(n.bytes() + 4 * sizeof(uint32_t));
+  StateWriter w(out);
+  w.io(kStateMagic);
+  w.io(kStateVersion);
+  w.io(static_cast<int32_t>(size_.width));
+  w.io(static_cast<int32_t>(size_.height));
+  self->state_io(w);
+}
+
+void FlowMask::load_state(const std::vector<uint8_t>& bytes, const std::string& what) {
+  StateReader r(bytes.data(), bytes.size(), what);
+  uint32_t magic = 0, version = 0;
+  int32_t w = 0, h = 0;
+  r.io(magic);
+  r.io(version);
+  if (magic != kStateMagic) throw InputError(what, "not a stereoflow flow state file");
+  if (version != kStateVersion)
+    throw InputError(what, "flow state version " + std::to_string(version) + ", this build reads " +
+                               std::to_string(kStateVersion));
+  r.io(w);
+  r.io(h);
+  if (w != size_.width || h != size_.height)
+    throw InputError(what, "flow state of " + std::to_string(w) + "x" + std::to_string(h) +
+                               " images, the sequence has " + std::to_string(size_.width) + "x" +
+                               std::to_string(size_.height));
+  state_io(r);
+  r.finish();
 }
 
 void FlowMask::set_gravity_direction_px(cv::Vec2f down) {

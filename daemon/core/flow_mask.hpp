@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -94,6 +95,17 @@ class FlowMask {
   /// extent).
   void set_gravity_direction_px(cv::Vec2f down);
 
+  /// The temporal state of this detector (every buffer that carries history: previous frame,
+  /// temporal OR, flow region, the change cue's images, noise model, rigid-motion hold and
+  /// sustained-change ring, the still-stream hold's background, epoch and held set), as the
+  /// bytes of docs/formats.md's SEQ/state/<side>.bin. A detector with the same image size and
+  /// parameters that loads them continues exactly as this one would. `out` is replaced (its
+  /// capacity reused); one copy of the buffers, for a recording's start, not per frame.
+  void save_state(std::vector<uint8_t>& out) const;
+  /// Loads what save_state wrote; `what` names the source in errors. Throws InputError on a
+  /// wrong magic, version or image size, or truncated bytes.
+  void load_state(const std::vector<uint8_t>& bytes, const std::string& what);
+
   /// Diagnostics of the last frame's change cue (noise model, global motion, rejected blocks).
   const MotionCue::Stats& change_stats() const { return cue_.stats(); }
   /// Pixels the still-stream hold added or kept in the last frame's motion mask.
@@ -102,6 +114,8 @@ class FlowMask {
  private:
   static void validate(const Params& p);
   void build_chain(const cv::Mat& motion, FlowImage& out);
+  template <typename Archive>
+  void state_io(Archive& a);
 
   cv::Size size_;
   Params params_;

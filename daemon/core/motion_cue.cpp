@@ -320,6 +320,35 @@ void MotionCue::clear_sustain() {
   have_sust_ = false;
 }
 
+// Every member but the parameters, the size, the gravity direction (set from the pose) and the
+// per-call scratch of morph_ / components_.
+template <typename Archive>
+void MotionCue::state_io(Archive& a) {
+  a.io(have_prev_);
+  a.io(stats_.shift_px[0]); a.io(stats_.shift_px[1]); a.io(stats_.gain);
+  a.io(stats_.noise_a); a.io(stats_.noise_b); a.io(stats_.noise_c);
+  a.io(stats_.changed_pixels); a.io(stats_.rigid_blocks); a.io(stats_.sustained_pixels);
+  a.io(stats_.mean_z);
+  a.io(s_prev_); a.io(s_curr_);
+  a.io(half_prev_); a.io(half_curr_); a.io(quarter_prev_); a.io(quarter_curr_);
+  a.io(warp_q_); a.io(err_q_); a.io(warp_h_); a.io(err_h_); a.io(blur_tmp_); a.io(blur_tmp_q_);
+  a.io(strong_); a.io(weak_); a.io(grow_);
+  a.io(weak_all_set_);
+  for (cv::Mat& z : zring_) a.io(z);
+  a.io(zsum_); a.io(sust_);
+  a.io(zrow_); a.io(zcol_);
+  a.io(zframes_); a.io(have_sust_); a.io(zslot_); a.io(ztotal_);
+  a.io(row16_); a.io(rrow_); a.io(racc_); a.io(hist_);
+  a.io(dx_); a.io(dy_); a.io(gain_); a.io(margin_);
+  a.io(na_); a.io(nb_); a.io(nc_); a.io(have_noise_);
+  a.io(samp_q_); a.io(samp_i_); a.io(samp_g_);
+  a.io(bw_); a.io(bh_);
+  a.io(bsum_); a.io(bchanged_); a.io(bcand_); a.io(bhold_); a.io(blabel_); a.io(bstack_);
+}
+template void MotionCue::state_io(StateWriter&);
+template void MotionCue::state_io(StateSizer&);
+template void MotionCue::state_io(StateReader&);
+
 void MotionCue::reset() {
   have_prev_ = false;
   have_noise_ = false;

@@ -10,6 +10,7 @@
 
 #include "daemon/core/binary_morphology.hpp"
 #include "daemon/core/seeded_components.hpp"
+#include "daemon/core/state_archive.hpp"
 
 namespace stereoflow {
 
@@ -131,6 +132,12 @@ class MotionCue {
   void reset();
   const Params& params() const { return params_; }
   const Stats& stats() const { return stats_; }
+  /// The temporal state (every buffer that carries history from frame to frame), for a
+  /// recording's replay to start where this instance is (FlowMask::save_state). The loading
+  /// instance must have the same image size and parameters.
+  void save_state(StateWriter& w) const { const_cast<MotionCue*>(this)->state_io(w); }
+  void save_state(StateSizer& w) const { const_cast<MotionCue*>(this)->state_io(w); }
+  void load_state(StateReader& r) { state_io(r); }
 
  private:
   struct Level {
@@ -147,6 +154,8 @@ class MotionCue {
   void grow_components(const cv::Mat& seeds, cv::Mat& mask);
   void sustained_pass();
   void clear_sustain();  // empties the sustained-change ring
+  template <typename Archive>
+  void state_io(Archive& a);
 
   cv::Size size_;
   Params params_;

@@ -58,6 +58,10 @@ class CameraFlowStage {
   void set_camera_pose(const cv::Matx44d& T_world_camera);
   /// Forget the temporal history (after a camera reconnect or a replay loop).
   void reset() { mask_.reset(); }
+  /// The flow detector's temporal state (FlowMask::save_state), e.g. at a recording's start.
+  void save_state(std::vector<uint8_t>& out) const { mask_.save_state(out); }
+  /// Continues from a saved state (a recording's replay). Throws InputError.
+  void load_state(const std::vector<uint8_t>& bytes, const std::string& what) { mask_.load_state(bytes, what); }
   Side side() const { return side_; }
 
  private:

@@ -117,6 +117,13 @@ void StreamHold::validate(const Params& p) {
 
 StreamHold::StreamHold(cv::Size image_size, const Params& p) : size_(image_size), params_(p) {
   validate(p);
+  if (params_.enabled) allocate();
+  reset();
+}
+
+void StreamHold::allocate() {
+  if (allocated_) return;
+  allocated_ = true;
   background_.create(size_, CV_32FC1);
   held_.create(size_, CV_8UC1);
   evidence_.create(size_, CV_32FC1);
@@ -134,13 +141,32 @@ StreamHold::StreamHold(cv::Size image_size, const Params& p) : size_(image_size)
   near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
   seeds_.create(size_, CV_8UC1);
   union_.create(size_, CV_8UC1);
-  reset();
+  held_.setTo(0);
 }
 
 void StreamHold::set_params(const Params& p) {
   validate(p);
   if (p.enabled != params_.enabled) reset();
   params_ = p;
+  if (params_.enabled) allocate();
+}
+
+template <typename Archive>
+void StreamHold::state_io(Archive& a) {
+  a.io(background_); a.io(held_); a.io(sum_); a.io(disturbed_); a.io(still_); a.io(evidence_);
+  a.io(epoch_frame_); a.io(sum_frames_); a.io(first_epoch_);
+  a.io(cumulative_gain_); a.io(have_background_); a.io(held_count_);
+}
+template void StreamHold::state_io(StateWriter&);
+template void StreamHold::state_io(StateSizer&);
+
+void StreamHold::load_state(StateReader& r) {
+  state_io(r);
+  if (!params_.enabled || !background_.empty()) return;
+  // Saved while the hold was off: it starts afresh, as it would live when enabled.
+  allocated_ = false;
+  allocate();
+  reset();
 }
 
 void StreamHold::reset() {

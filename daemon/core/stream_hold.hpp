@@ -10,6 +10,7 @@
 
 #include "daemon/core/binary_morphology.hpp"
 #include "daemon/core/seeded_components.hpp"
+#include "daemon/core/state_archive.hpp"
 
 namespace stereoflow {
 
@@ -45,8 +46,9 @@ namespace stereoflow {
 class StreamHold {
  public:
   struct Params {
-    /// Hold still streams (off: the motion mask passes through unchanged). Off by default for
-    /// now: docs/algorithms/flow_detection.md step 9 says why (record/replay equality, cost).
+    /// Hold still streams (off: the motion mask passes through unchanged, and the hold's
+    /// buffers are not allocated). Off by default for now: docs/algorithms/flow_detection.md
+    /// step 9 says why (cost).
     bool enabled = false;
     /// A seed pixel must differ from the background by more than this many noise sigmas.
     float foreground_sigma = 2.0f;
@@ -115,12 +117,22 @@ class StreamHold {
   /// The held pixels (CV_8UC1 0/255) after the last process().
   const cv::Mat& held() const { return held_; }
 
+  /// The temporal state (background, epoch, held set and its counters), for a recording's
+  /// replay (FlowMask::save_state).
+  void save_state(StateWriter& w) const { const_cast<StreamHold*>(this)->state_io(w); }
+  void save_state(StateSizer& w) const { const_cast<StreamHold*>(this)->state_io(w); }
+  void load_state(StateReader& r);
+
   static void validate(const Params& p);
 
  private:
   void track_background(const cv::Mat& smooth_curr, const cv::Mat& region, const cv::Mat& motion,
                         float scale);
   void start_epoch();
+  // The per-pixel buffers (~5 MB at 640x480) exist only once the hold has been enabled.
+  void allocate();
+  template <typename Archive>
+  void state_io(Archive& a);
 
   cv::Size size_;
   Params params_;
@@ -141,6 +153,7 @@ class StreamHold {
   SeededComponents components_;
   double cumulative_gain_ = 1.0;
   bool have_background_ = false;
+  bool allocated_ = false;
   int held_count_ = 0;
 };
 

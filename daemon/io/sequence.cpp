@@ -125,6 +125,34 @@ int64_t SequenceWriter::add(const cv::Mat& left, const cv::Mat& right, int64_t t
   return next_++;
 }
 
+fs::path flow_state_path(const fs::path& seq, int side) {
+  return seq / "state" / (side == 0 ? "left.bin" : "right.bin");
+}
+
+void write_bytes(const fs::path& path, const std::vector<uint8_t>& bytes) {
+  std::error_code ec;
+  if (path.has_parent_path()) fs::create_directories(path.parent_path(), ec);
+  if (ec) throw InputError(path.parent_path().string(), "cannot create directory: " + ec.message());
+  FILE* f = std::fopen(path.string().c_str(), "wb");
+  if (!f) throw InputError(path.string(), "cannot open for writing");
+  const size_t n = bytes.empty() ? 0 : std::fwrite(bytes.data(), 1, bytes.size(), f);
+  const bool ok = std::fclose(f) == 0 && n == bytes.size();
+  if (!ok) throw InputError(path.string(), "cannot write");
+}
+
+std::vector<uint8_t> read_bytes(const fs::path& path) {
+  std::error_code ec;
+  const auto size = fs::file_size(path, ec);
+  if (ec) throw InputError(path.string(), "cannot read: " + ec.message());
+  std::vector<uint8_t> bytes(static_cast<size_t>(size));
+  FILE* f = std::fopen(path.string().c_str(), "rb");
+  if (!f) throw InputError(path.string(), "cannot open");
+  const size_t n = bytes.empty() ? 0 : std::fread(bytes.data(), 1, bytes.size(), f);
+  std::fclose(f);
+  if (n != bytes.size()) throw InputError(path.string(), "short read");
+  return bytes;
+}
+
 void write_truth(const fs::path& path, const std::vector<TruthRow>& rows) {
   FILE* f = std::fopen(path.string().c_str(), "w");
   if (!f) throw InputError(path.string(), "cannot open for writing");

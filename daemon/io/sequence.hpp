@@ -73,6 +73,13 @@ class SequenceWriter {
   int64_t next_ = 0;
 };
 
+/// SEQ/state/left.bin and right.bin (optional; the daemon's recordings): each camera's flow
+/// detector state at the recording's first frame (FlowMask::save_state).
+std::filesystem::path flow_state_path(const std::filesystem::path& seq, int side);
+/// Writes / reads such a file's bytes whole. Throw InputError naming the file.
+void write_bytes(const std::filesystem::path& path, const std::vector<uint8_t>& bytes);
+std::vector<uint8_t> read_bytes(const std::filesystem::path& path);
+
 /// Writes truth.csv rows (scene writer).
 void write_truth(const std::filesystem::path& path, const std::vector<TruthRow>& rows);
 

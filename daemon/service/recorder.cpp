@@ -26,6 +26,8 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   for (int k = 0; k < 2; ++k) {
     slots_[k].resize(depth_);
     head_[k] = size_[k] = 0;
+    state_[k].clear();
+    state_pending_[k] = false;
   }
   written_ = dropped_ = 0;
   error_.clear();
@@ -42,6 +44,7 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   stopping_ = false;
   writer_done_ = false;
   discard_.store(false);
+  generation_.fetch_add(1);
   active_.store(true, std::memory_order_release);
   started_.store(true);
   thread_ = std::thread([this] { run(); });
@@ -57,19 +60,26 @@ void Recorder::run() {
     logf(LogLevel::kError, "recorder: %s", e.what());
   }
   Slot work[2];
+  std::vector<uint8_t> state[2];
   for (;;) {
+    bool row = false, done = false;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return (size_[0] > 0 && size_[1] > 0) || stopping_; });
+      cv_.wait(lock, [&] {
+        return (size_[0] > 0 && size_[1] > 0) || stopping_ || state_pending_[0] || state_pending_[1];
+      });
+      for (int k = 0; k < 2; ++k) {
+        if (!state_pending_[k]) continue;
+        std::swap(state[k], state_[k]);
+        state_pending_[k] = false;
+      }
       if (discard_.load()) {
         dropped_ += size_[0] + size_[1];
         size_[0] = size_[1] = 0;
       }
-      if (size_[0] == 0 || size_[1] == 0) {  // stopping, and no complete row is left
-        writer_done_ = true;
-        break;
-      }
-      for (int k = 0; k < 2; ++k) {
+      row = size_[0] > 0 && size_[1] > 0;
+      done = !row && stopping_;  // stopping, and no complete row is left
+      for (int k = 0; row && k < 2; ++k) {
         Slot& s = slots_[k][head_[k]];
         std::swap(work[k].gray, s.gray);
         work[k].t_ns = s.t_ns;
@@ -77,6 +87,24 @@ void Recorder::run() {
         --size_[k];
       }
     }
+    for (int k = 0; k < 2; ++k) {
+      if (state[k].empty()) continue;
+      try {
+        write_bytes(flow_state_path(dir_, k), state[k]);
+      } catch (const InputError& e) {
+        std::lock_guard<std::mutex> lock(mu_);
+        error_ = e.what();
+        logf(LogLevel::kError, "recorder: %s", e.what());
+      }
+      state[k].clear();
+      state[k].shrink_to_fit();
+    }
+    if (done) {
+      std::lock_guard<std::mutex> lock(mu_);
+      writer_done_ = true;
+      break;
+    }
+    if (!row) continue;
     if (!writer) continue;  // drain without writing after a failure
     try {
       writer->add(work[0].gray, work[1].gray, work[0].t_ns, work[1].t_ns);
@@ -125,11 +153,22 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   return s;
 }
 
-void Recorder::add_frame(int side, const cv::Mat& gray, int64_t t_ns) {
+void Recorder::add_state(int side, uint64_t rec, std::vector<uint8_t>&& bytes) {
   const int k = side == 0 ? 0 : 1;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (!active_.load() || stopping_) return;
+    if (!active_.load() || stopping_ || rec != generation_.load()) return;
+    std::swap(state_[k], bytes);
+    state_pending_[k] = true;
+  }
+  cv_.notify_one();
+}
+
+void Recorder::add_frame(int side, uint64_t rec, const cv::Mat& gray, int64_t t_ns) {
+  const int k = side == 0 ? 0 : 1;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!active_.load() || stopping_ || rec != generation_.load()) return;
     if (size_[k] == slots_[k].size()) {
       ++dropped_;
       return;

@@ -6,7 +6,9 @@
 // the daemon formed, which the runner follows (under load they depend on arrival times, which
 // the frames do not tell). Writing happens on the
 // recorder's own thread behind bounded queues, so the processing threads never wait for the
-// disk; frames that do not fit are dropped and counted (a replay of a recording with drops
+// disk. Each camera's flow state at its first recorded frame goes to SEQ/state/, so that the
+// replay starts where the live flow stages were (their history reaches back before the
+// recording: temporal OR, noise model, the still-stream hold's background). Frames that do not fit are dropped and counted (a replay of a recording with drops
 // differs from the live run from that point on).
 #pragma once
 
@@ -54,9 +56,18 @@ class Recorder {
   /// True once after each start(): the loop then records the state in force (ROI, pose).
   bool take_started() { return started_.exchange(false); }
 
+  /// The recording in progress: a number that changes with every start(), 0 when not
+  /// recording. A flow thread reads it once per frame, before processing the frame.
+  uint64_t recording() const { return active_.load(std::memory_order_acquire) ? generation_.load() : 0; }
+  /// Camera `side`'s flow state (FlowMask::save_state) just before the first frame it records
+  /// for recording `rec`; written by the writer thread as SEQ/state/<side>.bin, so that the
+  /// replay continues from it. Ignored when `rec` is no longer the recording in progress.
+  void add_state(int side, uint64_t rec, std::vector<uint8_t>&& bytes);
   /// Queues a frame of camera `side` (0 left, 1 right; copied), in that camera's capture
-  /// order. Never blocks; drops the frame when that camera's queue is full.
-  void add_frame(int side, const cv::Mat& gray, int64_t t_ns);
+  /// order, for recording `rec` (recording() read before the frame was processed, so that
+  /// the frame follows that camera's add_state). Never blocks; drops the frame when that
+  /// camera's queue is full; ignored when `rec` is not the recording in progress.
+  void add_frame(int side, uint64_t rec, const cv::Mat& gray, int64_t t_ns);
   /// Records a request that took effect at frame time e.t_ns.
   void add_control(const ControlEntry& e);
   /// Records how the stereo loop paired a left frame (written as pairs.csv at stop).
@@ -77,6 +88,9 @@ class Recorder {
   size_t depth_;
   std::atomic<bool> active_{false};
   std::atomic<bool> started_{false};
+  std::atomic<uint64_t> generation_{0};
+  std::vector<uint8_t> state_[2];   // a camera's flow state, until the writer takes it
+  bool state_pending_[2] = {false, false};
   bool stopping_ = false;
   bool writer_done_ = false;
   std::atomic<bool> discard_{false};

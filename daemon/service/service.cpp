@@ -193,6 +193,7 @@ struct Service::Impl {
     CapturedFrame frame;
     FlowSlot spare;
     bool was_paused = false;
+    uint64_t state_saved_for = 0;  // the recording this stage's state went to
     CameraHealth& h = health[side];
     while (!stopping.load(std::memory_order_acquire)) {
       h.flow_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
@@ -219,6 +220,15 @@ struct Service::Impl {
         }
       }
       FlowSlot& fs = slot >= 0 ? slots[side][slot] : spare;
+      // Read once, before the frame: a recording that starts now gets this stage's state as it
+      // is before its first recorded frame (one copy, once per recording), and then the frames.
+      const uint64_t rec = state.recorder().recording();
+      if (rec != 0 && rec != state_saved_for && pouring) {
+        std::vector<uint8_t> bytes;
+        stage.save_state(bytes);
+        state.recorder().add_state(side, rec, std::move(bytes));
+      }
+      state_saved_for = rec;
       const int64_t t0 = monotonic_now_ns();
       try {
         if (pouring) {
@@ -237,7 +247,7 @@ struct Service::Impl {
       stage_ms[side].add(static_cast<double>(monotonic_now_ns() - t0) * 1e-6);
       fs.arrival_ns = arrival;
       // Recorded here, where every frame this camera's flow stage saw passes, in its order.
-      if (state.recorder().active()) state.recorder().add_frame(side, frame.gray, frame.t_ns);
+      if (rec != 0) state.recorder().add_frame(side, rec, frame.gray, frame.t_ns);
       // The depth-flow stage takes rectified pairs; otherwise they travel only for a snapshot.
       fs.has_rectified = depth || state.snapshot_wanted();
       if (fs.has_rectified && pouring) stage.rectified().copyTo(fs.rectified);

@@ -15,7 +15,8 @@ int main(int argc, char** argv) {
       "Runs stereoflow's pouring pipeline offline over a sequence directory (calib.yaml, "
       "frames.csv, left/, right/) exactly as the daemon runs it live: each camera's flow detector "
       "sees its own frames in capture order, frames are paired by capture time (a daemon recording: "
-      "as the live run paired them, SEQ/pairs.csv), and the planner's "
+      "as the live run paired them, SEQ/pairs.csv), each flow detector starts from the live one's "
+      "state at the recording's start when SEQ/state/ holds it, and the planner's "
       "requests in SEQ/control.yaml (ROI, camera pose) are applied from the first frame at or "
       "after their time. Writes OUT/results.csv (one row per left frame) and, with --points, "
       "OUT/points/NNNNNN.csv (world-frame flow points).",
@@ -29,6 +30,8 @@ int main(int argc, char** argv) {
   app.add_option("--control", control, "control script to apply instead of SEQ/control.yaml");
   app.add_flag("--no-control", opt.no_control, "ignore SEQ/control.yaml");
   app.add_flag("--pair-by-time", opt.pair_by_time, "ignore SEQ/pairs.csv (a recording's live pairs): pair by time");
+  app.add_flag("--no-state", opt.no_state,
+               "ignore SEQ/state/ (a recording's flow stage states): the flow stages start afresh");
   app.add_flag("--points", opt.write_points, "write OUT/points/NNNNNN.csv per frame");
   std::string debug;
   app.add_option("--debug-images", debug,
@@ -50,6 +53,9 @@ int main(int argc, char** argv) {
     };
   try {
     const RunStats s = run_sequence(opt);
+    if (s.states_loaded > 0)
+      std::printf("flow state: %d camera(s) continue from SEQ/state/ (the live flow stages at the "
+                  "recording's start)\n", s.states_loaded);
     std::printf("frames %zu left, %zu right; %zu results (%zu paired, %zu with flow); "
                 "%zu control entries; %.1f s (%.0f pairs/s incl. image decoding)\n",
                 s.left_frames, s.right_frames, s.results, s.paired, s.with_flow, s.control_entries,

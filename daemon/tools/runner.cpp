@@ -44,6 +44,15 @@ RunStats run_sequence(const RunOptions& opt) {
   // times that the frames do not carry).
   if (!opt.pair_by_time && fs::exists(opt.sequence / "pairs.csv"))
     pipeline.pairer().follow(load_pair_log(opt.sequence / "pairs.csv"));
+  // A daemon recording: each flow stage continues from the live one's state at the recording's
+  // first frame (its history reaches back before it), so the replay equals the live run.
+  int states_loaded = 0;
+  for (int k = 0; k < 2 && !opt.no_state; ++k) {
+    const fs::path p = flow_state_path(opt.sequence, k);
+    if (!fs::exists(p)) continue;
+    pipeline.camera(k == 0 ? Side::kLeft : Side::kRight).load_state(read_bytes(p), p.string());
+    ++states_loaded;
+  }
   uint64_t roi_version = 0;
   if (!cfg.roi.empty()) {
     Roi r = cfg.roi;
@@ -75,6 +84,7 @@ RunStats run_sequence(const RunOptions& opt) {
   ResultsWriter writer(opt.out / "results.csv");
   RunStats stats;
   stats.control_entries = control.size();
+  stats.states_loaded = states_loaded;
   const auto sink = [&](const PouringResult& r) {
     ResultRow row;
     row.index = r.left_sequence;

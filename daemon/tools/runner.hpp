@@ -17,6 +17,7 @@ struct RunOptions {
   std::filesystem::path control;  ///< empty: SEQ/control.yaml when it exists
   bool no_control = false;        ///< ignore control.yaml
   bool pair_by_time = false;      ///< ignore SEQ/pairs.csv (a recording's live pairs)
+  bool no_state = false;          ///< ignore SEQ/state/ (a recording's flow stage states)
   bool write_points = false;      ///< OUT/points/NNNNNN.csv
   /// Non-empty: a debugging mosaic (debug_view.hpp) of every debug_every-th left frame is
   /// written as DIR/NNNNNN.png.
@@ -30,6 +31,8 @@ struct RunStats {
   size_t left_frames = 0, right_frames = 0;
   size_t results = 0, paired = 0, with_flow = 0;
   size_t control_entries = 0;
+  /// Cameras whose flow stage started from SEQ/state/<side>.bin (a daemon recording's).
+  int states_loaded = 0;
   double seconds = 0;  ///< wall time of the processing (informational)
 };
 

@@ -549,6 +549,43 @@ TEST(StreamHold, HoldsNothingInAStaticNoisyScene) {
   EXPECT_EQ(max_held, 0);
 }
 
+// A recording's replay starts its flow stages from the live ones' saved state: from then on
+// the two must agree exactly, although the history (here: the held still stream, whose
+// arrival was before the save) reaches back before it.
+TEST(FlowMask, ASavedStateContinuesExactly) {
+  const int arrive = 8, leave = 80, save_at = 50;
+  Scene a = still_stream_scene(arrive, leave);
+  FlowMask::Params on;
+  on.hold.enabled = true;
+  FlowMask live(a.size, on), replay(a.size, on), fresh(a.size, on);
+  FlowImage lo, ro, fo;
+  std::vector<uint8_t> bytes;
+  int differ_fresh = 0;
+  for (int i = 0; i < 100; ++i) {
+    const cv::Mat f = a.frame(i);
+    if (i == save_at) {
+      live.save_state(bytes);
+      replay.load_state(bytes, "test");
+    }
+    live.process(f, i, i, lo);
+    if (i < save_at) continue;
+    replay.process(f, i, i, ro);
+    fresh.process(f, i, i, fo);
+    ASSERT_EQ(cv::norm(lo.recent, ro.recent, cv::NORM_INF), 0) << "frame " << i;
+    ASSERT_EQ(cv::norm(lo.flow, ro.flow, cv::NORM_INF), 0) << "frame " << i;
+    ASSERT_EQ(live.held_pixels(), replay.held_pixels()) << "frame " << i;
+    differ_fresh += cv::norm(lo.recent, fo.recent, cv::NORM_INF) > 0;
+  }
+  EXPECT_GT(live.held_pixels() + differ_fresh, 0) << "a fresh start differs (else the test is weak)";
+  EXPECT_GT(differ_fresh, 10);
+  // Another image size, or bytes that are not a state, are refused.
+  FlowMask other({a.size.width / 2, a.size.height}, on);
+  EXPECT_THROW(other.load_state(bytes, "test"), InputError);
+  std::vector<uint8_t> cut(bytes.begin(), bytes.begin() + static_cast<long>(bytes.size() / 2));
+  EXPECT_THROW(replay.load_state(cut, "test"), InputError);
+  EXPECT_THROW(replay.load_state(std::vector<uint8_t>(64, 0), "test"), InputError);
+}
+
 TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
   Scene s;
   s.band_w = 6;

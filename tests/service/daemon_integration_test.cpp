@@ -5,10 +5,13 @@
 #include <cstdio>
 #include <map>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include <gtest/gtest.h>
 
+#include "daemon/io/pair_log.hpp"
+#include "daemon/io/sequence.hpp"
 #include "daemon/service/stats.hpp"
 #include "tests/service/daemon_harness.hpp"
 
@@ -357,24 +360,38 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   int code = 0;
   const std::string log = run_capture(runner + " " + seq.string() + " --out " + out.string() + " 2>&1", code);
   ASSERT_EQ(code, 0) << log;
+  // Both flow stages' states at the recording's start were recorded, and the replay used them.
+  EXPECT_TRUE(fs::exists(seq / "state" / "left.bin") && fs::exists(seq / "state" / "right.bin"));
+  EXPECT_NE(log.find("flow state: 2 camera(s)"), std::string::npos) << log;
   std::ifstream csv(out / "results.csv");
   ASSERT_TRUE(csv) << log;
   std::string line;
   std::getline(csv, line);  // header
   std::vector<std::string> lines;
   while (std::getline(csv, line)) lines.push_back(line);
-  int rows = 0, compared = 0, equal = 0;
+  // How the live run paired each recorded left frame, and which right frames were recorded: a
+  // left frame decided after the stop (no pairs.csv row), or paired live with a right frame
+  // that came after the stop, is paired by time in the replay and may differ.
+  std::map<int64_t, int64_t> live_pair;
+  for (const StereoPairer::Decision& dcs : load_pair_log(seq / "pairs.csv")) live_pair[dcs.t_left_ns] = dcs.t_right_ns;
+  std::set<int64_t> recorded_right;
+  for (const SequenceFrame& f : open_sequence(seq).frames) recorded_right.insert(f.t_right_ns);
+  int rows = 0, compared = 0, equal = 0, unreplayable = 0;
   for (const std::string& row : lines) {
     line = row;
     ++rows;
     std::stringstream ss(line);
     std::string cell[7];
     for (auto& c : cell) std::getline(ss, c, ',');
-    // The flow stage keeps history (temporal OR, noise model, rigid-motion hold of 10 frames):
-    // it restarts with the recording, so the first rows may differ from the live run. The
-    // last rows may lack the right frame the live run paired them with (it came after the stop).
-    if (rows <= 25 || rows > static_cast<int>(lines.size()) - 3) continue;
+    // The flow stages' history (temporal OR, noise model, the still-stream hold's background
+    // and held set) reaches back before the recording: the replay starts from their state at
+    // its first frame (SEQ/state/), so every row equals the live run's, from the first.
     const int64_t t = std::stoll(cell[1]);
+    const auto lp = live_pair.find(t);
+    if (lp == live_pair.end() || (lp->second != StereoPairer::kUnpaired && !recorded_right.count(lp->second))) {
+      ++unreplayable;
+      continue;
+    }
     auto it = live.find(t);
     // Left frames the live run never published (no free slot on an overloaded machine) have
     // no live result to compare with; every published one, paired or not, must replay alike.
@@ -392,6 +409,9 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
                       << " n " << l.n << " avg " << l.x << "," << l.y << "," << l.z;
   }
   EXPECT_GT(compared, 0) << "rows " << rows << ", live frames " << live.size();
+  // Only the last left frames can have been decided, or paired, after the stop (more of them
+  // the more the loaded stereo loop lags: 15 of 136 measured at load 12).
+  EXPECT_LE(unreplayable, rows / 4) << "rows " << rows;
   EXPECT_EQ(equal, compared);
 }
 

@@ -43,8 +43,10 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   EXPECT_TRUE(rec.take_started());
   EXPECT_FALSE(rec.take_started());
   // The two cameras' frames arrive independently; rows pair the k-th frame of each.
-  for (int i = 0; i < 5; ++i) rec.add_frame(1, noise(100 + i), 1003 + i * 10);
-  for (int i = 0; i < 6; ++i) rec.add_frame(0, noise(i), 1000 + i * 10);
+  const uint64_t id = rec.recording();
+  EXPECT_NE(id, 0u);
+  for (int i = 0; i < 5; ++i) rec.add_frame(1, id, noise(100 + i), 1003 + i * 10);
+  for (int i = 0; i < 6; ++i) rec.add_frame(0, id, noise(i), 1000 + i * 10);
   ControlEntry e;
   e.t_ns = 1020;
   e.kind = ControlEntry::Kind::kSetRoi;
@@ -97,8 +99,8 @@ TEST(Recorder, DropsWhatDoesNotFitAndCountsIt) {
   rec.start(root / "seq", small_calib(), "png");
   // Far more than the queues hold, faster than PNG encoding: some must be dropped.
   for (int i = 0; i < 400; ++i) {
-    rec.add_frame(0, noise(i), i * 10);
-    rec.add_frame(1, noise(i + 1), i * 10 + 1);
+    rec.add_frame(0, rec.recording(), noise(i), i * 10);
+    rec.add_frame(1, rec.recording(), noise(i + 1), i * 10 + 1);
   }
   const Recorder::Stats s = rec.stop();
   EXPECT_LE(2 * s.written + s.dropped, 800u);
@@ -113,7 +115,37 @@ TEST(Recorder, StopWithoutRecordingIsANoOp) {
   const Recorder::Stats s = rec.stop();
   EXPECT_FALSE(s.active);
   EXPECT_EQ(s.written, 0u);
-  rec.add_frame(0, noise(0), 0);  // ignored
+  EXPECT_EQ(rec.recording(), 0u);
+  rec.add_frame(0, 0, noise(0), 0);  // ignored
+}
+
+TEST(Recorder, WritesEachCamerasFlowStateOfItsRecordingOnly) {
+  const fs::path root = temp_dir("state");
+  Recorder rec(4);
+  rec.start(root / "a", small_calib(), "png");
+  const uint64_t first = rec.recording();
+  rec.stop();
+  EXPECT_EQ(rec.recording(), 0u);
+  rec.start(root / "b", small_calib(), "png");
+  const uint64_t second = rec.recording();
+  EXPECT_NE(second, first);  // a flow thread that read the old recording is told apart
+  std::vector<uint8_t> left{1, 2, 3, 4, 5}, right{9, 8, 7}, stale{6, 6};
+  rec.add_state(0, second, std::move(left));
+  rec.add_state(1, first, std::move(stale));  // of the previous recording: ignored
+  rec.add_frame(1, first, noise(1), 11);       // ignored too
+  rec.add_frame(0, second, noise(0), 10);
+  rec.add_state(1, second, std::move(right));
+  rec.add_frame(1, second, noise(2), 12);
+  const Recorder::Stats s = rec.stop();
+  EXPECT_TRUE(s.error.empty()) << s.error;
+  EXPECT_EQ(s.written, 1u);
+  EXPECT_EQ(read_bytes(flow_state_path(root / "b", 0)), (std::vector<uint8_t>{1, 2, 3, 4, 5}));
+  EXPECT_EQ(read_bytes(flow_state_path(root / "b", 1)), (std::vector<uint8_t>{9, 8, 7}));
+  EXPECT_FALSE(fs::exists(root / "a" / "state"));
+  const Sequence seq = open_sequence(root / "b");
+  ASSERT_EQ(seq.frames.size(), 1u);
+  EXPECT_EQ(seq.frames[0].t_right_ns, 12);
+  fs::remove_all(root);
 }
 
 }  // namespace
