@@ -241,6 +241,9 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
                   motion);
   }
   build_chain(motion, out);
+  // After the chain read it: the motion that shows the background now is kept for detection
+  // (the OR, the flow image) but marked, so that no point position is taken there.
+  if (use_change) hold_.mark_vacated(out.recent);
 }
 
 void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {

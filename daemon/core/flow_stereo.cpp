@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 
@@ -353,6 +354,13 @@ void FlowStereo::drop_isolated(StereoMatches& out) {
   out.resize(j);
 }
 
+bool FlowStereo::has_vacated_motion(const cv::Mat& recent, int v0, int v1) const {
+  for (int v = v0; v < v1; ++v)
+    if (std::memchr(recent.ptr<uint8_t>(v), kVacatedMotion, static_cast<size_t>(size_.width)) != nullptr)
+      return true;
+  return false;
+}
+
 void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l,
                               const cv::Mat& R, int threshold_r, const cv::Mat& roiL,
                               const cv::Mat& roiR, StereoMatches& out) {
@@ -430,8 +438,9 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   if (recent_r) check_image(right.recent, size_, "flow_stereo: right recent mask", false);
   const cv::Mat& PL = recent_l ? left.recent : left.flow;
   const cv::Mat& PR = recent_r ? right.recent : right.flow;
-  const int tl = recent_l ? 0 : exist_u8_;
-  const int tr = recent_r ? 0 : exist_u8_;
+  // Positions from `recent` count its motion pixels (255), not the vacated ones.
+  const int tl = recent_l ? kVacatedMotion : exist_u8_;
+  const int tr = recent_r ? kVacatedMotion : exist_u8_;
   gray_a_ = gray_b_ = nullptr;
   if (p.edge_refine && p.points_at_run_centres && !left.gray.empty() && !right.gray.empty()) {
     check_image(left.gray, size_, "flow_stereo: left gray image", false);
@@ -468,7 +477,10 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
     const size_t before = out.size();
     for (int v = e0; v < e1; ++v)
       emit_matches(v, d_star, PL, tl, PR, tr, roi_left, roi_right, out);
-    if (recent_l && p.recent_fallback && out.size() == before) {
+    // The fallback is for sparse single-frame masks; a block whose recent motion there is only
+    // vacated pixels has seen the stream leave (a falling blob's trail): it gets no point.
+    if (recent_l && p.recent_fallback && out.size() == before &&
+        !has_vacated_motion(PL, e0, e1)) {
       for (int v = e0; v < e1; ++v)
         emit_matches(v, d_star, left.flow, exist_u8_, right.flow, exist_u8_, roi_left, roi_right,
                      out);

@@ -150,6 +150,8 @@ class FlowStereo {
   void correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
                               const cv::Mat& roiR);
   bool pick_disparity(float& d_star) const;
+  /// Whether rows [v0, v1) of a `recent` mask hold a kVacatedMotion pixel.
+  bool has_vacated_motion(const cv::Mat& recent, int v0, int v1) const;
   void emit_matches(int v, float d_star, const cv::Mat& L, int threshold_l, const cv::Mat& R,
                     int threshold_r, const cv::Mat& roiL, const cv::Mat& roiR, StereoMatches& out);
   /// edge_refine: the disparity magnitude of the run [first, last] (image A's pixels) on row

@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/mat_fill.hpp"
 
 namespace stereoflow {
 
@@ -30,11 +31,6 @@ int clip(const Polygon& in, int n, const cv::Vec4d& plane, Polygon& out) {
     if ((da >= 0) != (db >= 0)) out[m++] = a + (b - a) * (da / (da - db));
   }
   return m;
-}
-
-// Mat::setTo wraps the scalar in a heap-allocated Mat; a mask is plain bytes.
-void fill_all(cv::Mat& mask, uint8_t value) {
-  for (int r = 0; r < mask.rows; ++r) std::memset(mask.ptr<uint8_t>(r), value, mask.cols);
 }
 
 }  // namespace
@@ -175,8 +171,8 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
   for (const RoiBox& b : roi.boxes) any_volume |= roi_acts_on(b.apply, kStage);
   for (const RoiBox& e : roi.exclusions) any_exclusion |= roi_acts_on(e.apply, kStage);
   if (!any_volume && !any_exclusion) {
-    fill_all(mask_left, 255);
-    fill_all(mask_right, 255);
+    fill_bytes(mask_left, 255);
+    fill_bytes(mask_right, 255);
     return;
   }
   const double det = cv::determinant(T_world_camera);
@@ -210,7 +206,7 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
                    cv::Vec4d(0, view.fy, view.cy + m, 0),   // v >= -m
                    cv::Vec4d(0, -view.fy, h - view.cy, 0)};  // v <= H - 1 + m
     cv::Mat& mask = *masks[i];
-    fill_all(mask, base);
+    fill_bytes(mask, base);
     for (const RoiCone& c : roi.cones)
       if (roi_acts_on(c.apply, kStage)) draw_cone(c, view, mask, 255);
     for (const RoiBox& b : roi.boxes)

@@ -5,6 +5,7 @@
 #include <string>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/mat_fill.hpp"
 #include "daemon/core/simd_clones.hpp"
 
 namespace stereoflow {
@@ -61,7 +62,7 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
                                  const float* __restrict bd, const uint8_t* __restrict m,
                                  const uint8_t* __restrict s, uint8_t* __restrict hd,
                                  float* __restrict ev, uint16_t* __restrict still, bool rigid,
-                                 const HoldConsts& k) {
+                                 uint8_t* __restrict vac, const HoldConsts& k) {
   int n = 0;
   for (int i = 0; i < 8; ++i) {
     const float cv = static_cast<float>(c16[i]) * k.sc;
@@ -81,8 +82,28 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
     ev[i] = join ? z : (held ? e : ev[i]);
     still[i] = static_cast<uint16_t>(join ? 0 : (held ? st : still[i]));
     n += (keep || join) ? 1 : 0;
+    vac[i] = static_cast<uint8_t>(moving && !(keep || join) && z < k.kb2 ? 1 : 0);
   }
   return n;
+}
+
+// mark_vacated()'s rule on one row: out[x] = 1 where the motion m1[x] is set and more of the
+// motion pixels of its 3x3 window (itself included) are vacated (v = 1) than are not; m0/m2,
+// v0/v2 are the rows above and below. x in [1, w - 1).
+STEREOFLOW_CLONES void vacated_row(const uint8_t* __restrict m0, const uint8_t* __restrict m1,
+                                   const uint8_t* __restrict m2, const uint8_t* __restrict v0,
+                                   const uint8_t* __restrict v1, const uint8_t* __restrict v2,
+                                   uint8_t* __restrict out, int w) {
+  for (int x = 1; x < w - 1; ++x) {
+    const int nv = v0[x - 1] + v0[x] + v0[x + 1] + v1[x - 1] + v1[x + 1] + v2[x - 1] + v2[x] + v2[x + 1];
+    const int nm = (m0[x - 1] != 0) + (m0[x] != 0) + (m0[x + 1] != 0) + (m1[x - 1] != 0) +
+                   (m1[x + 1] != 0) + (m2[x - 1] != 0) + (m2[x] != 0) + (m2[x + 1] != 0);
+    // Over the 3x3 window's motion pixels, the pixel included: vacated ones against the others
+    // (which include the pixel itself when it is not vacated); a tie stays motion.
+    const int vac = nv + v1[x];
+    const int fg = nm - nv + (v1[x] != 0 ? 0 : 1);
+    out[x] = static_cast<uint8_t>(m1[x] != 0 && vac > fg ? 1 : 0);
+  }
 }
 
 bool any8(const uint8_t* a, const uint8_t* b) {
@@ -141,6 +162,10 @@ void StreamHold::allocate() {
   near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
   seeds_.create(size_, CV_8UC1);
   union_.create(size_, CV_8UC1);
+  vacated_.create(size_, CV_8UC1);
+  fill_bytes(vacated_, 0);
+  vacated_rows_.assign(static_cast<size_t>(size_.height), 0);
+  vac_rows_.resize(static_cast<size_t>(2 * size_.width));
   held_.setTo(0);
 }
 
@@ -171,10 +196,42 @@ void StreamHold::load_state(StateReader& r) {
 
 void StreamHold::reset() {
   held_.setTo(0);
+  vacated_valid_ = false;
   held_count_ = 0;
   have_background_ = false;
   first_epoch_ = true;
   cumulative_gain_ = 1.0;
+}
+
+void StreamHold::mark_vacated(cv::Mat& motion) {
+  if (!vacated_valid_) return;
+  const int w = size_.width, h = size_.height;
+  // Each row's result is written into `motion` one row later: the rule reads the unmodified
+  // rows above and below. Border rows and columns are never vacated (the cues leave them unset).
+  uint8_t* res[2] = {vac_rows_.data(), vac_rows_.data() + w};
+  auto has_vacated = [&](int y) { return vacated_rows_[static_cast<size_t>(y)] != 0; };
+  bool pending = false;  // res[(y - 1) & 1] holds row y - 1's result
+  auto apply = [&](int y) {
+    uint8_t* row = motion.ptr<uint8_t>(y);
+    const uint8_t* r = res[y & 1];
+    for (int x = 1; x < w - 1; ++x)
+      if (r[x]) row[x] = kVacatedMotion;
+  };
+  bool above = has_vacated(0), here = has_vacated(1);
+  for (int y = 1; y < h - 1; ++y) {
+    const bool below = has_vacated(y + 1);
+    const bool any = above || here || below;
+    if (any) {
+      vacated_row(motion.ptr<uint8_t>(y - 1), motion.ptr<uint8_t>(y), motion.ptr<uint8_t>(y + 1),
+                  vacated_.ptr<uint8_t>(y - 1), vacated_.ptr<uint8_t>(y),
+                  vacated_.ptr<uint8_t>(y + 1), res[y & 1], w);
+    }
+    if (pending) apply(y - 1);
+    pending = any;
+    above = here;
+    here = below;
+  }
+  if (pending) apply(h - 2);
 }
 
 void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, const cv::Mat& motion,
@@ -213,8 +270,8 @@ void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, con
 }
 
 void StreamHold::start_epoch() {
-  sum_.setTo(0);
-  disturbed_.setTo(0);
+  fill_bytes(sum_, 0);  // once an epoch: no setTo (it allocates)
+  fill_bytes(disturbed_, 0);
   epoch_frame_ = 0;
   sum_frames_ = 0;
 }
@@ -223,6 +280,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
                          float noise_c, float gain, const cv::Mat& region,
                          const cv::Mat& recent, cv::Vec2f down,
                          const RigidBlocks& rigid, cv::Mat& motion) {
+  vacated_valid_ = false;
   if (!params_.enabled) return;
   const int w = size_.width, h = size_.height;
   // Values are compared in units of the exposure at the first frame: the product of the
@@ -286,6 +344,13 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     }
   }
   const int bpx = std::max(rigid.block_px, 1);
+  // Only the chunks the loop visits (motion or held) write vacated_ (all 8 bytes); the rows
+  // that held a vacated pixel last frame are cleared first, the others are 0 already.
+  for (int y = 0; y < h; ++y) {
+    if (vacated_rows_[static_cast<size_t>(y)]) std::memset(vacated_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
+    vacated_rows_[static_cast<size_t>(y)] = 0;
+  }
+  vacated_valid_ = params_.mark_vacated;
   int count = 0;
   for (int y = 1; y < h - 1; ++y) {
     const uint8_t* nr = use_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
@@ -307,12 +372,16 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       if (!any8(m + x0, hd + x0)) continue;
       const bool rg = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
                              nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
+      uint8_t* vac = vacated_.ptr<uint8_t>(y) + x0;
       count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0, hd + x0,
-                          ev + x0, still + x0, rg, k);
+                          ev + x0, still + x0, rg, vac, k);
+      uint64_t v8;
+      std::memcpy(&v8, vac, 8);
+      vacated_rows_[static_cast<size_t>(y)] |= v8 != 0 ? 1 : 0;
     }
   }
   if (count < params_.min_held_px) {
-    if (count > 0) held_.setTo(0);
+    if (count > 0) fill_bytes(held_, 0);
     count = 0;
   }
   held_count_ = count;

@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/binary_morphology.hpp"
+#include "daemon/core/flow_image.hpp"
 #include "daemon/core/seeded_components.hpp"
 #include "daemon/core/state_archive.hpp"
 
@@ -83,6 +84,11 @@ class StreamHold {
     int fill_gap_px = 8;
     /// Fewer held pixels than this end the hold.
     int min_held_px = 16;
+    /// Mark the motion pixels of this frame that show the background now (see
+    /// mark_vacated()), so that no point position is taken where something has just left:
+    /// the trail a falling blob or particle cloud leaves in the change cues (the change as it
+    /// leaves a pixel, the sustained cue's memory). Needs the background, i.e. `enabled`.
+    bool mark_vacated = true;
   };
 
   /// The change cue's rigidly moving blocks (MotionCue::rigid_hold()): a held pixel in or next
@@ -108,6 +114,14 @@ class StreamHold {
                float noise_b, float noise_c, float gain, const cv::Mat& region,
                const cv::Mat& recent, cv::Vec2f down,
                const RigidBlocks& rigid, cv::Mat& motion);
+  /// After process(): sets the pixels of `motion` (the frame's motion mask as the chain read
+  /// it, 0/255) that show the background now to kVacatedMotion (1). A motion pixel that is not
+  /// held shows the background when its z is below background_sigma²; the label is then the
+  /// majority over the motion pixels of its 3x3 window (a tie stays motion), so one pixel's
+  /// noise decides neither way: a faint transparent stream whose pixels dip to background-like
+  /// here and there stays motion, a blob's trail goes. Nothing happens when the hold or
+  /// mark_vacated is off, or before the background exists.
+  void mark_vacated(cv::Mat& motion);
   /// Forgets the background and the held pixels (the next frame is a first frame).
   void reset();
   void set_params(const Params& p);
@@ -138,6 +152,10 @@ class StreamHold {
   Params params_;
   cv::Mat background_;  // CV_32FC1, gray level / cumulative gain
   cv::Mat held_;        // CV_8UC1 0/255
+  cv::Mat vacated_;     // CV_8UC1 1 where this frame's motion has z < background_sigma²
+  std::vector<uint8_t> vacated_rows_;  // per row: vacated_ holds a 1 there
+  std::vector<uint8_t> vac_rows_;  // two rows of mark_vacated()'s results, written a row late
+  bool vacated_valid_ = false;     // vacated_ belongs to the last process()
   cv::Mat near_mask_;   // CV_8UC1 this frame's motion dilated by fill_gap_px along rows
   BinaryMorphology morph_;
   std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed

@@ -25,7 +25,10 @@ void flow_tile(const FlowImage* f, cv::Size size, cv::Mat& tile) {
     return;
   }
   cv::cvtColor(f->flow, tile, cv::COLOR_GRAY2BGR);
-  if (!f->recent.empty()) tile.setTo(cv::Scalar(0, 0, 255), f->recent);
+  if (!f->recent.empty()) {
+    tile.setTo(cv::Scalar(0, 0, 255), f->recent > 1);
+    tile.setTo(cv::Scalar(255, 128, 0), f->recent == 1);
+  }
 }
 
 }  // namespace

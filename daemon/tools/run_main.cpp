@@ -36,7 +36,8 @@ int main(int argc, char** argv) {
   std::string debug;
   app.add_option("--debug-images", debug,
                  "write a debugging mosaic (rectified frames + ROI, flow images, this frame's motion "
-                 "in red, matches in green) of every N-th frame as DIR/NNNNNN.png");
+                 "in red, motion that shows the background again (vacated) in blue, matches in green) of "
+                 "every N-th frame as DIR/NNNNNN.png");
   app.add_option("--debug-every", opt.debug_every, "N for --debug-images")->check(CLI::PositiveNumber)
       ->capture_default_str();
   app.add_flag("--quiet,-q", quiet, "no progress on stderr");

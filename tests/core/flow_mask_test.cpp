@@ -586,6 +586,56 @@ TEST(FlowMask, ASavedStateContinuesExactly) {
   EXPECT_THROW(replay.load_state(std::vector<uint8_t>(64, 0), "test"), InputError);
 }
 
+// Dark blobs (12 px tall, 6 wide) falling 9 px a frame down a column, one every 40 px, like
+// jelly leaving a spout: the change cues also mark where a blob was a frame ago (the change as
+// it leaves) and for a few frames after (the sustained cue's memory).
+Scene falling_blobs_scene() {
+  Scene s = static_noisy_scene(6);
+  s.paint = [](cv::Mat& f, int i, double sx, double sy) {
+    if (i < 10) return;
+    const int shift = ((i - 10) * 9) % 40;
+    for (int top = shift - 40; top < f.rows; top += 40) {
+      const cv::Rect blob(150 + static_cast<int>(std::lround(sx)), top + static_cast<int>(std::lround(sy)), 6, 12);
+      f(blob & cv::Rect({}, f.size())).setTo(25.0);
+    }
+  };
+  return s;
+}
+
+TEST(StreamHold, MarksTheTrailOfAFallingBlobAsVacated) {
+  for (bool mark : {true, false}) {
+    Scene s = falling_blobs_scene();
+    FlowMask::Params p;
+    p.hold.enabled = true;
+    p.hold.mark_vacated = mark;
+    FlowMask fm(s.size, p);
+    FlowImage out;
+    long inside = 0, outside = 0, vacated_outside = 0, blob_px = 0;
+    for (int i = 0; i < 60; ++i) {
+      fm.process(s.frame(i), i, i, out);
+      if (i < 20) continue;
+      // Where the blobs are now (±2 px for the vibration and the smoothing).
+      cv::Mat now(s.size, CV_8UC1, cv::Scalar(0));
+      const int shift = ((i - 10) * 9) % 40;
+      for (int top = shift - 40; top < s.size.height; top += 40)
+        now(cv::Rect(148, top - 2, 10, 16) & cv::Rect({}, s.size)).setTo(255);
+      blob_px += cv::countNonZero(now);
+      const cv::Mat motion = out.recent == 255, vac = out.recent == kVacatedMotion;
+      inside += cv::countNonZero(motion & now);
+      outside += cv::countNonZero(motion & ~now);
+      vacated_outside += cv::countNonZero(vac & ~now);
+    }
+    if (mark) {
+      EXPECT_GT(inside, blob_px / 4) << "the blobs themselves stay motion";
+      EXPECT_LT(outside, inside / 10) << "hardly any motion (a position) where no blob is now";
+      EXPECT_GT(vacated_outside, inside) << "the trail is there, marked vacated";
+    } else {
+      EXPECT_EQ(vacated_outside, 0) << "nothing is marked when the test is off";
+      EXPECT_GT(outside, inside / 2) << "without the test the trail is motion (else this test is weak)";
+    }
+  }
+}
+
 TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
   Scene s;
   s.band_w = 6;
@@ -607,7 +657,8 @@ TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
     g_news = 0;
     counting.count = 0;
     g_counting = true;
-    for (int i = 2; i < 6; ++i) fm.process(frames[static_cast<size_t>(i)], i, i, out);
+    // Past the hold's first background epoch (30 frames), whose end renews its buffers.
+    for (int i = 2; i < 70; ++i) fm.process(frames[static_cast<size_t>(2 + i % 4)], i, i, out);
     g_counting = false;
     cv::Mat::setDefaultAllocator(std_alloc);
     EXPECT_EQ(g_news.load(), 0);

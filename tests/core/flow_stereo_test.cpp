@@ -316,6 +316,14 @@ TEST(FlowStereo, PositionsFromRecentAvoidTheTemporalSmear) {
   fs.set_params(p);
   fs.process(L, R, cv::Mat(), cv::Mat(), m);
   EXPECT_EQ(m.size(), 38u * 6u);
+  // Motion marked vacated (it shows the background now: a blob has just left) gives no point
+  // and no fallback: the first block (its sample row 4) loses its 40 fallback points.
+  p.recent_fallback = true;
+  fs.set_params(p);
+  L.recent(cv::Rect(305, 0, 6, 10)).setTo(kVacatedMotion);
+  fs.process(L, R, cv::Mat(), cv::Mat(), m);
+  EXPECT_EQ(m.size(), 9u * 40u + 38u * 6u);
+  for (const StereoMatch& s : m) EXPECT_GE(s.v, 10.f);
   // Without `recent` the flow images are used.
   L.recent.release();
   fs.process(L, R, cv::Mat(), cv::Mat(), m);
