@@ -42,12 +42,46 @@ STEREOFLOW_CLONES void adopt_row(const float* __restrict sum, const uint8_t* __r
   for (int x = 0; x < w; ++x) bg[x] = disturbed[x] ? bg[x] : sum[x] * inv_n;
 }
 
-// motion |= held where no motion of this frame is within r px on the row (near = the motion
-// dilated by r horizontally): where the cue sees the stream, its positions are newer.
-STEREOFLOW_CLONES void fill_row(const uint8_t* __restrict held, const uint8_t* __restrict near,
-                                uint8_t* __restrict motion, int w) {
-  for (int x = 0; x < w; ++x)
-    motion[x] = static_cast<uint8_t>(motion[x] | (held[x] & static_cast<uint8_t>(~near[x])));
+uint64_t load8(const uint8_t* p) {
+  uint64_t u;
+  std::memcpy(&u, p, 8);
+  return u;
+}
+
+// motion |= held where no motion of this frame is within r px on the row: where the cue sees
+// the stream, its positions are newer. `orig` (w bytes) is scratch for the row's motion before
+// the fill (the nearness is that of the cue's own motion), `chunk_motion` (w / 8 + 1) for which
+// chunks of 8 hold motion. Only chunks that hold something are looked at; where no chunk
+// within r of one holds motion, it is filled at once, else pixel by pixel.
+void fill_row(const uint8_t* __restrict held, uint8_t* __restrict motion, uint8_t* __restrict orig,
+              uint8_t* __restrict chunk_motion, int w, int r) {
+  std::memcpy(orig, motion, static_cast<size_t>(w));
+  const int full = w / 8, chunks = (w + 7) / 8;
+  for (int c = 0; c < full; ++c) chunk_motion[c] = load8(orig + 8 * c) != 0;
+  if (full < chunks) {
+    bool any = false;
+    for (int x = 8 * full; x < w; ++x) any |= orig[x] != 0;
+    chunk_motion[full] = any;
+  }
+  for (int c = 0; c < chunks; ++c) {
+    const int x0 = 8 * c, x1 = std::min(x0 + 8, w);
+    if (c < full ? load8(held + x0) == 0 : std::all_of(held + x0, held + x1, [](uint8_t v) { return v == 0; }))
+      continue;
+    const int c_lo = std::max(x0 - r, 0) / 8, c_hi = std::min(x1 - 1 + r, w - 1) / 8;
+    bool any_motion = false;
+    for (int q = c_lo; q <= c_hi; ++q) any_motion |= chunk_motion[q] != 0;
+    if (!any_motion) {
+      for (int x = x0; x < x1; ++x) motion[x] = static_cast<uint8_t>(motion[x] | held[x]);
+      continue;
+    }
+    for (int x = x0; x < x1; ++x) {
+      if (!held[x]) continue;
+      const int lo = std::max(x - r, 0), hi = std::min(x + r, w - 1);
+      bool near = false;
+      for (int q = lo; q <= hi && !near; ++q) near = orig[q] != 0;
+      if (!near) motion[x] = 255;
+    }
+  }
 }
 
 // The per-pixel rules of StreamHold::process (see there) on 8 consecutive pixels x0..x0+7,
@@ -106,12 +140,7 @@ STEREOFLOW_CLONES void vacated_row(const uint8_t* __restrict m0, const uint8_t* 
   }
 }
 
-bool any8(const uint8_t* a, const uint8_t* b) {
-  uint64_t u, v;
-  std::memcpy(&u, a, 8);
-  std::memcpy(&v, b, 8);
-  return (u | v) != 0;
-}
+bool any8(const uint8_t* a, const uint8_t* b) { return (load8(a) | load8(b)) != 0; }
 
 }  // namespace
 
@@ -151,12 +180,9 @@ void StreamHold::allocate() {
   sum_.create(size_, CV_32FC1);
   still_.create(size_, CV_16UC1);
   disturbed_.create(size_, CV_8UC1);
-  near_mask_.create(size_, CV_8UC1);
-  {
-    // Size the dilation's buffers now, so the first process() does not allocate.
-    cv::Mat blank(size_, CV_8UC1, cv::Scalar(0));
-    morph_.dilate(blank, near_mask_, params_.fill_gap_px, 0);
-  }
+  row_held_.assign(static_cast<size_t>(size_.height), 0);
+  motion_row_.assign(static_cast<size_t>(size_.width), 0);
+  chunk_motion_.assign(static_cast<size_t>(size_.width / 8 + 1), 0);
   components_.reserve(size_);
   // Room for the finest rigid grid the config allows (4 px blocks), so process() never grows it.
   near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
@@ -353,6 +379,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   vacated_valid_ = params_.mark_vacated;
   int count = 0;
   for (int y = 1; y < h - 1; ++y) {
+    int row_count = 0;
     const uint8_t* nr = use_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
     const int16_t* c16 = cur.ptr<int16_t>(y);
     const int16_t* p16 = prev.ptr<int16_t>(y);
@@ -373,23 +400,27 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       const bool rg = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
                              nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
       uint8_t* vac = vacated_.ptr<uint8_t>(y) + x0;
-      count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0, hd + x0,
-                          ev + x0, still + x0, rg, vac, k);
-      uint64_t v8;
-      std::memcpy(&v8, vac, 8);
-      vacated_rows_[static_cast<size_t>(y)] |= v8 != 0 ? 1 : 0;
+      row_count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
+                              hd + x0, ev + x0, still + x0, rg, vac, k);
+      vacated_rows_[static_cast<size_t>(y)] |= load8(vac) != 0 ? 1 : 0;
     }
+    row_held_[static_cast<size_t>(y)] = row_count > 0;
+    count += row_count;
   }
   if (count < params_.min_held_px) {
-    if (count > 0) fill_bytes(held_, 0);
+    for (int y = 0; y < h && count > 0; ++y)
+      if (row_held_[static_cast<size_t>(y)]) std::memset(held_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
+    std::fill(row_held_.begin(), row_held_.end(), 0);
     count = 0;
   }
   held_count_ = count;
   track_background(cur, region, motion, sc);
   if (count == 0) return;
-  morph_.dilate(motion, near_mask_, params_.fill_gap_px, 0);
-  for (int y = 0; y < h; ++y) {
-    fill_row(held_.ptr<uint8_t>(y), near_mask_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), w);
+  // Only rows that hold something (the held set is a few streams' worth of rows at most).
+  for (int y = 1; y < h - 1; ++y) {
+    if (!row_held_[static_cast<size_t>(y)]) continue;
+    fill_row(held_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), motion_row_.data(),
+             chunk_motion_.data(), w, params_.fill_gap_px);
   }
 }
 

@@ -8,7 +8,6 @@
 
 #include <opencv2/core.hpp>
 
-#include "daemon/core/binary_morphology.hpp"
 #include "daemon/core/flow_image.hpp"
 #include "daemon/core/seeded_components.hpp"
 #include "daemon/core/state_archive.hpp"
@@ -156,8 +155,9 @@ class StreamHold {
   std::vector<uint8_t> vacated_rows_;  // per row: vacated_ holds a 1 there
   std::vector<uint8_t> vac_rows_;  // two rows of mark_vacated()'s results, written a row late
   bool vacated_valid_ = false;     // vacated_ belongs to the last process()
-  cv::Mat near_mask_;   // CV_8UC1 this frame's motion dilated by fill_gap_px along rows
-  BinaryMorphology morph_;
+  std::vector<uint8_t> row_held_;   // per row: it holds a pixel after this frame
+  std::vector<uint8_t> motion_row_;    // scratch of the fill: a row's motion before it...
+  std::vector<uint8_t> chunk_motion_;  // ...and which of its chunks of 8 hold motion
   std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
   cv::Mat sum_;         // CV_32FC1 sum of this epoch's normalised frames
   cv::Mat disturbed_;   // CV_8UC1 pixels disturbed during this epoch
