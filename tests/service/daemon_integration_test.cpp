@@ -325,6 +325,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
 
   std::map<int64_t, LiveResult> live;
   std::atomic<bool> done{false};
+  std::atomic<size_t> received{0};
   Subscriber sub(d.ctx(), d.pub_endpoint(), "flow");
   std::thread collector([&] {
     v1::FlowFrame f;
@@ -333,6 +334,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
       const auto& s = f.summary();
       live[f.header().t_left_ns()] = {f.header().paired(), s.flow(), s.n_points(), s.avg().x(), s.avg().y(),
                                       s.avg().z()};
+      ++received;
     }
   });
   std::this_thread::sleep_for(300ms);
@@ -341,7 +343,14 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   v1::Reply r;
   ASSERT_TRUE(d.request(start, r));
   ASSERT_TRUE(r.has_start_recording()) << r.error().message();
+  const size_t at_start = received.load();
   std::this_thread::sleep_for(scaled(4000ms));  // as many pairs when the daemon runs slower
+  // The comparison below skips the first 25 and the last 3 rows: record until the daemon has
+  // published 40 updates (240 in the 4 s at 60 pairs/s; an instrumented daemon in slow motion
+  // on a loaded machine published 16 in its 40 s).
+  const auto limit = std::chrono::steady_clock::now() + scaled(120s);
+  while (received.load() - at_start < 40 && std::chrono::steady_clock::now() < limit)
+    std::this_thread::sleep_for(100ms);
   v1::Request stop;
   stop.mutable_stop_recording();
   ASSERT_TRUE(d.request(stop, r, 30000ms));

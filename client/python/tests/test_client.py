@@ -155,10 +155,14 @@ class PythonClientTest(unittest.TestCase):
 
     def test_example_records_summaries_to_csv(self):
         out = os.path.join(self.daemon.dir.name, "summaries.csv")
-        r = subprocess.run([sys.executable, EXAMPLE, out, "--seconds", str(2 * WAIT_SCALE), "--pub", self.daemon.pub,
+        # 2 s of the scene: in slow motion (the sanitizer passes) the scene's 120 frames take
+        # SLOW_MOTION times longer (scaling by WAIT_SCALE alone left an instrumented daemon on a
+        # loaded machine 5 rows in 20 s under TSan).
+        seconds = 2 * max(WAIT_SCALE, SLOW_MOTION)
+        r = subprocess.run([sys.executable, EXAMPLE, out, "--seconds", str(seconds), "--pub", self.daemon.pub,
                             "--control", self.daemon.control,
                             "--roi-cone", "0,0,0.09,0,0,1,30,0.25"],
-                           capture_output=True, text=True, timeout=60 * WAIT_SCALE)
+                           capture_output=True, text=True, timeout=60 + 2 * seconds)
         self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
         with open(out) as f:
             rows = list(csv.DictReader(f))
