@@ -118,7 +118,7 @@ class PythonClientTest(unittest.TestCase):
         # "flow" is a prefix of "flow.summary": a frame subscriber sees frames only.
         with Subscriber(self.daemon.pub, ["flow"]) as sub:
             for _ in range(5):
-                m = sub.recv(timeout_s=5.0)
+                m = sub.recv(timeout_s=5.0 * WAIT_SCALE)  # the next frame: see WAIT_SCALE
                 self.assertIsNotNone(m)
                 self.assertEqual(m[0], "flow")
                 self.assertEqual(len(decode_points(m[1].points)), m[1].summary.n_points)
