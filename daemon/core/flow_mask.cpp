@@ -131,12 +131,16 @@ void FlowMask::state_io(Archive& a) {
   }
 }
 
+size_t FlowMask::state_bytes() const {
+  StateSizer n;
+  const_cast<FlowMask*>(this)->state_io(n);
+  return n.bytes() + 4 * sizeof(uint32_t);
+}
+
 void FlowMask::save_state(std::vector<uint8_t>& out) const {
   auto* self = const_cast<FlowMask*>(this);
-  StateSizer n;
-  self->state_io(n);
   out.clear();
-  out.reserve(n.bytes() + 4 * sizeof(uint32_t));
+  out.reserve(state_bytes());
   StateWriter w(out);
   w.io(kStateMagic);
   w.io(kStateVersion);

@@ -102,6 +102,8 @@ class FlowMask {
   /// parameters that loads them continues exactly as this one would. `out` is replaced (its
   /// capacity reused); one copy of the buffers, for a recording's start, not per frame.
   void save_state(std::vector<uint8_t>& out) const;
+  /// The size save_state() writes now (it changes with the parameters, e.g. the hold's).
+  size_t state_bytes() const;
   /// Loads what save_state wrote; `what` names the source in errors. Throws InputError on a
   /// wrong magic, version or image size, or truncated bytes.
   void load_state(const std::vector<uint8_t>& bytes, const std::string& what);

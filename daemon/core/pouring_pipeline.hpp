@@ -60,6 +60,7 @@ class CameraFlowStage {
   void reset() { mask_.reset(); }
   /// The flow detector's temporal state (FlowMask::save_state), e.g. at a recording's start.
   void save_state(std::vector<uint8_t>& out) const { mask_.save_state(out); }
+  size_t state_bytes() const { return mask_.state_bytes(); }
   /// Continues from a saved state (a recording's replay). Throws InputError.
   void load_state(const std::vector<uint8_t>& bytes, const std::string& what) { mask_.load_state(bytes, what); }
   Side side() const { return side_; }

@@ -26,7 +26,8 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   for (int k = 0; k < 2; ++k) {
     slots_[k].resize(depth_);
     head_[k] = size_[k] = 0;
-    state_[k].clear();
+    // Allocated and touched here (the requesting thread), not by the flow thread's copy.
+    if (!state_busy_[k]) state_[k].assign(state_size_[k], 0);
     state_pending_[k] = false;
   }
   written_ = dropped_ = 0;
@@ -153,12 +154,25 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   return s;
 }
 
-void Recorder::add_state(int side, uint64_t rec, std::vector<uint8_t>&& bytes) {
+void Recorder::set_state_size(int side, size_t bytes) {
+  std::lock_guard<std::mutex> lock(mu_);
+  state_size_[side == 0 ? 0 : 1] = bytes;
+}
+
+std::vector<uint8_t>* Recorder::state_buffer(int side, uint64_t rec) {
+  std::lock_guard<std::mutex> lock(mu_);
+  const int k = side == 0 ? 0 : 1;
+  if (!active_.load() || stopping_ || rec != generation_.load() || state_busy_[k]) return nullptr;
+  state_busy_[k] = true;
+  return &state_[k];
+}
+
+void Recorder::state_ready(int side, uint64_t rec) {
   const int k = side == 0 ? 0 : 1;
   {
     std::lock_guard<std::mutex> lock(mu_);
+    state_busy_[k] = false;
     if (!active_.load() || stopping_ || rec != generation_.load()) return;
-    std::swap(state_[k], bytes);
     state_pending_[k] = true;
   }
   cv_.notify_one();

@@ -59,13 +59,22 @@ class Recorder {
   /// The recording in progress: a number that changes with every start(), 0 when not
   /// recording. A flow thread reads it once per frame, before processing the frame.
   uint64_t recording() const { return active_.load(std::memory_order_acquire) ? generation_.load() : 0; }
-  /// Camera `side`'s flow state (FlowMask::save_state) just before the first frame it records
-  /// for recording `rec`; written by the writer thread as SEQ/state/<side>.bin, so that the
-  /// replay continues from it. Ignored when `rec` is no longer the recording in progress.
-  void add_state(int side, uint64_t rec, std::vector<uint8_t>&& bytes);
+  /// The size of camera `side`'s flow state (FlowMask::state_bytes), so that start() can
+  /// allocate and touch its buffer on the requesting thread: page faults on 12+ MB cost the
+  /// flow thread over half a second on a loaded machine (measured), a copy into touched memory
+  /// a few ms.
+  void set_state_size(int side, size_t bytes);
+  /// The buffer for camera `side`'s flow state in recording `rec` (FlowMask::save_state into
+  /// it, then state_ready()), or nullptr when `rec` is not the recording in progress. Only that
+  /// camera's flow thread touches it until state_ready().
+  std::vector<uint8_t>* state_buffer(int side, uint64_t rec);
+  /// Camera `side`'s flow state, just before the first frame it records for `rec`, is in its
+  /// buffer: the writer thread writes it as SEQ/state/<side>.bin, so that the replay continues
+  /// from it.
+  void state_ready(int side, uint64_t rec);
   /// Queues a frame of camera `side` (0 left, 1 right; copied), in that camera's capture
   /// order, for recording `rec` (recording() read before the frame was processed, so that
-  /// the frame follows that camera's add_state). Never blocks; drops the frame when that
+  /// the frame follows that camera's state_ready). Never blocks; drops the frame when that
   /// camera's queue is full; ignored when `rec` is not the recording in progress.
   void add_frame(int side, uint64_t rec, const cv::Mat& gray, int64_t t_ns);
   /// Records a request that took effect at frame time e.t_ns.
@@ -91,6 +100,8 @@ class Recorder {
   std::atomic<uint64_t> generation_{0};
   std::vector<uint8_t> state_[2];   // a camera's flow state, until the writer takes it
   bool state_pending_[2] = {false, false};
+  size_t state_size_[2] = {0, 0};
+  bool state_busy_[2] = {false, false};  // a flow thread is copying into state_[k]
   bool stopping_ = false;
   bool writer_done_ = false;
   std::atomic<bool> discard_{false};

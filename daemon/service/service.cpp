@@ -194,6 +194,7 @@ struct Service::Impl {
     FlowSlot spare;
     bool was_paused = false;
     uint64_t state_saved_for = 0;  // the recording this stage's state went to
+    state.recorder().set_state_size(side, stage.state_bytes());
     CameraHealth& h = health[side];
     while (!stopping.load(std::memory_order_acquire)) {
       h.flow_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
@@ -210,6 +211,7 @@ struct Service::Impl {
       if (pv != state.params_version()) {
         pv = state.params_version();
         stage.set_params(state.params().pipeline.mask);
+        state.recorder().set_state_size(side, stage.state_bytes());
       }
       int slot = -1;
       {
@@ -224,9 +226,10 @@ struct Service::Impl {
       // is before its first recorded frame (one copy, once per recording), and then the frames.
       const uint64_t rec = state.recorder().recording();
       if (rec != 0 && rec != state_saved_for && pouring) {
-        std::vector<uint8_t> bytes;
-        stage.save_state(bytes);
-        state.recorder().add_state(side, rec, std::move(bytes));
+        if (std::vector<uint8_t>* buf = state.recorder().state_buffer(side, rec)) {
+          stage.save_state(*buf);  // into memory the recorder touched at its start
+          state.recorder().state_ready(side, rec);
+        }
       }
       state_saved_for = rec;
       const int64_t t0 = monotonic_now_ns();

@@ -331,7 +331,7 @@ TEST_F(ClientDaemon, RecordingWritesASequenceDirectory) {
   const auto stop = c.stop_recording();
   ASSERT_TRUE(stop.ok()) << stop.error().to_string();
   EXPECT_FALSE(stop->recording);
-  EXPECT_GT(stop->pairs_written, 0u);
+  EXPECT_GT(stop->pairs_written, 0u) << daemon_->log();
   EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(start->dir) / "frames.csv"));
 }
 

@@ -122,6 +122,7 @@ TEST(Recorder, StopWithoutRecordingIsANoOp) {
 TEST(Recorder, WritesEachCamerasFlowStateOfItsRecordingOnly) {
   const fs::path root = temp_dir("state");
   Recorder rec(4);
+  rec.set_state_size(0, 5);
   rec.start(root / "a", small_calib(), "png");
   const uint64_t first = rec.recording();
   rec.stop();
@@ -129,12 +130,21 @@ TEST(Recorder, WritesEachCamerasFlowStateOfItsRecordingOnly) {
   rec.start(root / "b", small_calib(), "png");
   const uint64_t second = rec.recording();
   EXPECT_NE(second, first);  // a flow thread that read the old recording is told apart
-  std::vector<uint8_t> left{1, 2, 3, 4, 5}, right{9, 8, 7}, stale{6, 6};
-  rec.add_state(0, second, std::move(left));
-  rec.add_state(1, first, std::move(stale));  // of the previous recording: ignored
-  rec.add_frame(1, first, noise(1), 11);       // ignored too
+  // The buffer was allocated (and touched) by start(), at the size announced.
+  EXPECT_EQ(rec.state_buffer(0, second)->size(), 5u);
+  rec.state_ready(0, 0);  // done with it (for no recording: nothing is written)
+  std::vector<uint8_t>* left = rec.state_buffer(0, second);
+  ASSERT_NE(left, nullptr);
+  EXPECT_EQ(rec.state_buffer(0, second), nullptr);  // one copy at a time
+  *left = {1, 2, 3, 4, 5};
+  rec.state_ready(0, second);
+  EXPECT_EQ(rec.state_buffer(1, first), nullptr);  // of the previous recording: refused
+  rec.add_frame(1, first, noise(1), 11);           // ignored too
   rec.add_frame(0, second, noise(0), 10);
-  rec.add_state(1, second, std::move(right));
+  std::vector<uint8_t>* right = rec.state_buffer(1, second);
+  ASSERT_NE(right, nullptr);
+  *right = {9, 8, 7};
+  rec.state_ready(1, second);
   rec.add_frame(1, second, noise(2), 12);
   const Recorder::Stats s = rec.stop();
   EXPECT_TRUE(s.error.empty()) << s.error;
