@@ -115,7 +115,7 @@ void FlowMask::reset() {
 namespace {
 // SEQ/state/<side>.bin: "SFST", format version, image width and height, then the members.
 constexpr uint32_t kStateMagic = 0x54534653u;  // "SFST" little-endian
-constexpr uint32_t kStateVersion = 1;
+constexpr uint32_t kStateVersion = 2;  // 2: the hold's camera drift
 }  // namespace
 
 template <typename Archive>
@@ -241,7 +241,7 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
       rigid.block_px = params_.change.rigid_block_px;
     }
     hold_.process(cue_.smoothed(), cue_.smoothed_previous(), st.noise_a, st.noise_b, st.noise_c,
-                  params_.change.compensate_gain ? st.gain : 1.f, closed_, or_, down_, rigid,
+                  params_.change.compensate_gain ? st.gain : 1.f, st.shift_px, closed_, or_, down_, rigid,
                   motion);
   }
   build_chain(motion, out);

@@ -112,6 +112,8 @@ class FlowMask {
   const MotionCue::Stats& change_stats() const { return cue_.stats(); }
   /// Pixels the still-stream hold added or kept in the last frame's motion mask.
   int held_pixels() const { return hold_.held_pixels(); }
+  /// Times the still-stream hold started afresh because the camera moved.
+  uint64_t hold_restarts() const { return hold_.camera_moves(); }
 
  private:
   static void validate(const Params& p);

@@ -88,6 +88,13 @@ class StreamHold {
     /// the trail a falling blob or particle cloud leaves in the change cues (the change as it
     /// leaves a pixel, the sustained cue's memory). Needs the background, i.e. `enabled`.
     bool mark_vacated = true;
+    /// The camera moved (a wrist camera): when a leaky sum of the global image shifts (factor
+    /// 0.95 a frame: a pan of v px a frame settles at 20 v, a quick 10 px move peaks at 8 px)
+    /// exceeds this (px), the hold starts afresh. The background is then no longer where the
+    /// scene is, and held pixels would stay where the stream was in the image (measured: a
+    /// still stream held, a 10 px pan, and the old column stayed held 1 s later). On the
+    /// rendered scenes, vibration and the estimate's errors keep the sum within 4 px. 0: never.
+    float camera_move_px = 6.0f;
   };
 
   /// The change cue's rigidly moving blocks (MotionCue::rigid_hold()): a held pixel in or next
@@ -103,14 +110,15 @@ class StreamHold {
   /// One frame. smooth_curr / smooth_prev: this and the previous frame, 3x3-binomial smoothed
   /// x16 (CV_16SC1, MotionCue::smoothed()); noise σ² = noise_a + noise_b·I + noise_c·|∇I|²
   /// (gray levels, the change cue's model of this frame); gain: exposure of this frame over
-  /// the previous (1 when not estimated); region: the previous frame's flow
+  /// the previous (1 when not estimated); shift: the global image translation from the previous
+  /// frame to this one (MotionCue::Stats::shift_px); region: the previous frame's flow
   /// region (CV_8UC1, non-zero inside), where the background is not refreshed; recent: the
   /// previous frame's temporal OR of motion masks (CV_8UC1), joined with this frame's motion
   /// and the held pixels for the seeds' shape test; down: unit
   /// falling direction.
   /// motion (CV_8UC1 0/255) is this frame's motion mask, to which the held pixels are added.
   void process(const cv::Mat& smooth_curr, const cv::Mat& smooth_prev, float noise_a,
-               float noise_b, float noise_c, float gain, const cv::Mat& region,
+               float noise_b, float noise_c, float gain, cv::Vec2f shift, const cv::Mat& region,
                const cv::Mat& recent, cv::Vec2f down,
                const RigidBlocks& rigid, cv::Mat& motion);
   /// After process(): sets the pixels of `motion` (the frame's motion mask as the chain read
@@ -127,6 +135,8 @@ class StreamHold {
   const Params& params() const { return params_; }
   /// Pixels held after the last process() (diagnostics).
   int held_pixels() const { return held_count_; }
+  /// Times the hold started afresh because the camera moved (camera_move_px).
+  uint64_t camera_moves() const { return camera_moves_; }
   /// The held pixels (CV_8UC1 0/255) after the last process().
   const cv::Mat& held() const { return held_; }
 
@@ -170,6 +180,8 @@ class StreamHold {
   cv::Mat union_;       // CV_8UC1 motion ∪ recent motion ∪ held
   SeededComponents components_;
   double cumulative_gain_ = 1.0;
+  double drift_x_ = 0, drift_y_ = 0;  // leaky sum of the global image shifts (camera_move_px)
+  uint64_t camera_moves_ = 0;
   bool have_background_ = false;
   bool allocated_ = false;
   int held_count_ = 0;

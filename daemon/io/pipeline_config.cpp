@@ -114,7 +114,7 @@ void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& f
                        "shift_tolerance_px",
                        "background_frames", "max_still_frames", "fill_gap_px",
                        "seed_min_px", "seed_min_length_px", "seed_max_width_px", "min_held_px",
-                       "mark_vacated"},
+                       "mark_vacated", "camera_move_px"},
                       file, path);
   yaml_read(n, "enabled", h.enabled, file, path);
   yaml_read(n, "foreground_sigma", h.foreground_sigma, file, path, 0.0, 100.0);
@@ -130,6 +130,7 @@ void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& f
   yaml_read(n, "seed_max_width_px", h.seed_max_width_px, file, path, 0, 10000);
   yaml_read(n, "min_held_px", h.min_held_px, file, path, 0, 1000000);
   yaml_read(n, "mark_vacated", h.mark_vacated, file, path);
+  yaml_read(n, "camera_move_px", h.camera_move_px, file, path, 0.0, 1000.0);
 }
 
 void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& file,

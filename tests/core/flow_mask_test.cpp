@@ -547,6 +547,7 @@ TEST(StreamHold, HoldsNothingInAStaticNoisyScene) {
     max_held = std::max(max_held, def.held_pixels());
   }
   EXPECT_EQ(max_held, 0);
+  EXPECT_EQ(def.hold_restarts(), 0u) << "vibration is not a camera move";
 }
 
 // A recording's replay starts its flow stages from the live ones' saved state: from then on
@@ -636,6 +637,62 @@ TEST(StreamHold, MarksTheTrailOfAFallingBlobAsVacated) {
   }
 }
 
+// A still stream is held; then the camera pans 10 px (1 px a frame, a wrist camera moving)
+// and stops. The stream is at the background's depth, so it moves with the image.
+struct PanResult {
+  long old_column_after = 0;  // motion where the stream was before the pan, after it
+  uint64_t restarts = 0;
+  int held_before = 0;
+};
+PanResult pan_with_held_stream(float camera_move_px) {
+  Scene s = static_noisy_scene(8);
+  FlowMask::Params p;
+  p.hold.enabled = true;
+  p.hold.camera_move_px = camera_move_px;
+  FlowMask fm(s.size, p);
+  FlowImage out;
+  const cv::Mat big = texture({s.size.width + 200, s.size.height + 40}, 1.5, 50, 200, 99);
+  cv::RNG rng(3);
+  PanResult r;
+  for (int i = 0; i < 140; ++i) {
+    const double pan = std::clamp(i - 60, 0, 10);
+    const double sx = pan + rng.gaussian(0.3), sy = 20 + rng.gaussian(0.3);
+    cv::Mat f;
+    cv::warpAffine(big, f, cv::Matx23d(1, 0, sx, 0, 1, sy), s.size,
+                   cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REFLECT);
+    if (i >= 8) {  // the still_stream_scene stream, at x = 150 - sx
+      const int front = std::min(f.rows, (i - 7) * 15);
+      for (int y = 0; y < front; ++y) {
+        float* row = f.ptr<float>(y);
+        for (int x = 130; x < 166; ++x) {
+          const double c = std::clamp(std::min(x + 1 - (150 - sx), (153 - sx) - x), 0.0, 1.0);
+          row[x] = static_cast<float>(row[x] + c * (0.35 * (70.0 - row[x]) + 6.0));
+        }
+      }
+    }
+    cv::Mat noise(s.size, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0, 2.0);
+    f += noise;
+    cv::Mat g;
+    f.convertTo(g, CV_8U);
+    fm.process(g, i, i, out);
+    if (i == 55) r.held_before = fm.held_pixels();
+    if (i >= 75) r.old_column_after += count_in(out.recent, cv::Rect(149, 0, 5, s.size.height));
+  }
+  r.restarts = fm.hold_restarts();
+  return r;
+}
+
+TEST(StreamHold, StartsAfreshWhenTheCameraMoves) {
+  const PanResult on = pan_with_held_stream(StreamHold::Params{}.camera_move_px);
+  EXPECT_GT(on.held_before, 300) << "the still stream is held before the pan";
+  EXPECT_GE(on.restarts, 1u);
+  EXPECT_EQ(on.old_column_after, 0) << "nothing stays where the stream was in the image";
+  const PanResult never = pan_with_held_stream(0.f);
+  EXPECT_EQ(never.restarts, 0u);
+  EXPECT_GT(never.old_column_after, 1000) << "without the restart the old column stays held (else the test is weak)";
+}
+
 TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
   Scene s;
   s.band_w = 6;
@@ -681,3 +738,4 @@ TEST(FlowMask, RejectsBadInput) {
 
 }  // namespace
 }  // namespace stereoflow
+
