@@ -73,6 +73,7 @@ void FlowMask::validate(const Params& p) {
   check_range("erode_iterations", p.erode_iterations, 0, 200);
   check_range("dilate2_iterations", p.dilate2_iterations, 0, 200);
   check_range("vertical_kernel", p.vertical_kernel, 1, 1000);
+  check_range("recent_sustained_frames", p.recent_sustained_frames, 0, 16);
   StreamHold::validate(p.hold);
 }
 
@@ -248,6 +249,8 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
   // After the chain read it: the motion that shows the background now is kept for detection
   // (the OR, the flow image) but marked, so that no point position is taken there.
   if (use_change) hold_.mark_vacated(out.recent);
+  // recent: this frame's positions, without the sustained pixels that are only a trace.
+  if (use_change) cue_.drop_stale_sustained(motion, params_.recent_sustained_frames);
 }
 
 void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {

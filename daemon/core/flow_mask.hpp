@@ -68,6 +68,14 @@ class FlowMask {
     int dilate2_iterations = 10;
     /// (C), (E) height of the vertical mean filter, px (paper: 1x20 filled with 1/20).
     int vertical_kernel = 20;
+    /// The change cues: the sustained-change pixels (MotionCue::Params::sustain_frames, which
+    /// average the last 6 frames) stay in `recent` — where flow stereo takes its points
+    /// (positions_from_recent) — only where the sustained test also passes on the newest this
+    /// many frames alone; all of them still feed the chain (detection and d*). Without it a
+    /// stream that moves sideways leaves points along the trail it changed during the ring. 0:
+    /// none stay; >= sustain_frames: all stay (the behaviour before this parameter). See
+    /// docs/algorithms/flow_detection.md step 8.
+    int recent_sustained_frames = 1;
   };
 
   /// Exactly the paper's chain with the REFERENCE-NOTES §2 values.

@@ -144,6 +144,31 @@ STEREOFLOW_CLONES int count_added(const uint8_t* __restrict su, const uint8_t* _
   for (int x = 0; x < w; ++x) n += (su[x] & ~so[x]) & 1;
   return n;
 }
+STEREOFLOW_CLONES void col_add_u8(uint32_t* __restrict col, const uint8_t* __restrict z, int w) {
+  for (int x = 0; x < w; ++x) col[x] += z[x];
+}
+STEREOFLOW_CLONES void col_sub_u8(uint32_t* __restrict col, const uint8_t* __restrict z, int w) {
+  for (int x = 0; x < w; ++x) col[x] -= z[x];
+}
+// m = 0 where the sustained-only mask su is set and the column sum is <= t.
+STEREOFLOW_CLONES void drop_row_below(uint8_t* __restrict m, const uint8_t* __restrict su,
+                                      const uint32_t* __restrict col, uint32_t t, int w) {
+  for (int x = 0; x < w; ++x) {
+    const uint8_t stale = static_cast<uint8_t>(su[x] & (col[x] > t ? 0 : 255));
+    m[x] = static_cast<uint8_t>(m[x] & ~stale);
+  }
+}
+// m |= su; su &= ~(m before): su keeps the pixels it added. Returns whether it added any.
+STEREOFLOW_CLONES bool add_sustained_row(uint8_t* __restrict m, uint8_t* __restrict su, int w) {
+  uint8_t any = 0;
+  for (int x = 0; x < w; ++x) {
+    const uint8_t add = static_cast<uint8_t>(su[x] & ~m[x]);
+    m[x] = static_cast<uint8_t>(m[x] | add);
+    su[x] = add;
+    any = static_cast<uint8_t>(any | add);
+  }
+  return any != 0;
+}
 STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t, uint8_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) out[x] = col[x] > t ? 255 : 0;
 }
@@ -811,6 +836,33 @@ void MotionCue::grow_components(const cv::Mat& seeds, cv::Mat& mask) {
   components_.filter(seeds, grow_, params_.min_component_px, mask);
 }
 
+void MotionCue::drop_stale_sustained(cv::Mat& mask, int frames) {
+  if (!have_sust_ || params_.sustain_frames <= 1 || frames >= params_.sustain_frames || sust_y1_ < sust_y0_) return;
+  const int w = size_.width, h = size_.height, H = params_.sustain_rows, half = H / 2;
+  const int n = std::clamp(frames, 0, zframes_);
+  // The sustained test's threshold (sustained_pass) for n frames instead of the ring's.
+  const double mean_z = static_cast<double>(ztotal_) / (16.0 * static_cast<double>(size_.area()));
+  const auto t = static_cast<uint32_t>(
+      std::min(params_.sustain_factor * std::max(mean_z, 1.0) * 16.0 * n * H, 4.0e9));
+  // Running column sums of the newest n frames' z over [y - half, y + half] (as sustained_pass),
+  // on the rows that hold sustained-only pixels.
+  uint32_t* __restrict col = zcol_.data();
+  std::fill(col, col + w, 0u);
+  auto slot = [&](int k) -> const cv::Mat& {
+    return zring_[(zslot_ - k + params_.sustain_frames) % params_.sustain_frames];
+  };
+  const int y0 = sust_y0_, y1 = sust_y1_;
+  for (int k = 0; k < n; ++k)
+    for (int y = std::max(0, y0 - half); y < std::min(h, y0 + half); ++y) col_add_u8(col, slot(k).ptr<uint8_t>(y), w);
+  for (int y = y0; y <= y1; ++y) {
+    for (int k = 0; k < n; ++k) {
+      if (y + half < h) col_add_u8(col, slot(k).ptr<uint8_t>(y + half), w);
+      if (y - half - 1 >= 0 && y - half - 1 >= y0 - half) col_sub_u8(col, slot(k).ptr<uint8_t>(y - half - 1), w);
+    }
+    drop_row_below(mask.ptr<uint8_t>(y), sust_.ptr<uint8_t>(y), col, t, w);
+  }
+}
+
 void MotionCue::clean(cv::Mat& mask) { clean(mask, mask); }
 
 void MotionCue::clean(const cv::Mat& src, cv::Mat& mask) {
@@ -826,11 +878,15 @@ void MotionCue::clean(const cv::Mat& src, cv::Mat& mask) {
       src.copyTo(mask);
     }
   }
+  sust_y0_ = h;
+  sust_y1_ = -1;
   if (have_sust_ && params_.sustain_frames > 1) {
+    // sust_ keeps only the pixels it adds (drop_stale_sustained), and their rows.
     for (int y = 0; y < h; ++y) {
-      const uint8_t* su = sust_.ptr<uint8_t>(y);
-      uint8_t* o = mask.ptr<uint8_t>(y);
-      for (int x = 0; x < w; ++x) o[x] |= su[x];
+      if (add_sustained_row(mask.ptr<uint8_t>(y), sust_.ptr<uint8_t>(y), w)) {
+        sust_y0_ = std::min(sust_y0_, y);
+        sust_y1_ = y;
+      }
     }
   }
   const int m = margin_;

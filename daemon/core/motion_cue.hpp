@@ -125,6 +125,13 @@ class MotionCue {
   void clean(cv::Mat& mask);
   /// clean() of a copy of src into mask (mask is created; src may be strong()), without the copy.
   void clean(const cv::Mat& src, cv::Mat& mask);
+  /// After clean(): clears the pixels of `mask` that only the sustained test added unless the
+  /// sustained test also passes on the newest `frames` frames of the ring alone (the same
+  /// 1 x sustain_rows column and threshold): there the change is still going on; elsewhere
+  /// it is the trace of something that changed the pixels earlier in the ring (a stream that
+  /// moved sideways). frames <= 0 clears them all; frames >= sustain_frames changes nothing.
+  /// Cost: running column sums over the rows that hold such pixels.
+  void drop_stale_sustained(cv::Mat& mask, int frames);
 
   /// The image direction of falling (need not be unit); zero disables direction use.
   void set_gravity_direction_px(cv::Vec2f down);
@@ -172,7 +179,8 @@ class MotionCue {
   static constexpr int kMaxSustain = 16;
   cv::Mat zring_[kMaxSustain];
   cv::Mat zsum_;                  // CV_16UC1
-  cv::Mat sust_;                  // CV_8UC1 sustained-test mask before the component filter
+  cv::Mat sust_;                  // CV_8UC1 sustained-test mask; after clean(): the pixels it added
+  int sust_y0_ = 0, sust_y1_ = -1;  // rows of those pixels (after clean())
   std::vector<uint8_t> zrow_;
   std::vector<uint32_t> zcol_;
   int zframes_ = 0;               // frames in the ring (<= sustain_frames)

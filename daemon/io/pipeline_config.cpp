@@ -138,7 +138,8 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
   yaml_reject_unknown(n,
                       {"cue", "lk_window", "speed_threshold_px", "open_iterations",
                        "lk_confirm_sigma", "change", "hold", "temporal_length", "dilate1_iterations",
-                       "erode_iterations", "dilate2_iterations", "vertical_kernel"},
+                       "erode_iterations", "dilate2_iterations", "vertical_kernel",
+                       "recent_sustained_frames"},
                       file, path);
   read_enum(n, "cue", m.cue,
             {{"lucas_kanade", FlowMask::Cue::kLucasKanade},
@@ -158,6 +159,7 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
   yaml_read(n, "erode_iterations", m.erode_iterations, file, path, 0, 100);
   yaml_read(n, "dilate2_iterations", m.dilate2_iterations, file, path, 0, 100);
   yaml_read(n, "vertical_kernel", m.vertical_kernel, file, path, 1, 255);
+  yaml_read(n, "recent_sustained_frames", m.recent_sustained_frames, file, path, 0, 16);
 }
 
 void parse_pipeline(const YAML::Node& n, PouringParams& p, const std::string& file) {

@@ -341,6 +341,53 @@ TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
   EXPECT_EQ(out_with, 0) << "nothing beyond 3 px of the band";
 }
 
+TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) {
+  // A bright 4 px stream (its texture falls 15 px/frame) that moves sideways 5 px a frame, as
+  // the stream of a shaken container does. Every pixel it crosses changes strongly in two
+  // frames, which lifts the 6-frame sustained mean over its threshold for 6 frames: the chain
+  // sees a trail. `recent` (the positions) should hold the stream where it is (and where the
+  // per-frame change puts its previous place), not the trail.
+  constexpr int kW = 4, kStep = 5, kX0 = 40;
+  cv::Mat tex = texture({kW, 240 * 40}, 1.0, 170, 240, 7);
+  auto swinging = [&] {
+    Scene s;
+    s.vibration_px = 0.2;
+    s.paint = [&](cv::Mat& f, int i, double, double) {
+      const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
+      tex(cv::Rect(0, off, kW, 240)).copyTo(f(cv::Rect(kX0 + kStep * i, 0, kW, 240)));
+    };
+    s.init();
+    return s;
+  };
+  Scene a = swinging(), b = swinging();
+  FlowMask::Params old_recent;  // every sustained pixel stays in recent (before the parameter)
+  old_recent.recent_sustained_frames = old_recent.change.sustain_frames;
+  FlowMask def(a.size, FlowMask::Params{}), old(b.size, old_recent);
+  FlowImage d, o;
+  long trail_def = 0, trail_old = 0, at_def = 0, frames = 0;
+  for (int i = 0; i < 40; ++i) {
+    def.process(a.frame(i), i, i, d);
+    old.process(b.frame(i), i, i, o);
+    if (i < 10) continue;  // the ring fills first
+    ++frames;
+    const int x = kX0 + kStep * i;
+    // More than one step (plus 3 px of smoothing and growth) behind the stream.
+    const cv::Rect trail(0, 10, std::max(0, x - kStep - 3), a.size.height - 20);
+    trail_def += count_in(d.recent, trail);
+    trail_old += count_in(o.recent, trail);
+    at_def += count_in(d.recent, cv::Rect(x, 10, kW, a.size.height - 20));
+    // The chain (detection, d*) keeps its memory either way.
+    EXPECT_EQ(cv::countNonZero(d.flow != o.flow), 0) << "frame " << i;
+  }
+  const long band_area = static_cast<long>(kW) * (a.size.height - 20);
+  EXPECT_GT(trail_old, frames * band_area) << "the sustained cue should leave a trail (else the test is weak)";
+  // Measured (seed 1): 151281 trail pixels before, 1377 with the default (stray pixels at the
+  // trail's near edge), the stream itself in every frame.
+  EXPECT_LT(trail_def * 20, trail_old) << "recent must not keep the trail";
+  EXPECT_LT(trail_def, frames * band_area / 10) << "recent must not keep the trail";
+  EXPECT_GT(at_def, frames * band_area * 3 / 4) << "recent must keep the stream where it is";
+}
+
 // The static textured scene with σ = 2 noise, 0.3 px vibration and 3 % flicker.
 Scene static_noisy_scene(uint64_t seed) {
   Scene s;
@@ -700,7 +747,7 @@ TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
   s.vibration_px = 0.3;
   s.init();
   std::vector<cv::Mat> frames;
-  for (int i = 0; i < 6; ++i) frames.push_back(s.frame(i));
+  for (int i = 0; i < 10; ++i) frames.push_back(s.frame(i));  // the sustained ring fills at 7
   cv::MatAllocator* std_alloc = cv::Mat::getStdAllocator();
   CountingMatAllocator counting(std_alloc);
   FlowMask::Params with_hold;
@@ -714,8 +761,9 @@ TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
     g_news = 0;
     counting.count = 0;
     g_counting = true;
-    // Past the hold's first background epoch (30 frames), whose end renews its buffers.
-    for (int i = 2; i < 70; ++i) fm.process(frames[static_cast<size_t>(2 + i % 4)], i, i, out);
+    // Past the hold's first background epoch (30 frames), whose end renews its buffers, and
+    // the sustained ring's filling (7 frames), after which stale sustained pixels are dropped.
+    for (int i = 2; i < 70; ++i) fm.process(frames[static_cast<size_t>(2 + i % 8)], i, i, out);
     g_counting = false;
     cv::Mat::setDefaultAllocator(std_alloc);
     EXPECT_EQ(g_news.load(), 0);
