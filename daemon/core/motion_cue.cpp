@@ -345,8 +345,9 @@ void MotionCue::clear_sustain() {
   have_sust_ = false;
 }
 
-// Every member but the parameters, the size, the gravity direction (set from the pose) and the
-// per-call scratch of morph_ / components_.
+// Every member but the parameters, the size, the gravity direction (set from the pose), the
+// per-call scratch of morph_ / components_ and sust_y0_ / sust_y1_ (each clean() sets them
+// before drop_stale_sustained() reads them).
 template <typename Archive>
 void MotionCue::state_io(Archive& a) {
   a.io(have_prev_);
