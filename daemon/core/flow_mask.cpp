@@ -116,7 +116,7 @@ void FlowMask::reset() {
 namespace {
 // SEQ/state/<side>.bin: "SFST", format version, image width and height, then the members.
 constexpr uint32_t kStateMagic = 0x54534653u;  // "SFST" little-endian
-constexpr uint32_t kStateVersion = 2;  // 2: the hold's camera drift
+constexpr uint32_t kStateVersion = 3;  // 2: the hold's camera drift; 3: its background's frame counts
 }  // namespace
 
 template <typename Archive>

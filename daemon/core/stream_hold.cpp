@@ -20,6 +20,9 @@ constexpr float kZClamp = 16.0f;
 constexpr int kSampleEvery = 4;
 // Per-frame factor of the leaky sum of global shifts that tells a camera move (camera_move_px).
 constexpr double kDriftLeak = 0.95;
+// Undisturbed frames the background must average at a pixel before anything is judged against
+// it there (seeds, vacated marks): the first frame alone may show a stream that then leaves.
+constexpr uint8_t kMinBackgroundFrames = 3;
 
 // Marks the pixels disturbed this epoch: inside the flow region, moving, or held.
 STEREOFLOW_CLONES void disturb_row(const uint8_t* __restrict region, const uint8_t* __restrict motion,
@@ -39,10 +42,15 @@ STEREOFLOW_CLONES void accumulate_row(const int16_t* __restrict cur, float* __re
   for (int x = 0; x < w; ++x) sum[x] += static_cast<float>(cur[x]) * scale;
 }
 
-// At an epoch's end: B = the epoch's mean where nothing disturbed the pixel all epoch.
+// At an epoch's end: B = the epoch's mean where nothing disturbed the pixel all epoch, and n
+// (the frames B averages there) = frames.
 STEREOFLOW_CLONES void adopt_row(const float* __restrict sum, const uint8_t* __restrict disturbed,
-                                 float* __restrict bg, int w, float inv_n) {
-  for (int x = 0; x < w; ++x) bg[x] = disturbed[x] ? bg[x] : sum[x] * inv_n;
+                                 float* __restrict bg, uint8_t* __restrict n, int w, float inv_n,
+                                 uint8_t frames) {
+  for (int x = 0; x < w; ++x) {
+    bg[x] = disturbed[x] ? bg[x] : sum[x] * inv_n;
+    n[x] = disturbed[x] ? n[x] : frames;
+  }
 }
 
 uint64_t load8(const uint8_t* p) {
@@ -99,7 +107,8 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
                                  const float* __restrict bd, const uint8_t* __restrict m,
                                  const uint8_t* __restrict s, uint8_t* __restrict hd,
                                  float* __restrict ev, uint16_t* __restrict still, bool rigid,
-                                 uint8_t* __restrict vac, const HoldConsts& k) {
+                                 const uint8_t* __restrict bn, uint8_t* __restrict vac,
+                                 const HoldConsts& k) {
   int n = 0;
   for (int i = 0; i < 8; ++i) {
     const float cv = static_cast<float>(c16[i]) * k.sc;
@@ -114,12 +123,14 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
     const float e = ev[i] + k.alpha * (z - ev[i]);
     const bool left = moving && d2 < k.lr2 * p2 && p2 > k.kf2 * s2 && z < k.kb2;
     const bool keep = held && !rigid && st <= k.max_still && !left && e >= k.kb2;
-    const bool join = !held && !rigid && moving && s[i] != 0 && d2 > p2 && z > k.kf2;
+    // B must average a few undisturbed frames here: the first frame alone may hold the stream.
+    const bool bg_ok = bn[i] >= kMinBackgroundFrames;
+    const bool join = !held && !rigid && moving && bg_ok && s[i] != 0 && d2 > p2 && z > k.kf2;
     hd[i] = static_cast<uint8_t>((keep || join) ? 255 : 0);
     ev[i] = join ? z : (held ? e : ev[i]);
     still[i] = static_cast<uint16_t>(join ? 0 : (held ? st : still[i]));
     n += (keep || join) ? 1 : 0;
-    vac[i] = static_cast<uint8_t>(moving && !(keep || join) && z < k.kb2 ? 1 : 0);
+    vac[i] = static_cast<uint8_t>(moving && bg_ok && !(keep || join) && z < k.kb2 ? 1 : 0);
   }
   return n;
 }
@@ -180,6 +191,8 @@ void StreamHold::allocate() {
   if (allocated_) return;
   allocated_ = true;
   background_.create(size_, CV_32FC1);
+  bg_frames_.create(size_, CV_8UC1);
+  fill_bytes(bg_frames_, 0);
   held_.create(size_, CV_8UC1);
   evidence_.create(size_, CV_32FC1);
   sum_.create(size_, CV_32FC1);
@@ -209,7 +222,7 @@ void StreamHold::set_params(const Params& p) {
 
 template <typename Archive>
 void StreamHold::state_io(Archive& a) {
-  a.io(background_); a.io(held_); a.io(sum_); a.io(disturbed_); a.io(still_); a.io(evidence_);
+  a.io(background_); a.io(bg_frames_); a.io(held_); a.io(sum_); a.io(disturbed_); a.io(still_); a.io(evidence_);
   a.io(epoch_frame_); a.io(sum_frames_); a.io(first_epoch_);
   a.io(cumulative_gain_); a.io(have_background_); a.io(held_count_);
   a.io(drift_x_); a.io(drift_y_);
@@ -286,7 +299,8 @@ void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, con
     // frame alone, whose noise and vibration a stream arriving early would be judged against).
     const float inv = 1.0f / static_cast<float>(sum_frames_);
     for (int y = 0; y < h; ++y) {
-      adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv);
+      adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y),
+                bg_frames_.ptr<uint8_t>(y), w, inv, static_cast<uint8_t>(std::min(sum_frames_, 255)));
     }
     return;
   }
@@ -297,7 +311,8 @@ void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, con
   // end, is not learnt.
   const float inv_n = 1.0f / static_cast<float>(std::max(sum_frames_, 1));
   for (int y = 0; y < h; ++y) {
-    adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y), w, inv_n);
+    adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y),
+              bg_frames_.ptr<uint8_t>(y), w, inv_n, 255);
   }
   start_epoch();
 }
@@ -335,6 +350,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   const auto sp = static_cast<float>(1.0 / (16.0 * g_prev));
   if (!have_background_) {
     cur.convertTo(background_, CV_32F, sc);
+    fill_bytes(bg_frames_, 1);  // one frame: not yet a background to judge against
     start_epoch();
     have_background_ = true;
     return;
@@ -409,6 +425,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     uint8_t* hd = held_.ptr<uint8_t>(y);
     float* ev = evidence_.ptr<float>(y);
     uint16_t* still = still_.ptr<uint16_t>(y);
+    const uint8_t* bn = bg_frames_.ptr<uint8_t>(y);
     // Chunks of 8 from x = 8 to the last whole chunk before w - 8 (the gradient reads one
     // pixel either side); the border columns outside are never held (the change cue leaves
     // its margin unset anyway). A chunk touching a block near rigid motion counts as rigid.
@@ -419,7 +436,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
                              nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
       uint8_t* vac = vacated_.ptr<uint8_t>(y) + x0;
       row_count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
-                              hd + x0, ev + x0, still + x0, rg, vac, k);
+                              hd + x0, ev + x0, still + x0, rg, bn + x0, vac, k);
       vacated_rows_[static_cast<size_t>(y)] |= load8(vac) != 0 ? 1 : 0;
     }
     row_held_[static_cast<size_t>(y)] = row_count > 0;

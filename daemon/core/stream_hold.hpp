@@ -160,6 +160,7 @@ class StreamHold {
   cv::Size size_;
   Params params_;
   cv::Mat background_;  // CV_32FC1, gray level / cumulative gain
+  cv::Mat bg_frames_;   // CV_8UC1 frames B averages at the pixel (255: a whole epoch)
   cv::Mat held_;        // CV_8UC1 0/255
   cv::Mat vacated_;     // CV_8UC1 1 where this frame's motion has z < background_sigma²
   std::vector<uint8_t> vacated_rows_;  // per row: vacated_ holds a 1 there

@@ -341,7 +341,7 @@ TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
   EXPECT_EQ(out_with, 0) << "nothing beyond 3 px of the band";
 }
 
-TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) {
+void recent_holds_no_trail(bool hold) {
   // A bright 4 px stream (its texture falls 15 px/frame) that moves sideways 5 px a frame, as
   // the stream of a shaken container does. Every pixel it crosses changes strongly in two
   // frames, which lifts the 6-frame sustained mean over its threshold for 6 frames: the chain
@@ -360,9 +360,10 @@ TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) {
     return s;
   };
   Scene a = swinging(), b = swinging();
-  FlowMask::Params old_recent;  // every sustained pixel stays in recent (before the parameter)
+  FlowMask::Params def_params, old_recent;  // old: every sustained pixel stays in recent
   old_recent.recent_sustained_frames = old_recent.change.sustain_frames;
-  FlowMask def(a.size, FlowMask::Params{}), old(b.size, old_recent);
+  def_params.hold.enabled = old_recent.hold.enabled = hold;
+  FlowMask def(a.size, def_params), old(b.size, old_recent);
   FlowImage d, o;
   long trail_def = 0, trail_old = 0, at_def = 0, frames = 0;
   for (int i = 0; i < 40; ++i) {
@@ -373,20 +374,34 @@ TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) {
     const int x = kX0 + kStep * i;
     // More than one step (plus 3 px of smoothing and growth) behind the stream.
     const cv::Rect trail(0, 10, std::max(0, x - kStep - 3), a.size.height - 20);
-    trail_def += count_in(d.recent, trail);
-    trail_old += count_in(o.recent, trail);
-    at_def += count_in(d.recent, cv::Rect(x, 10, kW, a.size.height - 20));
+    // Positions are recent's motion pixels (255); vacated motion (the hold's marking) is none.
+    const cv::Mat dp = d.recent == 255, op = o.recent == 255;
+    trail_def += count_in(dp, trail);
+    trail_old += count_in(op, trail);
+    at_def += count_in(dp, cv::Rect(x, 10, kW, a.size.height - 20));
     // The chain (detection, d*) keeps its memory either way.
     EXPECT_EQ(cv::countNonZero(d.flow != o.flow), 0) << "frame " << i;
   }
   const long band_area = static_cast<long>(kW) * (a.size.height - 20);
-  EXPECT_GT(trail_old, frames * band_area) << "the sustained cue should leave a trail (else the test is weak)";
+  // With the hold, the "old" run's trail is marked vacated too, so it shows no trail; the
+  // hold variant rests on the absolute bounds below (without its background-frame count the
+  // hold kept 27245 trail positions here).
+  if (!hold) {
+    EXPECT_GT(trail_old, frames * band_area) << "the sustained cue should leave a trail (else the test is weak)";
+  }
   // Measured (seed 1): 151281 trail pixels before, 1377 with the default (stray pixels at the
   // trail's near edge), the stream itself in every frame.
-  EXPECT_LT(trail_def * 20, trail_old) << "recent must not keep the trail";
+  if (!hold) {
+    EXPECT_LT(trail_def * 20, trail_old) << "recent must not keep the trail";
+  }
   EXPECT_LT(trail_def, frames * band_area / 10) << "recent must not keep the trail";
   EXPECT_GT(at_def, frames * band_area * 3 / 4) << "recent must keep the stream where it is";
 }
+
+TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) { recent_holds_no_trail(false); }
+// With the still-stream hold: the stream is in view from the first frame, which the
+// background starts from; the places it leaves must not then look "away from the background".
+TEST(StreamHold, HoldsNoTrailOfAStreamInViewFromTheFirstFrame) { recent_holds_no_trail(true); }
 
 // The static textured scene with σ = 2 noise, 0.3 px vibration and 3 % flicker.
 Scene static_noisy_scene(uint64_t seed) {
