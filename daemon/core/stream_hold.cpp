@@ -209,8 +209,8 @@ void StreamHold::allocate() {
   vacated_.create(size_, CV_8UC1);
   fill_bytes(vacated_, 0);
   vacated_rows_.assign(static_cast<size_t>(size_.height), 0);
-  vac_rows_.resize(static_cast<size_t>(2 * size_.width));
-  held_.setTo(0);
+  mark_rows_.resize(static_cast<size_t>(2 * size_.width));
+  fill_bytes(held_, 0);
 }
 
 void StreamHold::set_params(const Params& p) {
@@ -240,7 +240,7 @@ void StreamHold::load_state(StateReader& r) {
 }
 
 void StreamHold::reset() {
-  held_.setTo(0);
+  fill_bytes(held_, 0);  // also within process(), on a camera move: no setTo (it allocates)
   vacated_valid_ = false;
   held_count_ = 0;
   have_background_ = false;
@@ -254,7 +254,7 @@ void StreamHold::mark_vacated(cv::Mat& motion) {
   const int w = size_.width, h = size_.height;
   // Each row's result is written into `motion` one row later: the rule reads the unmodified
   // rows above and below. Border rows and columns are never vacated (the cues leave them unset).
-  uint8_t* res[2] = {vac_rows_.data(), vac_rows_.data() + w};
+  uint8_t* res[2] = {mark_rows_.data(), mark_rows_.data() + w};
   auto has_vacated = [&](int y) { return vacated_rows_[static_cast<size_t>(y)] != 0; };
   bool pending = false;  // res[(y - 1) & 1] holds row y - 1's result
   auto apply = [&](int y) {

@@ -705,6 +705,7 @@ struct PanResult {
   long old_column_after = 0;  // motion where the stream was before the pan, after it
   uint64_t restarts = 0;
   int held_before = 0;
+  long allocations = 0;  // heap allocations inside process() after the first two frames
 };
 PanResult pan_with_held_stream(float camera_move_px) {
   Scene s = static_noisy_scene(8);
@@ -737,7 +738,11 @@ PanResult pan_with_held_stream(float camera_move_px) {
     f += noise;
     cv::Mat g;
     f.convertTo(g, CV_8U);
+    g_news = 0;
+    g_counting = i >= 2;
     fm.process(g, i, i, out);
+    g_counting = false;
+    r.allocations += g_news.load();
     if (i == 55) r.held_before = fm.held_pixels();
     if (i >= 75) r.old_column_after += count_in(out.recent, cv::Rect(149, 0, 5, s.size.height));
   }
@@ -750,6 +755,7 @@ TEST(StreamHold, StartsAfreshWhenTheCameraMoves) {
   EXPECT_GT(on.held_before, 300) << "the still stream is held before the pan";
   EXPECT_GE(on.restarts, 1u);
   EXPECT_EQ(on.old_column_after, 0) << "nothing stays where the stream was in the image";
+  EXPECT_EQ(on.allocations, 0) << "the restart happens within process(): no allocation";
   const PanResult never = pan_with_held_stream(0.f);
   EXPECT_EQ(never.restarts, 0u);
   EXPECT_GT(never.old_column_after, 1000) << "without the restart the old column stays held (else the test is weak)";
