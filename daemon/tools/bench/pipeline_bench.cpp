@@ -58,11 +58,12 @@ void Rectify(benchmark::State& state) {
 }
 BENCHMARK(Rectify)->Unit(benchmark::kMillisecond);
 
-void StereoUpdate(benchmark::State& state) {
+void stereo_update(benchmark::State& state, bool hold) {
   cv::setNumThreads(1);
   const Clip& c = clip();
   auto rect = std::make_shared<const Rectifier>(c.calib);
   PouringParams params;
+  params.mask.hold.enabled = hold;
   std::vector<cv::Mat> rectified[2];
   for (int s = 0; s < 2; ++s)
     for (const auto& m : c.raw[s]) {
@@ -87,7 +88,11 @@ void StereoUpdate(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations());
 }
+void StereoUpdate(benchmark::State& state) { stereo_update(state, false); }
 BENCHMARK(StereoUpdate)->Unit(benchmark::kMillisecond);
+// The same with the still-stream hold on (pipeline.mask.hold.enabled).
+void StereoUpdateHold(benchmark::State& state) { stereo_update(state, true); }
+BENCHMARK(StereoUpdateHold)->Name("StereoUpdate/hold")->Unit(benchmark::kMillisecond);
 
 void PouringPipelinePair(benchmark::State& state) {
   cv::setNumThreads(1);
