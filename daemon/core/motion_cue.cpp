@@ -7,6 +7,7 @@
 
 #include <Eigen/Dense>
 
+#include "daemon/core/flow_image.hpp"
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/simd_clones.hpp"
 
@@ -150,12 +151,15 @@ STEREOFLOW_CLONES void col_add_u8(uint32_t* __restrict col, const uint8_t* __res
 STEREOFLOW_CLONES void col_sub_u8(uint32_t* __restrict col, const uint8_t* __restrict z, int w) {
   for (int x = 0; x < w; ++x) col[x] -= z[x];
 }
-// m = 0 where the sustained-only mask su is set and the column sum is <= t.
+// Where the sustained-only mask su is set and the column sum is <= t: motion (255) -> 0, a
+// vacated mark (kVacatedMotion, 1) stays (it is no position either way, and it tells flow
+// stereo that the stream left the block). Elsewhere m is unchanged.
 STEREOFLOW_CLONES void drop_row_below(uint8_t* __restrict m, const uint8_t* __restrict su,
                                       const uint32_t* __restrict col, uint32_t t, int w) {
   for (int x = 0; x < w; ++x) {
     const uint8_t stale = static_cast<uint8_t>(su[x] & (col[x] > t ? 0 : 255));
-    m[x] = static_cast<uint8_t>(m[x] & ~stale);
+    const uint8_t vacated = static_cast<uint8_t>(m[x] == kVacatedMotion ? 255 : 0);
+    m[x] = static_cast<uint8_t>(m[x] & (~stale | vacated));
   }
 }
 // m |= su; su &= ~(m before): su keeps the pixels it added. Returns whether it added any.

@@ -403,6 +403,47 @@ TEST(FlowMask, RecentHoldsNoTrailOfAStreamThatSwingsSideways) { recent_holds_no_
 // background starts from; the places it leaves must not then look "away from the background".
 TEST(StreamHold, HoldsNoTrailOfAStreamInViewFromTheFirstFrame) { recent_holds_no_trail(true); }
 
+// The stream of recent_holds_no_trail, the hold on: the sustained-only pixels behind it are a
+// trace (recent_sustained_frames drops them as positions) and most of them show the background
+// again (the hold marks them vacated). Dropping a position must not drop its vacated mark: the
+// mark is what tells flow stereo that a block saw the stream leave, so that it takes no point
+// from the smeared flow image there (FlowStereo's recent_fallback). The frame's final `recent`
+// is read by nothing of the next frame, so the vacated marks must be exactly those of a mask
+// that keeps every sustained pixel.
+TEST(StreamHold, DroppingStaleSustainedPixelsKeepsTheirVacatedMarks) {
+  constexpr int kW = 4, kStep = 5, kX0 = 40;
+  cv::Mat tex = texture({kW, 240 * 40}, 1.0, 170, 240, 7);
+  auto swinging = [&] {
+    Scene s;
+    s.vibration_px = 0.2;
+    s.paint = [&](cv::Mat& f, int i, double, double) {
+      const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
+      tex(cv::Rect(0, off, kW, 240)).copyTo(f(cv::Rect(kX0 + kStep * i, 0, kW, 240)));
+    };
+    s.init();
+    return s;
+  };
+  Scene a = swinging(), b = swinging();
+  FlowMask::Params def_params, keep_all;
+  def_params.hold.enabled = keep_all.hold.enabled = true;
+  keep_all.recent_sustained_frames = keep_all.change.sustain_frames;
+  ASSERT_LT(def_params.recent_sustained_frames, def_params.change.sustain_frames);
+  FlowMask def(a.size, def_params), all(b.size, keep_all);
+  FlowImage d, o;
+  long vacated = 0, dropped = 0;
+  for (int i = 0; i < 40; ++i) {
+    def.process(a.frame(i), i, i, d);
+    all.process(b.frame(i), i, i, o);
+    const cv::Mat dv = d.recent == kVacatedMotion, ov = o.recent == kVacatedMotion;
+    ASSERT_EQ(cv::countNonZero(dv != ov), 0) << "frame " << i << ": the same vacated marks";
+    ASSERT_EQ(cv::countNonZero((d.recent == 255) & (o.recent != 255)), 0) << "frame " << i;
+    vacated += cv::countNonZero(dv);
+    dropped += cv::countNonZero((o.recent == 255) & (d.recent == 0));
+  }
+  EXPECT_GT(vacated, 1000) << "the hold marks the trail (else the test is weak)";
+  EXPECT_GT(dropped, 100) << "stale sustained positions are dropped (else the test is weak)";
+}
+
 // The static textured scene with σ = 2 noise, 0.3 px vibration and 3 % flicker.
 Scene static_noisy_scene(uint64_t seed) {
   Scene s;
