@@ -24,12 +24,15 @@ constexpr double kDriftLeak = 0.95;
 // it there (seeds, vacated marks): the first frame alone may show a stream that then leaves.
 constexpr uint8_t kMinBackgroundFrames = 3;
 
-// Marks the pixels disturbed this epoch: inside the flow region, moving, or held.
-STEREOFLOW_CLONES void disturb_row(const uint8_t* __restrict region, const uint8_t* __restrict motion,
-                                   const uint8_t* __restrict held, uint8_t* __restrict disturbed,
-                                   int w) {
-  for (int x = 0; x < w; ++x)
-    disturbed[x] = static_cast<uint8_t>(disturbed[x] | region[x] | motion[x] | held[x]);
+// Marks pixels disturbed this epoch (inside the flow region, moving, or held): out |= a | b.
+// process() does it within its chunk loop where the region or the motion holds something, and
+// for the held pixels only on the rows that hold one.
+void disturb_span(const uint8_t* __restrict a, const uint8_t* __restrict b,
+                  uint8_t* __restrict out, int x0, int x1) {
+  for (int x = x0; x < x1; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x] | b[x]);
+}
+STEREOFLOW_CLONES void or_row(const uint8_t* __restrict a, uint8_t* __restrict out, int w) {
+  for (int x = 0; x < w; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x]);
 }
 
 STEREOFLOW_CLONES void union_row(const uint8_t* __restrict a, const uint8_t* __restrict b,
@@ -58,6 +61,8 @@ uint64_t load8(const uint8_t* p) {
   std::memcpy(&u, p, 8);
   return u;
 }
+
+void store8(uint8_t* p, uint64_t u) { std::memcpy(p, &u, 8); }
 
 // motion |= held where no motion of this frame is within r px on the row: where the cue sees
 // the stream, its positions are newer. `orig` (w bytes) is scratch for the row's motion before
@@ -153,8 +158,6 @@ STEREOFLOW_CLONES void vacated_row(const uint8_t* __restrict m0, const uint8_t* 
     out[x] = static_cast<uint8_t>(m1[x] != 0 && vac > fg ? 1 : 0);
   }
 }
-
-bool any8(const uint8_t* a, const uint8_t* b) { return (load8(a) | load8(b)) != 0; }
 
 }  // namespace
 
@@ -280,18 +283,14 @@ void StreamHold::mark_vacated(cv::Mat& motion) {
   if (pending) apply(h - 2);
 }
 
-void StreamHold::track_background(const cv::Mat& cur, const cv::Mat& region, const cv::Mat& motion,
-                                  float scale) {
+void StreamHold::track_background(const cv::Mat& cur, float scale) {
   const int w = size_.width, h = size_.height;
   // The mean takes every kSampleEvery-th frame of the epoch (noise and vibration average out
   // as well, at a quarter of the memory traffic); the first epoch takes every frame, so B
-  // settles quickly.
+  // settles quickly. disturbed_ is up to date (process()).
   const bool sample = first_epoch_ || epoch_frame_ % kSampleEvery == 0;
-  for (int y = 0; y < h; ++y) {
-    disturb_row(region.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), held_.ptr<uint8_t>(y),
-                disturbed_.ptr<uint8_t>(y), w);
-    if (sample) accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
-  }
+  if (sample)
+    for (int y = 0; y < h; ++y) accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
   sum_frames_ += sample;
   ++epoch_frame_;
   if (first_epoch_ && epoch_frame_ < params_.background_frames) {
@@ -412,7 +411,21 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   }
   vacated_valid_ = params_.mark_vacated;
   int count = 0;
-  for (int y = 1; y < h - 1; ++y) {
+  // Chunks of 8 from x = 8 to the last whole chunk before w - 8 (the gradient reads one
+  // pixel either side); the border columns outside are never held (the change cue leaves
+  // its margin unset anyway). A chunk touching a block near rigid motion counts as rigid.
+  const int x_end = ((w - 1) / 8) * 8 - 8;
+  const int x_beg = std::min(8, w);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* m = motion.ptr<uint8_t>(y);
+    const uint8_t* rg = region.ptr<uint8_t>(y);
+    uint8_t* dist = disturbed_.ptr<uint8_t>(y);
+    if (y == 0 || y == h - 1) {
+      disturb_span(rg, m, dist, 0, w);
+      continue;
+    }
+    disturb_span(rg, m, dist, 0, x_beg);  // the border columns the chunks leave out
+    disturb_span(rg, m, dist, std::max(x_end, x_beg), w);
     int row_count = 0;
     const uint8_t* nr = use_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
     const int16_t* c16 = cur.ptr<int16_t>(y);
@@ -420,25 +433,50 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     const float* bg = background_.ptr<float>(y);
     const float* bu = background_.ptr<float>(y - 1);
     const float* bd = background_.ptr<float>(y + 1);
-    const uint8_t* m = motion.ptr<uint8_t>(y);
     const uint8_t* s = seeds.ptr<uint8_t>(y);
     uint8_t* hd = held_.ptr<uint8_t>(y);
     float* ev = evidence_.ptr<float>(y);
     uint16_t* still = still_.ptr<uint16_t>(y);
     const uint8_t* bn = bg_frames_.ptr<uint8_t>(y);
-    // Chunks of 8 from x = 8 to the last whole chunk before w - 8 (the gradient reads one
-    // pixel either side); the border columns outside are never held (the change cue leaves
-    // its margin unset anyway). A chunk touching a block near rigid motion counts as rigid.
-    const int x_end = ((w - 1) / 8) * 8 - 8;
-    for (int x0 = 8; x0 < x_end; x0 += 8) {
-      if (!any8(m + x0, hd + x0)) continue;
-      const bool rg = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
-                             nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
-      uint8_t* vac = vacated_.ptr<uint8_t>(y) + x0;
+    uint8_t* vac_row = vacated_.ptr<uint8_t>(y);
+    // The next row's state, fetched while this row is worked on: the visited chunks are a few
+    // streams' worth, scattered, so the hardware prefetcher does not see them coming (measured:
+    // most of hold_chunk's time was the first loads of the row below).
+    const float* bd2 = background_.ptr<float>(std::min(y + 2, h - 1));
+    const float* ev1 = evidence_.ptr<float>(y + 1);
+    const uint16_t* still1 = still_.ptr<uint16_t>(y + 1);
+    const uint8_t* bn1 = bg_frames_.ptr<uint8_t>(y + 1);
+    const uint8_t* dist1 = disturbed_.ptr<uint8_t>(y + 1);
+    auto chunk = [&](int x0) {
+      const uint64_t mv = load8(m + x0);
+      const uint64_t mr = mv | load8(rg + x0);
+      if (mr != 0) {
+        store8(dist + x0, load8(dist + x0) | mr);
+        __builtin_prefetch(dist1 + x0, 1);
+      }
+      if ((mv | load8(hd + x0)) == 0) return;
+      __builtin_prefetch(bd2 + x0);
+      __builtin_prefetch(ev1 + x0);
+      __builtin_prefetch(still1 + x0);
+      __builtin_prefetch(bn1 + x0);
+      const bool rgd = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
+                              nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
+      uint8_t* vac = vac_row + x0;
       row_count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
-                              hd + x0, ev + x0, still + x0, rg, bn + x0, vac, k);
+                              hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, k);
       vacated_rows_[static_cast<size_t>(y)] |= load8(vac) != 0 ? 1 : 0;
+    };
+    // Blocks of 4 chunks where nothing moves, is held or is in the region are skipped at once
+    // (most of the image).
+    int x0 = 8;
+    for (; x0 + 32 <= x_end; x0 += 32) {
+      const uint64_t any = load8(m + x0) | load8(m + x0 + 8) | load8(m + x0 + 16) | load8(m + x0 + 24) |
+                           load8(hd + x0) | load8(hd + x0 + 8) | load8(hd + x0 + 16) | load8(hd + x0 + 24) |
+                           load8(rg + x0) | load8(rg + x0 + 8) | load8(rg + x0 + 16) | load8(rg + x0 + 24);
+      if (any == 0) continue;
+      for (int c = 0; c < 32; c += 8) chunk(x0 + c);
     }
+    for (; x0 < x_end; x0 += 8) chunk(x0);
     row_held_[static_cast<size_t>(y)] = row_count > 0;
     count += row_count;
   }
@@ -449,7 +487,10 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     count = 0;
   }
   held_count_ = count;
-  track_background(cur, region, motion, sc);
+  // The held pixels disturb the background too (after the release above, as they stand).
+  for (int y = 1; y < h - 1 && count > 0; ++y)
+    if (row_held_[static_cast<size_t>(y)]) or_row(held_.ptr<uint8_t>(y), disturbed_.ptr<uint8_t>(y), w);
+  track_background(cur, sc);
   if (count == 0) return;
   // Only rows that hold something (the held set is a few streams' worth of rows at most).
   for (int y = 1; y < h - 1; ++y) {

@@ -149,8 +149,8 @@ class StreamHold {
   static void validate(const Params& p);
 
  private:
-  void track_background(const cv::Mat& smooth_curr, const cv::Mat& region, const cv::Mat& motion,
-                        float scale);
+  // The epoch's sum and, at its end, the new background (disturbed_ is updated by process()).
+  void track_background(const cv::Mat& smooth_curr, float scale);
   void start_epoch();
   // The per-pixel buffers (~5 MB at 640x480) exist only once the hold has been enabled.
   void allocate();
