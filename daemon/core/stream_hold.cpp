@@ -100,13 +100,30 @@ void fill_row(const uint8_t* __restrict held, uint8_t* __restrict motion, uint8_
   }
 }
 
-// The per-pixel rules of StreamHold::process (see there) on 8 consecutive pixels x0..x0+7,
-// branch-free so that the compiler vectorises it; called only for chunks where something is
-// moving or held. Returns the held pixels of the chunk.
+// The per-pixel rules of StreamHold::process (see there) on 8 consecutive pixels x0..x0+7;
+// called only for chunks where something is moving or held. Returns the held pixels of the
+// chunk. Written with GCC vector types, 8 lanes: GCC does not vectorise the plain loop (its
+// mixed widths and selects: "control flow in loop"), and scalar it took most of the hold's time
+// (measured, perf). Each lane computes exactly what the scalar rule did, in the same order (no
+// FMA in either clone), so results are bit-identical.
 struct HoldConsts {
   float sc, sp, a, b, cg, kf2, kb2, lr2, alpha;
   int max_still;
 };
+typedef float F8 __attribute__((vector_size(32)));
+typedef int32_t I8 __attribute__((vector_size(32)));
+typedef int16_t S8 __attribute__((vector_size(16)));
+typedef uint16_t U16x8 __attribute__((vector_size(16)));
+typedef uint8_t B8 __attribute__((vector_size(8)));
+// (By reference: vectors passed by value change the ABI between the two clones.)
+template <typename V, typename T>
+void load_v(V& v, const T* p) {
+  std::memcpy(&v, p, sizeof(V));
+}
+template <typename V, typename T>
+void store_v(T* p, const V& v) {
+  std::memcpy(p, &v, sizeof(V));
+}
 STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* __restrict p16,
                                  const float* __restrict bg, const float* __restrict bu,
                                  const float* __restrict bd, const uint8_t* __restrict m,
@@ -114,30 +131,44 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
                                  float* __restrict ev, uint16_t* __restrict still, bool rigid,
                                  const uint8_t* __restrict bn, uint8_t* __restrict vac,
                                  const HoldConsts& k) {
-  int n = 0;
-  for (int i = 0; i < 8; ++i) {
-    const float cv = static_cast<float>(c16[i]) * k.sc;
-    const float dc = cv - bg[i];
-    const float dp = static_cast<float>(p16[i]) * k.sp - bg[i];
-    const float gx = 0.5f * (bg[i + 1] - bg[i - 1]), gy = 0.5f * (bd[i] - bu[i]);
-    const float s2 = k.a + k.b * cv + k.cg * (gx * gx + gy * gy);
-    const float d2 = dc * dc, p2 = dp * dp;
-    const float z = std::min(d2 / s2, kZClamp);
-    const bool moving = m[i] != 0, held = hd[i] != 0;
-    const int st = moving ? 0 : std::min(still[i] + 1, 65535);
-    const float e = ev[i] + k.alpha * (z - ev[i]);
-    const bool left = moving && d2 < k.lr2 * p2 && p2 > k.kf2 * s2 && z < k.kb2;
-    const bool keep = held && !rigid && st <= k.max_still && !left && e >= k.kb2;
-    // B must average a few undisturbed frames here: the first frame alone may hold the stream.
-    const bool bg_ok = bn[i] >= kMinBackgroundFrames;
-    const bool join = !held && !rigid && moving && bg_ok && s[i] != 0 && d2 > p2 && z > k.kf2;
-    hd[i] = static_cast<uint8_t>((keep || join) ? 255 : 0);
-    ev[i] = join ? z : (held ? e : ev[i]);
-    still[i] = static_cast<uint16_t>(join ? 0 : (held ? st : still[i]));
-    n += (keep || join) ? 1 : 0;
-    vac[i] = static_cast<uint8_t>(moving && bg_ok && !(keep || join) && z < k.kb2 ? 1 : 0);
-  }
-  return n;
+  const I8 zero = {}, one = zero + 1;
+  F8 b0, bl, br, bdv, buv, ev0;
+  S8 c, p;
+  B8 mb, hb, nb, sb;
+  U16x8 stv;
+  load_v(b0, bg); load_v(bl, bg - 1); load_v(br, bg + 1); load_v(bdv, bd); load_v(buv, bu);
+  load_v(ev0, ev); load_v(c, c16); load_v(p, p16); load_v(mb, m); load_v(hb, hd);
+  load_v(nb, bn); load_v(sb, s); load_v(stv, still);
+  const F8 cv = __builtin_convertvector(__builtin_convertvector(c, I8), F8) * k.sc;
+  const F8 dc = cv - b0;
+  const F8 dp = __builtin_convertvector(__builtin_convertvector(p, I8), F8) * k.sp - b0;
+  const F8 gx = 0.5f * (br - bl);
+  const F8 gy = 0.5f * (bdv - buv);
+  const F8 s2 = k.a + k.b * cv + k.cg * (gx * gx + gy * gy);
+  const F8 d2 = dc * dc, p2 = dp * dp;
+  const F8 q = d2 / s2;
+  const F8 z = kZClamp < q ? kZClamp + F8{} : q;  // std::min(q, kZClamp)
+  const I8 moving = __builtin_convertvector(mb, I8) != 0;
+  const I8 held = __builtin_convertvector(hb, I8) != 0;
+  const I8 st0 = __builtin_convertvector(stv, I8);
+  const I8 st1 = st0 + 1;
+  const I8 st = moving ? zero : (st1 < 65535 ? st1 : zero + 65535);
+  const F8 e = ev0 + k.alpha * (z - ev0);
+  const I8 free = zero + (rigid ? 0 : -1);
+  const I8 left = moving & (d2 < k.lr2 * p2) & (p2 > k.kf2 * s2) & (z < k.kb2);
+  const I8 keep = held & free & (st <= k.max_still) & ~left & (e >= k.kb2);
+  // B must average a few undisturbed frames here: the first frame alone may hold the stream.
+  const I8 bg_ok = __builtin_convertvector(nb, I8) >= static_cast<int>(kMinBackgroundFrames);
+  const I8 seed = __builtin_convertvector(sb, I8) != 0;
+  const I8 join = ~held & free & moving & bg_ok & seed & (d2 > p2) & (z > k.kf2);
+  const I8 out = keep | join;
+  const B8 hd_out = __builtin_convertvector(out & 255, B8);
+  const F8 ev_out = join ? z : (held ? e : ev0);
+  const U16x8 st_out = __builtin_convertvector(join ? zero : (held ? st : st0), U16x8);
+  const B8 vac_out = __builtin_convertvector(moving & bg_ok & ~out & (z < k.kb2) & one, B8);
+  store_v(hd, hd_out); store_v(ev, ev_out); store_v(still, st_out); store_v(vac, vac_out);
+  const I8 o1 = out & one;
+  return o1[0] + o1[1] + o1[2] + o1[3] + o1[4] + o1[5] + o1[6] + o1[7];
 }
 
 // mark_vacated()'s rule on one row: out[x] = 1 where the motion m1[x] is set and more of the
