@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/tunables.hpp"
 #include "daemon/io/yaml_util.hpp"
 
 namespace stereoflow {
@@ -135,7 +136,8 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
   for (size_t i = 0; i < root.size(); ++i) {
     const YAML::Node e = root[i];
     const std::string p = "[" + std::to_string(i) + "]";
-    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose"}, file, p);
+    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "stage"},
+                        file, p);
     ControlEntry ce;
     if (!e["t_ns"]) throw InputError(yaml_where(file, e, p + ".t_ns"), "missing key");
     try {
@@ -143,10 +145,48 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
     } catch (const YAML::Exception&) {
       throw InputError(yaml_where(file, e["t_ns"], p + ".t_ns"), "expected an integer (ns)");
     }
-    const int n = (e["set_roi"] ? 1 : 0) + (e["clear_roi"] ? 1 : 0) + (e["set_camera_pose"] ? 1 : 0);
+    const int n = (e["set_roi"] ? 1 : 0) + (e["clear_roi"] ? 1 : 0) + (e["set_camera_pose"] ? 1 : 0) +
+                  (e["set_params"] ? 1 : 0) + (e["restart_flow"] ? 1 : 0);
     if (n != 1)
-      throw InputError(yaml_where(file, e, p), "needs exactly one of set_roi, clear_roi, set_camera_pose");
-    if (e["set_roi"]) {
+      throw InputError(yaml_where(file, e, p),
+                       "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow");
+    if (e["stage"]) {
+      if (!e["set_params"] && !e["restart_flow"])
+        throw InputError(yaml_where(file, e["stage"], p + ".stage"), "only set_params and restart_flow take a stage");
+      const std::string st = e["stage"].IsScalar() ? e["stage"].Scalar() : "";
+      if (st == "all") ce.stage = ControlEntry::Stage::kAll;
+      else if (st == "left") ce.stage = ControlEntry::Stage::kLeft;
+      else if (st == "right") ce.stage = ControlEntry::Stage::kRight;
+      else if (st == "stereo") ce.stage = ControlEntry::Stage::kStereo;
+      else throw InputError(yaml_where(file, e["stage"], p + ".stage"), "expected all, left, right or stereo");
+    }
+    if (e["set_params"]) {
+      ce.kind = ControlEntry::Kind::kSetParams;
+      const YAML::Node sp = e["set_params"];
+      const std::string pp = p + ".set_params";
+      if (!sp.IsMap() || sp.size() == 0)
+        throw InputError(yaml_where(file, sp, pp), "expected a map of parameter names to values");
+      for (const auto& kv : sp) {
+        const std::string name = kv.first.Scalar();
+        std::string suggestion;
+        const Tunable* t = find_tunable(name, &suggestion);
+        if (!t)
+          throw InputError(yaml_where(file, kv.first, pp + "." + name),
+                           "unknown parameter" + (suggestion.empty() ? "" : " (did you mean '" + suggestion + "'?)"));
+        double v = NAN;
+        try {
+          v = kv.second.as<double>();
+        } catch (const YAML::Exception&) {
+        }
+        const std::string problem = tunable_value_problem(*t, v);
+        if (!problem.empty()) throw InputError(yaml_where(file, kv.second, pp + "." + name), problem);
+        ce.params.emplace_back(name, v);
+      }
+    } else if (e["restart_flow"]) {
+      ce.kind = ControlEntry::Kind::kRestartFlow;
+      if (ce.stage == ControlEntry::Stage::kStereo)
+        throw InputError(yaml_where(file, e["stage"], p + ".stage"), "restart_flow is for a flow stage (all, left, right)");
+    } else if (e["set_roi"]) {
       ce.kind = ControlEntry::Kind::kSetRoi;
       ce.roi = parse_roi(e["set_roi"], file, p + ".set_roi");
     } else if (e["clear_roi"]) {
@@ -188,8 +228,19 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
   return out;
 }
 
+const char* control_stage_name(ControlEntry::Stage s) {
+  switch (s) {
+    case ControlEntry::Stage::kLeft: return "left";
+    case ControlEntry::Stage::kRight: return "right";
+    case ControlEntry::Stage::kStereo: return "stereo";
+    case ControlEntry::Stage::kAll: break;
+  }
+  return "all";
+}
+
 void save_control_script(const std::filesystem::path& path, const std::vector<ControlEntry>& entries) {
   YAML::Emitter out;
+  out.SetDoublePrecision(17);  // values read back bit for bit (a replay sets what the live run set)
   out << YAML::BeginSeq;
   for (const auto& e : entries) {
     out << YAML::BeginMap << YAML::Key << "t_ns" << YAML::Value << e.t_ns;
@@ -206,6 +257,18 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
             << YAML::Key << "T_world_camera" << YAML::Value << YAML::Flow << YAML::BeginSeq;
         for (int k = 0; k < 16; ++k) out << e.T_world_camera(k / 4, k % 4);
         out << YAML::EndSeq << YAML::EndMap;
+        break;
+      case ControlEntry::Kind::kSetParams:
+        if (e.stage != ControlEntry::Stage::kAll)
+          out << YAML::Key << "stage" << YAML::Value << control_stage_name(e.stage);
+        out << YAML::Key << "set_params" << YAML::Value << YAML::BeginMap;
+        for (const auto& [name, v] : e.params) out << YAML::Key << name << YAML::Value << v;
+        out << YAML::EndMap;
+        break;
+      case ControlEntry::Kind::kRestartFlow:
+        if (e.stage != ControlEntry::Stage::kAll)
+          out << YAML::Key << "stage" << YAML::Value << control_stage_name(e.stage);
+        out << YAML::Key << "restart_flow" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
         break;
     }
     out << YAML::EndMap;

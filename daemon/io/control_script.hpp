@@ -1,11 +1,13 @@
 // SEQ/control.yaml: the planner's requests (ROI, camera pose) in time order, as DESIGN.md
-// specifies. The offline runner applies them at their times; the daemon's recorder writes
-// what it received, so a replay sees what the live run saw.
+// specifies, and stereoflow's extensions (runtime parameters, a flow stage's restart, each
+// optionally for one stage; docs/formats.md). The offline runner applies them at their times;
+// the daemon's recorder writes what took effect, so a replay sees what the live run saw.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -17,12 +19,23 @@ namespace stereoflow {
 
 /// One time-stamped request.
 struct ControlEntry {
-  enum class Kind { kSetRoi, kClearRoi, kSetCameraPose };
+  /// kSetParams: runtime parameters by tunable name (daemon/io/tunables.hpp), as SetParams;
+  /// kRestartFlow: a flow stage forgets its history (the daemon's flow stages do after a pause).
+  enum class Kind { kSetRoi, kClearRoi, kSetCameraPose, kSetParams, kRestartFlow };
+  /// Which stage an entry is for (the `stage` key; kSetParams and kRestartFlow only). kAll:
+  /// each stage from its own first frame at or after t_ns (the stereo stage: the first left
+  /// frame); kLeft / kRight: that camera's flow stage; kStereo: the stereo stage (pairs).
+  /// A daemon recording names the stage: each took a change at its own frame.
+  enum class Stage { kAll, kLeft, kRight, kStereo };
   int64_t t_ns = 0;
   Kind kind = Kind::kClearRoi;
+  Stage stage = Stage::kAll;
   Roi roi;                                        ///< kSetRoi
   cv::Matx44d T_world_camera = cv::Matx44d::eye();  ///< kSetCameraPose
+  std::vector<std::pair<std::string, double>> params;  ///< kSetParams: (name, value)
 };
+
+const char* control_stage_name(ControlEntry::Stage s);
 
 /// Parses an ROI map {cones, boxes, exclusions, apply}. Each cone/box may carry its own
 /// `apply` (stereoflow's extension of the DESIGN.md format); without one it takes the map's.
@@ -38,7 +51,9 @@ RoiApply parse_roi_apply(const YAML::Node& node, const std::string& file, const 
 const char* roi_apply_name(RoiApply a);
 
 /// Loads control.yaml: a sequence of entries, each with t_ns and exactly one of set_roi,
-/// clear_roi, set_camera_pose; t_ns must not decrease. Throws InputError.
+/// clear_roi, set_camera_pose, set_params, restart_flow (the last two optionally with a
+/// `stage`); t_ns must not decrease. set_params names must be live tunables and their values
+/// in range. Throws InputError.
 std::vector<ControlEntry> load_control_script(const std::filesystem::path& path);
 
 /// Writes entries in the same format.

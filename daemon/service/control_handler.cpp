@@ -305,7 +305,7 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
     throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir", "already exists: " + dir);
   StereoCalibration calib = state_.rectifier().calibration();
   try {
-    state_.recorder().start(dir, calib, ext);
+    state_.recorder().start(dir, calib, ext, state_.config_text());
   } catch (const InputError& e) {
     throw RequestError(Code::Error_Code_INTERNAL, "start_recording.dir", e.what());
   }

@@ -182,6 +182,7 @@ ConfigError::ConfigError(std::vector<std::string> errors)
 DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string& file) {
   DaemonConfig c;
   c.file = file;
+  c.text = yaml_text;
   YAML::Node root;
   try {
     root = YAML::Load(yaml_text);

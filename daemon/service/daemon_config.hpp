@@ -63,6 +63,7 @@ struct ServiceParams {
 /// The whole file.
 struct DaemonConfig {
   std::string file;  ///< where it came from ("" for defaults)
+  std::string text;  ///< the YAML text it was parsed from (a recording's SEQ/config.yaml)
   CamerasConfig cameras;
   ApiConfig api;
   ServiceParams service;

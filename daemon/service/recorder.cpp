@@ -1,5 +1,7 @@
 #include "daemon/service/recorder.hpp"
 
+#include <algorithm>
+#include <fstream>
 #include <memory>
 #include <utility>
 
@@ -16,7 +18,8 @@ Recorder::Recorder(size_t queue_depth) : depth_(std::max<size_t>(queue_depth, 2)
 
 Recorder::~Recorder() { stop(); }
 
-void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const std::string& ext) {
+void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const std::string& ext,
+                     const std::string& config_text) {
   std::lock_guard<std::mutex> lock(mu_);
   if (active_.load()) throw InputError(dir.string(), "already recording to " + dir_.string());
   if (ext != "png" && ext != "jpg") throw InputError(dir.string(), "image format must be png or jpg, got '" + ext + "'");
@@ -42,6 +45,14 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   // reported to the requester, not only in the log.
   fs::create_directories(dir, ec);
   if (ec) throw InputError(dir.string(), "cannot create directory: " + ec.message());
+  if (!config_text.empty()) {
+    // The parameters that are not runtime tunables come only from here (stereoflow-run reads it).
+    std::ofstream f(dir / "config.yaml");
+    f << "# stereoflowd's configuration file when this recording started (stereoflow-run uses it)\n"
+      << config_text;
+    if (!config_text.empty() && config_text.back() != '\n') f << "\n";
+    if (!f) throw InputError((dir / "config.yaml").string(), "cannot write");
+  }
   stopping_ = false;
   writer_done_ = false;
   discard_.store(false);
@@ -136,6 +147,10 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   Stats s;
   std::lock_guard<std::mutex> lock(mu_);
   try {
+    // The flow threads and the stereo loop add entries each at its own frames: in time order
+    // for control.yaml (stable, so one thread's entries of one time keep their order).
+    std::stable_sort(control_.begin(), control_.end(),
+                     [](const ControlEntry& a, const ControlEntry& b) { return a.t_ns < b.t_ns; });
     save_control_script(dir_ / "control.yaml", control_);
     save_pair_log(dir_ / "pairs.csv", pairs_);
   } catch (const InputError& e) {

@@ -46,9 +46,11 @@ class Recorder {
   Recorder(const Recorder&) = delete;
   Recorder& operator=(const Recorder&) = delete;
 
-  /// Creates `dir` (must not exist), writes calib.yaml and starts the writer thread.
+  /// Creates `dir` (must not exist), writes calib.yaml and, unless `config_text` is empty,
+  /// config.yaml (the daemon's configuration file), and starts the writer thread.
   /// `ext` is "png" or "jpg". Throws InputError when already recording or on I/O failure.
-  void start(const std::filesystem::path& dir, const StereoCalibration& calib, const std::string& ext);
+  void start(const std::filesystem::path& dir, const StereoCalibration& calib, const std::string& ext,
+             const std::string& config_text = "");
   /// Writes what is queued (for at most `max_wait`; what is left then is dropped and counted),
   /// then control.yaml; returns the totals. No-op when not recording.
   Stats stop(std::chrono::milliseconds max_wait = std::chrono::milliseconds(60000));

@@ -22,6 +22,7 @@
 #include "daemon/capture/synthetic_source.hpp"
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/calibration_io.hpp"
+#include "daemon/io/tunables.hpp"
 #include "daemon/service/control_handler.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/frame_queue.hpp"
@@ -193,7 +194,9 @@ struct Service::Impl {
     CapturedFrame frame;
     FlowSlot spare;
     bool was_paused = false;
+    bool restarted = false, params_changed = false;  // since the last frame
     uint64_t state_saved_for = 0;  // the recording this stage's state went to
+    const auto stage_of = side == 0 ? ControlEntry::Stage::kLeft : ControlEntry::Stage::kRight;
     state.recorder().set_state_size(side, stage.state_bytes());
     CameraHealth& h = health[side];
     while (!stopping.load(std::memory_order_acquire)) {
@@ -207,11 +210,14 @@ struct Service::Impl {
       if (was_paused) {
         stage.reset();  // the temporal history has a hole
         was_paused = false;
+        restarted = true;
       }
       if (pv != state.params_version()) {
         pv = state.params_version();
-        stage.set_params(state.params().pipeline.mask);
+        p = state.params();
+        stage.set_params(p.pipeline.mask);
         state.recorder().set_state_size(side, stage.state_bytes());
+        params_changed = true;
       }
       int slot = -1;
       {
@@ -225,13 +231,32 @@ struct Service::Impl {
       // Read once, before the frame: a recording that starts now gets this stage's state as it
       // is before its first recorded frame (one copy, once per recording), and then the frames.
       const uint64_t rec = state.recorder().recording();
-      if (rec != 0 && rec != state_saved_for && pouring) {
-        if (std::vector<uint8_t>* buf = state.recorder().state_buffer(side, rec)) {
-          stage.save_state(*buf);  // into memory the recorder touched at its start
-          state.recorder().state_ready(side, rec);
+      if (rec != 0 && pouring) {
+        const bool first = rec != state_saved_for;
+        if (first) {
+          if (std::vector<uint8_t>* buf = state.recorder().state_buffer(side, rec)) {
+            stage.save_state(*buf);  // into memory the recorder touched at its start
+            state.recorder().state_ready(side, rec);
+          }
+        }
+        // What the replay must do before this frame: restart this flow stage as it did after
+        // a pause (the state saved above is already the restarted one), and use the
+        // parameters it uses (at the recording's first frame: those in force).
+        ControlEntry e;
+        e.t_ns = frame.t_ns;
+        e.stage = stage_of;
+        if (restarted && !first) {
+          e.kind = ControlEntry::Kind::kRestartFlow;
+          state.recorder().add_control(e);
+        }
+        if (first || params_changed) {
+          e.kind = ControlEntry::Kind::kSetParams;
+          e.params = live_tunable_values(p);
+          state.recorder().add_control(e);
         }
       }
       state_saved_for = rec;
+      restarted = params_changed = false;
       const int64_t t0 = monotonic_now_ns();
       try {
         if (pouring) {
@@ -288,7 +313,7 @@ struct Service::Impl {
     int64_t next_status = monotonic_now_ns();  // a first status at once, so GetStatus has cameras
     int64_t last_status = monotonic_now_ns();
     uint64_t decided = 0;
-    bool roi_dirty_for_recording = false;
+    bool roi_dirty_for_recording = false, params_dirty_for_recording = false;
     bool ready_sent = false;
     int64_t last_watchdog = 0;
     uint64_t published_at_watchdog = 0;
@@ -348,6 +373,7 @@ struct Service::Impl {
           pv = state.params_version();
           p = state.params();
           stage.set_params(p.pipeline);
+          params_dirty_for_recording = true;
         }
         if (state.roi_if_changed(roi_v, roi)) {
           stage.set_roi(roi);
@@ -359,7 +385,7 @@ struct Service::Impl {
         const int decim = std::max(1, p.pipeline.stereo_decimation);
         const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
 
-        record(pair, L, roi, roi_dirty_for_recording);
+        record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording);
         const bool paused = state.paused.load();
         if (pouring) {
           if (run && !paused) {
@@ -395,11 +421,11 @@ struct Service::Impl {
         if (notifier) notifier->ready();
       }
       if (now >= next_status) {
-        p = state.params();
         publish_status(now, last_status, published_at_status);
         last_status = now;
         published_at_status = published;
-        next_status = now + static_cast<int64_t>(p.status_period_s * 1e9);
+        // Read here, not into `p`: that is what the stage uses, and a recording records it.
+        next_status = now + static_cast<int64_t>(state.params().status_period_s * 1e9);
       }
       if (notifier && notifier->watchdog_interval().count() > 0) {
         const int64_t interval_ns = notifier->watchdog_interval().count() * 1000;
@@ -430,22 +456,37 @@ struct Service::Impl {
   uint64_t progress() const { return published + df_published.load(); }
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
-  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty) {
+  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty,
+              const LiveParams& params, bool& params_dirty) {
     Recorder& rec = state.recorder();
-    if (!rec.active()) return;
+    if (!rec.active()) {
+      params_dirty = false;
+      return;
+    }
     const int64_t t = L.image.t_ns;
     // How this left frame was paired: the replay pairs as the live run did, whatever the
     // arrival times were (the pairer's expiry depends on them).
     rec.add_pair({t, pair.paired() ? pair.right.t_ns : StereoPairer::kUnpaired});
     bool initial = false;
-    if (rec.take_started()) initial = roi_dirty = true;  // the replay starts from the state in force
+    if (rec.take_started()) initial = roi_dirty = params_dirty = true;  // the replay starts from the state in force
     if (roi_dirty) {
+      // The ROI in force, also when it is the configuration's after a ClearRoi (a SIGHUP may
+      // have changed that since the recording's config.yaml was written).
       ControlEntry e;
       e.t_ns = initial ? 0 : t;  // initial: from the first recorded frame of either camera on
-      e.kind = roi.empty() ? ControlEntry::Kind::kClearRoi : ControlEntry::Kind::kSetRoi;
+      e.kind = ControlEntry::Kind::kSetRoi;
       e.roi = roi;
       rec.add_control(e);
       roi_dirty = false;
+    }
+    if (params_dirty) {
+      ControlEntry e;
+      e.t_ns = initial ? 0 : t;
+      e.kind = ControlEntry::Kind::kSetParams;
+      e.stage = ControlEntry::Stage::kStereo;
+      e.params = live_tunable_values(params);
+      rec.add_control(e);
+      params_dirty = false;
     }
     if (state.pose_streamed()) {
       // The pose this frame used, at its own time: a replay interpolating between such samples
@@ -947,6 +988,7 @@ void Service::reload(const DaemonConfig& fresh) {
     return;
   }
   state_->set_params(p);
+  state_->set_config_text(fresh.text);
   // The file's ROI replaces the planner's only when the file's ROI itself changed.
   const auto roi_yaml = [](const Roi& r) {
     YAML::Emitter e;

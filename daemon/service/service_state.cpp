@@ -16,6 +16,7 @@ ServiceState::ServiceState(const DaemonConfig& config, std::shared_ptr<const Rec
   params_.pipeline = config.pipeline;
   params_.status_period_s = config.service.status_period_s;
   base_roi_ = config.roi;
+  config_text_ = config.text;
   if (!config.roi.empty()) set_roi(config.roi);
 }
 
@@ -202,6 +203,16 @@ void ServiceState::set_opening(std::shared_ptr<const Opening> opening) {
 std::shared_ptr<const ServiceState::Opening> ServiceState::opening() const {
   std::lock_guard<std::mutex> lock(opening_mu_);
   return opening_;
+}
+
+std::string ServiceState::config_text() const {
+  std::lock_guard<std::mutex> lock(params_mu_);
+  return config_text_;
+}
+
+void ServiceState::set_config_text(const std::string& text) {
+  std::lock_guard<std::mutex> lock(params_mu_);
+  config_text_ = text;
 }
 
 }  // namespace stereoflow

@@ -20,7 +20,7 @@
 #include "daemon/service/daemon_config.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/recorder.hpp"
-#include "daemon/service/tunables.hpp"
+#include "daemon/io/tunables.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/status.pb.h"
 
@@ -63,6 +63,11 @@ class ServiceState {
   uint64_t params_version() const { return params_version_.load(std::memory_order_acquire); }
   /// Replaces them (already validated) and bumps the version.
   void set_params(const LiveParams& p);
+
+  /// The configuration file's text last applied (at start, or by a SIGHUP reload): what a
+  /// recording writes as SEQ/config.yaml, so that its replay runs with the same parameters.
+  std::string config_text() const;
+  void set_config_text(const std::string& text);
 
   // --- pause ---------------------------------------------------------------------------
   std::atomic<bool> paused{false};
@@ -132,6 +137,7 @@ class ServiceState {
   std::atomic<int64_t> newest_capture_ns_{0};
 
   mutable std::mutex params_mu_;
+  std::string config_text_;  // params_mu_
   LiveParams params_;
   std::atomic<uint64_t> params_version_{1};
 

@@ -16,9 +16,10 @@ int main(int argc, char** argv) {
       "frames.csv, left/, right/) exactly as the daemon runs it live: each camera's flow detector "
       "sees its own frames in capture order, frames are paired by capture time (a daemon recording: "
       "as the live run paired them, SEQ/pairs.csv), each flow detector starts from the live one's "
-      "state at the recording's start when SEQ/state/ holds it, and the planner's "
-      "requests in SEQ/control.yaml (ROI, camera pose) are applied from the first frame at or "
-      "after their time. Writes OUT/results.csv (one row per left frame) and, with --points, "
+      "state at the recording's start when SEQ/state/ holds it, the daemon's configuration "
+      "SEQ/config.yaml is used unless --config names another, and the requests in SEQ/control.yaml "
+      "(ROI, camera pose, runtime parameters, flow restarts) are applied from the first frame at "
+      "or after their time. Writes OUT/results.csv (one row per left frame) and, with --points, "
       "OUT/points/NNNNNN.csv (world-frame flow points).",
       "stereoflow-run"};
   RunOptions opt;
@@ -26,7 +27,10 @@ int main(int argc, char** argv) {
   bool quiet = false;
   app.add_option("SEQ", seq, "sequence directory")->required();
   app.add_option("--out,-o", out, "results directory (created)")->required();
-  app.add_option("--config,-c", config, "YAML config (the daemon's; see docs/configuration.md)");
+  app.add_option("--config,-c", config,
+                 "YAML config (the daemon's; see docs/configuration.md); default: SEQ/config.yaml if "
+                 "there (a daemon recording's), else the defaults");
+  app.add_flag("--no-seq-config", opt.no_seq_config, "ignore SEQ/config.yaml: the defaults unless --config");
   app.add_option("--control", control, "control script to apply instead of SEQ/control.yaml");
   app.add_flag("--no-control", opt.no_control, "ignore SEQ/control.yaml");
   app.add_flag("--pair-by-time", opt.pair_by_time, "ignore SEQ/pairs.csv (a recording's live pairs): pair by time");
@@ -54,6 +58,7 @@ int main(int argc, char** argv) {
     };
   try {
     const RunStats s = run_sequence(opt);
+    if (s.seq_config) std::printf("config: SEQ/config.yaml (the daemon's at the recording's start)\n");
     if (s.states_loaded > 0)
       std::printf("flow state: %d camera(s) continue from SEQ/state/ (the live flow stages at the "
                   "recording's start)\n", s.states_loaded);

@@ -10,6 +10,7 @@
 #include "daemon/io/control_script.hpp"
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
+#include "daemon/io/tunables.hpp"
 #include "daemon/tools/debug_view.hpp"
 #include "daemon/tools/results_io.hpp"
 
@@ -19,7 +20,11 @@ namespace fs = std::filesystem;
 RunStats run_sequence(const RunOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
   const Sequence seq = open_sequence(opt.sequence);
-  const PipelineConfig cfg = opt.config.empty() ? PipelineConfig{} : load_pipeline_config(opt.config);
+  // A daemon recording carries the daemon's configuration (SEQ/config.yaml): the parameters
+  // that are not runtime tunables come only from there.
+  const fs::path config_path = !opt.config.empty() ? opt.config : opt.sequence / "config.yaml";
+  const bool use_config = !opt.config.empty() || (!opt.no_seq_config && fs::exists(config_path));
+  const PipelineConfig cfg = use_config ? load_pipeline_config(config_path) : PipelineConfig{};
   std::vector<ControlEntry> control;
   const fs::path control_path = !opt.control.empty() ? opt.control : opt.sequence / "control.yaml";
   if (!opt.no_control && (!opt.control.empty() || fs::exists(control_path)))
@@ -46,20 +51,41 @@ RunStats run_sequence(const RunOptions& opt) {
     pipeline.pairer().follow(load_pair_log(opt.sequence / "pairs.csv"));
   // A daemon recording: each flow stage continues from the live one's state at the recording's
   // first frame (its history reaches back before it), so the replay equals the live run.
-  int states_loaded = 0;
-  for (int k = 0; k < 2 && !opt.no_state; ++k) {
-    const fs::path p = flow_state_path(opt.sequence, k);
-    if (!fs::exists(p)) continue;
-    pipeline.camera(k == 0 ? Side::kLeft : Side::kRight).load_state(read_bytes(p), p.string());
-    ++states_loaded;
-  }
   uint64_t roi_version = 0;
   if (!cfg.roi.empty()) {
     Roi r = cfg.roi;
     r.version = ++roi_version;
     pipeline.set_roi(r);
   }
-  ControlScriptPlayer player(control);
+  // Each stage takes the entries meant for it at its own frames: the flow stages before their
+  // camera's first frame at or after t_ns, the stereo stage (ROI, pose, its parameters) before
+  // the first left frame at or after t_ns (DESIGN.md). Stage kAll goes to all three.
+  std::vector<ControlEntry> for_stage[3];  // left flow, right flow, stereo
+  for (const ControlEntry& e : control) {
+    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow;
+    const bool all = e.stage == ControlEntry::Stage::kAll;
+    if (camera_kind && (all || e.stage == ControlEntry::Stage::kLeft)) for_stage[0].push_back(e);
+    if (camera_kind && (all || e.stage == ControlEntry::Stage::kRight)) for_stage[1].push_back(e);
+    if (e.kind != ControlEntry::Kind::kRestartFlow && (!camera_kind || all || e.stage == ControlEntry::Stage::kStereo))
+      for_stage[2].push_back(e);
+  }
+  ControlScriptPlayer camera_player[2] = {ControlScriptPlayer(for_stage[0]), ControlScriptPlayer(for_stage[1])};
+  ControlScriptPlayer player(for_stage[2]);
+  // Each stage's runtime parameters: the configuration's, then its set_params entries.
+  LiveParams live[3];
+  for (LiveParams& l : live) l.pipeline = cfg.pouring;
+  const auto set_params = [&](LiveParams& l, const ControlEntry& e) {
+    for (const auto& [name, v] : e.params) find_tunable(name)->set(l, v);  // names checked on load
+  };
+  const auto apply_camera = [&](int k, const ControlEntry& e) {
+    CameraFlowStage& cam = pipeline.camera(k == 0 ? Side::kLeft : Side::kRight);
+    if (e.kind == ControlEntry::Kind::kRestartFlow) {
+      cam.reset();
+    } else {
+      set_params(live[k], e);
+      cam.set_params(live[k].pipeline.mask);
+    }
+  };
   const auto apply = [&](const ControlEntry& e) {
     switch (e.kind) {
       case ControlEntry::Kind::kSetRoi: {
@@ -78,13 +104,36 @@ RunStats run_sequence(const RunOptions& opt) {
       case ControlEntry::Kind::kSetCameraPose:
         pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
         break;
+      case ControlEntry::Kind::kSetParams:
+        set_params(live[2], e);
+        pipeline.stereo().set_params(live[2].pipeline);
+        break;
+      case ControlEntry::Kind::kRestartFlow:
+        break;  // not a stereo-stage entry
     }
   };
+
+  // A daemon recording: each flow stage continues from the live one's state at the recording's
+  // first frame (its history reaches back before it), so the replay equals the live run. The
+  // parameters that stage used for that frame are set first: a change of some of them restarts
+  // a flow stage, which must not wipe the loaded state.
+  int states_loaded = 0;
+  for (int k = 0; k < 2 && !opt.no_state; ++k) {
+    const fs::path p = flow_state_path(opt.sequence, k);
+    if (!fs::exists(p)) continue;
+    if (!seq.frames.empty()) {
+      const int64_t first = k == 0 ? seq.frames.front().t_left_ns : seq.frames.front().t_right_ns;
+      camera_player[k].apply_due(first, [&](const ControlEntry& e) { apply_camera(k, e); });
+    }
+    pipeline.camera(k == 0 ? Side::kLeft : Side::kRight).load_state(read_bytes(p), p.string());
+    ++states_loaded;
+  }
 
   ResultsWriter writer(opt.out / "results.csv");
   RunStats stats;
   stats.control_entries = control.size();
   stats.states_loaded = states_loaded;
+  stats.seq_config = use_config && opt.config.empty();
   const auto sink = [&](const PouringResult& r) {
     ResultRow row;
     row.index = r.left_sequence;
@@ -118,11 +167,13 @@ RunStats run_sequence(const RunOptions& opt) {
     const bool left = ir >= n || (il < n && seq.frames[il].t_left_ns <= seq.frames[ir].t_right_ns);
     const SequenceFrame& f = seq.frames[left ? il : ir];
     if (left) {
+      camera_player[0].apply_due(f.t_left_ns, [&](const ControlEntry& e) { apply_camera(0, e); });
       player.apply_due(f.t_left_ns, apply);
       read_gray(seq.dir / f.left, gray, seq.calib.image_size);
       pipeline.push(Side::kLeft, gray, f.t_left_ns, f.index, sink);
       ++il;
     } else {
+      camera_player[1].apply_due(f.t_right_ns, [&](const ControlEntry& e) { apply_camera(1, e); });
       read_gray(seq.dir / f.right, gray, seq.calib.image_size);
       pipeline.push(Side::kRight, gray, f.t_right_ns, f.index, sink);
       ++ir;

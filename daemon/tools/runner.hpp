@@ -13,7 +13,8 @@ namespace stereoflow {
 struct RunOptions {
   std::filesystem::path sequence;
   std::filesystem::path out;
-  std::filesystem::path config;   ///< empty: defaults
+  std::filesystem::path config;   ///< empty: SEQ/config.yaml when it exists, else defaults
+  bool no_seq_config = false;     ///< ignore SEQ/config.yaml (a recording's daemon configuration)
   std::filesystem::path control;  ///< empty: SEQ/control.yaml when it exists
   bool no_control = false;        ///< ignore control.yaml
   bool pair_by_time = false;      ///< ignore SEQ/pairs.csv (a recording's live pairs)
@@ -33,6 +34,7 @@ struct RunStats {
   size_t control_entries = 0;
   /// Cameras whose flow stage started from SEQ/state/<side>.bin (a daemon recording's).
   int states_loaded = 0;
+  bool seq_config = false;  ///< the configuration came from SEQ/config.yaml
   double seconds = 0;  ///< wall time of the processing (informational)
 };
 

@@ -114,6 +114,63 @@ TEST(ControlScript, ErrorsNameLineAndField) {
   EXPECT_NE(error_of(write("h.yaml", "- t_ns: 0\n  set_roi: [1\n")).find("h.yaml"), std::string::npos);
 }
 
+TEST(ControlScript, ParamsAndRestartsRoundTripBitForBit) {
+  std::vector<ControlEntry> in(3);
+  in[0].t_ns = 0;
+  in[0].kind = ControlEntry::Kind::kSetParams;  // stage all
+  in[0].params = {{"pipeline.mask.change.change_sigma", 3.1f}, {"summary.min_points", 12}};
+  in[1].t_ns = 16'666'667;
+  in[1].kind = ControlEntry::Kind::kRestartFlow;
+  in[1].stage = ControlEntry::Stage::kRight;
+  in[2].t_ns = 16'666'667;
+  in[2].kind = ControlEntry::Kind::kSetParams;
+  in[2].stage = ControlEntry::Stage::kStereo;
+  in[2].params = {{"pipeline.stereo.exist_threshold", 0.1 + 0.2}};  // not a short decimal
+  const auto p = write("params.yaml", "");
+  save_control_script(p, in);
+  const auto out = load_control_script(p);
+  ASSERT_EQ(out.size(), 3u);
+  EXPECT_EQ(out[0].kind, ControlEntry::Kind::kSetParams);
+  EXPECT_EQ(out[0].stage, ControlEntry::Stage::kAll);
+  ASSERT_EQ(out[0].params.size(), 2u);
+  EXPECT_EQ(out[0].params[0].first, "pipeline.mask.change.change_sigma");
+  EXPECT_EQ(static_cast<float>(out[0].params[0].second), 3.1f);  // a float field, exactly
+  EXPECT_EQ(out[0].params[1].second, 12.0);
+  EXPECT_EQ(out[1].kind, ControlEntry::Kind::kRestartFlow);
+  EXPECT_EQ(out[1].stage, ControlEntry::Stage::kRight);
+  EXPECT_EQ(out[2].stage, ControlEntry::Stage::kStereo);
+  EXPECT_EQ(out[2].params[0].second, 0.1 + 0.2);  // every bit: a replay sets what the live run set
+}
+
+TEST(ControlScript, ParamEntriesAreValidated) {
+  EXPECT_NE(error_of(write("p1.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.match_treshold: 3}\n"))
+                .find("did you mean 'pipeline.stereo.match_threshold'"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p2.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.row_step: 0}\n"))
+                .find("set_params.pipeline.stereo.row_step"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p3.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.row_step: 2.5}\n"))
+                .find("whole number"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p4.yaml", "- t_ns: 0\n  set_params: {pipeline.rectify.alpha: 0.5}\n"))
+                .find("restart"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p5.yaml", "- t_ns: 0\n  set_params: {summary.min_points: .nan}\n"))
+                .find("finite"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p6.yaml", "- t_ns: 0\n  set_params: {}\n")).find("map of parameter names"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p7.yaml", "- t_ns: 0\n  stage: left\n  clear_roi: {}\n"))
+                .find("only set_params and restart_flow take a stage"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p8.yaml", "- t_ns: 0\n  stage: stereo\n  restart_flow: {}\n"))
+                .find("for a flow stage"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("p9.yaml", "- t_ns: 0\n  stage: middle\n  restart_flow: {}\n"))
+                .find("expected all, left, right or stereo"),
+            std::string::npos);
+}
+
 TEST(ControlScript, PlayerAppliesEachEntryOnceInOrder) {
   std::vector<ControlEntry> e(3);
   e[0].t_ns = 10;

@@ -3,6 +3,8 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <functional>
 #include <map>
 #include <random>
 #include <set>
@@ -10,6 +12,7 @@
 
 #include <gtest/gtest.h>
 
+#include "daemon/io/control_script.hpp"
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/service/stats.hpp"
@@ -317,13 +320,72 @@ struct LiveResult {
   double x = 0, y = 0, z = 0;
 };
 
-TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
+// Which rows of a replay's results.csv (a file's lines, header first) differ from the live
+// run's published FlowFrames, of how many compared, skipping left frames the replay cannot
+// reproduce (decided or paired after the stop: no pairs.csv row, or a right partner that was
+// not recorded) and those the live run never published.
+struct ReplayComparison {
+  int rows = 0, compared = 0, equal = 0, unreplayable = 0;
+  std::vector<std::string> differing;  // "row k t T: replay ... live ..."
+};
+
+ReplayComparison compare_replay(const fs::path& seq, const fs::path& results_csv,
+                                const std::map<int64_t, LiveResult>& live) {
+  ReplayComparison c;
+  std::ifstream csv(results_csv);
+  std::string line;
+  std::getline(csv, line);  // header
+  std::vector<std::string> lines;
+  while (std::getline(csv, line)) lines.push_back(line);
+  std::map<int64_t, int64_t> live_pair;
+  for (const StereoPairer::Decision& dcs : load_pair_log(seq / "pairs.csv")) live_pair[dcs.t_left_ns] = dcs.t_right_ns;
+  std::set<int64_t> recorded_right;
+  for (const SequenceFrame& f : open_sequence(seq).frames) recorded_right.insert(f.t_right_ns);
+  for (const std::string& row : lines) {
+    ++c.rows;
+    std::stringstream ss(row);
+    std::string cell[7];
+    for (auto& cl : cell) std::getline(ss, cl, ',');
+    // The flow stages' history (temporal OR, noise model, the still-stream hold's background
+    // and held set) reaches back before the recording: the replay starts from their state at
+    // its first frame (SEQ/state/), so every row equals the live run's, from the first.
+    const int64_t t = std::stoll(cell[1]);
+    const auto lp = live_pair.find(t);
+    if (lp == live_pair.end() || (lp->second != StereoPairer::kUnpaired && !recorded_right.count(lp->second))) {
+      ++c.unreplayable;
+      continue;
+    }
+    auto it = live.find(t);
+    // Left frames the live run never published (no free slot on an overloaded machine, a
+    // pause) have no live result to compare with; every published one, paired or not, must
+    // replay alike.
+    if (it == live.end()) continue;
+    ++c.compared;
+    const LiveResult& l = it->second;
+    const bool flow = cell[2] == "1";
+    bool same = flow == l.flow && static_cast<uint32_t>(std::stoul(cell[3])) == l.n;
+    if (same && flow) {
+      same = std::abs(std::stod(cell[4]) - l.x) < 1e-4 && std::abs(std::stod(cell[5]) - l.y) < 1e-4 &&
+             std::abs(std::stod(cell[6]) - l.z) < 1e-4;
+    }
+    c.equal += same;
+    if (!same) {
+      std::ostringstream m;
+      m << "row " << c.rows << " t " << t << ": replay " << row << " live flow " << l.flow << " n " << l.n
+        << " avg " << l.x << "," << l.y << "," << l.z;
+      c.differing.push_back(m.str());
+    }
+  }
+  return c;
+}
+
+// Records the running daemon for about 4 s (at least 40 published updates), calling `during`
+// 1 s in, then replays the recording with stereoflow-run (`extra_args` added) into
+// d.dir()/replay. The live FlowFrames go to `live`, the recording's directory to `seq`.
+void record_and_replay(Daemon& d, const std::function<void()>& during, std::map<int64_t, LiveResult>& live,
+                       fs::path& seq, std::string& replay_log) {
   const std::string runner = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run";
   ASSERT_TRUE(fs::exists(runner)) << runner << " is not built";
-  Daemon d("", "record");
-  ASSERT_TRUE(d.wait_ready()) << d.log();
-
-  std::map<int64_t, LiveResult> live;
   std::atomic<bool> done{false};
   std::atomic<size_t> received{0};
   Subscriber sub(d.ctx(), d.pub_endpoint(), "flow");
@@ -344,10 +406,11 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   ASSERT_TRUE(d.request(start, r));
   ASSERT_TRUE(r.has_start_recording()) << r.error().message();
   const size_t at_start = received.load();
-  std::this_thread::sleep_for(scaled(4000ms));  // as many pairs when the daemon runs slower
-  // The comparison below skips the first 25 and the last 3 rows: record until the daemon has
-  // published 40 updates (240 in the 4 s at 60 pairs/s; an instrumented daemon in slow motion
-  // on a loaded machine published 16 in its 40 s).
+  std::this_thread::sleep_for(scaled(1000ms));
+  if (during) during();
+  std::this_thread::sleep_for(scaled(3000ms));  // as many pairs when the daemon runs slower
+  // Record until the daemon has published 40 updates (240 in the 4 s at 60 pairs/s; an
+  // instrumented daemon in slow motion on a loaded machine published 16 in its 40 s).
   const auto limit = std::chrono::steady_clock::now() + scaled(120s);
   while (received.load() - at_start < 40 && std::chrono::steady_clock::now() < limit)
     std::this_thread::sleep_for(100ms);
@@ -358,7 +421,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   std::this_thread::sleep_for(300ms);
   done = true;
   collector.join();
-  const fs::path seq = r.stop_recording().dir();
+  seq = r.stop_recording().dir();
   ASSERT_GT(r.stop_recording().pairs_written(), 10u) << d.log();
   EXPECT_EQ(r.stop_recording().pairs_dropped(), 0u);
   // The pairs the daemon formed: the replay follows them, so that a left frame the loaded live
@@ -367,61 +430,105 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
 
   const fs::path out = d.dir() / "replay";
   int code = 0;
-  const std::string log = run_capture(runner + " " + seq.string() + " --out " + out.string() + " 2>&1", code);
-  ASSERT_EQ(code, 0) << log;
+  replay_log = run_capture(runner + " " + seq.string() + " --out " + out.string() + " 2>&1", code);
+  ASSERT_EQ(code, 0) << replay_log;
+}
+
+// Replays `seq` with stereoflow-run and `args` into d.dir()/name; the results.csv path.
+fs::path replay_with(Daemon& d, const fs::path& seq, const std::string& args, const std::string& name) {
+  const std::string runner = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run";
+  const fs::path out = d.dir() / name;
+  int code = 0;
+  const std::string log = run_capture(runner + " " + seq.string() + " --out " + out.string() + " " + args + " 2>&1", code);
+  EXPECT_EQ(code, 0) << log;
+  return out / "results.csv";
+}
+
+TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
+  Daemon d("", "record");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  std::map<int64_t, LiveResult> live;
+  fs::path seq;
+  std::string log;
+  record_and_replay(d, nullptr, live, seq, log);
+  if (::testing::Test::HasFatalFailure()) return;
   // Both flow stages' states at the recording's start were recorded, and the replay used them.
   EXPECT_TRUE(fs::exists(seq / "state" / "left.bin") && fs::exists(seq / "state" / "right.bin"));
   EXPECT_NE(log.find("flow state: 2 camera(s)"), std::string::npos) << log;
-  std::ifstream csv(out / "results.csv");
-  ASSERT_TRUE(csv) << log;
-  std::string line;
-  std::getline(csv, line);  // header
-  std::vector<std::string> lines;
-  while (std::getline(csv, line)) lines.push_back(line);
-  // How the live run paired each recorded left frame, and which right frames were recorded: a
-  // left frame decided after the stop (no pairs.csv row), or paired live with a right frame
-  // that came after the stop, is paired by time in the replay and may differ.
-  std::map<int64_t, int64_t> live_pair;
-  for (const StereoPairer::Decision& dcs : load_pair_log(seq / "pairs.csv")) live_pair[dcs.t_left_ns] = dcs.t_right_ns;
-  std::set<int64_t> recorded_right;
-  for (const SequenceFrame& f : open_sequence(seq).frames) recorded_right.insert(f.t_right_ns);
-  int rows = 0, compared = 0, equal = 0, unreplayable = 0;
-  for (const std::string& row : lines) {
-    line = row;
-    ++rows;
-    std::stringstream ss(line);
-    std::string cell[7];
-    for (auto& c : cell) std::getline(ss, c, ',');
-    // The flow stages' history (temporal OR, noise model, the still-stream hold's background
-    // and held set) reaches back before the recording: the replay starts from their state at
-    // its first frame (SEQ/state/), so every row equals the live run's, from the first.
-    const int64_t t = std::stoll(cell[1]);
-    const auto lp = live_pair.find(t);
-    if (lp == live_pair.end() || (lp->second != StereoPairer::kUnpaired && !recorded_right.count(lp->second))) {
-      ++unreplayable;
-      continue;
-    }
-    auto it = live.find(t);
-    // Left frames the live run never published (no free slot on an overloaded machine) have
-    // no live result to compare with; every published one, paired or not, must replay alike.
-    if (it == live.end()) continue;
-    ++compared;
-    const LiveResult& l = it->second;
-    const bool flow = cell[2] == "1";
-    bool same = flow == l.flow && static_cast<uint32_t>(std::stoul(cell[3])) == l.n;
-    if (same && flow) {
-      same = std::abs(std::stod(cell[4]) - l.x) < 1e-4 && std::abs(std::stod(cell[5]) - l.y) < 1e-4 &&
-             std::abs(std::stod(cell[6]) - l.z) < 1e-4;
-    }
-    equal += same;
-    if (!same) ADD_FAILURE() << "row " << rows << " t " << t << ": replay " << line << " live flow " << l.flow
-                      << " n " << l.n << " avg " << l.x << "," << l.y << "," << l.z;
-  }
-  EXPECT_GT(compared, 0) << "rows " << rows << ", live frames " << live.size();
+  const ReplayComparison c = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
+  for (const std::string& m : c.differing) ADD_FAILURE() << m;
+  EXPECT_GT(c.compared, 0) << "rows " << c.rows << ", live frames " << live.size();
   // Only the last left frames can have been decided, or paired, after the stop (more of them
   // the more the loaded stereo loop lags: 15 of 136 measured at load 12).
-  EXPECT_LE(unreplayable, rows / 4) << "rows " << rows;
-  EXPECT_EQ(equal, compared);
+  EXPECT_LE(c.unreplayable, c.rows / 4) << "rows " << c.rows;
+  EXPECT_EQ(c.equal, c.compared);
+}
+
+// What a recording carries besides the frames: the daemon's configuration file (a parameter
+// that is no runtime tunable, here edge_unmatched: drop), a SetParams of a flow-stage and a
+// stereo-stage parameter, and a Pause after which the live flow stages restart. The replay
+// equals the live run, and without each of them it would not (so each is what makes it so).
+TEST(Stereoflowd, RecordingWithParamsAndAPauseReplaysToTheSameResults) {
+  Daemon d("pipeline:\n  stereo:\n    edge_unmatched: drop\n", "record_params");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  std::map<int64_t, LiveResult> live;
+  fs::path seq;
+  std::string log;
+  const auto during = [&] {
+    v1::Request req;
+    auto* sp = req.mutable_set_params();
+    auto* a = sp->add_params();
+    a->set_name("pipeline.mask.change.change_sigma");
+    a->set_value(4.5);
+    auto* b = sp->add_params();
+    b->set_name("pipeline.stereo.match_threshold");
+    b->set_value(24);
+    v1::Reply r;
+    ASSERT_TRUE(d.request(req, r));
+    ASSERT_TRUE(r.has_set_params()) << r.error().message();
+    std::this_thread::sleep_for(scaled(1000ms));
+    v1::Request pause;
+    pause.mutable_pause();
+    ASSERT_TRUE(d.request(pause, r));
+    std::this_thread::sleep_for(scaled(300ms));
+    v1::Request resume;
+    resume.mutable_resume();
+    ASSERT_TRUE(d.request(resume, r));
+  };
+  record_and_replay(d, during, live, seq, log);
+  if (::testing::Test::HasFatalFailure()) return;
+  ASSERT_TRUE(fs::exists(seq / "config.yaml"));
+  EXPECT_NE(log.find("config: SEQ/config.yaml"), std::string::npos) << log;
+  const std::vector<ControlEntry> control = load_control_script(seq / "control.yaml");
+  int params_entries[4] = {0, 0, 0, 0}, restarts = 0;
+  for (const ControlEntry& e : control) {
+    if (e.kind == ControlEntry::Kind::kSetParams) ++params_entries[static_cast<int>(e.stage)];
+    if (e.kind == ControlEntry::Kind::kRestartFlow) ++restarts;
+  }
+  // At the start and after the SetParams, for each stage; one restart per camera.
+  EXPECT_EQ(params_entries[static_cast<int>(ControlEntry::Stage::kLeft)], 2);
+  EXPECT_EQ(params_entries[static_cast<int>(ControlEntry::Stage::kRight)], 2);
+  EXPECT_EQ(params_entries[static_cast<int>(ControlEntry::Stage::kStereo)], 2);
+  EXPECT_EQ(restarts, 2);
+
+  const ReplayComparison c = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
+  for (const std::string& m : c.differing) ADD_FAILURE() << m;
+  EXPECT_GT(c.compared, 20) << "rows " << c.rows << ", live frames " << live.size();
+  EXPECT_LE(c.unreplayable, c.rows / 4) << "rows " << c.rows;
+  EXPECT_EQ(c.equal, c.compared);
+
+  // Without each part, some published row replays differently.
+  const auto without = [&](ControlEntry::Kind kind, const std::string& name) {
+    std::vector<ControlEntry> kept;
+    for (const ControlEntry& e : control)
+      if (e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0)) kept.push_back(e);
+    const fs::path script = d.dir() / (name + ".yaml");
+    save_control_script(script, kept);
+    return compare_replay(seq, replay_with(d, seq, "--control " + script.string(), name), live);
+  };
+  EXPECT_LT(without(ControlEntry::Kind::kSetParams, "no_set_params").equal, c.compared);
+  EXPECT_LT(without(ControlEntry::Kind::kRestartFlow, "no_restart").equal, c.compared);
+  EXPECT_LT(compare_replay(seq, replay_with(d, seq, "--no-seq-config", "no_config"), live).equal, c.compared);
 }
 
 TEST(Stereoflowd, SighupReloadsTheTunables) {

@@ -7,6 +7,7 @@
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/pair_log.hpp"
+#include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/sequence.hpp"
 
 namespace stereoflow {
@@ -38,7 +39,7 @@ cv::Mat noise(int seed) {
 TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   const fs::path root = temp_dir("exact");
   Recorder rec(8);
-  rec.start(root / "seq", small_calib(), "png");
+  rec.start(root / "seq", small_calib(), "png", "pipeline:\n  stereo:\n    row_step: 4\n");
   EXPECT_TRUE(rec.active());
   EXPECT_TRUE(rec.take_started());
   EXPECT_FALSE(rec.take_started());
@@ -52,6 +53,13 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   e.kind = ControlEntry::Kind::kSetRoi;
   e.roi.cones.push_back(RoiCone{});
   rec.add_control(e);
+  // The flow threads add theirs at their own frames, which may be earlier than the stereo
+  // loop's last: control.yaml is in time order all the same.
+  ControlEntry restart;
+  restart.t_ns = 1013;
+  restart.kind = ControlEntry::Kind::kRestartFlow;
+  restart.stage = ControlEntry::Stage::kRight;
+  rec.add_control(restart);
   rec.add_pair({1000, 1003});
   rec.add_pair({1010, StereoPairer::kUnpaired});
   rec.add_pair({1020, 1003});  // an expired left frame went with an earlier right frame
@@ -69,9 +77,14 @@ TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   read_gray(seq.dir / seq.frames[2].right, img);
   EXPECT_EQ(cv::norm(img, noise(102), cv::NORM_INF), 0);
   const auto entries = load_control_script(root / "seq" / "control.yaml");
-  ASSERT_EQ(entries.size(), 1u);
-  EXPECT_EQ(entries[0].t_ns, 1020);
-  EXPECT_EQ(entries[0].kind, ControlEntry::Kind::kSetRoi);
+  ASSERT_EQ(entries.size(), 2u);
+  EXPECT_EQ(entries[0].t_ns, 1013);
+  EXPECT_EQ(entries[0].kind, ControlEntry::Kind::kRestartFlow);
+  EXPECT_EQ(entries[0].stage, ControlEntry::Stage::kRight);
+  EXPECT_EQ(entries[1].t_ns, 1020);
+  EXPECT_EQ(entries[1].kind, ControlEntry::Kind::kSetRoi);
+  // The daemon's configuration file, which the replay reads for what is not a tunable.
+  EXPECT_EQ(load_pipeline_config(root / "seq" / "config.yaml").pouring.stereo.row_step, 4);
   const auto pairs = load_pair_log(root / "seq" / "pairs.csv");
   ASSERT_EQ(pairs.size(), 3u);
   EXPECT_EQ(pairs[0].t_left_ns, 1000);

@@ -93,6 +93,25 @@ TEST_F(RunnerTest, FollowsTheRecordedPairsUnlessPairingByTime) {
   EXPECT_NE(c.output.find("pairs.csv:3"), std::string::npos) << c.output;
 }
 
+TEST_F(RunnerTest, UsesTheRecordingsConfigUnlessToldOtherwise) {
+  // A daemon recording's SEQ/config.yaml is read by default: here a broken one, so that its
+  // use shows in the exit code and the message.
+  rewrite(seq_ / "config.yaml", "pipeline:\n  stereo:\n    row_stepp: 4\n");
+  Command c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q");
+  EXPECT_EQ(c.exit_code, 2) << c.output;
+  EXPECT_NE(c.output.find("config.yaml"), std::string::npos) << c.output;
+  EXPECT_NE(c.output.find("row_step"), std::string::npos) << c.output;
+  c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q --no-seq-config");
+  EXPECT_EQ(c.exit_code, 0) << c.output;
+  rewrite(dir_ / "mine.yaml", "pipeline:\n  stereo:\n    row_step: 4\n");
+  c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q --config " + (dir_ / "mine.yaml").string());
+  EXPECT_EQ(c.exit_code, 0) << c.output << "--config replaces SEQ/config.yaml";
+  rewrite(seq_ / "config.yaml", "pipeline:\n  stereo:\n    row_step: 4\n");
+  c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q");
+  EXPECT_EQ(c.exit_code, 0) << c.output;
+  EXPECT_NE(c.output.find("config: SEQ/config.yaml"), std::string::npos) << c.output;
+}
+
 TEST_F(RunnerTest, MissingSequenceDirectory) {
   const Command c = run((dir_ / "nope").string() + " --out " + (dir_ / "out").string());
   EXPECT_EQ(c.exit_code, 2);

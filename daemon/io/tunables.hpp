@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "daemon/core/pouring_pipeline.hpp"
@@ -32,6 +33,16 @@ struct Tunable {
 const std::vector<Tunable>& tunables();
 /// The tunable of that name, or nullptr; `suggestion` gets the closest name for a "did you mean".
 const Tunable* find_tunable(const std::string& name, std::string* suggestion = nullptr);
+
+/// Every live tunable's (name, value) in `p`, in tunables() order: a recording's set_params
+/// entry, which a replay applies to reproduce `p` exactly. Values no SetParams could set are
+/// left out (the summary's unbounded z range by default): they can only have come from the
+/// configuration, which the replay reads too.
+std::vector<std::pair<std::string, double>> live_tunable_values(const LiveParams& p);
+
+/// Why `v` cannot be set on `t` ("" when it can): not finite, out of range, not a whole number
+/// for an integer, or `t` needs a restart.
+std::string tunable_value_problem(const Tunable& t, double v);
 
 /// Checks the combination (e.g. min_depth_m < max_depth_m, z_min_m <= z_max_m) against the
 /// rig. Returns "" when usable, otherwise "name: message".

@@ -1,4 +1,4 @@
-#include "daemon/service/tunables.hpp"
+#include "daemon/io/tunables.hpp"
 
 #include <cmath>
 
@@ -43,6 +43,10 @@ const std::vector<Tunable>& tunables() {
       SF_BOOL("pipeline.stereo.subpixel", pipeline.stereo.subpixel, true, "sub-pixel disparity refinement"),
       SF_BOOL("pipeline.stereo.positions_from_recent", pipeline.stereo.positions_from_recent, true,
               "take point positions from this frame's motion only"),
+      SF_BOOL("pipeline.stereo.recent_both", pipeline.stereo.recent_both, true,
+              "positions_from_recent: require this frame's motion in both cameras"),
+      SF_BOOL("pipeline.stereo.recent_fallback", pipeline.stereo.recent_fallback, true,
+              "positions_from_recent: a block without this frame's motion takes its points from the flow images"),
       SF_BOOL("pipeline.stereo.points_all_block_rows", pipeline.stereo.points_all_block_rows, true,
               "emit points on every row of a block"),
       SF_BOOL("pipeline.stereo.points_at_run_centres", pipeline.stereo.points_at_run_centres, true,
@@ -111,6 +115,10 @@ const std::vector<Tunable>& tunables() {
              "px", true, true, "sustained change: shortest kept group along the falling direction"),
       SF_BOOL("pipeline.mask.change.reject_rigid", pipeline.mask.change.reject_rigid, true,
               "reject rigidly moving regions"),
+      SF_NUM("pipeline.mask.recent_sustained_frames", pipeline.mask.recent_sustained_frames, 0, 16, "frames",
+             true, true, "sustained-only pixels stay in the positions' mask where this many newest frames pass"),
+      SF_BOOL("pipeline.mask.hold.enabled", pipeline.mask.hold.enabled, true,
+              "still-stream hold: a stream that stops changing stays detected"),
       SF_NUM("service.status_period_s", status_period_s, 0.05, 60, "s", false, true,
              "period of the status topic"),
   };
@@ -132,6 +140,22 @@ const Tunable* find_tunable(const std::string& name, std::string* suggestion) {
   }
   if (suggestion && best > 6) suggestion->clear();
   return nullptr;
+}
+
+std::vector<std::pair<std::string, double>> live_tunable_values(const LiveParams& p) {
+  std::vector<std::pair<std::string, double>> out;
+  for (const Tunable& t : tunables())
+    if (tunable_value_problem(t, t.get(p)).empty()) out.emplace_back(t.name, t.get(p));
+  return out;
+}
+
+std::string tunable_value_problem(const Tunable& t, double v) {
+  if (!std::isfinite(v)) return "must be a finite number";
+  if (v < t.min || v > t.max)
+    return std::string(t.name) + " must be in [" + std::to_string(t.min) + ", " + std::to_string(t.max) + "] " + t.unit;
+  if (t.integer && v != std::floor(v)) return std::string(t.name) + " must be a whole number";
+  if (!t.live) return std::string(t.name) + " cannot change while running (restart the daemon)";
+  return "";
 }
 
 std::string validate_live_params(const LiveParams& p, const Rectifier& rect) {
