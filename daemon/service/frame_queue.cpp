@@ -33,6 +33,11 @@ bool FrameQueue::pop(CapturedFrame& out, std::chrono::milliseconds timeout, int6
   std::unique_lock<std::mutex> lock(mu_);
   if (!cv_.wait_for(lock, timeout, [&] { return size_ > 0 || closed_; })) return false;
   if (size_ == 0) return false;
+  take_head(out, arrival_ns);
+  return true;
+}
+
+void FrameQueue::take_head(CapturedFrame& out, int64_t* arrival_ns) {
   CapturedFrame& slot = slots_[head_];
   std::swap(slot.gray, out.gray);
   out.t_ns = slot.t_ns;
@@ -40,7 +45,18 @@ bool FrameQueue::pop(CapturedFrame& out, std::chrono::milliseconds timeout, int6
   if (arrival_ns) *arrival_ns = arrival_[head_];
   head_ = (head_ + 1) % slots_.size();
   --size_;
+}
+
+bool FrameQueue::front_time(int64_t& t_ns) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (size_ == 0) return false;
+  t_ns = slots_[head_].t_ns;
   return true;
+}
+
+size_t FrameQueue::pending() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return size_;
 }
 
 void FrameQueue::close() {

@@ -24,6 +24,17 @@ class FrameQueue {
   bool push(const CapturedFrame& frame, int64_t arrival_ns = 0);
   /// Waits up to `timeout` for a frame; false on timeout or after close().
   bool pop(CapturedFrame& out, std::chrono::milliseconds timeout, int64_t* arrival_ns = nullptr);
+  /// Never waits: drops (and counts) the leading frames for which `skip(t_ns)` is true; then,
+  /// if `take(t_ns)` of the next one is true, takes it (kTaken) or else leaves it (kKept);
+  /// kEmpty when no frame is left. For a camera that takes only frames the other camera can
+  /// pair with (daemon/service/camera_step.hpp).
+  enum class FrontPop { kTaken, kKept, kEmpty };
+  template <class Skip, class Take>
+  FrontPop pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out, int64_t* arrival_ns = nullptr);
+  /// The oldest waiting frame's t_ns; false when none waits.
+  bool front_time(int64_t& t_ns) const;
+  /// Frames waiting.
+  size_t pending() const;
   /// Wakes the consumer; later pops return false once the queue is empty.
   void close();
   uint64_t dropped() const;
@@ -37,6 +48,22 @@ class FrameQueue {
   size_t head_ = 0, size_ = 0;
   uint64_t dropped_ = 0;
   bool closed_ = false;
+
+  void take_head(CapturedFrame& out, int64_t* arrival_ns);  // size_ > 0, mu_ held
 };
+
+template <class Skip, class Take>
+FrameQueue::FrontPop FrameQueue::pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out, int64_t* arrival_ns) {
+  std::lock_guard<std::mutex> lock(mu_);
+  while (size_ > 0 && skip(slots_[head_].t_ns)) {
+    head_ = (head_ + 1) % slots_.size();
+    --size_;
+    ++dropped_;
+  }
+  if (size_ == 0) return FrontPop::kEmpty;
+  if (!take(slots_[head_].t_ns)) return FrontPop::kKept;
+  take_head(out, arrival_ns);
+  return FrontPop::kTaken;
+}
 
 }  // namespace stereoflow

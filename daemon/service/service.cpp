@@ -23,6 +23,7 @@
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/tunables.hpp"
+#include "daemon/service/camera_step.hpp"
 #include "daemon/service/control_handler.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/frame_queue.hpp"
@@ -190,6 +191,7 @@ struct Service::Impl {
     const Side s = side == 0 ? Side::kLeft : Side::kRight;
     LiveParams p = state.params();
     uint64_t pv = state.params_version();
+    int64_t max_skew_ns = p.pipeline.pairing.max_skew_ns;  // for the in-step take (camera_step.hpp)
     CameraFlowStage stage(state.rectifier_ptr(), s, p.pipeline.mask);
     CapturedFrame frame;
     FlowSlot spare;
@@ -202,7 +204,8 @@ struct Service::Impl {
     while (!stopping.load(std::memory_order_acquire)) {
       h.flow_heartbeat_ns.store(monotonic_now_ns(), std::memory_order_relaxed);
       int64_t arrival = 0;
-      if (!queue[side]->pop(frame, 100ms, &arrival)) continue;
+      // In step with the other camera when both fall behind (camera_step.hpp).
+      if (!step.take(side, *queue[side], frame, 100ms, max_skew_ns, &arrival)) continue;
       if (state.paused.load(std::memory_order_relaxed)) {
         was_paused = true;
         continue;
@@ -216,6 +219,7 @@ struct Service::Impl {
         pv = state.params_version();
         p = state.params();
         stage.set_params(p.pipeline.mask);
+        max_skew_ns = p.pipeline.pairing.max_skew_ns;
         state.recorder().set_state_size(side, stage.state_bytes());
         params_changed = true;
       }
@@ -847,6 +851,7 @@ struct Service::Impl {
   SystemdNotifier* notifier;
   std::unique_ptr<FrameSource> sources[2];
   std::unique_ptr<FrameQueue> queue[2];
+  CameraStep step;  // the two flow threads' takes from their queues
   CameraHealth health[2];
   FlowSlot slots[2][kSlots];
 
