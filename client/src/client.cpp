@@ -493,7 +493,10 @@ Result<RecordingState> Client::start_recording(const std::string& dir,
 Result<RecordingState> Client::stop_recording() {
   v1::Request req;
   req.mutable_stop_recording();
-  auto r = impl_->call(req, v1::Reply::kStopRecording, false);
+  // The daemon answers once its writer has written what is queued (at most 60 s, then it drops
+  // the rest and says so): a loaded machine took more than the 1 s request timeout for 1 s of
+  // recording, and the stop was reported as a timeout although it succeeded.
+  auto r = impl_->call(req, v1::Reply::kStopRecording, false, std::chrono::seconds(60));
   if (!r) return r.error();
   return detail::from_proto(r->stop_recording());
 }

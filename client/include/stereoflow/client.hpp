@@ -130,7 +130,8 @@ class STEREOFLOW_CLIENT_API Client {
   /// time-stamped one); image_format "png" or "jpg".
   Result<RecordingState> start_recording(const std::string& dir = {},
                                          const std::string& image_format = "png");
-  /// StopRecording: the totals of the recording.
+  /// StopRecording: the totals of the recording. The daemon replies once what was queued is
+  /// written (at most 60 s), so this call waits up to 60 s longer than request_timeout.
   Result<RecordingState> stop_recording();
 
   class Impl;

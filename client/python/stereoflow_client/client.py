@@ -243,7 +243,8 @@ class Client:
         return self._call("start_recording", "start_recording", False, fill)
 
     def stop_recording(self):
-        return self._call("stop_recording", "stop_recording", False)
+        # Answered once the daemon's writer has written what is queued (at most 60 s).
+        return self._call("stop_recording", "stop_recording", False, extra_wait_s=60.0)
 
     def snapshot(self):
         """GetSnapshot (waits for the next processed pair) -> stereoflow.v1.SnapshotReply."""
