@@ -41,6 +41,8 @@ class SeededComponents {
   // Runs [x0, x1) of set pixels in row order, their row; row_start_[y] is row y's first run.
   std::vector<uint16_t> x0_, x1_;
   std::vector<int> row_of_, row_start_;
+  // Per run: the first run of the row above / below that ends at or after its start.
+  std::vector<int> up_, down_;
   // The walk from the seeded runs: its queue, and per run seeded / visited-kept marks.
   std::vector<int> queue_;
   std::vector<uint8_t> seeded_, mark_;
