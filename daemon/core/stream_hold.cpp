@@ -173,12 +173,12 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
 
 // mark_vacated()'s rule on one row: out[x] = 1 where the motion m1[x] is set and more of the
 // motion pixels of its 3x3 window (itself included) are vacated (v = 1) than are not; m0/m2,
-// v0/v2 are the rows above and below. x in [1, w - 1).
+// v0/v2 are the rows above and below. x in [x0, x1), within [1, w - 1).
 STEREOFLOW_CLONES void vacated_row(const uint8_t* __restrict m0, const uint8_t* __restrict m1,
                                    const uint8_t* __restrict m2, const uint8_t* __restrict v0,
                                    const uint8_t* __restrict v1, const uint8_t* __restrict v2,
-                                   uint8_t* __restrict out, int w) {
-  for (int x = 1; x < w - 1; ++x) {
+                                   uint8_t* __restrict out, int x0, int x1) {
+  for (int x = x0; x < x1; ++x) {
     const int nv = v0[x - 1] + v0[x] + v0[x + 1] + v1[x - 1] + v1[x + 1] + v2[x - 1] + v2[x] + v2[x + 1];
     const int nm = (m0[x - 1] != 0) + (m0[x] != 0) + (m0[x + 1] != 0) + (m1[x - 1] != 0) +
                    (m1[x + 1] != 0) + (m2[x - 1] != 0) + (m2[x] != 0) + (m2[x + 1] != 0);
@@ -243,6 +243,8 @@ void StreamHold::allocate() {
   vacated_.create(size_, CV_8UC1);
   fill_bytes(vacated_, 0);
   vacated_rows_.assign(static_cast<size_t>(size_.height), 0);
+  vac_lo_.assign(static_cast<size_t>(size_.height), size_.width);
+  vac_hi_.assign(static_cast<size_t>(size_.height), 0);
   mark_rows_.resize(static_cast<size_t>(2 * size_.width));
   fill_bytes(held_, 0);
 }
@@ -288,13 +290,16 @@ void StreamHold::mark_vacated(cv::Mat& motion) {
   const int w = size_.width, h = size_.height;
   // Each row's result is written into `motion` one row later: the rule reads the unmodified
   // rows above and below. Border rows and columns are never vacated (the cues leave them unset).
+  // Only the columns within a pixel of the vacated chunks of the three rows are looked at:
+  // elsewhere no pixel of the window is vacated, and the rule says motion.
   uint8_t* res[2] = {mark_rows_.data(), mark_rows_.data() + w};
+  int span[2][2] = {{0, 0}, {0, 0}};  // the columns res[i] holds
   auto has_vacated = [&](int y) { return vacated_rows_[static_cast<size_t>(y)] != 0; };
   bool pending = false;  // res[(y - 1) & 1] holds row y - 1's result
   auto apply = [&](int y) {
     uint8_t* row = motion.ptr<uint8_t>(y);
     const uint8_t* r = res[y & 1];
-    for (int x = 1; x < w - 1; ++x)
+    for (int x = span[y & 1][0]; x < span[y & 1][1]; ++x)
       if (r[x]) row[x] = kVacatedMotion;
   };
   bool above = has_vacated(0), here = has_vacated(1);
@@ -302,9 +307,18 @@ void StreamHold::mark_vacated(cv::Mat& motion) {
     const bool below = has_vacated(y + 1);
     const bool any = above || here || below;
     if (any) {
+      int lo = w, hi = 0;
+      for (int r = y - 1; r <= y + 1; ++r) {
+        lo = std::min(lo, vac_lo_[static_cast<size_t>(r)]);
+        hi = std::max(hi, vac_hi_[static_cast<size_t>(r)]);
+      }
+      lo = std::max(lo - 1, 1);
+      hi = std::min(hi + 1, w - 1);
+      span[y & 1][0] = lo;
+      span[y & 1][1] = std::max(hi, lo);
       vacated_row(motion.ptr<uint8_t>(y - 1), motion.ptr<uint8_t>(y), motion.ptr<uint8_t>(y + 1),
                   vacated_.ptr<uint8_t>(y - 1), vacated_.ptr<uint8_t>(y),
-                  vacated_.ptr<uint8_t>(y + 1), res[y & 1], w);
+                  vacated_.ptr<uint8_t>(y + 1), res[y & 1], lo, hi);
     }
     if (pending) apply(y - 1);
     pending = any;
@@ -439,6 +453,8 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   for (int y = 0; y < h; ++y) {
     if (vacated_rows_[static_cast<size_t>(y)]) std::memset(vacated_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
     vacated_rows_[static_cast<size_t>(y)] = 0;
+    vac_lo_[static_cast<size_t>(y)] = w;
+    vac_hi_[static_cast<size_t>(y)] = 0;
   }
   vacated_valid_ = params_.mark_vacated;
   int count = 0;
@@ -495,7 +511,11 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       uint8_t* vac = vac_row + x0;
       row_count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
                               hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, k);
-      vacated_rows_[static_cast<size_t>(y)] |= load8(vac) != 0 ? 1 : 0;
+      if (load8(vac) != 0) {
+        vacated_rows_[static_cast<size_t>(y)] = 1;
+        vac_lo_[static_cast<size_t>(y)] = std::min(vac_lo_[static_cast<size_t>(y)], x0);
+        vac_hi_[static_cast<size_t>(y)] = x0 + 8;  // chunks come in order
+      }
     };
     // Blocks of 4 chunks where nothing moves, is held or is in the region are skipped at once
     // (most of the image).

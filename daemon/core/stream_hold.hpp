@@ -164,6 +164,7 @@ class StreamHold {
   cv::Mat held_;        // CV_8UC1 0/255
   cv::Mat vacated_;     // CV_8UC1 1 where this frame's motion has z < background_sigma²
   std::vector<uint8_t> vacated_rows_;  // per row: vacated_ holds a 1 there
+  std::vector<int> vac_lo_, vac_hi_;    // per row: the columns [lo, hi) of its vacated chunks
   std::vector<uint8_t> mark_rows_;  // two rows of mark_vacated()'s results, written a row late
   bool vacated_valid_ = false;     // vacated_ belongs to the last process()
   std::vector<uint8_t> row_held_;   // per row: it holds a pixel after this frame
