@@ -221,7 +221,19 @@ StreamHold::StreamHold(cv::Size image_size, const Params& p) : size_(image_size)
   reset();
 }
 
+namespace {
+bool shape_test(const StreamHold::Params& p) {
+  return p.seed_min_px > 1 || p.seed_min_length_px > 0 || p.seed_max_width_px > 0;
+}
+}  // namespace
+
 void StreamHold::allocate() {
+  // The shape test's images and labelling buffers only when it is on (off by default).
+  if (shape_test(params_) && seeds_.empty()) {
+    components_.reserve(size_);
+    seeds_.create(size_, CV_8UC1);
+    union_.create(size_, CV_8UC1);
+  }
   if (allocated_) return;
   allocated_ = true;
   background_.create(size_, CV_32FC1);
@@ -235,11 +247,8 @@ void StreamHold::allocate() {
   row_held_.assign(static_cast<size_t>(size_.height), 0);
   motion_row_.assign(static_cast<size_t>(size_.width), 0);
   chunk_motion_.assign(static_cast<size_t>(size_.width / 8 + 1), 0);
-  components_.reserve(size_);
   // Room for the finest rigid grid the config allows (4 px blocks), so process() never grows it.
   near_rigid_.reserve(static_cast<size_t>((size_.width / 4 + 1) * (size_.height / 4 + 1)));
-  seeds_.create(size_, CV_8UC1);
-  union_.create(size_, CV_8UC1);
   vacated_.create(size_, CV_8UC1);
   fill_bytes(vacated_, 0);
   vacated_rows_.assign(static_cast<size_t>(size_.height), 0);
@@ -404,8 +413,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // the held pixels (a stream's front adds a short piece per frame, which is stream-like only
   // together with what came before it). Off by default: measured, it costs the faint dish
   // stream most of its hold (its held pieces are short) and buys nothing on the other scenes.
-  const bool shape = params_.seed_min_px > 1 || params_.seed_min_length_px > 0 ||
-                     params_.seed_max_width_px > 0;
+  const bool shape = shape_test(params_);
   if (shape) {
     SeededComponents::MinExtent along;
     along.dx = down[0];

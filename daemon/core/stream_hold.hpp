@@ -178,6 +178,7 @@ class StreamHold {
   bool first_epoch_ = true;   // B is the running mean until the first epoch ends
   cv::Mat still_;       // CV_16UC1 frames since a held pixel was last in the motion mask
   cv::Mat evidence_;    // CV_32FC1 running mean of (I − B)² / σ² of held pixels
+  // The shape test's images (and components_' buffers): allocated only when the test is on.
   cv::Mat seeds_;       // CV_8UC1 stream-like components of union_ holding motion
   cv::Mat union_;       // CV_8UC1 motion ∪ recent motion ∪ held
   SeededComponents components_;

@@ -615,6 +615,35 @@ TEST(StreamHold, KeepsAStillStreamUntilItLeaves) {
   EXPECT_EQ(after, 0) << "the hold lets the stream go once it has left";
 }
 
+TEST(StreamHold, ShapeTestTurnedOnLaterHasItsBuffersAndKeepsAStillStream) {
+  // The shape test's images are allocated only when it is on: turned on while running, it
+  // must get them (else the union pass writes into an empty image), and a long thin still
+  // stream passes it.
+  const int arrive = 8, leave = 80;
+  Scene a = still_stream_scene(arrive, leave);
+  FlowMask::Params on;
+  on.hold.enabled = true;
+  FlowMask with(a.size, on);
+  FlowImage wo;
+  const cv::Rect band(150, 10, 3, a.size.height - 20);
+  int held_frames = 0, still = 0;
+  for (int i = 0; i < 70; ++i) {
+    if (i == 4) {
+      FlowMask::Params shaped = on;
+      shaped.hold.seed_min_px = 32;
+      shaped.hold.seed_min_length_px = 24;
+      shaped.hold.seed_max_width_px = 24;
+      with.set_params(shaped);
+    }
+    with.process(a.frame(i), i, i, wo);
+    if (i >= 40) {
+      ++still;
+      held_frames += count_in(wo.recent, band) > band.area() / 3;
+    }
+  }
+  EXPECT_EQ(held_frames, still) << "the thin still stream passes the shape test and is kept";
+}
+
 TEST(StreamHold, DoesNotKeepAnObjectThatMovedAndStopped) {
   // The textured box of DefaultRejectsRigidlyMovingTexturedObject moves 1 px/frame for 20
   // frames and then stands still: it differs from the background where it stopped, but it is
