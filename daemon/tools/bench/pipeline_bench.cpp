@@ -18,6 +18,9 @@ namespace {
 using namespace stereoflow;
 
 constexpr int kFrames = 16;
+// More than the hold's first background epoch (background_frames, 30) and the change cue's
+// sustained ring.
+constexpr int kWarmupFrames = 48;
 
 struct Clip {
   StereoCalibration calib;
@@ -76,7 +79,7 @@ void stereo_update(benchmark::State& state, bool hold) {
   FlowImage flow[2];
   PouringResult result;
   int64_t i = 0;
-  for (auto _ : state) {
+  auto step = [&] {
     const size_t k = static_cast<size_t>(i % kFrames);
     for (int s = 0; s < 2; ++s) {
       masks[s].process(rectified[s][k], c.t[s][k] + i, i, flow[s]);
@@ -85,7 +88,14 @@ void stereo_update(benchmark::State& state, bool hold) {
     stereo.process(flow[0], flow[1], c.calib.T_world_camera, result);
     benchmark::DoNotOptimize(result.summary.n_points);
     ++i;
-  }
+  };
+  // Untimed start-up: the change cue's rings fill and the hold's first background epoch ends
+  // (until then it renews the whole background every frame), so that the loop measures the
+  // steady state the daemon runs in. Google Benchmark runs this function afresh for every
+  // repetition, and one repetition is only ~100 frames: without this, a third of the timed
+  // frames were start-up frames.
+  for (int w = 0; w < kWarmupFrames; ++w) step();
+  for (auto _ : state) step();
   state.SetItemsProcessed(state.iterations());
 }
 void StereoUpdate(benchmark::State& state) { stereo_update(state, false); }
