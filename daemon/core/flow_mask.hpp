@@ -118,6 +118,8 @@ class FlowMask {
 
   /// Diagnostics of the last frame's change cue (noise model, global motion, rejected blocks).
   const MotionCue::Stats& change_stats() const { return cue_.stats(); }
+  /// The change cue itself (diagnostics: its rigid-block hold, block grid).
+  const MotionCue& change_cue() const { return cue_; }
   /// Pixels the still-stream hold added or kept in the last frame's motion mask.
   int held_pixels() const { return hold_.held_pixels(); }
   /// Times the still-stream hold started afresh because the camera moved.

@@ -158,6 +158,7 @@ void FlowStereo::configure() {
   exist_u8_ = static_cast<int>(std::floor(p.exist_threshold * 255.f));
   bits_a_.assign(words_, 0);
   bits_b_.assign(words_, 0);
+  bits_full_.assign(words_, 0);
   row_a_.assign(static_cast<size_t>(words_) * 64, 0);
   row_b_.assign(static_cast<size_t>(words_) * 64, 0);
   score_.assign(k_hi_ - k_lo_ + 1, 0);
@@ -170,6 +171,40 @@ void FlowStereo::configure() {
   support_.clear();
   support_.reserve(static_cast<size_t>(size_.height) * static_cast<size_t>(size_.width));
   row_near_.assign(size_.height, 0);
+}
+
+namespace {
+// The index of the first set (want = true) or clear bit at or after p, or n * 64.
+int next_bit(const uint64_t* bits, int n, int p, bool want) {
+  int w = p >> 6;
+  if (w >= n) return n * 64;
+  uint64_t x = (want ? bits[w] : ~bits[w]) & (~uint64_t{0} << (p & 63));
+  while (x == 0) {
+    if (++w == n) return n * 64;
+    x = want ? bits[w] : ~bits[w];
+  }
+  return w * 64 + std::countr_zero(x);
+}
+// Bits [p, q) of a row: a mask per word.
+uint64_t range_mask(int w, int p, int q) {
+  const int lo = std::max(p - w * 64, 0), hi = std::min(q - w * 64, 64);
+  if (hi <= lo) return 0;
+  const uint64_t top = hi == 64 ? ~uint64_t{0} : (uint64_t{1} << hi) - 1;
+  return top & (~uint64_t{0} << lo);
+}
+}  // namespace
+
+// seed := the runs of `full` that hold a seed bit (seed is a subset of full).
+void FlowStereo::whole_runs(const uint64_t* full, uint64_t* seed, int words) {
+  const int n = words * 64;
+  for (int p = next_bit(seed, words, 0, true); p < n;) {
+    // The run of full around seed bit p: [a, b).
+    int a = p;
+    while (a > 0 && ((full[(a - 1) >> 6] >> ((a - 1) & 63)) & 1) != 0) --a;
+    const int b = next_bit(full, words, p, false);
+    for (int w = a >> 6; w <= std::min((b - 1) >> 6, words - 1); ++w) seed[w] |= range_mask(w, a, b);
+    p = next_bit(seed, words, b, true);
+  }
 }
 
 void FlowStereo::pack_row(const uint8_t* img, const uint8_t* roi, int threshold,
@@ -372,6 +407,16 @@ void FlowStereo::emit_matches(int v, float d_star, const cv::Mat& L, int thresho
   const int tB = sign_ > 0 ? threshold_r : threshold_l;
   pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), tA, bits_a_.data());
   pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), tB, bits_b_.data());
+  if (params_.roi_whole_runs) {
+    if (!rA.empty()) {
+      pack_row(A.ptr<uint8_t>(v), nullptr, tA, bits_full_.data());
+      whole_runs(bits_full_.data(), bits_a_.data(), words_);
+    }
+    if (!rB.empty()) {
+      pack_row(B.ptr<uint8_t>(v), nullptr, tB, bits_full_.data());
+      whole_runs(bits_full_.data(), bits_b_.data(), words_);
+    }
+  }
   // The right pixel of left pixel u is the nearest pixel to u - d*.
   const int k = static_cast<int>(std::lround(std::abs(d_star)));
   const int q = k >> 6, r = k & 63;

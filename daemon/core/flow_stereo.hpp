@@ -114,6 +114,13 @@ class FlowStereo {
     EdgeUnmatched edge_unmatched = EdgeUnmatched::kBlockDisparity;
     /// kDropIsolated: rows (of the whole frame) within which a refined run keeps an unrefined one.
     int edge_support_rows = 10;
+    /// With an image ROI: a row's run of position pixels that reaches into the ROI is taken
+    /// whole, also where it extends beyond the ROI's edge, instead of being cut there. The ROI
+    /// says which motion belongs to the stream; where the stream crosses the ROI's edge (a
+    /// stream whipping out of the planner's upright cone), a cut run puts the point between
+    /// the stream's centre and the edge. d* is still found inside the ROI only. The 3D ROI
+    /// (roi_filter_points) still applies to the points. Paper: false (the ROI cuts).
+    bool roi_whole_runs = true;
   };
 
   /// Throws InputError (where "flow_stereo.<field>") for invalid parameters, an empty
@@ -145,6 +152,8 @@ class FlowStereo {
  private:
   void configure();
   void pack_row(const uint8_t* img, const uint8_t* roi, int threshold, uint64_t* bits) const;
+  /// seed := the runs of consecutive set bits of `full` that hold a bit of seed (seed ⊆ full).
+  static void whole_runs(const uint64_t* full, uint64_t* seed, int words);
   void correlate_binary_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
                             const cv::Mat& roiR);
   void correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& R, const cv::Mat& roiL,
@@ -179,6 +188,7 @@ class FlowStereo {
   const cv::Mat* gray_b_ = nullptr;
   // Workspace, sized in configure().
   std::vector<uint64_t> bits_a_, bits_b_;
+  std::vector<uint64_t> bits_full_;  // roi_whole_runs: a row's bits without the ROI
   std::vector<uint8_t> row_a_, row_b_;
   std::vector<int> score_, count_;
   std::vector<float> block_disparity_;

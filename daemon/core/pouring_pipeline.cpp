@@ -15,6 +15,7 @@ PouringParams PouringParams::paper() {
   p.stereo.points_all_block_rows = false;
   p.stereo.points_at_run_centres = false;
   p.stereo.edge_refine = false;
+  p.stereo.roi_whole_runs = false;
   return p;
 }
 

@@ -64,6 +64,8 @@ class CameraFlowStage {
   /// Continues from a saved state (a recording's replay). Throws InputError.
   void load_state(const std::vector<uint8_t>& bytes, const std::string& what) { mask_.load_state(bytes, what); }
   Side side() const { return side_; }
+  /// The flow detector (diagnostics).
+  const FlowMask& mask() const { return mask_; }
 
  private:
   std::shared_ptr<const Rectifier> rect_;

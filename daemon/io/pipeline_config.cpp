@@ -22,7 +22,8 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
                        "subpixel_fit", "correlation", "tie_break", "positions_from_recent",
                        "recent_both", "recent_fallback", "points_all_block_rows",
                        "points_at_run_centres", "edge_refine", "edge_search_px",
-                       "edge_min_gradient", "edge_max_step_px", "edge_unmatched", "edge_support_rows"},
+                       "edge_min_gradient", "edge_max_step_px", "edge_unmatched", "edge_support_rows",
+                       "roi_whole_runs"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -61,6 +62,7 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
              {"drop_isolated", FlowStereo::EdgeUnmatched::kDropIsolated}},
             file, path);
   yaml_read(n, "edge_support_rows", s.edge_support_rows, file, path, 0, 10000);
+  yaml_read(n, "roi_whole_runs", s.roi_whole_runs, file, path);
   if (s.min_depth_m >= s.max_depth_m)
     throw InputError(yaml_where(file, n, path + ".min_depth_m"), "must be less than max_depth_m");
   if (s.d_min_px >= 0 && s.d_max_px >= 0 && s.d_min_px > s.d_max_px)

@@ -31,6 +31,17 @@ void flow_tile(const FlowImage* f, cv::Size size, cv::Mat& tile) {
   }
 }
 
+// The change cue's rigidly moving blocks (held, MotionCue::rigid_hold) outlined in magenta.
+void outline_rigid(const MotionCue& cue, cv::Mat& tile) {
+  if (!cue.params().reject_rigid) return;
+  const int bs = cue.params().rigid_block_px;
+  const std::vector<int>& hold = cue.rigid_hold();
+  for (int by = 0; by < cue.block_rows(); ++by)
+    for (int bx = 0; bx < cue.block_cols(); ++bx)
+      if (hold[static_cast<size_t>(by * cue.block_cols() + bx)] > 0)
+        cv::rectangle(tile, cv::Rect(bx * bs, by * bs, bs, bs), cv::Scalar(255, 0, 255), 1);
+}
+
 }  // namespace
 
 void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result, cv::Mat& canvas) {
@@ -53,6 +64,8 @@ void render_debug_view(const PouringPipeline& pipeline, const PouringResult& res
   tmp.copyTo(bl);
   flow_tile(pipeline.result_flow(Side::kRight), s, tmp);
   tmp.copyTo(br);
+  outline_rigid(p.camera(Side::kLeft).mask().change_cue(), bl);
+  outline_rigid(p.camera(Side::kRight).mask().change_cue(), br);
   for (const StereoMatch& m : result.matches) {
     cv::circle(bl, cv::Point2f(m.u, m.v), 1, cv::Scalar(0, 255, 0), cv::FILLED);
     cv::circle(br, cv::Point2f(m.u - m.disparity, m.v), 1, cv::Scalar(0, 255, 0), cv::FILLED);

@@ -13,8 +13,10 @@ namespace stereoflow {
 /// Renders a 2x2 mosaic, left camera on the left:
 ///   top:    rectified frames (the cameras' most recent, which may be one frame newer than the
 ///           pair) with the image-plane ROI outlined in yellow;
-///   bottom: the flow image I_ff (gray) with this frame's own motion mask (`recent`) in red and
-///           the matched points in green (left: (u, v); right: (u − d, v)).
+///   bottom: the flow image I_ff (gray) with this frame's own motion mask (`recent`) in red,
+///           its vacated motion in blue, the matched points in green (left: (u, v); right:
+///           (u − d, v)) and the change cue's rigidly moving (suppressed) blocks outlined in
+///           magenta (the detector's latest frame, like the top row).
 /// Reuses `canvas` between calls.
 void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result, cv::Mat& canvas);
 

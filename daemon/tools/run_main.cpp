@@ -40,7 +40,8 @@ int main(int argc, char** argv) {
   std::string debug;
   app.add_option("--debug-images", debug,
                  "write a debugging mosaic (rectified frames + ROI, flow images, this frame's motion "
-                 "in red, motion that shows the background again (vacated) in blue, matches in green) of "
+                 "in red, motion that shows the background again (vacated) in blue, matches in green, "
+                 "blocks the change cue suppresses as rigid motion outlined in magenta) of "
                  "every N-th frame as DIR/NNNNNN.png");
   app.add_option("--debug-every", opt.debug_every, "N for --debug-images")->check(CLI::PositiveNumber)
       ->capture_default_str();

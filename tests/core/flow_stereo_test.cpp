@@ -66,6 +66,7 @@ FlowStereo::Params paper_params() {
   p.correlation = FlowStereo::Correlation::kBinary;
   p.points_all_block_rows = false;
   p.points_at_run_centres = false;
+  p.roi_whole_runs = false;
   return p;
 }
 
@@ -275,6 +276,50 @@ TEST(FlowStereo, RoiMasksRestrictTheSearch) {
   fs.process(L, R, roiL, roiR, m);
   EXPECT_EQ(fs.matched_blocks(), 24);
   for (const StereoMatch& s : m) EXPECT_GE(s.v, 240.f);
+}
+
+// A stream that reaches beyond the image ROI's edge (a stream whipping out of the planner's
+// upright cone): with roi_whole_runs its run is taken whole, so the run-centre point is on the
+// stream's axis; without, the run is cut at the edge and the point lies between the axis and
+// the edge. d* is found inside the ROIs either way. Second case: a run across a 64-pixel word.
+TEST(FlowStereo, RoiWholeRunsKeepsARunThatCrossesTheRoiEdge) {
+  const Rectifier rect(ideal_calibration());
+  struct Case {
+    int band, width, roi_end;  // left band [band, band + width), left ROI [0, roi_end)
+  };
+  for (const Case c : {Case{290, 20, 300}, Case{100, 60, 110}}) {
+    FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+    fill_band(L.flow, c.band, c.width);
+    fill_band(R.flow, c.band - 40, c.width);
+    fill_band(L.flow, 500, 10);  // motion that does not touch the ROI stays out
+    fill_band(R.flow, 460, 10);
+    cv::Mat roiL = cv::Mat::zeros(rect.size(), CV_8UC1), roiR = cv::Mat::zeros(rect.size(), CV_8UC1);
+    roiL(cv::Rect(0, 0, c.roi_end, 480)).setTo(255);
+    roiR(cv::Rect(0, 0, c.roi_end - 40, 480)).setTo(255);
+    FlowStereo::Params p = paper_params();
+    p.sum_block_rows = true;
+    p.points_all_block_rows = true;
+    p.points_at_run_centres = true;
+    p.roi_whole_runs = false;
+    FlowStereo fs(rect, p);
+    StereoMatches m;
+    fs.process(L, R, roiL, roiR, m);
+    ASSERT_EQ(fs.matched_blocks(), 48);
+    for (float d : fs.block_disparity()) EXPECT_FLOAT_EQ(d, 40.f);
+    ASSERT_EQ(m.size(), 480u);
+    const float cut = 0.5f * static_cast<float>(c.band + c.roi_end - 1);
+    const float axis = 0.5f * static_cast<float>(c.band + c.band + c.width - 1);
+    for (const StereoMatch& s : m) EXPECT_FLOAT_EQ(s.u, cut) << "cut at the ROI's edge";
+    p.roi_whole_runs = true;
+    fs.set_params(p);
+    fs.process(L, R, roiL, roiR, m);
+    for (float d : fs.block_disparity()) EXPECT_FLOAT_EQ(d, 40.f);
+    ASSERT_EQ(m.size(), 480u);
+    for (const StereoMatch& s : m) {
+      EXPECT_FLOAT_EQ(s.u, axis) << "the whole run";
+      EXPECT_FLOAT_EQ(s.disparity, 40.f);
+    }
+  }
 }
 
 // d* is found on the smeared (OR'd) flow images, the points come from this frame's motion.

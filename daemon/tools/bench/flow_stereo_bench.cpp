@@ -127,6 +127,12 @@ void run_flow_stereo(benchmark::State& state, const FlowStereo::Params& p, bool 
 
 void BM_FlowStereo(benchmark::State& state) { run_flow_stereo(state, {}, false); }
 void BM_FlowStereo_roi(benchmark::State& state) { run_flow_stereo(state, {}, true); }
+// The ROI cutting the position runs at its edge (roi_whole_runs off), for the ratio to /roi.
+void BM_FlowStereo_roi_cut(benchmark::State& state) {
+  FlowStereo::Params p;
+  p.roi_whole_runs = false;
+  run_flow_stereo(state, p, true);
+}
 void BM_FlowStereo_paper(benchmark::State& state) {
   FlowStereo::Params p;
   p.correlation = FlowStereo::Correlation::kBinary;
@@ -209,6 +215,7 @@ void BM_FlowSummary(benchmark::State& state) {
 
 BENCHMARK(BM_FlowStereo)->Name("FlowStereo")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlowStereo_roi)->Name("FlowStereo/roi")->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_FlowStereo_roi_cut)->Name("FlowStereo/roi_cut")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlowStereo_paper)->Name("FlowStereo/paper")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlowStereo_binary_sum)->Name("FlowStereo/binary_sum")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_Triangulate)->Name("Triangulate")->Unit(benchmark::kMicrosecond);
