@@ -1,5 +1,8 @@
 #include "daemon/core/pouring_pipeline.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 #include "daemon/core/rigid_transform.hpp"
 
 namespace stereoflow {
@@ -25,13 +28,30 @@ CameraFlowStage::CameraFlowStage(std::shared_ptr<const Rectifier> rectifier, Sid
   set_camera_pose(rect_->calibration().T_world_camera);
 }
 
+namespace {
+// World -z in camera `side`'s rectified frame at pose T_world_camera (of the left camera).
+cv::Vec3d world_down(const Rectifier& rect, Side side, const cv::Matx44d& T_world_camera) {
+  const cv::Matx33d R_wc = rotation_of(T_world_camera);
+  const cv::Matx33d R_rect_cam = side == Side::kLeft ? rect.R1() : rect.R2() * rect.calibration().R;
+  return R_rect_cam * (R_wc.t() * cv::Vec3d(0, 0, -1));
+}
+}  // namespace
+
 void CameraFlowStage::set_camera_pose(const cv::Matx44d& T_world_camera) {
   // World -z in this camera's rectified frame; its (x, y) is the image direction of falling
   // near the principal point (perspective bends it elsewhere, which the cue tolerates).
-  const cv::Matx33d R_wc = rotation_of(T_world_camera);
-  const cv::Matx33d R_rect_cam = side_ == Side::kLeft ? rect_->R1() : rect_->R2() * rect_->calibration().R;
-  const cv::Vec3d down = R_rect_cam * (R_wc.t() * cv::Vec3d(0, 0, -1));
+  const cv::Vec3d down = world_down(*rect_, side_, T_world_camera);
   mask_.set_gravity_direction_px(cv::Vec2f(static_cast<float>(down[0]), static_cast<float>(down[1])));
+  pose_ = T_world_camera;
+  down_ = down;
+}
+
+bool CameraFlowStage::follow_camera_pose(const cv::Matx44d& T_world_camera, double min_change_deg) {
+  const cv::Vec3d down = world_down(*rect_, side_, T_world_camera);
+  const double c = std::clamp(down.dot(down_), -1.0, 1.0);  // both unit (rotations of -z)
+  if (std::acos(c) * 180.0 / CV_PI <= min_change_deg) return false;
+  set_camera_pose(T_world_camera);
+  return true;
 }
 
 void CameraFlowStage::process(const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence,

@@ -56,6 +56,12 @@ class CameraFlowStage {
   /// Tells the flow detector which image direction is "down" (world -z) for this camera at
   /// pose T_world_camera: liquid falls, rigid distractors need not.
   void set_camera_pose(const cv::Matx44d& T_world_camera);
+  /// set_camera_pose(T_world_camera) when its "down" differs from the one in use by more than
+  /// `min_change_deg` (a wrist camera's streamed pose: the direction follows it without being
+  /// recomputed, or recorded, for every frame). Returns whether it did.
+  bool follow_camera_pose(const cv::Matx44d& T_world_camera, double min_change_deg);
+  /// The pose the falling direction was last set from.
+  const cv::Matx44d& camera_pose() const { return pose_; }
   /// Forget the temporal history (after a camera reconnect or a replay loop).
   void reset() { mask_.reset(); }
   /// The flow detector's temporal state (FlowMask::save_state), e.g. at a recording's start.
@@ -72,6 +78,8 @@ class CameraFlowStage {
   Side side_;
   FlowMask mask_;
   cv::Mat rectified_;
+  cv::Matx44d pose_;
+  cv::Vec3d down_;  // world -z in the rectified camera frame, unit
 };
 
 /// The result of one stereo update.
@@ -141,8 +149,11 @@ class PouringPipeline {
   }
 
   void set_roi(const Roi& roi) { stereo_.set_roi(roi); }
-  /// A time-stamped camera pose; frames use the pose interpolated at their capture time.
+  /// A time-stamped camera pose; frames use the pose interpolated at their capture time, and
+  /// both flow stages take its falling direction now.
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
+  /// Only the first part of set_camera_pose: a sample for the world transform and the ROI.
+  void add_pose_sample(int64_t t_ns, const cv::Matx44d& T) { poses_.add(t_ns, T); }
   StereoFlowStage& stereo() { return stereo_; }
   CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }
   /// The pairer, e.g. to follow a recording's pairs (StereoPairer::follow).

@@ -151,8 +151,9 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
       throw InputError(yaml_where(file, e, p),
                        "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow");
     if (e["stage"]) {
-      if (!e["set_params"] && !e["restart_flow"])
-        throw InputError(yaml_where(file, e["stage"], p + ".stage"), "only set_params and restart_flow take a stage");
+      if (!e["set_params"] && !e["restart_flow"] && !e["set_camera_pose"])
+        throw InputError(yaml_where(file, e["stage"], p + ".stage"),
+                         "only set_params, restart_flow and set_camera_pose take a stage");
       const std::string st = e["stage"].IsScalar() ? e["stage"].Scalar() : "";
       if (st == "all") ce.stage = ControlEntry::Stage::kAll;
       else if (st == "left") ce.stage = ControlEntry::Stage::kLeft;
@@ -253,6 +254,8 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
         out << YAML::Key << "clear_roi" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
         break;
       case ControlEntry::Kind::kSetCameraPose:
+        if (e.stage != ControlEntry::Stage::kAll)
+          out << YAML::Key << "stage" << YAML::Value << control_stage_name(e.stage);
         out << YAML::Key << "set_camera_pose" << YAML::Value << YAML::Flow << YAML::BeginMap
             << YAML::Key << "T_world_camera" << YAML::Value << YAML::Flow << YAML::BeginSeq;
         for (int k = 0; k < 16; ++k) out << e.T_world_camera(k / 4, k % 4);

@@ -22,10 +22,12 @@ struct ControlEntry {
   /// kSetParams: runtime parameters by tunable name (daemon/io/tunables.hpp), as SetParams;
   /// kRestartFlow: a flow stage forgets its history (the daemon's flow stages do after a pause).
   enum class Kind { kSetRoi, kClearRoi, kSetCameraPose, kSetParams, kRestartFlow };
-  /// Which stage an entry is for (the `stage` key; kSetParams and kRestartFlow only). kAll:
-  /// each stage from its own first frame at or after t_ns (the stereo stage: the first left
-  /// frame); kLeft / kRight: that camera's flow stage; kStereo: the stereo stage (pairs).
-  /// A daemon recording names the stage: each took a change at its own frame.
+  /// Which stage an entry is for (the `stage` key; kSetParams, kRestartFlow and
+  /// kSetCameraPose). kAll: each stage from its own first frame at or after t_ns (the stereo
+  /// stage: the first left frame); kLeft / kRight: that camera's flow stage (for a pose: its
+  /// falling direction only); kStereo: the stereo stage (for a pose: a sample of the pose
+  /// track, the world transform and ROI projection, only). A daemon recording names the
+  /// stage: each took a change at its own frame.
   enum class Stage { kAll, kLeft, kRight, kStereo };
   int64_t t_ns = 0;
   Kind kind = Kind::kClearRoi;

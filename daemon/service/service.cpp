@@ -59,6 +59,8 @@ StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource*
 namespace {
 
 constexpr int kSlots = 20;  // per camera; > StereoPairer::kCapacity plus frames in flight
+// A flow stage takes a streamed pose's falling direction when it turned by more than this.
+constexpr double kFallingDirectionStepDeg = 1.0;
 
 /// One flow image with what travels with it to the stereo thread.
 struct FlowSlot {
@@ -196,7 +198,7 @@ struct Service::Impl {
     CapturedFrame frame;
     FlowSlot spare;
     bool was_paused = false;
-    bool restarted = false, params_changed = false;  // since the last frame
+    bool restarted = false, params_changed = false, pose_changed = false;  // since the last frame
     uint64_t state_saved_for = 0;  // the recording this stage's state went to
     const auto stage_of = side == 0 ? ControlEntry::Stage::kLeft : ControlEntry::Stage::kRight;
     state.recorder().set_state_size(side, stage.state_bytes());
@@ -223,6 +225,11 @@ struct Service::Impl {
         state.recorder().set_state_size(side, stage.state_bytes());
         params_changed = true;
       }
+      // A wrist camera: "down" in the image follows the streamed pose (the change cue's length
+      // test and the hold's seeds measure along it), updated when it turned by over 1 degree.
+      if (pouring && state.pose_streamed() &&
+          stage.follow_camera_pose(state.pose_at(frame.t_ns), kFallingDirectionStepDeg))
+        pose_changed = true;
       int slot = -1;
       {
         std::lock_guard<std::mutex> lock(mu);
@@ -258,9 +265,14 @@ struct Service::Impl {
           e.params = live_tunable_values(p);
           state.recorder().add_control(e);
         }
+        if (first || pose_changed) {
+          e.kind = ControlEntry::Kind::kSetCameraPose;
+          e.T_world_camera = stage.camera_pose();
+          state.recorder().add_control(e);
+        }
       }
       state_saved_for = rec;
-      restarted = params_changed = false;
+      restarted = params_changed = pose_changed = false;
       const int64_t t0 = monotonic_now_ns();
       try {
         if (pouring) {
@@ -498,6 +510,7 @@ struct Service::Impl {
       ControlEntry e;
       e.t_ns = t;
       e.kind = ControlEntry::Kind::kSetCameraPose;
+      e.stage = ControlEntry::Stage::kStereo;  // the flow stages record their own (falling direction)
       e.T_world_camera = state.pose_at(t);
       rec.add_control(e);
     }

@@ -62,7 +62,9 @@ RunStats run_sequence(const RunOptions& opt) {
   // the first left frame at or after t_ns (DESIGN.md). Stage kAll goes to all three.
   std::vector<ControlEntry> for_stage[3];  // left flow, right flow, stereo
   for (const ControlEntry& e : control) {
-    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow;
+    // A pose for all stages stays one entry: PouringPipeline::set_camera_pose feeds both.
+    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow ||
+                             (e.kind == ControlEntry::Kind::kSetCameraPose && e.stage != ControlEntry::Stage::kAll);
     const bool all = e.stage == ControlEntry::Stage::kAll;
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kLeft)) for_stage[0].push_back(e);
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kRight)) for_stage[1].push_back(e);
@@ -81,6 +83,8 @@ RunStats run_sequence(const RunOptions& opt) {
     CameraFlowStage& cam = pipeline.camera(k == 0 ? Side::kLeft : Side::kRight);
     if (e.kind == ControlEntry::Kind::kRestartFlow) {
       cam.reset();
+    } else if (e.kind == ControlEntry::Kind::kSetCameraPose) {
+      cam.set_camera_pose(e.T_world_camera);
     } else {
       set_params(live[k], e);
       cam.set_params(live[k].pipeline.mask);
@@ -102,7 +106,8 @@ RunStats run_sequence(const RunOptions& opt) {
         break;
       }
       case ControlEntry::Kind::kSetCameraPose:
-        pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
+        if (e.stage == ControlEntry::Stage::kAll) pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
+        else pipeline.add_pose_sample(e.t_ns, e.T_world_camera);  // stage stereo
         break;
       case ControlEntry::Kind::kSetParams:
         set_params(live[2], e);

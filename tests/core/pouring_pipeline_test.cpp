@@ -124,6 +124,30 @@ class TestScene {
 // Regression: the right camera stalls for 12 frames (a recording whose right frames were
 // dropped). The pairer holds the left frames meanwhile; each must come out once, as itself, not
 // as a newer frame that reused its ring slot (results.csv had duplicated rows).
+// A wrist camera's streamed pose: a flow stage takes its falling direction only when "down" in
+// the image turned by more than the step, and keeps the pose it took it from.
+TEST(CameraFlowStage, FollowsTheCameraPoseInStepsOfTheGivenAngle) {
+  const StereoCalibration calib = make_rig();
+  auto rect = std::make_shared<const Rectifier>(calib);
+  CameraFlowStage stage(rect, Side::kRight, FlowMask::Params{});
+  const auto rolled = [&](double deg) {  // about the left camera's optical axis
+    const double a = deg * CV_PI / 180.0;
+    const cv::Matx44d roll(std::cos(a), -std::sin(a), 0, 0, std::sin(a), std::cos(a), 0, 0, 0, 0, 1, 0, 0, 0, 0, 1);
+    return calib.T_world_camera * roll;
+  };
+  EXPECT_FALSE(stage.follow_camera_pose(calib.T_world_camera, 1.0));
+  EXPECT_FALSE(stage.follow_camera_pose(rolled(0.8), 1.0));
+  EXPECT_EQ(stage.camera_pose(), calib.T_world_camera);
+  EXPECT_TRUE(stage.follow_camera_pose(rolled(1.3), 1.0));
+  EXPECT_EQ(stage.camera_pose(), rolled(1.3));
+  EXPECT_FALSE(stage.follow_camera_pose(rolled(2.1), 1.0)) << "0.8 degrees from the one in use";
+  EXPECT_TRUE(stage.follow_camera_pose(rolled(-0.5), 1.0));
+  // A translation does not turn "down".
+  cv::Matx44d moved = rolled(-0.5);
+  moved(0, 3) += 0.3;
+  EXPECT_FALSE(stage.follow_camera_pose(moved, 1.0));
+}
+
 TEST(PouringPipeline, ARightCameraGapYieldsEveryLeftFrameOnceAsItself) {
   const StereoCalibration calib = make_rig();
   auto rect = std::make_shared<const Rectifier>(calib);

@@ -161,7 +161,7 @@ TEST(ControlScript, ParamEntriesAreValidated) {
   EXPECT_NE(error_of(write("p6.yaml", "- t_ns: 0\n  set_params: {}\n")).find("map of parameter names"),
             std::string::npos);
   EXPECT_NE(error_of(write("p7.yaml", "- t_ns: 0\n  stage: left\n  clear_roi: {}\n"))
-                .find("only set_params and restart_flow take a stage"),
+                .find("only set_params, restart_flow and set_camera_pose take a stage"),
             std::string::npos);
   EXPECT_NE(error_of(write("p8.yaml", "- t_ns: 0\n  stage: stereo\n  restart_flow: {}\n"))
                 .find("for a flow stage"),

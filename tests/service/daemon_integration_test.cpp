@@ -466,14 +466,34 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
 
 // What a recording carries besides the frames: the daemon's configuration file (a parameter
 // that is no runtime tunable, here edge_unmatched: drop), a SetParams of a flow-stage and a
-// stereo-stage parameter, and a Pause after which the live flow stages restart. The replay
-// equals the live run, and without each of them it would not (so each is what makes it so).
-TEST(Stereoflowd, RecordingWithParamsAndAPauseReplaysToTheSameResults) {
+// stereo-stage parameter, a Pause after which the live flow stages restart, and a streamed
+// camera pose that rolls the camera 90 degrees about its optical axis (a wrist camera: "down"
+// in the image turns, and the flow stages' falling direction follows it). The replay equals
+// the live run, and without each of them it would not (so each is what makes it so).
+TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   Daemon d("pipeline:\n  stereo:\n    edge_unmatched: drop\n", "record_params");
   ASSERT_TRUE(d.wait_ready()) << d.log();
   std::map<int64_t, LiveResult> live;
   fs::path seq;
   std::string log;
+  // One control socket: the requests go one after another (a REQ socket is not for two threads).
+  const auto roll_camera = [&] {
+    // Camera x along world x, image down along world -z (looking along world y), then rolled
+    // by up to 90 degrees about the optical axis, in 50 samples 20 ms apart.
+    for (int i = 0; i <= 50; ++i) {
+      const double a = CV_PI / 2 * i / 50.0, c = std::cos(a), s = std::sin(a);
+      const double R[9] = {c, -s, 0, 0, 0, 1, -s, -c, 0};  // rows; columns: x_c, y_c, z_c in the world
+      v1::Request pose;
+      pose.mutable_set_camera_pose()->set_t_ns(0);
+      for (int r = 0; r < 4; ++r)
+        for (int k = 0; k < 4; ++k)
+          pose.mutable_set_camera_pose()->add_t_world_camera(r < 3 ? (k < 3 ? R[r * 3 + k] : 0.1 * r) : (k == 3));
+      v1::Reply pr;
+      EXPECT_TRUE(d.request(pose, pr));
+      EXPECT_TRUE(pr.has_set_camera_pose()) << pr.error().message();
+      std::this_thread::sleep_for(scaled(20ms));
+    }
+  };
   const auto during = [&] {
     v1::Request req;
     auto* sp = req.mutable_set_params();
@@ -486,7 +506,7 @@ TEST(Stereoflowd, RecordingWithParamsAndAPauseReplaysToTheSameResults) {
     v1::Reply r;
     ASSERT_TRUE(d.request(req, r));
     ASSERT_TRUE(r.has_set_params()) << r.error().message();
-    std::this_thread::sleep_for(scaled(1000ms));
+    roll_camera();
     v1::Request pause;
     pause.mutable_pause();
     ASSERT_TRUE(d.request(pause, r));
@@ -500,11 +520,17 @@ TEST(Stereoflowd, RecordingWithParamsAndAPauseReplaysToTheSameResults) {
   ASSERT_TRUE(fs::exists(seq / "config.yaml"));
   EXPECT_NE(log.find("config: SEQ/config.yaml"), std::string::npos) << log;
   const std::vector<ControlEntry> control = load_control_script(seq / "control.yaml");
-  int params_entries[4] = {0, 0, 0, 0}, restarts = 0;
+  int params_entries[4] = {0, 0, 0, 0}, restarts = 0, camera_poses[4] = {0, 0, 0, 0};
   for (const ControlEntry& e : control) {
     if (e.kind == ControlEntry::Kind::kSetParams) ++params_entries[static_cast<int>(e.stage)];
     if (e.kind == ControlEntry::Kind::kRestartFlow) ++restarts;
+    if (e.kind == ControlEntry::Kind::kSetCameraPose) ++camera_poses[static_cast<int>(e.stage)];
   }
+  // Each flow stage: its pose at the first frame, then about one per degree of the roll (fewer
+  // when the daemon runs slower than the poses come).
+  EXPECT_GT(camera_poses[static_cast<int>(ControlEntry::Stage::kLeft)], 10);
+  EXPECT_GT(camera_poses[static_cast<int>(ControlEntry::Stage::kRight)], 10);
+  EXPECT_EQ(camera_poses[static_cast<int>(ControlEntry::Stage::kAll)], 0);
   // At the start and after the SetParams, for each stage; one restart per camera.
   EXPECT_EQ(params_entries[static_cast<int>(ControlEntry::Stage::kLeft)], 2);
   EXPECT_EQ(params_entries[static_cast<int>(ControlEntry::Stage::kRight)], 2);
@@ -520,14 +546,20 @@ TEST(Stereoflowd, RecordingWithParamsAndAPauseReplaysToTheSameResults) {
   // Without each part, some published row replays differently.
   const auto without = [&](ControlEntry::Kind kind, const std::string& name) {
     std::vector<ControlEntry> kept;
-    for (const ControlEntry& e : control)
-      if (e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0)) kept.push_back(e);
+    for (const ControlEntry& e : control) {
+      const bool camera_pose = e.kind == ControlEntry::Kind::kSetCameraPose &&
+                               (e.stage == ControlEntry::Stage::kLeft || e.stage == ControlEntry::Stage::kRight);
+      if (kind == ControlEntry::Kind::kSetCameraPose ? !camera_pose
+                                                      : e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0))
+        kept.push_back(e);
+    }
     const fs::path script = d.dir() / (name + ".yaml");
     save_control_script(script, kept);
     return compare_replay(seq, replay_with(d, seq, "--control " + script.string(), name), live);
   };
   EXPECT_LT(without(ControlEntry::Kind::kSetParams, "no_set_params").equal, c.compared);
   EXPECT_LT(without(ControlEntry::Kind::kRestartFlow, "no_restart").equal, c.compared);
+  EXPECT_LT(without(ControlEntry::Kind::kSetCameraPose, "no_falling_direction").equal, c.compared);
   EXPECT_LT(compare_replay(seq, replay_with(d, seq, "--no-seq-config", "no_config"), live).equal, c.compared);
 }
 
