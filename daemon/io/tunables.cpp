@@ -47,6 +47,8 @@ const std::vector<Tunable>& tunables() {
               "positions_from_recent: require this frame's motion in both cameras"),
       SF_BOOL("pipeline.stereo.recent_fallback", pipeline.stereo.recent_fallback, true,
               "positions_from_recent: a block without this frame's motion takes its points from the flow images"),
+      SF_BOOL("pipeline.stereo.roi_whole_runs", pipeline.stereo.roi_whole_runs, true,
+              "a run of position pixels reaching into the image ROI is taken whole"),
       SF_BOOL("pipeline.stereo.points_all_block_rows", pipeline.stereo.points_all_block_rows, true,
               "emit points on every row of a block"),
       SF_BOOL("pipeline.stereo.points_at_run_centres", pipeline.stereo.points_at_run_centres, true,
