@@ -161,6 +161,7 @@ void PouringPipeline::push_frame(Side side, const cv::Mat& raw_gray, int64_t t_n
 bool PouringPipeline::next_result() {
   StereoPairer::Pair pair;
   if (!pairer_.pop(pair)) return false;
+  if (before_stereo_) before_stereo_(pair.left.t_ns);
   const FlowImage& left = ring_[0][pair.left.handle];
   const cv::Matx44d T = poses_.at(pair.left.t_ns);
   // A ring slot is overwritten after kRing frames; a pair that would read a reused slot (only

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -149,6 +150,10 @@ class PouringPipeline {
   }
 
   void set_roi(const Roi& roi) { stereo_.set_roi(roi); }
+  /// Called with the left frame's capture time just before the stereo stage processes a pair:
+  /// the place to apply what is due "from the first left frame at or after t" (ROI, pose,
+  /// stereo parameters), since a left frame is decided only after later frames arrived.
+  void set_before_stereo(std::function<void(int64_t t_left_ns)> fn) { before_stereo_ = std::move(fn); }
   /// A time-stamped camera pose; frames use the pose interpolated at their capture time, and
   /// both flow stages take its falling direction now.
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
@@ -184,6 +189,7 @@ class PouringPipeline {
   PouringResult result_;
   const FlowImage* result_flow_[2] = {nullptr, nullptr};
   PoseTrack poses_;
+  std::function<void(int64_t)> before_stereo_;
 };
 
 }  // namespace stereoflow

@@ -401,11 +401,14 @@ struct Service::Impl {
         const int decim = std::max(1, p.pipeline.stereo_decimation);
         const bool run = (decided++ % static_cast<uint64_t>(decim)) == 0;
 
-        record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording);
+        // Read once: the recording gets the pose this pair is processed with (a sample that
+        // arrives in between may change the interpolation at this time).
+        const cv::Matx44d T = state.pose_at(L.image.t_ns);
+        record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording, T);
         const bool paused = state.paused.load();
         if (pouring) {
           if (run && !paused) {
-            process_and_publish(stage, pair, L, R);
+            process_and_publish(stage, pair, L, R, T);
           } else {
             ++pairs_skipped;
           }
@@ -473,7 +476,7 @@ struct Service::Impl {
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
   void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty,
-              const LiveParams& params, bool& params_dirty) {
+              const LiveParams& params, bool& params_dirty, const cv::Matx44d& T) {
     Recorder& rec = state.recorder();
     if (!rec.active()) {
       params_dirty = false;
@@ -511,14 +514,13 @@ struct Service::Impl {
       e.t_ns = t;
       e.kind = ControlEntry::Kind::kSetCameraPose;
       e.stage = ControlEntry::Stage::kStereo;  // the flow stages record their own (falling direction)
-      e.T_world_camera = state.pose_at(t);
+      e.T_world_camera = T;
       rec.add_control(e);
     }
   }
 
   void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair, const FlowSlot& L,
-                           const FlowSlot* R) {
-    const cv::Matx44d T = state.pose_at(L.image.t_ns);
+                           const FlowSlot* R, const cv::Matx44d& T) {
     const int64_t t0 = monotonic_now_ns();
     try {
       if (R) stage.process(L.image, R->image, T, result);

@@ -134,6 +134,11 @@ RunStats run_sequence(const RunOptions& opt) {
     ++states_loaded;
   }
 
+  // The stereo stage's entries apply to the pairs of left frames at or after their time, as
+  // live: they are applied when such a pair is about to be processed, not when its frame
+  // arrives (earlier left frames may still wait for their right partner then).
+  pipeline.set_before_stereo([&](int64_t t_left) { player.apply_due(t_left, apply); });
+
   ResultsWriter writer(opt.out / "results.csv");
   RunStats stats;
   stats.control_entries = control.size();
@@ -173,7 +178,6 @@ RunStats run_sequence(const RunOptions& opt) {
     const SequenceFrame& f = seq.frames[left ? il : ir];
     if (left) {
       camera_player[0].apply_due(f.t_left_ns, [&](const ControlEntry& e) { apply_camera(0, e); });
-      player.apply_due(f.t_left_ns, apply);
       read_gray(seq.dir / f.left, gray, seq.calib.image_size);
       pipeline.push(Side::kLeft, gray, f.t_left_ns, f.index, sink);
       ++il;

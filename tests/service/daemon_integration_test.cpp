@@ -444,6 +444,17 @@ fs::path replay_with(Daemon& d, const fs::path& seq, const std::string& args, co
   return out / "results.csv";
 }
 
+// Every published row that the replay can reproduce is equal, more than `min_compared` of them.
+void expect_replay_equals_live(const ReplayComparison& c, const std::map<int64_t, LiveResult>& live,
+                               int min_compared) {
+  for (const std::string& m : c.differing) ADD_FAILURE() << m;
+  EXPECT_GT(c.compared, min_compared) << "rows " << c.rows << ", live frames " << live.size();
+  // Only the last left frames can have been decided, or paired, after the stop (more of them
+  // the more the loaded stereo loop lags: 15 of 136 measured at load 12).
+  EXPECT_LE(c.unreplayable, c.rows / 4) << "rows " << c.rows;
+  EXPECT_EQ(c.equal, c.compared);
+}
+
 TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   Daemon d("", "record");
   ASSERT_TRUE(d.wait_ready()) << d.log();
@@ -455,13 +466,7 @@ TEST(Stereoflowd, RecordingReplaysToTheSameResults) {
   // Both flow stages' states at the recording's start were recorded, and the replay used them.
   EXPECT_TRUE(fs::exists(seq / "state" / "left.bin") && fs::exists(seq / "state" / "right.bin"));
   EXPECT_NE(log.find("flow state: 2 camera(s)"), std::string::npos) << log;
-  const ReplayComparison c = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
-  for (const std::string& m : c.differing) ADD_FAILURE() << m;
-  EXPECT_GT(c.compared, 0) << "rows " << c.rows << ", live frames " << live.size();
-  // Only the last left frames can have been decided, or paired, after the stop (more of them
-  // the more the loaded stereo loop lags: 15 of 136 measured at load 12).
-  EXPECT_LE(c.unreplayable, c.rows / 4) << "rows " << c.rows;
-  EXPECT_EQ(c.equal, c.compared);
+  expect_replay_equals_live(compare_replay(seq, d.dir() / "replay" / "results.csv", live), live, 0);
 }
 
 // What a recording carries besides the frames: the daemon's configuration file (a parameter
@@ -538,10 +543,7 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   EXPECT_EQ(restarts, 2);
 
   const ReplayComparison c = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
-  for (const std::string& m : c.differing) ADD_FAILURE() << m;
-  EXPECT_GT(c.compared, 20) << "rows " << c.rows << ", live frames " << live.size();
-  EXPECT_LE(c.unreplayable, c.rows / 4) << "rows " << c.rows;
-  EXPECT_EQ(c.equal, c.compared);
+  expect_replay_equals_live(c, live, 20);
 
   // Without each part, some published row replays differently.
   const auto without = [&](ControlEntry::Kind kind, const std::string& name) {
