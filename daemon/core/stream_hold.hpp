@@ -47,9 +47,9 @@ class StreamHold {
  public:
   struct Params {
     /// Hold still streams (off: the motion mask passes through unchanged, and the hold's
-    /// buffers are not allocated). Off by default for now: docs/algorithms/flow_detection.md
-    /// step 9 says why (cost).
-    bool enabled = false;
+    /// buffers are not allocated). On by default since session 6, once its cost came near the
+    /// StereoUpdate budget (docs/benchmarks.md); the paper preset keeps it off.
+    bool enabled = true;
     /// A seed pixel must differ from the background by more than this many noise sigmas.
     float foreground_sigma = 2.0f;
     /// A held pixel whose running mean of z falls below this² is released (noise sigmas).
