@@ -98,11 +98,12 @@ void stereo_update(benchmark::State& state, bool hold) {
   for (auto _ : state) step();
   state.SetItemsProcessed(state.iterations());
 }
-void StereoUpdate(benchmark::State& state) { stereo_update(state, false); }
+// The default pipeline (the still-stream hold on since session 6): the budget.
+void StereoUpdate(benchmark::State& state) { stereo_update(state, true); }
 BENCHMARK(StereoUpdate)->Unit(benchmark::kMillisecond);
-// The same with the still-stream hold on (pipeline.mask.hold.enabled).
-void StereoUpdateHold(benchmark::State& state) { stereo_update(state, true); }
-BENCHMARK(StereoUpdateHold)->Name("StereoUpdate/hold")->Unit(benchmark::kMillisecond);
+// The same with the still-stream hold off (pipeline.mask.hold.enabled: false).
+void StereoUpdateHoldOff(benchmark::State& state) { stereo_update(state, false); }
+BENCHMARK(StereoUpdateHoldOff)->Name("StereoUpdate/hold_off")->Unit(benchmark::kMillisecond);
 
 void PouringPipelinePair(benchmark::State& state) {
   cv::setNumThreads(1);
