@@ -341,25 +341,30 @@ TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
   EXPECT_EQ(out_with, 0) << "nothing beyond 3 px of the band";
 }
 
+// A bright 4 px stream starting at x = 40 whose texture falls 15 px a frame and which moves
+// sideways 5 px a frame (a shaken container's stream); `tex` from swinging_stream_texture()
+// must outlive the scene.
+constexpr int kSwingW = 4, kSwingStep = 5, kSwingX0 = 40;
+cv::Mat swinging_stream_texture() { return texture({kSwingW, 240 * 40}, 1.0, 170, 240, 7); }
+Scene swinging_stream(const cv::Mat& tex) {
+  Scene s;
+  s.vibration_px = 0.2;
+  s.paint = [&tex](cv::Mat& f, int i, double, double) {
+    const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
+    tex(cv::Rect(0, off, kSwingW, 240)).copyTo(f(cv::Rect(kSwingX0 + kSwingStep * i, 0, kSwingW, 240)));
+  };
+  s.init();
+  return s;
+}
+
 void recent_holds_no_trail(bool hold) {
   // A bright 4 px stream (its texture falls 15 px/frame) that moves sideways 5 px a frame, as
   // the stream of a shaken container does. Every pixel it crosses changes strongly in two
   // frames, which lifts the 6-frame sustained mean over its threshold for 6 frames: the chain
   // sees a trail. `recent` (the positions) should hold the stream where it is (and where the
   // per-frame change puts its previous place), not the trail.
-  constexpr int kW = 4, kStep = 5, kX0 = 40;
-  cv::Mat tex = texture({kW, 240 * 40}, 1.0, 170, 240, 7);
-  auto swinging = [&] {
-    Scene s;
-    s.vibration_px = 0.2;
-    s.paint = [&](cv::Mat& f, int i, double, double) {
-      const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
-      tex(cv::Rect(0, off, kW, 240)).copyTo(f(cv::Rect(kX0 + kStep * i, 0, kW, 240)));
-    };
-    s.init();
-    return s;
-  };
-  Scene a = swinging(), b = swinging();
+  const cv::Mat tex = swinging_stream_texture();
+  Scene a = swinging_stream(tex), b = swinging_stream(tex);
   FlowMask::Params def_params, old_recent;  // old: every sustained pixel stays in recent
   old_recent.recent_sustained_frames = old_recent.change.sustain_frames;
   def_params.hold.enabled = old_recent.hold.enabled = hold;
@@ -371,18 +376,18 @@ void recent_holds_no_trail(bool hold) {
     old.process(b.frame(i), i, i, o);
     if (i < 10) continue;  // the ring fills first
     ++frames;
-    const int x = kX0 + kStep * i;
+    const int x = kSwingX0 + kSwingStep * i;
     // More than one step (plus 3 px of smoothing and growth) behind the stream.
-    const cv::Rect trail(0, 10, std::max(0, x - kStep - 3), a.size.height - 20);
+    const cv::Rect trail(0, 10, std::max(0, x - kSwingStep - 3), a.size.height - 20);
     // Positions are recent's motion pixels (255); vacated motion (the hold's marking) is none.
     const cv::Mat dp = d.recent == 255, op = o.recent == 255;
     trail_def += count_in(dp, trail);
     trail_old += count_in(op, trail);
-    at_def += count_in(dp, cv::Rect(x, 10, kW, a.size.height - 20));
+    at_def += count_in(dp, cv::Rect(x, 10, kSwingW, a.size.height - 20));
     // The chain (detection, d*) keeps its memory either way.
     EXPECT_EQ(cv::countNonZero(d.flow != o.flow), 0) << "frame " << i;
   }
-  const long band_area = static_cast<long>(kW) * (a.size.height - 20);
+  const long band_area = static_cast<long>(kSwingW) * (a.size.height - 20);
   // With the hold, the "old" run's trail is marked vacated too, so it shows no trail; the
   // hold variant rests on the absolute bounds below (without its background-frame count the
   // hold kept 27245 trail positions here).
@@ -411,19 +416,8 @@ TEST(StreamHold, HoldsNoTrailOfAStreamInViewFromTheFirstFrame) { recent_holds_no
 // is read by nothing of the next frame, so the vacated marks must be exactly those of a mask
 // that keeps every sustained pixel.
 TEST(StreamHold, DroppingStaleSustainedPixelsKeepsTheirVacatedMarks) {
-  constexpr int kW = 4, kStep = 5, kX0 = 40;
-  cv::Mat tex = texture({kW, 240 * 40}, 1.0, 170, 240, 7);
-  auto swinging = [&] {
-    Scene s;
-    s.vibration_px = 0.2;
-    s.paint = [&](cv::Mat& f, int i, double, double) {
-      const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
-      tex(cv::Rect(0, off, kW, 240)).copyTo(f(cv::Rect(kX0 + kStep * i, 0, kW, 240)));
-    };
-    s.init();
-    return s;
-  };
-  Scene a = swinging(), b = swinging();
+  const cv::Mat tex = swinging_stream_texture();
+  Scene a = swinging_stream(tex), b = swinging_stream(tex);
   FlowMask::Params def_params, keep_all;
   def_params.hold.enabled = keep_all.hold.enabled = true;
   keep_all.recent_sustained_frames = keep_all.change.sustain_frames;
