@@ -151,14 +151,19 @@ std::vector<std::pair<std::string, double>> live_tunable_values(const LiveParams
   return out;
 }
 
-std::string tunable_value_problem(const Tunable& t, double v) {
-  if (!std::isfinite(v)) return "must be a finite number";
+TunableCheck check_tunable_value(const Tunable& t, double v) {
+  if (!std::isfinite(v)) return {TunableProblem::kNotFinite, "must be a finite number"};
   if (v < t.min || v > t.max)
-    return std::string(t.name) + " must be in [" + std::to_string(t.min) + ", " + std::to_string(t.max) + "] " + t.unit;
-  if (t.integer && v != std::floor(v)) return std::string(t.name) + " must be a whole number";
-  if (!t.live) return std::string(t.name) + " cannot change while running (restart the daemon)";
-  return "";
+    return {TunableProblem::kOutOfRange, std::string(t.name) + " must be in [" + std::to_string(t.min) +
+                                             ", " + std::to_string(t.max) + "] " + t.unit};
+  if (t.integer && v != std::floor(v))
+    return {TunableProblem::kNotInteger, std::string(t.name) + " must be a whole number"};
+  if (!t.live)
+    return {TunableProblem::kNotLive, std::string(t.name) + " cannot change while running (restart the daemon)"};
+  return {};
 }
+
+std::string tunable_value_problem(const Tunable& t, double v) { return check_tunable_value(t, v).message; }
 
 std::string validate_live_params(const LiveParams& p, const Rectifier& rect) {
   const auto& s = p.pipeline.summary;

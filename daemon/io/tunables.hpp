@@ -40,8 +40,18 @@ const Tunable* find_tunable(const std::string& name, std::string* suggestion = n
 /// configuration, which the replay reads too.
 std::vector<std::pair<std::string, double>> live_tunable_values(const LiveParams& p);
 
-/// Why `v` cannot be set on `t` ("" when it can): not finite, out of range, not a whole number
-/// for an integer, or `t` needs a restart.
+/// What is wrong with setting `v` on `t`, checked in this order. The kind lets a caller map it to
+/// its own error (the control handler's codes and field names); every caller that sets a tunable
+/// from outside (SetParams, control.yaml) uses this one check, so their rules cannot drift apart.
+enum class TunableProblem { kNone, kNotFinite, kOutOfRange, kNotInteger, kNotLive };
+struct TunableCheck {
+  TunableProblem kind = TunableProblem::kNone;
+  std::string message;  ///< "" when kind is kNone, otherwise a sentence naming the tunable
+  bool ok() const { return kind == TunableProblem::kNone; }
+};
+TunableCheck check_tunable_value(const Tunable& t, double v);
+
+/// check_tunable_value(t, v).message: "" when `v` can be set on `t`.
 std::string tunable_value_problem(const Tunable& t, double v);
 
 /// Checks the combination (e.g. min_depth_m < max_depth_m, z_min_m <= z_max_m) against the

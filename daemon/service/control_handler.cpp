@@ -267,18 +267,17 @@ void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
                          "unknown parameter '" + pv.name() + "'" +
                              (suggestion.empty() ? "" : " (did you mean '" + suggestion + "'?)"));
     const double v = pv.value();
-    if (!std::isfinite(v))
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value", "must be a finite number");
-    if (v < t->min || v > t->max)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, field + ".value",
-                         std::string(t->name) + " must be in [" + std::to_string(t->min) + ", " +
-                             std::to_string(t->max) + "] " + t->unit);
-    if (t->integer && v != std::floor(v))
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value",
-                         std::string(t->name) + " must be a whole number");
-    if (!t->live)
-      throw RequestError(Code::Error_Code_FAILED_PRECONDITION, field + ".name",
-                         std::string(t->name) + " cannot change while running (restart the daemon)");
+    const TunableCheck check = check_tunable_value(*t, v);
+    switch (check.kind) {
+      case TunableProblem::kNone: break;
+      case TunableProblem::kNotFinite:
+      case TunableProblem::kNotInteger:
+        throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value", check.message);
+      case TunableProblem::kOutOfRange:
+        throw RequestError(Code::Error_Code_OUT_OF_RANGE, field + ".value", check.message);
+      case TunableProblem::kNotLive:
+        throw RequestError(Code::Error_Code_FAILED_PRECONDITION, field + ".name", check.message);
+    }
     t->set(p, v);
     changed.push_back(t);
   }

@@ -144,7 +144,9 @@ TEST_F(ControlHandlerTest, SetParamsIsCheckedAndAllOrNothing) {
   p->set_value(std::numeric_limits<double>::infinity());
   EXPECT_EQ(call(req).error().code(), v1::Error::INVALID_ARGUMENT);
   p->set_value(-3);
-  EXPECT_EQ(call(req).error().field(), "set_params.params[0].value");
+  r = call(req);
+  EXPECT_EQ(r.error().code(), v1::Error::OUT_OF_RANGE);
+  EXPECT_EQ(r.error().field(), "set_params.params[0].value");
 
   // A good value next to a bad one: nothing changes.
   const uint64_t v0 = state_->params_version();
@@ -154,6 +156,7 @@ TEST_F(ControlHandlerTest, SetParamsIsCheckedAndAllOrNothing) {
   q->set_value(5);
   r = call(req);
   EXPECT_EQ(r.error().code(), v1::Error::FAILED_PRECONDITION);
+  EXPECT_EQ(r.error().field(), "set_params.params[1].name");  // a restart key: its name is the problem
   EXPECT_EQ(state_->params_version(), v0);
   EXPECT_NE(state_->params().pipeline.stereo.match_threshold, 24);
 
