@@ -113,14 +113,17 @@ void PouringPipelinePair(benchmark::State& state) {
   pipe.set_roi(c.roi);
   int64_t i = 0, results = 0;
   const int64_t period = 16'666'667;
-  for (auto _ : state) {
+  auto sink = [&](const PouringResult&) { ++results; };
+  auto step = [&] {
     const size_t k = static_cast<size_t>(i % kFrames);
     const int64_t base = (i / kFrames) * kFrames * period;
-    auto sink = [&](const PouringResult&) { ++results; };
     pipe.push(Side::kLeft, c.raw[0][k], base + c.t[0][k], i, sink);
     pipe.push(Side::kRight, c.raw[1][k], base + c.t[1][k], i, sink);
     ++i;
-  }
+  };
+  // The same untimed start-up as StereoUpdate's: the steady state, not the hold's first epoch.
+  for (int w = 0; w < kWarmupFrames; ++w) step();
+  for (auto _ : state) step();
   benchmark::DoNotOptimize(results);
   state.SetItemsProcessed(state.iterations());
 }
