@@ -31,8 +31,8 @@ void disturb_span(const uint8_t* __restrict a, const uint8_t* __restrict b,
                   uint8_t* __restrict out, int x0, int x1) {
   for (int x = x0; x < x1; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x] | b[x]);
 }
-STEREOFLOW_CLONES void or_row(const uint8_t* __restrict a, uint8_t* __restrict out, int w) {
-  for (int x = 0; x < w; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x]);
+STEREOFLOW_CLONES void or_row(const uint8_t* __restrict a, uint8_t* __restrict out, int x0, int x1) {
+  for (int x = x0; x < x1; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x]);
 }
 
 STEREOFLOW_CLONES void union_row(const uint8_t* __restrict a, const uint8_t* __restrict b,
@@ -65,21 +65,28 @@ uint64_t load8(const uint8_t* p) {
 void store8(uint8_t* p, uint64_t u) { std::memcpy(p, &u, 8); }
 
 // motion |= held where no motion of this frame is within r px on the row: where the cue sees
-// the stream, its positions are newer. `orig` (w bytes) is scratch for the row's motion before
-// the fill (the nearness is that of the cue's own motion), `chunk_motion` (w / 8 + 1) for which
-// chunks of 8 hold motion. Only chunks that hold something are looked at; where no chunk
-// within r of one holds motion, it is filled at once, else pixel by pixel.
+// the stream, its positions are newer. The row holds pixels only in the chunks of 8 of
+// [x_lo, x_hi) (multiples of 8): only those are looked at, and only the motion within r of
+// them. `orig` (w bytes) is scratch for the row's motion before the fill (the nearness is that
+// of the cue's own motion), `chunk_motion` (w / 8 + 1) for which chunks of 8 hold motion.
+// Where no chunk within r of a held chunk holds motion, it is filled at once, else pixel by
+// pixel (the same result where no motion is near: held pixels are 255).
 void fill_row(const uint8_t* __restrict held, uint8_t* __restrict motion, uint8_t* __restrict orig,
-              uint8_t* __restrict chunk_motion, int w, int r) {
-  std::memcpy(orig, motion, static_cast<size_t>(w));
+              uint8_t* __restrict chunk_motion, int w, int r, int x_lo, int x_hi) {
+  const int m_lo = std::max(x_lo - r, 0), m_hi = std::min(x_hi + r, w);
+  if (m_hi <= m_lo) return;
+  std::memcpy(orig + m_lo, motion + m_lo, static_cast<size_t>(m_hi - m_lo));
   const int full = w / 8, chunks = (w + 7) / 8;
-  for (int c = 0; c < full; ++c) chunk_motion[c] = load8(orig + 8 * c) != 0;
-  if (full < chunks) {
-    bool any = false;
-    for (int x = 8 * full; x < w; ++x) any |= orig[x] != 0;
-    chunk_motion[full] = any;
+  for (int c = m_lo / 8; c <= (m_hi - 1) / 8; ++c) {
+    if (c < full) {
+      chunk_motion[c] = load8(motion + 8 * c) != 0;
+    } else {
+      bool any = false;
+      for (int x = 8 * full; x < w; ++x) any |= motion[x] != 0;
+      chunk_motion[c] = any;
+    }
   }
-  for (int c = 0; c < chunks; ++c) {
+  for (int c = x_lo / 8; c < std::min(x_hi / 8, chunks); ++c) {
     const int x0 = 8 * c, x1 = std::min(x0 + 8, w);
     if (c < full ? load8(held + x0) == 0 : std::all_of(held + x0, held + x1, [](uint8_t v) { return v == 0; }))
       continue;
@@ -245,6 +252,10 @@ void StreamHold::allocate() {
   still_.create(size_, CV_16UC1);
   disturbed_.create(size_, CV_8UC1);
   row_held_.assign(static_cast<size_t>(size_.height), 0);
+  held_lo_.assign(static_cast<size_t>(size_.height), 0);
+  held_hi_.assign(static_cast<size_t>(size_.height), 0);
+  zero_row_.assign(static_cast<size_t>(size_.width), 0);
+  chunk_block_.reserve(static_cast<size_t>(2 * (size_.width / 8 + 1)));
   motion_row_.assign(static_cast<size_t>(size_.width), 0);
   chunk_motion_.assign(static_cast<size_t>(size_.width / 8 + 1), 0);
   // Room for the finest rigid grid the config allows (4 px blocks), so process() never grows it.
@@ -277,6 +288,8 @@ template void StreamHold::state_io(StateSizer&);
 
 void StreamHold::load_state(StateReader& r) {
   state_io(r);
+  // Which rows hold pixels is not saved: any row may (the next process() reads them all).
+  std::fill(row_held_.begin(), row_held_.end(), 1);
   if (!params_.enabled || !background_.empty()) return;
   // Saved while the hold was off: it starts afresh, as it would live when enabled.
   allocated_ = false;
@@ -444,7 +457,11 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // Blocks in or next to a rigidly moving region.
   const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
                          rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
-  if (use_rigid) {
+  const int bpx = std::max(rigid.block_px, 1);
+  // No block is suppressed (most frames): no chunk counts as rigid, as with no blocks at all.
+  const bool any_rigid = use_rigid && std::any_of(rigid.hold->begin(), rigid.hold->begin() + rigid.cols * rigid.rows,
+                                                  [](int v) { return v > 0; });
+  if (any_rigid) {
     near_rigid_.assign(static_cast<size_t>(rigid.cols * rigid.rows), 0);
     for (int by = 0; by < rigid.rows; ++by) {
       for (int bx = 0; bx < rigid.cols; ++bx) {
@@ -455,7 +472,6 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       }
     }
   }
-  const int bpx = std::max(rigid.block_px, 1);
   // Only the chunks the loop visits (motion or held) write vacated_ (all 8 bytes); the rows
   // that held a vacated pixel last frame are cleared first, the others are 0 already.
   for (int y = 0; y < h; ++y) {
@@ -471,18 +487,29 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // its margin unset anyway). A chunk touching a block near rigid motion counts as rigid.
   const int x_end = ((w - 1) / 8) * 8 - 8;
   const int x_beg = std::min(8, w);
+  // The rigid blocks of each chunk's first and last pixel (no division per visited chunk).
+  if (any_rigid && (chunk_block_px_ != bpx || chunk_block_cols_ != rigid.cols)) {
+    chunk_block_px_ = bpx;
+    chunk_block_cols_ = rigid.cols;
+    chunk_block_.resize(static_cast<size_t>(2 * (w / 8 + 1)));
+    for (int c = 0; 8 * c < w; ++c) {
+      chunk_block_[static_cast<size_t>(2 * c)] = std::min(8 * c / bpx, rigid.cols - 1);
+      chunk_block_[static_cast<size_t>(2 * c + 1)] = std::min((8 * c + 7) / bpx, rigid.cols - 1);
+    }
+  }
   for (int y = 0; y < h; ++y) {
     const uint8_t* m = motion.ptr<uint8_t>(y);
     const uint8_t* rg = region.ptr<uint8_t>(y);
     uint8_t* dist = disturbed_.ptr<uint8_t>(y);
     if (y == 0 || y == h - 1) {
       disturb_span(rg, m, dist, 0, w);
+      row_held_[static_cast<size_t>(y)] = 0;  // never held
       continue;
     }
     disturb_span(rg, m, dist, 0, x_beg);  // the border columns the chunks leave out
     disturb_span(rg, m, dist, std::max(x_end, x_beg), w);
-    int row_count = 0;
-    const uint8_t* nr = use_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
+    int row_count = 0, held_lo = w, held_hi = 0;
+    const uint8_t* nr = any_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
     const int16_t* c16 = cur.ptr<int16_t>(y);
     const int16_t* p16 = prev.ptr<int16_t>(y);
     const float* bg = background_.ptr<float>(y);
@@ -490,6 +517,9 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     const float* bd = background_.ptr<float>(y + 1);
     const uint8_t* s = seeds.ptr<uint8_t>(y);
     uint8_t* hd = held_.ptr<uint8_t>(y);
+    // Where the row held nothing after the last frame it holds nothing now: its held row is
+    // not read in the scan (a w-byte row of zeros, in cache, instead).
+    const uint8_t* hs = row_held_[static_cast<size_t>(y)] ? hd : zero_row_.data();
     float* ev = evidence_.ptr<float>(y);
     uint16_t* still = still_.ptr<uint16_t>(y);
     const uint8_t* bn = bg_frames_.ptr<uint8_t>(y);
@@ -509,16 +539,21 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
         store8(dist + x0, load8(dist + x0) | mr);
         __builtin_prefetch(dist1 + x0, 1);
       }
-      if ((mv | load8(hd + x0)) == 0) return;
+      if ((mv | load8(hs + x0)) == 0) return;
       __builtin_prefetch(bd2 + x0);
       __builtin_prefetch(ev1 + x0);
       __builtin_prefetch(still1 + x0);
       __builtin_prefetch(bn1 + x0);
-      const bool rgd = nr && (nr[std::min(x0 / bpx, rigid.cols - 1)] ||
-                              nr[std::min((x0 + 7) / bpx, rigid.cols - 1)]);
+      const bool rgd = nr && (nr[chunk_block_[static_cast<size_t>(x0 / 4)]] ||
+                              nr[chunk_block_[static_cast<size_t>(x0 / 4 + 1)]]);
       uint8_t* vac = vac_row + x0;
-      row_count += hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
-                              hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, k);
+      const int held_here = hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
+                                       hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, k);
+      if (held_here > 0) {
+        held_lo = std::min(held_lo, x0);
+        held_hi = x0 + 8;  // chunks come in order
+      }
+      row_count += held_here;
       if (load8(vac) != 0) {
         vacated_rows_[static_cast<size_t>(y)] = 1;
         vac_lo_[static_cast<size_t>(y)] = std::min(vac_lo_[static_cast<size_t>(y)], x0);
@@ -530,13 +565,15 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     int x0 = 8;
     for (; x0 + 32 <= x_end; x0 += 32) {
       const uint64_t any = load8(m + x0) | load8(m + x0 + 8) | load8(m + x0 + 16) | load8(m + x0 + 24) |
-                           load8(hd + x0) | load8(hd + x0 + 8) | load8(hd + x0 + 16) | load8(hd + x0 + 24) |
+                           load8(hs + x0) | load8(hs + x0 + 8) | load8(hs + x0 + 16) | load8(hs + x0 + 24) |
                            load8(rg + x0) | load8(rg + x0 + 8) | load8(rg + x0 + 16) | load8(rg + x0 + 24);
       if (any == 0) continue;
       for (int c = 0; c < 32; c += 8) chunk(x0 + c);
     }
     for (; x0 < x_end; x0 += 8) chunk(x0);
     row_held_[static_cast<size_t>(y)] = row_count > 0;
+    held_lo_[static_cast<size_t>(y)] = held_lo;
+    held_hi_[static_cast<size_t>(y)] = held_hi;
     count += row_count;
   }
   if (count < params_.min_held_px) {
@@ -548,14 +585,16 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   held_count_ = count;
   // The held pixels disturb the background too (after the release above, as they stand).
   for (int y = 1; y < h - 1 && count > 0; ++y)
-    if (row_held_[static_cast<size_t>(y)]) or_row(held_.ptr<uint8_t>(y), disturbed_.ptr<uint8_t>(y), w);
+    if (row_held_[static_cast<size_t>(y)])
+      or_row(held_.ptr<uint8_t>(y), disturbed_.ptr<uint8_t>(y), held_lo_[static_cast<size_t>(y)],
+             held_hi_[static_cast<size_t>(y)]);
   track_background(cur, sc);
   if (count == 0) return;
   // Only rows that hold something (the held set is a few streams' worth of rows at most).
   for (int y = 1; y < h - 1; ++y) {
     if (!row_held_[static_cast<size_t>(y)]) continue;
-    fill_row(held_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), motion_row_.data(),
-             chunk_motion_.data(), w, params_.fill_gap_px);
+    fill_row(held_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), motion_row_.data(), chunk_motion_.data(), w,
+             params_.fill_gap_px, held_lo_[static_cast<size_t>(y)], held_hi_[static_cast<size_t>(y)]);
   }
 }
 

@@ -167,7 +167,11 @@ class StreamHold {
   std::vector<int> vac_lo_, vac_hi_;    // per row: the columns [lo, hi) of its vacated chunks
   std::vector<uint8_t> mark_rows_;  // two rows of mark_vacated()'s results, written a row late
   bool vacated_valid_ = false;     // vacated_ belongs to the last process()
-  std::vector<uint8_t> row_held_;   // per row: it holds a pixel after this frame
+  std::vector<uint8_t> row_held_;   // per row: it may hold a pixel (0: it holds none)...
+  std::vector<int> held_lo_, held_hi_;  // ...within the columns [lo, hi) (after this frame)
+  std::vector<uint8_t> zero_row_;     // w zeros: the held row the scan reads where none is held
+  std::vector<int> chunk_block_;      // per chunk of 8: the rigid block columns of its ends,
+  int chunk_block_px_ = 0, chunk_block_cols_ = 0;  // for blocks of this size, this many columns
   std::vector<uint8_t> motion_row_;    // scratch of the fill: a row's motion before it...
   std::vector<uint8_t> chunk_motion_;  // ...and which of its chunks of 8 hold motion
   std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
