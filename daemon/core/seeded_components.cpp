@@ -14,48 +14,35 @@ namespace stereoflow {
 namespace {
 
 // Row of (a | b) != 0 as bits into `set`, pixel x at bit x % 64 of word x / 64, and, unless
-// `aset` is null, of a != 0 into `aset`; words past the row are 0.
+// `aset` is null, of a != 0 into `aset`; words past the row are 0. b may be null (then `set` is
+// a != 0, and aset should be null). Whole words are assembled in registers and stored once (no
+// read-modify-write of the word per 16 pixels).
 void pack_row(const uint8_t* a, const uint8_t* b, int w, uint64_t* set, uint64_t* aset, int words) {
-  std::fill(set, set + words + 1, uint64_t{0});
-  if (aset) std::fill(aset, aset + words + 1, uint64_t{0});
   int x = 0;
 #if defined(__SSE2__)
   const __m128i zero = _mm_setzero_si128();
-  for (; x + 16 <= w; x += 16) {
-    const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x));
-    const __m128i v = _mm_or_si128(va, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x)));
-    const auto m = static_cast<uint64_t>(~_mm_movemask_epi8(_mm_cmpeq_epi8(v, zero)) & 0xffff);
-    set[x >> 6] |= m << (x & 63);
-    if (aset) {
-      const auto ma = static_cast<uint64_t>(~_mm_movemask_epi8(_mm_cmpeq_epi8(va, zero)) & 0xffff);
-      aset[x >> 6] |= ma << (x & 63);
+  auto mask16 = [&](__m128i v) {
+    return static_cast<uint64_t>(~_mm_movemask_epi8(_mm_cmpeq_epi8(v, zero)) & 0xffff);
+  };
+  for (; x + 64 <= w; x += 64) {
+    uint64_t m = 0, ma = 0;
+    for (int j = 0; j < 64; j += 16) {
+      const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x + j));
+      const __m128i v = b ? _mm_or_si128(va, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x + j))) : va;
+      m |= mask16(v) << j;
+      if (aset) ma |= mask16(va) << j;
     }
+    set[x >> 6] = m;
+    if (aset) aset[x >> 6] = ma;
   }
 #endif
+  const int w0 = x >> 6;  // the words written above; the rest (partial word, sentinel) from zero
+  std::fill(set + w0, set + words + 1, uint64_t{0});
+  if (aset) std::fill(aset + w0, aset + words + 1, uint64_t{0});
   for (; x < w; ++x) {
-    if (a[x] | b[x]) set[x >> 6] |= uint64_t{1} << (x & 63);
+    if (a[x] | (b ? b[x] : 0)) set[x >> 6] |= uint64_t{1} << (x & 63);
     if (aset && a[x]) aset[x >> 6] |= uint64_t{1} << (x & 63);
   }
-}
-
-// First set bit at or after pos, or `end` if none before the row's end.
-inline int next_one(const uint64_t* bits, int words, int pos, int end) {
-  int i = pos >> 6;
-  if (i >= words) return end;
-  uint64_t m = bits[i] & (~uint64_t{0} << (pos & 63));
-  while (m == 0) {
-    if (++i >= words) return end;
-    m = bits[i];
-  }
-  return std::min(i * 64 + __builtin_ctzll(m), end);
-}
-
-// First clear bit at or after pos (the zero bits past the row and the sentinel word stop it).
-inline int next_zero(const uint64_t* bits, int pos) {
-  int i = pos >> 6;
-  uint64_t m = ~bits[i] & (~uint64_t{0} << (pos & 63));
-  while (m == 0) m = ~bits[++i];
-  return i * 64 + __builtin_ctzll(m);
 }
 
 // Whether any bit in [s, e) is set (s < e).
@@ -115,24 +102,45 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   int* down = down_.data();
   const int* row_start = row_start_.data();
   // 1. Runs of set pixels, row by row, and whether each holds a seed pixel.
+  // Grow masks are mostly isolated noise pixels that no seed reaches: with separate seeds, the
+  // walk finds its neighbour runs by a binary search (only walked runs pay); when every run is
+  // seeded (all are walked), by merging each pair of rows once.
   int n = 0;
   for (int y = 0; y < h; ++y) {
     const uint8_t* s = seed.ptr<uint8_t>(y);
-    pack_row(s, grow.ptr<uint8_t>(y), w, sb, all_seeded ? nullptr : kb, words_);
+    pack_row(s, all_seeded ? nullptr : grow.ptr<uint8_t>(y), w, sb, all_seeded ? nullptr : kb, words_);
     row_start_[static_cast<size_t>(y)] = n;
-    for (int x = next_one(sb, words_, 0, w); x < w; x = next_one(sb, words_, x, w)) {
-      const int e = next_zero(sb, x);
-      x0[n] = static_cast<uint16_t>(x);
-      x1[n] = static_cast<uint16_t>(e);
-      row_of[n] = y;
-      seeded[n] = all_seeded || any_bit(kb, x, e);
-      ++n;
-      x = e;
+    // Runs from the word's start bits (set, left neighbour clear) and end bits (clear, left
+    // neighbour set), which alternate along the row; the zero word past the row closes the last.
+    uint64_t carry = 0;
+    int open = -1;  // start of the run not yet closed
+    for (int i = 0; i <= words_; ++i) {
+      const uint64_t m = sb[i];
+      const uint64_t left = (m << 1) | carry;
+      carry = m >> 63;
+      uint64_t st = m & ~left, en = ~m & left;
+      while (true) {
+        if (open < 0) {
+          if (st == 0) break;
+          open = i * 64 + __builtin_ctzll(st);
+          st &= st - 1;
+        } else {
+          if (en == 0) break;
+          const int e = i * 64 + __builtin_ctzll(en);
+          en &= en - 1;
+          x0[n] = static_cast<uint16_t>(open);
+          x1[n] = static_cast<uint16_t>(e);
+          row_of[n] = y;
+          seeded[n] = all_seeded || any_bit(kb, open, e);
+          ++n;
+          open = -1;
+        }
+      }
     }
     // Each run's first run in the row above that ends at or after its start, and for the row
     // above, the same in this row: the walk's neighbour lookups, by merging the two sorted rows
     // (measured: a binary search per walked run was a fifth of the filter's time).
-    if (y > 0) {
+    if (y > 0 && all_seeded) {
       const int p0 = row_start_[static_cast<size_t>(y - 1)], p1 = row_start_[static_cast<size_t>(y)];
       for (int q = p1, k = p0; q < n; ++q) {
         while (k < p1 && x1[k] < x0[q]) ++k;
@@ -145,7 +153,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     }
   }
   row_start_[static_cast<size_t>(h)] = n;
-  if (h > 0) {  // the first row has no row above, the last none below
+  if (h > 0 && all_seeded) {  // the first row has no row above, the last none below
     for (int q = 0; q < row_start_[1]; ++q) up[q] = 0;
     for (int q = row_start_[static_cast<size_t>(h - 1)]; q < n; ++q) down[q] = n;
   }
@@ -185,7 +193,9 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
         if (ny < 0 || ny >= h) continue;
         // From the first run of row ny that ends at or after a (runs are sorted and disjoint).
         const int end = row_start[ny + 1];
-        for (int k = ny < y ? up[q] : down[q]; k < end && x0[k] <= b; ++k) {
+        const int k0 = all_seeded ? (ny < y ? up[q] : down[q])
+                                  : static_cast<int>(std::lower_bound(x1 + row_start[ny], x1 + end, a) - x1);
+        for (int k = k0; k < end && x0[k] <= b; ++k) {
           if (mark[k]) continue;
           mark[k] = 1;
           queue[top++] = k;
