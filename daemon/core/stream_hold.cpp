@@ -350,15 +350,18 @@ void StreamHold::mark_vacated(cv::Mat& motion) {
   if (pending) apply(h - 2);
 }
 
-void StreamHold::track_background(const cv::Mat& cur, float scale) {
-  const int w = size_.width, h = size_.height;
+bool StreamHold::sample_frame() const {
   // The mean takes every kSampleEvery-th frame of the epoch (noise and vibration average out
   // as well, at a quarter of the memory traffic); the first epoch takes every frame, so B
-  // settles quickly. disturbed_ is up to date (process()).
-  const bool sample = first_epoch_ || epoch_frame_ % kSampleEvery == 0;
-  if (sample)
-    for (int y = 0; y < h; ++y) accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, scale);
-  sum_frames_ += sample;
+  // settles quickly.
+  return first_epoch_ || epoch_frame_ % kSampleEvery == 0;
+}
+
+void StreamHold::track_background(bool sampled) {
+  const int w = size_.width, h = size_.height;
+  // This frame is in sum_ if `sampled` (process() added it, row by row within its own pass
+  // over the rows). disturbed_ is up to date (process()).
+  sum_frames_ += sampled;
   ++epoch_frame_;
   if (first_epoch_ && epoch_frame_ < params_.background_frames) {
     // Until the first epoch ends, B is the running mean of the frames so far (not the first
@@ -475,7 +478,10 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // Only the chunks the loop visits (motion or held) write vacated_ (all 8 bytes); the rows
   // that held a vacated pixel last frame are cleared first, the others are 0 already.
   for (int y = 0; y < h; ++y) {
-    if (vacated_rows_[static_cast<size_t>(y)]) std::memset(vacated_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
+    // (Only the visited chunks with a vacated pixel, [vac_lo_, vac_hi_), hold one.)
+    if (vacated_rows_[static_cast<size_t>(y)])
+      std::memset(vacated_.ptr<uint8_t>(y) + vac_lo_[static_cast<size_t>(y)], 0,
+                  static_cast<size_t>(vac_hi_[static_cast<size_t>(y)] - vac_lo_[static_cast<size_t>(y)]));
     vacated_rows_[static_cast<size_t>(y)] = 0;
     vac_lo_[static_cast<size_t>(y)] = w;
     vac_hi_[static_cast<size_t>(y)] = 0;
@@ -497,14 +503,29 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       chunk_block_[static_cast<size_t>(2 * c + 1)] = std::min((8 * c + 7) / bpx, rigid.cols - 1);
     }
   }
+  // This frame joins the background's mean (sample_frame()): each row is added within this
+  // loop, which reads the row anyway (one pass over the rows instead of two; the sum is read by
+  // nothing here).
+  const bool sample = sample_frame();
   for (int y = 0; y < h; ++y) {
     const uint8_t* m = motion.ptr<uint8_t>(y);
     const uint8_t* rg = region.ptr<uint8_t>(y);
     uint8_t* dist = disturbed_.ptr<uint8_t>(y);
+    if (sample) accumulate_row(cur.ptr<int16_t>(y), sum_.ptr<float>(y), w, sc);
     if (y == 0 || y == h - 1) {
       disturb_span(rg, m, dist, 0, w);
       row_held_[static_cast<size_t>(y)] = 0;  // never held
       continue;
+    }
+    // The next row's region (the last frame's, long out of cache) and held pixels, fetched
+    // while this row is scanned: the scan waited on their first loads (measured, perf).
+    {
+      const uint8_t* rg1 = region.ptr<uint8_t>(y + 1);
+      const uint8_t* hd1 = row_held_[static_cast<size_t>(y + 1)] ? held_.ptr<uint8_t>(y + 1) : nullptr;
+      for (int x = 0; x < w; x += 64) {
+        __builtin_prefetch(rg1 + x);
+        if (hd1) __builtin_prefetch(hd1 + x);
+      }
     }
     disturb_span(rg, m, dist, 0, x_beg);  // the border columns the chunks leave out
     disturb_span(rg, m, dist, std::max(x_end, x_beg), w);
@@ -588,7 +609,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     if (row_held_[static_cast<size_t>(y)])
       or_row(held_.ptr<uint8_t>(y), disturbed_.ptr<uint8_t>(y), held_lo_[static_cast<size_t>(y)],
              held_hi_[static_cast<size_t>(y)]);
-  track_background(cur, sc);
+  track_background(sample);
   if (count == 0) return;
   // Only rows that hold something (the held set is a few streams' worth of rows at most).
   for (int y = 1; y < h - 1; ++y) {

@@ -150,7 +150,8 @@ class StreamHold {
 
  private:
   // The epoch's sum and, at its end, the new background (disturbed_ is updated by process()).
-  void track_background(const cv::Mat& smooth_curr, float scale);
+  bool sample_frame() const;  // this frame joins the background's mean
+  void track_background(bool sampled);
   void start_epoch();
   // The per-pixel buffers (~5 MB at 640x480) exist only once the hold has been enabled.
   void allocate();
