@@ -389,7 +389,12 @@ void MotionCue::reset() {
   stats_ = Stats{};
 }
 
-void MotionCue::set_gravity_direction_px(cv::Vec2f down) { down_ = down; }
+void MotionCue::set_gravity_direction_px(cv::Vec2f down) {
+  down_ = down;
+  // The unit direction the sustained groups' length is measured along (set here, not per frame).
+  const float dn = std::hypot(down[0], down[1]);
+  along_ = dn > 0 ? cv::Vec2f(down[0] / dn, down[1] / dn) : cv::Vec2f(0.f, 1.f);
+}
 
 // 3x3 binomial [1 2 1]^T [1 2 1], unnormalised (x16), replicated border, into CV_16S.
 void MotionCue::smooth(const cv::Mat& gray, cv::Mat& out16) {
@@ -710,15 +715,18 @@ void MotionCue::sustained_pass() {
   // Noise that passes the mean test does so in small, compact clusters (about sustain_rows
   // tall: a column's worth); a falling stream gives long connected groups along the falling
   // direction.
-  const float dn = std::hypot(down_[0], down_[1]);
   SeededComponents::MinExtent along;
-  along.dx = dn > 0 ? down_[0] / dn : 0.f;
-  along.dy = dn > 0 ? down_[1] / dn : 1.f;
+  along.dx = along_[0];
+  along.dy = along_[1];
   along.length = static_cast<float>(params_.sustain_min_length_px);
   components_.filter(sust_, sust_, params_.sustain_min_component_px, sust_, along);
   // Kept groups stay in sust_; clean() adds them after the hysteresis growth, so they do not
-  // seed growth themselves (their column support already reaches beside a stream).
-  for (int y = 0; y < h; ++y) added += count_added(sust_.ptr<uint8_t>(y), strong_.ptr<uint8_t>(y), w);
+  // seed growth themselves (their column support already reaches beside a stream). Only the
+  // rows that hold kept groups are read (sust_ is zero elsewhere).
+  sust_kept_y0_ = components_.kept_first_row();
+  sust_kept_y1_ = components_.kept_last_row();
+  for (int y = sust_kept_y0_; y <= sust_kept_y1_; ++y)
+    added += count_added(sust_.ptr<uint8_t>(y), strong_.ptr<uint8_t>(y), w);
   stats_.sustained_pixels = added;
 }
 
@@ -886,8 +894,9 @@ void MotionCue::clean(const cv::Mat& src, cv::Mat& mask) {
   sust_y0_ = h;
   sust_y1_ = -1;
   if (have_sust_ && params_.sustain_frames > 1) {
-    // sust_ keeps only the pixels it adds (drop_stale_sustained), and their rows.
-    for (int y = 0; y < h; ++y) {
+    // sust_ keeps only the pixels it adds (drop_stale_sustained), and their rows. Rows without
+    // kept groups add nothing (and sust_ stays zero there).
+    for (int y = sust_kept_y0_; y <= sust_kept_y1_; ++y) {
       if (add_sustained_row(mask.ptr<uint8_t>(y), sust_.ptr<uint8_t>(y), w)) {
         sust_y0_ = std::min(sust_y0_, y);
         sust_y1_ = y;

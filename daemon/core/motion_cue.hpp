@@ -167,6 +167,7 @@ class MotionCue {
   cv::Size size_;
   Params params_;
   cv::Vec2f down_{0, 1};
+  cv::Vec2f along_{0, 1};  // down_ as a unit vector, (0, 1) when zero (sustained groups)
   bool have_prev_ = false;
   Stats stats_;
 
@@ -181,6 +182,7 @@ class MotionCue {
   cv::Mat zsum_;                  // CV_16UC1
   cv::Mat sust_;                  // CV_8UC1 sustained-test mask; after clean(): the pixels it added
   int sust_y0_ = 0, sust_y1_ = -1;  // rows of those pixels (after clean())
+  int sust_kept_y0_ = 0, sust_kept_y1_ = -1;  // rows of the kept sustained groups (sustained_pass sets them before clean() reads them)
   std::vector<uint8_t> zrow_;
   std::vector<uint32_t> zcol_;
   int zframes_ = 0;               // frames in the ring (<= sustain_frames)

@@ -209,11 +209,16 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   }
   // 3. The kept runs.
   dst.create(seed.size(), CV_8UC1);
+  kept_y0_ = h;
+  kept_y1_ = -1;
   for (int y = 0; y < h; ++y) {
     uint8_t* d = dst.ptr<uint8_t>(y);
     std::memset(d, 0, static_cast<size_t>(w));
     for (int r = row_start[y]; r < row_start[y + 1]; ++r) {
-      if (mark[r] == 2) std::memset(d + x0[r], 255, static_cast<size_t>(x1[r] - x0[r]));
+      if (mark[r] != 2) continue;
+      std::memset(d + x0[r], 255, static_cast<size_t>(x1[r] - x0[r]));
+      kept_y0_ = std::min(kept_y0_, y);
+      kept_y1_ = y;
     }
   }
 }

@@ -34,6 +34,10 @@ class SeededComponents {
   /// Sizes the buffers for masks of `size` (filter does it on its first call; doing it up front
   /// keeps that first call from allocating).
   void reserve(cv::Size size);
+  /// The first and last row of dst that the last filter() set (first > last when it kept
+  /// nothing): dst is zero outside them.
+  int kept_first_row() const { return kept_y0_; }
+  int kept_last_row() const { return kept_y1_; }
 
  private:
   // Rows as bit words (64 pixels a word, one zero sentinel word).
@@ -47,6 +51,7 @@ class SeededComponents {
   std::vector<int> queue_;
   std::vector<uint8_t> seeded_, mark_;
   int words_ = 0;
+  int kept_y0_ = 0, kept_y1_ = -1;
 };
 
 }  // namespace stereoflow
