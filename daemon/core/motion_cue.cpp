@@ -309,6 +309,8 @@ void MotionCue::set_params(const Params& p) {
   if (!(p.noise_floor > 0)) throw InputError("change.noise_floor", "must be > 0");
   if (p.rigid_block_px < 2 || p.rigid_block_px > 128) throw InputError("change.rigid_block_px", "must be in [2, 128]");
   if (p.rigid_hold_frames < 0) throw InputError("change.rigid_hold_frames", "must be >= 0");
+  if (!(p.rigid_min_isotropy >= 0 && p.rigid_min_isotropy <= 1))
+    throw InputError("change.rigid_min_isotropy", "must be in [0, 1]");
   if (!(p.grow_sigma >= 0)) throw InputError("change.grow_sigma", "must be >= 0");
   if (p.min_component_px < 1) throw InputError("change.min_component_px", "must be >= 1");
   if (p.sustain_frames < 0 || p.sustain_frames > kMaxSustain)
@@ -730,6 +732,27 @@ void MotionCue::sustained_pass() {
   stats_.sustained_pixels = added;
 }
 
+// True when a group's summed structure tensor [gxx gxy; gxy gyy] is edge-dominated
+// (λ2 < min_isotropy·λ1) with its dominant gradient direction e1 (the edges' normal) within 45°
+// of the across-fall direction (ax, ay) (unit; zero: no direction known, any e1): the sides of a
+// stream, not a rigid object whose motion its texture determines in 2D.
+static bool edges_along_fall(double gxx, double gxy, double gyy, double ax, double ay, double min_isotropy) {
+  if (!(min_isotropy > 0)) return false;
+  const double tr = gxx + gyy, det = gxx * gyy - gxy * gxy;
+  const double disc = std::sqrt(std::max(tr * tr / 4 - det, 0.0));
+  const double l1 = tr / 2 + disc, l2 = tr / 2 - disc;
+  if (!(l1 > 0) || l2 >= min_isotropy * l1) return false;
+  if (ax == 0 && ay == 0) return true;
+  // e1 ∝ (gxy, l1 − gxx), or (l1 − gyy, gxy): the better conditioned of the two.
+  double ex = gxy, ey = l1 - gxx;
+  if (std::abs(l1 - gyy) > std::abs(l1 - gxx)) {
+    ex = l1 - gyy;
+    ey = gxy;
+  }
+  const double c = ex * ax + ey * ay;  // |e1·across| > cos 45°: 2c² > |e1|²
+  return 2 * c * c > ex * ex + ey * ey;
+}
+
 void MotionCue::decide_rigid() {
   const int nb = bw_ * bh_;
   const int bs = params_.rigid_block_px;
@@ -767,12 +790,17 @@ void MotionCue::decide_rigid() {
     bstack_[static_cast<size_t>(top++)] = b0;
     blabel_[static_cast<size_t>(b0)] = b0;
     double pmin = 1e30, pmax = -1e30;
+    double gxx = 0, gxy = 0, gyy = 0;  // the group's Σ∇∇ᵀ: the normal equations of its translation
     int xmin = bw_, xmax = -1, ymin = bh_, ymax = -1;
     // DFS; visited blocks are written behind the stack top so the group can be replayed.
     int visited_end = 0;
     while (top > visited_end) {
       const int b = bstack_[static_cast<size_t>(visited_end++)];
       ++count;
+      const double* sb = &bsum_[static_cast<size_t>(b * kAcc)];
+      gxx += sb[0];
+      gxy += sb[1];
+      gyy += sb[2];
       const int bx = b % bw_, by = b / bw_;
       const double cx = (bx + 0.5) * bs, cy = (by + 0.5) * bs;
       const double pr = cx * px + cy * py;
@@ -793,6 +821,7 @@ void MotionCue::decide_rigid() {
     }
     const double extent = dn > 0 ? pmax - pmin + bs : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
     if (extent < params_.rigid_min_extent_px) continue;
+    if (edges_along_fall(gxx, gxy, gyy, px, py, params_.rigid_min_isotropy)) continue;
     // Hold the group and a one-block ring around it (blocks on its outline changed too little
     // to be tested but belong to the same object).
     for (int i = 0; i < top; ++i) {

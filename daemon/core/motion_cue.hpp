@@ -27,7 +27,9 @@ namespace stereoflow {
 /// the block's change energy (local gradient-based LK: explained = bᵀM⁻¹b / Σr²). Connected groups
 /// of such blocks wider than rigid_min_extent_px across the falling direction are rigid objects
 /// (a moving container, the robot) and their change is suppressed for rigid_hold_frames. Thin
-/// groups along the falling direction (a stream whose edges wave) are kept.
+/// groups along the falling direction (a stream whose edges wave) are kept, and so are
+/// edge-dominated groups whose edges run along the falling direction (rigid_min_isotropy: a
+/// whipping stream's sides; a rigid object's motion is determined in 2D by its texture).
 class MotionCue {
  public:
   struct Params {
@@ -65,6 +67,22 @@ class MotionCue {
     float rigid_min_extent_px = 24.0f;
     /// Frames a rigid object's blocks stay suppressed after they were last seen rigid.
     int rigid_hold_frames = 10;
+    /// A group is a rigid object only if its motion is determined in 2D: λ2/λ1 of the group's
+    /// summed structure tensor Σ∇∇ᵀ at least this (dimensionless, 0..1), or its dominant
+    /// gradient more along the falling direction than across it (horizontal edges). An
+    /// edge-dominated group whose edges run along the fall (λ2/λ1 below this) is what a stream's
+    /// sides give when they whip sideways: there "one translation explains it" is only the edges'
+    /// normal flow, true of any moving edge, so it is no evidence of a rigid object. A textured
+    /// object (the shaken powder container measured 0.6–0.9, whichever way it moves) stays
+    /// rejected; an untextured body with vertical edges moving sideways (the rendered arm
+    /// measured 0.01–0.05) is mostly no longer rejected here (the image ROI and the planner's
+    /// exclusion volumes keep the robot out). The tensor is the one the translation test
+    /// itself solves with, over the group's blocks (static background in them counts: in front
+    /// of a strongly textured background a stream stays rejected as before). 0.25: the
+    /// along-edge motion is then more than 2x less well determined than the normal one
+    /// (λ^-1/2); the powder stream's groups measured 0.06–0.31. 0: every wide group is a rigid
+    /// object (the test before this parameter).
+    float rigid_min_isotropy = 0.25f;
     /// Sustained change: a steady stream changes a little at the same pixels frame after frame,
     /// noise does not. The normalised change z = r²/σ² (clamped at 16) is averaged over the
     /// last sustain_frames frames and a 1 x sustain_rows column; where that mean exceeds

@@ -77,6 +77,7 @@ struct Scene {
   double band_speed = 0;
   double band_lo = 40, band_hi = 220;  // band texture range
   double band_sigma = 3.0;             // band texture smoothness, px
+  double bg_lo = 50, bg_hi = 200, bg_sigma = 1.5;  // background texture range and smoothness
   uint64_t seed = 1;
   // Optional: draws into frame i (CV_32F, before flicker and noise); (sx, sy) is the frame's
   // vibration shift, so drawn objects move with the camera like the background.
@@ -86,7 +87,7 @@ struct Scene {
   cv::RNG rng;
   void init() {
     rng = cv::RNG(seed);
-    background = texture({size.width + 16, size.height + 16}, 1.5, 50, 200, seed + 1);
+    background = texture({size.width + 16, size.height + 16}, bg_sigma, bg_lo, bg_hi, seed + 1);
     band_tex = texture({std::max(band_w, 1), size.height * 40}, band_sigma, band_lo, band_hi, seed + 2);
   }
   cv::Mat frame(int i) {
@@ -553,6 +554,179 @@ TEST(FlowMask, DefaultRejectsRigidlyMovingTexturedObject) {
   }
   EXPECT_GT(without, 17 * 100) << "the box's motion is visible to the change cue";
   EXPECT_LT(with_rejection, without / 20);
+}
+
+// ---- the rigid test against a whipping stream (MotionCue::Params::rigid_min_isotropy) ----
+
+// Pixels of `r` in blocks the change cue holds as rigid motion.
+long held_px_in(const MotionCue& cue, cv::Rect r, int block_px) {
+  long n = 0;
+  const std::vector<int>& hold = cue.rigid_hold();
+  for (int by = 0; by < cue.block_rows(); ++by) {
+    for (int bx = 0; bx < cue.block_cols(); ++bx) {
+      if (hold[static_cast<size_t>(by * cue.block_cols() + bx)] <= 0) continue;
+      n += (cv::Rect(bx * block_px, by * block_px, block_px, block_px) & r).area();
+    }
+  }
+  return n;
+}
+
+// Runs the default and a no-rejection FlowMask over 30 frames of the static noisy scene with a
+// painted object; returns the two sums of `recent` inside `area` (from frame 3) and the default's
+// held pixels there.
+struct RigidRun {
+  long with_rejection = 0, without = 0, held = 0;
+};
+// The static noisy scene with a smoother background texture (3 px instead of 1.5), nearer the
+// rendered scenes' floor and wall behind the stream: the structure of a block at a stream's
+// side is more the side's. (Much smoother, 6 px and 40 gray levels, the global shift estimate
+// follows the stream; in front of the 1.5 px texture the blocks' structure tensors are the
+// background's, well conditioned, and the rigid test treats a stream as before
+// rigid_min_isotropy.)
+Scene smooth_background_scene(uint64_t seed) {
+  Scene s = static_noisy_scene(seed);
+  s.bg_sigma = 3;
+  s.init();
+  return s;
+}
+
+RigidRun run_rigid(const std::function<void(cv::Mat&, int)>& paint, cv::Rect area, bool smooth_background,
+                   const FlowMask::Params& def_params = FlowMask::Params{}) {
+  Scene s = smooth_background ? smooth_background_scene(11) : static_noisy_scene(11);
+  s.paint = [&paint](cv::Mat& f, int i, double, double) { paint(f, i); };
+  FlowMask def(s.size, def_params);
+  FlowMask::Params no_rigid = def_params;
+  no_rigid.change.reject_rigid = false;
+  FlowMask plain(s.size, no_rigid);
+  FlowImage o1, o2;
+  RigidRun r;
+  for (int i = 0; i < 30; ++i) {
+    const cv::Mat f = s.frame(i);
+    def.process(f, i, i, o1);
+    plain.process(f, i, i, o2);
+    if (i < 3) continue;
+    r.with_rejection += count_in(o1.recent, area);
+    r.without += count_in(o2.recent, area);
+    r.held += held_px_in(def.change_cue(), area, def_params.change.rigid_block_px);
+  }
+  return r;
+}
+
+TEST(FlowMask, DefaultRejectsATexturedObjectMovingRigidlyInAnyDirection) {
+  // The textured box of DefaultRejectsRigidlyMovingTexturedObject carried sideways, carried
+  // DOWN (along the falling direction, the default image-down: its motion is a fall's, but its
+  // texture determines it in 2D), lifted, and shaken (±6 px at 3.5 Hz and 60 fps, still at the
+  // turning points), in front of the scenes' background and of a smoother one: the rigid test
+  // rejects it every time.
+  const cv::Mat box = texture({60, 50}, 1.2, 30, 230, 77);
+  struct Case {
+    const char* name;
+    std::function<cv::Point(int)> at;
+  };
+  const Case cases[] = {
+      {"sideways", [](int i) { return cv::Point(100 + i, 80); }},
+      {"down", [](int i) { return cv::Point(120, 60 + i); }},
+      {"up", [](int i) { return cv::Point(120, 110 - i); }},
+      {"shaken", [](int i) {
+         return cv::Point(120 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))), 80);
+       }},
+  };
+  for (const bool smooth : {false, true}) {
+    for (const Case& c : cases) {
+      const RigidRun r = run_rigid([&](cv::Mat& f, int i) { box.copyTo(f(cv::Rect(c.at(i), box.size()))); },
+                                   cv::Rect(80, 40, 140, 160), smooth);
+      EXPECT_GT(r.without, 20 * 100) << c.name << smooth << ": the box's motion is visible to the change cue";
+      EXPECT_LT(r.with_rejection, r.without / 20) << c.name << smooth;
+    }
+  }
+}
+
+// A 14 px powder-like stream (brighter than the background, blurred sides, faint sparse texture
+// falling 12 px a frame) from the top of the image whose column whips sideways ±10 px at 3.5 Hz
+// (the stream below a shaken container): its sides move a few px a frame, which one local
+// translation explains (their normal flow), and the swept band is wider than
+// rigid_min_extent_px. x0 is its centre at rest. In front of the smoother background.
+Scene whipping_stream(const cv::Mat& tex, int x0) {
+  Scene s = smooth_background_scene(12);
+  s.paint = [&tex, x0](cv::Mat& f, int i, double, double) {
+    const double cx = x0 + 10 * std::sin(2 * CV_PI * i / 17.0);
+    const int off = tex.rows - 241 - (12 * i) % (tex.rows - 241);
+    for (int y = 0; y < f.rows; ++y) {
+      float* r = f.ptr<float>(y);
+      const float* t = tex.ptr<float>(off + y);
+      for (int x = std::max(0, static_cast<int>(cx) - 14); x < std::min(f.cols, static_cast<int>(cx) + 15); ++x) {
+        // Coverage of [cx − 7, cx + 7] with 2 px ramps at the sides.
+        const double d = std::abs(x + 0.5 - cx);
+        const double c = std::clamp((9.0 - d) / 4.0, 0.0, 1.0);
+        r[x] = static_cast<float>(r[x] + c * (0.6 * (215.0 - r[x]) + t[x - static_cast<int>(cx) + 14]));
+      }
+    }
+  };
+  return s;
+}
+// Sparse faint dots (the powder's grains), 29 px wide (the painted span), falling.
+cv::Mat whipping_stream_texture() {
+  cv::Mat t = texture({29, 240 * 40}, 0.8, 0, 1, 21);
+  cv::threshold(t, t, 0.8, 1.0, cv::THRESH_TOZERO);
+  return t * 30.0;
+}
+
+TEST(FlowMask, RigidTestDoesNotSuppressAWhippingStream) {
+  const int x0 = 160;
+  const cv::Mat tex = whipping_stream_texture();
+  Scene a = whipping_stream(tex, x0), b = whipping_stream(tex, x0);
+  FlowMask::Params def_params, old_params;
+  old_params.change.rigid_min_isotropy = 0;  // the rigid test before rigid_min_isotropy
+  FlowMask def(a.size, def_params), old(b.size, old_params);
+  FlowImage d, o;
+  const cv::Rect swept(x0 - 20, 0, 40, a.size.height);
+  long held_def = 0, held_old = 0, at_def = 0, at_old = 0;
+  for (int i = 0; i < 60; ++i) {
+    def.process(a.frame(i), i, i, d);
+    old.process(b.frame(i), i, i, o);
+    if (i < 10) continue;
+    held_def += held_px_in(def.change_cue(), swept, def_params.change.rigid_block_px);
+    held_old += held_px_in(old.change_cue(), swept, old_params.change.rigid_block_px);
+    at_def += count_in(d.recent, swept);
+    at_old += count_in(o.recent, swept);
+  }
+  // Measured (seed 12): the old test held 477952 px of the swept band over the 50 frames and
+  // left 103 motion pixels in it; the default holds none and leaves 178984.
+  EXPECT_GT(held_old, 50L * 64) << "the old rigid test takes the stream for a rigid object (else the test is weak)";
+  EXPECT_EQ(held_def, 0) << "the stream's blocks are not held as rigid motion";
+  EXPECT_GT(at_def, at_old + at_old / 4) << "so the stream's positions are kept";
+}
+
+// An untextured dark 30 px bar (the robot's arm) in front of the smoother background, moving
+// sideways (shaken, ±6 px at 3.5 Hz) or down 1 px a frame.
+TEST(FlowMask, RigidTestOnAnUntexturedArm) {
+  auto bar = [](cv::Mat& f, cv::Point at) { f(cv::Rect(at, cv::Size(30, 150)) & cv::Rect({}, f.size())).setTo(40.0); };
+  FlowMask::Params old_params;
+  old_params.change.rigid_min_isotropy = 0;
+  const cv::Rect area(90, 0, 150, 240);
+  auto sideways = [&](cv::Mat& f, int i) {
+    bar(f, {150 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))), 0});
+  };
+  auto down = [&](cv::Mat& f, int i) { bar(f, {150, i}); };
+  // Moving sideways its change is at its two vertical sides: an edge-dominated group with its
+  // edges along the falling direction, which the rigid test cannot tell from a whipping
+  // stream's sides (RigidTestDoesNotSuppressAWhippingStream) and no longer rejects. (In the
+  // pipeline the image ROI, a cone below the spout, and the planner's exclusion volumes keep
+  // the arm out: docs/algorithms/flow_detection.md step 6.)
+  const RigidRun side_def = run_rigid(sideways, area, true), side_old = run_rigid(sideways, area, true, old_params);
+  // Measured (seed 11): the old test held 153472 px of it and left 12590 of 37337 motion
+  // pixels; the default holds 20800 (groups that take in its ends) and leaves 32073.
+  EXPECT_GT(side_old.held, 0) << "the old test rejected the arm (else the test is weak)";
+  EXPECT_LT(side_old.with_rejection, side_old.without / 2);
+  EXPECT_LT(side_def.held, side_old.held / 4) << "the default mostly no longer holds it";
+  EXPECT_GT(side_def.with_rejection, side_def.without * 3 / 4);
+  // Moving down, its change is at its ends, horizontal edges: still rejected, though less
+  // (measured: 13784 of 39907 motion pixels left, 1675 with the old test): the groups that
+  // take in its long sides too are edge-dominated with the edges along the fall.
+  const RigidRun down_def = run_rigid(down, area, true);
+  EXPECT_GT(down_def.without, 20 * 30) << "the bar's ends are visible to the change cue";
+  EXPECT_GT(down_def.held, 0);
+  EXPECT_LT(down_def.with_rejection, down_def.without / 2);
 }
 
 // A smooth, untextured, tinted 3 px stream (like dish liquid) whose front falls 15 px a frame
