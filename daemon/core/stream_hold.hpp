@@ -171,13 +171,10 @@ class StreamHold {
   std::vector<uint8_t> row_held_;   // per row: it may hold a pixel (0: it holds none)...
   std::vector<int> held_lo_, held_hi_;  // ...within the columns [lo, hi) (after this frame)
   std::vector<uint8_t> zero_row_;     // w zeros: the held row the scan reads where none is held
-  std::vector<int> visit_x_;          // process(): the chunks of a row to apply the rules to...
-  std::vector<uint8_t> visit_rigid_;  // ...and whether each counts as rigid
   std::vector<int> chunk_block_;      // per chunk of 8: the rigid block columns of its ends,
   int chunk_block_px_ = 0, chunk_block_cols_ = 0;  // for blocks of this size, this many columns
   std::vector<uint8_t> motion_row_;    // scratch of the fill: a row's motion before it...
   std::vector<uint8_t> chunk_motion_;  // ...and which of its chunks of 8 hold motion
-  std::vector<uint8_t> rigid_across_;  // scratch: the suppressed blocks dilated along the rows
   std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
   cv::Mat sum_;         // CV_32FC1 sum of this epoch's normalised frames
   cv::Mat disturbed_;   // CV_8UC1 pixels disturbed during this epoch
