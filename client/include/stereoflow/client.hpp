@@ -127,7 +127,9 @@ class STEREOFLOW_CLIENT_API Client {
   Result<bool> resume();
 
   /// StartRecording into `dir` (relative: under the daemon's recordings dir; empty: a new
-  /// time-stamped one); image_format "png" or "jpg".
+  /// time-stamped one); image_format "png" or "jpg". The daemon replies once the recording's
+  /// buffers are allocated and its first files written, so this call waits up to 10 s longer
+  /// than request_timeout.
   Result<RecordingState> start_recording(const std::string& dir = {},
                                          const std::string& image_format = "png");
   /// StopRecording: the totals of the recording. The daemon replies once what was queued is

@@ -240,7 +240,9 @@ class Client:
         def fill(m):
             m.dir = dir
             m.image_format = image_format
-        return self._call("start_recording", "start_recording", False, fill)
+        # Answered once the daemon has allocated the recording's buffers and written its first
+        # files (can exceed the request timeout on a loaded machine; at most 10 s more).
+        return self._call("start_recording", "start_recording", False, fill, extra_wait_s=10.0)
 
     def stop_recording(self):
         # Answered once the daemon's writer has written what is queued (at most 60 s).
