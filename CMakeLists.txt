@@ -56,6 +56,10 @@ if(STEREOFLOW_TSAN)
   link_libraries("$<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:stereoflow_tsan_opencv_serial>")
 endif()
 
+# No contraction of a*b+c into FMA: the SIMD clones (daemon/core/simd_clones.hpp) include an
+# x86-64-v4 one, which has FMA, and must give the same results as the AVX2 and default ones.
+add_compile_options($<$<CXX_COMPILER_ID:GNU>:-ffp-contract=off>)
+
 # Warnings apply to the project's own code only; third-party headers come in as SYSTEM.
 add_library(stereoflow_warnings INTERFACE)
 # -Wrestrict: GCC 12 reports false positives inside libstdc++'s std::string operator+ at -O3
