@@ -137,9 +137,10 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
         }
       }
     }
-    // Each run's first run in the row above that ends at or after its start, and for the row
-    // above, the same in this row: the walk's neighbour lookups, by merging the two sorted rows
-    // (measured: a binary search per walked run was a fifth of the filter's time).
+    // All seeded: each run's first run in the row above that ends at or after its start, and
+    // for the row above, the same in this row (the walk's neighbour lookups), by merging the two
+    // sorted rows, since every run is walked (measured: a binary search per run was a fifth of
+    // the filter's time there; with separate seeds the walk searches, see above).
     if (y > 0 && all_seeded) {
       const int p0 = row_start_[static_cast<size_t>(y - 1)], p1 = row_start_[static_cast<size_t>(y)];
       for (int q = p1, k = p0; q < n; ++q) {
