@@ -271,10 +271,10 @@ TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
   const v1::Status st = d.status();
   EXPECT_GE(st.control_errors(), 1000u);
   EXPECT_TRUE(d.alive());
-#if defined(__SANITIZE_ADDRESS__)
-  // Everything else above is asserted under ASan too; only the memory figure is not.
-  GTEST_SKIP() << "RSS flatness is not asserted under ASan: its quarantine keeps freed memory "
-                  "resident (RSS " << rss_warm << " kB -> " << rss_end << " kB); the Release build asserts it";
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  // Everything else above is asserted under the sanitizers too; only the memory figure is not.
+  GTEST_SKIP() << "RSS flatness is not asserted under a sanitizer (ASan's quarantine, TSan's "
+                  "shadow memory; RSS " << rss_warm << " kB -> " << rss_end << " kB); the Release build asserts it";
 #endif
 }
 
