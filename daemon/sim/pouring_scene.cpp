@@ -872,6 +872,11 @@ struct PouringScene::Impl {
     const cv::Rect rc = project_box(sd, Co, R, {-a, -a, -h}, {a, a, 0});
     const cv::Rect rg = project_box(sd, Co, R, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1});
     sd.cont_rect = rc | rg;
+    if (sc().plain_arm.enabled) {
+      cv::Vec3d lo, hi;
+      sc().plain_arm.box_at(t, lo, hi);
+      sd.cont_rect |= project_box(sd, cv::Vec3d(0, 0, 0), cv::Matx33d::eye(), lo, hi);
+    }
     sd.cont_depth(sd.cont_rect).setTo(kInf);
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
     const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 77;
@@ -912,6 +917,50 @@ struct PouringScene::Impl {
         out = cv::saturate_cast<uint8_t>(val * 200.0);
     });
     draw_gripper(sd, Co, Rt, rg);
+    if (sc().plain_arm.enabled) draw_plain_arm(sd, t);
+  }
+
+  // The untextured arm (PlainArm): ray cast with 2x2 sub-samples per pixel, blended by
+  // coverage, so its edges move smoothly with a sub-pixel sway (a hard edge jumping whole
+  // pixels would look like no real camera's image of it). Depth-tested against the static
+  // scene and the container; it occludes the stream like the container does.
+  void draw_plain_arm(SideData& sd, double t) {
+    const PlainArm& arm = sc().plain_arm;
+    cv::Vec3d lo, hi;
+    arm.box_at(t, lo, hi);
+    const cv::Rect r = project_box(sd, cv::Vec3d(0, 0, 0), cv::Matx33d::eye(), lo, hi);
+    const cv::Vec3d& o = sd.cam.C_w;
+    for (int y = r.y; y < r.y + r.height; ++y) {
+      uint8_t* out = sd.composed.ptr<uint8_t>(y);
+      float* cd = sd.cont_depth.ptr<float>(y);
+      const float* sdp = sd.depth.ptr<float>(y);
+      const int yn = y + 1 < kH ? y + 1 : y - 1;
+      for (int x = r.x; x < r.x + r.width; ++x) {
+        const cv::Vec3f& c = sd.rays[static_cast<size_t>(y) * kW + x];
+        const int xn = x + 1 < kW ? x + 1 : x - 1;
+        // Rays of the neighbouring pixel centres, per pixel step (signed at the border).
+        const cv::Vec3f dx = (sd.rays[static_cast<size_t>(y) * kW + xn] - c) * static_cast<float>(xn - x);
+        const cv::Vec3f dy = (sd.rays[static_cast<size_t>(yn) * kW + x] - c) * static_cast<float>(yn - y);
+        const double occ = std::min<double>(sdp[x], cd[x]);
+        int hits = 0;
+        double shade = 0, nearest = kInf;
+        for (int k = 0; k < 4; ++k) {
+          const float fx = (k & 1) ? 0.25f : -0.25f, fy = (k & 2) ? 0.25f : -0.25f;
+          const cv::Vec3f rf = c + fx * dx + fy * dy;
+          const cv::Vec3d d = cv::normalize(cv::Vec3d(rf[0], rf[1], rf[2]));
+          Hit h;
+          h.t = occ;
+          hit_box(o, d, lo, hi, 1, h);
+          if (h.id != 1) continue;
+          ++hits;
+          shade += arm.albedo * (0.5 + 0.5 * 1.1 * std::max(0.0, h.n.dot(light))) * 200.0;
+          nearest = std::min(nearest, h.t);
+        }
+        if (hits == 0) continue;
+        out[x] = cv::saturate_cast<uint8_t>((out[x] * (4 - hits) + shade) / 4.0);
+        if (hits >= 2) cd[x] = static_cast<float>(nearest);
+      }
+    }
   }
 
   float sample(const cv::Mat& img, float x, float y) const {
@@ -1165,7 +1214,16 @@ struct PouringScene::Impl {
     Hit h;
     h.t = dist - 0.001;
     hit_box(o, dl, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1}, 1, h);
-    return h.id != 1;
+    if (h.id == 1) return false;
+    if (sc().plain_arm.enabled) {
+      cv::Vec3d lo, hi;
+      sc().plain_arm.box_at(t, lo, hi);
+      Hit ha;
+      ha.t = dist - 0.001;
+      hit_box(sd.cam.C_w, d, lo, hi, 1, ha);
+      if (ha.id == 1) return false;
+    }
+    return true;
   }
 
   // Centreline samples every ~2 mm of arc length; visible flags for the left camera.
@@ -1198,6 +1256,20 @@ struct PouringScene::Impl {
 };
 
 // ---------------------------------------------------------------------------------------------
+
+void PlainArm::box_at(double t_s, cv::Vec3d& lo, cv::Vec3d& hi) const {
+  const cv::Vec3d c = centre_m + sway_m * std::sin(2 * kPi * sway_hz * t_s);
+  lo = c - half_size_m;
+  hi = c + half_size_m;
+}
+
+void PlainArm::swept_box(double margin_m, cv::Vec3d& lo, cv::Vec3d& hi) const {
+  for (int a = 0; a < 3; ++a) {
+    const double e = half_size_m[a] + std::abs(sway_m[a]) + margin_m;
+    lo[a] = centre_m[a] - e;
+    hi[a] = centre_m[a] + e;
+  }
+}
 
 StereoCalibration pouring_rig_calibration() {
   StereoCalibration rig;

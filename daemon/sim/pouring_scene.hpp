@@ -49,6 +49,27 @@ struct PathSegment {
   double radius_m = 0, phase0_rad = 0, turns = 1;
 };
 
+/// An extra untextured body, e.g. a plain robot arm (a second manipulator's link) near the
+/// pour: a world-axis-aligned box of one uniform albedo, so that only its faces' shading tells
+/// it from the scene (no texture moves with it), swaying sinusoidally. Not in the paper; it is
+/// what the change cue's rigid test does not reject when it moves sideways (its change is at
+/// its vertical sides, edges along the fall: docs/algorithms/flow_detection.md step 6), for
+/// the tests of what keeps it out of the result instead (the image ROI, exclusion volumes).
+struct PlainArm {
+  bool enabled = false;
+  cv::Vec3d centre_m{0, 0, 0.2};          ///< box centre at sway phase 0 (world, metres)
+  cv::Vec3d half_size_m{0.02, 0.02, 0.1};  ///< half extents along world x, y, z
+  /// Sway: centre(t) = centre_m + sway_m * sin(2 pi sway_hz t) (world displacement amplitude).
+  cv::Vec3d sway_m{0, 0.02, 0};
+  double sway_hz = 1.0;
+  double albedo = 0.45;  ///< uniform; Lambertian with the scene's light
+  /// World box swept by the arm over the whole sway (for exclusion volumes, masks), grown by
+  /// margin_m on every side.
+  void swept_box(double margin_m, cv::Vec3d& lo, cv::Vec3d& hi) const;
+  /// Box at scenario time t.
+  void box_at(double t_s, cv::Vec3d& lo, cv::Vec3d& hi) const;
+};
+
 /// A scenario: material, the container's path, when it pours, nuisance levels.
 struct PouringScenario {
   std::string name;
@@ -80,6 +101,8 @@ struct PouringScenario {
   /// Exposure time (s): the stream's texture and powder particles blur over it (a lit lab at
   /// 60 FPS; the container moves too slowly for it to matter).
   double exposure_s = 0.004;
+  /// An untextured body moving near the pour (off by default; no named scenario has one).
+  PlainArm plain_arm;
 };
 
 /// Names accepted by pouring_scenario(), in a stable order.

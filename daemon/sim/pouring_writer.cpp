@@ -67,6 +67,19 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
     << "pour_azimuth_deg" << YAML::Value << s.pour_azimuth_deg << YAML::EndMap;
   e << YAML::Key << "spout_start" << YAML::Value;
   emit_vec(e, scene.spout(0.0));
+  if (s.plain_arm.enabled) {
+    const PlainArm& a = s.plain_arm;
+    e << YAML::Key << "plain_arm" << YAML::Value << YAML::BeginMap;
+    e << YAML::Key << "centre" << YAML::Value;
+    emit_vec(e, a.centre_m);
+    e << YAML::Key << "half_size_m" << YAML::Value;
+    emit_vec(e, a.half_size_m);
+    e << YAML::Key << "sway_m" << YAML::Value;
+    emit_vec(e, a.sway_m);
+    e << YAML::Key << "sway_hz" << YAML::Value << a.sway_hz;
+    e << YAML::Key << "albedo" << YAML::Value << a.albedo;
+    e << YAML::EndMap;
+  }
   e << YAML::EndMap;
   std::ofstream f(path);
   if (!f) throw InputError(path.string(), "cannot open for writing");

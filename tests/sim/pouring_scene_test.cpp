@@ -2,6 +2,7 @@
 // rendering and truth, the no-flow scenario, and the written sequence directory.
 #include "daemon/sim/pouring_scene.hpp"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -12,6 +13,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 #include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
@@ -213,6 +215,62 @@ TEST(PouringScene, NoFlowScenarioHasNoFlowAnywhere) {
   cv::Mat diff;
   cv::absdiff(a, b, diff);
   EXPECT_GT(cv::countNonZero(diff > 40), 200);
+}
+
+// The optional untextured arm (PlainArm): drawn only where its box projects, one value per
+// face (no texture), in front of the stream it hides (truth), and written to scene.yaml.
+TEST(PouringScene, PlainArmIsUntexturedHidesTheStreamAndIsWritten) {
+  PouringScenario s = pouring_scenario("water_path", 1.0);
+  s.noise_sigma = 0;
+  s.flicker = 0;
+  s.vibration_px = 0;
+  PouringScenario with_arm = s;
+  PlainArm& arm = with_arm.plain_arm;
+  arm.enabled = true;
+  arm.centre_m = {-0.10, -0.02, 0.15};  // between the camera and the stream
+  arm.half_size_m = {0.01, 0.01, 0.03};
+  arm.sway_m = {0, 0, 0};
+  PouringScene plain(s, 4), armed(with_arm, 4);
+  const int64_t f = 40;  // pouring
+  cv::Mat a, b, changed;
+  plain.render(Side::kLeft, f, a);
+  armed.render(Side::kLeft, f, b);
+  cv::compare(a, b, changed, cv::CMP_NE);
+  cv::Vec3d lo, hi;
+  arm.swept_box(0, lo, hi);
+  std::vector<cv::Point3f> corners;
+  for (int i = 0; i < 8; ++i)
+    corners.emplace_back(cv::Vec3f(cv::Vec3d((i & 1) ? hi[0] : lo[0], (i & 2) ? hi[1] : lo[1], (i & 4) ? hi[2] : lo[2])));
+  const std::vector<cv::Point2f> px = project(armed.calibration(), Side::kLeft, corners);
+  const cv::Rect box = cv::boundingRect(px) + cv::Size(12, 12) - cv::Point(6, 6);  // edges bow
+  const int n_changed = cv::countNonZero(changed);
+  EXPECT_GT(n_changed, 300);
+  EXPECT_EQ(cv::countNonZero(changed(box & cv::Rect({}, changed.size()))), n_changed)
+      << "pixels changed outside the arm's box " << box;
+  // Untextured: inside its outline (2 px in) a few values, one per visible face.
+  cv::Mat inner;
+  cv::erode(changed, inner, cv::Mat(), {-1, -1}, 2);
+  std::vector<int> values;
+  for (int y = 0; y < inner.rows; ++y)
+    for (int x = 0; x < inner.cols; ++x)
+      if (inner.at<uint8_t>(y, x)) values.push_back(b.at<uint8_t>(y, x));
+  ASSERT_GT(values.size(), 100u);
+  std::sort(values.begin(), values.end());
+  values.erase(std::unique(values.begin(), values.end()), values.end());
+  EXPECT_LE(values.size(), 3u);
+  // It hides part of the stream from the left camera.
+  const TruthRow t0 = plain.truth(f), t1 = armed.truth(f);
+  ASSERT_TRUE(t0.flow);
+  EXPECT_LT(t1.n_visible, t0.n_visible - 5);
+  const fs::path yaml = fs::temp_directory_path() / ("stereoflow_arm_" + std::to_string(::getpid()) + ".yaml");
+  write_scene_yaml(yaml, armed);
+  const YAML::Node y = YAML::LoadFile(yaml.string());
+  ASSERT_TRUE(y["plain_arm"]);
+  EXPECT_DOUBLE_EQ(y["plain_arm"]["centre"][0].as<double>(), -0.10);
+  fs::remove(yaml);
+  write_scene_yaml(yaml, plain);
+  EXPECT_FALSE(YAML::LoadFile(yaml.string())["plain_arm"]);
+  fs::remove(yaml);
 }
 
 TEST(PouringScene, PausesStartAndStopTheFlow) {
