@@ -35,6 +35,14 @@ struct ControlEntry {
   Roi roi;                                        ///< kSetRoi
   cv::Matx44d T_world_camera = cv::Matx44d::eye();  ///< kSetCameraPose
   std::vector<std::pair<std::string, double>> params;  ///< kSetParams: (name, value)
+
+  /// Whether this entry is a sample of the pose track: a kSetCameraPose for stage kAll or
+  /// kStereo (the stereo stage's world transform and ROI projection, and the poses the
+  /// evaluator scores against). A pose for kLeft / kRight is that flow stage's falling
+  /// direction only. The one rule the runner and the evaluator both split poses by.
+  bool is_pose_track_sample() const {
+    return kind == Kind::kSetCameraPose && (stage == Stage::kAll || stage == Stage::kStereo);
+  }
 };
 
 const char* control_stage_name(ControlEntry::Stage s);

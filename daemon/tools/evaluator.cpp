@@ -92,10 +92,8 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
     const ResultRow& r = results[k];
     const TruthRow& t = truth[by_index[k]];
     player.apply_due(r.t_ns, [&](const ControlEntry& e) {
-      // The pose track; a flow stage's own pose (stage left/right: its falling direction) is not.
-      if (e.kind == ControlEntry::Kind::kSetCameraPose &&
-          (e.stage == ControlEntry::Stage::kAll || e.stage == ControlEntry::Stage::kStereo))
-        poses.add(e.t_ns, e.T_world_camera);
+      // The pose track; a flow stage's own pose (its falling direction) is not.
+      if (e.is_pose_track_sample()) poses.add(e.t_ns, e.T_world_camera);
     });
     ++rep.frames;
     if (near_change(t.t_ns)) {

@@ -62,10 +62,17 @@ RunStats run_sequence(const RunOptions& opt) {
   // the first left frame at or after t_ns (DESIGN.md). Stage kAll goes to all three.
   std::vector<ControlEntry> for_stage[3];  // left flow, right flow, stereo
   for (const ControlEntry& e : control) {
-    // A pose for all stages stays one entry: PouringPipeline::set_camera_pose feeds both.
-    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow ||
-                             (e.kind == ControlEntry::Kind::kSetCameraPose && e.stage != ControlEntry::Stage::kAll);
     const bool all = e.stage == ControlEntry::Stage::kAll;
+    if (e.kind == ControlEntry::Kind::kSetCameraPose) {
+      // A pose-track sample is the stereo stage's (one for all stages stays one entry:
+      // PouringPipeline::set_camera_pose feeds the flow stages too); any other pose is a flow
+      // stage's own (its falling direction).
+      if (e.is_pose_track_sample()) for_stage[2].push_back(e);
+      else if (e.stage == ControlEntry::Stage::kLeft) for_stage[0].push_back(e);
+      else if (e.stage == ControlEntry::Stage::kRight) for_stage[1].push_back(e);
+      continue;
+    }
+    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow;
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kLeft)) for_stage[0].push_back(e);
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kRight)) for_stage[1].push_back(e);
     if (e.kind != ControlEntry::Kind::kRestartFlow && (!camera_kind || all || e.stage == ControlEntry::Stage::kStereo))

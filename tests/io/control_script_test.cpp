@@ -142,6 +142,44 @@ TEST(ControlScript, ParamsAndRestartsRoundTripBitForBit) {
   EXPECT_EQ(out[2].params[0].second, 0.1 + 0.2);  // every bit: a replay sets what the live run set
 }
 
+TEST(ControlScript, PoseTrackSamplesArePosesForAllOrStereo) {
+  // The runner's stereo stage and the evaluator take these poses as the pose track; a pose for
+  // one camera is only that flow stage's falling direction.
+  const auto p = write("pose_stages.yaml", R"(
+- t_ns: 0
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+- t_ns: 0
+  stage: all
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+- t_ns: 0
+  stage: left
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+- t_ns: 0
+  stage: right
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+- t_ns: 0
+  stage: stereo
+  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
+)");
+  const auto e = load_control_script(p);
+  ASSERT_EQ(e.size(), 5u);
+  const bool expected[] = {true, true, false, false, true};  // (none), all, left, right, stereo
+  for (size_t i = 0; i < e.size(); ++i)
+    EXPECT_EQ(e[i].is_pose_track_sample(), expected[i])
+        << "entry " << i << ", stage " << control_stage_name(e[i].stage);
+  // No other kind is a pose sample, whatever its stage.
+  for (const auto kind : {ControlEntry::Kind::kSetRoi, ControlEntry::Kind::kClearRoi, ControlEntry::Kind::kSetParams,
+                          ControlEntry::Kind::kRestartFlow})
+    for (const auto stage : {ControlEntry::Stage::kAll, ControlEntry::Stage::kLeft, ControlEntry::Stage::kRight,
+                             ControlEntry::Stage::kStereo}) {
+      ControlEntry c;
+      c.kind = kind;
+      c.stage = stage;
+      EXPECT_FALSE(c.is_pose_track_sample())
+          << "kind " << static_cast<int>(kind) << ", stage " << control_stage_name(stage);
+    }
+}
+
 TEST(ControlScript, ParamEntriesAreValidated) {
   EXPECT_NE(error_of(write("p1.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.match_treshold: 3}\n"))
                 .find("did you mean 'pipeline.stereo.match_threshold'"),

@@ -553,8 +553,7 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   const auto without = [&](ControlEntry::Kind kind, const std::string& name) {
     std::vector<ControlEntry> kept;
     for (const ControlEntry& e : control) {
-      const bool camera_pose = e.kind == ControlEntry::Kind::kSetCameraPose &&
-                               (e.stage == ControlEntry::Stage::kLeft || e.stage == ControlEntry::Stage::kRight);
+      const bool camera_pose = e.kind == ControlEntry::Kind::kSetCameraPose && !e.is_pose_track_sample();
       if (kind == ControlEntry::Kind::kSetCameraPose ? !camera_pose
                                                       : e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0))
         kept.push_back(e);
