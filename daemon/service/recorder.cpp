@@ -29,7 +29,15 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   for (int k = 0; k < 2; ++k) {
     slots_[k].resize(depth_);
     head_[k] = size_[k] = 0;
-    // Allocated and touched here (the requesting thread), not by the flow thread's copy.
+    // Allocated and touched here (the requesting thread), not by the flow thread's copy: the
+    // ring's frames (create() keeps a slot that already has the size: after the first
+    // recording this only refills the one slot per camera the writer took its frame from) and
+    // the flow state. A frame of another size still reallocates in add_frame.
+    for (Slot& slot : slots_[k]) {
+      if (slot.gray.size() == calib.image_size && slot.gray.type() == CV_8UC1) continue;
+      slot.gray.create(calib.image_size, CV_8UC1);
+      slot.gray.setTo(0);
+    }
     if (!state_busy_[k]) state_[k].assign(state_size_[k], 0);
     state_pending_[k] = false;
   }
@@ -71,7 +79,10 @@ void Recorder::run() {
     error_ = e.what();
     logf(LogLevel::kError, "recorder: %s", e.what());
   }
+  // The frame the writer encodes is swapped out of its slot, and this thread's own frame of the
+  // same size goes back in, so the ring stays allocated.
   Slot work[2];
+  for (Slot& w : work) w.gray.create(calib_.image_size, CV_8UC1);
   std::vector<uint8_t> state[2];
   for (;;) {
     bool row = false, done = false;

@@ -40,7 +40,7 @@ class Recorder {
     std::string error;     ///< the writer's failure, if it stopped on one
   };
 
-  /// `queue_depth` frames per camera are buffered (allocated on the first recording, reused).
+  /// `queue_depth` frames per camera are buffered (allocated by the first start(), reused).
   explicit Recorder(size_t queue_depth);
   ~Recorder();
   Recorder(const Recorder&) = delete;

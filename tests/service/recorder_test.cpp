@@ -1,6 +1,13 @@
 #include "daemon/service/recorder.hpp"
 
+// This file replaces the global operator new/delete with counting ones over malloc/free (a
+// cv::Mat allocation includes its UMatData, allocated with new); GCC cannot see that the pair
+// matches.
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+
+#include <cstdlib>
 #include <filesystem>
+#include <new>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -9,6 +16,23 @@
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/sequence.hpp"
+
+namespace {
+// Counted on the thread that sets the flag only: the recorder's writer thread allocates freely.
+thread_local bool t_counting = false;
+thread_local long t_allocations = 0;
+}  // namespace
+
+void* operator new(std::size_t n) {
+  if (t_counting) ++t_allocations;
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace stereoflow {
 namespace {
@@ -120,6 +144,32 @@ TEST(Recorder, DropsWhatDoesNotFitAndCountsIt) {
   EXPECT_GE(2 * s.written + s.dropped, 800u - 2);  // at most one unmatched frame per camera queue
   EXPECT_GT(s.dropped, 0u);
   EXPECT_EQ(open_sequence(root / "seq").frames.size(), s.written);
+  fs::remove_all(root);
+}
+
+// add_frame runs on a flow thread: once start() has returned it copies into frames start()
+// allocated (and touched), in the first recording and in later ones (the writer swaps its own
+// frame into the slot it takes one from).
+TEST(Recorder, AddFrameAllocatesNothingOnTheFlowThread) {
+  const fs::path root = temp_dir("alloc");
+  Recorder rec(6);
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < 12; ++i) frames.push_back(noise(i));
+  for (const char* name : {"first", "second"}) {
+    rec.start(root / name, small_calib(), "png");
+    const uint64_t id = rec.recording();
+    long allocations = 0;
+    for (int i = 0; i < 12; ++i) {
+      t_allocations = 0;
+      t_counting = true;
+      rec.add_frame(i % 2, id, frames[i], 1000 + i);
+      t_counting = false;
+      allocations += t_allocations;
+    }
+    const Recorder::Stats s = rec.stop();
+    EXPECT_EQ(allocations, 0) << name << " recording";
+    EXPECT_EQ(s.written, 6u) << name << " recording";
+  }
   fs::remove_all(root);
 }
 
