@@ -21,6 +21,7 @@ using namespace std::chrono_literals;
 using testing::DaemonProcess;
 using testing::SharedDaemonTest;
 using testing::TempDir;
+using testing::frames_csv_rows;
 
 // Polls `pred` every 20 ms until it holds or `timeout` passes.
 template <class Pred>
@@ -327,12 +328,22 @@ TEST_F(ClientDaemon, RecordingWritesASequenceDirectory) {
   ASSERT_FALSE(start->dir.empty());
   EXPECT_TRUE(std::filesystem::path(start->dir).is_absolute());
   EXPECT_TRUE(eventually([&] { return c.status()->recording; }, 2s));
-  std::this_thread::sleep_for(::stereoflow::testing::scaled(700ms));  // as many pairs when slower
+  // Until the writer has put a few rows on disk (it flushes frames.csv after each), not for a
+  // fixed time: a loaded or sanitized daemon may record nothing in any given interval.
+  const std::filesystem::path dir = start->dir;
+  size_t seen = 0;
+  EXPECT_TRUE(eventually([&] { return (seen = frames_csv_rows(dir)) >= 3; }, 20s))
+      << seen << " rows\n" << daemon_->log();
   const auto stop = c.stop_recording();
   ASSERT_TRUE(stop.ok()) << stop.error().to_string();
   EXPECT_FALSE(stop->recording);
   EXPECT_GT(stop->pairs_written, 0u) << daemon_->log();
-  EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(start->dir) / "frames.csv"));
+  ASSERT_TRUE(std::filesystem::exists(dir / "frames.csv"));
+  // The reply counts exactly the rows on disk, and StopRecording wrote what was queued.
+  EXPECT_EQ(stop->pairs_written, frames_csv_rows(dir));
+  EXPECT_GE(stop->pairs_written, seen);
+  EXPECT_TRUE(std::filesystem::exists(dir / "left" / "000000.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "right" / "000000.png"));
 }
 
 TEST_F(ClientDaemon, SnapshotHasImagesProjectionsAndPoints) {

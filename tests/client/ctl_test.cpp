@@ -1,6 +1,7 @@
 // stereoflowctl run as a process against the real stereoflowd: exit codes, outputs, and the
 // files it writes (snapshot and plot PNGs, recordings).
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -233,10 +234,17 @@ TEST_F(Ctl, WatchShowsTheTableAndStops) {
 
 TEST_F(Ctl, RecordWritesASequenceDirectory) {
   const fs::path dir = daemon_->dir() / "recordings" / "ctl_rec";
+  // A fixed time, as the CLI records: the test asserts no pair count (a loaded or sanitized
+  // daemon may record none in a second; ClientDaemon.RecordingWritesASequenceDirectory waits
+  // for rows), only that the count printed is the rows on disk.
   const auto r = ctl({"record", dir.string(), "--seconds", "1"}, 30s);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_NE(r.out.find("recorded"), std::string::npos) << r.out;
+  unsigned long long pairs = 0, dropped = 0;
+  const size_t at = r.out.find("recorded ");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  ASSERT_EQ(std::sscanf(r.out.c_str() + at, "recorded %llu pairs (%llu dropped)", &pairs, &dropped), 2) << r.out;
   EXPECT_TRUE(fs::exists(dir / "frames.csv"));
+  EXPECT_EQ(pairs, testing::frames_csv_rows(dir)) << r.out;
   EXPECT_TRUE(fs::exists(dir / "calib.yaml"));
 }
 

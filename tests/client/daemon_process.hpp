@@ -55,6 +55,14 @@ inline std::string read_file(const fs::path& p) {
   return ss.str();
 }
 
+/// The complete data rows of the recording `seq`'s frames.csv (not its header, nor a row still
+/// being written: the recorder flushes after each row); 0 while it does not exist.
+inline size_t frames_csv_rows(const fs::path& seq) {
+  const std::string text = read_file(seq / "frames.csv");
+  const auto lines = static_cast<size_t>(std::count(text.begin(), text.end(), '\n'));
+  return lines > 0 ? lines - 1 : 0;
+}
+
 /// Result of a finished process.
 struct ProcessResult {
   int exit_code = -1;  ///< -1: killed after the deadline or by a signal
