@@ -9,28 +9,20 @@ namespace stereoflow {
 
 namespace {
 
-const char* matcher_name(Disparity::Matcher m) { return m == Disparity::Matcher::kSGBM ? "sgbm" : "bm"; }
-const char* method_name(DenseOpticalFlow::Method m) {
-  return m == DenseOpticalFlow::Method::kLucasKanade ? "lucas_kanade" : "dis";
-}
-const char* preset_name(int p) {
-  switch (p) {
-    case cv::DISOpticalFlow::PRESET_FAST: return "fast";
-    case cv::DISOpticalFlow::PRESET_MEDIUM: return "medium";
-    default: return "ultrafast";
-  }
-}
-const char* sampling_name(DepthFlow::Sampling s) {
-  return s == DepthFlow::Sampling::kNearest ? "nearest" : "edge_aware";
-}
-const char* source_name(EgoMotion::Source s) {
-  switch (s) {
-    case EgoMotion::Source::kOdometry: return "odometry";
-    case EgoMotion::Source::kEstimated: return "estimated";
-    case EgoMotion::Source::kAuto: break;
-  }
-  return "auto";
-}
+// Each enum's names: the parse_* functions read by them, emit_depth_flow_config writes by
+// them (the first for a value not listed; parsing only ever sets listed ones).
+const EnumNames<Disparity::Matcher> kMatcherNames = {{"bm", Disparity::Matcher::kBM},
+                                                     {"sgbm", Disparity::Matcher::kSGBM}};
+const EnumNames<DenseOpticalFlow::Method> kMethodNames = {{"dis", DenseOpticalFlow::Method::kDIS},
+                                                          {"lucas_kanade", DenseOpticalFlow::Method::kLucasKanade}};
+const EnumNames<int> kPresetNames = {{"ultrafast", static_cast<int>(cv::DISOpticalFlow::PRESET_ULTRAFAST)},
+                                     {"fast", static_cast<int>(cv::DISOpticalFlow::PRESET_FAST)},
+                                     {"medium", static_cast<int>(cv::DISOpticalFlow::PRESET_MEDIUM)}};
+const EnumNames<DepthFlow::Sampling> kSamplingNames = {{"edge_aware", DepthFlow::Sampling::kEdgeAware},
+                                                       {"nearest", DepthFlow::Sampling::kNearest}};
+const EnumNames<EgoMotion::Source> kSourceNames = {{"auto", EgoMotion::Source::kAuto},
+                                                   {"odometry", EgoMotion::Source::kOdometry},
+                                                   {"estimated", EgoMotion::Source::kEstimated}};
 
 void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n,
@@ -38,8 +30,7 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
                        "texture_threshold", "speckle_window_size", "speckle_range_px", "matcher_disp12_max_diff",
                        "left_right_check", "left_right_max_diff_px"},
                       file, path);
-  read_enum(n, "matcher", d.matcher, {{"bm", Disparity::Matcher::kBM}, {"sgbm", Disparity::Matcher::kSGBM}}, file,
-            path);
+  read_enum(n, "matcher", d.matcher, kMatcherNames, file, path);
   yaml_read(n, "num_disparities", d.num_disparities, file, path, 16, 512);
   if (d.num_disparities % 16 != 0)
     throw InputError(yaml_where(file, n["num_disparities"], path + ".num_disparities"), "must be a multiple of 16");
@@ -63,14 +54,8 @@ void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::str
                       {"method", "dis_preset", "dis_finest_scale", "lk_window", "forward_backward_check",
                        "forward_backward_max_diff_px", "check_finest_scale"},
                       file, path);
-  read_enum(n, "method", f.method,
-            {{"dis", DenseOpticalFlow::Method::kDIS}, {"lucas_kanade", DenseOpticalFlow::Method::kLucasKanade}},
-            file, path);
-  read_enum(n, "dis_preset", f.dis_preset,
-            {{"ultrafast", static_cast<int>(cv::DISOpticalFlow::PRESET_ULTRAFAST)},
-             {"fast", static_cast<int>(cv::DISOpticalFlow::PRESET_FAST)},
-             {"medium", static_cast<int>(cv::DISOpticalFlow::PRESET_MEDIUM)}},
-            file, path);
+  read_enum(n, "method", f.method, kMethodNames, file, path);
+  read_enum(n, "dis_preset", f.dis_preset, kPresetNames, file, path);
   yaml_read(n, "dis_finest_scale", f.dis_finest_scale, file, path, -1, 6);
   yaml_read(n, "lk_window", f.lk_window, file, path, 3, 5);
   if (f.lk_window != 3 && f.lk_window != 5)
@@ -82,8 +67,7 @@ void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::str
 
 void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n, {"sampling", "max_depth_m", "max_disparity_change_px", "max_speed_mps"}, file, path);
-  read_enum(n, "sampling", d.sampling,
-            {{"edge_aware", DepthFlow::Sampling::kEdgeAware}, {"nearest", DepthFlow::Sampling::kNearest}}, file, path);
+  read_enum(n, "sampling", d.sampling, kSamplingNames, file, path);
   yaml_read(n, "max_depth_m", d.max_depth_m, file, path, 0.1, 1000.0);
   yaml_read(n, "max_disparity_change_px", d.max_disparity_change_px, file, path, 0.0, 512.0);
   yaml_read(n, "max_speed_mps", d.max_speed_mps, file, path, 0.0, 1000.0);
@@ -92,11 +76,7 @@ void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::str
 void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n, {"source", "sample_step_px", "ransac_iterations", "inlier_sigmas", "min_inlier_fraction"},
                       file, path);
-  read_enum(n, "source", e.source,
-            {{"auto", EgoMotion::Source::kAuto},
-             {"odometry", EgoMotion::Source::kOdometry},
-             {"estimated", EgoMotion::Source::kEstimated}},
-            file, path);
+  read_enum(n, "source", e.source, kSourceNames, file, path);
   yaml_read(n, "sample_step_px", e.sample_step_px, file, path, 1, 256);
   yaml_read(n, "ransac_iterations", e.ransac_iterations, file, path, 1, 100000);
   yaml_read(n, "inlier_sigmas", e.inlier_sigmas, file, path, 0.1, 100.0);
@@ -185,7 +165,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("grid_step_px", c.grid_step_px);
   kv("max_frame_gap_s", p.max_frame_gap_s);
   e << YAML::Key << "disparity" << YAML::Value << YAML::BeginMap;
-  kv("matcher", matcher_name(p.disparity.matcher));
+  kv("matcher", enum_name(kMatcherNames, p.disparity.matcher));
   kv("num_disparities", p.disparity.num_disparities);
   kv("min_disparity", p.disparity.min_disparity);
   kv("block_size", p.disparity.block_size);
@@ -198,8 +178,8 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("left_right_max_diff_px", p.disparity.left_right_max_diff_px);
   e << YAML::EndMap;
   e << YAML::Key << "flow" << YAML::Value << YAML::BeginMap;
-  kv("method", method_name(p.flow.method));
-  kv("dis_preset", preset_name(p.flow.dis_preset));
+  kv("method", enum_name(kMethodNames, p.flow.method));
+  kv("dis_preset", enum_name(kPresetNames, p.flow.dis_preset));
   kv("dis_finest_scale", p.flow.dis_finest_scale);
   kv("lk_window", p.flow.lk_window);
   kv("forward_backward_check", p.flow.forward_backward_check);
@@ -207,13 +187,13 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("check_finest_scale", p.flow.check_finest_scale);
   e << YAML::EndMap;
   e << YAML::Key << "consistency" << YAML::Value << YAML::BeginMap;
-  kv("sampling", sampling_name(p.depth_flow.sampling));
+  kv("sampling", enum_name(kSamplingNames, p.depth_flow.sampling));
   kv("max_depth_m", p.depth_flow.max_depth_m);
   kv("max_disparity_change_px", p.depth_flow.max_disparity_change_px);
   kv("max_speed_mps", p.depth_flow.max_speed_mps);
   e << YAML::EndMap;
   e << YAML::Key << "ego_motion" << YAML::Value << YAML::BeginMap;
-  kv("source", source_name(p.ego_motion.source));
+  kv("source", enum_name(kSourceNames, p.ego_motion.source));
   kv("sample_step_px", p.ego_motion.sample_step_px);
   kv("ransac_iterations", p.ego_motion.ransac_iterations);
   kv("inlier_sigmas", p.ego_motion.inlier_sigmas);

@@ -37,11 +37,23 @@ void yaml_read(const YAML::Node& node, const char* key, std::string& out, const 
 void yaml_read_vec3(const YAML::Node& node, const char* key, cv::Vec3d& out,
                     const std::string& file, const std::string& path, bool required);
 
+/// An enum's names as a configuration spells them. One table serves read_enum and enum_name,
+/// so what a reader takes and what an emitter writes cannot drift apart.
+template <typename E>
+using EnumNames = std::initializer_list<std::pair<const char*, E>>;
+
+/// The name of `value` in `names`; the first name when none has that value.
+template <typename E>
+const char* enum_name(EnumNames<E> names, E value) {
+  for (const auto& [name, v] : names)
+    if (v == value) return name;
+  return names.begin()->first;
+}
+
 /// Reads `node[key]` (if present) as one of `names`; anything else throws InputError naming
 /// file, line, path and the accepted names.
 template <typename E>
-void read_enum(const YAML::Node& n, const char* key, E& out,
-               std::initializer_list<std::pair<const char*, E>> names, const std::string& file,
+void read_enum(const YAML::Node& n, const char* key, E& out, EnumNames<E> names, const std::string& file,
                const std::string& path) {
   const YAML::Node v = n[key];
   if (!v) return;
