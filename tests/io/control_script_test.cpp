@@ -2,6 +2,9 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <string>
+#include <utility>
 
 #include <gtest/gtest.h>
 
@@ -144,29 +147,19 @@ TEST(ControlScript, ParamsAndRestartsRoundTripBitForBit) {
 
 TEST(ControlScript, PoseTrackSamplesArePosesForAllOrStereo) {
   // The runner's stereo stage and the evaluator take these poses as the pose track; a pose for
-  // one camera is only that flow stage's falling direction.
-  const auto p = write("pose_stages.yaml", R"(
-- t_ns: 0
-  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
-- t_ns: 0
-  stage: all
-  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
-- t_ns: 0
-  stage: left
-  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
-- t_ns: 0
-  stage: right
-  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
-- t_ns: 0
-  stage: stereo
-  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}
-)");
-  const auto e = load_control_script(p);
-  ASSERT_EQ(e.size(), 5u);
-  const bool expected[] = {true, true, false, false, true};  // (none), all, left, right, stereo
+  // one camera is only that flow stage's falling direction. Each `stage` as a file spells it
+  // (none: the default, all), and whether that pose is a sample.
+  const std::pair<const char*, bool> stages[] = {
+      {"", true}, {"all", true}, {"left", false}, {"right", false}, {"stereo", true}};
+  std::string yaml;
+  for (const auto& st : stages)
+    yaml += std::string("- t_ns: 0\n") + (*st.first ? std::string("  stage: ") + st.first + "\n" : "") +
+            "  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}\n";
+  const auto e = load_control_script(write("pose_stages.yaml", yaml));
+  ASSERT_EQ(e.size(), std::size(stages));
   for (size_t i = 0; i < e.size(); ++i)
-    EXPECT_EQ(e[i].is_pose_track_sample(), expected[i])
-        << "entry " << i << ", stage " << control_stage_name(e[i].stage);
+    EXPECT_EQ(e[i].is_pose_track_sample(), stages[i].second)
+        << "stage '" << stages[i].first << "' (read as " << control_stage_name(e[i].stage) << ")";
   // No other kind is a pose sample, whatever its stage.
   for (const auto kind : {ControlEntry::Kind::kSetRoi, ControlEntry::Kind::kClearRoi, ControlEntry::Kind::kSetParams,
                           ControlEntry::Kind::kRestartFlow})
