@@ -1,5 +1,7 @@
 #include "daemon/service/recorder.hpp"
 
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <fstream>
 #include <memory>
@@ -29,17 +31,28 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
   for (int k = 0; k < 2; ++k) {
     slots_[k].resize(depth_);
     head_[k] = size_[k] = 0;
-    // Allocated and touched here (the requesting thread), not by the flow thread's copy: the
-    // ring's frames (create() keeps a slot that already has the size: after the first
-    // recording this only refills the one slot per camera the writer took its frame from) and
-    // the flow state. A frame of another size still reallocates in add_frame.
-    for (Slot& slot : slots_[k]) {
-      if (slot.gray.size() == calib.image_size && slot.gray.type() == CV_8UC1) continue;
-      slot.gray.create(calib.image_size, CV_8UC1);
-      slot.gray.setTo(0);
-    }
+    // Allocated and touched here (the requesting thread), not by the flow thread's copy:
+    // the flow state here, the ring's frames below.
     if (!state_busy_[k]) state_[k].assign(state_size_[k], 0);
     state_pending_[k] = false;
+  }
+  // The ring: per camera `depth_` slots and the writer's spare, W x H bytes each, made once
+  // (for the first recording, or a new image size) and kept. Each start() hands the frames out
+  // again in order (the last recording's swaps left them mixed); a frame of another size than
+  // the calibration's still reallocates in add_frame.
+  const cv::Size size = calib.image_size;
+  const size_t frame_bytes = static_cast<size_t>(std::max(size.area(), 0));
+  if (frame_bytes > 0 && (size != ring_size_ || ring_.bytes != 2 * (depth_ + 1) * frame_bytes)) {
+    ring_size_ = {};
+    if (!ring_.map(2 * (depth_ + 1) * frame_bytes))
+      throw InputError(dir.string(), "cannot allocate the recording's frame ring (" +
+                                         std::to_string(2 * (depth_ + 1) * frame_bytes >> 20) + " MB)");
+    ring_size_ = size;
+  }
+  for (int k = 0; k < 2 && ring_size_ == size && frame_bytes > 0; ++k) {
+    uint8_t* base = static_cast<uint8_t*>(ring_.data) + k * (depth_ + 1) * frame_bytes;
+    for (size_t i = 0; i < depth_; ++i) slots_[k][i].gray = cv::Mat(size, CV_8UC1, base + i * frame_bytes);
+    spare_[k] = cv::Mat(size, CV_8UC1, base + depth_ * frame_bytes);
   }
   written_ = dropped_ = 0;
   error_.clear();
@@ -79,10 +92,13 @@ void Recorder::run() {
     error_ = e.what();
     logf(LogLevel::kError, "recorder: %s", e.what());
   }
-  // The frame the writer encodes is swapped out of its slot, and this thread's own frame of the
-  // same size goes back in, so the ring stays allocated.
+  // The frame the writer encodes is swapped out of its slot, and the spare goes back in, so
+  // every slot keeps a frame of the ring.
   Slot work[2];
-  for (Slot& w : work) w.gray.create(calib_.image_size, CV_8UC1);
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (int k = 0; k < 2; ++k) work[k].gray = spare_[k];
+  }
   std::vector<uint8_t> state[2];
   for (;;) {
     bool row = false, done = false;
@@ -178,6 +194,22 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
   pairs_.clear();
   pairs_.shrink_to_fit();
   return s;
+}
+
+Recorder::RingMemory::~RingMemory() {
+  if (data) munmap(data, bytes);
+}
+
+bool Recorder::RingMemory::map(size_t n) {
+  if (data) munmap(data, bytes);
+  data = mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_POPULATE, -1, 0);
+  if (data == MAP_FAILED) {
+    data = nullptr;
+    bytes = 0;
+    return false;
+  }
+  bytes = n;
+  return true;
 }
 
 void Recorder::set_state_size(int side, size_t bytes) {

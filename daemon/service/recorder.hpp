@@ -90,11 +90,27 @@ class Recorder {
     cv::Mat gray;
     int64_t t_ns = 0;
   };
+  /// The frame ring's memory: one anonymous mapping, populated by the kernel when it is made
+  /// (MAP_POPULATE: ~60 ms for 172 MB here, against ~700 ms of page faults touching it page by
+  /// page). Every slot's and spare's frame is a header into it.
+  struct RingMemory {
+    void* data = nullptr;
+    size_t bytes = 0;
+    RingMemory() = default;
+    RingMemory(const RingMemory&) = delete;
+    RingMemory& operator=(const RingMemory&) = delete;
+    ~RingMemory();
+    /// Maps and populates `n` bytes (`n` > 0), unmapping what was there; false on failure.
+    bool map(size_t n);
+  };
   void run();
 
   mutable std::mutex mu_;
   std::condition_variable cv_;
   std::vector<Slot> slots_[2];
+  cv::Mat spare_[2];  // the frame the writer swaps into the slot it takes one from
+  RingMemory ring_;
+  cv::Size ring_size_;  // the frame size ring_ was made for
   size_t head_[2] = {0, 0}, size_[2] = {0, 0};
   size_t depth_;
   std::atomic<bool> active_{false};
