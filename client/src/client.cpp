@@ -485,8 +485,9 @@ Result<RecordingState> Client::start_recording(const std::string& dir,
   auto* s = req.mutable_start_recording();
   s->set_dir(dir);
   s->set_image_format(image_format);
-  // The daemon answers after it has allocated and touched the recording's buffers (frame slots,
-  // each camera's flow state: ~100 MB the first time) and written calib.yaml and config.yaml;
+  // The daemon answers after it has allocated and touched the recording's buffers (the frame
+  // ring and each camera's flow state: ~170 MB at 640x480 the first time) and written calib.yaml
+  // and config.yaml;
   // at load 10-14 that took longer than the 1 s request timeout, and a started recording was
   // reported as a timeout.
   auto r = impl_->call(req, v1::Reply::kStartRecording, false, std::chrono::seconds(10));
