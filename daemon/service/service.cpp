@@ -410,7 +410,7 @@ struct Service::Impl {
           if (run && !paused) {
             process_and_publish(stage, pair, L, R, T);
           } else {
-            ++pairs_skipped;
+            pairs_skipped.fetch_add(1, std::memory_order_relaxed);
           }
         }
         // The depth-flow thread gets a copy of the pair and never holds a slot, so it cannot
@@ -434,7 +434,7 @@ struct Service::Impl {
       }
 
       const int64_t now = monotonic_now_ns();
-      if (!ready_sent && (published > 0 || df_published.load() > 0)) {
+      if (!ready_sent && progress() > 0) {
         ready_sent = true;
         log_line(LogLevel::kNotice, "first stereo update published: ready");
         if (notifier) notifier->ready();
@@ -442,7 +442,7 @@ struct Service::Impl {
       if (now >= next_status) {
         publish_status(now, last_status, published_at_status);
         last_status = now;
-        published_at_status = published;
+        published_at_status = published.load(std::memory_order_relaxed);
         // Read here, not into `p`: that is what the stage uses, and a recording records it.
         next_status = now + static_cast<int64_t>(state.params().status_period_s * 1e9);
       }
@@ -472,7 +472,7 @@ struct Service::Impl {
   }
 
   // Updates published by either pipeline.
-  uint64_t progress() const { return published + df_published.load(); }
+  uint64_t progress() const { return published.load() + df_published.load(); }
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
   void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty,
@@ -534,7 +534,7 @@ struct Service::Impl {
     if (R) skew_ms.add(std::abs(static_cast<double>(pair.skew_ns)) * 1e-6);
 
     v1::Header* hdr = frame_msg.mutable_header();
-    hdr->set_sequence(++published);
+    hdr->set_sequence(published.fetch_add(1, std::memory_order_relaxed) + 1);
     hdr->set_t_left_ns(result.t_left_ns);
     hdr->set_t_right_ns(R ? result.t_right_ns : 0);
     hdr->set_frame_id("world");
@@ -555,11 +555,11 @@ struct Service::Impl {
     const int64_t t_done = monotonic_now_ns();
     hdr->set_t_done_ns(t_done);
     frame_msg.SerializeToString(&frame_buf);
-    if (!publish("flow", frame_buf)) ++publish_drops;
+    if (!publish("flow", frame_buf)) publish_drops.fetch_add(1, std::memory_order_relaxed);
     *summary_msg.mutable_header() = *hdr;
     *summary_msg.mutable_summary() = frame_msg.summary();
     summary_msg.SerializeToString(&summary_buf);
-    if (!publish("flow.summary", summary_buf)) ++publish_drops;
+    if (!publish("flow.summary", summary_buf)) publish_drops.fetch_add(1, std::memory_order_relaxed);
     state.set_latest_flow(frame_buf);
     // Capture -> publish, from the later frame of the pair.
     int64_t t_cap = capture_time(L);
@@ -740,29 +740,48 @@ struct Service::Impl {
     state.deliver_snapshot(std::move(s));
   }
 
+  // The counters of a status, as they are now (any thread: atomics and the queues' counts).
+  void fill_counters(v1::Status& s) const {
+    while (s.cameras_size() < 2) s.add_cameras();
+    for (int side = 0; side < 2; ++side) {
+      const CameraHealth& h = health[side];
+      v1::CameraStatus* c = s.mutable_cameras(side);
+      c->set_side(side == 0 ? "left" : "right");
+      c->set_name(h.name);
+      const auto st = static_cast<SourceState>(h.state.load());
+      c->set_state(state_name(st));
+      c->set_up(st == SourceState::kStreaming);
+      c->set_frames(h.frames.load());
+      c->set_source_drops(h.source_dropped.load());
+      c->set_queue_drops(queue[side]->dropped());
+      c->set_flow_drops(h.flow_drops.load());
+    }
+    s.set_pairs(published.load());
+    s.set_pairs_skipped(pairs_skipped.load());
+    s.set_publish_drops(publish_drops.load() + df_publish_drops.load());
+    if (depth) {
+      s.set_depth_flow_updates(df_published.load());
+      s.set_depth_flow_drops(df_queue.dropped());
+      static const char* const kEgo[] = {"none", "odometry", "estimated"};
+      s.set_ego_motion_source(kEgo[df_ego_source.load()]);
+      s.set_objects(df_objects.load());
+    }
+  }
+
   void publish_status(int64_t now, int64_t last, uint64_t published_before) {
     v1::Status s;
     const double dt = std::max(1e-9, static_cast<double>(now - last) * 1e-9);
     s.set_sequence(++status_sequence);
     s.set_t_ns(now);
     s.set_uptime_s(static_cast<double>(now - state.start_ns()) * 1e-9);
+    fill_counters(s);
     double fps[2] = {0, 0};
     for (int side = 0; side < 2; ++side) {
       CameraHealth& h = health[side];
-      v1::CameraStatus* c = s.add_cameras();
-      c->set_side(side == 0 ? "left" : "right");
-      c->set_name(h.name);
-      const auto st = static_cast<SourceState>(h.state.load());
-      c->set_state(state_name(st));
-      c->set_up(st == SourceState::kStreaming);
-      const uint64_t frames = h.frames.load();
+      const uint64_t frames = s.cameras(side).frames();
       fps[side] = static_cast<double>(frames - h.frames_at_last_status) / dt;
-      c->set_fps(fps[side]);
+      s.mutable_cameras(side)->set_fps(fps[side]);
       h.frames_at_last_status = frames;
-      c->set_frames(frames);
-      c->set_source_drops(h.source_dropped.load());
-      c->set_queue_drops(queue[side]->dropped());
-      c->set_flow_drops(h.flow_drops.load());
     }
     fill_latency("pair_skew", skew_ms.take(), s.mutable_pair_skew());
     fill_latency("flow_left", stage_ms[0].take(), s.add_stages());
@@ -776,22 +795,15 @@ struct Service::Impl {
         fill_latency(kDepthFlowStageNames[k], df_stage_ms[k].take(), s.add_stages());
       fill_latency("depth_flow_publish", df_publish_ms.take(), s.add_stages());
       fill_latency("depth_flow_capture_to_publish", df_latency_ms.take(), s.mutable_depth_flow_capture_to_publish());
-      const uint64_t n = df_published.load();
-      s.set_depth_flow_updates(n);
+      const uint64_t n = s.depth_flow_updates();
       s.set_depth_flow_per_s(static_cast<double>(n - df_published_at_status) / dt);
       df_published_at_status = n;
-      s.set_depth_flow_drops(df_queue.dropped());
       s.set_odometry_samples(state.odometry_total());
-      static const char* const kEgo[] = {"none", "odometry", "estimated"};
-      s.set_ego_motion_source(kEgo[df_ego_source.load()]);
-      s.set_objects(df_objects.load());
     }
     const LatencySummary lat = latency_ms.take();
     fill_latency("capture_to_publish", lat, s.mutable_capture_to_publish());
-    const double pps = static_cast<double>(published - published_before) / dt;
+    const double pps = static_cast<double>(s.pairs() - published_before) / dt;
     s.set_pairs_per_s(pps);
-    s.set_pairs(published);
-    s.set_publish_drops(publish_drops + df_publish_drops.load());
     s.set_cpu_percent(cpu.take());
     s.set_rss_kb(rss_kb());
     s.set_paused(state.paused.load());
@@ -803,9 +815,8 @@ struct Service::Impl {
     s.set_control_requests(state.control_requests.load());
     s.set_control_errors(state.control_errors.load());
     s.set_version(STEREOFLOW_VERSION);
-    s.set_pairs_skipped(pairs_skipped);
     s.SerializeToString(&status_buf);
-    if (!publish("status", status_buf)) ++publish_drops;
+    if (!publish("status", status_buf)) publish_drops.fetch_add(1, std::memory_order_relaxed);
     state.set_status(status_buf);
     if (notifier) {
       char text[256];
@@ -909,7 +920,9 @@ struct Service::Impl {
   v1::FlowFrame frame_msg;
   v1::FlowSummaryMsg summary_msg;
   std::string frame_buf, summary_buf, status_buf;
-  uint64_t published = 0, publish_drops = 0, pairs_skipped = 0, status_sequence = 0;
+  uint64_t status_sequence = 0;
+  // Written by the stereo thread, read by the status (fill_counters, any thread).
+  std::atomic<uint64_t> published{0}, publish_drops{0}, pairs_skipped{0};
   CpuMeter cpu;
   LatencyWindow stage_ms[2], stereo_ms, skew_ms, latency_ms;
 };
@@ -940,6 +953,7 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
     impl_->health[s].name = impl_->sources[s]->name();
   }
   Impl& m = *impl_;
+  state_->set_live_counters([&m](v1::Status& s) { m.fill_counters(s); });
   m.pub.set(zmq::sockopt::sndhwm, config.api.pub_hwm);
   m.pub.set(zmq::sockopt::linger, 0);
   m.router.set(zmq::sockopt::linger, 0);

@@ -154,7 +154,8 @@ void ServiceState::status(v1::Status& out) const {
     std::lock_guard<std::mutex> lock(latest_mu_);
     if (status_.empty() || !out.ParseFromString(status_)) out.Clear();
   }
-  // The rates are those of the last period; what this object knows is current.
+  // The rates and percentiles are those of the last period; the counters are current.
+  if (live_counters_) live_counters_(out);
   const int64_t now = monotonic_now_ns();
   out.set_uptime_s(static_cast<double>(now - start_ns_) * 1e-9);
   out.set_paused(paused.load());

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -81,8 +82,12 @@ class ServiceState {
   bool latest_flow(std::string& bytes) const;
   /// The last status assembled by the loop (serialized Status).
   void set_status(const std::string& bytes);
-  /// The last status, or one with the fields this object knows when none was assembled yet.
+  /// The last status, or one with the fields this object knows when none was assembled yet;
+  /// the counters are the current ones (those this object holds, and those `fill` writes).
   void status(v1::Status& out) const;
+  /// Writes the running service's current counters (cameras' frames and drops, pairs, updates)
+  /// into a status; called by status() on the caller's thread. Set before the service starts.
+  void set_live_counters(std::function<void(v1::Status&)> fill) { live_counters_ = std::move(fill); }
 
   // --- snapshot: the control thread asks, the stereo thread fills ------------------------
   /// Waits up to `timeout_s` for the next processed pair's snapshot. False on timeout.
@@ -146,6 +151,7 @@ class ServiceState {
   mutable std::mutex latest_mu_;
   std::string latest_flow_;
   std::string status_;
+  std::function<void(v1::Status&)> live_counters_;
 
   mutable std::mutex odom_mu_;
   std::vector<OdometryInput> odom_pending_;

@@ -37,8 +37,10 @@ inline std::string daemon_path() { return std::string(STEREOFLOW_BINARY_DIR) + "
 /// A running stereoflowd. The destructor stops it (SIGKILL if it does not stop on SIGTERM).
 class Daemon {
  public:
-  /// `extra_yaml` is appended to a config whose api section points at ipc sockets in `dir`.
-  explicit Daemon(const std::string& extra_yaml = "", const std::string& name = "d") {
+  /// `extra_yaml` is appended to a config whose api section points at ipc sockets in `dir`;
+  /// the status topic comes every `status_period_s`.
+  explicit Daemon(const std::string& extra_yaml = "", const std::string& name = "d", double status_period_s = 0.5)
+      : status_period_s_(status_period_s) {
     dir_ = fs::temp_directory_path() /
            ("sf_daemon_" + name + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter()++));
     fs::remove_all(dir_);
@@ -56,7 +58,7 @@ class Daemon {
   void write_config(const std::string& extra_yaml) {
     std::ofstream f(config_path());
     f << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << ctl_ << "\n";
-    f << "service:\n  recordings_dir: " << (dir_ / "rec").string() << "\n  status_period_s: 0.5\n";
+    f << "service:\n  recordings_dir: " << (dir_ / "rec").string() << "\n  status_period_s: " << status_period_s_ << "\n";
     // GetSnapshot waits service.snapshot_timeout_s (1 s) for the next pair: scaled like the
     // waits here, and left at the default in the default run.
     if (wait_scale() > 1) f << "  snapshot_timeout_s: " << std::min(wait_scale(), 10) << ".0\n";  // range 0..10 s
@@ -166,6 +168,7 @@ class Daemon {
     static int c = 0;
     return c;
   }
+  double status_period_s_;
   fs::path dir_;
   std::string pub_, ctl_;
   pid_t pid_ = 0;

@@ -229,6 +229,32 @@ std::vector<std::string> malformed_requests(int n) {
   return out;
 }
 
+// The status topic comes once a minute here (its first at start, before any pair): GetStatus
+// must still answer the counters as they are when it is asked, not those of the last period.
+TEST(Stereoflowd, GetStatusAnswersTheCurrentCounters) {
+  Daemon d("", "live_status", 60.0);
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  v1::Request req;
+  req.mutable_get_latest_flow();
+  v1::Reply r;
+  ASSERT_TRUE(d.request(req, r) && r.latest_flow().available()) << d.log();
+  const v1::Header& h = r.latest_flow().frame().header();
+  const v1::Status st = d.status();
+  EXPECT_EQ(st.sequence(), 1u) << "a second status period has begun; the test proves nothing";
+  EXPECT_GE(st.pairs(), h.sequence());
+  ASSERT_EQ(st.cameras_size(), 2);
+  EXPECT_GE(st.cameras(0).frames(), st.pairs());  // each update took a left frame of its own
+  EXPECT_GT(st.cameras(1).frames(), 0u);
+  EXPECT_EQ(st.cameras(0).state(), "streaming");
+  // ... and they keep moving within the period.
+  uint64_t later = st.pairs();
+  for (int i = 0; i < 200 && later <= st.pairs(); ++i) {
+    std::this_thread::sleep_for(50ms);
+    later = d.status().pairs();
+  }
+  EXPECT_GT(later, st.pairs()) << d.log();
+}
+
 TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
   Daemon d("", "malformed");
   ASSERT_TRUE(d.wait_ready()) << d.log();
