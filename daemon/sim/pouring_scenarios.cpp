@@ -20,6 +20,22 @@ const char* to_string(PourMaterial m) {
   return "none";
 }
 
+const char* to_string(PlannerProtocol p) {
+  switch (p) {
+    case PlannerProtocol::kPaper: return "paper";
+    case PlannerProtocol::kChord: return "chord";
+  }
+  return "paper";
+}
+
+std::vector<std::string> planner_protocol_names() { return {"paper", "chord"}; }
+
+PlannerProtocol planner_protocol(const std::string& name) {
+  for (PlannerProtocol p : {PlannerProtocol::kPaper, PlannerProtocol::kChord})
+    if (name == to_string(p)) return p;
+  throw InputError("protocol", "unknown planner protocol '" + name + "' (valid: paper, chord)");
+}
+
 namespace {
 
 // Builds a path of eased moves between targets with holds in between (the paper's Fig. 4

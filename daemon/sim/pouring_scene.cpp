@@ -361,6 +361,8 @@ struct PouringScene::Impl {
     const double a = sc().pour_azimuth_deg * kPi / 180;
     return {std::cos(a), std::sin(a), 0};
   }
+  // Material leaves along the pouring direction, a little downward (the lip bends it).
+  cv::Vec3d exit_velocity() const { return sc().exit_speed_mps * pour_dir() + cv::Vec3d(0, 0, -0.05); }
   double drift_m() const {
     // Horizontal travel of a steady stream from the spout down to the rim plane.
     return sc().exit_speed_mps * std::sqrt(2 * (lay().spout_height_m - lay().rim_height_m) / kG);
@@ -433,7 +435,7 @@ struct PouringScene::Impl {
     if (sc().wave_speed_mps > 0)
       wave = sc().wave_speed_mps * (std::sin(2 * kPi * 1.3 * te + static_cast<double>(seed % 7)) +
                                     0.5 * std::sin(2 * kPi * 3.1 * te));
-    e.v0 = vs + sc().exit_speed_mps * pour_dir() + wave * q + cv::Vec3d(0, 0, -0.05);
+    e.v0 = vs + exit_velocity() + wave * q;
     return e;
   }
   static double fall_time(double z0, double vz, double z1) {
@@ -1383,7 +1385,83 @@ cv::Vec3d PouringScene::pour_direction(double t_s) const {
   return cv::normalize(p10 - opening_centre(t_s));
 }
 
-std::vector<ControlEntry> PouringScene::planner_requests() const {
+cv::Vec3d PouringScene::planned_exit_velocity() const { return impl_->exit_velocity(); }
+
+cv::Vec3d PouringScene::predicted_landing(double t_s) const {
+  const cv::Vec3d S = spout(t_s), v = planned_exit_velocity();
+  const double z_rim = layout_.receiver_centre_m[2] + layout_.rim_height_m;
+  const double tau = Impl::fall_time(S[2], v[2], z_rim);
+  return S + v * tau + cv::Vec3d(0, 0, -0.5 * kG * tau * tau);
+}
+
+namespace {
+// Largest angle (deg) between `axis` and the direction from `apex` to the planner's predicted
+// arc (leaving S with velocity v), over the arc from `below_spout_m` under the spout down to
+// the plane z = z_end.
+double arc_angle_deg(const cv::Vec3d& apex, const cv::Vec3d& axis, const cv::Vec3d& S,
+                     const cv::Vec3d& v, double below_spout_m, double z_end) {
+  double worst = 0;
+  const cv::Vec3d a = cv::normalize(axis);
+  for (double tau = 0;; tau += 0.002) {
+    const cv::Vec3d p = S + v * tau + cv::Vec3d(0, 0, -0.5 * kG * tau * tau);
+    if (p[2] < z_end || tau > 2.0) break;
+    if (p[2] > S[2] - below_spout_m) continue;
+    const cv::Vec3d d = p - apex;
+    const double n = cv::norm(d);
+    if (n < 1e-9) continue;
+    worst = std::max(worst, std::acos(std::clamp(d.dot(a) / n, -1.0, 1.0)) * 180.0 / kPi);
+  }
+  return worst;
+}
+}  // namespace
+
+// What the planner adds to the predicted arc's angle: the hand moves the spout by up to ~1 cm
+// between two requests (100 ms apart) and bends the stream, which the prediction leaves out.
+constexpr double kArcMarginDeg = 8.0;
+constexpr double kSpoutTravelM = 0.01;
+
+Roi PouringScene::planner_roi(double t, PlannerProtocol protocol) const {
+  Roi roi;
+  roi.apply = RoiApply::kBoth;
+  const cv::Vec3d S = spout(t), v = planned_exit_velocity();
+  const double z_rim = layout_.receiver_centre_m[2] + layout_.rim_height_m;
+  if (protocol == PlannerProtocol::kPaper) {
+    RoiCone up;  // ROI-1: upright, on the image planes (paper: 15° half angle)
+    up.apex = opening_centre(t);
+    up.axis = {0, 0, -1};
+    // Widened, as a planner that knows the exit speed would, to hold the predicted arc from
+    // 2 cm below the spout to the rim plane, with kArcMarginDeg to spare.
+    up.half_angle_deg = std::min(60.0, std::max(15.0, arc_angle_deg(up.apex, up.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
+    up.length_m = 0.30;
+    up.apply = RoiApply::kImage;
+    RoiCone along = up;  // ROI-2: along the pouring direction, 60 deg, on the 3D points
+    along.axis = pour_direction(t);
+    along.half_angle_deg = 30;
+    along.length_m = 0.35;
+    along.apply = RoiApply::kPoints;
+    roi.cones = {up, along};
+  } else {
+    RoiCone chord;
+    chord.apex = S;
+    const cv::Vec3d L = predicted_landing(t);
+    chord.axis = cv::normalize(L - S);
+    // The arc bows out of its chord most near the spout; from 2 cm below it to the rim plane,
+    // with kArcMarginDeg to spare, and never narrower than 20°.
+    chord.half_angle_deg =
+        std::min(60.0, std::max(20.0, arc_angle_deg(S, chord.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
+    // The apex sits upstream of the spout so that the cone is kSpoutTravelM wide there: the
+    // hand moves the spout (<= ~10 cm/s) by up to that much before the next request.
+    const double back = kSpoutTravelM / std::tan(chord.half_angle_deg * kPi / 180);
+    chord.apex = S - back * chord.axis;
+    // On through the rim plane to the liquid or the tray floor below it.
+    chord.length_m = back + 1.5 * cv::norm(L - S);
+    chord.apply = RoiApply::kBoth;
+    roi.cones = {chord};
+  }
+  return roi;
+}
+
+std::vector<ControlEntry> PouringScene::planner_requests(PlannerProtocol protocol) const {
   std::vector<ControlEntry> out;
   ControlEntry pose;
   pose.t_ns = kT0Ns;
@@ -1397,19 +1475,7 @@ std::vector<ControlEntry> PouringScene::planner_requests() const {
     ControlEntry e;
     e.t_ns = t_ns;
     e.kind = ControlEntry::Kind::kSetRoi;
-    RoiCone up;  // ROI-1: upright, 30 deg opening angle, on the image planes
-    up.apex = opening_centre(t);
-    up.axis = {0, 0, -1};
-    up.half_angle_deg = 15;
-    up.length_m = 0.30;
-    up.apply = RoiApply::kImage;
-    RoiCone along = up;  // ROI-2: along the pouring direction, 60 deg, on the 3D points
-    along.axis = pour_direction(t);
-    along.half_angle_deg = 30;
-    along.length_m = 0.35;
-    along.apply = RoiApply::kPoints;
-    e.roi.cones = {up, along};
-    e.roi.apply = RoiApply::kBoth;
+    e.roi = planner_roi(t, protocol);
     e.roi.version = static_cast<uint64_t>(out.size());
     out.push_back(e);
   }

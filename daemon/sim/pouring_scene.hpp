@@ -105,6 +105,23 @@ struct PouringScenario {
   PlainArm plain_arm;
 };
 
+/// The ROI a planner sends (control.yaml); how each chooses its cones is in
+/// docs/algorithms/synthetic_scenes.md ("control.yaml").
+enum class PlannerProtocol {
+  /// Paper §VI: an upright cone from the opening centre on the image planes, widened to hold
+  /// the arc the exit speed gives, and a cone along the pouring direction on the points.
+  kPaper,
+  /// One cone from the spout along the stream's predicted chord (spout -> landing point on the
+  /// receiver's rim plane), wide enough to hold the arc, on both stages.
+  kChord,
+};
+/// "paper", "chord".
+const char* to_string(PlannerProtocol p);
+/// The protocol names, in a stable order.
+std::vector<std::string> planner_protocol_names();
+/// The protocol of that name. Throws InputError listing the valid names.
+PlannerProtocol planner_protocol(const std::string& name);
+
 /// Names accepted by pouring_scenario(), in a stable order.
 std::vector<std::string> pouring_scenario_names();
 /// The named scenario with its default duration. Throws InputError listing the valid names.
@@ -169,10 +186,19 @@ class PouringScene {
   /// particle and blob centres) at the left frame's time.
   void truth_points(int64_t frame, std::vector<cv::Point3f>& out) const;
   /// What the planner sends during the scenario, in time order (control.yaml): the camera
-  /// pose at the start, then every 100 ms the paper's §VI ROI: an upright cone from the source
-  /// opening's centre (half angle 15°, apply image) and a cone along the pouring direction
-  /// (half angle 30°, apply points).
-  std::vector<ControlEntry> planner_requests() const;
+  /// pose at the start, then every 100 ms planner_roi() of `protocol` at that time.
+  std::vector<ControlEntry> planner_requests(PlannerProtocol protocol = PlannerProtocol::kPaper) const;
+  /// The planner's ROI at scenario time t. kPaper: an upright cone from the opening centre
+  /// (half angle max(15°, the predicted arc's + 3°), apply image) and a cone along the pouring
+  /// direction (30°, apply points). kChord: one cone from the spout along the predicted chord
+  /// (half angle max(20°, the predicted arc's + 5°), apply both).
+  Roi planner_roi(double t_s, PlannerProtocol protocol) const;
+  /// The velocity with which the planner expects material to leave the spout (world, m/s): the
+  /// exit speed along the pouring direction, 5 cm/s down; neither the hand's motion nor waving.
+  cv::Vec3d planned_exit_velocity() const;
+  /// Where a stream leaving the spout at t with planned_exit_velocity() crosses the receiver's
+  /// rim plane (world).
+  cv::Vec3d predicted_landing(double t_s) const;
 
   /// Source container opening centre and spout (lowest lip point) at scenario time t (world).
   cv::Vec3d opening_centre(double t_s) const;
@@ -196,6 +222,7 @@ class PouringScene {
 /// Options of write_pouring_sequence.
 struct PouringWriteOptions {
   std::string image_ext = "png";  ///< "png" or "jpg"
+  PlannerProtocol protocol = PlannerProtocol::kPaper;  ///< what control.yaml holds
   /// Called after each written frame with (frames done, frames total); may be empty.
   std::function<void(int64_t, int64_t)> progress;
 };
@@ -205,8 +232,9 @@ struct PouringWriteOptions {
 void write_pouring_sequence(const std::filesystem::path& dir, const PouringScenario& s,
                             uint64_t seed, const PouringWriteOptions& options = {});
 
-/// Writes SEQ/scene.yaml for the scene (scenario, seed, receiver, rim polyline, avg_z limits,
-/// material, fps, camera offsets).
-void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene);
+/// Writes SEQ/scene.yaml for the scene (scenario, seed, planner protocol, receiver, rim
+/// polyline, avg_z limits, material, fps, camera offsets).
+void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene,
+                      PlannerProtocol protocol = PlannerProtocol::kPaper);
 
 }  // namespace stereoflow

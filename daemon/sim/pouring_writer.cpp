@@ -16,7 +16,8 @@ void emit_vec(YAML::Emitter& e, const cv::Vec3d& v) {
 }
 }  // namespace
 
-void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene) {
+void write_scene_yaml(const std::filesystem::path& path, const PouringScene& scene,
+                      PlannerProtocol protocol) {
   const PouringScenario& s = scene.scenario();
   const PouringLayout& L = scene.layout();
   YAML::Emitter e;
@@ -24,6 +25,7 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
   e << YAML::BeginMap;
   e << YAML::Key << "scenario" << YAML::Value << s.name;
   e << YAML::Key << "seed" << YAML::Value << scene.seed();
+  e << YAML::Key << "protocol" << YAML::Value << to_string(protocol);
   e << YAML::Key << "material" << YAML::Value << to_string(s.material);
   e << YAML::Key << "fps" << YAML::Value << scene.fps();
   e << YAML::Key << "duration_s" << YAML::Value << s.duration_s;
@@ -111,8 +113,8 @@ void write_pouring_sequence(const std::filesystem::path& dir, const PouringScena
     if (options.progress) options.progress(i + 1, n);
   }
   write_truth(dir / "truth.csv", rows);
-  write_scene_yaml(dir / "scene.yaml", scene);
-  save_control_script(dir / "control.yaml", scene.planner_requests());
+  write_scene_yaml(dir / "scene.yaml", scene, options.protocol);
+  save_control_script(dir / "control.yaml", scene.planner_requests(options.protocol));
 }
 
 }  // namespace stereoflow

@@ -20,8 +20,10 @@ int main(int argc, char** argv) {
   CLI::App app{
       "Scores the results of stereoflow-run (OUT/results.csv, OUT/points/) against the ground truth "
       "of a synthetic sequence (SEQ/truth.csv, SEQ/truth_points/).\n"
-      "Reports flow recall and false-positive rate (frames within 0.1 s of a true flow change "
-      "excluded), the average-position error (median and p95, horizontal and vertical, and the "
+      "Reports flow recall and false-positive rate over every truth-flow / truth-no-flow frame "
+      "(frames within 0.1 s of a true flow change excluded), the flow-on and flow-off latency of "
+      "each true change (to the first of three consecutive result rows in the new state), the "
+      "average-position error (median and p95, horizontal and vertical, and the "
       "signed bias along the camera's optical axis), point precision and coverage.",
       "stereoflow-eval"};
   std::string seq, out, json, plot_path;
@@ -33,6 +35,10 @@ int main(int argc, char** argv) {
   app.add_option("--transition-exclusion-s", opt.transition_exclusion_s,
                  "seconds around a true flow change not scored for detection")
       ->capture_default_str();
+  app.add_option("--latency-confirm-rows", opt.latency_confirm_rows,
+                 "a flow change is followed once this many consecutive result rows say it")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--coverage-radius-m", opt.coverage_radius_m,
                  "a truth point is covered when a flow point is this close (m)")
       ->capture_default_str();

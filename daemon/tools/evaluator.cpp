@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <utility>
 #include <vector>
 
 #include <yaml-cpp/yaml.h>
@@ -47,6 +48,35 @@ std::string scenario_name(const fs::path& seq_dir) {
 
 }  // namespace
 
+FlowLatency flow_latency(const std::vector<FlowStateRow>& rows, bool to_flow, int confirm_rows) {
+  FlowLatency out;
+  const size_t confirm = static_cast<size_t>(std::max(confirm_rows, 1));
+  for (size_t i = 1; i < rows.size(); ++i) {
+    if (rows[i].truth_flow != to_flow || rows[i - 1].truth_flow == to_flow) continue;
+    const int64_t t0 = rows[i].t_ns;
+    size_t end = i;  // the event is watched while the truth stays in its new state
+    while (end < rows.size() && rows[end].truth_flow == to_flow) ++end;
+    if (end - i < confirm) continue;  // too short to be confirmed at all: not scored
+    size_t run = 0;
+    bool confirmed = false;
+    for (size_t k = i; k < end && !confirmed; ++k) {
+      run = rows[k].result_flow == to_flow ? run + 1 : 0;
+      if (run == confirm) {
+        out.latencies_s.push_back(static_cast<double>(rows[k + 1 - confirm].t_ns - t0) * 1e-9);
+        confirmed = true;
+      }
+    }
+    if (!confirmed) {
+      const int64_t watched_to = end < rows.size() ? rows[end].t_ns : rows.back().t_ns;
+      out.latencies_s.push_back(static_cast<double>(watched_to - t0) * 1e-9);
+      ++out.censored;
+    }
+  }
+  out.median_s = quantile(out.latencies_s, 0.5);
+  out.p95_s = quantile(out.latencies_s, 0.95);
+  return out;
+}
+
 EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const EvalOptions& opt) {
   EvalReport rep;
   rep.scenario = scenario_name(seq_dir);
@@ -88,9 +118,12 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   const bool points = fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
   rep.has_points = points;
   std::vector<cv::Point3f> rp, tp;
+  std::vector<FlowStateRow> states;
+  states.reserve(results.size());
   for (size_t k = 0; k < results.size(); ++k) {
     const ResultRow& r = results[k];
     const TruthRow& t = truth[by_index[k]];
+    states.push_back({t.t_ns, t.flow, r.flow});
     player.apply_due(r.t_ns, [&](const ControlEntry& e) {
       // The pose track; a flow stage's own pose (its falling direction) is not.
       if (e.is_pose_track_sample()) poses.add(e.t_ns, e.T_world_camera);
@@ -139,6 +172,8 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
       }
     }
   }
+  rep.flow_on = flow_latency(states, true, opt.latency_confirm_rows);
+  rep.flow_off = flow_latency(states, false, opt.latency_confirm_rows);
   rep.recall = rep.truth_flow_frames ? static_cast<double>(detected) / rep.truth_flow_frames : kNaN;
   rep.false_positive_rate =
       rep.truth_no_flow_frames ? static_cast<double>(false_pos) / rep.truth_no_flow_frames : kNaN;
@@ -171,6 +206,17 @@ std::string format_report(const EvalReport& r) {
                 mm(r.horizontal_median_m), mm(r.horizontal_p95_m), mm(r.vertical_median_m),
                 mm(r.vertical_p95_m), mm(r.depth_bias_median_m));
   std::string s = buf;
+  for (const auto& [label, lat] : {std::pair<const char*, const FlowLatency*>{"flow-on latency ", &r.flow_on},
+                                   {"flow-off latency", &r.flow_off}}) {
+    if (lat->latencies_s.empty()) {
+      std::snprintf(buf, sizeof(buf), "%s    no event\n", label);
+    } else {
+      std::snprintf(buf, sizeof(buf), "%s    median %.0f ms, p95 %.0f ms (%zu events, %d censored)\n",
+                    label, 1000 * lat->median_s, 1000 * lat->p95_s, lat->latencies_s.size(),
+                    lat->censored);
+    }
+    s += buf;
+  }
   if (r.has_points) {
     std::snprintf(buf, sizeof(buf),
                   "point precision     median %.1f mm, p95 %.1f mm (%d points)\n"
@@ -200,7 +246,23 @@ std::string report_json(const EvalReport& r) {
                 num(r.vertical_p95_m), num(r.depth_bias_median_m), r.has_points ? "true" : "false",
                 r.points_scored, num(r.point_precision_median_m), num(r.point_precision_p95_m),
                 num(r.coverage));
-  return buf;
+  std::string s = buf;
+  s.pop_back();  // the closing brace: the latencies follow
+  for (const auto& [key, lat] : {std::pair<const char*, const FlowLatency*>{"flow_on", &r.flow_on},
+                                 {"flow_off", &r.flow_off}}) {
+    s += std::string(",\"") + key + "_latency_s\":[";
+    for (size_t i = 0; i < lat->latencies_s.size(); ++i) {
+      std::snprintf(buf, sizeof(buf), "%s%.4f", i ? "," : "", lat->latencies_s[i]);
+      s += buf;
+    }
+    std::snprintf(buf, sizeof(buf),
+                  "],\"%s_events\":%zu,\"%s_censored\":%d,\"%s_latency_median_s\":%.4f,"
+                  "\"%s_latency_p95_s\":%.4f",
+                  key, lat->latencies_s.size(), key, lat->censored, key, num(lat->median_s), key,
+                  num(lat->p95_s));
+    s += buf;
+  }
+  return s + "}";
 }
 
 }  // namespace stereoflow

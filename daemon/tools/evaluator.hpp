@@ -1,9 +1,12 @@
 // Scores an offline run (OUT/) against a sequence's ground truth (SEQ/truth.csv,
-// SEQ/truth_points/): flow detection, average flow position, point precision and coverage.
+// SEQ/truth_points/): flow detection, flow-on/off latency, average flow position, point
+// precision and coverage.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 namespace stereoflow {
 
@@ -13,7 +16,32 @@ struct EvalOptions {
   double transition_exclusion_s = 0.1;
   /// A truth point counts as covered when a result point lies within this distance.
   double coverage_radius_m = 0.01;
+  /// The detector has followed a true flow change once this many consecutive result rows say
+  /// the new state (docs/algorithms/synthetic_scenes.md, "Scoring").
+  int latency_confirm_rows = 3;
 };
+
+/// Latency of the detector after each change of the true flow state of one kind (flow starts,
+/// or flow stops): from the first truth row in the new state to the first of
+/// `latency_confirm_rows` consecutive result rows in that state. An event whose detector never
+/// confirms the new state before the truth changes again (or the sequence ends) is censored:
+/// its latency is the time it was watched, a lower bound. A state that lasts fewer than
+/// `latency_confirm_rows` rows is no event.
+struct FlowLatency {
+  std::vector<double> latencies_s;  ///< one per event, in time order
+  int censored = 0;                 ///< events whose latency is only a lower bound
+  double median_s = 0, p95_s = 0;   ///< NaN when there was no event
+};
+
+/// One scored row: its time, the truth's flow state and the result's.
+struct FlowStateRow {
+  int64_t t_ns = 0;
+  bool truth_flow = false;
+  bool result_flow = false;
+};
+
+/// Flow-on (`to_flow` true) or flow-off latencies over rows in time order.
+FlowLatency flow_latency(const std::vector<FlowStateRow>& rows, bool to_flow, int confirm_rows);
 
 /// The scores. Distances in metres; rates in [0, 1]; NaN where nothing could be scored.
 struct EvalReport {
@@ -23,7 +51,10 @@ struct EvalReport {
   int truth_flow_frames = 0;      ///< eligible rows where the truth has flow
   int truth_no_flow_frames = 0;   ///< eligible rows where it has none
   double recall = 0;              ///< detected / truth_flow_frames
-  double false_positive_rate = 0; ///< detected / truth_no_flow_frames
+  /// detected / truth_no_flow_frames: every no-flow truth row (before the first pour, in
+  /// pauses, after the last, the whole of a no-flow scene) away from a change.
+  double false_positive_rate = 0;
+  FlowLatency flow_on, flow_off;  ///< per true change of the flow state
   int position_frames = 0;        ///< rows with flow in both, used for the position errors
   double horizontal_median_m = 0, horizontal_p95_m = 0;
   double vertical_median_m = 0, vertical_p95_m = 0;

@@ -7,6 +7,7 @@
 #include <CLI/CLI.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/control_script.hpp"
 #include "daemon/sim/pouring_scene.hpp"
 
 namespace {
@@ -18,12 +19,17 @@ std::string names_line() {
 }
 
 // seconds < 0: the scenario's own duration.
+stereoflow::PouringScenario scenario_of(const std::string& name, double seconds) {
+  return seconds >= 0 ? stereoflow::pouring_scenario(name, seconds) : stereoflow::pouring_scenario(name);
+}
+
 void write_one(const std::string& name, uint64_t seed, double seconds, const std::string& out,
-               bool jpg) {
+               bool jpg, stereoflow::PlannerProtocol protocol) {
   using namespace stereoflow;
-  const PouringScenario s = seconds >= 0 ? pouring_scenario(name, seconds) : pouring_scenario(name);
+  const PouringScenario s = scenario_of(name, seconds);
   PouringWriteOptions opt;
   opt.image_ext = jpg ? "jpg" : "png";
+  opt.protocol = protocol;
   opt.progress = [&](int64_t done, int64_t total) {
     if (done % 10 == 0 || done == total) {
       std::fprintf(stderr, "\r%s: frame %lld/%lld", name.c_str(), static_cast<long long>(done),
@@ -42,7 +48,7 @@ int main(int argc, char** argv) {
       "stereoflow-sim: writes a synthetic pouring sequence (raw stereo images, calib.yaml,\n"
       "frames.csv, truth.csv, truth_points/, scene.yaml, control.yaml) for stereoflow-run and\n"
       "stereoflow-eval. Scenarios: " + names_line()};
-  std::string scenario = "water_path", out;
+  std::string scenario = "water_path", out, protocol = "paper", control_out;
   uint64_t seed = 1;
   double seconds = -1;
   bool list = false, all = false, jpg = false;
@@ -51,6 +57,13 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--out", out, "output sequence directory (with --all: a directory of them)");
   app.add_option("--seconds", seconds, "duration in seconds (default: the scenario's own)");
+  app.add_option("--protocol", protocol,
+                 "the planner's ROI protocol written to control.yaml: paper (the paper's upright "
+                 "image cone, widened to hold the arc, and a cone along the pouring direction on "
+                 "the points) or chord (one cone from the spout along the stream's chord)")
+      ->capture_default_str();
+  app.add_option("--control-out", control_out,
+                 "write only the planner's control script of --protocol to this file (no images)");
   app.add_flag("--list", list, "print the scenario names and exit");
   app.add_flag("--all", all, "write every scenario into OUT/<name>");
   app.add_flag("--jpg", jpg, "write JPEG images (like MJPEG cameras) instead of PNG");
@@ -66,15 +79,21 @@ int main(int argc, char** argv) {
       }
       return 0;
     }
+    const stereoflow::PlannerProtocol proto = stereoflow::planner_protocol(protocol);
+    if (!control_out.empty()) {
+      const stereoflow::PouringScene scene(scenario_of(scenario, seconds), seed);
+      stereoflow::save_control_script(control_out, scene.planner_requests(proto));
+      return 0;
+    }
     if (out.empty()) {
       std::fprintf(stderr, "stereoflow-sim: --out is required (see --help)\n");
       return 2;
     }
     if (all) {
       for (const auto& n : stereoflow::pouring_scenario_names())
-        write_one(n, seed, seconds, out + "/" + n, jpg);
+        write_one(n, seed, seconds, out + "/" + n, jpg, proto);
     } else {
-      write_one(scenario, seed, seconds, out, jpg);
+      write_one(scenario, seed, seconds, out, jpg, proto);
     }
   } catch (const stereoflow::InputError& e) {
     std::fprintf(stderr, "stereoflow-sim: %s\n", e.what());

@@ -93,7 +93,11 @@ ArmRun run(const PouringScenario& s, const std::vector<RoiBox>& exclusions, Cont
   renderer.render(arm_roi, scene.calibration().T_world_camera, arm_left, arm_right);
   s.plain_arm.swept_box(0.03, lo, hi);
 
-  std::vector<ControlEntry> requests = scene.planner_requests();
+  // The paper protocol with ROI-1 at the paper's own 15° (not widened for the arc: this
+  // scene's 0.25 m/s stream fits it), the ROI these tests and their figures were made with.
+  std::vector<ControlEntry> requests = scene.planner_requests(PlannerProtocol::kPaper);
+  for (ControlEntry& e : requests)
+    if (e.kind == ControlEntry::Kind::kSetRoi) e.roi.cones.at(0).half_angle_deg = 15.0;
   size_t next = 0;
   Roi planner_roi;  // the planner's, without the exclusions
   cv::Mat planner_left, planner_right;

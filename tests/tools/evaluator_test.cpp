@@ -1,0 +1,127 @@
+// The evaluator's detection scores on a hand-made truth/result pair with known answers: the
+// false-positive rate over every no-flow frame (before, between and after pours), the
+// exclusion around truth changes, and the flow-on / flow-off latencies (first of three
+// consecutive rows in the new state; censored when never reached).
+#include "daemon/tools/evaluator.hpp"
+
+#include <filesystem>
+
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include "daemon/io/calibration_io.hpp"
+#include "daemon/io/sequence.hpp"
+#include "daemon/sim/pouring_scene.hpp"
+#include "daemon/tools/results_io.hpp"
+
+namespace stereoflow {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr int64_t kPeriodNs = 20'000'000;  // 50 rows per second: 0.1 s is exactly 5 rows
+
+// Truth: no flow 0–29, flow 30–89, no flow 90–119, flow 120–149.
+bool truth_flow(int i) { return (i >= 30 && i < 90) || i >= 120; }
+// Results: false flow at 5 and 6; flow at 33, not 34, then 35–91; never again.
+bool result_flow(int i) { return i == 5 || i == 6 || i == 33 || (i >= 35 && i <= 91); }
+
+class EvaluatorTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("stereoflow_eval_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_ / "seq");
+    fs::create_directories(dir_ / "out");
+    save_calibration(dir_ / "seq" / "calib.yaml", pouring_rig_calibration());
+    std::vector<TruthRow> truth;
+    ResultsWriter results(dir_ / "out" / "results.csv");
+    for (int i = 0; i < 150; ++i) {
+      TruthRow t;
+      t.index = i;
+      t.t_ns = 1'000'000'000 + i * kPeriodNs;
+      t.flow = truth_flow(i);
+      t.avg = {0.01, 0.02, 0.15};
+      t.n_visible = t.flow ? 40 : 0;
+      truth.push_back(t);
+      ResultRow r;
+      r.index = i;
+      r.t_ns = t.t_ns;
+      r.flow = result_flow(i);
+      r.n_points = r.flow ? 100 : 0;
+      r.avg = t.avg;
+      results.add(r);
+    }
+    write_truth(dir_ / "seq" / "truth.csv", truth);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+TEST_F(EvaluatorTest, FalsePositiveRateCountsEveryNoFlowFrameAwayFromAChange) {
+  const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out");
+  EXPECT_EQ(r.frames, 150);
+  // Changes at rows 30, 90, 120; rows within 5 of each are excluded (33 rows).
+  EXPECT_EQ(r.excluded, 33);
+  // No flow: rows 0–24 (before the pour) and 96–114 (the pause).
+  EXPECT_EQ(r.truth_no_flow_frames, 25 + 19);
+  EXPECT_DOUBLE_EQ(r.false_positive_rate, 2.0 / 44.0);
+  // Flow: rows 36–84 (all detected) and 126–149 (none).
+  EXPECT_EQ(r.truth_flow_frames, 49 + 24);
+  EXPECT_DOUBLE_EQ(r.recall, 49.0 / 73.0);
+}
+
+TEST_F(EvaluatorTest, LatenciesRunToTheFirstOfThreeRowsInTheNewState) {
+  const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out");
+  // Flow on at 30: 33 alone does not count, 35–37 do: 5 rows. At 120: never, watched to 149.
+  ASSERT_EQ(r.flow_on.latencies_s.size(), 2u);
+  EXPECT_NEAR(r.flow_on.latencies_s[0], 0.100, 1e-9);
+  EXPECT_NEAR(r.flow_on.latencies_s[1], 0.580, 1e-9);
+  EXPECT_EQ(r.flow_on.censored, 1);
+  EXPECT_NEAR(r.flow_on.p95_s, 0.580, 1e-9);
+  // Flow off at 90: results stop after 91, so 92–94 confirm: 2 rows.
+  ASSERT_EQ(r.flow_off.latencies_s.size(), 1u);
+  EXPECT_NEAR(r.flow_off.latencies_s[0], 0.040, 1e-9);
+  EXPECT_EQ(r.flow_off.censored, 0);
+  EXPECT_NEAR(r.flow_off.median_s, 0.040, 1e-9);
+  EXPECT_NEAR(r.flow_off.p95_s, 0.040, 1e-9);
+}
+
+TEST_F(EvaluatorTest, ReportsCarryTheLatencies) {
+  const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out");
+  const std::string json = report_json(r);
+  EXPECT_NE(json.find("\"flow_on_latency_s\":[0.1000,0.5800]"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"flow_off_latency_s\":[0.0400]"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"flow_on_censored\":1"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"flow_off_latency_p95_s\":0.0400"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"false_positive_rate\":0.0455"), std::string::npos) << json;
+  EXPECT_EQ(json.back(), '}');
+  const std::string text = format_report(r);
+  EXPECT_NE(text.find("flow-on latency     median 580 ms, p95 580 ms (2 events, 1 censored)"),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("flow-off latency    median 40 ms, p95 40 ms (1 events, 0 censored)"),
+            std::string::npos)
+      << text;
+}
+
+TEST(FlowLatency, NoChangeNoEvent) {
+  std::vector<FlowStateRow> rows;
+  for (int i = 0; i < 10; ++i) rows.push_back({i * kPeriodNs, true, i > 3});
+  const FlowLatency on = flow_latency(rows, true, 3);
+  EXPECT_TRUE(on.latencies_s.empty());
+  EXPECT_TRUE(std::isnan(on.p95_s));
+}
+
+TEST(FlowLatency, AStateShorterThanTheConfirmationIsNoEvent) {
+  // Truth: flow 0–5, none 6–7 (two rows), flow 8–9 (two rows, the end).
+  std::vector<FlowStateRow> rows;
+  for (int i = 0; i < 10; ++i) rows.push_back({i * kPeriodNs, i < 6 || i > 7, true});
+  EXPECT_TRUE(flow_latency(rows, false, 3).latencies_s.empty());
+  EXPECT_TRUE(flow_latency(rows, true, 3).latencies_s.empty());
+  EXPECT_EQ(flow_latency(rows, false, 2).latencies_s.size(), 1u);
+}
+
+}  // namespace
+}  // namespace stereoflow
