@@ -4,6 +4,7 @@
 #include <string>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/path_check.hpp"
 
 namespace stereoflow {
 namespace {
@@ -57,7 +58,7 @@ int read_int(const cv::FileStorage& fs, const std::string& file, const char* key
 
 StereoCalibration load_calibration(const std::filesystem::path& path) {
   const std::string file = path.string();
-  if (!std::filesystem::exists(path)) throw InputError(file, "no such file");
+  if (const std::string why = file_problem(path); !why.empty()) throw InputError(file, why);
   cv::FileStorage fs;
   try {
     if (!fs.open(file, cv::FileStorage::READ)) throw InputError(file, "cannot open or parse");

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/path_check.hpp"
 #include "daemon/io/tunables.hpp"
 #include "daemon/io/yaml_util.hpp"
 
@@ -11,7 +12,7 @@ namespace stereoflow {
 namespace {
 
 YAML::Node load_yaml_file(const std::filesystem::path& path) {
-  if (!std::filesystem::exists(path)) throw InputError(path.string(), "no such file");
+  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
   try {
     return YAML::LoadFile(path.string());
   } catch (const YAML::Exception& e) {

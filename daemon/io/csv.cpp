@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/path_check.hpp"
 
 namespace stereoflow {
 
@@ -24,7 +25,7 @@ std::vector<std::string> split_csv_line(const std::string& line) {
 
 CsvReader::CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected)
     : path_(path), in_(path) {
-  if (!std::filesystem::exists(path)) throw InputError(path.string(), "no such file");
+  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
   if (!in_) throw InputError(path.string(), "cannot open for reading");
   std::string line;
   if (!std::getline(in_, line)) throw InputError(path.string() + ":1", "empty file, expected a header");

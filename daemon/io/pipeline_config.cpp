@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/path_check.hpp"
 #include "daemon/io/control_script.hpp"
 #include "daemon/io/yaml_util.hpp"
 
@@ -196,7 +197,7 @@ PouringParams preset_params(const YAML::Node& pipeline, const std::string& file)
 }  // namespace
 
 YAML::Node load_yaml(const std::filesystem::path& path) {
-  if (!std::filesystem::exists(path)) throw InputError(path.string(), "no such file");
+  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
   try {
     return YAML::LoadFile(path.string());
   } catch (const YAML::BadFile&) {

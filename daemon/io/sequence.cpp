@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/path_check.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/csv.hpp"
 
@@ -13,7 +14,7 @@ namespace stereoflow {
 namespace fs = std::filesystem;
 
 Sequence open_sequence(const fs::path& dir) {
-  if (!fs::is_directory(dir)) throw InputError(dir.string(), "not a directory");
+  if (const std::string why = directory_problem(dir); !why.empty()) throw InputError(dir.string(), why);
   Sequence seq;
   seq.dir = dir;
   seq.calib = load_calibration(dir / "calib.yaml");
@@ -42,7 +43,7 @@ Sequence open_sequence(const fs::path& dir) {
 }
 
 void read_gray(const fs::path& path, cv::Mat& out, cv::Size expected) {
-  if (!fs::exists(path)) throw InputError(path.string(), "no such file");
+  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
   cv::Mat img = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   if (img.empty()) throw InputError(path.string(), "cannot decode image");
   if (img.depth() != CV_8U) throw InputError(path.string(), "expected an 8-bit image");

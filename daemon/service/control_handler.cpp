@@ -1,5 +1,6 @@
 #include "daemon/service/control_handler.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <ctime>
@@ -144,6 +145,7 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         const v1::SetCameraPose& m = req.set_camera_pose();
         if (m.t_ns() < 0)
           throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns", "must be >= 0 (0 = now)");
+        check_not_far_ahead(m.t_ns(), monotonic_now_ns(), "set_camera_pose.t_ns");
         const cv::Matx44d T = pose_from_proto(m.t_world_camera(), "set_camera_pose.t_world_camera");
         reply.mutable_set_camera_pose()->set_poses_held(static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
         break;
@@ -174,7 +176,7 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         out->set_dir(s.dir.string());
         out->set_pairs_written(s.written);
         out->set_pairs_dropped(s.dropped);
-        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
+        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)", printable(s.dir.string()).c_str(),
              static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
         if (!s.error.empty()) throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
         break;
@@ -236,7 +238,8 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
     // A failure of ours, not of the request: answer it and keep serving.
     reply.clear_result();
     set_error(reply, Code::Error_Code_INTERNAL, "", e.what());
-    logf(LogLevel::kError, "control: request kind %d failed: %s", static_cast<int>(req.kind_case()), e.what());
+    logf(LogLevel::kError, "control: request kind %d failed: %s", static_cast<int>(req.kind_case()),
+         printable(e.what()).c_str());
   }
 }
 
@@ -255,6 +258,9 @@ void ControlHandler::get_config(v1::Reply& reply) {
 void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
   if (m.params_size() == 0)
     throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "set_params.params", "names no parameter");
+  if (m.params_size() > kMaxSetParams)
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_params.params",
+                       "at most " + std::to_string(kMaxSetParams) + " entries, got " + std::to_string(m.params_size()));
   LiveParams p = state_.params();
   std::vector<const Tunable*> changed;
   for (int i = 0; i < m.params_size(); ++i) {
@@ -278,6 +284,8 @@ void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
       case TunableProblem::kNotLive:
         throw RequestError(Code::Error_Code_FAILED_PRECONDITION, field + ".name", check.message);
     }
+    if (std::find(changed.begin(), changed.end(), t) != changed.end())
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".name", std::string("'") + t->name + "' is named twice");
     t->set(p, v);
     changed.push_back(t);
   }
@@ -311,7 +319,7 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
   v1::RecordingReply* out = reply.mutable_start_recording();
   out->set_recording(true);
   out->set_dir(dir);
-  logf(LogLevel::kInfo, "control: recording to %s", dir.c_str());
+  logf(LogLevel::kInfo, "control: recording to %s", printable(dir).c_str());
 }
 
 // ---- opening fit (issue 5 §2): fits on the next processed pair (the snapshot hand-over) ----

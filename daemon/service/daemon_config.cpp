@@ -9,6 +9,7 @@
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/pipeline_config.hpp"
+#include "daemon/io/path_check.hpp"
 #include "daemon/io/yaml_util.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/sim/pouring_scene.hpp"
@@ -43,6 +44,8 @@ class Collector {
       errors.push_back(e.what());
     } catch (const YAML::Exception& e) {
       errors.push_back(e.what());
+    } catch (const std::exception& e) {  // e.g. std::filesystem_error: an error, never an abort
+      errors.push_back(e.what());
     }
   }
   std::vector<std::string> errors;
@@ -51,6 +54,9 @@ class Collector {
 bool is_endpoint(const std::string& e) {
   return (e.rfind("tcp://", 0) == 0 && e.size() > 6) || (e.rfind("ipc://", 0) == 0 && e.size() > 6);
 }
+
+// The shortest reopen delay: 0 would retry a missing camera in a tight loop (100 % of a core).
+constexpr double kMinReconnectS = 0.05;
 
 void parse_camera(const YAML::Node& n, const std::string& file, const std::string& path,
                   SourceConfig& c, Collector& col) {
@@ -97,8 +103,8 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     }
   });
   col([&] { yaml_read(n, "stall_timeout_s", c.stall_timeout_s, file, path, 0.01, 60.0); });
-  col([&] { yaml_read(n, "reconnect_min_s", c.reconnect_min_s, file, path, 0.0, 600.0); });
-  col([&] { yaml_read(n, "reconnect_max_s", c.reconnect_max_s, file, path, 0.0, 600.0); });
+  col([&] { yaml_read(n, "reconnect_min_s", c.reconnect_min_s, file, path, kMinReconnectS, 600.0); });
+  col([&] { yaml_read(n, "reconnect_max_s", c.reconnect_max_s, file, path, kMinReconnectS, 600.0); });
   col([&] {
     std::string dir;
     yaml_read(n, "sequence_dir", dir, file, path);
@@ -152,9 +158,8 @@ void check_camera(const YAML::Node& n, const std::string& file, const std::strin
       case SourceKind::kReplay:
         if (c.sequence_dir.empty())
           throw InputError(yaml_where(file, at, path + ".sequence_dir"), "a replay needs a sequence directory");
-        if (!std::filesystem::is_directory(c.sequence_dir))
-          throw InputError(yaml_where(file, at, path + ".sequence_dir"),
-                           "not a directory: " + c.sequence_dir.string());
+        if (const std::string why = directory_problem(c.sequence_dir); !why.empty())
+          throw InputError(yaml_where(file, at, path + ".sequence_dir"), c.sequence_dir.string() + ": " + why);
         break;
       case SourceKind::kSynthetic: {
         auto names = pouring_scenario_names();
@@ -241,9 +246,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     if ((l.kind == SourceKind::kV4l2 || r.kind == SourceKind::kV4l2) && c.cameras.calibration.empty())
       throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"),
                        "v4l2 cameras need a calibration file (calib.yaml)");
-    if (!c.cameras.calibration.empty() && !std::filesystem::is_regular_file(c.cameras.calibration))
-      throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"),
-                       "no such file: " + c.cameras.calibration);
+    if (c.cameras.calibration.empty()) return;
+    if (const std::string why = file_problem(c.cameras.calibration); !why.empty())
+      throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"), c.cameras.calibration + ": " + why);
   });
 
   const YAML::Node api = root["api"];

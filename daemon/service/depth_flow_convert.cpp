@@ -152,6 +152,7 @@ std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int6
     if (s.t_ns() < 0) throw RequestError(Code::Error_Code_OUT_OF_RANGE, p + ".t_ns", "must be >= 0 (0 = now)");
     OdometryInput in;
     in.t_ns = s.t_ns() == 0 ? now_ns : s.t_ns();
+    check_not_far_ahead(in.t_ns, now_ns, p + ".t_ns");
     if (in.t_ns <= prev)
       throw RequestError(Code::Error_Code_OUT_OF_RANGE, p + ".t_ns",
                          "must be later than the previous odometry sample (t_ns " + std::to_string(prev) + ")");

@@ -47,7 +47,8 @@ inline constexpr int kMaxOdometrySamples = 1024;
 
 /// Validates a StreamOdometry: at least one and at most kMaxOdometrySamples samples, each a pose
 /// (rigid, 16 finite values, translation within 1000 km) or a twist (finite, |v| <= 100 m/s,
-/// |omega| <= 100 rad/s), times >= 0 (0 = `now_ns`) and each later than the one before,
+/// |omega| <= 100 rad/s), times >= 0 (0 = `now_ns`), at most kMaxTimeAheadNs after `now_ns`
+/// and each later than the one before,
 /// starting after `last_t_ns` (the newest sample accepted earlier). Throws RequestError naming
 /// the offending field; nothing is returned then.
 std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int64_t last_t_ns, int64_t now_ns);

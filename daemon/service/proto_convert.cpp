@@ -1,6 +1,8 @@
 #include "daemon/service/proto_convert.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 
 namespace stereoflow {
@@ -151,6 +153,35 @@ cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, co
                          "translation beyond " + std::to_string(static_cast<long long>(max_translation_m)) + " m");
   }
   return T;
+}
+
+void check_not_far_ahead(int64_t t_ns, int64_t now_ns, const std::string& field) {
+  if (t_ns > now_ns && t_ns - now_ns > kMaxTimeAheadNs)
+    throw RequestError(v1::Error::OUT_OF_RANGE, field,
+                       "more than " + std::to_string(kMaxTimeAheadNs / 1'000'000'000LL) +
+                           " s ahead of the daemon's clock (CLOCK_MONOTONIC, now " + std::to_string(now_ns) + " ns)");
+}
+
+std::string printable(const std::string& text, size_t max_len) {
+  std::string out;
+  const size_t n = std::min(text.size(), max_len);
+  out.reserve(n + 8);
+  for (size_t i = 0; i < n; ++i) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    if (c == '\\') {
+      out += "\\\\";
+    } else if (c == '\n') {
+      out += "\\n";
+    } else if (c < 0x20 || c >= 0x7f) {
+      char buf[5];
+      std::snprintf(buf, sizeof buf, "\\x%02x", c);
+      out += buf;
+    } else {
+      out += static_cast<char>(c);
+    }
+  }
+  if (text.size() > n) out += "...";
+  return out;
 }
 
 void matx_to_proto(const cv::Matx44d& T, google::protobuf::RepeatedField<double>& out) {

@@ -35,6 +35,20 @@ class RequestError : public std::runtime_error {
 
 /// Most volumes of each kind one SetRoi may carry (bounds the per-frame cost).
 constexpr int kMaxRoiVolumes = 64;
+/// Most entries one SetParams may carry (each tunable at most once; there are fewer).
+constexpr int kMaxSetParams = 64;
+/// Pose and odometry time stamps may be at most this far ahead of the daemon's clock
+/// (CLOCK_MONOTONIC): a sample far in the future would make every later one "older" and be
+/// refused, locking the stream out.
+constexpr int64_t kMaxTimeAheadNs = 10'000'000'000LL;
+
+/// Throws RequestError (OUT_OF_RANGE, `field`) when `t_ns` is later than `now_ns` +
+/// kMaxTimeAheadNs.
+void check_not_far_ahead(int64_t t_ns, int64_t now_ns, const std::string& field);
+
+/// `text` with control characters and bytes >= 0x7f escaped (\n, \xNN), at most `max_len`
+/// characters of it: request strings go through this before they are logged.
+std::string printable(const std::string& text, size_t max_len = 200);
 
 /// Converts and validates a SetRoi (field paths start with `path`, e.g. "set_roi"): required
 /// vectors present, every number finite, enum values known, then roi_validate. Throws

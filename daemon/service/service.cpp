@@ -5,6 +5,8 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
+#include <functional>
 #include <cstdlib>
 #include <mutex>
 #include <thread>
@@ -26,6 +28,7 @@
 #include "daemon/service/camera_step.hpp"
 #include "daemon/service/control_handler.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
+#include "daemon/service/fit_worker.hpp"
 #include "daemon/service/frame_queue.hpp"
 #include "daemon/service/pair_queue.hpp"
 #include "daemon/service/log.hpp"
@@ -77,7 +80,17 @@ struct CameraHealth {
   std::atomic<uint64_t> frames{0}, source_dropped{0}, flow_drops{0};
   std::atomic<int64_t> capture_heartbeat_ns{0}, flow_heartbeat_ns{0};
   uint64_t frames_at_last_status = 0;
+  // Frames that are not what the calibration describes (capture thread writes, status reads).
+  std::atomic<uint64_t> size_drops{0};
+  std::atomic<bool> misconfigured{false};
+  mutable std::mutex problem_mu;
+  std::string problem;
+  int64_t size_logged_ns = INT64_MIN;  // capture thread: the last such log line
+  uint64_t size_drops_logged = 0;
 };
+
+// At most one log line per camera in this period about frames of the wrong size.
+constexpr int64_t kSizeLogPeriodNs = 10'000'000'000LL;
 
 const char* state_name(SourceState s) {
   switch (s) {
@@ -184,8 +197,43 @@ struct Service::Impl {
         continue;
       }
       h.frames.fetch_add(1, std::memory_order_relaxed);
+      if (!fits_calibration(side, frame.gray)) continue;
       queue[side]->push(frame, monotonic_now_ns());
     }
+  }
+
+  // A frame the rectifier cannot take (another size or pixel type than the calibration's) is
+  // dropped here, counted, and marks the camera misconfigured until a fitting frame comes.
+  bool fits_calibration(int side, const cv::Mat& gray) {
+    CameraHealth& h = health[side];
+    const cv::Size want = state.rectifier().size();
+    if (gray.type() == CV_8UC1 && gray.size() == want && gray.isContinuous()) {
+      if (h.misconfigured.load(std::memory_order_relaxed)) {
+        h.misconfigured.store(false, std::memory_order_relaxed);
+        logf(LogLevel::kNotice, "camera %s (%s): frames match the calibration again", side == 0 ? "left" : "right",
+             h.name.c_str());
+      }
+      return true;
+    }
+    const uint64_t n = h.size_drops.fetch_add(1, std::memory_order_relaxed) + 1;
+    const bool was = h.misconfigured.exchange(true, std::memory_order_relaxed);
+    const int64_t now = monotonic_now_ns();
+    if (!was || now - h.size_logged_ns >= kSizeLogPeriodNs) {
+      char what[160];
+      std::snprintf(what, sizeof what, "frames of %dx%d (type %d) but the calibration is for %dx%d mono8", gray.cols,
+                    gray.rows, gray.type(), want.width, want.height);
+      {
+        std::lock_guard<std::mutex> lock(h.problem_mu);
+        h.problem = what;
+      }
+      logf(LogLevel::kError, "camera %s (%s): %s: dropped (%llu so far, %llu since the last such line); "
+           "set the camera's width/height to the calibration's or recalibrate",
+           side == 0 ? "left" : "right", h.name.c_str(), what, static_cast<unsigned long long>(n),
+           static_cast<unsigned long long>(n - h.size_drops_logged));
+      h.size_logged_ns = now;
+      h.size_drops_logged = n;
+    }
+    return false;
   }
 
   // ---------------------------------------------------------------- flow ------------------
@@ -460,6 +508,7 @@ struct Service::Impl {
   // Watchdog rule: every worker thread has looped recently, and frames progress (pairs are
   // published) unless there is nothing to process (paused, or no camera streaming).
   bool healthy(int64_t now, uint64_t published_before) const {
+    if (state.threads().any_failed()) return false;
     bool any_streaming = false;
     for (const CameraHealth& h : health) {
       if (now - h.capture_heartbeat_ns.load() > 2'000'000'000LL) return false;
@@ -755,6 +804,12 @@ struct Service::Impl {
       c->set_source_drops(h.source_dropped.load());
       c->set_queue_drops(queue[side]->dropped());
       c->set_flow_drops(h.flow_drops.load());
+      c->set_size_drops(h.size_drops.load());
+      c->set_misconfigured(h.misconfigured.load());
+      if (c->misconfigured()) {
+        std::lock_guard<std::mutex> lock(h.problem_mu);
+        c->set_problem(h.problem);
+      }
     }
     s.set_pairs(published.load());
     s.set_pairs_skipped(pairs_skipped.load());
@@ -815,6 +870,7 @@ struct Service::Impl {
     s.set_control_requests(state.control_requests.load());
     s.set_control_errors(state.control_errors.load());
     s.set_version(STEREOFLOW_VERSION);
+    state.fill_faults(s);
     s.SerializeToString(&status_buf);
     if (!publish("status", status_buf)) publish_drops.fetch_add(1, std::memory_order_relaxed);
     state.set_status(status_buf);
@@ -831,22 +887,31 @@ struct Service::Impl {
   void control_loop() {
     std::string reply;
     std::vector<zmq::message_t> frames;
+    std::vector<std::string> route;
+    v1::Request request;
+    v1::Reply decoded_reply;
+    zmq::socket_t& fit_replies = fit_worker->replies();
     while (!stopping.load(std::memory_order_acquire)) {
-      zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
+      zmq::pollitem_t items[2] = {{static_cast<void*>(router), 0, ZMQ_POLLIN, 0},
+                                  {static_cast<void*>(fit_replies), 0, ZMQ_POLLIN, 0}};
       try {
-        zmq::poll(&item, 1, 100ms);
+        zmq::poll(items, 2, 100ms);
       } catch (const zmq::error_t& e) {
         if (e.num() == EINTR) continue;
         throw;
       }
-      if (!(item.revents & ZMQ_POLLIN)) continue;
-      // One request per iteration: [identity, (empty delimiter from REQ), payload...].
+      if (items[1].revents & ZMQ_POLLIN) forward_fit_reply(fit_replies);
+      if (!(items[0].revents & ZMQ_POLLIN)) continue;
+      // One request per iteration: [identity, (empty delimiter from REQ), payload]. Frames
+      // beyond those are read and dropped as they come (a multipart flood holds no memory).
       frames.clear();
+      size_t extra = 0;
       for (;;) {
         zmq::message_t m;
         if (!router.recv(m, zmq::recv_flags::dontwait)) break;
         const bool more = m.more();
-        frames.push_back(std::move(m));
+        if (frames.size() < kMaxRequestFrames) frames.push_back(std::move(m));
+        else ++extra;
         if (!more) break;
       }
       if (frames.size() < 2) continue;  // no identity + payload: nothing to answer
@@ -854,7 +919,7 @@ struct Service::Impl {
       // (empty, hence invalid) request that still gets its answer.
       size_t first = 1;
       if (frames.size() >= 3 && frames[1].size() == 0) first = 2;
-      const size_t n_payload = frames.size() - first;
+      const size_t n_payload = frames.size() - first + extra;
       if (n_payload != 1) {
         v1::Reply r;
         v1::Error* e = r.mutable_error();
@@ -863,12 +928,41 @@ struct Service::Impl {
         state.control_requests.fetch_add(1);
         state.control_errors.fetch_add(1);
         r.SerializeToString(&reply);
+      } else if (frames[first].size() > ControlHandler::kMaxRequestBytes ||
+                 !request.ParseFromArray(frames[first].data(), static_cast<int>(frames[first].size()))) {
+        handler.handle(frames[first].data(), frames[first].size(), reply);  // answers the decode error
+      } else if (!request.has_fit_opening()) {
+        handler.handle(request, decoded_reply);
+        decoded_reply.SerializeToString(&reply);
       } else {
-        handler.handle(frames[first].data(), frames[first].size(), reply);
+        // Off this thread (fit_worker.hpp); one at a time.
+        route.clear();
+        for (size_t i = 0; i < first; ++i) route.emplace_back(frames[i].data<char>(), frames[i].size());
+        if (fit_worker->submit(route, request)) continue;
+        decoded_reply.Clear();
+        decoded_reply.set_request_id(request.request_id());
+        v1::Error* e = decoded_reply.mutable_error();
+        e->set_code(v1::Error::UNAVAILABLE);
+        e->set_field("fit_opening");
+        e->set_message("fit_opening: another FitOpening is running; send it again when that one is answered");
+        state.control_requests.fetch_add(1);
+        state.control_errors.fetch_add(1);
+        decoded_reply.SerializeToString(&reply);
       }
       for (size_t i = 0; i < first; ++i)
         router.send(zmq::buffer(frames[i].data(), frames[i].size()), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
       router.send(zmq::buffer(reply), zmq::send_flags::dontwait);
+    }
+  }
+
+  // [route..., reply] from the fit worker, to the ROUTER peer it names.
+  void forward_fit_reply(zmq::socket_t& from) {
+    for (;;) {
+      zmq::message_t m;
+      if (!from.recv(m, zmq::recv_flags::dontwait)) return;
+      const bool more = m.more();
+      router.send(m, (more ? zmq::send_flags::sndmore : zmq::send_flags::none) | zmq::send_flags::dontwait);
+      if (!more) return;
     }
   }
 
@@ -894,6 +988,9 @@ struct Service::Impl {
   zmq::socket_t pub;
   zmq::socket_t router;
   ControlHandler handler;
+  std::unique_ptr<FitWorker> fit_worker;  // made by start(), stopped by stop()
+  // Identity + REQ delimiter + payload: more frames make a request invalid.
+  static constexpr size_t kMaxRequestFrames = 3;
 
   const bool pouring, depth;  // which pipelines run (service.pipeline)
 
@@ -931,6 +1028,16 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
   auto sources = make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log());
   auto rect = std::make_shared<const Rectifier>(rig_calibration(config, sources[0].get(), sources[1].get()),
                                                 config.pipeline.rectify);
+  // A V4L2 camera set to another size than the calibration's would deliver frames that are
+  // all dropped (fits_calibration): refuse to start and say why.
+  for (const SourceConfig* c : {&config.cameras.left, &config.cameras.right}) {
+    if (c->kind == SourceKind::kV4l2 && cv::Size(c->width, c->height) != rect->size())
+      throw InputError(config.file, "cameras." + std::string(c == &config.cameras.left ? "left" : "right") +
+                                        ": width x height " + std::to_string(c->width) + "x" +
+                                        std::to_string(c->height) + " differs from the calibration's " +
+                                        std::to_string(rect->size().width) + "x" +
+                                        std::to_string(rect->size().height) + " (" + config.cameras.calibration + ")");
+  }
   state_ = std::make_unique<ServiceState>(config, rect);
   // The live parameters must be usable with this rig before anything starts.
   const std::string err = validate_live_params(state_->params(), *rect);
@@ -969,22 +1076,23 @@ Service::~Service() { stop(); }
 void Service::start() {
   Impl& m = *impl_;
   if (!m.threads.empty()) return;
+  // Every thread's top catches what its loop let through (thread_guard.hpp).
+  ThreadGuard& guard = state_->threads();
+  const auto spawn = [&](std::string name, std::function<void()> body) {
+    m.threads.emplace_back([&guard, name = std::move(name), body = std::move(body)] { guard.run(name, body); });
+  };
   for (int s = 0; s < 2; ++s) {
-    m.threads.emplace_back([&m, s] { m.capture_loop(s); });
-    m.threads.emplace_back([&m, s] { m.flow_loop(s); });
+    const std::string side = s == 0 ? "left" : "right";
+    spawn("capture " + side, [&m, s] { m.capture_loop(s); });
+    spawn("flow " + side, [&m, s] { m.flow_loop(s); });
   }
-  m.threads.emplace_back([&m] { m.stereo_loop(); });
+  spawn("stereo", [&m] { m.stereo_loop(); });
   if (m.depth) {
     m.df_heartbeat_ns.store(monotonic_now_ns());
-    m.threads.emplace_back([&m] { m.depth_flow_loop(); });
+    spawn("depth_flow", [&m] { m.depth_flow_loop(); });
   }
-  m.threads.emplace_back([&m] {
-    try {
-      m.control_loop();
-    } catch (const zmq::error_t& e) {
-      logf(LogLevel::kError, "control socket: %s", e.what());
-    }
-  });
+  m.fit_worker = std::make_unique<FitWorker>(m.ctx, "inproc://fit-replies", m.handler, guard);
+  spawn("control", [&m] { m.control_loop(); });
 }
 
 void Service::stop() {
@@ -996,6 +1104,7 @@ void Service::stop() {
   m.cv.notify_all();
   for (auto& t : m.threads) t.join();
   m.threads.clear();
+  if (m.fit_worker) m.fit_worker->stop();
   if (state_->recorder().active()) {
     const Recorder::Stats s = state_->recorder().stop(500ms);
     logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
@@ -1019,10 +1128,12 @@ void Service::reload(const DaemonConfig& fresh) {
   const std::string err = validate_live_params(p, state_->rectifier());
   if (!err.empty()) {
     logf(LogLevel::kError, "reload: %s: %s; keeping the running parameters", fresh.file.c_str(), err.c_str());
+    state_->set_reload_error(fresh.file + ": " + err);
     return;
   }
   state_->set_params(p);
   state_->set_config_text(fresh.text);
+  state_->set_reload_error("");
   // The file's ROI replaces the planner's only when the file's ROI itself changed.
   const auto roi_yaml = [](const Roi& r) {
     YAML::Emitter e;

@@ -106,10 +106,16 @@ int64_t ServiceState::odometry_last_t_ns() const {
 
 uint64_t ServiceState::add_odometry(const std::vector<OdometryInput>& samples) {
   std::lock_guard<std::mutex> lock(odom_mu_);
+  if (odom_ring_.empty()) odom_ring_.resize(kMaxPendingOdometry);
   for (const OdometryInput& s : samples) {
-    // A depth-flow thread that stopped taking them must not grow this without bound.
-    if (odom_pending_.size() >= kMaxPendingOdometry) odom_pending_.erase(odom_pending_.begin());
-    odom_pending_.push_back(s);
+    // A depth-flow thread that stopped taking them must not grow this without bound: the
+    // ring overwrites the oldest.
+    if (odom_size_ == kMaxPendingOdometry) {
+      odom_head_ = (odom_head_ + 1) % kMaxPendingOdometry;
+      --odom_size_;
+    }
+    odom_ring_[(odom_head_ + odom_size_) % kMaxPendingOdometry] = s;
+    ++odom_size_;
     odom_last_t_ns_ = s.t_ns;
   }
   odom_total_ += samples.size();
@@ -119,7 +125,8 @@ uint64_t ServiceState::add_odometry(const std::vector<OdometryInput>& samples) {
 void ServiceState::take_odometry(std::vector<OdometryInput>& out) {
   out.clear();
   std::lock_guard<std::mutex> lock(odom_mu_);
-  out.swap(odom_pending_);
+  for (size_t i = 0; i < odom_size_; ++i) out.push_back(odom_ring_[(odom_head_ + i) % kMaxPendingOdometry]);
+  odom_head_ = odom_size_ = 0;
 }
 
 uint64_t ServiceState::odometry_total() const {
@@ -169,6 +176,19 @@ void ServiceState::status(v1::Status& out) const {
   out.set_version(STEREOFLOW_VERSION);
   out.set_pipeline(pipeline_mode_name(config_.service.pipeline));
   if (runs_depth_flow(config_.service.pipeline)) out.set_odometry_samples(odometry_total());
+  fill_faults(out);
+}
+
+void ServiceState::fill_faults(v1::Status& out) const {
+  out.clear_failed_threads();
+  for (const std::string& f : threads_.failures()) out.add_failed_threads(f);
+  std::lock_guard<std::mutex> lock(params_mu_);
+  out.set_reload_error(reload_error_);
+}
+
+void ServiceState::set_reload_error(const std::string& why) {
+  std::lock_guard<std::mutex> lock(params_mu_);
+  reload_error_ = why;
 }
 
 bool ServiceState::request_snapshot(v1::SnapshotReply& out, double timeout_s) {

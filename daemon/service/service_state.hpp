@@ -21,6 +21,7 @@
 #include "daemon/service/daemon_config.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/recorder.hpp"
+#include "daemon/service/thread_guard.hpp"
 #include "daemon/io/tunables.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/status.pb.h"
@@ -126,6 +127,13 @@ class ServiceState {
   std::atomic<uint64_t> control_requests{0};
   std::atomic<uint64_t> control_errors{0};
 
+  // --- faults survived (Status.failed_threads, Status.reload_error) ----------------------
+  ThreadGuard& threads() { return threads_; }
+  /// Why the last SIGHUP reload was refused; "" once one is applied.
+  void set_reload_error(const std::string& why);
+  /// Sets those two fields of `out`.
+  void fill_faults(v1::Status& out) const;
+
  private:
   DaemonConfig config_;
   std::shared_ptr<const Rectifier> rect_;
@@ -145,6 +153,8 @@ class ServiceState {
   std::string config_text_;  // params_mu_
   LiveParams params_;
   std::atomic<uint64_t> params_version_{1};
+  std::string reload_error_;  // params_mu_
+  ThreadGuard threads_;
 
   Recorder recorder_;
 
@@ -154,7 +164,8 @@ class ServiceState {
   std::function<void(v1::Status&)> live_counters_;
 
   mutable std::mutex odom_mu_;
-  std::vector<OdometryInput> odom_pending_;
+  std::vector<OdometryInput> odom_ring_;  // kMaxPendingOdometry, from the first sample on
+  size_t odom_head_ = 0, odom_size_ = 0;
   int64_t odom_last_t_ns_ = 0;
   uint64_t odom_total_ = 0;
 

@@ -26,6 +26,9 @@ int check_config(const std::string& path) {
     for (const auto& line : e.errors()) std::fprintf(stdout, "%s\n", line.c_str());
     std::fprintf(stdout, "%zu error%s\n", e.errors().size(), e.errors().size() == 1 ? "" : "s");
     return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stdout, "%s: %s\n1 error\n", path.c_str(), e.what());
+    return 2;
   }
   std::fprintf(stdout, "%s: OK\n", path.c_str());
   return 0;
@@ -70,12 +73,16 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &sigs, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
-  if (config_path.empty() && std::filesystem::exists(kDefaultConfig)) config_path = kDefaultConfig;
+  std::error_code ec;
+  if (config_path.empty() && std::filesystem::exists(kDefaultConfig, ec)) config_path = kDefaultConfig;
   DaemonConfig config;
   try {
     config = config_path.empty() ? parse_daemon_config("", "(defaults)") : load_daemon_config(config_path);
   } catch (const ConfigError& e) {
     for (const auto& line : e.errors()) log_line(LogLevel::kError, line);
+    return 2;
+  } catch (const std::exception& e) {
+    log_line(LogLevel::kError, config_path + ": " + e.what());
     return 2;
   }
   if (!level.empty() && !parse_log_level(level, config.service.log_level)) {
@@ -111,11 +118,17 @@ int main(int argc, char** argv) {
         continue;
       }
       notifier.reloading();
+      // A file that cannot be loaded leaves the running configuration in force; the status
+      // says why (Status.reload_error).
       try {
         service->reload(load_daemon_config(config_path));
       } catch (const ConfigError& e) {
         for (const auto& line : e.errors()) log_line(LogLevel::kError, "reload: " + line);
         log_line(LogLevel::kError, "reload: the configuration has errors; keeping the running one");
+        service->state().set_reload_error(e.what());
+      } catch (const std::exception& e) {
+        log_line(LogLevel::kError, std::string("reload: ") + e.what() + "; keeping the running configuration");
+        service->state().set_reload_error(e.what());
       }
       notifier.ready();
       continue;

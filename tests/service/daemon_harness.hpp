@@ -83,7 +83,7 @@ class Daemon {
 
   /// SIGTERM and wait; returns the exit status (or -1 when it had to be killed).
   int stop() {
-    if (pid_ <= 0) return -1;
+    if (pid_ <= 0) return exit_status_;
     ::kill(pid_, SIGTERM);
     int status = 0;
     for (int i = 0; i < 1000 * wait_scale(); ++i) {  // a safety net only: the test asserts that it exits
@@ -99,11 +99,14 @@ class Daemon {
     return -1;
   }
 
-  /// True while the process has not exited.
+  /// True while the process has not exited (once it has, stop() returns its exit status).
   bool alive() {
     if (pid_ <= 0) return false;
     int status = 0;
-    return ::waitpid(pid_, &status, WNOHANG) == 0;
+    if (::waitpid(pid_, &status, WNOHANG) != pid_) return true;
+    pid_ = 0;
+    exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    return false;
   }
 
   void signal(int sig) { ::kill(pid_, sig); }
@@ -172,6 +175,7 @@ class Daemon {
   fs::path dir_;
   std::string pub_, ctl_;
   pid_t pid_ = 0;
+  int exit_status_ = -1;  // of a process alive() saw exit
   zmq::context_t ctx_{1};
   std::unique_ptr<zmq::socket_t> req_;
 };

@@ -1,0 +1,51 @@
+// Runs FitOpening requests off the control thread, one at a time: a fit waits for the next
+// pair and then searches for hundreds of milliseconds, during which the control thread keeps
+// answering. The reply goes back to the control thread over an inproc socket (ZeroMQ sockets
+// are single-threaded), with the ROUTER identity frames of the peer that asked.
+#pragma once
+
+#include <condition_variable>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <zmq.hpp>
+
+#include "daemon/service/control_handler.hpp"
+#include "daemon/service/thread_guard.hpp"
+
+namespace stereoflow {
+
+class FitWorker {
+ public:
+  /// Binds the reply socket (`endpoint`, inproc://...) and starts the thread (its top is
+  /// guarded by `guard` under the name "fit").
+  FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler, ThreadGuard& guard);
+  ~FitWorker();
+  FitWorker(const FitWorker&) = delete;
+  FitWorker& operator=(const FitWorker&) = delete;
+
+  /// Takes `request` for the peer whose identity frames are `route`; false (nothing taken)
+  /// while a fit runs.
+  bool submit(std::vector<std::string> route, v1::Request request);
+  /// Readable when a reply is done: [route..., serialized Reply]. Control thread only.
+  zmq::socket_t& replies() { return replies_; }
+  /// Finishes the fit in progress (its reply is still sent) and joins the thread.
+  void stop();
+
+ private:
+  void run();
+
+  ControlHandler& handler_;
+  zmq::socket_t replies_;  // control thread
+  zmq::socket_t out_;      // worker thread
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool busy_ = false, has_job_ = false, stopping_ = false;
+  std::vector<std::string> route_;
+  v1::Request request_;
+  std::thread thread_;
+};
+
+}  // namespace stereoflow
