@@ -20,6 +20,33 @@ const char* to_string(PourMaterial m) {
   return "none";
 }
 
+const char* to_string(ReceiverLook l) {
+  switch (l) {
+    case ReceiverLook::kWhite: return "white";
+    case ReceiverLook::kDark: return "dark";
+    case ReceiverLook::kPrinted: return "printed";
+  }
+  return "white";
+}
+
+const char* to_string(SourceContainer::Shape s) {
+  switch (s) {
+    case SourceContainer::Shape::kCylinder: return "cylinder";
+    case SourceContainer::Shape::kBox: return "box";
+    case SourceContainer::Shape::kBottle: return "bottle";
+  }
+  return "cylinder";
+}
+
+const char* to_string(SourceContainer::Texture t) {
+  switch (t) {
+    case SourceContainer::Texture::kPlain: return "plain";
+    case SourceContainer::Texture::kLabel: return "label";
+    case SourceContainer::Texture::kPattern: return "pattern";
+  }
+  return "plain";
+}
+
 const char* to_string(PlannerProtocol p) {
   switch (p) {
     case PlannerProtocol::kPaper: return "paper";

@@ -30,7 +30,6 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr int kW = 640, kH = 480;
 constexpr double kWallX = 0.55;  // background wall plane x (m)
 constexpr double kTrayFloor = 0.004;
-constexpr double kCupWall = 0.003;
 
 // splitmix64: per-item randomness with random access (per frame, per parcel), derived from the
 // scene seed, so any frame can be rendered on its own and repeats exactly.
@@ -248,6 +247,86 @@ void hit_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, C
   }
 }
 
+// The box and the bottle (the cylinder is hit_container): same frame and parts; a bottle's
+// shoulder is part 4 (shaded like its body, untextured).
+void hit_box_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, ContainerHit& out) {
+  out.t = std::numeric_limits<double>::infinity();
+  const cv::Vec3d lo(-a, -a, -h), hi(a, a, 0);
+  double t_in = -1e300, t_out = 1e300;
+  int ax_in = -1, ax_out = -1;
+  for (int k = 0; k < 3; ++k) {
+    if (std::abs(d[k]) < 1e-12) {
+      if (o[k] < lo[k] || o[k] > hi[k]) return;
+      continue;
+    }
+    double ta = (lo[k] - o[k]) / d[k], tb = (hi[k] - o[k]) / d[k];
+    if (ta > tb) std::swap(ta, tb);
+    if (ta > t_in) { t_in = ta; ax_in = k; }
+    if (tb < t_out) { t_out = tb; ax_out = k; }
+  }
+  if (ax_in < 0 || t_in > t_out || t_in <= 0) return;
+  cv::Vec3d n(0, 0, 0);
+  if (ax_in == 2 && d[2] < 0) {
+    // In through the open top: the inside of the far wall or the inside of the bottom.
+    out.t = t_out;
+    out.part = 3;
+    n[ax_out] = d[ax_out] > 0 ? -1 : 1;
+  } else {
+    out.t = t_in;
+    out.part = ax_in == 2 ? 2 : 1;
+    n[ax_in] = d[ax_in] > 0 ? -1 : 1;
+  }
+  out.p_local = o + out.t * d;
+  out.n_local = n;
+}
+
+void hit_bottle(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, double rn, double nh,
+                ContainerHit& out) {
+  out.t = std::numeric_limits<double>::infinity();
+  auto take = [&](double t, int part, const cv::Vec3d& n) {
+    if (t > 0 && t < out.t) {
+      out.t = t;
+      out.part = part;
+      out.n_local = n;
+    }
+  };
+  double t1, t2;
+  if (cyl_roots(o, d, 0, 0, a, t1, t2)) {
+    const cv::Vec3d p = o + t1 * d;
+    if (p[2] >= -h && p[2] <= -nh) take(t1, 1, {p[0] / a, p[1] / a, 0});
+  }
+  if (cyl_roots(o, d, 0, 0, rn, t1, t2)) {
+    const cv::Vec3d p = o + t1 * d;
+    if (p[2] >= -nh && p[2] <= 0) take(t1, 1, {p[0] / rn, p[1] / rn, 0});
+  }
+  if (std::abs(d[2]) > 1e-12) {
+    for (const double z : {-nh, -h, 0.0}) {
+      const double t = (z - o[2]) / d[2];
+      const cv::Vec3d p = o + t * d;
+      const double r2 = p[0] * p[0] + p[1] * p[1];
+      if (z == -nh && d[2] < 0 && r2 >= rn * rn && r2 <= a * a) take(t, 4, {0, 0, 1});
+      if (z == -h && d[2] > 0 && r2 <= a * a) take(t, 2, {0, 0, -1});
+      if (z == 0.0 && d[2] < 0 && r2 < rn * rn) take(t, 3, {0, 0, 1});
+    }
+  }
+  if (std::isfinite(out.t)) out.p_local = o + out.t * d;
+}
+
+void hit_source(const SourceContainer& c, const cv::Vec3d& o, const cv::Vec3d& d, ContainerHit& out) {
+  switch (c.shape) {
+    case SourceContainer::Shape::kCylinder: hit_container(o, d, c.radius_m, c.height_m, out); return;
+    case SourceContainer::Shape::kBox: hit_box_container(o, d, c.radius_m, c.height_m, out); return;
+    case SourceContainer::Shape::kBottle:
+      hit_bottle(o, d, c.radius_m, c.height_m, c.neck_radius_m, c.neck_height_m, out);
+      return;
+  }
+}
+
+double smooth01(double x) {
+  x = std::clamp(x, 0.0, 1.0);
+  return x * x * (3 - 2 * x);
+}
+
 }  // namespace
 
 std::vector<cv::Point3d> PouringLayout::rim_polyline(int n) const {
@@ -301,6 +380,7 @@ struct PouringScene::Impl {
     // per-frame workspace
     cv::Mat composed, cont_depth;
     std::vector<int> col0, col1;  // shifted column indices
+    std::vector<int> row_off, row_w;  // per column: vertical offset and its 1/256 weight
     cv::Rect cont_rect;
     std::vector<StreamPix> spix;
     std::vector<int> touched;
@@ -374,23 +454,31 @@ struct PouringScene::Impl {
                 lay().receiver_centre_m[2] + lay().spout_height_m);
     s -= drift_m() * p;
     if (sc().shake_amplitude_m > 0) s += sc().shake_amplitude_m * std::sin(2 * kPi * sc().shake_hz * t) * p;
+    if (sc().approach_m > 0 || sc().retreat_m > 0) {
+      // Away = back against the pouring direction and up, at 45°.
+      const cv::Vec3d away = (cv::Vec3d(0, 0, 1) - p) * (1.0 / std::sqrt(2.0));
+      const double T = std::max(sc().approach_s, 1e-3);
+      s += sc().approach_m * (1 - smooth01(t / T)) * away;
+      s += sc().retreat_m * smooth01((t - (sc().duration_s - T)) / T) * away;
+    }
     return s;
   }
   double tilt_rad(double t) const {
     double deg = sc().tilt_deg;
     if (sc().material != PourMaterial::kNone) deg -= 25.0 * (1.0 - pourness(t));
+    if (sc().wobble_deg > 0) deg += sc().wobble_deg * std::sin(2 * kPi * sc().wobble_hz * t);
     return deg * kPi / 180;
   }
   cv::Vec3d normal(double t) const {
     const double th = tilt_rad(t);
     return std::sin(th) * pour_dir() + std::cos(th) * cv::Vec3d(0, 0, 1);
   }
-  static constexpr double kContainerRadius = 0.035, kContainerHeight = 0.13;
+  const SourceContainer& cont() const { return sc().container; }
   cv::Vec3d opening_centre(double t) const {
     const double th = tilt_rad(t);
     const cv::Vec3d n = normal(t);
     const cv::Vec3d lip = (cv::Vec3d(0, 0, -1) + std::cos(th) * n) * (1.0 / std::sin(th));
-    return spout(t) - kContainerRadius * lip;
+    return spout(t) - cont().opening_radius_m() * lip;
   }
   // local -> world rotation of the container
   cv::Matx33d container_R(double t) const {
@@ -414,10 +502,10 @@ struct PouringScene::Impl {
     const double varicose = m == PourMaterial::kDish ? 0.04 : m == PourMaterial::kJelly ? 0.0 : 0.15;
     r *= 1.0 + varicose * (noise1(te * 50.0, static_cast<uint32_t>(seed) + 13) - 0.5) * 2;
     if (m == PourMaterial::kJelly) {
-      const double slot = 0.11;
+      const double slot = sc().jelly_slot_s;
       const double k = std::floor(te / slot);
       const uint64_t h = hash3(seed, 0x6a, static_cast<uint64_t>(static_cast<int64_t>(k)));
-      const double frac = 0.35 + 0.35 * unit(h);
+      const double frac = sc().jelly_on_min + 0.35 * unit(h);
       const double phi = (te - k * slot) / (slot * frac);
       if (phi >= 1) return e;
       r *= std::max(0.35, std::sqrt(std::sin(kPi * phi))) * (0.8 + 0.4 * unit(mix(h)));
@@ -450,7 +538,7 @@ struct PouringScene::Impl {
     const cv::Vec3d pr = e.S + e.v0 * tr;
     const double dx = pr[0] - L.receiver_centre_m[0], dy = pr[1] - L.receiver_centre_m[1];
     double zl;
-    if (std::hypot(dx, dy) < L.receiver_radius_m - kCupWall) zl = L.receiver_centre_m[2] + L.liquid_level_m;
+    if (std::hypot(dx, dy) < L.receiver_radius_m - L.wall_m) zl = L.receiver_centre_m[2] + L.liquid_level_m;
     else if (std::abs(dx) < L.tray_half_size_m && std::abs(dy) < L.tray_half_size_m) zl = kTrayFloor;
     else zl = 0;
     if (z_land) *z_land = zl;
@@ -477,7 +565,7 @@ struct PouringScene::Impl {
       in_run = true;
     };
     auto emit_particles = [&](int64_t k, const Emission& e, double tau, double zl) {
-      for (int j = 0; j < 5; ++j) {
+      for (int j = 0; j < sc().powder_particles; ++j) {
         const uint64_t h = hash3(scene.seed_, static_cast<uint64_t>(k), 0x900 + j);
         const cv::Vec3d dv(0.045 * gauss(h), 0.045 * gauss(mix(h)), 0.02 * gauss(mix(h + 1)));
         const double ang = 2 * kPi * unit(mix(h + 2)), rr = e.r_m * std::sqrt(unit(mix(h + 3)));
@@ -553,7 +641,7 @@ struct PouringScene::Impl {
     hit_box(o, d, {0.22, -0.32, 0}, {0.34, -0.20, 0.09}, kProp, hit);
     hit_box(o, d, {0.30, 0.16, 0}, {0.40, 0.26, 0.16}, kProp, hit);
     // Cup: outer wall, rim annulus, inner wall, liquid.
-    const double R = L.receiver_radius_m, Ri = R - kCupWall;
+    const double R = L.receiver_radius_m, Ri = R - L.wall_m;
     const double z0 = c[2] + kTrayFloor, zr = c[2] + L.rim_height_m, zl = c[2] + L.liquid_level_m;
     double t1, t2;
     if (cyl_roots(o, d, c[0], c[1], R, t1, t2)) {
@@ -610,6 +698,52 @@ struct PouringScene::Impl {
     hit_box(o, light, {0.30, 0.16, 0}, {0.40, 0.26, 0.16}, kProp, h);
     return h.id == kProp;
   }
+  // A periodic square wave of `period` at coordinate x, box-filtered over the pixel footprint
+  // fp (so that fine stripes far away fade to their mean instead of aliasing): in [0, 1].
+  static double stripes(double x, double period, double fp) {
+    const double w = std::clamp(fp / period, 1e-6, 1.0);
+    auto integral = [&](double u) {  // integral of the 0/1 wave (on for the first half period)
+      const double k = std::floor(u);
+      return 0.5 * k + std::min(u - k, 0.5);
+    };
+    const double u0 = x / period - 0.5 * w, u1 = x / period + 0.5 * w;
+    return (integral(u1) - integral(u0)) / w;
+  }
+  static double mix_to(double albedo, double contrast, double on) {
+    return albedo * (1 - contrast) + contrast * (0.08 + 0.84 * on);
+  }
+  double structure_on_wall(const cv::Vec3d& p, double albedo, double fp) const {
+    const StaticStructure& st = sc().structure;
+    // On a 60 cm x 45 cm panel behind the cup.
+    if (std::abs(p[1]) > 0.3 || p[2] < 0.02 || p[2] > 0.47) return albedo;
+    if (st.wall_band_contrast > 0) albedo = mix_to(albedo, st.wall_band_contrast, stripes(p[2], st.wall_band_period_m, fp));
+    if (st.wall_stripe_contrast > 0) albedo = mix_to(albedo, st.wall_stripe_contrast, stripes(p[1], st.wall_stripe_period_m, fp));
+    return albedo;
+  }
+  double structure_on_table(const cv::Vec3d& p, double albedo, double fp) const {
+    const StaticStructure& st = sc().structure;
+    if (st.table_edge_contrast > 0 && std::abs(p[0] - st.table_edge_x_m) < 0.008)
+      albedo = mix_to(albedo, st.table_edge_contrast, 0.0);
+    if (st.mat_contrast > 0 && std::abs(p[0] - st.mat_centre_m[0]) < 0.08 && std::abs(p[1] - st.mat_centre_m[1]) < 0.06) {
+      const double a = stripes(p[0], st.mat_period_m, fp), b = stripes(p[1], st.mat_period_m, fp);
+      albedo = mix_to(albedo, st.mat_contrast, a * b + (1 - a) * (1 - b));  // a checker
+    }
+    return albedo;
+  }
+  double distractors_on_tray(const cv::Vec3d& p, double albedo, double fp) const {
+    const PouringLayout& L = lay();
+    const cv::Vec3d& c = L.receiver_centre_m;
+    const double r = std::hypot(p[0] - c[0], p[1] - c[1]);
+    for (int k = 1; k <= L.distractor_rings; ++k) {
+      const double rk = L.receiver_radius_m + k * L.distractor_ring_gap_m;
+      const double cover = std::clamp((0.0015 + 0.5 * fp - std::abs(r - rk)) / std::max(fp, 1e-6), 0.0, 1.0);
+      albedo = albedo * (1 - cover) + 0.08 * cover;
+    }
+    // Stripes across the tray on the camera's side of the cup (world -x), 4 mm dark every 1 cm.
+    if (L.distractor_stripes && p[0] < c[0] - L.receiver_radius_m - 0.004)
+      albedo = mix_to(albedo, 0.8, stripes(p[1] - c[1], 0.01, fp));
+    return albedo;
+  }
   // fp: the pixel footprint on the surface (m), for texture anti-aliasing.
   double shade_static(const cv::Vec3d& o, const cv::Vec3d& d, const Hit& h, double fp) const {
     if (h.id == kSky) return 0.7;
@@ -622,6 +756,7 @@ struct PouringScene::Impl {
         albedo = 0.5 + 0.12 * (fbm2aa(p[0] * 8, p[1] * 8, salt + 1, 3, fp * 8) - 0.5) +
                  0.10 * (fbm2aa(p[0] * 30, p[1] * 260, salt + 2, 3, fp * 260) - 0.5) +
                  0.14 * (fbm2aa(p[0] * 350, p[1] * 350, salt + 12, 2, fp * 350) - 0.5);
+        albedo = structure_on_table(p, albedo, fp);
         break;
       }
       case kWall: {
@@ -637,27 +772,44 @@ struct PouringScene::Impl {
           albedo = (gy < 0.08 || gz < 0.08) ? 0.2 : 0.85;
           if (lattice(static_cast<int>(p[1] * 90), static_cast<int>(p[2] * 90), salt + 6) > 0.6) albedo -= 0.35;
         }
+        albedo = structure_on_wall(p, albedo, fp);
         ambient = 0.75;
         break;
       }
       case kTray:
         albedo = 0.42 + 0.08 * (fbm2aa(p[0] * 300, p[1] * 300, salt + 7, 3, fp * 300) - 0.5) +
                  0.05 * (fbm2aa(p[0] * 20, p[1] * 20, salt + 8, 2, fp * 20) - 0.5);
+        if (h.n[2] > 0.5) albedo = distractors_on_tray(p, albedo, fp);
         break;
       case kCupOuter: {
-        // Ribbed plastic cup, a bright rolled lip just below the rim.
+        // Ribbed plastic cup, a bright rolled lip just below the rim (white); a dark cup; a
+        // printed one (blocks of print under the same lip).
         const cv::Vec3d c = lay().receiver_centre_m;
         const double ang = std::atan2(p[1] - c[1], p[0] - c[0]);
         const double zr = c[2] + lay().rim_height_m;
-        albedo = 0.62 + 0.05 * std::sin(ang * 48);
-        if (p[2] > zr - 0.005) albedo = 0.92;
-        else if (p[2] > zr - 0.008) albedo = 0.45;
+        const ReceiverLook look = lay().look;
+        const double base = look == ReceiverLook::kDark ? 0.16 : 0.62;
+        albedo = base + (look == ReceiverLook::kDark ? 0.02 : 0.05) * std::sin(ang * 48);
+        if (look == ReceiverLook::kPrinted && p[2] < zr - 0.012 && p[2] > c[2] + 0.012)
+          albedo = lattice(static_cast<int>(std::floor((ang + kPi) * 8)), static_cast<int>(std::floor(p[2] * 90)), salt + 13) > 0.5 ? 0.85 : 0.18;
+        if (p[2] > zr - 0.005) albedo = look == ReceiverLook::kDark ? 0.35 : 0.92;
+        else if (p[2] > zr - 0.008) albedo = look == ReceiverLook::kDark ? 0.12 : 0.45;
         albedo += 0.04 * (fbm2aa(ang * 20, p[2] * 200, salt + 9, 2, fp * 200) - 0.5);
         break;
       }
-      case kCupRim: albedo = 0.97; ambient = 0.8; break;
-      case kCupInner: albedo = 0.55 + 0.03 * std::sin(std::atan2(p[1], p[0]) * 48); ambient = 0.35; break;
-      case kCupLiquid: albedo = 0.30 + 0.1 * (fbm2aa(p[0] * 120, p[1] * 120, salt + 10, 3, fp * 120) - 0.5); ambient = 0.4; break;
+      case kCupRim: albedo = lay().look == ReceiverLook::kDark ? 0.3 : 0.97; ambient = 0.8; break;
+      case kCupInner:
+        albedo = (lay().look == ReceiverLook::kDark ? 0.15 : 0.55) + 0.03 * std::sin(std::atan2(p[1], p[0]) * 48);
+        ambient = 0.35;
+        break;
+      case kCupLiquid:
+        if (lay().has_liquid) {
+          albedo = 0.30 + 0.1 * (fbm2aa(p[0] * 120, p[1] * 120, salt + 10, 3, fp * 120) - 0.5);
+        } else {
+          albedo = lay().look == ReceiverLook::kDark ? 0.13 : 0.5;  // the empty cup's floor
+        }
+        ambient = 0.4;
+        break;
       case kProp: {
         const double u = (std::abs(h.n[0]) > 0.5) ? p[1] : p[0];
         albedo = 0.35 + 0.5 * fbm2aa(u * 40, p[2] * 40, salt + 11, 4, fp * 40);
@@ -674,7 +826,7 @@ struct PouringScene::Impl {
   // --- construction -----------------------------------------------------------------------
   void build() {
     const StereoCalibration& cal = scene.calib_;
-    light = cv::normalize(cv::Vec3d(-0.35, 0.3, 1.0));
+    light = cv::normalize(sc().light.direction);
     std::mt19937_64 rng(scene.seed_ ^ 0x5eed5eedULL);
     std::uniform_real_distribution<double> u01(0, 1);
     for (int i = 0; i < 3; ++i) vib_f[i] = std::array<double, 3>{7.3, 13.1, 21.7}[i] * (0.9 + 0.2 * u01(rng));
@@ -682,6 +834,7 @@ struct PouringScene::Impl {
     const auto m = sc().material;
     container_albedo = m == PourMaterial::kCoke ? 0.42f : m == PourMaterial::kJelly ? 0.5f
                      : m == PourMaterial::kPowder ? 0.75f : 0.62f;
+    if (cont().albedo >= 0) container_albedo = static_cast<float>(cont().albedo);
 
     const cv::Matx44d& Twc = cal.T_world_camera;
     const cv::Matx33d R_wl(Twc(0, 0), Twc(0, 1), Twc(0, 2), Twc(1, 0), Twc(1, 1), Twc(1, 2), Twc(2, 0),
@@ -790,6 +943,8 @@ struct PouringScene::Impl {
       sd.composed.create(kH, kW, CV_8U);
       sd.col0.resize(kW);
       sd.col1.resize(kW);
+      sd.row_off.resize(kW);
+      sd.row_w.resize(kW);
       sd.cont_depth.create(kH, kW, CV_32F);
     }
   }
@@ -804,8 +959,14 @@ struct PouringScene::Impl {
 
   // Container ray cast inside its projected bounding box; writes `composed` and cont_depth.
   // The gripper/forearm holding the container: a box in the container frame, above its body.
-  static constexpr double kArmHalfX = 0.022, kArmY0 = 0.030, kArmY1 = 0.40, kArmZ0 = -0.095,
-                          kArmZ1 = -0.040;
+  // Its box in the container frame: beside the body (just inside its surface), along the
+  // body below a bottle's neck.
+  void gripper_box(cv::Vec3d& lo, cv::Vec3d& hi) const {
+    const SourceContainer& c = cont();
+    const double z1 = c.shape == SourceContainer::Shape::kBottle ? -(c.neck_height_m + 0.005) : -0.040;
+    lo = {-0.022, c.radius_m - 0.005, -std::min(0.095, c.height_m - 0.01)};
+    hi = {0.022, 0.40, std::max(z1, lo[2] + 0.02)};
+  }
   // Image rectangle containing the local box [lo, hi] of the container frame.
   static cv::Rect project_box(const SideData& sd, const cv::Vec3d& Co, const cv::Matx33d& R,
                               const cv::Vec3d& lo, const cv::Vec3d& hi) {
@@ -848,7 +1009,8 @@ struct PouringScene::Impl {
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
     const cv::Vec3d light_l = Rt * light;
     const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 91;
-    const cv::Vec3d lo(-kArmHalfX, kArmY0, kArmZ0), hi(kArmHalfX, kArmY1, kArmZ1);
+    cv::Vec3d lo, hi;
+    gripper_box(lo, hi);
     for_each_ray(sd, r, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
         Hit h;
         h.t = std::min<double>(sdp, cd);
@@ -870,9 +1032,12 @@ struct PouringScene::Impl {
   void draw_container(SideData& sd, double t) {
     const cv::Vec3d Co = opening_centre(t);
     const cv::Matx33d R = container_R(t), Rt = R.t();
-    const double a = kContainerRadius, h = kContainerHeight;
+    const SourceContainer& C = cont();
+    const double a = C.radius_m, h = C.height_m;
     const cv::Rect rc = project_box(sd, Co, R, {-a, -a, -h}, {a, a, 0});
-    const cv::Rect rg = project_box(sd, Co, R, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1});
+    cv::Vec3d glo, ghi;
+    gripper_box(glo, ghi);
+    const cv::Rect rg = project_box(sd, Co, R, glo, ghi);
     sd.cont_rect = rc | rg;
     if (sc().plain_arm.enabled) {
       cv::Vec3d lo, hi;
@@ -883,35 +1048,48 @@ struct PouringScene::Impl {
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co);
     const uint32_t salt = static_cast<uint32_t>(scene.seed_) + 77;
     const cv::Vec3d light_l = Rt * light;
+    const bool box = C.shape == SourceContainer::Shape::kBox;
+    // The label and pattern cover the body between 27 % and 73 % of its height (a bottle's
+    // neck and shoulder stay plain).
+    const double label_lo = -0.095 * h / 0.13, label_hi = -0.035 * h / 0.13;
     for_each_ray(sd, rc, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
         ContainerHit ch;
-        hit_container(o, d, a, h, ch);
+        hit_source(C, o, d, ch);
         if (!std::isfinite(ch.t) || ch.t >= sdp) return;
         cd = static_cast<float>(ch.t);
         const cv::Vec3d& p = ch.p_local;
         double albedo = container_albedo, ambient = 0.5;
+        const bool neck = C.shape == SourceContainer::Shape::kBottle && p[2] > -C.neck_height_m;
         if (ch.part == 1) {
-          const double ang = std::atan2(p[1], p[0]);
+          // Surface coordinates: angle around the axis (a box: along the face, as if it were
+          // an angle) and height.
+          const double ang = box ? (std::abs(ch.n_local[0]) > 0.5 ? p[1] : p[0]) / a + (ch.n_local[0] + 2 * ch.n_local[1]) * 2.0
+                                 : std::atan2(p[1], p[0]);
           const double z = p[2];
           if (z > -0.005) {
             albedo = 0.9;  // lip
-          } else if (z < -0.035 && z > -0.095) {
-            // Label with print-like blocks; moves rigidly with the container.
-            const int cu = static_cast<int>(std::floor((ang + kPi) * 6)), cv_ = static_cast<int>(std::floor(z * 120));
-            albedo = lattice(cu, cv_, salt) > 0.45 ? 0.85 : 0.2;
-            if (z < -0.088 || z > -0.042) albedo = 0.3;
+          } else if (!neck && z < label_hi && z > label_lo) {
+            if (C.texture == SourceContainer::Texture::kLabel) {
+              // Label with print-like blocks; moves rigidly with the container.
+              const int cu = static_cast<int>(std::floor((ang + kPi) * 6)), cv_ = static_cast<int>(std::floor(z * 120));
+              albedo = lattice(cu, cv_, salt) > 0.45 ? 0.85 : 0.2;
+              if (z < label_lo + 0.007 || z > label_hi - 0.007) albedo = 0.3;
+            } else if (C.texture == SourceContainer::Texture::kPattern) {
+              const double su = stripes(ang * a, C.pattern_period_m, 0), sz = stripes(z, C.pattern_period_m, 0);
+              albedo = (su > 0.5) != (sz > 0.5) ? 0.88 : 0.1;
+            }
           }
           albedo += 0.12 * (fbm2(ang * 8, z * 80, salt + 1, 2) - 0.5);
         } else if (ch.part == 3) {
           albedo = 0.25;
           ambient = 0.3;
-        } else {
+        } else if (ch.part == 2) {
           albedo = 0.5;
         }
         const double diff = std::max(0.0, ch.n_local.dot(light_l));
         double val = albedo * (ambient + (1 - ambient) * 1.1 * diff);
         if (ch.part == 1) {
-          // A specular band on the curved wall.
+          // A specular band on the curved wall (a sharp glint on a flat face).
           const cv::Vec3d vdir = -d;
           const cv::Vec3d hv = cv::normalize(vdir + light_l);
           val += 0.5 * std::pow(std::max(0.0, ch.n_local.dot(hv)), 40.0);
@@ -1097,7 +1275,8 @@ struct PouringScene::Impl {
             // Viscous, tinted (green reads darker in gray), smooth: no ripple texture.
             const float off = -1.2f * w * sp.r;
             const float Br = sample(sd.composed, x + off * sp.nx, y + off * sp.ny);
-            val = 0.65f * Br + 0.35f * 80.0f + 30.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
+            const float op = static_cast<float>(sc().dish_opacity);
+            val = (1 - op) * Br + op * 80.0f + 30.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
                   18.0f * smoothstep(0.55f, 1.0f, aw);
             break;
           }
@@ -1108,7 +1287,7 @@ struct PouringScene::Impl {
             break;
           }
           case PourMaterial::kPowder: {
-            const float dens = 0.45f * (0.4f + tex2(s, 600.0, w * 3.0, salt));
+            const float dens = static_cast<float>(sc().powder_density) * (0.4f + tex2(s, 600.0, w * 3.0, salt));
             val = B + dens * (228.0f - B);
             break;
           }
@@ -1144,15 +1323,26 @@ struct PouringScene::Impl {
     }
   }
 
-  cv::Vec2d vibration(double t) const {
+  // Rig vibration at time t: image shift (px) and rotation (rad) about the image centre, each
+  // a sum of three sines, the rotation with its own phases.
+  struct Shake {
+    double sx = 0, sy = 0, rot = 0;
+  };
+  Shake vibration(double t) const {
     const double amp = sc().vibration_px / std::sqrt(1.5);  // RMS of the three-sine sum
-    double sx = 0, sy = 0;
+    double sx = 0, sy = 0, sr = 0;
     const double w[3] = {1.0, 0.7, 0.4};
     for (int i = 0; i < 3; ++i) {
       sx += w[i] * std::sin(2 * kPi * vib_f[i] * t + vib_phase[i]);
       sy += w[i] * std::sin(2 * kPi * vib_f[i] * 1.07 * t + vib_phase[i + 3]);
+      sr += w[i] * std::sin(2 * kPi * vib_f[i] * 0.93 * t + vib_phase[i] + vib_phase[i + 3]);
     }
-    return {std::clamp(amp * sx, -1.0, 1.0), std::clamp(amp * sy, -1.0, 1.0)};
+    Shake out;
+    out.sx = std::clamp(amp * sx, -1.0, 1.0);
+    out.sy = std::clamp(amp * sy, -1.0, 1.0);
+    // vibration_rotation_px RMS at the corners (400 px from the centre).
+    out.rot = std::clamp(sc().vibration_rotation_px / std::sqrt(1.5) * sr, -1.0, 1.0) / 400.0;
+    return out;
   }
 
   void render(Side s, int64_t frame, cv::Mat& out, bool with_stream) {
@@ -1166,32 +1356,60 @@ struct PouringScene::Impl {
       draw_stream(sd);
     }
     // Rig vibration: a small rotation of the whole rig, i.e. a global sub-pixel shift
-    // (dst(x, y) = src(x - sx, y - sy), bilinear, replicated border), fused with the exposure
-    // flicker (mains-lit room) and sensor noise in one pass that allocates nothing.
-    const cv::Vec2d sh = vibration(static_cast<double>(t_ns) * 1e-9);
-    const double bx = -sh[0], by = -sh[1];
-    const int ox = static_cast<int>(std::floor(bx)), oy = static_cast<int>(std::floor(by));
-    const int fx = static_cast<int>(std::lround((bx - ox) * 256)), fy = static_cast<int>(std::lround((by - oy) * 256));
+    // (dst(x, y) = src(x - sx, y - sy), bilinear, replicated border) plus a rotation about the
+    // image centre (to first order: row y shifts by -rot (y - cy) in x, column x by
+    // +rot (x - cx) in y), fused with the exposure flicker (mains-lit room), the light level
+    // and sensor noise in one pass that allocates nothing.
+    const Shake sh = vibration(static_cast<double>(t_ns) * 1e-9);
+    const double cx = 0.5 * (kW - 1), cy = 0.5 * (kH - 1);
     for (int x = 0; x < kW; ++x) {
-      sd.col0[x] = std::clamp(x + ox, 0, kW - 1);
-      sd.col1[x] = std::clamp(x + ox + 1, 0, kW - 1);
+      const double by = -(sh.sy + sh.rot * (x - cx));
+      const int oy = static_cast<int>(std::floor(by));
+      sd.row_off[x] = oy;
+      sd.row_w[x] = static_cast<int>(std::lround((by - oy) * 256));
     }
     const uint64_t h = hash3(scene.seed_, static_cast<uint64_t>(s) + 10, static_cast<uint64_t>(frame));
     const double tt = static_cast<double>(t_ns) * 1e-9;
-    const double gain = 1.0 + sc().flicker * (0.7 * std::sin(2 * kPi * 100.0 * tt + sd.flicker_phase) +
-                                              0.3 * (2 * unit(h) - 1));
+    const double gain = sc().light.level *
+                        (1.0 + sc().flicker * (0.7 * std::sin(2 * kPi * 100.0 * tt + sd.flicker_phase) +
+                                               0.3 * (2 * unit(h) - 1)));
     const int64_t g = std::lround(gain * 256);
     const int8_t* nz = sd.noise.data() + (mix(h) % 65536);
     out.create(kH, kW, CV_8UC1);
-    const int w00 = (256 - fx) * (256 - fy), w01 = fx * (256 - fy), w10 = (256 - fx) * fy, w11 = fx * fy;
+    const bool rotates = sh.rot != 0;
     for (int y = 0; y < kH; ++y) {
-      const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
-      const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
+      const double bx = -(sh.sx - sh.rot * (y - cy));
+      const int ox = static_cast<int>(std::floor(bx));
+      const int fx = static_cast<int>(std::lround((bx - ox) * 256));
+      if (y == 0 || rotates) {
+        for (int x = 0; x < kW; ++x) {
+          sd.col0[x] = std::clamp(x + ox, 0, kW - 1);
+          sd.col1[x] = std::clamp(x + ox + 1, 0, kW - 1);
+        }
+      }
       uint8_t* dst = out.ptr<uint8_t>(y);
       const int8_t* nrow = nz + static_cast<size_t>(y) * kW;
+      if (!rotates) {
+        // One vertical offset for the whole row: today's fast path.
+        const int oy = sd.row_off[0], fy = sd.row_w[0];
+        const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
+        const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
+        const int w00 = (256 - fx) * (256 - fy), w01 = fx * (256 - fy), w10 = (256 - fx) * fy, w11 = fx * fy;
+        for (int x = 0; x < kW; ++x) {
+          const int c0 = sd.col0[x], c1 = sd.col1[x];
+          const int64_t bil = int64_t{w00} * r0[c0] + int64_t{w01} * r0[c1] + int64_t{w10} * r1[c0] + int64_t{w11} * r1[c1];
+          const int v = static_cast<int>((bil * g + (int64_t{1} << 23)) >> 24) + nrow[x];
+          dst[x] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
+        }
+        continue;
+      }
       for (int x = 0; x < kW; ++x) {
+        const int oy = sd.row_off[x], fy = sd.row_w[x];
+        const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
+        const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
         const int c0 = sd.col0[x], c1 = sd.col1[x];
-        const int64_t bil = int64_t{w00} * r0[c0] + int64_t{w01} * r0[c1] + int64_t{w10} * r1[c0] + int64_t{w11} * r1[c1];
+        const int64_t bil = int64_t{(256 - fx) * (256 - fy)} * r0[c0] + int64_t{fx * (256 - fy)} * r0[c1] +
+                            int64_t{(256 - fx) * fy} * r1[c0] + int64_t{fx * fy} * r1[c1];
         const int v = static_cast<int>((bil * g + (int64_t{1} << 23)) >> 24) + nrow[x];
         dst[x] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
       }
@@ -1211,11 +1429,13 @@ struct PouringScene::Impl {
     ContainerHit ch;
     const cv::Vec3d d = (p - sd.cam.C_w) * (1.0 / dist);
     const cv::Vec3d o = Rt * (sd.cam.C_w - Co), dl = Rt * d;
-    hit_container(o, dl, kContainerRadius, kContainerHeight, ch);
+    hit_source(cont(), o, dl, ch);
     if (ch.t < dist - 0.001) return false;
     Hit h;
     h.t = dist - 0.001;
-    hit_box(o, dl, {-kArmHalfX, kArmY0, kArmZ0}, {kArmHalfX, kArmY1, kArmZ1}, 1, h);
+    cv::Vec3d glo, ghi;
+    gripper_box(glo, ghi);
+    hit_box(o, dl, glo, ghi, 1, h);
     if (h.id == 1) return false;
     if (sc().plain_arm.enabled) {
       cv::Vec3d lo, hi;
@@ -1273,33 +1493,66 @@ void PlainArm::swept_box(double margin_m, cv::Vec3d& lo, cv::Vec3d& hi) const {
   }
 }
 
-StereoCalibration pouring_rig_calibration() {
+void PouringRig::place(double distance, double azimuth_deg, double elevation_deg) {
+  const double az = azimuth_deg * kPi / 180, el = elevation_deg * kPi / 180;
+  camera_m = look_at_m + distance * cv::Vec3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+}
+double PouringRig::distance_m() const { return cv::norm(camera_m - look_at_m); }
+double PouringRig::azimuth_deg() const {
+  const double a = std::atan2(camera_m[1] - look_at_m[1], camera_m[0] - look_at_m[0]) * 180 / kPi;
+  return a < 0 ? a + 360 : a;
+}
+double PouringRig::elevation_deg() const {
+  return std::asin((camera_m[2] - look_at_m[2]) / distance_m()) * 180 / kPi;
+}
+
+void PouringLight::aim(double azimuth_deg, double elevation_deg) {
+  const double az = azimuth_deg * kPi / 180, el = elevation_deg * kPi / 180;
+  direction = {std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el)};
+}
+double PouringLight::azimuth_deg() const {
+  const double a = std::atan2(direction[1], direction[0]) * 180 / kPi;
+  return a < 0 ? a + 360 : a;
+}
+double PouringLight::elevation_deg() const {
+  return std::asin(direction[2] / cv::norm(direction)) * 180 / kPi;
+}
+
+StereoCalibration pouring_rig_calibration(const PouringRig& r) {
   StereoCalibration rig;
   // The rig: two ELP-like wide-angle cameras, 640x480, f ~ 213 px, strong barrel distortion,
-  // 9.6 cm baseline, a slight relative rotation and principal-point offsets (paper §IV).
+  // 9.6 cm baseline, a slight relative rotation and principal-point offsets (paper §IV);
+  // `r` scales the focal lengths and the baseline and places it.
   rig.image_size = cv::Size(kW, kH);
-  rig.K1 = cv::Matx33d(212.8, 0, 323.1, 0, 213.4, 237.6, 0, 0, 1);
-  rig.K2 = cv::Matx33d(214.9, 0, 316.4, 0, 215.2, 243.9, 0, 0, 1);
+  const double f = r.focal_scale;
+  rig.K1 = cv::Matx33d(212.8 * f, 0, 323.1, 0, 213.4 * f, 237.6, 0, 0, 1);
+  rig.K2 = cv::Matx33d(214.9 * f, 0, 316.4, 0, 215.2 * f, 243.9, 0, 0, 1);
   rig.D1 = (cv::Mat_<double>(1, 5) << -0.262, 0.0521, 0.00091, -0.00062, 0.0);
   rig.D2 = (cv::Mat_<double>(1, 5) << -0.254, 0.0494, -0.00071, 0.00043, 0.0);
   cv::Matx31d rv(0.0061, -0.0112, 0.0043);  // ~0.75 deg
   cv::Mat Rm;
   cv::Rodrigues(cv::Mat(rv), Rm);
   rig.R = cv::Matx33d(Rm);
-  rig.T = cv::Vec3d(-0.0958, 0.0007, -0.0011);
+  rig.T = cv::Vec3d(-0.0958, 0.0007, -0.0011) * (r.baseline_m / 0.0958);
   rig.model = LensModel::kPinhole;
   // Left camera beside the pour, looking at it slightly from above (Baxter wrist camera).
-  const cv::Vec3d C(-0.34, -0.03, 0.25), target(0.0, 0.005, 0.13);
+  const cv::Vec3d C = r.camera_m, target = r.look_at_m;
   const cv::Vec3d zc = cv::normalize(target - C);
-  const cv::Vec3d xc = cv::normalize(zc.cross(cv::Vec3d(0, 0, 1)));
-  const cv::Vec3d yc = zc.cross(xc);
+  cv::Vec3d xc = cv::normalize(zc.cross(cv::Vec3d(0, 0, 1)));
+  cv::Vec3d yc = zc.cross(xc);
+  if (r.roll_deg != 0) {
+    const double a = r.roll_deg * kPi / 180;
+    const cv::Vec3d x2 = std::cos(a) * xc + std::sin(a) * yc, y2 = -std::sin(a) * xc + std::cos(a) * yc;
+    xc = x2;
+    yc = y2;
+  }
   rig.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2],
                                       yc[2], zc[2], C[2], 0, 0, 0, 1);
   return rig;
 }
 
 PouringScene::PouringScene(const PouringScenario& s, uint64_t seed)
-    : scenario_(s), seed_(seed), calib_(pouring_rig_calibration()) {
+    : scenario_(s), seed_(seed), calib_(pouring_rig_calibration(s.rig)) {
   if (!(scenario_.duration_s > 0)) throw InputError("scenario " + s.name, "duration must be > 0");
   std::mt19937_64 rng(seed ^ 0xc0ffee1234ULL);
   const int64_t period = static_cast<int64_t>(std::llround(1e9 / fps()));

@@ -70,7 +70,97 @@ struct PlainArm {
   void box_at(double t_s, cv::Vec3d& lo, cv::Vec3d& hi) const;
 };
 
-/// A scenario: material, the container's path, when it pours, nuisance levels.
+/// How the receiving cup looks: today's ribbed white plastic, a dark one, or a printed one.
+enum class ReceiverLook { kWhite, kDark, kPrinted };
+const char* to_string(ReceiverLook l);
+
+/// Static scene layout (world frame: z up, metres, table top at z = 0, receiver axis at the
+/// origin's x, y).
+struct PouringLayout {
+  cv::Vec3d receiver_centre_m{0.0, 0.0, 0.0};  ///< centre of the cup's base on the table
+  double receiver_radius_m = 0.05;             ///< rim radius (10 cm cup, paper §IV)
+  double rim_height_m = 0.09;                  ///< rim z above the table
+  double liquid_level_m = 0.03;                ///< liquid surface inside the cup (z)
+  double wall_m = 0.003;          ///< cup wall thickness: the rim's inner edge is radius - wall
+  bool has_liquid = true;         ///< false: an empty cup (its floor at liquid_level_m, cup-coloured)
+  ReceiverLook look = ReceiverLook::kWhite;
+  double tray_half_size_m = 0.075;             ///< 15 cm x 15 cm tray (paper §IV)
+  double tray_wall_height_m = 0.015;
+  double avg_z_min_m = 0.10;  ///< truth average: centreline between these heights
+  double avg_z_max_m = 0.19;
+  double spout_height_m = 0.22;  ///< spout z while pouring
+  /// Distractors printed on the tray floor around the cup (for the opening fit): rings
+  /// concentric with the rim, `distractor_ring_gap_m` apart outward from it, and dark stripes
+  /// across the tray in front of the cup; none by default.
+  int distractor_rings = 0;
+  double distractor_ring_gap_m = 0.008;
+  bool distractor_stripes = false;
+  /// Rim polyline (world), `n` points on the rim circle in order.
+  std::vector<cv::Point3d> rim_polyline(int n = 36) const;
+};
+
+/// The source container's body (its own frame: z along the opening normal, z = 0 at the
+/// opening, the body in z in [-height, 0]).
+struct SourceContainer {
+  enum class Shape { kCylinder, kBox, kBottle };
+  enum class Texture { kPlain, kLabel, kPattern };  ///< plain, printed label, high-contrast
+  Shape shape = Shape::kCylinder;
+  double radius_m = 0.035;        ///< body radius (cylinder, bottle) or half width (box)
+  double height_m = 0.13;         ///< opening to bottom
+  double neck_radius_m = 0.012;   ///< bottle: the neck's (and opening's) radius
+  double neck_height_m = 0.04;    ///< bottle: neck length (the shoulder is flat)
+  Texture texture = Texture::kLabel;
+  /// Body gray level (0..1); < 0: the material's own (today's look).
+  double albedo = -1;
+  double pattern_period_m = 0.012;  ///< kPattern: checker period on the surface
+  /// Radius of the opening (its lip): the neck for a bottle, the body otherwise.
+  double opening_radius_m() const { return shape == Shape::kBottle ? neck_radius_m : radius_m; }
+};
+const char* to_string(SourceContainer::Shape s);
+const char* to_string(SourceContainer::Texture t);
+
+/// The rig's placement and build (world: z up): the left camera at `camera_m` looks at
+/// `look_at_m`, rolled by `roll_deg` about its optical axis; the right camera is `baseline_m`
+/// to its right; both focal lengths are scaled by `focal_scale`. The defaults are today's rig
+/// (pouring_rig_calibration()).
+struct PouringRig {
+  cv::Vec3d camera_m{-0.34, -0.03, 0.25};
+  cv::Vec3d look_at_m{0.0, 0.005, 0.13};
+  double roll_deg = 0.0;
+  double baseline_m = 0.0958;
+  double focal_scale = 1.0;
+  /// The left camera `distance_m` from `look_at`, at azimuth `azimuth_deg` (around it, from +x
+  /// toward +y) and `elevation_deg` above it.
+  void place(double distance_m, double azimuth_deg, double elevation_deg);
+  double distance_m() const;
+  double azimuth_deg() const;
+  double elevation_deg() const;
+};
+
+/// Lighting: a directional light toward `direction` (need not be unit; default today's) and a
+/// global level (exposure gain).
+struct PouringLight {
+  cv::Vec3d direction{-0.35, 0.3, 1.0};
+  double level = 1.0;
+  /// The light from azimuth `azimuth_deg` (from +x toward +y), `elevation_deg` above the table.
+  void aim(double azimuth_deg, double elevation_deg);
+  double azimuth_deg() const;
+  double elevation_deg() const;
+};
+
+/// Static high-contrast structure beside and behind the stream (none by default): horizontal
+/// bands and vertical stripes on the wall, a dark table edge line across the view, a printed
+/// checker mat on the table beside the tray. Contrast 0 disables each.
+struct StaticStructure {
+  double wall_band_contrast = 0, wall_band_period_m = 0.05;
+  double wall_stripe_contrast = 0, wall_stripe_period_m = 0.03;
+  double table_edge_contrast = 0, table_edge_x_m = 0.25;
+  double mat_contrast = 0, mat_period_m = 0.02;
+  cv::Vec2d mat_centre_m{0.0, -0.15};  ///< centre of the 16 cm x 12 cm mat on the table
+};
+
+/// A scenario: material, the container's path, when it pours, nuisance levels, and the
+/// scene and rig it happens in (a family member: pouring_family_member()).
 struct PouringScenario {
   std::string name;
   PourMaterial material = PourMaterial::kWater;
@@ -83,6 +173,11 @@ struct PouringScenario {
   /// Container shaking (powder): sinusoidal displacement along the pouring direction.
   double shake_amplitude_m = 0.0;
   double shake_hz = 0.0;
+  /// The container comes in from `approach_m` back (against the pouring direction) and up
+  /// before the first pour, and goes as far away after the last (eased, over approach_s).
+  double approach_m = 0.0, retreat_m = 0.0, approach_s = 0.5;
+  /// Tilt wobble of the hand: amplitude (deg) and frequency.
+  double wobble_deg = 0.0, wobble_hz = 1.5;
   /// Container tilt from upright (deg); > 90 points the opening down-sideways.
   double tilt_deg = 105.0;
   /// Horizontal direction the container pours to, world azimuth (deg from +x toward +y).
@@ -93,8 +188,10 @@ struct PouringScenario {
   double exit_speed_mps = 0.25;
   /// Lateral waving of the stream (coke's "uncontrolled waving in y"), m/s amplitude.
   double wave_speed_mps = 0.0;
-  /// Camera rig vibration, RMS image shift in pixels (0 disables).
+  /// Camera rig vibration, RMS image shift in pixels (0 disables), and its rotation part: the
+  /// RMS shift it gives at the image's corners (px).
   double vibration_px = 0.3;
+  double vibration_rotation_px = 0.0;
   /// Sensor noise sigma (gray levels) and exposure flicker amplitude (fraction).
   double noise_sigma = 2.0;
   double flicker = 0.02;
@@ -103,6 +200,18 @@ struct PouringScenario {
   double exposure_s = 0.004;
   /// An untextured body moving near the pour (off by default; no named scenario has one).
   PlainArm plain_arm;
+  /// Materials: jelly's emission slot (s) and the least share of it that is on (the most is
+  /// that + 0.35); powder's particles per 1 ms parcel and core density; dish liquid's opacity
+  /// (the share of its own tint over the refracted background).
+  double jelly_slot_s = 0.11, jelly_on_min = 0.35;
+  int powder_particles = 5;
+  double powder_density = 0.45;
+  double dish_opacity = 0.35;
+  SourceContainer container;
+  PouringLayout layout;
+  PouringRig rig;
+  PouringLight light;
+  StaticStructure structure;
 };
 
 /// The ROI a planner sends (control.yaml); how each chooses its cones is in
@@ -128,27 +237,17 @@ std::vector<std::string> pouring_scenario_names();
 PouringScenario pouring_scenario(const std::string& name);
 /// The same scenario compressed or stretched to `duration_s` (paths and pours scale in time).
 PouringScenario pouring_scenario(const std::string& name, double duration_s);
-
-/// Static scene layout (world frame: z up, metres, table top at z = 0, receiver axis at the
-/// origin's x, y).
-struct PouringLayout {
-  cv::Vec3d receiver_centre_m{0.0, 0.0, 0.0};  ///< centre of the cup's base on the table
-  double receiver_radius_m = 0.05;             ///< rim radius (10 cm cup, paper §IV)
-  double rim_height_m = 0.09;                  ///< rim z above the table
-  double liquid_level_m = 0.03;                ///< liquid surface inside the cup (z)
-  double tray_half_size_m = 0.075;             ///< 15 cm x 15 cm tray (paper §IV)
-  double tray_wall_height_m = 0.015;
-  double avg_z_min_m = 0.10;  ///< truth average: centreline between these heights
-  double avg_z_max_m = 0.19;
-  double spout_height_m = 0.22;  ///< spout z while pouring
-  /// Rim polyline (world), `n` points on the rim circle in order.
-  std::vector<cv::Point3d> rim_polyline(int n = 36) const;
-};
+/// Member `seed` of the scenario's family: the container, its motion, the stream, the rig,
+/// lighting, static structure, materials and the receiving cup drawn from the ranges of
+/// docs/algorithms/synthetic_scenes.md ("The family"), deterministically. Seed 1 is the
+/// reference member pouring_scenario(name) (which lies inside every range). duration_s <= 0:
+/// the scenario's own duration.
+PouringScenario pouring_family_member(const std::string& name, uint64_t seed, double duration_s = 0);
 
 /// The true calibration of the scenes' stereo rig (ELP-like wide-angle pair, 640x480, with
 /// distortion, ~0.75° relative rotation, 9.6 cm baseline, and its pose beside the cup), for
 /// code that needs the rig without building a scene.
-StereoCalibration pouring_rig_calibration();
+StereoCalibration pouring_rig_calibration(const PouringRig& rig = {});
 
 /// A pouring scene: geometry, rendering and truth. Construction precomputes per camera the
 /// static background, its depth, the pixel rays and noise tables (~0.2 s); render() then draws
@@ -162,7 +261,7 @@ class PouringScene {
   PouringScene& operator=(const PouringScene&) = delete;
 
   const PouringScenario& scenario() const { return scenario_; }
-  const PouringLayout& layout() const { return layout_; }
+  const PouringLayout& layout() const { return scenario_.layout; }
   uint64_t seed() const { return seed_; }
   /// The true calibration of the rig (intrinsics, distortion, extrinsics, T_world_camera).
   const StereoCalibration& calibration() const { return calib_; }
@@ -212,7 +311,7 @@ class PouringScene {
 
  private:
   PouringScenario scenario_;
-  PouringLayout layout_;
+  const PouringLayout& layout_ = scenario_.layout;
   uint64_t seed_;
   StereoCalibration calib_;
   int64_t right_offset_ns_ = 0;

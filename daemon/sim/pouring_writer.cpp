@@ -43,7 +43,14 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
   e << YAML::Key << "radius_m" << YAML::Value << L.receiver_radius_m;
   e << YAML::Key << "rim_height_m" << YAML::Value << L.rim_height_m;
   e << YAML::Key << "liquid_level_m" << YAML::Value << L.liquid_level_m;
+  e << YAML::Key << "wall_m" << YAML::Value << L.wall_m;
+  e << YAML::Key << "has_liquid" << YAML::Value << L.has_liquid;
+  e << YAML::Key << "look" << YAML::Value << to_string(L.look);
+  e << YAML::Key << "distractor_rings" << YAML::Value << L.distractor_rings;
+  e << YAML::Key << "distractor_ring_gap_m" << YAML::Value << L.distractor_ring_gap_m;
+  e << YAML::Key << "distractor_stripes" << YAML::Value << L.distractor_stripes;
   e << YAML::EndMap;
+  e << YAML::Key << "spout_height_m" << YAML::Value << L.receiver_centre_m[2] + L.spout_height_m;
   e << YAML::Key << "tray" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key
     << "half_size_m" << YAML::Value << L.tray_half_size_m << YAML::Key << "wall_height_m"
     << YAML::Value << L.tray_wall_height_m << YAML::EndMap;
@@ -58,17 +65,72 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
   e << YAML::EndSeq;
   e << YAML::Key << "stream_diameter_m" << YAML::Value << s.stream_diameter_m;
   e << YAML::Key << "exit_speed_mps" << YAML::Value << s.exit_speed_mps;
+  e << YAML::Key << "wave_speed_mps" << YAML::Value << s.wave_speed_mps;
   e << YAML::Key << "shake_amplitude_m" << YAML::Value << s.shake_amplitude_m;
   e << YAML::Key << "shake_hz" << YAML::Value << s.shake_hz;
   e << YAML::Key << "vibration_px" << YAML::Value << s.vibration_px;
+  e << YAML::Key << "vibration_rotation_px" << YAML::Value << s.vibration_rotation_px;
   e << YAML::Key << "noise_sigma" << YAML::Value << s.noise_sigma;
   e << YAML::Key << "flicker" << YAML::Value << s.flicker;
-  e << YAML::Key << "source_container" << YAML::Value << YAML::Flow << YAML::BeginMap
-    << YAML::Key << "radius_m" << YAML::Value << 0.035 << YAML::Key << "height_m" << YAML::Value
-    << 0.13 << YAML::Key << "tilt_deg" << YAML::Value << s.tilt_deg << YAML::Key
-    << "pour_azimuth_deg" << YAML::Value << s.pour_azimuth_deg << YAML::EndMap;
+  e << YAML::Key << "exposure_s" << YAML::Value << s.exposure_s;
+  const SourceContainer& c = s.container;
+  e << YAML::Key << "source_container" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "shape" << YAML::Value << to_string(c.shape);
+  e << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
+  e << YAML::Key << "height_m" << YAML::Value << c.height_m;
+  if (c.shape == SourceContainer::Shape::kBottle) {
+    e << YAML::Key << "neck_radius_m" << YAML::Value << c.neck_radius_m;
+    e << YAML::Key << "neck_height_m" << YAML::Value << c.neck_height_m;
+  }
+  e << YAML::Key << "texture" << YAML::Value << to_string(c.texture);
+  if (c.texture == SourceContainer::Texture::kPattern)
+    e << YAML::Key << "pattern_period_m" << YAML::Value << c.pattern_period_m;
+  e << YAML::Key << "albedo" << YAML::Value << c.albedo;
+  e << YAML::Key << "tilt_deg" << YAML::Value << s.tilt_deg;
+  e << YAML::Key << "pour_azimuth_deg" << YAML::Value << s.pour_azimuth_deg;
+  e << YAML::Key << "approach_m" << YAML::Value << s.approach_m;
+  e << YAML::Key << "retreat_m" << YAML::Value << s.retreat_m;
+  e << YAML::Key << "approach_s" << YAML::Value << s.approach_s;
+  e << YAML::Key << "wobble_deg" << YAML::Value << s.wobble_deg;
+  e << YAML::Key << "wobble_hz" << YAML::Value << s.wobble_hz;
+  e << YAML::EndMap;
   e << YAML::Key << "spout_start" << YAML::Value;
   emit_vec(e, scene.spout(0.0));
+  e << YAML::Key << "materials" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key
+    << "jelly_slot_s" << YAML::Value << s.jelly_slot_s << YAML::Key << "jelly_on_min"
+    << YAML::Value << s.jelly_on_min << YAML::Key << "powder_particles" << YAML::Value
+    << s.powder_particles << YAML::Key << "powder_density" << YAML::Value << s.powder_density
+    << YAML::Key << "dish_opacity" << YAML::Value << s.dish_opacity << YAML::EndMap;
+  const PouringRig& r = s.rig;
+  e << YAML::Key << "rig" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "camera" << YAML::Value;
+  emit_vec(e, r.camera_m);
+  e << YAML::Key << "look_at" << YAML::Value;
+  emit_vec(e, r.look_at_m);
+  e << YAML::Key << "distance_m" << YAML::Value << r.distance_m();
+  e << YAML::Key << "azimuth_deg" << YAML::Value << r.azimuth_deg();
+  e << YAML::Key << "elevation_deg" << YAML::Value << r.elevation_deg();
+  e << YAML::Key << "roll_deg" << YAML::Value << r.roll_deg;
+  e << YAML::Key << "baseline_m" << YAML::Value << r.baseline_m;
+  e << YAML::Key << "focal_scale" << YAML::Value << r.focal_scale;
+  e << YAML::EndMap;
+  e << YAML::Key << "light" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key
+    << "azimuth_deg" << YAML::Value << s.light.azimuth_deg() << YAML::Key << "elevation_deg"
+    << YAML::Value << s.light.elevation_deg() << YAML::Key << "level" << YAML::Value
+    << s.light.level << YAML::EndMap;
+  const StaticStructure& st = s.structure;
+  e << YAML::Key << "structure" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "wall_band_contrast" << YAML::Value << st.wall_band_contrast;
+  e << YAML::Key << "wall_band_period_m" << YAML::Value << st.wall_band_period_m;
+  e << YAML::Key << "wall_stripe_contrast" << YAML::Value << st.wall_stripe_contrast;
+  e << YAML::Key << "wall_stripe_period_m" << YAML::Value << st.wall_stripe_period_m;
+  e << YAML::Key << "table_edge_contrast" << YAML::Value << st.table_edge_contrast;
+  e << YAML::Key << "table_edge_x_m" << YAML::Value << st.table_edge_x_m;
+  e << YAML::Key << "mat_contrast" << YAML::Value << st.mat_contrast;
+  e << YAML::Key << "mat_period_m" << YAML::Value << st.mat_period_m;
+  e << YAML::Key << "mat_centre" << YAML::Value << YAML::Flow << YAML::BeginSeq
+    << st.mat_centre_m[0] << st.mat_centre_m[1] << YAML::EndSeq;
+  e << YAML::EndMap;
   if (s.plain_arm.enabled) {
     const PlainArm& a = s.plain_arm;
     e << YAML::Key << "plain_arm" << YAML::Value << YAML::BeginMap;

@@ -18,15 +18,15 @@ std::string names_line() {
   return s;
 }
 
-// seconds < 0: the scenario's own duration.
-stereoflow::PouringScenario scenario_of(const std::string& name, double seconds) {
-  return seconds >= 0 ? stereoflow::pouring_scenario(name, seconds) : stereoflow::pouring_scenario(name);
+// The family member; seconds < 0: the scenario's own duration.
+stereoflow::PouringScenario scenario_of(const std::string& name, uint64_t seed, double seconds) {
+  return stereoflow::pouring_family_member(name, seed, seconds > 0 ? seconds : 0);
 }
 
 void write_one(const std::string& name, uint64_t seed, double seconds, const std::string& out,
                bool jpg, stereoflow::PlannerProtocol protocol) {
   using namespace stereoflow;
-  const PouringScenario s = scenario_of(name, seconds);
+  const PouringScenario s = scenario_of(name, seed, seconds);
   PouringWriteOptions opt;
   opt.image_ext = jpg ? "jpg" : "png";
   opt.protocol = protocol;
@@ -53,10 +53,14 @@ int main(int argc, char** argv) {
   double seconds = -1;
   bool list = false, all = false, jpg = false;
   app.add_option("--scenario", scenario, "scenario name (see --list)")->capture_default_str();
-  app.add_option("--seed", seed, "random seed; the same seed writes byte-identical files")
+  app.add_option("--seed", seed,
+                 "family member and noise seed (1: the reference member); the same seed writes "
+                 "byte-identical files")
       ->capture_default_str();
   app.add_option("--out", out, "output sequence directory (with --all: a directory of them)");
-  app.add_option("--seconds", seconds, "duration in seconds (default: the scenario's own)");
+  app.add_option("--seconds", seconds,
+                 "duration in seconds of the scenario's path and pours (default: the scenario's "
+                 "own); a member's approach and retreat come on top");
   app.add_option("--protocol", protocol,
                  "the planner's ROI protocol written to control.yaml: paper (the paper's upright "
                  "image cone, widened to hold the arc, and a cone along the pouring direction on "
@@ -81,7 +85,7 @@ int main(int argc, char** argv) {
     }
     const stereoflow::PlannerProtocol proto = stereoflow::planner_protocol(protocol);
     if (!control_out.empty()) {
-      const stereoflow::PouringScene scene(scenario_of(scenario, seconds), seed);
+      const stereoflow::PouringScene scene(scenario_of(scenario, seed, seconds), seed);
       stereoflow::save_control_script(control_out, scene.planner_requests(proto));
       return 0;
     }

@@ -183,6 +183,23 @@ TEST(PouringScene, TruthPointsProjectOntoRenderedStream) {
   }
 }
 
+TEST(PouringScene, TruthPointsProjectOntoTheRenderedStreamForDrawnRigs) {
+  for (const char* name : {"water_path", "coke", "jelly", "dish"}) {
+    for (uint64_t seed : {2, 3, 4}) {
+      PouringScene scene(pouring_family_member(name, seed), seed);
+      int checked = 0;
+      std::vector<cv::Point3f> pts;
+      for (int64_t f = scene.frame_count() / 3; f < scene.frame_count(); f += scene.frame_count() / 4) {
+        scene.truth_points(f, pts);
+        if (pts.size() < 10) continue;  // no flow, or mostly hidden behind the cup or container
+        EXPECT_GT(fraction_on_stream(scene, Side::kLeft, f), 0.85) << name << " seed " << seed << " frame " << f;
+        ++checked;
+      }
+      EXPECT_GT(checked, 0) << name << " seed " << seed << ": no frame with a visible stream";
+    }
+  }
+}
+
 TEST(PouringScene, TruthAverageLiesOnTheStreamAboveTheCup) {
   PouringScene scene(pouring_scenario("water_path"), 2);
   const auto& L = scene.layout();

@@ -11,8 +11,10 @@
 
 namespace {
 
-void render_bench(benchmark::State& state, const char* scenario) {
-  stereoflow::PouringScene scene(stereoflow::pouring_scenario(scenario), 1);
+// seed 1: the reference member; another seed: a family member (a drawn rig with a rotating
+// vibration, static structure, another container).
+void render_bench(benchmark::State& state, const char* scenario, uint64_t seed = 1) {
+  stereoflow::PouringScene scene(stereoflow::pouring_family_member(scenario, seed), seed);
   cv::Mat out;
   int64_t frame = 60;
   for (auto _ : state) {
@@ -25,6 +27,7 @@ void render_bench(benchmark::State& state, const char* scenario) {
 
 void SimRender(benchmark::State& state) { render_bench(state, "water_path"); }
 void SimRenderPowder(benchmark::State& state) { render_bench(state, "powder_shake"); }
+void SimRenderFamily(benchmark::State& state) { render_bench(state, "water_path", 3); }
 
 void SimTruth(benchmark::State& state) {
   stereoflow::PouringScene scene(stereoflow::pouring_scenario("water_path"), 1);
@@ -39,4 +42,5 @@ void SimTruth(benchmark::State& state) {
 
 BENCHMARK(SimRender)->Unit(benchmark::kMillisecond);
 BENCHMARK(SimRenderPowder)->Unit(benchmark::kMillisecond);
+BENCHMARK(SimRenderFamily)->Unit(benchmark::kMillisecond);
 BENCHMARK(SimTruth)->Unit(benchmark::kMillisecond);
