@@ -62,6 +62,7 @@ TEST_P(ArcingStream, ChordConeHoldsTheTrueStreamOnBothStages) {
   }
   const Roi roi = scene.planner_roi(1.0, PlannerProtocol::kChord);
   ASSERT_EQ(roi.cones.size(), 1u);
+  std::printf("exit %.2f m/s: chord cone half angle %.1f deg\n", GetParam(), roi.cones[0].half_angle_deg);
   EXPECT_EQ(roi.cones[0].apply, RoiApply::kBoth);
   // The apex is upstream of the spout on the cone's axis, within 3 cm.
   const cv::Vec3d back = scene.spout(1.0) - roi.cones[0].apex;
