@@ -1,5 +1,6 @@
 #include "daemon/core/stereo_pairer.hpp"
 
+#include <algorithm>
 #include <cstdlib>
 #include <utility>
 
@@ -7,6 +8,8 @@ namespace stereoflow {
 
 void StereoPairer::reset() {
   lh_ = nl_ = rh_ = nr_ = 0;
+  n_intervals_ = next_interval_ = 0;
+  last_right_t_ns_ = INT64_MIN;
   expire_before_ns_ = INT64_MIN;
   finished_ = false;
   dropped_left_ = 0;
@@ -28,12 +31,35 @@ void StereoPairer::push_left(Entry e) {
   ++nl_;
 }
 
+int64_t StereoPairer::shortest_credible_interval_ns() const {
+  if (n_intervals_ < kMinIntervals) return 0;
+  // The second shortest: one outlier (a burst after a stall) does not set it; a camera that
+  // switched to a higher rate does after two intervals. Less 1.5 times its distance to the
+  // median: a margin that scales with the camera's jitter (about 3.7 standard deviations of
+  // Gaussian jitter below the mean in all).
+  std::array<int64_t, kIntervalHistory> v = intervals_;
+  const auto end = v.begin() + static_cast<std::ptrdiff_t>(n_intervals_);
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2), end);
+  const int64_t median = v[n_intervals_ / 2];
+  std::nth_element(v.begin(), v.begin() + 1, v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2));
+  const int64_t low = v[1];
+  return std::max<int64_t>(0, low - (median - low) * 3 / 2);
+}
+
 void StereoPairer::push_right(Entry e) {
+  if (last_right_t_ns_ != INT64_MIN && e.t_ns > last_right_t_ns_) {
+    intervals_[next_interval_] = e.t_ns - last_right_t_ns_;
+    next_interval_ = (next_interval_ + 1) % kIntervalHistory;
+    n_intervals_ = std::min(n_intervals_ + 1, kIntervalHistory);
+  }
+  last_right_t_ns_ = e.t_ns;
   if (nr_ == kCapacity) {
     rh_ = (rh_ + 1) % kCapacity;
     --nr_;
   }
-  rights_[(rh_ + nr_) % kCapacity] = e;
+  const size_t at = (rh_ + nr_) % kCapacity;
+  rights_[at] = e;
+  right_credible_ns_[at] = shortest_credible_interval_ns();
   ++nr_;
 }
 
@@ -48,18 +74,25 @@ bool StereoPairer::decide(const Entry& left, bool force, Pair& out) {
   }
   const Entry* before = nullptr;
   const Entry* after = nullptr;
+  int64_t before_credible_ns = 0;
   for (size_t i = 0; i < nr_; ++i) {
-    const Entry& r = rights_[(rh_ + i) % kCapacity];
+    const size_t k = (rh_ + i) % kCapacity;
+    const Entry& r = rights_[k];
     if (r.t_ns < left.t_ns) {
       before = &r;
+      before_credible_ns = right_credible_ns_[k];
     } else {
       after = &r;
       break;
     }
   }
-  if (!after && !force) return false;
+  // The next right frame comes at least the shortest credible interval after `before`: when
+  // `before` is within half of it, nothing later can be nearer. Taken whether or not a later
+  // frame is already here, so the outcome does not depend on arrival times.
+  const bool before_certain = before && 2 * (left.t_ns - before->t_ns) <= before_credible_ns;
+  if (!after && !force && !before_certain) return false;
   const Entry* best = before;
-  if (after && (!before || (after->t_ns - left.t_ns) < (left.t_ns - before->t_ns))) best = after;
+  if (!before_certain && after && (!before || (after->t_ns - left.t_ns) < (left.t_ns - before->t_ns))) best = after;
   out.left = left;
   out.right = Entry{};
   out.skew_ns = 0;

@@ -10,10 +10,16 @@ namespace stereoflow {
 
 /// Pairs every left frame with the right frame nearest to it in capture time.
 ///
-/// The decision for a left frame is taken as soon as it is determined: when a right frame at or
-/// after it has arrived (the nearest is then that one or the one before), or when the caller
-/// says no more right frames can come in time (`expire`, `finish`). So the outcome depends only
-/// on the two time series, not on thread timing: the offline runner and the daemon pair alike.
+/// The decision for a left frame is taken as soon as it is determined: when the latest right
+/// frame before it is closer than half the right camera's shortest credible frame interval (the
+/// next one cannot be nearer), when a right frame at or after it has arrived (the nearest is
+/// then that one or the one before), or when the caller says no more right frames can come in
+/// time (`expire`, `finish`). The shortest credible interval is the second shortest of the
+/// right camera's last kIntervalHistory intervals less 1.5 times its distance to their median,
+/// known from
+/// kMinIntervals intervals on; it travels with each right frame, computed from the frames up to
+/// it. So the outcome depends only on the two time series, not on thread timing: the offline
+/// runner and the daemon pair alike (docs/algorithms.md, "Pairing unsynchronized cameras").
 /// Entries are (t_ns, handle); the handle is the caller's (e.g. a ring-buffer slot). Fixed
 /// capacity, no allocation.
 ///
@@ -37,6 +43,8 @@ class StereoPairer {
     bool paired() const { return right.handle >= 0; }
   };
   static constexpr size_t kCapacity = 16;
+  static constexpr size_t kIntervalHistory = 32;
+  static constexpr size_t kMinIntervals = 8;
   static constexpr int64_t kUnpaired = INT64_MIN;
   /// A pairing decision taken elsewhere: the left frame at t_left_ns went with the right frame
   /// at t_right_ns (kUnpaired: with none).
@@ -71,11 +79,16 @@ class StereoPairer {
 
  private:
   bool decide(const Entry& left, bool force, Pair& out);
+  int64_t shortest_credible_interval_ns() const;
   enum class Followed { kDecided, kWaiting, kNoDecision };
   Followed decide_as_recorded(const Entry& left, bool force, Pair& out);
 
   Params params_;
   std::array<Entry, kCapacity> lefts_{}, rights_{};
+  std::array<int64_t, kCapacity> right_credible_ns_{};  // per right frame; 0: not known yet
+  std::array<int64_t, kIntervalHistory> intervals_{};    // the right camera's latest, a ring
+  size_t n_intervals_ = 0, next_interval_ = 0;
+  int64_t last_right_t_ns_ = INT64_MIN;
   size_t lh_ = 0, nl_ = 0, rh_ = 0, nr_ = 0;
   int64_t expire_before_ns_ = INT64_MIN;
   bool finished_ = false;

@@ -1,5 +1,9 @@
 #include "daemon/core/stereo_pairer.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <random>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -41,6 +45,133 @@ TEST(StereoPairer, WaitsUntilTheNearestIsKnown) {
   ASSERT_TRUE(p.pop(out));
   EXPECT_EQ(out.right.handle, 1);
   EXPECT_EQ(out.skew_ns, kFrame - 10'000'000);
+}
+
+// Feeds two time series in capture order (a right frame and a left frame at the same time: the
+// right first) and records, for each left frame, the pair and the time of the newer of the two
+// frames pushed last when it was decided: that is when a live daemon could publish it.
+struct Fed {
+  std::vector<StereoPairer::Pair> pairs;
+  std::vector<int64_t> decided_at;  // capture time of the frame whose push let it be decided
+};
+Fed feed_in_time_order(StereoPairer& p, const std::vector<int64_t>& tl, const std::vector<int64_t>& tr) {
+  Fed f;
+  StereoPairer::Pair out;
+  size_t il = 0, ir = 0;
+  while (il < tl.size() || ir < tr.size()) {
+    int64_t now = 0;
+    if (ir < tr.size() && (il == tl.size() || tr[ir] <= tl[il])) {
+      now = tr[ir];
+      p.push_right({tr[ir], static_cast<int>(ir)});
+      ++ir;
+    } else {
+      now = tl[il];
+      p.push_left({tl[il], static_cast<int>(il)});
+      ++il;
+    }
+    while (p.pop(out)) {
+      f.pairs.push_back(out);
+      f.decided_at.push_back(now);
+    }
+  }
+  p.finish();
+  while (p.pop(out)) {
+    f.pairs.push_back(out);
+    f.decided_at.push_back(INT64_MAX);
+  }
+  return f;
+}
+
+// The nearest right frame by brute force over the whole series (ties: the earlier one).
+int nearest(const std::vector<int64_t>& tr, int64_t t) {
+  int best = -1;
+  for (size_t j = 0; j < tr.size(); ++j)
+    if (best < 0 || std::llabs(tr[j] - t) < std::llabs(tr[static_cast<size_t>(best)] - t)) best = static_cast<int>(j);
+  return best;
+}
+
+// Regular cameras, the right one 1..8 ms before the left: the nearest right frame is the one
+// just before, and once the right camera's interval is known the pair is decided when the left
+// frame comes, not a frame later when the next right frame proves it.
+TEST(StereoPairer, DecidesAtOnceWhenTheNextRightFrameCannotBeNearer) {
+  for (const int64_t lead_ns : {1'000'000LL, 4'000'000LL, 8'000'000LL}) {
+    std::vector<int64_t> tl, tr;
+    for (int i = 0; i < 40; ++i) {
+      tl.push_back(i * kFrame);
+      tr.push_back(i * kFrame - lead_ns);
+    }
+    StereoPairer p;
+    const Fed f = feed_in_time_order(p, tl, tr);
+    ASSERT_EQ(f.pairs.size(), tl.size());
+    for (size_t i = 0; i < tl.size(); ++i) {
+      ASSERT_EQ(f.pairs[i].left.handle, static_cast<int>(i));
+      EXPECT_EQ(f.pairs[i].right.handle, static_cast<int>(i)) << "lead " << lead_ns << " left " << i;
+      // The right camera's interval is known from its kMinIntervals-th interval on.
+      if (i > StereoPairer::kMinIntervals) {
+        EXPECT_EQ(f.decided_at[i], tl[i]) << "lead " << lead_ns << ": left " << i << " waited for the next right frame";
+      }
+    }
+  }
+}
+
+// A right camera whose intervals alternate 16.17 / 17.17 ms (its shortest credible interval is
+// then 14.67 ms), 8 ms before the left: the next right frame (8.4 or 8.9 ms after the left one)
+// may be nearer as far as the pairer can tell, so it waits for it.
+TEST(StereoPairer, WaitsWhenTheNextRightFrameMayStillBeNearer) {
+  std::vector<int64_t> tl, tr;
+  const int64_t lead_ns = 8'000'000;
+  for (int i = 0; i < 40; ++i) {
+    tl.push_back(i * kFrame);
+    tr.push_back(i * kFrame - lead_ns + (i % 2 ? 250'000 : -250'000));
+  }
+  StereoPairer p;
+  const Fed f = feed_in_time_order(p, tl, tr);
+  ASSERT_EQ(f.pairs.size(), tl.size());
+  for (size_t i = 0; i + 1 < tl.size(); ++i) {
+    EXPECT_EQ(f.pairs[i].right.handle, static_cast<int>(i));
+    EXPECT_EQ(f.decided_at[i], tr[i + 1]);
+  }
+}
+
+// Camera clocks with jitter (Gaussian, 0.5 ms per frame as the synthetic scene's), dropped
+// right frames and a burst (two right frames 2 ms apart): over every phase of the right camera
+// the pairer still takes the nearest right frame, and when the right frame leads by less than a
+// third of a frame it takes most decisions at once. The one exception a rule that decides early
+// must allow: the burst's second frame, nearer than any interval seen, may come after the left
+// frame was paired with the one before it.
+TEST(StereoPairer, WithJitterDropsAndABurstStillPicksTheNearest) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> jitter(0.0, 0.5e6);
+  for (int phase = 0; phase < 16; ++phase) {
+    const int64_t offset = phase * kFrame / 16;
+    std::vector<int64_t> tl, tr;
+    for (int i = 0; i < 400; ++i) {
+      tl.push_back(i * kFrame + std::llround(std::clamp(jitter(rng), -2e6, 2e6)));
+      if (i % 37 == 5) continue;  // dropped
+      tr.push_back(i * kFrame + offset + std::llround(std::clamp(jitter(rng), -2e6, 2e6)));
+      if (i == 200) tr.push_back(tr.back() + 2'000'000);  // a burst
+    }
+    const auto burst_at = std::adjacent_find(tr.begin(), tr.end(), [](int64_t a, int64_t b) { return b - a == 2'000'000; });
+    const int burst = static_cast<int>(burst_at - tr.begin()) + 1;
+    int missed_burst = 0;
+    StereoPairer p;
+    const Fed f = feed_in_time_order(p, tl, tr);
+    ASSERT_EQ(f.pairs.size(), tl.size());
+    int at_once = 0, leading = 0;
+    for (size_t i = 0; i < tl.size(); ++i) {
+      const int want = nearest(tr, tl[i]);
+      const bool close = std::llabs(tr[static_cast<size_t>(want)] - tl[i]) <= StereoPairer::Params{}.max_skew_ns;
+      if (want == burst && f.pairs[i].right.handle == burst - 1 && missed_burst++ == 0) continue;
+      ASSERT_EQ(f.pairs[i].right.handle, close ? want : -1) << "phase " << phase << " left " << i;
+      if (f.pairs[i].paired() && f.pairs[i].skew_ns < 0 && f.pairs[i].skew_ns > -kFrame / 3) {
+        ++leading;
+        at_once += f.decided_at[i] == tl[i];
+      }
+    }
+    if (offset > kFrame * 2 / 3 + 2'000'000) {
+      EXPECT_GT(at_once, leading * 9 / 10) << "phase " << phase;
+    }
+  }
 }
 
 TEST(StereoPairer, OrderOfArrivalDoesNotChangeTheResult) {
