@@ -63,6 +63,9 @@ struct SourceConfig {
   /// pairs and the per-frame results do not change, only the rate (60 / slow_motion frames/s).
   /// For builds that cannot keep up with 60 FPS (the sanitizer test passes).
   double slow_motion = 1.0;
+  /// Pouring scenes: the right camera's capture delay after the left, ms, 0 up to one frame
+  /// (16.67 ms); negative: the scene's, drawn from the seed. Both cameras must agree.
+  double right_offset_ms = -1.0;
 };
 
 /// Parses "synthetic" | "v4l2" | "replay". Throws InputError naming `where`.

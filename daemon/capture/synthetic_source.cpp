@@ -30,13 +30,17 @@ SyntheticSource::SyntheticSource(const SourceConfig& config, Side side, std::sha
     throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
                      "pouring scenarios only (the walking scene has fps)");
   slow_motion_ = config.slow_motion;
+  if (is_walking_scenario(config.scenario) && config.right_offset_ms >= 0)
+    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".right_offset_ms",
+                     "pouring scenarios only (the walking scene's cameras are synchronized)");
   if (is_walking_scenario(config.scenario)) {
     walking_ = std::make_unique<const WalkingScene>(walking_params(config));
     calibration_ = walking_->calibration();
     fps_ = walking_->params().fps;
     walking_cache_.resize(static_cast<size_t>(std::max(1.0, std::round(kWalkingCycleS * fps_))) + 1);
   } else {
-    pouring_ = std::make_unique<PouringScene>(pouring_scenario(config.scenario), config.seed);
+    const int64_t offset_ns = config.right_offset_ms < 0 ? -1 : std::llround(config.right_offset_ms * 1e6);
+    pouring_ = std::make_unique<PouringScene>(pouring_scenario(config.scenario), config.seed, offset_ns);
     calibration_ = pouring_->calibration();
     fps_ = pouring_->fps();
   }

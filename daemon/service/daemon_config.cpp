@@ -70,7 +70,7 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
                         {"source", "device", "width", "height", "fps", "pixel_format",
                          "buffer_count", "controls", "stall_timeout_s", "reconnect_min_s",
                          "reconnect_max_s", "sequence_dir", "realtime", "loop", "timestamps",
-                         "scenario", "seed", "slow_motion"},
+                         "scenario", "seed", "slow_motion", "right_offset_ms"},
                         file, path);
   });
   col([&] {
@@ -125,6 +125,7 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     c.seed = static_cast<uint64_t>(seed);
   });
   col([&] { yaml_read(n, "slow_motion", c.slow_motion, file, path, 1.0, 100.0); });
+  col([&] { yaml_read(n, "right_offset_ms", c.right_offset_ms, file, path, -1.0, 16.6); });
 }
 
 // A synthetic camera without a scenario shows the walking-people scene when only the
@@ -240,6 +241,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic && l.slow_motion != r.slow_motion)
       throw InputError(yaml_where(file, at, "cameras.right.slow_motion"),
                        "both synthetic cameras must play at the same speed (same slow_motion)");
+    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic && l.right_offset_ms != r.right_offset_ms)
+      throw InputError(yaml_where(file, at, "cameras.right.right_offset_ms"),
+                       "both synthetic cameras must have the same right_offset_ms");
     if (l.kind == SourceKind::kReplay && r.kind == SourceKind::kReplay && l.sequence_dir != r.sequence_dir)
       throw InputError(yaml_where(file, at, "cameras.right.sequence_dir"),
                        "both replay cameras must read the same sequence directory");
@@ -364,6 +368,7 @@ void emit_camera(YAML::Emitter& e, const SourceConfig& c) {
   e << YAML::Key << "scenario" << YAML::Value << c.scenario;
   e << YAML::Key << "seed" << YAML::Value << c.seed;
   if (c.slow_motion != 1.0) e << YAML::Key << "slow_motion" << YAML::Value << c.slow_motion;
+  if (c.right_offset_ms >= 0) e << YAML::Key << "right_offset_ms" << YAML::Value << c.right_offset_ms;
   e << YAML::EndMap;
 }
 }  // namespace

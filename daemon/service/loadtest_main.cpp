@@ -76,6 +76,7 @@ int main(int argc, char** argv) {
   double minutes = 0;
   double warmup_s = 2;
   double target_p99_ms = 10, target_rate = 60;
+  double right_offset_ms = -1;
   app.add_option("--pub", pub, "attach: the daemon's PUB endpoint");
   app.add_option("--control", control, "attach: the daemon's control endpoint");
   app.add_option("--daemon", daemon, "stereoflowd to start (default: next to this program)");
@@ -85,8 +86,16 @@ int main(int argc, char** argv) {
   app.add_option("--warmup", warmup_s, "seconds ignored at the start")->check(CLI::NonNegativeNumber);
   app.add_option("--target-p99-ms", target_p99_ms, "capture->publish p99 target (ms)");
   app.add_option("--target-rate", target_rate, "pairs/s target (the camera frame rate)");
+  app.add_option("--right-offset-ms", right_offset_ms,
+                 "the started daemon's synthetic right camera runs this many ms after the left one\n"
+                 "(0..16.6, the camera phase; default: the scene's, from its seed)")
+      ->check(CLI::Range(0.0, 16.6));
   CLI11_PARSE(app, argc, argv);
   if (minutes > 0) seconds = minutes * 60;
+  if (!pub.empty() && right_offset_ms >= 0) {
+    std::fprintf(stderr, "--right-offset-ms configures the daemon it starts: not with --pub/--control\n");
+    return 2;
+  }
   if (pub.empty() != control.empty()) {
     std::fprintf(stderr, "--pub and --control go together\n");
     return 2;
@@ -103,10 +112,23 @@ int main(int argc, char** argv) {
       std::ofstream f(tmp / "stereoflowd.yaml");
       f << "api:\n  pub_endpoint: " << pub << "\n  control_endpoint: " << control << "\n";
       f << "service:\n  recordings_dir: " << (tmp / "rec").string() << "\n  log_level: warning\n";
+      std::string extra_yaml;
       if (!config.empty()) {
         std::ifstream extra(config);
-        f << std::string((std::istreambuf_iterator<char>(extra)), {});
+        extra_yaml.assign(std::istreambuf_iterator<char>(extra), {});
       }
+      if (right_offset_ms >= 0) {
+        if (extra_yaml.find("cameras:") != std::string::npos) {
+          std::fprintf(stderr, "--right-offset-ms sets the cameras: not with a --config that has cameras\n");
+          fs::remove_all(tmp);
+          return 2;
+        }
+        char cams[160];
+        std::snprintf(cams, sizeof cams, "cameras:\n  left: {source: synthetic, right_offset_ms: %.3f}\n"
+                      "  right: {source: synthetic, right_offset_ms: %.3f}\n", right_offset_ms, right_offset_ms);
+        extra_yaml += cams;
+      }
+      f << extra_yaml;
     }
     if (daemon.empty()) daemon = (self_dir() / "stereoflowd").string();
     const std::string cfg = (tmp / "stereoflowd.yaml").string();

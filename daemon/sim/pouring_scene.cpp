@@ -1551,13 +1551,17 @@ StereoCalibration pouring_rig_calibration(const PouringRig& r) {
   return rig;
 }
 
-PouringScene::PouringScene(const PouringScenario& s, uint64_t seed)
+PouringScene::PouringScene(const PouringScenario& s, uint64_t seed, int64_t right_offset_ns)
     : scenario_(s), seed_(seed), calib_(pouring_rig_calibration(s.rig)) {
   if (!(scenario_.duration_s > 0)) throw InputError("scenario " + s.name, "duration must be > 0");
   std::mt19937_64 rng(seed ^ 0xc0ffee1234ULL);
   const int64_t period = static_cast<int64_t>(std::llround(1e9 / fps()));
   right_offset_ns_ = static_cast<int64_t>(std::uniform_real_distribution<double>(0.05, 0.95)(rng) *
                                           static_cast<double>(period));
+  if (right_offset_ns >= 0) {
+    if (right_offset_ns >= period) throw InputError("scenario " + s.name, "the right camera's offset must be below one frame");
+    right_offset_ns_ = right_offset_ns;
+  }
   impl_ = std::make_unique<Impl>(*this);
   impl_->build();
 }

@@ -255,7 +255,9 @@ StereoCalibration pouring_rig_calibration(const PouringRig& rig = {});
 /// camera); calls for the same side must not overlap. truth*() are const and thread-safe.
 class PouringScene {
  public:
-  PouringScene(const PouringScenario& s, uint64_t seed);
+  /// `right_offset_ns` >= 0 (below one frame) sets the right camera's delay; otherwise it is
+  /// drawn from the seed.
+  PouringScene(const PouringScenario& s, uint64_t seed, int64_t right_offset_ns = -1);
   ~PouringScene();
   PouringScene(const PouringScene&) = delete;
   PouringScene& operator=(const PouringScene&) = delete;

@@ -108,6 +108,25 @@ TEST(SyntheticSource, SlowMotionDelaysEachFrameByWholePeriodsAndKeepsFramesAndSk
                InputError);
 }
 
+// right_offset_ms replaces the scene's seeded delay of the right camera (the camera phase).
+TEST(SyntheticSource, RightOffsetSetsTheRightCamerasDelay) {
+  SourceConfig c = synthetic();
+  c.right_offset_ms = 3.25;
+  auto sources = make_stereo_sources(c, c);
+  PouringScene reference(pouring_scenario("water_path"), 7, 3'250'000);
+  EXPECT_EQ(reference.right_offset_ns(), 3'250'000);
+  CapturedFrame f[2];
+  for (const Side side : {Side::kLeft, Side::kRight}) ASSERT_TRUE(sources[int(side)]->next(f[int(side)], kWait));
+  // Both stamps are the scene's capture times from one origin: the right one 3.25 ms (plus the
+  // two cameras' jitter) after the left grid.
+  const int64_t origin = f[0].t_ns - reference.capture_time_ns(Side::kLeft, int64_t(f[0].sequence));
+  EXPECT_EQ(f[1].t_ns - reference.capture_time_ns(Side::kRight, int64_t(f[1].sequence)), origin);
+  EXPECT_THROW(PouringScene(pouring_scenario("water_path", 1.0), 7, 17'000'000), InputError) << "beyond a frame";
+  SourceConfig w = synthetic("walking");
+  w.right_offset_ms = 1.0;
+  EXPECT_THROW(SyntheticSource(w, Side::kLeft, nullptr), InputError);
+}
+
 TEST(SyntheticSource, UnknownScenarioIsAnInputError) {
   EXPECT_THROW(SyntheticSource(synthetic("no_such_scenario"), Side::kLeft, nullptr), InputError);
 }

@@ -112,6 +112,11 @@ TEST(DaemonConfig, SourceKindRequirements) {
                            "cameras.right.slow_motion"));
   EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {slow_motion: 0.5}\n  right: {slow_motion: 0.5}\n"),
                            "cameras.left.slow_motion"));
+  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {right_offset_ms: 2}\n  right: {right_offset_ms: 3}\n"),
+                           "cameras.right.right_offset_ms"));
+  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {right_offset_ms: 17}\n  right: {right_offset_ms: 17}\n"),
+                           "cameras.left.right_offset_ms"));
+  EXPECT_TRUE(errors_of("cameras:\n  left: {right_offset_ms: 8.5}\n  right: {right_offset_ms: 8.5}\n").empty());
   EXPECT_TRUE(any_contains(errors_of("api: {pub_endpoint: 'tcp://a:1', control_endpoint: 'tcp://a:1'}\n"),
                            "must differ"));
 }
