@@ -19,6 +19,9 @@ option(STEREOFLOW_TSAN "Build with ThreadSanitizer" OFF)
 option(STEREOFLOW_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(STEREOFLOW_BUILD_BENCH "Build stereoflow-bench (Google Benchmark)" ON)
 option(STEREOFLOW_FUZZ "Build libFuzzer targets (needs clang)" OFF)
+# Off for a plain `cmake -S . -B build` (a robot's install, a packager's flags, a newer compiler
+# must not fail on a warning); scripts/build.sh, hence scripts/test.sh and CI, turn it on.
+option(STEREOFLOW_WERROR "Treat the project's warnings as errors (developers and CI)" OFF)
 
 if(STEREOFLOW_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
@@ -64,12 +67,13 @@ add_compile_options($<$<CXX_COMPILER_ID:GNU>:-ffp-contract=off>)
 add_library(stereoflow_warnings INTERFACE)
 # -Wrestrict: GCC 12 reports false positives inside libstdc++'s std::string operator+ at -O3
 # (GCC bug 105329); it stays a warning, not an error.
-target_compile_options(stereoflow_warnings INTERFACE -Wall -Wextra -Wpedantic -Werror
-  $<$<CXX_COMPILER_ID:GNU>:-Wno-error=restrict -Wno-restrict>)
+target_compile_options(stereoflow_warnings INTERFACE -Wall -Wextra -Wpedantic
+  $<$<BOOL:${STEREOFLOW_WERROR}>:-Werror> $<$<CXX_COMPILER_ID:GNU>:-Wno-error=restrict -Wno-restrict>)
 # GCC's manual (-fsanitize): "sanitizers tend to increase the rate of false positive warnings,
 # most notably those around -Wmaybe-uninitialized"; with ASan, GCC 12 reports them inside
 # libstdc++'s <regex> (std::function in _NFA::_M_insert_*). Off for the programs that use
-# <regex>, in the sanitizer trees only; the Release build keeps the warning as an error.
+# <regex>, in the sanitizer trees only; the Release build keeps the warning (an error with
+# STEREOFLOW_WERROR).
 if(STEREOFLOW_SANITIZE OR STEREOFLOW_TSAN)
   function(stereoflow_sanitizer_regex_warnings)
     foreach(_t stereoflow-calibrate service_systemd_unit_test)

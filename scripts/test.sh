@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Installs what is missing, builds, and runs the test suite.
+# Installs what is missing, builds, and runs the test suite; then builds the core library, its
+# tests and the benchmark as an x86-64-v3 packager build without SIMD clones (build-v3/,
+# scripts/build.sh --v3) and runs the core tests there (skipped on a CPU without AVX2).
 # Usage: scripts/test.sh [--extended] [--sanitize] [--tsan]
 #   --extended  also the long runs: the 10-minute daemon soak (stereoflow-loadtest --minutes 10)
 #               and bounded libFuzzer runs of the control-request handler and the config loader
@@ -20,7 +22,7 @@ for a in "$@"; do
     --extended) extended=1 ;;
     --sanitize) sanitize=1 ;;
     --tsan) tsan=1 ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
     *) echo "test.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done
@@ -29,6 +31,15 @@ scripts/deps.sh
 scripts/build.sh
 export STEREOFLOW_EXTENDED=$extended
 ctest --test-dir build --output-on-failure --timeout 900 -j "$(nproc)"
+if grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo && grep -qw bmi2 /proc/cpuinfo; then
+  echo "== x86-64-v3 without SIMD clones: the core library, its tests and the benchmark"
+  v3_targets=(stereoflow-bench)
+  for f in tests/core/*_test.cpp; do v3_targets+=("core_$(basename "$f" .cpp)"); done
+  scripts/build.sh --v3 "${v3_targets[@]}"
+  ctest --test-dir build-v3 --output-on-failure --timeout 900 -j "$(nproc)" -L '^core$'
+else
+  echo "== x86-64-v3 pass skipped: this CPU has no AVX2/FMA/BMI2"
+fi
 if [ "$extended" = 1 ]; then
   echo "== soak: 10 minutes of the synthetic scene at 60 FPS"
   build/daemon/service/stereoflow-loadtest --minutes 10
