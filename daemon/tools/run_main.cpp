@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/tools/progress.hpp"
 #include "daemon/tools/runner.hpp"
 
 using namespace stereoflow;
@@ -52,10 +53,10 @@ int main(int argc, char** argv) {
   opt.config = config;
   opt.control = control;
   opt.debug_images = debug;
+  Progress progress("stereoflow-run", "frames");
   if (!quiet)
-    opt.progress = [](size_t done, size_t total) {
-      std::fprintf(stderr, "\rstereoflow-run: %zu/%zu frames", done, total);
-      if (done == total) std::fputc('\n', stderr);
+    opt.progress = [&progress](size_t done, size_t total) {
+      progress.update(static_cast<int64_t>(done), static_cast<int64_t>(total));
     };
   try {
     const RunStats s = run_sequence(opt);

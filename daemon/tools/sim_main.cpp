@@ -9,6 +9,7 @@
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/control_script.hpp"
 #include "daemon/sim/pouring_scene.hpp"
+#include "daemon/tools/progress.hpp"
 
 namespace {
 
@@ -30,13 +31,9 @@ void write_one(const std::string& name, uint64_t seed, double seconds, const std
   PouringWriteOptions opt;
   opt.image_ext = jpg ? "jpg" : "png";
   opt.protocol = protocol;
+  Progress progress(name, "frames");
   opt.progress = [&](int64_t done, int64_t total) {
-    if (done % 10 == 0 || done == total) {
-      std::fprintf(stderr, "\r%s: frame %lld/%lld", name.c_str(), static_cast<long long>(done),
-                   static_cast<long long>(total));
-      if (done == total) std::fprintf(stderr, "\n");
-      std::fflush(stderr);
-    }
+    if (done % 10 == 0 || done == total) progress.update(done, total);
   };
   write_pouring_sequence(out, s, seed, opt);
 }
