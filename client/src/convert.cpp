@@ -289,6 +289,9 @@ bool from_proto(const v1::DepthFlowFrame& f, DepthFlowUpdate& out, std::string& 
   if (f.ego_motion().rotation_size() == 9)
     std::copy(f.ego_motion().rotation().begin(), f.ego_motion().rotation().end(), out.ego_rotation.begin());
   out.ego_translation = from_proto(f.ego_motion().translation());
+  out.ego_refined = f.ego_motion().refined();
+  out.ego_correction_m = f.ego_motion().correction_m();
+  out.ego_correction_deg = f.ego_motion().correction_deg();
   if (f.t_base_rectified_size() == 16)
     std::copy(f.t_base_rectified().begin(), f.t_base_rectified().end(), out.t_base_rectified.begin());
   std::vector<float> v;

@@ -49,6 +49,11 @@ RigidMotion from_eigen(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
 
 }  // namespace
 
+double rotation_angle_deg(const cv::Matx33d& R) {
+  const double c = std::clamp((cv::trace(R) - 1.0) * 0.5, -1.0, 1.0);
+  return std::acos(c) * 180.0 / CV_PI;
+}
+
 Odometry::Odometry(size_t capacity) : ring_(std::max<size_t>(capacity, 2)) {}
 
 void Odometry::add_pose(int64_t t_ns, const cv::Matx44d& T_odom_base) {
@@ -142,8 +147,13 @@ int EgoMotion::count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask, i
   return n;
 }
 
+bool EgoMotion::within_correction(const RigidMotion& m, const RigidMotion& prior) const {
+  return cv::norm(m.t - prior.t) <= params_.max_correction_m &&
+         rotation_angle_deg(prior.R.t() * m.R) <= params_.max_correction_deg;
+}
+
 bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& inliers,
-                         int& samples) {
+                         int& samples, const RigidMotion* prior) {
   const double f = geometry_.focal_px(), fb = f * geometry_.baseline_m();
   const int step = params_.sample_step_px;
   corr_.clear();
@@ -175,14 +185,10 @@ bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& 
 
   rng_.seed(params_.seed);
   std::uniform_int_distribution<size_t> pick(0, corr_.size() - 1);
-  int best = -1;
-  RigidMotion best_m;
-  // The identity hypothesis (a still rig) competes too, so a static scene never loses to a
-  // lucky fit on a moving object.
-  {
-    const int n = count_inliers(RigidMotion{}, &best_mask_);
-    best = n;
-  }
+  // The identity hypothesis (a still rig), or the prior, competes too, so a static scene never
+  // loses to a lucky fit on a moving object.
+  RigidMotion best_m = prior ? *prior : RigidMotion{};
+  int best = count_inliers(best_m, &best_mask_);
   Eigen::Matrix3d src, dst;
   for (int it = 0; it < params_.ransac_iterations; ++it) {
     const size_t a = pick(rng_), b = pick(rng_), c = pick(rng_);
@@ -197,6 +203,7 @@ bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& 
     if (area < 1e-3) continue;
     const Eigen::Matrix4d T = Eigen::umeyama(src, dst, false);
     const RigidMotion m = from_eigen(T.block<3, 3>(0, 0), T.block<3, 1>(0, 3));
+    if (prior && !within_correction(m, *prior)) continue;
     const int n = count_inliers(m, &inlier_mask_, best);
     if (n > best) {
       best = n;
@@ -240,6 +247,7 @@ bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& 
   }
   inliers = best;
   if (best < params_.min_inlier_fraction * static_cast<double>(corr_.size())) return false;
+  if (prior && !within_correction(m, *prior)) return false;
   motion = m;
   return true;
 }
@@ -251,11 +259,24 @@ void EgoMotion::process(const DepthFlowField& field, const Odometry* odometry, i
   out.inliers = 0;
   out.samples = 0;
   out.motion = RigidMotion{};
+  out.has_odometry = false;
+  out.odometry_motion = RigidMotion{};
+  out.refined = false;
+  out.correction_m = 0.0;
+  out.correction_deg = 0.0;
   if (params_.source != Source::kEstimated && odometry) {
     cv::Matx44d a, b;
     if (odometry->pose_at(t_prev_ns, a) && odometry->pose_at(t_ns, b)) {
-      out.motion = from_poses(a, b);
+      out.odometry_motion = from_poses(a, b);
+      out.has_odometry = true;
       out.has_motion = true;
+      out.motion = out.odometry_motion;
+      if (params_.refine_odometry &&
+          estimate(field, out.motion, out.inliers, out.samples, &out.odometry_motion)) {
+        out.refined = true;
+        out.correction_m = cv::norm(out.motion.t - out.odometry_motion.t);
+        out.correction_deg = rotation_angle_deg(out.odometry_motion.R.t() * out.motion.R);
+      }
     }
   }
   if (!out.has_motion && params_.source != Source::kOdometry) {

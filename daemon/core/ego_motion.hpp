@@ -20,6 +20,9 @@ struct RigidMotion {
   cv::Vec3d apply(const cv::Vec3d& x) const { return R * x + t; }
 };
 
+/// Rotation angle of R (deg), in [0, 180].
+double rotation_angle_deg(const cv::Matx33d& R);
+
 /// Time-stamped odometry of the mobile base: poses T_odom_base (X_odom = T * X_base), or
 /// twists (base-frame linear and angular velocity) integrated from the last pose. A fixed
 /// ring of samples; queries interpolate (linear translation, slerp rotation).
@@ -51,17 +54,28 @@ class Odometry {
 struct RelativeFlow {
   RigidMotion motion;            ///< ego-motion used (static points t-1 -> t)
   bool has_motion = false;       ///< false: no odometry and the estimate failed
-  bool estimated = false;        ///< true: from the depth flow, false: from odometry
-  int inliers = 0;               ///< estimation inliers (0 for odometry)
+  bool estimated = false;        ///< true: from the depth flow alone (no odometry)
+  int inliers = 0;               ///< estimation inliers (0 for odometry taken as it is)
   int samples = 0;               ///< correspondences the estimate used
+  bool has_odometry = false;     ///< odometry covered both capture times
+  RigidMotion odometry_motion;   ///< what odometry alone predicts (identity without it)
+  bool refined = false;          ///< motion = odometry refined on the static background
+  /// Disagreement of `motion` with `odometry_motion`: |t - t_odom| (m) and the angle of
+  /// R_odom^T R (deg); 0 unless refined.
+  double correction_m = 0.0;
+  double correction_deg = 0.0;
   cv::Mat velocity_mps;          ///< CV_32FC3 (P_t - (R P_{t-1} + t)) / dt, camera frame at t
   cv::Mat valid;                 ///< CV_8UC1, the depth flow's validity (shared, not copied)
 };
 
-/// Ego-motion from odometry or, when none is given, estimated from the depth flow by RANSAC
-/// over minimal 3-point rigid fits on a grid of correspondences, refined by Gauss-Newton on
-/// the inliers with residuals weighted by the stereo noise model (lateral noise grows with Z,
-/// depth noise with Z^2). The random generator is re-seeded every frame, so results repeat.
+/// Ego-motion estimated from the depth flow by RANSAC over minimal 3-point rigid fits on a
+/// grid of correspondences, refined by Gauss-Newton on the inliers with residuals weighted by
+/// the stereo noise model (lateral noise grows with Z, depth noise with Z^2). With odometry
+/// (and `refine_odometry`), odometry is the prior: it competes as a hypothesis, the others
+/// must lie within `max_correction_*` of it, and the refined result is used; when the image
+/// cannot confirm it (too few inliers, correction out of bounds) odometry is used as it is.
+/// Camera vibration and mount flex, which odometry cannot see, are so cancelled. The random
+/// generator is re-seeded every frame, so results repeat.
 class EgoMotion {
  public:
   enum class Source {
@@ -91,6 +105,14 @@ class EgoMotion {
     int refine_iterations = 4;
     /// Seed of the per-frame generator.
     uint32_t seed = 20240601u;
+    /// Refine odometry's motion on the static background (false: odometry as it is).
+    bool refine_odometry = true;
+    /// Largest correction of odometry's motion per frame the refinement may make: translation
+    /// (m) and rotation (deg). Camera shake (0.5 px RMS at f = 480 px is ~0.06 deg), mount
+    /// flex and odometry noise stay below; a larger correction is a fit to something that
+    /// moves (a walker filling the view), and odometry is kept.
+    double max_correction_m = 0.02;
+    double max_correction_deg = 0.3;
   };
 
   EgoMotion(const DisparityGeometry& geometry, const Params& params);
@@ -103,8 +125,11 @@ class EgoMotion {
   /// Ego-motion from two base poses: static points move by inv(T_base_rect) inv(T_t) T_prev
   /// T_base_rect.
   RigidMotion from_poses(const cv::Matx44d& T_odom_base_prev, const cv::Matx44d& T_odom_base_t) const;
-  /// Robust estimate from the depth flow; false when too few inliers.
-  bool estimate(const DepthFlowField& field, RigidMotion& motion, int& inliers, int& samples);
+  /// Robust estimate from the depth flow; false when too few inliers. With `prior`, the prior
+  /// replaces the identity hypothesis and the result stays within max_correction_* of it
+  /// (false otherwise).
+  bool estimate(const DepthFlowField& field, RigidMotion& motion, int& inliers, int& samples,
+                const RigidMotion* prior = nullptr);
 
   const Params& params() const { return params_; }
 
@@ -119,6 +144,7 @@ class EgoMotion {
   /// a RANSAC hypothesis that cannot win is not scored to the end.
   int count_inliers(const RigidMotion& m, std::vector<uint8_t>* mask, int beat = -1) const;
   double residual2(const Corr& c, const RigidMotion& m) const;
+  bool within_correction(const RigidMotion& m, const RigidMotion& prior) const;
 
   DisparityGeometry geometry_;
   Params params_;

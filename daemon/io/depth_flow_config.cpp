@@ -74,13 +74,18 @@ void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::str
 }
 
 void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n, {"source", "sample_step_px", "ransac_iterations", "inlier_sigmas", "min_inlier_fraction"},
+  yaml_reject_unknown(n,
+                      {"source", "sample_step_px", "ransac_iterations", "inlier_sigmas", "min_inlier_fraction",
+                       "refine_odometry", "max_correction_m", "max_correction_deg"},
                       file, path);
   read_enum(n, "source", e.source, kSourceNames, file, path);
   yaml_read(n, "sample_step_px", e.sample_step_px, file, path, 1, 256);
   yaml_read(n, "ransac_iterations", e.ransac_iterations, file, path, 1, 100000);
   yaml_read(n, "inlier_sigmas", e.inlier_sigmas, file, path, 0.1, 100.0);
   yaml_read(n, "min_inlier_fraction", e.min_inlier_fraction, file, path, 0.0, 1.0);
+  yaml_read(n, "refine_odometry", e.refine_odometry, file, path);
+  yaml_read(n, "max_correction_m", e.max_correction_m, file, path, 0.0, 10.0);
+  yaml_read(n, "max_correction_deg", e.max_correction_deg, file, path, 0.0, 90.0);
 }
 
 void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::string& file, const std::string& path) {
@@ -198,6 +203,9 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("ransac_iterations", p.ego_motion.ransac_iterations);
   kv("inlier_sigmas", p.ego_motion.inlier_sigmas);
   kv("min_inlier_fraction", p.ego_motion.min_inlier_fraction);
+  kv("refine_odometry", p.ego_motion.refine_odometry);
+  kv("max_correction_m", p.ego_motion.max_correction_m);
+  kv("max_correction_deg", p.ego_motion.max_correction_deg);
   e << YAML::EndMap;
   e << YAML::Key << "objects" << YAML::Value << YAML::BeginMap;
   kv("cell_px", p.objects.cell_px);

@@ -102,6 +102,16 @@ void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d
   e->mutable_translation()->set_z(f.relative.motion.t[2]);
   e->set_inliers(static_cast<uint32_t>(std::max(0, f.relative.inliers)));
   e->set_samples(static_cast<uint32_t>(std::max(0, f.relative.samples)));
+  const bool odo = f.has_flow && f.relative.has_odometry;
+  e->set_has_odometry(odo);
+  e->clear_odometry_rotation();
+  for (int i = 0; i < 9; ++i) e->add_odometry_rotation(f.relative.odometry_motion.R.val[i]);
+  e->mutable_odometry_translation()->set_x(f.relative.odometry_motion.t[0]);
+  e->mutable_odometry_translation()->set_y(f.relative.odometry_motion.t[1]);
+  e->mutable_odometry_translation()->set_z(f.relative.odometry_motion.t[2]);
+  e->set_refined(odo && f.relative.refined);
+  e->set_correction_m(odo ? f.relative.correction_m : 0.0);
+  e->set_correction_deg(odo ? f.relative.correction_deg : 0.0);
   matx_to_proto(T_base_rect, *out.mutable_t_base_rectified());
 }
 

@@ -199,11 +199,16 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
       if (frame.relative.has_motion) {
         const RigidMotion truth = truth_ego.from_poses(prev_T, rig_it->second.T);
         rep.ego_translation_error_m += cv::norm(frame.relative.motion.t - truth.t);
-        const cv::Matx33d dR = frame.relative.motion.R.t() * truth.R;
-        const double c = std::clamp((cv::trace(dR) - 1.0) * 0.5, -1.0, 1.0);
-        rep.ego_rotation_error_deg += std::acos(c) * 180.0 / CV_PI;
+        rep.ego_rotation_error_deg += rotation_angle_deg(frame.relative.motion.R.t() * truth.R);
         ++rep.ego_frames;
         rep.ego_estimated_frames += frame.relative.estimated;
+        rep.ego_refined_frames += frame.relative.refined;
+        if (frame.relative.has_odometry) {
+          const RigidMotion& odo = frame.relative.odometry_motion;
+          rep.odometry_translation_error_m += cv::norm(odo.t - truth.t);
+          rep.odometry_rotation_error_deg += rotation_angle_deg(odo.R.t() * truth.R);
+          ++rep.odometry_frames;
+        }
       }
     } else {
       accumulate_scene_flow(frame.disparity_px, cv::Mat(), cv::Mat(), nullptr, tdisp, cv::Mat(),
@@ -259,6 +264,10 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     rep.ego_translation_error_m /= rep.ego_frames;
     rep.ego_rotation_error_deg /= rep.ego_frames;
   }
+  if (rep.odometry_frames) {
+    rep.odometry_translation_error_m /= rep.odometry_frames;
+    rep.odometry_rotation_error_deg /= rep.odometry_frames;
+  }
   rep.velocity_samples = static_cast<int>(vel_errors.size());
   if (!vel_errors.empty()) {
     double sum = 0;
@@ -296,9 +305,12 @@ void print_report(const DepthFlowEvalReport& r, std::ostream& out) {
       << "frames_with_objects: " << r.frames_with_objects << "\n"
       << "frames_without_objects_rate: " << r.static_rate() << "\n"
       << "frames_with_unmatched_objects: " << r.frames_with_unmatched << "\n"
-      << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames << ")\n"
+      << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames << ", refined odometry "
+      << r.ego_refined_frames << ")\n"
       << "ego_translation_error_m: " << r.ego_translation_error_m << "\n"
       << "ego_rotation_error_deg: " << r.ego_rotation_error_deg << "\n"
+      << "odometry_translation_error_m: " << r.odometry_translation_error_m << "\n"
+      << "odometry_rotation_error_deg: " << r.odometry_rotation_error_deg << "\n"
       << "mean_ms_per_frame: " << r.mean_ms_per_frame << "\n";
   for (const auto& [id, n] : r.id_switches) out << "person_" << id << "_track_ids: " << n << "\n";
 }

@@ -91,6 +91,12 @@ struct DepthFlowEvalReport {
   double ego_translation_error_m = 0.0;  ///< mean per-frame |t_est - t_true|
   double ego_rotation_error_deg = 0.0;   ///< mean per-frame rotation angle of R_est^T R_true
   int ego_frames = 0, ego_estimated_frames = 0;
+  /// With odometry: frames whose odometry motion the image refined, and the mean per-frame
+  /// error of odometry's own prediction (before the refinement) against the true rig motion.
+  int ego_refined_frames = 0;
+  double odometry_translation_error_m = 0.0;
+  double odometry_rotation_error_deg = 0.0;
+  int odometry_frames = 0;
   double mean_ms_per_frame = 0.0;  ///< pipeline time (not asserted anywhere)
   std::map<int, int> id_switches;  ///< person id -> number of distinct track ids matched
 

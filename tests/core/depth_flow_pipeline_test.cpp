@@ -36,6 +36,9 @@ TEST(DepthFlowPipeline, FirstFrameDisparityThenMotion) {
   const cv::Mat tex = texture(1);
   DepthFlowPipeline::Params p;
   p.ego_motion.source = EgoMotion::Source::kOdometry;
+  // The wall fills the view: only odometry taken as it is tells it from a rig motion (the
+  // refinement would explain it as camera shake; depth_flow.md, Ego-motion).
+  p.ego_motion.refine_odometry = false;
   DepthFlowPipeline pipe(kGeom, p);
   Odometry still;
   for (int i = 0; i < 10; ++i) still.add_pose(i * 33'333'333LL, cv::Matx44d::eye());
@@ -114,8 +117,9 @@ void expect_same_mat(const cv::Mat& a, const cv::Mat& b, const char* what, int f
 // output must be bit-identical to the serial order, frame after frame, with estimated
 // ego-motion (RANSAC) and tracking downstream. Many frames: a race or a crash in a pool
 // worker shows up here (and under TSan: scripts/build.sh --tsan).
-// With odometry (a still rig) the sliding wall is a moving object (detections, tracks,
-// avoidance); with estimated ego-motion RANSAC explains it as the rig's motion.
+// With odometry taken as it is (a still rig) the sliding wall is a moving object (detections,
+// tracks, avoidance); with estimated ego-motion RANSAC explains it as the rig's motion (the
+// refinement of odometry is the same estimate, seeded by odometry).
 class DepthFlowPipelineParallel : public ::testing::TestWithParam<EgoMotion::Source> {};
 
 TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
@@ -125,6 +129,7 @@ TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
   for (int i = 0; i < 50; ++i) still.add_pose(1'000'000'000LL + i * 33'333'333LL, cv::Matx44d::eye());
   DepthFlowPipeline::Params p;
   p.ego_motion.source = GetParam();
+  p.ego_motion.refine_odometry = false;
   p.parallel_stages = false;
   p.disparity.parallel_passes = false;
   p.flow.parallel_directions = false;

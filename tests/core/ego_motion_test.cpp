@@ -85,6 +85,11 @@ TEST(EgoMotion, UsesOdometryWhenItCoversTheFrames) {
   EXPECT_FALSE(rel.estimated);
   EXPECT_NEAR(rel.motion.t[2], -0.1, 1e-9);
   EXPECT_NEAR(rel.motion.t[0], 0.0, 1e-9);
+  // The field shows a still rig: a correction of 0.1 m is beyond max_correction_m, so the
+  // image does not override odometry.
+  EXPECT_TRUE(rel.has_odometry);
+  EXPECT_FALSE(rel.refined);
+  EXPECT_EQ(rel.correction_m, 0.0);
   // Outside the odometry's span: kOdometry gives nothing, kAuto falls back to the estimate.
   p.source = EgoMotion::Source::kOdometry;
   EgoMotion only(kGeom, p);
@@ -95,6 +100,54 @@ TEST(EgoMotion, UsesOdometryWhenItCoversTheFrames) {
   autom.process(field, &odo, 0, 300'000'000, rel);
   EXPECT_TRUE(rel.has_motion);
   EXPECT_TRUE(rel.estimated);
+}
+
+cv::Matx44d to_matx(const RigidMotion& m) {
+  cv::Matx44d T = cv::Matx44d::eye();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) T(r, c) = m.R(r, c);
+    T(r, 3) = m.t[r];
+  }
+  return T;
+}
+
+TEST(EgoMotion, RefinesOdometryByTheShakeItCannotSee) {
+  // Odometry: the base drives 17 mm per frame. The camera also shakes: a 0.05 deg tilt and
+  // pan that odometry never sees. A block of walkers moves on its own.
+  const RigidMotion odo_motion = motion(0.0, {0.0, 0.0, -0.017});
+  RigidMotion shake;
+  cv::Rodrigues(cv::Vec3d(0.0006, -0.0006, 0.0), shake.R);
+  RigidMotion truth;
+  truth.R = shake.R * odo_motion.R;
+  truth.t = shake.R * odo_motion.t;
+  const DepthFlowField field = make_field(truth, 0.001, true);
+  // With T_base_rect = I the motion is inv(T_t) T_prev: T_prev = I, T_t = inv(odo_motion).
+  Odometry odo;
+  odo.add_pose(0, cv::Matx44d::eye());
+  odo.add_pose(33'333'333, to_matx(odo_motion).inv());
+  for (bool refine : {true, false}) {
+    EgoMotion::Params p;
+    p.refine_odometry = refine;
+    EgoMotion ego(kGeom, p);
+    RelativeFlow rel;
+    ego.process(field, &odo, 0, 33'333'333, rel);
+    ASSERT_TRUE(rel.has_motion);
+    EXPECT_TRUE(rel.has_odometry);
+    EXPECT_FALSE(rel.estimated);
+    EXPECT_LT(cv::norm(rel.odometry_motion.t - odo_motion.t), 1e-9);
+    if (!refine) {
+      EXPECT_FALSE(rel.refined);
+      EXPECT_LT(cv::norm(rel.motion.t - odo_motion.t), 1e-9);
+      continue;
+    }
+    EXPECT_TRUE(rel.refined);
+    EXPECT_LT(rotation_angle_deg(rel.motion.R.t() * truth.R), 0.01);
+    EXPECT_LT(cv::norm(rel.motion.t - truth.t), 0.0015);
+    EXPECT_NEAR(rel.correction_deg, rotation_angle_deg(shake.R), 0.01);
+    // Static pixels have (almost) no relative motion after the refinement, walkers keep theirs.
+    EXPECT_LT(std::abs(rel.velocity_mps.at<cv::Vec3f>(30, 30)[0]), 0.15f);
+    EXPECT_NEAR(rel.velocity_mps.at<cv::Vec3f>(130, 140)[0], 0.05f * 30.f, 0.2f);
+  }
 }
 
 TEST(Odometry, InterpolatesAndIntegratesTwists) {

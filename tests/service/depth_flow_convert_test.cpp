@@ -134,5 +134,39 @@ TEST(DepthFlowGrid, PacksTheValidSamplesWithDeclaredFields) {
   EXPECT_TRUE(pc.data().empty());
 }
 
+TEST(DepthFlowFrameProto, ReportsOdometryAndTheRefinedEgoMotion) {
+  DepthFlowFrame f;
+  f.has_flow = true;
+  f.disparity_px = cv::Mat(16, 32, CV_32F, cv::Scalar(1));
+  f.relative.has_motion = true;
+  f.relative.has_odometry = true;
+  f.relative.refined = true;
+  f.relative.odometry_motion.t = {0.0, 0.0, -0.017};
+  f.relative.motion.t = {0.001, 0.0, -0.018};
+  f.relative.correction_m = std::sqrt(2e-6);
+  f.relative.correction_deg = 0.05;
+  v1::DepthFlowFrame out;
+  depth_flow_to_proto(f, 8, cv::Matx44d::eye(), false, out);
+  const v1::EgoMotion& e = out.ego_motion();
+  EXPECT_EQ(e.source(), "odometry");
+  EXPECT_TRUE(e.has_odometry());
+  EXPECT_TRUE(e.refined());
+  EXPECT_DOUBLE_EQ(e.translation().x(), 0.001);
+  EXPECT_DOUBLE_EQ(e.odometry_translation().z(), -0.017);
+  ASSERT_EQ(e.odometry_rotation_size(), 9);
+  EXPECT_DOUBLE_EQ(e.odometry_rotation(0), 1.0);
+  EXPECT_DOUBLE_EQ(e.correction_m(), std::sqrt(2e-6));
+  EXPECT_DOUBLE_EQ(e.correction_deg(), 0.05);
+  // Estimated without odometry: no odometry fields.
+  f.relative.has_odometry = false;
+  f.relative.refined = false;
+  f.relative.estimated = true;
+  depth_flow_to_proto(f, 8, cv::Matx44d::eye(), false, out);
+  EXPECT_EQ(out.ego_motion().source(), "estimated");
+  EXPECT_FALSE(out.ego_motion().has_odometry());
+  EXPECT_FALSE(out.ego_motion().refined());
+  EXPECT_EQ(out.ego_motion().correction_deg(), 0.0);
+}
+
 }  // namespace
 }  // namespace stereoflow

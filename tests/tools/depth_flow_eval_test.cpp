@@ -85,7 +85,12 @@ TEST_F(DepthFlowEval, PeopleWithOdometry) {
   const DepthFlowEvalReport r = evaluate_depth_flow(*people_dir_, small_options(true), nullptr);
   expect_people_requirements(r);
   EXPECT_EQ(r.ego_estimated_frames, 0);
-  EXPECT_LT(r.ego_translation_error_m, 1e-6);
+  // The odometry fed in is the true rig motion; the image's refinement moves it by a fraction
+  // of a millimetre (the rig moves 17 mm per frame).
+  EXPECT_EQ(r.odometry_frames, r.ego_frames);
+  EXPECT_LT(r.odometry_translation_error_m, 1e-6);
+  EXPECT_GT(r.ego_refined_frames, r.ego_frames / 2);
+  EXPECT_LT(r.ego_translation_error_m, 0.002);
 }
 
 TEST_F(DepthFlowEval, PeopleWithEstimatedEgoMotion) {

@@ -196,6 +196,9 @@ struct DepthFlowUpdate {
   std::string ego_motion_source;      ///< "odometry", "estimated" or "none"
   std::array<double, 9> ego_rotation{};  ///< static points t-1 -> t: X_t = R X_{t-1} + t
   Vec3 ego_translation;
+  bool ego_refined = false;      ///< the ego-motion is streamed odometry refined by the image
+  double ego_correction_m = 0;   ///< refined vs odometry: translation difference, m
+  double ego_correction_deg = 0; ///< refined vs odometry: rotation angle between them, deg
   Transform4d t_base_rectified = identity_transform();  ///< X_base = T * X_rect
 };
 
