@@ -8,7 +8,8 @@
 #       [--protocols "paper chord"] (default "paper") [--pipeline-extra 'YAML']
 # Held-out protocol (docs/algorithms/synthetic_scenes.md): family members 1000-1019 of every
 # scenario under both protocols; per scenario and protocol the median and the worst decile
-# over seeds of every metric and the share of sequences that meet every bar.
+# over seeds of every metric and the share of sequences that meet every bar. Sequences already
+# scored in --out are not run again (a long run resumes; delete --out after a code change).
 #   scripts/eval_scenarios.sh --heldout [--seeds A-B] [--scenarios "..."] [--protocols "..."]
 #       [--presets default] [--jobs N] [--seconds S] [--keep] [--quick] [--out DIR]
 #   --quick: the CI subset (water_path and no_flow_moving, seed 1000, 1.5 s each).
@@ -88,6 +89,15 @@ unit() {
   [ "$heldout" = 1 ] || seq="$out/seq/$s"
   local secs=()
   [ -n "$seconds" ] && secs=(--seconds "$seconds")
+  if [ "$heldout" = 1 ]; then
+    # Resume: a held-out sequence scored under every protocol and preset is not run again.
+    local pr p scored=1
+    for pr in $protocols; do for p in $presets; do
+      [ -f "$out/run/$pr/$p/$s/$n/eval.json" ] || scored=0
+    done; done
+    if [ "$scored" = 1 ]; then progress "scored $s seed $n"; return 0; fi
+    [ -d "$seq/left" ] || rm -rf "$seq"  # images deleted: render again
+  fi
   if [ ! -f "$seq/truth.csv" ]; then
     "$bin/stereoflow-sim" --scenario "$s" --seed "$n" "${secs[@]}" --out "$seq" 2>/dev/null
   fi

@@ -1,6 +1,7 @@
 // scripts/eval_scenarios.sh --heldout --quick (the CI subset of the held-out protocol): it
 // renders, runs and scores its members, exits 0 and prints one table row per scenario and
-// protocol with the median / worst decile of every metric and the share meeting every bar.
+// protocol with the median / worst decile of every metric and the share meeting every bar;
+// run again over the same output it resumes (scores nothing twice).
 // The bars themselves are not asserted here (docs/benchmarks.md has the held-out table).
 #include <sys/wait.h>
 #include <unistd.h>
@@ -88,6 +89,10 @@ TEST(EvalScenarios, HeldoutQuickPrintsEveryScenarioAndProtocol) {
       EXPECT_NE(row[6], "–");
     }
   }
+  // A second run over the same --out resumes: nothing is run again, the same table.
+  const ScriptRun again = run_script("--heldout --quick --out " + dir.string());
+  EXPECT_EQ(again.status, 0);
+  EXPECT_EQ(again.out, r.out);
   // Scored sequences keep their scene.yaml and scores, not their images.
   EXPECT_TRUE(fs::exists(dir / "seq" / "water_path" / "1000" / "scene.yaml"));
   EXPECT_FALSE(fs::exists(dir / "seq" / "water_path" / "1000" / "left"));
