@@ -63,6 +63,23 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
   for (const auto& iv : s.pour_intervals_s)
     e << YAML::Flow << YAML::BeginSeq << iv[0] << iv[1] << YAML::EndSeq;
   e << YAML::EndSeq;
+  // The path of the stream's target (offsets from the receiver's centre, see PathSegment).
+  e << YAML::Key << "path" << YAML::Value << YAML::BeginSeq;
+  for (const PathSegment& g : s.path) {
+    e << YAML::Flow << YAML::BeginMap << YAML::Key << "t" << YAML::Value << YAML::Flow
+      << YAML::BeginSeq << g.t0_s << g.t1_s << YAML::EndSeq;
+    if (g.kind == PathSegment::Kind::kMove) {
+      e << YAML::Key << "from" << YAML::Value << YAML::Flow << YAML::BeginSeq << g.from_m[0]
+        << g.from_m[1] << YAML::EndSeq << YAML::Key << "to" << YAML::Value << YAML::Flow
+        << YAML::BeginSeq << g.to_m[0] << g.to_m[1] << YAML::EndSeq;
+    } else {
+      e << YAML::Key << "circle_centre" << YAML::Value << YAML::Flow << YAML::BeginSeq
+        << g.centre_m[0] << g.centre_m[1] << YAML::EndSeq << YAML::Key << "radius_m"
+        << YAML::Value << g.radius_m << YAML::Key << "turns" << YAML::Value << g.turns;
+    }
+    e << YAML::EndMap;
+  }
+  e << YAML::EndSeq;
   e << YAML::Key << "stream_diameter_m" << YAML::Value << s.stream_diameter_m;
   e << YAML::Key << "exit_speed_mps" << YAML::Value << s.exit_speed_mps;
   e << YAML::Key << "wave_speed_mps" << YAML::Value << s.wave_speed_mps;

@@ -430,6 +430,15 @@ TEST(PouringScene, WrittenSequenceIsReadable) {
   EXPECT_DOUBLE_EQ(y["receiver"]["radius_m"].as<double>(), 0.05);
   EXPECT_EQ(y["rim_polyline"].size(), 36u);
   EXPECT_LT(y["avg_z_min"].as<double>(), y["avg_z_max"].as<double>());
+  // The parameters a family draws are recorded (here the reference member's).
+  EXPECT_EQ(y["path"].size(), s.path.size());
+  EXPECT_NEAR(y["path"][0]["t"][1].as<double>(), s.path[0].t1_s, 1e-8);  // 8 digits written
+  EXPECT_EQ(y["source_container"]["shape"].as<std::string>(), "cylinder");
+  EXPECT_DOUBLE_EQ(y["rig"]["baseline_m"].as<double>(), 0.0958);
+  EXPECT_NEAR(y["rig"]["distance_m"].as<double>(), 0.362, 0.001);
+  EXPECT_EQ(y["receiver"]["look"].as<std::string>(), "white");
+  EXPECT_DOUBLE_EQ(y["materials"]["dish_opacity"].as<double>(), 0.35);
+  EXPECT_EQ(y["structure"]["mat_contrast"].as<double>(), 0.0);
   fs::remove_all(dir);
 }
 
