@@ -60,9 +60,10 @@ depth_flow:
   thread_nice: 10                # the depth-flow thread yields the CPU to capture and pouring
   grid_step_px: 16               # depth_flow topic: one sample every 16 px
   max_frame_gap_s: 0.5           # frames further apart start a new chain (no flow)
+  min_depth_m: 1.0               # nearest depth to see; with consistency.max_depth_m the working range
   disparity:
     matcher: bm                  # bm (the paper's box SAD) | sgbm
-    num_disparities: 64          # px, multiple of 16
+    num_disparities: 0           # px, multiple of 16; 0 = from the working range and the calibration
     block_size: 0                # px, odd; 0 = 15 for bm, 5 for sgbm
     uniqueness_ratio: 10         # %
     matcher_disp12_max_diff: 1   # px; the matcher's own left-right check (one pass), -1 off

@@ -7,6 +7,7 @@
 
 #include <opencv2/core/utility.hpp>
 
+#include "daemon/core/disparity_range.hpp"
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -59,16 +60,36 @@ cv::Matx44d base_from_rectified(const Rectifier& rectifier) {
   return rectifier.calibration().T_world_camera * rectifier.T_camera_rectified();
 }
 
+Disparity::Params disparity_from_working_range() {
+  Disparity::Params d;
+  d.num_disparities = 0;
+  d.min_disparity = -1;
+  return d;
+}
+
+DepthFlowPipeline::Params DepthFlowPipeline::resolved(const DisparityGeometry& geometry, Params p) {
+  const double fb = geometry.focal_px() * geometry.baseline_m();
+  if (p.disparity.min_disparity < 0)
+    p.disparity.min_disparity = disparity_of_far_limit(fb, p.depth_flow.max_depth_m, "depth_flow.consistency.max_depth_m");
+  if (p.disparity.num_disparities <= 0) {
+    if (!(p.min_depth_m < p.depth_flow.max_depth_m))
+      throw InputError("depth_flow.min_depth_m", "must be less than depth_flow.consistency.max_depth_m");
+    const int near = disparity_of_near_limit(fb, p.min_depth_m, "depth_flow.min_depth_m");
+    p.disparity.num_disparities = matcher_num_disparities(p.disparity.min_disparity, near);
+  }
+  return p;
+}
+
 DepthFlowPipeline::DepthFlowPipeline(const DisparityGeometry& geometry, const Params& params)
     : geometry_(geometry),
-      params_(params),
-      disparity_(params.disparity),
-      flow_(params.flow),
-      depth_flow_(geometry, params.depth_flow),
-      ego_(geometry, params.ego_motion),
-      objects_(geometry, params.objects),
-      tracker_(geometry, params.tracker),
-      avoidance_(params.avoidance) {}
+      params_(resolved(geometry, params)),
+      disparity_(params_.disparity),
+      flow_(params_.flow),
+      depth_flow_(geometry, params_.depth_flow),
+      ego_(geometry, params_.ego_motion),
+      objects_(geometry, params_.objects),
+      tracker_(geometry, params_.tracker),
+      avoidance_(params_.avoidance) {}
 
 void DepthFlowPipeline::reset() {
   have_prev_ = false;

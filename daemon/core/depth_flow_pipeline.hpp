@@ -52,6 +52,10 @@ struct DepthFlowFrame {
   DepthFlowTimings timings;
 };
 
+/// The disparity stage's parameters with the search range left to the working depth range
+/// (num_disparities 0, min_disparity -1): DepthFlowPipeline's default.
+Disparity::Params disparity_from_working_range();
+
 /// Runs the stages in order on rectified CV_8UC1 pairs. Disparity of t-1 is kept from the
 /// previous call (it was left-right checked then), so every frame runs each matcher once.
 /// With `parallel_stages` (default) disparity and flow run side by side on OpenCV's thread
@@ -62,7 +66,10 @@ struct DepthFlowFrame {
 class DepthFlowPipeline {
  public:
   struct Params {
-    Disparity::Params disparity;
+    /// num_disparities 0 and min_disparity -1 (the defaults here): the matcher searches the
+    /// disparities of the working range [min_depth_m, depth_flow.max_depth_m] through the
+    /// calibration (disparity_range.hpp); other values are used as they are.
+    Disparity::Params disparity = disparity_from_working_range();
     DenseOpticalFlow::Params flow;
     DepthFlow::Params depth_flow;
     EgoMotion::Params ego_motion;
@@ -78,7 +85,12 @@ class DepthFlowPipeline {
     bool parallel_stages = true;
     /// Frames further apart than this break the chain (no flow for that frame), s.
     double max_frame_gap_s = 0.5;
+    /// Nearest depth the pipeline must see (m): with depth_flow.max_depth_m the working range.
+    double min_depth_m = 1.0;
   };
+
+  /// `params` with the disparity range resolved for `geometry` (see Params::disparity).
+  static Params resolved(const DisparityGeometry& geometry, Params params);
 
   DepthFlowPipeline(const DisparityGeometry& geometry, const Params& params);
 
@@ -89,6 +101,7 @@ class DepthFlowPipeline {
   /// Forgets the previous frame and all tracks.
   void reset();
 
+  /// The parameters in use (the disparity range resolved).
   const Params& params() const { return params_; }
   const DisparityGeometry& geometry() const { return geometry_; }
   const MovingObjects& moving_objects() const { return objects_; }

@@ -32,6 +32,7 @@ class Disparity {
     /// kBM is the paper's correlation stereo (and fast); kSGBM is more accurate, ~3x slower.
     Matcher matcher = Matcher::kBM;
     /// Disparity search range in px (multiple of 16). 64 covers 0.9 m at f = 500 px, B = 0.12 m.
+    /// DepthFlowPipeline derives it (and min_disparity) from its working depth range.
     int num_disparities = 64;
     /// Smallest disparity searched, px.
     int min_disparity = 0;

@@ -11,6 +11,7 @@
 #include <emmintrin.h>
 #endif
 
+#include "daemon/core/disparity_range.hpp"
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -134,18 +135,14 @@ void FlowStereo::configure() {
   if (p.d_min_px >= 0) {
     d_lo_ = p.d_min_px;
   } else {
-    if (!(p.max_depth_m > 0) || !std::isfinite(p.max_depth_m))
-      throw InputError("flow_stereo.max_depth_m", "must be a positive finite number");
-    d_lo_ = std::max(1, static_cast<int>(std::floor(fb / p.max_depth_m)));
+    d_lo_ = std::max(1, disparity_of_far_limit(fb, p.max_depth_m, "flow_stereo.max_depth_m"));
   }
   if (p.d_max_px >= 0) {
     d_hi_ = p.d_max_px;
   } else {
-    if (!(p.min_depth_m > 0) || !std::isfinite(p.min_depth_m))
-      throw InputError("flow_stereo.min_depth_m", "must be a positive finite number");
+    d_hi_ = disparity_of_near_limit(fb, p.min_depth_m, "flow_stereo.min_depth_m");
     if (p.d_min_px < 0 && !(p.min_depth_m < p.max_depth_m))
       throw InputError("flow_stereo.min_depth_m", "must be less than max_depth_m");
-    d_hi_ = static_cast<int>(std::ceil(fb / p.min_depth_m));
   }
   d_hi_ = std::min(d_hi_, max_mag);
   if (d_lo_ > d_hi_)

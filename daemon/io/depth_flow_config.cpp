@@ -31,10 +31,11 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
                        "left_right_check", "left_right_max_diff_px"},
                       file, path);
   read_enum(n, "matcher", d.matcher, kMatcherNames, file, path);
-  yaml_read(n, "num_disparities", d.num_disparities, file, path, 16, 512);
+  yaml_read(n, "num_disparities", d.num_disparities, file, path, 0, 512);
   if (d.num_disparities % 16 != 0)
-    throw InputError(yaml_where(file, n["num_disparities"], path + ".num_disparities"), "must be a multiple of 16");
-  yaml_read(n, "min_disparity", d.min_disparity, file, path, 0, 512);
+    throw InputError(yaml_where(file, n["num_disparities"], path + ".num_disparities"),
+                     "must be a multiple of 16 (0: from the working range)");
+  yaml_read(n, "min_disparity", d.min_disparity, file, path, -1, 512);
   yaml_read(n, "block_size", d.block_size, file, path, 0, 51);
   if (d.block_size != 0 && d.block_size % 2 == 0)
     throw InputError(yaml_where(file, n["block_size"], path + ".block_size"), "must be odd (or 0: the matcher's default)");
@@ -143,13 +144,14 @@ DepthFlowConfig parse_depth_flow_config(const YAML::Node& n, const std::string& 
   if (!n || n.IsNull()) return c;
   const std::string path = "depth_flow";
   yaml_reject_unknown(n,
-                      {"queue_depth", "thread_nice", "grid_step_px", "max_frame_gap_s", "disparity", "flow", "consistency",
-                       "ego_motion", "objects", "tracker", "avoidance"},
+                      {"queue_depth", "thread_nice", "grid_step_px", "max_frame_gap_s", "min_depth_m", "disparity", "flow",
+                       "consistency", "ego_motion", "objects", "tracker", "avoidance"},
                       file, path);
   yaml_read(n, "queue_depth", c.queue_depth, file, path, 1, 64);
   yaml_read(n, "thread_nice", c.thread_nice, file, path, 0, 19);
   yaml_read(n, "grid_step_px", c.grid_step_px, file, path, 1, 256);
   yaml_read(n, "max_frame_gap_s", c.pipeline.max_frame_gap_s, file, path, 0.001, 60.0);
+  yaml_read(n, "min_depth_m", c.pipeline.min_depth_m, file, path, 0.01, 1000.0);
   DepthFlowPipeline::Params& p = c.pipeline;
   section(n, "disparity", file, [&](auto& s, auto& f, auto pth) { parse_disparity(s, p.disparity, f, pth); });
   section(n, "flow", file, [&](auto& s, auto& f, auto pth) { parse_flow(s, p.flow, f, pth); });
@@ -169,6 +171,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("thread_nice", c.thread_nice);
   kv("grid_step_px", c.grid_step_px);
   kv("max_frame_gap_s", p.max_frame_gap_s);
+  kv("min_depth_m", p.min_depth_m);
   e << YAML::Key << "disparity" << YAML::Value << YAML::BeginMap;
   kv("matcher", enum_name(kMatcherNames, p.disparity.matcher));
   kv("num_disparities", p.disparity.num_disparities);

@@ -1051,7 +1051,8 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
     } catch (const InputError& e) {
       throw InputError(config.file, std::string("depth_flow: ") + e.what());
     }
-    if (rect->size().width <= p.disparity.num_disparities + p.disparity.min_disparity)
+    const Disparity::Params& d = impl_->depth_flow->params().disparity;  // the range resolved
+    if (rect->size().width <= d.num_disparities + d.min_disparity)
       throw InputError(config.file, "depth_flow.disparity.num_disparities: the images (" +
                                         std::to_string(rect->size().width) + " px wide) are narrower than the disparity range");
   }

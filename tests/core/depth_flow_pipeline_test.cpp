@@ -176,6 +176,43 @@ TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
 INSTANTIATE_TEST_SUITE_P(EgoSources, DepthFlowPipelineParallel,
                          ::testing::Values(EgoMotion::Source::kOdometry, EgoMotion::Source::kEstimated));
 
+// The matcher searches the working range [min_depth_m, max_depth_m] of the rig by default:
+// d = f B / z at both ends, the span rounded up to a multiple of 16; explicit values stay.
+TEST(DepthFlowPipeline, DisparityRangeComesFromTheWorkingRange) {
+  const DepthFlowPipeline::Params defaults;
+  EXPECT_EQ(defaults.disparity.num_disparities, 0);
+  EXPECT_EQ(defaults.disparity.min_disparity, -1);
+  struct Rig {
+    double f_px, baseline_m;
+    int min_disparity, num_disparities;
+  };
+  // The walking scene's rig: fB = 57.6 px m, 15 m -> 3 px, 1 m -> 58 px: 3..66.
+  // A rig with f = 995 px, B = 0.19 m: fB = 189.05, 15 m -> 12 px, 1 m -> 190 px: 12..203.
+  for (const Rig& rig : {Rig{480.0, 0.12, 3, 64}, Rig{995.0, 0.19, 12, 192}}) {
+    const DisparityGeometry g = DisparityGeometry::pinhole(rig.f_px, 320.0, 240.0, rig.baseline_m);
+    const DepthFlowPipeline pipe(g, defaults);
+    const Disparity::Params& d = pipe.params().disparity;
+    EXPECT_EQ(d.min_disparity, rig.min_disparity) << rig.f_px;
+    EXPECT_EQ(d.num_disparities, rig.num_disparities) << rig.f_px;
+    // Both ends are seen: the nearest depth lies inside the search, the farthest at its start.
+    const double fb = rig.f_px * rig.baseline_m;
+    EXPECT_LE(fb / defaults.min_depth_m, d.min_disparity + d.num_disparities - 1);
+    EXPECT_GE(fb / defaults.depth_flow.max_depth_m, d.min_disparity);
+    // A nearer working range widens the search; explicit values are kept.
+    DepthFlowPipeline::Params near = defaults;
+    near.min_depth_m = 0.5;
+    EXPECT_GT(DepthFlowPipeline::resolved(g, near).disparity.num_disparities, d.num_disparities);
+    DepthFlowPipeline::Params fixed = defaults;
+    fixed.disparity.num_disparities = 96;
+    fixed.disparity.min_disparity = 0;
+    EXPECT_EQ(DepthFlowPipeline::resolved(g, fixed).disparity.num_disparities, 96);
+    EXPECT_EQ(DepthFlowPipeline::resolved(g, fixed).disparity.min_disparity, 0);
+  }
+  DepthFlowPipeline::Params bad = defaults;
+  bad.min_depth_m = 20.0;  // beyond max_depth_m
+  EXPECT_THROW(DepthFlowPipeline::resolved(kGeom, bad), InputError);
+}
+
 TEST(DepthFlowPipeline, TimeJumpRestartsTheChain) {
   const cv::Mat tex = texture(2);
   DepthFlowPipeline pipe(kGeom, DepthFlowPipeline::Params{});
