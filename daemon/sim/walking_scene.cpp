@@ -6,6 +6,7 @@
 #include <random>
 
 #include <Eigen/Geometry>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -39,6 +40,20 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
   // Camera optical axes in the base frame: x_c = -y_b (right), y_c = -z_b (down), z_c = x_b.
   const cv::Matx33d R_bc(0, 0, 1, -1, 0, 0, 0, -1, 0);
   T_base_camera_ = make_pose(R_bc, {params_.camera_forward_m, 0.0, params_.camera_height_m});
+
+  if (!(params_.vibration_px >= 0.0)) throw InputError("walking_scene.vibration_px", "must be >= 0");
+  {
+    // Its own generator: the scene's other draws do not depend on whether the rig shakes.
+    std::mt19937 shake_rng(params_.seed * 7919u + 13u);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    // Three sinusoids of amplitude a have an RMS of a * sqrt(3 / 2).
+    const double per_wave = 1.0 / std::sqrt(1.5);
+    const double rms_rad[3] = {params_.vibration_px / params_.focal_px, params_.vibration_px / params_.focal_px,
+                               params_.vibration_px / (0.5 * params_.image_size.width)};
+    for (int axis = 0; axis < 3; ++axis)
+      for (Wave& w : shake_[axis])
+        w = {rms_rad[axis] * per_wave, 4.0 + 10.0 * u01(shake_rng), 2.0 * CV_PI * u01(shake_rng)};
+  }
 
   room_lo_ = {-3.0, -4.0, 0.0};
   room_hi_ = {14.0, 4.0, 3.0};
@@ -109,7 +124,18 @@ cv::Matx44d WalkingScene::T_world_base(double t) const {
   return make_pose(R, {x, y, 0.0});
 }
 
-cv::Matx44d WalkingScene::T_world_camera(double t) const { return T_world_base(t) * T_base_camera_; }
+cv::Matx44d WalkingScene::T_mount_camera(double t) const {
+  cv::Vec3d angles(0, 0, 0);
+  for (int axis = 0; axis < 3; ++axis)
+    for (const Wave& w : shake_[axis]) angles[axis] += w.amplitude_rad * std::sin(2.0 * CV_PI * w.freq_hz * t + w.phase);
+  cv::Matx33d R;
+  cv::Rodrigues(angles, R);
+  return make_pose(R, {0.0, 0.0, 0.0});
+}
+
+cv::Matx44d WalkingScene::T_world_camera(double t) const {
+  return T_world_base(t) * T_base_camera_ * T_mount_camera(t);
+}
 
 float WalkingScene::surface_shade(const cv::Vec3d&, const cv::Vec3d& n, uint32_t seed, double s,
                                   double t) const {
@@ -456,7 +482,7 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
   const WalkingSceneParams& p = scene.params();
   scene_yaml << "kind: walking_people\nseed: " << p.seed << "\npeople: " << p.people
              << "\nfps: " << p.fps << "\nframes: " << p.frames << "\nrobot_speed_mps: " << p.robot_speed_mps
-             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps << "\n";
+             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps << "\nvibration_px: " << p.vibration_px << "\n";
 }
 
 }  // namespace stereoflow

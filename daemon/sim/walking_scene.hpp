@@ -38,6 +38,11 @@ struct WalkingSceneParams {
   /// Additive Gaussian image noise, gray levels; right-camera gain (exposure mismatch).
   double noise_sigma = 1.0;
   double right_gain = 0.97;
+  /// Camera shake on its mount that odometry (the base pose) does not see: RMS image shift
+  /// (px, per axis) of a pan and tilt of the rig about the left camera's centre, with a roll of
+  /// the same RMS shift at half the image width; each angle a sum of three seeded sinusoids of
+  /// 4-14 Hz. Both cameras move together. 0 = a rigid mount.
+  double vibration_px = 0.0;
   /// First capture time, ns (CLOCK_MONOTONIC-like), and the frame-time jitter amplitude, ns.
   int64_t t0_ns = 1'000'000'000;
   int64_t jitter_ns = 300'000;
@@ -89,8 +94,10 @@ class WalkingScene {
   double time_s(int i) const;
   /// Base pose in the world at scene time t (X_world = T * X_base).
   cv::Matx44d T_world_base(double t_s) const;
-  /// Left camera (optical frame) pose in the world at scene time t.
+  /// Left camera (optical frame) pose in the world at scene time t (with the shake).
   cv::Matx44d T_world_camera(double t_s) const;
+  /// The shake at scene time t: X_mount = T * X_camera (identity without vibration).
+  cv::Matx44d T_mount_camera(double t_s) const;
   /// Camera mount: X_base = T_base_camera * X_camera.
   const cv::Matx44d& T_base_camera() const { return T_base_camera_; }
 
@@ -129,6 +136,10 @@ class WalkingScene {
   std::vector<Box> boxes_;
   std::vector<WalkingPerson> people_;
   std::vector<WalkingTexture> textures_;  // 0: room, 1..: boxes then people by texture_seed
+  struct Wave {
+    double amplitude_rad, freq_hz, phase;
+  };
+  Wave shake_[3][3] = {};  // [tilt (x), pan (y), roll (z)][component]
 };
 
 /// Scenario names a synthetic camera accepts for this scene: "walking" (three people, one

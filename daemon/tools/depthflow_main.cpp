@@ -2,7 +2,7 @@
 // pipeline offline on a sequence directory.
 //
 //   stereoflow-depthflow sim OUT [--people N] [--frames N] [--seed S] [--size WxH]
-//                            [--supersample N] [--noise SIGMA]
+//                            [--supersample N] [--noise SIGMA] [--vibration PX]
 //   stereoflow-depthflow eval SEQ [--config FILE] [--estimated] [--matcher bm|sgbm] [--frames N]
 //                            [--flow dis|lk] [--preset ultrafast|fast|medium] [--log FILE]
 //
@@ -65,6 +65,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   sim->add_option("--noise", scene.noise_sigma, "image noise sigma, gray levels")->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  sim->add_option("--vibration", scene.vibration_px, "camera shake, RMS image shift per axis, px")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
 
   std::string seq, config, log_path, matcher, flow, preset;
   bool estimated = false;

@@ -113,6 +113,32 @@ TEST(WalkingScene, TruthFlowMatchesPreviousImage) {
   EXPECT_GT(person_px, 100);
 }
 
+// Camera shake turns the camera on its mount: the base (the odometry) does not move with it,
+// the image shift has the configured RMS, and the truth flow follows the shaken camera.
+TEST(WalkingScene, VibrationShakesTheCameraNotTheBase) {
+  WalkingSceneParams p = small();
+  const WalkingScene rigid(p);
+  p.vibration_px = 0.5;
+  const WalkingScene shaking(p);
+  double sum2 = 0;
+  int n = 0;
+  for (int i = 0; i < 300; ++i) {
+    const double t = i * 0.0071;
+    EXPECT_EQ(rigid.T_mount_camera(t), cv::Matx44d::eye());
+    EXPECT_EQ(shaking.T_world_base(t), rigid.T_world_base(t));
+    const cv::Matx44d M = shaking.T_mount_camera(t);
+    // Pan and tilt: the shift of the image centre in px (small angles).
+    sum2 += std::pow(M(0, 2) * p.focal_px, 2) + std::pow(M(1, 2) * p.focal_px, 2);
+    n += 2;
+  }
+  EXPECT_NEAR(std::sqrt(sum2 / n), 0.5, 0.2);
+  // The truth flow between two shaken frames is not the rigid rig's, and it maps the image.
+  WalkingTruth a, b;
+  rigid.truth(1, a);
+  shaking.truth(1, b);
+  EXPECT_GT(cv::norm(a.flow_px, b.flow_px, cv::NORM_INF), 0.05);
+}
+
 TEST(WalkingScene, PeopleWalkAndOneCrossesInFront) {
   WalkingSceneParams p = small();
   p.frames = 90;

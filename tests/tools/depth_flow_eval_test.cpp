@@ -111,6 +111,43 @@ TEST_F(DepthFlowEval, StaticSceneReportsNoMovingObjects) {
   }
 }
 
+// The rig shakes on its mount (0.3 px RMS per axis, pan, tilt and roll) while the base's
+// odometry sees none of it: the walkers are still tracked and nothing else is, with odometry
+// (refined by the image) and with estimated ego-motion.
+fs::path shaking_sequence(int people, int frames, uint32_t seed) {
+  const fs::path dir = temp_dir("shaking_" + std::to_string(people));
+  WalkingSceneParams p = small_scene(people, frames, seed);
+  p.vibration_px = 0.3;
+  write_walking_sequence(WalkingScene(p), dir);
+  return dir;
+}
+
+TEST(DepthFlowEvalShaking, PeopleAreStillTrackedWithTheRigShaking) {
+  const fs::path dir = shaking_sequence(3, 30, 1);
+  for (bool odometry : {true, false}) {
+    const DepthFlowEvalReport r = evaluate_depth_flow(dir, small_options(odometry), nullptr);
+    print_report(r, std::cout);
+    EXPECT_GT(r.person_frames, 40);
+    EXPECT_GE(r.detection_rate(), 0.95) << (odometry ? "odometry" : "estimated");
+    EXPECT_GT(r.velocity_samples, 10);
+    EXPECT_LT(r.velocity_error_mean_mps, 0.2) << (odometry ? "odometry" : "estimated");
+    if (odometry) {
+      EXPECT_GT(r.ego_refined_frames, r.ego_frames / 2);
+    }
+  }
+  fs::remove_all(dir);
+}
+
+TEST(DepthFlowEvalShaking, StaticSceneReportsNoObjectWithTheRigShaking) {
+  const fs::path dir = shaking_sequence(0, 16, 2);
+  for (bool odometry : {true, false}) {
+    const DepthFlowEvalReport r = evaluate_depth_flow(dir, small_options(odometry), nullptr);
+    print_report(r, std::cout);
+    EXPECT_GE(r.static_rate(), 0.99) << (odometry ? "odometry" : "estimated");
+  }
+  fs::remove_all(dir);
+}
+
 TEST(DepthFlowEvalMetrics, KittiOutlierRule) {
   const OutlierRule rule;
   EXPECT_FALSE(rule.is_outlier(2.9, 10.0));   // under 3 px
