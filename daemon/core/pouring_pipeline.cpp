@@ -75,10 +75,13 @@ StereoFlowStage::StereoFlowStage(std::shared_ptr<const Rectifier> rectifier, con
       stereo_(*rect_, p.stereo),
       triangulator_(*rect_),
       roi_renderer_(*rect_),
+      container_(*rect_),
       summarizer_(p.summary) {}
 
 void StereoFlowStage::set_roi(const Roi& roi) {
+  const cv::Matx44d T_world_container = roi_.T_world_container;  // a pose, not part of the ROI
   roi_ = roi;
+  roi_.T_world_container = T_world_container;
   // The image-plane mask is only worth rendering when some volume acts on the image planes.
   image_roi_active_ = false;
   for (const auto& c : roi_.cones) image_roi_active_ |= acts_on_image(c.apply);
@@ -102,8 +105,9 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
   out.T_world_camera = T_world_camera;
   // One pose for both images: the rig is rigid and the right frame is at most a fraction of a
   // frame away, so the pose at the left capture time stands for the pair.
-  if (image_roi_active_) {
+  if (image_roi_active_ || container_.active()) {
     roi_renderer_.render(roi_, T_world_camera, roi_mask_[0], roi_mask_[1]);
+    container_.cut_masks(T_world_camera, roi_.T_world_container, roi_mask_[0], roi_mask_[1]);
     stereo_.process(left, right, roi_mask_[0], roi_mask_[1], out.matches);
   } else {
     roi_mask_[0].release();
@@ -112,6 +116,7 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
   }
   triangulator_.process(out.matches, T_world_camera, out.points);
   roi_filter_points(roi_, out.points);
+  container_.filter_points(roi_.T_world_container, out.points);
   summarizer_.process(out.points, out.matches, *rect_, out.summary);
 }
 
@@ -135,7 +140,8 @@ PouringPipeline::PouringPipeline(std::shared_ptr<const Rectifier> rectifier, con
       cameras_{CameraFlowStage(rect_, Side::kLeft, p.mask), CameraFlowStage(rect_, Side::kRight, p.mask)},
       stereo_(rect_, p),
       pairer_(p.pairing),
-      poses_(rect_->calibration().T_world_camera) {}
+      poses_(rect_->calibration().T_world_camera),
+      container_poses_(cv::Matx44d::eye()) {}
 
 void PouringPipeline::set_camera_pose(int64_t t_ns, const cv::Matx44d& T) {
   poses_.add(t_ns, T);
@@ -164,6 +170,7 @@ bool PouringPipeline::next_result() {
   if (before_stereo_) before_stereo_(pair.left.t_ns);
   const FlowImage& left = ring_[0][pair.left.handle];
   const cv::Matx44d T = poses_.at(pair.left.t_ns);
+  stereo_.set_container_pose(container_poses_.at(pair.left.t_ns));
   // A ring slot is overwritten after kRing frames; a pair that would read a reused slot (only
   // when one camera stalls for that long) is reported unpaired rather than matched wrongly.
   const bool right_valid = pair.paired() && ring_[1][pair.right.handle].t_ns == pair.right.t_ns;

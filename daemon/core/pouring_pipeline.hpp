@@ -17,6 +17,7 @@
 #include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/core/roi_mask.hpp"
+#include "daemon/core/source_container.hpp"
 #include "daemon/core/stereo_match.hpp"
 #include "daemon/core/stereo_pairer.hpp"
 #include "daemon/core/triangulation.hpp"
@@ -95,7 +96,8 @@ struct PouringResult {
   cv::Matx44d T_world_camera = cv::Matx44d::eye();
 };
 
-/// The stereo half: image-plane ROI, flow stereo, triangulation, 3D ROI, summary.
+/// The stereo half: image-plane ROI (minus the source container's silhouette), flow stereo,
+/// triangulation, 3D ROI (minus the container's volume), summary.
 /// Allocates nothing per frame after warm-up.
 class StereoFlowStage {
  public:
@@ -104,6 +106,13 @@ class StereoFlowStage {
   /// Replaces the ROI from the next `process` on.
   void set_roi(const Roi& roi);
   const Roi& roi() const { return roi_; }
+  /// The source container to remove from the next `process` on (validated by the caller).
+  void set_source_container(const SourceContainer& c) { container_.set(c); }
+  void clear_source_container() { container_.clear(); }
+  const SourceContainerExclusion& source_container() const { return container_; }
+  /// The container's pose for the next `process` (its exclusion and the ROI volumes given in
+  /// the container frame); the world until set.
+  void set_container_pose(const cv::Matx44d& T_world_container) { roi_.T_world_container = T_world_container; }
   /// Replaces the tunable parameters (flow stereo and summary).
   void set_params(const PouringParams& p);
 
@@ -123,6 +132,7 @@ class StereoFlowStage {
   FlowStereo stereo_;
   Triangulator triangulator_;
   RoiMaskRenderer roi_renderer_;
+  SourceContainerExclusion container_;
   FlowSummarizer summarizer_;
   cv::Mat roi_mask_[2];
   cv::Mat empty_;
@@ -159,6 +169,9 @@ class PouringPipeline {
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);
   /// Only the first part of set_camera_pose: a sample for the world transform and the ROI.
   void add_pose_sample(int64_t t_ns, const cv::Matx44d& T) { poses_.add(t_ns, T); }
+  /// A time-stamped T_world_container; frames use it interpolated at their capture time, as
+  /// the camera pose.
+  void add_container_pose(int64_t t_ns, const cv::Matx44d& T) { container_poses_.add(t_ns, T); }
   StereoFlowStage& stereo() { return stereo_; }
   CameraFlowStage& camera(Side s) { return cameras_[static_cast<int>(s)]; }
   /// The pairer, e.g. to follow a recording's pairs (StereoPairer::follow).
@@ -189,6 +202,7 @@ class PouringPipeline {
   PouringResult result_;
   const FlowImage* result_flow_[2] = {nullptr, nullptr};
   PoseTrack poses_;
+  PoseTrack container_poses_;
   std::function<void(int64_t)> before_stereo_;
 };
 

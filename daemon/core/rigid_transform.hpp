@@ -18,4 +18,11 @@ inline cv::Matx44d rigid_inverse(const cv::Matx44d& T) {
           Rt(2, 0), Rt(2, 1), Rt(2, 2), ti[2], 0, 0, 0, 1};
 }
 
+/// T * [p 1] for a rigid (or any affine) transform.
+inline cv::Vec3d transform_point(const cv::Matx44d& T, const cv::Vec3d& p) {
+  return {T(0, 0) * p[0] + T(0, 1) * p[1] + T(0, 2) * p[2] + T(0, 3),
+          T(1, 0) * p[0] + T(1, 1) * p[1] + T(1, 2) * p[2] + T(1, 3),
+          T(2, 0) * p[0] + T(2, 1) * p[1] + T(2, 2) * p[2] + T(2, 3)};
+}
+
 }  // namespace stereoflow

@@ -13,6 +13,10 @@ namespace stereoflow {
 /// volume), on the 3D points (points outside are dropped), or both (paper II.D).
 enum class RoiApply : uint8_t { kBoth, kImage, kPoints };
 
+/// The frame a volume is given in: the world, or the source container's (docs/algorithms/roi.md),
+/// which moves with the container's pose stream, so the volume follows it without being resent.
+enum class RoiFrame : uint8_t { kWorld, kContainer };
+
 /// A finite cone: points X with (X - apex)·axis in [0, length_m] and angle to axis
 /// <= half_angle_deg. `axis` is a unit vector from the apex into the cone.
 struct RoiCone {
@@ -21,13 +25,15 @@ struct RoiCone {
   double half_angle_deg = 30.0;
   double length_m = 0.3;
   RoiApply apply = RoiApply::kBoth;  ///< where this volume acts (see Roi)
+  RoiFrame frame = RoiFrame::kWorld;  ///< apex and axis are in this frame
 };
 
-/// An axis-aligned box in the world frame.
+/// A box, axis-aligned in its frame (the world's, or the container's).
 struct RoiBox {
   cv::Vec3d min{0, 0, 0};
   cv::Vec3d max{0, 0, 0};
   RoiApply apply = RoiApply::kBoth;  ///< where this volume acts (see Roi); exclusions too
+  RoiFrame frame = RoiFrame::kWorld;
 };
 
 /// The ROI: the union of cones and boxes minus the exclusion boxes.
@@ -44,9 +50,21 @@ struct Roi {
   std::vector<RoiBox> exclusions;
   RoiApply apply = RoiApply::kBoth;
   uint64_t version = 0;  ///< bumped by whoever sets it; echoed in results
+  /// Where the volumes given in RoiFrame::kContainer are: the stereo stage sets it for each
+  /// frame from the container's pose stream (identity, i.e. the world, until a pose arrives).
+  /// Not part of a request.
+  cv::Matx44d T_world_container = cv::Matx44d::eye();
 
   bool empty() const { return cones.empty() && boxes.empty() && exclusions.empty(); }
+  /// The transform from a volume's frame to the world.
+  const cv::Matx44d& frame_to_world(RoiFrame f) const {
+    static const cv::Matx44d kIdentity = cv::Matx44d::eye();
+    return f == RoiFrame::kContainer ? T_world_container : kIdentity;
+  }
 };
+
+/// The cone with apex and axis moved by T (its frame to the world).
+RoiCone roi_cone_to_world(const RoiCone& c, const cv::Matx44d& T);
 
 /// True when a volume whose apply is `volume` acts at `stage` (kImage: the image-plane mask,
 /// kPoints: the 3D filter, kBoth: any stage, i.e. every volume).
@@ -65,7 +83,7 @@ void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts);
 
 /// "" when the ROI is usable, otherwise a message naming the first bad field, e.g.
 /// "cones[1].half_angle_deg: must be in (0, 90)". Checks finiteness, a non-zero axis,
-/// half angle in (0, 90) degrees, length_m > 0, box min <= max and the apply values.
+/// half angle in (0, 90) degrees, length_m > 0, box min <= max, the apply and frame values.
 std::string roi_validate(const Roi& roi);
 
 }  // namespace stereoflow

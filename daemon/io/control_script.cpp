@@ -24,15 +24,123 @@ std::string idx(const std::string& path, const char* key, size_t i) {
   return path + (path.empty() ? "" : ".") + key + "[" + std::to_string(i) + "]";
 }
 
+const EnumNames<RoiFrame> kFrameNames = {{"world", RoiFrame::kWorld}, {"container", RoiFrame::kContainer}};
+const EnumNames<SourceContainer::Shape> kShapeNames = {{"box", SourceContainer::Shape::kBox},
+                                                       {"cylinder", SourceContainer::Shape::kCylinder},
+                                                       {"prism", SourceContainer::Shape::kPrism}};
+
 RoiBox parse_box(const YAML::Node& n, RoiApply dflt, const std::string& file, const std::string& p) {
-  yaml_reject_unknown(n, {"min", "max", "apply"}, file, p);
+  yaml_reject_unknown(n, {"min", "max", "apply", "frame"}, file, p);
   RoiBox b;
   yaml_read_vec3(n, "min", b.min, file, p, true);
   yaml_read_vec3(n, "max", b.max, file, p, true);
   for (int i = 0; i < 3; ++i)
     if (b.min[i] > b.max[i]) throw InputError(yaml_where(file, n, p), "min must be <= max on every axis");
   b.apply = n["apply"] ? parse_roi_apply(n["apply"], file, p + ".apply") : dflt;
+  read_enum(n, "frame", b.frame, kFrameNames, file, p);
   return b;
+}
+
+// A rigid 4x4 at node[key]: 16 finite numbers, row-major, orthonormal rotation, last row 0 0 0 1.
+cv::Matx44d parse_pose(const YAML::Node& node, const char* key, const std::string& file, const std::string& pp) {
+  cv::Matx44d T;
+  const YAML::Node m = node[key];
+  const std::string path = pp + "." + key;
+  if (!m || !m.IsSequence() || m.size() != 16)
+    throw InputError(yaml_where(file, node, path), "expected 16 numbers (row-major 4x4)");
+  for (int k = 0; k < 16; ++k) {
+    double v = 0;
+    try {
+      v = m[k].as<double>();
+    } catch (const YAML::Exception&) {
+      v = NAN;
+    }
+    if (!std::isfinite(v))
+      throw InputError(yaml_where(file, m[k], path + "[" + std::to_string(k) + "]"), "expected a finite number");
+    T(k / 4, k % 4) = v;
+  }
+  // A pose must be rigid: the rotation block orthonormal and the last row 0 0 0 1.
+  cv::Matx33d R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = T(r, c);
+  const double err = cv::norm(R * R.t() - cv::Matx33d::eye());
+  const cv::Matx14d last(T(3, 0), T(3, 1), T(3, 2), T(3, 3));
+  if (err > 1e-3 || cv::determinant(R) < 0 || cv::norm(last - cv::Matx14d(0, 0, 0, 1)) > 1e-9)
+    throw InputError(yaml_where(file, m, path), "not a rigid transform");
+  return T;
+}
+
+void emit_pose(YAML::Emitter& out, const char* entry, const char* key, const cv::Matx44d& T) {
+  out << YAML::Key << entry << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key << key << YAML::Value
+      << YAML::Flow << YAML::BeginSeq;
+  for (int k = 0; k < 16; ++k) out << T(k / 4, k % 4);
+  out << YAML::EndSeq << YAML::EndMap;
+}
+
+SourceContainer parse_container(const YAML::Node& n, const std::string& file, const std::string& p) {
+  yaml_reject_unknown(n, {"shape", "min", "max", "radius_m", "z_min_m", "z_max_m", "polygon", "spout", "margin_px",
+                          "margin_m", "keep_radius_m"},
+                      file, p);
+  SourceContainer c;
+  if (!n["shape"]) throw InputError(yaml_where(file, n, p + ".shape"), "missing key (box, cylinder or prism)");
+  read_enum(n, "shape", c.shape, kShapeNames, file, p);
+  yaml_read_vec3(n, "spout", c.spout, file, p, true);
+  if (c.shape == SourceContainer::Shape::kBox) {
+    yaml_read_vec3(n, "min", c.box_min, file, p, true);
+    yaml_read_vec3(n, "max", c.box_max, file, p, true);
+  } else {
+    for (const char* k : {"z_min_m", "z_max_m"})
+      if (!n[k]) throw InputError(yaml_where(file, n, p + "." + k), "missing key");
+    yaml_read(n, "z_min_m", c.z_min_m, file, p);
+    yaml_read(n, "z_max_m", c.z_max_m, file, p);
+  }
+  if (c.shape == SourceContainer::Shape::kCylinder) {
+    if (!n["radius_m"]) throw InputError(yaml_where(file, n, p + ".radius_m"), "missing key");
+    yaml_read(n, "radius_m", c.radius_m, file, p);
+  }
+  if (c.shape == SourceContainer::Shape::kPrism) {
+    const YAML::Node poly = n["polygon"];
+    if (!poly || !poly.IsSequence()) throw InputError(yaml_where(file, n, p + ".polygon"), "expected a list of [x, y]");
+    for (size_t i = 0; i < poly.size(); ++i) {
+      const std::string pi = p + ".polygon[" + std::to_string(i) + "]";
+      cv::Vec2d v(NAN, NAN);
+      try {
+        if (poly[i].IsSequence() && poly[i].size() == 2) v = {poly[i][0].as<double>(), poly[i][1].as<double>()};
+      } catch (const YAML::Exception&) {
+      }
+      if (!std::isfinite(v[0]) || !std::isfinite(v[1])) throw InputError(yaml_where(file, poly[i], pi), "expected [x, y]");
+      c.polygon.push_back(v);
+    }
+  }
+  yaml_read(n, "margin_px", c.margin_px, file, p);
+  yaml_read(n, "margin_m", c.margin_m, file, p);
+  yaml_read(n, "keep_radius_m", c.keep_radius_m, file, p);
+  const std::string err = source_container_validate(c);
+  if (!err.empty()) throw InputError(yaml_where(file, n, p), err);
+  return c;
+}
+
+void emit_container(YAML::Emitter& out, const SourceContainer& c) {
+  auto vec = [&](const cv::Vec3d& v) { out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq; };
+  out << YAML::BeginMap << YAML::Key << "shape" << YAML::Value << enum_name(kShapeNames, c.shape);
+  if (c.shape == SourceContainer::Shape::kBox) {
+    out << YAML::Key << "min" << YAML::Value;
+    vec(c.box_min);
+    out << YAML::Key << "max" << YAML::Value;
+    vec(c.box_max);
+  } else {
+    if (c.shape == SourceContainer::Shape::kCylinder) out << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
+    if (c.shape == SourceContainer::Shape::kPrism) {
+      out << YAML::Key << "polygon" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+      for (const cv::Vec2d& v : c.polygon) out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
+      out << YAML::EndSeq;
+    }
+    out << YAML::Key << "z_min_m" << YAML::Value << c.z_min_m << YAML::Key << "z_max_m" << YAML::Value << c.z_max_m;
+  }
+  out << YAML::Key << "spout" << YAML::Value;
+  vec(c.spout);
+  out << YAML::Key << "margin_px" << YAML::Value << c.margin_px << YAML::Key << "margin_m" << YAML::Value << c.margin_m
+      << YAML::Key << "keep_radius_m" << YAML::Value << c.keep_radius_m << YAML::EndMap;
 }
 
 }  // namespace
@@ -68,7 +176,7 @@ Roi parse_roi(const YAML::Node& node, const std::string& file, const std::string
     for (size_t i = 0; i < cones.size(); ++i) {
       const YAML::Node c = cones[i];
       const std::string p = idx(path, "cones", i);
-      yaml_reject_unknown(c, {"apex", "axis", "half_angle_deg", "length_m", "apply"}, file, p);
+      yaml_reject_unknown(c, {"apex", "axis", "half_angle_deg", "length_m", "apply", "frame"}, file, p);
       RoiCone cone;
       yaml_read_vec3(c, "apex", cone.apex, file, p, true);
       yaml_read_vec3(c, "axis", cone.axis, file, p, true);
@@ -80,6 +188,7 @@ Roi parse_roi(const YAML::Node& node, const std::string& file, const std::string
       yaml_read(c, "half_angle_deg", cone.half_angle_deg, file, p, 1e-6, 89.999);
       yaml_read(c, "length_m", cone.length_m, file, p, 1e-6, 100.0);
       cone.apply = c["apply"] ? parse_roi_apply(c["apply"], file, p + ".apply") : roi.apply;
+      read_enum(c, "frame", cone.frame, kFrameNames, file, p);
       roi.cones.push_back(cone);
     }
   }
@@ -104,7 +213,9 @@ void emit_roi(YAML::Emitter& out, const Roi& roi) {
       vec(b.min);
       out << YAML::Key << "max" << YAML::Value;
       vec(b.max);
-      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(b.apply) << YAML::EndMap;
+      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(b.apply);
+      if (b.frame != RoiFrame::kWorld) out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, b.frame);
+      out << YAML::EndMap;
     }
     out << YAML::EndSeq;
   };
@@ -118,7 +229,9 @@ void emit_roi(YAML::Emitter& out, const Roi& roi) {
       vec(c.axis);
       out << YAML::Key << "half_angle_deg" << YAML::Value << c.half_angle_deg;
       out << YAML::Key << "length_m" << YAML::Value << c.length_m;
-      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(c.apply) << YAML::EndMap;
+      out << YAML::Key << "apply" << YAML::Value << roi_apply_name(c.apply);
+      if (c.frame != RoiFrame::kWorld) out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, c.frame);
+      out << YAML::EndMap;
     }
     out << YAML::EndSeq;
   }
@@ -137,7 +250,8 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
   for (size_t i = 0; i < root.size(); ++i) {
     const YAML::Node e = root[i];
     const std::string p = "[" + std::to_string(i) + "]";
-    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "stage"},
+    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "stage",
+                            "set_source_container", "clear_source_container", "set_container_pose"},
                         file, p);
     ControlEntry ce;
     if (!e["t_ns"]) throw InputError(yaml_where(file, e, p + ".t_ns"), "missing key");
@@ -146,11 +260,14 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
     } catch (const YAML::Exception&) {
       throw InputError(yaml_where(file, e["t_ns"], p + ".t_ns"), "expected an integer (ns)");
     }
-    const int n = (e["set_roi"] ? 1 : 0) + (e["clear_roi"] ? 1 : 0) + (e["set_camera_pose"] ? 1 : 0) +
-                  (e["set_params"] ? 1 : 0) + (e["restart_flow"] ? 1 : 0);
+    int n = 0;
+    for (const char* k : {"set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "set_source_container",
+                          "clear_source_container", "set_container_pose"})
+      n += e[k] ? 1 : 0;
     if (n != 1)
       throw InputError(yaml_where(file, e, p),
-                       "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow");
+                       "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow, "
+                       "set_source_container, clear_source_container, set_container_pose");
     if (e["stage"]) {
       if (!e["set_params"] && !e["restart_flow"] && !e["set_camera_pose"])
         throw InputError(yaml_where(file, e["stage"], p + ".stage"),
@@ -193,35 +310,21 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
       ce.roi = parse_roi(e["set_roi"], file, p + ".set_roi");
     } else if (e["clear_roi"]) {
       ce.kind = ControlEntry::Kind::kClearRoi;
+    } else if (e["set_source_container"]) {
+      ce.kind = ControlEntry::Kind::kSetSourceContainer;
+      ce.container = parse_container(e["set_source_container"], file, p + ".set_source_container");
+    } else if (e["clear_source_container"]) {
+      ce.kind = ControlEntry::Kind::kClearSourceContainer;
+    } else if (e["set_container_pose"]) {
+      ce.kind = ControlEntry::Kind::kSetContainerPose;
+      const YAML::Node sp = e["set_container_pose"];
+      yaml_reject_unknown(sp, {"T_world_container"}, file, p + ".set_container_pose");
+      ce.T_world_container = parse_pose(sp, "T_world_container", file, p + ".set_container_pose");
     } else {
       ce.kind = ControlEntry::Kind::kSetCameraPose;
       const YAML::Node sp = e["set_camera_pose"];
-      const std::string pp = p + ".set_camera_pose";
-      yaml_reject_unknown(sp, {"T_world_camera"}, file, pp);
-      const YAML::Node m = sp["T_world_camera"];
-      if (!m || !m.IsSequence() || m.size() != 16)
-        throw InputError(yaml_where(file, sp, pp + ".T_world_camera"), "expected 16 numbers (row-major 4x4)");
-      for (int k = 0; k < 16; ++k) {
-        double v = 0;
-        try {
-          v = m[k].as<double>();
-        } catch (const YAML::Exception&) {
-          v = NAN;
-        }
-        if (!std::isfinite(v))
-          throw InputError(yaml_where(file, m[k], pp + ".T_world_camera[" + std::to_string(k) + "]"),
-                           "expected a finite number");
-        ce.T_world_camera(k / 4, k % 4) = v;
-      }
-      // A pose must be rigid: the rotation block orthonormal and the last row 0 0 0 1.
-      cv::Matx33d R;
-      for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) R(r, c) = ce.T_world_camera(r, c);
-      const double err = cv::norm(R * R.t() - cv::Matx33d::eye());
-      const cv::Matx14d last(ce.T_world_camera(3, 0), ce.T_world_camera(3, 1), ce.T_world_camera(3, 2),
-                             ce.T_world_camera(3, 3));
-      if (err > 1e-3 || cv::determinant(R) < 0 || cv::norm(last - cv::Matx14d(0, 0, 0, 1)) > 1e-9)
-        throw InputError(yaml_where(file, m, pp + ".T_world_camera"), "not a rigid transform");
+      yaml_reject_unknown(sp, {"T_world_camera"}, file, p + ".set_camera_pose");
+      ce.T_world_camera = parse_pose(sp, "T_world_camera", file, p + ".set_camera_pose");
     }
     if (!out.empty() && ce.t_ns < out.back().t_ns)
       throw InputError(yaml_where(file, e, p + ".t_ns"), "entries must be in time order");
@@ -257,10 +360,17 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
       case ControlEntry::Kind::kSetCameraPose:
         if (e.stage != ControlEntry::Stage::kAll)
           out << YAML::Key << "stage" << YAML::Value << control_stage_name(e.stage);
-        out << YAML::Key << "set_camera_pose" << YAML::Value << YAML::Flow << YAML::BeginMap
-            << YAML::Key << "T_world_camera" << YAML::Value << YAML::Flow << YAML::BeginSeq;
-        for (int k = 0; k < 16; ++k) out << e.T_world_camera(k / 4, k % 4);
-        out << YAML::EndSeq << YAML::EndMap;
+        emit_pose(out, "set_camera_pose", "T_world_camera", e.T_world_camera);
+        break;
+      case ControlEntry::Kind::kSetSourceContainer:
+        out << YAML::Key << "set_source_container" << YAML::Value;
+        emit_container(out, e.container);
+        break;
+      case ControlEntry::Kind::kClearSourceContainer:
+        out << YAML::Key << "clear_source_container" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
+        break;
+      case ControlEntry::Kind::kSetContainerPose:
+        emit_pose(out, "set_container_pose", "T_world_container", e.T_world_container);
         break;
       case ControlEntry::Kind::kSetParams:
         if (e.stage != ControlEntry::Stage::kAll)

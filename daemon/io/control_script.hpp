@@ -14,6 +14,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "daemon/core/roi.hpp"
+#include "daemon/core/source_container.hpp"
 
 namespace stereoflow {
 
@@ -21,7 +22,18 @@ namespace stereoflow {
 struct ControlEntry {
   /// kSetParams: runtime parameters by tunable name (daemon/io/tunables.hpp), as SetParams;
   /// kRestartFlow: a flow stage forgets its history (the daemon's flow stages do after a pause).
-  enum class Kind { kSetRoi, kClearRoi, kSetCameraPose, kSetParams, kRestartFlow };
+  /// kSetSourceContainer / kClearSourceContainer / kSetContainerPose: the stereo stage's source
+  /// container and a sample of its pose track (as SetSourceContainer etc.).
+  enum class Kind {
+    kSetRoi,
+    kClearRoi,
+    kSetCameraPose,
+    kSetParams,
+    kRestartFlow,
+    kSetSourceContainer,
+    kClearSourceContainer,
+    kSetContainerPose
+  };
   /// Which stage an entry is for (the `stage` key; kSetParams, kRestartFlow and
   /// kSetCameraPose). kAll: each stage from its own first frame at or after t_ns (the stereo
   /// stage: the first left frame); kLeft / kRight: that camera's flow stage (for a pose: its
@@ -35,6 +47,8 @@ struct ControlEntry {
   Roi roi;                                        ///< kSetRoi
   cv::Matx44d T_world_camera = cv::Matx44d::eye();  ///< kSetCameraPose
   std::vector<std::pair<std::string, double>> params;  ///< kSetParams: (name, value)
+  SourceContainer container;                            ///< kSetSourceContainer
+  cv::Matx44d T_world_container = cv::Matx44d::eye();  ///< kSetContainerPose
 
   /// Whether this entry is a sample of the pose track: a kSetCameraPose for stage kAll or
   /// kStereo (the stereo stage's world transform and ROI projection, and the poses the
@@ -48,7 +62,7 @@ struct ControlEntry {
 const char* control_stage_name(ControlEntry::Stage s);
 
 /// Parses an ROI map {cones, boxes, exclusions, apply}. Each cone/box may carry its own
-/// `apply` (stereoflow's extension of the DESIGN.md format); without one it takes the map's.
+/// `apply` (without one it takes the map's) and `frame` (world or container, default world).
 /// Geometry is validated (finite numbers, unit-normalisable axis, 0 < half angle < 90,
 /// length > 0, min <= max); errors name file, line and key path.
 Roi parse_roi(const YAML::Node& node, const std::string& file, const std::string& path);
@@ -62,7 +76,8 @@ const char* roi_apply_name(RoiApply a);
 
 /// Loads control.yaml: a sequence of entries, each with t_ns and exactly one of set_roi,
 /// clear_roi, set_camera_pose, set_params, restart_flow (the last two optionally with a
-/// `stage`); t_ns must not decrease. set_params names must be live tunables and their values
+/// `stage`), set_source_container, clear_source_container, set_container_pose; t_ns must not
+/// decrease. set_params names must be live tunables and their values
 /// in range. Throws InputError.
 std::vector<ControlEntry> load_control_script(const std::filesystem::path& path);
 

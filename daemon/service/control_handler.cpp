@@ -150,6 +150,25 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         reply.mutable_set_camera_pose()->set_poses_held(static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
         break;
       }
+      case v1::Request::kSetSourceContainer: {
+        auto c = std::make_shared<const SourceContainer>(
+            source_container_from_proto(req.set_source_container(), "set_source_container"));
+        reply.mutable_set_source_container()->set_container_version(state_.set_source_container(std::move(c)));
+        log_line(LogLevel::kInfo, "control: source container set");
+        break;
+      }
+      case v1::Request::kClearSourceContainer:
+        reply.mutable_clear_source_container()->set_container_version(state_.set_source_container(nullptr));
+        log_line(LogLevel::kInfo, "control: source container cleared");
+        break;
+      case v1::Request::kSetContainerPose: {
+        const v1::SetContainerPose& m = req.set_container_pose();
+        if (m.t_ns() < 0)
+          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_container_pose.t_ns", "must be >= 0 (0 = now)");
+        const cv::Matx44d T = pose_from_proto(m.t_world_container(), "set_container_pose.t_world_container");
+        reply.mutable_set_container_pose()->set_poses_held(static_cast<uint32_t>(state_.add_container_pose(m.t_ns(), T)));
+        break;
+      }
       case v1::Request::kGetConfig:
         get_config(reply);
         break;

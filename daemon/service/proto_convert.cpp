@@ -45,8 +45,21 @@ v1::RoiApply apply_to(RoiApply a) {
   return v1::ROI_APPLY_BOTH;
 }
 
-void finite(double v, const std::string& path) {
+RoiFrame frame_from(int value, const std::string& path) {
+  switch (value) {
+    case v1::ROI_FRAME_WORLD: return RoiFrame::kWorld;
+    case v1::ROI_FRAME_CONTAINER: return RoiFrame::kContainer;
+    default:
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path,
+                         "unknown value " + std::to_string(value) + " (expected WORLD or CONTAINER)");
+  }
+}
+
+v1::RoiFrame frame_to(RoiFrame f) { return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD; }
+
+double finite(double v, const std::string& path) {
   if (!std::isfinite(v)) throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path, "must be a finite number");
+  return v;
 }
 
 RoiBox box_from(const v1::RoiBox& b, RoiApply dflt, const std::string& path) {
@@ -54,7 +67,16 @@ RoiBox box_from(const v1::RoiBox& b, RoiApply dflt, const std::string& path) {
   out.min = vec_from(b.min(), b.has_min(), path + ".min");
   out.max = vec_from(b.max(), b.has_max(), path + ".max");
   out.apply = b.has_apply() ? apply_from(b.apply(), path + ".apply") : dflt;
+  out.frame = frame_from(b.frame(), path + ".frame");
   return out;
+}
+
+// A validator's "field.sub: message" as a RequestError under `path`.
+[[noreturn]] void throw_validation(const std::string& err, const std::string& path) {
+  const size_t colon = err.find(':');
+  const std::string field = colon == std::string::npos ? path : path + "." + err.substr(0, colon);
+  const std::string msg = colon == std::string::npos ? err : err.substr(colon + 2 <= err.size() ? colon + 2 : colon + 1);
+  throw RequestError(Code::Error_Code_OUT_OF_RANGE, field, msg);
 }
 
 void set_vec(const cv::Vec3d& v, v1::Vec3* out) {
@@ -88,19 +110,15 @@ Roi roi_from_proto(const v1::SetRoi& m, const std::string& path) {
     cone.half_angle_deg = c.half_angle_deg();
     cone.length_m = c.length_m();
     cone.apply = c.has_apply() ? apply_from(c.apply(), p + ".apply") : roi.apply;
+    cone.frame = frame_from(c.frame(), p + ".frame");
     roi.cones.push_back(cone);
   }
   for (int i = 0; i < m.boxes_size(); ++i) roi.boxes.push_back(box_from(m.boxes(i), roi.apply, idx(path, "boxes", i)));
   for (int i = 0; i < m.exclusions_size(); ++i)
     roi.exclusions.push_back(box_from(m.exclusions(i), roi.apply, idx(path, "exclusions", i)));
+  // roi_validate says "cones[1].half_angle_deg: must be in (0, 90)".
   const std::string err = roi_validate(roi);
-  if (!err.empty()) {
-    // roi_validate says "cones[1].half_angle_deg: must be in (0, 90)".
-    const size_t colon = err.find(':');
-    const std::string field = colon == std::string::npos ? path : path + "." + err.substr(0, colon);
-    const std::string msg = colon == std::string::npos ? err : err.substr(colon + 2 <= err.size() ? colon + 2 : colon + 1);
-    throw RequestError(Code::Error_Code_OUT_OF_RANGE, field, msg);
-  }
+  if (!err.empty()) throw_validation(err, path);
   return roi;
 }
 
@@ -114,14 +132,83 @@ void roi_to_proto(const Roi& roi, v1::SetRoi& out) {
     m->set_half_angle_deg(c.half_angle_deg);
     m->set_length_m(c.length_m);
     m->set_apply(apply_to(c.apply));
+    m->set_frame(frame_to(c.frame));
   }
   auto box = [](const RoiBox& b, v1::RoiBox* m) {
     set_vec(b.min, m->mutable_min());
     set_vec(b.max, m->mutable_max());
     m->set_apply(apply_to(b.apply));
+    m->set_frame(frame_to(b.frame));
   };
   for (const RoiBox& b : roi.boxes) box(b, out.add_boxes());
   for (const RoiBox& b : roi.exclusions) box(b, out.add_exclusions());
+}
+
+SourceContainer source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path) {
+  SourceContainer c;
+  switch (m.shape_case()) {
+    case v1::SetSourceContainer::kBox:
+      c.shape = SourceContainer::Shape::kBox;
+      c.box_min = vec_from(m.box().min(), m.box().has_min(), path + ".box.min");
+      c.box_max = vec_from(m.box().max(), m.box().has_max(), path + ".box.max");
+      break;
+    case v1::SetSourceContainer::kCylinder:
+      c.shape = SourceContainer::Shape::kCylinder;
+      c.radius_m = finite(m.cylinder().radius_m(), path + ".cylinder.radius_m");
+      c.z_min_m = finite(m.cylinder().z_min_m(), path + ".cylinder.z_min_m");
+      c.z_max_m = finite(m.cylinder().z_max_m(), path + ".cylinder.z_max_m");
+      break;
+    case v1::SetSourceContainer::kPrism: {
+      const v1::ContainerPrism& p = m.prism();
+      c.shape = SourceContainer::Shape::kPrism;
+      if (p.polygon_size() % 2 != 0 || p.polygon_size() < 6 ||
+          p.polygon_size() > 2 * static_cast<int>(SourceContainer::kMaxPolygon))
+        throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".prism.polygon",
+                           "expected 3..64 vertices as x,y pairs, got " + std::to_string(p.polygon_size()) + " values");
+      for (int i = 0; i < p.polygon_size(); i += 2)
+        c.polygon.emplace_back(finite(p.polygon(i), path + ".prism.polygon[" + std::to_string(i) + "]"),
+                               finite(p.polygon(i + 1), path + ".prism.polygon[" + std::to_string(i + 1) + "]"));
+      c.z_min_m = finite(p.z_min_m(), path + ".prism.z_min_m");
+      c.z_max_m = finite(p.z_max_m(), path + ".prism.z_max_m");
+      break;
+    }
+    case v1::SetSourceContainer::SHAPE_NOT_SET:
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".shape", "required: box, cylinder or prism");
+  }
+  c.spout = vec_from(m.spout(), m.has_spout(), path + ".spout");
+  if (m.has_margin_px()) c.margin_px = finite(m.margin_px(), path + ".margin_px");
+  if (m.has_margin_m()) c.margin_m = finite(m.margin_m(), path + ".margin_m");
+  if (m.has_keep_radius_m()) c.keep_radius_m = finite(m.keep_radius_m(), path + ".keep_radius_m");
+  const std::string err = source_container_validate(c);
+  if (!err.empty()) throw_validation(err, path);
+  return c;
+}
+
+void source_container_to_proto(const SourceContainer& c, v1::SetSourceContainer& out) {
+  out.Clear();
+  switch (c.shape) {
+    case SourceContainer::Shape::kBox:
+      set_vec(c.box_min, out.mutable_box()->mutable_min());
+      set_vec(c.box_max, out.mutable_box()->mutable_max());
+      break;
+    case SourceContainer::Shape::kCylinder:
+      out.mutable_cylinder()->set_radius_m(c.radius_m);
+      out.mutable_cylinder()->set_z_min_m(c.z_min_m);
+      out.mutable_cylinder()->set_z_max_m(c.z_max_m);
+      break;
+    case SourceContainer::Shape::kPrism:
+      for (const cv::Vec2d& v : c.polygon) {
+        out.mutable_prism()->add_polygon(v[0]);
+        out.mutable_prism()->add_polygon(v[1]);
+      }
+      out.mutable_prism()->set_z_min_m(c.z_min_m);
+      out.mutable_prism()->set_z_max_m(c.z_max_m);
+      break;
+  }
+  set_vec(c.spout, out.mutable_spout());
+  out.set_margin_px(c.margin_px);
+  out.set_margin_m(c.margin_m);
+  out.set_keep_radius_m(c.keep_radius_m);
 }
 
 cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path,

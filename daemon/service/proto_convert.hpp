@@ -10,6 +10,7 @@
 
 #include "daemon/core/flow_summary.hpp"
 #include "daemon/core/roi.hpp"
+#include "daemon/core/source_container.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 
@@ -56,6 +57,11 @@ std::string printable(const std::string& text, size_t max_len = 200);
 Roi roi_from_proto(const v1::SetRoi& m, const std::string& path);
 /// The ROI as a SetRoi (every volume with its own apply).
 void roi_to_proto(const Roi& roi, v1::SetRoi& out);
+
+/// Converts and validates a SetSourceContainer (a shape required, finite numbers, then
+/// source_container_validate; absent margins take their defaults). Throws RequestError.
+SourceContainer source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path);
+void source_container_to_proto(const SourceContainer& c, v1::SetSourceContainer& out);
 
 /// Validates a row-major 4x4 rigid transform (16 finite values, last row 0 0 0 1, orthonormal
 /// rotation with det +1 within 1e-3, translation within `max_translation_m`). Throws

@@ -369,6 +369,9 @@ struct Service::Impl {
     StereoPairer pairer(p.pipeline.pairing);
     uint64_t roi_v = 0;
     Roi roi;
+    uint64_t container_v = 0;
+    std::shared_ptr<const SourceContainer> container;
+    bool container_dirty_for_recording = false;
     std::array<int, kSlots> fifo[2];
     size_t fifo_head[2] = {0, 0}, fifo_size[2] = {0, 0};
     std::array<std::pair<int, int>, 2 * kSlots> local{};
@@ -444,6 +447,11 @@ struct Service::Impl {
           roi_v = roi.version;
           roi_dirty_for_recording = true;
         }
+        if (state.source_container_if_changed(container_v, container, container_v)) {
+          if (container) stage.set_source_container(*container);
+          else stage.clear_source_container();
+          container_dirty_for_recording = true;
+        }
         FlowSlot& L = slots[0][pair.left.handle];
         FlowSlot* R = pair.paired() ? &slots[1][pair.right.handle] : nullptr;
         const int decim = std::max(1, p.pipeline.stereo_decimation);
@@ -452,7 +460,10 @@ struct Service::Impl {
         // Read once: the recording gets the pose this pair is processed with (a sample that
         // arrives in between may change the interpolation at this time).
         const cv::Matx44d T = state.pose_at(L.image.t_ns);
-        record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording, T);
+        const cv::Matx44d T_container = state.container_pose_at(L.image.t_ns);
+        stage.set_container_pose(T_container);
+        const bool recording_starts = record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording, T);
+        record_container(L, container.get(), container_dirty_for_recording, T_container, recording_starts);
         const bool paused = state.paused.load();
         if (pouring) {
           if (run && !paused) {
@@ -524,12 +535,13 @@ struct Service::Impl {
   uint64_t progress() const { return published.load() + df_published.load(); }
 
   // The control entries of a recording: what the replay must apply to reproduce this run.
-  void record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty,
+  // Returns whether this frame starts the recording.
+  bool record(const StereoPairer::Pair& pair, const FlowSlot& L, const Roi& roi, bool& roi_dirty,
               const LiveParams& params, bool& params_dirty, const cv::Matx44d& T) {
     Recorder& rec = state.recorder();
     if (!rec.active()) {
       params_dirty = false;
-      return;
+      return false;
     }
     const int64_t t = L.image.t_ns;
     // How this left frame was paired: the replay pairs as the live run did, whatever the
@@ -564,6 +576,32 @@ struct Service::Impl {
       e.kind = ControlEntry::Kind::kSetCameraPose;
       e.stage = ControlEntry::Stage::kStereo;  // the flow stages record their own (falling direction)
       e.T_world_camera = T;
+      rec.add_control(e);
+    }
+    return initial;
+  }
+
+  // The container in force (when it changed, and at a recording's start) and the container
+  // pose each frame used, as the camera pose's samples.
+  void record_container(const FlowSlot& L, const SourceContainer* container, bool& dirty, const cv::Matx44d& T,
+                        bool initial) {
+    Recorder& rec = state.recorder();
+    if (!rec.active()) return;
+    if (initial) dirty = container != nullptr;  // a replay starts without a container
+    const int64_t t = L.image.t_ns;
+    if (dirty) {
+      ControlEntry e;
+      e.t_ns = initial ? 0 : t;
+      e.kind = container ? ControlEntry::Kind::kSetSourceContainer : ControlEntry::Kind::kClearSourceContainer;
+      if (container) e.container = *container;
+      rec.add_control(e);
+      dirty = false;
+    }
+    if (state.container_pose_streamed()) {
+      ControlEntry e;
+      e.t_ns = t;
+      e.kind = ControlEntry::Kind::kSetContainerPose;
+      e.T_world_container = T;
       rec.add_control(e);
     }
   }

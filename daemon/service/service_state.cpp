@@ -60,11 +60,14 @@ void ServiceState::note_capture_time(int64_t t_ns) {
   }
 }
 
+int64_t ServiceState::resolve_now(int64_t t_ns) const {
+  if (t_ns != 0) return t_ns;
+  t_ns = newest_capture_ns_.load();
+  return t_ns != 0 ? t_ns : monotonic_now_ns();
+}
+
 size_t ServiceState::add_pose(int64_t t_ns, const cv::Matx44d& T) {
-  if (t_ns == 0) {
-    t_ns = newest_capture_ns_.load();
-    if (t_ns == 0) t_ns = monotonic_now_ns();
-  }
+  t_ns = resolve_now(t_ns);
   std::lock_guard<std::mutex> lock(pose_mu_);
   poses_.add(t_ns, T);
   pose_streamed_.store(true);
@@ -74,6 +77,36 @@ size_t ServiceState::add_pose(int64_t t_ns, const cv::Matx44d& T) {
 cv::Matx44d ServiceState::pose_at(int64_t t_ns) const {
   std::lock_guard<std::mutex> lock(pose_mu_);
   return poses_.at(t_ns);
+}
+
+uint64_t ServiceState::set_source_container(std::shared_ptr<const SourceContainer> c) {
+  std::lock_guard<std::mutex> lock(container_mu_);
+  container_ = std::move(c);
+  const uint64_t v = container_version_.load() + 1;
+  container_version_.store(v, std::memory_order_release);
+  return v;
+}
+
+bool ServiceState::source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainer>& out,
+                                               uint64_t& version) const {
+  if (container_version_.load(std::memory_order_acquire) == have) return false;
+  std::lock_guard<std::mutex> lock(container_mu_);
+  out = container_;
+  version = container_version_.load();
+  return true;
+}
+
+size_t ServiceState::add_container_pose(int64_t t_ns, const cv::Matx44d& T) {
+  t_ns = resolve_now(t_ns);
+  std::lock_guard<std::mutex> lock(container_mu_);
+  container_poses_.add(t_ns, T);
+  container_pose_streamed_.store(true);
+  return container_poses_.size();
+}
+
+cv::Matx44d ServiceState::container_pose_at(int64_t t_ns) const {
+  std::lock_guard<std::mutex> lock(container_mu_);
+  return container_poses_.at(t_ns);
 }
 
 LiveParams ServiceState::params() const {

@@ -18,6 +18,7 @@
 #include "daemon/core/pose_track.hpp"
 #include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
+#include "daemon/core/source_container.hpp"
 #include "daemon/service/daemon_config.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/recorder.hpp"
@@ -59,6 +60,18 @@ class ServiceState {
   bool pose_streamed() const { return pose_streamed_.load(); }
   /// The loop reports the newest capture time it saw (for "now").
   void note_capture_time(int64_t t_ns);
+
+  // --- source container and its pose stream (interpolated as the camera pose) -----------
+  /// Replaces the container (null: none); returns the new version.
+  uint64_t set_source_container(std::shared_ptr<const SourceContainer> c);
+  uint64_t container_version() const { return container_version_.load(std::memory_order_acquire); }
+  /// The container in force (null: none) and its version, when that differs from `have`.
+  bool source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainer>& out,
+                                   uint64_t& version) const;
+  /// As add_pose, for T_world_container.
+  size_t add_container_pose(int64_t t_ns, const cv::Matx44d& T_world_container);
+  cv::Matx44d container_pose_at(int64_t t_ns) const;
+  bool container_pose_streamed() const { return container_pose_streamed_.load(); }
 
   // --- live parameters -----------------------------------------------------------------
   LiveParams params() const;
@@ -148,6 +161,13 @@ class ServiceState {
   PoseTrack poses_;
   std::atomic<bool> pose_streamed_{false};
   std::atomic<int64_t> newest_capture_ns_{0};
+  int64_t resolve_now(int64_t t_ns) const;  // t_ns 0 = the newest capture time
+
+  mutable std::mutex container_mu_;
+  std::shared_ptr<const SourceContainer> container_;
+  std::atomic<uint64_t> container_version_{0};
+  PoseTrack container_poses_;
+  std::atomic<bool> container_pose_streamed_{false};
 
   mutable std::mutex params_mu_;
   std::string config_text_;  // params_mu_

@@ -120,6 +120,15 @@ RunStats run_sequence(const RunOptions& opt) {
         set_params(live[2], e);
         pipeline.stereo().set_params(live[2].pipeline);
         break;
+      case ControlEntry::Kind::kSetSourceContainer:
+        pipeline.stereo().set_source_container(e.container);
+        break;
+      case ControlEntry::Kind::kClearSourceContainer:
+        pipeline.stereo().clear_source_container();
+        break;
+      case ControlEntry::Kind::kSetContainerPose:
+        pipeline.add_container_pose(e.t_ns, e.T_world_container);
+        break;
       case ControlEntry::Kind::kRestartFlow:
         break;  // not a stereo-stage entry
     }

@@ -227,5 +227,78 @@ TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
     }
 }
 
+// The source container over the stream's upper part, moved there by its pose stream: frames
+// before the move find the stream, frames after it keep only the points in the keep sphere at
+// the spout; every frame's container pose is the stream interpolated at its capture time; and
+// the steady state allocates nothing.
+TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
+  const StereoCalibration calib = make_rig();
+  auto rect = std::make_shared<const Rectifier>(calib);
+  PouringPipeline pipe(rect, PouringParams{});
+  Roi roi;
+  roi.cones.push_back({{0.0, 0.0, 0.30}, {0, 0, -1}, 20.0, 0.35, RoiApply::kBoth});
+  pipe.set_roi(roi);
+  SourceContainer c;  // around the whole stream; container frame = world at x = 0
+  c.shape = SourceContainer::Shape::kBox;
+  c.box_min = {-0.02, -0.02, -0.05};
+  c.box_max = {0.03, 0.02, 0.26};
+  c.spout = {0.01, 0.0, 0.12};
+  c.keep_radius_m = 0.02;
+  ASSERT_EQ(source_container_validate(c), "");
+  pipe.stereo().set_source_container(c);
+  const int64_t frame_ns = 16'666'667, offset_ns = 7'000'000;
+  auto at_x = [](double x) {
+    cv::Matx44d T = cv::Matx44d::eye();
+    T(0, 3) = x;
+    return T;
+  };
+  // Far to the side until frame 20, over the stream from frame 21 on; samples every 3 frames
+  // from then, all at the same place (the interpolation between them is that place).
+  pipe.add_container_pose(0, at_x(0.5));
+  pipe.add_container_pose(20 * frame_ns, at_x(0.5));
+  pipe.add_container_pose(21 * frame_ns, at_x(0.0));
+  TestScene scene(calib);
+  cv::Mat frame(calib.image_size, CV_8UC1);
+  int flow_before = 0, points_after = 0, far_from_spout = 0, results = 0;
+  auto sink = [&](const PouringResult& r) {
+    ++results;
+    const double x = pipe.stereo().roi().T_world_container(0, 3);
+    const double s = std::clamp((static_cast<double>(r.t_left_ns) - 20.0 * frame_ns) / frame_ns, 0.0, 1.0);
+    EXPECT_NEAR(x, 0.5 * (1 - s), 1e-9) << r.t_left_ns;
+    if (r.t_left_ns <= 20 * frame_ns) {
+      flow_before += r.summary.flow;
+    } else if (r.t_left_ns >= 21 * frame_ns) {
+      points_after += static_cast<int>(r.points.size());
+      for (const cv::Point3f& p : r.points)
+        far_from_spout += cv::norm(cv::Vec3d(p.x, p.y, p.z) - c.spout) > c.keep_radius_m + 1e-6;
+    }
+  };
+  long steady_allocations = 0;
+  g_allocations = 0;
+  for (int i = 0; i < 60; ++i) {
+    const bool count = i >= 40;
+    if (i > 21 && i % 3 == 0) pipe.add_container_pose(i * frame_ns, at_x(0.0));
+    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
+    g_counting = count;
+    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
+    g_counting = false;
+    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
+    g_counting = count;
+    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
+    g_counting = false;
+  }
+  steady_allocations = g_allocations;
+  pipe.finish(sink);
+  EXPECT_EQ(results, 60);
+  EXPECT_GT(flow_before, 8);
+  EXPECT_EQ(far_from_spout, 0) << "points on the container outside the keep sphere";
+  EXPECT_GT(points_after, 0) << "the keep sphere at the spout keeps the stream's start";
+  EXPECT_EQ(steady_allocations, 0) << "heap allocations in 20 steady-state frames";
+  // Cleared: nothing is removed any more.
+  EXPECT_TRUE(pipe.stereo().source_container().excludes(at_x(0.0), {0.01, 0.0, 0.05}));
+  pipe.stereo().clear_source_container();
+  EXPECT_FALSE(pipe.stereo().source_container().excludes(at_x(0.0), {0.01, 0.0, 0.05}));
+}
+
 }  // namespace
 }  // namespace stereoflow

@@ -216,5 +216,91 @@ TEST(ControlScript, PlayerAppliesEachEntryOnceInOrder) {
   EXPECT_EQ(seen, (std::vector<int64_t>{10, 20, 20}));
 }
 
+// The source container entries and container-frame volumes are written and read back bit for
+// bit, for each shape.
+TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
+  std::vector<ControlEntry> in(6);
+  in[0].kind = ControlEntry::Kind::kSetSourceContainer;
+  in[0].container.shape = SourceContainer::Shape::kBox;
+  in[0].container.box_min = {-0.041, -0.03, -0.1 / 3};
+  in[0].container.box_max = {0.04, 0.03, 0.07};
+  in[0].container.spout = {0.04, 0.001, 0.07};
+  in[0].container.margin_px = 2.5;
+  in[1].t_ns = 10;
+  in[1].kind = ControlEntry::Kind::kSetContainerPose;
+  in[1].T_world_container = cv::Matx44d(0, -1, 0, 0.1 / 3, 1, 0, 0, 0.2, 0, 0, 1, 0.3, 0, 0, 0, 1);
+  in[2].t_ns = 11;
+  in[2].kind = ControlEntry::Kind::kSetSourceContainer;
+  in[2].container.shape = SourceContainer::Shape::kCylinder;
+  in[2].container.radius_m = 0.035;
+  in[2].container.z_min_m = -0.05;
+  in[2].container.z_max_m = 0.07;
+  in[2].container.keep_radius_m = 0.025;
+  in[3].t_ns = 12;
+  in[3].kind = ControlEntry::Kind::kSetSourceContainer;
+  in[3].container.shape = SourceContainer::Shape::kPrism;
+  in[3].container.polygon = {{0, 0}, {0.05, 0}, {0.0, 0.05 / 3}};
+  in[3].container.z_min_m = 0;
+  in[3].container.z_max_m = 0.1;
+  in[3].container.margin_m = 0.0;
+  in[4].t_ns = 13;
+  in[4].kind = ControlEntry::Kind::kSetRoi;
+  in[4].roi.cones.push_back({{0.04, 0, 0.07}, {0.3, 0, -1}, 20, 0.3, RoiApply::kImage, RoiFrame::kContainer});
+  in[4].roi.boxes.push_back({{-1, -1, 0}, {1, 1, 2}, RoiApply::kPoints, RoiFrame::kContainer});
+  in[4].roi.exclusions.push_back({{-1, -1, 0}, {1, 1, 0.01}, RoiApply::kBoth, RoiFrame::kWorld});
+  in[5].t_ns = 14;
+  in[5].kind = ControlEntry::Kind::kClearSourceContainer;
+  const auto p = write("container.yaml", "");
+  save_control_script(p, in);
+  const auto out = load_control_script(p);
+  ASSERT_EQ(out.size(), in.size());
+  for (size_t i = 0; i < in.size(); ++i) {
+    EXPECT_EQ(out[i].kind, in[i].kind) << i;
+    EXPECT_EQ(out[i].t_ns, in[i].t_ns) << i;
+    const SourceContainer &a = in[i].container, &b = out[i].container;
+    EXPECT_EQ(b.shape, a.shape) << i;
+    EXPECT_EQ(b.box_min, a.box_min) << i;
+    EXPECT_EQ(b.box_max, a.box_max) << i;
+    EXPECT_EQ(b.radius_m, a.radius_m) << i;
+    EXPECT_EQ(b.z_min_m, a.z_min_m) << i;
+    EXPECT_EQ(b.z_max_m, a.z_max_m) << i;
+    EXPECT_EQ(b.polygon, a.polygon) << i;
+    EXPECT_EQ(b.spout, a.spout) << i;
+    EXPECT_EQ(b.margin_px, a.margin_px) << i;
+    EXPECT_EQ(b.margin_m, a.margin_m) << i;
+    EXPECT_EQ(b.keep_radius_m, a.keep_radius_m) << i;
+    for (int k = 0; k < 16; ++k) EXPECT_EQ(out[i].T_world_container.val[k], in[i].T_world_container.val[k]) << i;
+  }
+  EXPECT_EQ(out[4].roi.cones[0].frame, RoiFrame::kContainer);
+  EXPECT_EQ(out[4].roi.boxes[0].frame, RoiFrame::kContainer);
+  EXPECT_EQ(out[4].roi.exclusions[0].frame, RoiFrame::kWorld);
+}
+
+TEST(ControlScript, SourceContainerEntriesAreValidated) {
+  EXPECT_NE(error_of(write("c1.yaml", "- t_ns: 0\n  set_source_container: {shape: box, min: [0,0,0], max: [0.1,0.1,0], "
+                                      "spout: [0,0,0]}\n"))
+                .find("min must be < max (z)"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c2.yaml", "- t_ns: 0\n  set_source_container: {shape: cone, spout: [0,0,0]}\n"))
+                .find("expected one of: box, cylinder, prism"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c3.yaml", "- t_ns: 0\n  set_source_container: {shape: prism, polygon: [[0,0],[1,0],[0.2,0.1],"
+                                      "[0,1]], z_min_m: 0, z_max_m: 0.1, spout: [0,0,0]}\n"))
+                .find("strictly convex"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c4.yaml", "- t_ns: 0\n  set_source_container: {shape: cylinder, z_min_m: 0, z_max_m: 0.1, "
+                                      "spout: [0,0,0]}\n"))
+                .find("radius_m: missing key"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c5.yaml", "- t_ns: 0\n  set_container_pose: {T_world_container: [1,0,0,0, 0,1,0,0, "
+                                      "0,0,-1,0, 0,0,0,1]}\n"))
+                .find("rigid"),
+            std::string::npos);
+  EXPECT_NE(error_of(write("c6.yaml", "- t_ns: 0\n  set_roi: {cones: [{apex: [0,0,0], axis: [0,0,-1], half_angle_deg: 10, "
+                                      "length_m: 1, frame: camera}]}\n"))
+                .find("expected one of: world, container"),
+            std::string::npos);
+}
+
 }  // namespace
 }  // namespace stereoflow

@@ -1,6 +1,7 @@
 #include "daemon/service/control_handler.hpp"
 
 #include <filesystem>
+#include <functional>
 #include <limits>
 #include <random>
 
@@ -199,6 +200,96 @@ TEST_F(ControlHandlerTest, CameraPoseIsValidatedAndHeld) {
   EXPECT_EQ(call(req).error().code(), v1::Error::OUT_OF_RANGE);
   m->set_t_ns(-5);
   EXPECT_EQ(call(req).error().field(), "set_camera_pose.t_ns");
+}
+
+// Each invalid field of a SetSourceContainer gets its own error (code and field path) and
+// changes nothing; a valid one and a clear bump the version; the pose stream is held.
+TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
+  v1::Request ok;
+  auto* m = ok.mutable_set_source_container();
+  m->mutable_box()->mutable_min()->set_x(-0.04);
+  m->mutable_box()->mutable_min()->set_y(-0.03);
+  m->mutable_box()->mutable_min()->set_z(-0.06);
+  m->mutable_box()->mutable_max()->set_x(0.04);
+  m->mutable_box()->mutable_max()->set_y(0.03);
+  m->mutable_box()->mutable_max()->set_z(0.06);
+  m->mutable_spout()->set_x(0.04);
+  m->mutable_spout()->set_z(0.06);
+  v1::Reply r = call(ok);
+  ASSERT_TRUE(r.has_set_source_container()) << r.error().message();
+  EXPECT_EQ(r.set_source_container().container_version(), 1u);
+  std::shared_ptr<const SourceContainer> held;
+  uint64_t v = 0;
+  ASSERT_TRUE(state_->source_container_if_changed(0, held, v));
+  ASSERT_TRUE(held);
+  EXPECT_EQ(held->margin_px, SourceContainer::kDefaultMarginPx);  // absent: the documented defaults
+  EXPECT_EQ(held->keep_radius_m, SourceContainer::kDefaultKeepRadiusM);
+  const auto expect_error = [&](const std::function<void(v1::SetSourceContainer&)>& edit, v1::Error::Code code,
+                                const std::string& field) {
+    v1::Request req = ok;
+    edit(*req.mutable_set_source_container());
+    const v1::Reply e = call(req);
+    EXPECT_EQ(e.error().code(), code) << field << ": " << e.error().message();
+    EXPECT_EQ(e.error().field(), field) << e.error().message();
+  };
+  using C = v1::SetSourceContainer;
+  const auto INVALID = v1::Error::INVALID_ARGUMENT;
+  const auto RANGE = v1::Error::OUT_OF_RANGE;
+  expect_error([](C& c) { c.clear_box(); }, INVALID, "set_source_container.shape");
+  expect_error([](C& c) { c.clear_spout(); }, INVALID, "set_source_container.spout");
+  expect_error([](C& c) { c.mutable_box()->mutable_min()->set_y(NAN); }, INVALID, "set_source_container.box.min.y");
+  expect_error([](C& c) { c.mutable_box()->clear_max(); }, INVALID, "set_source_container.box.max");
+  expect_error([](C& c) { c.mutable_box()->mutable_max()->set_z(-0.06); }, RANGE, "set_source_container.box");
+  expect_error([](C& c) { c.set_margin_px(-1); }, RANGE, "set_source_container.margin_px");
+  expect_error([](C& c) { c.set_margin_m(INFINITY); }, INVALID, "set_source_container.margin_m");
+  expect_error([](C& c) { c.set_keep_radius_m(0); }, RANGE, "set_source_container.keep_radius_m");
+  expect_error([](C& c) { c.mutable_spout()->set_x(50); }, RANGE, "set_source_container.spout");
+  expect_error([](C& c) { c.mutable_cylinder()->set_z_max_m(0.1); }, RANGE, "set_source_container.cylinder.radius_m");
+  expect_error(
+      [](C& c) {
+        c.mutable_cylinder()->set_radius_m(0.03);
+        c.mutable_cylinder()->set_z_min_m(0.1);
+      },
+      RANGE, "set_source_container.cylinder");
+  expect_error([](C& c) { for (double x : {0.0, 0.0, 0.1, 0.0, 0.1}) c.mutable_prism()->add_polygon(x); }, INVALID,
+               "set_source_container.prism.polygon");
+  expect_error(
+      [](C& c) {
+        for (double x : {0.0, 0.0, 0.1, 0.0, 0.02, 0.01, 0.0, 0.1}) c.mutable_prism()->add_polygon(x);
+        c.mutable_prism()->set_z_max_m(0.1);
+      },
+      RANGE, "set_source_container.prism.polygon");
+  EXPECT_EQ(state_->container_version(), 1u) << "a rejected request changed the container";
+  v1::Request clear;
+  clear.mutable_clear_source_container();
+  EXPECT_EQ(call(clear).clear_source_container().container_version(), 2u);
+  ASSERT_TRUE(state_->source_container_if_changed(1, held, v));
+  EXPECT_FALSE(held);
+
+  v1::Request pose;
+  auto* p = pose.mutable_set_container_pose();
+  p->set_t_ns(1000);
+  cv::Matx44d T = cv::Matx44d::eye();
+  T(0, 3) = 0.1;
+  matx_to_proto(T, *p->mutable_t_world_container());
+  EXPECT_EQ(call(pose).set_container_pose().poses_held(), 1u);
+  T(0, 3) = 0.3;
+  p->set_t_ns(3000);
+  matx_to_proto(T, *p->mutable_t_world_container());
+  EXPECT_EQ(call(pose).set_container_pose().poses_held(), 2u);
+  EXPECT_NEAR(state_->container_pose_at(1500)(0, 3), 0.15, 1e-12);
+  EXPECT_FALSE(state_->pose_streamed()) << "the container's poses are not the camera's";
+  p->set_t_world_container(0, 2.0);
+  EXPECT_EQ(call(pose).error().field(), "set_container_pose.t_world_container");
+  p->set_t_ns(-5);
+  EXPECT_EQ(call(pose).error().field(), "set_container_pose.t_ns");
+  // A cone in the container frame; an unknown frame value is refused.
+  v1::Request roi = roi_request();
+  roi.mutable_set_roi()->mutable_cones(0)->set_frame(v1::ROI_FRAME_CONTAINER);
+  EXPECT_TRUE(call(roi).has_set_roi());
+  EXPECT_EQ(state_->roi().cones[0].frame, RoiFrame::kContainer);
+  roi.mutable_set_roi()->mutable_cones(0)->set_frame(static_cast<v1::RoiFrame>(7));
+  EXPECT_EQ(call(roi).error().field(), "set_roi.cones[0].frame");
 }
 
 TEST_F(ControlHandlerTest, LatestFlowAnswersAtOnceEvenBeforeAnyResult) {

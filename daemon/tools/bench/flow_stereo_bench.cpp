@@ -1,5 +1,5 @@
 // Stereo-update stages after flow detection, 640x480, one thread: FlowStereo (defaults and the
-// paper's variant), Triangulate, RoiMask, RoiFilter, FlowSummary.
+// paper's variant), Triangulate, RoiMask, RoiFilter, SourceContainer, FlowSummary.
 //
 // The flow images are rendered from a falling stream seen by a rig like the scene writer's
 // (f ~ 213 px wide-angle cameras, B = 9.6 cm, the left camera 0.36 m beside the pour, looking
@@ -19,6 +19,7 @@
 #include "daemon/core/flow_summary.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/core/roi_mask.hpp"
+#include "daemon/core/source_container.hpp"
 #include "daemon/core/triangulation.hpp"
 
 namespace {
@@ -194,6 +195,35 @@ void BM_RoiFilter(benchmark::State& state) {
   state.counters["points_kept"] = static_cast<double>(pts.size());
 }
 
+// The source container's per-frame work on the RoiMask / RoiFilter fixture: a 8 x 8 x 12 cm box
+// whose spout is the stream's, cut from both masks, then its volume from the points.
+void BM_SourceContainer(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Fixture& f = fixture();
+  SourceContainer c;
+  c.box_min = {-0.04, -0.04, -0.06};
+  c.box_max = {0.04, 0.04, 0.06};
+  c.spout = {0.0, 0.04, 0.06};
+  cv::Matx44d T_world_container = cv::Matx44d::eye();
+  T_world_container(1, 3) = -0.06;
+  T_world_container(2, 3) = 0.16;
+  SourceContainerExclusion cut(f.rect);
+  cut.set(c);
+  cv::Mat l, r;
+  RoiMaskRenderer(f.rect).render(f.roi, f.calib.T_world_camera, l, r);
+  std::vector<cv::Point3f> all;
+  Triangulator(f.rect).process(default_matches(), f.calib.T_world_camera, all);
+  std::vector<cv::Point3f> pts;
+  pts.reserve(all.size());
+  for (auto _ : state) {
+    cut.cut_masks(f.calib.T_world_camera, T_world_container, l, r);
+    pts.assign(all.begin(), all.end());
+    cut.filter_points(T_world_container, pts);
+    benchmark::DoNotOptimize(pts.data());
+  }
+  state.counters["points_kept"] = static_cast<double>(pts.size());
+}
+
 void BM_FlowSummary(benchmark::State& state) {
   const Fixture& f = fixture();
   const StereoMatches m = default_matches();
@@ -221,4 +251,5 @@ BENCHMARK(BM_FlowStereo_binary_sum)->Name("FlowStereo/binary_sum")->Unit(benchma
 BENCHMARK(BM_Triangulate)->Name("Triangulate")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoiMask)->Name("RoiMask")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoiFilter)->Name("RoiFilter")->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_SourceContainer)->Name("SourceContainer")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlowSummary)->Name("FlowSummary")->Unit(benchmark::kMicrosecond);
