@@ -284,17 +284,42 @@ int cmd_clear_roi(Client& c) {
   return kExitOk;
 }
 
-int cmd_pose_set(Client& c, int64_t t_ns, const std::vector<double>& values) {
+namespace {
+// Sends one 4x4 pose with `send`; `what` names the command in messages.
+template <typename Send>
+int send_pose(const char* what, const std::vector<double>& values, Send&& send) {
   if (values.size() != 16) {
-    std::cerr << "stereoflowctl: pose set: expected 16 numbers (row-major 4x4), got "
-              << values.size() << "\n";
+    std::cerr << "stereoflowctl: " << what << ": expected 16 numbers (row-major 4x4), got " << values.size() << "\n";
     return kExitUsage;
   }
   client::Transform4d T;
   std::copy(values.begin(), values.end(), T.begin());
-  const auto r = c.set_camera_pose(t_ns, T);
-  if (!r) return fail("pose set", r.error());
+  const auto r = send(T);
+  if (!r) return fail(what, r.error());
   std::printf("pose accepted; %u poses held\n", r.value());
+  return kExitOk;
+}
+}  // namespace
+
+int cmd_pose_set(Client& c, int64_t t_ns, const std::vector<double>& values) {
+  return send_pose("pose set", values, [&](const client::Transform4d& T) { return c.set_camera_pose(t_ns, T); });
+}
+
+int cmd_container_pose(Client& c, int64_t t_ns, const std::vector<double>& values) {
+  return send_pose("container pose", values, [&](const client::Transform4d& T) { return c.set_container_pose(t_ns, T); });
+}
+
+int cmd_container_set(Client& c, const client::SourceContainer& container) {
+  const auto r = c.set_source_container(container);
+  if (!r) return fail("container set", r.error());
+  std::printf("container version %llu\n", static_cast<unsigned long long>(r.value()));
+  return kExitOk;
+}
+
+int cmd_container_clear(Client& c) {
+  const auto r = c.clear_source_container();
+  if (!r) return fail("container clear", r.error());
+  std::printf("container version %llu\n", static_cast<unsigned long long>(r.value()));
   return kExitOk;
 }
 

@@ -96,7 +96,42 @@ int main(int argc, char** argv) {
   box->add_option("--apply", apply_s, kApplyHelp)
       ->check(CLI::IsMember({"both", "image", "points"}))
       ->capture_default_str();
+  std::string frame_s = "world";
+  for (auto* sub : {cone, box})
+    sub->add_option("--frame", frame_s, "world, or container: follows the source container's poses (container pose)")
+        ->check(CLI::IsMember({"world", "container"}))
+        ->capture_default_str();
   auto* roi_clear = roi->add_subcommand("clear", "back to the daemon config's static ROI (everything only when it has none)");
+
+  // source container
+  auto* container = app.add_subcommand(
+      "container", "the source container the robot pours from, removed from the images and points (container frame, m)");
+  container->require_subcommand(1);
+  std::vector<double> c_box, c_cylinder, c_prism, c_z, c_pose;
+  std::string c_spout;
+  double c_margin_px = -1, c_margin_m = -1, c_keep = -1;
+  int64_t c_pose_t_ns = 0;
+  auto* container_set = container->add_subcommand("set", "set the container: one of --box, --cylinder, --prism");
+  auto* shape = container_set->add_option_group("shape");
+  shape->add_option("--box", c_box, "min x,y,z then max x,y,z")->delimiter(',')->expected(6);
+  shape->add_option("--cylinder", c_cylinder, "radius_m,z_min_m,z_max_m about the container's z axis")
+      ->delimiter(',')
+      ->expected(3);
+  shape->add_option("--prism", c_prism, "convex outline x1,y1,x2,y2,... (3..64 vertices), with --z")
+      ->delimiter(',')
+      ->expected(6, 128);
+  shape->require_option(1);
+  container_set->add_option("--z", c_z, "z_min_m,z_max_m of a prism")->delimiter(',')->expected(2);
+  container_set->add_option("--spout", c_spout, "spout x,y,z")->required()->check(kVec3);
+  container_set->add_option("--margin-px", c_margin_px, "silhouette growth in the images (default 3)");
+  container_set->add_option("--margin-m", c_margin_m, "shape growth, metres (default 0.005)");
+  container_set->add_option("--keep-radius-m", c_keep, "sphere at the spout that is kept (default 0.02)");
+  auto* container_clear = container->add_subcommand("clear", "no container from the next frame on");
+  auto* container_pose = container->add_subcommand(
+      "pose", "send a container pose: 16 numbers, row-major 4x4, X_world = T * X_container");
+  container_pose->add_option("values", c_pose, "16 numbers")->required()->expected(16);
+  container_pose->add_option("--t-ns", c_pose_t_ns, "capture-clock time the pose is valid at (0 = now)")
+      ->capture_default_str();
 
   // pose
   auto* pose = app.add_subcommand("pose", "camera pose T_world_camera");
@@ -209,9 +244,38 @@ int main(int argc, char** argv) {
     if (*roi_clear) return ctl::cmd_clear_roi(c);
     client::Roi r;
     ctl::parse_apply(apply_s, r.apply);
-    if (*cone) r.cones.push_back({vec3(apex), vec3(axis), half_angle_deg, length_m, std::nullopt});
-    if (*box) r.boxes.push_back({vec3(bmin), vec3(bmax), std::nullopt});
+    const auto frame = frame_s == "container" ? client::RoiFrame::kContainer : client::RoiFrame::kWorld;
+    if (*cone) r.cones.push_back({vec3(apex), vec3(axis), half_angle_deg, length_m, std::nullopt, frame});
+    if (*box) r.boxes.push_back({vec3(bmin), vec3(bmax), std::nullopt, frame});
     return ctl::cmd_set_roi(c, r);
+  }
+  if (*container_clear) return ctl::cmd_container_clear(c);
+  if (*container_pose) return ctl::cmd_container_pose(c, c_pose_t_ns, c_pose);
+  if (*container_set) {
+    client::SourceContainer sc;
+    if (!c_box.empty()) {
+      sc.box_min = {c_box[0], c_box[1], c_box[2]};
+      sc.box_max = {c_box[3], c_box[4], c_box[5]};
+    } else if (!c_cylinder.empty()) {
+      sc.shape = client::SourceContainer::Shape::kCylinder;
+      sc.radius_m = c_cylinder[0];
+      sc.z_min_m = c_cylinder[1];
+      sc.z_max_m = c_cylinder[2];
+    } else {
+      sc.shape = client::SourceContainer::Shape::kPrism;
+      if (c_prism.size() % 2 != 0 || c_z.size() != 2) {
+        std::cerr << "stereoflowctl: container set: --prism needs x,y pairs and --z z_min_m,z_max_m\n";
+        return ctl::kExitUsage;
+      }
+      for (size_t i = 0; i < c_prism.size(); i += 2) sc.polygon.push_back({c_prism[i], c_prism[i + 1]});
+      sc.z_min_m = c_z[0];
+      sc.z_max_m = c_z[1];
+    }
+    sc.spout = vec3(c_spout);
+    if (c_margin_px >= 0) sc.margin_px = c_margin_px;
+    if (c_margin_m >= 0) sc.margin_m = c_margin_m;
+    if (c_keep >= 0) sc.keep_radius_m = c_keep;
+    return ctl::cmd_container_set(c, sc);
   }
   if (*pose_set) return ctl::cmd_pose_set(c, pose_t_ns, pose_values);
   if (*params_get) return ctl::cmd_params_get(c, param_names, params_yaml);

@@ -435,6 +435,32 @@ Result<uint32_t> Client::set_camera_pose(int64_t t_ns, const Transform4d& T_worl
   return r->set_camera_pose().poses_held();
 }
 
+Result<uint64_t> Client::set_source_container(const SourceContainer& container) {
+  v1::Request req;
+  detail::to_proto(container, *req.mutable_set_source_container());
+  auto r = impl_->call(req, v1::Reply::kSetSourceContainer, false);
+  if (!r) return r.error();
+  return r->set_source_container().container_version();
+}
+
+Result<uint64_t> Client::clear_source_container() {
+  v1::Request req;
+  req.mutable_clear_source_container();
+  auto r = impl_->call(req, v1::Reply::kClearSourceContainer, false);
+  if (!r) return r.error();
+  return r->clear_source_container().container_version();
+}
+
+Result<uint32_t> Client::set_container_pose(int64_t t_ns, const Transform4d& T_world_container) {
+  v1::Request req;
+  auto* p = req.mutable_set_container_pose();
+  p->set_t_ns(t_ns);
+  for (double v : T_world_container) p->add_t_world_container(v);
+  auto r = impl_->call(req, v1::Reply::kSetContainerPose, false);
+  if (!r) return r.error();
+  return r->set_container_pose().poses_held();
+}
+
 Result<Config> Client::get_config() {
   v1::Request req;
   req.mutable_get_config();

@@ -37,8 +37,11 @@ v1::RoiApply to_proto(RoiApply a) {
   return v1::ROI_APPLY_BOTH;
 }
 
+RoiFrame from_proto(v1::RoiFrame f) { return f == v1::ROI_FRAME_CONTAINER ? RoiFrame::kContainer : RoiFrame::kWorld; }
+v1::RoiFrame to_proto(RoiFrame f) { return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD; }
+
 RoiBox from_proto(const v1::RoiBox& b) {
-  RoiBox out{from_proto(b.min()), from_proto(b.max()), std::nullopt};
+  RoiBox out{from_proto(b.min()), from_proto(b.max()), std::nullopt, from_proto(b.frame())};
   if (b.has_apply()) out.apply = from_proto(b.apply());
   return out;
 }
@@ -47,6 +50,7 @@ void to_proto(const RoiBox& b, v1::RoiBox& out) {
   to_proto(b.min, *out.mutable_min());
   to_proto(b.max, *out.mutable_max());
   if (b.apply) out.set_apply(to_proto(*b.apply));
+  out.set_frame(to_proto(b.frame));
 }
 
 // Reads one coordinate of a point whose field is FLOAT32 or FLOAT64 (checked by the caller).
@@ -147,7 +151,7 @@ Roi from_proto(const v1::SetRoi& r) {
   Roi out;
   for (const auto& c : r.cones()) {
     RoiCone cone{from_proto(c.apex()), from_proto(c.axis()), c.half_angle_deg(), c.length_m(),
-                 std::nullopt};
+                 std::nullopt, from_proto(c.frame())};
     if (c.has_apply()) cone.apply = from_proto(c.apply());
     out.cones.push_back(cone);
   }
@@ -166,6 +170,7 @@ void to_proto(const Roi& roi, v1::SetRoi& out) {
     pc->set_half_angle_deg(c.half_angle_deg);
     pc->set_length_m(c.length_m);
     if (c.apply) pc->set_apply(to_proto(*c.apply));
+    pc->set_frame(to_proto(c.frame));
   }
   for (const auto& b : roi.boxes) to_proto(b, *out.add_boxes());
   for (const auto& b : roi.exclusions) to_proto(b, *out.add_exclusions());
@@ -342,6 +347,33 @@ ErrorCode from_proto(v1::Error::Code code) {
     case v1::Error::UNAVAILABLE: return ErrorCode::kUnavailable;
     default: return ErrorCode::kUnspecified;
   }
+}
+
+void to_proto(const SourceContainer& c, v1::SetSourceContainer& out) {
+  out.Clear();
+  switch (c.shape) {
+    case SourceContainer::Shape::kBox:
+      to_proto(c.box_min, *out.mutable_box()->mutable_min());
+      to_proto(c.box_max, *out.mutable_box()->mutable_max());
+      break;
+    case SourceContainer::Shape::kCylinder:
+      out.mutable_cylinder()->set_radius_m(c.radius_m);
+      out.mutable_cylinder()->set_z_min_m(c.z_min_m);
+      out.mutable_cylinder()->set_z_max_m(c.z_max_m);
+      break;
+    case SourceContainer::Shape::kPrism:
+      for (const auto& v : c.polygon) {
+        out.mutable_prism()->add_polygon(v[0]);
+        out.mutable_prism()->add_polygon(v[1]);
+      }
+      out.mutable_prism()->set_z_min_m(c.z_min_m);
+      out.mutable_prism()->set_z_max_m(c.z_max_m);
+      break;
+  }
+  to_proto(c.spout, *out.mutable_spout());
+  if (c.margin_px) out.set_margin_px(*c.margin_px);
+  if (c.margin_m) out.set_margin_m(*c.margin_m);
+  if (c.keep_radius_m) out.set_keep_radius_m(*c.keep_radius_m);
 }
 
 }  // namespace stereoflow::client::detail

@@ -39,6 +39,7 @@ AvoidanceMessage from_proto(const v1::AvoidanceMsg& a);
 bool from_proto(const v1::FlowFrame& f, FlowFrame& out, std::string& error);
 
 void to_proto(const Roi& roi, v1::SetRoi& out);
+void to_proto(const SourceContainer& c, v1::SetSourceContainer& out);
 
 /// A mono8 Image (an image that was not sent decodes as empty); `what` names it in errors.
 bool from_proto(const v1::Image& img, Image& out, const char* what, std::string& error);

@@ -107,7 +107,7 @@ class StereoFlowStage {
   void set_roi(const Roi& roi);
   const Roi& roi() const { return roi_; }
   /// The source container to remove from the next `process` on (validated by the caller).
-  void set_source_container(const SourceContainer& c) { container_.set(c); }
+  void set_source_container(const SourceContainerModel& c) { container_.set(c); }
   void clear_source_container() { container_.clear(); }
   const SourceContainerExclusion& source_container() const { return container_; }
   /// The container's pose for the next `process` (its exclusion and the ROI volumes given in

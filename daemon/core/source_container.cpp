@@ -52,7 +52,7 @@ double signed_area2(const std::vector<cv::Vec2d>& poly) {
 
 }  // namespace
 
-std::string source_container_validate(const SourceContainer& c) {
+std::string source_container_validate(const SourceContainerModel& c) {
   auto size_ok = [](double v) { return std::isfinite(v) && v > 0 && v <= 2 * kMaxSizeM; };
   auto z_range = [&](const char* name) -> std::string {
     if (!std::isfinite(c.z_min_m) || !std::isfinite(c.z_max_m)) return std::string(name) + ".z_min_m/z_max_m: must be finite";
@@ -62,7 +62,7 @@ std::string source_container_validate(const SourceContainer& c) {
     return "";
   };
   switch (c.shape) {
-    case SourceContainer::Shape::kBox: {
+    case SourceContainerModel::Shape::kBox: {
       if (!finite(c.box_min)) return "box.min: must be finite";
       if (!finite(c.box_max)) return "box.max: must be finite";
       static const char* kAxis[3] = {"x", "y", "z"};
@@ -73,15 +73,15 @@ std::string source_container_validate(const SourceContainer& c) {
       }
       break;
     }
-    case SourceContainer::Shape::kCylinder: {
+    case SourceContainerModel::Shape::kCylinder: {
       if (!size_ok(c.radius_m) || c.radius_m > kMaxSizeM) return "cylinder.radius_m: must be in (0, 10] m";
       const std::string e = z_range("cylinder");
       if (!e.empty()) return e;
       break;
     }
-    case SourceContainer::Shape::kPrism: {
+    case SourceContainerModel::Shape::kPrism: {
       const size_t n = c.polygon.size();
-      if (n < 3 || n > SourceContainer::kMaxPolygon) return "prism.polygon: expected 3..64 x,y vertices";
+      if (n < 3 || n > SourceContainerModel::kMaxPolygon) return "prism.polygon: expected 3..64 x,y vertices";
       for (size_t i = 0; i < n; ++i)
         if (!std::isfinite(c.polygon[i][0]) || !std::isfinite(c.polygon[i][1]) || std::abs(c.polygon[i][0]) > kMaxSizeM ||
             std::abs(c.polygon[i][1]) > kMaxSizeM)
@@ -115,18 +115,18 @@ std::string source_container_validate(const SourceContainer& c) {
 SourceContainerExclusion::SourceContainerExclusion(const Rectifier& rect)
     : rect_(rect), px_(kMaxPixels * kGrowDirs), hull_(kMaxPixels * kGrowDirs + 1), fill_(rect.size()) {}
 
-void SourceContainerExclusion::set(const SourceContainer& c) {
+void SourceContainerExclusion::set(const SourceContainerModel& c) {
   c_ = c;
   const double m = c.margin_m;
   std::vector<cv::Vec2d> poly;
   switch (c.shape) {
-    case SourceContainer::Shape::kBox:
+    case SourceContainerModel::Shape::kBox:
       poly = {{c.box_min[0], c.box_min[1]}, {c.box_max[0], c.box_min[1]}, {c.box_max[0], c.box_max[1]},
               {c.box_min[0], c.box_max[1]}};
       z0_ = c.box_min[2] - m;
       z1_ = c.box_max[2] + m;
       break;
-    case SourceContainer::Shape::kCylinder:
+    case SourceContainerModel::Shape::kCylinder:
       // In the images: the 32-gon that circumscribes the grown circle (it contains it).
       for (int i = 0; i < kCylinderSides; ++i) {
         const double a = 2 * CV_PI * i / kCylinderSides, r = (c.radius_m + m) / std::cos(CV_PI / kCylinderSides);
@@ -135,7 +135,7 @@ void SourceContainerExclusion::set(const SourceContainer& c) {
       z0_ = c.z_min_m - m;
       z1_ = c.z_max_m + m;
       break;
-    case SourceContainer::Shape::kPrism:
+    case SourceContainerModel::Shape::kPrism:
       poly = c.polygon;
       if (signed_area2(poly) < 0) std::reverse(poly.begin(), poly.end());
       z0_ = c.z_min_m - m;
@@ -144,7 +144,7 @@ void SourceContainerExclusion::set(const SourceContainer& c) {
   }
   const int n = static_cast<int>(std::min(poly.size(), ring_.size()));
   ring_n_ = n;
-  if (c.shape == SourceContainer::Shape::kCylinder) {
+  if (c.shape == SourceContainerModel::Shape::kCylinder) {
     std::copy(poly.begin(), poly.begin() + n, ring_.begin());
   } else {
     // Each side moved out by m along its normal; a vertex moves to where its two sides meet.
@@ -163,7 +163,7 @@ void SourceContainerExclusion::set(const SourceContainer& c) {
 
 bool SourceContainerExclusion::inside_grown(const cv::Vec3d& p) const {
   if (p[2] < z0_ || p[2] > z1_) return false;
-  if (c_.shape == SourceContainer::Shape::kCylinder) {
+  if (c_.shape == SourceContainerModel::Shape::kCylinder) {
     const double r = c_.radius_m + c_.margin_m;
     return p[0] * p[0] + p[1] * p[1] <= r * r;
   }

@@ -15,8 +15,9 @@
 
 namespace stereoflow {
 
-/// A container's shape, in the container frame, metres.
-struct SourceContainer {
+/// The planner's model of the source container: its shape in the container frame (metres),
+/// the spout and the margins.
+struct SourceContainerModel {
   enum class Shape : uint8_t { kBox, kCylinder, kPrism };
   static constexpr double kDefaultMarginPx = 3.0;
   static constexpr double kDefaultMarginM = 0.005;
@@ -37,7 +38,7 @@ struct SourceContainer {
 /// "" when the container is usable, otherwise a message naming the first bad field, e.g.
 /// "box: min must be < max (z)": finite numbers, positive sizes, 3..kMaxPolygon vertices of a
 /// strictly convex polygon, margins >= 0, keep radius > 0 (all at most 10 m / 1000 px).
-std::string source_container_validate(const SourceContainer& c);
+std::string source_container_validate(const SourceContainerModel& c);
 
 /// Removes the container from what the stereo stage sees. The shape is a convex prism (a box,
 /// a cylinder as its circumscribed 32-gon in the images, or the polygon), grown by margin_m
@@ -50,10 +51,10 @@ class SourceContainerExclusion {
   explicit SourceContainerExclusion(const Rectifier& rect);
 
   /// A container to remove (validated by the caller); clear() removes none.
-  void set(const SourceContainer& c);
+  void set(const SourceContainerModel& c);
   void clear() { active_ = false; }
   bool active() const { return active_; }
-  const SourceContainer& container() const { return c_; }
+  const SourceContainerModel& container() const { return c_; }
 
   /// Clears the silhouette in mask_left / mask_right (CV_8UC1, the rectified size) for the left
   /// camera at T_world_camera and the container at T_world_container. Not reentrant.
@@ -66,7 +67,7 @@ class SourceContainerExclusion {
 
  private:
   static constexpr int kCylinderSides = 32;
-  static constexpr int kMaxRing = static_cast<int>(SourceContainer::kMaxPolygon);
+  static constexpr int kMaxRing = static_cast<int>(SourceContainerModel::kMaxPolygon);
   // Projected vertices: both rings' corners and at most one near-plane crossing per edge.
   static constexpr int kMaxPixels = 5 * kMaxRing;
   static constexpr int kGrowDirs = 16;  // the pixel margin's disc as a circumscribed 16-gon
@@ -76,7 +77,7 @@ class SourceContainerExclusion {
 
   const Rectifier& rect_;
   bool active_ = false;
-  SourceContainer c_;
+  SourceContainerModel c_;
   // The grown prism: ring_[0..ring_n_) in x,y (counter-clockwise), z in [z0_, z1_]; the
   // half-planes n.p <= d of its sides for the point test.
   std::array<cv::Vec2d, kMaxRing> ring_{};

@@ -25,9 +25,9 @@ std::string idx(const std::string& path, const char* key, size_t i) {
 }
 
 const EnumNames<RoiFrame> kFrameNames = {{"world", RoiFrame::kWorld}, {"container", RoiFrame::kContainer}};
-const EnumNames<SourceContainer::Shape> kShapeNames = {{"box", SourceContainer::Shape::kBox},
-                                                       {"cylinder", SourceContainer::Shape::kCylinder},
-                                                       {"prism", SourceContainer::Shape::kPrism}};
+const EnumNames<SourceContainerModel::Shape> kShapeNames = {{"box", SourceContainerModel::Shape::kBox},
+                                                       {"cylinder", SourceContainerModel::Shape::kCylinder},
+                                                       {"prism", SourceContainerModel::Shape::kPrism}};
 
 RoiBox parse_box(const YAML::Node& n, RoiApply dflt, const std::string& file, const std::string& p) {
   yaml_reject_unknown(n, {"min", "max", "apply", "frame"}, file, p);
@@ -77,15 +77,15 @@ void emit_pose(YAML::Emitter& out, const char* entry, const char* key, const cv:
   out << YAML::EndSeq << YAML::EndMap;
 }
 
-SourceContainer parse_container(const YAML::Node& n, const std::string& file, const std::string& p) {
+SourceContainerModel parse_container(const YAML::Node& n, const std::string& file, const std::string& p) {
   yaml_reject_unknown(n, {"shape", "min", "max", "radius_m", "z_min_m", "z_max_m", "polygon", "spout", "margin_px",
                           "margin_m", "keep_radius_m"},
                       file, p);
-  SourceContainer c;
+  SourceContainerModel c;
   if (!n["shape"]) throw InputError(yaml_where(file, n, p + ".shape"), "missing key (box, cylinder or prism)");
   read_enum(n, "shape", c.shape, kShapeNames, file, p);
   yaml_read_vec3(n, "spout", c.spout, file, p, true);
-  if (c.shape == SourceContainer::Shape::kBox) {
+  if (c.shape == SourceContainerModel::Shape::kBox) {
     yaml_read_vec3(n, "min", c.box_min, file, p, true);
     yaml_read_vec3(n, "max", c.box_max, file, p, true);
   } else {
@@ -94,11 +94,11 @@ SourceContainer parse_container(const YAML::Node& n, const std::string& file, co
     yaml_read(n, "z_min_m", c.z_min_m, file, p);
     yaml_read(n, "z_max_m", c.z_max_m, file, p);
   }
-  if (c.shape == SourceContainer::Shape::kCylinder) {
+  if (c.shape == SourceContainerModel::Shape::kCylinder) {
     if (!n["radius_m"]) throw InputError(yaml_where(file, n, p + ".radius_m"), "missing key");
     yaml_read(n, "radius_m", c.radius_m, file, p);
   }
-  if (c.shape == SourceContainer::Shape::kPrism) {
+  if (c.shape == SourceContainerModel::Shape::kPrism) {
     const YAML::Node poly = n["polygon"];
     if (!poly || !poly.IsSequence()) throw InputError(yaml_where(file, n, p + ".polygon"), "expected a list of [x, y]");
     for (size_t i = 0; i < poly.size(); ++i) {
@@ -120,17 +120,17 @@ SourceContainer parse_container(const YAML::Node& n, const std::string& file, co
   return c;
 }
 
-void emit_container(YAML::Emitter& out, const SourceContainer& c) {
+void emit_container(YAML::Emitter& out, const SourceContainerModel& c) {
   auto vec = [&](const cv::Vec3d& v) { out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq; };
   out << YAML::BeginMap << YAML::Key << "shape" << YAML::Value << enum_name(kShapeNames, c.shape);
-  if (c.shape == SourceContainer::Shape::kBox) {
+  if (c.shape == SourceContainerModel::Shape::kBox) {
     out << YAML::Key << "min" << YAML::Value;
     vec(c.box_min);
     out << YAML::Key << "max" << YAML::Value;
     vec(c.box_max);
   } else {
-    if (c.shape == SourceContainer::Shape::kCylinder) out << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
-    if (c.shape == SourceContainer::Shape::kPrism) {
+    if (c.shape == SourceContainerModel::Shape::kCylinder) out << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
+    if (c.shape == SourceContainerModel::Shape::kPrism) {
       out << YAML::Key << "polygon" << YAML::Value << YAML::Flow << YAML::BeginSeq;
       for (const cv::Vec2d& v : c.polygon) out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
       out << YAML::EndSeq;

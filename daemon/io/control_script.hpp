@@ -47,7 +47,7 @@ struct ControlEntry {
   Roi roi;                                        ///< kSetRoi
   cv::Matx44d T_world_camera = cv::Matx44d::eye();  ///< kSetCameraPose
   std::vector<std::pair<std::string, double>> params;  ///< kSetParams: (name, value)
-  SourceContainer container;                            ///< kSetSourceContainer
+  SourceContainerModel container;                            ///< kSetSourceContainer
   cv::Matx44d T_world_container = cv::Matx44d::eye();  ///< kSetContainerPose
 
   /// Whether this entry is a sample of the pose track: a kSetCameraPose for stage kAll or

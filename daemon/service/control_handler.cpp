@@ -151,7 +151,7 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         break;
       }
       case v1::Request::kSetSourceContainer: {
-        auto c = std::make_shared<const SourceContainer>(
+        auto c = std::make_shared<const SourceContainerModel>(
             source_container_from_proto(req.set_source_container(), "set_source_container"));
         reply.mutable_set_source_container()->set_container_version(state_.set_source_container(std::move(c)));
         log_line(LogLevel::kInfo, "control: source container set");

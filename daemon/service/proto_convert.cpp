@@ -144,25 +144,25 @@ void roi_to_proto(const Roi& roi, v1::SetRoi& out) {
   for (const RoiBox& b : roi.exclusions) box(b, out.add_exclusions());
 }
 
-SourceContainer source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path) {
-  SourceContainer c;
+SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path) {
+  SourceContainerModel c;
   switch (m.shape_case()) {
     case v1::SetSourceContainer::kBox:
-      c.shape = SourceContainer::Shape::kBox;
+      c.shape = SourceContainerModel::Shape::kBox;
       c.box_min = vec_from(m.box().min(), m.box().has_min(), path + ".box.min");
       c.box_max = vec_from(m.box().max(), m.box().has_max(), path + ".box.max");
       break;
     case v1::SetSourceContainer::kCylinder:
-      c.shape = SourceContainer::Shape::kCylinder;
+      c.shape = SourceContainerModel::Shape::kCylinder;
       c.radius_m = finite(m.cylinder().radius_m(), path + ".cylinder.radius_m");
       c.z_min_m = finite(m.cylinder().z_min_m(), path + ".cylinder.z_min_m");
       c.z_max_m = finite(m.cylinder().z_max_m(), path + ".cylinder.z_max_m");
       break;
     case v1::SetSourceContainer::kPrism: {
       const v1::ContainerPrism& p = m.prism();
-      c.shape = SourceContainer::Shape::kPrism;
+      c.shape = SourceContainerModel::Shape::kPrism;
       if (p.polygon_size() % 2 != 0 || p.polygon_size() < 6 ||
-          p.polygon_size() > 2 * static_cast<int>(SourceContainer::kMaxPolygon))
+          p.polygon_size() > 2 * static_cast<int>(SourceContainerModel::kMaxPolygon))
         throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".prism.polygon",
                            "expected 3..64 vertices as x,y pairs, got " + std::to_string(p.polygon_size()) + " values");
       for (int i = 0; i < p.polygon_size(); i += 2)
@@ -184,19 +184,19 @@ SourceContainer source_container_from_proto(const v1::SetSourceContainer& m, con
   return c;
 }
 
-void source_container_to_proto(const SourceContainer& c, v1::SetSourceContainer& out) {
+void source_container_to_proto(const SourceContainerModel& c, v1::SetSourceContainer& out) {
   out.Clear();
   switch (c.shape) {
-    case SourceContainer::Shape::kBox:
+    case SourceContainerModel::Shape::kBox:
       set_vec(c.box_min, out.mutable_box()->mutable_min());
       set_vec(c.box_max, out.mutable_box()->mutable_max());
       break;
-    case SourceContainer::Shape::kCylinder:
+    case SourceContainerModel::Shape::kCylinder:
       out.mutable_cylinder()->set_radius_m(c.radius_m);
       out.mutable_cylinder()->set_z_min_m(c.z_min_m);
       out.mutable_cylinder()->set_z_max_m(c.z_max_m);
       break;
-    case SourceContainer::Shape::kPrism:
+    case SourceContainerModel::Shape::kPrism:
       for (const cv::Vec2d& v : c.polygon) {
         out.mutable_prism()->add_polygon(v[0]);
         out.mutable_prism()->add_polygon(v[1]);

@@ -370,7 +370,7 @@ struct Service::Impl {
     uint64_t roi_v = 0;
     Roi roi;
     uint64_t container_v = 0;
-    std::shared_ptr<const SourceContainer> container;
+    std::shared_ptr<const SourceContainerModel> container;
     bool container_dirty_for_recording = false;
     std::array<int, kSlots> fifo[2];
     size_t fifo_head[2] = {0, 0}, fifo_size[2] = {0, 0};
@@ -583,7 +583,7 @@ struct Service::Impl {
 
   // The container in force (when it changed, and at a recording's start) and the container
   // pose each frame used, as the camera pose's samples.
-  void record_container(const FlowSlot& L, const SourceContainer* container, bool& dirty, const cv::Matx44d& T,
+  void record_container(const FlowSlot& L, const SourceContainerModel* container, bool& dirty, const cv::Matx44d& T,
                         bool initial) {
     Recorder& rec = state.recorder();
     if (!rec.active()) return;

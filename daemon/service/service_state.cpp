@@ -79,7 +79,7 @@ cv::Matx44d ServiceState::pose_at(int64_t t_ns) const {
   return poses_.at(t_ns);
 }
 
-uint64_t ServiceState::set_source_container(std::shared_ptr<const SourceContainer> c) {
+uint64_t ServiceState::set_source_container(std::shared_ptr<const SourceContainerModel> c) {
   std::lock_guard<std::mutex> lock(container_mu_);
   container_ = std::move(c);
   const uint64_t v = container_version_.load() + 1;
@@ -87,7 +87,7 @@ uint64_t ServiceState::set_source_container(std::shared_ptr<const SourceContaine
   return v;
 }
 
-bool ServiceState::source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainer>& out,
+bool ServiceState::source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainerModel>& out,
                                                uint64_t& version) const {
   if (container_version_.load(std::memory_order_acquire) == have) return false;
   std::lock_guard<std::mutex> lock(container_mu_);

@@ -63,10 +63,10 @@ class ServiceState {
 
   // --- source container and its pose stream (interpolated as the camera pose) -----------
   /// Replaces the container (null: none); returns the new version.
-  uint64_t set_source_container(std::shared_ptr<const SourceContainer> c);
+  uint64_t set_source_container(std::shared_ptr<const SourceContainerModel> c);
   uint64_t container_version() const { return container_version_.load(std::memory_order_acquire); }
   /// The container in force (null: none) and its version, when that differs from `have`.
-  bool source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainer>& out,
+  bool source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainerModel>& out,
                                    uint64_t& version) const;
   /// As add_pose, for T_world_container.
   size_t add_container_pose(int64_t t_ns, const cv::Matx44d& T_world_container);
@@ -164,7 +164,7 @@ class ServiceState {
   int64_t resolve_now(int64_t t_ns) const;  // t_ns 0 = the newest capture time
 
   mutable std::mutex container_mu_;
-  std::shared_ptr<const SourceContainer> container_;
+  std::shared_ptr<const SourceContainerModel> container_;
   std::atomic<uint64_t> container_version_{0};
   PoseTrack container_poses_;
   std::atomic<bool> container_pose_streamed_{false};

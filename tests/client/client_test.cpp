@@ -223,6 +223,78 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
   c.unsubscribe();
 }
 
+// The source container through the client: a box around the whole scene removes every point;
+// its pose stream moves it away (the flow returns) and back (gone again); clearing brings the
+// flow back; a bad polygon is refused with the daemon's code and field.
+TEST_F(ClientDaemon, SourceContainerRemovesTheFlowAndFollowsItsPoseStream) {
+  Client c(daemon_->options());
+  std::mutex m;
+  std::vector<SummaryMessage> seen;
+  ASSERT_TRUE(c.subscribe({.on_frame = {},
+                           .on_summary =
+                               [&](const SummaryMessage& s) {
+                                 std::lock_guard lock(m);
+                                 seen.push_back(s);
+                               },
+                           .on_status = {},
+                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+  const auto flow_seen = [&] {
+    std::lock_guard lock(m);
+    for (const auto& s : seen)
+      if (s.summary.flow && s.summary.n_points > 0) return true;
+    return false;
+  };
+  const auto quiet = [&] {  // the last 30 summaries have no point
+    std::lock_guard lock(m);
+    if (seen.size() < 30) return false;
+    for (size_t i = seen.size() - 30; i < seen.size(); ++i)
+      if (seen[i].summary.n_points > 0) return false;
+    return true;
+  };
+  const auto restart = [&] {
+    std::lock_guard lock(m);
+    seen.clear();
+  };
+  ASSERT_TRUE(eventually(flow_seen, 20s)) << "no flow seen in the synthetic scene";
+  SourceContainer box;
+  box.box_min = {-4.9, -4.9, -4.9};
+  box.box_max = {4.9, 4.9, 4.9};
+  box.spout = {5, 5, 5};
+  box.keep_radius_m = 0.01;
+  const auto v = c.set_source_container(box);
+  ASSERT_TRUE(v.ok()) << v.error().to_string();
+  restart();
+  EXPECT_TRUE(eventually(quiet, 20s)) << "points inside the container remained";
+  Transform4d T = identity_transform();
+  T[3] = 20;  // x: 20 m away
+  const auto held = c.set_container_pose(0, T);
+  ASSERT_TRUE(held.ok()) << held.error().to_string();
+  EXPECT_EQ(held.value(), 1u);
+  restart();
+  EXPECT_TRUE(eventually(flow_seen, 20s)) << "the container's pose did not move it away";
+  T[3] = 0;
+  const auto held2 = c.set_container_pose(0, T);
+  ASSERT_TRUE(held2.ok()) << held2.error().to_string();
+  EXPECT_EQ(held2.value(), 2u);
+  restart();
+  EXPECT_TRUE(eventually(quiet, 20s)) << "the container's pose did not bring it back";
+  const auto v2 = c.clear_source_container();
+  ASSERT_TRUE(v2.ok()) << v2.error().to_string();
+  EXPECT_GT(v2.value(), v.value());
+  restart();
+  EXPECT_TRUE(eventually(flow_seen, 20s)) << "the flow did not come back after the clear";
+  c.unsubscribe();
+
+  SourceContainer bad;
+  bad.shape = SourceContainer::Shape::kPrism;
+  bad.polygon = {{0, 0}, {0.1, 0}, {0.02, 0.01}, {0, 0.1}};
+  bad.z_max_m = 0.1;
+  const auto r = c.set_source_container(bad);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.error().code, ErrorCode::kOutOfRange) << r.error().to_string();
+  EXPECT_EQ(r.error().field, "set_source_container.prism.polygon");
+}
+
 TEST_F(ClientDaemon, InvalidRequestsReturnTheDaemonsCodeAndField) {
   Client c(daemon_->options());
   Roi bad;

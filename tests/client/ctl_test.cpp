@@ -223,6 +223,41 @@ TEST_F(Ctl, ParamsPoseAndPause) {
   EXPECT_NE(re.out.find("running"), std::string::npos);
 }
 
+TEST_F(Ctl, ContainerSetPoseAndClear) {
+  const auto help = ctl({"container", "set", "--help"});
+  EXPECT_EQ(help.exit_code, 0) << help.err;
+  EXPECT_NE(help.out.find("--cylinder"), std::string::npos) << help.out;
+  const auto set = ctl({"container", "set", "--box", "-0.04,-0.03,-0.06,0.04,0.03,0.06", "--spout", "0.04,0,0.06",
+                        "--margin-px", "2"});
+  ASSERT_EQ(set.exit_code, 0) << set.err;
+  const auto version = [](const std::string& out) {
+    const size_t at = out.find("container version ");
+    return at == std::string::npos ? 0ul : std::stoul(out.substr(at + 18));
+  };
+  const unsigned long v = version(set.out);
+  EXPECT_GT(v, 0ul) << set.out;
+  const auto cyl = ctl({"container", "set", "--cylinder", "0.035,-0.05,0.07", "--spout", "0.035,0,0.07"});
+  ASSERT_EQ(cyl.exit_code, 0) << cyl.err;
+  EXPECT_EQ(version(cyl.out), v + 1) << cyl.out;
+  const auto prism = ctl({"container", "set", "--prism", "0,0,0.05,0,0,0.05", "--z", "0,0.1", "--spout", "0,0,0.1"});
+  ASSERT_EQ(prism.exit_code, 0) << prism.err;
+  const auto pose = ctl({"container", "pose", "1", "0", "0", "-0.01", "0", "1", "0", "0", "0", "0", "1", "0.2", "0",
+                         "0", "0", "1"});
+  ASSERT_EQ(pose.exit_code, 0) << pose.err;
+  EXPECT_NE(pose.out.find("poses held"), std::string::npos) << pose.out;
+  const auto cone = ctl({"roi", "set-cone", "--apex", "0.04,0,0.06", "--axis", "0,0,-1", "--half-angle-deg", "20",
+                         "--length-m", "0.3", "--frame", "container"});
+  ASSERT_EQ(cone.exit_code, 0) << cone.err;
+  const auto bad = ctl({"container", "set", "--prism", "0,0,0.1,0,0.02,0.01,0,0.1", "--z", "0,0.1", "--spout", "0,0,0"});
+  EXPECT_EQ(bad.exit_code, 1) << bad.out;
+  EXPECT_NE(bad.err.find("set_source_container.prism.polygon"), std::string::npos) << bad.err;
+  EXPECT_EQ(ctl({"container", "set", "--spout", "0,0,0"}).exit_code, 2) << "no shape is a usage error";
+  const auto clear = ctl({"container", "clear"});
+  ASSERT_EQ(clear.exit_code, 0) << clear.err;
+  EXPECT_EQ(version(clear.out), v + 3) << clear.out;
+  ASSERT_EQ(ctl({"roi", "clear"}).exit_code, 0);
+}
+
 TEST_F(Ctl, WatchShowsTheTableAndStops) {
   const auto r = ctl({"watch", "--seconds", "2"}, 20s);
   ASSERT_EQ(r.exit_code, 0) << r.err;

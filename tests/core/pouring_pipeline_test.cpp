@@ -238,8 +238,8 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
   Roi roi;
   roi.cones.push_back({{0.0, 0.0, 0.30}, {0, 0, -1}, 20.0, 0.35, RoiApply::kBoth});
   pipe.set_roi(roi);
-  SourceContainer c;  // around the whole stream; container frame = world at x = 0
-  c.shape = SourceContainer::Shape::kBox;
+  SourceContainerModel c;  // around the whole stream; container frame = world at x = 0
+  c.shape = SourceContainerModel::Shape::kBox;
   c.box_min = {-0.02, -0.02, -0.05};
   c.box_max = {0.03, 0.02, 0.26};
   c.spout = {0.01, 0.0, 0.12};

@@ -13,31 +13,14 @@
 #include "daemon/core/rigid_transform.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/core/roi_mask.hpp"
+#include "tests/core/rectified_rig.hpp"
 
 namespace stereoflow {
 namespace {
 
-StereoCalibration rig() {
-  StereoCalibration c;
-  c.image_size = {640, 480};
-  c.K1 = cv::Matx33d(400, 0, 322, 0, 400, 237, 0, 0, 1);
-  c.K2 = cv::Matx33d(398, 0, 317, 0, 399, 242, 0, 0, 1);
-  c.D1 = (cv::Mat_<double>(1, 5) << -0.1, 0.02, 0, 0, 0);
-  c.D2 = (cv::Mat_<double>(1, 5) << -0.09, 0.02, 0, 0, 0);
-  cv::Mat R;
-  cv::Rodrigues(cv::Vec3d(0.004, -0.01, 0.003), R);
-  c.R = cv::Matx33d(R);
-  c.T = cv::Vec3d(-0.096, 0.001, 0);
-  return c;
-}
-
-// X_world = R1 X_left: the world frame is the rectified-left frame.
-cv::Matx44d world_is_rectified(const Rectifier& rect) {
-  cv::Matx44d T = cv::Matx44d::eye();
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) T(r, c) = rect.R1()(r, c);
-  return T;
-}
+using test::project;
+using test::world_is_rectified;
+StereoCalibration rig() { return test::rectified_test_rig(); }
 
 cv::Matx44d pose(const cv::Vec3d& rvec, const cv::Vec3d& t) {
   cv::Mat R;
@@ -50,14 +33,9 @@ cv::Matx44d pose(const cv::Vec3d& rvec, const cv::Vec3d& t) {
   return T;
 }
 
-cv::Point2d project(const cv::Matx34d& P, const cv::Vec3d& X) {
-  const cv::Vec3d h = P * cv::Vec4d(X[0], X[1], X[2], 1);
-  return {h[0] / h[2], h[1] / h[2]};
-}
-
-SourceContainer box_container() {
-  SourceContainer c;
-  c.shape = SourceContainer::Shape::kBox;
+SourceContainerModel box_container() {
+  SourceContainerModel c;
+  c.shape = SourceContainerModel::Shape::kBox;
   c.box_min = {-0.04, -0.03, -0.06};
   c.box_max = {0.04, 0.03, 0.06};
   c.spout = {0.04, 0.0, 0.06};
@@ -67,9 +45,9 @@ SourceContainer box_container() {
   return c;
 }
 
-SourceContainer cylinder_container() {
-  SourceContainer c;
-  c.shape = SourceContainer::Shape::kCylinder;
+SourceContainerModel cylinder_container() {
+  SourceContainerModel c;
+  c.shape = SourceContainerModel::Shape::kCylinder;
   c.radius_m = 0.035;
   c.z_min_m = -0.05;
   c.z_max_m = 0.07;
@@ -81,10 +59,10 @@ SourceContainer cylinder_container() {
 }
 
 // Surface samples of the grown shape, container frame (dense: their hull is the silhouette).
-std::vector<cv::Vec3d> grown_samples(const SourceContainer& c) {
+std::vector<cv::Vec3d> grown_samples(const SourceContainerModel& c) {
   std::vector<cv::Vec3d> s;
   const double m = c.margin_m;
-  if (c.shape == SourceContainer::Shape::kBox) {
+  if (c.shape == SourceContainerModel::Shape::kBox) {
     for (int i = 0; i < 8; ++i)
       s.emplace_back(i & 1 ? c.box_max[0] + m : c.box_min[0] - m, i & 2 ? c.box_max[1] + m : c.box_min[1] - m,
                      i & 4 ? c.box_max[2] + m : c.box_min[2] - m);
@@ -106,7 +84,7 @@ class SourceContainerTest : public ::testing::Test {
   // silhouette computed independently: every pixel whose centre lies more than one pixel
   // inside the hull grown by margin_px is cleared, every pixel more than one pixel outside is
   // kept, and the spout's keep disc stays. Returns the cleared pixels of the left mask.
-  int check_silhouette(const SourceContainer& c, const cv::Matx44d& T_wc) {
+  int check_silhouette(const SourceContainerModel& c, const cv::Matx44d& T_wc) {
     cut_.set(c);
     cv::Mat masks[2] = {cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255)), cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255))};
     cut_.cut_masks(T_cam_, T_wc, masks[0], masks[1]);
@@ -164,7 +142,7 @@ TEST_F(SourceContainerTest, CylinderSilhouetteIsTheHullPlusMarginsInBothCameras)
 }
 
 TEST_F(SourceContainerTest, MarginsGrowTheSilhouette) {
-  SourceContainer c = box_container();
+  SourceContainerModel c = box_container();
   const cv::Matx44d T = pose({0.3, -0.5, 0.2}, {0.02, -0.01, 0.5});
   c.margin_px = 0;
   c.margin_m = 0;
@@ -178,7 +156,7 @@ TEST_F(SourceContainerTest, MarginsGrowTheSilhouette) {
 }
 
 TEST_F(SourceContainerTest, ContainerPartlyBehindTheNearPlaneClearsWhatIsInFront) {
-  SourceContainer c = box_container();
+  SourceContainerModel c = box_container();
   c.box_min = {-0.03, -0.03, -0.3};
   c.box_max = {0.03, 0.03, 0.3};
   c.spout = {0, 0, 0.3};
@@ -193,7 +171,7 @@ TEST_F(SourceContainerTest, ContainerPartlyBehindTheNearPlaneClearsWhatIsInFront
 }
 
 TEST_F(SourceContainerTest, VolumeExcludesInsideAndMarginButKeepsTheSpoutRegion) {
-  const SourceContainer c = box_container();
+  const SourceContainerModel c = box_container();
   cut_.set(c);
   const cv::Matx44d T = pose({0.0, 0.0, CV_PI / 2}, {0.1, 0.2, 0.3});  // container x = world y
   auto world = [&](double x, double y, double z) { return transform_point(T, cv::Vec3d(x, y, z)); };
@@ -223,8 +201,8 @@ TEST_F(SourceContainerTest, CylinderVolumeIsRoundAndPrismFollowsItsPolygon) {
   const double d = r / std::sqrt(2.0);
   EXPECT_TRUE(cut_.excludes(I, {0.99 * d, -0.99 * d, 0.0}));
   EXPECT_FALSE(cut_.excludes(I, {1.01 * d, -1.01 * d, 0.0}));  // inside the circumscribed 32-gon's corner region, outside the circle
-  SourceContainer p;
-  p.shape = SourceContainer::Shape::kPrism;
+  SourceContainerModel p;
+  p.shape = SourceContainerModel::Shape::kPrism;
   p.polygon = {{0, 0}, {0, 0.05}, {0.05, 0}};  // clockwise: either turn is accepted
   p.z_min_m = 0;
   p.z_max_m = 0.1;
@@ -239,31 +217,31 @@ TEST_F(SourceContainerTest, CylinderVolumeIsRoundAndPrismFollowsItsPolygon) {
 
 TEST(SourceContainerValidate, NamesTheBadField) {
   auto msg = [](auto edit) {
-    SourceContainer c = box_container();
+    SourceContainerModel c = box_container();
     edit(c);
     return source_container_validate(c);
   };
-  EXPECT_EQ(msg([](SourceContainer&) {}), "");
+  EXPECT_EQ(msg([](SourceContainerModel&) {}), "");
   EXPECT_EQ(source_container_validate(cylinder_container()), "");
-  EXPECT_EQ(msg([](SourceContainer& c) { c.box_min[1] = NAN; }), "box.min: must be finite");
-  EXPECT_EQ(msg([](SourceContainer& c) { c.box_max[2] = c.box_min[2]; }), "box: min must be < max (z)");
-  EXPECT_EQ(msg([](SourceContainer& c) { c.spout[0] = INFINITY; }).rfind("spout:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainer& c) { c.margin_px = -1; }).rfind("margin_px:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainer& c) { c.margin_m = NAN; }).rfind("margin_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainer& c) { c.keep_radius_m = 0; }).rfind("keep_radius_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainer& c) {
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.box_min[1] = NAN; }), "box.min: must be finite");
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.box_max[2] = c.box_min[2]; }), "box: min must be < max (z)");
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.spout[0] = INFINITY; }).rfind("spout:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_px = -1; }).rfind("margin_px:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_m = NAN; }).rfind("margin_m:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_radius_m = 0; }).rfind("keep_radius_m:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) {
               c = cylinder_container();
               c.radius_m = 0;
             }).rfind("cylinder.radius_m:", 0),
             0u);
-  EXPECT_EQ(msg([](SourceContainer& c) {
+  EXPECT_EQ(msg([](SourceContainerModel& c) {
               c = cylinder_container();
               c.z_max_m = c.z_min_m - 0.01;
             }),
             "cylinder: z_max_m must be > z_min_m");
   auto prism = [&](std::vector<cv::Vec2d> poly) {
-    return msg([&](SourceContainer& c) {
-      c.shape = SourceContainer::Shape::kPrism;
+    return msg([&](SourceContainerModel& c) {
+      c.shape = SourceContainerModel::Shape::kPrism;
       c.polygon = poly;
       c.z_min_m = 0;
       c.z_max_m = 0.1;

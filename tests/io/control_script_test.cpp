@@ -221,7 +221,7 @@ TEST(ControlScript, PlayerAppliesEachEntryOnceInOrder) {
 TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
   std::vector<ControlEntry> in(6);
   in[0].kind = ControlEntry::Kind::kSetSourceContainer;
-  in[0].container.shape = SourceContainer::Shape::kBox;
+  in[0].container.shape = SourceContainerModel::Shape::kBox;
   in[0].container.box_min = {-0.041, -0.03, -0.1 / 3};
   in[0].container.box_max = {0.04, 0.03, 0.07};
   in[0].container.spout = {0.04, 0.001, 0.07};
@@ -231,14 +231,14 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
   in[1].T_world_container = cv::Matx44d(0, -1, 0, 0.1 / 3, 1, 0, 0, 0.2, 0, 0, 1, 0.3, 0, 0, 0, 1);
   in[2].t_ns = 11;
   in[2].kind = ControlEntry::Kind::kSetSourceContainer;
-  in[2].container.shape = SourceContainer::Shape::kCylinder;
+  in[2].container.shape = SourceContainerModel::Shape::kCylinder;
   in[2].container.radius_m = 0.035;
   in[2].container.z_min_m = -0.05;
   in[2].container.z_max_m = 0.07;
   in[2].container.keep_radius_m = 0.025;
   in[3].t_ns = 12;
   in[3].kind = ControlEntry::Kind::kSetSourceContainer;
-  in[3].container.shape = SourceContainer::Shape::kPrism;
+  in[3].container.shape = SourceContainerModel::Shape::kPrism;
   in[3].container.polygon = {{0, 0}, {0.05, 0}, {0.0, 0.05 / 3}};
   in[3].container.z_min_m = 0;
   in[3].container.z_max_m = 0.1;
@@ -257,7 +257,7 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
   for (size_t i = 0; i < in.size(); ++i) {
     EXPECT_EQ(out[i].kind, in[i].kind) << i;
     EXPECT_EQ(out[i].t_ns, in[i].t_ns) << i;
-    const SourceContainer &a = in[i].container, &b = out[i].container;
+    const SourceContainerModel &a = in[i].container, &b = out[i].container;
     EXPECT_EQ(b.shape, a.shape) << i;
     EXPECT_EQ(b.box_min, a.box_min) << i;
     EXPECT_EQ(b.box_max, a.box_max) << i;

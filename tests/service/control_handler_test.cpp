@@ -218,12 +218,12 @@ TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
   v1::Reply r = call(ok);
   ASSERT_TRUE(r.has_set_source_container()) << r.error().message();
   EXPECT_EQ(r.set_source_container().container_version(), 1u);
-  std::shared_ptr<const SourceContainer> held;
+  std::shared_ptr<const SourceContainerModel> held;
   uint64_t v = 0;
   ASSERT_TRUE(state_->source_container_if_changed(0, held, v));
   ASSERT_TRUE(held);
-  EXPECT_EQ(held->margin_px, SourceContainer::kDefaultMarginPx);  // absent: the documented defaults
-  EXPECT_EQ(held->keep_radius_m, SourceContainer::kDefaultKeepRadiusM);
+  EXPECT_EQ(held->margin_px, SourceContainerModel::kDefaultMarginPx);  // absent: the documented defaults
+  EXPECT_EQ(held->keep_radius_m, SourceContainerModel::kDefaultKeepRadiusM);
   const auto expect_error = [&](const std::function<void(v1::SetSourceContainer&)>& edit, v1::Error::Code code,
                                 const std::string& field) {
     v1::Request req = ok;

@@ -1,5 +1,6 @@
 // Integration tests of the real stereoflowd (synthetic source, ipc:// sockets in a temporary
 // directory). No wall-clock assertions: rates are compared as ratios within one run.
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdio>
@@ -15,6 +16,7 @@
 #include "daemon/io/control_script.hpp"
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
+#include "daemon/service/proto_convert.hpp"
 #include "daemon/service/stats.hpp"
 #include "tests/service/daemon_harness.hpp"
 
@@ -592,6 +594,90 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   EXPECT_LT(without(ControlEntry::Kind::kRestartFlow, "no_restart").equal, c.compared);
   EXPECT_LT(without(ControlEntry::Kind::kSetCameraPose, "no_falling_direction").equal, c.compared);
   EXPECT_LT(compare_replay(seq, replay_with(d, seq, "--no-seq-config", "no_config"), live).equal, c.compared);
+}
+
+// A source container around the whole scene, set before the recording (far away by its pose
+// stream), moved over the scene by streamed container poses and then cleared: the recording
+// carries the container at its start, the poses each frame used and the clear, and the replay
+// equals the live run (flow, none, flow again); without the container's entries it would not.
+TEST(Stereoflowd, RecordingWithASourceContainerAndItsPosesReplaysToTheSameResults) {
+  Daemon d("", "record_container");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  const auto container_pose = [&](double x) {
+    v1::Request req;
+    cv::Matx44d T = cv::Matx44d::eye();
+    T(0, 3) = x;
+    matx_to_proto(T, *req.mutable_set_container_pose()->mutable_t_world_container());
+    v1::Reply r;
+    EXPECT_TRUE(d.request(req, r));
+    EXPECT_TRUE(r.has_set_container_pose()) << r.error().message();
+  };
+  container_pose(20.0);
+  v1::Request set;
+  auto* c = set.mutable_set_source_container();
+  for (auto* v : {c->mutable_box()->mutable_min(), c->mutable_box()->mutable_max()}) {
+    const double s = v == c->mutable_box()->mutable_min() ? -4.9 : 4.9;
+    v->set_x(s);
+    v->set_y(s);
+    v->set_z(s);
+  }
+  c->mutable_spout()->set_x(5);
+  c->mutable_spout()->set_y(5);
+  c->mutable_spout()->set_z(5);
+  c->set_keep_radius_m(0.01);
+  v1::Reply r;
+  ASSERT_TRUE(d.request(set, r));
+  ASSERT_TRUE(r.has_set_source_container()) << r.error().message();
+  const auto during = [&] {
+    for (int i = 10; i >= 0; --i) {
+      container_pose(2.0 * i);
+      std::this_thread::sleep_for(scaled(30ms));
+    }
+    std::this_thread::sleep_for(scaled(1000ms));
+    v1::Request clear;
+    clear.mutable_clear_source_container();
+    v1::Reply cr;
+    ASSERT_TRUE(d.request(clear, cr));
+    ASSERT_TRUE(cr.has_clear_source_container()) << cr.error().message();
+  };
+  std::map<int64_t, LiveResult> live;
+  fs::path seq;
+  std::string log;
+  record_and_replay(d, during, live, seq, log);
+  if (::testing::Test::HasFatalFailure()) return;
+  const std::vector<ControlEntry> control = load_control_script(seq / "control.yaml");
+  int sets = 0, clears = 0, poses = 0;
+  for (const ControlEntry& e : control) {
+    if (e.kind == ControlEntry::Kind::kSetSourceContainer) {
+      ++sets;
+      EXPECT_EQ(e.t_ns, 0);
+      EXPECT_EQ(e.container.box_max[2], 4.9);
+    }
+    clears += e.kind == ControlEntry::Kind::kClearSourceContainer;
+    poses += e.kind == ControlEntry::Kind::kSetContainerPose;
+  }
+  EXPECT_EQ(sets, 1);
+  EXPECT_EQ(clears, 1);
+  EXPECT_GT(poses, 20);
+  int with_flow = 0, without = 0;
+  for (const auto& [t, l] : live) (l.n > 0 ? with_flow : without) += 1;
+  EXPECT_GT(with_flow, 10);
+  EXPECT_GT(without, 10);
+  const ReplayComparison cmp = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
+  expect_replay_equals_live(cmp, live, 20);
+  const auto without_kinds = [&](std::initializer_list<ControlEntry::Kind> kinds, const std::string& name) {
+    std::vector<ControlEntry> kept;
+    for (const ControlEntry& e : control)
+      if (std::find(kinds.begin(), kinds.end(), e.kind) == kinds.end()) kept.push_back(e);
+    const fs::path script = d.dir() / (name + ".yaml");
+    save_control_script(script, kept);
+    return compare_replay(seq, replay_with(d, seq, "--control " + script.string(), name), live);
+  };
+  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetContainerPose}, "no_container_pose").equal, cmp.compared);
+  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetSourceContainer, ControlEntry::Kind::kClearSourceContainer},
+                          "no_container")
+                .equal,
+            cmp.compared);
 }
 
 TEST(Stereoflowd, SighupReloadsTheTunables) {

@@ -116,6 +116,13 @@ class STEREOFLOW_CLIENT_API Client {
   /// SetCameraPose: X_world = T_world_camera * X_left at capture time t_ns (0 = now). Returns
   /// how many pose samples the daemon holds.
   Result<uint32_t> set_camera_pose(int64_t t_ns, const Transform4d& T_world_camera);
+  /// SetSourceContainer / ClearSourceContainer: the container removed from the images and
+  /// points from the next frame; returns the container version.
+  Result<uint64_t> set_source_container(const SourceContainer& container);
+  Result<uint64_t> clear_source_container();
+  /// SetContainerPose: X_world = T_world_container * X_container at capture time t_ns (0 =
+  /// now), interpolated per frame as the camera pose. Returns the container samples held.
+  Result<uint32_t> set_container_pose(int64_t t_ns, const Transform4d& T_world_container);
 
   /// GetConfig: the effective configuration (YAML) and the runtime tunables with ranges.
   Result<Config> get_config();

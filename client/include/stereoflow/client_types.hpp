@@ -93,6 +93,10 @@ struct SummaryMessage {
 /// and on the 3D points (the default, paper II.D), on the image planes only, or on points only.
 enum class RoiApply { kBoth, kImage, kPoints };
 
+/// The frame an ROI volume is given in: the world, or the source container's (it then follows
+/// the container's pose stream, Client::set_container_pose).
+enum class RoiFrame { kWorld, kContainer };
+
 /// A finite cone: points X with (X - apex)·axis in [0, length_m] within half_angle_deg of the
 /// axis. `axis` points from the apex into the cone (the daemon normalizes it).
 struct RoiCone {
@@ -101,13 +105,15 @@ struct RoiCone {
   double half_angle_deg = 30.0;  ///< (0, 90)
   double length_m = 0.3;         ///< > 0
   std::optional<RoiApply> apply;  ///< where this cone acts; unset = Roi::apply
+  RoiFrame frame = RoiFrame::kWorld;  ///< the frame of apex and axis
 };
 
-/// An axis-aligned box, world frame; min < max on every axis.
+/// A box, axis-aligned in its frame; min < max on every axis.
 struct RoiBox {
   Vec3 min;
   Vec3 max;
   std::optional<RoiApply> apply;  ///< where this box acts; unset = Roi::apply
+  RoiFrame frame = RoiFrame::kWorld;
 };
 
 /// Region of interest: the union of cones and boxes minus the exclusions. The image-plane mask
@@ -118,6 +124,22 @@ struct Roi {
   std::vector<RoiBox> boxes;
   std::vector<RoiBox> exclusions;
   RoiApply apply = RoiApply::kBoth;  ///< default for volumes that do not name their own
+};
+
+/// The source container the robot pours from (SetSourceContainer), container frame, metres.
+/// The daemon removes its silhouette from the image masks and its volume from the points,
+/// except a sphere at the spout (docs/protocol.md).
+struct SourceContainer {
+  enum class Shape { kBox, kCylinder, kPrism };
+  Shape shape = Shape::kBox;
+  Vec3 box_min, box_max;                     ///< kBox, min < max on every axis
+  double radius_m = 0;                       ///< kCylinder, about the container's z axis
+  double z_min_m = 0, z_max_m = 0;           ///< kCylinder, kPrism
+  std::vector<std::array<double, 2>> polygon;  ///< kPrism: strictly convex x,y outline, 3..64
+  Vec3 spout;
+  std::optional<double> margin_px;      ///< unset: 3 px
+  std::optional<double> margin_m;       ///< unset: 0.005 m
+  std::optional<double> keep_radius_m;  ///< unset: 0.02 m
 };
 
 /// Percentiles of a latency over the last status period.

@@ -31,6 +31,7 @@ _APPLY = {
     "image": control_pb2.ROI_APPLY_IMAGE,
     "points": control_pb2.ROI_APPLY_POINTS,
 }
+_FRAME = {"world": control_pb2.ROI_FRAME_WORLD, "container": control_pb2.ROI_FRAME_CONTAINER}
 
 
 class StereoflowError(Exception):
@@ -93,20 +94,26 @@ def _vec3(msg, v):
     msg.x, msg.y, msg.z = x, y, z
 
 
-def cone(apex, axis, half_angle_deg, length_m, apply=None):
-    """An ROI cone as a dict for :meth:`Client.set_roi` (world frame, metres)."""
-    d = {"apex": apex, "axis": axis, "half_angle_deg": half_angle_deg, "length_m": length_m}
+def cone(apex, axis, half_angle_deg, length_m, apply=None, frame="world"):
+    """An ROI cone as a dict for :meth:`Client.set_roi` (metres; frame "world" or "container":
+    then it follows the source container's poses, :meth:`Client.set_container_pose`)."""
+    d = {"apex": apex, "axis": axis, "half_angle_deg": half_angle_deg, "length_m": length_m, "frame": frame}
     if apply is not None:
         d["apply"] = apply
     return d
 
 
-def box(min_corner, max_corner, apply=None):
-    """An ROI box as a dict for :meth:`Client.set_roi`."""
-    d = {"min": min_corner, "max": max_corner}
+def box(min_corner, max_corner, apply=None, frame="world"):
+    """An ROI box as a dict for :meth:`Client.set_roi` (axis-aligned in its frame)."""
+    d = {"min": min_corner, "max": max_corner, "frame": frame}
     if apply is not None:
         d["apply"] = apply
     return d
+
+
+def _flat_pose(T):
+    rows = list(T)
+    return [float(v) for row in rows for v in row] if len(rows) == 4 else [float(v) for v in rows]
 
 
 class Client:
@@ -195,6 +202,7 @@ class Client:
                 pc.length_m = float(c["length_m"])
                 if "apply" in c:
                     pc.apply = _APPLY[c["apply"]]
+                pc.frame = _FRAME[c.get("frame", "world")]
             for dst, src in ((m.boxes, boxes), (m.exclusions, exclusions)):
                 for b in src:
                     pb = dst.add()
@@ -202,6 +210,7 @@ class Client:
                     _vec3(pb.max, b["max"])
                     if "apply" in b:
                         pb.apply = _APPLY[b["apply"]]
+                    pb.frame = _FRAME[b.get("frame", "world")]
             m.apply = _APPLY[apply]
         return self._call("set_roi", "set_roi", False, fill).roi_version
 
@@ -211,13 +220,41 @@ class Client:
 
     def set_camera_pose(self, T_world_camera, t_ns=0):
         """SetCameraPose with 16 row-major numbers (or a 4x4 nested list) -> poses held."""
-        rows = list(T_world_camera)
-        flat = [float(v) for row in rows for v in row] if len(rows) == 4 else [float(v) for v in rows]
-
         def fill(m):
             m.t_ns = int(t_ns)
-            m.t_world_camera.extend(flat)
+            m.t_world_camera.extend(_flat_pose(T_world_camera))
         return self._call("set_camera_pose", "set_camera_pose", False, fill).poses_held
+
+    def set_source_container(self, spout, box=None, cylinder=None, prism=None, margin_px=None,
+                             margin_m=None, keep_radius_m=None):
+        """SetSourceContainer (container frame, metres) -> container version. Exactly one shape:
+        box=(min_xyz, max_xyz), cylinder=(radius_m, z_min_m, z_max_m) about the container's z,
+        prism=([(x, y), ...], z_min_m, z_max_m) convex. Margins unset: the daemon's defaults."""
+        def fill(m):
+            if box is not None:
+                _vec3(m.box.min, box[0])
+                _vec3(m.box.max, box[1])
+            if cylinder is not None:
+                m.cylinder.radius_m, m.cylinder.z_min_m, m.cylinder.z_max_m = (float(v) for v in cylinder)
+            if prism is not None:
+                m.prism.polygon.extend(float(c) for v in prism[0] for c in v)
+                m.prism.z_min_m, m.prism.z_max_m = float(prism[1]), float(prism[2])
+            _vec3(m.spout, spout)
+            for name, v in (("margin_px", margin_px), ("margin_m", margin_m), ("keep_radius_m", keep_radius_m)):
+                if v is not None:
+                    setattr(m, name, float(v))
+        return self._call("set_source_container", "set_source_container", False, fill).container_version
+
+    def clear_source_container(self):
+        """ClearSourceContainer -> container version."""
+        return self._call("clear_source_container", "clear_source_container", False).container_version
+
+    def set_container_pose(self, T_world_container, t_ns=0):
+        """SetContainerPose with 16 row-major numbers (or a 4x4 nested list) -> container poses held."""
+        def fill(m):
+            m.t_ns = int(t_ns)
+            m.t_world_container.extend(_flat_pose(T_world_container))
+        return self._call("set_container_pose", "set_container_pose", False, fill).poses_held
 
     def get_config(self):
         """GetConfig -> stereoflow.v1.ConfigReply (yaml, params, params_version)."""

@@ -153,6 +153,28 @@ class PythonClientTest(unittest.TestCase):
             self.assertGreaterEqual(c.set_camera_pose([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
                                                        [0, 0, 0, 1]]), 1)
 
+    def test_source_container_set_pose_clear_and_errors(self):
+        with self.client() as c:
+            v = c.set_source_container((0.04, 0, 0.06), box=((-0.04, -0.03, -0.06), (0.04, 0.03, 0.06)),
+                                       margin_px=2)
+            self.assertGreater(v, 0)
+            v2 = c.set_source_container((0.035, 0, 0.07), cylinder=(0.035, -0.05, 0.07))
+            self.assertEqual(v2, v + 1)
+            v3 = c.set_source_container((0, 0, 0.1), prism=([(0, 0), (0.05, 0), (0, 0.05)], 0, 0.1))
+            self.assertEqual(v3, v + 2)
+            self.assertEqual(c.set_container_pose([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0.2], [0, 0, 0, 1]]), 1)
+            self.assertGreater(c.set_roi(cones=[cone((0.04, 0, 0.06), (0, 0, -1), 20, 0.3, frame="container")]), 0)
+            with self.assertRaises(StereoflowError) as e:
+                c.set_source_container((0, 0, 0), prism=([(0, 0), (0.1, 0), (0.02, 0.01), (0, 0.1)], 0, 0.1))
+            self.assertEqual(e.exception.code, "OUT_OF_RANGE")
+            self.assertEqual(e.exception.field, "set_source_container.prism.polygon")
+            with self.assertRaises(StereoflowError) as e:
+                c.set_source_container((0, 0, 0), cylinder=(float("nan"), 0, 0.1))
+            self.assertEqual(e.exception.code, "INVALID_ARGUMENT")
+            self.assertEqual(e.exception.field, "set_source_container.cylinder.radius_m")
+            self.assertEqual(c.clear_source_container(), v + 3)
+            c.clear_roi()
+
     def test_example_records_summaries_to_csv(self):
         out = os.path.join(self.daemon.dir.name, "summaries.csv")
         # 2 s of the scene: in slow motion (the sanitizer passes) the scene's 120 frames take

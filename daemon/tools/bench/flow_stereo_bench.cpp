@@ -1,5 +1,5 @@
 // Stereo-update stages after flow detection, 640x480, one thread: FlowStereo (defaults and the
-// paper's variant), Triangulate, RoiMask, RoiFilter, SourceContainer, FlowSummary.
+// paper's variant), Triangulate, RoiMask, RoiFilter, SourceContainerCut, FlowSummary.
 //
 // The flow images are rendered from a falling stream seen by a rig like the scene writer's
 // (f ~ 213 px wide-angle cameras, B = 9.6 cm, the left camera 0.36 m beside the pour, looking
@@ -200,7 +200,7 @@ void BM_RoiFilter(benchmark::State& state) {
 void BM_SourceContainer(benchmark::State& state) {
   cv::setNumThreads(1);
   const Fixture& f = fixture();
-  SourceContainer c;
+  SourceContainerModel c;
   c.box_min = {-0.04, -0.04, -0.06};
   c.box_max = {0.04, 0.04, 0.06};
   c.spout = {0.0, 0.04, 0.06};
@@ -251,5 +251,5 @@ BENCHMARK(BM_FlowStereo_binary_sum)->Name("FlowStereo/binary_sum")->Unit(benchma
 BENCHMARK(BM_Triangulate)->Name("Triangulate")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoiMask)->Name("RoiMask")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoiFilter)->Name("RoiFilter")->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_SourceContainer)->Name("SourceContainer")->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_SourceContainer)->Name("SourceContainerCut")->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlowSummary)->Name("FlowSummary")->Unit(benchmark::kMicrosecond);
