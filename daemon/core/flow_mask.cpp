@@ -57,6 +57,7 @@ FlowMask::Params FlowMask::paper_preset() {
   p.dilate2_iterations = 10;
   p.vertical_kernel = 20;
   p.hold.enabled = false;  // not in the paper
+  p.fall.enabled = false;  // not in the paper (and only the change cues run it)
   return p;
 }
 
@@ -75,6 +76,7 @@ void FlowMask::validate(const Params& p) {
   check_range("vertical_kernel", p.vertical_kernel, 1, 1000);
   check_range("recent_sustained_frames", p.recent_sustained_frames, 0, 16);
   StreamHold::validate(p.hold);
+  FallingTexture::validate(p.fall);
 }
 
 FlowMask::FlowMask(cv::Size image_size, const Params& p)
@@ -82,7 +84,8 @@ FlowMask::FlowMask(cv::Size image_size, const Params& p)
       params_(p),
       lk_(DenseLucasKanade::Params{p.lk_window}),
       cue_(image_size, p.change),
-      hold_(image_size, p.hold) {
+      hold_(image_size, p.hold),
+      fall_(image_size, p.fall) {
   validate(p);
   prev_.create(size_, CV_8UC1);
   lk_mask_.create(size_, CV_8UC1);
@@ -97,6 +100,7 @@ void FlowMask::set_params(const Params& p) {
   validate(p);
   cue_.set_params(p.change);
   hold_.set_params(p.hold);
+  fall_.set_params(p.fall);
   const bool restart = p.cue != params_.cue || p.lk_window != params_.lk_window ||
                        p.temporal_length != params_.temporal_length;
   if (p.lk_window != params_.lk_window) lk_ = DenseLucasKanade(DenseLucasKanade::Params{p.lk_window});
@@ -111,12 +115,14 @@ void FlowMask::reset() {
   or_.setTo(0);      // ...and temporal OR
   cue_.reset();
   hold_.reset();
+  fall_.reset();
 }
 
 namespace {
 // SEQ/state/<side>.bin: "SFST", format version, image width and height, then the members.
 constexpr uint32_t kStateMagic = 0x54534653u;  // "SFST" little-endian
-constexpr uint32_t kStateVersion = 3;  // 2: the hold's camera drift; 3: its background's frame counts
+// 2: the hold's camera drift; 3: its background's frame counts; 4: the falling-texture ages
+constexpr uint32_t kStateVersion = 4;
 }  // namespace
 
 template <typename Archive>
@@ -130,6 +136,7 @@ void FlowMask::state_io(Archive& a) {
     cue_.save_state(a);
     hold_.save_state(a);
   }
+  fall_.state_io(a);
 }
 
 size_t FlowMask::state_bytes() const {
@@ -172,6 +179,7 @@ void FlowMask::load_state(const std::vector<uint8_t>& bytes, const std::string& 
 
 void FlowMask::set_gravity_direction_px(cv::Vec2f down) {
   cue_.set_gravity_direction_px(down);
+  fall_.set_gravity_direction_px(down);
   // The hold measures its seeds along the unit direction; none set: straight down the image.
   const float n = std::hypot(down[0], down[1]);
   down_ = n > 0 ? cv::Vec2f(down[0] / n, down[1] / n) : cv::Vec2f(0, 1);
@@ -234,6 +242,9 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
   }
   if (use_change) {
     const MotionCue::Stats& st = cue_.stats();
+    // Motion counts only where texture is seen falling (before the hold seeds from it).
+    fall_.process(cue_.smoothed_previous(), cue_.smoothed(), params_.change.compensate_gain ? st.gain : 1.f,
+                  st.noise_a, st.noise_b, params_.change.noise_floor, motion);
     StreamHold::RigidBlocks rigid;
     if (params_.change.reject_rigid) {
       rigid.hold = &cue_.rigid_hold();

@@ -11,6 +11,7 @@
 
 #include "daemon/core/binary_morphology.hpp"
 #include "daemon/core/dense_lk.hpp"
+#include "daemon/core/falling_texture.hpp"
 #include "daemon/core/flow_image.hpp"
 #include "daemon/core/motion_cue.hpp"
 #include "daemon/core/stream_hold.hpp"
@@ -56,6 +57,11 @@ class FlowMask {
     /// seen arriving, until it is seen leaving (StreamHold). Off by default and in the paper
     /// preset.
     StreamHold::Params hold;
+    /// The change cues: motion counts only within reach of texture seen falling fast along the
+    /// falling direction (FallingTexture), so that a moved, tilted or shaken container and a
+    /// vibrating static edge are not flow. Off by default (it also removes the rendered scenes'
+    /// thin water streams, docs/algorithms/flow_detection.md step 11) and in the paper preset.
+    FallingTexture::Params fall;
     /// (B) temporal OR over the last this many per-frame masks (paper: 5). Bridges the
     /// unsynchronised cameras and flicker of a thin stream's detection.
     int temporal_length = 5;
@@ -120,6 +126,8 @@ class FlowMask {
   const MotionCue::Stats& change_stats() const { return cue_.stats(); }
   /// The change cue itself (diagnostics: its rigid-block hold, block grid).
   const MotionCue& change_cue() const { return cue_; }
+  /// The falling-texture test (diagnostics: its block ages and last frame's counts).
+  const FallingTexture& falling_texture() const { return fall_; }
   /// Pixels the still-stream hold added or kept in the last frame's motion mask.
   int held_pixels() const { return hold_.held_pixels(); }
   /// Times the still-stream hold started afresh because the camera moved.
@@ -136,6 +144,7 @@ class FlowMask {
   DenseLucasKanade lk_;
   MotionCue cue_;
   StreamHold hold_;
+  FallingTexture fall_;
   BinaryMorphology morph_;
   cv::Mat prev_, lk_mask_, age_, or_, closed_, flw4_;
   cv::Vec2f down_{0, 1};  // unit falling direction for the hold's seeds

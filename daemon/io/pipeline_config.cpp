@@ -137,11 +137,37 @@ void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& f
   yaml_read(n, "camera_move_px", h.camera_move_px, file, path, 0.0, 1000.0);
 }
 
+void parse_fall(const YAML::Node& n, FallingTexture::Params& f, const std::string& file,
+                const std::string& path) {
+  yaml_reject_unknown(n,
+                      {"enabled", "min_px", "max_px", "fan_deg", "strip_px", "near_px", "ratio",
+                       "change_sigma", "min_mask_px", "block_px", "reach_px", "memory_frames", "min_blocks"},
+                      file, path);
+  yaml_read(n, "enabled", f.enabled, file, path);
+  yaml_read(n, "min_px", f.min_px, file, path, 1, 128);
+  yaml_read(n, "max_px", f.max_px, file, path, 1, 128);
+  yaml_read(n, "fan_deg", f.fan_deg, file, path, 0.0, 90.0);
+  yaml_read(n, "strip_px", f.strip_px, file, path, 3, 31);
+  yaml_read(n, "near_px", f.near_px, file, path, 0, 127);
+  yaml_read(n, "ratio", f.ratio, file, path, 0.01, 1.0);
+  yaml_read(n, "change_sigma", f.change_sigma, file, path, 0.0, 100.0);
+  yaml_read(n, "min_mask_px", f.min_mask_px, file, path, 1, 4096);
+  yaml_read(n, "block_px", f.block_px, file, path, 4, 64);
+  yaml_read(n, "reach_px", f.reach_px, file, path, 0, 10000);
+  yaml_read(n, "memory_frames", f.memory_frames, file, path, 1, 254);
+  yaml_read(n, "min_blocks", f.min_blocks, file, path, 1, 100000);
+  try {
+    FallingTexture::validate(f);
+  } catch (const InputError& e) {
+    throw InputError(yaml_where(file, n, path), e.what());
+  }
+}
+
 void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& file,
                 const std::string& path) {
   yaml_reject_unknown(n,
                       {"cue", "lk_window", "speed_threshold_px", "open_iterations",
-                       "lk_confirm_sigma", "change", "hold", "temporal_length", "dilate1_iterations",
+                       "lk_confirm_sigma", "change", "hold", "fall", "temporal_length", "dilate1_iterations",
                        "erode_iterations", "dilate2_iterations", "vertical_kernel",
                        "recent_sustained_frames"},
                       file, path);
@@ -158,6 +184,7 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
   yaml_read(n, "lk_confirm_sigma", m.lk_confirm_sigma, file, path, 0.0, 100.0);
   if (const YAML::Node c = n["change"]) parse_change(c, m.change, file, path + ".change");
   if (const YAML::Node c = n["hold"]) parse_hold(c, m.hold, file, path + ".hold");
+  if (const YAML::Node c = n["fall"]) parse_fall(c, m.fall, file, path + ".fall");
   yaml_read(n, "temporal_length", m.temporal_length, file, path, 1, 64);
   yaml_read(n, "dilate1_iterations", m.dilate1_iterations, file, path, 0, 100);
   yaml_read(n, "erode_iterations", m.erode_iterations, file, path, 0, 100);

@@ -50,6 +50,22 @@ TEST(PipelineConfig, ErrorsNameLineKeyAndRange) {
   EXPECT_NE(error_of("pipeline: {mask: {lk_window: 4}}\n").find("3 or 5"), std::string::npos);
 }
 
+TEST(PipelineConfig, FallingTextureKeys) {
+  const PipelineConfig c = parse_pipeline_config(
+      YAML::Load("pipeline:\n  mask:\n    fall: {enabled: true, min_px: 5, max_px: 40, ratio: 0.3}\n"), "cfg.yaml");
+  EXPECT_TRUE(c.pouring.mask.fall.enabled);
+  EXPECT_EQ(c.pouring.mask.fall.min_px, 5);
+  EXPECT_EQ(c.pouring.mask.fall.max_px, 40);
+  EXPECT_FLOAT_EQ(c.pouring.mask.fall.ratio, 0.3f);
+  EXPECT_FALSE(parse_pipeline_config(YAML::Load(""), "cfg.yaml").pouring.mask.fall.enabled);
+  // Checks across keys name the section.
+  const std::string e = error_of("pipeline:\n  mask:\n    fall: {min_px: 3, near_px: 3}\n");
+  EXPECT_NE(e.find("pipeline.mask.fall"), std::string::npos) << e;
+  EXPECT_NE(e.find("near_px"), std::string::npos) << e;
+  EXPECT_NE(error_of("pipeline: {mask: {fall: {strip_px: 8}}}\n").find("odd"), std::string::npos);
+  EXPECT_NE(error_of("pipeline: {mask: {fall: {reach: 8}}}\n").find("reach_px"), std::string::npos);
+}
+
 TEST(PipelineConfig, StaticRoi) {
   const PipelineConfig c = parse_pipeline_config(
       YAML::Load("roi:\n  boxes: [{min: [-1, -1, 0], max: [1, 1, 1]}]\n  apply: points\n"), "cfg.yaml");
