@@ -51,16 +51,17 @@ const char* to_string(PlannerProtocol p) {
   switch (p) {
     case PlannerProtocol::kPaper: return "paper";
     case PlannerProtocol::kChord: return "chord";
+    case PlannerProtocol::kContainer: return "container";
   }
   return "paper";
 }
 
-std::vector<std::string> planner_protocol_names() { return {"paper", "chord"}; }
+std::vector<std::string> planner_protocol_names() { return {"paper", "chord", "container"}; }
 
 PlannerProtocol planner_protocol(const std::string& name) {
-  for (PlannerProtocol p : {PlannerProtocol::kPaper, PlannerProtocol::kChord})
+  for (PlannerProtocol p : {PlannerProtocol::kPaper, PlannerProtocol::kChord, PlannerProtocol::kContainer})
     if (name == to_string(p)) return p;
-  throw InputError("protocol", "unknown planner protocol '" + name + "' (valid: paper, chord)");
+  throw InputError("protocol", "unknown planner protocol '" + name + "' (valid: paper, chord, container)");
 }
 
 namespace {

@@ -1718,6 +1718,53 @@ Roi PouringScene::planner_roi(double t, PlannerProtocol protocol) const {
   return roi;
 }
 
+SourceContainerModel PouringScene::container_model() const {
+  const SourceContainer& C = scenario_.container;
+  SourceContainerModel m;
+  if (C.shape == SourceContainer::Shape::kBox) {
+    m.shape = SourceContainerModel::Shape::kBox;
+    m.box_min = {-C.radius_m, -C.radius_m, -C.height_m};
+    m.box_max = {C.radius_m, C.radius_m, 0.0};
+  } else {  // a cylinder, or the cylinder around a bottle's body and neck
+    m.shape = SourceContainerModel::Shape::kCylinder;
+    m.radius_m = C.radius_m;
+    m.z_min_m = -C.height_m;
+    m.z_max_m = 0.0;
+  }
+  // The spout is fixed on the container: where it is at t = 0, in the container frame.
+  const cv::Matx44d T = container_pose(0.0);
+  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
+  m.spout = R.t() * (spout(0.0) - cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)));
+  return m;
+}
+
+cv::Matx44d PouringScene::container_pose(double t_s) const {
+  const cv::Matx33d R = impl_->container_R(t_s);
+  const cv::Vec3d o = impl_->opening_centre(t_s);
+  return {R(0, 0), R(0, 1), R(0, 2), o[0], R(1, 0), R(1, 1), R(1, 2), o[1],
+          R(2, 0), R(2, 1), R(2, 2), o[2], 0, 0, 0, 1};
+}
+
+namespace {
+// The container protocol's additions: the container at the start and its pose every 10 ms
+// (a robot reports its gripper's pose far more often than a planner resends its ROI).
+void append_container_requests(const PouringScene& scene, int64_t t0_ns, int64_t end_ns, std::vector<ControlEntry>& out) {
+  ControlEntry set;
+  set.t_ns = t0_ns;
+  set.kind = ControlEntry::Kind::kSetSourceContainer;
+  set.container = scene.container_model();
+  out.push_back(set);
+  for (int64_t t_ns = t0_ns; t_ns <= end_ns + 10'000'000; t_ns += 10'000'000) {
+    ControlEntry e;
+    e.t_ns = t_ns;
+    e.kind = ControlEntry::Kind::kSetContainerPose;
+    e.T_world_container = scene.container_pose(static_cast<double>(t_ns - t0_ns) * 1e-9);
+    out.push_back(e);
+  }
+  std::stable_sort(out.begin(), out.end(), [](const ControlEntry& a, const ControlEntry& b) { return a.t_ns < b.t_ns; });
+}
+}  // namespace
+
 std::vector<ControlEntry> PouringScene::planner_requests(PlannerProtocol protocol) const {
   std::vector<ControlEntry> out;
   ControlEntry pose;
@@ -1736,6 +1783,7 @@ std::vector<ControlEntry> PouringScene::planner_requests(PlannerProtocol protoco
     e.roi.version = static_cast<uint64_t>(out.size());
     out.push_back(e);
   }
+  if (protocol == PlannerProtocol::kContainer) append_container_requests(*this, kT0Ns, end_ns, out);
   return out;
 }
 

@@ -223,6 +223,9 @@ enum class PlannerProtocol {
   /// One cone from the spout along the stream's predicted chord (spout -> landing point on the
   /// receiver's rim plane), wide enough to hold the arc, on both stages.
   kChord,
+  /// kChord's cone, plus SetSourceContainer with the scene's true container (its convex hull:
+  /// a bottle as the cylinder around it) and its pose every 10 ms.
+  kContainer,
 };
 /// "paper", "chord".
 const char* to_string(PlannerProtocol p);
@@ -294,6 +297,11 @@ class PouringScene {
   /// direction (30°, apply points). kChord: one cone from the spout along the predicted chord
   /// (half angle max(20°, the predicted arc's + 5°), apply both).
   Roi planner_roi(double t_s, PlannerProtocol protocol) const;
+  /// The source container as a planner that holds it knows it: its shape's convex hull in the
+  /// container frame (z = 0 at the opening, the body below), the spout, default margins.
+  SourceContainerModel container_model() const;
+  /// T_world_container at scenario time t (the frame of container_model()).
+  cv::Matx44d container_pose(double t_s) const;
   /// The velocity with which the planner expects material to leave the spout (world, m/s): the
   /// exit speed along the pouring direction, 5 cm/s down; neither the hand's motion nor waving.
   cv::Vec3d planned_exit_velocity() const;

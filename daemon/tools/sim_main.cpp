@@ -61,7 +61,8 @@ int main(int argc, char** argv) {
   app.add_option("--protocol", protocol,
                  "the planner's ROI protocol written to control.yaml: paper (the paper's upright "
                  "image cone, widened to hold the arc, and a cone along the pouring direction on "
-                 "the points) or chord (one cone from the spout along the stream's chord)")
+                 "the points), chord (one cone from the spout along the stream's chord) or container "
+                 "(chord plus the source container and its poses every 10 ms)")
       ->capture_default_str();
   app.add_option("--control-out", control_out,
                  "write only the planner's control script of --protocol to this file (no images)");

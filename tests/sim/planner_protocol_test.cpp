@@ -10,7 +10,9 @@
 #include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
+#include "daemon/core/source_container.hpp"
 #include "daemon/io/control_script.hpp"
 #include "daemon/sim/pouring_scene.hpp"
 
@@ -129,6 +131,57 @@ TEST(PlannerProtocol, TheWrittenSequenceCarriesTheProtocol) {
   ASSERT_EQ(control[1].kind, ControlEntry::Kind::kSetRoi);
   ASSERT_EQ(control[1].roi.cones.size(), 1u);
   EXPECT_EQ(control[1].roi.cones[0].apply, RoiApply::kBoth);
+  fs::remove_all(dir);
+}
+
+// The container protocol: the container model is the scene's, its pose stream carries the
+// spout where the scene has it at every time, the true stream is not inside the model (except
+// at the spout, in the keep sphere), and control.yaml carries the chord cone, the container
+// and a pose every 10 ms.
+TEST(PlannerProtocol, TheContainerProtocolSendsTheTrueContainerAndItsPoses) {
+  for (const char* name : {"water_path", "no_flow_moving"}) {
+    const PouringScene scene(pouring_scenario(name), 1);
+    const SourceContainerModel m = scene.container_model();
+    ASSERT_EQ(source_container_validate(m), "") << name;
+    const Rectifier rect(scene.calibration());
+    SourceContainerExclusion cut(rect);
+    cut.set(m);
+    int stream_points = 0, excluded = 0;
+    std::vector<cv::Point3f> pts;
+    for (int64_t f = 0; f < scene.frame_count(); f += 7) {
+      const double t = static_cast<double>(scene.truth(f).t_ns) * 1e-9 - 1.0;  // scenario time
+      const cv::Matx44d T = scene.container_pose(t);
+      const cv::Vec4d s = T * cv::Vec4d(m.spout[0], m.spout[1], m.spout[2], 1.0);
+      EXPECT_LT(cv::norm(cv::Vec3d(s[0], s[1], s[2]) - scene.spout(t)), 1e-9) << name << " t " << t;
+      scene.truth_points(f, pts);
+      for (const cv::Point3f& p : pts) {
+        ++stream_points;
+        excluded += cut.excludes(T, cv::Vec3d(p.x, p.y, p.z));
+      }
+    }
+    if (std::string(name) == "water_path") {
+      EXPECT_GT(stream_points, 100);
+      EXPECT_LT(excluded, stream_points / 50) << "the container model covers the stream";
+    }
+  }
+  const fs::path dir = fs::temp_directory_path() / ("stereoflow_protocol_c_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  PouringWriteOptions opt;
+  opt.protocol = PlannerProtocol::kContainer;
+  write_pouring_sequence(dir, pouring_scenario("dish", 0.3), 3, opt);
+  EXPECT_EQ(YAML::LoadFile((dir / "scene.yaml").string())["protocol"].as<std::string>(), "container");
+  int sets = 0, poses = 0, rois = 0;
+  for (const ControlEntry& e : load_control_script(dir / "control.yaml")) {
+    sets += e.kind == ControlEntry::Kind::kSetSourceContainer;
+    poses += e.kind == ControlEntry::Kind::kSetContainerPose;
+    if (e.kind == ControlEntry::Kind::kSetRoi) {
+      ++rois;
+      EXPECT_EQ(e.roi.cones.size(), 1u);
+    }
+  }
+  EXPECT_EQ(sets, 1);
+  EXPECT_GE(poses, 30);  // 0.3 s at 10 ms
+  EXPECT_GE(rois, 3);
   fs::remove_all(dir);
 }
 
