@@ -305,6 +305,7 @@ void print_report(const DepthFlowEvalReport& r, std::ostream& out) {
       << "frames_with_objects: " << r.frames_with_objects << "\n"
       << "frames_without_objects_rate: " << r.static_rate() << "\n"
       << "frames_with_unmatched_objects: " << r.frames_with_unmatched << "\n"
+      << "false_track_rate: " << r.false_track_rate() << "\n"
       << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames << ", refined odometry "
       << r.ego_refined_frames << ")\n"
       << "ego_translation_error_m: " << r.ego_translation_error_m << "\n"

@@ -102,6 +102,9 @@ struct DepthFlowEvalReport {
 
   double detection_rate() const { return person_frames ? static_cast<double>(detected_frames) / person_frames : 1.0; }
   double static_rate() const { return frames ? 1.0 - static_cast<double>(frames_with_objects) / frames : 1.0; }
+  /// Share of frames reporting a track that matches no person (the false-track share; on a
+  /// static scene every reported track is false).
+  double false_track_rate() const { return frames ? static_cast<double>(frames_with_unmatched) / frames : 0.0; }
 };
 
 /// Runs the pipeline over SEQ (rectifying with calib.yaml) and compares with the truth files

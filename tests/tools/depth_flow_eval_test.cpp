@@ -144,6 +144,7 @@ TEST(DepthFlowEvalShaking, StaticSceneReportsNoObjectWithTheRigShaking) {
     const DepthFlowEvalReport r = evaluate_depth_flow(dir, small_options(odometry), nullptr);
     print_report(r, std::cout);
     EXPECT_GE(r.static_rate(), 0.99) << (odometry ? "odometry" : "estimated");
+    EXPECT_LE(r.false_track_rate(), 0.01) << (odometry ? "odometry" : "estimated");
   }
   fs::remove_all(dir);
 }
