@@ -20,6 +20,10 @@ struct OpeningShape {
   /// True when turning the shape about its z axis does not change it (a circle): the spin is
   /// then unobservable and the fit has 5 degrees of freedom (centre + axis) instead of 6.
   bool axisymmetric = false;
+  /// Thickness of the rim's wall (m): the rim is two edges, the polyline (its outer border)
+  /// and the polyline offset inwards by wall_m. 0: unknown, estimated within the bounds'
+  /// wall range (or, with OpeningBounds::wall_max_m = 0, the rim is one edge).
+  double wall_m = 0;
 
   /// A circle of `radius_m` in the container's z = 0 plane, centred on the origin.
   static OpeningShape circle(double radius_m, int n_points = 64);
@@ -36,6 +40,10 @@ struct OpeningBounds {
   /// the strongest edge may be its inner or its outer border; letting the size adapt keeps the
   /// centre and the depth unbiased by that choice (opening_fit.md).
   double scale = 0.1;
+  /// Range of the estimated wall thickness (m) when the shape's wall_m is 0; wall_max_m = 0
+  /// models the rim as one edge.
+  double wall_min_m = 0.0015;
+  double wall_max_m = 0.008;
 };
 
 /// Result of a fit. World frame, metres.
@@ -46,6 +54,7 @@ struct OpeningFit {
   cv::Vec3d centre_m{0, 0, 0};  ///< opening centre (polyline centroid) in the world
   cv::Vec3d axis{0, 0, 1};      ///< unit container +z in the world (out of the opening)
   double scale = 1.0;           ///< fitted size of the polyline relative to the given one
+  double wall_m = 0;            ///< wall thickness used (given or estimated; 0: one edge)
   /// Quality in [0, 1]: the mean over both images and all rim samples of the alignment of the
   /// rim with the image edges (0 for samples without an edge). Compare with min_quality.
   double quality = 0;
@@ -53,6 +62,19 @@ struct OpeningFit {
   double matched_left = 0, matched_right = 0;  ///< fraction of rim samples on an edge
   bool at_bound = false;                       ///< the optimum lies on the search bounds
   int evaluations = 0;
+  /// Fraction of the rim's 3D points whose projections lie on an edge in both images.
+  double stereo_support = 0;
+  /// Score margin over the best competing pose, 1 - score(competitor) / score(best), the
+  /// competitor being the best local optimum whose centre lies at least mode_separation_m
+  /// away (or whose axis differs by mode_separation_deg); 1 when the restarts found none.
+  /// Below Params::min_margin the fit is refused as "ambiguous".
+  double margin = 1;
+  cv::Vec3d competitor_centre_m{0, 0, 0};  ///< centre of that competitor (when margin < 1)
+  int modes = 1;                           ///< distinct feasible optima the restarts found
+  /// Over several image pairs (combine_opening_fits): pairs used, and the largest distance
+  /// of a pair's centre (axis) from the reported one. One pair: 1, 0, 0.
+  int pairs = 1;
+  double spread_centre_m = 0, spread_axis_deg = 0;
 };
 
 /// Where a point (typically the average flow position) lies relative to a fitted opening.
@@ -109,6 +131,46 @@ class OpeningFitter {
     double sample_spacing_px = 2.0;
     /// A fit with quality below this is reported as failed (kTensor quality; see the doc).
     double min_quality = 0.75;
+    /// kTensor: a sample's score saturates, g / (g + saturation) with g the RMS gradient
+    /// across the rim, so that a few very strong texture edges do not outweigh a rim seen all
+    /// the way round (Sobel units of the 8-bit image).
+    double saturation = 50.0;
+    /// Restarts of the coarse stage: the initial pose and the initial pose moved by
+    /// ±restart_offset of the translation bound along each world axis (7 starts); the best
+    /// `fine_modes` distinct optima are refined, the best wins, the next gives the margin.
+    int restarts = 7;
+    double restart_offset = 0.35;
+    int fine_modes = 2;
+    /// Two optima are distinct modes when their centres differ by at least this much or
+    /// their axes by at least this angle.
+    double mode_separation_m = 0.0025;
+    double mode_separation_deg = 2.0;
+    /// Coarse optima are one mode within coarse_merge times that distance.
+    double coarse_merge = 4.0;
+    /// Trust: a fit is refused as ambiguous when its score margin over a competing mode is
+    /// below this, or when fewer than min_stereo_support of its rim points are on edges in
+    /// both images.
+    double min_margin = 0.08;
+    double min_stereo_support = 0.5;
+    /// Stereo depth of the rim: iterations of moving the rim along the left camera's rays by
+    /// the median disparity residual of its points (0 disables), measured where the rim's
+    /// image normal is within acos(depth_min_normal_x) of the epipolar line, searching the
+    /// edge within ±depth_window_px of the model in both images.
+    int depth_iterations = 3;
+    double depth_min_normal_x = 0.6;
+    int depth_window_px = 3;
+    /// Also turn the axis to the plane of the triangulated rim points.
+    bool stereo_axis = true;
+    /// The rim's second border: ring sizes scanned in steps of wall_scan_step_m; a peak of
+    /// at least second_border_min of the first border's score.
+    double wall_scan_step_m = 0.00025;
+    double second_border_min = 0.3;
+    /// ... and at least this far from the first in the image (closer borders blur into one
+    /// edge: the rim is then fitted as one edge).
+    double min_wall_px = 3.0;
+    /// The given polyline is the rim's outer border: a pair of borders is accepted only when
+    /// its outer one is within this relative size of the polyline.
+    double outer_tolerance = 0.04;
     /// CMA-ES: population, iterations and initial step (fraction of the bounds) of the coarse
     /// stage, and the same for the fine stage; the seed makes it repeatable.
     int population = 16;
@@ -161,12 +223,43 @@ class OpeningFitter {
   void compute_edges(const cv::Mat& gray, int box_px, int gauss_px, cv::Mat& feature);
   /// Objective term of one image at the current rim_px_; `alignment` (optional) receives the
   /// mean alignment over all samples (the quality measure).
-  double image_score(int side, const Edges& edges, double& matched, double* alignment = nullptr) const;
-  void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T);
-  void pose_from_params(const double* x, cv::Matx44d& T, double& scale) const;
+  double image_score(int side, const Edges& edges, double& matched, double* alignment = nullptr,
+                     bool robust = false) const;
+  /// -(robust score of both images) at normalised parameters x (1 when infeasible).
+  double robust_objective(const double* x, bool fine);
+  /// Fraction of rim points at the current rim_px_ on an edge in both images.
+  double stereo_support(const Edges& edges) const;
+  /// Projects every ring of the rim model (outer polyline, inner edge when wall_m > 0).
+  void project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale, double wall_m);
+  void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T, double wall_m);
+  void evaluate_rings(const OpeningShape& shape, const cv::Matx44d& T, bool fine, double& score_left,
+                      double& score_right, double& matched_left, double& matched_right, double scale,
+                      double wall_m);
+  /// One local optimum of a restart: normalised parameters and objective.
+  struct Mode {
+    double x[8];
+    double f;
+    double wall_m;
+    bool at_bound;
+    cv::Vec3d centre, axis;
+  };
+  void describe(Mode& m) const;
+  /// Corrects the depth of parameters x by the rim's measured disparity (refine_depth).
+  void refine_depth(double* x);
+  /// After a one-edge fit at x: the size of the rim's other border (a second peak of the
+  /// ring score within the bounds' wall range); outer scale and wall. False when none.
+  bool find_second_border(const double* x, double& outer_scale, double& wall_m);
+  /// Mean unblurred gradient across the current (one-ring) rim_px_, both images.
+  double sharp_ring_score() const;
+  /// Two poses are one mode (centres within widen x mode_separation_m, axes within
+  /// mode_separation_deg).
+  bool same_mode(const Mode& a, const Mode& b, double widen = 1.0) const;
+  /// The clamped parameters lie on the search bounds (within bound_margin).
+  bool at_bound(const double* xc) const;
+  void pose_from_params(const double* x, cv::Matx44d& T, double& scale, double& wall) const;
   void clamp_to_bounds(const double* x_raw, double* x, double& penalty) const;
   double objective(const double* x, bool fine);
-  void run_cmaes(double* x, int iterations, double sigma, bool fine);
+  void run_cmaes(double* x, int iterations, double sigma, bool fine, uint32_t seed);
 
   cv::Matx34d P_[2];
   cv::Matx33d R1_;
@@ -177,16 +270,26 @@ class OpeningFitter {
   Edges coarse_, fine_;
   // Workspace, reused between frames and evaluations.
   cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
-  std::vector<cv::Point3d> rim_world_;
-  std::vector<cv::Point2d> rim_px_[2];
+  std::vector<cv::Point2d> rim_px_[2];  ///< all rings, ring r at [r * ring_size_, (r + 1) * ring_size_)
+  int rings_ = 1;
+  size_t ring_size_ = 0;
+  std::vector<Mode> modes_;
+  cv::Mat gx_fine_[2], gy_fine_[2];  ///< unblurred Sobel of the fine stage, per image
+  std::vector<double> depth_ratios_, sorted_ratios_;
+  std::vector<cv::Vec3d> rim_points_;  ///< triangulated rim points, rectified left frame
+  cv::Vec3d camera_centre_w_{0, 0, 0};
   std::vector<int> samples_per_segment_[2];
   // Fit state: the shape, initial pose, bounds and parameter layout of the current fit.
   const OpeningShape* shape_ = nullptr;
   cv::Matx44d T_init_ = cv::Matx44d::eye();
   OpeningBounds bounds_;
-  int dof_ = 6;       ///< 3 translation + n_rot_ rotation (+ 1 scale)
+  int dof_ = 6;       ///< 3 translation + n_rot_ rotation (+ 1 scale) (+ 1 wall)
   int n_rot_ = 3;
   bool fit_scale_ = false;
+  bool robust_ = false;  ///< score the coarse way (saturated, alignment-weighted)
+  double wall_now_m_ = 0;  ///< wall of the rim model being fitted (0: one edge)
+  double shape_radius_m_ = 0;
+  std::vector<double> profile_;
   cv::Vec3d rot_basis_[3];
   int evaluations_ = 0;
 };

@@ -65,7 +65,8 @@ TEST_F(OpeningFitSceneTest, FindsReceiverRimWithinTwoMillimetresAndOneDegree) {
     EXPECT_TRUE(fit.fitted) << fit.reason;
     EXPECT_LT(cv::norm(fit.centre_m - rim_centre()), 0.002) << "azimuth " << azimuth;
     const double axis_deg = std::acos(std::clamp(fit.axis[2], -1.0, 1.0)) * 180 / CV_PI;
-    EXPECT_LT(axis_deg, 1.0) << "azimuth " << azimuth;
+    EXPECT_LT(axis_deg, 1.0) << "azimuth " << azimuth << ": centre error " << cv::norm(fit.centre_m - rim_centre())
+                             << " m, wall " << fit.wall_m << " m, scale " << fit.scale;
   }
 }
 

@@ -66,10 +66,13 @@ void OpeningFit(benchmark::State& state) {
   if (original) {
     p.score = OpeningFitter::Score::kOriginal;
     p.sample_spacing_px = 0;
+    p.restarts = 1;
+    p.fine_modes = 1;
+    p.depth_iterations = 0;
   }
   const OpeningShape shape = OpeningShape::circle(s.radius_m, original ? 20 : 64);
   OpeningBounds bnd;
-  if (original) bnd.scale = 0;  // the original fitted the pose only
+  if (original) bnd.scale = 0, bnd.wall_max_m = 0;  // the original fitted the pose of one edge only
   OpeningFitter fitter(*s.rect, s.scene->calibration().T_world_camera, p);
   fitter.set_images(s.left, s.right);
   const cv::Matx44d start = start_pose(s.truth(), static_cast<int>(state.range(0)));
@@ -84,6 +87,8 @@ void OpeningFit(benchmark::State& state) {
   state.counters["quality"] = fit.quality;
   state.counters["fitted"] = fit.fitted;
   state.counters["evals"] = fit.evaluations;
+  state.counters["margin"] = fit.margin;
+  state.counters["wall_mm"] = fit.wall_m * 1000;
 }
 // Args: start direction 0..7, score (0 tensor, 1 original).
 BENCHMARK(OpeningFit)
