@@ -44,6 +44,17 @@ class OpeningFitTest : public ::testing::Test {
     const OpeningShape shape = shape_out ? *shape_out : OpeningShape::circle(cup.radius_m);
     return fitter.fit(shape, testing::perturbed_start(cup.T_world_container(), k));
   }
+  /// Starts 0..n-1: each fitted, within 2 mm and 1° of the cup's rim.
+  void expect_fitted_within_bar(const CupScene& scene, const Cup& cup, uint32_t n) {
+    for (uint32_t k = 0; k < n; ++k) {
+      const OpeningFit fit = fit_cup(scene, k, cup);
+      EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
+      EXPECT_LT(cv::norm(fit.centre_m - cup.rim_centre()) * 1000, 2.0)
+          << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale << " centre " << fit.centre_m
+          << " truth " << cup.rim_centre();
+      EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
+    }
+  }
   std::unique_ptr<Rectifier> rect_;
   cv::Mat left_, right_;
   uint32_t noise_seed_ = 1;
@@ -156,13 +167,7 @@ TEST_F(OpeningFitTest, CupWithLiquidInside) {
   cup.fill_m = 0.7 * cup.height_m;
   cup.liquid_albedo = 0.6;
   render(scene);
-  for (uint32_t k = 0; k < 3; ++k) {
-    const OpeningFit fit = fit_cup(scene, k, cup);
-    EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
-    EXPECT_LT(centre_error_mm(fit, cup), 2.0) << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale
-                                              << " centre " << fit.centre_m << " truth " << cup.rim_centre();
-    EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
-  }
+  expect_fitted_within_bar(scene, cup, 3);
 }
 
 // A white cup on a light table: the outer border has almost no contrast, the inner one does.
@@ -176,13 +181,7 @@ TEST_F(OpeningFitTest, WhiteCupOnLightTable) {
   cup.fill_m = 0.5 * cup.height_m;
   cup.liquid_albedo = 0.3;
   render(scene);
-  for (uint32_t k = 0; k < 3; ++k) {
-    const OpeningFit fit = fit_cup(scene, k, cup);
-    EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
-    EXPECT_LT(centre_error_mm(fit, cup), 2.0) << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale
-                                              << " centre " << fit.centre_m << " truth " << cup.rim_centre();
-    EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
-  }
+  expect_fitted_within_bar(scene, cup, 3);
 }
 
 // A printed cup with a printed mat beside it (stripes and a ring of about the cup's size):
