@@ -38,7 +38,7 @@ cameras:
 api:
   pub_endpoint: tcp://127.0.0.1:5555      # PUB: flow, flow.summary, status (ipc:// allowed)
   control_endpoint: tcp://127.0.0.1:5556  # ROUTER: control requests
-  pub_hwm: 1000                           # messages queued per subscriber before dropping
+  pub_hwm: 300                            # messages queued per subscriber before dropping (~2.5 s)
   publish_points: true                    # false: FlowFrames carry the summary only
 
 service:
@@ -49,6 +49,9 @@ service:
   recordings_dir: /var/lib/stereoflow/recordings
   recorder_queue: 240            # pairs buffered for the recorder's writer thread
   recording_format: png          # png (lossless, replays match) | jpg
+  recording_max_seconds: 3600    # a recording stops by itself after this, s (0: no limit)
+  recording_max_bytes: 0         # ... after this many bytes of images + frames.csv (0: no limit)
+  recording_min_free_bytes: 1073741824  # refuse / stop below this free space, bytes (0: no check)
   pair_wait_ms: 250              # how long a left frame waits for its right partner (ms)
   log_level: info                # error | warning | notice | info | debug (live)
   snapshot_timeout_s: 1.0        # GetSnapshot waits this long for the next pair

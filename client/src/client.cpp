@@ -82,6 +82,7 @@ class Client::Impl {
         if (!req) {
           req = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::req);
           req->set(zmq::sockopt::linger, 0);
+          req->set(zmq::sockopt::maxmsgsize, options.max_message_bytes);
           req->connect(options.control_endpoint);
         }
         // The send only queues (the connection is made in the background), so it cannot block.
@@ -138,6 +139,7 @@ class Client::Impl {
     try {
       sub = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::sub);
       sub->set(zmq::sockopt::linger, 0);
+      sub->set(zmq::sockopt::maxmsgsize, options.max_message_bytes);
       // SUB filters are prefixes: "flow" also lets "flow.summary" through; the thread matches
       // topics exactly.
       if (s.on_frame || s.on_summary) sub->set(zmq::sockopt::subscribe, kTopicFrame);

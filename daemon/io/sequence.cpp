@@ -1,6 +1,8 @@
 #include "daemon/io/sequence.hpp"
 
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -112,6 +114,8 @@ SequenceWriter::SequenceWriter(const fs::path& dir, const StereoCalibration& cal
   if (!frames_) throw InputError((dir / "frames.csv").string(), "cannot open for writing");
   frames_ << "index,left,right,t_left_ns,t_right_ns\n";
   frames_.flush();
+  if (!frames_) throw InputError((dir / "frames.csv").string(), "cannot write");
+  csv_bytes_ = static_cast<uint64_t>(frames_.tellp());
 }
 
 int64_t SequenceWriter::add(const cv::Mat& left, const cv::Mat& right, int64_t t_left_ns,
@@ -119,11 +123,39 @@ int64_t SequenceWriter::add(const cv::Mat& left, const cv::Mat& right, int64_t t
   char name[32];
   std::snprintf(name, sizeof(name), "%06lld.%s", static_cast<long long>(next_), ext_.c_str());
   const std::string l = std::string("left/") + name, r = std::string("right/") + name;
-  if (!cv::imwrite((dir_ / l).string(), left)) throw InputError((dir_ / l).string(), "cannot write");
-  if (!cv::imwrite((dir_ / r).string(), right)) throw InputError((dir_ / r).string(), "cannot write");
-  frames_ << next_ << ',' << l << ',' << r << ',' << t_left_ns << ',' << t_right_ns << '\n';
+  write_image(l, left);
+  write_image(r, right);
+  char row[160];
+  const int n = std::snprintf(row, sizeof row, "%lld,%s,%s,%lld,%lld\n", static_cast<long long>(next_), l.c_str(),
+                              r.c_str(), static_cast<long long>(t_left_ns), static_cast<long long>(t_right_ns));
+  frames_.write(row, n);
   frames_.flush();
+  if (!frames_) {
+    // Cut a partly written row off, so that the file still reads back up to the last whole row.
+    frames_.close();
+    std::error_code ec;
+    fs::resize_file(dir_ / "frames.csv", csv_bytes_, ec);
+    throw InputError((dir_ / "frames.csv").string(), "cannot write (disk full?)");
+  }
+  bytes_ += static_cast<uint64_t>(n);
+  csv_bytes_ += static_cast<uint64_t>(n);
   return next_++;
+}
+
+void SequenceWriter::write_image(const std::string& rel, const cv::Mat& image) {
+  const std::string path = (dir_ / rel).string();
+  if (!cv::imencode("." + ext_, image, encoded_)) throw InputError(path, "cannot encode");
+  FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) throw InputError(path, std::string("cannot open for writing: ") + std::strerror(errno));
+  const size_t n = std::fwrite(encoded_.data(), 1, encoded_.size(), f);
+  const int err = n == encoded_.size() ? 0 : errno;
+  if (std::fclose(f) != 0 || n != encoded_.size()) {
+    const std::string why = std::strerror(err ? err : errno);
+    std::error_code ec;
+    fs::remove(path, ec);  // no frames.csv row names it
+    throw InputError(path, "cannot write: " + why);
+  }
+  bytes_ += encoded_.size();
 }
 
 fs::path flow_state_path(const fs::path& seq, int side) {

@@ -62,15 +62,23 @@ class SequenceWriter {
   /// Creates `dir` (and left/, right/) and writes calib.yaml. `ext` is "png" or "jpg".
   SequenceWriter(const std::filesystem::path& dir, const StereoCalibration& calib,
                  std::string ext = "png");
-  /// Appends a pair. Returns the index given to it.
+  /// Appends a pair. Returns the index given to it. Throws InputError naming the file when
+  /// an image or the frames.csv row cannot be written whole (e.g. the disk is full).
   int64_t add(const cv::Mat& left, const cv::Mat& right, int64_t t_left_ns, int64_t t_right_ns);
   const std::filesystem::path& dir() const { return dir_; }
+  /// Bytes of the images and frames.csv rows written so far.
+  uint64_t bytes_written() const { return bytes_; }
 
  private:
+  void write_image(const std::string& rel, const cv::Mat& image);
+
   std::filesystem::path dir_;
   std::string ext_;
   std::ofstream frames_;
   int64_t next_ = 0;
+  uint64_t bytes_ = 0;
+  uint64_t csv_bytes_ = 0;  // frames.csv's length up to its last whole row
+  std::vector<uchar> encoded_;  // reused
 };
 
 /// SEQ/state/left.bin and right.bin (optional; the daemon's recordings): each camera's flow

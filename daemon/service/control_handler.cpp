@@ -187,14 +187,17 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         start_recording(req.start_recording(), reply);
         break;
       case v1::Request::kStopRecording: {
-        if (!state_.recorder().active())
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording", "not recording");
+        // Also collects a recording that stopped by itself (once).
         const Recorder::Stats s = state_.recorder().stop();
+        if (s.dir.empty())
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording", "not recording");
         v1::RecordingReply* out = reply.mutable_stop_recording();
         out->set_recording(false);
         out->set_dir(s.dir.string());
         out->set_pairs_written(s.written);
         out->set_pairs_dropped(s.dropped);
+        out->set_bytes(s.bytes);
+        out->set_stopped(s.stopped);
         logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)", printable(s.dir.string()).c_str(),
              static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
         if (!s.error.empty()) throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
@@ -329,9 +332,31 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
   std::error_code ec;
   if (fs::exists(dir, ec))
     throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir", "already exists: " + dir);
+  // The request's limits may only tighten the configuration's (0: the configuration's).
+  const ServiceParams& sp = state_.config().service;
+  Recorder::Limits limits;
+  limits.min_free_bytes = static_cast<uint64_t>(sp.recording_min_free_bytes);
+  limits.max_seconds = sp.recording_max_seconds;
+  if (!std::isfinite(m.max_seconds()) || m.max_seconds() < 0)
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.max_seconds", "must be finite and >= 0");
+  if (m.max_seconds() > 0) {
+    if (limits.max_seconds > 0 && m.max_seconds() > limits.max_seconds)
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.max_seconds",
+                         "at most service.recording_max_seconds (" + std::to_string(limits.max_seconds) + " s)");
+    limits.max_seconds = m.max_seconds();
+  }
+  limits.max_bytes = static_cast<uint64_t>(sp.recording_max_bytes);
+  if (m.max_bytes() > 0) {
+    if (limits.max_bytes > 0 && m.max_bytes() > limits.max_bytes)
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.max_bytes",
+                         "at most service.recording_max_bytes (" + std::to_string(limits.max_bytes) + ")");
+    limits.max_bytes = m.max_bytes();
+  }
   StereoCalibration calib = state_.rectifier().calibration();
   try {
-    state_.recorder().start(dir, calib, ext, state_.config_text());
+    state_.recorder().start(dir, calib, ext, state_.config_text(), limits);
+  } catch (const Recorder::NoSpace& e) {
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir", e.what());
   } catch (const InputError& e) {
     throw RequestError(Code::Error_Code_INTERNAL, "start_recording.dir", e.what());
   }

@@ -14,8 +14,9 @@ namespace stereoflow {
 
 class ControlHandler {
  public:
-  /// Requests larger than this are refused undecoded (the socket also caps messages).
-  static constexpr size_t kMaxRequestBytes = 4 << 20;
+  /// Requests larger than this are refused undecoded (the socket also caps messages). The
+  /// largest valid request, a StreamOdometry of 1024 poses, is ~150 kB.
+  static constexpr size_t kMaxRequestBytes = 256 << 10;
 
   explicit ControlHandler(ServiceState& state) : state_(state) {}
 

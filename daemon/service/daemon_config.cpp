@@ -281,7 +281,8 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] {
       yaml_reject_unknown(svc,
                           {"pipeline", "camera_id", "queue_depth", "status_period_s", "recordings_dir",
-                           "recorder_queue", "recording_format", "pair_wait_ms", "log_level",
+                           "recorder_queue", "recording_format", "recording_max_seconds",
+                           "recording_max_bytes", "recording_min_free_bytes", "pair_wait_ms", "log_level",
                            "snapshot_timeout_s"},
                           file, "service");
     });
@@ -298,6 +299,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
         throw InputError(yaml_where(file, svc["recordings_dir"], "service.recordings_dir"), "must not be empty");
     });
     col([&] { yaml_read(svc, "recorder_queue", s.recorder_queue, file, "service", 2, 10000); });
+    col([&] { yaml_read(svc, "recording_max_seconds", s.recording_max_seconds, file, "service", 0.0, 1e7); });
+    col([&] { yaml_read(svc, "recording_max_bytes", s.recording_max_bytes, file, "service", 0.0, 1e15); });
+    col([&] { yaml_read(svc, "recording_min_free_bytes", s.recording_min_free_bytes, file, "service", 0.0, 1e15); });
     col([&] {
       yaml_read(svc, "recording_format", s.recording_format, file, "service");
       if (s.recording_format != "png" && s.recording_format != "jpg")
@@ -397,6 +401,9 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::Key << "status_period_s" << YAML::Value << s.status_period_s;
   e << YAML::Key << "recordings_dir" << YAML::Value << s.recordings_dir;
   e << YAML::Key << "recorder_queue" << YAML::Value << s.recorder_queue;
+  e << YAML::Key << "recording_max_seconds" << YAML::Value << s.recording_max_seconds;
+  e << YAML::Key << "recording_max_bytes" << YAML::Value << s.recording_max_bytes;
+  e << YAML::Key << "recording_min_free_bytes" << YAML::Value << s.recording_min_free_bytes;
   e << YAML::Key << "recording_format" << YAML::Value << s.recording_format;
   e << YAML::Key << "pair_wait_ms" << YAML::Value << s.pair_wait_ms;
   e << YAML::Key << "log_level" << YAML::Value << log_level_name(s.log_level);

@@ -28,8 +28,10 @@ struct CamerasConfig {
 struct ApiConfig {
   std::string pub_endpoint = "tcp://127.0.0.1:5555";      ///< PUB: flow, flow.summary, status
   std::string control_endpoint = "tcp://127.0.0.1:5556";  ///< ROUTER: control requests
-  /// Messages queued per subscriber before ZeroMQ drops for that subscriber (ZMQ_SNDHWM).
-  int pub_hwm = 1000;
+  /// Messages queued per subscriber before ZeroMQ drops for that subscriber (ZMQ_SNDHWM):
+  /// ~2.5 s of the pouring pipeline's 120 messages/s at 60 pairs/s (a FlowFrame with points is
+  /// ~10-100 kB, so a stalled subscriber holds at most a few tens of MB).
+  int pub_hwm = 300;
   /// Publish the points blob on "flow" (false: FlowFrames carry the summary only).
   bool publish_points = true;
 };
@@ -55,6 +57,13 @@ struct ServiceParams {
   std::string recordings_dir = "/var/lib/stereoflow/recordings";  ///< StartRecording root
   int recorder_queue = 240;       ///< pairs buffered for the recorder's writer thread
   std::string recording_format = "png";  ///< "png" (lossless: replays match) or "jpg"
+  /// A recording stops by itself after this wall time, s (0: no limit; StartRecording may tighten).
+  double recording_max_seconds = 3600;
+  /// ... after writing this many bytes of images and frames.csv (0: no limit).
+  double recording_max_bytes = 0;
+  /// StartRecording is refused, and a recording stops, below this free space on the
+  /// recordings' file system, bytes (0: no check).
+  double recording_min_free_bytes = 1073741824.0;
   double pair_wait_ms = 250;      ///< a left frame waits this long (source time) for its right
   LogLevel log_level = LogLevel::kInfo;
   double snapshot_timeout_s = 1.0;  ///< GetSnapshot waits this long for the next pair

@@ -1,6 +1,7 @@
 #include "daemon/service/recorder.hpp"
 
 #include <sys/mman.h>
+#include <sys/statvfs.h>
 
 #include <algorithm>
 #include <fstream>
@@ -15,19 +16,41 @@
 namespace stereoflow {
 
 namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+namespace {
+
+// Free space for an unprivileged writer on the file system holding `p` (or its nearest
+// existing ancestor); UINT64_MAX when none can be examined.
+uint64_t free_bytes(fs::path p) {
+  for (;;) {
+    struct statvfs v {};
+    if (::statvfs(p.c_str(), &v) == 0) return static_cast<uint64_t>(v.f_bavail) * v.f_frsize;
+    if (!p.has_parent_path() || p.parent_path() == p) return UINT64_MAX;
+    p = p.parent_path();
+  }
+}
+
+std::string megabytes(uint64_t b) { return std::to_string(b >> 20) + " MB"; }
+
+}  // namespace
 
 Recorder::Recorder(size_t queue_depth) : depth_(std::max<size_t>(queue_depth, 2)) {}
 
 Recorder::~Recorder() { stop(); }
 
 void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const std::string& ext,
-                     const std::string& config_text) {
+                     const std::string& config_text, const Limits& limits) {
   std::lock_guard<std::mutex> lock(mu_);
   if (active_.load()) throw InputError(dir.string(), "already recording to " + dir_.string());
   if (ext != "png" && ext != "jpg") throw InputError(dir.string(), "image format must be png or jpg, got '" + ext + "'");
   std::error_code ec;
   if (fs::exists(dir, ec)) throw InputError(dir.string(), "already exists");
-  if (thread_.joinable()) thread_.join();
+  if (const uint64_t free = free_bytes(dir); limits.min_free_bytes > 0 && free < limits.min_free_bytes)
+    throw NoSpace(dir.string(), megabytes(free) + " free, at least " + megabytes(limits.min_free_bytes) +
+                                    " needed (service.recording_min_free_bytes)");
+  if (thread_.joinable()) thread_.join();  // a recording that stopped by itself
+  stopped_by_itself_ = false;
   for (int k = 0; k < 2; ++k) {
     slots_[k].resize(depth_);
     head_[k] = size_[k] = 0;
@@ -54,8 +77,12 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
     for (size_t i = 0; i < depth_; ++i) slots_[k][i].gray = cv::Mat(size, CV_8UC1, base + i * frame_bytes);
     spare_[k] = cv::Mat(size, CV_8UC1, base + depth_ * frame_bytes);
   }
-  written_ = dropped_ = 0;
+  written_ = dropped_ = bytes_ = 0;
   error_.clear();
+  stopped_.clear();
+  finished_ = false;
+  limits_ = limits;
+  started_at_ = std::chrono::steady_clock::now();
   control_.clear();
   pairs_.clear();
   pairs_.reserve(4096);  // a minute at 60 FPS before the first reallocation
@@ -87,10 +114,12 @@ void Recorder::run() {
   std::unique_ptr<SequenceWriter> writer;
   try {
     writer = std::make_unique<SequenceWriter>(dir_, calib_, ext_);
-  } catch (const InputError& e) {
+  } catch (const std::exception& e) {
     std::lock_guard<std::mutex> lock(mu_);
     error_ = e.what();
-    logf(LogLevel::kError, "recorder: %s", e.what());
+    stop_by_itself(std::string("write error: ") + e.what());
+    cv_.notify_all();
+    return;
   }
   // The frame the writer encodes is swapped out of its slot, and the spare goes back in, so
   // every slot keeps a frame of the ring.
@@ -102,11 +131,22 @@ void Recorder::run() {
   std::vector<uint8_t> state[2];
   for (;;) {
     bool row = false, done = false;
+    // Outside the lock (a slow file system must not hold up add_frame); limits_ and dir_ are
+    // fixed while this thread runs.
+    const uint64_t free = limits_.min_free_bytes > 0 ? free_bytes(dir_) : UINT64_MAX;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] {
+      // Woken at least every 200 ms: the time limit holds while no frame comes.
+      cv_.wait_for(lock, 200ms, [&] {
         return (size_[0] > 0 && size_[1] > 0) || stopping_ || state_pending_[0] || state_pending_[1];
       });
+      if (!stopping_) {
+        const std::string why = limit_reached(free);
+        if (!why.empty()) {
+          stop_by_itself(why);
+          break;
+        }
+      }
       for (int k = 0; k < 2; ++k) {
         if (!state_pending_[k]) continue;
         std::swap(state[k], state_[k]);
@@ -144,35 +184,56 @@ void Recorder::run() {
       break;
     }
     if (!row) continue;
-    if (!writer) continue;  // drain without writing after a failure
     try {
       writer->add(work[0].gray, work[1].gray, work[0].t_ns, work[1].t_ns);
       std::lock_guard<std::mutex> lock(mu_);
       ++written_;
+      bytes_ = writer->bytes_written();
       if (stopping_) cv_.notify_all();
-    } catch (const InputError& e) {
+    } catch (const std::exception& e) {  // InputError (disk full), cv::Exception (encoder)
       std::lock_guard<std::mutex> lock(mu_);
       error_ = e.what();
       logf(LogLevel::kError, "recorder: %s", e.what());
-      writer.reset();
+      if (stopping_) {
+        dropped_ += size_[0] + size_[1];
+        size_[0] = size_[1] = 0;
+        writer_done_ = true;
+      } else {
+        stop_by_itself(std::string("write error: ") + e.what());
+      }
+      break;
     }
   }
   cv_.notify_all();  // stop() waits for writer_done_
 }
 
-Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
-  {
-    std::unique_lock<std::mutex> lock(mu_);
-    if (!active_.load()) return Stats{};
-    stopping_ = true;
-    active_.store(false, std::memory_order_release);
-    cv_.notify_all();
-    if (!cv_.wait_for(lock, max_wait, [&] { return writer_done_; })) discard_.store(true);
-  }
-  cv_.notify_all();
-  if (thread_.joinable()) thread_.join();
-  Stats s;
-  std::lock_guard<std::mutex> lock(mu_);
+std::string Recorder::limit_reached(uint64_t free) const {
+  if (limits_.max_seconds > 0 &&
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_at_).count() >= limits_.max_seconds)
+    return "max_seconds reached (" + std::to_string(limits_.max_seconds) + " s)";
+  if (limits_.max_bytes > 0 && bytes_ >= limits_.max_bytes)
+    return "max_bytes reached (" + std::to_string(bytes_) + " of " + std::to_string(limits_.max_bytes) + " bytes)";
+  if (limits_.min_free_bytes > 0 && free < limits_.min_free_bytes)
+    return "free space below min_free_bytes (" + megabytes(free) + " < " + megabytes(limits_.min_free_bytes) + ")";
+  return "";
+}
+
+void Recorder::stop_by_itself(const std::string& why) {
+  stopped_ = why;
+  stopped_by_itself_ = true;
+  stopping_ = true;
+  active_.store(false, std::memory_order_release);
+  dropped_ += size_[0] + size_[1];
+  size_[0] = size_[1] = 0;
+  finish();
+  writer_done_ = true;
+  logf(LogLevel::kWarning, "recorder: %s stopped by itself: %s (%llu pairs, %llu bytes)", dir_.c_str(), why.c_str(),
+       static_cast<unsigned long long>(written_), static_cast<unsigned long long>(bytes_));
+}
+
+void Recorder::finish() {
+  if (finished_) return;
+  finished_ = true;
   try {
     // The flow threads and the stereo loop add entries each at its own frames: in time order
     // for control.yaml (stable, so one thread's entries of one time keep their order).
@@ -181,14 +242,39 @@ Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
     save_control_script(dir_ / "control.yaml", control_);
     save_pair_log(dir_ / "pairs.csv", pairs_);
   } catch (const InputError& e) {
-    error_ = e.what();
+    if (error_.empty()) error_ = e.what();
     logf(LogLevel::kError, "recorder: %s", e.what());
   }
+}
+
+Recorder::Stats Recorder::stop(std::chrono::milliseconds max_wait) {
+  {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (!active_.load() && !stopped_by_itself_) {
+      lock.unlock();
+      if (thread_.joinable()) thread_.join();
+      return Stats{};
+    }
+    if (active_.load()) {
+      stopping_ = true;
+      active_.store(false, std::memory_order_release);
+      cv_.notify_all();
+      if (!cv_.wait_for(lock, max_wait, [&] { return writer_done_; })) discard_.store(true);
+    }
+  }
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+  Stats s;
+  std::lock_guard<std::mutex> lock(mu_);
+  finish();
+  stopped_by_itself_ = false;
   s.active = false;
   s.dir = dir_;
   s.written = written_;
   s.dropped = dropped_;
+  s.bytes = bytes_;
   s.error = error_;
+  s.stopped = stopped_;
   control_.clear();
   control_.shrink_to_fit();
   pairs_.clear();
@@ -270,7 +356,9 @@ Recorder::Stats Recorder::stats() const {
   s.dir = dir_;
   s.written = written_;
   s.dropped = dropped_;
+  s.bytes = bytes_;
   s.error = error_;
+  s.stopped = stopped_;
   return s;
 }
 

@@ -24,20 +24,37 @@
 
 #include <opencv2/core.hpp>
 
+#include "daemon/core/input_error.hpp"
 #include "daemon/core/stereo_calibration.hpp"
 #include "daemon/core/stereo_pairer.hpp"
 #include "daemon/io/control_script.hpp"
 
 namespace stereoflow {
 
+/// When a recording stops by itself (0: no such limit). The writer checks them after every
+/// row and at least every 200 ms; what is queued then is dropped.
+struct RecordingLimits {
+  double max_seconds = 0;       ///< wall time since start()
+  uint64_t max_bytes = 0;       ///< images + frames.csv written
+  uint64_t min_free_bytes = 0;  ///< free space (statvfs f_bavail) on the recording's file system
+};
+
 class Recorder {
  public:
+  using Limits = RecordingLimits;
   struct Stats {
     bool active = false;
     std::filesystem::path dir;
     uint64_t written = 0;  ///< rows (one frame of each camera) on disk
     uint64_t dropped = 0;  ///< frames that did not fit in the queues
-    std::string error;     ///< the writer's failure, if it stopped on one
+    uint64_t bytes = 0;    ///< images + frames.csv rows written
+    std::string error;     ///< the writer's failure (a write error: it stopped on it), if any
+    std::string stopped;   ///< why it stopped by itself (a limit, or the error), "" otherwise
+  };
+  /// start() found less free space than Limits::min_free_bytes.
+  class NoSpace : public InputError {
+   public:
+    using InputError::InputError;
   };
 
   /// `queue_depth` frames per camera are buffered (allocated by the first start(), reused).
@@ -48,11 +65,15 @@ class Recorder {
 
   /// Creates `dir` (must not exist), writes calib.yaml and, unless `config_text` is empty,
   /// config.yaml (the daemon's configuration file), and starts the writer thread.
-  /// `ext` is "png" or "jpg". Throws InputError when already recording or on I/O failure.
+  /// `ext` is "png" or "jpg". Throws InputError when already recording or on I/O failure,
+  /// NoSpace when the file system has less than `limits.min_free_bytes` free. The recording
+  /// stops by itself at a limit or a write error (control.yaml and pairs.csv are written then):
+  /// active() turns false and stats().stopped says why.
   void start(const std::filesystem::path& dir, const StereoCalibration& calib, const std::string& ext,
-             const std::string& config_text = "");
+             const std::string& config_text = "", const Limits& limits = {});
   /// Writes what is queued (for at most `max_wait`; what is left then is dropped and counted),
-  /// then control.yaml; returns the totals. No-op when not recording.
+  /// then control.yaml; returns the totals. After a recording that stopped by itself, returns
+  /// its totals once; otherwise a no-op when not recording.
   Stats stop(std::chrono::milliseconds max_wait = std::chrono::milliseconds(60000));
   bool active() const { return active_.load(std::memory_order_acquire); }
   /// True once after each start(): the loop then records the state in force (ROI, pose).
@@ -104,6 +125,13 @@ class Recorder {
     bool map(size_t n);
   };
   void run();
+  /// The writer's end of a recording that stops by itself: drops what is queued and writes
+  /// control.yaml and pairs.csv. mu_ held.
+  void stop_by_itself(const std::string& why);
+  /// Sorts and writes control.yaml and pairs.csv once per recording. mu_ held.
+  void finish();
+  /// Which limit is reached now, with `free` bytes free ("" none). mu_ held.
+  std::string limit_reached(uint64_t free) const;
 
   mutable std::mutex mu_;
   std::condition_variable cv_;
@@ -129,8 +157,12 @@ class Recorder {
   StereoCalibration calib_;
   std::vector<ControlEntry> control_;
   std::vector<StereoPairer::Decision> pairs_;
-  uint64_t written_ = 0, dropped_ = 0;
-  std::string error_;
+  uint64_t written_ = 0, dropped_ = 0, bytes_ = 0;
+  std::string error_, stopped_;
+  Limits limits_;
+  std::chrono::steady_clock::time_point started_at_;
+  bool finished_ = false;  // control.yaml and pairs.csv written
+  bool stopped_by_itself_ = false;  // until stop() or start() collects it
 };
 
 }  // namespace stereoflow

@@ -61,7 +61,8 @@ StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource*
 
 namespace {
 
-constexpr int kSlots = 20;  // per camera; > StereoPairer::kCapacity plus frames in flight
+constexpr int kSlots = 20;
+constexpr int kControlRcvHwm = 16;  // messages the control socket queues per peer  // per camera; > StereoPairer::kCapacity plus frames in flight
 // A flow stage takes a streamed pose's falling direction when it turned by more than this.
 constexpr double kFallingDirectionStepDeg = 1.0;
 
@@ -900,9 +901,7 @@ struct Service::Impl {
     s.set_cpu_percent(cpu.take());
     s.set_rss_kb(rss_kb());
     s.set_paused(state.paused.load());
-    const Recorder::Stats r = state.recorder().stats();
-    s.set_recording(r.active);
-    if (r.active) s.set_recording_dir(r.dir.string());
+    state.fill_recording(s);
     s.set_roi_version(state.roi_version());
     s.set_params_version(state.params_version());
     s.set_control_requests(state.control_requests.load());
@@ -916,7 +915,7 @@ struct Service::Impl {
       char text[256];
       std::snprintf(text, sizeof text, "%.1f pairs/s, cameras %.1f/%.1f fps, capture->publish p99 %.1f ms%s%s",
                     pps, fps[0], fps[1], lat.p99_ms, state.paused.load() ? ", paused" : "",
-                    r.active ? ", recording" : "");
+                    s.recording() ? ", recording" : "");
       notifier->status(text);
     }
   }
@@ -1103,6 +1102,9 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
   m.pub.set(zmq::sockopt::sndhwm, config.api.pub_hwm);
   m.pub.set(zmq::sockopt::linger, 0);
   m.router.set(zmq::sockopt::linger, 0);
+  // Requests are answered one at a time: a client that floods is held back by ZeroMQ (its
+  // sends block or fail) instead of queueing its requests in this process.
+  m.router.set(zmq::sockopt::rcvhwm, kControlRcvHwm);
   m.router.set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
   m.pub.bind(config.api.pub_endpoint);
   m.router.bind(config.api.control_endpoint);
@@ -1144,8 +1146,7 @@ void Service::stop() {
   for (auto& t : m.threads) t.join();
   m.threads.clear();
   if (m.fit_worker) m.fit_worker->stop();
-  if (state_->recorder().active()) {
-    const Recorder::Stats s = state_->recorder().stop(500ms);
+  if (const Recorder::Stats s = state_->recorder().stop(500ms); !s.dir.empty()) {
     logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
          static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
   }

@@ -199,9 +199,7 @@ void ServiceState::status(v1::Status& out) const {
   const int64_t now = monotonic_now_ns();
   out.set_uptime_s(static_cast<double>(now - start_ns_) * 1e-9);
   out.set_paused(paused.load());
-  const Recorder::Stats r = recorder_.stats();
-  out.set_recording(r.active);
-  if (r.active) out.set_recording_dir(r.dir.string());
+  fill_recording(out);
   out.set_roi_version(roi_version());
   out.set_params_version(params_version());
   out.set_control_requests(control_requests.load());
@@ -210,6 +208,15 @@ void ServiceState::status(v1::Status& out) const {
   out.set_pipeline(pipeline_mode_name(config_.service.pipeline));
   if (runs_depth_flow(config_.service.pipeline)) out.set_odometry_samples(odometry_total());
   fill_faults(out);
+}
+
+void ServiceState::fill_recording(v1::Status& out) const {
+  const Recorder::Stats r = recorder_.stats();
+  out.set_recording(r.active);
+  if (r.active) out.set_recording_dir(r.dir.string());
+  out.set_recording_bytes(r.bytes);
+  out.set_recording_error(r.error);
+  out.set_recording_stopped(r.stopped);
 }
 
 void ServiceState::fill_faults(v1::Status& out) const {

@@ -146,6 +146,8 @@ class ServiceState {
   void set_reload_error(const std::string& why);
   /// Sets those two fields of `out`.
   void fill_faults(v1::Status& out) const;
+  /// Sets the recording fields of `out` (recording, recording_dir, _bytes, _error, _stopped).
+  void fill_recording(v1::Status& out) const;
 
  private:
   DaemonConfig config_;

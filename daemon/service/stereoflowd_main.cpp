@@ -72,6 +72,9 @@ int main(int argc, char** argv) {
   sigaddset(&sigs, SIGINT);
   pthread_sigmask(SIG_BLOCK, &sigs, nullptr);
   signal(SIGPIPE, SIG_IGN);
+  // A file-size limit (LimitFSIZE=, ulimit -f) fails the write with EFBIG, which the recorder
+  // reports, instead of killing the daemon.
+  signal(SIGXFSZ, SIG_IGN);
 
   std::error_code ec;
   if (config_path.empty() && std::filesystem::exists(kDefaultConfig, ec)) config_path = kDefaultConfig;

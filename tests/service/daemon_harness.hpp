@@ -34,6 +34,16 @@ using namespace std::chrono_literals;
 
 inline std::string daemon_path() { return std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflowd"; }
 
+/// Polls `cond` every 5 ms until it holds or `limit` (scaled) passed; returns whether it holds.
+inline bool wait_for(const std::function<bool()>& cond, std::chrono::milliseconds limit) {
+  const auto end = std::chrono::steady_clock::now() + scaled(limit);
+  while (std::chrono::steady_clock::now() < end) {
+    if (cond()) return true;
+    std::this_thread::sleep_for(5ms);
+  }
+  return cond();
+}
+
 /// A running stereoflowd. The destructor stops it (SIGKILL if it does not stop on SIGTERM).
 class Daemon {
  public:

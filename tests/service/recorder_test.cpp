@@ -16,6 +16,7 @@
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/sequence.hpp"
+#include "recorder_fixtures.hpp"
 
 namespace {
 // Counted on the thread that sets the flag only: the recorder's writer thread allocates freely.
@@ -48,26 +49,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("sf_recorder_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-StereoCalibration small_calib() {
-  StereoCalibration c;
-  c.image_size = {32, 24};
-  c.K1 = c.K2 = cv::Matx33d(30, 0, 16, 0, 30, 12, 0, 0, 1);
-  return c;
-}
-
-cv::Mat noise(int seed) {
-  cv::Mat m(24, 32, CV_8UC1);
-  cv::RNG rng(static_cast<uint64_t>(seed));
-  rng.fill(m, cv::RNG::UNIFORM, 0, 256);
-  return m;
-}
+using testing::noise;
+using testing::small_calib;
+using testing::temp_dir;
 
 TEST(Recorder, WritesASequenceThatReadsBackExactly) {
   const fs::path root = temp_dir("exact");

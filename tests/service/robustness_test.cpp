@@ -3,6 +3,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -22,6 +23,7 @@
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/capture/start_clock.hpp"
 #include "daemon/service/control_handler.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/daemon_config.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/service/service.hpp"
@@ -70,14 +72,7 @@ cv::Size write_synthetic_calibration(const fs::path& path, double scale) {
 
 std::string size_text(cv::Size s) { return std::to_string(s.width) + "x" + std::to_string(s.height); }
 
-bool wait_for(const std::function<bool()>& cond, std::chrono::milliseconds limit) {
-  const auto end = std::chrono::steady_clock::now() + scaled(limit);
-  while (std::chrono::steady_clock::now() < end) {
-    if (cond()) return true;
-    std::this_thread::sleep_for(20ms);
-  }
-  return cond();
-}
+using testing::wait_for;
 
 /// Runs `stereoflowd ARGS...` to its end; returns its exit code (128 + signal when killed).
 int run_daemon(const std::vector<std::string>& args, std::string& output) {
@@ -397,6 +392,70 @@ TEST(FitOpening, TheControlSocketAnswersWhileAFitRuns) {
   EXPECT_TRUE(ra.has_fit_opening()) << ra.error().message();
   EXPECT_FALSE(b.ready(0ms));
   EXPECT_FALSE(c.ready(0ms));
+  EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
+// The request size limit is sized to the largest valid request, not far above it.
+TEST(RequestLimits, TheLargestValidRequestsFitTheSizeLimit) {
+  v1::Request odo;
+  for (int i = 0; i < kMaxOdometrySamples; ++i) {
+    v1::OdometrySample* s = odo.mutable_stream_odometry()->add_samples();
+    s->set_t_ns(std::numeric_limits<int64_t>::max() - 1024 + i);
+    for (int k = 0; k < 16; ++k) s->mutable_pose()->add_m(1.0 / 3.0);
+  }
+  v1::Request fit;
+  for (int i = 0; i < 3 * 4096; ++i) fit.mutable_fit_opening()->add_polyline(1.0 / 3.0);
+  for (int i = 0; i < 16; ++i) fit.mutable_fit_opening()->add_t_world_container(1.0 / 3.0);
+  v1::Request roi;
+  const auto vec = [](v1::Vec3* v) { v->set_x(1.0 / 3), v->set_y(1.0 / 3), v->set_z(1.0 / 3); };
+  for (int i = 0; i < kMaxRoiVolumes; ++i) {
+    v1::RoiCone* c = roi.mutable_set_roi()->add_cones();
+    vec(c->mutable_apex()), vec(c->mutable_axis());
+    c->set_half_angle_deg(1.0 / 3), c->set_length_m(1.0 / 3), c->set_apply(v1::ROI_APPLY_POINTS);
+    for (auto* b : {roi.mutable_set_roi()->add_boxes(), roi.mutable_set_roi()->add_exclusions()}) {
+      vec(b->mutable_min()), vec(b->mutable_max());
+      b->set_apply(v1::ROI_APPLY_POINTS);
+    }
+  }
+  size_t largest = 0;
+  for (const v1::Request* r : {&odo, &fit, &roi}) {
+    EXPECT_LE(r->ByteSizeLong(), ControlHandler::kMaxRequestBytes) << r->kind_case();
+    largest = std::max(largest, r->ByteSizeLong());
+  }
+  EXPECT_GT(largest, ControlHandler::kMaxRequestBytes / 4) << "the limit is far above any valid request";
+}
+
+TEST(RequestLimits, ABoundedPublisherQueueByDefault) {
+  // A few seconds of the pouring pipeline's messages (flow + flow.summary at 60 pairs/s).
+  EXPECT_LE(ApiConfig{}.pub_hwm, 5 * 2 * 60);
+  EXPECT_GE(ApiConfig{}.pub_hwm, 2 * 60);
+}
+
+TEST(RequestLimits, MultipartFloodsAndOversizedRequestsAreRefusedAndTheDaemonServesOn) {
+  Daemon d("", "reqlimits");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  Peer flood(d.ctx(), d.control_endpoint());
+  const int kFrames = 20000;
+  for (int i = 0; i < kFrames; ++i) flood.sock.send(zmq::str_buffer("x"), zmq::send_flags::sndmore);
+  flood.sock.send(zmq::str_buffer("x"), zmq::send_flags::none);
+  v1::Reply r;
+  ASSERT_TRUE(flood.recv(r, scaled(10000ms))) << d.log();
+  ASSERT_TRUE(r.has_error());
+  EXPECT_EQ(r.error().code(), v1::Error::DECODE);
+  EXPECT_NE(r.error().message().find("got " + std::to_string(kFrames + 1)), std::string::npos) << r.error().message();
+
+  // Over the socket's limit: ZeroMQ drops the connection, nothing is answered or allocated.
+  Peer big(d.ctx(), d.control_endpoint());
+  const std::string huge(ControlHandler::kMaxRequestBytes + 4096, 'x');
+  big.sock.send(zmq::buffer(huge), zmq::send_flags::none);
+  // Between the handler's limit and the socket's: answered with DECODE.
+  Peer over(d.ctx(), d.control_endpoint());
+  over.sock.send(zmq::buffer(huge.data(), ControlHandler::kMaxRequestBytes + 1), zmq::send_flags::none);
+  ASSERT_TRUE(over.recv(r, scaled(10000ms))) << d.log();
+  EXPECT_EQ(r.error().code(), v1::Error::DECODE);
+  EXPECT_FALSE(big.ready(0ms));
+  EXPECT_TRUE(d.alive());
+  EXPECT_TRUE(d.status().cameras_size() == 2);
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 

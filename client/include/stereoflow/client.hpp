@@ -28,6 +28,10 @@ struct ClientOptions {
   /// a timeout. Requests that change the daemon's state are sent once: a timeout is reported,
   /// because the daemon may have applied it.
   int read_retries = 1;
+  /// Messages from the daemon larger than this are refused by ZeroMQ (ZMQ_MAXMSGSIZE: the
+  /// connection is dropped and the request times out) rather than allocated. The largest the
+  /// daemon sends is a snapshot: 4 images of W x H bytes plus the points (~1.5 MB at 640x480).
+  int64_t max_message_bytes = 64 << 20;
   /// Extra wait of snapshot() on top of request_timeout: the daemon answers GetSnapshot only
   /// after the next processed pair (it waits up to its service.snapshot_timeout_s, 1 s default).
   std::chrono::milliseconds snapshot_wait{2000};

@@ -16,6 +16,9 @@ from stereoflow.v1 import common_pb2, control_pb2, depth_flow_pb2, flow_pb2, sta
 
 DEFAULT_PUB = "tcp://127.0.0.1:5555"
 DEFAULT_CONTROL = "tcp://127.0.0.1:5556"
+# Messages from the daemon larger than this are refused by ZeroMQ (ZMQ_MAXMSGSIZE) rather than
+# allocated; the largest it sends is a snapshot (~1.5 MB at 640x480), as in the C++ client.
+MAX_MESSAGE_BYTES = 64 << 20
 
 TOPIC_FRAME = "flow"
 TOPIC_SUMMARY = "flow.summary"
@@ -157,6 +160,7 @@ class Client:
             if self._req is None:
                 self._req = self._ctx.socket(zmq.REQ)
                 self._req.setsockopt(zmq.LINGER, 0)
+                self._req.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
                 self._req.connect(self.control_endpoint)
             self._req.send(payload)
             if not self._req.poll(timeout_ms, zmq.POLLIN):
@@ -338,6 +342,7 @@ class Subscriber:
         self.topics = set(topics)
         self._sock = (context or zmq.Context.instance()).socket(zmq.SUB)
         self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
         for t in self.topics:
             self._sock.setsockopt_string(zmq.SUBSCRIBE, t)
         self._sock.connect(endpoint)
