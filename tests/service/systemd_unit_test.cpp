@@ -13,6 +13,8 @@
 
 #include <gtest/gtest.h>
 
+#include "daemon/service/daemon_config.hpp"
+
 namespace stereoflow {
 namespace {
 
@@ -73,6 +75,28 @@ TEST(SystemdUnit, DeclaresWhatTheDaemonReliesOn) {
   }
   // It would hide /dev/video* (REFERENCE-NOTES §4).
   EXPECT_EQ(text.find("\nPrivateDevices=yes"), std::string::npos);
+}
+
+// Bounded resources, binds limited to the configured ports, and a crash loop that does not
+// leave the service down.
+TEST(SystemdUnit, BoundsResourcesBindsAndRestarts) {
+  const std::string text = read_file(kUnit);
+  ASSERT_FALSE(text.empty()) << kUnit;
+  const auto port = [](const std::string& endpoint) { return endpoint.substr(endpoint.rfind(':') + 1); };
+  const ApiConfig api;
+  for (const std::string& line :
+       {std::string("MemoryMax=1G"), std::string("TasksMax=128"), std::string("LimitNOFILE=1024"),
+        "SocketBindAllow=tcp:" + port(api.pub_endpoint), "SocketBindAllow=tcp:" + port(api.control_endpoint),
+        std::string("SocketBindDeny=any"), std::string("ProcSubset=pid"),
+        std::string("RestrictFileSystems=@common-block @basic-api @temporary devtmpfs"),
+        std::string("StartLimitIntervalSec=0"), std::string("RestartPreventExitStatus=2")}) {
+    EXPECT_NE(text.find("\n" + line + "\n"), std::string::npos) << "missing: " << line;
+  }
+  // depth_flow.thread_nice calls setpriority, which ~@resources would refuse.
+  ASSERT_GT(DepthFlowConfig{}.thread_nice, 0);
+  const size_t deny = text.find("\nSystemCallFilter=~@privileged @resources\n");
+  ASSERT_NE(deny, std::string::npos);
+  EXPECT_NE(text.find("\nSystemCallFilter=setpriority\n", deny), std::string::npos);
 }
 
 TEST(SystemdUnit, VerifiesCleanly) {
