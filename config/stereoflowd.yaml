@@ -4,7 +4,7 @@
 # Key by key: docs/configuration.md.
 
 cameras:
-  # calib.yaml of the rig (DESIGN.md format). Empty: the synthetic scene's own calibration, or
+  # calib.yaml of the rig (docs/formats.md). Empty: the synthetic scene's own calibration, or
   # SEQ/calib.yaml of a replay. Required for v4l2 cameras.
   calibration: ""
   left:

@@ -34,8 +34,7 @@ foreach(_dir ${_test_dirs})
     target_compile_definitions(${_exe} PRIVATE
       STEREOFLOW_OPENCV_DATA_DIR="${STEREOFLOW_OPENCV_DATA_DIR}"
       STEREOFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-      STEREOFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}"
-      STEREOFLOW_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+      STEREOFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}")
     # Integration tests start the real executables; make sure they are built first.
     if(_folder STREQUAL "tools" OR _folder STREQUAL "service" OR _folder STREQUAL "client")
       get_property(_all_tools DIRECTORY ${PROJECT_SOURCE_DIR}/daemon/tools PROPERTY BUILDSYSTEM_TARGETS)

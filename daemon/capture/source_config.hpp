@@ -48,7 +48,7 @@ struct SourceConfig {
   double reconnect_max_s = 5.0;  ///< cap of the reopen delay, s
 
   // --- replay -------------------------------------------------------------------------
-  std::filesystem::path sequence_dir;  ///< a sequence directory (DESIGN.md)
+  std::filesystem::path sequence_dir;  ///< a sequence directory (docs/formats.md)
   /// Paced by the recorded timestamps (true) or as fast as the consumer takes frames (false).
   bool realtime = true;
   bool loop = false;  ///< start over at the end (timestamps keep increasing)

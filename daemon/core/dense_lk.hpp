@@ -1,5 +1,6 @@
 // Dense single-level Lucas–Kanade optical flow with the semantics of OpenCV's removed legacy
-// cvCalcOpticalFlowLK (REFERENCE-NOTES §1), which the pouring paper's flow detector uses.
+// cvCalcOpticalFlowLK (semantics in docs/algorithms/flow_detection.md §1), which the pouring
+// paper's flow detector uses.
 #pragma once
 
 #include <vector>

@@ -84,7 +84,7 @@ class FlowMask {
     int recent_sustained_frames = 1;
   };
 
-  /// Exactly the paper's chain with the REFERENCE-NOTES §2 values.
+  /// Exactly the paper's chain with its published values (docs/algorithms/flow_detection.md §2).
   static Params paper_preset();
 
   FlowMask(cv::Size image_size, const Params& p);

@@ -98,7 +98,7 @@ OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& f
 class OpeningFitter {
  public:
   enum class Score {
-    /// REFERENCE-NOTES §2: |Sobel| per axis blurred, alignment of the sign-folded rim normal
+    /// The original implementation's score: |Sobel| per axis blurred, alignment of the sign-folded rim normal
     /// with the folded gradient, mean over matched samples only, single scale.
     kOriginal,
     /// Structure tensor (blurred gx², gxgy, gy²): per sample the RMS gradient across the rim,

@@ -36,7 +36,7 @@ struct PouringParams {
   /// processes every pair.
   int stereo_decimation = 1;
 
-  /// The paper's chain as published (REFERENCE-NOTES §2 values): the LK-only mask, one sample
+  /// The paper's chain as published (the values of docs/algorithms/flow_detection.md §2): the LK-only mask, one sample
   /// row per block, binary correlation, integer disparity. Defects of the original code (no
   /// disparity range, stale blocks, undivided W, intensity AND) stay fixed.
   static PouringParams paper();

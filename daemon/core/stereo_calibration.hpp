@@ -1,4 +1,4 @@
-// Intrinsics and extrinsics of a stereo pair, as stored in SEQ/calib.yaml (see DESIGN.md).
+// Intrinsics and extrinsics of a stereo pair, as stored in SEQ/calib.yaml (docs/formats.md).
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -1,4 +1,4 @@
-// Reading and writing SEQ/calib.yaml (cv::FileStorage YAML, DESIGN.md "Sequence directory").
+// Reading and writing SEQ/calib.yaml (cv::FileStorage YAML, docs/formats.md "Sequence directory").
 #pragma once
 
 #include <filesystem>

@@ -1,5 +1,5 @@
-// SEQ/control.yaml: the planner's requests (ROI, camera pose) in time order, as DESIGN.md
-// specifies, and stereoflow's extensions (runtime parameters, a flow stage's restart, each
+// SEQ/control.yaml: the planner's requests (ROI, camera pose) in time order, and
+// stereoflow's extensions (runtime parameters, a flow stage's restart, each
 // optionally for one stage; docs/formats.md). The offline runner applies them at their times;
 // the daemon's recorder writes what took effect, so a replay sees what the live run saw.
 #pragma once

@@ -1,4 +1,4 @@
-// The sequence directory of DESIGN.md: calib.yaml, frames.csv, left/, right/, optional truth.
+// The sequence directory of docs/formats.md: calib.yaml, frames.csv, left/, right/, optional truth.
 #pragma once
 
 #include <cstdint>

@@ -19,7 +19,7 @@ namespace stereoflow {
 /// The two cameras.
 struct CamerasConfig {
   SourceConfig left, right;
-  /// calib.yaml (DESIGN.md format). Empty: the source's own (the synthetic scene's true
+  /// calib.yaml (docs/formats.md). Empty: the source's own (the synthetic scene's true
   /// calibration, SEQ/calib.yaml of a replay); required for v4l2 cameras.
   std::string calibration;
 };

@@ -1,5 +1,5 @@
 // The daemon's recorder: every raw frame each camera's flow stage processed, with its capture
-// time, and the control requests that took effect, written as a sequence directory (DESIGN.md)
+// time, and the control requests that took effect, written as a sequence directory (docs/formats.md)
 // that `stereoflow-run` replays. Row k of frames.csv holds the k-th recorded frame of each
 // camera: the runner pairs frames by time exactly as the daemon does, so the rows need not be
 // the live pairs, and each flow stage sees the frames it saw live; pairs.csv holds the pairs

@@ -284,7 +284,7 @@ class PouringScene {
   /// Same, optionally without the stream (for tests: where does the stream change pixels).
   void render(Side side, int64_t frame, cv::Mat& gray_out, bool draw_stream);
 
-  /// Truth at the LEFT frame's capture time (DESIGN.md truth.csv row).
+  /// Truth at the LEFT frame's capture time (docs/formats.md truth.csv row).
   TruthRow truth(int64_t frame) const;
   /// World points on the visible stream (centreline samples every ~2 mm, powder/jelly
   /// particle and blob centres) at the left frame's time.
@@ -336,7 +336,7 @@ struct PouringWriteOptions {
   std::function<void(int64_t, int64_t)> progress;
 };
 
-/// Writes the whole sequence directory of DESIGN.md for the scenario: calib.yaml,
+/// Writes the whole sequence directory of docs/formats.md for the scenario: calib.yaml,
 /// frames.csv, left/, right/, truth.csv, truth_points/, scene.yaml, control.yaml.
 void write_pouring_sequence(const std::filesystem::path& dir, const PouringScenario& s,
                             uint64_t seed, const PouringWriteOptions& options = {});

@@ -1,4 +1,4 @@
-// Writes a pouring scene as the sequence directory of DESIGN.md, with truth, scene.yaml and
+// Writes a pouring scene as the sequence directory of docs/formats.md, with truth, scene.yaml and
 // the planner's control.yaml.
 #include <cstdio>
 #include <fstream>

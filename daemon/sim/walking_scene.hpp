@@ -150,7 +150,7 @@ bool is_walking_scenario(const std::string& name);
 /// `stereoflow-depthflow sim --size`) and `fps`. Throws InputError for an unknown name.
 WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps);
 
-/// Writes the scene as a sequence directory (DESIGN.md) plus the depth-flow ground truth
+/// Writes the scene as a sequence directory (docs/formats.md) plus the depth-flow ground truth
 /// (docs/algorithms/depth_flow.md): truth_disp/, truth_disp_prev/, truth_flow/, truth_ids/,
 /// truth_rig.csv, truth_objects.csv and scene.yaml.
 void write_walking_sequence(const WalkingScene& scene, const std::filesystem::path& dir);

@@ -1,4 +1,4 @@
-// stereoflow-calibrate: stereo calibration from chessboard pairs -> calib.yaml (DESIGN.md).
+// stereoflow-calibrate: stereo calibration from chessboard pairs -> calib.yaml (docs/formats.md).
 #include <cstdio>
 #include <iostream>
 #include <map>

@@ -1,4 +1,4 @@
-// OUT/results.csv of the offline runner (DESIGN.md "Results directory").
+// OUT/results.csv of the offline runner (docs/formats.md, "Results directory").
 #pragma once
 
 #include <cstdint>

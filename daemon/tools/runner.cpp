@@ -59,7 +59,7 @@ RunStats run_sequence(const RunOptions& opt) {
   }
   // Each stage takes the entries meant for it at its own frames: the flow stages before their
   // camera's first frame at or after t_ns, the stereo stage (ROI, pose, its parameters) before
-  // the first left frame at or after t_ns (DESIGN.md). Stage kAll goes to all three.
+  // the first left frame at or after t_ns (docs/formats.md). Stage kAll goes to all three.
   std::vector<ControlEntry> for_stage[3];  // left flow, right flow, stereo
   for (const ControlEntry& e : control) {
     const bool all = e.stage == ControlEntry::Stage::kAll;

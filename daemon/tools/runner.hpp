@@ -1,5 +1,5 @@
 // The offline runner: the daemon's pouring pipeline over a sequence directory, every pair
-// processed, control requests applied at their times (DESIGN.md).
+// processed, control requests applied at their times (docs/formats.md).
 #pragma once
 
 #include <filesystem>

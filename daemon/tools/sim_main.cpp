@@ -1,4 +1,4 @@
-// stereoflow-sim: writes synthetic pouring sequences (DESIGN.md sequence directory with truth,
+// stereoflow-sim: writes synthetic pouring sequences (docs/formats.md sequence directory with truth,
 // scene.yaml and control.yaml). See docs/algorithms/synthetic_scenes.md.
 #include <cstdio>
 #include <iostream>

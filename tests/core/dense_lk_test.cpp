@@ -1,5 +1,5 @@
 // DenseLucasKanade against a slow, literal implementation of the legacy cvCalcOpticalFlowLK
-// semantics (REFERENCE-NOTES §1), plus the analytic cases of issue 2 §6.
+// semantics (docs/algorithms/flow_detection.md §1), plus analytic cases.
 #include "daemon/core/dense_lk.hpp"
 
 #include <gtest/gtest.h>

@@ -73,7 +73,7 @@ TEST(SystemdUnit, DeclaresWhatTheDaemonReliesOn) {
         "StateDirectory=stereoflow", "ProtectSystem=strict"}) {
     EXPECT_NE(text.find(std::string("\n") + line + "\n"), std::string::npos) << "missing: " << line;
   }
-  // It would hide /dev/video* (REFERENCE-NOTES §4).
+  // It would hide /dev/video* (the cameras are device nodes there).
   EXPECT_EQ(text.find("\nPrivateDevices=yes"), std::string::npos);
 }
 
