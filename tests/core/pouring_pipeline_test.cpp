@@ -172,6 +172,29 @@ TEST(PouringPipeline, ARightCameraGapYieldsEveryLeftFrameOnceAsItself) {
   for (int i = 0; i < 40; ++i) EXPECT_EQ(seen[static_cast<size_t>(i)], i);
 }
 
+// Pushes 60 frame pairs of `scene` (the right camera `offset_ns` after the left) and returns
+// the heap allocations of the last 20, the steady state. `before_left(i)` runs before frame
+// i's left push, inside the counted region for the counted frames (a request the daemon
+// receives every frame must not allocate either).
+template <class Sink, class Hook>
+long push_sixty_pairs(PouringPipeline& pipe, TestScene& scene, cv::Mat& frame, int64_t frame_ns,
+                      int64_t offset_ns, Sink& sink, Hook&& before_left) {
+  g_allocations = 0;
+  for (int i = 0; i < 60; ++i) {
+    const bool count = i >= 40;
+    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
+    g_counting = count;
+    before_left(i);
+    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
+    g_counting = false;
+    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
+    g_counting = count;
+    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
+    g_counting = false;
+  }
+  return g_allocations;
+}
+
 TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
   const StereoCalibration calib = make_rig();
   auto rect = std::make_shared<const Rectifier>(calib);
@@ -188,7 +211,6 @@ TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
   std::vector<double> xs;
   int with_flow = 0, results = 0;
   long steady_allocations = 0;
-  g_allocations = 0;
   auto sink = [&](const PouringResult& r) {
     ++results;
     EXPECT_EQ(r.roi_version, 3u);
@@ -198,21 +220,9 @@ TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
     }
   };
   xs.reserve(128);  // the sink runs inside the counted region
-  for (int i = 0; i < 60; ++i) {
-    const bool count = i >= 40;
-    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
-    g_counting = count;
-    // The camera pose is streamed every frame (wrist camera), as the daemon receives it.
-    pipe.set_camera_pose(i * frame_ns, calib.T_world_camera);
-    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
-    g_counting = false;
-    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
-    g_counting = count;
-    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
-    g_counting = false;
-  }
-  steady_allocations = g_allocations;
-  g_counting = false;
+  // The camera pose is streamed every frame (wrist camera), as the daemon receives it.
+  steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink,
+                                        [&](int i) { pipe.set_camera_pose(i * frame_ns, calib.T_world_camera); });
   pipe.finish(sink);
   EXPECT_EQ(results, 60);
   EXPECT_GT(with_flow, 40);
@@ -273,21 +283,9 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
         far_from_spout += cv::norm(cv::Vec3d(p.x, p.y, p.z) - c.spout) > c.keep_radius_m + 1e-6;
     }
   };
-  long steady_allocations = 0;
-  g_allocations = 0;
-  for (int i = 0; i < 60; ++i) {
-    const bool count = i >= 40;
+  const long steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink, [&](int i) {
     if (i > 21 && i % 3 == 0) pipe.add_container_pose(i * frame_ns, at_x(0.0));
-    scene.render(Side::kLeft, i * frame_ns * 1e-9, 0.01, frame);
-    g_counting = count;
-    pipe.push(Side::kLeft, frame, i * frame_ns, i, sink);
-    g_counting = false;
-    scene.render(Side::kRight, (i * frame_ns + offset_ns) * 1e-9, 0.01, frame);
-    g_counting = count;
-    pipe.push(Side::kRight, frame, i * frame_ns + offset_ns, i, sink);
-    g_counting = false;
-  }
-  steady_allocations = g_allocations;
+  });
   pipe.finish(sink);
   EXPECT_EQ(results, 60);
   EXPECT_GT(flow_before, 8);
