@@ -98,6 +98,18 @@ TEST(ClientErrors, ToStringNamesCodeMessageAndField) {
 
 class ClientDaemon : public SharedDaemonTest<ClientDaemon> {};
 
+// Subscribes to the summaries only, appending each to `seen` under `m`.
+Result<void> subscribe_summaries(Client& c, std::mutex& m, std::vector<SummaryMessage>& seen) {
+  return c.subscribe({.on_frame = {},
+                      .on_summary =
+                          [&m, &seen](const SummaryMessage& s) {
+                            std::lock_guard lock(m);
+                            seen.push_back(s);
+                          },
+                      .on_status = {},
+                      .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}});
+}
+
 TEST_F(ClientDaemon, LateJoinerGetsTheLatestFrameAtOnce) {
   Client c(daemon_->options());
   const auto r = c.latest(true);
@@ -170,14 +182,7 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
   Client c(daemon_->options());
   std::mutex m;
   std::vector<SummaryMessage> seen;
-  ASSERT_TRUE(c.subscribe({.on_frame = {},
-                           .on_summary =
-                               [&](const SummaryMessage& s) {
-                                 std::lock_guard lock(m);
-                                 seen.push_back(s);
-                               },
-                           .on_status = {},
-                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+  ASSERT_TRUE(subscribe_summaries(c, m, seen));
   // The synthetic scene pours: flow shows up without an ROI.
   ASSERT_TRUE(eventually([&] {
     std::lock_guard lock(m);
@@ -230,14 +235,7 @@ TEST_F(ClientDaemon, SourceContainerRemovesTheFlowAndFollowsItsPoseStream) {
   Client c(daemon_->options());
   std::mutex m;
   std::vector<SummaryMessage> seen;
-  ASSERT_TRUE(c.subscribe({.on_frame = {},
-                           .on_summary =
-                               [&](const SummaryMessage& s) {
-                                 std::lock_guard lock(m);
-                                 seen.push_back(s);
-                               },
-                           .on_status = {},
-                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+  ASSERT_TRUE(subscribe_summaries(c, m, seen));
   const auto flow_seen = [&] {
     std::lock_guard lock(m);
     for (const auto& s : seen)
