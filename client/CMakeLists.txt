@@ -151,6 +151,12 @@ function(stereoflow_client_wire_tests client_bin pythonpath)
     math(EXPR _py_timeout "120 * ${STEREOFLOW_TEST_TIMEOUT_FACTOR}")
     set_tests_properties(client_python PROPERTIES LABELS client TIMEOUT ${_py_timeout}
       ENVIRONMENT "PYTHONPATH=${pythonpath};PYTHONDONTWRITEBYTECODE=1")
+    # The package: built and installed offline into a fresh venv, used from there.
+    add_test(NAME client_python_package
+      COMMAND ${STEREOFLOW_PYTHON3} ${PROJECT_SOURCE_DIR}/client/python/tests/test_package.py
+        --daemon $<TARGET_FILE:stereoflowd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+    set_tests_properties(client_python_package PROPERTIES LABELS client TIMEOUT ${_py_timeout}
+      ENVIRONMENT "PYTHONPATH=${pythonpath};PYTHONDONTWRITEBYTECODE=1")
   endif()
 endfunction()
 # Arguments are expanded now (in this directory's scope), the call runs at the end of the top.

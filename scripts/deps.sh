@@ -15,8 +15,9 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev opencv-doc
   # fuzzing and sanitizer runtimes
   clang libclang-rt-14-dev
-  # Python client
-  python3 python3-zmq python3-protobuf
+  # Python client; the package's venv install test and its plotting example
+  python3 python3-zmq python3-protobuf python3-numpy
+  python3-venv python3-setuptools python3-wheel python3-matplotlib
 )
 
 missing=()
