@@ -396,6 +396,9 @@ int cmd_fit_opening(Client& c, const client::OpeningRequest& request) {
               f.axis.z, f.scale);
   std::printf("quality %.3f  matched %.0f%% / %.0f%%  %u evaluations  %.0f ms\n", f.quality,
               100 * f.matched_left, 100 * f.matched_right, f.evaluations, f.fit_ms);
+  std::printf("margin %.3f (%u candidate poses)  stereo support %.0f%%  wall %.1f mm  %u pair(s), spread %.2f mm / %.2f deg\n",
+              f.margin, f.modes, 100 * f.stereo_support, 1000 * f.wall_m, f.pairs, 1000 * f.spread_centre_m,
+              f.spread_axis_deg);
   if (!f.fitted) {
     std::printf("reason: %s\n", f.reason.c_str());
     return 1;

@@ -189,6 +189,10 @@ int main(int argc, char** argv) {
   fit_opening->add_option("--bound-rotation", opening.bound_rotation_rad, "± radians")->capture_default_str();
   fit_opening->add_option("--bound-scale", opening.bound_scale, "± relative rim size (< 0: fixed)")
       ->capture_default_str();
+  fit_opening->add_option("--wall", opening.wall_m, "rim wall thickness, metres (0: estimated)")->capture_default_str();
+  opening.pairs = 3;  // the CLI fits three pairs and reports their spread
+  fit_opening->add_option("--pairs", opening.pairs, "successive pairs to fit and combine (1..10)")
+      ->capture_default_str();
 
   // snapshot
   std::string snapshot_file;

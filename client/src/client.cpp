@@ -393,6 +393,8 @@ Result<OpeningResult> Client::fit_opening(const OpeningRequest& q) {
   m->set_bound_translation_m(q.bound_translation_m);
   m->set_bound_rotation_rad(q.bound_rotation_rad);
   m->set_bound_scale(q.bound_scale);
+  m->set_wall_m(q.wall_m);
+  m->set_pairs(q.pairs);
   auto r = impl_->call(req, v1::Reply::kFitOpening, false, impl_->options.snapshot_wait);
   if (!r) return r.error();
   const v1::FitOpeningReply& f = r->fit_opening();
@@ -408,6 +410,14 @@ Result<OpeningResult> Client::fit_opening(const OpeningRequest& q) {
   out.matched_right = f.matched_right();
   out.evaluations = f.evaluations();
   out.fit_ms = f.fit_ms();
+  out.margin = f.margin();
+  out.competitor = {f.competitor().x(), f.competitor().y(), f.competitor().z()};
+  out.stereo_support = f.stereo_support();
+  out.wall_m = f.wall_m();
+  out.pairs = f.pairs();
+  out.modes = f.modes();
+  out.spread_centre_m = f.spread_centre_m();
+  out.spread_axis_deg = f.spread_axis_deg();
   return out;
 }
 

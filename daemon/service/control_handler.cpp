@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "daemon/core/opening_fit.hpp"
+#include "daemon/core/opening_fit_series.hpp"
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/service/log.hpp"
@@ -398,33 +399,44 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   if (!(b.rotation_rad > 0 && b.rotation_rad <= CV_PI))
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_rotation_rad", "must be in (0, pi] rad");
   if (!(b.scale < 0.9)) throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_scale", "must be < 0.9");
+  shape->shape.wall_m = finite(m.wall_m(), "wall_m");
+  if (!(shape->shape.wall_m >= 0 && shape->shape.wall_m < 0.05))
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".wall_m", "must be in [0, 0.05) m");
+  const uint32_t pairs = std::max<uint32_t>(1, m.pairs());
+  if (pairs > 10) throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".pairs", "must be at most 10");
   if (state_.paused.load())
     throw RequestError(Code::Error_Code_FAILED_PRECONDITION, f, "the daemon is paused");
-  v1::SnapshotReply snap;
-  if (!state_.request_snapshot(snap, state_.config().service.snapshot_timeout_s))
-    throw RequestError(Code::Error_Code_UNAVAILABLE, f, "no pair was processed within service.snapshot_timeout_s");
-  auto as_mat = [&](const v1::Image& im) {
-    if (im.encoding() != "mono8" || im.data().size() != static_cast<size_t>(im.width()) * im.height() || im.width() == 0)
-      throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot has no rectified gray images");
-    return cv::Mat(static_cast<int>(im.height()), static_cast<int>(im.width()), CV_8UC1,
-                   const_cast<char*>(im.data().data()));
-  };
-  if (snap.p1_size() != 12 || snap.p2_size() != 12 || snap.t_rectified_world_size() != 16)
-    throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot lacks the rectified geometry");
-  cv::Matx34d P1, P2;
-  cv::Matx44d T_rect_world;
-  for (int i = 0; i < 12; ++i) P1.val[i] = snap.p1(i), P2.val[i] = snap.p2(i);
-  for (int i = 0; i < 16; ++i) T_rect_world.val[i] = snap.t_rectified_world(i);
-  // The snapshot's "camera" is the rectified left frame: R1 = I, T_world_camera = T_rect_world^-1.
-  OpeningFitter fitter(P1, P2, cv::Matx33d::eye(), T_rect_world.inv(), OpeningFitter::Params{});
-  const auto t0 = std::chrono::steady_clock::now();
-  try {
-    fitter.set_images(as_mat(snap.left()), as_mat(snap.right()));
-    shape->fit = fitter.fit(shape->shape, T0, b);
-  } catch (const InputError& e) {
-    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f, e.what());
+  std::vector<OpeningFit> fits;
+  double ms = 0;
+  // Several pairs (FitOpening.pairs): each fitted, then combined with their spread.
+  for (uint32_t pair = 0; pair < pairs; ++pair) {
+    v1::SnapshotReply snap;
+    if (!state_.request_snapshot(snap, state_.config().service.snapshot_timeout_s))
+      throw RequestError(Code::Error_Code_UNAVAILABLE, f, "no pair was processed within service.snapshot_timeout_s");
+    auto as_mat = [&](const v1::Image& im) {
+      if (im.encoding() != "mono8" || im.data().size() != static_cast<size_t>(im.width()) * im.height() || im.width() == 0)
+        throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot has no rectified gray images");
+      return cv::Mat(static_cast<int>(im.height()), static_cast<int>(im.width()), CV_8UC1,
+                     const_cast<char*>(im.data().data()));
+    };
+    if (snap.p1_size() != 12 || snap.p2_size() != 12 || snap.t_rectified_world_size() != 16)
+      throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot lacks the rectified geometry");
+    cv::Matx34d P1, P2;
+    cv::Matx44d T_rect_world;
+    for (int i = 0; i < 12; ++i) P1.val[i] = snap.p1(i), P2.val[i] = snap.p2(i);
+    for (int i = 0; i < 16; ++i) T_rect_world.val[i] = snap.t_rectified_world(i);
+    // The snapshot's "camera" is the rectified left frame: R1 = I, T_world_camera = T_rect_world^-1.
+    OpeningFitter fitter(P1, P2, cv::Matx33d::eye(), T_rect_world.inv(), OpeningFitter::Params{});
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+      fitter.set_images(as_mat(snap.left()), as_mat(snap.right()));
+      fits.push_back(fitter.fit(shape->shape, T0, b));
+    } catch (const InputError& e) {
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f, e.what());
+    }
+    ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
-  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  shape->fit = fits.size() == 1 ? fits.front() : combine_opening_fits(fits);
   const OpeningFit& fit = shape->fit;
   v1::FitOpeningReply* out = reply.mutable_fit_opening();
   out->set_fitted(fit.fitted);
@@ -439,9 +451,18 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   out->set_matched_right(fit.matched_right);
   out->set_evaluations(static_cast<uint32_t>(fit.evaluations));
   out->set_fit_ms(ms);
+  out->set_margin(fit.margin);
+  vec(fit.competitor_centre_m, out->mutable_competitor());
+  out->set_stereo_support(fit.stereo_support);
+  out->set_wall_m(fit.wall_m);
+  out->set_pairs(static_cast<uint32_t>(fit.pairs));
+  out->set_spread_centre_m(fit.spread_centre_m);
+  out->set_spread_axis_deg(fit.spread_axis_deg);
+  out->set_modes(static_cast<uint32_t>(fit.modes));
   if (fit.fitted) state_.set_opening(std::move(shape));
-  logf(LogLevel::kInfo, "control: opening %s: centre (%.4f, %.4f, %.4f) m, quality %.2f, %.0f ms%s%s",
-       fit.fitted ? "fitted" : "NOT fitted", fit.centre_m[0], fit.centre_m[1], fit.centre_m[2], fit.quality, ms,
+  logf(LogLevel::kInfo, "control: opening %s: centre (%.4f, %.4f, %.4f) m, quality %.2f, margin %.3f, %d pair(s), %.0f ms%s%s",
+       fit.fitted ? "fitted" : "NOT fitted", fit.centre_m[0], fit.centre_m[1], fit.centre_m[2], fit.quality,
+       fit.margin, fit.pairs, ms,
        fit.fitted ? "" : ": ", fit.reason.c_str());
 }
 

@@ -30,7 +30,9 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   ASSERT_TRUE(d.wait_ready()) << d.log();
   const PouringLayout L;
   v1::Reply r;
-  ASSERT_TRUE(d.request(fit_request(0.015, -0.01, 0.008), r, std::chrono::milliseconds(10000))) << d.log();
+  v1::Request two_pairs = fit_request(0.015, -0.01, 0.008);
+  two_pairs.mutable_fit_opening()->set_pairs(2);
+  ASSERT_TRUE(d.request(two_pairs, r, std::chrono::milliseconds(20000))) << d.log();
   ASSERT_TRUE(r.has_fit_opening()) << r.error().message();
   const v1::FitOpeningReply& f = r.fit_opening();
   EXPECT_TRUE(f.fitted()) << f.reason();
@@ -41,6 +43,12 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   EXPECT_GT(f.axis().z(), std::cos(1.5 * CV_PI / 180));
   EXPECT_EQ(f.t_world_container_size(), 16);
   EXPECT_GT(f.evaluations(), 0u);
+  // Two pairs combined, with their spread and the trust measures of the fit.
+  EXPECT_EQ(f.pairs(), 2u);
+  EXPECT_LT(f.spread_centre_m(), 0.002);
+  EXPECT_GT(f.margin(), 0.08);
+  EXPECT_GT(f.stereo_support(), 0.5);
+  EXPECT_GE(f.modes(), 1u);
 
   Subscriber sub(d.ctx(), d.pub_endpoint(), "flow");
   v1::FlowFrame frame;
@@ -62,6 +70,11 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   ASSERT_TRUE(d.request(bad, r));
   ASSERT_TRUE(r.has_error());
   EXPECT_EQ(r.error().field(), "fit_opening.polyline");
+  v1::Request many = fit_request(0, 0, 0);
+  many.mutable_fit_opening()->set_pairs(11);
+  ASSERT_TRUE(d.request(many, r));
+  ASSERT_TRUE(r.has_error());
+  EXPECT_EQ(r.error().field(), "fit_opening.pairs");
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 

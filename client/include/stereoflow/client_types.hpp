@@ -329,6 +329,8 @@ struct OpeningRequest {
   double bound_translation_m = 0.1;  ///< ± per world axis
   double bound_rotation_rad = 0.2;   ///< ± rotation angle
   double bound_scale = 0.1;          ///< ± relative rim size; < 0 keeps it fixed
+  double wall_m = 0;                 ///< rim wall thickness, metres; 0 = estimated
+  uint32_t pairs = 1;                ///< successive pairs fitted and combined (1..10)
 };
 
 /// FitOpening result. When fitted, later flow summaries are relative to this opening.
@@ -340,6 +342,12 @@ struct OpeningResult {
   double scale = 1, quality = 0, matched_left = 0, matched_right = 0;
   uint32_t evaluations = 0;
   double fit_ms = 0;
+  double margin = 1;                 ///< score margin over the best competing pose (1: none)
+  Vec3 competitor;                   ///< that pose's centre (world, metres) when margin < 1
+  double stereo_support = 0;         ///< fraction of rim points on edges in both images
+  double wall_m = 0;                 ///< wall used (given or estimated; 0: one edge)
+  uint32_t pairs = 1, modes = 1;     ///< pairs combined; distinct candidate poses found
+  double spread_centre_m = 0, spread_axis_deg = 0;  ///< disagreement between the pairs
 };
 
 /// GetSnapshot: what the paper's Fig. 3 view shows, for one stereo update.
