@@ -20,6 +20,12 @@ PACKAGES=(
   python3-venv python3-setuptools python3-wheel python3-matplotlib
 )
 
+# node and npm run the tests' independent readers (tests/node); any node >= 18 serves, so a
+# machine that has one from elsewhere keeps it.
+if ! command -v npm >/dev/null 2>&1; then
+  PACKAGES+=(nodejs npm)
+fi
+
 missing=()
 for p in "${PACKAGES[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then

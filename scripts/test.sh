@@ -29,6 +29,7 @@ done
 
 scripts/deps.sh
 scripts/build.sh
+scripts/node_deps.sh build
 export STEREOFLOW_EXTENDED=$extended
 ctest --test-dir build --output-on-failure --timeout 900 -j "$(nproc)"
 if grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo && grep -qw bmi2 /proc/cpuinfo; then

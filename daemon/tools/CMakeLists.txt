@@ -9,7 +9,8 @@ if(NOT _tool_srcs)
 endif()
 add_library(stereoflow_tools STATIC ${_tool_srcs})
 target_include_directories(stereoflow_tools PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(stereoflow_tools PUBLIC stereoflow_sim stereoflow_io stereoflow_core PRIVATE stereoflow_warnings)
+target_link_libraries(stereoflow_tools PUBLIC stereoflow_sim stereoflow_io stereoflow_core
+  stereoflow_proto stereoflow_foxglove_proto PRIVATE stereoflow_warnings)
 
 foreach(_main ${_tool_mains})
   get_filename_component(_stem ${_main} NAME_WE)

@@ -45,6 +45,7 @@ TEST(CliHelp, Sim) { expect_help(exe("daemon/tools/stereoflow-sim"), {"--scenari
 TEST(CliHelp, Run) { expect_help(exe("daemon/tools/stereoflow-run"), {"--quiet"}); }
 TEST(CliHelp, Eval) { expect_help(exe("daemon/tools/stereoflow-eval"), {}); }
 TEST(CliHelp, Calibrate) { expect_help(exe("daemon/tools/stereoflow-calibrate"), {}); }
+TEST(CliHelp, Export) { expect_help(exe("daemon/tools/stereoflow-export"), {"SEQ", "--results", "--raw-images"}); }
 TEST(CliHelp, Depthflow) {
   const std::string d = exe("daemon/tools/stereoflow-depthflow");
   expect_help(d, {"sim", "eval"});
