@@ -150,7 +150,7 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
     });
     clocks[T::kEgoMotion].time([&] { ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative); });
     clocks[T::kObjects].time([&] {
-      objects_.process(out.field, out.relative, out.detections);
+      objects_.process(out.field, out.relative, out.detections, left_[cur]);
       tracker_.update(out.detections, out.relative.motion, dt, out.objects);
     });
     clocks[T::kAvoidance].time([&] {

@@ -25,6 +25,11 @@ MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& pa
     throw InputError("moving_objects.sample_step_px", "must be in 1..cell_px");
   if (params_.min_cells < 1) throw InputError("moving_objects.min_cells", "must be >= 1");
   if (params_.gate_sigmas <= 0.f) throw InputError("moving_objects.gate_sigmas", "must be > 0");
+  if (!(params_.max_extent_m > params_.min_extent_m))
+    throw InputError("moving_objects.max_extent_m", "must be > min_extent_m");
+  if (params_.min_texture_snr < 0.f) throw InputError("moving_objects.min_texture_snr", "must be >= 0");
+  if (!(params_.image_noise_sigma > 0.f))
+    throw InputError("moving_objects.image_noise_sigma", "must be > 0");
 }
 
 void MovingObjects::ensure_grid(cv::Size image) {
@@ -75,8 +80,34 @@ int MovingObjects::label_components(bool use_depth) {
   return next;
 }
 
+float MovingObjects::texture_snr(const cv::Mat& image, int gx, int gy) const {
+  const int cp = params_.cell_px;
+  const int u0 = gx * cp, v0 = gy * cp;
+  const int u1 = std::min(u0 + cp, image_.width), v1 = std::min(v0 + cp, image_.height);
+  double sxx = 0, syy = 0, sxy = 0;
+  for (int v = v0; v < v1; ++v) {
+    const uint8_t* up = image.ptr<uint8_t>(std::max(v - 1, 0));
+    const uint8_t* row = image.ptr<uint8_t>(v);
+    const uint8_t* down = image.ptr<uint8_t>(std::min(v + 1, image_.height - 1));
+    int ixx = 0, iyy = 0, ixy = 0;  // doubled central differences: exact in int
+    for (int u = u0; u < u1; ++u) {
+      const int gxx = row[std::min(u + 1, image_.width - 1)] - row[std::max(u - 1, 0)];
+      const int gyy = down[u] - up[u];
+      ixx += gxx * gxx, iyy += gyy * gyy, ixy += gxx * gyy;
+    }
+    sxx += ixx, syy += iyy, sxy += ixy;
+  }
+  const double n = 4.0 * (u1 - u0) * (v1 - v0);  // the doubled differences: 4x the squares
+  const double a = sxx / n, b = syy / n, c = sxy / n;
+  const double lambda_min = 0.5 * (a + b) - std::sqrt(0.25 * (a - b) * (a - b) + c * c);
+  // A central difference of pure noise of sigma s has the variance s^2 / 2.
+  const double noise = 0.5 * params_.image_noise_sigma * params_.image_noise_sigma;
+  return static_cast<float>(std::max(0.0, lambda_min) / noise);
+}
+
 void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlow& relative,
-                                  int gy0, int gy1, std::vector<float> (&scratch)[6]) {
+                                  const cv::Mat& image, int gy0, int gy1,
+                                  std::vector<float> (&scratch)[6]) {
   const int cp = params_.cell_px;
   const int step = params_.sample_step_px;
   const int per_side = (cp + step - 1) / step;
@@ -84,6 +115,7 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
   const double f = geometry_.focal_px(), fb = f * geometry_.baseline_m();
   const float dt = static_cast<float>(field.dt_s);
   const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
+  const bool gate_texture = !image.empty() && params_.min_texture_snr > 0.f;
 
   for (int gy = gy0; gy < gy1; ++gy) {
     for (int gx = 0; gx < grid_.width; ++gx) {
@@ -130,22 +162,29 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
       cell.score = std::sqrt(perp2 / (2.f * s_perp * s_perp) + along * along / (2.f * s_ray * s_ray));
       cell.moving = cell.score > params_.gate_sigmas &&
                     cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
+      // Only candidates pay for the texture measure (a few percent of the cells).
+      if (cell.moving && gate_texture) {
+        cell.texture_snr = texture_snr(image, gx, gy);
+        cell.moving = cell.texture_snr >= params_.min_texture_snr;
+      }
     }
   }
 
 }
 
 void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& relative,
-                            std::vector<MovingObject>& objects) {
+                            std::vector<MovingObject>& objects, const cv::Mat& image) {
   if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
     throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
+  if (!image.empty() && (image.size() != field.valid.size() || image.type() != CV_8UC1))
+    throw InputError("MovingObjects::process", "image must be CV_8UC1 of the depth flow's size");
   ensure_grid(field.valid.size());
   objects.clear();
   const int cp = params_.cell_px;
   // Cells are independent: fixed bands of grid rows, one scratch per band.
   cv::parallel_for_(cv::Range(0, kStripes), [&](const cv::Range& r) {
     for (int s = r.start; s < r.end; ++s)
-      measure_cells(field, relative, grid_.height * s / kStripes, grid_.height * (s + 1) / kStripes,
+      measure_cells(field, relative, image, grid_.height * s / kStripes, grid_.height * (s + 1) / kStripes,
                     scratch_[s]);
   });
 
@@ -174,6 +213,7 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
     if (g.cells < params_.min_cells || g.points < params_.min_points) continue;
     const cv::Vec3f ext = g.hi - g.lo;
     if (std::max(ext[0], ext[1]) < params_.min_extent_m) continue;
+    if (std::max(ext[0], ext[1]) > params_.max_extent_m) continue;
     MovingObject o;
     o.points = g.points;
     o.cells = g.cells;

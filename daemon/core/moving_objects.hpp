@@ -17,6 +17,10 @@ struct FlowCell {
   cv::Vec3f position_m{0, 0, 0}; ///< median 3D position, camera frame at t
   cv::Vec3f velocity_mps{0, 0, 0}; ///< median relative (world) velocity, camera frame at t
   float score = 0.f;             ///< noise-normalised motion (sigmas)
+  /// Texture of the cell's image (smaller eigenvalue of the gradient structure tensor per
+  /// pixel over the camera noise's gradient variance): measured only for cells that pass the
+  /// motion gate, 0 otherwise.
+  float texture_snr = 0.f;
   bool moving = false;
 };
 
@@ -39,9 +43,11 @@ struct ImageRegion {
 };
 
 /// Grid-based detector: every `cell_px` square is summarised by medians; a cell moves when its
-/// relative displacement exceeds `gate_sigmas` of the stereo noise model and `min_speed_mps`;
-/// moving cells are joined 8-connected when their depths are continuous; groups that are too
-/// small are dropped. Buffers are sized on the first frame and reused.
+/// relative displacement exceeds `gate_sigmas` of the stereo noise model and `min_speed_mps`,
+/// and its image has the texture to be matched (`min_texture_snr`: where the image is flat, the
+/// matched disparity and flow follow the noise and their motion is no evidence); moving cells
+/// are joined 8-connected when their depths are continuous; groups that are too small or larger
+/// than a person are dropped. Buffers are sized on the first frame and reused.
 class MovingObjects {
  public:
   struct Params {
@@ -65,16 +71,28 @@ class MovingObjects {
     int min_cells = 6;
     int min_points = 300;
     float min_extent_m = 0.2f;
+    /// Largest side (m, across the view: x or y) of a person-sized blob: a larger moving region is a
+    /// surface that only seems to move (shake on a weakly textured wall), not a walker.
+    float max_extent_m = 3.0f;
+    /// Low-texture gate: a candidate cell counts as moving only when the smaller eigenvalue of
+    /// its image's gradient structure tensor (central differences, mean per pixel) is at least
+    /// this many times the gradient variance the camera noise alone gives (image_noise_sigma^2
+    /// / 2). 0 disables the gate.
+    float min_texture_snr = 4.0f;
+    /// Temporal noise of the camera image, gray levels (an upper bound is safe: the gate gets
+    /// stricter).
+    float image_noise_sigma = 2.0f;
     /// Flow-only mode: a cell moves when its median flow magnitude exceeds this (px/frame).
     float min_flow_px = 0.8f;
   };
 
   MovingObjects(const DisparityGeometry& geometry, const Params& params);
 
-  /// Detects moving objects in `field` with its relative flow. `objects` is cleared and
+  /// Detects moving objects in `field` with its relative flow. `image` is the rectified left
+  /// image at t (CV_8UC1) for the low-texture gate; empty: no gate. `objects` is cleared and
   /// refilled (capacity kept).
   void process(const DepthFlowField& field, const RelativeFlow& relative,
-               std::vector<MovingObject>& objects);
+               std::vector<MovingObject>& objects, const cv::Mat& image = cv::Mat());
 
   /// Flow-only mode for a single still camera: regions of large 2D flow (flow CV_32FC2,
   /// valid CV_8UC1 or empty).
@@ -89,8 +107,10 @@ class MovingObjects {
   void ensure_grid(cv::Size image);
   int label_components(bool use_depth);
   // Per-cell medians and motion test for grid rows [gy0, gy1) with one stripe's scratch.
-  void measure_cells(const DepthFlowField& field, const RelativeFlow& relative, int gy0, int gy1,
-                     std::vector<float> (&scratch)[6]);
+  void measure_cells(const DepthFlowField& field, const RelativeFlow& relative,
+                     const cv::Mat& image, int gy0, int gy1, std::vector<float> (&scratch)[6]);
+  // Texture SNR of the image in cell (gx, gy) (see Params::min_texture_snr).
+  float texture_snr(const cv::Mat& image, int gx, int gy) const;
 
   DisparityGeometry geometry_;
   Params params_;

@@ -15,6 +15,8 @@ ObjectTracker::ObjectTracker(const DisparityGeometry& geometry, const Params& pa
   if (params_.gate_m <= 0.f) throw InputError("object_tracker.gate_m", "must be > 0");
   if (params_.confirm_hits < 1) throw InputError("object_tracker.confirm_hits", "must be >= 1");
   if (params_.max_misses < 0) throw InputError("object_tracker.max_misses", "must be >= 0");
+  if (params_.consistency_sigmas < 0.f)
+    throw InputError("object_tracker.consistency_sigmas", "must be >= 0");
   tracks_.reserve(64);
   det_track_.reserve(64);
   track_used_.reserve(64);
@@ -62,15 +64,23 @@ ObjectTracker::Mat6 ObjectTracker::measurement_noise(const MovingObject& d, doub
   return Rm;
 }
 
-void ObjectTracker::correct(Track& t, const MovingObject& d, double dt) const {
+bool ObjectTracker::correct(Track& t, const MovingObject& d, double dt) const {
   Vec6 z;
   z << d.centroid_m[0], d.centroid_m[1], d.centroid_m[2], d.velocity_mps[0], d.velocity_mps[1],
       d.velocity_mps[2];
   const Mat6 Rm = measurement_noise(d, dt);
   const Mat6 S = t.P + Rm;
+  const Vec6 innovation = z - t.x;
+  // Velocity part of the innovation, normalised by its covariance (squared Mahalanobis
+  // distance, 3 degrees of freedom: mean 3 for a consistent detection).
+  const Eigen::Vector3d dv = innovation.tail<3>();
+  const double nis_v = dv.dot(S.block<3, 3>(3, 3).ldlt().solve(dv));
+  const double k = params_.consistency_sigmas;
+  const bool consistent = k <= 0.0 || nis_v <= 3.0 * k * k;
   const Mat6 K = t.P * S.inverse();
-  t.x += K * (z - t.x);
+  t.x += K * innovation;
   t.P = (Mat6::Identity() - K) * t.P;
+  return consistent;
 }
 
 void ObjectTracker::update(const std::vector<MovingObject>& detections, const RigidMotion& ego,
@@ -110,7 +120,7 @@ void ObjectTracker::update(const std::vector<MovingObject>& detections, const Ri
     const MovingObject& d = detections[j];
     if (det_track_[j] >= 0) {
       Track& t = tracks_[static_cast<size_t>(det_track_[j])];
-      correct(t, d, dt_s);
+      t.consistent_hits = correct(t, d, dt_s) ? t.consistent_hits + 1 : 0;
       ++t.hits;
       t.obj.misses = 0;
       t.obj.min_m = d.min_m;
@@ -124,6 +134,7 @@ void ObjectTracker::update(const std::vector<MovingObject>& detections, const Ri
           d.velocity_mps[1], d.velocity_mps[2];
       t.P = measurement_noise(d, dt_s);
       t.hits = 1;
+      t.consistent_hits = 1;
       t.obj.age_frames = 0;
       t.obj.min_m = d.min_m;
       t.obj.max_m = d.max_m;
@@ -146,7 +157,7 @@ void ObjectTracker::update(const std::vector<MovingObject>& detections, const Ri
     TrackedObject& o = t.obj;
     o.position_m = {static_cast<float>(t.x(0)), static_cast<float>(t.x(1)), static_cast<float>(t.x(2))};
     o.velocity_mps = {static_cast<float>(t.x(3)), static_cast<float>(t.x(4)), static_cast<float>(t.x(5))};
-    if (t.hits >= params_.confirm_hits) o.confirmed = true;
+    if (t.consistent_hits >= params_.confirm_hits) o.confirmed = true;
     o.confidence = static_cast<float>(t.hits) / static_cast<float>(o.age_frames) *
                    (1.f - static_cast<float>(o.misses) / static_cast<float>(params_.max_misses + 1));
     if (o.confirmed && o.misses <= params_.report_misses) out.push_back(o);

@@ -28,8 +28,9 @@ struct TrackedObject {
 
 /// Greedy nearest-neighbour association with a metric gate, a 6-state Kalman filter per
 /// track (position, velocity; measurement = detection centroid and mean velocity), tracks
-/// confirmed after `confirm_hits` detections and dropped after `max_misses` misses. Track
-/// states are carried into the new camera frame with the ego-motion before prediction.
+/// confirmed after `confirm_hits` consistent detections in a row (each one's velocity within
+/// `consistency_sigmas` of the track's prediction) and dropped after `max_misses` misses.
+/// Track states are carried into the new camera frame with the ego-motion before prediction.
 class ObjectTracker {
  public:
   struct Params {
@@ -44,8 +45,14 @@ class ObjectTracker {
     /// Disparity noise (px) of an object's mean depth: the along-ray centroid noise is
     /// z^2 / (f B) * this, and the along-ray velocity noise sqrt(2) * that / dt.
     float disparity_sigma_px = 0.1f;
-    /// Detections needed before a track is reported.
+    /// Consistent detections in a row needed before a track is reported (multi-frame
+    /// confirmation: noise that only seems to move flickers, a walker keeps its velocity).
     int confirm_hits = 3;
+    /// A detection is consistent with its track when its velocity lies within this many
+    /// sigmas (RMS over the three axes of the innovation normalised by its covariance) of the
+    /// track's predicted velocity; an inconsistent one restarts the count (the filter still
+    /// takes it). 0 disables the test.
+    float consistency_sigmas = 3.0f;
     /// Consecutive misses after which a track is dropped.
     int max_misses = 5;
     /// Coasting tracks are still reported for this many missed frames.
@@ -72,10 +79,13 @@ class ObjectTracker {
     Vec6 x;
     Mat6 P;
     int hits = 0;
+    int consistent_hits = 0;  // consecutive consistent detections (the confirmation count)
   };
   void predict(Track& t, const RigidMotion& ego, double dt) const;
   Mat6 measurement_noise(const MovingObject& d, double dt) const;
-  void correct(Track& t, const MovingObject& d, double dt) const;
+  /// Updates the filter; returns whether the detection's velocity was consistent with the
+  /// prediction (see Params::consistency_sigmas).
+  bool correct(Track& t, const MovingObject& d, double dt) const;
 
   DisparityGeometry geometry_;
   Params params_;

@@ -57,24 +57,37 @@ TEST(MovingObjects, FindsTheWalkerAndNothingElse) {
   EXPECT_TRUE(objects.empty());
 }
 
-TEST(MovingObjects, SizeFilterDropsSmallBlobs) {
+// Objects `params` finds in the still scene with `region` moving at `v`.
+size_t objects_with_moving_region(const MovingObjects::Params& params, cv::Rect region, cv::Vec3f v) {
   DepthFlowField f;
   RelativeFlow rel;
   make_scene(0.0, f, rel);
-  // A 16x16 px patch moving fast: 4 cells, below min_cells.
-  for (int v = 100; v < 116; ++v)
-    for (int u = 40; u < 56; ++u) rel.velocity_mps.at<cv::Vec3f>(v, u) = {2.f, 0.f, 0.f};
-  MovingObjects mo(kGeom, MovingObjects::Params{});
+  rel.velocity_mps(region).setTo(cv::Scalar(v[0], v[1], v[2]));
+  MovingObjects mo(kGeom, params);
   std::vector<MovingObject> objects;
   mo.process(f, rel, objects);
-  EXPECT_TRUE(objects.empty());
+  return objects.size();
+}
+
+TEST(MovingObjects, SizeFilterDropsSmallBlobs) {
+  // A 16x16 px patch moving fast: 4 cells, below min_cells.
+  const cv::Rect patch(40, 100, 16, 16);
+  EXPECT_EQ(objects_with_moving_region(MovingObjects::Params{}, patch, {2.f, 0.f, 0.f}), 0u);
   MovingObjects::Params p;
   p.min_cells = 2;
   p.min_points = 50;
   p.min_extent_m = 0.05f;
-  MovingObjects loose(kGeom, p);
-  loose.process(f, rel, objects);
-  EXPECT_EQ(objects.size(), 1u);
+  EXPECT_EQ(objects_with_moving_region(p, patch, {2.f, 0.f, 0.f}), 1u);
+}
+
+// A moving region wider than a person (a band across the whole view below the block: 3.3 m
+// at 5 m) is no walker.
+TEST(MovingObjects, DropsBlobsLargerThanAPerson) {
+  const cv::Rect band(0, 208, 320, 32);
+  MovingObjects::Params p;
+  EXPECT_EQ(objects_with_moving_region(p, band, {1.f, 0.f, 0.f}), 0u);
+  p.max_extent_m = 4.f;
+  EXPECT_EQ(objects_with_moving_region(p, band, {1.f, 0.f, 0.f}), 1u);
 }
 
 TEST(MovingObjects, DepthGapSeparatesTouchingObjects) {
@@ -93,6 +106,32 @@ TEST(MovingObjects, DepthGapSeparatesTouchingObjects) {
   std::vector<MovingObject> objects;
   mo.process(f, rel, objects);
   EXPECT_EQ(objects.size(), 2u);
+}
+
+// The low-texture gate: the same moving block is found over a textured image and not over a
+// flat one (camera noise only), where matched motion is no evidence.
+TEST(MovingObjects, LowTextureGateNeedsImageTexture) {
+  DepthFlowField f;
+  RelativeFlow rel;
+  make_scene(1.2, f, rel);
+  cv::Mat textured(240, 320, CV_8U), flat(240, 320, CV_8U);
+  cv::RNG rng(7);
+  rng.fill(textured, cv::RNG::UNIFORM, 0, 256);
+  rng.fill(flat, cv::RNG::NORMAL, 128, 1.0);  // noise of sigma 1 < image_noise_sigma
+  MovingObjects mo(kGeom, MovingObjects::Params{});
+  std::vector<MovingObject> objects;
+  mo.process(f, rel, objects, textured);
+  EXPECT_EQ(objects.size(), 1u);
+  mo.process(f, rel, objects, flat);
+  EXPECT_TRUE(objects.empty());
+  int gated = 0;
+  for (const FlowCell& c : mo.cells()) gated += c.texture_snr > 0.f;
+  EXPECT_GT(gated, 0);  // the candidates were measured and refused
+  MovingObjects::Params off;
+  off.min_texture_snr = 0.f;
+  MovingObjects ungated(kGeom, off);
+  ungated.process(f, rel, objects, flat);
+  EXPECT_EQ(objects.size(), 1u);
 }
 
 TEST(MovingObjects, FlowOnlyModeFindsMovingRegion) {

@@ -43,6 +43,39 @@ TEST(ObjectTracker, ConfirmsTracksAndFiltersVelocity) {
   EXPECT_GT(out[0].confidence, 0.9f);
 }
 
+// Multi-frame confirmation: a blob that stays where it is while its measured velocity flips
+// from frame to frame (noise matched on a flat surface) is never reported; the same blob with
+// a steady velocity is, after confirm_hits detections.
+TEST(ObjectTracker, ConfirmsOnlyConsistentVelocities) {
+  const double dt = 1.0 / 30.0;
+  std::vector<TrackedObject> out;
+  ObjectTracker flicker(kGeom, ObjectTracker::Params{});
+  int reported = 0;
+  for (int i = 0; i < 30; ++i) {
+    const float s = i % 2 ? 1.f : -1.f;
+    flicker.update({detection({0.5f, 0.f, 4.f}, {1.5f * s, 0.f, 0.f})}, RigidMotion{}, dt, out);
+    reported += !out.empty();
+  }
+  EXPECT_EQ(reported, 0);
+  EXPECT_EQ(flicker.track_count(), 1u);  // associated every frame, just never confirmed
+
+  ObjectTracker steady(kGeom, ObjectTracker::Params{});
+  for (int i = 0; i < 3; ++i)
+    steady.update({detection({0.5f + 0.05f * static_cast<float>(i), 0.f, 4.f}, {1.5f, 0.f, 0.f})},
+                  RigidMotion{}, dt, out);
+  EXPECT_EQ(out.size(), 1u);
+
+  // With the consistency test off, the flickering blob is confirmed like any other.
+  ObjectTracker::Params off;
+  off.consistency_sigmas = 0.f;
+  ObjectTracker any(kGeom, off);
+  for (int i = 0; i < 3; ++i) {
+    const float s = i % 2 ? 1.f : -1.f;
+    any.update({detection({0.5f, 0.f, 4.f}, {1.5f * s, 0.f, 0.f})}, RigidMotion{}, dt, out);
+  }
+  EXPECT_EQ(out.size(), 1u);
+}
+
 TEST(ObjectTracker, CompensatesEgoMotionAndDropsLostTracks) {
   // A still object seen from a rig that drives forward and turns: in camera coordinates it
   // moves, but the track's world-relative velocity stays ~0 when the ego-motion is applied.

@@ -27,6 +27,27 @@ struct AloeRig {
   cv::Mat left, right;  // halved gray views, full 641x555
 };
 
+// A large untextured poster on the back wall (a third of the image width, a quarter of its
+// area), pasted into both views at one disparity (halved scale) so that it shakes with the
+// scene: a shading ramp and a faint, blurred print pattern whose gradients stay below those of
+// the camera noise (sigma 1.5). Stereo and flow match mostly noise there, and they follow the
+// shake differently from the textured scene around it.
+void paste_poster(AloeRig& a) {
+  constexpr int kW = 200, kH = 150, kLeftX = 360, kTopY = 60, kDisparity = 28;
+  cv::Mat print(kH / 4 + 1, kW / 4 + 1, CV_32F), blurred;
+  cv::RNG rng(5);
+  rng.fill(print, cv::RNG::NORMAL, 0, 3.0);
+  cv::resize(print, blurred, cv::Size(kW, kH), 0, 0, cv::INTER_CUBIC);
+  cv::Mat poster(kH, kW, CV_8U);
+  for (int v = 0; v < kH; ++v)
+    for (int u = 0; u < kW; ++u)
+      poster.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(
+          160.f + 12.f * static_cast<float>(u) / kW + 6.f * static_cast<float>(v) / kH +
+          blurred.at<float>(v, u));
+  poster.copyTo(a.left(cv::Rect(kLeftX, kTopY, kW, kH)));
+  poster.copyTo(a.right(cv::Rect(kLeftX - kDisparity, kTopY, kW, kH)));
+}
+
 bool load(AloeRig& a) {
   for (const char* f : {"aloeL.jpg", "aloeR.jpg"})
     if (!std::filesystem::exists(kDir + "/" + f)) return false;
@@ -58,8 +79,15 @@ void shaken_frame(const AloeRig& a, double dx, double dy, double noise, std::mt1
   }
 }
 
+bool load_with_poster(AloeRig& a) {
+  if (!load(a)) return false;
+  paste_poster(a);
+  return true;
+}
+
 struct ShakeRun {
   int frames = 0, with_objects = 0;
+  int with_detections = 0;   // frames with a single-frame detection (before tracking)
   int refined = 0;           // frames whose odometry motion the image refined
   double max_correction_deg = 0.0;
 };
@@ -84,6 +112,7 @@ ShakeRun run(const AloeRig& a, EgoMotion::Source source, double vibration_px, ui
     if (!out.has_flow) continue;
     ++res.frames;
     res.with_objects += !out.objects.empty();
+    res.with_detections += !out.detections.empty();
     res.refined += out.relative.refined;
     res.max_correction_deg = std::max(res.max_correction_deg, out.relative.correction_deg);
   }
@@ -112,5 +141,28 @@ TEST(DepthFlowAloe, ShakingStaticRigWithEstimatedEgoMotionReportsNoObject) {
   EXPECT_LE(r.with_objects, r.frames / 100);
 }
 
+// The same shaking rig with the untextured poster in view: the low-texture gate keeps the
+// poster's noise-driven motion out of the segmentation, with odometry (refined) and with
+// estimated ego-motion. Without the gate the poster is tracked as a moving object.
+TEST(DepthFlowAloe, ShakingStaticRigWithAnUntexturedPosterReportsNoObject) {
+  AloeRig a;
+  if (!load_with_poster(a)) GTEST_SKIP() << "opencv-doc Aloe images not found in " << kDir;
+  for (EgoMotion::Source source : {EgoMotion::Source::kOdometry, EgoMotion::Source::kEstimated}) {
+    const ShakeRun r = run(a, source, 0.2, 3);
+    const char* name = source == EgoMotion::Source::kOdometry ? "odometry" : "estimated";
+    std::cout << name << " with poster: frames with a track " << r.with_objects << " of "
+              << r.frames << ", with a detection " << r.with_detections << "\n";
+    EXPECT_EQ(r.frames, kFrames - 1);
+    EXPECT_LE(r.with_objects, r.frames / 100) << name;
+  }
+  DepthFlowPipeline::Params no_gate;
+  no_gate.objects.min_texture_snr = 0.f;
+  const ShakeRun r = run(a, EgoMotion::Source::kOdometry, 0.2, 3, no_gate);
+  std::cout << "odometry with poster, no texture gate: frames with a track " << r.with_objects
+            << " of " << r.frames << "\n";
+  EXPECT_GT(r.with_objects, r.frames / 4);
+}
+
 }  // namespace
 }  // namespace stereoflow
+
