@@ -1,9 +1,13 @@
 #include "daemon/capture/mjpeg_decoder.hpp"
 
+#include <algorithm>
 #include <array>
+#include <csetjmp>
+#include <cstdio>  // jpeglib.h needs FILE
 #include <cstring>
 
-#include <turbojpeg.h>
+#include <jerror.h>
+#include <jpeglib.h>
 
 namespace stereoflow {
 namespace {
@@ -86,50 +90,110 @@ bool insert_default_huffman_tables(std::span<const uint8_t> jpeg, std::vector<ui
   return true;
 }
 
-MjpegDecoder::MjpegDecoder() : handle_(tjInitDecompress()) {}
+// libjpeg reports errors through a callback that must not return (longjmp back into decode())
+// and warnings through another; decode() sorts the warnings by their code.
+struct MjpegDecoder::Jpeg {
+  jpeg_decompress_struct cinfo{};
+  struct Errors {
+    jpeg_error_mgr pub;  // first: libjpeg passes &pub, the callbacks cast it back
+    std::jmp_buf jump;
+    bool damaged = false;                // a warning that image data is missing or wrong
+    char message[JMSG_LENGTH_MAX] = {};  // the error, or the first damaging warning
+  } errors{};
+  bool created = false;
+  char reason[JMSG_LENGTH_MAX + 64] = {};  // what last_error() points to after a failure
+
+  const char* fail(const char* what) {
+    if (errors.message[0]) std::snprintf(reason, sizeof reason, "%s (%s)", what, errors.message);
+    else std::snprintf(reason, sizeof reason, "%s", what);
+    return reason;
+  }
+
+  static Errors& of(j_common_ptr c) { return *reinterpret_cast<Errors*>(c->err); }
+  static void error_exit(j_common_ptr c) {
+    (*c->err->format_message)(c, of(c).message);
+    std::longjmp(of(c).jump, 1);
+  }
+  static void emit_message(j_common_ptr c, int level) {
+    if (level >= 0) return;  // trace output
+    // Junk before a marker (some cameras pad before EOI) and the end of the data where EOI
+    // should be (jpeg_mem_src supplies one) leave every pixel decoded. Every other warning
+    // means pixels are missing or wrong: a scan cut short ("premature end of data segment",
+    // filled with gray), a bad Huffman code, a bad restart marker.
+    const int code = c->err->msg_code;
+    if (code == JWRN_EXTRANEOUS_DATA || code == JWRN_JPEG_EOF) return;
+    if (!of(c).damaged) (*c->err->format_message)(c, of(c).message);
+    of(c).damaged = true;
+  }
+  static void output_message(j_common_ptr) {}
+};
+
+MjpegDecoder::MjpegDecoder() : jpeg_(std::make_unique<Jpeg>()) {
+  jpeg_->cinfo.err = jpeg_std_error(&jpeg_->errors.pub);
+  jpeg_->errors.pub.error_exit = &Jpeg::error_exit;
+  jpeg_->errors.pub.emit_message = &Jpeg::emit_message;
+  jpeg_->errors.pub.output_message = &Jpeg::output_message;
+  if (setjmp(jpeg_->errors.jump) == 0) {
+    jpeg_create_decompress(&jpeg_->cinfo);
+    jpeg_->created = true;
+  }
+}
 
 MjpegDecoder::~MjpegDecoder() {
-  if (handle_) tjDestroy(handle_);
+  if (jpeg_->created) jpeg_destroy_decompress(&jpeg_->cinfo);
 }
 
 bool MjpegDecoder::decode(std::span<const uint8_t> jpeg, cv::Mat& gray) {
-  if (!handle_) {
-    error_ = "libturbojpeg could not be initialised";
+  if (!jpeg_->created) {
+    error_ = "libjpeg could not be initialised";
     return false;
   }
   if (jpeg.size() < 4 || jpeg[0] != 0xFF || jpeg[1] != 0xD8) {
     error_ = "not a JPEG frame (no SOI marker)";
     return false;
   }
-  const uint8_t* data = jpeg.data();
-  size_t size = jpeg.size();
-  if (!jpeg_has_huffman_tables(jpeg)) {
-    insert_default_huffman_tables(jpeg, patched_);
-    data = patched_.data();
-    size = patched_.size();
+  const bool patch = !jpeg_has_huffman_tables(jpeg);
+  if (patch) insert_default_huffman_tables(jpeg, patched_);
+  // Not changed after setjmp below (a longjmp may restore registers).
+  const uint8_t* const data = patch ? patched_.data() : jpeg.data();
+  const size_t size = patch ? patched_.size() : jpeg.size();
+  jpeg_decompress_struct& ci = jpeg_->cinfo;
+  Jpeg::Errors& err = jpeg_->errors;
+  err.damaged = false;
+  err.message[0] = '\0';
+  // Set before setjmp and read after a longjmp: volatile.
+  volatile bool header_read = false;
+  if (setjmp(err.jump) != 0) {
+    jpeg_abort_decompress(&ci);
+    error_ = jpeg_->fail(header_read ? "corrupt JPEG data" : "corrupt JPEG header");
+    return false;
   }
-  int width = 0, height = 0, subsamp = 0, colorspace = 0;
-  // libturbojpeg's API takes non-const buffers even though it does not write to them.
-  auto* src = const_cast<unsigned char*>(data);
-  if (tjDecompressHeader3(handle_, src, static_cast<unsigned long>(size), &width, &height,
-                          &subsamp, &colorspace) != 0) {
+  jpeg_mem_src(&ci, data, static_cast<unsigned long>(size));
+  if (jpeg_read_header(&ci, TRUE) != JPEG_HEADER_OK) {
+    jpeg_abort_decompress(&ci);
     error_ = "corrupt JPEG header";
     return false;
   }
-  if (width <= 0 || height <= 0 || width > 16384 || height > 16384) {
+  header_read = true;
+  if (ci.image_width == 0 || ci.image_height == 0 || ci.image_width > 16384 || ci.image_height > 16384) {
+    jpeg_abort_decompress(&ci);
     error_ = "JPEG size out of range";
     return false;
   }
-  gray.create(height, width, CV_8UC1);
-  const int flags = fast_ ? (TJFLAG_FASTDCT | TJFLAG_FASTUPSAMPLE) : 0;
-  if (tjDecompress2(handle_, src, static_cast<unsigned long>(size), gray.data, width,
-                    static_cast<int>(gray.step), height, TJPF_GRAY, flags) != 0) {
-    // Warnings (e.g. a few missing bytes at the end) still produce a usable image; errors
-    // do not.
-    if (tjGetErrorCode(handle_) != TJERR_WARNING) {
-      error_ = "corrupt JPEG data";
-      return false;
-    }
+  ci.out_color_space = JCS_GRAYSCALE;  // the luma only: the chroma components are not decoded
+  ci.dct_method = fast_ ? JDCT_IFAST : JDCT_ISLOW;
+  gray.create(static_cast<int>(ci.image_height), static_cast<int>(ci.image_width), CV_8UC1);
+  jpeg_start_decompress(&ci);
+  std::array<JSAMPROW, 16> rows{};
+  while (ci.output_scanline < ci.output_height) {
+    const JDIMENSION n = std::min<JDIMENSION>(static_cast<JDIMENSION>(rows.size()), ci.output_height - ci.output_scanline);
+    for (JDIMENSION i = 0; i < n; ++i) rows[i] = gray.ptr<uint8_t>(static_cast<int>(ci.output_scanline + i));
+    jpeg_read_scanlines(&ci, rows.data(), n);
+  }
+  jpeg_finish_decompress(&ci);
+  if (err.damaged) {
+    error_ = jpeg_->fail("truncated or damaged JPEG data");
+    return false;
   }
   error_ = "";
   return true;

@@ -1,9 +1,10 @@
-// Decoding of camera frames to 8-bit gray: MJPEG through libturbojpeg (luma only, no color
+// Decoding of camera frames to 8-bit gray: MJPEG through libjpeg(-turbo) (luma only, no color
 // conversion), YUYV (the Y samples) and GREY (a copy honouring the driver's line stride).
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <vector>
 
@@ -12,7 +13,7 @@
 namespace stereoflow {
 
 /// Decodes MJPEG frames straight to grayscale into a caller-owned, reused cv::Mat. Holds one
-/// libturbojpeg handle and a scratch buffer, so one instance per camera thread.
+/// libjpeg decompressor and a scratch buffer, so one instance per camera thread.
 class MjpegDecoder {
  public:
   MjpegDecoder();
@@ -23,15 +24,19 @@ class MjpegDecoder {
   /// Decodes `jpeg` into `gray` (CV_8UC1, reallocated only when the size changes). Many UVC
   /// cameras send JPEGs without a DHT segment (Motion-JPEG relies on the standard tables of
   /// JPEG Annex K.3); those tables are inserted first. Returns false (and leaves a reason in
-  /// last_error()) for a corrupt or truncated frame, which cameras do send occasionally.
+  /// last_error()) for a corrupt or truncated frame, which cameras do send occasionally: any
+  /// decoder error, and any warning that means image data is missing or damaged (a scan cut
+  /// short, a bad Huffman code). Junk bytes before a marker and a missing EOI leave the image
+  /// whole and are accepted.
   bool decode(std::span<const uint8_t> jpeg, cv::Mat& gray);
 
-  /// Decode speed over accuracy (TJFLAG_FASTDCT / FASTUPSAMPLE). Off by default.
+  /// Decode speed over accuracy (libjpeg's fast integer DCT). Off by default.
   void set_fast(bool fast) { fast_ = fast; }
   const char* last_error() const { return error_; }
 
  private:
-  void* handle_ = nullptr;
+  struct Jpeg;  // libjpeg's decompressor and error manager (jpeglib.h stays out of this header)
+  std::unique_ptr<Jpeg> jpeg_;
   std::vector<uint8_t> patched_;  // scratch for frames lacking Huffman tables
   bool fast_ = false;
   const char* error_ = "";

@@ -143,6 +143,59 @@ TEST(MjpegDecoder, CorruptOrTruncatedFramesFailWithoutCrashing) {
   EXPECT_STREQ(dec.last_error(), "");
 }
 
+// A frame cut anywhere in its scan (a USB transfer that ended early) is refused: libjpeg
+// would fill the missing rows with gray and call it a warning.
+TEST(MjpegDecoder, AFrameCutShortInItsScanIsRefused) {
+  const cv::Mat bgr = test_image_bgr();
+  REQUIRE_IMAGE(bgr);
+  const auto jpeg = encode_422(bgr, 80);
+  MjpegDecoder dec;
+  cv::Mat gray;
+  for (const double kept : {0.3, 0.5, 0.9}) {
+    const std::vector<uint8_t> cut(jpeg.begin(), jpeg.begin() + static_cast<long>(jpeg.size() * kept));
+    EXPECT_FALSE(dec.decode(cut, gray)) << "kept " << kept;
+    EXPECT_NE(std::string(dec.last_error()).find("truncated"), std::string::npos) << dec.last_error();
+    // The same cut with an EOI marker after it (a camera that closes every frame).
+    std::vector<uint8_t> closed = cut;
+    closed.push_back(0xFF);
+    closed.push_back(0xD9);
+    EXPECT_FALSE(dec.decode(closed, gray)) << "kept " << kept << " + EOI";
+  }
+}
+
+// Bytes overwritten in the scan that make libjpeg warn and then fail (a marker where data
+// should be) are refused; the first warning does not make the frame usable.
+TEST(MjpegDecoder, DamageInTheScanIsRefused) {
+  const cv::Mat bgr = test_image_bgr();
+  REQUIRE_IMAGE(bgr);
+  const auto jpeg = encode_422(bgr, 80);
+  MjpegDecoder dec;
+  cv::Mat gray;
+  std::vector<uint8_t> marked = jpeg;
+  std::fill(marked.begin() + static_cast<long>(jpeg.size() / 3), marked.begin() + static_cast<long>(jpeg.size() / 3) + 8,
+            uint8_t{0xFF});
+  EXPECT_FALSE(dec.decode(marked, gray));
+  EXPECT_STRNE(dec.last_error(), "");
+  EXPECT_TRUE(dec.decode(jpeg, gray)) << dec.last_error();
+}
+
+// What leaves every pixel decoded is accepted: no EOI at the end, zero padding after it.
+TEST(MjpegDecoder, AMissingEoiOrPaddingAfterItIsAccepted) {
+  const cv::Mat bgr = test_image_bgr();
+  REQUIRE_IMAGE(bgr);
+  const auto jpeg = encode_422(bgr, 80);
+  MjpegDecoder dec;
+  cv::Mat whole, gray;
+  ASSERT_TRUE(dec.decode(jpeg, whole)) << dec.last_error();
+  const std::vector<uint8_t> no_eoi(jpeg.begin(), jpeg.end() - 2);
+  ASSERT_TRUE(dec.decode(no_eoi, gray)) << dec.last_error();
+  EXPECT_EQ(cv::norm(gray, whole, cv::NORM_INF), 0.0);
+  std::vector<uint8_t> padded = jpeg;
+  padded.resize(jpeg.size() + 512, 0);
+  ASSERT_TRUE(dec.decode(padded, gray)) << dec.last_error();
+  EXPECT_EQ(cv::norm(gray, whole, cv::NORM_INF), 0.0);
+}
+
 TEST(MjpegDecoder, ReusesTheOutputBuffer) {
   const cv::Mat bgr = test_image_bgr();
   REQUIRE_IMAGE(bgr);
