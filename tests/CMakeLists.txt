@@ -11,6 +11,7 @@ set(_lib_tools stereoflow_tools)
 set(_lib_capture stereoflow_capture)
 set(_lib_service stereoflow_service)
 set(_lib_client stereoflow_client)
+set(_lib_faults stereoflow_service)  # fault injection into the real daemon (tests/faults)
 
 set(STEREOFLOW_OPENCV_DATA_DIR "/usr/share/doc/opencv-doc/examples/data" CACHE PATH "opencv-doc sample data")
 
@@ -36,7 +37,7 @@ foreach(_dir ${_test_dirs})
       STEREOFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
       STEREOFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}")
     # Integration tests start the real executables; make sure they are built first.
-    if(_folder STREQUAL "tools" OR _folder STREQUAL "service" OR _folder STREQUAL "client")
+    if(_folder STREQUAL "tools" OR _folder STREQUAL "service" OR _folder STREQUAL "client" OR _folder STREQUAL "faults")
       get_property(_all_tools DIRECTORY ${PROJECT_SOURCE_DIR}/daemon/tools PROPERTY BUILDSYSTEM_TARGETS)
       foreach(_t ${_all_tools})
         get_target_property(_type ${_t} TYPE)
@@ -48,10 +49,14 @@ foreach(_dir ${_test_dirs})
     # Tests that start real daemons at 60 FPS measure rates and pairing; on 2 cores they run
     # alone so that another test's load does not starve them.
     set(_serial FALSE)
-    if(_folder STREQUAL "service" OR _folder STREQUAL "client")
+    if(_folder STREQUAL "service" OR _folder STREQUAL "client" OR _folder STREQUAL "faults")
       set(_serial TRUE)
     endif()
     math(EXPR _timeout "600 * ${STEREOFLOW_TEST_TIMEOUT_FACTOR}")
+    # The chaos soak runs 10 minutes (with STEREOFLOW_EXTENDED=1; it skips otherwise).
+    if(_name STREQUAL "chaos_soak_test")
+      math(EXPR _timeout "1200 * ${STEREOFLOW_TEST_TIMEOUT_FACTOR}")
+    endif()
     gtest_discover_tests(${_exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
       PROPERTIES LABELS ${_folder} TIMEOUT ${_timeout} RUN_SERIAL ${_serial})
   endforeach()

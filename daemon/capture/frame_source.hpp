@@ -34,6 +34,11 @@ class FrameSource {
   virtual std::string name() const = 0;
   /// Frames the source knows it lost (sequence gaps, queue overflow).
   virtual uint64_t dropped() const = 0;
+  /// Of those, frames that arrived damaged (failed to decode, flagged by the driver).
+  virtual uint64_t corrupt_frames() const { return 0; }
+  /// False while the device is known to be absent (a camera unplugged); sources without a
+  /// device are always present.
+  virtual bool present() const { return true; }
 };
 
 }  // namespace stereoflow

@@ -14,6 +14,9 @@ namespace stereoflow {
 namespace {
 
 constexpr int64_t kNsPerS = 1'000'000'000;
+// While the device node is absent it is looked for at least this often, however long the
+// backoff has grown: looking costs a stat(), and a replugged camera is back within it.
+constexpr int64_t kAbsentPollNs = 500'000'000;
 
 int64_t seconds_to_ns(double s) { return static_cast<int64_t>(std::llround(s * 1e9)); }
 
@@ -271,7 +274,9 @@ bool V4l2Camera::open_and_start() {
   if (node.empty()) {
     if (!reported_missing_) log(LogLevel::kWarning, "not present; retrying with backoff");
     reported_missing_ = true;
+    absent_ = true;
     mark_down();
+    retry_at_ns_ = std::min(retry_at_ns_, dev_->now_ns() + kAbsentPollNs);
     return false;
   }
   {
@@ -287,6 +292,7 @@ bool V4l2Camera::open_and_start() {
   }
   open_ = true;
   reported_missing_ = false;
+  absent_ = false;
 
   v4l2_capability cap{};
   if (const int q = dev_->ioctl(VIDIOC_QUERYCAP, &cap); q < 0) {

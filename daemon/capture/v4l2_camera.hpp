@@ -64,7 +64,9 @@ class V4l2Camera final : public FrameSource {
   /// Times the device was (re)opened and streamed successfully.
   uint64_t stream_starts() const { return stream_starts_.load(); }
   /// Frames the driver flagged as erroneous or that failed to decode (also in dropped()).
-  uint64_t corrupt_frames() const { return corrupt_.load(); }
+  uint64_t corrupt_frames() const override { return corrupt_.load(); }
+  /// False from a reopen that found no device node until one that opens it.
+  bool present() const override { return !absent_.load(); }
   /// The format of the current (or last) stream.
   V4l2Format format() const;
   /// Controls applied when the stream was last opened.
@@ -114,6 +116,7 @@ class V4l2Camera final : public FrameSource {
   std::atomic<uint64_t> dropped_{0};
   std::atomic<uint64_t> corrupt_{0};
   std::atomic<uint64_t> stream_starts_{0};
+  std::atomic<bool> absent_{false};
 };
 
 }  // namespace stereoflow

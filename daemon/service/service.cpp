@@ -88,6 +88,12 @@ struct CameraHealth {
   std::string problem;
   int64_t size_logged_ns = INT64_MIN;  // capture thread: the last such log line
   uint64_t size_drops_logged = 0;
+  // Outages (capture thread writes, status reads): CLOCK_MONOTONIC ns; outage_since_ns is the
+  // last frame before the current outage, 0 while streaming.
+  std::atomic<uint64_t> outages{0}, corrupt{0};
+  std::atomic<int64_t> last_frame_ns{0}, outage_since_ns{0}, outage_total_ns{0};
+  std::atomic<bool> present{true};
+  int64_t stall_ns = 1'000'000'000;  // the camera's stall timeout (fixed)
 };
 
 // At most one log line per camera in this period about frames of the wrong size.
@@ -188,15 +194,29 @@ struct Service::Impl {
       const SourceState st = src.state();
       h.state.store(static_cast<int>(st), std::memory_order_relaxed);
       h.source_dropped.store(src.dropped(), std::memory_order_relaxed);
+      h.corrupt.store(src.corrupt_frames(), std::memory_order_relaxed);
+      h.present.store(src.present(), std::memory_order_relaxed);
       if (st != last) {
         logf(st == SourceState::kDown ? LogLevel::kWarning : LogLevel::kInfo, "camera %s (%s): %s",
              side == 0 ? "left" : "right", h.name.c_str(), state_name(st));
+        if (last == SourceState::kStreaming) {
+          // An outage starts at the last frame before it (a stall is noticed a timeout later).
+          const int64_t since = h.last_frame_ns.load(std::memory_order_relaxed);
+          h.outage_since_ns.store(since != 0 ? since : monotonic_now_ns(), std::memory_order_relaxed);
+          h.outages.fetch_add(1, std::memory_order_relaxed);
+        }
         last = st;
       }
       if (!got) {
         if (st == SourceState::kEnded) std::this_thread::sleep_for(50ms);
         continue;
       }
+      const int64_t t_frame = monotonic_now_ns();
+      if (const int64_t since = h.outage_since_ns.load(std::memory_order_relaxed); since != 0) {
+        h.outage_total_ns.fetch_add(t_frame - since, std::memory_order_relaxed);
+        h.outage_since_ns.store(0, std::memory_order_relaxed);
+      }
+      h.last_frame_ns.store(t_frame, std::memory_order_relaxed);
       h.frames.fetch_add(1, std::memory_order_relaxed);
       if (!fits_calibration(side, frame.gray)) continue;
       queue[side]->push(frame, monotonic_now_ns());
@@ -830,6 +850,7 @@ struct Service::Impl {
 
   // The counters of a status, as they are now (any thread: atomics and the queues' counts).
   void fill_counters(v1::Status& s) const {
+    const int64_t now = monotonic_now_ns();
     while (s.cameras_size() < 2) s.add_cameras();
     for (int side = 0; side < 2; ++side) {
       const CameraHealth& h = health[side];
@@ -844,6 +865,12 @@ struct Service::Impl {
       c->set_queue_drops(queue[side]->dropped());
       c->set_flow_drops(h.flow_drops.load());
       c->set_size_drops(h.size_drops.load());
+      c->set_corrupt_drops(h.corrupt.load());
+      const int64_t since = h.outage_since_ns.load();
+      c->set_outages(h.outages.load());
+      c->set_outage_total_s(static_cast<double>(h.outage_total_ns.load() + (since != 0 ? now - since : 0)) * 1e-9);
+      const int64_t last_frame = h.last_frame_ns.load();
+      c->set_stalled(st != SourceState::kEnded && h.present.load() && last_frame != 0 && now - last_frame > h.stall_ns);
       c->set_misconfigured(h.misconfigured.load());
       if (c->misconfigured()) {
         std::lock_guard<std::mutex> lock(h.problem_mu);
@@ -1061,8 +1088,11 @@ struct Service::Impl {
   LatencyWindow stage_ms[2], stereo_ms, skew_ms, latency_ms;
 };
 
-Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
-  auto sources = make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log());
+Service::Service(const DaemonConfig& config, SystemdNotifier* notifier)
+    : Service(config, notifier, make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log())) {}
+
+Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
+                 std::array<std::unique_ptr<FrameSource>, 2> sources) {
   auto rect = std::make_shared<const Rectifier>(rig_calibration(config, sources[0].get(), sources[1].get()),
                                                 config.pipeline.rectify);
   // A V4L2 camera set to another size than the calibration's would deliver frames that are
@@ -1096,6 +1126,8 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier) {
   for (int s = 0; s < 2; ++s) {
     impl_->sources[s] = std::move(sources[s]);
     impl_->health[s].name = impl_->sources[s]->name();
+    const SourceConfig& c = s == 0 ? config.cameras.left : config.cameras.right;
+    impl_->health[s].stall_ns = static_cast<int64_t>(c.stall_timeout_s * 1e9);
   }
   Impl& m = *impl_;
   state_->set_live_counters([&m](v1::Status& s) { m.fill_counters(s); });

@@ -11,6 +11,7 @@
 // at its high-water mark (subscribers see gaps in Header.sequence).
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <memory>
 #include <string>
@@ -36,6 +37,9 @@ class Service {
   /// Opens the sources and binds the sockets; throws InputError / zmq::error_t on failure.
   /// `notifier` may be null (no systemd).
   Service(const DaemonConfig& config, SystemdNotifier* notifier);
+  /// The same with the two cameras' sources given ([0] left, [1] right) instead of made from
+  /// config.cameras, which still says what they are (kinds, sizes, the calibration).
+  Service(const DaemonConfig& config, SystemdNotifier* notifier, std::array<std::unique_ptr<FrameSource>, 2> sources);
   ~Service();
   Service(const Service&) = delete;
   Service& operator=(const Service&) = delete;

@@ -50,6 +50,7 @@ class FakeUvcDevice final : public V4l2Device {
   std::deque<FakeFrame> pending;  // frames the "sensor" will produce
   int64_t now = 1'000 * kMs;
   int yuyv_padding = 0;
+  int open_error = 0;  // -errno open() fails with while the node is present (e.g. -EBUSY)
 
   // --- what the test observes ---------------------------------------------------------
   std::vector<int64_t> open_attempt_ns;
@@ -102,6 +103,7 @@ class FakeUvcDevice final : public V4l2Device {
   }
   int open(const std::string&) override {
     if (!present) return -ENOENT;
+    if (open_error != 0) return open_error;
     ++opens;
     is_open = true;
     return 0;
@@ -548,7 +550,8 @@ TEST(V4l2Camera, UnplugGoesDownReopensWithBackoffAndResumes) {
   EXPECT_TRUE(rig.log.contains("unplugged"));
 
   // Keep calling next() as a capture thread would, for 20 s of fake time: every call returns
-  // within its timeout, and reopen attempts follow 0.1, 0.2, 0.4, ... s capped at 5 s.
+  // within its timeout, and the absent node is looked for after 0.1, 0.2, 0.4 s and then every
+  // 0.5 s (the backoff, capped while the node is absent: a replugged camera is back soon).
   while (rig.dev->now < t_unplug + 20'000 * kMs) {
     const int64_t before = rig.dev->now;
     EXPECT_FALSE(rig.cam->next(f, kWait));
@@ -559,9 +562,9 @@ TEST(V4l2Camera, UnplugGoesDownReopensWithBackoffAndResumes) {
   ASSERT_GE(at.size(), 7u);
   std::vector<int64_t> gaps;
   for (size_t i = 2; i < at.size(); ++i) gaps.push_back(at[i] - at[i - 1]);
-  const int64_t expected[] = {200, 400, 800, 1600, 3200, 5000};
+  const int64_t expected[] = {200, 400};
   for (size_t i = 0; i < gaps.size(); ++i) {
-    const int64_t want = (i < 6 ? expected[i] : 5000) * kMs;
+    const int64_t want = (i < 2 ? expected[i] : 500) * kMs;
     EXPECT_GE(gaps[i], want) << "gap " << i;
     EXPECT_LE(gaps[i], want + kWait.count() * kMs) << "gap " << i;
   }
@@ -579,6 +582,33 @@ TEST(V4l2Camera, UnplugGoesDownReopensWithBackoffAndResumes) {
   EXPECT_EQ(rig.cam->dropped(), 0u);
   ASSERT_TRUE(rig.cam->next(f, kWait));
   EXPECT_EQ(f.sequence, 4u);
+}
+
+TEST(V4l2Camera, AFailingOpenBacksOffToTheMaximumDelay) {
+  // The node is there but cannot be opened (another program streams from it): reopen attempts
+  // follow 0.1, 0.2, 0.4, ... s capped at reconnect_max_s (5 s).
+  Rig rig(camera_config(), [](FakeUvcDevice& d) { d.open_error = -EBUSY; });
+  CapturedFrame f;
+  while (rig.dev->now < 1'000 * kMs + 20'000 * kMs) {
+    const int64_t before = rig.dev->now;
+    EXPECT_FALSE(rig.cam->next(f, kWait));
+    EXPECT_LE(rig.dev->now - before, kWait.count() * kMs);
+    EXPECT_EQ(rig.cam->state(), SourceState::kDown);
+  }
+  const auto& at = rig.dev->open_attempt_ns;
+  ASSERT_GE(at.size(), 7u);
+  const int64_t expected[] = {100, 200, 400, 800, 1600, 3200, 5000};
+  for (size_t i = 1; i < at.size(); ++i) {
+    const int64_t want = (i - 1 < 7 ? expected[i - 1] : 5000) * kMs;
+    EXPECT_GE(at[i] - at[i - 1], want) << "gap " << i;
+    EXPECT_LE(at[i] - at[i - 1], want + kWait.count() * kMs) << "gap " << i;
+  }
+  EXPECT_TRUE(rig.log.contains("cannot open"));
+  rig.dev->open_error = 0;
+  rig.push_jpeg(jpeg_of(test_gray({640, 480})), 0);
+  bool got = false;
+  for (int i = 0; i < 200 && !got; ++i) got = rig.cam->next(f, kWait);
+  EXPECT_TRUE(got);
 }
 
 TEST(V4l2Camera, StalledStreamIsReopened) {

@@ -44,6 +44,46 @@ inline bool wait_for(const std::function<bool()>& cond, std::chrono::millisecond
   return cond();
 }
 
+/// Requests to a daemon's control endpoint over a DEALER socket, as any client sends them.
+class ControlClient {
+ public:
+  ControlClient(zmq::context_t& ctx, std::string endpoint) : ctx_(ctx), endpoint_(std::move(endpoint)) {}
+  /// One request, answered within `timeout` (scaled); a lost reply cannot wedge the next one.
+  bool request(const v1::Request& req, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+    return request_bytes(req.SerializeAsString(), reply, timeout);
+  }
+  bool request_bytes(const std::string& bytes, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+    if (!sock_) {
+      sock_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
+      sock_->set(zmq::sockopt::linger, 0);
+      sock_->connect(endpoint_);
+    }
+    sock_->send(zmq::buffer(bytes), zmq::send_flags::none);
+    zmq::pollitem_t item{static_cast<void*>(*sock_), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, scaled(timeout));
+    if (!(item.revents & ZMQ_POLLIN)) {
+      sock_.reset();  // drop a late reply with the socket
+      return false;
+    }
+    zmq::message_t m;
+    if (!sock_->recv(m)) return false;
+    return reply.ParseFromArray(m.data(), static_cast<int>(m.size()));
+  }
+  /// GetStatus (a failed request is a test failure and an empty Status).
+  v1::Status status() {
+    v1::Request req;
+    req.mutable_get_status();
+    v1::Reply r;
+    EXPECT_TRUE(request(req, r));
+    return r.status();
+  }
+
+ private:
+  zmq::context_t& ctx_;
+  std::string endpoint_;
+  std::unique_ptr<zmq::socket_t> sock_;
+};
+
 /// A running stereoflowd. The destructor stops it (SIGKILL if it does not stop on SIGTERM).
 class Daemon {
  public:
@@ -57,6 +97,7 @@ class Daemon {
     fs::create_directories(dir_ / "rec");
     pub_ = "ipc://" + (dir_ / "pub.sock").string();
     ctl_ = "ipc://" + (dir_ / "ctl.sock").string();
+    client_ = std::make_unique<ControlClient>(ctx_, ctl_);
     write_config(extra_yaml);
     start();
   }
@@ -132,26 +173,12 @@ class Daemon {
 
   zmq::context_t& ctx() { return ctx_; }
 
-  /// One request, answered within `timeout` (fresh REQ socket, so a lost reply cannot wedge it).
+  /// One request, answered within `timeout` (ControlClient).
   bool request(const v1::Request& req, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
-    return request_bytes(req.SerializeAsString(), reply, timeout);
+    return client_->request(req, reply, timeout);
   }
   bool request_bytes(const std::string& bytes, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
-    if (!req_) {
-      req_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
-      req_->set(zmq::sockopt::linger, 0);
-      req_->connect(ctl_);
-    }
-    req_->send(zmq::buffer(bytes), zmq::send_flags::none);
-    zmq::pollitem_t item{static_cast<void*>(*req_), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, scaled(timeout));
-    if (!(item.revents & ZMQ_POLLIN)) {
-      req_.reset();  // drop a late reply with the socket
-      return false;
-    }
-    zmq::message_t m;
-    if (!req_->recv(m)) return false;
-    return reply.ParseFromArray(m.data(), static_cast<int>(m.size()));
+    return client_->request_bytes(bytes, reply, timeout);
   }
 
   /// Waits until the daemon answers and has published a flow update.
@@ -168,13 +195,7 @@ class Daemon {
     return false;
   }
 
-  v1::Status status() {
-    v1::Request req;
-    req.mutable_get_status();
-    v1::Reply r;
-    EXPECT_TRUE(request(req, r));
-    return r.status();
-  }
+  v1::Status status() { return client_->status(); }
 
  private:
   static int& counter() {
@@ -187,7 +208,7 @@ class Daemon {
   pid_t pid_ = 0;
   int exit_status_ = -1;  // of a process alive() saw exit
   zmq::context_t ctx_{1};
-  std::unique_ptr<zmq::socket_t> req_;
+  std::unique_ptr<ControlClient> client_;
 };
 
 /// A SUB socket on one topic.

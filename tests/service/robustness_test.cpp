@@ -30,6 +30,7 @@
 #include "daemon/service/thread_guard.hpp"
 #include "daemon/sim/pouring_scene.hpp"
 #include "daemon_harness.hpp"
+#include "scratch_rig.hpp"
 
 namespace stereoflow {
 namespace {
@@ -39,16 +40,7 @@ using namespace std::chrono_literals;
 using stereoflow::testing::Daemon;
 using stereoflow::testing::scaled;
 
-/// A scratch directory, removed at the end.
-struct TempDir {
-  fs::path path;
-  explicit TempDir(const std::string& name)
-      : path(fs::temp_directory_path() / ("sf_robust_" + name + "_" + std::to_string(::getpid()))) {
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
+using testing::TempDir;
 
 /// A path whose examination fails with ELOOP (a symlink cycle): std::filesystem's throwing
 /// calls throw on it, as they do on EACCES (which root, running the tests, never gets).
@@ -58,17 +50,7 @@ fs::path looping_path(const fs::path& dir) {
   return dir / "loop_a";
 }
 
-/// The synthetic pouring rig's calibration scaled by `scale` (the image size with it), written
-/// to `path`; returns the size the synthetic cameras render.
-cv::Size write_synthetic_calibration(const fs::path& path, double scale) {
-  StereoCalibration c = synthetic_calibration(SourceConfig{});
-  const cv::Size rendered = c.image_size;
-  c.image_size = cv::Size(static_cast<int>(rendered.width * scale), static_cast<int>(rendered.height * scale));
-  for (cv::Matx33d* K : {&c.K1, &c.K2})
-    for (int i = 0; i < 6; ++i) K->val[i] *= scale;
-  save_calibration(path, c);
-  return rendered;
-}
+using testing::write_synthetic_calibration;
 
 std::string size_text(cv::Size s) { return std::to_string(s.width) + "x" + std::to_string(s.height); }
 
