@@ -23,8 +23,8 @@ std::vector<std::string> split_csv_line(const std::string& line) {
   return out;
 }
 
-CsvReader::CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected)
-    : path_(path), in_(path) {
+CsvReader::CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected, Tail tail)
+    : path_(path), in_(path), tail_(tail) {
   if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
   if (!in_) throw InputError(path.string(), "cannot open for reading");
   std::string line;
@@ -45,6 +45,8 @@ bool CsvReader::next(std::vector<std::string>& fields) {
   while (std::getline(in_, line)) {
     ++line_;
     if (line.empty() || line == "\r") continue;
+    if (tail_ == Tail::kTorn && in_.eof()) return false;  // getline stopped at the end, not at '\n'
+
     fields = split_csv_line(line);
     if (fields.size() != header_.size())
       throw InputError(where(), "expected " + std::to_string(header_.size()) + " fields, got " +

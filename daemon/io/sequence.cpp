@@ -20,7 +20,9 @@ Sequence open_sequence(const fs::path& dir) {
   Sequence seq;
   seq.dir = dir;
   seq.calib = load_calibration(dir / "calib.yaml");
-  CsvReader csv(dir / "frames.csv", {"index", "left", "right", "t_left_ns", "t_right_ns"});
+  // A recorder killed while it appended a row leaves that row cut short: the sequence reads up
+  // to the last whole row (whose images were written before it).
+  CsvReader csv(dir / "frames.csv", {"index", "left", "right", "t_left_ns", "t_right_ns"}, CsvReader::Tail::kTorn);
   std::vector<std::string> f;
   while (csv.next(f)) {
     SequenceFrame fr;
@@ -166,11 +168,19 @@ void write_bytes(const fs::path& path, const std::vector<uint8_t>& bytes) {
   std::error_code ec;
   if (path.has_parent_path()) fs::create_directories(path.parent_path(), ec);
   if (ec) throw InputError(path.parent_path().string(), "cannot create directory: " + ec.message());
-  FILE* f = std::fopen(path.string().c_str(), "wb");
-  if (!f) throw InputError(path.string(), "cannot open for writing");
+  // Written beside it and renamed over it: a writer killed half-way leaves no torn file.
+  fs::path part = path;
+  part += ".part";
+  FILE* f = std::fopen(part.string().c_str(), "wb");
+  if (!f) throw InputError(path.string(), std::string("cannot open for writing: ") + std::strerror(errno));
   const size_t n = bytes.empty() ? 0 : std::fwrite(bytes.data(), 1, bytes.size(), f);
+  const int err = n == bytes.size() ? 0 : errno;
   const bool ok = std::fclose(f) == 0 && n == bytes.size();
-  if (!ok) throw InputError(path.string(), "cannot write");
+  if (!ok || std::rename(part.c_str(), path.c_str()) != 0) {
+    const std::string why = std::strerror(err ? err : errno);
+    fs::remove(part, ec);
+    throw InputError(path.string(), "cannot write: " + why);
+  }
 }
 
 std::vector<uint8_t> read_bytes(const fs::path& path) {

@@ -28,8 +28,9 @@ struct Sequence {
 };
 
 /// Opens SEQ: loads calib.yaml and frames.csv and checks that timestamps of each camera
-/// increase strictly and indices increase. Image files are checked when read. Throws
-/// InputError naming the file and line.
+/// increase strictly and indices increase. A last frames.csv line without its newline is a row
+/// cut short (the writer was killed) and is not read. Image files are checked when read.
+/// Throws InputError naming the file and line.
 Sequence open_sequence(const std::filesystem::path& dir);
 
 /// Reads an image as 8-bit gray (color is converted) into `out`, reusing its buffer.
@@ -84,7 +85,8 @@ class SequenceWriter {
 /// SEQ/state/left.bin and right.bin (optional; the daemon's recordings): each camera's flow
 /// detector state at the recording's first frame (FlowMask::save_state).
 std::filesystem::path flow_state_path(const std::filesystem::path& seq, int side);
-/// Writes / reads such a file's bytes whole. Throw InputError naming the file.
+/// Writes / reads such a file's bytes whole (written to PATH.part and renamed: a writer killed
+/// mid-way leaves no partial file). Throw InputError naming the file.
 void write_bytes(const std::filesystem::path& path, const std::vector<uint8_t>& bytes);
 std::vector<uint8_t> read_bytes(const std::filesystem::path& path);
 
