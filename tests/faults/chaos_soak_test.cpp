@@ -1,0 +1,229 @@
+// The chaos soak (STEREOFLOW_EXTENDED=1, `scripts/test.sh --extended`; skipped otherwise): the
+// real stereoflowd for 10 minutes (STEREOFLOW_CHAOS_SECONDS to change it) while four clients
+// send random valid and invalid requests as fast as they are answered, a subscriber connects
+// and never reads, and the configuration is reloaded every 30 s, alternately from a good and a
+// broken file. It asserts that the daemon never dies and exits cleanly, answers every request
+// (valid ones without an error, invalid ones with one), keeps its memory flat (RSS from a tenth
+// of the run to its end within 2 MB or 2 %) and holds its publish rate (every 30 s window at
+// least 80 % of the median window, as a healthy subscriber counts them).
+#include <signal.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <limits>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "daemon/service/control_handler.hpp"
+#include "service/daemon_harness.hpp"
+
+namespace stereoflow {
+namespace {
+
+using namespace std::chrono_literals;
+using testing::ControlClient;
+using testing::Daemon;
+using testing::Subscriber;
+using testing::wait_for;
+
+bool extended() {
+  const char* e = std::getenv("STEREOFLOW_EXTENDED");
+  return e && std::string(e) == "1";
+}
+
+double soak_seconds() {
+  const char* s = std::getenv("STEREOFLOW_CHAOS_SECONDS");
+  return s ? std::max(30.0, std::atof(s)) : 600.0;
+}
+
+/// One random request and whether it is valid (the daemon must answer it without an error).
+struct RandomRequest {
+  std::string bytes;
+  bool valid = false;
+  bool multipart = false;  // sent as two frames: always refused
+};
+
+RandomRequest random_request(std::mt19937_64& rng) {
+  RandomRequest out;
+  v1::Request req;
+  req.set_request_id(rng());
+  const auto set_param = [&](const char* name, double value) {
+    v1::ParamValue* p = req.mutable_set_params()->add_params();
+    p->set_name(name);
+    p->set_value(value);
+  };
+  switch (rng() % 12) {
+    case 0: req.mutable_get_status(); out.valid = true; break;
+    case 1: req.mutable_get_latest_flow(); out.valid = true; break;
+    case 2: req.mutable_get_config(); out.valid = true; break;
+    case 3: set_param("pipeline.stereo.row_step", 1 + static_cast<double>(rng() % 4)); out.valid = true; break;
+    case 4: set_param("pipeline.stereo.row_step", 1e9); break;                        // out of range
+    case 5: set_param("no.such.parameter", 1); break;                                 // unknown
+    case 6: set_param("pipeline.stereo.row_step", std::numeric_limits<double>::quiet_NaN()); break;
+    case 7: break;                                                                      // no kind at all
+    case 8: {                                                                           // random bytes
+      out.bytes.resize(1 + rng() % 512);
+      for (char& c : out.bytes) c = static_cast<char>(rng());
+      // Random bytes may happen to parse as a valid request: make sure they do not.
+      out.bytes[0] = '\xff';
+      return out;
+    }
+    case 9: {  // a valid request cut short
+      v1::Request v;
+      v.mutable_get_config();
+      v.set_request_id(rng() | 1);
+      out.bytes = v.SerializeAsString();
+      out.bytes.resize(out.bytes.size() - 1);
+      return out;
+    }
+    case 10: out.bytes.assign(ControlHandler::kMaxRequestBytes + 1, 'x'); return out;  // over the size limit
+    default:
+      req.mutable_get_status();
+      out.bytes = req.SerializeAsString();
+      out.multipart = true;
+      return out;
+  }
+  out.bytes = req.SerializeAsString();
+  return out;
+}
+
+TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
+  if (!extended()) GTEST_SKIP() << "the chaos soak runs with STEREOFLOW_EXTENDED=1 (scripts/test.sh --extended)";
+  const double seconds = soak_seconds();
+  Daemon d("", "chaos");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  std::string good;
+  {
+    std::ifstream f(d.config_path());
+    good.assign(std::istreambuf_iterator<char>(f), {});
+  }
+
+  std::atomic<bool> done{false};
+  // A subscriber that connects and never reads (its queue fills; the daemon drops for it).
+  Subscriber stalled(d.ctx(), d.pub_endpoint(), "", 10);
+  // A healthy one counting the flow updates.
+  std::atomic<uint64_t> received{0};
+  std::thread counter([&] {
+    Subscriber sub(d.ctx(), d.pub_endpoint(), "flow", 100000);
+    std::string topic, payload;
+    while (!done.load()) {
+      if (sub.next(topic, payload, 200ms) && topic == "flow") received.fetch_add(1);
+    }
+  });
+  // Four hostile clients.
+  std::atomic<uint64_t> requests{0}, unanswered{0}, wrong{0};
+  std::vector<std::thread> clients;
+  for (int c = 0; c < 4; ++c) {
+    clients.emplace_back([&, c] {
+      std::mt19937_64 rng(1000 + c);
+      zmq::context_t ctx(1);
+      ControlClient client(ctx, d.control_endpoint());
+      zmq::socket_t raw(ctx, zmq::socket_type::dealer);
+      raw.set(zmq::sockopt::linger, 0);
+      raw.set(zmq::sockopt::rcvtimeo, 5000);
+      raw.connect(d.control_endpoint());
+      while (!done.load()) {
+        const RandomRequest rr = random_request(rng);
+        requests.fetch_add(1);
+        v1::Reply reply;
+        if (rr.multipart) {
+          raw.send(zmq::buffer(rr.bytes), zmq::send_flags::sndmore);
+          raw.send(zmq::buffer(rr.bytes), zmq::send_flags::none);
+          zmq::message_t m;
+          if (!raw.recv(m) || !reply.ParseFromArray(m.data(), static_cast<int>(m.size()))) {
+            unanswered.fetch_add(1);
+            continue;
+          }
+        } else if (!client.request_bytes(rr.bytes, reply, 5000ms)) {
+          unanswered.fetch_add(1);
+          continue;
+        }
+        if (reply.has_error() == rr.valid) {
+          if (wrong.fetch_add(1) < 5) std::printf("unexpected reply (valid request: %d): %s\n", rr.valid, reply.DebugString().c_str());
+        }
+      }
+    });
+  }
+
+  // The main thread: liveness, reloads every 30 s, RSS and the publish rate per window.
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  int64_t rss_first = -1, rss_tenth = -1, rss_last = -1;
+  std::vector<double> window_rates;
+  uint64_t window_start_count = received.load();
+  double window_start_s = 0;
+  int reloads = 0;
+  bool alive = true;
+  while (elapsed() < seconds) {
+    std::this_thread::sleep_for(1s);  // the soak's pace (what it waits for is its own length)
+    if (!(alive = d.alive())) break;
+    const double t = elapsed();
+    v1::Reply r;
+    v1::Request status;
+    status.mutable_get_status();
+    if (d.request(status, r, 5000ms)) {
+      const int64_t rss = r.status().rss_kb();
+      if (rss_first < 0) rss_first = rss;
+      if (rss_tenth < 0 && t >= seconds / 10) rss_tenth = rss;
+      rss_last = rss;
+    }
+    if (t - window_start_s >= 30) {
+      const uint64_t n = received.load();
+      window_rates.push_back(static_cast<double>(n - window_start_count) / (t - window_start_s));
+      window_start_count = n;
+      window_start_s = t;
+      // The reload: good and broken files in turn; the daemon says which it got.
+      const bool broken = reloads % 2 == 1;
+      std::ofstream(d.config_path()) << good << (broken ? "service: [unclosed\n" : "");
+      d.signal(SIGHUP);
+      ++reloads;
+      EXPECT_TRUE(wait_for([&] { return !d.alive() || d.status().reload_error().empty() != broken; }, 10s))
+          << "reload " << reloads;
+    }
+  }
+  done = true;
+  for (auto& c : clients) c.join();
+  counter.join();
+  ASSERT_TRUE(alive) << "the daemon died after " << elapsed() << " s:\n" << d.log();
+  const v1::Status end = d.status();
+
+  std::vector<double> sorted = window_rates;
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted.empty() ? 0 : sorted[sorted.size() / 2];
+  const double worst = sorted.empty() ? 0 : sorted.front();
+  const int64_t growth = rss_last - rss_tenth;
+  std::printf("chaos soak: %.0f s, %llu requests (%llu unanswered, %llu wrong), %d reloads, %llu updates received\n",
+              elapsed(), static_cast<unsigned long long>(requests.load()),
+              static_cast<unsigned long long>(unanswered.load()), static_cast<unsigned long long>(wrong.load()), reloads,
+              static_cast<unsigned long long>(received.load()));
+  std::printf("  publish rate per 30 s window: median %.2f, worst %.2f updates/s (%zu windows)\n", median, worst,
+              window_rates.size());
+  std::printf("  daemon: %llu pairs, publish drops %llu, control requests %llu (errors %llu), cpu %.1f %%\n",
+              static_cast<unsigned long long>(end.pairs()), static_cast<unsigned long long>(end.publish_drops()),
+              static_cast<unsigned long long>(end.control_requests()),
+              static_cast<unsigned long long>(end.control_errors()), end.cpu_percent());
+  std::printf("  RSS %lld kB at start, %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
+              static_cast<long long>(rss_first), static_cast<long long>(rss_tenth), static_cast<long long>(rss_last),
+              static_cast<long long>(growth));
+  EXPECT_EQ(unanswered.load(), 0u);
+  EXPECT_EQ(wrong.load(), 0u);
+  EXPECT_GE(window_rates.size(), 1u);
+  EXPECT_GE(worst, 0.8 * median) << "the publish rate fell";
+  EXPECT_GT(median, 0);
+  ASSERT_GE(rss_tenth, 0);
+  EXPECT_LE(growth, std::max<int64_t>(2048, rss_tenth / 50)) << "RSS grew";
+  EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
+}  // namespace
+}  // namespace stereoflow
