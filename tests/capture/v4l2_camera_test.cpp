@@ -381,6 +381,26 @@ struct Rig {
 
 constexpr std::chrono::milliseconds kWait{50};
 
+// Calls next() as a capture thread would until `until_ns` of fake time: every call returns
+// within its timeout and the camera stays down. Then the reopen attempts after attempt `first`
+// must be `gaps_ms` apart (the last gap repeating), each within one call's timeout.
+void expect_reopens_while_down(Rig& rig, int64_t until_ns, size_t first, const std::vector<int64_t>& gaps_ms) {
+  CapturedFrame f;
+  while (rig.dev->now < until_ns) {
+    const int64_t before = rig.dev->now;
+    EXPECT_FALSE(rig.cam->next(f, kWait));
+    EXPECT_LE(rig.dev->now - before, kWait.count() * kMs);
+    EXPECT_EQ(rig.cam->state(), SourceState::kDown);
+  }
+  const auto& at = rig.dev->open_attempt_ns;
+  ASSERT_GE(at.size(), first + gaps_ms.size() + 1);
+  for (size_t i = first + 1; i < at.size(); ++i) {
+    const int64_t want = gaps_ms[std::min(i - first - 1, gaps_ms.size() - 1)] * kMs;
+    EXPECT_GE(at[i] - at[i - 1], want) << "gap " << i;
+    EXPECT_LE(at[i] - at[i - 1], want + kWait.count() * kMs) << "gap " << i;
+  }
+}
+
 TEST(V4l2Camera, PrefersMjpegAndReportsWhatTheDriverGave) {
   SourceConfig cfg = camera_config();
   cfg.width = 650;  // not a size the camera lists: the driver snaps it
@@ -549,25 +569,9 @@ TEST(V4l2Camera, UnplugGoesDownReopensWithBackoffAndResumes) {
   EXPECT_EQ(rig.dev->mapped, 0);  // buffers were unmapped
   EXPECT_TRUE(rig.log.contains("unplugged"));
 
-  // Keep calling next() as a capture thread would, for 20 s of fake time: every call returns
-  // within its timeout, and the absent node is looked for after 0.1, 0.2, 0.4 s and then every
-  // 0.5 s (the backoff, capped while the node is absent: a replugged camera is back soon).
-  while (rig.dev->now < t_unplug + 20'000 * kMs) {
-    const int64_t before = rig.dev->now;
-    EXPECT_FALSE(rig.cam->next(f, kWait));
-    EXPECT_LE(rig.dev->now - before, kWait.count() * kMs);
-    EXPECT_EQ(rig.cam->state(), SourceState::kDown);
-  }
-  const auto& at = rig.dev->open_attempt_ns;
-  ASSERT_GE(at.size(), 7u);
-  std::vector<int64_t> gaps;
-  for (size_t i = 2; i < at.size(); ++i) gaps.push_back(at[i] - at[i - 1]);
-  const int64_t expected[] = {200, 400};
-  for (size_t i = 0; i < gaps.size(); ++i) {
-    const int64_t want = (i < 2 ? expected[i] : 500) * kMs;
-    EXPECT_GE(gaps[i], want) << "gap " << i;
-    EXPECT_LE(gaps[i], want + kWait.count() * kMs) << "gap " << i;
-  }
+  // The absent node is looked for after 0.1, 0.2, 0.4 s and then every 0.5 s (the backoff,
+  // capped while the node is absent: a replugged camera is back soon).
+  expect_reopens_while_down(rig, t_unplug + 20'000 * kMs, 1, {200, 400, 500});
   EXPECT_TRUE(rig.log.contains("not present"));
 
   rig.dev->replug();
@@ -589,20 +593,7 @@ TEST(V4l2Camera, AFailingOpenBacksOffToTheMaximumDelay) {
   // follow 0.1, 0.2, 0.4, ... s capped at reconnect_max_s (5 s).
   Rig rig(camera_config(), [](FakeUvcDevice& d) { d.open_error = -EBUSY; });
   CapturedFrame f;
-  while (rig.dev->now < 1'000 * kMs + 20'000 * kMs) {
-    const int64_t before = rig.dev->now;
-    EXPECT_FALSE(rig.cam->next(f, kWait));
-    EXPECT_LE(rig.dev->now - before, kWait.count() * kMs);
-    EXPECT_EQ(rig.cam->state(), SourceState::kDown);
-  }
-  const auto& at = rig.dev->open_attempt_ns;
-  ASSERT_GE(at.size(), 7u);
-  const int64_t expected[] = {100, 200, 400, 800, 1600, 3200, 5000};
-  for (size_t i = 1; i < at.size(); ++i) {
-    const int64_t want = (i - 1 < 7 ? expected[i - 1] : 5000) * kMs;
-    EXPECT_GE(at[i] - at[i - 1], want) << "gap " << i;
-    EXPECT_LE(at[i] - at[i - 1], want + kWait.count() * kMs) << "gap " << i;
-  }
+  expect_reopens_while_down(rig, rig.dev->now + 20'000 * kMs, 0, {100, 200, 400, 800, 1600, 3200, 5000});
   EXPECT_TRUE(rig.log.contains("cannot open"));
   rig.dev->open_error = 0;
   rig.push_jpeg(jpeg_of(test_gray({640, 480})), 0);
