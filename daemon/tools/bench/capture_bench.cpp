@@ -80,6 +80,25 @@ void MjpegDecodeGrayNoDht(benchmark::State& state) {
 }
 BENCHMARK(MjpegDecodeGrayNoDht)->Unit(benchmark::kMillisecond);
 
+// Reference: libturbojpeg's tjDecompress2 to gray into a reused buffer (what MjpegDecoder used
+// before it read libjpeg's warnings itself).
+void MjpegDecodeGrayTurboJpeg(benchmark::State& state) {
+  const auto& jpeg = camera_jpeg();
+  tjhandle h = tjInitDecompress();
+  int w = 0, ht = 0, sub = 0, cs = 0;
+  auto* src = const_cast<unsigned char*>(jpeg.data());
+  tjDecompressHeader3(h, src, static_cast<unsigned long>(jpeg.size()), &w, &ht, &sub, &cs);
+  cv::Mat gray(ht, w, CV_8UC1);
+  for (auto _ : state) {
+    if (tjDecompress2(h, src, static_cast<unsigned long>(jpeg.size()), gray.data, w, static_cast<int>(gray.step), ht,
+                      TJPF_GRAY, 0) != 0)
+      state.SkipWithError(tjGetErrorStr2(h));
+    benchmark::DoNotOptimize(gray.data);
+  }
+  tjDestroy(h);
+}
+BENCHMARK(MjpegDecodeGrayTurboJpeg)->Unit(benchmark::kMillisecond);
+
 // Reference: OpenCV's decoder to gray (allocates its output every call).
 void MjpegDecodeGrayOpenCV(benchmark::State& state) {
   const auto& jpeg = camera_jpeg();
