@@ -6,7 +6,8 @@
 #   --extended  also the long runs: the 10-minute daemon soak (stereoflow-loadtest --minutes 10)
 #               and bounded libFuzzer runs of the control-request handler and the config loader
 #               (60 s each, build-fuzz/: clang, tests/service/fuzz/run_fuzz.sh); tests that look at
-#               STEREOFLOW_EXTENDED=1 run longer
+#               STEREOFLOW_EXTENDED=1 run longer or only then (the 10-minute chaos soak,
+#               tests/faults/chaos_soak_test.cpp)
 #   --sanitize  also build the daemon, client and capture suites under ASan+UBSan (build-asan/,
 #               the default compiler, no fuzz instrumentation) and run them there
 #   --tsan      also build the same suites under ThreadSanitizer (build-tsan/) and run them there
@@ -22,7 +23,7 @@ for a in "$@"; do
     --extended) extended=1 ;;
     --sanitize) sanitize=1 ;;
     --tsan) tsan=1 ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) echo "test.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done
