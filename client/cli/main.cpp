@@ -108,8 +108,8 @@ int main(int argc, char** argv) {
       "container", "the source container the robot pours from, removed from the images and points (container frame, m)");
   container->require_subcommand(1);
   std::vector<double> c_box, c_cylinder, c_prism, c_z, c_pose;
-  std::string c_spout;
-  double c_margin_px = -1, c_margin_m = -1, c_keep = -1;
+  std::string c_spout, c_exit;
+  double c_margin_px = -1, c_margin_m = -1, c_keep = -1, c_keep_len = -1;
   int64_t c_pose_t_ns = 0;
   auto* container_set = container->add_subcommand("set", "set the container: one of --box, --cylinder, --prism");
   auto* shape = container_set->add_option_group("shape");
@@ -125,7 +125,10 @@ int main(int argc, char** argv) {
   container_set->add_option("--spout", c_spout, "spout x,y,z")->required()->check(kVec3);
   container_set->add_option("--margin-px", c_margin_px, "silhouette growth in the images (default 3)");
   container_set->add_option("--margin-m", c_margin_m, "shape growth, metres (default 0.005)");
-  container_set->add_option("--keep-radius-m", c_keep, "sphere at the spout that is kept (default 0.02)");
+  container_set->add_option("--keep-radius-m", c_keep, "radius of the kept tube below the spout (default 0.01)");
+  container_set->add_option("--keep-length-m", c_keep_len, "its length along the stream's arc (default 0.03)");
+  container_set->add_option("--exit-velocity", c_exit, "the stream's velocity at the spout x,y,z, m/s (default 0)")
+      ->check(kVec3);
   auto* container_clear = container->add_subcommand("clear", "no container from the next frame on");
   auto* container_pose = container->add_subcommand(
       "pose", "send a container pose: 16 numbers, row-major 4x4, X_world = T * X_container");
@@ -279,6 +282,8 @@ int main(int argc, char** argv) {
     if (c_margin_px >= 0) sc.margin_px = c_margin_px;
     if (c_margin_m >= 0) sc.margin_m = c_margin_m;
     if (c_keep >= 0) sc.keep_radius_m = c_keep;
+    if (c_keep_len >= 0) sc.keep_length_m = c_keep_len;
+    if (!c_exit.empty()) sc.exit_velocity = vec3(c_exit);
     return ctl::cmd_container_set(c, sc);
   }
   if (*pose_set) return ctl::cmd_pose_set(c, pose_t_ns, pose_values);

@@ -374,6 +374,8 @@ void to_proto(const SourceContainer& c, v1::SetSourceContainer& out) {
   if (c.margin_px) out.set_margin_px(*c.margin_px);
   if (c.margin_m) out.set_margin_m(*c.margin_m);
   if (c.keep_radius_m) out.set_keep_radius_m(*c.keep_radius_m);
+  if (c.keep_length_m) out.set_keep_length_m(*c.keep_length_m);
+  if (c.exit_velocity) to_proto(*c.exit_velocity, *out.mutable_exit_velocity());
 }
 
 }  // namespace stereoflow::client::detail

@@ -12,6 +12,8 @@ namespace {
 constexpr double kNearM = 1e-3;  // near clipping plane in front of each rectified camera
 constexpr double kMaxSizeM = 10.0;
 constexpr double kMaxMarginPx = 1000.0;
+constexpr double kGravity = 9.81;       // m/s², along the world's -z
+constexpr double kArcStepS = 2.5e-4;    // time step of the arc-length integration
 
 bool finite(const cv::Vec3d& v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
 
@@ -109,11 +111,20 @@ std::string source_container_validate(const SourceContainerModel& c) {
   if (!(c.margin_px >= 0 && c.margin_px <= kMaxMarginPx)) return "margin_px: must be in [0, 1000] px";
   if (!(c.margin_m >= 0 && c.margin_m <= 1.0)) return "margin_m: must be in [0, 1] m";
   if (!(c.keep_radius_m > 0 && c.keep_radius_m <= 1.0)) return "keep_radius_m: must be in (0, 1] m";
+  if (!(c.keep_length_m > 0 && c.keep_length_m <= 1.0)) return "keep_length_m: must be in (0, 1] m";
+  if (!finite(c.exit_velocity) || cv::norm(c.exit_velocity) > SourceContainerModel::kMaxExitSpeedMps)
+    return "exit_velocity: must be finite, at most 10 m/s";
   return "";
 }
 
 SourceContainerExclusion::SourceContainerExclusion(const Rectifier& rect)
-    : rect_(rect), px_(kMaxPixels * kGrowDirs), hull_(kMaxPixels * kGrowDirs + 1), fill_(rect.size()) {}
+    : rect_(rect),
+      px_(kMaxPixels * kGrowDirs),
+      hull_(kMaxPixels * kGrowDirs + 1),
+      keep_px_(kTubeNodes * kGrowDirs),
+      keep_hull_(kTubeNodes * kGrowDirs + 1),
+      fill_(rect.size()),
+      keep_fill_(rect.size()) {}
 
 void SourceContainerExclusion::set(const SourceContainerModel& c) {
   c_ = c;
@@ -172,23 +183,67 @@ bool SourceContainerExclusion::inside_grown(const cv::Vec3d& p) const {
   return true;
 }
 
+SourceContainerExclusion::KeepTube SourceContainerExclusion::keep_tube(const cv::Matx44d& T_world_container) const {
+  // The ballistic arc p(t) = S + v t + g t²/2, sampled at equal arc lengths by integrating |p'|.
+  KeepTube tube;
+  tube.radius = c_.keep_radius_m;
+  const cv::Vec3d S = transform_point(T_world_container, c_.spout);
+  const cv::Vec3d v = rotation_of(T_world_container) * c_.exit_velocity;
+  const cv::Vec3d g(0, 0, -kGravity);
+  const double L = c_.keep_length_m;
+  auto at = [&](double t) { return S + v * t + g * (0.5 * t * t); };
+  // The tangent p'(t) = v + g t (straight down where the stream starts from rest).
+  auto tangent = [&](double t) {
+    const cv::Vec3d d = v + g * t;
+    const double n = cv::norm(d);
+    return n > 1e-9 ? cv::Vec3d(d * (1.0 / n)) : cv::Vec3d(0, 0, -1);
+  };
+  tube.node[0] = S;
+  tube.dir[0] = tangent(0);
+  double s = 0, t = 0;
+  cv::Vec3d prev = S;
+  for (int k = 1; k < kTubeNodes; ++k) {
+    const double target = L * k / (kTubeNodes - 1);
+    while (s < target) {
+      t += kArcStepS;
+      const cv::Vec3d p = at(t);
+      s += cv::norm(p - prev);
+      prev = p;
+    }
+    tube.node[k] = prev;
+    tube.dir[k] = tangent(t);
+  }
+  return tube;
+}
+
+bool SourceContainerExclusion::KeepTube::contains(const cv::Vec3d& p) const {
+  // Flat ends: nothing behind the spout, nothing past the last node.
+  if ((p - node[0]).dot(dir[0]) < 0) return false;
+  if ((p - node[kTubeNodes - 1]).dot(dir[kTubeNodes - 1]) > 0) return false;
+  const double r2 = radius * radius;
+  for (int k = 0; k + 1 < kTubeNodes; ++k) {
+    const cv::Vec3d ab = node[k + 1] - node[k], ap = p - node[k];
+    const double lam = std::clamp(ap.dot(ab) / ab.dot(ab), 0.0, 1.0);
+    const cv::Vec3d e = ap - ab * lam;
+    if (e.dot(e) <= r2) return true;
+  }
+  return false;
+}
+
 bool SourceContainerExclusion::excludes(const cv::Matx44d& T_world_container, const cv::Vec3d& p_world) const {
   if (!active_) return false;
-  const cv::Vec3d spout = transform_point(T_world_container, c_.spout);
-  if (cv::norm(p_world - spout) <= c_.keep_radius_m) return false;
+  if (keep_tube(T_world_container).contains(p_world)) return false;
   return inside_grown(transform_point(rigid_inverse(T_world_container), p_world));
 }
 
 void SourceContainerExclusion::filter_points(const cv::Matx44d& T_world_container, std::vector<cv::Point3f>& pts) const {
   if (!active_) return;
-  const cv::Vec3d spout = transform_point(T_world_container, c_.spout);
-  const double keep2 = c_.keep_radius_m * c_.keep_radius_m;
+  const KeepTube tube = keep_tube(T_world_container);
   const cv::Matx44d T_cw = rigid_inverse(T_world_container);
   size_t kept = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     const cv::Vec3d p(pts[i].x, pts[i].y, pts[i].z);
-    const cv::Vec3d d = p - spout;
-    if (d.dot(d) <= keep2 || !inside_grown(transform_point(T_cw, p))) pts[kept++] = pts[i];
+    if (!inside_grown(transform_point(T_cw, p)) || tube.contains(p)) pts[kept++] = pts[i];
   }
   pts.resize(kept);
 }
@@ -198,7 +253,7 @@ void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera, cons
   if (!active_) return;
   const cv::Matx44d T_cw = rigid_inverse(T_world_camera);
   cv::Mat* masks[2] = {&mask_left, &mask_right};
-  const cv::Vec3d spout_world = transform_point(T_world_container, c_.spout);
+  const KeepTube tube = keep_tube(T_world_container);
   for (int i = 0; i < 2; ++i) {
     const RectifiedView view = RectifiedView::of(rect_, i, T_cw);
     // Container frame -> this rectified camera's frame.
@@ -209,11 +264,11 @@ void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera, cons
       for (int c = 0; c < 3; ++c) T(r, c) = R(r, c);
       T(r, 3) = t[r];
     }
-    cut(view, T, view.to_camera(spout_world), *masks[i]);
+    cut(view, T, tube, *masks[i]);
   }
 }
 
-void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d& T, const cv::Vec3d& spout,
+void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d& T, const KeepTube& tube,
                                    cv::Mat& mask) {
   const int n = ring_n_;
   std::array<cv::Vec3d, 2 * kMaxRing> v;
@@ -248,27 +303,33 @@ void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d&
     h = convex_hull(px_.data(), k, hull_.data());
   }
   if (h < 3 || !fill_.spans(hull_.data(), h)) return;
-  // The keep sphere's image: a disc of the radius its tangent cone has at the spout's depth.
-  const double R = c_.keep_radius_m;
-  const double d2 = spout.dot(spout) - R * R;
-  if (!(d2 > 0)) return;  // the camera is inside the keep sphere: keep everything
-  const bool keep = spout[2] > 0;
-  const cv::Point2d sc = keep ? view.pixel(spout) : cv::Point2d();
-  const double rk = keep ? view.fx * R / std::sqrt(std::max(spout[2] * spout[2] - R * R, 1e-12)) : 0.0;
+  // The keep tube's image: the hull of its circles (each node's, across its tangent, as the
+  // circumscribed kGrowDirs-gon) projected; the tube between two circles is their hull.
+  int nk = 0;
+  const double rc = tube.radius / std::cos(CV_PI / kGrowDirs);
+  for (int j = 0; j < kTubeNodes; ++j) {
+    const cv::Vec3d& d = tube.dir[j];
+    const cv::Vec3d a = std::abs(d[0]) < 0.9 ? cv::Vec3d(1, 0, 0) : cv::Vec3d(0, 1, 0);
+    const cv::Vec3d e1 = cv::normalize(d.cross(a)), e2 = d.cross(e1);
+    for (int k2 = 0; k2 < kGrowDirs; ++k2) {
+      const double ang = 2 * CV_PI * k2 / kGrowDirs;
+      const cv::Vec3d q = view.to_camera(tube.node[j] + (e1 * std::cos(ang) + e2 * std::sin(ang)) * rc);
+      if (q[2] < kNearM) return;  // the tube reaches the camera: keep everything
+      keep_px_[nk++] = view.pixel(q);
+    }
+  }
+  const int hk = convex_hull(keep_px_.data(), nk, keep_hull_.data());
+  const bool keep = hk >= 3 && keep_fill_.spans(keep_hull_.data(), hk);
   for (int r = fill_.first_row(); r <= fill_.last_row(); ++r) {
     const int lo = fill_.lo(r), hi = fill_.hi(r);
     if (lo > hi) continue;
     uint8_t* row = mask.ptr<uint8_t>(r);
-    const double dy = r - sc.y;
-    if (!keep || std::abs(dy) > rk) {
+    const bool in_keep = keep && r >= keep_fill_.first_row() && r <= keep_fill_.last_row() && keep_fill_.lo(r) <= keep_fill_.hi(r);
+    if (!in_keep) {
       std::memset(row + lo, 0, static_cast<size_t>(hi - lo + 1));
       continue;
     }
-    const double half = std::sqrt(rk * rk - dy * dy);
-    const double lim = 4.0 * mask.cols;  // far outside the image, and within int
-    const int k0 = static_cast<int>(std::ceil(std::clamp(sc.x - half, -lim, lim)));
-    const int k1 = static_cast<int>(std::floor(std::clamp(sc.x + half, -lim, lim)));
-    const int a1 = std::min(hi, k0 - 1), b0 = std::max(lo, k1 + 1);
+    const int a1 = std::min(hi, keep_fill_.lo(r) - 1), b0 = std::max(lo, keep_fill_.hi(r) + 1);
     if (a1 >= lo) std::memset(row + lo, 0, static_cast<size_t>(a1 - lo + 1));
     if (hi >= b0) std::memset(row + b0, 0, static_cast<size_t>(hi - b0 + 1));
   }

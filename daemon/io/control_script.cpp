@@ -79,7 +79,7 @@ void emit_pose(YAML::Emitter& out, const char* entry, const char* key, const cv:
 
 SourceContainerModel parse_container(const YAML::Node& n, const std::string& file, const std::string& p) {
   yaml_reject_unknown(n, {"shape", "min", "max", "radius_m", "z_min_m", "z_max_m", "polygon", "spout", "margin_px",
-                          "margin_m", "keep_radius_m"},
+                          "margin_m", "keep_radius_m", "keep_length_m", "exit_velocity"},
                       file, p);
   SourceContainerModel c;
   if (!n["shape"]) throw InputError(yaml_where(file, n, p + ".shape"), "missing key (box, cylinder or prism)");
@@ -115,6 +115,8 @@ SourceContainerModel parse_container(const YAML::Node& n, const std::string& fil
   yaml_read(n, "margin_px", c.margin_px, file, p);
   yaml_read(n, "margin_m", c.margin_m, file, p);
   yaml_read(n, "keep_radius_m", c.keep_radius_m, file, p);
+  yaml_read(n, "keep_length_m", c.keep_length_m, file, p);
+  yaml_read_vec3(n, "exit_velocity", c.exit_velocity, file, p, false);
   const std::string err = source_container_validate(c);
   if (!err.empty()) throw InputError(yaml_where(file, n, p), err);
   return c;
@@ -140,7 +142,10 @@ void emit_container(YAML::Emitter& out, const SourceContainerModel& c) {
   out << YAML::Key << "spout" << YAML::Value;
   vec(c.spout);
   out << YAML::Key << "margin_px" << YAML::Value << c.margin_px << YAML::Key << "margin_m" << YAML::Value << c.margin_m
-      << YAML::Key << "keep_radius_m" << YAML::Value << c.keep_radius_m << YAML::EndMap;
+      << YAML::Key << "keep_radius_m" << YAML::Value << c.keep_radius_m << YAML::Key << "keep_length_m"
+      << YAML::Value << c.keep_length_m << YAML::Key << "exit_velocity" << YAML::Value;
+  vec(c.exit_velocity);
+  out << YAML::EndMap;
 }
 
 }  // namespace

@@ -179,6 +179,8 @@ SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m
   if (m.has_margin_px()) c.margin_px = finite(m.margin_px(), path + ".margin_px");
   if (m.has_margin_m()) c.margin_m = finite(m.margin_m(), path + ".margin_m");
   if (m.has_keep_radius_m()) c.keep_radius_m = finite(m.keep_radius_m(), path + ".keep_radius_m");
+  if (m.has_keep_length_m()) c.keep_length_m = finite(m.keep_length_m(), path + ".keep_length_m");
+  if (m.has_exit_velocity()) c.exit_velocity = vec_from(m.exit_velocity(), true, path + ".exit_velocity");
   const std::string err = source_container_validate(c);
   if (!err.empty()) throw_validation(err, path);
   return c;
@@ -209,6 +211,8 @@ void source_container_to_proto(const SourceContainerModel& c, v1::SetSourceConta
   out.set_margin_px(c.margin_px);
   out.set_margin_m(c.margin_m);
   out.set_keep_radius_m(c.keep_radius_m);
+  out.set_keep_length_m(c.keep_length_m);
+  set_vec(c.exit_velocity, out.mutable_exit_velocity());
 }
 
 cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path,

@@ -16,6 +16,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/rigid_transform.hpp"
 
 namespace stereoflow {
 
@@ -1735,6 +1736,11 @@ SourceContainerModel PouringScene::container_model() const {
   const cv::Matx44d T = container_pose(0.0);
   const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
   m.spout = R.t() * (spout(0.0) - cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)));
+  // The planned exit velocity, in the container frame of the first pour's middle (the tilt
+  // while pouring): the keep tube then follows the stream's start below the lip.
+  const auto& pours = scenario_.pour_intervals_s;
+  const double t_pour = pours.empty() ? 0.0 : 0.5 * (pours.front()[0] + pours.front()[1]);
+  m.exit_velocity = rotation_of(container_pose(t_pour)).t() * planned_exit_velocity();
   return m;
 }
 

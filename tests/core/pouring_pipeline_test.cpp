@@ -238,8 +238,8 @@ TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
 }
 
 // The source container over the stream's upper part, moved there by its pose stream: frames
-// before the move find the stream, frames after it keep only the points in the keep sphere at
-// the spout; every frame's container pose is the stream interpolated at its capture time; and
+// before the move find the stream, frames after it keep only the points in the keep tube
+// below the spout; every frame's container pose is the stream interpolated at its capture time; and
 // the steady state allocates nothing.
 TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
   const StereoCalibration calib = make_rig();
@@ -253,7 +253,8 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
   c.box_min = {-0.02, -0.02, -0.05};
   c.box_max = {0.03, 0.02, 0.26};
   c.spout = {0.01, 0.0, 0.12};
-  c.keep_radius_m = 0.02;
+  c.keep_radius_m = 0.02;  // exit velocity 0: the tube hangs straight down from the spout
+  c.keep_length_m = 0.05;
   ASSERT_EQ(source_container_validate(c), "");
   pipe.stereo().set_source_container(c);
   const int64_t frame_ns = 16'666'667, offset_ns = 7'000'000;
@@ -279,8 +280,10 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
       flow_before += r.summary.flow;
     } else if (r.t_left_ns >= 21 * frame_ns) {
       points_after += static_cast<int>(r.points.size());
-      for (const cv::Point3f& p : r.points)
-        far_from_spout += cv::norm(cv::Vec3d(p.x, p.y, p.z) - c.spout) > c.keep_radius_m + 1e-6;
+      for (const cv::Point3f& p : r.points) {
+        const double below = c.spout[2] - p.z, off = std::hypot(p.x - c.spout[0], p.y - c.spout[1]);
+        far_from_spout += below < -1e-6 || below > c.keep_length_m + 1e-6 || off > c.keep_radius_m + 1e-6;
+      }
     }
   };
   const long steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink, [&](int i) {
@@ -289,8 +292,8 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
   pipe.finish(sink);
   EXPECT_EQ(results, 60);
   EXPECT_GT(flow_before, 8);
-  EXPECT_EQ(far_from_spout, 0) << "points on the container outside the keep sphere";
-  EXPECT_GT(points_after, 0) << "the keep sphere at the spout keeps the stream's start";
+  EXPECT_EQ(far_from_spout, 0) << "points on the container outside the keep tube";
+  EXPECT_GT(points_after, 0) << "the keep tube below the spout keeps the stream's start";
   EXPECT_EQ(steady_allocations, 0) << "heap allocations in 20 steady-state frames";
   // Cleared: nothing is removed any more.
   EXPECT_TRUE(pipe.stereo().source_container().excludes(at_x(0.0), {0.01, 0.0, 0.05}));

@@ -1,5 +1,5 @@
 // The source container's exclusion: its projected silhouette (hull + margins) in both rectified
-// masks, its volume in the points, the keep region at the spout, validation, and ROI volumes
+// masks, its volume in the points, the keep tube below the spout, validation, and ROI volumes
 // given in the container frame.
 #include "daemon/core/source_container.hpp"
 
@@ -42,6 +42,7 @@ SourceContainerModel box_container() {
   c.margin_px = 4;
   c.margin_m = 0.01;
   c.keep_radius_m = 0.015;
+  c.exit_velocity = {0.3, 0.0, -0.05};
   return c;
 }
 
@@ -56,6 +57,36 @@ SourceContainerModel cylinder_container() {
   c.margin_m = 0.005;
   c.keep_radius_m = 0.02;
   return c;
+}
+
+// The keep tube's surface, world frame, computed apart from the implementation: circles of
+// keep_radius_m every 0.5 mm of the arc S + v t + g t²/2 (g along the world's -z) up to
+// keep_length_m, each across the arc's tangent there.
+std::vector<cv::Vec3d> tube_samples(const SourceContainerModel& c, const cv::Matx44d& T_wc) {
+  const cv::Vec3d S = transform_point(T_wc, c.spout);
+  const cv::Vec3d v = rotation_of(T_wc) * c.exit_velocity;
+  std::vector<cv::Vec3d> out;
+  double s = 0, t = 0, next = 0;
+  cv::Vec3d prev = S;
+  while (s <= c.keep_length_m) {
+    const cv::Vec3d p = S + v * t + cv::Vec3d(0, 0, -0.5 * 9.81 * t * t);
+    s += cv::norm(p - prev);
+    prev = p;
+    if (s >= next) {
+      cv::Vec3d d = v + cv::Vec3d(0, 0, -9.81 * t);
+      if (cv::norm(d) < 1e-9) d = {0, 0, -1};
+      d = cv::normalize(d);
+      const cv::Vec3d e1 = cv::normalize(d.cross(std::abs(d[0]) < 0.9 ? cv::Vec3d(1, 0, 0) : cv::Vec3d(0, 1, 0)));
+      const cv::Vec3d e2 = d.cross(e1);
+      for (int k = 0; k < 64; ++k) {
+        const double a = 2 * CV_PI * k / 64;
+        out.push_back(p + (e1 * std::cos(a) + e2 * std::sin(a)) * c.keep_radius_m);
+      }
+      next += 0.0005;
+    }
+    t += 1e-5;
+  }
+  return out;
 }
 
 // Surface samples of the grown shape, container frame (dense: their hull is the silhouette).
@@ -83,7 +114,9 @@ class SourceContainerTest : public ::testing::Test {
   // Cuts `c` at T_world_container from all-255 masks and checks each camera's mask against the
   // silhouette computed independently: every pixel whose centre lies more than one pixel
   // inside the hull grown by margin_px is cleared, every pixel more than one pixel outside is
-  // kept, and the spout's keep disc stays. Returns the cleared pixels of the left mask.
+  // kept, and the keep tube's image (the hull of its projection) stays: pixels more than a
+  // pixel inside it are kept, those more than two pixels outside it are cut. Returns the
+  // cleared pixels of the left mask.
   int check_silhouette(const SourceContainerModel& c, const cv::Matx44d& T_wc) {
     cut_.set(c);
     cv::Mat masks[2] = {cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255)), cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255))};
@@ -98,20 +131,24 @@ class SourceContainerTest : public ::testing::Test {
       }
       std::vector<cv::Point2f> hull;
       cv::convexHull(px, hull);
-      const cv::Vec3d spout = transform_point(T_wc, c.spout);
-      const cv::Point2d sp = project(P, spout);
-      const double rk = P(0, 0) * c.keep_radius_m / spout[2];
-      int inside = 0, wrong_in = 0, wrong_out = 0;
+      std::vector<cv::Point2f> tube_px, tube_hull;
+      for (const cv::Vec3d& p : tube_samples(c, T_wc)) {
+        const cv::Point2d q = project(P, p);
+        tube_px.emplace_back(static_cast<float>(q.x), static_cast<float>(q.y));
+      }
+      cv::convexHull(tube_px, tube_hull);
+      int inside = 0, wrong_in = 0, wrong_out = 0, kept = 0;
       for (int y = 0; y < masks[cam].rows; ++y)
         for (int x = 0; x < masks[cam].cols; ++x) {
           const double d = cv::pointPolygonTest(hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
-          const double to_spout = std::hypot(x - sp.x, y - sp.y);
+          const double to_tube = cv::pointPolygonTest(tube_hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
           const uint8_t v = masks[cam].at<uint8_t>(y, x);
-          if (to_spout < 0.9 * rk) {
-            EXPECT_EQ(v, 255) << "keep region, camera " << cam << " at " << x << "," << y;
+          if (to_tube > 1) {
+            EXPECT_EQ(v, 255) << "keep tube, camera " << cam << " at " << x << "," << y;
+            ++kept;
             continue;
           }
-          if (to_spout < 1.1 * rk + 1) continue;  // the keep disc's own edge
+          if (to_tube > -2) continue;  // the keep tube's own edge
           if (d > -(c.margin_px - 1)) {
             ++inside;
             wrong_in += v != 0;
@@ -120,6 +157,7 @@ class SourceContainerTest : public ::testing::Test {
           }
         }
       EXPECT_GT(inside, 500) << cam;
+      EXPECT_GT(kept, 20) << "the keep tube's image, camera " << cam;
       EXPECT_EQ(wrong_in, 0) << "silhouette pixels left in camera " << cam;
       EXPECT_EQ(wrong_out, 0) << "pixels beyond hull + margin cleared in camera " << cam;
       if (cam == 0) cleared_left = static_cast<int>(masks[0].total()) - cv::countNonZero(masks[0]);
@@ -170,26 +208,44 @@ TEST_F(SourceContainerTest, ContainerPartlyBehindTheNearPlaneClearsWhatIsInFront
   EXPECT_GT(cv::countNonZero(l), 1000);
 }
 
-TEST_F(SourceContainerTest, VolumeExcludesInsideAndMarginButKeepsTheSpoutRegion) {
-  const SourceContainerModel c = box_container();
+TEST_F(SourceContainerTest, VolumeExcludesInsideAndMarginButKeepsTheTubeBelowTheSpout) {
+  SourceContainerModel c = box_container();
+  c.exit_velocity = {0, 0, 0};  // falls from rest: the tube hangs straight down
+  c.keep_radius_m = 0.01;
   cut_.set(c);
-  const cv::Matx44d T = pose({0.0, 0.0, CV_PI / 2}, {0.1, 0.2, 0.3});  // container x = world y
+  const cv::Matx44d T = pose({0.0, 0.0, CV_PI / 2}, {0.1, 0.2, 0.3});  // container x = world y, z = z
   auto world = [&](double x, double y, double z) { return transform_point(T, cv::Vec3d(x, y, z)); };
   EXPECT_TRUE(cut_.excludes(T, world(0, 0, 0)));
   EXPECT_TRUE(cut_.excludes(T, world(0.04 + 0.005, 0.0, -0.02)));   // within margin_m of a face
   EXPECT_FALSE(cut_.excludes(T, world(0.04 + 0.015, 0.0, -0.02)));  // beyond it
   EXPECT_FALSE(cut_.excludes(T, world(0.0, 0.0, 0.06 + 0.012)));
   EXPECT_TRUE(cut_.excludes(T, world(0.0, 0.0, 0.06 + 0.008)));
-  EXPECT_FALSE(cut_.excludes(T, world(0.04, 0.0, 0.05)));    // 1 cm from the spout: kept
-  EXPECT_TRUE(cut_.excludes(T, world(0.02, 0.0, 0.04)));     // 2.8 cm from it: removed
+  EXPECT_FALSE(cut_.excludes(T, world(0.04, 0.0, 0.045)));   // 1.5 cm straight below the spout: kept
+  EXPECT_FALSE(cut_.excludes(T, world(0.032, 0.0, 0.035)));  // 2.5 cm below, 8 mm off the axis: kept
+  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.015, 0.06)));   // the lip 1.5 cm beside the spout
+  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.0, 0.065)));    // 5 mm above the spout: behind the tube's start
+  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.0, 0.06 - 0.034)));  // below the tube's end
+  EXPECT_TRUE(cut_.excludes(T, world(0.02, 0.0, 0.04)));
   std::vector<cv::Point3f> pts;
-  for (const cv::Vec3d& p : {world(0, 0, 0), world(0.2, 0, 0), world(0.04, 0, 0.055), world(0, 0.029, 0)})
+  for (const cv::Vec3d& p : {world(0, 0, 0), world(0.2, 0, 0), world(0.04, 0, 0.055), world(0, 0.029, 0),
+                             world(0.045, 0.01, 0.06)})
     pts.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
-  const cv::Point3f far = pts[1], spout = pts[2];
+  const cv::Point3f far = pts[1], below_spout = pts[2];
   cut_.filter_points(T, pts);
   ASSERT_EQ(pts.size(), 2u);
   EXPECT_EQ(pts[0], far);
-  EXPECT_EQ(pts[1], spout);
+  EXPECT_EQ(pts[1], below_spout);
+
+  // Leaving at 0.5 m/s along the container's x, the stream's start arcs out along world y: the
+  // point straight below the spout is the container's now, the arc's points are kept.
+  c.exit_velocity = {0.5, 0, 0};
+  cut_.set(c);
+  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.0, 0.045)));
+  for (const double t : {0.005, 0.015}) {  // on the arc, inside the grown box
+    const cv::Vec3d p = transform_point(T, c.spout) + cv::Vec3d(0, 0.5 * t, -0.5 * 9.81 * t * t);
+    EXPECT_FALSE(cut_.excludes(T, p)) << t;
+    EXPECT_TRUE(cut_.excludes(T, p + cv::Vec3d(0.02, 0, 0))) << "2 cm beside the arc, t = " << t;
+  }
   cut_.clear();
   EXPECT_FALSE(cut_.excludes(T, world(0, 0, 0)));
 }
@@ -229,6 +285,10 @@ TEST(SourceContainerValidate, NamesTheBadField) {
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_px = -1; }).rfind("margin_px:", 0), 0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_m = NAN; }).rfind("margin_m:", 0), 0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_radius_m = 0; }).rfind("keep_radius_m:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 0; }).rfind("keep_length_m:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 1.5; }).rfind("keep_length_m:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.exit_velocity[1] = NAN; }).rfind("exit_velocity:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.exit_velocity = {0, 11, 0}; }).rfind("exit_velocity:", 0), 0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) {
               c = cylinder_container();
               c.radius_m = 0;

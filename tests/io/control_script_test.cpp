@@ -236,6 +236,8 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
   in[2].container.z_min_m = -0.05;
   in[2].container.z_max_m = 0.07;
   in[2].container.keep_radius_m = 0.025;
+  in[2].container.keep_length_m = 0.04;
+  in[2].container.exit_velocity = {0.3, -0.1 / 3, -0.05};
   in[3].t_ns = 12;
   in[3].kind = ControlEntry::Kind::kSetSourceContainer;
   in[3].container.shape = SourceContainerModel::Shape::kPrism;
@@ -269,6 +271,8 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
     EXPECT_EQ(b.margin_px, a.margin_px) << i;
     EXPECT_EQ(b.margin_m, a.margin_m) << i;
     EXPECT_EQ(b.keep_radius_m, a.keep_radius_m) << i;
+    EXPECT_EQ(b.keep_length_m, a.keep_length_m) << i;
+    EXPECT_EQ(b.exit_velocity, a.exit_velocity) << i;
     for (int k = 0; k < 16; ++k) EXPECT_EQ(out[i].T_world_container.val[k], in[i].T_world_container.val[k]) << i;
   }
   EXPECT_EQ(out[4].roi.cones[0].frame, RoiFrame::kContainer);

@@ -224,6 +224,8 @@ TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
   ASSERT_TRUE(held);
   EXPECT_EQ(held->margin_px, SourceContainerModel::kDefaultMarginPx);  // absent: the documented defaults
   EXPECT_EQ(held->keep_radius_m, SourceContainerModel::kDefaultKeepRadiusM);
+  EXPECT_EQ(held->keep_length_m, SourceContainerModel::kDefaultKeepLengthM);
+  EXPECT_EQ(held->exit_velocity, cv::Vec3d(0, 0, 0));
   const auto expect_error = [&](const std::function<void(v1::SetSourceContainer&)>& edit, v1::Error::Code code,
                                 const std::string& field) {
     v1::Request req = ok;
@@ -243,6 +245,9 @@ TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
   expect_error([](C& c) { c.set_margin_px(-1); }, RANGE, "set_source_container.margin_px");
   expect_error([](C& c) { c.set_margin_m(INFINITY); }, INVALID, "set_source_container.margin_m");
   expect_error([](C& c) { c.set_keep_radius_m(0); }, RANGE, "set_source_container.keep_radius_m");
+  expect_error([](C& c) { c.set_keep_length_m(2); }, RANGE, "set_source_container.keep_length_m");
+  expect_error([](C& c) { c.mutable_exit_velocity()->set_y(20); }, RANGE, "set_source_container.exit_velocity");
+  expect_error([](C& c) { c.mutable_exit_velocity()->set_x(NAN); }, INVALID, "set_source_container.exit_velocity.x");
   expect_error([](C& c) { c.mutable_spout()->set_x(50); }, RANGE, "set_source_container.spout");
   expect_error([](C& c) { c.mutable_cylinder()->set_z_max_m(0.1); }, RANGE, "set_source_container.cylinder.radius_m");
   expect_error(

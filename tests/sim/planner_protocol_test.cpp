@@ -135,12 +135,17 @@ TEST(PlannerProtocol, TheWrittenSequenceCarriesTheProtocol) {
 }
 
 // The container protocol: the container model is the scene's, its pose stream carries the
-// spout where the scene has it at every time, the true stream is not inside the model (except
-// at the spout, in the keep sphere), and control.yaml carries the chord cone, the container
-// and a pose every 10 ms.
+// spout where the scene has it at every time, the true stream is not removed by it (the keep
+// tube along the planned exit velocity holds its start at the spout), on the reference
+// members and on tuning members of other exit speeds, and control.yaml carries the chord
+// cone, the container and a pose every 10 ms.
 TEST(PlannerProtocol, TheContainerProtocolSendsTheTrueContainerAndItsPoses) {
-  for (const char* name : {"water_path", "no_flow_moving"}) {
-    const PouringScene scene(pouring_scenario(name), 1);
+  const std::pair<const char*, int> members[] = {{"water_path", 1}, {"no_flow_moving", 1}, {"water_path", 2},
+                                                 {"water_path", 3}, {"water_path", 4}, {"water_path", 5},
+                                                 {"powder_shake", 2}, {"powder_shake", 3}, {"powder_shake", 4},
+                                                 {"powder_shake", 5}};
+  for (const auto& [name, seed] : members) {
+    const PouringScene scene(seed == 1 ? pouring_scenario(name) : pouring_family_member(name, seed), seed);
     const SourceContainerModel m = scene.container_model();
     ASSERT_EQ(source_container_validate(m), "") << name;
     const Rectifier rect(scene.calibration());
@@ -159,9 +164,9 @@ TEST(PlannerProtocol, TheContainerProtocolSendsTheTrueContainerAndItsPoses) {
         excluded += cut.excludes(T, cv::Vec3d(p.x, p.y, p.z));
       }
     }
-    if (std::string(name) == "water_path") {
-      EXPECT_GT(stream_points, 100);
-      EXPECT_LT(excluded, stream_points / 50) << "the container model covers the stream";
+    if (std::string(name) != "no_flow_moving") {
+      EXPECT_GT(stream_points, 100) << name << " " << seed;
+      EXPECT_LT(excluded, stream_points / 50) << "the container model covers the stream: " << name << " " << seed;
     }
   }
   const fs::path dir = fs::temp_directory_path() / ("stereoflow_protocol_c_" + std::to_string(::getpid()));

@@ -128,7 +128,7 @@ struct Roi {
 
 /// The source container the robot pours from (SetSourceContainer), container frame, metres.
 /// The daemon removes its silhouette from the image masks and its volume from the points,
-/// except a sphere at the spout (docs/protocol.md).
+/// except a short tube along the stream's predicted start below the spout (docs/protocol.md).
 struct SourceContainer {
   enum class Shape { kBox, kCylinder, kPrism };
   Shape shape = Shape::kBox;
@@ -139,7 +139,9 @@ struct SourceContainer {
   Vec3 spout;
   std::optional<double> margin_px;      ///< unset: 3 px
   std::optional<double> margin_m;       ///< unset: 0.005 m
-  std::optional<double> keep_radius_m;  ///< unset: 0.02 m
+  std::optional<double> keep_radius_m;  ///< the keep tube's radius; unset: 0.01 m
+  std::optional<double> keep_length_m;  ///< its length along the arc; unset: 0.03 m
+  std::optional<Vec3> exit_velocity;    ///< the stream's velocity at the spout, container frame, m/s; unset: 0
 };
 
 /// Percentiles of a latency over the last status period.

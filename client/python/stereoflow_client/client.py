@@ -230,10 +230,11 @@ class Client:
         return self._call("set_camera_pose", "set_camera_pose", False, fill).poses_held
 
     def set_source_container(self, spout, box=None, cylinder=None, prism=None, margin_px=None,
-                             margin_m=None, keep_radius_m=None):
+                             margin_m=None, keep_radius_m=None, keep_length_m=None, exit_velocity=None):
         """SetSourceContainer (container frame, metres) -> container version. Exactly one shape:
         box=(min_xyz, max_xyz), cylinder=(radius_m, z_min_m, z_max_m) about the container's z,
-        prism=([(x, y), ...], z_min_m, z_max_m) convex. Margins unset: the daemon's defaults."""
+        prism=([(x, y), ...], z_min_m, z_max_m) convex. exit_velocity=(x, y, z) m/s in the
+        container frame. Margins and keep tube unset: the daemon's defaults."""
         def fill(m):
             if box is not None:
                 _vec3(m.box.min, box[0])
@@ -244,7 +245,10 @@ class Client:
                 m.prism.polygon.extend(float(c) for v in prism[0] for c in v)
                 m.prism.z_min_m, m.prism.z_max_m = float(prism[1]), float(prism[2])
             _vec3(m.spout, spout)
-            for name, v in (("margin_px", margin_px), ("margin_m", margin_m), ("keep_radius_m", keep_radius_m)):
+            if exit_velocity is not None:
+                _vec3(m.exit_velocity, exit_velocity)
+            for name, v in (("margin_px", margin_px), ("margin_m", margin_m), ("keep_radius_m", keep_radius_m),
+                            ("keep_length_m", keep_length_m)):
                 if v is not None:
                     setattr(m, name, float(v))
         return self._call("set_source_container", "set_source_container", False, fill).container_version
