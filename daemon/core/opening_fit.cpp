@@ -625,10 +625,8 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   const bool has_fine = !fine_.feature[0].empty() && params_.fine_iterations > 0;
   modes_.resize(std::min(modes_.size(), static_cast<size_t>(std::max(1, params_.fine_modes))));
   const bool scan_wall = !(shape.wall_m > 0) && bounds.wall_max_m > 0;
-  for (size_t i = 0; i < modes_.size(); ++i) {
-    Mode& m = modes_[i];
+  auto refine_mode = [&](Mode& m, uint32_t seed) {
     wall_now_m_ = shape.wall_m;
-    const uint32_t seed = params_.seed + 1000u + static_cast<uint32_t>(i);
     if (has_fine) run_cmaes(m.x, params_.fine_iterations, params_.fine_sigma, true, seed);
     if (params_.depth_iterations > 0) refine_depth(m.x);
     // One border found; look for the other one and refit the rim as both.
@@ -642,17 +640,43 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
     m.wall_m = wall_now_m_;
     describe(m);
     m.f = robust_objective(m.x, has_fine);
+  };
+  for (size_t i = 0; i < modes_.size(); ++i) {
+    Mode& m = modes_[i];
+    refine_mode(m, params_.seed + 1000u + static_cast<uint32_t>(i));
   }
   // A mode on the bounds is something outside the search box: ranked after those inside, and
   // no competitor of theirs.
   std::stable_sort(modes_.begin(), modes_.end(), [](const Mode& a, const Mode& b) {
     return a.at_bound != b.at_bound ? !a.at_bound : a.f < b.f;
   });
+  // The opening is the container's top end: a coaxial circle of the rim's size above the best
+  // mode (the rim above the cup's base, a printed band or the liquid surface) replaces it.
+  {
+    Mode top = modes_[0];
+    wall_now_m_ = top.wall_m;
+    if (params_.top_scan_max_m > 0 && climb_to_top(top.x)) {
+      refine_mode(top, params_.seed + 3000u);
+      // Kept only when it stays above, scores comparably and aligns with the edges as a rim does.
+      if (top.f < 0 && !top.at_bound && top.f <= params_.top_min_ratio * modes_[0].f &&
+          (top.centre - modes_[0].centre).dot(modes_[0].axis) > 0.5 * params_.top_scan_min_m &&
+          mode_quality(top, has_fine) >= params_.min_quality)
+        modes_.insert(modes_.begin(), top);
+    }
+  }
   const Mode& best = modes_[0];
   wall_now_m_ = best.wall_m;
+  // A coaxial circle below the opening is explained (base, band, liquid): not a competitor.
+  auto below_best = [&](const Mode& m) {
+    const cv::Vec3d d = best.centre - m.centre;
+    const double up = d.dot(best.axis);
+    return up > 0.5 * params_.top_scan_min_m && cv::norm(d - up * best.axis) < 0.25 * shape_radius_m_ &&
+           best.axis.dot(m.axis) > std::cos(params_.top_axis_deg * CV_PI / 180.0);
+  };
   const Mode* rival = nullptr;
   for (size_t i = 1; i < modes_.size() && !rival; ++i)
-    if (modes_[i].f < 0 && !modes_[i].at_bound && !same_mode(best, modes_[i])) rival = &modes_[i];
+    if (modes_[i].f < 0 && !modes_[i].at_bound && !same_mode(best, modes_[i]) && !below_best(modes_[i]))
+      rival = &modes_[i];
 
   OpeningFit out;
   // Report the pose actually scored (inside the bounds).
@@ -798,6 +822,21 @@ double OpeningFitter::robust_objective(const double* x, bool fine) {
   return std::min(ml, mr) < params_.min_matched ? 1.0 : -(sl + sr) * rings_;
 }
 
+double OpeningFitter::mode_quality(const Mode& m, bool fine) {
+  double xc[8], penalty, scale, wall, sl, sr, ml, mr, align_l, align_r;
+  clamp_to_bounds(m.x, xc, penalty);
+  cv::Matx44d T;
+  const double wall_before = wall_now_m_;
+  wall_now_m_ = m.wall_m;
+  pose_from_params(xc, T, scale, wall);
+  evaluate_rings(*shape_, T, fine, sl, sr, ml, mr, scale, wall);
+  const Edges& e = fine && !fine_.feature[0].empty() ? fine_ : coarse_;
+  image_score(0, e, ml, &align_l);
+  image_score(1, e, mr, &align_r);
+  wall_now_m_ = wall_before;
+  return 0.5 * (align_l + align_r);
+}
+
 void OpeningFitter::describe(Mode& m) const {
   double xc[8], penalty, scale, wall;
   clamp_to_bounds(m.x, xc, penalty);
@@ -818,8 +857,54 @@ bool OpeningFitter::at_bound(const double* xc) const {
   return out;
 }
 
+bool OpeningFitter::climb_to_top(double* x) {
+  double xc[8], penalty, scale, wall;
+  clamp_to_bounds(x, xc, penalty);
+  cv::Matx44d T;
+  pose_from_params(xc, T, scale, wall);
+  const cv::Vec3d axis(T(0, 2), T(1, 2), T(2, 2));
+  // Robust score (coarse edges) of the rim model moved up along its axis; 0 where an image has
+  // too few matched samples.
+  auto ring_score = [&](double h) {
+    cv::Matx44d Th = T;
+    for (int i = 0; i < 3; ++i) Th(i, 3) += h * axis[i];
+    double sl, sr, ml, mr;
+    robust_ = true;
+    evaluate_rings(*shape_, Th, false, sl, sr, ml, mr, scale, wall);
+    robust_ = false;
+    return std::min(ml, mr) < params_.min_matched ? 0.0 : sl + sr;
+  };
+  const double step = params_.top_scan_step_m;
+  const int n = static_cast<int>(params_.top_scan_max_m / step);
+  profile_.assign(static_cast<size_t>(n + 2), 0.0);
+  profile_[0] = ring_score(0.0);
+  int last = 0;
+  for (int i = 1; i <= n + 1; ++i) {
+    bool inside = true;  // within the search box
+    for (int j = 0; j < 3; ++j) inside &= std::abs(xc[j] + i * step * axis[j] / bounds_.translation_m) <= 1.0;
+    if (!inside) break;
+    profile_[static_cast<size_t>(i)] = ring_score(i * step);
+    last = i;
+  }
+  // The highest clear peak: at least top_scan_min_m up, top_min_ratio of the start's score,
+  // and separated from the start by a dip (not the start's own shoulder).
+  int top = -1;
+  double dip = profile_[0];
+  for (int i = 1; i < last; ++i) {
+    const double v = profile_[static_cast<size_t>(i)];
+    if (i * step >= params_.top_scan_min_m && v >= profile_[i - 1] && v >= profile_[i + 1] &&
+        v >= params_.top_min_ratio * profile_[0] && dip <= params_.top_dip * v)
+      top = i;
+    dip = std::min(dip, v);
+  }
+  if (top < 0) return false;
+  for (int j = 0; j < 3; ++j) x[j] = xc[j] + top * step * axis[j] / bounds_.translation_m;
+  for (int j = 3; j < dof_; ++j) x[j] = xc[j];
+  return true;
+}
+
 bool OpeningFitter::same_mode(const Mode& a, const Mode& b, double widen) const {
-  const double cos_sep = std::cos(params_.mode_separation_deg * CV_PI / 180.0);
+  const double cos_sep = std::cos(widen * params_.mode_separation_deg * CV_PI / 180.0);
   return cv::norm(a.centre - b.centre) < widen * params_.mode_separation_m && a.axis.dot(b.axis) > cos_sep;
 }
 

@@ -145,8 +145,19 @@ class OpeningFitter {
     /// their axes by at least this angle.
     double mode_separation_m = 0.0025;
     double mode_separation_deg = 2.0;
-    /// Coarse optima are one mode within coarse_merge times that distance.
+    /// Coarse optima are one mode within coarse_merge times that distance and angle.
     double coarse_merge = 4.0;
+    /// The opening is the container's top end: the best pose's rim is moved up its axis in
+    /// steps of top_scan_step_m up to top_scan_max_m (0 disables); a peak at least
+    /// top_scan_min_m up, scoring at least top_min_ratio of the start, after a dip to
+    /// top_dip of its score, is refined and replaces the best pose when it stays above it.
+    /// A coaxial pose below the opening (within top_axis_deg) is not a competitor.
+    double top_scan_step_m = 0.002;
+    double top_scan_max_m = 0.15;
+    double top_scan_min_m = 0.006;
+    double top_min_ratio = 0.6;
+    double top_dip = 0.8;
+    double top_axis_deg = 5.0;
     /// Trust: a fit is refused as ambiguous when its score margin over a competing mode is
     /// below this, or when fewer than min_stereo_support of its rim points are on edges in
     /// both images.
@@ -244,6 +255,8 @@ class OpeningFitter {
     cv::Vec3d centre, axis;
   };
   void describe(Mode& m) const;
+  /// The quality (OpeningFit::quality) of a mode's pose.
+  double mode_quality(const Mode& m, bool fine);
   /// Corrects the depth of parameters x by the rim's measured disparity (refine_depth).
   void refine_depth(double* x);
   /// After a one-edge fit at x: the size of the rim's other border (a second peak of the
@@ -251,8 +264,11 @@ class OpeningFitter {
   bool find_second_border(const double* x, double& outer_scale, double& wall_m);
   /// Mean unblurred gradient across the current (one-ring) rim_px_, both images.
   double sharp_ring_score() const;
+  /// The rim model at x moved up its axis (within the bounds): true with x at the highest
+  /// clear peak of its score (opening_fit.md, "The opening is the top").
+  bool climb_to_top(double* x);
   /// Two poses are one mode (centres within widen x mode_separation_m, axes within
-  /// mode_separation_deg).
+  /// widen x mode_separation_deg).
   bool same_mode(const Mode& a, const Mode& b, double widen = 1.0) const;
   /// The clamped parameters lie on the search bounds (within bound_margin).
   bool at_bound(const double* xc) const;

@@ -4,13 +4,15 @@
 // The quick test runs a few tuning members (seeds < 1000); the held-out evaluation (seeds
 // 1000+, 20 starts each) runs with STEREOFLOW_EXTENDED=1 and prints the share within the bar
 // and the worst error of a fit reported as fitted. STEREOFLOW_FAMILY_FIRST / _COUNT / _STARTS
-// choose other members (e.g. FIRST=0 to tune).
+// choose other members (e.g. FIRST=0 to tune); STEREOFLOW_FAMILY_DUMP=<dir> writes each wrong or
+// refused fit's rim over both images there.
 #include <cstdio>
 #include <cstdlib>
 #include <string>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "cup_scene.hpp"
 #include "daemon/core/opening_fit.hpp"
@@ -34,14 +36,34 @@ struct FamilyResult {
   double worst_fitted_mm = 0;
 };
 
+/// Draws the true rim (green) and a fit's rim (red: fitted, blue: refused) over both images,
+/// side by side, into <dir>/fit_<seed>_<start>.png.
+void dump_fit(const char* dir, int seed, int k, OpeningFitter& fitter, const cv::Mat& left, const cv::Mat& right,
+              const OpeningShape& shape, const testing::Cup& cup, const OpeningFit& fit) {
+  cv::Mat pair, out;
+  cv::hconcat(left, right, pair);
+  cv::cvtColor(pair, out, cv::COLOR_GRAY2BGR);
+  auto draw = [&](const cv::Matx44d& T, double scale, const cv::Scalar& colour) {
+    std::vector<cv::Point2d> l, r;
+    fitter.project(shape, T, l, r, scale);
+    for (size_t i = 0; i < l.size(); ++i) {
+      const size_t j = (i + 1) % l.size();
+      cv::line(out, l[i], l[j], colour, 1, cv::LINE_AA);
+      cv::line(out, r[i] + cv::Point2d(left.cols, 0), r[j] + cv::Point2d(left.cols, 0), colour, 1, cv::LINE_AA);
+    }
+  };
+  draw(cup.T_world_container(), 1.0, cv::Scalar(0, 200, 0));
+  draw(fit.T_world_container, fit.scale, fit.fitted ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 0, 0));
+  cv::imwrite(std::string(dir) + "/fit_" + std::to_string(seed) + "_" + std::to_string(k) + ".png", out);
+}
+
 FamilyResult run_family(int first, int count, int starts, bool verbose) {
   FamilyResult r;
   for (int seed = first; seed < first + count; ++seed) {
     const CupScene scene = random_cup_scene(static_cast<uint32_t>(seed));
     const Rectifier rect(scene.calib);
     const cv::Mat left = scene.render(rect, Side::kLeft, seed), right = scene.render(rect, Side::kRight, seed);
-    if (const char* dir = std::getenv("STEREOFLOW_FAMILY_DUMP"))
-      cv::imwrite(std::string(dir) + "/cup_" + std::to_string(seed) + ".png", left);
+    const char* dump_dir = std::getenv("STEREOFLOW_FAMILY_DUMP");
     OpeningFitter fitter(rect, scene.T_world_camera);
     fitter.set_images(left, right);
     const testing::Cup& cup = scene.cups[0];
@@ -63,8 +85,8 @@ FamilyResult run_family(int first, int count, int starts, bool verbose) {
         r.fitted_right += ok;
         worst_here = std::max(worst_here, e_mm);
       }
-      if (verbose && (!ok || !fit.fitted))
-      {
+      if (dump_dir && (!ok || !fit.fitted)) dump_fit(dump_dir, seed, k, fitter, left, right, shape, cup, fit);
+      if (verbose && (!ok || !fit.fitted)) {
         const cv::Vec3d cam(scene.T_world_camera(0, 3), scene.T_world_camera(1, 3), scene.T_world_camera(2, 3));
         const cv::Vec3d ray = cv::normalize(cup.rim_centre() - cam);
         const double along = (fit.centre_m - cup.rim_centre()).dot(ray) * 1000;

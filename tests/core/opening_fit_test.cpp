@@ -184,6 +184,38 @@ TEST_F(OpeningFitTest, WhiteCupOnLightTable) {
   expect_fitted_within_bar(scene, cup, 3);
 }
 
+// A dark, empty cup on a light table: the cup's base (its outline on the table in front, the
+// light bottom's edge behind) is a full circle of the rim's size and contrast, whereas the rim
+// shows mostly its far half. The opening is the container's top end: without the climb up the
+// axis some starts end on the base, 10 cm below; with it every start ends on the rim.
+TEST_F(OpeningFitTest, DarkEmptyCupOnLightTableIsFittedAtTheRimNotTheBase) {
+  // Family member 24 (a tuning member): radius 44 mm, wall 4.8 mm, empty, a printed mat beside.
+  const CupScene scene = testing::random_cup_scene(24);
+  const Cup& cup = scene.cups[0];
+  ASSERT_LT(cup.outer_albedo, 0.3);
+  ASSERT_EQ(scene.table, testing::Table::kLight);
+  noise_seed_ = 24;
+  render(scene);
+  OpeningFitter::Params no_climb;
+  no_climb.top_scan_max_m = 0;
+  OpeningFitter plain(*rect_, scene.T_world_camera, no_climb), fitter(*rect_, scene.T_world_camera);
+  plain.set_images(left_, right_);
+  fitter.set_images(left_, right_);
+  const OpeningShape shape = OpeningShape::circle(cup.radius_m);
+  int on_base = 0;
+  for (uint32_t k = 0; k < 3; ++k) {
+    const cv::Matx44d start = testing::perturbed_start(cup.T_world_container(), k);
+    const OpeningFit base = plain.fit(shape, start);
+    on_base += (cup.rim_centre() - base.centre_m).dot(cup.axis()) > 0.05;
+    const OpeningFit fit = fitter.fit(shape, start);
+    // On the rim; its centre is about 2.3 mm off on this dark cup (opening_fit.md, "Not done").
+    EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
+    EXPECT_LT(centre_error_mm(fit, cup), 3.0) << "start " << k << ": centre " << fit.centre_m << " truth " << cup.rim_centre();
+    EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
+  }
+  EXPECT_GE(on_base, 1) << "the base no longer outscores the rim: the test lost its point";
+}
+
 // A printed cup with a printed mat beside it (stripes and a ring of about the cup's size):
 // every fit reported as fitted is right, and most are fitted.
 TEST_F(OpeningFitTest, PrintedMatBesideThePrintedCup) {
