@@ -31,19 +31,19 @@ void StereoPairer::push_left(Entry e) {
   ++nl_;
 }
 
-int64_t StereoPairer::shortest_credible_interval_ns() const {
-  if (n_intervals_ < kMinIntervals) return 0;
+StereoPairer::Cadence StereoPairer::cadence() const {
+  if (n_intervals_ < kMinIntervals) return {};
   // The second shortest: one outlier (a burst after a stall) does not set it; a camera that
-  // switched to a higher rate does after two intervals. Less 1.5 times its distance to the
-  // median: a margin that scales with the camera's jitter (about 3.7 standard deviations of
-  // Gaussian jitter below the mean in all).
+  // switched to a higher rate does after two intervals. The bound is 2.5 times its distance to
+  // the median: a margin that scales with the camera's jitter (the shortest credible interval,
+  // median - bound, is about 3.7 standard deviations of Gaussian jitter below the mean).
   std::array<int64_t, kIntervalHistory> v = intervals_;
   const auto end = v.begin() + static_cast<std::ptrdiff_t>(n_intervals_);
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2), end);
   const int64_t median = v[n_intervals_ / 2];
   std::nth_element(v.begin(), v.begin() + 1, v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2));
   const int64_t low = v[1];
-  return std::max<int64_t>(0, low - (median - low) * 3 / 2);
+  return {median, (median - low) * 5 / 2};
 }
 
 void StereoPairer::push_right(Entry e) {
@@ -59,7 +59,7 @@ void StereoPairer::push_right(Entry e) {
   }
   const size_t at = (rh_ + nr_) % kCapacity;
   rights_[at] = e;
-  right_credible_ns_[at] = shortest_credible_interval_ns();
+  right_cadence_[at] = cadence();
   ++nr_;
 }
 
@@ -74,28 +74,45 @@ bool StereoPairer::decide(const Entry& left, bool force, Pair& out) {
   }
   const Entry* before = nullptr;
   const Entry* after = nullptr;
-  int64_t before_credible_ns = 0;
+  Cadence c;
   for (size_t i = 0; i < nr_; ++i) {
     const size_t k = (rh_ + i) % kCapacity;
     const Entry& r = rights_[k];
     if (r.t_ns < left.t_ns) {
       before = &r;
-      before_credible_ns = right_credible_ns_[k];
+      c = right_cadence_[k];
     } else {
       after = &r;
       break;
     }
   }
-  // The next right frame comes at least the shortest credible interval after `before`: when
-  // `before` is within half of it, nothing later can be nearer. Taken whether or not a later
-  // frame is already here, so the outcome does not depend on arrival times.
-  const bool before_certain = before && 2 * (left.t_ns - before->t_ns) <= before_credible_ns;
-  if (!after && !force && !before_certain) return false;
-  const Entry* best = before;
-  if (!before_certain && after && (!before || (after->t_ns - left.t_ns) < (left.t_ns - before->t_ns))) best = after;
+  // Each rule below is applied whether or not a later frame is already here, so the outcome
+  // does not depend on arrival times (docs/algorithms.md has the reasoning).
+  const Entry* best = nullptr;
+  if (before) {
+    const int64_t d_before = left.t_ns - before->t_ns;
+    if (c.regular()) {
+      // The next right frame comes at least I - J after `before`: when `before` is within I/2
+      // the next one is at most J nearer.
+      if (2 * d_before <= c.interval_ns) best = before;
+      // Otherwise the next one is at most J farther, unless frames were lost in between.
+      else if (after) best = after->t_ns - left.t_ns <= d_before + c.jitter_ns ? after : before;
+    } else {
+      // Within half the shortest credible interval nothing later can be nearer.
+      if (c.interval_ns > 0 && 2 * d_before <= c.interval_ns - c.jitter_ns) best = before;
+      else if (after) best = after->t_ns - left.t_ns < d_before ? after : before;
+    }
+  } else {
+    best = after;
+  }
+  if (!best && !force) return false;
+  if (!best) best = before;  // forced: the frames at hand
   out.left = left;
   out.right = Entry{};
   out.skew_ns = 0;
+  // Pairs further apart than max_skew are not stereo pairs; the other neighbour may be within.
+  const Entry* other = best == before ? after : before;
+  if (best && std::llabs(best->t_ns - left.t_ns) > params_.max_skew_ns && other) best = other;
   if (best && std::llabs(best->t_ns - left.t_ns) <= params_.max_skew_ns) {
     out.right = *best;
     out.skew_ns = best->t_ns - left.t_ns;

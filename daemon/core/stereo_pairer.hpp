@@ -8,18 +8,21 @@
 
 namespace stereoflow {
 
-/// Pairs every left frame with the right frame nearest to it in capture time.
+/// Pairs every left frame with the right frame nearest to it in capture time, or with one at
+/// most the right camera's jitter bound farther than the nearest, decided as soon as that holds.
 ///
-/// The decision for a left frame is taken as soon as it is determined: when the latest right
-/// frame before it is closer than half the right camera's shortest credible frame interval (the
-/// next one cannot be nearer), when a right frame at or after it has arrived (the nearest is
-/// then that one or the one before), or when the caller says no more right frames can come in
-/// time (`expire`, `finish`). The shortest credible interval is the second shortest of the
-/// right camera's last kIntervalHistory intervals less 1.5 times its distance to their median,
-/// known from
-/// kMinIntervals intervals on; it travels with each right frame, computed from the frames up to
-/// it. So the outcome depends only on the two time series, not on thread timing: the offline
-/// runner and the daemon pair alike (docs/algorithms.md, "Pairing unsynchronized cameras").
+/// From the right camera's last kIntervalHistory intervals (known from kMinIntervals on) the
+/// pairer keeps its interval I (their median) and a jitter bound J (2.5 times the median less
+/// the second shortest): no credible interval is shorter than I - J. For a regular camera
+/// (J <= I/3) a left frame at distance d after the latest right frame before it goes with that
+/// frame when d <= I/2 (the next one cannot be more than J nearer), decided when the left frame
+/// arrives; otherwise with the next right frame when it is at most J farther than the one
+/// before (always, unless frames were lost), decided when it arrives. An irregular camera (or
+/// too few intervals) keeps the strict rule: the frame before when d <= (I - J)/2, else the
+/// nearest once a frame at or after the left one is here. `expire` and `finish` decide with the
+/// frames at hand. I and J travel with each right frame, computed from the frames up to it, so
+/// the outcome depends only on the two time series, not on thread timing: the offline runner
+/// and the daemon pair alike (docs/algorithms.md, "Pairing unsynchronized cameras").
 /// Entries are (t_ns, handle); the handle is the caller's (e.g. a ring-buffer slot). Fixed
 /// capacity, no allocation.
 ///
@@ -78,14 +81,19 @@ class StereoPairer {
   void reset();
 
  private:
+  /// The right camera's interval and jitter bound as known at one right frame (0, 0: unknown).
+  struct Cadence {
+    int64_t interval_ns = 0, jitter_ns = 0;
+    bool regular() const { return interval_ns > 0 && 3 * jitter_ns <= interval_ns; }
+  };
   bool decide(const Entry& left, bool force, Pair& out);
-  int64_t shortest_credible_interval_ns() const;
+  Cadence cadence() const;
   enum class Followed { kDecided, kWaiting, kNoDecision };
   Followed decide_as_recorded(const Entry& left, bool force, Pair& out);
 
   Params params_;
   std::array<Entry, kCapacity> lefts_{}, rights_{};
-  std::array<int64_t, kCapacity> right_credible_ns_{};  // per right frame; 0: not known yet
+  std::array<Cadence, kCapacity> right_cadence_{};       // per right frame
   std::array<int64_t, kIntervalHistory> intervals_{};    // the right camera's latest, a ring
   size_t n_intervals_ = 0, next_interval_ = 0;
   int64_t last_right_t_ns_ = INT64_MIN;

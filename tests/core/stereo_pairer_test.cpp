@@ -114,15 +114,15 @@ TEST(StereoPairer, DecidesAtOnceWhenTheNextRightFrameCannotBeNearer) {
   }
 }
 
-// A right camera whose intervals alternate 16.17 / 17.17 ms (its shortest credible interval is
-// then 14.67 ms), 8 ms before the left: the next right frame (8.4 or 8.9 ms after the left one)
-// may be nearer as far as the pairer can tell, so it waits for it.
-TEST(StereoPairer, WaitsWhenTheNextRightFrameMayStillBeNearer) {
+// An irregular right camera, intervals alternating 12.67 / 20.67 ms (its jitter bound is then
+// more than a quarter of its interval), 8 ms before the left: the pairer keeps the strict rule,
+// waits for the next right frame (6.7 or 10.7 ms after the left one) and takes the nearest.
+TEST(StereoPairer, IrregularCameraWaitsWhenTheNextRightFrameMayStillBeNearer) {
   std::vector<int64_t> tl, tr;
   const int64_t lead_ns = 8'000'000;
   for (int i = 0; i < 40; ++i) {
     tl.push_back(i * kFrame);
-    tr.push_back(i * kFrame - lead_ns + (i % 2 ? 250'000 : -250'000));
+    tr.push_back(i * kFrame - lead_ns + (i % 2 ? 2'000'000 : -2'000'000));
   }
   StereoPairer p;
   const Fed f = feed_in_time_order(p, tl, tr);
@@ -133,44 +133,57 @@ TEST(StereoPairer, WaitsWhenTheNextRightFrameMayStillBeNearer) {
   }
 }
 
-// Camera clocks with jitter (Gaussian, 0.5 ms per frame as the synthetic scene's), dropped
-// right frames and a burst (two right frames 2 ms apart): over every phase of the right camera
-// the pairer still takes the nearest right frame, and when the right frame leads by less than a
-// third of a frame it takes most decisions at once. The one exception a rule that decides early
-// must allow: the burst's second frame, nearer than any interval seen, may come after the left
-// frame was paired with the one before it.
-TEST(StereoPairer, WithJitterDropsAndABurstStillPicksTheNearest) {
+// Camera clocks with jitter (Gaussian, 0.5 ms per frame as the synthetic scene's; the pairer's
+// jitter bound is then about 3 ms), dropped right frames and a burst (two right frames 2 ms
+// apart), over 16 phases of the right camera spread over a frame: every pair is the nearest
+// right frame or one at most the jitter bound (< 4 ms here) farther, and it is decided as soon
+// as its later frame is here: the left frame when it goes with the right frame before it, the
+// right frame when the left goes with it. The exceptions: the first kMinIntervals right frames
+// (the interval is not known yet), a dropped right frame (the frame after the gap is too far,
+// the pairer waited for it and takes the one before), the burst's second frame, nearer than any
+// interval seen, which may come after the left frame was paired with the one before it, and the
+// frames while the burst's intervals make the camera irregular (the strict rule then waits).
+TEST(StereoPairer, EveryPhaseIsDecidedAtOnceWithinTheJitterBound) {
   std::mt19937_64 rng(7);
   std::normal_distribution<double> jitter(0.0, 0.5e6);
   for (int phase = 0; phase < 16; ++phase) {
     const int64_t offset = phase * kFrame / 16;
     std::vector<int64_t> tl, tr;
+    int drops = 0;
     for (int i = 0; i < 400; ++i) {
       tl.push_back(i * kFrame + std::llround(std::clamp(jitter(rng), -2e6, 2e6)));
-      if (i % 37 == 5) continue;  // dropped
+      if (i % 37 == 5) {  // dropped
+        ++drops;
+        continue;
+      }
       tr.push_back(i * kFrame + offset + std::llround(std::clamp(jitter(rng), -2e6, 2e6)));
       if (i == 200) tr.push_back(tr.back() + 2'000'000);  // a burst
     }
     const auto burst_at = std::adjacent_find(tr.begin(), tr.end(), [](int64_t a, int64_t b) { return b - a == 2'000'000; });
     const int burst = static_cast<int>(burst_at - tr.begin()) + 1;
-    int missed_burst = 0;
+    int missed_burst = 0, waited = 0, nearest_taken = 0;
     StereoPairer p;
     const Fed f = feed_in_time_order(p, tl, tr);
     ASSERT_EQ(f.pairs.size(), tl.size());
-    int at_once = 0, leading = 0;
     for (size_t i = 0; i < tl.size(); ++i) {
       const int want = nearest(tr, tl[i]);
-      const bool close = std::llabs(tr[static_cast<size_t>(want)] - tl[i]) <= StereoPairer::Params{}.max_skew_ns;
-      if (want == burst && f.pairs[i].right.handle == burst - 1 && missed_burst++ == 0) continue;
-      ASSERT_EQ(f.pairs[i].right.handle, close ? want : -1) << "phase " << phase << " left " << i;
-      if (f.pairs[i].paired() && f.pairs[i].skew_ns < 0 && f.pairs[i].skew_ns > -kFrame / 3) {
-        ++leading;
-        at_once += f.decided_at[i] == tl[i];
-      }
+      const int64_t want_d = std::llabs(tr[static_cast<size_t>(want)] - tl[i]);
+      const bool close = want_d <= StereoPairer::Params{}.max_skew_ns;
+      const StereoPairer::Pair& got = f.pairs[i];
+      ASSERT_EQ(got.paired(), close) << "phase " << phase << " left " << i;
+      if (!got.paired()) continue;
+      if (want == burst && got.right.handle == burst - 1 && missed_burst++ == 0) continue;
+      ASSERT_LT(std::llabs(got.skew_ns), want_d + 4'000'000) << "phase " << phase << " left " << i;
+      ASSERT_LE(std::abs(got.right.handle - want), 1) << "phase " << phase << " left " << i;
+      nearest_taken += got.right.handle == want;
+      const int64_t later = std::max(tl[i], tr[static_cast<size_t>(got.right.handle)]);
+      waited += f.decided_at[i] != later;
     }
-    if (offset > kFrame * 2 / 3 + 2'000'000) {
-      EXPECT_GT(at_once, leading * 9 / 10) << "phase " << phase;
-    }
+    // Warm-up, one left frame per drop, and the burst's two short intervals, which make the
+    // camera irregular while they are among the last kIntervalHistory.
+    const int allowed = static_cast<int>(StereoPairer::kMinIntervals + StereoPairer::kIntervalHistory) + 2 + drops;
+    EXPECT_LE(waited, allowed) << "phase " << phase;
+    EXPECT_GT(nearest_taken, static_cast<int>(tl.size()) * 8 / 10) << "phase " << phase;
   }
 }
 
