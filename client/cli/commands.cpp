@@ -179,6 +179,16 @@ std::string status_json(const client::Status& s) {
   latency_json(j, s.depth_flow_capture_to_publish);
   j.key("odometry_samples").value(s.odometry_samples).key("ego_motion_source").value(s.ego_motion_source);
   j.key("objects").value(static_cast<uint64_t>(s.objects));
+  const client::EgoMotionStatus& e = s.ego_motion;
+  j.key("ego_motion").begin_object();
+  j.key("updates").value(e.updates).key("odometry_updates").value(e.odometry_updates);
+  j.key("refined_updates").value(e.refined_updates).key("estimated_updates").value(e.estimated_updates);
+  j.key("correction_m_p50").value(e.correction_m_p50).key("correction_m_p99").value(e.correction_m_p99);
+  j.key("correction_m_max").value(e.correction_m_max);
+  j.key("correction_deg_p50").value(e.correction_deg_p50).key("correction_deg_p99").value(e.correction_deg_p99);
+  j.key("correction_deg_max").value(e.correction_deg_max);
+  j.key("last_correction_m").value(e.last_correction_m).key("last_correction_deg").value(e.last_correction_deg);
+  j.end_object();
   j.end_object();
   return j.str();
 }
@@ -213,6 +223,14 @@ int cmd_status(Client& c, bool json) {
                 static_cast<unsigned long long>(s.depth_flow_drops), s.objects, s.ego_motion_source.c_str(),
                 static_cast<unsigned long long>(s.odometry_samples));
     std::printf("  capture->df    %s\n", latency_text(s.depth_flow_capture_to_publish).c_str());
+    const client::EgoMotionStatus& e = s.ego_motion;
+    std::printf("  ego-motion     updates %llu  odometry %llu  refined %llu  estimated %llu  correction "
+                "p50/p99/max %.2f/%.2f/%.2f mm  %.3f/%.3f/%.3f deg  last %.2f mm %.3f deg\n",
+                static_cast<unsigned long long>(e.updates), static_cast<unsigned long long>(e.odometry_updates),
+                static_cast<unsigned long long>(e.refined_updates),
+                static_cast<unsigned long long>(e.estimated_updates), e.correction_m_p50 * 1e3,
+                e.correction_m_p99 * 1e3, e.correction_m_max * 1e3, e.correction_deg_p50,
+                e.correction_deg_p99, e.correction_deg_max, e.last_correction_m * 1e3, e.last_correction_deg);
   }
   std::printf("  pair skew      %s\n", latency_text(s.pair_skew).c_str());
   std::printf("  capture->pub   %s\n", latency_text(s.capture_to_publish).c_str());

@@ -136,6 +136,11 @@ Status from_proto(const v1::Status& s) {
   out.odometry_samples = s.odometry_samples();
   out.ego_motion_source = s.ego_motion_source();
   out.objects = s.objects();
+  const v1::EgoMotionStatus& e = s.ego_motion();
+  out.ego_motion = {e.updates(),           e.odometry_updates(),   e.refined_updates(),
+                    e.estimated_updates(), e.correction_m_p50(),   e.correction_m_p99(),
+                    e.correction_m_max(),  e.correction_deg_p50(), e.correction_deg_p99(),
+                    e.correction_deg_max(), e.last_correction_m(), e.last_correction_deg()};
   return out;
 }
 

@@ -754,6 +754,37 @@ struct Service::Impl {
     take();
   }
 
+  // The ego-motion's share of the status (EgoMotionStatus): counts of the period and the
+  // refinement's corrections.
+  void record_ego_motion(const RelativeFlow& r) {
+    df_ego.updates.fetch_add(1);
+    if (r.has_odometry) df_ego.odometry.fetch_add(1);
+    if (r.estimated) df_ego.estimated.fetch_add(1);
+    if (r.refined) {
+      df_ego.refined.fetch_add(1);
+      df_ego.correction_m.add(r.correction_m);
+      df_ego.correction_deg.add(r.correction_deg);
+    }
+    df_ego.last_m.store(r.refined ? r.correction_m : 0.0);
+    df_ego.last_deg.store(r.refined ? r.correction_deg : 0.0);
+  }
+
+  void fill_ego_motion(v1::EgoMotionStatus* e) {
+    e->set_updates(df_ego.updates.exchange(0));
+    e->set_odometry_updates(df_ego.odometry.exchange(0));
+    e->set_refined_updates(df_ego.refined.exchange(0));
+    e->set_estimated_updates(df_ego.estimated.exchange(0));
+    const LatencySummary m = df_ego.correction_m.take(), deg = df_ego.correction_deg.take();
+    e->set_correction_m_p50(m.p50_ms);
+    e->set_correction_m_p99(m.p99_ms);
+    e->set_correction_m_max(m.max_ms);
+    e->set_correction_deg_p50(deg.p50_ms);
+    e->set_correction_deg_p99(deg.p99_ms);
+    e->set_correction_deg_max(deg.max_ms);
+    e->set_last_correction_m(df_ego.last_m.load());
+    e->set_last_correction_deg(df_ego.last_deg.load());
+  }
+
   void publish_depth_flow(const RectifiedPair& pair, const DepthFlowFrame& f) {
     const int64_t t0 = monotonic_now_ns();
     const DepthFlowConfig& dc = config.depth_flow;
@@ -787,6 +818,7 @@ struct Service::Impl {
     df_published.fetch_add(1);
     df_objects.store(static_cast<uint32_t>(f.objects.size()));
     df_ego_source.store(!f.has_flow || !f.relative.has_motion ? 0 : f.relative.estimated ? 2 : 1);
+    if (f.has_flow) record_ego_motion(f.relative);
     const int64_t t1 = monotonic_now_ns();
     df_publish_ms.add(static_cast<double>(t1 - t0) * 1e-6);
     df_latency_ms.add(static_cast<double>(t1 - pair.capture_ns) * 1e-6);
@@ -920,6 +952,7 @@ struct Service::Impl {
       s.set_depth_flow_per_s(static_cast<double>(n - df_published_at_status) / dt);
       df_published_at_status = n;
       s.set_odometry_samples(state.odometry_total());
+      fill_ego_motion(s.mutable_ego_motion());
     }
     const LatencySummary lat = latency_ms.take();
     fill_latency("capture_to_publish", lat, s.mutable_capture_to_publish());
@@ -1070,6 +1103,11 @@ struct Service::Impl {
   std::atomic<uint64_t> df_published{0}, df_publish_drops{0};
   std::atomic<uint32_t> df_objects{0};
   std::atomic<int> df_ego_source{0};  // 0 none, 1 odometry, 2 estimated
+  struct EgoMotionHealth {
+    std::atomic<uint64_t> updates{0}, odometry{0}, refined{0}, estimated{0};  // this period
+    LatencyWindow correction_m, correction_deg;  // of the refined updates (m, deg; not ms)
+    std::atomic<double> last_m{0.0}, last_deg{0.0};
+  } df_ego;
   std::atomic<int64_t> df_heartbeat_ns{0};
   LatencyWindow df_ms, df_publish_ms, df_latency_ms;
   LatencyWindow df_stage_ms[DepthFlowTimings::kStages];  // DepthFlowFrame::timings.wall_ms

@@ -253,11 +253,30 @@ TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
   // pick the twist up from the very first samples, and the streamer's count is asserted below.
   const bool used = eventually([&] { return source_of_latest() == "odometry"; }, 15s);
   const bool streamed = eventually([&] { return accepted.load() > 5u; }, 5s);
+  // The status reports how far the image refined the streamed odometry (a period with refined
+  // updates; the twist is the scene's own base motion, so the corrections stay in bounds).
+  EgoMotionStatus ego;
+  const bool reported = eventually([&] {
+    const auto s = c.status();
+    if (!s || s->ego_motion.refined_updates == 0) return false;
+    ego = s->ego_motion;
+    return true;
+  }, 10s);
   stop = true;
   streamer.join();
   EXPECT_TRUE(stream_error.empty()) << stream_error;
   EXPECT_TRUE(used) << "no depth-flow update used the streamed odometry";
   EXPECT_TRUE(streamed) << "only " << accepted.load() << " samples accepted in 5 s at 20 Hz";
+  ASSERT_TRUE(reported) << "no status period with a refined update";
+  EXPECT_LE(ego.refined_updates, ego.odometry_updates);
+  EXPECT_LE(ego.odometry_updates + ego.estimated_updates, ego.updates);
+  EXPECT_LE(ego.correction_m_p50, ego.correction_m_p99);
+  EXPECT_LE(ego.correction_m_p99, ego.correction_m_max);
+  EXPECT_LE(ego.correction_deg_p50, ego.correction_deg_p99);
+  EXPECT_LE(ego.correction_deg_p99, ego.correction_deg_max);
+  EXPECT_GT(ego.correction_m_max + ego.correction_deg_max, 0.0);
+  EXPECT_LE(ego.correction_m_max, 0.02);   // ego_motion.max_correction_m
+  EXPECT_LE(ego.correction_deg_max, 0.3);  // ego_motion.max_correction_deg
   const auto st = c.status();
   ASSERT_TRUE(st);
   EXPECT_GE(st->odometry_samples, accepted.load());
@@ -326,6 +345,16 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_NE(w.out.find("centroid [m]"), std::string::npos) << w.out;
   EXPECT_NE(w.out.find("depth-flow seq"), std::string::npos) << w.out;
   EXPECT_NE(w.out.find("avoidance: direction"), std::string::npos) << w.out;
+  // `status` shows the ego-motion line (odometry vs the image's refinement), in text and JSON.
+  const auto st = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status"}, d.dir(), 30s);
+  ASSERT_EQ(st.exit_code, 0) << st.out << st.err;
+  EXPECT_NE(st.out.find("ego-motion     updates "), std::string::npos) << st.out;
+  EXPECT_NE(st.out.find(" refined "), std::string::npos) << st.out;
+  const auto sj = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status", "--json"},
+                              d.dir(), 30s);
+  ASSERT_EQ(sj.exit_code, 0) << sj.out << sj.err;
+  EXPECT_NE(sj.out.find("\"ego_motion\":{\"updates\":"), std::string::npos) << sj.out;
+  EXPECT_NE(sj.out.find("\"correction_deg_max\":"), std::string::npos) << sj.out;
 
   const std::string png = (d.dir() / "depth.png").string();
   // While the source renders its first cycle a pair may come too late after the one before

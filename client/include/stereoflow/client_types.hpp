@@ -151,6 +151,19 @@ struct LatencyStat {
   uint64_t count = 0;
 };
 
+/// The depth-flow pipeline's ego-motion over the last status period (EgoMotionStatus).
+struct EgoMotionStatus {
+  uint64_t updates = 0;            ///< depth-flow updates with flow in the period
+  uint64_t odometry_updates = 0;   ///< of which odometry covered both capture times
+  uint64_t refined_updates = 0;    ///< of which the image refined odometry's motion
+  uint64_t estimated_updates = 0;  ///< of which the motion was estimated from the image alone
+  /// Refined vs odometry over the refined updates: translation difference (m), rotation
+  /// angle (deg) per frame; 0 without refined updates.
+  double correction_m_p50 = 0, correction_m_p99 = 0, correction_m_max = 0;
+  double correction_deg_p50 = 0, correction_deg_p99 = 0, correction_deg_max = 0;
+  double last_correction_m = 0, last_correction_deg = 0;  ///< of the last update
+};
+
 /// Health of one camera.
 struct CameraStatus {
   std::string side;   ///< "left" or "right"
@@ -193,6 +206,7 @@ struct Status {
   uint64_t odometry_samples = 0;       ///< StreamOdometry samples accepted since start
   std::string ego_motion_source;       ///< of the last update: "odometry", "estimated", "none"
   uint32_t objects = 0;                ///< tracked objects in the last update
+  EgoMotionStatus ego_motion;          ///< odometry vs the image over the last period
 };
 
 // ---- depth flow (topics depth_flow, objects, avoidance; docs/protocol.md) ------------------
