@@ -1,0 +1,475 @@
+#include "daemon/core/stream_model.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace stereoflow {
+
+const char* to_string(StreamFitStatus s) {
+  switch (s) {
+    case StreamFitStatus::kNoPoints: return "no_points";
+    case StreamFitStatus::kTooShort: return "too_short";
+    case StreamFitStatus::kNotBallistic: return "not_ballistic";
+    case StreamFitStatus::kBallistic: return "ballistic";
+    case StreamFitStatus::kVertical: return "vertical";
+  }
+  return "?";
+}
+
+StreamPlane opening_plane(const OpeningFit& fit) { return {fit.centre_m, fit.axis}; }
+
+cv::Vec3d StreamFit::point_at(double d) const {
+  return origin + d * direction + cv::Vec3d(0, 0, c0 + c1 * d + c2 * d * d);
+}
+
+cv::Vec3d StreamFit::velocity_at(double d) const {
+  return horizontal_speed_mps * (direction + cv::Vec3d(0, 0, c1 + 2 * c2 * d));
+}
+
+namespace {
+
+// Deterministic xorshift64*: the same points give the same fit.
+struct Rng {
+  uint64_t s = 0x9e3779b97f4a7c15ull;
+  uint64_t next() {
+    s ^= s >> 12;
+    s ^= s << 25;
+    s ^= s >> 27;
+    return s * 0x2545f4914f6cdd1dull;
+  }
+  int below(int n) { return static_cast<int>(next() % static_cast<uint64_t>(n)); }
+};
+
+// q-quantile of v[0, n) (reorders v).
+double quantile(std::vector<double>& v, int n, double q) {
+  const int k = std::clamp(static_cast<int>(q * (n - 1) + 0.5), 0, n - 1);
+  std::nth_element(v.begin(), v.begin() + k, v.begin() + n);
+  return v[static_cast<size_t>(k)];
+}
+
+struct Curve {
+  double ox = 0, oy = 0, hx = 1, hy = 0, c0 = 0, c1 = 0, c2 = 0;
+  double d(const cv::Vec3d& p) const { return hx * (p[0] - ox) + hy * (p[1] - oy); }
+  double e(const cv::Vec3d& p) const { return -hy * (p[0] - ox) + hx * (p[1] - oy); }
+  double z(double dd) const { return c0 + c1 * dd + c2 * dd * dd; }
+  double slope(double dd) const { return c1 + 2 * c2 * dd; }
+  // Squared distance to the curve: lateral offset, and the vertical residual scaled to the
+  // normal of the (d, z) parabola (first order).
+  double dist2(const cv::Vec3d& p) const {
+    const double dd = d(p), ee = e(p), r = p[2] - z(dd), s = slope(dd);
+    return ee * ee + r * r / (1 + s * s);
+  }
+};
+
+double tukey(double dist2, double c2) {
+  const double u = dist2 / c2;
+  return u < 1 ? (1 - u) * (1 - u) : 0.0;
+}
+
+}  // namespace
+
+StreamModel::StreamModel() : StreamModel(Params{}) {}
+
+StreamModel::StreamModel(const Params& p) { set_params(p); }
+
+void StreamModel::set_params(const Params& p) {
+  params_ = p;
+  params_.history_updates = std::max(0, p.history_updates);
+  params_.max_points_per_update = std::max(1, p.max_points_per_update);
+  params_.ransac_points = std::max(3, p.ransac_points);
+  const int slots = params_.history_updates + 1;
+  slots_.assign(static_cast<size_t>(slots), {});
+  for (auto& s : slots_) s.reserve(static_cast<size_t>(params_.max_points_per_update));
+  slot_t_.assign(static_cast<size_t>(slots), 0);
+  const size_t n = static_cast<size_t>(slots) * static_cast<size_t>(params_.max_points_per_update);
+  pts_.reserve(n);
+  w_.resize(n);
+  tmp_.resize(n);
+  subset_.resize(static_cast<size_t>(params_.ransac_points));
+  reset();
+}
+
+void StreamModel::reset() {
+  for (auto& s : slots_) s.clear();
+  next_slot_ = 0;
+}
+
+bool StreamModel::landing_plane(StreamPlane& p) const {
+  if (has_plane_) {
+    p = plane_;
+  } else if (std::isfinite(params_.landing_z_m)) {
+    p.point = {0, 0, params_.landing_z_m};
+    p.normal = {0, 0, 1};
+  } else {
+    return false;
+  }
+  if (p.normal[2] < 0) p.normal = -p.normal;  // "above" is the side the stream comes from
+  return p.normal[2] > 1e-6;
+}
+
+void StreamModel::update(const std::vector<cv::Point3f>& points, int64_t t_ns, StreamFit& out) {
+  const size_t cap = static_cast<size_t>(params_.max_points_per_update);
+  // A time going backwards (a replay loop) starts over.
+  for (size_t k = 0; k < slots_.size(); ++k)
+    if (!slots_[k].empty() && slot_t_[k] > t_ns) reset();
+  std::vector<cv::Point3f>& slot = slots_[static_cast<size_t>(next_slot_)];
+  slot.clear();
+  const size_t n = points.size();
+  if (n <= cap) {
+    slot.insert(slot.end(), points.begin(), points.end());
+  } else {
+    for (size_t i = 0; i < cap; ++i) slot.push_back(points[i * n / cap]);
+  }
+  slot_t_[static_cast<size_t>(next_slot_)] = t_ns;
+  next_slot_ = (next_slot_ + 1) % static_cast<int>(slots_.size());
+
+  pts_.clear();
+  const int64_t max_age_ns = static_cast<int64_t>(params_.history_max_age_s * 1e9);
+  for (size_t k = 0; k < slots_.size(); ++k) {
+    if (slots_[k].empty() || t_ns - slot_t_[k] > max_age_ns) continue;
+    for (const cv::Point3f& p : slots_[k]) pts_.emplace_back(p.x, p.y, p.z);
+  }
+  fit(out);
+}
+
+void StreamModel::fit(StreamFit& out) {
+  out = StreamFit{};
+  const int n = static_cast<int>(pts_.size());
+  out.n_points = n;
+  if (n == 0) return;
+  const double g = params_.gravity_mps2;
+  const double tau = params_.inlier_distance_m, tau2 = tau * tau;
+  for (int i = 0; i < n; ++i) tmp_[static_cast<size_t>(i)] = pts_[static_cast<size_t>(i)][2];
+  const double z_lo = quantile(tmp_, n, 0.02), z_hi = quantile(tmp_, n, 0.98);
+  out.height_span_m = z_hi - z_lo;
+  out.status = StreamFitStatus::kTooShort;
+  if (n < params_.min_points || out.height_span_m < params_.min_height_span_m) return;
+
+  // RANSAC on an even subset, sorted from the top down.
+  const int m = std::min(n, params_.ransac_points);
+  for (int i = 0; i < m; ++i) subset_[static_cast<size_t>(i)] = static_cast<int>(static_cast<int64_t>(i) * n / m);
+  std::sort(subset_.begin(), subset_.begin() + m,
+            [&](int a, int b) { return pts_[static_cast<size_t>(a)][2] > pts_[static_cast<size_t>(b)][2]; });
+  auto sub = [&](int k) -> const cv::Vec3d& { return pts_[static_cast<size_t>(subset_[static_cast<size_t>(k)])]; };
+  // The vertical line through the median xy.
+  for (int k = 0; k < m; ++k) tmp_[static_cast<size_t>(k)] = sub(k)[0];
+  const double mx = quantile(tmp_, m, 0.5);
+  for (int k = 0; k < m; ++k) tmp_[static_cast<size_t>(k)] = sub(k)[1];
+  const double my = quantile(tmp_, m, 0.5);
+  double cost_vertical = 0;
+  for (int k = 0; k < m; ++k) {
+    const double dx = sub(k)[0] - mx, dy = sub(k)[1] - my;
+    cost_vertical += std::min(dx * dx + dy * dy, tau2);
+  }
+  Curve best;
+  double cost_best = INFINITY;
+  Rng rng;
+  const int third = std::max(1, m / 3);
+  for (int it = 0; it < params_.ransac_iterations && m >= 3; ++it) {
+    const cv::Vec3d& a = sub(rng.below(third));
+    const cv::Vec3d& b = sub(third + rng.below(std::max(1, m - 2 * third)));
+    const cv::Vec3d& c = sub(m - 1 - rng.below(third));
+    const double hx = c[0] - a[0], hy = c[1] - a[1], L = std::hypot(hx, hy);
+    if (L < 1e-3) continue;
+    Curve h;
+    h.ox = a[0];
+    h.oy = a[1];
+    h.hx = hx / L;
+    h.hy = hy / L;
+    const double d2 = h.d(b), d3 = L;
+    if (std::abs(d2) < 1e-4 || std::abs(d3 - d2) < 1e-4) continue;
+    const double s2 = (b[2] - a[2]) / d2, s3 = (c[2] - a[2]) / d3;
+    h.c2 = (s3 - s2) / (d3 - d2);
+    h.c1 = s2 - h.c2 * d2;
+    h.c0 = a[2];
+    if (!(h.c2 < 0)) continue;
+    double cost = 0;
+    for (int k = 0; k < m && cost < cost_best; ++k) cost += std::min(h.dist2(sub(k)), tau2);
+    if (cost < cost_best) {
+      cost_best = cost;
+      best = h;
+    }
+  }
+
+  StreamPlane plane;
+  const bool have_plane = landing_plane(plane);
+  const double k_plane = have_plane ? plane.normal.dot(plane.point) : 0.0;
+  const double c_tukey2 = 4 * tau2;  // Tukey's cut-off at twice the inlier distance
+
+  // --- ballistic refinement -----------------------------------------------------------------
+  bool ballistic = cost_best < cost_vertical;
+  Curve cv_ = best;
+  double sw = 0, swdd = 0, var_e = 0;
+  cv::Matx33d N = cv::Matx33d::zeros();
+  double var_r = 0;
+  if (ballistic) {
+    const int iterations = params_.refine_iterations + params_.odr_iterations;
+    for (int iter = 0; iter < iterations && ballistic; ++iter) {
+      const bool odr = iter >= params_.refine_iterations;
+      double sx = 0, sy = 0;
+      sw = 0;
+      for (int i = 0; i < n; ++i) {
+        const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+        const double w = tukey(cv_.dist2(p), c_tukey2);
+        w_[static_cast<size_t>(i)] = w;
+        sw += w;
+        sx += w * p[0];
+        sy += w * p[1];
+      }
+      if (sw < 3) { ballistic = false; break; }
+      // A known exit point joins as one heavy point (a soft constraint through the spout).
+      const double ws = has_exit_ ? params_.exit_point_weight * sw : 0.0;
+      const double ox = (sx + ws * exit_[0]) / (sw + ws), oy = (sy + ws * exit_[1]) / (sw + ws);
+      double sxx = ws * (exit_[0] - ox) * (exit_[0] - ox), sxy = ws * (exit_[0] - ox) * (exit_[1] - oy),
+             syy = ws * (exit_[1] - oy) * (exit_[1] - oy);
+      for (int i = 0; i < n; ++i) {
+        const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+        const double w = w_[static_cast<size_t>(i)], dx = p[0] - ox, dy = p[1] - oy;
+        sxx += w * dx * dx;
+        sxy += w * dx * dy;
+        syy += w * dy * dy;
+      }
+      const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);
+      double hx = std::cos(th), hy = std::sin(th);
+      if (hx * cv_.hx + hy * cv_.hy < 0) { hx = -hx; hy = -hy; }
+      // Re-express the old parabola in the new frame's d for the slopes of the weights.
+      Curve nc = cv_;
+      nc.ox = ox; nc.oy = oy; nc.hx = hx; nc.hy = hy;
+      N = cv::Matx33d::zeros();
+      cv::Vec3d rhs(0, 0, 0);
+      double swp = 0;
+      for (int i = 0; i < n; ++i) {
+        const double w = w_[static_cast<size_t>(i)];
+        if (w <= 0) continue;
+        const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+        const double di = nc.d(p), zi = p[2];
+        double df = di;  // where the residual is taken
+        if (odr) {
+          // Gauss-Newton on the orthogonal distance in the (d, z) plane: the foot point on
+          // the curve (Newton from the point's own d), the residual along the normal there.
+          for (int k = 0; k < 3; ++k) {
+            const double zf = nc.z(df), s = nc.slope(df);
+            const double g1 = (df - di) + (zf - zi) * s, g2 = 1 + s * s + (zf - zi) * 2 * nc.c2;
+            if (g2 <= 1e-9) break;
+            df -= g1 / g2;
+          }
+        }
+        // Sampson (first order) until then: the vertical residual scaled by the slope, which
+        // converges from afar but flattens a tight bend.
+        const double s = odr ? nc.slope(df) : cv_.slope(cv_.d(p)), nz2 = 1 / (1 + s * s);
+        const double y = odr ? nc.z(df) + (zi - nc.z(df)) - s * (di - df) : zi;
+        const cv::Vec3d a(1, df, df * df);
+        const double wp = w * nz2;
+        N += wp * a * a.t();
+        rhs += wp * y * a;
+        swp += wp;
+      }
+      if (has_exit_) {
+        const double dd = nc.d(exit_), wp = params_.exit_point_weight * swp;
+        const cv::Vec3d a(1, dd, dd * dd);
+        N += wp * a * a.t();
+        rhs += wp * exit_[2] * a;
+      }
+      cv::Vec3d c;
+      const bool solved = cv::solve(N, rhs, c, cv::DECOMP_CHOLESKY) && c[2] < 0;
+      if (!solved && !odr) { ballistic = false; break; }
+      if (!solved) break;
+      nc.c0 = c[0]; nc.c1 = c[1]; nc.c2 = c[2];
+      if (odr) {
+        // Kept only while it lowers the robust cost.
+        double cost_old = 0, cost_new = 0;
+        for (int i = 0; i < n; ++i) {
+          const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+          cost_old += std::min(cv_.dist2(p), c_tukey2);
+          cost_new += std::min(nc.dist2(p), c_tukey2);
+        }
+        if (cost_new >= cost_old) break;
+      }
+      cv_ = nc;
+    }
+  }
+  double d_hi = 0;
+  if (ballistic) {
+    // Final weights, inliers, spreads and the covariance of (c0, c1, c2).
+    int ni = 0;
+    double ss = 0, swr = 0;
+    sw = swdd = var_e = 0;
+    N = cv::Matx33d::zeros();
+    for (int i = 0; i < n; ++i) {
+      const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+      const double dd = cv_.d(p), ee = cv_.e(p), r = p[2] - cv_.z(dd), s = cv_.slope(dd);
+      const double q = ee * ee + r * r / (1 + s * s);
+      const double w = tukey(q, c_tukey2), wp = w / (1 + s * s);
+      sw += w;
+      swdd += w * dd * dd;
+      var_e += w * ee * ee;
+      swr += wp * r * r;
+      const cv::Vec3d a(1, dd, dd * dd);
+      N += wp * a * a.t();
+      if (q < tau2) {
+        tmp_[static_cast<size_t>(ni)] = dd;
+        ss += q;
+        ++ni;
+      }
+    }
+    var_e /= std::max(1.0, sw - 2);
+    var_r = swr / std::max(1.0, sw - 3);
+    out.n_inliers = ni;
+    out.residual_rms_m = ni > 0 ? std::sqrt(ss / ni) : 0;
+    double e_lo = 0, e_hi = 0;
+    if (ni >= 3) {
+      d_hi = *std::max_element(tmp_.begin(), tmp_.begin() + ni);
+      const double q_lo = quantile(tmp_, ni, 0.02), q_hi = quantile(tmp_, ni, 0.98);
+      int k = 0;
+      for (int i = 0; i < n; ++i)
+        if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(k++)] = cv_.e(pts_[static_cast<size_t>(i)]);
+      e_lo = quantile(tmp_, k, 0.02);
+      e_hi = quantile(tmp_, k, 0.98);
+      // Travel along the stream beyond the spread across it (a vertical stream has as much of
+      // one as of the other).
+      if ((q_hi - q_lo) - (e_hi - e_lo) < params_.min_horizontal_travel_m) ballistic = false;
+      // Parcels travel towards the lower end.
+      if (ballistic && cv_.z(q_lo) < cv_.z(q_hi)) {
+        cv_.hx = -cv_.hx; cv_.hy = -cv_.hy; cv_.c1 = -cv_.c1;
+        int j = 0;
+        for (int i = 0; i < n; ++i)
+          if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(j++)] = cv_.d(pts_[static_cast<size_t>(i)]);
+        d_hi = *std::max_element(tmp_.begin(), tmp_.begin() + j);
+        N(0, 1) = -N(0, 1); N(1, 0) = -N(1, 0); N(1, 2) = -N(1, 2); N(2, 1) = -N(2, 1);
+      }
+    } else {
+      ballistic = false;
+    }
+  }
+
+  if (ballistic) {
+    out.inlier_share = static_cast<double>(out.n_inliers) / n;
+    double z_top = 0;
+    {
+      int k = 0;
+      for (int i = 0; i < n; ++i)
+        if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(k++)] = pts_[static_cast<size_t>(i)][2];
+      z_top = quantile(tmp_, k, 0.99);
+      out.height_span_m = quantile(tmp_, k, 0.98) - quantile(tmp_, k, 0.02);
+    }
+    out.origin = {cv_.ox, cv_.oy, 0};
+    out.direction = {cv_.hx, cv_.hy, 0};
+    out.c0 = cv_.c0; out.c1 = cv_.c1; out.c2 = cv_.c2;
+    if (out.height_span_m < params_.min_height_span_m) {
+      out.status = StreamFitStatus::kTooShort;
+      return;
+    }
+    if (out.inlier_share < params_.min_inlier_share) {
+      out.status = StreamFitStatus::kNotBallistic;
+      return;
+    }
+    out.status = StreamFitStatus::kBallistic;
+    const double vh = std::sqrt(g / (-2 * cv_.c2));
+    out.horizontal_speed_mps = vh;
+    // The stream's upstream end. Points there are sparse along d (the stream is flattest
+    // there, and stereo samples it per image row), so it is found by height: the top of the
+    // inliers within apex_tolerance_m of the apex is the apex (a pour over a lip leaves
+    // horizontally or downwards, and a smaller drop is not resolved); a lower top is a
+    // point of the falling side. A known exit point (the spout) replaces it.
+    const double d_apex = -cv_.c1 / (2 * cv_.c2), z_apex = cv_.z(d_apex);
+    double d_e = d_apex;
+    if (has_exit_) {
+      d_e = cv_.hx * (exit_[0] - cv_.ox) + cv_.hy * (exit_[1] - cv_.oy);
+      out.exit_from_spout = true;
+    } else if (z_apex - z_top > params_.apex_tolerance_m) {
+      d_e = d_apex + std::sqrt((z_apex - z_top) / -cv_.c2);
+    }
+    out.exit_point = out.point_at(d_e);
+    out.exit_velocity = out.velocity_at(d_e);
+    out.exit_speed_mps = cv::norm(out.exit_velocity);
+    if (!have_plane) return;
+    // n . p(d) = k: A d^2 + B d + C = 0; the first crossing downstream of the exit, which lies
+    // above the plane.
+    const cv::Vec3d& nn = plane.normal;
+    if (nn.dot(out.exit_point) - k_plane <= 0) return;
+    const double A = nn[2] * cv_.c2, B = nn[0] * cv_.hx + nn[1] * cv_.hy + nn[2] * cv_.c1,
+                 C = nn[0] * cv_.ox + nn[1] * cv_.oy + nn[2] * cv_.c0 - k_plane;
+    const double disc = B * B - 4 * A * C;
+    if (disc < 0) return;
+    const double r1 = (-B + std::sqrt(disc)) / (2 * A), r2 = (-B - std::sqrt(disc)) / (2 * A);
+    double dl = INFINITY;
+    for (double r : {r1, r2})
+      if (r >= d_e && r < dl) dl = r;
+    if (!std::isfinite(dl)) return;
+    out.landing_valid = true;
+    out.landing_point = out.point_at(dl);
+    out.landing_speed_mps = cv::norm(out.velocity_at(dl));
+    out.fall_time_s = (dl - d_e) / vh;
+    out.landing_extrapolated = dl > d_hi;
+    // Along the stream: d's sensitivity to the parabola's coefficients; across: the xy line's
+    // offset and direction.
+    cv::Matx33d Ninv;
+    if (cv::invert(N, Ninv, cv::DECOMP_CHOLESKY) == 0) Ninv = cv::Matx33d::zeros();
+    const double Fp = 2 * A * dl + B;
+    const cv::Vec3d J = (-nn[2] / Fp) * cv::Vec3d(1, dl, dl * dl);
+    const double var_d = var_r * (J.t() * Ninv * J)(0);
+    const double var_lat = var_e * (1.0 / std::max(sw, 1.0) + dl * dl / std::max(swdd, 1e-12));
+    out.landing_sigma_m = std::sqrt(std::max(0.0, var_d) + var_lat);
+    return;
+  }
+
+  // --- vertical line ------------------------------------------------------------------------
+  double ox = mx, oy = my;
+  for (int iter = 0; iter < params_.refine_iterations; ++iter) {
+    double sx = 0, sy = 0;
+    sw = 0;
+    for (int i = 0; i < n; ++i) {
+      const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+      const double dx = p[0] - ox, dy = p[1] - oy, w = tukey(dx * dx + dy * dy, c_tukey2);
+      sw += w;
+      sx += w * p[0];
+      sy += w * p[1];
+    }
+    if (sw <= 0) break;
+    ox = sx / sw;
+    oy = sy / sw;
+  }
+  int ni = 0;
+  double ss = 0, se = 0;
+  sw = 0;
+  for (int i = 0; i < n; ++i) {
+    const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
+    const double dx = p[0] - ox, dy = p[1] - oy, q = dx * dx + dy * dy;
+    const double w = tukey(q, c_tukey2);
+    sw += w;
+    se += w * q;
+    if (q < tau2) {
+      tmp_[static_cast<size_t>(ni++)] = p[2];
+      ss += q;
+    }
+  }
+  out.n_inliers = ni;
+  out.inlier_share = static_cast<double>(ni) / n;
+  out.residual_rms_m = ni > 0 ? std::sqrt(ss / ni) : 0;
+  out.origin = {ox, oy, 0};
+  if (ni < 3) {
+    out.status = StreamFitStatus::kNotBallistic;
+    return;
+  }
+  const double zi_lo = quantile(tmp_, ni, 0.02), zi_hi = quantile(tmp_, ni, 0.98);
+  out.height_span_m = zi_hi - zi_lo;
+  if (out.inlier_share < params_.min_inlier_share || out.height_span_m < params_.min_height_span_m) {
+    out.status = StreamFitStatus::kNotBallistic;
+    return;
+  }
+  out.status = StreamFitStatus::kVertical;
+  const double z_exit = has_exit_ ? exit_[2] : zi_hi;
+  out.exit_from_spout = has_exit_;
+  out.exit_point = {ox, oy, z_exit};
+  if (!have_plane) return;
+  const cv::Vec3d& nn = plane.normal;
+  const double z = (k_plane - nn[0] * ox - nn[1] * oy) / nn[2];
+  if (!(z < z_exit)) return;
+  out.landing_valid = true;
+  out.landing_point = {ox, oy, z};
+  out.landing_extrapolated = z < zi_lo;
+  // The mean's error, per axis (2 of the distance's mean square each).
+  out.landing_sigma_m = std::sqrt(se / std::max(1.0, sw - 2) / std::max(1.0, sw));
+}
+
+}  // namespace stereoflow

@@ -1,0 +1,141 @@
+// Ballistic model of the poured stream from its 3D points: exit point and velocity, where it
+// crosses a plane (the receiver's rim), with the fit's residual and inlier share.
+// See docs/algorithms/stream_model.md.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/opening_fit.hpp"
+
+namespace stereoflow {
+
+/// A plane in the world: the points x with normal . (x - point) = 0.
+struct StreamPlane {
+  cv::Vec3d point{0, 0, 0};
+  cv::Vec3d normal{0, 0, 1};  ///< need not be unit; must not be horizontal
+};
+
+/// The rim plane of a fitted opening: through its centre, normal to its axis.
+StreamPlane opening_plane(const OpeningFit& fit);
+
+/// What the fit could say.
+enum class StreamFitStatus : uint8_t {
+  kNoPoints = 0,     ///< nothing to fit
+  kTooShort = 1,     ///< too few points or too little height to fit a fall
+  kNotBallistic = 2, ///< no falling parabola explains most points (blobs, a plume, clutter)
+  kBallistic = 3,    ///< a falling parabola with a resolved horizontal speed
+  kVertical = 4,     ///< a vertical line: the horizontal speed is below what the shape resolves
+};
+const char* to_string(StreamFitStatus s);
+
+/// One update's stream model. World frame (z up), metres, seconds.
+/// The curve: p(d) = origin + d * direction + (c0 + c1 d + c2 d^2) * z, with d the horizontal
+/// travel from `origin` along `direction` (unit, horizontal); a parcel at d has flown
+/// d / horizontal_speed since d = 0.
+struct StreamFit {
+  StreamFitStatus status = StreamFitStatus::kNoPoints;
+  int n_points = 0;           ///< points fitted (this update and the history, after thinning)
+  int n_inliers = 0;          ///< within Params::inlier_distance_m of the curve
+  double inlier_share = 0;    ///< n_inliers / n_points
+  double residual_rms_m = 0;  ///< RMS distance of the inliers to the curve
+  double height_span_m = 0;   ///< z extent of the inliers (of all points when not fitted)
+  cv::Vec3d origin{0, 0, 0};  ///< z = 0; the curve's horizontal reference
+  cv::Vec3d direction{0, 0, 0};
+  double c0 = 0, c1 = 0, c2 = 0;
+  double horizontal_speed_mps = 0;  ///< v_h = sqrt(g / (-2 c2)) (kBallistic; 0 when vertical)
+  /// Start of the stream: the apex, or the curve at the inliers' top when that is more than
+  /// Params::apex_tolerance_m below it, or at the exit point when one is set
+  /// (StreamModel::set_exit_point).
+  cv::Vec3d exit_point{0, 0, 0};
+  cv::Vec3d exit_velocity{0, 0, 0};  ///< kBallistic only
+  double exit_speed_mps = 0;         ///< |exit_velocity|; kBallistic only
+  bool exit_from_spout = false;      ///< exit_point from the set exit point
+  bool landing_valid = false;        ///< the curve reaches the landing plane below the exit
+  cv::Vec3d landing_point{0, 0, 0};  ///< where the curve crosses the plane
+  double landing_sigma_m = 0;        ///< 1-sigma horizontal radius, from the fit's covariance
+  double landing_speed_mps = 0;      ///< speed there (kBallistic)
+  double fall_time_s = 0;            ///< exit -> landing (kBallistic)
+  bool landing_extrapolated = false; ///< the plane lies below the lowest inlier
+
+  bool fitted() const { return status == StreamFitStatus::kBallistic || status == StreamFitStatus::kVertical; }
+  /// Curve point and velocity at travel d (kBallistic).
+  cv::Vec3d point_at(double d) const;
+  cv::Vec3d velocity_at(double d) const;
+};
+
+/// Fits the stream per stereo update from the points of that update and a short history.
+/// Robust: RANSAC over three points drawn from the top, middle and bottom thirds of the
+/// stream's height, then iteratively reweighted least squares (Tukey) on the distance to the
+/// curve. Buffers are sized at construction; update() allocates nothing.
+class StreamModel {
+ public:
+  struct Params {
+    double gravity_mps2 = 9.81;  ///< along world -z
+    /// Previous updates whose points join the fit, and how old they may be.
+    int history_updates = 2;
+    double history_max_age_s = 0.05;
+    /// Points kept per update (an even stride over more).
+    int max_points_per_update = 600;
+    /// Fewer points, or a smaller z extent: kTooShort.
+    int min_points = 20;
+    double min_height_span_m = 0.03;
+    /// Distance to the curve within which a point is an inlier (point noise + stream radius).
+    double inlier_distance_m = 0.004;
+    /// Below this share of inliers: kNotBallistic.
+    double min_inlier_share = 0.5;
+    int ransac_iterations = 64;
+    int ransac_points = 256;  ///< points the hypotheses are scored on
+    int refine_iterations = 6;  ///< Sampson-weighted (first-order distance) least squares
+    int odr_iterations = 4;     ///< then orthogonal-distance Gauss-Newton steps
+    /// A top of the inliers within this height of the fitted apex is the apex (exit velocity
+    /// horizontal): a smaller drop from the exit is not resolved.
+    double apex_tolerance_m = 0.004;
+    /// Weight of a known exit point (set_exit_point) in the fit, as a share of the points'.
+    double exit_point_weight = 0.25;
+    /// Horizontal travel of the inliers below which the stream is vertical.
+    double min_horizontal_travel_m = 0.006;
+    /// Landing plane height when no plane is set (NaN: no landing without a plane).
+    double landing_z_m = std::numeric_limits<double>::quiet_NaN();
+  };
+
+  StreamModel();
+  explicit StreamModel(const Params& p);
+
+  /// points: world frame, this update's stream points. `out` is overwritten.
+  void update(const std::vector<cv::Point3f>& points, int64_t t_ns, StreamFit& out);
+  /// The plane the landing point is computed on (the receiver's rim plane); replaces landing_z_m.
+  void set_landing_plane(const StreamPlane& p) { plane_ = p; has_plane_ = true; }
+  void clear_landing_plane() { has_plane_ = false; }
+  /// The spout when known (a planner's cone apex, the source container's spout): the exit is
+  /// taken on the curve at its horizontal position instead of at the top of the points.
+  void set_exit_point(const cv::Vec3d& p) { exit_ = p; has_exit_ = true; }
+  void clear_exit_point() { has_exit_ = false; }
+  /// Forgets the history.
+  void reset();
+  const Params& params() const { return params_; }
+  void set_params(const Params& p);
+
+ private:
+  void fit(StreamFit& out);
+  bool landing_plane(StreamPlane& p) const;
+
+  Params params_;
+  // History ring: slot k holds one update's (thinned) points and its time.
+  std::vector<std::vector<cv::Point3f>> slots_;
+  std::vector<int64_t> slot_t_;
+  int next_slot_ = 0;
+  // Work buffers (sized at construction).
+  std::vector<cv::Vec3d> pts_;
+  std::vector<double> w_, tmp_;
+  std::vector<int> subset_;
+  StreamPlane plane_;
+  bool has_plane_ = false;
+  cv::Vec3d exit_{0, 0, 0};
+  bool has_exit_ = false;
+};
+
+}  // namespace stereoflow

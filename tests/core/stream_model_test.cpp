@@ -1,0 +1,225 @@
+// Stream model: a ballistic fit of noisy stream points with outliers gives back the exit
+// velocity and the landing point; a vertical stream; too short to fit; a cloud that is no
+// stream; landing inside / outside a fitted opening.
+#include "daemon/core/stream_model.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+namespace stereoflow {
+namespace {
+
+constexpr double kG = 9.81;
+
+struct Stream {
+  cv::Vec3d S{0.02, -0.01, 0.22};
+  cv::Vec3d v0{0.25 * std::cos(1.0), 0.25 * std::sin(1.0), -0.05};
+  double z_end = 0.09;  // lowest visible point
+  double z_top = 1e9;   // highest visible point (the top may be hidden)
+  int n = 400;
+  double noise_m = 0.0015;     // per axis
+  double radius_m = 0.002;     // points spread over the stream's section
+  double outliers = 0.2;       // share of points replaced by clutter
+  unsigned seed = 1;
+
+  double fall_time(double z) const {
+    const double dz = S[2] - z;
+    return (v0[2] + std::sqrt(v0[2] * v0[2] + 2 * kG * dz)) / kG;
+  }
+  cv::Vec3d at(double t) const { return S + v0 * t + cv::Vec3d(0, 0, -0.5 * kG * t * t); }
+  cv::Vec3d landing(double z) const { return at(fall_time(z)); }
+
+  std::vector<cv::Point3f> points() const {
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> gauss(0, 1);
+    std::uniform_real_distribution<double> uni(0, 1);
+    const double t0 = z_top < S[2] ? fall_time(z_top) : 0.0, t1 = fall_time(z_end);
+    std::vector<cv::Point3f> out;
+    const cv::Vec3d lo = at(t1) - cv::Vec3d(0.05, 0.05, 0.0), hi = S + cv::Vec3d(0.05, 0.05, 0.02);
+    for (int i = 0; i < n; ++i) {
+      cv::Vec3d p;
+      if (uni(rng) < outliers) {
+        for (int k = 0; k < 3; ++k) p[k] = lo[k] + (hi[k] - lo[k]) * uni(rng);
+      } else {
+        // Even in height (as stereo rows are), not in time.
+        const double z = at(t0)[2] - (at(t0)[2] - z_end) * uni(rng);
+        p = at(fall_time(z));
+        const double a = 2 * CV_PI * uni(rng), r = radius_m * std::sqrt(uni(rng));
+        p += cv::Vec3d(r * std::cos(a), r * std::sin(a), 0);
+        for (int k = 0; k < 3; ++k) p[k] += noise_m * gauss(rng);
+      }
+      out.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
+    }
+    return out;
+  }
+};
+
+StreamModel model_with_plane(double z) {
+  StreamModel::Params p;
+  p.history_updates = 0;
+  StreamModel m(p);
+  m.set_landing_plane({{0, 0, z}, {0, 0, 1}});
+  return m;
+}
+
+double hdist(const cv::Vec3d& a, const cv::Vec3d& b) { return std::hypot(a[0] - b[0], a[1] - b[1]); }
+
+TEST(StreamModel, ParabolaWithNoiseAndOutliersGivesExitVelocityAndLanding) {
+  for (unsigned seed = 1; seed <= 5; ++seed) {
+    Stream s;
+    s.seed = seed;
+    StreamModel m = model_with_plane(0.09);
+    StreamFit f;
+    m.update(s.points(), 1000, f);
+    ASSERT_EQ(f.status, StreamFitStatus::kBallistic) << "seed " << seed;
+    const double vh = std::hypot(s.v0[0], s.v0[1]);
+    EXPECT_NEAR(f.horizontal_speed_mps, vh, 0.05 * vh) << seed;
+    EXPECT_GT(f.inlier_share, 0.65) << seed;
+    EXPECT_LT(f.residual_rms_m, 0.004) << seed;
+    // Direction of travel within 3 degrees.
+    const double cosang = f.direction.dot(cv::Vec3d(s.v0[0], s.v0[1], 0) / vh);
+    EXPECT_GT(cosang, std::cos(3 * CV_PI / 180)) << seed;
+    // The exit is the top of the points, the spout here.
+    EXPECT_LT(cv::norm(f.exit_point - s.S), 0.006) << seed;
+    EXPECT_NEAR(f.exit_speed_mps, cv::norm(s.v0), 0.1 * cv::norm(s.v0)) << seed;
+    ASSERT_TRUE(f.landing_valid);
+    const cv::Vec3d L = s.landing(0.09);
+    EXPECT_LT(hdist(f.landing_point, L), 0.003) << seed;
+    EXPECT_NEAR(f.landing_point[2], 0.09, 1e-9);
+    EXPECT_GT(f.landing_sigma_m, 0.0);
+    EXPECT_LT(f.landing_sigma_m, 0.005);
+    EXPECT_FALSE(f.landing_extrapolated);
+    const double t_fall = s.fall_time(0.09);
+    EXPECT_NEAR(f.fall_time_s, t_fall, 0.1 * t_fall) << seed;
+    const double v_land = cv::norm(s.v0 + cv::Vec3d(0, 0, -kG * t_fall));
+    EXPECT_NEAR(f.landing_speed_mps, v_land, 0.05 * v_land) << seed;
+  }
+}
+
+TEST(StreamModel, HiddenTopWithKnownExitHeightGivesTheExitVelocity) {
+  Stream s;
+  s.z_top = 0.19;  // the top 3 cm hidden (the container's exclusion)
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  m.update(s.points(), 1000, f);
+  ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+  // From the top of the points the "exit" is 3 cm down the fall: faster than the spout.
+  EXPECT_FALSE(f.exit_from_spout);
+  EXPECT_GT(f.exit_speed_mps, 1.3 * cv::norm(s.v0));
+  m.set_exit_point(s.S);
+  m.update(s.points(), 2000, f);
+  ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+  EXPECT_TRUE(f.exit_from_spout);
+  EXPECT_NEAR(f.exit_speed_mps, cv::norm(s.v0), 0.1 * cv::norm(s.v0));
+  EXPECT_LT(hdist(f.exit_point, s.S), 0.006);
+  EXPECT_LT(hdist(f.landing_point, s.landing(0.09)), 0.003);
+}
+
+TEST(StreamModel, LandingBelowThePointsIsExtrapolated) {
+  Stream s;
+  s.z_end = 0.12;
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  m.update(s.points(), 1000, f);
+  ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+  ASSERT_TRUE(f.landing_valid);
+  EXPECT_TRUE(f.landing_extrapolated);
+  EXPECT_LT(hdist(f.landing_point, s.landing(0.09)), 0.005);
+}
+
+TEST(StreamModel, VerticalStreamIsALine) {
+  Stream s;
+  s.v0 = {0.0, 0.0, -0.3};
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  m.update(s.points(), 1000, f);
+  ASSERT_EQ(f.status, StreamFitStatus::kVertical);
+  EXPECT_EQ(f.horizontal_speed_mps, 0.0);
+  ASSERT_TRUE(f.landing_valid);
+  EXPECT_LT(hdist(f.landing_point, s.S), 0.0015);
+  EXPECT_NEAR(f.landing_point[2], 0.09, 1e-9);
+  EXPECT_GT(f.inlier_share, 0.7);
+  EXPECT_LT(f.landing_sigma_m, 0.002);
+}
+
+TEST(StreamModel, TooShortOrTooFewPointsSaysSo) {
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  m.update({}, 1000, f);
+  EXPECT_EQ(f.status, StreamFitStatus::kNoPoints);
+  EXPECT_FALSE(f.landing_valid);
+  Stream s;
+  s.z_end = 0.205;  // 1.5 cm of fall
+  m.update(s.points(), 2000, f);
+  EXPECT_EQ(f.status, StreamFitStatus::kTooShort);
+  EXPECT_FALSE(f.landing_valid);
+  EXPECT_LT(f.height_span_m, 0.03);
+  Stream few;
+  few.n = 12;
+  m.reset();
+  m.update(few.points(), 3000, f);
+  EXPECT_EQ(f.status, StreamFitStatus::kTooShort);
+  EXPECT_FALSE(f.fitted());
+}
+
+TEST(StreamModel, CloudThatIsNoStreamIsNotBallistic) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> uni(-0.05, 0.05);
+  std::vector<cv::Point3f> pts;
+  for (int i = 0; i < 400; ++i)
+    pts.emplace_back(static_cast<float>(uni(rng)), static_cast<float>(uni(rng)), static_cast<float>(0.15 + uni(rng)));
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  m.update(pts, 1000, f);
+  EXPECT_EQ(f.status, StreamFitStatus::kNotBallistic);
+  EXPECT_FALSE(f.landing_valid);
+  EXPECT_LT(f.inlier_share, 0.5);
+}
+
+TEST(StreamModel, HistoryJoinsRecentUpdatesOnly) {
+  StreamModel::Params p;
+  p.history_updates = 2;
+  p.history_max_age_s = 0.05;
+  StreamModel m(p);
+  Stream s;
+  s.n = 200;
+  StreamFit f;
+  m.update(s.points(), 0, f);
+  EXPECT_EQ(f.n_points, 200);
+  m.update(s.points(), 16'000'000, f);
+  EXPECT_EQ(f.n_points, 400);
+  m.update(s.points(), 32'000'000, f);
+  EXPECT_EQ(f.n_points, 600);
+  m.update(s.points(), 48'000'000, f);  // three slots: the oldest is replaced
+  EXPECT_EQ(f.n_points, 600);
+  m.update(s.points(), 200'000'000, f);  // the others are too old
+  EXPECT_EQ(f.n_points, 200);
+}
+
+TEST(StreamModel, LandingInsideOrOutsideAFittedOpening) {
+  OpeningShape shape = OpeningShape::circle(0.05);
+  OpeningFit fit;
+  fit.fitted = true;
+  fit.centre_m = {0.0, 0.0, 0.09};
+  fit.T_world_container = cv::Matx44d(1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0.09, 0, 0, 0, 1);
+  for (double offset : {0.0, 0.08}) {
+    Stream s;
+    const cv::Vec3d L0 = s.landing(0.09);
+    s.S -= cv::Vec3d(L0[0] - offset, L0[1], 0);  // lands at (offset, 0) on the rim plane
+    StreamModel::Params p;
+    p.history_updates = 0;
+    StreamModel m(p);
+    m.set_landing_plane(opening_plane(fit));
+    StreamFit f;
+    m.update(s.points(), 1000, f);
+    ASSERT_TRUE(f.landing_valid);
+    EXPECT_LT(hdist(f.landing_point, {offset, 0, 0}), 0.003);
+    EXPECT_EQ(relate_to_opening(shape, fit, f.landing_point).inside, offset < 0.05) << offset;
+  }
+}
+
+}  // namespace
+}  // namespace stereoflow
