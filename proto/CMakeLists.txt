@@ -16,11 +16,15 @@ install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/stereoflow DESTINATION share/stere
 
 # Foxglove's message schemas, for the MCAP export (docs/formats.md, "MCAP export").
 file(GLOB _foxglove_protos CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/foxglove/*.proto)
-add_library(stereoflow_foxglove_proto STATIC ${_foxglove_protos})
+add_library(stereoflow_foxglove_proto STATIC ${_foxglove_protos}
+  ${CMAKE_CURRENT_SOURCE_DIR}/descriptor_set.cpp)
 protobuf_generate(TARGET stereoflow_foxglove_proto LANGUAGE cpp
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 target_include_directories(stereoflow_foxglove_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+# descriptor_set.hpp: message types as FileDescriptorSets (MCAP schemas, Foxglove channels).
+target_include_directories(stereoflow_foxglove_proto PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(stereoflow_foxglove_proto PUBLIC stereoflow_proto)
 target_link_libraries(stereoflow_foxglove_proto PUBLIC protobuf::libprotobuf)
 install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/foxglove DESTINATION share/stereoflow/proto
   FILES_MATCHING PATTERN "*.proto")

@@ -11,6 +11,8 @@ PACKAGES=(
   # daemon: transport, wire format, systemd, camera decode, config, command lines
   libzmq3-dev cppzmq-dev protobuf-compiler libprotobuf-dev libsystemd-dev systemd
   libturbojpeg0-dev libyaml-cpp-dev libcli11-dev
+  # the Foxglove WebSocket server (header-only): WebSocket, its event loop, JSON messages
+  libwebsocketpp-dev libasio-dev nlohmann-json3-dev
   # tests and benchmarks; opencv-doc ships the real test images (chessboards, Aloe, vtest.avi)
   libgtest-dev libgmock-dev libbenchmark-dev opencv-doc
   # fuzzing and sanitizer runtimes

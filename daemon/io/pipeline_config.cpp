@@ -10,8 +10,8 @@
 
 namespace stereoflow {
 
-const char* const kDaemonConfigSections[] = {"cameras", "api", "service", "depth_flow", "opening",
-                                             nullptr};
+const char* const kDaemonConfigSections[] = {"cameras", "api", "foxglove", "service", "depth_flow",
+                                             "opening", nullptr};
 
 namespace {
 

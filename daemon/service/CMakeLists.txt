@@ -10,10 +10,14 @@ list(REMOVE_ITEM _service_srcs ${_service_mains})
 add_library(stereoflow_service STATIC ${_service_srcs})
 target_include_directories(stereoflow_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(stereoflow_service
-  PUBLIC stereoflow_capture stereoflow_proto stereoflow_sim stereoflow_io stereoflow_core
+  PUBLIC stereoflow_capture stereoflow_proto stereoflow_foxglove_proto stereoflow_sim stereoflow_io
+         stereoflow_core
          PkgConfig::LIBZMQ PkgConfig::LIBSYSTEMD Threads::Threads
   PRIVATE stereoflow_warnings)
 target_compile_definitions(stereoflow_service PUBLIC STEREOFLOW_VERSION="${PROJECT_VERSION}")
+# websocketpp's headers are C++17 (C++20 refuses their template-id constructors): the one file
+# that includes them is built as C++17 and exposes only a plain interface (ws_transport.hpp).
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/ws_transport.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 set_target_properties(stereoflow_service PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 add_executable(stereoflowd ${CMAKE_CURRENT_SOURCE_DIR}/stereoflowd_main.cpp)

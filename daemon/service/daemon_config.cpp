@@ -277,6 +277,24 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     });
   }
 
+  if (const YAML::Node fg = root["foxglove"]) {
+    col([&] {
+      yaml_reject_unknown(fg, {"enabled", "address", "port", "client_buffer_kib", "max_clients"}, file,
+                          "foxglove");
+    });
+    FoxgloveConfig& f = c.foxglove;
+    col([&] { yaml_read(fg, "enabled", f.enabled, file, "foxglove"); });
+    col([&] {
+      yaml_read(fg, "address", f.address, file, "foxglove");
+      if (f.address.empty() || f.address.find_first_not_of("0123456789.:abcdefABCDEF") != std::string::npos)
+        throw InputError(yaml_where(file, fg["address"], "foxglove.address"),
+                         "expected an IP address (127.0.0.1 for this machine only), got '" + f.address + "'");
+    });
+    col([&] { yaml_read(fg, "port", f.port, file, "foxglove", 0, 65535); });
+    col([&] { yaml_read(fg, "client_buffer_kib", f.client_buffer_kib, file, "foxglove", 64, 1 << 20); });
+    col([&] { yaml_read(fg, "max_clients", f.max_clients, file, "foxglove", 1, 64); });
+  }
+
   if (svc) {
     col([&] {
       yaml_reject_unknown(svc,
@@ -392,6 +410,13 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::Key << "control_endpoint" << YAML::Value << c.api.control_endpoint;
   e << YAML::Key << "pub_hwm" << YAML::Value << c.api.pub_hwm;
   e << YAML::Key << "publish_points" << YAML::Value << c.api.publish_points;
+  e << YAML::EndMap;
+  e << YAML::Key << "foxglove" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "enabled" << YAML::Value << c.foxglove.enabled;
+  e << YAML::Key << "address" << YAML::Value << c.foxglove.address;
+  e << YAML::Key << "port" << YAML::Value << c.foxglove.port;
+  e << YAML::Key << "client_buffer_kib" << YAML::Value << c.foxglove.client_buffer_kib;
+  e << YAML::Key << "max_clients" << YAML::Value << c.foxglove.max_clients;
   e << YAML::EndMap;
   const ServiceParams& s = c.service;
   e << YAML::Key << "service" << YAML::Value << YAML::BeginMap;

@@ -36,6 +36,15 @@ struct ApiConfig {
   bool publish_points = true;
 };
 
+/// The optional Foxglove WebSocket server (daemon/service/foxglove_server.hpp).
+struct FoxgloveConfig {
+  bool enabled = false;               ///< `foxglove.enabled`
+  std::string address = "127.0.0.1";  ///< `foxglove.address`: the interface (an IP address)
+  int port = 8765;                    ///< `foxglove.port` (0: any free port, logged)
+  int client_buffer_kib = 4096;       ///< `foxglove.client_buffer_kib`: per-client send buffer
+  int max_clients = 8;                ///< `foxglove.max_clients`
+};
+
 /// Which pipelines the daemon runs on the camera pairs.
 enum class PipelineMode {
   kPouring,    ///< paper 000: topics flow, flow.summary (the default)
@@ -75,6 +84,7 @@ struct DaemonConfig {
   std::string text;  ///< the YAML text it was parsed from (a recording's SEQ/config.yaml)
   CamerasConfig cameras;
   ApiConfig api;
+  FoxgloveConfig foxglove;
   ServiceParams service;
   PouringParams pipeline;  ///< pipeline + summary sections (stereo_decimation is live)
   Roi roi;                 ///< initial ROI (roi section); empty = everything

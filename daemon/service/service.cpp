@@ -31,6 +31,7 @@
 #include "daemon/service/fit_worker.hpp"
 #include "daemon/service/frame_queue.hpp"
 #include "daemon/service/pair_queue.hpp"
+#include "daemon/service/foxglove_server.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/service/sd_notify.hpp"
@@ -1086,6 +1087,7 @@ struct Service::Impl {
   zmq::socket_t router;
   ControlHandler handler;
   std::unique_ptr<FitWorker> fit_worker;  // made by start(), stopped by stop()
+  std::unique_ptr<FoxgloveServer> foxglove;  // foxglove.enabled: started by start()
   // Identity + REQ delimiter + payload: more frames make a request invalid.
   static constexpr size_t kMaxRequestFrames = 3;
 
@@ -1178,6 +1180,12 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
   m.router.set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
   m.pub.bind(config.api.pub_endpoint);
   m.router.bind(config.api.control_endpoint);
+  if (config.foxglove.enabled) {
+    // The Foxglove server reads what is published through its own subscriber (inproc).
+    static constexpr const char* kFoxgloveFeed = "inproc://stereoflow.foxglove";
+    m.pub.bind(kFoxgloveFeed);
+    m.foxglove = std::make_unique<FoxgloveServer>(m.ctx, kFoxgloveFeed, config.foxglove);
+  }
   logf(LogLevel::kInfo, "publishing on %s, control on %s", config.api.pub_endpoint.c_str(),
        config.api.control_endpoint.c_str());
 }
@@ -1204,6 +1212,11 @@ void Service::start() {
   }
   m.fit_worker = std::make_unique<FitWorker>(m.ctx, "inproc://fit-replies", m.handler, guard);
   spawn("control", [&m] { m.control_loop(); });
+  if (m.foxglove) {
+    m.foxglove->start();
+    logf(LogLevel::kNotice, "foxglove: ws://%s:%d (%s)", m.config.foxglove.address.c_str(),
+         m.foxglove->port(), "foxglove.websocket.v1");
+  }
 }
 
 void Service::stop() {
@@ -1216,6 +1229,7 @@ void Service::stop() {
   for (auto& t : m.threads) t.join();
   m.threads.clear();
   if (m.fit_worker) m.fit_worker->stop();
+  if (m.foxglove) m.foxglove->stop();
   if (const Recorder::Stats s = state_->recorder().stop(500ms); !s.dir.empty()) {
     logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
          static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));

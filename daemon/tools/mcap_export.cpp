@@ -5,11 +5,8 @@
 #include <cstdlib>
 #include <limits>
 #include <fstream>
-#include <set>
 #include <sstream>
 
-#include <google/protobuf/descriptor.h>
-#include <google/protobuf/descriptor.pb.h>
 #include <opencv2/core/quaternion.hpp>
 #include <yaml-cpp/yaml.h>
 
@@ -17,6 +14,7 @@
 #include "daemon/io/mcap_writer.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/tools/results_io.hpp"
+#include "descriptor_set.hpp"
 #include "foxglove/CameraCalibration.pb.h"
 #include "foxglove/CompressedImage.pb.h"
 #include "foxglove/FrameTransform.pb.h"
@@ -27,13 +25,6 @@
 namespace stereoflow {
 namespace fs = std::filesystem;
 namespace {
-
-void add_file(const google::protobuf::FileDescriptor* f, std::set<std::string>& seen,
-              google::protobuf::FileDescriptorSet& set) {
-  if (!seen.insert(f->name()).second) return;
-  for (int i = 0; i < f->dependency_count(); ++i) add_file(f->dependency(i), seen, set);
-  f->CopyTo(set.add_file());  // dependencies first, as protoc writes them
-}
 
 void json_node(const YAML::Node& n, std::string& out) {
   switch (n.Type()) {
@@ -145,16 +136,6 @@ std::string image_format(const fs::path& p) {
 }
 
 }  // namespace
-
-std::string file_descriptor_set(const std::string& full_message_name) {
-  const auto* d =
-      google::protobuf::DescriptorPool::generated_pool()->FindMessageTypeByName(full_message_name);
-  if (!d) throw std::runtime_error("no protobuf message " + full_message_name + " in this build");
-  google::protobuf::FileDescriptorSet set;
-  std::set<std::string> seen;
-  add_file(d->file(), seen, set);
-  return set.SerializeAsString();
-}
 
 std::string yaml_to_json(const std::string& yaml_text) {
   std::string out;

@@ -32,10 +32,6 @@ McapExportStats export_mcap(const std::filesystem::path& seq, const std::filesys
                             const McapExportOptions& options,
                             const std::function<void(int64_t, int64_t)>& progress = {});
 
-/// The FileDescriptorSet (serialized) of a protobuf message type and every file it imports,
-/// as an MCAP "protobuf" schema carries it.
-std::string file_descriptor_set(const std::string& full_message_name);
-
 /// A YAML node as JSON text (maps, sequences, scalars; numbers and booleans unquoted).
 std::string yaml_to_json(const std::string& yaml_text);
 

@@ -9,24 +9,12 @@
 
 #include <gtest/gtest.h>
 
+#include "command_output.hpp"
+
 namespace {
 
-struct Output {
-  int code = -1;
-  std::string out;  // stdout and stderr
-};
-
-Output run(const std::string& args) {
-  Output r;
-  FILE* p = ::popen((args + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int st = ::pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using Output = stereoflow::testing::CommandOutput;
+Output run(const std::string& cmd) { return stereoflow::testing::run_command(cmd); }
 
 std::string exe(const std::string& rel) { return std::string(STEREOFLOW_BINARY_DIR) + "/" + rel; }
 

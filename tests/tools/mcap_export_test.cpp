@@ -20,9 +20,11 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include "command_output.hpp"
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/tools/results_io.hpp"
+#include "descriptor_set.hpp"
 
 namespace stereoflow {
 namespace {
@@ -31,22 +33,8 @@ namespace fs = std::filesystem;
 const std::string kBin = std::string(STEREOFLOW_BINARY_DIR);
 const std::string kNodeModules = kBin + "/node/node_modules";
 
-struct Output {
-  int code = -1;
-  std::string out;
-};
-
-Output run(const std::string& cmd) {
-  Output r;
-  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int st = ::pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using Output = stereoflow::testing::CommandOutput;
+Output run(const std::string& cmd) { return stereoflow::testing::run_command(cmd); }
 
 // Why the node checks cannot run here, or "" when they can.
 std::string node_missing() {

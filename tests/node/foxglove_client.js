@@ -1,0 +1,94 @@
+// A Foxglove WebSocket client that is not stereoflow's (@foxglove/ws-protocol over ws), for the
+// daemon's tests.
+//
+//   node foxglove_client.js URL check SECONDS   subscribe to every advertised channel for
+//       SECONDS, decode the first message of each with protobufjs from the advertised schema,
+//       then send three bad messages and collect the status replies; prints one JSON object
+//   node foxglove_client.js URL slow SECONDS    subscribe to everything and stop reading for
+//       SECONDS (the socket paused), then close; prints what arrived
+//
+// Exits 1 naming the failure (no serverInfo or advertise within 10 s, a message that does not
+// decode).
+"use strict";
+const WebSocket = require("ws");
+const { FoxgloveClient } = require("@foxglove/ws-protocol");
+const protobuf = require("protobufjs");
+const descriptor = require("protobufjs/ext/descriptor");
+
+function fail(msg) {
+  console.error(`foxglove_client: ${msg}`);
+  process.exit(1);
+}
+
+const [url, mode, secondsArg] = process.argv.slice(2);
+const seconds = Number(secondsArg || 3);
+if (!url || !["check", "slow"].includes(mode)) fail("usage: node foxglove_client.js URL check|slow SECONDS");
+
+const ws = new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
+const client = new FoxgloveClient({ ws });
+const out = { serverInfo: null, channels: [], counts: {}, decoded: {}, statuses: [], latencyMs: {} };
+const bySub = new Map();
+const types = new Map();
+const latency = [];
+let timer = setTimeout(() => fail("no serverInfo/advertise within 10 s"), 10000);
+
+client.on("error", (e) => fail(`error: ${e && e.message ? e.message : e}`));
+client.on("serverInfo", (info) => { out.serverInfo = info; });
+client.on("status", (s) => out.statuses.push(s));
+client.on("advertise", (channels) => {
+  clearTimeout(timer);
+  for (const ch of channels) {
+    out.channels.push({ id: ch.id, topic: ch.topic, schemaName: ch.schemaName, encoding: ch.encoding });
+    const set = descriptor.FileDescriptorSet.decode(Buffer.from(ch.schema, "base64"));
+    types.set(ch.id, protobuf.Root.fromDescriptor(set).lookupType(ch.schemaName));
+    bySub.set(client.subscribe(ch.id), ch);
+  }
+  if (mode === "slow") ws._socket.pause();
+  setTimeout(finish, seconds * 1000);
+});
+client.on("message", ({ subscriptionId, timestamp, data }) => {
+  const ch = bySub.get(subscriptionId);
+  if (!ch) fail(`message on unknown subscription ${subscriptionId}`);
+  out.counts[ch.topic] = (out.counts[ch.topic] || 0) + 1;
+  if (ch.topic === "/flow/points") {
+    // The daemon stamps points with their capture time (CLOCK_MONOTONIC, as process.hrtime).
+    latency.push(Number(process.hrtime.bigint() - BigInt(timestamp)) / 1e6);
+  }
+  if (!(ch.topic in out.decoded)) {
+    const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
+    const msg = types.get(ch.id).toObject(types.get(ch.id).decode(bytes), { longs: String, defaults: true });
+    if (ch.schemaName === "foxglove.PointCloud") {
+      const stride = msg.pointStride ?? msg.point_stride;
+      if (!msg.fields || msg.fields.length < 3 || (msg.data.length % stride) !== 0) fail("bad PointCloud");
+    }
+    out.decoded[ch.topic] = ch.schemaName;
+  }
+});
+
+function finish() {
+  if (mode === "slow") {
+    ws._socket.resume();
+    ws.close();
+    console.log(JSON.stringify(out));
+    process.exit(0);
+  }
+  latency.sort((a, b) => a - b);
+  if (latency.length) {
+    out.latencyMs = { n: latency.length, p50: latency[Math.floor(latency.length * 0.5)],
+                      p99: latency[Math.min(latency.length - 1, Math.floor(latency.length * 0.99))] };
+  }
+  const before = out.statuses.length;
+  ws.send("this is not json");
+  ws.send(JSON.stringify({ op: "subscribe", subscriptions: [{ id: 999, channelId: 12345 }] }));
+  ws.send(Buffer.from([1, 0, 0, 0, 0]));
+  const until = Date.now() + 5000;
+  const wait = () => {
+    if (out.statuses.length - before >= 3 || Date.now() > until) {
+      ws.close();
+      console.log(JSON.stringify(out));
+      process.exit(0);
+    }
+    setTimeout(wait, 20);
+  };
+  wait();
+}

@@ -1,0 +1,169 @@
+// The Foxglove WebSocket server of the real stereoflowd (foxglove.enabled), driven by a client
+// that is not ours: @foxglove/ws-protocol's FoxgloveClient under node (tests/node, installed by
+// scripts/node_deps.sh; without node or the packages the client tests skip, saying so). The
+// configuration checks need nothing.
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <fstream>
+#include <functional>
+#include <future>
+#include <memory>
+#include <set>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "daemon/service/daemon_config.hpp"
+#include "command_output.hpp"
+#include "daemon_harness.hpp"
+
+namespace stereoflow::testing {
+namespace {
+
+using json = nlohmann::json;
+const std::string kNodeModules = std::string(STEREOFLOW_BINARY_DIR) + "/node/node_modules";
+
+using Output = stereoflow::testing::CommandOutput;
+Output run(const std::string& cmd) { return stereoflow::testing::run_command(cmd); }
+
+std::string node_missing() {
+  if (run("node --version").code != 0) return "node is not installed";
+  if (!fs::exists(kNodeModules + "/@foxglove/ws-protocol") || !fs::exists(kNodeModules + "/ws"))
+    return "the npm test packages are not installed in " + kNodeModules +
+           " (bash scripts/node_deps.sh, which scripts/test.sh runs)";
+  return "";
+}
+
+// A TCP port that was free a moment ago on the loopback interface.
+int free_port() {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t len = sizeof a;
+  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &len);
+  ::close(s);
+  return ntohs(a.sin_port);
+}
+
+bool port_open(int port) {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  const bool ok = ::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+  ::close(s);
+  return ok;
+}
+
+Output client(int port, const std::string& mode, int seconds) {
+  return run("NODE_PATH=" + kNodeModules + " node " + std::string(STEREOFLOW_SOURCE_DIR) +
+             "/tests/node/foxglove_client.js ws://127.0.0.1:" + std::to_string(port) + " " + mode +
+             " " + std::to_string(seconds * wait_scale()));
+}
+
+class FoxgloveDaemon : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (const std::string why = node_missing(); !why.empty()) GTEST_SKIP() << why;
+    port_ = free_port();
+    d_ = std::make_unique<Daemon>("foxglove:\n  enabled: true\n  port: " + std::to_string(port_) +
+                                  "\n  client_buffer_kib: 256\n", "foxglove");
+    ASSERT_TRUE(d_->wait_ready()) << d_->log();
+    ASSERT_TRUE(wait_for([&] { return port_open(port_); }, 10000ms)) << d_->log();
+  }
+  int port_ = 0;
+  std::unique_ptr<Daemon> d_;
+};
+
+TEST_F(FoxgloveDaemon, AdvertisesDecodableChannelsDeliversThemAndAnswersBadMessages) {
+  const uint64_t before = d_->status().pairs();
+  const Output c = client(port_, "check", 3);
+  const uint64_t published = d_->status().pairs() - before;
+  ASSERT_EQ(c.code, 0) << c.out;
+  const json r = json::parse(c.out.substr(c.out.find('{')));
+  EXPECT_EQ(r["serverInfo"]["name"], "stereoflowd");
+  std::set<std::string> topics;
+  for (const auto& ch : r["channels"]) topics.insert(ch["topic"].get<std::string>());
+  for (const char* t : {"/flow/points", "/flow/summary", "/status", "/depth_flow/objects"})
+    EXPECT_TRUE(topics.count(t)) << t << " not advertised: " << c.out;
+  // Every topic the shipped Foxglove layout shows is one the server advertises.
+  std::ifstream layout_file(std::string(STEREOFLOW_SOURCE_DIR) + "/docs/foxglove-layout.json");
+  const json layout = json::parse(layout_file);
+  int used = 0;
+  std::function<void(const json&)> visit = [&](const json& j) {
+    if (j.is_string()) {
+      const std::string v = j.get<std::string>();
+      if (!v.empty() && v[0] == '/') {
+        ++used;
+        EXPECT_TRUE(topics.count(v.substr(0, v.find('.')))) << "the layout uses " << v;
+      }
+    } else if (j.is_structured()) {
+      for (const auto& [k, e] : j.items()) {
+        if (!k.empty() && k[0] == '/') {
+          ++used;
+          EXPECT_TRUE(topics.count(k)) << "the layout uses " << k;
+        }
+        visit(e);
+      }
+    }
+  };
+  visit(layout);
+  EXPECT_GE(used, 4);
+  EXPECT_EQ(r["decoded"]["/flow/points"], "foxglove.PointCloud") << c.out;
+  EXPECT_EQ(r["decoded"]["/flow/summary"], "stereoflow.v1.FlowSummaryMsg") << c.out;
+  // Most of what was published during the run reached the client (it subscribed after the
+  // advertisement, a little after the first count).
+  ASSERT_GT(published, 10u);
+  EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.5 * static_cast<double>(published)) << c.out;
+  EXPECT_GE(r["counts"]["/flow/summary"].get<double>(), 0.5 * static_cast<double>(published)) << c.out;
+  // Not JSON, an unknown channel, a binary message: three error statuses, no crash.
+  int errors = 0;
+  for (const auto& s : r["statuses"]) errors += s["level"] == 2;
+  EXPECT_EQ(errors, 3) << c.out;
+  // ... and the daemon goes on publishing.
+  EXPECT_TRUE(wait_for([&] { return d_->status().pairs() > before + published; }, 10000ms)) << d_->log();
+}
+
+TEST_F(FoxgloveDaemon, AStalledClientSlowsNeitherThePipelineNorAnotherClient) {
+  auto slow = std::async(std::launch::async, [&] { return client(port_, "slow", 6); });
+  // A normal client beside the stalled one (whose 256 KiB buffer fills within a second).
+  const uint64_t before = d_->status().pairs();
+  const Output fast = client(port_, "check", 3);
+  const uint64_t published = d_->status().pairs() - before;
+  const Output s = slow.get();
+  ASSERT_EQ(fast.code, 0) << fast.out;
+  ASSERT_EQ(s.code, 0) << s.out;
+  const json r = json::parse(fast.out.substr(fast.out.find('{')));
+  ASSERT_GT(published, 10u);
+  EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.5 * static_cast<double>(published)) << fast.out;
+  EXPECT_TRUE(d_->alive());
+}
+
+TEST(FoxgloveConfig, KeysAreCheckedAndDefaultToOffOnLoopback) {
+  const DaemonConfig def = parse_daemon_config("", "t.yaml");
+  EXPECT_FALSE(def.foxglove.enabled);
+  EXPECT_EQ(def.foxglove.address, "127.0.0.1");
+  EXPECT_EQ(def.foxglove.port, 8765);
+  const DaemonConfig on = parse_daemon_config("foxglove: {enabled: true, port: 9000, max_clients: 2}", "t.yaml");
+  EXPECT_TRUE(on.foxglove.enabled);
+  EXPECT_EQ(on.foxglove.port, 9000);
+  EXPECT_EQ(on.foxglove.max_clients, 2);
+  for (const char* bad : {"foxglove: {port: 70000}", "foxglove: {address: localhost}",
+                          "foxglove: {max_clients: 0}", "foxglove: {enable: true}"}) {
+    EXPECT_THROW(parse_daemon_config(bad, "t.yaml"), ConfigError) << bad;
+  }
+  // The emitted configuration (a recording's config.yaml) reads back the same.
+  const DaemonConfig back = parse_daemon_config(daemon_config_yaml(on), "t.yaml");
+  EXPECT_EQ(back.foxglove.port, 9000);
+  EXPECT_TRUE(back.foxglove.enabled);
+}
+
+}  // namespace
+}  // namespace stereoflow::testing
