@@ -113,7 +113,7 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   };
 
   int detected = 0, false_pos = 0;
-  std::vector<double> horiz, vert, bias, precision;
+  std::vector<double> horiz, vert, bias, precision, image_err, range_err, range_abs;
   size_t truth_pts_total = 0, truth_pts_covered = 0;
   const bool points = fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
   rep.has_points = points;
@@ -154,10 +154,25 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
       rp = read_points_csv(rf);
       tp = read_points_csv(tf);
       if (tp.empty()) continue;
+      const cv::Matx44d T = poses.at(r.t_ns);
+      const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)), static_cast<float>(T(2, 3)));
       for (const auto& p : rp) {
-        double best = 1e30;
-        for (const auto& q : tp) best = std::min(best, static_cast<double>(cv::norm(p - q)));
+        double best = 1e30, best_cos = -2, range_q = 0;
+        const cv::Point3f a = p - C;
+        const double range_p = cv::norm(a);
+        for (const auto& q : tp) {
+          best = std::min(best, static_cast<double>(cv::norm(p - q)));
+          const cv::Point3f b = q - C;
+          const double nb = cv::norm(b), c = a.dot(b) / (range_p * nb);
+          if (c > best_cos) {
+            best_cos = c;
+            range_q = nb;
+          }
+        }
         precision.push_back(best);
+        image_err.push_back(std::acos(std::clamp(best_cos, -1.0, 1.0)) * range_p);
+        range_err.push_back(range_p - range_q);
+        range_abs.push_back(std::abs(range_p - range_q));
       }
       const double r2 = opt.coverage_radius_m * opt.coverage_radius_m;
       for (const auto& q : tp) {
@@ -185,6 +200,9 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   rep.points_scored = static_cast<int>(precision.size());
   rep.point_precision_median_m = quantile(precision, 0.5);
   rep.point_precision_p95_m = quantile(precision, 0.95);
+  rep.point_image_error_median_m = quantile(image_err, 0.5);
+  rep.point_range_error_median_m = quantile(range_err, 0.5);
+  rep.point_range_error_median_abs_m = quantile(range_abs, 0.5);
   rep.coverage = truth_pts_total ? static_cast<double>(truth_pts_covered) / truth_pts_total : kNaN;
   return rep;
 }
@@ -220,9 +238,12 @@ std::string format_report(const EvalReport& r) {
   if (r.has_points) {
     std::snprintf(buf, sizeof(buf),
                   "point precision     median %.1f mm, p95 %.1f mm (%d points)\n"
+                  "  against the truth point nearest in the image: image error median %.1f mm,\n"
+                  "  range error median %+.1f mm, median |range error| %.1f mm\n"
                   "coverage            %.3f of truth points have a flow point within 1 cm\n",
                   mm(r.point_precision_median_m), mm(r.point_precision_p95_m), r.points_scored,
-                  r.coverage);
+                  mm(r.point_image_error_median_m), mm(r.point_range_error_median_m),
+                  mm(r.point_range_error_median_abs_m), r.coverage);
     s += buf;
   } else {
     s += "point precision     not scored (run stereoflow-run with --points)\n";
@@ -239,13 +260,15 @@ std::string report_json(const EvalReport& r) {
                 "\"position_frames\":%d,\"horizontal_median_m\":%.5f,\"horizontal_p95_m\":%.5f,"
                 "\"vertical_median_m\":%.5f,\"vertical_p95_m\":%.5f,\"depth_bias_median_m\":%.5f,"
                 "\"has_points\":%s,\"points_scored\":%d,\"point_precision_median_m\":%.5f,"
-                "\"point_precision_p95_m\":%.5f,\"coverage\":%.4f}",
+                "\"point_precision_p95_m\":%.5f,\"point_image_error_median_m\":%.5f,"
+                "\"point_range_error_median_m\":%.5f,\"point_range_error_median_abs_m\":%.5f,\"coverage\":%.4f}",
                 r.scenario.c_str(), r.frames, r.excluded, r.truth_flow_frames, r.truth_no_flow_frames,
                 num(r.recall), num(r.false_positive_rate), r.position_frames,
                 num(r.horizontal_median_m), num(r.horizontal_p95_m), num(r.vertical_median_m),
                 num(r.vertical_p95_m), num(r.depth_bias_median_m), r.has_points ? "true" : "false",
                 r.points_scored, num(r.point_precision_median_m), num(r.point_precision_p95_m),
-                num(r.coverage));
+                num(r.point_image_error_median_m), num(r.point_range_error_median_m),
+                num(r.point_range_error_median_abs_m), num(r.coverage));
   std::string s = buf;
   s.pop_back();  // the closing brace: the latencies follow
   for (const auto& [key, lat] : {std::pair<const char*, const FlowLatency*>{"flow_on", &r.flow_on},

@@ -62,6 +62,12 @@ struct EvalReport {
   bool has_points = false;        ///< OUT/points and SEQ/truth_points were both present
   int points_scored = 0;
   double point_precision_median_m = 0, point_precision_p95_m = 0;
+  /// Each result point against the truth point nearest to it in the image (the smallest angle
+  /// between their rays from the left camera): the image error (that angle times the point's
+  /// range) and the range error (the point's range minus the truth point's; + = too far), which
+  /// separate where a point is seen from its disparity.
+  double point_image_error_median_m = 0;
+  double point_range_error_median_m = 0, point_range_error_median_abs_m = 0;
   double coverage = 0;            ///< covered truth points / truth points (frames with results)
 };
 

@@ -1,7 +1,8 @@
 // The evaluator's detection scores on a hand-made truth/result pair with known answers: the
 // false-positive rate over every no-flow frame (before, between and after pours), the
 // exclusion around truth changes, and the flow-on / flow-off latencies (first of three
-// consecutive rows in the new state; censored when never reached).
+// consecutive rows in the new state; censored when never reached), and the split of the point
+// errors into image and range errors.
 #include "daemon/tools/evaluator.hpp"
 
 #include <filesystem>
@@ -121,6 +122,36 @@ TEST(FlowLatency, AStateShorterThanTheConfirmationIsNoEvent) {
   EXPECT_TRUE(flow_latency(rows, false, 3).latencies_s.empty());
   EXPECT_TRUE(flow_latency(rows, true, 3).latencies_s.empty());
   EXPECT_EQ(flow_latency(rows, false, 2).latencies_s.size(), 1u);
+}
+
+
+// Point errors split against the truth point nearest in the image: result points moved 5 mm
+// farther along their truth point's ray from the left camera and 2 mm across it (horizontally,
+// the truth a vertical line of points 2 mm apart) read a range error of +5 mm and an image
+// error of 2 mm (at the point's range), whatever the 3D nearest point says.
+TEST_F(EvaluatorTest, PointErrorsSplitIntoImageAndRange) {
+  const StereoCalibration calib = pouring_rig_calibration();
+  const cv::Point3f C(static_cast<float>(calib.T_world_camera(0, 3)), static_cast<float>(calib.T_world_camera(1, 3)),
+                      static_cast<float>(calib.T_world_camera(2, 3)));
+  fs::create_directories(dir_ / "seq" / "truth_points");
+  fs::create_directories(dir_ / "out" / "points");
+  std::vector<cv::Point3f> truth, result;
+  for (int k = 0; k < 50; ++k) truth.emplace_back(0.01f, 0.02f, 0.10f + 0.002f * static_cast<float>(k));
+  for (const cv::Point3f& q : truth) {
+    const cv::Point3f r = (q - C) * (1.0f / static_cast<float>(cv::norm(q - C)));
+    cv::Point3f s(-r.y, r.x, 0.f);
+    s *= 1.0f / static_cast<float>(cv::norm(s));
+    result.push_back(q + r * 0.005f + s * 0.002f);
+  }
+  write_points_csv(dir_ / "seq" / "truth_points" / "000040.csv", truth);
+  write_points_csv(dir_ / "out" / "points" / "000040.csv", result);
+  const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out");
+  ASSERT_TRUE(r.has_points);
+  EXPECT_EQ(r.points_scored, 50);
+  EXPECT_NEAR(r.point_range_error_median_m, 0.005, 1e-4);
+  EXPECT_NEAR(r.point_range_error_median_abs_m, 0.005, 1e-4);
+  EXPECT_NEAR(r.point_image_error_median_m, 0.002, 1e-4);
+  EXPECT_NE(report_json(r).find("\"point_range_error_median_m\":0.005"), std::string::npos) << report_json(r);
 }
 
 }  // namespace
