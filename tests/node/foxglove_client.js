@@ -54,8 +54,17 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     // The daemon stamps points with their capture time (CLOCK_MONOTONIC, as process.hrtime).
     latency.push(Number(process.hrtime.bigint() - BigInt(timestamp)) / 1e6);
   }
+  const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
+  if (ch.topic === "/flow/summary") {
+    // Which updates arrived: the header's sequence counts every update the daemon published.
+    const m = types.get(ch.id).decode(bytes);
+    const seq = Number(m.header.sequence);
+    const q = out.summarySeq || (out.summarySeq = { first: seq, last: seq, n: 0 });
+    q.first = Math.min(q.first, seq);
+    q.last = Math.max(q.last, seq);
+    q.n += 1;
+  }
   if (!(ch.topic in out.decoded)) {
-    const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
     const msg = types.get(ch.id).toObject(types.get(ch.id).decode(bytes), { longs: String, defaults: true });
     if (ch.schemaName === "foxglove.PointCloud") {
       const stride = msg.pointStride ?? msg.point_stride;

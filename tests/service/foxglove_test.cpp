@@ -68,6 +68,16 @@ Output client(int port, const std::string& mode, int seconds) {
              " " + std::to_string(seconds * wait_scale()));
 }
 
+// The client's summaries cover at least half of the updates published while it listened, with
+// points for about as many (a loaded machine may delay the client, never the daemon).
+void expect_most_updates(const json& r, const std::string& out) {
+  ASSERT_TRUE(r.contains("summarySeq")) << out;
+  const double first = r["summarySeq"]["first"], last = r["summarySeq"]["last"], n = r["summarySeq"]["n"];
+  ASSERT_GT(last - first, 5.0) << out;
+  EXPECT_GE(n, 0.5 * (last - first + 1)) << out;
+  EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.8 * n) << out;
+}
+
 class FoxgloveDaemon : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -118,11 +128,10 @@ TEST_F(FoxgloveDaemon, AdvertisesDecodableChannelsDeliversThemAndAnswersBadMessa
   EXPECT_GE(used, 4);
   EXPECT_EQ(r["decoded"]["/flow/points"], "foxglove.PointCloud") << c.out;
   EXPECT_EQ(r["decoded"]["/flow/summary"], "stereoflow.v1.FlowSummaryMsg") << c.out;
-  // Most of what was published during the run reached the client (it subscribed after the
-  // advertisement, a little after the first count).
+  // While subscribed, the client got most updates: of the summaries between the first and the
+  // last it saw (by their header sequence), and as many points messages.
   ASSERT_GT(published, 10u);
-  EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.5 * static_cast<double>(published)) << c.out;
-  EXPECT_GE(r["counts"]["/flow/summary"].get<double>(), 0.5 * static_cast<double>(published)) << c.out;
+  expect_most_updates(r, c.out);
   // Not JSON, an unknown channel, a binary message: three error statuses, no crash.
   int errors = 0;
   for (const auto& s : r["statuses"]) errors += s["level"] == 2;
@@ -142,7 +151,7 @@ TEST_F(FoxgloveDaemon, AStalledClientSlowsNeitherThePipelineNorAnotherClient) {
   ASSERT_EQ(s.code, 0) << s.out;
   const json r = json::parse(fast.out.substr(fast.out.find('{')));
   ASSERT_GT(published, 10u);
-  EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.5 * static_cast<double>(published)) << fast.out;
+  expect_most_updates(r, fast.out);
   EXPECT_TRUE(d_->alive());
 }
 
