@@ -5,7 +5,8 @@
 // 1000+, 20 starts each) runs with STEREOFLOW_EXTENDED=1 and prints the share within the bar
 // and the worst error of a fit reported as fitted. STEREOFLOW_FAMILY_FIRST / _COUNT / _STARTS
 // choose other members (e.g. FIRST=0 to tune); STEREOFLOW_FAMILY_DUMP=<dir> writes each wrong or
-// refused fit's rim over both images there.
+// refused fit's rim over both images there; STEREOFLOW_FAMILY_KNOWN_WALL=1 gives the fitter the
+// cup's wall instead of letting it estimate it.
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -67,7 +68,8 @@ FamilyResult run_family(int first, int count, int starts, bool verbose) {
     OpeningFitter fitter(rect, scene.T_world_camera);
     fitter.set_images(left, right);
     const testing::Cup& cup = scene.cups[0];
-    const OpeningShape shape = OpeningShape::circle(cup.radius_m);
+    OpeningShape shape = OpeningShape::circle(cup.radius_m);
+    if (env_int("STEREOFLOW_FAMILY_KNOWN_WALL", 0)) shape.wall_m = cup.wall_m;  // the wall given, not estimated
     int right_here = 0, fitted_here = 0;
     double worst_here = 0, worst_any = 0;
     for (int k = 0; k < starts; ++k) {
