@@ -18,6 +18,8 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr double kEps = 1e-6;
+// Texture seeds of the family's untrustworthy surfaces (outside the range of the textures_).
+constexpr uint32_t kPosterSeed = 0xFFFF0001u, kStripeSeed = 0xFFFF0002u;
 
 cv::Matx44d make_pose(const cv::Matx33d& R, const cv::Vec3d& t) {
   return {R(0, 0), R(0, 1), R(0, 2), t[0], R(1, 0), R(1, 1), R(1, 2), t[1],
@@ -42,6 +44,11 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
   T_base_camera_ = make_pose(R_bc, {params_.camera_forward_m, 0.0, params_.camera_height_m});
 
   if (!(params_.vibration_px >= 0.0)) throw InputError("walking_scene.vibration_px", "must be >= 0");
+  if (!(params_.lighting_change >= 0.0 && params_.lighting_change < 1.0))
+    throw InputError("walking_scene.lighting_change", "must be in [0, 1)");
+  if (!(params_.odometry_noise_m >= 0.0) || !(params_.odometry_noise_deg >= 0.0) ||
+      !(params_.odometry_latency_s >= 0.0))
+    throw InputError("walking_scene.odometry", "noise and latency must be >= 0");
   {
     // Its own generator: the scene's other draws do not depend on whether the rig shakes.
     std::mt19937 shake_rng(params_.seed * 7919u + 13u);
@@ -124,6 +131,18 @@ cv::Matx44d WalkingScene::T_world_base(double t) const {
   return make_pose(R, {x, y, 0.0});
 }
 
+cv::Matx44d WalkingScene::reported_odometry(int i) const {
+  const cv::Matx44d T = T_world_base(time_s(i) - params_.odometry_latency_s);
+  if (params_.odometry_noise_m <= 0.0 && params_.odometry_noise_deg <= 0.0) return T;
+  std::mt19937 rng(params_.seed * 104729u + static_cast<uint32_t>(i) * 31u + 5u);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double dx = params_.odometry_noise_m * n01(rng), dy = params_.odometry_noise_m * n01(rng);
+  const double dth = params_.odometry_noise_deg * CV_PI / 180.0 * n01(rng);
+  const cv::Matx33d Rz(std::cos(dth), -std::sin(dth), 0, std::sin(dth), std::cos(dth), 0, 0, 0, 1);
+  const cv::Matx44d noise = make_pose(Rz, {dx, dy, 0.0});
+  return noise * T;
+}
+
 cv::Matx44d WalkingScene::T_mount_camera(double t) const {
   cv::Vec3d angles(0, 0, 0);
   for (int axis = 0; axis < 3; ++axis)
@@ -140,8 +159,11 @@ cv::Matx44d WalkingScene::T_world_camera(double t) const {
 float WalkingScene::surface_shade(const cv::Vec3d&, const cv::Vec3d& n, uint32_t seed, double s,
                                   double t) const {
   static const cv::Vec3d light = cv::normalize(cv::Vec3d(0.3, 0.5, 0.8));
-  const float tex = textures_[std::min<size_t>(seed == 0 ? 0 : seed - 1, textures_.size() - 1)].at(s, t);
   const float lambert = static_cast<float>(std::fabs(n.dot(light)));
+  if (seed == kPosterSeed) return 0.55f * (0.6f + 0.4f * lambert);
+  if (seed == kStripeSeed)  // t runs along the wall (x)
+    return (0.5f + 0.3f * static_cast<float>(std::sin(2.0 * CV_PI * t / 0.25))) * (0.6f + 0.4f * lambert);
+  const float tex = textures_[std::min<size_t>(seed == 0 ? 0 : seed - 1, textures_.size() - 1)].at(s, t);
   return tex * (0.6f + 0.4f * lambert);
 }
 
@@ -167,6 +189,11 @@ WalkingScene::Hit WalkingScene::cast(const cv::Vec3d& o, const cv::Vec3d& d, dou
       const int a1 = (a + 1) % 3, a2 = (a + 2) % 3;
       best_s = p[a1] + 37.0 * a;
       best_t2 = p[a2];
+      // The family's untrustworthy surfaces on the side walls (y = +-4 m), x 3-9 m.
+      if (a == 1 && p[0] >= 3.0 && p[0] <= 9.0 && p[2] >= 0.3 && p[2] <= 2.6) {
+        if (d[a] > 0 && params_.untextured_poster) best_seed = kPosterSeed;
+        if (d[a] < 0 && params_.repetitive_wall) best_seed = kStripeSeed;
+      }
     }
   }
   for (const Box& b : boxes_) {
@@ -254,6 +281,7 @@ void WalkingScene::render_camera(const cv::Matx44d& T_wc, double t_s, double gai
   const double f = params_.focal_px;
   const double cx = (size.width - 1) * 0.5, cy = (size.height - 1) * 0.5;
   const int ss = params_.supersample;
+  const double light = 1.0 + params_.lighting_change * std::sin(2.0 * CV_PI * 0.4 * t_s);
   cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       std::mt19937 rng(noise_seed * 1000003u + static_cast<uint32_t>(v));
@@ -269,7 +297,7 @@ void WalkingScene::render_camera(const cv::Matx44d& T_wc, double t_s, double gai
             sum += h.shade;
           }
         }
-        const double value = (25.0 + 210.0 * sum / (ss * ss)) * gain +
+        const double value = (25.0 + 210.0 * sum / (ss * ss)) * gain * light +
                              (params_.noise_sigma > 0 ? noise(rng) : 0.0);
         row[u] = cv::saturate_cast<uint8_t>(value);
       }
@@ -296,6 +324,51 @@ void WalkingScene::render_side(double t_s, Side side, uint32_t noise_seed, cv::M
 }
 
 std::vector<std::string> walking_scenario_names() { return {"walking", "walking_static"}; }
+
+WalkingFamilyKind walking_family_kind(uint32_t seed) {
+  return static_cast<WalkingFamilyKind>(seed % 3u);
+}
+
+const char* walking_family_kind_name(WalkingFamilyKind kind) {
+  switch (kind) {
+    case WalkingFamilyKind::kStatic: return "static";
+    case WalkingFamilyKind::kSlow: return "slow";
+    case WalkingFamilyKind::kPeople: return "people";
+  }
+  return "";
+}
+
+WalkingSceneParams walking_family_member(uint32_t seed, int frames) {
+  WalkingSceneParams p;
+  p.seed = seed;
+  p.frames = frames;
+  // Its own generator: the member's draws, then the scene's own from p.seed.
+  std::mt19937 rng(seed * 2654435761u + 977u);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  switch (walking_family_kind(seed)) {
+    case WalkingFamilyKind::kStatic:
+      p.people = 0;
+      p.robot_speed_mps = 0.0;
+      p.robot_yaw_rate_radps = 0.0;
+      break;
+    case WalkingFamilyKind::kSlow:
+      p.people = 0;
+      p.robot_speed_mps = 0.15;
+      p.robot_yaw_rate_radps = 0.02;
+      break;
+    case WalkingFamilyKind::kPeople:
+      p.people = 1 + static_cast<int>(u01(rng) * 3.0 - 1e-9);
+      break;
+  }
+  p.vibration_px = 0.5 * u01(rng);
+  p.untextured_poster = u01(rng) < 0.5;
+  p.repetitive_wall = u01(rng) < 0.5;
+  p.lighting_change = 0.15 * u01(rng);
+  p.odometry_noise_m = 0.003 * u01(rng);
+  p.odometry_noise_deg = 0.1 * u01(rng);
+  p.odometry_latency_s = 0.06 * u01(rng);
+  return p;
+}
 
 bool is_walking_scenario(const std::string& name) {
   for (const std::string& n : walking_scenario_names())
@@ -444,9 +517,11 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
   SequenceWriter writer(dir, scene.calibration(), "png");
   for (const char* sub : {"truth_disp", "truth_disp_prev", "truth_flow", "truth_ids"})
     fs::create_directories(dir / sub);
-  std::ofstream rig(dir / "truth_rig.csv"), objects(dir / "truth_objects.csv");
-  if (!rig || !objects) throw InputError(dir.string(), "cannot write truth files");
+  std::ofstream rig(dir / "truth_rig.csv"), odometry(dir / "odometry.csv"), objects(dir / "truth_objects.csv");
+  if (!rig || !odometry || !objects) throw InputError(dir.string(), "cannot write truth files");
   rig << "index,t_ns,x,y,z,qw,qx,qy,qz\n";
+  odometry << "index,t_ns,x,y,z,qw,qx,qy,qz\n";
+  odometry.precision(9);
   objects << "index,t_ns,id,x,y,z,vx,vy,vz,cam_x,cam_y,cam_z,cam_vx,cam_vy,cam_vz,visible_px\n";
   rig.precision(9);
   objects.precision(9);
@@ -464,13 +539,16 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
     write_flow_png(dir / "truth_flow" / name, truth.flow_px, truth.flow_valid);
     if (!cv::imwrite((dir / "truth_ids" / name).string(), truth.ids))
       throw InputError((dir / "truth_ids" / name).string(), "cannot write");
-    const cv::Matx44d T = scene.T_world_base(scene.time_s(i));
-    Eigen::Matrix3d R;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) R(r, c) = T(r, c);
-    const Eigen::Quaterniond q(R);
-    rig << index << ',' << t << ',' << T(0, 3) << ',' << T(1, 3) << ',' << T(2, 3) << ',' << q.w()
-        << ',' << q.x() << ',' << q.y() << ',' << q.z() << '\n';
+    auto pose_row = [&](std::ofstream& out, const cv::Matx44d& T) {
+      Eigen::Matrix3d R;
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) R(r, c) = T(r, c);
+      const Eigen::Quaterniond q(R);
+      out << index << ',' << t << ',' << T(0, 3) << ',' << T(1, 3) << ',' << T(2, 3) << ',' << q.w()
+          << ',' << q.x() << ',' << q.y() << ',' << q.z() << '\n';
+    };
+    pose_row(rig, scene.T_world_base(scene.time_s(i)));
+    pose_row(odometry, scene.reported_odometry(i));
     for (const WalkingPersonTruth& p : scene.people_truth(i, truth.ids)) {
       objects << index << ',' << t << ',' << p.id;
       for (const cv::Vec3d* v : {&p.position_world, &p.velocity_world, &p.position_camera, &p.velocity_camera})
@@ -482,7 +560,12 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
   const WalkingSceneParams& p = scene.params();
   scene_yaml << "kind: walking_people\nseed: " << p.seed << "\npeople: " << p.people
              << "\nfps: " << p.fps << "\nframes: " << p.frames << "\nrobot_speed_mps: " << p.robot_speed_mps
-             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps << "\nvibration_px: " << p.vibration_px << "\n";
+             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps << "\nvibration_px: " << p.vibration_px
+             << "\nuntextured_poster: " << (p.untextured_poster ? "true" : "false")
+             << "\nrepetitive_wall: " << (p.repetitive_wall ? "true" : "false")
+             << "\nlighting_change: " << p.lighting_change << "\nodometry_noise_m: " << p.odometry_noise_m
+             << "\nodometry_noise_deg: " << p.odometry_noise_deg
+             << "\nodometry_latency_s: " << p.odometry_latency_s << "\n";
 }
 
 }  // namespace stereoflow

@@ -43,6 +43,20 @@ struct WalkingSceneParams {
   /// the same RMS shift at half the image width; each angle a sum of three seeded sinusoids of
   /// 4-14 Hz. Both cameras move together. 0 = a rigid mount.
   double vibration_px = 0.0;
+  /// Surfaces that stereo and flow cannot trust: a flat, untextured poster (x 3-9 m, 0.3-2.6 m
+  /// high) on the left wall, and vertical stripes of period 0.25 m (a repetitive print, whose
+  /// matches repeat) on the same stretch of the right wall.
+  bool untextured_poster = false;
+  bool repetitive_wall = false;
+  /// Scene light changing over time: relative amplitude of a 0.4 Hz sine on the illumination of
+  /// both cameras (0 = constant light).
+  double lighting_change = 0.0;
+  /// The base's odometry as it reports it (odometry.csv): white noise on each sample's ground
+  /// position (m per axis) and heading (deg), and a latency: the sample stamped t holds the
+  /// base's pose at t - latency (s).
+  double odometry_noise_m = 0.0;
+  double odometry_noise_deg = 0.0;
+  double odometry_latency_s = 0.0;
   /// First capture time, ns (CLOCK_MONOTONIC-like), and the frame-time jitter amplitude, ns.
   int64_t t0_ns = 1'000'000'000;
   int64_t jitter_ns = 300'000;
@@ -96,6 +110,9 @@ class WalkingScene {
   cv::Matx44d T_world_base(double t_s) const;
   /// Left camera (optical frame) pose in the world at scene time t (with the shake).
   cv::Matx44d T_world_camera(double t_s) const;
+  /// The base pose the odometry reports for frame i (noise and latency of the params; the true
+  /// T_world_base without them). Deterministic by seed and i.
+  cv::Matx44d reported_odometry(int i) const;
   /// The shake at scene time t: X_mount = T * X_camera (identity without vibration).
   cv::Matx44d T_mount_camera(double t_s) const;
   /// Camera mount: X_base = T_base_camera * X_camera.
@@ -150,9 +167,23 @@ bool is_walking_scenario(const std::string& name);
 /// `stereoflow-depthflow sim --size`) and `fps`. Throws InputError for an unknown name.
 WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps);
 
+/// The walking scene family (docs/algorithms/depth_flow.md): seed % 3 picks the kind, and the
+/// rest is drawn from the seed: camera shake 0-0.5 px, the untextured poster and the striped
+/// wall (each in half the members), lighting change up to 15 %, odometry noise up to 3 mm and
+/// 0.1 deg per sample and latency up to 60 ms. Parameters are chosen on seeds < 1000; 1000 and
+/// up are held out.
+enum class WalkingFamilyKind {
+  kStatic,  ///< the base stands still, nobody walks
+  kSlow,    ///< the base creeps forward (0.15 m/s, 0.02 rad/s), nobody walks
+  kPeople,  ///< the base drives (0.5 m/s, 0.06 rad/s), 1-3 people walk
+};
+WalkingFamilyKind walking_family_kind(uint32_t seed);
+const char* walking_family_kind_name(WalkingFamilyKind kind);
+WalkingSceneParams walking_family_member(uint32_t seed, int frames);
+
 /// Writes the scene as a sequence directory (docs/formats.md) plus the depth-flow ground truth
 /// (docs/algorithms/depth_flow.md): truth_disp/, truth_disp_prev/, truth_flow/, truth_ids/,
-/// truth_rig.csv, truth_objects.csv and scene.yaml.
+/// truth_rig.csv, odometry.csv, truth_objects.csv and scene.yaml.
 void write_walking_sequence(const WalkingScene& scene, const std::filesystem::path& dir);
 
 /// Ground-truth file codecs (KITTI conventions): disparity as uint16 d*256 (0 = none), flow as

@@ -154,6 +154,10 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
   const Sequence seq = open_sequence(dir);
   const Rectifier rect(seq.calib);
   const auto rig = read_rig(dir / "truth_rig.csv");
+  // The odometry fed to the pipeline: what the base reported (noise, latency) when the sequence
+  // has it, else the true base pose.
+  const fs::path odometry_file = fs::exists(dir / "odometry.csv") ? dir / "odometry.csv" : dir / "truth_rig.csv";
+  const auto reported = read_rig(odometry_file);
   const auto people = read_objects(dir / "truth_objects.csv");
   DepthFlowPipeline::Params pp = opt.pipeline;
   pp.ego_motion.T_base_rect = base_from_rectified(rect);
@@ -182,7 +186,11 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     rect.rectify(Side::kRight, raw_r, right);
     const auto rig_it = rig.find(sf.index);
     if (rig_it == rig.end()) throw InputError((dir / "truth_rig.csv").string(), "no row for frame " + std::to_string(sf.index));
-    if (opt.use_odometry) odometry.add_pose(sf.t_left_ns, rig_it->second.T);
+    if (opt.use_odometry) {
+      const auto odo_it = reported.find(sf.index);
+      if (odo_it == reported.end()) throw InputError(odometry_file.string(), "no row for frame " + std::to_string(sf.index));
+      odometry.add_pose(sf.t_left_ns, odo_it->second.T);
+    }
     const auto t0 = std::chrono::steady_clock::now();
     pipeline.process(left, right, sf.t_left_ns, opt.use_odometry ? &odometry : nullptr, frame);
     ms_sum += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -284,6 +292,75 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
   }
   for (const auto& [id, ids] : matched_ids) rep.id_switches[id] = static_cast<int>(ids.size());
   return rep;
+}
+
+WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int frames,
+                                            const fs::path& work_dir, const DepthFlowEvalOptions& options,
+                                            std::ostream* progress) {
+  if (count < 1 || frames < 2) throw InputError("walking family", "need at least one member of two frames");
+  WalkingFamilyReport rep;
+  for (int k = 0; k < count; ++k) {
+    const uint32_t seed = first_seed + static_cast<uint32_t>(k);
+    WalkingFamilyReport::Member m;
+    m.scene = walking_family_member(seed, frames);
+    const fs::path dir = work_dir / ("member_" + std::to_string(seed));
+    fs::remove_all(dir);
+    write_walking_sequence(WalkingScene(m.scene), dir);
+    const WalkingFamilyKind kind = walking_family_kind(seed);
+    for (int mode = 0; mode < 2; ++mode) {
+      DepthFlowEvalOptions o = options;
+      o.use_odometry = mode == 0;
+      const DepthFlowEvalReport& r = m.mode[mode] = evaluate_depth_flow(dir, o, nullptr);
+      WalkingFamilyReport::Totals& t = rep.totals[mode];
+      if (kind == WalkingFamilyKind::kStatic) {
+        t.static_frames += r.frames;
+        t.static_false += r.frames_with_unmatched;
+      } else if (kind == WalkingFamilyKind::kSlow) {
+        t.slow_frames += r.frames;
+        t.slow_false += r.frames_with_unmatched;
+      } else {
+        t.person_frames += r.person_frames;
+        t.detected += r.detected_frames;
+        t.velocity_samples += r.velocity_samples;
+        t.velocity_error_sum_mps += r.velocity_error_mean_mps * r.velocity_samples;
+      }
+    }
+    fs::remove_all(dir);
+    if (progress) {
+      const WalkingSceneParams& s = m.scene;
+      *progress << "member " << seed << " " << walking_family_kind_name(kind) << " people " << s.people
+                << " vibration_px " << s.vibration_px << " poster " << s.untextured_poster << " stripes "
+                << s.repetitive_wall << " lighting " << s.lighting_change << " odometry_noise "
+                << s.odometry_noise_m * 1e3 << " mm " << s.odometry_noise_deg << " deg latency "
+                << s.odometry_latency_s * 1e3 << " ms";
+      for (int mode = 0; mode < 2; ++mode) {
+        const DepthFlowEvalReport& r = m.mode[mode];
+        *progress << (mode == 0 ? " | odometry" : " | estimated") << ": false " << r.frames_with_unmatched << "/"
+                  << r.frames << " detected " << r.detected_frames << "/" << r.person_frames << " velocity "
+                  << r.velocity_error_mean_mps;
+      }
+      *progress << std::endl;
+    }
+    rep.members.push_back(std::move(m));
+  }
+  return rep;
+}
+
+void print_family_report(const WalkingFamilyReport& rep, std::ostream& out) {
+  out << "members: " << rep.members.size() << "\n";
+  for (int mode = 0; mode < 2; ++mode) {
+    const WalkingFamilyReport::Totals& t = rep.totals[mode];
+    const std::string m = mode == 0 ? "odometry" : "estimated";
+    auto bar = [&](bool ok) { return ok ? " (bar met)" : " (BAR MISSED)"; };
+    out << m << "_false_track_static: " << t.static_false_rate() << " of " << t.static_frames << " frames"
+        << bar(t.static_false_rate() <= 0.01) << "\n"
+        << m << "_false_track_slow: " << t.slow_false_rate() << " of " << t.slow_frames << " frames"
+        << bar(t.slow_false_rate() <= 0.01) << "\n"
+        << m << "_detection_rate: " << t.detection_rate() << " of " << t.person_frames << " person-frames"
+        << bar(t.detection_rate() >= 0.95) << "\n"
+        << m << "_velocity_error_mps: " << t.velocity_error_mps() << " over " << t.velocity_samples << " samples"
+        << bar(t.velocity_error_mps() <= 0.2) << "\n";
+  }
 }
 
 void print_report(const DepthFlowEvalReport& r, std::ostream& out) {

@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/depth_flow_pipeline.hpp"
+#include "daemon/sim/walking_scene.hpp"
 
 namespace stereoflow {
 
@@ -61,7 +62,7 @@ double bad_pixel_rate(const cv::Mat& disparity, const cv::Mat& truth, double thr
 /// Options of an evaluation run.
 struct DepthFlowEvalOptions {
   DepthFlowPipeline::Params pipeline;
-  /// true: feed truth_rig.csv as odometry; false: ego-motion is estimated.
+  /// true: feed odometry.csv (or, without it, truth_rig.csv) as odometry; false: estimated.
   bool use_odometry = true;
   int max_frames = -1;
   OutlierRule rule;
@@ -115,5 +116,39 @@ DepthFlowEvalReport evaluate_depth_flow(const std::filesystem::path& seq_dir,
 
 /// Prints the report as "key: value" lines.
 void print_report(const DepthFlowEvalReport& report, std::ostream& out);
+
+/// A run over members of the walking scene family (walking_family_member), each evaluated
+/// with odometry (odometry.csv: noisy and late) and with estimated ego-motion.
+struct WalkingFamilyReport {
+  struct Member {
+    WalkingSceneParams scene;
+    DepthFlowEvalReport mode[2];  ///< [0] odometry, [1] estimated
+  };
+  std::vector<Member> members;
+  /// Per ego-motion mode ([0] odometry, [1] estimated), summed over the members.
+  struct Totals {
+    int static_frames = 0, static_false = 0;  ///< static members: frames, frames with a track
+    int slow_frames = 0, slow_false = 0;      ///< slowly moving base, nobody walking
+    int person_frames = 0, detected = 0;      ///< people members
+    int velocity_samples = 0;
+    double velocity_error_sum_mps = 0.0;
+    double static_false_rate() const { return static_frames ? static_cast<double>(static_false) / static_frames : 0.0; }
+    double slow_false_rate() const { return slow_frames ? static_cast<double>(slow_false) / slow_frames : 0.0; }
+    double detection_rate() const { return person_frames ? static_cast<double>(detected) / person_frames : 1.0; }
+    double velocity_error_mps() const { return velocity_samples ? velocity_error_sum_mps / velocity_samples : 0.0; }
+  } totals[2];
+};
+
+/// Renders members first_seed .. first_seed + count - 1 with `frames` frames into work_dir
+/// (one sequence directory per seed, removed after its evaluation), evaluates each in both
+/// ego-motion modes with `options` (use_odometry is set per mode) and sums the bars. `progress`
+/// (may be null) gets one line per member.
+WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int frames,
+                                            const std::filesystem::path& work_dir,
+                                            const DepthFlowEvalOptions& options, std::ostream* progress);
+
+/// Prints the family's bars as "key: value" lines (false-track share on static and slow
+/// scenes, detection share, velocity error; each mode) with the limits.
+void print_family_report(const WalkingFamilyReport& report, std::ostream& out);
 
 }  // namespace stereoflow

@@ -9,10 +9,13 @@
 // --config FILE: the pipeline's parameters from the `depth_flow` section of a daemon config
 // file (docs/configuration.md); the other options override it.
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
 #include <string>
+
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <yaml-cpp/yaml.h>
@@ -50,6 +53,8 @@ int main(int argc, char** argv) {
       "            and the people's true motion) to the directory OUT\n"
       "  eval SEQ  runs the depth-flow pipeline on the sequence directory SEQ and prints its\n"
       "            scores against the truth (detection, velocity, ego-motion)\n"
+      "  family    renders members of the walking scene family (held-out seeds >= 1000), runs\n"
+      "            both ego-motion modes on each and prints the bars\n"
       "`stereoflow-depthflow sim --help` / `eval --help` list each command's options."};
   app.require_subcommand(1);
 
@@ -67,6 +72,16 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   sim->add_option("--vibration", scene.vibration_px, "camera shake, RMS image shift per axis, px")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
+  sim->add_flag("--poster", scene.untextured_poster, "an untextured poster on the left wall");
+  sim->add_flag("--stripes", scene.repetitive_wall, "a striped (repetitive) stretch of the right wall");
+  sim->add_option("--lighting", scene.lighting_change, "relative amplitude of a 0.4 Hz light change")
+      ->check(CLI::Range(0.0, 0.99))->capture_default_str();
+  sim->add_option("--odometry-noise-m", scene.odometry_noise_m, "odometry position noise per sample, m")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  sim->add_option("--odometry-noise-deg", scene.odometry_noise_deg, "odometry heading noise per sample, deg")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  sim->add_option("--odometry-latency", scene.odometry_latency_s, "odometry latency, s")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
 
   std::string seq, config, log_path, matcher, flow, preset;
   bool estimated = false;
@@ -77,16 +92,37 @@ int main(int argc, char** argv) {
                    "the pipeline's parameters from the depth_flow section of a daemon config file\n"
                    "(docs/configuration.md); the options below override it")
       ->check(CLI::ExistingFile);
-  eval->add_flag("--estimated", estimated, "estimate the ego-motion instead of feeding truth_rig.csv as odometry");
+  eval->add_flag("--estimated", estimated, "estimate the ego-motion instead of feeding odometry.csv (or truth_rig.csv) as odometry");
   eval->add_option("--matcher", matcher, "disparity matcher")->check(CLI::IsMember({"bm", "sgbm"}));
   eval->add_option("--frames", frames, "at most this many frames")->check(CLI::PositiveNumber);
   eval->add_option("--flow", flow, "optical flow method")->check(CLI::IsMember({"dis", "lk"}));
   eval->add_option("--preset", preset, "DIS preset")->check(CLI::IsMember({"ultrafast", "fast", "medium"}));
   eval->add_option("--log", log_path, "per-frame log (CSV) to this file");
 
+  uint32_t family_first = 1000;
+  int family_count = 6, family_frames = 45;
+  std::string family_work;
+  CLI::App* family = app.add_subcommand(
+      "family", "render members of the walking scene family and print the bars (held-out seeds >= 1000)");
+  family->add_option("--first", family_first, "first seed (parameters are chosen on seeds < 1000)")->capture_default_str();
+  family->add_option("--count", family_count, "members")->check(CLI::PositiveNumber)->capture_default_str();
+  family->add_option("--frames", family_frames, "frames per member")->check(CLI::Range(2, 100000))->capture_default_str();
+  family->add_option("--work", family_work, "directory for the rendered members (default: the temp directory)");
+
   CLI11_PARSE(app, argc, argv);
   try {
     if (sim->parsed()) return run_sim(out, scene, size);
+    if (family->parsed()) {
+      const std::filesystem::path work = family_work.empty()
+          ? std::filesystem::temp_directory_path() / ("stereoflow_family_" + std::to_string(::getpid()))
+          : std::filesystem::path(family_work);
+      std::filesystem::create_directories(work);
+      const auto rep = stereoflow::evaluate_walking_family(family_first, family_count, family_frames, work,
+                                                           stereoflow::DepthFlowEvalOptions{}, &std::cout);
+      if (family_work.empty()) std::filesystem::remove_all(work);
+      stereoflow::print_family_report(rep, std::cout);
+      return 0;
+    }
 
     stereoflow::DepthFlowEvalOptions opt;
     if (!config.empty())

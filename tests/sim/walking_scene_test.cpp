@@ -171,7 +171,7 @@ TEST(WalkingScene, WritesSequenceWithTruth) {
   write_walking_sequence(s, dir);
   const Sequence seq = open_sequence(dir);
   EXPECT_EQ(seq.frames.size(), 4u);
-  for (const char* f : {"truth_rig.csv", "truth_objects.csv", "scene.yaml", "truth_disp/000003.png",
+  for (const char* f : {"truth_rig.csv", "odometry.csv", "truth_objects.csv", "scene.yaml", "truth_disp/000003.png",
                         "truth_disp_prev/000003.png", "truth_flow/000003.png", "truth_ids/000003.png"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
   // Codecs round-trip within their quantisation.
@@ -186,6 +186,72 @@ TEST(WalkingScene, WritesSequenceWithTruth) {
   fd.setTo(0, v == 0);
   EXPECT_LT(cv::norm(fd, cv::NORM_INF), 1.0 / 64 + 1e-6);
   fs::remove_all(dir);
+}
+
+// The family's surfaces: the poster is one flat shade wherever it is hit, the striped wall
+// repeats with its 0.25 m period, and without them both walls carry the room's texture.
+TEST(WalkingScene, PosterIsFlatAndStripesRepeat) {
+  WalkingSceneParams p = small(0);
+  p.untextured_poster = true;
+  p.repetitive_wall = true;
+  const WalkingScene with(p), without(small(0));
+  const cv::Vec3d eye(0.0, 0.0, 1.5);
+  auto shade = [&](const WalkingScene& s, double x, double y, double z) {
+    const cv::Vec3d d = cv::normalize(cv::Vec3d(x, y, z) - eye);
+    return s.cast(eye, d, 0.0, true).shade;
+  };
+  // Left wall (y = 4): the poster.
+  EXPECT_FLOAT_EQ(shade(with, 4.0, 4.0, 1.0), shade(with, 7.3, 4.0, 2.0));
+  EXPECT_NE(shade(without, 4.0, 4.0, 1.0), shade(without, 7.3, 4.0, 2.0));
+  // Right wall (y = -4): stripes, the same a period apart, different half a period apart.
+  EXPECT_NEAR(shade(with, 5.0625, -4.0, 1.0), shade(with, 5.3125, -4.0, 2.0), 1e-4);
+  EXPECT_GT(std::fabs(shade(with, 5.0625, -4.0, 1.0) - shade(with, 5.1875, -4.0, 1.0)), 0.3);
+}
+
+// The reported odometry lags by its latency and scatters by its noise around the true base
+// pose; without either it is the true pose.
+TEST(WalkingScene, ReportedOdometryHasItsNoiseAndLatency) {
+  WalkingSceneParams p = small(0);
+  p.frames = 200;
+  const WalkingScene exact(p);
+  EXPECT_EQ(cv::norm(exact.reported_odometry(7) - exact.T_world_base(exact.time_s(7))), 0.0);
+  p.odometry_latency_s = 0.05;
+  const WalkingScene late(p);
+  EXPECT_LT(cv::norm(late.reported_odometry(7) - late.T_world_base(late.time_s(7) - 0.05)), 1e-12);
+  p.odometry_noise_m = 0.003;
+  p.odometry_latency_s = 0.0;
+  const WalkingScene noisy(p);
+  double sum2 = 0.0;
+  for (int i = 0; i < p.frames; ++i) {
+    const cv::Matx44d e = noisy.reported_odometry(i) - noisy.T_world_base(noisy.time_s(i));
+    sum2 += e(0, 3) * e(0, 3);
+  }
+  const double rms = std::sqrt(sum2 / p.frames);
+  EXPECT_GT(rms, 0.002);
+  EXPECT_LT(rms, 0.004);
+}
+
+// Family members repeat by seed; the kind cycles with the seed; shake and the surfaces vary.
+TEST(WalkingScene, FamilyMembersComeFromTheirSeed) {
+  const WalkingSceneParams a = walking_family_member(1003, 20), b = walking_family_member(1003, 20);
+  EXPECT_EQ(a.vibration_px, b.vibration_px);
+  EXPECT_EQ(a.odometry_latency_s, b.odometry_latency_s);
+  EXPECT_EQ(a.frames, 20);
+  int posters = 0, people_members = 0;
+  for (uint32_t seed = 0; seed < 30; ++seed) {
+    const WalkingSceneParams m = walking_family_member(seed, 10);
+    const WalkingFamilyKind kind = walking_family_kind(seed);
+    EXPECT_EQ(static_cast<uint32_t>(kind), seed % 3);
+    EXPECT_EQ(m.people > 0, kind == WalkingFamilyKind::kPeople) << seed;
+    EXPECT_EQ(m.robot_speed_mps == 0.0, kind == WalkingFamilyKind::kStatic) << seed;
+    EXPECT_GE(m.vibration_px, 0.0);
+    EXPECT_LE(m.vibration_px, 0.5);
+    posters += m.untextured_poster;
+    people_members += m.people > 0;
+  }
+  EXPECT_GT(posters, 5);
+  EXPECT_LT(posters, 25);
+  EXPECT_EQ(people_members, 10);
 }
 
 }  // namespace

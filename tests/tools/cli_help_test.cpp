@@ -36,7 +36,8 @@ TEST(CliHelp, Calibrate) { expect_help(exe("daemon/tools/stereoflow-calibrate"),
 TEST(CliHelp, Export) { expect_help(exe("daemon/tools/stereoflow-export"), {"SEQ", "--results", "--raw-images"}); }
 TEST(CliHelp, Depthflow) {
   const std::string d = exe("daemon/tools/stereoflow-depthflow");
-  expect_help(d, {"sim", "eval"});
+  expect_help(d, {"sim", "eval", "family"});
+  expect_help(d + " family", {"--first", "--count", "--frames"});
   expect_help(d + " sim", {"OUT", "--people", "--frames"});
   expect_help(d + " eval", {"SEQ", "--config", "--matcher", "--estimated"});
   // --help is an option, never the sequence directory.
