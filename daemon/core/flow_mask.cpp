@@ -43,6 +43,16 @@ STEREOFLOW_CLONES void age_row(const uint8_t* __restrict m, uint8_t* __restrict 
   }
 }
 
+// support = 255 where the motion mask is full motion (255: not vacated), else 0.
+STEREOFLOW_CLONES void support_row(const uint8_t* __restrict m, uint8_t* __restrict s, int w) {
+  for (int x = 0; x < w; ++x) s[x] = static_cast<uint8_t>(-static_cast<int>(m[x] == 255));
+}
+
+// f = f where keep (0/255), else 0.
+STEREOFLOW_CLONES void and_row(const uint8_t* __restrict k, uint8_t* __restrict f, int w) {
+  for (int x = 0; x < w; ++x) f[x] = static_cast<uint8_t>(f[x] & k[x]);
+}
+
 }  // namespace
 
 FlowMask::Params FlowMask::paper_preset() {
@@ -58,6 +68,7 @@ FlowMask::Params FlowMask::paper_preset() {
   p.vertical_kernel = 20;
   p.hold.enabled = false;  // not in the paper
   p.fall.enabled = false;  // not in the paper (and only the change cues run it)
+  p.flow_needs_current_motion = false;  // not in the paper
   return p;
 }
 
@@ -93,6 +104,9 @@ FlowMask::FlowMask(cv::Size image_size, const Params& p)
   or_.create(size_, CV_8UC1);
   closed_.create(size_, CV_8UC1);
   flw4_.create(size_, CV_8UC1);
+  support_.create(size_, CV_8UC1);
+  supported_.create(size_, CV_8UC1);
+  support_components_.reserve(size_);
   reset();
 }
 
@@ -121,8 +135,9 @@ void FlowMask::reset() {
 namespace {
 // SEQ/state/<side>.bin: "SFST", format version, image width and height, then the members.
 constexpr uint32_t kStateMagic = 0x54534653u;  // "SFST" little-endian
-// 2: the hold's camera drift; 3: its background's frame counts; 4: the falling-texture ages
-constexpr uint32_t kStateVersion = 4;
+// 2: the hold's camera drift; 3: its background's frame counts; 4: the falling-texture ages;
+// 5: the hold's vacated stamps
+constexpr uint32_t kStateVersion = 5;
 }  // namespace
 
 template <typename Archive>
@@ -262,6 +277,15 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
   if (use_change) hold_.mark_vacated(out.recent);
   // recent: this frame's positions, without the sustained pixels that are only a trace.
   if (use_change) cue_.drop_stale_sustained(motion, params_.recent_sustained_frames);
+  if (use_change && params_.flow_needs_current_motion) keep_supported_flow(out);
+}
+
+void FlowMask::keep_supported_flow(FlowImage& out) {
+  for (int y = 0; y < size_.height; ++y)
+    support_row(out.recent.ptr<uint8_t>(y), support_.ptr<uint8_t>(y), size_.width);
+  support_components_.filter(support_, out.flow, 1, supported_);
+  for (int y = 0; y < size_.height; ++y)
+    and_row(supported_.ptr<uint8_t>(y), out.flow.ptr<uint8_t>(y), size_.width);
 }
 
 void FlowMask::build_chain(const cv::Mat& motion, FlowImage& out) {

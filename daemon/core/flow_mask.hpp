@@ -14,6 +14,7 @@
 #include "daemon/core/falling_texture.hpp"
 #include "daemon/core/flow_image.hpp"
 #include "daemon/core/motion_cue.hpp"
+#include "daemon/core/seeded_components.hpp"
 #include "daemon/core/stream_hold.hpp"
 
 namespace stereoflow {
@@ -82,6 +83,15 @@ class FlowMask {
     /// none stay; >= sustain_frames: all stay (the behaviour before this parameter). See
     /// docs/algorithms/flow_detection.md step 8.
     int recent_sustained_frames = 1;
+    /// The change cues: the flow image keeps only its 8-connected regions that hold some of
+    /// this frame's own motion (`recent` = 255: not vacated, not a stale sustained pixel). The
+    /// temporal OR, the sustained ring and the chain's dilations remember a stream for several
+    /// frames after it has fallen away; a region with no current motion left is that memory
+    /// alone, and flow stereo would match it (a block without `recent` pixels falls back to the
+    /// flow image). A steady stream is one connected body that the cue sees somewhere in every
+    /// frame, so its region stays whole. false: the flow image as the chain makes it (the paper
+    /// preset). See docs/algorithms/flow_detection.md step 12.
+    bool flow_needs_current_motion = true;
   };
 
   /// Exactly the paper's chain with its published values (docs/algorithms/flow_detection.md §2).
@@ -136,6 +146,7 @@ class FlowMask {
  private:
   static void validate(const Params& p);
   void build_chain(const cv::Mat& motion, FlowImage& out);
+  void keep_supported_flow(FlowImage& out);
   template <typename Archive>
   void state_io(Archive& a);
 
@@ -146,7 +157,8 @@ class FlowMask {
   StreamHold hold_;
   FallingTexture fall_;
   BinaryMorphology morph_;
-  cv::Mat prev_, lk_mask_, age_, or_, closed_, flw4_;
+  SeededComponents support_components_;
+  cv::Mat prev_, lk_mask_, age_, or_, closed_, flw4_, support_, supported_;
   cv::Vec2f down_{0, 1};  // unit falling direction for the hold's seeds
   bool have_prev_ = false;
 };

@@ -113,9 +113,16 @@ void fill_row(const uint8_t* __restrict held, uint8_t* __restrict motion, uint8_
 // mixed widths and selects: "control flow in loop"), and scalar it took most of the hold's time
 // (measured, perf). Each lane computes exactly what the scalar rule did, in the same order (no
 // FMA in either clone), so results are bit-identical.
+// A pixel seen leaving stays vacated while it is background-like motion within this many
+// frames of its last vacated frame: the sustained cue remembers a change for sustain_frames
+// (6) frames, and a pixel may drop out of the motion mask for a frame in between.
+constexpr int kVacatedMemoryFrames = 8;
+
 struct HoldConsts {
   float sc, sp, a, b, cg, kf2, kb2, lr2, alpha;
   int max_still;
+  bool seen_leaving;   // vacated only where something was seen leaving (below)
+  uint16_t frame;      // this frame's stamp; frame - 1 is the previous frame's
 };
 typedef float F8 __attribute__((vector_size(32)));
 typedef int32_t I8 __attribute__((vector_size(32)));
@@ -137,7 +144,7 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
                                  const uint8_t* __restrict s, uint8_t* __restrict hd,
                                  float* __restrict ev, uint16_t* __restrict still, bool rigid,
                                  const uint8_t* __restrict bn, uint8_t* __restrict vac,
-                                 const HoldConsts& k) {
+                                 uint16_t* __restrict vstamp, const HoldConsts& k) {
   const I8 zero = {}, one = zero + 1;
   F8 b0, bl, br, bdv, buv, ev0;
   S8 c, p;
@@ -172,7 +179,21 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
   const B8 hd_out = __builtin_convertvector(out & 255, B8);
   const F8 ev_out = join ? z : (held ? e : ev0);
   const U16x8 st_out = __builtin_convertvector(join ? zero : (held ? st : st0), U16x8);
-  const B8 vac_out = __builtin_convertvector(moving & bg_ok & ~out & (z < k.kb2) & one, B8);
+  // Vacated: moving, background-like now and not held; with seen_leaving also seen leaving:
+  // clearly foreground in the previous frame (this frame's change is something leaving the
+  // pixel), or vacated in the previous frame and background-like since (the sustained cue's
+  // memory of it). A faint transparent stream is background-like in every frame while it
+  // keeps changing, and stays motion.
+  U16x8 lv;
+  load_v(lv, vstamp);
+  const I8 lv32 = __builtin_convertvector(lv, I8);
+  const I8 was_fg = p2 > k.kf2 * s2;
+  const I8 age = (zero + static_cast<int>(k.frame) - lv32) & 0xffff;  // frames since, modulo 2^16
+  const I8 chained = (lv32 != 0) & (age <= kVacatedMemoryFrames);
+  const I8 seen = k.seen_leaving ? (was_fg | chained) : zero - 1;
+  const I8 vac_i = moving & bg_ok & ~out & (z < k.kb2) & seen;
+  const B8 vac_out = __builtin_convertvector(vac_i & one, B8);
+  store_v(vstamp, __builtin_convertvector(vac_i ? zero + static_cast<int>(k.frame) : lv32, U16x8));
   store_v(hd, hd_out); store_v(ev, ev_out); store_v(still, st_out); store_v(vac, vac_out);
   const I8 o1 = out & one;
   return o1[0] + o1[1] + o1[2] + o1[3] + o1[4] + o1[5] + o1[6] + o1[7];
@@ -250,6 +271,8 @@ void StreamHold::allocate() {
   evidence_.create(size_, CV_32FC1);
   sum_.create(size_, CV_32FC1);
   still_.create(size_, CV_16UC1);
+  left_.create(size_, CV_16UC1);
+  fill_bytes(left_, 0);
   disturbed_.create(size_, CV_8UC1);
   row_held_.assign(static_cast<size_t>(size_.height), 0);
   held_lo_.assign(static_cast<size_t>(size_.height), 0);
@@ -282,6 +305,7 @@ void StreamHold::state_io(Archive& a) {
   a.io(epoch_frame_); a.io(sum_frames_); a.io(first_epoch_);
   a.io(cumulative_gain_); a.io(have_background_); a.io(held_count_);
   a.io(drift_x_); a.io(drift_y_);
+  a.io(left_); a.io(left_frame_);
 }
 template void StreamHold::state_io(StateWriter&);
 template void StreamHold::state_io(StateSizer&);
@@ -305,6 +329,8 @@ void StreamHold::reset() {
   first_epoch_ = true;
   cumulative_gain_ = 1.0;
   drift_x_ = drift_y_ = 0;
+  fill_bytes(left_, 0);
+  left_frame_ = 1;
 }
 
 void StreamHold::mark_vacated(cv::Mat& motion) {
@@ -456,7 +482,12 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // B was taken at another moment of the camera's vibration than this frame: its edges may
   // be misregistered by up to shift_tolerance_px, more than between consecutive frames.
   const float cg = std::max(noise_c, params_.shift_tolerance_px * params_.shift_tolerance_px);
-  const HoldConsts k{sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still};
+  // The vacated chain's frame stamps: 0 is "never"; on wrap-around they start again.
+  if (++left_frame_ == 0) {
+    fill_bytes(left_, 0);
+    left_frame_ = 2;
+  }
+  const HoldConsts k{sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still, params_.vacated_seen_leaving, left_frame_};
   // Blocks in or next to a rigidly moving region.
   const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
                          rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
@@ -545,6 +576,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     uint16_t* still = still_.ptr<uint16_t>(y);
     const uint8_t* bn = bg_frames_.ptr<uint8_t>(y);
     uint8_t* vac_row = vacated_.ptr<uint8_t>(y);
+    uint16_t* vstamp = left_.ptr<uint16_t>(y);
     // The next row's state, fetched while this row is worked on: the visited chunks are a few
     // streams' worth, scattered, so the hardware prefetcher does not see them coming (measured:
     // most of hold_chunk's time was the first loads of the row below).
@@ -569,7 +601,7 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
                               nr[chunk_block_[static_cast<size_t>(x0 / 4 + 1)]]);
       uint8_t* vac = vac_row + x0;
       const int held_here = hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
-                                       hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, k);
+                                       hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, vstamp + x0, k);
       if (held_here > 0) {
         held_lo = std::min(held_lo, x0);
         held_hi = x0 + 8;  // chunks come in order

@@ -88,6 +88,14 @@ class StreamHold {
     /// the trail a falling blob or particle cloud leaves in the change cues (the change as it
     /// leaves a pixel, the sustained cue's memory). Needs the background, i.e. `enabled`.
     bool mark_vacated = true;
+    /// With mark_vacated: a pixel is vacated only when its previous frame clearly differed
+    /// from the background (by more than foreground_sigma), i.e. where this frame's change is
+    /// something leaving it. A faint transparent stream (water, a thin tinted liquid) is close
+    /// to the background in every frame while its glints and ripples keep changing it: without
+    /// this it was marked vacated along its whole length and lost its points (measured on the
+    /// scene family's tuning members, docs/algorithms/flow_detection.md step 9). false: every
+    /// background-like motion pixel is vacated (the rule before).
+    bool vacated_seen_leaving = true;
     /// The camera moved (a wrist camera): when a leaky sum of the global image shifts (factor
     /// 0.95 a frame: a pan of v px a frame settles at 20 v, a quick 10 px move peaks at 8 px)
     /// exceeds this (px), the hold starts afresh. The background is then no longer where the
@@ -182,6 +190,8 @@ class StreamHold {
   int sum_frames_ = 0;       // frames summed into sum_ this epoch
   bool first_epoch_ = true;   // B is the running mean until the first epoch ends
   cv::Mat still_;       // CV_16UC1 frames since a held pixel was last in the motion mask
+  cv::Mat left_;        // CV_16UC1 stamp of the last frame a pixel was vacated (0: never)
+  uint16_t left_frame_ = 1;  // this frame's stamp (vacated_seen_leaving)
   cv::Mat evidence_;    // CV_32FC1 running mean of (I − B)² / σ² of held pixels
   // The shape test's images (and components_' buffers): allocated only when the test is on.
   cv::Mat seeds_;       // CV_8UC1 stream-like components of union_ holding motion

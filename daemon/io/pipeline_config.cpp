@@ -118,13 +118,14 @@ void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& f
                        "shift_tolerance_px",
                        "background_frames", "max_still_frames", "fill_gap_px",
                        "seed_min_px", "seed_min_length_px", "seed_max_width_px", "min_held_px",
-                       "mark_vacated", "camera_move_px"},
+                       "mark_vacated", "vacated_seen_leaving", "camera_move_px"},
                       file, path);
   yaml_read(n, "enabled", h.enabled, file, path);
   yaml_read(n, "foreground_sigma", h.foreground_sigma, file, path, 0.0, 100.0);
   yaml_read(n, "background_sigma", h.background_sigma, file, path, 0.0, 100.0);
   yaml_read(n, "evidence_frames", h.evidence_frames, file, path, 1, 1000);
   yaml_read(n, "leave_ratio", h.leave_ratio, file, path, 0.0, 1.0);
+  yaml_read(n, "vacated_seen_leaving", h.vacated_seen_leaving, file, path);
   yaml_read(n, "shift_tolerance_px", h.shift_tolerance_px, file, path, 0.0, 10.0);
   yaml_read(n, "background_frames", h.background_frames, file, path, 1, 254);
   yaml_read(n, "seed_min_px", h.seed_min_px, file, path, 1, 1000000);
@@ -169,7 +170,7 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
                       {"cue", "lk_window", "speed_threshold_px", "open_iterations",
                        "lk_confirm_sigma", "change", "hold", "fall", "temporal_length", "dilate1_iterations",
                        "erode_iterations", "dilate2_iterations", "vertical_kernel",
-                       "recent_sustained_frames"},
+                       "recent_sustained_frames", "flow_needs_current_motion"},
                       file, path);
   read_enum(n, "cue", m.cue,
             {{"lucas_kanade", FlowMask::Cue::kLucasKanade},
@@ -191,6 +192,7 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
   yaml_read(n, "dilate2_iterations", m.dilate2_iterations, file, path, 0, 100);
   yaml_read(n, "vertical_kernel", m.vertical_kernel, file, path, 1, 255);
   yaml_read(n, "recent_sustained_frames", m.recent_sustained_frames, file, path, 0, 16);
+  yaml_read(n, "flow_needs_current_motion", m.flow_needs_current_motion, file, path);
 }
 
 void parse_pipeline(const YAML::Node& n, PouringParams& p, const std::string& file) {

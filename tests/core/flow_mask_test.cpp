@@ -937,6 +937,101 @@ TEST(StreamHold, MarksTheTrailOfAFallingBlobAsVacated) {
   }
 }
 
+// A faint transparent stream: the background seen through it, with a fine ripple of ±6 gray
+// levels that falls 18 px a frame (its glints), in [150, 153) from frame `start` on. It is
+// close to the background in every frame while it keeps changing.
+
+const cv::Mat& ripple_texture() {
+  static const cv::Mat tex = texture({3, 240 * 40}, 1.0, -6.0, 6.0, 21);
+  return tex;
+}
+Scene transparent_stream_scene(int start) {
+  Scene s = static_noisy_scene(8);
+  s.paint = [start](cv::Mat& f, int i, double, double) {
+    if (i < start) return;
+    const cv::Mat& ripple = ripple_texture();
+    const int off = ripple.rows - f.rows - 1 - (18 * i) % (ripple.rows - f.rows - 1);
+    for (int y = 0; y < f.rows; ++y)
+      for (int x = 0; x < 3; ++x) f.at<float>(y, 150 + x) += ripple.at<float>(off + y, x);
+  };
+  return s;
+}
+
+TEST(StreamHold, AFaintTransparentStreamIsNotTakenForVacatedMotion) {
+  // Seen leaving (vacated_seen_leaving): only motion whose previous frame clearly differed
+  // from the background is vacated. The old rule (every background-like motion pixel) marks
+  // most of this stream vacated, so flow stereo would take no position on it.
+  const int start = 40;  // the background has its first epoch's frames
+  long kept[2] = {0, 0}, vacated[2] = {0, 0};
+  for (bool seen_leaving : {true, false}) {
+    Scene s = transparent_stream_scene(start);
+    FlowMask::Params p;
+    p.hold.vacated_seen_leaving = seen_leaving;
+    FlowMask fm(s.size, p);
+    FlowImage out;
+    const cv::Rect band(149, 10, 5, s.size.height - 20);
+    for (int i = 0; i < start + 40; ++i) {
+      fm.process(s.frame(i), i, i, out);
+      if (i < start + 10) continue;
+      kept[seen_leaving] += cv::countNonZero(out.recent(band) == 255);
+      vacated[seen_leaving] += cv::countNonZero(out.recent(band) == kVacatedMotion);
+    }
+  }
+  EXPECT_GT(vacated[false], kept[false]) << "the old rule vacates most of the stream (else this test is weak)";
+  EXPECT_GT(kept[true], 3 * vacated[true]) << "seen leaving: the stream stays positions";
+  EXPECT_GT(kept[true], 30L * 220 / 4) << "at least a quarter of a column per frame";
+}
+
+// A bright 3 px stream whose texture falls 18 px a frame, in view for frames [35, stop) (after
+// the still-stream hold's first background epoch), on the noisy, vibrating, flickering static
+// scene.
+const cv::Mat& bright_stream_texture() {
+  static const cv::Mat tex = texture({3, 240 * 40}, 1.0, 200, 250, 23);
+  return tex;
+}
+Scene stopping_stream_scene(int stop) {
+  Scene s = static_noisy_scene(9);
+  s.paint = [stop](cv::Mat& f, int i, double sx, double) {
+    if (i < 35 || i >= stop) return;
+    const cv::Mat& tex = bright_stream_texture();
+    const int off = tex.rows - f.rows - 1 - (18 * i) % (tex.rows - f.rows - 1);
+    const int x0 = 150 + static_cast<int>(std::lround(sx));
+    for (int y = 0; y < f.rows; ++y)
+      for (int x = 0; x < 3; ++x) f.at<float>(y, x0 + x) = tex.at<float>(off + y, x);
+  };
+  return s;
+}
+
+TEST(FlowMask, FlowImageKeepsNoRegionWithoutCurrentMotion) {
+  // flow_needs_current_motion: while the stream falls its flow image is the chain's, whole;
+  // once it has gone, the temporal OR, the sustained ring and the dilations still hold its
+  // memory for several frames, and the gate removes it as soon as no motion of the frame (not
+  // vacated) is left in it.
+  const int stop = 70;
+  int last_flow[2] = {0, 0};
+  long steady_diff = 0, steady_px = 0;
+  Scene a = stopping_stream_scene(stop), b = stopping_stream_scene(stop);
+  FlowMask::Params gated, plain;
+  plain.flow_needs_current_motion = false;
+  FlowMask g(a.size, gated), u(b.size, plain);
+  FlowImage go, uo;
+  for (int i = 0; i < stop + 30; ++i) {
+    g.process(a.frame(i), i, i, go);
+    u.process(b.frame(i), i, i, uo);
+    if (i >= 45 && i < stop) {
+      steady_px += cv::countNonZero(uo.flow);
+      steady_diff += cv::countNonZero(go.flow != uo.flow);
+    }
+    if (cv::countNonZero(go.flow) > 0) last_flow[1] = i;
+    if (cv::countNonZero(uo.flow) > 0) last_flow[0] = i;
+  }
+  EXPECT_GT(steady_px, 0);
+  EXPECT_LT(steady_diff, steady_px / 100) << "the steady stream's flow image is (nearly) the chain's";
+  EXPECT_GE(last_flow[0], stop + 8) << "without the gate the flow image outlives the stream (else this test is weak)";
+  EXPECT_LE(last_flow[1], last_flow[0] - 4) << "the gate lets it go sooner";
+  EXPECT_LE(last_flow[1], stop + 5) << "once the few pixels still changing after the stream are gone";
+}
+
 // A still stream is held; then the camera pans 10 px (1 px a frame, a wrist camera moving)
 // and stops. The stream is at the background's depth, so it moves with the image.
 struct PanResult {
