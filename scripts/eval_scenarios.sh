@@ -105,6 +105,9 @@ unit() {
   local zmin zmax
   zmin=$(awk '/^avg_z_min:/ {print $2}' "$seq/scene.yaml")
   zmax=$(awk '/^avg_z_max:/ {print $2}' "$seq/scene.yaml")
+  # The stream model predicts the landing on the receiver's rim plane (the opening's centre z).
+  local zrim
+  zrim=$(awk '/^  centre:/ {gsub(/[][,]/, " "); print $4; exit}' "$seq/scene.yaml")
   for pr in $protocols; do
     local ctl="$seq/control_$pr.yaml"
     [ -f "$ctl" ] || "$bin/stereoflow-sim" --scenario "$s" --seed "$n" "${secs[@]}" --protocol "$pr" --control-out "$ctl"
@@ -113,7 +116,7 @@ unit() {
       {
         printf 'pipeline:\n  preset: %s\n' "$p"
         [ -n "$extra" ] && printf '  %s\n' "$extra"
-        printf 'summary:\n  z_min_m: %s\n  z_max_m: %s\n' "$zmin" "$zmax"
+        printf 'summary:\n  z_min_m: %s\n  z_max_m: %s\n  landing_z_m: %s\n' "$zmin" "$zmax" "$zrim"
       } > "$cfg"
       local run="$out/run/$pr/$p/$s"
       [ "$heldout" = 1 ] && run="$run/$n"

@@ -76,7 +76,9 @@ StereoFlowStage::StereoFlowStage(std::shared_ptr<const Rectifier> rectifier, con
       triangulator_(*rect_),
       roi_renderer_(*rect_),
       container_(*rect_),
-      summarizer_(p.summary) {}
+      summarizer_(p.summary),
+      stream_model_(p.stream),
+      stream_speed_(*rect_) {}
 
 void StereoFlowStage::set_roi(const Roi& roi) {
   const cv::Matx44d T_world_container = roi_.T_world_container;  // a pose, not part of the ROI
@@ -92,6 +94,7 @@ void StereoFlowStage::set_roi(const Roi& roi) {
 void StereoFlowStage::set_params(const PouringParams& p) {
   stereo_.set_params(p.stereo);
   summarizer_ = FlowSummarizer(p.summary);
+  stream_model_.set_params(p.stream);
 }
 
 void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
@@ -118,6 +121,16 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
   roi_filter_points(roi_, out.points);
   container_.filter_points(roi_.T_world_container, out.points);
   summarizer_.process(out.points, out.matches, *rect_, out.summary);
+  // The stream leaves the source container at its spout, when the planner gave the container.
+  if (container_.active()) {
+    const cv::Vec3d& s = container_.container().spout;
+    const cv::Vec4d w = roi_.T_world_container * cv::Vec4d(s[0], s[1], s[2], 1.0);
+    stream_model_.set_exit_point({w[0], w[1], w[2]});
+  } else {
+    stream_model_.clear_exit_point();
+  }
+  stream_model_.update(out.points, left.t_ns, out.dynamics.fit);
+  stream_speed_.process(out.dynamics.fit, left.gray, left.t_ns, T_world_camera, out.summary.width_m, out.dynamics);
 }
 
 void StereoFlowStage::process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera,
@@ -132,6 +145,7 @@ void StereoFlowStage::process_unpaired(const FlowImage& left, const cv::Matx44d&
   out.matches.clear();
   out.points.clear();
   summarizer_.process(out.points, out.matches, *rect_, out.summary);
+  out.dynamics = FlowDynamics{};
 }
 
 PouringPipeline::PouringPipeline(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p)

@@ -20,6 +20,8 @@
 #include "daemon/core/source_container.hpp"
 #include "daemon/core/stereo_match.hpp"
 #include "daemon/core/stereo_pairer.hpp"
+#include "daemon/core/stream_model.hpp"
+#include "daemon/core/stream_speed.hpp"
 #include "daemon/core/triangulation.hpp"
 
 namespace stereoflow {
@@ -30,6 +32,7 @@ struct PouringParams {
   FlowMask::Params mask;
   FlowStereo::Params stereo;
   FlowSummarizer::Params summary;
+  StreamModel::Params stream;
   StereoPairer::Params pairing;
   /// Daemon only: run the stereo stage on every n-th pair (1 = every pair). The paper ran it on
   /// every third detection; stereoflow is fast enough for every pair. The offline runner always
@@ -92,12 +95,13 @@ struct PouringResult {
   StereoMatches matches;               ///< rectified-left pixels + disparity, before the 3D ROI
   std::vector<cv::Point3f> points;     ///< world frame, metres, after the 3D ROI
   FlowSummary summary;
+  FlowDynamics dynamics;               ///< the stream model of these points
   uint64_t roi_version = 0;
   cv::Matx44d T_world_camera = cv::Matx44d::eye();
 };
 
 /// The stereo half: image-plane ROI (minus the source container's silhouette), flow stereo,
-/// triangulation, 3D ROI (minus the container's volume), summary.
+/// triangulation, 3D ROI (minus the container's volume), summary, stream model.
 /// Allocates nothing per frame after warm-up.
 class StereoFlowStage {
  public:
@@ -113,8 +117,12 @@ class StereoFlowStage {
   /// The container's pose for the next `process` (its exclusion and the ROI volumes given in
   /// the container frame); the world until set.
   void set_container_pose(const cv::Matx44d& T_world_container) { roi_.T_world_container = T_world_container; }
-  /// Replaces the tunable parameters (flow stereo and summary).
+  /// Replaces the tunable parameters (flow stereo, summary, stream model).
   void set_params(const PouringParams& p);
+  /// The plane the stream model predicts the landing on (the fitted opening's rim plane),
+  /// instead of PouringParams::stream.landing_z_m.
+  void set_landing_plane(const StreamPlane& p) { stream_model_.set_landing_plane(p); }
+  void clear_landing_plane() { stream_model_.clear_landing_plane(); }
 
   void process(const FlowImage& left, const FlowImage& right, const cv::Matx44d& T_world_camera,
                PouringResult& out);
@@ -134,6 +142,8 @@ class StereoFlowStage {
   RoiMaskRenderer roi_renderer_;
   SourceContainerExclusion container_;
   FlowSummarizer summarizer_;
+  StreamModel stream_model_;
+  StreamSpeed stream_speed_;
   cv::Mat roi_mask_[2];
   cv::Mat empty_;
 };

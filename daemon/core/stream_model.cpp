@@ -73,10 +73,14 @@ StreamModel::StreamModel() : StreamModel(Params{}) {}
 StreamModel::StreamModel(const Params& p) { set_params(p); }
 
 void StreamModel::set_params(const Params& p) {
+  const bool same_size = !slots_.empty() && p.history_updates == params_.history_updates &&
+                         p.max_points_per_update == params_.max_points_per_update &&
+                         p.ransac_points == params_.ransac_points;
   params_ = p;
   params_.history_updates = std::max(0, p.history_updates);
   params_.max_points_per_update = std::max(1, p.max_points_per_update);
   params_.ransac_points = std::max(3, p.ransac_points);
+  if (same_size) return;  // the history stays
   const int slots = params_.history_updates + 1;
   slots_.assign(static_cast<size_t>(slots), {});
   for (auto& s : slots_) s.reserve(static_cast<size_t>(params_.max_points_per_update));
@@ -92,6 +96,33 @@ void StreamModel::set_params(const Params& p) {
 void StreamModel::reset() {
   for (auto& s : slots_) s.clear();
   next_slot_ = 0;
+  motion_n_ = 0;
+}
+
+bool StreamModel::track_exit(const cv::Vec3d& exit, cv::Vec3d& velocity) {
+  velocity = {0, 0, 0};
+  motion_[static_cast<size_t>(motion_next_)] = {t_ns_, exit[0], exit[1]};
+  motion_next_ = (motion_next_ + 1) % kMotion;
+  motion_n_ = std::min(motion_n_ + 1, kMotion);
+  if (params_.exit_motion_window_s <= 0) return false;
+  // Least-squares line through the recent exits' horizontal positions over time.
+  const int64_t window_ns = static_cast<int64_t>(params_.exit_motion_window_s * 1e9);
+  double st = 0, sx = 0, sy = 0, stt = 0, stx = 0, sty = 0, t_min = 0, t_max = 0;
+  int n = 0;
+  for (int k = 0; k < motion_n_; ++k) {
+    const ExitSample& e = motion_[static_cast<size_t>(k)];
+    if (t_ns_ - e.t_ns > window_ns || e.t_ns > t_ns_) continue;
+    const double t = (e.t_ns - t_ns_) * 1e-9;
+    st += t; sx += e.x; sy += e.y; stt += t * t; stx += t * e.x; sty += t * e.y;
+    t_min = n == 0 ? t : std::min(t_min, t);
+    t_max = n == 0 ? t : std::max(t_max, t);
+    ++n;
+  }
+  if (n < 3 || t_max - t_min < params_.exit_motion_min_span_s) return false;
+  const double den = n * stt - st * st;
+  if (den <= 0) return false;
+  velocity = {(n * stx - st * sx) / den, (n * sty - st * sy) / den, 0};
+  return true;
 }
 
 bool StreamModel::landing_plane(StreamPlane& p) const {
@@ -108,6 +139,7 @@ bool StreamModel::landing_plane(StreamPlane& p) const {
 }
 
 void StreamModel::update(const std::vector<cv::Point3f>& points, int64_t t_ns, StreamFit& out) {
+  t_ns_ = t_ns;
   const size_t cap = static_cast<size_t>(params_.max_points_per_update);
   // A time going backwards (a replay loop) starts over.
   for (size_t k = 0; k < slots_.size(); ++k)
@@ -379,8 +411,15 @@ void StreamModel::fit(StreamFit& out) {
     } else if (z_apex - z_top > params_.apex_tolerance_m) {
       d_e = d_apex + std::sqrt((z_apex - z_top) / -cv_.c2);
     }
+    out.exit_travel_m = d_e;
+    out.end_travel_m = d_hi;
     out.exit_point = out.point_at(d_e);
-    out.exit_velocity = out.velocity_at(d_e);
+    // The curve is the locus of parcels that left a moving exit: with the exit moving at u,
+    // a parcel that left tau ago left from S - u tau with u added to its velocity, and the
+    // locus is the parabola of the relative velocity from today's exit. So the exit's own
+    // horizontal motion is added to the velocity of the parcel leaving now.
+    out.exit_motion_known = track_exit(out.exit_point, out.exit_motion);
+    out.exit_velocity = out.velocity_at(d_e) + out.exit_motion;
     out.exit_speed_mps = cv::norm(out.exit_velocity);
     if (!have_plane) return;
     // n . p(d) = k: A d^2 + B d + C = 0; the first crossing downstream of the exit, which lies
@@ -397,9 +436,10 @@ void StreamModel::fit(StreamFit& out) {
       if (r >= d_e && r < dl) dl = r;
     if (!std::isfinite(dl)) return;
     out.landing_valid = true;
-    out.landing_point = out.point_at(dl);
-    out.landing_speed_mps = cv::norm(out.velocity_at(dl));
+    out.crossing_point = out.point_at(dl);
+    out.landing_speed_mps = cv::norm(out.velocity_at(dl) + out.exit_motion);
     out.fall_time_s = (dl - d_e) / vh;
+    out.landing_point = out.crossing_point + out.fall_time_s * out.exit_motion;
     out.landing_extrapolated = dl > d_hi;
     // Along the stream: d's sensitivity to the parabola's coefficients; across: the xy line's
     // offset and direction.
@@ -467,6 +507,7 @@ void StreamModel::fit(StreamFit& out) {
   if (!(z < z_exit)) return;
   out.landing_valid = true;
   out.landing_point = {ox, oy, z};
+  out.crossing_point = out.landing_point;
   out.landing_extrapolated = z < zi_lo;
   // The mean's error, per axis (2 of the distance's mean square each).
   out.landing_sigma_m = std::sqrt(se / std::max(1.0, sw - 2) / std::max(1.0, sw));

@@ -3,6 +3,7 @@
 // See docs/algorithms/stream_model.md.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -47,17 +48,28 @@ struct StreamFit {
   cv::Vec3d direction{0, 0, 0};
   double c0 = 0, c1 = 0, c2 = 0;
   double horizontal_speed_mps = 0;  ///< v_h = sqrt(g / (-2 c2)) (kBallistic; 0 when vertical)
+  /// Travel d at the exit and at the inliers' downstream end (kBallistic).
+  double exit_travel_m = 0, end_travel_m = 0;
   /// Start of the stream: the apex, or the curve at the inliers' top when that is more than
   /// Params::apex_tolerance_m below it, or at the exit point when one is set
   /// (StreamModel::set_exit_point).
   cv::Vec3d exit_point{0, 0, 0};
-  cv::Vec3d exit_velocity{0, 0, 0};  ///< kBallistic only
+  /// Velocity of the parcel leaving now (kBallistic only): the curve's at the exit plus the
+  /// exit's own horizontal motion.
+  cv::Vec3d exit_velocity{0, 0, 0};
+  /// The exit's horizontal velocity from its track over the last updates (the container
+  /// moving), when known.
+  cv::Vec3d exit_motion{0, 0, 0};
+  bool exit_motion_known = false;
   double exit_speed_mps = 0;         ///< |exit_velocity|; kBallistic only
   bool exit_from_spout = false;      ///< exit_point from the set exit point
   bool landing_valid = false;        ///< the curve reaches the landing plane below the exit
-  cv::Vec3d landing_point{0, 0, 0};  ///< where the curve crosses the plane
+  /// Where the parcel leaving now will cross the plane: the curve's crossing moved by the
+  /// exit's motion over the fall time (kVertical: the crossing).
+  cv::Vec3d landing_point{0, 0, 0};
+  cv::Vec3d crossing_point{0, 0, 0};  ///< where the fitted curve crosses the plane now
   double landing_sigma_m = 0;        ///< 1-sigma horizontal radius, from the fit's covariance
-  double landing_speed_mps = 0;      ///< speed there (kBallistic)
+  double landing_speed_mps = 0;      ///< speed of the parcel leaving now there (kBallistic)
   double fall_time_s = 0;            ///< exit -> landing (kBallistic)
   bool landing_extrapolated = false; ///< the plane lies below the lowest inlier
 
@@ -98,6 +110,10 @@ class StreamModel {
     double exit_point_weight = 0.25;
     /// Horizontal travel of the inliers below which the stream is vertical.
     double min_horizontal_travel_m = 0.006;
+    /// The exit's motion is fitted over the exits of the ballistic updates within this window
+    /// (0: not at all), when they span at least min_span.
+    double exit_motion_window_s = 0.1;
+    double exit_motion_min_span_s = 0.03;
     /// Landing plane height when no plane is set (NaN: no landing without a plane).
     double landing_z_m = std::numeric_limits<double>::quiet_NaN();
   };
@@ -117,10 +133,12 @@ class StreamModel {
   /// Forgets the history.
   void reset();
   const Params& params() const { return params_; }
+  /// Keeps the history unless the buffer sizes change.
   void set_params(const Params& p);
 
  private:
   void fit(StreamFit& out);
+  bool track_exit(const cv::Vec3d& exit, cv::Vec3d& velocity);
   bool landing_plane(StreamPlane& p) const;
 
   Params params_;
@@ -136,6 +154,14 @@ class StreamModel {
   bool has_plane_ = false;
   cv::Vec3d exit_{0, 0, 0};
   bool has_exit_ = false;
+  int64_t t_ns_ = 0;  // of the update being fitted
+  struct ExitSample {
+    int64_t t_ns;
+    double x, y;
+  };
+  static constexpr int kMotion = 8;
+  std::array<ExitSample, kMotion> motion_{};
+  int motion_next_ = 0, motion_n_ = 0;
 };
 
 }  // namespace stereoflow

@@ -70,10 +70,12 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
     throw InputError(yaml_where(file, n, path + ".d_min_px"), "must not exceed d_max_px");
 }
 
-void parse_summary(const YAML::Node& n, FlowSummarizer::Params& s, const std::string& file,
+void parse_summary(const YAML::Node& n, PouringParams& pp, const std::string& file,
                    const std::string& path) {
-  yaml_reject_unknown(n, {"min_points", "z_min_m", "z_max_m"}, file, path);
+  FlowSummarizer::Params& s = pp.summary;
+  yaml_reject_unknown(n, {"min_points", "z_min_m", "z_max_m", "landing_z_m"}, file, path);
   yaml_read(n, "min_points", s.min_points, file, path, 1, 1000000);
+  yaml_read(n, "landing_z_m", pp.stream.landing_z_m, file, path, -1000.0, 1000.0);
   yaml_read(n, "z_min_m", s.z_min_m, file, path);
   yaml_read(n, "z_max_m", s.z_max_m, file, path);
   if (s.z_min_m >= s.z_max_m)
@@ -264,7 +266,7 @@ PipelineConfig parse_pipeline_config(const YAML::Node& root, const std::string& 
     throw InputError(yaml_where(file, pipeline, "pipeline"), "expected a map of keys");
   cfg.pouring = preset_params(pipeline, file);
   if (pipeline) parse_pipeline(pipeline, cfg.pouring, file);
-  if (const YAML::Node s = root["summary"]) parse_summary(s, cfg.pouring.summary, file, "summary");
+  if (const YAML::Node s = root["summary"]) parse_summary(s, cfg.pouring, file, "summary");
   if (const YAML::Node r = root["roi"]) cfg.roi = parse_roi(r, file, "roi");
   return cfg;
 }
@@ -305,7 +307,7 @@ void set_pipeline_param(PipelineConfig& cfg, const std::string& key, const std::
       throw InputError(key, "the preset is chosen at start; set individual keys instead");
     parse_pipeline(node, next, where);
   } else if (section == "summary") {
-    parse_summary(node, next.summary, where, "summary");
+    parse_summary(node, next, where, "summary");
   } else {
     throw InputError(key, "not a runtime tunable (sections: pipeline, summary)");
   }

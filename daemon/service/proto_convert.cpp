@@ -300,6 +300,37 @@ void summary_to_proto(const FlowSummary& s, v1::FlowSummary& out) {
   rect(s.image_extent_right, out.mutable_image_extent_right());
 }
 
+void dynamics_to_proto(const FlowDynamics& d, v1::FlowDynamics& out) {
+  const StreamFit& f = d.fit;
+  out.set_fit(to_string(f.status));
+  out.set_n_points(static_cast<uint32_t>(std::max(0, f.n_points)));
+  out.set_n_inliers(static_cast<uint32_t>(std::max(0, f.n_inliers)));
+  out.set_inlier_share(f.inlier_share);
+  out.set_residual_rms_m(f.residual_rms_m);
+  out.set_height_span_m(f.height_span_m);
+  set_vec(f.exit_point, out.mutable_exit_point());
+  set_vec(f.exit_velocity, out.mutable_exit_velocity());
+  out.set_exit_speed_mps(f.exit_speed_mps);
+  out.set_exit_from_spout(f.exit_from_spout);
+  out.set_horizontal_speed_mps(f.horizontal_speed_mps);
+  set_vec(f.direction, out.mutable_direction());
+  out.set_landing_valid(f.landing_valid);
+  set_vec(f.landing_point, out.mutable_landing_point());
+  out.set_landing_sigma_m(f.landing_sigma_m);
+  out.set_landing_speed_mps(f.landing_speed_mps);
+  out.set_fall_time_s(f.fall_time_s);
+  out.set_landing_extrapolated(f.landing_extrapolated);
+  out.set_landing_plane("");
+  out.set_landing_inside_opening(false);
+  out.set_speed_source(to_string(d.speed_source));
+  out.set_flow_speed_mps(d.flow_speed_mps);
+  out.set_texture_speed_ratio(d.texture_speed_ratio);
+  out.set_texture_score(d.texture_score);
+  out.set_rate_valid(d.rate_valid);
+  out.set_stream_diameter_m(d.stream_diameter_m);
+  out.set_rate_m3ps(d.rate_m3ps);
+}
+
 void points_to_proto(const std::vector<cv::Point3f>& points, v1::PointCloud& out) {
   out.set_frame_id("world");
   out.set_point_stride(12);

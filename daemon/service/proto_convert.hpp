@@ -11,6 +11,7 @@
 #include "daemon/core/flow_summary.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/core/source_container.hpp"
+#include "daemon/core/stream_speed.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 
@@ -71,6 +72,9 @@ cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, co
 void matx_to_proto(const cv::Matx44d& T, google::protobuf::RepeatedField<double>& out);
 
 void summary_to_proto(const FlowSummary& s, v1::FlowSummary& out);
+/// Every field of `out` (landing_plane "" and landing_inside_opening false: the caller that
+/// knows the plane sets them).
+void dynamics_to_proto(const FlowDynamics& d, v1::FlowDynamics& out);
 
 /// Points as a PointCloud blob (x, y, z FLOAT32, stride 12, little-endian). Reuses `out`'s
 /// string capacity.

@@ -630,6 +630,10 @@ struct Service::Impl {
 
   void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair, const FlowSlot& L,
                            const FlowSlot* R, const cv::Matx44d& T) {
+    // The stream model predicts the landing on the fitted opening's rim plane when there is one.
+    const std::shared_ptr<const ServiceState::Opening> opening = state.opening();
+    if (opening) stage.set_landing_plane(opening_plane(opening->fit));
+    else stage.clear_landing_plane();
     const int64_t t0 = monotonic_now_ns();
     try {
       if (R) stage.process(L.image, R->image, T, result);
@@ -655,6 +659,13 @@ struct Service::Impl {
     hdr->set_paired(R != nullptr);
     summary_to_proto(result.summary, *frame_msg.mutable_summary());
     opening_to_summary(result.summary, *frame_msg.mutable_summary());
+    v1::FlowDynamics* dyn = frame_msg.mutable_summary()->mutable_flow_dynamics();
+    dynamics_to_proto(result.dynamics, *dyn);
+    if (result.dynamics.fit.landing_valid) {
+      dyn->set_landing_plane(opening ? "opening" : "height");
+      if (opening)
+        dyn->set_landing_inside_opening(relate_to_opening(opening->shape, opening->fit, result.dynamics.fit.landing_point).inside);
+    }
     if (config.api.publish_points) {
       points_to_proto(result.points, *frame_msg.mutable_points());
     } else {

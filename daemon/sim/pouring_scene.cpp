@@ -545,6 +545,10 @@ struct PouringScene::Impl {
     if (z_land) *z_land = zl;
     return fall_time(e.S[2], e.v0[2], zl);
   }
+  // Continuity: the stream thins as it accelerates.
+  static double stream_radius(double r_exit_m, double speed_mps) {
+    return r_exit_m * std::sqrt(0.7 / std::max(speed_mps, 0.7));
+  }
   static cv::Vec3d ballistic(const Emission& e, double tau) {
     return e.S + e.v0 * tau + cv::Vec3d(0, 0, -0.5 * kG * tau * tau);
   }
@@ -603,8 +607,7 @@ struct PouringScene::Impl {
       p.p = ballistic(e, tau);
       p.s = te;
       const cv::Vec3d v = e.v0 + cv::Vec3d(0, 0, -kG * tau);
-      // Continuity: the stream thins as it accelerates.
-      p.r_m = e.r_m * std::sqrt(0.7 / std::max(cv::norm(v), 0.7));
+      p.r_m = stream_radius(e.r_m, cv::norm(v));
       push(p);
       if (powder) emit_particles(k, e, tau, zl);
     }
@@ -1644,6 +1647,42 @@ cv::Vec3d PouringScene::pour_direction(double t_s) const {
 }
 
 cv::Vec3d PouringScene::planned_exit_velocity() const { return impl_->exit_velocity(); }
+
+TruthDynamicsRow PouringScene::truth_dynamics(int64_t frame) const {
+  TruthDynamicsRow row;
+  row.index = frame;
+  row.t_ns = capture_time_ns(Side::kLeft, frame);
+  const double t = impl_->scene_time(row.t_ns);
+  const Impl::Emission e = impl_->emission(t);
+  if (!e.on) return row;
+  row.stream = true;
+  row.exit_point = e.S;
+  row.exit_velocity = e.v0;
+  const double z_rim = layout_.receiver_centre_m[2] + layout_.rim_height_m;
+  const double tau = Impl::fall_time(e.S[2], e.v0[2], z_rim);
+  row.landing_point = Impl::ballistic(e, tau);
+  const double v = cv::norm(e.v0 + cv::Vec3d(0, 0, -kG * tau));
+  row.rim_speed_mps = v;
+  const double r = Impl::stream_radius(e.r_m, v);
+  row.rate_m3ps = kPi * r * r * v;
+  // Where the stream crosses the rim plane now: the parcel whose fall reaches it at t (the
+  // first such emission back in time, to 0.1 ms).
+  double prev_gap = 0;
+  for (int k = 1; k * 1e-4 <= kMaxFlight; ++k) {
+    const double te = t - k * 1e-4;
+    const Impl::Emission ek = impl_->emission(te);
+    if (!ek.on) break;
+    const double gap = (t - te) - Impl::fall_time(ek.S[2], ek.v0[2], z_rim);
+    if (gap >= 0 && prev_gap < 0) {
+      row.crossing = true;
+      row.crossing_point = Impl::ballistic(ek, t - te);
+      row.crossing_point[2] = z_rim;
+      break;
+    }
+    prev_gap = gap;
+  }
+  return row;
+}
 
 cv::Vec3d PouringScene::predicted_landing(double t_s) const {
   const cv::Vec3d S = spout(t_s), v = planned_exit_velocity();

@@ -20,6 +20,7 @@
 #include "daemon/core/roi.hpp"
 #include "daemon/core/stereo_calibration.hpp"
 #include "daemon/io/control_script.hpp"  // ControlEntry
+#include "daemon/io/dynamics_csv.hpp"    // TruthDynamicsRow
 #include "daemon/io/sequence.hpp"        // TruthRow
 
 namespace stereoflow {
@@ -286,6 +287,11 @@ class PouringScene {
 
   /// Truth at the LEFT frame's capture time (docs/formats.md truth.csv row).
   TruthRow truth(int64_t frame) const;
+  /// Stream-model truth at the LEFT frame's capture time: the parcel leaving the spout then,
+  /// its exit velocity (the hand's motion and waving included), where and how fast it crosses
+  /// the receiver's rim plane, and the volumetric rate there (pi r^2 v with the stream's
+  /// radius at that speed).
+  TruthDynamicsRow truth_dynamics(int64_t frame) const;
   /// World points on the visible stream (centreline samples every ~2 mm, powder/jelly
   /// particle and blob centres) at the left frame's time.
   void truth_points(int64_t frame, std::vector<cv::Point3f>& out) const;

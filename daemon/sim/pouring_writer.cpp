@@ -178,6 +178,8 @@ void write_pouring_sequence(const std::filesystem::path& dir, const PouringScena
   const int64_t n = scene.frame_count();
   std::vector<TruthRow> rows;
   rows.reserve(static_cast<size_t>(n));
+  std::vector<TruthDynamicsRow> dynamics;
+  dynamics.reserve(static_cast<size_t>(n));
   cv::Mat left, right;
   std::vector<cv::Point3f> pts;
   for (int64_t i = 0; i < n; ++i) {
@@ -185,6 +187,7 @@ void write_pouring_sequence(const std::filesystem::path& dir, const PouringScena
     scene.render(Side::kRight, i, right);
     writer.add(left, right, scene.capture_time_ns(Side::kLeft, i), scene.capture_time_ns(Side::kRight, i));
     rows.push_back(scene.truth(i));
+    dynamics.push_back(scene.truth_dynamics(i));
     scene.truth_points(i, pts);
     char name[32];
     std::snprintf(name, sizeof(name), "%06lld.csv", static_cast<long long>(i));
@@ -192,6 +195,7 @@ void write_pouring_sequence(const std::filesystem::path& dir, const PouringScena
     if (options.progress) options.progress(i + 1, n);
   }
   write_truth(dir / "truth.csv", rows);
+  write_truth_dynamics(dir / "truth_dynamics.csv", dynamics);
   write_scene_yaml(dir / "scene.yaml", scene, options.protocol);
   save_control_script(dir / "control.yaml", scene.planner_requests(options.protocol));
 }

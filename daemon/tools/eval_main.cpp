@@ -10,6 +10,7 @@
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/sequence.hpp"
+#include "daemon/tools/dynamics_eval.hpp"
 #include "daemon/tools/evaluator.hpp"
 #include "daemon/tools/results_io.hpp"
 #include "plot_render.hpp"
@@ -46,10 +47,15 @@ int main(int argc, char** argv) {
   try {
     const EvalReport rep = evaluate_run(seq, out, opt);
     std::cout << format_report(rep);
+    // The stream model (SEQ/truth_dynamics.csv, OUT/dynamics.csv), when both are there.
+    const DynamicsReport dyn = evaluate_dynamics(seq, out);
+    if (dyn.scored) std::cout << format_dynamics_report(dyn);
     if (!json.empty()) {
       std::ofstream f(json);
       if (!f) throw InputError(json, "cannot open for writing");
-      f << report_json(rep) << "\n";
+      std::string j = report_json(rep);
+      if (!j.empty() && j.back() == '}') j.pop_back();
+      f << j << ", " << dynamics_json_fields(dyn) << "}\n";
     }
     if (!plot_path.empty()) {
       // The paper's Fig. 4: average flow x and y relative to the receiver's opening centre,

@@ -8,6 +8,7 @@
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/pouring_pipeline.hpp"
 #include "daemon/io/control_script.hpp"
+#include "daemon/io/dynamics_csv.hpp"
 #include "daemon/io/pair_log.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/io/tunables.hpp"
@@ -15,6 +16,29 @@
 #include "daemon/tools/results_io.hpp"
 
 namespace stereoflow {
+
+namespace {
+DynamicsRow dynamics_row(const PouringResult& r) {
+  const FlowDynamics& d = r.dynamics;
+  DynamicsRow row;
+  row.index = r.left_sequence;
+  row.t_ns = r.t_left_ns;
+  row.fit = to_string(d.fit.status);
+  row.inlier_share = d.fit.inlier_share;
+  row.residual_rms_m = d.fit.residual_rms_m;
+  row.landing = d.fit.landing_valid;
+  row.landing_point = d.fit.landing_point;
+  row.crossing_point = d.fit.crossing_point;
+  row.landing_sigma_m = d.fit.landing_sigma_m;
+  row.exit_velocity = d.fit.exit_velocity;
+  row.exit_speed_mps = d.fit.exit_speed_mps;
+  row.speed_source = to_string(d.speed_source);
+  row.flow_speed_mps = d.flow_speed_mps;
+  row.texture_speed_ratio = d.texture_speed_ratio;
+  row.rate_m3ps = d.rate_valid ? d.rate_m3ps : 0.0;
+  return row;
+}
+}  // namespace
 namespace fs = std::filesystem;
 
 RunStats run_sequence(const RunOptions& opt) {
@@ -156,6 +180,7 @@ RunStats run_sequence(const RunOptions& opt) {
   pipeline.set_before_stereo([&](int64_t t_left) { player.apply_due(t_left, apply); });
 
   ResultsWriter writer(opt.out / "results.csv");
+  DynamicsWriter dynamics(opt.out / "dynamics.csv");
   RunStats stats;
   stats.control_entries = control.size();
   stats.states_loaded = states_loaded;
@@ -168,6 +193,7 @@ RunStats run_sequence(const RunOptions& opt) {
     row.n_points = r.summary.n_points;
     row.avg = r.summary.avg;
     writer.add(row);
+    dynamics.add(dynamics_row(r));
     ++stats.results;
     stats.paired += r.paired;
     stats.with_flow += r.summary.flow;
