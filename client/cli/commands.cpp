@@ -130,6 +130,29 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
     j.key("avg_height_above_opening_m");
     if (avg) j.value(s.avg_height_above_opening_m); else j.null();
   }
+  // The stream model: landing point and speeds only where they are meaningful.
+  const client::FlowDynamics& d = s.dynamics;
+  const bool ballistic = d.fit == "ballistic";
+  j.key("flow_dynamics").begin_object();
+  j.key("fit").value(d.fit).key("n_points").value(d.n_points).key("n_inliers").value(d.n_inliers);
+  j.key("inlier_share").value(d.inlier_share).key("residual_rms_m").value(d.residual_rms_m);
+  j.key("exit_velocity");
+  if (ballistic) vec3_json(j, d.exit_velocity); else j.null();
+  j.key("exit_speed_mps");
+  if (ballistic) j.value(d.exit_speed_mps); else j.null();
+  j.key("landing_point");
+  if (d.landing_valid) vec3_json(j, d.landing_point); else j.null();
+  j.key("landing_sigma_m");
+  if (d.landing_valid) j.value(d.landing_sigma_m); else j.null();
+  j.key("landing_plane").value(d.landing_plane);
+  j.key("landing_inside_opening");
+  if (d.landing_valid && d.landing_plane == "opening") j.value(d.landing_inside_opening); else j.null();
+  j.key("speed_source").value(d.speed_source);
+  j.key("flow_speed_mps");
+  if (d.speed_source != "none") j.value(d.flow_speed_mps); else j.null();
+  j.key("rate_m3ps");
+  if (d.rate_valid) j.value(d.rate_m3ps); else j.null();
+  j.end_object();
   j.end_object();
   j.key("point_count").value(static_cast<uint64_t>(f.points.size()));
   if (with_points) {

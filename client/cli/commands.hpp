@@ -71,6 +71,10 @@ struct PlotArgs {
   bool include_z = false;
   int width = 960, height = 540;
   std::string title;
+  /// "avg": the average flow position; "landing": the stream model's landing point (the
+  /// parcel leaving now); "speed": its flow speed at the landing plane and its exit speed.
+  /// "landing" and "speed" are live only.
+  std::string what = "avg";
 };
 /// The paper's Fig. 4 plot (average flow x and y over time relative to the target) as a PNG.
 /// `c` is only used for live collection.

@@ -233,6 +233,11 @@ int main(int argc, char** argv) {
   plot->add_flag("--z", plot_args.include_z, "also plot z");
   plot->add_option("--size", plot_size, "image size WxH")->capture_default_str();
   plot->add_option("--title", plot_args.title, "plot title");
+  plot->add_option("--what", plot_args.what,
+                   "avg (the average flow position), landing (the stream model's landing point) or speed "
+                   "(its flow and exit speed); landing and speed are live only")
+      ->check(CLI::IsMember({"avg", "landing", "speed"}))
+      ->capture_default_str();
 
   try {
     app.parse(argc, argv);

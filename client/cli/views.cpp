@@ -156,6 +156,10 @@ int cmd_snapshot(client::Client& c, const std::string& file, const std::string& 
 
 int cmd_plot(client::Client& c, const PlotArgs& args) {
   std::vector<plot::TrajectorySample> samples;
+  if (args.what != "avg" && !args.results_csv.empty()) {
+    std::cerr << "stereoflowctl: plot: --what " << args.what << " is live only (no --results)\n";
+    return kExitFailed;
+  }
   if (!args.results_csv.empty()) {
     try {
       samples = read_results_csv(args.results_csv);
@@ -169,8 +173,17 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
     sub.on_summary = [&](const client::SummaryMessage& msg) {
       plot::TrajectorySample s;
       s.t_s = static_cast<double>(msg.header.t_left_ns) * 1e-9;
-      s.flow = msg.summary.flow && msg.summary.n_points_avg > 0;
-      s.avg = vec(msg.summary.avg);
+      const client::FlowDynamics& d = msg.summary.dynamics;
+      if (args.what == "landing") {
+        s.flow = d.landing_valid;
+        s.avg = vec(d.landing_point);
+      } else if (args.what == "speed") {  // x: flow speed, y: exit speed
+        s.flow = d.speed_source != "none";
+        s.avg = {d.flow_speed_mps, d.exit_speed_mps, 0};
+      } else {
+        s.flow = msg.summary.flow && msg.summary.n_points_avg > 0;
+        s.avg = vec(msg.summary.avg);
+      }
       std::lock_guard lock(m);
       samples.push_back(s);
     };
@@ -187,9 +200,33 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
               << ")\n";
     return kExitFailed;
   }
+  if (args.what == "speed") {
+    // Two speed series over time, gaps where the model has no speed.
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    plot::Series flow{"flow speed at the landing plane", plot::trajectory_color_x(), {}, {}};
+    plot::Series exit{"exit speed", plot::trajectory_color_y(), {}, {}};
+    const double t0 = samples.front().t_s;
+    for (const auto& s : samples) {
+      flow.x.push_back(s.t_s - t0);
+      exit.x.push_back(s.t_s - t0);
+      flow.y.push_back(s.flow ? s.avg[0] : nan);
+      exit.y.push_back(s.flow && s.avg[1] > 0 ? s.avg[1] : nan);
+    }
+    plot::PlotOptions po;
+    po.size = {args.width, args.height};
+    po.title = args.title.empty() ? "stream speed" : args.title;
+    po.y_label = "speed [m/s]";
+    cv::Mat out;
+    plot::render_line_plot({flow, exit}, po, out);
+    if (!write_png_reporting(args.file, out, "plot")) return kExitFailed;
+    std::printf("wrote %s (%dx%d): %zu samples\n", args.file.c_str(), out.cols, out.rows, samples.size());
+    return kExitOk;
+  }
   plot::TrajectoryPlotOptions po;
   po.plot.size = {args.width, args.height};
-  po.plot.title = args.title.empty() ? "average flow position relative to the target" : args.title;
+  po.plot.title = !args.title.empty()       ? args.title
+                  : args.what == "landing" ? "predicted landing point relative to the target"
+                                           : "average flow position relative to the target";
   po.plot.y_label = "position - target [m]";
   po.target = vec(args.target);
   po.radius_m = args.radius_m;

@@ -72,7 +72,7 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
       const auto now = clock::now();
       while (!st.arrivals.empty() && now - st.arrivals.front() > std::chrono::seconds(1))
         st.arrivals.pop_front();
-      char line[256];
+      char line[512];
       std::snprintf(line, sizeof line, "%-10s %-5s %-28s %7s %9s\n", "sequence", "flow",
                     relative ? "avg - target [m] (x y z)" : "avg [m] (x y z)", "points", "rate");
       table += line;
@@ -93,9 +93,26 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
             opening = buf;
           }
         }
-        std::snprintf(line, sizeof line, "%-10llu %-5s %-28s %7u %7zu/s%s\n",
+        // The stream model: where the stream leaving now lands (relative to the target, as
+        // the average) and how fast it flows there.
+        std::string stream;
+        const auto& d = s.dynamics;
+        if (d.landing_valid) {
+          char buf[160];
+          std::snprintf(buf, sizeof buf, "  land %s +-%.1f mm%s  v %.2f m/s",
+                        format_vec3({d.landing_point.x - target.x, d.landing_point.y - target.y,
+                                     d.landing_point.z - target.z}).c_str(),
+                        1e3 * d.landing_sigma_m,
+                        d.landing_plane == "opening" ? (d.landing_inside_opening ? " IN" : " out") : "",
+                        d.flow_speed_mps);
+          stream = buf;
+        } else if (!d.fit.empty() && d.fit != "no_points") {
+          stream = "  stream " + d.fit;
+        }
+        std::snprintf(line, sizeof line, "%-10llu %-5s %-28s %7u %7zu/s%s%s\n",
                       static_cast<unsigned long long>(st.last->header.sequence),
-                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size(), opening.c_str());
+                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size(), opening.c_str(),
+                      stream.c_str());
       } else {
         std::snprintf(line, sizeof line, "%-10s waiting for flow.summary on %s\n", "-",
                       c.options().pub_endpoint.c_str());

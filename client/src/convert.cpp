@@ -99,6 +99,35 @@ FlowSummary from_proto(const v1::FlowSummary& s) {
   out.avg_rel_opening = from_proto(s.avg_rel_opening());
   out.inside_opening = s.inside_opening();
   out.avg_height_above_opening_m = s.avg_height_above_opening_m();
+  const v1::FlowDynamics& d = s.flow_dynamics();
+  FlowDynamics& o = out.dynamics;
+  o.fit = d.fit();
+  o.n_points = d.n_points();
+  o.n_inliers = d.n_inliers();
+  o.inlier_share = d.inlier_share();
+  o.residual_rms_m = d.residual_rms_m();
+  o.height_span_m = d.height_span_m();
+  o.exit_point = from_proto(d.exit_point());
+  o.exit_velocity = from_proto(d.exit_velocity());
+  o.exit_speed_mps = d.exit_speed_mps();
+  o.exit_from_spout = d.exit_from_spout();
+  o.horizontal_speed_mps = d.horizontal_speed_mps();
+  o.direction = from_proto(d.direction());
+  o.landing_valid = d.landing_valid();
+  o.landing_point = from_proto(d.landing_point());
+  o.landing_sigma_m = d.landing_sigma_m();
+  o.landing_speed_mps = d.landing_speed_mps();
+  o.fall_time_s = d.fall_time_s();
+  o.landing_extrapolated = d.landing_extrapolated();
+  o.landing_plane = d.landing_plane();
+  o.landing_inside_opening = d.landing_inside_opening();
+  o.speed_source = d.speed_source();
+  o.flow_speed_mps = d.flow_speed_mps();
+  o.texture_speed_ratio = d.texture_speed_ratio();
+  o.texture_score = d.texture_score();
+  o.rate_valid = d.rate_valid();
+  o.stream_diameter_m = d.stream_diameter_m();
+  o.rate_m3ps = d.rate_m3ps();
   return out;
 }
 

@@ -418,7 +418,9 @@ void StreamModel::fit(StreamFit& out) {
     // a parcel that left tau ago left from S - u tau with u added to its velocity, and the
     // locus is the parabola of the relative velocity from today's exit. So the exit's own
     // horizontal motion is added to the velocity of the parcel leaving now.
-    out.exit_motion_known = track_exit(out.exit_point, out.exit_motion);
+    // A known spout is tracked itself (the container's pose is exact; the stream's points lag
+    // behind a moving container by the flow detection's temporal support).
+    out.exit_motion_known = track_exit(has_exit_ ? exit_ : out.exit_point, out.exit_motion);
     out.exit_velocity = out.velocity_at(d_e) + out.exit_motion;
     out.exit_speed_mps = cv::norm(out.exit_velocity);
     if (!have_plane) return;
@@ -440,6 +442,20 @@ void StreamModel::fit(StreamFit& out) {
     out.landing_speed_mps = cv::norm(out.velocity_at(dl) + out.exit_motion);
     out.fall_time_s = (dl - d_e) / vh;
     out.landing_point = out.crossing_point + out.fall_time_s * out.exit_motion;
+    if (has_exit_) {
+      // From the spout itself with the parcel's velocity: the plane crossing of
+      // S + v tau - g tau^2 / 2 z.
+      const double a = -0.5 * g * nn[2], b = nn.dot(out.exit_velocity), cc = nn.dot(exit_) - k_plane;
+      const double disc_s = b * b - 4 * a * cc;
+      if (cc > 0 && disc_s >= 0) {
+        const double tau_s = (-b - std::sqrt(disc_s)) / (2 * a);  // a < 0: the positive root
+        if (tau_s > 0) {
+          out.fall_time_s = tau_s;
+          out.landing_point = exit_ + tau_s * out.exit_velocity + cv::Vec3d(0, 0, -0.5 * g * tau_s * tau_s);
+          out.landing_speed_mps = cv::norm(out.exit_velocity + cv::Vec3d(0, 0, -g * tau_s));
+        }
+      }
+    }
     out.landing_extrapolated = dl > d_hi;
     // Along the stream: d's sensitivity to the parabola's coefficients; across: the xy line's
     // offset and direction.

@@ -156,8 +156,10 @@ void StreamSpeed::process(const StreamFit& fit, const cv::Mat& gray_left, int64_
         out.texture_measured = true;
         out.texture_speed_ratio = best_r + std::clamp(off, -0.5, 0.5) * params_.ratio_step;
         out.texture_score = best;
-        out.speed_source = StreamSpeedSource::kTexture;
-        out.flow_speed_mps = out.texture_speed_ratio * v_fit;
+        if (params_.speed_from_texture) {
+          out.speed_source = StreamSpeedSource::kTexture;
+          out.flow_speed_mps = out.texture_speed_ratio * v_fit;
+        }
       } else if (best > -2) {
         out.texture_score = best;
       }

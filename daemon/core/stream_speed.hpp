@@ -57,6 +57,10 @@ class StreamSpeed {
     int min_overlap = 30;         ///< samples the two profiles must share
     double max_frame_gap_s = 0.05;  ///< an older previous frame is not used
     int across_px = 1;            ///< samples +-this many pixels across the stream are averaged
+    /// Report the texture-measured speed as the flow speed (source kTexture). Off: the
+    /// measurement is reported as a check (texture_speed_ratio) and the speed is the fit's;
+    /// see docs/algorithms/stream_model.md for why.
+    bool speed_from_texture = false;
   };
 
   StreamSpeed(const Rectifier& rect, const Params& p);

@@ -118,6 +118,32 @@ TEST(StreamModel, HiddenTopWithKnownExitHeightGivesTheExitVelocity) {
   EXPECT_LT(hdist(f.landing_point, s.landing(0.09)), 0.003);
 }
 
+TEST(StreamModel, MovingExitIsTrackedAndTheParcelLeavingNowLandsAhead) {
+  // The container moves at 0.1 m/s across the pour: the visible locus is the parabola of the
+  // velocity relative to the container from today's exit; the parcel leaving now also carries
+  // the container's velocity.
+  const cv::Vec3d vs(0.1, 0, 0);
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  Stream s;
+  for (int k = 0; k < 7; ++k) {
+    s = Stream{};
+    s.seed = static_cast<unsigned>(k + 1);
+    s.S += vs * (k / 60.0);
+    m.update(s.points(), static_cast<int64_t>(k * 1e9 / 60.0), f);
+  }
+  ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+  ASSERT_TRUE(f.exit_motion_known);
+  EXPECT_LT(cv::norm(f.exit_motion - vs), 0.04);
+  ASSERT_TRUE(f.landing_valid);
+  EXPECT_LT(hdist(f.crossing_point, s.landing(0.09)), 0.003);  // the locus, as if at rest
+  Stream now = s;
+  now.v0 += vs;  // the parcel leaving now
+  EXPECT_LT(hdist(f.landing_point, now.landing(0.09)), 0.006);
+  EXPECT_GT(hdist(f.landing_point, f.crossing_point), 0.01);  // 16 mm ahead
+  EXPECT_NEAR(f.exit_velocity[0], vs[0] + s.v0[0], 0.04);
+}
+
 TEST(StreamModel, LandingBelowThePointsIsExtrapolated) {
   Stream s;
   s.z_end = 0.12;

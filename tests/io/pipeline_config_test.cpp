@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "daemon/core/input_error.hpp"
 
 namespace stereoflow {
@@ -32,6 +34,13 @@ TEST(PipelineConfig, PaperPresetThenOverrides) {
   EXPECT_FALSE(c.pouring.stereo.subpixel);
   EXPECT_EQ(c.pouring.stereo.match_threshold, 20);
   EXPECT_DOUBLE_EQ(c.pouring.summary.z_max_m, 0.2);
+}
+
+TEST(PipelineConfig, LandingHeightOfTheStreamModel) {
+  EXPECT_TRUE(std::isnan(parse_pipeline_config(YAML::Load(""), "cfg.yaml").pouring.stream.landing_z_m));
+  const PipelineConfig c = parse_pipeline_config(YAML::Load("summary: {landing_z_m: 0.09}\n"), "cfg.yaml");
+  EXPECT_DOUBLE_EQ(c.pouring.stream.landing_z_m, 0.09);
+  EXPECT_NE(error_of("summary: {landing_z_m: .nan}\n").find("landing_z_m"), std::string::npos);
 }
 
 TEST(PipelineConfig, DaemonSectionsAreAccepted) {

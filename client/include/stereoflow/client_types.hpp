@@ -56,6 +56,29 @@ struct FlowHeader {
   bool paired = false;
 };
 
+/// The stream model of one update (docs/protocol.md "FlowDynamics"): a ballistic fit of the
+/// points, where the stream lands, how fast it flows. World frame, metres, seconds.
+struct FlowDynamics {
+  std::string fit;                   ///< "no_points", "too_short", "not_ballistic", "ballistic", "vertical"
+  uint32_t n_points = 0, n_inliers = 0;
+  double inlier_share = 0, residual_rms_m = 0, height_span_m = 0;
+  Vec3 exit_point, exit_velocity;    ///< velocity of the parcel leaving now ("ballistic")
+  double exit_speed_mps = 0;
+  bool exit_from_spout = false;
+  double horizontal_speed_mps = 0;
+  Vec3 direction;
+  bool landing_valid = false;        ///< the next fields up to landing_inside_opening are meaningful
+  Vec3 landing_point;                ///< where the parcel leaving now crosses the landing plane
+  double landing_sigma_m = 0, landing_speed_mps = 0, fall_time_s = 0;
+  bool landing_extrapolated = false;
+  std::string landing_plane;         ///< "opening", "height" or ""
+  bool landing_inside_opening = false;
+  std::string speed_source;          ///< "texture", "ballistic", "none"
+  double flow_speed_mps = 0, texture_speed_ratio = 0, texture_score = 0;
+  bool rate_valid = false;           ///< an estimate: circular filled section, no spreading
+  double stream_diameter_m = 0, rate_m3ps = 0;
+};
+
 /// Description of the flow in one stereo update (world frame, metres).
 struct FlowSummary {
   bool flow = false;                 ///< enough flow points were found
@@ -74,6 +97,7 @@ struct FlowSummary {
   Vec3 avg_rel_opening;              ///< avg - opening centre, world frame, metres
   bool inside_opening = false;       ///< avg lies above (or below) the inside of the rim
   double avg_height_above_opening_m = 0;
+  FlowDynamics dynamics;             ///< the stream model, with every update
 };
 
 /// Topic "flow": one stereo update with its points.

@@ -123,6 +123,26 @@ class PythonClientTest(unittest.TestCase):
                 self.assertEqual(m[0], "flow")
                 self.assertEqual(len(decode_points(m[1].points)), m[1].summary.n_points)
 
+    def test_summaries_carry_the_stream_model(self):
+        fits = {"no_points", "too_short", "not_ballistic", "ballistic", "vertical"}
+        seen = []
+        with self.client() as c, c.subscribe(["flow.summary"]) as sub:
+            end = time.monotonic() + 15 * WAIT_SCALE
+            while time.monotonic() < end and len(seen) < 60:
+                m = sub.recv(timeout_s=1.0)
+                if m is not None:
+                    seen.append(m[1].summary.flow_dynamics)
+        self.assertGreaterEqual(len(seen), 60)
+        for d in seen:
+            self.assertIn(d.fit, fits)
+            self.assertIn(d.speed_source, {"none", "ballistic", "texture"})
+        ballistic = [d for d in seen if d.fit == "ballistic"]
+        self.assertTrue(ballistic, "the synthetic pour gives ballistic fits")
+        for d in ballistic:
+            self.assertGreater(d.horizontal_speed_mps, 0)
+            self.assertGreater(d.exit_speed_mps, 0)
+            self.assertAlmostEqual(math.hypot(d.direction.x, d.direction.y), 1.0, places=6)
+
     def test_set_roi_version_is_echoed_and_errors_name_the_field(self):
         with self.client() as c:
             v = c.set_roi(cones=[cone((0, 0, 0.09), (0, 0, 1), 30, 0.25, apply="points")],
