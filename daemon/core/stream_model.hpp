@@ -104,8 +104,10 @@ class StreamModel {
     int refine_iterations = 6;  ///< Sampson-weighted (first-order distance) least squares
     int odr_iterations = 4;     ///< then orthogonal-distance Gauss-Newton steps
     /// A top of the inliers within this height of the fitted apex is the apex (exit velocity
-    /// horizontal): a smaller drop from the exit is not resolved.
-    double apex_tolerance_m = 0.004;
+    /// horizontal): a smaller drop from the exit is not resolved. Large, because the top of
+    /// the visible stream is often not the spout (a planner's cone starts below it, the
+    /// container hides it).
+    double apex_tolerance_m = 0.03;
     /// Weight of a known exit point (set_exit_point) in the fit, as a share of the points'.
     double exit_point_weight = 0.25;
     /// Horizontal travel of the inliers below which the stream is vertical.

@@ -99,14 +99,14 @@ TEST(StreamModel, ParabolaWithNoiseAndOutliersGivesExitVelocityAndLanding) {
   }
 }
 
-TEST(StreamModel, HiddenTopWithKnownExitHeightGivesTheExitVelocity) {
+TEST(StreamModel, HiddenTopWithKnownSpoutGivesTheExitVelocity) {
   Stream s;
-  s.z_top = 0.19;  // the top 3 cm hidden (the container's exclusion)
+  s.z_top = 0.16;  // the top 6 cm hidden (the container's exclusion, a planner's cone)
   StreamModel m = model_with_plane(0.09);
   StreamFit f;
   m.update(s.points(), 1000, f);
   ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
-  // From the top of the points the "exit" is 3 cm down the fall: faster than the spout.
+  // From the top of the points the "exit" is 6 cm down the fall: faster than the spout.
   EXPECT_FALSE(f.exit_from_spout);
   EXPECT_GT(f.exit_speed_mps, 1.3 * cv::norm(s.v0));
   m.set_exit_point(s.S);

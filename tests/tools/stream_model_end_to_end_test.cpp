@@ -1,14 +1,14 @@
-// The stream model end to end: stereoflow-sim's coke scene (reference member) with the
-// planner's chord cone and source container (so the spout is known) -> the offline runner
-// with the rim plane as landing plane -> the stream-model scores of the evaluator.
+// The stream model end to end: stereoflow-sim's water_path scene (reference member: the
+// container moved along the paper's path) with the planner's chord cone and source container
+// (so the spout is known) -> the offline runner with the rim plane as landing plane -> the
+// stream-model scores of the evaluator.
 //
-// Asserted: the bars this scene meets (docs/algorithms/stream_model.md, docs/benchmarks.md):
-// the fitted stream's crossing of the rim plane (median <= 5 mm, p95 <= 15 mm), the landing
-// point of the parcel leaving now within p95 <= 15 mm, its lead over the average flow position
-// (median >= 50 ms over the path's moves), the flow speed at the rim within 10 %. NOT met and
-// therefore not asserted: the landing median <= 5 mm (coke's lateral waving changes the exit
-// velocity within the fall time), the exit speed within 10 % (12 %) and the rate within 25 %
-// (the stereo points' spread inflates the width).
+// Asserted: the bars this scene meets (docs/benchmarks.md, "Stream model"): the fitted
+// stream's crossing of the rim plane (median <= 5 mm, p95 <= 15 mm), the landing point of the
+// parcel leaving now within p95 <= 15 mm, its lead over the average flow position (median
+// >= 50 ms over the path's moves), the exit speed and the flow speed at the rim within 10 %.
+// NOT met and therefore not asserted: the landing median <= 5 mm (6.8 mm: the moving
+// container's velocity is estimated from its last 0.1 s). The rate is for opaque liquids.
 #include <unistd.h>
 
 #include <filesystem>
@@ -25,11 +25,11 @@ namespace stereoflow {
 namespace {
 namespace fs = std::filesystem;
 
-TEST(StreamModelEndToEnd, CokeWithTheSpoutKnownLandsAheadOfTheAverage) {
+TEST(StreamModelEndToEnd, WaterPathWithTheSpoutKnownLandsAheadOfTheAverage) {
   const fs::path dir = fs::temp_directory_path() / ("sf_stream_e2e_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
-  const PouringScenario scenario = pouring_scenario("coke");
+  const PouringScenario scenario = pouring_scenario("water_path");
   PouringWriteOptions wo;
   wo.protocol = PlannerProtocol::kContainer;
   write_pouring_sequence(dir / "seq", scenario, 1, wo);
@@ -53,6 +53,7 @@ TEST(StreamModelEndToEnd, CokeWithTheSpoutKnownLandsAheadOfTheAverage) {
   EXPECT_LE(r.landing_p95_m, 0.015);
   EXPECT_GE(r.lead_events, 3);
   EXPECT_GE(r.lead_median_s, 0.05);
+  EXPECT_LE(r.exit_speed_error_median, 0.10);
   EXPECT_LE(r.flow_speed_error_median, 0.10);
 }
 

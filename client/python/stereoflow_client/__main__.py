@@ -31,6 +31,14 @@ def summary_fields(topic: str, msg: Any) -> Dict[str, Any]:
                            "n_points": s.n_points, "n_points_avg": s.n_points_avg}
     if s.flow and s.n_points_avg > 0:
         out.update(avg=[s.avg.x, s.avg.y, s.avg.z], width_m=s.width_m, length_m=s.length_m)
+    d = s.flow_dynamics  # the stream model
+    out["fit"] = d.fit
+    if d.landing_valid:
+        p = d.landing_point
+        out.update(landing=[p.x, p.y, p.z], landing_sigma_m=d.landing_sigma_m,
+                   landing_plane=d.landing_plane)
+    if d.speed_source not in ("", "none"):
+        out.update(flow_speed_mps=d.flow_speed_mps, speed_source=d.speed_source)
     if topic == TOPIC_FRAME:
         pts = points_array(msg.points)
         out["points"] = len(pts)
@@ -45,6 +53,11 @@ def format_line(d: Dict[str, Any]) -> str:
     if "avg" in d:
         x, y, z = d["avg"]
         line += f" avg=({x:+.4f}, {y:+.4f}, {z:+.4f}) m width={d['width_m'] * 1000:.1f} mm"
+    if "landing" in d:
+        x, y, z = d["landing"]
+        line += f" land=({x:+.4f}, {y:+.4f}, {z:+.4f}) m"
+    if "flow_speed_mps" in d:
+        line += f" v={d['flow_speed_mps']:.2f} m/s"
     if "points" in d:
         line += f" blob={d['points']}"
     return line
