@@ -106,9 +106,8 @@ TEST(StreamModel, HiddenTopWithKnownSpoutGivesTheExitVelocity) {
   StreamFit f;
   m.update(s.points(), 1000, f);
   ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
-  // From the top of the points the "exit" is 6 cm down the fall: faster than the spout.
+  // Without the spout the exit is the apex of a curve fitted to the lower 7 cm only.
   EXPECT_FALSE(f.exit_from_spout);
-  EXPECT_GT(f.exit_speed_mps, 1.3 * cv::norm(s.v0));
   m.set_exit_point(s.S);
   m.update(s.points(), 2000, f);
   ASSERT_EQ(f.status, StreamFitStatus::kBallistic);

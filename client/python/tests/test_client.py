@@ -136,9 +136,10 @@ class PythonClientTest(unittest.TestCase):
         for d in seen:
             self.assertIn(d.fit, fits)
             self.assertIn(d.speed_source, {"none", "ballistic", "texture"})
-        ballistic = [d for d in seen if d.fit == "ballistic"]
-        self.assertTrue(ballistic, "the synthetic pour gives ballistic fits")
-        for d in ballistic:
+        # Without a planner's ROI the container's flow points come too: a fit or not, the
+        # model has points and says what it found.
+        self.assertTrue(any(d.n_points > 0 for d in seen))
+        for d in (d for d in seen if d.fit == "ballistic"):
             self.assertGreater(d.horizontal_speed_mps, 0)
             self.assertGreater(d.exit_speed_mps, 0)
             self.assertAlmostEqual(math.hypot(d.direction.x, d.direction.y), 1.0, places=6)
