@@ -3,9 +3,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cerrno>
 #include <cstdlib>
+#include <cstring>
 #include <iostream>
 #include <sstream>
+
+#include <fcntl.h>
+#include <unistd.h>
+#include <zmq.h>
 
 #include "interrupt.hpp"
 #include "json_out.hpp"
@@ -412,8 +418,9 @@ int cmd_pause(Client& c, bool pause) {
   return kExitOk;
 }
 
-int cmd_record(Client& c, const std::string& dir, double seconds, const std::string& format) {
-  const auto start = c.start_recording(dir, format);
+int cmd_record(Client& c, const std::string& dir, double seconds, const std::string& format, double max_seconds,
+               uint64_t max_bytes) {
+  const auto start = c.start_recording(dir, format, max_seconds, max_bytes);
   if (!start) return fail("record", start.error());
   std::printf("recording to %s\n", start->dir.c_str());
   std::fflush(stdout);
@@ -425,6 +432,41 @@ int cmd_record(Client& c, const std::string& dir, double seconds, const std::str
               static_cast<unsigned long long>(stop->pairs_written),
               static_cast<unsigned long long>(stop->pairs_dropped),
               stop->dir.empty() ? start->dir.c_str() : stop->dir.c_str());
+  return kExitOk;
+}
+
+namespace {
+// Creates `path` with `mode` (never an existing file) holding `text`; false with `err` set.
+bool write_new_file(const std::string& path, const std::string& text, mode_t mode, std::string& err) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, mode);
+  if (fd < 0) {
+    err = path + ": " + std::strerror(errno);
+    return false;
+  }
+  const bool ok = ::write(fd, text.data(), text.size()) == static_cast<ssize_t>(text.size());
+  if (::close(fd) != 0 || !ok) {
+    err = path + ": write failed";
+    return false;
+  }
+  return true;
+}
+}  // namespace
+
+int cmd_keygen(const std::string& base) {
+  char pub[41] = {}, secret[41] = {};
+  if (!zmq_has("curve") || zmq_curve_keypair(pub, secret) != 0) {
+    std::cerr << "stereoflowctl: keygen: this libzmq is built without CURVE (libsodium)\n";
+    return kExitFailed;
+  }
+  const std::string pub_file = base + ".pub", secret_file = base + ".secret";
+  std::string err;
+  // The secret first: a public key without its secret is useless, the reverse is recoverable.
+  if (!write_new_file(secret_file, "# stereoflow CURVE secret key: keep it private\n" + std::string(secret) + "\n", 0600, err) ||
+      !write_new_file(pub_file, "# stereoflow CURVE public key\n" + std::string(pub) + "\n", 0644, err)) {
+    std::cerr << "stereoflowctl: keygen: " << err << "\n";
+    return kExitFailed;
+  }
+  std::printf("wrote %s (public, %s) and %s (secret)\n", pub_file.c_str(), pub, secret_file.c_str());
   return kExitOk;
 }
 

@@ -44,7 +44,13 @@ int cmd_container_pose(client::Client& c, int64_t t_ns, const std::vector<double
 int cmd_params_get(client::Client& c, const std::vector<std::string>& names, bool yaml);
 int cmd_params_set(client::Client& c, const std::vector<std::string>& assignments);
 int cmd_pause(client::Client& c, bool pause);
-int cmd_record(client::Client& c, const std::string& dir, double seconds, const std::string& format);
+/// Records for `seconds` (<= 0: until interrupted or a limit stops it); max_seconds / max_bytes
+/// as StartRecording's (0: the daemon's limits).
+int cmd_record(client::Client& c, const std::string& dir, double seconds, const std::string& format,
+               double max_seconds = 0, uint64_t max_bytes = 0);
+/// Writes a CURVE key pair, BASE.pub (0644) and BASE.secret (0600), as Z85 text (docs/service.md);
+/// refuses to overwrite either. Exit 0, 1 when a file cannot be written.
+int cmd_keygen(const std::string& base);
 
 /// Live table (flow on/off, average position, count, rate), refreshed in place on a terminal,
 /// one line per refresh otherwise. Stops after `seconds` (<= 0: until interrupted).

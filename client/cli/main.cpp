@@ -53,6 +53,17 @@ int main(int argc, char** argv) {
   app.add_option("-t,--timeout-ms", timeout_ms, "reply timeout per request attempt")
       ->check(CLI::Range(1, 600000))
       ->capture_default_str();
+  app.add_option("--server-key", opts.server_public_key_file,
+                 "CURVE: the daemon's public key file (its api.security; SERVER.pub of keygen)")
+      ->envname("STEREOFLOW_SERVER_KEY");
+  app.add_option("--client-key", opts.client_secret_key_file,
+                 "CURVE: this client's secret key file (CLIENT.secret of keygen; CLIENT.pub authorised by the daemon)")
+      ->envname("STEREOFLOW_CLIENT_KEY");
+
+  // keygen
+  std::string keygen_base;
+  auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: BASE.pub and BASE.secret (mode 0600)");
+  keygen->add_option("base", keygen_base, "path without the extension, e.g. /etc/stereoflow/server")->required();
 
   // status
   bool json = false;
@@ -174,6 +185,13 @@ int main(int argc, char** argv) {
   record->add_option("--format", record_format, "image format")
       ->check(CLI::IsMember({"png", "jpg"}))
       ->capture_default_str();
+  double record_max_seconds = 0;
+  uint64_t record_max_bytes = 0;
+  record->add_option("--max-seconds", record_max_seconds,
+                     "the daemon stops the recording after this long (0: its service.recording_max_seconds)")
+      ->check(CLI::NonNegativeNumber);
+  record->add_option("--max-bytes", record_max_bytes,
+                     "... after writing this many bytes (0: its service.recording_max_bytes)");
 
   // fit-opening (issue 5)
   client::OpeningRequest opening;
@@ -246,6 +264,7 @@ int main(int argc, char** argv) {
     return rc == 0 ? ctl::kExitOk : ctl::kExitUsage;
   }
 
+  if (*keygen) return ctl::cmd_keygen(keygen_base);
   opts.request_timeout = std::chrono::milliseconds(timeout_ms);
   client::Client c(opts);
 
@@ -296,7 +315,7 @@ int main(int argc, char** argv) {
   if (*params_set) return ctl::cmd_params_set(c, param_sets);
   if (*pause) return ctl::cmd_pause(c, true);
   if (*resume) return ctl::cmd_pause(c, false);
-  if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format);
+  if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format, record_max_seconds, record_max_bytes);
   if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file, snapshot_view);
   if (*watch_objects) return ctl::cmd_watch_objects(c, watch_objects_seconds);
   if (*fit_opening) {

@@ -5,6 +5,8 @@
 #include "stereoflow/client.hpp"
 
 #include <atomic>
+#include <cstdint>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -52,11 +54,69 @@ constexpr const char* kTopicAvoidance = "avoidance";
 
 Error make_error(ErrorCode code, std::string message) { return Error{code, std::move(message), {}}; }
 
+// The Z85 key of a key file (docs/service.md): its first line that is neither empty nor a '#'
+// comment. Empty, with `err` set, when there is none.
+std::string read_key_file(const std::string& path, std::string& err) {
+  std::ifstream in(path);
+  if (!in) {
+    err = path + ": cannot read the key file";
+    return {};
+  }
+  std::string line;
+  for (int n = 0; n < 64 && std::getline(in, line); ++n) {
+    const size_t a = line.find_first_not_of(" \t\r");
+    if (a == std::string::npos || line[a] == '#') continue;
+    line = line.substr(a, line.find_last_not_of(" \t\r") - a + 1);
+    uint8_t bin[32];
+    if (line.size() != 40 || !zmq_z85_decode(bin, line.c_str())) break;
+    return line;
+  }
+  err = path + ": expected a 40-character Z85 CURVE key (stereoflowctl keygen writes them)";
+  return {};
+}
+
+// The CURVE keys of `o`; none when it names no key file, `err` set when they are unusable.
+struct CurveKeys {
+  std::string server_public, client_public, client_secret;
+  bool enabled() const { return !server_public.empty(); }
+};
+CurveKeys load_curve_keys(const ClientOptions& o, std::string& err) {
+  CurveKeys k;
+  if (o.server_public_key_file.empty() && o.client_secret_key_file.empty()) return k;
+  if (o.server_public_key_file.empty() || o.client_secret_key_file.empty()) {
+    err = "CURVE needs both server_public_key_file and client_secret_key_file";
+    return {};
+  }
+  if (!zmq_has("curve")) {
+    err = "this libzmq is built without CURVE (libsodium)";
+    return {};
+  }
+  k.server_public = read_key_file(o.server_public_key_file, err);
+  if (!err.empty()) return {};
+  k.client_secret = read_key_file(o.client_secret_key_file, err);
+  if (!err.empty()) return {};
+  char pub[41] = {};
+  if (zmq_curve_public(pub, k.client_secret.c_str()) != 0) {
+    err = o.client_secret_key_file + ": not a CURVE secret key";
+    return {};
+  }
+  k.client_public = pub;
+  return k;
+}
+
 }  // namespace
 
 class Client::Impl {
  public:
-  explicit Impl(ClientOptions o) : options(std::move(o)), ctx(1) {}
+  explicit Impl(ClientOptions o) : options(std::move(o)), ctx(1), keys(load_curve_keys(options, key_error)) {}
+
+  // A CURVE client (before connect) when the options name keys.
+  void secure(zmq::socket_t& sock) const {
+    if (!keys.enabled()) return;
+    sock.set(zmq::sockopt::curve_serverkey, keys.server_public);
+    sock.set(zmq::sockopt::curve_publickey, keys.client_public);
+    sock.set(zmq::sockopt::curve_secretkey, keys.client_secret);
+  }
 
   ~Impl() {
     stop_subscriber();
@@ -70,6 +130,7 @@ class Client::Impl {
   Result<v1::Reply> call(v1::Request& request, v1::Reply::ResultCase expected, bool read_only,
                          std::chrono::milliseconds extra_wait = std::chrono::milliseconds{0}) {
     const auto timeout = options.request_timeout + extra_wait;
+    if (!key_error.empty()) return make_error(ErrorCode::kInvalidUsage, key_error);
     std::lock_guard lock(req_mutex);
     request.set_request_id(++next_request_id);
     std::string bytes;
@@ -83,6 +144,7 @@ class Client::Impl {
           req = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::req);
           req->set(zmq::sockopt::linger, 0);
           req->set(zmq::sockopt::maxmsgsize, options.max_message_bytes);
+          secure(*req);
           req->connect(options.control_endpoint);
         }
         // The send only queues (the connection is made in the background), so it cannot block.
@@ -135,6 +197,7 @@ class Client::Impl {
 
   Result<void> start_subscriber(Subscription s) {
     stop_subscriber();
+    if (!key_error.empty()) return make_error(ErrorCode::kInvalidUsage, key_error);
     std::unique_ptr<zmq::socket_t> sub;
     try {
       sub = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::sub);
@@ -147,6 +210,7 @@ class Client::Impl {
       if (s.on_depth_flow) sub->set(zmq::sockopt::subscribe, kTopicDepthFlow);
       if (s.on_objects) sub->set(zmq::sockopt::subscribe, kTopicObjects);
       if (s.on_avoidance) sub->set(zmq::sockopt::subscribe, kTopicAvoidance);
+      secure(*sub);
       sub->connect(options.pub_endpoint);
     } catch (const zmq::error_t& e) {
       return make_error(ErrorCode::kTransport, "pub endpoint " + options.pub_endpoint + ": " + e.what());
@@ -271,6 +335,8 @@ class Client::Impl {
 
   ClientOptions options;
   zmq::context_t ctx;
+  std::string key_error;  // why the options' key files are unusable; set before `keys`
+  CurveKeys keys;
   std::mutex req_mutex;
   std::unique_ptr<zmq::socket_t> req;
   uint64_t next_request_id = 0;
@@ -517,12 +583,14 @@ Result<bool> Client::resume() {
   return r->resume().paused();
 }
 
-Result<RecordingState> Client::start_recording(const std::string& dir,
-                                               const std::string& image_format) {
+Result<RecordingState> Client::start_recording(const std::string& dir, const std::string& image_format,
+                                               double max_seconds, uint64_t max_bytes) {
   v1::Request req;
   auto* s = req.mutable_start_recording();
   s->set_dir(dir);
   s->set_image_format(image_format);
+  s->set_max_seconds(max_seconds);
+  s->set_max_bytes(max_bytes);
   // The daemon answers after it has allocated and touched the recording's buffers (the frame
   // ring and each camera's flow state: ~170 MB at 640x480 the first time) and written calib.yaml
   // and config.yaml;

@@ -11,6 +11,7 @@
 #include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/path_check.hpp"
 #include "daemon/io/yaml_util.hpp"
+#include "daemon/service/curve_security.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/sim/pouring_scene.hpp"
 #include "daemon/sim/walking_scene.hpp"
@@ -258,7 +259,7 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
   const YAML::Node api = root["api"];
   if (api) {
     col([&] {
-      yaml_reject_unknown(api, {"pub_endpoint", "control_endpoint", "pub_hwm", "publish_points"}, file, "api");
+      yaml_reject_unknown(api, {"pub_endpoint", "control_endpoint", "pub_hwm", "publish_points", "security"}, file, "api");
     });
     for (const char* key : {"pub_endpoint", "control_endpoint"}) {
       col([&] {
@@ -274,6 +275,42 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] {
       if (c.api.pub_endpoint == c.api.control_endpoint)
         throw InputError(yaml_where(file, api, "api.control_endpoint"), "must differ from api.pub_endpoint");
+    });
+    const YAML::Node sec = api.IsMap() ? api["security"] : YAML::Node();
+    if (sec) {
+      col([&] {
+        yaml_reject_unknown(sec, {"server_secret_key_file", "authorized_keys_dir"}, file, "api.security");
+        ApiConfig::Security& s = c.api.security;
+        yaml_read(sec, "server_secret_key_file", s.server_secret_key_file, file, "api.security");
+        yaml_read(sec, "authorized_keys_dir", s.authorized_keys_dir, file, "api.security");
+        if (s.server_secret_key_file.empty() != s.authorized_keys_dir.empty())
+          throw InputError(yaml_where(file, sec, "api.security"),
+                           "set both server_secret_key_file and authorized_keys_dir, or neither");
+        if (!s.enabled()) return;
+        if (!zmq_has("curve"))
+          throw InputError(yaml_where(file, sec, "api.security"), "this libzmq is built without CURVE (libsodium)");
+        try {
+          read_curve_key_file(s.server_secret_key_file);
+          read_authorized_keys(s.authorized_keys_dir);
+        } catch (const InputError& e) {
+          throw InputError(yaml_where(file, sec, "api.security"), e.what());
+        }
+      });
+    }
+  }
+  // Without CURVE anyone who reaches a socket may control the daemon and read its images: only
+  // this host may reach them then.
+  for (const char* key : {"pub_endpoint", "control_endpoint"}) {
+    col([&] {
+      const std::string& e = std::string(key) == "pub_endpoint" ? c.api.pub_endpoint : c.api.control_endpoint;
+      if (c.api.security.enabled() || is_local_endpoint(e)) return;
+      throw InputError(yaml_where(file, api && api.IsMap() && api[key] ? api[key] : root, std::string("api.") + key),
+                       e + " is reachable from other hosts, and api.security is not set: make a server key pair "
+                       "and one per client (stereoflowctl keygen /etc/stereoflow/server; stereoflowctl keygen "
+                       "planner), put each client's .pub file in a directory (e.g. /etc/stereoflow/clients) and set "
+                       "api.security.server_secret_key_file: /etc/stereoflow/server.secret and "
+                       "api.security.authorized_keys_dir: /etc/stereoflow/clients (docs/service.md); or bind "
+                       "tcp://127.0.0.1 or ipc://");
     });
   }
 
@@ -410,6 +447,10 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::Key << "control_endpoint" << YAML::Value << c.api.control_endpoint;
   e << YAML::Key << "pub_hwm" << YAML::Value << c.api.pub_hwm;
   e << YAML::Key << "publish_points" << YAML::Value << c.api.publish_points;
+  e << YAML::Key << "security" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "server_secret_key_file" << YAML::Value << c.api.security.server_secret_key_file;
+  e << YAML::Key << "authorized_keys_dir" << YAML::Value << c.api.security.authorized_keys_dir;
+  e << YAML::EndMap;
   e << YAML::EndMap;
   e << YAML::Key << "foxglove" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "enabled" << YAML::Value << c.foxglove.enabled;

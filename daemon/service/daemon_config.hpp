@@ -34,6 +34,13 @@ struct ApiConfig {
   int pub_hwm = 300;
   /// Publish the points blob on "flow" (false: FlowFrames carry the summary only).
   bool publish_points = true;
+  /// `api.security`: CURVE on both sockets (docs/service.md) with the server's secret key file
+  /// and a directory of authorised client public keys (*.pub); both set or both empty. Without
+  /// them both endpoints must be local (ipc://, loopback tcp://).
+  struct Security {
+    std::string server_secret_key_file, authorized_keys_dir;
+    bool enabled() const { return !server_secret_key_file.empty(); }
+  } security;
 };
 
 /// The optional Foxglove WebSocket server (daemon/service/foxglove_server.hpp).

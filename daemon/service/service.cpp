@@ -27,6 +27,7 @@
 #include "daemon/io/tunables.hpp"
 #include "daemon/service/camera_step.hpp"
 #include "daemon/service/control_handler.hpp"
+#include "daemon/service/curve_security.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/fit_worker.hpp"
 #include "daemon/service/frame_queue.hpp"
@@ -1096,6 +1097,7 @@ struct Service::Impl {
   zmq::context_t ctx;
   zmq::socket_t pub;
   zmq::socket_t router;
+  std::unique_ptr<ZapHandler> zap;  // with api.security: admits the authorised client keys
   ControlHandler handler;
   std::unique_ptr<FitWorker> fit_worker;  // made by start(), stopped by stop()
   std::unique_ptr<FoxgloveServer> foxglove;  // foxglove.enabled: started by start()
@@ -1189,6 +1191,15 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
   // sends block or fail) instead of queueing its requests in this process.
   m.router.set(zmq::sockopt::rcvhwm, kControlRcvHwm);
   m.router.set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
+  if (const ApiConfig::Security& sec = config.api.security; sec.enabled()) {
+    const std::string secret = read_curve_key_file(sec.server_secret_key_file);
+    const size_t n_keys = read_authorized_keys(sec.authorized_keys_dir).size();
+    m.zap = std::make_unique<ZapHandler>(m.ctx, sec.authorized_keys_dir, state_->threads());
+    make_curve_server(m.pub, secret);
+    make_curve_server(m.router, secret);
+    logf(LogLevel::kInfo, "CURVE on both sockets; %zu authorised client keys in %s", n_keys,
+         sec.authorized_keys_dir.c_str());
+  }
   m.pub.bind(config.api.pub_endpoint);
   m.router.bind(config.api.control_endpoint);
   if (config.foxglove.enabled) {

@@ -118,9 +118,10 @@ inline ProcessResult run_process(const std::vector<std::string>& argv, const fs:
 class DaemonProcess {
  public:
   /// Starts the daemon; `extra_yaml` is appended to the configuration (top-level sections
-  /// other than api/service); `service_yaml` holds more keys of the service section, each line
-  /// indented by two spaces ("  pipeline: depth_flow\n").
-  explicit DaemonProcess(const std::string& extra_yaml = "", const std::string& service_yaml = "") {
+  /// other than api/service); `service_yaml` and `api_yaml` hold more keys of the service and
+  /// api sections, each line indented by two spaces ("  pipeline: depth_flow\n").
+  explicit DaemonProcess(const std::string& extra_yaml = "", const std::string& service_yaml = "",
+                         const std::string& api_yaml = "") {
     const std::string exe = STEREOFLOWD_PATH;
     if (exe.empty() || !fs::exists(exe)) {
       skip_reason_ = "stereoflowd is not built (" + exe + ")";
@@ -130,8 +131,8 @@ class DaemonProcess {
     control_ = "ipc://" + (dir_.path() / "control.sock").string();
     fs::create_directories(dir_.path() / "recordings");
     config_ = dir_.path() / "stereoflowd.yaml";
-    std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_
-                           << "\nservice:\n  status_period_s: 0.25\n  recordings_dir: "
+    std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_ << "\n"
+                           << api_yaml << "service:\n  status_period_s: 0.25\n  recordings_dir: "
                            << (dir_.path() / "recordings").string() << "\n"
                            << snapshot_timeout_yaml() << service_yaml << extra_yaml;
     // The walking scene (pipeline depth_flow alone) has its own fps; slow motion is for pouring.
@@ -201,10 +202,18 @@ class DaemonProcess {
     return k > 1 ? "  snapshot_timeout_s: " + std::to_string(k) + ".0\n" : std::string();
   }
 
+  /// CURVE key files for options() (and wait_ready()), for a daemon with api.security.
+  void use_keys(const std::string& server_public_key_file, const std::string& client_secret_key_file) {
+    server_key_ = server_public_key_file;
+    client_key_ = client_secret_key_file;
+  }
+
   ClientOptions options() const {
     ClientOptions o;
     o.pub_endpoint = pub_;
     o.control_endpoint = control_;
+    o.server_public_key_file = server_key_;
+    o.client_secret_key_file = client_key_;
     o.request_timeout = ::stereoflow::testing::scaled(std::chrono::milliseconds(3000));
     return o;
   }
@@ -218,6 +227,7 @@ class DaemonProcess {
   TempDir dir_;
   std::string skip_reason_;
   std::string pub_, control_;
+  std::string server_key_, client_key_;
   fs::path config_, log_;
   pid_t pid_ = -1;
 };

@@ -1,9 +1,14 @@
 #include "daemon/service/daemon_config.hpp"
 
+#include <unistd.h>
+#include <zmq.h>
+
 #include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
+
+#include "daemon/service/curve_security.hpp"
 
 namespace stereoflow {
 namespace {
@@ -275,6 +280,52 @@ service:
     const auto e = errors_of(c.yaml);
     EXPECT_TRUE(any_contains(e, c.key)) << c.yaml << "\n" << joined(e);
   }
+}
+
+}  // namespace
+}  // namespace stereoflow
+
+namespace stereoflow {
+namespace {
+
+TEST(ApiSecurity, OnlyIpcAndLoopbackCountAsLocal) {
+  for (const char* e : {"ipc:///run/stereoflow/pub.sock", "tcp://127.0.0.1:5555", "tcp://127.3.2.1:1",
+                        "tcp://localhost:5555", "tcp://[::1]:5556"})
+    EXPECT_TRUE(is_local_endpoint(e)) << e;
+  for (const char* e : {"tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://eth0:5555", "tcp://192.168.1.5:5555",
+                        "tcp://[::]:5555", "tcp://128.0.0.1:5555", "tcp://127.0.0.1.example.com:5555",
+                        "tcp://[::1.evil]:5", "pgm://eth0;239.192.1.1:5555"})
+    EXPECT_FALSE(is_local_endpoint(e)) << e;
+}
+
+TEST(ApiSecurity, AnEndpointOtherHostsReachIsRefusedWithoutKeysSayingHowToMakeThem) {
+  const auto errs = errors_of("api: {pub_endpoint: 'tcp://0.0.0.0:5555'}\n");
+  ASSERT_TRUE(any_contains(errs, "t.yaml:1: api.pub_endpoint: tcp://0.0.0.0:5555 is reachable from other hosts"))
+      << joined(errs);
+  EXPECT_TRUE(any_contains(errs, "stereoflowctl keygen")) << joined(errs);
+  EXPECT_TRUE(errors_of("api: {pub_endpoint: 'tcp://127.0.0.1:5555', control_endpoint: 'ipc:///tmp/c'}\n").empty());
+}
+
+TEST(ApiSecurity, KeyFilesMustHoldZ85Keys) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("sf_keys_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir / "clients");
+  std::ofstream(dir / "server.secret") << "# a comment\n\n  not a key  \n";
+  const std::string yaml = "api:\n  pub_endpoint: tcp://0.0.0.0:5555\n  security:\n    server_secret_key_file: " +
+                           (dir / "server.secret").string() + "\n    authorized_keys_dir: " +
+                           (dir / "clients").string() + "\n";
+  auto errs = errors_of(yaml);
+  EXPECT_TRUE(any_contains(errs, "server.secret: expected a 40-character Z85 CURVE key")) << joined(errs);
+  EXPECT_FALSE(any_contains(errs, "reachable from other hosts")) << joined(errs);
+  char pub[41], secret[41];
+  ASSERT_EQ(zmq_curve_keypair(pub, secret), 0);
+  std::ofstream(dir / "server.secret") << "# a comment\n" << secret << "\n";
+  std::ofstream(dir / "clients" / "a.pub") << pub << "\n";
+  EXPECT_TRUE(errors_of(yaml).empty()) << joined(errors_of(yaml));
+  EXPECT_EQ(read_authorized_keys((dir / "clients").string()), std::vector<std::string>{pub});
+  std::ofstream(dir / "clients" / "b.pub") << "short\n";
+  errs = errors_of(yaml);
+  EXPECT_TRUE(any_contains(errs, "b.pub: expected a 40-character Z85 CURVE key")) << joined(errs);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

@@ -37,6 +37,13 @@ struct ClientOptions {
   std::chrono::milliseconds snapshot_wait{2000};
   /// How often the subscriber thread wakes up to notice unsubscribe(); bounds its latency.
   std::chrono::milliseconds subscriber_poll{50};
+  /// CURVE, for a daemon with api.security (docs/service.md): the daemon's public key file
+  /// (SERVER.pub) and this client's secret key file (CLIENT.secret, whose CLIENT.pub is in the
+  /// daemon's authorized_keys_dir), as `stereoflowctl keygen` writes them. Both empty: no
+  /// CURVE (a daemon on loopback or ipc://). A key file that cannot be read fails every call
+  /// with kInvalidUsage; a daemon that refuses the key answers nothing (calls time out).
+  std::string server_public_key_file;
+  std::string client_secret_key_file;
 };
 
 /// Callbacks for subscribe(). A topic is subscribed to when its callback is set. All
@@ -138,11 +145,13 @@ class STEREOFLOW_CLIENT_API Client {
   Result<bool> resume();
 
   /// StartRecording into `dir` (relative: under the daemon's recordings dir; empty: a new
-  /// time-stamped one); image_format "png" or "jpg". The daemon replies once the recording's
-  /// buffers are allocated and its first files written, so this call waits up to 10 s longer
-  /// than request_timeout.
+  /// time-stamped one); image_format "png" or "jpg". The recording stops by itself after
+  /// `max_seconds` or `max_bytes` (0: the daemon's service.recording_max_* limits, which a
+  /// request may only tighten). The daemon replies once the recording's buffers are allocated
+  /// and its first files written, so this call waits up to 10 s longer than request_timeout.
   Result<RecordingState> start_recording(const std::string& dir = {},
-                                         const std::string& image_format = "png");
+                                         const std::string& image_format = "png",
+                                         double max_seconds = 0, uint64_t max_bytes = 0);
   /// StopRecording: the totals of the recording. The daemon replies once what was queued is
   /// written (at most 60 s), so this call waits up to 60 s longer than request_timeout.
   Result<RecordingState> stop_recording();

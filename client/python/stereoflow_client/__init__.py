@@ -14,14 +14,14 @@ watch`` prints the published summaries.
 """
 
 from .client import (DEFAULT_CONTROL, DEFAULT_PUB, TOPIC_AVOIDANCE, TOPIC_DEPTH_FLOW, TOPIC_FRAME,
-                     TOPIC_OBJECTS, TOPIC_STATUS, TOPIC_SUMMARY, Client, StereoflowError,
-                     Subscriber, average_relative, box, cone, decode_fields, decode_grid,
-                     decode_points)
+                     TOPIC_OBJECTS, TOPIC_STATUS, TOPIC_SUMMARY, Client, CurveKeys,
+                     StereoflowError, Subscriber, average_relative, box, cone, decode_fields,
+                     decode_grid, decode_points, read_key_file)
 from .arrays import grid_array, points_array, xyz
 
 __all__ = [
     "Client", "Subscriber", "StereoflowError", "cone", "box", "decode_points", "average_relative",
     "DEFAULT_PUB", "DEFAULT_CONTROL", "TOPIC_FRAME", "TOPIC_SUMMARY", "TOPIC_STATUS",
     "TOPIC_DEPTH_FLOW", "TOPIC_OBJECTS", "TOPIC_AVOIDANCE", "decode_fields", "decode_grid",
-    "points_array", "xyz", "grid_array",
+    "points_array", "xyz", "grid_array", "CurveKeys", "read_key_file",
 ]

@@ -11,6 +11,7 @@ import math
 import struct
 
 import zmq
+import zmq.utils.z85
 
 from stereoflow.v1 import common_pb2, control_pb2, depth_flow_pb2, flow_pb2, status_pb2
 
@@ -119,12 +120,55 @@ def _flat_pose(T):
     return [float(v) for row in rows for v in row] if len(rows) == 4 else [float(v) for v in rows]
 
 
+def read_key_file(path):
+    """The Z85 CURVE key of a key file as ``stereoflowctl keygen`` writes it: its first line
+    that is neither empty nor a '#' comment (docs/service.md). Raises ValueError otherwise."""
+    try:
+        f = open(path)
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the key file: {e.strerror}") from e
+    with f:
+        for line in f:
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            if len(line) != 40:
+                break
+            try:
+                zmq.utils.z85.decode(line)
+            except Exception:  # not Z85
+                break
+            return line
+    raise ValueError(f"{path}: expected a 40-character Z85 CURVE key (stereoflowctl keygen writes them)")
+
+
+class CurveKeys:
+    """CURVE for a daemon with api.security: the daemon's public key file (SERVER.pub) and this
+    client's secret key file (CLIENT.secret, whose CLIENT.pub the daemon authorises)."""
+
+    def __init__(self, server_public_key_file, client_secret_key_file):
+        if not zmq.has("curve"):
+            raise ValueError("this libzmq is built without CURVE (libsodium)")
+        self.server_public = read_key_file(server_public_key_file).encode()
+        self.client_secret = read_key_file(client_secret_key_file).encode()
+        self.client_public = zmq.curve_public(self.client_secret)
+
+    def apply(self, sock):
+        """Makes ``sock`` a CURVE client (before connect)."""
+        sock.curve_serverkey = self.server_public
+        sock.curve_publickey = self.client_public
+        sock.curve_secretkey = self.client_secret
+
+
 class Client:
     """Control requests to one stereoflowd. Every method raises :class:`StereoflowError` on
-    failure (a daemon error, or "TIMEOUT" after ``timeout_s`` per attempt)."""
+    failure (a daemon error, or "TIMEOUT" after ``timeout_s`` per attempt). With
+    ``server_public_key_file`` and ``client_secret_key_file`` both sockets use CURVE; a daemon
+    that does not authorise the key answers nothing (TIMEOUT)."""
 
     def __init__(self, pub_endpoint=DEFAULT_PUB, control_endpoint=DEFAULT_CONTROL,
-                 timeout_s=1.0, read_retries=1, context=None):
+                 timeout_s=1.0, read_retries=1, context=None,
+                 server_public_key_file=None, client_secret_key_file=None):
         self.pub_endpoint = pub_endpoint
         self.control_endpoint = control_endpoint
         self.timeout_s = timeout_s
@@ -132,6 +176,11 @@ class Client:
         self._ctx = context or zmq.Context.instance()
         self._req = None
         self._next_id = 0
+        self._keys = None
+        if server_public_key_file or client_secret_key_file:
+            if not (server_public_key_file and client_secret_key_file):
+                raise ValueError("CURVE needs both server_public_key_file and client_secret_key_file")
+            self._keys = CurveKeys(server_public_key_file, client_secret_key_file)
 
     def close(self):
         if self._req is not None:
@@ -161,6 +210,8 @@ class Client:
                 self._req = self._ctx.socket(zmq.REQ)
                 self._req.setsockopt(zmq.LINGER, 0)
                 self._req.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
+                if self._keys is not None:
+                    self._keys.apply(self._req)
                 self._req.connect(self.control_endpoint)
             self._req.send(payload)
             if not self._req.poll(timeout_ms, zmq.POLLIN):
@@ -281,10 +332,14 @@ class Client:
     def resume(self):
         return self._call("resume", "resume", False).paused
 
-    def start_recording(self, dir="", image_format="png"):
+    def start_recording(self, dir="", image_format="png", max_seconds=0.0, max_bytes=0):
+        """StartRecording; the recording stops by itself after ``max_seconds`` or ``max_bytes``
+        (0: the daemon's service.recording_max_* limits, which a request may only tighten)."""
         def fill(m):
             m.dir = dir
             m.image_format = image_format
+            m.max_seconds = max_seconds
+            m.max_bytes = max_bytes
         # Answered once the daemon has allocated the recording's buffers and written its first
         # files (can exceed the request timeout on a loaded machine; at most 10 s more).
         return self._call("start_recording", "start_recording", False, fill, extra_wait_s=10.0)
@@ -322,7 +377,7 @@ class Client:
 
     def subscribe(self, topics=(TOPIC_SUMMARY,)):
         """A :class:`Subscriber` to this daemon's PUB endpoint."""
-        return Subscriber(self.pub_endpoint, topics, self._ctx)
+        return Subscriber(self.pub_endpoint, topics, self._ctx, self._keys)
 
 
 class Subscriber:
@@ -339,7 +394,7 @@ class Subscriber:
         TOPIC_AVOIDANCE: depth_flow_pb2.AvoidanceMsg,
     }
 
-    def __init__(self, endpoint, topics=(TOPIC_SUMMARY,), context=None):
+    def __init__(self, endpoint, topics=(TOPIC_SUMMARY,), context=None, keys=None):
         for t in topics:
             if t not in self._TYPES:
                 raise ValueError(f"unknown topic {t!r}; known: {sorted(self._TYPES)}")
@@ -349,6 +404,8 @@ class Subscriber:
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
         for t in self.topics:
             self._sock.setsockopt_string(zmq.SUBSCRIBE, t)
+        if keys is not None:
+            keys.apply(self._sock)
         self._sock.connect(endpoint)
         self.last_sequence = {}
         self.gaps = 0

@@ -16,6 +16,8 @@ import tempfile
 import time
 import unittest
 
+import zmq
+
 from stereoflow_client import (Client, StereoflowError, Subscriber, box, cone, decode_grid,
                                decode_points)
 
@@ -29,7 +31,7 @@ EXAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "exampl
 
 
 class Daemon:
-    def __init__(self):
+    def __init__(self, api_extra=""):
         self.dir = tempfile.TemporaryDirectory(prefix="sfpy-", dir="/tmp")
         d = self.dir.name
         self.pub = f"ipc://{d}/pub.sock"
@@ -37,7 +39,7 @@ class Daemon:
         os.makedirs(f"{d}/recordings")
         self.config = f"{d}/stereoflowd.yaml"
         with open(self.config, "w") as f:
-            f.write(f"api:\n  pub_endpoint: {self.pub}\n  control_endpoint: {self.control}\n"
+            f.write(f"api:\n  pub_endpoint: {self.pub}\n  control_endpoint: {self.control}\n{api_extra}"
                     f"service:\n  status_period_s: 0.25\n  recordings_dir: {d}/recordings\n")
             if SLOW_MOTION > 1:  # the scene in slow motion, as tests/wait_scale.hpp slow_cameras_yaml()
                 f.write(f"cameras:\n  left: {{slow_motion: {SLOW_MOTION}}}\n  right: {{slow_motion: {SLOW_MOTION}}}\n")
@@ -45,8 +47,8 @@ class Daemon:
         self.proc = subprocess.Popen([DAEMON, "--config", self.config, "--log-level", "notice"],
                                      stdout=self.log, stderr=subprocess.STDOUT)
 
-    def wait_ready(self, timeout_s=30):
-        c = Client(self.pub, self.control, timeout_s=0.5, read_retries=0)
+    def wait_ready(self, timeout_s=30, **keys):
+        c = Client(self.pub, self.control, timeout_s=0.5, read_retries=0, **keys)
         end = time.monotonic() + timeout_s * WAIT_SCALE
         while time.monotonic() < end:
             if self.proc.poll() is not None:
@@ -216,6 +218,69 @@ class PythonClientTest(unittest.TestCase):
             self.assertIn(r["flow"], ("0", "1"))
             if r["flow"] == "1" and r["avg_x"]:
                 self.assertTrue(math.isfinite(float(r["avg_x"])))
+
+
+def write_key_pair(base):
+    """BASE.pub and BASE.secret as stereoflowctl keygen writes them."""
+    public, secret = zmq.curve_keypair()
+    with open(base + ".pub", "w") as f:
+        f.write("# stereoflow CURVE public key\n" + public.decode() + "\n")
+    with open(base + ".secret", "w") as f:
+        f.write("# stereoflow CURVE secret key\n" + secret.decode() + "\n")
+
+
+class SecureDaemonTest(unittest.TestCase):
+    """A daemon with api.security: the authorised key is answered and receives, another key
+    gets nothing (TIMEOUT, no message) and changes nothing."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.keys = tempfile.TemporaryDirectory(prefix="sfpykeys-", dir="/tmp")
+        k = cls.keys.name
+        os.makedirs(f"{k}/clients")
+        for name in ("server", "planner", "stranger"):
+            write_key_pair(f"{k}/{name}")
+        os.rename(f"{k}/planner.pub", f"{k}/clients/planner.pub")
+        cls.daemon = Daemon(f"  security:\n    server_secret_key_file: {k}/server.secret\n"
+                            f"    authorized_keys_dir: {k}/clients\n")
+        cls.daemon.wait_ready(server_public_key_file=f"{k}/server.pub",
+                              client_secret_key_file=f"{k}/planner.secret")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.daemon.stop()
+        cls.keys.cleanup()
+
+    def client(self, who, timeout_s=3.0):
+        k = self.keys.name
+        return Client(self.daemon.pub, self.daemon.control, timeout_s=timeout_s, read_retries=0,
+                      server_public_key_file=f"{k}/server.pub", client_secret_key_file=f"{k}/{who}.secret")
+
+    def test_authorised_key_is_answered_and_receives(self):
+        with self.client("planner") as c:
+            self.assertGreaterEqual(c.status().pairs_per_s, 0)
+            with c.subscribe(["status"]) as sub:
+                self.assertIsNotNone(sub.recv(timeout_s=5.0 * WAIT_SCALE))
+
+    def test_another_key_gets_nothing_and_changes_nothing(self):
+        with self.client("planner") as owner:
+            before = owner.status().roi_version
+            with self.client("stranger", timeout_s=0.5) as c, c.subscribe(["status"]) as stranger_sub:
+                with self.assertRaises(StereoflowError) as e:
+                    c.set_roi(cones=[cone((5, 5, 5), (0, 0, 1), 10, 0.1)])
+                self.assertEqual(e.exception.code, "TIMEOUT")
+                # The owner, subscribed after the stranger, receives two status messages; the
+                # stranger none.
+                with owner.subscribe(["status"]) as sub:
+                    for _ in range(2):
+                        self.assertIsNotNone(sub.recv(timeout_s=5.0 * WAIT_SCALE))
+                self.assertIsNone(stranger_sub.recv(timeout_s=0))
+            self.assertEqual(owner.status().roi_version, before)
+
+    def test_unreadable_key_file_is_a_value_error(self):
+        with self.assertRaises(ValueError):
+            Client(self.daemon.pub, self.daemon.control, server_public_key_file="/nonexistent.pub",
+                   client_secret_key_file=f"{self.keys.name}/planner.secret")
 
 
 class NoDaemonTest(unittest.TestCase):
