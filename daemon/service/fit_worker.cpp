@@ -2,13 +2,14 @@
 
 namespace stereoflow {
 
-FitWorker::FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler, ThreadGuard& guard)
-    : handler_(handler), replies_(ctx, zmq::socket_type::pair), out_(ctx, zmq::socket_type::pair) {
+FitWorker::FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler, ThreadGuard& guard,
+                     const std::string& name, size_t capacity)
+    : handler_(handler), replies_(ctx, zmq::socket_type::pair), out_(ctx, zmq::socket_type::pair), capacity_(capacity) {
   replies_.set(zmq::sockopt::linger, 0);
   out_.set(zmq::sockopt::linger, 0);
   replies_.bind(endpoint);
   out_.connect(endpoint);
-  thread_ = std::thread([this, &guard] { guard.run("fit", [this] { run(); }); });
+  thread_ = std::thread([this, &guard, name] { guard.run(name, [this] { run(); }); });
 }
 
 FitWorker::~FitWorker() { stop(); }
@@ -16,10 +17,9 @@ FitWorker::~FitWorker() { stop(); }
 bool FitWorker::submit(std::vector<std::string> route, v1::Request request) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (busy_ || stopping_) return false;
-    busy_ = has_job_ = true;
-    route_ = std::move(route);
-    request_ = std::move(request);
+    if (held_ >= capacity_ || stopping_) return false;
+    ++held_;
+    jobs_.push_back({std::move(route), std::move(request)});
   }
   cv_.notify_one();
   return true;
@@ -38,23 +38,21 @@ void FitWorker::run() {
   v1::Reply reply;
   std::string bytes;
   for (;;) {
-    std::vector<std::string> route;
-    v1::Request request;
+    Job job;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return has_job_ || stopping_; });
-      if (!has_job_) return;
-      has_job_ = false;
-      route.swap(route_);
-      request.Swap(&request_);
+      cv_.wait(lock, [&] { return !jobs_.empty() || stopping_; });
+      if (stopping_) return;  // the one in progress was finished; queued ones go unanswered
+      job = std::move(jobs_.front());
+      jobs_.pop_front();
     }
-    handler_.handle(request, reply);
+    handler_.handle(job.request, reply);
     reply.SerializeToString(&bytes);
     {
       std::lock_guard<std::mutex> lock(mu_);
-      busy_ = false;  // the next fit may come as soon as this reply can reach its peer
+      --held_;  // the next request may come as soon as this reply can reach its peer
     }
-    for (const std::string& r : route) out_.send(zmq::buffer(r), zmq::send_flags::sndmore);
+    for (const std::string& r : job.route) out_.send(zmq::buffer(r), zmq::send_flags::sndmore);
     out_.send(zmq::buffer(bytes), zmq::send_flags::none);
   }
 }

@@ -1001,16 +1001,19 @@ struct Service::Impl {
     v1::Request request;
     v1::Reply decoded_reply;
     zmq::socket_t& fit_replies = fit_worker->replies();
+    zmq::socket_t& snapshot_replies = snapshot_worker->replies();
     while (!stopping.load(std::memory_order_acquire)) {
-      zmq::pollitem_t items[2] = {{static_cast<void*>(router), 0, ZMQ_POLLIN, 0},
-                                  {static_cast<void*>(fit_replies), 0, ZMQ_POLLIN, 0}};
+      zmq::pollitem_t items[3] = {{static_cast<void*>(router), 0, ZMQ_POLLIN, 0},
+                                  {static_cast<void*>(fit_replies), 0, ZMQ_POLLIN, 0},
+                                  {static_cast<void*>(snapshot_replies), 0, ZMQ_POLLIN, 0}};
       try {
-        zmq::poll(items, 2, 100ms);
+        zmq::poll(items, 3, 100ms);
       } catch (const zmq::error_t& e) {
         if (e.num() == EINTR) continue;
         throw;
       }
-      if (items[1].revents & ZMQ_POLLIN) forward_fit_reply(fit_replies);
+      if (items[1].revents & ZMQ_POLLIN) forward_worker_reply(fit_replies);
+      if (items[2].revents & ZMQ_POLLIN) forward_worker_reply(snapshot_replies);
       if (!(items[0].revents & ZMQ_POLLIN)) continue;
       // One request per iteration: [identity, (empty delimiter from REQ), payload]. Frames
       // beyond those are read and dropped as they come (a multipart flood holds no memory).
@@ -1041,20 +1044,23 @@ struct Service::Impl {
       } else if (frames[first].size() > ControlHandler::kMaxRequestBytes ||
                  !request.ParseFromArray(frames[first].data(), static_cast<int>(frames[first].size()))) {
         handler.handle(frames[first].data(), frames[first].size(), reply);  // answers the decode error
-      } else if (!request.has_fit_opening()) {
+      } else if (!request.has_fit_opening() && !request.has_get_snapshot()) {
         handler.handle(request, decoded_reply);
         decoded_reply.SerializeToString(&reply);
       } else {
-        // Off this thread (fit_worker.hpp); one at a time.
+        // Off this thread (fit_worker.hpp): they wait for the next pair.
+        const bool fit = request.has_fit_opening();
         route.clear();
         for (size_t i = 0; i < first; ++i) route.emplace_back(frames[i].data<char>(), frames[i].size());
-        if (fit_worker->submit(route, request)) continue;
+        if ((fit ? fit_worker : snapshot_worker)->submit(route, request)) continue;
         decoded_reply.Clear();
         decoded_reply.set_request_id(request.request_id());
         v1::Error* e = decoded_reply.mutable_error();
         e->set_code(v1::Error::UNAVAILABLE);
-        e->set_field("fit_opening");
-        e->set_message("fit_opening: another FitOpening is running; send it again when that one is answered");
+        e->set_field(fit ? "fit_opening" : "get_snapshot");
+        e->set_message(fit ? "fit_opening: another FitOpening is running; send it again when that one is answered"
+                           : "get_snapshot: " + std::to_string(kSnapshotQueue) +
+                                 " GetSnapshot requests are waiting; send it again when one is answered");
         state.control_requests.fetch_add(1);
         state.control_errors.fetch_add(1);
         decoded_reply.SerializeToString(&reply);
@@ -1065,8 +1071,8 @@ struct Service::Impl {
     }
   }
 
-  // [route..., reply] from the fit worker, to the ROUTER peer it names.
-  void forward_fit_reply(zmq::socket_t& from) {
+  // [route..., reply] from a worker (fit, snapshot), to the ROUTER peer it names.
+  void forward_worker_reply(zmq::socket_t& from) {
     for (;;) {
       zmq::message_t m;
       if (!from.recv(m, zmq::recv_flags::dontwait)) return;
@@ -1099,8 +1105,10 @@ struct Service::Impl {
   zmq::socket_t router;
   std::unique_ptr<ZapHandler> zap;  // with api.security: admits the authorised client keys
   ControlHandler handler;
-  std::unique_ptr<FitWorker> fit_worker;  // made by start(), stopped by stop()
-  std::unique_ptr<FoxgloveServer> foxglove;  // foxglove.enabled: started by start()
+  std::unique_ptr<FitWorker> fit_worker;       // made by start(), stopped by stop()
+  std::unique_ptr<FitWorker> snapshot_worker;  // the same, for GetSnapshot
+  static constexpr size_t kSnapshotQueue = 4;  // GetSnapshot requests held at once
+  std::unique_ptr<FoxgloveServer> foxglove;    // foxglove.enabled: started by start()
   // Identity + REQ delimiter + payload: more frames make a request invalid.
   static constexpr size_t kMaxRequestFrames = 3;
 
@@ -1233,6 +1241,8 @@ void Service::start() {
     spawn("depth_flow", [&m] { m.depth_flow_loop(); });
   }
   m.fit_worker = std::make_unique<FitWorker>(m.ctx, "inproc://fit-replies", m.handler, guard);
+  m.snapshot_worker = std::make_unique<FitWorker>(m.ctx, "inproc://snapshot-replies", m.handler, guard, "snapshot",
+                                                  Impl::kSnapshotQueue);
   spawn("control", [&m] { m.control_loop(); });
   if (m.foxglove) {
     m.foxglove->start();
@@ -1251,6 +1261,7 @@ void Service::stop() {
   for (auto& t : m.threads) t.join();
   m.threads.clear();
   if (m.fit_worker) m.fit_worker->stop();
+  if (m.snapshot_worker) m.snapshot_worker->stop();
   if (m.foxglove) m.foxglove->stop();
   if (const Recorder::Stats s = state_->recorder().stop(500ms); !s.dir.empty()) {
     logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),

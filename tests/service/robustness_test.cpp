@@ -377,6 +377,45 @@ TEST(FitOpening, TheControlSocketAnswersWhileAFitRuns) {
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// GetSnapshot waits for the next processed pair (here up to half a second: cameras at 2 FPS);
+// a GetStatus sent meanwhile is answered before it. A first attempt may meet a pair that was
+// about to be processed, so it is tried a few times; with the snapshot on the control thread no
+// attempt can succeed.
+TEST(Snapshot, TheControlSocketAnswersWhileASnapshotWaitsForItsPair) {
+  Daemon d("cameras:\n  left: {fps: 2}\n  right: {fps: 2}\n", "snapbusy");
+  ASSERT_TRUE(d.wait_ready()) << d.log();
+  v1::Request snap;
+  snap.set_request_id(7);
+  snap.mutable_get_snapshot();
+  v1::Request status;
+  status.set_request_id(8);
+  status.mutable_get_status();
+  Peer a(d.ctx(), d.control_endpoint()), b(d.ctx(), d.control_endpoint());
+  bool answered_meanwhile = false;
+  for (int attempt = 0; attempt < 5 && !answered_meanwhile; ++attempt) {
+    v1::Reply rb;
+    b.send(status);
+    ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
+    const uint64_t before = rb.status().control_requests();  // this GetStatus included
+    a.send(snap);
+    // GetStatus until it counts the snapshot (taken) and itself, or the snapshot is answered.
+    uint64_t sent = 0;
+    do {
+      b.send(status);
+      ++sent;
+      ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
+      ASSERT_TRUE(rb.has_status());
+    } while (rb.status().control_requests() < before + sent + 1 && !a.ready(0ms));
+    answered_meanwhile = !a.ready(0ms);
+    v1::Reply ra;
+    ASSERT_TRUE(a.recv(ra, scaled(10000ms))) << d.log();
+    EXPECT_EQ(ra.request_id(), 7u);
+    EXPECT_TRUE(ra.has_snapshot()) << ra.error().message();
+  }
+  EXPECT_TRUE(answered_meanwhile) << "no GetStatus was answered while a GetSnapshot waited for its pair";
+  EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 // The request size limit is sized to the largest valid request, not far above it.
 TEST(RequestLimits, TheLargestValidRequestsFitTheSizeLimit) {
   v1::Request odo;
