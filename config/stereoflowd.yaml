@@ -40,6 +40,10 @@ api:
   control_endpoint: tcp://127.0.0.1:5556  # ROUTER: control requests
   pub_hwm: 300                            # messages queued per subscriber before dropping (~2.5 s)
   publish_points: true                    # false: FlowFrames carry the summary only
+  # CURVE on both sockets, needed to bind an address other hosts reach (docs/service.md):
+  # security:
+  #   server_secret_key_file: /etc/stereoflow/server.secret   # stereoflowctl keygen /etc/stereoflow/server
+  #   authorized_keys_dir: /etc/stereoflow/clients            # one client .pub per file
 
 service:
   pipeline: pouring              # pouring | depth_flow | both (depth flow on its own thread)

@@ -22,17 +22,8 @@ using testing::DaemonProcess;
 using testing::SharedDaemonTest;
 using testing::TempDir;
 using testing::frames_csv_rows;
+using testing::eventually;
 
-// Polls `pred` every 20 ms until it holds or `timeout` passes.
-template <class Pred>
-bool eventually(Pred pred, std::chrono::milliseconds timeout = 10s) {
-  const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
-  while (std::chrono::steady_clock::now() < end) {
-    if (pred()) return true;
-    std::this_thread::sleep_for(20ms);
-  }
-  return pred();
-}
 
 TEST(ClientNoDaemon, RequestsTimeOutWithinTheirTimeoutAndReportTheEndpoint) {
   TempDir dir;

@@ -63,6 +63,17 @@ inline size_t frames_csv_rows(const fs::path& seq) {
   return lines > 0 ? lines - 1 : 0;
 }
 
+/// Polls `pred` every 20 ms until it holds or `timeout` (scaled) passes.
+template <class Pred>
+bool eventually(Pred pred, std::chrono::milliseconds timeout = std::chrono::seconds(10)) {
+  const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
+  while (std::chrono::steady_clock::now() < end) {
+    if (pred()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return pred();
+}
+
 /// Result of a finished process.
 struct ProcessResult {
   int exit_code = -1;  ///< -1: killed after the deadline or by a signal

@@ -24,6 +24,7 @@ using testing::DaemonProcess;
 using testing::ProcessResult;
 using testing::TempDir;
 using testing::run_process;
+using testing::eventually;
 namespace fs = std::filesystem;
 
 ProcessResult keygen(const fs::path& base, const fs::path& dir) {
@@ -53,16 +54,6 @@ struct Keys {
   }
 };
 
-// Polls `pred` every 20 ms until it holds or `timeout` passes.
-template <class Pred>
-bool eventually(Pred pred, std::chrono::milliseconds timeout = 10s) {
-  const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
-  while (std::chrono::steady_clock::now() < end) {
-    if (pred()) return true;
-    std::this_thread::sleep_for(20ms);
-  }
-  return pred();
-}
 
 // Counts the status messages a client receives.
 struct StatusCounter {

@@ -320,6 +320,29 @@ struct Peer {
   }
 };
 
+// `slow` has just sent a request that waits (a fit, a snapshot); `b` sends GetStatus until the
+// daemon counts that request (taken) and each GetStatus, or `slow`'s reply is there. True when
+// the GetStatus were answered while `slow`'s request was still pending: with that request on
+// the control thread the first GetStatus would wait for its end. `before`: control_requests
+// of a GetStatus answered just before `slow` sent.
+bool status_answered_meanwhile(Peer& slow, Peer& b, uint64_t before, const std::string& log) {
+  v1::Request status;
+  status.set_request_id(8);
+  status.mutable_get_status();
+  v1::Reply rb;
+  uint64_t sent = 0;
+  do {
+    b.send(status);
+    ++sent;
+    if (!b.recv(rb, scaled(10000ms)) || !rb.has_status()) {
+      ADD_FAILURE() << "GetStatus unanswered\n" << log;
+      return false;
+    }
+    EXPECT_EQ(rb.request_id(), 8u);
+  } while (rb.status().control_requests() < before + sent + 1 && !slow.ready(0ms));
+  return !slow.ready(0ms);
+}
+
 TEST(FitOpening, TheControlSocketAnswersWhileAFitRuns) {
   Daemon d("", "fitbusy");
   ASSERT_TRUE(d.wait_ready()) << d.log();
@@ -347,18 +370,8 @@ TEST(FitOpening, TheControlSocketAnswersWhileAFitRuns) {
   ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
   const uint64_t before = rb.status().control_requests();  // this GetStatus included
   a.send(fit);
-  // GetStatus until it counts the fit (taken) and itself: with the fit on the control thread
-  // the first of these would wait for the fit's end.
-  uint64_t sent = 0;
-  do {
-    b.send(status);
-    ++sent;
-    ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
-    EXPECT_EQ(rb.request_id(), 8u);
-    ASSERT_TRUE(rb.has_status());
-  } while (rb.status().control_requests() < before + sent + 1 && !a.ready(0ms));
   // Answered while the fit still runs: its reply has not come yet.
-  EXPECT_FALSE(a.ready(0ms)) << "the fit was answered before a GetStatus sent after it";
+  EXPECT_TRUE(status_answered_meanwhile(a, b, before, d.log())) << "the fit was answered before a GetStatus sent after it";
   // A second fit meanwhile is refused, not queued.
   fit.set_request_id(9);
   c.send(fit);
@@ -398,15 +411,7 @@ TEST(Snapshot, TheControlSocketAnswersWhileASnapshotWaitsForItsPair) {
     ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
     const uint64_t before = rb.status().control_requests();  // this GetStatus included
     a.send(snap);
-    // GetStatus until it counts the snapshot (taken) and itself, or the snapshot is answered.
-    uint64_t sent = 0;
-    do {
-      b.send(status);
-      ++sent;
-      ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
-      ASSERT_TRUE(rb.has_status());
-    } while (rb.status().control_requests() < before + sent + 1 && !a.ready(0ms));
-    answered_meanwhile = !a.ready(0ms);
+    answered_meanwhile = status_answered_meanwhile(a, b, before, d.log());
     v1::Reply ra;
     ASSERT_TRUE(a.recv(ra, scaled(10000ms))) << d.log();
     EXPECT_EQ(ra.request_id(), 7u);
