@@ -40,7 +40,7 @@ done
 export CCACHE_BASEDIR="$PWD"
 gen=()
 if command -v ninja >/dev/null; then gen=(-G Ninja); fi
-# Until 2026-12-13 build-asan/ was the clang tree with the fuzz instrumentation; such a tree is
+# An older build-asan/ configured as the clang tree with the fuzz instrumentation is
 # not reused (its compiler cannot be changed in place).
 if [ "$dir" = build-asan ] && [ -f "$dir/CMakeCache.txt" ] && grep -q '^STEREOFLOW_FUZZ:BOOL=ON' "$dir/CMakeCache.txt"; then
   echo "build.sh: $dir was configured with the fuzz instrumentation (now in build-fuzz/); remove $dir and retry" >&2

@@ -65,7 +65,7 @@ int cmd_snapshot(client::Client& c, const std::string& file, const std::string& 
 /// confidence) and the avoidance direction; like watch. Stops after `seconds` (<= 0: until
 /// interrupted); exit 1 when no objects message arrived.
 int cmd_watch_objects(client::Client& c, double seconds);
-/// fit-opening (issue 5): exit 0 when fitted, 1 when the fit failed (reason printed).
+/// fit-opening: exit 0 when fitted, 1 when the fit failed (reason printed).
 int cmd_fit_opening(client::Client& c, const client::OpeningRequest& request);
 
 struct PlotArgs {

@@ -193,7 +193,7 @@ int main(int argc, char** argv) {
   record->add_option("--max-bytes", record_max_bytes,
                      "... after writing this many bytes (0: its service.recording_max_bytes)");
 
-  // fit-opening (issue 5)
+  // fit-opening
   client::OpeningRequest opening;
   std::vector<double> opening_centre, opening_pose;
   auto* fit_opening = app.add_subcommand(

@@ -62,7 +62,7 @@ class Disparity {
     int matcher_disp12_max_diff = 1;
     /// Run the explicit left-right consistency check (paper §3.2) on a second, mirrored
     /// matcher pass (off by default: it doubles the cost of disparity, the pipeline's critical
-    /// path). With it on, set matcher_disp12_max_diff = -1 for the behaviour before session 4.
+    /// path). With it on, set matcher_disp12_max_diff = -1 for the earlier default (two matcher passes).
     bool left_right_check = false;
     /// Largest |d_left(u) - d_right(u - d_left(u))| in px that still counts as consistent.
     float left_right_max_diff_px = 1.0f;

@@ -47,7 +47,7 @@ class StreamHold {
  public:
   struct Params {
     /// Hold still streams (off: the motion mask passes through unchanged, and the hold's
-    /// buffers are not allocated). On by default since session 6, once its cost came near the
+    /// buffers are not allocated). On by default, since its cost came near the
     /// StereoUpdate budget (docs/benchmarks.md); the paper preset keeps it off.
     bool enabled = true;
     /// A seed pixel must differ from the background by more than this many noise sigmas.

@@ -367,7 +367,7 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
   logf(LogLevel::kInfo, "control: recording to %s", printable(dir).c_str());
 }
 
-// ---- opening fit (issue 5 §2): fits on the next processed pair (the snapshot hand-over) ----
+// ---- opening fit: fits on the next processed pair (the snapshot hand-over) ----
 void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   const std::string f = "fit_opening";
   auto finite = [&](double v, const std::string& field) {

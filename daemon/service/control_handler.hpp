@@ -30,7 +30,7 @@ class ControlHandler {
   void set_params(const v1::SetParams& m, v1::Reply& reply);
   void start_recording(const v1::StartRecording& m, v1::Reply& reply);
   void get_config(v1::Reply& reply);
-  void fit_opening(const v1::FitOpening& m, v1::Reply& reply);  // issue 5 (opening fit)
+  void fit_opening(const v1::FitOpening& m, v1::Reply& reply);  // the opening fit
 
   ServiceState& state_;
 };

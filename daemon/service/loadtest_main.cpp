@@ -1,6 +1,6 @@
 // stereoflow-loadtest: measures a running (or freshly started) stereoflowd from the outside:
 // capture -> publish latency, pairs per second, drops and CPU use, against the targets of
-// issue 3 §6 (p99 <= 10 ms, 60 pairs/s, no drops). `--minutes N` makes it a soak.
+// the latency budget (p99 <= 10 ms, 60 pairs/s, no drops). `--minutes N` makes it a soak.
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>

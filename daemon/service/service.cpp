@@ -853,7 +853,7 @@ struct Service::Impl {
     }
   }
 
-  // Issue 5: the average flow position relative to the fitted opening (paper Fig. 15, 18).
+  // The average flow position relative to the fitted opening (paper Fig. 15, 18).
   void opening_to_summary(const FlowSummary& sum, v1::FlowSummary& out) const {
     const std::shared_ptr<const ServiceState::Opening> op = state.opening();
     out.set_opening_fitted(op != nullptr);
@@ -882,7 +882,7 @@ struct Service::Impl {
     const cv::Matx44d T_rect_world = rect.T_camera_rectified().inv() * T.inv();
     matx_to_proto(T_rect_world, *s.mutable_t_rectified_world());
     roi_to_proto(stage.roi(), *s.mutable_roi());
-    if (const auto op = state.opening()) {  // issue 5: the fitted rim, for the snapshot PNG
+    if (const auto op = state.opening()) {  // the fitted rim, for the snapshot PNG
       const cv::Point3d c = op->shape.centre();
       for (const cv::Point3d& p : op->shape.polyline_m) {
         const cv::Point3d q = c + (p - c) * op->fit.scale;

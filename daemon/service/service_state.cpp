@@ -255,7 +255,7 @@ void ServiceState::deliver_snapshot(v1::SnapshotReply&& s) {
   snap_cv_.notify_all();
 }
 
-// Opening fit (issue 5): a shared_ptr swap, so the stereo thread never waits on a fit.
+// Opening fit: a shared_ptr swap, so the stereo thread never waits on a fit.
 void ServiceState::set_opening(std::shared_ptr<const Opening> opening) {
   std::lock_guard<std::mutex> lock(opening_mu_);
   opening_ = std::move(opening);

@@ -109,7 +109,7 @@ class ServiceState {
   bool snapshot_wanted() const { return snapshot_wanted_.load(std::memory_order_acquire); }
   void deliver_snapshot(v1::SnapshotReply&& s);
 
-  // --- opening fit (issue 5): the control thread sets, the stereo thread reads -----------
+  // --- opening fit: the control thread sets, the stereo thread reads -----------
   /// A fitted receiving-container opening (FitOpening).
   struct Opening {
     OpeningShape shape;

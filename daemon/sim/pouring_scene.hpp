@@ -1,4 +1,4 @@
-// Synthetic pouring scenes with ground truth (issue 2 §3; paper 000 §IV–VI): a wide-angle,
+// Synthetic pouring scenes with ground truth (paper 000 §IV–VI): a wide-angle,
 // unsynchronized stereo rig looking at a receiving cup in a tray while a textured source
 // container moves along a scripted path and pours a ballistic stream of water, coke, dish
 // liquid, jelly or powder. The scene renders the RAW (distorted, unrectified) images of each

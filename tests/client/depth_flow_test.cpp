@@ -1,4 +1,4 @@
-// The depth-flow pipeline in the real stereoflowd (issue 4 §4): `service.pipeline: depth_flow`
+// The depth-flow pipeline in the real stereoflowd `service.pipeline: depth_flow`
 // on the synthetic walking-people scene publishes depth_flow / objects / avoidance, tracks the
 // walking person, takes odometry (and rejects bad odometry naming the field), and stereoflowctl
 // shows it (watch-objects, snapshot --view depth-flow).

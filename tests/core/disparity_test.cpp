@@ -57,8 +57,8 @@ TEST_P(DisparityMatchers, RecoversSubPixelPlaneDisparity) {
 INSTANTIATE_TEST_SUITE_P(BothMatchers, DisparityMatchers,
                          ::testing::Values(Disparity::Matcher::kBM, Disparity::Matcher::kSGBM));
 
-// The explicit left-right check on a second, mirrored matcher pass (the default before
-// session 4), without the matcher's own check.
+// The explicit left-right check on a second, mirrored matcher pass (the earlier default),
+// without the matcher's own check.
 Disparity::Params explicit_check() {
   Disparity::Params p;
   p.left_right_check = true;

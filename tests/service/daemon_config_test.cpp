@@ -172,7 +172,7 @@ TEST(DaemonConfig, UnreadableFile) {
 }
 
 
-// ---- service.pipeline and the depth_flow section (issue 4 §4) ----------------------------
+// ---- service.pipeline and the depth_flow section ---------------------------------------
 
 TEST(DaemonConfig, PipelineDefaultsToPouringOnThePouringScene) {
   const DaemonConfig c = parse_daemon_config("", "t.yaml");

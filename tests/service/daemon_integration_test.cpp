@@ -282,7 +282,7 @@ TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
   // Flat: 800 requests may not grow the daemon by more than a few MB of allocator noise. Not
   // under a sanitizer: ASan's quarantine keeps freed memory resident, and TSan's shadow memory
   // and allocator caches grow with the heap the whole (slowed, still streaming) daemon touches
-  // (12 MB over these requests at load 14, 2026-12-14, none at load 7 before). Leaks are
+  // (up to ~12 MB over these requests on a loaded machine). Leaks are
   // LeakSanitizer's part of the ASan pass; this bound holds in the Release run.
 #if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
   EXPECT_LT(rss_end - rss_warm, 8 * 1024) << "RSS " << rss_warm << " kB -> " << rss_end << " kB";

@@ -1,4 +1,4 @@
-// FitOpening (issue 5 §2) through the real daemon: the synthetic scene's receiver rim is fitted
+// FitOpening through the real daemon: the synthetic scene's receiver rim is fitted
 // from the next pair, and the flow summaries then carry the position relative to it.
 #include <cmath>
 

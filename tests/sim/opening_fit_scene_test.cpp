@@ -1,4 +1,4 @@
-// Opening fit on the synthetic pouring scene (issue 5 §2 accuracy): the receiver's rim found
+// Opening fit on the synthetic pouring scene (its accuracy): the receiver's rim found
 // from 2 cm and 5° away within 2 mm and 1°, and failure reported when it cannot be found.
 #include <cmath>
 #include <cstdio>

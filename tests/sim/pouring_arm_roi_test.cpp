@@ -234,7 +234,7 @@ TEST(PouringArmRoi, AnExcludedArmInsideTheRoiConeYieldsNoPointsAndTheStreamIsSti
   EXPECT_GT(r.control.arm_points, 1000);
   EXPECT_GT(r.control.false_flow, 0) << "if the arm is no longer taken for flow, update the docs";
   // With it: nothing from the arm, no flow before the stream, the stream found and placed
-  // (the issue 2 bars, as the end-to-end tests score them).
+  // (the pouring bars, as the end-to-end tests score them).
   EXPECT_EQ(r.main.arm_matches, 0);
   EXPECT_EQ(r.main.arm_points, 0);
   EXPECT_EQ(r.main.false_flow, 0);

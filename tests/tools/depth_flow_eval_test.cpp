@@ -1,5 +1,5 @@
 // End to end on the walking-people scene: render, write the sequence with truth, run the
-// depth-flow pipeline and evaluate it (issue 4 §3), with odometry and with estimated
+// depth-flow pipeline and evaluate it, with odometry and with estimated
 // ego-motion, plus the static-scene false-positive check, at the pipeline's 640x480 (the
 // 90-frame figures come from `stereoflow-depthflow eval`, see docs/algorithms/depth_flow.md).
 // The scene is rendered anti-aliased (2x2 rays per pixel) as a lens would blur it: with one

@@ -1,7 +1,7 @@
 // End to end on generated scenes: stereoflow-sim's sequence -> the offline runner with the
 // scene's control.yaml (the planner's §VI cones) -> the evaluator.
 //
-// Asserted here are the issue 2 §5 bars that the default pipeline reaches on these scenes:
+// Asserted here are the accuracy bars (docs/benchmarks.md) that the default pipeline reaches on these scenes:
 // the false-positive rate on the no-flow scene with a moving container; every bar on the thin
 // water stream poured beside the cup; detection, horizontal position and depth bias on jelly and
 // on coke. NOT reached on every scenario, and therefore not asserted there (docs/benchmarks.md
@@ -68,7 +68,7 @@ TEST(PouringEndToEnd, NoFalseFlowFromAMovingContainer) {
   EXPECT_LE(s.report.false_positive_rate, 0.02);
 }
 
-// The detection and average-position bars of issue 2 §5 (the planner's requests applied).
+// The detection and average-position bars (the planner's requests applied).
 void expect_detection_and_position_bars(const Scored& s) {
   EXPECT_GT(s.stats.control_entries, 0u) << "the planner's requests must be applied";
   EXPECT_GE(s.report.recall, 0.95);

@@ -360,7 +360,7 @@ struct Image {
   bool empty() const { return width <= 0 || height <= 0 || pixels.empty(); }
 };
 
-/// FitOpening: the receiving container's rim and where to look for it (issue 5, paper §III).
+/// FitOpening: the receiving container's rim and where to look for it (paper §III).
 struct OpeningRequest {
   std::vector<Vec3> polyline;        ///< container frame (+z out of the opening), metres; empty = circle
   double circle_radius_m = 0.05;     ///< used when polyline is empty

@@ -1,7 +1,7 @@
 // Depth-flow pipeline stages at 640x480 on two rendered frames of the walking-people scene:
 // Disparity, DenseFlowDIS, DepthFlow, EgoMotion, MovingObjects, ObjectTracker, Avoidance and
 // the whole DepthFlowPipeline (default: disparity || flow; /0 the serial order; /2 the
-// default with the explicit left-right check of before session 4). Stages split
+// default with the explicit left-right check, the earlier default). Stages split
 // work over OpenCV's pool, so every benchmark reports wall time (UseRealTime): CPU time would
 // count the calling thread only.
 #include <benchmark/benchmark.h>
@@ -66,7 +66,7 @@ const Upstream& upstream() {
 }
 
 // Args: matcher (0 BM, 1 SGBM); left-right check (0 none, 1 the matcher's own = default,
-// 2 explicit on a mirrored second pass = the default before session 4); passes as two pool
+// 2 explicit on a mirrored second pass = the earlier default); passes as two pool
 // tasks (only matters for 2).
 void Disparity_(benchmark::State& state) {
   const Frames& f = frames();
@@ -192,7 +192,7 @@ void DepthFlowPipeline_(benchmark::State& state) {
   const Frames& f = frames();
   DepthFlowPipeline::Params p;
   p.parallel_stages = state.range(0) != 0;
-  if (state.range(0) == 2) {  // the default before session 4: explicit left-right check
+  if (state.range(0) == 2) {  // the earlier default: explicit left-right check
     p.disparity.left_right_check = true;
     p.disparity.matcher_disp12_max_diff = -1;
   }

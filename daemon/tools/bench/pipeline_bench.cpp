@@ -98,7 +98,7 @@ void stereo_update(benchmark::State& state, bool hold) {
   for (auto _ : state) step();
   state.SetItemsProcessed(state.iterations());
 }
-// The default pipeline (the still-stream hold on since session 6): the budget.
+// The default pipeline (the still-stream hold on): the 4 ms budget.
 void StereoUpdate(benchmark::State& state) { stereo_update(state, true); }
 BENCHMARK(StereoUpdate)->Unit(benchmark::kMillisecond);
 // The same with the still-stream hold off (pipeline.mask.hold.enabled: false).
