@@ -13,6 +13,7 @@
 
 #include <gtest/gtest.h>
 
+#include "command_output.hpp"
 #include "daemon/service/daemon_config.hpp"
 
 namespace stereoflow {
@@ -22,22 +23,7 @@ namespace fs = std::filesystem;
 
 const fs::path kUnit = fs::path(STEREOFLOW_SOURCE_DIR) / "systemd" / "stereoflowd.service";
 
-struct Result {
-  int status = -1;
-  std::string output;
-};
-
-Result run(const std::string& command) {
-  Result r;
-  FILE* p = ::popen((command + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int st = ::pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using testing::run_command;
 
 std::string read_file(const fs::path& p) {
   std::ifstream in(p);
@@ -46,7 +32,7 @@ std::string read_file(const fs::path& p) {
   return ss.str();
 }
 
-bool have_systemd_analyze() { return run("command -v systemd-analyze").status == 0; }
+bool have_systemd_analyze() { return run_command("command -v systemd-analyze").code == 0; }
 
 // A copy of the unit in a temp dir whose ExecStart points at a binary that exists here (the
 // daemon is not installed in /usr/local/bin on the build machine); everything else unchanged.
@@ -102,12 +88,12 @@ TEST(SystemdUnit, BoundsResourcesBindsAndRestarts) {
 TEST(SystemdUnit, VerifiesCleanly) {
   if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
   const fs::path copy = unit_copy_with_existing_exec();
-  const Result r = run("systemd-analyze verify " + copy.string());
-  std::printf("systemd-analyze verify: exit %d\n%s", r.status, r.output.c_str());
-  EXPECT_EQ(r.status, 0) << r.output;
+  const testing::CommandOutput r = run_command("systemd-analyze verify " + copy.string());
+  std::printf("systemd-analyze verify: exit %d\n%s", r.code, r.out.c_str());
+  EXPECT_EQ(r.code, 0) << r.out;
   // Warnings about our unit (unknown directives, bad values) count as failures too; lines
   // about other units installed on the machine do not.
-  std::istringstream lines(r.output);
+  std::istringstream lines(r.out);
   for (std::string line; std::getline(lines, line);) {
     EXPECT_EQ(line.find("stereoflowd"), std::string::npos) << line;
   }
@@ -119,21 +105,21 @@ TEST(SystemdUnit, VerifyRejectsABrokenUnit) {
   if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
   const fs::path copy = unit_copy_with_existing_exec();
   std::ofstream(copy, std::ios::app) << "\n[Service]\nWatchdogSecc=5\n";
-  const Result r = run("systemd-analyze verify " + copy.string());
-  EXPECT_NE(r.output.find("WatchdogSecc"), std::string::npos) << r.output;
+  const testing::CommandOutput r = run_command("systemd-analyze verify " + copy.string());
+  EXPECT_NE(r.out.find("WatchdogSecc"), std::string::npos) << r.out;
   fs::remove_all(copy.parent_path());
 }
 
 TEST(SystemdUnit, SecurityExposureIsAtMost2_5) {
   if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
-  const Result r = run("systemd-analyze security --offline=yes --no-pager " + kUnit.string());
+  const testing::CommandOutput r = run_command("systemd-analyze security --offline=yes --no-pager " + kUnit.string());
   std::smatch m;
   const std::regex re(R"(Overall exposure level for \S+: ([0-9]+\.[0-9]+))");
-  ASSERT_TRUE(std::regex_search(r.output, m, re)) << r.output;
+  ASSERT_TRUE(std::regex_search(r.out, m, re)) << r.out;
   const double exposure = std::stod(m[1]);
   std::printf("systemd-analyze security --offline=yes: overall exposure %.1f\n", exposure);
   RecordProperty("exposure", m[1].str());
-  EXPECT_LE(exposure, 2.5) << r.output;
+  EXPECT_LE(exposure, 2.5) << r.out;
 }
 
 }  // namespace
