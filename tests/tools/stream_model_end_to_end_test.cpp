@@ -7,7 +7,7 @@
 // stream's crossing of the rim plane (median <= 5 mm, p95 <= 15 mm), the landing point of the
 // parcel leaving now within p95 <= 15 mm, its lead over the average flow position (median
 // >= 50 ms over the path's moves), the exit speed and the flow speed at the rim within 10 %.
-// NOT met and therefore not asserted: the landing median <= 5 mm (6.8 mm: the moving
+// NOT met and therefore not asserted: the landing median <= 5 mm (6.6 mm: the moving
 // container's velocity is estimated from its last 0.1 s). The rate is for opaque liquids.
 #include <unistd.h>
 
