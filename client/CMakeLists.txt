@@ -155,8 +155,10 @@ function(stereoflow_client_wire_tests client_bin pythonpath)
     add_test(NAME client_python_package
       COMMAND ${STEREOFLOW_PYTHON3} ${PROJECT_SOURCE_DIR}/client/python/tests/test_package.py
         --daemon $<TARGET_FILE:stereoflowd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
-    set_tests_properties(client_python_package PROPERTIES LABELS client TIMEOUT ${_py_timeout}
-      ENVIRONMENT "PYTHONPATH=${pythonpath};PYTHONDONTWRITEBYTECODE=1")
+    # A venv, a wheel build and a daemon: minutes on a loaded 2-core machine.
+    math(EXPR _pkg_timeout "300 * ${STEREOFLOW_TEST_TIMEOUT_FACTOR}")
+    set_tests_properties(client_python_package PROPERTIES LABELS client TIMEOUT ${_pkg_timeout}
+      RUN_SERIAL TRUE ENVIRONMENT "PYTHONPATH=${pythonpath};PYTHONDONTWRITEBYTECODE=1")
   endif()
 endfunction()
 # Arguments are expanded now (in this directory's scope), the call runs at the end of the top.
