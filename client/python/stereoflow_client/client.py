@@ -7,8 +7,11 @@ recreated (ZeroMQ's "lazy pirate" pattern), so the client survives a daemon rest
 messages are read with :class:`Subscriber`, on the caller's thread.
 """
 
+from __future__ import annotations
+
 import math
 import struct
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import zmq
 import zmq.utils.z85
@@ -42,18 +45,18 @@ class StereoflowError(Exception):
     """A request failed. ``code`` is the daemon's Error.Code name (e.g. "OUT_OF_RANGE") or
     "TIMEOUT" / "BAD_REPLY" for client-side failures; ``field`` names the offending field."""
 
-    def __init__(self, code, message, field=""):
+    def __init__(self, code: str, message: str, field: str = "") -> None:
         super().__init__(f"{code}: {message}" + (f" (field {field})" if field else ""))
         self.code = code
         self.message = message
         self.field = field
 
     @property
-    def from_daemon(self):
+    def from_daemon(self) -> bool:
         return self.code not in ("TIMEOUT", "BAD_REPLY")
 
 
-def decode_fields(cloud, names, what="points"):
+def decode_fields(cloud: Any, names: Sequence[str], what: str = "points") -> List[Tuple[float, ...]]:
     """The named fields of every point of a PointCloud as a list of tuples, read by the
     declared fields (FLOAT32 or FLOAT64 at any offset), not by assuming the daemon's layout."""
     if cloud.count == 0 or not cloud.data:
@@ -82,12 +85,12 @@ def decode_fields(cloud, names, what="points"):
     return out
 
 
-def decode_points(cloud):
+def decode_points(cloud: Any) -> List[Tuple[float, ...]]:
     """The points of a PointCloud as a list of (x, y, z) tuples."""
     return decode_fields(cloud, ("x", "y", "z"))
 
 
-def decode_grid(depth_flow):
+def decode_grid(depth_flow: Any) -> List[Dict[str, float]]:
     """The grid of a DepthFlowFrame as dicts with u, v (px), x, y, z (m), vx, vy, vz (m/s,
     relative velocity) and du, dv (px, image motion), rectified left camera frame."""
     return [dict(zip(GRID_FIELDS, t)) for t in decode_fields(depth_flow.grid, GRID_FIELDS, "grid")]
@@ -98,7 +101,8 @@ def _vec3(msg, v):
     msg.x, msg.y, msg.z = x, y, z
 
 
-def cone(apex, axis, half_angle_deg, length_m, apply=None, frame="world"):
+def cone(apex: Sequence[float], axis: Sequence[float], half_angle_deg: float, length_m: float,
+         apply: Optional[str] = None, frame: str = "world") -> Any:
     """An ROI cone as a dict for :meth:`Client.set_roi` (metres; frame "world" or "container":
     then it follows the source container's poses, :meth:`Client.set_container_pose`)."""
     d = {"apex": apex, "axis": axis, "half_angle_deg": half_angle_deg, "length_m": length_m, "frame": frame}
@@ -107,7 +111,8 @@ def cone(apex, axis, half_angle_deg, length_m, apply=None, frame="world"):
     return d
 
 
-def box(min_corner, max_corner, apply=None, frame="world"):
+def box(min_corner: Sequence[float], max_corner: Sequence[float], apply: Optional[str] = None,
+        frame: str = "world") -> Any:
     """An ROI box as a dict for :meth:`Client.set_roi` (axis-aligned in its frame)."""
     d = {"min": min_corner, "max": max_corner, "frame": frame}
     if apply is not None:
@@ -120,7 +125,7 @@ def _flat_pose(T):
     return [float(v) for row in rows for v in row] if len(rows) == 4 else [float(v) for v in rows]
 
 
-def read_key_file(path):
+def read_key_file(path: str) -> str:
     """The Z85 CURVE key of a key file as ``stereoflowctl keygen`` writes it: its first line
     that is neither empty nor a '#' comment (docs/service.md). Raises ValueError otherwise."""
     try:
@@ -146,14 +151,14 @@ class CurveKeys:
     """CURVE for a daemon with api.security: the daemon's public key file (SERVER.pub) and this
     client's secret key file (CLIENT.secret, whose CLIENT.pub the daemon authorises)."""
 
-    def __init__(self, server_public_key_file, client_secret_key_file):
+    def __init__(self, server_public_key_file: str, client_secret_key_file: str) -> None:
         if not zmq.has("curve"):
             raise ValueError("this libzmq is built without CURVE (libsodium)")
         self.server_public = read_key_file(server_public_key_file).encode()
         self.client_secret = read_key_file(client_secret_key_file).encode()
         self.client_public = zmq.curve_public(self.client_secret)
 
-    def apply(self, sock):
+    def apply(self, sock: zmq.Socket) -> None:
         """Makes ``sock`` a CURVE client (before connect)."""
         sock.curve_serverkey = self.server_public
         sock.curve_publickey = self.client_public
@@ -166,9 +171,11 @@ class Client:
     ``server_public_key_file`` and ``client_secret_key_file`` both sockets use CURVE; a daemon
     that does not authorise the key answers nothing (TIMEOUT)."""
 
-    def __init__(self, pub_endpoint=DEFAULT_PUB, control_endpoint=DEFAULT_CONTROL,
-                 timeout_s=1.0, read_retries=1, context=None,
-                 server_public_key_file=None, client_secret_key_file=None):
+    def __init__(self, pub_endpoint: str = DEFAULT_PUB, control_endpoint: str = DEFAULT_CONTROL,
+                 timeout_s: float = 1.0, read_retries: int = 1,
+                 context: Optional[zmq.Context] = None,
+                 server_public_key_file: Optional[str] = None,
+                 client_secret_key_file: Optional[str] = None) -> None:
         self.pub_endpoint = pub_endpoint
         self.control_endpoint = control_endpoint
         self.timeout_s = timeout_s
@@ -182,7 +189,7 @@ class Client:
                 raise ValueError("CURVE needs both server_public_key_file and client_secret_key_file")
             self._keys = CurveKeys(server_public_key_file, client_secret_key_file)
 
-    def close(self):
+    def close(self) -> None:
         if self._req is not None:
             self._req.close(linger=0)
             self._req = None
@@ -235,18 +242,19 @@ class Client:
 
     # -- requests -------------------------------------------------------------------------
 
-    def status(self):
+    def status(self) -> Any:
         """GetStatus -> stereoflow.v1.Status."""
         return self._call("get_status", "status", True)
 
-    def latest(self, include_points=True):
+    def latest(self, include_points: bool = True) -> Any:
         """GetLatestFlow -> stereoflow.v1.FlowFrame, or None before the first update."""
         def fill(m):
             m.include_points = include_points
         r = self._call("get_latest_flow", "latest_flow", True, fill)
         return r.frame if r.available else None
 
-    def set_roi(self, cones=(), boxes=(), exclusions=(), apply="both"):
+    def set_roi(self, cones: Iterable[Any] = (), boxes: Iterable[Any] = (),
+                exclusions: Iterable[Any] = (), apply: str = "both") -> int:
         """SetRoi with cones/boxes as dicts (see :func:`cone`, :func:`box`) -> ROI version."""
         def fill(m):
             for c in cones:
@@ -269,19 +277,24 @@ class Client:
             m.apply = _APPLY[apply]
         return self._call("set_roi", "set_roi", False, fill).roi_version
 
-    def clear_roi(self):
+    def clear_roi(self) -> int:
         """ClearRoi (back to the daemon config's static ROI) -> the new ROI version."""
         return self._call("clear_roi", "clear_roi", False).roi_version
 
-    def set_camera_pose(self, T_world_camera, t_ns=0):
+    def set_camera_pose(self, T_world_camera: Sequence[Any], t_ns: int = 0) -> int:
         """SetCameraPose with 16 row-major numbers (or a 4x4 nested list) -> poses held."""
         def fill(m):
             m.t_ns = int(t_ns)
             m.t_world_camera.extend(_flat_pose(T_world_camera))
         return self._call("set_camera_pose", "set_camera_pose", False, fill).poses_held
 
-    def set_source_container(self, spout, box=None, cylinder=None, prism=None, margin_px=None,
-                             margin_m=None, keep_radius_m=None, keep_length_m=None, exit_velocity=None):
+    def set_source_container(self, spout: Sequence[float], box: Optional[Tuple[Any, Any]] = None,
+                             cylinder: Optional[Tuple[float, float, float]] = None,
+                             prism: Optional[Tuple[Any, float, float]] = None,
+                             margin_px: Optional[float] = None, margin_m: Optional[float] = None,
+                             keep_radius_m: Optional[float] = None,
+                             keep_length_m: Optional[float] = None,
+                             exit_velocity: Optional[Sequence[float]] = None) -> int:
         """SetSourceContainer (container frame, metres) -> container version. Exactly one shape:
         box=(min_xyz, max_xyz), cylinder=(radius_m, z_min_m, z_max_m) about the container's z,
         prism=([(x, y), ...], z_min_m, z_max_m) convex. exit_velocity=(x, y, z) m/s in the
@@ -304,35 +317,36 @@ class Client:
                     setattr(m, name, float(v))
         return self._call("set_source_container", "set_source_container", False, fill).container_version
 
-    def clear_source_container(self):
+    def clear_source_container(self) -> int:
         """ClearSourceContainer -> container version."""
         return self._call("clear_source_container", "clear_source_container", False).container_version
 
-    def set_container_pose(self, T_world_container, t_ns=0):
+    def set_container_pose(self, T_world_container: Sequence[Any], t_ns: int = 0) -> int:
         """SetContainerPose with 16 row-major numbers (or a 4x4 nested list) -> container poses held."""
         def fill(m):
             m.t_ns = int(t_ns)
             m.t_world_container.extend(_flat_pose(T_world_container))
         return self._call("set_container_pose", "set_container_pose", False, fill).poses_held
 
-    def get_config(self):
+    def get_config(self) -> Any:
         """GetConfig -> stereoflow.v1.ConfigReply (yaml, params, params_version)."""
         return self._call("get_config", "config", True)
 
-    def set_params(self, params):
+    def set_params(self, params: Dict[str, Any]) -> Any:
         """SetParams from a {name: value} dict, all or nothing -> stereoflow.v1.ParamsReply."""
         def fill(m):
             for k, v in params.items():
                 m.params.add(name=k, value=float(v))
         return self._call("set_params", "set_params", False, fill)
 
-    def pause(self):
+    def pause(self) -> bool:
         return self._call("pause", "pause", False).paused
 
-    def resume(self):
+    def resume(self) -> bool:
         return self._call("resume", "resume", False).paused
 
-    def start_recording(self, dir="", image_format="png", max_seconds=0.0, max_bytes=0):
+    def start_recording(self, dir: str = "", image_format: str = "png", max_seconds: float = 0.0,
+                        max_bytes: int = 0) -> Any:
         """StartRecording; the recording stops by itself after ``max_seconds`` or ``max_bytes``
         (0: the daemon's service.recording_max_* limits, which a request may only tighten)."""
         def fill(m):
@@ -344,15 +358,15 @@ class Client:
         # files (can exceed the request timeout on a loaded machine; at most 10 s more).
         return self._call("start_recording", "start_recording", False, fill, extra_wait_s=10.0)
 
-    def stop_recording(self):
+    def stop_recording(self) -> Any:
         # Answered once the daemon's writer has written what is queued (at most 60 s).
         return self._call("stop_recording", "stop_recording", False, extra_wait_s=60.0)
 
-    def snapshot(self):
+    def snapshot(self) -> Any:
         """GetSnapshot (waits for the next processed pair) -> stereoflow.v1.SnapshotReply."""
         return self._call("get_snapshot", "snapshot", True, extra_wait_s=1.5)
 
-    def latest_depth_flow(self, include_grid=False):
+    def latest_depth_flow(self, include_grid: bool = False) -> Optional[Any]:
         """GetLatestDepthFlow -> stereoflow.v1.LatestDepthFlow (depth_flow, objects, avoidance),
         or None before the first depth-flow update (or without that pipeline)."""
         def fill(m):
@@ -360,7 +374,7 @@ class Client:
         r = self._call("get_latest_depth_flow", "latest_depth_flow", True, fill)
         return r if r.available else None
 
-    def send_odometry(self, samples):
+    def send_odometry(self, samples: Sequence[Tuple[Any, ...]]) -> Any:
         """StreamOdometry. ``samples``: (t_ns, pose) with 16 row-major numbers, or
         (t_ns, (vx, vy, vz), (wx, wy, wz)) for a base-frame twist; t_ns 0 = now, increasing.
         -> stereoflow.v1.OdometryReply (accepted, samples_total, last_t_ns)."""
@@ -375,7 +389,7 @@ class Client:
                     _vec3(o.twist.angular_radps, s[2])
         return self._call("stream_odometry", "stream_odometry", False, fill)
 
-    def subscribe(self, topics=(TOPIC_SUMMARY,)):
+    def subscribe(self, topics: Sequence[str] = (TOPIC_SUMMARY,)) -> "Subscriber":
         """A :class:`Subscriber` to this daemon's PUB endpoint."""
         return Subscriber(self.pub_endpoint, topics, self._ctx, self._keys)
 
@@ -394,7 +408,8 @@ class Subscriber:
         TOPIC_AVOIDANCE: depth_flow_pb2.AvoidanceMsg,
     }
 
-    def __init__(self, endpoint, topics=(TOPIC_SUMMARY,), context=None, keys=None):
+    def __init__(self, endpoint: str, topics: Sequence[str] = (TOPIC_SUMMARY,),
+                 context: Optional[zmq.Context] = None, keys: Optional[CurveKeys] = None) -> None:
         for t in topics:
             if t not in self._TYPES:
                 raise ValueError(f"unknown topic {t!r}; known: {sorted(self._TYPES)}")
@@ -410,7 +425,7 @@ class Subscriber:
         self.last_sequence = {}
         self.gaps = 0
 
-    def recv(self, timeout_s=1.0):
+    def recv(self, timeout_s: Optional[float] = 1.0) -> Optional[Tuple[str, Any]]:
         """The next message of a subscribed topic, or None after ``timeout_s``."""
         deadline_ms = None if timeout_s is None else max(0, int(timeout_s * 1000))
         while True:
@@ -431,13 +446,13 @@ class Subscriber:
             self.last_sequence[topic] = seq
             return topic, msg
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Tuple[str, Any]]:
         while self._sock is not None:
             m = self.recv(None)
             if m is not None:
                 yield m
 
-    def close(self):
+    def close(self) -> None:
         if self._sock is not None:
             self._sock.close(linger=0)
             self._sock = None
@@ -449,7 +464,7 @@ class Subscriber:
         self.close()
 
 
-def average_relative(summary, target):
+def average_relative(summary: Any, target: Sequence[float]) -> Optional[Tuple[float, float, float]]:
     """(dx, dy, dz) of a FlowSummary's average from ``target``, or None without flow."""
     if not summary.flow or summary.n_points_avg == 0:
         return None
