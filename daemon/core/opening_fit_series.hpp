@@ -16,7 +16,7 @@ struct OpeningSeriesLimits {
 
 /// Combines fits of the same opening on successive pairs. Needs at least half of them fitted;
 /// the result is the fit of the pair whose centre is the medoid of the fitted ones, moved to
-/// their mean centre, with `pairs` (fitted pairs used), `spread_centre_m` / `spread_axis_deg`
+/// their mean centre and turned onto their mean axis, with `pairs` (fitted pairs used), `spread_centre_m` / `spread_axis_deg`
 /// (largest distance of a fitted pair's centre / axis from the result), the smallest margin
 /// and quality of the fitted pairs, and fitted = false ("unstable over pairs: …") when the
 /// spread exceeds the limits. Throws InputError on an empty list.

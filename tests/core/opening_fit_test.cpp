@@ -323,6 +323,43 @@ TEST_F(OpeningFitTest, CombinesSeveralPairsAndReportsTheSpread) {
   EXPECT_THROW(combine_opening_fits({}), InputError);
 }
 
+// The combined axis is the pairs' mean, and the spread is measured from it: three pairs tilted
+// -0.8, 0 and +0.8 degrees about x are one opening within the 1-degree limit, even when the
+// medoid by centre is the tilted one (its own axis is 1.6 degrees from the other extreme).
+TEST(OpeningFit, CombinedAxisIsTheMeanOfThePairsAxes) {
+  std::vector<OpeningFit> fits;
+  const double tilts_deg[] = {0.8, 0.0, -0.8};
+  const double xs_m[] = {0.0, 0.0004, -0.0004};  // the +0.8 degree pair is the centre medoid
+  for (int i = 0; i < 3; ++i) {
+    OpeningFit f;
+    f.fitted = true;
+    f.quality = 0.9;
+    cv::Matx33d R;
+    cv::Rodrigues(cv::Vec3d(tilts_deg[i] * CV_PI / 180.0, 0, 0), R);
+    // The polyline centroid sits 1 cm off the container origin, so turning must pivot on it.
+    const cv::Vec3d centre_local(0.01, 0, 0), centre(0.1 + xs_m[i], 0.2, 0.09);
+    const cv::Vec3d t = centre - R * centre_local;
+    f.T_world_container = cv::Matx44d(R(0, 0), R(0, 1), R(0, 2), t[0], R(1, 0), R(1, 1), R(1, 2), t[1],
+                                      R(2, 0), R(2, 1), R(2, 2), t[2], 0, 0, 0, 1);
+    f.centre_m = centre;
+    f.axis = cv::Vec3d(R(0, 2), R(1, 2), R(2, 2));
+    fits.push_back(f);
+  }
+  const OpeningFit all = combine_opening_fits(fits);
+  EXPECT_TRUE(all.fitted) << all.reason;
+  EXPECT_NEAR(all.spread_axis_deg, 0.8, 1e-6);
+  EXPECT_LT(angle_deg(all.axis, cv::Vec3d(0, 0, 1)), 1e-6);
+  const cv::Matx33d R(all.T_world_container(0, 0), all.T_world_container(0, 1), all.T_world_container(0, 2),
+                      all.T_world_container(1, 0), all.T_world_container(1, 1), all.T_world_container(1, 2),
+                      all.T_world_container(2, 0), all.T_world_container(2, 1), all.T_world_container(2, 2));
+  EXPECT_LT(cv::norm(R.t() * R - cv::Matx33d::eye()), 1e-12);  // still a rotation
+  EXPECT_LT(cv::norm(cv::Vec3d(R(0, 2), R(1, 2), R(2, 2)) - all.axis), 1e-12);  // the pose carries the axis
+  // The pose carries the combined centre at the polyline centroid's place.
+  const cv::Vec3d t(all.T_world_container(0, 3), all.T_world_container(1, 3), all.T_world_container(2, 3));
+  EXPECT_LT(cv::norm(R * cv::Vec3d(0.01, 0, 0) + t - all.centre_m), 1e-12);
+  EXPECT_LT(cv::norm(all.centre_m - cv::Vec3d(0.1, 0.2, 0.09)), 1e-12);
+}
+
 TEST(OpeningFit, RelateToOpening) {
   const OpeningShape shape = OpeningShape::circle(0.05, 32);
   OpeningFit fit;
