@@ -338,6 +338,8 @@ class PouringScene {
 struct PouringWriteOptions {
   std::string image_ext = "png";  ///< "png" or "jpg"
   PlannerProtocol protocol = PlannerProtocol::kPaper;  ///< what control.yaml holds
+  /// The right camera's delay behind the left one (ns, below one frame); < 0: the member's own.
+  int64_t right_offset_ns = -1;
   /// Called after each written frame with (frames done, frames total); may be empty.
   std::function<void(int64_t, int64_t)> progress;
 };

@@ -170,7 +170,7 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
 
 void write_pouring_sequence(const std::filesystem::path& dir, const PouringScenario& s,
                             uint64_t seed, const PouringWriteOptions& options) {
-  PouringScene scene(s, seed);
+  PouringScene scene(s, seed, options.right_offset_ns);
   SequenceWriter writer(dir, scene.calibration(), options.image_ext);
   std::error_code ec;
   std::filesystem::create_directories(dir / "truth_points", ec);

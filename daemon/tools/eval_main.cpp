@@ -27,7 +27,7 @@ int main(int argc, char** argv) {
       "average-position error (median and p95, horizontal and vertical, and the "
       "signed bias along the camera's optical axis), point precision and coverage.",
       "stereoflow-eval"};
-  std::string seq, out, json, plot_path;
+  std::string seq, out, json, plot_path, point_errors;
   EvalOptions opt;
   app.add_option("SEQ", seq, "sequence directory with truth.csv")->required();
   app.add_option("OUT", out, "results directory written by stereoflow-run")->required();
@@ -43,7 +43,12 @@ int main(int argc, char** argv) {
   app.add_option("--coverage-radius-m", opt.coverage_radius_m,
                  "a truth point is covered when a flow point is this close (m)")
       ->capture_default_str();
+  app.add_option("--point-errors", point_errors,
+                 "write one CSV row per scored point: its rectified-left pixel and disparity, its "
+                 "disparity and range error against the truth point nearest in the image, and that "
+                 "truth point's horizontal image velocity (px/s)");
   CLI11_PARSE(app, argc, argv);
+  opt.point_errors_csv = point_errors;
   try {
     const EvalReport rep = evaluate_run(seq, out, opt);
     std::cout << format_report(rep);

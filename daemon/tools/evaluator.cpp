@@ -11,6 +11,7 @@
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/pose_track.hpp"
+#include "daemon/core/rectification.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/control_script.hpp"
 #include "daemon/io/sequence.hpp"
@@ -44,6 +45,19 @@ std::string scenario_name(const fs::path& seq_dir) {
   } catch (const YAML::Exception&) {
   }
   return seq_dir.filename().string();
+}
+
+// A world point in the rectified left camera's frame at pose T_world_camera.
+cv::Vec3d rectified_left(const Rectifier& rect, const cv::Matx44d& T_world_camera, const cv::Point3f& X) {
+  const cv::Vec4d c = T_world_camera.inv() * cv::Vec4d(X.x, X.y, X.z, 1.0);
+  return rect.R1() * cv::Vec3d(c[0], c[1], c[2]);
+}
+
+// Its rectified-left pixel (u, v) and disparity f·B/z.
+cv::Vec3d pixel_and_disparity(const Rectifier& rect, const cv::Vec3d& x) {
+  const cv::Matx34d& P = rect.P1();
+  return {P(0, 0) * x[0] / x[2] + P(0, 2), P(1, 1) * x[1] / x[2] + P(1, 2),
+          rect.focal_px() * rect.baseline_m() / x[2]};
 }
 
 }  // namespace
@@ -84,6 +98,7 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   const std::vector<ResultRow> results = read_results(out_dir / "results.csv");
   const StereoCalibration calib = load_calibration(seq_dir / "calib.yaml");
   PoseTrack poses(calib.T_world_camera);
+  const Rectifier rect(calib);
   std::vector<ControlEntry> control;
   if (fs::exists(seq_dir / "control.yaml")) control = load_control_script(seq_dir / "control.yaml");
   ControlScriptPlayer player(control);
@@ -113,7 +128,18 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   };
 
   int detected = 0, false_pos = 0;
-  std::vector<double> horiz, vert, bias, precision, image_err, range_err, range_abs;
+  std::vector<double> horiz, vert, bias, precision, image_err, range_err, range_abs, disp_err, disp_abs;
+  std::FILE* point_csv = nullptr;
+  if (!opt.point_errors_csv.empty()) {
+    point_csv = std::fopen(opt.point_errors_csv.c_str(), "w");
+    if (point_csv == nullptr) throw InputError(opt.point_errors_csv.string(), "cannot open for writing");
+    std::fputs("index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s\n",
+               point_csv);
+  }
+  // The previous truth frame's points (rectified-left pixel and disparity) for the truth's
+  // horizontal image velocity.
+  std::vector<cv::Vec3d> prev_px, cur_px;
+  int64_t prev_index = -2, prev_t_ns = 0;
   size_t truth_pts_total = 0, truth_pts_covered = 0;
   const bool points = fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
   rep.has_points = points;
@@ -156,24 +182,51 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
       if (tp.empty()) continue;
       const cv::Matx44d T = poses.at(r.t_ns);
       const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)), static_cast<float>(T(2, 3)));
+      cur_px.clear();
+      for (const auto& q : tp) cur_px.push_back(pixel_and_disparity(rect, rectified_left(rect, T, q)));
+      const bool has_prev = prev_index == t.index - 1 && t.t_ns > prev_t_ns;
       for (const auto& p : rp) {
         double best = 1e30, best_cos = -2, range_q = 0;
+        size_t j_best = 0;
         const cv::Point3f a = p - C;
         const double range_p = cv::norm(a);
-        for (const auto& q : tp) {
+        for (size_t j = 0; j < tp.size(); ++j) {
+          const cv::Point3f& q = tp[j];
           best = std::min(best, static_cast<double>(cv::norm(p - q)));
           const cv::Point3f b = q - C;
           const double nb = cv::norm(b), c = a.dot(b) / (range_p * nb);
           if (c > best_cos) {
             best_cos = c;
             range_q = nb;
+            j_best = j;
           }
         }
         precision.push_back(best);
         image_err.push_back(std::acos(std::clamp(best_cos, -1.0, 1.0)) * range_p);
         range_err.push_back(range_p - range_q);
         range_abs.push_back(std::abs(range_p - range_q));
+        const cv::Vec3d pp = pixel_and_disparity(rect, rectified_left(rect, T, p));
+        const cv::Vec3d& qp = cur_px[j_best];
+        const double de = pp[2] - qp[2];
+        disp_err.push_back(de);
+        disp_abs.push_back(std::abs(de));
+        if (point_csv != nullptr) {
+          // The truth's sideways image motion at that row: the previous frame's truth point on
+          // the same row (within half a pixel) nearest in u.
+          double du_dt = kNaN;
+          if (has_prev) {
+            double best_du = 1e30;
+            for (const auto& o : prev_px)
+              if (std::abs(o[1] - qp[1]) <= 0.5 && std::abs(o[0] - qp[0]) < std::abs(best_du)) best_du = qp[0] - o[0];
+            if (best_du < 1e29) du_dt = best_du / (static_cast<double>(t.t_ns - prev_t_ns) * 1e-9);
+          }
+          std::fprintf(point_csv, "%lld,%lld,%.2f,%.2f,%.3f,%.4f,%.5f,%.1f\n", static_cast<long long>(r.index),
+                       static_cast<long long>(r.t_ns), pp[0], pp[1], pp[2], de, range_p - range_q, du_dt);
+        }
       }
+      prev_px.swap(cur_px);
+      prev_index = t.index;
+      prev_t_ns = t.t_ns;
       const double r2 = opt.coverage_radius_m * opt.coverage_radius_m;
       for (const auto& q : tp) {
         ++truth_pts_total;
@@ -203,6 +256,10 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   rep.point_image_error_median_m = quantile(image_err, 0.5);
   rep.point_range_error_median_m = quantile(range_err, 0.5);
   rep.point_range_error_median_abs_m = quantile(range_abs, 0.5);
+  rep.point_disparity_error_median_px = quantile(disp_err, 0.5);
+  rep.point_disparity_error_median_abs_px = quantile(disp_abs, 0.5);
+  if (point_csv != nullptr && std::fclose(point_csv) != 0)
+    throw InputError(opt.point_errors_csv.string(), "write failed");
   rep.coverage = truth_pts_total ? static_cast<double>(truth_pts_covered) / truth_pts_total : kNaN;
   return rep;
 }
@@ -240,10 +297,12 @@ std::string format_report(const EvalReport& r) {
                   "point precision     median %.1f mm, p95 %.1f mm (%d points)\n"
                   "  against the truth point nearest in the image: image error median %.1f mm,\n"
                   "  range error median %+.1f mm, median |range error| %.1f mm\n"
+                  "  disparity error median %+.2f px, median |disparity error| %.2f px\n"
                   "coverage            %.3f of truth points have a flow point within 1 cm\n",
                   mm(r.point_precision_median_m), mm(r.point_precision_p95_m), r.points_scored,
                   mm(r.point_image_error_median_m), mm(r.point_range_error_median_m),
-                  mm(r.point_range_error_median_abs_m), r.coverage);
+                  mm(r.point_range_error_median_abs_m), r.point_disparity_error_median_px,
+                  r.point_disparity_error_median_abs_px, r.coverage);
     s += buf;
   } else {
     s += "point precision     not scored (run stereoflow-run with --points)\n";
@@ -261,14 +320,16 @@ std::string report_json(const EvalReport& r) {
                 "\"vertical_median_m\":%.5f,\"vertical_p95_m\":%.5f,\"depth_bias_median_m\":%.5f,"
                 "\"has_points\":%s,\"points_scored\":%d,\"point_precision_median_m\":%.5f,"
                 "\"point_precision_p95_m\":%.5f,\"point_image_error_median_m\":%.5f,"
-                "\"point_range_error_median_m\":%.5f,\"point_range_error_median_abs_m\":%.5f,\"coverage\":%.4f}",
+                "\"point_range_error_median_m\":%.5f,\"point_range_error_median_abs_m\":%.5f,"
+                "\"point_disparity_error_median_px\":%.4f,\"point_disparity_error_median_abs_px\":%.4f,\"coverage\":%.4f}",
                 r.scenario.c_str(), r.frames, r.excluded, r.truth_flow_frames, r.truth_no_flow_frames,
                 num(r.recall), num(r.false_positive_rate), r.position_frames,
                 num(r.horizontal_median_m), num(r.horizontal_p95_m), num(r.vertical_median_m),
                 num(r.vertical_p95_m), num(r.depth_bias_median_m), r.has_points ? "true" : "false",
                 r.points_scored, num(r.point_precision_median_m), num(r.point_precision_p95_m),
                 num(r.point_image_error_median_m), num(r.point_range_error_median_m),
-                num(r.point_range_error_median_abs_m), num(r.coverage));
+                num(r.point_range_error_median_abs_m), num(r.point_disparity_error_median_px),
+                num(r.point_disparity_error_median_abs_px), num(r.coverage));
   std::string s = buf;
   s.pop_back();  // the closing brace: the latencies follow
   for (const auto& [key, lat] : {std::pair<const char*, const FlowLatency*>{"flow_on", &r.flow_on},

@@ -19,6 +19,10 @@ struct EvalOptions {
   /// The detector has followed a true flow change once this many consecutive result rows say
   /// the new state (docs/algorithms/synthetic_scenes.md, "Scoring").
   int latency_confirm_rows = 3;
+  /// When set, one CSV row per scored point is written here (frame, its rectified-left pixel
+  /// and disparity, its disparity and range error against the truth point nearest in the
+  /// image, and that truth point's horizontal image velocity).
+  std::filesystem::path point_errors_csv;
 };
 
 /// Latency of the detector after each change of the true flow state of one kind (flow starts,
@@ -68,6 +72,9 @@ struct EvalReport {
   /// separate where a point is seen from its disparity.
   double point_image_error_median_m = 0;
   double point_range_error_median_m = 0, point_range_error_median_abs_m = 0;
+  /// The same pairs in disparity (px, the default rectification of SEQ/calib.yaml): the
+  /// point's f·B/z minus the truth point's (z along the rectified optical axis; + = too near).
+  double point_disparity_error_median_px = 0, point_disparity_error_median_abs_px = 0;
   double coverage = 0;            ///< covered truth points / truth points (frames with results)
 };
 

@@ -1,5 +1,6 @@
 // stereoflow-sim: writes synthetic pouring sequences (docs/formats.md sequence directory with truth,
 // scene.yaml and control.yaml). See docs/algorithms/synthetic_scenes.md.
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <string>
@@ -25,12 +26,13 @@ stereoflow::PouringScenario scenario_of(const std::string& name, uint64_t seed, 
 }
 
 void write_one(const std::string& name, uint64_t seed, double seconds, const std::string& out,
-               bool jpg, stereoflow::PlannerProtocol protocol) {
+               bool jpg, stereoflow::PlannerProtocol protocol, int64_t right_offset_ns) {
   using namespace stereoflow;
   const PouringScenario s = scenario_of(name, seed, seconds);
   PouringWriteOptions opt;
   opt.image_ext = jpg ? "jpg" : "png";
   opt.protocol = protocol;
+  opt.right_offset_ns = right_offset_ns;
   Progress progress(name, "frames");
   opt.progress = [&](int64_t done, int64_t total) {
     if (done % 10 == 0 || done == total) progress.update(done, total);
@@ -47,7 +49,7 @@ int main(int argc, char** argv) {
       "stereoflow-eval. Scenarios: " + names_line()};
   std::string scenario = "water_path", out, protocol = "paper", control_out;
   uint64_t seed = 1;
-  double seconds = -1;
+  double seconds = -1, right_offset_ms = -1;
   bool list = false, all = false, jpg = false;
   app.add_option("--scenario", scenario, "scenario name (see --list)")->capture_default_str();
   app.add_option("--seed", seed,
@@ -66,6 +68,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--control-out", control_out,
                  "write only the planner's control script of --protocol to this file (no images)");
+  app.add_option("--right-offset-ms", right_offset_ms,
+                 "the right camera's capture delay behind the left one, in [0, one frame) ms "
+                 "(default: the member's own draw; 0: synchronized cameras up to the jitter)");
   app.add_flag("--list", list, "print the scenario names and exit");
   app.add_flag("--all", all, "write every scenario into OUT/<name>");
   app.add_flag("--jpg", jpg, "write JPEG images (like MJPEG cameras) instead of PNG");
@@ -82,6 +87,8 @@ int main(int argc, char** argv) {
       return 0;
     }
     const stereoflow::PlannerProtocol proto = stereoflow::planner_protocol(protocol);
+    const int64_t right_offset_ns =
+        right_offset_ms < 0 ? -1 : static_cast<int64_t>(std::llround(right_offset_ms * 1e6));
     if (!control_out.empty()) {
       const stereoflow::PouringScene scene(scenario_of(scenario, seed, seconds), seed);
       stereoflow::save_control_script(control_out, scene.planner_requests(proto));
@@ -93,9 +100,9 @@ int main(int argc, char** argv) {
     }
     if (all) {
       for (const auto& n : stereoflow::pouring_scenario_names())
-        write_one(n, seed, seconds, out + "/" + n, jpg, proto);
+        write_one(n, seed, seconds, out + "/" + n, jpg, proto, right_offset_ns);
     } else {
-      write_one(scenario, seed, seconds, out, jpg, proto);
+      write_one(scenario, seed, seconds, out, jpg, proto, right_offset_ns);
     }
   } catch (const stereoflow::InputError& e) {
     std::fprintf(stderr, "stereoflow-sim: %s\n", e.what());

@@ -6,11 +6,14 @@
 #include "daemon/tools/evaluator.hpp"
 
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include <unistd.h>
 
 #include <gtest/gtest.h>
 
+#include "daemon/core/rectification.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/sim/pouring_scene.hpp"
@@ -152,6 +155,81 @@ TEST_F(EvaluatorTest, PointErrorsSplitIntoImageAndRange) {
   EXPECT_NEAR(r.point_range_error_median_abs_m, 0.005, 1e-4);
   EXPECT_NEAR(r.point_image_error_median_m, 0.002, 1e-4);
   EXPECT_NE(report_json(r).find("\"point_range_error_median_m\":0.005"), std::string::npos) << report_json(r);
+}
+
+
+// Result points moved along their rays to a disparity 0.5 px larger than the truth's (f·B/z in
+// the rectified left camera) read a disparity error of +0.5 px; the per-point CSV carries it,
+// and the truth's sideways image velocity from the frame before.
+TEST_F(EvaluatorTest, PointDisparityErrorAndItsPerPointCsv) {
+  const StereoCalibration calib = pouring_rig_calibration();
+  const Rectifier rect(calib);
+  const double fb = rect.focal_px() * rect.baseline_m();
+  const cv::Matx44d T = calib.T_world_camera;
+  const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)), static_cast<float>(T(2, 3)));
+  const cv::Matx44d Tinv = T.inv();
+  auto rectified = [&](const cv::Point3f& q) {
+    const cv::Vec4d c = Tinv * cv::Vec4d(q.x, q.y, q.z, 1.0);
+    return rect.R1() * cv::Vec3d(c[0], c[1], c[2]);
+  };
+  fs::create_directories(dir_ / "seq" / "truth_points");
+  fs::create_directories(dir_ / "out" / "points");
+  constexpr double kDelta = 0.5;
+  std::vector<cv::Point3f> truth[2], result;
+  for (int k = 0; k < 50; ++k) {
+    truth[0].emplace_back(0.01f, 0.02f, 0.10f + 0.002f * static_cast<float>(k));
+    truth[1].emplace_back(0.01f, 0.025f, 0.10f + 0.002f * static_cast<float>(k));  // 5 mm sideways
+  }
+  for (const cv::Point3f& q : truth[1]) {
+    const double z = rectified(q)[2];
+    const double scale = 1.0 / (1.0 + kDelta * z / fb);  // z' = f B / (f B / z + delta)
+    result.push_back(C + (q - C) * static_cast<float>(scale));
+  }
+  write_points_csv(dir_ / "seq" / "truth_points" / "000040.csv", truth[0]);
+  write_points_csv(dir_ / "seq" / "truth_points" / "000041.csv", truth[1]);
+  write_points_csv(dir_ / "out" / "points" / "000040.csv", truth[0]);
+  write_points_csv(dir_ / "out" / "points" / "000041.csv", result);
+  EvalOptions opt;
+  opt.point_errors_csv = dir_ / "out" / "point_errors.csv";
+  const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out", opt);
+  ASSERT_EQ(r.points_scored, 100);
+  EXPECT_NEAR(r.point_disparity_error_median_abs_px, kDelta, 1e-3);  // nearest rank: 50 exact, 50 off
+  std::ifstream f(opt.point_errors_csv);
+  std::string line;
+  ASSERT_TRUE(std::getline(f, line));
+  EXPECT_EQ(line, "index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s");
+  int rows40 = 0, rows41 = 0;
+  while (std::getline(f, line)) {
+    std::stringstream ss(line);
+    std::string c[8];
+    for (auto& x : c) std::getline(ss, x, ',');
+    const double de = std::stod(c[5]);
+    if (c[0] == "40") {
+      ++rows40;
+      EXPECT_NEAR(de, 0.0, 1e-3) << line;
+      EXPECT_EQ(c[7], "nan") << "no frame before 40 was scored: " << line;
+      continue;
+    }
+    ++rows41;
+    EXPECT_NEAR(de, kDelta, 1e-3) << line;
+    // The truth point of this row one frame earlier: its rectified u then and now.
+    const double v = std::stod(c[3]);
+    const cv::Matx34d& P = rect.P1();
+    double best = 1e9, du = 0;
+    for (int k = 0; k < 50; ++k) {
+      const cv::Vec3d a = rectified(truth[0][static_cast<size_t>(k)]), b = rectified(truth[1][static_cast<size_t>(k)]);
+      const double vb = P(1, 1) * b[1] / b[2] + P(1, 2);
+      if (std::abs(vb - v) < best) {
+        best = std::abs(vb - v);
+        du = P(0, 0) * (b[0] / b[2] - a[0] / a[2]);
+      }
+    }
+    ASSERT_NE(c[7], "nan") << line;
+    EXPECT_NEAR(std::stod(c[7]), du / (kPeriodNs * 1e-9), 0.1 * std::abs(du) / (kPeriodNs * 1e-9) + 10.0) << line;
+  }
+  EXPECT_EQ(rows40, 50);
+  EXPECT_EQ(rows41, 50);
+  EXPECT_NE(report_json(r).find("\"point_disparity_error_median_px\":"), std::string::npos);
 }
 
 }  // namespace
