@@ -904,7 +904,11 @@ struct Service::Impl {
       c->set_name(h.name);
       const auto st = static_cast<SourceState>(h.state.load());
       c->set_state(state_name(st));
-      c->set_up(st == SourceState::kStreaming);
+      // Stalled (present, silent past the stall timeout) is known here before the capture thread
+      // gives up on its read: such a camera is not up, whatever state that thread still shows.
+      const int64_t last_frame = h.last_frame_ns.load();
+      const bool stalled = st != SourceState::kEnded && h.present.load() && last_frame != 0 && now - last_frame > h.stall_ns;
+      c->set_up(st == SourceState::kStreaming && !stalled);
       c->set_frames(h.frames.load());
       c->set_source_drops(h.source_dropped.load());
       c->set_queue_drops(queue[side]->dropped());
@@ -914,8 +918,7 @@ struct Service::Impl {
       const int64_t since = h.outage_since_ns.load();
       c->set_outages(h.outages.load());
       c->set_outage_total_s(static_cast<double>(h.outage_total_ns.load() + (since != 0 ? now - since : 0)) * 1e-9);
-      const int64_t last_frame = h.last_frame_ns.load();
-      c->set_stalled(st != SourceState::kEnded && h.present.load() && last_frame != 0 && now - last_frame > h.stall_ns);
+      c->set_stalled(stalled);
       c->set_misconfigured(h.misconfigured.load());
       if (c->misconfigured()) {
         std::lock_guard<std::mutex> lock(h.problem_mu);
