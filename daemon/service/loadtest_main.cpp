@@ -19,6 +19,8 @@
 #include <zmq.hpp>
 
 #include "daemon/capture/start_clock.hpp"
+#include "daemon/core/input_error.hpp"
+#include "daemon/service/curve_security.hpp"
 #include "daemon/service/stats.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/flow.pb.h"
@@ -67,11 +69,12 @@ int main(int argc, char** argv) {
   CLI::App app{
       "stereoflow-loadtest: latency, rate, drops and CPU of stereoflowd, measured from a subscriber.\n"
       "By default it starts its own stereoflowd (synthetic scene, ipc sockets in a temporary\n"
-      "directory); --pub/--control attach to a running one instead. Prints capture->publish\n"
+      "directory); --pub/--control attach to a running one instead (with --server-key and\n"
+      "--client-key for a daemon with api.security). Prints capture->publish\n"
       "latency p50/p99 (daemon side, from the FlowFrame headers) and capture->receive (this\n"
       "subscriber), pairs/s, sequence gaps, camera/queue drops and CPU use, then PASS or FAIL\n"
       "against the targets. Exit status 0 on PASS, 1 on FAIL, 2 on usage errors."};
-  std::string pub, control, daemon, config;
+  std::string pub, control, daemon, config, server_key, client_key;
   double seconds = 10;
   double minutes = 0;
   double warmup_s = 2;
@@ -90,6 +93,10 @@ int main(int argc, char** argv) {
                  "the started daemon's synthetic right camera runs this many ms after the left one\n"
                  "(0..16.6, the camera phase; default: the scene's, from its seed)")
       ->check(CLI::Range(0.0, 16.6));
+  app.add_option("--server-key", server_key,
+                 "attach, CURVE: the daemon's public key file (its api.security; SERVER.pub of stereoflowctl keygen)");
+  app.add_option("--client-key", client_key,
+                 "attach, CURVE: this client's secret key file (CLIENT.secret; CLIENT.pub authorised by the daemon)");
   CLI11_PARSE(app, argc, argv);
   if (minutes > 0) seconds = minutes * 60;
   if (!pub.empty() && right_offset_ms >= 0) {
@@ -99,6 +106,27 @@ int main(int argc, char** argv) {
   if (pub.empty() != control.empty()) {
     std::fprintf(stderr, "--pub and --control go together\n");
     return 2;
+  }
+  // CURVE keys (docs/service.md, "Who may talk to the daemon"): Z85 text, as keygen writes them.
+  std::string server_public, client_public, client_secret;
+  if (!server_key.empty() || !client_key.empty()) {
+    if (pub.empty() || server_key.empty() || client_key.empty()) {
+      std::fprintf(stderr, "--server-key and --client-key go together, with --pub/--control\n");
+      return 2;
+    }
+    try {
+      server_public = stereoflow::read_curve_key_file(server_key);
+      client_secret = stereoflow::read_curve_key_file(client_key);
+    } catch (const stereoflow::InputError& e) {
+      std::fprintf(stderr, "%s\n", e.what());
+      return 2;
+    }
+    char derived[41] = {};
+    if (zmq_curve_public(derived, client_secret.c_str()) != 0) {
+      std::fprintf(stderr, "%s: not a CURVE secret key\n", client_key.c_str());
+      return 2;
+    }
+    client_public = derived;
   }
 
   pid_t child = 0;
@@ -145,6 +173,11 @@ int main(int argc, char** argv) {
   sub.set(zmq::sockopt::rcvhwm, 100000);
   sub.set(zmq::sockopt::subscribe, "flow");
   sub.set(zmq::sockopt::subscribe, "status");
+  if (!server_public.empty()) {
+    sub.set(zmq::sockopt::curve_serverkey, server_public);
+    sub.set(zmq::sockopt::curve_publickey, client_public);
+    sub.set(zmq::sockopt::curve_secretkey, client_secret);
+  }
   sub.connect(pub);
 
   Samples daemon_ms, receive_ms;

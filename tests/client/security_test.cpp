@@ -9,6 +9,8 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <thread>
 
@@ -194,6 +196,36 @@ TEST_F(SecureDaemon, StereoflowctlTakesTheKeyFiles) {
                                       keys_->planner.string() + ".secret", "status"});
   EXPECT_EQ(missing.exit_code, 1);
   EXPECT_NE(missing.err.find("/nonexistent.pub"), std::string::npos) << missing.err;
+}
+
+// stereoflow-loadtest attached to the CURVE daemon: with the authorised key it measures the
+// daemon's updates; with a stranger's key it receives none. Only what it received is asserted
+// (its PASS/FAIL verdict is about latency on this machine).
+TEST_F(SecureDaemon, StereoflowLoadtestTakesTheKeyFiles) {
+  const std::string loadtest = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflow-loadtest";
+  auto run = [&](const std::string& client_secret) {
+    return run_process({loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(), "--warmup", "0",
+                        "--seconds", "2", "--server-key", keys_->server.string() + ".pub", "--client-key",
+                        client_secret},
+                       keys_->dir.path(), ::stereoflow::testing::scaled(std::chrono::milliseconds(60000)));
+  };
+  const auto updates = [](const std::string& out) {
+    const size_t at = out.find("updates received");
+    return at == std::string::npos ? -1L : std::atol(out.c_str() + at + std::strlen("updates received"));
+  };
+  const ProcessResult owner = run(keys_->planner.string() + ".secret");
+  EXPECT_GT(updates(owner.out), 0) << owner.out << owner.err;
+  const ProcessResult stranger = run(keys_->stranger.string() + ".secret");
+  EXPECT_EQ(updates(stranger.out), 0) << stranger.out << stranger.err;
+  EXPECT_EQ(stranger.exit_code, 1) << "a loadtest that received nothing must FAIL";
+  const ProcessResult missing = run_process({loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(),
+                                             "--server-key", "/nonexistent.pub", "--client-key",
+                                             keys_->planner.string() + ".secret"},
+                                            keys_->dir.path());
+  EXPECT_EQ(missing.exit_code, 2);
+  EXPECT_NE(missing.err.find("/nonexistent.pub"), std::string::npos) << missing.err;
+  const ProcessResult alone = run_process({loadtest, "--server-key", keys_->server.string() + ".pub"}, keys_->dir.path());
+  EXPECT_EQ(alone.exit_code, 2) << "keys without the endpoints to attach to";
 }
 
 TEST_F(SecureDaemon, AClientKeyAddedToTheDirectoryIsAdmittedAtItsNextConnection) {
