@@ -2,6 +2,7 @@
 # stereoflowd executable and the stereoflow-loadtest tool. Fuzz targets with STEREOFLOW_FUZZ.
 pkg_check_modules(LIBZMQ REQUIRED IMPORTED_TARGET libzmq)
 pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)  # the Foxglove camera images
 
 file(GLOB _service_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 file(GLOB _service_mains CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_main.cpp)
@@ -13,7 +14,7 @@ target_link_libraries(stereoflow_service
   PUBLIC stereoflow_capture stereoflow_proto stereoflow_foxglove_proto stereoflow_sim stereoflow_io
          stereoflow_core
          PkgConfig::LIBZMQ PkgConfig::LIBSYSTEMD Threads::Threads
-  PRIVATE stereoflow_warnings)
+  PRIVATE stereoflow_warnings PkgConfig::TURBOJPEG)
 target_compile_definitions(stereoflow_service PUBLIC STEREOFLOW_VERSION="${PROJECT_VERSION}")
 # websocketpp's headers are C++17 (C++20 refuses their template-id constructors): the one file
 # that includes them is built as C++17 and exposes only a plain interface (ws_transport.hpp).

@@ -316,8 +316,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
 
   if (const YAML::Node fg = root["foxglove"]) {
     col([&] {
-      yaml_reject_unknown(fg, {"enabled", "address", "port", "client_buffer_kib", "max_clients"}, file,
-                          "foxglove");
+      yaml_reject_unknown(fg, {"enabled", "address", "port", "client_buffer_kib", "max_clients", "image_rate_hz",
+                               "image_overlay", "jpeg_quality"},
+                          file, "foxglove");
     });
     FoxgloveConfig& f = c.foxglove;
     col([&] { yaml_read(fg, "enabled", f.enabled, file, "foxglove"); });
@@ -330,6 +331,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] { yaml_read(fg, "port", f.port, file, "foxglove", 0, 65535); });
     col([&] { yaml_read(fg, "client_buffer_kib", f.client_buffer_kib, file, "foxglove", 64, 1 << 20); });
     col([&] { yaml_read(fg, "max_clients", f.max_clients, file, "foxglove", 1, 64); });
+    col([&] { yaml_read(fg, "image_rate_hz", f.image_rate_hz, file, "foxglove", 0.0, 60.0); });
+    col([&] { yaml_read(fg, "image_overlay", f.image_overlay, file, "foxglove"); });
+    col([&] { yaml_read(fg, "jpeg_quality", f.jpeg_quality, file, "foxglove", 1, 100); });
   }
 
   if (svc) {
@@ -458,6 +462,9 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::Key << "port" << YAML::Value << c.foxglove.port;
   e << YAML::Key << "client_buffer_kib" << YAML::Value << c.foxglove.client_buffer_kib;
   e << YAML::Key << "max_clients" << YAML::Value << c.foxglove.max_clients;
+  e << YAML::Key << "image_rate_hz" << YAML::Value << c.foxglove.image_rate_hz;
+  e << YAML::Key << "image_overlay" << YAML::Value << c.foxglove.image_overlay;
+  e << YAML::Key << "jpeg_quality" << YAML::Value << c.foxglove.jpeg_quality;
   e << YAML::EndMap;
   const ServiceParams& s = c.service;
   e << YAML::Key << "service" << YAML::Value << YAML::BeginMap;

@@ -50,6 +50,9 @@ struct FoxgloveConfig {
   int port = 8765;                    ///< `foxglove.port` (0: any free port, logged)
   int client_buffer_kib = 4096;       ///< `foxglove.client_buffer_kib`: per-client send buffer
   int max_clients = 8;                ///< `foxglove.max_clients`
+  double image_rate_hz = 5;           ///< `foxglove.image_rate_hz`: camera images per second (0: none)
+  bool image_overlay = false;         ///< `foxglove.image_overlay`: the flow mask in red on the images
+  int jpeg_quality = 80;              ///< `foxglove.jpeg_quality`: 1-100
 };
 
 /// Which pipelines the daemon runs on the camera pairs.

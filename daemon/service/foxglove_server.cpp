@@ -9,6 +9,8 @@
 #include <nlohmann/json.hpp>
 
 #include "daemon/capture/start_clock.hpp"
+#include "daemon/service/foxglove_images.hpp"
+#include "daemon/service/foxglove_scene.hpp"
 #include "daemon/service/log.hpp"
 #include "daemon/service/ws_transport.hpp"
 #include "descriptor_set.hpp"
@@ -45,27 +47,42 @@ std::string base64(const std::string& in) {
   return out;
 }
 
-// A daemon topic as a Foxglove channel: forwarded as it is, or (points) converted.
+// A Foxglove channel: a daemon topic forwarded as it is, or converted (points; the scene, sent
+// with every summary and when the volumes in force change).
+enum class Convert { kNone, kPoints, kScene, kImages };
 struct Channel {
   uint32_t id;
   const char* daemon_topic;
   const char* topic;
   const char* schema;
-  bool convert_points;
+  Convert convert;
 };
+constexpr uint32_t kSceneChannel = 6;
 const Channel kChannels[] = {
-    {1, "flow", "/flow/points", "foxglove.PointCloud", true},
-    {2, "flow.summary", "/flow/summary", "stereoflow.v1.FlowSummaryMsg", false},
-    {3, "status", "/status", "stereoflow.v1.Status", false},
-    {4, "objects", "/depth_flow/objects", "stereoflow.v1.ObjectsFrame", false},
-    {5, "avoidance", "/depth_flow/avoidance", "stereoflow.v1.AvoidanceMsg", false},
+    {1, "flow", "/flow/points", "foxglove.PointCloud", Convert::kPoints},
+    {2, "flow.summary", "/flow/summary", "stereoflow.v1.FlowSummaryMsg", Convert::kNone},
+    {3, "status", "/status", "stereoflow.v1.Status", Convert::kNone},
+    {4, "objects", "/depth_flow/objects", "stereoflow.v1.ObjectsFrame", Convert::kNone},
+    {5, "avoidance", "/depth_flow/avoidance", "stereoflow.v1.AvoidanceMsg", Convert::kNone},
+    {kSceneChannel, "flow.summary", "/scene", "foxglove.SceneUpdate", Convert::kScene},
+    // From the pipeline's frames through FoxgloveImages, not from a topic.
+    {7, "", "/camera/left", "foxglove.CompressedImage", Convert::kImages},
+    {8, "", "/camera/right", "foxglove.CompressedImage", Convert::kImages},
+    {9, "", "/camera/left/calibration", "foxglove.CameraCalibration", Convert::kImages},
+    {10, "", "/camera/right/calibration", "foxglove.CameraCalibration", Convert::kImages},
+    {11, "", "/tf", "foxglove.FrameTransform", Convert::kImages},
 };
+constexpr uint32_t kImageChannel[2] = {7, 8}, kCalibrationChannel[2] = {9, 10}, kTfChannel = 11;
 
 }  // namespace
 
 struct FoxgloveServer::Impl {
-  Impl(zmq::context_t& ctx, std::string feed_endpoint, FoxgloveConfig cfg)
-      : config(std::move(cfg)), feed(std::move(feed_endpoint)), sub(ctx, zmq::socket_type::sub) {}
+  Impl(zmq::context_t& ctx, std::string feed_endpoint, FoxgloveConfig cfg, const ServiceState& state)
+      : config(std::move(cfg)),
+        feed(std::move(feed_endpoint)),
+        sub(ctx, zmq::socket_type::sub),
+        scene(state),
+        images(config, state.rectifier_ptr()) {}
 
   struct Client {
     std::map<uint32_t, uint32_t> subscriptions;  // subscription id -> channel id
@@ -83,6 +100,10 @@ struct FoxgloveServer::Impl {
   v1::FlowFrame frame;
   v1::FlowSummaryMsg summary;
   foxglove::PointCloud cloud;
+  FoxgloveScene scene;
+  FoxgloveImages images;
+  FoxgloveImages::Encoded encoded;  // swapped with the encoder's
+  bool scene_due = false;  // a client subscribed to /scene: send it without waiting for a summary
   std::string in, payload, packet;
 
   void text(ClientId h, const std::string& s) { ws.send(h, s.data(), s.size(), false); }
@@ -105,6 +126,23 @@ struct FoxgloveServer::Impl {
   void on_close(ClientId h) {
     clients.erase(h);
     n_clients.store(clients.size());
+    subscriptions_changed();
+  }
+
+  void subscriptions_changed() {
+    bool any = false;
+    for (const Channel& ch : kChannels) any |= ch.convert == Convert::kImages && wanted(ch.id);
+    images.set_wanted(any);
+  }
+
+  void images_if_ready() {
+    if (!images.take(encoded)) return;
+    for (int side = 0; side < 2; ++side) {
+      const uint64_t t = static_cast<uint64_t>(encoded.t_ns[side]);
+      deliver(kCalibrationChannel[side], t, encoded.calibration[side]);
+      deliver(kImageChannel[side], t, encoded.image[side]);
+    }
+    for (const std::string& tf : encoded.transforms) deliver(kTfChannel, static_cast<uint64_t>(encoded.t_ns[0]), tf);
   }
 
   void on_message(ClientId h, bool binary, const std::string& payload) {
@@ -141,6 +179,7 @@ struct FoxgloveServer::Impl {
           status(h, 2, "subscribe: subscription id " + std::to_string(id) + " is in use");
         } else {
           c.subscriptions[id] = channel;
+          scene_due |= channel == kSceneChannel;
         }
       }
     } else if (op == "unsubscribe") {
@@ -153,6 +192,7 @@ struct FoxgloveServer::Impl {
     } else {
       status(h, 1, "operation \"" + op + "\" is not supported by stereoflowd");
     }
+    subscriptions_changed();
   }
 
   bool wanted(uint32_t channel) const {
@@ -181,14 +221,30 @@ struct FoxgloveServer::Impl {
     }
   }
 
+  void send_scene(int64_t t_ns, const v1::FlowSummary* s) {
+    scene.update(t_ns, s, payload);
+    deliver(kSceneChannel, static_cast<uint64_t>(t_ns), payload);
+    scene_due = false;
+  }
+
+  // The scene when a subscriber has not got it yet or the volumes changed (between summaries).
+  void scene_if_due() {
+    if ((scene_due || scene.changed()) && wanted(kSceneChannel)) send_scene(monotonic_now_ns(), nullptr);
+  }
+
   void on_daemon_message(const std::string& topic, const zmq::message_t& body) {
+    bool parsed = false;
     for (const Channel& ch : kChannels) {
-      if (topic != ch.daemon_topic || !wanted(ch.id)) continue;
-      in.assign(static_cast<const char*>(body.data()), body.size());
+      if (ch.convert == Convert::kImages || topic != ch.daemon_topic || !wanted(ch.id)) continue;
+      if (!parsed) in.assign(static_cast<const char*>(body.data()), body.size());
+      parsed = true;
       const std::string& bytes = in;
       uint64_t t_ns = static_cast<uint64_t>(monotonic_now_ns());
-      if (ch.convert_points) {
-        if (!frame.ParseFromString(bytes)) return;
+      if (ch.convert == Convert::kScene) {
+        if (!summary.ParseFromString(bytes)) continue;
+        send_scene(summary.header().t_left_ns(), &summary.summary());
+      } else if (ch.convert == Convert::kPoints) {
+        if (!frame.ParseFromString(bytes)) continue;
         const v1::PointCloud& p = frame.points();
         t_ns = static_cast<uint64_t>(frame.header().t_left_ns());
         cloud.Clear();
@@ -211,7 +267,6 @@ struct FoxgloveServer::Impl {
           t_ns = static_cast<uint64_t>(summary.header().t_left_ns());
         deliver(ch.id, t_ns, bytes);
       }
-      return;
     }
   }
 
@@ -245,7 +300,8 @@ struct FoxgloveServer::Impl {
 
     sub.set(zmq::sockopt::rcvhwm, 64);  // a stalled server loses messages, the daemon never waits
     sub.set(zmq::sockopt::linger, 0);
-    for (const Channel& ch : kChannels) sub.set(zmq::sockopt::subscribe, ch.daemon_topic);
+    for (const Channel& ch : kChannels)
+      if (ch.convert != Convert::kImages) sub.set(zmq::sockopt::subscribe, ch.daemon_topic);
     sub.connect(feed);
   }
 
@@ -262,14 +318,17 @@ struct FoxgloveServer::Impl {
         }
         on_daemon_message(topic.to_string(), body);
       }
+      scene_if_due();
+      images_if_ready();
       ws.poll();  // write what was just queued, without waiting for the next round
     }
     ws.close_all("stereoflowd stops");
   }
 };
 
-FoxgloveServer::FoxgloveServer(zmq::context_t& ctx, std::string feed, FoxgloveConfig config)
-    : impl_(std::make_unique<Impl>(ctx, std::move(feed), std::move(config))) {}
+FoxgloveServer::FoxgloveServer(zmq::context_t& ctx, std::string feed, FoxgloveConfig config,
+                               const ServiceState& state)
+    : impl_(std::make_unique<Impl>(ctx, std::move(feed), std::move(config), state)) {}
 
 FoxgloveServer::~FoxgloveServer() { stop(); }
 
@@ -289,6 +348,12 @@ void FoxgloveServer::start() {
 void FoxgloveServer::stop() {
   impl_->stopping.store(true, std::memory_order_release);
   if (thread_.joinable()) thread_.join();
+}
+
+bool FoxgloveServer::offer_images(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left,
+                                  const cv::Mat& flow_right, int64_t t_left_ns, int64_t t_right_ns,
+                                  const cv::Matx44d& T_world_camera) {
+  return impl_->images.offer(left, right, flow_left, flow_right, t_left_ns, t_right_ns, T_world_camera);
 }
 
 FoxgloveServer::Counters FoxgloveServer::counters() const {

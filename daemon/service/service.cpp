@@ -23,6 +23,7 @@
 #include "daemon/capture/source_config.hpp"
 #include "daemon/capture/synthetic_source.hpp"
 #include "daemon/core/input_error.hpp"
+#include "daemon/core/opening_rim.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/tunables.hpp"
 #include "daemon/service/camera_step.hpp"
@@ -686,6 +687,8 @@ struct Service::Impl {
     int64_t t_cap = capture_time(L);
     if (R) t_cap = std::max(t_cap, capture_time(*R));
     latency_ms.add(static_cast<double>(t_done - t_cap) * 1e-6);
+    // The Foxglove camera channels take a copy when one is due (after publishing: never in the latency).
+    if (foxglove && R) foxglove->offer_images(L.image.gray, R->image.gray, L.image.flow, R->image.flow, L.image.t_ns, R->image.t_ns, T);
 
     if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified) deliver_snapshot(stage, L, *R, T);
   }
@@ -883,11 +886,10 @@ struct Service::Impl {
     matx_to_proto(T_rect_world, *s.mutable_t_rectified_world());
     roi_to_proto(stage.roi(), *s.mutable_roi());
     if (const auto op = state.opening()) {  // the fitted rim, for the snapshot PNG
-      const cv::Point3d c = op->shape.centre();
-      for (const cv::Point3d& p : op->shape.polyline_m) {
-        const cv::Point3d q = c + (p - c) * op->fit.scale;
-        const cv::Vec4d w = op->fit.T_world_container * cv::Vec4d(q.x, q.y, q.z, 1.0);
-        for (int k = 0; k < 3; ++k) s.add_opening(w[k]);
+      for (const cv::Point3d& w : opening_rim_world(op->shape, op->fit)) {
+        s.add_opening(w.x);
+        s.add_opening(w.y);
+        s.add_opening(w.z);
       }
     }
     state.deliver_snapshot(std::move(s));
@@ -1217,7 +1219,7 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
     // The Foxglove server reads what is published through its own subscriber (inproc).
     static constexpr const char* kFoxgloveFeed = "inproc://stereoflow.foxglove";
     m.pub.bind(kFoxgloveFeed);
-    m.foxglove = std::make_unique<FoxgloveServer>(m.ctx, kFoxgloveFeed, config.foxglove);
+    m.foxglove = std::make_unique<FoxgloveServer>(m.ctx, kFoxgloveFeed, config.foxglove, *state_);
   }
   logf(LogLevel::kInfo, "publishing on %s, control on %s", config.api.pub_endpoint.c_str(),
        config.api.control_endpoint.c_str());

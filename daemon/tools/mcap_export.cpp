@@ -7,10 +7,10 @@
 #include <fstream>
 #include <sstream>
 
-#include <opencv2/core/quaternion.hpp>
 #include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
+#include "daemon/io/foxglove_fields.hpp"
 #include "daemon/io/mcap_writer.hpp"
 #include "daemon/io/sequence.hpp"
 #include "daemon/tools/results_io.hpp"
@@ -86,18 +86,7 @@ void json_node(const YAML::Node& n, std::string& out) {
   }
 }
 
-void set_time(google::protobuf::Timestamp* ts, int64_t t_ns) {
-  ts->set_seconds(t_ns / 1000000000);
-  ts->set_nanos(static_cast<int32_t>(t_ns % 1000000000));
-}
-
-void set_rotation(foxglove::Quaternion* q, const cv::Matx33d& R) {
-  const auto quat = cv::Quatd::createFromRotMat(R);
-  q->set_w(quat.w);
-  q->set_x(quat.x);
-  q->set_y(quat.y);
-  q->set_z(quat.z);
-}
+void set_time(google::protobuf::Timestamp* ts, int64_t t_ns) { foxglove_set_time(ts, t_ns); }
 
 foxglove::CameraCalibration calibration(const StereoCalibration& c, int side) {
   foxglove::CameraCalibration m;
@@ -204,28 +193,8 @@ McapExportStats export_mcap(const fs::path& seq_dir, const fs::path& out,
   const StereoCalibration& calib = seq.calib;
   foxglove::CameraCalibration cal[2] = {calibration(calib, 0), calibration(calib, 1)};
   foxglove::FrameTransform world_left, left_right;
-  world_left.set_parent_frame_id("world");
-  world_left.set_child_frame_id("camera_left");
-  {
-    const cv::Matx44d& T = calib.T_world_camera;
-    world_left.mutable_translation()->set_x(T(0, 3));
-    world_left.mutable_translation()->set_y(T(1, 3));
-    world_left.mutable_translation()->set_z(T(2, 3));
-    set_rotation(world_left.mutable_rotation(),
-                 cv::Matx33d(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0),
-                             T(2, 1), T(2, 2)));
-  }
-  left_right.set_parent_frame_id("camera_left");
-  left_right.set_child_frame_id("camera_right");
-  {
-    // X_right = R X_left + T: the right camera in the left frame is R^T, -R^T T.
-    const cv::Matx33d Rt = calib.R.t();
-    const cv::Vec3d t = -(Rt * calib.T);
-    left_right.mutable_translation()->set_x(t[0]);
-    left_right.mutable_translation()->set_y(t[1]);
-    left_right.mutable_translation()->set_z(t[2]);
-    set_rotation(left_right.mutable_rotation(), Rt);
-  }
+  foxglove_set_transform(&world_left, "world", "camera_left", calib.T_world_camera);
+  foxglove_set_transform(&left_right, "camera_left", "camera_right", T_left_right(calib.R, calib.T));
 
   size_t next_control = 0, next_result = 0;
   std::string buf;

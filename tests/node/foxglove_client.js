@@ -6,6 +6,12 @@
 //       then send three bad messages and collect the status replies; prints one JSON object
 //   node foxglove_client.js URL slow SECONDS    subscribe to everything and stop reading for
 //       SECONDS (the socket paused), then close; prints what arrived
+//   node foxglove_client.js URL scene SECONDS   subscribe to /scene only and print one JSON line
+//       each time its ROI cones differ from the last message's (then exit after SECONDS)
+//
+// In check mode latencyMs is capture -> client (the points' timestamp) and publishMs is
+// publish -> client (the summaries' header.t_done_ns), both against this process's
+// CLOCK_MONOTONIC (process.hrtime), the daemon's clock.
 //
 // Exits 1 naming the failure (no serverInfo or advertise within 10 s, a message that does not
 // decode).
@@ -22,14 +28,28 @@ function fail(msg) {
 
 const [url, mode, secondsArg] = process.argv.slice(2);
 const seconds = Number(secondsArg || 3);
-if (!url || !["check", "slow"].includes(mode)) fail("usage: node foxglove_client.js URL check|slow SECONDS");
+if (!url || !["check", "slow", "scene"].includes(mode)) fail("usage: node foxglove_client.js URL check|slow|scene SECONDS");
 
 const ws = new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
 const client = new FoxgloveClient({ ws });
-const out = { serverInfo: null, channels: [], counts: {}, decoded: {}, statuses: [], latencyMs: {} };
+const out = { serverInfo: null, channels: [], counts: {}, decoded: {}, statuses: [], latencyMs: {}, publishMs: {} };
 const bySub = new Map();
 const types = new Map();
 const latency = [];
+const publish = [];
+let lastCones = null;
+
+// The ROI cones of a decoded SceneUpdate (entity "roi"), rounded to the millimetre.
+function sceneCones(m) {
+  const roi = (m.entities || []).find((e) => e.id === "roi");
+  if (!roi) return null;
+  const mm = (v) => Math.round((v || 0) * 1000);
+  return (roi.cylinders || []).map((c) => ({
+    centre: [mm(c.pose.position.x), mm(c.pose.position.y), mm(c.pose.position.z)],
+    size: [mm(c.size.x), mm(c.size.y), mm(c.size.z)],
+    bottom: c.bottomScale ?? c.bottom_scale ?? 0, top: c.topScale ?? c.top_scale ?? 0,
+  }));
+}
 let timer = setTimeout(() => fail("no serverInfo/advertise within 10 s"), 10000);
 
 client.on("error", (e) => fail(`error: ${e && e.message ? e.message : e}`));
@@ -41,7 +61,7 @@ client.on("advertise", (channels) => {
     out.channels.push({ id: ch.id, topic: ch.topic, schemaName: ch.schemaName, encoding: ch.encoding });
     const set = descriptor.FileDescriptorSet.decode(Buffer.from(ch.schema, "base64"));
     types.set(ch.id, protobuf.Root.fromDescriptor(set).lookupType(ch.schemaName));
-    bySub.set(client.subscribe(ch.id), ch);
+    if (mode !== "scene" || ch.topic === "/scene") bySub.set(client.subscribe(ch.id), ch);
   }
   if (mode === "slow") ws._socket.pause();
   setTimeout(finish, seconds * 1000);
@@ -55,10 +75,30 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     latency.push(Number(process.hrtime.bigint() - BigInt(timestamp)) / 1e6);
   }
   const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
+  if (ch.schemaName === "foxglove.CompressedImage") {
+    // Arrival times, for the rate; every image a JPEG.
+    const now = Number(process.hrtime.bigint()) / 1e9;
+    const r = out.images || (out.images = {});
+    const q = r[ch.topic] || (r[ch.topic] = { n: 0, first: now, last: now });
+    q.n += 1;
+    q.last = now;
+    const m = types.get(ch.id).decode(bytes);
+    if (m.format !== "jpeg" || m.data[0] !== 0xff || m.data[1] !== 0xd8) fail(`${ch.topic}: not a JPEG`);
+    q.frameId = m.frameId ?? m.frame_id;
+  }
+  if (ch.topic === "/scene") {
+    const m = types.get(ch.id).toObject(types.get(ch.id).decode(bytes), { longs: String, defaults: true });
+    const ids = (m.entities || []).map((e) => e.id);
+    if (!ids.includes("roi") || !ids.includes("flow")) fail(`/scene without its roi and flow entities: ${ids}`);
+    const cones = JSON.stringify(sceneCones(m));
+    if (mode === "scene" && cones !== lastCones) console.log(JSON.stringify({ cones: sceneCones(m), ids }));
+    lastCones = cones;
+  }
   if (ch.topic === "/flow/summary") {
     // Which updates arrived: the header's sequence counts every update the daemon published.
     const m = types.get(ch.id).decode(bytes);
     const seq = Number(m.header.sequence);
+    publish.push(Number(process.hrtime.bigint() - BigInt((m.header.tDoneNs ?? m.header.t_done_ns).toString())) / 1e6);
     const q = out.summarySeq || (out.summarySeq = { first: seq, last: seq, n: 0 });
     q.first = Math.min(q.first, seq);
     q.last = Math.max(q.last, seq);
@@ -81,11 +121,17 @@ function finish() {
     console.log(JSON.stringify(out));
     process.exit(0);
   }
-  latency.sort((a, b) => a - b);
-  if (latency.length) {
-    out.latencyMs = { n: latency.length, p50: latency[Math.floor(latency.length * 0.5)],
-                      p99: latency[Math.min(latency.length - 1, Math.floor(latency.length * 0.99))] };
+  if (mode === "scene") {
+    ws.close();
+    process.exit(0);
   }
+  const percentiles = (v) => {
+    v.sort((a, b) => a - b);
+    return v.length ? { n: v.length, p50: v[Math.floor(v.length * 0.5)],
+                        p99: v[Math.min(v.length - 1, Math.floor(v.length * 0.99))] } : {};
+  };
+  out.latencyMs = percentiles(latency);
+  out.publishMs = percentiles(publish);
   const before = out.statuses.length;
   ws.send("this is not json");
   ws.send(JSON.stringify({ op: "subscribe", subscriptions: [{ id: 999, channelId: 12345 }] }));
