@@ -307,10 +307,12 @@ struct FoxgloveServer::Impl {
 
   void run() {
     zmq::message_t topic, body;
+    // One wait for both sources: a client's frames and the feed (its ZMQ_FD signals an edge
+    // once what it announced is drained, hence the events check first). The 5 ms bound is for
+    // the encoded images, the stop flag, and a feed left undrained by the cap below.
+    const int feed_fd = static_cast<int>(sub.get(zmq::sockopt::fd));
     while (!stopping.load(std::memory_order_acquire)) {
-      ws.poll();
-      zmq::pollitem_t item{sub.handle(), 0, ZMQ_POLLIN, 0};
-      zmq::poll(&item, 1, std::chrono::milliseconds(5));
+      if (!(sub.get(zmq::sockopt::events) & ZMQ_POLLIN)) ws.wait(feed_fd, 5);
       for (int n = 0; n < 256; ++n) {
         if (!sub.recv(topic, zmq::recv_flags::dontwait)) break;
         if (!topic.more() || !sub.recv(body, zmq::recv_flags::none)) continue;

@@ -4,6 +4,8 @@
 #include <websocketpp/config/asio_no_tls.hpp>
 #include <websocketpp/server.hpp>
 
+#include <unistd.h>
+
 #include <map>
 #include <stdexcept>
 
@@ -21,6 +23,10 @@ struct WsTransport::Impl {
   std::map<Hdl, ClientId, std::owner_less<Hdl>> by_hdl;
   ClientId next = 1;
   int port = 0;
+  // wait(): the caller's descriptor (a dup, owned here) and its pending readiness wait.
+  std::unique_ptr<asio::posix::stream_descriptor> watched;
+  int watched_fd = -1;
+  bool armed = false, fd_ready = false;
 
   WsServer::connection_ptr con(ClientId id) const {
     auto it = by_id.find(id);
@@ -49,6 +55,12 @@ void WsTransport::listen(const std::string& address, int port, Handlers handlers
   m.ws.clear_error_channels(websocketpp::log::elevel::all);
   m.ws.init_asio(&m.io);
   m.ws.set_reuse_addr(true);
+  // Each message is written as soon as it is sent: without TCP_NODELAY, Nagle's algorithm holds
+  // a small frame back until the previous one is acknowledged (up to the peer's delayed ACK).
+  m.ws.set_socket_init_handler([](Hdl, asio::ip::tcp::socket& s) {
+    std::error_code ec;
+    s.set_option(asio::ip::tcp::no_delay(true), ec);
+  });
   m.ws.set_validate_handler([&m](Hdl h) {
     auto c = m.ws.get_con_from_hdl(h);
     std::string chosen;
@@ -88,6 +100,29 @@ int WsTransport::port() const { return impl_->port; }
 
 void WsTransport::poll() { impl_->io.poll(); }
 
+void WsTransport::wait(int fd, int limit_ms) {
+  Impl& m = *impl_;
+  if (m.watched_fd != fd) {
+    if (m.watched) m.watched->cancel();
+    m.io.poll();  // the cancelled wait's handler, before its descriptor goes
+    m.watched = std::make_unique<asio::posix::stream_descriptor>(m.io, ::dup(fd));
+    m.watched_fd = fd;
+    m.armed = m.fd_ready = false;
+  }
+  if (!m.armed) {
+    m.armed = true;
+    m.watched->async_wait(asio::posix::stream_descriptor::wait_read, [&m](const std::error_code& ec) {
+      m.armed = false;
+      if (!ec) m.fd_ready = true;
+    });
+  }
+  const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(limit_ms);
+  while (!m.fd_ready && m.io.run_one_until(end)) {
+  }
+  m.fd_ready = false;
+  m.io.poll();
+}
+
 bool WsTransport::send(ClientId id, const void* data, size_t size, bool binary) {
   auto c = impl_->con(id);
   if (!c) return false;
@@ -104,6 +139,7 @@ void WsTransport::close_all(const std::string& reason) {
   Impl& m = *impl_;
   std::error_code ec;
   m.ws.stop_listening(ec);
+  if (m.watched) m.watched->cancel();
   const auto ids = m.by_id;
   for (const auto& [id, h] : ids) m.ws.close(h, websocketpp::close::status::going_away, reason, ec);
   for (int i = 0; i < 50 && !m.by_id.empty(); ++i) {
