@@ -24,11 +24,13 @@ inline void foxglove_set_vec(foxglove::Vector3* v, const cv::Vec3d& x) {
   v->set_z(x[2]);
 }
 
+/// q and -q are the same rotation: written with w >= 0.
 inline void foxglove_set_rotation(foxglove::Quaternion* q, const cv::Quatd& r) {
-  q->set_w(r.w);
-  q->set_x(r.x);
-  q->set_y(r.y);
-  q->set_z(r.z);
+  const double s = r.w < 0 ? -1.0 : 1.0;
+  q->set_w(s * r.w);
+  q->set_x(s * r.x);
+  q->set_y(s * r.y);
+  q->set_z(s * r.z);
 }
 
 inline void foxglove_set_rotation(foxglove::Quaternion* q, const cv::Matx33d& R) {

@@ -68,8 +68,8 @@ bool FoxgloveImages::offer(const cv::Mat& left, const cv::Mat& right, const cv::
   t_ns_[0] = t_left_ns;
   t_ns_[1] = t_right_ns ? t_right_ns : t_left_ns;
   T_world_camera_ = T_world_camera;
-  // The next pair due one period after this one, or now when this one is late by more.
-  next_due_ns_ = std::max(next_due_ns_ + period_ns_, t_left_ns - period_ns_ / 2);
+  // The next pair due a period after the due time, or after this pair when it came a period late.
+  next_due_ns_ = next_due_ns_ + period_ns_ > t_left_ns ? next_due_ns_ + period_ns_ : t_left_ns + period_ns_;
   busy_flag_.store(true, std::memory_order_release);
   {
     std::lock_guard<std::mutex> lock(mu_);
