@@ -506,6 +506,9 @@ struct Service::Impl {
           meta.right_sequence = static_cast<uint64_t>(R->image.sequence);
           meta.capture_ns = std::max(capture_time(L), capture_time(*R));
           df_queue.push(L.rectified, R->rectified, meta);
+          // Without the pouring pipeline the Foxglove cameras get the rectified pair here.
+          if (foxglove && !pouring)
+            foxglove->offer_images(L.rectified, R->rectified, cv::Mat(), cv::Mat(), L.image.t_ns, R->image.t_ns, T);
         }
         if (fifo_size[0] > 0 && fifo[0][fifo_head[0]] == pair.left.handle) release_slot(0, fifo_pop(0));
         if (pairer.oldest_right_in_use() < 0) {

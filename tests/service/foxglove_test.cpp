@@ -269,6 +269,37 @@ TEST_F(FoxgloveDaemon, SceneCarriesTheRoiConesInForceAndFollowsSetRoi) {
   expect_cones(second["cones"], {0.35});
 }
 
+TEST(FoxgloveDepthFlow, TheCamerasComeFromTheDepthFlowPipelineAlone) {
+  if (const std::string why = node_missing(); !why.empty()) GTEST_SKIP() << why;
+  const int port = free_port();
+  // The harness's service section goes on with the pipeline.
+  Daemon d("  pipeline: depth_flow\nfoxglove:\n  enabled: true\n  port: " + std::to_string(port) +
+               "\n  image_rate_hz: 10\n",
+           "foxglove_df");
+  // Ready: a first depth-flow update was published (the walking scene renders for a while).
+  v1::Request req;
+  req.mutable_get_latest_depth_flow();
+  ASSERT_TRUE(wait_for(
+      [&] {
+        v1::Reply r;
+        return d.request(req, r, 500ms) && r.has_latest_depth_flow() && r.latest_depth_flow().available();
+      },
+      90000ms))
+      << d.log();
+  ASSERT_TRUE(wait_for([&] { return port_open(port); }, 10000ms)) << d.log();
+  const Output c = client(port, "check", 3);
+  ASSERT_EQ(c.code, 0) << c.out;
+  const json r = json::parse(c.out.substr(c.out.find('{')));
+  for (const char* side : {"left", "right"}) {
+    const std::string topic = std::string("/camera/") + side;
+    EXPECT_EQ(r["decoded"][topic], "foxglove.CompressedImage") << c.out;
+    ASSERT_TRUE(r.contains("images") && r["images"].contains(topic)) << c.out;
+    EXPECT_GE(r["images"][topic]["n"].get<double>(), 5) << c.out;
+  }
+  EXPECT_EQ(r["decoded"]["/tf"], "foxglove.FrameTransform") << c.out;
+  EXPECT_GT(r["counts"]["/depth_flow/objects"].get<double>(), 5) << c.out;
+}
+
 TEST(FoxgloveConfig, KeysAreCheckedAndDefaultToOffOnLoopback) {
   const DaemonConfig def = parse_daemon_config("", "t.yaml");
   EXPECT_FALSE(def.foxglove.enabled);
