@@ -64,6 +64,20 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   }
   EXPECT_TRUE(relative) << "no summary with an average flow position";
 
+  // The snapshot draws the fitted rim: a closed polyline at the fitted size about the centre.
+  v1::Request snap;
+  snap.mutable_get_snapshot();
+  v1::Reply snap_reply;  // r still holds the fit
+  ASSERT_TRUE(d.request(snap, snap_reply, std::chrono::milliseconds(20000))) << d.log();
+  ASSERT_TRUE(snap_reply.has_snapshot()) << snap_reply.error().message();
+  const auto& rim = snap_reply.snapshot().opening();
+  ASSERT_GE(rim.size(), 3 * 16);
+  ASSERT_EQ(rim.size() % 3, 0);
+  for (int i = 0; i < rim.size(); i += 3) {
+    const double dx = rim[i] - f.centre().x(), dy = rim[i + 1] - f.centre().y(), dz = rim[i + 2] - f.centre().z();
+    EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), L.receiver_radius_m * f.scale(), 1e-6);
+  }
+
   // A bad polyline is rejected with the field named.
   v1::Request bad = fit_request(0, 0, 0);
   for (double v : {0.0, 0.0, 0.0, 0.1, 0.0, 0.0}) bad.mutable_fit_opening()->add_polyline(v);
