@@ -26,7 +26,7 @@ struct WsTransport::Impl {
   // wait(): the caller's descriptor (a dup, owned here) and its pending readiness wait.
   std::unique_ptr<asio::posix::stream_descriptor> watched;
   int watched_fd = -1;
-  bool armed = false, fd_ready = false;
+  bool armed = false;
 
   WsServer::connection_ptr con(ClientId id) const {
     auto it = by_id.find(id);
@@ -107,19 +107,15 @@ void WsTransport::wait(int fd, int limit_ms) {
     m.io.poll();  // the cancelled wait's handler, before its descriptor goes
     m.watched = std::make_unique<asio::posix::stream_descriptor>(m.io, ::dup(fd));
     m.watched_fd = fd;
-    m.armed = m.fd_ready = false;
+    m.armed = false;
   }
   if (!m.armed) {
     m.armed = true;
-    m.watched->async_wait(asio::posix::stream_descriptor::wait_read, [&m](const std::error_code& ec) {
-      m.armed = false;
-      if (!ec) m.fd_ready = true;
-    });
+    m.watched->async_wait(asio::posix::stream_descriptor::wait_read, [&m](const std::error_code&) { m.armed = false; });
   }
-  const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(limit_ms);
-  while (!m.fd_ready && m.io.run_one_until(end)) {
-  }
-  m.fd_ready = false;
+  // Returns after the first handler (a client's frame, a write done, or the descriptor), so the
+  // caller acts on what it changed at once.
+  m.io.run_one_for(std::chrono::milliseconds(limit_ms));
   m.io.poll();
 }
 

@@ -37,7 +37,7 @@ class WsTransport {
   /// Runs the handlers that are ready; returns at once.
   void poll();
   /// Waits until a handler is ready or `fd` turns readable (edge: the caller drains what `fd`
-  /// signals before calling again), at most `limit_ms`; runs the ready handlers.
+  /// signals before calling again), at most `limit_ms`; runs the ready handlers and returns.
   void wait(int fd, int limit_ms);
   bool send(ClientId id, const void* data, size_t size, bool binary);
   /// Bytes queued for the client and not yet written to its socket (0 for an unknown id).
