@@ -68,30 +68,66 @@ double tukey(double dist2, double c2) {
 
 }  // namespace
 
+// Each band keeps the share an even stride over the points in height order would give it.
+void thin_by_height(const std::vector<cv::Point3f>& in, size_t cap, std::vector<cv::Point3f>& out) {
+  const size_t n = in.size();
+  if (n <= cap) {
+    out.insert(out.end(), in.begin(), in.end());
+    return;
+  }
+  constexpr int kBands = 64;
+  float z_lo = in[0].z, z_hi = in[0].z;
+  for (const cv::Point3f& p : in) {
+    z_lo = std::min(z_lo, p.z);
+    z_hi = std::max(z_hi, p.z);
+  }
+  const double scale = z_hi > z_lo ? kBands / (static_cast<double>(z_hi) - z_lo) : 0.0;
+  auto band = [&](float z) {
+    const double t = (z - z_lo) * scale;
+    return t > 0 ? std::min(kBands - 1, static_cast<int>(t)) : 0;
+  };
+  std::array<size_t, kBands> count{}, quota{}, seen{};
+  for (const cv::Point3f& p : in) ++count[static_cast<size_t>(band(p.z))];
+  // Band b holds height ranks [r, r + count); the stride's picks floor(i n / cap) among them
+  // number ceil((r + count) cap / n) - ceil(r cap / n).
+  size_t r = 0;
+  for (size_t b = 0; b < kBands; ++b) {
+    quota[b] = ((r + count[b]) * cap + n - 1) / n - (r * cap + n - 1) / n;
+    r += count[b];
+  }
+  for (const cv::Point3f& p : in) {
+    const size_t b = static_cast<size_t>(band(p.z)), j = seen[b]++;
+    if ((j + 1) * quota[b] / count[b] > j * quota[b] / count[b]) out.push_back(p);
+  }
+}
+
 StreamModel::StreamModel() : StreamModel(Params{}) {}
 
 StreamModel::StreamModel(const Params& p) { set_params(p); }
 
 void StreamModel::set_params(const Params& p) {
   const bool same_size = !slots_.empty() && p.history_updates == params_.history_updates &&
-                         p.max_points_per_update == params_.max_points_per_update &&
+                         p.max_fit_points == params_.max_fit_points &&
                          p.ransac_points == params_.ransac_points;
   params_ = p;
   params_.history_updates = std::max(0, p.history_updates);
-  params_.max_points_per_update = std::max(1, p.max_points_per_update);
+  params_.max_fit_points = std::max(params_.history_updates + 1, p.max_fit_points);
   params_.ransac_points = std::max(3, p.ransac_points);
   if (same_size) return;  // the history stays
   const int slots = params_.history_updates + 1;
   slots_.assign(static_cast<size_t>(slots), {});
-  for (auto& s : slots_) s.reserve(static_cast<size_t>(params_.max_points_per_update));
+  for (auto& s : slots_) s.reserve(static_cast<size_t>(points_per_update()));
   slot_t_.assign(static_cast<size_t>(slots), 0);
-  const size_t n = static_cast<size_t>(slots) * static_cast<size_t>(params_.max_points_per_update);
+  const size_t n = static_cast<size_t>(slots) * static_cast<size_t>(points_per_update());
   pts_.reserve(n);
   w_.resize(n);
   tmp_.resize(n);
+  d2_.resize(n);
   subset_.resize(static_cast<size_t>(params_.ransac_points));
   reset();
 }
+
+int StreamModel::points_per_update() const { return params_.max_fit_points / (params_.history_updates + 1); }
 
 void StreamModel::reset() {
   for (auto& s : slots_) s.clear();
@@ -140,18 +176,13 @@ bool StreamModel::landing_plane(StreamPlane& p) const {
 
 void StreamModel::update(const std::vector<cv::Point3f>& points, int64_t t_ns, StreamFit& out) {
   t_ns_ = t_ns;
-  const size_t cap = static_cast<size_t>(params_.max_points_per_update);
+  const size_t cap = static_cast<size_t>(points_per_update());
   // A time going backwards (a replay loop) starts over.
   for (size_t k = 0; k < slots_.size(); ++k)
     if (!slots_[k].empty() && slot_t_[k] > t_ns) reset();
   std::vector<cv::Point3f>& slot = slots_[static_cast<size_t>(next_slot_)];
   slot.clear();
-  const size_t n = points.size();
-  if (n <= cap) {
-    slot.insert(slot.end(), points.begin(), points.end());
-  } else {
-    for (size_t i = 0; i < cap; ++i) slot.push_back(points[i * n / cap]);
-  }
+  thin_by_height(points, cap, slot);
   slot_t_[static_cast<size_t>(next_slot_)] = t_ns;
   next_slot_ = (next_slot_ + 1) % static_cast<int>(slots_.size());
 
@@ -235,32 +266,44 @@ void StreamModel::fit(StreamFit& out) {
   cv::Matx33d N = cv::Matx33d::zeros();
   double var_r = 0;
   if (ballistic) {
+    // d2_ holds each point's squared distance to cv_, so that a pass computes it once: the
+    // weights and moments read it, the step's acceptance test writes the new curve's.
+    for (int i = 0; i < n; ++i) d2_[static_cast<size_t>(i)] = cv_.dist2(pts_[static_cast<size_t>(i)]);
     const int iterations = params_.refine_iterations + params_.odr_iterations;
     for (int iter = 0; iter < iterations && ballistic; ++iter) {
       const bool odr = iter >= params_.refine_iterations;
-      double sx = 0, sy = 0;
+      // Weights, the robust cost and the weighted moments of (x, y) about the current origin.
+      double sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, cost_old = 0;
       sw = 0;
       for (int i = 0; i < n; ++i) {
         const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
-        const double w = tukey(cv_.dist2(p), c_tukey2);
+        const double q = d2_[static_cast<size_t>(i)], w = tukey(q, c_tukey2);
+        const double dx = p[0] - cv_.ox, dy = p[1] - cv_.oy;
         w_[static_cast<size_t>(i)] = w;
+        cost_old += std::min(q, c_tukey2);
         sw += w;
-        sx += w * p[0];
-        sy += w * p[1];
-      }
-      if (sw < 3) { ballistic = false; break; }
-      // A known exit point joins as one heavy point (a soft constraint through the spout).
-      const double ws = has_exit_ ? params_.exit_point_weight * sw : 0.0;
-      const double ox = (sx + ws * exit_[0]) / (sw + ws), oy = (sy + ws * exit_[1]) / (sw + ws);
-      double sxx = ws * (exit_[0] - ox) * (exit_[0] - ox), sxy = ws * (exit_[0] - ox) * (exit_[1] - oy),
-             syy = ws * (exit_[1] - oy) * (exit_[1] - oy);
-      for (int i = 0; i < n; ++i) {
-        const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
-        const double w = w_[static_cast<size_t>(i)], dx = p[0] - ox, dy = p[1] - oy;
+        sx += w * dx;
+        sy += w * dy;
         sxx += w * dx * dx;
         sxy += w * dx * dy;
         syy += w * dy * dy;
       }
+      if (sw < 3) { ballistic = false; break; }
+      // A known exit point joins as one heavy point (a soft constraint through the spout).
+      const double ws = has_exit_ ? params_.exit_point_weight * sw : 0.0;
+      if (has_exit_) {
+        const double ex = exit_[0] - cv_.ox, ey = exit_[1] - cv_.oy;
+        sx += ws * ex;
+        sy += ws * ey;
+        sxx += ws * ex * ex;
+        sxy += ws * ex * ey;
+        syy += ws * ey * ey;
+      }
+      const double W = sw + ws, mx_ = sx / W, my_ = sy / W;
+      const double ox = cv_.ox + mx_, oy = cv_.oy + my_;
+      sxx -= W * mx_ * mx_;
+      sxy -= W * mx_ * my_;
+      syy -= W * my_ * my_;
       const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);
       double hx = std::cos(th), hy = std::sin(th);
       if (hx * cv_.hx + hy * cv_.hy < 0) { hx = -hx; hy = -hy; }
@@ -307,16 +350,15 @@ void StreamModel::fit(StreamFit& out) {
       if (!solved && !odr) { ballistic = false; break; }
       if (!solved) break;
       nc.c0 = c[0]; nc.c1 = c[1]; nc.c2 = c[2];
-      if (odr) {
-        // Kept only while it lowers the robust cost.
-        double cost_old = 0, cost_new = 0;
-        for (int i = 0; i < n; ++i) {
-          const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
-          cost_old += std::min(cv_.dist2(p), c_tukey2);
-          cost_new += std::min(nc.dist2(p), c_tukey2);
-        }
-        if (cost_new >= cost_old) break;
+      double cost_new = 0;
+      for (int i = 0; i < n; ++i) {
+        const double q = nc.dist2(pts_[static_cast<size_t>(i)]);
+        d2_[static_cast<size_t>(i)] = q;
+        cost_new += std::min(q, c_tukey2);
       }
+      // An orthogonal step is kept only while it lowers the robust cost (d2_ is not used
+      // after the loop: the final pass recomputes it).
+      if (odr && cost_new >= cost_old) break;
       cv_ = nc;
     }
   }
@@ -331,6 +373,7 @@ void StreamModel::fit(StreamFit& out) {
       const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
       const double dd = cv_.d(p), ee = cv_.e(p), r = p[2] - cv_.z(dd), s = cv_.slope(dd);
       const double q = ee * ee + r * r / (1 + s * s);
+      d2_[static_cast<size_t>(i)] = q;  // unchanged by the flip of the direction below
       const double w = tukey(q, c_tukey2), wp = w / (1 + s * s);
       sw += w;
       swdd += w * dd * dd;
@@ -354,7 +397,7 @@ void StreamModel::fit(StreamFit& out) {
       const double q_lo = quantile(tmp_, ni, 0.02), q_hi = quantile(tmp_, ni, 0.98);
       int k = 0;
       for (int i = 0; i < n; ++i)
-        if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(k++)] = cv_.e(pts_[static_cast<size_t>(i)]);
+        if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(k++)] = cv_.e(pts_[static_cast<size_t>(i)]);
       e_lo = quantile(tmp_, k, 0.02);
       e_hi = quantile(tmp_, k, 0.98);
       // Travel along the stream beyond the spread across it (a vertical stream has as much of
@@ -365,7 +408,7 @@ void StreamModel::fit(StreamFit& out) {
         cv_.hx = -cv_.hx; cv_.hy = -cv_.hy; cv_.c1 = -cv_.c1;
         int j = 0;
         for (int i = 0; i < n; ++i)
-          if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(j++)] = cv_.d(pts_[static_cast<size_t>(i)]);
+          if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(j++)] = cv_.d(pts_[static_cast<size_t>(i)]);
         d_hi = *std::max_element(tmp_.begin(), tmp_.begin() + j);
         N(0, 1) = -N(0, 1); N(1, 0) = -N(1, 0); N(1, 2) = -N(1, 2); N(2, 1) = -N(2, 1);
       }
@@ -380,7 +423,7 @@ void StreamModel::fit(StreamFit& out) {
     {
       int k = 0;
       for (int i = 0; i < n; ++i)
-        if (cv_.dist2(pts_[static_cast<size_t>(i)]) < tau2) tmp_[static_cast<size_t>(k++)] = pts_[static_cast<size_t>(i)][2];
+        if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(k++)] = pts_[static_cast<size_t>(i)][2];
       z_top = quantile(tmp_, k, 0.99);
       out.height_span_m = quantile(tmp_, k, 0.98) - quantile(tmp_, k, 0.02);
     }

@@ -79,6 +79,12 @@ struct StreamFit {
   cv::Vec3d velocity_at(double d) const;
 };
 
+/// Appends `cap` of `in` to `out` (all of them when there are no more), stratified along the
+/// height: each of 64 bands of z between the lowest and the highest point keeps its share of
+/// the points (within one), in the points' own order, whatever that order. O(n), no allocation
+/// beyond `out`'s capacity.
+void thin_by_height(const std::vector<cv::Point3f>& in, size_t cap, std::vector<cv::Point3f>& out);
+
 /// Fits the stream per stereo update from the points of that update and a short history.
 /// Robust: RANSAC over three points drawn from the top, middle and bottom thirds of the
 /// stream's height, then iteratively reweighted least squares (Tukey) on the distance to the
@@ -90,8 +96,10 @@ class StreamModel {
     /// Previous updates whose points join the fit, and how old they may be.
     int history_updates = 2;
     double history_max_age_s = 0.05;
-    /// Points kept per update (an even stride over more).
-    int max_points_per_update = 600;
+    /// Points fitted per update, this update's and the history's together: each of the
+    /// history_updates + 1 updates keeps an equal share of them, stratified along the height
+    /// beyond it (thin_by_height). The fit's cost is linear in the points.
+    int max_fit_points = 450;
     /// Fewer points, or a smaller z extent: kTooShort.
     int min_points = 20;
     double min_height_span_m = 0.03;
@@ -135,6 +143,8 @@ class StreamModel {
   /// Forgets the history.
   void reset();
   const Params& params() const { return params_; }
+  /// Points kept per update: Params::max_fit_points shared by this update and the history.
+  int points_per_update() const;
   /// Keeps the history unless the buffer sizes change.
   void set_params(const Params& p);
 
@@ -150,7 +160,7 @@ class StreamModel {
   int next_slot_ = 0;
   // Work buffers (sized at construction).
   std::vector<cv::Vec3d> pts_;
-  std::vector<double> w_, tmp_;
+  std::vector<double> w_, tmp_, d2_;
   std::vector<int> subset_;
   StreamPlane plane_;
   bool has_plane_ = false;

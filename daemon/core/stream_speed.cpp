@@ -130,25 +130,35 @@ void StreamSpeed::process(const StreamFit& fit, const cv::Mat& gray_left, int64_
         score = (sab - sa * sb / m) / std::sqrt(va * vb);
         return true;
       };
-      double best = -2, best_r = 0, prev_s = -2, next_s = -2;
+      // The score on the fine grid of ratios, min_ratio + i * ratio_step (-2: unmeasurable).
       const int steps = static_cast<int>((params_.max_ratio - params_.min_ratio) / params_.ratio_step + 0.5);
-      int best_i = -1;
-      double s_im1 = -2;
-      for (int i = 0; i <= steps; ++i) {
-        const double r = params_.min_ratio + i * params_.ratio_step;
+      auto score_at = [&](int i) {
         double s = -2;
-        if (!ncc(r, s)) s = -2;
-        if (s > best) {
-          best = s;
-          best_r = r;
-          best_i = i;
-          prev_s = s_im1;
-          next_s = -2;
-        } else if (i == best_i + 1) {
-          next_s = s;
-        }
-        s_im1 = s;
+        if (i < 0 || i > steps || !ncc(params_.min_ratio + i * params_.ratio_step, s)) return -2.0;
+        return s;
+      };
+      // Coarse to fine: every coarse_steps-th ratio, then uphill on the fine grid from the
+      // best of them to the local peak.
+      const int K = std::max(1, params_.coarse_steps);
+      int best_i = -1;
+      double best = -2;
+      for (int i = 0; i <= steps; i += K) {
+        const double s = score_at(i);
+        if (s > best) { best = s; best_i = i; }
       }
+      if (K > 1 && steps % K != 0) {
+        const double s = score_at(steps);
+        if (s > best) { best = s; best_i = steps; }
+      }
+      double prev_s = best_i >= 0 ? score_at(best_i - 1) : -2, next_s = best_i >= 0 ? score_at(best_i + 1) : -2;
+      while (best > -2 && (prev_s > best || next_s > best)) {
+        if (prev_s > next_s) {
+          next_s = best; best = prev_s; --best_i; prev_s = score_at(best_i - 1);
+        } else {
+          prev_s = best; best = next_s; ++best_i; next_s = score_at(best_i + 1);
+        }
+      }
+      const double best_r = params_.min_ratio + best_i * params_.ratio_step;
       // An interior peak: the texture moved along the curve; parabolic refinement of it.
       if (best_i > 0 && best_i < steps && best >= params_.min_score && prev_s > -2 && next_s > -2) {
         const double den = prev_s - 2 * best + next_s;

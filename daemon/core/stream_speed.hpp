@@ -52,6 +52,8 @@ class StreamSpeed {
     double sample_dt_s = 0.001;   ///< flight-time step of the profile samples
     int max_samples = 400;
     double min_ratio = 0.5, max_ratio = 2.0, ratio_step = 0.01;
+    /// The search scores every coarse_steps-th ratio, then climbs to the peak in ratio_step.
+    int coarse_steps = 4;
     double min_score = 0.6;       ///< normalised correlation below this: unmeasured
     double min_contrast = 4.0;    ///< gray-level standard deviation of a profile below this: no texture
     int min_overlap = 30;         ///< samples the two profiles must share

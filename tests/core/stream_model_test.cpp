@@ -208,6 +208,7 @@ TEST(StreamModel, HistoryJoinsRecentUpdatesOnly) {
   StreamModel::Params p;
   p.history_updates = 2;
   p.history_max_age_s = 0.05;
+  p.max_fit_points = 600;  // 200 per update: none thinned
   StreamModel m(p);
   Stream s;
   s.n = 200;
@@ -222,6 +223,61 @@ TEST(StreamModel, HistoryJoinsRecentUpdatesOnly) {
   EXPECT_EQ(f.n_points, 600);
   m.update(s.points(), 200'000'000, f);  // the others are too old
   EXPECT_EQ(f.n_points, 200);
+}
+
+TEST(StreamModel, ThinningKeepsEveryHeightBandsShareWhateverTheOrder) {
+  // Stereo hands points over row by row: an order with a period. Here the points alternate
+  // between the upper and the lower half of the stream, and a quarter is kept: an even
+  // stride over this order would keep the upper half only.
+  std::vector<cv::Point3f> in;
+  for (int k = 0; k < 600; ++k) {
+    const float f = static_cast<float>(k) / 600.0f;
+    in.emplace_back(0.0f, 0.001f * k, 0.155f + 0.065f * f);
+    in.emplace_back(0.0f, 0.001f * k, 0.09f + 0.065f * f);
+  }
+  std::vector<cv::Point3f> out;
+  out.reserve(300);
+  thin_by_height(in, 300, out);
+  ASSERT_EQ(out.size(), 300u);
+  // Each eighth of the height keeps an eighth of the points.
+  int eighth[8] = {};
+  for (const cv::Point3f& p : out) ++eighth[std::min(7, static_cast<int>((p.z - 0.09f) / 0.13f * 8))];
+  for (int b = 0; b < 8; ++b) EXPECT_NEAR(eighth[b], 300 / 8.0, 2.0) << "eighth " << b;
+  // In the input's order: a subsequence of it.
+  size_t j = 0;
+  for (size_t i = 0; i < in.size() && j < out.size(); ++i)
+    if (in[i] == out[j]) ++j;
+  EXPECT_EQ(j, out.size());
+  // Fewer points than the cap: all of them, appended.
+  thin_by_height(std::vector<cv::Point3f>(in.begin(), in.begin() + 10), 300, out);
+  EXPECT_EQ(out.size(), 310u);
+}
+
+TEST(StreamModel, AtThePointsCapTheFitKeepsItsAccuracy) {
+  // The default model (two earlier updates join) on updates of 1,200 points each: 450 of the
+  // 3,600 are fitted. The landing and the exit speed hold the tolerances of the fit of 400
+  // unthinned points; v_h from the curvature, within 7 % (its spread over seeds at 450 points
+  // is 2.6 %; 0.8 % with all 3,600).
+  StreamModel::Params p;
+  p.exit_motion_window_s = 0;  // a still spout: the exits of three updates are not a motion
+  for (unsigned seed = 1; seed <= 5; ++seed) {
+    StreamModel m(p);
+    m.set_landing_plane({{0, 0, 0.09}, {0, 0, 1}});
+    StreamFit f;
+    Stream s;
+    s.n = 1200;
+    for (int k = 0; k < 3; ++k) {
+      s.seed = seed * 10 + static_cast<unsigned>(k);
+      m.update(s.points(), 1000 + k * 16'000'000, f);
+    }
+    ASSERT_EQ(f.status, StreamFitStatus::kBallistic) << seed;
+    EXPECT_EQ(f.n_points, m.params().max_fit_points) << seed;
+    const double vh = std::hypot(s.v0[0], s.v0[1]);
+    EXPECT_NEAR(f.horizontal_speed_mps, vh, 0.07 * vh) << seed;
+    EXPECT_NEAR(f.exit_speed_mps, cv::norm(s.v0), 0.1 * cv::norm(s.v0)) << seed;
+    ASSERT_TRUE(f.landing_valid) << seed;
+    EXPECT_LT(hdist(f.landing_point, s.landing(0.09)), 0.003) << seed;
+  }
 }
 
 TEST(StreamModel, LandingInsideOrOutsideAFittedOpening) {

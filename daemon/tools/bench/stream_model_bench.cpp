@@ -1,8 +1,8 @@
 // The stream model per stereo update, one thread: StreamModel (the ballistic fit of this
 // update's points and two earlier updates') and StreamModel/speed (the fit plus the texture
 // speed along the curve between two frames). Points: a 5 mm stream falling 13 cm from 0.25
-// m/s, 600 per update (the stage's cap), 1.5 mm noise, 20 % replaced by clutter; images: the
-// scene writer's rig, a random texture that moves along the stream between the two frames.
+// m/s, 600 per update, 1.5 mm noise, 20 % replaced by clutter: the model thins them to its cap
+// (450 fitted); images: the scene writer's rig, a random texture in each of the two frames.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
