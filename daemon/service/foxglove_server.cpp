@@ -229,7 +229,7 @@ struct FoxgloveServer::Impl {
 
   // The scene when a subscriber has not got it yet or the volumes changed (between summaries).
   void scene_if_due() {
-    if ((scene_due || scene.changed()) && wanted(kSceneChannel)) send_scene(monotonic_now_ns(), nullptr);
+    if (wanted(kSceneChannel) && (scene_due || scene.changed())) send_scene(monotonic_now_ns(), nullptr);
   }
 
   void on_daemon_message(const std::string& topic, const zmq::message_t& body) {
