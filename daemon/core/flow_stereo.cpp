@@ -119,6 +119,9 @@ void FlowStereo::configure() {
                      "must be in [1, " + std::to_string(kMaxEdgeSearch) + "]");
   if (p.edge_min_gradient < 1) throw InputError("flow_stereo.edge_min_gradient", "must be >= 1");
   if (p.edge_support_rows < 0) throw InputError("flow_stereo.edge_support_rows", "must be >= 0");
+  if (p.skew_track_px < 1 || p.skew_track_px > kMaxEdgeSearch)
+    throw InputError("flow_stereo.skew_track_px",
+                     "must be in [1, " + std::to_string(kMaxEdgeSearch) + "]");
   if (!(p.edge_max_step_px > 0.f && p.edge_max_step_px <= 8.f))
     throw InputError("flow_stereo.edge_max_step_px", "must be in (0, 8]");
   const cv::Matx34d& P2 = rect_.P2();
@@ -344,9 +347,20 @@ float FlowStereo::refine_run(int v, int first, int last, int k, float k_star) co
     if (!find_edge(A, v, x, m, pol, pa, sa) || sa < min_g) continue;
     if (!find_edge(B, v, x - k, m, pol, pb, sb) || sb < min_g) continue;
     if (sa > 2 * sb || sb > 2 * sa) continue;  // not the same outline in both images
-    const double de = pa - pb;
-    if (std::abs(de - k_star) > params_.edge_max_step_px) continue;
-    d[n++] = de;
+    if (std::abs(pa - pb - k_star) > params_.edge_max_step_px) continue;
+    // d* comes from the same two exposures, so the step is tested before this.
+    if (prev_right_ != nullptr) {
+      // The right edge at the left capture time: found again in the right camera's previous
+      // frame, it moved (pr - pq) in prev_dt_s_.
+      double& pr = sign_ > 0 ? pb : pa;
+      const int sr = sign_ > 0 ? sb : sa;
+      int pol_q = pol, sq = 0;
+      double pq = 0;
+      if (find_edge(*prev_right_, v, static_cast<int>(std::lround(pr)), params_.skew_track_px, pol_q, pq, sq) &&
+          sq >= min_g && sq <= 2 * sr && sr <= 2 * sq)
+        pr += (pr - pq) * (to_left_s_ / prev_dt_s_);
+    }
+    d[n++] = pa - pb;
   }
   const float none = std::numeric_limits<float>::quiet_NaN();
   if (n == 0) return none;
@@ -490,6 +504,15 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
     gray_a_ = sign_ > 0 ? &left.gray : &right.gray;
     gray_b_ = sign_ > 0 ? &right.gray : &left.gray;
   }
+  prev_right_ = nullptr;
+  const int64_t prev_age = right.t_ns - right.prev_t_ns;
+  if (gray_a_ != nullptr && p.skew_compensation && !right.prev_gray.empty() && right.prev_t_ns > 0 &&
+      prev_age > 0 && prev_age <= kSkewMaxIntervalNs && right.t_ns != left.t_ns) {
+    check_image(right.prev_gray, size_, "flow_stereo: right previous gray image", false);
+    prev_right_ = &right.prev_gray;
+    prev_dt_s_ = static_cast<double>(prev_age) * 1e-9;
+    to_left_s_ = static_cast<double>(left.t_ns - right.t_ns) * 1e-9;
+  }
   support_.clear();
 
   matched_blocks_ = 0;
@@ -532,6 +555,7 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   }
   if (gray_a_ != nullptr && p.edge_unmatched == EdgeUnmatched::kDropIsolated) drop_isolated(out);
   gray_a_ = gray_b_ = nullptr;
+  prev_right_ = nullptr;
 }
 
 }  // namespace stereoflow

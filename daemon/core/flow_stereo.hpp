@@ -114,6 +114,14 @@ class FlowStereo {
     EdgeUnmatched edge_unmatched = EdgeUnmatched::kBlockDisparity;
     /// kDropIsolated: rows (of the whole frame) within which a refined run keeps an unrefined one.
     int edge_support_rows = 10;
+    /// With edge_refine: bring each right-image edge to the left capture time. The cameras are
+    /// not synchronized, so an outline moving sideways at u' px/s sits u'·(t_right - t_left)
+    /// px off in the right frame and the disparity is off by as much. Each right edge is found
+    /// again in the right camera's previous frame (FlowImage::prev_gray: same polarity, within
+    /// skew_track_px, of comparable strength); its velocity moves it to t_left. Off, or without
+    /// the previous frame (or one more than kSkewMaxIntervalNs older), the edge is used as seen.
+    bool skew_compensation = true;
+    int skew_track_px = 4;
     /// With an image ROI: a row's run of position pixels that reaches into the ROI is taken
     /// whole, also where it extends beyond the ROI's edge, instead of being cut there. The ROI
     /// says which motion belongs to the stream; where the stream crosses the ROI's edge (a
@@ -126,6 +134,9 @@ class FlowStereo {
   /// Throws InputError (where "flow_stereo.<field>") for invalid parameters, an empty
   /// disparity range or a vertical rig.
   FlowStereo(const Rectifier& rect, const Params& p);
+  /// skew_compensation uses the right camera's previous frame only when it is at most this much
+  /// older than the right frame (a dropped frame or two at 60 FPS).
+  static constexpr int64_t kSkewMaxIntervalNs = 50'000'000;
   FlowStereo(const FlowStereo&) = delete;
   FlowStereo& operator=(const FlowStereo&) = delete;
 
@@ -186,6 +197,10 @@ class FlowStereo {
   // edge_refine is off or either image is missing.
   const cv::Mat* gray_a_ = nullptr;
   const cv::Mat* gray_b_ = nullptr;
+  // skew_compensation: the right camera's previous frame (nullptr: no compensation), the right
+  // frame's age behind it and the time from the right capture to the left one (s).
+  const cv::Mat* prev_right_ = nullptr;
+  double prev_dt_s_ = 0, to_left_s_ = 0;
   // Workspace, sized in configure().
   std::vector<uint64_t> bits_a_, bits_b_;
   std::vector<uint64_t> bits_full_;  // roi_whole_runs: a row's bits without the ROI

@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 #include "daemon/core/rigid_transform.hpp"
+#include "daemon/core/state_archive.hpp"
 
 namespace stereoflow {
 
@@ -19,6 +21,7 @@ PouringParams PouringParams::paper() {
   p.stereo.points_at_run_centres = false;
   p.stereo.edge_refine = false;
   p.stereo.roi_whole_runs = false;
+  p.stereo.skew_compensation = false;
   return p;
 }
 
@@ -59,9 +62,76 @@ void CameraFlowStage::process(const cv::Mat& raw_gray, int64_t t_ns, int64_t seq
   // Rectified straight into the flow image, so that the stereo stage can read the frame its
   // flow image came from (FlowStereo::Params::edge_refine); rectified_ shares that buffer (a
   // header copy, no allocation; out.gray is reused once its ring slot has been used once).
+  // The right camera hands its previous frame on (FlowStereo::Params::skew_compensation): the
+  // buffers trade places, so one copy per frame keeps it.
+  const bool keep = side_ == Side::kRight;
+  if (keep) {
+    std::swap(out.prev_gray, last_gray_);
+    out.prev_t_ns = have_last_ ? last_t_ns_ : 0;
+  }
   rect_->rectify(side_, raw_gray, out.gray);
   rectified_ = out.gray;
   mask_.process(out.gray, t_ns, sequence, out);
+  if (keep) {
+    out.gray.copyTo(last_gray_);
+    last_t_ns_ = t_ns;
+    have_last_ = true;
+  }
+}
+
+namespace {
+// The right stage's previous frame follows the flow detector's state: the frame (type, rows,
+// cols, pixels), its capture time, whether there is one, then this block's size and magic.
+constexpr uint32_t kPrevFrameMagic = 0x50524653;  // "SFRP"
+size_t prev_frame_bytes(cv::Size size) {
+  return 3 * sizeof(int32_t) + static_cast<size_t>(size.area()) + sizeof(int64_t) + sizeof(uint8_t) +
+         sizeof(uint64_t) + sizeof(uint32_t);
+}
+}  // namespace
+
+size_t CameraFlowStage::state_bytes() const {
+  return mask_.state_bytes() + (side_ == Side::kRight ? prev_frame_bytes(rect_->size()) : 0);
+}
+
+void CameraFlowStage::save_state(std::vector<uint8_t>& out) const {
+  mask_.save_state(out);
+  if (side_ != Side::kRight) return;
+  const size_t at = out.size();
+  StateWriter w(out);
+  if (have_last_) {
+    w.io(last_gray_);
+  } else {
+    w.io(cv::Mat(rect_->size(), CV_8UC1, cv::Scalar(0)));
+  }
+  w.io(last_t_ns_);
+  w.io(static_cast<uint8_t>(have_last_ ? 1 : 0));
+  w.io(static_cast<uint64_t>(out.size() - at + sizeof(uint64_t) + sizeof(uint32_t)));
+  w.io(kPrevFrameMagic);
+}
+
+void CameraFlowStage::load_state(const std::vector<uint8_t>& bytes, const std::string& what) {
+  const size_t n = prev_frame_bytes(rect_->size());
+  uint32_t magic = 0;
+  uint64_t block = 0;
+  if (side_ == Side::kRight && bytes.size() >= n) {
+    std::memcpy(&magic, bytes.data() + bytes.size() - sizeof(magic), sizeof(magic));
+    std::memcpy(&block, bytes.data() + bytes.size() - sizeof(magic) - sizeof(block), sizeof(block));
+  }
+  if (magic != kPrevFrameMagic || block != n) {
+    mask_.load_state(bytes, what);
+    have_last_ = false;
+    return;
+  }
+  mask_.load_state(std::vector<uint8_t>(bytes.begin(), bytes.end() - static_cast<std::ptrdiff_t>(n)), what);
+  StateReader r(bytes.data() + bytes.size() - n, n, what);
+  cv::Mat g = last_gray_;
+  r.io(g);
+  if (g.size() != rect_->size() || g.type() != CV_8UC1) throw InputError(what, "previous frame of the wrong size");
+  last_gray_ = g;
+  uint8_t have = 0;
+  r.io(last_t_ns_);
+  r.io(have);
+  have_last_ = have != 0;
 }
 
 namespace {

@@ -68,12 +68,18 @@ class CameraFlowStage {
   /// The pose the falling direction was last set from.
   const cv::Matx44d& camera_pose() const { return pose_; }
   /// Forget the temporal history (after a camera reconnect or a replay loop).
-  void reset() { mask_.reset(); }
-  /// The flow detector's temporal state (FlowMask::save_state), e.g. at a recording's start.
-  void save_state(std::vector<uint8_t>& out) const { mask_.save_state(out); }
-  size_t state_bytes() const { return mask_.state_bytes(); }
-  /// Continues from a saved state (a recording's replay). Throws InputError.
-  void load_state(const std::vector<uint8_t>& bytes, const std::string& what) { mask_.load_state(bytes, what); }
+  void reset() {
+    mask_.reset();
+    have_last_ = false;
+  }
+  /// The stage's temporal state, e.g. at a recording's start: the flow detector's
+  /// (FlowMask::save_state), then for the right camera its previous rectified frame
+  /// (FlowImage::prev_gray; docs/formats.md, SEQ/state/).
+  void save_state(std::vector<uint8_t>& out) const;
+  size_t state_bytes() const;
+  /// Continues from a saved state (a recording's replay); a right state without the previous
+  /// frame (an older recording) starts without one. Throws InputError.
+  void load_state(const std::vector<uint8_t>& bytes, const std::string& what);
   Side side() const { return side_; }
   /// The flow detector (diagnostics).
   const FlowMask& mask() const { return mask_; }
@@ -83,6 +89,10 @@ class CameraFlowStage {
   Side side_;
   FlowMask mask_;
   cv::Mat rectified_;
+  // Right camera: its last rectified frame, handed to the next frame as FlowImage::prev_gray.
+  cv::Mat last_gray_;
+  int64_t last_t_ns_ = 0;
+  bool have_last_ = false;
   cv::Matx44d pose_;
   cv::Vec3d down_;  // world -z in the rectified camera frame, unit
 };

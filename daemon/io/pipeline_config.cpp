@@ -24,7 +24,7 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
                        "recent_both", "recent_fallback", "points_all_block_rows",
                        "points_at_run_centres", "edge_refine", "edge_search_px",
                        "edge_min_gradient", "edge_max_step_px", "edge_unmatched", "edge_support_rows",
-                       "roi_whole_runs"},
+                       "roi_whole_runs", "skew_compensation", "skew_track_px"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -64,6 +64,8 @@ void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string&
             file, path);
   yaml_read(n, "edge_support_rows", s.edge_support_rows, file, path, 0, 10000);
   yaml_read(n, "roi_whole_runs", s.roi_whole_runs, file, path);
+  yaml_read(n, "skew_compensation", s.skew_compensation, file, path);
+  yaml_read(n, "skew_track_px", s.skew_track_px, file, path, 1, 8);
   if (s.min_depth_m >= s.max_depth_m)
     throw InputError(yaml_where(file, n, path + ".min_depth_m"), "must be less than max_depth_m");
   if (s.d_min_px >= 0 && s.d_max_px >= 0 && s.d_min_px > s.d_max_px)

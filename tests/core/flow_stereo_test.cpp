@@ -445,6 +445,54 @@ TEST(FlowStereo, EdgeRefineRecoversSubpixelDisparityFromTheGrayOutline) {
   }
 }
 
+// skew_compensation: the cameras are not synchronized. A thin stream (3 px) moving sideways at
+// 240 px/s is seen by the right camera 8 ms after the left one, 1.92 px further on, so the
+// outline disparity reads 1.92 px too small (about 2.4 cm at 0.4 m on this rig). With the
+// right camera's previous frame (16.7 ms earlier) the right edges are brought back to the left
+// capture time: within 0.05 px of the true disparity. Also when the right frame is the earlier
+// one (extrapolated by 4 ms), and without the previous frame the uncompensated error remains.
+TEST(FlowStereo, SkewCompensationBringsAMovingStreamToTheLeftCaptureTime) {
+  const Rectifier rect(ideal_calibration());
+  constexpr double kV = 240.0, kD = 57.3, kW = 3.0, kPeriod = 1.0 / 60;
+  for (double skew : {0.008, -0.004}) {
+    SCOPED_TRACE("skew " + std::to_string(skew));
+    const int64_t t_left = 1'000'000'000, t_right = t_left + static_cast<int64_t>(std::llround(skew * 1e9));
+    const double cl = 300.4;                    // at t_left
+    const double cr = cl - kD + kV * skew;      // the right camera's view at t_right
+    const double cr_prev = cr - kV * kPeriod;   // and one frame before
+    FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
+    fill_band(L.flow, static_cast<int>(std::lround(cl - 2)), 5);
+    fill_band(R.flow, static_cast<int>(std::lround(cr - 2)), 5);
+    L.gray = gray_with_stream(rect.size(), cl, kW);
+    R.gray = gray_with_stream(rect.size(), cr, kW);
+    L.t_ns = t_left;
+    R.t_ns = t_right;
+    FlowStereo::Params p;  // defaults: edge_refine and skew_compensation on
+    ASSERT_TRUE(p.skew_compensation);
+    FlowStereo fs(rect, p);
+    StereoMatches m;
+    // Without the previous frame: the disparity at the two capture times.
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);
+    EXPECT_NEAR(m[240].disparity, kD - kV * skew, 0.05);
+    R.prev_gray = gray_with_stream(rect.size(), cr_prev, kW);
+    R.prev_t_ns = t_right - static_cast<int64_t>(std::llround(kPeriod * 1e9));
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    ASSERT_EQ(m.size(), 480u);
+    for (const StereoMatch& s : m) EXPECT_NEAR(s.disparity, kD, 0.05);
+    // A previous frame too old to stand for the motion is not used.
+    R.prev_t_ns = t_right - FlowStereo::kSkewMaxIntervalNs - 1;
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    EXPECT_NEAR(m[240].disparity, kD - kV * skew, 0.05);
+    // Off: as seen.
+    R.prev_t_ns = t_right - static_cast<int64_t>(std::llround(kPeriod * 1e9));
+    p.skew_compensation = false;
+    fs.set_params(p);
+    fs.process(L, R, cv::Mat(), cv::Mat(), m);
+    EXPECT_NEAR(m[240].disparity, kD - kV * skew, 0.05);
+  }
+}
+
 // edge_refine needs the outline in both gray frames; where it is not there (a flat right frame,
 // a stream of too little contrast), a run keeps d* (kBlockDisparity), takes the median of its
 // block's refined runs (kBlockMedian) or is dropped (kDrop).

@@ -121,6 +121,54 @@ class TestScene {
   cv::Mat background_;
 };
 
+// The right camera's stage hands its previous rectified frame on (FlowStereo's exposure-offset
+// compensation), the left one none; the previous frame is part of the saved state, so a stage
+// that loads it hands the same one on (a replay equals the live run from its first frame), and
+// a state without it (an older recording) loads and starts without one.
+TEST(CameraFlowStage, TheRightStageHandsItsPreviousFrameOnAndSavesIt) {
+  const StereoCalibration calib = make_rig();
+  auto rect = std::make_shared<const Rectifier>(calib);
+  TestScene scene(calib);
+  CameraFlowStage left(rect, Side::kLeft, FlowMask::Params{}), live(rect, Side::kRight, FlowMask::Params{});
+  FlowImage a[2], b;
+  cv::Mat raw;
+  const int64_t period = 16'666'667;
+  for (int i = 0; i < 4; ++i) {
+    scene.render(Side::kRight, i / 60.0, 0.01 + 0.001 * i, raw);
+    FlowImage& f = a[i % 2];
+    live.process(raw, (i + 1) * period, i, f);
+    if (i == 0) {
+      EXPECT_EQ(f.prev_t_ns, 0);
+    } else {
+      EXPECT_EQ(f.prev_t_ns, i * period);
+      EXPECT_EQ(cv::norm(f.prev_gray, a[(i + 1) % 2].gray, cv::NORM_INF), 0.0) << "frame " << i;
+    }
+    left.process(raw, (i + 1) * period, i, b);
+    EXPECT_TRUE(b.prev_gray.empty());
+    EXPECT_EQ(b.prev_t_ns, 0);
+  }
+  std::vector<uint8_t> state;
+  live.save_state(state);
+  EXPECT_EQ(state.size(), live.state_bytes());
+  CameraFlowStage replay(rect, Side::kRight, FlowMask::Params{});
+  replay.load_state(state, "test");
+  scene.render(Side::kRight, 4 / 60.0, 0.014, raw);
+  FlowImage x, y;
+  live.process(raw, 5 * period, 4, x);
+  replay.process(raw, 5 * period, 4, y);
+  EXPECT_EQ(y.prev_t_ns, 4 * period);
+  EXPECT_EQ(cv::norm(x.prev_gray, y.prev_gray, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(x.flow, y.flow, cv::NORM_INF), 0.0);
+  // The flow detector's state alone: no previous frame.
+  std::vector<uint8_t> mask_only;
+  live.mask().save_state(mask_only);
+  CameraFlowStage older(rect, Side::kRight, FlowMask::Params{});
+  older.load_state(mask_only, "test");
+  FlowImage z;
+  older.process(raw, 6 * period, 5, z);
+  EXPECT_EQ(z.prev_t_ns, 0);
+}
+
 // Regression: the right camera stalls for 12 frames (a recording whose right frames were
 // dropped). The pairer holds the left frames meanwhile; each must come out once, as itself, not
 // as a newer frame that reused its ring slot (results.csv had duplicated rows).

@@ -85,6 +85,10 @@ void stereo_update(benchmark::State& state, bool hold) {
       masks[s].process(rectified[s][k], c.t[s][k] + i, i, flow[s]);
       flow[s].gray = rectified[s][k];  // as CameraFlowStage hands it over (edge_refine)
     }
+    // The right camera's previous frame (skew_compensation), as CameraFlowStage hands it over.
+    const size_t kp = static_cast<size_t>((i + kFrames - 1) % kFrames);
+    flow[1].prev_gray = rectified[1][kp];
+    flow[1].prev_t_ns = c.t[1][kp] + i - 1;
     stereo.process(flow[0], flow[1], c.calib.T_world_camera, result);
     benchmark::DoNotOptimize(result.summary.n_points);
     ++i;
