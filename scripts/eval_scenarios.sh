@@ -214,6 +214,7 @@ print()
 print(f"| scenario | protocol | preset | sequences | {cols} | meet every bar |")
 print("|---|---|---|---|" + "---|" * len(METRICS) + "---|")
 missing = 0
+scored = {}  # (scenario, protocol, preset) -> the members' eval.json
 for s in scenarios:
     for pr in protocols:
         for p in presets:
@@ -224,6 +225,7 @@ for s in scenarios:
                     reps.append(json.load(open(f)))
                 else:
                     missing += 1
+            scored[(s, pr, p)] = reps
             if not reps:
                 continue
             cells = []
@@ -243,6 +245,47 @@ for s in scenarios:
                 cells.append(f"{fmt % (med * scale)} / {fmt % (bad * scale)}")
             share = sum(meets(s, r) for r in reps) / len(reps)
             print(f"| {s} | {pr} | {p} | {len(reps)} | " + " | ".join(cells) + f" | {share:.2f} |")
+
+# The stream model (docs/algorithms/stream_model.md), where the scene has a continuous stream
+# down to the rim (dynamics_scored and stream frames); bars of the stream model's issue.
+DYN = [
+    ("landing_median_m", "landing median (mm)", 1000, "high", lambda v: v <= 0.005),
+    ("landing_p95_m", "landing p95 (mm)", 1000, "high", lambda v: v <= 0.015),
+    ("crossing_median_m", "crossing median (mm)", 1000, "high", None),
+    ("crossing_p95_m", "crossing p95 (mm)", 1000, "high", None),
+    ("lead_min_s", "lead min (ms)", 1000, "low", lambda v: v >= 0.050),
+    ("exit_speed_error_median", "exit speed error (%)", 100, "high", lambda v: v <= 0.10),
+    ("flow_speed_error_median", "rim speed error (%)", 100, "high", None),
+    ("rate_ratio_median", "rate / truth", 1, "high", None),
+]
+rows = []
+for s in scenarios:
+    for pr in protocols:
+        for p in presets:
+            reps = [r for r in scored[(s, pr, p)] if r.get("dynamics_scored") and r.get("stream_frames", 0) > 0]
+            if not reps:
+                continue
+            cells = []
+            for key, _, scale, worst, _ in DYN:
+                # lead_min_s may be negative (the landing lagged): every finite value counts.
+                vals = [r[key] for r in reps if key in r and (r[key] >= 0 or (key == "lead_min_s" and r["lead_events"] > 0))]
+                if not vals:
+                    cells.append("–")
+                    continue
+                med = quantile(vals, 0.5)
+                bad = quantile(vals, 0.1 if worst == "low" else 0.9)
+                fmt = "%.2f" if scale == 1 else ("%.0f" if key == "lead_min_s" else "%.1f")
+                cells.append(f"{fmt % (med * scale)} / {fmt % (bad * scale)}")
+            frames = sum(r["stream_frames"] for r in reps)
+            ballistic = sum(r["ballistic_frames"] for r in reps)
+            rows.append(f"| {s} | {pr} | {p} | {len(reps)} | {frames} ({ballistic}) | " + " | ".join(cells) + " |")
+if rows:
+    print()
+    print("Stream model, over the frames with a continuous stream down to the rim; each cell: median / worst decile over seeds.")
+    print()
+    print("| scenario | protocol | preset | sequences | stream frames (ballistic) | " + " | ".join(c for _, c, _, _, _ in DYN) + " |")
+    print("|---|---|---|---|---|" + "---|" * len(DYN))
+    print("\n".join(rows))
 if missing:
     print(f"\n{missing} sequences were not scored", file=sys.stderr)
     sys.exit(1)

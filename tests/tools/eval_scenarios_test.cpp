@@ -1,6 +1,7 @@
 // scripts/eval_scenarios.sh --heldout --quick (the CI subset of the held-out protocol): it
 // renders, runs and scores its members, exits 0 and prints one table row per scenario and
-// protocol with the median / worst decile of every metric and the share meeting every bar;
+// protocol with the median / worst decile of every metric and the share meeting every bar,
+// and a table of the stream model's scores for the flowing scene;
 // run again over the same output it resumes (scores nothing twice).
 // The bars themselves are not asserted here (docs/benchmarks.md has the held-out table).
 #include <sys/wait.h>
@@ -57,14 +58,22 @@ TEST(EvalScenarios, HeldoutQuickPrintsEveryScenarioAndProtocol) {
   const ScriptRun r = run_script("--heldout --quick --jobs 2 --out " + dir.string());
   std::cout << r.out;
   ASSERT_EQ(r.status, 0);
-  std::vector<std::vector<std::string>> rows;
+  // Two tables: the detection's, then the stream model's.
+  std::vector<std::vector<std::string>> tables_rows[2];
+  std::vector<std::string> headers[2];
   std::stringstream ss(r.out);
   std::string line;
-  std::vector<std::string> header;
+  int table = -1;
   while (std::getline(ss, line)) {
-    if (line.rfind("| scenario |", 0) == 0) header = cells(line);
-    else if (line.rfind("| ", 0) == 0) rows.push_back(cells(line));
+    if (line.rfind("| scenario |", 0) == 0) {
+      ASSERT_LT(++table, 2) << line;
+      headers[table] = cells(line);
+    } else if (line.rfind("| ", 0) == 0 && table >= 0) {
+      tables_rows[table].push_back(cells(line));
+    }
   }
+  const std::vector<std::string>& header = headers[0];
+  const std::vector<std::vector<std::string>>& rows = tables_rows[0];
   ASSERT_EQ(header.size(), 13u);
   EXPECT_EQ(header[4], "recall");
   EXPECT_EQ(header.back(), "meet every bar");
@@ -88,6 +97,18 @@ TEST(EvalScenarios, HeldoutQuickPrintsEveryScenarioAndProtocol) {
       EXPECT_NE(row[4], "–");
       EXPECT_NE(row[6], "–");
     }
+  }
+  // The stream model's table: the flowing scene only (the no-flow scene has no stream),
+  // under both protocols, median / worst decile of each score.
+  ASSERT_EQ(headers[1].size(), 13u);
+  EXPECT_EQ(headers[1][5], "landing median (mm)");
+  ASSERT_EQ(tables_rows[1].size(), 2u) << "water_path under paper and chord";
+  for (const auto& row : tables_rows[1]) {
+    ASSERT_EQ(row.size(), headers[1].size());
+    EXPECT_EQ(row[0], "water_path");
+    EXPECT_TRUE(std::regex_match(row[4], std::regex(R"([0-9]+ \([0-9]+\))"))) << row[4];
+    for (size_t i = 5; i < row.size(); ++i) EXPECT_TRUE(std::regex_match(row[i], pair)) << row[i];
+    EXPECT_GT(std::stoi(row[4]), 0) << "the stream frames are scored";
   }
   // A second run over the same --out resumes: nothing is run again, the same table.
   const ScriptRun again = run_script("--heldout --quick --out " + dir.string());
