@@ -1,5 +1,6 @@
 #include "daemon/core/dense_optical_flow.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include <opencv2/core/utility.hpp>
@@ -101,12 +102,16 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
   if (!fb) forward_.release();  // (the next check call then starts from zero flow)
 
   valid.create(curr.size(), CV_8UC1);
+  margin_.create(curr.size(), CV_8UC1);
   const int w = curr.cols, h = curr.rows;
-  const float max2 = params_.forward_backward_max_diff_px * params_.forward_backward_max_diff_px;
+  const float max_diff = params_.forward_backward_max_diff_px;
+  const float max2 = max_diff * max_diff;
+  const float margin_scale = max_diff > 0.f ? 255.f / max_diff : 0.f;
   cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       const cv::Vec2f* b = flow.ptr<cv::Vec2f>(v);
       uint8_t* ok = valid.ptr<uint8_t>(v);
+      uint8_t* margin = margin_.ptr<uint8_t>(v);
       for (int u = 0; u < w; ++u) {
         const float fx = b[u][0], fy = b[u][1];
         const float px = static_cast<float>(u) + fx, py = static_cast<float>(v) + fy;
@@ -118,7 +123,11 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
           const int yi = static_cast<int>(static_cast<double>(py) + 0.5);
           const cv::Vec2f& f = forward_.ptr<cv::Vec2f>(yi)[xi];
           const float ex = fx + f[0], ey = fy + f[1];
-          good = ex * ex + ey * ey <= max2;
+          const float e2 = ex * ex + ey * ey;
+          good = e2 <= max2;
+          margin[u] = good ? static_cast<uint8_t>(std::max(1.f, 255.f - std::sqrt(e2) * margin_scale + 0.5f)) : 0;
+        } else {
+          margin[u] = good ? 255 : 0;
         }
         ok[u] = good ? 255 : 0;
       }

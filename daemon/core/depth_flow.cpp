@@ -66,7 +66,8 @@ bool DepthFlow::sample_prev(const cv::Mat& disp, float x, float y, float& d) con
 
 void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_prev,
                         const cv::Mat& flow_bw, const cv::Mat& flow_valid, double dt_s,
-                        DepthFlowField& out) const {
+                        DepthFlowField& out, const cv::Mat& disparity_margin,
+                        const cv::Mat& flow_margin) const {
   const char* where = "DepthFlow::process";
   if (disparity_t.empty() || disparity_t.type() != CV_32FC1)
     throw InputError(where, "disparity at t must be CV_32FC1");
@@ -76,6 +77,9 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
     throw InputError(where, "flow must be CV_32FC2 of the image size");
   if (!flow_valid.empty() && (flow_valid.size() != disparity_t.size() || flow_valid.type() != CV_8UC1))
     throw InputError(where, "flow validity must be CV_8UC1 of the image size");
+  for (const cv::Mat* m : {&disparity_margin, &flow_margin})
+    if (!m->empty() && (m->size() != disparity_t.size() || m->type() != CV_8UC1))
+      throw InputError(where, "margins must be CV_8UC1 of the image size");
   if (!(dt_s > 0.0)) throw InputError(where, "capture-time difference must be > 0");
 
   const cv::Size size = disparity_t.size();
@@ -84,6 +88,7 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
   out.prev_position_m.create(size, CV_32FC3);
   out.velocity_mps.create(size, CV_32FC3);
   out.valid.create(size, CV_8UC1);
+  out.margin.create(size, CV_8UC1);
   out.dt_s = dt_s;
 
   const float inv_dt = static_cast<float>(1.0 / dt_s);
@@ -108,6 +113,9 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
     cv::Vec3f* prev = out.prev_position_m.ptr<cv::Vec3f>(v);
     cv::Vec3f* vel = out.velocity_mps.ptr<cv::Vec3f>(v);
     uint8_t* ok = out.valid.ptr<uint8_t>(v);
+    const uint8_t* dm = disparity_margin.empty() ? nullptr : disparity_margin.ptr<uint8_t>(v);
+    const uint8_t* fm = flow_margin.empty() ? nullptr : flow_margin.ptr<uint8_t>(v);
+    uint8_t* margin = out.margin.ptr<uint8_t>(v);
     for (int u = 0; u < size.width; ++u) {
       // Every output is written exactly once per pixel (the field is 15 MB per frame: stores
       // dominate this loop); anything not measured stays zero.
@@ -136,6 +144,7 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
       mv[u] = m;
       vel[u] = vl;
       ok[u] = good;
+      margin[u] = good ? std::min(dm ? dm[u] : uint8_t{255}, fm ? fm[u] : uint8_t{255}) : uint8_t{0};
     }
   }
   n_valid_total += n_valid;

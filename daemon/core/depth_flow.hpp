@@ -34,6 +34,9 @@ struct DepthFlowField {
   cv::Mat prev_position_m; ///< CV_32FC3 P_{t-1} in the rectified-left frame at t-1
   cv::Mat velocity_mps;    ///< CV_32FC3 (P_t - P_{t-1}) / dt; includes the rig's own motion
   cv::Mat valid;           ///< CV_8UC1 255 where all of the above are trustworthy
+  /// CV_8UC1 consistency margin of valid pixels, 0..255 (0 where invalid): the smaller of the
+  /// left-right margin at t and the forward-backward margin (255 when not given).
+  cv::Mat margin;
   double dt_s = 0.0;       ///< capture-time difference used
   int n_valid = 0;
 };
@@ -68,9 +71,12 @@ class DepthFlow {
 
   /// disparity_t, disparity_prev: CV_32F (invalid marked, see disparity.hpp); flow_bw:
   /// CV_32FC2 backward flow t -> t-1 on the left image; flow_valid: CV_8UC1 (empty = all
-  /// valid); dt_s: capture time t minus t-1, > 0. Throws InputError on bad input.
+  /// valid); dt_s: capture time t minus t-1, > 0; disparity_margin, flow_margin: CV_8UC1
+  /// left-right and forward-backward margins (Disparity::left_right_margin,
+  /// DenseOpticalFlow::check_margin; empty = 255). Throws InputError on bad input.
   void process(const cv::Mat& disparity_t, const cv::Mat& disparity_prev, const cv::Mat& flow_bw,
-               const cv::Mat& flow_valid, double dt_s, DepthFlowField& out) const;
+               const cv::Mat& flow_valid, double dt_s, DepthFlowField& out,
+               const cv::Mat& disparity_margin = cv::Mat(), const cv::Mat& flow_margin = cv::Mat()) const;
 
   const DisparityGeometry& geometry() const { return geometry_; }
   const Params& params() const { return params_; }

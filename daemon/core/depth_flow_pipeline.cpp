@@ -146,7 +146,8 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
     out.prev_disparity_px = disp_[prev];
     const double dt = static_cast<double>(t_ns - prev_t_ns_) * 1e-9;
     clocks[T::kDepthFlow].time([&] {
-      depth_flow_.process(disp_[cur], disp_[prev], out.flow_px, out.flow_valid, dt, out.field);
+      depth_flow_.process(disp_[cur], disp_[prev], out.flow_px, out.flow_valid, dt, out.field,
+                          disparity_.left_right_margin(), flow_.check_margin());
     });
     clocks[T::kEgoMotion].time([&] { ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative); });
     clocks[T::kObjects].time([&] {

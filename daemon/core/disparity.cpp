@@ -1,5 +1,6 @@
 #include "daemon/core/disparity.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 
@@ -125,6 +126,51 @@ int Disparity::left_right_check(cv::Mat& disparity_px) const {
   return rejected_total.load();
 }
 
+void Disparity::margin_pass(const cv::Mat& disparity_px) {
+  const bool explicit_check = params_.left_right_check;
+  const int w = disparity_px.cols;
+  const float limit = std::max(1.f / 16.f, explicit_check ? params_.left_right_max_diff_px
+                                                          : static_cast<float>(std::max(0, params_.matcher_disp12_max_diff)));
+  margin_.create(disparity_px.size(), CV_8UC1);
+  if (!explicit_check) implied_right_.create(disparity_px.size(), CV_32F);
+  cv::parallel_for_(cv::Range(0, disparity_px.rows), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      const float* dl = disparity_px.ptr<float>(v);
+      const float* dr;
+      if (explicit_check) {
+        dr = right_disp_.ptr<float>(v);
+      } else {
+        // The right disparity the left map implies: the largest (nearest) left disparity that
+        // lands on each right pixel, as occlusion orders them.
+        float* r = implied_right_.ptr<float>(v);
+        std::fill(r, r + w, kInvalidDisparity);
+        for (int u = 0; u < w; ++u) {
+          const float d = dl[u];
+          if (!is_valid_disparity(d)) continue;
+          const float x = static_cast<float>(u) - d + 0.5f;
+          const int ur = x > 0.f ? static_cast<int>(x) : -1;
+          if (ur >= 0 && ur < w && d > r[ur]) r[ur] = d;
+        }
+        dr = r;
+      }
+      uint8_t* m = margin_.ptr<uint8_t>(v);
+      for (int u = 0; u < w; ++u) {
+        const float d = dl[u];
+        if (!is_valid_disparity(d)) {
+          m[u] = 0;
+          continue;
+        }
+        float e = limit;
+        const float x = static_cast<float>(u) - d + 0.5f;
+        const int ur = x > 0.f ? static_cast<int>(x) : -1;
+        if (ur >= 0 && ur < w && is_valid_disparity(dr[ur])) e = std::min(limit, std::fabs(d - dr[ur]));
+        // A valid pixel keeps a margin of at least 1: 0 means invalid.
+        m[u] = static_cast<uint8_t>(std::max(1.f, 255.f * (1.f - e / limit) + 0.5f));
+      }
+    }
+  });
+}
+
 void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px) {
   if (left.empty() || right.empty()) throw InputError("Disparity::process", "empty image");
   if (left.type() != CV_8UC1 || right.type() != CV_8UC1)
@@ -137,6 +183,7 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
   if (!params_.left_right_check) {
     left_pass(left, right, disparity_px);
     right_disp_.release();
+    if (params_.compute_margin) margin_pass(disparity_px);
     return;
   }
   if (params_.parallel_passes) {
@@ -154,6 +201,7 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
     right_pass(left, right);
   }
   rejected_lr_ = left_right_check(disparity_px);
+  if (params_.compute_margin) margin_pass(disparity_px);
 }
 
 }  // namespace stereoflow

@@ -76,6 +76,8 @@ class Disparity {
     /// same as running them one after the other (tests/core/disparity_test.cpp). Inside an
     /// outer cv::parallel_for_ (DepthFlowPipeline) OpenCV runs them serially.
     bool parallel_passes = true;
+    /// Compute the left-right margin of every valid disparity (left_right_margin()).
+    bool compute_margin = true;
   };
 
   Disparity();
@@ -88,6 +90,12 @@ class Disparity {
   /// The right image's disparity (u_left = u_right + d) of the last process() call when the
   /// left-right check ran; empty otherwise. CV_32F, invalid marked.
   const cv::Mat& right_disparity() const { return right_disp_; }
+  /// Left-right consistency margin of the last call, CV_8UC1: 255 * (1 - e / limit) for a
+  /// valid disparity whose left-right difference is e (0 where invalid), with the limit and
+  /// the right disparity of the check in use: the explicit check's mirrored pass, or, for the
+  /// matcher's own check, the right disparity the left map implies (each right pixel takes the
+  /// largest left disparity landing on it). Empty unless compute_margin.
+  const cv::Mat& left_right_margin() const { return margin_; }
   /// Pixels the left-right check rejected in the last call.
   int rejected_by_left_right() const { return rejected_lr_; }
   const Params& params() const { return params_; }
@@ -108,11 +116,13 @@ class Disparity {
   void left_pass(const cv::Mat& left, const cv::Mat& right, cv::Mat& disparity_px);
   void right_pass(const cv::Mat& left, const cv::Mat& right);
   int left_right_check(cv::Mat& disparity_px) const;
+  void margin_pass(const cv::Mat& disparity_px);
 
   Params params_;
   Pass pass_[2];                        // [0] left image, [1] mirrored right image
   cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image pass
   cv::Mat right_flipped_f_, right_disp_;
+  cv::Mat implied_right_, margin_;  // the left map's implied right disparity; the margin
   int rejected_lr_ = 0;
 };
 

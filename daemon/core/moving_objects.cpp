@@ -28,6 +28,8 @@ MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& pa
   if (!(params_.max_extent_m > params_.min_extent_m))
     throw InputError("moving_objects.max_extent_m", "must be > min_extent_m");
   if (params_.min_texture_snr < 0.f) throw InputError("moving_objects.min_texture_snr", "must be >= 0");
+  if (params_.min_check_margin < 0.f || params_.min_check_margin > 1.f)
+    throw InputError("moving_objects.min_check_margin", "must be in 0..1");
   if (!(params_.image_noise_sigma > 0.f))
     throw InputError("moving_objects.image_noise_sigma", "must be > 0");
 }
@@ -116,6 +118,7 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
   const float dt = static_cast<float>(field.dt_s);
   const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
   const bool gate_texture = !image.empty() && params_.min_texture_snr > 0.f;
+  const bool gate_margin = !field.margin.empty() && params_.min_check_margin > 0.f;
 
   for (int gy = gy0; gy < gy1; ++gy) {
     for (int gx = 0; gx < grid_.width; ++gx) {
@@ -167,6 +170,17 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
         cell.texture_snr = texture_snr(image, gx, gy);
         cell.moving = cell.texture_snr >= params_.min_texture_snr;
       }
+      if (cell.moving && gate_margin) {
+        int sum = 0, n = 0;
+        for (int v = v0; v < v1; v += step) {
+          const uint8_t* ok = field.valid.ptr<uint8_t>(v);
+          const uint8_t* m = field.margin.ptr<uint8_t>(v);
+          for (int u = u0; u < u1; u += step)
+            if (ok[u]) sum += m[u], ++n;
+        }
+        cell.check_margin = static_cast<float>(sum) / (255.f * static_cast<float>(n));
+        cell.moving = cell.check_margin >= params_.min_check_margin;
+      }
     }
   }
 
@@ -176,6 +190,8 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
                             std::vector<MovingObject>& objects, const cv::Mat& image) {
   if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
     throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
+  if (!field.margin.empty() && (field.margin.size() != field.valid.size() || field.margin.type() != CV_8UC1))
+    throw InputError("MovingObjects::process", "the depth flow's margin must be CV_8UC1 of its size");
   if (!image.empty() && (image.size() != field.valid.size() || image.type() != CV_8UC1))
     throw InputError("MovingObjects::process", "image must be CV_8UC1 of the depth flow's size");
   ensure_grid(field.valid.size());

@@ -21,6 +21,9 @@ struct FlowCell {
   /// pixel over the camera noise's gradient variance): measured only for cells that pass the
   /// motion gate, 0 otherwise.
   float texture_snr = 0.f;
+  /// Mean consistency margin (0..1, DepthFlowField::margin) of the cell's sampled valid
+  /// pixels: measured only for cells that pass the motion gate, 0 otherwise.
+  float check_margin = 0.f;
   bool moving = false;
 };
 
@@ -44,8 +47,9 @@ struct ImageRegion {
 
 /// Grid-based detector: every `cell_px` square is summarised by medians; a cell moves when its
 /// relative displacement exceeds `gate_sigmas` of the stereo noise model and `min_speed_mps`,
-/// and its image has the texture to be matched (`min_texture_snr`: where the image is flat, the
-/// matched disparity and flow follow the noise and their motion is no evidence); moving cells
+/// its image has the texture to be matched (`min_texture_snr`: where the image is flat, the
+/// matched disparity and flow follow the noise and their motion is no evidence) and its pixels
+/// pass the left-right and forward-backward checks with margin (`min_check_margin`); moving cells
 /// are joined 8-connected when their depths are continuous; groups that are too small or larger
 /// than a person are dropped. Buffers are sized on the first frame and reused.
 class MovingObjects {
@@ -82,6 +86,10 @@ class MovingObjects {
     /// Temporal noise of the camera image, gray levels (an upper bound is safe: the gate gets
     /// stricter).
     float image_noise_sigma = 2.0f;
+    /// Consistency gate: a candidate cell counts as moving only when the mean left-right /
+    /// forward-backward margin of its pixels (DepthFlowField::margin / 255) is at least this.
+    /// 0 disables the gate.
+    float min_check_margin = 0.7f;
     /// Flow-only mode: a cell moves when its median flow magnitude exceeds this (px/frame).
     float min_flow_px = 0.8f;
   };

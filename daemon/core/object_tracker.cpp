@@ -14,6 +14,7 @@ ObjectTracker::ObjectTracker(const DisparityGeometry& geometry, const Params& pa
     : geometry_(geometry), params_(params) {
   if (params_.gate_m <= 0.f) throw InputError("object_tracker.gate_m", "must be > 0");
   if (params_.confirm_hits < 1) throw InputError("object_tracker.confirm_hits", "must be >= 1");
+  if (params_.tentative_hits < 0) throw InputError("object_tracker.tentative_hits", "must be >= 0");
   if (params_.max_misses < 0) throw InputError("object_tracker.max_misses", "must be >= 0");
   if (params_.consistency_sigmas < 0.f)
     throw InputError("object_tracker.consistency_sigmas", "must be >= 0");
@@ -160,7 +161,11 @@ void ObjectTracker::update(const std::vector<MovingObject>& detections, const Ri
     if (t.consistent_hits >= params_.confirm_hits) o.confirmed = true;
     o.confidence = static_cast<float>(t.hits) / static_cast<float>(o.age_frames) *
                    (1.f - static_cast<float>(o.misses) / static_cast<float>(params_.max_misses + 1));
-    if (o.confirmed && o.misses <= params_.report_misses) out.push_back(o);
+    // A tentative track has been detected in every frame since it started (it neither
+    // coasts nor resumes after a gap).
+    const bool tentative = params_.tentative_hits > 0 && t.consistent_hits >= params_.tentative_hits &&
+                           t.hits == o.age_frames;
+    if ((o.confirmed && o.misses <= params_.report_misses) || tentative) out.push_back(o);
   }
 }
 

@@ -23,13 +23,16 @@ struct TrackedObject {
   float confidence = 0.f;  ///< 0..1: share of frames with a detection, lowered while coasting
   int age_frames = 0;      ///< frames since the track started
   int misses = 0;          ///< consecutive frames without a detection
+  /// true once `confirm_hits` consistent detections in a row were seen (it stays so); false:
+  /// a tentative track (see ObjectTracker::Params::tentative_hits).
   bool confirmed = false;
 };
 
 /// Greedy nearest-neighbour association with a metric gate, a 6-state Kalman filter per
 /// track (position, velocity; measurement = detection centroid and mean velocity), tracks
 /// confirmed after `confirm_hits` consistent detections in a row (each one's velocity within
-/// `consistency_sigmas` of the track's prediction) and dropped after `max_misses` misses.
+/// `consistency_sigmas` of the track's prediction), reported as tentative (unconfirmed) from
+/// `tentative_hits` consistent detections on, and dropped after `max_misses` misses.
 /// Track states are carried into the new camera frame with the ego-motion before prediction.
 class ObjectTracker {
  public:
@@ -48,6 +51,11 @@ class ObjectTracker {
     /// Consistent detections in a row needed before a track is reported (multi-frame
     /// confirmation: noise that only seems to move flickers, a walker keeps its velocity).
     int confirm_hits = 3;
+    /// Consistent detections in a row from which a not yet confirmed track is reported as
+    /// tentative (confirmed = false), so a walker counts from its first frames; only while it
+    /// has been detected in every frame since it started. 0: only confirmed tracks are
+    /// reported; values >= confirm_hits mean the same.
+    int tentative_hits = 2;
     /// A detection is consistent with its track when its velocity lies within this many
     /// sigmas (RMS over the three axes of the innovation normalised by its covariance) of the
     /// track's predicted velocity; an inconsistent one restarts the count (the filter still
@@ -63,7 +71,8 @@ class ObjectTracker {
   ObjectTracker(const DisparityGeometry& geometry, const Params& params);
 
   /// Advances all tracks by dt_s under `ego` (static points t-1 -> t), associates
-  /// `detections`, and writes the reportable tracks to `out` (cleared, capacity kept).
+  /// `detections`, and writes the reportable tracks (confirmed and tentative) to `out`
+  /// (cleared, capacity kept).
   void update(const std::vector<MovingObject>& detections, const RigidMotion& ego, double dt_s,
               std::vector<TrackedObject>& out);
   /// Drops all tracks (ids keep counting up).

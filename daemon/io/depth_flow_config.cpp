@@ -92,7 +92,7 @@ void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& fil
 void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::string& file, const std::string& path) {
   yaml_reject_unknown(n,
                       {"cell_px", "min_speed_mps", "gate_sigmas", "depth_gap_m", "min_cells", "min_points",
-                       "min_extent_m", "max_extent_m", "min_texture_snr", "image_noise_sigma"},
+                       "min_extent_m", "max_extent_m", "min_texture_snr", "image_noise_sigma", "min_check_margin"},
                       file, path);
   yaml_read(n, "cell_px", o.cell_px, file, path, 2, 128);
   if (o.sample_step_px > o.cell_px) o.sample_step_px = o.cell_px;
@@ -107,13 +107,16 @@ void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::str
     throw InputError(yaml_where(file, n["max_extent_m"], path + ".max_extent_m"), "must be greater than min_extent_m");
   yaml_read(n, "min_texture_snr", o.min_texture_snr, file, path, 0.0, 1000.0);
   yaml_read(n, "image_noise_sigma", o.image_noise_sigma, file, path, 0.01, 100.0);
+  yaml_read(n, "min_check_margin", o.min_check_margin, file, path, 0.0, 1.0);
 }
 
 void parse_tracker(const YAML::Node& n, ObjectTracker::Params& t, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n, {"gate_m", "confirm_hits", "consistency_sigmas", "max_misses", "report_misses"},
+  yaml_reject_unknown(n, {"gate_m", "confirm_hits", "tentative_hits", "consistency_sigmas", "max_misses",
+                          "report_misses"},
                       file, path);
   yaml_read(n, "gate_m", t.gate_m, file, path, 0.01, 100.0);
   yaml_read(n, "confirm_hits", t.confirm_hits, file, path, 1, 1000);
+  yaml_read(n, "tentative_hits", t.tentative_hits, file, path, 0, 1000);
   yaml_read(n, "consistency_sigmas", t.consistency_sigmas, file, path, 0.0, 1000.0);
   yaml_read(n, "max_misses", t.max_misses, file, path, 0, 1000);
   yaml_read(n, "report_misses", t.report_misses, file, path, 0, 1000);
@@ -228,10 +231,12 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("max_extent_m", p.objects.max_extent_m);
   kv("min_texture_snr", p.objects.min_texture_snr);
   kv("image_noise_sigma", p.objects.image_noise_sigma);
+  kv("min_check_margin", p.objects.min_check_margin);
   e << YAML::EndMap;
   e << YAML::Key << "tracker" << YAML::Value << YAML::BeginMap;
   kv("gate_m", p.tracker.gate_m);
   kv("confirm_hits", p.tracker.confirm_hits);
+  kv("tentative_hits", p.tracker.tentative_hits);
   kv("consistency_sigmas", p.tracker.consistency_sigmas);
   kv("max_misses", p.tracker.max_misses);
   kv("report_misses", p.tracker.report_misses);

@@ -118,6 +118,7 @@ void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d
 void objects_to_proto(const DepthFlowFrame& f, v1::ObjectsFrame& out) {
   out.clear_objects();
   for (const TrackedObject& t : f.objects) {
+    if (!t.confirmed) continue;  // the protocol carries confirmed tracks only
     v1::TrackedObject* o = out.add_objects();
     o->set_id(static_cast<uint32_t>(t.id));
     set_vec(t.position_m, o->mutable_centroid());

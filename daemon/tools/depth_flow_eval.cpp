@@ -226,7 +226,7 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
 
     // Detection, velocity and false positives.
     std::vector<uint8_t> object_matched(frame.objects.size(), 0);
-    for (TrackedObject& o : frame.objects) ++confirmed_since[o.id];
+    for (TrackedObject& o : frame.objects) confirmed_since[o.id] += o.confirmed;
     const auto pit = people.find(sf.index);
     if (pit != people.end()) {
       for (const PersonRow& p : pit->second) {

@@ -1,7 +1,7 @@
 // stereoflow-depthflow: writes walking-people scenes and runs + evaluates the depth-flow
 // pipeline offline on a sequence directory.
 //
-//   stereoflow-depthflow sim OUT [--people N] [--frames N] [--seed S] [--size WxH]
+//   stereoflow-depthflow sim OUT [--people N] [--frames N] [--seed S] [--size WxH] [--member SEED]
 //                            [--supersample N] [--noise SIGMA] [--vibration PX]
 //   stereoflow-depthflow eval SEQ [--config FILE] [--estimated] [--matcher bm|sgbm] [--frames N]
 //                            [--flow dis|lk] [--preset ultrafast|fast|medium] [--log FILE]
@@ -82,6 +82,11 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   sim->add_option("--odometry-latency", scene.odometry_latency_s, "odometry latency, s")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
+  int64_t member = -1;
+  sim->add_option("--member", member,
+                  "write this member of the walking scene family (as `family` renders it; the scene\n"
+                  "options above but --frames and --size are then ignored)")
+      ->check(CLI::NonNegativeNumber);
 
   std::string seq, config, log_path, matcher, flow, preset;
   bool estimated = false;
@@ -111,7 +116,10 @@ int main(int argc, char** argv) {
 
   CLI11_PARSE(app, argc, argv);
   try {
-    if (sim->parsed()) return run_sim(out, scene, size);
+    if (sim->parsed()) {
+      if (member >= 0) scene = stereoflow::walking_family_member(static_cast<uint32_t>(member), scene.frames);
+      return run_sim(out, scene, size);
+    }
     if (family->parsed()) {
       const std::filesystem::path work = family_work.empty()
           ? std::filesystem::temp_directory_path() / ("stereoflow_family_" + std::to_string(::getpid()))

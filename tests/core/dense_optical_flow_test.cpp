@@ -138,6 +138,16 @@ TEST(DenseOpticalFlow, ForwardBackwardCheckRejectsOcclusion) {
   const cv::Vec2f m = median_flow(f1, v1, {120, 95, 50, 50});
   EXPECT_NEAR(m[0], -8.0f, 0.5f);
   EXPECT_GT(cv::countNonZero(v1(cv::Rect(230, 20, 60, 60))), 3000);
+  // The check's margin: 0 exactly where invalid, large where the flow is right; without the
+  // check every valid pixel has the full margin.
+  const cv::Mat& margin = checked.check_margin();
+  ASSERT_EQ(margin.type(), CV_8UC1);
+  cv::Mat invalid = v1 == 0, zero_margin = margin == 0;
+  EXPECT_EQ(cv::countNonZero(invalid != zero_margin), 0);
+  EXPECT_GT(cv::mean(margin(cv::Rect(120, 95, 50, 50)))[0], 200.0);
+  EXPECT_LT(cv::mean(margin, v1)[0], 255.0);  // the errors are not all zero
+  cv::Mat full = unchecked.check_margin() == 255;
+  EXPECT_EQ(cv::countNonZero(full != v2), 0);
 }
 
 TEST(DenseOpticalFlow, LucasKanadeOptionMeasuresSmallMotion) {

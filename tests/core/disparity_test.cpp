@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 
@@ -201,6 +202,46 @@ TEST(Disparity, LeftRightCheckFollowsTheRule) {
       ASSERT_EQ(with.at<float>(v, u), expect) << u << "," << v;
     }
   EXPECT_EQ(checked.rejected_by_left_right(), rejected);
+}
+
+// The left-right margin: with the explicit check 255 * (1 - |d_L - d_R| / limit) at every
+// valid pixel (right pixel u - d rounded; at least 1) and 0 where invalid; with the matcher's own check 0
+// where invalid (and only there) and full on the square's fronto-parallel interior.
+TEST(Disparity, LeftRightMarginFollowsTheRule) {
+  cv::Mat left, right;
+  occlusion_pair(left, right);
+  Disparity expl(explicit_check());
+  cv::Mat d;
+  expl.process(left, right, d);
+  const cv::Mat& m = expl.left_right_margin();
+  const cv::Mat& dr = expl.right_disparity();
+  ASSERT_EQ(m.size(), d.size());
+  const float limit = explicit_check().left_right_max_diff_px;
+  int checked = 0, partial = 0;
+  for (int v = 0; v < d.rows; ++v)
+    for (int u = 0; u < d.cols; ++u) {
+      const float dl = d.at<float>(v, u);
+      const int got = m.at<uint8_t>(v, u);
+      if (!is_valid_disparity(dl)) {
+        ASSERT_EQ(got, 0) << u << "," << v;
+        continue;
+      }
+      const int ur = static_cast<int>(std::lround(u - dl));
+      const float e = std::fabs(dl - dr.at<float>(v, ur));
+      ASSERT_NEAR(got, std::max(1.f, 255.f * (1.f - e / limit)), 1.0f) << u << "," << v;
+      ++checked;
+      partial += got < 255;
+    }
+  EXPECT_GT(checked, 10000);
+  EXPECT_GT(partial, 0);
+
+  Disparity own{Disparity::Params{}};
+  own.process(left, right, d);
+  const cv::Mat& m2 = own.left_right_margin();
+  cv::Mat invalid = d <= 0, zero = m2 == 0;
+  EXPECT_EQ(cv::countNonZero(invalid & (m2 != 0)), 0);
+  EXPECT_GT(cv::mean(m2(cv::Rect(195, 100, 30, 40)))[0], 250.0);
+  EXPECT_EQ(cv::countNonZero(invalid != zero), 0);
 }
 
 TEST(Disparity, BadInputThrows) {

@@ -134,6 +134,32 @@ TEST(MovingObjects, LowTextureGateNeedsImageTexture) {
   EXPECT_EQ(objects.size(), 1u);
 }
 
+// The consistency gate: the same moving block is an object when its pixels pass the
+// left-right and forward-backward checks with margin, and none when they pass them only
+// barely (mean margin below min_check_margin), unless the gate is off.
+TEST(MovingObjects, ConsistencyGateNeedsCheckMargins) {
+  DepthFlowField f;
+  RelativeFlow rel;
+  make_scene(1.2, f, rel);
+  MovingObjects mo(kGeom, MovingObjects::Params{});
+  std::vector<MovingObject> objects;
+  f.margin.create(f.valid.size(), CV_8UC1);
+  f.margin.setTo(230);
+  mo.process(f, rel, objects);
+  ASSERT_EQ(objects.size(), 1u);
+  f.margin.setTo(0.6 * 255);  // below the default 0.7
+  mo.process(f, rel, objects);
+  EXPECT_TRUE(objects.empty());
+  int gated = 0;
+  for (const FlowCell& c : mo.cells()) gated += c.check_margin > 0.f && !c.moving;
+  EXPECT_GT(gated, 0);  // the candidates were measured and refused
+  MovingObjects::Params off;
+  off.min_check_margin = 0.f;
+  MovingObjects ungated(kGeom, off);
+  ungated.process(f, rel, objects);
+  EXPECT_EQ(objects.size(), 1u);
+}
+
 TEST(MovingObjects, FlowOnlyModeFindsMovingRegion) {
   cv::Mat flow(240, 320, CV_32FC2, cv::Scalar(0.05f, 0.f));
   flow(cv::Rect(200, 50, 40, 120)).setTo(cv::Scalar(2.5f, 0.3f));

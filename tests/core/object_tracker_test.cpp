@@ -31,11 +31,13 @@ TEST(ObjectTracker, ConfirmsTracksAndFiltersVelocity) {
     const cv::Vec3f noise_v(rng.gaussian(0.2), rng.gaussian(0.2), rng.gaussian(1.0));
     const cv::Vec3f noise_p(rng.gaussian(0.03), rng.gaussian(0.03), rng.gaussian(0.1));
     tracker.update({detection(c + noise_p, v + noise_v)}, RigidMotion{}, dt, out);
-    if (i < 2) {
-      EXPECT_TRUE(out.empty()) << i;
+    if (i == 0) {
+      EXPECT_TRUE(out.empty());  // one detection: nothing to check its velocity against
       continue;
     }
     ASSERT_EQ(out.size(), 1u) << i;
+    // Tentative from the second consistent detection, confirmed from the third.
+    EXPECT_EQ(out[0].confirmed, i >= 2) << i;
     if (id < 0) id = out[0].id;
     EXPECT_EQ(out[0].id, id);
   }
@@ -63,7 +65,8 @@ TEST(ObjectTracker, ConfirmsOnlyConsistentVelocities) {
   for (int i = 0; i < 3; ++i)
     steady.update({detection({0.5f + 0.05f * static_cast<float>(i), 0.f, 4.f}, {1.5f, 0.f, 0.f})},
                   RigidMotion{}, dt, out);
-  EXPECT_EQ(out.size(), 1u);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_TRUE(out[0].confirmed);
 
   // With the consistency test off, the flickering blob is confirmed like any other.
   ObjectTracker::Params off;
@@ -74,6 +77,40 @@ TEST(ObjectTracker, ConfirmsOnlyConsistentVelocities) {
     any.update({detection({0.5f, 0.f, 4.f}, {1.5f * s, 0.f, 0.f})}, RigidMotion{}, dt, out);
   }
   EXPECT_EQ(out.size(), 1u);
+}
+
+// A tentative track is reported only while it has been detected in every frame since it
+// started: a blob that appears, vanishes for a frame and reappears with the same velocity is
+// not reported before it is confirmed; with tentative_hits 0 nothing unconfirmed is.
+TEST(ObjectTracker, ReportsTentativeTracksOnlyWithoutGaps) {
+  const double dt = 1.0 / 30.0;
+  const cv::Vec3f v(1.2f, 0.f, 0.f);
+  auto at = [&](int i) { return detection(cv::Vec3f(0.5f, 0.f, 4.f) + v * static_cast<float>(i * dt), v); };
+  std::vector<TrackedObject> out;
+  ObjectTracker gap(kGeom, ObjectTracker::Params{});
+  gap.update({at(0)}, RigidMotion{}, dt, out);
+  gap.update({}, RigidMotion{}, dt, out);
+  EXPECT_TRUE(out.empty());
+  gap.update({at(2)}, RigidMotion{}, dt, out);
+  EXPECT_TRUE(out.empty());  // two consistent detections, but with a gap
+  gap.update({at(3)}, RigidMotion{}, dt, out);
+  ASSERT_EQ(out.size(), 1u);  // the third confirms it
+  EXPECT_TRUE(out[0].confirmed);
+
+  ObjectTracker::Params none;
+  none.tentative_hits = 0;
+  ObjectTracker confirmed_only(kGeom, none);
+  confirmed_only.update({at(0)}, RigidMotion{}, dt, out);
+  confirmed_only.update({at(1)}, RigidMotion{}, dt, out);
+  EXPECT_TRUE(out.empty());
+  confirmed_only.update({at(2)}, RigidMotion{}, dt, out);
+  EXPECT_EQ(out.size(), 1u);
+
+  ObjectTracker tentative(kGeom, ObjectTracker::Params{});
+  tentative.update({at(0)}, RigidMotion{}, dt, out);
+  tentative.update({at(1)}, RigidMotion{}, dt, out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_FALSE(out[0].confirmed);
 }
 
 TEST(ObjectTracker, CompensatesEgoMotionAndDropsLostTracks) {
