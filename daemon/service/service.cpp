@@ -982,6 +982,9 @@ struct Service::Impl {
     s.set_pairs_per_s(pps);
     s.set_cpu_percent(cpu.take());
     s.set_rss_kb(rss_kb());
+    const HeapKb heap = heap_kb();
+    s.set_heap_in_use_kb(heap.in_use);
+    s.set_heap_held_kb(heap.held);
     s.set_paused(state.paused.load());
     state.fill_recording(s);
     s.set_roi_version(state.roi_version());

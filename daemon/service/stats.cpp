@@ -1,5 +1,6 @@
 #include "daemon/service/stats.hpp"
 
+#include <malloc.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -64,6 +65,11 @@ int64_t rss_kb(int pid) {
     f.ignore(1 << 16, '\n');
   }
   return -1;
+}
+
+HeapKb heap_kb() {
+  const struct mallinfo2 m = mallinfo2();
+  return {static_cast<int64_t>((m.uordblks + m.hblkhd) / 1024), static_cast<int64_t>((m.arena + m.hblkhd) / 1024)};
 }
 
 CpuMeter::CpuMeter() : wall0_(monotonic_now_ns()), cpu0_(process_cpu_ns()) {}

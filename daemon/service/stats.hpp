@@ -44,6 +44,16 @@ int64_t process_cpu_ns();
 /// -1 when unreadable.
 int64_t rss_kb(int pid = 0);
 
+/// This process's heap as malloc sees it (glibc mallinfo2, all arenas and mmapped blocks), kB:
+/// `in_use` handed out and not freed, `held` obtained from the kernel (in use + free inside).
+/// A leak grows `in_use`; RSS may also grow while both stay put, as malloc touches pages it
+/// already holds (docs/benchmarks.md, "The chaos soak").
+struct HeapKb {
+  int64_t in_use = 0;
+  int64_t held = 0;
+};
+HeapKb heap_kb();
+
 /// CPU use between two calls: process CPU time / wall time, in percent of one core.
 class CpuMeter {
  public:

@@ -50,5 +50,20 @@ TEST(ProcessStats, ReadsThisProcess) {
   EXPECT_GT(monotonic_now_ns(), 0);
 }
 
+// What malloc has handed out grows by a live block and shrinks when it is freed; what it holds
+// is at least what it handed out.
+TEST(ProcessStats, HeapInUseCountsLiveBlocks) {
+  const HeapKb before = heap_kb();
+  EXPECT_GT(before.in_use, 0);
+  EXPECT_GE(before.held, before.in_use);
+  constexpr size_t kBytes = 8 << 20;
+  std::vector<char>* block = new std::vector<char>(kBytes, 1);
+  const HeapKb live = heap_kb();
+  EXPECT_GE(live.in_use - before.in_use, static_cast<int64_t>(kBytes / 1024));
+  EXPECT_GE(live.held, live.in_use);
+  delete block;
+  EXPECT_LT(heap_kb().in_use - before.in_use, static_cast<int64_t>(kBytes / 1024 / 2));
+}
+
 }  // namespace
 }  // namespace stereoflow
