@@ -3,15 +3,17 @@
 // send random valid and invalid requests as fast as they are answered, a subscriber connects
 // and never reads, and the configuration is reloaded every 30 s, alternately from a good and a
 // broken file. It asserts that the daemon never dies and exits cleanly, answers every request
-// (valid ones without an error, invalid ones with one), keeps its memory flat (RSS from a tenth
-// of the run to its end within 2 MB or 2 %) and holds its publish rate (every 30 s window at
-// least 80 % of the median window, as a healthy subscriber counts them).
+// (valid ones without an error, invalid ones with one), keeps its memory flat (malloc's bytes in
+// use and held, Status.heap_*_kb, from a tenth of the run to its end; RSS is printed:
+// docs/testing.md says why it is not the measure) and holds its publish rate (every 30 s window
+// at least 80 % of the median window, as a healthy subscriber counts them).
 #include <signal.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -159,6 +161,10 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
   const auto t0 = std::chrono::steady_clock::now();
   const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   int64_t rss_first = -1, rss_tenth = -1, rss_last = -1;
+  int64_t held_tenth = -1, held_last = -1;
+  // The smallest heap in use over the second tenth of the run and over its last tenth: the
+  // messages queued for a subscriber that lags for a moment come and go, a leak stays.
+  int64_t in_use_early = INT64_MAX, in_use_late = INT64_MAX;
   std::vector<double> window_rates;
   uint64_t window_start_count = received.load();
   double window_start_s = 0;
@@ -176,6 +182,11 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       if (rss_first < 0) rss_first = rss;
       if (rss_tenth < 0 && t >= seconds / 10) rss_tenth = rss;
       rss_last = rss;
+      const int64_t held = r.status().heap_held_kb(), in_use = r.status().heap_in_use_kb();
+      if (held_tenth < 0 && t >= seconds / 10) held_tenth = held;
+      held_last = held;
+      if (t >= seconds / 10 && t < seconds / 5) in_use_early = std::min(in_use_early, in_use);
+      if (t >= seconds * 0.9) in_use_late = std::min(in_use_late, in_use);
     }
     if (t - window_start_s >= 30) {
       const uint64_t n = received.load();
@@ -215,13 +226,23 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
   std::printf("  RSS %lld kB at start, %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
               static_cast<long long>(rss_first), static_cast<long long>(rss_tenth), static_cast<long long>(rss_last),
               static_cast<long long>(growth));
+  std::printf("  heap in use (least of a tenth) %lld kB in the second tenth, %lld kB in the last (%+lld kB); "
+              "held %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
+              static_cast<long long>(in_use_early), static_cast<long long>(in_use_late),
+              static_cast<long long>(in_use_late - in_use_early), static_cast<long long>(held_tenth),
+              static_cast<long long>(held_last), static_cast<long long>(held_last - held_tenth));
   EXPECT_EQ(unanswered.load(), 0u);
   EXPECT_EQ(wrong.load(), 0u);
   EXPECT_GE(window_rates.size(), 1u);
   EXPECT_GE(worst, 0.8 * median) << "the publish rate fell";
   EXPECT_GT(median, 0);
-  ASSERT_GE(rss_tenth, 0);
-  EXPECT_LE(growth, std::max<int64_t>(2048, rss_tenth / 50)) << "RSS grew";
+  // No leak: what malloc has handed out does not grow, and it takes no more memory from the
+  // kernel (2 MB or 2 %, the bar RSS had). RSS is not asserted: it grows in steps while both
+  // stay put, as malloc touches pages it already holds (docs/benchmarks.md, "The chaos soak").
+  ASSERT_GE(held_tenth, 0);
+  ASSERT_LT(in_use_late, INT64_MAX);
+  EXPECT_LE(in_use_late - in_use_early, 1024) << "malloc's bytes in use grew: a leak";
+  EXPECT_LE(held_last - held_tenth, std::max<int64_t>(2048, held_tenth / 50)) << "malloc took more memory";
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
