@@ -140,9 +140,10 @@ bool StreamModel::track_exit(const cv::Vec3d& exit, cv::Vec3d& velocity) {
   motion_[static_cast<size_t>(motion_next_)] = {t_ns_, exit[0], exit[1]};
   motion_next_ = (motion_next_ + 1) % kMotion;
   motion_n_ = std::min(motion_n_ + 1, kMotion);
-  if (params_.exit_motion_window_s <= 0) return false;
+  const double window_s = has_exit_ ? params_.spout_motion_window_s : params_.exit_motion_window_s;
+  if (window_s <= 0) return false;
   // Least-squares line through the recent exits' horizontal positions over time.
-  const int64_t window_ns = static_cast<int64_t>(params_.exit_motion_window_s * 1e9);
+  const int64_t window_ns = static_cast<int64_t>(window_s * 1e9);
   double st = 0, sx = 0, sy = 0, stt = 0, stx = 0, sty = 0, t_min = 0, t_max = 0;
   int n = 0;
   for (int k = 0; k < motion_n_; ++k) {

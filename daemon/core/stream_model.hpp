@@ -124,6 +124,9 @@ class StreamModel {
     /// (0: not at all), when they span at least min_span.
     double exit_motion_window_s = 0.1;
     double exit_motion_min_span_s = 0.03;
+    /// The window for a known exit point's positions (set_exit_point: a container's pose,
+    /// exact), shorter: a least-squares slope lags a changing motion by half its window.
+    double spout_motion_window_s = 0.035;
     /// Landing plane height when no plane is set (NaN: no landing without a plane).
     double landing_z_m = std::numeric_limits<double>::quiet_NaN();
   };

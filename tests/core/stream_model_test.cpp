@@ -143,6 +143,25 @@ TEST(StreamModel, MovingExitIsTrackedAndTheParcelLeavingNowLandsAhead) {
   EXPECT_NEAR(f.exit_velocity[0], vs[0] + s.v0[0], 0.04);
 }
 
+TEST(StreamModel, KnownSpoutsMotionFollowsAStartWithinThreeUpdates) {
+  // The spout's positions are exact (the container's pose): still for four updates, then
+  // moving at 0.1 m/s. Two updates after the start the motion is the new one; the slope over
+  // the fitted exits' longer window would still be about half of it.
+  const cv::Vec3d vs(0.1, 0, 0);
+  StreamModel m = model_with_plane(0.09);
+  StreamFit f;
+  for (int k = 0; k <= 6; ++k) {
+    Stream s;
+    s.seed = static_cast<unsigned>(k + 1);
+    s.S += vs * (std::max(0, k - 3) / 60.0);
+    m.set_exit_point(s.S);
+    m.update(s.points(), static_cast<int64_t>(k * 1e9 / 60.0), f);
+  }
+  ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+  ASSERT_TRUE(f.exit_motion_known);
+  EXPECT_LT(cv::norm(f.exit_motion - vs), 0.005);
+}
+
 TEST(StreamModel, LandingBelowThePointsIsExtrapolated) {
   Stream s;
   s.z_end = 0.12;
