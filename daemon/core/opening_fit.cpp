@@ -316,6 +316,10 @@ void OpeningFitter::project_rings(const OpeningShape& shape, const cv::Matx44d& 
   const cv::Point3d c = shape.centre();
   const cv::Matx44d T = T_camera_world_ * T_world_container;
   for (int s = 0; s < 2; ++s) rim_px_[s].resize(n * static_cast<size_t>(rings_));
+  rim_weight_.resize(n * static_cast<size_t>(rings_));
+  const double near_w = std::clamp(params_.near_side_weight, 0.0, 1.0);
+  const double ramp = std::max(params_.near_side_ramp, 1e-3);
+  const cv::Matx33d R_rect = R1_ * rotation_of(T);
   for (int r = 0; r < rings_; ++r)
     for (size_t i = 0; i < n; ++i) {
       cv::Point3d d = (shape.polyline_m[i] - c) * scale;
@@ -327,6 +331,13 @@ void OpeningFitter::project_rings(const OpeningShape& shape, const cv::Matx44d& 
       const cv::Vec3d xr = R1_ * apply(T, c + d);
       rim_px_[0][r * n + i] = to_pixel(P_[0], xr);
       rim_px_[1][r * n + i] = to_pixel(P_[1], xr);
+      // The near side: the rim's outward direction faces the (left) camera, so its borders lie
+      // over the cup's own outer wall and over the inside seen past the rim (opening_fit.md).
+      // In the rectified left frame the camera is the origin: the view direction is -xr.
+      const cv::Vec3d out = R_rect * cv::Vec3d(d.x, d.y, d.z);
+      const double no = cv::norm(out), nv = cv::norm(xr);
+      const double facing = no > 1e-12 && nv > 1e-12 ? -out.dot(xr) / (no * nv) : 0.0;
+      rim_weight_[r * n + i] = 1.0 - (1.0 - near_w) * std::clamp(facing / ramp, 0.0, 1.0);
     }
 }
 
@@ -354,14 +365,16 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
   const double thr2 = params_.edge_threshold * params_.edge_threshold;
   const bool tensor = params_.score == Score::kTensor;
   const double sat = params_.saturation;
-  double sum = 0, align_sum = 0;
+  double sum = 0, align_sum = 0, total_w = 0;
   int total = 0, hits = 0;
   float v[3];
   for (size_t k = 0; k < px.size(); ++k) {
     const cv::Point2d a = px[k], d = px[(k / n) * n + (k % n + 1) % n] - px[k];
     const double len = std::sqrt(d.dot(d));
     const int m = samples_per_segment_[side][k];
+    const double w = tensor ? rim_weight_[k] : 1.0;
     total += m;
+    total_w += w * m;
     if (!(len > 1e-9)) continue;
     // A straight 3D segment projects to a straight image segment: its normal is exact.
     const double nx = -d.y / len, ny = d.x / len;
@@ -377,8 +390,8 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
         // Saturating: g / (g + sat), so strong texture cannot outweigh a complete rim.
         const double nJn = nx * nx * v[0] + 2 * nx * ny * v[1] + ny * ny * v[2];
         const double g = std::sqrt(std::max(0.0, nJn));
-        if (robust) sum += g / (g + sat) * (nJn / tr);
-        else sum += g / params_.edge_threshold;
+        if (robust) sum += w * g / (g + sat) * (nJn / tr);
+        else sum += w * g / params_.edge_threshold;
         align_sum += nJn / tr;
       } else {
         const double s2 = static_cast<double>(v[0]) * v[0] + static_cast<double>(v[1]) * v[1];
@@ -393,7 +406,7 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
   }
   matched = total > 0 ? static_cast<double>(hits) / total : 0.0;
   if (alignment) *alignment = total > 0 ? align_sum / total : 0.0;
-  if (tensor) return total > 0 ? sum / total : 0.0;
+  if (tensor) return total_w > 0 ? sum / total_w : 0.0;
   return hits > 0 ? sum / hits : 0.0;
 }
 
@@ -780,8 +793,7 @@ bool OpeningFitter::find_second_border(const double* x, double& outer_scale, dou
 double OpeningFitter::sharp_ring_score() const {
   // Mean |gradient . normal| of the unblurred Sobel over the ring's samples, both images.
   const size_t n = ring_size_;
-  double sum = 0;
-  int total = 0;
+  double sum = 0, total = 0;
   for (int s = 0; s < 2; ++s) {
     const cv::Mat& gx = gx_fine_[s];
     const cv::Mat& gy = gy_fine_[s];
@@ -789,7 +801,8 @@ double OpeningFitter::sharp_ring_score() const {
       const cv::Point2d a = rim_px_[s][k], d = rim_px_[s][(k / n) * n + (k % n + 1) % n] - a;
       const double len = std::sqrt(d.dot(d));
       const int m = samples_per_segment_[s][k];
-      total += m;
+      const double w = rim_weight_[k];
+      total += w * m;
       if (!(len > 1e-9)) continue;
       const double nx = -d.y / len, ny = d.x / len;
       for (int j = 0; j < m; ++j) {
@@ -803,7 +816,7 @@ double OpeningFitter::sharp_ring_score() const {
           const float* r1 = g.ptr<float>(y0 + 1) + x0;
           return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
         };
-        sum += std::abs(nx * bil(gx) + ny * bil(gy));
+        sum += w * std::abs(nx * bil(gx) + ny * bil(gy));
       }
     }
   }

@@ -163,6 +163,13 @@ class OpeningFitter {
     /// both images.
     double min_margin = 0.08;
     double min_stereo_support = 0.5;
+    /// Weight of the rim's near side (where its outward direction faces the camera: its
+    /// borders lie over the cup's own outer wall and over the inside seen past the rim, next
+    /// to edges of other heights) in the score and the second-border scan, relative to 1
+    /// elsewhere; reached where the cosine between the outward direction and the view to the
+    /// left camera exceeds near_side_ramp (opening_fit.md).
+    double near_side_weight = 0.8;
+    double near_side_ramp = 0.3;
     /// Stereo depth of the rim: iterations of moving the rim along the left camera's rays by
     /// the median disparity residual of its points (0 disables), measured where the rim's
     /// image normal is within acos(depth_min_normal_x) of the epipolar line, searching the
@@ -287,6 +294,7 @@ class OpeningFitter {
   // Workspace, reused between frames and evaluations.
   cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
   std::vector<cv::Point2d> rim_px_[2];  ///< all rings, ring r at [r * ring_size_, (r + 1) * ring_size_)
+  std::vector<double> rim_weight_;      ///< per rim_px_ point: 1, less on the near side
   int rings_ = 1;
   size_t ring_size_ = 0;
   std::vector<Mode> modes_;

@@ -187,7 +187,8 @@ TEST_F(OpeningFitTest, WhiteCupOnLightTable) {
 // A dark, empty cup on a light table: the cup's base (its outline on the table in front, the
 // light bottom's edge behind) is a full circle of the rim's size and contrast, whereas the rim
 // shows mostly its far half. The opening is the container's top end: without the climb up the
-// axis some starts end on the base, 10 cm below; with it every start ends on the rim.
+// axis (and with the near side weighted like the rest) some starts end on the base, 10 cm
+// below; with it every start ends on the rim.
 TEST_F(OpeningFitTest, DarkEmptyCupOnLightTableIsFittedAtTheRimNotTheBase) {
   // Family member 24 (a tuning member): radius 44 mm, wall 4.8 mm, empty, a printed mat beside.
   const CupScene scene = testing::random_cup_scene(24);
@@ -198,6 +199,7 @@ TEST_F(OpeningFitTest, DarkEmptyCupOnLightTableIsFittedAtTheRimNotTheBase) {
   render(scene);
   OpeningFitter::Params no_climb;
   no_climb.top_scan_max_m = 0;
+  no_climb.near_side_weight = 1.0;  // the base's outline in front counts as much as the rim
   OpeningFitter plain(*rect_, scene.T_world_camera, no_climb), fitter(*rect_, scene.T_world_camera);
   plain.set_images(left_, right_);
   fitter.set_images(left_, right_);
