@@ -753,6 +753,23 @@ static bool edges_along_fall(double gxx, double gxy, double gyy, double ax, doub
   return 2 * c * c > ex * ex + ey * ey;
 }
 
+// bcand_ per block: not tested (too little change), a rigid candidate, or tested with a change
+// no single translation explains.
+constexpr uint8_t kCandidate = 1, kTestedUnexplained = 2;
+
+// True when a block next to the ring block (qx, qy) and two blocks from the group block
+// (bx, by), i.e. beyond the ring, was tested and its change no translation explains either.
+bool MotionCue::change_goes_on(int bx, int by, int qx, int qy) const {
+  for (int ny = std::max(qy - 1, 0); ny <= std::min(qy + 1, bh_ - 1); ++ny) {
+    for (int nx = std::max(qx - 1, 0); nx <= std::min(qx + 1, bw_ - 1); ++nx) {
+      if (std::max(std::abs(nx - bx), std::abs(ny - by)) == 2 &&
+          bcand_[static_cast<size_t>(ny * bw_ + nx)] == kTestedUnexplained)
+        return true;
+    }
+  }
+  return false;
+}
+
 void MotionCue::decide_rigid() {
   const int nb = bw_ * bh_;
   const int bs = params_.rigid_block_px;
@@ -763,6 +780,7 @@ void MotionCue::decide_rigid() {
     const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) * std::min(bs, size_.height - by * bs);
     bcand_[static_cast<size_t>(b)] = 0;
     if (s[6] < params_.rigid_min_changed * area || !(s[5] > 0)) continue;
+    bcand_[static_cast<size_t>(b)] = kTestedUnexplained;
     // Explained energy bᵀ M⁻¹ b by eigen-decomposition (an edge alone explains its normal motion).
     const double mxx = s[0], mxy = s[1], myy = s[2], bx_ = s[3], by_ = s[4];
     const double tr = mxx + myy, det = mxx * myy - mxy * mxy;
@@ -777,7 +795,7 @@ void MotionCue::decide_rigid() {
     const double p1 = bx_ * e1x + by_ * e1y, p2 = -bx_ * e1y + by_ * e1x;
     double explained = p1 * p1 / l1;
     if (l2 > 1e-3 * l1) explained += p2 * p2 / l2;
-    if (explained >= params_.rigid_explained * s[5]) bcand_[static_cast<size_t>(b)] = 1;
+    if (explained >= params_.rigid_explained * s[5]) bcand_[static_cast<size_t>(b)] = kCandidate;
   }
   // Connected groups of candidate blocks; wide ones are rigid objects.
   std::fill(blabel_.begin(), blabel_.end(), -1);
@@ -785,7 +803,7 @@ void MotionCue::decide_rigid() {
   const double px = dn > 0 ? -down_[1] / dn : 0, py = dn > 0 ? down_[0] / dn : 0;
   int rigid_blocks = 0;
   for (int b0 = 0; b0 < nb; ++b0) {
-    if (!bcand_[static_cast<size_t>(b0)] || blabel_[static_cast<size_t>(b0)] >= 0) continue;
+    if (bcand_[static_cast<size_t>(b0)] != kCandidate || blabel_[static_cast<size_t>(b0)] >= 0) continue;
     int top = 0, count = 0;
     bstack_[static_cast<size_t>(top++)] = b0;
     blabel_[static_cast<size_t>(b0)] = b0;
@@ -813,7 +831,7 @@ void MotionCue::decide_rigid() {
           const int qx = bx + ox, qy = by + oy;
           if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
           const int q = qy * bw_ + qx;
-          if (!bcand_[static_cast<size_t>(q)] || blabel_[static_cast<size_t>(q)] >= 0) continue;
+          if (bcand_[static_cast<size_t>(q)] != kCandidate || blabel_[static_cast<size_t>(q)] >= 0) continue;
           blabel_[static_cast<size_t>(q)] = b0;
           bstack_[static_cast<size_t>(top++)] = q;
         }
@@ -822,8 +840,12 @@ void MotionCue::decide_rigid() {
     const double extent = dn > 0 ? pmax - pmin + bs : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
     if (extent < params_.rigid_min_extent_px) continue;
     if (edges_along_fall(gxx, gxy, gyy, px, py, params_.rigid_min_isotropy)) continue;
-    // Hold the group and a one-block ring around it (blocks on its outline changed too little
-    // to be tested but belong to the same object).
+    // Hold the group and a one-block ring around it: blocks on its outline changed too little
+    // to be tested, or changed in a way one translation does not explain (occlusion of the
+    // background), but belong to the same object. Except where such a ring block's change goes
+    // on beyond it, away from the object (the next block outwards changed so too): that is
+    // something else changing beside the object, a stream hanging from its spout, and it is
+    // not held.
     for (int i = 0; i < top; ++i) {
       const int b = bstack_[static_cast<size_t>(i)];
       const int bx = b % bw_, by = b / bw_;
@@ -831,6 +853,7 @@ void MotionCue::decide_rigid() {
         for (int ox = -1; ox <= 1; ++ox) {
           const int qx = bx + ox, qy = by + oy;
           if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
+          if (bcand_[static_cast<size_t>(qy * bw_ + qx)] == kTestedUnexplained && change_goes_on(bx, by, qx, qy)) continue;
           bhold_[static_cast<size_t>(qy * bw_ + qx)] = params_.rigid_hold_frames + 1;
         }
       }

@@ -26,7 +26,9 @@ namespace stereoflow {
 /// Rigid rejection: on a grid of blocks it tests whether one small translation explains most of
 /// the block's change energy (local gradient-based LK: explained = bᵀM⁻¹b / Σr²). Connected groups
 /// of such blocks wider than rigid_min_extent_px across the falling direction are rigid objects
-/// (a moving container, the robot) and their change is suppressed for rigid_hold_frames. Thin
+/// (a moving container, the robot) and their change, with a one-block ring (the outline; not
+/// where a change no translation explains goes on beyond it: a stream below the spout), is
+/// suppressed for rigid_hold_frames. Thin
 /// groups along the falling direction (a stream whose edges wave) are kept, and so are
 /// edge-dominated groups whose edges run along the falling direction (rigid_min_isotropy: a
 /// whipping stream's sides; a rigid object's motion is determined in 2D by its texture).
@@ -176,6 +178,7 @@ class MotionCue {
   void fit_noise();
   void residual_pass(float weak_sigma);
   void decide_rigid();
+  bool change_goes_on(int bx, int by, int qx, int qy) const;
   void grow_components(const cv::Mat& seeds, cv::Mat& mask);
   void sustained_pass();
   void clear_sustain();  // empties the sustained-change ring

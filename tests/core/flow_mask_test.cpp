@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <functional>
 #include <new>
+#include <string>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
@@ -669,6 +670,57 @@ cv::Mat whipping_stream_texture() {
   cv::Mat t = texture({29, 240 * 40}, 0.8, 0, 1, 21);
   cv::threshold(t, t, 0.8, 1.0, cv::THRESH_TOZERO);
   return t * 30.0;
+}
+
+TEST(FlowMask, RigidTestKeepsTheStreamBelowAShakenTexturedBox) {
+  // A 14 px stream (the shape of whipping_stream's, held still, with a dense texture falling
+  // 12 px a frame) from the lower edge of the textured box of
+  // DefaultRejectsATexturedObjectMovingRigidlyInAnyDirection shaken sideways above it (the
+  // pouring container). The box is rejected; the stream's top, in the ring of blocks around
+  // the box that the rigid test holds as its outline, is kept: its change is no translation
+  // and goes on below the ring (MotionCue, the ring's exception).
+  const cv::Mat box = texture({60, 50}, 1.2, 30, 230, 77);
+  const cv::Mat tex = texture({29, 240 * 40}, 1.0, 0, 40, 31);
+  Scene s = smooth_background_scene(13);
+  const int x0 = 160;
+  auto box_x = [](int i) { return 130 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))); };
+  s.paint = [&](cv::Mat& f, int i, double, double) {
+    const int off = tex.rows - 241 - (12 * i) % (tex.rows - 241);
+    for (int y = 50; y < f.rows; ++y) {
+      float* r = f.ptr<float>(y);
+      const float* t = tex.ptr<float>(off + y);
+      for (int x = x0 - 14; x < x0 + 15; ++x) {
+        const double c = std::clamp((9.0 - std::abs(x + 0.5 - x0)) / 4.0, 0.0, 1.0);
+        r[x] = static_cast<float>(r[x] + c * (0.6 * (215.0 - r[x]) + t[x - x0 + 14]));
+      }
+    }
+    box.copyTo(f(cv::Rect(box_x(i), 0, box.cols, box.rows)));
+  };
+  FlowMask def(s.size, FlowMask::Params{});
+  FlowMask::Params no_rigid;
+  no_rigid.change.reject_rigid = false;
+  Scene s2 = s;
+  FlowMask plain(s.size, no_rigid);
+  FlowImage d, o;
+  // The stream's top: from the box's lower edge (y 50) down two blocks; and the box.
+  const cv::Rect top(x0 - 12, 50, 24, 16), body(110, 0, 100, 48);
+  long top_def = 0, top_plain = 0, body_def = 0, body_plain = 0;
+  for (int i = 0; i < 40; ++i) {
+    def.process(s.frame(i), i, i, d);
+    plain.process(s2.frame(i), i, i, o);
+    if (i < 6) continue;
+    top_def += count_in(d.recent, top);
+    top_plain += count_in(o.recent, top);
+    body_def += count_in(d.recent, body);
+    body_plain += count_in(o.recent, body);
+  }
+  EXPECT_GT(body_plain, 34 * 100) << "the box's motion is visible to the change cue";
+  EXPECT_LT(body_def, body_plain / 10) << "the box is rejected";
+  EXPECT_GT(top_plain, 34 * 50) << "the stream's top is visible to the change cue";
+  // Measured (seed 13): 7232 of the 9450 motion pixels of the stream's top left; 4659 when every
+  // ring block was held.
+  ::testing::Test::RecordProperty("stream_top_kept", std::to_string(top_def) + " of " + std::to_string(top_plain));
+  EXPECT_GT(top_def, top_plain * 2 / 3) << "the stream's top is kept";
 }
 
 TEST(FlowMask, RigidTestDoesNotSuppressAWhippingStream) {
