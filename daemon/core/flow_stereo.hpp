@@ -120,7 +120,8 @@ class FlowStereo {
     /// again in the right camera's previous frame (FlowImage::prev_gray: same polarity, within
     /// skew_track_px, of comparable strength); its velocity moves it to t_left. Off, or without
     /// the previous frame (or one more than kSkewMaxIntervalNs older), the edge is used as seen.
-    bool skew_compensation = true;
+    /// Off by default: see docs/algorithms/flow_stereo.md step 7.
+    bool skew_compensation = false;
     int skew_track_px = 4;
     /// With an image ROI: a row's run of position pixels that reaches into the ROI is taken
     /// whole, also where it extends beyond the ROI's edge, instead of being cut there. The ROI

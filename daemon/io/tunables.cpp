@@ -61,7 +61,7 @@ const std::vector<Tunable>& tunables() {
              true, true, "edge_refine: weakest edge used (central difference summed over 3 rows)"),
       SF_NUM("pipeline.stereo.edge_max_step_px", pipeline.stereo.edge_max_step_px, 0.01, 8, "px", false,
              true, "edge_refine: largest change of a run's disparity from the block's"),
-      SF_BOOL("pipeline.stereo.skew_compensation", pipeline.stereo.skew_compensation, true,
+      SF_BOOL("pipeline.stereo.skew_compensation", pipeline.stereo.skew_compensation, false,
               "edge_refine: bring each right-image edge to the left capture time with its image velocity"),
       SF_NUM("pipeline.stereo.skew_track_px", pipeline.stereo.skew_track_px, 1, 8, "px", true, true,
              "skew_compensation: search half-width for a right edge in the right camera's previous frame"),

@@ -467,8 +467,8 @@ TEST(FlowStereo, SkewCompensationBringsAMovingStreamToTheLeftCaptureTime) {
     R.gray = gray_with_stream(rect.size(), cr, kW);
     L.t_ns = t_left;
     R.t_ns = t_right;
-    FlowStereo::Params p;  // defaults: edge_refine and skew_compensation on
-    ASSERT_TRUE(p.skew_compensation);
+    FlowStereo::Params p;  // edge_refine on by default
+    p.skew_compensation = true;
     FlowStereo fs(rect, p);
     StereoMatches m;
     // Without the previous frame: the disparity at the two capture times.
