@@ -1,9 +1,9 @@
 #include "commands.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
-#include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <iostream>
@@ -39,10 +39,14 @@ bool parse_vec3(const std::string& s, client::Vec3& out) {
 }
 
 bool parse_apply(const std::string& s, client::RoiApply& out) {
-  if (s == "both") out = client::RoiApply::kBoth;
-  else if (s == "image") out = client::RoiApply::kImage;
-  else if (s == "points") out = client::RoiApply::kPoints;
-  else return false;
+  if (s == "both")
+    out = client::RoiApply::kBoth;
+  else if (s == "image")
+    out = client::RoiApply::kImage;
+  else if (s == "points")
+    out = client::RoiApply::kPoints;
+  else
+    return false;
   return true;
 }
 
@@ -113,7 +117,10 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
   j.key("flow").value(s.flow).key("n_points").value(s.n_points);
   j.key("n_points_avg").value(s.n_points_avg);
   j.key("avg");
-  if (s.n_points_avg > 0) vec3_json(j, s.avg); else j.null();
+  if (s.n_points_avg > 0)
+    vec3_json(j, s.avg);
+  else
+    j.null();
   j.key("covariance").begin_array();
   for (double c : s.covariance) j.value(c);
   j.end_array();
@@ -130,11 +137,20 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
   if (s.opening_fitted) {
     const bool avg = s.n_points_avg > 0;
     j.key("avg_rel_opening");
-    if (avg) vec3_json(j, s.avg_rel_opening); else j.null();
+    if (avg)
+      vec3_json(j, s.avg_rel_opening);
+    else
+      j.null();
     j.key("inside_opening");
-    if (avg) j.value(s.inside_opening); else j.null();
+    if (avg)
+      j.value(s.inside_opening);
+    else
+      j.null();
     j.key("avg_height_above_opening_m");
-    if (avg) j.value(s.avg_height_above_opening_m); else j.null();
+    if (avg)
+      j.value(s.avg_height_above_opening_m);
+    else
+      j.null();
   }
   // The stream model: landing point and speeds only where they are meaningful.
   const client::FlowDynamics& d = s.dynamics;
@@ -143,21 +159,42 @@ std::string frame_json(const client::FlowFrame& f, bool with_points) {
   j.key("fit").value(d.fit).key("n_points").value(d.n_points).key("n_inliers").value(d.n_inliers);
   j.key("inlier_share").value(d.inlier_share).key("residual_rms_m").value(d.residual_rms_m);
   j.key("exit_velocity");
-  if (ballistic) vec3_json(j, d.exit_velocity); else j.null();
+  if (ballistic)
+    vec3_json(j, d.exit_velocity);
+  else
+    j.null();
   j.key("exit_speed_mps");
-  if (ballistic) j.value(d.exit_speed_mps); else j.null();
+  if (ballistic)
+    j.value(d.exit_speed_mps);
+  else
+    j.null();
   j.key("landing_point");
-  if (d.landing_valid) vec3_json(j, d.landing_point); else j.null();
+  if (d.landing_valid)
+    vec3_json(j, d.landing_point);
+  else
+    j.null();
   j.key("landing_sigma_m");
-  if (d.landing_valid) j.value(d.landing_sigma_m); else j.null();
+  if (d.landing_valid)
+    j.value(d.landing_sigma_m);
+  else
+    j.null();
   j.key("landing_plane").value(d.landing_plane);
   j.key("landing_inside_opening");
-  if (d.landing_valid && d.landing_plane == "opening") j.value(d.landing_inside_opening); else j.null();
+  if (d.landing_valid && d.landing_plane == "opening")
+    j.value(d.landing_inside_opening);
+  else
+    j.null();
   j.key("speed_source").value(d.speed_source);
   j.key("flow_speed_mps");
-  if (d.speed_source != "none") j.value(d.flow_speed_mps); else j.null();
+  if (d.speed_source != "none")
+    j.value(d.flow_speed_mps);
+  else
+    j.null();
   j.key("rate_m3ps");
-  if (d.rate_valid) j.value(d.rate_m3ps); else j.null();
+  if (d.rate_valid)
+    j.value(d.rate_m3ps);
+  else
+    j.null();
   j.end_object();
   j.end_object();
   j.key("point_count").value(static_cast<uint64_t>(f.points.size()));
@@ -202,21 +239,39 @@ std::string status_json(const client::Status& s) {
   j.key("control_requests").value(s.control_requests);
   j.key("control_errors").value(s.control_errors);
   j.key("pipeline").value(s.pipeline);
-  j.key("depth_flow_updates").value(s.depth_flow_updates).key("depth_flow_per_s").value(s.depth_flow_per_s);
+  j.key("depth_flow_updates")
+      .value(s.depth_flow_updates)
+      .key("depth_flow_per_s")
+      .value(s.depth_flow_per_s);
   j.key("depth_flow_drops").value(s.depth_flow_drops);
   j.key("depth_flow_capture_to_publish");
   latency_json(j, s.depth_flow_capture_to_publish);
-  j.key("odometry_samples").value(s.odometry_samples).key("ego_motion_source").value(s.ego_motion_source);
+  j.key("odometry_samples")
+      .value(s.odometry_samples)
+      .key("ego_motion_source")
+      .value(s.ego_motion_source);
   j.key("objects").value(static_cast<uint64_t>(s.objects));
   const client::EgoMotionStatus& e = s.ego_motion;
   j.key("ego_motion").begin_object();
   j.key("updates").value(e.updates).key("odometry_updates").value(e.odometry_updates);
-  j.key("refined_updates").value(e.refined_updates).key("estimated_updates").value(e.estimated_updates);
-  j.key("correction_m_p50").value(e.correction_m_p50).key("correction_m_p99").value(e.correction_m_p99);
+  j.key("refined_updates")
+      .value(e.refined_updates)
+      .key("estimated_updates")
+      .value(e.estimated_updates);
+  j.key("correction_m_p50")
+      .value(e.correction_m_p50)
+      .key("correction_m_p99")
+      .value(e.correction_m_p99);
   j.key("correction_m_max").value(e.correction_m_max);
-  j.key("correction_deg_p50").value(e.correction_deg_p50).key("correction_deg_p99").value(e.correction_deg_p99);
+  j.key("correction_deg_p50")
+      .value(e.correction_deg_p50)
+      .key("correction_deg_p99")
+      .value(e.correction_deg_p99);
   j.key("correction_deg_max").value(e.correction_deg_max);
-  j.key("last_correction_m").value(e.last_correction_m).key("last_correction_deg").value(e.last_correction_deg);
+  j.key("last_correction_m")
+      .value(e.last_correction_m)
+      .key("last_correction_deg")
+      .value(e.last_correction_deg);
   j.end_object();
   j.end_object();
   return j.str();
@@ -234,32 +289,38 @@ int cmd_status(Client& c, bool json) {
               s.paused ? "PAUSED" : "running", s.recording ? "  RECORDING" : "");
   if (s.recording) std::printf("  recording to   %s\n", s.recording_dir.c_str());
   for (const auto& cam : s.cameras) {
-    std::printf("  camera %-5s  %-4s %-9s  %6.1f fps  frames %llu  drops source %llu queue %llu "
-                "flow %llu  (%s)\n",
-                cam.side.c_str(), cam.up ? "up" : "DOWN", cam.state.c_str(), cam.fps,
-                static_cast<unsigned long long>(cam.frames),
-                static_cast<unsigned long long>(cam.source_drops),
-                static_cast<unsigned long long>(cam.queue_drops),
-                static_cast<unsigned long long>(cam.flow_drops), cam.name.c_str());
+    std::printf(
+        "  camera %-5s  %-4s %-9s  %6.1f fps  frames %llu  drops source %llu queue %llu "
+        "flow %llu  (%s)\n",
+        cam.side.c_str(), cam.up ? "up" : "DOWN", cam.state.c_str(), cam.fps,
+        static_cast<unsigned long long>(cam.frames),
+        static_cast<unsigned long long>(cam.source_drops),
+        static_cast<unsigned long long>(cam.queue_drops),
+        static_cast<unsigned long long>(cam.flow_drops), cam.name.c_str());
   }
   std::printf("  pairs          %.1f /s  total %llu  skipped %llu  publish drops %llu\n",
               s.pairs_per_s, static_cast<unsigned long long>(s.pairs),
               static_cast<unsigned long long>(s.pairs_skipped),
               static_cast<unsigned long long>(s.publish_drops));
   if (s.pipeline == "depth_flow" || s.pipeline == "both") {
-    std::printf("  depth flow     %.1f /s  total %llu  queue drops %llu  objects %u  ego-motion %s  odometry %llu\n",
-                s.depth_flow_per_s, static_cast<unsigned long long>(s.depth_flow_updates),
-                static_cast<unsigned long long>(s.depth_flow_drops), s.objects, s.ego_motion_source.c_str(),
-                static_cast<unsigned long long>(s.odometry_samples));
+    std::printf(
+        "  depth flow     %.1f /s  total %llu  queue drops %llu  objects %u  ego-motion %s  "
+        "odometry %llu\n",
+        s.depth_flow_per_s, static_cast<unsigned long long>(s.depth_flow_updates),
+        static_cast<unsigned long long>(s.depth_flow_drops), s.objects, s.ego_motion_source.c_str(),
+        static_cast<unsigned long long>(s.odometry_samples));
     std::printf("  capture->df    %s\n", latency_text(s.depth_flow_capture_to_publish).c_str());
     const client::EgoMotionStatus& e = s.ego_motion;
-    std::printf("  ego-motion     updates %llu  odometry %llu  refined %llu  estimated %llu  correction "
-                "p50/p99/max %.2f/%.2f/%.2f mm  %.3f/%.3f/%.3f deg  last %.2f mm %.3f deg\n",
-                static_cast<unsigned long long>(e.updates), static_cast<unsigned long long>(e.odometry_updates),
-                static_cast<unsigned long long>(e.refined_updates),
-                static_cast<unsigned long long>(e.estimated_updates), e.correction_m_p50 * 1e3,
-                e.correction_m_p99 * 1e3, e.correction_m_max * 1e3, e.correction_deg_p50,
-                e.correction_deg_p99, e.correction_deg_max, e.last_correction_m * 1e3, e.last_correction_deg);
+    std::printf(
+        "  ego-motion     updates %llu  odometry %llu  refined %llu  estimated %llu  correction "
+        "p50/p99/max %.2f/%.2f/%.2f mm  %.3f/%.3f/%.3f deg  last %.2f mm %.3f deg\n",
+        static_cast<unsigned long long>(e.updates),
+        static_cast<unsigned long long>(e.odometry_updates),
+        static_cast<unsigned long long>(e.refined_updates),
+        static_cast<unsigned long long>(e.estimated_updates), e.correction_m_p50 * 1e3,
+        e.correction_m_p99 * 1e3, e.correction_m_max * 1e3, e.correction_deg_p50,
+        e.correction_deg_p99, e.correction_deg_max, e.last_correction_m * 1e3,
+        e.last_correction_deg);
   }
   std::printf("  pair skew      %s\n", latency_text(s.pair_skew).c_str());
   std::printf("  capture->pub   %s\n", latency_text(s.capture_to_publish).c_str());
@@ -336,7 +397,8 @@ namespace {
 template <typename Send>
 int send_pose(const char* what, const std::vector<double>& values, Send&& send) {
   if (values.size() != 16) {
-    std::cerr << "stereoflowctl: " << what << ": expected 16 numbers (row-major 4x4), got " << values.size() << "\n";
+    std::cerr << "stereoflowctl: " << what << ": expected 16 numbers (row-major 4x4), got "
+              << values.size() << "\n";
     return kExitUsage;
   }
   client::Transform4d T;
@@ -349,11 +411,13 @@ int send_pose(const char* what, const std::vector<double>& values, Send&& send) 
 }  // namespace
 
 int cmd_pose_set(Client& c, int64_t t_ns, const std::vector<double>& values) {
-  return send_pose("pose set", values, [&](const client::Transform4d& T) { return c.set_camera_pose(t_ns, T); });
+  return send_pose("pose set", values,
+                   [&](const client::Transform4d& T) { return c.set_camera_pose(t_ns, T); });
 }
 
 int cmd_container_pose(Client& c, int64_t t_ns, const std::vector<double>& values) {
-  return send_pose("container pose", values, [&](const client::Transform4d& T) { return c.set_container_pose(t_ns, T); });
+  return send_pose("container pose", values,
+                   [&](const client::Transform4d& T) { return c.set_container_pose(t_ns, T); });
 }
 
 int cmd_container_set(Client& c, const client::SourceContainer& container) {
@@ -418,8 +482,8 @@ int cmd_pause(Client& c, bool pause) {
   return kExitOk;
 }
 
-int cmd_record(Client& c, const std::string& dir, double seconds, const std::string& format, double max_seconds,
-               uint64_t max_bytes) {
+int cmd_record(Client& c, const std::string& dir, double seconds, const std::string& format,
+               double max_seconds, uint64_t max_bytes) {
   const auto start = c.start_recording(dir, format, max_seconds, max_bytes);
   if (!start) return fail("record", start.error());
   std::printf("recording to %s\n", start->dir.c_str());
@@ -437,7 +501,8 @@ int cmd_record(Client& c, const std::string& dir, double seconds, const std::str
 
 namespace {
 // Creates `path` with `mode` (never an existing file) holding `text`; false with `err` set.
-bool write_new_file(const std::string& path, const std::string& text, mode_t mode, std::string& err) {
+bool write_new_file(const std::string& path, const std::string& text, mode_t mode,
+                    std::string& err) {
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, mode);
   if (fd < 0) {
     err = path + ": " + std::strerror(errno);
@@ -461,12 +526,17 @@ int cmd_keygen(const std::string& base) {
   const std::string pub_file = base + ".pub", secret_file = base + ".secret";
   std::string err;
   // The secret first: a public key without its secret is useless, the reverse is recoverable.
-  if (!write_new_file(secret_file, "# stereoflow CURVE secret key: keep it private\n" + std::string(secret) + "\n", 0600, err) ||
-      !write_new_file(pub_file, "# stereoflow CURVE public key\n" + std::string(pub) + "\n", 0644, err)) {
+  if (!write_new_file(
+          secret_file,
+          "# stereoflow CURVE secret key: keep it private\n" + std::string(secret) + "\n", 0600,
+          err) ||
+      !write_new_file(pub_file, "# stereoflow CURVE public key\n" + std::string(pub) + "\n", 0644,
+                      err)) {
     std::cerr << "stereoflowctl: keygen: " << err << "\n";
     return kExitFailed;
   }
-  std::printf("wrote %s (public, %s) and %s (secret)\n", pub_file.c_str(), pub, secret_file.c_str());
+  std::printf("wrote %s (public, %s) and %s (secret)\n", pub_file.c_str(), pub,
+              secret_file.c_str());
   return kExitOk;
 }
 
@@ -475,13 +545,15 @@ int cmd_fit_opening(Client& c, const client::OpeningRequest& request) {
   if (!r) return fail("fit-opening", r.error());
   const client::OpeningResult& f = r.value();
   std::printf("%s  centre (%.4f, %.4f, %.4f) m  axis (%.3f, %.3f, %.3f)  scale %.3f\n",
-              f.fitted ? "fitted" : "NOT fitted", f.centre.x, f.centre.y, f.centre.z, f.axis.x, f.axis.y,
-              f.axis.z, f.scale);
+              f.fitted ? "fitted" : "NOT fitted", f.centre.x, f.centre.y, f.centre.z, f.axis.x,
+              f.axis.y, f.axis.z, f.scale);
   std::printf("quality %.3f  matched %.0f%% / %.0f%%  %u evaluations  %.0f ms\n", f.quality,
               100 * f.matched_left, 100 * f.matched_right, f.evaluations, f.fit_ms);
-  std::printf("margin %.3f (%u candidate poses)  stereo support %.0f%%  wall %.1f mm  %u pair(s), spread %.2f mm / %.2f deg\n",
-              f.margin, f.modes, 100 * f.stereo_support, 1000 * f.wall_m, f.pairs, 1000 * f.spread_centre_m,
-              f.spread_axis_deg);
+  std::printf(
+      "margin %.3f (%u candidate poses)  stereo support %.0f%%  wall %.1f mm  %u pair(s), spread "
+      "%.2f mm / %.2f deg\n",
+      f.margin, f.modes, 100 * f.stereo_support, 1000 * f.wall_m, f.pairs, 1000 * f.spread_centre_m,
+      f.spread_axis_deg);
   if (!f.fitted) {
     std::printf("reason: %s\n", f.reason.c_str());
     return 1;

@@ -11,7 +11,8 @@ namespace {
 
 constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 
-void label(cv::Mat& img, const std::string& text, cv::Point at, double scale, const cv::Scalar& color) {
+void label(cv::Mat& img, const std::string& text, cv::Point at, double scale,
+           const cv::Scalar& color) {
   // Dark outline first so the label reads on any background.
   cv::putText(img, text, at, kFont, scale, cv::Scalar::all(0), 3, cv::LINE_AA);
   cv::putText(img, text, at, kFont, scale, color, 1, cv::LINE_AA);
@@ -51,7 +52,8 @@ double render_depth_flow_view(const DepthFlowScene& scene, cv::Mat& out) {
   }
   for (const ObjectBox& o : scene.objects) {
     const cv::Rect r(static_cast<int>(o.bbox_px.x * scale), static_cast<int>(o.bbox_px.y * scale),
-                     static_cast<int>(o.bbox_px.width * scale), static_cast<int>(o.bbox_px.height * scale));
+                     static_cast<int>(o.bbox_px.width * scale),
+                     static_cast<int>(o.bbox_px.height * scale));
     cv::rectangle(out, r, cv::Scalar(255, 0, 255), 2, cv::LINE_AA);
     char text[64];
     std::snprintf(text, sizeof text, "id %d  %.2f m/s  %.1f m", o.id, o.speed_mps, o.distance_m);
@@ -67,8 +69,8 @@ double render_depth_flow_view(const DepthFlowScene& scene, cv::Mat& out) {
                         centre.y - static_cast<int>(std::lround(36 * d[2] / n)));
     cv::arrowedLine(out, centre, tip, cv::Scalar(255, 255, 0), 2, cv::LINE_AA, 0, 0.25);
   }
-  label(out, "avoid", {centre.x - 22, centre.y + 56 > size.height ? centre.y - 44 : centre.y + 56}, 0.45,
-        cv::Scalar(255, 255, 0));
+  label(out, "avoid", {centre.x - 22, centre.y + 56 > size.height ? centre.y - 44 : centre.y + 56},
+        0.45, cv::Scalar(255, 255, 0));
   if (!scene.caption.empty()) label(out, scene.caption, {8, 20}, 0.55, cv::Scalar::all(255));
   return scale;
 }

@@ -27,13 +27,13 @@ struct ObjectBox {
 };
 
 struct DepthFlowScene {
-  cv::Mat left;                        ///< rectified left image, CV_8UC1 (may be empty)
-  cv::Size image_size{0, 0};           ///< used when `left` is empty
+  cv::Mat left;               ///< rectified left image, CV_8UC1 (may be empty)
+  cv::Size image_size{0, 0};  ///< used when `left` is empty
   std::vector<MotionVector> vectors;
   std::vector<ObjectBox> objects;
   cv::Vec3f avoidance_direction{0, 0, 0};  ///< camera frame (x right, z forward); zero: none
-  float vector_gain = 3.f;             ///< arrows are drawn this many times their length
-  float speed_full_scale_mps = 1.5f;   ///< speed at the red end of the colour scale
+  float vector_gain = 3.f;                 ///< arrows are drawn this many times their length
+  float speed_full_scale_mps = 1.5f;       ///< speed at the red end of the colour scale
   std::string caption;
 };
 

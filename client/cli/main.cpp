@@ -17,7 +17,8 @@ using namespace stereoflow;
 const CLI::Validator kVec3 = CLI::Validator(
     [](std::string& s) -> std::string {
       client::Vec3 v;
-      return ctl::parse_vec3(s, v) ? std::string() : "expected x,y,z (three numbers), got '" + s + "'";
+      return ctl::parse_vec3(s, v) ? std::string()
+                                   : "expected x,y,z (three numbers), got '" + s + "'";
     },
     "X,Y,Z");
 
@@ -27,8 +28,7 @@ client::Vec3 vec3(const std::string& s) {
   return v;
 }
 
-const char* kApplyHelp =
-    "where the volume acts: both (image planes and 3D points), image, points";
+const char* kApplyHelp = "where the volume acts: both (image planes and 3D points), image, points";
 
 }  // namespace
 
@@ -36,7 +36,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "stereoflowctl: inspect and steer a running stereoflowd (3D flow of a pouring stream).\n"
       "Endpoints default to the daemon's defaults and can also be set with STEREOFLOW_PUB and\n"
-      "STEREOFLOW_CONTROL. Exit codes: 0 success, 1 the daemon failed or did not answer, 2 bad usage.",
+      "STEREOFLOW_CONTROL. Exit codes: 0 success, 1 the daemon failed or did not answer, 2 bad "
+      "usage.",
       "stereoflowctl"};
   app.require_subcommand(1);
   app.fallthrough();  // global options may also follow the subcommand
@@ -57,13 +58,16 @@ int main(int argc, char** argv) {
                  "CURVE: the daemon's public key file (its api.security; SERVER.pub of keygen)")
       ->envname("STEREOFLOW_SERVER_KEY");
   app.add_option("--client-key", opts.client_secret_key_file,
-                 "CURVE: this client's secret key file (CLIENT.secret of keygen; CLIENT.pub authorised by the daemon)")
+                 "CURVE: this client's secret key file (CLIENT.secret of keygen; CLIENT.pub "
+                 "authorised by the daemon)")
       ->envname("STEREOFLOW_CLIENT_KEY");
 
   // keygen
   std::string keygen_base;
-  auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: BASE.pub and BASE.secret (mode 0600)");
-  keygen->add_option("base", keygen_base, "path without the extension, e.g. /etc/stereoflow/server")->required();
+  auto* keygen =
+      app.add_subcommand("keygen", "write a CURVE key pair: BASE.pub and BASE.secret (mode 0600)");
+  keygen->add_option("base", keygen_base, "path without the extension, e.g. /etc/stereoflow/server")
+      ->required();
 
   // status
   bool json = false;
@@ -109,23 +113,29 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   std::string frame_s = "world";
   for (auto* sub : {cone, box})
-    sub->add_option("--frame", frame_s, "world, or container: follows the source container's poses (container pose)")
+    sub->add_option("--frame", frame_s,
+                    "world, or container: follows the source container's poses (container pose)")
         ->check(CLI::IsMember({"world", "container"}))
         ->capture_default_str();
-  auto* roi_clear = roi->add_subcommand("clear", "back to the daemon config's static ROI (everything only when it has none)");
+  auto* roi_clear = roi->add_subcommand(
+      "clear", "back to the daemon config's static ROI (everything only when it has none)");
 
   // source container
-  auto* container = app.add_subcommand(
-      "container", "the source container the robot pours from, removed from the images and points (container frame, m)");
+  auto* container = app.add_subcommand("container",
+                                       "the source container the robot pours from, removed from "
+                                       "the images and points (container frame, m)");
   container->require_subcommand(1);
   std::vector<double> c_box, c_cylinder, c_prism, c_z, c_pose;
   std::string c_spout, c_exit;
   double c_margin_px = -1, c_margin_m = -1, c_keep = -1, c_keep_len = -1;
   int64_t c_pose_t_ns = 0;
-  auto* container_set = container->add_subcommand("set", "set the container: one of --box, --cylinder, --prism");
+  auto* container_set =
+      container->add_subcommand("set", "set the container: one of --box, --cylinder, --prism");
   auto* shape = container_set->add_option_group("shape");
   shape->add_option("--box", c_box, "min x,y,z then max x,y,z")->delimiter(',')->expected(6);
-  shape->add_option("--cylinder", c_cylinder, "radius_m,z_min_m,z_max_m about the container's z axis")
+  shape
+      ->add_option("--cylinder", c_cylinder,
+                   "radius_m,z_min_m,z_max_m about the container's z axis")
       ->delimiter(',')
       ->expected(3);
   shape->add_option("--prism", c_prism, "convex outline x1,y1,x2,y2,... (3..64 vertices), with --z")
@@ -134,17 +144,23 @@ int main(int argc, char** argv) {
   shape->require_option(1);
   container_set->add_option("--z", c_z, "z_min_m,z_max_m of a prism")->delimiter(',')->expected(2);
   container_set->add_option("--spout", c_spout, "spout x,y,z")->required()->check(kVec3);
-  container_set->add_option("--margin-px", c_margin_px, "silhouette growth in the images (default 3)");
+  container_set->add_option("--margin-px", c_margin_px,
+                            "silhouette growth in the images (default 3)");
   container_set->add_option("--margin-m", c_margin_m, "shape growth, metres (default 0.005)");
-  container_set->add_option("--keep-radius-m", c_keep, "radius of the kept tube below the spout (default 0.01)");
-  container_set->add_option("--keep-length-m", c_keep_len, "its length along the stream's arc (default 0.03)");
-  container_set->add_option("--exit-velocity", c_exit, "the stream's velocity at the spout x,y,z, m/s (default 0)")
+  container_set->add_option("--keep-radius-m", c_keep,
+                            "radius of the kept tube below the spout (default 0.01)");
+  container_set->add_option("--keep-length-m", c_keep_len,
+                            "its length along the stream's arc (default 0.03)");
+  container_set
+      ->add_option("--exit-velocity", c_exit,
+                   "the stream's velocity at the spout x,y,z, m/s (default 0)")
       ->check(kVec3);
   auto* container_clear = container->add_subcommand("clear", "no container from the next frame on");
   auto* container_pose = container->add_subcommand(
       "pose", "send a container pose: 16 numbers, row-major 4x4, X_world = T * X_container");
   container_pose->add_option("values", c_pose, "16 numbers")->required()->expected(16);
-  container_pose->add_option("--t-ns", c_pose_t_ns, "capture-clock time the pose is valid at (0 = now)")
+  container_pose
+      ->add_option("--t-ns", c_pose_t_ns, "capture-clock time the pose is valid at (0 = now)")
       ->capture_default_str();
 
   // pose
@@ -177,8 +193,9 @@ int main(int argc, char** argv) {
   double record_seconds = 10;
   auto* record = app.add_subcommand(
       "record", "record raw frames, timestamps and control requests into a sequence directory");
-  record->add_option("dir", record_dir,
-                     "directory to create (relative: under the daemon's recordings dir)")
+  record
+      ->add_option("dir", record_dir,
+                   "directory to create (relative: under the daemon's recordings dir)")
       ->required();
   record->add_option("--seconds", record_seconds, "how long (<= 0: until Ctrl-C)")
       ->capture_default_str();
@@ -187,8 +204,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   double record_max_seconds = 0;
   uint64_t record_max_bytes = 0;
-  record->add_option("--max-seconds", record_max_seconds,
-                     "the daemon stops the recording after this long (0: its service.recording_max_seconds)")
+  record
+      ->add_option(
+          "--max-seconds", record_max_seconds,
+          "the daemon stops the recording after this long (0: its service.recording_max_seconds)")
       ->check(CLI::NonNegativeNumber);
   record->add_option("--max-bytes", record_max_bytes,
                      "... after writing this many bytes (0: its service.recording_max_bytes)");
@@ -196,21 +215,28 @@ int main(int argc, char** argv) {
   // fit-opening
   client::OpeningRequest opening;
   std::vector<double> opening_centre, opening_pose;
-  auto* fit_opening = app.add_subcommand(
-      "fit-opening", "fit the receiving container's opening (a circle) to the next pair; later "
-                     "flow summaries are then relative to it");
-  fit_opening->add_option("--radius", opening.circle_radius_m, "rim radius, metres")->capture_default_str();
-  fit_opening->add_option("--centre", opening_centre, "initial rim centre x y z (world, metres; axis up)")
+  auto* fit_opening =
+      app.add_subcommand("fit-opening",
+                         "fit the receiving container's opening (a circle) to the next pair; later "
+                         "flow summaries are then relative to it");
+  fit_opening->add_option("--radius", opening.circle_radius_m, "rim radius, metres")
+      ->capture_default_str();
+  fit_opening
+      ->add_option("--centre", opening_centre, "initial rim centre x y z (world, metres; axis up)")
       ->expected(3);
-  fit_opening->add_option("--pose", opening_pose, "initial T_world_container instead: 16 numbers, row-major")
+  fit_opening
+      ->add_option("--pose", opening_pose,
+                   "initial T_world_container instead: 16 numbers, row-major")
       ->expected(16)
       ->excludes("--centre");
   fit_opening->add_option("--bound-translation", opening.bound_translation_m, "± metres per axis")
       ->capture_default_str();
-  fit_opening->add_option("--bound-rotation", opening.bound_rotation_rad, "± radians")->capture_default_str();
+  fit_opening->add_option("--bound-rotation", opening.bound_rotation_rad, "± radians")
+      ->capture_default_str();
   fit_opening->add_option("--bound-scale", opening.bound_scale, "± relative rim size (< 0: fixed)")
       ->capture_default_str();
-  fit_opening->add_option("--wall", opening.wall_m, "rim wall thickness, metres (0: estimated)")->capture_default_str();
+  fit_opening->add_option("--wall", opening.wall_m, "rim wall thickness, metres (0: estimated)")
+      ->capture_default_str();
   opening.pairs = 3;  // the CLI fits three pairs and reports their spread
   fit_opening->add_option("--pairs", opening.pairs, "successive pairs to fit and combine (1..10)")
       ->capture_default_str();
@@ -218,20 +244,25 @@ int main(int argc, char** argv) {
   // snapshot
   std::string snapshot_file;
   auto* snapshot = app.add_subcommand(
-      "snapshot", "PNG of the next pair: camera views, flow images, flow points, ROI outline, "
-                  "3D views (paper Fig. 3)");
+      "snapshot",
+      "PNG of the next pair: camera views, flow images, flow points, ROI outline, "
+      "3D views (paper Fig. 3)");
   snapshot->add_option("file", snapshot_file, "output PNG")->required();
   std::string snapshot_view = "auto";
-  snapshot->add_option("--view", snapshot_view,
-                       "pouring (Fig. 3), depth-flow (motion vectors and tracked objects on the left image), "
-                       "or auto (depth-flow when the daemon runs that pipeline alone)")
+  snapshot
+      ->add_option(
+          "--view", snapshot_view,
+          "pouring (Fig. 3), depth-flow (motion vectors and tracked objects on the left image), "
+          "or auto (depth-flow when the daemon runs that pipeline alone)")
       ->capture_default_str();
 
   // watch-objects
   double watch_objects_seconds = 0;
   auto* watch_objects = app.add_subcommand(
-      "watch-objects", "live table of the tracked moving objects and the avoidance direction (depth flow)");
-  watch_objects->add_option("--seconds", watch_objects_seconds, "stop after N seconds (default: until Ctrl-C)");
+      "watch-objects",
+      "live table of the tracked moving objects and the avoidance direction (depth flow)");
+  watch_objects->add_option("--seconds", watch_objects_seconds,
+                            "stop after N seconds (default: until Ctrl-C)");
 
   // plot
   ctl::PlotArgs plot_args;
@@ -251,9 +282,10 @@ int main(int argc, char** argv) {
   plot->add_flag("--z", plot_args.include_z, "also plot z");
   plot->add_option("--size", plot_size, "image size WxH")->capture_default_str();
   plot->add_option("--title", plot_args.title, "plot title");
-  plot->add_option("--what", plot_args.what,
-                   "avg (the average flow position), landing (the stream model's landing point) or speed "
-                   "(its flow and exit speed); landing and speed are live only")
+  plot->add_option(
+          "--what", plot_args.what,
+          "avg (the average flow position), landing (the stream model's landing point) or speed "
+          "(its flow and exit speed); landing and speed are live only")
       ->check(CLI::IsMember({"avg", "landing", "speed"}))
       ->capture_default_str();
 
@@ -275,8 +307,10 @@ int main(int argc, char** argv) {
     if (*roi_clear) return ctl::cmd_clear_roi(c);
     client::Roi r;
     ctl::parse_apply(apply_s, r.apply);
-    const auto frame = frame_s == "container" ? client::RoiFrame::kContainer : client::RoiFrame::kWorld;
-    if (*cone) r.cones.push_back({vec3(apex), vec3(axis), half_angle_deg, length_m, std::nullopt, frame});
+    const auto frame =
+        frame_s == "container" ? client::RoiFrame::kContainer : client::RoiFrame::kWorld;
+    if (*cone)
+      r.cones.push_back({vec3(apex), vec3(axis), half_angle_deg, length_m, std::nullopt, frame});
     if (*box) r.boxes.push_back({vec3(bmin), vec3(bmax), std::nullopt, frame});
     return ctl::cmd_set_roi(c, r);
   }
@@ -295,10 +329,12 @@ int main(int argc, char** argv) {
     } else {
       sc.shape = client::SourceContainer::Shape::kPrism;
       if (c_prism.size() % 2 != 0 || c_z.size() != 2) {
-        std::cerr << "stereoflowctl: container set: --prism needs x,y pairs and --z z_min_m,z_max_m\n";
+        std::cerr
+            << "stereoflowctl: container set: --prism needs x,y pairs and --z z_min_m,z_max_m\n";
         return ctl::kExitUsage;
       }
-      for (size_t i = 0; i < c_prism.size(); i += 2) sc.polygon.push_back({c_prism[i], c_prism[i + 1]});
+      for (size_t i = 0; i < c_prism.size(); i += 2)
+        sc.polygon.push_back({c_prism[i], c_prism[i + 1]});
       sc.z_min_m = c_z[0];
       sc.z_max_m = c_z[1];
     }
@@ -315,7 +351,9 @@ int main(int argc, char** argv) {
   if (*params_set) return ctl::cmd_params_set(c, param_sets);
   if (*pause) return ctl::cmd_pause(c, true);
   if (*resume) return ctl::cmd_pause(c, false);
-  if (*record) return ctl::cmd_record(c, record_dir, record_seconds, record_format, record_max_seconds, record_max_bytes);
+  if (*record)
+    return ctl::cmd_record(c, record_dir, record_seconds, record_format, record_max_seconds,
+                           record_max_bytes);
   if (*snapshot) return ctl::cmd_snapshot(c, snapshot_file, snapshot_view);
   if (*watch_objects) return ctl::cmd_watch_objects(c, watch_objects_seconds);
   if (*fit_opening) {

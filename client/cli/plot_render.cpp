@@ -65,7 +65,8 @@ void draw_rotated_label(cv::Mat& img, const std::string& text, cv::Point center)
   cv::putText(tile, text, {2, ts.height + 2}, kFont, kLabelFontScale, kAxisColor, 1, cv::LINE_AA);
   cv::Mat rotated;
   cv::rotate(tile, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
-  cv::Rect dst(center.x - rotated.cols / 2, center.y - rotated.rows / 2, rotated.cols, rotated.rows);
+  cv::Rect dst(center.x - rotated.cols / 2, center.y - rotated.rows / 2, rotated.cols,
+               rotated.rows);
   dst &= cv::Rect(0, 0, img.cols, img.rows);
   if (dst.area() == 0) return;
   rotated(cv::Rect(dst.x - (center.x - rotated.cols / 2), dst.y - (center.y - rotated.rows / 2),
@@ -181,8 +182,8 @@ PlotFrame render_line_plot(const std::vector<Series>& series, const PlotOptions&
     cv::line(out, {frame.area.x - 5, py}, {frame.area.x, py}, kAxisColor, 1);
     const std::string txt = format_tick(t, ystep);
     const cv::Size ts = cv::getTextSize(txt, kFont, kTickFontScale, 1, &baseline);
-    cv::putText(out, txt, {frame.area.x - 8 - ts.width, py + ts.height / 2}, kFont,
-                kTickFontScale, kAxisColor, 1, cv::LINE_AA);
+    cv::putText(out, txt, {frame.area.x - 8 - ts.width, py + ts.height / 2}, kFont, kTickFontScale,
+                kAxisColor, 1, cv::LINE_AA);
   }
   if (!options.x_label.empty()) {
     const cv::Size ts = cv::getTextSize(options.x_label, kFont, kLabelFontScale, 1, &baseline);
@@ -195,8 +196,8 @@ PlotFrame render_line_plot(const std::vector<Series>& series, const PlotOptions&
   }
   if (!options.title.empty()) {
     const cv::Size ts = cv::getTextSize(options.title, kFont, 0.65, 1, &baseline);
-    cv::putText(out, options.title, {size.width / 2 - ts.width / 2, 28}, kFont, 0.65, kAxisColor,
-                1, cv::LINE_AA);
+    cv::putText(out, options.title, {size.width / 2 - ts.width / 2, 28}, kFont, 0.65, kAxisColor, 1,
+                cv::LINE_AA);
   }
 
   // Legend in the top-right corner of the data area.
@@ -215,8 +216,8 @@ PlotFrame render_line_plot(const std::vector<Series>& series, const PlotOptions&
     for (size_t i = 0; i < labelled.size(); ++i) {
       const int cy = box.y + 4 + row / 2 + static_cast<int>(i) * row;
       cv::line(out, {box.x + 8, cy}, {box.x + 38, cy}, labelled[i]->color, thick, cv::LINE_AA);
-      cv::putText(out, labelled[i]->label, {box.x + 46, cy + 5}, kFont, kLabelFontScale,
-                  kAxisColor, 1, cv::LINE_AA);
+      cv::putText(out, labelled[i]->label, {box.x + 46, cy + 5}, kFont, kLabelFontScale, kAxisColor,
+                  1, cv::LINE_AA);
     }
   }
   return frame;

@@ -20,7 +20,7 @@ struct Series {
   std::string label;
   cv::Scalar color{0, 0, 0};  ///< BGR
   std::vector<double> x;
-  std::vector<double> y;      ///< same length as x
+  std::vector<double> y;  ///< same length as x
 };
 
 /// Appearance and ranges of a plot. Ranges left unset fit the data (with a margin).

@@ -13,9 +13,9 @@ namespace stereoflow::plot {
 namespace {
 
 constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
-const cv::Scalar kRoiColor{0, 220, 255};     // yellow
+const cv::Scalar kRoiColor{0, 220, 255};        // yellow
 const cv::Scalar kExclusionColor{40, 40, 230};  // red
-const cv::Scalar kAvgColor{255, 0, 255};     // magenta
+const cv::Scalar kAvgColor{255, 0, 255};        // magenta
 const cv::Scalar kLabelColor{255, 255, 255};
 
 void label(cv::Mat& tile, const std::string& text, cv::Point at, double scale = 0.5) {
@@ -79,7 +79,8 @@ void draw_projected(const SnapshotScene& s, const cv::Matx34d& P, const cv::Mat&
   const cv::Rect bounds(0, 0, tile.cols, tile.rows);
   draw_projected_edges(s.roi_edges, P, s.t_rectified_world, image, tile, kRoiColor);
   draw_projected_edges(s.exclusion_edges, P, s.t_rectified_world, image, tile, kExclusionColor);
-  draw_projected_edges(s.opening_edges, P, s.t_rectified_world, image, tile, cv::Scalar(60, 220, 60));
+  draw_projected_edges(s.opening_edges, P, s.t_rectified_world, image, tile,
+                       cv::Scalar(60, 220, 60));
   for (const auto& p : s.points_world) {
     cv::Point2d px;
     if (!project_point(P, s.t_rectified_world, cv::Point3d(p.x, p.y, p.z), px)) continue;
@@ -152,7 +153,8 @@ void draw_view(const SnapshotScene& s, const OrthoView& v, cv::Mat& tile, double
     const int x = cvRound(centre.x + (t - rc) * scale);
     cv::line(tile, {x, 0}, {x, tile.rows - 1}, cv::Scalar::all(228), 1);
     std::snprintf(buf, sizeof buf, "%.2f", std::abs(t) < 1e-9 ? 0.0 : label_sign * t);
-    cv::putText(tile, buf, {x + 2, tile.rows - 6}, kFont, 0.35, cv::Scalar::all(120), 1, cv::LINE_AA);
+    cv::putText(tile, buf, {x + 2, tile.rows - 6}, kFont, 0.35, cv::Scalar::all(120), 1,
+                cv::LINE_AA);
   }
   for (double t : uticks) {
     const int y = cvRound(centre.y - (t - uc) * scale);
@@ -177,15 +179,16 @@ void draw_view(const SnapshotScene& s, const OrthoView& v, cv::Mat& tile, double
   const cv::Point o(tile.cols - 70, 60);
   cv::arrowedLine(tile, o, o + cv::Point(40, 0), cv::Scalar::all(60), 1, cv::LINE_AA, 0, 0.2);
   cv::arrowedLine(tile, o, o + cv::Point(0, -40), cv::Scalar::all(60), 1, cv::LINE_AA, 0, 0.2);
-  cv::putText(tile, v.right_name, o + cv::Point(44, 5), kFont, 0.45, cv::Scalar::all(60), 1, cv::LINE_AA);
+  cv::putText(tile, v.right_name, o + cv::Point(44, 5), kFont, 0.45, cv::Scalar::all(60), 1,
+              cv::LINE_AA);
   cv::putText(tile, "z", o + cv::Point(-4, -46), kFont, 0.45, cv::Scalar::all(60), 1, cv::LINE_AA);
   cv::putText(tile, v.title, {8, 20}, kFont, 0.5, cv::Scalar::all(30), 1, cv::LINE_AA);
 }
 
 }  // namespace
 
-bool project_point(const cv::Matx34d& P, const cv::Matx44d& t_rectified_world,
-                   const cv::Point3d& X, cv::Point2d& pixel) {
+bool project_point(const cv::Matx34d& P, const cv::Matx44d& t_rectified_world, const cv::Point3d& X,
+                   cv::Point2d& pixel) {
   const cv::Vec4d Xc = t_rectified_world * cv::Vec4d(X.x, X.y, X.z, 1.0);
   if (Xc[2] <= 1e-6) return false;
   const cv::Vec3d h = P * Xc;

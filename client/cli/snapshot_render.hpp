@@ -24,7 +24,7 @@ struct SnapshotScene {
   cv::Mat left, right;            ///< rectified camera images
   cv::Mat flow_left, flow_right;  ///< rectified flow images, 0..255
   std::vector<cv::Point3f> points_world;
-  cv::Matx34d p_left = cv::Matx34d::eye();   ///< rectified projections (of rectified-left coords)
+  cv::Matx34d p_left = cv::Matx34d::eye();  ///< rectified projections (of rectified-left coords)
   cv::Matx34d p_right = cv::Matx34d::eye();
   cv::Matx44d t_rectified_world = cv::Matx44d::eye();  ///< X_rectified_left = T * X_world
   std::vector<Segment3d> roi_edges;        ///< ROI volumes' outline, world frame (yellow)
@@ -47,8 +47,8 @@ SnapshotLayout render_snapshot(const SnapshotScene& scene, cv::Mat& out);
 
 /// Pixel of world point X in a rectified image (projection P of T * X); false when X is
 /// behind the camera.
-bool project_point(const cv::Matx34d& P, const cv::Matx44d& t_rectified_world,
-                   const cv::Point3d& X, cv::Point2d& pixel);
+bool project_point(const cv::Matx34d& P, const cv::Matx44d& t_rectified_world, const cv::Point3d& X,
+                   cv::Point2d& pixel);
 
 /// Outline of a cone (apex, unit axis into the cone): the base circle and `n_generators`
 /// lines from the apex to it.

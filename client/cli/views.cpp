@@ -8,8 +8,8 @@
 #include <mutex>
 
 #include "commands.hpp"
-#include "depth_flow_render.hpp"
 #include "daemon/tools/results_io.hpp"
+#include "depth_flow_render.hpp"
 #include "interrupt.hpp"
 #include "plot_render.hpp"
 #include "snapshot_render.hpp"
@@ -68,28 +68,35 @@ int write_depth_flow_view(const client::Snapshot& snap, const std::string& file)
   scene.image_size = {df.image_width, df.image_height};
   scene.vectors.reserve(df.grid.size());
   for (const auto& g : df.grid) {
-    scene.vectors.push_back({{g.u, g.v}, {g.du, g.dv}, std::sqrt(g.vx * g.vx + g.vy * g.vy + g.vz * g.vz)});
+    scene.vectors.push_back(
+        {{g.u, g.v}, {g.du, g.dv}, std::sqrt(g.vx * g.vx + g.vy * g.vy + g.vz * g.vz)});
   }
   size_t n_objects = 0;
   if (snap.objects) {
     for (const auto& o : snap.objects->objects) {
-      const double speed = std::sqrt(o.velocity.x * o.velocity.x + o.velocity.y * o.velocity.y + o.velocity.z * o.velocity.z);
-      const double dist = std::sqrt(o.centroid.x * o.centroid.x + o.centroid.y * o.centroid.y + o.centroid.z * o.centroid.z);
-      scene.objects.push_back({static_cast<int>(o.id), {o.bbox.x, o.bbox.y, o.bbox.width, o.bbox.height},
-                               static_cast<float>(speed), static_cast<float>(dist)});
+      const double speed = std::sqrt(o.velocity.x * o.velocity.x + o.velocity.y * o.velocity.y +
+                                     o.velocity.z * o.velocity.z);
+      const double dist = std::sqrt(o.centroid.x * o.centroid.x + o.centroid.y * o.centroid.y +
+                                    o.centroid.z * o.centroid.z);
+      scene.objects.push_back({static_cast<int>(o.id),
+                               {o.bbox.x, o.bbox.y, o.bbox.width, o.bbox.height},
+                               static_cast<float>(speed),
+                               static_cast<float>(dist)});
     }
     n_objects = snap.objects->objects.size();
   }
   char caption[200];
-  std::snprintf(caption, sizeof caption, "depth flow seq %llu  %zu vectors  ego-motion %s  %zu objects",
-                static_cast<unsigned long long>(df.header.sequence), df.grid.size(), df.ego_motion_source.c_str(),
-                n_objects);
+  std::snprintf(caption, sizeof caption,
+                "depth flow seq %llu  %zu vectors  ego-motion %s  %zu objects",
+                static_cast<unsigned long long>(df.header.sequence), df.grid.size(),
+                df.ego_motion_source.c_str(), n_objects);
   scene.caption = caption;
   cv::Mat out;
   plot::render_depth_flow_view(scene, out);
   if (!write_png_reporting(file, out, "snapshot")) return kExitFailed;
-  std::printf("wrote %s (%dx%d): depth flow sequence %llu, %zu vectors, %zu objects\n", file.c_str(), out.cols,
-              out.rows, static_cast<unsigned long long>(df.header.sequence), df.grid.size(), n_objects);
+  std::printf("wrote %s (%dx%d): depth flow sequence %llu, %zu vectors, %zu objects\n",
+              file.c_str(), out.cols, out.rows, static_cast<unsigned long long>(df.header.sequence),
+              df.grid.size(), n_objects);
   return kExitOk;
 }
 
@@ -112,10 +119,12 @@ int cmd_snapshot(client::Client& c, const std::string& file, const std::string& 
     return kExitFailed;
   }
   const auto& snap = *r.value();
-  const bool depth_view = view == "depth-flow" || (view == "auto" && snap.depth_flow && snap.flow_left.empty());
+  const bool depth_view =
+      view == "depth-flow" || (view == "auto" && snap.depth_flow && snap.flow_left.empty());
   if (depth_view) {
     if (!snap.depth_flow) {
-      std::cerr << "stereoflowctl: snapshot: the daemon published no depth flow (service.pipeline is pouring, or "
+      std::cerr << "stereoflowctl: snapshot: the daemon published no depth flow (service.pipeline "
+                   "is pouring, or "
                    "no depth-flow update yet)\n";
       return kExitFailed;
     }
@@ -195,8 +204,9 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
   }
   if (samples.empty()) {
     std::cerr << "stereoflowctl: plot: no samples ("
-              << (args.results_csv.empty() ? "no flow.summary received from " + c.options().pub_endpoint
-                                           : args.results_csv + " has no rows")
+              << (args.results_csv.empty()
+                      ? "no flow.summary received from " + c.options().pub_endpoint
+                      : args.results_csv + " has no rows")
               << ")\n";
     return kExitFailed;
   }
@@ -219,12 +229,13 @@ int cmd_plot(client::Client& c, const PlotArgs& args) {
     cv::Mat out;
     plot::render_line_plot({flow, exit}, po, out);
     if (!write_png_reporting(args.file, out, "plot")) return kExitFailed;
-    std::printf("wrote %s (%dx%d): %zu samples\n", args.file.c_str(), out.cols, out.rows, samples.size());
+    std::printf("wrote %s (%dx%d): %zu samples\n", args.file.c_str(), out.cols, out.rows,
+                samples.size());
     return kExitOk;
   }
   plot::TrajectoryPlotOptions po;
   po.plot.size = {args.width, args.height};
-  po.plot.title = !args.title.empty()       ? args.title
+  po.plot.title = !args.title.empty()      ? args.title
                   : args.what == "landing" ? "predicted landing point relative to the target"
                                            : "average flow position relative to the target";
   po.plot.y_label = "position - target [m]";

@@ -88,8 +88,9 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
           opening = "  opening -";
           if (s.flow && s.n_points_avg > 0) {
             char buf[128];
-            std::snprintf(buf, sizeof buf, "  opening %s %s h %+.3f m", format_vec3(s.avg_rel_opening).c_str(),
-                          s.inside_opening ? "IN" : "out", s.avg_height_above_opening_m);
+            std::snprintf(buf, sizeof buf, "  opening %s %s h %+.3f m",
+                          format_vec3(s.avg_rel_opening).c_str(), s.inside_opening ? "IN" : "out",
+                          s.avg_height_above_opening_m);
             opening = buf;
           }
         }
@@ -99,20 +100,22 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
         const auto& d = s.dynamics;
         if (d.landing_valid) {
           char buf[160];
-          std::snprintf(buf, sizeof buf, "  land %s +-%.1f mm%s  v %.2f m/s",
-                        format_vec3({d.landing_point.x - target.x, d.landing_point.y - target.y,
-                                     d.landing_point.z - target.z}).c_str(),
-                        1e3 * d.landing_sigma_m,
-                        d.landing_plane == "opening" ? (d.landing_inside_opening ? " IN" : " out") : "",
-                        d.flow_speed_mps);
+          std::snprintf(
+              buf, sizeof buf, "  land %s +-%.1f mm%s  v %.2f m/s",
+              format_vec3({d.landing_point.x - target.x, d.landing_point.y - target.y,
+                           d.landing_point.z - target.z})
+                  .c_str(),
+              1e3 * d.landing_sigma_m,
+              d.landing_plane == "opening" ? (d.landing_inside_opening ? " IN" : " out") : "",
+              d.flow_speed_mps);
           stream = buf;
         } else if (!d.fit.empty() && d.fit != "no_points") {
           stream = "  stream " + d.fit;
         }
         std::snprintf(line, sizeof line, "%-10llu %-5s %-28s %7u %7zu/s%s%s\n",
                       static_cast<unsigned long long>(st.last->header.sequence),
-                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size(), opening.c_str(),
-                      stream.c_str());
+                      s.flow ? "ON" : "off", avg.c_str(), s.n_points, st.arrivals.size(),
+                      opening.c_str(), stream.c_str());
       } else {
         std::snprintf(line, sizeof line, "%-10s waiting for flow.summary on %s\n", "-",
                       c.options().pub_endpoint.c_str());
@@ -120,11 +123,12 @@ int cmd_watch(client::Client& c, double seconds, const client::Vec3& target) {
       table += line;
       if (st.status) {
         const auto& s = *st.status;
-        std::snprintf(line, sizeof line,
-                      "daemon: %.1f pairs/s  cpu %.0f%%  %s  capture->publish p99 %.1f ms  roi v%llu%s%s\n",
-                      s.pairs_per_s, s.cpu_percent, camera_text(s).c_str(),
-                      s.capture_to_publish.p99_ms, static_cast<unsigned long long>(s.roi_version),
-                      s.paused ? "  PAUSED" : "", s.recording ? "  RECORDING" : "");
+        std::snprintf(
+            line, sizeof line,
+            "daemon: %.1f pairs/s  cpu %.0f%%  %s  capture->publish p99 %.1f ms  roi v%llu%s%s\n",
+            s.pairs_per_s, s.cpu_percent, camera_text(s).c_str(), s.capture_to_publish.p99_ms,
+            static_cast<unsigned long long>(s.roi_version), s.paused ? "  PAUSED" : "",
+            s.recording ? "  RECORDING" : "");
       } else {
         std::snprintf(line, sizeof line, "daemon: no status yet\n");
       }

@@ -45,9 +45,9 @@ std::string data_lines(const ObjectsState& st, const std::string& endpoint) {
     const client::Vec3 size{o.extent_max.x - o.extent_min.x, o.extent_max.y - o.extent_min.y,
                             o.extent_max.z - o.extent_min.z};
     std::snprintf(line, sizeof line, "%-5u %-24s %-24s %6.2f %-17s %7u %5.2f %5u%s\n", o.id,
-                  format_vec3(o.centroid, 2).c_str(), format_vec3(o.velocity, 2).c_str(), norm(o.velocity),
-                  format_vec3(size, 1).c_str(), o.points, o.confidence, o.age_frames,
-                  o.misses > 0 ? "  coasting" : "");
+                  format_vec3(o.centroid, 2).c_str(), format_vec3(o.velocity, 2).c_str(),
+                  norm(o.velocity), format_vec3(size, 1).c_str(), o.points, o.confidence,
+                  o.age_frames, o.misses > 0 ? "  coasting" : "");
     out += line;
   }
   if (st.avoidance) {
@@ -58,9 +58,12 @@ std::string data_lines(const ObjectsState& st, const std::string& endpoint) {
   }
   if (st.status) {
     const auto& s = *st.status;
-    std::snprintf(line, sizeof line, "daemon: %s  %.1f depth-flow/s  drops %llu  ego-motion %s  odometry %llu  cpu %.0f%%\n",
-                  s.pipeline.c_str(), s.depth_flow_per_s, static_cast<unsigned long long>(s.depth_flow_drops),
-                  s.ego_motion_source.c_str(), static_cast<unsigned long long>(s.odometry_samples), s.cpu_percent);
+    std::snprintf(
+        line, sizeof line,
+        "daemon: %s  %.1f depth-flow/s  drops %llu  ego-motion %s  odometry %llu  cpu %.0f%%\n",
+        s.pipeline.c_str(), s.depth_flow_per_s, static_cast<unsigned long long>(s.depth_flow_drops),
+        s.ego_motion_source.c_str(), static_cast<unsigned long long>(s.odometry_samples),
+        s.cpu_percent);
     out += line;
   }
   return out;
@@ -95,8 +98,9 @@ int cmd_watch_objects(client::Client& c, double seconds) {
 
   const bool tty = isatty(STDOUT_FILENO);
   char header[160];
-  std::snprintf(header, sizeof header, "%-5s %-24s %-24s %6s %-17s %7s %5s %5s\n", "id", "centroid [m] (x y z)",
-                "velocity [m/s]", "speed", "size [m]", "points", "conf", "age");
+  std::snprintf(header, sizeof header, "%-5s %-24s %-24s %6s %-17s %7s %5s %5s\n", "id",
+                "centroid [m] (x y z)", "velocity [m/s]", "speed", "size [m]", "points", "conf",
+                "age");
   const auto start = clock::now();
   auto next_plain = start;
   int lines_drawn = 0;
@@ -125,8 +129,11 @@ int cmd_watch_objects(client::Client& c, double seconds) {
   }
   c.unsubscribe();
   if (st.received == 0 && !st.objects) {
-    std::fprintf(stderr, "stereoflowctl: watch-objects: no objects messages received from %s (is service.pipeline "
-                 "depth_flow or both?)\n", c.options().pub_endpoint.c_str());
+    std::fprintf(
+        stderr,
+        "stereoflowctl: watch-objects: no objects messages received from %s (is service.pipeline "
+        "depth_flow or both?)\n",
+        c.options().pub_endpoint.c_str());
     return kExitFailed;
   }
   return kExitOk;

@@ -20,19 +20,32 @@ namespace stereoflow::client {
 
 const char* error_code_name(ErrorCode code) {
   switch (code) {
-    case ErrorCode::kUnspecified: return "UNSPECIFIED";
-    case ErrorCode::kDecode: return "DECODE";
-    case ErrorCode::kUnknownRequest: return "UNKNOWN_REQUEST";
-    case ErrorCode::kInvalidArgument: return "INVALID_ARGUMENT";
-    case ErrorCode::kOutOfRange: return "OUT_OF_RANGE";
-    case ErrorCode::kFailedPrecondition: return "FAILED_PRECONDITION";
-    case ErrorCode::kNotFound: return "NOT_FOUND";
-    case ErrorCode::kInternal: return "INTERNAL";
-    case ErrorCode::kUnavailable: return "UNAVAILABLE";
-    case ErrorCode::kTimeout: return "TIMEOUT";
-    case ErrorCode::kTransport: return "TRANSPORT";
-    case ErrorCode::kBadReply: return "BAD_REPLY";
-    case ErrorCode::kInvalidUsage: return "INVALID_USAGE";
+    case ErrorCode::kUnspecified:
+      return "UNSPECIFIED";
+    case ErrorCode::kDecode:
+      return "DECODE";
+    case ErrorCode::kUnknownRequest:
+      return "UNKNOWN_REQUEST";
+    case ErrorCode::kInvalidArgument:
+      return "INVALID_ARGUMENT";
+    case ErrorCode::kOutOfRange:
+      return "OUT_OF_RANGE";
+    case ErrorCode::kFailedPrecondition:
+      return "FAILED_PRECONDITION";
+    case ErrorCode::kNotFound:
+      return "NOT_FOUND";
+    case ErrorCode::kInternal:
+      return "INTERNAL";
+    case ErrorCode::kUnavailable:
+      return "UNAVAILABLE";
+    case ErrorCode::kTimeout:
+      return "TIMEOUT";
+    case ErrorCode::kTransport:
+      return "TRANSPORT";
+    case ErrorCode::kBadReply:
+      return "BAD_REPLY";
+    case ErrorCode::kInvalidUsage:
+      return "INVALID_USAGE";
   }
   return "UNKNOWN";
 }
@@ -52,7 +65,9 @@ constexpr const char* kTopicDepthFlow = "depth_flow";
 constexpr const char* kTopicObjects = "objects";
 constexpr const char* kTopicAvoidance = "avoidance";
 
-Error make_error(ErrorCode code, std::string message) { return Error{code, std::move(message), {}}; }
+Error make_error(ErrorCode code, std::string message) {
+  return Error{code, std::move(message), {}};
+}
 
 // The Z85 key of a key file (docs/service.md): its first line that is neither empty nor a '#'
 // comment. Empty, with `err` set, when there is none.
@@ -108,7 +123,8 @@ CurveKeys load_curve_keys(const ClientOptions& o, std::string& err) {
 
 class Client::Impl {
  public:
-  explicit Impl(ClientOptions o) : options(std::move(o)), ctx(1), keys(load_curve_keys(options, key_error)) {}
+  explicit Impl(ClientOptions o)
+      : options(std::move(o)), ctx(1), keys(load_curve_keys(options, key_error)) {}
 
   // A CURVE client (before connect) when the options name keys.
   void secure(zmq::socket_t& sock) const {
@@ -173,10 +189,9 @@ class Client::Impl {
           return Error{detail::from_proto(e.code()), e.message(), e.field()};
         }
         if (reply.request_id() != request.request_id()) {
-          return make_error(ErrorCode::kBadReply, "reply for request " +
-                                                      std::to_string(reply.request_id()) +
-                                                      ", expected " +
-                                                      std::to_string(request.request_id()));
+          return make_error(ErrorCode::kBadReply,
+                            "reply for request " + std::to_string(reply.request_id()) +
+                                ", expected " + std::to_string(request.request_id()));
         }
         if (reply.result_case() != expected) {
           return make_error(ErrorCode::kBadReply, "reply of an unexpected kind (result field " +
@@ -189,10 +204,10 @@ class Client::Impl {
                           "control endpoint " + options.control_endpoint + ": " + e.what());
       }
     }
-    return make_error(ErrorCode::kTimeout,
-                      "no reply from " + options.control_endpoint + " within " +
-                          std::to_string(timeout.count()) + " ms (" +
-                          std::to_string(attempts) + (attempts == 1 ? " attempt)" : " attempts)"));
+    return make_error(ErrorCode::kTimeout, "no reply from " + options.control_endpoint +
+                                               " within " + std::to_string(timeout.count()) +
+                                               " ms (" + std::to_string(attempts) +
+                                               (attempts == 1 ? " attempt)" : " attempts)"));
   }
 
   Result<void> start_subscriber(Subscription s) {
@@ -213,7 +228,8 @@ class Client::Impl {
       secure(*sub);
       sub->connect(options.pub_endpoint);
     } catch (const zmq::error_t& e) {
-      return make_error(ErrorCode::kTransport, "pub endpoint " + options.pub_endpoint + ": " + e.what());
+      return make_error(ErrorCode::kTransport,
+                        "pub endpoint " + options.pub_endpoint + ": " + e.what());
     }
     {
       std::lock_guard lock(stats_mutex);
@@ -250,13 +266,15 @@ class Client::Impl {
         zmq::poll(&item, 1, options.subscriber_poll);
         if (!(item.revents & ZMQ_POLLIN)) continue;
         parts.clear();
-        if (!zmq::recv_multipart(sock, std::back_inserter(parts), zmq::recv_flags::dontwait)) continue;
+        if (!zmq::recv_multipart(sock, std::back_inserter(parts), zmq::recv_flags::dontwait))
+          continue;
       } catch (const zmq::error_t&) {
         if (stop_flag) break;
         continue;
       }
       if (parts.size() != 2) {
-        report(cb, "published message with " + std::to_string(parts.size()) + " frames, expected 2");
+        report(cb,
+               "published message with " + std::to_string(parts.size()) + " frames, expected 2");
         continue;
       }
       const std::string topic = parts[0].to_string();
@@ -394,7 +412,8 @@ Result<std::optional<Snapshot>> Client::snapshot() {
   }
   Snapshot snap;
   std::string error;
-  if (!detail::from_proto(r->snapshot(), snap, error)) return make_error(ErrorCode::kBadReply, error);
+  if (!detail::from_proto(r->snapshot(), snap, error))
+    return make_error(ErrorCode::kBadReply, error);
   return std::optional<Snapshot>(std::move(snap));
 }
 
@@ -407,7 +426,8 @@ Result<std::optional<LatestDepthFlow>> Client::latest_depth_flow(bool include_gr
   if (!l.available()) return std::optional<LatestDepthFlow>{};
   LatestDepthFlow out;
   std::string error;
-  if (!detail::from_proto(l.depth_flow(), out.depth_flow, error)) return make_error(ErrorCode::kBadReply, error);
+  if (!detail::from_proto(l.depth_flow(), out.depth_flow, error))
+    return make_error(ErrorCode::kBadReply, error);
   out.objects = detail::from_proto(l.objects());
   out.avoidance = detail::from_proto(l.avoidance());
   return std::optional<LatestDepthFlow>(std::move(out));
@@ -467,7 +487,8 @@ Result<OpeningResult> Client::fit_opening(const OpeningRequest& q) {
   OpeningResult out;
   out.fitted = f.fitted();
   out.reason = f.reason();
-  for (int i = 0; i < std::min(16, f.t_world_container_size()); ++i) out.t_world_container[i] = f.t_world_container(i);
+  for (int i = 0; i < std::min(16, f.t_world_container_size()); ++i)
+    out.t_world_container[i] = f.t_world_container(i);
   out.centre = {f.centre().x(), f.centre().y(), f.centre().z()};
   out.axis = {f.axis().x(), f.axis().y(), f.axis().z()};
   out.scale = f.scale();
@@ -583,8 +604,9 @@ Result<bool> Client::resume() {
   return r->resume().paused();
 }
 
-Result<RecordingState> Client::start_recording(const std::string& dir, const std::string& image_format,
-                                               double max_seconds, uint64_t max_bytes) {
+Result<RecordingState> Client::start_recording(const std::string& dir,
+                                               const std::string& image_format, double max_seconds,
+                                               uint64_t max_bytes) {
   v1::Request req;
   auto* s = req.mutable_start_recording();
   s->set_dir(dir);

@@ -22,23 +22,33 @@ LatencyStat from_proto(const v1::LatencyStat& l) {
 
 RoiApply from_proto(v1::RoiApply a) {
   switch (a) {
-    case v1::ROI_APPLY_IMAGE: return RoiApply::kImage;
-    case v1::ROI_APPLY_POINTS: return RoiApply::kPoints;
-    default: return RoiApply::kBoth;
+    case v1::ROI_APPLY_IMAGE:
+      return RoiApply::kImage;
+    case v1::ROI_APPLY_POINTS:
+      return RoiApply::kPoints;
+    default:
+      return RoiApply::kBoth;
   }
 }
 
 v1::RoiApply to_proto(RoiApply a) {
   switch (a) {
-    case RoiApply::kImage: return v1::ROI_APPLY_IMAGE;
-    case RoiApply::kPoints: return v1::ROI_APPLY_POINTS;
-    case RoiApply::kBoth: break;
+    case RoiApply::kImage:
+      return v1::ROI_APPLY_IMAGE;
+    case RoiApply::kPoints:
+      return v1::ROI_APPLY_POINTS;
+    case RoiApply::kBoth:
+      break;
   }
   return v1::ROI_APPLY_BOTH;
 }
 
-RoiFrame from_proto(v1::RoiFrame f) { return f == v1::ROI_FRAME_CONTAINER ? RoiFrame::kContainer : RoiFrame::kWorld; }
-v1::RoiFrame to_proto(RoiFrame f) { return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD; }
+RoiFrame from_proto(v1::RoiFrame f) {
+  return f == v1::ROI_FRAME_CONTAINER ? RoiFrame::kContainer : RoiFrame::kWorld;
+}
+v1::RoiFrame to_proto(RoiFrame f) {
+  return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD;
+}
 
 RoiBox from_proto(const v1::RoiBox& b) {
   RoiBox out{from_proto(b.min()), from_proto(b.max()), std::nullopt, from_proto(b.frame())};
@@ -166,10 +176,18 @@ Status from_proto(const v1::Status& s) {
   out.ego_motion_source = s.ego_motion_source();
   out.objects = s.objects();
   const v1::EgoMotionStatus& e = s.ego_motion();
-  out.ego_motion = {e.updates(),           e.odometry_updates(),   e.refined_updates(),
-                    e.estimated_updates(), e.correction_m_p50(),   e.correction_m_p99(),
-                    e.correction_m_max(),  e.correction_deg_p50(), e.correction_deg_p99(),
-                    e.correction_deg_max(), e.last_correction_m(), e.last_correction_deg()};
+  out.ego_motion = {e.updates(),
+                    e.odometry_updates(),
+                    e.refined_updates(),
+                    e.estimated_updates(),
+                    e.correction_m_p50(),
+                    e.correction_m_p99(),
+                    e.correction_m_max(),
+                    e.correction_deg_p50(),
+                    e.correction_deg_p99(),
+                    e.correction_deg_max(),
+                    e.last_correction_m(),
+                    e.last_correction_deg()};
   return out;
 }
 
@@ -184,8 +202,8 @@ RecordingState from_proto(const v1::RecordingReply& r) {
 Roi from_proto(const v1::SetRoi& r) {
   Roi out;
   for (const auto& c : r.cones()) {
-    RoiCone cone{from_proto(c.apex()), from_proto(c.axis()), c.half_angle_deg(), c.length_m(),
-                 std::nullopt, from_proto(c.frame())};
+    RoiCone cone{from_proto(c.apex()), from_proto(c.axis()), c.half_angle_deg(),
+                 c.length_m(),         std::nullopt,         from_proto(c.frame())};
     if (c.has_apply()) cone.apply = from_proto(c.apply());
     out.cones.push_back(cone);
   }
@@ -248,7 +266,8 @@ bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
             out.t_rectified_world.begin());
   out.roi = from_proto(s.roi());
   out.opening.clear();
-  for (int i = 0; i + 2 < s.opening_size(); i += 3) out.opening.push_back({s.opening(i), s.opening(i + 1), s.opening(i + 2)});
+  for (int i = 0; i + 2 < s.opening_size(); i += 3)
+    out.opening.push_back({s.opening(i), s.opening(i + 1), s.opening(i + 2)});
   out.depth_flow.reset();
   out.objects.reset();
   if (s.has_depth_flow()) {
@@ -260,8 +279,8 @@ bool from_proto(const v1::SnapshotReply& s, Snapshot& out, std::string& error) {
   return true;
 }
 
-bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names, const char* what,
-                   std::vector<float>& out, size_t& count, std::string& error) {
+bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names,
+                   const char* what, std::vector<float>& out, size_t& count, std::string& error) {
   out.clear();
   count = 0;
   // GetLatestFlow without points leaves the blob empty (count may still say how many exist).
@@ -290,8 +309,8 @@ bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t
   }
   const size_t n = cloud.count();
   if (stride == 0 || cloud.data().size() != n * stride) {
-    error = std::string(what) + ": data holds " + std::to_string(cloud.data().size()) + " bytes, expected count " +
-            std::to_string(n) + " * stride " + std::to_string(stride);
+    error = std::string(what) + ": data holds " + std::to_string(cloud.data().size()) +
+            " bytes, expected count " + std::to_string(n) + " * stride " + std::to_string(stride);
     return false;
   }
   out.resize(n * n_names);
@@ -326,13 +345,15 @@ bool from_proto(const v1::DepthFlowFrame& f, DepthFlowUpdate& out, std::string& 
   out.n_valid = f.n_valid();
   out.ego_motion_source = f.ego_motion().source();
   if (f.ego_motion().rotation_size() == 9)
-    std::copy(f.ego_motion().rotation().begin(), f.ego_motion().rotation().end(), out.ego_rotation.begin());
+    std::copy(f.ego_motion().rotation().begin(), f.ego_motion().rotation().end(),
+              out.ego_rotation.begin());
   out.ego_translation = from_proto(f.ego_motion().translation());
   out.ego_refined = f.ego_motion().refined();
   out.ego_correction_m = f.ego_motion().correction_m();
   out.ego_correction_deg = f.ego_motion().correction_deg();
   if (f.t_base_rectified_size() == 16)
-    std::copy(f.t_base_rectified().begin(), f.t_base_rectified().end(), out.t_base_rectified.begin());
+    std::copy(f.t_base_rectified().begin(), f.t_base_rectified().end(),
+              out.t_base_rectified.begin());
   std::vector<float> v;
   size_t n = 0;
   out.grid.clear();
@@ -350,16 +371,21 @@ ObjectsMessage from_proto(const v1::ObjectsFrame& f) {
   out.header = from_proto(f.header());
   out.detections = f.detections();
   for (const auto& o : f.objects()) {
-    out.objects.push_back({o.id(), from_proto(o.centroid()), from_proto(o.velocity()), from_proto(o.extent_min()),
-                           from_proto(o.extent_max()), from_proto(o.bbox()), o.points(), o.confidence(),
-                           o.age_frames(), o.misses()});
+    out.objects.push_back({o.id(), from_proto(o.centroid()), from_proto(o.velocity()),
+                           from_proto(o.extent_min()), from_proto(o.extent_max()),
+                           from_proto(o.bbox()), o.points(), o.confidence(), o.age_frames(),
+                           o.misses()});
   }
   return out;
 }
 
 AvoidanceMessage from_proto(const v1::AvoidanceMsg& a) {
-  return {from_proto(a.header()),   from_proto(a.direction()), a.magnitude(),
-          a.potential(),            from_proto(a.gradient()),  a.points(),
+  return {from_proto(a.header()),
+          from_proto(a.direction()),
+          a.magnitude(),
+          a.potential(),
+          from_proto(a.gradient()),
+          a.points(),
           from_proto(a.robot_position())};
 }
 
@@ -371,15 +397,24 @@ bool from_proto(const v1::FlowFrame& f, FlowFrame& out, std::string& error) {
 
 ErrorCode from_proto(v1::Error::Code code) {
   switch (code) {
-    case v1::Error::DECODE: return ErrorCode::kDecode;
-    case v1::Error::UNKNOWN_REQUEST: return ErrorCode::kUnknownRequest;
-    case v1::Error::INVALID_ARGUMENT: return ErrorCode::kInvalidArgument;
-    case v1::Error::OUT_OF_RANGE: return ErrorCode::kOutOfRange;
-    case v1::Error::FAILED_PRECONDITION: return ErrorCode::kFailedPrecondition;
-    case v1::Error::NOT_FOUND: return ErrorCode::kNotFound;
-    case v1::Error::INTERNAL: return ErrorCode::kInternal;
-    case v1::Error::UNAVAILABLE: return ErrorCode::kUnavailable;
-    default: return ErrorCode::kUnspecified;
+    case v1::Error::DECODE:
+      return ErrorCode::kDecode;
+    case v1::Error::UNKNOWN_REQUEST:
+      return ErrorCode::kUnknownRequest;
+    case v1::Error::INVALID_ARGUMENT:
+      return ErrorCode::kInvalidArgument;
+    case v1::Error::OUT_OF_RANGE:
+      return ErrorCode::kOutOfRange;
+    case v1::Error::FAILED_PRECONDITION:
+      return ErrorCode::kFailedPrecondition;
+    case v1::Error::NOT_FOUND:
+      return ErrorCode::kNotFound;
+    case v1::Error::INTERNAL:
+      return ErrorCode::kInternal;
+    case v1::Error::UNAVAILABLE:
+      return ErrorCode::kUnavailable;
+    default:
+      return ErrorCode::kUnspecified;
   }
 }
 

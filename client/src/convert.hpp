@@ -27,8 +27,8 @@ bool decode_points(const v1::PointCloud& cloud, std::vector<Point3f>& out, std::
 /// Reads the named fields (FLOAT32 or FLOAT64, any offset) of every point into `out`
 /// (count * n_names floats, point-major). False with `error` (prefixed by `what`) when the blob
 /// does not match its description.
-bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names, const char* what,
-                   std::vector<float>& out, size_t& count, std::string& error);
+bool decode_fields(const v1::PointCloud& cloud, const char* const* names, size_t n_names,
+                   const char* what, std::vector<float>& out, size_t& count, std::string& error);
 
 /// Depth-flow messages; the grid decoded by its declared fields.
 bool from_proto(const v1::DepthFlowFrame& f, DepthFlowUpdate& out, std::string& error);

@@ -13,9 +13,9 @@ namespace stereoflow {
 
 /// One captured frame of one camera, already decoded to 8-bit gray (not rectified).
 struct CapturedFrame {
-  cv::Mat gray;            ///< CV_8UC1; the source may reuse the buffer on the next call
-  int64_t t_ns = 0;        ///< capture time, CLOCK_MONOTONIC ns (kernel buffer timestamp)
-  uint64_t sequence = 0;   ///< driver/source sequence number; gaps are dropped frames
+  cv::Mat gray;           ///< CV_8UC1; the source may reuse the buffer on the next call
+  int64_t t_ns = 0;       ///< capture time, CLOCK_MONOTONIC ns (kernel buffer timestamp)
+  uint64_t sequence = 0;  ///< driver/source sequence number; gaps are dropped frames
 };
 
 /// Health of a source as the daemon reports it.

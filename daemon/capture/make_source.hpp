@@ -23,8 +23,7 @@ std::unique_ptr<FrameSource> make_source(const SourceConfig& config, Side side,
                                          CaptureLog log = stderr_capture_log());
 
 /// Both cameras' sources ([0] left, [1] right) sharing one start clock.
-std::array<std::unique_ptr<FrameSource>, 2> make_stereo_sources(const SourceConfig& left,
-                                                                const SourceConfig& right,
-                                                                CaptureLog log = stderr_capture_log());
+std::array<std::unique_ptr<FrameSource>, 2> make_stereo_sources(
+    const SourceConfig& left, const SourceConfig& right, CaptureLog log = stderr_capture_log());
 
 }  // namespace stereoflow

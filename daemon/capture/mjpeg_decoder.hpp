@@ -51,11 +51,9 @@ bool jpeg_has_huffman_tables(std::span<const uint8_t> jpeg);
 bool insert_default_huffman_tables(std::span<const uint8_t> jpeg, std::vector<uint8_t>& out);
 
 /// Takes the Y samples of a packed YUYV (YUY2) image with `bytes_per_line` stride.
-void yuyv_to_gray(const uint8_t* data, int width, int height, size_t bytes_per_line,
-                  cv::Mat& gray);
+void yuyv_to_gray(const uint8_t* data, int width, int height, size_t bytes_per_line, cv::Mat& gray);
 
 /// Copies an 8-bit GREY image with `bytes_per_line` stride.
-void grey_to_gray(const uint8_t* data, int width, int height, size_t bytes_per_line,
-                  cv::Mat& gray);
+void grey_to_gray(const uint8_t* data, int width, int height, size_t bytes_per_line, cv::Mat& gray);
 
 }  // namespace stereoflow

@@ -30,9 +30,9 @@ struct SourceConfig {
   /// /dev/videoN, /dev/v4l/by-id/... or /dev/v4l/by-path/... (symlinks are resolved and both
   /// names reported). by-path names the USB port: use it for two identical cameras.
   std::string device;
-  int width = 640;   ///< requested image width, px (the driver may adjust; the result is logged)
-  int height = 480;  ///< requested image height, px
-  double fps = 60.0; ///< requested frame rate, frames per second
+  int width = 640;    ///< requested image width, px (the driver may adjust; the result is logged)
+  int height = 480;   ///< requested image height, px
+  double fps = 60.0;  ///< requested frame rate, frames per second
   /// "auto" (MJPG, then YUYV, then GREY — MJPEG first because two 640x480 YUYV streams at
   /// 60 FPS exceed USB 2.0), or a FourCC: "MJPG", "YUYV", "GREY".
   std::string pixel_format = "auto";
@@ -56,7 +56,7 @@ struct SourceConfig {
 
   // --- synthetic ----------------------------------------------------------------------
   std::string scenario = "water_path";  ///< pouring_scenario() name (daemon/sim/pouring_scene.hpp)
-  uint64_t seed = 1;                ///< scene seed; both sides use the same value
+  uint64_t seed = 1;                    ///< scene seed; both sides use the same value
   /// Pouring scenes: plays the scene this many times slower (1..100; 1 = real time). Frame i is
   /// due (and stamped) (slow_motion - 1) * i frame periods later than in real time; the images,
   /// the frame indices and the two cameras' offset and jitter stay those of real time, so the

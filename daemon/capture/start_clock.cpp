@@ -14,7 +14,8 @@ int64_t monotonic_now_ns() {
 
 void sleep_until_monotonic_ns(int64_t t_ns) {
   if (t_ns <= 0) return;
-  const timespec ts{static_cast<time_t>(t_ns / 1'000'000'000), static_cast<long>(t_ns % 1'000'000'000)};
+  const timespec ts{static_cast<time_t>(t_ns / 1'000'000'000),
+                    static_cast<long>(t_ns % 1'000'000'000)};
   while (::clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
   }
 }

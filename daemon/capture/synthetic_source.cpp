@@ -14,39 +14,48 @@ WalkingSceneParams walking_params(const SourceConfig& c) {
 }  // namespace
 
 StereoCalibration synthetic_calibration(const SourceConfig& config) {
-  if (is_walking_scenario(config.scenario)) return WalkingScene(walking_params(config)).calibration();
+  if (is_walking_scenario(config.scenario))
+    return WalkingScene(walking_params(config)).calibration();
   // Every pouring scenario is filmed by the same rig: the name is checked, and no scene is built
   // (building one ray-traces both cameras' backgrounds: about a minute under TSan).
   (void)pouring_scenario(config.scenario);
   return pouring_rig_calibration();
 }
 
-SyntheticSource::SyntheticSource(const SourceConfig& config, Side side, std::shared_ptr<StartClock> clock)
+SyntheticSource::SyntheticSource(const SourceConfig& config, Side side,
+                                 std::shared_ptr<StartClock> clock)
     : side_(side), clock_(clock ? std::move(clock) : std::make_shared<StartClock>()) {
   if (!(config.slow_motion >= 1.0 && config.slow_motion <= 100.0))
-    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
-                     "expected 1..100");
+    throw InputError(
+        std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
+        "expected 1..100");
   if (is_walking_scenario(config.scenario) && config.slow_motion != 1.0)
-    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
-                     "pouring scenarios only (the walking scene has fps)");
+    throw InputError(
+        std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".slow_motion",
+        "pouring scenarios only (the walking scene has fps)");
   slow_motion_ = config.slow_motion;
   if (is_walking_scenario(config.scenario) && config.right_offset_ms >= 0)
-    throw InputError(std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".right_offset_ms",
-                     "pouring scenarios only (the walking scene's cameras are synchronized)");
+    throw InputError(
+        std::string(side == Side::kLeft ? "cameras.left" : "cameras.right") + ".right_offset_ms",
+        "pouring scenarios only (the walking scene's cameras are synchronized)");
   if (is_walking_scenario(config.scenario)) {
     walking_ = std::make_unique<const WalkingScene>(walking_params(config));
     calibration_ = walking_->calibration();
     fps_ = walking_->params().fps;
-    walking_cache_.resize(static_cast<size_t>(std::max(1.0, std::round(kWalkingCycleS * fps_))) + 1);
+    walking_cache_.resize(static_cast<size_t>(std::max(1.0, std::round(kWalkingCycleS * fps_))) +
+                          1);
   } else {
-    const int64_t offset_ns = config.right_offset_ms < 0 ? -1 : std::llround(config.right_offset_ms * 1e6);
-    pouring_ = std::make_unique<PouringScene>(pouring_scenario(config.scenario), config.seed, offset_ns);
+    const int64_t offset_ns =
+        config.right_offset_ms < 0 ? -1 : std::llround(config.right_offset_ms * 1e6);
+    pouring_ =
+        std::make_unique<PouringScene>(pouring_scenario(config.scenario), config.seed, offset_ns);
     calibration_ = pouring_->calibration();
     fps_ = pouring_->fps();
   }
   name_ = "synthetic:" + config.scenario + (side == Side::kLeft ? ":left" : ":right");
   t_first_ns_ = walking_ ? walking_->t_ns(0)
-                         : std::min(pouring_->capture_time_ns(Side::kLeft, 0), pouring_->capture_time_ns(Side::kRight, 0));
+                         : std::min(pouring_->capture_time_ns(Side::kLeft, 0),
+                                    pouring_->capture_time_ns(Side::kRight, 0));
 }
 
 int64_t SyntheticSource::capture_time_ns(int64_t frame) const {
@@ -82,7 +91,8 @@ int64_t SyntheticSource::due_ns(int64_t frame) const {
   // Slow motion adds whole frame periods only, so the left/right offset and jitter (what the
   // pairer sees) are those of real time.
   const double extra = (slow_motion_ - 1.0) * 1e9 / fps_ * static_cast<double>(frame);
-  return anchor_ns_ + (capture_time_ns(frame) - t_first_ns_) + static_cast<int64_t>(std::llround(extra));
+  return anchor_ns_ + (capture_time_ns(frame) - t_first_ns_) +
+         static_cast<int64_t>(std::llround(extra));
 }
 
 bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout) {

@@ -65,7 +65,7 @@ class SyntheticSource final : public FrameSource {
   std::unique_ptr<const WalkingScene> walking_;
   StereoCalibration calibration_;
   double fps_ = 60.0;
-  double slow_motion_ = 1.0;  // config.slow_motion (pouring scenes)
+  double slow_motion_ = 1.0;            // config.slow_motion (pouring scenes)
   std::vector<cv::Mat> walking_cache_;  // rendered walking frames by scene index
   std::string name_;
   int64_t t_first_ns_ = 0;

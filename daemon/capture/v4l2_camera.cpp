@@ -211,7 +211,8 @@ bool V4l2Camera::convert(const v4l2_buffer& buf, CapturedFrame& out) {
     last_driver_seq_ = buf.sequence;
     have_frame_in_stream_ = true;
     // Pairing compares these times across the two cameras, so say what they mean.
-    const bool mono = (buf.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+    const bool mono =
+        (buf.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
     const bool soe = (buf.flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE;
     log(LogLevel::kInfo, std::string("first frame; timestamps: ") +
                              (mono ? "kernel CLOCK_MONOTONIC" : "dequeue time") +
@@ -230,10 +231,12 @@ bool V4l2Camera::convert(const v4l2_buffer& buf, CapturedFrame& out) {
   bool ok = false;
   if (is_mjpeg(format_.pixel_format)) {
     ok = mjpeg_.decode({data, used}, out.gray);
-    if (!ok && corrupt_ < 10) log(LogLevel::kWarning, std::string("dropping frame: ") + mjpeg_.last_error());
+    if (!ok && corrupt_ < 10)
+      log(LogLevel::kWarning, std::string("dropping frame: ") + mjpeg_.last_error());
   } else {
     const size_t bpl = format_.bytes_per_line;
-    const size_t min_bpl = size_t(format_.width) * (format_.pixel_format == V4L2_PIX_FMT_YUYV ? 2 : 1);
+    const size_t min_bpl =
+        size_t(format_.width) * (format_.pixel_format == V4L2_PIX_FMT_YUYV ? 2 : 1);
     if (bpl >= min_bpl && used >= bpl * size_t(format_.height - 1) + min_bpl) {
       if (format_.pixel_format == V4L2_PIX_FMT_YUYV) {
         yuyv_to_gray(data, format_.width, format_.height, bpl, out.gray);
@@ -299,10 +302,12 @@ bool V4l2Camera::open_and_start() {
     stop(node + " is not a V4L2 device: " + errno_text(q), true);
     return false;
   }
-  const uint32_t caps = (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
+  const uint32_t caps =
+      (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
   if (!(caps & V4L2_CAP_VIDEO_CAPTURE) || !(caps & V4L2_CAP_STREAMING)) {
-    stop(node + " cannot stream video capture (a UVC camera's second node carries metadata "
-                "only; use the first)",
+    stop(node +
+             " cannot stream video capture (a UVC camera's second node carries metadata "
+             "only; use the first)",
          true);
     return false;
   }
@@ -331,27 +336,32 @@ bool V4l2Camera::negotiate_format() {
     offered.push_back(d.pixelformat);
   }
   std::string offered_text;
-  for (const uint32_t f : offered) offered_text += (offered_text.empty() ? "" : " ") + fourcc_to_string(f);
+  for (const uint32_t f : offered)
+    offered_text += (offered_text.empty() ? "" : " ") + fourcc_to_string(f);
 
   uint32_t wanted = 0;
-  const auto has = [&](uint32_t f) { return std::find(offered.begin(), offered.end(), f) != offered.end(); };
+  const auto has = [&](uint32_t f) {
+    return std::find(offered.begin(), offered.end(), f) != offered.end();
+  };
   if (config_.pixel_format != "auto" && !config_.pixel_format.empty()) {
     std::string code = config_.pixel_format;
     code.resize(4, ' ');
     const uint32_t f = fourcc(code[0], code[1], code[2], code[3]);
     if (!is_supported(f)) {
-      log(LogLevel::kError, "pixel_format " + config_.pixel_format +
-                                " cannot be decoded (MJPG, YUYV, GREY can); choosing automatically");
+      log(LogLevel::kError,
+          "pixel_format " + config_.pixel_format +
+              " cannot be decoded (MJPG, YUYV, GREY can); choosing automatically");
     } else if (!has(f)) {
-      log(LogLevel::kError, "pixel_format " + config_.pixel_format +
-                                " is not offered (offered: " + offered_text + "); choosing automatically");
+      log(LogLevel::kError, "pixel_format " + config_.pixel_format + " is not offered (offered: " +
+                                offered_text + "); choosing automatically");
     } else {
       wanted = f;
     }
   }
   if (wanted == 0) {
     // MJPEG first: two 640x480 YUYV streams at 60 FPS do not fit through USB 2.0.
-    for (const uint32_t f : {V4L2_PIX_FMT_MJPEG, V4L2_PIX_FMT_JPEG, V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_GREY}) {
+    for (const uint32_t f :
+         {V4L2_PIX_FMT_MJPEG, V4L2_PIX_FMT_JPEG, V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_GREY}) {
       if (has(f)) {
         wanted = f;
         break;
@@ -386,17 +396,21 @@ bool V4l2Camera::negotiate_format() {
   f.bytes_per_line = got.fmt.pix.bytesperline;
   f.size_image = got.fmt.pix.sizeimage;
   if (!is_supported(f.pixel_format) || f.width <= 0 || f.height <= 0) {
-    stop("driver switched to " + fourcc_to_string(f.pixel_format) + ", which stereoflow cannot decode", true);
+    stop("driver switched to " + fourcc_to_string(f.pixel_format) +
+             ", which stereoflow cannot decode",
+         true);
     return false;
   }
   if (f.bytes_per_line == 0) {
-    f.bytes_per_line = static_cast<uint32_t>(f.width * (f.pixel_format == V4L2_PIX_FMT_YUYV ? 2 : 1));
+    f.bytes_per_line =
+        static_cast<uint32_t>(f.width * (f.pixel_format == V4L2_PIX_FMT_YUYV ? 2 : 1));
   }
   {
     std::lock_guard lock(info_mutex_);
     format_ = f;
   }
-  const bool adjusted = f.width != config_.width || f.height != config_.height || f.pixel_format != wanted;
+  const bool adjusted =
+      f.width != config_.width || f.height != config_.height || f.pixel_format != wanted;
   std::string sizes_text;
   if (adjusted) {
     // Say which sizes would have been exact, so the configuration can be fixed.
@@ -404,16 +418,17 @@ bool V4l2Camera::negotiate_format() {
       v4l2_frmsizeenum fs{};
       fs.index = i;
       fs.pixel_format = f.pixel_format;
-      if (dev_->ioctl(VIDIOC_ENUM_FRAMESIZES, &fs) < 0 || fs.type != V4L2_FRMSIZE_TYPE_DISCRETE) break;
-      sizes_text += (sizes_text.empty() ? "; sizes: " : " ") + std::to_string(fs.discrete.width) + "x" +
-                    std::to_string(fs.discrete.height);
+      if (dev_->ioctl(VIDIOC_ENUM_FRAMESIZES, &fs) < 0 || fs.type != V4L2_FRMSIZE_TYPE_DISCRETE)
+        break;
+      sizes_text += (sizes_text.empty() ? "; sizes: " : " ") + std::to_string(fs.discrete.width) +
+                    "x" + std::to_string(fs.discrete.height);
     }
   }
   log(adjusted ? LogLevel::kWarning : LogLevel::kInfo,
       "format: requested " + std::to_string(config_.width) + "x" + std::to_string(config_.height) +
           " " + fourcc_to_string(wanted) + ", driver gave " + std::to_string(f.width) + "x" +
-          std::to_string(f.height) + " " + fourcc_to_string(f.pixel_format) + " (offered: " +
-          offered_text + sizes_text + ")");
+          std::to_string(f.height) + " " + fourcc_to_string(f.pixel_format) +
+          " (offered: " + offered_text + sizes_text + ")");
   return true;
 }
 
@@ -423,7 +438,8 @@ void V4l2Camera::negotiate_frame_rate() {
   if (config_.fps > 0) {
     // A fraction in milliseconds of a frame keeps 29.97 and friends exact enough.
     parm.parm.capture.timeperframe.numerator = 1000;
-    parm.parm.capture.timeperframe.denominator = static_cast<uint32_t>(std::llround(config_.fps * 1000));
+    parm.parm.capture.timeperframe.denominator =
+        static_cast<uint32_t>(std::llround(config_.fps * 1000));
     if (const int r = dev_->ioctl(VIDIOC_S_PARM, &parm); r < 0) {
       log(LogLevel::kWarning, "cannot set the frame rate (VIDIOC_S_PARM: " + errno_text(r) + ")");
     }
@@ -432,7 +448,8 @@ void V4l2Camera::negotiate_frame_rate() {
   got.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
   double fps = 0;
   if (dev_->ioctl(VIDIOC_G_PARM, &got) == 0 && got.parm.capture.timeperframe.numerator != 0) {
-    fps = double(got.parm.capture.timeperframe.denominator) / got.parm.capture.timeperframe.numerator;
+    fps =
+        double(got.parm.capture.timeperframe.denominator) / got.parm.capture.timeperframe.numerator;
   }
   {
     std::lock_guard lock(info_mutex_);
@@ -440,13 +457,15 @@ void V4l2Camera::negotiate_frame_rate() {
   }
   std::ostringstream msg;
   msg << "frame rate: requested " << config_.fps << " fps, driver gave " << fps << " fps";
-  log(std::abs(fps - config_.fps) > 0.01 * config_.fps ? LogLevel::kWarning : LogLevel::kInfo, msg.str());
+  log(std::abs(fps - config_.fps) > 0.01 * config_.fps ? LogLevel::kWarning : LogLevel::kInfo,
+      msg.str());
 }
 
 void V4l2Camera::apply_controls() {
   std::vector<AppliedControl> applied;
   // Auto modes first: a manual exposure time only takes once auto exposure is off.
-  std::vector<std::pair<std::string, std::string>> order(config_.controls.begin(), config_.controls.end());
+  std::vector<std::pair<std::string, std::string>> order(config_.controls.begin(),
+                                                         config_.controls.end());
   std::stable_partition(order.begin(), order.end(), [](const auto& kv) {
     const std::string n = normalize_name(kv.first);
     return n == "exposure" || n.find("auto") != std::string::npos;
@@ -477,7 +496,8 @@ void V4l2Camera::apply_controls() {
       }
     }
     if (!found || (q.flags & V4L2_CTRL_FLAG_DISABLED)) {
-      log(LogLevel::kWarning, "control " + configured + ": the camera has no such control; ignored");
+      log(LogLevel::kWarning,
+          "control " + configured + ": the camera has no such control; ignored");
       continue;
     }
 
@@ -494,7 +514,8 @@ void V4l2Camera::apply_controls() {
         v4l2_querymenu m{};
         m.id = q.id;
         m.index = V4L2_EXPOSURE_APERTURE_PRIORITY;
-        value = dev_->ioctl(VIDIOC_QUERYMENU, &m) == 0 ? V4L2_EXPOSURE_APERTURE_PRIORITY : V4L2_EXPOSURE_AUTO;
+        value = dev_->ioctl(VIDIOC_QUERYMENU, &m) == 0 ? V4L2_EXPOSURE_APERTURE_PRIORITY
+                                                       : V4L2_EXPOSURE_AUTO;
       }
     } else if (v == "true" || v == "on" || v == "yes") {
       value = 1;
@@ -515,15 +536,17 @@ void V4l2Camera::apply_controls() {
       }
     }
     if (!value) {
-      log(LogLevel::kWarning, "control " + configured + ": cannot use value '" + value_text + "'; ignored");
+      log(LogLevel::kWarning,
+          "control " + configured + ": cannot use value '" + value_text + "'; ignored");
       continue;
     }
     int64_t want = *value;
     if (want < q.minimum || want > q.maximum) {
       const int64_t clamped = std::clamp<int64_t>(want, q.minimum, q.maximum);
-      log(LogLevel::kWarning, "control " + configured + ": " + std::to_string(want) + " is outside [" +
-                                  std::to_string(q.minimum) + ", " + std::to_string(q.maximum) +
-                                  "]; using " + std::to_string(clamped));
+      log(LogLevel::kWarning, "control " + configured + ": " + std::to_string(want) +
+                                  " is outside [" + std::to_string(q.minimum) + ", " +
+                                  std::to_string(q.maximum) + "]; using " +
+                                  std::to_string(clamped));
       want = clamped;
     }
     v4l2_control c{};
@@ -584,7 +607,8 @@ bool V4l2Camera::start_streaming() {
   int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
   if (const int r = dev_->ioctl(VIDIOC_STREAMON, &type); r < 0) {
     stop("VIDIOC_STREAMON failed: " + errno_text(r) +
-             (r == -ENOSPC ? " (not enough USB bandwidth: use MJPEG, a lower rate or another hub)" : ""),
+             (r == -ENOSPC ? " (not enough USB bandwidth: use MJPEG, a lower rate or another hub)"
+                           : ""),
          true);
     return false;
   }

@@ -11,11 +11,11 @@ namespace stereoflow {
 
 /// The avoidance output of one frame, camera frame at t.
 struct AvoidanceResult {
-  float potential = 0.f;          ///< U at the robot position (mean of 1/(1+dist) over pixels)
-  cv::Vec3f gradient{0, 0, 0};    ///< dU/dr at the robot position (points towards obstacles), 1/m
-  cv::Vec3f direction{0, 0, 0};   ///< unit vector to move along: -gradient in the ground plane
-  float magnitude = 0.f;          ///< |-gradient in the ground plane|, 1/m (0 = nothing near)
-  int points = 0;                 ///< valid pixels that contributed
+  float potential = 0.f;         ///< U at the robot position (mean of 1/(1+dist) over pixels)
+  cv::Vec3f gradient{0, 0, 0};   ///< dU/dr at the robot position (points towards obstacles), 1/m
+  cv::Vec3f direction{0, 0, 0};  ///< unit vector to move along: -gradient in the ground plane
+  float magnitude = 0.f;         ///< |-gradient in the ground plane|, 1/m (0 = nothing near)
+  int points = 0;                ///< valid pixels that contributed
 };
 
 /// U(r) = sum_i w_i / (1 + dist(q_i - r)), dist(x, y, z) = sqrt(a x^2 + b y^2 + g z^2), where q_i

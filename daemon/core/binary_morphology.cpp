@@ -24,10 +24,12 @@ int reflect101(int i, int n) {
 STEREOFLOW_CLONES void to01(const uint8_t* __restrict s, uint8_t* __restrict d, int n) {
   for (int x = 0; x < n; ++x) d[x] = s[x] != 0;
 }
-STEREOFLOW_CLONES void span_max(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n, size_t off) {
+STEREOFLOW_CLONES void span_max(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n,
+                                size_t off) {
   for (size_t x = 0; x < n; ++x) d[x] = c[x] > c[x + off] ? c[x] : c[x + off];
 }
-STEREOFLOW_CLONES void span_min(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n, size_t off) {
+STEREOFLOW_CLONES void span_min(const uint8_t* __restrict c, uint8_t* __restrict d, size_t n,
+                                size_t off) {
   for (size_t x = 0; x < n; ++x) d[x] = c[x] < c[x + off] ? c[x] : c[x + off];
 }
 STEREOFLOW_CLONES void count_add(uint16_t* __restrict cnt, const uint8_t* __restrict t, int w) {
@@ -39,26 +41,32 @@ STEREOFLOW_CLONES void count_sub(uint16_t* __restrict cnt, const uint8_t* __rest
 STEREOFLOW_CLONES void count_any(const uint16_t* __restrict cnt, uint8_t* __restrict o, int w) {
   for (int x = 0; x < w; ++x) o[x] = cnt[x] != 0 ? 255 : 0;
 }
-STEREOFLOW_CLONES void count_all(const uint16_t* __restrict cnt, uint16_t n, uint8_t* __restrict o, int w) {
+STEREOFLOW_CLONES void count_all(const uint16_t* __restrict cnt, uint16_t n, uint8_t* __restrict o,
+                                 int w) {
   for (int x = 0; x < w; ++x) o[x] = cnt[x] == n ? 255 : 0;
 }
 STEREOFLOW_CLONES void count_slide(uint16_t* __restrict cnt, const uint8_t* __restrict add,
                                    const uint8_t* __restrict rem, int w) {
-  for (int x = 0; x < w; ++x) cnt[x] = static_cast<uint16_t>(cnt[x] + (add[x] != 0) - (rem[x] != 0));
+  for (int x = 0; x < w; ++x)
+    cnt[x] = static_cast<uint16_t>(cnt[x] + (add[x] != 0) - (rem[x] != 0));
 }
 // floor(255 c / k + 1/2): fractions are multiples of 1/(2k), far above float error (k <= 1000).
-STEREOFLOW_CLONES void count_mean(const uint16_t* __restrict cnt, float scale, uint8_t* __restrict o, int w) {
-  for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(static_cast<int>(static_cast<float>(cnt[x]) * scale + 0.5002f));
+STEREOFLOW_CLONES void count_mean(const uint16_t* __restrict cnt, float scale,
+                                  uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x)
+    o[x] = static_cast<uint8_t>(static_cast<int>(static_cast<float>(cnt[x]) * scale + 0.5002f));
 }
 
 // o = m where cnt >= cmin, else 0.
-STEREOFLOW_CLONES void gate_by_count(const uint16_t* __restrict cnt, uint16_t cmin, const uint8_t* __restrict m,
-                                     uint8_t* __restrict o, int w) {
-  for (int x = 0; x < w; ++x) o[x] = static_cast<uint8_t>(m[x] & static_cast<uint8_t>(-static_cast<int>(cnt[x] >= cmin)));
+STEREOFLOW_CLONES void gate_by_count(const uint16_t* __restrict cnt, uint16_t cmin,
+                                     const uint8_t* __restrict m, uint8_t* __restrict o, int w) {
+  for (int x = 0; x < w; ++x)
+    o[x] = static_cast<uint8_t>(m[x] & static_cast<uint8_t>(-static_cast<int>(cnt[x] >= cmin)));
 }
 
 void check_mask(const cv::Mat& src, const char* where) {
-  if (src.empty() || src.type() != CV_8UC1) throw InputError(where, "mask must be a non-empty CV_8UC1");
+  if (src.empty() || src.type() != CV_8UC1)
+    throw InputError(where, "mask must be a non-empty CV_8UC1");
 }
 
 }  // namespace
@@ -179,7 +187,8 @@ void BinaryMorphology::start_window_counts(const cv::Mat& src, int k) {
 // The counts of row y to those of row y + 1.
 void BinaryMorphology::slide_window_counts(const cv::Mat& src, int k, int y) {
   const int h = src.rows, a = k / 2;
-  count_slide(count_.data(), src.ptr<uint8_t>(reflect101(y - a + k, h)), src.ptr<uint8_t>(reflect101(y - a, h)), src.cols);
+  count_slide(count_.data(), src.ptr<uint8_t>(reflect101(y - a + k, h)),
+              src.ptr<uint8_t>(reflect101(y - a, h)), src.cols);
 }
 
 void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
@@ -208,10 +217,12 @@ void BinaryMorphology::vertical_mean(const cv::Mat& src, cv::Mat& dst, int k) {
   }
 }
 
-void BinaryMorphology::mask_where_vertical_mean(const cv::Mat& src, int k, const cv::Mat& mask, cv::Mat& dst) {
+void BinaryMorphology::mask_where_vertical_mean(const cv::Mat& src, int k, const cv::Mat& mask,
+                                                cv::Mat& dst) {
   check_mask(src, "BinaryMorphology::mask_where_vertical_mean");
   if (mask.type() != CV_8UC1 || mask.size() != src.size()) {
-    throw InputError("BinaryMorphology::mask_where_vertical_mean", "mask must be CV_8UC1 of src's size");
+    throw InputError("BinaryMorphology::mask_where_vertical_mean",
+                     "mask must be CV_8UC1 of src's size");
   }
   if (k < 1) throw InputError("BinaryMorphology::mask_where_vertical_mean", "kernel must be >= 1");
   const std::vector<uint8_t>& lut = mean_lut(k);

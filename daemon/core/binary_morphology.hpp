@@ -38,7 +38,7 @@ class BinaryMorphology {
   void start_window_counts(const cv::Mat& src, int k);
   void slide_window_counts(const cv::Mat& src, int k, int y);
 
-  cv::Mat tmp_;                      // horizontal pass result, 0/1
+  cv::Mat tmp_;  // horizontal pass result, 0/1
   std::vector<uint8_t> row_a_, row_b_;
   std::vector<uint16_t> count_;
   std::vector<std::vector<uint8_t>> luts_;  // luts_[k][count] = OpenCV's rounded 255*count/k

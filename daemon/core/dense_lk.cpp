@@ -84,21 +84,21 @@ void row_vsum5(const float* __restrict a, const float* __restrict b, const float
 // float. The det == 0 branch is folded into one division: (A_u, A_v, D) is the numerator and
 // denominator of either the full solve or the normal-flow fallback n = (Sxx+Sxy, Syy+Sxy),
 // (u, v) = -8(Sxt+Syt) n/|n|^2; with n = 0 both numerators are 0 and D is set to 1.
-#define STEREOFLOW_LK_SOLVE(x)                                                  \
-  const float fxx = s0[x], fxy = s1[x], fyy = s2[x], fxt = s3[x], fyt = s4[x];  \
-  const double sxx = fxx, sxy = fxy, syy = fyy, sxt = fxt, syt = fyt;           \
-  const double det = sxx * syy - sxy * sxy;                                     \
-  const float fdet = static_cast<float>(det);                                   \
-  const float fnu = static_cast<float>(sxy * syt - syy * sxt);                  \
-  const float fnv = static_cast<float>(sxy * sxt - sxx * syt);                  \
-  const float nx = fxx + fxy, ny = fyy + fxy;                                   \
-  const float nn = nx * nx + ny * ny;                                           \
-  const float st = fxt + fyt;                                                   \
-  const float gu = -st * nx, gv = -st * ny;                                     \
-  const bool singular = fdet == 0.0f;                                           \
-  const float au = singular ? gu : fnu;                                         \
-  const float av = singular ? gv : fnv;                                         \
-  const float d0 = singular ? nn : fdet;                                        \
+#define STEREOFLOW_LK_SOLVE(x)                                                 \
+  const float fxx = s0[x], fxy = s1[x], fyy = s2[x], fxt = s3[x], fyt = s4[x]; \
+  const double sxx = fxx, sxy = fxy, syy = fyy, sxt = fxt, syt = fyt;          \
+  const double det = sxx * syy - sxy * sxy;                                    \
+  const float fdet = static_cast<float>(det);                                  \
+  const float fnu = static_cast<float>(sxy * syt - syy * sxt);                 \
+  const float fnv = static_cast<float>(sxy * sxt - sxx * syt);                 \
+  const float nx = fxx + fxy, ny = fyy + fxy;                                  \
+  const float nn = nx * nx + ny * ny;                                          \
+  const float st = fxt + fyt;                                                  \
+  const float gu = -st * nx, gv = -st * ny;                                    \
+  const bool singular = fdet == 0.0f;                                          \
+  const float au = singular ? gu : fnu;                                        \
+  const float av = singular ? gv : fnv;                                        \
+  const float d0 = singular ? nn : fdet;                                       \
   const float den = d0 == 0.0f ? 1.0f : d0;
 
 STEREOFLOW_CLONES
@@ -142,8 +142,7 @@ DenseLucasKanade::DenseLucasKanade() : DenseLucasKanade(Params{}) {}
 
 DenseLucasKanade::DenseLucasKanade(const Params& p) : params_(p) {
   if (p.window != 3 && p.window != 5) {
-    throw InputError("DenseLucasKanade.window",
-                     "must be 3 or 5, got " + std::to_string(p.window));
+    throw InputError("DenseLucasKanade.window", "must be 3 or 5, got " + std::to_string(p.window));
   }
 }
 
@@ -161,8 +160,7 @@ void DenseLucasKanade::ensure_buffers(int width) {
   if (width == width_ && !buf_.empty()) return;
   width_ = width;
   const int r = params_.window / 2;
-  row_stride_ =
-      round_up(static_cast<size_t>(width) + 2 * static_cast<size_t>(r) + 2, kAlignFloats);
+  row_stride_ = round_up(static_cast<size_t>(width) + 2 * static_cast<size_t>(r) + 2, kAlignFloats);
   const size_t slots = static_cast<size_t>(2 * r + 1);
   // sv, dv, 5 products, ring (slots x 5), 5 sums, one zero row.
   const size_t rows = 2 + 5 + slots * 5 + 5 + 1;
@@ -178,8 +176,8 @@ void DenseLucasKanade::ensure_buffers(int width) {
   zero_row_ = ring_ + (slots * 5 + 5) * row_stride_;
 }
 
-void DenseLucasKanade::sweep(const cv::Mat& prev, const cv::Mat& curr, Output what,
-                             cv::Mat& out0, cv::Mat* out1, float threshold_sq) {
+void DenseLucasKanade::sweep(const cv::Mat& prev, const cv::Mat& curr, Output what, cv::Mat& out0,
+                             cv::Mat* out1, float threshold_sq) {
   const int r = params_.window / 2;
   const int slots = 2 * r + 1;
   const int w = prev.cols;
@@ -231,8 +229,7 @@ void DenseLucasKanade::sweep(const cv::Mat& prev, const cv::Mat& curr, Output wh
   for (int y = std::max(0, h - r); y < h; ++y) emit(y);
 }
 
-void DenseLucasKanade::compute(const cv::Mat& prev, const cv::Mat& curr, cv::Mat& vx,
-                               cv::Mat& vy) {
+void DenseLucasKanade::compute(const cv::Mat& prev, const cv::Mat& curr, cv::Mat& vx, cv::Mat& vy) {
   check(prev, curr);
   vx.create(prev.size(), CV_32FC1);
   vy.create(prev.size(), CV_32FC1);
@@ -240,8 +237,7 @@ void DenseLucasKanade::compute(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
   sweep(prev, curr, Output::kFlow, vx, &vy, 0.f);
 }
 
-void DenseLucasKanade::speed_squared(const cv::Mat& prev, const cv::Mat& curr,
-                                     cv::Mat& speed_sq) {
+void DenseLucasKanade::speed_squared(const cv::Mat& prev, const cv::Mat& curr, cv::Mat& speed_sq) {
   check(prev, curr);
   speed_sq.create(prev.size(), CV_32FC1);
   ensure_buffers(prev.cols);

@@ -87,14 +87,17 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
 
   const bool fb = params_.forward_backward_check;
   if (fb && params_.parallel_directions && params_.method == Method::kDIS) {
-    cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
-      for (int i = r.start; i < r.end; ++i) {
-        if (i == 0)
-          compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
-        else
-          compute(prev, curr, forward_, true);
-      }
-    }, 2);
+    cv::parallel_for_(
+        cv::Range(0, 2),
+        [&](const cv::Range& r) {
+          for (int i = r.start; i < r.end; ++i) {
+            if (i == 0)
+              compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
+            else
+              compute(prev, curr, forward_, true);
+          }
+        },
+        2);
   } else {
     compute(curr, prev, flow, false);  // backward: curr(p) ~ prev(p + flow(p))
     if (fb) compute(prev, curr, forward_, true);
@@ -125,7 +128,10 @@ void DenseOpticalFlow::process(const cv::Mat& prev, const cv::Mat& curr, cv::Mat
           const float ex = fx + f[0], ey = fy + f[1];
           const float e2 = ex * ex + ey * ey;
           good = e2 <= max2;
-          margin[u] = good ? static_cast<uint8_t>(std::max(1.f, 255.f - std::sqrt(e2) * margin_scale + 0.5f)) : 0;
+          margin[u] =
+              good
+                  ? static_cast<uint8_t>(std::max(1.f, 255.f - std::sqrt(e2) * margin_scale + 0.5f))
+                  : 0;
         } else {
           margin[u] = good ? 255 : 0;
         }

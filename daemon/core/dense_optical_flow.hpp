@@ -63,8 +63,9 @@ class DenseOpticalFlow {
   /// Forgets the previous flows (the next call starts from zero flow, see temporal_candidates).
   void reset();
 
-  /// Forward-backward margin of the last call, CV_8UC1: 255 * (1 - e / forward_backward_max_diff_px)
-  /// where valid with the check's error e, 255 where valid without the check, 0 where invalid.
+  /// Forward-backward margin of the last call, CV_8UC1: 255 * (1 - e /
+  /// forward_backward_max_diff_px) where valid with the check's error e, 255 where valid without
+  /// the check, 0 where invalid.
   const cv::Mat& check_margin() const { return margin_; }
   /// Forward flow (prev -> curr) of the last call when the check ran; empty otherwise.
   const cv::Mat& forward_flow() const { return forward_; }

@@ -75,7 +75,8 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
     throw InputError(where, "disparity at t-1 must be CV_32FC1 of the same size");
   if (flow_bw.size() != disparity_t.size() || flow_bw.type() != CV_32FC2)
     throw InputError(where, "flow must be CV_32FC2 of the image size");
-  if (!flow_valid.empty() && (flow_valid.size() != disparity_t.size() || flow_valid.type() != CV_8UC1))
+  if (!flow_valid.empty() &&
+      (flow_valid.size() != disparity_t.size() || flow_valid.type() != CV_8UC1))
     throw InputError(where, "flow validity must be CV_8UC1 of the image size");
   for (const cv::Mat* m : {&disparity_margin, &flow_margin})
     if (!m->empty() && (m->size() != disparity_t.size() || m->type() != CV_8UC1))
@@ -96,58 +97,60 @@ void DepthFlow::process(const cv::Mat& disparity_t, const cv::Mat& disparity_pre
   const float max_move2 = max_move * max_move;
   const float max_dd = params_.max_disparity_change_px;
   // Points beyond max_depth_m have disparities below this.
-  const float min_d = static_cast<float>(geometry_.focal_px() * geometry_.baseline_m() /
-                                         params_.max_depth_m);
+  const float min_d =
+      static_cast<float>(geometry_.focal_px() * geometry_.baseline_m() / params_.max_depth_m);
   const float xmax = static_cast<float>(size.width - 1), ymax = static_cast<float>(size.height - 1);
   const cv::Vec3f zero(0.f, 0.f, 0.f);
   std::atomic<int> n_valid_total{0};
   // Rows are independent: OpenCV's pool splits them (no threads of our own).
   cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& rows) {
-  int n_valid = 0;
-  for (int v = rows.start; v < rows.end; ++v) {
-    const float* dt = disparity_t.ptr<float>(v);
-    const cv::Vec2f* f = flow_bw.ptr<cv::Vec2f>(v);
-    const uint8_t* fv = flow_valid.empty() ? nullptr : flow_valid.ptr<uint8_t>(v);
-    cv::Vec3f* mv = out.motion_px.ptr<cv::Vec3f>(v);
-    cv::Vec3f* pos = out.position_m.ptr<cv::Vec3f>(v);
-    cv::Vec3f* prev = out.prev_position_m.ptr<cv::Vec3f>(v);
-    cv::Vec3f* vel = out.velocity_mps.ptr<cv::Vec3f>(v);
-    uint8_t* ok = out.valid.ptr<uint8_t>(v);
-    const uint8_t* dm = disparity_margin.empty() ? nullptr : disparity_margin.ptr<uint8_t>(v);
-    const uint8_t* fm = flow_margin.empty() ? nullptr : flow_margin.ptr<uint8_t>(v);
-    uint8_t* margin = out.margin.ptr<uint8_t>(v);
-    for (int u = 0; u < size.width; ++u) {
-      // Every output is written exactly once per pixel (the field is 15 MB per frame: stores
-      // dominate this loop); anything not measured stays zero.
-      const float d = dt[u];
-      cv::Vec3f p = zero, p0 = zero, m = zero, vl = zero;
-      uint8_t good = 0;
-      if (is_valid_disparity(d) && d >= min_d) {
-        p = geometry_.triangulate(static_cast<float>(u), static_cast<float>(v), d);
-        const float xp = static_cast<float>(u) + f[u][0], yp = static_cast<float>(v) + f[u][1];
-        float dp = 0.f;
-        if ((!fv || fv[u]) && xp >= 0.f && yp >= 0.f && xp <= xmax && yp <= ymax &&
-            sample_prev(disparity_prev, xp, yp, dp) && dp >= min_d && std::fabs(d - dp) <= max_dd) {
-          const cv::Vec3f q = geometry_.triangulate(xp, yp, dp);
-          const cv::Vec3f delta = p - q;
-          if (delta.dot(delta) <= max_move2) {
-            m = {-f[u][0], -f[u][1], d - dp};
-            p0 = q;
-            vl = delta * inv_dt;
-            good = 255;
-            ++n_valid;
+    int n_valid = 0;
+    for (int v = rows.start; v < rows.end; ++v) {
+      const float* dt = disparity_t.ptr<float>(v);
+      const cv::Vec2f* f = flow_bw.ptr<cv::Vec2f>(v);
+      const uint8_t* fv = flow_valid.empty() ? nullptr : flow_valid.ptr<uint8_t>(v);
+      cv::Vec3f* mv = out.motion_px.ptr<cv::Vec3f>(v);
+      cv::Vec3f* pos = out.position_m.ptr<cv::Vec3f>(v);
+      cv::Vec3f* prev = out.prev_position_m.ptr<cv::Vec3f>(v);
+      cv::Vec3f* vel = out.velocity_mps.ptr<cv::Vec3f>(v);
+      uint8_t* ok = out.valid.ptr<uint8_t>(v);
+      const uint8_t* dm = disparity_margin.empty() ? nullptr : disparity_margin.ptr<uint8_t>(v);
+      const uint8_t* fm = flow_margin.empty() ? nullptr : flow_margin.ptr<uint8_t>(v);
+      uint8_t* margin = out.margin.ptr<uint8_t>(v);
+      for (int u = 0; u < size.width; ++u) {
+        // Every output is written exactly once per pixel (the field is 15 MB per frame: stores
+        // dominate this loop); anything not measured stays zero.
+        const float d = dt[u];
+        cv::Vec3f p = zero, p0 = zero, m = zero, vl = zero;
+        uint8_t good = 0;
+        if (is_valid_disparity(d) && d >= min_d) {
+          p = geometry_.triangulate(static_cast<float>(u), static_cast<float>(v), d);
+          const float xp = static_cast<float>(u) + f[u][0], yp = static_cast<float>(v) + f[u][1];
+          float dp = 0.f;
+          if ((!fv || fv[u]) && xp >= 0.f && yp >= 0.f && xp <= xmax && yp <= ymax &&
+              sample_prev(disparity_prev, xp, yp, dp) && dp >= min_d &&
+              std::fabs(d - dp) <= max_dd) {
+            const cv::Vec3f q = geometry_.triangulate(xp, yp, dp);
+            const cv::Vec3f delta = p - q;
+            if (delta.dot(delta) <= max_move2) {
+              m = {-f[u][0], -f[u][1], d - dp};
+              p0 = q;
+              vl = delta * inv_dt;
+              good = 255;
+              ++n_valid;
+            }
           }
         }
+        pos[u] = p;
+        prev[u] = p0;
+        mv[u] = m;
+        vel[u] = vl;
+        ok[u] = good;
+        margin[u] =
+            good ? std::min(dm ? dm[u] : uint8_t{255}, fm ? fm[u] : uint8_t{255}) : uint8_t{0};
       }
-      pos[u] = p;
-      prev[u] = p0;
-      mv[u] = m;
-      vel[u] = vl;
-      ok[u] = good;
-      margin[u] = good ? std::min(dm ? dm[u] : uint8_t{255}, fm ? fm[u] : uint8_t{255}) : uint8_t{0};
     }
-  }
-  n_valid_total += n_valid;
+    n_valid_total += n_valid;
   });
   out.n_valid = n_valid_total.load();
 }

@@ -29,15 +29,15 @@ struct DisparityGeometry {
 
 /// The per-pixel result of DepthFlow. All Mats have the image size and are reused.
 struct DepthFlowField {
-  cv::Mat motion_px;       ///< CV_32FC3 (dx, dy, dd): the paper's mv(P_t), px
-  cv::Mat position_m;      ///< CV_32FC3 P_t in the rectified-left frame at t
-  cv::Mat prev_position_m; ///< CV_32FC3 P_{t-1} in the rectified-left frame at t-1
-  cv::Mat velocity_mps;    ///< CV_32FC3 (P_t - P_{t-1}) / dt; includes the rig's own motion
-  cv::Mat valid;           ///< CV_8UC1 255 where all of the above are trustworthy
+  cv::Mat motion_px;        ///< CV_32FC3 (dx, dy, dd): the paper's mv(P_t), px
+  cv::Mat position_m;       ///< CV_32FC3 P_t in the rectified-left frame at t
+  cv::Mat prev_position_m;  ///< CV_32FC3 P_{t-1} in the rectified-left frame at t-1
+  cv::Mat velocity_mps;     ///< CV_32FC3 (P_t - P_{t-1}) / dt; includes the rig's own motion
+  cv::Mat valid;            ///< CV_8UC1 255 where all of the above are trustworthy
   /// CV_8UC1 consistency margin of valid pixels, 0..255 (0 where invalid): the smaller of the
   /// left-right margin at t and the forward-backward margin (255 when not given).
   cv::Mat margin;
-  double dt_s = 0.0;       ///< capture-time difference used
+  double dt_s = 0.0;  ///< capture-time difference used
   int n_valid = 0;
 };
 
@@ -76,7 +76,8 @@ class DepthFlow {
   /// DenseOpticalFlow::check_margin; empty = 255). Throws InputError on bad input.
   void process(const cv::Mat& disparity_t, const cv::Mat& disparity_prev, const cv::Mat& flow_bw,
                const cv::Mat& flow_valid, double dt_s, DepthFlowField& out,
-               const cv::Mat& disparity_margin = cv::Mat(), const cv::Mat& flow_margin = cv::Mat()) const;
+               const cv::Mat& disparity_margin = cv::Mat(),
+               const cv::Mat& flow_margin = cv::Mat()) const;
 
   const DisparityGeometry& geometry() const { return geometry_; }
   const Params& params() const { return params_; }

@@ -70,10 +70,12 @@ Disparity::Params disparity_from_working_range() {
 DepthFlowPipeline::Params DepthFlowPipeline::resolved(const DisparityGeometry& geometry, Params p) {
   const double fb = geometry.focal_px() * geometry.baseline_m();
   if (p.disparity.min_disparity < 0)
-    p.disparity.min_disparity = disparity_of_far_limit(fb, p.depth_flow.max_depth_m, "depth_flow.consistency.max_depth_m");
+    p.disparity.min_disparity =
+        disparity_of_far_limit(fb, p.depth_flow.max_depth_m, "depth_flow.consistency.max_depth_m");
   if (p.disparity.num_disparities <= 0) {
     if (!(p.min_depth_m < p.depth_flow.max_depth_m))
-      throw InputError("depth_flow.min_depth_m", "must be less than depth_flow.consistency.max_depth_m");
+      throw InputError("depth_flow.min_depth_m",
+                       "must be less than depth_flow.consistency.max_depth_m");
     const int near = disparity_of_near_limit(fb, p.min_depth_m, "depth_flow.min_depth_m");
     p.disparity.num_disparities = matcher_num_disparities(p.disparity.min_disparity, near);
   }
@@ -117,19 +119,24 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
   StageClock& flow_clock = clocks[T::kFlow];
   disp_clock.time([&] { left.copyTo(left_[cur]); });
 
-  auto run_disparity = [&] { disp_clock.time([&] { disparity_.process(left_[cur], right, disp_[cur]); }); };
+  auto run_disparity = [&] {
+    disp_clock.time([&] { disparity_.process(left_[cur], right, disp_[cur]); });
+  };
   auto run_flow = [&] {
     flow_clock.time([&] { flow_.process(left_[prev], left_[cur], out.flow_px, out.flow_valid); });
   };
   if (with_flow && params_.parallel_stages) {
-    cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
-      for (int i = r.start; i < r.end; ++i) {
-        if (i == 0)
-          run_disparity();
-        else
-          run_flow();
-      }
-    }, 2);
+    cv::parallel_for_(
+        cv::Range(0, 2),
+        [&](const cv::Range& r) {
+          for (int i = r.start; i < r.end; ++i) {
+            if (i == 0)
+              run_disparity();
+            else
+              run_flow();
+          }
+        },
+        2);
   } else {
     run_disparity();
     if (with_flow) run_flow();
@@ -149,14 +156,14 @@ void DepthFlowPipeline::process(const cv::Mat& left, const cv::Mat& right, int64
       depth_flow_.process(disp_[cur], disp_[prev], out.flow_px, out.flow_valid, dt, out.field,
                           disparity_.left_right_margin(), flow_.check_margin());
     });
-    clocks[T::kEgoMotion].time([&] { ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative); });
+    clocks[T::kEgoMotion].time(
+        [&] { ego_.process(out.field, odometry, prev_t_ns_, t_ns, out.relative); });
     clocks[T::kObjects].time([&] {
       objects_.process(out.field, out.relative, out.detections, left_[cur]);
       tracker_.update(out.detections, out.relative.motion, dt, out.objects);
     });
-    clocks[T::kAvoidance].time([&] {
-      avoidance_.process(objects_.cells(), left.cols * left.rows, dt, out.avoidance);
-    });
+    clocks[T::kAvoidance].time(
+        [&] { avoidance_.process(objects_.cells(), left.cols * left.rows, dt, out.avoidance); });
   } else {
     out.prev_disparity_px = cv::Mat();
   }

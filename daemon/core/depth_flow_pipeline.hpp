@@ -39,11 +39,11 @@ struct DepthFlowTimings {
 struct DepthFlowFrame {
   int64_t t_ns = 0;
   int64_t t_prev_ns = 0;
-  bool has_flow = false;         ///< false on the first frame (and after reset)
-  cv::Mat disparity_px;          ///< CV_32F at t, invalid marked
-  cv::Mat prev_disparity_px;     ///< CV_32F at t-1 (empty on the first frame)
-  cv::Mat flow_px;               ///< CV_32FC2 backward flow t -> t-1
-  cv::Mat flow_valid;            ///< CV_8UC1
+  bool has_flow = false;      ///< false on the first frame (and after reset)
+  cv::Mat disparity_px;       ///< CV_32F at t, invalid marked
+  cv::Mat prev_disparity_px;  ///< CV_32F at t-1 (empty on the first frame)
+  cv::Mat flow_px;            ///< CV_32FC2 backward flow t -> t-1
+  cv::Mat flow_valid;         ///< CV_8UC1
   DepthFlowField field;
   RelativeFlow relative;
   std::vector<MovingObject> detections;

@@ -61,7 +61,8 @@ void Disparity::to_float(const cv::Mat& raw16, cv::Mat& out) const {
     float* dst = out.ptr<float>(v);
     for (int u = 0; u < raw16.cols; ++u) {
       const int r = src[u];
-      dst[u] = (r <= invalid_raw || r <= 0) ? kInvalidDisparity : static_cast<float>(r) * (1.f / 16.f);
+      dst[u] =
+          (r <= invalid_raw || r <= 0) ? kInvalidDisparity : static_cast<float>(r) * (1.f / 16.f);
     }
   }
 }
@@ -129,8 +130,10 @@ int Disparity::left_right_check(cv::Mat& disparity_px) const {
 void Disparity::margin_pass(const cv::Mat& disparity_px) {
   const bool explicit_check = params_.left_right_check;
   const int w = disparity_px.cols;
-  const float limit = std::max(1.f / 16.f, explicit_check ? params_.left_right_max_diff_px
-                                                          : static_cast<float>(std::max(0, params_.matcher_disp12_max_diff)));
+  const float limit =
+      std::max(1.f / 16.f, explicit_check
+                               ? params_.left_right_max_diff_px
+                               : static_cast<float>(std::max(0, params_.matcher_disp12_max_diff)));
   margin_.create(disparity_px.size(), CV_8UC1);
   if (!explicit_check) implied_right_.create(disparity_px.size(), CV_32F);
   cv::parallel_for_(cv::Range(0, disparity_px.rows), [&](const cv::Range& rows) {
@@ -163,7 +166,8 @@ void Disparity::margin_pass(const cv::Mat& disparity_px) {
         float e = limit;
         const float x = static_cast<float>(u) - d + 0.5f;
         const int ur = x > 0.f ? static_cast<int>(x) : -1;
-        if (ur >= 0 && ur < w && is_valid_disparity(dr[ur])) e = std::min(limit, std::fabs(d - dr[ur]));
+        if (ur >= 0 && ur < w && is_valid_disparity(dr[ur]))
+          e = std::min(limit, std::fabs(d - dr[ur]));
         // A valid pixel keeps a margin of at least 1: 0 means invalid.
         m[u] = static_cast<uint8_t>(std::max(1.f, 255.f * (1.f - e / limit) + 0.5f));
       }
@@ -188,14 +192,17 @@ void Disparity::process(const cv::Mat& left, const cv::Mat& right, cv::Mat& disp
   }
   if (params_.parallel_passes) {
     // Two tasks; each matcher still splits its rows on the pool unless this runs nested.
-    cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
-      for (int i = r.start; i < r.end; ++i) {
-        if (i == 0)
-          left_pass(left, right, disparity_px);
-        else
-          right_pass(left, right);
-      }
-    }, 2);
+    cv::parallel_for_(
+        cv::Range(0, 2),
+        [&](const cv::Range& r) {
+          for (int i = r.start; i < r.end; ++i) {
+            if (i == 0)
+              left_pass(left, right, disparity_px);
+            else
+              right_pass(left, right);
+          }
+        },
+        2);
   } else {
     left_pass(left, right, disparity_px);
     right_pass(left, right);

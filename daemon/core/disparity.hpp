@@ -62,7 +62,8 @@ class Disparity {
     int matcher_disp12_max_diff = 1;
     /// Run the explicit left-right consistency check (paper §3.2) on a second, mirrored
     /// matcher pass (off by default: it doubles the cost of disparity, the pipeline's critical
-    /// path). With it on, set matcher_disp12_max_diff = -1 for the earlier default (two matcher passes).
+    /// path). With it on, set matcher_disp12_max_diff = -1 for the earlier default (two matcher
+    /// passes).
     bool left_right_check = false;
     /// Largest |d_left(u) - d_right(u - d_left(u))| in px that still counts as consistent.
     float left_right_max_diff_px = 1.0f;
@@ -119,8 +120,8 @@ class Disparity {
   void margin_pass(const cv::Mat& disparity_px);
 
   Params params_;
-  Pass pass_[2];                        // [0] left image, [1] mirrored right image
-  cv::Mat flip_left_, flip_right_;      // mirrored inputs for the right-image pass
+  Pass pass_[2];                    // [0] left image, [1] mirrored right image
+  cv::Mat flip_left_, flip_right_;  // mirrored inputs for the right-image pass
   cv::Mat right_flipped_f_, right_disp_;
   cv::Mat implied_right_, margin_;  // the left map's implied right disparity; the margin
   int rejected_lr_ = 0;

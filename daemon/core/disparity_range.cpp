@@ -9,7 +9,8 @@ namespace stereoflow {
 namespace {
 
 void check_depth(double depth_m, const std::string& key) {
-  if (!(depth_m > 0) || !std::isfinite(depth_m)) throw InputError(key, "must be a positive finite number");
+  if (!(depth_m > 0) || !std::isfinite(depth_m))
+    throw InputError(key, "must be a positive finite number");
 }
 
 }  // namespace

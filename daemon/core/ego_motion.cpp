@@ -104,7 +104,8 @@ bool Odometry::pose_at(int64_t t_ns, cv::Matx44d& T) const {
     return true;
   }
   const Sample& b = at(lo + 1);
-  T = interpolate(a.T, b.T, static_cast<double>(t_ns - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns));
+  T = interpolate(a.T, b.T,
+                  static_cast<double>(t_ns - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns));
   return true;
 }
 
@@ -121,7 +122,8 @@ RigidMotion EgoMotion::from_poses(const cv::Matx44d& T_prev, const cv::Matx44d& 
   const cv::Matx44d B = params_.T_base_rect;
   const cv::Matx44d M = rigid_inverse(B) * rigid_inverse(T_t) * T_prev * B;
   RigidMotion m;
-  m.R = cv::Matx33d(M(0, 0), M(0, 1), M(0, 2), M(1, 0), M(1, 1), M(1, 2), M(2, 0), M(2, 1), M(2, 2));
+  m.R =
+      cv::Matx33d(M(0, 0), M(0, 1), M(0, 2), M(1, 0), M(1, 1), M(1, 2), M(2, 0), M(2, 1), M(2, 2));
   m.t = {M(0, 3), M(1, 3), M(2, 3)};
   return m;
 }
@@ -224,8 +226,8 @@ bool EgoMotion::estimate(const DepthFlowField& field, RigidMotion& motion, int& 
       const cv::Vec3d q = m.R * c.p0;
       const cv::Vec3d r = c.p1 - (q + m.t);
       const Eigen::Vector3d n(c.ray[0], c.ray[1], c.ray[2]);
-      const Eigen::Matrix3d W =
-          c.w_perp * (Eigen::Matrix3d::Identity() - n * n.transpose()) + c.w_ray * (n * n.transpose());
+      const Eigen::Matrix3d W = c.w_perp * (Eigen::Matrix3d::Identity() - n * n.transpose()) +
+                                c.w_ray * (n * n.transpose());
       // r(x) ~ r + [q]x w - dt for the update R <- exp(w) R, t <- t + dt.
       Eigen::Matrix<double, 3, 6> J;
       J << 0, -q[2], q[1], -1, 0, 0,  //

@@ -38,7 +38,10 @@ class Odometry {
   bool pose_at(int64_t t_ns, cv::Matx44d& T_odom_base) const;
   bool empty() const { return size_ == 0; }
   size_t size() const { return size_; }
-  void clear() { size_ = 0; head_ = 0; }
+  void clear() {
+    size_ = 0;
+    head_ = 0;
+  }
 
  private:
   struct Sample {
@@ -52,20 +55,20 @@ class Odometry {
 
 /// Relative 3D Depth Flow of one frame.
 struct RelativeFlow {
-  RigidMotion motion;            ///< ego-motion used (static points t-1 -> t)
-  bool has_motion = false;       ///< false: no odometry and the estimate failed
-  bool estimated = false;        ///< true: from the depth flow alone (no odometry)
-  int inliers = 0;               ///< estimation inliers (0 for odometry taken as it is)
-  int samples = 0;               ///< correspondences the estimate used
-  bool has_odometry = false;     ///< odometry covered both capture times
-  RigidMotion odometry_motion;   ///< what odometry alone predicts (identity without it)
-  bool refined = false;          ///< motion = odometry refined on the static background
+  RigidMotion motion;           ///< ego-motion used (static points t-1 -> t)
+  bool has_motion = false;      ///< false: no odometry and the estimate failed
+  bool estimated = false;       ///< true: from the depth flow alone (no odometry)
+  int inliers = 0;              ///< estimation inliers (0 for odometry taken as it is)
+  int samples = 0;              ///< correspondences the estimate used
+  bool has_odometry = false;    ///< odometry covered both capture times
+  RigidMotion odometry_motion;  ///< what odometry alone predicts (identity without it)
+  bool refined = false;         ///< motion = odometry refined on the static background
   /// Disagreement of `motion` with `odometry_motion`: |t - t_odom| (m) and the angle of
   /// R_odom^T R (deg); 0 unless refined.
   double correction_m = 0.0;
   double correction_deg = 0.0;
-  cv::Mat velocity_mps;          ///< CV_32FC3 (P_t - (R P_{t-1} + t)) / dt, camera frame at t
-  cv::Mat valid;                 ///< CV_8UC1, the depth flow's validity (shared, not copied)
+  cv::Mat velocity_mps;  ///< CV_32FC3 (P_t - (R P_{t-1} + t)) / dt, camera frame at t
+  cv::Mat valid;         ///< CV_8UC1, the depth flow's validity (shared, not copied)
 };
 
 /// Ego-motion estimated from the depth flow by RANSAC over minimal 3-point rigid fits on a
@@ -124,7 +127,8 @@ class EgoMotion {
 
   /// Ego-motion from two base poses: static points move by inv(T_base_rect) inv(T_t) T_prev
   /// T_base_rect.
-  RigidMotion from_poses(const cv::Matx44d& T_odom_base_prev, const cv::Matx44d& T_odom_base_t) const;
+  RigidMotion from_poses(const cv::Matx44d& T_odom_base_prev,
+                         const cv::Matx44d& T_odom_base_t) const;
   /// Robust estimate from the depth flow; false when too few inliers. With `prior`, the prior
   /// replaces the identity hypothesis and the result stays within max_correction_* of it
   /// (false otherwise).
@@ -136,8 +140,8 @@ class EgoMotion {
  private:
   struct Corr {
     cv::Vec3d p0, p1;
-    cv::Vec3d ray;          // unit viewing ray of p1: depth noise lies along it
-    double w_perp, w_ray;   // inverse variances across and along the ray
+    cv::Vec3d ray;         // unit viewing ray of p1: depth noise lies along it
+    double w_perp, w_ray;  // inverse variances across and along the ray
   };
   /// Inliers of m (mask filled when given). With `beat` >= 0 it stops as soon as m can no
   /// longer have more than `beat` inliers and then returns a count <= beat (mask partial):

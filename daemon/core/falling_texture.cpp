@@ -25,33 +25,41 @@ inline int strip_sad(const int16_t* b, const int16_t* a, const int* off, int n, 
 
 void FallingTexture::validate(const Params& p) {
   if (p.min_px < 1) throw InputError("fall.min_px", "must be >= 1");
-  if (p.max_px < p.min_px || p.max_px > 100) throw InputError("fall.max_px", "must be in [min_px, 100]");
+  if (p.max_px < p.min_px || p.max_px > 100)
+    throw InputError("fall.max_px", "must be in [min_px, 100]");
   if (!(p.fan_deg >= 0 && p.fan_deg <= 90)) throw InputError("fall.fan_deg", "must be in [0, 90]");
   if (p.strip_px < 3 || p.strip_px > 31 || p.strip_px % 2 == 0)
     throw InputError("fall.strip_px", "must be odd, in [3, 31]");
-  if (p.near_px < 0 || p.near_px >= p.min_px) throw InputError("fall.near_px", "must be in [0, min_px)");
+  if (p.near_px < 0 || p.near_px >= p.min_px)
+    throw InputError("fall.near_px", "must be in [0, min_px)");
   if (!(p.ratio > 0 && p.ratio <= 1)) throw InputError("fall.ratio", "must be in (0, 1]");
   if (!(p.change_sigma >= 0)) throw InputError("fall.change_sigma", "must be >= 0");
-  if (p.steady_frames < 1 || p.steady_frames > kRing) throw InputError("fall.steady_frames", "must be in [1, 4]");
+  if (p.steady_frames < 1 || p.steady_frames > kRing)
+    throw InputError("fall.steady_frames", "must be in [1, 4]");
   if (p.min_mask_px < 1) throw InputError("fall.min_mask_px", "must be >= 1");
   if (p.block_px < 4 || p.block_px > 64) throw InputError("fall.block_px", "must be in [4, 64]");
   if (p.reach_px < 0) throw InputError("fall.reach_px", "must be >= 0");
-  if (p.memory_frames < 1 || p.memory_frames > 254) throw InputError("fall.memory_frames", "must be in [1, 254]");
+  if (p.memory_frames < 1 || p.memory_frames > 254)
+    throw InputError("fall.memory_frames", "must be in [1, 254]");
   if (p.min_blocks < 1) throw InputError("fall.min_blocks", "must be >= 1");
 }
 
-FallingTexture::FallingTexture(cv::Size image_size, const Params& p) : size_(image_size) { set_params(p); }
+FallingTexture::FallingTexture(cv::Size image_size, const Params& p) : size_(image_size) {
+  set_params(p);
+}
 
 void FallingTexture::set_params(const Params& p) {
   validate(p);
-  const bool restart = age_.empty() || p.block_px != params_.block_px || p.min_px != params_.min_px ||
-                       p.max_px != params_.max_px || p.fan_deg != params_.fan_deg ||
-                       p.strip_px != params_.strip_px || p.near_px != params_.near_px;
+  const bool restart = age_.empty() || p.block_px != params_.block_px ||
+                       p.min_px != params_.min_px || p.max_px != params_.max_px ||
+                       p.fan_deg != params_.fan_deg || p.strip_px != params_.strip_px ||
+                       p.near_px != params_.near_px;
   params_ = p;
   if (!p.enabled) {
     // Off: no buffers (and nothing in the saved state).
     for (auto* v : {&age_, &frames_, &changed_, &falling_, &open_}) std::vector<uint8_t>().swap(*v);
-    for (auto* v : {&cand_, &strip_, &extent_, &count_, &best_r_, &best_x_}) std::vector<int>().swap(*v);
+    for (auto* v : {&cand_, &strip_, &extent_, &count_, &best_r_, &best_x_})
+      std::vector<int>().swap(*v);
     std::vector<uint16_t>().swap(acc_);
     return;
   }
@@ -153,7 +161,8 @@ void FallingTexture::start_block(size_t k, const cv::Mat& mask, int pixel) {
   int* ext = &extent_[k * 4];
   ext[0] = ext[1] = ext[2] = ext[3] = 0;
   for (int i = -half; i <= half; ++i) {
-    const int ox = static_cast<int>(std::lround(i * lx)), oy = static_cast<int>(std::lround(i * ly));
+    const int ox = static_cast<int>(std::lround(i * lx)),
+              oy = static_cast<int>(std::lround(i * ly));
     off[i + half] = oy * w + ox;
     ext[0] = std::min(ext[0], ox);
     ext[1] = std::max(ext[1], ox);
@@ -173,7 +182,8 @@ bool FallingTexture::test_block(size_t k, const int16_t* b, const int16_t* a, in
   const int* ext = &extent_[k * 4];
   const int np = params_.near_px;
   // The strip and its small motions must lie inside the image.
-  if (x + ext[0] - np < 0 || x + ext[1] + np >= w || y + ext[2] - np < 0 || y + ext[3] + np >= h) return false;
+  if (x + ext[0] - np < 0 || x + ext[1] + np >= w || y + ext[2] - np < 0 || y + ext[3] + np >= h)
+    return false;
   const int16_t* bp = b + cand_[k];
   const int16_t* ap = a + cand_[k];
   uint16_t* acc = &acc_[k * costs_];
@@ -214,8 +224,8 @@ bool FallingTexture::test_block(size_t k, const int16_t* b, const int16_t* a, in
          static_cast<double>(best) <= params_.ratio * near;
 }
 
-void FallingTexture::process(const cv::Mat& prev16, const cv::Mat& curr16, float gain, float noise_a,
-                             float noise_b, float noise_floor, cv::Mat& mask) {
+void FallingTexture::process(const cv::Mat& prev16, const cv::Mat& curr16, float gain,
+                             float noise_a, float noise_b, float noise_floor, cv::Mat& mask) {
   stats_ = Stats{};
   if (!params_.enabled) return;
   CV_Assert(prev16.type() == CV_16SC1 && curr16.type() == CV_16SC1 && mask.type() == CV_8UC1);
@@ -258,7 +268,8 @@ void FallingTexture::process(const cv::Mat& prev16, const cv::Mat& curr16, float
     ++stats_.tested_blocks;
     const float ib = b[cand_[k]] * (1.f / 16);
     const float sigma = std::sqrt(std::max(noise_a + noise_b * ib, f2));
-    const double need = static_cast<double>(params_.change_sigma) * sigma * 16.0 * (1 << kGainShift) * params_.strip_px;
+    const double need = static_cast<double>(params_.change_sigma) * sigma * 16.0 *
+                        (1 << kGainShift) * params_.strip_px;
     if (test_block(k, b, a, gq, static_cast<int>(std::min(need, 2.0e9)))) {
       falling_[k] = 1;
       ++falling;

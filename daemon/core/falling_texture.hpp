@@ -37,9 +37,9 @@ class FallingTexture {
     int steady_frames = 3;      ///< changed in at least this many of the last 4 frames
     int min_mask_px = 4;        ///< blocks with fewer motion pixels are not tested
     int block_px = 8;           ///< side of the blocks, px
-    int reach_px = 24;          ///< motion is kept this far from a falling block (block-rounded), px
-    int memory_frames = 3;      ///< a falling block keeps its reach for this many frames
-    int min_blocks = 2;         ///< a frame with fewer falling blocks counts as none
+    int reach_px = 24;      ///< motion is kept this far from a falling block (block-rounded), px
+    int memory_frames = 3;  ///< a falling block keeps its reach for this many frames
+    int min_blocks = 2;     ///< a frame with fewer falling blocks counts as none
   };
   struct Stats {
     int tested_blocks = 0;
@@ -55,8 +55,8 @@ class FallingTexture {
   /// prev16, curr16: the two frames, 3x3-binomial smoothed x16 (CV_16SC1, MotionCue::smoothed);
   /// gain: curr ≈ gain·prev; noise σ² = max(noise_a + noise_b·I, noise_floor²) in gray levels
   /// (MotionCue::Stats). Clears the pixels of `mask` (CV_8UC1) that no falling evidence reaches.
-  void process(const cv::Mat& prev16, const cv::Mat& curr16, float gain, float noise_a, float noise_b,
-               float noise_floor, cv::Mat& mask);
+  void process(const cv::Mat& prev16, const cv::Mat& curr16, float gain, float noise_a,
+               float noise_b, float noise_floor, cv::Mat& mask);
   void reset();
   const Stats& stats() const { return stats_; }
 
@@ -81,16 +81,17 @@ class FallingTexture {
   cv::Size size_;
   Params params_;
   cv::Vec2f down_{0, 1};
-  std::vector<cv::Point> fan_;   // the fan's displacements
-  size_t costs_ = 0;             // fan_.size() + small motions
+  std::vector<cv::Point> fan_;  // the fan's displacements
+  size_t costs_ = 0;            // fan_.size() + small motions
   int bw_ = 0, bh_ = 0;
-  std::vector<uint8_t> age_;     // per block: frames since it last fell (saturating)
-  std::vector<int> cand_;        // ...its tested pixel (y * width + x), -1: none
-  std::vector<int> strip_;       // ...strip_px sample offsets (dy * width + dx) of its strip
-  std::vector<int> extent_;      // ...its strip's extent: x0, x1, y0, y1
-  std::vector<uint8_t> frames_;  // ...frames its costs hold (0: start afresh)
-  std::vector<uint8_t> changed_; // ...bit j: its pixel changed j frames ago
-  std::vector<uint16_t> acc_;    // ...running mean of each fan displacement's cost, then each small motion's
+  std::vector<uint8_t> age_;      // per block: frames since it last fell (saturating)
+  std::vector<int> cand_;         // ...its tested pixel (y * width + x), -1: none
+  std::vector<int> strip_;        // ...strip_px sample offsets (dy * width + dx) of its strip
+  std::vector<int> extent_;       // ...its strip's extent: x0, x1, y0, y1
+  std::vector<uint8_t> frames_;   // ...frames its costs hold (0: start afresh)
+  std::vector<uint8_t> changed_;  // ...bit j: its pixel changed j frames ago
+  std::vector<uint16_t>
+      acc_;  // ...running mean of each fan displacement's cost, then each small motion's
   std::vector<int> count_, best_r_, best_x_;
   std::vector<uint8_t> falling_, open_;
   Stats stats_;

@@ -22,7 +22,8 @@ constexpr uint8_t kVacatedMotion = 1;
 
 struct FlowImage {
   cv::Mat flow;    ///< CV_8UC1, rectified, I_ff * 255
-  cv::Mat recent;  ///< CV_8UC1, rectified, motion of this frame only: 0, 255, or kVacatedMotion (may be empty)
+  cv::Mat recent;  ///< CV_8UC1, rectified, motion of this frame only: 0, 255, or kVacatedMotion
+                   ///< (may be empty)
   cv::Mat gray;    ///< CV_8UC1, the rectified gray frame the above came from (may be empty)
   /// The right camera's stage only: its previous rectified gray frame, captured at prev_t_ns
   /// (empty, prev_t_ns = 0, at its first frame and for the left camera). The stereo stage
@@ -30,8 +31,8 @@ struct FlowImage {
   /// capture time (the cameras are not synchronized).
   cv::Mat prev_gray;
   int64_t prev_t_ns = 0;
-  int64_t t_ns = 0;       ///< capture time of the frame (CLOCK_MONOTONIC ns)
-  int64_t sequence = 0;   ///< frame index of this camera
+  int64_t t_ns = 0;      ///< capture time of the frame (CLOCK_MONOTONIC ns)
+  int64_t sequence = 0;  ///< frame index of this camera
 };
 
 }  // namespace stereoflow

@@ -37,7 +37,8 @@ STEREOFLOW_CLONES void age_row(const uint8_t* __restrict m, uint8_t* __restrict 
   // Branch-free byte arithmetic (0/1 flags negated to 0/255 masks) so that GCC vectorises.
   for (int x = 0; x < w; ++x) {
     const uint8_t next = static_cast<uint8_t>(a[x] + static_cast<uint8_t>(a[x] != 255));
-    const uint8_t age = static_cast<uint8_t>(next & static_cast<uint8_t>(-static_cast<int>(m[x] == 0)));
+    const uint8_t age =
+        static_cast<uint8_t>(next & static_cast<uint8_t>(-static_cast<int>(m[x] == 0)));
     a[x] = age;
     o[x] = static_cast<uint8_t>(-static_cast<int>(age < len));
   }
@@ -66,8 +67,8 @@ FlowMask::Params FlowMask::paper_preset() {
   p.erode_iterations = 8;
   p.dilate2_iterations = 10;
   p.vertical_kernel = 20;
-  p.hold.enabled = false;  // not in the paper
-  p.fall.enabled = false;  // not in the paper (and only the change cues run it)
+  p.hold.enabled = false;               // not in the paper
+  p.fall.enabled = false;               // not in the paper (and only the change cues run it)
   p.flow_needs_current_motion = false;  // not in the paper
   return p;
 }
@@ -117,14 +118,15 @@ void FlowMask::set_params(const Params& p) {
   fall_.set_params(p.fall);
   const bool restart = p.cue != params_.cue || p.lk_window != params_.lk_window ||
                        p.temporal_length != params_.temporal_length;
-  if (p.lk_window != params_.lk_window) lk_ = DenseLucasKanade(DenseLucasKanade::Params{p.lk_window});
+  if (p.lk_window != params_.lk_window)
+    lk_ = DenseLucasKanade(DenseLucasKanade::Params{p.lk_window});
   params_ = p;
   if (restart) reset();
 }
 
 void FlowMask::reset() {
   have_prev_ = false;
-  age_.setTo(255);  // "never set": the OR of no history is empty
+  age_.setTo(255);   // "never set": the OR of no history is empty
   closed_.setTo(0);  // the hold reads the previous frame's flow region...
   or_.setTo(0);      // ...and temporal OR
   cue_.reset();
@@ -142,7 +144,12 @@ constexpr uint32_t kStateVersion = 5;
 
 template <typename Archive>
 void FlowMask::state_io(Archive& a) {
-  a.io(prev_); a.io(lk_mask_); a.io(age_); a.io(or_); a.io(closed_); a.io(flw4_);
+  a.io(prev_);
+  a.io(lk_mask_);
+  a.io(age_);
+  a.io(or_);
+  a.io(closed_);
+  a.io(flw4_);
   a.io(have_prev_);
   if constexpr (std::is_same_v<Archive, StateReader>) {
     cue_.load_state(a);
@@ -258,8 +265,9 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
   if (use_change) {
     const MotionCue::Stats& st = cue_.stats();
     // Motion counts only where texture is seen falling (before the hold seeds from it).
-    fall_.process(cue_.smoothed_previous(), cue_.smoothed(), params_.change.compensate_gain ? st.gain : 1.f,
-                  st.noise_a, st.noise_b, params_.change.noise_floor, motion);
+    fall_.process(cue_.smoothed_previous(), cue_.smoothed(),
+                  params_.change.compensate_gain ? st.gain : 1.f, st.noise_a, st.noise_b,
+                  params_.change.noise_floor, motion);
     StreamHold::RigidBlocks rigid;
     if (params_.change.reject_rigid) {
       rigid.hold = &cue_.rigid_hold();
@@ -268,8 +276,8 @@ void FlowMask::process(const cv::Mat& gray, int64_t t_ns, int64_t sequence, Flow
       rigid.block_px = params_.change.rigid_block_px;
     }
     hold_.process(cue_.smoothed(), cue_.smoothed_previous(), st.noise_a, st.noise_b, st.noise_c,
-                  params_.change.compensate_gain ? st.gain : 1.f, st.shift_px, closed_, or_, down_, rigid,
-                  motion);
+                  params_.change.compensate_gain ? st.gain : 1.f, st.shift_px, closed_, or_, down_,
+                  rigid, motion);
   }
   build_chain(motion, out);
   // After the chain read it: the motion that shows the background now is kept for detection

@@ -126,8 +126,9 @@ void FlowStereo::configure() {
     throw InputError("flow_stereo.edge_max_step_px", "must be in (0, 8]");
   const cv::Matx34d& P2 = rect_.P2();
   if (std::abs(P2(0, 3)) < 1e-12 || std::abs(P2(1, 3)) > 1e-9 * std::abs(P2(0, 3)))
-    throw InputError("flow_stereo", "the rig is not rectified horizontally (vertical stereo is "
-                                    "not supported)");
+    throw InputError("flow_stereo",
+                     "the rig is not rectified horizontally (vertical stereo is "
+                     "not supported)");
   // stereoRectify with CALIB_ZERO_DISPARITY gives P2(0,3) = -f B: negative when the right
   // camera is on the +x side of the left one, so that points in front have u_left > u_right.
   // A rig listed the other way round has P2(0,3) > 0 and negative disparities in front; we
@@ -202,7 +203,8 @@ void FlowStereo::whole_runs(const uint64_t* full, uint64_t* seed, int words) {
     int a = p;
     while (a > 0 && ((full[(a - 1) >> 6] >> ((a - 1) & 63)) & 1) != 0) --a;
     const int b = next_bit(full, words, p, false);
-    for (int w = a >> 6; w <= std::min((b - 1) >> 6, words - 1); ++w) seed[w] |= range_mask(w, a, b);
+    for (int w = a >> 6; w <= std::min((b - 1) >> 6, words - 1); ++w)
+      seed[w] |= range_mask(w, a, b);
     p = next_bit(seed, words, b, true);
   }
 }
@@ -229,7 +231,8 @@ void FlowStereo::pack_row(const uint8_t* img, const uint8_t* roi, int threshold,
   }
 #endif
   for (; u < width; ++u) {
-    if (img[u] > threshold && (roi == nullptr || roi[u] != 0)) bits[u >> 6] |= uint64_t{1} << (u & 63);
+    if (img[u] > threshold && (roi == nullptr || roi[u] != 0))
+      bits[u >> 6] |= uint64_t{1} << (u & 63);
   }
 }
 
@@ -243,7 +246,8 @@ void FlowStereo::correlate_binary_row(int v, const cv::Mat& L, const cv::Mat& R,
   pack_row(A.ptr<uint8_t>(v), rA.empty() ? nullptr : rA.ptr<uint8_t>(v), 0, bits_a_.data());
   pack_row(B.ptr<uint8_t>(v), rB.empty() ? nullptr : rB.ptr<uint8_t>(v), 0, bits_b_.data());
   int a0, a1, b0, b1;
-  if (!active_words(bits_a_.data(), words_, a0, a1) || !active_words(bits_b_.data(), words_, b0, b1))
+  if (!active_words(bits_a_.data(), words_, a0, a1) ||
+      !active_words(bits_b_.data(), words_, b0, b1))
     return;
   const uint64_t* a = bits_a_.data();
   const uint64_t* b = bits_b_.data();
@@ -272,7 +276,8 @@ void FlowStereo::correlate_weighted_row(int v, const cv::Mat& L, const cv::Mat& 
   pack_row(pa, ra, 0, bits_a_.data());
   pack_row(pb, rb, 0, bits_b_.data());
   int a0, a1, b0, b1;
-  if (!active_words(bits_a_.data(), words_, a0, a1) || !active_words(bits_b_.data(), words_, b0, b1))
+  if (!active_words(bits_a_.data(), words_, a0, a1) ||
+      !active_words(bits_b_.data(), words_, b0, b1))
     return;
   const int la = a0 * 64 + std::countr_zero(bits_a_[a0]);
   const int lb = a1 * 64 + 63 - std::countl_zero(bits_a_[a1]);
@@ -356,7 +361,8 @@ float FlowStereo::refine_run(int v, int first, int last, int k, float k_star) co
       const int sr = sign_ > 0 ? sb : sa;
       int pol_q = pol, sq = 0;
       double pq = 0;
-      if (find_edge(*prev_right_, v, static_cast<int>(std::lround(pr)), params_.skew_track_px, pol_q, pq, sq) &&
+      if (find_edge(*prev_right_, v, static_cast<int>(std::lround(pr)), params_.skew_track_px,
+                    pol_q, pq, sq) &&
           sq >= min_g && sq <= 2 * sr && sr <= 2 * sq)
         pr += (pr - pq) * (to_left_s_ / prev_dt_s_);
     }
@@ -402,7 +408,8 @@ void FlowStereo::drop_isolated(StereoMatches& out) {
 
 bool FlowStereo::has_vacated_motion(const cv::Mat& recent, int v0, int v1) const {
   for (int v = v0; v < v1; ++v)
-    if (std::memchr(recent.ptr<uint8_t>(v), kVacatedMotion, static_cast<size_t>(size_.width)) != nullptr)
+    if (std::memchr(recent.ptr<uint8_t>(v), kVacatedMotion, static_cast<size_t>(size_.width)) !=
+        nullptr)
       return true;
   return false;
 }
@@ -487,8 +494,8 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   out.clear();
   if (out.capacity() < max_points) out.reserve(max_points);
 
-  const bool recent_l = p.positions_from_recent && !left.recent.empty() &&
-                       (!p.recent_both || !right.recent.empty());
+  const bool recent_l =
+      p.positions_from_recent && !left.recent.empty() && (!p.recent_both || !right.recent.empty());
   const bool recent_r = recent_l && p.recent_both;
   if (recent_l) check_image(left.recent, size_, "flow_stereo: left recent mask", false);
   if (recent_r) check_image(right.recent, size_, "flow_stereo: right recent mask", false);
@@ -506,8 +513,9 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
   }
   prev_right_ = nullptr;
   const int64_t prev_age = right.t_ns - right.prev_t_ns;
-  if (gray_a_ != nullptr && p.skew_compensation && !right.prev_gray.empty() && right.prev_t_ns > 0 &&
-      prev_age > 0 && prev_age <= kSkewMaxIntervalNs && right.t_ns != left.t_ns) {
+  if (gray_a_ != nullptr && p.skew_compensation && !right.prev_gray.empty() &&
+      right.prev_t_ns > 0 && prev_age > 0 && prev_age <= kSkewMaxIntervalNs &&
+      right.t_ns != left.t_ns) {
     check_image(right.prev_gray, size_, "flow_stereo: right previous gray image", false);
     prev_right_ = &right.prev_gray;
     prev_dt_s_ = static_cast<double>(prev_age) * 1e-9;
@@ -540,12 +548,10 @@ void FlowStereo::process(const FlowImage& left, const FlowImage& right, const cv
     const int e0 = p.points_all_block_rows ? v0 : vs;
     const int e1 = p.points_all_block_rows ? v1 : vs + 1;
     const size_t before = out.size();
-    for (int v = e0; v < e1; ++v)
-      emit_matches(v, d_star, PL, tl, PR, tr, roi_left, roi_right, out);
+    for (int v = e0; v < e1; ++v) emit_matches(v, d_star, PL, tl, PR, tr, roi_left, roi_right, out);
     // The fallback is for sparse single-frame masks; a block whose recent motion there is only
     // vacated pixels has seen the stream leave (a falling blob's trail): it gets no point.
-    if (recent_l && p.recent_fallback && out.size() == before &&
-        !has_vacated_motion(PL, e0, e1)) {
+    if (recent_l && p.recent_fallback && out.size() == before && !has_vacated_motion(PL, e0, e1)) {
       for (int v = e0; v < e1; ++v)
         emit_matches(v, d_star, left.flow, exist_u8_, right.flow, exist_u8_, roi_left, roi_right,
                      out);

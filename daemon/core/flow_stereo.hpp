@@ -48,7 +48,7 @@ class FlowStereo {
     kBlockDisparity,  ///< the block's d* from the flow images
     kBlockMedian,     ///< the median of the block's edge-refined runs (d* when there are none)
     kDrop,            ///< no point
-    kDropIsolated,    ///< no point unless a refined run lies within edge_support_rows rows (then d*)
+    kDropIsolated,  ///< no point unless a refined run lies within edge_support_rows rows (then d*)
   };
 
   struct Params {
@@ -188,7 +188,7 @@ class FlowStereo {
   const Rectifier& rect_;
   Params params_;
   cv::Size size_;
-  int sign_ = 1;      // +1 when points in front have u_left > u_right
+  int sign_ = 1;  // +1 when points in front have u_left > u_right
   int d_lo_ = 1, d_hi_ = 1;
   int k_lo_ = 0, k_hi_ = 0;  // evaluated magnitudes: [d_lo - 1, d_hi + 1] clipped to the image
   int words_ = 0;
@@ -208,7 +208,7 @@ class FlowStereo {
   std::vector<uint8_t> row_a_, row_b_;
   std::vector<int> score_, count_;
   std::vector<float> block_disparity_;
-  std::vector<float> refined_;  // edge-refined disparities of one block (kBlockMedian)
+  std::vector<float> refined_;    // edge-refined disparities of one block (kBlockMedian)
   std::vector<uint8_t> support_;  // per match of the frame: its run was edge-refined
   std::vector<int> row_near_;     // per row: distance to the nearest row with a refined run
 };

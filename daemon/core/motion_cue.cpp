@@ -51,7 +51,8 @@ void half_down(const cv::Mat& src, cv::Mat& dst) {
     } else {
       const float* __restrict s0 = src.ptr<float>(2 * y);
       const float* __restrict s1 = src.ptr<float>(2 * y + 1);
-      for (int x = 0; x < w; ++x) d[x] = 0.25f * ((s0[2 * x] + s0[2 * x + 1]) + (s1[2 * x] + s1[2 * x + 1]));
+      for (int x = 0; x < w; ++x)
+        d[x] = 0.25f * ((s0[2 * x] + s0[2 * x + 1]) + (s1[2 * x] + s1[2 * x + 1]));
     }
   }
 }
@@ -79,9 +80,10 @@ void binomial_blur(cv::Mat& img, cv::Mat& tmp) {
 }
 
 STEREOFLOW_CLONES void warp_row(const float* __restrict r0, const float* __restrict r1,
-                                float* __restrict o, int xb, int xe, float w00, float w01, float w10,
-                                float w11) {
-  for (int x = xb; x <= xe; ++x) o[x] = w00 * r0[x] + w01 * r0[x - 1] + w10 * r1[x] + w11 * r1[x - 1];
+                                float* __restrict o, int xb, int xe, float w00, float w01,
+                                float w10, float w11) {
+  for (int x = xb; x <= xe; ++x)
+    o[x] = w00 * r0[x] + w01 * r0[x - 1] + w10 * r1[x] + w11 * r1[x - 1];
 }
 
 STEREOFLOW_CLONES void residual_small(const float* __restrict aw, const float* __restrict bb,
@@ -132,14 +134,16 @@ STEREOFLOW_CLONES void col_sub(uint32_t* __restrict col, const uint16_t* __restr
 }
 // col += add − sub (uint32, wrapping as the two separate steps do), then the threshold.
 STEREOFLOW_CLONES void col_slide(uint32_t* __restrict col, const uint16_t* __restrict add,
-                                 const uint16_t* __restrict sub, uint32_t t, uint8_t* __restrict out, int w) {
+                                 const uint16_t* __restrict sub, uint32_t t,
+                                 uint8_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) {
     const uint32_t c = col[x] + add[x] - sub[x];
     col[x] = c;
     out[x] = c > t ? 255 : 0;
   }
 }
-STEREOFLOW_CLONES int count_added(const uint8_t* __restrict su, const uint8_t* __restrict so, int w) {
+STEREOFLOW_CLONES int count_added(const uint8_t* __restrict su, const uint8_t* __restrict so,
+                                  int w) {
   int n = 0;
   // Branch-free on 0/255 masks (su and strong are written as 0/255), so that it vectorises.
   for (int x = 0; x < w; ++x) n += (su[x] & ~so[x]) & 1;
@@ -173,7 +177,8 @@ STEREOFLOW_CLONES bool add_sustained_row(uint8_t* __restrict m, uint8_t* __restr
   }
   return any != 0;
 }
-STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t, uint8_t* __restrict out, int w) {
+STEREOFLOW_CLONES void col_threshold(const uint32_t* __restrict col, uint32_t t,
+                                     uint8_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) out[x] = col[x] > t ? 255 : 0;
 }
 
@@ -202,8 +207,9 @@ STEREOFLOW_CLONES void residual_floats(const int16_t* __restrict am, const int16
                                        const int16_t* __restrict ap, const int16_t* __restrict b0,
                                        float* __restrict r2o, float* __restrict s2o, int xb, int xe,
                                        float fx, float fy, float g, NoiseModel nm,
-                                       float* __restrict c0, float* __restrict c1, float* __restrict c2,
-                                       float* __restrict c3, float* __restrict c4, float* __restrict c5,
+                                       float* __restrict c0, float* __restrict c1,
+                                       float* __restrict c2, float* __restrict c3,
+                                       float* __restrict c4, float* __restrict c5,
                                        float* __restrict c6) {
   for (int x = xb; x <= xe; ++x) {
     const float ia = static_cast<float>(a0[x]) * (1.f / 16);
@@ -230,11 +236,10 @@ STEREOFLOW_CLONES void residual_floats(const int16_t* __restrict am, const int16
 // 255) replacing the ring slot's oldest z in the running sum (as ring_update does); returns the
 // strong count, adds Σ z to *ztot.
 template <bool kWeak>
-[[gnu::always_inline]] inline int residual_masks_body(const float* __restrict r2i, const float* __restrict s2i,
-                                                      uint8_t* __restrict so, uint8_t* __restrict wo,
-                                                      uint8_t* __restrict go, uint8_t* __restrict old,
-                                                      uint16_t* __restrict sum, uint32_t* ztot, int xb,
-                                                      int xe, NoiseModel nm) {
+[[gnu::always_inline]] inline int residual_masks_body(
+    const float* __restrict r2i, const float* __restrict s2i, uint8_t* __restrict so,
+    uint8_t* __restrict wo, uint8_t* __restrict go, uint8_t* __restrict old,
+    uint16_t* __restrict sum, uint32_t* ztot, int xb, int xe, NoiseModel nm) {
   int changed = 0;
   uint32_t tot = 0;
   for (int x = xb; x <= xe; ++x) {
@@ -260,10 +265,11 @@ STEREOFLOW_CLONES int residual_masks(const float* __restrict r2i, const float* _
                                      NoiseModel nm) {
   return residual_masks_body<true>(r2i, s2i, so, wo, go, old, sum, ztot, xb, xe, nm);
 }
-STEREOFLOW_CLONES int residual_masks_no_weak(const float* __restrict r2i, const float* __restrict s2i,
-                                             uint8_t* __restrict so, uint8_t* __restrict go,
-                                             uint8_t* __restrict old, uint16_t* __restrict sum,
-                                             uint32_t* ztot, int xb, int xe, NoiseModel nm) {
+STEREOFLOW_CLONES int residual_masks_no_weak(const float* __restrict r2i,
+                                             const float* __restrict s2i, uint8_t* __restrict so,
+                                             uint8_t* __restrict go, uint8_t* __restrict old,
+                                             uint16_t* __restrict sum, uint32_t* ztot, int xb,
+                                             int xe, NoiseModel nm) {
   return residual_masks_body<false>(r2i, s2i, so, nullptr, go, old, sum, ztot, xb, xe, nm);
 }
 
@@ -304,27 +310,33 @@ MotionCue::MotionCue(cv::Size image_size, const Params& p) : size_(image_size) {
 
 void MotionCue::set_params(const Params& p) {
   if (!(p.change_sigma > 0)) throw InputError("change.change_sigma", "must be > 0");
-  if (p.open_height < 0 || p.open_height > 101) throw InputError("change.open_height", "must be in [0, 101]");
+  if (p.open_height < 0 || p.open_height > 101)
+    throw InputError("change.open_height", "must be in [0, 101]");
   if (p.noise_sample_step < 1) throw InputError("change.noise_sample_step", "must be >= 1");
   if (!(p.noise_floor > 0)) throw InputError("change.noise_floor", "must be > 0");
-  if (p.rigid_block_px < 2 || p.rigid_block_px > 128) throw InputError("change.rigid_block_px", "must be in [2, 128]");
+  if (p.rigid_block_px < 2 || p.rigid_block_px > 128)
+    throw InputError("change.rigid_block_px", "must be in [2, 128]");
   if (p.rigid_hold_frames < 0) throw InputError("change.rigid_hold_frames", "must be >= 0");
   if (!(p.rigid_min_isotropy >= 0 && p.rigid_min_isotropy <= 1))
     throw InputError("change.rigid_min_isotropy", "must be in [0, 1]");
   if (!(p.grow_sigma >= 0)) throw InputError("change.grow_sigma", "must be >= 0");
   if (p.min_component_px < 1) throw InputError("change.min_component_px", "must be >= 1");
   if (p.sustain_frames < 0 || p.sustain_frames > kMaxSustain)
-    throw InputError("change.sustain_frames", "must be in [0, " + std::to_string(kMaxSustain) + "]");
-  if (p.sustain_rows < 1 || p.sustain_rows > 101) throw InputError("change.sustain_rows", "must be in [1, 101]");
+    throw InputError("change.sustain_frames",
+                     "must be in [0, " + std::to_string(kMaxSustain) + "]");
+  if (p.sustain_rows < 1 || p.sustain_rows > 101)
+    throw InputError("change.sustain_rows", "must be in [1, 101]");
   if (!(p.sustain_factor > 0)) throw InputError("change.sustain_factor", "must be > 0");
   if (p.sustain_min_length_px < 0 || p.sustain_min_length_px > 1000)
     throw InputError("change.sustain_min_length_px", "must be in [0, 1000]");
-  if (p.sustain_min_component_px < 1) throw InputError("change.sustain_min_component_px", "must be >= 1");
+  if (p.sustain_min_component_px < 1)
+    throw InputError("change.sustain_min_component_px", "must be >= 1");
   const bool ring_changed = p.sustain_frames != params_.sustain_frames;
   const bool blocks_changed = p.rigid_block_px != params_.rigid_block_px || bsum_.empty();
   params_ = p;
   const size_t step = static_cast<size_t>(p.noise_sample_step);
-  const size_t n_samples = (static_cast<size_t>(size_.width) / step + 1) * (static_cast<size_t>(size_.height) / step + 1);
+  const size_t n_samples = (static_cast<size_t>(size_.width) / step + 1) *
+                           (static_cast<size_t>(size_.height) / step + 1);
   samp_q_.resize(n_samples);
   samp_i_.resize(n_samples);
   samp_g_.resize(n_samples);
@@ -357,25 +369,64 @@ void MotionCue::clear_sustain() {
 template <typename Archive>
 void MotionCue::state_io(Archive& a) {
   a.io(have_prev_);
-  a.io(stats_.shift_px[0]); a.io(stats_.shift_px[1]); a.io(stats_.gain);
-  a.io(stats_.noise_a); a.io(stats_.noise_b); a.io(stats_.noise_c);
-  a.io(stats_.changed_pixels); a.io(stats_.rigid_blocks); a.io(stats_.sustained_pixels);
+  a.io(stats_.shift_px[0]);
+  a.io(stats_.shift_px[1]);
+  a.io(stats_.gain);
+  a.io(stats_.noise_a);
+  a.io(stats_.noise_b);
+  a.io(stats_.noise_c);
+  a.io(stats_.changed_pixels);
+  a.io(stats_.rigid_blocks);
+  a.io(stats_.sustained_pixels);
   a.io(stats_.mean_z);
-  a.io(s_prev_); a.io(s_curr_);
-  a.io(half_prev_); a.io(half_curr_); a.io(quarter_prev_); a.io(quarter_curr_);
-  a.io(warp_q_); a.io(err_q_); a.io(warp_h_); a.io(err_h_); a.io(blur_tmp_); a.io(blur_tmp_q_);
-  a.io(strong_); a.io(weak_); a.io(grow_);
+  a.io(s_prev_);
+  a.io(s_curr_);
+  a.io(half_prev_);
+  a.io(half_curr_);
+  a.io(quarter_prev_);
+  a.io(quarter_curr_);
+  a.io(warp_q_);
+  a.io(err_q_);
+  a.io(warp_h_);
+  a.io(err_h_);
+  a.io(blur_tmp_);
+  a.io(blur_tmp_q_);
+  a.io(strong_);
+  a.io(weak_);
+  a.io(grow_);
   a.io(weak_all_set_);
   for (cv::Mat& z : zring_) a.io(z);
-  a.io(zsum_); a.io(sust_);
-  a.io(zrow_); a.io(zcol_);
-  a.io(zframes_); a.io(have_sust_); a.io(zslot_); a.io(ztotal_);
-  a.io(row16_); a.io(rrow_); a.io(racc_); a.io(hist_);
-  a.io(dx_); a.io(dy_); a.io(gain_); a.io(margin_);
-  a.io(na_); a.io(nb_); a.io(nc_); a.io(have_noise_);
-  a.io(samp_q_); a.io(samp_i_); a.io(samp_g_);
-  a.io(bw_); a.io(bh_);
-  a.io(bsum_); a.io(bchanged_); a.io(bcand_); a.io(bhold_); a.io(blabel_); a.io(bstack_);
+  a.io(zsum_);
+  a.io(sust_);
+  a.io(zrow_);
+  a.io(zcol_);
+  a.io(zframes_);
+  a.io(have_sust_);
+  a.io(zslot_);
+  a.io(ztotal_);
+  a.io(row16_);
+  a.io(rrow_);
+  a.io(racc_);
+  a.io(hist_);
+  a.io(dx_);
+  a.io(dy_);
+  a.io(gain_);
+  a.io(margin_);
+  a.io(na_);
+  a.io(nb_);
+  a.io(nc_);
+  a.io(have_noise_);
+  a.io(samp_q_);
+  a.io(samp_i_);
+  a.io(samp_g_);
+  a.io(bw_);
+  a.io(bh_);
+  a.io(bsum_);
+  a.io(bchanged_);
+  a.io(bcand_);
+  a.io(bhold_);
+  a.io(blabel_);
+  a.io(bstack_);
 }
 template void MotionCue::state_io(StateWriter&);
 template void MotionCue::state_io(StateSizer&);
@@ -454,7 +505,8 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
       residual_small(aw, bb, e, x0, x1, g);
       if ((y & 1) != 0) continue;  // the robust scale needs a sample, not every pixel
       for (int x = x0; x <= x1; x += 3) {
-        const int bin = std::min(static_cast<int>(std::abs(e[x]) * (1.0f / kHistStep)), kHistBins - 1);
+        const int bin =
+            std::min(static_cast<int>(std::abs(e[x]) * (1.0f / kHistStep)), kHistBins - 1);
         ++hist_[static_cast<size_t>(bin)];
         ++total;
       }
@@ -462,7 +514,8 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
     // Inliers: within 4 robust sigmas (the stream and moving objects are outliers). The first
     // iterations use every pixel: before the shift is known its residual is largest on edges,
     // the very pixels that measure it.
-    const float tau = it < first_trimmed ? 1e30f : std::max(4.0f * 1.4826f * hist_median(hist_, total), 0.5f);
+    const float tau =
+        it < first_trimmed ? 1e30f : std::max(4.0f * 1.4826f * hist_median(hist_, total), 0.5f);
     // Shift: Gauss–Newton on the inliers. Gain: ratio of the inliers' mean brightness, which a
     // bilinear shift does not change (a regression of B on the shifted A would read the
     // interpolation's blur as contrast gain).
@@ -479,7 +532,8 @@ void MotionCue::refine_level(const cv::Mat& a, const cv::Mat& b, double scale, i
       const float* col = acc + static_cast<size_t>(k) * wz;
       for (int x = x0; x <= x1; ++x) sum[k] += col[x];
     }
-    const double sxx = sum[0], sxy = sum[1], syy = sum[2], sxe = sum[3], sye = sum[4], sb = sum[5], sa = sum[6];
+    const double sxx = sum[0], sxy = sum[1], syy = sum[2], sxe = sum[3], sye = sum[4], sb = sum[5],
+                 sa = sum[6];
     if (params_.compensate_motion) {
       const double det = sxx * syy - sxy * sxy;
       if (det > 1e-9 * (sxx + syy) * (sxx + syy) && det > 0) {
@@ -533,7 +587,8 @@ void MotionCue::fit_noise() {
   double a = na_, b = nb_, cc = nc_;
   if (!have_noise_) {
     // Start from a constant model at the median (median of chi²(1) = 0.455 σ²).
-    std::nth_element(samp_q_.begin(), samp_q_.begin() + static_cast<long>(n / 2), samp_q_.begin() + static_cast<long>(n));
+    std::nth_element(samp_q_.begin(), samp_q_.begin() + static_cast<long>(n / 2),
+                     samp_q_.begin() + static_cast<long>(n));
     a = std::max(samp_q_[n / 2] / 0.455, floor2);
     b = cc = 0;
     // nth_element reordered q only: recompute the samples for the fit.
@@ -569,7 +624,8 @@ void MotionCue::fit_noise() {
     const int subsets[4][3] = {{1, 1, 1}, {1, 1, 0}, {1, 0, 1}, {1, 0, 0}};
     for (const auto& sub : subsets) {
       int id[3], k = 0;
-      for (int j = 0; j < 3; ++j) if (sub[j]) id[k++] = j;
+      for (int j = 0; j < 3; ++j)
+        if (sub[j]) id[k++] = j;
       Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 3, 3> ms(k, k);
       Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 3, 1> vs(k);
       for (int r = 0; r < k; ++r) {
@@ -614,8 +670,12 @@ void MotionCue::residual_pass(float weak_sigma) {
   margin_ = std::max({xs, w - 1 - xe, ys, h - 1 - ye});
   const float k2 = params_.change_sigma * params_.change_sigma;
   const float kw2 = weak_sigma * weak_sigma;
-  const NoiseModel nm{static_cast<float>(na_), static_cast<float>(nb_), static_cast<float>(nc_),
-                      params_.noise_floor * params_.noise_floor, k2, kw2,
+  const NoiseModel nm{static_cast<float>(na_),
+                      static_cast<float>(nb_),
+                      static_cast<float>(nc_),
+                      params_.noise_floor * params_.noise_floor,
+                      k2,
+                      kw2,
                       params_.grow_sigma * params_.grow_sigma};
   const bool rigid = params_.reject_rigid;
   // weak() with weak_sigma 0 is all 255: written once, not computed per frame.
@@ -682,7 +742,8 @@ void MotionCue::residual_pass(float weak_sigma) {
       float* bs_row = acc + static_cast<size_t>(kAcc + 2) * wz;  // bw_ <= w floats
       for (int k = 0; k < kAcc; ++k) {
         fold_blocks(acc + static_cast<size_t>(k) * wz, bs_row, w, bs, bw_);
-        for (int bx = 0; bx < bw_; ++bx) bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = bs_row[bx];
+        for (int bx = 0; bx < bw_; ++bx)
+          bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = bs_row[bx];
       }
       std::memset(acc, 0, kAcc * wz * sizeof(float));
     }
@@ -707,7 +768,8 @@ void MotionCue::sustained_pass() {
   int added = 0;
   for (int y = 0; y < h; ++y) {
     if (y + half < h && y - half - 1 >= 0) {
-      col_slide(col, zsum_.ptr<uint16_t>(y + half), zsum_.ptr<uint16_t>(y - half - 1), t, sust_.ptr<uint8_t>(y), w);
+      col_slide(col, zsum_.ptr<uint16_t>(y + half), zsum_.ptr<uint16_t>(y - half - 1), t,
+                sust_.ptr<uint8_t>(y), w);
       continue;
     }
     if (y + half < h) col_add(col, zsum_.ptr<uint16_t>(y + half), w);
@@ -736,7 +798,8 @@ void MotionCue::sustained_pass() {
 // (λ2 < min_isotropy·λ1) with its dominant gradient direction e1 (the edges' normal) within 45°
 // of the across-fall direction (ax, ay) (unit; zero: no direction known, any e1): the sides of a
 // stream, not a rigid object whose motion its texture determines in 2D.
-static bool edges_along_fall(double gxx, double gxy, double gyy, double ax, double ay, double min_isotropy) {
+static bool edges_along_fall(double gxx, double gxy, double gyy, double ax, double ay,
+                             double min_isotropy) {
   if (!(min_isotropy > 0)) return false;
   const double tr = gxx + gyy, det = gxx * gyy - gxy * gxy;
   const double disc = std::sqrt(std::max(tr * tr / 4 - det, 0.0));
@@ -777,7 +840,8 @@ void MotionCue::decide_rigid() {
     if (bhold_[static_cast<size_t>(b)] > 0) --bhold_[static_cast<size_t>(b)];
     const double* s = &bsum_[static_cast<size_t>(b * kAcc)];
     const int bx = b % bw_, by = b / bw_;
-    const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) * std::min(bs, size_.height - by * bs);
+    const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) *
+                        std::min(bs, size_.height - by * bs);
     bcand_[static_cast<size_t>(b)] = 0;
     if (s[6] < params_.rigid_min_changed * area || !(s[5] > 0)) continue;
     bcand_[static_cast<size_t>(b)] = kTestedUnexplained;
@@ -788,7 +852,10 @@ void MotionCue::decide_rigid() {
     const double l1 = tr / 2 + disc, l2 = tr / 2 - disc;
     if (!(l1 > 0)) continue;
     double e1x = mxy, e1y = l1 - mxx;
-    if (std::abs(e1x) + std::abs(e1y) < 1e-12 * (l1 + 1)) { e1x = 1; e1y = 0; }
+    if (std::abs(e1x) + std::abs(e1y) < 1e-12 * (l1 + 1)) {
+      e1x = 1;
+      e1y = 0;
+    }
     const double n1 = std::hypot(e1x, e1y);
     e1x /= n1;
     e1y /= n1;
@@ -803,7 +870,8 @@ void MotionCue::decide_rigid() {
   const double px = dn > 0 ? -down_[1] / dn : 0, py = dn > 0 ? down_[0] / dn : 0;
   int rigid_blocks = 0;
   for (int b0 = 0; b0 < nb; ++b0) {
-    if (bcand_[static_cast<size_t>(b0)] != kCandidate || blabel_[static_cast<size_t>(b0)] >= 0) continue;
+    if (bcand_[static_cast<size_t>(b0)] != kCandidate || blabel_[static_cast<size_t>(b0)] >= 0)
+      continue;
     int top = 0, count = 0;
     bstack_[static_cast<size_t>(top++)] = b0;
     blabel_[static_cast<size_t>(b0)] = b0;
@@ -824,20 +892,25 @@ void MotionCue::decide_rigid() {
       const double pr = cx * px + cy * py;
       pmin = std::min(pmin, pr);
       pmax = std::max(pmax, pr);
-      xmin = std::min(xmin, bx); xmax = std::max(xmax, bx);
-      ymin = std::min(ymin, by); ymax = std::max(ymax, by);
+      xmin = std::min(xmin, bx);
+      xmax = std::max(xmax, bx);
+      ymin = std::min(ymin, by);
+      ymax = std::max(ymax, by);
       for (int oy = -1; oy <= 1; ++oy) {
         for (int ox = -1; ox <= 1; ++ox) {
           const int qx = bx + ox, qy = by + oy;
           if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
           const int q = qy * bw_ + qx;
-          if (bcand_[static_cast<size_t>(q)] != kCandidate || blabel_[static_cast<size_t>(q)] >= 0) continue;
+          if (bcand_[static_cast<size_t>(q)] != kCandidate || blabel_[static_cast<size_t>(q)] >= 0)
+            continue;
           blabel_[static_cast<size_t>(q)] = b0;
           bstack_[static_cast<size_t>(top++)] = q;
         }
       }
     }
-    const double extent = dn > 0 ? pmax - pmin + bs : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
+    const double extent =
+        dn > 0 ? pmax - pmin + bs
+               : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
     if (extent < params_.rigid_min_extent_px) continue;
     if (edges_along_fall(gxx, gxy, gyy, px, py, params_.rigid_min_isotropy)) continue;
     // Hold the group and a one-block ring around it: blocks on its outline changed too little
@@ -853,7 +926,9 @@ void MotionCue::decide_rigid() {
         for (int ox = -1; ox <= 1; ++ox) {
           const int qx = bx + ox, qy = by + oy;
           if (qx < 0 || qy < 0 || qx >= bw_ || qy >= bh_) continue;
-          if (bcand_[static_cast<size_t>(qy * bw_ + qx)] == kTestedUnexplained && change_goes_on(bx, by, qx, qy)) continue;
+          if (bcand_[static_cast<size_t>(qy * bw_ + qx)] == kTestedUnexplained &&
+              change_goes_on(bx, by, qx, qy))
+            continue;
           bhold_[static_cast<size_t>(qy * bw_ + qx)] = params_.rigid_hold_frames + 1;
         }
       }
@@ -902,7 +977,9 @@ void MotionCue::grow_components(const cv::Mat& seeds, cv::Mat& mask) {
 }
 
 void MotionCue::drop_stale_sustained(cv::Mat& mask, int frames) {
-  if (!have_sust_ || params_.sustain_frames <= 1 || frames >= params_.sustain_frames || sust_y1_ < sust_y0_) return;
+  if (!have_sust_ || params_.sustain_frames <= 1 || frames >= params_.sustain_frames ||
+      sust_y1_ < sust_y0_)
+    return;
   const int w = size_.width, h = size_.height, H = params_.sustain_rows, half = H / 2;
   const int n = std::clamp(frames, 0, zframes_);
   // The sustained test's threshold (sustained_pass) for n frames instead of the ring's.
@@ -918,11 +995,13 @@ void MotionCue::drop_stale_sustained(cv::Mat& mask, int frames) {
   };
   const int y0 = sust_y0_, y1 = sust_y1_;
   for (int k = 0; k < n; ++k)
-    for (int y = std::max(0, y0 - half); y < std::min(h, y0 + half); ++y) col_add_u8(col, slot(k).ptr<uint8_t>(y), w);
+    for (int y = std::max(0, y0 - half); y < std::min(h, y0 + half); ++y)
+      col_add_u8(col, slot(k).ptr<uint8_t>(y), w);
   for (int y = y0; y <= y1; ++y) {
     for (int k = 0; k < n; ++k) {
       if (y + half < h) col_add_u8(col, slot(k).ptr<uint8_t>(y + half), w);
-      if (y - half - 1 >= 0 && y - half - 1 >= y0 - half) col_sub_u8(col, slot(k).ptr<uint8_t>(y - half - 1), w);
+      if (y - half - 1 >= 0 && y - half - 1 >= y0 - half)
+        col_sub_u8(col, slot(k).ptr<uint8_t>(y - half - 1), w);
     }
     drop_row_below(mask.ptr<uint8_t>(y), sust_.ptr<uint8_t>(y), col, t, w);
   }

@@ -18,10 +18,10 @@ namespace stereoflow {
 ///
 /// For consecutive frames A, B (3x3 binomial smoothed) it estimates a global image translation
 /// d (robust Gauss–Newton on a 1/4 and a 1/2 scale image) and an exposure gain g (ratio of the
-/// inliers' mean brightness), forms the residual r = B − g·A(x − d) at full resolution (integer part of d by
-/// indexing, sub-pixel part by a first-order Taylor term, no warp), and compares r² with a noise
-/// variance σ²(x) = a + b·I + c·|∇I|² fitted robustly to this frame's residuals (sensor read +
-/// shot noise + misregistration of edges). Pixels with |r| > k·σ are "changed".
+/// inliers' mean brightness), forms the residual r = B − g·A(x − d) at full resolution (integer
+/// part of d by indexing, sub-pixel part by a first-order Taylor term, no warp), and compares r²
+/// with a noise variance σ²(x) = a + b·I + c·|∇I|² fitted robustly to this frame's residuals
+/// (sensor read + shot noise + misregistration of edges). Pixels with |r| > k·σ are "changed".
 ///
 /// Rigid rejection: on a grid of blocks it tests whether one small translation explains most of
 /// the block's change energy (local gradient-based LK: explained = bᵀM⁻¹b / Σr²). Connected groups
@@ -111,13 +111,13 @@ class MotionCue {
 
   /// Diagnostics of the last processed frame.
   struct Stats {
-    cv::Vec2f shift_px{0, 0};   ///< global translation A -> B, px
-    float gain = 1.0f;          ///< B ≈ gain·A(x − shift)
+    cv::Vec2f shift_px{0, 0};                     ///< global translation A -> B, px
+    float gain = 1.0f;                            ///< B ≈ gain·A(x − shift)
     float noise_a = 0, noise_b = 0, noise_c = 0;  ///< σ² = a + b·I + c·|∇I|² (gray levels²)
-    int changed_pixels = 0;     ///< before cleaning
-    int rigid_blocks = 0;       ///< blocks suppressed this frame
-    int sustained_pixels = 0;   ///< seeds added by the sustained-change test
-    float mean_z = 0;           ///< the frame's mean normalised change r²/σ² (clamped)
+    int changed_pixels = 0;                       ///< before cleaning
+    int rigid_blocks = 0;                         ///< blocks suppressed this frame
+    int sustained_pixels = 0;                     ///< seeds added by the sustained-change test
+    float mean_z = 0;  ///< the frame's mean normalised change r²/σ² (clamped)
   };
 
   MotionCue(cv::Size image_size, const Params& p);
@@ -192,24 +192,25 @@ class MotionCue {
   bool have_prev_ = false;
   Stats stats_;
 
-  cv::Mat s_prev_, s_curr_;   // CV_16SC1 smoothed x16
-  cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;  // CV_32FC1
+  cv::Mat s_prev_, s_curr_;                                          // CV_16SC1 smoothed x16
+  cv::Mat half_prev_, half_curr_, quarter_prev_, quarter_curr_;      // CV_32FC1
   cv::Mat warp_q_, err_q_, warp_h_, err_h_, blur_tmp_, blur_tmp_q_;  // small-scale work images
   cv::Mat strong_, weak_, grow_;
-  bool weak_all_set_ = false;    // weak_ is all 255 (the last weak_sigma was 0)
+  bool weak_all_set_ = false;  // weak_ is all 255 (the last weak_sigma was 0)
   // Sustained change: z quantised x16 per frame (a ring), its running sum over the ring.
   static constexpr int kMaxSustain = 16;
   cv::Mat zring_[kMaxSustain];
-  cv::Mat zsum_;                  // CV_16UC1
-  cv::Mat sust_;                  // CV_8UC1 sustained-test mask; after clean(): the pixels it added
-  int sust_y0_ = 0, sust_y1_ = -1;  // rows of those pixels (after clean())
-  int sust_kept_y0_ = 0, sust_kept_y1_ = -1;  // rows of the kept sustained groups (sustained_pass sets them before clean() reads them)
+  cv::Mat zsum_;  // CV_16UC1
+  cv::Mat sust_;  // CV_8UC1 sustained-test mask; after clean(): the pixels it added
+  int sust_y0_ = 0, sust_y1_ = -1;            // rows of those pixels (after clean())
+  int sust_kept_y0_ = 0, sust_kept_y1_ = -1;  // rows of the kept sustained groups (sustained_pass
+                                              // sets them before clean() reads them)
   std::vector<uint8_t> zrow_;
   std::vector<uint32_t> zcol_;
-  int zframes_ = 0;               // frames in the ring (<= sustain_frames)
-  bool have_sust_ = false;        // sust_ holds this frame's kept sustained groups
+  int zframes_ = 0;         // frames in the ring (<= sustain_frames)
+  bool have_sust_ = false;  // sust_ holds this frame's kept sustained groups
   int zslot_ = 0;
-  uint64_t ztotal_ = 0;           // Σ z x16 over this frame
+  uint64_t ztotal_ = 0;  // Σ z x16 over this frame
   std::vector<uint16_t> row16_;
   std::vector<float> rrow_, racc_;  // column sums: residual pass, shift estimate
   std::vector<int> hist_;
@@ -224,7 +225,7 @@ class MotionCue {
 
   // Rigidity blocks.
   int bw_ = 0, bh_ = 0;
-  std::vector<double> bsum_;      // 6 sums per block
+  std::vector<double> bsum_;  // 6 sums per block
   std::vector<int> bchanged_;
   std::vector<uint8_t> bcand_;
   std::vector<int> bhold_;

@@ -27,7 +27,8 @@ MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& pa
   if (params_.gate_sigmas <= 0.f) throw InputError("moving_objects.gate_sigmas", "must be > 0");
   if (!(params_.max_extent_m > params_.min_extent_m))
     throw InputError("moving_objects.max_extent_m", "must be > min_extent_m");
-  if (params_.min_texture_snr < 0.f) throw InputError("moving_objects.min_texture_snr", "must be >= 0");
+  if (params_.min_texture_snr < 0.f)
+    throw InputError("moving_objects.min_texture_snr", "must be >= 0");
   if (params_.min_check_margin < 0.f || params_.min_check_margin > 1.f)
     throw InputError("moving_objects.min_check_margin", "must be in 0..1");
   if (!(params_.image_noise_sigma > 0.f))
@@ -113,7 +114,8 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
   const int cp = params_.cell_px;
   const int step = params_.sample_step_px;
   const int per_side = (cp + step - 1) / step;
-  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(per_side * per_side)));
+  const int min_count = std::max(
+      1, static_cast<int>(params_.min_cell_fill * static_cast<float>(per_side * per_side)));
   const double f = geometry_.focal_px(), fb = f * geometry_.baseline_m();
   const float dt = static_cast<float>(field.dt_s);
   const float min_speed2 = params_.min_speed_mps * params_.min_speed_mps;
@@ -162,9 +164,10 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
       const float z = cell.position_m[2];
       const float s_perp = static_cast<float>(range / f) * params_.flow_sigma_px;
       const float s_ray = static_cast<float>(z * z / fb) * params_.disparity_sigma_px;
-      cell.score = std::sqrt(perp2 / (2.f * s_perp * s_perp) + along * along / (2.f * s_ray * s_ray));
-      cell.moving = cell.score > params_.gate_sigmas &&
-                    cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
+      cell.score =
+          std::sqrt(perp2 / (2.f * s_perp * s_perp) + along * along / (2.f * s_ray * s_ray));
+      cell.moving =
+          cell.score > params_.gate_sigmas && cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
       // Only candidates pay for the texture measure (a few percent of the cells).
       if (cell.moving && gate_texture) {
         cell.texture_snr = texture_snr(image, gx, gy);
@@ -183,15 +186,16 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
       }
     }
   }
-
 }
 
 void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& relative,
                             std::vector<MovingObject>& objects, const cv::Mat& image) {
   if (field.valid.empty() || relative.velocity_mps.size() != field.valid.size())
     throw InputError("MovingObjects::process", "depth flow and relative flow sizes differ");
-  if (!field.margin.empty() && (field.margin.size() != field.valid.size() || field.margin.type() != CV_8UC1))
-    throw InputError("MovingObjects::process", "the depth flow's margin must be CV_8UC1 of its size");
+  if (!field.margin.empty() &&
+      (field.margin.size() != field.valid.size() || field.margin.type() != CV_8UC1))
+    throw InputError("MovingObjects::process",
+                     "the depth flow's margin must be CV_8UC1 of its size");
   if (!image.empty() && (image.size() != field.valid.size() || image.type() != CV_8UC1))
     throw InputError("MovingObjects::process", "image must be CV_8UC1 of the depth flow's size");
   ensure_grid(field.valid.size());
@@ -200,8 +204,8 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
   // Cells are independent: fixed bands of grid rows, one scratch per band.
   cv::parallel_for_(cv::Range(0, kStripes), [&](const cv::Range& r) {
     for (int s = r.start; s < r.end; ++s)
-      measure_cells(field, relative, image, grid_.height * s / kStripes, grid_.height * (s + 1) / kStripes,
-                    scratch_[s]);
+      measure_cells(field, relative, image, grid_.height * s / kStripes,
+                    grid_.height * (s + 1) / kStripes, scratch_[s]);
   });
 
   const int n_labels = label_components(true);
@@ -238,8 +242,9 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
     o.velocity_mps = g.vsum * inv;
     o.min_m = g.lo;
     o.max_m = g.hi;
-    o.bbox_px = cv::Rect(g.gx0 * cp, g.gy0 * cp, (g.gx1 - g.gx0 + 1) * cp, (g.gy1 - g.gy0 + 1) * cp) &
-                cv::Rect(0, 0, image_.width, image_.height);
+    o.bbox_px =
+        cv::Rect(g.gx0 * cp, g.gy0 * cp, (g.gx1 - g.gx0 + 1) * cp, (g.gy1 - g.gy0 + 1) * cp) &
+        cv::Rect(0, 0, image_.width, image_.height);
     const float mean_score = g.score_sum / static_cast<float>(o.cells);
     o.confidence = std::min(1.f, mean_score / (3.f * params_.gate_sigmas));
     objects.push_back(o);
@@ -251,11 +256,13 @@ void MovingObjects::process_flow_only(const cv::Mat& flow, const cv::Mat& valid,
   if (flow.empty() || flow.type() != CV_32FC2)
     throw InputError("MovingObjects::process_flow_only", "flow must be CV_32FC2");
   if (!valid.empty() && (valid.size() != flow.size() || valid.type() != CV_8UC1))
-    throw InputError("MovingObjects::process_flow_only", "validity must be CV_8UC1 of the flow size");
+    throw InputError("MovingObjects::process_flow_only",
+                     "validity must be CV_8UC1 of the flow size");
   ensure_grid(flow.size());
   regions.clear();
   const int cp = params_.cell_px;
-  const int min_count = std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(cp * cp)));
+  const int min_count =
+      std::max(1, static_cast<int>(params_.min_cell_fill * static_cast<float>(cp * cp)));
   for (int gy = 0; gy < grid_.height; ++gy) {
     for (int gx = 0; gx < grid_.width; ++gx) {
       FlowCell& cell = cells_[static_cast<size_t>(gy * grid_.width + gx)];
@@ -284,7 +291,8 @@ void MovingObjects::process_flow_only(const cv::Mat& flow, const cv::Mat& valid,
     for (int c = 0; c < grid_.area(); ++c) {
       if (labels_[c] != label) continue;
       const int gx = c % grid_.width, gy = c / grid_.width;
-      gx0 = std::min(gx0, gx), gy0 = std::min(gy0, gy), gx1 = std::max(gx1, gx), gy1 = std::max(gy1, gy);
+      gx0 = std::min(gx0, gx), gy0 = std::min(gy0, gy), gx1 = std::max(gx1, gx),
+      gy1 = std::max(gy1, gy);
       ++r.cells;
       sum += cells_[c].score;
     }

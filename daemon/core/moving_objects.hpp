@@ -13,10 +13,10 @@ namespace stereoflow {
 
 /// One grid cell's robust summary (component-wise medians of its valid pixels).
 struct FlowCell {
-  int count = 0;                 ///< valid pixels in the cell (0 = empty)
-  cv::Vec3f position_m{0, 0, 0}; ///< median 3D position, camera frame at t
-  cv::Vec3f velocity_mps{0, 0, 0}; ///< median relative (world) velocity, camera frame at t
-  float score = 0.f;             ///< noise-normalised motion (sigmas)
+  int count = 0;                    ///< valid pixels in the cell (0 = empty)
+  cv::Vec3f position_m{0, 0, 0};    ///< median 3D position, camera frame at t
+  cv::Vec3f velocity_mps{0, 0, 0};  ///< median relative (world) velocity, camera frame at t
+  float score = 0.f;                ///< noise-normalised motion (sigmas)
   /// Texture of the cell's image (smaller eigenvalue of the gradient structure tensor per
   /// pixel over the camera noise's gradient variance): measured only for cells that pass the
   /// motion gate, 0 otherwise.
@@ -32,10 +32,10 @@ struct MovingObject {
   cv::Vec3f centroid_m{0, 0, 0};
   cv::Vec3f velocity_mps{0, 0, 0};
   cv::Vec3f min_m{0, 0, 0}, max_m{0, 0, 0};  ///< axis-aligned extent of its cells
-  cv::Rect bbox_px;                           ///< image rectangle covered by its cells
-  int points = 0;                             ///< valid pixels
+  cv::Rect bbox_px;                          ///< image rectangle covered by its cells
+  int points = 0;                            ///< valid pixels
   int cells = 0;
-  float confidence = 0.f;                     ///< 0..1 from the mean motion score
+  float confidence = 0.f;  ///< 0..1 from the mean motion score
 };
 
 /// A moving region of the flow-only (one camera, still camera) mode.
@@ -75,8 +75,8 @@ class MovingObjects {
     int min_cells = 6;
     int min_points = 300;
     float min_extent_m = 0.2f;
-    /// Largest side (m, across the view: x or y) of a person-sized blob: a larger moving region is a
-    /// surface that only seems to move (shake on a weakly textured wall), not a walker.
+    /// Largest side (m, across the view: x or y) of a person-sized blob: a larger moving region is
+    /// a surface that only seems to move (shake on a weakly textured wall), not a walker.
     float max_extent_m = 3.0f;
     /// Low-texture gate: a candidate cell counts as moving only when the smaller eigenvalue of
     /// its image's gradient structure tensor (central differences, mean per pixel) is at least
@@ -104,7 +104,8 @@ class MovingObjects {
 
   /// Flow-only mode for a single still camera: regions of large 2D flow (flow CV_32FC2,
   /// valid CV_8UC1 or empty).
-  void process_flow_only(const cv::Mat& flow, const cv::Mat& valid, std::vector<ImageRegion>& regions);
+  void process_flow_only(const cv::Mat& flow, const cv::Mat& valid,
+                         std::vector<ImageRegion>& regions);
 
   /// The grid of the last process() call (row-major, grid_size() cells).
   const std::vector<FlowCell>& cells() const { return cells_; }

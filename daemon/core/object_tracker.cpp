@@ -156,15 +156,18 @@ void ObjectTracker::update(const std::vector<MovingObject>& detections, const Ri
 
   for (Track& t : tracks_) {
     TrackedObject& o = t.obj;
-    o.position_m = {static_cast<float>(t.x(0)), static_cast<float>(t.x(1)), static_cast<float>(t.x(2))};
-    o.velocity_mps = {static_cast<float>(t.x(3)), static_cast<float>(t.x(4)), static_cast<float>(t.x(5))};
+    o.position_m = {static_cast<float>(t.x(0)), static_cast<float>(t.x(1)),
+                    static_cast<float>(t.x(2))};
+    o.velocity_mps = {static_cast<float>(t.x(3)), static_cast<float>(t.x(4)),
+                      static_cast<float>(t.x(5))};
     if (t.consistent_hits >= params_.confirm_hits) o.confirmed = true;
-    o.confidence = static_cast<float>(t.hits) / static_cast<float>(o.age_frames) *
-                   (1.f - static_cast<float>(o.misses) / static_cast<float>(params_.max_misses + 1));
+    o.confidence =
+        static_cast<float>(t.hits) / static_cast<float>(o.age_frames) *
+        (1.f - static_cast<float>(o.misses) / static_cast<float>(params_.max_misses + 1));
     // A tentative track has been detected in every frame since it started (it neither
     // coasts nor resumes after a gap).
-    const bool tentative = params_.tentative_hits > 0 && t.consistent_hits >= params_.tentative_hits &&
-                           t.hits == o.age_frames;
+    const bool tentative = params_.tentative_hits > 0 &&
+                           t.consistent_hits >= params_.tentative_hits && t.hits == o.age_frames;
     if ((o.confirmed && o.misses <= params_.report_misses) || tentative) out.push_back(o);
   }
 }

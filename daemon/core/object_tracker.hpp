@@ -15,8 +15,8 @@ namespace stereoflow {
 /// A tracked moving object, in the rectified-left camera frame of the current frame.
 struct TrackedObject {
   int id = 0;
-  cv::Vec3f position_m{0, 0, 0};   ///< filtered centroid
-  cv::Vec3f velocity_mps{0, 0, 0}; ///< filtered velocity relative to the static world
+  cv::Vec3f position_m{0, 0, 0};             ///< filtered centroid
+  cv::Vec3f velocity_mps{0, 0, 0};           ///< filtered velocity relative to the static world
   cv::Vec3f min_m{0, 0, 0}, max_m{0, 0, 0};  ///< extent of the last matched detection
   cv::Rect bbox_px;
   int points = 0;

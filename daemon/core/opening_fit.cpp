@@ -16,7 +16,6 @@
 namespace stereoflow {
 namespace {
 
-
 cv::Vec3d apply(const cv::Matx44d& T, const cv::Point3d& p) {
   return {T(0, 0) * p.x + T(0, 1) * p.y + T(0, 2) * p.z + T(0, 3),
           T(1, 0) * p.x + T(1, 1) * p.y + T(1, 2) * p.z + T(1, 3),
@@ -78,8 +77,7 @@ OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& f
   const auto& poly = shape.polyline_m;
   for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
     const double xi = poly[i].x, yi = poly[i].y, xj = poly[j].x, yj = poly[j].y;
-    if ((yi > qy) != (yj > qy) && qx < (xj - xi) * (qy - yi) / (yj - yi) + xi)
-      inside = !inside;
+    if ((yi > qy) != (yj > qy) && qx < (xj - xi) * (qy - yi) / (yj - yi) + xi) inside = !inside;
   }
   r.inside = poly.size() >= 3 && inside;
   return r;
@@ -93,9 +91,11 @@ OpeningFitter::OpeningFitter(const cv::Matx34d& P1, const cv::Matx34d& P2, const
   set_camera_pose(T_world_camera);
   if (params.coarse_gauss_px < 1 || params.coarse_gauss_px % 2 == 0 ||
       (params.fine_gauss_px != 0 && (params.fine_gauss_px < 1 || params.fine_gauss_px % 2 == 0)))
-    throw InputError("opening_fit.gauss_px", "Gaussian kernels must be odd and positive (0 disables fine)");
+    throw InputError("opening_fit.gauss_px",
+                     "Gaussian kernels must be odd and positive (0 disables fine)");
   if (params.population < 4) throw InputError("opening_fit.population", "must be >= 4");
-  if (params.box_blur_px < 1 || params.fine_box_blur_px < 1) throw InputError("opening_fit.box_blur_px", "must be >= 1");
+  if (params.box_blur_px < 1 || params.fine_box_blur_px < 1)
+    throw InputError("opening_fit.box_blur_px", "must be >= 1");
 }
 
 OpeningFitter::OpeningFitter(const Rectifier& rect, const cv::Matx44d& T_world_camera,
@@ -114,9 +114,11 @@ void OpeningFitter::set_camera_pose(const cv::Matx44d& T_world_camera) {
 namespace {
 /// Sub-pixel position (offset from p along x, within ±window px) of the strongest horizontal
 /// gradient of gx around p, and its signed value; false without an interior peak above thr.
-bool edge_along_x(const cv::Mat& gx, const cv::Point2d& p, int window, double thr, double& dx, double& value) {
+bool edge_along_x(const cv::Mat& gx, const cv::Point2d& p, int window, double thr, double& dx,
+                  double& value) {
   const int y0 = static_cast<int>(std::floor(p.y));
-  if (y0 < 0 || y0 + 1 >= gx.rows || p.x - window - 1 < 0 || p.x + window + 2 >= gx.cols) return false;
+  if (y0 < 0 || y0 + 1 >= gx.rows || p.x - window - 1 < 0 || p.x + window + 2 >= gx.cols)
+    return false;
   const double fy = p.y - y0;
   double g[16];
   const int n = 2 * window + 1;
@@ -154,7 +156,8 @@ void OpeningFitter::refine_depth(double* x) {
     const size_t n = ring_size_;
     for (size_t k = 0; k < rim_px_[0].size(); ++k) {
       const size_t next = (k / n) * n + (k % n + 1) % n;
-      const cv::Point2d dl = rim_px_[0][next] - rim_px_[0][k], dr = rim_px_[1][next] - rim_px_[1][k];
+      const cv::Point2d dl = rim_px_[0][next] - rim_px_[0][k],
+                        dr = rim_px_[1][next] - rim_px_[1][k];
       const double len = std::sqrt(dl.dot(dl));
       if (!(len > 1e-9) || std::abs(dl.y / len) < params_.depth_min_normal_x) continue;
       const int m = samples_per_segment_[0][k];
@@ -162,16 +165,19 @@ void OpeningFitter::refine_depth(double* x) {
         const double t = static_cast<double>(j) / m;
         const cv::Point2d pl = rim_px_[0][k] + t * dl, pr = rim_px_[1][k] + t * dr;
         double xl, xr, gl, gr;
-        if (!edge_along_x(gx_fine_[0], pl, params_.depth_window_px, params_.edge_threshold, xl, gl) ||
+        if (!edge_along_x(gx_fine_[0], pl, params_.depth_window_px, params_.edge_threshold, xl,
+                          gl) ||
             !edge_along_x(gx_fine_[1], pr, params_.depth_window_px, params_.edge_threshold, xr, gr))
           continue;
         // The same edge: same polarity and similar strength in both images.
-        if (gl * gr <= 0 || std::abs(gl) > 2 * std::abs(gr) || std::abs(gr) > 2 * std::abs(gl)) continue;
+        if (gl * gr <= 0 || std::abs(gl) > 2 * std::abs(gr) || std::abs(gr) > 2 * std::abs(gl))
+          continue;
         const double d_model = pl.x - pr.x, d = d_model + xl - xr;
         if (d_model > 1 && d > 1) {
           depth_ratios_.push_back(d_model / d - 1.0);  // Z'/Z - 1
           // The rim point (3D) seen there by the left camera, at its measured depth.
-          const double xr_rect[3] = {(pl.x + xl - P_[0](0, 2)) / P_[0](0, 0), (pl.y - P_[0](1, 2)) / P_[0](1, 1), 1.0};
+          const double xr_rect[3] = {(pl.x + xl - P_[0](0, 2)) / P_[0](0, 0),
+                                     (pl.y - P_[0](1, 2)) / P_[0](1, 1), 1.0};
           const double z = (P_[0](0, 3) - P_[1](0, 3)) / d;  // f * baseline / disparity
           rim_points_.push_back(cv::Vec3d(xr_rect[0] * z, xr_rect[1] * z, z));
         }
@@ -193,13 +199,15 @@ void OpeningFitter::refine_depth(double* x) {
       Eigen::Vector3d mean = Eigen::Vector3d::Zero();
       int cnt = 0;
       for (size_t i = 0; i < rim_points_.size(); ++i)
-        if (std::abs(depth_ratios_[i] - *mid) <= tol) mean += Eigen::Vector3d(rim_points_[i][0], rim_points_[i][1], rim_points_[i][2]), ++cnt;
+        if (std::abs(depth_ratios_[i] - *mid) <= tol)
+          mean += Eigen::Vector3d(rim_points_[i][0], rim_points_[i][1], rim_points_[i][2]), ++cnt;
       if (cnt >= 20) {
         mean /= cnt;
         Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         for (size_t i = 0; i < rim_points_.size(); ++i)
           if (std::abs(depth_ratios_[i] - *mid) <= tol) {
-            const Eigen::Vector3d d3 = Eigen::Vector3d(rim_points_[i][0], rim_points_[i][1], rim_points_[i][2]) - mean;
+            const Eigen::Vector3d d3 =
+                Eigen::Vector3d(rim_points_[i][0], rim_points_[i][1], rim_points_[i][2]) - mean;
             C += d3 * d3.transpose();
           }
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(C);
@@ -250,7 +258,8 @@ void OpeningFitter::compute_edges(const cv::Mat& gray, int box_px, int gauss_px,
     cv::multiply(gx_, gx_, prod_[0]);
     cv::multiply(gx_, gy_, prod_[1]);
     cv::multiply(gy_, gy_, prod_[2]);
-    for (int c = 0; c < 3; ++c) cv::GaussianBlur(prod_[c], prod_blur_[c], k, 0, 0, cv::BORDER_REPLICATE);
+    for (int c = 0; c < 3; ++c)
+      cv::GaussianBlur(prod_[c], prod_blur_[c], k, 0, 0, cv::BORDER_REPLICATE);
   } else {
     prod_[0] = cv::abs(gx_);
     prod_[1] = cv::abs(gy_);
@@ -273,8 +282,7 @@ void OpeningFitter::set_images(const cv::Mat& left_rect, const cv::Mat& right_re
   size_ = left_rect.size();
   for (int s = 0; s < 2; ++s) {
     compute_edges(*img[s], params_.box_blur_px, params_.coarse_gauss_px, coarse_.feature[s]);
-    if (params_.score == Score::kTensor && params_.fine_gauss_px > 0)
-    {
+    if (params_.score == Score::kTensor && params_.fine_gauss_px > 0) {
       compute_edges(*img[s], params_.fine_box_blur_px, params_.fine_gauss_px, fine_.feature[s]);
       gx_.copyTo(gx_fine_[s]);  // the unblurred gradient: disparity and borders of the rim
       gy_.copyTo(gy_fine_[s]);
@@ -341,7 +349,8 @@ void OpeningFitter::project_rings(const OpeningShape& shape, const cv::Matx44d& 
     }
 }
 
-void OpeningFitter::prepare_samples(const OpeningShape& shape, const cv::Matx44d& T, double wall_m) {
+void OpeningFitter::prepare_samples(const OpeningShape& shape, const cv::Matx44d& T,
+                                    double wall_m) {
   project_rings(shape, T, 1.0, wall_m);
   const size_t n = ring_size_, total = rim_px_[0].size();
   for (int s = 0; s < 2; ++s) {
@@ -390,8 +399,10 @@ double OpeningFitter::image_score(int side, const Edges& edges, double& matched,
         // Saturating: g / (g + sat), so strong texture cannot outweigh a complete rim.
         const double nJn = nx * nx * v[0] + 2 * nx * ny * v[1] + ny * ny * v[2];
         const double g = std::sqrt(std::max(0.0, nJn));
-        if (robust) sum += w * g / (g + sat) * (nJn / tr);
-        else sum += w * g / params_.edge_threshold;
+        if (robust)
+          sum += w * g / (g + sat) * (nJn / tr);
+        else
+          sum += w * g / params_.edge_threshold;
         align_sum += nJn / tr;
       } else {
         const double s2 = static_cast<double>(v[0]) * v[0] + static_cast<double>(v[1]) * v[1];
@@ -427,8 +438,10 @@ double OpeningFitter::stereo_support(const Edges& edges) const {
       bool on[2];
       for (int s = 0; s < 2; ++s) {
         const cv::Point2d p = rim_px_[s][k] + t * (rim_px_[s][next] - rim_px_[s][k]);
-        on[s] = lookup3(edges.feature[s], p.x, p.y, v) &&
-                (tensor ? v[0] + v[2] : static_cast<double>(v[0]) * v[0] + static_cast<double>(v[1]) * v[1]) > thr2;
+        on[s] =
+            lookup3(edges.feature[s], p.x, p.y, v) &&
+            (tensor ? v[0] + v[2]
+                    : static_cast<double>(v[0]) * v[0] + static_cast<double>(v[1]) * v[1]) > thr2;
       }
       both += on[0] && on[1];
     }
@@ -440,13 +453,14 @@ void OpeningFitter::evaluate(const OpeningShape& shape, const cv::Matx44d& T_wor
                              bool fine, double& score_left, double& score_right,
                              double& matched_left, double& matched_right, double scale) {
   if (!has_images_) throw InputError("opening_fit", "evaluate() before set_images()");
-  evaluate_rings(shape, T_world_container, fine, score_left, score_right, matched_left, matched_right, scale,
-                 shape.wall_m);
+  evaluate_rings(shape, T_world_container, fine, score_left, score_right, matched_left,
+                 matched_right, scale, shape.wall_m);
 }
 
-void OpeningFitter::evaluate_rings(const OpeningShape& shape, const cv::Matx44d& T_world_container, bool fine,
-                                   double& score_left, double& score_right, double& matched_left,
-                                   double& matched_right, double scale, double wall_m) {
+void OpeningFitter::evaluate_rings(const OpeningShape& shape, const cv::Matx44d& T_world_container,
+                                   bool fine, double& score_left, double& score_right,
+                                   double& matched_left, double& matched_right, double scale,
+                                   double wall_m) {
   if (samples_per_segment_[0].size() != shape.polyline_m.size() * (wall_m > 0 ? 2 : 1))
     prepare_samples(shape, T_world_container, wall_m);
   project_rings(shape, T_world_container, scale, wall_m);
@@ -455,13 +469,15 @@ void OpeningFitter::evaluate_rings(const OpeningShape& shape, const cv::Matx44d&
   score_right = image_score(1, e, matched_right, nullptr, robust_);
 }
 
-void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T, double& scale, double& wall) const {
+void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T, double& scale,
+                                     double& wall) const {
   cv::Vec3d rvec(0, 0, 0);
   for (int i = 0; i < n_rot_; ++i) rvec += rot_basis_[i] * (x[3 + i] * bounds_.rotation_rad);
   scale = fit_scale_ ? 1.0 + x[3 + n_rot_] * bounds_.scale : 1.0;
   wall = wall_now_m_;
   // Both borders modelled: the outer one is the given polyline, to within outer_tolerance.
-  if (wall > 0) scale = std::clamp(scale, 1.0 - params_.outer_tolerance, 1.0 + params_.outer_tolerance);
+  if (wall > 0)
+    scale = std::clamp(scale, 1.0 - params_.outer_tolerance, 1.0 + params_.outer_tolerance);
   cv::Matx33d dR;
   cv::Rodrigues(rvec, dR);
   const cv::Matx33d R0 = rotation_of(T_init_);
@@ -469,7 +485,8 @@ void OpeningFitter::pose_from_params(const double* x, cv::Matx44d& T, double& sc
   // Rotate about the opening centre, so rotation and translation bounds are independent.
   const cv::Point3d c = shape_->centre();
   const cv::Vec3d cw = apply(T_init_, c);
-  const cv::Vec3d t = cw + cv::Vec3d(x[0], x[1], x[2]) * bounds_.translation_m - R * cv::Vec3d(c.x, c.y, c.z);
+  const cv::Vec3d t =
+      cw + cv::Vec3d(x[0], x[1], x[2]) * bounds_.translation_m - R * cv::Vec3d(c.x, c.y, c.z);
   T = cv::Matx44d(R(0, 0), R(0, 1), R(0, 2), t[0], R(1, 0), R(1, 1), R(1, 2), t[1], R(2, 0),
                   R(2, 1), R(2, 2), t[2], 0, 0, 0, 1);
 }
@@ -509,7 +526,8 @@ double OpeningFitter::objective(const double* x_raw, bool fine) {
   return f + 10.0 * penalty;
 }
 
-void OpeningFitter::run_cmaes(double* x_io, int iterations, double sigma, bool fine, uint32_t seed) {
+void OpeningFitter::run_cmaes(double* x_io, int iterations, double sigma, bool fine,
+                              uint32_t seed) {
   using Vec = Eigen::VectorXd;
   using Mat = Eigen::MatrixXd;
   const int n = dof_;
@@ -522,9 +540,11 @@ void OpeningFitter::run_cmaes(double* x_io, int iterations, double sigma, bool f
   const double cc = (4.0 + mueff / n) / (n + 4.0 + 2.0 * mueff / n);
   const double cs = (mueff + 2.0) / (n + mueff + 5.0);
   const double c1 = 2.0 / ((n + 1.3) * (n + 1.3) + mueff);
-  const double cmu = std::min(1.0 - c1, 2.0 * (mueff - 2.0 + 1.0 / mueff) / ((n + 2.0) * (n + 2.0) + mueff));
+  const double cmu =
+      std::min(1.0 - c1, 2.0 * (mueff - 2.0 + 1.0 / mueff) / ((n + 2.0) * (n + 2.0) + mueff));
   const double damps = 1.0 + 2.0 * std::max(0.0, std::sqrt((mueff - 1.0) / (n + 1.0)) - 1.0) + cs;
-  const double chi_n = std::sqrt(static_cast<double>(n)) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n));
+  const double chi_n =
+      std::sqrt(static_cast<double>(n)) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n));
 
   std::mt19937 rng(seed);
   std::normal_distribution<double> normal(0.0, 1.0);
@@ -556,11 +576,13 @@ void OpeningFitter::run_cmaes(double* x_io, int iterations, double sigma, bool f
     const Mat C_inv_sqrt = B * D.cwiseInverse().asDiagonal() * B.transpose();
     ps = (1 - cs) * ps + std::sqrt(cs * (2 - cs) * mueff) * (C_inv_sqrt * yw);
     const double ps_norm = ps.norm();
-    const bool hsig = ps_norm / std::sqrt(1 - std::pow(1 - cs, 2.0 * (gen + 1))) / chi_n < 1.4 + 2.0 / (n + 1);
+    const bool hsig =
+        ps_norm / std::sqrt(1 - std::pow(1 - cs, 2.0 * (gen + 1))) / chi_n < 1.4 + 2.0 / (n + 1);
     pc = (1 - cc) * pc + (hsig ? std::sqrt(cc * (2 - cc) * mueff) : 0.0) * yw;
     Mat rank_mu = Mat::Zero(n, n);
     for (int i = 0; i < mu; ++i) rank_mu += w[i] * ys.col(order[i]) * ys.col(order[i]).transpose();
-    C = (1 - c1 - cmu) * C + c1 * (pc * pc.transpose() + (hsig ? 0.0 : cc * (2 - cc)) * C) + cmu * rank_mu;
+    C = (1 - c1 - cmu) * C + c1 * (pc * pc.transpose() + (hsig ? 0.0 : cc * (2 - cc)) * C) +
+        cmu * rank_mu;
     sigma *= std::exp((cs / damps) * (ps_norm / chi_n - 1));
     C = 0.5 * (C + C.transpose());
     Eigen::SelfAdjointEigenSolver<Mat> eig(C);
@@ -577,7 +599,8 @@ void OpeningFitter::run_cmaes(double* x_io, int iterations, double sigma, bool f
 OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_world_container_init,
                               const OpeningBounds& bounds) {
   if (!has_images_) throw InputError("opening_fit", "fit() before set_images()");
-  if (shape.polyline_m.size() < 3) throw InputError("opening_fit.polyline", "needs at least 3 points");
+  if (shape.polyline_m.size() < 3)
+    throw InputError("opening_fit.polyline", "needs at least 3 points");
   if (!(bounds.translation_m > 0) || !(bounds.rotation_rad > 0) || bounds.rotation_rad > CV_PI ||
       !(bounds.scale >= 0 && bounds.scale < 0.9) || !(bounds.wall_min_m > 0) ||
       !(bounds.wall_max_m == 0 || bounds.wall_max_m > bounds.wall_min_m) || !(shape.wall_m >= 0))
@@ -617,7 +640,8 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   for (int k = 0; k < restarts; ++k) {
     Mode m{};
     if (k > 0) m.x[((k - 1) / 2) % 3] = (k % 2 ? 1.0 : -1.0) * params_.restart_offset;
-    run_cmaes(m.x, params_.coarse_iterations, params_.coarse_sigma, false, params_.seed + static_cast<uint32_t>(k));
+    run_cmaes(m.x, params_.coarse_iterations, params_.coarse_sigma, false,
+              params_.seed + static_cast<uint32_t>(k));
     m.f = objective(m.x, false);
     describe(m);
     bool merged = false;
@@ -633,7 +657,8 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
       feasible_modes += m.f < 0;
     }
   }
-  std::stable_sort(modes_.begin(), modes_.end(), [](const Mode& a, const Mode& b) { return a.f < b.f; });
+  std::stable_sort(modes_.begin(), modes_.end(),
+                   [](const Mode& a, const Mode& b) { return a.f < b.f; });
   // Fine stage on the best few modes; they are then compared on the fine edges.
   const bool has_fine = !fine_.feature[0].empty() && params_.fine_iterations > 0;
   modes_.resize(std::min(modes_.size(), static_cast<size_t>(std::max(1, params_.fine_modes))));
@@ -683,12 +708,14 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   auto below_best = [&](const Mode& m) {
     const cv::Vec3d d = best.centre - m.centre;
     const double up = d.dot(best.axis);
-    return up > 0.5 * params_.top_scan_min_m && cv::norm(d - up * best.axis) < 0.25 * shape_radius_m_ &&
+    return up > 0.5 * params_.top_scan_min_m &&
+           cv::norm(d - up * best.axis) < 0.25 * shape_radius_m_ &&
            best.axis.dot(m.axis) > std::cos(params_.top_axis_deg * CV_PI / 180.0);
   };
   const Mode* rival = nullptr;
   for (size_t i = 1; i < modes_.size() && !rival; ++i)
-    if (modes_[i].f < 0 && !modes_[i].at_bound && !same_mode(best, modes_[i]) && !below_best(modes_[i]))
+    if (modes_[i].f < 0 && !modes_[i].at_bound && !same_mode(best, modes_[i]) &&
+        !below_best(modes_[i]))
       rival = &modes_[i];
 
   OpeningFit out;
@@ -696,8 +723,8 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   double xc[8], unused_penalty;
   clamp_to_bounds(best.x, xc, unused_penalty);
   pose_from_params(xc, out.T_world_container, out.scale, out.wall_m);
-  evaluate_rings(shape, out.T_world_container, has_fine, out.score_left, out.score_right, out.matched_left,
-                 out.matched_right, out.scale, out.wall_m);
+  evaluate_rings(shape, out.T_world_container, has_fine, out.score_left, out.score_right,
+                 out.matched_left, out.matched_right, out.scale, out.wall_m);
   const cv::Matx33d R = rotation_of(out.T_world_container);
   out.axis = cv::Vec3d(R(0, 2), R(1, 2), R(2, 2));
   out.centre_m = apply(out.T_world_container, shape.centre());
@@ -721,23 +748,26 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
 
   char buf[240];
   if (out.matched_left < params_.min_matched || out.matched_right < params_.min_matched) {
-    std::snprintf(buf, sizeof buf, "rim on edges at only %.0f%% (left) / %.0f%% (right) of its samples, need %.0f%%",
+    std::snprintf(buf, sizeof buf,
+                  "rim on edges at only %.0f%% (left) / %.0f%% (right) of its samples, need %.0f%%",
                   100 * out.matched_left, 100 * out.matched_right, 100 * params_.min_matched);
     out.reason = buf;
   } else if (out.at_bound) {
     out.reason = "best pose lies on the search bounds: the opening is probably outside them";
   } else if (out.quality < params_.min_quality) {
-    std::snprintf(buf, sizeof buf, "quality %.2f below the minimum %.2f", out.quality, params_.min_quality);
+    std::snprintf(buf, sizeof buf, "quality %.2f below the minimum %.2f", out.quality,
+                  params_.min_quality);
     out.reason = buf;
   } else if (out.stereo_support < params_.min_stereo_support) {
-    std::snprintf(buf, sizeof buf, "ambiguous: only %.0f%% of the rim is on edges in both images, need %.0f%%",
+    std::snprintf(buf, sizeof buf,
+                  "ambiguous: only %.0f%% of the rim is on edges in both images, need %.0f%%",
                   100 * out.stereo_support, 100 * params_.min_stereo_support);
     out.reason = buf;
   } else if (out.margin < params_.min_margin) {
     std::snprintf(buf, sizeof buf,
                   "ambiguous: a pose %.1f mm away scores within %.1f%% (margin %.3f, need %.3f)",
-                  1000 * cv::norm(out.competitor_centre_m - out.centre_m), 100 * out.margin, out.margin,
-                  params_.min_margin);
+                  1000 * cv::norm(out.competitor_centre_m - out.centre_m), 100 * out.margin,
+                  out.margin, params_.min_margin);
     out.reason = buf;
   }
   out.fitted = out.reason.empty();
@@ -761,7 +791,8 @@ bool OpeningFitter::find_second_border(const double* x, double& outer_scale, dou
     profile_[static_cast<size_t>(i)] = sharp_ring_score();
   }
   auto is_peak = [&](int i) {
-    return i > 0 && i + 1 < count && profile_[i] >= profile_[i - 1] && profile_[i] >= profile_[i + 1];
+    return i > 0 && i + 1 < count && profile_[i] >= profile_[i - 1] &&
+           profile_[i] >= profile_[i + 1];
   };
   // Borders closer than min_wall_px in the image are one edge under the blur: no pair then.
   project_rings(*shape_, T, scale, 0.0);
@@ -771,7 +802,8 @@ bool OpeningFitter::find_second_border(const double* x, double& outer_scale, dou
   double semi_px = 0;
   for (const cv::Point2d& p : rim_px_[0]) semi_px = std::max(semi_px, cv::norm(p - mean));
   const double px_per_m = semi_px / (shape_radius_m_ * scale);
-  const double min_gap_m = std::max(bounds_.wall_min_m, params_.min_wall_px / std::max(px_per_m, 1e-9));
+  const double min_gap_m =
+      std::max(bounds_.wall_min_m, params_.min_wall_px / std::max(px_per_m, 1e-9));
   // The fitted border is the strongest peak near the fitted size; the other border is the
   // best clear peak a wall's thickness (within the bounds' range) inside or outside it.
   int first = half;
@@ -894,7 +926,8 @@ bool OpeningFitter::climb_to_top(double* x) {
   int last = 0;
   for (int i = 1; i <= n + 1; ++i) {
     bool inside = true;  // within the search box
-    for (int j = 0; j < 3; ++j) inside &= std::abs(xc[j] + i * step * axis[j] / bounds_.translation_m) <= 1.0;
+    for (int j = 0; j < 3; ++j)
+      inside &= std::abs(xc[j] + i * step * axis[j] / bounds_.translation_m) <= 1.0;
     if (!inside) break;
     profile_[static_cast<size_t>(i)] = ring_score(i * step);
     last = i;
@@ -918,7 +951,8 @@ bool OpeningFitter::climb_to_top(double* x) {
 
 bool OpeningFitter::same_mode(const Mode& a, const Mode& b, double widen) const {
   const double cos_sep = std::cos(widen * params_.mode_separation_deg * CV_PI / 180.0);
-  return cv::norm(a.centre - b.centre) < widen * params_.mode_separation_m && a.axis.dot(b.axis) > cos_sep;
+  return cv::norm(a.centre - b.centre) < widen * params_.mode_separation_m &&
+         a.axis.dot(b.axis) > cos_sep;
 }
 
 }  // namespace stereoflow

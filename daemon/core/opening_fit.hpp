@@ -79,11 +79,11 @@ struct OpeningFit {
 
 /// Where a point (typically the average flow position) lies relative to a fitted opening.
 struct OpeningRelative {
-  cv::Vec3d offset_m{0, 0, 0};   ///< point - opening centre, world frame (paper Fig. 15, 18)
-  cv::Vec2d in_plane_m{0, 0};    ///< offset in the opening plane, container x, y axes
-  double height_m = 0;           ///< signed distance above the opening plane (along the axis)
-  double radial_m = 0;           ///< |in_plane_m|
-  bool inside = false;           ///< projection along the axis falls inside the rim polygon
+  cv::Vec3d offset_m{0, 0, 0};  ///< point - opening centre, world frame (paper Fig. 15, 18)
+  cv::Vec2d in_plane_m{0, 0};   ///< offset in the opening plane, container x, y axes
+  double height_m = 0;          ///< signed distance above the opening plane (along the axis)
+  double radial_m = 0;          ///< |in_plane_m|
+  bool inside = false;          ///< projection along the axis falls inside the rim polygon
 };
 
 /// Relates a world point to the opening: offset from the centre, and whether it lies above
@@ -98,7 +98,8 @@ OpeningRelative relate_to_opening(const OpeningShape& shape, const OpeningFit& f
 class OpeningFitter {
  public:
   enum class Score {
-    /// The original implementation's score: |Sobel| per axis blurred, alignment of the sign-folded rim normal
+    /// The original implementation's score: |Sobel| per axis blurred, alignment of the sign-folded
+    /// rim normal
     /// with the folded gradient, mean over matched samples only, single scale.
     kOriginal,
     /// Structure tensor (blurred gx², gxgy, gy²): per sample the RMS gradient across the rim,
@@ -250,9 +251,9 @@ class OpeningFitter {
   /// Projects every ring of the rim model (outer polyline, inner edge when wall_m > 0).
   void project_rings(const OpeningShape& shape, const cv::Matx44d& T, double scale, double wall_m);
   void prepare_samples(const OpeningShape& shape, const cv::Matx44d& T, double wall_m);
-  void evaluate_rings(const OpeningShape& shape, const cv::Matx44d& T, bool fine, double& score_left,
-                      double& score_right, double& matched_left, double& matched_right, double scale,
-                      double wall_m);
+  void evaluate_rings(const OpeningShape& shape, const cv::Matx44d& T, bool fine,
+                      double& score_left, double& score_right, double& matched_left,
+                      double& matched_right, double scale, double wall_m);
   /// One local optimum of a restart: normalised parameters and objective.
   struct Mode {
     double x[8];
@@ -293,8 +294,9 @@ class OpeningFitter {
   Edges coarse_, fine_;
   // Workspace, reused between frames and evaluations.
   cv::Mat blurred_, gx_, gy_, prod_[3], prod_blur_[3];
-  std::vector<cv::Point2d> rim_px_[2];  ///< all rings, ring r at [r * ring_size_, (r + 1) * ring_size_)
-  std::vector<double> rim_weight_;      ///< per rim_px_ point: 1, less on the near side
+  std::vector<cv::Point2d>
+      rim_px_[2];                   ///< all rings, ring r at [r * ring_size_, (r + 1) * ring_size_)
+  std::vector<double> rim_weight_;  ///< per rim_px_ point: 1, less on the near side
   int rings_ = 1;
   size_t ring_size_ = 0;
   std::vector<Mode> modes_;
@@ -307,10 +309,10 @@ class OpeningFitter {
   const OpeningShape* shape_ = nullptr;
   cv::Matx44d T_init_ = cv::Matx44d::eye();
   OpeningBounds bounds_;
-  int dof_ = 6;       ///< 3 translation + n_rot_ rotation (+ 1 scale) (+ 1 wall)
+  int dof_ = 6;  ///< 3 translation + n_rot_ rotation (+ 1 scale) (+ 1 wall)
   int n_rot_ = 3;
   bool fit_scale_ = false;
-  bool robust_ = false;  ///< score the coarse way (saturated, alignment-weighted)
+  bool robust_ = false;    ///< score the coarse way (saturated, alignment-weighted)
   double wall_now_m_ = 0;  ///< wall of the rim model being fitted (0: one edge)
   double shape_radius_m_ = 0;
   std::vector<double> profile_;

@@ -11,7 +11,8 @@
 
 namespace stereoflow {
 
-OpeningFit combine_opening_fits(const std::vector<OpeningFit>& fits, const OpeningSeriesLimits& limits) {
+OpeningFit combine_opening_fits(const std::vector<OpeningFit>& fits,
+                                const OpeningSeriesLimits& limits) {
   if (fits.empty()) throw InputError("opening_fit.pairs", "no fits to combine");
   std::vector<const OpeningFit*> ok;
   for (const OpeningFit& f : fits)
@@ -53,7 +54,8 @@ OpeningFit combine_opening_fits(const std::vector<OpeningFit>& fits, const Openi
   mean *= 1.0 / static_cast<double>(ok.size());
   const cv::Vec3d axis = axis_sum * (1.0 / cv::norm(axis_sum));
   const cv::Matx33d R = rotation_of(out.T_world_container);
-  const cv::Vec3d t(out.T_world_container(0, 3), out.T_world_container(1, 3), out.T_world_container(2, 3));
+  const cv::Vec3d t(out.T_world_container(0, 3), out.T_world_container(1, 3),
+                    out.T_world_container(2, 3));
   const cv::Vec3d centre_local = R.t() * (out.centre_m - t);
   const cv::Vec3d turn = out.axis.cross(axis);
   const double sin_turn = cv::norm(turn), cos_turn = std::clamp(out.axis.dot(axis), -1.0, 1.0);
@@ -82,8 +84,10 @@ OpeningFit combine_opening_fits(const std::vector<OpeningFit>& fits, const Openi
   }
   if (out.spread_centre_m > limits.max_spread_m || out.spread_axis_deg > limits.max_spread_deg) {
     std::snprintf(buf, sizeof buf,
-                  "unstable over pairs: centres within %.1f mm, axes within %.2f deg (limits %.1f mm, %.2f deg)",
-                  1000 * out.spread_centre_m, out.spread_axis_deg, 1000 * limits.max_spread_m, limits.max_spread_deg);
+                  "unstable over pairs: centres within %.1f mm, axes within %.2f deg (limits %.1f "
+                  "mm, %.2f deg)",
+                  1000 * out.spread_centre_m, out.spread_axis_deg, 1000 * limits.max_spread_m,
+                  limits.max_spread_deg);
     out.fitted = false;
     out.reason = buf;
   }

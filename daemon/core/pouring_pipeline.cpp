@@ -44,7 +44,8 @@ void CameraFlowStage::set_camera_pose(const cv::Matx44d& T_world_camera) {
   // World -z in this camera's rectified frame; its (x, y) is the image direction of falling
   // near the principal point (perspective bends it elsewhere, which the cue tolerates).
   const cv::Vec3d down = world_down(*rect_, side_, T_world_camera);
-  mask_.set_gravity_direction_px(cv::Vec2f(static_cast<float>(down[0]), static_cast<float>(down[1])));
+  mask_.set_gravity_direction_px(
+      cv::Vec2f(static_cast<float>(down[0]), static_cast<float>(down[1])));
   pose_ = T_world_camera;
   down_ = down;
 }
@@ -84,8 +85,8 @@ namespace {
 // cols, pixels), its capture time, whether there is one, then this block's size and magic.
 constexpr uint32_t kPrevFrameMagic = 0x50524653;  // "SFRP"
 size_t prev_frame_bytes(cv::Size size) {
-  return 3 * sizeof(int32_t) + static_cast<size_t>(size.area()) + sizeof(int64_t) + sizeof(uint8_t) +
-         sizeof(uint64_t) + sizeof(uint32_t);
+  return 3 * sizeof(int32_t) + static_cast<size_t>(size.area()) + sizeof(int64_t) +
+         sizeof(uint8_t) + sizeof(uint64_t) + sizeof(uint32_t);
 }
 }  // namespace
 
@@ -122,11 +123,13 @@ void CameraFlowStage::load_state(const std::vector<uint8_t>& bytes, const std::s
     have_last_ = false;
     return;
   }
-  mask_.load_state(std::vector<uint8_t>(bytes.begin(), bytes.end() - static_cast<std::ptrdiff_t>(n)), what);
+  mask_.load_state(
+      std::vector<uint8_t>(bytes.begin(), bytes.end() - static_cast<std::ptrdiff_t>(n)), what);
   StateReader r(bytes.data() + bytes.size() - n, n, what);
   cv::Mat g = last_gray_;
   r.io(g);
-  if (g.size() != rect_->size() || g.type() != CV_8UC1) throw InputError(what, "previous frame of the wrong size");
+  if (g.size() != rect_->size() || g.type() != CV_8UC1)
+    throw InputError(what, "previous frame of the wrong size");
   last_gray_ = g;
   uint8_t have = 0;
   r.io(last_t_ns_);
@@ -200,7 +203,8 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
     stream_model_.clear_exit_point();
   }
   stream_model_.update(out.points, left.t_ns, out.dynamics.fit);
-  stream_speed_.process(out.dynamics.fit, left.gray, left.t_ns, T_world_camera, out.summary.width_m, out.dynamics);
+  stream_speed_.process(out.dynamics.fit, left.gray, left.t_ns, T_world_camera, out.summary.width_m,
+                        out.dynamics);
 }
 
 void StereoFlowStage::process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera,
@@ -221,7 +225,8 @@ void StereoFlowStage::process_unpaired(const FlowImage& left, const cv::Matx44d&
 PouringPipeline::PouringPipeline(std::shared_ptr<const Rectifier> rectifier, const PouringParams& p)
     : rect_(std::move(rectifier)),
       params_(p),
-      cameras_{CameraFlowStage(rect_, Side::kLeft, p.mask), CameraFlowStage(rect_, Side::kRight, p.mask)},
+      cameras_{CameraFlowStage(rect_, Side::kLeft, p.mask),
+               CameraFlowStage(rect_, Side::kRight, p.mask)},
       stereo_(rect_, p),
       pairer_(p.pairing),
       poses_(rect_->calibration().T_world_camera),
@@ -237,7 +242,8 @@ const FlowImage& PouringPipeline::latest_flow(Side s) const {
   return ring_[i][(count_[i] + kRing - 1) % kRing];
 }
 
-void PouringPipeline::push_frame(Side side, const cv::Mat& raw_gray, int64_t t_ns, int64_t sequence) {
+void PouringPipeline::push_frame(Side side, const cv::Mat& raw_gray, int64_t t_ns,
+                                 int64_t sequence) {
   const int i = static_cast<int>(side);
   const int slot = static_cast<int>(count_[i] % kRing);
   cameras_[i].process(raw_gray, t_ns, sequence, ring_[i][slot]);

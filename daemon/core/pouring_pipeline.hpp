@@ -39,9 +39,9 @@ struct PouringParams {
   /// processes every pair.
   int stereo_decimation = 1;
 
-  /// The paper's chain as published (the values of docs/algorithms/flow_detection.md §2): the LK-only mask, one sample
-  /// row per block, binary correlation, integer disparity. Defects of the original code (no
-  /// disparity range, stale blocks, undivided W, intensity AND) stay fixed.
+  /// The paper's chain as published (the values of docs/algorithms/flow_detection.md §2): the
+  /// LK-only mask, one sample row per block, binary correlation, integer disparity. Defects of the
+  /// original code (no disparity range, stale blocks, undivided W, intensity AND) stay fixed.
   static PouringParams paper();
 };
 
@@ -101,11 +101,11 @@ class CameraFlowStage {
 struct PouringResult {
   int64_t t_left_ns = 0, t_right_ns = 0;
   int64_t left_sequence = 0, right_sequence = 0;
-  bool paired = false;                 ///< false: no right frame close enough; no points
-  StereoMatches matches;               ///< rectified-left pixels + disparity, before the 3D ROI
-  std::vector<cv::Point3f> points;     ///< world frame, metres, after the 3D ROI
+  bool paired = false;              ///< false: no right frame close enough; no points
+  StereoMatches matches;            ///< rectified-left pixels + disparity, before the 3D ROI
+  std::vector<cv::Point3f> points;  ///< world frame, metres, after the 3D ROI
   FlowSummary summary;
-  FlowDynamics dynamics;               ///< the stream model of these points
+  FlowDynamics dynamics;  ///< the stream model of these points
   uint64_t roi_version = 0;
   cv::Matx44d T_world_camera = cv::Matx44d::eye();
 };
@@ -126,7 +126,9 @@ class StereoFlowStage {
   const SourceContainerExclusion& source_container() const { return container_; }
   /// The container's pose for the next `process` (its exclusion and the ROI volumes given in
   /// the container frame); the world until set.
-  void set_container_pose(const cv::Matx44d& T_world_container) { roi_.T_world_container = T_world_container; }
+  void set_container_pose(const cv::Matx44d& T_world_container) {
+    roi_.T_world_container = T_world_container;
+  }
   /// Replaces the tunable parameters (flow stereo, summary, stream model).
   void set_params(const PouringParams& p);
   /// The plane the stream model predicts the landing on (the fitted opening's rim plane),
@@ -137,7 +139,8 @@ class StereoFlowStage {
   void process(const FlowImage& left, const FlowImage& right, const cv::Matx44d& T_world_camera,
                PouringResult& out);
   /// An unpaired left frame: an empty result carrying its time and the ROI version.
-  void process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera, PouringResult& out);
+  void process_unpaired(const FlowImage& left, const cv::Matx44d& T_world_camera,
+                        PouringResult& out);
 
   /// The image-plane ROI masks of the last update (empty Mats when none is active).
   const cv::Mat& roi_mask(Side side) const { return roi_mask_[static_cast<int>(side)]; }
@@ -183,7 +186,9 @@ class PouringPipeline {
   /// Called with the left frame's capture time just before the stereo stage processes a pair:
   /// the place to apply what is due "from the first left frame at or after t" (ROI, pose,
   /// stereo parameters), since a left frame is decided only after later frames arrived.
-  void set_before_stereo(std::function<void(int64_t t_left_ns)> fn) { before_stereo_ = std::move(fn); }
+  void set_before_stereo(std::function<void(int64_t t_left_ns)> fn) {
+    before_stereo_ = std::move(fn);
+  }
   /// A time-stamped camera pose; frames use the pose interpolated at their capture time, and
   /// both flow stages take its falling direction now.
   void set_camera_pose(int64_t t_ns, const cv::Matx44d& T);

@@ -11,8 +11,8 @@ namespace {
 
 /// Replaces stereoRectify's scaled projections by ones with the raw focal length whose common
 /// principal point is where the two raw optical axes land (their mean), keeping the rotations.
-void keep_focal_length(const StereoCalibration& calib, const cv::Mat& R1, const cv::Mat& R2, cv::Mat& P1,
-                       cv::Mat& P2, cv::Mat& Q) {
+void keep_focal_length(const StereoCalibration& calib, const cv::Mat& R1, const cv::Mat& R2,
+                       cv::Mat& P1, cv::Mat& P2, cv::Mat& Q) {
   const double f = 0.5 * (calib.K1(1, 1) + calib.K2(1, 1));
   const cv::Matx33d Rs[2] = {cv::Matx33d(R1), cv::Matx33d(R2)};
   double cx = 0, cy = 0;

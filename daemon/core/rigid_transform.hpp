@@ -15,7 +15,7 @@ inline cv::Matx44d rigid_inverse(const cv::Matx44d& T) {
   const cv::Matx33d Rt = rotation_of(T).t();
   const cv::Vec3d ti = -(Rt * cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)));
   return {Rt(0, 0), Rt(0, 1), Rt(0, 2), ti[0], Rt(1, 0), Rt(1, 1), Rt(1, 2), ti[1],
-          Rt(2, 0), Rt(2, 1), Rt(2, 2), ti[2], 0, 0, 0, 1};
+          Rt(2, 0), Rt(2, 1), Rt(2, 2), ti[2], 0,        0,        0,        1};
 }
 
 /// T * [p 1] for a rigid (or any affine) transform.

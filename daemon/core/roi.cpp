@@ -43,7 +43,8 @@ bool in_cone(const PreparedCone& c, const cv::Vec3d& p) {
 
 // `T_container_world` places world points in the container frame (for container-frame boxes).
 bool in_box(const RoiBox& b, const cv::Matx44d& T_container_world, const cv::Vec3d& p_world) {
-  const cv::Vec3d p = b.frame == RoiFrame::kContainer ? transform_point(T_container_world, p_world) : p_world;
+  const cv::Vec3d p =
+      b.frame == RoiFrame::kContainer ? transform_point(T_container_world, p_world) : p_world;
   return p[0] >= b.min[0] && p[0] <= b.max[0] && p[1] >= b.min[1] && p[1] <= b.max[1] &&
          p[2] >= b.min[2] && p[2] <= b.max[2];
 }
@@ -108,7 +109,8 @@ RoiCone roi_cone_to_world(const RoiCone& c, const cv::Matx44d& T) {
 }
 
 bool roi_contains(const Roi& roi, const cv::Vec3d& p_world, RoiApply stage) {
-  return contains(roi, stage, has_volume(roi, stage), nullptr, rigid_inverse(roi.T_world_container), p_world);
+  return contains(roi, stage, has_volume(roi, stage), nullptr, rigid_inverse(roi.T_world_container),
+                  p_world);
 }
 
 void roi_filter_points(const Roi& roi, std::vector<cv::Point3f>& pts) {

@@ -24,7 +24,7 @@ struct RoiCone {
   cv::Vec3d axis{0, 0, -1};
   double half_angle_deg = 30.0;
   double length_m = 0.3;
-  RoiApply apply = RoiApply::kBoth;  ///< where this volume acts (see Roi)
+  RoiApply apply = RoiApply::kBoth;   ///< where this volume acts (see Roi)
   RoiFrame frame = RoiFrame::kWorld;  ///< apex and axis are in this frame
 };
 

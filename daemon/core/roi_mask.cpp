@@ -44,7 +44,8 @@ RectifiedView RectifiedView::of(const Rectifier& rect, int camera, const cv::Mat
   v.cx = P(0, 2);
   v.cy = P(1, 2);
   // P = K [I | t]: t = K^-1 p4 moves rectified-left coordinates into this camera's frame.
-  const cv::Matx33d K(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1), P(2, 2));
+  const cv::Matx33d K(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1),
+                      P(2, 2));
   const cv::Vec3d t = K.inv() * cv::Vec3d(P(0, 3), P(1, 3), P(2, 3));
   const cv::Matx33d R_cw(T_cw(0, 0), T_cw(0, 1), T_cw(0, 2), T_cw(1, 0), T_cw(1, 1), T_cw(1, 2),
                          T_cw(2, 0), T_cw(2, 1), T_cw(2, 2));
@@ -71,7 +72,8 @@ bool ConvexRowFill::spans(const cv::Point2d* p, int n) {
     y_hi = std::max(y_hi, p[i].y);
   }
   r0_ = std::max(0, static_cast<int>(std::ceil(std::max(y_lo, -1.0) - 0.5)));
-  r1_ = std::min(size_.height - 1, static_cast<int>(std::floor(std::min(y_hi, 1.0 * size_.height) + 0.5)));
+  r1_ = std::min(size_.height - 1,
+                 static_cast<int>(std::floor(std::min(y_hi, 1.0 * size_.height) + 0.5)));
   if (r0_ > r1_) return false;
   std::fill(x_lo_.begin() + r0_, x_lo_.begin() + r1_ + 1, INFINITY);
   std::fill(x_hi_.begin() + r0_, x_hi_.begin() + r1_ + 1, -INFINITY);
@@ -80,7 +82,8 @@ bool ConvexRowFill::spans(const cv::Point2d* p, int n) {
     if (a.y > b.y) std::swap(a, b);
     const double dy = b.y - a.y;
     const int ra = std::max(r0_, static_cast<int>(std::ceil(std::max(a.y, -1.0) - 0.5)));
-    const int rb = std::min(r1_, static_cast<int>(std::floor(std::min(b.y, 1.0 * size_.height) + 0.5)));
+    const int rb =
+        std::min(r1_, static_cast<int>(std::floor(std::min(b.y, 1.0 * size_.height) + 0.5)));
     for (int r = ra; r <= rb; ++r) {
       // The part of the edge inside the strip: its end points bound the extent there.
       const double ya = std::max(a.y, r - 0.5), yb = std::min(b.y, r + 0.5);
@@ -107,7 +110,8 @@ bool ConvexRowFill::spans(const cv::Point2d* p, int n) {
 void ConvexRowFill::fill(cv::Mat& mask, const cv::Point2d* p, int n, uint8_t value) {
   if (!spans(p, n)) return;
   for (int r = r0_; r <= r1_; ++r)
-    if (lo_[r] <= hi_[r]) std::memset(mask.ptr<uint8_t>(r) + lo_[r], value, static_cast<size_t>(hi_[r] - lo_[r] + 1));
+    if (lo_[r] <= hi_[r])
+      std::memset(mask.ptr<uint8_t>(r) + lo_[r], value, static_cast<size_t>(hi_[r] - lo_[r] + 1));
 }
 
 RoiMaskRenderer::RoiMaskRenderer(const Rectifier& rect) : RoiMaskRenderer(rect, Params{}) {}
@@ -138,8 +142,8 @@ void RoiMaskRenderer::draw_face(const cv::Vec3d* verts, int n, const cv::Vec3d& 
   fill_.fill(mask, px.data(), n, value);
 }
 
-void RoiMaskRenderer::draw_cone(const RoiCone& cone_in_frame, const cv::Matx44d& T, const View& view,
-                                cv::Mat& mask, uint8_t value) {
+void RoiMaskRenderer::draw_cone(const RoiCone& cone_in_frame, const cv::Matx44d& T,
+                                const View& view, cv::Mat& mask, uint8_t value) {
   const RoiCone c = roi_cone_to_world(cone_in_frame, T);
   const double norm = cv::norm(c.axis);
   if (!(norm > 0) || !(c.half_angle_deg > 0 && c.half_angle_deg < 90) || !(c.length_m > 0)) return;
@@ -150,7 +154,8 @@ void RoiMaskRenderer::draw_cone(const RoiCone& cone_in_frame, const cv::Matx44d&
   const cv::Vec3d e2 = axis.cross(e1);
   const int n = params_.cone_segments;
   // Circumscribed polygon: the pyramid contains the cone.
-  const double radius = c.length_m * std::tan(c.half_angle_deg * CV_PI / 180.0) / std::cos(CV_PI / n);
+  const double radius =
+      c.length_m * std::tan(c.half_angle_deg * CV_PI / 180.0) / std::cos(CV_PI / n);
   const cv::Vec3d centre = c.apex + axis * c.length_m;
   const cv::Vec3d interior = c.apex + axis * (0.75 * c.length_m);
   std::array<cv::Vec3d, kMaxSegments> ring;
@@ -165,8 +170,8 @@ void RoiMaskRenderer::draw_cone(const RoiCone& cone_in_frame, const cv::Matx44d&
   draw_face(ring.data(), n, interior, view, mask, value);
 }
 
-void RoiMaskRenderer::draw_box(const RoiBox& b, const cv::Matx44d& T, const View& view, cv::Mat& mask,
-                               uint8_t value) {
+void RoiMaskRenderer::draw_box(const RoiBox& b, const cv::Matx44d& T, const View& view,
+                               cv::Mat& mask, uint8_t value) {
   if (!(b.min[0] <= b.max[0] && b.min[1] <= b.max[1] && b.min[2] <= b.max[2])) return;
   // Corners in the box's frame, then in the world (a container-frame box is axis-aligned there).
   auto corner = [&](int i) {
@@ -183,8 +188,8 @@ void RoiMaskRenderer::draw_box(const RoiBox& b, const cv::Matx44d& T, const View
   }
 }
 
-void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
-                             cv::Mat& mask_left, cv::Mat& mask_right) {
+void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera, cv::Mat& mask_left,
+                             cv::Mat& mask_right) {
   const cv::Size size = rect_.size();
   mask_left.create(size, CV_8UC1);
   mask_right.create(size, CV_8UC1);
@@ -210,10 +215,9 @@ void RoiMaskRenderer::render(const Roi& roi, const cv::Matx44d& T_world_camera,
     view.cam = RectifiedView::of(rect_, i, T_cw);
     const RectifiedView& c = view.cam;
     const double w = size.width - 1 + m, h = size.height - 1 + m;
-    view.planes = {cv::Vec4d(0, 0, 1, -params_.near_m),
-                   cv::Vec4d(c.fx, 0, c.cx + m, 0),   // u >= -m
-                   cv::Vec4d(-c.fx, 0, w - c.cx, 0),  // u <= W - 1 + m
-                   cv::Vec4d(0, c.fy, c.cy + m, 0),   // v >= -m
+    view.planes = {cv::Vec4d(0, 0, 1, -params_.near_m), cv::Vec4d(c.fx, 0, c.cx + m, 0),  // u >= -m
+                   cv::Vec4d(-c.fx, 0, w - c.cx, 0),   // u <= W - 1 + m
+                   cv::Vec4d(0, c.fy, c.cy + m, 0),    // v >= -m
                    cv::Vec4d(0, -c.fy, h - c.cy, 0)};  // v <= H - 1 + m
     cv::Mat& mask = *masks[i];
     fill_bytes(mask, base);

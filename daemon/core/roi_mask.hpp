@@ -86,8 +86,10 @@ class RoiMaskRenderer {
 
  private:
   struct View;
-  void draw_cone(const RoiCone& c, const cv::Matx44d& T, const View& view, cv::Mat& mask, uint8_t value);
-  void draw_box(const RoiBox& b, const cv::Matx44d& T, const View& view, cv::Mat& mask, uint8_t value);
+  void draw_cone(const RoiCone& c, const cv::Matx44d& T, const View& view, cv::Mat& mask,
+                 uint8_t value);
+  void draw_box(const RoiBox& b, const cv::Matx44d& T, const View& view, cv::Mat& mask,
+                uint8_t value);
   void draw_face(const cv::Vec3d* verts, int n, const cv::Vec3d& interior, const View& view,
                  cv::Mat& mask, uint8_t value);
 

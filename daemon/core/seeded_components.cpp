@@ -28,7 +28,8 @@ void pack_row(const uint8_t* a, const uint8_t* b, int w, uint64_t* set, uint64_t
     uint64_t m = 0, ma = 0;
     for (int j = 0; j < 64; j += 16) {
       const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x + j));
-      const __m128i v = b ? _mm_or_si128(va, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x + j))) : va;
+      const __m128i v =
+          b ? _mm_or_si128(va, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + x + j))) : va;
       m |= mask16(v) << j;
       if (aset) ma |= mask16(va) << j;
     }
@@ -78,7 +79,8 @@ void SeededComponents::reserve(cv::Size size) {
     seeded_.resize(runs);
     mark_.resize(runs);
   }
-  if (row_start_.size() < static_cast<size_t>(size.height) + 1) row_start_.resize(static_cast<size_t>(size.height) + 1);
+  if (row_start_.size() < static_cast<size_t>(size.height) + 1)
+    row_start_.resize(static_cast<size_t>(size.height) + 1);
 }
 
 void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
@@ -108,7 +110,8 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
   int n = 0;
   for (int y = 0; y < h; ++y) {
     const uint8_t* s = seed.ptr<uint8_t>(y);
-    pack_row(s, all_seeded ? nullptr : grow.ptr<uint8_t>(y), w, sb, all_seeded ? nullptr : kb, words_);
+    pack_row(s, all_seeded ? nullptr : grow.ptr<uint8_t>(y), w, sb, all_seeded ? nullptr : kb,
+             words_);
     row_start_[static_cast<size_t>(y)] = n;
     // Runs from the word's start bits (set, left neighbour clear) and end bits (clear, left
     // neighbour set), which alternate along the row; the zero word past the row closes the last.
@@ -142,7 +145,8 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     // sorted rows, since every run is walked (measured: a binary search per run was a fifth of
     // the filter's time there; with separate seeds the walk searches, see above).
     if (y > 0 && all_seeded) {
-      const int p0 = row_start_[static_cast<size_t>(y - 1)], p1 = row_start_[static_cast<size_t>(y)];
+      const int p0 = row_start_[static_cast<size_t>(y - 1)],
+                p1 = row_start_[static_cast<size_t>(y)];
       for (int q = p1, k = p0; q < n; ++q) {
         while (k < p1 && x1[k] < x0[q]) ++k;
         up[q] = k;
@@ -168,7 +172,7 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
     if (!seeded[r0] || mark[r0]) continue;
     int top = 0, done = 0;
     long size = 0;
-    float lo = 0, hi = 0;  // the component's projections along min_extent's direction
+    float lo = 0, hi = 0;    // the component's projections along min_extent's direction
     float clo = 0, chi = 0;  // ...and across it
     queue[top++] = r0;
     mark[r0] = 1;
@@ -177,14 +181,16 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
       const int a = x0[q], b = x1[q], y = row_of[q];
       size += b - a;
       if (extent) {
-        const float ta = static_cast<float>(a) * min_extent.dx + static_cast<float>(y) * min_extent.dy;
+        const float ta =
+            static_cast<float>(a) * min_extent.dx + static_cast<float>(y) * min_extent.dy;
         const float tb = ta + static_cast<float>(b - 1 - a) * min_extent.dx;
         const float rl = std::min(ta, tb), rh = std::max(ta, tb);
         lo = q == r0 ? rl : std::min(lo, rl);
         hi = q == r0 ? rh : std::max(hi, rh);
       }
       if (across) {
-        const float ta = static_cast<float>(y) * min_extent.dx - static_cast<float>(a) * min_extent.dy;
+        const float ta =
+            static_cast<float>(y) * min_extent.dx - static_cast<float>(a) * min_extent.dy;
         const float tb = ta - static_cast<float>(b - 1 - a) * min_extent.dy;
         const float rl = std::min(ta, tb), rh = std::max(ta, tb);
         clo = q == r0 ? rl : std::min(clo, rl);
@@ -194,8 +200,9 @@ void SeededComponents::filter(const cv::Mat& seed, const cv::Mat& grow, int min_
         if (ny < 0 || ny >= h) continue;
         // From the first run of row ny that ends at or after a (runs are sorted and disjoint).
         const int end = row_start[ny + 1];
-        const int k0 = all_seeded ? (ny < y ? up[q] : down[q])
-                                  : static_cast<int>(std::lower_bound(x1 + row_start[ny], x1 + end, a) - x1);
+        const int k0 =
+            all_seeded ? (ny < y ? up[q] : down[q])
+                       : static_cast<int>(std::lower_bound(x1 + row_start[ny], x1 + end, a) - x1);
         for (int k = k0; k < end && x0[k] <= b; ++k) {
           if (mark[k]) continue;
           mark[k] = 1;

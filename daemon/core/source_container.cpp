@@ -12,10 +12,12 @@ namespace {
 constexpr double kNearM = 1e-3;  // near clipping plane in front of each rectified camera
 constexpr double kMaxSizeM = 10.0;
 constexpr double kMaxMarginPx = 1000.0;
-constexpr double kGravity = 9.81;       // m/s², along the world's -z
-constexpr double kArcStepS = 2.5e-4;    // time step of the arc-length integration
+constexpr double kGravity = 9.81;     // m/s², along the world's -z
+constexpr double kArcStepS = 2.5e-4;  // time step of the arc-length integration
 
-bool finite(const cv::Vec3d& v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
+bool finite(const cv::Vec3d& v) {
+  return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
+}
 
 double cross(const cv::Point2d& o, const cv::Point2d& a, const cv::Point2d& b) {
   return (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
@@ -28,7 +30,9 @@ int convex_hull(cv::Point2d* p, int n, cv::Point2d* out) {
     std::copy(p, p + n, out);
     return n;
   }
-  std::sort(p, p + n, [](const cv::Point2d& a, const cv::Point2d& b) { return a.x < b.x || (a.x == b.x && a.y < b.y); });
+  std::sort(p, p + n, [](const cv::Point2d& a, const cv::Point2d& b) {
+    return a.x < b.x || (a.x == b.x && a.y < b.y);
+  });
   int k = 0;
   for (int i = 0; i < n; ++i) {
     while (k >= 2 && cross(out[k - 2], out[k - 1], p[i]) <= 0) --k;
@@ -57,7 +61,8 @@ double signed_area2(const std::vector<cv::Vec2d>& poly) {
 std::string source_container_validate(const SourceContainerModel& c) {
   auto size_ok = [](double v) { return std::isfinite(v) && v > 0 && v <= 2 * kMaxSizeM; };
   auto z_range = [&](const char* name) -> std::string {
-    if (!std::isfinite(c.z_min_m) || !std::isfinite(c.z_max_m)) return std::string(name) + ".z_min_m/z_max_m: must be finite";
+    if (!std::isfinite(c.z_min_m) || !std::isfinite(c.z_max_m))
+      return std::string(name) + ".z_min_m/z_max_m: must be finite";
     if (std::abs(c.z_min_m) > kMaxSizeM || std::abs(c.z_max_m) > kMaxSizeM)
       return std::string(name) + ".z_min_m/z_max_m: must be within 10 m of the container origin";
     if (!(c.z_max_m > c.z_min_m)) return std::string(name) + ": z_max_m must be > z_min_m";
@@ -71,23 +76,27 @@ std::string source_container_validate(const SourceContainerModel& c) {
       for (int i = 0; i < 3; ++i) {
         if (std::abs(c.box_min[i]) > kMaxSizeM || std::abs(c.box_max[i]) > kMaxSizeM)
           return std::string("box: must be within 10 m of the container origin (") + kAxis[i] + ")";
-        if (!(c.box_max[i] > c.box_min[i])) return std::string("box: min must be < max (") + kAxis[i] + ")";
+        if (!(c.box_max[i] > c.box_min[i]))
+          return std::string("box: min must be < max (") + kAxis[i] + ")";
       }
       break;
     }
     case SourceContainerModel::Shape::kCylinder: {
-      if (!size_ok(c.radius_m) || c.radius_m > kMaxSizeM) return "cylinder.radius_m: must be in (0, 10] m";
+      if (!size_ok(c.radius_m) || c.radius_m > kMaxSizeM)
+        return "cylinder.radius_m: must be in (0, 10] m";
       const std::string e = z_range("cylinder");
       if (!e.empty()) return e;
       break;
     }
     case SourceContainerModel::Shape::kPrism: {
       const size_t n = c.polygon.size();
-      if (n < 3 || n > SourceContainerModel::kMaxPolygon) return "prism.polygon: expected 3..64 x,y vertices";
+      if (n < 3 || n > SourceContainerModel::kMaxPolygon)
+        return "prism.polygon: expected 3..64 x,y vertices";
       for (size_t i = 0; i < n; ++i)
-        if (!std::isfinite(c.polygon[i][0]) || !std::isfinite(c.polygon[i][1]) || std::abs(c.polygon[i][0]) > kMaxSizeM ||
-            std::abs(c.polygon[i][1]) > kMaxSizeM)
-          return "prism.polygon[" + std::to_string(i) + "]: must be finite, within 10 m of the container origin";
+        if (!std::isfinite(c.polygon[i][0]) || !std::isfinite(c.polygon[i][1]) ||
+            std::abs(c.polygon[i][0]) > kMaxSizeM || std::abs(c.polygon[i][1]) > kMaxSizeM)
+          return "prism.polygon[" + std::to_string(i) +
+                 "]: must be finite, within 10 m of the container origin";
       // Strictly convex and simple: every turn the same way, and one turn in total.
       const double sign = signed_area2(c.polygon) >= 0 ? 1.0 : -1.0;
       double turning = 0;
@@ -95,11 +104,15 @@ std::string source_container_validate(const SourceContainerModel& c) {
         const cv::Vec2d a = c.polygon[(i + 1) % n] - c.polygon[i];
         const cv::Vec2d b = c.polygon[(i + 2) % n] - c.polygon[(i + 1) % n];
         const double z = a[0] * b[1] - a[1] * b[0];
-        if (!(cv::norm(a) > 1e-6)) return "prism.polygon[" + std::to_string(i) + "]: repeats the previous vertex";
-        if (!(sign * z > 1e-12)) return "prism.polygon: must be strictly convex (vertex " + std::to_string((i + 1) % n) + ")";
+        if (!(cv::norm(a) > 1e-6))
+          return "prism.polygon[" + std::to_string(i) + "]: repeats the previous vertex";
+        if (!(sign * z > 1e-12))
+          return "prism.polygon: must be strictly convex (vertex " + std::to_string((i + 1) % n) +
+                 ")";
         turning += std::atan2(z, a.dot(b));
       }
-      if (std::abs(std::abs(turning) - 2 * CV_PI) > 1e-6) return "prism.polygon: must be a simple convex polygon (it winds more than once)";
+      if (std::abs(std::abs(turning) - 2 * CV_PI) > 1e-6)
+        return "prism.polygon: must be a simple convex polygon (it winds more than once)";
       const std::string e = z_range("prism");
       if (!e.empty()) return e;
       break;
@@ -107,12 +120,15 @@ std::string source_container_validate(const SourceContainerModel& c) {
     default:
       return "shape: must be box, cylinder or prism";
   }
-  if (!finite(c.spout) || cv::norm(c.spout) > kMaxSizeM) return "spout: must be finite, within 10 m of the container origin";
-  if (!(c.margin_px >= 0 && c.margin_px <= kMaxMarginPx)) return "margin_px: must be in [0, 1000] px";
+  if (!finite(c.spout) || cv::norm(c.spout) > kMaxSizeM)
+    return "spout: must be finite, within 10 m of the container origin";
+  if (!(c.margin_px >= 0 && c.margin_px <= kMaxMarginPx))
+    return "margin_px: must be in [0, 1000] px";
   if (!(c.margin_m >= 0 && c.margin_m <= 1.0)) return "margin_m: must be in [0, 1] m";
   if (!(c.keep_radius_m > 0 && c.keep_radius_m <= 1.0)) return "keep_radius_m: must be in (0, 1] m";
   if (!(c.keep_length_m > 0 && c.keep_length_m <= 1.0)) return "keep_length_m: must be in (0, 1] m";
-  if (!finite(c.exit_velocity) || cv::norm(c.exit_velocity) > SourceContainerModel::kMaxExitSpeedMps)
+  if (!finite(c.exit_velocity) ||
+      cv::norm(c.exit_velocity) > SourceContainerModel::kMaxExitSpeedMps)
     return "exit_velocity: must be finite, at most 10 m/s";
   return "";
 }
@@ -132,7 +148,9 @@ void SourceContainerExclusion::set(const SourceContainerModel& c) {
   std::vector<cv::Vec2d> poly;
   switch (c.shape) {
     case SourceContainerModel::Shape::kBox:
-      poly = {{c.box_min[0], c.box_min[1]}, {c.box_max[0], c.box_min[1]}, {c.box_max[0], c.box_max[1]},
+      poly = {{c.box_min[0], c.box_min[1]},
+              {c.box_max[0], c.box_min[1]},
+              {c.box_max[0], c.box_max[1]},
               {c.box_min[0], c.box_max[1]}};
       z0_ = c.box_min[2] - m;
       z1_ = c.box_max[2] + m;
@@ -140,7 +158,8 @@ void SourceContainerExclusion::set(const SourceContainerModel& c) {
     case SourceContainerModel::Shape::kCylinder:
       // In the images: the 32-gon that circumscribes the grown circle (it contains it).
       for (int i = 0; i < kCylinderSides; ++i) {
-        const double a = 2 * CV_PI * i / kCylinderSides, r = (c.radius_m + m) / std::cos(CV_PI / kCylinderSides);
+        const double a = 2 * CV_PI * i / kCylinderSides,
+                     r = (c.radius_m + m) / std::cos(CV_PI / kCylinderSides);
         poly.emplace_back(r * std::cos(a), r * std::sin(a));
       }
       z0_ = c.z_min_m - m;
@@ -183,7 +202,8 @@ bool SourceContainerExclusion::inside_grown(const cv::Vec3d& p) const {
   return true;
 }
 
-SourceContainerExclusion::KeepTube SourceContainerExclusion::keep_tube(const cv::Matx44d& T_world_container) const {
+SourceContainerExclusion::KeepTube SourceContainerExclusion::keep_tube(
+    const cv::Matx44d& T_world_container) const {
   // The ballistic arc p(t) = S + v t + g t²/2, sampled at equal arc lengths by integrating |p'|.
   KeepTube tube;
   tube.radius = c_.keep_radius_m;
@@ -230,13 +250,15 @@ bool SourceContainerExclusion::KeepTube::contains(const cv::Vec3d& p) const {
   return false;
 }
 
-bool SourceContainerExclusion::excludes(const cv::Matx44d& T_world_container, const cv::Vec3d& p_world) const {
+bool SourceContainerExclusion::excludes(const cv::Matx44d& T_world_container,
+                                        const cv::Vec3d& p_world) const {
   if (!active_) return false;
   if (keep_tube(T_world_container).contains(p_world)) return false;
   return inside_grown(transform_point(rigid_inverse(T_world_container), p_world));
 }
 
-void SourceContainerExclusion::filter_points(const cv::Matx44d& T_world_container, std::vector<cv::Point3f>& pts) const {
+void SourceContainerExclusion::filter_points(const cv::Matx44d& T_world_container,
+                                             std::vector<cv::Point3f>& pts) const {
   if (!active_) return;
   const KeepTube tube = keep_tube(T_world_container);
   const cv::Matx44d T_cw = rigid_inverse(T_world_container);
@@ -248,8 +270,9 @@ void SourceContainerExclusion::filter_points(const cv::Matx44d& T_world_containe
   pts.resize(kept);
 }
 
-void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera, const cv::Matx44d& T_world_container,
-                                         cv::Mat& mask_left, cv::Mat& mask_right) {
+void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera,
+                                         const cv::Matx44d& T_world_container, cv::Mat& mask_left,
+                                         cv::Mat& mask_right) {
   if (!active_) return;
   const cv::Matx44d T_cw = rigid_inverse(T_world_camera);
   cv::Mat* masks[2] = {&mask_left, &mask_right};
@@ -259,7 +282,8 @@ void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera, cons
     // Container frame -> this rectified camera's frame.
     cv::Matx44d T = cv::Matx44d::eye();
     const cv::Matx33d R = view.A * rotation_of(T_world_container);
-    const cv::Vec3d t = view.to_camera(cv::Vec3d(T_world_container(0, 3), T_world_container(1, 3), T_world_container(2, 3)));
+    const cv::Vec3d t = view.to_camera(
+        cv::Vec3d(T_world_container(0, 3), T_world_container(1, 3), T_world_container(2, 3)));
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) T(r, c) = R(r, c);
       T(r, 3) = t[r];
@@ -268,8 +292,8 @@ void SourceContainerExclusion::cut_masks(const cv::Matx44d& T_world_camera, cons
   }
 }
 
-void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d& T, const KeepTube& tube,
-                                   cv::Mat& mask) {
+void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d& T,
+                                   const KeepTube& tube, cv::Mat& mask) {
   const int n = ring_n_;
   std::array<cv::Vec3d, 2 * kMaxRing> v;
   for (int i = 0; i < n; ++i) {
@@ -313,7 +337,8 @@ void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d&
     const cv::Vec3d e1 = cv::normalize(d.cross(a)), e2 = d.cross(e1);
     for (int k2 = 0; k2 < kGrowDirs; ++k2) {
       const double ang = 2 * CV_PI * k2 / kGrowDirs;
-      const cv::Vec3d q = view.to_camera(tube.node[j] + (e1 * std::cos(ang) + e2 * std::sin(ang)) * rc);
+      const cv::Vec3d q =
+          view.to_camera(tube.node[j] + (e1 * std::cos(ang) + e2 * std::sin(ang)) * rc);
       if (q[2] < kNearM) return;  // the tube reaches the camera: keep everything
       keep_px_[nk++] = view.pixel(q);
     }
@@ -324,7 +349,8 @@ void SourceContainerExclusion::cut(const RectifiedView& view, const cv::Matx44d&
     const int lo = fill_.lo(r), hi = fill_.hi(r);
     if (lo > hi) continue;
     uint8_t* row = mask.ptr<uint8_t>(r);
-    const bool in_keep = keep && r >= keep_fill_.first_row() && r <= keep_fill_.last_row() && keep_fill_.lo(r) <= keep_fill_.hi(r);
+    const bool in_keep = keep && r >= keep_fill_.first_row() && r <= keep_fill_.last_row() &&
+                         keep_fill_.lo(r) <= keep_fill_.hi(r);
     if (!in_keep) {
       std::memset(row + lo, 0, static_cast<size_t>(hi - lo + 1));
       continue;

@@ -67,8 +67,8 @@ class SourceContainerExclusion {
 
   /// Clears the silhouette in mask_left / mask_right (CV_8UC1, the rectified size) for the left
   /// camera at T_world_camera and the container at T_world_container. Not reentrant.
-  void cut_masks(const cv::Matx44d& T_world_camera, const cv::Matx44d& T_world_container, cv::Mat& mask_left,
-                 cv::Mat& mask_right);
+  void cut_masks(const cv::Matx44d& T_world_camera, const cv::Matx44d& T_world_container,
+                 cv::Mat& mask_left, cv::Mat& mask_right);
   /// Removes, in place and keeping the order, the world points that excludes() names.
   void filter_points(const cv::Matx44d& T_world_container, std::vector<cv::Point3f>& pts) const;
   /// True when p_world lies in the grown volume and outside the keep tube.
@@ -92,7 +92,8 @@ class SourceContainerExclusion {
   static constexpr int kMaxPixels = 5 * kMaxRing;
   static constexpr int kGrowDirs = 16;  // the pixel margin's disc as a circumscribed 16-gon
   bool inside_grown(const cv::Vec3d& p_container) const;
-  void cut(const RectifiedView& view, const cv::Matx44d& T_camera_container, const KeepTube& tube, cv::Mat& mask);
+  void cut(const RectifiedView& view, const cv::Matx44d& T_camera_container, const KeepTube& tube,
+           cv::Mat& mask);
 
   const Rectifier& rect_;
   bool active_ = false;
@@ -103,7 +104,7 @@ class SourceContainerExclusion {
   std::array<cv::Vec3d, kMaxRing> side_{};  // (nx, ny, d) of the grown sides
   int ring_n_ = 0;
   double z0_ = 0, z1_ = 0;
-  std::vector<cv::Point2d> px_, hull_;  // sized once: kMaxPixels * kGrowDirs
+  std::vector<cv::Point2d> px_, hull_;            // sized once: kMaxPixels * kGrowDirs
   std::vector<cv::Point2d> keep_px_, keep_hull_;  // the tube's circles: kTubeNodes * kGrowDirs
   ConvexRowFill fill_, keep_fill_;
 };

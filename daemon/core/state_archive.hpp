@@ -93,7 +93,8 @@ class StateReader {
     io(type);
     io(rows);
     io(cols);
-    if (rows < 0 || cols < 0 || type < 0 || type >= CV_DEPTH_MAX * CV_CN_MAX) fail("bad image header");
+    if (rows < 0 || cols < 0 || type < 0 || type >= CV_DEPTH_MAX * CV_CN_MAX)
+      fail("bad image header");
     if (rows == 0 || cols == 0) {
       m.release();
       return;
@@ -113,7 +114,9 @@ class StateReader {
     if (n) std::memcpy(p, p_, n);
     p_ += n;
   }
-  [[noreturn]] void fail(const char* why) const { throw InputError(what_, std::string("flow state: ") + why); }
+  [[noreturn]] void fail(const char* why) const {
+    throw InputError(what_, std::string("flow state: ") + why);
+  }
   const uint8_t* p_;
   const uint8_t* end_;
   std::string what_;

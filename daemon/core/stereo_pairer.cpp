@@ -41,7 +41,8 @@ StereoPairer::Cadence StereoPairer::cadence() const {
   const auto end = v.begin() + static_cast<std::ptrdiff_t>(n_intervals_);
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2), end);
   const int64_t median = v[n_intervals_ / 2];
-  std::nth_element(v.begin(), v.begin() + 1, v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2));
+  std::nth_element(v.begin(), v.begin() + 1,
+                   v.begin() + static_cast<std::ptrdiff_t>(n_intervals_ / 2));
   const int64_t low = v[1];
   return {median, (median - low) * 5 / 2};
 }
@@ -96,11 +97,14 @@ bool StereoPairer::decide(const Entry& left, bool force, Pair& out) {
       // the next one is at most J nearer.
       if (2 * d_before <= c.interval_ns) best = before;
       // Otherwise the next one is at most J farther, unless frames were lost in between.
-      else if (after) best = after->t_ns - left.t_ns <= d_before + c.jitter_ns ? after : before;
+      else if (after)
+        best = after->t_ns - left.t_ns <= d_before + c.jitter_ns ? after : before;
     } else {
       // Within half the shortest credible interval nothing later can be nearer.
-      if (c.interval_ns > 0 && 2 * d_before <= c.interval_ns - c.jitter_ns) best = before;
-      else if (after) best = after->t_ns - left.t_ns < d_before ? after : before;
+      if (c.interval_ns > 0 && 2 * d_before <= c.interval_ns - c.jitter_ns)
+        best = before;
+      else if (after)
+        best = after->t_ns - left.t_ns < d_before ? after : before;
     }
   } else {
     best = after;
@@ -122,7 +126,8 @@ bool StereoPairer::decide(const Entry& left, bool force, Pair& out) {
 
 StereoPairer::Followed StereoPairer::decide_as_recorded(const Entry& left, bool force, Pair& out) {
   // Decisions for left frames this stream does not have (not recorded) are passed over.
-  while (next_decision_ < decisions_.size() && decisions_[next_decision_].t_left_ns < left.t_ns) ++next_decision_;
+  while (next_decision_ < decisions_.size() && decisions_[next_decision_].t_left_ns < left.t_ns)
+    ++next_decision_;
   if (next_decision_ == decisions_.size() || decisions_[next_decision_].t_left_ns != left.t_ns)
     return Followed::kNoDecision;
   const int64_t t_right = decisions_[next_decision_].t_right_ns;
@@ -149,7 +154,8 @@ bool StereoPairer::pop(Pair& out) {
   if (nl_ == 0) return false;
   const Entry left = lefts_[lh_];
   const bool force = finished_ || left.t_ns < expire_before_ns_;
-  const Followed f = decisions_.empty() ? Followed::kNoDecision : decide_as_recorded(left, force, out);
+  const Followed f =
+      decisions_.empty() ? Followed::kNoDecision : decide_as_recorded(left, force, out);
   if (f == Followed::kWaiting) return false;
   if (f == Followed::kNoDecision && !decide(left, force, out)) return false;
   lh_ = (lh_ + 1) % kCapacity;

@@ -41,8 +41,8 @@ class StereoPairer {
     int handle = -1;
   };
   struct Pair {
-    Entry left, right;   ///< right.handle == -1 when unpaired
-    int64_t skew_ns = 0; ///< t_right - t_left
+    Entry left, right;    ///< right.handle == -1 when unpaired
+    int64_t skew_ns = 0;  ///< t_right - t_left
     bool paired() const { return right.handle >= 0; }
   };
   static constexpr size_t kCapacity = 16;
@@ -93,8 +93,8 @@ class StereoPairer {
 
   Params params_;
   std::array<Entry, kCapacity> lefts_{}, rights_{};
-  std::array<Cadence, kCapacity> right_cadence_{};       // per right frame
-  std::array<int64_t, kIntervalHistory> intervals_{};    // the right camera's latest, a ring
+  std::array<Cadence, kCapacity> right_cadence_{};     // per right frame
+  std::array<int64_t, kIntervalHistory> intervals_{};  // the right camera's latest, a ring
   size_t n_intervals_ = 0, next_interval_ = 0;
   int64_t last_right_t_ns_ = INT64_MIN;
   size_t lh_ = 0, nl_ = 0, rh_ = 0, nr_ = 0;

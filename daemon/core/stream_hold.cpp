@@ -27,11 +27,12 @@ constexpr uint8_t kMinBackgroundFrames = 3;
 // Marks pixels disturbed this epoch (inside the flow region, moving, or held): out |= a | b.
 // process() does it within its chunk loop where the region or the motion holds something, and
 // for the held pixels only on the rows that hold one.
-void disturb_span(const uint8_t* __restrict a, const uint8_t* __restrict b,
-                  uint8_t* __restrict out, int x0, int x1) {
+void disturb_span(const uint8_t* __restrict a, const uint8_t* __restrict b, uint8_t* __restrict out,
+                  int x0, int x1) {
   for (int x = x0; x < x1; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x] | b[x]);
 }
-STEREOFLOW_CLONES void or_row(const uint8_t* __restrict a, uint8_t* __restrict out, int x0, int x1) {
+STEREOFLOW_CLONES void or_row(const uint8_t* __restrict a, uint8_t* __restrict out, int x0,
+                              int x1) {
   for (int x = x0; x < x1; ++x) out[x] = static_cast<uint8_t>(out[x] | a[x]);
 }
 
@@ -88,7 +89,8 @@ void fill_row(const uint8_t* __restrict held, uint8_t* __restrict motion, uint8_
   }
   for (int c = x_lo / 8; c < std::min(x_hi / 8, chunks); ++c) {
     const int x0 = 8 * c, x1 = std::min(x0 + 8, w);
-    if (c < full ? load8(held + x0) == 0 : std::all_of(held + x0, held + x1, [](uint8_t v) { return v == 0; }))
+    if (c < full ? load8(held + x0) == 0
+                 : std::all_of(held + x0, held + x1, [](uint8_t v) { return v == 0; }))
       continue;
     const int c_lo = std::max(x0 - r, 0) / 8, c_hi = std::min(x1 - 1 + r, w - 1) / 8;
     bool any_motion = false;
@@ -121,8 +123,8 @@ constexpr int kVacatedMemoryFrames = 8;
 struct HoldConsts {
   float sc, sp, a, b, cg, kf2, kb2, lr2, alpha;
   int max_still;
-  bool seen_leaving;   // vacated only where something was seen leaving (below)
-  uint16_t frame;      // this frame's stamp; frame - 1 is the previous frame's
+  bool seen_leaving;  // vacated only where something was seen leaving (below)
+  uint16_t frame;     // this frame's stamp; frame - 1 is the previous frame's
 };
 typedef float F8 __attribute__((vector_size(32)));
 typedef int32_t I8 __attribute__((vector_size(32)));
@@ -150,9 +152,19 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
   S8 c, p;
   B8 mb, hb, nb, sb;
   U16x8 stv;
-  load_v(b0, bg); load_v(bl, bg - 1); load_v(br, bg + 1); load_v(bdv, bd); load_v(buv, bu);
-  load_v(ev0, ev); load_v(c, c16); load_v(p, p16); load_v(mb, m); load_v(hb, hd);
-  load_v(nb, bn); load_v(sb, s); load_v(stv, still);
+  load_v(b0, bg);
+  load_v(bl, bg - 1);
+  load_v(br, bg + 1);
+  load_v(bdv, bd);
+  load_v(buv, bu);
+  load_v(ev0, ev);
+  load_v(c, c16);
+  load_v(p, p16);
+  load_v(mb, m);
+  load_v(hb, hd);
+  load_v(nb, bn);
+  load_v(sb, s);
+  load_v(stv, still);
   const F8 cv = __builtin_convertvector(__builtin_convertvector(c, I8), F8) * k.sc;
   const F8 dc = cv - b0;
   const F8 dp = __builtin_convertvector(__builtin_convertvector(p, I8), F8) * k.sp - b0;
@@ -194,7 +206,10 @@ STEREOFLOW_CLONES int hold_chunk(const int16_t* __restrict c16, const int16_t* _
   const I8 vac_i = moving & bg_ok & ~out & (z < k.kb2) & seen;
   const B8 vac_out = __builtin_convertvector(vac_i & one, B8);
   store_v(vstamp, __builtin_convertvector(vac_i ? zero + static_cast<int>(k.frame) : lv32, U16x8));
-  store_v(hd, hd_out); store_v(ev, ev_out); store_v(still, st_out); store_v(vac, vac_out);
+  store_v(hd, hd_out);
+  store_v(ev, ev_out);
+  store_v(still, st_out);
+  store_v(vac, vac_out);
   const I8 o1 = out & one;
   return o1[0] + o1[1] + o1[2] + o1[3] + o1[4] + o1[5] + o1[6] + o1[7];
 }
@@ -207,7 +222,8 @@ STEREOFLOW_CLONES void vacated_row(const uint8_t* __restrict m0, const uint8_t* 
                                    const uint8_t* __restrict v1, const uint8_t* __restrict v2,
                                    uint8_t* __restrict out, int x0, int x1) {
   for (int x = x0; x < x1; ++x) {
-    const int nv = v0[x - 1] + v0[x] + v0[x + 1] + v1[x - 1] + v1[x + 1] + v2[x - 1] + v2[x] + v2[x + 1];
+    const int nv =
+        v0[x - 1] + v0[x] + v0[x + 1] + v1[x - 1] + v1[x + 1] + v2[x - 1] + v2[x] + v2[x + 1];
     const int nm = (m0[x - 1] != 0) + (m0[x] != 0) + (m0[x + 1] != 0) + (m1[x - 1] != 0) +
                    (m1[x + 1] != 0) + (m2[x - 1] != 0) + (m2[x] != 0) + (m2[x + 1] != 0);
     // Over the 3x3 window's motion pixels, the pixel included: vacated ones against the others
@@ -301,11 +317,23 @@ void StreamHold::set_params(const Params& p) {
 
 template <typename Archive>
 void StreamHold::state_io(Archive& a) {
-  a.io(background_); a.io(bg_frames_); a.io(held_); a.io(sum_); a.io(disturbed_); a.io(still_); a.io(evidence_);
-  a.io(epoch_frame_); a.io(sum_frames_); a.io(first_epoch_);
-  a.io(cumulative_gain_); a.io(have_background_); a.io(held_count_);
-  a.io(drift_x_); a.io(drift_y_);
-  a.io(left_); a.io(left_frame_);
+  a.io(background_);
+  a.io(bg_frames_);
+  a.io(held_);
+  a.io(sum_);
+  a.io(disturbed_);
+  a.io(still_);
+  a.io(evidence_);
+  a.io(epoch_frame_);
+  a.io(sum_frames_);
+  a.io(first_epoch_);
+  a.io(cumulative_gain_);
+  a.io(have_background_);
+  a.io(held_count_);
+  a.io(drift_x_);
+  a.io(drift_y_);
+  a.io(left_);
+  a.io(left_frame_);
 }
 template void StreamHold::state_io(StateWriter&);
 template void StreamHold::state_io(StateSizer&);
@@ -395,7 +423,8 @@ void StreamHold::track_background(bool sampled) {
     const float inv = 1.0f / static_cast<float>(sum_frames_);
     for (int y = 0; y < h; ++y) {
       adopt_row(sum_.ptr<float>(y), disturbed_.ptr<uint8_t>(y), background_.ptr<float>(y),
-                bg_frames_.ptr<uint8_t>(y), w, inv, static_cast<uint8_t>(std::min(sum_frames_, 255)));
+                bg_frames_.ptr<uint8_t>(y), w, inv,
+                static_cast<uint8_t>(std::min(sum_frames_, 255)));
     }
     return;
   }
@@ -421,8 +450,8 @@ void StreamHold::start_epoch() {
 
 void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a, float noise_b,
                          float noise_c, float gain, cv::Vec2f shift, const cv::Mat& region,
-                         const cv::Mat& recent, cv::Vec2f down,
-                         const RigidBlocks& rigid, cv::Mat& motion) {
+                         const cv::Mat& recent, cv::Vec2f down, const RigidBlocks& rigid,
+                         cv::Mat& motion) {
   vacated_valid_ = false;
   if (!params_.enabled) return;
   const int w = size_.width, h = size_.height;
@@ -487,14 +516,16 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     fill_bytes(left_, 0);
     left_frame_ = 2;
   }
-  const HoldConsts k{sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still, params_.vacated_seen_leaving, left_frame_};
+  const HoldConsts k{
+      sc, sp, a, b, cg, kf2, kb2, lr2, alpha, max_still, params_.vacated_seen_leaving, left_frame_};
   // Blocks in or next to a rigidly moving region.
   const bool use_rigid = rigid.hold != nullptr && rigid.cols > 0 && rigid.rows > 0 &&
                          rigid.hold->size() >= static_cast<size_t>(rigid.cols * rigid.rows);
   const int bpx = std::max(rigid.block_px, 1);
   // No block is suppressed (most frames): no chunk counts as rigid, as with no blocks at all.
-  const bool any_rigid = use_rigid && std::any_of(rigid.hold->begin(), rigid.hold->begin() + rigid.cols * rigid.rows,
-                                                  [](int v) { return v > 0; });
+  const bool any_rigid =
+      use_rigid && std::any_of(rigid.hold->begin(), rigid.hold->begin() + rigid.cols * rigid.rows,
+                               [](int v) { return v > 0; });
   if (any_rigid) {
     near_rigid_.assign(static_cast<size_t>(rigid.cols * rigid.rows), 0);
     for (int by = 0; by < rigid.rows; ++by) {
@@ -511,8 +542,9 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   for (int y = 0; y < h; ++y) {
     // (Only the visited chunks with a vacated pixel, [vac_lo_, vac_hi_), hold one.)
     if (vacated_rows_[static_cast<size_t>(y)])
-      std::memset(vacated_.ptr<uint8_t>(y) + vac_lo_[static_cast<size_t>(y)], 0,
-                  static_cast<size_t>(vac_hi_[static_cast<size_t>(y)] - vac_lo_[static_cast<size_t>(y)]));
+      std::memset(
+          vacated_.ptr<uint8_t>(y) + vac_lo_[static_cast<size_t>(y)], 0,
+          static_cast<size_t>(vac_hi_[static_cast<size_t>(y)] - vac_lo_[static_cast<size_t>(y)]));
     vacated_rows_[static_cast<size_t>(y)] = 0;
     vac_lo_[static_cast<size_t>(y)] = w;
     vac_hi_[static_cast<size_t>(y)] = 0;
@@ -552,7 +584,8 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     // while this row is scanned: the scan waited on their first loads (measured, perf).
     {
       const uint8_t* rg1 = region.ptr<uint8_t>(y + 1);
-      const uint8_t* hd1 = row_held_[static_cast<size_t>(y + 1)] ? held_.ptr<uint8_t>(y + 1) : nullptr;
+      const uint8_t* hd1 =
+          row_held_[static_cast<size_t>(y + 1)] ? held_.ptr<uint8_t>(y + 1) : nullptr;
       for (int x = 0; x < w; x += 64) {
         __builtin_prefetch(rg1 + x);
         if (hd1) __builtin_prefetch(hd1 + x);
@@ -561,7 +594,8 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     disturb_span(rg, m, dist, 0, x_beg);  // the border columns the chunks leave out
     disturb_span(rg, m, dist, std::max(x_end, x_beg), w);
     int row_count = 0, held_lo = w, held_hi = 0;
-    const uint8_t* nr = any_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
+    const uint8_t* nr =
+        any_rigid ? near_rigid_.data() + std::min(y / bpx, rigid.rows - 1) * rigid.cols : nullptr;
     const int16_t* c16 = cur.ptr<int16_t>(y);
     const int16_t* p16 = prev.ptr<int16_t>(y);
     const float* bg = background_.ptr<float>(y);
@@ -600,8 +634,9 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
       const bool rgd = nr && (nr[chunk_block_[static_cast<size_t>(x0 / 4)]] ||
                               nr[chunk_block_[static_cast<size_t>(x0 / 4 + 1)]]);
       uint8_t* vac = vac_row + x0;
-      const int held_here = hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0,
-                                       hd + x0, ev + x0, still + x0, rgd, bn + x0, vac, vstamp + x0, k);
+      const int held_here =
+          hold_chunk(c16 + x0, p16 + x0, bg + x0, bu + x0, bd + x0, m + x0, s + x0, hd + x0,
+                     ev + x0, still + x0, rgd, bn + x0, vac, vstamp + x0, k);
       if (held_here > 0) {
         held_lo = std::min(held_lo, x0);
         held_hi = x0 + 8;  // chunks come in order
@@ -617,9 +652,10 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
     // (most of the image).
     int x0 = 8;
     for (; x0 + 32 <= x_end; x0 += 32) {
-      const uint64_t any = load8(m + x0) | load8(m + x0 + 8) | load8(m + x0 + 16) | load8(m + x0 + 24) |
-                           load8(hs + x0) | load8(hs + x0 + 8) | load8(hs + x0 + 16) | load8(hs + x0 + 24) |
-                           load8(rg + x0) | load8(rg + x0 + 8) | load8(rg + x0 + 16) | load8(rg + x0 + 24);
+      const uint64_t any = load8(m + x0) | load8(m + x0 + 8) | load8(m + x0 + 16) |
+                           load8(m + x0 + 24) | load8(hs + x0) | load8(hs + x0 + 8) |
+                           load8(hs + x0 + 16) | load8(hs + x0 + 24) | load8(rg + x0) |
+                           load8(rg + x0 + 8) | load8(rg + x0 + 16) | load8(rg + x0 + 24);
       if (any == 0) continue;
       for (int c = 0; c < 32; c += 8) chunk(x0 + c);
     }
@@ -631,7 +667,8 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   }
   if (count < params_.min_held_px) {
     for (int y = 0; y < h && count > 0; ++y)
-      if (row_held_[static_cast<size_t>(y)]) std::memset(held_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
+      if (row_held_[static_cast<size_t>(y)])
+        std::memset(held_.ptr<uint8_t>(y), 0, static_cast<size_t>(w));
     std::fill(row_held_.begin(), row_held_.end(), 0);
     count = 0;
   }
@@ -646,8 +683,9 @@ void StreamHold::process(const cv::Mat& cur, const cv::Mat& prev, float noise_a,
   // Only rows that hold something (the held set is a few streams' worth of rows at most).
   for (int y = 1; y < h - 1; ++y) {
     if (!row_held_[static_cast<size_t>(y)]) continue;
-    fill_row(held_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), motion_row_.data(), chunk_motion_.data(), w,
-             params_.fill_gap_px, held_lo_[static_cast<size_t>(y)], held_hi_[static_cast<size_t>(y)]);
+    fill_row(held_.ptr<uint8_t>(y), motion.ptr<uint8_t>(y), motion_row_.data(),
+             chunk_motion_.data(), w, params_.fill_gap_px, held_lo_[static_cast<size_t>(y)],
+             held_hi_[static_cast<size_t>(y)]);
   }
 }
 

@@ -22,7 +22,8 @@ namespace stereoflow {
 /// renewed every background_frames frames (an epoch) with the epoch's mean at the pixels that
 /// nothing disturbed during the whole epoch (no motion, not held, outside the flow
 /// region): B never learns a stream that hangs still, nor one that arrived unseen and was seen
-/// within an epoch. And it keeps a set H of held pixels, with z = min((I_t − B)² / σ², 16) the normalised difference from B:
+/// within an epoch. And it keeps a set H of held pixels, with z = min((I_t − B)² / σ², 16) the
+/// normalised difference from B:
 /// - a pixel of this frame's motion mask (optionally only in stream-like components, see the
 ///   seed_* parameters) joins H when its change moved it away
 ///   from the background (|I_t − B| > |I_t−1 − B|) and z > foreground_sigma²: the stream
@@ -125,10 +126,9 @@ class StreamHold {
   /// and the held pixels for the seeds' shape test; down: unit
   /// falling direction.
   /// motion (CV_8UC1 0/255) is this frame's motion mask, to which the held pixels are added.
-  void process(const cv::Mat& smooth_curr, const cv::Mat& smooth_prev, float noise_a,
-               float noise_b, float noise_c, float gain, cv::Vec2f shift, const cv::Mat& region,
-               const cv::Mat& recent, cv::Vec2f down,
-               const RigidBlocks& rigid, cv::Mat& motion);
+  void process(const cv::Mat& smooth_curr, const cv::Mat& smooth_prev, float noise_a, float noise_b,
+               float noise_c, float gain, cv::Vec2f shift, const cv::Mat& region,
+               const cv::Mat& recent, cv::Vec2f down, const RigidBlocks& rigid, cv::Mat& motion);
   /// After process(): sets the pixels of `motion` (the frame's motion mask as the chain read
   /// it, 0/255) that show the background now to kVacatedMotion (1). A motion pixel that is not
   /// held shows the background when its z is below background_sigma²; the label is then the
@@ -172,30 +172,30 @@ class StreamHold {
   cv::Mat bg_frames_;   // CV_8UC1 frames B averages at the pixel (255: a whole epoch)
   cv::Mat held_;        // CV_8UC1 0/255
   cv::Mat vacated_;     // CV_8UC1 1 where this frame's motion has z < background_sigma²
-  std::vector<uint8_t> vacated_rows_;  // per row: vacated_ holds a 1 there
+  std::vector<uint8_t> vacated_rows_;   // per row: vacated_ holds a 1 there
   std::vector<int> vac_lo_, vac_hi_;    // per row: the columns [lo, hi) of its vacated chunks
-  std::vector<uint8_t> mark_rows_;  // two rows of mark_vacated()'s results, written a row late
-  bool vacated_valid_ = false;     // vacated_ belongs to the last process()
-  std::vector<uint8_t> row_held_;   // per row: it may hold a pixel (0: it holds none)...
+  std::vector<uint8_t> mark_rows_;      // two rows of mark_vacated()'s results, written a row late
+  bool vacated_valid_ = false;          // vacated_ belongs to the last process()
+  std::vector<uint8_t> row_held_;       // per row: it may hold a pixel (0: it holds none)...
   std::vector<int> held_lo_, held_hi_;  // ...within the columns [lo, hi) (after this frame)
-  std::vector<uint8_t> zero_row_;     // w zeros: the held row the scan reads where none is held
-  std::vector<int> chunk_block_;      // per chunk of 8: the rigid block columns of its ends,
+  std::vector<uint8_t> zero_row_;       // w zeros: the held row the scan reads where none is held
+  std::vector<int> chunk_block_;        // per chunk of 8: the rigid block columns of its ends,
   int chunk_block_px_ = 0, chunk_block_cols_ = 0;  // for blocks of this size, this many columns
   std::vector<uint8_t> motion_row_;    // scratch of the fill: a row's motion before it...
   std::vector<uint8_t> chunk_motion_;  // ...and which of its chunks of 8 hold motion
-  std::vector<uint8_t> near_rigid_;  // per rigid block: it or a neighbour is suppressed
-  cv::Mat sum_;         // CV_32FC1 sum of this epoch's normalised frames
-  cv::Mat disturbed_;   // CV_8UC1 pixels disturbed during this epoch
+  std::vector<uint8_t> near_rigid_;    // per rigid block: it or a neighbour is suppressed
+  cv::Mat sum_;                        // CV_32FC1 sum of this epoch's normalised frames
+  cv::Mat disturbed_;                  // CV_8UC1 pixels disturbed during this epoch
   int epoch_frame_ = 0;
   int sum_frames_ = 0;       // frames summed into sum_ this epoch
-  bool first_epoch_ = true;   // B is the running mean until the first epoch ends
-  cv::Mat still_;       // CV_16UC1 frames since a held pixel was last in the motion mask
-  cv::Mat left_;        // CV_16UC1 stamp of the last frame a pixel was vacated (0: never)
+  bool first_epoch_ = true;  // B is the running mean until the first epoch ends
+  cv::Mat still_;            // CV_16UC1 frames since a held pixel was last in the motion mask
+  cv::Mat left_;             // CV_16UC1 stamp of the last frame a pixel was vacated (0: never)
   uint16_t left_frame_ = 1;  // this frame's stamp (vacated_seen_leaving)
-  cv::Mat evidence_;    // CV_32FC1 running mean of (I − B)² / σ² of held pixels
+  cv::Mat evidence_;         // CV_32FC1 running mean of (I − B)² / σ² of held pixels
   // The shape test's images (and components_' buffers): allocated only when the test is on.
-  cv::Mat seeds_;       // CV_8UC1 stream-like components of union_ holding motion
-  cv::Mat union_;       // CV_8UC1 motion ∪ recent motion ∪ held
+  cv::Mat seeds_;  // CV_8UC1 stream-like components of union_ holding motion
+  cv::Mat union_;  // CV_8UC1 motion ∪ recent motion ∪ held
   SeededComponents components_;
   double cumulative_gain_ = 1.0;
   double drift_x_ = 0, drift_y_ = 0;  // leaky sum of the global image shifts (camera_move_px)

@@ -7,11 +7,16 @@ namespace stereoflow {
 
 const char* to_string(StreamFitStatus s) {
   switch (s) {
-    case StreamFitStatus::kNoPoints: return "no_points";
-    case StreamFitStatus::kTooShort: return "too_short";
-    case StreamFitStatus::kNotBallistic: return "not_ballistic";
-    case StreamFitStatus::kBallistic: return "ballistic";
-    case StreamFitStatus::kVertical: return "vertical";
+    case StreamFitStatus::kNoPoints:
+      return "no_points";
+    case StreamFitStatus::kTooShort:
+      return "too_short";
+    case StreamFitStatus::kNotBallistic:
+      return "not_ballistic";
+    case StreamFitStatus::kBallistic:
+      return "ballistic";
+    case StreamFitStatus::kVertical:
+      return "vertical";
   }
   return "?";
 }
@@ -127,7 +132,9 @@ void StreamModel::set_params(const Params& p) {
   reset();
 }
 
-int StreamModel::points_per_update() const { return params_.max_fit_points / (params_.history_updates + 1); }
+int StreamModel::points_per_update() const {
+  return params_.max_fit_points / (params_.history_updates + 1);
+}
 
 void StreamModel::reset() {
   for (auto& s : slots_) s.clear();
@@ -150,7 +157,12 @@ bool StreamModel::track_exit(const cv::Vec3d& exit, cv::Vec3d& velocity) {
     const ExitSample& e = motion_[static_cast<size_t>(k)];
     if (t_ns_ - e.t_ns > window_ns || e.t_ns > t_ns_) continue;
     const double t = (e.t_ns - t_ns_) * 1e-9;
-    st += t; sx += e.x; sy += e.y; stt += t * t; stx += t * e.x; sty += t * e.y;
+    st += t;
+    sx += e.x;
+    sy += e.y;
+    stt += t * t;
+    stx += t * e.x;
+    sty += t * e.y;
     t_min = n == 0 ? t : std::min(t_min, t);
     t_max = n == 0 ? t : std::max(t_max, t);
     ++n;
@@ -211,10 +223,14 @@ void StreamModel::fit(StreamFit& out) {
 
   // RANSAC on an even subset, sorted from the top down.
   const int m = std::min(n, params_.ransac_points);
-  for (int i = 0; i < m; ++i) subset_[static_cast<size_t>(i)] = static_cast<int>(static_cast<int64_t>(i) * n / m);
-  std::sort(subset_.begin(), subset_.begin() + m,
-            [&](int a, int b) { return pts_[static_cast<size_t>(a)][2] > pts_[static_cast<size_t>(b)][2]; });
-  auto sub = [&](int k) -> const cv::Vec3d& { return pts_[static_cast<size_t>(subset_[static_cast<size_t>(k)])]; };
+  for (int i = 0; i < m; ++i)
+    subset_[static_cast<size_t>(i)] = static_cast<int>(static_cast<int64_t>(i) * n / m);
+  std::sort(subset_.begin(), subset_.begin() + m, [&](int a, int b) {
+    return pts_[static_cast<size_t>(a)][2] > pts_[static_cast<size_t>(b)][2];
+  });
+  auto sub = [&](int k) -> const cv::Vec3d& {
+    return pts_[static_cast<size_t>(subset_[static_cast<size_t>(k)])];
+  };
   // The vertical line through the median xy.
   for (int k = 0; k < m; ++k) tmp_[static_cast<size_t>(k)] = sub(k)[0];
   const double mx = quantile(tmp_, m, 0.5);
@@ -269,7 +285,8 @@ void StreamModel::fit(StreamFit& out) {
   if (ballistic) {
     // d2_ holds each point's squared distance to cv_, so that a pass computes it once: the
     // weights and moments read it, the step's acceptance test writes the new curve's.
-    for (int i = 0; i < n; ++i) d2_[static_cast<size_t>(i)] = cv_.dist2(pts_[static_cast<size_t>(i)]);
+    for (int i = 0; i < n; ++i)
+      d2_[static_cast<size_t>(i)] = cv_.dist2(pts_[static_cast<size_t>(i)]);
     const int iterations = params_.refine_iterations + params_.odr_iterations;
     for (int iter = 0; iter < iterations && ballistic; ++iter) {
       const bool odr = iter >= params_.refine_iterations;
@@ -289,7 +306,10 @@ void StreamModel::fit(StreamFit& out) {
         sxy += w * dx * dy;
         syy += w * dy * dy;
       }
-      if (sw < 3) { ballistic = false; break; }
+      if (sw < 3) {
+        ballistic = false;
+        break;
+      }
       // A known exit point joins as one heavy point (a soft constraint through the spout).
       const double ws = has_exit_ ? params_.exit_point_weight * sw : 0.0;
       if (has_exit_) {
@@ -307,10 +327,16 @@ void StreamModel::fit(StreamFit& out) {
       syy -= W * my_ * my_;
       const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);
       double hx = std::cos(th), hy = std::sin(th);
-      if (hx * cv_.hx + hy * cv_.hy < 0) { hx = -hx; hy = -hy; }
+      if (hx * cv_.hx + hy * cv_.hy < 0) {
+        hx = -hx;
+        hy = -hy;
+      }
       // Re-express the old parabola in the new frame's d for the slopes of the weights.
       Curve nc = cv_;
-      nc.ox = ox; nc.oy = oy; nc.hx = hx; nc.hy = hy;
+      nc.ox = ox;
+      nc.oy = oy;
+      nc.hx = hx;
+      nc.hy = hy;
       N = cv::Matx33d::zeros();
       cv::Vec3d rhs(0, 0, 0);
       double swp = 0;
@@ -348,9 +374,14 @@ void StreamModel::fit(StreamFit& out) {
       }
       cv::Vec3d c;
       const bool solved = cv::solve(N, rhs, c, cv::DECOMP_CHOLESKY) && c[2] < 0;
-      if (!solved && !odr) { ballistic = false; break; }
+      if (!solved && !odr) {
+        ballistic = false;
+        break;
+      }
       if (!solved) break;
-      nc.c0 = c[0]; nc.c1 = c[1]; nc.c2 = c[2];
+      nc.c0 = c[0];
+      nc.c1 = c[1];
+      nc.c2 = c[2];
       double cost_new = 0;
       for (int i = 0; i < n; ++i) {
         const double q = nc.dist2(pts_[static_cast<size_t>(i)]);
@@ -398,7 +429,8 @@ void StreamModel::fit(StreamFit& out) {
       const double q_lo = quantile(tmp_, ni, 0.02), q_hi = quantile(tmp_, ni, 0.98);
       int k = 0;
       for (int i = 0; i < n; ++i)
-        if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(k++)] = cv_.e(pts_[static_cast<size_t>(i)]);
+        if (d2_[static_cast<size_t>(i)] < tau2)
+          tmp_[static_cast<size_t>(k++)] = cv_.e(pts_[static_cast<size_t>(i)]);
       e_lo = quantile(tmp_, k, 0.02);
       e_hi = quantile(tmp_, k, 0.98);
       // Travel along the stream beyond the spread across it (a vertical stream has as much of
@@ -406,12 +438,18 @@ void StreamModel::fit(StreamFit& out) {
       if ((q_hi - q_lo) - (e_hi - e_lo) < params_.min_horizontal_travel_m) ballistic = false;
       // Parcels travel towards the lower end.
       if (ballistic && cv_.z(q_lo) < cv_.z(q_hi)) {
-        cv_.hx = -cv_.hx; cv_.hy = -cv_.hy; cv_.c1 = -cv_.c1;
+        cv_.hx = -cv_.hx;
+        cv_.hy = -cv_.hy;
+        cv_.c1 = -cv_.c1;
         int j = 0;
         for (int i = 0; i < n; ++i)
-          if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(j++)] = cv_.d(pts_[static_cast<size_t>(i)]);
+          if (d2_[static_cast<size_t>(i)] < tau2)
+            tmp_[static_cast<size_t>(j++)] = cv_.d(pts_[static_cast<size_t>(i)]);
         d_hi = *std::max_element(tmp_.begin(), tmp_.begin() + j);
-        N(0, 1) = -N(0, 1); N(1, 0) = -N(1, 0); N(1, 2) = -N(1, 2); N(2, 1) = -N(2, 1);
+        N(0, 1) = -N(0, 1);
+        N(1, 0) = -N(1, 0);
+        N(1, 2) = -N(1, 2);
+        N(2, 1) = -N(2, 1);
       }
     } else {
       ballistic = false;
@@ -424,13 +462,16 @@ void StreamModel::fit(StreamFit& out) {
     {
       int k = 0;
       for (int i = 0; i < n; ++i)
-        if (d2_[static_cast<size_t>(i)] < tau2) tmp_[static_cast<size_t>(k++)] = pts_[static_cast<size_t>(i)][2];
+        if (d2_[static_cast<size_t>(i)] < tau2)
+          tmp_[static_cast<size_t>(k++)] = pts_[static_cast<size_t>(i)][2];
       z_top = quantile(tmp_, k, 0.99);
       out.height_span_m = quantile(tmp_, k, 0.98) - quantile(tmp_, k, 0.02);
     }
     out.origin = {cv_.ox, cv_.oy, 0};
     out.direction = {cv_.hx, cv_.hy, 0};
-    out.c0 = cv_.c0; out.c1 = cv_.c1; out.c2 = cv_.c2;
+    out.c0 = cv_.c0;
+    out.c1 = cv_.c1;
+    out.c2 = cv_.c2;
     if (out.height_span_m < params_.min_height_span_m) {
       out.status = StreamFitStatus::kTooShort;
       return;
@@ -489,13 +530,15 @@ void StreamModel::fit(StreamFit& out) {
     if (has_exit_) {
       // From the spout itself with the parcel's velocity: the plane crossing of
       // S + v tau - g tau^2 / 2 z.
-      const double a = -0.5 * g * nn[2], b = nn.dot(out.exit_velocity), cc = nn.dot(exit_) - k_plane;
+      const double a = -0.5 * g * nn[2], b = nn.dot(out.exit_velocity),
+                   cc = nn.dot(exit_) - k_plane;
       const double disc_s = b * b - 4 * a * cc;
       if (cc > 0 && disc_s >= 0) {
         const double tau_s = (-b - std::sqrt(disc_s)) / (2 * a);  // a < 0: the positive root
         if (tau_s > 0) {
           out.fall_time_s = tau_s;
-          out.landing_point = exit_ + tau_s * out.exit_velocity + cv::Vec3d(0, 0, -0.5 * g * tau_s * tau_s);
+          out.landing_point =
+              exit_ + tau_s * out.exit_velocity + cv::Vec3d(0, 0, -0.5 * g * tau_s * tau_s);
           out.landing_speed_mps = cv::norm(out.exit_velocity + cv::Vec3d(0, 0, -g * tau_s));
         }
       }
@@ -553,7 +596,8 @@ void StreamModel::fit(StreamFit& out) {
   }
   const double zi_lo = quantile(tmp_, ni, 0.02), zi_hi = quantile(tmp_, ni, 0.98);
   out.height_span_m = zi_hi - zi_lo;
-  if (out.inlier_share < params_.min_inlier_share || out.height_span_m < params_.min_height_span_m) {
+  if (out.inlier_share < params_.min_inlier_share ||
+      out.height_span_m < params_.min_height_span_m) {
     out.status = StreamFitStatus::kNotBallistic;
     return;
   }

@@ -25,11 +25,11 @@ StreamPlane opening_plane(const OpeningFit& fit);
 
 /// What the fit could say.
 enum class StreamFitStatus : uint8_t {
-  kNoPoints = 0,     ///< nothing to fit
-  kTooShort = 1,     ///< too few points or too little height to fit a fall
-  kNotBallistic = 2, ///< no falling parabola explains most points (blobs, a plume, clutter)
-  kBallistic = 3,    ///< a falling parabola with a resolved horizontal speed
-  kVertical = 4,     ///< a vertical line: the horizontal speed is below what the shape resolves
+  kNoPoints = 0,      ///< nothing to fit
+  kTooShort = 1,      ///< too few points or too little height to fit a fall
+  kNotBallistic = 2,  ///< no falling parabola explains most points (blobs, a plume, clutter)
+  kBallistic = 3,     ///< a falling parabola with a resolved horizontal speed
+  kVertical = 4,      ///< a vertical line: the horizontal speed is below what the shape resolves
 };
 const char* to_string(StreamFitStatus s);
 
@@ -61,19 +61,21 @@ struct StreamFit {
   /// moving), when known.
   cv::Vec3d exit_motion{0, 0, 0};
   bool exit_motion_known = false;
-  double exit_speed_mps = 0;         ///< |exit_velocity|; kBallistic only
-  bool exit_from_spout = false;      ///< exit_point from the set exit point
-  bool landing_valid = false;        ///< the curve reaches the landing plane below the exit
+  double exit_speed_mps = 0;     ///< |exit_velocity|; kBallistic only
+  bool exit_from_spout = false;  ///< exit_point from the set exit point
+  bool landing_valid = false;    ///< the curve reaches the landing plane below the exit
   /// Where the parcel leaving now will cross the plane: the curve's crossing moved by the
   /// exit's motion over the fall time (kVertical: the crossing).
   cv::Vec3d landing_point{0, 0, 0};
   cv::Vec3d crossing_point{0, 0, 0};  ///< where the fitted curve crosses the plane now
-  double landing_sigma_m = 0;        ///< 1-sigma horizontal radius, from the fit's covariance
-  double landing_speed_mps = 0;      ///< speed of the parcel leaving now there (kBallistic)
-  double fall_time_s = 0;            ///< exit -> landing (kBallistic)
-  bool landing_extrapolated = false; ///< the plane lies below the lowest inlier
+  double landing_sigma_m = 0;         ///< 1-sigma horizontal radius, from the fit's covariance
+  double landing_speed_mps = 0;       ///< speed of the parcel leaving now there (kBallistic)
+  double fall_time_s = 0;             ///< exit -> landing (kBallistic)
+  bool landing_extrapolated = false;  ///< the plane lies below the lowest inlier
 
-  bool fitted() const { return status == StreamFitStatus::kBallistic || status == StreamFitStatus::kVertical; }
+  bool fitted() const {
+    return status == StreamFitStatus::kBallistic || status == StreamFitStatus::kVertical;
+  }
   /// Curve point and velocity at travel d (kBallistic).
   cv::Vec3d point_at(double d) const;
   cv::Vec3d velocity_at(double d) const;
@@ -108,7 +110,7 @@ class StreamModel {
     /// Below this share of inliers: kNotBallistic.
     double min_inlier_share = 0.5;
     int ransac_iterations = 64;
-    int ransac_points = 256;  ///< points the hypotheses are scored on
+    int ransac_points = 256;    ///< points the hypotheses are scored on
     int refine_iterations = 6;  ///< Sampson-weighted (first-order distance) least squares
     int odr_iterations = 4;     ///< then orthogonal-distance Gauss-Newton steps
     /// A top of the inliers within this height of the fitted apex is the apex (exit velocity
@@ -137,11 +139,17 @@ class StreamModel {
   /// points: world frame, this update's stream points. `out` is overwritten.
   void update(const std::vector<cv::Point3f>& points, int64_t t_ns, StreamFit& out);
   /// The plane the landing point is computed on (the receiver's rim plane); replaces landing_z_m.
-  void set_landing_plane(const StreamPlane& p) { plane_ = p; has_plane_ = true; }
+  void set_landing_plane(const StreamPlane& p) {
+    plane_ = p;
+    has_plane_ = true;
+  }
   void clear_landing_plane() { has_plane_ = false; }
   /// The spout when known (a planner's cone apex, the source container's spout): the exit is
   /// taken on the curve at its horizontal position instead of at the top of the points.
-  void set_exit_point(const cv::Vec3d& p) { exit_ = p; has_exit_ = true; }
+  void set_exit_point(const cv::Vec3d& p) {
+    exit_ = p;
+    has_exit_ = true;
+  }
   void clear_exit_point() { has_exit_ = false; }
   /// Forgets the history.
   void reset();

@@ -7,9 +7,12 @@ namespace stereoflow {
 
 const char* to_string(StreamSpeedSource s) {
   switch (s) {
-    case StreamSpeedSource::kNone: return "none";
-    case StreamSpeedSource::kBallistic: return "ballistic";
-    case StreamSpeedSource::kTexture: return "texture";
+    case StreamSpeedSource::kNone:
+      return "none";
+    case StreamSpeedSource::kBallistic:
+      return "ballistic";
+    case StreamSpeedSource::kTexture:
+      return "texture";
   }
   return "?";
 }
@@ -102,7 +105,8 @@ void StreamSpeed::process(const StreamFit& fit, const cv::Mat& gray_left, int64_
     const double dt = (t_ns - prev_t_) * 1e-9;
     const double vh = fit.horizontal_speed_mps;
     const double tau0 = 0, tau1 = (fit.end_travel_m - fit.exit_travel_m) / vh;
-    const int n = std::min(params_.max_samples, static_cast<int>((tau1 - tau0) / params_.sample_dt_s) + 1);
+    const int n =
+        std::min(params_.max_samples, static_cast<int>((tau1 - tau0) / params_.sample_dt_s) + 1);
     if (n >= params_.min_overlap) {
       sample_profile(fit, tau0, n, gray_left, T_world_camera, a_);
       sample_profile(fit, tau0, n, prev_, prev_T_, b_);
@@ -117,21 +121,28 @@ void StreamSpeed::process(const StreamFit& fit, const cv::Mat& gray_left, int64_
           const int i = static_cast<int>(kb);
           const double f = kb - i;
           const float A = a_[static_cast<size_t>(k)];
-          const float B0 = b_[static_cast<size_t>(i)], B1 = b_[static_cast<size_t>(std::min(i + 1, n - 1))];
+          const float B0 = b_[static_cast<size_t>(i)],
+                      B1 = b_[static_cast<size_t>(std::min(i + 1, n - 1))];
           if (std::isnan(A) || std::isnan(B0) || std::isnan(B1)) continue;
           const double B = B0 + f * (B1 - B0);
-          sa += A; sb += B; saa += A * A; sbb += B * B; sab += A * B;
+          sa += A;
+          sb += B;
+          saa += A * A;
+          sbb += B * B;
+          sab += A * B;
           ++m;
         }
         if (m < params_.min_overlap) return false;
         const double va = saa - sa * sa / m, vb = sbb - sb * sb / m;
-        if (va / m < params_.min_contrast * params_.min_contrast || vb / m < params_.min_contrast * params_.min_contrast)
+        if (va / m < params_.min_contrast * params_.min_contrast ||
+            vb / m < params_.min_contrast * params_.min_contrast)
           return false;
         score = (sab - sa * sb / m) / std::sqrt(va * vb);
         return true;
       };
       // The score on the fine grid of ratios, min_ratio + i * ratio_step (-2: unmeasurable).
-      const int steps = static_cast<int>((params_.max_ratio - params_.min_ratio) / params_.ratio_step + 0.5);
+      const int steps =
+          static_cast<int>((params_.max_ratio - params_.min_ratio) / params_.ratio_step + 0.5);
       auto score_at = [&](int i) {
         double s = -2;
         if (i < 0 || i > steps || !ncc(params_.min_ratio + i * params_.ratio_step, s)) return -2.0;
@@ -144,18 +155,31 @@ void StreamSpeed::process(const StreamFit& fit, const cv::Mat& gray_left, int64_
       double best = -2;
       for (int i = 0; i <= steps; i += K) {
         const double s = score_at(i);
-        if (s > best) { best = s; best_i = i; }
+        if (s > best) {
+          best = s;
+          best_i = i;
+        }
       }
       if (K > 1 && steps % K != 0) {
         const double s = score_at(steps);
-        if (s > best) { best = s; best_i = steps; }
+        if (s > best) {
+          best = s;
+          best_i = steps;
+        }
       }
-      double prev_s = best_i >= 0 ? score_at(best_i - 1) : -2, next_s = best_i >= 0 ? score_at(best_i + 1) : -2;
+      double prev_s = best_i >= 0 ? score_at(best_i - 1) : -2,
+             next_s = best_i >= 0 ? score_at(best_i + 1) : -2;
       while (best > -2 && (prev_s > best || next_s > best)) {
         if (prev_s > next_s) {
-          next_s = best; best = prev_s; --best_i; prev_s = score_at(best_i - 1);
+          next_s = best;
+          best = prev_s;
+          --best_i;
+          prev_s = score_at(best_i - 1);
         } else {
-          prev_s = best; best = next_s; ++best_i; next_s = score_at(best_i + 1);
+          prev_s = best;
+          best = next_s;
+          ++best_i;
+          next_s = score_at(best_i + 1);
         }
       }
       const double best_r = params_.min_ratio + best_i * params_.ratio_step;

@@ -49,16 +49,17 @@ struct FlowDynamics {
 class StreamSpeed {
  public:
   struct Params {
-    double sample_dt_s = 0.001;   ///< flight-time step of the profile samples
+    double sample_dt_s = 0.001;  ///< flight-time step of the profile samples
     int max_samples = 400;
     double min_ratio = 0.5, max_ratio = 2.0, ratio_step = 0.01;
     /// The search scores every coarse_steps-th ratio, then climbs to the peak in ratio_step.
     int coarse_steps = 4;
-    double min_score = 0.6;       ///< normalised correlation below this: unmeasured
-    double min_contrast = 4.0;    ///< gray-level standard deviation of a profile below this: no texture
-    int min_overlap = 30;         ///< samples the two profiles must share
+    double min_score = 0.6;  ///< normalised correlation below this: unmeasured
+    double min_contrast =
+        4.0;               ///< gray-level standard deviation of a profile below this: no texture
+    int min_overlap = 30;  ///< samples the two profiles must share
     double max_frame_gap_s = 0.05;  ///< an older previous frame is not used
-    int across_px = 1;            ///< samples +-this many pixels across the stream are averaged
+    int across_px = 1;              ///< samples +-this many pixels across the stream are averaged
     /// Report the texture-measured speed as the flow speed (source kTexture). Off: the
     /// measurement is reported as a check (texture_speed_ratio) and the speed is the fit's;
     /// see docs/algorithms/stream_model.md for why.
@@ -71,14 +72,14 @@ class StreamSpeed {
   /// fit: this update's fit; gray_left: this update's rectified left frame (may be empty: no
   /// texture measurement); width_m: the stream's measured width (the summary's), for the rate.
   /// Fills everything in `out` but `out.fit`.
-  void process(const StreamFit& fit, const cv::Mat& gray_left, int64_t t_ns, const cv::Matx44d& T_world_camera,
-               double width_m, FlowDynamics& out);
+  void process(const StreamFit& fit, const cv::Mat& gray_left, int64_t t_ns,
+               const cv::Matx44d& T_world_camera, double width_m, FlowDynamics& out);
   void reset() { has_prev_ = false; }
   const Params& params() const { return params_; }
 
  private:
-  int sample_profile(const StreamFit& fit, double tau0, int n, const cv::Mat& gray, const cv::Matx44d& T_world_camera,
-                     std::vector<float>& out) const;
+  int sample_profile(const StreamFit& fit, double tau0, int n, const cv::Mat& gray,
+                     const cv::Matx44d& T_world_camera, std::vector<float>& out) const;
 
   const Rectifier& rect_;
   Params params_;

@@ -40,8 +40,8 @@ cv::Mat read_distortion(const cv::FileStorage& fs, const std::string& file, cons
   d = d.reshape(1, 1);
   const int n = d.cols;
   if (n != 4 && n != 5 && n != 8 && n != 12 && n != 14)
-    throw InputError(file + ": " + key, "expected 4, 5, 8, 12 or 14 coefficients, got " +
-                                            std::to_string(n));
+    throw InputError(file + ": " + key,
+                     "expected 4, 5, 8, 12 or 14 coefficients, got " + std::to_string(n));
   return d.clone();
 }
 

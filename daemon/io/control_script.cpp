@@ -12,7 +12,8 @@ namespace stereoflow {
 namespace {
 
 YAML::Node load_yaml_file(const std::filesystem::path& path) {
-  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
+  if (const std::string why = file_problem(path); !why.empty())
+    throw InputError(path.string(), why);
   try {
     return YAML::LoadFile(path.string());
   } catch (const YAML::Exception& e) {
@@ -24,25 +25,30 @@ std::string idx(const std::string& path, const char* key, size_t i) {
   return path + (path.empty() ? "" : ".") + key + "[" + std::to_string(i) + "]";
 }
 
-const EnumNames<RoiFrame> kFrameNames = {{"world", RoiFrame::kWorld}, {"container", RoiFrame::kContainer}};
-const EnumNames<SourceContainerModel::Shape> kShapeNames = {{"box", SourceContainerModel::Shape::kBox},
-                                                       {"cylinder", SourceContainerModel::Shape::kCylinder},
-                                                       {"prism", SourceContainerModel::Shape::kPrism}};
+const EnumNames<RoiFrame> kFrameNames = {{"world", RoiFrame::kWorld},
+                                         {"container", RoiFrame::kContainer}};
+const EnumNames<SourceContainerModel::Shape> kShapeNames = {
+    {"box", SourceContainerModel::Shape::kBox},
+    {"cylinder", SourceContainerModel::Shape::kCylinder},
+    {"prism", SourceContainerModel::Shape::kPrism}};
 
-RoiBox parse_box(const YAML::Node& n, RoiApply dflt, const std::string& file, const std::string& p) {
+RoiBox parse_box(const YAML::Node& n, RoiApply dflt, const std::string& file,
+                 const std::string& p) {
   yaml_reject_unknown(n, {"min", "max", "apply", "frame"}, file, p);
   RoiBox b;
   yaml_read_vec3(n, "min", b.min, file, p, true);
   yaml_read_vec3(n, "max", b.max, file, p, true);
   for (int i = 0; i < 3; ++i)
-    if (b.min[i] > b.max[i]) throw InputError(yaml_where(file, n, p), "min must be <= max on every axis");
+    if (b.min[i] > b.max[i])
+      throw InputError(yaml_where(file, n, p), "min must be <= max on every axis");
   b.apply = n["apply"] ? parse_roi_apply(n["apply"], file, p + ".apply") : dflt;
   read_enum(n, "frame", b.frame, kFrameNames, file, p);
   return b;
 }
 
 // A rigid 4x4 at node[key]: 16 finite numbers, row-major, orthonormal rotation, last row 0 0 0 1.
-cv::Matx44d parse_pose(const YAML::Node& node, const char* key, const std::string& file, const std::string& pp) {
+cv::Matx44d parse_pose(const YAML::Node& node, const char* key, const std::string& file,
+                       const std::string& pp) {
   cv::Matx44d T;
   const YAML::Node m = node[key];
   const std::string path = pp + "." + key;
@@ -56,7 +62,8 @@ cv::Matx44d parse_pose(const YAML::Node& node, const char* key, const std::strin
       v = NAN;
     }
     if (!std::isfinite(v))
-      throw InputError(yaml_where(file, m[k], path + "[" + std::to_string(k) + "]"), "expected a finite number");
+      throw InputError(yaml_where(file, m[k], path + "[" + std::to_string(k) + "]"),
+                       "expected a finite number");
     T(k / 4, k % 4) = v;
   }
   // A pose must be rigid: the rotation block orthonormal and the last row 0 0 0 1.
@@ -71,18 +78,21 @@ cv::Matx44d parse_pose(const YAML::Node& node, const char* key, const std::strin
 }
 
 void emit_pose(YAML::Emitter& out, const char* entry, const char* key, const cv::Matx44d& T) {
-  out << YAML::Key << entry << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key << key << YAML::Value
-      << YAML::Flow << YAML::BeginSeq;
+  out << YAML::Key << entry << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key << key
+      << YAML::Value << YAML::Flow << YAML::BeginSeq;
   for (int k = 0; k < 16; ++k) out << T(k / 4, k % 4);
   out << YAML::EndSeq << YAML::EndMap;
 }
 
-SourceContainerModel parse_container(const YAML::Node& n, const std::string& file, const std::string& p) {
-  yaml_reject_unknown(n, {"shape", "min", "max", "radius_m", "z_min_m", "z_max_m", "polygon", "spout", "margin_px",
-                          "margin_m", "keep_radius_m", "keep_length_m", "exit_velocity"},
+SourceContainerModel parse_container(const YAML::Node& n, const std::string& file,
+                                     const std::string& p) {
+  yaml_reject_unknown(n,
+                      {"shape", "min", "max", "radius_m", "z_min_m", "z_max_m", "polygon", "spout",
+                       "margin_px", "margin_m", "keep_radius_m", "keep_length_m", "exit_velocity"},
                       file, p);
   SourceContainerModel c;
-  if (!n["shape"]) throw InputError(yaml_where(file, n, p + ".shape"), "missing key (box, cylinder or prism)");
+  if (!n["shape"])
+    throw InputError(yaml_where(file, n, p + ".shape"), "missing key (box, cylinder or prism)");
   read_enum(n, "shape", c.shape, kShapeNames, file, p);
   yaml_read_vec3(n, "spout", c.spout, file, p, true);
   if (c.shape == SourceContainerModel::Shape::kBox) {
@@ -100,15 +110,18 @@ SourceContainerModel parse_container(const YAML::Node& n, const std::string& fil
   }
   if (c.shape == SourceContainerModel::Shape::kPrism) {
     const YAML::Node poly = n["polygon"];
-    if (!poly || !poly.IsSequence()) throw InputError(yaml_where(file, n, p + ".polygon"), "expected a list of [x, y]");
+    if (!poly || !poly.IsSequence())
+      throw InputError(yaml_where(file, n, p + ".polygon"), "expected a list of [x, y]");
     for (size_t i = 0; i < poly.size(); ++i) {
       const std::string pi = p + ".polygon[" + std::to_string(i) + "]";
       cv::Vec2d v(NAN, NAN);
       try {
-        if (poly[i].IsSequence() && poly[i].size() == 2) v = {poly[i][0].as<double>(), poly[i][1].as<double>()};
+        if (poly[i].IsSequence() && poly[i].size() == 2)
+          v = {poly[i][0].as<double>(), poly[i][1].as<double>()};
       } catch (const YAML::Exception&) {
       }
-      if (!std::isfinite(v[0]) || !std::isfinite(v[1])) throw InputError(yaml_where(file, poly[i], pi), "expected [x, y]");
+      if (!std::isfinite(v[0]) || !std::isfinite(v[1]))
+        throw InputError(yaml_where(file, poly[i], pi), "expected [x, y]");
       c.polygon.push_back(v);
     }
   }
@@ -123,7 +136,9 @@ SourceContainerModel parse_container(const YAML::Node& n, const std::string& fil
 }
 
 void emit_container(YAML::Emitter& out, const SourceContainerModel& c) {
-  auto vec = [&](const cv::Vec3d& v) { out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq; };
+  auto vec = [&](const cv::Vec3d& v) {
+    out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << v[2] << YAML::EndSeq;
+  };
   out << YAML::BeginMap << YAML::Key << "shape" << YAML::Value << enum_name(kShapeNames, c.shape);
   if (c.shape == SourceContainerModel::Shape::kBox) {
     out << YAML::Key << "min" << YAML::Value;
@@ -131,19 +146,23 @@ void emit_container(YAML::Emitter& out, const SourceContainerModel& c) {
     out << YAML::Key << "max" << YAML::Value;
     vec(c.box_max);
   } else {
-    if (c.shape == SourceContainerModel::Shape::kCylinder) out << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
+    if (c.shape == SourceContainerModel::Shape::kCylinder)
+      out << YAML::Key << "radius_m" << YAML::Value << c.radius_m;
     if (c.shape == SourceContainerModel::Shape::kPrism) {
       out << YAML::Key << "polygon" << YAML::Value << YAML::Flow << YAML::BeginSeq;
-      for (const cv::Vec2d& v : c.polygon) out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
+      for (const cv::Vec2d& v : c.polygon)
+        out << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
       out << YAML::EndSeq;
     }
-    out << YAML::Key << "z_min_m" << YAML::Value << c.z_min_m << YAML::Key << "z_max_m" << YAML::Value << c.z_max_m;
+    out << YAML::Key << "z_min_m" << YAML::Value << c.z_min_m << YAML::Key << "z_max_m"
+        << YAML::Value << c.z_max_m;
   }
   out << YAML::Key << "spout" << YAML::Value;
   vec(c.spout);
-  out << YAML::Key << "margin_px" << YAML::Value << c.margin_px << YAML::Key << "margin_m" << YAML::Value << c.margin_m
-      << YAML::Key << "keep_radius_m" << YAML::Value << c.keep_radius_m << YAML::Key << "keep_length_m"
-      << YAML::Value << c.keep_length_m << YAML::Key << "exit_velocity" << YAML::Value;
+  out << YAML::Key << "margin_px" << YAML::Value << c.margin_px << YAML::Key << "margin_m"
+      << YAML::Value << c.margin_m << YAML::Key << "keep_radius_m" << YAML::Value << c.keep_radius_m
+      << YAML::Key << "keep_length_m" << YAML::Value << c.keep_length_m << YAML::Key
+      << "exit_velocity" << YAML::Value;
   vec(c.exit_velocity);
   out << YAML::EndMap;
 }
@@ -152,9 +171,12 @@ void emit_container(YAML::Emitter& out, const SourceContainerModel& c) {
 
 const char* roi_apply_name(RoiApply a) {
   switch (a) {
-    case RoiApply::kImage: return "image";
-    case RoiApply::kPoints: return "points";
-    default: return "both";
+    case RoiApply::kImage:
+      return "image";
+    case RoiApply::kPoints:
+      return "points";
+    default:
+      return "both";
   }
 }
 
@@ -181,14 +203,16 @@ Roi parse_roi(const YAML::Node& node, const std::string& file, const std::string
     for (size_t i = 0; i < cones.size(); ++i) {
       const YAML::Node c = cones[i];
       const std::string p = idx(path, "cones", i);
-      yaml_reject_unknown(c, {"apex", "axis", "half_angle_deg", "length_m", "apply", "frame"}, file, p);
+      yaml_reject_unknown(c, {"apex", "axis", "half_angle_deg", "length_m", "apply", "frame"}, file,
+                          p);
       RoiCone cone;
       yaml_read_vec3(c, "apex", cone.apex, file, p, true);
       yaml_read_vec3(c, "axis", cone.axis, file, p, true);
       const double n = cv::norm(cone.axis);
       if (!(n > 1e-9)) throw InputError(yaml_where(file, c, p + ".axis"), "must be non-zero");
       cone.axis /= n;
-      if (!c["half_angle_deg"]) throw InputError(yaml_where(file, c, p + ".half_angle_deg"), "missing key");
+      if (!c["half_angle_deg"])
+        throw InputError(yaml_where(file, c, p + ".half_angle_deg"), "missing key");
       if (!c["length_m"]) throw InputError(yaml_where(file, c, p + ".length_m"), "missing key");
       yaml_read(c, "half_angle_deg", cone.half_angle_deg, file, p, 1e-6, 89.999);
       yaml_read(c, "length_m", cone.length_m, file, p, 1e-6, 100.0);
@@ -219,7 +243,8 @@ void emit_roi(YAML::Emitter& out, const Roi& roi) {
       out << YAML::Key << "max" << YAML::Value;
       vec(b.max);
       out << YAML::Key << "apply" << YAML::Value << roi_apply_name(b.apply);
-      if (b.frame != RoiFrame::kWorld) out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, b.frame);
+      if (b.frame != RoiFrame::kWorld)
+        out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, b.frame);
       out << YAML::EndMap;
     }
     out << YAML::EndSeq;
@@ -235,7 +260,8 @@ void emit_roi(YAML::Emitter& out, const Roi& roi) {
       out << YAML::Key << "half_angle_deg" << YAML::Value << c.half_angle_deg;
       out << YAML::Key << "length_m" << YAML::Value << c.length_m;
       out << YAML::Key << "apply" << YAML::Value << roi_apply_name(c.apply);
-      if (c.frame != RoiFrame::kWorld) out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, c.frame);
+      if (c.frame != RoiFrame::kWorld)
+        out << YAML::Key << "frame" << YAML::Value << enum_name(kFrameNames, c.frame);
       out << YAML::EndMap;
     }
     out << YAML::EndSeq;
@@ -251,13 +277,16 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
   const YAML::Node root = load_yaml_file(path);
   std::vector<ControlEntry> out;
   if (root.IsNull()) return out;
-  if (!root.IsSequence()) throw InputError(yaml_where(file, root, ""), "expected a list of entries");
+  if (!root.IsSequence())
+    throw InputError(yaml_where(file, root, ""), "expected a list of entries");
   for (size_t i = 0; i < root.size(); ++i) {
     const YAML::Node e = root[i];
     const std::string p = "[" + std::to_string(i) + "]";
-    yaml_reject_unknown(e, {"t_ns", "set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "stage",
-                            "set_source_container", "clear_source_container", "set_container_pose"},
-                        file, p);
+    yaml_reject_unknown(
+        e,
+        {"t_ns", "set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "stage",
+         "set_source_container", "clear_source_container", "set_container_pose"},
+        file, p);
     ControlEntry ce;
     if (!e["t_ns"]) throw InputError(yaml_where(file, e, p + ".t_ns"), "missing key");
     try {
@@ -266,23 +295,30 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
       throw InputError(yaml_where(file, e["t_ns"], p + ".t_ns"), "expected an integer (ns)");
     }
     int n = 0;
-    for (const char* k : {"set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow", "set_source_container",
-                          "clear_source_container", "set_container_pose"})
+    for (const char* k : {"set_roi", "clear_roi", "set_camera_pose", "set_params", "restart_flow",
+                          "set_source_container", "clear_source_container", "set_container_pose"})
       n += e[k] ? 1 : 0;
     if (n != 1)
-      throw InputError(yaml_where(file, e, p),
-                       "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow, "
-                       "set_source_container, clear_source_container, set_container_pose");
+      throw InputError(
+          yaml_where(file, e, p),
+          "needs exactly one of set_roi, clear_roi, set_camera_pose, set_params, restart_flow, "
+          "set_source_container, clear_source_container, set_container_pose");
     if (e["stage"]) {
       if (!e["set_params"] && !e["restart_flow"] && !e["set_camera_pose"])
         throw InputError(yaml_where(file, e["stage"], p + ".stage"),
                          "only set_params, restart_flow and set_camera_pose take a stage");
       const std::string st = e["stage"].IsScalar() ? e["stage"].Scalar() : "";
-      if (st == "all") ce.stage = ControlEntry::Stage::kAll;
-      else if (st == "left") ce.stage = ControlEntry::Stage::kLeft;
-      else if (st == "right") ce.stage = ControlEntry::Stage::kRight;
-      else if (st == "stereo") ce.stage = ControlEntry::Stage::kStereo;
-      else throw InputError(yaml_where(file, e["stage"], p + ".stage"), "expected all, left, right or stereo");
+      if (st == "all")
+        ce.stage = ControlEntry::Stage::kAll;
+      else if (st == "left")
+        ce.stage = ControlEntry::Stage::kLeft;
+      else if (st == "right")
+        ce.stage = ControlEntry::Stage::kRight;
+      else if (st == "stereo")
+        ce.stage = ControlEntry::Stage::kStereo;
+      else
+        throw InputError(yaml_where(file, e["stage"], p + ".stage"),
+                         "expected all, left, right or stereo");
     }
     if (e["set_params"]) {
       ce.kind = ControlEntry::Kind::kSetParams;
@@ -296,20 +332,23 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
         const Tunable* t = find_tunable(name, &suggestion);
         if (!t)
           throw InputError(yaml_where(file, kv.first, pp + "." + name),
-                           "unknown parameter" + (suggestion.empty() ? "" : " (did you mean '" + suggestion + "'?)"));
+                           "unknown parameter" +
+                               (suggestion.empty() ? "" : " (did you mean '" + suggestion + "'?)"));
         double v = NAN;
         try {
           v = kv.second.as<double>();
         } catch (const YAML::Exception&) {
         }
         const std::string problem = tunable_value_problem(*t, v);
-        if (!problem.empty()) throw InputError(yaml_where(file, kv.second, pp + "." + name), problem);
+        if (!problem.empty())
+          throw InputError(yaml_where(file, kv.second, pp + "." + name), problem);
         ce.params.emplace_back(name, v);
       }
     } else if (e["restart_flow"]) {
       ce.kind = ControlEntry::Kind::kRestartFlow;
       if (ce.stage == ControlEntry::Stage::kStereo)
-        throw InputError(yaml_where(file, e["stage"], p + ".stage"), "restart_flow is for a flow stage (all, left, right)");
+        throw InputError(yaml_where(file, e["stage"], p + ".stage"),
+                         "restart_flow is for a flow stage (all, left, right)");
     } else if (e["set_roi"]) {
       ce.kind = ControlEntry::Kind::kSetRoi;
       ce.roi = parse_roi(e["set_roi"], file, p + ".set_roi");
@@ -340,15 +379,20 @@ std::vector<ControlEntry> load_control_script(const std::filesystem::path& path)
 
 const char* control_stage_name(ControlEntry::Stage s) {
   switch (s) {
-    case ControlEntry::Stage::kLeft: return "left";
-    case ControlEntry::Stage::kRight: return "right";
-    case ControlEntry::Stage::kStereo: return "stereo";
-    case ControlEntry::Stage::kAll: break;
+    case ControlEntry::Stage::kLeft:
+      return "left";
+    case ControlEntry::Stage::kRight:
+      return "right";
+    case ControlEntry::Stage::kStereo:
+      return "stereo";
+    case ControlEntry::Stage::kAll:
+      break;
   }
   return "all";
 }
 
-void save_control_script(const std::filesystem::path& path, const std::vector<ControlEntry>& entries) {
+void save_control_script(const std::filesystem::path& path,
+                         const std::vector<ControlEntry>& entries) {
   YAML::Emitter out;
   out.SetDoublePrecision(17);  // values read back bit for bit (a replay sets what the live run set)
   out << YAML::BeginSeq;
@@ -360,7 +404,8 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
         emit_roi(out, e.roi);
         break;
       case ControlEntry::Kind::kClearRoi:
-        out << YAML::Key << "clear_roi" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
+        out << YAML::Key << "clear_roi" << YAML::Value << YAML::Flow << YAML::BeginMap
+            << YAML::EndMap;
         break;
       case ControlEntry::Kind::kSetCameraPose:
         if (e.stage != ControlEntry::Stage::kAll)
@@ -372,7 +417,8 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
         emit_container(out, e.container);
         break;
       case ControlEntry::Kind::kClearSourceContainer:
-        out << YAML::Key << "clear_source_container" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
+        out << YAML::Key << "clear_source_container" << YAML::Value << YAML::Flow << YAML::BeginMap
+            << YAML::EndMap;
         break;
       case ControlEntry::Kind::kSetContainerPose:
         emit_pose(out, "set_container_pose", "T_world_container", e.T_world_container);
@@ -387,7 +433,8 @@ void save_control_script(const std::filesystem::path& path, const std::vector<Co
       case ControlEntry::Kind::kRestartFlow:
         if (e.stage != ControlEntry::Stage::kAll)
           out << YAML::Key << "stage" << YAML::Value << control_stage_name(e.stage);
-        out << YAML::Key << "restart_flow" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::EndMap;
+        out << YAML::Key << "restart_flow" << YAML::Value << YAML::Flow << YAML::BeginMap
+            << YAML::EndMap;
         break;
     }
     out << YAML::EndMap;

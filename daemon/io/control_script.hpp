@@ -10,8 +10,8 @@
 #include <utility>
 #include <vector>
 
-#include <opencv2/core.hpp>
 #include <yaml-cpp/yaml.h>
+#include <opencv2/core.hpp>
 
 #include "daemon/core/roi.hpp"
 #include "daemon/core/source_container.hpp"
@@ -44,10 +44,10 @@ struct ControlEntry {
   int64_t t_ns = 0;
   Kind kind = Kind::kClearRoi;
   Stage stage = Stage::kAll;
-  Roi roi;                                        ///< kSetRoi
-  cv::Matx44d T_world_camera = cv::Matx44d::eye();  ///< kSetCameraPose
+  Roi roi;                                             ///< kSetRoi
+  cv::Matx44d T_world_camera = cv::Matx44d::eye();     ///< kSetCameraPose
   std::vector<std::pair<std::string, double>> params;  ///< kSetParams: (name, value)
-  SourceContainerModel container;                            ///< kSetSourceContainer
+  SourceContainerModel container;                      ///< kSetSourceContainer
   cv::Matx44d T_world_container = cv::Matx44d::eye();  ///< kSetContainerPose
 
   /// Whether this entry is a sample of the pose track: a kSetCameraPose for stage kAll or
@@ -82,7 +82,8 @@ const char* roi_apply_name(RoiApply a);
 std::vector<ControlEntry> load_control_script(const std::filesystem::path& path);
 
 /// Writes entries in the same format.
-void save_control_script(const std::filesystem::path& path, const std::vector<ControlEntry>& entries);
+void save_control_script(const std::filesystem::path& path,
+                         const std::vector<ControlEntry>& entries);
 
 /// Applies entries in time order as the daemon would receive them: `apply_due` hands every
 /// entry with t_ns <= t to `fn`, once, in order.

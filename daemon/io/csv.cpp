@@ -23,12 +23,15 @@ std::vector<std::string> split_csv_line(const std::string& line) {
   return out;
 }
 
-CsvReader::CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected, Tail tail)
+CsvReader::CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected,
+                     Tail tail)
     : path_(path), in_(path), tail_(tail) {
-  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
+  if (const std::string why = file_problem(path); !why.empty())
+    throw InputError(path.string(), why);
   if (!in_) throw InputError(path.string(), "cannot open for reading");
   std::string line;
-  if (!std::getline(in_, line)) throw InputError(path.string() + ":1", "empty file, expected a header");
+  if (!std::getline(in_, line))
+    throw InputError(path.string() + ":1", "empty file, expected a header");
   line_ = 1;
   header_ = split_csv_line(line);
   for (size_t i = 0; i < expected.size(); ++i) {
@@ -63,7 +66,8 @@ int64_t CsvReader::to_int(const std::string& field, const char* column) const {
   const auto* end = field.data() + field.size();
   const auto r = std::from_chars(field.data(), end, v);
   if (field.empty() || r.ec != std::errc() || r.ptr != end)
-    throw InputError(where(), std::string("column ") + column + ": not an integer: '" + field + "'");
+    throw InputError(where(),
+                     std::string("column ") + column + ": not an integer: '" + field + "'");
   return v;
 }
 
@@ -76,7 +80,8 @@ double CsvReader::to_double(const std::string& field, const char* column) const 
     pos = std::string::npos;
   }
   if (field.empty() || pos != field.size() || !std::isfinite(v))
-    throw InputError(where(), std::string("column ") + column + ": not a finite number: '" + field + "'");
+    throw InputError(where(),
+                     std::string("column ") + column + ": not a finite number: '" + field + "'");
   return v;
 }
 

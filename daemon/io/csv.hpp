@@ -15,12 +15,13 @@ class CsvReader {
  public:
   /// What a last line without its newline is.
   enum class Tail {
-    kRow,    ///< a row like any other (a file edited by hand)
-    kTorn,   ///< a row cut short (its writer appends whole rows, each with its newline, and
-             ///< was killed mid-row): not read
+    kRow,   ///< a row like any other (a file edited by hand)
+    kTorn,  ///< a row cut short (its writer appends whole rows, each with its newline, and
+            ///< was killed mid-row): not read
   };
   /// Opens `path` and checks that the header starts with the `expected` columns.
-  CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected, Tail tail = Tail::kRow);
+  CsvReader(const std::filesystem::path& path, const std::vector<std::string>& expected,
+            Tail tail = Tail::kRow);
   /// Reads the next non-empty row into `fields`; false at the end of the file.
   bool next(std::vector<std::string>& fields);
   /// "file:line" of the row last read.

@@ -13,23 +13,27 @@ namespace {
 // them (the first for a value not listed; parsing only ever sets listed ones).
 const EnumNames<Disparity::Matcher> kMatcherNames = {{"bm", Disparity::Matcher::kBM},
                                                      {"sgbm", Disparity::Matcher::kSGBM}};
-const EnumNames<DenseOpticalFlow::Method> kMethodNames = {{"dis", DenseOpticalFlow::Method::kDIS},
-                                                          {"lucas_kanade", DenseOpticalFlow::Method::kLucasKanade}};
-const EnumNames<int> kPresetNames = {{"ultrafast", static_cast<int>(cv::DISOpticalFlow::PRESET_ULTRAFAST)},
-                                     {"fast", static_cast<int>(cv::DISOpticalFlow::PRESET_FAST)},
-                                     {"medium", static_cast<int>(cv::DISOpticalFlow::PRESET_MEDIUM)}};
-const EnumNames<DepthFlow::Sampling> kSamplingNames = {{"edge_aware", DepthFlow::Sampling::kEdgeAware},
-                                                       {"nearest", DepthFlow::Sampling::kNearest}};
+const EnumNames<DenseOpticalFlow::Method> kMethodNames = {
+    {"dis", DenseOpticalFlow::Method::kDIS},
+    {"lucas_kanade", DenseOpticalFlow::Method::kLucasKanade}};
+const EnumNames<int> kPresetNames = {
+    {"ultrafast", static_cast<int>(cv::DISOpticalFlow::PRESET_ULTRAFAST)},
+    {"fast", static_cast<int>(cv::DISOpticalFlow::PRESET_FAST)},
+    {"medium", static_cast<int>(cv::DISOpticalFlow::PRESET_MEDIUM)}};
+const EnumNames<DepthFlow::Sampling> kSamplingNames = {
+    {"edge_aware", DepthFlow::Sampling::kEdgeAware}, {"nearest", DepthFlow::Sampling::kNearest}};
 const EnumNames<EgoMotion::Source> kSourceNames = {{"auto", EgoMotion::Source::kAuto},
                                                    {"odometry", EgoMotion::Source::kOdometry},
                                                    {"estimated", EgoMotion::Source::kEstimated}};
 
-void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"matcher", "num_disparities", "min_disparity", "block_size", "uniqueness_ratio",
-                       "texture_threshold", "speckle_window_size", "speckle_range_px", "matcher_disp12_max_diff",
-                       "left_right_check", "left_right_max_diff_px"},
-                      file, path);
+void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::string& file,
+                     const std::string& path) {
+  yaml_reject_unknown(
+      n,
+      {"matcher", "num_disparities", "min_disparity", "block_size", "uniqueness_ratio",
+       "texture_threshold", "speckle_window_size", "speckle_range_px", "matcher_disp12_max_diff",
+       "left_right_check", "left_right_max_diff_px"},
+      file, path);
   read_enum(n, "matcher", d.matcher, kMatcherNames, file, path);
   yaml_read(n, "num_disparities", d.num_disparities, file, path, 0, 512);
   if (d.num_disparities % 16 != 0)
@@ -38,9 +42,11 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
   yaml_read(n, "min_disparity", d.min_disparity, file, path, -1, 512);
   yaml_read(n, "block_size", d.block_size, file, path, 0, 51);
   if (d.block_size != 0 && d.block_size % 2 == 0)
-    throw InputError(yaml_where(file, n["block_size"], path + ".block_size"), "must be odd (or 0: the matcher's default)");
+    throw InputError(yaml_where(file, n["block_size"], path + ".block_size"),
+                     "must be odd (or 0: the matcher's default)");
   if (d.matcher == Disparity::Matcher::kBM && d.block_size != 0 && d.block_size < 5)
-    throw InputError(yaml_where(file, n["block_size"], path + ".block_size"), "bm needs a block of at least 5 px");
+    throw InputError(yaml_where(file, n["block_size"], path + ".block_size"),
+                     "bm needs a block of at least 5 px");
   yaml_read(n, "uniqueness_ratio", d.uniqueness_ratio, file, path, 0, 100);
   yaml_read(n, "texture_threshold", d.texture_threshold, file, path, 0, 100000);
   yaml_read(n, "speckle_window_size", d.speckle_window_size, file, path, 0, 100000);
@@ -50,11 +56,13 @@ void parse_disparity(const YAML::Node& n, Disparity::Params& d, const std::strin
   yaml_read(n, "left_right_max_diff_px", d.left_right_max_diff_px, file, path, 0.0, 64.0);
 }
 
-void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"method", "dis_preset", "dis_finest_scale", "lk_window", "forward_backward_check",
-                       "forward_backward_max_diff_px", "check_finest_scale"},
-                      file, path);
+void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::string& file,
+                const std::string& path) {
+  yaml_reject_unknown(
+      n,
+      {"method", "dis_preset", "dis_finest_scale", "lk_window", "forward_backward_check",
+       "forward_backward_max_diff_px", "check_finest_scale"},
+      file, path);
   read_enum(n, "method", f.method, kMethodNames, file, path);
   read_enum(n, "dis_preset", f.dis_preset, kPresetNames, file, path);
   yaml_read(n, "dis_finest_scale", f.dis_finest_scale, file, path, -1, 6);
@@ -62,23 +70,28 @@ void parse_flow(const YAML::Node& n, DenseOpticalFlow::Params& f, const std::str
   if (f.lk_window != 3 && f.lk_window != 5)
     throw InputError(yaml_where(file, n["lk_window"], path + ".lk_window"), "must be 3 or 5");
   yaml_read(n, "forward_backward_check", f.forward_backward_check, file, path);
-  yaml_read(n, "forward_backward_max_diff_px", f.forward_backward_max_diff_px, file, path, 0.0, 64.0);
+  yaml_read(n, "forward_backward_max_diff_px", f.forward_backward_max_diff_px, file, path, 0.0,
+            64.0);
   yaml_read(n, "check_finest_scale", f.check_finest_scale, file, path, -1, 6);
 }
 
-void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n, {"sampling", "max_depth_m", "max_disparity_change_px", "max_speed_mps"}, file, path);
+void parse_consistency(const YAML::Node& n, DepthFlow::Params& d, const std::string& file,
+                       const std::string& path) {
+  yaml_reject_unknown(n, {"sampling", "max_depth_m", "max_disparity_change_px", "max_speed_mps"},
+                      file, path);
   read_enum(n, "sampling", d.sampling, kSamplingNames, file, path);
   yaml_read(n, "max_depth_m", d.max_depth_m, file, path, 0.1, 1000.0);
   yaml_read(n, "max_disparity_change_px", d.max_disparity_change_px, file, path, 0.0, 512.0);
   yaml_read(n, "max_speed_mps", d.max_speed_mps, file, path, 0.0, 1000.0);
 }
 
-void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"source", "sample_step_px", "ransac_iterations", "inlier_sigmas", "min_inlier_fraction",
-                       "refine_odometry", "max_correction_m", "max_correction_deg"},
-                      file, path);
+void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& file,
+               const std::string& path) {
+  yaml_reject_unknown(
+      n,
+      {"source", "sample_step_px", "ransac_iterations", "inlier_sigmas", "min_inlier_fraction",
+       "refine_odometry", "max_correction_m", "max_correction_deg"},
+      file, path);
   read_enum(n, "source", e.source, kSourceNames, file, path);
   yaml_read(n, "sample_step_px", e.sample_step_px, file, path, 1, 256);
   yaml_read(n, "ransac_iterations", e.ransac_iterations, file, path, 1, 100000);
@@ -89,11 +102,13 @@ void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& fil
   yaml_read(n, "max_correction_deg", e.max_correction_deg, file, path, 0.0, 90.0);
 }
 
-void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"cell_px", "min_speed_mps", "gate_sigmas", "depth_gap_m", "min_cells", "min_points",
-                       "min_extent_m", "max_extent_m", "min_texture_snr", "image_noise_sigma", "min_check_margin"},
-                      file, path);
+void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::string& file,
+                   const std::string& path) {
+  yaml_reject_unknown(
+      n,
+      {"cell_px", "min_speed_mps", "gate_sigmas", "depth_gap_m", "min_cells", "min_points",
+       "min_extent_m", "max_extent_m", "min_texture_snr", "image_noise_sigma", "min_check_margin"},
+      file, path);
   yaml_read(n, "cell_px", o.cell_px, file, path, 2, 128);
   if (o.sample_step_px > o.cell_px) o.sample_step_px = o.cell_px;
   yaml_read(n, "min_speed_mps", o.min_speed_mps, file, path, 0.0, 100.0);
@@ -104,15 +119,18 @@ void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::str
   yaml_read(n, "min_extent_m", o.min_extent_m, file, path, 0.0, 100.0);
   yaml_read(n, "max_extent_m", o.max_extent_m, file, path, 0.01, 1000.0);
   if (!(o.max_extent_m > o.min_extent_m))
-    throw InputError(yaml_where(file, n["max_extent_m"], path + ".max_extent_m"), "must be greater than min_extent_m");
+    throw InputError(yaml_where(file, n["max_extent_m"], path + ".max_extent_m"),
+                     "must be greater than min_extent_m");
   yaml_read(n, "min_texture_snr", o.min_texture_snr, file, path, 0.0, 1000.0);
   yaml_read(n, "image_noise_sigma", o.image_noise_sigma, file, path, 0.01, 100.0);
   yaml_read(n, "min_check_margin", o.min_check_margin, file, path, 0.0, 1.0);
 }
 
-void parse_tracker(const YAML::Node& n, ObjectTracker::Params& t, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n, {"gate_m", "confirm_hits", "tentative_hits", "consistency_sigmas", "max_misses",
-                          "report_misses"},
+void parse_tracker(const YAML::Node& n, ObjectTracker::Params& t, const std::string& file,
+                   const std::string& path) {
+  yaml_reject_unknown(n,
+                      {"gate_m", "confirm_hits", "tentative_hits", "consistency_sigmas",
+                       "max_misses", "report_misses"},
                       file, path);
   yaml_read(n, "gate_m", t.gate_m, file, path, 0.01, 100.0);
   yaml_read(n, "confirm_hits", t.confirm_hits, file, path, 1, 1000);
@@ -122,19 +140,23 @@ void parse_tracker(const YAML::Node& n, ObjectTracker::Params& t, const std::str
   yaml_read(n, "report_misses", t.report_misses, file, path, 0, 1000);
 }
 
-void parse_avoidance(const YAML::Node& n, Avoidance::Params& a, const std::string& file, const std::string& path) {
-  yaml_reject_unknown(n, {"alpha", "beta", "gamma", "robot_position_m", "horizon_s", "moving_only", "max_range_m"},
-                      file, path);
+void parse_avoidance(const YAML::Node& n, Avoidance::Params& a, const std::string& file,
+                     const std::string& path) {
+  yaml_reject_unknown(
+      n, {"alpha", "beta", "gamma", "robot_position_m", "horizon_s", "moving_only", "max_range_m"},
+      file, path);
   yaml_read(n, "alpha", a.alpha, file, path, 0.0, 1000.0);
   yaml_read(n, "beta", a.beta, file, path, 0.0, 1000.0);
   yaml_read(n, "gamma", a.gamma, file, path, 0.0, 1000.0);
   if (a.alpha + a.beta + a.gamma <= 0.f)
-    throw InputError(yaml_where(file, n, path + ".alpha"), "alpha, beta and gamma must not all be 0");
+    throw InputError(yaml_where(file, n, path + ".alpha"),
+                     "alpha, beta and gamma must not all be 0");
   cv::Vec3d r(a.robot_position_m[0], a.robot_position_m[1], a.robot_position_m[2]);
   yaml_read_vec3(n, "robot_position_m", r, file, path, false);
   for (int k = 0; k < 3; ++k) {
     if (std::abs(r[k]) > 1000.0)
-      throw InputError(yaml_where(file, n["robot_position_m"], path + ".robot_position_m"), "must be within 1 km");
+      throw InputError(yaml_where(file, n["robot_position_m"], path + ".robot_position_m"),
+                       "must be within 1 km");
     a.robot_position_m[k] = static_cast<float>(r[k]);
   }
   yaml_read(n, "horizon_s", a.horizon_s, file, path, 0.0, 60.0);
@@ -153,23 +175,30 @@ DepthFlowConfig parse_depth_flow_config(const YAML::Node& n, const std::string& 
   DepthFlowConfig c;
   if (!n || n.IsNull()) return c;
   const std::string path = "depth_flow";
-  yaml_reject_unknown(n,
-                      {"queue_depth", "thread_nice", "grid_step_px", "max_frame_gap_s", "min_depth_m", "disparity", "flow",
-                       "consistency", "ego_motion", "objects", "tracker", "avoidance"},
-                      file, path);
+  yaml_reject_unknown(
+      n,
+      {"queue_depth", "thread_nice", "grid_step_px", "max_frame_gap_s", "min_depth_m", "disparity",
+       "flow", "consistency", "ego_motion", "objects", "tracker", "avoidance"},
+      file, path);
   yaml_read(n, "queue_depth", c.queue_depth, file, path, 1, 64);
   yaml_read(n, "thread_nice", c.thread_nice, file, path, 0, 19);
   yaml_read(n, "grid_step_px", c.grid_step_px, file, path, 1, 256);
   yaml_read(n, "max_frame_gap_s", c.pipeline.max_frame_gap_s, file, path, 0.001, 60.0);
   yaml_read(n, "min_depth_m", c.pipeline.min_depth_m, file, path, 0.01, 1000.0);
   DepthFlowPipeline::Params& p = c.pipeline;
-  section(n, "disparity", file, [&](auto& s, auto& f, auto pth) { parse_disparity(s, p.disparity, f, pth); });
+  section(n, "disparity", file,
+          [&](auto& s, auto& f, auto pth) { parse_disparity(s, p.disparity, f, pth); });
   section(n, "flow", file, [&](auto& s, auto& f, auto pth) { parse_flow(s, p.flow, f, pth); });
-  section(n, "consistency", file, [&](auto& s, auto& f, auto pth) { parse_consistency(s, p.depth_flow, f, pth); });
-  section(n, "ego_motion", file, [&](auto& s, auto& f, auto pth) { parse_ego(s, p.ego_motion, f, pth); });
-  section(n, "objects", file, [&](auto& s, auto& f, auto pth) { parse_objects(s, p.objects, f, pth); });
-  section(n, "tracker", file, [&](auto& s, auto& f, auto pth) { parse_tracker(s, p.tracker, f, pth); });
-  section(n, "avoidance", file, [&](auto& s, auto& f, auto pth) { parse_avoidance(s, p.avoidance, f, pth); });
+  section(n, "consistency", file,
+          [&](auto& s, auto& f, auto pth) { parse_consistency(s, p.depth_flow, f, pth); });
+  section(n, "ego_motion", file,
+          [&](auto& s, auto& f, auto pth) { parse_ego(s, p.ego_motion, f, pth); });
+  section(n, "objects", file,
+          [&](auto& s, auto& f, auto pth) { parse_objects(s, p.objects, f, pth); });
+  section(n, "tracker", file,
+          [&](auto& s, auto& f, auto pth) { parse_tracker(s, p.tracker, f, pth); });
+  section(n, "avoidance", file,
+          [&](auto& s, auto& f, auto pth) { parse_avoidance(s, p.avoidance, f, pth); });
   return c;
 }
 

@@ -7,18 +7,36 @@ namespace stereoflow {
 
 namespace {
 
-const std::vector<std::string> kDynamicsColumns = {
-    "index", "t_ns", "fit", "inlier_share", "residual_rms_m", "landing", "landing_x", "landing_y", "landing_z",
-    "crossing_x", "crossing_y", "crossing_z", "landing_sigma_m", "exit_vx", "exit_vy", "exit_vz", "exit_speed_mps", "speed_source", "flow_speed_mps",
-    "texture_speed_ratio", "rate_m3ps"};
+const std::vector<std::string> kDynamicsColumns = {"index",
+                                                   "t_ns",
+                                                   "fit",
+                                                   "inlier_share",
+                                                   "residual_rms_m",
+                                                   "landing",
+                                                   "landing_x",
+                                                   "landing_y",
+                                                   "landing_z",
+                                                   "crossing_x",
+                                                   "crossing_y",
+                                                   "crossing_z",
+                                                   "landing_sigma_m",
+                                                   "exit_vx",
+                                                   "exit_vy",
+                                                   "exit_vz",
+                                                   "exit_speed_mps",
+                                                   "speed_source",
+                                                   "flow_speed_mps",
+                                                   "texture_speed_ratio",
+                                                   "rate_m3ps"};
 const std::vector<std::string> kTruthColumns = {
-    "index", "t_ns", "stream", "exit_x", "exit_y", "exit_z", "exit_vx", "exit_vy", "exit_vz",
-    "landing_x", "landing_y", "landing_z", "rim_speed_mps", "rate_m3ps", "crossing", "crossing_x", "crossing_y",
-    "crossing_z"};
+    "index",         "t_ns",      "stream",   "exit_x",     "exit_y",     "exit_z",
+    "exit_vx",       "exit_vy",   "exit_vz",  "landing_x",  "landing_y",  "landing_z",
+    "rim_speed_mps", "rate_m3ps", "crossing", "crossing_x", "crossing_y", "crossing_z"};
 
 bool to_bool(const CsvReader& csv, const std::string& f, const char* column) {
   const int64_t v = csv.to_int(f, column);
-  if (v != 0 && v != 1) throw InputError(csv.where(), std::string("column ") + column + ": expected 0 or 1");
+  if (v != 0 && v != 1)
+    throw InputError(csv.where(), std::string("column ") + column + ": expected 0 or 1");
   return v == 1;
 }
 
@@ -75,18 +93,22 @@ std::vector<TruthDynamicsRow> read_truth_dynamics(const std::filesystem::path& p
   return rows;
 }
 
-void write_truth_dynamics(const std::filesystem::path& path, const std::vector<TruthDynamicsRow>& rows) {
+void write_truth_dynamics(const std::filesystem::path& path,
+                          const std::vector<TruthDynamicsRow>& rows) {
   std::FILE* f = std::fopen(path.string().c_str(), "w");
   if (!f) throw InputError(path.string(), "cannot open for writing");
   std::string header;
   for (const std::string& c : kTruthColumns) header += (header.empty() ? "" : ",") + c;
   std::fprintf(f, "%s\n", header.c_str());
   for (const TruthDynamicsRow& r : rows)
-    std::fprintf(f, "%lld,%lld,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%d,%.6f,%.6f,%.6f\n",
-                 static_cast<long long>(r.index), static_cast<long long>(r.t_ns), r.stream ? 1 : 0, r.exit_point[0],
-                 r.exit_point[1], r.exit_point[2], r.exit_velocity[0], r.exit_velocity[1], r.exit_velocity[2],
-                 r.landing_point[0], r.landing_point[1], r.landing_point[2], r.rim_speed_mps, r.rate_m3ps,
-                 r.crossing ? 1 : 0, r.crossing_point[0], r.crossing_point[1], r.crossing_point[2]);
+    std::fprintf(
+        f,
+        "%lld,%lld,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%d,%.6f,%.6f,%.6f\n",
+        static_cast<long long>(r.index), static_cast<long long>(r.t_ns), r.stream ? 1 : 0,
+        r.exit_point[0], r.exit_point[1], r.exit_point[2], r.exit_velocity[0], r.exit_velocity[1],
+        r.exit_velocity[2], r.landing_point[0], r.landing_point[1], r.landing_point[2],
+        r.rim_speed_mps, r.rate_m3ps, r.crossing ? 1 : 0, r.crossing_point[0], r.crossing_point[1],
+        r.crossing_point[2]);
   const bool ok = std::fflush(f) == 0 && !std::ferror(f);
   std::fclose(f);
   if (!ok) throw InputError(path.string(), "write failed");
@@ -105,11 +127,15 @@ DynamicsWriter::~DynamicsWriter() {
 }
 
 void DynamicsWriter::add(const DynamicsRow& r) {
-  std::fprintf(f_, "%lld,%lld,%s,%.4f,%.6f,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.5f,%.5f,%.5f,%.5f,%s,%.5f,%.4f,%.9g\n",
-               static_cast<long long>(r.index), static_cast<long long>(r.t_ns), r.fit.c_str(), r.inlier_share,
-               r.residual_rms_m, r.landing ? 1 : 0, r.landing_point[0], r.landing_point[1], r.landing_point[2],
-               r.crossing_point[0], r.crossing_point[1], r.crossing_point[2], r.landing_sigma_m, r.exit_velocity[0], r.exit_velocity[1], r.exit_velocity[2], r.exit_speed_mps,
-               r.speed_source.c_str(), r.flow_speed_mps, r.texture_speed_ratio, r.rate_m3ps);
+  std::fprintf(f_,
+               "%lld,%lld,%s,%.4f,%.6f,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.5f,%.5f,%.5f,%.5f,%"
+               "s,%.5f,%.4f,%.9g\n",
+               static_cast<long long>(r.index), static_cast<long long>(r.t_ns), r.fit.c_str(),
+               r.inlier_share, r.residual_rms_m, r.landing ? 1 : 0, r.landing_point[0],
+               r.landing_point[1], r.landing_point[2], r.crossing_point[0], r.crossing_point[1],
+               r.crossing_point[2], r.landing_sigma_m, r.exit_velocity[0], r.exit_velocity[1],
+               r.exit_velocity[2], r.exit_speed_mps, r.speed_source.c_str(), r.flow_speed_mps,
+               r.texture_speed_ratio, r.rate_m3ps);
   std::fflush(f_);
 }
 

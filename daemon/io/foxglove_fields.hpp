@@ -48,15 +48,16 @@ inline cv::Matx44d T_left_right(const cv::Matx33d& R, const cv::Vec3d& T) {
   const cv::Matx33d Rt = R.t();
   const cv::Vec3d t = -(Rt * T);
   return {Rt(0, 0), Rt(0, 1), Rt(0, 2), t[0], Rt(1, 0), Rt(1, 1), Rt(1, 2), t[1],
-          Rt(2, 0), Rt(2, 1), Rt(2, 2), t[2], 0, 0, 0, 1};
+          Rt(2, 0), Rt(2, 1), Rt(2, 2), t[2], 0,        0,        0,        1};
 }
 
 /// A transform message: `child` in `parent`'s frame (X_parent = T_parent_child X_child).
-inline void foxglove_set_transform(foxglove::FrameTransform* m, const char* parent, const char* child,
-                                   const cv::Matx44d& T_parent_child) {
+inline void foxglove_set_transform(foxglove::FrameTransform* m, const char* parent,
+                                   const char* child, const cv::Matx44d& T_parent_child) {
   m->set_parent_frame_id(parent);
   m->set_child_frame_id(child);
-  foxglove_set_vec(m->mutable_translation(), {T_parent_child(0, 3), T_parent_child(1, 3), T_parent_child(2, 3)});
+  foxglove_set_vec(m->mutable_translation(),
+                   {T_parent_child(0, 3), T_parent_child(1, 3), T_parent_child(2, 3)});
   foxglove_set_rotation(m->mutable_rotation(), rotation_part(T_parent_child));
 }
 

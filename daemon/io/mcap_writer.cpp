@@ -11,21 +11,39 @@ namespace {
 
 constexpr char kMagic[] = {'\x89', 'M', 'C', 'A', 'P', '0', '\r', '\n'};
 enum Op : uint8_t {
-  kHeader = 0x01, kFooter = 0x02, kSchema = 0x03, kChannel = 0x04, kMessage = 0x05,
-  kChunk = 0x06, kMessageIndex = 0x07, kChunkIndex = 0x08, kStatistics = 0x0B,
-  kSummaryOffset = 0x0E, kDataEnd = 0x0F,
+  kHeader = 0x01,
+  kFooter = 0x02,
+  kSchema = 0x03,
+  kChannel = 0x04,
+  kMessage = 0x05,
+  kChunk = 0x06,
+  kMessageIndex = 0x07,
+  kChunkIndex = 0x08,
+  kStatistics = 0x0B,
+  kSummaryOffset = 0x0E,
+  kDataEnd = 0x0F,
 };
 
 // Little-endian serialisation of the MCAP field types into a byte string.
 class Bytes {
  public:
   explicit Bytes(std::string& out) : out_(out) {}
-  Bytes& u8(uint8_t v) { out_.push_back(static_cast<char>(v)); return *this; }
+  Bytes& u8(uint8_t v) {
+    out_.push_back(static_cast<char>(v));
+    return *this;
+  }
   Bytes& u16(uint16_t v) { return le(v, 2); }
   Bytes& u32(uint32_t v) { return le(v, 4); }
   Bytes& u64(uint64_t v) { return le(v, 8); }
-  Bytes& str(std::string_view s) { u32(static_cast<uint32_t>(s.size())); out_.append(s); return *this; }
-  Bytes& raw(std::string_view s) { out_.append(s); return *this; }
+  Bytes& str(std::string_view s) {
+    u32(static_cast<uint32_t>(s.size()));
+    out_.append(s);
+    return *this;
+  }
+  Bytes& raw(std::string_view s) {
+    out_.append(s);
+    return *this;
+  }
   Bytes& string_map(const std::map<std::string, std::string>& m) {
     size_t len = 0;
     for (const auto& [k, v] : m) len += 8 + k.size() + v.size();
@@ -170,8 +188,14 @@ void McapWriter::flush_chunk() {
   if (chunk_messages_.empty()) return;
   ChunkIndex index{chunk_start_ns_, chunk_end_ns_, offset_, 0, {}, 0, chunk_.size()};
   std::string content;
-  Bytes(content).u64(chunk_start_ns_).u64(chunk_end_ns_).u64(chunk_.size())
-      .u32(crc32_update(0, chunk_)).str("").u64(chunk_.size()).raw(chunk_);
+  Bytes(content)
+      .u64(chunk_start_ns_)
+      .u64(chunk_end_ns_)
+      .u64(chunk_.size())
+      .u32(crc32_update(0, chunk_))
+      .str("")
+      .u64(chunk_.size())
+      .raw(chunk_);
   const std::string chunk = record(kChunk, content);
   put(chunk);
   index.length = chunk.size();
@@ -214,15 +238,30 @@ void McapWriter::close() {
   for (const auto& ch : channels_) channels += channel_record(ch);
   {
     std::string c;
-    Bytes(c).u64(message_count_).u16(static_cast<uint16_t>(schemas_.size()))
-        .u32(static_cast<uint32_t>(channels_.size())).u32(0).u32(0).u32(chunk_count())
-        .u64(first_ns_).u64(last_ns_).u16_u64_map(channel_counts_);
+    Bytes(c)
+        .u64(message_count_)
+        .u16(static_cast<uint16_t>(schemas_.size()))
+        .u32(static_cast<uint32_t>(channels_.size()))
+        .u32(0)
+        .u32(0)
+        .u32(chunk_count())
+        .u64(first_ns_)
+        .u64(last_ns_)
+        .u16_u64_map(channel_counts_);
     stats = record(kStatistics, c);
   }
   for (const auto& ci : chunk_index_) {
     std::string c;
-    Bytes(c).u64(ci.start_ns).u64(ci.end_ns).u64(ci.offset).u64(ci.length)
-        .u16_u64_map(ci.index_offsets).u64(ci.index_length).str("").u64(ci.size).u64(ci.size);
+    Bytes(c)
+        .u64(ci.start_ns)
+        .u64(ci.end_ns)
+        .u64(ci.offset)
+        .u64(ci.length)
+        .u16_u64_map(ci.index_offsets)
+        .u64(ci.index_length)
+        .str("")
+        .u64(ci.size)
+        .u64(ci.size);
     chunks += record(kChunkIndex, c);
   }
   group(kSchema, schemas);

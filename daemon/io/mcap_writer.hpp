@@ -37,8 +37,8 @@ class McapWriter {
                        std::string_view message_encoding,
                        const std::map<std::string, std::string>& metadata = {});
   /// One message; times in ns of the recording's clock.
-  void write(uint16_t channel_id, uint32_t sequence, uint64_t log_time_ns,
-             uint64_t publish_time_ns, std::string_view data);
+  void write(uint16_t channel_id, uint32_t sequence, uint64_t log_time_ns, uint64_t publish_time_ns,
+             std::string_view data);
   /// Writes the last chunk, the data end, the summary and the footer; the file is complete.
   void close();
 

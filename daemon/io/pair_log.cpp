@@ -22,7 +22,8 @@ std::vector<StereoPairer::Decision> load_pair_log(const std::filesystem::path& p
   return out;
 }
 
-void save_pair_log(const std::filesystem::path& path, const std::vector<StereoPairer::Decision>& pairs) {
+void save_pair_log(const std::filesystem::path& path,
+                   const std::vector<StereoPairer::Decision>& pairs) {
   std::FILE* f = std::fopen(path.string().c_str(), "w");
   if (!f) throw InputError(path.string(), "cannot open for writing");
   std::fputs("t_left_ns,t_right_ns\n", f);
@@ -30,7 +31,8 @@ void save_pair_log(const std::filesystem::path& path, const std::vector<StereoPa
     if (d.t_right_ns == StereoPairer::kUnpaired)
       std::fprintf(f, "%lld,\n", static_cast<long long>(d.t_left_ns));
     else
-      std::fprintf(f, "%lld,%lld\n", static_cast<long long>(d.t_left_ns), static_cast<long long>(d.t_right_ns));
+      std::fprintf(f, "%lld,%lld\n", static_cast<long long>(d.t_left_ns),
+                   static_cast<long long>(d.t_right_ns));
   }
   const bool ok = std::ferror(f) == 0;
   if (std::fclose(f) != 0 || !ok) throw InputError(path.string(), "write failed");

@@ -15,6 +15,7 @@ namespace stereoflow {
 std::vector<StereoPairer::Decision> load_pair_log(const std::filesystem::path& path);
 
 /// Writes `pairs` in the same format. Throws InputError when the file cannot be written.
-void save_pair_log(const std::filesystem::path& path, const std::vector<StereoPairer::Decision>& pairs);
+void save_pair_log(const std::filesystem::path& path,
+                   const std::vector<StereoPairer::Decision>& pairs);
 
 }  // namespace stereoflow

@@ -7,7 +7,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string problem(const fs::path& path, fs::file_type want, const char* not_it, const char* missing) {
+std::string problem(const fs::path& path, fs::file_type want, const char* not_it,
+                    const char* missing) {
   std::error_code ec;
   const fs::file_status st = fs::status(path, ec);
   if (st.type() == fs::file_type::not_found) return missing;
@@ -22,7 +23,8 @@ std::string file_problem(const fs::path& path) {
 }
 
 std::string directory_problem(const fs::path& path) {
-  return problem(path, fs::file_type::directory, "not a directory", "not a directory (it does not exist)");
+  return problem(path, fs::file_type::directory, "not a directory",
+                 "not a directory (it does not exist)");
 }
 
 }  // namespace stereoflow

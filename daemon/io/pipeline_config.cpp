@@ -4,27 +4,46 @@
 #include <vector>
 
 #include "daemon/core/input_error.hpp"
-#include "daemon/io/path_check.hpp"
 #include "daemon/io/control_script.hpp"
+#include "daemon/io/path_check.hpp"
 #include "daemon/io/yaml_util.hpp"
 
 namespace stereoflow {
 
-const char* const kDaemonConfigSections[] = {"cameras", "api", "foxglove", "service", "depth_flow",
-                                             "opening", nullptr};
+const char* const kDaemonConfigSections[] = {"cameras",    "api",     "foxglove", "service",
+                                             "depth_flow", "opening", nullptr};
 
 namespace {
 
 void parse_stereo(const YAML::Node& n, FlowStereo::Params& s, const std::string& file,
                   const std::string& path) {
   yaml_reject_unknown(n,
-                      {"row_step", "match_threshold", "exist_threshold", "min_depth_m",
-                       "max_depth_m", "d_min_px", "d_max_px", "sum_block_rows", "subpixel",
-                       "subpixel_fit", "correlation", "tie_break", "positions_from_recent",
-                       "recent_both", "recent_fallback", "points_all_block_rows",
-                       "points_at_run_centres", "edge_refine", "edge_search_px",
-                       "edge_min_gradient", "edge_max_step_px", "edge_unmatched", "edge_support_rows",
-                       "roi_whole_runs", "skew_compensation", "skew_track_px"},
+                      {"row_step",
+                       "match_threshold",
+                       "exist_threshold",
+                       "min_depth_m",
+                       "max_depth_m",
+                       "d_min_px",
+                       "d_max_px",
+                       "sum_block_rows",
+                       "subpixel",
+                       "subpixel_fit",
+                       "correlation",
+                       "tie_break",
+                       "positions_from_recent",
+                       "recent_both",
+                       "recent_fallback",
+                       "points_all_block_rows",
+                       "points_at_run_centres",
+                       "edge_refine",
+                       "edge_search_px",
+                       "edge_min_gradient",
+                       "edge_max_step_px",
+                       "edge_unmatched",
+                       "edge_support_rows",
+                       "roi_whole_runs",
+                       "skew_compensation",
+                       "skew_track_px"},
                       file, path);
   yaml_read(n, "row_step", s.row_step, file, path, 1, 200);
   yaml_read(n, "match_threshold", s.match_threshold, file, path, 1, 100000);
@@ -87,11 +106,26 @@ void parse_summary(const YAML::Node& n, PouringParams& pp, const std::string& fi
 void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& file,
                   const std::string& path) {
   yaml_reject_unknown(n,
-                      {"change_sigma", "grow_sigma", "min_component_px", "open_height", "compensate_motion", "compensate_gain",
-                       "noise_floor", "noise_sample_step", "reject_rigid", "rigid_block_px",
-                       "rigid_explained", "rigid_min_changed", "rigid_min_extent_px", "rigid_min_isotropy",
-                       "rigid_hold_frames", "sustain_frames", "sustain_rows", "sustain_factor",
-                       "sustain_min_component_px", "sustain_min_length_px"},
+                      {"change_sigma",
+                       "grow_sigma",
+                       "min_component_px",
+                       "open_height",
+                       "compensate_motion",
+                       "compensate_gain",
+                       "noise_floor",
+                       "noise_sample_step",
+                       "reject_rigid",
+                       "rigid_block_px",
+                       "rigid_explained",
+                       "rigid_min_changed",
+                       "rigid_min_extent_px",
+                       "rigid_min_isotropy",
+                       "rigid_hold_frames",
+                       "sustain_frames",
+                       "sustain_rows",
+                       "sustain_factor",
+                       "sustain_min_component_px",
+                       "sustain_min_length_px"},
                       file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
   yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
@@ -118,11 +152,10 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
 void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& file,
                 const std::string& path) {
   yaml_reject_unknown(n,
-                      {"enabled", "foreground_sigma", "background_sigma", "evidence_frames", "leave_ratio",
-                       "shift_tolerance_px",
-                       "background_frames", "max_still_frames", "fill_gap_px",
-                       "seed_min_px", "seed_min_length_px", "seed_max_width_px", "min_held_px",
-                       "mark_vacated", "vacated_seen_leaving", "camera_move_px"},
+                      {"enabled", "foreground_sigma", "background_sigma", "evidence_frames",
+                       "leave_ratio", "shift_tolerance_px", "background_frames", "max_still_frames",
+                       "fill_gap_px", "seed_min_px", "seed_min_length_px", "seed_max_width_px",
+                       "min_held_px", "mark_vacated", "vacated_seen_leaving", "camera_move_px"},
                       file, path);
   yaml_read(n, "enabled", h.enabled, file, path);
   yaml_read(n, "foreground_sigma", h.foreground_sigma, file, path, 0.0, 100.0);
@@ -144,10 +177,11 @@ void parse_hold(const YAML::Node& n, StreamHold::Params& h, const std::string& f
 
 void parse_fall(const YAML::Node& n, FallingTexture::Params& f, const std::string& file,
                 const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"enabled", "min_px", "max_px", "fan_deg", "strip_px", "near_px", "ratio",
-                       "change_sigma", "min_mask_px", "block_px", "reach_px", "memory_frames", "min_blocks"},
-                      file, path);
+  yaml_reject_unknown(
+      n,
+      {"enabled", "min_px", "max_px", "fan_deg", "strip_px", "near_px", "ratio", "change_sigma",
+       "min_mask_px", "block_px", "reach_px", "memory_frames", "min_blocks"},
+      file, path);
   yaml_read(n, "enabled", f.enabled, file, path);
   yaml_read(n, "min_px", f.min_px, file, path, 1, 128);
   yaml_read(n, "max_px", f.max_px, file, path, 1, 128);
@@ -172,9 +206,9 @@ void parse_mask(const YAML::Node& n, FlowMask::Params& m, const std::string& fil
                 const std::string& path) {
   yaml_reject_unknown(n,
                       {"cue", "lk_window", "speed_threshold_px", "open_iterations",
-                       "lk_confirm_sigma", "change", "hold", "fall", "temporal_length", "dilate1_iterations",
-                       "erode_iterations", "dilate2_iterations", "vertical_kernel",
-                       "recent_sustained_frames", "flow_needs_current_motion"},
+                       "lk_confirm_sigma", "change", "hold", "fall", "temporal_length",
+                       "dilate1_iterations", "erode_iterations", "dilate2_iterations",
+                       "vertical_kernel", "recent_sustained_frames", "flow_needs_current_motion"},
                       file, path);
   read_enum(n, "cue", m.cue,
             {{"lucas_kanade", FlowMask::Cue::kLucasKanade},
@@ -224,13 +258,15 @@ PouringParams preset_params(const YAML::Node& pipeline, const std::string& file)
   if (pipeline) yaml_read(pipeline, "preset", preset, file, "pipeline");
   if (preset == "default") return PouringParams{};
   if (preset == "paper") return PouringParams::paper();
-  throw InputError(yaml_where(file, pipeline["preset"], "pipeline.preset"), "expected default or paper");
+  throw InputError(yaml_where(file, pipeline["preset"], "pipeline.preset"),
+                   "expected default or paper");
 }
 
 }  // namespace
 
 YAML::Node load_yaml(const std::filesystem::path& path) {
-  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
+  if (const std::string why = file_problem(path); !why.empty())
+    throw InputError(path.string(), why);
   try {
     return YAML::LoadFile(path.string());
   } catch (const YAML::BadFile&) {
@@ -258,8 +294,9 @@ PipelineConfig parse_pipeline_config(const YAML::Node& root, const std::string& 
           bd = edit_distance(key, a);
           best = a;
         }
-      throw InputError(yaml_where(file, kv.first, key),
-                       "unknown section" + (bd <= 3 ? " (did you mean '" + best + "'?)" : std::string()));
+      throw InputError(
+          yaml_where(file, kv.first, key),
+          "unknown section" + (bd <= 3 ? " (did you mean '" + best + "'?)" : std::string()));
     }
   }
   const YAML::Node pipeline = root["pipeline"];
@@ -281,7 +318,8 @@ void set_pipeline_param(PipelineConfig& cfg, const std::string& key, const std::
   // Build the one-key document the file would hold and parse it with the same code, so runtime
   // changes get exactly the file's checks.
   const size_t dot1 = key.find('.');
-  if (dot1 == std::string::npos) throw InputError(key, "expected a dotted key such as pipeline.stereo.match_threshold");
+  if (dot1 == std::string::npos)
+    throw InputError(key, "expected a dotted key such as pipeline.stereo.match_threshold");
   const std::string section = key.substr(0, dot1);
   YAML::Node leaf;
   try {

@@ -8,21 +8,23 @@
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/input_error.hpp"
-#include "daemon/io/path_check.hpp"
 #include "daemon/io/calibration_io.hpp"
 #include "daemon/io/csv.hpp"
+#include "daemon/io/path_check.hpp"
 
 namespace stereoflow {
 namespace fs = std::filesystem;
 
 Sequence open_sequence(const fs::path& dir) {
-  if (const std::string why = directory_problem(dir); !why.empty()) throw InputError(dir.string(), why);
+  if (const std::string why = directory_problem(dir); !why.empty())
+    throw InputError(dir.string(), why);
   Sequence seq;
   seq.dir = dir;
   seq.calib = load_calibration(dir / "calib.yaml");
   // A recorder killed while it appended a row leaves that row cut short: the sequence reads up
   // to the last whole row (whose images were written before it).
-  CsvReader csv(dir / "frames.csv", {"index", "left", "right", "t_left_ns", "t_right_ns"}, CsvReader::Tail::kTorn);
+  CsvReader csv(dir / "frames.csv", {"index", "left", "right", "t_left_ns", "t_right_ns"},
+                CsvReader::Tail::kTorn);
   std::vector<std::string> f;
   while (csv.next(f)) {
     SequenceFrame fr;
@@ -47,7 +49,8 @@ Sequence open_sequence(const fs::path& dir) {
 }
 
 void read_gray(const fs::path& path, cv::Mat& out, cv::Size expected) {
-  if (const std::string why = file_problem(path); !why.empty()) throw InputError(path.string(), why);
+  if (const std::string why = file_problem(path); !why.empty())
+    throw InputError(path.string(), why);
   cv::Mat img = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   if (img.empty()) throw InputError(path.string(), "cannot decode image");
   if (img.depth() != CV_8U) throw InputError(path.string(), "expected an 8-bit image");
@@ -128,8 +131,9 @@ int64_t SequenceWriter::add(const cv::Mat& left, const cv::Mat& right, int64_t t
   write_image(l, left);
   write_image(r, right);
   char row[160];
-  const int n = std::snprintf(row, sizeof row, "%lld,%s,%s,%lld,%lld\n", static_cast<long long>(next_), l.c_str(),
-                              r.c_str(), static_cast<long long>(t_left_ns), static_cast<long long>(t_right_ns));
+  const int n = std::snprintf(
+      row, sizeof row, "%lld,%s,%s,%lld,%lld\n", static_cast<long long>(next_), l.c_str(),
+      r.c_str(), static_cast<long long>(t_left_ns), static_cast<long long>(t_right_ns));
   frames_.write(row, n);
   frames_.flush();
   if (!frames_) {
@@ -172,7 +176,9 @@ void write_bytes(const fs::path& path, const std::vector<uint8_t>& bytes) {
   fs::path part = path;
   part += ".part";
   FILE* f = std::fopen(part.string().c_str(), "wb");
-  if (!f) throw InputError(path.string(), std::string("cannot open for writing: ") + std::strerror(errno));
+  if (!f)
+    throw InputError(path.string(),
+                     std::string("cannot open for writing: ") + std::strerror(errno));
   const size_t n = bytes.empty() ? 0 : std::fwrite(bytes.data(), 1, bytes.size(), f);
   const int err = n == bytes.size() ? 0 : errno;
   const bool ok = std::fclose(f) == 0 && n == bytes.size();

@@ -78,7 +78,7 @@ class SequenceWriter {
   std::ofstream frames_;
   int64_t next_ = 0;
   uint64_t bytes_ = 0;
-  uint64_t csv_bytes_ = 0;  // frames.csv's length up to its last whole row
+  uint64_t csv_bytes_ = 0;      // frames.csv's length up to its last whole row
   std::vector<uchar> encoded_;  // reused
 };
 

@@ -19,11 +19,11 @@ struct LiveParams {
 
 /// One tunable: a double view of a field of LiveParams.
 struct Tunable {
-  const char* name;         ///< e.g. "pipeline.stereo.match_threshold"
-  double min, max;          ///< inclusive range
-  const char* unit;         ///< "px", "m", "frames", "" ...
-  bool integer;             ///< whole numbers only (booleans are integers in [0, 1])
-  bool live;                ///< false: readable, but a change needs a restart
+  const char* name;  ///< e.g. "pipeline.stereo.match_threshold"
+  double min, max;   ///< inclusive range
+  const char* unit;  ///< "px", "m", "frames", "" ...
+  bool integer;      ///< whole numbers only (booleans are integers in [0, 1])
+  bool live;         ///< false: readable, but a change needs a restart
   const char* description;
   double (*get)(const LiveParams&);
   void (*set)(LiveParams&, double);

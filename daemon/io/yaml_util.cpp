@@ -14,7 +14,8 @@ size_t edit_distance(const std::string& a, const std::string& b) {
   for (size_t i = 1; i <= a.size(); ++i) {
     cur[0] = i;
     for (size_t j = 1; j <= b.size(); ++j)
-      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      cur[j] =
+          std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
     std::swap(prev, cur);
   }
   return prev[b.size()];
@@ -30,8 +31,7 @@ std::string yaml_where(const std::string& file, const YAML::Node& node, const st
 
 void yaml_reject_unknown(const YAML::Node& node, std::initializer_list<const char*> allowed,
                          const std::string& file, const std::string& path) {
-  if (!node.IsMap())
-    throw InputError(yaml_where(file, node, path), "expected a map of keys");
+  if (!node.IsMap()) throw InputError(yaml_where(file, node, path), "expected a map of keys");
   for (const auto& kv : node) {
     const std::string key = kv.first.as<std::string>();
     bool ok = false;
@@ -140,8 +140,7 @@ void yaml_read_vec3(const YAML::Node& node, const char* key, cv::Vec3d& out,
   }
   if (!v.IsSequence() || v.size() != 3)
     throw InputError(yaml_where(file, v, p), "expected [x, y, z]");
-  for (int i = 0; i < 3; ++i)
-    out[i] = read_number(v[i], file, p + "[" + std::to_string(i) + "]");
+  for (int i = 0; i < 3; ++i) out[i] = read_number(v[i], file, p + "[" + std::to_string(i) + "]");
 }
 
 }  // namespace stereoflow

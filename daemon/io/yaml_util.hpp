@@ -7,8 +7,8 @@
 #include <string>
 #include <utility>
 
-#include <opencv2/core.hpp>
 #include <yaml-cpp/yaml.h>
+#include <opencv2/core.hpp>
 
 #include "daemon/core/input_error.hpp"
 
@@ -53,8 +53,8 @@ const char* enum_name(EnumNames<E> names, E value) {
 /// Reads `node[key]` (if present) as one of `names`; anything else throws InputError naming
 /// file, line, path and the accepted names.
 template <typename E>
-void read_enum(const YAML::Node& n, const char* key, E& out, EnumNames<E> names, const std::string& file,
-               const std::string& path) {
+void read_enum(const YAML::Node& n, const char* key, E& out, EnumNames<E> names,
+               const std::string& file, const std::string& path) {
   const YAML::Node v = n[key];
   if (!v) return;
   const std::string p = path + "." + key;

@@ -6,8 +6,8 @@ using namespace std::chrono_literals;
 
 // Lock order: this gate, then a queue (pending(), front_time(), the non-waiting pops). A pop
 // that may wait is made without the gate's lock, so a capture thread's push never waits on it.
-bool CameraStep::take(int side, FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout,
-                      int64_t max_skew_ns, int64_t* arrival) {
+bool CameraStep::take(int side, FrameQueue& q, CapturedFrame& out,
+                      std::chrono::milliseconds timeout, int64_t max_skew_ns, int64_t* arrival) {
   std::unique_lock<std::mutex> lock(mu_);
   busy_[side] = false;
   // Behind: the next frame was here before this side came for it (only this side pops its
@@ -16,8 +16,10 @@ bool CameraStep::take(int side, FrameQueue& q, CapturedFrame& out, std::chrono::
   cv_.notify_all();
   if (!behind_[side]) {
     // Keeping up: take the next frame when it comes, as without the gate.
-    if (side == kLeft) left_waiting_ = left_in_step_ = false;
-    else followed_gen_ = pick_gen_;  // whatever the left announced, this frame is newer
+    if (side == kLeft)
+      left_waiting_ = left_in_step_ = false;
+    else
+      followed_gen_ = pick_gen_;  // whatever the left announced, this frame is newer
     lock.unlock();
     const bool got = q.pop(out, timeout, arrival);
     lock.lock();
@@ -31,7 +33,8 @@ bool CameraStep::take(int side, FrameQueue& q, CapturedFrame& out, std::chrono::
 }
 
 bool CameraStep::take_left(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout,
-                           int64_t max_skew_ns, int64_t* arrival, std::unique_lock<std::mutex>& lock) {
+                           int64_t max_skew_ns, int64_t* arrival,
+                           std::unique_lock<std::mutex>& lock) {
   // Wait while the right processes a frame it took behind and has not yet reached the time of
   // the frame this side would take: it would come back to a queue that overwrote the partner.
   const auto right_coming = [&] {
@@ -55,7 +58,8 @@ bool CameraStep::take_left(FrameQueue& q, CapturedFrame& out, std::chrono::milli
 }
 
 bool CameraStep::take_right(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout,
-                            int64_t max_skew_ns, int64_t* arrival, std::unique_lock<std::mutex>& lock) {
+                            int64_t max_skew_ns, int64_t* arrival,
+                            std::unique_lock<std::mutex>& lock) {
   // The left will announce a frame: about to take behind, or processing a frame it took behind.
   const auto left_will_announce = [&] { return left_waiting_ || (busy_[kLeft] && left_in_step_); };
   const auto deadline = std::chrono::steady_clock::now() + timeout;
@@ -64,7 +68,8 @@ bool CameraStep::take_right(FrameQueue& q, CapturedFrame& out, std::chrono::mill
     const bool may_wait = !fresh && left_will_announce();
     std::array<int64_t, kRecentLeft> recent{};
     const size_t n = left_n_;
-    for (size_t i = 0; i < n; ++i) recent[i] = left_t_[(left_head_ + kRecentLeft - n + i) % kRecentLeft];
+    for (size_t i = 0; i < n; ++i)
+      recent[i] = left_t_[(left_head_ + kRecentLeft - n + i) % kRecentLeft];
     const bool all_known = left_total_ <= kRecentLeft;
     uint64_t skipped = 0;
     const auto r = q.pop_front_if(
@@ -74,7 +79,8 @@ bool CameraStep::take_right(FrameQueue& q, CapturedFrame& out, std::chrono::mill
           return u;
         },
         // Taken at once unless it is newer than every left frame taken and a left pick is coming.
-        [&](int64_t t) { return !may_wait || (n > 0 && t <= recent[n - 1] + max_skew_ns); }, out, arrival);
+        [&](int64_t t) { return !may_wait || (n > 0 && t <= recent[n - 1] + max_skew_ns); }, out,
+        arrival);
     unpairable_ += skipped;
     if (r == FrameQueue::FrontPop::kTaken) {
       followed_gen_ = pick_gen_;
@@ -85,7 +91,8 @@ bool CameraStep::take_right(FrameQueue& q, CapturedFrame& out, std::chrono::mill
       return true;
     }
     if (r == FrameQueue::FrontPop::kEmpty) return false;  // all unpairable: not behind any more
-    if (!cv_.wait_until(lock, deadline, [&] { return pick_gen_ != followed_gen_ || !left_will_announce(); }))
+    if (!cv_.wait_until(lock, deadline,
+                        [&] { return pick_gen_ != followed_gen_ || !left_will_announce(); }))
       return false;
   }
 }
@@ -97,11 +104,13 @@ void CameraStep::note_left(int64_t t_ns) {
   ++left_total_;
 }
 
-bool CameraStep::unpairable(int64_t t_right_ns, const int64_t* recent_left_ns, size_t n, bool all_known,
-                            int64_t max_skew_ns) {
+bool CameraStep::unpairable(int64_t t_right_ns, const int64_t* recent_left_ns, size_t n,
+                            bool all_known, int64_t max_skew_ns) {
   if (n == 0) return false;
-  if (t_right_ns >= recent_left_ns[n - 1] - max_skew_ns) return false;  // a later left frame may come
-  if (!all_known && t_right_ns < recent_left_ns[0] - max_skew_ns) return false;  // a forgotten one may
+  if (t_right_ns >= recent_left_ns[n - 1] - max_skew_ns)
+    return false;  // a later left frame may come
+  if (!all_known && t_right_ns < recent_left_ns[0] - max_skew_ns)
+    return false;  // a forgotten one may
   for (size_t i = 0; i < n; ++i) {
     const int64_t d = t_right_ns - recent_left_ns[i];
     if (d <= max_skew_ns && d >= -max_skew_ns) return false;

@@ -65,14 +65,14 @@ class CameraStep {
   /// left frames are newer than the newest, so a right frame at or after newest - max_skew may
   /// still pair; one older than the oldest remembered minus max_skew is judged only if
   /// `all_known` (otherwise kept: a forgotten left frame may pair with it).
-  static bool unpairable(int64_t t_right_ns, const int64_t* recent_left_ns, size_t n, bool all_known,
-                         int64_t max_skew_ns);
+  static bool unpairable(int64_t t_right_ns, const int64_t* recent_left_ns, size_t n,
+                         bool all_known, int64_t max_skew_ns);
 
  private:
-  bool take_left(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout, int64_t max_skew_ns,
-                 int64_t* arrival, std::unique_lock<std::mutex>& lock);
-  bool take_right(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout, int64_t max_skew_ns,
-                  int64_t* arrival, std::unique_lock<std::mutex>& lock);
+  bool take_left(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout,
+                 int64_t max_skew_ns, int64_t* arrival, std::unique_lock<std::mutex>& lock);
+  bool take_right(FrameQueue& q, CapturedFrame& out, std::chrono::milliseconds timeout,
+                  int64_t max_skew_ns, int64_t* arrival, std::unique_lock<std::mutex>& lock);
   void note_left(int64_t t_ns);
 
   mutable std::mutex mu_;

@@ -10,11 +10,11 @@
 #include "daemon/core/opening_fit.hpp"
 #include "daemon/core/opening_fit_series.hpp"
 
-#include "daemon/core/input_error.hpp"
-#include "daemon/service/log.hpp"
-#include "daemon/service/depth_flow_convert.hpp"
-#include "daemon/service/proto_convert.hpp"
 #include "daemon/capture/start_clock.hpp"
+#include "daemon/core/input_error.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
+#include "daemon/service/log.hpp"
+#include "daemon/service/proto_convert.hpp"
 #include "daemon/service/stats.hpp"
 
 namespace stereoflow {
@@ -55,7 +55,8 @@ std::string recording_dir_for(const std::string& requested, const std::string& r
     rel = name;
   } else {
     if (requested.size() > 1024 || requested.find('\0') != std::string::npos)
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir", "not a usable path");
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir",
+                         "not a usable path");
     fs::path p(requested);
     if (p.is_absolute()) {
       const fs::path n = p.lexically_normal();
@@ -73,7 +74,8 @@ std::string recording_dir_for(const std::string& requested, const std::string& r
                            "must not leave the recordings directory (no '..')");
     }
     if (rel.empty() || rel == ".")
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir", "names no directory");
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.dir",
+                         "names no directory");
   }
   return (base / rel).string();
 }
@@ -83,8 +85,9 @@ void ControlHandler::handle(const void* data, size_t size, std::string& reply_by
   v1::Request request;
   state_.control_requests.fetch_add(1, std::memory_order_relaxed);
   if (size > kMaxRequestBytes) {
-    set_error(reply, Code::Error_Code_DECODE, "", "request of " + std::to_string(size) + " bytes, at most " +
-                                                      std::to_string(kMaxRequestBytes));
+    set_error(reply, Code::Error_Code_DECODE, "",
+              "request of " + std::to_string(size) + " bytes, at most " +
+                  std::to_string(kMaxRequestBytes));
   } else if (!request.ParseFromArray(data, static_cast<int>(size))) {
     set_error(reply, Code::Error_Code_DECODE, "", "the bytes are not a stereoflow.v1.Request");
   } else {
@@ -131,8 +134,8 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         const uint64_t v = state_.set_roi(std::move(roi));
         reply.mutable_set_roi()->set_roi_version(v);
         logf(LogLevel::kInfo, "control: ROI version %llu (%d cones, %d boxes, %d exclusions)",
-             static_cast<unsigned long long>(v), req.set_roi().cones_size(), req.set_roi().boxes_size(),
-             req.set_roi().exclusions_size());
+             static_cast<unsigned long long>(v), req.set_roi().cones_size(),
+             req.set_roi().boxes_size(), req.set_roi().exclusions_size());
         break;
       }
       case v1::Request::kClearRoi: {
@@ -145,29 +148,36 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
       case v1::Request::kSetCameraPose: {
         const v1::SetCameraPose& m = req.set_camera_pose();
         if (m.t_ns() < 0)
-          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns", "must be >= 0 (0 = now)");
+          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns",
+                             "must be >= 0 (0 = now)");
         check_not_far_ahead(m.t_ns(), monotonic_now_ns(), "set_camera_pose.t_ns");
         const cv::Matx44d T = pose_from_proto(m.t_world_camera(), "set_camera_pose.t_world_camera");
-        reply.mutable_set_camera_pose()->set_poses_held(static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
+        reply.mutable_set_camera_pose()->set_poses_held(
+            static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
         break;
       }
       case v1::Request::kSetSourceContainer: {
         auto c = std::make_shared<const SourceContainerModel>(
             source_container_from_proto(req.set_source_container(), "set_source_container"));
-        reply.mutable_set_source_container()->set_container_version(state_.set_source_container(std::move(c)));
+        reply.mutable_set_source_container()->set_container_version(
+            state_.set_source_container(std::move(c)));
         log_line(LogLevel::kInfo, "control: source container set");
         break;
       }
       case v1::Request::kClearSourceContainer:
-        reply.mutable_clear_source_container()->set_container_version(state_.set_source_container(nullptr));
+        reply.mutable_clear_source_container()->set_container_version(
+            state_.set_source_container(nullptr));
         log_line(LogLevel::kInfo, "control: source container cleared");
         break;
       case v1::Request::kSetContainerPose: {
         const v1::SetContainerPose& m = req.set_container_pose();
         if (m.t_ns() < 0)
-          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_container_pose.t_ns", "must be >= 0 (0 = now)");
-        const cv::Matx44d T = pose_from_proto(m.t_world_container(), "set_container_pose.t_world_container");
-        reply.mutable_set_container_pose()->set_poses_held(static_cast<uint32_t>(state_.add_container_pose(m.t_ns(), T)));
+          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_container_pose.t_ns",
+                             "must be >= 0 (0 = now)");
+        const cv::Matx44d T =
+            pose_from_proto(m.t_world_container(), "set_container_pose.t_world_container");
+        reply.mutable_set_container_pose()->set_poses_held(
+            static_cast<uint32_t>(state_.add_container_pose(m.t_ns(), T)));
         break;
       }
       case v1::Request::kGetConfig:
@@ -191,7 +201,8 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         // Also collects a recording that stopped by itself (once).
         const Recorder::Stats s = state_.recorder().stop();
         if (s.dir.empty())
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording", "not recording");
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording",
+                             "not recording");
         v1::RecordingReply* out = reply.mutable_stop_recording();
         out->set_recording(false);
         out->set_dir(s.dir.string());
@@ -199,14 +210,17 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         out->set_pairs_dropped(s.dropped);
         out->set_bytes(s.bytes);
         out->set_stopped(s.stopped);
-        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)", printable(s.dir.string()).c_str(),
-             static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
-        if (!s.error.empty()) throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
+        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)",
+             printable(s.dir.string()).c_str(), static_cast<unsigned long long>(s.written),
+             static_cast<unsigned long long>(s.dropped));
+        if (!s.error.empty())
+          throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
         break;
       }
       case v1::Request::kGetSnapshot: {
         if (state_.paused.load())
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot", "the daemon is paused");
+          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot",
+                             "the daemon is paused");
         v1::SnapshotReply* snap = reply.mutable_snapshot();
         if (!state_.request_snapshot(*snap, state_.config().service.snapshot_timeout_s))
           throw RequestError(Code::Error_Code_UNAVAILABLE, "get_snapshot",
@@ -224,10 +238,11 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
         break;
       case v1::Request::kStreamOdometry: {
         if (!runs_depth_flow(state_.config().service.pipeline))
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stream_odometry",
-                             "the depth-flow pipeline is not running (service.pipeline is pouring)");
-        const std::vector<OdometryInput> samples =
-            odometry_from_proto(req.stream_odometry(), state_.odometry_last_t_ns(), monotonic_now_ns());
+          throw RequestError(
+              Code::Error_Code_FAILED_PRECONDITION, "stream_odometry",
+              "the depth-flow pipeline is not running (service.pipeline is pouring)");
+        const std::vector<OdometryInput> samples = odometry_from_proto(
+            req.stream_odometry(), state_.odometry_last_t_ns(), monotonic_now_ns());
         v1::OdometryReply* out = reply.mutable_stream_odometry();
         out->set_accepted(static_cast<uint32_t>(samples.size()));
         out->set_samples_total(state_.add_odometry(samples));
@@ -237,10 +252,13 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
       case v1::Request::kGetLatestDepthFlow: {
         v1::LatestDepthFlow* out = reply.mutable_latest_depth_flow();
         std::string df, objects, avoidance;
-        if (state_.latest_depth_flow(df, objects, avoidance) && out->mutable_depth_flow()->ParseFromString(df) &&
-            out->mutable_objects()->ParseFromString(objects) && out->mutable_avoidance()->ParseFromString(avoidance)) {
+        if (state_.latest_depth_flow(df, objects, avoidance) &&
+            out->mutable_depth_flow()->ParseFromString(df) &&
+            out->mutable_objects()->ParseFromString(objects) &&
+            out->mutable_avoidance()->ParseFromString(avoidance)) {
           out->set_available(true);
-          if (!req.get_latest_depth_flow().include_grid()) out->mutable_depth_flow()->mutable_grid()->clear_data();
+          if (!req.get_latest_depth_flow().include_grid())
+            out->mutable_depth_flow()->mutable_grid()->clear_data();
         } else {
           out->Clear();
           out->set_available(false);
@@ -280,10 +298,12 @@ void ControlHandler::get_config(v1::Reply& reply) {
 
 void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
   if (m.params_size() == 0)
-    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "set_params.params", "names no parameter");
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "set_params.params",
+                       "names no parameter");
   if (m.params_size() > kMaxSetParams)
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_params.params",
-                       "at most " + std::to_string(kMaxSetParams) + " entries, got " + std::to_string(m.params_size()));
+                       "at most " + std::to_string(kMaxSetParams) + " entries, got " +
+                           std::to_string(m.params_size()));
   LiveParams p = state_.params();
   std::vector<const Tunable*> changed;
   for (int i = 0; i < m.params_size(); ++i) {
@@ -298,7 +318,8 @@ void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
     const double v = pv.value();
     const TunableCheck check = check_tunable_value(*t, v);
     switch (check.kind) {
-      case TunableProblem::kNone: break;
+      case TunableProblem::kNone:
+        break;
       case TunableProblem::kNotFinite:
       case TunableProblem::kNotInteger:
         throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".value", check.message);
@@ -308,7 +329,8 @@ void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
         throw RequestError(Code::Error_Code_FAILED_PRECONDITION, field + ".name", check.message);
     }
     if (std::find(changed.begin(), changed.end(), t) != changed.end())
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".name", std::string("'") + t->name + "' is named twice");
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, field + ".name",
+                         std::string("'") + t->name + "' is named twice");
     t->set(p, v);
     changed.push_back(t);
   }
@@ -324,33 +346,39 @@ void ControlHandler::set_params(const v1::SetParams& m, v1::Reply& reply) {
 
 void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& reply) {
   if (state_.recorder().active())
-    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording", "already recording");
-  std::string ext = m.image_format().empty() ? state_.config().service.recording_format : m.image_format();
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording",
+                       "already recording");
+  std::string ext =
+      m.image_format().empty() ? state_.config().service.recording_format : m.image_format();
   if (ext != "png" && ext != "jpg")
     throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.image_format",
                        "expected png or jpg, got '" + m.image_format() + "'");
   const std::string dir = recording_dir_for(m.dir(), state_.config().service.recordings_dir);
   std::error_code ec;
   if (fs::exists(dir, ec))
-    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir", "already exists: " + dir);
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "start_recording.dir",
+                       "already exists: " + dir);
   // The request's limits may only tighten the configuration's (0: the configuration's).
   const ServiceParams& sp = state_.config().service;
   Recorder::Limits limits;
   limits.min_free_bytes = static_cast<uint64_t>(sp.recording_min_free_bytes);
   limits.max_seconds = sp.recording_max_seconds;
   if (!std::isfinite(m.max_seconds()) || m.max_seconds() < 0)
-    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.max_seconds", "must be finite and >= 0");
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, "start_recording.max_seconds",
+                       "must be finite and >= 0");
   if (m.max_seconds() > 0) {
     if (limits.max_seconds > 0 && m.max_seconds() > limits.max_seconds)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.max_seconds",
-                         "at most service.recording_max_seconds (" + std::to_string(limits.max_seconds) + " s)");
+      throw RequestError(
+          Code::Error_Code_OUT_OF_RANGE, "start_recording.max_seconds",
+          "at most service.recording_max_seconds (" + std::to_string(limits.max_seconds) + " s)");
     limits.max_seconds = m.max_seconds();
   }
   limits.max_bytes = static_cast<uint64_t>(sp.recording_max_bytes);
   if (m.max_bytes() > 0) {
     if (limits.max_bytes > 0 && m.max_bytes() > limits.max_bytes)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, "start_recording.max_bytes",
-                         "at most service.recording_max_bytes (" + std::to_string(limits.max_bytes) + ")");
+      throw RequestError(
+          Code::Error_Code_OUT_OF_RANGE, "start_recording.max_bytes",
+          "at most service.recording_max_bytes (" + std::to_string(limits.max_bytes) + ")");
     limits.max_bytes = m.max_bytes();
   }
   StereoCalibration calib = state_.rectifier().calibration();
@@ -371,39 +399,49 @@ void ControlHandler::start_recording(const v1::StartRecording& m, v1::Reply& rep
 void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   const std::string f = "fit_opening";
   auto finite = [&](double v, const std::string& field) {
-    if (!std::isfinite(v)) throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f + "." + field, "must be finite");
+    if (!std::isfinite(v))
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f + "." + field, "must be finite");
     return v;
   };
   auto shape = std::make_shared<ServiceState::Opening>();
   if (m.polyline_size() > 0) {
     if (m.polyline_size() % 3 != 0 || m.polyline_size() < 9 || m.polyline_size() > 3 * 4096)
       throw RequestError(Code::Error_Code_INVALID_ARGUMENT, f + ".polyline",
-                         "expected 3..4096 points as x,y,z triplets, got " + std::to_string(m.polyline_size()) + " values");
+                         "expected 3..4096 points as x,y,z triplets, got " +
+                             std::to_string(m.polyline_size()) + " values");
     for (int i = 0; i < m.polyline_size(); i += 3)
-      shape->shape.polyline_m.emplace_back(finite(m.polyline(i), "polyline"), finite(m.polyline(i + 1), "polyline"),
+      shape->shape.polyline_m.emplace_back(finite(m.polyline(i), "polyline"),
+                                           finite(m.polyline(i + 1), "polyline"),
                                            finite(m.polyline(i + 2), "polyline"));
     shape->shape.axisymmetric = m.axisymmetric();
   } else {
     const double r = finite(m.circle_radius_m(), "circle_radius_m");
     if (!(r > 0 && r < 10))
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".circle_radius_m", "must be in (0, 10) m when polyline is empty");
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".circle_radius_m",
+                         "must be in (0, 10) m when polyline is empty");
     shape->shape = OpeningShape::circle(r);
   }
   const cv::Matx44d T0 = pose_from_proto(m.t_world_container(), f + ".t_world_container");
   OpeningBounds b;
-  if (m.bound_translation_m() != 0) b.translation_m = finite(m.bound_translation_m(), "bound_translation_m");
-  if (m.bound_rotation_rad() != 0) b.rotation_rad = finite(m.bound_rotation_rad(), "bound_rotation_rad");
+  if (m.bound_translation_m() != 0)
+    b.translation_m = finite(m.bound_translation_m(), "bound_translation_m");
+  if (m.bound_rotation_rad() != 0)
+    b.rotation_rad = finite(m.bound_rotation_rad(), "bound_rotation_rad");
   if (m.bound_scale() != 0) b.scale = std::max(0.0, finite(m.bound_scale(), "bound_scale"));
   if (!(b.translation_m > 0 && b.translation_m <= 1.0))
-    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_translation_m", "must be in (0, 1] m");
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_translation_m",
+                       "must be in (0, 1] m");
   if (!(b.rotation_rad > 0 && b.rotation_rad <= CV_PI))
-    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_rotation_rad", "must be in (0, pi] rad");
-  if (!(b.scale < 0.9)) throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_scale", "must be < 0.9");
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_rotation_rad",
+                       "must be in (0, pi] rad");
+  if (!(b.scale < 0.9))
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".bound_scale", "must be < 0.9");
   shape->shape.wall_m = finite(m.wall_m(), "wall_m");
   if (!(shape->shape.wall_m >= 0 && shape->shape.wall_m < 0.05))
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".wall_m", "must be in [0, 0.05) m");
   const uint32_t pairs = std::max<uint32_t>(1, m.pairs());
-  if (pairs > 10) throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".pairs", "must be at most 10");
+  if (pairs > 10)
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, f + ".pairs", "must be at most 10");
   if (state_.paused.load())
     throw RequestError(Code::Error_Code_FAILED_PRECONDITION, f, "the daemon is paused");
   std::vector<OpeningFit> fits;
@@ -412,10 +450,13 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   for (uint32_t pair = 0; pair < pairs; ++pair) {
     v1::SnapshotReply snap;
     if (!state_.request_snapshot(snap, state_.config().service.snapshot_timeout_s))
-      throw RequestError(Code::Error_Code_UNAVAILABLE, f, "no pair was processed within service.snapshot_timeout_s");
+      throw RequestError(Code::Error_Code_UNAVAILABLE, f,
+                         "no pair was processed within service.snapshot_timeout_s");
     auto as_mat = [&](const v1::Image& im) {
-      if (im.encoding() != "mono8" || im.data().size() != static_cast<size_t>(im.width()) * im.height() || im.width() == 0)
-        throw RequestError(Code::Error_Code_INTERNAL, f, "the snapshot has no rectified gray images");
+      if (im.encoding() != "mono8" ||
+          im.data().size() != static_cast<size_t>(im.width()) * im.height() || im.width() == 0)
+        throw RequestError(Code::Error_Code_INTERNAL, f,
+                           "the snapshot has no rectified gray images");
       return cv::Mat(static_cast<int>(im.height()), static_cast<int>(im.width()), CV_8UC1,
                      const_cast<char*>(im.data().data()));
     };
@@ -425,7 +466,8 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
     cv::Matx44d T_rect_world;
     for (int i = 0; i < 12; ++i) P1.val[i] = snap.p1(i), P2.val[i] = snap.p2(i);
     for (int i = 0; i < 16; ++i) T_rect_world.val[i] = snap.t_rectified_world(i);
-    // The snapshot's "camera" is the rectified left frame: R1 = I, T_world_camera = T_rect_world^-1.
+    // The snapshot's "camera" is the rectified left frame: R1 = I, T_world_camera =
+    // T_rect_world^-1.
     OpeningFitter fitter(P1, P2, cv::Matx33d::eye(), T_rect_world.inv(), OpeningFitter::Params{});
     const auto t0 = std::chrono::steady_clock::now();
     try {
@@ -442,7 +484,11 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   out->set_fitted(fit.fitted);
   out->set_reason(fit.reason);
   matx_to_proto(fit.T_world_container, *out->mutable_t_world_container());
-  auto vec = [](const cv::Vec3d& v, v1::Vec3* o) { o->set_x(v[0]); o->set_y(v[1]); o->set_z(v[2]); };
+  auto vec = [](const cv::Vec3d& v, v1::Vec3* o) {
+    o->set_x(v[0]);
+    o->set_y(v[1]);
+    o->set_z(v[2]);
+  };
   vec(fit.centre_m, out->mutable_centre());
   vec(fit.axis, out->mutable_axis());
   out->set_scale(fit.scale);
@@ -460,10 +506,11 @@ void ControlHandler::fit_opening(const v1::FitOpening& m, v1::Reply& reply) {
   out->set_spread_axis_deg(fit.spread_axis_deg);
   out->set_modes(static_cast<uint32_t>(fit.modes));
   if (fit.fitted) state_.set_opening(std::move(shape));
-  logf(LogLevel::kInfo, "control: opening %s: centre (%.4f, %.4f, %.4f) m, quality %.2f, margin %.3f, %d pair(s), %.0f ms%s%s",
-       fit.fitted ? "fitted" : "NOT fitted", fit.centre_m[0], fit.centre_m[1], fit.centre_m[2], fit.quality,
-       fit.margin, fit.pairs, ms,
-       fit.fitted ? "" : ": ", fit.reason.c_str());
+  logf(LogLevel::kInfo,
+       "control: opening %s: centre (%.4f, %.4f, %.4f) m, quality %.2f, margin %.3f, %d pair(s), "
+       "%.0f ms%s%s",
+       fit.fitted ? "fitted" : "NOT fitted", fit.centre_m[0], fit.centre_m[1], fit.centre_m[2],
+       fit.quality, fit.margin, fit.pairs, ms, fit.fitted ? "" : ": ", fit.reason.c_str());
 }
 
 }  // namespace stereoflow

@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
-#include <filesystem>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 
 #include "daemon/core/input_error.hpp"
@@ -41,7 +41,9 @@ std::string read_curve_key_file(const std::string& path) {
   for (int n = 0; n < 64 && std::getline(in, line); ++n) {
     line = trimmed(line);
     if (line.empty() || line[0] == '#') continue;
-    if (!is_z85_key(line)) throw InputError(path, "expected a 40-character Z85 CURVE key (stereoflowctl keygen writes them)");
+    if (!is_z85_key(line))
+      throw InputError(path,
+                       "expected a 40-character Z85 CURVE key (stereoflowctl keygen writes them)");
     return line;
   }
   throw InputError(path, "holds no key (stereoflowctl keygen writes them)");
@@ -74,7 +76,8 @@ bool is_local_endpoint(const std::string& e) {
   // address) may be reachable from elsewhere.
   unsigned a = 0, b = 0, c = 0, d = 0;
   char tail = 0;
-  return std::sscanf(host.c_str(), "%u.%u.%u.%u%c", &a, &b, &c, &d, &tail) == 4 && a == 127 && b < 256 && c < 256 && d < 256;
+  return std::sscanf(host.c_str(), "%u.%u.%u.%u%c", &a, &b, &c, &d, &tail) == 4 && a == 127 &&
+         b < 256 && c < 256 && d < 256;
 }
 
 void make_curve_server(zmq::socket_t& sock, const std::string& secret_z85) {
@@ -140,8 +143,8 @@ void ZapHandler::run() {
       // At most one line a second: a client retrying in a loop does not flood the journal.
       const auto now = std::chrono::steady_clock::now();
       if (now - last_log >= 1s) {
-        logf(LogLevel::kNotice, "refused a connection from %s: %s (%llu refused in all)", text(3).c_str(),
-             why.c_str(), static_cast<unsigned long long>(refused_.load()));
+        logf(LogLevel::kNotice, "refused a connection from %s: %s (%llu refused in all)",
+             text(3).c_str(), why.c_str(), static_cast<unsigned long long>(refused_.load()));
         last_log = now;
       }
     }

@@ -8,8 +8,8 @@
 #include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
-#include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/path_check.hpp"
+#include "daemon/io/pipeline_config.hpp"
 #include "daemon/io/yaml_util.hpp"
 #include "daemon/service/curve_security.hpp"
 #include "daemon/service/log.hpp"
@@ -20,9 +20,12 @@ namespace stereoflow {
 
 const char* pipeline_mode_name(PipelineMode m) {
   switch (m) {
-    case PipelineMode::kDepthFlow: return "depth_flow";
-    case PipelineMode::kBoth: return "both";
-    case PipelineMode::kPouring: break;
+    case PipelineMode::kDepthFlow:
+      return "depth_flow";
+    case PipelineMode::kBoth:
+      return "both";
+    case PipelineMode::kPouring:
+      break;
   }
   return "pouring";
 }
@@ -67,17 +70,18 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     return;
   }
   col([&] {
-    yaml_reject_unknown(n,
-                        {"source", "device", "width", "height", "fps", "pixel_format",
-                         "buffer_count", "controls", "stall_timeout_s", "reconnect_min_s",
-                         "reconnect_max_s", "sequence_dir", "realtime", "loop", "timestamps",
-                         "scenario", "seed", "slow_motion", "right_offset_ms"},
-                        file, path);
+    yaml_reject_unknown(
+        n,
+        {"source", "device", "width", "height", "fps", "pixel_format", "buffer_count", "controls",
+         "stall_timeout_s", "reconnect_min_s", "reconnect_max_s", "sequence_dir", "realtime",
+         "loop", "timestamps", "scenario", "seed", "slow_motion", "right_offset_ms"},
+        file, path);
   });
   col([&] {
     std::string kind = "synthetic";
     yaml_read(n, "source", kind, file, path);
-    c.kind = parse_source_kind(kind, yaml_where(file, n["source"] ? n["source"] : n, path + ".source"));
+    c.kind =
+        parse_source_kind(kind, yaml_where(file, n["source"] ? n["source"] : n, path + ".source"));
   });
   col([&] { yaml_read(n, "device", c.device, file, path); });
   col([&] { yaml_read(n, "width", c.width, file, path, 16, 8192); });
@@ -94,7 +98,9 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
   col([&] {
     const YAML::Node ctl = n["controls"];
     if (!ctl) return;
-    if (!ctl.IsMap()) throw InputError(yaml_where(file, ctl, path + ".controls"), "expected a map of control: value");
+    if (!ctl.IsMap())
+      throw InputError(yaml_where(file, ctl, path + ".controls"),
+                       "expected a map of control: value");
     for (const auto& kv : ctl) {
       const std::string key = kv.first.as<std::string>();
       if (!kv.second.IsScalar())
@@ -104,8 +110,12 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     }
   });
   col([&] { yaml_read(n, "stall_timeout_s", c.stall_timeout_s, file, path, 0.01, 60.0); });
-  col([&] { yaml_read(n, "reconnect_min_s", c.reconnect_min_s, file, path, kMinReconnectS, 600.0); });
-  col([&] { yaml_read(n, "reconnect_max_s", c.reconnect_max_s, file, path, kMinReconnectS, 600.0); });
+  col([&] {
+    yaml_read(n, "reconnect_min_s", c.reconnect_min_s, file, path, kMinReconnectS, 600.0);
+  });
+  col([&] {
+    yaml_read(n, "reconnect_max_s", c.reconnect_max_s, file, path, kMinReconnectS, 600.0);
+  });
   col([&] {
     std::string dir;
     yaml_read(n, "sequence_dir", dir, file, path);
@@ -117,7 +127,8 @@ void parse_camera(const YAML::Node& n, const std::string& file, const std::strin
     if (!n["timestamps"]) return;
     std::string t;
     yaml_read(n, "timestamps", t, file, path);
-    c.replay_timestamps = parse_replay_timestamps(t, yaml_where(file, n["timestamps"], path + ".timestamps"));
+    c.replay_timestamps =
+        parse_replay_timestamps(t, yaml_where(file, n["timestamps"], path + ".timestamps"));
   });
   col([&] { yaml_read(n, "scenario", c.scenario, file, path); });
   col([&] {
@@ -150,18 +161,22 @@ void check_camera(const YAML::Node& n, const std::string& file, const std::strin
   const YAML::Node at = n ? n : YAML::Node();
   col([&] {
     if (c.reconnect_max_s < c.reconnect_min_s)
-      throw InputError(yaml_where(file, at, path + ".reconnect_max_s"), "must be >= reconnect_min_s");
+      throw InputError(yaml_where(file, at, path + ".reconnect_max_s"),
+                       "must be >= reconnect_min_s");
     switch (c.kind) {
       case SourceKind::kV4l2:
         if (c.device.empty())
           throw InputError(yaml_where(file, at, path + ".device"),
-                           "a v4l2 camera needs a device (/dev/videoN, /dev/v4l/by-id/..., /dev/v4l/by-path/...)");
+                           "a v4l2 camera needs a device (/dev/videoN, /dev/v4l/by-id/..., "
+                           "/dev/v4l/by-path/...)");
         break;
       case SourceKind::kReplay:
         if (c.sequence_dir.empty())
-          throw InputError(yaml_where(file, at, path + ".sequence_dir"), "a replay needs a sequence directory");
+          throw InputError(yaml_where(file, at, path + ".sequence_dir"),
+                           "a replay needs a sequence directory");
         if (const std::string why = directory_problem(c.sequence_dir); !why.empty())
-          throw InputError(yaml_where(file, at, path + ".sequence_dir"), c.sequence_dir.string() + ": " + why);
+          throw InputError(yaml_where(file, at, path + ".sequence_dir"),
+                           c.sequence_dir.string() + ": " + why);
         break;
       case SourceKind::kSynthetic: {
         auto names = pouring_scenario_names();
@@ -230,7 +245,8 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
   synthetic_defaults(cams_map ? cams["left"] : YAML::Node(), c.service.pipeline, c.cameras.left);
   synthetic_defaults(cams_map ? cams["right"] : YAML::Node(), c.service.pipeline, c.cameras.right);
   check_camera(cams_map ? cams["left"] : YAML::Node(), file, "cameras.left", c.cameras.left, col);
-  check_camera(cams_map ? cams["right"] : YAML::Node(), file, "cameras.right", c.cameras.right, col);
+  check_camera(cams_map ? cams["right"] : YAML::Node(), file, "cameras.right", c.cameras.right,
+               col);
   col([&] {
     const SourceConfig& l = c.cameras.left;
     const SourceConfig& r = c.cameras.right;
@@ -239,31 +255,39 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
         (l.scenario != r.scenario || l.seed != r.seed))
       throw InputError(yaml_where(file, at, "cameras.right.scenario"),
                        "both synthetic cameras must show the same scene (same scenario and seed)");
-    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic && l.slow_motion != r.slow_motion)
+    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic &&
+        l.slow_motion != r.slow_motion)
       throw InputError(yaml_where(file, at, "cameras.right.slow_motion"),
                        "both synthetic cameras must play at the same speed (same slow_motion)");
-    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic && l.right_offset_ms != r.right_offset_ms)
+    if (l.kind == SourceKind::kSynthetic && r.kind == SourceKind::kSynthetic &&
+        l.right_offset_ms != r.right_offset_ms)
       throw InputError(yaml_where(file, at, "cameras.right.right_offset_ms"),
                        "both synthetic cameras must have the same right_offset_ms");
-    if (l.kind == SourceKind::kReplay && r.kind == SourceKind::kReplay && l.sequence_dir != r.sequence_dir)
+    if (l.kind == SourceKind::kReplay && r.kind == SourceKind::kReplay &&
+        l.sequence_dir != r.sequence_dir)
       throw InputError(yaml_where(file, at, "cameras.right.sequence_dir"),
                        "both replay cameras must read the same sequence directory");
-    if ((l.kind == SourceKind::kV4l2 || r.kind == SourceKind::kV4l2) && c.cameras.calibration.empty())
+    if ((l.kind == SourceKind::kV4l2 || r.kind == SourceKind::kV4l2) &&
+        c.cameras.calibration.empty())
       throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"),
                        "v4l2 cameras need a calibration file (calib.yaml)");
     if (c.cameras.calibration.empty()) return;
     if (const std::string why = file_problem(c.cameras.calibration); !why.empty())
-      throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"), c.cameras.calibration + ": " + why);
+      throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"),
+                       c.cameras.calibration + ": " + why);
   });
 
   const YAML::Node api = root["api"];
   if (api) {
     col([&] {
-      yaml_reject_unknown(api, {"pub_endpoint", "control_endpoint", "pub_hwm", "publish_points", "security"}, file, "api");
+      yaml_reject_unknown(
+          api, {"pub_endpoint", "control_endpoint", "pub_hwm", "publish_points", "security"}, file,
+          "api");
     });
     for (const char* key : {"pub_endpoint", "control_endpoint"}) {
       col([&] {
-        std::string& e = std::string(key) == "pub_endpoint" ? c.api.pub_endpoint : c.api.control_endpoint;
+        std::string& e =
+            std::string(key) == "pub_endpoint" ? c.api.pub_endpoint : c.api.control_endpoint;
         yaml_read(api, key, e, file, "api");
         if (!is_endpoint(e))
           throw InputError(yaml_where(file, api[key], std::string("api.") + key),
@@ -274,12 +298,14 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] { yaml_read(api, "publish_points", c.api.publish_points, file, "api"); });
     col([&] {
       if (c.api.pub_endpoint == c.api.control_endpoint)
-        throw InputError(yaml_where(file, api, "api.control_endpoint"), "must differ from api.pub_endpoint");
+        throw InputError(yaml_where(file, api, "api.control_endpoint"),
+                         "must differ from api.pub_endpoint");
     });
     const YAML::Node sec = api.IsMap() ? api["security"] : YAML::Node();
     if (sec) {
       col([&] {
-        yaml_reject_unknown(sec, {"server_secret_key_file", "authorized_keys_dir"}, file, "api.security");
+        yaml_reject_unknown(sec, {"server_secret_key_file", "authorized_keys_dir"}, file,
+                            "api.security");
         ApiConfig::Security& s = c.api.security;
         yaml_read(sec, "server_secret_key_file", s.server_secret_key_file, file, "api.security");
         yaml_read(sec, "authorized_keys_dir", s.authorized_keys_dir, file, "api.security");
@@ -288,7 +314,8 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
                            "set both server_secret_key_file and authorized_keys_dir, or neither");
         if (!s.enabled()) return;
         if (!zmq_has("curve"))
-          throw InputError(yaml_where(file, sec, "api.security"), "this libzmq is built without CURVE (libsodium)");
+          throw InputError(yaml_where(file, sec, "api.security"),
+                           "this libzmq is built without CURVE (libsodium)");
         try {
           read_curve_key_file(s.server_secret_key_file);
           read_authorized_keys(s.authorized_keys_dir);
@@ -302,34 +329,45 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
   // this host may reach them then.
   for (const char* key : {"pub_endpoint", "control_endpoint"}) {
     col([&] {
-      const std::string& e = std::string(key) == "pub_endpoint" ? c.api.pub_endpoint : c.api.control_endpoint;
+      const std::string& e =
+          std::string(key) == "pub_endpoint" ? c.api.pub_endpoint : c.api.control_endpoint;
       if (c.api.security.enabled() || is_local_endpoint(e)) return;
-      throw InputError(yaml_where(file, api && api.IsMap() && api[key] ? api[key] : root, std::string("api.") + key),
-                       e + " is reachable from other hosts, and api.security is not set: make a server key pair "
-                       "and one per client (stereoflowctl keygen /etc/stereoflow/server; stereoflowctl keygen "
-                       "planner), put each client's .pub file in a directory (e.g. /etc/stereoflow/clients) and set "
-                       "api.security.server_secret_key_file: /etc/stereoflow/server.secret and "
-                       "api.security.authorized_keys_dir: /etc/stereoflow/clients (docs/service.md); or bind "
-                       "tcp://127.0.0.1 or ipc://");
+      throw InputError(
+          yaml_where(file, api && api.IsMap() && api[key] ? api[key] : root,
+                     std::string("api.") + key),
+          e + " is reachable from other hosts, and api.security is not set: make a server key pair "
+              "and one per client (stereoflowctl keygen /etc/stereoflow/server; stereoflowctl "
+              "keygen "
+              "planner), put each client's .pub file in a directory (e.g. /etc/stereoflow/clients) "
+              "and set "
+              "api.security.server_secret_key_file: /etc/stereoflow/server.secret and "
+              "api.security.authorized_keys_dir: /etc/stereoflow/clients (docs/service.md); or "
+              "bind "
+              "tcp://127.0.0.1 or ipc://");
     });
   }
 
   if (const YAML::Node fg = root["foxglove"]) {
     col([&] {
-      yaml_reject_unknown(fg, {"enabled", "address", "port", "client_buffer_kib", "max_clients", "image_rate_hz",
-                               "image_overlay", "jpeg_quality"},
+      yaml_reject_unknown(fg,
+                          {"enabled", "address", "port", "client_buffer_kib", "max_clients",
+                           "image_rate_hz", "image_overlay", "jpeg_quality"},
                           file, "foxglove");
     });
     FoxgloveConfig& f = c.foxglove;
     col([&] { yaml_read(fg, "enabled", f.enabled, file, "foxglove"); });
     col([&] {
       yaml_read(fg, "address", f.address, file, "foxglove");
-      if (f.address.empty() || f.address.find_first_not_of("0123456789.:abcdefABCDEF") != std::string::npos)
-        throw InputError(yaml_where(file, fg["address"], "foxglove.address"),
-                         "expected an IP address (127.0.0.1 for this machine only), got '" + f.address + "'");
+      if (f.address.empty() ||
+          f.address.find_first_not_of("0123456789.:abcdefABCDEF") != std::string::npos)
+        throw InputError(
+            yaml_where(file, fg["address"], "foxglove.address"),
+            "expected an IP address (127.0.0.1 for this machine only), got '" + f.address + "'");
     });
     col([&] { yaml_read(fg, "port", f.port, file, "foxglove", 0, 65535); });
-    col([&] { yaml_read(fg, "client_buffer_kib", f.client_buffer_kib, file, "foxglove", 64, 1 << 20); });
+    col([&] {
+      yaml_read(fg, "client_buffer_kib", f.client_buffer_kib, file, "foxglove", 64, 1 << 20);
+    });
     col([&] { yaml_read(fg, "max_clients", f.max_clients, file, "foxglove", 1, 64); });
     col([&] { yaml_read(fg, "image_rate_hz", f.image_rate_hz, file, "foxglove", 0.0, 60.0); });
     col([&] { yaml_read(fg, "image_overlay", f.image_overlay, file, "foxglove"); });
@@ -338,29 +376,39 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
 
   if (svc) {
     col([&] {
-      yaml_reject_unknown(svc,
-                          {"pipeline", "camera_id", "queue_depth", "status_period_s", "recordings_dir",
-                           "recorder_queue", "recording_format", "recording_max_seconds",
-                           "recording_max_bytes", "recording_min_free_bytes", "pair_wait_ms", "log_level",
-                           "snapshot_timeout_s"},
-                          file, "service");
+      yaml_reject_unknown(
+          svc,
+          {"pipeline", "camera_id", "queue_depth", "status_period_s", "recordings_dir",
+           "recorder_queue", "recording_format", "recording_max_seconds", "recording_max_bytes",
+           "recording_min_free_bytes", "pair_wait_ms", "log_level", "snapshot_timeout_s"},
+          file, "service");
     });
     ServiceParams& s = c.service;
     col([&] {
       yaml_read(svc, "camera_id", s.camera_id, file, "service");
-      if (s.camera_id.empty()) throw InputError(yaml_where(file, svc["camera_id"], "service.camera_id"), "must not be empty");
+      if (s.camera_id.empty())
+        throw InputError(yaml_where(file, svc["camera_id"], "service.camera_id"),
+                         "must not be empty");
     });
     col([&] { yaml_read(svc, "queue_depth", s.queue_depth, file, "service", 1, 64); });
     col([&] { yaml_read(svc, "status_period_s", s.status_period_s, file, "service", 0.05, 60.0); });
     col([&] {
       yaml_read(svc, "recordings_dir", s.recordings_dir, file, "service");
       if (s.recordings_dir.empty())
-        throw InputError(yaml_where(file, svc["recordings_dir"], "service.recordings_dir"), "must not be empty");
+        throw InputError(yaml_where(file, svc["recordings_dir"], "service.recordings_dir"),
+                         "must not be empty");
     });
     col([&] { yaml_read(svc, "recorder_queue", s.recorder_queue, file, "service", 2, 10000); });
-    col([&] { yaml_read(svc, "recording_max_seconds", s.recording_max_seconds, file, "service", 0.0, 1e7); });
-    col([&] { yaml_read(svc, "recording_max_bytes", s.recording_max_bytes, file, "service", 0.0, 1e15); });
-    col([&] { yaml_read(svc, "recording_min_free_bytes", s.recording_min_free_bytes, file, "service", 0.0, 1e15); });
+    col([&] {
+      yaml_read(svc, "recording_max_seconds", s.recording_max_seconds, file, "service", 0.0, 1e7);
+    });
+    col([&] {
+      yaml_read(svc, "recording_max_bytes", s.recording_max_bytes, file, "service", 0.0, 1e15);
+    });
+    col([&] {
+      yaml_read(svc, "recording_min_free_bytes", s.recording_min_free_bytes, file, "service", 0.0,
+                1e15);
+    });
     col([&] {
       yaml_read(svc, "recording_format", s.recording_format, file, "service");
       if (s.recording_format != "png" && s.recording_format != "jpg")
@@ -376,7 +424,9 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
         throw InputError(yaml_where(file, svc["log_level"], "service.log_level"),
                          "expected error, warning, notice, info or debug, got '" + t + "'");
     });
-    col([&] { yaml_read(svc, "snapshot_timeout_s", s.snapshot_timeout_s, file, "service", 0.0, 10.0); });
+    col([&] {
+      yaml_read(svc, "snapshot_timeout_s", s.snapshot_timeout_s, file, "service", 0.0, 10.0);
+    });
   }
 
   col([&] { c.depth_flow = parse_depth_flow_config(root["depth_flow"], file); });
@@ -401,9 +451,12 @@ DaemonConfig load_daemon_config(const std::string& path) {
 namespace {
 const char* kind_name(SourceKind k) {
   switch (k) {
-    case SourceKind::kSynthetic: return "synthetic";
-    case SourceKind::kV4l2: return "v4l2";
-    case SourceKind::kReplay: return "replay";
+    case SourceKind::kSynthetic:
+      return "synthetic";
+    case SourceKind::kV4l2:
+      return "v4l2";
+    case SourceKind::kReplay:
+      return "replay";
   }
   return "synthetic";
 }
@@ -431,7 +484,8 @@ void emit_camera(YAML::Emitter& e, const SourceConfig& c) {
   e << YAML::Key << "scenario" << YAML::Value << c.scenario;
   e << YAML::Key << "seed" << YAML::Value << c.seed;
   if (c.slow_motion != 1.0) e << YAML::Key << "slow_motion" << YAML::Value << c.slow_motion;
-  if (c.right_offset_ms >= 0) e << YAML::Key << "right_offset_ms" << YAML::Value << c.right_offset_ms;
+  if (c.right_offset_ms >= 0)
+    e << YAML::Key << "right_offset_ms" << YAML::Value << c.right_offset_ms;
   e << YAML::EndMap;
 }
 }  // namespace
@@ -452,7 +506,8 @@ std::string daemon_config_yaml(const DaemonConfig& c) {
   e << YAML::Key << "pub_hwm" << YAML::Value << c.api.pub_hwm;
   e << YAML::Key << "publish_points" << YAML::Value << c.api.publish_points;
   e << YAML::Key << "security" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "server_secret_key_file" << YAML::Value << c.api.security.server_secret_key_file;
+  e << YAML::Key << "server_secret_key_file" << YAML::Value
+    << c.api.security.server_secret_key_file;
   e << YAML::Key << "authorized_keys_dir" << YAML::Value << c.api.security.authorized_keys_dir;
   e << YAML::EndMap;
   e << YAML::EndMap;

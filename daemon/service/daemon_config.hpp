@@ -50,9 +50,9 @@ struct FoxgloveConfig {
   int port = 8765;                    ///< `foxglove.port` (0: any free port, logged)
   int client_buffer_kib = 4096;       ///< `foxglove.client_buffer_kib`: per-client send buffer
   int max_clients = 8;                ///< `foxglove.max_clients`
-  double image_rate_hz = 5;           ///< `foxglove.image_rate_hz`: camera images per second (0: none)
-  bool image_overlay = false;         ///< `foxglove.image_overlay`: the flow mask in red on the images
-  int jpeg_quality = 80;              ///< `foxglove.jpeg_quality`: 1-100
+  double image_rate_hz = 5;    ///< `foxglove.image_rate_hz`: camera images per second (0: none)
+  bool image_overlay = false;  ///< `foxglove.image_overlay`: the flow mask in red on the images
+  int jpeg_quality = 80;       ///< `foxglove.jpeg_quality`: 1-100
 };
 
 /// Which pipelines the daemon runs on the camera pairs.
@@ -71,10 +71,10 @@ struct ServiceParams {
   /// whose scenario is not given show the walking-people scene.
   PipelineMode pipeline = PipelineMode::kPouring;
   std::string camera_id = "stereoflow";  ///< echoed in Header.camera_id
-  int queue_depth = 4;            ///< capture -> flow queue per camera, frames (drop-oldest)
-  double status_period_s = 1.0;   ///< "status" topic period, s (live)
+  int queue_depth = 4;                   ///< capture -> flow queue per camera, frames (drop-oldest)
+  double status_period_s = 1.0;          ///< "status" topic period, s (live)
   std::string recordings_dir = "/var/lib/stereoflow/recordings";  ///< StartRecording root
-  int recorder_queue = 240;       ///< pairs buffered for the recorder's writer thread
+  int recorder_queue = 240;              ///< pairs buffered for the recorder's writer thread
   std::string recording_format = "png";  ///< "png" (lossless: replays match) or "jpg"
   /// A recording stops by itself after this wall time, s (0: no limit; StartRecording may tighten).
   double recording_max_seconds = 3600;
@@ -83,7 +83,7 @@ struct ServiceParams {
   /// StartRecording is refused, and a recording stops, below this free space on the
   /// recordings' file system, bytes (0: no check).
   double recording_min_free_bytes = 1073741824.0;
-  double pair_wait_ms = 250;      ///< a left frame waits this long (source time) for its right
+  double pair_wait_ms = 250;  ///< a left frame waits this long (source time) for its right
   LogLevel log_level = LogLevel::kInfo;
   double snapshot_timeout_s = 1.0;  ///< GetSnapshot waits this long for the next pair
 };
@@ -98,7 +98,8 @@ struct DaemonConfig {
   ServiceParams service;
   PouringParams pipeline;  ///< pipeline + summary sections (stereo_decimation is live)
   Roi roi;                 ///< initial ROI (roi section); empty = everything
-  DepthFlowConfig depth_flow;  ///< depth_flow section (used with service.pipeline depth_flow | both)
+  DepthFlowConfig
+      depth_flow;  ///< depth_flow section (used with service.pipeline depth_flow | both)
 };
 
 /// All errors of one configuration file, each "file:line: key.path: message".

@@ -58,8 +58,8 @@ void depth_flow_grid_to_proto(const DepthFlowFrame& f, int step_px, v1::PointClo
     const int step = std::max(1, step_px);
     const int w = d.valid.cols, h = d.valid.rows;
     // Capacity for every grid point: one reservation, then the string's buffer is reused.
-    data->reserve(static_cast<size_t>((w + step - 1) / step) * static_cast<size_t>((h + step - 1) / step) *
-                  4 * kGridFields);
+    data->reserve(static_cast<size_t>((w + step - 1) / step) *
+                  static_cast<size_t>((h + step - 1) / step) * 4 * kGridFields);
     float rec[kGridFields];
     for (int v = step / 2; v < h; v += step) {
       const uint8_t* ok = d.valid.ptr<uint8_t>(v);
@@ -83,15 +83,17 @@ void depth_flow_grid_to_proto(const DepthFlowFrame& f, int step_px, v1::PointClo
   out.set_count(count);
 }
 
-void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d& T_base_rect, bool with_grid,
-                         v1::DepthFlowFrame& out) {
+void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d& T_base_rect,
+                         bool with_grid, v1::DepthFlowFrame& out) {
   out.set_has_flow(f.has_flow);
   out.set_dt_s(f.has_flow ? f.field.dt_s : 0.0);
   out.set_grid_step_px(static_cast<uint32_t>(std::max(1, step_px)));
   out.set_image_width(static_cast<uint32_t>(f.disparity_px.cols));
   out.set_image_height(static_cast<uint32_t>(f.disparity_px.rows));
-  if (with_grid) depth_flow_grid_to_proto(f, step_px, *out.mutable_grid());
-  else out.clear_grid();
+  if (with_grid)
+    depth_flow_grid_to_proto(f, step_px, *out.mutable_grid());
+  else
+    out.clear_grid();
   out.set_n_valid(static_cast<uint32_t>(f.has_flow ? f.field.n_valid : 0));
   v1::EgoMotion* e = out.mutable_ego_motion();
   e->set_source(f.has_flow ? ego_source(f.relative) : "none");
@@ -138,7 +140,8 @@ void objects_to_proto(const DepthFlowFrame& f, v1::ObjectsFrame& out) {
   out.set_detections(static_cast<uint32_t>(f.detections.size()));
 }
 
-void avoidance_to_proto(const AvoidanceResult& a, const cv::Vec3f& robot_position_m, v1::AvoidanceMsg& out) {
+void avoidance_to_proto(const AvoidanceResult& a, const cv::Vec3f& robot_position_m,
+                        v1::AvoidanceMsg& out) {
   set_vec(a.direction, out.mutable_direction());
   out.set_magnitude(a.magnitude);
   out.set_potential(a.potential);
@@ -147,10 +150,12 @@ void avoidance_to_proto(const AvoidanceResult& a, const cv::Vec3f& robot_positio
   set_vec(robot_position_m, out.mutable_robot_position());
 }
 
-std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int64_t last_t_ns, int64_t now_ns) {
+std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int64_t last_t_ns,
+                                               int64_t now_ns) {
   const std::string base = "stream_odometry.samples";
   if (m.samples_size() == 0)
-    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, base, "at least one sample (a pose or a twist)");
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, base,
+                       "at least one sample (a pose or a twist)");
   if (m.samples_size() > kMaxOdometrySamples)
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, base,
                        "at most " + std::to_string(kMaxOdometrySamples) + " samples per request");
@@ -160,13 +165,15 @@ std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int6
   for (int i = 0; i < m.samples_size(); ++i) {
     const v1::OdometrySample& s = m.samples(i);
     const std::string p = base + "[" + std::to_string(i) + "]";
-    if (s.t_ns() < 0) throw RequestError(Code::Error_Code_OUT_OF_RANGE, p + ".t_ns", "must be >= 0 (0 = now)");
+    if (s.t_ns() < 0)
+      throw RequestError(Code::Error_Code_OUT_OF_RANGE, p + ".t_ns", "must be >= 0 (0 = now)");
     OdometryInput in;
     in.t_ns = s.t_ns() == 0 ? now_ns : s.t_ns();
     check_not_far_ahead(in.t_ns, now_ns, p + ".t_ns");
     if (in.t_ns <= prev)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, p + ".t_ns",
-                         "must be later than the previous odometry sample (t_ns " + std::to_string(prev) + ")");
+      throw RequestError(
+          Code::Error_Code_OUT_OF_RANGE, p + ".t_ns",
+          "must be later than the previous odometry sample (t_ns " + std::to_string(prev) + ")");
     switch (s.motion_case()) {
       case v1::OdometrySample::kPose:
         in.is_pose = true;
@@ -174,7 +181,8 @@ std::vector<OdometryInput> odometry_from_proto(const v1::StreamOdometry& m, int6
         break;
       case v1::OdometrySample::kTwist:
         in.v_mps = finite_vec(s.twist().linear_mps(), p + ".twist.linear_mps", 100.0, "m/s");
-        in.omega_radps = finite_vec(s.twist().angular_radps(), p + ".twist.angular_radps", 100.0, "rad/s");
+        in.omega_radps =
+            finite_vec(s.twist().angular_radps(), p + ".twist.angular_radps", 100.0, "rad/s");
         break;
       case v1::OdometrySample::MOTION_NOT_SET:
       default:

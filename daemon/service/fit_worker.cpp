@@ -2,9 +2,12 @@
 
 namespace stereoflow {
 
-FitWorker::FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler, ThreadGuard& guard,
-                     const std::string& name, size_t capacity)
-    : handler_(handler), replies_(ctx, zmq::socket_type::pair), out_(ctx, zmq::socket_type::pair), capacity_(capacity) {
+FitWorker::FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler,
+                     ThreadGuard& guard, const std::string& name, size_t capacity)
+    : handler_(handler),
+      replies_(ctx, zmq::socket_type::pair),
+      out_(ctx, zmq::socket_type::pair),
+      capacity_(capacity) {
   replies_.set(zmq::sockopt::linger, 0);
   out_.set(zmq::sockopt::linger, 0);
   replies_.bind(endpoint);

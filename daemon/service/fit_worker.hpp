@@ -23,8 +23,8 @@ class FitWorker {
  public:
   /// Binds the reply socket (`endpoint`, inproc://...) and starts the thread (its top is
   /// guarded by `guard` under `name`); it holds up to `capacity` requests (running or queued).
-  FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler, ThreadGuard& guard,
-            const std::string& name = "fit", size_t capacity = 1);
+  FitWorker(zmq::context_t& ctx, const std::string& endpoint, ControlHandler& handler,
+            ThreadGuard& guard, const std::string& name = "fit", size_t capacity = 1);
   ~FitWorker();
   FitWorker(const FitWorker&) = delete;
   FitWorker& operator=(const FitWorker&) = delete;

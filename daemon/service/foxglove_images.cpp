@@ -17,7 +17,8 @@ constexpr const char* kCamera[2] = {"camera_left", "camera_right"};
 constexpr const char* kRectified[2] = {"rectified_left", "rectified_right"};
 
 cv::Matx44d rotation_only(const cv::Matx33d& R) {
-  return {R(0, 0), R(0, 1), R(0, 2), 0, R(1, 0), R(1, 1), R(1, 2), 0, R(2, 0), R(2, 1), R(2, 2), 0, 0, 0, 0, 1};
+  return {R(0, 0), R(0, 1), R(0, 2), 0, R(1, 0), R(1, 1), R(1, 2), 0,
+          R(2, 0), R(2, 1), R(2, 2), 0, 0,       0,       0,       1};
 }
 
 }  // namespace
@@ -49,7 +50,8 @@ FoxgloveImages::~FoxgloveImages() {
 bool FoxgloveImages::offer(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left,
                            const cv::Mat& flow_right, int64_t t_left_ns, int64_t t_right_ns,
                            const cv::Matx44d& T_world_camera) {
-  if (period_ns_ == 0 || !wanted_.load(std::memory_order_relaxed) || left.empty() || right.empty()) return false;
+  if (period_ns_ == 0 || !wanted_.load(std::memory_order_relaxed) || left.empty() || right.empty())
+    return false;
   // An eighth of a period early counts as due (cameras at about the image rate jitter), while
   // the due time advances by whole periods, so the average rate stays at most the configured.
   if (t_left_ns + period_ns_ / 8 < next_due_ns_) return false;
@@ -61,15 +63,20 @@ bool FoxgloveImages::offer(const cv::Mat& left, const cv::Mat& right, const cv::
   left.copyTo(gray_[0]);
   right.copyTo(gray_[1]);
   const bool overlay = config_.image_overlay;
-  if (overlay && !flow_left.empty()) flow_left.copyTo(flow_[0]);
-  else flow_[0].release();
-  if (overlay && !flow_right.empty()) flow_right.copyTo(flow_[1]);
-  else flow_[1].release();
+  if (overlay && !flow_left.empty())
+    flow_left.copyTo(flow_[0]);
+  else
+    flow_[0].release();
+  if (overlay && !flow_right.empty())
+    flow_right.copyTo(flow_[1]);
+  else
+    flow_[1].release();
   t_ns_[0] = t_left_ns;
   t_ns_[1] = t_right_ns ? t_right_ns : t_left_ns;
   T_world_camera_ = T_world_camera;
   // The next pair due a period after the due time, or after this pair when it came a period late.
-  next_due_ns_ = next_due_ns_ + period_ns_ > t_left_ns ? next_due_ns_ + period_ns_ : t_left_ns + period_ns_;
+  next_due_ns_ =
+      next_due_ns_ + period_ns_ > t_left_ns ? next_due_ns_ + period_ns_ : t_left_ns + period_ns_;
   busy_flag_.store(true, std::memory_order_release);
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -113,8 +120,8 @@ void FoxgloveImages::encode(int side) {
     sampling = TJSAMP_420;
   }
   unsigned long size = jpeg_capacity_;
-  const int rc = tjCompress2(static_cast<tjhandle>(tj_), src, g.cols, pitch, g.rows, format, &jpeg_, &size, sampling,
-                             config_.jpeg_quality, TJFLAG_NOREALLOC);
+  const int rc = tjCompress2(static_cast<tjhandle>(tj_), src, g.cols, pitch, g.rows, format, &jpeg_,
+                             &size, sampling, config_.jpeg_quality, TJFLAG_NOREALLOC);
   foxglove::CompressedImage m;
   foxglove_set_time(m.mutable_timestamp(), t_ns_[side]);
   m.set_frame_id(kRectified[side]);
@@ -154,8 +161,8 @@ void FoxgloveImages::run() {
     }
     encode(0);
     encode(1);
-    const cv::Matx44d T[4] = {T_world_camera_, T_left_right(cal.R, cal.T), rotation_only(rect_->R1().t()),
-                              rotation_only(rect_->R2().t())};
+    const cv::Matx44d T[4] = {T_world_camera_, T_left_right(cal.R, cal.T),
+                              rotation_only(rect_->R1().t()), rotation_only(rect_->R2().t())};
     const char* parent[4] = {"world", kCamera[0], kCamera[0], kCamera[1]};
     const char* child[4] = {kCamera[0], kCamera[1], kRectified[0], kRectified[1]};
     for (int i = 0; i < 4; ++i) {

@@ -26,10 +26,10 @@ class FoxgloveImages {
   /// Frame ids: "camera_left", "camera_right" (the cameras, as in the MCAP export) and
   /// "rectified_left", "rectified_right" (the rectified cameras the images belong to).
   struct Encoded {
-    int64_t t_ns[2] = {0, 0};          ///< capture times of the left and right frame
-    std::string image[2];              ///< serialized foxglove.CompressedImage
-    std::string calibration[2];        ///< serialized foxglove.CameraCalibration
-    std::string transforms[4];         ///< serialized foxglove.FrameTransform, parent first
+    int64_t t_ns[2] = {0, 0};    ///< capture times of the left and right frame
+    std::string image[2];        ///< serialized foxglove.CompressedImage
+    std::string calibration[2];  ///< serialized foxglove.CameraCalibration
+    std::string transforms[4];   ///< serialized foxglove.FrameTransform, parent first
   };
 
   FoxgloveImages(const FoxgloveConfig& config, std::shared_ptr<const Rectifier> rect);
@@ -41,13 +41,16 @@ class FoxgloveImages {
   void set_wanted(bool wanted) { wanted_.store(wanted, std::memory_order_relaxed); }
   /// Pipeline side: the rectified gray frames (CV_8UC1), their flow masks (CV_8UC1, may be
   /// empty) and capture times, and T_world_camera. Returns whether the pair was taken.
-  bool offer(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left, const cv::Mat& flow_right,
-             int64_t t_left_ns, int64_t t_right_ns, const cv::Matx44d& T_world_camera);
+  bool offer(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left,
+             const cv::Mat& flow_right, int64_t t_left_ns, int64_t t_right_ns,
+             const cv::Matx44d& T_world_camera);
   /// Server side: swaps the newest encoded pair into `out` when there is one not taken yet.
   bool take(Encoded& out);
 
   uint64_t encoded() const { return encoded_.load(); }
-  uint64_t skipped_busy() const { return busy_.load(); }  ///< due pairs skipped: the encoder was busy
+  uint64_t skipped_busy() const {
+    return busy_.load();
+  }  ///< due pairs skipped: the encoder was busy
 
  private:
   void run();

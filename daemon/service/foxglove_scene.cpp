@@ -31,7 +31,9 @@ void set_pose(foxglove::Pose* p, const cv::Vec3d& position, const cv::Quatd& q) 
   foxglove_set_rotation(p->mutable_orientation(), q);
 }
 
-cv::Quatd rotation_of(const cv::Matx44d& T) { return cv::Quatd::createFromRotMat(rotation_part(T)); }
+cv::Quatd rotation_of(const cv::Matx44d& T) {
+  return cv::Quatd::createFromRotMat(rotation_part(T));
+}
 
 cv::Vec3d transform(const cv::Matx44d& T, const cv::Vec3d& p) {
   const cv::Vec4d w = T * cv::Vec4d(p[0], p[1], p[2], 1.0);
@@ -75,8 +77,8 @@ void add_cone(foxglove::SceneEntity& e, const RoiCone& world) {
   set_color(c->mutable_color(), kVolume);
 }
 
-void add_box(foxglove::SceneEntity& e, const cv::Vec3d& min, const cv::Vec3d& max, const cv::Matx44d& T,
-             const Rgba& color) {
+void add_box(foxglove::SceneEntity& e, const cv::Vec3d& min, const cv::Vec3d& max,
+             const cv::Matx44d& T, const Rgba& color) {
   foxglove::CubePrimitive* c = e.add_cubes();
   set_pose(c->mutable_pose(), transform(T, (min + max) * 0.5), rotation_of(T));
   foxglove_set_vec(c->mutable_size(), max - min);
@@ -89,7 +91,8 @@ void add_container(foxglove::SceneEntity& e, const SourceContainerModel& m, cons
     add_box(e, m.box_min, m.box_max, T, kContainer);
   } else if (m.shape == Shape::kCylinder) {
     foxglove::CylinderPrimitive* c = e.add_cylinders();
-    set_pose(c->mutable_pose(), transform(T, {0, 0, 0.5 * (m.z_min_m + m.z_max_m)}), rotation_of(T));
+    set_pose(c->mutable_pose(), transform(T, {0, 0, 0.5 * (m.z_min_m + m.z_max_m)}),
+             rotation_of(T));
     foxglove_set_vec(c->mutable_size(), {2 * m.radius_m, 2 * m.radius_m, m.z_max_m - m.z_min_m});
     c->set_bottom_scale(1.0);
     c->set_top_scale(1.0);
@@ -157,7 +160,9 @@ void FoxgloveScene::rebuild_volumes(int64_t t_ns) {
   foxglove::SceneEntity* e = entity(volumes_, "roi", t_ns);
   for (const RoiCone& c : roi.cones)
     add_cone(*e, c.frame == RoiFrame::kContainer ? roi_cone_to_world(c, T_container) : c);
-  const auto frame_T = [&](RoiFrame f) { return f == RoiFrame::kContainer ? T_container : cv::Matx44d::eye(); };
+  const auto frame_T = [&](RoiFrame f) {
+    return f == RoiFrame::kContainer ? T_container : cv::Matx44d::eye();
+  };
   for (const RoiBox& b : roi.boxes) add_box(*e, b.min, b.max, frame_T(b.frame), kVolume);
   e = entity(volumes_, "exclusions", t_ns);
   for (const RoiBox& b : roi.exclusions) add_box(*e, b.min, b.max, frame_T(b.frame), kExclusion);

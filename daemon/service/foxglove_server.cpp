@@ -32,8 +32,8 @@ std::string base64(const std::string& in) {
   out.reserve((in.size() + 2) / 3 * 4);
   size_t i = 0;
   for (; i + 2 < in.size(); i += 3) {
-    const uint32_t v = (uint32_t(uint8_t(in[i])) << 16) | (uint32_t(uint8_t(in[i + 1])) << 8) |
-                       uint8_t(in[i + 2]);
+    const uint32_t v =
+        (uint32_t(uint8_t(in[i])) << 16) | (uint32_t(uint8_t(in[i + 1])) << 8) | uint8_t(in[i + 2]);
     for (int k = 18; k >= 0; k -= 6) out += t[(v >> k) & 63];
   }
   if (i < in.size()) {
@@ -77,7 +77,8 @@ constexpr uint32_t kImageChannel[2] = {7, 8}, kCalibrationChannel[2] = {9, 10}, 
 }  // namespace
 
 struct FoxgloveServer::Impl {
-  Impl(zmq::context_t& ctx, std::string feed_endpoint, FoxgloveConfig cfg, const ServiceState& state)
+  Impl(zmq::context_t& ctx, std::string feed_endpoint, FoxgloveConfig cfg,
+       const ServiceState& state)
       : config(std::move(cfg)),
         feed(std::move(feed_endpoint)),
         sub(ctx, zmq::socket_type::sub),
@@ -142,7 +143,8 @@ struct FoxgloveServer::Impl {
       deliver(kCalibrationChannel[side], t, encoded.calibration[side]);
       deliver(kImageChannel[side], t, encoded.image[side]);
     }
-    for (const std::string& tf : encoded.transforms) deliver(kTfChannel, static_cast<uint64_t>(encoded.t_ns[0]), tf);
+    for (const std::string& tf : encoded.transforms)
+      deliver(kTfChannel, static_cast<uint64_t>(encoded.t_ns[0]), tf);
   }
 
   void on_message(ClientId h, bool binary, const std::string& payload) {
@@ -216,7 +218,8 @@ struct FoxgloveServer::Impl {
         for (int i = 0; i < 4; ++i) packet[1 + i] = static_cast<char>((id >> (8 * i)) & 0xFF);
         for (int i = 0; i < 8; ++i) packet[5 + i] = static_cast<char>((t_ns >> (8 * i)) & 0xFF);
         std::copy(data.begin(), data.end(), packet.begin() + 13);
-        if (ws.send(h, packet.data(), packet.size(), true)) sent.fetch_add(1, std::memory_order_relaxed);
+        if (ws.send(h, packet.data(), packet.size(), true))
+          sent.fetch_add(1, std::memory_order_relaxed);
       }
     }
   }
@@ -229,7 +232,8 @@ struct FoxgloveServer::Impl {
 
   // The scene when a subscriber has not got it yet or the volumes changed (between summaries).
   void scene_if_due() {
-    if (wanted(kSceneChannel) && (scene_due || scene.changed())) send_scene(monotonic_now_ns(), nullptr);
+    if (wanted(kSceneChannel) && (scene_due || scene.changed()))
+      send_scene(monotonic_now_ns(), nullptr);
   }
 
   void on_daemon_message(const std::string& topic, const zmq::message_t& body) {
@@ -280,7 +284,9 @@ struct FoxgloveServer::Impl {
     };
     hs.open = [this](ClientId h) { on_open(h); };
     hs.close = [this](ClientId h) { on_close(h); };
-    hs.message = [this](ClientId h, bool binary, const std::string& p) { on_message(h, binary, p); };
+    hs.message = [this](ClientId h, bool binary, const std::string& p) {
+      on_message(h, binary, p);
+    };
     try {
       ws.listen(config.address, config.port, std::move(hs));
     } catch (const std::exception& e) {
@@ -352,10 +358,12 @@ void FoxgloveServer::stop() {
   if (thread_.joinable()) thread_.join();
 }
 
-bool FoxgloveServer::offer_images(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left,
-                                  const cv::Mat& flow_right, int64_t t_left_ns, int64_t t_right_ns,
+bool FoxgloveServer::offer_images(const cv::Mat& left, const cv::Mat& right,
+                                  const cv::Mat& flow_left, const cv::Mat& flow_right,
+                                  int64_t t_left_ns, int64_t t_right_ns,
                                   const cv::Matx44d& T_world_camera) {
-  return impl_->images.offer(left, right, flow_left, flow_right, t_left_ns, t_right_ns, T_world_camera);
+  return impl_->images.offer(left, right, flow_left, flow_right, t_left_ns, t_right_ns,
+                             T_world_camera);
 }
 
 FoxgloveServer::Counters FoxgloveServer::counters() const {

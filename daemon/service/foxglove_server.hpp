@@ -20,12 +20,12 @@
 
 namespace stereoflow {
 
-
 class FoxgloveServer {
  public:
   /// `feed`: an inproc endpoint that the daemon's PUB socket (of the same `ctx`) binds;
   /// `state` (outliving the server): where the scene in force is read.
-  FoxgloveServer(zmq::context_t& ctx, std::string feed, FoxgloveConfig config, const ServiceState& state);
+  FoxgloveServer(zmq::context_t& ctx, std::string feed, FoxgloveConfig config,
+                 const ServiceState& state);
   ~FoxgloveServer();  // stops
   FoxgloveServer(const FoxgloveServer&) = delete;
   FoxgloveServer& operator=(const FoxgloveServer&) = delete;
@@ -37,8 +37,9 @@ class FoxgloveServer {
 
   /// The pipeline's hand-over of a pair for the camera channels (FoxgloveImages::offer): the
   /// rectified gray frames, their flow masks, capture times and T_world_camera. Never waits.
-  bool offer_images(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left, const cv::Mat& flow_right,
-                    int64_t t_left_ns, int64_t t_right_ns, const cv::Matx44d& T_world_camera);
+  bool offer_images(const cv::Mat& left, const cv::Mat& right, const cv::Mat& flow_left,
+                    const cv::Mat& flow_right, int64_t t_left_ns, int64_t t_right_ns,
+                    const cv::Matx44d& T_world_camera);
 
   struct Counters {
     uint64_t clients = 0;  ///< connected now

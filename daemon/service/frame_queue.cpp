@@ -5,7 +5,8 @@
 
 namespace stereoflow {
 
-FrameQueue::FrameQueue(size_t depth) : slots_(std::max<size_t>(depth, 1)), arrival_(slots_.size(), 0) {}
+FrameQueue::FrameQueue(size_t depth)
+    : slots_(std::max<size_t>(depth, 1)), arrival_(slots_.size(), 0) {}
 
 bool FrameQueue::push(const CapturedFrame& frame, int64_t arrival_ns) {
   bool dropped = false;

@@ -30,7 +30,8 @@ class FrameQueue {
   /// pair with (daemon/service/camera_step.hpp).
   enum class FrontPop { kTaken, kKept, kEmpty };
   template <class Skip, class Take>
-  FrontPop pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out, int64_t* arrival_ns = nullptr);
+  FrontPop pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out,
+                        int64_t* arrival_ns = nullptr);
   /// The oldest waiting frame's t_ns; false when none waits.
   bool front_time(int64_t& t_ns) const;
   /// Frames waiting.
@@ -53,7 +54,8 @@ class FrameQueue {
 };
 
 template <class Skip, class Take>
-FrameQueue::FrontPop FrameQueue::pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out, int64_t* arrival_ns) {
+FrameQueue::FrontPop FrameQueue::pop_front_if(Skip&& skip, Take&& take, CapturedFrame& out,
+                                              int64_t* arrival_ns) {
   std::lock_guard<std::mutex> lock(mu_);
   while (size_ > 0 && skip(slots_[head_].t_ns)) {
     head_ = (head_ + 1) % slots_.size();

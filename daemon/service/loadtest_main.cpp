@@ -67,7 +67,8 @@ double process_cpu_s(pid_t pid) {
 
 int main(int argc, char** argv) {
   CLI::App app{
-      "stereoflow-loadtest: latency, rate, drops and CPU of stereoflowd, measured from a subscriber.\n"
+      "stereoflow-loadtest: latency, rate, drops and CPU of stereoflowd, measured from a "
+      "subscriber.\n"
       "By default it starts its own stereoflowd (synthetic scene, ipc sockets in a temporary\n"
       "directory); --pub/--control attach to a running one instead (with --server-key and\n"
       "--client-key for a daemon with api.security). Prints capture->publish\n"
@@ -84,23 +85,30 @@ int main(int argc, char** argv) {
   app.add_option("--control", control, "attach: the daemon's control endpoint");
   app.add_option("--daemon", daemon, "stereoflowd to start (default: next to this program)");
   app.add_option("--config", config, "extra YAML appended to the started daemon's configuration");
-  app.add_option("--seconds", seconds, "measurement length (after the warm-up)")->check(CLI::PositiveNumber);
-  app.add_option("--minutes", minutes, "soak: measure this many minutes instead (e.g. 10)")->check(CLI::PositiveNumber);
-  app.add_option("--warmup", warmup_s, "seconds ignored at the start")->check(CLI::NonNegativeNumber);
+  app.add_option("--seconds", seconds, "measurement length (after the warm-up)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--minutes", minutes, "soak: measure this many minutes instead (e.g. 10)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--warmup", warmup_s, "seconds ignored at the start")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--target-p99-ms", target_p99_ms, "capture->publish p99 target (ms)");
   app.add_option("--target-rate", target_rate, "pairs/s target (the camera frame rate)");
-  app.add_option("--right-offset-ms", right_offset_ms,
-                 "the started daemon's synthetic right camera runs this many ms after the left one\n"
-                 "(0..16.6, the camera phase; default: the scene's, from its seed)")
+  app.add_option(
+         "--right-offset-ms", right_offset_ms,
+         "the started daemon's synthetic right camera runs this many ms after the left one\n"
+         "(0..16.6, the camera phase; default: the scene's, from its seed)")
       ->check(CLI::Range(0.0, 16.6));
   app.add_option("--server-key", server_key,
-                 "attach, CURVE: the daemon's public key file (its api.security; SERVER.pub of stereoflowctl keygen)");
+                 "attach, CURVE: the daemon's public key file (its api.security; SERVER.pub of "
+                 "stereoflowctl keygen)");
   app.add_option("--client-key", client_key,
-                 "attach, CURVE: this client's secret key file (CLIENT.secret; CLIENT.pub authorised by the daemon)");
+                 "attach, CURVE: this client's secret key file (CLIENT.secret; CLIENT.pub "
+                 "authorised by the daemon)");
   CLI11_PARSE(app, argc, argv);
   if (minutes > 0) seconds = minutes * 60;
   if (!pub.empty() && right_offset_ms >= 0) {
-    std::fprintf(stderr, "--right-offset-ms configures the daemon it starts: not with --pub/--control\n");
+    std::fprintf(stderr,
+                 "--right-offset-ms configures the daemon it starts: not with --pub/--control\n");
     return 2;
   }
   if (pub.empty() != control.empty()) {
@@ -147,13 +155,16 @@ int main(int argc, char** argv) {
       }
       if (right_offset_ms >= 0) {
         if (extra_yaml.find("cameras:") != std::string::npos) {
-          std::fprintf(stderr, "--right-offset-ms sets the cameras: not with a --config that has cameras\n");
+          std::fprintf(
+              stderr, "--right-offset-ms sets the cameras: not with a --config that has cameras\n");
           fs::remove_all(tmp);
           return 2;
         }
         char cams[160];
-        std::snprintf(cams, sizeof cams, "cameras:\n  left: {source: synthetic, right_offset_ms: %.3f}\n"
-                      "  right: {source: synthetic, right_offset_ms: %.3f}\n", right_offset_ms, right_offset_ms);
+        std::snprintf(cams, sizeof cams,
+                      "cameras:\n  left: {source: synthetic, right_offset_ms: %.3f}\n"
+                      "  right: {source: synthetic, right_offset_ms: %.3f}\n",
+                      right_offset_ms, right_offset_ms);
         extra_yaml += cams;
       }
       f << extra_yaml;
@@ -242,7 +253,8 @@ int main(int argc, char** argv) {
       rss_last = rss;
     }
     if (now >= next_progress) {
-      std::printf("  %.0f s: %llu updates, %llu gaps, rss %lld kB\n", static_cast<double>(now - t_measure) * 1e-9,
+      std::printf("  %.0f s: %llu updates, %llu gaps, rss %lld kB\n",
+                  static_cast<double>(now - t_measure) * 1e-9,
                   static_cast<unsigned long long>(frames), static_cast<unsigned long long>(gaps),
                   static_cast<long long>(rss_last));
       std::fflush(stdout);
@@ -253,32 +265,36 @@ int main(int argc, char** argv) {
   const double rate = span_s > 0 ? static_cast<double>(frames - 1) / span_s : 0;
   const uint64_t drops = drops_first == UINT64_MAX ? 0 : drops_last - drops_first;
   double child_cpu_pct = -1;
-  if (child > 0 && cpu_child_0 >= 0 && span_s > 0) child_cpu_pct = 100.0 * (process_cpu_s(child) - cpu_child_0) / span_s;
+  if (child > 0 && cpu_child_0 >= 0 && span_s > 0)
+    child_cpu_pct = 100.0 * (process_cpu_s(child) - cpu_child_0) / span_s;
 
   std::printf("stereoflow-loadtest: %.1f s measured after %.1f s warm-up\n", span_s, warmup_s);
   std::printf("  updates received        %llu\n", static_cast<unsigned long long>(frames));
   std::printf("  pairs/s                 %.2f\n", rate);
-  std::printf("  capture->publish  p50   %.2f ms   p99 %.2f ms   (daemon, header times)\n", daemon_ms.p(0.5),
-              daemon_ms.p(0.99));
-  std::printf("  capture->receive  p50   %.2f ms   p99 %.2f ms   (this subscriber)\n", receive_ms.p(0.5),
-              receive_ms.p(0.99));
+  std::printf("  capture->publish  p50   %.2f ms   p99 %.2f ms   (daemon, header times)\n",
+              daemon_ms.p(0.5), daemon_ms.p(0.99));
+  std::printf("  capture->receive  p50   %.2f ms   p99 %.2f ms   (this subscriber)\n",
+              receive_ms.p(0.5), receive_ms.p(0.99));
   std::printf("  sequence gaps           %llu\n", static_cast<unsigned long long>(gaps));
   std::printf("  daemon drops            %llu   (camera + queue + flow ring + publish)\n",
               static_cast<unsigned long long>(drops));
-  std::printf("  CPU                     %.1f %% of one core (daemon status)", cpu_n ? cpu_sum / cpu_n : 0.0);
+  std::printf("  CPU                     %.1f %% of one core (daemon status)",
+              cpu_n ? cpu_sum / cpu_n : 0.0);
   if (child_cpu_pct >= 0) std::printf(", %.1f %% (/proc)", child_cpu_pct);
   std::printf(", %ld cores\n", sysconf(_SC_NPROCESSORS_ONLN));
   // Memory must stay flat: from the tenth of the run to its end, RSS may move by allocator
   // noise (2 MB or 2 %), not grow with the number of frames.
   const int64_t rss_growth = rss_tenth >= 0 && rss_last >= 0 ? rss_last - rss_tenth : 0;
   const bool rss_flat = rss_growth <= std::max<int64_t>(2048, rss_tenth / 50);
-  std::printf("  daemon RSS              %lld kB at start, %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
-              static_cast<long long>(rss_first), static_cast<long long>(rss_tenth), static_cast<long long>(rss_last),
-              static_cast<long long>(rss_growth));
-  const bool pass = frames > 0 && daemon_ms.p(0.99) <= target_p99_ms && rate >= 0.98 * target_rate && gaps == 0 &&
-                    drops == 0 && rss_flat;
-  std::printf("%s: p99 <= %.1f ms, >= %.1f pairs/s, no drops, RSS flat\n", pass ? "PASS" : "FAIL", target_p99_ms,
-              0.98 * target_rate);
+  std::printf(
+      "  daemon RSS              %lld kB at start, %lld kB after a tenth, %lld kB at the end "
+      "(%+lld kB)\n",
+      static_cast<long long>(rss_first), static_cast<long long>(rss_tenth),
+      static_cast<long long>(rss_last), static_cast<long long>(rss_growth));
+  const bool pass = frames > 0 && daemon_ms.p(0.99) <= target_p99_ms &&
+                    rate >= 0.98 * target_rate && gaps == 0 && drops == 0 && rss_flat;
+  std::printf("%s: p99 <= %.1f ms, >= %.1f pairs/s, no drops, RSS flat\n", pass ? "PASS" : "FAIL",
+              target_p99_ms, 0.98 * target_rate);
 
   if (child > 0) {
     ::kill(child, SIGTERM);

@@ -27,38 +27,51 @@ cv::Vec3d vec_from(const v1::Vec3& v, bool present, const std::string& path) {
 
 RoiApply apply_from(int value, const std::string& path) {
   switch (value) {
-    case v1::ROI_APPLY_BOTH: return RoiApply::kBoth;
-    case v1::ROI_APPLY_IMAGE: return RoiApply::kImage;
-    case v1::ROI_APPLY_POINTS: return RoiApply::kPoints;
+    case v1::ROI_APPLY_BOTH:
+      return RoiApply::kBoth;
+    case v1::ROI_APPLY_IMAGE:
+      return RoiApply::kImage;
+    case v1::ROI_APPLY_POINTS:
+      return RoiApply::kPoints;
     default:
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path,
-                         "unknown value " + std::to_string(value) + " (expected BOTH, IMAGE or POINTS)");
+      throw RequestError(
+          Code::Error_Code_INVALID_ARGUMENT, path,
+          "unknown value " + std::to_string(value) + " (expected BOTH, IMAGE or POINTS)");
   }
 }
 
 v1::RoiApply apply_to(RoiApply a) {
   switch (a) {
-    case RoiApply::kBoth: return v1::ROI_APPLY_BOTH;
-    case RoiApply::kImage: return v1::ROI_APPLY_IMAGE;
-    case RoiApply::kPoints: return v1::ROI_APPLY_POINTS;
+    case RoiApply::kBoth:
+      return v1::ROI_APPLY_BOTH;
+    case RoiApply::kImage:
+      return v1::ROI_APPLY_IMAGE;
+    case RoiApply::kPoints:
+      return v1::ROI_APPLY_POINTS;
   }
   return v1::ROI_APPLY_BOTH;
 }
 
 RoiFrame frame_from(int value, const std::string& path) {
   switch (value) {
-    case v1::ROI_FRAME_WORLD: return RoiFrame::kWorld;
-    case v1::ROI_FRAME_CONTAINER: return RoiFrame::kContainer;
+    case v1::ROI_FRAME_WORLD:
+      return RoiFrame::kWorld;
+    case v1::ROI_FRAME_CONTAINER:
+      return RoiFrame::kContainer;
     default:
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path,
-                         "unknown value " + std::to_string(value) + " (expected WORLD or CONTAINER)");
+      throw RequestError(
+          Code::Error_Code_INVALID_ARGUMENT, path,
+          "unknown value " + std::to_string(value) + " (expected WORLD or CONTAINER)");
   }
 }
 
-v1::RoiFrame frame_to(RoiFrame f) { return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD; }
+v1::RoiFrame frame_to(RoiFrame f) {
+  return f == RoiFrame::kContainer ? v1::ROI_FRAME_CONTAINER : v1::ROI_FRAME_WORLD;
+}
 
 double finite(double v, const std::string& path) {
-  if (!std::isfinite(v)) throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path, "must be a finite number");
+  if (!std::isfinite(v))
+    throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path, "must be a finite number");
   return v;
 }
 
@@ -75,7 +88,9 @@ RoiBox box_from(const v1::RoiBox& b, RoiApply dflt, const std::string& path) {
 [[noreturn]] void throw_validation(const std::string& err, const std::string& path) {
   const size_t colon = err.find(':');
   const std::string field = colon == std::string::npos ? path : path + "." + err.substr(0, colon);
-  const std::string msg = colon == std::string::npos ? err : err.substr(colon + 2 <= err.size() ? colon + 2 : colon + 1);
+  const std::string msg = colon == std::string::npos
+                              ? err
+                              : err.substr(colon + 2 <= err.size() ? colon + 2 : colon + 1);
   throw RequestError(Code::Error_Code_OUT_OF_RANGE, field, msg);
 }
 
@@ -93,11 +108,13 @@ Roi roi_from_proto(const v1::SetRoi& m, const std::string& path) {
   const struct {
     const char* name;
     int n;
-  } counts[] = {{"cones", m.cones_size()}, {"boxes", m.boxes_size()}, {"exclusions", m.exclusions_size()}};
+  } counts[] = {
+      {"cones", m.cones_size()}, {"boxes", m.boxes_size()}, {"exclusions", m.exclusions_size()}};
   for (const auto& c : counts) {
     if (c.n > kMaxRoiVolumes)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, path + "." + c.name,
-                         std::to_string(c.n) + " volumes, at most " + std::to_string(kMaxRoiVolumes));
+      throw RequestError(
+          Code::Error_Code_OUT_OF_RANGE, path + "." + c.name,
+          std::to_string(c.n) + " volumes, at most " + std::to_string(kMaxRoiVolumes));
   }
   for (int i = 0; i < m.cones_size(); ++i) {
     const v1::RoiCone& c = m.cones(i);
@@ -113,7 +130,8 @@ Roi roi_from_proto(const v1::SetRoi& m, const std::string& path) {
     cone.frame = frame_from(c.frame(), p + ".frame");
     roi.cones.push_back(cone);
   }
-  for (int i = 0; i < m.boxes_size(); ++i) roi.boxes.push_back(box_from(m.boxes(i), roi.apply, idx(path, "boxes", i)));
+  for (int i = 0; i < m.boxes_size(); ++i)
+    roi.boxes.push_back(box_from(m.boxes(i), roi.apply, idx(path, "boxes", i)));
   for (int i = 0; i < m.exclusions_size(); ++i)
     roi.exclusions.push_back(box_from(m.exclusions(i), roi.apply, idx(path, "exclusions", i)));
   // roi_validate says "cones[1].half_angle_deg: must be in (0, 90)".
@@ -144,7 +162,8 @@ void roi_to_proto(const Roi& roi, v1::SetRoi& out) {
   for (const RoiBox& b : roi.exclusions) box(b, out.add_exclusions());
 }
 
-SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path) {
+SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m,
+                                                 const std::string& path) {
   SourceContainerModel c;
   switch (m.shape_case()) {
     case v1::SetSourceContainer::kBox:
@@ -164,23 +183,27 @@ SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m
       if (p.polygon_size() % 2 != 0 || p.polygon_size() < 6 ||
           p.polygon_size() > 2 * static_cast<int>(SourceContainerModel::kMaxPolygon))
         throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".prism.polygon",
-                           "expected 3..64 vertices as x,y pairs, got " + std::to_string(p.polygon_size()) + " values");
+                           "expected 3..64 vertices as x,y pairs, got " +
+                               std::to_string(p.polygon_size()) + " values");
       for (int i = 0; i < p.polygon_size(); i += 2)
-        c.polygon.emplace_back(finite(p.polygon(i), path + ".prism.polygon[" + std::to_string(i) + "]"),
-                               finite(p.polygon(i + 1), path + ".prism.polygon[" + std::to_string(i + 1) + "]"));
+        c.polygon.emplace_back(
+            finite(p.polygon(i), path + ".prism.polygon[" + std::to_string(i) + "]"),
+            finite(p.polygon(i + 1), path + ".prism.polygon[" + std::to_string(i + 1) + "]"));
       c.z_min_m = finite(p.z_min_m(), path + ".prism.z_min_m");
       c.z_max_m = finite(p.z_max_m(), path + ".prism.z_max_m");
       break;
     }
     case v1::SetSourceContainer::SHAPE_NOT_SET:
-      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".shape", "required: box, cylinder or prism");
+      throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path + ".shape",
+                         "required: box, cylinder or prism");
   }
   c.spout = vec_from(m.spout(), m.has_spout(), path + ".spout");
   if (m.has_margin_px()) c.margin_px = finite(m.margin_px(), path + ".margin_px");
   if (m.has_margin_m()) c.margin_m = finite(m.margin_m(), path + ".margin_m");
   if (m.has_keep_radius_m()) c.keep_radius_m = finite(m.keep_radius_m(), path + ".keep_radius_m");
   if (m.has_keep_length_m()) c.keep_length_m = finite(m.keep_length_m(), path + ".keep_length_m");
-  if (m.has_exit_velocity()) c.exit_velocity = vec_from(m.exit_velocity(), true, path + ".exit_velocity");
+  if (m.has_exit_velocity())
+    c.exit_velocity = vec_from(m.exit_velocity(), true, path + ".exit_velocity");
   const std::string err = source_container_validate(c);
   if (!err.empty()) throw_validation(err, path);
   return c;
@@ -215,8 +238,8 @@ void source_container_to_proto(const SourceContainerModel& c, v1::SetSourceConta
   set_vec(c.exit_velocity, out.mutable_exit_velocity());
 }
 
-cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path,
-                            double max_translation_m) {
+cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m,
+                            const std::string& path, double max_translation_m) {
   if (m.size() != 16)
     throw RequestError(Code::Error_Code_INVALID_ARGUMENT, path,
                        "expected 16 values (row-major 4x4), got " + std::to_string(m.size()));
@@ -231,7 +254,8 @@ cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, co
   if (std::abs(T(3, 0)) > 1e-9 || std::abs(T(3, 1)) > 1e-9 || std::abs(T(3, 2)) > 1e-9 ||
       std::abs(T(3, 3) - 1.0) > 1e-9)
     throw RequestError(Code::Error_Code_OUT_OF_RANGE, path, "last row must be 0 0 0 1");
-  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
+  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1),
+                      T(2, 2));
   const cv::Matx33d E = R.t() * R - cv::Matx33d::eye();
   double worst = 0;
   for (int i = 0; i < 9; ++i) worst = std::max(worst, std::abs(E.val[i]));
@@ -240,8 +264,9 @@ cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, co
                        "the rotation part is not a rotation (orthonormal, det +1, tolerance 1e-3)");
   for (int i = 0; i < 3; ++i) {
     if (std::abs(T(i, 3)) > max_translation_m)
-      throw RequestError(Code::Error_Code_OUT_OF_RANGE, path + "[" + std::to_string(4 * i + 3) + "]",
-                         "translation beyond " + std::to_string(static_cast<long long>(max_translation_m)) + " m");
+      throw RequestError(
+          Code::Error_Code_OUT_OF_RANGE, path + "[" + std::to_string(4 * i + 3) + "]",
+          "translation beyond " + std::to_string(static_cast<long long>(max_translation_m)) + " m");
   }
   return T;
 }
@@ -250,7 +275,8 @@ void check_not_far_ahead(int64_t t_ns, int64_t now_ns, const std::string& field)
   if (t_ns > now_ns && t_ns - now_ns > kMaxTimeAheadNs)
     throw RequestError(v1::Error::OUT_OF_RANGE, field,
                        "more than " + std::to_string(kMaxTimeAheadNs / 1'000'000'000LL) +
-                           " s ahead of the daemon's clock (CLOCK_MONOTONIC, now " + std::to_string(now_ns) + " ns)");
+                           " s ahead of the daemon's clock (CLOCK_MONOTONIC, now " +
+                           std::to_string(now_ns) + " ns)");
 }
 
 std::string printable(const std::string& text, size_t max_len) {

@@ -61,14 +61,15 @@ void roi_to_proto(const Roi& roi, v1::SetRoi& out);
 
 /// Converts and validates a SetSourceContainer (a shape required, finite numbers, then
 /// source_container_validate; absent margins take their defaults). Throws RequestError.
-SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m, const std::string& path);
+SourceContainerModel source_container_from_proto(const v1::SetSourceContainer& m,
+                                                 const std::string& path);
 void source_container_to_proto(const SourceContainerModel& c, v1::SetSourceContainer& out);
 
 /// Validates a row-major 4x4 rigid transform (16 finite values, last row 0 0 0 1, orthonormal
 /// rotation with det +1 within 1e-3, translation within `max_translation_m`). Throws
 /// RequestError naming `path`.
-cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m, const std::string& path,
-                            double max_translation_m = 1e3);
+cv::Matx44d pose_from_proto(const google::protobuf::RepeatedField<double>& m,
+                            const std::string& path, double max_translation_m = 1e3);
 void matx_to_proto(const cv::Matx44d& T, google::protobuf::RepeatedField<double>& out);
 
 void summary_to_proto(const FlowSummary& s, v1::FlowSummary& out);

@@ -43,11 +43,14 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
                      const std::string& config_text, const Limits& limits) {
   std::lock_guard<std::mutex> lock(mu_);
   if (active_.load()) throw InputError(dir.string(), "already recording to " + dir_.string());
-  if (ext != "png" && ext != "jpg") throw InputError(dir.string(), "image format must be png or jpg, got '" + ext + "'");
+  if (ext != "png" && ext != "jpg")
+    throw InputError(dir.string(), "image format must be png or jpg, got '" + ext + "'");
   std::error_code ec;
   if (fs::exists(dir, ec)) throw InputError(dir.string(), "already exists");
-  if (const uint64_t free = free_bytes(dir); limits.min_free_bytes > 0 && free < limits.min_free_bytes)
-    throw NoSpace(dir.string(), megabytes(free) + " free, at least " + megabytes(limits.min_free_bytes) +
+  if (const uint64_t free = free_bytes(dir);
+      limits.min_free_bytes > 0 && free < limits.min_free_bytes)
+    throw NoSpace(dir.string(), megabytes(free) + " free, at least " +
+                                    megabytes(limits.min_free_bytes) +
                                     " needed (service.recording_min_free_bytes)");
   if (thread_.joinable()) thread_.join();  // a recording that stopped by itself
   stopped_by_itself_ = false;
@@ -69,12 +72,14 @@ void Recorder::start(const fs::path& dir, const StereoCalibration& calib, const 
     ring_size_ = {};
     if (!ring_.map(2 * (depth_ + 1) * frame_bytes))
       throw InputError(dir.string(), "cannot allocate the recording's frame ring (" +
-                                         std::to_string(2 * (depth_ + 1) * frame_bytes >> 20) + " MB)");
+                                         std::to_string(2 * (depth_ + 1) * frame_bytes >> 20) +
+                                         " MB)");
     ring_size_ = size;
   }
   for (int k = 0; k < 2 && ring_size_ == size && frame_bytes > 0; ++k) {
     uint8_t* base = static_cast<uint8_t*>(ring_.data) + k * (depth_ + 1) * frame_bytes;
-    for (size_t i = 0; i < depth_; ++i) slots_[k][i].gray = cv::Mat(size, CV_8UC1, base + i * frame_bytes);
+    for (size_t i = 0; i < depth_; ++i)
+      slots_[k][i].gray = cv::Mat(size, CV_8UC1, base + i * frame_bytes);
     spare_[k] = cv::Mat(size, CV_8UC1, base + depth_ * frame_bytes);
   }
   written_ = dropped_ = bytes_ = 0;
@@ -138,7 +143,8 @@ void Recorder::run() {
       std::unique_lock<std::mutex> lock(mu_);
       // Woken at least every 200 ms: the time limit holds while no frame comes.
       cv_.wait_for(lock, 200ms, [&] {
-        return (size_[0] > 0 && size_[1] > 0) || stopping_ || state_pending_[0] || state_pending_[1];
+        return (size_[0] > 0 && size_[1] > 0) || stopping_ || state_pending_[0] ||
+               state_pending_[1];
       });
       if (!stopping_) {
         const std::string why = limit_reached(free);
@@ -209,12 +215,15 @@ void Recorder::run() {
 
 std::string Recorder::limit_reached(uint64_t free) const {
   if (limits_.max_seconds > 0 &&
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_at_).count() >= limits_.max_seconds)
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_at_).count() >=
+          limits_.max_seconds)
     return "max_seconds reached (" + std::to_string(limits_.max_seconds) + " s)";
   if (limits_.max_bytes > 0 && bytes_ >= limits_.max_bytes)
-    return "max_bytes reached (" + std::to_string(bytes_) + " of " + std::to_string(limits_.max_bytes) + " bytes)";
+    return "max_bytes reached (" + std::to_string(bytes_) + " of " +
+           std::to_string(limits_.max_bytes) + " bytes)";
   if (limits_.min_free_bytes > 0 && free < limits_.min_free_bytes)
-    return "free space below min_free_bytes (" + megabytes(free) + " < " + megabytes(limits_.min_free_bytes) + ")";
+    return "free space below min_free_bytes (" + megabytes(free) + " < " +
+           megabytes(limits_.min_free_bytes) + ")";
   return "";
 }
 
@@ -227,8 +236,9 @@ void Recorder::stop_by_itself(const std::string& why) {
   size_[0] = size_[1] = 0;
   finish();
   writer_done_ = true;
-  logf(LogLevel::kWarning, "recorder: %s stopped by itself: %s (%llu pairs, %llu bytes)", dir_.c_str(), why.c_str(),
-       static_cast<unsigned long long>(written_), static_cast<unsigned long long>(bytes_));
+  logf(LogLevel::kWarning, "recorder: %s stopped by itself: %s (%llu pairs, %llu bytes)",
+       dir_.c_str(), why.c_str(), static_cast<unsigned long long>(written_),
+       static_cast<unsigned long long>(bytes_));
 }
 
 void Recorder::finish() {
@@ -288,7 +298,8 @@ Recorder::RingMemory::~RingMemory() {
 
 bool Recorder::RingMemory::map(size_t n) {
   if (data) munmap(data, bytes);
-  data = mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_POPULATE, -1, 0);
+  data =
+      mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_POPULATE, -1, 0);
   if (data == MAP_FAILED) {
     data = nullptr;
     bytes = 0;

@@ -1,15 +1,16 @@
 // The daemon's recorder: every raw frame each camera's flow stage processed, with its capture
-// time, and the control requests that took effect, written as a sequence directory (docs/formats.md)
-// that `stereoflow-run` replays. Row k of frames.csv holds the k-th recorded frame of each
-// camera: the runner pairs frames by time exactly as the daemon does, so the rows need not be
-// the live pairs, and each flow stage sees the frames it saw live; pairs.csv holds the pairs
-// the daemon formed, which the runner follows (under load they depend on arrival times, which
+// time, and the control requests that took effect, written as a sequence directory
+// (docs/formats.md) that `stereoflow-run` replays. Row k of frames.csv holds the k-th recorded
+// frame of each camera: the runner pairs frames by time exactly as the daemon does, so the rows
+// need not be the live pairs, and each flow stage sees the frames it saw live; pairs.csv holds the
+// pairs the daemon formed, which the runner follows (under load they depend on arrival times, which
 // the frames do not tell). Writing happens on the
 // recorder's own thread behind bounded queues, so the processing threads never wait for the
 // disk. Each camera's flow state at its first recorded frame goes to SEQ/state/, so that the
 // replay starts where the live flow stages were (their history reaches back before the
-// recording: temporal OR, noise model, the still-stream hold's background). Frames that do not fit are dropped and counted (a replay of a recording with drops
-// differs from the live run from that point on).
+// recording: temporal OR, noise model, the still-stream hold's background). Frames that do not fit
+// are dropped and counted (a replay of a recording with drops differs from the live run from that
+// point on).
 #pragma once
 
 #include <atomic>
@@ -69,8 +70,9 @@ class Recorder {
   /// NoSpace when the file system has less than `limits.min_free_bytes` free. The recording
   /// stops by itself at a limit or a write error (control.yaml and pairs.csv are written then):
   /// active() turns false and stats().stopped says why.
-  void start(const std::filesystem::path& dir, const StereoCalibration& calib, const std::string& ext,
-             const std::string& config_text = "", const Limits& limits = {});
+  void start(const std::filesystem::path& dir, const StereoCalibration& calib,
+             const std::string& ext, const std::string& config_text = "",
+             const Limits& limits = {});
   /// Writes what is queued (for at most `max_wait`; what is left then is dropped and counted),
   /// then control.yaml; returns the totals. After a recording that stopped by itself, returns
   /// its totals once; otherwise a no-op when not recording.
@@ -81,7 +83,9 @@ class Recorder {
 
   /// The recording in progress: a number that changes with every start(), 0 when not
   /// recording. A flow thread reads it once per frame, before processing the frame.
-  uint64_t recording() const { return active_.load(std::memory_order_acquire) ? generation_.load() : 0; }
+  uint64_t recording() const {
+    return active_.load(std::memory_order_acquire) ? generation_.load() : 0;
+  }
   /// The size of camera `side`'s flow state (FlowMask::state_bytes), so that start() can
   /// allocate and touch its buffer on the requesting thread: page faults on 12+ MB cost the
   /// flow thread over half a second on a loaded machine (measured), a copy into touched memory
@@ -144,7 +148,7 @@ class Recorder {
   std::atomic<bool> active_{false};
   std::atomic<bool> started_{false};
   std::atomic<uint64_t> generation_{0};
-  std::vector<uint8_t> state_[2];   // a camera's flow state, until the writer takes it
+  std::vector<uint8_t> state_[2];  // a camera's flow state, until the writer takes it
   bool state_pending_[2] = {false, false};
   size_t state_size_[2] = {0, 0};
   bool state_busy_[2] = {false, false};  // a flow thread is copying into state_[k]
@@ -161,7 +165,7 @@ class Recorder {
   std::string error_, stopped_;
   Limits limits_;
   std::chrono::steady_clock::time_point started_at_;
-  bool finished_ = false;  // control.yaml and pairs.csv written
+  bool finished_ = false;           // control.yaml and pairs.csv written
   bool stopped_by_itself_ = false;  // until stop() or start() collects it
 };
 

@@ -6,8 +6,8 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
-#include <functional>
 #include <cstdlib>
+#include <functional>
 #include <mutex>
 #include <thread>
 
@@ -21,6 +21,7 @@
 
 #include "daemon/capture/make_source.hpp"
 #include "daemon/capture/source_config.hpp"
+#include "daemon/capture/start_clock.hpp"
 #include "daemon/capture/synthetic_source.hpp"
 #include "daemon/core/input_error.hpp"
 #include "daemon/core/opening_rim.hpp"
@@ -31,13 +32,12 @@
 #include "daemon/service/curve_security.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/fit_worker.hpp"
-#include "daemon/service/frame_queue.hpp"
-#include "daemon/service/pair_queue.hpp"
 #include "daemon/service/foxglove_server.hpp"
+#include "daemon/service/frame_queue.hpp"
 #include "daemon/service/log.hpp"
+#include "daemon/service/pair_queue.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/service/sd_notify.hpp"
-#include "daemon/capture/start_clock.hpp"
 #include "daemon/service/stats.hpp"
 #include "daemon/sim/pouring_scene.hpp"
 #include "stereoflow/v1/depth_flow.pb.h"
@@ -53,8 +53,10 @@ StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource*
                                   const FrameSource* right) {
   const CamerasConfig& c = config.cameras;
   if (!c.calibration.empty()) return load_calibration(c.calibration);
-  if (c.left.kind == SourceKind::kReplay) return load_calibration(c.left.sequence_dir / "calib.yaml");
-  if (c.right.kind == SourceKind::kReplay) return load_calibration(c.right.sequence_dir / "calib.yaml");
+  if (c.left.kind == SourceKind::kReplay)
+    return load_calibration(c.left.sequence_dir / "calib.yaml");
+  if (c.right.kind == SourceKind::kReplay)
+    return load_calibration(c.right.sequence_dir / "calib.yaml");
   // Synthetic: the scene knows its rig exactly.
   for (const FrameSource* src : {left, right}) {
     if (const auto* syn = dynamic_cast<const SyntheticSource*>(src)) return syn->calibration();
@@ -65,7 +67,8 @@ StereoCalibration rig_calibration(const DaemonConfig& config, const FrameSource*
 namespace {
 
 constexpr int kSlots = 20;
-constexpr int kControlRcvHwm = 16;  // messages the control socket queues per peer  // per camera; > StereoPairer::kCapacity plus frames in flight
+constexpr int kControlRcvHwm = 16;  // messages the control socket queues per peer  // per camera; >
+                                    // StereoPairer::kCapacity plus frames in flight
 // A flow stage takes a streamed pose's falling direction when it turned by more than this.
 constexpr double kFallingDirectionStepDeg = 1.0;
 
@@ -104,10 +107,14 @@ constexpr int64_t kSizeLogPeriodNs = 10'000'000'000LL;
 
 const char* state_name(SourceState s) {
   switch (s) {
-    case SourceState::kStarting: return "starting";
-    case SourceState::kStreaming: return "streaming";
-    case SourceState::kDown: return "down";
-    case SourceState::kEnded: return "ended";
+    case SourceState::kStarting:
+      return "starting";
+    case SourceState::kStreaming:
+      return "streaming";
+    case SourceState::kDown:
+      return "down";
+    case SourceState::kEnded:
+      return "ended";
   }
   return "starting";
 }
@@ -122,16 +129,17 @@ int64_t capture_time(const FlowSlot& s) {
 bool send_message(zmq::socket_t& sock, const char* topic, const std::string& payload) {
   // Non-blocking: PUB never blocks anyway, but a future socket type must not stall the loop.
   const size_t tlen = std::char_traits<char>::length(topic);
-  auto r1 = sock.send(zmq::const_buffer(topic, tlen), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+  auto r1 = sock.send(zmq::const_buffer(topic, tlen),
+                      zmq::send_flags::sndmore | zmq::send_flags::dontwait);
   if (!r1) return false;
   auto r2 = sock.send(zmq::const_buffer(payload.data(), payload.size()), zmq::send_flags::dontwait);
   return static_cast<bool>(r2);
 }
 
 // Status names of the depth-flow pipeline's stages (DepthFlowTimings, in its order).
-constexpr const char* kDepthFlowStageNames[] = {
-    "depth_flow.disparity",  "depth_flow.flow",    "depth_flow.depth_flow",
-    "depth_flow.ego_motion", "depth_flow.objects", "depth_flow.avoidance"};
+constexpr const char* kDepthFlowStageNames[] = {"depth_flow.disparity",  "depth_flow.flow",
+                                                "depth_flow.depth_flow", "depth_flow.ego_motion",
+                                                "depth_flow.objects",    "depth_flow.avoidance"};
 static_assert(std::size(kDepthFlowStageNames) == DepthFlowTimings::kStages);
 
 void fill_latency(const char* name, const LatencySummary& s, v1::LatencyStat* out) {
@@ -205,7 +213,8 @@ struct Service::Impl {
         if (last == SourceState::kStreaming) {
           // An outage starts at the last frame before it (a stall is noticed a timeout later).
           const int64_t since = h.last_frame_ns.load(std::memory_order_relaxed);
-          h.outage_since_ns.store(since != 0 ? since : monotonic_now_ns(), std::memory_order_relaxed);
+          h.outage_since_ns.store(since != 0 ? since : monotonic_now_ns(),
+                                  std::memory_order_relaxed);
           h.outages.fetch_add(1, std::memory_order_relaxed);
         }
         last = st;
@@ -234,8 +243,8 @@ struct Service::Impl {
     if (gray.type() == CV_8UC1 && gray.size() == want && gray.isContinuous()) {
       if (h.misconfigured.load(std::memory_order_relaxed)) {
         h.misconfigured.store(false, std::memory_order_relaxed);
-        logf(LogLevel::kNotice, "camera %s (%s): frames match the calibration again", side == 0 ? "left" : "right",
-             h.name.c_str());
+        logf(LogLevel::kNotice, "camera %s (%s): frames match the calibration again",
+             side == 0 ? "left" : "right", h.name.c_str());
       }
       return true;
     }
@@ -244,13 +253,15 @@ struct Service::Impl {
     const int64_t now = monotonic_now_ns();
     if (!was || now - h.size_logged_ns >= kSizeLogPeriodNs) {
       char what[160];
-      std::snprintf(what, sizeof what, "frames of %dx%d (type %d) but the calibration is for %dx%d mono8", gray.cols,
+      std::snprintf(what, sizeof what,
+                    "frames of %dx%d (type %d) but the calibration is for %dx%d mono8", gray.cols,
                     gray.rows, gray.type(), want.width, want.height);
       {
         std::lock_guard<std::mutex> lock(h.problem_mu);
         h.problem = what;
       }
-      logf(LogLevel::kError, "camera %s (%s): %s: dropped (%llu so far, %llu since the last such line); "
+      logf(LogLevel::kError,
+           "camera %s (%s): %s: dropped (%llu so far, %llu since the last such line); "
            "set the camera's width/height to the calibration's or recalibrate",
            side == 0 ? "left" : "right", h.name.c_str(), what, static_cast<unsigned long long>(n),
            static_cast<unsigned long long>(n - h.size_drops_logged));
@@ -436,8 +447,10 @@ struct Service::Impl {
         const auto [side, slot] = local[i];
         const FlowImage& img = slots[side][slot].image;
         const StereoPairer::Entry e{img.t_ns, slot};
-        if (side == 0) pairer.push_left(e);
-        else pairer.push_right(e);
+        if (side == 0)
+          pairer.push_left(e);
+        else
+          pairer.push_right(e);
         fifo_push(side, slot);
         newest_t = std::max(newest_t, img.t_ns);
         state.note_capture_time(img.t_ns);
@@ -472,8 +485,10 @@ struct Service::Impl {
           roi_dirty_for_recording = true;
         }
         if (state.source_container_if_changed(container_v, container, container_v)) {
-          if (container) stage.set_source_container(*container);
-          else stage.clear_source_container();
+          if (container)
+            stage.set_source_container(*container);
+          else
+            stage.clear_source_container();
           container_dirty_for_recording = true;
         }
         FlowSlot& L = slots[0][pair.left.handle];
@@ -486,8 +501,10 @@ struct Service::Impl {
         const cv::Matx44d T = state.pose_at(L.image.t_ns);
         const cv::Matx44d T_container = state.container_pose_at(L.image.t_ns);
         stage.set_container_pose(T_container);
-        const bool recording_starts = record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording, T);
-        record_container(L, container.get(), container_dirty_for_recording, T_container, recording_starts);
+        const bool recording_starts =
+            record(pair, L, roi, roi_dirty_for_recording, p, params_dirty_for_recording, T);
+        record_container(L, container.get(), container_dirty_for_recording, T_container,
+                         recording_starts);
         const bool paused = state.paused.load();
         if (pouring) {
           if (run && !paused) {
@@ -508,9 +525,11 @@ struct Service::Impl {
           df_queue.push(L.rectified, R->rectified, meta);
           // Without the pouring pipeline the Foxglove cameras get the rectified pair here.
           if (foxglove && !pouring)
-            foxglove->offer_images(L.rectified, R->rectified, cv::Mat(), cv::Mat(), L.image.t_ns, R->image.t_ns, T);
+            foxglove->offer_images(L.rectified, R->rectified, cv::Mat(), cv::Mat(), L.image.t_ns,
+                                   R->image.t_ns, T);
         }
-        if (fifo_size[0] > 0 && fifo[0][fifo_head[0]] == pair.left.handle) release_slot(0, fifo_pop(0));
+        if (fifo_size[0] > 0 && fifo[0][fifo_head[0]] == pair.left.handle)
+          release_slot(0, fifo_pop(0));
         if (pairer.oldest_right_in_use() < 0) {
           while (fifo_size[1] > 0) release_slot(1, fifo_pop(1));
         } else {
@@ -575,7 +594,8 @@ struct Service::Impl {
     // arrival times were (the pairer's expiry depends on them).
     rec.add_pair({t, pair.paired() ? pair.right.t_ns : StereoPairer::kUnpaired});
     bool initial = false;
-    if (rec.take_started()) initial = roi_dirty = params_dirty = true;  // the replay starts from the state in force
+    if (rec.take_started())
+      initial = roi_dirty = params_dirty = true;  // the replay starts from the state in force
     if (roi_dirty) {
       // The ROI in force, also when it is the configuration's after a ClearRoi (a SIGHUP may
       // have changed that since the recording's config.yaml was written).
@@ -601,7 +621,8 @@ struct Service::Impl {
       ControlEntry e;
       e.t_ns = t;
       e.kind = ControlEntry::Kind::kSetCameraPose;
-      e.stage = ControlEntry::Stage::kStereo;  // the flow stages record their own (falling direction)
+      e.stage =
+          ControlEntry::Stage::kStereo;  // the flow stages record their own (falling direction)
       e.T_world_camera = T;
       rec.add_control(e);
     }
@@ -610,8 +631,8 @@ struct Service::Impl {
 
   // The container in force (when it changed, and at a recording's start) and the container
   // pose each frame used, as the camera pose's samples.
-  void record_container(const FlowSlot& L, const SourceContainerModel* container, bool& dirty, const cv::Matx44d& T,
-                        bool initial) {
+  void record_container(const FlowSlot& L, const SourceContainerModel* container, bool& dirty,
+                        const cv::Matx44d& T, bool initial) {
     Recorder& rec = state.recorder();
     if (!rec.active()) return;
     if (initial) dirty = container != nullptr;  // a replay starts without a container
@@ -619,7 +640,8 @@ struct Service::Impl {
     if (dirty) {
       ControlEntry e;
       e.t_ns = initial ? 0 : t;
-      e.kind = container ? ControlEntry::Kind::kSetSourceContainer : ControlEntry::Kind::kClearSourceContainer;
+      e.kind = container ? ControlEntry::Kind::kSetSourceContainer
+                         : ControlEntry::Kind::kClearSourceContainer;
       if (container) e.container = *container;
       rec.add_control(e);
       dirty = false;
@@ -633,16 +655,20 @@ struct Service::Impl {
     }
   }
 
-  void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair, const FlowSlot& L,
-                           const FlowSlot* R, const cv::Matx44d& T) {
+  void process_and_publish(StereoFlowStage& stage, const StereoPairer::Pair& pair,
+                           const FlowSlot& L, const FlowSlot* R, const cv::Matx44d& T) {
     // The stream model predicts the landing on the fitted opening's rim plane when there is one.
     const std::shared_ptr<const ServiceState::Opening> opening = state.opening();
-    if (opening) stage.set_landing_plane(opening_plane(opening->fit));
-    else stage.clear_landing_plane();
+    if (opening)
+      stage.set_landing_plane(opening_plane(opening->fit));
+    else
+      stage.clear_landing_plane();
     const int64_t t0 = monotonic_now_ns();
     try {
-      if (R) stage.process(L.image, R->image, T, result);
-      else stage.process_unpaired(L.image, T, result);
+      if (R)
+        stage.process(L.image, R->image, T, result);
+      else
+        stage.process_unpaired(L.image, T, result);
     } catch (const InputError& e) {
       logf(LogLevel::kError, "stereo: %s", e.what());
       return;
@@ -669,7 +695,9 @@ struct Service::Impl {
     if (result.dynamics.fit.landing_valid) {
       dyn->set_landing_plane(opening ? "opening" : "height");
       if (opening)
-        dyn->set_landing_inside_opening(relate_to_opening(opening->shape, opening->fit, result.dynamics.fit.landing_point).inside);
+        dyn->set_landing_inside_opening(
+            relate_to_opening(opening->shape, opening->fit, result.dynamics.fit.landing_point)
+                .inside);
     }
     if (config.api.publish_points) {
       points_to_proto(result.points, *frame_msg.mutable_points());
@@ -684,16 +712,21 @@ struct Service::Impl {
     *summary_msg.mutable_header() = *hdr;
     *summary_msg.mutable_summary() = frame_msg.summary();
     summary_msg.SerializeToString(&summary_buf);
-    if (!publish("flow.summary", summary_buf)) publish_drops.fetch_add(1, std::memory_order_relaxed);
+    if (!publish("flow.summary", summary_buf))
+      publish_drops.fetch_add(1, std::memory_order_relaxed);
     state.set_latest_flow(frame_buf);
     // Capture -> publish, from the later frame of the pair.
     int64_t t_cap = capture_time(L);
     if (R) t_cap = std::max(t_cap, capture_time(*R));
     latency_ms.add(static_cast<double>(t_done - t_cap) * 1e-6);
-    // The Foxglove camera channels take a copy when one is due (after publishing: never in the latency).
-    if (foxglove && R) foxglove->offer_images(L.image.gray, R->image.gray, L.image.flow, R->image.flow, L.image.t_ns, R->image.t_ns, T);
+    // The Foxglove camera channels take a copy when one is due (after publishing: never in the
+    // latency).
+    if (foxglove && R)
+      foxglove->offer_images(L.image.gray, R->image.gray, L.image.flow, R->image.flow, L.image.t_ns,
+                             R->image.t_ns, T);
 
-    if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified) deliver_snapshot(stage, L, *R, T);
+    if (R && state.snapshot_wanted() && L.has_rectified && R->has_rectified)
+      deliver_snapshot(stage, L, *R, T);
   }
 
   // PUB is used by the stereo and the depth-flow thread: one at a time (ZeroMQ sockets are
@@ -708,7 +741,8 @@ struct Service::Impl {
     // Lower priority than capture, flow and stereo (Linux: nice is per thread).
     if (config.depth_flow.thread_nice > 0 &&
         setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), config.depth_flow.thread_nice) != 0)
-      logf(LogLevel::kWarning, "depth flow: cannot lower the thread's priority: %s", std::strerror(errno));
+      logf(LogLevel::kWarning, "depth flow: cannot lower the thread's priority: %s",
+           std::strerror(errno));
     Odometry odometry(4096);
     std::vector<OdometryInput> incoming;
     incoming.reserve(ServiceState::kMaxPendingOdometry);
@@ -716,8 +750,10 @@ struct Service::Impl {
       state.take_odometry(incoming);
       for (const OdometryInput& o : incoming) {
         try {
-          if (o.is_pose) odometry.add_pose(o.t_ns, o.T_odom_base);
-          else odometry.add_twist(o.t_ns, o.v_mps, o.omega_radps);
+          if (o.is_pose)
+            odometry.add_pose(o.t_ns, o.T_odom_base);
+          else
+            odometry.add_twist(o.t_ns, o.v_mps, o.omega_radps);
         } catch (const InputError& e) {  // validated on arrival; kept for safety
           logf(LogLevel::kWarning, "odometry: %s", e.what());
         }
@@ -744,7 +780,8 @@ struct Service::Impl {
       }
       const int64_t t0 = monotonic_now_ns();
       try {
-        depth_flow->process(pair.left, pair.right, pair.t_left_ns, odometry.empty() ? nullptr : &odometry, df_frame);
+        depth_flow->process(pair.left, pair.right, pair.t_left_ns,
+                            odometry.empty() ? nullptr : &odometry, df_frame);
       } catch (const InputError& e) {
         logf(LogLevel::kError, "depth flow: %s", e.what());
         continue;
@@ -753,7 +790,8 @@ struct Service::Impl {
       // Per stage (the pipeline's own clocks, no allocation); the stages after disparity only
       // run on frames with flow.
       for (int k = 0; k < DepthFlowTimings::kStages; ++k)
-        if (k == DepthFlowTimings::kDisparity || df_frame.has_flow) df_stage_ms[k].add(df_frame.timings.wall_ms[k]);
+        if (k == DepthFlowTimings::kDisparity || df_frame.has_flow)
+          df_stage_ms[k].add(df_frame.timings.wall_ms[k]);
       publish_depth_flow(pair, df_frame);
     }
   }
@@ -817,7 +855,8 @@ struct Service::Impl {
     hdr.set_right_sequence(pair.right_sequence);
     hdr.set_params_version(state.params_version());
     hdr.set_paired(true);
-    depth_flow_to_proto(f, dc.grid_step_px, depth_flow->params().ego_motion.T_base_rect, true, df_msg);
+    depth_flow_to_proto(f, dc.grid_step_px, depth_flow->params().ego_motion.T_base_rect, true,
+                        df_msg);
     objects_to_proto(f, objects_msg);
     avoidance_to_proto(f.avoidance, depth_flow->params().avoidance.robot_position_m, avoidance_msg);
     const int64_t t_done = monotonic_now_ns();
@@ -835,8 +874,8 @@ struct Service::Impl {
     if (drops) df_publish_drops.fetch_add(drops);
     state.set_latest_depth_flow(df_buf, objects_buf, avoidance_buf);
     df_published.fetch_add(1);
-    df_objects.store(static_cast<uint32_t>(
-        std::count_if(f.objects.begin(), f.objects.end(), [](const TrackedObject& o) { return o.confirmed; })));
+    df_objects.store(static_cast<uint32_t>(std::count_if(
+        f.objects.begin(), f.objects.end(), [](const TrackedObject& o) { return o.confirmed; })));
     df_ego_source.store(!f.has_flow || !f.relative.has_motion ? 0 : f.relative.estimated ? 2 : 1);
     if (f.has_flow) record_ego_motion(f.relative);
     const int64_t t1 = monotonic_now_ns();
@@ -874,14 +913,16 @@ struct Service::Impl {
     out.set_avg_height_above_opening_m(r.height_m);
   }
 
-  void deliver_snapshot(StereoFlowStage& stage, const FlowSlot& L, const FlowSlot& R, const cv::Matx44d& T) {
+  void deliver_snapshot(StereoFlowStage& stage, const FlowSlot& L, const FlowSlot& R,
+                        const cv::Matx44d& T) {
     v1::SnapshotReply s;
     mat_to_image(L.rectified, s.mutable_left());
     mat_to_image(R.rectified, s.mutable_right());
     mat_to_image(L.image.flow, s.mutable_flow_left());
     mat_to_image(R.image.flow, s.mutable_flow_right());
     *s.mutable_frame() = frame_msg;
-    if (!config.api.publish_points) points_to_proto(result.points, *s.mutable_frame()->mutable_points());
+    if (!config.api.publish_points)
+      points_to_proto(result.points, *s.mutable_frame()->mutable_points());
     const Rectifier& rect = stage.rectifier();
     for (int i = 0; i < 12; ++i) s.add_p1(rect.P1().val[i]);
     for (int i = 0; i < 12; ++i) s.add_p2(rect.P2().val[i]);
@@ -913,7 +954,8 @@ struct Service::Impl {
       // Stalled (present, silent past the stall timeout) is known here before the capture thread
       // gives up on its read: such a camera is not up, whatever state that thread still shows.
       const int64_t last_frame = h.last_frame_ns.load();
-      const bool stalled = st != SourceState::kEnded && h.present.load() && last_frame != 0 && now - last_frame > h.stall_ns;
+      const bool stalled = st != SourceState::kEnded && h.present.load() && last_frame != 0 &&
+                           now - last_frame > h.stall_ns;
       c->set_up(st == SourceState::kStreaming && !stalled);
       c->set_frames(h.frames.load());
       c->set_source_drops(h.source_dropped.load());
@@ -923,7 +965,8 @@ struct Service::Impl {
       c->set_corrupt_drops(h.corrupt.load());
       const int64_t since = h.outage_since_ns.load();
       c->set_outages(h.outages.load());
-      c->set_outage_total_s(static_cast<double>(h.outage_total_ns.load() + (since != 0 ? now - since : 0)) * 1e-9);
+      c->set_outage_total_s(
+          static_cast<double>(h.outage_total_ns.load() + (since != 0 ? now - since : 0)) * 1e-9);
       c->set_stalled(stalled);
       c->set_misconfigured(h.misconfigured.load());
       if (c->misconfigured()) {
@@ -969,7 +1012,8 @@ struct Service::Impl {
       for (int k = 0; k < DepthFlowTimings::kStages; ++k)
         fill_latency(kDepthFlowStageNames[k], df_stage_ms[k].take(), s.add_stages());
       fill_latency("depth_flow_publish", df_publish_ms.take(), s.add_stages());
-      fill_latency("depth_flow_capture_to_publish", df_latency_ms.take(), s.mutable_depth_flow_capture_to_publish());
+      fill_latency("depth_flow_capture_to_publish", df_latency_ms.take(),
+                   s.mutable_depth_flow_capture_to_publish());
       const uint64_t n = s.depth_flow_updates();
       s.set_depth_flow_per_s(static_cast<double>(n - df_published_at_status) / dt);
       df_published_at_status = n;
@@ -998,8 +1042,9 @@ struct Service::Impl {
     state.set_status(status_buf);
     if (notifier) {
       char text[256];
-      std::snprintf(text, sizeof text, "%.1f pairs/s, cameras %.1f/%.1f fps, capture->publish p99 %.1f ms%s%s",
-                    pps, fps[0], fps[1], lat.p99_ms, state.paused.load() ? ", paused" : "",
+      std::snprintf(text, sizeof text,
+                    "%.1f pairs/s, cameras %.1f/%.1f fps, capture->publish p99 %.1f ms%s%s", pps,
+                    fps[0], fps[1], lat.p99_ms, state.paused.load() ? ", paused" : "",
                     s.recording() ? ", recording" : "");
       notifier->status(text);
     }
@@ -1035,8 +1080,10 @@ struct Service::Impl {
         zmq::message_t m;
         if (!router.recv(m, zmq::recv_flags::dontwait)) break;
         const bool more = m.more();
-        if (frames.size() < kMaxRequestFrames) frames.push_back(std::move(m));
-        else ++extra;
+        if (frames.size() < kMaxRequestFrames)
+          frames.push_back(std::move(m));
+        else
+          ++extra;
         if (!more) break;
       }
       if (frames.size() < 2) continue;  // no identity + payload: nothing to answer
@@ -1054,8 +1101,10 @@ struct Service::Impl {
         state.control_errors.fetch_add(1);
         r.SerializeToString(&reply);
       } else if (frames[first].size() > ControlHandler::kMaxRequestBytes ||
-                 !request.ParseFromArray(frames[first].data(), static_cast<int>(frames[first].size()))) {
-        handler.handle(frames[first].data(), frames[first].size(), reply);  // answers the decode error
+                 !request.ParseFromArray(frames[first].data(),
+                                         static_cast<int>(frames[first].size()))) {
+        handler.handle(frames[first].data(), frames[first].size(),
+                       reply);  // answers the decode error
       } else if (!request.has_fit_opening() && !request.has_get_snapshot()) {
         handler.handle(request, decoded_reply);
         decoded_reply.SerializeToString(&reply);
@@ -1063,22 +1112,26 @@ struct Service::Impl {
         // Off this thread (fit_worker.hpp): they wait for the next pair.
         const bool fit = request.has_fit_opening();
         route.clear();
-        for (size_t i = 0; i < first; ++i) route.emplace_back(frames[i].data<char>(), frames[i].size());
+        for (size_t i = 0; i < first; ++i)
+          route.emplace_back(frames[i].data<char>(), frames[i].size());
         if ((fit ? fit_worker : snapshot_worker)->submit(route, request)) continue;
         decoded_reply.Clear();
         decoded_reply.set_request_id(request.request_id());
         v1::Error* e = decoded_reply.mutable_error();
         e->set_code(v1::Error::UNAVAILABLE);
         e->set_field(fit ? "fit_opening" : "get_snapshot");
-        e->set_message(fit ? "fit_opening: another FitOpening is running; send it again when that one is answered"
-                           : "get_snapshot: " + std::to_string(kSnapshotQueue) +
-                                 " GetSnapshot requests are waiting; send it again when one is answered");
+        e->set_message(
+            fit ? "fit_opening: another FitOpening is running; send it again when that one is "
+                  "answered"
+                : "get_snapshot: " + std::to_string(kSnapshotQueue) +
+                      " GetSnapshot requests are waiting; send it again when one is answered");
         state.control_requests.fetch_add(1);
         state.control_errors.fetch_add(1);
         decoded_reply.SerializeToString(&reply);
       }
       for (size_t i = 0; i < first; ++i)
-        router.send(zmq::buffer(frames[i].data(), frames[i].size()), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+        router.send(zmq::buffer(frames[i].data(), frames[i].size()),
+                    zmq::send_flags::sndmore | zmq::send_flags::dontwait);
       router.send(zmq::buffer(reply), zmq::send_flags::dontwait);
     }
   }
@@ -1089,7 +1142,8 @@ struct Service::Impl {
       zmq::message_t m;
       if (!from.recv(m, zmq::recv_flags::dontwait)) return;
       const bool more = m.more();
-      router.send(m, (more ? zmq::send_flags::sndmore : zmq::send_flags::none) | zmq::send_flags::dontwait);
+      router.send(
+          m, (more ? zmq::send_flags::sndmore : zmq::send_flags::none) | zmq::send_flags::dontwait);
       if (!more) return;
     }
   }
@@ -1162,21 +1216,24 @@ struct Service::Impl {
 };
 
 Service::Service(const DaemonConfig& config, SystemdNotifier* notifier)
-    : Service(config, notifier, make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log())) {}
+    : Service(
+          config, notifier,
+          make_stereo_sources(config.cameras.left, config.cameras.right, service_capture_log())) {}
 
 Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
                  std::array<std::unique_ptr<FrameSource>, 2> sources) {
-  auto rect = std::make_shared<const Rectifier>(rig_calibration(config, sources[0].get(), sources[1].get()),
-                                                config.pipeline.rectify);
+  auto rect = std::make_shared<const Rectifier>(
+      rig_calibration(config, sources[0].get(), sources[1].get()), config.pipeline.rectify);
   // A V4L2 camera set to another size than the calibration's would deliver frames that are
   // all dropped (fits_calibration): refuse to start and say why.
   for (const SourceConfig* c : {&config.cameras.left, &config.cameras.right}) {
     if (c->kind == SourceKind::kV4l2 && cv::Size(c->width, c->height) != rect->size())
-      throw InputError(config.file, "cameras." + std::string(c == &config.cameras.left ? "left" : "right") +
-                                        ": width x height " + std::to_string(c->width) + "x" +
-                                        std::to_string(c->height) + " differs from the calibration's " +
-                                        std::to_string(rect->size().width) + "x" +
-                                        std::to_string(rect->size().height) + " (" + config.cameras.calibration + ")");
+      throw InputError(
+          config.file,
+          "cameras." + std::string(c == &config.cameras.left ? "left" : "right") +
+              ": width x height " + std::to_string(c->width) + "x" + std::to_string(c->height) +
+              " differs from the calibration's " + std::to_string(rect->size().width) + "x" +
+              std::to_string(rect->size().height) + " (" + config.cameras.calibration + ")");
   }
   state_ = std::make_unique<ServiceState>(config, rect);
   // The live parameters must be usable with this rig before anything starts.
@@ -1194,7 +1251,8 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
     const Disparity::Params& d = impl_->depth_flow->params().disparity;  // the range resolved
     if (rect->size().width <= d.num_disparities + d.min_disparity)
       throw InputError(config.file, "depth_flow.disparity.num_disparities: the images (" +
-                                        std::to_string(rect->size().width) + " px wide) are narrower than the disparity range");
+                                        std::to_string(rect->size().width) +
+                                        " px wide) are narrower than the disparity range");
   }
   for (int s = 0; s < 2; ++s) {
     impl_->sources[s] = std::move(sources[s]);
@@ -1210,7 +1268,8 @@ Service::Service(const DaemonConfig& config, SystemdNotifier* notifier,
   // Requests are answered one at a time: a client that floods is held back by ZeroMQ (its
   // sends block or fail) instead of queueing its requests in this process.
   m.router.set(zmq::sockopt::rcvhwm, kControlRcvHwm);
-  m.router.set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
+  m.router.set(zmq::sockopt::maxmsgsize,
+               static_cast<int64_t>(ControlHandler::kMaxRequestBytes + 1024));
   if (const ApiConfig::Security& sec = config.api.security; sec.enabled()) {
     const std::string secret = read_curve_key_file(sec.server_secret_key_file);
     const size_t n_keys = read_authorized_keys(sec.authorized_keys_dir).size();
@@ -1240,7 +1299,8 @@ void Service::start() {
   // Every thread's top catches what its loop let through (thread_guard.hpp).
   ThreadGuard& guard = state_->threads();
   const auto spawn = [&](std::string name, std::function<void()> body) {
-    m.threads.emplace_back([&guard, name = std::move(name), body = std::move(body)] { guard.run(name, body); });
+    m.threads.emplace_back(
+        [&guard, name = std::move(name), body = std::move(body)] { guard.run(name, body); });
   };
   for (int s = 0; s < 2; ++s) {
     const std::string side = s == 0 ? "left" : "right";
@@ -1253,8 +1313,8 @@ void Service::start() {
     spawn("depth_flow", [&m] { m.depth_flow_loop(); });
   }
   m.fit_worker = std::make_unique<FitWorker>(m.ctx, "inproc://fit-replies", m.handler, guard);
-  m.snapshot_worker = std::make_unique<FitWorker>(m.ctx, "inproc://snapshot-replies", m.handler, guard, "snapshot",
-                                                  Impl::kSnapshotQueue);
+  m.snapshot_worker = std::make_unique<FitWorker>(m.ctx, "inproc://snapshot-replies", m.handler,
+                                                  guard, "snapshot", Impl::kSnapshotQueue);
   spawn("control", [&m] { m.control_loop(); });
   if (m.foxglove) {
     m.foxglove->start();
@@ -1276,8 +1336,9 @@ void Service::stop() {
   if (m.snapshot_worker) m.snapshot_worker->stop();
   if (m.foxglove) m.foxglove->stop();
   if (const Recorder::Stats s = state_->recorder().stop(500ms); !s.dir.empty()) {
-    logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)", s.dir.c_str(),
-         static_cast<unsigned long long>(s.written), static_cast<unsigned long long>(s.dropped));
+    logf(LogLevel::kInfo, "recording stopped at shutdown: %s, %llu pairs (%llu dropped)",
+         s.dir.c_str(), static_cast<unsigned long long>(s.written),
+         static_cast<unsigned long long>(s.dropped));
   }
 }
 
@@ -1296,7 +1357,8 @@ void Service::reload(const DaemonConfig& fresh) {
   p.pipeline.mask = fresh.pipeline.mask;
   const std::string err = validate_live_params(p, state_->rectifier());
   if (!err.empty()) {
-    logf(LogLevel::kError, "reload: %s: %s; keeping the running parameters", fresh.file.c_str(), err.c_str());
+    logf(LogLevel::kError, "reload: %s: %s; keeping the running parameters", fresh.file.c_str(),
+         err.c_str());
     state_->set_reload_error(fresh.file + ": " + err);
     return;
   }
@@ -1312,7 +1374,8 @@ void Service::reload(const DaemonConfig& fresh) {
   state_->set_base_roi(fresh.roi);
   if (roi_yaml(fresh.roi) != roi_yaml(impl_->config.roi)) {
     const uint64_t v = state_->set_roi(fresh.roi);
-    logf(LogLevel::kInfo, "reload: ROI from the file (version %llu)", static_cast<unsigned long long>(v));
+    logf(LogLevel::kInfo, "reload: ROI from the file (version %llu)",
+         static_cast<unsigned long long>(v));
   }
   DaemonConfig applied = impl_->config;
   applied.pipeline = fresh.pipeline;
@@ -1320,7 +1383,9 @@ void Service::reload(const DaemonConfig& fresh) {
   applied.service.log_level = fresh.service.log_level;
   applied.roi = fresh.roi;
   if (daemon_config_yaml(applied) != daemon_config_yaml(fresh))
-    log_line(LogLevel::kWarning, "reload: camera, api, service or depth_flow settings changed; they take effect after a restart");
+    log_line(LogLevel::kWarning,
+             "reload: camera, api, service or depth_flow settings changed; they take effect after "
+             "a restart");
   impl_->config.roi = fresh.roi;
   logf(LogLevel::kInfo, "reload: parameters applied (params version %llu)",
        static_cast<unsigned long long>(state_->params_version()));

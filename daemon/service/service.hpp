@@ -3,8 +3,9 @@
 //
 //   capture L -> FrameQueue (drop oldest) -> flow L (CameraFlowStage) -> slot ring -+
 //                                                                                   +-> stereo:
-//   capture R -> FrameQueue (drop oldest) -> flow R (CameraFlowStage) -> slot ring -+   StereoPairer,
-//        StereoFlowStage, PUB "flow" / "flow.summary" / "status"      control: ROUTER -> ControlHandler
+//   capture R -> FrameQueue (drop oldest) -> flow R (CameraFlowStage) -> slot ring -+ StereoPairer,
+//        StereoFlowStage, PUB "flow" / "flow.summary" / "status"      control: ROUTER ->
+//        ControlHandler
 //
 // Nothing downstream can block capture: the frame queues drop the oldest frame, the flow rings
 // drop a new flow image when the stereo thread holds every slot, and PUB drops per subscriber
@@ -39,7 +40,8 @@ class Service {
   Service(const DaemonConfig& config, SystemdNotifier* notifier);
   /// The same with the two cameras' sources given ([0] left, [1] right) instead of made from
   /// config.cameras, which still says what they are (kinds, sizes, the calibration).
-  Service(const DaemonConfig& config, SystemdNotifier* notifier, std::array<std::unique_ptr<FrameSource>, 2> sources);
+  Service(const DaemonConfig& config, SystemdNotifier* notifier,
+          std::array<std::unique_ptr<FrameSource>, 2> sources);
   ~Service();
   Service(const Service&) = delete;
   Service& operator=(const Service&) = delete;

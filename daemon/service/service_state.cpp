@@ -87,7 +87,8 @@ uint64_t ServiceState::set_source_container(std::shared_ptr<const SourceContaine
   return v;
 }
 
-bool ServiceState::source_container_if_changed(uint64_t have, std::shared_ptr<const SourceContainerModel>& out,
+bool ServiceState::source_container_if_changed(uint64_t have,
+                                               std::shared_ptr<const SourceContainerModel>& out,
                                                uint64_t& version) const {
   if (container_version_.load(std::memory_order_acquire) == have) return false;
   std::lock_guard<std::mutex> lock(container_mu_);
@@ -158,7 +159,8 @@ uint64_t ServiceState::add_odometry(const std::vector<OdometryInput>& samples) {
 void ServiceState::take_odometry(std::vector<OdometryInput>& out) {
   out.clear();
   std::lock_guard<std::mutex> lock(odom_mu_);
-  for (size_t i = 0; i < odom_size_; ++i) out.push_back(odom_ring_[(odom_head_ + i) % kMaxPendingOdometry]);
+  for (size_t i = 0; i < odom_size_; ++i)
+    out.push_back(odom_ring_[(odom_head_ + i) % kMaxPendingOdometry]);
   odom_head_ = odom_size_ = 0;
 }
 
@@ -175,7 +177,8 @@ void ServiceState::set_latest_depth_flow(const std::string& depth_flow, const st
   latest_avoidance_.assign(avoidance);
 }
 
-bool ServiceState::latest_depth_flow(std::string& depth_flow, std::string& objects, std::string& avoidance) const {
+bool ServiceState::latest_depth_flow(std::string& depth_flow, std::string& objects,
+                                     std::string& avoidance) const {
   std::lock_guard<std::mutex> lock(latest_df_mu_);
   if (latest_df_.empty()) return false;
   depth_flow = latest_df_;

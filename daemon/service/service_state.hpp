@@ -19,11 +19,11 @@
 #include "daemon/core/rectification.hpp"
 #include "daemon/core/roi.hpp"
 #include "daemon/core/source_container.hpp"
+#include "daemon/io/tunables.hpp"
 #include "daemon/service/daemon_config.hpp"
 #include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/recorder.hpp"
 #include "daemon/service/thread_guard.hpp"
-#include "daemon/io/tunables.hpp"
 #include "stereoflow/v1/control.pb.h"
 #include "stereoflow/v1/status.pb.h"
 
@@ -101,7 +101,9 @@ class ServiceState {
   void status(v1::Status& out) const;
   /// Writes the running service's current counters (cameras' frames and drops, pairs, updates)
   /// into a status; called by status() on the caller's thread. Set before the service starts.
-  void set_live_counters(std::function<void(v1::Status&)> fill) { live_counters_ = std::move(fill); }
+  void set_live_counters(std::function<void(v1::Status&)> fill) {
+    live_counters_ = std::move(fill);
+  }
 
   // --- snapshot: the control thread asks, the stereo thread fills ------------------------
   /// Waits up to `timeout_s` for the next processed pair's snapshot. False on timeout.
@@ -134,7 +136,8 @@ class ServiceState {
   /// depth-flow update.
   void set_latest_depth_flow(const std::string& depth_flow, const std::string& objects,
                              const std::string& avoidance);
-  bool latest_depth_flow(std::string& depth_flow, std::string& objects, std::string& avoidance) const;
+  bool latest_depth_flow(std::string& depth_flow, std::string& objects,
+                         std::string& avoidance) const;
 
   // --- counters ------------------------------------------------------------------------
   std::atomic<uint64_t> control_requests{0};

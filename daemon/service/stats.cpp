@@ -25,7 +25,8 @@ LatencySummary LatencyWindow::take() {
   {
     std::lock_guard<std::mutex> lock(mu_);
     n = n_;
-    std::copy(samples_.begin(), samples_.begin() + static_cast<std::ptrdiff_t>(n), scratch_.begin());
+    std::copy(samples_.begin(), samples_.begin() + static_cast<std::ptrdiff_t>(n),
+              scratch_.begin());
     s.count = count_;
     n_ = next_ = 0;
     count_ = 0;
@@ -69,16 +70,17 @@ int64_t rss_kb(int pid) {
 
 HeapKb heap_kb() {
   const struct mallinfo2 m = mallinfo2();
-  return {static_cast<int64_t>((m.uordblks + m.hblkhd) / 1024), static_cast<int64_t>((m.arena + m.hblkhd) / 1024)};
+  return {static_cast<int64_t>((m.uordblks + m.hblkhd) / 1024),
+          static_cast<int64_t>((m.arena + m.hblkhd) / 1024)};
 }
 
 CpuMeter::CpuMeter() : wall0_(monotonic_now_ns()), cpu0_(process_cpu_ns()) {}
 
 double CpuMeter::take() {
   const int64_t wall = monotonic_now_ns(), cpu = process_cpu_ns();
-  const double pct = wall > wall0_ ? 100.0 * static_cast<double>(cpu - cpu0_) /
-                                         static_cast<double>(wall - wall0_)
-                                   : 0.0;
+  const double pct =
+      wall > wall0_ ? 100.0 * static_cast<double>(cpu - cpu0_) / static_cast<double>(wall - wall0_)
+                    : 0.0;
   wall0_ = wall;
   cpu0_ = cpu;
   return pct;

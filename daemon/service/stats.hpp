@@ -29,9 +29,9 @@ class LatencyWindow {
   std::mutex mu_;
   std::array<double, kCapacity> samples_{};
   std::array<double, kCapacity> scratch_{};
-  size_t n_ = 0;       // samples in the window (<= kCapacity)
-  size_t next_ = 0;    // ring write position
-  uint64_t count_ = 0; // samples added in the window, including overwritten ones
+  size_t n_ = 0;        // samples in the window (<= kCapacity)
+  size_t next_ = 0;     // ring write position
+  uint64_t count_ = 0;  // samples added in the window, including overwritten ones
 };
 
 /// Nearest-rank percentile (q in [0, 1]) of `v[0..n)`; reorders v. 0 when n == 0.

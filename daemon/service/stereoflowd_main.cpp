@@ -50,11 +50,14 @@ int main(int argc, char** argv) {
   std::string config_path;
   std::string check_path;
   std::string level;
-  app.add_option("-c,--config", config_path,
-                 std::string("configuration file (YAML; default ") + kDefaultConfig + " when it exists)");
-  app.add_option("--check-config", check_path,
-                 "validate FILE, print OK or every error (file:line: key.path: message), exit 0 or 2");
-  app.add_option("--log-level", level, "error|warning|notice|info|debug; overrides service.log_level");
+  app.add_option(
+      "-c,--config", config_path,
+      std::string("configuration file (YAML; default ") + kDefaultConfig + " when it exists)");
+  app.add_option(
+      "--check-config", check_path,
+      "validate FILE, print OK or every error (file:line: key.path: message), exit 0 or 2");
+  app.add_option("--log-level", level,
+                 "error|warning|notice|info|debug; overrides service.log_level");
   app.set_version_flag("--version", STEREOFLOW_VERSION);
   try {
     app.parse(argc, argv);
@@ -77,10 +80,12 @@ int main(int argc, char** argv) {
   signal(SIGXFSZ, SIG_IGN);
 
   std::error_code ec;
-  if (config_path.empty() && std::filesystem::exists(kDefaultConfig, ec)) config_path = kDefaultConfig;
+  if (config_path.empty() && std::filesystem::exists(kDefaultConfig, ec))
+    config_path = kDefaultConfig;
   DaemonConfig config;
   try {
-    config = config_path.empty() ? parse_daemon_config("", "(defaults)") : load_daemon_config(config_path);
+    config = config_path.empty() ? parse_daemon_config("", "(defaults)")
+                                 : load_daemon_config(config_path);
   } catch (const ConfigError& e) {
     for (const auto& line : e.errors()) log_line(LogLevel::kError, line);
     return 2;
@@ -89,7 +94,8 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (!level.empty() && !parse_log_level(level, config.service.log_level)) {
-    log_line(LogLevel::kError, "--log-level: expected error, warning, notice, info or debug, got '" + level + "'");
+    log_line(LogLevel::kError,
+             "--log-level: expected error, warning, notice, info or debug, got '" + level + "'");
     return 2;
   }
   set_log_level(config.service.log_level);
@@ -130,7 +136,8 @@ int main(int argc, char** argv) {
         log_line(LogLevel::kError, "reload: the configuration has errors; keeping the running one");
         service->state().set_reload_error(e.what());
       } catch (const std::exception& e) {
-        log_line(LogLevel::kError, std::string("reload: ") + e.what() + "; keeping the running configuration");
+        log_line(LogLevel::kError,
+                 std::string("reload: ") + e.what() + "; keeping the running configuration");
         service->state().set_reload_error(e.what());
       }
       notifier.ready();

@@ -20,7 +20,8 @@ bool ThreadGuard::run(const std::string& name, const std::function<void()>& body
 
 void ThreadGuard::record(const std::string& name, const char* what) noexcept {
   try {
-    logf(LogLevel::kError, "thread %s failed: %s; the service is unhealthy (no watchdog pings)", name.c_str(), what);
+    logf(LogLevel::kError, "thread %s failed: %s; the service is unhealthy (no watchdog pings)",
+         name.c_str(), what);
     std::lock_guard<std::mutex> lock(mu_);
     failures_.push_back(name + ": " + what);
   } catch (...) {

@@ -64,7 +64,8 @@ void WsTransport::listen(const std::string& address, int port, Handlers handlers
   m.ws.set_validate_handler([&m](Hdl h) {
     auto c = m.ws.get_con_from_hdl(h);
     std::string chosen;
-    const int refuse = m.handlers.validate ? m.handlers.validate(c->get_requested_subprotocols(), chosen) : 0;
+    const int refuse =
+        m.handlers.validate ? m.handlers.validate(c->get_requested_subprotocols(), chosen) : 0;
     if (refuse) {
       c->set_status(static_cast<websocketpp::http::status_code::value>(refuse));
       return false;
@@ -90,7 +91,9 @@ void WsTransport::listen(const std::string& address, int port, Handlers handlers
   const auto addr = asio::ip::make_address(address, ec);
   if (ec) throw std::runtime_error(address + ": " + ec.message());
   m.ws.listen(asio::ip::tcp::endpoint(addr, static_cast<uint16_t>(port)), ec);
-  if (ec) throw std::runtime_error("cannot listen on " + address + ":" + std::to_string(port) + ": " + ec.message());
+  if (ec)
+    throw std::runtime_error("cannot listen on " + address + ":" + std::to_string(port) + ": " +
+                             ec.message());
   m.ws.start_accept(ec);
   if (ec) throw std::runtime_error(ec.message());
   m.port = m.ws.get_local_endpoint(ec).port();
@@ -111,7 +114,8 @@ void WsTransport::wait(int fd, int limit_ms) {
   }
   if (!m.armed) {
     m.armed = true;
-    m.watched->async_wait(asio::posix::stream_descriptor::wait_read, [&m](const std::error_code&) { m.armed = false; });
+    m.watched->async_wait(asio::posix::stream_descriptor::wait_read,
+                          [&m](const std::error_code&) { m.armed = false; });
   }
   // Returns after the first handler (a client's frame, a write done, or the descriptor), so the
   // caller acts on what it changed at once.
@@ -122,7 +126,8 @@ void WsTransport::wait(int fd, int limit_ms) {
 bool WsTransport::send(ClientId id, const void* data, size_t size, bool binary) {
   auto c = impl_->con(id);
   if (!c) return false;
-  const auto ec = c->send(data, size, binary ? websocketpp::frame::opcode::binary : websocketpp::frame::opcode::text);
+  const auto ec = c->send(
+      data, size, binary ? websocketpp::frame::opcode::binary : websocketpp::frame::opcode::text);
   return !ec;
 }
 

@@ -79,9 +79,11 @@ PouringScenario pouring_family_member(const std::string& name, uint64_t seed, do
   }
   double reach = 0;
   for (const auto& g : s.path)
-    reach = std::max({reach, std::abs(g.from_m[0]), std::abs(g.from_m[1]), std::abs(g.to_m[0]), std::abs(g.to_m[1])});
-  L.tray_half_size_m = std::max({0.075, L.receiver_radius_m + 0.02 + L.distractor_rings * L.distractor_ring_gap_m,
-                                 reach + 0.015});
+    reach = std::max({reach, std::abs(g.from_m[0]), std::abs(g.from_m[1]), std::abs(g.to_m[0]),
+                      std::abs(g.to_m[1])});
+  L.tray_half_size_m =
+      std::max({0.075, L.receiver_radius_m + 0.02 + L.distractor_rings * L.distractor_ring_gap_m,
+                reach + 0.015});
 
   // The source container.
   SourceContainer& C = s.container;
@@ -150,7 +152,8 @@ PouringScenario pouring_family_member(const std::string& name, uint64_t seed, do
   st.table_edge_x_m = d.uniform(0.1, 0.4);
   st.mat_contrast = d.chance(0.5) ? d.uniform(0.3, 0.8) : 0.0;
   st.mat_period_m = d.uniform(0.01, 0.03);
-  st.mat_centre_m = cv::Vec2d(d.uniform(-0.05, 0.2), (d.chance(0.5) ? 1 : -1) * d.uniform(0.14, 0.2));
+  st.mat_centre_m =
+      cv::Vec2d(d.uniform(-0.05, 0.2), (d.chance(0.5) ? 1 : -1) * d.uniform(0.14, 0.2));
 
   // The approach happens before the scenario's first moment, the retreat after its last.
   if (s.approach_m > 0) delay(s, s.approach_s);

@@ -10,48 +10,66 @@ namespace stereoflow {
 
 const char* to_string(PourMaterial m) {
   switch (m) {
-    case PourMaterial::kWater: return "water";
-    case PourMaterial::kCoke: return "coke";
-    case PourMaterial::kDish: return "dish";
-    case PourMaterial::kJelly: return "jelly";
-    case PourMaterial::kPowder: return "powder";
-    case PourMaterial::kNone: return "none";
+    case PourMaterial::kWater:
+      return "water";
+    case PourMaterial::kCoke:
+      return "coke";
+    case PourMaterial::kDish:
+      return "dish";
+    case PourMaterial::kJelly:
+      return "jelly";
+    case PourMaterial::kPowder:
+      return "powder";
+    case PourMaterial::kNone:
+      return "none";
   }
   return "none";
 }
 
 const char* to_string(ReceiverLook l) {
   switch (l) {
-    case ReceiverLook::kWhite: return "white";
-    case ReceiverLook::kDark: return "dark";
-    case ReceiverLook::kPrinted: return "printed";
+    case ReceiverLook::kWhite:
+      return "white";
+    case ReceiverLook::kDark:
+      return "dark";
+    case ReceiverLook::kPrinted:
+      return "printed";
   }
   return "white";
 }
 
 const char* to_string(SourceContainer::Shape s) {
   switch (s) {
-    case SourceContainer::Shape::kCylinder: return "cylinder";
-    case SourceContainer::Shape::kBox: return "box";
-    case SourceContainer::Shape::kBottle: return "bottle";
+    case SourceContainer::Shape::kCylinder:
+      return "cylinder";
+    case SourceContainer::Shape::kBox:
+      return "box";
+    case SourceContainer::Shape::kBottle:
+      return "bottle";
   }
   return "cylinder";
 }
 
 const char* to_string(SourceContainer::Texture t) {
   switch (t) {
-    case SourceContainer::Texture::kPlain: return "plain";
-    case SourceContainer::Texture::kLabel: return "label";
-    case SourceContainer::Texture::kPattern: return "pattern";
+    case SourceContainer::Texture::kPlain:
+      return "plain";
+    case SourceContainer::Texture::kLabel:
+      return "label";
+    case SourceContainer::Texture::kPattern:
+      return "pattern";
   }
   return "plain";
 }
 
 const char* to_string(PlannerProtocol p) {
   switch (p) {
-    case PlannerProtocol::kPaper: return "paper";
-    case PlannerProtocol::kChord: return "chord";
-    case PlannerProtocol::kContainer: return "container";
+    case PlannerProtocol::kPaper:
+      return "paper";
+    case PlannerProtocol::kChord:
+      return "chord";
+    case PlannerProtocol::kContainer:
+      return "container";
   }
   return "paper";
 }
@@ -59,9 +77,11 @@ const char* to_string(PlannerProtocol p) {
 std::vector<std::string> planner_protocol_names() { return {"paper", "chord", "container"}; }
 
 PlannerProtocol planner_protocol(const std::string& name) {
-  for (PlannerProtocol p : {PlannerProtocol::kPaper, PlannerProtocol::kChord, PlannerProtocol::kContainer})
+  for (PlannerProtocol p :
+       {PlannerProtocol::kPaper, PlannerProtocol::kChord, PlannerProtocol::kContainer})
     if (name == to_string(p)) return p;
-  throw InputError("protocol", "unknown planner protocol '" + name + "' (valid: paper, chord, container)");
+  throw InputError("protocol",
+                   "unknown planner protocol '" + name + "' (valid: paper, chord, container)");
 }
 
 namespace {
@@ -117,12 +137,18 @@ std::vector<PathSegment> paper_path(double r, double move_s, double hold_s, bool
                                     double* end_s) {
   PathBuilder b(0.0, {0, 0});
   b.hold(0.5)
-      .move({0, -r}, move_s).hold(hold_s)
-      .move({0, r}, move_s * 1.5).hold(hold_s)
-      .move({0, 0}, move_s).hold(hold_s)
-      .move({r, 0}, move_s).hold(hold_s)
-      .move({-r, 0}, move_s * 1.5).hold(hold_s)
-      .move({0, 0}, move_s).hold(hold_s);
+      .move({0, -r}, move_s)
+      .hold(hold_s)
+      .move({0, r}, move_s * 1.5)
+      .hold(hold_s)
+      .move({0, 0}, move_s)
+      .hold(hold_s)
+      .move({r, 0}, move_s)
+      .hold(hold_s)
+      .move({-r, 0}, move_s * 1.5)
+      .hold(hold_s)
+      .move({0, 0}, move_s)
+      .hold(hold_s);
   if (with_circle) {
     b.move({r, 0}, move_s).circle(r, 1.0, 1.6).move({0, 0}, move_s);
   }
@@ -182,8 +208,13 @@ PouringScenario make(const std::string& name) {
     // Into the tray's front corner (toward the camera, beside the cup): paper Fig. 5/6.
     s.material = PourMaterial::kWater;
     PathBuilder b(0.0, {-0.047, 0.040});
-    b.hold(0.6).move({-0.040, 0.046}, 0.8).hold(0.4).move({-0.050, 0.043}, 0.8).hold(0.4)
-        .move({-0.047, 0.040}, 0.6).hold(0.4);
+    b.hold(0.6)
+        .move({-0.040, 0.046}, 0.8)
+        .hold(0.4)
+        .move({-0.050, 0.043}, 0.8)
+        .hold(0.4)
+        .move({-0.047, 0.040}, 0.6)
+        .hold(0.4);
     s.path = b.done();
     s.duration_s = b.time();
     s.pour_intervals_s = {{0.25, s.duration_s - 0.2}};
@@ -198,7 +229,11 @@ PouringScenario make(const std::string& name) {
   } else if (name == "pauses") {
     s.material = PourMaterial::kWater;
     PathBuilder b(0.0, {0, 0});
-    b.hold(1.2).move({0, -0.01}, 0.6).hold(0.9).move({0.01, 0.005}, 0.8).hold(0.9)
+    b.hold(1.2)
+        .move({0, -0.01}, 0.6)
+        .hold(0.9)
+        .move({0.01, 0.005}, 0.8)
+        .hold(0.9)
         .move({0, 0}, 0.6);
     s.path = b.done();
     s.duration_s = b.time();
@@ -214,8 +249,8 @@ PouringScenario make(const std::string& name) {
 }  // namespace
 
 std::vector<std::string> pouring_scenario_names() {
-  return {"water_path", "coke", "jelly", "dish", "powder_shake", "outside_cup", "no_flow_moving",
-          "pauses"};
+  return {"water_path",   "coke",        "jelly",          "dish",
+          "powder_shake", "outside_cup", "no_flow_moving", "pauses"};
 }
 
 PouringScenario pouring_scenario(const std::string& name) { return make(name); }

@@ -242,15 +242,19 @@ void hit_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, C
   }
   if (std::isfinite(out.t)) {
     out.p_local = o + out.t * d;
-    if (out.part == 2) out.n_local = {0, 0, -1};
-    else if (out.part == 1) out.n_local = {out.p_local[0] / a, out.p_local[1] / a, 0};
-    else out.n_local = {-out.p_local[0] / a, -out.p_local[1] / a, 0};
+    if (out.part == 2)
+      out.n_local = {0, 0, -1};
+    else if (out.part == 1)
+      out.n_local = {out.p_local[0] / a, out.p_local[1] / a, 0};
+    else
+      out.n_local = {-out.p_local[0] / a, -out.p_local[1] / a, 0};
   }
 }
 
 // The box and the bottle (the cylinder is hit_container): same frame and parts; a bottle's
 // shoulder is part 4 (shaded like its body, untextured).
-void hit_box_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, ContainerHit& out) {
+void hit_box_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h,
+                       ContainerHit& out) {
   out.t = std::numeric_limits<double>::infinity();
   const cv::Vec3d lo(-a, -a, -h), hi(a, a, 0);
   double t_in = -1e300, t_out = 1e300;
@@ -262,8 +266,14 @@ void hit_box_container(const cv::Vec3d& o, const cv::Vec3d& d, double a, double 
     }
     double ta = (lo[k] - o[k]) / d[k], tb = (hi[k] - o[k]) / d[k];
     if (ta > tb) std::swap(ta, tb);
-    if (ta > t_in) { t_in = ta; ax_in = k; }
-    if (tb < t_out) { t_out = tb; ax_out = k; }
+    if (ta > t_in) {
+      t_in = ta;
+      ax_in = k;
+    }
+    if (tb < t_out) {
+      t_out = tb;
+      ax_out = k;
+    }
   }
   if (ax_in < 0 || t_in > t_out || t_in <= 0) return;
   cv::Vec3d n(0, 0, 0);
@@ -313,10 +323,15 @@ void hit_bottle(const cv::Vec3d& o, const cv::Vec3d& d, double a, double h, doub
   if (std::isfinite(out.t)) out.p_local = o + out.t * d;
 }
 
-void hit_source(const SourceContainer& c, const cv::Vec3d& o, const cv::Vec3d& d, ContainerHit& out) {
+void hit_source(const SourceContainer& c, const cv::Vec3d& o, const cv::Vec3d& d,
+                ContainerHit& out) {
   switch (c.shape) {
-    case SourceContainer::Shape::kCylinder: hit_container(o, d, c.radius_m, c.height_m, out); return;
-    case SourceContainer::Shape::kBox: hit_box_container(o, d, c.radius_m, c.height_m, out); return;
+    case SourceContainer::Shape::kCylinder:
+      hit_container(o, d, c.radius_m, c.height_m, out);
+      return;
+    case SourceContainer::Shape::kBox:
+      hit_box_container(o, d, c.radius_m, c.height_m, out);
+      return;
     case SourceContainer::Shape::kBottle:
       hit_bottle(o, d, c.radius_m, c.height_m, c.neck_radius_m, c.neck_height_m, out);
       return;
@@ -373,14 +388,14 @@ struct PouringScene::Impl {
   };
   struct SideData {
     Camera cam;
-    cv::Mat bg;     // CV_8UC1 static scene
-    cv::Mat depth;  // CV_32F distance along the pixel ray to the static scene
+    cv::Mat bg;                   // CV_8UC1 static scene
+    cv::Mat depth;                // CV_32F distance along the pixel ray to the static scene
     std::vector<cv::Vec3f> rays;  // world unit ray per pixel
     std::vector<int8_t> noise;    // sensor noise table
     double flicker_phase = 0;
     // per-frame workspace
     cv::Mat composed, cont_depth;
-    std::vector<int> col0, col1;  // shifted column indices
+    std::vector<int> col0, col1;      // shifted column indices
     std::vector<int> row_off, row_w;  // per column: vertical offset and its 1/256 weight
     cv::Rect cont_rect;
     std::vector<StreamPix> spix;
@@ -425,9 +440,12 @@ struct PouringScene::Impl {
     double best = 0;
     for (const auto& iv : sc().pour_intervals_s) {
       double v;
-      if (t < iv[0]) v = 1 - (iv[0] - t) / 0.15;
-      else if (t > iv[1]) v = 1 - (t - iv[1]) / 0.15;
-      else v = 1;
+      if (t < iv[0])
+        v = 1 - (iv[0] - t) / 0.15;
+      else if (t > iv[1])
+        v = 1 - (t - iv[1]) / 0.15;
+      else
+        v = 1;
       best = std::max(best, std::clamp(v, 0.0, 1.0));
     }
     return smoothstep(0, 1, static_cast<float>(best));
@@ -443,7 +461,9 @@ struct PouringScene::Impl {
     return {std::cos(a), std::sin(a), 0};
   }
   // Material leaves along the pouring direction, a little downward (the lip bends it).
-  cv::Vec3d exit_velocity() const { return sc().exit_speed_mps * pour_dir() + cv::Vec3d(0, 0, -0.05); }
+  cv::Vec3d exit_velocity() const {
+    return sc().exit_speed_mps * pour_dir() + cv::Vec3d(0, 0, -0.05);
+  }
   double drift_m() const {
     // Horizontal travel of a steady stream from the spout down to the rim plane.
     return sc().exit_speed_mps * std::sqrt(2 * (lay().spout_height_m - lay().rim_height_m) / kG);
@@ -454,7 +474,8 @@ struct PouringScene::Impl {
     cv::Vec3d s(lay().receiver_centre_m[0] + tg[0], lay().receiver_centre_m[1] + tg[1],
                 lay().receiver_centre_m[2] + lay().spout_height_m);
     s -= drift_m() * p;
-    if (sc().shake_amplitude_m > 0) s += sc().shake_amplitude_m * std::sin(2 * kPi * sc().shake_hz * t) * p;
+    if (sc().shake_amplitude_m > 0)
+      s += sc().shake_amplitude_m * std::sin(2 * kPi * sc().shake_hz * t) * p;
     if (sc().approach_m > 0 || sc().retreat_m > 0) {
       // Away = back against the pouring direction and up, at 45°.
       const cv::Vec3d away = (cv::Vec3d(0, 0, 1) - p) * (1.0 / std::sqrt(2.0));
@@ -500,7 +521,9 @@ struct PouringScene::Impl {
     // Varicose (Plateau–Rayleigh) waves: thickness ripples carried by the fluid. The fastest
     // growing wavelength of a jet is ≈ 9 r (2.2 cm for a 5 mm stream), i.e. ~50 Hz of emission
     // time at the 1–1.5 m/s of the falling stream; viscous dish liquid stays smooth.
-    const double varicose = m == PourMaterial::kDish ? 0.04 : m == PourMaterial::kJelly ? 0.0 : 0.15;
+    const double varicose = m == PourMaterial::kDish    ? 0.04
+                            : m == PourMaterial::kJelly ? 0.0
+                                                        : 0.15;
     r *= 1.0 + varicose * (noise1(te * 50.0, static_cast<uint32_t>(seed) + 13) - 0.5) * 2;
     if (m == PourMaterial::kJelly) {
       const double slot = sc().jelly_slot_s;
@@ -539,9 +562,12 @@ struct PouringScene::Impl {
     const cv::Vec3d pr = e.S + e.v0 * tr;
     const double dx = pr[0] - L.receiver_centre_m[0], dy = pr[1] - L.receiver_centre_m[1];
     double zl;
-    if (std::hypot(dx, dy) < L.receiver_radius_m - L.wall_m) zl = L.receiver_centre_m[2] + L.liquid_level_m;
-    else if (std::abs(dx) < L.tray_half_size_m && std::abs(dy) < L.tray_half_size_m) zl = kTrayFloor;
-    else zl = 0;
+    if (std::hypot(dx, dy) < L.receiver_radius_m - L.wall_m)
+      zl = L.receiver_centre_m[2] + L.liquid_level_m;
+    else if (std::abs(dx) < L.tray_half_size_m && std::abs(dy) < L.tray_half_size_m)
+      zl = kTrayFloor;
+    else
+      zl = 0;
     if (z_land) *z_land = zl;
     return fall_time(e.S[2], e.v0[2], zl);
   }
@@ -577,7 +603,8 @@ struct PouringScene::Impl {
         cv::Vec3d p = e.S + (e.v0 + dv) * tau + cv::Vec3d(0, 0, -0.5 * kG * tau * tau);
         p += cv::Vec3d(rr * std::cos(ang), rr * std::sin(ang), 0);
         const cv::Vec3d v = e.v0 + dv + cv::Vec3d(0, 0, -kG * tau);
-        if (p[2] > zl) st.particles.push_back({p, v, static_cast<float>(0.6 + 0.4 * unit(mix(h + 4)))});
+        if (p[2] > zl)
+          st.particles.push_back({p, v, static_cast<float>(0.6 + 0.4 * unit(mix(h + 4)))});
       }
     };
     for (int64_t k = k_lo; k <= k_hi + 1; ++k) {
@@ -720,15 +747,18 @@ struct PouringScene::Impl {
     const StaticStructure& st = sc().structure;
     // On a 60 cm x 45 cm panel behind the cup.
     if (std::abs(p[1]) > 0.3 || p[2] < 0.02 || p[2] > 0.47) return albedo;
-    if (st.wall_band_contrast > 0) albedo = mix_to(albedo, st.wall_band_contrast, stripes(p[2], st.wall_band_period_m, fp));
-    if (st.wall_stripe_contrast > 0) albedo = mix_to(albedo, st.wall_stripe_contrast, stripes(p[1], st.wall_stripe_period_m, fp));
+    if (st.wall_band_contrast > 0)
+      albedo = mix_to(albedo, st.wall_band_contrast, stripes(p[2], st.wall_band_period_m, fp));
+    if (st.wall_stripe_contrast > 0)
+      albedo = mix_to(albedo, st.wall_stripe_contrast, stripes(p[1], st.wall_stripe_period_m, fp));
     return albedo;
   }
   double structure_on_table(const cv::Vec3d& p, double albedo, double fp) const {
     const StaticStructure& st = sc().structure;
     if (st.table_edge_contrast > 0 && std::abs(p[0] - st.table_edge_x_m) < 0.008)
       albedo = mix_to(albedo, st.table_edge_contrast, 0.0);
-    if (st.mat_contrast > 0 && std::abs(p[0] - st.mat_centre_m[0]) < 0.08 && std::abs(p[1] - st.mat_centre_m[1]) < 0.06) {
+    if (st.mat_contrast > 0 && std::abs(p[0] - st.mat_centre_m[0]) < 0.08 &&
+        std::abs(p[1] - st.mat_centre_m[1]) < 0.06) {
       const double a = stripes(p[0], st.mat_period_m, fp), b = stripes(p[1], st.mat_period_m, fp);
       albedo = mix_to(albedo, st.mat_contrast, a * b + (1 - a) * (1 - b));  // a checker
     }
@@ -740,7 +770,8 @@ struct PouringScene::Impl {
     const double r = std::hypot(p[0] - c[0], p[1] - c[1]);
     for (int k = 1; k <= L.distractor_rings; ++k) {
       const double rk = L.receiver_radius_m + k * L.distractor_ring_gap_m;
-      const double cover = std::clamp((0.0015 + 0.5 * fp - std::abs(r - rk)) / std::max(fp, 1e-6), 0.0, 1.0);
+      const double cover =
+          std::clamp((0.0015 + 0.5 * fp - std::abs(r - rk)) / std::max(fp, 1e-6), 0.0, 1.0);
       albedo = albedo * (1 - cover) + 0.08 * cover;
     }
     // Stripes across the tray on the camera's side of the cup (world -x), 4 mm dark every 1 cm.
@@ -774,7 +805,8 @@ struct PouringScene::Impl {
         } else if (cal) {
           const double gy = std::fmod(p[1] * 30 + 100, 1.0), gz = std::fmod(p[2] * 30 + 100, 1.0);
           albedo = (gy < 0.08 || gz < 0.08) ? 0.2 : 0.85;
-          if (lattice(static_cast<int>(p[1] * 90), static_cast<int>(p[2] * 90), salt + 6) > 0.6) albedo -= 0.35;
+          if (lattice(static_cast<int>(p[1] * 90), static_cast<int>(p[2] * 90), salt + 6) > 0.6)
+            albedo -= 0.35;
         }
         albedo = structure_on_wall(p, albedo, fp);
         ambient = 0.75;
@@ -795,15 +827,24 @@ struct PouringScene::Impl {
         const double base = look == ReceiverLook::kDark ? 0.16 : 0.62;
         albedo = base + (look == ReceiverLook::kDark ? 0.02 : 0.05) * std::sin(ang * 48);
         if (look == ReceiverLook::kPrinted && p[2] < zr - 0.012 && p[2] > c[2] + 0.012)
-          albedo = lattice(static_cast<int>(std::floor((ang + kPi) * 8)), static_cast<int>(std::floor(p[2] * 90)), salt + 13) > 0.5 ? 0.85 : 0.18;
-        if (p[2] > zr - 0.005) albedo = look == ReceiverLook::kDark ? 0.35 : 0.92;
-        else if (p[2] > zr - 0.008) albedo = look == ReceiverLook::kDark ? 0.12 : 0.45;
+          albedo = lattice(static_cast<int>(std::floor((ang + kPi) * 8)),
+                           static_cast<int>(std::floor(p[2] * 90)), salt + 13) > 0.5
+                       ? 0.85
+                       : 0.18;
+        if (p[2] > zr - 0.005)
+          albedo = look == ReceiverLook::kDark ? 0.35 : 0.92;
+        else if (p[2] > zr - 0.008)
+          albedo = look == ReceiverLook::kDark ? 0.12 : 0.45;
         albedo += 0.04 * (fbm2aa(ang * 20, p[2] * 200, salt + 9, 2, fp * 200) - 0.5);
         break;
       }
-      case kCupRim: albedo = lay().look == ReceiverLook::kDark ? 0.3 : 0.97; ambient = 0.8; break;
+      case kCupRim:
+        albedo = lay().look == ReceiverLook::kDark ? 0.3 : 0.97;
+        ambient = 0.8;
+        break;
       case kCupInner:
-        albedo = (lay().look == ReceiverLook::kDark ? 0.15 : 0.55) + 0.03 * std::sin(std::atan2(p[1], p[0]) * 48);
+        albedo = (lay().look == ReceiverLook::kDark ? 0.15 : 0.55) +
+                 0.03 * std::sin(std::atan2(p[1], p[0]) * 48);
         ambient = 0.35;
         break;
       case kCupLiquid:
@@ -819,7 +860,8 @@ struct PouringScene::Impl {
         albedo = 0.35 + 0.5 * fbm2aa(u * 40, p[2] * 40, salt + 11, 4, fp * 40);
         break;
       }
-      default: break;
+      default:
+        break;
     }
     double diff = std::max(0.0, h.n.dot(light));
     if (diff > 0 && (h.id == kTable || h.id == kTray) && in_shadow(p)) diff = 0;
@@ -833,16 +875,19 @@ struct PouringScene::Impl {
     light = cv::normalize(sc().light.direction);
     std::mt19937_64 rng(scene.seed_ ^ 0x5eed5eedULL);
     std::uniform_real_distribution<double> u01(0, 1);
-    for (int i = 0; i < 3; ++i) vib_f[i] = std::array<double, 3>{7.3, 13.1, 21.7}[i] * (0.9 + 0.2 * u01(rng));
+    for (int i = 0; i < 3; ++i)
+      vib_f[i] = std::array<double, 3>{7.3, 13.1, 21.7}[i] * (0.9 + 0.2 * u01(rng));
     for (double& p : vib_phase) p = 2 * kPi * u01(rng);
     const auto m = sc().material;
-    container_albedo = m == PourMaterial::kCoke ? 0.42f : m == PourMaterial::kJelly ? 0.5f
-                     : m == PourMaterial::kPowder ? 0.75f : 0.62f;
+    container_albedo = m == PourMaterial::kCoke     ? 0.42f
+                       : m == PourMaterial::kJelly  ? 0.5f
+                       : m == PourMaterial::kPowder ? 0.75f
+                                                    : 0.62f;
     if (cont().albedo >= 0) container_albedo = static_cast<float>(cont().albedo);
 
     const cv::Matx44d& Twc = cal.T_world_camera;
-    const cv::Matx33d R_wl(Twc(0, 0), Twc(0, 1), Twc(0, 2), Twc(1, 0), Twc(1, 1), Twc(1, 2), Twc(2, 0),
-                           Twc(2, 1), Twc(2, 2));
+    const cv::Matx33d R_wl(Twc(0, 0), Twc(0, 1), Twc(0, 2), Twc(1, 0), Twc(1, 1), Twc(1, 2),
+                           Twc(2, 0), Twc(2, 1), Twc(2, 2));
     const cv::Vec3d C_l(Twc(0, 3), Twc(1, 3), Twc(2, 3));
     for (int s = 0; s < 2; ++s) {
       SideData& sd = side[s];
@@ -878,50 +923,52 @@ struct PouringScene::Impl {
       };
       auto shade_ray = [&](const cv::Vec3d& d, Hit& h) {
         trace_static(c.C_w, d, h);
-        const double fp = std::isfinite(h.t) ? h.t / c.fx / std::max(std::abs(h.n.dot(d)), 0.15) : 1.0;
+        const double fp =
+            std::isfinite(h.t) ? h.t / c.fx / std::max(std::abs(h.n.dot(d)), 0.15) : 1.0;
         return shade_static(c.C_w, d, h, fp);
       };
       // Rows are independent (each starts from its own guess), so they run in parallel and the
       // result does not depend on the thread count.
       cv::parallel_for_(cv::Range(0, kH), [&](const cv::Range& rows) {
-      for (int y = rows.start; y < rows.end; ++y) {
-        for (int x = 0; x < kW; ++x) {
-          const size_t i = static_cast<size_t>(y) * kW + x;
-          cv::Vec2d g = x > 0 ? xy[i - 1] : cv::Vec2d((x - c.cx) / c.fx, (y - c.cy) / c.fy);
-          const cv::Vec3d d = ray_at(x, y, g);
-          xy[i] = g;
-          sd.rays[i] = cv::Vec3f(d);
-          Hit h;
-          bgf.at<float>(y, x) = static_cast<float>(shade_ray(d, h) * 200.0);
-          sd.depth.at<float>(y, x) = std::isfinite(h.t) ? static_cast<float>(h.t) : 1e6f;
-          ids.at<uint8_t>(y, x) = static_cast<uint8_t>(h.id);
+        for (int y = rows.start; y < rows.end; ++y) {
+          for (int x = 0; x < kW; ++x) {
+            const size_t i = static_cast<size_t>(y) * kW + x;
+            cv::Vec2d g = x > 0 ? xy[i - 1] : cv::Vec2d((x - c.cx) / c.fx, (y - c.cy) / c.fy);
+            const cv::Vec3d d = ray_at(x, y, g);
+            xy[i] = g;
+            sd.rays[i] = cv::Vec3f(d);
+            Hit h;
+            bgf.at<float>(y, x) = static_cast<float>(shade_ray(d, h) * 200.0);
+            sd.depth.at<float>(y, x) = std::isfinite(h.t) ? static_cast<float>(h.t) : 1e6f;
+            ids.at<uint8_t>(y, x) = static_cast<uint8_t>(h.id);
+          }
         }
-      }
       });
       // Geometric anti-aliasing: 4 more samples where objects meet (the cup rim, box edges).
       // Reads the first pass only (sums go to `aa`), so rows are independent again.
       cv::Mat aa = bgf.clone();
       cv::parallel_for_(cv::Range(1, kH - 1), [&](const cv::Range& rows) {
-      for (int y = rows.start; y < rows.end; ++y) {
-        for (int x = 1; x < kW - 1; ++x) {
-          const uint8_t id = ids.at<uint8_t>(y, x);
-          const float dz = sd.depth.at<float>(y, x);
-          bool edge = false;
-          for (const cv::Point o : {cv::Point(1, 0), cv::Point(-1, 0), cv::Point(0, 1), cv::Point(0, -1)}) {
-            edge |= ids.at<uint8_t>(y + o.y, x + o.x) != id ||
-                    std::abs(sd.depth.at<float>(y + o.y, x + o.x) - dz) > 0.03f * dz;
+        for (int y = rows.start; y < rows.end; ++y) {
+          for (int x = 1; x < kW - 1; ++x) {
+            const uint8_t id = ids.at<uint8_t>(y, x);
+            const float dz = sd.depth.at<float>(y, x);
+            bool edge = false;
+            for (const cv::Point o :
+                 {cv::Point(1, 0), cv::Point(-1, 0), cv::Point(0, 1), cv::Point(0, -1)}) {
+              edge |= ids.at<uint8_t>(y + o.y, x + o.x) != id ||
+                      std::abs(sd.depth.at<float>(y + o.y, x + o.x) - dz) > 0.03f * dz;
+            }
+            if (!edge) continue;
+            double sum = bgf.at<float>(y, x);
+            for (const cv::Point2d o : {cv::Point2d(-0.3, -0.3), cv::Point2d(0.3, -0.3),
+                                        cv::Point2d(-0.3, 0.3), cv::Point2d(0.3, 0.3)}) {
+              cv::Vec2d g = xy[static_cast<size_t>(y) * kW + x];
+              Hit h;
+              sum += shade_ray(ray_at(x + o.x, y + o.y, g), h) * 200.0;
+            }
+            aa.at<float>(y, x) = static_cast<float>(sum / 5);
           }
-          if (!edge) continue;
-          double sum = bgf.at<float>(y, x);
-          for (const cv::Point2d o : {cv::Point2d(-0.3, -0.3), cv::Point2d(0.3, -0.3), cv::Point2d(-0.3, 0.3),
-                                      cv::Point2d(0.3, 0.3)}) {
-            cv::Vec2d g = xy[static_cast<size_t>(y) * kW + x];
-            Hit h;
-            sum += shade_ray(ray_at(x + o.x, y + o.y, g), h) * 200.0;
-          }
-          aa.at<float>(y, x) = static_cast<float>(sum / 5);
         }
-      }
       });
       bgf = aa;
       // Lens blur and vignetting of a cheap wide lens.
@@ -936,7 +983,8 @@ struct PouringScene::Impl {
       bgf.convertTo(sd.bg, CV_8U);
       sd.noise.resize(static_cast<size_t>(kW) * kH + 65536);
       std::normal_distribution<double> nd(0, sc().noise_sigma);
-      for (auto& v : sd.noise) v = static_cast<int8_t>(std::clamp(std::lround(nd(rng)), -127L, 127L));
+      for (auto& v : sd.noise)
+        v = static_cast<int8_t>(std::clamp(std::lround(nd(rng)), -127L, 127L));
       sd.flicker_phase = 2 * kPi * u01(rng);
       sd.spix.assign(static_cast<size_t>(kW) * kH, StreamPix());
       sd.touched.reserve(static_cast<size_t>(kW) * kH / 4);
@@ -967,7 +1015,8 @@ struct PouringScene::Impl {
   // body below a bottle's neck.
   void gripper_box(cv::Vec3d& lo, cv::Vec3d& hi) const {
     const SourceContainer& c = cont();
-    const double z1 = c.shape == SourceContainer::Shape::kBottle ? -(c.neck_height_m + 0.005) : -0.040;
+    const double z1 =
+        c.shape == SourceContainer::Shape::kBottle ? -(c.neck_height_m + 0.005) : -0.040;
     lo = {-0.022, c.radius_m - 0.005, -std::min(0.095, c.height_m - 0.01)};
     hi = {0.022, 0.40, std::max(z1, lo[2] + 0.02)};
   }
@@ -1016,18 +1065,19 @@ struct PouringScene::Impl {
     cv::Vec3d lo, hi;
     gripper_box(lo, hi);
     for_each_ray(sd, r, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
-        Hit h;
-        h.t = std::min<double>(sdp, cd);
-        hit_box(o, d, lo, hi, 1, h);
-        if (h.id != 1) return;
-        cd = static_cast<float>(h.t);
-        const cv::Vec3d p = o + h.t * d;
-        // Dark anodized gripper with lighter screws and a cable.
-        double albedo = 0.22 + 0.12 * (fbm2(p[1] * 60, (p[0] + p[2]) * 60, salt, 3) - 0.5);
-        if (lattice(static_cast<int>(std::floor(p[1] * 40)), static_cast<int>(std::floor((p[0] + p[2]) * 40)), salt) > 0.88)
-          albedo = 0.7;
-        const double diff = std::max(0.0, h.n.dot(light_l));
-        out = cv::saturate_cast<uint8_t>(albedo * (0.5 + 0.55 * diff) * 200.0);
+      Hit h;
+      h.t = std::min<double>(sdp, cd);
+      hit_box(o, d, lo, hi, 1, h);
+      if (h.id != 1) return;
+      cd = static_cast<float>(h.t);
+      const cv::Vec3d p = o + h.t * d;
+      // Dark anodized gripper with lighter screws and a cable.
+      double albedo = 0.22 + 0.12 * (fbm2(p[1] * 60, (p[0] + p[2]) * 60, salt, 3) - 0.5);
+      if (lattice(static_cast<int>(std::floor(p[1] * 40)),
+                  static_cast<int>(std::floor((p[0] + p[2]) * 40)), salt) > 0.88)
+        albedo = 0.7;
+      const double diff = std::max(0.0, h.n.dot(light_l));
+      out = cv::saturate_cast<uint8_t>(albedo * (0.5 + 0.55 * diff) * 200.0);
     });
   }
 
@@ -1057,48 +1107,51 @@ struct PouringScene::Impl {
     // neck and shoulder stay plain).
     const double label_lo = -0.095 * h / 0.13, label_hi = -0.035 * h / 0.13;
     for_each_ray(sd, rc, Rt, [&](uint8_t& out, float& cd, float sdp, const cv::Vec3d& d) {
-        ContainerHit ch;
-        hit_source(C, o, d, ch);
-        if (!std::isfinite(ch.t) || ch.t >= sdp) return;
-        cd = static_cast<float>(ch.t);
-        const cv::Vec3d& p = ch.p_local;
-        double albedo = container_albedo, ambient = 0.5;
-        const bool neck = C.shape == SourceContainer::Shape::kBottle && p[2] > -C.neck_height_m;
-        if (ch.part == 1) {
-          // Surface coordinates: angle around the axis (a box: along the face, as if it were
-          // an angle) and height.
-          const double ang = box ? (std::abs(ch.n_local[0]) > 0.5 ? p[1] : p[0]) / a + (ch.n_local[0] + 2 * ch.n_local[1]) * 2.0
-                                 : std::atan2(p[1], p[0]);
-          const double z = p[2];
-          if (z > -0.005) {
-            albedo = 0.9;  // lip
-          } else if (!neck && z < label_hi && z > label_lo) {
-            if (C.texture == SourceContainer::Texture::kLabel) {
-              // Label with print-like blocks; moves rigidly with the container.
-              const int cu = static_cast<int>(std::floor((ang + kPi) * 6)), cv_ = static_cast<int>(std::floor(z * 120));
-              albedo = lattice(cu, cv_, salt) > 0.45 ? 0.85 : 0.2;
-              if (z < label_lo + 0.007 || z > label_hi - 0.007) albedo = 0.3;
-            } else if (C.texture == SourceContainer::Texture::kPattern) {
-              const double su = stripes(ang * a, C.pattern_period_m, 0), sz = stripes(z, C.pattern_period_m, 0);
-              albedo = (su > 0.5) != (sz > 0.5) ? 0.88 : 0.1;
-            }
+      ContainerHit ch;
+      hit_source(C, o, d, ch);
+      if (!std::isfinite(ch.t) || ch.t >= sdp) return;
+      cd = static_cast<float>(ch.t);
+      const cv::Vec3d& p = ch.p_local;
+      double albedo = container_albedo, ambient = 0.5;
+      const bool neck = C.shape == SourceContainer::Shape::kBottle && p[2] > -C.neck_height_m;
+      if (ch.part == 1) {
+        // Surface coordinates: angle around the axis (a box: along the face, as if it were
+        // an angle) and height.
+        const double ang = box ? (std::abs(ch.n_local[0]) > 0.5 ? p[1] : p[0]) / a +
+                                     (ch.n_local[0] + 2 * ch.n_local[1]) * 2.0
+                               : std::atan2(p[1], p[0]);
+        const double z = p[2];
+        if (z > -0.005) {
+          albedo = 0.9;  // lip
+        } else if (!neck && z < label_hi && z > label_lo) {
+          if (C.texture == SourceContainer::Texture::kLabel) {
+            // Label with print-like blocks; moves rigidly with the container.
+            const int cu = static_cast<int>(std::floor((ang + kPi) * 6)),
+                      cv_ = static_cast<int>(std::floor(z * 120));
+            albedo = lattice(cu, cv_, salt) > 0.45 ? 0.85 : 0.2;
+            if (z < label_lo + 0.007 || z > label_hi - 0.007) albedo = 0.3;
+          } else if (C.texture == SourceContainer::Texture::kPattern) {
+            const double su = stripes(ang * a, C.pattern_period_m, 0),
+                         sz = stripes(z, C.pattern_period_m, 0);
+            albedo = (su > 0.5) != (sz > 0.5) ? 0.88 : 0.1;
           }
-          albedo += 0.12 * (fbm2(ang * 8, z * 80, salt + 1, 2) - 0.5);
-        } else if (ch.part == 3) {
-          albedo = 0.25;
-          ambient = 0.3;
-        } else if (ch.part == 2) {
-          albedo = 0.5;
         }
-        const double diff = std::max(0.0, ch.n_local.dot(light_l));
-        double val = albedo * (ambient + (1 - ambient) * 1.1 * diff);
-        if (ch.part == 1) {
-          // A specular band on the curved wall (a sharp glint on a flat face).
-          const cv::Vec3d vdir = -d;
-          const cv::Vec3d hv = cv::normalize(vdir + light_l);
-          val += 0.5 * std::pow(std::max(0.0, ch.n_local.dot(hv)), 40.0);
-        }
-        out = cv::saturate_cast<uint8_t>(val * 200.0);
+        albedo += 0.12 * (fbm2(ang * 8, z * 80, salt + 1, 2) - 0.5);
+      } else if (ch.part == 3) {
+        albedo = 0.25;
+        ambient = 0.3;
+      } else if (ch.part == 2) {
+        albedo = 0.5;
+      }
+      const double diff = std::max(0.0, ch.n_local.dot(light_l));
+      double val = albedo * (ambient + (1 - ambient) * 1.1 * diff);
+      if (ch.part == 1) {
+        // A specular band on the curved wall (a sharp glint on a flat face).
+        const cv::Vec3d vdir = -d;
+        const cv::Vec3d hv = cv::normalize(vdir + light_l);
+        val += 0.5 * std::pow(std::max(0.0, ch.n_local.dot(hv)), 40.0);
+      }
+      out = cv::saturate_cast<uint8_t>(val * 200.0);
     });
     draw_gripper(sd, Co, Rt, rg);
     if (sc().plain_arm.enabled) draw_plain_arm(sd, t);
@@ -1123,8 +1176,10 @@ struct PouringScene::Impl {
         const cv::Vec3f& c = sd.rays[static_cast<size_t>(y) * kW + x];
         const int xn = x + 1 < kW ? x + 1 : x - 1;
         // Rays of the neighbouring pixel centres, per pixel step (signed at the border).
-        const cv::Vec3f dx = (sd.rays[static_cast<size_t>(y) * kW + xn] - c) * static_cast<float>(xn - x);
-        const cv::Vec3f dy = (sd.rays[static_cast<size_t>(yn) * kW + x] - c) * static_cast<float>(yn - y);
+        const cv::Vec3f dx =
+            (sd.rays[static_cast<size_t>(y) * kW + xn] - c) * static_cast<float>(xn - x);
+        const cv::Vec3f dy =
+            (sd.rays[static_cast<size_t>(yn) * kW + x] - c) * static_cast<float>(yn - y);
         const double occ = std::min<double>(sdp[x], cd[x]);
         int hits = 0;
         double shade = 0, nearest = kInf;
@@ -1269,7 +1324,8 @@ struct PouringScene::Impl {
             break;
           }
           case PourMaterial::kCoke: {
-            const float tex = 0.6f * tex1(s, 500.0, 0.0, salt) + 0.4f * tex1(s, 110.0, 5.0, salt + 2);
+            const float tex =
+                0.6f * tex1(s, 500.0, 0.0, salt) + 0.4f * tex1(s, 110.0, 5.0, salt + 2);
             val = 34.0f + 14.0f * (1 - w * w) + 16.0f * (tex - 0.5f) +
                   70.0f * std::exp(-((w + 0.35f) / 0.16f) * ((w + 0.35f) / 0.16f)) *
                       (0.6f + 0.4f * tex1(s, 300.0, 7.0, salt + 1));
@@ -1280,7 +1336,8 @@ struct PouringScene::Impl {
             const float off = -1.2f * w * sp.r;
             const float Br = sample(sd.composed, x + off * sp.nx, y + off * sp.ny);
             const float op = static_cast<float>(sc().dish_opacity);
-            val = (1 - op) * Br + op * 80.0f + 30.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
+            val = (1 - op) * Br + op * 80.0f +
+                  30.0f * std::exp(-((w + 0.35f) / 0.22f) * ((w + 0.35f) / 0.22f)) -
                   18.0f * smoothstep(0.55f, 1.0f, aw);
             break;
           }
@@ -1291,11 +1348,13 @@ struct PouringScene::Impl {
             break;
           }
           case PourMaterial::kPowder: {
-            const float dens = static_cast<float>(sc().powder_density) * (0.4f + tex2(s, 600.0, w * 3.0, salt));
+            const float dens =
+                static_cast<float>(sc().powder_density) * (0.4f + tex2(s, 600.0, w * 3.0, salt));
             val = B + dens * (228.0f - B);
             break;
           }
-          case PourMaterial::kNone: break;
+          case PourMaterial::kNone:
+            break;
         }
         out = B + alpha * (val - B);
       }
@@ -1372,11 +1431,13 @@ struct PouringScene::Impl {
       sd.row_off[x] = oy;
       sd.row_w[x] = static_cast<int>(std::lround((by - oy) * 256));
     }
-    const uint64_t h = hash3(scene.seed_, static_cast<uint64_t>(s) + 10, static_cast<uint64_t>(frame));
+    const uint64_t h =
+        hash3(scene.seed_, static_cast<uint64_t>(s) + 10, static_cast<uint64_t>(frame));
     const double tt = static_cast<double>(t_ns) * 1e-9;
-    const double gain = sc().light.level *
-                        (1.0 + sc().flicker * (0.7 * std::sin(2 * kPi * 100.0 * tt + sd.flicker_phase) +
-                                               0.3 * (2 * unit(h) - 1)));
+    const double gain =
+        sc().light.level *
+        (1.0 + sc().flicker * (0.7 * std::sin(2 * kPi * 100.0 * tt + sd.flicker_phase) +
+                               0.3 * (2 * unit(h) - 1)));
     const int64_t g = std::lround(gain * 256);
     const int8_t* nz = sd.noise.data() + (mix(h) % 65536);
     out.create(kH, kW, CV_8UC1);
@@ -1398,10 +1459,12 @@ struct PouringScene::Impl {
         const int oy = sd.row_off[0], fy = sd.row_w[0];
         const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
         const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
-        const int w00 = (256 - fx) * (256 - fy), w01 = fx * (256 - fy), w10 = (256 - fx) * fy, w11 = fx * fy;
+        const int w00 = (256 - fx) * (256 - fy), w01 = fx * (256 - fy), w10 = (256 - fx) * fy,
+                  w11 = fx * fy;
         for (int x = 0; x < kW; ++x) {
           const int c0 = sd.col0[x], c1 = sd.col1[x];
-          const int64_t bil = int64_t{w00} * r0[c0] + int64_t{w01} * r0[c1] + int64_t{w10} * r1[c0] + int64_t{w11} * r1[c1];
+          const int64_t bil = int64_t{w00} * r0[c0] + int64_t{w01} * r0[c1] +
+                              int64_t{w10} * r1[c0] + int64_t{w11} * r1[c1];
           const int v = static_cast<int>((bil * g + (int64_t{1} << 23)) >> 24) + nrow[x];
           dst[x] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
         }
@@ -1412,8 +1475,9 @@ struct PouringScene::Impl {
         const uint8_t* r0 = sd.composed.ptr<uint8_t>(std::clamp(y + oy, 0, kH - 1));
         const uint8_t* r1 = sd.composed.ptr<uint8_t>(std::clamp(y + oy + 1, 0, kH - 1));
         const int c0 = sd.col0[x], c1 = sd.col1[x];
-        const int64_t bil = int64_t{(256 - fx) * (256 - fy)} * r0[c0] + int64_t{fx * (256 - fy)} * r0[c1] +
-                            int64_t{(256 - fx) * fy} * r1[c0] + int64_t{fx * fy} * r1[c1];
+        const int64_t bil = int64_t{(256 - fx) * (256 - fy)} * r0[c0] +
+                            int64_t{fx * (256 - fy)} * r0[c1] + int64_t{(256 - fx) * fy} * r1[c0] +
+                            int64_t{fx * fy} * r1[c1];
         const int v = static_cast<int>((bil * g + (int64_t{1} << 23)) >> 24) + nrow[x];
         dst[x] = static_cast<uint8_t>(v < 0 ? 0 : v > 255 ? 255 : v);
       }
@@ -1499,7 +1563,8 @@ void PlainArm::swept_box(double margin_m, cv::Vec3d& lo, cv::Vec3d& hi) const {
 
 void PouringRig::place(double distance, double azimuth_deg, double elevation_deg) {
   const double az = azimuth_deg * kPi / 180, el = elevation_deg * kPi / 180;
-  camera_m = look_at_m + distance * cv::Vec3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+  camera_m = look_at_m + distance * cv::Vec3d(std::cos(el) * std::cos(az),
+                                              std::cos(el) * std::sin(az), std::sin(el));
 }
 double PouringRig::distance_m() const { return cv::norm(camera_m - look_at_m); }
 double PouringRig::azimuth_deg() const {
@@ -1546,12 +1611,13 @@ StereoCalibration pouring_rig_calibration(const PouringRig& r) {
   cv::Vec3d yc = zc.cross(xc);
   if (r.roll_deg != 0) {
     const double a = r.roll_deg * kPi / 180;
-    const cv::Vec3d x2 = std::cos(a) * xc + std::sin(a) * yc, y2 = -std::sin(a) * xc + std::cos(a) * yc;
+    const cv::Vec3d x2 = std::cos(a) * xc + std::sin(a) * yc,
+                    y2 = -std::sin(a) * xc + std::cos(a) * yc;
     xc = x2;
     yc = y2;
   }
   rig.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2],
-                                      yc[2], zc[2], C[2], 0, 0, 0, 1);
+                                   yc[2], zc[2], C[2], 0, 0, 0, 1);
   return rig;
 }
 
@@ -1563,7 +1629,8 @@ PouringScene::PouringScene(const PouringScenario& s, uint64_t seed, int64_t righ
   right_offset_ns_ = static_cast<int64_t>(std::uniform_real_distribution<double>(0.05, 0.95)(rng) *
                                           static_cast<double>(period));
   if (right_offset_ns >= 0) {
-    if (right_offset_ns >= period) throw InputError("scenario " + s.name, "the right camera's offset must be below one frame");
+    if (right_offset_ns >= period)
+      throw InputError("scenario " + s.name, "the right camera's offset must be below one frame");
     right_offset_ns_ = right_offset_ns;
   }
   impl_ = std::make_unique<Impl>(*this);
@@ -1578,10 +1645,12 @@ int64_t PouringScene::frame_count() const {
 
 int64_t PouringScene::capture_time_ns(Side side, int64_t frame) const {
   const double period = 1e9 / fps();
-  const uint64_t h = hash3(seed_, 0x7137 + static_cast<uint64_t>(side), static_cast<uint64_t>(frame));
+  const uint64_t h =
+      hash3(seed_, 0x7137 + static_cast<uint64_t>(side), static_cast<uint64_t>(frame));
   // ~0.5 ms jitter, bounded well below half a frame so each camera's clock stays monotonic.
   const double jitter = std::clamp(0.5e6 * gauss(h), -2.0e6, 2.0e6);
-  int64_t t = kT0Ns + static_cast<int64_t>(std::llround(static_cast<double>(frame) * period + jitter));
+  int64_t t =
+      kT0Ns + static_cast<int64_t>(std::llround(static_cast<double>(frame) * period + jitter));
   if (side == Side::kRight) t += right_offset_ns_;
   return t;
 }
@@ -1641,8 +1710,8 @@ cv::Vec3d PouringScene::spout(double t_s) const { return impl_->spout(t_s); }
 cv::Vec3d PouringScene::opening_normal(double t_s) const { return impl_->normal(t_s); }
 cv::Vec3d PouringScene::pour_direction(double t_s) const {
   const double tau = std::sqrt(2 * 0.10 / kG);
-  const cv::Vec3d p10 = spout(t_s) + scenario_.exit_speed_mps * tau * impl_->pour_dir() +
-                        cv::Vec3d(0, 0, -0.10);
+  const cv::Vec3d p10 =
+      spout(t_s) + scenario_.exit_speed_mps * tau * impl_->pour_dir() + cv::Vec3d(0, 0, -0.10);
   return cv::normalize(p10 - opening_centre(t_s));
 }
 
@@ -1728,7 +1797,8 @@ Roi PouringScene::planner_roi(double t, PlannerProtocol protocol) const {
     up.axis = {0, 0, -1};
     // Widened, as a planner that knows the exit speed would, to hold the predicted arc from
     // 2 cm below the spout to the rim plane, with kArcMarginDeg to spare.
-    up.half_angle_deg = std::min(60.0, std::max(15.0, arc_angle_deg(up.apex, up.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
+    up.half_angle_deg = std::min(
+        60.0, std::max(15.0, arc_angle_deg(up.apex, up.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
     up.length_m = 0.30;
     up.apply = RoiApply::kImage;
     RoiCone along = up;  // ROI-2: along the pouring direction, 60 deg, on the 3D points
@@ -1744,8 +1814,8 @@ Roi PouringScene::planner_roi(double t, PlannerProtocol protocol) const {
     chord.axis = cv::normalize(L - S);
     // The arc bows out of its chord most near the spout; from 2 cm below it to the rim plane,
     // with kArcMarginDeg to spare, and never narrower than 20°.
-    chord.half_angle_deg =
-        std::min(60.0, std::max(20.0, arc_angle_deg(S, chord.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
+    chord.half_angle_deg = std::min(
+        60.0, std::max(20.0, arc_angle_deg(S, chord.axis, S, v, 0.02, z_rim) + kArcMarginDeg));
     // The apex sits upstream of the spout so that the cone is kSpoutTravelM wide there: the
     // hand moves the spout (<= ~10 cm/s) by up to that much before the next request.
     const double back = kSpoutTravelM / std::tan(chord.half_angle_deg * kPi / 180);
@@ -1773,7 +1843,8 @@ SourceContainerModel PouringScene::container_model() const {
   }
   // The spout is fixed on the container: where it is at t = 0, in the container frame.
   const cv::Matx44d T = container_pose(0.0);
-  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
+  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1),
+                      T(2, 2));
   m.spout = R.t() * (spout(0.0) - cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)));
   // The planned exit velocity, in the container frame of the first pour's middle (the tilt
   // while pouring): the keep tube then follows the stream's start below the lip.
@@ -1787,13 +1858,14 @@ cv::Matx44d PouringScene::container_pose(double t_s) const {
   const cv::Matx33d R = impl_->container_R(t_s);
   const cv::Vec3d o = impl_->opening_centre(t_s);
   return {R(0, 0), R(0, 1), R(0, 2), o[0], R(1, 0), R(1, 1), R(1, 2), o[1],
-          R(2, 0), R(2, 1), R(2, 2), o[2], 0, 0, 0, 1};
+          R(2, 0), R(2, 1), R(2, 2), o[2], 0,       0,       0,       1};
 }
 
 namespace {
 // The container protocol's additions: the container at the start and its pose every 10 ms
 // (a robot reports its gripper's pose far more often than a planner resends its ROI).
-void append_container_requests(const PouringScene& scene, int64_t t0_ns, int64_t end_ns, std::vector<ControlEntry>& out) {
+void append_container_requests(const PouringScene& scene, int64_t t0_ns, int64_t end_ns,
+                               std::vector<ControlEntry>& out) {
   ControlEntry set;
   set.t_ns = t0_ns;
   set.kind = ControlEntry::Kind::kSetSourceContainer;
@@ -1806,7 +1878,8 @@ void append_container_requests(const PouringScene& scene, int64_t t0_ns, int64_t
     e.T_world_container = scene.container_pose(static_cast<double>(t_ns - t0_ns) * 1e-9);
     out.push_back(e);
   }
-  std::stable_sort(out.begin(), out.end(), [](const ControlEntry& a, const ControlEntry& b) { return a.t_ns < b.t_ns; });
+  std::stable_sort(out.begin(), out.end(),
+                   [](const ControlEntry& a, const ControlEntry& b) { return a.t_ns < b.t_ns; });
 }
 }  // namespace
 

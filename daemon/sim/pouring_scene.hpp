@@ -44,9 +44,9 @@ const char* to_string(PourMaterial m);
 struct PathSegment {
   enum class Kind { kMove, kCircle };
   Kind kind = Kind::kMove;
-  double t0_s = 0, t1_s = 0;         ///< scenario time span [t0, t1)
+  double t0_s = 0, t1_s = 0;           ///< scenario time span [t0, t1)
   cv::Vec2d from_m{0, 0}, to_m{0, 0};  ///< kMove: eased (smoothstep) from -> to; hold if equal
-  cv::Vec2d centre_m{0, 0};          ///< kCircle: centre, radius, start angle, turns
+  cv::Vec2d centre_m{0, 0};            ///< kCircle: centre, radius, start angle, turns
   double radius_m = 0, phase0_rad = 0, turns = 1;
 };
 
@@ -58,7 +58,7 @@ struct PathSegment {
 /// the tests of what keeps it out of the result instead (the image ROI, exclusion volumes).
 struct PlainArm {
   bool enabled = false;
-  cv::Vec3d centre_m{0, 0, 0.2};          ///< box centre at sway phase 0 (world, metres)
+  cv::Vec3d centre_m{0, 0, 0.2};           ///< box centre at sway phase 0 (world, metres)
   cv::Vec3d half_size_m{0.02, 0.02, 0.1};  ///< half extents along world x, y, z
   /// Sway: centre(t) = centre_m + sway_m * sin(2 pi sway_hz t) (world displacement amplitude).
   cv::Vec3d sway_m{0, 0.02, 0};
@@ -82,10 +82,10 @@ struct PouringLayout {
   double receiver_radius_m = 0.05;             ///< rim radius (10 cm cup, paper §IV)
   double rim_height_m = 0.09;                  ///< rim z above the table
   double liquid_level_m = 0.03;                ///< liquid surface inside the cup (z)
-  double wall_m = 0.003;          ///< cup wall thickness: the rim's inner edge is radius - wall
-  bool has_liquid = true;         ///< false: an empty cup (its floor at liquid_level_m, cup-coloured)
+  double wall_m = 0.003;   ///< cup wall thickness: the rim's inner edge is radius - wall
+  bool has_liquid = true;  ///< false: an empty cup (its floor at liquid_level_m, cup-coloured)
   ReceiverLook look = ReceiverLook::kWhite;
-  double tray_half_size_m = 0.075;             ///< 15 cm x 15 cm tray (paper §IV)
+  double tray_half_size_m = 0.075;  ///< 15 cm x 15 cm tray (paper §IV)
   double tray_wall_height_m = 0.015;
   double avg_z_min_m = 0.10;  ///< truth average: centreline between these heights
   double avg_z_max_m = 0.19;
@@ -106,10 +106,10 @@ struct SourceContainer {
   enum class Shape { kCylinder, kBox, kBottle };
   enum class Texture { kPlain, kLabel, kPattern };  ///< plain, printed label, high-contrast
   Shape shape = Shape::kCylinder;
-  double radius_m = 0.035;        ///< body radius (cylinder, bottle) or half width (box)
-  double height_m = 0.13;         ///< opening to bottom
-  double neck_radius_m = 0.012;   ///< bottle: the neck's (and opening's) radius
-  double neck_height_m = 0.04;    ///< bottle: neck length (the shoulder is flat)
+  double radius_m = 0.035;       ///< body radius (cylinder, bottle) or half width (box)
+  double height_m = 0.13;        ///< opening to bottom
+  double neck_radius_m = 0.012;  ///< bottle: the neck's (and opening's) radius
+  double neck_height_m = 0.04;   ///< bottle: neck length (the shoulder is flat)
   Texture texture = Texture::kLabel;
   /// Body gray level (0..1); < 0: the material's own (today's look).
   double albedo = -1;
@@ -246,7 +246,8 @@ PouringScenario pouring_scenario(const std::string& name, double duration_s);
 /// docs/algorithms/synthetic_scenes.md ("The family"), deterministically. Seed 1 is the
 /// reference member pouring_scenario(name) (which lies inside every range). duration_s <= 0:
 /// the scenario's own duration.
-PouringScenario pouring_family_member(const std::string& name, uint64_t seed, double duration_s = 0);
+PouringScenario pouring_family_member(const std::string& name, uint64_t seed,
+                                      double duration_s = 0);
 
 /// The true calibration of the scenes' stereo rig (ELP-like wide-angle pair, 640x480, with
 /// distortion, ~0.75° relative rotation, 9.6 cm baseline, and its pose beside the cup), for
@@ -297,7 +298,8 @@ class PouringScene {
   void truth_points(int64_t frame, std::vector<cv::Point3f>& out) const;
   /// What the planner sends during the scenario, in time order (control.yaml): the camera
   /// pose at the start, then every 100 ms planner_roi() of `protocol` at that time.
-  std::vector<ControlEntry> planner_requests(PlannerProtocol protocol = PlannerProtocol::kPaper) const;
+  std::vector<ControlEntry> planner_requests(
+      PlannerProtocol protocol = PlannerProtocol::kPaper) const;
   /// The planner's ROI at scenario time t. kPaper: an upright cone from the opening centre
   /// (half angle max(15°, the predicted arc's + 3°), apply image) and a cone along the pouring
   /// direction (30°, apply points). kChord: one cone from the spout along the predicted chord
@@ -336,7 +338,7 @@ class PouringScene {
 
 /// Options of write_pouring_sequence.
 struct PouringWriteOptions {
-  std::string image_ext = "png";  ///< "png" or "jpg"
+  std::string image_ext = "png";                       ///< "png" or "jpg"
   PlannerProtocol protocol = PlannerProtocol::kPaper;  ///< what control.yaml holds
   /// The right camera's delay behind the left one (ns, below one frame); < 0: the member's own.
   int64_t right_offset_ns = -1;

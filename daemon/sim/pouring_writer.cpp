@@ -74,8 +74,8 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
         << YAML::BeginSeq << g.to_m[0] << g.to_m[1] << YAML::EndSeq;
     } else {
       e << YAML::Key << "circle_centre" << YAML::Value << YAML::Flow << YAML::BeginSeq
-        << g.centre_m[0] << g.centre_m[1] << YAML::EndSeq << YAML::Key << "radius_m"
-        << YAML::Value << g.radius_m << YAML::Key << "turns" << YAML::Value << g.turns;
+        << g.centre_m[0] << g.centre_m[1] << YAML::EndSeq << YAML::Key << "radius_m" << YAML::Value
+        << g.radius_m << YAML::Key << "turns" << YAML::Value << g.turns;
     }
     e << YAML::EndMap;
   }
@@ -114,10 +114,10 @@ void write_scene_yaml(const std::filesystem::path& path, const PouringScene& sce
   e << YAML::Key << "spout_start" << YAML::Value;
   emit_vec(e, scene.spout(0.0));
   e << YAML::Key << "materials" << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key
-    << "jelly_slot_s" << YAML::Value << s.jelly_slot_s << YAML::Key << "jelly_on_min"
-    << YAML::Value << s.jelly_on_min << YAML::Key << "powder_particles" << YAML::Value
-    << s.powder_particles << YAML::Key << "powder_density" << YAML::Value << s.powder_density
-    << YAML::Key << "dish_opacity" << YAML::Value << s.dish_opacity << YAML::EndMap;
+    << "jelly_slot_s" << YAML::Value << s.jelly_slot_s << YAML::Key << "jelly_on_min" << YAML::Value
+    << s.jelly_on_min << YAML::Key << "powder_particles" << YAML::Value << s.powder_particles
+    << YAML::Key << "powder_density" << YAML::Value << s.powder_density << YAML::Key
+    << "dish_opacity" << YAML::Value << s.dish_opacity << YAML::EndMap;
   const PouringRig& r = s.rig;
   e << YAML::Key << "rig" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "camera" << YAML::Value;
@@ -185,7 +185,8 @@ void write_pouring_sequence(const std::filesystem::path& dir, const PouringScena
   for (int64_t i = 0; i < n; ++i) {
     scene.render(Side::kLeft, i, left);
     scene.render(Side::kRight, i, right);
-    writer.add(left, right, scene.capture_time_ns(Side::kLeft, i), scene.capture_time_ns(Side::kRight, i));
+    writer.add(left, right, scene.capture_time_ns(Side::kLeft, i),
+               scene.capture_time_ns(Side::kRight, i));
     rows.push_back(scene.truth(i));
     dynamics.push_back(scene.truth_dynamics(i));
     scene.truth_points(i, pts);

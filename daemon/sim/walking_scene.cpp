@@ -36,14 +36,16 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
   if (params_.image_size.width < 64 || params_.image_size.height < 48)
     throw InputError("walking_scene.image_size", "too small");
   if (params_.frames < 1) throw InputError("walking_scene.frames", "must be >= 1");
-  if (params_.people < 0 || params_.people > 3) throw InputError("walking_scene.people", "must be 0..3");
+  if (params_.people < 0 || params_.people > 3)
+    throw InputError("walking_scene.people", "must be 0..3");
   if (params_.fps <= 0) throw InputError("walking_scene.fps", "must be > 0");
   if (params_.supersample < 1) throw InputError("walking_scene.supersample", "must be >= 1");
   // Camera optical axes in the base frame: x_c = -y_b (right), y_c = -z_b (down), z_c = x_b.
   const cv::Matx33d R_bc(0, 0, 1, -1, 0, 0, 0, -1, 0);
   T_base_camera_ = make_pose(R_bc, {params_.camera_forward_m, 0.0, params_.camera_height_m});
 
-  if (!(params_.vibration_px >= 0.0)) throw InputError("walking_scene.vibration_px", "must be >= 0");
+  if (!(params_.vibration_px >= 0.0))
+    throw InputError("walking_scene.vibration_px", "must be >= 0");
   if (!(params_.lighting_change >= 0.0 && params_.lighting_change < 1.0))
     throw InputError("walking_scene.lighting_change", "must be in [0, 1)");
   if (!(params_.odometry_noise_m >= 0.0) || !(params_.odometry_noise_deg >= 0.0) ||
@@ -55,7 +57,8 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
     std::uniform_real_distribution<double> u01(0.0, 1.0);
     // Three sinusoids of amplitude a have an RMS of a * sqrt(3 / 2).
     const double per_wave = 1.0 / std::sqrt(1.5);
-    const double rms_rad[3] = {params_.vibration_px / params_.focal_px, params_.vibration_px / params_.focal_px,
+    const double rms_rad[3] = {params_.vibration_px / params_.focal_px,
+                               params_.vibration_px / params_.focal_px,
                                params_.vibration_px / (0.5 * params_.image_size.width)};
     for (int axis = 0; axis < 3; ++axis)
       for (Wave& w : shake_[axis])
@@ -66,17 +69,23 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
   room_hi_ = {14.0, 4.0, 3.0};
   std::mt19937 rng(params_.seed);
   std::uniform_real_distribution<double> jit(-1.0, 1.0);
-  const struct { double x, y, sx, sy, sz; } boxes[] = {
-      {5.0, 2.9, 0.8, 0.8, 1.0}, {7.0, -3.2, 1.0, 0.8, 1.4}, {3.0, -3.4, 0.6, 0.6, 0.8},
-      {11.5, 1.2, 1.2, 0.6, 1.0}, {9.0, 3.2, 0.4, 0.4, 3.0}};
+  const struct {
+    double x, y, sx, sy, sz;
+  } boxes[] = {{5.0, 2.9, 0.8, 0.8, 1.0},
+               {7.0, -3.2, 1.0, 0.8, 1.4},
+               {3.0, -3.4, 0.6, 0.6, 0.8},
+               {11.5, 1.2, 1.2, 0.6, 1.0},
+               {9.0, 3.2, 0.4, 0.4, 3.0}};
   uint32_t tex = 2;
   for (const auto& b : boxes) {
     const double x = b.x + 0.2 * jit(rng), y = b.y + 0.1 * jit(rng);
-    boxes_.push_back({{x - b.sx / 2, y - b.sy / 2, 0.0}, {x + b.sx / 2, y + b.sy / 2, b.sz}, tex++});
+    boxes_.push_back(
+        {{x - b.sx / 2, y - b.sy / 2, 0.0}, {x + b.sx / 2, y + b.sy / 2, b.sz}, tex++});
   }
   // People: one crossing in front of the robot, one approaching diagonally, one far away.
-  const struct { double x, y, vx, vy; } paths[] = {
-      {4.0, 2.2, 0.0, -1.2}, {8.0, -2.0, -0.82, 0.57}, {10.5, -2.0, -0.3, 0.75}};
+  const struct {
+    double x, y, vx, vy;
+  } paths[] = {{4.0, 2.2, 0.0, -1.2}, {8.0, -2.0, -0.82, 0.57}, {10.5, -2.0, -0.3, 0.75}};
   for (int k = 0; k < params_.people; ++k) {
     WalkingPerson p;
     p.id = k + 1;
@@ -95,7 +104,8 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
 StereoCalibration WalkingScene::calibration() const {
   StereoCalibration c;
   c.image_size = params_.image_size;
-  const double cx = (params_.image_size.width - 1) * 0.5, cy = (params_.image_size.height - 1) * 0.5;
+  const double cx = (params_.image_size.width - 1) * 0.5,
+               cy = (params_.image_size.height - 1) * 0.5;
   c.K1 = cv::Matx33d(params_.focal_px, 0, cx, 0, params_.focal_px, cy, 0, 0, 1);
   c.K2 = c.K1;
   c.D1 = cv::Mat::zeros(1, 5, CV_64F);
@@ -110,11 +120,14 @@ int64_t WalkingScene::t_ns(int i) const {
   const double period_ns = 1e9 / params_.fps;
   // Deterministic capture jitter, as a real camera's timestamps show.
   const uint32_t h = (static_cast<uint32_t>(i) + 1u) * 2654435761u ^ params_.seed;
-  const double j = (static_cast<double>(h % 2001u) / 1000.0 - 1.0) * static_cast<double>(params_.jitter_ns);
+  const double j =
+      (static_cast<double>(h % 2001u) / 1000.0 - 1.0) * static_cast<double>(params_.jitter_ns);
   return params_.t0_ns + static_cast<int64_t>(std::llround(i * period_ns + (i == 0 ? 0.0 : j)));
 }
 
-double WalkingScene::time_s(int i) const { return static_cast<double>(t_ns(i) - params_.t0_ns) * 1e-9; }
+double WalkingScene::time_s(int i) const {
+  return static_cast<double>(t_ns(i) - params_.t0_ns) * 1e-9;
+}
 
 cv::Matx44d WalkingScene::T_world_base(double t) const {
   const double v = params_.robot_speed_mps, w = params_.robot_yaw_rate_radps;
@@ -146,7 +159,8 @@ cv::Matx44d WalkingScene::reported_odometry(int i) const {
 cv::Matx44d WalkingScene::T_mount_camera(double t) const {
   cv::Vec3d angles(0, 0, 0);
   for (int axis = 0; axis < 3; ++axis)
-    for (const Wave& w : shake_[axis]) angles[axis] += w.amplitude_rad * std::sin(2.0 * CV_PI * w.freq_hz * t + w.phase);
+    for (const Wave& w : shake_[axis])
+      angles[axis] += w.amplitude_rad * std::sin(2.0 * CV_PI * w.freq_hz * t + w.phase);
   cv::Matx33d R;
   cv::Rodrigues(angles, R);
   return make_pose(R, {0.0, 0.0, 0.0});
@@ -162,8 +176,10 @@ float WalkingScene::surface_shade(const cv::Vec3d&, const cv::Vec3d& n, uint32_t
   const float lambert = static_cast<float>(std::fabs(n.dot(light)));
   if (seed == kPosterSeed) return 0.55f * (0.6f + 0.4f * lambert);
   if (seed == kStripeSeed)  // t runs along the wall (x)
-    return (0.5f + 0.3f * static_cast<float>(std::sin(2.0 * CV_PI * t / 0.25))) * (0.6f + 0.4f * lambert);
-  const float tex = textures_[std::min<size_t>(seed == 0 ? 0 : seed - 1, textures_.size() - 1)].at(s, t);
+    return (0.5f + 0.3f * static_cast<float>(std::sin(2.0 * CV_PI * t / 0.25))) *
+           (0.6f + 0.4f * lambert);
+  const float tex =
+      textures_[std::min<size_t>(seed == 0 ? 0 : seed - 1, textures_.size() - 1)].at(s, t);
   return tex * (0.6f + 0.4f * lambert);
 }
 
@@ -268,7 +284,8 @@ WalkingScene::Hit WalkingScene::cast(const cv::Vec3d& o, const cv::Vec3d& d, dou
     }
   }
   best.point = o + d * best.t;
-  if (shade && best.id >= 0) best.shade = surface_shade(best.point, best_n, best_seed, best_s, best_t2);
+  if (shade && best.id >= 0)
+    best.shade = surface_shade(best.point, best_n, best_seed, best_s, best_t2);
   return best;
 }
 
@@ -331,9 +348,12 @@ WalkingFamilyKind walking_family_kind(uint32_t seed) {
 
 const char* walking_family_kind_name(WalkingFamilyKind kind) {
   switch (kind) {
-    case WalkingFamilyKind::kStatic: return "static";
-    case WalkingFamilyKind::kSlow: return "slow";
-    case WalkingFamilyKind::kPeople: return "people";
+    case WalkingFamilyKind::kStatic:
+      return "static";
+    case WalkingFamilyKind::kSlow:
+      return "slow";
+    case WalkingFamilyKind::kPeople:
+      return "people";
   }
   return "";
 }
@@ -376,8 +396,10 @@ bool is_walking_scenario(const std::string& name) {
   return false;
 }
 
-WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps) {
-  if (!is_walking_scenario(name)) throw InputError("walking_scene.scenario", "unknown scenario '" + name + "'");
+WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size,
+                                    double fps) {
+  if (!is_walking_scenario(name))
+    throw InputError("walking_scene.scenario", "unknown scenario '" + name + "'");
   WalkingSceneParams p;
   p.seed = seed;
   p.people = name == "walking_static" ? 0 : 3;
@@ -471,7 +493,8 @@ void write_disparity_png(const fs::path& path, const cv::Mat& disparity_px) {
 
 void read_disparity_png(const fs::path& path, cv::Mat& disparity_px) {
   const cv::Mat in = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
-  if (in.empty() || in.type() != CV_16UC1) throw InputError(path.string(), "not a 16-bit disparity png");
+  if (in.empty() || in.type() != CV_16UC1)
+    throw InputError(path.string(), "not a 16-bit disparity png");
   disparity_px.create(in.size(), CV_32F);
   for (int v = 0; v < in.rows; ++v) {
     const uint16_t* s = in.ptr<uint16_t>(v);
@@ -508,7 +531,8 @@ void read_flow_png(const fs::path& path, cv::Mat& flow_px, cv::Mat& valid) {
     uint8_t* ok = valid.ptr<uint8_t>(v);
     for (int u = 0; u < in.cols; ++u) {
       ok[u] = s[u][0] ? 255 : 0;
-      f[u] = {(static_cast<float>(s[u][2]) - 32768.f) / 64.f, (static_cast<float>(s[u][1]) - 32768.f) / 64.f};
+      f[u] = {(static_cast<float>(s[u][2]) - 32768.f) / 64.f,
+              (static_cast<float>(s[u][1]) - 32768.f) / 64.f};
     }
   }
 }
@@ -517,7 +541,8 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
   SequenceWriter writer(dir, scene.calibration(), "png");
   for (const char* sub : {"truth_disp", "truth_disp_prev", "truth_flow", "truth_ids"})
     fs::create_directories(dir / sub);
-  std::ofstream rig(dir / "truth_rig.csv"), odometry(dir / "odometry.csv"), objects(dir / "truth_objects.csv");
+  std::ofstream rig(dir / "truth_rig.csv"), odometry(dir / "odometry.csv"),
+      objects(dir / "truth_objects.csv");
   if (!rig || !odometry || !objects) throw InputError(dir.string(), "cannot write truth files");
   rig << "index,t_ns,x,y,z,qw,qx,qy,qz\n";
   odometry << "index,t_ns,x,y,z,qw,qx,qy,qz\n";
@@ -551,7 +576,8 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
     pose_row(odometry, scene.reported_odometry(i));
     for (const WalkingPersonTruth& p : scene.people_truth(i, truth.ids)) {
       objects << index << ',' << t << ',' << p.id;
-      for (const cv::Vec3d* v : {&p.position_world, &p.velocity_world, &p.position_camera, &p.velocity_camera})
+      for (const cv::Vec3d* v :
+           {&p.position_world, &p.velocity_world, &p.position_camera, &p.velocity_camera})
         objects << ',' << (*v)[0] << ',' << (*v)[1] << ',' << (*v)[2];
       objects << ',' << p.visible_px << '\n';
     }
@@ -559,11 +585,14 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
   std::ofstream scene_yaml(dir / "scene.yaml");
   const WalkingSceneParams& p = scene.params();
   scene_yaml << "kind: walking_people\nseed: " << p.seed << "\npeople: " << p.people
-             << "\nfps: " << p.fps << "\nframes: " << p.frames << "\nrobot_speed_mps: " << p.robot_speed_mps
-             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps << "\nvibration_px: " << p.vibration_px
+             << "\nfps: " << p.fps << "\nframes: " << p.frames
+             << "\nrobot_speed_mps: " << p.robot_speed_mps
+             << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps
+             << "\nvibration_px: " << p.vibration_px
              << "\nuntextured_poster: " << (p.untextured_poster ? "true" : "false")
              << "\nrepetitive_wall: " << (p.repetitive_wall ? "true" : "false")
-             << "\nlighting_change: " << p.lighting_change << "\nodometry_noise_m: " << p.odometry_noise_m
+             << "\nlighting_change: " << p.lighting_change
+             << "\nodometry_noise_m: " << p.odometry_noise_m
              << "\nodometry_noise_deg: " << p.odometry_noise_deg
              << "\nodometry_latency_s: " << p.odometry_latency_s << "\n";
 }

@@ -64,11 +64,11 @@ struct WalkingSceneParams {
 
 /// One person: a vertical cylinder (body) with a sphere (head), walking at constant velocity.
 struct WalkingPerson {
-  int id = 1;                      ///< 1.. (0 is the static scene in id images)
-  cv::Vec2d start_xy{0, 0};        ///< ground position at t = 0 (scene time), m
-  cv::Vec2d velocity_xy{0, 0};     ///< m/s
+  int id = 1;                   ///< 1.. (0 is the static scene in id images)
+  cv::Vec2d start_xy{0, 0};     ///< ground position at t = 0 (scene time), m
+  cv::Vec2d velocity_xy{0, 0};  ///< m/s
   double radius_m = 0.22;
-  double height_m = 1.45;          ///< body top; the head sits above
+  double height_m = 1.45;  ///< body top; the head sits above
   double head_radius_m = 0.12;
   uint32_t texture_seed = 0;
   cv::Vec2d position_at(double t_s) const { return start_xy + velocity_xy * t_s; }
@@ -86,10 +86,10 @@ struct WalkingTruth {
 /// A person's truth at one frame.
 struct WalkingPersonTruth {
   int id = 0;
-  cv::Vec3d position_world{0, 0, 0};  ///< body centre (half height), m
-  cv::Vec3d velocity_world{0, 0, 0};  ///< m/s
-  cv::Vec3d position_camera{0, 0, 0}; ///< same, rectified-left camera frame at t
-  cv::Vec3d velocity_camera{0, 0, 0}; ///< world velocity expressed in the camera frame at t
+  cv::Vec3d position_world{0, 0, 0};   ///< body centre (half height), m
+  cv::Vec3d velocity_world{0, 0, 0};   ///< m/s
+  cv::Vec3d position_camera{0, 0, 0};  ///< same, rectified-left camera frame at t
+  cv::Vec3d velocity_camera{0, 0, 0};  ///< world velocity expressed in the camera frame at t
   int visible_px = 0;
 };
 
@@ -130,9 +130,9 @@ class WalkingScene {
 
   /// Result of casting one ray.
   struct Hit {
-    double t = 0;        ///< ray parameter (metres along a unit direction)
-    int id = -1;         ///< -1 nothing, 0 static, k person
-    float shade = 0.f;   ///< rendered intensity 0..1
+    double t = 0;              ///< ray parameter (metres along a unit direction)
+    int id = -1;               ///< -1 nothing, 0 static, k person
+    float shade = 0.f;         ///< rendered intensity 0..1
     cv::Vec3d point{0, 0, 0};  ///< world point
   };
   /// Casts a world ray at scene time t (direction unit length).
@@ -145,7 +145,8 @@ class WalkingScene {
   };
   void render_camera(const cv::Matx44d& T_world_cam, double t_s, double gain, uint32_t noise_seed,
                      cv::Mat& out) const;
-  float surface_shade(const cv::Vec3d& p, const cv::Vec3d& n, uint32_t seed, double s, double t) const;
+  float surface_shade(const cv::Vec3d& p, const cv::Vec3d& n, uint32_t seed, double s,
+                      double t) const;
 
   WalkingSceneParams params_;
   cv::Matx44d T_base_camera_;
@@ -165,7 +166,8 @@ std::vector<std::string> walking_scenario_names();
 bool is_walking_scenario(const std::string& name);
 /// The parameters of a named scenario at `size` (focal length scaled with the width, as
 /// `stereoflow-depthflow sim --size`) and `fps`. Throws InputError for an unknown name.
-WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size, double fps);
+WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::Size size,
+                                    double fps);
 
 /// The walking scene family (docs/algorithms/depth_flow.md): seed % 3 picks the kind, and the
 /// rest is drawn from the seed: camera shake 0-0.5 px, the untextured poster and the striped
@@ -190,7 +192,8 @@ void write_walking_sequence(const WalkingScene& scene, const std::filesystem::pa
 /// 3-channel uint16 (u*64 + 2^15, v*64 + 2^15, valid) written in KITTI's R,G,B order.
 void write_disparity_png(const std::filesystem::path& path, const cv::Mat& disparity_px);
 void read_disparity_png(const std::filesystem::path& path, cv::Mat& disparity_px);
-void write_flow_png(const std::filesystem::path& path, const cv::Mat& flow_px, const cv::Mat& valid);
+void write_flow_png(const std::filesystem::path& path, const cv::Mat& flow_px,
+                    const cv::Mat& valid);
 void read_flow_png(const std::filesystem::path& path, cv::Mat& flow_px, cv::Mat& valid);
 
 }  // namespace stereoflow

@@ -22,8 +22,9 @@ WalkingTexture::WalkingTexture(uint32_t seed, double fine_m, int octaves)
     : seed_(seed), fine_m_(fine_m), octaves_(octaves) {}
 
 float WalkingTexture::lattice(int64_t i, int64_t j, uint32_t octave) const {
-  const uint32_t h = mix(static_cast<uint32_t>(i) * 0x9E3779B1U ^ mix(static_cast<uint32_t>(j) + 0x85EBCA77U) ^
-                         mix(seed_ * 0xC2B2AE3DU + octave));
+  const uint32_t h =
+      mix(static_cast<uint32_t>(i) * 0x9E3779B1U ^ mix(static_cast<uint32_t>(j) + 0x85EBCA77U) ^
+          mix(seed_ * 0xC2B2AE3DU + octave));
   return static_cast<float>(h & 0xFFFFFF) * (1.f / 16777215.f);
 }
 

@@ -20,7 +20,8 @@ cv::Size parse_board(const std::string& s) {
   static const std::regex re(R"((\d+)\s*[xX*]\s*(\d+))");
   std::smatch m;
   if (!std::regex_match(s, m, re))
-    throw stereoflow::InputError("--board", "expected COLSxROWS of inner corners, e.g. 9x6, got \"" + s + "\"");
+    throw stereoflow::InputError(
+        "--board", "expected COLSxROWS of inner corners, e.g. 9x6, got \"" + s + "\"");
   return {std::stoi(m[1]), std::stoi(m[2])};
 }
 
@@ -29,7 +30,8 @@ cv::Size parse_board(const std::string& s) {
 int main(int argc, char** argv) {
   using namespace stereoflow;
   CLI::App app{
-      "Calibrates a stereo pair from chessboard image pairs and writes calib.yaml (K1, D1, K2, D2,\n"
+      "Calibrates a stereo pair from chessboard image pairs and writes calib.yaml (K1, D1, K2, "
+      "D2,\n"
       "R, T; X_right = R*X_left + T, metres) for the stereoflow daemon and tools.\n\n"
       "INPUT is one of\n"
       "  - a directory with left*.jpg|png and right*.jpg|png (left03.jpg pairs with right03.jpg),\n"
@@ -37,8 +39,10 @@ int main(int argc, char** argv) {
       "    e.g. a daemon recording (stereoflowctl record DIR) made while a person shows a board,\n"
       "  - a cv::FileStorage list file with an \"imagelist\" alternating left, right (OpenCV's\n"
       "    stereo_calib.xml); names are relative to the list file or to --data-dir.\n\n"
-      "It prints the pairs found and used, each skipped pair with the reason, the RMS reprojection\n"
-      "error, the mean epipolar error after rectification (mean |y_left - y_right| of the corners,\n"
+      "It prints the pairs found and used, each skipped pair with the reason, the RMS "
+      "reprojection\n"
+      "error, the mean epipolar error after rectification (mean |y_left - y_right| of the "
+      "corners,\n"
       "rectified as the daemon rectifies) and per-view errors. Good calibrations have both well\n"
       "under 1 px. Exit status: 0 ok, 2 bad input or too few usable pairs, 1 other failure.\n\n"
       "Example: stereoflow-calibrate /usr/share/doc/opencv-doc/examples/data/stereo_calib.xml \\\n"
@@ -51,7 +55,8 @@ int main(int argc, char** argv) {
   bool separate_focal = false, free_k3_k5 = false;
   int every = 1;
   app.add_option("input", input, "Directory of pairs or list file (see above)")->required();
-  app.add_option("--board", board_text, "Inner corners of the chessboard, COLSxROWS")->capture_default_str();
+  app.add_option("--board", board_text, "Inner corners of the chessboard, COLSxROWS")
+      ->capture_default_str();
   app.add_option("--square", p.square_m, "Chessboard square size in metres (sets the scale of T)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -69,18 +74,22 @@ int main(int argc, char** argv) {
                  "per-camera-fixed: calibrateCamera per camera, then only R, T")
       ->capture_default_str()
       ->check(CLI::IsMember({"joint", "per-camera", "per-camera-fixed"}));
-  app.add_flag("--no-rational", no_rational, "Pinhole: 5-coefficient model instead of the rational one");
+  app.add_flag("--no-rational", no_rational,
+               "Pinhole: 5-coefficient model instead of the rational one");
   app.add_flag("--tangential", tangential, "Pinhole: estimate tangential distortion (p1, p2)");
   app.add_flag("--free-aspect", free_aspect, "Pinhole: estimate fx and fy separately");
-  app.add_flag("--separate-focal", separate_focal, "Pinhole, joint: do not force the same focal length");
-  app.add_flag("--free-k3-k5", free_k3_k5, "Pinhole: also estimate k3 (and k4, k5 with the rational model)");
+  app.add_flag("--separate-focal", separate_focal,
+               "Pinhole, joint: do not force the same focal length");
+  app.add_flag("--free-k3-k5", free_k3_k5,
+               "Pinhole: also estimate k3 (and k4, k5 with the rational model)");
   app.add_option("--every", every,
                  "Use every Nth pair only (a daemon recording, `stereoflowctl record DIR`, holds\n"
                  "60 pairs a second; hold the board still at each pose: the cameras are not\n"
                  "synchronized, so a moving board gives inconsistent pairs)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--data-dir", data_dir, "Fallback directory for names in a list file")->capture_default_str();
+  app.add_option("--data-dir", data_dir, "Fallback directory for names in a list file")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -99,7 +108,8 @@ int main(int argc, char** argv) {
     CalibrationPairList list = find_calibration_pairs(input, {data_dir});
     if (every > 1) {
       std::vector<CalibrationPair> kept;
-      for (size_t i = 0; i < list.pairs.size(); i += static_cast<size_t>(every)) kept.push_back(list.pairs[i]);
+      for (size_t i = 0; i < list.pairs.size(); i += static_cast<size_t>(every))
+        kept.push_back(list.pairs[i]);
       list.pairs = std::move(kept);
     }
     std::cout << "input: " << input << "\n";

@@ -44,13 +44,15 @@ void outline_rigid(const MotionCue& cue, cv::Mat& tile) {
 
 }  // namespace
 
-void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result, cv::Mat& canvas) {
+void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result,
+                       cv::Mat& canvas) {
   const PouringPipeline& p = pipeline;
   const cv::Mat& l = p.camera(Side::kLeft).rectified();
   const cv::Mat& r = p.camera(Side::kRight).rectified();
   const cv::Size s = l.size();
   canvas.create(s.height * 2, s.width * 2, CV_8UC3);
-  cv::Mat tl = canvas(cv::Rect(0, 0, s.width, s.height)), tr = canvas(cv::Rect(s.width, 0, s.width, s.height));
+  cv::Mat tl = canvas(cv::Rect(0, 0, s.width, s.height)),
+          tr = canvas(cv::Rect(s.width, 0, s.width, s.height));
   cv::Mat bl = canvas(cv::Rect(0, s.height, s.width, s.height));
   cv::Mat br = canvas(cv::Rect(s.width, s.height, s.width, s.height));
   cv::Mat tmp;
@@ -70,17 +72,19 @@ void render_debug_view(const PouringPipeline& pipeline, const PouringResult& res
     cv::circle(bl, cv::Point2f(m.u, m.v), 1, cv::Scalar(0, 255, 0), cv::FILLED);
     cv::circle(br, cv::Point2f(m.u - m.disparity, m.v), 1, cv::Scalar(0, 255, 0), cv::FILLED);
   }
-  const std::string label = "frame " + std::to_string(result.left_sequence) + (result.paired ? "" : " (unpaired)") +
-                            "  flow " + (result.summary.flow ? "on" : "off") + "  matches " +
-                            std::to_string(result.matches.size()) + "  points " +
-                            std::to_string(result.points.size());
-  cv::putText(canvas, label, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
+  const std::string label =
+      "frame " + std::to_string(result.left_sequence) + (result.paired ? "" : " (unpaired)") +
+      "  flow " + (result.summary.flow ? "on" : "off") + "  matches " +
+      std::to_string(result.matches.size()) + "  points " + std::to_string(result.points.size());
+  cv::putText(canvas, label, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 255, 0), 1,
+              cv::LINE_AA);
 }
 
 void write_debug_view(const std::filesystem::path& file, const PouringPipeline& pipeline,
                       const PouringResult& result, cv::Mat& canvas) {
   render_debug_view(pipeline, result, canvas);
-  if (!cv::imwrite(file.string(), canvas)) throw InputError(file.string(), "cannot write the debug image");
+  if (!cv::imwrite(file.string(), canvas))
+    throw InputError(file.string(), "cannot write the debug image");
 }
 
 }  // namespace stereoflow

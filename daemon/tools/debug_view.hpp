@@ -18,7 +18,8 @@ namespace stereoflow {
 ///           (u − d, v)) and the change cue's rigidly moving (suppressed) blocks outlined in
 ///           magenta (the detector's latest frame, like the top row).
 /// Reuses `canvas` between calls.
-void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result, cv::Mat& canvas);
+void render_debug_view(const PouringPipeline& pipeline, const PouringResult& result,
+                       cv::Mat& canvas);
 
 /// render_debug_view + PNG write; throws InputError when the file cannot be written.
 void write_debug_view(const std::filesystem::path& file, const PouringPipeline& pipeline,

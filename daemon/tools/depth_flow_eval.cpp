@@ -58,8 +58,10 @@ std::map<int64_t, std::vector<PersonRow>> read_objects(const fs::path& path) {
     PersonRow p;
     p.id = static_cast<int>(csv.to_int(f[2], "id"));
     p.vel_world = {csv.to_double(f[6], "vx"), csv.to_double(f[7], "vy"), csv.to_double(f[8], "vz")};
-    p.pos_cam = {csv.to_double(f[9], "cam_x"), csv.to_double(f[10], "cam_y"), csv.to_double(f[11], "cam_z")};
-    p.vel_cam = {csv.to_double(f[12], "cam_vx"), csv.to_double(f[13], "cam_vy"), csv.to_double(f[14], "cam_vz")};
+    p.pos_cam = {csv.to_double(f[9], "cam_x"), csv.to_double(f[10], "cam_y"),
+                 csv.to_double(f[11], "cam_z")};
+    p.vel_cam = {csv.to_double(f[12], "cam_vx"), csv.to_double(f[13], "cam_vy"),
+                 csv.to_double(f[14], "cam_vz")};
     p.visible_px = static_cast<int>(csv.to_int(f[15], "visible_px"));
     rows[csv.to_int(f[0], "index")].push_back(p);
   }
@@ -115,8 +117,10 @@ void accumulate_scene_flow(const cv::Mat& disparity, const cv::Mat& flow, const 
       ++s.sf_n;
       s.sf_out += (d1_out || d2_out || fl_out);
       const cv::Vec3f t1 = g.triangulate(static_cast<float>(u), static_cast<float>(v), td);
-      const cv::Vec3f t0 = g.triangulate(static_cast<float>(u) + tf[0], static_cast<float>(v) + tf[1], tdp);
-      const cv::Vec3f est = field->position_m.at<cv::Vec3f>(v, u) - field->prev_position_m.at<cv::Vec3f>(v, u);
+      const cv::Vec3f t0 =
+          g.triangulate(static_cast<float>(u) + tf[0], static_cast<float>(v) + tf[1], tdp);
+      const cv::Vec3f est =
+          field->position_m.at<cv::Vec3f>(v, u) - field->prev_position_m.at<cv::Vec3f>(v, u);
       s.epe3d_sum_m += cv::norm(est - (t1 - t0));
       ++s.epe3d_n;
     }
@@ -156,7 +160,8 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
   const auto rig = read_rig(dir / "truth_rig.csv");
   // The odometry fed to the pipeline: what the base reported (noise, latency) when the sequence
   // has it, else the true base pose.
-  const fs::path odometry_file = fs::exists(dir / "odometry.csv") ? dir / "odometry.csv" : dir / "truth_rig.csv";
+  const fs::path odometry_file =
+      fs::exists(dir / "odometry.csv") ? dir / "odometry.csv" : dir / "truth_rig.csv";
   const auto reported = read_rig(odometry_file);
   const auto people = read_objects(dir / "truth_objects.csv");
   DepthFlowPipeline::Params pp = opt.pipeline;
@@ -175,7 +180,9 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
   std::map<int, int> confirmed_since;  // track id -> frames seen confirmed
   double ms_sum = 0.0;
   const double image_area = static_cast<double>(seq.calib.image_size.area());
-  if (log) *log << "index,t_ns,valid_px,detections,objects,ego_source,ego_inliers,avoid_x,avoid_z,avoid_mag\n";
+  if (log)
+    *log << "index,t_ns,valid_px,detections,objects,ego_source,ego_inliers,avoid_x,avoid_z,avoid_"
+            "mag\n";
   cv::Matx44d prev_T = cv::Matx44d::eye();
   for (size_t fi = 0; fi < seq.frames.size(); ++fi) {
     if (opt.max_frames >= 0 && static_cast<int>(fi) >= opt.max_frames) break;
@@ -185,15 +192,19 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     rect.rectify(Side::kLeft, raw_l, left);
     rect.rectify(Side::kRight, raw_r, right);
     const auto rig_it = rig.find(sf.index);
-    if (rig_it == rig.end()) throw InputError((dir / "truth_rig.csv").string(), "no row for frame " + std::to_string(sf.index));
+    if (rig_it == rig.end())
+      throw InputError((dir / "truth_rig.csv").string(),
+                       "no row for frame " + std::to_string(sf.index));
     if (opt.use_odometry) {
       const auto odo_it = reported.find(sf.index);
-      if (odo_it == reported.end()) throw InputError(odometry_file.string(), "no row for frame " + std::to_string(sf.index));
+      if (odo_it == reported.end())
+        throw InputError(odometry_file.string(), "no row for frame " + std::to_string(sf.index));
       odometry.add_pose(sf.t_left_ns, odo_it->second.T);
     }
     const auto t0 = std::chrono::steady_clock::now();
     pipeline.process(left, right, sf.t_left_ns, opt.use_odometry ? &odometry : nullptr, frame);
-    ms_sum += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ms_sum +=
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ++rep.frames;
 
     const std::string name = frame_name(sf.index);
@@ -201,8 +212,9 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     if (frame.has_flow) {
       read_disparity_png(dir / "truth_disp_prev" / name, tdisp_prev);
       read_flow_png(dir / "truth_flow" / name, tflow, tflow_valid);
-      accumulate_scene_flow(frame.disparity_px, frame.flow_px, frame.flow_valid, &frame.field, tdisp,
-                            tdisp_prev, tflow, tflow_valid, geometry, opt.rule, rep.scene_flow);
+      accumulate_scene_flow(frame.disparity_px, frame.flow_px, frame.flow_valid, &frame.field,
+                            tdisp, tdisp_prev, tflow, tflow_valid, geometry, opt.rule,
+                            rep.scene_flow);
       // Ego-motion accuracy against the true rig motion.
       if (frame.relative.has_motion) {
         const RigidMotion truth = truth_ego.from_poses(prev_T, rig_it->second.T);
@@ -263,8 +275,8 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     if (log)
       *log << sf.index << ',' << sf.t_left_ns << ',' << frame.field.n_valid << ','
            << frame.detections.size() << ',' << frame.objects.size() << ','
-           << (frame.relative.estimated ? "estimated" : "odometry") << ',' << frame.relative.inliers << ','
-           << frame.avoidance.direction[0] << ',' << frame.avoidance.direction[2] << ','
+           << (frame.relative.estimated ? "estimated" : "odometry") << ',' << frame.relative.inliers
+           << ',' << frame.avoidance.direction[0] << ',' << frame.avoidance.direction[2] << ','
            << frame.avoidance.magnitude << '\n';
   }
   rep.mean_ms_per_frame = rep.frames ? ms_sum / rep.frames : 0.0;
@@ -286,7 +298,8 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     }
     rep.velocity_error_mean_mps = sum / static_cast<double>(vel_errors.size());
     rep.velocity_within_0_2 = static_cast<double>(within) / static_cast<double>(vel_errors.size());
-    std::nth_element(vel_errors.begin(), vel_errors.begin() + static_cast<std::ptrdiff_t>(vel_errors.size() / 2),
+    std::nth_element(vel_errors.begin(),
+                     vel_errors.begin() + static_cast<std::ptrdiff_t>(vel_errors.size() / 2),
                      vel_errors.end());
     rep.velocity_error_median_mps = vel_errors[vel_errors.size() / 2];
   }
@@ -295,9 +308,11 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
 }
 
 WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int frames,
-                                            const fs::path& work_dir, const DepthFlowEvalOptions& options,
+                                            const fs::path& work_dir,
+                                            const DepthFlowEvalOptions& options,
                                             std::ostream* progress) {
-  if (count < 1 || frames < 2) throw InputError("walking family", "need at least one member of two frames");
+  if (count < 1 || frames < 2)
+    throw InputError("walking family", "need at least one member of two frames");
   WalkingFamilyReport rep;
   for (int k = 0; k < count; ++k) {
     const uint32_t seed = first_seed + static_cast<uint32_t>(k);
@@ -328,16 +343,16 @@ WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int 
     fs::remove_all(dir);
     if (progress) {
       const WalkingSceneParams& s = m.scene;
-      *progress << "member " << seed << " " << walking_family_kind_name(kind) << " people " << s.people
-                << " vibration_px " << s.vibration_px << " poster " << s.untextured_poster << " stripes "
-                << s.repetitive_wall << " lighting " << s.lighting_change << " odometry_noise "
-                << s.odometry_noise_m * 1e3 << " mm " << s.odometry_noise_deg << " deg latency "
-                << s.odometry_latency_s * 1e3 << " ms";
+      *progress << "member " << seed << " " << walking_family_kind_name(kind) << " people "
+                << s.people << " vibration_px " << s.vibration_px << " poster "
+                << s.untextured_poster << " stripes " << s.repetitive_wall << " lighting "
+                << s.lighting_change << " odometry_noise " << s.odometry_noise_m * 1e3 << " mm "
+                << s.odometry_noise_deg << " deg latency " << s.odometry_latency_s * 1e3 << " ms";
       for (int mode = 0; mode < 2; ++mode) {
         const DepthFlowEvalReport& r = m.mode[mode];
-        *progress << (mode == 0 ? " | odometry" : " | estimated") << ": false " << r.frames_with_unmatched << "/"
-                  << r.frames << " detected " << r.detected_frames << "/" << r.person_frames << " velocity "
-                  << r.velocity_error_mean_mps;
+        *progress << (mode == 0 ? " | odometry" : " | estimated") << ": false "
+                  << r.frames_with_unmatched << "/" << r.frames << " detected " << r.detected_frames
+                  << "/" << r.person_frames << " velocity " << r.velocity_error_mean_mps;
       }
       *progress << std::endl;
     }
@@ -352,14 +367,14 @@ void print_family_report(const WalkingFamilyReport& rep, std::ostream& out) {
     const WalkingFamilyReport::Totals& t = rep.totals[mode];
     const std::string m = mode == 0 ? "odometry" : "estimated";
     auto bar = [&](bool ok) { return ok ? " (bar met)" : " (BAR MISSED)"; };
-    out << m << "_false_track_static: " << t.static_false_rate() << " of " << t.static_frames << " frames"
-        << bar(t.static_false_rate() <= 0.01) << "\n"
+    out << m << "_false_track_static: " << t.static_false_rate() << " of " << t.static_frames
+        << " frames" << bar(t.static_false_rate() <= 0.01) << "\n"
         << m << "_false_track_slow: " << t.slow_false_rate() << " of " << t.slow_frames << " frames"
         << bar(t.slow_false_rate() <= 0.01) << "\n"
-        << m << "_detection_rate: " << t.detection_rate() << " of " << t.person_frames << " person-frames"
-        << bar(t.detection_rate() >= 0.95) << "\n"
-        << m << "_velocity_error_mps: " << t.velocity_error_mps() << " over " << t.velocity_samples << " samples"
-        << bar(t.velocity_error_mps() <= 0.2) << "\n";
+        << m << "_detection_rate: " << t.detection_rate() << " of " << t.person_frames
+        << " person-frames" << bar(t.detection_rate() >= 0.95) << "\n"
+        << m << "_velocity_error_mps: " << t.velocity_error_mps() << " over " << t.velocity_samples
+        << " samples" << bar(t.velocity_error_mps() <= 0.2) << "\n";
   }
 }
 
@@ -374,7 +389,8 @@ void print_report(const DepthFlowEvalReport& r, std::ostream& out) {
       << "person_frames: " << r.person_frames << "\n"
       << "detection_rate: " << r.detection_rate() << "\n"
       << "raw_detection_rate: "
-      << (r.person_frames ? static_cast<double>(r.raw_detected_frames) / r.person_frames : 1.0) << "\n"
+      << (r.person_frames ? static_cast<double>(r.raw_detected_frames) / r.person_frames : 1.0)
+      << "\n"
       << "velocity_samples: " << r.velocity_samples << "\n"
       << "velocity_error_mean_mps: " << r.velocity_error_mean_mps << "\n"
       << "velocity_error_median_mps: " << r.velocity_error_median_mps << "\n"
@@ -383,8 +399,8 @@ void print_report(const DepthFlowEvalReport& r, std::ostream& out) {
       << "frames_without_objects_rate: " << r.static_rate() << "\n"
       << "frames_with_unmatched_objects: " << r.frames_with_unmatched << "\n"
       << "false_track_rate: " << r.false_track_rate() << "\n"
-      << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames << ", refined odometry "
-      << r.ego_refined_frames << ")\n"
+      << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames
+      << ", refined odometry " << r.ego_refined_frames << ")\n"
       << "ego_translation_error_m: " << r.ego_translation_error_m << "\n"
       << "ego_rotation_error_deg: " << r.ego_rotation_error_deg << "\n"
       << "odometry_translation_error_m: " << r.odometry_translation_error_m << "\n"

@@ -80,15 +80,15 @@ struct DepthFlowEvalOptions {
 struct DepthFlowEvalReport {
   int frames = 0;
   SceneFlowStats scene_flow;
-  int person_frames = 0;       ///< (person, frame) pairs visible and moving
-  int detected_frames = 0;     ///< ... of them matched by a confirmed track
-  int raw_detected_frames = 0; ///< ... matched by a single-frame detection
+  int person_frames = 0;        ///< (person, frame) pairs visible and moving
+  int detected_frames = 0;      ///< ... of them matched by a confirmed track
+  int raw_detected_frames = 0;  ///< ... matched by a single-frame detection
   int velocity_samples = 0;
   double velocity_error_mean_mps = 0.0;
   double velocity_error_median_mps = 0.0;
-  double velocity_within_0_2 = 0.0;  ///< share of samples with error <= 0.2 m/s
-  int frames_with_objects = 0;       ///< frames reporting at least one object
-  int frames_with_unmatched = 0;     ///< frames reporting an object that is no person
+  double velocity_within_0_2 = 0.0;      ///< share of samples with error <= 0.2 m/s
+  int frames_with_objects = 0;           ///< frames reporting at least one object
+  int frames_with_unmatched = 0;         ///< frames reporting an object that is no person
   double ego_translation_error_m = 0.0;  ///< mean per-frame |t_est - t_true|
   double ego_rotation_error_deg = 0.0;   ///< mean per-frame rotation angle of R_est^T R_true
   int ego_frames = 0, ego_estimated_frames = 0;
@@ -101,11 +101,17 @@ struct DepthFlowEvalReport {
   double mean_ms_per_frame = 0.0;  ///< pipeline time (not asserted anywhere)
   std::map<int, int> id_switches;  ///< person id -> number of distinct track ids matched
 
-  double detection_rate() const { return person_frames ? static_cast<double>(detected_frames) / person_frames : 1.0; }
-  double static_rate() const { return frames ? 1.0 - static_cast<double>(frames_with_objects) / frames : 1.0; }
+  double detection_rate() const {
+    return person_frames ? static_cast<double>(detected_frames) / person_frames : 1.0;
+  }
+  double static_rate() const {
+    return frames ? 1.0 - static_cast<double>(frames_with_objects) / frames : 1.0;
+  }
   /// Share of frames reporting a track that matches no person (the false-track share; on a
   /// static scene every reported track is false).
-  double false_track_rate() const { return frames ? static_cast<double>(frames_with_unmatched) / frames : 0.0; }
+  double false_track_rate() const {
+    return frames ? static_cast<double>(frames_with_unmatched) / frames : 0.0;
+  }
 };
 
 /// Runs the pipeline over SEQ (rectifying with calib.yaml) and compares with the truth files
@@ -132,10 +138,18 @@ struct WalkingFamilyReport {
     int person_frames = 0, detected = 0;      ///< people members
     int velocity_samples = 0;
     double velocity_error_sum_mps = 0.0;
-    double static_false_rate() const { return static_frames ? static_cast<double>(static_false) / static_frames : 0.0; }
-    double slow_false_rate() const { return slow_frames ? static_cast<double>(slow_false) / slow_frames : 0.0; }
-    double detection_rate() const { return person_frames ? static_cast<double>(detected) / person_frames : 1.0; }
-    double velocity_error_mps() const { return velocity_samples ? velocity_error_sum_mps / velocity_samples : 0.0; }
+    double static_false_rate() const {
+      return static_frames ? static_cast<double>(static_false) / static_frames : 0.0;
+    }
+    double slow_false_rate() const {
+      return slow_frames ? static_cast<double>(slow_false) / slow_frames : 0.0;
+    }
+    double detection_rate() const {
+      return person_frames ? static_cast<double>(detected) / person_frames : 1.0;
+    }
+    double velocity_error_mps() const {
+      return velocity_samples ? velocity_error_sum_mps / velocity_samples : 0.0;
+    }
   } totals[2];
 };
 
@@ -145,7 +159,8 @@ struct WalkingFamilyReport {
 /// (may be null) gets one line per member.
 WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int frames,
                                             const std::filesystem::path& work_dir,
-                                            const DepthFlowEvalOptions& options, std::ostream* progress);
+                                            const DepthFlowEvalOptions& options,
+                                            std::ostream* progress);
 
 /// Prints the family's bars as "key: value" lines (false-track share on static and slow
 /// scenes, detection share, velocity error; each mode) with the limits.

@@ -32,7 +32,8 @@ struct Move {
   cv::Vec2d from, to;
 };
 
-std::vector<Move> read_moves(const std::filesystem::path& scene, double min_move_m, int64_t& t0_ns) {
+std::vector<Move> read_moves(const std::filesystem::path& scene, double min_move_m,
+                             int64_t& t0_ns) {
   std::vector<Move> out;
   t0_ns = 0;
   if (!std::filesystem::exists(scene)) return out;
@@ -43,7 +44,9 @@ std::vector<Move> read_moves(const std::filesystem::path& scene, double min_move
     if (!path || !path.IsSequence()) return out;
     for (const YAML::Node& g : path) {
       if (!g["from"] || !g["to"] || !g["t"]) continue;
-      Move m{g["t"][0].as<double>(), g["t"][1].as<double>(), {g["from"][0].as<double>(), g["from"][1].as<double>()},
+      Move m{g["t"][0].as<double>(),
+             g["t"][1].as<double>(),
+             {g["from"][0].as<double>(), g["from"][1].as<double>()},
              {g["to"][0].as<double>(), g["to"][1].as<double>()}};
       if (cv::norm(m.to - m.from) >= min_move_m) out.push_back(m);
     }
@@ -72,7 +75,8 @@ double half_way_time(const std::vector<std::pair<double, cv::Vec2d>>& s, const M
 
 }  // namespace
 
-DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir, const std::filesystem::path& out_dir,
+DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir,
+                                 const std::filesystem::path& out_dir,
                                  const DynamicsEvalOptions& opt) {
   DynamicsReport r;
   const auto truth_path = seq_dir / "truth_dynamics.csv", dyn_path = out_dir / "dynamics.csv";
@@ -101,14 +105,16 @@ DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir, const std
     r.not_ballistic_frames += d.fit == "not_ballistic";
     r.too_short_frames += d.fit == "too_short";
     if (d.landing) {
-      landing.push_back(std::hypot(d.landing_point[0] - t.landing_point[0], d.landing_point[1] - t.landing_point[1]));
+      landing.push_back(std::hypot(d.landing_point[0] - t.landing_point[0],
+                                   d.landing_point[1] - t.landing_point[1]));
       sigma.push_back(d.landing_sigma_m);
       if (t.crossing)
-        crossing.push_back(
-            std::hypot(d.crossing_point[0] - t.crossing_point[0], d.crossing_point[1] - t.crossing_point[1]));
+        crossing.push_back(std::hypot(d.crossing_point[0] - t.crossing_point[0],
+                                      d.crossing_point[1] - t.crossing_point[1]));
     }
     const double v_exit = cv::norm(t.exit_velocity);
-    if (d.exit_speed_mps > 0 && v_exit > 0) exit_err.push_back(std::abs(d.exit_speed_mps / v_exit - 1));
+    if (d.exit_speed_mps > 0 && v_exit > 0)
+      exit_err.push_back(std::abs(d.exit_speed_mps / v_exit - 1));
     if (d.flow_speed_mps > 0 && t.rim_speed_mps > 0) {
       speed_err.push_back(std::abs(d.flow_speed_mps / t.rim_speed_mps - 1));
       r.texture_frames += d.speed_source == "texture";
@@ -141,7 +147,8 @@ DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir, const std
   if (!moves.empty() && std::filesystem::exists(out_dir / "results.csv")) {
     std::vector<std::pair<double, cv::Vec2d>> land, avg;
     for (const DynamicsRow& d : dyn)
-      if (d.landing) land.push_back({(d.t_ns - t0_ns) * 1e-9, {d.landing_point[0], d.landing_point[1]}});
+      if (d.landing)
+        land.push_back({(d.t_ns - t0_ns) * 1e-9, {d.landing_point[0], d.landing_point[1]}});
     for (const ResultRow& a : read_results(out_dir / "results.csv"))
       if (a.flow) avg.push_back({(a.t_ns - t0_ns) * 1e-9, {a.avg[0], a.avg[1]}});
     for (const Move& m : moves) {
@@ -158,19 +165,24 @@ DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir, const std
 std::string format_dynamics_report(const DynamicsReport& r) {
   if (!r.scored) return "stream model        not scored (no truth_dynamics.csv or dynamics.csv)\n";
   char buf[1536];
-  std::snprintf(buf, sizeof buf,
-                "stream frames       %d (ballistic %d, vertical %d, not ballistic %d, too short %d)\n"
-                "landing             %d frames, median %.1f mm, p95 %.1f mm (reported 1-sigma median %.1f mm)\n"
-                "crossing now        %d frames, median %.1f mm, p95 %.1f mm\n"
-                "landing lead        %d moves, median %.0f ms, min %.0f ms (average half-way - landing half-way)\n"
-                "exit speed error    %d frames, median %.1f %%, p95 %.1f %%\n"
-                "flow speed error    %d frames (%d from texture), median %.1f %%\n"
-                "rate error          %d frames, median %.1f %% (estimate / truth median %.2f)\n",
-                r.stream_frames, r.ballistic_frames, r.vertical_frames, r.not_ballistic_frames, r.too_short_frames,
-                r.landing_frames, 1e3 * r.landing_median_m, 1e3 * r.landing_p95_m, 1e3 * r.landing_sigma_median_m,
-                r.crossing_frames, 1e3 * r.crossing_median_m, 1e3 * r.crossing_p95_m, r.lead_events, 1e3 * r.lead_median_s, 1e3 * r.lead_min_s, r.exit_frames,
-                100 * r.exit_speed_error_median, 100 * r.exit_speed_error_p95, r.speed_frames, r.texture_frames,
-                100 * r.flow_speed_error_median, r.rate_frames, 100 * r.rate_error_median, r.rate_ratio_median);
+  std::snprintf(
+      buf, sizeof buf,
+      "stream frames       %d (ballistic %d, vertical %d, not ballistic %d, too short %d)\n"
+      "landing             %d frames, median %.1f mm, p95 %.1f mm (reported 1-sigma median %.1f "
+      "mm)\n"
+      "crossing now        %d frames, median %.1f mm, p95 %.1f mm\n"
+      "landing lead        %d moves, median %.0f ms, min %.0f ms (average half-way - landing "
+      "half-way)\n"
+      "exit speed error    %d frames, median %.1f %%, p95 %.1f %%\n"
+      "flow speed error    %d frames (%d from texture), median %.1f %%\n"
+      "rate error          %d frames, median %.1f %% (estimate / truth median %.2f)\n",
+      r.stream_frames, r.ballistic_frames, r.vertical_frames, r.not_ballistic_frames,
+      r.too_short_frames, r.landing_frames, 1e3 * r.landing_median_m, 1e3 * r.landing_p95_m,
+      1e3 * r.landing_sigma_median_m, r.crossing_frames, 1e3 * r.crossing_median_m,
+      1e3 * r.crossing_p95_m, r.lead_events, 1e3 * r.lead_median_s, 1e3 * r.lead_min_s,
+      r.exit_frames, 100 * r.exit_speed_error_median, 100 * r.exit_speed_error_p95, r.speed_frames,
+      r.texture_frames, 100 * r.flow_speed_error_median, r.rate_frames, 100 * r.rate_error_median,
+      r.rate_ratio_median);
   return buf;
 }
 
@@ -182,7 +194,9 @@ std::string dynamics_json_fields(const DynamicsReport& r) {
     return std::string(b);
   };
   std::string s;
-  auto add = [&](const char* k, const std::string& v) { s += (s.empty() ? "" : ", ") + std::string("\"") + k + "\": " + v; };
+  auto add = [&](const char* k, const std::string& v) {
+    s += (s.empty() ? "" : ", ") + std::string("\"") + k + "\": " + v;
+  };
   add("dynamics_scored", r.scored ? "true" : "false");
   add("stream_frames", std::to_string(r.stream_frames));
   add("ballistic_frames", std::to_string(r.ballistic_frames));

@@ -19,16 +19,16 @@ struct DynamicsEvalOptions {
 /// Relative errors are |estimate / truth - 1|; distances in metres; NaN where nothing could be
 /// scored.
 struct DynamicsReport {
-  bool scored = false;           ///< both SEQ/truth_dynamics.csv and OUT/dynamics.csv exist
-  int stream_frames = 0;         ///< rows with a settled truth stream
+  bool scored = false;    ///< both SEQ/truth_dynamics.csv and OUT/dynamics.csv exist
+  int stream_frames = 0;  ///< rows with a settled truth stream
   int ballistic_frames = 0, vertical_frames = 0, not_ballistic_frames = 0, too_short_frames = 0;
-  int landing_frames = 0;        ///< of the stream rows, with a predicted landing point
+  int landing_frames = 0;  ///< of the stream rows, with a predicted landing point
   double landing_median_m = 0, landing_p95_m = 0;  ///< horizontal, on the rim plane
   double landing_sigma_median_m = 0;               ///< the reported 1-sigma
   /// The fitted stream's crossing of the rim plane against the true stream's crossing now.
   int crossing_frames = 0;
   double crossing_median_m = 0, crossing_p95_m = 0;
-  int exit_frames = 0;           ///< with an exit speed
+  int exit_frames = 0;  ///< with an exit speed
   double exit_speed_error_median = 0, exit_speed_error_p95 = 0;
   int speed_frames = 0, texture_frames = 0;  ///< with a flow speed; of which from the texture
   double flow_speed_error_median = 0;        ///< against the truth speed at the rim plane
@@ -40,7 +40,8 @@ struct DynamicsReport {
 };
 
 /// Evaluates; `scored` false when a file is missing. Throws InputError for malformed files.
-DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir, const std::filesystem::path& out_dir,
+DynamicsReport evaluate_dynamics(const std::filesystem::path& seq_dir,
+                                 const std::filesystem::path& out_dir,
                                  const DynamicsEvalOptions& options = {});
 std::string format_dynamics_report(const DynamicsReport& r);
 /// The fields as `"key": value` pairs, comma-separated, for report_json's object.

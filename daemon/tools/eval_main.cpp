@@ -4,9 +4,9 @@
 #include <iostream>
 #include <limits>
 
+#include <yaml-cpp/yaml.h>
 #include <CLI/CLI.hpp>
 #include <opencv2/imgcodecs.hpp>
-#include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/sequence.hpp"
@@ -19,7 +19,8 @@ using namespace stereoflow;
 
 int main(int argc, char** argv) {
   CLI::App app{
-      "Scores the results of stereoflow-run (OUT/results.csv, OUT/points/) against the ground truth "
+      "Scores the results of stereoflow-run (OUT/results.csv, OUT/points/) against the ground "
+      "truth "
       "of a synthetic sequence (SEQ/truth.csv, SEQ/truth_points/).\n"
       "Reports flow recall and false-positive rate over every truth-flow / truth-no-flow frame "
       "(frames within 0.1 s of a true flow change excluded), the flow-on and flow-off latency of "
@@ -32,7 +33,8 @@ int main(int argc, char** argv) {
   app.add_option("SEQ", seq, "sequence directory with truth.csv")->required();
   app.add_option("OUT", out, "results directory written by stereoflow-run")->required();
   app.add_option("--json", json, "also write the scores as one JSON object to this file");
-  app.add_option("--plot", plot_path, "write the average flow x/y over time (paper Fig. 4) as a PNG");
+  app.add_option("--plot", plot_path,
+                 "write the average flow x/y over time (paper Fig. 4) as a PNG");
   app.add_option("--transition-exclusion-s", opt.transition_exclusion_s,
                  "seconds around a true flow change not scored for detection")
       ->capture_default_str();

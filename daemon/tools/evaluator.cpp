@@ -25,7 +25,8 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 double quantile(std::vector<double> v, double q) {
   if (v.empty()) return kNaN;
-  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::floor(q * (v.size() - 1) + 0.5)));
+  const size_t k =
+      std::min(v.size() - 1, static_cast<size_t>(std::floor(q * (v.size() - 1) + 0.5)));
   std::nth_element(v.begin(), v.begin() + static_cast<long>(k), v.end());
   return v[k];
 }
@@ -48,7 +49,8 @@ std::string scenario_name(const fs::path& seq_dir) {
 }
 
 // A world point in the rectified left camera's frame at pose T_world_camera.
-cv::Vec3d rectified_left(const Rectifier& rect, const cv::Matx44d& T_world_camera, const cv::Point3f& X) {
+cv::Vec3d rectified_left(const Rectifier& rect, const cv::Matx44d& T_world_camera,
+                         const cv::Point3f& X) {
   const cv::Vec4d c = T_world_camera.inv() * cv::Vec4d(X.x, X.y, X.z, 1.0);
   return rect.R1() * cv::Vec3d(c[0], c[1], c[2]);
 }
@@ -128,20 +130,24 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
   };
 
   int detected = 0, false_pos = 0;
-  std::vector<double> horiz, vert, bias, precision, image_err, range_err, range_abs, disp_err, disp_abs;
+  std::vector<double> horiz, vert, bias, precision, image_err, range_err, range_abs, disp_err,
+      disp_abs;
   std::FILE* point_csv = nullptr;
   if (!opt.point_errors_csv.empty()) {
     point_csv = std::fopen(opt.point_errors_csv.c_str(), "w");
-    if (point_csv == nullptr) throw InputError(opt.point_errors_csv.string(), "cannot open for writing");
-    std::fputs("index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s\n",
-               point_csv);
+    if (point_csv == nullptr)
+      throw InputError(opt.point_errors_csv.string(), "cannot open for writing");
+    std::fputs(
+        "index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s\n",
+        point_csv);
   }
   // The previous truth frame's points (rectified-left pixel and disparity) for the truth's
   // horizontal image velocity.
   std::vector<cv::Vec3d> prev_px, cur_px;
   int64_t prev_index = -2, prev_t_ns = 0;
   size_t truth_pts_total = 0, truth_pts_covered = 0;
-  const bool points = fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
+  const bool points =
+      fs::is_directory(out_dir / "points") && fs::is_directory(seq_dir / "truth_points");
   rep.has_points = points;
   std::vector<cv::Point3f> rp, tp;
   std::vector<FlowStateRow> states;
@@ -181,9 +187,11 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
       tp = read_points_csv(tf);
       if (tp.empty()) continue;
       const cv::Matx44d T = poses.at(r.t_ns);
-      const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)), static_cast<float>(T(2, 3)));
+      const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)),
+                          static_cast<float>(T(2, 3)));
       cur_px.clear();
-      for (const auto& q : tp) cur_px.push_back(pixel_and_disparity(rect, rectified_left(rect, T, q)));
+      for (const auto& q : tp)
+        cur_px.push_back(pixel_and_disparity(rect, rectified_left(rect, T, q)));
       const bool has_prev = prev_index == t.index - 1 && t.t_ns > prev_t_ns;
       for (const auto& p : rp) {
         double best = 1e30, best_cos = -2, range_q = 0;
@@ -217,11 +225,13 @@ EvalReport evaluate_run(const fs::path& seq_dir, const fs::path& out_dir, const 
           if (has_prev) {
             double best_du = 1e30;
             for (const auto& o : prev_px)
-              if (std::abs(o[1] - qp[1]) <= 0.5 && std::abs(o[0] - qp[0]) < std::abs(best_du)) best_du = qp[0] - o[0];
+              if (std::abs(o[1] - qp[1]) <= 0.5 && std::abs(o[0] - qp[0]) < std::abs(best_du))
+                best_du = qp[0] - o[0];
             if (best_du < 1e29) du_dt = best_du / (static_cast<double>(t.t_ns - prev_t_ns) * 1e-9);
           }
-          std::fprintf(point_csv, "%lld,%lld,%.2f,%.2f,%.3f,%.4f,%.5f,%.1f\n", static_cast<long long>(r.index),
-                       static_cast<long long>(r.t_ns), pp[0], pp[1], pp[2], de, range_p - range_q, du_dt);
+          std::fprintf(point_csv, "%lld,%lld,%.2f,%.2f,%.3f,%.4f,%.5f,%.1f\n",
+                       static_cast<long long>(r.index), static_cast<long long>(r.t_ns), pp[0],
+                       pp[1], pp[2], de, range_p - range_q, du_dt);
         }
       }
       prev_px.swap(cur_px);
@@ -281,14 +291,15 @@ std::string format_report(const EvalReport& r) {
                 mm(r.horizontal_median_m), mm(r.horizontal_p95_m), mm(r.vertical_median_m),
                 mm(r.vertical_p95_m), mm(r.depth_bias_median_m));
   std::string s = buf;
-  for (const auto& [label, lat] : {std::pair<const char*, const FlowLatency*>{"flow-on latency ", &r.flow_on},
-                                   {"flow-off latency", &r.flow_off}}) {
+  for (const auto& [label, lat] :
+       {std::pair<const char*, const FlowLatency*>{"flow-on latency ", &r.flow_on},
+        {"flow-off latency", &r.flow_off}}) {
     if (lat->latencies_s.empty()) {
       std::snprintf(buf, sizeof(buf), "%s    no event\n", label);
     } else {
-      std::snprintf(buf, sizeof(buf), "%s    median %.0f ms, p95 %.0f ms (%zu events, %d censored)\n",
-                    label, 1000 * lat->median_s, 1000 * lat->p95_s, lat->latencies_s.size(),
-                    lat->censored);
+      std::snprintf(
+          buf, sizeof(buf), "%s    median %.0f ms, p95 %.0f ms (%zu events, %d censored)\n", label,
+          1000 * lat->median_s, 1000 * lat->p95_s, lat->latencies_s.size(), lat->censored);
     }
     s += buf;
   }
@@ -321,15 +332,17 @@ std::string report_json(const EvalReport& r) {
                 "\"has_points\":%s,\"points_scored\":%d,\"point_precision_median_m\":%.5f,"
                 "\"point_precision_p95_m\":%.5f,\"point_image_error_median_m\":%.5f,"
                 "\"point_range_error_median_m\":%.5f,\"point_range_error_median_abs_m\":%.5f,"
-                "\"point_disparity_error_median_px\":%.4f,\"point_disparity_error_median_abs_px\":%.4f,\"coverage\":%.4f}",
-                r.scenario.c_str(), r.frames, r.excluded, r.truth_flow_frames, r.truth_no_flow_frames,
-                num(r.recall), num(r.false_positive_rate), r.position_frames,
-                num(r.horizontal_median_m), num(r.horizontal_p95_m), num(r.vertical_median_m),
-                num(r.vertical_p95_m), num(r.depth_bias_median_m), r.has_points ? "true" : "false",
-                r.points_scored, num(r.point_precision_median_m), num(r.point_precision_p95_m),
-                num(r.point_image_error_median_m), num(r.point_range_error_median_m),
-                num(r.point_range_error_median_abs_m), num(r.point_disparity_error_median_px),
-                num(r.point_disparity_error_median_abs_px), num(r.coverage));
+                "\"point_disparity_error_median_px\":%.4f,\"point_disparity_error_median_abs_px\":%"
+                ".4f,\"coverage\":%.4f}",
+                r.scenario.c_str(), r.frames, r.excluded, r.truth_flow_frames,
+                r.truth_no_flow_frames, num(r.recall), num(r.false_positive_rate),
+                r.position_frames, num(r.horizontal_median_m), num(r.horizontal_p95_m),
+                num(r.vertical_median_m), num(r.vertical_p95_m), num(r.depth_bias_median_m),
+                r.has_points ? "true" : "false", r.points_scored, num(r.point_precision_median_m),
+                num(r.point_precision_p95_m), num(r.point_image_error_median_m),
+                num(r.point_range_error_median_m), num(r.point_range_error_median_abs_m),
+                num(r.point_disparity_error_median_px), num(r.point_disparity_error_median_abs_px),
+                num(r.coverage));
   std::string s = buf;
   s.pop_back();  // the closing brace: the latencies follow
   for (const auto& [key, lat] : {std::pair<const char*, const FlowLatency*>{"flow_on", &r.flow_on},

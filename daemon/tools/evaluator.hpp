@@ -49,12 +49,12 @@ FlowLatency flow_latency(const std::vector<FlowStateRow>& rows, bool to_flow, in
 
 /// The scores. Distances in metres; rates in [0, 1]; NaN where nothing could be scored.
 struct EvalReport {
-  std::string scenario;           ///< from SEQ/scene.yaml when present
-  int frames = 0;                 ///< rows scored (results matched to truth by index)
-  int excluded = 0;               ///< rows near a truth state change
-  int truth_flow_frames = 0;      ///< eligible rows where the truth has flow
-  int truth_no_flow_frames = 0;   ///< eligible rows where it has none
-  double recall = 0;              ///< detected / truth_flow_frames
+  std::string scenario;          ///< from SEQ/scene.yaml when present
+  int frames = 0;                ///< rows scored (results matched to truth by index)
+  int excluded = 0;              ///< rows near a truth state change
+  int truth_flow_frames = 0;     ///< eligible rows where the truth has flow
+  int truth_no_flow_frames = 0;  ///< eligible rows where it has none
+  double recall = 0;             ///< detected / truth_flow_frames
   /// detected / truth_no_flow_frames: every no-flow truth row (before the first pour, in
   /// pauses, after the last, the whole of a no-flow scene) away from a change.
   double false_positive_rate = 0;
@@ -62,8 +62,8 @@ struct EvalReport {
   int position_frames = 0;        ///< rows with flow in both, used for the position errors
   double horizontal_median_m = 0, horizontal_p95_m = 0;
   double vertical_median_m = 0, vertical_p95_m = 0;
-  double depth_bias_median_m = 0; ///< signed, along the camera's optical axis (+ = too far)
-  bool has_points = false;        ///< OUT/points and SEQ/truth_points were both present
+  double depth_bias_median_m = 0;  ///< signed, along the camera's optical axis (+ = too far)
+  bool has_points = false;         ///< OUT/points and SEQ/truth_points were both present
   int points_scored = 0;
   double point_precision_median_m = 0, point_precision_p95_m = 0;
   /// Each result point against the truth point nearest to it in the image (the smallest angle
@@ -75,7 +75,7 @@ struct EvalReport {
   /// The same pairs in disparity (px, the default rectification of SEQ/calib.yaml): the
   /// point's f·B/z minus the truth point's (z along the rectified optical axis; + = too near).
   double point_disparity_error_median_px = 0, point_disparity_error_median_abs_px = 0;
-  double coverage = 0;            ///< covered truth points / truth points (frames with results)
+  double coverage = 0;  ///< covered truth points / truth points (frames with results)
 };
 
 /// Evaluates OUT against SEQ. Throws InputError for missing or malformed files and for results

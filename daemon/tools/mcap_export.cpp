@@ -3,8 +3,8 @@
 #include <cctype>
 #include <cstdio>
 #include <cstdlib>
-#include <limits>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include <yaml-cpp/yaml.h>
@@ -120,8 +120,9 @@ std::string image_format(const fs::path& p) {
   for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
   if (ext == ".png") return "png";
   if (ext == ".jpg" || ext == ".jpeg") return "jpeg";
-  throw InputError(p.string(), "frames must be .png or .jpg to be exported as compressed images "
-                               "(use --raw-images)");
+  throw InputError(p.string(),
+                   "frames must be .png or .jpg to be exported as compressed images "
+                   "(use --raw-images)");
 }
 
 }  // namespace
@@ -180,8 +181,9 @@ McapExportStats export_mcap(const fs::path& seq_dir, const fs::path& out,
   }
   uint16_t c_control = 0;
   if (!control.empty()) {
-    const uint16_t s = w.add_schema("stereoflow.ControlEntry", "jsonschema",
-                                    R"({"type":"object","properties":{"t_ns":{"type":"integer"}}})");
+    const uint16_t s =
+        w.add_schema("stereoflow.ControlEntry", "jsonschema",
+                     R"({"type":"object","properties":{"t_ns":{"type":"integer"}}})");
     c_control = w.add_channel(s, "/control", "json");
   }
   uint16_t c_summary = 0, c_points = 0;
@@ -194,7 +196,8 @@ McapExportStats export_mcap(const fs::path& seq_dir, const fs::path& out,
   foxglove::CameraCalibration cal[2] = {calibration(calib, 0), calibration(calib, 1)};
   foxglove::FrameTransform world_left, left_right;
   foxglove_set_transform(&world_left, "world", "camera_left", calib.T_world_camera);
-  foxglove_set_transform(&left_right, "camera_left", "camera_right", T_left_right(calib.R, calib.T));
+  foxglove_set_transform(&left_right, "camera_left", "camera_right",
+                         T_left_right(calib.R, calib.T));
 
   size_t next_control = 0, next_result = 0;
   std::string buf;
@@ -208,8 +211,8 @@ McapExportStats export_mcap(const fs::path& seq_dir, const fs::path& out,
     const SequenceFrame& f = seq.frames[static_cast<size_t>(k)];
     // Everything due by this left frame's time, in time order.
     while (next_control < control.size() && control[next_control].first <= f.t_left_ns) {
-      put(c_control, "/control", static_cast<uint32_t>(next_control),
-          control[next_control].first, control[next_control].second);
+      put(c_control, "/control", static_cast<uint32_t>(next_control), control[next_control].first,
+          control[next_control].second);
       ++next_control;
     }
     for (auto* tf : {&world_left, &left_right}) {

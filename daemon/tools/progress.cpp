@@ -7,7 +7,10 @@
 namespace stereoflow {
 
 Progress::Progress(std::string label, std::string unit, std::FILE* out)
-    : label_(std::move(label)), unit_(std::move(unit)), out_(out), terminal_(::isatty(::fileno(out)) == 1) {}
+    : label_(std::move(label)),
+      unit_(std::move(unit)),
+      out_(out),
+      terminal_(::isatty(::fileno(out)) == 1) {}
 
 void Progress::update(int64_t done, int64_t total) {
   const auto d = static_cast<long long>(done), t = static_cast<long long>(total);

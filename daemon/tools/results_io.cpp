@@ -20,7 +20,8 @@ std::vector<ResultRow> read_results(const std::filesystem::path& path) {
     r.flow = flow == 1;
     r.n_points = static_cast<int>(csv.to_int(f[3], "n_points"));
     if (r.flow)
-      r.avg = {csv.to_double(f[4], "avg_x"), csv.to_double(f[5], "avg_y"), csv.to_double(f[6], "avg_z")};
+      r.avg = {csv.to_double(f[4], "avg_x"), csv.to_double(f[5], "avg_y"),
+               csv.to_double(f[6], "avg_z")};
     rows.push_back(r);
   }
   return rows;

@@ -59,7 +59,8 @@ RunStats run_sequence(const RunOptions& opt) {
   if (ec) throw InputError(opt.out.string(), "cannot create directory: " + ec.message());
   if (opt.write_points) {
     fs::create_directories(opt.out / "points", ec);
-    if (ec) throw InputError((opt.out / "points").string(), "cannot create directory: " + ec.message());
+    if (ec)
+      throw InputError((opt.out / "points").string(), "cannot create directory: " + ec.message());
   }
   if (!opt.debug_images.empty()) {
     fs::create_directories(opt.debug_images, ec);
@@ -91,18 +92,24 @@ RunStats run_sequence(const RunOptions& opt) {
       // A pose-track sample is the stereo stage's (one for all stages stays one entry:
       // PouringPipeline::set_camera_pose feeds the flow stages too); any other pose is a flow
       // stage's own (its falling direction).
-      if (e.is_pose_track_sample()) for_stage[2].push_back(e);
-      else if (e.stage == ControlEntry::Stage::kLeft) for_stage[0].push_back(e);
-      else if (e.stage == ControlEntry::Stage::kRight) for_stage[1].push_back(e);
+      if (e.is_pose_track_sample())
+        for_stage[2].push_back(e);
+      else if (e.stage == ControlEntry::Stage::kLeft)
+        for_stage[0].push_back(e);
+      else if (e.stage == ControlEntry::Stage::kRight)
+        for_stage[1].push_back(e);
       continue;
     }
-    const bool camera_kind = e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow;
+    const bool camera_kind =
+        e.kind == ControlEntry::Kind::kSetParams || e.kind == ControlEntry::Kind::kRestartFlow;
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kLeft)) for_stage[0].push_back(e);
     if (camera_kind && (all || e.stage == ControlEntry::Stage::kRight)) for_stage[1].push_back(e);
-    if (e.kind != ControlEntry::Kind::kRestartFlow && (!camera_kind || all || e.stage == ControlEntry::Stage::kStereo))
+    if (e.kind != ControlEntry::Kind::kRestartFlow &&
+        (!camera_kind || all || e.stage == ControlEntry::Stage::kStereo))
       for_stage[2].push_back(e);
   }
-  ControlScriptPlayer camera_player[2] = {ControlScriptPlayer(for_stage[0]), ControlScriptPlayer(for_stage[1])};
+  ControlScriptPlayer camera_player[2] = {ControlScriptPlayer(for_stage[0]),
+                                          ControlScriptPlayer(for_stage[1])};
   ControlScriptPlayer player(for_stage[2]);
   // Each stage's runtime parameters: the configuration's, then its set_params entries.
   LiveParams live[3];
@@ -137,8 +144,10 @@ RunStats run_sequence(const RunOptions& opt) {
         break;
       }
       case ControlEntry::Kind::kSetCameraPose:
-        if (e.stage == ControlEntry::Stage::kAll) pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
-        else pipeline.add_pose_sample(e.t_ns, e.T_world_camera);  // stage stereo
+        if (e.stage == ControlEntry::Stage::kAll)
+          pipeline.set_camera_pose(e.t_ns, e.T_world_camera);
+        else
+          pipeline.add_pose_sample(e.t_ns, e.T_world_camera);  // stage stereo
         break;
       case ControlEntry::Kind::kSetParams:
         set_params(live[2], e);

@@ -35,7 +35,7 @@ struct RunStats {
   /// Cameras whose flow stage started from SEQ/state/<side>.bin (a daemon recording's).
   int states_loaded = 0;
   bool seq_config = false;  ///< the configuration came from SEQ/config.yaml
-  double seconds = 0;  ///< wall time of the processing (informational)
+  double seconds = 0;       ///< wall time of the processing (informational)
 };
 
 /// Runs the pipeline; writes OUT/results.csv (and OUT/points). Throws InputError for bad

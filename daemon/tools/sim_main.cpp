@@ -1,5 +1,5 @@
-// stereoflow-sim: writes synthetic pouring sequences (docs/formats.md sequence directory with truth,
-// scene.yaml and control.yaml). See docs/algorithms/synthetic_scenes.md.
+// stereoflow-sim: writes synthetic pouring sequences (docs/formats.md sequence directory with
+// truth, scene.yaml and control.yaml). See docs/algorithms/synthetic_scenes.md.
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -46,7 +46,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "stereoflow-sim: writes a synthetic pouring sequence (raw stereo images, calib.yaml,\n"
       "frames.csv, truth.csv, truth_points/, scene.yaml, control.yaml) for stereoflow-run and\n"
-      "stereoflow-eval. Scenarios: " + names_line()};
+      "stereoflow-eval. Scenarios: " +
+      names_line()};
   std::string scenario = "water_path", out, protocol = "paper", control_out;
   uint64_t seed = 1;
   double seconds = -1, right_offset_ms = -1;
@@ -60,11 +61,12 @@ int main(int argc, char** argv) {
   app.add_option("--seconds", seconds,
                  "duration in seconds of the scenario's path and pours (default: the scenario's "
                  "own); a member's approach and retreat come on top");
-  app.add_option("--protocol", protocol,
-                 "the planner's ROI protocol written to control.yaml: paper (the paper's upright "
-                 "image cone, widened to hold the arc, and a cone along the pouring direction on "
-                 "the points), chord (one cone from the spout along the stream's chord) or container "
-                 "(chord plus the source container and its poses every 10 ms)")
+  app.add_option(
+         "--protocol", protocol,
+         "the planner's ROI protocol written to control.yaml: paper (the paper's upright "
+         "image cone, widened to hold the arc, and a cone along the pouring direction on "
+         "the points), chord (one cone from the spout along the stream's chord) or container "
+         "(chord plus the source container and its poses every 10 ms)")
       ->capture_default_str();
   app.add_option("--control-out", control_out,
                  "write only the planner's control script of --protocol to this file (no images)");
@@ -82,7 +84,8 @@ int main(int argc, char** argv) {
     if (list) {
       for (const auto& n : stereoflow::pouring_scenario_names()) {
         const auto s = stereoflow::pouring_scenario(n);
-        std::printf("%-16s %-7s %5.2f s\n", n.c_str(), stereoflow::to_string(s.material), s.duration_s);
+        std::printf("%-16s %-7s %5.2f s\n", n.c_str(), stereoflow::to_string(s.material),
+                    s.duration_s);
       }
       return 0;
     }

@@ -24,8 +24,8 @@ std::string lower(std::string s) {
 }
 
 bool is_image(const fs::path& p) {
-  static const std::set<std::string> kExt = {".jpg", ".jpeg", ".png", ".bmp", ".tif",
-                                             ".tiff", ".pgm", ".ppm", ".webp"};
+  static const std::set<std::string> kExt = {".jpg",  ".jpeg", ".png", ".bmp", ".tif",
+                                             ".tiff", ".pgm",  ".ppm", ".webp"};
   return fs::is_regular_file(p) && kExt.count(lower(p.extension().string())) > 0;
 }
 
@@ -68,8 +68,8 @@ void report_gaps(const std::set<long>& present, std::vector<std::string>& proble
 }
 
 CalibrationPairList pair_by_key(const std::map<Key, fs::path>& left,
-                                const std::map<Key, fs::path>& right, const std::string& left_prefix,
-                                const std::string& right_prefix) {
+                                const std::map<Key, fs::path>& right,
+                                const std::string& left_prefix, const std::string& right_prefix) {
   CalibrationPairList out;
   std::set<long> numbers;
   for (const auto& [k, path] : left) {
@@ -129,7 +129,8 @@ CalibrationPairList pairs_from_list(const fs::path& list, const std::vector<fs::
     names.push_back(static_cast<std::string>(n));
   }
   if (names.size() % 2 != 0)
-    throw InputError(file + ": imagelist", "odd number of entries (" + std::to_string(names.size()) +
+    throw InputError(file + ": imagelist", "odd number of entries (" +
+                                               std::to_string(names.size()) +
                                                "); expected alternating left, right");
   std::vector<fs::path> dirs{list.parent_path()};
   dirs.insert(dirs.end(), fallback.begin(), fallback.end());
@@ -196,9 +197,9 @@ void fisheye_view_errors(const StereoCalibration& c, const std::vector<cv::Point
 
 /// Sum of |y_left - y_right| of corresponding points undistorted and rectified with `rect`
 /// (rl, rr receive the rectified points).
-double sum_abs_dy(const StereoCalibration& c, const Rectifier& rect, const std::vector<cv::Point2f>& l,
-                  const std::vector<cv::Point2f>& r, std::vector<cv::Point2f>& rl,
-                  std::vector<cv::Point2f>& rr) {
+double sum_abs_dy(const StereoCalibration& c, const Rectifier& rect,
+                  const std::vector<cv::Point2f>& l, const std::vector<cv::Point2f>& r,
+                  std::vector<cv::Point2f>& rl, std::vector<cv::Point2f>& rr) {
   if (c.model == LensModel::kFisheye) {
     cv::fisheye::undistortPoints(l, rl, c.K1, c.D1, rect.R1(), rect.P1());
     cv::fisheye::undistortPoints(r, rr, c.K2, c.D2, rect.R2(), rect.P2());
@@ -213,7 +214,8 @@ double sum_abs_dy(const StereoCalibration& c, const Rectifier& rect, const std::
 
 }  // namespace
 
-CalibrationPairList find_calibration_pairs(const fs::path& input, const std::vector<fs::path>& fallback_dirs) {
+CalibrationPairList find_calibration_pairs(const fs::path& input,
+                                           const std::vector<fs::path>& fallback_dirs) {
   if (!fs::exists(input)) throw InputError(input.string(), "no such file or directory");
   CalibrationPairList out;
   if (fs::is_directory(input)) {
@@ -256,7 +258,8 @@ bool StereoCalibrator::detect_board(const cv::Mat& gray, std::vector<cv::Point2f
   return true;
 }
 
-StereoCalibrator::Result StereoCalibrator::calibrate(const std::vector<CalibrationPair>& pairs) const {
+StereoCalibrator::Result StereoCalibrator::calibrate(
+    const std::vector<CalibrationPair>& pairs) const {
   std::vector<PairReport> reports;
   std::vector<std::string> names;
   std::vector<std::vector<cv::Point2f>> left, right;
@@ -291,12 +294,11 @@ StereoCalibrator::Result StereoCalibrator::calibrate(const std::vector<Calibrati
     reports.push_back(std::move(rep));
   }
   if (static_cast<int>(left.size()) < params_.min_pairs) {
-    throw InputError("pairs", "only " + std::to_string(left.size()) + " of " +
-                                  std::to_string(pairs.size()) + " pairs show the " +
-                                  std::to_string(params_.board.width) + "x" +
-                                  std::to_string(params_.board.height) +
-                                  " board in both images; at least " +
-                                  std::to_string(params_.min_pairs) + " are needed");
+    throw InputError("pairs",
+                     "only " + std::to_string(left.size()) + " of " + std::to_string(pairs.size()) +
+                         " pairs show the " + std::to_string(params_.board.width) + "x" +
+                         std::to_string(params_.board.height) + " board in both images; at least " +
+                         std::to_string(params_.min_pairs) + " are needed");
   }
   Result res = calibrate_corners(size, names, left, right);
   // Merge the per-view results of the used pairs back into the report of every input pair.
@@ -336,8 +338,10 @@ StereoCalibrator::Result StereoCalibrator::calibrate_corners(
       const int cam_flags = cv::fisheye::CALIB_RECOMPUTE_EXTRINSIC | cv::fisheye::CALIB_FIX_SKEW;
       D1 = cv::Mat::zeros(1, 4, CV_64F);
       D2 = cv::Mat::zeros(1, 4, CV_64F);
-      cv::fisheye::calibrate(obj, left, image_size, K1, D1, cv::noArray(), cv::noArray(), cam_flags, crit);
-      cv::fisheye::calibrate(obj, right, image_size, K2, D2, cv::noArray(), cv::noArray(), cam_flags, crit);
+      cv::fisheye::calibrate(obj, left, image_size, K1, D1, cv::noArray(), cv::noArray(), cam_flags,
+                             crit);
+      cv::fisheye::calibrate(obj, right, image_size, K2, D2, cv::noArray(), cv::noArray(),
+                             cam_flags, crit);
       const int stereo_flags = params_.strategy == CalibrationStrategy::kPerCameraFixed
                                    ? cv::fisheye::CALIB_FIX_INTRINSIC
                                    : cv::fisheye::CALIB_USE_INTRINSIC_GUESS | cam_flags;
@@ -356,16 +360,20 @@ StereoCalibrator::Result StereoCalibrator::calibrate_corners(
         if (params_.same_focal_length) stereo_flags |= cv::CALIB_SAME_FOCAL_LENGTH;
       } else {
         // Aspect ratio fixed at 1 (K starts as identity): square pixels, as USB cameras have.
-        cv::calibrateCamera(obj, left, image_size, K1, D1, cv::noArray(), cv::noArray(), model_flags, crit);
-        cv::calibrateCamera(obj, right, image_size, K2, D2, cv::noArray(), cv::noArray(), model_flags, crit);
-        if (params_.strategy == CalibrationStrategy::kPerCameraFixed) stereo_flags = cv::CALIB_FIX_INTRINSIC;
+        cv::calibrateCamera(obj, left, image_size, K1, D1, cv::noArray(), cv::noArray(),
+                            model_flags, crit);
+        cv::calibrateCamera(obj, right, image_size, K2, D2, cv::noArray(), cv::noArray(),
+                            model_flags, crit);
+        if (params_.strategy == CalibrationStrategy::kPerCameraFixed)
+          stereo_flags = cv::CALIB_FIX_INTRINSIC;
       }
       cv::Mat E, F;
       res.rms_px = cv::stereoCalibrate(obj, left, right, K1, D1, K2, D2, image_size, R, T, E, F,
                                        per_view, stereo_flags, crit);
     }
   } catch (const cv::Exception& e) {
-    throw InputError("calibration", std::string("OpenCV could not calibrate these views: ") + e.err);
+    throw InputError("calibration",
+                     std::string("OpenCV could not calibrate these views: ") + e.err);
   }
   c.K1 = cv::Matx33d(K1);
   c.K2 = cv::Matx33d(K2);
@@ -429,8 +437,14 @@ cv::Mat rectified_preview(const StereoCalibration& calib, const cv::Mat& left, c
   const Rectifier rect(calib);
   cv::Mat gl, gr, l, r, lc, rc, out;
   // The pipeline's Rectifier takes gray frames; the preview shows what the pipeline sees.
-  if (left.channels() == 1) gl = left; else cv::cvtColor(left, gl, cv::COLOR_BGR2GRAY);
-  if (right.channels() == 1) gr = right; else cv::cvtColor(right, gr, cv::COLOR_BGR2GRAY);
+  if (left.channels() == 1)
+    gl = left;
+  else
+    cv::cvtColor(left, gl, cv::COLOR_BGR2GRAY);
+  if (right.channels() == 1)
+    gr = right;
+  else
+    cv::cvtColor(right, gr, cv::COLOR_BGR2GRAY);
   rect.rectify(Side::kLeft, gl, l);
   rect.rectify(Side::kRight, gr, r);
   cv::cvtColor(l, lc, cv::COLOR_GRAY2BGR);

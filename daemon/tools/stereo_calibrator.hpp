@@ -13,7 +13,8 @@
 
 namespace stereoflow {
 
-/// One left/right image pair on disk. `name` is how the pair is reported ("left03.jpg/right03.jpg").
+/// One left/right image pair on disk. `name` is how the pair is reported
+/// ("left03.jpg/right03.jpg").
 struct CalibrationPair {
   std::string name;
   std::filesystem::path left;
@@ -37,8 +38,9 @@ struct CalibrationPairList {
 ///   then in each of `fallback_dirs` (e.g. the opencv-doc data directory).
 /// Pairs are sorted by name. Throws InputError when `input` does not exist or a list file is
 /// malformed (no imagelist, odd number of entries).
-CalibrationPairList find_calibration_pairs(const std::filesystem::path& input,
-                                           const std::vector<std::filesystem::path>& fallback_dirs = {});
+CalibrationPairList find_calibration_pairs(
+    const std::filesystem::path& input,
+    const std::vector<std::filesystem::path>& fallback_dirs = {});
 
 /// How the intrinsics and extrinsics are estimated; see docs/algorithms/calibration.md for the
 /// measurements behind the default.
@@ -83,16 +85,16 @@ class StereoCalibrator {
   struct PairReport {
     std::string name;
     bool used = false;
-    std::string reason;            ///< why it was skipped (empty when used)
-    double rms_left_px = 0;        ///< reprojection RMS of this view, left camera
+    std::string reason;      ///< why it was skipped (empty when used)
+    double rms_left_px = 0;  ///< reprojection RMS of this view, left camera
     double rms_right_px = 0;
-    double epipolar_mean_px = 0;   ///< mean |y_left - y_right| of its corners after rectification
+    double epipolar_mean_px = 0;  ///< mean |y_left - y_right| of its corners after rectification
   };
 
   struct Result {
     StereoCalibration calibration;
-    double rms_px = 0;             ///< stereoCalibrate's RMS over all corners of both cameras
-    double epipolar_mean_px = 0;   ///< mean |y_left - y_right| over all corners after rectification
+    double rms_px = 0;            ///< stereoCalibrate's RMS over all corners of both cameras
+    double epipolar_mean_px = 0;  ///< mean |y_left - y_right| over all corners after rectification
     int pairs_found = 0;
     int pairs_used = 0;
     std::vector<PairReport> pairs;  ///< in input order, used and skipped

@@ -49,7 +49,8 @@ TEST(MakeSource, V4l2WithoutDeviceIsAnInputErrorNamingTheKey) {
 
 TEST(MakeSource, AbsentCameraIsDownAndNextReturnsWithinItsTimeout) {
   Log log;
-  auto src = make_source(v4l2("/dev/v4l/by-path/no-such-port-video-index0"), Side::kLeft, nullptr, log.sink());
+  auto src = make_source(v4l2("/dev/v4l/by-path/no-such-port-video-index0"), Side::kLeft, nullptr,
+                         log.sink());
   CapturedFrame f;
   EXPECT_FALSE(src->next(f, std::chrono::milliseconds(20)));
   EXPECT_EQ(src->state(), SourceState::kDown);

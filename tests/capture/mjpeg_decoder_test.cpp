@@ -7,15 +7,16 @@
 #include <filesystem>
 
 #include <gtest/gtest.h>
+#include <turbojpeg.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <turbojpeg.h>
 
 namespace stereoflow {
 namespace {
 
 cv::Mat test_image_bgr() {
-  const std::filesystem::path path = std::filesystem::path(STEREOFLOW_OPENCV_DATA_DIR) / "baboon.jpg";
+  const std::filesystem::path path =
+      std::filesystem::path(STEREOFLOW_OPENCV_DATA_DIR) / "baboon.jpg";
   cv::Mat img = cv::imread(path.string(), cv::IMREAD_COLOR);
   if (img.empty()) return img;
   cv::resize(img, img, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
@@ -57,9 +58,9 @@ double max_abs_diff(const cv::Mat& a, const cv::Mat& b) {
   return m;
 }
 
-#define REQUIRE_IMAGE(img)                                                         \
-  if ((img).empty()) GTEST_SKIP() << "opencv-doc sample baboon.jpg not found in " \
-                                  << STEREOFLOW_OPENCV_DATA_DIR
+#define REQUIRE_IMAGE(img) \
+  if ((img).empty())       \
+  GTEST_SKIP() << "opencv-doc sample baboon.jpg not found in " << STEREOFLOW_OPENCV_DATA_DIR
 
 TEST(MjpegDecoder, DecodesUvcStyleJpegToTheSameGrayAsOpenCV) {
   const cv::Mat bgr = test_image_bgr();
@@ -152,9 +153,11 @@ TEST(MjpegDecoder, AFrameCutShortInItsScanIsRefused) {
   MjpegDecoder dec;
   cv::Mat gray;
   for (const double kept : {0.3, 0.5, 0.9}) {
-    const std::vector<uint8_t> cut(jpeg.begin(), jpeg.begin() + static_cast<long>(jpeg.size() * kept));
+    const std::vector<uint8_t> cut(jpeg.begin(),
+                                   jpeg.begin() + static_cast<long>(jpeg.size() * kept));
     EXPECT_FALSE(dec.decode(cut, gray)) << "kept " << kept;
-    EXPECT_NE(std::string(dec.last_error()).find("truncated"), std::string::npos) << dec.last_error();
+    EXPECT_NE(std::string(dec.last_error()).find("truncated"), std::string::npos)
+        << dec.last_error();
     // The same cut with an EOI marker after it (a camera that closes every frame).
     std::vector<uint8_t> closed = cut;
     closed.push_back(0xFF);
@@ -172,8 +175,8 @@ TEST(MjpegDecoder, DamageInTheScanIsRefused) {
   MjpegDecoder dec;
   cv::Mat gray;
   std::vector<uint8_t> marked = jpeg;
-  std::fill(marked.begin() + static_cast<long>(jpeg.size() / 3), marked.begin() + static_cast<long>(jpeg.size() / 3) + 8,
-            uint8_t{0xFF});
+  std::fill(marked.begin() + static_cast<long>(jpeg.size() / 3),
+            marked.begin() + static_cast<long>(jpeg.size() / 3) + 8, uint8_t{0xFF});
   EXPECT_FALSE(dec.decode(marked, gray));
   EXPECT_STRNE(dec.last_error(), "");
   EXPECT_TRUE(dec.decode(jpeg, gray)) << dec.last_error();

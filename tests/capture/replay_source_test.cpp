@@ -49,7 +49,8 @@ CaptureLog quiet() {
 constexpr std::chrono::milliseconds kWait{200};
 
 TEST(ReplaySource, EachSideReadsItsOwnColumnWithItsRecordedTimestamps) {
-  TempSeq seq("cols", {1'000'000'000, 1'016'000'000, 1'033'000'000}, {1'004'000'000, 1'021'000'000, 1'037'000'000});
+  TempSeq seq("cols", {1'000'000'000, 1'016'000'000, 1'033'000'000},
+              {1'004'000'000, 1'021'000'000, 1'037'000'000});
   for (const Side side : {Side::kLeft, Side::kRight}) {
     ReplaySource src(seq.config(false), side, nullptr, quiet());
     EXPECT_EQ(src.state(), SourceState::kStarting);
@@ -90,7 +91,8 @@ TEST(ReplaySource, LoopingKeepsTimestampsAndSequenceIncreasing) {
 TEST(ReplaySource, RealtimePacingSharesOneStartClockSoSkewIsKept) {
   // Monotonic stamps in real-time mode are the scheduled delivery times, so the pacing
   // arithmetic can be checked exactly, without measuring the wall clock.
-  TempSeq seq("pace", {100'000'000, 120'000'000, 140'000'000}, {107'000'000, 127'000'000, 147'000'000});
+  TempSeq seq("pace", {100'000'000, 120'000'000, 140'000'000},
+              {107'000'000, 127'000'000, 147'000'000});
   auto clock = std::make_shared<StartClock>();
   SourceConfig cfg = seq.config(true);
   cfg.replay_timestamps = ReplayTimestamps::kMonotonic;
@@ -106,7 +108,8 @@ TEST(ReplaySource, RealtimePacingSharesOneStartClockSoSkewIsKept) {
 }
 
 TEST(ReplaySource, RealtimeDoesNotDeliverEarlyAndKeepsTheFrame) {
-  TempSeq seq("early", {0, 3'600'000'000'000}, {0, 3'600'000'000'000});  // second frame: an hour later
+  TempSeq seq("early", {0, 3'600'000'000'000},
+              {0, 3'600'000'000'000});  // second frame: an hour later
   ReplaySource src(seq.config(true), Side::kLeft, nullptr, quiet());
   CapturedFrame f;
   ASSERT_TRUE(src.next(f, kWait));

@@ -44,7 +44,8 @@ TEST(SyntheticSource, DeliversTheScenesFramesWithScheduledTimestampsAndSkew) {
   // Every frame of either camera is stamped at one common origin plus the scene's own
   // capture time of that camera and frame: the scene's offset and jitter survive exactly,
   // and frames a loaded machine skipped only show as sequence gaps.
-  const int64_t origin = got[0].frame.t_ns - reference.capture_time_ns(Side::kLeft, int64_t(got[0].frame.sequence));
+  const int64_t origin =
+      got[0].frame.t_ns - reference.capture_time_ns(Side::kLeft, int64_t(got[0].frame.sequence));
   uint64_t last[2] = {0, 0};
   bool first[2] = {true, true};
   cv::Mat expected;
@@ -90,8 +91,12 @@ TEST(SyntheticSource, SlowMotionDelaysEachFrameByWholePeriodsAndKeepsFramesAndSk
     }
   // Stamp = origin + the scene's real-time capture time + 2 extra periods per frame index, on
   // both cameras: the left/right offset and jitter are those of real time.
-  const auto extra = [&](const CapturedFrame& g) { return std::llround(2.0 * period_ns * double(g.sequence)); };
-  const int64_t origin = f[0][0].t_ns - reference.capture_time_ns(Side::kLeft, int64_t(f[0][0].sequence)) - extra(f[0][0]);
+  const auto extra = [&](const CapturedFrame& g) {
+    return std::llround(2.0 * period_ns * double(g.sequence));
+  };
+  const int64_t origin = f[0][0].t_ns -
+                         reference.capture_time_ns(Side::kLeft, int64_t(f[0][0].sequence)) -
+                         extra(f[0][0]);
   cv::Mat expected;
   for (const Side side : {Side::kLeft, Side::kRight})
     for (int i = 0; i < 2; ++i) {
@@ -100,11 +105,13 @@ TEST(SyntheticSource, SlowMotionDelaysEachFrameByWholePeriodsAndKeepsFramesAndSk
       reference.render(side, int64_t(g.sequence), expected);
       EXPECT_EQ(cv::norm(g.gray, expected, cv::NORM_INF), 0.0);
     }
-  EXPECT_THROW(SyntheticSource([] {
-                 SourceConfig w = synthetic("walking");
-                 w.slow_motion = 2.0;
-                 return w;
-               }(), Side::kLeft, nullptr),
+  EXPECT_THROW(SyntheticSource(
+                   [] {
+                     SourceConfig w = synthetic("walking");
+                     w.slow_motion = 2.0;
+                     return w;
+                   }(),
+                   Side::kLeft, nullptr),
                InputError);
 }
 
@@ -116,12 +123,14 @@ TEST(SyntheticSource, RightOffsetSetsTheRightCamerasDelay) {
   PouringScene reference(pouring_scenario("water_path"), 7, 3'250'000);
   EXPECT_EQ(reference.right_offset_ns(), 3'250'000);
   CapturedFrame f[2];
-  for (const Side side : {Side::kLeft, Side::kRight}) ASSERT_TRUE(sources[int(side)]->next(f[int(side)], kWait));
+  for (const Side side : {Side::kLeft, Side::kRight})
+    ASSERT_TRUE(sources[int(side)]->next(f[int(side)], kWait));
   // Both stamps are the scene's capture times from one origin: the right one 3.25 ms (plus the
   // two cameras' jitter) after the left grid.
   const int64_t origin = f[0].t_ns - reference.capture_time_ns(Side::kLeft, int64_t(f[0].sequence));
   EXPECT_EQ(f[1].t_ns - reference.capture_time_ns(Side::kRight, int64_t(f[1].sequence)), origin);
-  EXPECT_THROW(PouringScene(pouring_scenario("water_path", 1.0), 7, 17'000'000), InputError) << "beyond a frame";
+  EXPECT_THROW(PouringScene(pouring_scenario("water_path", 1.0), 7, 17'000'000), InputError)
+      << "beyond a frame";
   SourceConfig w = synthetic("walking");
   w.right_offset_ms = 1.0;
   EXPECT_THROW(SyntheticSource(w, Side::kLeft, nullptr), InputError);

@@ -42,8 +42,9 @@ struct FakeControl {
 class FakeUvcDevice final : public V4l2Device {
  public:
   // --- what the test controls ---------------------------------------------------------
-  std::map<std::string, std::string> nodes = {{"/dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0", "/dev/video2"},
-                                              {"/dev/video2", "/dev/video2"}};
+  std::map<std::string, std::string> nodes = {
+      {"/dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0", "/dev/video2"},
+      {"/dev/video2", "/dev/video2"}};
   bool present = true;
   bool metadata_only = false;
   bool monotonic_timestamps = true;
@@ -67,7 +68,8 @@ class FakeUvcDevice final : public V4l2Device {
     add_control(V4L2_CID_BRIGHTNESS, "Brightness", V4L2_CTRL_TYPE_INTEGER, -64, 64, 2, 0);
     add_control(V4L2_CID_GAIN, "Gain", V4L2_CTRL_TYPE_INTEGER, 0, 100, 1, 0);
     add_control(V4L2_CID_EXPOSURE_AUTO, "Auto Exposure", V4L2_CTRL_TYPE_MENU, 0, 3, 1, 3);
-    add_control(V4L2_CID_EXPOSURE_ABSOLUTE, "Exposure Time, Absolute", V4L2_CTRL_TYPE_INTEGER, 3, 2047, 1, 250);
+    add_control(V4L2_CID_EXPOSURE_ABSOLUTE, "Exposure Time, Absolute", V4L2_CTRL_TYPE_INTEGER, 3,
+                2047, 1, 250);
     add_control(V4L2_CID_CAMERA_CLASS_BASE + 0x100, "LED1 Mode", V4L2_CTRL_TYPE_MENU, 0, 3, 1, 3);
     fmt.pixelformat = V4L2_PIX_FMT_YUYV;
     fmt.width = 640;
@@ -75,7 +77,8 @@ class FakeUvcDevice final : public V4l2Device {
     update_fmt_sizes();
   }
 
-  void add_control(uint32_t id, const char* name, uint32_t type, int32_t min, int32_t max, int32_t step, int32_t def) {
+  void add_control(uint32_t id, const char* name, uint32_t type, int32_t min, int32_t max,
+                   int32_t step, int32_t def) {
     FakeControl c;
     c.q.id = id;
     c.q.type = type;
@@ -156,7 +159,8 @@ class FakeUvcDevice final : public V4l2Device {
         auto* f = static_cast<v4l2_format*>(arg);
         if (streaming) return -EBUSY;
         const uint32_t pf = f->fmt.pix.pixelformat;
-        fmt.pixelformat = (pf == V4L2_PIX_FMT_MJPEG || pf == V4L2_PIX_FMT_YUYV) ? pf : V4L2_PIX_FMT_YUYV;
+        fmt.pixelformat =
+            (pf == V4L2_PIX_FMT_MJPEG || pf == V4L2_PIX_FMT_YUYV) ? pf : V4L2_PIX_FMT_YUYV;
         // uvcvideo picks the closest frame size the camera lists.
         const cv::Size want(int(f->fmt.pix.width), int(f->fmt.pix.height));
         cv::Size best = sizes[0];
@@ -186,8 +190,9 @@ class FakeUvcDevice final : public V4l2Device {
         const auto& t = p->parm.capture.timeperframe;
         const double want = t.numerator ? double(t.denominator) / t.numerator : 30;
         // YUYV at 640x480 only reaches 30 FPS over USB 2.0; MJPEG does 60.
-        const std::vector<int> rates = fmt.pixelformat == V4L2_PIX_FMT_MJPEG ? std::vector<int>{60, 30, 15}
-                                                                            : std::vector<int>{30, 15};
+        const std::vector<int> rates = fmt.pixelformat == V4L2_PIX_FMT_MJPEG
+                                           ? std::vector<int>{60, 30, 15}
+                                           : std::vector<int>{30, 15};
         int best = rates[0];
         for (int r : rates) {
           if (std::abs(r - want) < std::abs(best - want)) best = r;
@@ -220,7 +225,8 @@ class FakeUvcDevice final : public V4l2Device {
       case VIDIOC_QUERYMENU: {
         auto* m = static_cast<v4l2_querymenu*>(arg);
         const char* name = nullptr;
-        if (m->id == V4L2_CID_EXPOSURE_AUTO) name = m->index == 1 ? "Manual Mode" : m->index == 3 ? "Aperture Priority Mode" : nullptr;
+        if (m->id == V4L2_CID_EXPOSURE_AUTO)
+          name = m->index == 1 ? "Manual Mode" : m->index == 3 ? "Aperture Priority Mode" : nullptr;
         if (m->id == V4L2_CID_CAMERA_CLASS_BASE + 0x100) {
           static const char* leds[] = {"Off", "On", "Blink", "Auto"};
           name = m->index < 4 ? leds[m->index] : nullptr;
@@ -235,7 +241,8 @@ class FakeUvcDevice final : public V4l2Device {
         if (it == controls.end()) return -EINVAL;
         auto& ctl = it->second;
         if (c->value < ctl.q.minimum || c->value > ctl.q.maximum) return -ERANGE;
-        if (c->id == V4L2_CID_EXPOSURE_ABSOLUTE && controls[V4L2_CID_EXPOSURE_AUTO].value != V4L2_EXPOSURE_MANUAL) {
+        if (c->id == V4L2_CID_EXPOSURE_ABSOLUTE &&
+            controls[V4L2_CID_EXPOSURE_AUTO].value != V4L2_EXPOSURE_MANUAL) {
           return -EACCES;
         }
         // Values snap to the control's step, as the UVC driver does.
@@ -266,7 +273,8 @@ class FakeUvcDevice final : public V4l2Device {
       }
       case VIDIOC_QBUF: {
         auto* b = static_cast<v4l2_buffer*>(arg);
-        if (b->index >= buffers.size() || std::count(queued.begin(), queued.end(), b->index)) return -EINVAL;
+        if (b->index >= buffers.size() || std::count(queued.begin(), queued.end(), b->index))
+          return -EINVAL;
         queued.push_back(b->index);
         return 0;
       }
@@ -285,7 +293,8 @@ class FakeUvcDevice final : public V4l2Device {
         b->sequence = f.sequence;
         b->timestamp.tv_sec = f.t_ns / 1'000'000'000;
         b->timestamp.tv_usec = (f.t_ns % 1'000'000'000) / 1000;
-        b->flags = (monotonic_timestamps ? V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC : V4L2_BUF_FLAG_TIMESTAMP_UNKNOWN) |
+        b->flags = (monotonic_timestamps ? V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC
+                                         : V4L2_BUF_FLAG_TIMESTAMP_UNKNOWN) |
                    (f.error_flag ? V4L2_BUF_FLAG_ERROR : 0u);
         return 0;
       }
@@ -324,12 +333,14 @@ struct Log {
     return [this](LogLevel, const std::string& m) { lines.push_back(m); };
   }
   bool contains(const std::string& s) const {
-    return std::any_of(lines.begin(), lines.end(), [&](const auto& l) { return l.find(s) != std::string::npos; });
+    return std::any_of(lines.begin(), lines.end(),
+                       [&](const auto& l) { return l.find(s) != std::string::npos; });
   }
 };
 
 cv::Mat test_gray(cv::Size size) {
-  cv::Mat img = cv::imread(std::string(STEREOFLOW_OPENCV_DATA_DIR) + "/baboon.jpg", cv::IMREAD_GRAYSCALE);
+  cv::Mat img =
+      cv::imread(std::string(STEREOFLOW_OPENCV_DATA_DIR) + "/baboon.jpg", cv::IMREAD_GRAYSCALE);
   if (img.empty()) {  // a textured pattern serves as well for these tests
     img.create(size, CV_8UC1);
     cv::randu(img, 0, 256);
@@ -384,7 +395,8 @@ constexpr std::chrono::milliseconds kWait{50};
 // Calls next() as a capture thread would until `until_ns` of fake time: every call returns
 // within its timeout and the camera stays down. Then the reopen attempts after attempt `first`
 // must be `gaps_ms` apart (the last gap repeating), each within one call's timeout.
-void expect_reopens_while_down(Rig& rig, int64_t until_ns, size_t first, const std::vector<int64_t>& gaps_ms) {
+void expect_reopens_while_down(Rig& rig, int64_t until_ns, size_t first,
+                               const std::vector<int64_t>& gaps_ms) {
   CapturedFrame f;
   while (rig.dev->now < until_ns) {
     const int64_t before = rig.dev->now;
@@ -415,7 +427,8 @@ TEST(V4l2Camera, PrefersMjpegAndReportsWhatTheDriverGave) {
   EXPECT_EQ(fmt.width, 640);
   EXPECT_EQ(fmt.height, 480);
   EXPECT_DOUBLE_EQ(fmt.fps, 60.0);
-  EXPECT_TRUE(rig.log.contains("requested 650x470 MJPG, driver gave 640x480 MJPG")) << rig.log.lines[0];
+  EXPECT_TRUE(rig.log.contains("requested 650x470 MJPG, driver gave 640x480 MJPG"))
+      << rig.log.lines[0];
   EXPECT_TRUE(rig.log.contains("offered: YUYV MJPG; sizes: 640x480 320x240 1280x720"));
   EXPECT_EQ(rig.cam->state(), SourceState::kStreaming);
 }
@@ -451,9 +464,9 @@ TEST(V4l2Camera, ControlsAreAppliedAutoModesFirstAndReadBack) {
   SourceConfig cfg = camera_config();
   // Map order is alphabetical; "exposure_time_us" would come before "exposure": the camera
   // must still switch to manual exposure first or the driver refuses the time (EACCES).
-  cfg.controls = {{"exposure_time_us", "10000"}, {"exposure", "manual"}, {"gain", "250"},
-                  {"brightness", "7"},           {"led1_mode", "Off"},   {"focus_absolute", "10"},
-                  {"Gain", "x"}};
+  cfg.controls = {
+      {"exposure_time_us", "10000"}, {"exposure", "manual"},   {"gain", "250"}, {"brightness", "7"},
+      {"led1_mode", "Off"},          {"focus_absolute", "10"}, {"Gain", "x"}};
   Rig rig(cfg);
   rig.push_jpeg(jpeg_of(test_gray({640, 480})), 0);
   CapturedFrame f;
@@ -463,10 +476,12 @@ TEST(V4l2Camera, ControlsAreAppliedAutoModesFirstAndReadBack) {
   EXPECT_EQ(ctl[V4L2_CID_EXPOSURE_ABSOLUTE].value, 100);  // 10000 µs in 100 µs units
   EXPECT_EQ(ctl[V4L2_CID_GAIN].value, 100);               // clamped to the range
   EXPECT_EQ(ctl[V4L2_CID_BRIGHTNESS].value, 6);           // snapped to the step by the driver
-  EXPECT_EQ(ctl[V4L2_CID_CAMERA_CLASS_BASE + 0x100].value, 0);  // found by driver name, menu item by name
+  EXPECT_EQ(ctl[V4L2_CID_CAMERA_CLASS_BASE + 0x100].value,
+            0);  // found by driver name, menu item by name
   const auto applied = rig.cam->applied_controls();
   const auto find = [&](const std::string& n) {
-    return *std::find_if(applied.begin(), applied.end(), [&](const AppliedControl& a) { return a.name == n; });
+    return *std::find_if(applied.begin(), applied.end(),
+                         [&](const AppliedControl& a) { return a.name == n; });
   };
   EXPECT_EQ(find("brightness").requested, 7);
   EXPECT_EQ(find("brightness").applied, 6);
@@ -593,7 +608,8 @@ TEST(V4l2Camera, AFailingOpenBacksOffToTheMaximumDelay) {
   // follow 0.1, 0.2, 0.4, ... s capped at reconnect_max_s (5 s).
   Rig rig(camera_config(), [](FakeUvcDevice& d) { d.open_error = -EBUSY; });
   CapturedFrame f;
-  expect_reopens_while_down(rig, rig.dev->now + 20'000 * kMs, 0, {100, 200, 400, 800, 1600, 3200, 5000});
+  expect_reopens_while_down(rig, rig.dev->now + 20'000 * kMs, 0,
+                            {100, 200, 400, 800, 1600, 3200, 5000});
   EXPECT_TRUE(rig.log.contains("cannot open"));
   rig.dev->open_error = 0;
   rig.push_jpeg(jpeg_of(test_gray({640, 480})), 0);
@@ -616,7 +632,8 @@ TEST(V4l2Camera, StalledStreamIsReopened) {
     EXPECT_FALSE(rig.cam->next(f, kWait));
     EXPECT_EQ(rig.cam->state(), SourceState::kStreaming);
   }
-  for (int i = 0; i < 3 && rig.cam->state() == SourceState::kStreaming; ++i) rig.cam->next(f, kWait);
+  for (int i = 0; i < 3 && rig.cam->state() == SourceState::kStreaming; ++i)
+    rig.cam->next(f, kWait);
   EXPECT_EQ(rig.cam->state(), SourceState::kDown);
   EXPECT_LE(rig.dev->now, t_last + 550 * kMs);
   EXPECT_TRUE(rig.log.contains("stalled"));

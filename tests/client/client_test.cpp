@@ -19,11 +19,10 @@ namespace {
 
 using namespace std::chrono_literals;
 using testing::DaemonProcess;
+using testing::eventually;
+using testing::frames_csv_rows;
 using testing::SharedDaemonTest;
 using testing::TempDir;
-using testing::frames_csv_rows;
-using testing::eventually;
-
 
 TEST(ClientNoDaemon, RequestsTimeOutWithinTheirTimeoutAndReportTheEndpoint) {
   TempDir dir;
@@ -60,8 +59,13 @@ TEST(ClientNoDaemon, RequestsTimeOutWithinTheirTimeoutAndReportTheEndpoint) {
   EXPECT_EQ(c.latest().error().code, ErrorCode::kTimeout);
 
   // Subscribing without a daemon is fine (the SUB socket connects when the daemon appears).
-  ASSERT_TRUE(c.subscribe({.on_frame = {}, .on_summary = [](const SummaryMessage&) {},
-                           .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+  ASSERT_TRUE(c.subscribe({.on_frame = {},
+                           .on_summary = [](const SummaryMessage&) {},
+                           .on_status = {},
+                           .on_error = {},
+                           .on_depth_flow = {},
+                           .on_objects = {},
+                           .on_avoidance = {}}));
   c.unsubscribe();
   EXPECT_EQ(c.subscriber_stats().summaries, 0u);
 }
@@ -74,15 +78,21 @@ TEST(ClientNoDaemon, MalformedEndpointIsATransportError) {
   const auto st = c.status();
   ASSERT_FALSE(st.ok());
   EXPECT_EQ(st.error().code, ErrorCode::kTransport);
-  const auto sub = c.subscribe({.on_frame = [](const FlowFrame&) {}, .on_summary = {},
-                                .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}});
+  const auto sub = c.subscribe({.on_frame = [](const FlowFrame&) {},
+                                .on_summary = {},
+                                .on_status = {},
+                                .on_error = {},
+                                .on_depth_flow = {},
+                                .on_objects = {},
+                                .on_avoidance = {}});
   ASSERT_FALSE(sub.ok());
   EXPECT_EQ(sub.error().code, ErrorCode::kTransport);
 }
 
 TEST(ClientErrors, ToStringNamesCodeMessageAndField) {
   const Error e{ErrorCode::kOutOfRange, "must be in (0, 90)", "set_roi.cones[0].half_angle_deg"};
-  EXPECT_EQ(e.to_string(), "OUT_OF_RANGE: must be in (0, 90) (field set_roi.cones[0].half_angle_deg)");
+  EXPECT_EQ(e.to_string(),
+            "OUT_OF_RANGE: must be in (0, 90) (field set_roi.cones[0].half_angle_deg)");
   EXPECT_TRUE(e.from_daemon());
   EXPECT_STREQ(error_code_name(ErrorCode::kTimeout), "TIMEOUT");
 }
@@ -98,7 +108,10 @@ Result<void> subscribe_summaries(Client& c, std::mutex& m, std::vector<SummaryMe
                             seen.push_back(s);
                           },
                       .on_status = {},
-                      .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}});
+                      .on_error = {},
+                      .on_depth_flow = {},
+                      .on_objects = {},
+                      .on_avoidance = {}});
 }
 
 TEST_F(ClientDaemon, LateJoinerGetsTheLatestFrameAtOnce) {
@@ -145,7 +158,8 @@ TEST_F(ClientDaemon, SubscriptionDeliversFramesSummariesAndStatusOnItsOwnThread)
   EXPECT_TRUE(eventually([&] {
     std::lock_guard lock(m);
     return summary_seq.size() >= 20 && frames >= 20 && statuses >= 2;
-  })) << "summaries " << summary_seq.size() << " frames " << frames << " statuses " << statuses;
+  })) << "summaries "
+      << summary_seq.size() << " frames " << frames << " statuses " << statuses;
   c.unsubscribe();
   EXPECT_FALSE(wrong_thread);
   EXPECT_FALSE(bad_frame);
@@ -161,8 +175,13 @@ TEST_F(ClientDaemon, SubscriptionDeliversFramesSummariesAndStatusOnItsOwnThread)
 TEST_F(ClientDaemon, FrameOnlySubscriberGetsNoSummaries) {
   Client c(daemon_->options());
   std::atomic<int> frames{0};
-  ASSERT_TRUE(c.subscribe({.on_frame = [&](const FlowFrame&) { ++frames; }, .on_summary = {},
-                           .on_status = {}, .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+  ASSERT_TRUE(c.subscribe({.on_frame = [&](const FlowFrame&) { ++frames; },
+                           .on_summary = {},
+                           .on_status = {},
+                           .on_error = {},
+                           .on_depth_flow = {},
+                           .on_objects = {},
+                           .on_avoidance = {}}));
   EXPECT_TRUE(eventually([&] { return frames >= 10; }));
   c.unsubscribe();
   EXPECT_EQ(c.subscriber_stats().summaries, 0u);
@@ -175,12 +194,15 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
   std::vector<SummaryMessage> seen;
   ASSERT_TRUE(subscribe_summaries(c, m, seen));
   // The synthetic scene pours: flow shows up without an ROI.
-  ASSERT_TRUE(eventually([&] {
-    std::lock_guard lock(m);
-    for (const auto& s : seen)
-      if (s.summary.flow && s.summary.n_points > 0) return true;
-    return false;
-  }, 20s)) << "no flow seen in the synthetic scene";
+  ASSERT_TRUE(eventually(
+      [&] {
+        std::lock_guard lock(m);
+        for (const auto& s : seen)
+          if (s.summary.flow && s.summary.n_points > 0) return true;
+        return false;
+      },
+      20s))
+      << "no flow seen in the synthetic scene";
 
   // A cone one metre away from the scene: nothing is inside it.
   Roi far;
@@ -192,7 +214,8 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
     int n = 0;
     for (const auto& s : seen) n += s.header.roi_version == v.value() ? 1 : 0;
     return n >= 30;
-  })) << "frames never carried roi_version " << v.value();
+  })) << "frames never carried roi_version "
+      << v.value();
   {
     std::lock_guard lock(m);
     for (const auto& s : seen) {
@@ -210,12 +233,14 @@ TEST_F(ClientDaemon, RoiVersionIsEchoedAndFlowOutsideTheRoiDisappears) {
   const auto v2 = c.clear_roi();
   ASSERT_TRUE(v2.ok());
   EXPECT_GT(v2.value(), v.value());
-  EXPECT_TRUE(eventually([&] {
-    std::lock_guard lock(m);
-    for (const auto& s : seen)
-      if (s.header.roi_version == v2.value() && s.summary.flow) return true;
-    return false;
-  }, 20s));
+  EXPECT_TRUE(eventually(
+      [&] {
+        std::lock_guard lock(m);
+        for (const auto& s : seen)
+          if (s.header.roi_version == v2.value() && s.summary.flow) return true;
+        return false;
+      },
+      20s));
   c.unsubscribe();
 }
 
@@ -394,7 +419,8 @@ TEST_F(ClientDaemon, RecordingWritesASequenceDirectory) {
   const std::filesystem::path dir = start->dir;
   size_t seen = 0;
   EXPECT_TRUE(eventually([&] { return (seen = frames_csv_rows(dir)) >= 3; }, 20s))
-      << seen << " rows\n" << daemon_->log();
+      << seen << " rows\n"
+      << daemon_->log();
   const auto stop = c.stop_recording();
   ASSERT_TRUE(stop.ok()) << stop.error().to_string();
   EXPECT_FALSE(stop->recording);
@@ -444,7 +470,10 @@ TEST(ClientReconnect, SurvivesADaemonRestart) {
                                  ++received;
                                },
                            .on_status = {},
-                           .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}}));
+                           .on_error = {},
+                           .on_depth_flow = {},
+                           .on_objects = {},
+                           .on_avoidance = {}}));
   ASSERT_TRUE(c.status().ok());
   ASSERT_TRUE(eventually([&] { return received > 5; }));
 

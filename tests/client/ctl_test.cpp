@@ -22,9 +22,9 @@ namespace {
 
 using namespace std::chrono_literals;
 using testing::DaemonProcess;
-using testing::SharedDaemonTest;
 using testing::ProcessResult;
 using testing::run_process;
+using testing::SharedDaemonTest;
 using testing::TempDir;
 namespace fs = std::filesystem;
 
@@ -45,7 +45,8 @@ const google::protobuf::Value* find_field(const google::protobuf::Struct& s, con
     const auto* er = entry.GetReflection();
     const auto* d = entry.GetDescriptor();
     if (er->GetString(entry, d->FindFieldByName("key")) == k)
-      return &static_cast<const google::protobuf::Value&>(er->GetMessage(entry, d->FindFieldByName("value")));
+      return &static_cast<const google::protobuf::Value&>(
+          er->GetMessage(entry, d->FindFieldByName("value")));
   }
   return nullptr;
 }
@@ -65,7 +66,8 @@ class Ctl : public SharedDaemonTest<Ctl> {
     // A slow (sanitizer) daemon answers slowly: the reply timeout scaled like the test's own
     // waits (the client's options()); the default run keeps the CLI's default.
     if (::stereoflow::testing::wait_scale() > 1)
-      argv.insert(argv.end(), {"--timeout-ms", std::to_string(3000 * ::stereoflow::testing::wait_scale())});
+      argv.insert(argv.end(),
+                  {"--timeout-ms", std::to_string(3000 * ::stereoflow::testing::wait_scale())});
     argv.insert(argv.end(), args.begin(), args.end());
     return run_process(argv, dir_.path(), deadline);
   }
@@ -136,13 +138,15 @@ TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {
 TEST_F(Ctl, LatestJsonAndWatchShowTheOpeningRelativeFieldsOnceFitted) {
   // The synthetic scene's receiver: rim centre at (0, 0, 0.09) m, radius 0.05 m (PouringLayout's
   // defaults); start the fit a little off.
-  const auto fit = ctl({"fit-opening", "--radius", "0.05", "--centre", "0.01", "-0.01", "0.095"}, 60s);
+  const auto fit =
+      ctl({"fit-opening", "--radius", "0.05", "--centre", "0.01", "-0.01", "0.095"}, 60s);
   ASSERT_EQ(fit.exit_code, 0) << fit.out << fit.err;
   Client c(daemon_->options());
   bool related = false;
   for (int i = 0; i < 200 * ::stereoflow::testing::wait_scale() && !related; ++i) {
     const auto f = c.latest(false);
-    related = f.ok() && f.value() && f.value()->summary.opening_fitted && f.value()->summary.n_points_avg > 0;
+    related = f.ok() && f.value() && f.value()->summary.opening_fitted &&
+              f.value()->summary.n_points_avg > 0;
     if (!related) std::this_thread::sleep_for(50ms);
   }
   ASSERT_TRUE(related) << "no frame related to the fitted opening";
@@ -155,7 +159,8 @@ TEST_F(Ctl, LatestJsonAndWatchShowTheOpeningRelativeFieldsOnceFitted) {
     ASSERT_TRUE(parse_json(l.out, s)) << l.out;
     const auto& summary = field(s, "summary").struct_value();
     ASSERT_TRUE(field(summary, "opening_fitted").bool_value()) << l.out;
-    if (field(summary, "n_points_avg").number_value() == 0) continue;  // nothing to relate in this one
+    if (field(summary, "n_points_avg").number_value() == 0)
+      continue;  // nothing to relate in this one
     shown = true;
     const auto& rel = field(summary, "avg_rel_opening").list_value();  // [x, y, z]
     const auto& avg = field(summary, "avg").list_value();
@@ -227,8 +232,8 @@ TEST_F(Ctl, ContainerSetPoseAndClear) {
   const auto help = ctl({"container", "set", "--help"});
   EXPECT_EQ(help.exit_code, 0) << help.err;
   EXPECT_NE(help.out.find("--cylinder"), std::string::npos) << help.out;
-  const auto set = ctl({"container", "set", "--box", "-0.04,-0.03,-0.06,0.04,0.03,0.06", "--spout", "0.04,0,0.06",
-                        "--margin-px", "2"});
+  const auto set = ctl({"container", "set", "--box", "-0.04,-0.03,-0.06,0.04,0.03,0.06", "--spout",
+                        "0.04,0,0.06", "--margin-px", "2"});
   ASSERT_EQ(set.exit_code, 0) << set.err;
   const auto version = [](const std::string& out) {
     const size_t at = out.find("container version ");
@@ -236,22 +241,26 @@ TEST_F(Ctl, ContainerSetPoseAndClear) {
   };
   const unsigned long v = version(set.out);
   EXPECT_GT(v, 0ul) << set.out;
-  const auto cyl = ctl({"container", "set", "--cylinder", "0.035,-0.05,0.07", "--spout", "0.035,0,0.07"});
+  const auto cyl =
+      ctl({"container", "set", "--cylinder", "0.035,-0.05,0.07", "--spout", "0.035,0,0.07"});
   ASSERT_EQ(cyl.exit_code, 0) << cyl.err;
   EXPECT_EQ(version(cyl.out), v + 1) << cyl.out;
-  const auto prism = ctl({"container", "set", "--prism", "0,0,0.05,0,0,0.05", "--z", "0,0.1", "--spout", "0,0,0.1"});
+  const auto prism = ctl(
+      {"container", "set", "--prism", "0,0,0.05,0,0,0.05", "--z", "0,0.1", "--spout", "0,0,0.1"});
   ASSERT_EQ(prism.exit_code, 0) << prism.err;
-  const auto pose = ctl({"container", "pose", "1", "0", "0", "-0.01", "0", "1", "0", "0", "0", "0", "1", "0.2", "0",
-                         "0", "0", "1"});
+  const auto pose = ctl({"container", "pose", "1", "0", "0", "-0.01", "0", "1", "0", "0", "0", "0",
+                         "1", "0.2", "0", "0", "0", "1"});
   ASSERT_EQ(pose.exit_code, 0) << pose.err;
   EXPECT_NE(pose.out.find("poses held"), std::string::npos) << pose.out;
-  const auto cone = ctl({"roi", "set-cone", "--apex", "0.04,0,0.06", "--axis", "0,0,-1", "--half-angle-deg", "20",
-                         "--length-m", "0.3", "--frame", "container"});
+  const auto cone = ctl({"roi", "set-cone", "--apex", "0.04,0,0.06", "--axis", "0,0,-1",
+                         "--half-angle-deg", "20", "--length-m", "0.3", "--frame", "container"});
   ASSERT_EQ(cone.exit_code, 0) << cone.err;
-  const auto bad = ctl({"container", "set", "--prism", "0,0,0.1,0,0.02,0.01,0,0.1", "--z", "0,0.1", "--spout", "0,0,0"});
+  const auto bad = ctl({"container", "set", "--prism", "0,0,0.1,0,0.02,0.01,0,0.1", "--z", "0,0.1",
+                        "--spout", "0,0,0"});
   EXPECT_EQ(bad.exit_code, 1) << bad.out;
   EXPECT_NE(bad.err.find("set_source_container.prism.polygon"), std::string::npos) << bad.err;
-  EXPECT_EQ(ctl({"container", "set", "--spout", "0,0,0"}).exit_code, 2) << "no shape is a usage error";
+  EXPECT_EQ(ctl({"container", "set", "--spout", "0,0,0"}).exit_code, 2)
+      << "no shape is a usage error";
   const auto clear = ctl({"container", "clear"});
   ASSERT_EQ(clear.exit_code, 0) << clear.err;
   EXPECT_EQ(version(clear.out), v + 3) << clear.out;
@@ -277,7 +286,9 @@ TEST_F(Ctl, RecordWritesASequenceDirectory) {
   unsigned long long pairs = 0, dropped = 0;
   const size_t at = r.out.find("recorded ");
   ASSERT_NE(at, std::string::npos) << r.out;
-  ASSERT_EQ(std::sscanf(r.out.c_str() + at, "recorded %llu pairs (%llu dropped)", &pairs, &dropped), 2) << r.out;
+  ASSERT_EQ(std::sscanf(r.out.c_str() + at, "recorded %llu pairs (%llu dropped)", &pairs, &dropped),
+            2)
+      << r.out;
   EXPECT_TRUE(fs::exists(dir / "frames.csv"));
   EXPECT_EQ(pairs, testing::frames_csv_rows(dir)) << r.out;
   EXPECT_TRUE(fs::exists(dir / "calib.yaml"));
@@ -302,9 +313,8 @@ TEST_F(Ctl, SnapshotWritesThreeByTwoTilesOfTheCameraSize) {
 
 TEST_F(Ctl, PlotFromLiveSummariesAndFromResultsCsv) {
   const fs::path live = dir_.path() / "live.png";
-  const auto r = ctl({"plot", live.string(), "--seconds", "2", "--target", "0,0,0.09",
-                      "--radius-m", "0.05"},
-                     20s);
+  const auto r = ctl(
+      {"plot", live.string(), "--seconds", "2", "--target", "0,0,0.09", "--radius-m", "0.05"}, 20s);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   cv::Mat img = cv::imread(live.string(), cv::IMREAD_COLOR);
   ASSERT_FALSE(img.empty());
@@ -318,8 +328,10 @@ TEST_F(Ctl, PlotFromLiveSummariesAndFromResultsCsv) {
       const bool flow = i < 50 || i > 70;
       f << i << "," << 1000000000LL + i * 16666667LL << "," << (flow ? 1 : 0) << ","
         << (flow ? 40 : 0) << ",";
-      if (flow) f << 0.01 * std::sin(i * 0.1) << "," << 0.01 * std::cos(i * 0.1) << ",0.15";
-      else f << ",,";
+      if (flow)
+        f << 0.01 * std::sin(i * 0.1) << "," << 0.01 * std::cos(i * 0.1) << ",0.15";
+      else
+        f << ",,";
       f << "\n";
     }
   }
@@ -344,14 +356,14 @@ TEST_F(Ctl, PlotFromLiveSummariesAndFromResultsCsv) {
 TEST(CtlNoDaemon, ExitsOneWithATimeoutInsteadOfHanging) {
   TempDir dir;
   const std::string none = "ipc://" + (dir.path() / "none.sock").string();
-  const auto r = run_process({STEREOFLOWCTL_PATH, "--control", none, "--pub", none,
-                              "--timeout-ms", "200", "status"},
-                             dir.path(), 20s);
+  const auto r = run_process(
+      {STEREOFLOWCTL_PATH, "--control", none, "--pub", none, "--timeout-ms", "200", "status"},
+      dir.path(), 20s);
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("TIMEOUT"), std::string::npos) << r.err;
-  const auto w = run_process({STEREOFLOWCTL_PATH, "--control", none, "--pub", none, "watch",
-                              "--seconds", "0.5"},
-                             dir.path(), 20s);
+  const auto w = run_process(
+      {STEREOFLOWCTL_PATH, "--control", none, "--pub", none, "watch", "--seconds", "0.5"},
+      dir.path(), 20s);
   EXPECT_EQ(w.exit_code, 1);
   EXPECT_NE(w.err.find("no flow summaries"), std::string::npos) << w.err;
 }

@@ -142,12 +142,14 @@ class DaemonProcess {
     control_ = "ipc://" + (dir_.path() / "control.sock").string();
     fs::create_directories(dir_.path() / "recordings");
     config_ = dir_.path() / "stereoflowd.yaml";
-    std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << control_ << "\n"
+    std::ofstream(config_) << "api:\n  pub_endpoint: " << pub_
+                           << "\n  control_endpoint: " << control_ << "\n"
                            << api_yaml << "service:\n  status_period_s: 0.25\n  recordings_dir: "
                            << (dir_.path() / "recordings").string() << "\n"
                            << snapshot_timeout_yaml() << service_yaml << extra_yaml;
     // The walking scene (pipeline depth_flow alone) has its own fps; slow motion is for pouring.
-    if (extra_yaml.find("cameras:") == std::string::npos && service_yaml.find("depth_flow") == std::string::npos)
+    if (extra_yaml.find("cameras:") == std::string::npos &&
+        service_yaml.find("depth_flow") == std::string::npos)
       std::ofstream(config_, std::ios::app) << ::stereoflow::testing::slow_cameras_yaml();
     start();
   }
@@ -189,7 +191,8 @@ class DaemonProcess {
   /// Waits until the daemon answers and has published a first update. False after `timeout`.
   bool wait_ready(std::chrono::seconds timeout = std::chrono::seconds(30)) {
     ClientOptions o = options();
-    o.request_timeout = ::stereoflow::testing::scaled(std::chrono::milliseconds(1000));  // a loaded machine answers slowly
+    o.request_timeout = ::stereoflow::testing::scaled(
+        std::chrono::milliseconds(1000));  // a loaded machine answers slowly
     o.read_retries = 0;
     Client c(o);
     const auto end = std::chrono::steady_clock::now() + ::stereoflow::testing::scaled(timeout);
@@ -214,7 +217,8 @@ class DaemonProcess {
   }
 
   /// CURVE key files for options() (and wait_ready()), for a daemon with api.security.
-  void use_keys(const std::string& server_public_key_file, const std::string& client_secret_key_file) {
+  void use_keys(const std::string& server_public_key_file,
+                const std::string& client_secret_key_file) {
     server_key_ = server_public_key_file;
     client_key_ = client_secret_key_file;
   }

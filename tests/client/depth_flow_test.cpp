@@ -150,7 +150,8 @@ TEST_F(DepthFlowDaemon, PublishesDepthFlowObjectsAndAvoidanceWithOneHeaderPerUpd
     EXPECT_GE(a.magnitude, 0.0);
   }
   // Sequences increase by one per update.
-  for (size_t i = 1; i < flows.size(); ++i) EXPECT_GT(flows[i].header.sequence, flows[i - 1].header.sequence);
+  for (size_t i = 1; i < flows.size(); ++i)
+    EXPECT_GT(flows[i].header.sequence, flows[i - 1].header.sequence);
 }
 
 TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
@@ -164,7 +165,8 @@ TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
         if (!r || !r.value()) return false;
         for (const TrackedObject& o : r.value()->objects) {
           const double speed = norm(o.velocity);
-          if (speed > 0.6 && speed < 1.8 && o.points >= 300 && o.centroid.z > 0.5 && o.centroid.z < 12) {
+          if (speed > 0.6 && speed < 1.8 && o.points >= 300 && o.centroid.z > 0.5 &&
+              o.centroid.z < 12) {
             walker = o;
             return true;
           }
@@ -207,7 +209,8 @@ TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
   ASSERT_GT(total->count, 0u);
   // Each stage of the pipeline in the same window. A status may fall between the adds of
   // one frame, hence the +-1 on the counts.
-  for (const char* name : {"disparity", "flow", "depth_flow", "ego_motion", "objects", "avoidance"}) {
+  for (const char* name :
+       {"disparity", "flow", "depth_flow", "ego_motion", "objects", "avoidance"}) {
     const LatencyStat* s = stage(std::string("depth_flow.") + name);
     ASSERT_NE(s, nullptr) << name;
     EXPECT_GT(s->count, 0u) << name;
@@ -215,7 +218,8 @@ TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
     EXPECT_LE(s->p50_ms, s->p99_ms) << name;
     EXPECT_LE(s->p99_ms, s->max_ms) << name;
   }
-  EXPECT_NEAR(static_cast<double>(stage("depth_flow.disparity")->count), static_cast<double>(total->count), 1.0);
+  EXPECT_NEAR(static_cast<double>(stage("depth_flow.disparity")->count),
+              static_cast<double>(total->count), 1.0);
   // The matchers and DIS take measurable time; the sequential stages fit in the whole call.
   EXPECT_GT(stage("depth_flow.disparity")->p50_ms, 0.0);
   EXPECT_GT(stage("depth_flow.flow")->p50_ms, 0.0);
@@ -231,7 +235,8 @@ TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
     if (!r || !r.value() || !r.value()->depth_flow.has_flow) return "";
     return r.value()->depth_flow.ego_motion_source;
   };
-  ASSERT_TRUE(eventually([&] { return source_of_latest() == "estimated"; }, 10s)) << source_of_latest();
+  ASSERT_TRUE(eventually([&] { return source_of_latest() == "estimated"; }, 10s))
+      << source_of_latest();
 
   // The scene's base drives at 0.5 m/s with 0.06 rad/s yaw; stream that twist at 20 Hz.
   std::atomic<bool> stop{false};
@@ -256,12 +261,14 @@ TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
   // The status reports how far the image refined the streamed odometry (a period with refined
   // updates; the twist is the scene's own base motion, so the corrections stay in bounds).
   EgoMotionStatus ego;
-  const bool reported = eventually([&] {
-    const auto s = c.status();
-    if (!s || s->ego_motion.refined_updates == 0) return false;
-    ego = s->ego_motion;
-    return true;
-  }, 10s);
+  const bool reported = eventually(
+      [&] {
+        const auto s = c.status();
+        if (!s || s->ego_motion.refined_updates == 0) return false;
+        ego = s->ego_motion;
+        return true;
+      },
+      10s);
   stop = true;
   streamer.join();
   EXPECT_TRUE(stream_error.empty()) << stream_error;
@@ -281,7 +288,8 @@ TEST_F(DepthFlowDaemon, StreamedOdometryIsUsedAndEstimationTakesOverWithoutIt) {
   ASSERT_TRUE(st);
   EXPECT_GE(st->odometry_samples, accepted.load());
   // Odometry stopped: newer frames are not covered, the ego-motion is estimated again.
-  EXPECT_TRUE(eventually([&] { return source_of_latest() == "estimated"; }, 10s)) << source_of_latest();
+  EXPECT_TRUE(eventually([&] { return source_of_latest() == "estimated"; }, 10s))
+      << source_of_latest();
 }
 
 TEST_F(DepthFlowDaemon, BadOdometryIsRejectedNamingTheField) {
@@ -291,7 +299,8 @@ TEST_F(DepthFlowDaemon, BadOdometryIsRejectedNamingTheField) {
     auto r = c.send_odometry({twist_at(monotonic_ns(), nan, 0)});
     ASSERT_FALSE(r);
     EXPECT_EQ(r.error().code, ErrorCode::kInvalidArgument);
-    EXPECT_EQ(r.error().field, "stream_odometry.samples[0].twist.linear_mps.x") << r.error().to_string();
+    EXPECT_EQ(r.error().field, "stream_odometry.samples[0].twist.linear_mps.x")
+        << r.error().to_string();
   }
   {
     const int64_t t = monotonic_ns();
@@ -334,24 +343,28 @@ TEST_F(DepthFlowDaemon, BadOdometryIsRejectedNamingTheField) {
 
 // The CLI's reply timeout for a snapshot (3 s), scaled like the harness's waits: a sanitizer
 // daemon waits up to service.snapshot_timeout_s (scaled too) for the next pair.
-std::string reply_timeout_ms() { return std::to_string(3000 * ::stereoflow::testing::wait_scale()); }
+std::string reply_timeout_ms() {
+  return std::to_string(3000 * ::stereoflow::testing::wait_scale());
+}
 
 TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   const auto& d = *daemon_;
-  const auto w = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "watch-objects",
-                              "--seconds", "3"},
+  const auto w = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(),
+                              "watch-objects", "--seconds", "3"},
                              d.dir(), 30s);
   ASSERT_EQ(w.exit_code, 0) << w.out << w.err;
   EXPECT_NE(w.out.find("centroid [m]"), std::string::npos) << w.out;
   EXPECT_NE(w.out.find("depth-flow seq"), std::string::npos) << w.out;
   EXPECT_NE(w.out.find("avoidance: direction"), std::string::npos) << w.out;
   // `status` shows the ego-motion line (odometry vs the image's refinement), in text and JSON.
-  const auto st = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status"}, d.dir(), 30s);
+  const auto st = run_process(
+      {STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status"}, d.dir(), 30s);
   ASSERT_EQ(st.exit_code, 0) << st.out << st.err;
   EXPECT_NE(st.out.find("ego-motion     updates "), std::string::npos) << st.out;
   EXPECT_NE(st.out.find(" refined "), std::string::npos) << st.out;
-  const auto sj = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status", "--json"},
-                              d.dir(), 30s);
+  const auto sj = run_process(
+      {STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "status", "--json"}, d.dir(),
+      30s);
   ASSERT_EQ(sj.exit_code, 0) << sj.out << sj.err;
   EXPECT_NE(sj.out.find("\"ego_motion\":{\"updates\":"), std::string::npos) << sj.out;
   EXPECT_NE(sj.out.find("\"correction_deg_max\":"), std::string::npos) << sj.out;
@@ -361,8 +374,8 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   // (no flow, no vectors): take snapshots until one shows the depth flow.
   size_t vectors = 0;
   for (int attempt = 0; attempt < 8 && vectors < 50; ++attempt) {
-    const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", reply_timeout_ms(),
-                                "snapshot", "--view", "depth-flow", png},
+    const auto s = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(),
+                                "-t", reply_timeout_ms(), "snapshot", "--view", "depth-flow", png},
                                d.dir(), 60s);
     ASSERT_EQ(s.exit_code, 0) << s.out << s.err;
     const auto at = s.out.find(" vectors");
@@ -383,8 +396,8 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
   EXPECT_GT(cv::countNonZero(ch[1] > 100), 500);
 
   // The pouring view does not exist with depth flow alone, but auto picks the depth-flow one.
-  const auto a = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t", reply_timeout_ms(),
-                              "snapshot", (d.dir() / "auto.png").string()},
+  const auto a = run_process({STEREOFLOWCTL_PATH, "--pub", d.pub(), "--control", d.control(), "-t",
+                              reply_timeout_ms(), "snapshot", (d.dir() / "auto.png").string()},
                              d.dir(), 60s);
   ASSERT_EQ(a.exit_code, 0) << a.out << a.err;
   EXPECT_NE(a.out.find("depth flow sequence"), std::string::npos) << a.out;
@@ -393,8 +406,9 @@ TEST_F(DepthFlowDaemon, CtlWatchObjectsAndTheDepthFlowSnapshot) {
 // The static variant of the walking scene (the robot drives, nobody walks) is the
 // false-positive case: the paper's target is no moving object on >= 99 % of the frames.
 TEST(DepthFlowStaticScene, ReportsNoMovingObjects) {
-  DaemonProcess d("cameras:\n  left: {scenario: walking_static}\n  right: {scenario: walking_static}\n",
-                  "  pipeline: depth_flow\n");
+  DaemonProcess d(
+      "cameras:\n  left: {scenario: walking_static}\n  right: {scenario: walking_static}\n",
+      "  pipeline: depth_flow\n");
   if (!d.skip_reason().empty()) GTEST_SKIP() << d.skip_reason();
   ASSERT_TRUE(DepthFlowDaemon::ready(d)) << d.log();
   Client c(d.options());
@@ -416,7 +430,8 @@ TEST(DepthFlowStaticScene, ReportsNoMovingObjects) {
       << d.log();
   c.unsubscribe();
   std::lock_guard lock(m);
-  EXPECT_LE(with_objects, messages / 100) << with_objects << " of " << messages << " updates reported objects";
+  EXPECT_LE(with_objects, messages / 100)
+      << with_objects << " of " << messages << " updates reported objects";
 }
 
 // Both pipelines on the pouring scene (640x480 at 60 frames/s): the depth-flow stage is far

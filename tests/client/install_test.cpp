@@ -42,7 +42,8 @@ TEST(ClientInstall, FindPackageBuildsTheExamplePlannerFromAnInstalledPrefix) {
   EXPECT_FALSE(fs::exists(prefix / "bin/stereoflowd"));
 
   // The public headers name neither ZeroMQ, protobuf nor the daemon's headers.
-  const std::regex private_include(R"(#include\s*[<"](zmq|google/protobuf|daemon/|stereoflow/v1/))");
+  const std::regex private_include(
+      R"(#include\s*[<"](zmq|google/protobuf|daemon/|stereoflow/v1/))");
   for (const auto& e : fs::directory_iterator(prefix / "include/stereoflow")) {
     const std::string text = testing::read_file(e.path());
     EXPECT_FALSE(std::regex_search(text, private_include)) << e.path();
@@ -51,10 +52,10 @@ TEST(ClientInstall, FindPackageBuildsTheExamplePlannerFromAnInstalledPrefix) {
   const fs::path example = prefix / "share/stereoflow/examples/planner";
   ASSERT_TRUE(fs::exists(example / "CMakeLists.txt"));
   const fs::path build = tmp.path() / "build";
-  const auto cfg = run_process({STEREOFLOW_CMAKE_COMMAND, "-S", example.string(), "-B",
-                                build.string(), "-DCMAKE_BUILD_TYPE=Release",
-                                "-DCMAKE_PREFIX_PATH=" + prefix.string()},
-                               tmp.path(), 180s);
+  const auto cfg =
+      run_process({STEREOFLOW_CMAKE_COMMAND, "-S", example.string(), "-B", build.string(),
+                   "-DCMAKE_BUILD_TYPE=Release", "-DCMAKE_PREFIX_PATH=" + prefix.string()},
+                  tmp.path(), 180s);
   ASSERT_EQ(cfg.exit_code, 0) << cfg.out << cfg.err;
   const auto bld = run_process({STEREOFLOW_CMAKE_COMMAND, "--build", build.string(), "-j", "2"},
                                tmp.path(), 300s);
@@ -66,9 +67,9 @@ TEST(ClientInstall, FindPackageBuildsTheExamplePlannerFromAnInstalledPrefix) {
   testing::DaemonProcess d;
   if (!d.skip_reason().empty()) GTEST_SKIP() << d.skip_reason();
   ASSERT_TRUE(d.wait_ready()) << d.log();
-  const auto run = run_process({planner.string(), "--pub", d.pub(), "--control", d.control(),
-                                "--seconds", "2"},
-                               tmp.path(), 30s);
+  const auto run =
+      run_process({planner.string(), "--pub", d.pub(), "--control", d.control(), "--seconds", "2"},
+                  tmp.path(), 30s);
   EXPECT_EQ(run.exit_code, 0) << run.out << run.err;
   EXPECT_NE(run.out.find("ROI version"), std::string::npos) << run.out;
   EXPECT_NE(run.out.find("updates received"), std::string::npos) << run.out;

@@ -23,7 +23,8 @@ bool has_color_near(const cv::Mat& img, cv::Point2d at, const cv::Scalar& c, int
       const cv::Point p(cvRound(at.x) + dx, cvRound(at.y) + dy);
       if (p.x < 0 || p.y < 0 || p.x >= img.cols || p.y >= img.rows) continue;
       const cv::Vec3b v = img.at<cv::Vec3b>(p);
-      if (std::abs(v[0] - c[0]) <= tol && std::abs(v[1] - c[1]) <= tol && std::abs(v[2] - c[2]) <= tol)
+      if (std::abs(v[0] - c[0]) <= tol && std::abs(v[1] - c[1]) <= tol &&
+          std::abs(v[2] - c[2]) <= tol)
         return true;
     }
   }
@@ -35,7 +36,8 @@ int count_color(const cv::Mat& img, const cv::Rect& roi, const cv::Scalar& c, in
   for (int y = roi.y; y < roi.y + roi.height; ++y)
     for (int x = roi.x; x < roi.x + roi.width; ++x) {
       const cv::Vec3b v = img.at<cv::Vec3b>(y, x);
-      n += std::abs(v[0] - c[0]) <= tol && std::abs(v[1] - c[1]) <= tol && std::abs(v[2] - c[2]) <= tol;
+      n += std::abs(v[0] - c[0]) <= tol && std::abs(v[1] - c[1]) <= tol &&
+           std::abs(v[2] - c[2]) <= tol;
     }
   return n;
 }
@@ -119,8 +121,8 @@ TEST(TrajectoryPlot, LinesWhereFlowGapsWhereNot) {
 }
 
 TEST(TrajectoryPlot, IsolatedSampleIsADotAndZIsOptional) {
-  std::vector<TrajectorySample> s = {{0.0, false, {}}, {1.0, true, {0.01, 0.0, 0.3}},
-                                     {2.0, false, {}}, {3.0, false, {}}};
+  std::vector<TrajectorySample> s = {
+      {0.0, false, {}}, {1.0, true, {0.01, 0.0, 0.3}}, {2.0, false, {}}, {3.0, false, {}}};
   TrajectoryPlotOptions o;
   o.plot.y_range = std::make_pair(-0.05, 0.05);
   o.include_z = false;
@@ -212,7 +214,8 @@ TEST(Snapshot, PointsAndRoiOutlineAreProjectedIntoBothImages) {
   ASSERT_TRUE(project_point(s.p_left, s.t_rectified_world, {0.05, 0, 0.5}, px));
   EXPECT_NEAR(px.x, 180, 1e-9);
   EXPECT_TRUE(has_color_near(out, cv::Point2d(180, 120) + cv::Point2d(L.left.tl()), hi, 1, 20));
-  EXPECT_TRUE(has_color_near(out, cv::Point2d(180, 120) + cv::Point2d(L.flow_left.tl()), hi, 1, 20));
+  EXPECT_TRUE(
+      has_color_near(out, cv::Point2d(180, 120) + cv::Point2d(L.flow_left.tl()), hi, 1, 20));
   // In the right image the same point is shifted by the disparity f*B/Z = 200*0.1/0.5 = 40 px.
   ASSERT_TRUE(project_point(s.p_right, s.t_rectified_world, {0.0, 0, 0.5}, px));
   EXPECT_NEAR(px.x, 120, 1e-9);

@@ -23,10 +23,10 @@ namespace {
 
 using namespace std::chrono_literals;
 using testing::DaemonProcess;
-using testing::ProcessResult;
-using testing::TempDir;
-using testing::run_process;
 using testing::eventually;
+using testing::ProcessResult;
+using testing::run_process;
+using testing::TempDir;
 namespace fs = std::filesystem;
 
 ProcessResult keygen(const fs::path& base, const fs::path& dir) {
@@ -51,18 +51,22 @@ struct Keys {
     fs::copy_file(fs::path(planner.string() + ".pub"), clients / "planner.pub");
   }
   std::string api_yaml() const {
-    return "  security:\n    server_secret_key_file: " + server.string() + ".secret\n    authorized_keys_dir: " +
-           clients.string() + "\n";
+    return "  security:\n    server_secret_key_file: " + server.string() +
+           ".secret\n    authorized_keys_dir: " + clients.string() + "\n";
   }
 };
-
 
 // Counts the status messages a client receives.
 struct StatusCounter {
   std::atomic<int> n{0};
   Result<void> subscribe(Client& c) {
-    return c.subscribe({.on_frame = {}, .on_summary = {}, .on_status = [this](const Status&) { ++n; },
-                        .on_error = {}, .on_depth_flow = {}, .on_objects = {}, .on_avoidance = {}});
+    return c.subscribe({.on_frame = {},
+                        .on_summary = {},
+                        .on_status = [this](const Status&) { ++n; },
+                        .on_error = {},
+                        .on_depth_flow = {},
+                        .on_objects = {},
+                        .on_avoidance = {}});
   }
 };
 
@@ -141,7 +145,8 @@ TEST_F(SecureDaemon, UnauthorisedClientsGetNothingAndChangeNothing) {
       {"an unauthorised key", with_keys(server_pub, keys_->stranger.string() + ".secret")},
       {"no key", with_keys("", "")},
       // The authorised client's own key, but it takes the stranger for the server.
-      {"a wrong server key", with_keys(keys_->stranger.string() + ".pub", keys_->planner.string() + ".secret")},
+      {"a wrong server key",
+       with_keys(keys_->stranger.string() + ".pub", keys_->planner.string() + ".secret")},
   };
   std::vector<std::unique_ptr<Client>> clients;
   std::vector<std::unique_ptr<StatusCounter>> counters;
@@ -163,7 +168,8 @@ TEST_F(SecureDaemon, UnauthorisedClientsGetNothingAndChangeNothing) {
   // The owner, subscribed after the intruders, receives status messages; they receive none.
   StatusCounter owner_counter;
   ASSERT_TRUE(owner_counter.subscribe(owner).ok());
-  ASSERT_TRUE(eventually([&] { return owner_counter.n >= 3; })) << "the authorised client received no status";
+  ASSERT_TRUE(eventually([&] { return owner_counter.n >= 3; }))
+      << "the authorised client received no status";
   for (size_t i = 0; i < intruders.size(); ++i)
     EXPECT_EQ(counters[i]->n.load(), 0) << intruders[i].what << " received published messages";
   const auto after = owner.status();
@@ -177,8 +183,9 @@ TEST_F(SecureDaemon, UnauthorisedClientsGetNothingAndChangeNothing) {
 }
 
 TEST_F(SecureDaemon, StereoflowctlTakesTheKeyFiles) {
-  const std::vector<std::string> base = {STEREOFLOWCTL_PATH, "--pub", daemon_->pub(), "--control", daemon_->control(),
-                                         "--timeout-ms", "700"};
+  const std::vector<std::string> base = {
+      STEREOFLOWCTL_PATH, "--pub",        daemon_->pub(), "--control",
+      daemon_->control(), "--timeout-ms", "700"};
   auto with = [&](std::vector<std::string> extra) {
     std::vector<std::string> argv = base;
     argv.insert(argv.end(), extra.begin(), extra.end());
@@ -188,8 +195,9 @@ TEST_F(SecureDaemon, StereoflowctlTakesTheKeyFiles) {
                                  keys_->planner.string() + ".secret", "status", "--json"});
   EXPECT_EQ(ok.exit_code, 0) << ok.err;
   EXPECT_NE(ok.out.find("\"pairs_per_s\""), std::string::npos) << ok.out;
-  const ProcessResult stranger = with({"--server-key", keys_->server.string() + ".pub", "--client-key",
-                                       keys_->stranger.string() + ".secret", "status"});
+  const ProcessResult stranger =
+      with({"--server-key", keys_->server.string() + ".pub", "--client-key",
+            keys_->stranger.string() + ".secret", "status"});
   EXPECT_EQ(stranger.exit_code, 1);
   EXPECT_NE(stranger.err.find("TIMEOUT"), std::string::npos) << stranger.err;
   const ProcessResult missing = with({"--server-key", "/nonexistent.pub", "--client-key",
@@ -202,29 +210,33 @@ TEST_F(SecureDaemon, StereoflowctlTakesTheKeyFiles) {
 // daemon's updates; with a stranger's key it receives none. Only what it received is asserted
 // (its PASS/FAIL verdict is about latency on this machine).
 TEST_F(SecureDaemon, StereoflowLoadtestTakesTheKeyFiles) {
-  const std::string loadtest = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflow-loadtest";
+  const std::string loadtest =
+      std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflow-loadtest";
   auto run = [&](const std::string& client_secret) {
-    return run_process({loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(), "--warmup", "0",
-                        "--seconds", "2", "--server-key", keys_->server.string() + ".pub", "--client-key",
-                        client_secret},
-                       keys_->dir.path(), ::stereoflow::testing::scaled(std::chrono::milliseconds(60000)));
+    return run_process({loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(),
+                        "--warmup", "0", "--seconds", "2", "--server-key",
+                        keys_->server.string() + ".pub", "--client-key", client_secret},
+                       keys_->dir.path(),
+                       ::stereoflow::testing::scaled(std::chrono::milliseconds(60000)));
   };
   const auto updates = [](const std::string& out) {
     const size_t at = out.find("updates received");
-    return at == std::string::npos ? -1L : std::atol(out.c_str() + at + std::strlen("updates received"));
+    return at == std::string::npos ? -1L
+                                   : std::atol(out.c_str() + at + std::strlen("updates received"));
   };
   const ProcessResult owner = run(keys_->planner.string() + ".secret");
   EXPECT_GT(updates(owner.out), 0) << owner.out << owner.err;
   const ProcessResult stranger = run(keys_->stranger.string() + ".secret");
   EXPECT_EQ(updates(stranger.out), 0) << stranger.out << stranger.err;
   EXPECT_EQ(stranger.exit_code, 1) << "a loadtest that received nothing must FAIL";
-  const ProcessResult missing = run_process({loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(),
-                                             "--server-key", "/nonexistent.pub", "--client-key",
-                                             keys_->planner.string() + ".secret"},
-                                            keys_->dir.path());
+  const ProcessResult missing = run_process(
+      {loadtest, "--pub", daemon_->pub(), "--control", daemon_->control(), "--server-key",
+       "/nonexistent.pub", "--client-key", keys_->planner.string() + ".secret"},
+      keys_->dir.path());
   EXPECT_EQ(missing.exit_code, 2);
   EXPECT_NE(missing.err.find("/nonexistent.pub"), std::string::npos) << missing.err;
-  const ProcessResult alone = run_process({loadtest, "--server-key", keys_->server.string() + ".pub"}, keys_->dir.path());
+  const ProcessResult alone =
+      run_process({loadtest, "--server-key", keys_->server.string() + ".pub"}, keys_->dir.path());
   EXPECT_EQ(alone.exit_code, 2) << "keys without the endpoints to attach to";
 }
 
@@ -249,8 +261,10 @@ ProcessResult check(const TempDir& dir, const std::string& api_yaml, bool start)
   const fs::path cfg = dir.path() / "stereoflowd.yaml";
   std::ofstream(cfg) << "api:\n" << api_yaml;
   std::vector<std::string> argv = {STEREOFLOWD_PATH};
-  if (start) argv.insert(argv.end(), {"--config", cfg.string()});
-  else argv.insert(argv.end(), {"--check-config", cfg.string()});
+  if (start)
+    argv.insert(argv.end(), {"--config", cfg.string()});
+  else
+    argv.insert(argv.end(), {"--check-config", cfg.string()});
   return run_process(argv, dir.path(), 30s);
 }
 
@@ -263,9 +277,12 @@ TEST(SecurityConfig, AnEndpointOtherHostsReachNeedsKeysLoopbackDoesNot) {
       {"  pub_endpoint: tcp://localhost:15555\n  control_endpoint: tcp://[::1]:15556\n", 0, ""},
       {"  pub_endpoint: tcp://0.0.0.0:15555\n  control_endpoint: tcp://127.0.0.1:15556\n", 2,
        "api.pub_endpoint"},
-      {"  pub_endpoint: tcp://127.0.0.1:15555\n  control_endpoint: tcp://*:15556\n", 2, "api.control_endpoint"},
-      {"  pub_endpoint: tcp://192.168.1.5:15555\n  control_endpoint: tcp://eth0:15556\n", 2, "stereoflowctl keygen"},
-      {"  pub_endpoint: tcp://0.0.0.0:15555\n  control_endpoint: tcp://0.0.0.0:15556\n" + sec, 0, ""},
+      {"  pub_endpoint: tcp://127.0.0.1:15555\n  control_endpoint: tcp://*:15556\n", 2,
+       "api.control_endpoint"},
+      {"  pub_endpoint: tcp://192.168.1.5:15555\n  control_endpoint: tcp://eth0:15556\n", 2,
+       "stereoflowctl keygen"},
+      {"  pub_endpoint: tcp://0.0.0.0:15555\n  control_endpoint: tcp://0.0.0.0:15556\n" + sec, 0,
+       ""},
       {"  security:\n    server_secret_key_file: " + (dir.path() / "missing.secret").string() +
            "\n    authorized_keys_dir: " + keys.clients.string() + "\n",
        2, "missing.secret"},

@@ -21,8 +21,8 @@ TEST(Avoidance, PushesAwayFromAnObstacleInTheGroundPlane) {
   // Obstacle ahead and to the right (x > 0), slightly below the camera.
   av.process({cell({1.0f, 0.5f, 2.0f})}, 1000, 1.0 / 30.0, r);
   EXPECT_GT(r.potential, 0.f);
-  EXPECT_LT(r.direction[0], 0.f);  // go left
-  EXPECT_LT(r.direction[2], 0.f);  // and back
+  EXPECT_LT(r.direction[0], 0.f);           // go left
+  EXPECT_LT(r.direction[2], 0.f);           // and back
   EXPECT_NEAR(r.direction[1], 0.f, 1e-6f);  // stays in the ground plane
   EXPECT_NEAR(cv::norm(r.direction), 1.0, 1e-5);
   // The paper's potential: count/area / (1 + dist).

@@ -21,11 +21,11 @@ namespace stereoflow::testing {
 
 struct Cup {
   cv::Vec3d base_m{0.01, -0.005, 0.0};  ///< centre of the cup's base
-  double tilt_deg = 0;                   ///< tilt about world x (a cup on a wedge)
-  double radius_m = 0.05;                ///< outer radius of the rim
-  double wall_m = 0.002;                 ///< wall thickness: inner radius = radius - wall
+  double tilt_deg = 0;                  ///< tilt about world x (a cup on a wedge)
+  double radius_m = 0.05;               ///< outer radius of the rim
+  double wall_m = 0.002;                ///< wall thickness: inner radius = radius - wall
   double height_m = 0.09;
-  double fill_m = 0.03;                  ///< liquid (or bottom) surface height inside
+  double fill_m = 0.03;  ///< liquid (or bottom) surface height inside
   // Albedos in [0, 1].
   double outer_albedo = 0.75, rim_albedo = 0.8, inner_albedo = 0.45, liquid_albedo = 0.2;
   /// Printed outer wall: vertical colour blocks and a dark band just below the rim (a
@@ -79,8 +79,10 @@ struct Cup {
       const double tt = (height_m - o[2]) / d[2];
       if (tt > 0 && tt < best) {
         const double rho = std::hypot(o[0] + tt * d[0], o[1] + tt * d[1]);
-        if (rho <= radius_m && rho >= ri) best = tt, what = 2;
-        else if (rho < ri && d[2] < 0) t_open = tt;
+        if (rho <= radius_m && rho >= ri)
+          best = tt, what = 2;
+        else if (rho < ri && d[2] < 0)
+          t_open = tt;
       }
     }
     if (t_open > 0 && t_open < best) {
@@ -100,7 +102,8 @@ struct Cup {
       } else {
         best = tf;
         const cv::Vec3d p = o + tf * d;
-        shade = 255 * liquid_albedo * (0.35 + 0.65 * std::max(0.0, l[2])) + 6 * std::sin(200 * p[0]);
+        shade =
+            255 * liquid_albedo * (0.35 + 0.65 * std::max(0.0, l[2])) + 6 * std::sin(200 * p[0]);
       }
     }
     if (what == 0) return false;
@@ -137,7 +140,8 @@ struct CupScene {
 
   CupScene() { set_camera(cv::Vec3d(0.02, -0.33, 0.42), cv::Vec3d(0.0, 0.0, 0.06), 420, 0.096); }
 
-  void set_camera(const cv::Vec3d& pos, const cv::Vec3d& target, double focal_px, double baseline_m) {
+  void set_camera(const cv::Vec3d& pos, const cv::Vec3d& target, double focal_px,
+                  double baseline_m) {
     calib.image_size = {640, 480};
     calib.K1 = calib.K2 = cv::Matx33d(focal_px, 0, 320, 0, focal_px, 240, 0, 0, 1);
     // A slightly non-parallel rig so that R1 is not the identity.
@@ -155,7 +159,8 @@ struct CupScene {
   }
 
   double table_albedo(double x, double y) const {
-    if (mat && std::abs(x - mat_centre_m[0]) < mat_half_m && std::abs(y - mat_centre_m[1]) < mat_half_m) {
+    if (mat && std::abs(x - mat_centre_m[0]) < mat_half_m &&
+        std::abs(y - mat_centre_m[1]) < mat_half_m) {
       const double dx = x - mat_centre_m[0], dy = y - mat_centre_m[1];
       if (ring_radius_m > 0 && std::abs(std::hypot(dx, dy) - ring_radius_m) < 0.003) return 0.08;
       return std::sin(2 * CV_PI * (dx + 0.4 * dy) / 0.012) > 0 ? 0.85 : 0.15;  // stripes
@@ -167,7 +172,8 @@ struct CupScene {
         return 0.22 + 0.06 * std::sin(60 * x + 5 * std::sin(31 * y)) * std::cos(17 * y);
       case Table::kChecker:
       default: {
-        const double checker = std::sin(2 * CV_PI * x / 0.03) * std::sin(2 * CV_PI * y / 0.03) > 0 ? 0.1 : -0.1;
+        const double checker =
+            std::sin(2 * CV_PI * x / 0.03) * std::sin(2 * CV_PI * y / 0.03) > 0 ? 0.1 : -0.1;
         return 0.47 + checker + 0.1 * std::sin(41 * x + 3 * std::sin(23 * y)) * std::cos(37 * y) +
                0.06 * std::sin(97 * x * y + 13 * x);
       }
@@ -211,7 +217,8 @@ struct CupScene {
             const cv::Vec3d dr((u - 0.25 + 0.5 * sx - cx) / f, (v - 0.25 + 0.5 * sy - cy) / f, 1.0);
             sum += shade(origin, R_world_rect * dr);
           }
-        img.at<uchar>(v, u) = cv::saturate_cast<uchar>(sum / 4 + (noise_sigma > 0 ? noise(rng) : 0.0));
+        img.at<uchar>(v, u) =
+            cv::saturate_cast<uchar>(sum / 4 + (noise_sigma > 0 ? noise(rng) : 0.0));
       }
     return img;
   }
@@ -224,7 +231,9 @@ struct CupScene {
 /// azimuth, focal 300–520 px, baseline 6–12 cm. Cup 0 is the one to fit.
 inline CupScene random_cup_scene(uint32_t seed) {
   std::mt19937 rng(seed * 7919u + 17u);
-  auto U = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
+  auto U = [&](double lo, double hi) {
+    return std::uniform_real_distribution<double>(lo, hi)(rng);
+  };
   CupScene s;
   Cup& c = s.cups[0];
   c.radius_m = U(0.035, 0.065);
@@ -254,12 +263,15 @@ inline CupScene random_cup_scene(uint32_t seed) {
   const double mat_dir = U(0.0, 2 * CV_PI);
   s.mat_half_m = U(0.04, 0.07);
   const double mat_dist = c.radius_m + s.mat_half_m + U(0.005, 0.03);
-  s.mat_centre_m = {c.base_m[0] + mat_dist * std::cos(mat_dir), c.base_m[1] + mat_dist * std::sin(mat_dir)};
+  s.mat_centre_m = {c.base_m[0] + mat_dist * std::cos(mat_dir),
+                    c.base_m[1] + mat_dist * std::sin(mat_dir)};
   s.ring_radius_m = U(0.0, 1.0) < 0.6 ? c.radius_m * U(0.9, 1.1) : 0.0;
   s.ring_radius_m = std::min(s.ring_radius_m, s.mat_half_m - 0.004);
   s.light = cv::normalize(cv::Vec3d(U(-0.5, 0.5), U(-0.5, 0.5), 1.0));
-  const double dist = U(0.35, 0.6), elev = U(35.0, 70.0) * CV_PI / 180, az = U(-40.0, 40.0) * CV_PI / 180;
-  const cv::Vec3d target = c.rim_centre() + cv::Vec3d(U(-0.02, 0.02), U(-0.02, 0.02), U(-0.03, 0.0));
+  const double dist = U(0.35, 0.6), elev = U(35.0, 70.0) * CV_PI / 180,
+               az = U(-40.0, 40.0) * CV_PI / 180;
+  const cv::Vec3d target =
+      c.rim_centre() + cv::Vec3d(U(-0.02, 0.02), U(-0.02, 0.02), U(-0.03, 0.0));
   const cv::Vec3d pos = target + dist * cv::Vec3d(std::sin(az) * std::cos(elev),
                                                   -std::cos(az) * std::cos(elev), std::sin(elev));
   s.set_camera(pos, target, U(300.0, 520.0), U(0.06, 0.12));
@@ -275,7 +287,8 @@ inline cv::Matx44d perturbed_start(const cv::Matx44d& T, uint32_t k, double shif
   const cv::Vec3d ax = cv::normalize(cv::Vec3d(n(rng), n(rng), 0.0));
   cv::Matx33d dR;
   cv::Rodrigues(ax * (tilt_deg * CV_PI / 180.0), dR);
-  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
+  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1),
+                      T(2, 2));
   const cv::Matx33d Rn = dR * R;
   const cv::Vec3d t = cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)) + dir * shift_m;
   return {Rn(0, 0), Rn(0, 1), Rn(0, 2), t[0], Rn(1, 0), Rn(1, 1), Rn(1, 2), t[1],

@@ -26,8 +26,10 @@ cv::Mat texture(int seed) {
 // between frames (a lateral walker filling the view), the rig is still.
 void pair(const cv::Mat& tex, double shift_px, cv::Mat& left, cv::Mat& right) {
   cv::Mat l, r;
-  cv::warpAffine(tex, l, cv::Matx23d(1, 0, shift_px, 0, 1, 0), tex.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
-  cv::warpAffine(tex, r, cv::Matx23d(1, 0, shift_px - 16.0, 0, 1, 0), tex.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  cv::warpAffine(tex, l, cv::Matx23d(1, 0, shift_px, 0, 1, 0), tex.size(), cv::INTER_CUBIC,
+                 cv::BORDER_REFLECT);
+  cv::warpAffine(tex, r, cv::Matx23d(1, 0, shift_px - 16.0, 0, 1, 0), tex.size(), cv::INTER_CUBIC,
+                 cv::BORDER_REFLECT);
   left = l(cv::Rect(32, 0, 320, 240)).clone();
   right = r(cv::Rect(32, 0, 320, 240)).clone();
 }
@@ -110,7 +112,8 @@ void expect_same_mat(const cv::Mat& a, const cv::Mat& b, const char* what, int f
   if (a.empty()) return;
   // NORM_INF of the bitwise difference would hide NaN; compare bytes.
   for (int v = 0; v < a.rows; ++v)
-    ASSERT_EQ(std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()), 0) << what << " frame " << frame << " row " << v;
+    ASSERT_EQ(std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()), 0)
+        << what << " frame " << frame << " row " << v;
 }
 
 // The default runs disparity and flow concurrently (and each of them its two passes); the
@@ -126,7 +129,8 @@ TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
   const cv::Mat tex = texture(3);
   const bool odometry = GetParam() == EgoMotion::Source::kOdometry;
   Odometry still;
-  for (int i = 0; i < 50; ++i) still.add_pose(1'000'000'000LL + i * 33'333'333LL, cv::Matx44d::eye());
+  for (int i = 0; i < 50; ++i)
+    still.add_pose(1'000'000'000LL + i * 33'333'333LL, cv::Matx44d::eye());
   DepthFlowPipeline::Params p;
   p.ego_motion.source = GetParam();
   p.ego_motion.refine_odometry = false;
@@ -174,7 +178,8 @@ TEST_P(DepthFlowPipelineParallel, ParallelStagesEqualSerial) {
 }
 
 INSTANTIATE_TEST_SUITE_P(EgoSources, DepthFlowPipelineParallel,
-                         ::testing::Values(EgoMotion::Source::kOdometry, EgoMotion::Source::kEstimated));
+                         ::testing::Values(EgoMotion::Source::kOdometry,
+                                           EgoMotion::Source::kEstimated));
 
 // The matcher searches the working range [min_depth_m, max_depth_m] of the rig by default:
 // d = f B / z at both ends, the span rounded up to a multiple of 16; explicit values stay.

@@ -29,7 +29,7 @@ TEST(DepthFlow, TriangulatesBothEndpointsForApproachingPlane) {
 
 TEST(DepthFlow, LateralMotionFromFlow) {
   const cv::Size size(320, 240);
-  cv::Mat d(size, CV_32F, cv::Scalar(20.0));  // 2.5 m
+  cv::Mat d(size, CV_32F, cv::Scalar(20.0));            // 2.5 m
   cv::Mat flow(size, CV_32FC2, cv::Scalar(-4.0, 0.0));  // content moved +4 px
   DepthFlow df(kGeom);
   DepthFlowField out;
@@ -76,12 +76,12 @@ TEST(DepthFlow, ConsistencyMasksPropagate) {
   const cv::Size size(64, 48);
   cv::Mat d(size, CV_32F, cv::Scalar(20.0));
   cv::Mat d_prev = d.clone();
-  d.at<float>(10, 10) = kInvalidDisparity;      // left-right check failed at t
-  d_prev.at<float>(20, 20) = kInvalidDisparity; // ... at t-1
-  d_prev.at<float>(30, 30) = 2.0f;              // implausible jump (18 px)
+  d.at<float>(10, 10) = kInvalidDisparity;       // left-right check failed at t
+  d_prev.at<float>(20, 20) = kInvalidDisparity;  // ... at t-1
+  d_prev.at<float>(30, 30) = 2.0f;               // implausible jump (18 px)
   cv::Mat flow(size, CV_32FC2, cv::Scalar(0, 0));
   cv::Mat fvalid(size, CV_8UC1, cv::Scalar(255));
-  fvalid.at<uint8_t>(40, 40) = 0;               // forward-backward check failed
+  fvalid.at<uint8_t>(40, 40) = 0;  // forward-backward check failed
   DepthFlow df(kGeom);
   DepthFlowField out;
   df.process(d, d_prev, flow, fvalid, 0.1, out);

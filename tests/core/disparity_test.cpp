@@ -192,8 +192,9 @@ TEST(Disparity, LeftRightCheckFollowsTheRule) {
       float expect = d;
       if (is_valid_disparity(d)) {
         const long ur = std::lround(static_cast<float>(u) - d);
-        const bool ok = ur >= 0 && ur < raw.cols && is_valid_disparity(dr.at<float>(v, static_cast<int>(ur))) &&
-                        std::fabs(d - dr.at<float>(v, static_cast<int>(ur))) <= p.left_right_max_diff_px;
+        const bool ok =
+            ur >= 0 && ur < raw.cols && is_valid_disparity(dr.at<float>(v, static_cast<int>(ur))) &&
+            std::fabs(d - dr.at<float>(v, static_cast<int>(ur))) <= p.left_right_max_diff_px;
         if (!ok) {
           expect = kInvalidDisparity;
           ++rejected;
@@ -205,8 +206,8 @@ TEST(Disparity, LeftRightCheckFollowsTheRule) {
 }
 
 // The left-right margin: with the explicit check 255 * (1 - |d_L - d_R| / limit) at every
-// valid pixel (right pixel u - d rounded; at least 1) and 0 where invalid; with the matcher's own check 0
-// where invalid (and only there) and full on the square's fronto-parallel interior.
+// valid pixel (right pixel u - d rounded; at least 1) and 0 where invalid; with the matcher's own
+// check 0 where invalid (and only there) and full on the square's fronto-parallel interior.
 TEST(Disparity, LeftRightMarginFollowsTheRule) {
   cv::Mat left, right;
   occlusion_pair(left, right);
@@ -249,7 +250,8 @@ TEST(Disparity, BadInputThrows) {
   cv::Mat out;
   EXPECT_THROW(d.process(cv::Mat(), cv::Mat(), out), InputError);
   EXPECT_THROW(d.process(cv::Mat(240, 320, CV_8UC1), cv::Mat(240, 300, CV_8UC1), out), InputError);
-  EXPECT_THROW(d.process(cv::Mat(240, 320, CV_16UC1), cv::Mat(240, 320, CV_16UC1), out), InputError);
+  EXPECT_THROW(d.process(cv::Mat(240, 320, CV_16UC1), cv::Mat(240, 320, CV_16UC1), out),
+               InputError);
   Disparity::Params p;
   p.num_disparities = 20;
   EXPECT_THROW(Disparity{p}, InputError);

@@ -61,7 +61,8 @@ void paint_container(cv::Mat& f, cv::Point2d spout, double tilt_deg, double gray
   std::vector<cv::Point> poly;
   for (const cv::Point2d& q : corners) {
     const double x = spout.x + c * q.x - s * q.y, y = spout.y + s * q.x + c * q.y;
-    poly.emplace_back(static_cast<int>(std::lround(x * (1 << kShift))), static_cast<int>(std::lround(y * (1 << kShift))));
+    poly.emplace_back(static_cast<int>(std::lround(x * (1 << kShift))),
+                      static_cast<int>(std::lround(y * (1 << kShift))));
   }
   cv::fillConvexPoly(f, poly, cv::Scalar(gray), cv::LINE_AA, kShift);
 }
@@ -69,7 +70,8 @@ void paint_container(cv::Mat& f, cv::Point2d spout, double tilt_deg, double gray
 // A stream from `spout`: parcels emitted every 1/1200 s with horizontal speed vx (m/s) fall
 // under gravity; each carries the brightness of its emission time (a varicose texture).
 // Parcels emitted after s_end (s) are not there: the pour stopped, its tail falls away.
-void paint_stream(cv::Mat& f, int frame, cv::Point2d spout, double vx, double radius, double s_end = 1e9) {
+void paint_stream(cv::Mat& f, int frame, cv::Point2d spout, double vx, double radius,
+                  double s_end = 1e9) {
   const double t = frame / kFps;
   for (int k = 0; k < 600; ++k) {
     const double tau = k / 1200.0;  // age of the parcel
@@ -77,18 +79,19 @@ void paint_stream(cv::Mat& f, int frame, cv::Point2d spout, double vx, double ra
     if (s > s_end) continue;
     const double x = spout.x + vx * tau * kPxPerM, y = spout.y + 0.5 * kG * tau * tau * kPxPerM;
     if (y > f.rows + 4) break;
-    const double b = 90 + 45 * std::sin(2 * CV_PI * 37 * s) + 30 * std::sin(2 * CV_PI * 91 * s + 1) +
-                     20 * std::sin(2 * CV_PI * 173 * s + 2);
-    cv::circle(f, cv::Point(static_cast<int>(std::lround(x * 16)), static_cast<int>(std::lround(y * 16))),
-               static_cast<int>(radius * 16), cv::Scalar(b), cv::FILLED, cv::LINE_AA, 4);
+    const double b = 90 + 45 * std::sin(2 * CV_PI * 37 * s) +
+                     30 * std::sin(2 * CV_PI * 91 * s + 1) + 20 * std::sin(2 * CV_PI * 173 * s + 2);
+    cv::circle(
+        f, cv::Point(static_cast<int>(std::lround(x * 16)), static_cast<int>(std::lround(y * 16))),
+        static_cast<int>(radius * 16), cv::Scalar(b), cv::FILLED, cv::LINE_AA, 4);
   }
 }
 
 struct Counts {
-  int frames = 0;            // frames with any motion in `recent`
-  long pixels = 0;           // motion pixels in `recent` over the run
-  long inside = 0;           // ...inside `region`
-  int frames_region = 0;     // frames with at least min_px motion pixels inside `region`
+  int frames = 0;         // frames with any motion in `recent`
+  long pixels = 0;        // motion pixels in `recent` over the run
+  long inside = 0;        // ...inside `region`
+  int frames_region = 0;  // frames with at least min_px motion pixels inside `region`
 };
 
 Counts run(Pour& scene, const FlowMask::Params& p, int frames, cv::Rect region = {}, int min_px = 1,
@@ -173,8 +176,8 @@ TEST(FallingTexture, RejectsAVibratingHighContrastEdge) {
     cv::rectangle(f, cv::Rect(100, 0, 120, 240), cv::Scalar(235), cv::FILLED);
     const int s = 16;
     cv::rectangle(f, cv::Point(static_cast<int>((140 + dx) * s), static_cast<int>((20 + dy) * s)),
-                  cv::Point(static_cast<int>((180 + dx) * s), static_cast<int>((220 + dy) * s)), cv::Scalar(15),
-                  cv::FILLED, cv::LINE_AA, 4);
+                  cv::Point(static_cast<int>((180 + dx) * s), static_cast<int>((220 + dy) * s)),
+                  cv::Scalar(15), cv::FILLED, cv::LINE_AA, 4);
   };
   const Counts off = run(scene, with_fall(false), 100);
   const Counts on = run(scene, with_fall(true), 100);

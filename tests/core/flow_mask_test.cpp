@@ -76,8 +76,8 @@ struct Scene {
   double flicker = 0.0;       // uniform gain in [1 - f, 1 + f]
   int band_x = 150, band_w = 0;
   double band_speed = 0;
-  double band_lo = 40, band_hi = 220;  // band texture range
-  double band_sigma = 3.0;             // band texture smoothness, px
+  double band_lo = 40, band_hi = 220;              // band texture range
+  double band_sigma = 3.0;                         // band texture smoothness, px
   double bg_lo = 50, bg_hi = 200, bg_sigma = 1.5;  // background texture range and smoothness
   uint64_t seed = 1;
   // Optional: draws into frame i (CV_32F, before flicker and noise); (sx, sy) is the frame's
@@ -89,7 +89,8 @@ struct Scene {
   void init() {
     rng = cv::RNG(seed);
     background = texture({size.width + 16, size.height + 16}, bg_sigma, bg_lo, bg_hi, seed + 1);
-    band_tex = texture({std::max(band_w, 1), size.height * 40}, band_sigma, band_lo, band_hi, seed + 2);
+    band_tex =
+        texture({std::max(band_w, 1), size.height * 40}, band_sigma, band_lo, band_hi, seed + 2);
   }
   cv::Mat frame(int i) {
     const double sx = rng.gaussian(vibration_px), sy = rng.gaussian(vibration_px);
@@ -99,7 +100,8 @@ struct Scene {
     if (band_w > 0) {
       const int off = static_cast<int>(band_tex.rows - size.height - 1 -
                                        std::fmod(band_speed * i, band_tex.rows - size.height - 1));
-      band_tex(cv::Rect(0, off, band_w, size.height)).copyTo(f(cv::Rect(band_x, 0, band_w, size.height)));
+      band_tex(cv::Rect(0, off, band_w, size.height))
+          .copyTo(f(cv::Rect(band_x, 0, band_w, size.height)));
     }
     if (paint) paint(f, i, sx, sy);
     const double gain = 1.0 + rng.uniform(-flicker, flicker);
@@ -112,7 +114,9 @@ struct Scene {
   }
 };
 
-int count_in(const cv::Mat& m, cv::Rect r) { return cv::countNonZero(m(r & cv::Rect({}, m.size()))); }
+int count_in(const cv::Mat& m, cv::Rect r) {
+  return cv::countNonZero(m(r & cv::Rect({}, m.size())));
+}
 
 // ---- binary filters equal OpenCV's ----
 TEST(BinaryMorphology, MatchesOpenCV) {
@@ -336,7 +340,8 @@ TEST(FlowMask, SustainedChangeFindsAStreamBelowThePerFrameThreshold) {
     if (i < 8) continue;  // the ring fills first
     in_with += count_in(wo.recent, band);
     in_without += count_in(oo.recent, band);
-    out_with += cv::countNonZero(wo.recent) - count_in(wo.recent, cv::Rect(a.band_x - 3, 0, a.band_w + 6, a.size.height));
+    out_with += cv::countNonZero(wo.recent) -
+                count_in(wo.recent, cv::Rect(a.band_x - 3, 0, a.band_w + 6, a.size.height));
   }
   EXPECT_GT(in_with, 2 * in_without + band.area()) << "the sustained cue must add most of the band";
   EXPECT_GT(in_with, 16 * band.area() / 4) << "at least a quarter of the band per frame";
@@ -353,7 +358,8 @@ Scene swinging_stream(const cv::Mat& tex) {
   s.vibration_px = 0.2;
   s.paint = [&tex](cv::Mat& f, int i, double, double) {
     const int off = tex.rows - 241 - (15 * i) % (tex.rows - 241);
-    tex(cv::Rect(0, off, kSwingW, 240)).copyTo(f(cv::Rect(kSwingX0 + kSwingStep * i, 0, kSwingW, 240)));
+    tex(cv::Rect(0, off, kSwingW, 240))
+        .copyTo(f(cv::Rect(kSwingX0 + kSwingStep * i, 0, kSwingW, 240)));
   };
   s.init();
   return s;
@@ -394,7 +400,8 @@ void recent_holds_no_trail(bool hold) {
   // hold variant rests on the absolute bounds below (without its background-frame count the
   // hold kept 27245 trail positions here).
   if (!hold) {
-    EXPECT_GT(trail_old, frames * band_area) << "the sustained cue should leave a trail (else the test is weak)";
+    EXPECT_GT(trail_old, frames * band_area)
+        << "the sustained cue should leave a trail (else the test is weak)";
   }
   // Measured (seed 1): 151281 trail pixels before, 1377 with the default (stray pixels at the
   // trail's near edge), the stream itself in every frame.
@@ -486,7 +493,8 @@ TEST(FlowMask, SustainedLengthTestRemovesTheNoiseClustersTheMeanTestLetsThrough)
     }
     return recent;
   };
-  EXPECT_GT(false_pixels(0), 0) << "without the length test the default mean threshold lets noise through (else this test is weak)";
+  EXPECT_GT(false_pixels(0), 0) << "without the length test the default mean threshold lets noise "
+                                   "through (else this test is weak)";
   EXPECT_EQ(false_pixels(FlowMask::Params{}.change.sustain_min_length_px), 0);
 }
 
@@ -591,7 +599,8 @@ Scene smooth_background_scene(uint64_t seed) {
   return s;
 }
 
-RigidRun run_rigid(const std::function<void(cv::Mat&, int)>& paint, cv::Rect area, bool smooth_background,
+RigidRun run_rigid(const std::function<void(cv::Mat&, int)>& paint, cv::Rect area,
+                   bool smooth_background,
                    const FlowMask::Params& def_params = FlowMask::Params{}) {
   Scene s = smooth_background ? smooth_background_scene(11) : static_noisy_scene(11);
   s.paint = [&paint](cv::Mat& f, int i, double, double) { paint(f, i); };
@@ -628,15 +637,19 @@ TEST(FlowMask, DefaultRejectsATexturedObjectMovingRigidlyInAnyDirection) {
       {"sideways", [](int i) { return cv::Point(100 + i, 80); }},
       {"down", [](int i) { return cv::Point(120, 60 + i); }},
       {"up", [](int i) { return cv::Point(120, 110 - i); }},
-      {"shaken", [](int i) {
-         return cv::Point(120 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))), 80);
+      {"shaken",
+       [](int i) {
+         return cv::Point(120 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))),
+                          80);
        }},
   };
   for (const bool smooth : {false, true}) {
     for (const Case& c : cases) {
-      const RigidRun r = run_rigid([&](cv::Mat& f, int i) { box.copyTo(f(cv::Rect(c.at(i), box.size()))); },
-                                   cv::Rect(80, 40, 140, 160), smooth);
-      EXPECT_GT(r.without, 20 * 100) << c.name << smooth << ": the box's motion is visible to the change cue";
+      const RigidRun r =
+          run_rigid([&](cv::Mat& f, int i) { box.copyTo(f(cv::Rect(c.at(i), box.size()))); },
+                    cv::Rect(80, 40, 140, 160), smooth);
+      EXPECT_GT(r.without, 20 * 100)
+          << c.name << smooth << ": the box's motion is visible to the change cue";
       EXPECT_LT(r.with_rejection, r.without / 20) << c.name << smooth;
     }
   }
@@ -655,11 +668,13 @@ Scene whipping_stream(const cv::Mat& tex, int x0) {
     for (int y = 0; y < f.rows; ++y) {
       float* r = f.ptr<float>(y);
       const float* t = tex.ptr<float>(off + y);
-      for (int x = std::max(0, static_cast<int>(cx) - 14); x < std::min(f.cols, static_cast<int>(cx) + 15); ++x) {
+      for (int x = std::max(0, static_cast<int>(cx) - 14);
+           x < std::min(f.cols, static_cast<int>(cx) + 15); ++x) {
         // Coverage of [cx − 7, cx + 7] with 2 px ramps at the sides.
         const double d = std::abs(x + 0.5 - cx);
         const double c = std::clamp((9.0 - d) / 4.0, 0.0, 1.0);
-        r[x] = static_cast<float>(r[x] + c * (0.6 * (215.0 - r[x]) + t[x - static_cast<int>(cx) + 14]));
+        r[x] = static_cast<float>(r[x] +
+                                  c * (0.6 * (215.0 - r[x]) + t[x - static_cast<int>(cx) + 14]));
       }
     }
   };
@@ -683,7 +698,9 @@ TEST(FlowMask, RigidTestKeepsTheStreamBelowAShakenTexturedBox) {
   const cv::Mat tex = texture({29, 240 * 40}, 1.0, 0, 40, 31);
   Scene s = smooth_background_scene(13);
   const int x0 = 160;
-  auto box_x = [](int i) { return 130 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0))); };
+  auto box_x = [](int i) {
+    return 130 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0)));
+  };
   s.paint = [&](cv::Mat& f, int i, double, double) {
     const int off = tex.rows - 241 - (12 * i) % (tex.rows - 241);
     for (int y = 50; y < f.rows; ++y) {
@@ -719,7 +736,8 @@ TEST(FlowMask, RigidTestKeepsTheStreamBelowAShakenTexturedBox) {
   EXPECT_GT(top_plain, 34 * 50) << "the stream's top is visible to the change cue";
   // Measured (seed 13): 7232 of the 9450 motion pixels of the stream's top left; 4659 when every
   // ring block was held.
-  ::testing::Test::RecordProperty("stream_top_kept", std::to_string(top_def) + " of " + std::to_string(top_plain));
+  ::testing::Test::RecordProperty("stream_top_kept",
+                                  std::to_string(top_def) + " of " + std::to_string(top_plain));
   EXPECT_GT(top_def, top_plain * 2 / 3) << "the stream's top is kept";
 }
 
@@ -744,7 +762,8 @@ TEST(FlowMask, RigidTestDoesNotSuppressAWhippingStream) {
   }
   // Measured (seed 12): the old test held 477952 px of the swept band over the 50 frames and
   // left 103 motion pixels in it; the default holds none and leaves 178984.
-  EXPECT_GT(held_old, 50L * 64) << "the old rigid test takes the stream for a rigid object (else the test is weak)";
+  EXPECT_GT(held_old, 50L * 64)
+      << "the old rigid test takes the stream for a rigid object (else the test is weak)";
   EXPECT_EQ(held_def, 0) << "the stream's blocks are not held as rigid motion";
   EXPECT_GT(at_def, at_old + at_old / 4) << "so the stream's positions are kept";
 }
@@ -752,7 +771,9 @@ TEST(FlowMask, RigidTestDoesNotSuppressAWhippingStream) {
 // An untextured dark 30 px bar (the robot's arm) in front of the smoother background, moving
 // sideways (shaken, ±6 px at 3.5 Hz) or down 1 px a frame.
 TEST(FlowMask, RigidTestOnAnUntexturedArm) {
-  auto bar = [](cv::Mat& f, cv::Point at) { f(cv::Rect(at, cv::Size(30, 150)) & cv::Rect({}, f.size())).setTo(40.0); };
+  auto bar = [](cv::Mat& f, cv::Point at) {
+    f(cv::Rect(at, cv::Size(30, 150)) & cv::Rect({}, f.size())).setTo(40.0);
+  };
   FlowMask::Params old_params;
   old_params.change.rigid_min_isotropy = 0;
   const cv::Rect area(90, 0, 150, 240);
@@ -765,7 +786,8 @@ TEST(FlowMask, RigidTestOnAnUntexturedArm) {
   // stream's sides (RigidTestDoesNotSuppressAWhippingStream) and no longer rejects. (In the
   // pipeline the image ROI, a cone below the spout, and the planner's exclusion volumes keep
   // the arm out: docs/algorithms/flow_detection.md step 6.)
-  const RigidRun side_def = run_rigid(sideways, area, true), side_old = run_rigid(sideways, area, true, old_params);
+  const RigidRun side_def = run_rigid(sideways, area, true),
+                 side_old = run_rigid(sideways, area, true, old_params);
   // Measured (seed 11): the old test held 153472 px of it and left 12590 of 37337 motion
   // pixels; the default holds 20800 (groups that take in its ends) and leaves 32073.
   EXPECT_GT(side_old.held, 0) << "the old test rejected the arm (else the test is weak)";
@@ -823,13 +845,15 @@ TEST(StreamHold, KeepsAStillStreamUntilItLeaves) {
       // At least one of the band's three columns, whole.
       held_frames += count_in(wo.recent, band) > band.area() / 3;
       unheld_frames += count_in(oo.recent, band) > band.area() / 3;
-      away += cv::countNonZero(wo.recent) - count_in(wo.recent, cv::Rect(145, 0, 13, a.size.height));
+      away +=
+          cv::countNonZero(wo.recent) - count_in(wo.recent, cv::Rect(145, 0, 13, a.size.height));
     }
     // The vanishing is itself a change (the cue's, for its sustained ring and the OR); after
     // that nothing may remain.
     if (i >= leave + 12) after += cv::countNonZero(wo.recent);
   }
-  EXPECT_EQ(unheld_frames, 0) << "without the hold the still stream is invisible (else the test is weak)";
+  EXPECT_EQ(unheld_frames, 0)
+      << "without the hold the still stream is invisible (else the test is weak)";
   EXPECT_EQ(held_frames, still) << "the hold keeps the still stream in every frame";
   EXPECT_EQ(away, 0) << "nothing is held away from the stream";
   EXPECT_EQ(after, 0) << "the hold lets the stream go once it has left";
@@ -929,7 +953,8 @@ TEST(FlowMask, ASavedStateContinuesExactly) {
     ASSERT_EQ(live.held_pixels(), replay.held_pixels()) << "frame " << i;
     differ_fresh += cv::norm(lo.recent, fo.recent, cv::NORM_INF) > 0;
   }
-  EXPECT_GT(live.held_pixels() + differ_fresh, 0) << "a fresh start differs (else the test is weak)";
+  EXPECT_GT(live.held_pixels() + differ_fresh, 0)
+      << "a fresh start differs (else the test is weak)";
   EXPECT_GT(differ_fresh, 10);
   // Another image size, or bytes that are not a state, are refused.
   FlowMask other({a.size.width / 2, a.size.height}, on);
@@ -948,7 +973,8 @@ Scene falling_blobs_scene() {
     if (i < 10) return;
     const int shift = ((i - 10) * 9) % 40;
     for (int top = shift - 40; top < f.rows; top += 40) {
-      const cv::Rect blob(150 + static_cast<int>(std::lround(sx)), top + static_cast<int>(std::lround(sy)), 6, 12);
+      const cv::Rect blob(150 + static_cast<int>(std::lround(sx)),
+                          top + static_cast<int>(std::lround(sy)), 6, 12);
       f(blob & cv::Rect({}, f.size())).setTo(25.0);
     }
   };
@@ -984,7 +1010,8 @@ TEST(StreamHold, MarksTheTrailOfAFallingBlobAsVacated) {
       EXPECT_GT(vacated_outside, inside) << "the trail is there, marked vacated";
     } else {
       EXPECT_EQ(vacated_outside, 0) << "nothing is marked when the test is off";
-      EXPECT_GT(outside, inside / 2) << "without the test the trail is motion (else this test is weak)";
+      EXPECT_GT(outside, inside / 2)
+          << "without the test the trail is motion (else this test is weak)";
     }
   }
 }
@@ -1029,7 +1056,8 @@ TEST(StreamHold, AFaintTransparentStreamIsNotTakenForVacatedMotion) {
       vacated[seen_leaving] += cv::countNonZero(out.recent(band) == kVacatedMotion);
     }
   }
-  EXPECT_GT(vacated[false], kept[false]) << "the old rule vacates most of the stream (else this test is weak)";
+  EXPECT_GT(vacated[false], kept[false])
+      << "the old rule vacates most of the stream (else this test is weak)";
   EXPECT_GT(kept[true], 3 * vacated[true]) << "seen leaving: the stream stays positions";
   EXPECT_GT(kept[true], 30L * 220 / 4) << "at least a quarter of a column per frame";
 }
@@ -1078,10 +1106,13 @@ TEST(FlowMask, FlowImageKeepsNoRegionWithoutCurrentMotion) {
     if (cv::countNonZero(uo.flow) > 0) last_flow[0] = i;
   }
   EXPECT_GT(steady_px, 0);
-  EXPECT_LT(steady_diff, steady_px / 100) << "the steady stream's flow image is (nearly) the chain's";
-  EXPECT_GE(last_flow[0], stop + 8) << "without the gate the flow image outlives the stream (else this test is weak)";
+  EXPECT_LT(steady_diff, steady_px / 100)
+      << "the steady stream's flow image is (nearly) the chain's";
+  EXPECT_GE(last_flow[0], stop + 8)
+      << "without the gate the flow image outlives the stream (else this test is weak)";
   EXPECT_LE(last_flow[1], last_flow[0] - 4) << "the gate lets it go sooner";
-  EXPECT_LE(last_flow[1], stop + 5) << "once the few pixels still changing after the stream are gone";
+  EXPECT_LE(last_flow[1], stop + 5)
+      << "once the few pixels still changing after the stream are gone";
 }
 
 // A still stream is held; then the camera pans 10 px (1 px a frame, a wrist camera moving)
@@ -1143,7 +1174,8 @@ TEST(StreamHold, StartsAfreshWhenTheCameraMoves) {
   EXPECT_EQ(on.allocations, 0) << "the restart happens within process(): no allocation";
   const PanResult never = pan_with_held_stream(0.f);
   EXPECT_EQ(never.restarts, 0u);
-  EXPECT_GT(never.old_column_after, 1000) << "without the restart the old column stays held (else the test is weak)";
+  EXPECT_GT(never.old_column_after, 1000)
+      << "without the restart the old column stays held (else the test is weak)";
 }
 
 TEST(FlowMask, ProcessAllocatesNothingAfterTheFirstFrame) {
@@ -1192,4 +1224,3 @@ TEST(FlowMask, RejectsBadInput) {
 
 }  // namespace
 }  // namespace stereoflow
-

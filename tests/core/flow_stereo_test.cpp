@@ -43,7 +43,8 @@ void draw_band(cv::Mat& img, double centre, double width, int v0 = 0, int v1 = -
   for (int v = v0; v < v1; ++v)
     for (int u = 0; u < img.cols; ++u) {
       const double c = coverage(u, centre - width / 2, centre + width / 2);
-      if (c > 0) img.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(img.at<uint8_t>(v, u) + 255 * c);
+      if (c > 0)
+        img.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(img.at<uint8_t>(v, u) + 255 * c);
     }
 }
 
@@ -94,8 +95,8 @@ TEST(FlowStereo, KnownDisparityBandGivesThatDisparity) {
   fill_band(R.flow, 260, 20);
   for (int variant = 0; variant < 4; ++variant) {
     FlowStereo::Params p = paper_params();
-    p.correlation = variant & 1 ? FlowStereo::Correlation::kMinWeighted
-                                : FlowStereo::Correlation::kBinary;
+    p.correlation =
+        variant & 1 ? FlowStereo::Correlation::kMinWeighted : FlowStereo::Correlation::kBinary;
     p.subpixel = (variant & 2) != 0;
     p.sum_block_rows = (variant & 2) != 0;
     FlowStereo fs(rect, p);
@@ -293,7 +294,8 @@ TEST(FlowStereo, RoiWholeRunsKeepsARunThatCrossesTheRoiEdge) {
     fill_band(R.flow, c.band - 40, c.width);
     fill_band(L.flow, 500, 10);  // motion that does not touch the ROI stays out
     fill_band(R.flow, 460, 10);
-    cv::Mat roiL = cv::Mat::zeros(rect.size(), CV_8UC1), roiR = cv::Mat::zeros(rect.size(), CV_8UC1);
+    cv::Mat roiL = cv::Mat::zeros(rect.size(), CV_8UC1),
+            roiR = cv::Mat::zeros(rect.size(), CV_8UC1);
     roiL(cv::Rect(0, 0, c.roi_end, 480)).setTo(255);
     roiR(cv::Rect(0, 0, c.roi_end - 40, 480)).setTo(255);
     FlowStereo::Params p = paper_params();
@@ -420,8 +422,10 @@ TEST(FlowStereo, EdgeRefineRecoversSubpixelDisparityFromTheGrayOutline) {
     const double cl = 300.2, cr = cl - d_true, w = 5.0;
     FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
     // The masks as the detector leaves them: the pixels whose centre is inside the stream.
-    const int l0 = static_cast<int>(std::ceil(cl - w / 2 - 0.5)), l1 = static_cast<int>(std::floor(cl + w / 2 - 0.5));
-    const int r0 = static_cast<int>(std::ceil(cr - w / 2 - 0.5)), r1 = static_cast<int>(std::floor(cr + w / 2 - 0.5));
+    const int l0 = static_cast<int>(std::ceil(cl - w / 2 - 0.5)),
+              l1 = static_cast<int>(std::floor(cl + w / 2 - 0.5));
+    const int r0 = static_cast<int>(std::ceil(cr - w / 2 - 0.5)),
+              r1 = static_cast<int>(std::floor(cr + w / 2 - 0.5));
     fill_band(L.flow, l0, l1 - l0 + 1);
     fill_band(R.flow, r0, r1 - r0 + 1);
     L.gray = gray_with_stream(rect.size(), cl, w);
@@ -456,10 +460,11 @@ TEST(FlowStereo, SkewCompensationBringsAMovingStreamToTheLeftCaptureTime) {
   constexpr double kV = 240.0, kD = 57.3, kW = 3.0, kPeriod = 1.0 / 60;
   for (double skew : {0.008, -0.004}) {
     SCOPED_TRACE("skew " + std::to_string(skew));
-    const int64_t t_left = 1'000'000'000, t_right = t_left + static_cast<int64_t>(std::llround(skew * 1e9));
-    const double cl = 300.4;                    // at t_left
-    const double cr = cl - kD + kV * skew;      // the right camera's view at t_right
-    const double cr_prev = cr - kV * kPeriod;   // and one frame before
+    const int64_t t_left = 1'000'000'000,
+                  t_right = t_left + static_cast<int64_t>(std::llround(skew * 1e9));
+    const double cl = 300.4;                   // at t_left
+    const double cr = cl - kD + kV * skew;     // the right camera's view at t_right
+    const double cr_prev = cr - kV * kPeriod;  // and one frame before
     FlowImage L = flow_image(rect.size()), R = flow_image(rect.size());
     fill_band(L.flow, static_cast<int>(std::lround(cl - 2)), 5);
     fill_band(R.flow, static_cast<int>(std::lround(cr - 2)), 5);
@@ -696,13 +701,15 @@ Scene make_scene(std::mt19937& rng, cv::Size size, bool noisy) {
       }
       double lo = c - width / 2 + jl, hi = c + width / 2 + jr;
       if (hi - lo < 1) hi = lo + 1;
-      for (int u = std::max(0, static_cast<int>(lo) - 1); u < std::min(size.width, static_cast<int>(hi) + 2); ++u)
+      for (int u = std::max(0, static_cast<int>(lo) - 1);
+           u < std::min(size.width, static_cast<int>(hi) + 2); ++u)
         img.at<float>(v, u) = static_cast<float>(coverage(u, lo, hi));
     }
     // Spurious blobs that the other camera does not see.
     const int blobs = noisy ? static_cast<int>(3 * U(rng)) : 0;
     for (int b = 0; b < blobs; ++b) {
-      const cv::Point c(static_cast<int>(U(rng) * size.width), static_cast<int>(U(rng) * size.height));
+      const cv::Point c(static_cast<int>(U(rng) * size.width),
+                        static_cast<int>(U(rng) * size.height));
       cv::circle(img, c, 3 + static_cast<int>(8 * U(rng)), cv::Scalar(1.0), cv::FILLED);
     }
   }
@@ -792,7 +799,8 @@ TEST(FlowStereoAccuracy, VariantsOnSyntheticStreams) {
   constexpr unsigned kSeed = 2016;
   for (bool noisy : {false, true}) {
     std::printf("\n%s scenes (%d, seed %u)\n", noisy ? "noisy" : "clean", kScenes, kSeed);
-    std::printf("| variant | blocks matched %% | within +-1 px %% | mean abs err px | p90 abs err px |\n");
+    std::printf(
+        "| variant | blocks matched %% | within +-1 px %% | mean abs err px | p90 abs err px |\n");
     std::printf("|---|---|---|---|---|\n");
     Score paper;
     for (const Variant& v : variants) {
@@ -802,8 +810,8 @@ TEST(FlowStereoAccuracy, VariantsOnSyntheticStreams) {
       p.subpixel = v.sub;
       p.subpixel_fit = v.fit;
       const Score sc = measure(rect, p, kScenes, kSeed, noisy);
-      std::printf("| %s | %.1f | %.1f | %.3f | %.3f |\n", v.name, sc.matched_pct(),
-                  sc.within_pct(), sc.mean_err(), sc.p90_err());
+      std::printf("| %s | %.1f | %.1f | %.3f | %.3f |\n", v.name, sc.matched_pct(), sc.within_pct(),
+                  sc.mean_err(), sc.p90_err());
       if (&v == &variants[0]) paper = sc;
     }
     const Score def = measure(rect, FlowStereo::Params{}, kScenes, kSeed, noisy);

@@ -45,8 +45,10 @@ TEST(FlowSummarizer, AverageOfThePointsBelowZMax) {
   FlowSummarizer::Params p;
   p.z_max_m = 0.10;
   const FlowSummarizer s(p);
-  const std::vector<cv::Point3f> pts = {{0.01f, 0.02f, 0.00f}, {0.03f, 0.00f, 0.05f},
-                                        {0.02f, 0.01f, 0.09f}, {0.50f, 0.50f, 0.15f},
+  const std::vector<cv::Point3f> pts = {{0.01f, 0.02f, 0.00f},
+                                        {0.03f, 0.00f, 0.05f},
+                                        {0.02f, 0.01f, 0.09f},
+                                        {0.50f, 0.50f, 0.15f},
                                         {0.40f, -0.3f, 0.30f}};
   FlowSummary out;
   s.process(pts, {}, rect, out);

@@ -22,10 +22,12 @@ void make_scene(double speed, DepthFlowField& f, RelativeFlow& rel) {
     for (int u = 0; u < size.width; ++u) {
       const bool person = u >= 120 && u < 170 && v >= 40 && v < 200;
       const double z = person ? 3.0 : 5.0;
-      f.position_m.at<cv::Vec3f>(v, u) = cv::Vec3f((u - 160.0) / 480.0 * z, (v - 120.0) / 480.0 * z, z);
+      f.position_m.at<cv::Vec3f>(v, u) =
+          cv::Vec3f((u - 160.0) / 480.0 * z, (v - 120.0) / 480.0 * z, z);
       // Per-pixel noise of the relative velocity: ~0.1 m/s across, ~0.5 m/s in depth.
       cv::Vec3f n(rng.gaussian(0.1), rng.gaussian(0.1), rng.gaussian(0.5));
-      rel.velocity_mps.at<cv::Vec3f>(v, u) = n + (person ? cv::Vec3f(speed, 0, 0) : cv::Vec3f(0, 0, 0));
+      rel.velocity_mps.at<cv::Vec3f>(v, u) =
+          n + (person ? cv::Vec3f(speed, 0, 0) : cv::Vec3f(0, 0, 0));
     }
   rel.valid = f.valid;
 }
@@ -58,7 +60,8 @@ TEST(MovingObjects, FindsTheWalkerAndNothingElse) {
 }
 
 // Objects `params` finds in the still scene with `region` moving at `v`.
-size_t objects_with_moving_region(const MovingObjects::Params& params, cv::Rect region, cv::Vec3f v) {
+size_t objects_with_moving_region(const MovingObjects::Params& params, cv::Rect region,
+                                  cv::Vec3f v) {
   DepthFlowField f;
   RelativeFlow rel;
   make_scene(0.0, f, rel);
@@ -99,7 +102,8 @@ TEST(MovingObjects, DepthGapSeparatesTouchingObjects) {
   for (int v = 40; v < 200; ++v)
     for (int u = 64; u < 160; ++u) {
       const double z = u < 110 ? 2.0 : 4.0;
-      f.position_m.at<cv::Vec3f>(v, u) = cv::Vec3f((u - 160.0) / 480.0 * z, (v - 120.0) / 480.0 * z, z);
+      f.position_m.at<cv::Vec3f>(v, u) =
+          cv::Vec3f((u - 160.0) / 480.0 * z, (v - 120.0) / 480.0 * z, z);
       rel.velocity_mps.at<cv::Vec3f>(v, u) = {1.f, 0.f, 0.f};
     }
   MovingObjects mo(kGeom, MovingObjects::Params{});

@@ -85,7 +85,9 @@ TEST(ObjectTracker, ConfirmsOnlyConsistentVelocities) {
 TEST(ObjectTracker, ReportsTentativeTracksOnlyWithoutGaps) {
   const double dt = 1.0 / 30.0;
   const cv::Vec3f v(1.2f, 0.f, 0.f);
-  auto at = [&](int i) { return detection(cv::Vec3f(0.5f, 0.f, 4.f) + v * static_cast<float>(i * dt), v); };
+  auto at = [&](int i) {
+    return detection(cv::Vec3f(0.5f, 0.f, 4.f) + v * static_cast<float>(i * dt), v);
+  };
   std::vector<TrackedObject> out;
   ObjectTracker gap(kGeom, ObjectTracker::Params{});
   gap.update({at(0)}, RigidMotion{}, dt, out);

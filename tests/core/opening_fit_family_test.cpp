@@ -39,8 +39,9 @@ struct FamilyResult {
 
 /// Draws the true rim (green) and a fit's rim (red: fitted, blue: refused) over both images,
 /// side by side, into <dir>/fit_<seed>_<start>.png.
-void dump_fit(const char* dir, int seed, int k, OpeningFitter& fitter, const cv::Mat& left, const cv::Mat& right,
-              const OpeningShape& shape, const testing::Cup& cup, const OpeningFit& fit) {
+void dump_fit(const char* dir, int seed, int k, OpeningFitter& fitter, const cv::Mat& left,
+              const cv::Mat& right, const OpeningShape& shape, const testing::Cup& cup,
+              const OpeningFit& fit) {
   cv::Mat pair, out;
   cv::hconcat(left, right, pair);
   cv::cvtColor(pair, out, cv::COLOR_GRAY2BGR);
@@ -50,12 +51,15 @@ void dump_fit(const char* dir, int seed, int k, OpeningFitter& fitter, const cv:
     for (size_t i = 0; i < l.size(); ++i) {
       const size_t j = (i + 1) % l.size();
       cv::line(out, l[i], l[j], colour, 1, cv::LINE_AA);
-      cv::line(out, r[i] + cv::Point2d(left.cols, 0), r[j] + cv::Point2d(left.cols, 0), colour, 1, cv::LINE_AA);
+      cv::line(out, r[i] + cv::Point2d(left.cols, 0), r[j] + cv::Point2d(left.cols, 0), colour, 1,
+               cv::LINE_AA);
     }
   };
   draw(cup.T_world_container(), 1.0, cv::Scalar(0, 200, 0));
-  draw(fit.T_world_container, fit.scale, fit.fitted ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 0, 0));
-  cv::imwrite(std::string(dir) + "/fit_" + std::to_string(seed) + "_" + std::to_string(k) + ".png", out);
+  draw(fit.T_world_container, fit.scale,
+       fit.fitted ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 0, 0));
+  cv::imwrite(std::string(dir) + "/fit_" + std::to_string(seed) + "_" + std::to_string(k) + ".png",
+              out);
 }
 
 FamilyResult run_family(int first, int count, int starts, bool verbose) {
@@ -63,13 +67,15 @@ FamilyResult run_family(int first, int count, int starts, bool verbose) {
   for (int seed = first; seed < first + count; ++seed) {
     const CupScene scene = random_cup_scene(static_cast<uint32_t>(seed));
     const Rectifier rect(scene.calib);
-    const cv::Mat left = scene.render(rect, Side::kLeft, seed), right = scene.render(rect, Side::kRight, seed);
+    const cv::Mat left = scene.render(rect, Side::kLeft, seed),
+                  right = scene.render(rect, Side::kRight, seed);
     const char* dump_dir = std::getenv("STEREOFLOW_FAMILY_DUMP");
     OpeningFitter fitter(rect, scene.T_world_camera);
     fitter.set_images(left, right);
     const testing::Cup& cup = scene.cups[0];
     OpeningShape shape = OpeningShape::circle(cup.radius_m);
-    if (env_int("STEREOFLOW_FAMILY_KNOWN_WALL", 0)) shape.wall_m = cup.wall_m;  // the wall given, not estimated
+    if (env_int("STEREOFLOW_FAMILY_KNOWN_WALL", 0))
+      shape.wall_m = cup.wall_m;  // the wall given, not estimated
     int right_here = 0, fitted_here = 0;
     double worst_here = 0, worst_any = 0;
     for (int k = 0; k < starts; ++k) {
@@ -87,29 +93,37 @@ FamilyResult run_family(int first, int count, int starts, bool verbose) {
         r.fitted_right += ok;
         worst_here = std::max(worst_here, e_mm);
       }
-      if (dump_dir && (!ok || !fit.fitted)) dump_fit(dump_dir, seed, k, fitter, left, right, shape, cup, fit);
+      if (dump_dir && (!ok || !fit.fitted))
+        dump_fit(dump_dir, seed, k, fitter, left, right, shape, cup, fit);
       if (verbose && (!ok || !fit.fitted)) {
-        const cv::Vec3d cam(scene.T_world_camera(0, 3), scene.T_world_camera(1, 3), scene.T_world_camera(2, 3));
+        const cv::Vec3d cam(scene.T_world_camera(0, 3), scene.T_world_camera(1, 3),
+                            scene.T_world_camera(2, 3));
         const cv::Vec3d ray = cv::normalize(cup.rim_centre() - cam);
         const double along = (fit.centre_m - cup.rim_centre()).dot(ray) * 1000;
-        std::printf("  seed %d start %d: %.2f mm (%.2f along the ray) %.2f deg scale %.3f quality %.2f support %.2f "
-                    "margin %.3f modes %d wall %.1f/%.1f fitted %d %s\n",
-                    seed, k, e_mm, along, e_deg, fit.scale, fit.quality, fit.stereo_support, fit.margin, fit.modes,
-                    fit.wall_m * 1000, cup.wall_m * 1000, fit.fitted, fit.reason.c_str());
+        std::printf(
+            "  seed %d start %d: %.2f mm (%.2f along the ray) %.2f deg scale %.3f quality %.2f "
+            "support %.2f "
+            "margin %.3f modes %d wall %.1f/%.1f fitted %d %s\n",
+            seed, k, e_mm, along, e_deg, fit.scale, fit.quality, fit.stereo_support, fit.margin,
+            fit.modes, fit.wall_m * 1000, cup.wall_m * 1000, fit.fitted, fit.reason.c_str());
       }
     }
     r.worst_fitted_mm = std::max(r.worst_fitted_mm, worst_here);
-    std::printf("seed %d: R %.1f mm wall %.1f fill %.0f%% look %s table %d mat %d ring %.0f: %d/%d right, "
-                "%d fitted, worst fitted %.2f mm, worst %.2f mm\n",
-                seed, cup.radius_m * 1000, cup.wall_m * 1000, 100 * cup.fill_m / cup.height_m,
-                cup.printed ? "printed" : (cup.outer_albedo > 0.8 ? "white" : (cup.outer_albedo > 0.4 ? "grey" : "dark")),
-                static_cast<int>(scene.table), scene.mat, scene.ring_radius_m * 1000, right_here, starts,
-                fitted_here, worst_here, worst_any);
+    std::printf(
+        "seed %d: R %.1f mm wall %.1f fill %.0f%% look %s table %d mat %d ring %.0f: %d/%d right, "
+        "%d fitted, worst fitted %.2f mm, worst %.2f mm\n",
+        seed, cup.radius_m * 1000, cup.wall_m * 1000, 100 * cup.fill_m / cup.height_m,
+        cup.printed
+            ? "printed"
+            : (cup.outer_albedo > 0.8 ? "white" : (cup.outer_albedo > 0.4 ? "grey" : "dark")),
+        static_cast<int>(scene.table), scene.mat, scene.ring_radius_m * 1000, right_here, starts,
+        fitted_here, worst_here, worst_any);
   }
-  std::printf("family %d..%d, %d starts: %d/%d within 2 mm and 1deg (%.1f%%); %d fitted, %d of them right; "
-              "worst fitted error %.2f mm\n",
-              first, first + count - 1, starts, r.right, r.fits, 100.0 * r.right / std::max(1, r.fits), r.fitted,
-              r.fitted_right, r.worst_fitted_mm);
+  std::printf(
+      "family %d..%d, %d starts: %d/%d within 2 mm and 1deg (%.1f%%); %d fitted, %d of them right; "
+      "worst fitted error %.2f mm\n",
+      first, first + count - 1, starts, r.right, r.fits, 100.0 * r.right / std::max(1, r.fits),
+      r.fitted, r.fitted_right, r.worst_fitted_mm);
   return r;
 }
 
@@ -117,14 +131,16 @@ FamilyResult run_family(int first, int count, int starts, bool verbose) {
 // The share within 2 mm and 1° is asserted at its current level (2/3; the 95 % bar is the
 // held-out test's and is not reached yet: the misses are axis errors of 1–3°).
 TEST(OpeningFitFamily, TuningMembersFittedWithinTheTrustBar) {
-  const FamilyResult r = run_family(env_int("STEREOFLOW_FAMILY_FIRST", 0), env_int("STEREOFLOW_FAMILY_COUNT", 4),
-                                    env_int("STEREOFLOW_FAMILY_STARTS", 3), true);
+  const FamilyResult r =
+      run_family(env_int("STEREOFLOW_FAMILY_FIRST", 0), env_int("STEREOFLOW_FAMILY_COUNT", 4),
+                 env_int("STEREOFLOW_FAMILY_STARTS", 3), true);
   EXPECT_LT(r.worst_fitted_mm, 5.0);
   EXPECT_GE(r.right, 0.6 * r.fits);
 }
 
 TEST(OpeningFitFamily, HeldOutMembers) {
-  if (env_int("STEREOFLOW_EXTENDED", 0) == 0) GTEST_SKIP() << "set STEREOFLOW_EXTENDED=1 (about a minute per 10 members)";
+  if (env_int("STEREOFLOW_EXTENDED", 0) == 0)
+    GTEST_SKIP() << "set STEREOFLOW_EXTENDED=1 (about a minute per 10 members)";
   const FamilyResult r = run_family(1000, env_int("STEREOFLOW_FAMILY_COUNT", 30), 20, true);
   EXPECT_GE(r.right, 0.95 * r.fits);
   EXPECT_LT(r.worst_fitted_mm, 5.0);

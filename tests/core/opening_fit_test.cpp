@@ -23,7 +23,8 @@ cv::Matx44d perturbed(const cv::Matx44d& T, double shift_m, double tilt_deg) {
   const cv::Vec3d dir = cv::normalize(cv::Vec3d(1.0, -0.7, 0.5));
   cv::Matx33d dR;
   cv::Rodrigues(cv::normalize(cv::Vec3d(0.6, 0.8, 0.0)) * (tilt_deg * CV_PI / 180.0), dR);
-  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1), T(2, 2));
+  const cv::Matx33d R(T(0, 0), T(0, 1), T(0, 2), T(1, 0), T(1, 1), T(1, 2), T(2, 0), T(2, 1),
+                      T(2, 2));
   const cv::Matx33d Rn = dR * R;
   const cv::Vec3d t = cv::Vec3d(T(0, 3), T(1, 3), T(2, 3)) + dir * shift_m;
   return {Rn(0, 0), Rn(0, 1), Rn(0, 2), t[0], Rn(1, 0), Rn(1, 1), Rn(1, 2), t[1],
@@ -38,7 +39,8 @@ class OpeningFitTest : public ::testing::Test {
     right_ = scene.render(*rect_, Side::kRight, noise_seed_);
   }
   /// Fits `cup` of `scene` (rendered first) from start `k` of the 2 cm / 5° family.
-  OpeningFit fit_cup(const CupScene& scene, uint32_t k, const Cup& cup, OpeningShape* shape_out = nullptr) {
+  OpeningFit fit_cup(const CupScene& scene, uint32_t k, const Cup& cup,
+                     OpeningShape* shape_out = nullptr) {
     OpeningFitter fitter(*rect_, scene.T_world_camera);
     fitter.set_images(left_, right_);
     const OpeningShape shape = shape_out ? *shape_out : OpeningShape::circle(cup.radius_m);
@@ -50,8 +52,8 @@ class OpeningFitTest : public ::testing::Test {
       const OpeningFit fit = fit_cup(scene, k, cup);
       EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
       EXPECT_LT(cv::norm(fit.centre_m - cup.rim_centre()) * 1000, 2.0)
-          << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale << " centre " << fit.centre_m
-          << " truth " << cup.rim_centre();
+          << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale << " centre "
+          << fit.centre_m << " truth " << cup.rim_centre();
       EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
     }
   }
@@ -107,7 +109,8 @@ TEST_F(OpeningFitTest, TruthScoresHigherThanAnOffsetPose) {
   const OpeningShape shape = OpeningShape::circle(scene.cups[0].radius_m);
   double sl, sr, ml, mr, sl2, sr2, ml2, mr2;
   fitter.evaluate(shape, scene.cups[0].T_world_container(), true, sl, sr, ml, mr);
-  fitter.evaluate(shape, perturbed(scene.cups[0].T_world_container(), 0.005, 0.0), true, sl2, sr2, ml2, mr2);
+  fitter.evaluate(shape, perturbed(scene.cups[0].T_world_container(), 0.005, 0.0), true, sl2, sr2,
+                  ml2, mr2);
   EXPECT_GT(sl + sr, sl2 + sr2);
   EXPECT_GT(ml, 0.9);
   EXPECT_GT(mr, 0.9);
@@ -120,7 +123,8 @@ TEST_F(OpeningFitTest, ReportsFailureWithoutTheRim) {
   OpeningFitter fitter(*rect_, scene.T_world_camera);
   fitter.set_images(left_, right_);
   const OpeningShape shape = OpeningShape::circle(scene.cups[0].radius_m);
-  const OpeningFit fit = fitter.fit(shape, perturbed(CupScene().cups[0].T_world_container(), 0.02, 5.0));
+  const OpeningFit fit =
+      fitter.fit(shape, perturbed(CupScene().cups[0].T_world_container(), 0.02, 5.0));
   EXPECT_FALSE(fit.fitted) << "quality " << fit.quality << " matched " << fit.matched_left;
   EXPECT_FALSE(fit.reason.empty());
 }
@@ -212,7 +216,8 @@ TEST_F(OpeningFitTest, DarkEmptyCupOnLightTableIsFittedAtTheRimNotTheBase) {
     const OpeningFit fit = fitter.fit(shape, start);
     // On the rim; its centre is about 2.3 mm off on this dark cup (opening_fit.md, "Not done").
     EXPECT_TRUE(fit.fitted) << "start " << k << ": " << fit.reason;
-    EXPECT_LT(centre_error_mm(fit, cup), 3.0) << "start " << k << ": centre " << fit.centre_m << " truth " << cup.rim_centre();
+    EXPECT_LT(centre_error_mm(fit, cup), 3.0)
+        << "start " << k << ": centre " << fit.centre_m << " truth " << cup.rim_centre();
     EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
   }
   EXPECT_GE(on_base, 1) << "the base no longer outscores the rim: the test lost its point";
@@ -236,8 +241,9 @@ TEST_F(OpeningFitTest, PrintedMatBesideThePrintedCup) {
     const OpeningFit fit = fit_cup(scene, k, cup);
     if (!fit.fitted) continue;
     ++fitted;
-    EXPECT_LT(centre_error_mm(fit, cup), 2.0) << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale
-                                              << " centre " << fit.centre_m << " truth " << cup.rim_centre();
+    EXPECT_LT(centre_error_mm(fit, cup), 2.0)
+        << "start " << k << ": wall " << fit.wall_m << " scale " << fit.scale << " centre "
+        << fit.centre_m << " truth " << cup.rim_centre();
     EXPECT_LT(angle_deg(fit.axis, cup.axis()), 1.0) << "start " << k;
   }
   EXPECT_GE(fitted, 3);
@@ -266,7 +272,8 @@ TEST_F(OpeningFitTest, TwoIdenticalCupsWithinTheBoundsAreAmbiguous) {
   EXPECT_LT(fit.margin, fitter.params().min_margin);
   EXPECT_GE(fit.modes, 2);
   // Each of the two poses is one of the cups.
-  const double to_a = cv::norm(fit.centre_m - a.rim_centre()), to_b = cv::norm(fit.centre_m - b.rim_centre());
+  const double to_a = cv::norm(fit.centre_m - a.rim_centre()),
+               to_b = cv::norm(fit.centre_m - b.rim_centre());
   EXPECT_LT(std::min(to_a, to_b), 0.003);
   const double rival_a = cv::norm(fit.competitor_centre_m - a.rim_centre());
   const double rival_b = cv::norm(fit.competitor_centre_m - b.rim_centre());
@@ -308,7 +315,8 @@ TEST_F(OpeningFitTest, CombinesSeveralPairsAndReportsTheSpread) {
   EXPECT_LT(all.spread_centre_m, 0.001);
   EXPECT_LT(all.spread_axis_deg, 0.5);
   EXPECT_LT(centre_error_mm(all, cup), 2.0);
-  const cv::Vec3d c(all.T_world_container(0, 3), all.T_world_container(1, 3), all.T_world_container(2, 3));
+  const cv::Vec3d c(all.T_world_container(0, 3), all.T_world_container(1, 3),
+                    all.T_world_container(2, 3));
   EXPECT_LT(cv::norm(c - all.centre_m), 1e-12);  // the pose carries the combined centre
 
   std::vector<OpeningFit> moved = fits;
@@ -341,8 +349,8 @@ TEST(OpeningFit, CombinedAxisIsTheMeanOfThePairsAxes) {
     // The polyline centroid sits 1 cm off the container origin, so turning must pivot on it.
     const cv::Vec3d centre_local(0.01, 0, 0), centre(0.1 + xs_m[i], 0.2, 0.09);
     const cv::Vec3d t = centre - R * centre_local;
-    f.T_world_container = cv::Matx44d(R(0, 0), R(0, 1), R(0, 2), t[0], R(1, 0), R(1, 1), R(1, 2), t[1],
-                                      R(2, 0), R(2, 1), R(2, 2), t[2], 0, 0, 0, 1);
+    f.T_world_container = cv::Matx44d(R(0, 0), R(0, 1), R(0, 2), t[0], R(1, 0), R(1, 1), R(1, 2),
+                                      t[1], R(2, 0), R(2, 1), R(2, 2), t[2], 0, 0, 0, 1);
     f.centre_m = centre;
     f.axis = cv::Vec3d(R(0, 2), R(1, 2), R(2, 2));
     fits.push_back(f);
@@ -351,13 +359,16 @@ TEST(OpeningFit, CombinedAxisIsTheMeanOfThePairsAxes) {
   EXPECT_TRUE(all.fitted) << all.reason;
   EXPECT_NEAR(all.spread_axis_deg, 0.8, 1e-6);
   EXPECT_LT(angle_deg(all.axis, cv::Vec3d(0, 0, 1)), 1e-6);
-  const cv::Matx33d R(all.T_world_container(0, 0), all.T_world_container(0, 1), all.T_world_container(0, 2),
-                      all.T_world_container(1, 0), all.T_world_container(1, 1), all.T_world_container(1, 2),
-                      all.T_world_container(2, 0), all.T_world_container(2, 1), all.T_world_container(2, 2));
+  const cv::Matx33d R(
+      all.T_world_container(0, 0), all.T_world_container(0, 1), all.T_world_container(0, 2),
+      all.T_world_container(1, 0), all.T_world_container(1, 1), all.T_world_container(1, 2),
+      all.T_world_container(2, 0), all.T_world_container(2, 1), all.T_world_container(2, 2));
   EXPECT_LT(cv::norm(R.t() * R - cv::Matx33d::eye()), 1e-12);  // still a rotation
-  EXPECT_LT(cv::norm(cv::Vec3d(R(0, 2), R(1, 2), R(2, 2)) - all.axis), 1e-12);  // the pose carries the axis
+  EXPECT_LT(cv::norm(cv::Vec3d(R(0, 2), R(1, 2), R(2, 2)) - all.axis),
+            1e-12);  // the pose carries the axis
   // The pose carries the combined centre at the polyline centroid's place.
-  const cv::Vec3d t(all.T_world_container(0, 3), all.T_world_container(1, 3), all.T_world_container(2, 3));
+  const cv::Vec3d t(all.T_world_container(0, 3), all.T_world_container(1, 3),
+                    all.T_world_container(2, 3));
   EXPECT_LT(cv::norm(R * cv::Vec3d(0.01, 0, 0) + t - all.centre_m), 1e-12);
   EXPECT_LT(cv::norm(all.centre_m - cv::Vec3d(0.1, 0.2, 0.09)), 1e-12);
 }
@@ -386,11 +397,13 @@ TEST(OpeningFit, RejectsBadInput) {
   EXPECT_THROW(fitter.fit(shape, scene.cups[0].T_world_container()), InputError);
   EXPECT_THROW(OpeningShape::circle(0.05, 2), InputError);
   EXPECT_THROW(fitter.set_images(cv::Mat(), cv::Mat()), InputError);
-  fitter.set_images(cv::Mat(480, 640, CV_8UC1, cv::Scalar(0)), cv::Mat(480, 640, CV_8UC1, cv::Scalar(0)));
+  fitter.set_images(cv::Mat(480, 640, CV_8UC1, cv::Scalar(0)),
+                    cv::Mat(480, 640, CV_8UC1, cv::Scalar(0)));
   OpeningShape two;
   two.polyline_m = {{0, 0, 0}, {1, 0, 0}};
   EXPECT_THROW(fitter.fit(two, scene.cups[0].T_world_container()), InputError);
-  EXPECT_THROW(fitter.fit(shape, scene.cups[0].T_world_container(), OpeningBounds{0.0, 0.2}), InputError);
+  EXPECT_THROW(fitter.fit(shape, scene.cups[0].T_world_container(), OpeningBounds{0.0, 0.2}),
+               InputError);
 }
 
 }  // namespace

@@ -64,7 +64,7 @@ StereoCalibration make_rig() {
   c.R = cv::Matx33d(R);
   c.T = {-0.096, 0.0005, 0.001};
   // World: z up. The camera looks along world +y from 0.4 m away, its x = world x.
-  c.T_world_camera = cv::Matx44d(1, 0, 0, 0,  //
+  c.T_world_camera = cv::Matx44d(1, 0, 0, 0,      //
                                  0, 0, 1, -0.40,  //
                                  0, -1, 0, 0.15,  //
                                  0, 0, 0, 1);
@@ -110,7 +110,8 @@ class TestScene {
     const cv::Mat& D = side == Side::kLeft ? c_.D1 : c_.D2;
     cv::projectPoints(cam, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, px);
     for (size_t i = 0; i < px.size(); ++i) {
-      const cv::Point p(static_cast<int>(std::lround(px[i].x)), static_cast<int>(std::lround(px[i].y)));
+      const cv::Point p(static_cast<int>(std::lround(px[i].x)),
+                        static_cast<int>(std::lround(px[i].y)));
       if (p.inside(cv::Rect(0, 0, out.cols, out.rows)))
         out.at<uint8_t>(p) = static_cast<uint8_t>(20 + 230 * shade[i]);
     }
@@ -129,7 +130,8 @@ TEST(CameraFlowStage, TheRightStageHandsItsPreviousFrameOnAndSavesIt) {
   const StereoCalibration calib = make_rig();
   auto rect = std::make_shared<const Rectifier>(calib);
   TestScene scene(calib);
-  CameraFlowStage left(rect, Side::kLeft, FlowMask::Params{}), live(rect, Side::kRight, FlowMask::Params{});
+  CameraFlowStage left(rect, Side::kLeft, FlowMask::Params{}),
+      live(rect, Side::kRight, FlowMask::Params{});
   FlowImage a[2], b;
   cv::Mat raw;
   const int64_t period = 16'666'667;
@@ -180,7 +182,8 @@ TEST(CameraFlowStage, FollowsTheCameraPoseInStepsOfTheGivenAngle) {
   CameraFlowStage stage(rect, Side::kRight, FlowMask::Params{});
   const auto rolled = [&](double deg) {  // about the left camera's optical axis
     const double a = deg * CV_PI / 180.0;
-    const cv::Matx44d roll(std::cos(a), -std::sin(a), 0, 0, std::sin(a), std::cos(a), 0, 0, 0, 0, 1, 0, 0, 0, 0, 1);
+    const cv::Matx44d roll(std::cos(a), -std::sin(a), 0, 0, std::sin(a), std::cos(a), 0, 0, 0, 0, 1,
+                           0, 0, 0, 0, 1);
     return calib.T_world_camera * roll;
   };
   EXPECT_FALSE(stage.follow_camera_pose(calib.T_world_camera, 1.0));
@@ -269,8 +272,9 @@ TEST(PouringPipeline, FindsTheStreamAndAllocatesNothingInSteadyState) {
   };
   xs.reserve(128);  // the sink runs inside the counted region
   // The camera pose is streamed every frame (wrist camera), as the daemon receives it.
-  steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink,
-                                        [&](int i) { pipe.set_camera_pose(i * frame_ns, calib.T_world_camera); });
+  steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink, [&](int i) {
+    pipe.set_camera_pose(i * frame_ns, calib.T_world_camera);
+  });
   pipe.finish(sink);
   EXPECT_EQ(results, 60);
   EXPECT_GT(with_flow, 40);
@@ -322,7 +326,8 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
   auto sink = [&](const PouringResult& r) {
     ++results;
     const double x = pipe.stereo().roi().T_world_container(0, 3);
-    const double s = std::clamp((static_cast<double>(r.t_left_ns) - 20.0 * frame_ns) / frame_ns, 0.0, 1.0);
+    const double s =
+        std::clamp((static_cast<double>(r.t_left_ns) - 20.0 * frame_ns) / frame_ns, 0.0, 1.0);
     EXPECT_NEAR(x, 0.5 * (1 - s), 1e-9) << r.t_left_ns;
     if (r.t_left_ns <= 20 * frame_ns) {
       flow_before += r.summary.flow;
@@ -330,13 +335,15 @@ TEST(PouringPipeline, SourceContainerFollowsItsPoseStreamAndRemovesItsVolume) {
       points_after += static_cast<int>(r.points.size());
       for (const cv::Point3f& p : r.points) {
         const double below = c.spout[2] - p.z, off = std::hypot(p.x - c.spout[0], p.y - c.spout[1]);
-        far_from_spout += below < -1e-6 || below > c.keep_length_m + 1e-6 || off > c.keep_radius_m + 1e-6;
+        far_from_spout +=
+            below < -1e-6 || below > c.keep_length_m + 1e-6 || off > c.keep_radius_m + 1e-6;
       }
     }
   };
-  const long steady_allocations = push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink, [&](int i) {
-    if (i > 21 && i % 3 == 0) pipe.add_container_pose(i * frame_ns, at_x(0.0));
-  });
+  const long steady_allocations =
+      push_sixty_pairs(pipe, scene, frame, frame_ns, offset_ns, sink, [&](int i) {
+        if (i > 21 && i % 3 == 0) pipe.add_container_pose(i * frame_ns, at_x(0.0));
+      });
   pipe.finish(sink);
   EXPECT_EQ(results, 60);
   EXPECT_GT(flow_before, 8);

@@ -34,7 +34,8 @@ TEST(Rectifier, MatchesOpenCvRemapWithinOneGrayLevel) {
     cv::Mat m1, m2, ref, ours;
     cv::initUndistortRectifyMap(i == 0 ? cv::Mat(c.K1) : cv::Mat(c.K2), i == 0 ? c.D1 : c.D2,
                                 i == 0 ? cv::Mat(r.R1()) : cv::Mat(r.R2()),
-                                i == 0 ? cv::Mat(r.P1()) : cv::Mat(r.P2()), c.image_size, CV_16SC2, m1, m2);
+                                i == 0 ? cv::Mat(r.P1()) : cv::Mat(r.P2()), c.image_size, CV_16SC2,
+                                m1, m2);
     cv::remap(img, ref, m1, m2, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     r.rectify(side, img, ours);
     cv::Mat diff;

@@ -82,7 +82,8 @@ TEST_F(RoiMaskTest, MaskCoversTheConeSilhouette) {
       for (int u = 2; u < 640; u += 6) {
         const cv::Vec3d dir((u - P(0, 2)) / P(0, 0), (v - P(1, 2)) / P(1, 1), 1.0);
         bool hit = false;
-        for (double z = 0.05; z < 1.2 && !hit; z += 0.001) hit = roi_contains(roi, centre + dir * z);
+        for (double z = 0.05; z < 1.2 && !hit; z += 0.001)
+          hit = roi_contains(roi, centre + dir * z);
         const bool in = m.at<uint8_t>(v, u) != 0;
         hits += hit;
         inside += in;

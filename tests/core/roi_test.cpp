@@ -26,12 +26,12 @@ TEST(Roi, ConeContainsItsAxisAndRespectsAngleAndLength) {
   roi.cones.push_back(down_cone());
   const cv::Vec3d a = roi.cones[0].apex;
   const double t30 = std::tan(30 * CV_PI / 180);
-  EXPECT_TRUE(roi_contains(roi, a));                               // apex (boundary)
-  EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.15)));      // on the axis
-  EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.30)));      // base centre
-  EXPECT_FALSE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.31)));     // past the base
-  EXPECT_FALSE(roi_contains(roi, a + cv::Vec3d(0, 0, +0.01)));     // behind the apex
-  const double r = 0.1 * t30;                                      // radius at depth 0.1
+  EXPECT_TRUE(roi_contains(roi, a));                            // apex (boundary)
+  EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.15)));   // on the axis
+  EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.30)));   // base centre
+  EXPECT_FALSE(roi_contains(roi, a + cv::Vec3d(0, 0, -0.31)));  // past the base
+  EXPECT_FALSE(roi_contains(roi, a + cv::Vec3d(0, 0, +0.01)));  // behind the apex
+  const double r = 0.1 * t30;                                   // radius at depth 0.1
   EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0.99 * r, 0, -0.1)));
   EXPECT_FALSE(roi_contains(roi, a + cv::Vec3d(1.01 * r, 0, -0.1)));
   EXPECT_TRUE(roi_contains(roi, a + cv::Vec3d(0, -0.99 * r, -0.1)));
@@ -56,11 +56,11 @@ TEST(Roi, UnionOfVolumesMinusExclusions) {
   roi.cones.push_back(down_cone());
   roi.boxes.push_back({{-0.15, -0.15, -0.02}, {0.15, 0.15, 0.02}});
   EXPECT_FALSE(roi_contains(roi, {5, 5, 5}));
-  EXPECT_TRUE(roi_contains(roi, {0.12, 0.12, 0.0}));     // box only
-  EXPECT_TRUE(roi_contains(roi, {0.01, -0.02, 0.10}));   // cone only
-  EXPECT_TRUE(roi_contains(roi, {0.01, -0.02, 0.0}));    // both
+  EXPECT_TRUE(roi_contains(roi, {0.12, 0.12, 0.0}));    // box only
+  EXPECT_TRUE(roi_contains(roi, {0.01, -0.02, 0.10}));  // cone only
+  EXPECT_TRUE(roi_contains(roi, {0.01, -0.02, 0.0}));   // both
   roi.exclusions.push_back({{0.0, -0.03, -0.01}, {0.02, -0.01, 0.01}});
-  EXPECT_FALSE(roi_contains(roi, {0.01, -0.02, 0.0}));   // excluded from both
+  EXPECT_FALSE(roi_contains(roi, {0.01, -0.02, 0.0}));  // excluded from both
   EXPECT_TRUE(roi_contains(roi, {0.01, -0.02, 0.05}));
 }
 
@@ -82,8 +82,8 @@ TEST(Roi, PerVolumeApplySelectsTheStage) {
   EXPECT_TRUE(roi_contains(roi, above, RoiApply::kBoth));
   EXPECT_TRUE(roi_contains(roi, below, RoiApply::kBoth));
   // An image-only exclusion does not remove points.
-  roi.exclusions.push_back({below - cv::Vec3d(0.01, 0.01, 0.01), below + cv::Vec3d(0.01, 0.01, 0.01),
-                            RoiApply::kImage});
+  roi.exclusions.push_back(
+      {below - cv::Vec3d(0.01, 0.01, 0.01), below + cv::Vec3d(0.01, 0.01, 0.01), RoiApply::kImage});
   EXPECT_TRUE(roi_contains(roi, below));
   EXPECT_FALSE(roi_contains(roi, below, RoiApply::kImage));
 }
@@ -150,17 +150,24 @@ TEST(Roi, ValidateNamesTheBadField) {
             "cones[1].half_angle_deg: must be in (0, 90)");
   EXPECT_EQ(with([](Roi& r) { r.cones[0].half_angle_deg = 0; }),
             "cones[0].half_angle_deg: must be in (0, 90)");
-  EXPECT_EQ(with([](Roi& r) { r.cones[1].axis = {0, 0, 0}; }),
+  EXPECT_EQ(with([](Roi& r) {
+              r.cones[1].axis = {0, 0, 0};
+            }),
             "cones[1].axis: must be a finite non-zero vector");
-  EXPECT_EQ(with([&](Roi& r) { r.cones[0].axis = {nan, 0, 1}; }),
+  EXPECT_EQ(with([&](Roi& r) {
+              r.cones[0].axis = {nan, 0, 1};
+            }),
             "cones[0].axis: must be a finite non-zero vector");
-  EXPECT_EQ(with([&](Roi& r) { r.cones[0].apex = {0, INFINITY, 0}; }),
+  EXPECT_EQ(with([&](Roi& r) {
+              r.cones[0].apex = {0, INFINITY, 0};
+            }),
             "cones[0].apex: must be finite");
   EXPECT_EQ(with([](Roi& r) { r.cones[0].length_m = 0; }),
             "cones[0].length_m: must be a positive finite number");
-  EXPECT_EQ(with([](Roi& r) { r.boxes[0].min = {0, 2, 0}; }),
-            "boxes[0]: min must be <= max (y)");
-  EXPECT_EQ(with([&](Roi& r) { r.exclusions[0].max = {1, 1, nan}; }),
+  EXPECT_EQ(with([](Roi& r) { r.boxes[0].min = {0, 2, 0}; }), "boxes[0]: min must be <= max (y)");
+  EXPECT_EQ(with([&](Roi& r) {
+              r.exclusions[0].max = {1, 1, nan};
+            }),
             "exclusions[0].max: must be finite");
   EXPECT_EQ(with([](Roi& r) { r.boxes[0].apply = static_cast<RoiApply>(7); }),
             "boxes[0].apply: must be both, image or points");

@@ -73,7 +73,8 @@ cv::Mat random_mask(cv::Size size, double density, int blur, uint8_t v, cv::RNG&
   }
   // Threshold at the density's quantile.
   std::vector<float> all(noise.begin<float>(), noise.end<float>());
-  std::nth_element(all.begin(), all.begin() + static_cast<long>((1 - density) * (all.size() - 1)), all.end());
+  std::nth_element(all.begin(), all.begin() + static_cast<long>((1 - density) * (all.size() - 1)),
+                   all.end());
   const float t = all[static_cast<size_t>((1 - density) * (all.size() - 1))];
   cv::Mat m(size, CV_8UC1);
   for (int y = 0; y < size.height; ++y)
@@ -84,7 +85,8 @@ cv::Mat random_mask(cv::Size size, double density, int blur, uint8_t v, cv::RNG&
 TEST(SeededComponents, MatchesFloodFillOnRandomMasks) {
   cv::RNG rng(7);
   SeededComponents sc;
-  const cv::Size sizes[] = {{1, 1}, {1, 9}, {9, 1}, {63, 20}, {64, 17}, {65, 33}, {128, 40}, {130, 31}, {200, 120}};
+  const cv::Size sizes[] = {{1, 1},   {1, 9},    {9, 1},    {63, 20},  {64, 17},
+                            {65, 33}, {128, 40}, {130, 31}, {200, 120}};
   int cases = 0, kept_pixels = 0;
   for (const cv::Size& size : sizes) {
     for (double seed_density : {0.01, 0.05, 0.3}) {
@@ -97,7 +99,8 @@ TEST(SeededComponents, MatchesFloodFillOnRandomMasks) {
             cv::Mat got;
             sc.filter(seed, grow, min_px, got);
             ASSERT_EQ(cv::norm(want, got, cv::NORM_INF), 0)
-                << size << " seed " << seed_density << " grow " << grow_density << " blur " << blur << " min " << min_px;
+                << size << " seed " << seed_density << " grow " << grow_density << " blur " << blur
+                << " min " << min_px;
             // grow = seed: a plain size filter.
             const cv::Mat want_self = reference(seed, seed, min_px);
             sc.filter(seed, seed, min_px, got);
@@ -105,12 +108,14 @@ TEST(SeededComponents, MatchesFloodFillOnRandomMasks) {
             // In place (dst = seed).
             cv::Mat inplace = seed.clone();
             sc.filter(inplace, grow, min_px, inplace);
-            ASSERT_EQ(cv::norm(want, inplace, cv::NORM_INF), 0) << size << " in place, min " << min_px;
+            ASSERT_EQ(cv::norm(want, inplace, cv::NORM_INF), 0)
+                << size << " in place, min " << min_px;
             // The length test down and across (integer projections: exact either way).
             for (const cv::Point2f d : {cv::Point2f(0, 1), cv::Point2f(1, 0)}) {
               const cv::Mat want_len = reference(seed, grow, min_px, d.x, d.y, 6.f);
               sc.filter(seed, grow, min_px, got, {d.x, d.y, 6.f});
-              ASSERT_EQ(cv::norm(want_len, got, cv::NORM_INF), 0) << size << " length along " << d << ", min " << min_px;
+              ASSERT_EQ(cv::norm(want_len, got, cv::NORM_INF), 0)
+                  << size << " length along " << d << ", min " << min_px;
             }
             kept_pixels += cv::countNonZero(want);
             ++cases;
@@ -130,7 +135,7 @@ TEST(SeededComponents, DiagonalTouchConnectsAndUnseededComponentsAreDropped) {
   grow.at<uint8_t>(1, 63) = 255;  // across the 64-pixel word boundary
   grow.at<uint8_t>(2, 64) = 255;
   grow.at<uint8_t>(3, 65) = 255;
-  grow.at<uint8_t>(4, 0) = 255;   // unseeded: dropped
+  grow.at<uint8_t>(4, 0) = 255;  // unseeded: dropped
   SeededComponents sc;
   cv::Mat out;
   sc.filter(seed, grow, 4, out);
@@ -145,8 +150,8 @@ TEST(SeededComponents, DiagonalTouchConnectsAndUnseededComponentsAreDropped) {
 // 10 px either way; a tilted line (45 degrees, 25 px) 25 px along its own direction.
 TEST(SeededComponents, MinExtentKeepsComponentsLongEnoughAlongTheDirection) {
   cv::Mat m(100, 100, CV_8UC1, cv::Scalar(0));
-  m(cv::Rect(10, 10, 1, 30)).setTo(255);   // vertical line
-  m(cv::Rect(50, 10, 10, 10)).setTo(255);  // compact block, 100 px
+  m(cv::Rect(10, 10, 1, 30)).setTo(255);                             // vertical line
+  m(cv::Rect(50, 10, 10, 10)).setTo(255);                            // compact block, 100 px
   for (int i = 0; i < 25; ++i) m.at<uint8_t>(60 + i, 20 + i) = 255;  // diagonal line
   SeededComponents sc;
   cv::Mat out;
@@ -161,8 +166,10 @@ TEST(SeededComponents, MinExtentKeepsComponentsLongEnoughAlongTheDirection) {
   EXPECT_EQ(cv::countNonZero(out), 25) << "across: only the diagonal reaches 24 px";
   const float r = std::sqrt(0.5f);
   sc.filter(m, m, 20, out, {r, r, 30.f});
-  EXPECT_EQ(kept(cv::Rect(20, 60, 25, 25)), 25) << "along the diagonal it reaches 24 * sqrt(2) + 1 = 34.9 px";
-  EXPECT_EQ(kept(cv::Rect(10, 10, 1, 30)), 0) << "the vertical line reaches 29 / sqrt(2) + 1 = 21.5 px";
+  EXPECT_EQ(kept(cv::Rect(20, 60, 25, 25)), 25)
+      << "along the diagonal it reaches 24 * sqrt(2) + 1 = 34.9 px";
+  EXPECT_EQ(kept(cv::Rect(10, 10, 1, 30)), 0)
+      << "the vertical line reaches 29 / sqrt(2) + 1 = 21.5 px";
 }
 
 }  // namespace

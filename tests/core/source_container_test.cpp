@@ -76,7 +76,8 @@ std::vector<cv::Vec3d> tube_samples(const SourceContainerModel& c, const cv::Mat
       cv::Vec3d d = v + cv::Vec3d(0, 0, -9.81 * t);
       if (cv::norm(d) < 1e-9) d = {0, 0, -1};
       d = cv::normalize(d);
-      const cv::Vec3d e1 = cv::normalize(d.cross(std::abs(d[0]) < 0.9 ? cv::Vec3d(1, 0, 0) : cv::Vec3d(0, 1, 0)));
+      const cv::Vec3d e1 =
+          cv::normalize(d.cross(std::abs(d[0]) < 0.9 ? cv::Vec3d(1, 0, 0) : cv::Vec3d(0, 1, 0)));
       const cv::Vec3d e2 = d.cross(e1);
       for (int k = 0; k < 64; ++k) {
         const double a = 2 * CV_PI * k / 64;
@@ -95,7 +96,8 @@ std::vector<cv::Vec3d> grown_samples(const SourceContainerModel& c) {
   const double m = c.margin_m;
   if (c.shape == SourceContainerModel::Shape::kBox) {
     for (int i = 0; i < 8; ++i)
-      s.emplace_back(i & 1 ? c.box_max[0] + m : c.box_min[0] - m, i & 2 ? c.box_max[1] + m : c.box_min[1] - m,
+      s.emplace_back(i & 1 ? c.box_max[0] + m : c.box_min[0] - m,
+                     i & 2 ? c.box_max[1] + m : c.box_min[1] - m,
                      i & 4 ? c.box_max[2] + m : c.box_min[2] - m);
   } else {
     for (int k = 0; k < 720; ++k) {
@@ -119,7 +121,8 @@ class SourceContainerTest : public ::testing::Test {
   // cleared pixels of the left mask.
   int check_silhouette(const SourceContainerModel& c, const cv::Matx44d& T_wc) {
     cut_.set(c);
-    cv::Mat masks[2] = {cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255)), cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255))};
+    cv::Mat masks[2] = {cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255)),
+                        cv::Mat(rect_.size(), CV_8UC1, cv::Scalar(255))};
     cut_.cut_masks(T_cam_, T_wc, masks[0], masks[1]);
     int cleared_left = 0;
     for (int cam = 0; cam < 2; ++cam) {
@@ -140,8 +143,10 @@ class SourceContainerTest : public ::testing::Test {
       int inside = 0, wrong_in = 0, wrong_out = 0, kept = 0;
       for (int y = 0; y < masks[cam].rows; ++y)
         for (int x = 0; x < masks[cam].cols; ++x) {
-          const double d = cv::pointPolygonTest(hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
-          const double to_tube = cv::pointPolygonTest(tube_hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
+          const double d = cv::pointPolygonTest(
+              hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
+          const double to_tube = cv::pointPolygonTest(
+              tube_hull, cv::Point2f(static_cast<float>(x), static_cast<float>(y)), true);
           const uint8_t v = masks[cam].at<uint8_t>(y, x);
           if (to_tube > 1) {
             EXPECT_EQ(v, 255) << "keep tube, camera " << cam << " at " << x << "," << y;
@@ -213,22 +218,25 @@ TEST_F(SourceContainerTest, VolumeExcludesInsideAndMarginButKeepsTheTubeBelowThe
   c.exit_velocity = {0, 0, 0};  // falls from rest: the tube hangs straight down
   c.keep_radius_m = 0.01;
   cut_.set(c);
-  const cv::Matx44d T = pose({0.0, 0.0, CV_PI / 2}, {0.1, 0.2, 0.3});  // container x = world y, z = z
+  const cv::Matx44d T =
+      pose({0.0, 0.0, CV_PI / 2}, {0.1, 0.2, 0.3});  // container x = world y, z = z
   auto world = [&](double x, double y, double z) { return transform_point(T, cv::Vec3d(x, y, z)); };
   EXPECT_TRUE(cut_.excludes(T, world(0, 0, 0)));
   EXPECT_TRUE(cut_.excludes(T, world(0.04 + 0.005, 0.0, -0.02)));   // within margin_m of a face
   EXPECT_FALSE(cut_.excludes(T, world(0.04 + 0.015, 0.0, -0.02)));  // beyond it
   EXPECT_FALSE(cut_.excludes(T, world(0.0, 0.0, 0.06 + 0.012)));
   EXPECT_TRUE(cut_.excludes(T, world(0.0, 0.0, 0.06 + 0.008)));
-  EXPECT_FALSE(cut_.excludes(T, world(0.04, 0.0, 0.045)));   // 1.5 cm straight below the spout: kept
-  EXPECT_FALSE(cut_.excludes(T, world(0.032, 0.0, 0.035)));  // 2.5 cm below, 8 mm off the axis: kept
-  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.015, 0.06)));   // the lip 1.5 cm beside the spout
-  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.0, 0.065)));    // 5 mm above the spout: behind the tube's start
+  EXPECT_FALSE(cut_.excludes(T, world(0.04, 0.0, 0.045)));  // 1.5 cm straight below the spout: kept
+  EXPECT_FALSE(
+      cut_.excludes(T, world(0.032, 0.0, 0.035)));          // 2.5 cm below, 8 mm off the axis: kept
+  EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.015, 0.06)));  // the lip 1.5 cm beside the spout
+  EXPECT_TRUE(
+      cut_.excludes(T, world(0.04, 0.0, 0.065)));  // 5 mm above the spout: behind the tube's start
   EXPECT_TRUE(cut_.excludes(T, world(0.04, 0.0, 0.06 - 0.034)));  // below the tube's end
   EXPECT_TRUE(cut_.excludes(T, world(0.02, 0.0, 0.04)));
   std::vector<cv::Point3f> pts;
-  for (const cv::Vec3d& p : {world(0, 0, 0), world(0.2, 0, 0), world(0.04, 0, 0.055), world(0, 0.029, 0),
-                             world(0.045, 0.01, 0.06)})
+  for (const cv::Vec3d& p : {world(0, 0, 0), world(0.2, 0, 0), world(0.04, 0, 0.055),
+                             world(0, 0.029, 0), world(0.045, 0.01, 0.06)})
     pts.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
   const cv::Point3f far = pts[1], below_spout = pts[2];
   cut_.filter_points(T, pts);
@@ -256,7 +264,9 @@ TEST_F(SourceContainerTest, CylinderVolumeIsRoundAndPrismFollowsItsPolygon) {
   const double r = 0.035 + 0.005;
   const double d = r / std::sqrt(2.0);
   EXPECT_TRUE(cut_.excludes(I, {0.99 * d, -0.99 * d, 0.0}));
-  EXPECT_FALSE(cut_.excludes(I, {1.01 * d, -1.01 * d, 0.0}));  // inside the circumscribed 32-gon's corner region, outside the circle
+  EXPECT_FALSE(cut_.excludes(
+      I, {1.01 * d, -1.01 * d,
+          0.0}));  // inside the circumscribed 32-gon's corner region, outside the circle
   SourceContainerModel p;
   p.shape = SourceContainerModel::Shape::kPrism;
   p.polygon = {{0, 0}, {0, 0.05}, {0.05, 0}};  // clockwise: either turn is accepted
@@ -280,15 +290,24 @@ TEST(SourceContainerValidate, NamesTheBadField) {
   EXPECT_EQ(msg([](SourceContainerModel&) {}), "");
   EXPECT_EQ(source_container_validate(cylinder_container()), "");
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.box_min[1] = NAN; }), "box.min: must be finite");
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.box_max[2] = c.box_min[2]; }), "box: min must be < max (z)");
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.box_max[2] = c.box_min[2]; }),
+            "box: min must be < max (z)");
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.spout[0] = INFINITY; }).rfind("spout:", 0), 0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_px = -1; }).rfind("margin_px:", 0), 0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) { c.margin_m = NAN; }).rfind("margin_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_radius_m = 0; }).rfind("keep_radius_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 0; }).rfind("keep_length_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 1.5; }).rfind("keep_length_m:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.exit_velocity[1] = NAN; }).rfind("exit_velocity:", 0), 0u);
-  EXPECT_EQ(msg([](SourceContainerModel& c) { c.exit_velocity = {0, 11, 0}; }).rfind("exit_velocity:", 0), 0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_radius_m = 0; }).rfind("keep_radius_m:", 0),
+            0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 0; }).rfind("keep_length_m:", 0),
+            0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) { c.keep_length_m = 1.5; }).rfind("keep_length_m:", 0),
+            0u);
+  EXPECT_EQ(
+      msg([](SourceContainerModel& c) { c.exit_velocity[1] = NAN; }).rfind("exit_velocity:", 0),
+      0u);
+  EXPECT_EQ(msg([](SourceContainerModel& c) {
+              c.exit_velocity = {0, 11, 0};
+            }).rfind("exit_velocity:", 0),
+            0u);
   EXPECT_EQ(msg([](SourceContainerModel& c) {
               c = cylinder_container();
               c.radius_m = 0;
@@ -309,11 +328,16 @@ TEST(SourceContainerValidate, NamesTheBadField) {
   };
   EXPECT_EQ(prism({{0, 0}, {0.05, 0}, {0.05, 0.05}, {0, 0.05}}), "");
   EXPECT_EQ(prism({{0, 0}, {0.05, 0}}).rfind("prism.polygon:", 0), 0u);
-  EXPECT_EQ(prism({{0, 0}, {0.05, 0}, {0.02, 0.01}, {0.05, 0.05}, {0, 0.05}}).rfind("prism.polygon: must be strictly convex", 0), 0u);
-  EXPECT_EQ(prism({{0, 0}, {0.05, 0}, {0.1, 0}, {0, 0.05}}).rfind("prism.polygon: must be strictly convex", 0), 0u);
+  EXPECT_EQ(prism({{0, 0}, {0.05, 0}, {0.02, 0.01}, {0.05, 0.05}, {0, 0.05}})
+                .rfind("prism.polygon: must be strictly convex", 0),
+            0u);
+  EXPECT_EQ(prism({{0, 0}, {0.05, 0}, {0.1, 0}, {0, 0.05}})
+                .rfind("prism.polygon: must be strictly convex", 0),
+            0u);
   // A pentagram turns the same way at every vertex but winds twice.
   std::vector<cv::Vec2d> star;
-  for (int k = 0; k < 5; ++k) star.emplace_back(0.05 * std::cos(4 * CV_PI * k / 5), 0.05 * std::sin(4 * CV_PI * k / 5));
+  for (int k = 0; k < 5; ++k)
+    star.emplace_back(0.05 * std::cos(4 * CV_PI * k / 5), 0.05 * std::sin(4 * CV_PI * k / 5));
   EXPECT_EQ(prism(star).rfind("prism.polygon: must be a simple convex polygon", 0), 0u);
 }
 
@@ -324,15 +348,18 @@ TEST(RoiContainerFrame, VolumesFollowTheContainerPose) {
   Roi in_container, in_world;
   RoiCone c{{0.01, 0.0, 0.05}, {0.3, 0.0, -1.0}, 15.0, 0.2, RoiApply::kBoth, RoiFrame::kContainer};
   in_container.cones.push_back(c);
-  in_container.boxes.push_back({{-0.02, -0.02, -0.1}, {0.02, 0.02, 0.0}, RoiApply::kBoth, RoiFrame::kContainer});
+  in_container.boxes.push_back(
+      {{-0.02, -0.02, -0.1}, {0.02, 0.02, 0.0}, RoiApply::kBoth, RoiFrame::kContainer});
   in_container.T_world_container = T;
   in_world.cones.push_back(roi_cone_to_world(c, T));
   EXPECT_EQ(roi_validate(in_container), "");
   int in_cone = 0, in_box = 0;
   for (int k = 0; k < 4000; ++k) {
-    const cv::Vec3d q(0.03 * std::sin(k * 0.37), 0.03 * std::cos(k * 0.91), 0.25 * std::sin(k * 0.13) - 0.05);
+    const cv::Vec3d q(0.03 * std::sin(k * 0.37), 0.03 * std::cos(k * 0.91),
+                      0.25 * std::sin(k * 0.13) - 0.05);
     const cv::Vec3d p = transform_point(T, q);
-    const bool box = std::abs(q[0]) <= 0.02 && std::abs(q[1]) <= 0.02 && q[2] >= -0.1 && q[2] <= 0.0;
+    const bool box =
+        std::abs(q[0]) <= 0.02 && std::abs(q[1]) <= 0.02 && q[2] >= -0.1 && q[2] <= 0.0;
     const bool cone = roi_contains(in_world, p);
     in_cone += cone;
     in_box += box;

@@ -54,7 +54,8 @@ struct Fed {
   std::vector<StereoPairer::Pair> pairs;
   std::vector<int64_t> decided_at;  // capture time of the frame whose push let it be decided
 };
-Fed feed_in_time_order(StereoPairer& p, const std::vector<int64_t>& tl, const std::vector<int64_t>& tr) {
+Fed feed_in_time_order(StereoPairer& p, const std::vector<int64_t>& tl,
+                       const std::vector<int64_t>& tr) {
   Fed f;
   StereoPairer::Pair out;
   size_t il = 0, ir = 0;
@@ -86,7 +87,8 @@ Fed feed_in_time_order(StereoPairer& p, const std::vector<int64_t>& tl, const st
 int nearest(const std::vector<int64_t>& tr, int64_t t) {
   int best = -1;
   for (size_t j = 0; j < tr.size(); ++j)
-    if (best < 0 || std::llabs(tr[j] - t) < std::llabs(tr[static_cast<size_t>(best)] - t)) best = static_cast<int>(j);
+    if (best < 0 || std::llabs(tr[j] - t) < std::llabs(tr[static_cast<size_t>(best)] - t))
+      best = static_cast<int>(j);
   return best;
 }
 
@@ -105,10 +107,12 @@ TEST(StereoPairer, DecidesAtOnceWhenTheNextRightFrameCannotBeNearer) {
     ASSERT_EQ(f.pairs.size(), tl.size());
     for (size_t i = 0; i < tl.size(); ++i) {
       ASSERT_EQ(f.pairs[i].left.handle, static_cast<int>(i));
-      EXPECT_EQ(f.pairs[i].right.handle, static_cast<int>(i)) << "lead " << lead_ns << " left " << i;
+      EXPECT_EQ(f.pairs[i].right.handle, static_cast<int>(i))
+          << "lead " << lead_ns << " left " << i;
       // The right camera's interval is known from its kMinIntervals-th interval on.
       if (i > StereoPairer::kMinIntervals) {
-        EXPECT_EQ(f.decided_at[i], tl[i]) << "lead " << lead_ns << ": left " << i << " waited for the next right frame";
+        EXPECT_EQ(f.decided_at[i], tl[i])
+            << "lead " << lead_ns << ": left " << i << " waited for the next right frame";
       }
     }
   }
@@ -159,7 +163,8 @@ TEST(StereoPairer, EveryPhaseIsDecidedAtOnceWithinTheJitterBound) {
       tr.push_back(i * kFrame + offset + std::llround(std::clamp(jitter(rng), -2e6, 2e6)));
       if (i == 200) tr.push_back(tr.back() + 2'000'000);  // a burst
     }
-    const auto burst_at = std::adjacent_find(tr.begin(), tr.end(), [](int64_t a, int64_t b) { return b - a == 2'000'000; });
+    const auto burst_at = std::adjacent_find(
+        tr.begin(), tr.end(), [](int64_t a, int64_t b) { return b - a == 2'000'000; });
     const int burst = static_cast<int>(burst_at - tr.begin()) + 1;
     int missed_burst = 0, waited = 0, nearest_taken = 0;
     StereoPairer p;
@@ -181,7 +186,8 @@ TEST(StereoPairer, EveryPhaseIsDecidedAtOnceWithinTheJitterBound) {
     }
     // Warm-up, one left frame per drop, and the burst's two short intervals, which make the
     // camera irregular while they are among the last kIntervalHistory.
-    const int allowed = static_cast<int>(StereoPairer::kMinIntervals + StereoPairer::kIntervalHistory) + 2 + drops;
+    const int allowed =
+        static_cast<int>(StereoPairer::kMinIntervals + StereoPairer::kIntervalHistory) + 2 + drops;
     EXPECT_LE(waited, allowed) << "phase " << phase;
     EXPECT_GT(nearest_taken, static_cast<int>(tl.size()) * 8 / 10) << "phase " << phase;
   }
@@ -246,7 +252,8 @@ TEST(StereoPairer, ExpireDecidesWhenTheOtherCameraIsSilent) {
 
 TEST(StereoPairer, FullLeftQueueDropsOldestAndCounts) {
   StereoPairer p;
-  for (int i = 0; i < static_cast<int>(StereoPairer::kCapacity) + 3; ++i) p.push_left({i * kFrame, i});
+  for (int i = 0; i < static_cast<int>(StereoPairer::kCapacity) + 3; ++i)
+    p.push_left({i * kFrame, i});
   EXPECT_EQ(p.dropped_left(), 3u);
   p.finish();
   StereoPairer::Pair out;

@@ -20,9 +20,9 @@ struct Stream {
   double z_end = 0.09;  // lowest visible point
   double z_top = 1e9;   // highest visible point (the top may be hidden)
   int n = 400;
-  double noise_m = 0.0015;     // per axis
-  double radius_m = 0.002;     // points spread over the stream's section
-  double outliers = 0.2;       // share of points replaced by clutter
+  double noise_m = 0.0015;  // per axis
+  double radius_m = 0.002;  // points spread over the stream's section
+  double outliers = 0.2;    // share of points replaced by clutter
   unsigned seed = 1;
 
   double fall_time(double z) const {
@@ -51,7 +51,8 @@ struct Stream {
         p += cv::Vec3d(r * std::cos(a), r * std::sin(a), 0);
         for (int k = 0; k < 3; ++k) p[k] += noise_m * gauss(rng);
       }
-      out.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
+      out.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]),
+                       static_cast<float>(p[2]));
     }
     return out;
   }
@@ -65,7 +66,9 @@ StreamModel model_with_plane(double z) {
   return m;
 }
 
-double hdist(const cv::Vec3d& a, const cv::Vec3d& b) { return std::hypot(a[0] - b[0], a[1] - b[1]); }
+double hdist(const cv::Vec3d& a, const cv::Vec3d& b) {
+  return std::hypot(a[0] - b[0], a[1] - b[1]);
+}
 
 TEST(StreamModel, ParabolaWithNoiseAndOutliersGivesExitVelocityAndLanding) {
   for (unsigned seed = 1; seed <= 5; ++seed) {
@@ -214,7 +217,8 @@ TEST(StreamModel, CloudThatIsNoStreamIsNotBallistic) {
   std::uniform_real_distribution<double> uni(-0.05, 0.05);
   std::vector<cv::Point3f> pts;
   for (int i = 0; i < 400; ++i)
-    pts.emplace_back(static_cast<float>(uni(rng)), static_cast<float>(uni(rng)), static_cast<float>(0.15 + uni(rng)));
+    pts.emplace_back(static_cast<float>(uni(rng)), static_cast<float>(uni(rng)),
+                     static_cast<float>(0.15 + uni(rng)));
   StreamModel m = model_with_plane(0.09);
   StreamFit f;
   m.update(pts, 1000, f);
@@ -260,7 +264,8 @@ TEST(StreamModel, ThinningKeepsEveryHeightBandsShareWhateverTheOrder) {
   ASSERT_EQ(out.size(), 300u);
   // Each eighth of the height keeps an eighth of the points.
   int eighth[8] = {};
-  for (const cv::Point3f& p : out) ++eighth[std::min(7, static_cast<int>((p.z - 0.09f) / 0.13f * 8))];
+  for (const cv::Point3f& p : out)
+    ++eighth[std::min(7, static_cast<int>((p.z - 0.09f) / 0.13f * 8))];
   for (int b = 0; b < 8; ++b) EXPECT_NEAR(eighth[b], 300 / 8.0, 2.0) << "eighth " << b;
   // In the input's order: a subsequence of it.
   size_t j = 0;

@@ -22,7 +22,7 @@ StereoCalibration rig() {
   c.K1 = cv::Matx33d(400, 0, 319.5, 0, 400, 239.5, 0, 0, 1);
   c.K2 = c.K1;
   c.T = cv::Vec3d(-0.096, 0, 0);
-  c.T_world_camera = cv::Matx44d(1, 0, 0, 0,  //
+  c.T_world_camera = cv::Matx44d(1, 0, 0, 0,      //
                                  0, 0, 1, -0.40,  //
                                  0, -1, 0, 0.15,  //
                                  0, 0, 0, 1);
@@ -54,9 +54,11 @@ double texture(double e) {
 // The left rectified frame at time t: a plain background and the stream, 5 px wide, whose
 // material moves along the fitted curve at `ratio` times the fit's speed (at fitted flight
 // time tau it left at t - tau / ratio). ratio 0: a texture-free stream.
-cv::Mat frame(const Rectifier& rect, const StereoCalibration& c, const StreamFit& f, double t, double ratio) {
+cv::Mat frame(const Rectifier& rect, const StereoCalibration& c, const StreamFit& f, double t,
+              double ratio) {
   cv::Mat g(c.image_size, CV_8UC1, cv::Scalar(60));
-  cv::Mat nearest(c.image_size, CV_32F, cv::Scalar(1e9));  // each pixel takes its nearest curve point
+  cv::Mat nearest(c.image_size, CV_32F,
+                  cv::Scalar(1e9));  // each pixel takes its nearest curve point
   const cv::Matx34d PT = rect.P1() * (rect.T_camera_rectified().inv() * c.T_world_camera.inv());
   const double tau_end = (f.end_travel_m - f.exit_travel_m) / f.horizontal_speed_mps;
   for (double tau = 0; tau <= tau_end; tau += 2e-4) {
@@ -66,7 +68,8 @@ cv::Mat frame(const Rectifier& rect, const StereoCalibration& c, const StreamFit
     const uint8_t value = cv::saturate_cast<uint8_t>(ratio > 0 ? texture(t - tau / ratio) : 200.0);
     for (int dv = -3; dv <= 3; ++dv)
       for (int du = -3; du <= 3; ++du) {
-        const int pu = static_cast<int>(std::lround(u)) + du, pv = static_cast<int>(std::lround(v)) + dv;
+        const int pu = static_cast<int>(std::lround(u)) + du,
+                  pv = static_cast<int>(std::lround(v)) + dv;
         const float dist = static_cast<float>(std::hypot(pu - u, pv - v));
         if (dist <= 2.5f && dist < nearest.at<float>(pv, pu)) {
           nearest.at<float>(pv, pu) = dist;
@@ -78,8 +81,8 @@ cv::Mat frame(const Rectifier& rect, const StereoCalibration& c, const StreamFit
 }
 
 // Two frames 1/60 s apart through `speed`; `d` holds the second's result.
-void two_frames(StreamSpeed& speed, const Rectifier& rect, const StereoCalibration& c, const StreamFit& f,
-                double ratio, FlowDynamics& d) {
+void two_frames(StreamSpeed& speed, const Rectifier& rect, const StereoCalibration& c,
+                const StreamFit& f, double ratio, FlowDynamics& d) {
   const int64_t t0 = 1'000'000'000, t1 = t0 + static_cast<int64_t>(kDt * 1e9);
   speed.process(f, frame(rect, c, f, t0 * 1e-9, ratio), t0, c.T_world_camera, 0.005, d);
   EXPECT_FALSE(d.texture_measured) << "no previous frame yet";
@@ -118,7 +121,8 @@ TEST(StreamSpeed, SpeedFromTextureReportsTheMeasuredSpeed) {
   two_frames(speed, rect, c, f, 1.37, d);
   ASSERT_TRUE(d.texture_measured);
   EXPECT_EQ(d.speed_source, StreamSpeedSource::kTexture);
-  EXPECT_NEAR(d.flow_speed_mps, 1.37 * cv::norm(f.velocity_at(f.end_travel_m)), 0.02 * d.flow_speed_mps);
+  EXPECT_NEAR(d.flow_speed_mps, 1.37 * cv::norm(f.velocity_at(f.end_travel_m)),
+              0.02 * d.flow_speed_mps);
 }
 
 TEST(StreamSpeed, TextureFreeStreamIsUnmeasured) {

@@ -128,7 +128,8 @@ void chain_test(double f_px, double radius_m, double tol_m) {
     const cv::Vec3d a = Rs[cam] * axis;
     cv::Mat rvec;
     cv::Rodrigues(cv::Mat(Rs[cam]), rvec);
-    std::vector<cv::Point3d> ends = {cv::Point3d(P0 - axis * half_len), cv::Point3d(P0 + axis * half_len)};
+    std::vector<cv::Point3d> ends = {cv::Point3d(P0 - axis * half_len),
+                                     cv::Point3d(P0 + axis * half_len)};
     std::vector<cv::Point2d> ends_px;
     cv::projectPoints(ends, rvec, cv::Mat(Ts[cam]), Ks[cam], Ds[cam], ends_px);
     const cv::Rect box = cv::Rect(cv::Point(cvFloor(std::min(ends_px[0].x, ends_px[1].x)) - 12,
@@ -190,10 +191,13 @@ void chain_test(double f_px, double radius_m, double tol_m) {
     if (v == v0) {
       saw_p0_row = true;
       const cv::Vec3d e = rect.R1() * (apply(T_wc.inv(), c) - P0);
-      std::printf("f %.0f px: P0 error in the rectified frame (%.2f, %.2f, %.2f) mm, d* %.3f, true d %.3f\n",
-                  f_px, e[0] * 1e3, e[1] * 1e3, e[2] * 1e3, fs.block_disparity()[v / 10],
-                  rect.focal_px() * rect.baseline_m() / z_rect);
-      EXPECT_LT(cv::norm(c - P0_world), tol_m) << "P0 error " << cv::norm(c - P0_world) << " f " << f_px;
+      std::printf(
+          "f %.0f px: P0 error in the rectified frame (%.2f, %.2f, %.2f) mm, d* %.3f, true d "
+          "%.3f\n",
+          f_px, e[0] * 1e3, e[1] * 1e3, e[2] * 1e3, fs.block_disparity()[v / 10],
+          rect.focal_px() * rect.baseline_m() / z_rect);
+      EXPECT_LT(cv::norm(c - P0_world), tol_m)
+          << "P0 error " << cv::norm(c - P0_world) << " f " << f_px;
     }
   }
   EXPECT_TRUE(saw_p0_row);

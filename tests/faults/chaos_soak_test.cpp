@@ -65,15 +65,34 @@ RandomRequest random_request(std::mt19937_64& rng) {
     p->set_value(value);
   };
   switch (rng() % 12) {
-    case 0: req.mutable_get_status(); out.valid = true; break;
-    case 1: req.mutable_get_latest_flow(); out.valid = true; break;
-    case 2: req.mutable_get_config(); out.valid = true; break;
-    case 3: set_param("pipeline.stereo.row_step", 1 + static_cast<double>(rng() % 4)); out.valid = true; break;
-    case 4: set_param("pipeline.stereo.row_step", 1e9); break;                        // out of range
-    case 5: set_param("no.such.parameter", 1); break;                                 // unknown
-    case 6: set_param("pipeline.stereo.row_step", std::numeric_limits<double>::quiet_NaN()); break;
-    case 7: break;                                                                      // no kind at all
-    case 8: {                                                                           // random bytes
+    case 0:
+      req.mutable_get_status();
+      out.valid = true;
+      break;
+    case 1:
+      req.mutable_get_latest_flow();
+      out.valid = true;
+      break;
+    case 2:
+      req.mutable_get_config();
+      out.valid = true;
+      break;
+    case 3:
+      set_param("pipeline.stereo.row_step", 1 + static_cast<double>(rng() % 4));
+      out.valid = true;
+      break;
+    case 4:
+      set_param("pipeline.stereo.row_step", 1e9);
+      break;  // out of range
+    case 5:
+      set_param("no.such.parameter", 1);
+      break;  // unknown
+    case 6:
+      set_param("pipeline.stereo.row_step", std::numeric_limits<double>::quiet_NaN());
+      break;
+    case 7:
+      break;   // no kind at all
+    case 8: {  // random bytes
       out.bytes.resize(1 + rng() % 512);
       for (char& c : out.bytes) c = static_cast<char>(rng());
       // Random bytes may happen to parse as a valid request: make sure they do not.
@@ -88,7 +107,9 @@ RandomRequest random_request(std::mt19937_64& rng) {
       out.bytes.resize(out.bytes.size() - 1);
       return out;
     }
-    case 10: out.bytes.assign(ControlHandler::kMaxRequestBytes + 1, 'x'); return out;  // over the size limit
+    case 10:
+      out.bytes.assign(ControlHandler::kMaxRequestBytes + 1, 'x');
+      return out;  // over the size limit
     default:
       req.mutable_get_status();
       out.bytes = req.SerializeAsString();
@@ -100,7 +121,8 @@ RandomRequest random_request(std::mt19937_64& rng) {
 }
 
 TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
-  if (!extended()) GTEST_SKIP() << "the chaos soak runs with STEREOFLOW_EXTENDED=1 (scripts/test.sh --extended)";
+  if (!extended())
+    GTEST_SKIP() << "the chaos soak runs with STEREOFLOW_EXTENDED=1 (scripts/test.sh --extended)";
   const double seconds = soak_seconds();
   Daemon d("", "chaos");
   ASSERT_TRUE(d.wait_ready()) << d.log();
@@ -151,7 +173,9 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
           continue;
         }
         if (reply.has_error() == rr.valid) {
-          if (wrong.fetch_add(1) < 5) std::printf("unexpected reply (valid request: %d): %s\n", rr.valid, reply.DebugString().c_str());
+          if (wrong.fetch_add(1) < 5)
+            std::printf("unexpected reply (valid request: %d): %s\n", rr.valid,
+                        reply.DebugString().c_str());
         }
       }
     });
@@ -159,7 +183,9 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
 
   // The main thread: liveness, reloads every 30 s, RSS and the publish rate per window.
   const auto t0 = std::chrono::steady_clock::now();
-  const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  const auto elapsed = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  };
   int64_t rss_first = -1, rss_tenth = -1, rss_last = -1;
   int64_t held_tenth = -1, held_last = -1;
   // The smallest heap in use over the second tenth of the run and over its last tenth: the
@@ -198,7 +224,8 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       std::ofstream(d.config_path()) << good << (broken ? "service: [unclosed\n" : "");
       d.signal(SIGHUP);
       ++reloads;
-      EXPECT_TRUE(wait_for([&] { return !d.alive() || d.status().reload_error().empty() != broken; }, 10s))
+      EXPECT_TRUE(
+          wait_for([&] { return !d.alive() || d.status().reload_error().empty() != broken; }, 10s))
           << "reload " << reloads;
     }
   }
@@ -213,24 +240,32 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
   const double median = sorted.empty() ? 0 : sorted[sorted.size() / 2];
   const double worst = sorted.empty() ? 0 : sorted.front();
   const int64_t growth = rss_last - rss_tenth;
-  std::printf("chaos soak: %.0f s, %llu requests (%llu unanswered, %llu wrong), %d reloads, %llu updates received\n",
-              elapsed(), static_cast<unsigned long long>(requests.load()),
-              static_cast<unsigned long long>(unanswered.load()), static_cast<unsigned long long>(wrong.load()), reloads,
-              static_cast<unsigned long long>(received.load()));
-  std::printf("  publish rate per 30 s window: median %.2f, worst %.2f updates/s (%zu windows)\n", median, worst,
-              window_rates.size());
-  std::printf("  daemon: %llu pairs, publish drops %llu, control requests %llu (errors %llu), cpu %.1f %%\n",
-              static_cast<unsigned long long>(end.pairs()), static_cast<unsigned long long>(end.publish_drops()),
-              static_cast<unsigned long long>(end.control_requests()),
-              static_cast<unsigned long long>(end.control_errors()), end.cpu_percent());
+  std::printf(
+      "chaos soak: %.0f s, %llu requests (%llu unanswered, %llu wrong), %d reloads, %llu updates "
+      "received\n",
+      elapsed(), static_cast<unsigned long long>(requests.load()),
+      static_cast<unsigned long long>(unanswered.load()),
+      static_cast<unsigned long long>(wrong.load()), reloads,
+      static_cast<unsigned long long>(received.load()));
+  std::printf("  publish rate per 30 s window: median %.2f, worst %.2f updates/s (%zu windows)\n",
+              median, worst, window_rates.size());
+  std::printf(
+      "  daemon: %llu pairs, publish drops %llu, control requests %llu (errors %llu), cpu %.1f "
+      "%%\n",
+      static_cast<unsigned long long>(end.pairs()),
+      static_cast<unsigned long long>(end.publish_drops()),
+      static_cast<unsigned long long>(end.control_requests()),
+      static_cast<unsigned long long>(end.control_errors()), end.cpu_percent());
   std::printf("  RSS %lld kB at start, %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
-              static_cast<long long>(rss_first), static_cast<long long>(rss_tenth), static_cast<long long>(rss_last),
-              static_cast<long long>(growth));
-  std::printf("  heap in use (least of a tenth) %lld kB in the second tenth, %lld kB in the last (%+lld kB); "
-              "held %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
-              static_cast<long long>(in_use_early), static_cast<long long>(in_use_late),
-              static_cast<long long>(in_use_late - in_use_early), static_cast<long long>(held_tenth),
-              static_cast<long long>(held_last), static_cast<long long>(held_last - held_tenth));
+              static_cast<long long>(rss_first), static_cast<long long>(rss_tenth),
+              static_cast<long long>(rss_last), static_cast<long long>(growth));
+  std::printf(
+      "  heap in use (least of a tenth) %lld kB in the second tenth, %lld kB in the last (%+lld "
+      "kB); "
+      "held %lld kB after a tenth, %lld kB at the end (%+lld kB)\n",
+      static_cast<long long>(in_use_early), static_cast<long long>(in_use_late),
+      static_cast<long long>(in_use_late - in_use_early), static_cast<long long>(held_tenth),
+      static_cast<long long>(held_last), static_cast<long long>(held_last - held_tenth));
   EXPECT_EQ(unanswered.load(), 0u);
   EXPECT_EQ(wrong.load(), 0u);
   EXPECT_GE(window_rates.size(), 1u);
@@ -242,7 +277,8 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
   ASSERT_GE(held_tenth, 0);
   ASSERT_LT(in_use_late, INT64_MAX);
   EXPECT_LE(in_use_late - in_use_early, 1024) << "malloc's bytes in use grew: a leak";
-  EXPECT_LE(held_last - held_tenth, std::max<int64_t>(2048, held_tenth / 50)) << "malloc took more memory";
+  EXPECT_LE(held_last - held_tenth, std::max<int64_t>(2048, held_tenth / 50))
+      << "malloc took more memory";
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 

@@ -35,7 +35,8 @@ int64_t proc_sys_int(const char* path) {
   return v;
 }
 
-TEST(ClientFaults, ASubscriberThatNeverReadsIsDroppedAtTheHighWaterMarkAndTheDaemonsMemoryStaysFlat) {
+TEST(ClientFaults,
+     ASubscriberThatNeverReadsIsDroppedAtTheHighWaterMarkAndTheDaemonsMemoryStaysFlat) {
   Daemon d("", "stalledsub");
   ASSERT_TRUE(d.wait_ready()) << d.log();
   const int hwm = ApiConfig{}.pub_hwm;  // the daemon runs with the default
@@ -118,29 +119,40 @@ TEST(ClientFaults, ASubscriberThatNeverReadsIsDroppedAtTheHighWaterMarkAndTheDae
   done = true;
   reader.join();
 
-  const int64_t kernel_bytes = proc_sys_int("/proc/sys/net/core/wmem_default") + proc_sys_int("/proc/sys/net/core/rmem_default");
-  const double mean_bytes = static_cast<double>(healthy_bytes.load()) / static_cast<double>(std::max<uint64_t>(healthy_msgs.load(), 1));
-  const uint64_t bound = static_cast<uint64_t>(hwm) + 2 + static_cast<uint64_t>(1.5 * static_cast<double>(kernel_bytes) / mean_bytes);
+  const int64_t kernel_bytes = proc_sys_int("/proc/sys/net/core/wmem_default") +
+                               proc_sys_int("/proc/sys/net/core/rmem_default");
+  const double mean_bytes = static_cast<double>(healthy_bytes.load()) /
+                            static_cast<double>(std::max<uint64_t>(healthy_msgs.load(), 1));
+  const uint64_t bound =
+      static_cast<uint64_t>(hwm) + 2 +
+      static_cast<uint64_t>(1.5 * static_cast<double>(kernel_bytes) / mean_bytes);
   const uint64_t stalled_messages = 2 * (published_before_drain - stall_from);
-  std::printf("stalled subscriber: %llu messages published during the stall (messages %zu..%zu bytes), "
-              "%llu delivered before the first gap (bound %llu: pub_hwm %d + kernel %lld bytes), then from #%llu\n",
-              static_cast<unsigned long long>(stalled_messages), smallest, largest,
-              static_cast<unsigned long long>(contiguous), static_cast<unsigned long long>(bound), hwm,
-              static_cast<long long>(kernel_bytes), static_cast<unsigned long long>(first_after_gap));
-  std::printf("daemon RSS %lld kB with the queue full, %lld kB after %d more pairs (%+lld kB; their messages: %lld kB)\n",
-              static_cast<long long>(rss_full), static_cast<long long>(rss_later), 5 * hwm,
-              static_cast<long long>(rss_later - rss_full), static_cast<long long>(stall_kb));
+  std::printf(
+      "stalled subscriber: %llu messages published during the stall (messages %zu..%zu bytes), "
+      "%llu delivered before the first gap (bound %llu: pub_hwm %d + kernel %lld bytes), then from "
+      "#%llu\n",
+      static_cast<unsigned long long>(stalled_messages), smallest, largest,
+      static_cast<unsigned long long>(contiguous), static_cast<unsigned long long>(bound), hwm,
+      static_cast<long long>(kernel_bytes), static_cast<unsigned long long>(first_after_gap));
+  std::printf(
+      "daemon RSS %lld kB with the queue full, %lld kB after %d more pairs (%+lld kB; their "
+      "messages: %lld kB)\n",
+      static_cast<long long>(rss_full), static_cast<long long>(rss_later), 5 * hwm,
+      static_cast<long long>(rss_later - rss_full), static_cast<long long>(stall_kb));
 
   ASSERT_GT(received, 0u) << "the stalled subscriber got nothing back when it read again";
-  EXPECT_FALSE(in_run) << "every message of the stall was kept for the subscriber that did not read";
+  EXPECT_FALSE(in_run)
+      << "every message of the stall was kept for the subscriber that did not read";
   EXPECT_LE(contiguous, bound) << "more than the high-water mark was queued for it";
   // Kept for the stalled subscriber, the 5 * hwm pairs' messages would have grown the daemon by
   // their size (as the healthy subscriber counted it). The bounded queue holds no more memory at
   // the end than when it was first full; what the allocator moves meanwhile (up to ~3 MB in a
   // minute on a loaded machine, with or without a stalled subscriber) stays under a quarter of it.
-  ASSERT_GT(stall_kb, 8 * 1024) << "too few bytes published to tell a bounded queue from an unbounded one";
-  EXPECT_LE(rss_later - rss_full, stall_kb / 4) << "the daemon's memory grew while the subscriber stalled (by "
-                                                 << stall_kb << " kB if it kept every message)";
+  ASSERT_GT(stall_kb, 8 * 1024)
+      << "too few bytes published to tell a bounded queue from an unbounded one";
+  EXPECT_LE(rss_later - rss_full, stall_kb / 4)
+      << "the daemon's memory grew while the subscriber stalled (by " << stall_kb
+      << " kB if it kept every message)";
   EXPECT_GT(healthy_n.load(), static_cast<uint64_t>(5 * hwm)) << "the healthy subscriber";
   EXPECT_EQ(healthy_gaps.load(), 0u) << "the healthy subscriber lost messages to the stalled one";
   EXPECT_EQ(d.stop(), 0) << d.log();

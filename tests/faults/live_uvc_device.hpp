@@ -38,7 +38,8 @@ class LiveUvcCamera {
   enum class Damage { kCorrupt, kTruncated };
 
   /// `node` is what the configured device path resolves to; `phase_ns` offsets its frame times.
-  LiveUvcCamera(std::string node, int64_t phase_ns, uint64_t seed) : node_(std::move(node)), phase_ns_(phase_ns), seed_(seed) {}
+  LiveUvcCamera(std::string node, int64_t phase_ns, uint64_t seed)
+      : node_(std::move(node)), phase_ns_(phase_ns), seed_(seed) {}
 
   void unplug() {
     std::lock_guard lock(mu_);
@@ -208,7 +209,8 @@ class LiveUvcDevice final : public V4l2Device {
         if (r->memory != V4L2_MEMORY_MMAP) return -EINVAL;
         queued_.clear();
         // Room for the largest frame a test sends (a camera that switched to a bigger mode).
-        buffers_.assign(std::min<uint32_t>(r->count, 8), std::vector<uint8_t>(std::max<size_t>(fmt_.sizeimage, kMinBuffer)));
+        buffers_.assign(std::min<uint32_t>(r->count, 8),
+                        std::vector<uint8_t>(std::max<size_t>(fmt_.sizeimage, kMinBuffer)));
         r->count = static_cast<uint32_t>(buffers_.size());
         return 0;
       }
@@ -221,7 +223,8 @@ class LiveUvcDevice final : public V4l2Device {
       }
       case VIDIOC_QBUF: {
         auto* b = static_cast<v4l2_buffer*>(arg);
-        if (b->index >= buffers_.size() || std::count(queued_.begin(), queued_.end(), b->index)) return -EINVAL;
+        if (b->index >= buffers_.size() || std::count(queued_.begin(), queued_.end(), b->index))
+          return -EINVAL;
         queued_.push_back(b->index);
         return 0;
       }
@@ -247,7 +250,9 @@ class LiveUvcDevice final : public V4l2Device {
   static constexpr size_t kMinBuffer = 1280 * 720;
 
   int64_t period_ns() const {
-    return interval_.denominator ? int64_t{1'000'000'000} * interval_.numerator / interval_.denominator : 16'666'667;
+    return interval_.denominator
+               ? int64_t{1'000'000'000} * interval_.numerator / interval_.denominator
+               : 16'666'667;
   }
   // The first frame time at or after `t` on this camera's grid (phase_ns + k * period).
   int64_t aligned_due(int64_t t) const {
@@ -279,7 +284,8 @@ class LiveUvcDevice final : public V4l2Device {
     const uint32_t i = queued_.front();
     queued_.pop_front();
     const bool resized = cam_->forced_size_.area() > 0;
-    std::vector<uint8_t> bytes = cam_->jpeg(resized ? cam_->forced_size_ : cv::Size(int(fmt_.width), int(fmt_.height)));
+    std::vector<uint8_t> bytes =
+        cam_->jpeg(resized ? cam_->forced_size_ : cv::Size(int(fmt_.width), int(fmt_.height)));
     bool damaged = false;
     if (!cam_->damage_.empty()) {
       damaged = true;
@@ -287,8 +293,8 @@ class LiveUvcDevice final : public V4l2Device {
         bytes.resize(bytes.size() / 2);  // the transfer ended half-way through the scan
       } else {
         // A run of bytes in the scan turned into marker bytes (bit errors on the wire).
-        std::fill(bytes.begin() + static_cast<long>(bytes.size() / 3), bytes.begin() + static_cast<long>(bytes.size() / 3) + 8,
-                  uint8_t{0xFF});
+        std::fill(bytes.begin() + static_cast<long>(bytes.size() / 3),
+                  bytes.begin() + static_cast<long>(bytes.size() / 3) + 8, uint8_t{0xFF});
       }
       cam_->damage_.pop_front();
     }

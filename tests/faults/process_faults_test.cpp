@@ -108,9 +108,10 @@ TEST(ProcessFaults, SighupWithABrokenFileKeepsTheRunningConfigurationAndSaysWhy)
   const fs::path cfg = d.config_path();
   const Broken broken[] = {
       {"the file removed", [&] { fs::remove(cfg); }, cfg.c_str()},
-      {"the file cut short in a key", [&] { std::ofstream(cfg) << good.substr(0, good.find("row_step") + 3); },
-       cfg.c_str()},
-      {"a value out of its range", [&] { std::ofstream(cfg) << good.substr(0, good.find("row_step")) << "row_step: 5000\n"; },
+      {"the file cut short in a key",
+       [&] { std::ofstream(cfg) << good.substr(0, good.find("row_step") + 3); }, cfg.c_str()},
+      {"a value out of its range",
+       [&] { std::ofstream(cfg) << good.substr(0, good.find("row_step")) << "row_step: 5000\n"; },
        "row_step"},
       {"not YAML", [&] { std::ofstream(cfg) << "\x01\x02 ][ {\n"; }, cfg.c_str()},
   };
@@ -140,7 +141,8 @@ TEST(ProcessFaults, SighupWithABrokenFileKeepsTheRunningConfigurationAndSaysWhy)
     std::ofstream(cfg) << good;  // the next case starts from the good file
   }
   d.signal(SIGHUP);
-  EXPECT_TRUE(wait_for([&] { return d.status().reload_error().empty(); }, 10s)) << d.status().reload_error();
+  EXPECT_TRUE(wait_for([&] { return d.status().reload_error().empty(); }, 10s))
+      << d.status().reload_error();
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
@@ -166,8 +168,8 @@ TEST(ProcessFaults, SigkillDuringARecordingLeavesASequenceThatReadsBackToTheLast
   }
   // It replays (without control.yaml and pairs.csv, which the kill left unwritten).
   const fs::path out = d.dir() / "replay";
-  const std::string cmd = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run '" + seq.string() +
-                          "' --out '" + out.string() + "' --quiet 2>&1";
+  const std::string cmd = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run '" +
+                          seq.string() + "' --out '" + out.string() + "' --quiet 2>&1";
   FILE* p = ::popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
   std::string output;
@@ -210,7 +212,8 @@ TEST(ProcessFaults, ACpuHogOnTheDaemonsCoreCostsCountedDropsNotACrashAndRatesAre
   const bool ran = wait_for(
       [&] {
         st = d.status();
-        return !d.alive() || (st.sequence() >= before.sequence() + 4 && st.pairs() >= before.pairs() + 60);
+        return !d.alive() ||
+               (st.sequence() >= before.sequence() + 4 && st.pairs() >= before.pairs() + 60);
       },
       60s);
   ::kill(hog, SIGKILL);
@@ -226,16 +229,21 @@ TEST(ProcessFaults, ACpuHogOnTheDaemonsCoreCostsCountedDropsNotACrashAndRatesAre
   // Every left frame is accounted for: published, skipped, or counted as dropped somewhere;
   // at most the frames in flight (the capture queue, the flow slots) are neither yet.
   const v1::CameraStatus& L = st.cameras(0);
-  const int64_t accounted = static_cast<int64_t>(st.pairs() + st.pairs_skipped() + L.queue_drops() + L.flow_drops() +
-                                                 L.size_drops());
+  const int64_t accounted = static_cast<int64_t>(st.pairs() + st.pairs_skipped() + L.queue_drops() +
+                                                 L.flow_drops() + L.size_drops());
   const int64_t in_flight = static_cast<int64_t>(L.frames()) - accounted;
   EXPECT_GE(in_flight, -2) << st.DebugString();
   EXPECT_LE(in_flight, 4 + 20 + 4) << st.DebugString();
-  std::printf("under the hog: %.1f pairs/s, cameras %.1f / %.1f fps, drops: queue %llu/%llu flow %llu/%llu source %llu/%llu\n",
-              st.pairs_per_s(), st.cameras(0).fps(), st.cameras(1).fps(),
-              static_cast<unsigned long long>(L.queue_drops()), static_cast<unsigned long long>(st.cameras(1).queue_drops()),
-              static_cast<unsigned long long>(L.flow_drops()), static_cast<unsigned long long>(st.cameras(1).flow_drops()),
-              static_cast<unsigned long long>(L.source_drops()), static_cast<unsigned long long>(st.cameras(1).source_drops()));
+  std::printf(
+      "under the hog: %.1f pairs/s, cameras %.1f / %.1f fps, drops: queue %llu/%llu flow %llu/%llu "
+      "source %llu/%llu\n",
+      st.pairs_per_s(), st.cameras(0).fps(), st.cameras(1).fps(),
+      static_cast<unsigned long long>(L.queue_drops()),
+      static_cast<unsigned long long>(st.cameras(1).queue_drops()),
+      static_cast<unsigned long long>(L.flow_drops()),
+      static_cast<unsigned long long>(st.cameras(1).flow_drops()),
+      static_cast<unsigned long long>(L.source_drops()),
+      static_cast<unsigned long long>(st.cameras(1).source_drops()));
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 

@@ -92,29 +92,34 @@ TEST(ControlScript, RoundTrip) {
 }
 
 TEST(ControlScript, ErrorsNameLineAndField) {
-  EXPECT_NE(error_of(write("a.yaml", "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0], axis: [0,0,-1], "
-                                     "half_angle_deg: 10, length_m: 1}]\n"))
+  EXPECT_NE(error_of(write("a.yaml",
+                           "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0], axis: [0,0,-1], "
+                           "half_angle_deg: 10, length_m: 1}]\n"))
                 .find("cones[0].apex"),
             std::string::npos);
-  EXPECT_NE(error_of(write("b.yaml", "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0, 0], axis: [0,0,0], "
-                                     "half_angle_deg: 10, length_m: 1}]\n"))
+  EXPECT_NE(error_of(write("b.yaml",
+                           "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0, 0], axis: [0,0,0], "
+                           "half_angle_deg: 10, length_m: 1}]\n"))
                 .find("axis"),
             std::string::npos);
   EXPECT_NE(error_of(write("c.yaml", "- t_ns: 10\n  clear_roi: {}\n- t_ns: 5\n  clear_roi: {}\n"))
                 .find("time order"),
             std::string::npos);
-  EXPECT_NE(error_of(write("d.yaml", "- t_ns: 0\n  set_camera_pose: {T_world_camera: [2,0,0,0, 0,1,0,0, "
-                                     "0,0,1,0, 0,0,0,1]}\n"))
+  EXPECT_NE(error_of(write("d.yaml",
+                           "- t_ns: 0\n  set_camera_pose: {T_world_camera: [2,0,0,0, 0,1,0,0, "
+                           "0,0,1,0, 0,0,0,1]}\n"))
                 .find("rigid"),
             std::string::npos);
-  EXPECT_NE(error_of(write("e.yaml", "- t_ns: 0\n  set_roi: {boxes: [{min: [1,0,0], max: [0,1,1]}]}\n"))
-                .find("min must be <= max"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of(write("e.yaml", "- t_ns: 0\n  set_roi: {boxes: [{min: [1,0,0], max: [0,1,1]}]}\n"))
+          .find("min must be <= max"),
+      std::string::npos);
   EXPECT_NE(error_of(write("f.yaml", "- t_ns: 0\n  set_roii: {}\n")).find("did you mean 'set_roi'"),
             std::string::npos);
   EXPECT_NE(error_of(write("g.yaml", "- t_ns: 0\n  set_roi: {apply: sideways}\n")).find("g.yaml:2"),
             std::string::npos);
-  EXPECT_NE(error_of(write("h.yaml", "- t_ns: 0\n  set_roi: [1\n")).find("h.yaml"), std::string::npos);
+  EXPECT_NE(error_of(write("h.yaml", "- t_ns: 0\n  set_roi: [1\n")).find("h.yaml"),
+            std::string::npos);
 }
 
 TEST(ControlScript, ParamsAndRestartsRoundTripBitForBit) {
@@ -153,7 +158,8 @@ TEST(ControlScript, PoseTrackSamplesArePosesForAllOrStereo) {
       {"", true}, {"all", true}, {"left", false}, {"right", false}, {"stereo", true}};
   std::string yaml;
   for (const auto& st : stages)
-    yaml += std::string("- t_ns: 0\n") + (*st.first ? std::string("  stage: ") + st.first + "\n" : "") +
+    yaml += std::string("- t_ns: 0\n") +
+            (*st.first ? std::string("  stage: ") + st.first + "\n" : "") +
             "  set_camera_pose: {T_world_camera: [1,0,0,0, 0,1,0,0, 0,0,1,0.5, 0,0,0,1]}\n";
   const auto e = load_control_script(write("pose_stages.yaml", yaml));
   ASSERT_EQ(e.size(), std::size(stages));
@@ -161,10 +167,10 @@ TEST(ControlScript, PoseTrackSamplesArePosesForAllOrStereo) {
     EXPECT_EQ(e[i].is_pose_track_sample(), stages[i].second)
         << "stage '" << stages[i].first << "' (read as " << control_stage_name(e[i].stage) << ")";
   // No other kind is a pose sample, whatever its stage.
-  for (const auto kind : {ControlEntry::Kind::kSetRoi, ControlEntry::Kind::kClearRoi, ControlEntry::Kind::kSetParams,
-                          ControlEntry::Kind::kRestartFlow})
-    for (const auto stage : {ControlEntry::Stage::kAll, ControlEntry::Stage::kLeft, ControlEntry::Stage::kRight,
-                             ControlEntry::Stage::kStereo}) {
+  for (const auto kind : {ControlEntry::Kind::kSetRoi, ControlEntry::Kind::kClearRoi,
+                          ControlEntry::Kind::kSetParams, ControlEntry::Kind::kRestartFlow})
+    for (const auto stage : {ControlEntry::Stage::kAll, ControlEntry::Stage::kLeft,
+                             ControlEntry::Stage::kRight, ControlEntry::Stage::kStereo}) {
       ControlEntry c;
       c.kind = kind;
       c.stage = stage;
@@ -174,9 +180,10 @@ TEST(ControlScript, PoseTrackSamplesArePosesForAllOrStereo) {
 }
 
 TEST(ControlScript, ParamEntriesAreValidated) {
-  EXPECT_NE(error_of(write("p1.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.match_treshold: 3}\n"))
-                .find("did you mean 'pipeline.stereo.match_threshold'"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of(write("p1.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.match_treshold: 3}\n"))
+          .find("did you mean 'pipeline.stereo.match_threshold'"),
+      std::string::npos);
   EXPECT_NE(error_of(write("p2.yaml", "- t_ns: 0\n  set_params: {pipeline.stereo.row_step: 0}\n"))
                 .find("set_params.pipeline.stereo.row_step"),
             std::string::npos);
@@ -189,8 +196,9 @@ TEST(ControlScript, ParamEntriesAreValidated) {
   EXPECT_NE(error_of(write("p5.yaml", "- t_ns: 0\n  set_params: {summary.min_points: .nan}\n"))
                 .find("finite"),
             std::string::npos);
-  EXPECT_NE(error_of(write("p6.yaml", "- t_ns: 0\n  set_params: {}\n")).find("map of parameter names"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of(write("p6.yaml", "- t_ns: 0\n  set_params: {}\n")).find("map of parameter names"),
+      std::string::npos);
   EXPECT_NE(error_of(write("p7.yaml", "- t_ns: 0\n  stage: left\n  clear_roi: {}\n"))
                 .find("only set_params, restart_flow and set_camera_pose take a stage"),
             std::string::npos);
@@ -247,7 +255,8 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
   in[3].container.margin_m = 0.0;
   in[4].t_ns = 13;
   in[4].kind = ControlEntry::Kind::kSetRoi;
-  in[4].roi.cones.push_back({{0.04, 0, 0.07}, {0.3, 0, -1}, 20, 0.3, RoiApply::kImage, RoiFrame::kContainer});
+  in[4].roi.cones.push_back(
+      {{0.04, 0, 0.07}, {0.3, 0, -1}, 20, 0.3, RoiApply::kImage, RoiFrame::kContainer});
   in[4].roi.boxes.push_back({{-1, -1, 0}, {1, 1, 2}, RoiApply::kPoints, RoiFrame::kContainer});
   in[4].roi.exclusions.push_back({{-1, -1, 0}, {1, 1, 0.01}, RoiApply::kBoth, RoiFrame::kWorld});
   in[5].t_ns = 14;
@@ -273,7 +282,8 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
     EXPECT_EQ(b.keep_radius_m, a.keep_radius_m) << i;
     EXPECT_EQ(b.keep_length_m, a.keep_length_m) << i;
     EXPECT_EQ(b.exit_velocity, a.exit_velocity) << i;
-    for (int k = 0; k < 16; ++k) EXPECT_EQ(out[i].T_world_container.val[k], in[i].T_world_container.val[k]) << i;
+    for (int k = 0; k < 16; ++k)
+      EXPECT_EQ(out[i].T_world_container.val[k], in[i].T_world_container.val[k]) << i;
   }
   EXPECT_EQ(out[4].roi.cones[0].frame, RoiFrame::kContainer);
   EXPECT_EQ(out[4].roi.boxes[0].frame, RoiFrame::kContainer);
@@ -281,29 +291,45 @@ TEST(ControlScript, SourceContainerEntriesRoundTripBitForBit) {
 }
 
 TEST(ControlScript, SourceContainerEntriesAreValidated) {
-  EXPECT_NE(error_of(write("c1.yaml", "- t_ns: 0\n  set_source_container: {shape: box, min: [0,0,0], max: [0.1,0.1,0], "
-                                      "spout: [0,0,0]}\n"))
-                .find("min must be < max (z)"),
-            std::string::npos);
-  EXPECT_NE(error_of(write("c2.yaml", "- t_ns: 0\n  set_source_container: {shape: cone, spout: [0,0,0]}\n"))
+  EXPECT_NE(
+      error_of(
+          write("c1.yaml",
+                "- t_ns: 0\n  set_source_container: {shape: box, min: [0,0,0], max: [0.1,0.1,0], "
+                "spout: [0,0,0]}\n"))
+          .find("min must be < max (z)"),
+      std::string::npos);
+  EXPECT_NE(error_of(write("c2.yaml",
+                           "- t_ns: 0\n  set_source_container: {shape: cone, spout: [0,0,0]}\n"))
                 .find("expected one of: box, cylinder, prism"),
             std::string::npos);
-  EXPECT_NE(error_of(write("c3.yaml", "- t_ns: 0\n  set_source_container: {shape: prism, polygon: [[0,0],[1,0],[0.2,0.1],"
-                                      "[0,1]], z_min_m: 0, z_max_m: 0.1, spout: [0,0,0]}\n"))
-                .find("strictly convex"),
-            std::string::npos);
-  EXPECT_NE(error_of(write("c4.yaml", "- t_ns: 0\n  set_source_container: {shape: cylinder, z_min_m: 0, z_max_m: 0.1, "
-                                      "spout: [0,0,0]}\n"))
-                .find("radius_m: missing key"),
-            std::string::npos);
-  EXPECT_NE(error_of(write("c5.yaml", "- t_ns: 0\n  set_container_pose: {T_world_container: [1,0,0,0, 0,1,0,0, "
-                                      "0,0,-1,0, 0,0,0,1]}\n"))
-                .find("rigid"),
-            std::string::npos);
-  EXPECT_NE(error_of(write("c6.yaml", "- t_ns: 0\n  set_roi: {cones: [{apex: [0,0,0], axis: [0,0,-1], half_angle_deg: 10, "
-                                      "length_m: 1, frame: camera}]}\n"))
-                .find("expected one of: world, container"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of(
+          write("c3.yaml",
+                "- t_ns: 0\n  set_source_container: {shape: prism, polygon: [[0,0],[1,0],[0.2,0.1],"
+                "[0,1]], z_min_m: 0, z_max_m: 0.1, spout: [0,0,0]}\n"))
+          .find("strictly convex"),
+      std::string::npos);
+  EXPECT_NE(
+      error_of(
+          write("c4.yaml",
+                "- t_ns: 0\n  set_source_container: {shape: cylinder, z_min_m: 0, z_max_m: 0.1, "
+                "spout: [0,0,0]}\n"))
+          .find("radius_m: missing key"),
+      std::string::npos);
+  EXPECT_NE(
+      error_of(write("c5.yaml",
+                     "- t_ns: 0\n  set_container_pose: {T_world_container: [1,0,0,0, 0,1,0,0, "
+                     "0,0,-1,0, 0,0,0,1]}\n"))
+          .find("rigid"),
+      std::string::npos);
+  EXPECT_NE(
+      error_of(
+          write(
+              "c6.yaml",
+              "- t_ns: 0\n  set_roi: {cones: [{apex: [0,0,0], axis: [0,0,-1], half_angle_deg: 10, "
+              "length_m: 1, frame: camera}]}\n"))
+          .find("expected one of: world, container"),
+      std::string::npos);
 }
 
 }  // namespace

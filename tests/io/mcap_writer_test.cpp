@@ -156,9 +156,9 @@ TEST_F(McapWriterTest, FileHasTheSpecifiedLayout) {
   int chunk_indexes = 0;
   for (const auto& r : summary) {
     if (r.op == 0x0B) {
-      EXPECT_EQ(le(b, r.content, 8), 300u);      // messages
-      EXPECT_EQ(le(b, r.content + 8, 2), 2u);    // schemas
-      EXPECT_EQ(le(b, r.content + 10, 4), 2u);   // channels
+      EXPECT_EQ(le(b, r.content, 8), 300u);     // messages
+      EXPECT_EQ(le(b, r.content + 8, 2), 2u);   // schemas
+      EXPECT_EQ(le(b, r.content + 10, 4), 2u);  // channels
       EXPECT_EQ(le(b, r.content + 22, 4), static_cast<uint64_t>(chunks));
       EXPECT_EQ(le(b, r.content + 26, 8), 1000u);
       EXPECT_EQ(le(b, r.content + 34, 8), 1000u + 10 * 299);

@@ -27,7 +27,8 @@ TEST(PipelineConfig, EmptyGivesDefaults) {
 
 TEST(PipelineConfig, PaperPresetThenOverrides) {
   const PipelineConfig c = parse_pipeline_config(
-      YAML::Load("pipeline:\n  preset: paper\n  stereo: {match_threshold: 20}\nsummary: {z_max_m: 0.2}\n"),
+      YAML::Load(
+          "pipeline:\n  preset: paper\n  stereo: {match_threshold: 20}\nsummary: {z_max_m: 0.2}\n"),
       "cfg.yaml");
   EXPECT_EQ(c.pouring.mask.cue, FlowMask::Cue::kLucasKanade);
   EXPECT_EQ(c.pouring.stereo.correlation, FlowStereo::Correlation::kBinary);
@@ -37,8 +38,10 @@ TEST(PipelineConfig, PaperPresetThenOverrides) {
 }
 
 TEST(PipelineConfig, LandingHeightOfTheStreamModel) {
-  EXPECT_TRUE(std::isnan(parse_pipeline_config(YAML::Load(""), "cfg.yaml").pouring.stream.landing_z_m));
-  const PipelineConfig c = parse_pipeline_config(YAML::Load("summary: {landing_z_m: 0.09}\n"), "cfg.yaml");
+  EXPECT_TRUE(
+      std::isnan(parse_pipeline_config(YAML::Load(""), "cfg.yaml").pouring.stream.landing_z_m));
+  const PipelineConfig c =
+      parse_pipeline_config(YAML::Load("summary: {landing_z_m: 0.09}\n"), "cfg.yaml");
   EXPECT_DOUBLE_EQ(c.pouring.stream.landing_z_m, 0.09);
   EXPECT_NE(error_of("summary: {landing_z_m: .nan}\n").find("landing_z_m"), std::string::npos);
 }
@@ -55,13 +58,16 @@ TEST(PipelineConfig, ErrorsNameLineKeyAndRange) {
   EXPECT_NE(error_of("pipeline:\n  mask: {cue: magic}\n").find("lucas_kanade"), std::string::npos);
   EXPECT_NE(error_of("pipline: {}\n").find("did you mean 'pipeline'"), std::string::npos);
   EXPECT_NE(error_of("summary: {z_min_m: 1, z_max_m: 0.5}\n").find("z_min_m"), std::string::npos);
-  EXPECT_NE(error_of("pipeline:\n  stereo: {exist_threshold: .nan}\n").find("finite"), std::string::npos);
+  EXPECT_NE(error_of("pipeline:\n  stereo: {exist_threshold: .nan}\n").find("finite"),
+            std::string::npos);
   EXPECT_NE(error_of("pipeline: {mask: {lk_window: 4}}\n").find("3 or 5"), std::string::npos);
 }
 
 TEST(PipelineConfig, FallingTextureKeys) {
   const PipelineConfig c = parse_pipeline_config(
-      YAML::Load("pipeline:\n  mask:\n    fall: {enabled: true, min_px: 5, max_px: 40, ratio: 0.3}\n"), "cfg.yaml");
+      YAML::Load(
+          "pipeline:\n  mask:\n    fall: {enabled: true, min_px: 5, max_px: 40, ratio: 0.3}\n"),
+      "cfg.yaml");
   EXPECT_TRUE(c.pouring.mask.fall.enabled);
   EXPECT_EQ(c.pouring.mask.fall.min_px, 5);
   EXPECT_EQ(c.pouring.mask.fall.max_px, 40);
@@ -77,7 +83,8 @@ TEST(PipelineConfig, FallingTextureKeys) {
 
 TEST(PipelineConfig, StaticRoi) {
   const PipelineConfig c = parse_pipeline_config(
-      YAML::Load("roi:\n  boxes: [{min: [-1, -1, 0], max: [1, 1, 1]}]\n  apply: points\n"), "cfg.yaml");
+      YAML::Load("roi:\n  boxes: [{min: [-1, -1, 0], max: [1, 1, 1]}]\n  apply: points\n"),
+      "cfg.yaml");
   ASSERT_EQ(c.roi.boxes.size(), 1u);
   EXPECT_EQ(c.roi.boxes[0].apply, RoiApply::kPoints);
 }

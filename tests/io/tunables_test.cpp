@@ -14,11 +14,13 @@ TEST(Tunables, CheckNamesEachProblemInOrder) {
   ASSERT_TRUE(t->integer && t->live);
   EXPECT_TRUE(check_tunable_value(*t, 24).ok());
   EXPECT_EQ(check_tunable_value(*t, 24).message, "");
-  EXPECT_EQ(check_tunable_value(*t, std::numeric_limits<double>::quiet_NaN()).kind, TunableProblem::kNotFinite);
+  EXPECT_EQ(check_tunable_value(*t, std::numeric_limits<double>::quiet_NaN()).kind,
+            TunableProblem::kNotFinite);
   EXPECT_EQ(check_tunable_value(*t, t->max + 1).kind, TunableProblem::kOutOfRange);
   EXPECT_EQ(check_tunable_value(*t, t->min - 1).kind, TunableProblem::kOutOfRange);
   EXPECT_EQ(check_tunable_value(*t, 20.5).kind, TunableProblem::kNotInteger);
-  EXPECT_NE(check_tunable_value(*t, 20.5).message.find("pipeline.stereo.match_threshold"), std::string::npos);
+  EXPECT_NE(check_tunable_value(*t, 20.5).message.find("pipeline.stereo.match_threshold"),
+            std::string::npos);
   // Out of range is reported before "not a whole number".
   EXPECT_EQ(check_tunable_value(*t, t->max + 0.5).kind, TunableProblem::kOutOfRange);
 

@@ -30,17 +30,22 @@ TEST(FrameQueue, PopFrontIfDropsAndCountsTheSkippedFramesAndKeepsWhatItDoesNotTa
   EXPECT_EQ(q.pending(), 4u);
   const auto before_zero = [](int64_t t) { return t < 0; };
   CapturedFrame out;
-  EXPECT_EQ(q.pop_front_if(before_zero, [](int64_t) { return false; }, out), P::kKept);
+  EXPECT_EQ(q.pop_front_if(
+                before_zero, [](int64_t) { return false; }, out),
+            P::kKept);
   EXPECT_EQ(q.dropped(), 2u);
   EXPECT_EQ(q.pending(), 2u);
   int64_t front = 0;
   ASSERT_TRUE(q.front_time(front));
   EXPECT_EQ(front, 3 * kMs);
-  EXPECT_EQ(q.pop_front_if(before_zero, [](int64_t) { return true; }, out), P::kTaken);
+  EXPECT_EQ(q.pop_front_if(
+                before_zero, [](int64_t) { return true; }, out),
+            P::kTaken);
   EXPECT_EQ(out.t_ns, 3 * kMs);
   EXPECT_EQ(q.pending(), 1u);
-  EXPECT_EQ(q.pop_front_if([](int64_t) { return true; }, [](int64_t) { return true; }, out), P::kEmpty);
-  EXPECT_EQ(q.dropped(), 3u);  // all skipped: none taken
+  EXPECT_EQ(q.pop_front_if([](int64_t) { return true; }, [](int64_t) { return true; }, out),
+            P::kEmpty);
+  EXPECT_EQ(q.dropped(), 3u);    // all skipped: none taken
   EXPECT_EQ(out.t_ns, 3 * kMs);  // untouched
   EXPECT_FALSE(q.front_time(front));
 }
@@ -184,7 +189,8 @@ struct SimResult {
 
 // `burst_ms` > 0: each capture thread delivers only every burst_ms (phases differ per side),
 // the frames due since its last delivery at once, as a starved capture thread does.
-SimResult simulate(bool gate, int proc_ms_left, int proc_ms_right, int burst_ms = 0, int seconds = 10) {
+SimResult simulate(bool gate, int proc_ms_left, int proc_ms_right, int burst_ms = 0,
+                   int seconds = 10) {
   constexpr int64_t kTick = 500'000, kPeriod = 16'666'667, kOffset = 5 * kMs;
   FrameQueue q[2] = {FrameQueue(4), FrameQueue(4)};
   CameraStep step;
@@ -197,7 +203,8 @@ SimResult simulate(bool gate, int proc_ms_left, int proc_ms_right, int burst_ms 
     for (int s = 0; s < 2; ++s) {
       const int64_t phase = s * 17 * kMs;
       const bool delivers = burst_ms == 0 || (now - phase) % (burst_ms * kMs) < kTick;
-      while (delivers && next_frame[s] * kPeriod + s * kOffset <= now) push(q[s], next_frame[s]++ * kPeriod + s * kOffset);
+      while (delivers && next_frame[s] * kPeriod + s * kOffset <= now)
+        push(q[s], next_frame[s]++ * kPeriod + s * kOffset);
     }
     for (int s = 0; s < 2; ++s) {
       if (now < busy_until[s]) continue;
@@ -219,8 +226,10 @@ SimResult simulate(bool gate, int proc_ms_left, int proc_ms_right, int burst_ms 
                       (i[0] < out.taken[0].size() && out.taken[0][i[0]] <= out.taken[1][i[1]]);
     const int s = left ? 0 : 1;
     const StereoPairer::Entry e{out.taken[s][i[s]], static_cast<int>(i[s] % 1000)};
-    if (left) pairer.push_left(e);
-    else pairer.push_right(e);
+    if (left)
+      pairer.push_left(e);
+    else
+      pairer.push_right(e);
     ++i[s];
     while (pairer.pop(p)) out.pairs += p.paired();
   }
@@ -238,13 +247,17 @@ TEST(CameraStep, SimulatedOverloadPairsTheFramesProcessed) {
     SCOPED_TRACE(testing::Message() << "flow stage " << left_ms << " / " << right_ms << " ms");
     const SimResult before = simulate(false, left_ms, right_ms);
     const SimResult after = simulate(true, left_ms, right_ms);
-    std::printf("%d/%d ms: no gate: left %zu right %zu pairs %llu; in step: left %zu right %zu pairs %llu\n", left_ms,
-                right_ms, before.taken[0].size(), before.taken[1].size(), static_cast<unsigned long long>(before.pairs),
-                after.taken[0].size(), after.taken[1].size(), static_cast<unsigned long long>(after.pairs));
+    std::printf(
+        "%d/%d ms: no gate: left %zu right %zu pairs %llu; in step: left %zu right %zu pairs "
+        "%llu\n",
+        left_ms, right_ms, before.taken[0].size(), before.taken[1].size(),
+        static_cast<unsigned long long>(before.pairs), after.taken[0].size(), after.taken[1].size(),
+        static_cast<unsigned long long>(after.pairs));
     const uint64_t slower = 10'000 / std::max(left_ms, right_ms);  // frames the slower side can do
     ASSERT_GE(fewer(before), slower - 1);
-    EXPECT_LE(static_cast<double>(before.pairs), 0.6 * static_cast<double>(fewer(before)));  // the collapse
-    ASSERT_GE(fewer(after), slower - 1);  // the slower side's rate is kept
+    EXPECT_LE(static_cast<double>(before.pairs),
+              0.6 * static_cast<double>(fewer(before)));  // the collapse
+    ASSERT_GE(fewer(after), slower - 1);                  // the slower side's rate is kept
     EXPECT_GE(static_cast<double>(after.pairs), 0.95 * static_cast<double>(fewer(after)));
     EXPECT_GT(after.queue_drops[0], 0u);
     EXPECT_GT(after.queue_drops[1], 0u);
@@ -257,8 +270,9 @@ TEST(CameraStep, SimulatedOverloadWithBurstyCapturePairsTheFramesProcessed) {
   const SimResult before = simulate(false, 100, 80, 50);
   const SimResult after = simulate(true, 100, 80, 50);
   std::printf("no gate: left %zu right %zu pairs %llu; in step: left %zu right %zu pairs %llu\n",
-              before.taken[0].size(), before.taken[1].size(), static_cast<unsigned long long>(before.pairs),
-              after.taken[0].size(), after.taken[1].size(), static_cast<unsigned long long>(after.pairs));
+              before.taken[0].size(), before.taken[1].size(),
+              static_cast<unsigned long long>(before.pairs), after.taken[0].size(),
+              after.taken[1].size(), static_cast<unsigned long long>(after.pairs));
   EXPECT_LT(static_cast<double>(before.pairs), 0.5 * static_cast<double>(fewer(before)));
   ASSERT_GE(fewer(after), 90u);
   EXPECT_GE(static_cast<double>(after.pairs), 0.95 * static_cast<double>(fewer(after)));

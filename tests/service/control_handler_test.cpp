@@ -80,7 +80,8 @@ TEST_F(ControlHandlerTest, GarbageGetsAnErrorAndChangesNothing) {
     ASSERT_TRUE(r.ParseFromString(reply_bytes));
     // Random bytes can, rarely, spell a real request; everything else must be refused.
     v1::Request as_request;
-    const bool is_request = as_request.ParseFromString(junk) && as_request.kind_case() != v1::Request::KIND_NOT_SET;
+    const bool is_request =
+        as_request.ParseFromString(junk) && as_request.kind_case() != v1::Request::KIND_NOT_SET;
     if (!is_request) {
       ASSERT_TRUE(r.has_error()) << i;
       EXPECT_FALSE(r.error().message().empty());
@@ -115,7 +116,8 @@ TEST_F(ControlHandlerTest, SetRoiReturnsAVersionAndRejectsBadOnesWithoutChange) 
   EXPECT_EQ(state_->roi().cones.size(), 1u);
 
   v1::Request bad = roi_request();
-  bad.mutable_set_roi()->mutable_cones(0)->set_half_angle_deg(std::numeric_limits<double>::quiet_NaN());
+  bad.mutable_set_roi()->mutable_cones(0)->set_half_angle_deg(
+      std::numeric_limits<double>::quiet_NaN());
   r = call(bad);
   ASSERT_TRUE(r.has_error());
   EXPECT_EQ(r.error().code(), v1::Error::INVALID_ARGUMENT);
@@ -136,7 +138,8 @@ TEST_F(ControlHandlerTest, SetParamsIsCheckedAndAllOrNothing) {
   p->set_value(20);
   v1::Reply r = call(req);
   EXPECT_EQ(r.error().code(), v1::Error::NOT_FOUND);
-  EXPECT_NE(r.error().message().find("did you mean 'pipeline.stereo.match_threshold'"), std::string::npos)
+  EXPECT_NE(r.error().message().find("did you mean 'pipeline.stereo.match_threshold'"),
+            std::string::npos)
       << r.error().message();
 
   p->set_name("pipeline.stereo.match_threshold");
@@ -157,7 +160,8 @@ TEST_F(ControlHandlerTest, SetParamsIsCheckedAndAllOrNothing) {
   q->set_value(5);
   r = call(req);
   EXPECT_EQ(r.error().code(), v1::Error::FAILED_PRECONDITION);
-  EXPECT_EQ(r.error().field(), "set_params.params[1].name");  // a restart key: its name is the problem
+  EXPECT_EQ(r.error().field(),
+            "set_params.params[1].name");  // a restart key: its name is the problem
   EXPECT_EQ(state_->params_version(), v0);
   EXPECT_NE(state_->params().pipeline.stereo.match_threshold, 24);
 
@@ -185,7 +189,8 @@ TEST_F(ControlHandlerTest, GetConfigListsTheTunables) {
   ASSERT_TRUE(r.has_config());
   EXPECT_NE(r.config().yaml().find("pub_endpoint"), std::string::npos);
   bool found = false;
-  for (const auto& p : r.config().params()) found = found || p.name() == "pipeline.stereo_decimation";
+  for (const auto& p : r.config().params())
+    found = found || p.name() == "pipeline.stereo_decimation";
   EXPECT_TRUE(found);
 }
 
@@ -222,12 +227,13 @@ TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
   uint64_t v = 0;
   ASSERT_TRUE(state_->source_container_if_changed(0, held, v));
   ASSERT_TRUE(held);
-  EXPECT_EQ(held->margin_px, SourceContainerModel::kDefaultMarginPx);  // absent: the documented defaults
+  EXPECT_EQ(held->margin_px,
+            SourceContainerModel::kDefaultMarginPx);  // absent: the documented defaults
   EXPECT_EQ(held->keep_radius_m, SourceContainerModel::kDefaultKeepRadiusM);
   EXPECT_EQ(held->keep_length_m, SourceContainerModel::kDefaultKeepLengthM);
   EXPECT_EQ(held->exit_velocity, cv::Vec3d(0, 0, 0));
-  const auto expect_error = [&](const std::function<void(v1::SetSourceContainer&)>& edit, v1::Error::Code code,
-                                const std::string& field) {
+  const auto expect_error = [&](const std::function<void(v1::SetSourceContainer&)>& edit,
+                                v1::Error::Code code, const std::string& field) {
     v1::Request req = ok;
     edit(*req.mutable_set_source_container());
     const v1::Reply e = call(req);
@@ -239,28 +245,37 @@ TEST_F(ControlHandlerTest, SourceContainerIsValidatedFieldByField) {
   const auto RANGE = v1::Error::OUT_OF_RANGE;
   expect_error([](C& c) { c.clear_box(); }, INVALID, "set_source_container.shape");
   expect_error([](C& c) { c.clear_spout(); }, INVALID, "set_source_container.spout");
-  expect_error([](C& c) { c.mutable_box()->mutable_min()->set_y(NAN); }, INVALID, "set_source_container.box.min.y");
+  expect_error([](C& c) { c.mutable_box()->mutable_min()->set_y(NAN); }, INVALID,
+               "set_source_container.box.min.y");
   expect_error([](C& c) { c.mutable_box()->clear_max(); }, INVALID, "set_source_container.box.max");
-  expect_error([](C& c) { c.mutable_box()->mutable_max()->set_z(-0.06); }, RANGE, "set_source_container.box");
+  expect_error([](C& c) { c.mutable_box()->mutable_max()->set_z(-0.06); }, RANGE,
+               "set_source_container.box");
   expect_error([](C& c) { c.set_margin_px(-1); }, RANGE, "set_source_container.margin_px");
   expect_error([](C& c) { c.set_margin_m(INFINITY); }, INVALID, "set_source_container.margin_m");
   expect_error([](C& c) { c.set_keep_radius_m(0); }, RANGE, "set_source_container.keep_radius_m");
   expect_error([](C& c) { c.set_keep_length_m(2); }, RANGE, "set_source_container.keep_length_m");
-  expect_error([](C& c) { c.mutable_exit_velocity()->set_y(20); }, RANGE, "set_source_container.exit_velocity");
-  expect_error([](C& c) { c.mutable_exit_velocity()->set_x(NAN); }, INVALID, "set_source_container.exit_velocity.x");
+  expect_error([](C& c) { c.mutable_exit_velocity()->set_y(20); }, RANGE,
+               "set_source_container.exit_velocity");
+  expect_error([](C& c) { c.mutable_exit_velocity()->set_x(NAN); }, INVALID,
+               "set_source_container.exit_velocity.x");
   expect_error([](C& c) { c.mutable_spout()->set_x(50); }, RANGE, "set_source_container.spout");
-  expect_error([](C& c) { c.mutable_cylinder()->set_z_max_m(0.1); }, RANGE, "set_source_container.cylinder.radius_m");
+  expect_error([](C& c) { c.mutable_cylinder()->set_z_max_m(0.1); }, RANGE,
+               "set_source_container.cylinder.radius_m");
   expect_error(
       [](C& c) {
         c.mutable_cylinder()->set_radius_m(0.03);
         c.mutable_cylinder()->set_z_min_m(0.1);
       },
       RANGE, "set_source_container.cylinder");
-  expect_error([](C& c) { for (double x : {0.0, 0.0, 0.1, 0.0, 0.1}) c.mutable_prism()->add_polygon(x); }, INVALID,
-               "set_source_container.prism.polygon");
   expect_error(
       [](C& c) {
-        for (double x : {0.0, 0.0, 0.1, 0.0, 0.02, 0.01, 0.0, 0.1}) c.mutable_prism()->add_polygon(x);
+        for (double x : {0.0, 0.0, 0.1, 0.0, 0.1}) c.mutable_prism()->add_polygon(x);
+      },
+      INVALID, "set_source_container.prism.polygon");
+  expect_error(
+      [](C& c) {
+        for (double x : {0.0, 0.0, 0.1, 0.0, 0.02, 0.01, 0.0, 0.1})
+          c.mutable_prism()->add_polygon(x);
         c.mutable_prism()->set_z_max_m(0.1);
       },
       RANGE, "set_source_container.prism.polygon");

@@ -107,23 +107,34 @@ cameras:
 }
 
 TEST(DaemonConfig, SourceKindRequirements) {
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {source: replay}\n"), "cameras.left.sequence_dir"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {source: replay, sequence_dir: /nonexistent/x}\n"),
-                           "not a directory"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {scenario: nope}\n  right: {scenario: nope}\n"),
-                           "unknown scenario 'nope'"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {seed: 1}\n  right: {seed: 2}\n"), "same scene"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {slow_motion: 2}\n  right: {slow_motion: 3}\n"),
-                           "cameras.right.slow_motion"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {slow_motion: 0.5}\n  right: {slow_motion: 0.5}\n"),
-                           "cameras.left.slow_motion"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {right_offset_ms: 2}\n  right: {right_offset_ms: 3}\n"),
-                           "cameras.right.right_offset_ms"));
-  EXPECT_TRUE(any_contains(errors_of("cameras:\n  left: {right_offset_ms: 17}\n  right: {right_offset_ms: 17}\n"),
-                           "cameras.left.right_offset_ms"));
-  EXPECT_TRUE(errors_of("cameras:\n  left: {right_offset_ms: 8.5}\n  right: {right_offset_ms: 8.5}\n").empty());
-  EXPECT_TRUE(any_contains(errors_of("api: {pub_endpoint: 'tcp://a:1', control_endpoint: 'tcp://a:1'}\n"),
-                           "must differ"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {source: replay}\n"), "cameras.left.sequence_dir"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {source: replay, sequence_dir: /nonexistent/x}\n"),
+                   "not a directory"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {scenario: nope}\n  right: {scenario: nope}\n"),
+                   "unknown scenario 'nope'"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {seed: 1}\n  right: {seed: 2}\n"), "same scene"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {slow_motion: 2}\n  right: {slow_motion: 3}\n"),
+                   "cameras.right.slow_motion"));
+  EXPECT_TRUE(
+      any_contains(errors_of("cameras:\n  left: {slow_motion: 0.5}\n  right: {slow_motion: 0.5}\n"),
+                   "cameras.left.slow_motion"));
+  EXPECT_TRUE(any_contains(
+      errors_of("cameras:\n  left: {right_offset_ms: 2}\n  right: {right_offset_ms: 3}\n"),
+      "cameras.right.right_offset_ms"));
+  EXPECT_TRUE(any_contains(
+      errors_of("cameras:\n  left: {right_offset_ms: 17}\n  right: {right_offset_ms: 17}\n"),
+      "cameras.left.right_offset_ms"));
+  EXPECT_TRUE(
+      errors_of("cameras:\n  left: {right_offset_ms: 8.5}\n  right: {right_offset_ms: 8.5}\n")
+          .empty());
+  EXPECT_TRUE(
+      any_contains(errors_of("api: {pub_endpoint: 'tcp://a:1', control_endpoint: 'tcp://a:1'}\n"),
+                   "must differ"));
 }
 
 TEST(DaemonConfig, SyntaxErrorsNameTheLine) {
@@ -171,7 +182,6 @@ TEST(DaemonConfig, UnreadableFile) {
   }
 }
 
-
 // ---- service.pipeline and the depth_flow section ---------------------------------------
 
 TEST(DaemonConfig, PipelineDefaultsToPouringOnThePouringScene) {
@@ -197,11 +207,13 @@ service: {pipeline: depth_flow}
 cameras:
   left: {scenario: walking_static, width: 160, height: 120}
   right: {scenario: walking_static, width: 160, height: 120}
-)", "t.yaml");
+)",
+                                             "t.yaml");
   EXPECT_EQ(k.cameras.left.scenario, "walking_static");
   EXPECT_EQ(k.cameras.left.width, 160);
   EXPECT_DOUBLE_EQ(k.cameras.left.fps, 10.0);
-  EXPECT_EQ(parse_daemon_config("service: {pipeline: both}\n", "t.yaml").cameras.left.scenario, "water_path");
+  EXPECT_EQ(parse_daemon_config("service: {pipeline: both}\n", "t.yaml").cameras.left.scenario,
+            "water_path");
 }
 
 TEST(DaemonConfig, ReadsTheDepthFlowSection) {
@@ -217,7 +229,8 @@ depth_flow:
   objects: {min_speed_mps: 0.5, min_cells: 4}
   tracker: {confirm_hits: 2}
   avoidance: {alpha: 2, beta: 0, gamma: 0.5, robot_position_m: [0, 0.8, -0.2], horizon_s: 1}
-)", "t.yaml");
+)",
+                                             "t.yaml");
   const DepthFlowPipeline::Params& p = c.depth_flow.pipeline;
   EXPECT_EQ(c.service.pipeline, PipelineMode::kBoth);
   EXPECT_EQ(c.depth_flow.queue_depth, 3);
@@ -257,7 +270,9 @@ TEST(DaemonConfig, BadPipelineAndDepthFlowValuesNameTheKey) {
 service:
   pipeline: depthflow
 )");
-  EXPECT_TRUE(any_contains(errs, "t.yaml:3: service.pipeline: expected one of: pouring, depth_flow, both")) << joined(errs);
+  EXPECT_TRUE(
+      any_contains(errs, "t.yaml:3: service.pipeline: expected one of: pouring, depth_flow, both"))
+      << joined(errs);
   struct Case {
     const char* yaml;
     const char* key;
@@ -271,7 +286,8 @@ service:
       {"depth_flow: {consistency: {max_speed_mps: -1}}", "depth_flow.consistency.max_speed_mps"},
       {"depth_flow: {ego_motion: {source: gps}}", "depth_flow.ego_motion.source"},
       {"depth_flow: {avoidance: {alpha: 0, beta: 0, gamma: 0}}", "depth_flow.avoidance.alpha"},
-      {"depth_flow: {avoidance: {robot_position_m: [0, 1]}}", "depth_flow.avoidance.robot_position_m"},
+      {"depth_flow: {avoidance: {robot_position_m: [0, 1]}}",
+       "depth_flow.avoidance.robot_position_m"},
       {"depth_flow: {avoidance: {gama: 1}}", "did you mean 'gamma'?"},
       {"depth_flow: {trackr: {}}", "did you mean 'tracker'?"},
       {"cameras: {left: {scenario: walkin}, right: {scenario: walkin}}", "cameras.left.scenario"},
@@ -289,32 +305,39 @@ namespace stereoflow {
 namespace {
 
 TEST(ApiSecurity, OnlyIpcAndLoopbackCountAsLocal) {
-  for (const char* e : {"ipc:///run/stereoflow/pub.sock", "tcp://127.0.0.1:5555", "tcp://127.3.2.1:1",
-                        "tcp://localhost:5555", "tcp://[::1]:5556"})
+  for (const char* e : {"ipc:///run/stereoflow/pub.sock", "tcp://127.0.0.1:5555",
+                        "tcp://127.3.2.1:1", "tcp://localhost:5555", "tcp://[::1]:5556"})
     EXPECT_TRUE(is_local_endpoint(e)) << e;
-  for (const char* e : {"tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://eth0:5555", "tcp://192.168.1.5:5555",
-                        "tcp://[::]:5555", "tcp://128.0.0.1:5555", "tcp://127.0.0.1.example.com:5555",
-                        "tcp://[::1.evil]:5", "pgm://eth0;239.192.1.1:5555"})
+  for (const char* e :
+       {"tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://eth0:5555", "tcp://192.168.1.5:5555",
+        "tcp://[::]:5555", "tcp://128.0.0.1:5555", "tcp://127.0.0.1.example.com:5555",
+        "tcp://[::1.evil]:5", "pgm://eth0;239.192.1.1:5555"})
     EXPECT_FALSE(is_local_endpoint(e)) << e;
 }
 
 TEST(ApiSecurity, AnEndpointOtherHostsReachIsRefusedWithoutKeysSayingHowToMakeThem) {
   const auto errs = errors_of("api: {pub_endpoint: 'tcp://0.0.0.0:5555'}\n");
-  ASSERT_TRUE(any_contains(errs, "t.yaml:1: api.pub_endpoint: tcp://0.0.0.0:5555 is reachable from other hosts"))
+  ASSERT_TRUE(any_contains(
+      errs, "t.yaml:1: api.pub_endpoint: tcp://0.0.0.0:5555 is reachable from other hosts"))
       << joined(errs);
   EXPECT_TRUE(any_contains(errs, "stereoflowctl keygen")) << joined(errs);
-  EXPECT_TRUE(errors_of("api: {pub_endpoint: 'tcp://127.0.0.1:5555', control_endpoint: 'ipc:///tmp/c'}\n").empty());
+  EXPECT_TRUE(
+      errors_of("api: {pub_endpoint: 'tcp://127.0.0.1:5555', control_endpoint: 'ipc:///tmp/c'}\n")
+          .empty());
 }
 
 TEST(ApiSecurity, KeyFilesMustHoldZ85Keys) {
-  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("sf_keys_" + std::to_string(::getpid()));
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("sf_keys_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir / "clients");
   std::ofstream(dir / "server.secret") << "# a comment\n\n  not a key  \n";
-  const std::string yaml = "api:\n  pub_endpoint: tcp://0.0.0.0:5555\n  security:\n    server_secret_key_file: " +
-                           (dir / "server.secret").string() + "\n    authorized_keys_dir: " +
-                           (dir / "clients").string() + "\n";
+  const std::string yaml =
+      "api:\n  pub_endpoint: tcp://0.0.0.0:5555\n  security:\n    server_secret_key_file: " +
+      (dir / "server.secret").string() +
+      "\n    authorized_keys_dir: " + (dir / "clients").string() + "\n";
   auto errs = errors_of(yaml);
-  EXPECT_TRUE(any_contains(errs, "server.secret: expected a 40-character Z85 CURVE key")) << joined(errs);
+  EXPECT_TRUE(any_contains(errs, "server.secret: expected a 40-character Z85 CURVE key"))
+      << joined(errs);
   EXPECT_FALSE(any_contains(errs, "reachable from other hosts")) << joined(errs);
   char pub[41], secret[41];
   ASSERT_EQ(zmq_curve_keypair(pub, secret), 0);

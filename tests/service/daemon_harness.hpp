@@ -32,7 +32,9 @@ namespace stereoflow::testing {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
-inline std::string daemon_path() { return std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflowd"; }
+inline std::string daemon_path() {
+  return std::string(STEREOFLOW_BINARY_DIR) + "/daemon/service/stereoflowd";
+}
 
 /// Polls `cond` every 5 ms until it holds or `limit` (scaled) passed; returns whether it holds.
 inline bool wait_for(const std::function<bool()>& cond, std::chrono::milliseconds limit) {
@@ -47,12 +49,15 @@ inline bool wait_for(const std::function<bool()>& cond, std::chrono::millisecond
 /// Requests to a daemon's control endpoint over a DEALER socket, as any client sends them.
 class ControlClient {
  public:
-  ControlClient(zmq::context_t& ctx, std::string endpoint) : ctx_(ctx), endpoint_(std::move(endpoint)) {}
+  ControlClient(zmq::context_t& ctx, std::string endpoint)
+      : ctx_(ctx), endpoint_(std::move(endpoint)) {}
   /// One request, answered within `timeout` (scaled); a lost reply cannot wedge the next one.
-  bool request(const v1::Request& req, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+  bool request(const v1::Request& req, v1::Reply& reply,
+               std::chrono::milliseconds timeout = 5000ms) {
     return request_bytes(req.SerializeAsString(), reply, timeout);
   }
-  bool request_bytes(const std::string& bytes, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+  bool request_bytes(const std::string& bytes, v1::Reply& reply,
+                     std::chrono::milliseconds timeout = 5000ms) {
     if (!sock_) {
       sock_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
       sock_->set(zmq::sockopt::linger, 0);
@@ -89,10 +94,11 @@ class Daemon {
  public:
   /// `extra_yaml` is appended to a config whose api section points at ipc sockets in `dir`;
   /// the status topic comes every `status_period_s`.
-  explicit Daemon(const std::string& extra_yaml = "", const std::string& name = "d", double status_period_s = 0.5)
+  explicit Daemon(const std::string& extra_yaml = "", const std::string& name = "d",
+                  double status_period_s = 0.5)
       : status_period_s_(status_period_s) {
-    dir_ = fs::temp_directory_path() /
-           ("sf_daemon_" + name + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter()++));
+    dir_ = fs::temp_directory_path() / ("sf_daemon_" + name + "_" + std::to_string(::getpid()) +
+                                        "_" + std::to_string(counter()++));
     fs::remove_all(dir_);
     fs::create_directories(dir_ / "rec");
     pub_ = "ipc://" + (dir_ / "pub.sock").string();
@@ -109,10 +115,12 @@ class Daemon {
   void write_config(const std::string& extra_yaml) {
     std::ofstream f(config_path());
     f << "api:\n  pub_endpoint: " << pub_ << "\n  control_endpoint: " << ctl_ << "\n";
-    f << "service:\n  recordings_dir: " << (dir_ / "rec").string() << "\n  status_period_s: " << status_period_s_ << "\n";
+    f << "service:\n  recordings_dir: " << (dir_ / "rec").string()
+      << "\n  status_period_s: " << status_period_s_ << "\n";
     // GetSnapshot waits service.snapshot_timeout_s (1 s) for the next pair: scaled like the
     // waits here, and left at the default in the default run.
-    if (wait_scale() > 1) f << "  snapshot_timeout_s: " << std::min(wait_scale(), 10) << ".0\n";  // range 0..10 s
+    if (wait_scale() > 1)
+      f << "  snapshot_timeout_s: " << std::min(wait_scale(), 10) << ".0\n";  // range 0..10 s
     f << extra_yaml;
     if (extra_yaml.find("cameras:") == std::string::npos) f << slow_cameras_yaml();
   }
@@ -137,7 +145,8 @@ class Daemon {
     if (pid_ <= 0) return exit_status_;
     ::kill(pid_, SIGTERM);
     int status = 0;
-    for (int i = 0; i < 1000 * wait_scale(); ++i) {  // a safety net only: the test asserts that it exits
+    for (int i = 0; i < 1000 * wait_scale();
+         ++i) {  // a safety net only: the test asserts that it exits
       if (::waitpid(pid_, &status, WNOHANG) == pid_) {
         pid_ = 0;
         return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -174,10 +183,12 @@ class Daemon {
   zmq::context_t& ctx() { return ctx_; }
 
   /// One request, answered within `timeout` (ControlClient).
-  bool request(const v1::Request& req, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+  bool request(const v1::Request& req, v1::Reply& reply,
+               std::chrono::milliseconds timeout = 5000ms) {
     return client_->request(req, reply, timeout);
   }
-  bool request_bytes(const std::string& bytes, v1::Reply& reply, std::chrono::milliseconds timeout = 5000ms) {
+  bool request_bytes(const std::string& bytes, v1::Reply& reply,
+                     std::chrono::milliseconds timeout = 5000ms) {
     return client_->request_bytes(bytes, reply, timeout);
   }
 
@@ -214,7 +225,8 @@ class Daemon {
 /// A SUB socket on one topic.
 class Subscriber {
  public:
-  Subscriber(zmq::context_t& ctx, const std::string& endpoint, const std::string& topic, int rcvhwm = 1000)
+  Subscriber(zmq::context_t& ctx, const std::string& endpoint, const std::string& topic,
+             int rcvhwm = 1000)
       : sock_(ctx, zmq::socket_type::sub) {
     sock_.set(zmq::sockopt::rcvhwm, rcvhwm);
     sock_.set(zmq::sockopt::linger, 0);

@@ -68,10 +68,12 @@ TEST(Stereoflowd, CheckConfigPrintsOkOrEveryError) {
   fs::create_directories(dir);
   {
     std::ofstream(dir / "good.yaml") << "service: {queue_depth: 3}\n";
-    std::ofstream(dir / "bad.yaml") << "service:\n  queue_dpth: 3\n  status_period_s: -1\napi: {pub_hwm: x}\n";
+    std::ofstream(dir / "bad.yaml")
+        << "service:\n  queue_dpth: 3\n  status_period_s: -1\napi: {pub_hwm: x}\n";
   }
   int code = 0;
-  std::string out = run_capture(daemon_path() + " --check-config " + (dir / "good.yaml").string(), code);
+  std::string out =
+      run_capture(daemon_path() + " --check-config " + (dir / "good.yaml").string(), code);
   EXPECT_EQ(code, 0) << out;
   EXPECT_NE(out.find("OK"), std::string::npos) << out;
   out = run_capture(daemon_path() + " --check-config " + (dir / "bad.yaml").string(), code);
@@ -169,7 +171,8 @@ TEST(Stereoflowd, ControlRequestsRoundTrip) {
 
   v1::Request pose;
   pose.mutable_set_camera_pose()->set_t_ns(0);
-  for (int i = 0; i < 16; ++i) pose.mutable_set_camera_pose()->add_t_world_camera(i % 5 == 0 ? 1.0 : 0.0);
+  for (int i = 0; i < 16; ++i)
+    pose.mutable_set_camera_pose()->add_t_world_camera(i % 5 == 0 ? 1.0 : 0.0);
   ASSERT_TRUE(d.request(pose, r));
   EXPECT_EQ(r.set_camera_pose().poses_held(), 1u) << r.error().message();
 
@@ -206,9 +209,13 @@ std::vector<std::string> malformed_requests(int n) {
       }
       case 3: {  // NaN / wrong count in a pose
         v1::Request r;
-        for (int k = 0; k < 16; ++k) r.mutable_set_camera_pose()->add_t_world_camera(k % 5 == 0 ? 1.0 : 0.0);
-        if (rng() % 2) r.mutable_set_camera_pose()->set_t_world_camera(static_cast<int>(rng() % 16), std::nan(""));
-        else r.mutable_set_camera_pose()->mutable_t_world_camera()->RemoveLast();
+        for (int k = 0; k < 16; ++k)
+          r.mutable_set_camera_pose()->add_t_world_camera(k % 5 == 0 ? 1.0 : 0.0);
+        if (rng() % 2)
+          r.mutable_set_camera_pose()->set_t_world_camera(static_cast<int>(rng() % 16),
+                                                          std::nan(""));
+        else
+          r.mutable_set_camera_pose()->mutable_t_world_camera()->RemoveLast();
         out.push_back(r.SerializeAsString());
         break;
       }
@@ -302,7 +309,8 @@ TEST(Stereoflowd, ThousandMalformedRequestsAllGetErrors) {
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
   // Everything else above is asserted under the sanitizers too; only the memory figure is not.
   GTEST_SKIP() << "RSS flatness is not asserted under a sanitizer (ASan's quarantine, TSan's "
-                  "shadow memory; RSS " << rss_warm << " kB -> " << rss_end << " kB); the Release build asserts it";
+                  "shadow memory; RSS "
+               << rss_warm << " kB -> " << rss_end << " kB); the Release build asserts it";
 #endif
 }
 
@@ -370,7 +378,8 @@ ReplayComparison compare_replay(const fs::path& seq, const fs::path& results_csv
   std::vector<std::string> lines;
   while (std::getline(csv, line)) lines.push_back(line);
   std::map<int64_t, int64_t> live_pair;
-  for (const StereoPairer::Decision& dcs : load_pair_log(seq / "pairs.csv")) live_pair[dcs.t_left_ns] = dcs.t_right_ns;
+  for (const StereoPairer::Decision& dcs : load_pair_log(seq / "pairs.csv"))
+    live_pair[dcs.t_left_ns] = dcs.t_right_ns;
   std::set<int64_t> recorded_right;
   for (const SequenceFrame& f : open_sequence(seq).frames) recorded_right.insert(f.t_right_ns);
   for (const std::string& row : lines) {
@@ -383,7 +392,8 @@ ReplayComparison compare_replay(const fs::path& seq, const fs::path& results_csv
     // its first frame (SEQ/state/), so every row equals the live run's, from the first.
     const int64_t t = std::stoll(cell[1]);
     const auto lp = live_pair.find(t);
-    if (lp == live_pair.end() || (lp->second != StereoPairer::kUnpaired && !recorded_right.count(lp->second))) {
+    if (lp == live_pair.end() ||
+        (lp->second != StereoPairer::kUnpaired && !recorded_right.count(lp->second))) {
       ++c.unreplayable;
       continue;
     }
@@ -397,14 +407,14 @@ ReplayComparison compare_replay(const fs::path& seq, const fs::path& results_csv
     const bool flow = cell[2] == "1";
     bool same = flow == l.flow && static_cast<uint32_t>(std::stoul(cell[3])) == l.n;
     if (same && flow) {
-      same = std::abs(std::stod(cell[4]) - l.x) < 1e-4 && std::abs(std::stod(cell[5]) - l.y) < 1e-4 &&
-             std::abs(std::stod(cell[6]) - l.z) < 1e-4;
+      same = std::abs(std::stod(cell[4]) - l.x) < 1e-4 &&
+             std::abs(std::stod(cell[5]) - l.y) < 1e-4 && std::abs(std::stod(cell[6]) - l.z) < 1e-4;
     }
     c.equal += same;
     if (!same) {
       std::ostringstream m;
-      m << "row " << c.rows << " t " << t << ": replay " << row << " live flow " << l.flow << " n " << l.n
-        << " avg " << l.x << "," << l.y << "," << l.z;
+      m << "row " << c.rows << " t " << t << ": replay " << row << " live flow " << l.flow << " n "
+        << l.n << " avg " << l.x << "," << l.y << "," << l.z;
       c.differing.push_back(m.str());
     }
   }
@@ -414,8 +424,9 @@ ReplayComparison compare_replay(const fs::path& seq, const fs::path& results_csv
 // Records the running daemon for about 4 s (at least 40 published updates), calling `during`
 // 1 s in, then replays the recording with stereoflow-run (`extra_args` added) into
 // d.dir()/replay. The live FlowFrames go to `live`, the recording's directory to `seq`.
-void record_and_replay(Daemon& d, const std::function<void()>& during, std::map<int64_t, LiveResult>& live,
-                       fs::path& seq, std::string& replay_log) {
+void record_and_replay(Daemon& d, const std::function<void()>& during,
+                       std::map<int64_t, LiveResult>& live, fs::path& seq,
+                       std::string& replay_log) {
   const std::string runner = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run";
   ASSERT_TRUE(fs::exists(runner)) << runner << " is not built";
   std::atomic<bool> done{false};
@@ -426,8 +437,8 @@ void record_and_replay(Daemon& d, const std::function<void()>& during, std::map<
     while (!done.load()) {
       if (!sub.next_flow(f, 200ms)) continue;
       const auto& s = f.summary();
-      live[f.header().t_left_ns()] = {f.header().paired(), s.flow(), s.n_points(), s.avg().x(), s.avg().y(),
-                                      s.avg().z()};
+      live[f.header().t_left_ns()] = {f.header().paired(), s.flow(),    s.n_points(),
+                                      s.avg().x(),         s.avg().y(), s.avg().z()};
       ++received;
     }
   });
@@ -467,11 +478,13 @@ void record_and_replay(Daemon& d, const std::function<void()>& during, std::map<
 }
 
 // Replays `seq` with stereoflow-run and `args` into d.dir()/name; the results.csv path.
-fs::path replay_with(Daemon& d, const fs::path& seq, const std::string& args, const std::string& name) {
+fs::path replay_with(Daemon& d, const fs::path& seq, const std::string& args,
+                     const std::string& name) {
   const std::string runner = std::string(STEREOFLOW_BINARY_DIR) + "/daemon/tools/stereoflow-run";
   const fs::path out = d.dir() / name;
   int code = 0;
-  const std::string log = run_capture(runner + " " + seq.string() + " --out " + out.string() + " " + args + " 2>&1", code);
+  const std::string log = run_capture(
+      runner + " " + seq.string() + " --out " + out.string() + " " + args + " 2>&1", code);
   EXPECT_EQ(code, 0) << log;
   return out / "results.csv";
 }
@@ -519,12 +532,14 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
     // by up to 90 degrees about the optical axis, in 50 samples 20 ms apart.
     for (int i = 0; i <= 50; ++i) {
       const double a = CV_PI / 2 * i / 50.0, c = std::cos(a), s = std::sin(a);
-      const double R[9] = {c, -s, 0, 0, 0, 1, -s, -c, 0};  // rows; columns: x_c, y_c, z_c in the world
+      const double R[9] = {c, -s, 0,  0, 0,
+                           1, -s, -c, 0};  // rows; columns: x_c, y_c, z_c in the world
       v1::Request pose;
       pose.mutable_set_camera_pose()->set_t_ns(0);
       for (int r = 0; r < 4; ++r)
         for (int k = 0; k < 4; ++k)
-          pose.mutable_set_camera_pose()->add_t_world_camera(r < 3 ? (k < 3 ? R[r * 3 + k] : 0.1 * r) : (k == 3));
+          pose.mutable_set_camera_pose()->add_t_world_camera(
+              r < 3 ? (k < 3 ? R[r * 3 + k] : 0.1 * r) : (k == 3));
       v1::Reply pr;
       EXPECT_TRUE(d.request(pose, pr));
       EXPECT_TRUE(pr.has_set_camera_pose()) << pr.error().message();
@@ -581,9 +596,11 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   const auto without = [&](ControlEntry::Kind kind, const std::string& name) {
     std::vector<ControlEntry> kept;
     for (const ControlEntry& e : control) {
-      const bool camera_pose = e.kind == ControlEntry::Kind::kSetCameraPose && !e.is_pose_track_sample();
-      if (kind == ControlEntry::Kind::kSetCameraPose ? !camera_pose
-                                                      : e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0))
+      const bool camera_pose =
+          e.kind == ControlEntry::Kind::kSetCameraPose && !e.is_pose_track_sample();
+      if (kind == ControlEntry::Kind::kSetCameraPose
+              ? !camera_pose
+              : e.kind != kind || (kind == ControlEntry::Kind::kSetParams && e.t_ns == 0))
         kept.push_back(e);
     }
     const fs::path script = d.dir() / (name + ".yaml");
@@ -593,7 +610,8 @@ TEST(Stereoflowd, RecordingWithParamsAPauseAndAPoseReplaysToTheSameResults) {
   EXPECT_LT(without(ControlEntry::Kind::kSetParams, "no_set_params").equal, c.compared);
   EXPECT_LT(without(ControlEntry::Kind::kRestartFlow, "no_restart").equal, c.compared);
   EXPECT_LT(without(ControlEntry::Kind::kSetCameraPose, "no_falling_direction").equal, c.compared);
-  EXPECT_LT(compare_replay(seq, replay_with(d, seq, "--no-seq-config", "no_config"), live).equal, c.compared);
+  EXPECT_LT(compare_replay(seq, replay_with(d, seq, "--no-seq-config", "no_config"), live).equal,
+            c.compared);
 }
 
 // A source container around the whole scene, set before the recording (far away by its pose
@@ -665,7 +683,8 @@ TEST(Stereoflowd, RecordingWithASourceContainerAndItsPosesReplaysToTheSameResult
   EXPECT_GT(without, 10);
   const ReplayComparison cmp = compare_replay(seq, d.dir() / "replay" / "results.csv", live);
   expect_replay_equals_live(cmp, live, 20);
-  const auto without_kinds = [&](std::initializer_list<ControlEntry::Kind> kinds, const std::string& name) {
+  const auto without_kinds = [&](std::initializer_list<ControlEntry::Kind> kinds,
+                                 const std::string& name) {
     std::vector<ControlEntry> kept;
     for (const ControlEntry& e : control)
       if (std::find(kinds.begin(), kinds.end(), e.kind) == kinds.end()) kept.push_back(e);
@@ -673,8 +692,10 @@ TEST(Stereoflowd, RecordingWithASourceContainerAndItsPosesReplaysToTheSameResult
     save_control_script(script, kept);
     return compare_replay(seq, replay_with(d, seq, "--control " + script.string(), name), live);
   };
-  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetContainerPose}, "no_container_pose").equal, cmp.compared);
-  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetSourceContainer, ControlEntry::Kind::kClearSourceContainer},
+  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetContainerPose}, "no_container_pose").equal,
+            cmp.compared);
+  EXPECT_LT(without_kinds({ControlEntry::Kind::kSetSourceContainer,
+                           ControlEntry::Kind::kClearSourceContainer},
                           "no_container")
                 .equal,
             cmp.compared);
@@ -765,7 +786,8 @@ TEST(Stereoflowd, AStalledSubscriberCostsTheOthersNothing) {
   Subscriber stalled(d.ctx(), d.pub_endpoint(), "flow", /*rcvhwm=*/2);  // never read
   constexpr int kReaders = 3;
   std::vector<std::unique_ptr<Subscriber>> readers;
-  for (int i = 0; i < kReaders; ++i) readers.push_back(std::make_unique<Subscriber>(d.ctx(), d.pub_endpoint(), "flow"));
+  for (int i = 0; i < kReaders; ++i)
+    readers.push_back(std::make_unique<Subscriber>(d.ctx(), d.pub_endpoint(), "flow"));
   std::atomic<bool> done{false};
   std::vector<std::vector<uint64_t>> seqs(kReaders);
   std::vector<std::thread> threads;

@@ -20,7 +20,8 @@ v1::OdometrySample* twist(v1::StreamOdometry& m, int64_t t, double vx, double wz
   return s;
 }
 
-void expect_error(const v1::StreamOdometry& m, int64_t last, const std::string& field, v1::Error::Code code) {
+void expect_error(const v1::StreamOdometry& m, int64_t last, const std::string& field,
+                  v1::Error::Code code) {
   try {
     odometry_from_proto(m, last, 5'000);
     ADD_FAILURE() << "accepted; expected an error on " << field;
@@ -35,7 +36,8 @@ TEST(OdometryFromProto, AcceptsPosesAndTwistsInTimeOrder) {
   twist(m, 100, 0.5, 0.06);
   v1::OdometrySample* p = m.add_samples();
   p->set_t_ns(200);
-  const cv::Matx44d T(1, 0, 0, 2000.0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1);  // 2 km: odometry may drive far
+  const cv::Matx44d T(1, 0, 0, 2000.0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0,
+                      1);  // 2 km: odometry may drive far
   matx_to_proto(T, *p->mutable_pose()->mutable_m());
   twist(m, 0, 0.1, 0);  // 0 = now
   const auto out = odometry_from_proto(m, 50, 5'000);
@@ -59,12 +61,14 @@ TEST(OdometryFromProto, RejectsBadSamplesNamingTheField) {
     v1::StreamOdometry m;
     twist(m, 100, 0.5, 0);
     twist(m, 200, nan, 0);
-    expect_error(m, 0, "stream_odometry.samples[1].twist.linear_mps.x", v1::Error::INVALID_ARGUMENT);
+    expect_error(m, 0, "stream_odometry.samples[1].twist.linear_mps.x",
+                 v1::Error::INVALID_ARGUMENT);
   }
   {
     v1::StreamOdometry m;
     twist(m, 100, 0.5, inf);
-    expect_error(m, 0, "stream_odometry.samples[0].twist.angular_radps.z", v1::Error::INVALID_ARGUMENT);
+    expect_error(m, 0, "stream_odometry.samples[0].twist.angular_radps.z",
+                 v1::Error::INVALID_ARGUMENT);
   }
   {
     v1::StreamOdometry m;  // not later than the one before in the request
@@ -123,12 +127,12 @@ TEST(DepthFlowGrid, PacksTheValidSamplesWithDeclaredFields) {
   ASSERT_EQ(pc.data().size(), 80u);
   float rec[kGridFields];
   std::memcpy(rec, pc.data().data() + 40, sizeof rec);
-  EXPECT_FLOAT_EQ(rec[0], 20.f);  // u
-  EXPECT_FLOAT_EQ(rec[1], 12.f);  // v
-  EXPECT_FLOAT_EQ(rec[4], 3.f);   // z
-  EXPECT_FLOAT_EQ(rec[5], 1.2f);  // vx
+  EXPECT_FLOAT_EQ(rec[0], 20.f);    // u
+  EXPECT_FLOAT_EQ(rec[1], 12.f);    // v
+  EXPECT_FLOAT_EQ(rec[4], 3.f);     // z
+  EXPECT_FLOAT_EQ(rec[5], 1.2f);    // vx
   EXPECT_FLOAT_EQ(rec[9], -0.25f);  // dv
-  f.has_flow = false;  // the first frame has no flow: no samples
+  f.has_flow = false;               // the first frame has no flow: no samples
   depth_flow_grid_to_proto(f, 8, pc);
   EXPECT_EQ(pc.count(), 0u);
   EXPECT_TRUE(pc.data().empty());

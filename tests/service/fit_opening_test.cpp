@@ -4,8 +4,8 @@
 
 #include <gtest/gtest.h>
 
-#include "daemon_harness.hpp"
 #include "daemon/sim/pouring_scene.hpp"
+#include "daemon_harness.hpp"
 
 namespace stereoflow {
 namespace {
@@ -19,8 +19,10 @@ v1::Request fit_request(double dx, double dy, double dz) {
   v1::FitOpening* m = req.mutable_fit_opening();
   m->set_circle_radius_m(L.receiver_radius_m);
   const double c = std::cos(4.0 * CV_PI / 180), s = std::sin(4.0 * CV_PI / 180);  // 4° tilt about x
-  const double T[16] = {1, 0, 0, L.receiver_centre_m[0] + dx, 0, c, -s, L.receiver_centre_m[1] + dy,
-                        0, s, c,  L.receiver_centre_m[2] + L.rim_height_m + dz, 0, 0, 0, 1};
+  const double T[16] = {1, 0, 0,  L.receiver_centre_m[0] + dx,
+                        0, c, -s, L.receiver_centre_m[1] + dy,
+                        0, s, c,  L.receiver_centre_m[2] + L.rim_height_m + dz,
+                        0, 0, 0,  1};
   for (double v : T) m->add_t_world_container(v);
   return req;
 }
@@ -36,7 +38,8 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   ASSERT_TRUE(r.has_fit_opening()) << r.error().message();
   const v1::FitOpeningReply& f = r.fit_opening();
   EXPECT_TRUE(f.fitted()) << f.reason();
-  const double ex = f.centre().x() - L.receiver_centre_m[0], ey = f.centre().y() - L.receiver_centre_m[1],
+  const double ex = f.centre().x() - L.receiver_centre_m[0],
+               ey = f.centre().y() - L.receiver_centre_m[1],
                ez = f.centre().z() - (L.receiver_centre_m[2] + L.rim_height_m);
   // The live frames carry the stream and the moving container: a little looser than 2 mm.
   EXPECT_LT(std::sqrt(ex * ex + ey * ey + ez * ez), 0.003) << ex << " " << ey << " " << ez;
@@ -58,8 +61,10 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
     ASSERT_TRUE(frame.summary().opening_fitted());
     if (frame.summary().n_points_avg() > 0) {
       relative = true;
-      EXPECT_NEAR(frame.summary().avg_rel_opening().x(), frame.summary().avg().x() - f.centre().x(), 1e-9);
-      EXPECT_NEAR(frame.summary().avg_rel_opening().z(), frame.summary().avg().z() - f.centre().z(), 1e-9);
+      EXPECT_NEAR(frame.summary().avg_rel_opening().x(), frame.summary().avg().x() - f.centre().x(),
+                  1e-9);
+      EXPECT_NEAR(frame.summary().avg_rel_opening().z(), frame.summary().avg().z() - f.centre().z(),
+                  1e-9);
     }
   }
   EXPECT_TRUE(relative) << "no summary with an average flow position";
@@ -74,7 +79,8 @@ TEST(FitOpening, FitsTheSceneRimAndSummariesReportRelativePositions) {
   ASSERT_GE(rim.size(), 3 * 16);
   ASSERT_EQ(rim.size() % 3, 0);
   for (int i = 0; i < rim.size(); i += 3) {
-    const double dx = rim[i] - f.centre().x(), dy = rim[i + 1] - f.centre().y(), dz = rim[i + 2] - f.centre().z();
+    const double dx = rim[i] - f.centre().x(), dy = rim[i + 1] - f.centre().y(),
+                 dz = rim[i + 2] - f.centre().z();
     EXPECT_NEAR(std::sqrt(dx * dx + dy * dy + dz * dz), L.receiver_radius_m * f.scale(), 1e-6);
   }
 

@@ -55,7 +55,8 @@ void expect_at(const foxglove::Pose& p, double x, double y, double z) {
 
 // The pose's +z axis in the world.
 cv::Vec3d z_axis(const foxglove::Pose& p) {
-  const cv::Quatd q(p.orientation().w(), p.orientation().x(), p.orientation().y(), p.orientation().z());
+  const cv::Quatd q(p.orientation().w(), p.orientation().x(), p.orientation().y(),
+                    p.orientation().z());
   return q.toRotMat3x3() * cv::Vec3d(0, 0, 1);
 }
 
@@ -208,7 +209,8 @@ TEST_F(FoxgloveConverters, ImagesComeAtTheRateAsJpegWithTheMaskTheirCalibrationA
     if (!images.offer(left, right, flow, flow, t, t + 1000, pose)) continue;
     ++taken;
     const auto until = std::chrono::steady_clock::now() + testing::scaled(5s);
-    while (!images.take(e) && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+    while (!images.take(e) && std::chrono::steady_clock::now() < until)
+      std::this_thread::sleep_for(1ms);
     ASSERT_EQ(images.encoded(), static_cast<uint64_t>(taken));
     EXPECT_EQ(e.t_ns[0], t);
     EXPECT_EQ(e.t_ns[1], t + 1000);

@@ -3,9 +3,9 @@
 // scripts/node_deps.sh; without node or the packages the client tests skip, saying so). The
 // configuration checks need nothing.
 #include <netinet/in.h>
+#include <signal.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
-#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -21,8 +21,8 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "daemon/service/daemon_config.hpp"
 #include "command_output.hpp"
+#include "daemon/service/daemon_config.hpp"
 #include "daemon_harness.hpp"
 
 namespace stereoflow::testing {
@@ -68,10 +68,12 @@ bool port_open(int port) {
 
 std::string client_command(int port, const std::string& mode, int seconds) {
   return "NODE_PATH=" + kNodeModules + " node " + std::string(STEREOFLOW_SOURCE_DIR) +
-         "/tests/node/foxglove_client.js ws://127.0.0.1:" + std::to_string(port) + " " + mode + " " +
-         std::to_string(seconds * wait_scale());
+         "/tests/node/foxglove_client.js ws://127.0.0.1:" + std::to_string(port) + " " + mode +
+         " " + std::to_string(seconds * wait_scale());
 }
-Output client(int port, const std::string& mode, int seconds) { return run(client_command(port, mode, seconds)); }
+Output client(int port, const std::string& mode, int seconds) {
+  return run(client_command(port, mode, seconds));
+}
 
 // A client whose output is read line by line while it runs (the scene mode prints a line per
 // change of the ROI cones); the destructor ends it.
@@ -127,7 +129,8 @@ v1::Request cone_roi(std::initializer_list<double> apex_z) {
 // points for about as many (a loaded machine may delay the client, never the daemon).
 void expect_most_updates(const json& r, const std::string& out) {
   ASSERT_TRUE(r.contains("summarySeq")) << out;
-  const double first = r["summarySeq"]["first"], last = r["summarySeq"]["last"], n = r["summarySeq"]["n"];
+  const double first = r["summarySeq"]["first"], last = r["summarySeq"]["last"],
+               n = r["summarySeq"]["n"];
   ASSERT_GT(last - first, 5.0) << out;
   EXPECT_GE(n, 0.5 * (last - first + 1)) << out;
   EXPECT_GE(r["counts"]["/flow/points"].get<double>(), 0.8 * n) << out;
@@ -138,9 +141,10 @@ class FoxgloveDaemon : public ::testing::Test {
   void SetUp() override {
     if (const std::string why = node_missing(); !why.empty()) GTEST_SKIP() << why;
     port_ = free_port();
-    d_ = std::make_unique<Daemon>("foxglove:\n  enabled: true\n  port: " + std::to_string(port_) +
-                                  "\n  client_buffer_kib: 256\n  image_rate_hz: 10\n  image_overlay: true\n",
-                                  "foxglove");
+    d_ = std::make_unique<Daemon>(
+        "foxglove:\n  enabled: true\n  port: " + std::to_string(port_) +
+            "\n  client_buffer_kib: 256\n  image_rate_hz: 10\n  image_overlay: true\n",
+        "foxglove");
     ASSERT_TRUE(d_->wait_ready()) << d_->log();
     ASSERT_TRUE(wait_for([&] { return port_open(port_); }, 10000ms)) << d_->log();
   }
@@ -153,14 +157,16 @@ TEST_F(FoxgloveDaemon, AdvertisesDecodableChannelsDeliversThemAndAnswersBadMessa
   const auto t0 = std::chrono::steady_clock::now();
   const Output c = client(port_, "check", 3);
   const uint64_t published = d_->status().pairs() - before;
-  const double pair_rate = static_cast<double>(published) /
-                           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double pair_rate =
+      static_cast<double>(published) /
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ASSERT_EQ(c.code, 0) << c.out;
   const json r = json::parse(c.out.substr(c.out.find('{')));
   EXPECT_EQ(r["serverInfo"]["name"], "stereoflowd");
   std::set<std::string> topics;
   for (const auto& ch : r["channels"]) topics.insert(ch["topic"].get<std::string>());
-  for (const char* t : {"/flow/points", "/flow/summary", "/status", "/depth_flow/objects", "/scene"})
+  for (const char* t :
+       {"/flow/points", "/flow/summary", "/status", "/depth_flow/objects", "/scene"})
     EXPECT_TRUE(topics.count(t)) << t << " not advertised: " << c.out;
   // Every topic the shipped Foxglove layout shows is one the server advertises.
   std::ifstream layout_file(std::string(STEREOFLOW_SOURCE_DIR) + "/docs/foxglove-layout.json");
@@ -216,7 +222,8 @@ TEST_F(FoxgloveDaemon, AdvertisesDecodableChannelsDeliversThemAndAnswersBadMessa
   for (const auto& s : r["statuses"]) errors += s["level"] == 2;
   EXPECT_EQ(errors, 3) << c.out;
   // ... and the daemon goes on publishing.
-  EXPECT_TRUE(wait_for([&] { return d_->status().pairs() > before + published; }, 10000ms)) << d_->log();
+  EXPECT_TRUE(wait_for([&] { return d_->status().pairs() > before + published; }, 10000ms))
+      << d_->log();
 }
 
 TEST_F(FoxgloveDaemon, AStalledClientSlowsNeitherThePipelineNorAnotherClient) {
@@ -258,7 +265,9 @@ TEST_F(FoxgloveDaemon, SceneCarriesTheRoiConesInForceAndFollowsSetRoi) {
   json first = json::parse(line, nullptr, false);
   ASSERT_TRUE(first.is_object()) << line;
   expect_cones(first["cones"], {0.3, 0.4});
-  for (const char* id : {"roi", "exclusions", "flow"}) EXPECT_NE(std::find(first["ids"].begin(), first["ids"].end(), id), first["ids"].end()) << id << line;
+  for (const char* id : {"roi", "exclusions", "flow"})
+    EXPECT_NE(std::find(first["ids"].begin(), first["ids"].end(), id), first["ids"].end())
+        << id << line;
   // A new ROI: the next /scene that differs carries it.
   ASSERT_TRUE(d_->request(cone_roi({0.35}), reply)) << d_->log();
   ASSERT_TRUE(reply.has_set_roi());
@@ -283,7 +292,8 @@ TEST(FoxgloveDepthFlow, TheCamerasComeFromTheDepthFlowPipelineAlone) {
   ASSERT_TRUE(wait_for(
       [&] {
         v1::Reply r;
-        return d.request(req, r, 500ms) && r.has_latest_depth_flow() && r.latest_depth_flow().available() &&
+        return d.request(req, r, 500ms) && r.has_latest_depth_flow() &&
+               r.latest_depth_flow().available() &&
                r.latest_depth_flow().objects().header().sequence() >= 40;
       },
       120000ms))
@@ -311,7 +321,8 @@ TEST(FoxgloveConfig, KeysAreCheckedAndDefaultToOffOnLoopback) {
   EXPECT_FALSE(def.foxglove.image_overlay);
   EXPECT_EQ(def.foxglove.jpeg_quality, 80);
   const DaemonConfig on = parse_daemon_config(
-      "foxglove: {enabled: true, port: 9000, max_clients: 2, image_rate_hz: 2.5, image_overlay: true, jpeg_quality: 60}",
+      "foxglove: {enabled: true, port: 9000, max_clients: 2, image_rate_hz: 2.5, image_overlay: "
+      "true, jpeg_quality: 60}",
       "t.yaml");
   EXPECT_EQ(on.foxglove.image_rate_hz, 2.5);
   EXPECT_TRUE(on.foxglove.image_overlay);
@@ -320,8 +331,9 @@ TEST(FoxgloveConfig, KeysAreCheckedAndDefaultToOffOnLoopback) {
   EXPECT_EQ(on.foxglove.port, 9000);
   EXPECT_EQ(on.foxglove.max_clients, 2);
   for (const char* bad : {"foxglove: {port: 70000}", "foxglove: {address: localhost}",
-                          "foxglove: {max_clients: 0}", "foxglove: {enable: true}", "foxglove: {image_rate_hz: 61}",
-                          "foxglove: {image_rate_hz: -1}", "foxglove: {jpeg_quality: 0}", "foxglove: {image_overlay: 2}"}) {
+                          "foxglove: {max_clients: 0}", "foxglove: {enable: true}",
+                          "foxglove: {image_rate_hz: 61}", "foxglove: {image_rate_hz: -1}",
+                          "foxglove: {jpeg_quality: 0}", "foxglove: {image_overlay: 2}"}) {
     EXPECT_THROW(parse_daemon_config(bad, "t.yaml"), ConfigError) << bad;
   }
   // The emitted configuration (a recording's config.yaml) reads back the same.

@@ -39,7 +39,8 @@ void feed_until_stopped(Recorder& rec, int max_rows) {
   for (int i = 0; i < max_rows && rec.active(); ++i) {
     rec.add_frame(0, id, noise(2 * i), 1000 + i);
     rec.add_frame(1, id, noise(2 * i + 1), 1001 + i);
-    wait_for([&] { return !rec.active() || rec.stats().written == static_cast<uint64_t>(i + 1); }, 5000ms);
+    wait_for([&] { return !rec.active() || rec.stats().written == static_cast<uint64_t>(i + 1); },
+             5000ms);
   }
 }
 
@@ -176,7 +177,8 @@ TEST(RecordingLimits, TheDaemonStopsARecordingAtItsLimitAndSaysWhy) {
       },
       20000ms))
       << d.log();
-  EXPECT_NE(st.recording_stopped().find("max_seconds"), std::string::npos) << st.recording_stopped();
+  EXPECT_NE(st.recording_stopped().find("max_seconds"), std::string::npos)
+      << st.recording_stopped();
   EXPECT_TRUE(st.recording_error().empty()) << st.recording_error();
 
   v1::Request stop;
@@ -201,7 +203,8 @@ TEST(RecordingLimits, TheDaemonRefusesARecordingBelowTheMinimumFreeSpace) {
   ASSERT_TRUE(d.request(start, r));
   ASSERT_TRUE(r.has_error());
   EXPECT_EQ(r.error().code(), v1::Error::FAILED_PRECONDITION);
-  EXPECT_NE(r.error().message().find("recording_min_free_bytes"), std::string::npos) << r.error().message();
+  EXPECT_NE(r.error().message().find("recording_min_free_bytes"), std::string::npos)
+      << r.error().message();
   EXPECT_FALSE(d.status().recording());
   EXPECT_EQ(d.stop(), 0) << d.log();
 }

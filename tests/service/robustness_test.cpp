@@ -18,13 +18,13 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include "daemon/capture/start_clock.hpp"
 #include "daemon/capture/synthetic_source.hpp"
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/calibration_io.hpp"
-#include "daemon/capture/start_clock.hpp"
 #include "daemon/service/control_handler.hpp"
-#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/daemon_config.hpp"
+#include "daemon/service/depth_flow_convert.hpp"
 #include "daemon/service/proto_convert.hpp"
 #include "daemon/service/service.hpp"
 #include "daemon/service/thread_guard.hpp"
@@ -52,7 +52,9 @@ fs::path looping_path(const fs::path& dir) {
 
 using testing::write_synthetic_calibration;
 
-std::string size_text(cv::Size s) { return std::to_string(s.width) + "x" + std::to_string(s.height); }
+std::string size_text(cv::Size s) {
+  return std::to_string(s.width) + "x" + std::to_string(s.height);
+}
 
 using testing::wait_for;
 
@@ -96,8 +98,11 @@ TEST(PathChecks, AnUnexaminablePathIsAConfigurationErrorNotAnAbort) {
   } catch (const ConfigError& e) {
     std::string all;
     for (const auto& l : e.errors()) all += l + "\n";
-    EXPECT_NE(all.find("cameras.calibration: " + loop.string() + ": cannot examine it"), std::string::npos) << all;
-    EXPECT_NE(all.find("cameras.left.sequence_dir: " + loop.string() + ": "), std::string::npos) << all;
+    EXPECT_NE(all.find("cameras.calibration: " + loop.string() + ": cannot examine it"),
+              std::string::npos)
+        << all;
+    EXPECT_NE(all.find("cameras.left.sequence_dir: " + loop.string() + ": "), std::string::npos)
+        << all;
   }
   EXPECT_THROW(load_calibration(loop), InputError);
 
@@ -135,15 +140,18 @@ TEST(FrameSize, FramesOfAnotherSizeThanTheCalibrationAreDroppedAndReported) {
         v1::Reply r;
         if (!d.request(req, r, 1000ms)) return false;
         st = r.status();
-        return st.cameras_size() == 2 && st.cameras(0).size_drops() > 0 && st.cameras(1).size_drops() > 0;
+        return st.cameras_size() == 2 && st.cameras(0).size_drops() > 0 &&
+               st.cameras(1).size_drops() > 0;
       },
       20s))
       << d.log();
   ASSERT_TRUE(d.alive()) << "the daemon died on a frame of the wrong size:\n" << d.log();
   for (const v1::CameraStatus& c : st.cameras()) {
     EXPECT_TRUE(c.misconfigured()) << c.side();
-    EXPECT_NE(c.problem().find("frames of " + size_text(rendered)), std::string::npos) << c.problem();
-    EXPECT_NE(c.problem().find("calibration is for " + size_text(calibrated)), std::string::npos) << c.problem();
+    EXPECT_NE(c.problem().find("frames of " + size_text(rendered)), std::string::npos)
+        << c.problem();
+    EXPECT_NE(c.problem().find("calibration is for " + size_text(calibrated)), std::string::npos)
+        << c.problem();
   }
   EXPECT_EQ(st.pairs(), 0u);
   EXPECT_EQ(st.failed_threads_size(), 0);
@@ -163,12 +171,14 @@ TEST(FrameSize, AV4l2CameraSetToAnotherSizeThanTheCalibrationRefusesToStart) {
   Daemon d("cameras:\n  calibration: " + (t.path / "calib.yaml").string() +
                "\n  left: {source: v4l2, device: /dev/sf-no-such-camera, width: 320, height: 240}"
                "\n  right: {source: v4l2, device: /dev/sf-no-such-camera-2, width: " +
-               std::to_string(calibrated.width) + ", height: " + std::to_string(calibrated.height) + "}\n",
+               std::to_string(calibrated.width) + ", height: " + std::to_string(calibrated.height) +
+               "}\n",
            "v4l2size");
   // Without the check it runs with both cameras down (and every frame would be dropped).
   ASSERT_TRUE(wait_for([&] { return !d.alive(); }, 10s)) << d.log();
   EXPECT_EQ(d.stop(), 1);
-  EXPECT_NE(d.log().find("cameras.left: width x height 320x240 differs from the calibration's " + size_text(calibrated)),
+  EXPECT_NE(d.log().find("cameras.left: width x height 320x240 differs from the calibration's " +
+                         size_text(calibrated)),
             std::string::npos)
       << d.log();
 }
@@ -191,15 +201,20 @@ TEST(Reload, ABrokenFileOnSighupKeepsTheRunningConfigurationAndSaysWhy) {
   }();
   // A path the reload cannot examine (std::filesystem_error escaped the reload and ended the
   // process), then a YAML error.
-  std::ofstream(d.config_path(), std::ios::app) << "cameras:\n  calibration: " << loop.string() << "\n";
+  std::ofstream(d.config_path(), std::ios::app)
+      << "cameras:\n  calibration: " << loop.string() << "\n";
   d.signal(SIGHUP);
-  ASSERT_TRUE(wait_for([&] { return !d.alive() || reload_error().find("cannot examine") != std::string::npos; }, 10s))
-      << reload_error() << "\n" << d.log();
+  ASSERT_TRUE(wait_for(
+      [&] { return !d.alive() || reload_error().find("cannot examine") != std::string::npos; },
+      10s))
+      << reload_error() << "\n"
+      << d.log();
   ASSERT_TRUE(d.alive()) << d.log();
   const std::string first = reload_error();
   std::ofstream(d.config_path()) << good << "service: [unclosed\n";
   d.signal(SIGHUP);
-  ASSERT_TRUE(wait_for([&] { return !d.alive() || (!reload_error().empty() && reload_error() != first); }, 10s))
+  ASSERT_TRUE(wait_for(
+      [&] { return !d.alive() || (!reload_error().empty() && reload_error() != first); }, 10s))
       << reload_error();
   EXPECT_NE(reload_error().find(d.config_path()), std::string::npos) << reload_error();
   ASSERT_TRUE(d.alive()) << d.log();
@@ -216,7 +231,8 @@ class HostileRequests : public ::testing::Test {
   void SetUp() override {
     DaemonConfig c;
     c.service.pipeline = PipelineMode::kBoth;  // StreamOdometry needs the depth-flow pipeline
-    state_ = std::make_unique<ServiceState>(c, std::make_shared<const Rectifier>(rig_calibration(c)));
+    state_ =
+        std::make_unique<ServiceState>(c, std::make_shared<const Rectifier>(rig_calibration(c)));
     handler_ = std::make_unique<ControlHandler>(*state_);
   }
   v1::Reply call(const v1::Request& req) {
@@ -247,19 +263,22 @@ TEST_F(HostileRequests, SetParamsIsCappedAndNamesEachParameterOnce) {
   r = call(many);
   EXPECT_EQ(r.error().code(), v1::Error::OUT_OF_RANGE);
   EXPECT_EQ(r.error().field(), "set_params.params");
-  EXPECT_NE(r.error().message().find(std::to_string(kMaxSetParams)), std::string::npos) << r.error().message();
+  EXPECT_NE(r.error().message().find(std::to_string(kMaxSetParams)), std::string::npos)
+      << r.error().message();
 }
 
 TEST_F(HostileRequests, TimeStampsFarAheadOfTheClockAreRefusedAndLockNothingOut) {
   v1::Request pose;
   pose.mutable_set_camera_pose()->set_t_ns(std::numeric_limits<int64_t>::max());
-  for (int i = 0; i < 16; ++i) pose.mutable_set_camera_pose()->add_t_world_camera(i % 5 == 0 ? 1.0 : 0.0);
+  for (int i = 0; i < 16; ++i)
+    pose.mutable_set_camera_pose()->add_t_world_camera(i % 5 == 0 ? 1.0 : 0.0);
   v1::Reply r = call(pose);
   ASSERT_TRUE(r.has_error());
   EXPECT_EQ(r.error().code(), v1::Error::OUT_OF_RANGE);
   EXPECT_EQ(r.error().field(), "set_camera_pose.t_ns");
   EXPECT_FALSE(state_->pose_streamed());
-  pose.mutable_set_camera_pose()->set_t_ns(monotonic_now_ns() + kMaxTimeAheadNs / 2);  // a prediction: fine
+  pose.mutable_set_camera_pose()->set_t_ns(monotonic_now_ns() +
+                                           kMaxTimeAheadNs / 2);  // a prediction: fine
   EXPECT_TRUE(call(pose).has_set_camera_pose());
 
   v1::Request odo;
@@ -286,7 +305,8 @@ TEST_F(HostileRequests, TheOdometryInboxKeepsTheNewestSamplesInOrder) {
   std::vector<OdometryInput> out;
   state_->take_odometry(out);
   ASSERT_EQ(out.size(), ServiceState::kMaxPendingOdometry);
-  for (size_t i = 0; i < out.size(); ++i) ASSERT_EQ(out[i].t_ns, static_cast<int64_t>(n - out.size() + i + 1)) << i;
+  for (size_t i = 0; i < out.size(); ++i)
+    ASSERT_EQ(out[i].t_ns, static_cast<int64_t>(n - out.size() + i + 1)) << i;
   state_->take_odometry(out);
   EXPECT_TRUE(out.empty());
   state_->add_odometry({in.back()});
@@ -295,7 +315,8 @@ TEST_F(HostileRequests, TheOdometryInboxKeepsTheNewestSamplesInOrder) {
 }
 
 TEST(Printable, EscapesControlCharactersBeforeTheyReachTheLog) {
-  EXPECT_EQ(printable("rec\n<3>forged line\x1b[2J\x7f\\ok"), "rec\\n<3>forged line\\x1b[2J\\x7f\\\\ok");
+  EXPECT_EQ(printable("rec\n<3>forged line\x1b[2J\x7f\\ok"),
+            "rec\\n<3>forged line\\x1b[2J\\x7f\\\\ok");
   EXPECT_EQ(printable(std::string(300, 'a')).size(), 203u);
   EXPECT_EQ(printable(std::string("a\0b", 3)), "a\\x00b");
 }
@@ -307,7 +328,9 @@ struct Peer {
     sock.set(zmq::sockopt::linger, 0);
     sock.connect(endpoint);
   }
-  void send(const v1::Request& r) { sock.send(zmq::buffer(r.SerializeAsString()), zmq::send_flags::none); }
+  void send(const v1::Request& r) {
+    sock.send(zmq::buffer(r.SerializeAsString()), zmq::send_flags::none);
+  }
   bool ready(std::chrono::milliseconds t) {
     zmq::pollitem_t item{static_cast<void*>(sock), 0, ZMQ_POLLIN, 0};
     zmq::poll(&item, 1, t);
@@ -357,21 +380,25 @@ TEST(FitOpening, TheControlSocketAnswersWhileAFitRuns) {
     m->add_polyline(L.receiver_radius_m * std::sin(a));
     m->add_polyline(0.0);
   }
-  const double T[16] = {1, 0, 0, L.receiver_centre_m[0], 0, 1, 0, L.receiver_centre_m[1],
-                        0, 0, 1, L.receiver_centre_m[2] + L.rim_height_m, 0, 0, 0, 1};
+  const double T[16] = {1, 0, 0, L.receiver_centre_m[0],
+                        0, 1, 0, L.receiver_centre_m[1],
+                        0, 0, 1, L.receiver_centre_m[2] + L.rim_height_m,
+                        0, 0, 0, 1};
   for (double v : T) m->add_t_world_container(v);
   v1::Request status;
   status.set_request_id(8);
   status.mutable_get_status();
 
-  Peer a(d.ctx(), d.control_endpoint()), b(d.ctx(), d.control_endpoint()), c(d.ctx(), d.control_endpoint());
+  Peer a(d.ctx(), d.control_endpoint()), b(d.ctx(), d.control_endpoint()),
+      c(d.ctx(), d.control_endpoint());
   v1::Reply rb;
   b.send(status);
   ASSERT_TRUE(b.recv(rb, scaled(10000ms))) << d.log();
   const uint64_t before = rb.status().control_requests();  // this GetStatus included
   a.send(fit);
   // Answered while the fit still runs: its reply has not come yet.
-  EXPECT_TRUE(status_answered_meanwhile(a, b, before, d.log())) << "the fit was answered before a GetStatus sent after it";
+  EXPECT_TRUE(status_answered_meanwhile(a, b, before, d.log()))
+      << "the fit was answered before a GetStatus sent after it";
   // A second fit meanwhile is refused, not queued.
   fit.set_request_id(9);
   c.send(fit);
@@ -417,7 +444,8 @@ TEST(Snapshot, TheControlSocketAnswersWhileASnapshotWaitsForItsPair) {
     EXPECT_EQ(ra.request_id(), 7u);
     EXPECT_TRUE(ra.has_snapshot()) << ra.error().message();
   }
-  EXPECT_TRUE(answered_meanwhile) << "no GetStatus was answered while a GetSnapshot waited for its pair";
+  EXPECT_TRUE(answered_meanwhile)
+      << "no GetStatus was answered while a GetSnapshot waited for its pair";
   EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
@@ -448,7 +476,8 @@ TEST(RequestLimits, TheLargestValidRequestsFitTheSizeLimit) {
     EXPECT_LE(r->ByteSizeLong(), ControlHandler::kMaxRequestBytes) << r->kind_case();
     largest = std::max(largest, r->ByteSizeLong());
   }
-  EXPECT_GT(largest, ControlHandler::kMaxRequestBytes / 4) << "the limit is far above any valid request";
+  EXPECT_GT(largest, ControlHandler::kMaxRequestBytes / 4)
+      << "the limit is far above any valid request";
 }
 
 TEST(RequestLimits, ABoundedPublisherQueueByDefault) {
@@ -468,7 +497,8 @@ TEST(RequestLimits, MultipartFloodsAndOversizedRequestsAreRefusedAndTheDaemonSer
   ASSERT_TRUE(flood.recv(r, scaled(10000ms))) << d.log();
   ASSERT_TRUE(r.has_error());
   EXPECT_EQ(r.error().code(), v1::Error::DECODE);
-  EXPECT_NE(r.error().message().find("got " + std::to_string(kFrames + 1)), std::string::npos) << r.error().message();
+  EXPECT_NE(r.error().message().find("got " + std::to_string(kFrames + 1)), std::string::npos)
+      << r.error().message();
 
   // Over the socket's limit: ZeroMQ drops the connection, nothing is answered or allocated.
   Peer big(d.ctx(), d.control_endpoint());
@@ -476,7 +506,8 @@ TEST(RequestLimits, MultipartFloodsAndOversizedRequestsAreRefusedAndTheDaemonSer
   big.sock.send(zmq::buffer(huge), zmq::send_flags::none);
   // Between the handler's limit and the socket's: answered with DECODE.
   Peer over(d.ctx(), d.control_endpoint());
-  over.sock.send(zmq::buffer(huge.data(), ControlHandler::kMaxRequestBytes + 1), zmq::send_flags::none);
+  over.sock.send(zmq::buffer(huge.data(), ControlHandler::kMaxRequestBytes + 1),
+                 zmq::send_flags::none);
   ASSERT_TRUE(over.recv(r, scaled(10000ms))) << d.log();
   EXPECT_EQ(r.error().code(), v1::Error::DECODE);
   EXPECT_FALSE(big.ready(0ms));

@@ -19,7 +19,8 @@ namespace stereoflow::testing {
 struct TempDir {
   std::filesystem::path path;
   explicit TempDir(const std::string& name)
-      : path(std::filesystem::temp_directory_path() / ("sf_" + name + "_" + std::to_string(::getpid()))) {
+      : path(std::filesystem::temp_directory_path() /
+             ("sf_" + name + "_" + std::to_string(::getpid()))) {
     std::filesystem::remove_all(path);
     std::filesystem::create_directories(path);
   }
@@ -31,7 +32,8 @@ struct TempDir {
 inline cv::Size write_synthetic_calibration(const std::filesystem::path& path, double scale) {
   StereoCalibration c = synthetic_calibration(SourceConfig{});
   const cv::Size rendered = c.image_size;
-  c.image_size = cv::Size(static_cast<int>(rendered.width * scale), static_cast<int>(rendered.height * scale));
+  c.image_size =
+      cv::Size(static_cast<int>(rendered.width * scale), static_cast<int>(rendered.height * scale));
   for (cv::Matx33d* K : {&c.K1, &c.K2})
     for (int i = 0; i < 6; ++i) K->val[i] *= scale;
   save_calibration(path, c);

@@ -25,7 +25,8 @@ class NotifySocket {
     fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
     sockaddr_un addr{};
     addr.sun_family = AF_UNIX;
-    const std::string tag = "sf_notify_" + std::to_string(::getpid()) + "_" + std::to_string(counter_++);
+    const std::string tag =
+        "sf_notify_" + std::to_string(::getpid()) + "_" + std::to_string(counter_++);
     socklen_t len;
     if (abstract) {
       env_ = "@" + tag;

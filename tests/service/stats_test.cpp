@@ -1,5 +1,5 @@
-#include "daemon/capture/start_clock.hpp"
 #include "daemon/service/stats.hpp"
+#include "daemon/capture/start_clock.hpp"
 
 #include <vector>
 

@@ -68,12 +68,15 @@ TEST(SystemdUnit, DeclaresWhatTheDaemonReliesOn) {
 TEST(SystemdUnit, BoundsResourcesBindsAndRestarts) {
   const std::string text = read_file(kUnit);
   ASSERT_FALSE(text.empty()) << kUnit;
-  const auto port = [](const std::string& endpoint) { return endpoint.substr(endpoint.rfind(':') + 1); };
+  const auto port = [](const std::string& endpoint) {
+    return endpoint.substr(endpoint.rfind(':') + 1);
+  };
   const ApiConfig api;
   for (const std::string& line :
        {std::string("MemoryMax=1G"), std::string("TasksMax=128"), std::string("LimitNOFILE=1024"),
-        "SocketBindAllow=tcp:" + port(api.pub_endpoint), "SocketBindAllow=tcp:" + port(api.control_endpoint),
-        std::string("SocketBindDeny=any"), std::string("ProcSubset=pid"),
+        "SocketBindAllow=tcp:" + port(api.pub_endpoint),
+        "SocketBindAllow=tcp:" + port(api.control_endpoint), std::string("SocketBindDeny=any"),
+        std::string("ProcSubset=pid"),
         std::string("RestrictFileSystems=@common-block @basic-api @temporary devtmpfs"),
         std::string("StartLimitIntervalSec=0"), std::string("RestartPreventExitStatus=2")}) {
     EXPECT_NE(text.find("\n" + line + "\n"), std::string::npos) << "missing: " << line;
@@ -112,7 +115,8 @@ TEST(SystemdUnit, VerifyRejectsABrokenUnit) {
 
 TEST(SystemdUnit, SecurityExposureIsAtMost2_5) {
   if (!have_systemd_analyze()) GTEST_SKIP() << "systemd-analyze not installed (package systemd)";
-  const testing::CommandOutput r = run_command("systemd-analyze security --offline=yes --no-pager " + kUnit.string());
+  const testing::CommandOutput r =
+      run_command("systemd-analyze security --offline=yes --no-pager " + kUnit.string());
   std::smatch m;
   const std::regex re(R"(Overall exposure level for \S+: ([0-9]+\.[0-9]+))");
   ASSERT_TRUE(std::regex_search(r.out, m, re)) << r.out;

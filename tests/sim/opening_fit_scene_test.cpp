@@ -44,8 +44,10 @@ class OpeningFitSceneTest : public ::testing::Test {
   }
   static cv::Matx44d start(double shift_m, double tilt_deg, double azimuth) {
     cv::Matx33d dR;
-    cv::Rodrigues(cv::Vec3d(std::cos(azimuth + 1), std::sin(azimuth + 1), 0) * (tilt_deg * CV_PI / 180), dR);
-    const cv::Vec3d d = cv::normalize(cv::Vec3d(std::cos(azimuth), std::sin(azimuth), 0.4)) * shift_m;
+    cv::Rodrigues(
+        cv::Vec3d(std::cos(azimuth + 1), std::sin(azimuth + 1), 0) * (tilt_deg * CV_PI / 180), dR);
+    const cv::Vec3d d =
+        cv::normalize(cv::Vec3d(std::cos(azimuth), std::sin(azimuth), 0.4)) * shift_m;
     cv::Matx44d T = truth();
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) T(r, c) = dR(r, c);
@@ -70,8 +72,9 @@ TEST_F(OpeningFitSceneTest, FindsReceiverRimWithinTwoMillimetresAndOneDegree) {
     EXPECT_TRUE(fit.fitted) << fit.reason;
     EXPECT_LT(cv::norm(fit.centre_m - rim_centre()), 0.002) << "azimuth " << azimuth;
     const double axis_deg = std::acos(std::clamp(fit.axis[2], -1.0, 1.0)) * 180 / CV_PI;
-    EXPECT_LT(axis_deg, 1.0) << "azimuth " << azimuth << ": centre error " << cv::norm(fit.centre_m - rim_centre())
-                             << " m, wall " << fit.wall_m << " m, scale " << fit.scale;
+    EXPECT_LT(axis_deg, 1.0) << "azimuth " << azimuth << ": centre error "
+                             << cv::norm(fit.centre_m - rim_centre()) << " m, wall " << fit.wall_m
+                             << " m, scale " << fit.scale;
   }
 }
 
@@ -107,8 +110,9 @@ int env_int(const char* name, int fallback) {
 
 // Draws the true rim's two borders (green), and a fit's rim (red: fitted, blue: refused) over
 // both images, cropped around the cup and enlarged 3x, into <dir>/scene_fit_<seed>_<start>.png.
-void dump_fit(const char* dir, int seed, int k, const OpeningFitter& fitter, const cv::Mat& left, const cv::Mat& right,
-              const OpeningShape& shape, const cv::Matx44d& truth, double wall_m, const OpeningFit& fit) {
+void dump_fit(const char* dir, int seed, int k, const OpeningFitter& fitter, const cv::Mat& left,
+              const cv::Mat& right, const OpeningShape& shape, const cv::Matx44d& truth,
+              double wall_m, const OpeningFit& fit) {
   cv::Mat pair, out;
   cv::hconcat(left, right, pair);
   cv::cvtColor(pair, out, cv::COLOR_GRAY2BGR);
@@ -120,9 +124,10 @@ void dump_fit(const char* dir, int seed, int k, const OpeningFitter& fitter, con
     for (size_t i = 0; i < l.size(); ++i) {
       const size_t j = (i + 1) % l.size();
       const cv::Point2d dx(left.cols, 0);
-      cv::line(out, (l[i] + cv::Point2d(0.5, 0.5)) * k3, (l[j] + cv::Point2d(0.5, 0.5)) * k3, colour, 1, cv::LINE_AA);
-      cv::line(out, (r[i] + dx + cv::Point2d(0.5, 0.5)) * k3, (r[j] + dx + cv::Point2d(0.5, 0.5)) * k3, colour, 1,
-               cv::LINE_AA);
+      cv::line(out, (l[i] + cv::Point2d(0.5, 0.5)) * k3, (l[j] + cv::Point2d(0.5, 0.5)) * k3,
+               colour, 1, cv::LINE_AA);
+      cv::line(out, (r[i] + dx + cv::Point2d(0.5, 0.5)) * k3,
+               (r[j] + dx + cv::Point2d(0.5, 0.5)) * k3, colour, 1, cv::LINE_AA);
     }
   };
   const double radius = cv::norm(shape.polyline_m[0] - shape.centre());
@@ -138,13 +143,16 @@ void dump_fit(const char* dir, int seed, int k, const OpeningFitter& fitter, con
   auto grow = [&](cv::Rect b, int x0) {
     b.x -= b.width / 5, b.y -= b.height / 3, b.width = b.width * 7 / 5, b.height = b.height * 5 / 3;
     b.x += x0;
-    b = cv::Rect(b.x * k3, b.y * k3, b.width * k3, b.height * k3) & cv::Rect(0, 0, out.cols, out.rows);
+    b = cv::Rect(b.x * k3, b.y * k3, b.width * k3, b.height * k3) &
+        cv::Rect(0, 0, out.cols, out.rows);
     return out(b);
   };
   cv::Mat a = grow(bl, 0), b = grow(br, left.cols), both;
   if (a.rows != b.rows) cv::resize(b, b, cv::Size(b.cols * a.rows / std::max(1, b.rows), a.rows));
   cv::hconcat(a, b, both);
-  cv::imwrite(std::string(dir) + "/scene_fit_" + std::to_string(seed) + "_" + std::to_string(k) + ".png", both);
+  cv::imwrite(
+      std::string(dir) + "/scene_fit_" + std::to_string(seed) + "_" + std::to_string(k) + ".png",
+      both);
 }
 
 struct FamilyResult {
@@ -155,8 +163,8 @@ struct FamilyResult {
 // Members first..first+count-1 of the scene family, frame 0 of each, `starts` starts 2 cm / 5°
 // off; prints each miss and a line per member. `still` (or STEREOFLOW_SCENE_STILL=1) switches
 // the rig vibration off: how much of the error is the pair's rig shift.
-FamilyResult run_scene_family(int first, int count, int starts, const OpeningFitter::Params& params = {},
-                              bool still = false) {
+FamilyResult run_scene_family(int first, int count, int starts,
+                              const OpeningFitter::Params& params = {}, bool still = false) {
   FamilyResult r;
   still = still || env_int("STEREOFLOW_SCENE_STILL", 0) != 0;
   for (int seed = first; seed < first + count; ++seed) {
@@ -180,7 +188,8 @@ FamilyResult run_scene_family(int first, int count, int starts, const OpeningFit
     const char* dump_dir = std::getenv("STEREOFLOW_FAMILY_DUMP");
     int right_here = 0;
     for (int k = 0; k < starts; ++k) {
-      const OpeningFit fit = fitter.fit(shape, testing::perturbed_start(truth, static_cast<uint32_t>(k)));
+      const OpeningFit fit =
+          fitter.fit(shape, testing::perturbed_start(truth, static_cast<uint32_t>(k)));
       const double e_mm = cv::norm(fit.centre_m - c) * 1000;
       const double along_mm = (fit.centre_m - c).dot(ray) * 1000;
       const double e_deg = std::acos(std::clamp(fit.axis[2], -1.0, 1.0)) * 180 / CV_PI;
@@ -189,20 +198,26 @@ FamilyResult run_scene_family(int first, int count, int starts, const OpeningFit
       r.right += ok;
       right_here += ok;
       if (fit.fitted) ++r.fitted, r.worst_fitted_mm = std::max(r.worst_fitted_mm, e_mm);
-      if (dump_dir && (!ok || !fit.fitted)) dump_fit(dump_dir, seed, k, fitter, left, right_img, shape, truth, L.wall_m, fit);
+      if (dump_dir && (!ok || !fit.fitted))
+        dump_fit(dump_dir, seed, k, fitter, left, right_img, shape, truth, L.wall_m, fit);
       if (!ok || !fit.fitted)
-        std::printf("  member %d start %d: %.2f mm (%.2f along the ray) %.2f deg scale %.3f wall %.1f quality %.2f "
-                    "support %.2f margin %.3f fitted %d %s\n",
-                    seed, k, e_mm, along_mm, e_deg, fit.scale, fit.wall_m * 1000, fit.quality, fit.stereo_support,
-                    fit.margin, fit.fitted, fit.reason.c_str());
+        std::printf(
+            "  member %d start %d: %.2f mm (%.2f along the ray) %.2f deg scale %.3f wall %.1f "
+            "quality %.2f "
+            "support %.2f margin %.3f fitted %d %s\n",
+            seed, k, e_mm, along_mm, e_deg, fit.scale, fit.wall_m * 1000, fit.quality,
+            fit.stereo_support, fit.margin, fit.fitted, fit.reason.c_str());
     }
-    std::printf("member %d: radius %.1f mm wall %.1f mm look %s liquid %d distance %.2f m: %d/%d right\n", seed,
-                L.receiver_radius_m * 1000, L.wall_m * 1000, to_string(L.look), L.has_liquid, sc.rig.distance_m(),
-                right_here, starts);
+    std::printf(
+        "member %d: radius %.1f mm wall %.1f mm look %s liquid %d distance %.2f m: %d/%d right\n",
+        seed, L.receiver_radius_m * 1000, L.wall_m * 1000, to_string(L.look), L.has_liquid,
+        sc.rig.distance_m(), right_here, starts);
   }
-  std::printf("scene family %d..%d: %d/%d within 2 mm and 1deg (%.1f%%); %d fitted; worst fitted error %.2f mm\n",
-              first, first + count - 1, r.right, r.fits, 100.0 * r.right / std::max(1, r.fits), r.fitted,
-              r.worst_fitted_mm);
+  std::printf(
+      "scene family %d..%d: %d/%d within 2 mm and 1deg (%.1f%%); %d fitted; worst fitted error "
+      "%.2f mm\n",
+      first, first + count - 1, r.right, r.fits, 100.0 * r.right / std::max(1, r.fits), r.fitted,
+      r.worst_fitted_mm);
   return r;
 }
 
@@ -220,14 +235,16 @@ TEST(OpeningFitSceneFamily, RolledLipCupsWithinTheBarWhenTheNearSideWeighsLess) 
   const FamilyResult plain = run_scene_family(2, 4, 2, even, true);
   EXPECT_GE(weighted.right, 7) << "of " << weighted.fits;
   EXPECT_LT(weighted.worst_fitted_mm, 5.0);
-  EXPECT_LE(plain.right, 4) << "the evenly weighted rim is no longer drawn off: the test lost its point";
+  EXPECT_LE(plain.right, 4)
+      << "the evenly weighted rim is no longer drawn off: the test lost its point";
 }
 
 // Tuning members (seeds < 1000) of the scene family: STEREOFLOW_FAMILY_FIRST / _COUNT /
 // _STARTS choose them.
 TEST(OpeningFitSceneFamily, TuningMembers) {
-  const FamilyResult r = run_scene_family(env_int("STEREOFLOW_FAMILY_FIRST", 2), env_int("STEREOFLOW_FAMILY_COUNT", 3),
-                                          env_int("STEREOFLOW_FAMILY_STARTS", 3));
+  const FamilyResult r =
+      run_scene_family(env_int("STEREOFLOW_FAMILY_FIRST", 2), env_int("STEREOFLOW_FAMILY_COUNT", 3),
+                       env_int("STEREOFLOW_FAMILY_STARTS", 3));
   EXPECT_LT(r.worst_fitted_mm, 5.0);
 }
 

@@ -64,7 +64,8 @@ TEST_P(ArcingStream, ChordConeHoldsTheTrueStreamOnBothStages) {
   }
   const Roi roi = scene.planner_roi(1.0, PlannerProtocol::kChord);
   ASSERT_EQ(roi.cones.size(), 1u);
-  std::printf("exit %.2f m/s: chord cone half angle %.1f deg\n", GetParam(), roi.cones[0].half_angle_deg);
+  std::printf("exit %.2f m/s: chord cone half angle %.1f deg\n", GetParam(),
+              roi.cones[0].half_angle_deg);
   EXPECT_EQ(roi.cones[0].apply, RoiApply::kBoth);
   // The apex is upstream of the spout on the cone's axis, within 3 cm.
   const cv::Vec3d back = scene.spout(1.0) - roi.cones[0].apex;
@@ -89,7 +90,10 @@ INSTANTIATE_TEST_SUITE_P(ExitSpeeds, ArcingStream, ::testing::Values(0.05, 0.25,
 TEST(PlannerProtocol, TheUprightConeWidensWithTheExitSpeed) {
   // The paper's 15° for a slow stream; a faster one arcs further out of it.
   auto half_angle = [](double v) {
-    return PouringScene(with_exit_speed(v), 1).planner_roi(1.0, PlannerProtocol::kPaper).cones[0].half_angle_deg;
+    return PouringScene(with_exit_speed(v), 1)
+        .planner_roi(1.0, PlannerProtocol::kPaper)
+        .cones[0]
+        .half_angle_deg;
   };
   const double slow = half_angle(0.05), mid = half_angle(0.25), fast = half_angle(0.5);
   std::printf("upright cone half angle: %.1f %.1f %.1f deg\n", slow, mid, fast);
@@ -119,7 +123,8 @@ TEST(PlannerProtocol, NamesRoundTripAndUnknownNamesListThem) {
 }
 
 TEST(PlannerProtocol, TheWrittenSequenceCarriesTheProtocol) {
-  const fs::path dir = fs::temp_directory_path() / ("stereoflow_protocol_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("stereoflow_protocol_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   PouringWriteOptions opt;
   opt.protocol = PlannerProtocol::kChord;
@@ -140,12 +145,13 @@ TEST(PlannerProtocol, TheWrittenSequenceCarriesTheProtocol) {
 // members and on tuning members of other exit speeds, and control.yaml carries the chord
 // cone, the container and a pose every 10 ms.
 TEST(PlannerProtocol, TheContainerProtocolSendsTheTrueContainerAndItsPoses) {
-  const std::pair<const char*, int> members[] = {{"water_path", 1}, {"no_flow_moving", 1}, {"water_path", 2},
-                                                 {"water_path", 3}, {"water_path", 4}, {"water_path", 5},
-                                                 {"powder_shake", 2}, {"powder_shake", 3}, {"powder_shake", 4},
-                                                 {"powder_shake", 5}};
+  const std::pair<const char*, int> members[] = {
+      {"water_path", 1},   {"no_flow_moving", 1}, {"water_path", 2},   {"water_path", 3},
+      {"water_path", 4},   {"water_path", 5},     {"powder_shake", 2}, {"powder_shake", 3},
+      {"powder_shake", 4}, {"powder_shake", 5}};
   for (const auto& [name, seed] : members) {
-    const PouringScene scene(seed == 1 ? pouring_scenario(name) : pouring_family_member(name, seed), seed);
+    const PouringScene scene(seed == 1 ? pouring_scenario(name) : pouring_family_member(name, seed),
+                             seed);
     const SourceContainerModel m = scene.container_model();
     ASSERT_EQ(source_container_validate(m), "") << name;
     const Rectifier rect(scene.calibration());
@@ -166,15 +172,18 @@ TEST(PlannerProtocol, TheContainerProtocolSendsTheTrueContainerAndItsPoses) {
     }
     if (std::string(name) != "no_flow_moving") {
       EXPECT_GT(stream_points, 100) << name << " " << seed;
-      EXPECT_LT(excluded, stream_points / 50) << "the container model covers the stream: " << name << " " << seed;
+      EXPECT_LT(excluded, stream_points / 50)
+          << "the container model covers the stream: " << name << " " << seed;
     }
   }
-  const fs::path dir = fs::temp_directory_path() / ("stereoflow_protocol_c_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("stereoflow_protocol_c_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   PouringWriteOptions opt;
   opt.protocol = PlannerProtocol::kContainer;
   write_pouring_sequence(dir, pouring_scenario("dish", 0.3), 3, opt);
-  EXPECT_EQ(YAML::LoadFile((dir / "scene.yaml").string())["protocol"].as<std::string>(), "container");
+  EXPECT_EQ(YAML::LoadFile((dir / "scene.yaml").string())["protocol"].as<std::string>(),
+            "container");
   int sets = 0, poses = 0, rois = 0;
   for (const ControlEntry& e : load_control_script(dir / "control.yaml")) {
     sets += e.kind == ControlEntry::Kind::kSetSourceContainer;

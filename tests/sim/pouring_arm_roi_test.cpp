@@ -50,10 +50,11 @@ struct Tally {
     return h[static_cast<size_t>(k)];
   }
   void print(const char* what) const {
-    std::printf("%s: %d results, %d with flow (%d without truth flow), recall %d/%d, points %ld "
-                "(arm %ld, stray %ld), arm matches %ld, horizontal median %.1f mm p95 %.1f mm\n",
-                what, results, with_flow, false_flow, detected, truth_flow, points, arm_points,
-                stray_points, arm_matches, 1000 * horizontal(0.5), 1000 * horizontal(0.95));
+    std::printf(
+        "%s: %d results, %d with flow (%d without truth flow), recall %d/%d, points %ld "
+        "(arm %ld, stray %ld), arm matches %ld, horizontal median %.1f mm p95 %.1f mm\n",
+        what, results, with_flow, false_flow, detected, truth_flow, points, arm_points,
+        stray_points, arm_matches, 1000 * horizontal(0.5), 1000 * horizontal(0.95));
   }
 };
 
@@ -63,8 +64,8 @@ struct Tally {
 // for the controls. Counts the left camera's flow-mask pixels on the arm's image region.
 struct ArmRun {
   Tally main, control;
-  long arm_mask_px = 0;       // left flow-mask pixels on the arm's image region, all frames
-  long arm_in_roi_px = 0;     // of those, inside the planner's image ROI
+  long arm_mask_px = 0;    // left flow-mask pixels on the arm's image region, all frames
+  long arm_in_roi_px = 0;  // of those, inside the planner's image ROI
 };
 
 enum class ControlRoi { kNone, kPlanner };
@@ -128,19 +129,22 @@ ArmRun run(const PouringScenario& s, const std::vector<RoiBox>& exclusions, Cont
     }
     t.false_flow += !truth.flow && r.summary.flow;
     if (truth.flow && r.summary.flow)
-      t.horizontal_m.push_back(std::hypot(r.summary.avg[0] - truth.avg[0], r.summary.avg[1] - truth.avg[1]));
+      t.horizontal_m.push_back(
+          std::hypot(r.summary.avg[0] - truth.avg[0], r.summary.avg[1] - truth.avg[1]));
     scene.truth_points(r.left_sequence, truth_pts);
     for (const cv::Point3f& p : r.points) {
       ++t.points;
       double best = 1e9;
-      for (const cv::Point3f& q : truth_pts) best = std::min(best, static_cast<double>(cv::norm(p - q)));
+      for (const cv::Point3f& q : truth_pts)
+        best = std::min(best, static_cast<double>(cv::norm(p - q)));
       t.stray_points += best > 0.01;
-      t.arm_points += best > 0.015 && p.x >= lo[0] && p.x <= hi[0] && p.y >= lo[1] && p.y <= hi[1] &&
-                      p.z >= lo[2] && p.z <= hi[2];
+      t.arm_points += best > 0.015 && p.x >= lo[0] && p.x <= hi[0] && p.y >= lo[1] &&
+                      p.y <= hi[1] && p.z >= lo[2] && p.z <= hi[2];
     }
     for (const StereoMatch& m : r.matches) {
       const int u = static_cast<int>(std::lround(m.u)), v = static_cast<int>(std::lround(m.v));
-      if (u >= 0 && v >= 0 && u < arm_left.cols && v < arm_left.rows) t.arm_matches += arm_left.at<uint8_t>(v, u) != 0;
+      if (u >= 0 && v >= 0 && u < arm_left.cols && v < arm_left.rows)
+        t.arm_matches += arm_left.at<uint8_t>(v, u) != 0;
     }
   };
   const auto sink = [&](const PouringResult& r) {

@@ -32,15 +32,18 @@ std::vector<Range> family_ranges(const PouringScenario& ref) {
       {"receiver radius", 0.035, 0.065, [](auto& s) { return s.layout.receiver_radius_m; }},
       {"receiver wall", 0.002, 0.006, [](auto& s) { return s.layout.wall_m; }},
       {"rim height", 0.07, 0.12, [](auto& s) { return s.layout.rim_height_m; }},
-      {"liquid level / rim", 0.0, 0.6, [](auto& s) { return s.layout.liquid_level_m / s.layout.rim_height_m; }},
+      {"liquid level / rim", 0.0, 0.6,
+       [](auto& s) { return s.layout.liquid_level_m / s.layout.rim_height_m; }},
       {"distractor rings", 0, 2, [](auto& s) { return s.layout.distractor_rings; }},
       {"ring gap", 0.005, 0.012, [](auto& s) { return s.layout.distractor_ring_gap_m; }},
-      {"spout above the rim", 0.10, 0.16, [](auto& s) { return s.layout.spout_height_m - s.layout.rim_height_m; }},
+      {"spout above the rim", 0.10, 0.16,
+       [](auto& s) { return s.layout.spout_height_m - s.layout.rim_height_m; }},
       {"container radius", 0.025, 0.05, [](auto& s) { return s.container.radius_m; }},
       {"container height", 0.09, 0.18, [](auto& s) { return s.container.height_m; }},
       {"neck radius", 0.010, 0.018, [](auto& s) { return s.container.neck_radius_m; }},
       {"neck height", 0.02, 0.05, [](auto& s) { return s.container.neck_height_m; }},
-      {"container albedo", 0.15, 0.85, [](auto& s) { return s.container.albedo < 0 ? 0.5 : s.container.albedo; }},
+      {"container albedo", 0.15, 0.85,
+       [](auto& s) { return s.container.albedo < 0 ? 0.5 : s.container.albedo; }},
       {"pattern period", 0.006, 0.02, [](auto& s) { return s.container.pattern_period_m; }},
       {"tilt", none ? 60.0 : 95.0, none ? 130.0 : 120.0, [](auto& s) { return s.tilt_deg; }},
       {"pour azimuth", 60, 120, [](auto& s) { return s.pour_azimuth_deg; }},
@@ -49,9 +52,11 @@ std::vector<Range> family_ranges(const PouringScenario& ref) {
       {"approach time", 0.4, 0.8, [](auto& s) { return s.approach_s; }},
       {"wobble", 0, 5, [](auto& s) { return s.wobble_deg; }},
       {"wobble frequency", 0.8, 3.0, [](auto& s) { return s.wobble_hz; }},
-      {"shake", powder ? 0.008 : 0.0, powder ? 0.015 : 0.004, [](auto& s) { return s.shake_amplitude_m; }},
+      {"shake", powder ? 0.008 : 0.0, powder ? 0.015 : 0.004,
+       [](auto& s) { return s.shake_amplitude_m; }},
       {"exit speed", 0.05, 0.5, [](auto& s) { return s.exit_speed_mps; }},
-      {"stream diameter / reference", 0.8, 1.25, [d = ref.stream_diameter_m](auto& s) { return s.stream_diameter_m / d; }},
+      {"stream diameter / reference", 0.8, 1.25,
+       [d = ref.stream_diameter_m](auto& s) { return s.stream_diameter_m / d; }},
       {"jelly slot", 0.08, 0.15, [](auto& s) { return s.jelly_slot_s; }},
       {"jelly least on", 0.25, 0.45, [](auto& s) { return s.jelly_on_min; }},
       {"powder particles", 3, 8, [](auto& s) { return s.powder_particles; }},
@@ -100,7 +105,8 @@ TEST(PouringFamily, EveryDrawnParameterLiesInItsDocumentedRange) {
     }
     // ...and the draws do spread over the ranges (not stuck at one value).
     for (size_t i = 0; i < ranges.size(); ++i) {
-      EXPECT_GT(hi[i] - lo[i], 0.5 * (ranges[i].hi - ranges[i].lo)) << name << ": " << ranges[i].name;
+      EXPECT_GT(hi[i] - lo[i], 0.5 * (ranges[i].hi - ranges[i].lo))
+          << name << ": " << ranges[i].name;
     }
     // The reference member lies inside every range too.
     const PouringScenario one = pouring_family_member(name, 1);
@@ -150,7 +156,8 @@ TEST(PouringFamily, SeedOneIsTheReferenceAndOtherSeedsDiffer) {
     EXPECT_NE(a.layout.receiver_radius_m, b.layout.receiver_radius_m) << name;
   }
   // Scenarios draw their own members at the same seed.
-  EXPECT_NE(pouring_family_member("coke", 2).exit_speed_mps, pouring_family_member("dish", 2).exit_speed_mps);
+  EXPECT_NE(pouring_family_member("coke", 2).exit_speed_mps,
+            pouring_family_member("dish", 2).exit_speed_mps);
 }
 
 TEST(PouringFamily, SameSeedRendersIdenticalImagesOthersDiffer) {
@@ -229,8 +236,10 @@ TEST(PouringFamily, TheContainerIsInsideTheImageConeNearTheApexWhenNothingPours)
     // The chord cone starts just upstream of the spout, on the lip: the body is always in it.
     // The upright cone hangs from the opening's centre: the body is in it when it lies below
     // the opening (tilt < 90°) or the camera looks down on it, about half the frames.
-    if (protocol == PlannerProtocol::kChord) EXPECT_GE(frames_with_body, frames * 9 / 10);
-    else EXPECT_GE(frames_with_body, frames * 45 / 100);
+    if (protocol == PlannerProtocol::kChord)
+      EXPECT_GE(frames_with_body, frames * 9 / 10);
+    else
+      EXPECT_GE(frames_with_body, frames * 45 / 100);
   }
 }
 

@@ -12,9 +12,9 @@
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <yaml-cpp/yaml.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
-#include <yaml-cpp/yaml.h>
 
 #include "daemon/core/input_error.hpp"
 #include "daemon/io/calibration_io.hpp"
@@ -31,8 +31,8 @@ namespace fs = std::filesystem;
 std::vector<cv::Point2f> project(const StereoCalibration& c, Side side,
                                  const std::vector<cv::Point3f>& world) {
   const cv::Matx44d Tcw = c.T_world_camera.inv();
-  cv::Matx33d R(Tcw(0, 0), Tcw(0, 1), Tcw(0, 2), Tcw(1, 0), Tcw(1, 1), Tcw(1, 2), Tcw(2, 0), Tcw(2, 1),
-                Tcw(2, 2));
+  cv::Matx33d R(Tcw(0, 0), Tcw(0, 1), Tcw(0, 2), Tcw(1, 0), Tcw(1, 1), Tcw(1, 2), Tcw(2, 0),
+                Tcw(2, 1), Tcw(2, 2));
   cv::Vec3d t(Tcw(0, 3), Tcw(1, 3), Tcw(2, 3));
   if (side == Side::kRight) {
     t = c.R * t + c.T;
@@ -147,7 +147,8 @@ TEST(PouringScene, TimestampsAreUnsynchronizedAndMonotonic) {
   double sum_offset = 0, sum_sq_jitter = 0;
   const int n = 300;
   for (int i = 0; i < n; ++i) {
-    const int64_t l = scene.capture_time_ns(Side::kLeft, i), r = scene.capture_time_ns(Side::kRight, i);
+    const int64_t l = scene.capture_time_ns(Side::kLeft, i),
+                  r = scene.capture_time_ns(Side::kRight, i);
     if (i > 0) {
       EXPECT_GT(l, scene.capture_time_ns(Side::kLeft, i - 1));
       EXPECT_GT(r, scene.capture_time_ns(Side::kRight, i - 1));
@@ -189,10 +190,12 @@ TEST(PouringScene, TruthPointsProjectOntoTheRenderedStreamForDrawnRigs) {
       PouringScene scene(pouring_family_member(name, seed), seed);
       int checked = 0;
       std::vector<cv::Point3f> pts;
-      for (int64_t f = scene.frame_count() / 3; f < scene.frame_count(); f += scene.frame_count() / 4) {
+      for (int64_t f = scene.frame_count() / 3; f < scene.frame_count();
+           f += scene.frame_count() / 4) {
         scene.truth_points(f, pts);
         if (pts.size() < 10) continue;  // no flow, or mostly hidden behind the cup or container
-        EXPECT_GT(fraction_on_stream(scene, Side::kLeft, f), 0.85) << name << " seed " << seed << " frame " << f;
+        EXPECT_GT(fraction_on_stream(scene, Side::kLeft, f), 0.85)
+            << name << " seed " << seed << " frame " << f;
         ++checked;
       }
       EXPECT_GT(checked, 0) << name << " seed " << seed << ": no frame with a visible stream";
@@ -257,7 +260,8 @@ TEST(PouringScene, PlainArmIsUntexturedHidesTheStreamAndIsWritten) {
   arm.swept_box(0, lo, hi);
   std::vector<cv::Point3f> corners;
   for (int i = 0; i < 8; ++i)
-    corners.emplace_back(cv::Vec3f(cv::Vec3d((i & 1) ? hi[0] : lo[0], (i & 2) ? hi[1] : lo[1], (i & 4) ? hi[2] : lo[2])));
+    corners.emplace_back(cv::Vec3f(
+        cv::Vec3d((i & 1) ? hi[0] : lo[0], (i & 2) ? hi[1] : lo[1], (i & 4) ? hi[2] : lo[2])));
   const std::vector<cv::Point2f> px = project(armed.calibration(), Side::kLeft, corners);
   const cv::Rect box = cv::boundingRect(px) + cv::Size(12, 12) - cv::Point(6, 6);  // edges bow
   const int n_changed = cv::countNonZero(changed);
@@ -279,7 +283,8 @@ TEST(PouringScene, PlainArmIsUntexturedHidesTheStreamAndIsWritten) {
   const TruthRow t0 = plain.truth(f), t1 = armed.truth(f);
   ASSERT_TRUE(t0.flow);
   EXPECT_LT(t1.n_visible, t0.n_visible - 5);
-  const fs::path yaml = fs::temp_directory_path() / ("stereoflow_arm_" + std::to_string(::getpid()) + ".yaml");
+  const fs::path yaml =
+      fs::temp_directory_path() / ("stereoflow_arm_" + std::to_string(::getpid()) + ".yaml");
   write_scene_yaml(yaml, armed);
   const YAML::Node y = YAML::LoadFile(yaml.string());
   ASSERT_TRUE(y["plain_arm"]);
@@ -379,7 +384,8 @@ std::string slurp(const fs::path& p) {
 }
 
 TEST(PouringScene, SameSeedWritesByteIdenticalFiles) {
-  const fs::path base = fs::temp_directory_path() / ("stereoflow_sim_det_" + std::to_string(::getpid()));
+  const fs::path base =
+      fs::temp_directory_path() / ("stereoflow_sim_det_" + std::to_string(::getpid()));
   fs::remove_all(base);
   const auto s = pouring_scenario("jelly", 0.25);
   write_pouring_sequence(base / "a", s, 21);
@@ -397,7 +403,8 @@ TEST(PouringScene, SameSeedWritesByteIdenticalFiles) {
 }
 
 TEST(PouringScene, WrittenSequenceIsReadable) {
-  const fs::path dir = fs::temp_directory_path() / ("stereoflow_sim_test_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("stereoflow_sim_test_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   const auto s = pouring_scenario("water_path", 0.4);
   write_pouring_sequence(dir, s, 9);
@@ -409,7 +416,8 @@ TEST(PouringScene, WrittenSequenceIsReadable) {
   EXPECT_LT(cv::norm(seq.calib.T_world_camera - scene.calibration().T_world_camera), 1e-9);
   for (size_t i = 0; i < seq.frames.size(); ++i) {
     EXPECT_EQ(seq.frames[i].t_left_ns, scene.capture_time_ns(Side::kLeft, static_cast<int64_t>(i)));
-    EXPECT_EQ(seq.frames[i].t_right_ns, scene.capture_time_ns(Side::kRight, static_cast<int64_t>(i)));
+    EXPECT_EQ(seq.frames[i].t_right_ns,
+              scene.capture_time_ns(Side::kRight, static_cast<int64_t>(i)));
   }
   cv::Mat img, ref;
   read_gray(dir / seq.frames[10].left, img, seq.calib.image_size);
@@ -419,7 +427,8 @@ TEST(PouringScene, WrittenSequenceIsReadable) {
   ASSERT_EQ(truth.size(), seq.frames.size());
   for (size_t i = 0; i < truth.size(); ++i) {
     EXPECT_EQ(truth[i].t_ns, seq.frames[i].t_left_ns);
-    const auto pts = read_points_csv(dir / "truth_points" / cv::format("%06d.csv", static_cast<int>(i)));
+    const auto pts =
+        read_points_csv(dir / "truth_points" / cv::format("%06d.csv", static_cast<int>(i)));
     EXPECT_EQ(truth[i].flow, pts.size() >= 3u) << i;
   }
   const auto control = load_control_script(dir / "control.yaml");

@@ -94,7 +94,8 @@ TEST(WalkingScene, TruthFlowMatchesPreviousImage) {
   s.truth(1, t);
   cv::Mat map(t.flow_px.size(), CV_32FC2), warped;
   for (int v = 0; v < 120; ++v)
-    for (int u = 0; u < 160; ++u) map.at<cv::Vec2f>(v, u) = t.flow_px.at<cv::Vec2f>(v, u) + cv::Vec2f(u, v);
+    for (int u = 0; u < 160; ++u)
+      map.at<cv::Vec2f>(v, u) = t.flow_px.at<cv::Vec2f>(v, u) + cv::Vec2f(u, v);
   cv::remap(l0, warped, map, cv::noArray(), cv::INTER_LINEAR);
   double err_warp = 0, err_still = 0;
   int n = 0, person_px = 0;
@@ -165,14 +166,16 @@ TEST(WalkingScene, StaticVariantHasNobody) {
 }
 
 TEST(WalkingScene, WritesSequenceWithTruth) {
-  const fs::path dir = fs::temp_directory_path() / ("stereoflow_walking_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("stereoflow_walking_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   WalkingScene s(small());
   write_walking_sequence(s, dir);
   const Sequence seq = open_sequence(dir);
   EXPECT_EQ(seq.frames.size(), 4u);
-  for (const char* f : {"truth_rig.csv", "odometry.csv", "truth_objects.csv", "scene.yaml", "truth_disp/000003.png",
-                        "truth_disp_prev/000003.png", "truth_flow/000003.png", "truth_ids/000003.png"})
+  for (const char* f :
+       {"truth_rig.csv", "odometry.csv", "truth_objects.csv", "scene.yaml", "truth_disp/000003.png",
+        "truth_disp_prev/000003.png", "truth_flow/000003.png", "truth_ids/000003.png"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
   // Codecs round-trip within their quantisation.
   WalkingTruth t;

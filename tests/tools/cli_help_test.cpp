@@ -23,7 +23,8 @@ void expect_help(const std::string& cmd, const std::vector<std::string>& words) 
   const Output h = run(cmd + " --help");
   EXPECT_EQ(h.code, 0) << cmd << " --help:\n" << h.out;
   EXPECT_NE(h.out.find("Usage"), std::string::npos) << cmd << " --help:\n" << h.out;
-  for (const std::string& w : words) EXPECT_NE(h.out.find(w), std::string::npos) << cmd << " --help lacks " << w << ":\n" << h.out;
+  for (const std::string& w : words)
+    EXPECT_NE(h.out.find(w), std::string::npos) << cmd << " --help lacks " << w << ":\n" << h.out;
   const Output bad = run(cmd + " --no-such-option");
   EXPECT_NE(bad.code, 0) << cmd << " --no-such-option:\n" << bad.out;
   EXPECT_NE(bad.out.find("--help"), std::string::npos) << cmd << " --no-such-option:\n" << bad.out;
@@ -33,7 +34,9 @@ TEST(CliHelp, Sim) { expect_help(exe("daemon/tools/stereoflow-sim"), {"--scenari
 TEST(CliHelp, Run) { expect_help(exe("daemon/tools/stereoflow-run"), {"--quiet"}); }
 TEST(CliHelp, Eval) { expect_help(exe("daemon/tools/stereoflow-eval"), {}); }
 TEST(CliHelp, Calibrate) { expect_help(exe("daemon/tools/stereoflow-calibrate"), {}); }
-TEST(CliHelp, Export) { expect_help(exe("daemon/tools/stereoflow-export"), {"SEQ", "--results", "--raw-images"}); }
+TEST(CliHelp, Export) {
+  expect_help(exe("daemon/tools/stereoflow-export"), {"SEQ", "--results", "--raw-images"});
+}
 TEST(CliHelp, Depthflow) {
   const std::string d = exe("daemon/tools/stereoflow-depthflow");
   expect_help(d, {"sim", "eval", "family"});
@@ -46,8 +49,12 @@ TEST(CliHelp, Depthflow) {
   EXPECT_NE(run(d).code, 0) << "no command";
   EXPECT_NE(run(d + " eval").code, 0) << "no sequence";
 }
-TEST(CliHelp, Stereoflowd) { expect_help(exe("daemon/service/stereoflowd"), {"--config", "--check-config"}); }
-TEST(CliHelp, Loadtest) { expect_help(exe("daemon/service/stereoflow-loadtest"), {"--seconds", "--right-offset-ms"}); }
+TEST(CliHelp, Stereoflowd) {
+  expect_help(exe("daemon/service/stereoflowd"), {"--config", "--check-config"});
+}
+TEST(CliHelp, Loadtest) {
+  expect_help(exe("daemon/service/stereoflow-loadtest"), {"--seconds", "--right-offset-ms"});
+}
 TEST(CliHelp, Stereoflowctl) { expect_help(exe("client/stereoflowctl"), {"status"}); }
 
 }  // namespace

@@ -41,9 +41,9 @@ void paste_poster(AloeRig& a) {
   cv::Mat poster(kH, kW, CV_8U);
   for (int v = 0; v < kH; ++v)
     for (int u = 0; u < kW; ++u)
-      poster.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(
-          160.f + 12.f * static_cast<float>(u) / kW + 6.f * static_cast<float>(v) / kH +
-          blurred.at<float>(v, u));
+      poster.at<uint8_t>(v, u) =
+          cv::saturate_cast<uint8_t>(160.f + 12.f * static_cast<float>(u) / kW +
+                                     6.f * static_cast<float>(v) / kH + blurred.at<float>(v, u));
   poster.copyTo(a.left(cv::Rect(kLeftX, kTopY, kW, kH)));
   poster.copyTo(a.right(cv::Rect(kLeftX - kDisparity, kTopY, kW, kH)));
 }
@@ -87,13 +87,13 @@ bool load_with_poster(AloeRig& a) {
 
 struct ShakeRun {
   int frames = 0, with_objects = 0;
-  int with_detections = 0;   // frames with a single-frame detection (before tracking)
-  int refined = 0;           // frames whose odometry motion the image refined
+  int with_detections = 0;  // frames with a single-frame detection (before tracking)
+  int refined = 0;          // frames whose odometry motion the image refined
   double max_correction_deg = 0.0;
 };
 
 ShakeRun run(const AloeRig& a, EgoMotion::Source source, double vibration_px, uint32_t seed,
-        const DepthFlowPipeline::Params& base = {}) {
+             const DepthFlowPipeline::Params& base = {}) {
   DepthFlowPipeline::Params p = base;
   p.ego_motion.source = source;
   DepthFlowPipeline pipe(DisparityGeometry::pinhole(kFocalPx, 320.0, 240.0, kBaselineM), p);
@@ -165,4 +165,3 @@ TEST(DepthFlowAloe, ShakingStaticRigWithAnUntexturedPosterReportsNoObject) {
 
 }  // namespace
 }  // namespace stereoflow
-

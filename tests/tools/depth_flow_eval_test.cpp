@@ -18,8 +18,8 @@ namespace {
 namespace fs = std::filesystem;
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("stereoflow_depth_flow_eval_" + name + "_" +
-                                                  std::to_string(::getpid()));
+  const fs::path p = fs::temp_directory_path() /
+                     ("stereoflow_depth_flow_eval_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(p);
   return p;
 }
@@ -104,7 +104,8 @@ TEST_F(DepthFlowEval, PeopleWithEstimatedEgoMotion) {
 
 TEST_F(DepthFlowEval, StaticSceneReportsNoMovingObjects) {
   for (bool odometry : {true, false}) {
-    const DepthFlowEvalReport r = evaluate_depth_flow(*static_dir_, small_options(odometry), nullptr);
+    const DepthFlowEvalReport r =
+        evaluate_depth_flow(*static_dir_, small_options(odometry), nullptr);
     print_report(r, std::cout);
     EXPECT_EQ(r.person_frames, 0);
     EXPECT_GE(r.static_rate(), 0.99) << (odometry ? "odometry" : "estimated");

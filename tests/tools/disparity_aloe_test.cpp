@@ -44,8 +44,8 @@ cv::Mat sample_disparity(const Aloe& a, bool sgbm) {
   cv::Mat raw;
   if (sgbm) {
     const int bs = 3, cn = 3;
-    auto m = cv::StereoSGBM::create(0, nd, bs, 8 * cn * bs * bs, 32 * cn * bs * bs, 1, 63, 10, 100, 32,
-                                    cv::StereoSGBM::MODE_SGBM);
+    auto m = cv::StereoSGBM::create(0, nd, bs, 8 * cn * bs * bs, 32 * cn * bs * bs, 1, 63, 10, 100,
+                                    32, cv::StereoSGBM::MODE_SGBM);
     m->compute(a.left_color, a.right_color, raw);
   } else {
     auto m = cv::StereoBM::create(nd, 9);
@@ -86,8 +86,9 @@ void compare(bool sgbm) {
     const double all_ours = bad_pixel_rate(ours, a.truth, thr, true);
     const double all_base = bad_pixel_rate(baseline, a.truth, thr, true);
     std::cout << (sgbm ? "SGBM" : "BM") << " bad>" << thr << "px  stereoflow " << bad_ours
-              << " (density " << dens_ours << ", invalid counted bad " << all_ours << ")  opencv sample "
-              << bad_base << " (density " << dens_base << ", invalid counted bad " << all_base << ")\n";
+              << " (density " << dens_ours << ", invalid counted bad " << all_ours
+              << ")  opencv sample " << bad_base << " (density " << dens_base
+              << ", invalid counted bad " << all_base << ")\n";
     EXPECT_LE(bad_ours, bad_base) << "threshold " << thr;
     // Not by discarding more: also with unmatched pixels counted as bad.
     EXPECT_LE(all_ours, all_base) << "threshold " << thr;

@@ -8,8 +8,8 @@
 #include <unistd.h>
 
 #include <cstdio>
-#include <iostream>
 #include <filesystem>
+#include <iostream>
 #include <regex>
 #include <sstream>
 #include <string>
@@ -27,8 +27,9 @@ struct ScriptRun {
 };
 
 ScriptRun run_script(const std::string& args) {
-  const std::string cmd = std::string("bash ") + STEREOFLOW_SOURCE_DIR + "/scripts/eval_scenarios.sh --bin " +
-                          STEREOFLOW_BINARY_DIR + "/daemon/tools " + args + " 2>/dev/null";
+  const std::string cmd = std::string("bash ") + STEREOFLOW_SOURCE_DIR +
+                          "/scripts/eval_scenarios.sh --bin " + STEREOFLOW_BINARY_DIR +
+                          "/daemon/tools " + args + " 2>/dev/null";
   ScriptRun r;
   FILE* p = ::popen(cmd.c_str(), "r");
   if (!p) return r;
@@ -53,7 +54,8 @@ std::vector<std::string> cells(const std::string& row) {
 }
 
 TEST(EvalScenarios, HeldoutQuickPrintsEveryScenarioAndProtocol) {
-  const fs::path dir = fs::temp_directory_path() / ("stereoflow_heldout_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("stereoflow_heldout_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   const ScriptRun r = run_script("--heldout --quick --jobs 2 --out " + dir.string());
   std::cout << r.out;
@@ -85,7 +87,8 @@ TEST(EvalScenarios, HeldoutQuickPrintsEveryScenarioAndProtocol) {
     EXPECT_TRUE(row[1] == "paper" || row[1] == "chord") << row[1];
     EXPECT_EQ(row[2], "default");
     EXPECT_EQ(row[3], "1");
-    for (size_t i = 4; i + 1 < row.size(); ++i) EXPECT_TRUE(std::regex_match(row[i], pair)) << row[i];
+    for (size_t i = 4; i + 1 < row.size(); ++i)
+      EXPECT_TRUE(std::regex_match(row[i], pair)) << row[i];
     const double share = std::stod(row.back());
     EXPECT_GE(share, 0.0);
     EXPECT_LE(share, 1.0);

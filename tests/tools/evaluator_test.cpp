@@ -127,19 +127,20 @@ TEST(FlowLatency, AStateShorterThanTheConfirmationIsNoEvent) {
   EXPECT_EQ(flow_latency(rows, false, 2).latencies_s.size(), 1u);
 }
 
-
 // Point errors split against the truth point nearest in the image: result points moved 5 mm
 // farther along their truth point's ray from the left camera and 2 mm across it (horizontally,
 // the truth a vertical line of points 2 mm apart) read a range error of +5 mm and an image
 // error of 2 mm (at the point's range), whatever the 3D nearest point says.
 TEST_F(EvaluatorTest, PointErrorsSplitIntoImageAndRange) {
   const StereoCalibration calib = pouring_rig_calibration();
-  const cv::Point3f C(static_cast<float>(calib.T_world_camera(0, 3)), static_cast<float>(calib.T_world_camera(1, 3)),
+  const cv::Point3f C(static_cast<float>(calib.T_world_camera(0, 3)),
+                      static_cast<float>(calib.T_world_camera(1, 3)),
                       static_cast<float>(calib.T_world_camera(2, 3)));
   fs::create_directories(dir_ / "seq" / "truth_points");
   fs::create_directories(dir_ / "out" / "points");
   std::vector<cv::Point3f> truth, result;
-  for (int k = 0; k < 50; ++k) truth.emplace_back(0.01f, 0.02f, 0.10f + 0.002f * static_cast<float>(k));
+  for (int k = 0; k < 50; ++k)
+    truth.emplace_back(0.01f, 0.02f, 0.10f + 0.002f * static_cast<float>(k));
   for (const cv::Point3f& q : truth) {
     const cv::Point3f r = (q - C) * (1.0f / static_cast<float>(cv::norm(q - C)));
     cv::Point3f s(-r.y, r.x, 0.f);
@@ -154,9 +155,9 @@ TEST_F(EvaluatorTest, PointErrorsSplitIntoImageAndRange) {
   EXPECT_NEAR(r.point_range_error_median_m, 0.005, 1e-4);
   EXPECT_NEAR(r.point_range_error_median_abs_m, 0.005, 1e-4);
   EXPECT_NEAR(r.point_image_error_median_m, 0.002, 1e-4);
-  EXPECT_NE(report_json(r).find("\"point_range_error_median_m\":0.005"), std::string::npos) << report_json(r);
+  EXPECT_NE(report_json(r).find("\"point_range_error_median_m\":0.005"), std::string::npos)
+      << report_json(r);
 }
-
 
 // Result points moved along their rays to a disparity 0.5 px larger than the truth's (f·B/z in
 // the rectified left camera) read a disparity error of +0.5 px; the per-point CSV carries it,
@@ -166,7 +167,8 @@ TEST_F(EvaluatorTest, PointDisparityErrorAndItsPerPointCsv) {
   const Rectifier rect(calib);
   const double fb = rect.focal_px() * rect.baseline_m();
   const cv::Matx44d T = calib.T_world_camera;
-  const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)), static_cast<float>(T(2, 3)));
+  const cv::Point3f C(static_cast<float>(T(0, 3)), static_cast<float>(T(1, 3)),
+                      static_cast<float>(T(2, 3)));
   const cv::Matx44d Tinv = T.inv();
   auto rectified = [&](const cv::Point3f& q) {
     const cv::Vec4d c = Tinv * cv::Vec4d(q.x, q.y, q.z, 1.0);
@@ -193,11 +195,13 @@ TEST_F(EvaluatorTest, PointDisparityErrorAndItsPerPointCsv) {
   opt.point_errors_csv = dir_ / "out" / "point_errors.csv";
   const EvalReport r = evaluate_run(dir_ / "seq", dir_ / "out", opt);
   ASSERT_EQ(r.points_scored, 100);
-  EXPECT_NEAR(r.point_disparity_error_median_abs_px, kDelta, 1e-3);  // nearest rank: 50 exact, 50 off
+  EXPECT_NEAR(r.point_disparity_error_median_abs_px, kDelta,
+              1e-3);  // nearest rank: 50 exact, 50 off
   std::ifstream f(opt.point_errors_csv);
   std::string line;
   ASSERT_TRUE(std::getline(f, line));
-  EXPECT_EQ(line, "index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s");
+  EXPECT_EQ(line,
+            "index,t_ns,u_px,v_px,disparity_px,disparity_error_px,range_error_m,truth_du_dt_px_s");
   int rows40 = 0, rows41 = 0;
   while (std::getline(f, line)) {
     std::stringstream ss(line);
@@ -217,7 +221,8 @@ TEST_F(EvaluatorTest, PointDisparityErrorAndItsPerPointCsv) {
     const cv::Matx34d& P = rect.P1();
     double best = 1e9, du = 0;
     for (int k = 0; k < 50; ++k) {
-      const cv::Vec3d a = rectified(truth[0][static_cast<size_t>(k)]), b = rectified(truth[1][static_cast<size_t>(k)]);
+      const cv::Vec3d a = rectified(truth[0][static_cast<size_t>(k)]),
+                      b = rectified(truth[1][static_cast<size_t>(k)]);
       const double vb = P(1, 1) * b[1] / b[2] + P(1, 2);
       if (std::abs(vb - v) < best) {
         best = std::abs(vb - v);
@@ -225,7 +230,9 @@ TEST_F(EvaluatorTest, PointDisparityErrorAndItsPerPointCsv) {
       }
     }
     ASSERT_NE(c[7], "nan") << line;
-    EXPECT_NEAR(std::stod(c[7]), du / (kPeriodNs * 1e-9), 0.1 * std::abs(du) / (kPeriodNs * 1e-9) + 10.0) << line;
+    EXPECT_NEAR(std::stod(c[7]), du / (kPeriodNs * 1e-9),
+                0.1 * std::abs(du) / (kPeriodNs * 1e-9) + 10.0)
+        << line;
   }
   EXPECT_EQ(rows40, 50);
   EXPECT_EQ(rows41, 50);

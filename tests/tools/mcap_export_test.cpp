@@ -58,8 +58,9 @@ class McapExport : public ::testing::Test {
     dir_ = fs::temp_directory_path() / ("sf_mcap_export_" + std::to_string(::getpid()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
-    const Output sim = run(kBin + "/daemon/tools/stereoflow-sim --scenario coke --seconds 0.5 --out " +
-                           (dir_ / "seq").string());
+    const Output sim =
+        run(kBin + "/daemon/tools/stereoflow-sim --scenario coke --seconds 0.5 --out " +
+            (dir_ / "seq").string());
     ASSERT_EQ(sim.code, 0) << sim.out;
     const Output r = run(kBin + "/daemon/tools/stereoflow-run " + (dir_ / "seq").string() +
                          " --out " + (dir_ / "out").string() + " --points --quiet");
@@ -77,9 +78,9 @@ TEST(McapSchemas, AFileDescriptorSetCarriesEveryImportBeforeItsUser) {
   for (const auto& f : set.file()) names.push_back(f.name());
   ASSERT_FALSE(names.empty());
   EXPECT_EQ(names.back(), "foxglove/PointCloud.proto");
-  for (const char* dep : {"foxglove/Pose.proto", "foxglove/Vector3.proto",
-                          "foxglove/Quaternion.proto", "foxglove/PackedElementField.proto",
-                          "google/protobuf/timestamp.proto"})
+  for (const char* dep :
+       {"foxglove/Pose.proto", "foxglove/Vector3.proto", "foxglove/Quaternion.proto",
+        "foxglove/PackedElementField.proto", "google/protobuf/timestamp.proto"})
     EXPECT_NE(std::find(names.begin(), names.end() - 1, dep), names.end() - 1) << dep;
   EXPECT_EQ(std::set<std::string>(names.begin(), names.end()).size(), names.size());
   EXPECT_THROW(file_descriptor_set("no.such.Message"), std::runtime_error);
@@ -129,18 +130,18 @@ TEST_F(McapExport, ABadSequenceIsAnInputError) {
 TEST_F(McapExport, McapCoreReadsEveryRecordAndMessageAndProtobufjsDecodesThem) {
   if (const std::string why = node_missing(); !why.empty()) GTEST_SKIP() << why;
   const fs::path file = dir_ / "b.mcap";
-  const Output cli = run(kBin + "/daemon/tools/stereoflow-export " + (dir_ / "seq").string() + " " +
-                         file.string() + " --results " + (dir_ / "out").string() +
-                         " --chunk-kib 256");
+  const Output cli =
+      run(kBin + "/daemon/tools/stereoflow-export " + (dir_ / "seq").string() + " " +
+          file.string() + " --results " + (dir_ / "out").string() + " --chunk-kib 256");
   ASSERT_EQ(cli.code, 0) << cli.out;
   const Sequence seq = open_sequence(dir_ / "seq");
   const std::string n = std::to_string(seq.frames.size());
   const Output v = node("validate_mcap.js", file.string() + " '{\"/camera/left/image\": " + n +
                                                 ", \"/camera/right/calibration\": " + n + "}'");
   ASSERT_EQ(v.code, 0) << v.out;
-  for (const char* type : {"foxglove.CompressedImage", "foxglove.CameraCalibration",
-                           "foxglove.FrameTransform", "foxglove.PointCloud",
-                           "stereoflow.v1.FlowSummaryMsg"})
+  for (const char* type :
+       {"foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.FrameTransform",
+        "foxglove.PointCloud", "stereoflow.v1.FlowSummaryMsg"})
     EXPECT_NE(v.out.find(type), std::string::npos) << type << " not decoded:\n" << v.out;
 
   // The same readers refuse a copy with one byte of a chunk changed (its CRC no longer holds).

@@ -1,12 +1,12 @@
 // End to end on generated scenes: stereoflow-sim's sequence -> the offline runner with the
 // scene's control.yaml (the planner's §VI cones) -> the evaluator.
 //
-// Asserted here are the accuracy bars (docs/benchmarks.md) that the default pipeline reaches on these scenes:
-// the false-positive rate on the no-flow scene with a moving container; every bar on the thin
-// water stream poured beside the cup; detection, horizontal position and depth bias on jelly and
-// on coke. NOT reached on every scenario, and therefore not asserted there (docs/benchmarks.md
-// has every scenario and every bar): recall >= 0.95 on the smooth dish stream, the horizontal
-// error on the shaken powder, point precision <= 5 mm on coke, jelly and powder.
+// Asserted here are the accuracy bars (docs/benchmarks.md) that the default pipeline reaches on
+// these scenes: the false-positive rate on the no-flow scene with a moving container; every bar on
+// the thin water stream poured beside the cup; detection, horizontal position and depth bias on
+// jelly and on coke. NOT reached on every scenario, and therefore not asserted there
+// (docs/benchmarks.md has every scenario and every bar): recall >= 0.95 on the smooth dish stream,
+// the horizontal error on the shaken powder, point precision <= 5 mm on coke, jelly and powder.
 // PouringEndToEndHeldOut.*: held-out family members (below).
 #include <cmath>
 #include <cstdlib>
@@ -40,7 +40,8 @@ Scored run_scenario(const std::string& name, uint64_t seed = 1, double duration_
                        (name + "_" + std::to_string(seed) + "_" + to_string(protocol));
   fs::remove_all(dir);
   fs::create_directories(dir);
-  const PouringScenario scenario = seed == 1 ? pouring_scenario(name) : pouring_family_member(name, seed, duration_s);
+  const PouringScenario scenario =
+      seed == 1 ? pouring_scenario(name) : pouring_family_member(name, seed, duration_s);
   PouringWriteOptions wo;
   wo.protocol = protocol;
   write_pouring_sequence(dir / "seq", scenario, seed, wo);
@@ -55,7 +56,8 @@ Scored run_scenario(const std::string& name, uint64_t seed = 1, double duration_
   Scored s;
   s.stats = run_sequence(ro);
   s.report = evaluate_run(dir / "seq", dir / "out");
-  std::cout << name << " seed " << seed << ", protocol " << to_string(protocol) << "\n" << format_report(s.report);
+  std::cout << name << " seed " << seed << ", protocol " << to_string(protocol) << "\n"
+            << format_report(s.report);
   fs::remove_all(dir);
   return s;
 }
@@ -108,7 +110,8 @@ TEST(PouringEndToEnd, CokeIsDetectedAndPlaced) {
 constexpr double kHeldOutSeconds = 2.0;
 
 TEST(PouringEndToEndHeldOut, NoFalseFlowFromAMovingContainerUnderEveryProtocol) {
-  for (const PlannerProtocol pr : {PlannerProtocol::kPaper, PlannerProtocol::kChord, PlannerProtocol::kContainer}) {
+  for (const PlannerProtocol pr :
+       {PlannerProtocol::kPaper, PlannerProtocol::kChord, PlannerProtocol::kContainer}) {
     const Scored s = run_scenario("no_flow_moving", 1000, kHeldOutSeconds, pr);
     EXPECT_GT(s.report.truth_no_flow_frames, 100) << to_string(pr);
     EXPECT_LE(s.report.false_positive_rate, 0.02) << to_string(pr);
@@ -152,7 +155,8 @@ TEST(PouringEndToEndHeldOut, FullLengthMembersMeetTheirBars) {
     for (uint64_t seed = 1000; seed <= 1003; ++seed)
       for (const PlannerProtocol pr : {PlannerProtocol::kChord, PlannerProtocol::kContainer}) {
         const Scored s = run_scenario(b.scenario, seed, 0, pr);
-        const std::string what = std::string(b.scenario) + " " + std::to_string(seed) + " " + to_string(pr);
+        const std::string what =
+            std::string(b.scenario) + " " + std::to_string(seed) + " " + to_string(pr);
         if (b.recall) {
           EXPECT_GE(s.report.recall, 0.95) << what;
         }

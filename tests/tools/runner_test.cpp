@@ -51,7 +51,8 @@ class RunnerTest : public ::testing::Test {
     c.K1 = c.K2 = {50, 0, 32, 0, 50, 24, 0, 0, 1};
     SequenceWriter w(seq_, c);
     cv::Mat img(48, 64, CV_8UC1, cv::Scalar(100));
-    for (int i = 0; i < 5; ++i) w.add(img, img, 1000 + i * 16'666'667LL, 5000000 + i * 16'666'667LL);
+    for (int i = 0; i < 5; ++i)
+      w.add(img, img, 1000 + i * 16'666'667LL, 5000000 + i * 16'666'667LL);
   }
   void TearDown() override { fs::remove_all(dir_); }
   void rewrite(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
@@ -78,9 +79,10 @@ TEST_F(RunnerTest, FollowsTheRecordedPairsUnlessPairingByTime) {
   EXPECT_EQ(run_sequence(o).paired, 5u) << "by time every left frame has a right one 5 ms later";
   // What a loaded daemon recorded: it gave up on two left frames and paired the others as usual.
   const int64_t f = 16'666'667LL;
-  rewrite(seq_ / "pairs.csv", "t_left_ns,t_right_ns\n" + std::to_string(1000) + "," + std::to_string(5000000) + "\n" +
-                                  std::to_string(1000 + f) + ",\n" + std::to_string(1000 + 2 * f) + ",\n" +
-                                  std::to_string(1000 + 3 * f) + "," + std::to_string(5000000 + 3 * f) + "\n");
+  rewrite(seq_ / "pairs.csv",
+          "t_left_ns,t_right_ns\n" + std::to_string(1000) + "," + std::to_string(5000000) + "\n" +
+              std::to_string(1000 + f) + ",\n" + std::to_string(1000 + 2 * f) + ",\n" +
+              std::to_string(1000 + 3 * f) + "," + std::to_string(5000000 + 3 * f) + "\n");
   const RunStats followed = run_sequence(o);
   EXPECT_EQ(followed.results, 5u);
   EXPECT_EQ(followed.paired, 3u) << "two recorded unpaired; the last (no row) paired by time";
@@ -104,7 +106,8 @@ TEST_F(RunnerTest, UsesTheRecordingsConfigUnlessToldOtherwise) {
   c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q --no-seq-config");
   EXPECT_EQ(c.exit_code, 0) << c.output;
   rewrite(dir_ / "mine.yaml", "pipeline:\n  stereo:\n    row_step: 4\n");
-  c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q --config " + (dir_ / "mine.yaml").string());
+  c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q --config " +
+          (dir_ / "mine.yaml").string());
   EXPECT_EQ(c.exit_code, 0) << c.output << "--config replaces SEQ/config.yaml";
   rewrite(seq_ / "config.yaml", "pipeline:\n  stereo:\n    row_step: 4\n");
   c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q");
@@ -163,7 +166,8 @@ TEST_F(RunnerTest, MalformedCalibration) {
 
 TEST_F(RunnerTest, MalformedControlScriptNamesLineAndKey) {
   rewrite(seq_ / "control.yaml",
-          "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0, 0.2], axis: [0, 0, -1], half_angle_deg: 95, "
+          "- t_ns: 0\n  set_roi:\n    cones: [{apex: [0, 0, 0.2], axis: [0, 0, -1], "
+          "half_angle_deg: 95, "
           "length_m: 0.3}]\n");
   const Command c = run(seq_.string() + " --out " + (dir_ / "out").string() + " -q");
   EXPECT_EQ(c.exit_code, 2);

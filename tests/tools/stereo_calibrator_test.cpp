@@ -22,10 +22,9 @@ namespace fs = std::filesystem;
 const fs::path kData = STEREOFLOW_OPENCV_DATA_DIR;
 const fs::path kTool = fs::path(STEREOFLOW_BINARY_DIR) / "daemon/tools/stereoflow-calibrate";
 
-#define SKIP_WITHOUT_DATA()                                                                  \
-  if (!fs::exists(kData / "stereo_calib.xml") || !fs::exists(kData / "left01.jpg"))          \
-  GTEST_SKIP() << "opencv-doc sample data not found in " << kData                             \
-               << " (apt-get install opencv-doc)"
+#define SKIP_WITHOUT_DATA()                                                         \
+  if (!fs::exists(kData / "stereo_calib.xml") || !fs::exists(kData / "left01.jpg")) \
+  GTEST_SKIP() << "opencv-doc sample data not found in " << kData << " (apt-get install opencv-doc)"
 
 /// A fresh temporary directory removed at the end of the test.
 struct TempDir {
@@ -88,7 +87,8 @@ TEST(StereoCalibrator, JointStrategyReproducesOpenCvSample) {
   SKIP_WITHOUT_DATA();
   StereoCalibrator::Params p;
   p.strategy = CalibrationStrategy::kJoint;
-  const auto res = StereoCalibrator(p).calibrate(find_calibration_pairs(kData / "stereo_calib.xml").pairs);
+  const auto res =
+      StereoCalibrator(p).calibrate(find_calibration_pairs(kData / "stereo_calib.xml").pairs);
   // OpenCV's stereo_calib sample reports 0.634 with these flags.
   EXPECT_NEAR(res.rms_px, 0.634, 0.02);
   EXPECT_LT(res.epipolar_mean_px, 0.5);
@@ -106,7 +106,8 @@ TEST(StereoCalibrator, DirectoryReportsSkippedPairsByName) {
   TempDir tmp;
   for (int i = 1; i <= 5; ++i)
     for (const char* side : {"left", "right"})
-      fs::copy_file(kData / (side + two_digits(i) + ".jpg"), tmp.path / (side + two_digits(i) + ".jpg"));
+      fs::copy_file(kData / (side + two_digits(i) + ".jpg"),
+                    tmp.path / (side + two_digits(i) + ".jpg"));
   // Pair 06: the right image has no board (blurred into a blank).
   fs::copy_file(kData / "left06.jpg", tmp.path / "left06.jpg");
   cv::Mat blank = cv::imread((kData / "right06.jpg").string(), cv::IMREAD_GRAYSCALE);
@@ -133,8 +134,10 @@ TEST(StereoCalibrator, SubdirectoriesMatchByNumber) {
   fs::create_directories(tmp.path / "left");
   fs::create_directories(tmp.path / "right");
   for (int i : {1, 2, 3}) {
-    fs::copy_file(kData / ("left0" + std::to_string(i) + ".jpg"), tmp.path / "left" / ("L_000" + std::to_string(i) + ".jpg"));
-    fs::copy_file(kData / ("right0" + std::to_string(i) + ".jpg"), tmp.path / "right" / ("R_" + std::to_string(i) + ".jpg"));
+    fs::copy_file(kData / ("left0" + std::to_string(i) + ".jpg"),
+                  tmp.path / "left" / ("L_000" + std::to_string(i) + ".jpg"));
+    fs::copy_file(kData / ("right0" + std::to_string(i) + ".jpg"),
+                  tmp.path / "right" / ("R_" + std::to_string(i) + ".jpg"));
   }
   fs::copy_file(kData / "right04.jpg", tmp.path / "right" / "R_4.jpg");
   const CalibrationPairList list = find_calibration_pairs(tmp.path);
@@ -150,8 +153,10 @@ TEST(StereoCalibrator, TooFewPairsIsAnError) {
   const fs::path list = tmp.path / "three.xml";
   {
     cv::FileStorage fs(list.string(), cv::FileStorage::WRITE);
-    fs << "imagelist" << "[";
-    for (int i = 1; i <= 3; ++i) fs << ("left0" + std::to_string(i) + ".jpg") << ("right0" + std::to_string(i) + ".jpg");
+    fs << "imagelist"
+       << "[";
+    for (int i = 1; i <= 3; ++i)
+      fs << ("left0" + std::to_string(i) + ".jpg") << ("right0" + std::to_string(i) + ".jpg");
     fs << "]";
   }
   // Names resolve through the fallback directory, as for OpenCV's own list file.
@@ -159,8 +164,9 @@ TEST(StereoCalibrator, TooFewPairsIsAnError) {
   ASSERT_EQ(pairs.pairs.size(), 3u);
   EXPECT_THROW(StereoCalibrator().calibrate(pairs.pairs), InputError);
 
-  const RunResult run = run_tool(list.string() + " --data-dir " + kData.string() + " --out " +
-                                     (tmp.path / "c.yaml").string(), tmp.path);
+  const RunResult run = run_tool(
+      list.string() + " --data-dir " + kData.string() + " --out " + (tmp.path / "c.yaml").string(),
+      tmp.path);
   EXPECT_EQ(run.exit_code, 2) << run.output;
   EXPECT_NE(run.output.find("at least 5 are needed"), std::string::npos) << run.output;
   EXPECT_FALSE(fs::exists(tmp.path / "c.yaml"));
@@ -171,7 +177,12 @@ TEST(StereoCalibrator, MalformedListIsAnInputError) {
   const fs::path odd = tmp.path / "odd.yaml";
   {
     cv::FileStorage fs(odd.string(), cv::FileStorage::WRITE);
-    fs << "imagelist" << "[" << "a.jpg" << "b.jpg" << "c.jpg" << "]";
+    fs << "imagelist"
+       << "["
+       << "a.jpg"
+       << "b.jpg"
+       << "c.jpg"
+       << "]";
   }
   EXPECT_THROW(find_calibration_pairs(odd), InputError);
   EXPECT_THROW(find_calibration_pairs(tmp.path / "nope.xml"), InputError);
@@ -183,8 +194,10 @@ TEST(StereoCalibrator, ToolWritesLoadableCalibrationAndPreview) {
   SKIP_WITHOUT_DATA();
   TempDir tmp;
   const fs::path out = tmp.path / "calib.yaml", png = tmp.path / "preview.png";
-  const RunResult run = run_tool((kData / "stereo_calib.xml").string() + " --board 9x6 --square 0.025 --out " +
-                                     out.string() + " --preview " + png.string(), tmp.path);
+  const RunResult run =
+      run_tool((kData / "stereo_calib.xml").string() + " --board 9x6 --square 0.025 --out " +
+                   out.string() + " --preview " + png.string(),
+               tmp.path);
   ASSERT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("pairs used: 13 of 13"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("pair number 10 is missing"), std::string::npos) << run.output;
@@ -206,16 +219,18 @@ TEST(StereoCalibrator, FisheyeModelWritesFourCoefficients) {
   TempDir tmp;
   StereoCalibrator::Params p;
   p.model = LensModel::kFisheye;
-  const auto res = StereoCalibrator(p).calibrate(find_calibration_pairs(kData / "stereo_calib.xml").pairs);
+  const auto res =
+      StereoCalibrator(p).calibrate(find_calibration_pairs(kData / "stereo_calib.xml").pairs);
   EXPECT_EQ(res.calibration.D1.cols, 4);
   EXPECT_LE(res.rms_px, 0.70);
   EXPECT_LT(res.epipolar_mean_px, 0.5);
   save_calibration(tmp.path / "fisheye.yaml", res.calibration);
   const StereoCalibration c = load_calibration(tmp.path / "fisheye.yaml");
   EXPECT_EQ(c.model, LensModel::kFisheye);
-  EXPECT_NEAR(mean_epipolar_error_px(c, {cv::Point2f(100, 100)}, {cv::Point2f(60, 100)}),
-              mean_epipolar_error_px(res.calibration, {cv::Point2f(100, 100)}, {cv::Point2f(60, 100)}),
-              1e-6);
+  EXPECT_NEAR(
+      mean_epipolar_error_px(c, {cv::Point2f(100, 100)}, {cv::Point2f(60, 100)}),
+      mean_epipolar_error_px(res.calibration, {cv::Point2f(100, 100)}, {cv::Point2f(60, 100)}),
+      1e-6);
 }
 
 }  // namespace

@@ -35,8 +35,9 @@ TEST(StreamModelEndToEnd, WaterPathWithTheSpoutKnownLandsAheadOfTheAverage) {
   write_pouring_sequence(dir / "seq", scenario, 1, wo);
   const PouringScene scene(scenario, 1);
   const PouringLayout& L = scene.layout();
-  std::ofstream(dir / "config.yaml") << "summary:\n  z_min_m: " << L.avg_z_min_m << "\n  z_max_m: " << L.avg_z_max_m
-                                     << "\n  landing_z_m: " << L.receiver_centre_m[2] + L.rim_height_m << "\n";
+  std::ofstream(dir / "config.yaml")
+      << "summary:\n  z_min_m: " << L.avg_z_min_m << "\n  z_max_m: " << L.avg_z_max_m
+      << "\n  landing_z_m: " << L.receiver_centre_m[2] + L.rim_height_m << "\n";
   RunOptions ro;
   ro.sequence = dir / "seq";
   ro.out = dir / "out";

@@ -45,7 +45,8 @@ TEST(VtestFlowRegions, MovingRegionsWherePeopleAre) {
         // The person's centre lies in (or next to) a moving region.
         const cv::Point c = (found[k].tl() + found[k].br()) / 2;
         for (const ImageRegion& r : regions) {
-          cv::Rect grown(r.bbox_px.x - 16, r.bbox_px.y - 16, r.bbox_px.width + 32, r.bbox_px.height + 32);
+          cv::Rect grown(r.bbox_px.x - 16, r.bbox_px.y - 16, r.bbox_px.width + 32,
+                         r.bbox_px.height + 32);
           if (grown.contains(c)) {
             ++covered;
             break;
@@ -53,7 +54,8 @@ TEST(VtestFlowRegions, MovingRegionsWherePeopleAre) {
         }
       }
       frames_with_people += here > 0;
-      std::cout << "frame " << i << ": HOG people " << here << ", moving regions " << regions.size() << "\n";
+      std::cout << "frame " << i << ": HOG people " << here << ", moving regions " << regions.size()
+                << "\n";
     }
     gray.copyTo(prev);
   }

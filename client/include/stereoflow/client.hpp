@@ -13,8 +13,8 @@
 #include <utility>
 #include <vector>
 
-#include "stereoflow/client_types.hpp"
 #include "stereoflow/client_export.hpp"
+#include "stereoflow/client_types.hpp"
 
 namespace stereoflow::client {
 
@@ -57,8 +57,9 @@ struct Subscription {
   std::function<void(const Error&)> on_error;
   // Depth flow (service.pipeline depth_flow | both); after on_error so that designated
   // initializers written for the earlier members keep their order.
-  std::function<void(const DepthFlowUpdate&)> on_depth_flow;  ///< topic "depth_flow" (with the grid)
-  std::function<void(const ObjectsMessage&)> on_objects;      ///< topic "objects"
+  std::function<void(const DepthFlowUpdate&)>
+      on_depth_flow;                                      ///< topic "depth_flow" (with the grid)
+  std::function<void(const ObjectsMessage&)> on_objects;  ///< topic "objects"
   std::function<void(const AvoidanceMessage&)> on_avoidance;  ///< topic "avoidance"
 };
 

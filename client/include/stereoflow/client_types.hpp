@@ -41,14 +41,14 @@ constexpr Transform4d identity_transform() {
 
 /// Identifies one stereo update; `flow` and `flow.summary` of one update share it.
 struct FlowHeader {
-  uint64_t sequence = 0;        ///< 1, 2, 3, ... without gaps; a gap means messages were lost
-  int64_t t_left_ns = 0;        ///< capture time of the left frame
-  int64_t t_right_ns = 0;       ///< capture time of the right frame
-  int64_t t_done_ns = 0;        ///< when processing finished (same clock)
-  std::string frame_id;         ///< frame of the geometric fields: "world" (depth flow: "rectified_left")
-  std::string camera_id;        ///< the rig's name (config service.camera_id)
-  uint64_t roi_version = 0;     ///< ROI in force for this update (0 = none set)
-  uint64_t left_sequence = 0;   ///< source sequence numbers of the two frames
+  uint64_t sequence = 0;   ///< 1, 2, 3, ... without gaps; a gap means messages were lost
+  int64_t t_left_ns = 0;   ///< capture time of the left frame
+  int64_t t_right_ns = 0;  ///< capture time of the right frame
+  int64_t t_done_ns = 0;   ///< when processing finished (same clock)
+  std::string frame_id;   ///< frame of the geometric fields: "world" (depth flow: "rectified_left")
+  std::string camera_id;  ///< the rig's name (config service.camera_id)
+  uint64_t roi_version = 0;    ///< ROI in force for this update (0 = none set)
+  uint64_t left_sequence = 0;  ///< source sequence numbers of the two frames
   uint64_t right_sequence = 0;
   uint64_t params_version = 0;  ///< version of the live tunables
   /// False when no right frame was close enough in time: then t_right_ns and right_sequence
@@ -59,45 +59,45 @@ struct FlowHeader {
 /// The stream model of one update (docs/protocol.md "FlowDynamics"): a ballistic fit of the
 /// points, where the stream lands, how fast it flows. World frame, metres, seconds.
 struct FlowDynamics {
-  std::string fit;                   ///< "no_points", "too_short", "not_ballistic", "ballistic", "vertical"
+  std::string fit;  ///< "no_points", "too_short", "not_ballistic", "ballistic", "vertical"
   uint32_t n_points = 0, n_inliers = 0;
   double inlier_share = 0, residual_rms_m = 0, height_span_m = 0;
-  Vec3 exit_point, exit_velocity;    ///< velocity of the parcel leaving now ("ballistic")
+  Vec3 exit_point, exit_velocity;  ///< velocity of the parcel leaving now ("ballistic")
   double exit_speed_mps = 0;
   bool exit_from_spout = false;
   double horizontal_speed_mps = 0;
   Vec3 direction;
-  bool landing_valid = false;        ///< the next fields up to landing_inside_opening are meaningful
-  Vec3 landing_point;                ///< where the parcel leaving now crosses the landing plane
+  bool landing_valid = false;  ///< the next fields up to landing_inside_opening are meaningful
+  Vec3 landing_point;          ///< where the parcel leaving now crosses the landing plane
   double landing_sigma_m = 0, landing_speed_mps = 0, fall_time_s = 0;
   bool landing_extrapolated = false;
-  std::string landing_plane;         ///< "opening", "height" or ""
+  std::string landing_plane;  ///< "opening", "height" or ""
   bool landing_inside_opening = false;
-  std::string speed_source;          ///< "texture", "ballistic", "none"
+  std::string speed_source;  ///< "texture", "ballistic", "none"
   double flow_speed_mps = 0, texture_speed_ratio = 0, texture_score = 0;
-  bool rate_valid = false;           ///< an estimate: circular filled section, no spreading
+  bool rate_valid = false;  ///< an estimate: circular filled section, no spreading
   double stream_diameter_m = 0, rate_m3ps = 0;
 };
 
 /// Description of the flow in one stereo update (world frame, metres).
 struct FlowSummary {
-  bool flow = false;                 ///< enough flow points were found
-  uint32_t n_points = 0;             ///< flow points after the ROI
-  uint32_t n_points_avg = 0;         ///< points used for the average
-  Vec3 avg;                          ///< average flow position; meaningful when n_points_avg > 0
+  bool flow = false;                   ///< enough flow points were found
+  uint32_t n_points = 0;               ///< flow points after the ROI
+  uint32_t n_points_avg = 0;           ///< points used for the average
+  Vec3 avg;                            ///< average flow position; meaningful when n_points_avg > 0
   std::array<double, 9> covariance{};  ///< 3x3 row-major covariance of the averaged points, m^2
-  Vec3 principal_axis;               ///< unit vector along the stream
-  double width_m = 0;                ///< 1-sigma full width across the stream
-  double length_m = 0;               ///< extent along the principal axis
-  ImageRect image_extent_left;       ///< bounding box of the matches, rectified left image
+  Vec3 principal_axis;                 ///< unit vector along the stream
+  double width_m = 0;                  ///< 1-sigma full width across the stream
+  double length_m = 0;                 ///< extent along the principal axis
+  ImageRect image_extent_left;         ///< bounding box of the matches, rectified left image
   ImageRect image_extent_right;
   // Relative to the fitted receiving opening (fit_opening); meaningful when opening_fitted
   // and n_points_avg > 0.
   bool opening_fitted = false;
-  Vec3 avg_rel_opening;              ///< avg - opening centre, world frame, metres
-  bool inside_opening = false;       ///< avg lies above (or below) the inside of the rim
+  Vec3 avg_rel_opening;         ///< avg - opening centre, world frame, metres
+  bool inside_opening = false;  ///< avg lies above (or below) the inside of the rim
   double avg_height_above_opening_m = 0;
-  FlowDynamics dynamics;             ///< the stream model, with every update
+  FlowDynamics dynamics;  ///< the stream model, with every update
 };
 
 /// Topic "flow": one stereo update with its points.
@@ -126,9 +126,9 @@ enum class RoiFrame { kWorld, kContainer };
 struct RoiCone {
   Vec3 apex;
   Vec3 axis{0, 0, -1};
-  double half_angle_deg = 30.0;  ///< (0, 90)
-  double length_m = 0.3;         ///< > 0
-  std::optional<RoiApply> apply;  ///< where this cone acts; unset = Roi::apply
+  double half_angle_deg = 30.0;       ///< (0, 90)
+  double length_m = 0.3;              ///< > 0
+  std::optional<RoiApply> apply;      ///< where this cone acts; unset = Roi::apply
   RoiFrame frame = RoiFrame::kWorld;  ///< the frame of apex and axis
 };
 
@@ -156,16 +156,17 @@ struct Roi {
 struct SourceContainer {
   enum class Shape { kBox, kCylinder, kPrism };
   Shape shape = Shape::kBox;
-  Vec3 box_min, box_max;                     ///< kBox, min < max on every axis
-  double radius_m = 0;                       ///< kCylinder, about the container's z axis
-  double z_min_m = 0, z_max_m = 0;           ///< kCylinder, kPrism
+  Vec3 box_min, box_max;                       ///< kBox, min < max on every axis
+  double radius_m = 0;                         ///< kCylinder, about the container's z axis
+  double z_min_m = 0, z_max_m = 0;             ///< kCylinder, kPrism
   std::vector<std::array<double, 2>> polygon;  ///< kPrism: strictly convex x,y outline, 3..64
   Vec3 spout;
   std::optional<double> margin_px;      ///< unset: 3 px
   std::optional<double> margin_m;       ///< unset: 0.005 m
   std::optional<double> keep_radius_m;  ///< the keep tube's radius; unset: 0.01 m
   std::optional<double> keep_length_m;  ///< its length along the arc; unset: 0.03 m
-  std::optional<Vec3> exit_velocity;    ///< the stream's velocity at the spout, container frame, m/s; unset: 0
+  std::optional<Vec3>
+      exit_velocity;  ///< the stream's velocity at the spout, container frame, m/s; unset: 0
 };
 
 /// Percentiles of a latency over the last status period.
@@ -190,8 +191,8 @@ struct EgoMotionStatus {
 
 /// Health of one camera.
 struct CameraStatus {
-  std::string side;   ///< "left" or "right"
-  std::string name;   ///< device path, sequence dir, "synthetic:left"
+  std::string side;  ///< "left" or "right"
+  std::string name;  ///< device path, sequence dir, "synthetic:left"
   bool up = false;
   std::string state;  ///< "starting", "streaming", "down", "ended"
   double fps = 0;
@@ -222,15 +223,15 @@ struct Status {
   std::string version;
   uint64_t pairs_skipped = 0;
   // Depth-flow pipeline (service.pipeline depth_flow | both); 0 / empty otherwise.
-  std::string pipeline;                ///< "pouring", "depth_flow" or "both"
+  std::string pipeline;  ///< "pouring", "depth_flow" or "both"
   uint64_t depth_flow_updates = 0;
   double depth_flow_per_s = 0;
-  uint64_t depth_flow_drops = 0;       ///< pairs its queue dropped (it could not keep up)
+  uint64_t depth_flow_drops = 0;  ///< pairs its queue dropped (it could not keep up)
   LatencyStat depth_flow_capture_to_publish;
-  uint64_t odometry_samples = 0;       ///< StreamOdometry samples accepted since start
-  std::string ego_motion_source;       ///< of the last update: "odometry", "estimated", "none"
-  uint32_t objects = 0;                ///< tracked objects in the last update
-  EgoMotionStatus ego_motion;          ///< odometry vs the image over the last period
+  uint64_t odometry_samples = 0;  ///< StreamOdometry samples accepted since start
+  std::string ego_motion_source;  ///< of the last update: "odometry", "estimated", "none"
+  uint32_t objects = 0;           ///< tracked objects in the last update
+  EgoMotionStatus ego_motion;     ///< odometry vs the image over the last period
 };
 
 // ---- depth flow (topics depth_flow, objects, avoidance; docs/protocol.md) ------------------
@@ -240,59 +241,59 @@ struct Status {
 
 /// One sample of the depth-flow grid.
 struct DepthFlowSample {
-  float u = 0, v = 0;        ///< pixel in the rectified left image
-  float x = 0, y = 0, z = 0; ///< position at t, m
+  float u = 0, v = 0;            ///< pixel in the rectified left image
+  float x = 0, y = 0, z = 0;     ///< position at t, m
   float vx = 0, vy = 0, vz = 0;  ///< relative velocity, m/s
-  float du = 0, dv = 0;      ///< image motion t-1 -> t, px
+  float du = 0, dv = 0;          ///< image motion t-1 -> t, px
 };
 
 /// Topic "depth_flow".
 struct DepthFlowUpdate {
   FlowHeader header;
-  bool has_flow = false;     ///< false on the first frame and after a gap
+  bool has_flow = false;  ///< false on the first frame and after a gap
   double dt_s = 0;
   int grid_step_px = 0;
   int image_width = 0, image_height = 0;
-  std::vector<DepthFlowSample> grid;  ///< the valid grid samples (empty when not requested)
-  uint32_t n_valid = 0;               ///< valid pixels of the dense field
-  std::string ego_motion_source;      ///< "odometry", "estimated" or "none"
+  std::vector<DepthFlowSample> grid;     ///< the valid grid samples (empty when not requested)
+  uint32_t n_valid = 0;                  ///< valid pixels of the dense field
+  std::string ego_motion_source;         ///< "odometry", "estimated" or "none"
   std::array<double, 9> ego_rotation{};  ///< static points t-1 -> t: X_t = R X_{t-1} + t
   Vec3 ego_translation;
-  bool ego_refined = false;      ///< the ego-motion is streamed odometry refined by the image
-  double ego_correction_m = 0;   ///< refined vs odometry: translation difference, m
-  double ego_correction_deg = 0; ///< refined vs odometry: rotation angle between them, deg
+  bool ego_refined = false;       ///< the ego-motion is streamed odometry refined by the image
+  double ego_correction_m = 0;    ///< refined vs odometry: translation difference, m
+  double ego_correction_deg = 0;  ///< refined vs odometry: rotation angle between them, deg
   Transform4d t_base_rectified = identity_transform();  ///< X_base = T * X_rect
 };
 
 /// A tracked moving object (a walking person).
 struct TrackedObject {
-  uint32_t id = 0;            ///< stable while tracked, never reused
-  Vec3 centroid;              ///< m
-  Vec3 velocity;              ///< m/s, relative to the static world
+  uint32_t id = 0;              ///< stable while tracked, never reused
+  Vec3 centroid;                ///< m
+  Vec3 velocity;                ///< m/s, relative to the static world
   Vec3 extent_min, extent_max;  ///< m, axis-aligned box of the last matched detection
-  ImageRect bbox;             ///< rectified left image
+  ImageRect bbox;               ///< rectified left image
   uint32_t points = 0;
-  double confidence = 0;      ///< 0..1
+  double confidence = 0;  ///< 0..1
   uint32_t age_frames = 0;
-  uint32_t misses = 0;        ///< frames coasting without a detection
+  uint32_t misses = 0;  ///< frames coasting without a detection
 };
 
 /// Topic "objects".
 struct ObjectsMessage {
   FlowHeader header;
   std::vector<TrackedObject> objects;
-  uint32_t detections = 0;    ///< moving regions in this frame before tracking
+  uint32_t detections = 0;  ///< moving regions in this frame before tracking
 };
 
 /// Topic "avoidance": the repulsive potential field at the robot position (paper §4.2).
 struct AvoidanceMessage {
   FlowHeader header;
-  Vec3 direction;             ///< unit vector to move along (zero: nothing repels)
-  double magnitude = 0;       ///< 1/m
+  Vec3 direction;        ///< unit vector to move along (zero: nothing repels)
+  double magnitude = 0;  ///< 1/m
   double potential = 0;
-  Vec3 gradient;              ///< 1/m, towards obstacles
+  Vec3 gradient;  ///< 1/m, towards obstacles
   uint32_t points = 0;
-  Vec3 robot_position;        ///< where it was evaluated, m
+  Vec3 robot_position;  ///< where it was evaluated, m
 };
 
 /// GetLatestDepthFlow: the three messages of the last depth-flow update.
@@ -310,7 +311,7 @@ struct Twist {
 
 /// One odometry sample of the mobile base: a pose X_odom = T * X_base, or a twist.
 struct OdometrySample {
-  int64_t t_ns = 0;           ///< capture clock (CLOCK_MONOTONIC); later than the previous; 0 = now
+  int64_t t_ns = 0;  ///< capture clock (CLOCK_MONOTONIC); later than the previous; 0 = now
   std::variant<Transform4d, Twist> motion = Twist{};
 };
 
@@ -362,46 +363,46 @@ struct Image {
 
 /// FitOpening: the receiving container's rim and where to look for it (paper §III).
 struct OpeningRequest {
-  std::vector<Vec3> polyline;        ///< container frame (+z out of the opening), metres; empty = circle
-  double circle_radius_m = 0.05;     ///< used when polyline is empty
-  bool axisymmetric = false;         ///< polyline unchanged by a spin about z (circles always are)
+  std::vector<Vec3> polyline;  ///< container frame (+z out of the opening), metres; empty = circle
+  double circle_radius_m = 0.05;  ///< used when polyline is empty
+  bool axisymmetric = false;      ///< polyline unchanged by a spin about z (circles always are)
   Transform4d t_world_container = identity_transform();  ///< initial pose
-  double bound_translation_m = 0.1;  ///< ± per world axis
-  double bound_rotation_rad = 0.2;   ///< ± rotation angle
-  double bound_scale = 0.1;          ///< ± relative rim size; < 0 keeps it fixed
-  double wall_m = 0;                 ///< rim wall thickness, metres; 0 = estimated
-  uint32_t pairs = 1;                ///< successive pairs fitted and combined (1..10)
+  double bound_translation_m = 0.1;                      ///< ± per world axis
+  double bound_rotation_rad = 0.2;                       ///< ± rotation angle
+  double bound_scale = 0.1;  ///< ± relative rim size; < 0 keeps it fixed
+  double wall_m = 0;         ///< rim wall thickness, metres; 0 = estimated
+  uint32_t pairs = 1;        ///< successive pairs fitted and combined (1..10)
 };
 
 /// FitOpening result. When fitted, later flow summaries are relative to this opening.
 struct OpeningResult {
   bool fitted = false;
-  std::string reason;                ///< why not fitted
+  std::string reason;  ///< why not fitted
   Transform4d t_world_container = identity_transform();
-  Vec3 centre, axis;                 ///< world, metres; unit axis out of the opening
+  Vec3 centre, axis;  ///< world, metres; unit axis out of the opening
   double scale = 1, quality = 0, matched_left = 0, matched_right = 0;
   uint32_t evaluations = 0;
   double fit_ms = 0;
-  double margin = 1;                 ///< score margin over the best competing pose (1: none)
-  Vec3 competitor;                   ///< that pose's centre (world, metres) when margin < 1
-  double stereo_support = 0;         ///< fraction of rim points on edges in both images
-  double wall_m = 0;                 ///< wall used (given or estimated; 0: one edge)
-  uint32_t pairs = 1, modes = 1;     ///< pairs combined; distinct candidate poses found
+  double margin = 1;              ///< score margin over the best competing pose (1: none)
+  Vec3 competitor;                ///< that pose's centre (world, metres) when margin < 1
+  double stereo_support = 0;      ///< fraction of rim points on edges in both images
+  double wall_m = 0;              ///< wall used (given or estimated; 0: one edge)
+  uint32_t pairs = 1, modes = 1;  ///< pairs combined; distinct candidate poses found
   double spread_centre_m = 0, spread_axis_deg = 0;  ///< disagreement between the pairs
 };
 
 /// GetSnapshot: what the paper's Fig. 3 view shows, for one stereo update.
 struct Snapshot {
-  FlowFrame frame;              ///< the update the images belong to, with points
-  Image left, right;            ///< rectified camera images (gray)
-  Image flow_left, flow_right;  ///< rectified flow images, 0..255 (0 = no flow)
-  std::array<double, 12> p_left{};   ///< rectified projection matrices, 3x4 row-major
+  FlowFrame frame;                  ///< the update the images belong to, with points
+  Image left, right;                ///< rectified camera images (gray)
+  Image flow_left, flow_right;      ///< rectified flow images, 0..255 (0 = no flow)
+  std::array<double, 12> p_left{};  ///< rectified projection matrices, 3x4 row-major
   std::array<double, 12> p_right{};
   /// X_rectified_left = T * X_world: with p_left/p_right it projects world points and ROI
   /// outlines into the images.
   Transform4d t_rectified_world = identity_transform();
-  Roi roi;                      ///< the ROI in force for this pair, every volume with its apply
-  std::vector<Vec3> opening;    ///< fitted receiving opening, closed world polyline (empty: none)
+  Roi roi;                    ///< the ROI in force for this pair, every volume with its apply
+  std::vector<Vec3> opening;  ///< fitted receiving opening, closed world polyline (empty: none)
   /// Depth flow (service.pipeline depth_flow | both): with depth_flow alone the result of this
   /// pair (then frame has no points and flow images are empty), with both the latest one.
   std::optional<DepthFlowUpdate> depth_flow;
@@ -444,8 +445,8 @@ struct Error {
 template <class T>
 class Result {
  public:
-  Result(T value) : v_(std::move(value)) {}        // NOLINT: implicit by design
-  Result(Error error) : v_(std::move(error)) {}    // NOLINT
+  Result(T value) : v_(std::move(value)) {}      // NOLINT: implicit by design
+  Result(Error error) : v_(std::move(error)) {}  // NOLINT
   bool ok() const { return v_.index() == 0; }
   explicit operator bool() const { return ok(); }
   /// The value; only when ok().

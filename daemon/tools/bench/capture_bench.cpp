@@ -4,9 +4,9 @@
 #include <vector>
 
 #include <benchmark/benchmark.h>
+#include <turbojpeg.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <turbojpeg.h>
 
 #include "daemon/capture/mjpeg_decoder.hpp"
 
@@ -68,7 +68,8 @@ void MjpegDecodeGrayNoDht(benchmark::State& state) {
       stripped.insert(stripped.end(), jpeg.begin() + i, jpeg.end());
       break;
     }
-    if (jpeg[i + 1] != 0xC4) stripped.insert(stripped.end(), jpeg.begin() + i, jpeg.begin() + i + 2 + length);
+    if (jpeg[i + 1] != 0xC4)
+      stripped.insert(stripped.end(), jpeg.begin() + i, jpeg.begin() + i + 2 + length);
     i += 2 + length;
   }
   MjpegDecoder dec;
@@ -90,8 +91,8 @@ void MjpegDecodeGrayTurboJpeg(benchmark::State& state) {
   tjDecompressHeader3(h, src, static_cast<unsigned long>(jpeg.size()), &w, &ht, &sub, &cs);
   cv::Mat gray(ht, w, CV_8UC1);
   for (auto _ : state) {
-    if (tjDecompress2(h, src, static_cast<unsigned long>(jpeg.size()), gray.data, w, static_cast<int>(gray.step), ht,
-                      TJPF_GRAY, 0) != 0)
+    if (tjDecompress2(h, src, static_cast<unsigned long>(jpeg.size()), gray.data, w,
+                      static_cast<int>(gray.step), ht, TJPF_GRAY, 0) != 0)
       state.SkipWithError(tjGetErrorStr2(h));
     benchmark::DoNotOptimize(gray.data);
   }

@@ -54,12 +54,14 @@ const Upstream& upstream() {
     for (int i = 0; i < 2; ++i) d.process(f.left[i], f.right[i], out.disp[i]);
     DenseOpticalFlow fl;
     fl.process(f.left[0], f.left[1], out.flow, out.flow_valid);
-    DepthFlow(f.geometry).process(out.disp[1], out.disp[0], out.flow, out.flow_valid,
-                                  (f.t_ns[1] - f.t_ns[0]) * 1e-9, out.field);
+    DepthFlow(f.geometry)
+        .process(out.disp[1], out.disp[0], out.flow, out.flow_valid, (f.t_ns[1] - f.t_ns[0]) * 1e-9,
+                 out.field);
     EgoMotion::Params ep;
     ep.source = EgoMotion::Source::kEstimated;
     EgoMotion(f.geometry, ep).process(out.field, nullptr, f.t_ns[0], f.t_ns[1], out.relative);
-    MovingObjects(f.geometry, MovingObjects::Params{}).process(out.field, out.relative, out.detections);
+    MovingObjects(f.geometry, MovingObjects::Params{})
+        .process(out.field, out.relative, out.detections);
     return out;
   }();
   return u;
@@ -86,8 +88,16 @@ void Disparity_(benchmark::State& state) {
   state.SetLabel(std::string(state.range(0) ? "SGBM" : "BM") + kCheck[check] +
                  (check == 2 && !state.range(2) ? ", passes in series" : ""));
 }
-BENCHMARK(Disparity_)->Name("Disparity")->Args({0, 1, 1})->Args({0, 2, 1})->Args({0, 2, 0})->Args({0, 0, 1})
-    ->Args({1, 1, 1})->Args({1, 2, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(Disparity_)
+    ->Name("Disparity")
+    ->Args({0, 1, 1})
+    ->Args({0, 2, 1})
+    ->Args({0, 2, 0})
+    ->Args({0, 0, 1})
+    ->Args({1, 1, 1})
+    ->Args({1, 2, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void DenseFlowDIS(benchmark::State& state) {
   const Frames& f = frames();
@@ -100,10 +110,16 @@ void DenseFlowDIS(benchmark::State& state) {
     fl.process(f.left[0], f.left[1], flow, valid);
     benchmark::DoNotOptimize(flow.data);
   }
-  state.SetLabel(std::string(state.range(0) ? "backward + forward-backward check" : "backward only") +
-                 (state.range(0) && !state.range(1) ? ", directions in series" : ""));
+  state.SetLabel(
+      std::string(state.range(0) ? "backward + forward-backward check" : "backward only") +
+      (state.range(0) && !state.range(1) ? ", directions in series" : ""));
 }
-BENCHMARK(DenseFlowDIS)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(DenseFlowDIS)
+    ->Args({1, 1})
+    ->Args({1, 0})
+    ->Args({0, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void DenseFlowLK(benchmark::State& state) {
   const Frames& f = frames();
@@ -147,7 +163,12 @@ void EgoMotion_(benchmark::State& state) {
   }
   state.SetLabel(state.range(0) ? "estimated (RANSAC + Gauss-Newton)" : "odometry");
 }
-BENCHMARK(EgoMotion_)->Name("EgoMotion")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(EgoMotion_)
+    ->Name("EgoMotion")
+    ->Arg(1)
+    ->Arg(0)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void MovingObjects_(benchmark::State& state) {
   const Frames& f = frames();
@@ -218,7 +239,8 @@ void DepthFlowPipeline_(benchmark::State& state) {
   static const char* const kLabel[] = {"serial order, stages split rows", "disparity || flow",
                                        "disparity (explicit LR check) || flow"};
   state.SetLabel(kLabel[state.range(0)]);
-  state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["fps"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   // Each stage inside the pipeline (DepthFlowFrame::timings): wall ms per frame (summed over
   // the pool tasks for disparity and flow) and its CPU ms (those threads' CPU time).
   for (int s = 0; s < DepthFlowTimings::kStages; ++s) {
@@ -230,8 +252,14 @@ void DepthFlowPipeline_(benchmark::State& state) {
 // Primary figure: wall time per frame. The CPU column is the whole process's CPU time (all
 // pool threads), i.e. the work per frame; wall >= CPU / 2 on two cores.
 // Arg: 1 default (disparity || flow), 0 serial order, 2 as 1 with the explicit left-right check.
-BENCHMARK(DepthFlowPipeline_)->Name("DepthFlowPipeline")->Arg(1)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)
-    ->MeasureProcessCPUTime()->UseRealTime();
+BENCHMARK(DepthFlowPipeline_)
+    ->Name("DepthFlowPipeline")
+    ->Arg(1)
+    ->Arg(0)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->MeasureProcessCPUTime()
+    ->UseRealTime();
 
 }  // namespace
 }  // namespace stereoflow

@@ -1,7 +1,7 @@
 // Flow detection benchmarks (paper II.A) at 640x480 on one thread: DenseLK, DenseLK/window5,
-// FlowMask (paper preset), FlowMask/default and FlowMask/combined (default + LK cue), on frames of the synthetic water-pouring scene
-// (daemon/sim), which pours a thin transparent stream in front of a textured background while
-// the camera vibrates.
+// FlowMask (paper preset), FlowMask/default and FlowMask/combined (default + LK cue), on frames of
+// the synthetic water-pouring scene (daemon/sim), which pours a thin transparent stream in front of
+// a textured background while the camera vibrates.
 #include <benchmark/benchmark.h>
 
 #include <vector>
@@ -25,7 +25,8 @@ const std::vector<cv::Mat>& frames() {
   static const std::vector<cv::Mat> f = [] {
     stereoflow::PouringScene scene(stereoflow::pouring_scenario("water_path"), 1);
     std::vector<cv::Mat> out(kFrames);
-    for (int i = 0; i < kFrames; ++i) scene.render(stereoflow::Side::kLeft, 90 + i, out[static_cast<size_t>(i)]);
+    for (int i = 0; i < kFrames; ++i)
+      scene.render(stereoflow::Side::kLeft, 90 + i, out[static_cast<size_t>(i)]);
     return out;
   }();
   return f;

@@ -41,8 +41,8 @@ StereoCalibration bench_rig() {
   const cv::Vec3d zc = cv::normalize(target - C);
   const cv::Vec3d xc = cv::normalize(zc.cross(cv::Vec3d(0, 0, 1)));
   const cv::Vec3d yc = zc.cross(xc);
-  c.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2],
-                                 yc[2], zc[2], C[2], 0, 0, 0, 1);
+  c.T_world_camera = cv::Matx44d(xc[0], yc[0], zc[0], C[0], xc[1], yc[1], zc[1], C[1], xc[2], yc[2],
+                                 zc[2], C[2], 0, 0, 0, 1);
   return c;
 }
 

@@ -48,7 +48,8 @@ struct OpeningScene {
 /// Truth moved 2 cm and tilted 5° in one of eight fixed directions.
 cv::Matx44d start_pose(const cv::Matx44d& truth, int k) {
   const double a = k * CV_PI / 4.0;
-  const cv::Vec3d shift = cv::normalize(cv::Vec3d(std::cos(a), std::sin(a), k % 2 ? 0.5 : -0.5)) * 0.02;
+  const cv::Vec3d shift =
+      cv::normalize(cv::Vec3d(std::cos(a), std::sin(a), k % 2 ? 0.5 : -0.5)) * 0.02;
   cv::Matx33d dR;
   cv::Rodrigues(cv::Vec3d(std::cos(a + 1.0), std::sin(a + 1.0), 0) * (5.0 * CV_PI / 180.0), dR);
   cv::Matx44d T = truth;

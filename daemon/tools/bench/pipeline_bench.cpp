@@ -73,7 +73,8 @@ void stereo_update(benchmark::State& state, bool hold) {
       rectified[s].emplace_back();
       rect->rectify(static_cast<Side>(s), m, rectified[s].back());
     }
-  FlowMask masks[2] = {FlowMask(c.calib.image_size, params.mask), FlowMask(c.calib.image_size, params.mask)};
+  FlowMask masks[2] = {FlowMask(c.calib.image_size, params.mask),
+                       FlowMask(c.calib.image_size, params.mask)};
   StereoFlowStage stereo(rect, params);
   stereo.set_roi(c.roi);
   FlowImage flow[2];

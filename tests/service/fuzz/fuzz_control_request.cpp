@@ -14,7 +14,8 @@ namespace {
 
 struct Fixture {
   Fixture() {
-    root = std::filesystem::temp_directory_path() / ("sf_fuzz_control_" + std::to_string(::getpid()));
+    root =
+        std::filesystem::temp_directory_path() / ("sf_fuzz_control_" + std::to_string(::getpid()));
     std::filesystem::create_directories(root);
     stereoflow::DaemonConfig c;
     c.service.recordings_dir = root.string();
@@ -43,7 +44,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   f.handler->handle(data, size, reply);
   stereoflow::v1::Reply r;
   if (!r.ParseFromString(reply)) std::abort();
-  if (r.result_case() == stereoflow::v1::Reply::RESULT_NOT_SET) std::abort();  // every input is answered
+  if (r.result_case() == stereoflow::v1::Reply::RESULT_NOT_SET)
+    std::abort();  // every input is answered
   // Do not pile up recordings across inputs.
   if (f.state->recorder().active()) f.state->recorder().stop();
   return 0;
