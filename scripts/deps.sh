@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   # toolchain
-  build-essential cmake ninja-build pkg-config git ccache
+  build-essential cmake ninja-build pkg-config git ccache clang-format
   # algorithms
   libopencv-dev libeigen3-dev
   # daemon: transport, wire format, systemd, camera decode, config, command lines

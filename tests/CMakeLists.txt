@@ -61,3 +61,8 @@ foreach(_dir ${_test_dirs})
       PROPERTIES LABELS ${_folder} TIMEOUT ${_timeout} RUN_SERIAL ${_serial})
   endforeach()
 endforeach()
+
+# The C++ sources are formatted by .clang-format (scripts/check_format.sh; skipped without
+# clang-format 14).
+add_test(NAME Format.TreeIsClangFormatted COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check_format.sh)
+set_tests_properties(Format.TreeIsClangFormatted PROPERTIES LABELS tools SKIP_RETURN_CODE 77)
