@@ -33,6 +33,8 @@ MovingObjects::MovingObjects(const DisparityGeometry& geometry, const Params& pa
     throw InputError("moving_objects.min_check_margin", "must be in 0..1");
   if (!(params_.image_noise_sigma > 0.f))
     throw InputError("moving_objects.image_noise_sigma", "must be > 0");
+  if (!(params_.grow_velocity_ratio >= 0.f))
+    throw InputError("moving_objects.grow_velocity_ratio", "must be >= 0");
 }
 
 void MovingObjects::ensure_grid(cv::Size image) {
@@ -43,8 +45,10 @@ void MovingObjects::ensure_grid(cv::Size image) {
   const size_t n = static_cast<size_t>(grid_.area());
   cells_.assign(n, FlowCell{});
   labels_.assign(n, -1);
+  owner_.assign(n, -1);
   stack_.reserve(n);
   acc_.reserve(n);
+  grown_.reserve(n);
   for (auto& stripe : scratch_)
     for (auto& s : stripe) s.reserve(static_cast<size_t>(params_.cell_px * params_.cell_px));
 }
@@ -166,8 +170,9 @@ void MovingObjects::measure_cells(const DepthFlowField& field, const RelativeFlo
       const float s_ray = static_cast<float>(z * z / fb) * params_.disparity_sigma_px;
       cell.score =
           std::sqrt(perp2 / (2.f * s_perp * s_perp) + along * along / (2.f * s_ray * s_ray));
-      cell.moving =
+      cell.candidate =
           cell.score > params_.gate_sigmas && cell.velocity_mps.dot(cell.velocity_mps) > min_speed2;
+      cell.moving = cell.candidate;
       // Only candidates pay for the texture measure (a few percent of the cells).
       if (cell.moving && gate_texture) {
         cell.texture_snr = texture_snr(image, gx, gy);
@@ -211,43 +216,96 @@ void MovingObjects::process(const DepthFlowField& field, const RelativeFlow& rel
   const int n_labels = label_components(true);
   // One pass over the grid accumulates every group (the buffer was reserved for the grid).
   acc_.assign(static_cast<size_t>(n_labels), Group{});
+  for (int c = 0; c < grid_.area(); ++c)
+    if (labels_[c] >= 0) add_cell(acc_[static_cast<size_t>(labels_[c])], c, true);
+  // The groups that pass the size filter own their cells; growth adds gated-out candidates.
   for (int c = 0; c < grid_.area(); ++c) {
-    if (labels_[c] < 0) continue;
-    Group& g = acc_[static_cast<size_t>(labels_[c])];
-    const FlowCell& cell = cells_[c];
-    const float w = static_cast<float>(cell.count);
-    g.psum += cell.position_m * w;
-    g.vsum += cell.velocity_mps * w;
-    for (int k = 0; k < 3; ++k) {
-      g.lo[k] = std::min(g.lo[k], cell.position_m[k]);
-      g.hi[k] = std::max(g.hi[k], cell.position_m[k]);
-    }
-    const int gx = c % grid_.width, gy = c / grid_.width;
-    g.gx0 = std::min(g.gx0, gx), g.gy0 = std::min(g.gy0, gy);
-    g.gx1 = std::max(g.gx1, gx), g.gy1 = std::max(g.gy1, gy);
-    g.points += cell.count;
-    ++g.cells;
-    g.score_sum += cell.score;
+    cells_[c].grown = false;
+    owner_[c] = labels_[c] >= 0 && passes(acc_[static_cast<size_t>(labels_[c])]) ? labels_[c] : -1;
   }
-  for (const Group& g : acc_) {
-    if (g.cells < params_.min_cells || g.points < params_.min_points) continue;
-    const cv::Vec3f ext = g.hi - g.lo;
-    if (std::max(ext[0], ext[1]) < params_.min_extent_m) continue;
-    if (std::max(ext[0], ext[1]) > params_.max_extent_m) continue;
+  grown_.assign(static_cast<size_t>(n_labels), Group{});
+  if (params_.grow_velocity_ratio > 0.f) grow_groups();
+  for (int c = 0; c < grid_.area(); ++c)
+    if (owner_[c] >= 0) add_cell(grown_[static_cast<size_t>(owner_[c])], c, cells_[c].moving);
+  for (int label = 0; label < n_labels; ++label) {
+    const Group& strong = acc_[static_cast<size_t>(label)];
+    if (!passes(strong)) continue;
+    // A group grown beyond a person's size keeps the cells that passed every gate.
+    const Group& grown = grown_[static_cast<size_t>(label)];
+    const Group& g = passes(grown) ? grown : strong;
     MovingObject o;
     o.points = g.points;
     o.cells = g.cells;
-    const float inv = 1.f / static_cast<float>(o.points);
-    o.centroid_m = g.psum * inv;
-    o.velocity_mps = g.vsum * inv;
+    o.centroid_m = g.psum * (1.f / static_cast<float>(g.points));
+    // The velocity and the confidence are the evidence: the cells that passed every gate.
+    o.velocity_mps = strong.vsum * (1.f / static_cast<float>(strong.points));
     o.min_m = g.lo;
     o.max_m = g.hi;
     o.bbox_px =
         cv::Rect(g.gx0 * cp, g.gy0 * cp, (g.gx1 - g.gx0 + 1) * cp, (g.gy1 - g.gy0 + 1) * cp) &
         cv::Rect(0, 0, image_.width, image_.height);
-    const float mean_score = g.score_sum / static_cast<float>(o.cells);
+    const float mean_score = strong.score_sum / static_cast<float>(strong.cells);
     o.confidence = std::min(1.f, mean_score / (3.f * params_.gate_sigmas));
     objects.push_back(o);
+  }
+}
+
+void MovingObjects::add_cell(Group& g, int c, bool evidence) const {
+  const FlowCell& cell = cells_[c];
+  const float w = static_cast<float>(cell.count);
+  g.psum += cell.position_m * w;
+  for (int k = 0; k < 3; ++k) {
+    g.lo[k] = std::min(g.lo[k], cell.position_m[k]);
+    g.hi[k] = std::max(g.hi[k], cell.position_m[k]);
+  }
+  const int gx = c % grid_.width, gy = c / grid_.width;
+  g.gx0 = std::min(g.gx0, gx), g.gy0 = std::min(g.gy0, gy);
+  g.gx1 = std::max(g.gx1, gx), g.gy1 = std::max(g.gy1, gy);
+  g.points += cell.count;
+  ++g.cells;
+  if (evidence) {
+    g.vsum += cell.velocity_mps * w;
+    g.score_sum += cell.score;
+  }
+}
+
+bool MovingObjects::passes(const Group& g) const {
+  if (g.cells < params_.min_cells || g.points < params_.min_points) return false;
+  const cv::Vec3f ext = g.hi - g.lo;
+  const float side = std::max(ext[0], ext[1]);
+  return side >= params_.min_extent_m && side <= params_.max_extent_m;
+}
+
+void MovingObjects::grow_groups() {
+  // Breadth-first from every owned cell at once, so that a cell between two groups goes to the
+  // nearer one; each group's velocity is that of its cells that passed every gate.
+  const int gw = grid_.width, gh = grid_.height;
+  stack_.clear();
+  for (int c = 0; c < gw * gh; ++c)
+    if (owner_[c] >= 0) stack_.push_back(c);
+  for (size_t head = 0; head < stack_.size(); ++head) {
+    const int c = stack_[head];
+    const Group& g = acc_[static_cast<size_t>(owner_[c])];
+    const cv::Vec3f v = g.vsum * (1.f / static_cast<float>(g.points));
+    const float tol = std::max(params_.min_speed_mps,
+                               params_.grow_velocity_ratio * static_cast<float>(cv::norm(v)));
+    const int cx = c % gw, cy = c / gw;
+    const float z = cells_[c].position_m[2];
+    const float gap = std::max(params_.depth_gap_m, params_.depth_gap_ratio * z);
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int nx = cx + dx, ny = cy + dy;
+        if ((dx == 0 && dy == 0) || nx < 0 || ny < 0 || nx >= gw || ny >= gh) continue;
+        const int n = ny * gw + nx;
+        FlowCell& cell = cells_[n];
+        if (owner_[n] >= 0 || !cell.candidate) continue;
+        if (std::fabs(cell.position_m[2] - z) > gap) continue;
+        if (cv::norm(cell.velocity_mps - v) > tol) continue;
+        owner_[n] = owner_[c];
+        cell.grown = !cell.moving;
+        stack_.push_back(n);
+      }
+    }
   }
 }
 

@@ -24,7 +24,9 @@ struct FlowCell {
   /// Mean consistency margin (0..1, DepthFlowField::margin) of the cell's sampled valid
   /// pixels: measured only for cells that pass the motion gate, 0 otherwise.
   float check_margin = 0.f;
-  bool moving = false;
+  bool candidate = false;  ///< passes the motion gate (score and speed)
+  bool moving = false;     ///< a candidate that also passes the texture and consistency gates
+  bool grown = false;      ///< a candidate that joined an object without passing those gates
 };
 
 /// A moving region of one frame (before tracking), camera frame at t.
@@ -51,7 +53,10 @@ struct ImageRegion {
 /// matched disparity and flow follow the noise and their motion is no evidence) and its pixels
 /// pass the left-right and forward-backward checks with margin (`min_check_margin`); moving cells
 /// are joined 8-connected when their depths are continuous; groups that are too small or larger
-/// than a person are dropped. Buffers are sized on the first frame and reused.
+/// than a person are dropped. A group that passes then grows into the neighbouring candidates
+/// that failed only the texture or consistency gate and move like it (`grow_velocity_ratio`):
+/// they give its extent, box and centroid, never its velocity or its existence
+/// (docs/algorithms/depth_flow.md). Buffers are sized on the first frame and reused.
 class MovingObjects {
  public:
   struct Params {
@@ -90,6 +95,11 @@ class MovingObjects {
     /// forward-backward margin of its pixels (DepthFlowField::margin / 255) is at least this.
     /// 0 disables the gate.
     float min_check_margin = 0.7f;
+    /// Growth of a detected group into the candidate cells around it that failed only the
+    /// texture or consistency gate: a cell joins when its velocity differs from the group's by
+    /// at most max(min_speed_mps, this x the group's speed) and its depth is continuous. 0: no
+    /// growth.
+    float grow_velocity_ratio = 0.5f;
     /// Flow-only mode: a cell moves when its median flow magnitude exceeds this (px/frame).
     float min_flow_px = 0.8f;
   };
@@ -115,6 +125,8 @@ class MovingObjects {
  private:
   void ensure_grid(cv::Size image);
   int label_components(bool use_depth);
+  // Grows the accepted groups (owner_) into gated-out candidate cells that move with them.
+  void grow_groups();
   // Per-cell medians and motion test for grid rows [gy0, gy1) with one stripe's scratch.
   void measure_cells(const DepthFlowField& field, const RelativeFlow& relative,
                      const cv::Mat& image, int gy0, int gy1, std::vector<float> (&scratch)[6]);
@@ -132,8 +144,15 @@ class MovingObjects {
     float score_sum = 0.f;
     int points = 0, cells = 0;
   };
+  // Adds cell c to g; `evidence`: its velocity and score count too.
+  void add_cell(Group& g, int c, bool evidence) const;
+  // The size filter (min_cells, min_points, min_extent_m, max_extent_m).
+  bool passes(const Group& g) const;
   std::vector<int> labels_, stack_;
   std::vector<Group> acc_;
+  // Per cell: the accepted group (index into acc_) it belongs to after growth, -1 none.
+  std::vector<int> owner_;
+  std::vector<Group> grown_;
   // Cells are measured in kStripes fixed bands of grid rows on OpenCV's pool, each band with
   // its own scratch (the result does not depend on the thread count).
   static constexpr int kStripes = 4;

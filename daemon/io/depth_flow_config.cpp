@@ -104,11 +104,11 @@ void parse_ego(const YAML::Node& n, EgoMotion::Params& e, const std::string& fil
 
 void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::string& file,
                    const std::string& path) {
-  yaml_reject_unknown(
-      n,
-      {"cell_px", "min_speed_mps", "gate_sigmas", "depth_gap_m", "min_cells", "min_points",
-       "min_extent_m", "max_extent_m", "min_texture_snr", "image_noise_sigma", "min_check_margin"},
-      file, path);
+  yaml_reject_unknown(n,
+                      {"cell_px", "min_speed_mps", "gate_sigmas", "depth_gap_m", "min_cells",
+                       "min_points", "min_extent_m", "max_extent_m", "min_texture_snr",
+                       "image_noise_sigma", "min_check_margin", "grow_velocity_ratio"},
+                      file, path);
   yaml_read(n, "cell_px", o.cell_px, file, path, 2, 128);
   if (o.sample_step_px > o.cell_px) o.sample_step_px = o.cell_px;
   yaml_read(n, "min_speed_mps", o.min_speed_mps, file, path, 0.0, 100.0);
@@ -124,6 +124,7 @@ void parse_objects(const YAML::Node& n, MovingObjects::Params& o, const std::str
   yaml_read(n, "min_texture_snr", o.min_texture_snr, file, path, 0.0, 1000.0);
   yaml_read(n, "image_noise_sigma", o.image_noise_sigma, file, path, 0.01, 100.0);
   yaml_read(n, "min_check_margin", o.min_check_margin, file, path, 0.0, 1.0);
+  yaml_read(n, "grow_velocity_ratio", o.grow_velocity_ratio, file, path, 0.0, 10.0);
 }
 
 void parse_tracker(const YAML::Node& n, ObjectTracker::Params& t, const std::string& file,
@@ -261,6 +262,7 @@ void emit_depth_flow_config(YAML::Emitter& e, const DepthFlowConfig& c) {
   kv("min_texture_snr", p.objects.min_texture_snr);
   kv("image_noise_sigma", p.objects.image_noise_sigma);
   kv("min_check_margin", p.objects.min_check_margin);
+  kv("grow_velocity_ratio", p.objects.grow_velocity_ratio);
   e << YAML::EndMap;
   e << YAML::Key << "tracker" << YAML::Value << YAML::BeginMap;
   kv("gate_m", p.tracker.gate_m);

@@ -164,6 +164,61 @@ TEST(MovingObjects, ConsistencyGateNeedsCheckMargins) {
   EXPECT_EQ(objects.size(), 1u);
 }
 
+// Growth past the gates: a walker whose lower half fails the consistency gate (its margins
+// near the checks' limits) is one object of its full height, with the velocity of its upper
+// half; without growth only the upper half is found. A static region beside it that fails the
+// gate too does not join (it does not move with the walker), and nothing grows into an object
+// of its own.
+TEST(MovingObjects, AGroupGrowsIntoGatedOutCellsThatMoveWithIt) {
+  DepthFlowField f;
+  RelativeFlow rel;
+  make_scene(1.2, f, rel);
+  f.margin.create(f.valid.size(), CV_8UC1);
+  f.margin.setTo(230);
+  f.margin(cv::Rect(0, 120, 320, 120)).setTo(0.5 * 255);  // the lower half fails the gate
+  MovingObjects::Params p;
+  std::vector<MovingObject> objects;
+  MovingObjects grown(kGeom, p);
+  grown.process(f, rel, objects);
+  ASSERT_EQ(objects.size(), 1u);
+  EXPECT_NEAR(objects[0].velocity_mps[0], 1.2f, 0.1f);
+  EXPECT_NEAR(objects[0].max_m[1] - objects[0].min_m[1], 160.0 / 480.0 * 3.0, 0.1);
+  EXPECT_GT(objects[0].bbox_px.height, 140);
+  EXPECT_GT(objects[0].bbox_px.height, objects[0].bbox_px.width);
+  int n_grown = 0;
+  for (const FlowCell& c : grown.cells()) n_grown += c.grown;
+  EXPECT_GT(n_grown, 0);
+
+  p.grow_velocity_ratio = 0.f;
+  MovingObjects strict(kGeom, p);
+  strict.process(f, rel, objects);
+  ASSERT_EQ(objects.size(), 1u);
+  EXPECT_LT(objects[0].bbox_px.height, 90);  // the upper half only: 40..120 px
+
+  // Only gated-out cells move (the whole walker fails the gate): no object, grown or not.
+  f.margin.setTo(0.5 * 255);
+  grown.process(f, rel, objects);
+  EXPECT_TRUE(objects.empty());
+}
+
+// A gated-out candidate that moves unlike the group (here against it) is not taken in.
+TEST(MovingObjects, GrowthNeedsTheGroupsVelocity) {
+  DepthFlowField f;
+  RelativeFlow rel;
+  make_scene(1.2, f, rel);
+  f.margin.create(f.valid.size(), CV_8UC1);
+  f.margin.setTo(230);
+  const cv::Rect lower(120, 120, 50, 80);
+  f.margin(lower).setTo(0.5 * 255);
+  rel.velocity_mps(lower) -= cv::Scalar(2.4, 0, 0);  // the lower half moves left at 1.2 m/s
+  MovingObjects mo(kGeom, MovingObjects::Params{});
+  std::vector<MovingObject> objects;
+  mo.process(f, rel, objects);
+  ASSERT_EQ(objects.size(), 1u);
+  EXPECT_LE(objects[0].bbox_px.y + objects[0].bbox_px.height, 128);
+  EXPECT_NEAR(objects[0].velocity_mps[0], 1.2f, 0.1f);
+}
+
 TEST(MovingObjects, FlowOnlyModeFindsMovingRegion) {
   cv::Mat flow(240, 320, CV_32FC2, cv::Scalar(0.05f, 0.f));
   flow(cv::Rect(200, 50, 40, 120)).setTo(cv::Scalar(2.5f, 0.3f));

@@ -75,16 +75,17 @@ TEST(DepthFlowConfig, AnUnknownEnumNameIsAnErrorListingTheNames) {
 // The low-texture gate and the tracker's consistency test are read, emitted and read back;
 // a size filter whose largest side is not above its smallest is refused.
 TEST(DepthFlowConfig, LowTextureAndConfirmationKeysRoundTrip) {
-  const DepthFlowConfig c =
-      parse_depth_flow_config(YAML::Load("{objects: {min_texture_snr: 6, image_noise_sigma: 1.5, "
-                                         "max_extent_m: 2.5, min_check_margin: 0.4},"
-                                         " tracker: {consistency_sigmas: 2, tentative_hits: 0}}"),
-                              "t.yaml");
+  const DepthFlowConfig c = parse_depth_flow_config(
+      YAML::Load("{objects: {min_texture_snr: 6, image_noise_sigma: 1.5, "
+                 "max_extent_m: 2.5, min_check_margin: 0.4, grow_velocity_ratio: 0.3},"
+                 " tracker: {consistency_sigmas: 2, tentative_hits: 0}}"),
+      "t.yaml");
   EXPECT_FLOAT_EQ(c.pipeline.objects.min_texture_snr, 6.f);
   EXPECT_FLOAT_EQ(c.pipeline.objects.image_noise_sigma, 1.5f);
   EXPECT_FLOAT_EQ(c.pipeline.objects.max_extent_m, 2.5f);
   EXPECT_FLOAT_EQ(c.pipeline.tracker.consistency_sigmas, 2.f);
   EXPECT_FLOAT_EQ(c.pipeline.objects.min_check_margin, 0.4f);
+  EXPECT_FLOAT_EQ(c.pipeline.objects.grow_velocity_ratio, 0.3f);
   EXPECT_EQ(c.pipeline.tracker.tentative_hits, 0);
   const DepthFlowConfig back = round_trip(c).second;
   EXPECT_FLOAT_EQ(back.pipeline.objects.min_texture_snr, 6.f);
@@ -92,6 +93,7 @@ TEST(DepthFlowConfig, LowTextureAndConfirmationKeysRoundTrip) {
   EXPECT_FLOAT_EQ(back.pipeline.objects.max_extent_m, 2.5f);
   EXPECT_FLOAT_EQ(back.pipeline.tracker.consistency_sigmas, 2.f);
   EXPECT_FLOAT_EQ(back.pipeline.objects.min_check_margin, 0.4f);
+  EXPECT_FLOAT_EQ(back.pipeline.objects.grow_velocity_ratio, 0.3f);
   EXPECT_EQ(back.pipeline.tracker.tentative_hits, 0);
   EXPECT_THROW(parse_depth_flow_config(YAML::Load("{objects: {min_check_margin: 1.5}}"), "t.yaml"),
                std::exception);
