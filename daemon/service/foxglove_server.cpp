@@ -15,6 +15,7 @@
 #include "daemon/service/ws_transport.hpp"
 #include "descriptor_set.hpp"
 #include "foxglove/PointCloud.pb.h"
+#include "stereoflow/v1/depth_flow.pb.h"
 #include "stereoflow/v1/flow.pb.h"
 
 namespace stereoflow {
@@ -24,7 +25,8 @@ using json = nlohmann::json;
 using ClientId = WsTransport::ClientId;
 
 constexpr const char* kSubprotocol = "foxglove.websocket.v1";
-constexpr uint8_t kMessageData = 1;  // server binary opcode
+constexpr uint8_t kMessageData = 1;  // server binary opcodes
+constexpr uint8_t kTime = 2;
 
 std::string base64(const std::string& in) {
   static const char* t = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -100,7 +102,9 @@ struct FoxgloveServer::Impl {
   // Reused per message.
   v1::FlowFrame frame;
   v1::FlowSummaryMsg summary;
+  v1::ObjectsFrame objects;
   foxglove::PointCloud cloud;
+  uint64_t time_ns = 0;  // the last Time sent: the capture clock of the newest update
   FoxgloveScene scene;
   FoxgloveImages images;
   FoxgloveImages::Encoded encoded;  // swapped with the encoder's
@@ -117,7 +121,7 @@ struct FoxgloveServer::Impl {
     n_clients.store(clients.size());
     const json info = {{"op", "serverInfo"},
                        {"name", "stereoflowd"},
-                       {"capabilities", json::array()},
+                       {"capabilities", json::array({"time"})},
                        {"supportedEncodings", json::array()},
                        {"metadata", json::object()}};
     text(h, info.dump());
@@ -204,6 +208,38 @@ struct FoxgloveServer::Impl {
     return false;
   }
 
+  // The "time" capability: the server's clock is the capture clock (CLOCK_MONOTONIC) of the
+  // newest update, the log time of every message; sent to every client whenever it advances.
+  void advance_time(uint64_t t_ns) {
+    if (t_ns <= time_ns) return;
+    time_ns = t_ns;
+    const size_t limit = static_cast<size_t>(config.client_buffer_kib) << 10;
+    char msg[9];
+    msg[0] = static_cast<char>(kTime);
+    for (int i = 0; i < 8; ++i) msg[1 + i] = static_cast<char>((t_ns >> (8 * i)) & 0xFF);
+    for (auto& [h, c] : clients) {
+      if (ws.buffered(h) + sizeof msg > limit) {
+        dropped.fetch_add(1, std::memory_order_relaxed);
+        continue;
+      }
+      if (ws.send(h, msg, sizeof msg, true)) sent.fetch_add(1, std::memory_order_relaxed);
+    }
+  }
+
+  // The left capture time of a pipeline update (its points, its summary or, depth flow alone,
+  // its objects), before any of its messages is delivered.
+  void time_from(const std::string& topic, const zmq::message_t& body) {
+    if (clients.empty()) return;
+    const void* data = body.data();
+    const int size = static_cast<int>(body.size());
+    if (topic == "flow" && frame.ParseFromArray(data, size))
+      advance_time(static_cast<uint64_t>(frame.header().t_left_ns()));
+    else if (topic == "flow.summary" && summary.ParseFromArray(data, size))
+      advance_time(static_cast<uint64_t>(summary.header().t_left_ns()));
+    else if (topic == "objects" && objects.ParseFromArray(data, size))
+      advance_time(static_cast<uint64_t>(objects.header().t_left_ns()));
+  }
+
   void deliver(uint32_t channel, uint64_t t_ns, const std::string& data) {
     const size_t limit = static_cast<size_t>(config.client_buffer_kib) << 10;
     for (auto& [h, c] : clients) {
@@ -237,6 +273,7 @@ struct FoxgloveServer::Impl {
   }
 
   void on_daemon_message(const std::string& topic, const zmq::message_t& body) {
+    time_from(topic, body);
     bool parsed = false;
     for (const Channel& ch : kChannels) {
       if (ch.convert == Convert::kImages || topic != ch.daemon_topic || !wanted(ch.id)) continue;

@@ -4,6 +4,7 @@
 //   node foxglove_client.js URL check SECONDS   subscribe to every advertised channel for
 //       SECONDS, decode the first message of each with protobufjs from the advertised schema,
 //       then send three bad messages and collect the status replies; prints one JSON object
+//       (with `time`: the server's Time messages)
 //   node foxglove_client.js URL slow SECONDS    subscribe to everything and stop reading for
 //       SECONDS (the socket paused), then close; prints what arrived
 //   node foxglove_client.js URL scene SECONDS   subscribe to /scene only and print one JSON line
@@ -66,10 +67,24 @@ client.on("advertise", (channels) => {
   if (mode === "slow") ws._socket.pause();
   setTimeout(finish, seconds * 1000);
 });
+// The server's clock (capability "time"): how many Time messages, whether they increase, and
+// how many points and summaries arrived stamped later than the last Time before them.
+let serverTime = null;
+client.on("time", ({ timestamp }) => {
+  const t = BigInt(timestamp);
+  const q = out.time || (out.time = { n: 0, increasing: true, updatesAfterTime: 0, behindMs: 0 });
+  if (serverTime !== null && t <= serverTime) q.increasing = false;
+  serverTime = t;
+  q.n += 1;
+  q.behindMs = Number(process.hrtime.bigint() - t) / 1e6;
+});
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const ch = bySub.get(subscriptionId);
   if (!ch) fail(`message on unknown subscription ${subscriptionId}`);
   out.counts[ch.topic] = (out.counts[ch.topic] || 0) + 1;
+  if ((ch.topic === "/flow/points" || ch.topic === "/flow/summary") && out.time &&
+      BigInt(timestamp) > serverTime)
+    out.time.updatesAfterTime += 1;
   if (ch.topic === "/flow/points") {
     // The daemon stamps points with their capture time (CLOCK_MONOTONIC, as process.hrtime).
     latency.push(Number(process.hrtime.bigint() - BigInt(timestamp)) / 1e6);

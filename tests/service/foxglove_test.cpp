@@ -163,6 +163,17 @@ TEST_F(FoxgloveDaemon, AdvertisesDecodableChannelsDeliversThemAndAnswersBadMessa
   ASSERT_EQ(c.code, 0) << c.out;
   const json r = json::parse(c.out.substr(c.out.find('{')));
   EXPECT_EQ(r["serverInfo"]["name"], "stereoflowd");
+  // The "time" capability: the server's clock is the capture clock of the newest update,
+  // advancing with every update and never behind the log time of the points and summaries
+  // that follow it; its base is CLOCK_MONOTONIC (the client's process.hrtime), not wall time.
+  const json caps = r["serverInfo"]["capabilities"];
+  EXPECT_NE(std::find(caps.begin(), caps.end(), "time"), caps.end()) << c.out;
+  ASSERT_TRUE(r.contains("time")) << c.out;
+  EXPECT_GE(r["time"]["n"].get<int>(), 10) << c.out;
+  EXPECT_TRUE(r["time"]["increasing"].get<bool>()) << c.out;
+  EXPECT_EQ(r["time"]["updatesAfterTime"].get<int>(), 0) << c.out;
+  EXPECT_GE(r["time"]["behindMs"].get<double>(), 0.0) << c.out;
+  EXPECT_LT(r["time"]["behindMs"].get<double>(), 60000.0) << c.out;
   std::set<std::string> topics;
   for (const auto& ch : r["channels"]) topics.insert(ch["topic"].get<std::string>());
   for (const char* t :
