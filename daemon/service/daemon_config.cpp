@@ -196,39 +196,9 @@ void check_camera(const YAML::Node& n, const std::string& file, const std::strin
   });
 }
 
-}  // namespace
-
-ConfigError::ConfigError(std::vector<std::string> errors)
-    : std::runtime_error(join_errors(errors)), errors_(std::move(errors)) {}
-
-DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string& file) {
-  DaemonConfig c;
-  c.file = file;
-  c.text = yaml_text;
-  YAML::Node root;
-  try {
-    root = YAML::Load(yaml_text);
-  } catch (const YAML::Exception& e) {
-    throw ConfigError({file + ":" + std::to_string(e.mark.line + 1) + ": " + e.msg});
-  }
-  if (!root || root.IsNull()) return c;  // an empty file is all defaults
-  if (!root.IsMap()) throw ConfigError({file + ": expected a map of sections at the top level"});
-
-  Collector col;
-  // Unknown top-level sections are reported by parse_pipeline_config (it knows every section).
-
-  // Read first: the synthetic cameras' default scene depends on it.
-  const YAML::Node svc = root["service"];
-  if (svc && svc.IsMap()) {
-    col([&] {
-      read_enum(svc, "pipeline", c.service.pipeline,
-                {{"pouring", PipelineMode::kPouring},
-                 {"depth_flow", PipelineMode::kDepthFlow},
-                 {"both", PipelineMode::kBoth}},
-                file, "service");
-    });
-  }
-
+// cameras: both cameras, the synthetic defaults, and what the pair must share.
+void parse_cameras(const YAML::Node& root, const std::string& file, DaemonConfig& c,
+                   Collector& col) {
   const YAML::Node cams = root["cameras"];
   if (cams) {
     col([&] { yaml_reject_unknown(cams, {"left", "right", "calibration"}, file, "cameras"); });
@@ -276,7 +246,10 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
       throw InputError(yaml_where(file, cams ? cams : root, "cameras.calibration"),
                        c.cameras.calibration + ": " + why);
   });
+}
 
+// api: the endpoints and CURVE; an endpoint other hosts can reach needs CURVE.
+void parse_api(const YAML::Node& root, const std::string& file, DaemonConfig& c, Collector& col) {
   const YAML::Node api = root["api"];
   if (api) {
     col([&] {
@@ -335,18 +308,19 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
       throw InputError(
           yaml_where(file, api && api.IsMap() && api[key] ? api[key] : root,
                      std::string("api.") + key),
-          e + " is reachable from other hosts, and api.security is not set: make a server key pair "
-              "and one per client (stereoflowctl keygen /etc/stereoflow/server; stereoflowctl "
-              "keygen "
-              "planner), put each client's .pub file in a directory (e.g. /etc/stereoflow/clients) "
-              "and set "
-              "api.security.server_secret_key_file: /etc/stereoflow/server.secret and "
-              "api.security.authorized_keys_dir: /etc/stereoflow/clients (docs/service.md); or "
-              "bind "
-              "tcp://127.0.0.1 or ipc://");
+          e + " is reachable from other hosts, and api.security is not set: make a server key "
+              "pair and one per client (stereoflowctl keygen /etc/stereoflow/server; "
+              "stereoflowctl keygen planner), put each client's .pub file in a directory (e.g. "
+              "/etc/stereoflow/clients) and set api.security.server_secret_key_file: "
+              "/etc/stereoflow/server.secret and api.security.authorized_keys_dir: "
+              "/etc/stereoflow/clients (docs/service.md); or bind tcp://127.0.0.1 or ipc://");
     });
   }
+}
 
+// foxglove: the optional Foxglove WebSocket server.
+void parse_foxglove(const YAML::Node& root, const std::string& file, DaemonConfig& c,
+                    Collector& col) {
   if (const YAML::Node fg = root["foxglove"]) {
     col([&] {
       yaml_reject_unknown(fg,
@@ -373,7 +347,11 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
     col([&] { yaml_read(fg, "image_overlay", f.image_overlay, file, "foxglove"); });
     col([&] { yaml_read(fg, "jpeg_quality", f.jpeg_quality, file, "foxglove", 1, 100); });
   }
+}
 
+// service: every key but `pipeline`, which is read first.
+void parse_service(const YAML::Node& svc, const std::string& file, DaemonConfig& c,
+                   Collector& col) {
   if (svc) {
     col([&] {
       yaml_reject_unknown(
@@ -428,6 +406,45 @@ DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string
       yaml_read(svc, "snapshot_timeout_s", s.snapshot_timeout_s, file, "service", 0.0, 10.0);
     });
   }
+}
+
+}  // namespace
+
+ConfigError::ConfigError(std::vector<std::string> errors)
+    : std::runtime_error(join_errors(errors)), errors_(std::move(errors)) {}
+
+DaemonConfig parse_daemon_config(const std::string& yaml_text, const std::string& file) {
+  DaemonConfig c;
+  c.file = file;
+  c.text = yaml_text;
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::Exception& e) {
+    throw ConfigError({file + ":" + std::to_string(e.mark.line + 1) + ": " + e.msg});
+  }
+  if (!root || root.IsNull()) return c;  // an empty file is all defaults
+  if (!root.IsMap()) throw ConfigError({file + ": expected a map of sections at the top level"});
+
+  Collector col;
+  // Unknown top-level sections are reported by parse_pipeline_config (it knows every section).
+
+  // Read first: the synthetic cameras' default scene depends on it.
+  const YAML::Node svc = root["service"];
+  if (svc && svc.IsMap()) {
+    col([&] {
+      read_enum(svc, "pipeline", c.service.pipeline,
+                {{"pouring", PipelineMode::kPouring},
+                 {"depth_flow", PipelineMode::kDepthFlow},
+                 {"both", PipelineMode::kBoth}},
+                file, "service");
+    });
+  }
+
+  parse_cameras(root, file, c, col);
+  parse_api(root, file, c, col);
+  parse_foxglove(root, file, c, col);
+  parse_service(svc, file, c, col);
 
   col([&] { c.depth_flow = parse_depth_flow_config(root["depth_flow"], file); });
   col([&] {
