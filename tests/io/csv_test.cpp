@@ -3,43 +3,29 @@
 // file and line.
 #include "daemon/io/csv.hpp"
 
-#include <unistd.h>
-
 #include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
 
-#include "daemon/core/input_error.hpp"
+#include "scratch_dir_test.hpp"
 
 namespace stereoflow {
 namespace {
 
 namespace fs = std::filesystem;
 
-class Csv : public ::testing::Test {
+class Csv : public testing::ScratchDirTest {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("sf_csv_" + std::to_string(::getpid()));
+    ScratchDirTest::SetUp();
     fs::create_directories(dir_);
   }
-  void TearDown() override { fs::remove_all(dir_); }
   fs::path write(const std::string& name, const std::string& text) {
     const fs::path p = dir_ / name;
     std::ofstream(p, std::ios::binary) << text;
     return p;
   }
-  // The message of the InputError that `f` throws ("" when it throws none).
-  template <class F>
-  static std::string error_of(F f) {
-    try {
-      f();
-    } catch (const InputError& e) {
-      return e.what();
-    }
-    return "";
-  }
-  fs::path dir_;
 };
 
 TEST_F(Csv, SplitKeepsEmptyFieldsAndDropsCarriageReturns) {

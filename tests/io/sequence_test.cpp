@@ -3,14 +3,12 @@
 // truth.csv and point files read back what was written.
 #include "daemon/io/sequence.hpp"
 
-#include <unistd.h>
-
 #include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
 
-#include "daemon/core/input_error.hpp"
+#include "scratch_dir_test.hpp"
 
 namespace stereoflow {
 namespace {
@@ -25,13 +23,8 @@ StereoCalibration calibration(cv::Size size) {
   return c;
 }
 
-class SequenceIo : public ::testing::Test {
+class SequenceIo : public testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("sf_seq_" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
   // A sequence of `n` frames of 32x24 whose right camera runs 3 ms behind.
   void write_sequence(int n) {
     SequenceWriter w(dir_, calibration({32, 24}));
@@ -46,16 +39,6 @@ class SequenceIo : public ::testing::Test {
   void replace_frames_csv(const std::string& text) {
     std::ofstream(dir_ / "frames.csv", std::ios::binary | std::ios::trunc) << text;
   }
-  template <class F>
-  static std::string error_of(F f) {
-    try {
-      f();
-    } catch (const InputError& e) {
-      return e.what();
-    }
-    return "";
-  }
-  fs::path dir_;
 };
 
 TEST_F(SequenceIo, WhatTheWriterWritesReadsBackFrameForFrame) {
