@@ -233,6 +233,7 @@ std::string status_json(const client::Status& s) {
   j.key("pairs_per_s").value(s.pairs_per_s).key("pairs").value(s.pairs);
   j.key("pairs_skipped").value(s.pairs_skipped).key("publish_drops").value(s.publish_drops);
   j.key("cpu_percent").value(s.cpu_percent).key("rss_kb").value(s.rss_kb);
+  j.key("heap_in_use_kb").value(s.heap_in_use_kb).key("heap_held_kb").value(s.heap_held_kb);
   j.key("paused").value(s.paused).key("recording").value(s.recording);
   j.key("recording_dir").value(s.recording_dir);
   j.key("roi_version").value(s.roi_version).key("params_version").value(s.params_version);
@@ -327,8 +328,9 @@ int cmd_status(Client& c, bool json) {
   for (const auto& st : s.stages) {
     std::printf("  stage %-21s %s\n", st.name.c_str(), latency_text(st).c_str());
   }
-  std::printf("  cpu            %.1f %%  rss %lld kB\n", s.cpu_percent,
-              static_cast<long long>(s.rss_kb));
+  std::printf("  cpu            %.1f %%  rss %lld kB  heap in use %lld kB  held %lld kB\n",
+              s.cpu_percent, static_cast<long long>(s.rss_kb),
+              static_cast<long long>(s.heap_in_use_kb), static_cast<long long>(s.heap_held_kb));
   std::printf("  roi version %llu  params version %llu  control requests %llu (errors %llu)\n",
               static_cast<unsigned long long>(s.roi_version),
               static_cast<unsigned long long>(s.params_version),

@@ -158,6 +158,8 @@ Status from_proto(const v1::Status& s) {
   out.publish_drops = s.publish_drops();
   out.cpu_percent = s.cpu_percent();
   out.rss_kb = s.rss_kb();
+  out.heap_in_use_kb = s.heap_in_use_kb();
+  out.heap_held_kb = s.heap_held_kb();
   out.paused = s.paused();
   out.recording = s.recording();
   out.recording_dir = s.recording_dir();

@@ -393,6 +393,15 @@ TEST_F(ClientDaemon, WithoutTheDepthFlowPipelineOdometryIsRefusedAndThereIsNoDep
   EXPECT_EQ(st->depth_flow_updates, 0u);
 }
 
+// malloc's figures travel from the daemon's status through the client's conversion.
+TEST_F(ClientDaemon, StatusCarriesTheDaemonsHeapInUseAndHeld) {
+  Client c(daemon_->options());
+  const auto st = c.status();
+  ASSERT_TRUE(st) << st.error().to_string();
+  EXPECT_GT(st->heap_in_use_kb, 0);
+  EXPECT_GE(st->heap_held_kb, st->heap_in_use_kb);
+}
+
 TEST_F(ClientDaemon, PauseAndResume) {
   Client c(daemon_->options());
   const auto p = c.pause();

@@ -82,6 +82,7 @@ TEST_F(Ctl, StatusPrintsCamerasAndRates) {
   EXPECT_NE(r.out.find("camera right"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("pairs "), std::string::npos) << r.out;
   EXPECT_NE(r.out.find(" /s"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("heap in use "), std::string::npos) << r.out;
 
   const auto j = ctl({"status", "--json"});
   ASSERT_EQ(j.exit_code, 0) << j.err;
@@ -89,6 +90,8 @@ TEST_F(Ctl, StatusPrintsCamerasAndRates) {
   ASSERT_TRUE(parse_json(j.out, s)) << j.out;
   EXPECT_EQ(field(s, "cameras").list_value().values_size(), 2);
   EXPECT_EQ(field(s, "paused").bool_value(), false);
+  EXPECT_GT(field(s, "heap_in_use_kb").number_value(), 0);
+  EXPECT_GE(field(s, "heap_held_kb").number_value(), field(s, "heap_in_use_kb").number_value());
 }
 
 TEST_F(Ctl, LatestJsonParsesAndRoiSetConeShowsUpInIt) {

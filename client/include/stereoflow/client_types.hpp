@@ -232,6 +232,10 @@ struct Status {
   std::string ego_motion_source;  ///< of the last update: "odometry", "estimated", "none"
   uint32_t objects = 0;           ///< tracked objects in the last update
   EgoMotionStatus ego_motion;     ///< odometry vs the image over the last period
+  /// malloc (glibc mallinfo2, all arenas): bytes handed out and not freed (a leak grows it),
+  /// and bytes held from the kernel (RSS can grow while both stay put).
+  int64_t heap_in_use_kb = 0;
+  int64_t heap_held_kb = 0;
 };
 
 // ---- depth flow (topics depth_flow, objects, avoidance; docs/protocol.md) ------------------

@@ -171,6 +171,8 @@ class PythonClientTest(unittest.TestCase):
         with self.client() as c:
             st = c.status()
             self.assertEqual(len(st.cameras), 2)
+            self.assertGreater(st.heap_in_use_kb, 0)
+            self.assertGreaterEqual(st.heap_held_kb, st.heap_in_use_kb)
             cfg = c.get_config()
             self.assertIn("service.status_period_s", [p.name for p in cfg.params])
             self.assertGreaterEqual(c.set_camera_pose([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
