@@ -87,6 +87,16 @@ void SyntheticSource::render(int64_t frame, cv::Mat& out) {
   cached.copyTo(out);
 }
 
+int64_t SyntheticSource::render_start_ns(int64_t due_ns, int64_t longest_render_ns) {
+  if (longest_render_ns < 0) return INT64_MIN;  // nothing measured yet: at once
+  return due_ns - 2 * longest_render_ns - kRenderMarginNs;
+}
+
+int64_t SyntheticSource::longest_render_ns() const {
+  if (render_count_ < render_ns_.size()) return -1;
+  return *std::max_element(render_ns_.begin(), render_ns_.end());
+}
+
 int64_t SyntheticSource::due_ns(int64_t frame) const {
   // Slow motion adds whole frame periods only, so the left/right offset and jitter (what the
   // pairer sees) are those of real time.
@@ -108,12 +118,22 @@ bool SyntheticSource::next(CapturedFrame& out, std::chrono::milliseconds timeout
     frame_ += skip;
     dropped_ += uint64_t(skip);
   }
-  // Render ahead of the due time so the frame leaves on time.
+  // Rendered shortly before it is due, so that it leaves on time and the render (the simulated
+  // camera's own work) does not share the cores with the daemon's work on the frame just
+  // delivered.
+  const int64_t due = due_ns(frame_);
   if (rendered_ != frame_) {
+    const int64_t start = render_start_ns(due, longest_render_ns());
+    if (start > deadline) {
+      sleep_until_monotonic_ns(deadline);
+      return false;
+    }
+    sleep_until_monotonic_ns(start);
+    const int64_t t0 = monotonic_now_ns();
     render(frame_, rendered_gray_);
+    render_ns_[render_count_++ % render_ns_.size()] = monotonic_now_ns() - t0;
     rendered_ = frame_;
   }
-  const int64_t due = due_ns(frame_);
   if (due > deadline) {
     sleep_until_monotonic_ns(deadline);
     return false;  // keeps the rendered frame for the next call

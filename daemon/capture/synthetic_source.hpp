@@ -4,7 +4,9 @@
 // "walking_static") at the configured size and rate.
 #pragma once
 
+#include <array>
 #include <atomic>
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -54,8 +56,21 @@ class SyntheticSource final : public FrameSource {
   /// The walking scene's frame index shown as source frame `frame` (the ping-pong).
   int walking_index(int64_t frame) const;
 
+  /// When a frame due at `due_ns` is rendered: twice the longest of the last kRenderWindow
+  /// renders plus kRenderMarginNs before it (a camera exposes and reads out on its own, so its
+  /// frame's cost should not land on the cores while the daemon processes the frame before);
+  /// at once (INT64_MIN) while fewer renders are known (`longest_render_ns` < 0).
+  static int64_t render_start_ns(int64_t due_ns, int64_t longest_render_ns);
+  /// When the next frame's render starts (CLOCK_MONOTONIC ns; INT64_MIN: at the next call).
+  int64_t next_render_ns() const { return render_start_ns(due_ns(frame_), longest_render_ns()); }
+  /// Frames rendered so far.
+  uint64_t renders() const { return render_count_; }
+  static constexpr size_t kRenderWindow = 32;
+  static constexpr int64_t kRenderMarginNs = 1'000'000;
+
  private:
   int64_t due_ns(int64_t frame) const;
+  int64_t longest_render_ns() const;  // -1 until kRenderWindow renders are known
   int64_t capture_time_ns(int64_t frame) const;
   void render(int64_t frame, cv::Mat& out);
 
@@ -73,6 +88,8 @@ class SyntheticSource final : public FrameSource {
   int64_t frame_ = 0;
   int64_t rendered_ = -1;  // frame held in rendered_gray_
   cv::Mat rendered_gray_;
+  std::array<int64_t, kRenderWindow> render_ns_{};  // the last renders' durations, a ring
+  size_t render_count_ = 0;
   std::atomic<SourceState> state_{SourceState::kStarting};
   std::atomic<uint64_t> dropped_{0};
 };

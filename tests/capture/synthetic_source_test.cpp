@@ -1,6 +1,7 @@
 // SyntheticSource: the pouring scene delivered as two live cameras.
 #include "daemon/capture/synthetic_source.hpp"
 
+#include <cstdint>
 #include <thread>
 #include <vector>
 
@@ -75,6 +76,39 @@ TEST(SyntheticSource, SlowConsumerLosesTheOldestFramesAndTheyAreCounted) {
   ASSERT_TRUE(src.next(f, kWait));
   EXPECT_GE(src.dropped(), 1u);
   EXPECT_EQ(f.sequence, src.dropped() + 1) << "sequence gaps equal the frames dropped";
+}
+
+TEST(SyntheticSource, RendersAtOnceUntilRenderTimesAreKnownThenTwiceTheLongestBeforeItIsDue) {
+  EXPECT_EQ(SyntheticSource::render_start_ns(5'000'000'000, -1), INT64_MIN);
+  EXPECT_EQ(SyntheticSource::render_start_ns(5'000'000'000, 2'000'000),
+            5'000'000'000 - 4'000'000 - SyntheticSource::kRenderMarginNs);
+}
+
+// A camera's frame costs the host nothing until shortly before it is due: a call that gives up
+// before then renders nothing (with render-ahead it rendered the next frame right after
+// delivering one, so the simulated camera's work landed on the cores while the daemon processed
+// that frame).
+TEST(SyntheticSource, NothingIsRenderedBeforeTheNextFramesRenderTime) {
+  SyntheticSource src(synthetic(), Side::kLeft, nullptr);
+  CapturedFrame f;
+  for (size_t i = 0; i <= SyntheticSource::kRenderWindow; ++i) ASSERT_TRUE(src.next(f, kWait));
+  int checked = 0;
+  for (int i = 0; i < 20; ++i) {
+    const int64_t start = src.next_render_ns();
+    ASSERT_GT(start, INT64_MIN) << "the render times are known";
+    const uint64_t renders = src.renders();
+    const bool got = src.next(f, std::chrono::milliseconds(0));
+    if (start > monotonic_now_ns()) {  // the call ended before the render time
+      EXPECT_FALSE(got);
+      EXPECT_EQ(src.renders(), renders);
+      ++checked;
+    }
+    if (!got) {
+      ASSERT_TRUE(src.next(f, kWait));
+    }
+  }
+  // Renders that take longer than a third of a frame (an instrumented build) start at once.
+  if (checked == 0) GTEST_SKIP() << "every render was due at once here";
 }
 
 TEST(SyntheticSource, SlowMotionDelaysEachFrameByWholePeriodsAndKeepsFramesAndSkew) {
