@@ -350,6 +350,8 @@ void MotionCue::set_params(const Params& p) {
     blabel_.assign(nb, -1);
     bstack_.assign(nb, 0);
     bchanged_.assign(nb, 0);
+    slice_lo_.assign(static_cast<size_t>(bw_ + bh_ + 2), 0.f);
+    slice_hi_.assign(static_cast<size_t>(bw_ + bh_ + 2), 0.f);
   }
   if (ring_changed && !zsum_.empty()) clear_sustain();
 }
@@ -913,6 +915,32 @@ void MotionCue::decide_rigid() {
                : std::min(xmax - xmin + 1, ymax - ymin + 1) * static_cast<double>(bs);
     if (extent < params_.rigid_min_extent_px) continue;
     if (edges_along_fall(gxx, gxy, gyy, px, py, params_.rigid_min_isotropy)) continue;
+    // The group's extent across the fall per along-fall slice (one block deep): a rigid object
+    // is wide in its slices, a stream hanging from it (explained by one translation where it
+    // moves sideways with the container) is a thin tail below it, and is not held.
+    const bool sliced = dn > 0 && params_.rigid_slice_test;
+    const double ax = dn > 0 ? down_[0] / dn : 0, ay = dn > 0 ? down_[1] / dn : 0;
+    int s0 = 0;
+    if (sliced) {
+      double amin = 1e30;
+      for (int i = 0; i < top; ++i) {
+        const int b = bstack_[static_cast<size_t>(i)];
+        amin = std::min(amin, ((b % bw_ + 0.5) * ax + (b / bw_ + 0.5) * ay));
+      }
+      s0 = static_cast<int>(std::floor(amin));
+      std::fill(slice_lo_.begin(), slice_lo_.end(), 1e30f);
+      std::fill(slice_hi_.begin(), slice_hi_.end(), -1e30f);
+      for (int i = 0; i < top; ++i) {
+        const int b = bstack_[static_cast<size_t>(i)];
+        const double bxc = b % bw_ + 0.5, byc = b / bw_ + 0.5;
+        const size_t k = static_cast<size_t>(
+            std::min<int>(static_cast<int>(std::floor(bxc * ax + byc * ay)) - s0,
+                          static_cast<int>(slice_lo_.size()) - 1));
+        const float pr = static_cast<float>(bxc * px + byc * py);
+        slice_lo_[k] = std::min(slice_lo_[k], pr);
+        slice_hi_[k] = std::max(slice_hi_[k], pr);
+      }
+    }
     // Hold the group and a one-block ring around it: blocks on its outline changed too little
     // to be tested, or changed in a way one translation does not explain (occlusion of the
     // background), but belong to the same object. Except where such a ring block's change goes
@@ -922,6 +950,12 @@ void MotionCue::decide_rigid() {
     for (int i = 0; i < top; ++i) {
       const int b = bstack_[static_cast<size_t>(i)];
       const int bx = b % bw_, by = b / bw_;
+      if (sliced) {
+        const size_t k = static_cast<size_t>(
+            std::min<int>(static_cast<int>(std::floor((bx + 0.5) * ax + (by + 0.5) * ay)) - s0,
+                          static_cast<int>(slice_lo_.size()) - 1));
+        if ((slice_hi_[k] - slice_lo_[k] + 1) * bs < params_.rigid_min_extent_px) continue;
+      }
       for (int oy = -1; oy <= 1; ++oy) {
         for (int ox = -1; ox <= 1; ++ox) {
           const int qx = bx + ox, qy = by + oy;

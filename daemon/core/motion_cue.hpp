@@ -85,6 +85,9 @@ class MotionCue {
     /// (λ^-1/2); the powder stream's groups measured 0.06–0.31. 0: every wide group is a rigid
     /// object (the test before this parameter).
     float rigid_min_isotropy = 0.25f;
+    /// Hold only the slices of a rigid group (one block deep along the fall) that are at least
+    /// rigid_min_extent_px wide across it: a thin stream hanging from a moving container is not.
+    bool rigid_slice_test = true;
     /// Sustained change: a steady stream changes a little at the same pixels frame after frame,
     /// noise does not. The normalised change z = r²/σ² (clamped at 16) is averaged over the
     /// last sustain_frames frames and a 1 x sustain_rows column; where that mean exceeds
@@ -230,6 +233,7 @@ class MotionCue {
   std::vector<uint8_t> bcand_;
   std::vector<int> bhold_;
   std::vector<int> blabel_, bstack_;
+  std::vector<float> slice_lo_, slice_hi_;  // a group's across-fall extent per along-fall slice
   BinaryMorphology morph_;
   SeededComponents components_;  // hysteresis growth and the sustained groups
 };

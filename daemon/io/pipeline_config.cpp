@@ -105,28 +105,15 @@ void parse_summary(const YAML::Node& n, PouringParams& pp, const std::string& fi
 
 void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& file,
                   const std::string& path) {
-  yaml_reject_unknown(n,
-                      {"change_sigma",
-                       "grow_sigma",
-                       "min_component_px",
-                       "open_height",
-                       "compensate_motion",
-                       "compensate_gain",
-                       "noise_floor",
-                       "noise_sample_step",
-                       "reject_rigid",
-                       "rigid_block_px",
-                       "rigid_explained",
-                       "rigid_min_changed",
-                       "rigid_min_extent_px",
-                       "rigid_min_isotropy",
-                       "rigid_hold_frames",
-                       "sustain_frames",
-                       "sustain_rows",
-                       "sustain_factor",
-                       "sustain_min_component_px",
-                       "sustain_min_length_px"},
-                      file, path);
+  yaml_reject_unknown(
+      n,
+      {"change_sigma",         "grow_sigma",         "min_component_px", "open_height",
+       "compensate_motion",    "compensate_gain",    "noise_floor",      "noise_sample_step",
+       "reject_rigid",         "rigid_block_px",     "rigid_explained",  "rigid_min_changed",
+       "rigid_min_extent_px",  "rigid_min_isotropy", "rigid_slice_test", "rigid_hold_frames",
+       "sustain_frames",       "sustain_rows",       "sustain_factor",   "sustain_min_component_px",
+       "sustain_min_length_px"},
+      file, path);
   yaml_read(n, "change_sigma", c.change_sigma, file, path, 0.5, 100.0);
   yaml_read(n, "grow_sigma", c.grow_sigma, file, path, 0.0, 100.0);
   yaml_read(n, "min_component_px", c.min_component_px, file, path, 1, 1000000);
@@ -142,6 +129,7 @@ void parse_change(const YAML::Node& n, MotionCue::Params& c, const std::string& 
   yaml_read(n, "rigid_min_extent_px", c.rigid_min_extent_px, file, path, 0.0, 10000.0);
   yaml_read(n, "rigid_hold_frames", c.rigid_hold_frames, file, path, 0, 10000);
   yaml_read(n, "rigid_min_isotropy", c.rigid_min_isotropy, file, path, 0.0, 1.0);
+  yaml_read(n, "rigid_slice_test", c.rigid_slice_test, file, path);
   yaml_read(n, "sustain_frames", c.sustain_frames, file, path, 0, 16);
   yaml_read(n, "sustain_rows", c.sustain_rows, file, path, 1, 101);
   yaml_read(n, "sustain_factor", c.sustain_factor, file, path, 0.1, 100.0);

@@ -741,6 +741,55 @@ TEST(FlowMask, RigidTestKeepsTheStreamBelowAShakenTexturedBox) {
   EXPECT_GT(top_def, top_plain * 2 / 3) << "the stream's top is kept";
 }
 
+TEST(FlowMask, RigidTestKeepsAThinStreamThatMovesWithTheShakenBox) {
+  // A dark 4 px stream (faint texture falling 12 px a frame) hanging from the lower edge of the
+  // textured box of DefaultRejectsATexturedObjectMovingRigidlyInAnyDirection, shaken sideways
+  // (±6 px at 3.5 Hz) with it, in front of the finely textured background (a printed receiver
+  // behind the stream). Moving sideways with the box, the stream's blocks are explained by one
+  // translation and join the box's group; the group is held only in its slices across the fall
+  // that are rigid_min_extent_px wide (MotionCue::Params::rigid_slice_test), so the stream
+  // below the box's ring is kept and the box is still rejected.
+  const cv::Mat box = texture({60, 50}, 1.2, 30, 230, 77);
+  const cv::Mat tex = texture({9, 240 * 40}, 1.0, -8, 8, 41);
+  auto box_x = [](int i) {
+    return 130 + static_cast<int>(std::lround(6 * std::sin(2 * CV_PI * i / 17.0)));
+  };
+  const int x_rest = 160;  // the stream's centre at rest
+  auto paint = [&](cv::Mat& f, int i) {
+    const double cx = box_x(i) + 30;
+    const int off = tex.rows - 241 - (12 * i) % (tex.rows - 241);
+    for (int y = 50; y < 200; ++y) {
+      float* r = f.ptr<float>(y);
+      const float* t = tex.ptr<float>(off + y);
+      for (int x = static_cast<int>(cx) - 4; x < static_cast<int>(cx) + 5; ++x) {
+        // Coverage of [cx − 2, cx + 2] with 1 px ramps at the sides.
+        const double c = std::clamp(3.0 - std::abs(x + 0.5 - cx), 0.0, 1.0);
+        r[x] = static_cast<float>(r[x] + c * (40.0 - r[x] + t[x - static_cast<int>(cx) + 4]));
+      }
+    }
+    box.copyTo(f(cv::Rect(box_x(i), 0, box.cols, box.rows)));
+  };
+  FlowMask::Params unsliced;
+  unsliced.change.rigid_slice_test = false;
+  // The stream below the box and its ring (y 64 on), over its sideways sweep; the box.
+  const cv::Rect below(x_rest - 12, 64, 24, 136), body(110, 0, 100, 48);
+  const RigidRun sliced = run_rigid(paint, below, false),
+                 whole = run_rigid(paint, below, false, unsliced);
+  const RigidRun box_run = run_rigid(paint, body, false);
+  EXPECT_GT(box_run.without, 27 * 100) << "the box's motion is visible to the change cue";
+  EXPECT_LT(box_run.with_rejection, box_run.without / 10) << "the box is rejected";
+  EXPECT_GT(sliced.without, 27 * 100) << "the stream's motion is visible to the change cue";
+  ::testing::Test::RecordProperty(
+      "stream_kept", std::to_string(sliced.with_rejection) + " of " +
+                         std::to_string(sliced.without) +
+                         ", whole group held: " + std::to_string(whole.with_rejection) + ", held " +
+                         std::to_string(whole.held) + " -> " + std::to_string(sliced.held));
+  EXPECT_GT(whole.held, 27L * 64)
+      << "holding the whole group takes the stream (else the test is weak)";
+  EXPECT_LT(sliced.held, whole.held / 4) << "the stream's blocks are not held";
+  EXPECT_GT(sliced.with_rejection, sliced.without * 3 / 4) << "the stream is kept";
+}
+
 TEST(FlowMask, RigidTestDoesNotSuppressAWhippingStream) {
   const int x0 = 160;
   const cv::Mat tex = whipping_stream_texture();
