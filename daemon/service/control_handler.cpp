@@ -112,32 +112,12 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
       case v1::Request::kGetStatus:
         state_.status(*reply.mutable_status());
         break;
-      case v1::Request::kGetLatestFlow: {
-        v1::LatestFlow* out = reply.mutable_latest_flow();
-        std::string bytes;
-        if (state_.latest_flow(bytes) && out->mutable_frame()->ParseFromString(bytes)) {
-          out->set_available(true);
-          // Without points the cloud says so: count is always the number of points in data
-          // (summary.n_points still tells how many there were), as with api.publish_points off.
-          if (!req.get_latest_flow().include_points()) {
-            out->mutable_frame()->mutable_points()->clear_data();
-            out->mutable_frame()->mutable_points()->set_count(0);
-          }
-        } else {
-          out->set_available(false);
-          out->clear_frame();
-        }
+      case v1::Request::kGetLatestFlow:
+        latest_flow(req.get_latest_flow(), reply);
         break;
-      }
-      case v1::Request::kSetRoi: {
-        Roi roi = roi_from_proto(req.set_roi(), "set_roi");
-        const uint64_t v = state_.set_roi(std::move(roi));
-        reply.mutable_set_roi()->set_roi_version(v);
-        logf(LogLevel::kInfo, "control: ROI version %llu (%d cones, %d boxes, %d exclusions)",
-             static_cast<unsigned long long>(v), req.set_roi().cones_size(),
-             req.set_roi().boxes_size(), req.set_roi().exclusions_size());
+      case v1::Request::kSetRoi:
+        set_roi(req.set_roi(), reply);
         break;
-      }
       case v1::Request::kClearRoi: {
         const uint64_t v = state_.clear_roi();
         reply.mutable_clear_roi()->set_roi_version(v);
@@ -145,17 +125,9 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
              static_cast<unsigned long long>(v));
         break;
       }
-      case v1::Request::kSetCameraPose: {
-        const v1::SetCameraPose& m = req.set_camera_pose();
-        if (m.t_ns() < 0)
-          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns",
-                             "must be >= 0 (0 = now)");
-        check_not_far_ahead(m.t_ns(), monotonic_now_ns(), "set_camera_pose.t_ns");
-        const cv::Matx44d T = pose_from_proto(m.t_world_camera(), "set_camera_pose.t_world_camera");
-        reply.mutable_set_camera_pose()->set_poses_held(
-            static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
+      case v1::Request::kSetCameraPose:
+        set_camera_pose(req.set_camera_pose(), reply);
         break;
-      }
       case v1::Request::kSetSourceContainer: {
         auto c = std::make_shared<const SourceContainerModel>(
             source_container_from_proto(req.set_source_container(), "set_source_container"));
@@ -169,17 +141,9 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
             state_.set_source_container(nullptr));
         log_line(LogLevel::kInfo, "control: source container cleared");
         break;
-      case v1::Request::kSetContainerPose: {
-        const v1::SetContainerPose& m = req.set_container_pose();
-        if (m.t_ns() < 0)
-          throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_container_pose.t_ns",
-                             "must be >= 0 (0 = now)");
-        const cv::Matx44d T =
-            pose_from_proto(m.t_world_container(), "set_container_pose.t_world_container");
-        reply.mutable_set_container_pose()->set_poses_held(
-            static_cast<uint32_t>(state_.add_container_pose(m.t_ns(), T)));
+      case v1::Request::kSetContainerPose:
+        set_container_pose(req.set_container_pose(), reply);
         break;
-      }
       case v1::Request::kGetConfig:
         get_config(reply);
         break;
@@ -197,74 +161,21 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
       case v1::Request::kStartRecording:
         start_recording(req.start_recording(), reply);
         break;
-      case v1::Request::kStopRecording: {
-        // Also collects a recording that stopped by itself (once).
-        const Recorder::Stats s = state_.recorder().stop();
-        if (s.dir.empty())
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording",
-                             "not recording");
-        v1::RecordingReply* out = reply.mutable_stop_recording();
-        out->set_recording(false);
-        out->set_dir(s.dir.string());
-        out->set_pairs_written(s.written);
-        out->set_pairs_dropped(s.dropped);
-        out->set_bytes(s.bytes);
-        out->set_stopped(s.stopped);
-        logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)",
-             printable(s.dir.string()).c_str(), static_cast<unsigned long long>(s.written),
-             static_cast<unsigned long long>(s.dropped));
-        if (!s.error.empty())
-          throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
+      case v1::Request::kStopRecording:
+        stop_recording(reply);
         break;
-      }
-      case v1::Request::kGetSnapshot: {
-        if (state_.paused.load())
-          throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot",
-                             "the daemon is paused");
-        v1::SnapshotReply* snap = reply.mutable_snapshot();
-        if (!state_.request_snapshot(*snap, state_.config().service.snapshot_timeout_s))
-          throw RequestError(Code::Error_Code_UNAVAILABLE, "get_snapshot",
-                             "no pair was processed within service.snapshot_timeout_s");
-        // With both pipelines the pouring stage delivered it: add the latest depth-flow result.
-        std::string df, objects, avoidance;
-        if (!snap->has_depth_flow() && state_.latest_depth_flow(df, objects, avoidance)) {
-          snap->mutable_depth_flow()->ParseFromString(df);
-          snap->mutable_objects()->ParseFromString(objects);
-        }
+      case v1::Request::kGetSnapshot:
+        get_snapshot(reply);
         break;
-      }
       case v1::Request::kFitOpening:
         fit_opening(req.fit_opening(), reply);
         break;
-      case v1::Request::kStreamOdometry: {
-        if (!runs_depth_flow(state_.config().service.pipeline))
-          throw RequestError(
-              Code::Error_Code_FAILED_PRECONDITION, "stream_odometry",
-              "the depth-flow pipeline is not running (service.pipeline is pouring)");
-        const std::vector<OdometryInput> samples = odometry_from_proto(
-            req.stream_odometry(), state_.odometry_last_t_ns(), monotonic_now_ns());
-        v1::OdometryReply* out = reply.mutable_stream_odometry();
-        out->set_accepted(static_cast<uint32_t>(samples.size()));
-        out->set_samples_total(state_.add_odometry(samples));
-        out->set_last_t_ns(samples.back().t_ns);
+      case v1::Request::kStreamOdometry:
+        stream_odometry(req.stream_odometry(), reply);
         break;
-      }
-      case v1::Request::kGetLatestDepthFlow: {
-        v1::LatestDepthFlow* out = reply.mutable_latest_depth_flow();
-        std::string df, objects, avoidance;
-        if (state_.latest_depth_flow(df, objects, avoidance) &&
-            out->mutable_depth_flow()->ParseFromString(df) &&
-            out->mutable_objects()->ParseFromString(objects) &&
-            out->mutable_avoidance()->ParseFromString(avoidance)) {
-          out->set_available(true);
-          if (!req.get_latest_depth_flow().include_grid())
-            out->mutable_depth_flow()->mutable_grid()->clear_data();
-        } else {
-          out->Clear();
-          out->set_available(false);
-        }
+      case v1::Request::kGetLatestDepthFlow:
+        latest_depth_flow(req.get_latest_depth_flow(), reply);
         break;
-      }
       case v1::Request::KIND_NOT_SET:
       default:
         throw RequestError(Code::Error_Code_UNKNOWN_REQUEST, "",
@@ -281,6 +192,112 @@ void ControlHandler::dispatch(const v1::Request& req, v1::Reply& reply) {
     set_error(reply, Code::Error_Code_INTERNAL, "", e.what());
     logf(LogLevel::kError, "control: request kind %d failed: %s", static_cast<int>(req.kind_case()),
          printable(e.what()).c_str());
+  }
+}
+
+void ControlHandler::latest_flow(const v1::GetLatestFlow& m, v1::Reply& reply) {
+  v1::LatestFlow* out = reply.mutable_latest_flow();
+  std::string bytes;
+  if (state_.latest_flow(bytes) && out->mutable_frame()->ParseFromString(bytes)) {
+    out->set_available(true);
+    // Without points the cloud says so: count is always the number of points in data
+    // (summary.n_points still tells how many there were), as with api.publish_points off.
+    if (!m.include_points()) {
+      out->mutable_frame()->mutable_points()->clear_data();
+      out->mutable_frame()->mutable_points()->set_count(0);
+    }
+  } else {
+    out->set_available(false);
+    out->clear_frame();
+  }
+}
+
+void ControlHandler::set_roi(const v1::SetRoi& m, v1::Reply& reply) {
+  Roi roi = roi_from_proto(m, "set_roi");
+  const uint64_t v = state_.set_roi(std::move(roi));
+  reply.mutable_set_roi()->set_roi_version(v);
+  logf(LogLevel::kInfo, "control: ROI version %llu (%d cones, %d boxes, %d exclusions)",
+       static_cast<unsigned long long>(v), m.cones_size(), m.boxes_size(), m.exclusions_size());
+}
+
+void ControlHandler::set_camera_pose(const v1::SetCameraPose& m, v1::Reply& reply) {
+  if (m.t_ns() < 0)
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_camera_pose.t_ns",
+                       "must be >= 0 (0 = now)");
+  check_not_far_ahead(m.t_ns(), monotonic_now_ns(), "set_camera_pose.t_ns");
+  const cv::Matx44d T = pose_from_proto(m.t_world_camera(), "set_camera_pose.t_world_camera");
+  reply.mutable_set_camera_pose()->set_poses_held(
+      static_cast<uint32_t>(state_.add_pose(m.t_ns(), T)));
+}
+
+void ControlHandler::set_container_pose(const v1::SetContainerPose& m, v1::Reply& reply) {
+  if (m.t_ns() < 0)
+    throw RequestError(Code::Error_Code_OUT_OF_RANGE, "set_container_pose.t_ns",
+                       "must be >= 0 (0 = now)");
+  const cv::Matx44d T =
+      pose_from_proto(m.t_world_container(), "set_container_pose.t_world_container");
+  reply.mutable_set_container_pose()->set_poses_held(
+      static_cast<uint32_t>(state_.add_container_pose(m.t_ns(), T)));
+}
+
+void ControlHandler::stop_recording(v1::Reply& reply) {
+  // Also collects a recording that stopped by itself (once).
+  const Recorder::Stats s = state_.recorder().stop();
+  if (s.dir.empty())
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stop_recording", "not recording");
+  v1::RecordingReply* out = reply.mutable_stop_recording();
+  out->set_recording(false);
+  out->set_dir(s.dir.string());
+  out->set_pairs_written(s.written);
+  out->set_pairs_dropped(s.dropped);
+  out->set_bytes(s.bytes);
+  out->set_stopped(s.stopped);
+  logf(LogLevel::kInfo, "control: recording stopped: %s, %llu pairs (%llu dropped)",
+       printable(s.dir.string()).c_str(), static_cast<unsigned long long>(s.written),
+       static_cast<unsigned long long>(s.dropped));
+  if (!s.error.empty()) throw RequestError(Code::Error_Code_INTERNAL, "stop_recording", s.error);
+}
+
+void ControlHandler::get_snapshot(v1::Reply& reply) {
+  if (state_.paused.load())
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "get_snapshot",
+                       "the daemon is paused");
+  v1::SnapshotReply* snap = reply.mutable_snapshot();
+  if (!state_.request_snapshot(*snap, state_.config().service.snapshot_timeout_s))
+    throw RequestError(Code::Error_Code_UNAVAILABLE, "get_snapshot",
+                       "no pair was processed within service.snapshot_timeout_s");
+  // With both pipelines the pouring stage delivered it: add the latest depth-flow result.
+  std::string df, objects, avoidance;
+  if (!snap->has_depth_flow() && state_.latest_depth_flow(df, objects, avoidance)) {
+    snap->mutable_depth_flow()->ParseFromString(df);
+    snap->mutable_objects()->ParseFromString(objects);
+  }
+}
+
+void ControlHandler::stream_odometry(const v1::StreamOdometry& m, v1::Reply& reply) {
+  if (!runs_depth_flow(state_.config().service.pipeline))
+    throw RequestError(Code::Error_Code_FAILED_PRECONDITION, "stream_odometry",
+                       "the depth-flow pipeline is not running (service.pipeline is pouring)");
+  const std::vector<OdometryInput> samples =
+      odometry_from_proto(m, state_.odometry_last_t_ns(), monotonic_now_ns());
+  v1::OdometryReply* out = reply.mutable_stream_odometry();
+  out->set_accepted(static_cast<uint32_t>(samples.size()));
+  out->set_samples_total(state_.add_odometry(samples));
+  out->set_last_t_ns(samples.back().t_ns);
+}
+
+void ControlHandler::latest_depth_flow(const v1::GetLatestDepthFlow& m, v1::Reply& reply) {
+  v1::LatestDepthFlow* out = reply.mutable_latest_depth_flow();
+  std::string df, objects, avoidance;
+  if (state_.latest_depth_flow(df, objects, avoidance) &&
+      out->mutable_depth_flow()->ParseFromString(df) &&
+      out->mutable_objects()->ParseFromString(objects) &&
+      out->mutable_avoidance()->ParseFromString(avoidance)) {
+    out->set_available(true);
+    if (!m.include_grid()) out->mutable_depth_flow()->mutable_grid()->clear_data();
+  } else {
+    out->Clear();
+    out->set_available(false);
   }
 }
 

@@ -31,6 +31,14 @@ class ControlHandler {
   void start_recording(const v1::StartRecording& m, v1::Reply& reply);
   void get_config(v1::Reply& reply);
   void fit_opening(const v1::FitOpening& m, v1::Reply& reply);  // the opening fit
+  void latest_flow(const v1::GetLatestFlow& m, v1::Reply& reply);
+  void set_roi(const v1::SetRoi& m, v1::Reply& reply);
+  void set_camera_pose(const v1::SetCameraPose& m, v1::Reply& reply);
+  void set_container_pose(const v1::SetContainerPose& m, v1::Reply& reply);
+  void stop_recording(v1::Reply& reply);
+  void get_snapshot(v1::Reply& reply);
+  void stream_odometry(const v1::StreamOdometry& m, v1::Reply& reply);
+  void latest_depth_flow(const v1::GetLatestDepthFlow& m, v1::Reply& reply);
 
   ServiceState& state_;
 };
