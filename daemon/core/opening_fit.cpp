@@ -37,6 +37,14 @@ inline bool lookup3(const cv::Mat& img, double x, double y, float out[3]) {
   return true;
 }
 
+/// Median of v (reordered).
+double median_of(std::vector<double>& v) {
+  if (v.empty()) return 0.0;
+  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
 }  // namespace
 
 OpeningShape OpeningShape::circle(double radius_m, int n_points) {
@@ -141,6 +149,46 @@ bool edge_along_x(const cv::Mat& gx, const cv::Point2d& p, int window, double th
 }
 }  // namespace
 
+int OpeningFitter::measure_depth(const double* xc) {
+  double scale, wall;
+  cv::Matx44d T;
+  pose_from_params(xc, T, scale, wall);
+  project_rings(*shape_, T, scale, wall);
+  // Each rim point's disparity, measured where the rim crosses the epipolar line (its image
+  // normal mostly horizontal): the same edge located in both images, sub-pixel.
+  depth_ratios_.clear();
+  rim_points_.clear();
+  const size_t n = ring_size_;
+  for (size_t k = 0; k < rim_px_[0].size(); ++k) {
+    const size_t next = (k / n) * n + (k % n + 1) % n;
+    const cv::Point2d dl = rim_px_[0][next] - rim_px_[0][k], dr = rim_px_[1][next] - rim_px_[1][k];
+    const double len = std::sqrt(dl.dot(dl));
+    if (!(len > 1e-9) || std::abs(dl.y / len) < params_.depth_min_normal_x) continue;
+    const int m = samples_per_segment_[0][k];
+    for (int j = 0; j < m; ++j) {
+      const double t = static_cast<double>(j) / m;
+      const cv::Point2d pl = rim_px_[0][k] + t * dl, pr = rim_px_[1][k] + t * dr;
+      double xl, xr, gl, gr;
+      if (!edge_along_x(gx_fine_[0], pl, params_.depth_window_px, params_.edge_threshold, xl, gl) ||
+          !edge_along_x(gx_fine_[1], pr, params_.depth_window_px, params_.edge_threshold, xr, gr))
+        continue;
+      // The same edge: same polarity and similar strength in both images.
+      if (gl * gr <= 0 || std::abs(gl) > 2 * std::abs(gr) || std::abs(gr) > 2 * std::abs(gl))
+        continue;
+      const double d_model = pl.x - pr.x, d = d_model + xl - xr;
+      if (d_model > 1 && d > 1) {
+        depth_ratios_.push_back(d_model / d - 1.0);  // Z'/Z - 1
+        // The rim point (3D) seen there by the left camera, at its measured depth.
+        const double xr_rect[3] = {(pl.x + xl - P_[0](0, 2)) / P_[0](0, 0),
+                                   (pl.y - P_[0](1, 2)) / P_[0](1, 1), 1.0};
+        const double z = (P_[0](0, 3) - P_[1](0, 3)) / d;  // f * baseline / disparity
+        rim_points_.push_back(cv::Vec3d(xr_rect[0] * z, xr_rect[1] * z, z));
+      }
+    }
+  }
+  return static_cast<int>(depth_ratios_.size());
+}
+
 void OpeningFitter::refine_depth(double* x) {
   if (gx_fine_[0].empty()) return;
   for (int it = 0; it < params_.depth_iterations; ++it) {
@@ -148,41 +196,7 @@ void OpeningFitter::refine_depth(double* x) {
     clamp_to_bounds(x, xc, penalty);
     cv::Matx44d T;
     pose_from_params(xc, T, scale, wall);
-    project_rings(*shape_, T, scale, wall);
-    // Each rim point's disparity, measured where the rim crosses the epipolar line (its image
-    // normal mostly horizontal): the same edge located in both images, sub-pixel.
-    depth_ratios_.clear();
-    rim_points_.clear();
-    const size_t n = ring_size_;
-    for (size_t k = 0; k < rim_px_[0].size(); ++k) {
-      const size_t next = (k / n) * n + (k % n + 1) % n;
-      const cv::Point2d dl = rim_px_[0][next] - rim_px_[0][k],
-                        dr = rim_px_[1][next] - rim_px_[1][k];
-      const double len = std::sqrt(dl.dot(dl));
-      if (!(len > 1e-9) || std::abs(dl.y / len) < params_.depth_min_normal_x) continue;
-      const int m = samples_per_segment_[0][k];
-      for (int j = 0; j < m; ++j) {
-        const double t = static_cast<double>(j) / m;
-        const cv::Point2d pl = rim_px_[0][k] + t * dl, pr = rim_px_[1][k] + t * dr;
-        double xl, xr, gl, gr;
-        if (!edge_along_x(gx_fine_[0], pl, params_.depth_window_px, params_.edge_threshold, xl,
-                          gl) ||
-            !edge_along_x(gx_fine_[1], pr, params_.depth_window_px, params_.edge_threshold, xr, gr))
-          continue;
-        // The same edge: same polarity and similar strength in both images.
-        if (gl * gr <= 0 || std::abs(gl) > 2 * std::abs(gr) || std::abs(gr) > 2 * std::abs(gl))
-          continue;
-        const double d_model = pl.x - pr.x, d = d_model + xl - xr;
-        if (d_model > 1 && d > 1) {
-          depth_ratios_.push_back(d_model / d - 1.0);  // Z'/Z - 1
-          // The rim point (3D) seen there by the left camera, at its measured depth.
-          const double xr_rect[3] = {(pl.x + xl - P_[0](0, 2)) / P_[0](0, 0),
-                                     (pl.y - P_[0](1, 2)) / P_[0](1, 1), 1.0};
-          const double z = (P_[0](0, 3) - P_[1](0, 3)) / d;  // f * baseline / disparity
-          rim_points_.push_back(cv::Vec3d(xr_rect[0] * z, xr_rect[1] * z, z));
-        }
-      }
-    }
+    measure_depth(xc);
     if (depth_ratios_.size() < 8) return;
     sorted_ratios_ = depth_ratios_;
     auto mid = sorted_ratios_.begin() + static_cast<std::ptrdiff_t>(sorted_ratios_.size() / 2);
@@ -745,6 +759,17 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
   }
   out.evaluations = evaluations_;
   out.at_bound = at_bound(xc);
+  // How well the stereo points fix the rim's depth at the reported pose: the standard error
+  // of their median depth, from their own scatter (opening_fit.md, "Trust").
+  if (!gx_fine_[0].empty() && measure_depth(xc) >= 8) {
+    out.depth_points = static_cast<int>(depth_ratios_.size());
+    sorted_ratios_ = depth_ratios_;
+    const double med = median_of(sorted_ratios_);
+    for (double& r : sorted_ratios_) r = std::abs(r - med);
+    const double sigma = 1.4826 * median_of(sorted_ratios_) *
+                         cv::norm(out.centre_m - camera_centre_w_);  // per point, m
+    out.depth_error_m = 1.2533 * sigma / std::sqrt(static_cast<double>(out.depth_points));
+  }
 
   char buf[240];
   if (out.matched_left < params_.min_matched || out.matched_right < params_.min_matched) {
@@ -762,6 +787,12 @@ OpeningFit OpeningFitter::fit(const OpeningShape& shape, const cv::Matx44d& T_wo
     std::snprintf(buf, sizeof buf,
                   "ambiguous: only %.0f%% of the rim is on edges in both images, need %.0f%%",
                   100 * out.stereo_support, 100 * params_.min_stereo_support);
+    out.reason = buf;
+  } else if (params_.max_depth_error_m > 0 && out.depth_error_m > params_.max_depth_error_m) {
+    std::snprintf(buf, sizeof buf,
+                  "ambiguous depth: the rim's %d stereo points fix its depth to +-%.1f mm, need "
+                  "%.1f mm (two edges at different depths?)",
+                  out.depth_points, 1000 * out.depth_error_m, 1000 * params_.max_depth_error_m);
     out.reason = buf;
   } else if (out.margin < params_.min_margin) {
     std::snprintf(buf, sizeof buf,

@@ -75,6 +75,10 @@ struct OpeningFit {
   /// of a pair's centre (axis) from the reported one. One pair: 1, 0, 0.
   int pairs = 1;
   double spread_centre_m = 0, spread_axis_deg = 0;
+  /// The rim's stereo depth at the reported pose: the rim points whose disparity was measured,
+  /// and the standard error of their median depth from their scatter (m; 0: not measured).
+  int depth_points = 0;
+  double depth_error_m = 0;
 };
 
 /// Where a point (typically the average flow position) lies relative to a fitted opening.
@@ -164,6 +168,10 @@ class OpeningFitter {
     /// both images.
     double min_margin = 0.08;
     double min_stereo_support = 0.5;
+    /// ... or when the standard error of the rim's stereo depth (from its points' scatter)
+    /// exceeds this (m; 0 disables): half the 2 mm the planner needs. Two edges at different
+    /// depths (a rim border and the liquid line) scatter the points (opening_fit.md).
+    double max_depth_error_m = 0.001;
     /// Weight of the rim's near side (where its outward direction faces the camera: its
     /// borders lie over the cup's own outer wall and over the inside seen past the rim, next
     /// to edges of other heights) in the score and the second-border scan, relative to 1
@@ -267,6 +275,9 @@ class OpeningFitter {
   double mode_quality(const Mode& m, bool fine);
   /// Corrects the depth of parameters x by the rim's measured disparity (refine_depth).
   void refine_depth(double* x);
+  /// Measures the rim's disparity at clamped parameters xc: fills depth_ratios_ (Z'/Z - 1),
+  /// and rim_points_; returns the number of points.
+  int measure_depth(const double* xc);
   /// After a one-edge fit at x: the size of the rim's other border (a second peak of the
   /// ring score within the bounds' wall range); outer scale and wall. False when none.
   bool find_second_border(const double* x, double& outer_scale, double& wall_m);
