@@ -1,23 +1,30 @@
 // The chaos soak (STEREOFLOW_EXTENDED=1, `scripts/test.sh --extended`; skipped otherwise): the
-// real stereoflowd for 10 minutes (STEREOFLOW_CHAOS_SECONDS to change it) while four clients
-// send random valid and invalid requests as fast as they are answered, a subscriber connects
-// and never reads, and the configuration is reloaded every 30 s, alternately from a good and a
-// broken file. It asserts that the daemon never dies and exits cleanly, answers every request
-// (valid ones without an error, invalid ones with one), keeps its memory flat (malloc's bytes in
-// use and held, Status.heap_*_kb, from a tenth of the run to its end; RSS is printed:
-// docs/testing.md says why it is not the measure) and holds its publish rate (every 30 s window
-// at least 80 % of the median window, as a healthy subscriber counts them).
+// real stereoflowd for 10 minutes (STEREOFLOW_CHAOS_SECONDS to change it) while a subscriber
+// connects and never reads, and in every 30 s cycle four clients rest for 10 s and then send
+// random valid and invalid requests as fast as they are answered for 20 s, the configuration
+// reloaded at the start of each attack, alternately from a good and a broken file. It asserts
+// that the daemon never dies and exits cleanly, answers every request (valid ones without an
+// error, invalid ones with one), keeps its memory flat (malloc's bytes in use and held,
+// Status.heap_*_kb, from a tenth of the run to its end; RSS is printed: docs/testing.md says why
+// it is not the measure) and holds its publish rate: the updates a healthy subscriber receives
+// per frame the left camera delivered, during each attack at least 80 % of that share in the
+// quiet 10 s before and after it (the lower of the two). Per camera frame, because the machine
+// running the soak decides how many frames the synthetic cameras render (and the clients share
+// its cores); against the quiet phases, because a loaded machine makes the pipeline drop some
+// of them whether or not it is attacked.
 #include <signal.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <limits>
+#include <mutex>
 #include <random>
 #include <string>
 #include <thread>
@@ -47,6 +54,10 @@ double soak_seconds() {
   const char* s = std::getenv("STEREOFLOW_CHAOS_SECONDS");
   return s ? std::max(30.0, std::atof(s)) : 600.0;
 }
+
+// Each cycle: the hostile clients rest, then attack (the reload comes as the attack starts).
+constexpr double kCycleS = 30, kQuietS = 10;
+bool quiet_at(double t) { return std::fmod(t, kCycleS) < kQuietS; }
 
 /// One random request and whether it is valid (the daemon must answer it without an error).
 struct RandomRequest {
@@ -144,7 +155,17 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       if (sub.next(topic, payload, 200ms) && topic == "flow") received.fetch_add(1);
     }
   });
-  // Four hostile clients.
+  // Four hostile clients, attacking while `attack` is set.
+  std::mutex attack_mu;
+  std::condition_variable attack_cv;
+  bool attack = false;
+  const auto set_attack = [&](bool on) {
+    {
+      std::lock_guard lock(attack_mu);
+      attack = on;
+    }
+    attack_cv.notify_all();
+  };
   std::atomic<uint64_t> requests{0}, unanswered{0}, wrong{0};
   std::vector<std::thread> clients;
   for (int c = 0; c < 4; ++c) {
@@ -156,7 +177,12 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       raw.set(zmq::sockopt::linger, 0);
       raw.set(zmq::sockopt::rcvtimeo, 5000);
       raw.connect(d.control_endpoint());
-      while (!done.load()) {
+      while (true) {
+        {
+          std::unique_lock lock(attack_mu);
+          attack_cv.wait(lock, [&] { return attack || done.load(); });
+        }
+        if (done.load()) break;
         const RandomRequest rr = random_request(rng);
         requests.fetch_add(1);
         v1::Reply reply;
@@ -181,7 +207,7 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
     });
   }
 
-  // The main thread: liveness, reloads every 30 s, RSS and the publish rate per window.
+  // The main thread: liveness, the phases and reloads, memory and the publish rate per phase.
   const auto t0 = std::chrono::steady_clock::now();
   const auto elapsed = [&] {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -191,12 +217,16 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
   // The smallest heap in use over the second tenth of the run and over its last tenth: the
   // messages queued for a subscriber that lags for a moment come and go, a leak stays.
   int64_t in_use_early = INT64_MAX, in_use_late = INT64_MAX;
-  std::vector<double> window_rates;
-  uint64_t window_start_count = received.load();
-  double window_start_s = 0;
+  // Updates/s of each quiet phase and of each attack, and the updates received per left camera
+  // frame; attack k lies between quiet k and k + 1.
+  std::vector<double> quiet_rates, attack_rates, quiet_shares, attack_shares;
+  uint64_t left_frames = 0, phase_start_frames = 0;
+  uint64_t phase_start_count = received.load();
+  double phase_start_s = 0;
+  bool quiet = true;
   int reloads = 0;
   bool alive = true;
-  while (elapsed() < seconds) {
+  while (true) {
     std::this_thread::sleep_for(1s);  // the soak's pace (what it waits for is its own length)
     if (!(alive = d.alive())) break;
     const double t = elapsed();
@@ -213,13 +243,26 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       held_last = held;
       if (t >= seconds / 10 && t < seconds / 5) in_use_early = std::min(in_use_early, in_use);
       if (t >= seconds * 0.9) in_use_late = std::min(in_use_late, in_use);
+      for (const v1::CameraStatus& c : r.status().cameras())
+        if (c.side() == "left") left_frames = c.frames();
     }
-    if (t - window_start_s >= 30) {
+    if (quiet_at(t) != quiet) {
       const uint64_t n = received.load();
-      window_rates.push_back(static_cast<double>(n - window_start_count) / (t - window_start_s));
-      window_start_count = n;
-      window_start_s = t;
-      // The reload: good and broken files in turn; the daemon says which it got.
+      (quiet ? quiet_rates : attack_rates)
+          .push_back(static_cast<double>(n - phase_start_count) / (t - phase_start_s));
+      (quiet ? quiet_shares : attack_shares)
+          .push_back(static_cast<double>(n - phase_start_count) /
+                     static_cast<double>(std::max<uint64_t>(left_frames - phase_start_frames, 1)));
+      phase_start_frames = left_frames;
+      phase_start_count = n;
+      phase_start_s = t;
+      // The end: the run's length has passed and the last attack has its quiet phase after it.
+      if (quiet && t >= seconds) break;
+      quiet = !quiet;
+      set_attack(!quiet);
+      if (quiet) continue;
+      // The attack starts with a reload: good and broken files in turn; the daemon says which
+      // it got.
       const bool broken = reloads % 2 == 1;
       std::ofstream(d.config_path()) << good << (broken ? "service: [unclosed\n" : "");
       d.signal(SIGHUP);
@@ -230,15 +273,22 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
     }
   }
   done = true;
+  set_attack(false);
   for (auto& c : clients) c.join();
   counter.join();
   ASSERT_TRUE(alive) << "the daemon died after " << elapsed() << " s:\n" << d.log();
   const v1::Status end = d.status();
 
-  std::vector<double> sorted = window_rates;
-  std::sort(sorted.begin(), sorted.end());
-  const double median = sorted.empty() ? 0 : sorted[sorted.size() / 2];
-  const double worst = sorted.empty() ? 0 : sorted.front();
+  // Each attack against the lower of its two quiet neighbours.
+  double worst_ratio = std::numeric_limits<double>::infinity();
+  size_t worst_attack = 0;
+  for (size_t k = 0; k < attack_shares.size() && k + 1 < quiet_shares.size(); ++k) {
+    const double ratio = attack_shares[k] / std::min(quiet_shares[k], quiet_shares[k + 1]);
+    if (ratio < worst_ratio) {
+      worst_ratio = ratio;
+      worst_attack = k;
+    }
+  }
   const int64_t growth = rss_last - rss_tenth;
   std::printf(
       "chaos soak: %.0f s, %llu requests (%llu unanswered, %llu wrong), %d reloads, %llu updates "
@@ -247,8 +297,18 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       static_cast<unsigned long long>(unanswered.load()),
       static_cast<unsigned long long>(wrong.load()), reloads,
       static_cast<unsigned long long>(received.load()));
-  std::printf("  publish rate per 30 s window: median %.2f, worst %.2f updates/s (%zu windows)\n",
-              median, worst, window_rates.size());
+  std::printf("  publish rate (updates/s), quiet | attack:");
+  for (size_t k = 0; k < quiet_rates.size(); ++k) {
+    std::printf(" %.1f", quiet_rates[k]);
+    if (k < attack_rates.size()) std::printf(" | %.1f |", attack_rates[k]);
+  }
+  std::printf("\n  updates per left camera frame, quiet | attack:");
+  for (size_t k = 0; k < quiet_shares.size(); ++k) {
+    std::printf(" %.3f", quiet_shares[k]);
+    if (k < attack_shares.size()) std::printf(" | %.3f |", attack_shares[k]);
+  }
+  std::printf("\n  worst attack %zu: %.3f of the lower quiet neighbour's share (%zu attacks)\n",
+              worst_attack, worst_ratio, attack_shares.size());
   std::printf(
       "  daemon: %llu pairs, publish drops %llu, control requests %llu (errors %llu), cpu %.1f "
       "%%\n",
@@ -268,9 +328,11 @@ TEST(ChaosSoak, TenMinutesOfHostileClientsAStalledSubscriberAndReloads) {
       static_cast<long long>(held_last), static_cast<long long>(held_last - held_tenth));
   EXPECT_EQ(unanswered.load(), 0u);
   EXPECT_EQ(wrong.load(), 0u);
-  EXPECT_GE(window_rates.size(), 1u);
-  EXPECT_GE(worst, 0.8 * median) << "the publish rate fell";
-  EXPECT_GT(median, 0);
+  ASSERT_GE(attack_rates.size(), 1u);
+  ASSERT_EQ(quiet_rates.size(), attack_rates.size() + 1);
+  EXPECT_GE(worst_ratio, 0.8) << "the publish rate fell during attack " << worst_attack;
+  EXPECT_GT(left_frames, 0u);
+  for (double q : quiet_rates) EXPECT_GT(q, 0);
   // No leak: what malloc has handed out does not grow, and it takes no more memory from the
   // kernel (2 MB or 2 %, the bar RSS had). RSS is not asserted: it grows in steps while both
   // stay put, as malloc touches pages it already holds (docs/benchmarks.md, "The chaos soak").
