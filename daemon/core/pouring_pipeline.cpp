@@ -194,14 +194,20 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
   roi_filter_points(roi_, out.points);
   container_.filter_points(roi_.T_world_container, out.points);
   summarizer_.process(out.points, out.matches, *rect_, out.summary);
-  // The stream leaves the source container at its spout, when the planner gave the container.
+  // The stream leaves the source container at its spout, when the planner gave the container;
+  // otherwise on the axis of the planner's cone from the spout, when it sent one.
+  RoiCone spout_cone;
   if (container_.active()) {
     const cv::Vec3d& s = container_.container().spout;
     const cv::Vec4d w = roi_.T_world_container * cv::Vec4d(s[0], s[1], s[2], 1.0);
     stream_model_.set_exit_point({w[0], w[1], w[2]});
+  } else if (roi_spout_cone(roi_, spout_cone)) {
+    stream_model_.set_exit_line(spout_cone.apex, spout_cone.axis);
   } else {
     stream_model_.clear_exit_point();
   }
+  stream_model_.set_viewpoint({T_world_camera(0, 3), T_world_camera(1, 3), T_world_camera(2, 3)},
+                              rect_->baseline_m());
   stream_model_.update(out.points, left.t_ns, out.dynamics.fit);
   stream_speed_.process(out.dynamics.fit, left.gray, left.t_ns, T_world_camera, out.summary.width_m,
                         out.dynamics);

@@ -108,6 +108,18 @@ RoiCone roi_cone_to_world(const RoiCone& c, const cv::Matx44d& T) {
   return w;
 }
 
+bool roi_spout_cone(const Roi& roi, RoiCone& cone_world) {
+  const RoiCone* found = nullptr;
+  for (const RoiCone& c : roi.cones) {
+    if (c.apply != RoiApply::kBoth) continue;
+    if (found) return false;
+    found = &c;
+  }
+  if (!found) return false;
+  cone_world = roi_cone_to_world(*found, roi.frame_to_world(found->frame));
+  return true;
+}
+
 bool roi_contains(const Roi& roi, const cv::Vec3d& p_world, RoiApply stage) {
   return contains(roi, stage, has_volume(roi, stage), nullptr, rigid_inverse(roi.T_world_container),
                   p_world);

@@ -66,6 +66,11 @@ struct Roi {
 /// The cone with apex and axis moved by T (its frame to the world).
 RoiCone roi_cone_to_world(const RoiCone& c, const cv::Matx44d& T);
 
+/// The cone a planner sends from the spout along the stream: the ROI's only cone that acts on
+/// both the images and the points, in the world (the spout lies on its axis, at or below its
+/// apex). False when there is none or more than one.
+bool roi_spout_cone(const Roi& roi, RoiCone& cone_world);
+
 /// True when a volume whose apply is `volume` acts at `stage` (kImage: the image-plane mask,
 /// kPoints: the 3D filter, kBoth: any stage, i.e. every volume).
 inline bool roi_acts_on(RoiApply volume, RoiApply stage) {

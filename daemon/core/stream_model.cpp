@@ -64,11 +64,41 @@ struct Curve {
     const double dd = d(p), ee = e(p), r = p[2] - z(dd), s = slope(dd);
     return ee * ee + r * r / (1 + s * s);
   }
+  // The same with the offset's component along the viewing ray u shrunk: |o|^2 - q (o.u)^2,
+  // q = 1 - (lateral / range error)^2 (0: isotropic). See range_shrink().
+  double dist2(const cv::Vec3d& p, const cv::Vec3d& u, double q) const {
+    const double dd = d(p), ee = e(p), r = p[2] - z(dd), s = slope(dd);
+    const double k = 1 / std::sqrt(1 + s * s), n = r * k;
+    // o = ee * (-hy, hx, 0) + n * (-s hx, -s hy, 1) k
+    const double ou = ee * (-hy * u[0] + hx * u[1]) + n * k * (-s * (hx * u[0] + hy * u[1]) + u[2]);
+    return ee * ee + n * n - q * ou * ou;
+  }
 };
 
 double tukey(double dist2, double c2) {
   const double u = dist2 / c2;
   return u < 1 ? (1 - u) * (1 - u) : 0.0;
+}
+
+// Where the line A + t a (t >= 0) first meets the curve in the curve's (d, z) plane, at or
+// below A: c2 d(t)^2 + c1 d(t) + c0 - z(t) = 0 with d(t) = dA + ah t, z(t) = Az + az t. An A on
+// or below the curve is the meeting point itself (t = 0). False when the line passes above.
+bool line_meets_curve(const Curve& c, const cv::Vec3d& A, const cv::Vec3d& a, double& t) {
+  const double dA = c.d(A), ah = c.hx * a[0] + c.hy * a[1];
+  const double qa = c.c2 * ah * ah, qb = 2 * c.c2 * dA * ah + c.c1 * ah - a[2], qc = c.z(dA) - A[2];
+  t = 0;
+  if (qc >= 0) return true;
+  if (std::abs(qa) > 1e-12) {
+    const double disc = qb * qb - 4 * qa * qc;
+    if (disc < 0) return false;
+    const double r1 = (-qb - std::sqrt(disc)) / (2 * qa), r2 = (-qb + std::sqrt(disc)) / (2 * qa);
+    t = std::min(r1, r2) >= 0 ? std::min(r1, r2) : std::max(r1, r2);
+  } else if (std::abs(qb) > 1e-12) {
+    t = -qc / qb;
+  } else {
+    return false;
+  }
+  return t >= 0;
 }
 
 }  // namespace
@@ -126,6 +156,8 @@ void StreamModel::set_params(const Params& p) {
   const size_t n = static_cast<size_t>(slots) * static_cast<size_t>(points_per_update());
   pts_.reserve(n);
   w_.resize(n);
+  ray_.resize(n);
+  shrink_.resize(n);
   tmp_.resize(n);
   d2_.resize(n);
   subset_.resize(static_cast<size_t>(params_.ransac_points));
@@ -205,6 +237,15 @@ void StreamModel::update(const std::vector<cv::Point3f>& points, int64_t t_ns, S
     if (slots_[k].empty() || t_ns - slot_t_[k] > max_age_ns) continue;
     for (const cv::Point3f& p : slots_[k]) pts_.emplace_back(p.x, p.y, p.z);
   }
+  // Each point's viewing ray and how much less its range is known than its position across
+  // the ray: stereo's range error over its lateral one is about range / baseline.
+  for (size_t i = 0; i < pts_.size(); ++i) {
+    const cv::Vec3d r = pts_[i] - view_;
+    const double len2 = r.dot(r);
+    const bool aniso = has_view_ && len2 > baseline_ * baseline_;
+    ray_[i] = aniso ? r / std::sqrt(len2) : cv::Vec3d(0, 0, 0);
+    shrink_[i] = aniso ? 1 - baseline_ * baseline_ / len2 : 0.0;
+  }
   fit(out);
 }
 
@@ -231,6 +272,8 @@ void StreamModel::fit(StreamFit& out) {
   auto sub = [&](int k) -> const cv::Vec3d& {
     return pts_[static_cast<size_t>(subset_[static_cast<size_t>(k)])];
   };
+  auto ray = [&](int i) -> const cv::Vec3d& { return ray_[static_cast<size_t>(i)]; };
+  auto shrink = [&](int i) { return shrink_[static_cast<size_t>(i)]; };
   // The vertical line through the median xy.
   for (int k = 0; k < m; ++k) tmp_[static_cast<size_t>(k)] = sub(k)[0];
   const double mx = quantile(tmp_, m, 0.5);
@@ -238,8 +281,9 @@ void StreamModel::fit(StreamFit& out) {
   const double my = quantile(tmp_, m, 0.5);
   double cost_vertical = 0;
   for (int k = 0; k < m; ++k) {
-    const double dx = sub(k)[0] - mx, dy = sub(k)[1] - my;
-    cost_vertical += std::min(dx * dx + dy * dy, tau2);
+    const int i = subset_[static_cast<size_t>(k)];
+    const double dx = sub(k)[0] - mx, dy = sub(k)[1] - my, du = dx * ray(i)[0] + dy * ray(i)[1];
+    cost_vertical += std::min(dx * dx + dy * dy - shrink(i) * du * du, tau2);
   }
   Curve best;
   double cost_best = INFINITY;
@@ -264,7 +308,10 @@ void StreamModel::fit(StreamFit& out) {
     h.c0 = a[2];
     if (!(h.c2 < 0)) continue;
     double cost = 0;
-    for (int k = 0; k < m && cost < cost_best; ++k) cost += std::min(h.dist2(sub(k)), tau2);
+    for (int k = 0; k < m && cost < cost_best; ++k) {
+      const int i = subset_[static_cast<size_t>(k)];
+      cost += std::min(h.dist2(sub(k), ray(i), shrink(i)), tau2);
+    }
     if (cost < cost_best) {
       cost_best = cost;
       best = h;
@@ -286,12 +333,12 @@ void StreamModel::fit(StreamFit& out) {
     // d2_ holds each point's squared distance to cv_, so that a pass computes it once: the
     // weights and moments read it, the step's acceptance test writes the new curve's.
     for (int i = 0; i < n; ++i)
-      d2_[static_cast<size_t>(i)] = cv_.dist2(pts_[static_cast<size_t>(i)]);
+      d2_[static_cast<size_t>(i)] = cv_.dist2(pts_[static_cast<size_t>(i)], ray(i), shrink(i));
     const int iterations = params_.refine_iterations + params_.odr_iterations;
     for (int iter = 0; iter < iterations && ballistic; ++iter) {
       const bool odr = iter >= params_.refine_iterations;
       // Weights, the robust cost and the weighted moments of (x, y) about the current origin.
-      double sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, cost_old = 0;
+      double sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, cost_old = 0, swl = 0;
       sw = 0;
       for (int i = 0; i < n; ++i) {
         const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
@@ -300,27 +347,39 @@ void StreamModel::fit(StreamFit& out) {
         w_[static_cast<size_t>(i)] = w;
         cost_old += std::min(q, c_tukey2);
         sw += w;
-        sx += w * dx;
-        sy += w * dy;
-        sxx += w * dx * dx;
-        sxy += w * dx * dy;
-        syy += w * dy * dy;
+        // The line's offset across the stream is known to the point's across-ray precision.
+        const double a = -cv_.hy * ray(i)[0] + cv_.hx * ray(i)[1], wl = w * (1 - shrink(i) * a * a);
+        sx += wl * dx;
+        sy += wl * dy;
+        sxx += wl * dx * dx;
+        sxy += wl * dx * dy;
+        syy += wl * dy * dy;
+        swl += wl;
       }
       if (sw < 3) {
         ballistic = false;
         break;
       }
-      // A known exit point joins as one heavy point (a soft constraint through the spout).
-      const double ws = has_exit_ ? params_.exit_point_weight * sw : 0.0;
-      if (has_exit_) {
-        const double ex = exit_[0] - cv_.ox, ey = exit_[1] - cv_.oy;
+      // A known exit point joins as one heavy point (a soft constraint through the spout); a
+      // line the spout lies on, as its point where the current curve meets it (the line's
+      // position across the stream anchors the curve's vertical plane).
+      cv::Vec3d pull_at = exit_;
+      bool pull = has_exit_;
+      double t_line = 0;
+      if (has_line_ && line_meets_curve(cv_, line_apex_, line_axis_, t_line)) {
+        pull_at = line_apex_ + t_line * line_axis_;
+        pull = true;
+      }
+      const double ws = pull ? params_.exit_point_weight * swl : 0.0;
+      if (pull) {
+        const double ex = pull_at[0] - cv_.ox, ey = pull_at[1] - cv_.oy;
         sx += ws * ex;
         sy += ws * ey;
         sxx += ws * ex * ex;
         sxy += ws * ex * ey;
         syy += ws * ey * ey;
       }
-      const double W = sw + ws, mx_ = sx / W, my_ = sy / W;
+      const double W = swl + ws, mx_ = sx / W, my_ = sy / W;
       const double ox = cv_.ox + mx_, oy = cv_.oy + my_;
       sxx -= W * mx_ * mx_;
       sxy -= W * mx_ * my_;
@@ -361,16 +420,19 @@ void StreamModel::fit(StreamFit& out) {
         const double s = odr ? nc.slope(df) : cv_.slope(cv_.d(p)), nz2 = 1 / (1 + s * s);
         const double y = odr ? nc.z(df) + (zi - nc.z(df)) - s * (di - df) : zi;
         const cv::Vec3d a(1, df, df * df);
-        const double wp = w * nz2;
+        // The residual along the curve's normal is known to the point's precision along it.
+        const cv::Vec3d& u = ray(i);
+        const double b = (-s * (nc.hx * u[0] + nc.hy * u[1]) + u[2]) * std::sqrt(nz2);
+        const double wp = w * nz2 * (1 - shrink(i) * b * b);
         N += wp * a * a.t();
         rhs += wp * y * a;
         swp += wp;
       }
-      if (has_exit_) {
-        const double dd = nc.d(exit_), wp = params_.exit_point_weight * swp;
+      if (pull) {
+        const double dd = nc.d(pull_at), wp = params_.exit_point_weight * swp;
         const cv::Vec3d a(1, dd, dd * dd);
         N += wp * a * a.t();
-        rhs += wp * exit_[2] * a;
+        rhs += wp * pull_at[2] * a;
       }
       cv::Vec3d c;
       const bool solved = cv::solve(N, rhs, c, cv::DECOMP_CHOLESKY) && c[2] < 0;
@@ -384,7 +446,7 @@ void StreamModel::fit(StreamFit& out) {
       nc.c2 = c[2];
       double cost_new = 0;
       for (int i = 0; i < n; ++i) {
-        const double q = nc.dist2(pts_[static_cast<size_t>(i)]);
+        const double q = nc.dist2(pts_[static_cast<size_t>(i)], ray(i), shrink(i));
         d2_[static_cast<size_t>(i)] = q;
         cost_new += std::min(q, c_tukey2);
       }
@@ -404,9 +466,11 @@ void StreamModel::fit(StreamFit& out) {
     for (int i = 0; i < n; ++i) {
       const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
       const double dd = cv_.d(p), ee = cv_.e(p), r = p[2] - cv_.z(dd), s = cv_.slope(dd);
-      const double q = ee * ee + r * r / (1 + s * s);
+      const double q = cv_.dist2(p, ray(i), shrink(i));
       d2_[static_cast<size_t>(i)] = q;  // unchanged by the flip of the direction below
-      const double w = tukey(q, c_tukey2), wp = w / (1 + s * s);
+      const cv::Vec3d& u = ray(i);
+      const double b = (-s * (cv_.hx * u[0] + cv_.hy * u[1]) + u[2]) / std::sqrt(1 + s * s);
+      const double w = tukey(q, c_tukey2), wp = w / (1 + s * s) * (1 - shrink(i) * b * b);
       sw += w;
       swdd += w * dd * dd;
       var_e += w * ee * ee;
@@ -490,8 +554,15 @@ void StreamModel::fit(StreamFit& out) {
     // point of the falling side. A known exit point (the spout) replaces it.
     const double d_apex = -cv_.c1 / (2 * cv_.c2), z_apex = cv_.z(d_apex);
     double d_e = d_apex;
-    if (has_exit_) {
-      d_e = cv_.hx * (exit_[0] - cv_.ox) + cv_.hy * (exit_[1] - cv_.oy);
+    bool spout_known = has_exit_;
+    cv::Vec3d spout = exit_;
+    double t_line = 0;
+    if (has_line_ && line_meets_curve(cv_, line_apex_, line_axis_, t_line)) {
+      spout = line_apex_ + t_line * line_axis_;
+      spout_known = true;
+    }
+    if (spout_known) {
+      d_e = cv_.hx * (spout[0] - cv_.ox) + cv_.hy * (spout[1] - cv_.oy);
       out.exit_from_spout = true;
     } else if (z_apex - z_top > params_.apex_tolerance_m) {
       d_e = d_apex + std::sqrt((z_apex - z_top) / -cv_.c2);
@@ -505,7 +576,7 @@ void StreamModel::fit(StreamFit& out) {
     // horizontal motion is added to the velocity of the parcel leaving now.
     // A known spout is tracked itself (the container's pose is exact; the stream's points lag
     // behind a moving container by the flow detection's temporal support).
-    out.exit_motion_known = track_exit(has_exit_ ? exit_ : out.exit_point, out.exit_motion);
+    out.exit_motion_known = track_exit(spout_known ? spout : out.exit_point, out.exit_motion);
     out.exit_velocity = out.velocity_at(d_e) + out.exit_motion;
     out.exit_speed_mps = cv::norm(out.exit_velocity);
     if (!have_plane) return;
@@ -527,18 +598,18 @@ void StreamModel::fit(StreamFit& out) {
     out.landing_speed_mps = cv::norm(out.velocity_at(dl) + out.exit_motion);
     out.fall_time_s = (dl - d_e) / vh;
     out.landing_point = out.crossing_point + out.fall_time_s * out.exit_motion;
-    if (has_exit_) {
+    if (spout_known) {
       // From the spout itself with the parcel's velocity: the plane crossing of
       // S + v tau - g tau^2 / 2 z.
       const double a = -0.5 * g * nn[2], b = nn.dot(out.exit_velocity),
-                   cc = nn.dot(exit_) - k_plane;
+                   cc = nn.dot(spout) - k_plane;
       const double disc_s = b * b - 4 * a * cc;
       if (cc > 0 && disc_s >= 0) {
         const double tau_s = (-b - std::sqrt(disc_s)) / (2 * a);  // a < 0: the positive root
         if (tau_s > 0) {
           out.fall_time_s = tau_s;
           out.landing_point =
-              exit_ + tau_s * out.exit_velocity + cv::Vec3d(0, 0, -0.5 * g * tau_s * tau_s);
+              spout + tau_s * out.exit_velocity + cv::Vec3d(0, 0, -0.5 * g * tau_s * tau_s);
           out.landing_speed_mps = cv::norm(out.exit_velocity + cv::Vec3d(0, 0, -g * tau_s));
         }
       }
@@ -558,12 +629,16 @@ void StreamModel::fit(StreamFit& out) {
 
   // --- vertical line ------------------------------------------------------------------------
   double ox = mx, oy = my;
+  auto hdist2 = [&](int i, double dx, double dy) {
+    const double du = dx * ray(i)[0] + dy * ray(i)[1];
+    return dx * dx + dy * dy - shrink(i) * du * du;
+  };
   for (int iter = 0; iter < params_.refine_iterations; ++iter) {
     double sx = 0, sy = 0;
     sw = 0;
     for (int i = 0; i < n; ++i) {
       const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
-      const double dx = p[0] - ox, dy = p[1] - oy, w = tukey(dx * dx + dy * dy, c_tukey2);
+      const double dx = p[0] - ox, dy = p[1] - oy, w = tukey(hdist2(i, dx, dy), c_tukey2);
       sw += w;
       sx += w * p[0];
       sy += w * p[1];
@@ -577,7 +652,7 @@ void StreamModel::fit(StreamFit& out) {
   sw = 0;
   for (int i = 0; i < n; ++i) {
     const cv::Vec3d& p = pts_[static_cast<size_t>(i)];
-    const double dx = p[0] - ox, dy = p[1] - oy, q = dx * dx + dy * dy;
+    const double dx = p[0] - ox, dy = p[1] - oy, q = hdist2(i, dx, dy);
     const double w = tukey(q, c_tukey2);
     sw += w;
     se += w * q;

@@ -144,13 +144,36 @@ class StreamModel {
     has_plane_ = true;
   }
   void clear_landing_plane() { has_plane_ = false; }
-  /// The spout when known (a planner's cone apex, the source container's spout): the exit is
-  /// taken on the curve at its horizontal position instead of at the top of the points.
+  /// The spout when known (the source container's spout, from its pose): the exit is taken on
+  /// the curve at its horizontal position instead of at the top of the points.
   void set_exit_point(const cv::Vec3d& p) {
     exit_ = p;
     has_exit_ = true;
+    has_line_ = false;
   }
-  void clear_exit_point() { has_exit_ = false; }
+  /// The line the spout lies on, from `apex` along `axis` (a planner's cone from the spout
+  /// along the stream; its apex may sit upstream of the spout): the exit is where the fitted
+  /// curve first meets the line below the apex, and its motion is fitted over
+  /// Params::exit_motion_window_s (a planner moves its cone at its request rate).
+  void set_exit_line(const cv::Vec3d& apex, const cv::Vec3d& axis) {
+    line_apex_ = apex;
+    line_axis_ = cv::normalize(axis);
+    has_line_ = true;
+    has_exit_ = false;
+  }
+  void clear_exit_point() {
+    has_exit_ = false;
+    has_line_ = false;
+  }
+  /// The stereo rig that measured the points (world): a point's distance to the curve counts
+  /// its offset along the viewing ray from `camera_centre` by baseline / range, the ratio of
+  /// stereo's lateral to its range error. Without a viewpoint the distance is isotropic.
+  void set_viewpoint(const cv::Vec3d& camera_centre, double baseline_m) {
+    view_ = camera_centre;
+    baseline_ = baseline_m;
+    has_view_ = baseline_m > 0;
+  }
+  void clear_viewpoint() { has_view_ = false; }
   /// Forgets the history.
   void reset();
   const Params& params() const { return params_; }
@@ -172,11 +195,18 @@ class StreamModel {
   // Work buffers (sized at construction).
   std::vector<cv::Vec3d> pts_;
   std::vector<double> w_, tmp_, d2_;
+  std::vector<cv::Vec3d> ray_;  // unit viewing ray per point (zero: isotropic)
+  std::vector<double> shrink_;  // 1 - (lateral / range error)^2 per point
+  cv::Vec3d view_{0, 0, 0};
+  double baseline_ = 0;
+  bool has_view_ = false;
   std::vector<int> subset_;
   StreamPlane plane_;
   bool has_plane_ = false;
   cv::Vec3d exit_{0, 0, 0};
   bool has_exit_ = false;
+  cv::Vec3d line_apex_{0, 0, 0}, line_axis_{0, 0, -1};
+  bool has_line_ = false;
   int64_t t_ns_ = 0;  // of the update being fitted
   struct ExitSample {
     int64_t t_ns;

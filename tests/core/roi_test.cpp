@@ -133,6 +133,29 @@ TEST(Roi, FilterWithManyConesAgreesWithContains) {
   EXPECT_EQ(pts.size(), expected);
 }
 
+TEST(Roi, SpoutConeIsTheOnlyConeActingEverywhere) {
+  Roi roi;
+  RoiCone spout;
+  EXPECT_FALSE(roi_spout_cone(roi, spout));
+  // The paper's pair (an image cone and a points cone) names no spout.
+  RoiCone image = down_cone(), points = down_cone();
+  image.apply = RoiApply::kImage;
+  points.apply = RoiApply::kPoints;
+  roi.cones = {image, points};
+  EXPECT_FALSE(roi_spout_cone(roi, spout));
+  // A cone from the spout along the stream, in the container's frame, moved with it.
+  RoiCone chord = down_cone();
+  chord.frame = RoiFrame::kContainer;
+  roi.cones.push_back(chord);
+  roi.T_world_container = cv::Matx44d(1, 0, 0, 0.1, 0, 1, 0, 0.2, 0, 0, 1, 0.3, 0, 0, 0, 1);
+  ASSERT_TRUE(roi_spout_cone(roi, spout));
+  EXPECT_LT(cv::norm(spout.apex - (chord.apex + cv::Vec3d(0.1, 0.2, 0.3))), 1e-12);
+  EXPECT_LT(cv::norm(spout.axis - chord.axis), 1e-12);
+  // Two of them: ambiguous.
+  roi.cones.push_back(down_cone());
+  EXPECT_FALSE(roi_spout_cone(roi, spout));
+}
+
 TEST(Roi, ValidateNamesTheBadField) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   Roi roi;

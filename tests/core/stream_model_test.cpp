@@ -24,6 +24,9 @@ struct Stream {
   double radius_m = 0.002;  // points spread over the stream's section
   double outliers = 0.2;    // share of points replaced by clutter
   unsigned seed = 1;
+  // Stereo's range error: extra noise along the ray from this camera centre.
+  cv::Vec3d camera{-0.6, -0.25, 0.22};
+  double range_noise_m = 0;
 
   double fall_time(double z) const {
     const double dz = S[2] - z;
@@ -50,6 +53,7 @@ struct Stream {
         const double a = 2 * CV_PI * uni(rng), r = radius_m * std::sqrt(uni(rng));
         p += cv::Vec3d(r * std::cos(a), r * std::sin(a), 0);
         for (int k = 0; k < 3; ++k) p[k] += noise_m * gauss(rng);
+        p += range_noise_m * gauss(rng) * cv::normalize(p - camera);
       }
       out.emplace_back(static_cast<float>(p[0]), static_cast<float>(p[1]),
                        static_cast<float>(p[2]));
@@ -146,6 +150,34 @@ TEST(StreamModel, MovingExitIsTrackedAndTheParcelLeavingNowLandsAhead) {
   EXPECT_NEAR(f.exit_velocity[0], vs[0] + s.v0[0], 0.04);
 }
 
+TEST(StreamModel, RangeErrorAlongTheViewingRaysIsDiscounted) {
+  // Stereo knows a point's range worse than its position across the ray (about range /
+  // baseline times worse): 6 mm of range noise, 0.5 mm across, the camera beside the pour.
+  // Counted isotropically most points lie farther than the inlier distance from the stream;
+  // with the viewpoint the fit takes them and the landing holds.
+  int isotropic_ballistic = 0;
+  for (unsigned seed = 1; seed <= 5; ++seed) {
+    Stream s;
+    s.seed = seed;
+    s.noise_m = 0.0005;
+    s.range_noise_m = 0.006;
+    s.camera = {0.6, -0.3, 0.22};  // beside the pour, 0.6 m away
+    StreamModel iso = model_with_plane(0.09), aniso = model_with_plane(0.09);
+    aniso.set_viewpoint(s.camera, 0.08);
+    StreamFit fi, fa;
+    iso.update(s.points(), 1000, fi);
+    aniso.update(s.points(), 1000, fa);
+    if (fi.status == StreamFitStatus::kBallistic) ++isotropic_ballistic;
+    ASSERT_EQ(fa.status, StreamFitStatus::kBallistic) << "seed " << seed;
+    EXPECT_GT(fa.inlier_share, 0.7) << seed;
+    ASSERT_TRUE(fa.landing_valid) << seed;
+    EXPECT_LT(hdist(fa.crossing_point, s.landing(0.09)), 0.002) << seed;
+    const double vh = std::hypot(s.v0[0], s.v0[1]);
+    EXPECT_NEAR(fa.horizontal_speed_mps, vh, 0.05 * vh) << seed;
+  }
+  EXPECT_LE(isotropic_ballistic, 1);
+}
+
 TEST(StreamModel, KnownSpoutsMotionFollowsAStartWithinThreeUpdates) {
   // The spout's positions are exact (the container's pose): still for four updates, then
   // moving at 0.1 m/s. Two updates after the start the motion is the new one; the slope over
@@ -163,6 +195,61 @@ TEST(StreamModel, KnownSpoutsMotionFollowsAStartWithinThreeUpdates) {
   ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
   ASSERT_TRUE(f.exit_motion_known);
   EXPECT_LT(cv::norm(f.exit_motion - vs), 0.005);
+}
+
+TEST(StreamModel, SpoutOnAPlannersConeAxisKeepsTheLanding) {
+  // A planner's cone from the spout along the chord, its apex 2 cm upstream of the spout on
+  // the axis, the top 4 cm of the stream hidden: the exit is on the axis, the landing holds.
+  for (unsigned seed = 1; seed <= 5; ++seed) {
+    Stream s;
+    s.seed = seed;
+    s.z_top = 0.18;
+    const cv::Vec3d axis = cv::normalize(s.landing(0.09) - s.S);
+    StreamModel m = model_with_plane(0.09);
+    m.set_exit_line(s.S - 0.02 * axis, axis);
+    StreamFit f;
+    m.update(s.points(), 1000, f);
+    ASSERT_EQ(f.status, StreamFitStatus::kBallistic) << seed;
+    EXPECT_TRUE(f.exit_from_spout);
+    EXPECT_LT(hdist(f.landing_point, s.landing(0.09)), 0.003) << seed;
+  }
+}
+
+TEST(StreamModel, SpoutOnAPlannersConeAxisIsTrackedOverTheLongerWindow) {
+  // The planner resends its cone every 0.1 s while the container moves at 0.1 m/s: the apex
+  // is a staircase. The exit's motion is the slope over the fitted exits' 0.1 s window; the
+  // same staircase as an exact spout (35 ms window) reads no motion between requests.
+  const cv::Vec3d vs(0.1, 0, 0);
+  const Stream s0;
+  const cv::Vec3d axis = cv::normalize(s0.landing(0.09) - s0.S);
+  for (const bool as_line : {true, false}) {
+    StreamModel m = model_with_plane(0.09);
+    StreamFit f;
+    Stream s;
+    for (int k = 0; k <= 16; ++k) {  // 0 .. 0.267 s, the last request at 0.2 s
+      const double t = k / 60.0, t_request = 0.1 * std::floor(t / 0.1 + 1e-9);
+      s = Stream{};
+      s.seed = static_cast<unsigned>(k + 1);
+      s.S += vs * t;
+      const cv::Vec3d spout_then = s0.S + vs * t_request;
+      if (as_line) {
+        m.set_exit_line(spout_then - 0.02 * axis, axis);
+      } else {
+        m.set_exit_point(spout_then);
+      }
+      m.update(s.points(), static_cast<int64_t>(t * 1e9), f);
+    }
+    ASSERT_EQ(f.status, StreamFitStatus::kBallistic);
+    ASSERT_TRUE(f.exit_motion_known);
+    if (as_line) {
+      EXPECT_LT(cv::norm(f.exit_motion - vs), 0.04);
+      Stream now = s;
+      now.v0 += vs;
+      EXPECT_LT(hdist(f.landing_point, now.landing(0.09)), 0.006);
+    } else {
+      EXPECT_LT(cv::norm(f.exit_motion), 0.01);
+    }
+  }
 }
 
 TEST(StreamModel, LandingBelowThePointsIsExtrapolated) {

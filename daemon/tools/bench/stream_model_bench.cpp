@@ -2,7 +2,8 @@
 // update's points and two earlier updates') and StreamModel/speed (the fit plus the texture
 // speed along the curve between two frames). Points: a 5 mm stream falling 13 cm from 0.25
 // m/s, 600 per update, 1.5 mm noise, 20 % replaced by clutter: the model thins them to its cap
-// (450 fitted); images: the scene writer's rig, a random texture in each of the two frames.
+// (450 fitted), with the rig's viewpoint and a cone's axis through the spout; images: the scene
+// writer's rig, a random texture in each of the two frames.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -46,6 +47,9 @@ void BM_StreamModel(benchmark::State& state) {
   const std::vector<cv::Point3f> pts[3] = {stream_points(1), stream_points(2), stream_points(3)};
   StreamModel m;
   m.set_landing_plane({{0, 0, 0.09}, {0, 0, 1}});
+  // As the stereo stage sets them: the rig's viewpoint and a planner's cone axis.
+  m.set_viewpoint({-0.6, -0.25, 0.22}, 0.08);
+  m.set_exit_line({0.0, -0.035, 0.23}, cv::normalize(cv::Vec3d(0, 0.5, -1)));
   StreamFit f;
   int64_t t = 0;
   for (auto _ : state) {
@@ -69,6 +73,9 @@ void BM_StreamModel_speed(benchmark::State& state) {
   }
   StreamModel m;
   m.set_landing_plane({{0, 0, 0.09}, {0, 0, 1}});
+  // As the stereo stage sets them: the rig's viewpoint and a planner's cone axis.
+  m.set_viewpoint({-0.6, -0.25, 0.22}, 0.08);
+  m.set_exit_line({0.0, -0.035, 0.23}, cv::normalize(cv::Vec3d(0, 0.5, -1)));
   StreamSpeed speed(rect);
   FlowDynamics d;
   int64_t t = 0;
