@@ -198,37 +198,58 @@ void fold_blocks(const float* __restrict col, float* __restrict out, int w, int 
     for (int x = b * bs; x < w; ++x) out[b] += col[x];
 }
 
-// The residual pass over one row in two loops. The first, on floats only, gives
-// r = B − g·(A − f·∇A) at the shifted position, r² and σ² = max(a + b·I + c·|∇A|², floor²) and
-// adds the column sums of the rigidity test (c0..c6: gx², gxgy, gy², gx r, gy r, r², changed;
-// accumulated even when rigid rejection is off). The second turns r², σ² into the byte masks and
-// z. (One loop with byte outputs vectorises 32 pixels at a time and spills registers.)
+// The gradient of the shifted previous frame, the current brightness and the residual
+// r = B − g·(A − f·∇A) at x: one definition for the residual pass and the rigidity test's sums.
+struct ResidualTerms {
+  float gx, gy, ib, r;
+};
+[[gnu::always_inline]] inline ResidualTerms residual_terms(const int16_t* __restrict am,
+                                                           const int16_t* __restrict a0,
+                                                           const int16_t* __restrict ap,
+                                                           const int16_t* __restrict b0, int x,
+                                                           float fx, float fy, float g) {
+  const float ia = static_cast<float>(a0[x]) * (1.f / 16);
+  const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
+  const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
+  const float ib = static_cast<float>(b0[x]) * (1.f / 16);
+  return {gx, gy, ib, ib - g * (ia - fx * gx - fy * gy)};
+}
+
+// The residual pass over one row in two loops. The first, on floats only, gives r², σ² =
+// max(a + b·I + c·|∇A|², floor²) and adds the column sums of r² and of the changed pixels (the
+// rigidity test's gate on a block). The second turns r², σ² into the byte masks and z. (One loop
+// with byte outputs vectorises 32 pixels at a time and spills registers.)
 STEREOFLOW_CLONES void residual_floats(const int16_t* __restrict am, const int16_t* __restrict a0,
                                        const int16_t* __restrict ap, const int16_t* __restrict b0,
                                        float* __restrict r2o, float* __restrict s2o, int xb, int xe,
                                        float fx, float fy, float g, NoiseModel nm,
-                                       float* __restrict c0, float* __restrict c1,
-                                       float* __restrict c2, float* __restrict c3,
-                                       float* __restrict c4, float* __restrict c5,
-                                       float* __restrict c6) {
+                                       float* __restrict c5, float* __restrict c6) {
   for (int x = xb; x <= xe; ++x) {
-    const float ia = static_cast<float>(a0[x]) * (1.f / 16);
-    const float gx = static_cast<float>(a0[x + 1] - a0[x - 1]) * (1.f / 32);
-    const float gy = static_cast<float>(ap[x] - am[x]) * (1.f / 32);
-    const float ib = static_cast<float>(b0[x]) * (1.f / 16);
-    const float r = ib - g * (ia - fx * gx - fy * gy);
-    const float m = nm.a + nm.b * ib + nm.c * (gx * gx + gy * gy);
+    const ResidualTerms t = residual_terms(am, a0, ap, b0, x, fx, fy, g);
+    const float m = nm.a + nm.b * t.ib + nm.c * (t.gx * t.gx + t.gy * t.gy);
     const float s2 = m > nm.floor2 ? m : nm.floor2;
-    const float r2 = r * r;
+    const float r2 = t.r * t.r;
     r2o[x] = r2;
     s2o[x] = s2;
-    c0[x] += gx * gx;
-    c1[x] += gx * gy;
-    c2[x] += gy * gy;
-    c3[x] += gx * r;
-    c4[x] += gy * r;
     c5[x] += r2;
     c6[x] += r2 > nm.k2 * s2 ? 1.f : 0.f;
+  }
+}
+
+// The column sums of the rigidity test's normal equations over [xb, xe] of one row (c0..c4:
+// gx², gxgy, gy², gx r, gy r), for the blocks that the test reads.
+STEREOFLOW_CLONES void rigid_terms(const int16_t* __restrict am, const int16_t* __restrict a0,
+                                   const int16_t* __restrict ap, const int16_t* __restrict b0,
+                                   int xb, int xe, float fx, float fy, float g,
+                                   float* __restrict c0, float* __restrict c1, float* __restrict c2,
+                                   float* __restrict c3, float* __restrict c4) {
+  for (int x = xb; x <= xe; ++x) {
+    const ResidualTerms t = residual_terms(am, a0, ap, b0, x, fx, fy, g);
+    c0[x] += t.gx * t.gx;
+    c1[x] += t.gx * t.gy;
+    c2[x] += t.gy * t.gy;
+    c3[x] += t.gx * t.r;
+    c4[x] += t.gy * t.r;
   }
 }
 
@@ -693,9 +714,12 @@ void MotionCue::residual_pass(float weak_sigma) {
   ztotal_ = 0;
   std::fill(bsum_.begin(), bsum_.end(), 0.0);
   std::fill(bchanged_.begin(), bchanged_.end(), 0);
+  // Column sums: c0..c4 (the normal equations, summed per tested block), then r² and changed.
   float* acc = rrow_.data();
   const size_t wz = static_cast<size_t>(w);
-  std::memset(acc, 0, kAcc * wz * sizeof(float));
+  float* c5 = acc + 5 * wz;
+  float* c6 = acc + 6 * wz;
+  std::memset(c5, 0, 2 * wz * sizeof(float));
   int changed = 0;
   for (int y = 0; y < h; ++y) {
     uint8_t* so = strong_.ptr<uint8_t>(y);
@@ -720,8 +744,7 @@ void MotionCue::residual_pass(float weak_sigma) {
       const int16_t* b0 = s_curr_.ptr<int16_t>(y);
       float* r2 = acc + kAcc * wz;
       float* s2 = r2 + wz;
-      residual_floats(am, a0, ap, b0, r2, s2, xs, xe, fx, fy, g, nm, acc, acc + wz, acc + 2 * wz,
-                      acc + 3 * wz, acc + 4 * wz, acc + 5 * wz, acc + 6 * wz);
+      residual_floats(am, a0, ap, b0, r2, s2, xs, xe, fx, fy, g, nm, c5, c6);
       // z replaces this slot's oldest frame in the running sum; outside [xs, xe] z is 0.
       // (Without the sustained cue the ring is updated all the same and never read: set_params
       // clears it when sustain_frames changes.)
@@ -742,12 +765,36 @@ void MotionCue::residual_pass(float weak_sigma) {
     if (rigid && ((y + 1) % bs == 0 || y == h - 1)) {
       const int by = y / bs;
       float* bs_row = acc + static_cast<size_t>(kAcc + 2) * wz;  // bw_ <= w floats
-      for (int k = 0; k < kAcc; ++k) {
+      for (int k = 5; k < kAcc; ++k) {
         fold_blocks(acc + static_cast<size_t>(k) * wz, bs_row, w, bs, bw_);
         for (int bx = 0; bx < bw_; ++bx)
           bsum_[static_cast<size_t>((by * bw_ + bx) * kAcc + k)] = bs_row[bx];
       }
-      std::memset(acc, 0, kAcc * wz * sizeof(float));
+      std::memset(c5, 0, 2 * wz * sizeof(float));
+      // The normal equations only of the blocks the test reads (their sums stay 0 elsewhere):
+      // per column over the block's rows, then the columns left to right, in the order a
+      // whole-row pass would add them (the same float sums).
+      const int y0 = std::max(by * bs, ys), y1 = std::min(y, ye);
+      for (int bx = 0; bx < bw_; ++bx) {
+        const int b = by * bw_ + bx;
+        if (!block_tested(b)) continue;
+        const int bx0 = bx * bs, bn = std::min(bs, w - bx0);
+        for (int k = 0; k < 5; ++k)
+          std::memset(acc + static_cast<size_t>(k) * wz + bx0, 0,
+                      static_cast<size_t>(bn) * sizeof(float));
+        const int xb = std::max(bx0, xs), xbe = std::min(bx0 + bn - 1, xe);
+        for (int yy = y0; yy <= y1 && xb <= xbe; ++yy) {
+          rigid_terms(s_prev_.ptr<int16_t>(yy - ny - 1) - nx, s_prev_.ptr<int16_t>(yy - ny) - nx,
+                      s_prev_.ptr<int16_t>(yy - ny + 1) - nx, s_curr_.ptr<int16_t>(yy), xb, xbe, fx,
+                      fy, g, acc, acc + wz, acc + 2 * wz, acc + 3 * wz, acc + 4 * wz);
+        }
+        for (int k = 0; k < 5; ++k) {
+          const float* col = acc + static_cast<size_t>(k) * wz;
+          float sum = 0.f;
+          for (int x = bx0; x < bx0 + bn; ++x) sum += col[x];
+          bsum_[static_cast<size_t>(b * kAcc + k)] = sum;
+        }
+      }
     }
   }
   stats_.changed_pixels = changed;
@@ -822,6 +869,14 @@ static bool edges_along_fall(double gxx, double gxy, double gyy, double ax, doub
 // no single translation explains.
 constexpr uint8_t kCandidate = 1, kTestedUnexplained = 2;
 
+bool MotionCue::block_tested(int b) const {
+  const int bs = params_.rigid_block_px, bx = b % bw_, by = b / bw_;
+  const double* s = &bsum_[static_cast<size_t>(b * kAcc)];
+  const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) *
+                      std::min(bs, size_.height - by * bs);
+  return !(s[6] < params_.rigid_min_changed * area) && s[5] > 0;
+}
+
 // True when a block next to the ring block (qx, qy) and two blocks from the group block
 // (bx, by), i.e. beyond the ring, was tested and its change no translation explains either.
 bool MotionCue::change_goes_on(int bx, int by, int qx, int qy) const {
@@ -841,11 +896,8 @@ void MotionCue::decide_rigid() {
   for (int b = 0; b < nb; ++b) {
     if (bhold_[static_cast<size_t>(b)] > 0) --bhold_[static_cast<size_t>(b)];
     const double* s = &bsum_[static_cast<size_t>(b * kAcc)];
-    const int bx = b % bw_, by = b / bw_;
-    const double area = static_cast<double>(std::min(bs, size_.width - bx * bs)) *
-                        std::min(bs, size_.height - by * bs);
     bcand_[static_cast<size_t>(b)] = 0;
-    if (s[6] < params_.rigid_min_changed * area || !(s[5] > 0)) continue;
+    if (!block_tested(b)) continue;
     bcand_[static_cast<size_t>(b)] = kTestedUnexplained;
     // Explained energy bᵀ M⁻¹ b by eigen-decomposition (an edge alone explains its normal motion).
     const double mxx = s[0], mxy = s[1], myy = s[2], bx_ = s[3], by_ = s[4];

@@ -181,6 +181,8 @@ class MotionCue {
   void fit_noise();
   void residual_pass(float weak_sigma);
   void decide_rigid();
+  // Whether the rigidity test reads block b: enough of it changed (its sums 5 and 6 are set).
+  bool block_tested(int b) const;
   bool change_goes_on(int bx, int by, int qx, int qy) const;
   void grow_components(const cv::Mat& seeds, cv::Mat& mask);
   void sustained_pass();
@@ -228,7 +230,7 @@ class MotionCue {
 
   // Rigidity blocks.
   int bw_ = 0, bh_ = 0;
-  std::vector<double> bsum_;  // 6 sums per block
+  std::vector<double> bsum_;  // kAcc sums per block (0..4 only on tested blocks)
   std::vector<int> bchanged_;
   std::vector<uint8_t> bcand_;
   std::vector<int> bhold_;
