@@ -1,7 +1,8 @@
 // Seeded connected-component filter on binary masks: the change cue's hysteresis growth and its
 // sustained-change size filter (docs/algorithms/flow_detection.md). Run-length labelling instead
 // of a per-pixel flood fill: the result is the same set of pixels, at a cost that grows with the
-// number of runs rather than of set pixels, and only seeded components are walked.
+// number of runs rather than of set pixels; with separate seeds only the runs a seed's walk
+// reaches are formed.
 #pragma once
 
 #include <cstdint>
@@ -40,16 +41,23 @@ class SeededComponents {
   int kept_last_row() const { return kept_y1_; }
 
  private:
+  // Separate seeds: the walk from the seed pixels over bit planes (only reached runs are formed).
+  void filter_from_seeds(const cv::Mat& seed, const cv::Mat& grow, int min_px, cv::Mat& dst,
+                         const MinExtent& min_extent);
   // Rows as bit words (64 pixels a word, one zero sentinel word).
-  std::vector<uint64_t> set_bits_, seed_bits_;
-  // Runs [x0, x1) of set pixels in row order, their row; row_start_[y] is row y's first run.
+  std::vector<uint64_t> set_bits_;
+  // Separate seeds: the whole mask's (seed ∪ grow) pixels not yet walked, and the seed pixels,
+  // as bit rows of words + 1 words.
+  std::vector<uint64_t> rest_bits_, seed_plane_;
+  // Runs [x0, x1) of set pixels (all seeded: in row order), their row; row_start_[y] is row y's
+  // first run (all seeded).
   std::vector<uint16_t> x0_, x1_;
   std::vector<int> row_of_, row_start_;
-  // Per run: the first run of the row above / below that ends at or after its start.
+  // All seeded, per run: the first run of the row above / below that ends at or after its start.
   std::vector<int> up_, down_;
-  // The walk from the seeded runs: its queue, and per run seeded / visited-kept marks.
+  // The walk: its queue, and per run visited-kept marks (all seeded).
   std::vector<int> queue_;
-  std::vector<uint8_t> seeded_, mark_;
+  std::vector<uint8_t> mark_;
   int words_ = 0;
   int kept_y0_ = 0, kept_y1_ = -1;
 };
