@@ -157,6 +157,7 @@ void StereoFlowStage::set_roi(const Roi& roi) {
   const cv::Matx44d T_world_container = roi_.T_world_container;  // a pose, not part of the ROI
   roi_ = roi;
   roi_.T_world_container = T_world_container;
+  masks_valid_ = false;
   // The image-plane mask is only worth rendering when some volume acts on the image planes.
   image_roi_active_ = false;
   for (const auto& c : roi_.cones) image_roi_active_ |= acts_on_image(c.apply);
@@ -182,10 +183,17 @@ void StereoFlowStage::process(const FlowImage& left, const FlowImage& right,
   // One pose for both images: the rig is rigid and the right frame is at most a fraction of a
   // frame away, so the pose at the left capture time stands for the pair.
   if (image_roi_active_ || container_.active()) {
-    roi_renderer_.render(roi_, T_world_camera, roi_mask_[0], roi_mask_[1]);
-    container_.cut_masks(T_world_camera, roi_.T_world_container, roi_mask_[0], roi_mask_[1]);
+    if (!masks_valid_ || T_world_camera != masks_T_world_camera_ ||
+        roi_.T_world_container != masks_T_world_container_) {
+      roi_renderer_.render(roi_, T_world_camera, roi_mask_[0], roi_mask_[1]);
+      container_.cut_masks(T_world_camera, roi_.T_world_container, roi_mask_[0], roi_mask_[1]);
+      masks_valid_ = true;
+      masks_T_world_camera_ = T_world_camera;
+      masks_T_world_container_ = roi_.T_world_container;
+    }
     stereo_.process(left, right, roi_mask_[0], roi_mask_[1], out.matches);
   } else {
+    masks_valid_ = false;
     roi_mask_[0].release();
     roi_mask_[1].release();
     stereo_.process(left, right, empty_, empty_, out.matches);

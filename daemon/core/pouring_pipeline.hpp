@@ -121,8 +121,14 @@ class StereoFlowStage {
   void set_roi(const Roi& roi);
   const Roi& roi() const { return roi_; }
   /// The source container to remove from the next `process` on (validated by the caller).
-  void set_source_container(const SourceContainerModel& c) { container_.set(c); }
-  void clear_source_container() { container_.clear(); }
+  void set_source_container(const SourceContainerModel& c) {
+    container_.set(c);
+    masks_valid_ = false;
+  }
+  void clear_source_container() {
+    container_.clear();
+    masks_valid_ = false;
+  }
   const SourceContainerExclusion& source_container() const { return container_; }
   /// The container's pose for the next `process` (its exclusion and the ROI volumes given in
   /// the container frame); the world until set.
@@ -158,6 +164,10 @@ class StereoFlowStage {
   StreamModel stream_model_;
   StreamSpeed stream_speed_;
   cv::Mat roi_mask_[2];
+  // roi_mask_ holds the masks of this ROI and container at these poses (rendered again only
+  // when one of them changes).
+  bool masks_valid_ = false;
+  cv::Matx44d masks_T_world_camera_, masks_T_world_container_;
   cv::Mat empty_;
 };
 
