@@ -54,9 +54,10 @@ double render_depth_flow_view(const DepthFlowScene& scene, cv::Mat& out) {
     const cv::Rect r(static_cast<int>(o.bbox_px.x * scale), static_cast<int>(o.bbox_px.y * scale),
                      static_cast<int>(o.bbox_px.width * scale),
                      static_cast<int>(o.bbox_px.height * scale));
-    cv::rectangle(out, r, cv::Scalar(255, 0, 255), 2, cv::LINE_AA);
+    cv::rectangle(out, r, cv::Scalar(255, 0, 255), o.confirmed ? 2 : 1, cv::LINE_AA);
     char text[64];
-    std::snprintf(text, sizeof text, "id %d  %.2f m/s  %.1f m", o.id, o.speed_mps, o.distance_m);
+    std::snprintf(text, sizeof text, "id %d%s  %.2f m/s  %.1f m", o.id, o.confirmed ? "" : "?",
+                  o.speed_mps, o.distance_m);
     label(out, text, {r.x, std::max(14, r.y - 6)}, 0.5, cv::Scalar(255, 0, 255));
   }
   // Avoidance direction seen from above: x right, z forward (up in the inset).

@@ -24,6 +24,7 @@ struct ObjectBox {
   cv::Rect bbox_px;
   float speed_mps = 0;
   float distance_m = 0;
+  bool confirmed = true;  ///< false: a tentative track, drawn with a thin box and a "?"
 };
 
 struct DepthFlowScene {

@@ -81,7 +81,8 @@ int write_depth_flow_view(const client::Snapshot& snap, const std::string& file)
       scene.objects.push_back({static_cast<int>(o.id),
                                {o.bbox.x, o.bbox.y, o.bbox.width, o.bbox.height},
                                static_cast<float>(speed),
-                               static_cast<float>(dist)});
+                               static_cast<float>(dist),
+                               o.confirmed});
     }
     n_objects = snap.objects->objects.size();
   }

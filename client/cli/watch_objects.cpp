@@ -38,8 +38,14 @@ std::string data_lines(const ObjectsState& st, const std::string& endpoint) {
     return line;
   }
   const auto& m = *st.objects;
-  std::snprintf(line, sizeof line, "depth-flow seq %llu  %zu tracked  %u detected\n",
-                static_cast<unsigned long long>(m.header.sequence), m.objects.size(), m.detections);
+  const auto confirmed = std::count_if(m.objects.begin(), m.objects.end(),
+                                       [](const client::TrackedObject& o) { return o.confirmed; });
+  std::snprintf(line, sizeof line,
+                "depth-flow seq %llu  %zu tracked (%lld confirmed, %lld tentative)  %u detected\n",
+                static_cast<unsigned long long>(m.header.sequence), m.objects.size(),
+                static_cast<long long>(confirmed),
+                static_cast<long long>(m.objects.size()) - static_cast<long long>(confirmed),
+                m.detections);
   out += line;
   for (const auto& o : m.objects) {
     const client::Vec3 size{o.extent_max.x - o.extent_min.x, o.extent_max.y - o.extent_min.y,
@@ -47,7 +53,10 @@ std::string data_lines(const ObjectsState& st, const std::string& endpoint) {
     std::snprintf(line, sizeof line, "%-5u %-24s %-24s %6.2f %-17s %7u %5.2f %5u%s\n", o.id,
                   format_vec3(o.centroid, 2).c_str(), format_vec3(o.velocity, 2).c_str(),
                   norm(o.velocity), format_vec3(size, 1).c_str(), o.points, o.confidence,
-                  o.age_frames, o.misses > 0 ? "  coasting" : "");
+                  o.age_frames,
+                  !o.confirmed   ? "  tentative"
+                  : o.misses > 0 ? "  coasting"
+                                 : "");
     out += line;
   }
   if (st.avoidance) {

@@ -376,7 +376,7 @@ ObjectsMessage from_proto(const v1::ObjectsFrame& f) {
     out.objects.push_back({o.id(), from_proto(o.centroid()), from_proto(o.velocity()),
                            from_proto(o.extent_min()), from_proto(o.extent_max()),
                            from_proto(o.bbox()), o.points(), o.confidence(), o.age_frames(),
-                           o.misses()});
+                           o.misses(), o.confirmed()});
   }
   return out;
 }

@@ -47,7 +47,7 @@ struct DepthFlowFrame {
   DepthFlowField field;
   RelativeFlow relative;
   std::vector<MovingObject> detections;
-  std::vector<TrackedObject> objects;  ///< confirmed tracks
+  std::vector<TrackedObject> objects;  ///< reported tracks: confirmed and tentative (flagged)
   AvoidanceResult avoidance;
   DepthFlowTimings timings;
 };

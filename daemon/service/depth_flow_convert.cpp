@@ -120,7 +120,6 @@ void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d
 void objects_to_proto(const DepthFlowFrame& f, v1::ObjectsFrame& out) {
   out.clear_objects();
   for (const TrackedObject& t : f.objects) {
-    if (!t.confirmed) continue;  // the protocol carries confirmed tracks only
     v1::TrackedObject* o = out.add_objects();
     o->set_id(static_cast<uint32_t>(t.id));
     set_vec(t.position_m, o->mutable_centroid());
@@ -136,6 +135,7 @@ void objects_to_proto(const DepthFlowFrame& f, v1::ObjectsFrame& out) {
     o->set_confidence(t.confidence);
     o->set_age_frames(static_cast<uint32_t>(std::max(0, t.age_frames)));
     o->set_misses(static_cast<uint32_t>(std::max(0, t.misses)));
+    o->set_confirmed(t.confirmed);
   }
   out.set_detections(static_cast<uint32_t>(f.detections.size()));
 }

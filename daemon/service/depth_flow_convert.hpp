@@ -30,7 +30,7 @@ void depth_flow_grid_to_proto(const DepthFlowFrame& f, int step_px, v1::PointClo
 /// Everything of the `depth_flow` message except the header; the grid only with `with_grid`.
 void depth_flow_to_proto(const DepthFlowFrame& f, int step_px, const cv::Matx44d& T_base_rect,
                          bool with_grid, v1::DepthFlowFrame& out);
-/// The confirmed tracks and the detection count (no header).
+/// The reported tracks (confirmed and tentative, flagged) and the detection count (no header).
 void objects_to_proto(const DepthFlowFrame& f, v1::ObjectsFrame& out);
 /// The avoidance result at `robot_position_m` (no header).
 void avoidance_to_proto(const AvoidanceResult& a, const cv::Vec3f& robot_position_m,

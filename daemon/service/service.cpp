@@ -874,8 +874,7 @@ struct Service::Impl {
     if (drops) df_publish_drops.fetch_add(drops);
     state.set_latest_depth_flow(df_buf, objects_buf, avoidance_buf);
     df_published.fetch_add(1);
-    df_objects.store(static_cast<uint32_t>(std::count_if(
-        f.objects.begin(), f.objects.end(), [](const TrackedObject& o) { return o.confirmed; })));
+    df_objects.store(static_cast<uint32_t>(f.objects.size()));
     df_ego_source.store(!f.has_flow || !f.relative.has_motion ? 0 : f.relative.estimated ? 2 : 1);
     if (f.has_flow) record_ego_motion(f.relative);
     const int64_t t1 = monotonic_now_ns();

@@ -165,7 +165,7 @@ TEST_F(DepthFlowDaemon, TracksTheWalkingPersonAndALateJoinerGetsThemAtOnce) {
         if (!r || !r.value()) return false;
         for (const TrackedObject& o : r.value()->objects) {
           const double speed = norm(o.velocity);
-          if (speed > 0.6 && speed < 1.8 && o.points >= 300 && o.centroid.z > 0.5 &&
+          if (o.confirmed && speed > 0.6 && speed < 1.8 && o.points >= 300 && o.centroid.z > 0.5 &&
               o.centroid.z < 12) {
             walker = o;
             return true;

@@ -172,5 +172,33 @@ TEST(DepthFlowFrameProto, ReportsOdometryAndTheRefinedEgoMotion) {
   EXPECT_EQ(out.ego_motion().correction_deg(), 0.0);
 }
 
+// The objects topic carries what the tracker reports, as the evaluation scores it: confirmed
+// and tentative tracks, each flagged.
+TEST(ObjectsFrameProto, CarriesConfirmedAndTentativeTracksFlagged) {
+  DepthFlowFrame f;
+  TrackedObject confirmed, tentative;
+  confirmed.id = 3;
+  confirmed.confirmed = true;
+  confirmed.age_frames = 7;
+  confirmed.position_m = {0.5f, 0.1f, 4.0f};
+  tentative.id = 9;
+  tentative.confirmed = false;
+  tentative.age_frames = 2;
+  tentative.bbox_px = {100, 80, 30, 90};
+  f.objects = {confirmed, tentative};
+  f.detections.resize(2);
+  v1::ObjectsFrame out;
+  objects_to_proto(f, out);
+  ASSERT_EQ(out.objects_size(), 2);
+  EXPECT_EQ(out.objects(0).id(), 3u);
+  EXPECT_TRUE(out.objects(0).confirmed());
+  EXPECT_EQ(out.objects(0).age_frames(), 7u);
+  EXPECT_FLOAT_EQ(static_cast<float>(out.objects(0).centroid().z()), 4.0f);
+  EXPECT_EQ(out.objects(1).id(), 9u);
+  EXPECT_FALSE(out.objects(1).confirmed());
+  EXPECT_EQ(out.objects(1).bbox().height(), 90);
+  EXPECT_EQ(out.detections(), 2u);
+}
+
 }  // namespace
 }  // namespace stereoflow

@@ -280,6 +280,9 @@ struct TrackedObject {
   double confidence = 0;  ///< 0..1
   uint32_t age_frames = 0;
   uint32_t misses = 0;  ///< frames coasting without a detection
+  /// true once confirmed (confirm_hits consistent detections in a row; it stays so); false: a
+  /// tentative track, reported from tentative_hits consistent detections without a gap.
+  bool confirmed = false;
 };
 
 /// Topic "objects".
