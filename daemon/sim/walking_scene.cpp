@@ -30,6 +30,24 @@ cv::Matx33d rotation_of(const cv::Matx44d& T) {
 }
 cv::Vec3d translation_of(const cv::Matx44d& T) { return {T(0, 3), T(1, 3), T(2, 3)}; }
 
+// Ground pose (x, y, heading) of a base moving from the origin at heading 0 with speed
+// v0 + a s and yaw rate w for s in [0, t] (t may be negative: the integral runs backwards).
+cv::Vec3d ramp_pose(double v0, double a, double w, double t) {
+  if (std::fabs(w) < 1e-9) return {v0 * t + 0.5 * a * t * t, 0.0, 0.0};
+  const double th = w * t, s = std::sin(th), c = std::cos(th);
+  return {v0 * s / w + a * (t * s / w + (c - 1.0) / (w * w)),
+          v0 * (1.0 - c) / w + a * (-t * c / w + s / (w * w)), th};
+}
+
+// Continues ground pose g at constant speed v and yaw rate w for dt seconds.
+cv::Vec3d twist_pose(const cv::Vec3d& g, double v, double w, double dt) {
+  if (std::fabs(w) < 1e-9)
+    return {g[0] + v * std::cos(g[2]) * dt, g[1] + v * std::sin(g[2]) * dt, g[2]};
+  const double th = g[2] + w * dt;
+  return {g[0] + v / w * (std::sin(th) - std::sin(g[2])),
+          g[1] + v / w * (std::cos(g[2]) - std::cos(th)), th};
+}
+
 }  // namespace
 
 WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
@@ -51,6 +69,11 @@ WalkingScene::WalkingScene(const WalkingSceneParams& params) : params_(params) {
   if (!(params_.odometry_noise_m >= 0.0) || !(params_.odometry_noise_deg >= 0.0) ||
       !(params_.odometry_latency_s >= 0.0))
     throw InputError("walking_scene.odometry", "noise and latency must be >= 0");
+  if (!std::isfinite(params_.robot_accel_mps2) ||
+      (params_.robot_accel_mps2 != 0.0 &&
+       !(params_.robot_speed_mps >= 0.0 && params_.robot_speed_mps <= params_.robot_max_speed_mps)))
+    throw InputError("walking_scene.robot_accel_mps2",
+                     "finite; when accelerating, the speed must be in [0, robot_max_speed_mps]");
   {
     // Its own generator: the scene's other draws do not depend on whether the rig shakes.
     std::mt19937 shake_rng(params_.seed * 7919u + 13u);
@@ -130,18 +153,24 @@ double WalkingScene::time_s(int i) const {
 }
 
 cv::Matx44d WalkingScene::T_world_base(double t) const {
-  const double v = params_.robot_speed_mps, w = params_.robot_yaw_rate_radps;
-  const double th = w * t;
-  double x, y;
-  if (std::fabs(w) < 1e-9) {
-    x = v * t;
-    y = 0;
+  const double v0 = params_.robot_speed_mps, w = params_.robot_yaw_rate_radps;
+  const double a = params_.robot_accel_mps2, v_max = params_.robot_max_speed_mps;
+  cv::Vec3d g;
+  if (a == 0.0) {
+    g = twist_pose({0, 0, 0}, v0, w, t);
   } else {
-    x = v / w * std::sin(th);
-    y = v / w * (1.0 - std::cos(th));
+    // The speed ramps between the times it is 0 and v_max; beyond them the base stands (0) or
+    // drives at v_max.
+    const double t_zero = -v0 / a, t_max = (v_max - v0) / a;
+    const double lo = std::min(t_zero, t_max), hi = std::max(t_zero, t_max);
+    const double tc = std::clamp(t, lo, hi);
+    g = ramp_pose(v0, a, w, tc);
+    const bool beyond_max = (t > hi && hi == t_max) || (t < lo && lo == t_max);
+    if (beyond_max) g = twist_pose(g, v_max, w, t - tc);
   }
+  const double th = g[2];
   const cv::Matx33d R(std::cos(th), -std::sin(th), 0, std::sin(th), std::cos(th), 0, 0, 0, 1);
-  return make_pose(R, {x, y, 0.0});
+  return make_pose(R, {g[0], g[1], 0.0});
 }
 
 cv::Matx44d WalkingScene::reported_odometry(int i) const {
@@ -387,6 +416,11 @@ WalkingSceneParams walking_family_member(uint32_t seed, int frames) {
   p.odometry_noise_m = 0.003 * u01(rng);
   p.odometry_noise_deg = 0.1 * u01(rng);
   p.odometry_latency_s = 0.06 * u01(rng);
+  // Drawn last, so the draws above are those of the family before it had acceleration.
+  const bool accelerates = u01(rng) < 0.5;
+  const double sign = u01(rng) < 0.5 ? -1.0 : 1.0, magnitude = 0.2 + 0.6 * u01(rng);
+  if (walking_family_kind(seed) != WalkingFamilyKind::kStatic && accelerates)
+    p.robot_accel_mps2 = sign * magnitude;
   return p;
 }
 
@@ -588,6 +622,8 @@ void write_walking_sequence(const WalkingScene& scene, const fs::path& dir) {
              << "\nfps: " << p.fps << "\nframes: " << p.frames
              << "\nrobot_speed_mps: " << p.robot_speed_mps
              << "\nrobot_yaw_rate_radps: " << p.robot_yaw_rate_radps
+             << "\nrobot_accel_mps2: " << p.robot_accel_mps2
+             << "\nrobot_max_speed_mps: " << p.robot_max_speed_mps
              << "\nvibration_px: " << p.vibration_px
              << "\nuntextured_poster: " << (p.untextured_poster ? "true" : "false")
              << "\nrepetitive_wall: " << (p.repetitive_wall ? "true" : "false")

@@ -27,9 +27,15 @@ struct WalkingSceneParams {
   uint32_t seed = 1;
   /// Number of walking people (0..3); 0 is the static-scene variant.
   int people = 2;
-  /// Base motion: forward speed (m/s) and yaw rate (rad/s), constant.
+  /// Base motion: forward speed at scene time 0 (m/s) and yaw rate (rad/s, constant while the
+  /// base moves).
   double robot_speed_mps = 0.5;
   double robot_yaw_rate_radps = 0.06;
+  /// Forward acceleration (m/s^2; < 0 brakes): the speed robot_speed_mps + a t is held within
+  /// [0, robot_max_speed_mps]; a base braked to a stop stands (and stops turning). 0 = constant
+  /// speed (robot_max_speed_mps unused).
+  double robot_accel_mps2 = 0.0;
+  double robot_max_speed_mps = 1.5;
   /// Camera mount on the base: height (m) and forward offset (m), looking along base x.
   double camera_height_m = 1.1;
   double camera_forward_m = 0.2;
@@ -172,8 +178,9 @@ WalkingSceneParams walking_scenario(const std::string& name, uint32_t seed, cv::
 /// The walking scene family (docs/algorithms/depth_flow.md): seed % 3 picks the kind, and the
 /// rest is drawn from the seed: camera shake 0-0.5 px, the untextured poster and the striped
 /// wall (each in half the members), lighting change up to 15 %, odometry noise up to 3 mm and
-/// 0.1 deg per sample and latency up to 60 ms. Parameters are chosen on seeds < 1000; 1000 and
-/// up are held out.
+/// 0.1 deg per sample and latency up to 60 ms, and in half the moving members an accelerating
+/// or braking base (0.2-0.8 m/s^2). Parameters are chosen on seeds < 1000; 1000 and up are held
+/// out.
 enum class WalkingFamilyKind {
   kStatic,  ///< the base stands still, nobody walks
   kSlow,    ///< the base creeps forward (0.15 m/s, 0.02 rad/s), nobody walks

@@ -240,20 +240,26 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     std::vector<uint8_t> object_matched(frame.objects.size(), 0);
     for (TrackedObject& o : frame.objects) confirmed_since[o.id] += o.confirmed;
     const auto pit = people.find(sf.index);
+    bool duplicate = false;
     if (pit != people.end()) {
       for (const PersonRow& p : pit->second) {
         const bool visible = p.visible_px >= opt.min_visible_fraction * image_area;
         const bool moving = cv::norm(p.vel_world) > opt.min_moving_speed_mps;
-        int best = -1;
+        // Every object within the gate of a person is that person's, not a false track; the
+        // nearest one is scored for detection and velocity.
+        int best = -1, within = 0;
         double best_d = opt.match_gate_m;
         for (size_t k = 0; k < frame.objects.size(); ++k) {
           const double dist = cv::norm(cv::Vec3d(frame.objects[k].position_m) - p.pos_cam);
+          if (dist >= opt.match_gate_m) continue;
+          object_matched[k] = 1;
+          ++within;
           if (dist < best_d) {
             best_d = dist;
             best = static_cast<int>(k);
           }
         }
-        if (best >= 0) object_matched[static_cast<size_t>(best)] = 1;
+        duplicate = duplicate || within > 1;
         if (!visible || !moving || !frame.has_flow) continue;
         ++rep.person_frames;
         for (const MovingObject& d : frame.detections)
@@ -272,6 +278,7 @@ DepthFlowEvalReport evaluate_depth_flow(const fs::path& dir, const DepthFlowEval
     if (!frame.objects.empty()) ++rep.frames_with_objects;
     if (std::find(object_matched.begin(), object_matched.end(), 0) != object_matched.end())
       ++rep.frames_with_unmatched;
+    rep.frames_with_duplicates += duplicate;
     if (log)
       *log << sf.index << ',' << sf.t_left_ns << ',' << frame.field.n_valid << ','
            << frame.detections.size() << ',' << frame.objects.size() << ','
@@ -344,15 +351,22 @@ WalkingFamilyReport evaluate_walking_family(uint32_t first_seed, int count, int 
     if (progress) {
       const WalkingSceneParams& s = m.scene;
       *progress << "member " << seed << " " << walking_family_kind_name(kind) << " people "
-                << s.people << " vibration_px " << s.vibration_px << " poster "
-                << s.untextured_poster << " stripes " << s.repetitive_wall << " lighting "
-                << s.lighting_change << " odometry_noise " << s.odometry_noise_m * 1e3 << " mm "
-                << s.odometry_noise_deg << " deg latency " << s.odometry_latency_s * 1e3 << " ms";
+                << s.people << " accel " << s.robot_accel_mps2 << " m/s^2 vibration_px "
+                << s.vibration_px << " poster " << s.untextured_poster << " stripes "
+                << s.repetitive_wall << " lighting " << s.lighting_change << " odometry_noise "
+                << s.odometry_noise_m * 1e3 << " mm " << s.odometry_noise_deg << " deg latency "
+                << s.odometry_latency_s * 1e3 << " ms";
       for (int mode = 0; mode < 2; ++mode) {
         const DepthFlowEvalReport& r = m.mode[mode];
         *progress << (mode == 0 ? " | odometry" : " | estimated") << ": false "
                   << r.frames_with_unmatched << "/" << r.frames << " detected " << r.detected_frames
-                  << "/" << r.person_frames << " velocity " << r.velocity_error_mean_mps;
+                  << "/" << r.person_frames << " duplicates " << r.frames_with_duplicates
+                  << " velocity " << r.velocity_error_mean_mps << " ego error "
+                  << r.ego_translation_error_m * 1e3 << " mm " << r.ego_rotation_error_deg
+                  << " deg";
+        if (mode == 0)
+          *progress << " (odometry as it is " << r.odometry_translation_error_m * 1e3 << " mm "
+                    << r.odometry_rotation_error_deg << " deg)";
       }
       *progress << std::endl;
     }
@@ -398,6 +412,7 @@ void print_report(const DepthFlowEvalReport& r, std::ostream& out) {
       << "frames_with_objects: " << r.frames_with_objects << "\n"
       << "frames_without_objects_rate: " << r.static_rate() << "\n"
       << "frames_with_unmatched_objects: " << r.frames_with_unmatched << "\n"
+      << "frames_with_duplicate_tracks: " << r.frames_with_duplicates << "\n"
       << "false_track_rate: " << r.false_track_rate() << "\n"
       << "ego_frames: " << r.ego_frames << " (estimated " << r.ego_estimated_frames
       << ", refined odometry " << r.ego_refined_frames << ")\n"

@@ -86,9 +86,12 @@ struct DepthFlowEvalReport {
   int velocity_samples = 0;
   double velocity_error_mean_mps = 0.0;
   double velocity_error_median_mps = 0.0;
-  double velocity_within_0_2 = 0.0;      ///< share of samples with error <= 0.2 m/s
-  int frames_with_objects = 0;           ///< frames reporting at least one object
-  int frames_with_unmatched = 0;         ///< frames reporting an object that is no person
+  double velocity_within_0_2 = 0.0;  ///< share of samples with error <= 0.2 m/s
+  int frames_with_objects = 0;       ///< frames reporting at least one object
+  int frames_with_unmatched = 0;     ///< frames reporting an object within the gate of no person
+  /// Frames in which a person has two or more reported objects within the gate (a duplicate
+  /// track of one walker: not a false track, but one object too many).
+  int frames_with_duplicates = 0;
   double ego_translation_error_m = 0.0;  ///< mean per-frame |t_est - t_true|
   double ego_rotation_error_deg = 0.0;   ///< mean per-frame rotation angle of R_est^T R_true
   int ego_frames = 0, ego_estimated_frames = 0;

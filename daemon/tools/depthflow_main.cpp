@@ -79,6 +79,9 @@ int main(int argc, char** argv) {
   sim->add_option("--vibration", scene.vibration_px, "camera shake, RMS image shift per axis, px")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  sim->add_option("--accel", scene.robot_accel_mps2,
+                  "the base's forward acceleration, m/s^2 (< 0 brakes to a stop)")
+      ->capture_default_str();
   sim->add_flag("--poster", scene.untextured_poster, "an untextured poster on the left wall");
   sim->add_flag("--stripes", scene.repetitive_wall,
                 "a striped (repetitive) stretch of the right wall");

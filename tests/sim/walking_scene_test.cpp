@@ -234,19 +234,83 @@ TEST(WalkingScene, ReportedOdometryHasItsNoiseAndLatency) {
   EXPECT_LT(rms, 0.004);
 }
 
+// An accelerating base ramps its speed up to the limit and drives on at it; a braking one stops
+// after v0^2 / 2|a| and stands; with acceleration the odometry's latency changes the reported
+// motion between two frames (with a constant twist it only shifts the poses).
+TEST(WalkingScene, AcceleratingBaseRampsItsSpeedAndBrakesToAStop) {
+  WalkingSceneParams p = small(0);
+  p.robot_speed_mps = 0.5;
+  p.robot_yaw_rate_radps = 0.06;
+  p.robot_accel_mps2 = 0.6;
+  p.robot_max_speed_mps = 1.0;
+  const WalkingScene fast(p);
+  auto position = [](const WalkingScene& s, double t) {
+    const cv::Matx44d T = s.T_world_base(t);
+    return cv::Vec3d(T(0, 3), T(1, 3), T(2, 3));
+  };
+  auto speed = [&](const WalkingScene& s, double t) {
+    return cv::norm(position(s, t + 1e-4) - position(s, t - 1e-4)) / 2e-4;
+  };
+  EXPECT_NEAR(speed(fast, 0.0), 0.5, 1e-6);
+  EXPECT_NEAR(speed(fast, 0.25), 0.65, 1e-6);
+  EXPECT_NEAR(speed(fast, 0.8), 0.98, 1e-6);
+  EXPECT_NEAR(speed(fast, 0.9), 1.0, 1e-6);  // the limit is reached at 5/6 s
+  EXPECT_NEAR(speed(fast, 3.0), 1.0, 1e-6);
+  EXPECT_NEAR(speed(fast, -0.05), 0.47, 1e-6);  // odometry's latency reaches before t = 0
+  // The heading turns at the yaw rate throughout, continuous where the limit is reached.
+  const cv::Matx44d T3 = fast.T_world_base(3.0);
+  EXPECT_NEAR(std::atan2(T3(1, 0), T3(0, 0)), 0.18, 1e-9);
+  EXPECT_LT(cv::norm(position(fast, 5.0 / 6.0 + 1e-9) - position(fast, 5.0 / 6.0 - 1e-9)), 1e-8);
+
+  p.robot_yaw_rate_radps = 0.0;
+  p.robot_accel_mps2 = -1.0;
+  const WalkingScene braking(p);
+  EXPECT_NEAR(speed(braking, 0.25), 0.25, 1e-6);
+  EXPECT_NEAR(position(braking, 0.6)[0], 0.125, 1e-9);
+  EXPECT_EQ(position(braking, 0.6), position(braking, 2.0));
+
+  p.robot_yaw_rate_radps = 0.06;
+  p.robot_accel_mps2 = 0.6;
+  p.odometry_latency_s = 0.05;
+  const WalkingScene late(p);
+  const int i = 10;
+  auto step = [](const cv::Matx44d& a, const cv::Matx44d& b) {
+    return std::hypot(b(0, 3) - a(0, 3), b(1, 3) - a(1, 3));
+  };
+  const double reported = step(late.reported_odometry(i), late.reported_odometry(i + 1));
+  const double truth =
+      step(late.T_world_base(late.time_s(i)), late.T_world_base(late.time_s(i + 1)));
+  const double dt = late.time_s(i + 1) - late.time_s(i);
+  EXPECT_NEAR(truth - reported, 0.6 * 0.05 * dt, 1e-5);  // a * latency * dt
+  EXPECT_THROW(
+      {
+        WalkingSceneParams bad = small(0);
+        bad.robot_speed_mps = 2.0;
+        bad.robot_max_speed_mps = 1.5;
+        bad.robot_accel_mps2 = 0.5;
+        WalkingScene s(bad);
+      },
+      InputError);
+}
+
 // Family members repeat by seed; the kind cycles with the seed; shake and the surfaces vary.
 TEST(WalkingScene, FamilyMembersComeFromTheirSeed) {
   const WalkingSceneParams a = walking_family_member(1003, 20), b = walking_family_member(1003, 20);
   EXPECT_EQ(a.vibration_px, b.vibration_px);
   EXPECT_EQ(a.odometry_latency_s, b.odometry_latency_s);
   EXPECT_EQ(a.frames, 20);
-  int posters = 0, people_members = 0;
+  int posters = 0, people_members = 0, accelerating = 0;
   for (uint32_t seed = 0; seed < 30; ++seed) {
     const WalkingSceneParams m = walking_family_member(seed, 10);
     const WalkingFamilyKind kind = walking_family_kind(seed);
     EXPECT_EQ(static_cast<uint32_t>(kind), seed % 3);
     EXPECT_EQ(m.people > 0, kind == WalkingFamilyKind::kPeople) << seed;
     EXPECT_EQ(m.robot_speed_mps == 0.0, kind == WalkingFamilyKind::kStatic) << seed;
+    if (kind == WalkingFamilyKind::kStatic) {
+      EXPECT_EQ(m.robot_accel_mps2, 0.0) << seed;
+    }
+    EXPECT_LE(std::fabs(m.robot_accel_mps2), 0.8);
+    accelerating += m.robot_accel_mps2 != 0.0;
     EXPECT_GE(m.vibration_px, 0.0);
     EXPECT_LE(m.vibration_px, 0.5);
     posters += m.untextured_poster;
@@ -255,6 +319,8 @@ TEST(WalkingScene, FamilyMembersComeFromTheirSeed) {
   EXPECT_GT(posters, 5);
   EXPECT_LT(posters, 25);
   EXPECT_EQ(people_members, 10);
+  EXPECT_GT(accelerating, 3);  // half of the 20 moving members, about
+  EXPECT_LT(accelerating, 17);
 }
 
 }  // namespace

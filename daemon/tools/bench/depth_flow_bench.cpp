@@ -19,22 +19,34 @@ struct Frames {
   cv::Matx44d T_base_rect;
 };
 
-const Frames& frames() {
-  static const Frames f = [] {
-    WalkingSceneParams p;
-    p.supersample = 1;
-    p.frames = 2;
-    WalkingScene scene(p);
-    Frames out;
-    for (int i = 0; i < 2; ++i) {
-      scene.render(i, out.left[i], out.right[i]);
-      out.t_ns[i] = scene.t_ns(i);
-    }
-    const Rectifier rect(scene.calibration());
-    out.geometry = geometry_of(rect);
-    out.T_base_rect = base_from_rectified(rect);
-    return out;
-  }();
+// The walking scene's rig (f = 480 px, B = 0.12 m: 64 disparities from the working range) or,
+// with `long_rig`, f = 995 px and B = 0.19 m (192 disparities).
+Frames render_frames(bool long_rig) {
+  WalkingSceneParams p;
+  p.supersample = 1;
+  p.frames = 2;
+  if (long_rig) {
+    p.focal_px = 995.0;
+    p.baseline_m = 0.19;
+  }
+  WalkingScene scene(p);
+  Frames out;
+  for (int i = 0; i < 2; ++i) {
+    scene.render(i, out.left[i], out.right[i]);
+    out.t_ns[i] = scene.t_ns(i);
+  }
+  const Rectifier rect(scene.calibration());
+  out.geometry = geometry_of(rect);
+  out.T_base_rect = base_from_rectified(rect);
+  return out;
+}
+
+const Frames& frames(bool long_rig = false) {
+  if (long_rig) {
+    static const Frames f_long = render_frames(true);
+    return f_long;
+  }
+  static const Frames f = render_frames(false);
   return f;
 }
 
@@ -210,12 +222,17 @@ void Avoidance_(benchmark::State& state) {
 BENCHMARK(Avoidance_)->Name("Avoidance")->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 void DepthFlowPipeline_(benchmark::State& state) {
-  const Frames& f = frames();
+  const int variant = static_cast<int>(state.range(0));
+  const Frames& f = frames(variant == 4);
   DepthFlowPipeline::Params p;
-  p.parallel_stages = state.range(0) != 0;
-  if (state.range(0) == 2) {  // the earlier default: explicit left-right check
+  p.parallel_stages = variant != 0;
+  if (variant == 2) {  // the earlier default: explicit left-right check
     p.disparity.left_right_check = true;
     p.disparity.matcher_disp12_max_diff = -1;
+  }
+  if (variant == 3) {  // without the left-right margin and the margin gate
+    p.disparity.compute_margin = false;
+    p.objects.min_check_margin = 0.f;
   }
   p.ego_motion.source = EgoMotion::Source::kEstimated;
   p.ego_motion.T_base_rect = f.T_base_rect;
@@ -237,8 +254,10 @@ void DepthFlowPipeline_(benchmark::State& state) {
     }
   }
   static const char* const kLabel[] = {"serial order, stages split rows", "disparity || flow",
-                                       "disparity (explicit LR check) || flow"};
-  state.SetLabel(kLabel[state.range(0)]);
+                                       "disparity (explicit LR check) || flow",
+                                       "disparity || flow, no LR margin, no margin gate",
+                                       "disparity || flow, f 995 px B 0.19 m (192 disparities)"};
+  state.SetLabel(kLabel[variant]);
   state.counters["fps"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   // Each stage inside the pipeline (DepthFlowFrame::timings): wall ms per frame (summed over
@@ -251,12 +270,16 @@ void DepthFlowPipeline_(benchmark::State& state) {
 }
 // Primary figure: wall time per frame. The CPU column is the whole process's CPU time (all
 // pool threads), i.e. the work per frame; wall >= CPU / 2 on two cores.
-// Arg: 1 default (disparity || flow), 0 serial order, 2 as 1 with the explicit left-right check.
+// Arg: 1 default (disparity || flow), 0 serial order, 2 as 1 with the explicit left-right check,
+// 3 as 1 without the left-right margin and the margin gate, 4 as 1 on the long rig (the range
+// derived: 192 disparities).
 BENCHMARK(DepthFlowPipeline_)
     ->Name("DepthFlowPipeline")
     ->Arg(1)
     ->Arg(0)
     ->Arg(2)
+    ->Arg(3)
+    ->Arg(4)
     ->Unit(benchmark::kMillisecond)
     ->MeasureProcessCPUTime()
     ->UseRealTime();
