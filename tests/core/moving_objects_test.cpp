@@ -169,13 +169,18 @@ TEST(MovingObjects, ConsistencyGateNeedsCheckMargins) {
 // half; without growth only the upper half is found. A static region beside it that fails the
 // gate too does not join (it does not move with the walker), and nothing grows into an object
 // of its own.
-TEST(MovingObjects, AGroupGrowsIntoGatedOutCellsThatMoveWithIt) {
-  DepthFlowField f;
-  RelativeFlow rel;
+// The walker scene whose pixels pass the consistency checks with margin except in `gated`.
+void make_gated_scene(const cv::Rect& gated, DepthFlowField& f, RelativeFlow& rel) {
   make_scene(1.2, f, rel);
   f.margin.create(f.valid.size(), CV_8UC1);
   f.margin.setTo(230);
-  f.margin(cv::Rect(0, 120, 320, 120)).setTo(0.5 * 255);  // the lower half fails the gate
+  f.margin(gated).setTo(0.5 * 255);
+}
+
+TEST(MovingObjects, AGroupGrowsIntoGatedOutCellsThatMoveWithIt) {
+  DepthFlowField f;
+  RelativeFlow rel;
+  make_gated_scene(cv::Rect(0, 120, 320, 120), f, rel);  // the lower half fails the gate
   MovingObjects::Params p;
   std::vector<MovingObject> objects;
   MovingObjects grown(kGeom, p);
@@ -205,11 +210,8 @@ TEST(MovingObjects, AGroupGrowsIntoGatedOutCellsThatMoveWithIt) {
 TEST(MovingObjects, GrowthNeedsTheGroupsVelocity) {
   DepthFlowField f;
   RelativeFlow rel;
-  make_scene(1.2, f, rel);
-  f.margin.create(f.valid.size(), CV_8UC1);
-  f.margin.setTo(230);
   const cv::Rect lower(120, 120, 50, 80);
-  f.margin(lower).setTo(0.5 * 255);
+  make_gated_scene(lower, f, rel);
   rel.velocity_mps(lower) -= cv::Scalar(2.4, 0, 0);  // the lower half moves left at 1.2 m/s
   MovingObjects mo(kGeom, MovingObjects::Params{});
   std::vector<MovingObject> objects;
